@@ -1,0 +1,37 @@
+# fslab: two commands on a fresh machine
+#   make demo   render the default scene (installs everything that is missing)
+#   make test   run the test suite (same set-up)
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.fslab-installed
+
+.PHONY: demo test test-all lint typecheck bench-render clean setup
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml scripts/ensure-llvm.sh
+	@bash scripts/ensure-llvm.sh
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e ".[dev]"
+	@touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/fslab demo
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow and not gpu" -q
+
+test-all: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check fslab render reconstruct benchmarks tests
+	$(BIN)/mypy
+
+bench-render: $(STAMP)
+	$(BIN)/python -m benchmarks.bench_render
+
+clean:
+	rm -rf demo-out .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,231 @@
+"""PIV engine benchmark: fslab vs OpenPIV on the same synthetic image pair.
+
+One synthetic pair of exact Gaussian dots (``tests/reconstruct/_synthetic.py``)
+with a smooth known displacement (midpoint convention)::
+
+    u = A sin(2 pi x / lambda),   v = (A / 2) cos(2 pi y / lambda)
+
+goes through ``reconstruct.piv`` and through OpenPIV's ``windef`` multipass
+(symmetric deformation, cubic B-spline, Gaussian sub-pixel fit), both with the
+same window sizes (``window * 2**(passes-1)`` down to ``window``), 50 % overlap
+and the same number of passes.  fslab is run twice: with no refinement pass
+(exactly the same number of passes as OpenPIV) and with its default
+convergence-controlled refinement.  Accuracy (RMS and bias of the error against
+the exact displacement at each window centre) and speed (vectors per second of
+the final grid, wall clock, after a warm-up) are reported side by side, with
+the ratio fslab / OpenPIV from the same run.
+
+Run::
+
+    .venv/bin/python -m benchmarks.bench_piv --size 1024 --window 32 --passes 3
+    .venv/bin/python -m benchmarks.bench_piv --size 2048 --json out.json
+
+OpenPIV's window centres are ``k * step + size / 2``, half a pixel off the
+centre ``k * step + (size - 1) / 2`` of the pixels it correlates; it is scored at
+whichever of the two gives it the lower RMS (the table says which).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from reconstruct.piv import PIVSettings, piv
+
+FloatArray = npt.NDArray[np.float64]
+
+_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _load_synthetic() -> ModuleType:
+    path = _ROOT / "tests" / "reconstruct" / "_synthetic.py"
+    spec = importlib.util.spec_from_file_location("fslab_bench_synthetic", path)
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot load the synthetic-image helper {path}")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _field(amplitude: float, wavelength: float) -> Any:
+    k = 2 * np.pi / wavelength
+
+    def f(x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return amplitude * np.sin(k * x), 0.5 * amplitude * np.cos(k * y)
+
+    return f
+
+
+def _errors(u: FloatArray, v: FloatArray, ut: FloatArray, vt: FloatArray) -> dict[str, float]:
+    ok = np.isfinite(u) & np.isfinite(v)
+    eu, ev = (u - ut)[ok], (v - vt)[ok]
+    return {
+        "rms_px": float(np.sqrt(np.mean(eu**2 + ev**2))),
+        "rms_u_px": float(np.sqrt(np.mean(eu**2))),
+        "rms_v_px": float(np.sqrt(np.mean(ev**2))),
+        "bias_u_px": float(np.mean(eu)),
+        "bias_v_px": float(np.mean(ev)),
+        "max_px": float(np.max(np.hypot(eu, ev))),
+        "n_vectors": int(u.size),
+        "n_finite": int(ok.sum()),
+    }
+
+
+def run_fslab(a: FloatArray, b: FloatArray, settings: PIVSettings, truth: Any) -> dict[str, Any]:
+    piv(a[:256, :256], b[:256, :256], settings=PIVSettings(window_px=(32, 32), n_passes=2))
+    t0 = time.perf_counter()
+    res = piv(a, b, settings=settings)
+    dt = time.perf_counter() - t0
+    xg, yg = res.grid_px
+    ut, vt = truth(xg, yg)
+    out = _errors(res.u_px, res.v_px, ut, vt)
+    out.update(seconds=dt, vectors_per_s=res.u_px.size / dt, passes=len(res.pass_windows_px),
+               replaced=int(res.replaced.sum()))
+    return out
+
+
+def _openpiv_settings(windows: list[int], overlap: float) -> Any:
+    from openpiv import windef
+
+    s = windef.PIVSettings()
+    s.windowsizes = tuple(windows)
+    s.overlap = tuple(int(round(w * overlap)) for w in windows)
+    s.num_iterations = len(windows)
+    s.deformation_method = "symmetric"
+    s.interpolation_order = 3
+    s.subpixel_method = "gaussian"
+    s.correlation_method = "circular"
+    s.min_max_u_disp = (-50, 50)
+    s.min_max_v_disp = (-50, 50)
+    s.show_plot = False
+    s.show_all_plots = False
+    return s
+
+
+def _openpiv_raw(a: FloatArray, b: FloatArray, windows: list[int], overlap: float) -> Any:
+    """OpenPIV multipass in image coordinates (rows down), no transform."""
+    from openpiv import windef
+
+    s = _openpiv_settings(windows, overlap)
+    x, y, u, v, s2n = windef.first_pass(a, b, s)
+    mask = np.zeros_like(u, dtype=bool)
+    u = np.ma.masked_array(u, mask=mask)
+    v = np.ma.masked_array(v, mask=mask)
+    from openpiv import filters, validation
+
+    flags = validation.typical_validation(u, v, s2n, s)
+    u, v = filters.replace_outliers(u, v, flags, method=s.filter_method,
+                                    max_iter=s.max_filter_iteration,
+                                    kernel_size=s.filter_kernel_size)
+    for i in range(1, s.num_iterations):
+        x, y, u, v, _, flags = windef.multipass_img_deform(a, b, i, x, y, u, v, s)
+    return x, y, np.ma.filled(u, np.nan), np.ma.filled(v, np.nan), flags
+
+
+def _openpiv_v_sign() -> float:
+    """Sign that turns OpenPIV's internal v into +rows (checked on a known shift)."""
+    rng = np.random.default_rng(0)
+    a = rng.random((128, 128))
+    b = np.roll(a, 2, axis=0)  # +2 px along rows
+    _, _, _, v, _ = _openpiv_raw(a, b, [32], 0.5)
+    return float(np.sign(np.nanmedian(v)))
+
+
+def run_openpiv(a: FloatArray, b: FloatArray, windows: list[int], overlap: float,
+                truth: Any) -> dict[str, Any]:
+    sign = _openpiv_v_sign()  # also the warm-up
+    t0 = time.perf_counter()
+    x, y, u, v, flags = _openpiv_raw(a, b, windows, overlap)
+    dt = time.perf_counter() - t0
+    v = sign * v
+    best: dict[str, Any] | None = None
+    for name, shift in (("window centre (k*step+(n-1)/2)", -0.5), ("OpenPIV's x, y", 0.0)):
+        ut, vt = truth(x + shift, y + shift)
+        e = _errors(u, v, ut, vt)
+        e["scored_at"] = name
+        if best is None or e["rms_px"] < best["rms_px"]:
+            best = e
+    assert best is not None
+    best.update(seconds=dt, vectors_per_s=u.size / dt, passes=len(windows),
+                replaced=int(np.count_nonzero(flags)))
+    return best
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--size", type=int, default=1024, help="image side (px), default 1024")
+    p.add_argument("--window", type=int, default=32, help="final window side (px), default 32")
+    p.add_argument("--passes", type=int, default=3, help="coarse-to-fine passes, default 3")
+    p.add_argument("--overlap", type=float, default=0.5, help="window overlap fraction")
+    p.add_argument("--amplitude", type=float, default=3.0, help="u amplitude (px); v is half")
+    p.add_argument("--wavelength", type=float, default=256.0, help="wavelength (px)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--no-openpiv", action="store_true", help="skip the OpenPIV run")
+    p.add_argument("--json", type=Path, default=None, help="write the results to this file")
+    args = p.parse_args(argv)
+
+    syn = _load_synthetic()
+    truth = _field(args.amplitude, args.wavelength)
+    rng = np.random.default_rng(args.seed)
+    t0 = time.perf_counter()
+    a, b = syn.make_pair((args.size, args.size), truth, rng=rng, density=0.06, sigma_px=0.9,
+                         max_displacement_px=2 * args.amplitude + 2)
+    print(f"synthetic pair {args.size}x{args.size}: {time.perf_counter() - t0:.1f} s to render")
+    windows = [args.window * 2 ** (args.passes - 1 - i) for i in range(args.passes)]
+
+    rows: dict[str, dict[str, Any]] = {}
+    same = PIVSettings(window_px=(args.window, args.window), overlap=args.overlap,
+                       n_passes=args.passes, max_refine=0)
+    rows["fslab (same passes)"] = run_fslab(a, b, same, truth)
+    conv = PIVSettings(window_px=(args.window, args.window), overlap=args.overlap,
+                       n_passes=args.passes)
+    rows["fslab (+refine)"] = run_fslab(a, b, conv, truth)
+    if not args.no_openpiv:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            rows["openpiv windef"] = run_openpiv(a, b, windows, args.overlap, truth)
+
+    print(f"\nwindows {windows} px, overlap {args.overlap:.0%}, field u = {args.amplitude:g} "
+          f"sin(2 pi x/{args.wavelength:g}), v = {args.amplitude / 2:g} cos(2 pi y/"
+          f"{args.wavelength:g}) px\n")
+    head = (f"{'method':22s} {'passes':>6s} {'vectors':>8s} {'time s':>8s} {'vec/s':>9s} "
+            f"{'RMS px':>8s} {'RMS u':>8s} {'RMS v':>8s} {'bias u':>8s} {'bias v':>8s} "
+            f"{'max px':>7s}")
+    print(head)
+    print("-" * len(head))
+    for name, r in rows.items():
+        print(f"{name:22s} {r['passes']:6d} {r['n_vectors']:8d} {r['seconds']:8.2f} "
+              f"{r['vectors_per_s']:9.0f} {r['rms_px']:8.4f} {r['rms_u_px']:8.4f} "
+              f"{r['rms_v_px']:8.4f} {r['bias_u_px']:+8.4f} {r['bias_v_px']:+8.4f} "
+              f"{r['max_px']:7.3f}")
+    ratios: dict[str, float] = {}
+    if "openpiv windef" in rows:
+        o = rows["openpiv windef"]
+        print(f"\nOpenPIV scored at {o['scored_at']}")
+        for name in ("fslab (same passes)", "fslab (+refine)"):
+            f = rows[name]
+            ratios[f"{name} speed x"] = f["vectors_per_s"] / o["vectors_per_s"]
+            ratios[f"{name} RMS ratio"] = f["rms_px"] / o["rms_px"]
+            print(f"{name}: {ratios[f'{name} speed x']:.2f}x the vectors/s of OpenPIV, "
+                  f"RMS error {ratios[f'{name} RMS ratio']:.2f}x OpenPIV's")
+    if args.json is not None:
+        args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()},
+                                         "windows_px": windows, "results": rows,
+                                         "ratios": ratios}, indent=2))
+        print(f"\nwrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,212 @@
+"""Pinhole camera model shared by the renderer and the reconstruction.
+
+Pure numpy; no Mitsuba. Conventions (OpenCV's):
+
+- world coordinates in mm, z up, pattern plane z = 0;
+- camera frame: x to the image right, y to the image bottom, z forward;
+  ``x_cam = R @ (X - C)`` with ``R`` the world-to-camera rotation whose rows
+  are the camera's right, down and forward axes in world coordinates;
+- pixel coordinates ``(u, v)`` = (column, row) with the **centre of the
+  top-left pixel at (0, 0)**; ``u = fx * x/z + cx``, ``v = fy * y/z + cy``;
+  the principal point of a centred sensor is ``((W - 1)/2, (H - 1)/2)``.
+
+A camera that looks straight down with ``up = +y`` sees the pattern as a map:
+columns increase with +x, rows increase with -y.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["PinholeCamera", "look_at_rotation"]
+
+FloatArray = NDArray[np.float64]
+
+
+def look_at_rotation(centre_mm: ArrayLike, target_mm: ArrayLike, up: ArrayLike) -> FloatArray:
+    """World-to-camera rotation of a camera at ``centre_mm`` looking at ``target_mm``.
+
+    Parameters
+    ----------
+    centre_mm, target_mm : array_like, shape (3,)
+        Camera centre and the point it looks at (mm).
+    up : array_like, shape (3,)
+        World direction that appears toward the top of the image.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Rows: right, down, forward (unit vectors in world coordinates).
+    """
+    c = np.asarray(centre_mm, dtype=np.float64)
+    t = np.asarray(target_mm, dtype=np.float64)
+    forward = t - c
+    forward /= np.linalg.norm(forward)
+    up_v = np.asarray(up, dtype=np.float64)
+    right = np.cross(forward, up_v)
+    norm = np.linalg.norm(right)
+    if norm < 1e-9:
+        raise ValueError("look_at_rotation: 'up' is parallel to the viewing direction")
+    right /= norm
+    down = np.cross(forward, right)
+    return np.stack([right, down, forward])
+
+
+@dataclass(frozen=True, eq=False)
+class PinholeCamera:
+    """An ideal pinhole camera.
+
+    Parameters
+    ----------
+    name : str
+        Camera name (``"vertical"``, ``"left"``, ``"right"``...).
+    width_px, height_px : int
+        Sensor size in pixels.
+    fx_px, fy_px : float
+        Focal lengths in pixels (image distance / pixel pitch).
+    cx_px, cy_px : float
+        Principal point (pixel-centre convention, see module docstring).
+    rotation : ndarray, shape (3, 3)
+        World-to-camera rotation (rows: right, down, forward).
+    centre_mm : ndarray, shape (3,)
+        Camera centre (pinhole) in world mm.
+    """
+
+    name: str
+    width_px: int
+    height_px: int
+    fx_px: float
+    fy_px: float
+    cx_px: float
+    cy_px: float
+    rotation: FloatArray
+    centre_mm: FloatArray
+
+    def __post_init__(self) -> None:
+        if self.width_px < 1 or self.height_px < 1:
+            raise ValueError(
+                f"PinholeCamera.width_px/height_px={self.width_px}x{self.height_px} px: must be >= 1"
+            )
+        if self.fx_px <= 0 or self.fy_px <= 0:
+            raise ValueError(f"PinholeCamera.fx_px={self.fx_px}: focal length must be > 0 px")
+        rot = np.asarray(self.rotation, dtype=np.float64)
+        if rot.shape != (3, 3) or not np.allclose(rot @ rot.T, np.eye(3), atol=1e-9):
+            raise ValueError("PinholeCamera.rotation must be a 3x3 orthonormal matrix")
+        object.__setattr__(self, "rotation", rot)
+        object.__setattr__(self, "centre_mm", np.asarray(self.centre_mm, dtype=np.float64))
+
+    @property
+    def intrinsics(self) -> FloatArray:
+        """Camera matrix K, shape (3, 3), in pixels."""
+        return np.array(
+            [[self.fx_px, 0.0, self.cx_px], [0.0, self.fy_px, self.cy_px], [0.0, 0.0, 1.0]]
+        )
+
+    @property
+    def forward(self) -> FloatArray:
+        """Unit viewing direction in world coordinates, shape (3,)."""
+        return self.rotation[2]
+
+    @property
+    def angle_deg(self) -> float:
+        """Tilt of the viewing axis from the vertical, positive when the camera sits at +x."""
+        f = self.forward
+        return float(np.degrees(np.arctan2(-f[0], -f[2])))
+
+    def project(self, points_mm: ArrayLike) -> FloatArray:
+        """Project world points to pixel coordinates.
+
+        Parameters
+        ----------
+        points_mm : array_like, shape (..., 3)
+
+        Returns
+        -------
+        ndarray, shape (..., 2)
+            ``(u, v)`` in px (column, row).
+        """
+        p = np.asarray(points_mm, dtype=np.float64)
+        cam = (p - self.centre_mm) @ self.rotation.T
+        z = cam[..., 2]
+        u = self.fx_px * cam[..., 0] / z + self.cx_px
+        v = self.fy_px * cam[..., 1] / z + self.cy_px
+        return np.stack([u, v], axis=-1)
+
+    def ray_directions(self, u_px: ArrayLike, v_px: ArrayLike) -> FloatArray:
+        """Unit world directions of the rays through pixel positions ``(u, v)``.
+
+        Parameters
+        ----------
+        u_px, v_px : array_like
+            Pixel coordinates (broadcast together).
+
+        Returns
+        -------
+        ndarray, shape (..., 3)
+        """
+        u = np.asarray(u_px, dtype=np.float64)
+        v = np.asarray(v_px, dtype=np.float64)
+        u, v = np.broadcast_arrays(u, v)
+        d_cam = np.stack(
+            [(u - self.cx_px) / self.fx_px, (v - self.cy_px) / self.fy_px, np.ones_like(u)],
+            axis=-1,
+        )
+        d = d_cam @ self.rotation
+        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+    def pixel_grid(self) -> tuple[FloatArray, FloatArray]:
+        """Pixel-centre coordinates ``(u, v)``, each shape (H, W)."""
+        u, v = np.meshgrid(
+            np.arange(self.width_px, dtype=np.float64),
+            np.arange(self.height_px, dtype=np.float64),
+        )
+        return u, v
+
+    def intersect_plane(self, u_px: ArrayLike, v_px: ArrayLike, z_mm: float = 0.0) -> FloatArray:
+        """Where the rays through ``(u, v)`` meet the plane ``z = z_mm`` (no interface).
+
+        Returns
+        -------
+        ndarray, shape (..., 2)
+            ``(x, y)`` in mm.
+        """
+        d = self.ray_directions(u_px, v_px)
+        t = (z_mm - self.centre_mm[2]) / d[..., 2]
+        return self.centre_mm[:2] + t[..., None] * d[..., :2]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description (intrinsics, rotation, centre)."""
+        return {
+            "name": self.name,
+            "model": "pinhole",
+            "width_px": self.width_px,
+            "height_px": self.height_px,
+            "fx_px": self.fx_px,
+            "fy_px": self.fy_px,
+            "cx_px": self.cx_px,
+            "cy_px": self.cy_px,
+            "K": self.intrinsics.tolist(),
+            "R_world_to_camera": self.rotation.tolist(),
+            "centre_mm": self.centre_mm.tolist(),
+            "angle_deg": self.angle_deg,
+            "pixel_convention": "centre of the top-left pixel at (0, 0); u = column, v = row",
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PinholeCamera:
+        """Inverse of :meth:`to_dict`."""
+        return cls(
+            name=str(data["name"]),
+            width_px=int(data["width_px"]),
+            height_px=int(data["height_px"]),
+            fx_px=float(data["fx_px"]),
+            fy_px=float(data["fy_px"]),
+            cx_px=float(data["cx_px"]),
+            cy_px=float(data["cy_px"]),
+            rotation=np.asarray(data["R_world_to_camera"], dtype=np.float64),
+            centre_mm=np.asarray(data["centre_mm"], dtype=np.float64),
+        )

@@ -1,0 +1,144 @@
+"""The ``fslab`` command line.
+
+Subcommands: ``render`` (scene file to run directory) and ``demo`` (the
+default scene end to end). Every subcommand has ``--help``; bad input gives a
+one-line reason and exit status 2, and leaves no half-written output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+__all__ = ["main"]
+
+SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
+DEFAULT_SCENE = SCENES_DIR / "plexiglas_wave_orx.toml"
+
+
+def _add_render(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "render",
+        help="render a scene file into a run directory",
+        description=(
+            "Render the images of every camera (calibration target at z = 0 and z = shift, "
+            "reference without interface, flat-interface reference at the mean height, "
+            "measurement through the interface), trace the exact truth, and write the run "
+            "directory OUT atomically (manifest.json, images/, truth/, previews/)."
+        ),
+        epilog=(
+            "example: fslab render scenes/plexiglas_wave_orx.toml -o runs/orx --resolution 512 "
+            "--set interface.amplitude_mm=0.3"
+        ),
+    )
+    p.add_argument("scene", type=Path, help="scene file (TOML), see scenes/")
+    p.add_argument("-o", "--out", type=Path, required=True, help="run directory to create")
+    p.add_argument("--resolution", type=int, metavar="N",
+                   help="sensor size N x N px, keeping the field of view (default: scene, 2048)")
+    p.add_argument("--spp", type=int, metavar="N", help="samples per pixel (default: scene, 16)")
+    p.add_argument("--mode", choices=["geometric", "physical"],
+                   help="geometric: deterministic refracted rays, noise free; physical: "
+                        "Mitsuba path tracer with Fresnel, optional thin lens, sensor noise")
+    p.add_argument("--variant", help="Mitsuba variant (default: cuda_ad_mono if a GPU works, "
+                                     "else llvm_ad_mono)")
+    p.add_argument("--cameras", nargs="+", metavar="CAM",
+                   help="subset of cameras: vertical left right (default: all)")
+    p.add_argument("--images", nargs="+", metavar="NAME",
+                   help="subset of images: calib_z0 calib_z1 reference flat_reference "
+                        "measurement (default: all)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override a scene field, e.g. interface.mean_height_mm=12 (repeatable; "
+                        "validated like the file)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+    p.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
+    p.add_argument("--no-mesh-check", action="store_true",
+                   help="skip the mesh-vs-analytic central-ray cross-check")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+
+def _add_demo(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "demo",
+        help="render the default scene (Plexiglas wave OrX) and summarise it",
+        description=(
+            "Render scenes/plexiglas_wave_orx.toml (mean 20 mm, amplitude 0.5 mm, wavelength "
+            "20 mm, n = 1.49) with the vertical camera and the +-10 deg stereo pair, and print "
+            "where the run, its previews and the mesh cross-check are."
+        ),
+    )
+    p.add_argument("-o", "--out", type=Path, default=Path("demo-out"), help="output directory")
+    p.add_argument("--resolution", type=int, default=512, metavar="N",
+                   help="sensor size (default 512 for a quick demo; 2048 is the thesis camera)")
+    p.add_argument("--variant", help="Mitsuba variant (default: automatic)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+
+def _overrides(args: argparse.Namespace) -> list[str]:
+    out = list(args.overrides)
+    if args.spp is not None:
+        out.append(f"render.spp={args.spp}")
+    if args.mode is not None:
+        out.append(f'render.mode="{args.mode}"')
+    return out
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from render.run import render_run
+    from render.scene import load_scene
+
+    scene = load_scene(args.scene, overrides=_overrides(args), resolution_px=args.resolution)
+    kwargs = {} if args.images is None else {"images": args.images}
+    out = render_run(scene, args.out, cameras=args.cameras, variant=args.variant,
+                     overwrite=args.overwrite, progress=not args.quiet,
+                     previews=not args.no_previews, check_mesh=not args.no_mesh_check, **kwargs)
+    print(f"wrote {out}")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from fslab.rundir import load_run
+    from render.run import render_run
+    from render.scene import load_scene
+
+    scene = load_scene(DEFAULT_SCENE, resolution_px=args.resolution)
+    run_dir = args.out / "render"
+    render_run(scene, run_dir, variant=args.variant, overwrite=True, progress=not args.quiet)
+    run = load_run(run_dir)
+    t = run.manifest["timings"]
+    print(f"rendered {scene.name} at {args.resolution} px with {run.manifest['variant']} "
+          f"in {t['total_s']:.1f} s -> {run_dir}")
+    print(f"previews: {run_dir / 'previews'}")
+    print("mesh vs analytic central rays:")
+    print(json.dumps(run.manifest["mesh_check"], indent=2))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``fslab`` console script."""
+    parser = argparse.ArgumentParser(
+        prog="fslab",
+        description="Synthetic refraction-based free-surface measurement: render Mitsuba 3 "
+                    "scenes of refractive interfaces over a backlit dot pattern with exact truth.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_render(sub)
+    _add_demo(sub)
+    args = parser.parse_args(argv)
+    handlers = {"render": _cmd_render, "demo": _cmd_demo}
+    from render.backend import BackendError
+
+    try:
+        return handlers[args.command](args)
+    except (ValueError, BackendError) as exc:
+        print(f"fslab {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"fslab {args.command}: interrupted; nothing partial was kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

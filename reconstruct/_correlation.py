@@ -1,0 +1,261 @@
+"""Batched FFT cross-correlation of interrogation windows with sub-pixel peak fit.
+
+All windows of a chunk are correlated at once: an ``(N, h, w)`` stack goes
+through one ``scipy.fft.rfft2`` per image; peak search, the 3-point sub-pixel
+fit and the peak ratio are vectorised over ``N``.  No Python loop runs per
+window.
+
+Sign convention: the correlation plane is ``R(s) = sum_x a(x) b(x + s)``, so
+when window ``b`` shows the pattern of ``a`` moved by ``+d`` (``b(x) = a(x - d)``)
+the peak is at ``s = d``.  Lags ``s = (s_y, s_x)`` are in px, ``s_x`` along
+columns, ``s_y`` along rows, positive toward larger index.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+import scipy.fft
+
+__all__ = [
+    "CorrelationMode",
+    "SubpixelMethod",
+    "WindowCorrelation",
+    "correlate_windows",
+    "plane_shape",
+    "subpixel_offset",
+]
+
+SubpixelMethod = Literal["gauss3", "parabolic", "centroid"]
+CorrelationMode = Literal["circular", "linear"]
+
+FloatArray = npt.NDArray[np.floating]
+BoolArray = npt.NDArray[np.bool_]
+
+#: Half-size of the square excluded around the highest peak when looking for the
+#: second peak (a 5 x 5 block: the main peak of a 3-4 px dot is 2-3 px wide).
+PEAK_EXCLUSION_RADIUS = 2
+
+
+@dataclass(frozen=True)
+class WindowCorrelation:
+    """Peak of the correlation of ``N`` window pairs.
+
+    Attributes
+    ----------
+    dx_px, dy_px : (N,) float64
+        Displacement of window b relative to window a (px; x along columns, y
+        along rows, positive toward larger index).  NaN where ``usable`` is False.
+    peak_ratio : (N,) float64
+        Highest peak over the highest value outside a 5 x 5 block around it
+        (>= 1; ~1 for uncorrelated windows).  NaN where not usable.
+    peak_height : (N,) float64
+        Normalised correlation coefficient at the integer peak (<= ~1).
+    usable : (N,) bool
+        False for windows with zero variance (blank, or fully masked).
+    """
+
+    dx_px: npt.NDArray[np.float64]
+    dy_px: npt.NDArray[np.float64]
+    peak_ratio: npt.NDArray[np.float64]
+    peak_height: npt.NDArray[np.float64]
+    usable: BoolArray
+
+
+def plane_shape(window: tuple[int, int], mode: CorrelationMode) -> tuple[int, int]:
+    """FFT size ``(P, Q)`` used for an ``(h, w)`` window.
+
+    ``"circular"`` uses the window size itself.  ``"linear"`` zero-pads to a fast
+    FFT length >= 1.5 times the window, which keeps every lag with
+    ``|s| <= size // 2`` free of wrap-around.
+    """
+    h, w = window
+    if mode == "circular":
+        return h, w
+    return (
+        scipy.fft.next_fast_len(h + h // 2 + 1, real=True),
+        scipy.fft.next_fast_len(w + w // 2 + 1, real=True),
+    )
+
+
+@lru_cache(maxsize=32)
+def _linear_weight(
+    window: tuple[int, int], plane: tuple[int, int]
+) -> tuple[npt.NDArray[np.float32], BoolArray]:
+    """Per-lag factor undoing the triangular overlap bias of zero-padded correlation.
+
+    Returns ``h w / ((h - |s_y|) (w - |s_x|))`` for ``|s| <= size // 2`` (0 outside)
+    and the boolean mask of the lags outside that search region.
+    """
+    h, w = window
+    p, q = plane
+    sy = _signed_lags(p)
+    sx = _signed_lags(q)
+    fy = np.where(np.abs(sy) <= h // 2, h / np.maximum(h - np.abs(sy), 1), np.nan)
+    fx = np.where(np.abs(sx) <= w // 2, w / np.maximum(w - np.abs(sx), 1), np.nan)
+    wgt = fy[:, None] * fx[None, :]
+    outside = ~np.isfinite(wgt)
+    return np.where(outside, 0.0, wgt).astype(np.float32), outside
+
+
+def _signed_lags(n: int) -> npt.NDArray[np.int64]:
+    """Lag of each FFT index: ``0, 1, ..., -2, -1`` (range ``[-n//2, n - n//2 - 1]``)."""
+    k = np.arange(n)
+    return ((k + n // 2) % n) - n // 2
+
+
+def _centre(
+    win: FloatArray, weight: BoolArray | None
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64]]:
+    """Subtract each window's mean over its valid pixels; zero the invalid ones.
+
+    Returns the centred ``(N, h, w)`` float32 stack and its energy ``sum a²`` (N,).
+    """
+    a = np.asarray(win, dtype=np.float32)
+    if weight is None:
+        a = a - a.mean(axis=(1, 2), dtype=np.float64, keepdims=True).astype(np.float32)
+    else:
+        m = weight.astype(np.float32)
+        n = m.sum(axis=(1, 2), dtype=np.float64, keepdims=True)
+        mean = (a * m).sum(axis=(1, 2), dtype=np.float64, keepdims=True) / np.maximum(n, 1.0)
+        a = (a - mean.astype(np.float32)) * m
+    energy = np.einsum("nij,nij->n", a, a, dtype=np.float64)
+    return a, energy
+
+
+def subpixel_offset(
+    left: FloatArray, centre: FloatArray, right: FloatArray, method: SubpixelMethod
+) -> npt.NDArray[np.float64]:
+    """Sub-pixel offset of a peak from three samples at lags -1, 0, +1 (vectorised).
+
+    ``gauss3`` fits a Gaussian through the three values (exact for a Gaussian
+    peak; falls back to ``parabolic`` where a value is <= 0), ``parabolic`` a
+    parabola, ``centroid`` takes the 3-point centre of mass of the positive
+    parts.  Offsets are clipped to ``[-1, 1]``; a degenerate fit gives 0.
+    """
+    lm = np.asarray(left, dtype=np.float64)
+    c = np.asarray(centre, dtype=np.float64)
+    r = np.asarray(right, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        den_p = 2.0 * (lm - 2.0 * c + r)
+        par = np.where(den_p < 0, (lm - r) / den_p, 0.0)
+        if method == "parabolic":
+            off = par
+        elif method == "gauss3":
+            pos = (lm > 0) & (c > 0) & (r > 0)
+            ll = np.log(np.where(pos, lm, 1.0))
+            lc = np.log(np.where(pos, c, 1.0))
+            lr = np.log(np.where(pos, r, 1.0))
+            den_g = 2.0 * (ll - 2.0 * lc + lr)
+            gau = np.where(den_g < 0, (ll - lr) / den_g, 0.0)
+            off = np.where(pos, gau, par)
+        elif method == "centroid":
+            lp, cp, rp = np.maximum(lm, 0), np.maximum(c, 0), np.maximum(r, 0)
+            tot = lp + cp + rp
+            off = np.where(tot > 0, (rp - lp) / tot, 0.0)
+        else:  # pragma: no cover - guarded by PIVSettings
+            raise ValueError(f"subpixel = {method!r}: allowed 'gauss3', 'parabolic', 'centroid'")
+    off = np.where(np.isfinite(off), off, 0.0)
+    return np.clip(off, -1.0, 1.0)
+
+
+def correlate_windows(
+    win_a: FloatArray,
+    win_b: FloatArray,
+    *,
+    weight_a: BoolArray | None = None,
+    weight_b: BoolArray | None = None,
+    mode: CorrelationMode = "circular",
+    subpixel: SubpixelMethod = "gauss3",
+) -> WindowCorrelation:
+    """Cross-correlate ``N`` window pairs and locate the peak to sub-pixel accuracy.
+
+    Parameters
+    ----------
+    win_a, win_b : (N, h, w) array
+        Interrogation windows of the first and second image (grey values).
+    weight_a, weight_b : (N, h, w) bool, optional
+        True where a pixel is valid (pattern present, inside the image).  The
+        window mean is taken over the valid pixels and invalid pixels are set to
+        zero, so they add nothing to the correlation.
+    mode : {"circular", "linear"}
+        ``circular``: FFT of the window size, periodic correlation (lags
+        ``-h//2 .. h - h//2 - 1``).  ``linear``: zero-padded (no wrap-around),
+        lags limited to ``|s| <= size // 2`` and divided by the overlap fraction
+        ``(1 - |s_y|/h)(1 - |s_x|/w)``, which removes the bias toward zero
+        displacement that zero padding otherwise gives.
+    subpixel : {"gauss3", "parabolic", "centroid"}
+        Estimator applied separately along rows and columns.
+
+    Returns
+    -------
+    WindowCorrelation
+        Displacement of b relative to a (px), peak ratio, peak height, usability.
+
+    Notes
+    -----
+    The plane is normalised by ``sqrt(sum a² sum b²)`` so the peak height is a
+    correlation coefficient.  Memory: about ``24 N P Q`` bytes (``plane_shape``).
+    """
+    if win_a.shape != win_b.shape or win_a.ndim != 3:
+        raise ValueError(
+            f"window stacks must both be (N, h, w); got {win_a.shape} and {win_b.shape}"
+        )
+    n, h, w = win_a.shape
+    a, ea = _centre(win_a, weight_a)
+    b, eb = _centre(win_b, weight_b)
+    usable = (ea > 0) & (eb > 0)
+    p, q = plane_shape((h, w), mode)
+    fa = scipy.fft.rfft2(a, s=(p, q), workers=-1)
+    fb = scipy.fft.rfft2(b, s=(p, q), workers=-1)
+    del a, b
+    fb *= np.conj(fa)
+    del fa
+    plane = scipy.fft.irfft2(fb, s=(p, q), workers=-1)
+    del fb
+    scale = np.where(usable, 1.0 / np.sqrt(np.where(usable, ea * eb, 1.0)), 0.0)
+    plane *= scale.astype(np.float32)[:, None, None]
+    if mode == "linear":
+        wgt, outside = _linear_weight((h, w), (p, q))
+        plane *= wgt[None, :, :]
+        plane[:, outside] = -np.inf
+
+    flat = plane.reshape(n, p * q)
+    idx = np.argmax(flat, axis=1)
+    iy, ix = np.divmod(idx, q)
+    rows = np.arange(n)
+    c = plane[rows, iy, ix].astype(np.float64)
+    up = plane[rows, (iy - 1) % p, ix]
+    down = plane[rows, (iy + 1) % p, ix]
+    left = plane[rows, iy, (ix - 1) % q]
+    right = plane[rows, iy, (ix + 1) % q]
+    # A neighbour outside the linear search region (-inf) makes the fit meaningless.
+    fit_ok = np.isfinite(up) & np.isfinite(down) & np.isfinite(left) & np.isfinite(right)
+    oy = subpixel_offset(up, c, down, subpixel)
+    ox = subpixel_offset(left, c, right, subpixel)
+    dy = _signed_lags(p)[iy] + np.where(fit_ok, oy, 0.0)
+    dx = _signed_lags(q)[ix] + np.where(fit_ok, ox, 0.0)
+
+    # Second peak: the maximum outside a (2r+1)² block around the first.
+    r = PEAK_EXCLUSION_RADIUS
+    off = np.arange(-r, r + 1)
+    ey = (iy[:, None, None] + off[None, :, None]) % p
+    ex = (ix[:, None, None] + off[None, None, :]) % q
+    plane[rows[:, None, None], ey, ex] = -np.inf
+    second = flat.max(axis=1).astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(second > 0, c / second, np.inf)
+    ratio = np.where(c > 0, ratio, 0.0)
+
+    nan = np.float64(np.nan)
+    return WindowCorrelation(
+        dx_px=np.where(usable, dx, nan),
+        dy_px=np.where(usable, dy, nan),
+        peak_ratio=np.where(usable, ratio, nan),
+        peak_height=np.where(usable, c, nan),
+        usable=usable,
+    )

@@ -1,0 +1,277 @@
+"""Symmetric (central-difference) image deformation for multi-pass PIV.
+
+Given a predictor displacement ``d(x)`` on the PIV grid, both images are
+resampled half-way toward each other::
+
+    A'(x) = A(x - d(x)/2),      B'(x) = B(x + d(x)/2)
+
+so a window of ``A'`` and the same window of ``B'`` see the same pattern when
+``d`` is right, and the correction measured between them belongs to the
+window centre ``x``, the midpoint of the pair (Wereley & Meinhart 2001;
+Scarano 2002).  The predictor is interpolated from the grid to every pixel
+with a bicubic interpolating spline (second-order Taylor continuation beyond
+the outer grid centres).  Pixels are resampled with a B-spline of order 1, 3 or 5
+(``scipy.ndimage.map_coordinates`` on coefficients prefiltered once per image).
+
+Why not ``cv2.remap(INTER_CUBIC)``: it quantises the sub-pixel position to
+1/32 px (``INTER_BITS = 5``) and uses the Keys a = -0.75 cubic-convolution
+kernel, whose pass band is flatter only for the B-spline; both show up as a
+displacement error of order 0.01 px, the size of the error we aim at
+(Astarita & Cardone 2005, Exp. Fluids 38, 233-243, rank B-splines above
+cubic convolution for image deformation).
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage
+from scipy.interpolate import RectBivariateSpline
+
+__all__ = ["GridInterpolant", "binomial_smooth", "deform_symmetric", "prefilter"]
+
+FloatArray = npt.NDArray[np.floating]
+BoolArray = npt.NDArray[np.bool_]
+
+#: Rows per deformation block: bounds the temporary coordinate arrays
+#: (about 40 bytes per pixel of a block) independently of the image size.
+BLOCK_ROWS = 256
+
+
+class GridInterpolant:
+    """Smooth interpolation of a gridded field to arbitrary pixel rows/columns.
+
+    Parameters
+    ----------
+    y_px : (ny,) increasing row coordinates of the grid (px)
+    x_px : (nx,) increasing column coordinates of the grid (px)
+    values : (ny, nx) finite values
+
+    Notes
+    -----
+    An interpolating tensor-product spline (cubic when the grid has >= 4 points
+    along an axis, lower order otherwise) inside the grid.  Beyond the
+    outermost grid centres (the outer half of the edge windows) the field is
+    continued by its second-order Taylor expansion at the nearest edge point:
+    a constant continuation would bias edge vectors in any gradient, a linear
+    one in any curvature (about 0.03 px at the edge of a 3 px, 200 px
+    wavelength sinusoid with 32 px windows).
+    """
+
+    def __init__(
+        self, y_px: npt.ArrayLike, x_px: npt.ArrayLike, values: npt.ArrayLike
+    ) -> None:
+        y = np.asarray(y_px, dtype=np.float64)
+        x = np.asarray(x_px, dtype=np.float64)
+        z = np.asarray(values, dtype=np.float64)
+        if z.shape != (y.size, x.size):
+            raise ValueError(f"values shape {z.shape} does not match grid ({y.size}, {x.size})")
+        if not np.all(np.isfinite(z)):
+            raise ValueError("GridInterpolant needs finite values (fill NaNs first)")
+        if y.size == 1:  # constant along y: two nodes with equal values
+            y = np.array([y[0] - 1.0, y[0] + 1.0])
+            z = np.vstack([z, z])
+        if x.size == 1:
+            x = np.array([x[0] - 1.0, x[0] + 1.0])
+            z = np.hstack([z, z])
+        self._y_lim = (float(y[0]), float(y[-1]))
+        self._x_lim = (float(x[0]), float(x[-1]))
+        self._ky, self._kx = min(3, y.size - 1), min(3, x.size - 1)
+        self._spline = RectBivariateSpline(y, x, z, kx=self._ky, ky=self._kx, s=0)
+
+    def _slope(
+        self,
+        axis: int,
+        yq: npt.NDArray[np.float64],
+        xq: npt.NDArray[np.float64],
+        direction: npt.NDArray[np.float64],
+    ) -> npt.NDArray[np.float64]:
+        """First derivative along ``axis`` (0 = y, 1 = x) at edge points ``(yq, xq)``."""
+        spl = self._spline
+        k = self._ky if axis == 0 else self._kx
+        if k >= 2:
+            return spl(yq, xq, dx=1) if axis == 0 else spl(yq, xq, dy=1)
+        # Piecewise linear: one-sided difference back into the grid (exact).
+        step = 0.5
+        if axis == 0:
+            back = yq - np.sign(direction) * step
+            f0 = spl(yq, xq)
+            f1 = np.stack([spl(b, xq)[0] for b in back])
+            res: npt.NDArray[np.float64] = (f0 - f1) / (np.sign(direction)[:, None] * step)
+            return res
+        back = xq - np.sign(direction) * step
+        f0 = spl(yq, xq)
+        f1 = np.stack([spl(yq, b)[:, 0] for b in back], axis=1)
+        res = (f0 - f1) / (np.sign(direction)[None, :] * step)
+        return res
+
+    def __call__(self, y_px: npt.ArrayLike, x_px: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Evaluate on the tensor grid ``y_px x x_px``: returns ``(len(y), len(x))``."""
+        yq = np.atleast_1d(np.asarray(y_px, dtype=np.float64))
+        xq = np.atleast_1d(np.asarray(x_px, dtype=np.float64))
+        yc = np.clip(yq, *self._y_lim)
+        xc = np.clip(xq, *self._x_lim)
+        # RectBivariateSpline needs sorted query axes; the grids we use are sorted.
+        out: npt.NDArray[np.float64] = self._spline(yc, xc)
+        dy = yq - yc
+        dx = xq - xc
+        rows = np.flatnonzero(dy)
+        cols = np.flatnonzero(dx)
+        # Second-order Taylor continuation from the nearest grid edge point.
+        # FITPACK differentiates only below the spline degree: a linear axis
+        # (2 grid points) takes its slope by a finite difference, and second
+        # derivatives are used only on cubic axes.
+        spl = self._spline
+        if rows.size:
+            d = dy[rows, None]
+            out[rows, :] += self._slope(0, yc[rows], xc, dy[rows]) * d
+            if self._ky >= 3:
+                out[rows, :] += 0.5 * spl(yc[rows], xc, dx=2) * d**2
+        if cols.size:
+            d = dx[None, cols]
+            out[:, cols] += self._slope(1, yc, xc[cols], dx[cols]) * d
+            if self._kx >= 3:
+                out[:, cols] += 0.5 * spl(yc, xc[cols], dy=2) * d**2
+        if rows.size and cols.size and self._ky >= 2 and self._kx >= 2:
+            out[np.ix_(rows, cols)] += (
+                spl(yc[rows], xc[cols], dx=1, dy=1) * dy[rows, None] * dx[None, cols]
+            )
+        return out
+
+
+def binomial_smooth(values: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """3 x 3 binomial filter ``[1 2 1]/4`` per axis of a finite gridded field.
+
+    Used on the predictor between passes.  A correlation window averages the
+    residual over itself, so a displacement mode at the grid's Nyquist
+    wavelength (window = 2 steps at 50 % overlap) is invisible to the next
+    correction and would survive every pass; the binomial filter removes it
+    (transfer ``cos²(k h / 2)``: 0 at Nyquist, > 0.94 for wavelengths > 12
+    steps).  The grid is extended by odd reflection so linear fields pass
+    unchanged, at the edges too.  Axes with fewer than 3 points are left alone.
+    """
+    z = np.asarray(values, dtype=np.float64)
+    for axis in (0, 1):
+        if z.shape[axis] < 3:
+            continue
+        width = [(0, 0), (0, 0)]
+        width[axis] = (1, 1)
+        p = np.pad(z, width, mode="reflect", reflect_type="odd")
+        lo = [slice(None), slice(None)]
+        mid = [slice(None), slice(None)]
+        hi = [slice(None), slice(None)]
+        lo[axis], mid[axis], hi[axis] = slice(0, -2), slice(1, -1), slice(2, None)
+        z = 0.25 * p[tuple(lo)] + 0.5 * p[tuple(mid)] + 0.25 * p[tuple(hi)]
+    return z
+
+
+def prefilter(image: FloatArray, order: int) -> npt.NDArray[np.float32]:
+    """B-spline coefficients of an image (once per image, reused by every pass)."""
+    if order <= 1:
+        return np.asarray(image, dtype=np.float32)
+    return ndimage.spline_filter(
+        np.asarray(image, dtype=np.float64), order=order, mode="mirror", output=np.float32
+    )
+
+
+def _sample(
+    coeff: npt.NDArray[np.float32],
+    valid: BoolArray | None,
+    yy: npt.NDArray[np.float64],
+    xx: npt.NDArray[np.float64],
+    order: int,
+) -> tuple[npt.NDArray[np.float32], BoolArray]:
+    """Resample ``coeff`` at ``(yy, xx)``; validity = inside the image and in ``valid``."""
+    h, w = coeff.shape
+    img = ndimage.map_coordinates(
+        coeff, (yy, xx), order=order, prefilter=False, mode="mirror", output=np.float32
+    )
+    inside = (yy >= -0.5) & (yy <= h - 0.5) & (xx >= -0.5) & (xx <= w - 0.5)
+    if valid is not None:
+        iy = np.clip(np.rint(yy).astype(np.intp), 0, h - 1)
+        ix = np.clip(np.rint(xx).astype(np.intp), 0, w - 1)
+        inside &= valid[iy, ix]
+    return img, inside
+
+
+def deform_symmetric(
+    coeff_a: npt.NDArray[np.float32],
+    coeff_b: npt.NDArray[np.float32],
+    u_field: GridInterpolant,
+    v_field: GridInterpolant,
+    *,
+    order: int,
+    valid: BoolArray | None = None,
+    row_range: tuple[int, int] | None = None,
+    col_range: tuple[int, int] | None = None,
+) -> tuple[
+    npt.NDArray[np.float32], npt.NDArray[np.float32], BoolArray | None, BoolArray | None
+]:
+    """Deform both images symmetrically by ``-d/2`` (A) and ``+d/2`` (B).
+
+    Parameters
+    ----------
+    coeff_a, coeff_b : (H, W) float32
+        Output of :func:`prefilter` for image A and B (same ``order``).
+    u_field, v_field : GridInterpolant
+        Predictor ``u`` (along columns) and ``v`` (along rows), px.
+    order : int
+        B-spline order of the image interpolation (1, 3 or 5).
+    valid : (H, W) bool, optional
+        True where the pattern is valid (the mask, shared by both images).
+    row_range, col_range : (start, stop), optional
+        Only this part of the image is deformed (the area the windows cover);
+        the rest of the output is zero / invalid and is not looked at when
+        deciding whether every pixel is valid.
+
+    Returns
+    -------
+    a_def, b_def : (H, W) float32
+        ``A(x - d/2)`` and ``B(x + d/2)``.
+    valid_a, valid_b : (H, W) bool or None
+        Pixels whose source lies inside the image (and in ``valid``); ``None``
+        when every pixel is valid.
+    """
+    h, w = coeff_a.shape
+    r0, r1 = row_range if row_range is not None else (0, h)
+    c0, c1 = col_range if col_range is not None else (0, w)
+    a_def = np.zeros((h, w), dtype=np.float32)
+    b_def = np.zeros((h, w), dtype=np.float32)
+    va = np.zeros((h, w), dtype=bool)
+    vb = np.zeros((h, w), dtype=bool)
+    cols = np.arange(c0, c1, dtype=np.float64)
+
+    def block(start: int) -> None:
+        stop = min(start + BLOCK_ROWS, r1)
+        rows = np.arange(start, stop, dtype=np.float64)
+        hu = 0.5 * u_field(rows, cols)
+        hv = 0.5 * v_field(rows, cols)
+        yy = rows[:, None] - hv
+        xx = cols[None, :] - hu
+        a, ma = _sample(coeff_a, valid, yy, xx, order)
+        yy = rows[:, None] + hv
+        xx = cols[None, :] + hu
+        b, mb = _sample(coeff_b, valid, yy, xx, order)
+        a_def[start:stop, c0:c1] = a
+        b_def[start:stop, c0:c1] = b
+        va[start:stop, c0:c1] = ma
+        vb[start:stop, c0:c1] = mb
+
+    starts = list(range(r0, r1, BLOCK_ROWS))
+    workers = min(len(starts), os.cpu_count() or 1, 8)
+    if workers > 1:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            list(pool.map(block, starts))
+    else:
+        for s in starts:
+            block(s)
+    # Outside the deformed range nothing is read by the windows.
+    return (
+        a_def,
+        b_def,
+        None if va[r0:r1, c0:c1].all() else va,
+        None if vb[r0:r1, c0:c1].all() else vb,
+    )

@@ -1,0 +1,208 @@
+"""Vector validation: normalized median test and replacement of outliers.
+
+The normalized median test of Westerweel & Scarano (2005, Exp. Fluids 39,
+1096-1100) compares each vector with the median of its neighbours, scaled by
+the median residual of those neighbours::
+
+    r0* = |U0 - Um| / (rm + eps),   rm = median_i |Ui - Um|
+
+for each component (``Um``: median of the neighbours, centre excluded).  The
+two components are combined as ``sqrt(r_u*² + r_v*²)``; a vector is an outlier
+when that exceeds the threshold (2 with eps = 0.1 px and a 3 x 3 neighbourhood
+in the paper).  NaN entries (masked windows, earlier outliers) are ignored as
+neighbours and never flagged.  At the edge of the grid the neighbourhood is
+completed by linear extrapolation (odd reflection), see ``_neighbours``; at the
+rim of an interior masked region it is not (one-sided neighbourhood).
+
+All functions work on ``(ny, nx)`` fields in px and are vectorised over the grid.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage
+
+__all__ = [
+    "fill_nan",
+    "iterative_median_test",
+    "normalized_median_test",
+    "replace_outliers",
+]
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+def _neighbours(field: FloatArray, radius: int) -> FloatArray:
+    """Stack the ``(2r+1)² - 1`` neighbours of every grid point: ``(ny, nx, K)``.
+
+    Beyond the grid edge the field is continued by odd reflection,
+    ``u(-k) = 2 u(0) - u(k)`` (linear extrapolation), so a vector on the edge of
+    a smooth gradient sees a neighbourhood as balanced as an interior one; with
+    NaN padding instead, three of its five neighbours would lie up-gradient and
+    the test would flag every edge vector of a strong gradient.  Axes shorter
+    than ``radius + 1`` are padded with NaN.
+    """
+    ny, nx = field.shape
+    f = np.asarray(field, dtype=np.float64)
+    for axis, n in ((0, ny), (1, nx)):
+        width = [(0, 0), (0, 0)]
+        width[axis] = (radius, radius)
+        if n > radius:
+            f = np.pad(f, width, mode="reflect", reflect_type="odd")
+        else:
+            f = np.pad(f, width, constant_values=np.nan)
+    out = [
+        f[radius + dy : radius + dy + ny, radius + dx : radius + dx + nx]
+        for dy in range(-radius, radius + 1)
+        for dx in range(-radius, radius + 1)
+        if (dy, dx) != (0, 0)
+    ]
+    return np.stack(out, axis=-1)
+
+
+def _nanmedian_last(a: FloatArray) -> FloatArray:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN slices give NaN
+        return np.nanmedian(a, axis=-1)
+
+
+def normalized_median_test(
+    u: FloatArray,
+    v: FloatArray,
+    *,
+    threshold: float = 2.0,
+    eps_px: float = 0.1,
+    radius: int = 1,
+    min_neighbours: int = 3,
+) -> BoolArray:
+    """Flag outliers with the normalized median test (Westerweel & Scarano 2005).
+
+    Parameters
+    ----------
+    u, v : (ny, nx) float
+        Displacement components (px); NaN = no vector.
+    threshold : float
+        Normalised residual above which a vector is an outlier (paper: 2).
+    eps_px : float
+        Acceptable fluctuation level (px) added to the median residual (paper: 0.1).
+    radius : int
+        Neighbourhood half-size: 1 gives the 3 x 3 neighbourhood.
+    min_neighbours : int
+        Vectors with fewer valid neighbours are not tested (not flagged).
+
+    Returns
+    -------
+    (ny, nx) bool
+        True = outlier.
+    """
+    u = np.asarray(u, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    nu = _neighbours(u, radius)
+    nv = _neighbours(v, radius)
+    count = np.sum(np.isfinite(nu) & np.isfinite(nv), axis=-1)
+    score = np.zeros(u.shape)
+    for comp, nb in ((u, nu), (v, nv)):
+        med = _nanmedian_last(nb)
+        res = _nanmedian_last(np.abs(nb - med[..., None]))
+        score += ((comp - med) / (res + eps_px)) ** 2
+    with np.errstate(invalid="ignore"):
+        bad = np.sqrt(score) > threshold
+    return bad & np.isfinite(u) & np.isfinite(v) & (count >= min_neighbours)
+
+
+def iterative_median_test(
+    u: FloatArray,
+    v: FloatArray,
+    *,
+    iterations: int = 3,
+    threshold: float = 2.0,
+    eps_px: float = 0.1,
+    radius: int = 1,
+) -> BoolArray:
+    """Repeat the normalized median test, removing the outliers found so far.
+
+    Clusters of outliers hide each other from a single test; after removing the
+    worst, the next round sees clean neighbourhoods.  Stops early when a round
+    finds nothing new.
+
+    Returns
+    -------
+    (ny, nx) bool
+        True = outlier (in any round).
+    """
+    uu = np.array(u, dtype=np.float64)
+    vv = np.array(v, dtype=np.float64)
+    flagged = np.zeros(uu.shape, dtype=bool)
+    for _ in range(max(1, iterations)):
+        new = normalized_median_test(uu, vv, threshold=threshold, eps_px=eps_px, radius=radius)
+        if not new.any():
+            break
+        flagged |= new
+        uu[new] = np.nan
+        vv[new] = np.nan
+    return flagged
+
+
+def replace_outliers(
+    u: FloatArray,
+    v: FloatArray,
+    outliers: BoolArray,
+    *,
+    radius: int = 1,
+    max_iter: int = 50,
+) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """Replace outliers by the median of their valid neighbours, iteratively.
+
+    Each round fills the outliers that have at least one valid neighbour (the
+    median of the neighbours valid at the start of the round), so holes are
+    filled from their rim inward.  Entries that are NaN and not outliers
+    (masked windows) are never filled and never used.
+
+    Returns
+    -------
+    u_new, v_new : (ny, nx) float64
+        Fields with replaced values (outliers left NaN if they could not be filled).
+    replaced : (ny, nx) bool
+        True where a value was replaced.
+    """
+    uu = np.array(u, dtype=np.float64)
+    vv = np.array(v, dtype=np.float64)
+    todo = np.asarray(outliers, dtype=bool).copy()
+    uu[todo] = np.nan
+    vv[todo] = np.nan
+    replaced = np.zeros(uu.shape, dtype=bool)
+    for _ in range(max_iter):
+        if not todo.any():
+            break
+        nu = _neighbours(uu, radius)
+        nv = _neighbours(vv, radius)
+        mu = _nanmedian_last(nu)
+        mv = _nanmedian_last(nv)
+        fill = todo & np.isfinite(mu) & np.isfinite(mv)
+        if not fill.any():
+            break
+        uu[fill] = mu[fill]
+        vv[fill] = mv[fill]
+        replaced |= fill
+        todo &= ~fill
+    return uu, vv, replaced
+
+
+def fill_nan(field: FloatArray) -> FloatArray:
+    """Fill every NaN of a field with its nearest finite value (for predictors).
+
+    Used only to build a deformation predictor that covers masked windows; the
+    filled values are never reported.  An all-NaN field becomes zeros.
+    """
+    out = np.array(field, dtype=np.float64)
+    miss = ~np.isfinite(out)
+    if not miss.any():
+        return out
+    if miss.all():
+        return np.zeros_like(out)
+    idx = ndimage.distance_transform_edt(miss, return_distances=False, return_indices=True)
+    return out[tuple(idx)]

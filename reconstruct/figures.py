@@ -1,0 +1,158 @@
+"""PNG figures of a reconstruction against the exact height (matplotlib, Agg, no pyplot).
+
+The only module of :mod:`reconstruct` that writes files.  Arrays follow the
+convention of :mod:`reconstruct.metrics`: ``h[i, j]`` at ``(x_mm[j], y_mm[i])``,
+mm.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from reconstruct.metrics import sections
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["plot_height_and_error", "plot_profiles"]
+
+
+def _save(fig: Figure, path: str | Path, dpi: int) -> Path:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    fig.savefig(out, dpi=dpi)
+    return out
+
+
+def plot_profiles(
+    h_rec_mm: ArrayLike,
+    h_true_mm: ArrayLike,
+    x_mm: ArrayLike,
+    y_mm: ArrayLike,
+    path: str | Path,
+    *,
+    title: str | None = None,
+    label: str = "reconstructed",
+    dpi: int = 120,
+) -> Path:
+    """Sections X0, Y0 and mean profiles meanX0, meanY0, reconstructed vs exact.
+
+    Parameters
+    ----------
+    h_rec_mm, h_true_mm : array_like, shape (ny, nx)
+        Heights, mm (NaNs ignored in the means).
+    x_mm : array_like, shape (nx,)
+    y_mm : array_like, shape (ny,)
+    path : str or Path
+        PNG to write (parent folders are created).
+    title : str, optional
+        Figure title.
+    label : str
+        Legend entry of the reconstruction (e.g. the method name).
+    dpi : int
+        Resolution.
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    from matplotlib.figure import Figure
+
+    sr = sections(h_rec_mm, x_mm, y_mm)
+    st = sections(h_true_mm, x_mm, y_mm)
+    fig = Figure(figsize=(11, 7.5), layout="constrained")
+    axes = fig.subplots(2, 2)
+    panels = (
+        (axes[0, 0], sr.y_mm, st.x0_mm, sr.x0_mm, f"X0 (x = {sr.x0_at_mm:.3g} mm)", "y [mm]"),
+        (axes[0, 1], sr.x_mm, st.y0_mm, sr.y0_mm, f"Y0 (y = {sr.y0_at_mm:.3g} mm)", "x [mm]"),
+        (axes[1, 0], sr.y_mm, st.mean_x0_mm, sr.mean_x0_mm, "meanX0 (mean over x)", "y [mm]"),
+        (axes[1, 1], sr.x_mm, st.mean_y0_mm, sr.mean_y0_mm, "meanY0 (mean over y)", "x [mm]"),
+    )
+    for ax, s, true, rec, name, xlabel in panels:
+        ax.plot(s, true, "-", color="black", lw=1.5, label="exact")
+        ax.plot(s, rec, "o-", color="tab:red", ms=2.5, lw=0.8, label=label)
+        ax.set_title(name)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("h [mm]")
+        ax.grid(True, alpha=0.3)
+        ax.ticklabel_format(axis="y", useOffset=False)
+        ax.legend(loc="best", fontsize="small")
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path, dpi)
+
+
+def plot_height_and_error(
+    h_rec_mm: ArrayLike,
+    h_true_mm: ArrayLike,
+    x_mm: ArrayLike,
+    y_mm: ArrayLike,
+    path: str | Path,
+    *,
+    title: str | None = None,
+    dpi: int = 120,
+) -> Path:
+    """Maps of the reconstructed height, the exact height and the error rec − exact.
+
+    Parameters
+    ----------
+    h_rec_mm, h_true_mm : array_like, shape (ny, nx)
+        Heights, mm.
+    x_mm : array_like, shape (nx,)
+    y_mm : array_like, shape (ny,)
+    path : str or Path
+        PNG to write.
+    title : str, optional
+    dpi : int
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    from matplotlib.figure import Figure
+
+    rec = np.asarray(h_rec_mm, dtype=np.float64)
+    true = np.asarray(h_true_mm, dtype=np.float64)
+    x = np.asarray(x_mm, dtype=np.float64)
+    y = np.asarray(y_mm, dtype=np.float64)
+    err = rec - true
+    fig = Figure(figsize=(15, 4.8), layout="constrained")
+    axes = fig.subplots(1, 3)
+    finite = np.concatenate([rec[np.isfinite(rec)], true[np.isfinite(true)]])
+    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    emax = float(np.nanmax(np.abs(err))) if np.isfinite(err).any() else 1.0
+    emax = emax if emax > 0 else 1.0
+    extent = (x.min(), x.max(), y.min(), y.max())
+    origin = "lower" if y[-1] >= y[0] else "upper"
+    for ax, data, name, cmap, lim in (
+        (axes[0], rec, "reconstructed h", "viridis", (vmin, vmax)),
+        (axes[1], true, "exact h", "viridis", (vmin, vmax)),
+        (axes[2], err, "error (rec − exact)", "RdBu_r", (-emax, emax)),
+    ):
+        shown = data[:, ::-1] if x[-1] < x[0] else data
+        im = ax.imshow(
+            shown,
+            extent=extent,
+            origin=origin,
+            cmap=cmap,
+            vmin=lim[0],
+            vmax=lim[1],
+            aspect="equal",
+            interpolation="nearest",
+        )
+        ax.set_title(name)
+        ax.set_xlabel("x [mm]")
+        ax.set_ylabel("y [mm]")
+        fig.colorbar(im, ax=ax, label="mm", shrink=0.85)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path, dpi)

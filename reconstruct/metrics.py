@@ -1,0 +1,697 @@
+"""Scores of a reconstructed height map against the exact height on the same grid.
+
+Shared by every reconstruction method.  Conventions:
+
+* ``h[i, j]`` is the height at ``(x_mm[j], y_mm[i])``: rows follow y,
+  columns follow x (shape ``(ny, nx)``), mm.
+* Errors are *reconstructed minus true*; relative errors are
+  ``100 · (rec − true) / |true|`` in percent.
+* Sections (thesis Fig. 5.1): X0 is the plane x = 0 (the column nearest
+  x = 0, a profile along y); Y0 the plane y = 0 (the row nearest y = 0, a
+  profile along x); meanX0 the mean of all sections parallel to X0 (mean over
+  the columns, a profile along y); meanY0 the mean of all sections parallel to
+  Y0 (mean over the rows, a profile along x).  An OrX wave (varying along x)
+  is carried by Y0 and meanY0, an OrY wave by X0 and meanX0.
+* Sinusoid: h(s) = mean + A cos(2π s / λ + φ), A ≥ 0, φ in (−π, π].
+  Circular wave: h = mean + A cos(2π r / λ + φ), r the distance to the
+  centre (x_c, y_c).
+* An amplitude reversal (reconstruction in antiphase with the truth) gives a
+  negative correlation; the reported reconstructed amplitude of a profile is
+  then negative (signed by the profile's correlation with the truth), so the
+  amplitude error of an exact reversal is −2A (−200 %).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import least_squares
+
+__all__ = [
+    "CircularWaveFit",
+    "Metrics",
+    "ProfileMetrics",
+    "Sections",
+    "SinusoidFit",
+    "fit_circular_wave",
+    "fit_sinusoid",
+    "score",
+    "sections",
+]
+
+FloatArray = NDArray[np.float64]
+WaveKind = Literal["cosine", "circular", "none"]
+
+
+# --------------------------------------------------------------------------------------
+# fits
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SinusoidFit:
+    """Least-squares sinusoid h(s) = mean + A cos(2π s/λ + φ).
+
+    Attributes
+    ----------
+    mean_mm, amplitude_mm, wavelength_mm : float
+        mm; amplitude ≥ 0, wavelength > 0.
+    phase_rad : float
+        φ in (−π, π], rad, at s = 0.
+    rms_residual_mm : float
+        RMS of data − model, mm.
+    n_points : int
+        Finite samples used.
+    """
+
+    mean_mm: float
+    amplitude_mm: float
+    wavelength_mm: float
+    phase_rad: float
+    rms_residual_mm: float
+    n_points: int
+
+    def __post_init__(self) -> None:
+        if not self.amplitude_mm >= 0:
+            raise ValueError(f"amplitude_mm = {self.amplitude_mm!r} mm: must be >= 0")
+        if not self.wavelength_mm > 0:
+            raise ValueError(f"wavelength_mm = {self.wavelength_mm!r} mm: must be > 0")
+
+    def __call__(self, s_mm: ArrayLike) -> FloatArray:
+        """Evaluate the fitted sinusoid at ``s_mm``."""
+        s = np.asarray(s_mm, dtype=np.float64)
+        return self.mean_mm + self.amplitude_mm * np.cos(
+            2 * np.pi * s / self.wavelength_mm + self.phase_rad
+        )
+
+
+@dataclass(frozen=True)
+class CircularWaveFit:
+    """Least-squares circular wave h = mean + A cos(2π r/λ + φ), r = |(x, y) − centre|.
+
+    Attributes
+    ----------
+    mean_mm, amplitude_mm, wavelength_mm : float
+        mm; amplitude ≥ 0.
+    phase_rad : float
+        φ at the centre, rad.
+    center_x_mm, center_y_mm : float
+        Centre, mm.
+    rms_residual_mm : float
+    n_points : int
+    """
+
+    mean_mm: float
+    amplitude_mm: float
+    wavelength_mm: float
+    phase_rad: float
+    center_x_mm: float
+    center_y_mm: float
+    rms_residual_mm: float
+    n_points: int
+
+
+def _linear_sinusoid(s: FloatArray, h: FloatArray, kappa: float) -> tuple[FloatArray, float]:
+    """Best (mean, a, b) of mean + a cos κs + b sin κs and its residual sum of squares."""
+    design = np.column_stack([np.ones_like(s), np.cos(kappa * s), np.sin(kappa * s)])
+    coef, *_ = np.linalg.lstsq(design, h, rcond=None)
+    res = h - design @ coef
+    return coef, float(res @ res)
+
+
+def _seed_wavenumber(s: FloatArray, h: FloatArray) -> float:
+    """FFT peak of the (uniformly resampled, zero-padded) profile, refined by a scan."""
+    order = np.argsort(s)
+    s, h = s[order], h[order]
+    n = s.size
+    span = s[-1] - s[0]
+    su = np.linspace(s[0], s[-1], n)
+    hu = np.interp(su, s, h) - h.mean()
+    hu = hu * np.hanning(n)
+    pad = 16 * max(n, 64)
+    spec = np.abs(np.fft.rfft(hu, pad))
+    freqs = np.fft.rfftfreq(pad, d=span / (n - 1))
+    # Ignore wavelengths longer than twice the record (no usable period).
+    spec[freqs < 0.5 / span] = 0.0
+    f0 = freqs[int(np.argmax(spec))]
+    kappas = 2 * np.pi * np.linspace(0.7 * f0, 1.3 * f0, 121) if f0 > 0 else np.array([])
+    if kappas.size == 0:
+        return float(2 * np.pi / span)
+    rss = [_linear_sinusoid(s, h, k)[1] for k in kappas]
+    return float(kappas[int(np.argmin(rss))])
+
+
+def _wrap(phase: float) -> float:
+    w = math.remainder(phase, 2 * math.pi)
+    return math.pi if w == -math.pi else w
+
+
+def fit_sinusoid(
+    s_mm: ArrayLike,
+    h_mm: ArrayLike,
+    *,
+    wavelength_guess_mm: float | None = None,
+) -> SinusoidFit:
+    """Fit h(s) = mean + A cos(2π s/λ + φ) by nonlinear least squares.
+
+    Seeded from the FFT peak of the profile (or ``wavelength_guess_mm``),
+    the linear coefficients at that wavelength, then refined with
+    :func:`scipy.optimize.least_squares` over (mean, a, b, κ) with
+    a cos κs + b sin κs = A cos(κs + φ).
+
+    Parameters
+    ----------
+    s_mm : array_like, shape (n,)
+        Positions along the profile, mm (any order; need not be uniform).
+    h_mm : array_like, shape (n,)
+        Heights, mm; NaNs are ignored.
+    wavelength_guess_mm : float, optional
+        Starting wavelength, mm; default from the FFT peak.
+
+    Returns
+    -------
+    SinusoidFit
+
+    Raises
+    ------
+    ValueError
+        Fewer than 5 finite samples, or mismatched shapes.
+    """
+    s = np.asarray(s_mm, dtype=np.float64).ravel()
+    h = np.asarray(h_mm, dtype=np.float64).ravel()
+    if s.shape != h.shape:
+        raise ValueError(f"s_mm shape {s.shape} and h_mm shape {h.shape}: must match")
+    ok = np.isfinite(s) & np.isfinite(h)
+    s, h = s[ok], h[ok]
+    if s.size < 5:
+        raise ValueError(f"fit_sinusoid: {s.size} finite samples, need at least 5")
+    if wavelength_guess_mm is not None:
+        if not (math.isfinite(wavelength_guess_mm) and wavelength_guess_mm > 0):
+            raise ValueError(f"wavelength_guess_mm = {wavelength_guess_mm!r} mm: must be > 0")
+        kappa0 = 2 * np.pi / wavelength_guess_mm
+    else:
+        kappa0 = _seed_wavenumber(s, h)
+    coef0, _ = _linear_sinusoid(s, h, kappa0)
+    s_ref = 0.5 * (s.min() + s.max())  # centre the phase for conditioning
+    sc = s - s_ref
+    # re-express (a, b) about s_ref
+    a0 = coef0[1] * np.cos(kappa0 * s_ref) + coef0[2] * np.sin(kappa0 * s_ref)
+    b0 = -coef0[1] * np.sin(kappa0 * s_ref) + coef0[2] * np.cos(kappa0 * s_ref)
+
+    def resid(p: FloatArray) -> FloatArray:
+        out = p[0] + p[1] * np.cos(p[3] * sc) + p[2] * np.sin(p[3] * sc) - h
+        return np.asarray(out, dtype=np.float64)
+
+    sol = least_squares(
+        resid, np.array([coef0[0], a0, b0, kappa0]), method="lm", xtol=1e-14, ftol=1e-14, gtol=1e-14
+    )
+    mean, a, b, kappa = (float(v) for v in sol.x)
+    if kappa < 0:
+        kappa, b = -kappa, -b
+    amplitude = math.hypot(a, b)
+    # a cos κs' + b sin κs' = A cos(κ s' − atan2(b, a)),  s' = s − s_ref
+    phase = _wrap(-math.atan2(b, a) - kappa * s_ref)
+    rms = float(np.sqrt(np.mean(resid(sol.x) ** 2)))
+    return SinusoidFit(mean, amplitude, 2 * np.pi / kappa, phase, rms, int(s.size))
+
+
+def _radial_centre(x: FloatArray, y: FloatArray, h: FloatArray) -> tuple[float, float]:
+    """Point nearest (least squares) to all lines through the nodes along ∇h."""
+    if h.shape[0] < 3 or h.shape[1] < 3:
+        return float(np.nanmean(x)), float(np.nanmean(y))
+    hx = np.gradient(h, axis=1) / np.gradient(x, axis=1)
+    hy = np.gradient(h, axis=0) / np.gradient(y, axis=0)
+    w = hx**2 + hy**2
+    ok = np.isfinite(w) & (w > 0)
+    if ok.sum() < 2:
+        return float(np.nanmean(x)), float(np.nanmean(y))
+    gx, gy, wv = hx[ok], hy[ok], w[ok]
+    ux, uy = gx / np.sqrt(wv), gy / np.sqrt(wv)
+    # (I − u uᵀ) projector per node; Σ w P c = Σ w P p
+    pxx, pxy, pyy = 1 - ux * ux, -ux * uy, 1 - uy * uy
+    a = np.array([[np.sum(wv * pxx), np.sum(wv * pxy)], [np.sum(wv * pxy), np.sum(wv * pyy)]])
+    px, py = x[ok], y[ok]
+    b = np.array([np.sum(wv * (pxx * px + pxy * py)), np.sum(wv * (pxy * px + pyy * py))])
+    try:
+        c = np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:
+        return float(np.nanmean(x)), float(np.nanmean(y))
+    return float(c[0]), float(c[1])
+
+
+def fit_circular_wave(
+    x_mm: ArrayLike,
+    y_mm: ArrayLike,
+    h_mm: ArrayLike,
+    *,
+    center_guess_mm: tuple[float, float] | None = None,
+    wavelength_guess_mm: float | None = None,
+) -> CircularWaveFit:
+    """Fit a circular wave h = mean + A cos(2π r/λ + φ), r = |(x, y) − centre|.
+
+    Parameters
+    ----------
+    x_mm : array_like, shape (nx,) or (ny, nx)
+    y_mm : array_like, shape (ny,) or (ny, nx)
+        Node coordinates (1-D axes are meshed), mm.
+    h_mm : array_like, shape (ny, nx)
+        Heights, mm; NaNs are ignored.
+    center_guess_mm : (x, y), optional
+        Starting centre, mm; default the least-squares intersection of the
+        lines through every node along its height gradient (radial for a
+        circular wave), weighted by the squared gradient.
+    wavelength_guess_mm : float, optional
+        Starting wavelength; default from a sinusoid fit of the radial profile.
+
+    Returns
+    -------
+    CircularWaveFit
+    """
+    h = np.asarray(h_mm, dtype=np.float64)
+    xa, ya = np.asarray(x_mm, dtype=np.float64), np.asarray(y_mm, dtype=np.float64)
+    if xa.ndim == 1 and ya.ndim == 1:
+        xa, ya = np.meshgrid(xa, ya)
+    if xa.shape != h.shape or ya.shape != h.shape:
+        raise ValueError(
+            f"x_mm {xa.shape}, y_mm {ya.shape}, h_mm {h.shape}: need 1-D axes (nx,), (ny,) "
+            "or arrays of the height's shape"
+        )
+    ok = np.isfinite(h) & np.isfinite(xa) & np.isfinite(ya)
+    x, y, hv = xa[ok], ya[ok], h[ok]
+    if hv.size < 8:
+        raise ValueError(f"fit_circular_wave: {hv.size} finite samples, need at least 8")
+    if center_guess_mm is None:
+        xc0, yc0 = _radial_centre(xa, ya, h)
+    else:
+        xc0, yc0 = (float(v) for v in center_guess_mm)
+    r0 = np.hypot(x - xc0, y - yc0)
+    if wavelength_guess_mm is None:
+        radial = fit_sinusoid(r0, hv)
+        kappa0 = 2 * np.pi / radial.wavelength_mm
+    else:
+        kappa0 = 2 * np.pi / wavelength_guess_mm
+    coef0, _ = _linear_sinusoid(r0, hv, kappa0)
+
+    def resid(p: FloatArray) -> FloatArray:
+        r = np.hypot(x - p[4], y - p[5])
+        out = p[0] + p[1] * np.cos(p[3] * r) + p[2] * np.sin(p[3] * r) - hv
+        return np.asarray(out, dtype=np.float64)
+
+    p0 = np.array([coef0[0], coef0[1], coef0[2], kappa0, xc0, yc0])
+    sol = least_squares(resid, p0, method="lm", xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    mean, a, b, kappa, xc, yc = (float(v) for v in sol.x)
+    if kappa < 0:
+        kappa, b = -kappa, -b
+    rms = float(np.sqrt(np.mean(resid(sol.x) ** 2)))
+    return CircularWaveFit(
+        mean,
+        math.hypot(a, b),
+        2 * np.pi / kappa,
+        _wrap(-math.atan2(b, a)),
+        xc,
+        yc,
+        rms,
+        int(hv.size),
+    )
+
+
+# --------------------------------------------------------------------------------------
+# sections
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Sections:
+    """Sections and mean profiles of a height map (thesis Fig. 5.1).
+
+    Attributes
+    ----------
+    x0_mm : ndarray, shape (ny,)
+        X0: h along y at the column nearest x = 0 (``x0_at_mm`` is its x).
+    y0_mm : ndarray, shape (nx,)
+        Y0: h along x at the row nearest y = 0.
+    mean_x0_mm : ndarray, shape (ny,)
+        meanX0: NaN-ignoring mean over the columns (profile along y).
+    mean_y0_mm : ndarray, shape (nx,)
+        meanY0: NaN-ignoring mean over the rows (profile along x).
+    x_mm, y_mm : ndarray
+        The axes (Y0 and meanY0 are along x_mm, X0 and meanX0 along y_mm).
+    x0_at_mm, y0_at_mm : float
+        Coordinates of the X0 column and the Y0 row.
+    """
+
+    x0_mm: FloatArray
+    y0_mm: FloatArray
+    mean_x0_mm: FloatArray
+    mean_y0_mm: FloatArray
+    x_mm: FloatArray
+    y_mm: FloatArray
+    x0_at_mm: float
+    y0_at_mm: float
+
+
+def _nanmean(a: FloatArray, axis: int) -> FloatArray:
+    finite = np.isfinite(a)
+    count = finite.sum(axis=axis)
+    total = np.where(finite, a, 0.0).sum(axis=axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
+def sections(h_mm: ArrayLike, x_mm: ArrayLike, y_mm: ArrayLike) -> Sections:
+    """X0, Y0, meanX0 and meanY0 of a height map.
+
+    Parameters
+    ----------
+    h_mm : array_like, shape (ny, nx)
+        ``h[i, j]`` at ``(x_mm[j], y_mm[i])``, mm; NaNs are ignored in means.
+    x_mm : array_like, shape (nx,)
+    y_mm : array_like, shape (ny,)
+
+    Returns
+    -------
+    Sections
+        X0 takes the column whose x is nearest 0 (the first of two equally
+        near), Y0 likewise the row nearest y = 0.
+    """
+    h = np.asarray(h_mm, dtype=np.float64)
+    x = np.asarray(x_mm, dtype=np.float64)
+    y = np.asarray(y_mm, dtype=np.float64)
+    if h.ndim != 2 or x.shape != (h.shape[1],) or y.shape != (h.shape[0],):
+        raise ValueError(
+            f"h_mm {h.shape}, x_mm {x.shape}, y_mm {y.shape}: need h (ny, nx), x (nx,), y (ny,)"
+        )
+    j0 = int(np.argmin(np.abs(x)))
+    i0 = int(np.argmin(np.abs(y)))
+    return Sections(
+        x0_mm=h[:, j0].copy(),
+        y0_mm=h[i0, :].copy(),
+        mean_x0_mm=_nanmean(h, axis=1),
+        mean_y0_mm=_nanmean(h, axis=0),
+        x_mm=x,
+        y_mm=y,
+        x0_at_mm=float(x[j0]),
+        y0_at_mm=float(y[i0]),
+    )
+
+
+# --------------------------------------------------------------------------------------
+# score
+# --------------------------------------------------------------------------------------
+
+
+def _pct(err: float, ref: float) -> float:
+    return 100.0 * err / abs(ref) if ref != 0 and math.isfinite(ref) else math.nan
+
+
+def _pearson(a: FloatArray, b: FloatArray) -> float:
+    a = a - a.mean()
+    b = b - b.mean()
+    den = math.sqrt(float(a @ a) * float(b @ b))
+    return float(a @ b) / den if den > 0 else math.nan
+
+
+@dataclass(frozen=True)
+class ProfileMetrics:
+    """Sinusoid fits of one profile, reconstructed vs true.
+
+    Attributes
+    ----------
+    name : str
+        ``"X0"``, ``"Y0"``, ``"meanX0"`` or ``"meanY0"``.
+    axis : str
+        ``"x"`` or ``"y"``: the coordinate the profile runs along.
+    true_fit, rec_fit : SinusoidFit
+    correlation : float
+        Pearson correlation of the two profiles (NaN if either is constant).
+    amplitude_true_mm, amplitude_rec_mm : float
+        Fitted amplitudes, mm; the reconstructed one signed by ``correlation``
+        (negative = amplitude reversal).
+    amplitude_error_mm, amplitude_error_rel_pct : float
+        rec − true, mm and % of |true|.
+    wavelength_true_mm, wavelength_rec_mm, wavelength_error_mm, wavelength_error_rel_pct : float
+    mean_true_mm, mean_rec_mm, mean_error_mm : float
+        Fitted means, mm.
+    """
+
+    name: str
+    axis: str
+    true_fit: SinusoidFit
+    rec_fit: SinusoidFit
+    correlation: float
+    amplitude_true_mm: float
+    amplitude_rec_mm: float
+    amplitude_error_mm: float
+    amplitude_error_rel_pct: float
+    wavelength_true_mm: float
+    wavelength_rec_mm: float
+    wavelength_error_mm: float
+    wavelength_error_rel_pct: float
+    mean_true_mm: float
+    mean_rec_mm: float
+    mean_error_mm: float
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Scores of a reconstruction (all errors are rec − true).
+
+    Attributes
+    ----------
+    wave : {"cosine", "circular", "none"}
+    n_valid : int
+        Nodes scored (in the mask, both maps finite).
+    n_nan_rec : int
+        Nodes in the mask where the reconstruction is NaN (excluded).
+    rms_error_mm, max_abs_error_mm : float
+        Over the scored nodes, mm.
+    mean_height_true_mm, mean_height_rec_mm, mean_height_error_mm : float
+    mean_height_error_rel_pct : float
+        % of |mean true height|.
+    correlation : float
+        Pearson correlation of h_rec − mean with h_true − mean (NaN if the
+        truth is flat).
+    correlation_sign : int
+        Sign of ``correlation`` (−1 = amplitude reversal; 0 if undefined).
+    amplitude_true_mm, amplitude_rec_mm, amplitude_error_mm, amplitude_error_rel_pct : float or None
+        From the main fit: the mean profile along the wave for ``"cosine"``
+        (meanY0 for an OrX wave, meanX0 for OrY), the 2-D fit for
+        ``"circular"``; None for ``"none"``.  ``amplitude_rec_mm`` is signed
+        by the correlation.
+    wavelength_true_mm, wavelength_rec_mm : float or None
+    wavelength_error_mm, wavelength_error_rel_pct : float or None
+    main_profile : str or None
+        Name of the profile giving the main amplitude and wavelength
+        ("meanY0", "meanX0", "2d").
+    profiles : tuple of ProfileMetrics
+        For ``"cosine"``: the section and the mean profile along the wave
+        direction (Y0, meanY0 for OrX; X0, meanX0 for OrY).
+    circular_true, circular_rec : CircularWaveFit or None
+        For ``"circular"``.
+    """
+
+    wave: str
+    n_valid: int
+    n_nan_rec: int
+    rms_error_mm: float
+    max_abs_error_mm: float
+    mean_height_true_mm: float
+    mean_height_rec_mm: float
+    mean_height_error_mm: float
+    mean_height_error_rel_pct: float
+    correlation: float
+    correlation_sign: int
+    amplitude_true_mm: float | None = None
+    amplitude_rec_mm: float | None = None
+    amplitude_error_mm: float | None = None
+    amplitude_error_rel_pct: float | None = None
+    wavelength_true_mm: float | None = None
+    wavelength_rec_mm: float | None = None
+    wavelength_error_mm: float | None = None
+    wavelength_error_rel_pct: float | None = None
+    main_profile: str | None = None
+    profiles: tuple[ProfileMetrics, ...] = ()
+    circular_true: CircularWaveFit | None = None
+    circular_rec: CircularWaveFit | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict (JSON-ready: NaN becomes None)."""
+        out: dict[str, Any] = _clean(asdict(self))
+        return out
+
+
+def _clean(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, float | np.floating):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def _profile_metrics(
+    name: str,
+    axis: str,
+    s: FloatArray,
+    true: FloatArray,
+    rec: FloatArray,
+    wavelength_guess_mm: float | None,
+) -> ProfileMetrics:
+    tf = fit_sinusoid(s, true, wavelength_guess_mm=wavelength_guess_mm)
+    rf = fit_sinusoid(s, rec, wavelength_guess_mm=tf.wavelength_mm)
+    ok = np.isfinite(true) & np.isfinite(rec)
+    corr = _pearson(rec[ok], true[ok]) if ok.sum() > 2 else math.nan
+    sign = -1.0 if corr < 0 else 1.0
+    a_rec = sign * rf.amplitude_mm
+    return ProfileMetrics(
+        name=name,
+        axis=axis,
+        true_fit=tf,
+        rec_fit=rf,
+        correlation=corr,
+        amplitude_true_mm=tf.amplitude_mm,
+        amplitude_rec_mm=a_rec,
+        amplitude_error_mm=a_rec - tf.amplitude_mm,
+        amplitude_error_rel_pct=_pct(a_rec - tf.amplitude_mm, tf.amplitude_mm),
+        wavelength_true_mm=tf.wavelength_mm,
+        wavelength_rec_mm=rf.wavelength_mm,
+        wavelength_error_mm=rf.wavelength_mm - tf.wavelength_mm,
+        wavelength_error_rel_pct=_pct(rf.wavelength_mm - tf.wavelength_mm, tf.wavelength_mm),
+        mean_true_mm=tf.mean_mm,
+        mean_rec_mm=rf.mean_mm,
+        mean_error_mm=rf.mean_mm - tf.mean_mm,
+    )
+
+
+def score(
+    h_rec_mm: ArrayLike,
+    h_true_mm: ArrayLike,
+    x_mm: ArrayLike,
+    y_mm: ArrayLike,
+    *,
+    mask: ArrayLike | None = None,
+    wave: WaveKind = "none",
+    wavelength_guess_mm: float | None = None,
+) -> Metrics:
+    """Score a reconstructed height map against the exact one on the same grid.
+
+    Parameters
+    ----------
+    h_rec_mm, h_true_mm : array_like, shape (ny, nx)
+        Heights, ``h[i, j]`` at ``(x_mm[j], y_mm[i])``, mm.  NaNs in the
+        reconstruction are excluded and counted (``n_nan_rec``).
+    x_mm : array_like, shape (nx,)
+    y_mm : array_like, shape (ny,)
+    mask : array_like of bool, shape (ny, nx), optional
+        Nodes to score (default all).
+    wave : {"none", "cosine", "circular"}
+        ``"cosine"``: a plane wave; the direction is the axis along which the
+        true mean profiles vary most (meanY0 → along x, OrX; meanX0 → along
+        y, OrY), and the section and mean profile along it are fitted.
+        ``"circular"``: 2-D circular-wave fits of both maps.
+    wavelength_guess_mm : float, optional
+        Seed for the fits of the truth.
+
+    Returns
+    -------
+    Metrics
+    """
+    rec = np.asarray(h_rec_mm, dtype=np.float64)
+    true = np.asarray(h_true_mm, dtype=np.float64)
+    x = np.asarray(x_mm, dtype=np.float64)
+    y = np.asarray(y_mm, dtype=np.float64)
+    if rec.shape != true.shape or rec.ndim != 2:
+        raise ValueError(f"h_rec_mm {rec.shape}, h_true_mm {true.shape}: need equal (ny, nx)")
+    if x.shape != (rec.shape[1],) or y.shape != (rec.shape[0],):
+        raise ValueError(
+            f"x_mm {x.shape}, y_mm {y.shape}: need ({rec.shape[1]},), ({rec.shape[0]},)"
+        )
+    if wave not in ("none", "cosine", "circular"):
+        raise ValueError(f"wave = {wave!r}: allowed 'none', 'cosine', 'circular'")
+    sel = np.ones(rec.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    if sel.shape != rec.shape:
+        raise ValueError(f"mask shape {sel.shape}: must equal {rec.shape}")
+    sel = sel & np.isfinite(true)
+    n_nan = int((sel & ~np.isfinite(rec)).sum())
+    sel &= np.isfinite(rec)
+    n = int(sel.sum())
+    if n == 0:
+        raise ValueError("score: no node where both maps are finite inside the mask")
+    err = rec[sel] - true[sel]
+    mt, mr = float(true[sel].mean()), float(rec[sel].mean())
+    corr = _pearson(rec[sel], true[sel])
+    base: dict[str, Any] = dict(
+        wave=wave,
+        n_valid=n,
+        n_nan_rec=n_nan,
+        rms_error_mm=float(np.sqrt(np.mean(err**2))),
+        max_abs_error_mm=float(np.abs(err).max()),
+        mean_height_true_mm=mt,
+        mean_height_rec_mm=mr,
+        mean_height_error_mm=mr - mt,
+        mean_height_error_rel_pct=_pct(mr - mt, mt),
+        correlation=corr,
+        correlation_sign=0 if not math.isfinite(corr) else int(np.sign(corr)),
+    )
+    if wave == "none":
+        return Metrics(**base)
+    rec_m = np.where(sel, rec, np.nan)
+    true_m = np.where(sel, true, np.nan)
+    if wave == "circular":
+        ct = fit_circular_wave(x, y, true_m, wavelength_guess_mm=wavelength_guess_mm)
+        cr = fit_circular_wave(
+            x,
+            y,
+            rec_m,
+            center_guess_mm=(ct.center_x_mm, ct.center_y_mm),
+            wavelength_guess_mm=ct.wavelength_mm,
+        )
+        sign = -1.0 if corr < 0 else 1.0
+        a_rec = sign * cr.amplitude_mm
+        return Metrics(
+            **base,
+            amplitude_true_mm=ct.amplitude_mm,
+            amplitude_rec_mm=a_rec,
+            amplitude_error_mm=a_rec - ct.amplitude_mm,
+            amplitude_error_rel_pct=_pct(a_rec - ct.amplitude_mm, ct.amplitude_mm),
+            wavelength_true_mm=ct.wavelength_mm,
+            wavelength_rec_mm=cr.wavelength_mm,
+            wavelength_error_mm=cr.wavelength_mm - ct.wavelength_mm,
+            wavelength_error_rel_pct=_pct(cr.wavelength_mm - ct.wavelength_mm, ct.wavelength_mm),
+            main_profile="2d",
+            circular_true=ct,
+            circular_rec=cr,
+        )
+    st, sr = sections(true_m, x, y), sections(rec_m, x, y)
+    along_x = float(np.nanvar(st.mean_y0_mm)) >= float(np.nanvar(st.mean_x0_mm))
+    if along_x:
+        pairs = [("Y0", st.y0_mm, sr.y0_mm), ("meanY0", st.mean_y0_mm, sr.mean_y0_mm)]
+        s_axis, axis = x, "x"
+    else:
+        pairs = [("X0", st.x0_mm, sr.x0_mm), ("meanX0", st.mean_x0_mm, sr.mean_x0_mm)]
+        s_axis, axis = y, "y"
+    profiles = tuple(
+        _profile_metrics(name, axis, s_axis, t, r, wavelength_guess_mm) for name, t, r in pairs
+    )
+    main = profiles[1]
+    return Metrics(
+        **base,
+        amplitude_true_mm=main.amplitude_true_mm,
+        amplitude_rec_mm=main.amplitude_rec_mm,
+        amplitude_error_mm=main.amplitude_error_mm,
+        amplitude_error_rel_pct=main.amplitude_error_rel_pct,
+        wavelength_true_mm=main.wavelength_true_mm,
+        wavelength_rec_mm=main.wavelength_rec_mm,
+        wavelength_error_mm=main.wavelength_error_mm,
+        wavelength_error_rel_pct=main.wavelength_error_rel_pct,
+        main_profile=main.name,
+        profiles=profiles,
+    )

@@ -1,0 +1,711 @@
+"""Multi-pass PIV with symmetric window deformation.
+
+Pipeline (one call of :func:`piv`):
+
+1. Coarse-to-fine passes: window sizes from ``initial_window_px`` (default
+   ``2**(n_passes-1)`` times the final window) down to ``window_px``.  The first
+   pass correlates the undeformed images.
+2. Every later pass interpolates the previous displacement field to every
+   pixel (bicubic spline), deforms both images symmetrically by ``∓d/2``
+   (:mod:`reconstruct._deform`), correlates the deformed windows
+   (:mod:`reconstruct._correlation`, all windows of a chunk in one FFT) and adds
+   the measured correction to the predictor at the grid point.
+3. After every pass: normalized median test (Westerweel & Scarano 2005) and
+   replacement of outliers by the median of their neighbours
+   (:mod:`reconstruct._validation`).
+4. Refinement passes at the final window size until the RMS change of the
+   field between two passes is below ``convergence_px`` or ``max_refine``
+   passes have run.
+
+Conventions
+-----------
+* Pixel coordinates: (0, 0) is the *centre* of the top-left pixel; ``x`` runs
+  along columns (to the right), ``y`` along rows (down).  Arrays are indexed
+  ``[row, col] = [y, x]``.
+* Windows are ``(height, width) = (rows, cols)``: ``window_px=(36, 50)`` is 36 px
+  along y and 50 px along x.
+* Displacement ``d = p - q`` from a point ``q`` of image A to the point ``p`` of
+  image B that shows the same pattern point; ``u`` along x (columns), ``v``
+  along y (rows), positive toward larger index, in px.
+* With symmetric deformation the vector at grid point ``m`` is the
+  displacement whose *midpoint* ``(p + q)/2`` is ``m`` (DESIGN.md, "Which truth
+  a PIV vector is compared with").  Compare it with the truth at the
+  midpoint, not at ``q`` or ``p``.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from typing import Literal, get_args
+
+import numpy as np
+import numpy.typing as npt
+from numpy.lib.stride_tricks import sliding_window_view
+from tqdm.auto import tqdm
+
+from ._correlation import CorrelationMode, SubpixelMethod, correlate_windows, plane_shape
+from ._deform import GridInterpolant, binomial_smooth, deform_symmetric, prefilter
+from ._validation import fill_nan, iterative_median_test, replace_outliers
+
+__all__ = [
+    "PIVQualityError",
+    "PIVResult",
+    "PIVSettings",
+    "piv",
+    "piv_grid",
+]
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+DeformationMethod = Literal["symmetric", "offset"]
+ValidationMethod = Literal["normalized_median", "none"]
+QualityAction = Literal["raise", "warn", "off"]
+
+#: Upper bound on the temporary memory of one correlation chunk (bytes).
+_CHUNK_BYTES = 256 * 2**20
+
+
+class PIVQualityError(ValueError):
+    """The image pair does not correlate: the vectors would be noise.
+
+    Raised (``quality_check="raise"``) when the median peak ratio of the final
+    pass is below ``min_median_peak_ratio`` or more than
+    ``max_outlier_fraction`` of the vectors fail validation, e.g. for two
+    unrelated images, a displacement far beyond the initial window, or a
+    corrupted frame.
+    """
+
+
+def _bad(name: str, value: object, unit: str, allowed: str) -> ValueError:
+    return ValueError(f"PIVSettings.{name} = {value!r} ({unit}) is invalid: allowed {allowed}")
+
+
+def _window_pair(name: str, value: object) -> tuple[int, int]:
+    if (
+        not isinstance(value, tuple | list)
+        or len(value) != 2
+        or not all(isinstance(k, int | np.integer) and not isinstance(k, bool) for k in value)
+    ):
+        raise _bad(name, value, "px", "a tuple (height, width) of two integers")
+    pair = (int(value[0]), int(value[1]))
+    if min(pair) < 4:
+        raise _bad(name, value, "px", "height and width >= 4")
+    return pair
+
+
+@dataclass(frozen=True, kw_only=True)
+class PIVSettings:
+    """Settings of :func:`piv` (frozen, validated at construction).
+
+    Parameters
+    ----------
+    window_px : (int, int)
+        Final interrogation window ``(height, width)`` in px: height along rows
+        (y), width along columns (x).  Rectangular windows are allowed, e.g.
+        ``(36, 50)``.  Each side >= 4.
+    overlap : float
+        Fractional overlap of neighbouring windows, ``0 <= overlap < 1``.  The
+        grid step is ``round(size * (1 - overlap))`` px per axis (>= 1).
+    n_passes : int
+        Coarse-to-fine passes including the first one at the final size
+        (1 = single pass).  1..8.
+    initial_window_px : (int, int) or None
+        Window of the first pass (each side >= the final one).  Default
+        ``window_px * 2**(n_passes - 1)``; intermediate passes are spaced
+        geometrically.  A coarse window larger than the image is clipped to it.
+    max_refine : int
+        Extra passes at the final window size (0..20), stopped early when the
+        RMS change of the field between two passes is below ``convergence_px``.
+    convergence_px : float
+        Convergence threshold of the refinement (px, > 0).
+    subpixel : {"gauss3", "parabolic", "centroid"}
+        3-point peak estimator.  ``gauss3`` is unbiased for Gaussian-like
+        correlation peaks (dot images of 2-4 px).
+    correlation : {"circular", "linear"}
+        ``circular``: FFT of the window size.  ``linear``: zero-padded to avoid
+        wrap-around (lags up to half the window, overlap-normalised), about 3x
+        slower; worth it for large first-pass displacements.
+    deformation : {"symmetric", "offset"}
+        ``symmetric``: both images deformed by ∓d/2 with a B-spline.
+        ``offset``: integer window offset only (no interpolation; for
+        comparison: it cannot follow gradients inside a window).
+    smooth_predictor : bool
+        Smooth the predictor with a 3 x 3 binomial filter after the coarse
+        passes and the first pass at the final size (not after refinement
+        passes).  A window cannot measure displacement modes at the grid's
+        Nyquist wavelength, so first-pass noise there would otherwise persist
+        through every refinement (cf. Schrijer & Scarano 2008, Exp. Fluids 45,
+        927-941).  Linear fields pass unchanged.
+    interpolation_order : {1, 3, 5}
+        B-spline order of the image deformation (3 = cubic, prefiltered).
+    validation : {"normalized_median", "none"}
+        Outlier detection after every pass.
+    median_threshold : float
+        Threshold of the normalized median test (> 0; Westerweel & Scarano: 2).
+    median_eps_px : float
+        Noise level eps of the test (px, >= 0; paper: 0.1).
+    median_radius : int
+        Neighbourhood half-size (1 = 3 x 3), 1..3.
+    validation_iterations : int
+        Rounds of the test, each removing the outliers found so far (1..10).
+    replace_outliers : bool
+        Final output only: True puts the neighbour median in place of each
+        outlier (``PIVResult.replaced``), False leaves NaN.  Intermediate passes
+        always replace, since the next predictor needs a full field.
+    min_peak_ratio : float or None
+        Vectors whose peak ratio is below this (>= 1) are outliers too.
+    min_valid_fraction : float
+        Windows with a smaller fraction of valid (unmasked, in-image) pixels give
+        no vector (NaN), ``0 < f <= 1``.
+    chunk_windows : int
+        Most windows correlated at once (>= 1); also capped so one chunk's
+        temporaries stay below 256 MiB.
+    quality_check : {"raise", "warn", "off"}
+        What to do when the pair does not correlate (see :class:`PIVQualityError`).
+    min_median_peak_ratio : float
+        Quality threshold on the median peak ratio of the final pass (>= 1).
+    max_outlier_fraction : float
+        Quality threshold on the fraction of outliers in the final pass, (0, 1].
+    """
+
+    window_px: tuple[int, int] = (32, 32)
+    overlap: float = 0.5
+    n_passes: int = 3
+    initial_window_px: tuple[int, int] | None = None
+    max_refine: int = 2
+    convergence_px: float = 0.01
+    subpixel: SubpixelMethod = "gauss3"
+    correlation: CorrelationMode = "circular"
+    deformation: DeformationMethod = "symmetric"
+    smooth_predictor: bool = True
+    interpolation_order: Literal[1, 3, 5] = 3
+    validation: ValidationMethod = "normalized_median"
+    median_threshold: float = 2.0
+    median_eps_px: float = 0.1
+    median_radius: int = 1
+    validation_iterations: int = 3
+    replace_outliers: bool = True
+    min_peak_ratio: float | None = None
+    min_valid_fraction: float = 0.5
+    chunk_windows: int = 4096
+    quality_check: QualityAction = "raise"
+    min_median_peak_ratio: float = 1.5
+    max_outlier_fraction: float = 0.5
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "window_px", _window_pair("window_px", self.window_px))
+        if self.initial_window_px is not None:
+            init = _window_pair("initial_window_px", self.initial_window_px)
+            if init[0] < self.window_px[0] or init[1] < self.window_px[1]:
+                raise _bad(
+                    "initial_window_px", self.initial_window_px, "px",
+                    f"each side >= window_px {self.window_px}",
+                )
+            if self.n_passes < 2 and init != self.window_px:
+                raise _bad("initial_window_px", self.initial_window_px, "px",
+                           "None or equal to window_px when n_passes = 1")
+            object.__setattr__(self, "initial_window_px", init)
+        self._number("overlap", "fraction of the window", 0.0, 1.0, "0 <= overlap < 1",
+                      hi_open=True)
+        self._integer("n_passes", 1, 8)
+        self._integer("max_refine", 0, 20)
+        self._number("convergence_px", "px", 0.0, math.inf, "> 0", lo_open=True)
+        self._choice("subpixel", SubpixelMethod)
+        self._choice("correlation", CorrelationMode)
+        self._choice("deformation", DeformationMethod)
+        if self.interpolation_order not in (1, 3, 5) or isinstance(self.interpolation_order, bool):
+            raise _bad("interpolation_order", self.interpolation_order, "B-spline order",
+                       "1, 3 or 5")
+        self._choice("validation", ValidationMethod)
+        self._number("median_threshold", "normalised residual", 0.0, math.inf, "> 0",
+                     lo_open=True)
+        self._number("median_eps_px", "px", 0.0, math.inf, ">= 0")
+        self._integer("median_radius", 1, 3)
+        self._integer("validation_iterations", 1, 10)
+        for flag in ("replace_outliers", "smooth_predictor"):
+            if not isinstance(getattr(self, flag), bool):
+                raise _bad(flag, getattr(self, flag), "flag", "True or False")
+        if self.min_peak_ratio is not None:
+            self._number("min_peak_ratio", "ratio", 1.0, math.inf, "None or >= 1")
+        self._number("min_valid_fraction", "fraction of window pixels", 0.0, 1.0,
+                     "0 < fraction <= 1", lo_open=True)
+        self._integer("chunk_windows", 1, 2**31)
+        self._choice("quality_check", QualityAction)
+        self._number("min_median_peak_ratio", "ratio", 1.0, math.inf, ">= 1")
+        self._number("max_outlier_fraction", "fraction of vectors", 0.0, 1.0,
+                     "0 < fraction <= 1", lo_open=True)
+
+    def _number(self, name: str, unit: str, lo: float, hi: float, allowed: str, *,
+                lo_open: bool = False, hi_open: bool = False) -> None:
+        val = getattr(self, name)
+        ok = isinstance(val, int | float | np.floating | np.integer) and not isinstance(val, bool)
+        if ok:
+            x = float(val)
+            ok = math.isfinite(x) or (x == math.inf and hi == math.inf and not hi_open)
+            ok = ok and (x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi)
+        if not ok:
+            raise _bad(name, val, unit, allowed)
+
+    def _integer(self, name: str, lo: int, hi: int) -> None:
+        val = getattr(self, name)
+        if not isinstance(val, int | np.integer) or isinstance(val, bool) or not lo <= val <= hi:
+            raise _bad(name, val, "count", f"an integer {lo}..{hi}")
+
+    def _choice(self, name: str, kind: object) -> None:
+        val = getattr(self, name)
+        allowed = get_args(kind)
+        if val not in allowed:
+            raise _bad(name, val, "choice", " | ".join(repr(a) for a in allowed))
+
+
+@dataclass(frozen=True, kw_only=True)
+class PIVResult:
+    """Displacement field on the PIV grid (all arrays read-only).
+
+    Attributes
+    ----------
+    x_px : (nx,) float64
+        Column coordinate of the window centres (px; (0, 0) = centre of the
+        top-left pixel).
+    y_px : (ny,) float64
+        Row coordinate of the window centres (px).
+    u_px, v_px : (ny, nx) float64
+        Displacement along x (columns) and y (rows), px, positive toward larger
+        index; the midpoint-convention ``d = p - q`` of the pair.  NaN where no
+        vector exists (masked window, or an outlier when
+        ``settings.replace_outliers`` is False or it could not be replaced).
+    valid : (ny, nx) bool
+        A measured vector that passed validation.
+    replaced : (ny, nx) bool
+        An outlier whose value was replaced by the median of its neighbours.
+    peak_ratio : (ny, nx) float64
+        Primary over secondary correlation peak of the final pass (NaN where
+        no vector was measured).
+    settings : PIVSettings
+        The settings used.
+    pass_windows_px : tuple of (int, int)
+        Window ``(height, width)`` of every pass that ran, in order.
+    rms_change_px : tuple of float
+        RMS change of the field for each refinement pass (convergence history).
+    """
+
+    x_px: FloatArray
+    y_px: FloatArray
+    u_px: FloatArray
+    v_px: FloatArray
+    valid: BoolArray
+    replaced: BoolArray
+    peak_ratio: FloatArray
+    settings: PIVSettings
+    pass_windows_px: tuple[tuple[int, int], ...] = field(default=())
+    rms_change_px: tuple[float, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            val = getattr(self, f.name)
+            if isinstance(val, np.ndarray):
+                val.flags.writeable = False
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Grid shape ``(ny, nx)``."""
+        return (self.y_px.size, self.x_px.size)
+
+    @property
+    def grid_px(self) -> tuple[FloatArray, FloatArray]:
+        """2-D ``(x, y)`` coordinates of every vector, each ``(ny, nx)``."""
+        xg, yg = np.meshgrid(self.x_px, self.y_px)
+        return xg, yg
+
+
+@dataclass(frozen=True)
+class _Grid:
+    """Window layout of one pass: window ``(h, w)`` and top-left corners."""
+
+    window: tuple[int, int]
+    top: npt.NDArray[np.intp]  # (ny,)
+    left: npt.NDArray[np.intp]  # (nx,)
+
+    @property
+    def y_px(self) -> FloatArray:
+        return self.top + 0.5 * (self.window[0] - 1)
+
+    @property
+    def x_px(self) -> FloatArray:
+        return self.left + 0.5 * (self.window[1] - 1)
+
+    @property
+    def row_range(self) -> tuple[int, int]:
+        return int(self.top[0]), int(self.top[-1]) + self.window[0]
+
+    @property
+    def col_range(self) -> tuple[int, int]:
+        return int(self.left[0]), int(self.left[-1]) + self.window[1]
+
+
+def _axis_layout(n_px: int, size: int, overlap: float) -> npt.NDArray[np.intp]:
+    step = max(1, round(size * (1.0 - overlap)))
+    count = (n_px - size) // step + 1
+    span = (count - 1) * step + size
+    start = (n_px - span) // 2  # centre the grid: equal margins within 1 px
+    return start + step * np.arange(count, dtype=np.intp)
+
+
+def _make_grid(shape: tuple[int, int], window: tuple[int, int], overlap: float) -> _Grid:
+    return _Grid(window, _axis_layout(shape[0], window[0], overlap),
+                 _axis_layout(shape[1], window[1], overlap))
+
+
+def piv_grid(
+    image_shape: tuple[int, int], *, window_px: tuple[int, int], overlap: float
+) -> tuple[FloatArray, FloatArray]:
+    """Window centres :func:`piv` uses for the final pass.
+
+    Parameters
+    ----------
+    image_shape : (rows, cols)
+    window_px : (height, width) in px
+    overlap : fraction, ``0 <= overlap < 1``
+
+    Returns
+    -------
+    x_px : (nx,) column coordinates of the window centres (px)
+    y_px : (ny,) row coordinates of the window centres (px)
+
+    Examples
+    --------
+    >>> x, y = piv_grid((128, 128), window_px=(32, 32), overlap=0.5)
+    >>> x[:3], y.size
+    (array([15.5, 31.5, 47.5]), 7)
+    """
+    s = PIVSettings(window_px=window_px, overlap=overlap, n_passes=1)
+    _check_window_fits(image_shape, s.window_px)
+    g = _make_grid(image_shape, s.window_px, s.overlap)
+    return g.x_px, g.y_px
+
+
+def _check_window_fits(shape: tuple[int, int], window: tuple[int, int]) -> None:
+    if window[0] > shape[0] or window[1] > shape[1]:
+        raise ValueError(
+            f"window_px {window} (height, width) is larger than the image {shape} (rows, cols)"
+        )
+
+
+def _pass_windows(settings: PIVSettings, shape: tuple[int, int]) -> list[tuple[int, int]]:
+    n = settings.n_passes
+    final = settings.window_px
+    init = settings.initial_window_px or (final[0] * 2 ** (n - 1), final[1] * 2 ** (n - 1))
+    out: list[tuple[int, int]] = []
+    for i in range(n):
+        t = i / (n - 1) if n > 1 else 1.0
+        size = tuple(
+            min(shape[k], max(final[k], round(init[k] * (final[k] / init[k]) ** t)))
+            for k in range(2)
+        )
+        out.append((size[0], size[1]))
+    return out
+
+
+def _as_image(name: str, img: npt.ArrayLike) -> npt.NDArray[np.float32]:
+    arr = np.asarray(img)
+    if arr.ndim != 2:
+        raise ValueError(f"{name} must be a 2-D grey image; got shape {arr.shape}")
+    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.number)):
+        raise ValueError(f"{name} must be numeric grey values; got dtype {arr.dtype}")
+    if np.iscomplexobj(arr):
+        raise ValueError(f"{name} must be real; got dtype {arr.dtype}")
+    out = arr.astype(np.float32)
+    if not np.all(np.isfinite(out)):
+        bad = int(np.count_nonzero(~np.isfinite(out)))
+        raise ValueError(f"{name} has {bad} NaN/inf pixels; clean or mask them before PIV")
+    return out
+
+
+def _check_inputs(
+    image_a: npt.ArrayLike, image_b: npt.ArrayLike, mask: npt.ArrayLike | None
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], BoolArray | None]:
+    a = _as_image("image_a", image_a)
+    b = _as_image("image_b", image_b)
+    if a.shape != b.shape:
+        raise ValueError(f"image_a {a.shape} and image_b {b.shape} have different shapes")
+    m: BoolArray | None = None
+    if mask is not None:
+        m = np.asarray(mask)
+        if m.shape != a.shape:
+            raise ValueError(f"mask {m.shape} must have the image shape {a.shape}")
+        if m.dtype != bool:
+            raise ValueError(f"mask must be boolean (True = valid pattern); got dtype {m.dtype}")
+        if not m.any():
+            raise ValueError("mask is all False: no valid pattern to correlate")
+        if m.all():
+            m = None
+    for name, img in (("image_a", a), ("image_b", b)):
+        vals = img if m is None else img[m]
+        if float(vals.max()) == float(vals.min()):
+            raise ValueError(
+                f"{name} is blank (constant value {float(vals.min()):g}"
+                f"{'' if m is None else ' inside the mask'}): nothing to correlate"
+            )
+    return a, b, m
+
+
+def _gather(img: npt.NDArray[np.generic], tops: npt.NDArray[np.intp],
+            lefts: npt.NDArray[np.intp], window: tuple[int, int]) -> npt.NDArray[np.generic]:
+    """``(N, h, w)`` copy of the windows with top-left corners ``(tops, lefts)``."""
+    view = sliding_window_view(img, window)
+    return view[tops, lefts]
+
+
+@dataclass
+class _PassOutput:
+    u: FloatArray  # (ny, nx) after validation; outliers replaced, masked NaN
+    v: FloatArray
+    u_raw: FloatArray  # before replacement (outliers NaN)
+    v_raw: FloatArray
+    usable: BoolArray
+    outlier: BoolArray
+    replaced: BoolArray
+    peak_ratio: FloatArray
+
+
+def _correlate_grid(
+    img_a: npt.NDArray[np.float32],
+    img_b: npt.NDArray[np.float32],
+    wgt_a: BoolArray | None,
+    wgt_b: BoolArray | None,
+    grid: _Grid,
+    settings: PIVSettings,
+    offset_a: tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]] | None = None,
+    offset_b: tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]] | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray]:
+    """Correlate every window of ``grid``; returns ``du, dv, peak_ratio, usable``."""
+    ny, nx = grid.top.size, grid.left.size
+    h, w = grid.window
+    p, q = plane_shape(grid.window, settings.correlation)
+    per_chunk = int(max(1, min(settings.chunk_windows, _CHUNK_BYTES // (32 * p * q + 12 * h * w))))
+    du = np.full(ny * nx, np.nan)
+    dv = np.full(ny * nx, np.nan)
+    pr = np.full(ny * nx, np.nan)
+    usable = np.zeros(ny * nx, dtype=bool)
+    for s in range(0, ny * nx, per_chunk):
+        idx = np.arange(s, min(s + per_chunk, ny * nx))
+        iy, ix = np.divmod(idx, nx)
+        ta, la = grid.top[iy], grid.left[ix]
+        tb, lb = ta, la
+        if offset_a is not None and offset_b is not None:
+            ta, la = ta + offset_a[0][iy, ix], la + offset_a[1][iy, ix]
+            tb, lb = tb + offset_b[0][iy, ix], lb + offset_b[1][iy, ix]
+        wa = _gather(img_a, ta, la, grid.window)
+        wb = _gather(img_b, tb, lb, grid.window)
+        ma = None if wgt_a is None else _gather(wgt_a, ta, la, grid.window)
+        mb = None if wgt_b is None else _gather(wgt_b, tb, lb, grid.window)
+        # After deformation pixel (i, j) of both windows shows the same pattern
+        # point, so a pixel counts only where it is valid in both.
+        both = mb if ma is None else (ma if mb is None else ma & mb)
+        res = correlate_windows(wa, wb, weight_a=both, weight_b=both, mode=settings.correlation,
+                                subpixel=settings.subpixel)
+        ok = res.usable.copy()
+        if both is not None:
+            ok &= both.mean(axis=(1, 2)) >= settings.min_valid_fraction
+        du[idx] = np.where(ok, res.dx_px, np.nan)
+        dv[idx] = np.where(ok, res.dy_px, np.nan)
+        pr[idx] = np.where(ok, res.peak_ratio, np.nan)
+        usable[idx] = ok
+    shape = (ny, nx)
+    return du.reshape(shape), dv.reshape(shape), pr.reshape(shape), usable.reshape(shape)
+
+
+def _validate(u: FloatArray, v: FloatArray, pr: FloatArray, usable: BoolArray,
+              settings: PIVSettings) -> _PassOutput:
+    outlier = np.zeros(u.shape, dtype=bool)
+    if settings.min_peak_ratio is not None:
+        outlier |= usable & ~(pr >= settings.min_peak_ratio)
+    uo = np.where(outlier, np.nan, u)
+    vo = np.where(outlier, np.nan, v)
+    if settings.validation == "normalized_median":
+        outlier |= iterative_median_test(
+            uo, vo, iterations=settings.validation_iterations,
+            threshold=settings.median_threshold, eps_px=settings.median_eps_px,
+            radius=settings.median_radius,
+        )
+        uo = np.where(outlier, np.nan, u)
+        vo = np.where(outlier, np.nan, v)
+    ur, vr, replaced = replace_outliers(uo, vo, outlier, radius=settings.median_radius)
+    return _PassOutput(ur, vr, uo, vo, usable, outlier, replaced, pr)
+
+
+def _predictor(
+    grid: _Grid, out: _PassOutput, *, smooth: bool
+) -> tuple[GridInterpolant, GridInterpolant]:
+    u, v = fill_nan(out.u), fill_nan(out.v)
+    if smooth:
+        u, v = binomial_smooth(u), binomial_smooth(v)
+    return GridInterpolant(grid.y_px, grid.x_px, u), GridInterpolant(grid.y_px, grid.x_px, v)
+
+
+def piv(
+    image_a: npt.ArrayLike,
+    image_b: npt.ArrayLike,
+    *,
+    settings: PIVSettings | None = None,
+    mask: npt.ArrayLike | None = None,
+    progress: bool = False,
+) -> PIVResult:
+    """Displacement field between two images by multi-pass deforming-window PIV.
+
+    Parameters
+    ----------
+    image_a, image_b : (H, W) array
+        Reference and measurement image (grey values, any real dtype, finite).
+    settings : PIVSettings, optional
+        Defaults to ``PIVSettings()`` (32 x 32 px final window, 50 % overlap,
+        3 passes from 128 x 128 px, up to 2 refinement passes).
+    mask : (H, W) bool, optional
+        True where the pattern is valid in both images.  Windows with less than
+        ``settings.min_valid_fraction`` valid pixels give NaN and take no part in
+        validation or replacement.
+    progress : bool
+        Show a tqdm progress bar (one step per pass).
+
+    Returns
+    -------
+    PIVResult
+        Grid centres, ``u``/``v`` (px; midpoint convention), flags.
+
+    Raises
+    ------
+    ValueError
+        Images not 2-D, of different shapes, with NaN/inf, blank (constant),
+        a mask of the wrong shape / dtype / all False, or a window larger than
+        the image.
+    PIVQualityError
+        (a ``ValueError``) the pair does not correlate and
+        ``settings.quality_check == "raise"``; with ``"warn"`` a
+        ``RuntimeWarning`` is issued instead and the result returned.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> a = rng.random((96, 96))
+    >>> b = np.roll(a, (1, 2), axis=(0, 1))          # B = A moved by v=1, u=2
+    >>> r = piv(a, b, settings=PIVSettings(window_px=(24, 24), n_passes=2))
+    >>> round(float(np.median(r.u_px)), 3), round(float(np.median(r.v_px)), 3)
+    (2.0, 1.0)
+    """
+    settings = PIVSettings() if settings is None else settings
+    if not isinstance(settings, PIVSettings):
+        raise TypeError(f"settings must be a PIVSettings; got {type(settings).__name__}")
+    a, b, m = _check_inputs(image_a, image_b, mask)
+    _check_window_fits(a.shape, settings.window_px)
+    windows = _pass_windows(settings, (a.shape[0], a.shape[1]))
+    total = len(windows) + settings.max_refine
+    coeff: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]] | None = None
+
+    def run_pass(window: tuple[int, int],
+                 pred: tuple[GridInterpolant, GridInterpolant] | None) -> tuple[_Grid, _PassOutput]:
+        nonlocal coeff
+        grid = _make_grid((a.shape[0], a.shape[1]), window, settings.overlap)
+        if pred is None:
+            du, dv, pr, usable = _correlate_grid(a, b, m, m, grid, settings)
+            return grid, _validate(du, dv, pr, usable, settings)
+        pu = pred[0](grid.y_px, grid.x_px)
+        pv = pred[1](grid.y_px, grid.x_px)
+        if settings.deformation == "symmetric":
+            if coeff is None:
+                order = settings.interpolation_order
+                coeff = (prefilter(a, order), prefilter(b, order))
+            ad, bd, va, vb = deform_symmetric(
+                coeff[0], coeff[1], pred[0], pred[1], order=settings.interpolation_order,
+                valid=m, row_range=grid.row_range, col_range=grid.col_range,
+            )
+            du, dv, pr, usable = _correlate_grid(ad, bd, va, vb, grid, settings)
+            return grid, _validate(pu + du, pv + dv, pr, usable, settings)
+        # Integer window offset, split between the two images.
+        sy = np.rint(pv).astype(np.intp)
+        sx = np.rint(pu).astype(np.intp)
+        oa = (-(sy // 2), -(sx // 2))
+        ob = (sy + oa[0], sx + oa[1])
+        pad = int(max(np.abs(sy).max(), np.abs(sx).max())) + 1
+        ap = np.pad(a, pad)
+        bp = np.pad(b, pad)
+        vm = np.ones(a.shape, dtype=bool) if m is None else m
+        vp = np.pad(vm, pad)  # outside the image: invalid
+        shifted = _Grid(grid.window, grid.top + pad, grid.left + pad)
+        du, dv, pr, usable = _correlate_grid(ap, bp, vp, vp, shifted, settings, oa, ob)
+        return grid, _validate(sx + du, sy + dv, pr, usable, settings)
+
+    history: list[float] = []
+    ran: list[tuple[int, int]] = []
+    with tqdm(total=total, disable=not progress, desc="PIV", unit="pass") as bar:
+        pred = None
+        grid = out = None
+        for window in windows:
+            grid, out = run_pass(window, pred)
+            ran.append(window)
+            bar.update()
+            pred = _predictor(grid, out, smooth=settings.smooth_predictor)
+        assert grid is not None and out is not None and pred is not None
+        for _ in range(settings.max_refine):
+            grid, new = run_pass(windows[-1], pred)
+            ran.append(windows[-1])
+            both = np.isfinite(new.u_raw) & np.isfinite(out.u_raw)
+            change = (new.u - out.u) ** 2 + (new.v - out.v) ** 2
+            rms = float(np.sqrt(np.mean(change[both]))) if both.any() else math.inf
+            history.append(rms)
+            bar.set_postfix(rms_change_px=f"{rms:.4f}")
+            bar.update()
+            out = new
+            if rms < settings.convergence_px:
+                break
+            pred = _predictor(grid, out, smooth=False)
+
+    _quality(out, settings)
+    if settings.replace_outliers:
+        u, v, replaced = out.u, out.v, out.replaced
+    else:
+        u, v, replaced = out.u_raw, out.v_raw, np.zeros(out.u.shape, dtype=bool)
+    return PIVResult(
+        x_px=np.asarray(grid.x_px, dtype=np.float64),
+        y_px=np.asarray(grid.y_px, dtype=np.float64),
+        u_px=np.array(u, dtype=np.float64),
+        v_px=np.array(v, dtype=np.float64),
+        valid=out.usable & ~out.outlier,
+        replaced=np.array(replaced, dtype=bool),
+        peak_ratio=np.array(out.peak_ratio, dtype=np.float64),
+        settings=settings,
+        pass_windows_px=tuple(ran),
+        rms_change_px=tuple(history),
+    )
+
+
+def _quality(out: _PassOutput, settings: PIVSettings) -> None:
+    n = int(out.usable.sum())
+    if n == 0:
+        msg = (f"no interrogation window has >= {settings.min_valid_fraction:.0%} valid "
+               "pixels with contrast in both images")
+        raise PIVQualityError(msg)
+    if settings.quality_check == "off":
+        return
+    med_pr = float(np.median(out.peak_ratio[out.usable]))
+    frac = float(out.outlier[out.usable].mean())
+    if med_pr >= settings.min_median_peak_ratio and frac <= settings.max_outlier_fraction:
+        return
+    msg = (
+        f"image pair does not correlate: median peak ratio {med_pr:.2f} "
+        f"(need >= {settings.min_median_peak_ratio:g}), outliers {frac:.0%} "
+        f"(allowed <= {settings.max_outlier_fraction:.0%}) of {n} vectors; "
+        "unrelated/corrupted images or displacement beyond the initial window?"
+    )
+    report: Callable[[str], None]
+    if settings.quality_check == "raise":
+        raise PIVQualityError(msg)
+    report = _warn
+    report(msg)
+
+
+def _warn(msg: str) -> None:
+    warnings.warn(msg, RuntimeWarning, stacklevel=3)

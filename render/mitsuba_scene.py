@@ -1,0 +1,191 @@
+"""Assemble Mitsuba scenes: the emissive pattern plane and the dielectric slab meshes.
+
+All Mitsuba-specific construction lives here and in :mod:`render.tracer`.
+
+- The backlit pattern is a one-sided ``rectangle`` at z = ``pattern_z_mm``
+  (normal +z) with an ``area`` emitter whose radiance is a ``bitmap`` texture
+  (``raw``, bilinear, clamped). Bitmap row 0 is the lowest y, matching
+  :mod:`render.patterns` (checked in the tests through the calibration marker).
+- The interface is the top of a slab mesh from :func:`render.mesh.build_slab`
+  with analytic vertex normals; walls have split vertices. A solid resting on
+  the pattern has no bottom face (DESIGN.md trap 1): its rays reach the
+  emitter from inside the dielectric. In the tank the liquid's bottom is the
+  glass plate's top face, a separate shape whose dielectric has the
+  liquid/glass index pair.
+- Every ``dielectric`` gets an explicit ``ext_ior`` (Mitsuba's default is
+  1.000277, not 1).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fslab.camera import PinholeCamera
+from render.backend import mitsuba
+from render.mesh import MeshPart, build_plate, build_slab
+from render.scene import StackConfig
+from render.surfaces import Surface
+
+__all__ = ["build_scene", "mesh_parts", "perspective_sensor"]
+
+
+def _dielectric(int_ior: float, ext_ior: float) -> dict[str, Any]:
+    return {"type": "dielectric", "int_ior": float(int_ior), "ext_ior": float(ext_ior)}
+
+
+def mesh_parts(
+    surface: Surface, stack: StackConfig, *, tolerance_mm: float
+) -> list[tuple[MeshPart, dict[str, Any]]]:
+    """Meshes of the optical stack with their BSDF descriptions.
+
+    Parameters
+    ----------
+    surface : Surface
+        The interface.
+    stack : StackConfig
+    tolerance_mm : float
+        Allowed height error of the tessellation.
+
+    Returns
+    -------
+    list of (MeshPart, dict)
+        Each part with its ``dielectric`` BSDF dictionary.
+    """
+    n_above, n = stack.index_above, stack.index
+    slab = build_slab(
+        surface, footprint_mm=stack.footprint_mm, bottom_z_mm=stack.base_z_mm,
+        max_height_error_mm=tolerance_mm, closed_bottom=False,
+    )
+    parts = [(slab["top"], _dielectric(n, n_above)), (slab["walls"], _dielectric(n, n_above))]
+    if stack.kind == "tank":
+        plate = build_plate(stack.air_gap_mm, stack.base_z_mm, footprint_mm=stack.footprint_mm)
+        parts += [
+            (plate["top"], _dielectric(stack.glass_index, n)),
+            (plate["walls"], _dielectric(stack.glass_index, n_above)),
+            (plate["bottom"], _dielectric(stack.glass_index, n_above)),
+        ]
+    return parts
+
+
+def _to_mitsuba_mesh(part: MeshPart, bsdf: dict[str, Any]) -> Any:
+    mi = mitsuba()
+    import drjit as dr
+
+    props = mi.Properties()
+    props["bsdf"] = mi.load_dict(bsdf)
+    mesh = mi.Mesh(part.name, len(part.vertices_mm), len(part.faces), props,
+                   has_vertex_normals=True)
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = dr.ravel(mi.Point3f(part.vertices_mm.T.astype(np.float32)))
+    params["faces"] = dr.ravel(mi.Vector3u(part.faces.T.astype(np.uint32)))
+    params["vertex_normals"] = dr.ravel(mi.Normal3f(part.normals.T.astype(np.float32)))
+    params.update()  # normals set in the same update are kept (not recomputed)
+    return mesh
+
+
+def build_scene(
+    texture: NDArray[np.float32],
+    pattern_size_mm: tuple[float, float],
+    *,
+    pattern_z_mm: float = 0.0,
+    parts: list[tuple[MeshPart, dict[str, Any]]] | None = None,
+    sensor: dict[str, Any] | None = None,
+    integrator: dict[str, Any] | None = None,
+) -> Any:
+    """A Mitsuba scene of the backlit pattern and optional slab meshes.
+
+    Parameters
+    ----------
+    texture : ndarray, shape (ny, nx), float32
+        Pattern radiance (row 0 at the lowest y).
+    pattern_size_mm : (float, float)
+        Extent of the pattern, centred on the origin.
+    pattern_z_mm : float
+        Height of the pattern plane (0, or the shifted calibration plane).
+    parts : list, optional
+        Meshes and BSDFs from :func:`mesh_parts`.
+    sensor, integrator : dict, optional
+        Mitsuba dictionaries for physical-mode rendering.
+    """
+    mi = mitsuba()
+    sx, sy = pattern_size_mm
+    to_world = mi.ScalarTransform4f().translate([0.0, 0.0, pattern_z_mm]).scale(
+        [sx / 2, sy / 2, 1.0]
+    )
+    desc: dict[str, Any] = {
+        "type": "scene",
+        "pattern": {
+            "type": "rectangle",
+            "to_world": to_world,
+            "emitter": {
+                "type": "area",
+                "radiance": {
+                    "type": "bitmap",
+                    "bitmap": mi.Bitmap(np.ascontiguousarray(texture, dtype=np.float32)),
+                    "raw": True,
+                    "filter_type": "bilinear",
+                    "wrap_mode": "clamp",
+                },
+            },
+            "bsdf": {"type": "diffuse", "reflectance": {"type": "uniform", "value": 0.0}},
+        },
+    }
+    for i, (part, bsdf) in enumerate(parts or []):
+        desc[f"mesh_{i}_{part.name}"] = _to_mitsuba_mesh(part, bsdf)
+    if sensor is not None:
+        desc["sensor"] = sensor
+    if integrator is not None:
+        desc["integrator"] = integrator
+    return mi.load_dict(desc)
+
+
+def perspective_sensor(
+    camera: PinholeCamera,
+    *,
+    spp: int,
+    seed: int,
+    aperture_radius_mm: float | None = None,
+    focus_distance_mm: float | None = None,
+) -> dict[str, Any]:
+    """Mitsuba sensor equivalent to ``camera`` (physical mode).
+
+    Mitsuba's camera frame is x = left, y = up, z = forward; with ``up`` set to
+    minus the camera's down axis, its image coincides with the pinhole model's
+    (checked in the tests by comparing ``sample_ray`` with
+    :meth:`PinholeCamera.ray_directions`). The field of view spans the full
+    film width: fov = 2 atan(W / (2 fx)).
+    """
+    mi = mitsuba()
+    import math
+
+    c = camera.centre_mm
+    fov = math.degrees(2 * math.atan(camera.width_px / (2 * camera.fx_px)))
+    # A far target: Mitsuba builds the frame in float32, and c + forward (|c| ~ 1600 mm,
+    # ulp ~1e-4) would tilt the view by ~1e-4 rad.
+    to_world = mi.ScalarTransform4f().look_at(
+        origin=c.tolist(), target=(c + 1000.0 * camera.forward).tolist(),
+        up=(-camera.rotation[1]).tolist(),
+    )
+    sensor: dict[str, Any] = {
+        "type": "perspective" if aperture_radius_mm is None else "thinlens",
+        "fov": fov,
+        "fov_axis": "x",
+        "to_world": to_world,
+        "near_clip": 1.0,
+        "far_clip": 1e5,
+        "film": {
+            "type": "hdrfilm",
+            "width": camera.width_px,
+            "height": camera.height_px,
+            "pixel_format": "luminance",
+            "rfilter": {"type": "box"},
+        },
+        "sampler": {"type": "independent", "sample_count": spp, "seed": seed},
+    }
+    if aperture_radius_mm is not None:
+        sensor["aperture_radius"] = aperture_radius_mm
+        sensor["focus_distance"] = focus_distance_mm
+    return sensor

@@ -1,0 +1,327 @@
+"""Render a scene into a run directory: images per camera, exact truth, manifest.
+
+This is the I/O edge of :mod:`render`: it rasterises the pattern, builds the
+Mitsuba scenes, renders every image of every camera, traces the exact truth,
+cross-checks the mesh render against it, and writes the run atomically.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fslab.camera import PinholeCamera
+from fslab.rundir import IMAGE_NAMES, RunWriter
+from render.backend import mitsuba, select_variant
+from render.mesh import mesh_error
+from render.mitsuba_scene import build_scene, mesh_parts, perspective_sensor
+from render.scene import Scene
+from render.sensor import apply_sensor
+from render.surfaces import Surface
+from render.trace import trace_camera
+from render.tracer import render_geometric
+
+__all__ = ["ImageJob", "mesh_check", "render_images", "render_run"]
+
+
+@dataclass(frozen=True)
+class ImageJob:
+    """One image kind: what backdrop, at which height, through which interface."""
+
+    name: str
+    backdrop: str  # "pattern" | "target"
+    z_mm: float
+    interface: Surface | None
+
+
+def _jobs(scene: Scene, names: Sequence[str]) -> list[ImageJob]:
+    all_jobs = {
+        "calib_z0": ImageJob("calib_z0", "target", 0.0, None),
+        "calib_z1": ImageJob("calib_z1", "target", scene.calibration.shift_mm, None),
+        "reference": ImageJob("reference", "pattern", 0.0, None),
+        "flat_reference": ImageJob("flat_reference", "pattern", 0.0, scene.flat_interface()),
+        "measurement": ImageJob("measurement", "pattern", 0.0, scene.interface),
+    }
+    unknown = [n for n in names if n not in all_jobs]
+    if unknown:
+        raise ValueError(f"images={list(names)!r}: unknown {unknown[0]!r}; allowed: "
+                         + ", ".join(IMAGE_NAMES))
+    return [all_jobs[n] for n in names]
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for pkg in ("fslab", "mitsuba", "drjit", "numpy", "scipy", "trimesh"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "unknown"
+    return out
+
+
+def _start_z(scene: Scene) -> float:
+    return max(scene.interface.height_range_mm(scene.stack.footprint_mm)[1],
+               scene.calibration.shift_mm) + 5.0
+
+
+class _SceneCache:
+    """Textures, meshes and Mitsuba scenes, built once per run."""
+
+    def __init__(self, scene: Scene, timings: dict[str, float]) -> None:
+        self.scene = scene
+        self.timings = timings
+        self._textures: dict[str, NDArray[np.float32]] = {}
+        self._parts: dict[int, Any] = {}
+        self._mi: dict[tuple[str, float, int], Any] = {}
+        self.mesh_stats: dict[str, Any] = {}
+
+    def texture(self, backdrop: str) -> NDArray[np.float32]:
+        if backdrop not in self._textures:
+            t0 = time.perf_counter()
+            pat = self.scene.pattern if backdrop == "pattern" else self.scene.calibration.target()
+            self._textures[backdrop] = pat.rasterize(self.scene.texel_mm)
+            self.timings[f"rasterize_{backdrop}_s"] = time.perf_counter() - t0
+        return self._textures[backdrop]
+
+    def parts(self, surface: Surface | None) -> Any:
+        if surface is None:
+            return None
+        key = id(surface)
+        if key not in self._parts:
+            t0 = time.perf_counter()
+            parts = mesh_parts(surface, self.scene.stack,
+                               tolerance_mm=self.scene.render.mesh_tolerance_mm)
+            self.timings[f"mesh_{surface.kind}_s"] = time.perf_counter() - t0
+            top = parts[0][0]
+            err = mesh_error(surface, top)
+            self.mesh_stats[surface.kind if surface is self.scene.interface else "flat_reference"] = {
+                "top_vertices": len(top.vertices_mm),
+                "top_faces": len(top.faces),
+                **{k: float(v) for k, v in err.items()},
+            }
+            self._parts[key] = parts
+        return self._parts[key]
+
+    def mitsuba_scene(self, job: ImageJob) -> Any:
+        key = (job.backdrop, job.z_mm, id(job.interface))
+        if key not in self._mi:
+            size = (self.scene.pattern.size_mm if job.backdrop == "pattern"
+                    else self.scene.calibration.size_mm)
+            texture = self.texture(job.backdrop)
+            if (self.scene.render.mode == "physical" and job.interface is not None
+                    and self.scene.stack.kind == "solid"):
+                texture = _radiance_in_solid(texture, size, self.scene.stack)
+            self._mi[key] = build_scene(texture, size, pattern_z_mm=job.z_mm,
+                                        parts=self.parts(job.interface))
+        return self._mi[key]
+
+
+def _radiance_in_solid(
+    texture: NDArray[np.float32], size_mm: tuple[float, float], stack: Any
+) -> NDArray[np.float32]:
+    """Pattern radiance as seen from inside a solid resting on it (physical mode).
+
+    The solid has no bottom face (DESIGN.md trap 1), so the emitter sits inside
+    the dielectric. The backlight's radiance entering a medium of index n from
+    air is multiplied by n^2 (radiance is conserved as L / n^2); the path
+    tracer divides by n^2 again when the ray leaves through the top. Without
+    this the solid would look n^2 times too dark. Fresnel loss at the pattern
+    face is neglected (the pattern is in optical contact with the solid).
+    """
+    ny, nx = texture.shape
+    x = (np.arange(nx) + 0.5) * size_mm[0] / nx - size_mm[0] / 2
+    y = (np.arange(ny) + 0.5) * size_mm[1] / ny - size_mm[1] / 2
+    inside = (np.abs(y)[:, None] <= stack.footprint_mm[1] / 2) & (
+        np.abs(x)[None, :] <= stack.footprint_mm[0] / 2
+    )
+    return np.where(inside, texture * np.float32(stack.index**2), texture).astype(np.float32)
+
+
+def _render_physical(scene: Scene, mi_scene: Any, camera: PinholeCamera, stream: int) -> tuple[
+    NDArray[np.float32], NDArray[np.uint16]
+]:
+    mi = mitsuba()
+    cams = scene.cameras
+    aperture = (cams.focal_length_mm / (2 * cams.f_number) if cams.lens == "thinlens" else None)
+    sensor = mi.load_dict(perspective_sensor(
+        camera, spp=scene.render.spp, seed=scene.render.seed + stream,
+        aperture_radius_mm=aperture, focus_distance_mm=cams.distance_mm,
+    ))
+    integrator = mi.load_dict({"type": "path", "max_depth": scene.render.max_depth + 4})
+    img = np.asarray(mi.render(mi_scene, sensor=sensor, integrator=integrator,
+                               spp=scene.render.spp, seed=scene.render.seed + stream))
+    radiance = img.reshape(camera.height_px, camera.width_px).astype(np.float32)
+    dn = apply_sensor(radiance, scene.sensor, stream=stream)
+    levels = 2**scene.sensor.bit_depth - 1
+    return (dn.astype(np.float32) / levels), dn
+
+
+def render_images(
+    scene: Scene,
+    cache: _SceneCache,
+    camera: PinholeCamera,
+    job: ImageJob,
+    *,
+    stream: int,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[NDArray[np.float32], NDArray[np.uint16] | None, float]:
+    """Render one image; returns (float image, digital numbers or None, seconds)."""
+    mi_scene = cache.mitsuba_scene(job)
+    t0 = time.perf_counter()
+    if scene.render.mode == "geometric":
+        out = render_geometric(mi_scene, camera, spp=scene.render.spp, seed=scene.render.seed,
+                               max_depth=scene.render.max_depth, start_z_mm=_start_z(scene),
+                               progress=progress)
+        image, dn = out["image"], None
+    else:
+        image, dn = _render_physical(scene, mi_scene, camera, stream)
+        if progress is not None:
+            progress(camera.height_px)
+    return image, dn, time.perf_counter() - t0
+
+
+def mesh_check(
+    scene: Scene, cache: _SceneCache, camera: PinholeCamera, truth: dict[str, NDArray[Any]]
+) -> dict[str, Any]:
+    """Central-ray landing points of the mesh render against the analytic trace.
+
+    Returns statistics (mm and px) over pixels valid in both, and how many
+    pixels disagree by more than 0.01 px.
+    """
+    job = _jobs(scene, ["measurement"])[0]
+    out = render_geometric(cache.mitsuba_scene(job), camera, spp=1, seed=0,
+                           max_depth=scene.render.max_depth, start_z_mm=_start_z(scene),
+                           return_landing=True)
+    both = truth["valid"] & out["reached"]
+    diff = np.linalg.norm(out["landing_mm"].astype(np.float64) - truth["landing_mm"], axis=2)[both]
+    px = scene.cameras.mm_per_px
+    if diff.size == 0:
+        return {"pixels_compared": 0}
+    return {
+        "pixels_compared": int(diff.size),
+        "median_mm": float(np.median(diff)),
+        "p99_mm": float(np.percentile(diff, 99)),
+        "max_mm": float(diff.max()),
+        "median_px": float(np.median(diff) / px),
+        "p99_px": float(np.percentile(diff, 99) / px),
+        "pixels_over_0.01px": int(np.count_nonzero(diff > 0.01 * px)),
+        "reached_not_valid": int(np.count_nonzero(out["reached"] & ~truth["valid"])),
+    }
+
+
+def _height_truth(scene: Scene) -> dict[str, NDArray[np.float64]]:
+    fx, fy = scene.stack.footprint_mm
+    step = scene.cameras.mm_per_px
+    nx, ny = int(round(fx / step)) + 1, int(round(fy / step)) + 1
+    x = np.linspace(-fx / 2, fx / 2, nx)
+    y = np.linspace(-fy / 2, fy / 2, ny)
+    xx, yy = np.meshgrid(x, y)
+    return {"x_mm": x, "y_mm": y, "height_mm": scene.interface.height_mm(xx, yy).astype(np.float32)}
+
+
+def render_run(
+    scene: Scene,
+    out_dir: str | Path,
+    *,
+    cameras: Sequence[str] | None = None,
+    images: Sequence[str] = IMAGE_NAMES,
+    variant: str | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+    previews: bool = True,
+    check_mesh: bool = True,
+) -> Path:
+    """Render ``scene`` into the run directory ``out_dir`` (atomically).
+
+    Parameters
+    ----------
+    scene : Scene
+    out_dir : str or Path
+    cameras : sequence of str, optional
+        Subset of cameras ("vertical", "left", "right"); default all.
+    images : sequence of str
+        Subset of :data:`fslab.rundir.IMAGE_NAMES`.
+    variant : str, optional
+        Mitsuba variant (default: automatic, see :mod:`render.backend`).
+    overwrite : bool
+        Replace an existing run.
+    progress : bool
+        Show a progress bar.
+    previews : bool
+        Write 8-bit PNG previews.
+    check_mesh : bool
+        Cross-check the mesh render's central rays against the analytic trace.
+
+    Returns
+    -------
+    Path
+        The run directory.
+    """
+    from tqdm import tqdm
+
+    cams = scene.cameras.cameras(cameras)
+    jobs = _jobs(scene, images)
+    with RunWriter(out_dir, overwrite=overwrite) as writer:
+        active_variant = select_variant(variant)
+        timings: dict[str, Any] = {"images": {}}
+        cache = _SceneCache(scene, timings)
+        t_start = time.perf_counter()
+        n = next(iter(cams.values())).height_px
+        total = n * len(cams) * (len(jobs) + (1 if check_mesh else 0))
+        checks: dict[str, Any] = {}
+        with tqdm(total=total, desc=f"render {scene.name}", unit="row", disable=not progress,
+                  leave=False) as bar:
+            for ci, (name, cam) in enumerate(cams.items()):
+                for ji, job in enumerate(jobs):
+                    bar.set_postfix_str(f"{name}/{job.name}")
+                    image, dn, seconds = render_images(scene, cache, cam, job,
+                                                       stream=ci * 16 + ji, progress=bar.update)
+                    writer.image(name, job.name, image, tiff_image=dn)
+                    if previews:
+                        writer.preview(name, job.name, image)
+                    rays = cam.width_px * cam.height_px * scene.render.spp
+                    timings["images"][f"{name}/{job.name}"] = {
+                        "seconds": seconds, "camera_rays": rays, "rays_per_s": rays / seconds,
+                    }
+                t0 = time.perf_counter()
+                truth = trace_camera(cam, scene.interface, scene.stack)
+                flat_ref = trace_camera(cam, scene.flat_interface(), scene.stack)
+                timings[f"truth_{name}_s"] = time.perf_counter() - t0
+                writer.truth(name, **truth, landing_flatref_mm=flat_ref["landing_mm"],
+                             disp_flatref_px=flat_ref["disp_px"])
+                if check_mesh:
+                    checks[name] = mesh_check(scene, cache, cam, truth)
+                    bar.update(n)
+        writer.truth("height", **_height_truth(scene))
+        timings["total_s"] = time.perf_counter() - t_start
+        manifest = {
+            "fslab_run": 1,
+            "scene": scene.to_dict(),
+            "variant": active_variant,
+            "mode": scene.render.mode,
+            "cameras": {name: cam.to_dict() for name, cam in cams.items()},
+            "images": [j.name for j in jobs],
+            "pattern": {"texel_mm": scene.texel_mm,
+                        "texture_shape": list(cache.texture("pattern").shape)},
+            "mm_per_px_vertical": scene.cameras.mm_per_px,
+            "mesh": cache.mesh_stats,
+            "mesh_check": checks,
+            "timings": timings,
+            "versions": _versions(),
+            "truth_conventions": {
+                "disp_px": "p - q: measurement pixel p minus the reference pixel q that sees "
+                           "the same pattern point, sampled at p",
+                "landing_mm": "central ray of each pixel on z = 0 through the interface",
+                "landing_flat_mm": "central ray on z = 0 without any interface",
+                "landing_flatref_mm": "central ray through the flat interface at the mean height",
+            },
+        }
+        return writer.commit(manifest)

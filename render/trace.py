@@ -1,0 +1,269 @@
+"""Exact 3-D Snell trace of the analytic interface (float64, numpy).
+
+This is the ground truth: it never looks at the mesh. A ray from the camera
+is intersected with the analytic height field z = h(x, y) by a safeguarded
+Newton iteration, refracted with the analytic normal, then refracted through
+the flat faces of the stack (glass plate, air gap) down to the pattern plane
+z = 0. The mesh render is checked against it (see ``render.run``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fslab.camera import PinholeCamera
+from render.scene import StackConfig
+from render.surfaces import Surface
+
+__all__ = ["TraceResult", "intersect_height_field", "refract", "trace_camera", "trace_rays"]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+def refract(
+    d: FloatArray, n: FloatArray, eta: float | FloatArray
+) -> tuple[FloatArray, BoolArray]:
+    """Vector Snell's law.
+
+    Parameters
+    ----------
+    d : ndarray, shape (N, 3)
+        Unit incident directions.
+    n : ndarray, shape (N, 3)
+        Unit normals on the incident side (``d . n < 0``).
+    eta : float or ndarray (N,)
+        Ratio n_incident / n_transmitted.
+
+    Returns
+    -------
+    t : ndarray, shape (N, 3)
+        Unit refracted directions (NaN where totally reflected).
+    tir : ndarray of bool, shape (N,)
+        Total internal reflection.
+    """
+    cos_i = -np.einsum("ij,ij->i", d, n)
+    eta_arr = np.broadcast_to(np.asarray(eta, dtype=np.float64), cos_i.shape)
+    k = 1.0 - eta_arr**2 * (1.0 - cos_i**2)
+    tir = k < 0
+    sq = np.sqrt(np.where(tir, np.nan, k))
+    t = eta_arr[:, None] * d + (eta_arr * cos_i - sq)[:, None] * n
+    return t, tir
+
+
+def intersect_height_field(
+    origins: FloatArray,
+    dirs: FloatArray,
+    surface: Surface,
+    z_range_mm: tuple[float, float],
+    *,
+    n_march: int = 24,
+    max_iter: int = 60,
+    tol_mm: float = 1e-11,
+) -> FloatArray:
+    """First intersection of downward rays with z = h(x, y).
+
+    A coarse march brackets the first sign change of f(t) = z(t) - h(x(t), y(t))
+    between the planes z = max h and z = min h, then a Newton iteration kept
+    inside the bracket (bisection when it leaves it) converges to ``tol_mm``.
+
+    Parameters
+    ----------
+    origins, dirs : ndarray, shape (N, 3)
+        Ray origins (above the surface) and unit directions with dz < 0.
+    surface : Surface
+    z_range_mm : (float, float)
+        Lower and upper bound of h over the region of interest.
+
+    Returns
+    -------
+    ndarray, shape (N, 3)
+        Intersection points.
+    """
+    lo_z, hi_z = z_range_mm[0] - 1e-6, z_range_mm[1] + 1e-6
+    t0 = (hi_z - origins[:, 2]) / dirs[:, 2]
+    t1 = (lo_z - origins[:, 2]) / dirs[:, 2]
+
+    def f(t: FloatArray) -> FloatArray:
+        p = origins + t[:, None] * dirs
+        return p[:, 2] - surface.height_mm(p[:, 0], p[:, 1])
+
+    # Coarse march: first sign change. f(t0) >= 0 and f(t1) <= 0 by construction.
+    a = t0.copy()
+    b = t1.copy()
+    fa = f(a)
+    found = np.zeros(len(a), dtype=bool)
+    for s in np.linspace(0.0, 1.0, n_march + 1)[1:]:
+        t = t0 + s * (t1 - t0)
+        ft = f(t)
+        new = (~found) & (ft <= 0)
+        b[new] = t[new]
+        found |= new
+        keep = ~found
+        a[keep] = t[keep]
+        fa[keep] = ft[keep]
+    t = 0.5 * (a + b)
+    for _ in range(max_iter):
+        p = origins + t[:, None] * dirs
+        ft = p[:, 2] - surface.height_mm(p[:, 0], p[:, 1])
+        if np.all(np.abs(ft) < tol_mm):
+            break
+        pos = ft > 0
+        a = np.where(pos, t, a)
+        b = np.where(pos, b, t)
+        hx, hy = surface.gradient(p[:, 0], p[:, 1])
+        dfdt = dirs[:, 2] - hx * dirs[:, 0] - hy * dirs[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tn = t - ft / dfdt
+        bad = ~np.isfinite(tn) | (tn <= np.minimum(a, b)) | (tn >= np.maximum(a, b))
+        t = np.where(bad, 0.5 * (a + b), tn)
+    return origins + t[:, None] * dirs
+
+
+@dataclass(frozen=True)
+class TraceResult:
+    """Where rays land on the pattern plane.
+
+    Attributes
+    ----------
+    landing_mm : ndarray, shape (N, 2)
+        (x, y) on z = 0 through the interface (NaN where invalid).
+    surface_mm : ndarray, shape (N, 3)
+        Where the ray crosses the interface.
+    tir : ndarray of bool, shape (N,)
+        Total internal reflection somewhere on the path.
+    outside : ndarray of bool, shape (N,)
+        The ray misses the slab's top face or leaves through a wall.
+    """
+
+    landing_mm: FloatArray
+    surface_mm: FloatArray
+    tir: BoolArray
+    outside: BoolArray
+
+    @property
+    def valid(self) -> BoolArray:
+        """Rays that reach the pattern through the top face only."""
+        return ~(self.tir | self.outside) & np.all(np.isfinite(self.landing_mm), axis=1)
+
+
+def _inside(xy: FloatArray, footprint_mm: tuple[float, float]) -> BoolArray:
+    return (np.abs(xy[:, 0]) <= footprint_mm[0] / 2) & (np.abs(xy[:, 1]) <= footprint_mm[1] / 2)
+
+
+def trace_rays(
+    origins: FloatArray,
+    dirs: FloatArray,
+    surface: Surface,
+    stack: StackConfig,
+) -> TraceResult:
+    """Trace rays through the interface and the stack to z = 0.
+
+    Parameters
+    ----------
+    origins, dirs : ndarray, shape (N, 3)
+        Ray origins above the interface and unit directions (dz < 0).
+    surface : Surface
+        The analytic interface.
+    stack : StackConfig
+        Indices, footprint and flat faces below the interface.
+
+    Returns
+    -------
+    TraceResult
+    """
+    z_range = surface.height_range_mm(stack.footprint_mm)
+    p = intersect_height_field(origins, dirs, surface, z_range)
+    outside = ~_inside(p[:, :2], stack.footprint_mm)
+    hx, hy = surface.gradient(p[:, 0], p[:, 1])
+    normal = np.stack([-hx, -hy, np.ones_like(hx)], axis=1)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    d, tir = refract(dirs, normal, stack.index_above / stack.index)
+    pos = p
+    up = np.array([0.0, 0.0, 1.0])
+    for plane in stack.planes():
+        t = (plane.z_mm - pos[:, 2]) / d[:, 2]
+        pos = pos + t[:, None] * d
+        outside |= ~_inside(pos[:, :2], stack.footprint_mm)
+        d, tir_k = refract(d, np.broadcast_to(up, d.shape), plane.index_above / plane.index_below)
+        tir |= tir_k
+    t = -pos[:, 2] / d[:, 2]
+    landing = pos[:, :2] + t[:, None] * d[:, :2]
+    if stack.kind == "solid":
+        outside |= ~_inside(landing, stack.footprint_mm)
+    with np.errstate(invalid="ignore"):
+        outside |= ~(d[:, 2] < 0)
+    landing = np.where((tir | outside)[:, None], np.nan, landing)
+    return TraceResult(landing_mm=landing, surface_mm=p, tir=tir, outside=outside)
+
+
+def trace_camera(
+    camera: PinholeCamera,
+    surface: Surface,
+    stack: StackConfig,
+    *,
+    rows_per_chunk: int = 256,
+) -> dict[str, NDArray[np.generic]]:
+    """Exact per-pixel truth for one camera (central ray of every pixel).
+
+    Returns
+    -------
+    dict
+        ``landing_mm`` (H, W, 2) through the interface, ``landing_flat_mm``
+        (H, W, 2) without it, ``surface_mm`` (H, W, 3) crossing point,
+        ``disp_px`` (H, W, 2) = p - q: the pixel p minus the reference pixel q
+        that sees the same pattern point (sampled at the measurement pixel p),
+        ``valid``, ``tir``, ``outside``, ``caustic`` (H, W) bool masks, where
+        ``caustic`` marks pixels whose pixel-to-pattern Jacobian changes sign
+        relative to the interface-free view (rays cross).
+    """
+    h, w = camera.height_px, camera.width_px
+    landing = np.full((h, w, 2), np.nan)
+    surf = np.full((h, w, 3), np.nan)
+    tir = np.zeros((h, w), dtype=bool)
+    outside = np.zeros((h, w), dtype=bool)
+    u_all, v_all = camera.pixel_grid()
+    for r0 in range(0, h, rows_per_chunk):
+        r1 = min(h, r0 + rows_per_chunk)
+        u = u_all[r0:r1].ravel()
+        v = v_all[r0:r1].ravel()
+        dirs = camera.ray_directions(u, v)
+        origins = np.broadcast_to(camera.centre_mm, dirs.shape)
+        res = trace_rays(np.ascontiguousarray(origins), dirs, surface, stack)
+        landing[r0:r1] = res.landing_mm.reshape(r1 - r0, w, 2)
+        surf[r0:r1] = res.surface_mm.reshape(r1 - r0, w, 3)
+        tir[r0:r1] = res.tir.reshape(r1 - r0, w)
+        outside[r0:r1] = res.outside.reshape(r1 - r0, w)
+    flat = camera.intersect_plane(u_all, v_all, 0.0)
+    q = camera.project(np.concatenate([landing, np.zeros((h, w, 1))], axis=2))
+    disp = np.stack([u_all, v_all], axis=-1) - q
+    caustic = _jacobian_sign_flip(landing, flat)
+    valid = ~(tir | outside | caustic) & np.all(np.isfinite(landing), axis=2)
+    return {
+        "landing_mm": landing,
+        "landing_flat_mm": flat,
+        "surface_mm": surf,
+        "disp_px": disp,
+        "valid": valid,
+        "tir": tir,
+        "outside": outside,
+        "caustic": caustic,
+    }
+
+
+def _jacobian_sign_flip(landing: FloatArray, flat: FloatArray) -> BoolArray:
+    """Pixels where det d(x, y)/d(u, v) has the opposite sign (or is 0) vs the flat view."""
+
+    def det(m: FloatArray) -> FloatArray:
+        xu = np.gradient(m[..., 0], axis=1)
+        xv = np.gradient(m[..., 0], axis=0)
+        yu = np.gradient(m[..., 1], axis=1)
+        yv = np.gradient(m[..., 1], axis=0)
+        return xu * yv - xv * yu
+
+    with np.errstate(invalid="ignore"):
+        flip = det(landing) * det(flat) <= 0
+    return flip & np.all(np.isfinite(landing), axis=2)

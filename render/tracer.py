@@ -1,0 +1,181 @@
+"""Geometric-mode rendering: a deterministic refracted-branch tracer on Mitsuba.
+
+Rays are generated here from the :class:`~fslab.camera.PinholeCamera` model
+(so the image and the truth use the same camera by construction), traced by
+Mitsuba's ``ray_intersect`` through the dielectric meshes, always along the
+refracted branch (a :class:`mitsuba.BSDFContext` whose type mask holds only
+``DeltaTransmission`` makes ``dielectric`` return the Snell direction with
+pdf 1; total internal reflection returns weight 0 and the ray dies), and
+return the pattern radiance where they land: no Fresnel split, no noise.
+
+Anti-aliasing uses one fixed, seeded sample pattern per pixel (the R2
+low-discrepancy sequence with a seeded Cranley-Patterson shift), and the
+per-pixel average is taken in numpy in a fixed order, so identical inputs give
+bit-identical images.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fslab.camera import PinholeCamera
+from render.backend import mitsuba
+
+__all__ = ["pixel_offsets", "render_geometric", "trace_batch"]
+
+#: Rays traced per Dr.Jit launch (memory bound: ~100 bytes per ray and bounce).
+RAYS_PER_CHUNK = 1 << 22
+
+
+def pixel_offsets(spp: int, seed: int) -> NDArray[np.float64]:
+    """Sub-pixel sample offsets, zero mean, within about [-0.5, 0.5]^2, shape (spp, 2).
+
+    ``spp == 1`` gives the pixel centre (offset 0): the central ray.
+    """
+    if spp == 1:
+        return np.zeros((1, 2))
+    g = 1.32471795724474602596  # plastic number: R2 sequence
+    alpha = np.array([1.0 / g, 1.0 / g**2])
+    shift = np.random.default_rng(seed).random(2)
+    i = np.arange(1, spp + 1)[:, None]
+    offsets = np.mod(shift + i * alpha, 1.0) - 0.5
+    # Zero mean: otherwise the effective pixel centre moves by the pattern's mean offset
+    # (up to ~0.2 px at 4 spp) and every image is shifted against the camera model.
+    return offsets - offsets.mean(axis=0)
+
+
+def trace_batch(
+    mi_scene: Any,
+    origins_mm: NDArray[np.float64],
+    dirs: NDArray[np.float64],
+    *,
+    max_depth: int,
+) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.bool_]]:
+    """Trace rays along the refracted branch until they reach the emitter.
+
+    Parameters
+    ----------
+    mi_scene : mitsuba.Scene
+    origins_mm, dirs : ndarray, shape (N, 3)
+    max_depth : int
+        Maximum number of surface interactions.
+
+    Returns
+    -------
+    radiance : ndarray (N,) float32
+        Pattern radiance (0 where the ray never reaches it).
+    landing_mm : ndarray (N, 2) float32
+        Where it reached the emitter (NaN otherwise).
+    reached : ndarray (N,) bool
+    """
+    mi = mitsuba()
+    import drjit as dr
+
+    o = origins_mm.astype(np.float32).T
+    d = dirs.astype(np.float32).T
+    ray = mi.Ray3f(mi.Point3f(o[0], o[1], o[2]), mi.Vector3f(d[0], d[1], d[2]))
+    n = origins_mm.shape[0]
+    active = dr.full(mi.Bool, True, n)
+    radiance = dr.zeros(mi.Float, n)
+    land_x = dr.full(mi.Float, np.nan, n)
+    land_y = dr.full(mi.Float, np.nan, n)
+    reached = dr.full(mi.Bool, False, n)
+    ctx = mi.BSDFContext()
+    ctx.type_mask = mi.BSDFFlags.DeltaTransmission
+    for _ in range(max_depth):
+        si = scene_hit = mi_scene.ray_intersect(ray, active)
+        emitter = si.emitter(mi_scene, active)
+        hit_em = active & scene_hit.is_valid() & (emitter != None)  # noqa: E711 (Dr.Jit pointer)
+        value = emitter.eval(si, hit_em)
+        radiance = dr.select(hit_em, value[0], radiance)
+        land_x = dr.select(hit_em, si.p.x, land_x)
+        land_y = dr.select(hit_em, si.p.y, land_y)
+        reached |= hit_em
+        active &= si.is_valid() & ~hit_em
+        bsdf = si.bsdf(ray)
+        bs, weight = bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5, 0.5), active)
+        active &= (bs.pdf > 0) & (weight[0] > 0)
+        # Continue *along* the refracted ray: Mitsuba's spawn_ray offsets the origin along
+        # the normal by (1 + max|p|) * RayEpsilon (~5e-4 mm here), which shifts the landing
+        # point laterally by that times tan(theta_t); an offset along the ray does not.
+        wo = si.to_world(bs.wo)
+        eps = (1.0 + dr.max(dr.abs(si.p))) * mi.math.RayEpsilon
+        cos_n = dr.maximum(dr.abs(dr.dot(wo, si.n)), 1e-2)
+        ray = mi.Ray3f(si.p + wo * (eps / cos_n), wo)
+        dr.eval(ray, active, radiance, land_x, land_y, reached)
+        if not dr.any(active):
+            break
+    landing = np.stack([np.asarray(land_x), np.asarray(land_y)], axis=1)
+    return np.asarray(radiance, dtype=np.float32), landing.astype(np.float32), np.asarray(reached)
+
+
+def render_geometric(
+    mi_scene: Any,
+    camera: PinholeCamera,
+    *,
+    spp: int,
+    seed: int,
+    max_depth: int,
+    start_z_mm: float,
+    progress: Callable[[int], None] | None = None,
+    return_landing: bool = False,
+) -> dict[str, NDArray[Any]]:
+    """Render one camera image in geometric mode.
+
+    Parameters
+    ----------
+    mi_scene : mitsuba.Scene
+    camera : PinholeCamera
+    spp : int
+        Samples per pixel (1 = central rays only).
+    seed : int
+        Seed of the sub-pixel pattern.
+    max_depth : int
+    start_z_mm : float
+        Rays are advanced in float64 from the pinhole to this height (above
+        everything in the scene) before they go to Mitsuba's float32 tracer,
+        which keeps single-precision round-off at the pattern far below 1e-4 px.
+    progress : callable, optional
+        Called with the number of rows finished after each chunk.
+    return_landing : bool
+        Also return the per-sample landing points averaged per pixel
+        (meaningful with ``spp == 1``: the central ray).
+
+    Returns
+    -------
+    dict
+        ``image`` (H, W) float32; with ``return_landing``: ``landing_mm``
+        (H, W, 2) and ``reached`` (H, W) bool.
+    """
+    h, w = camera.height_px, camera.width_px
+    offsets = pixel_offsets(spp, seed)
+    rows_per_chunk = max(1, RAYS_PER_CHUNK // (w * spp))
+    image = np.zeros((h, w), dtype=np.float32)
+    landing = np.full((h, w, 2), np.nan, dtype=np.float32) if return_landing else None
+    reached_img = np.zeros((h, w), dtype=bool) if return_landing else None
+    cols = np.arange(w, dtype=np.float64)
+    for r0 in range(0, h, rows_per_chunk):
+        r1 = min(h, r0 + rows_per_chunk)
+        rows = np.arange(r0, r1, dtype=np.float64)
+        # Order: row, column, sample (sample fastest) so the per-pixel mean is a reshape.
+        u = (cols[None, :, None] + offsets[None, None, :, 0]) + 0.0 * rows[:, None, None]
+        v = rows[:, None, None] + offsets[None, None, :, 1] + 0.0 * cols[None, :, None]
+        dirs = camera.ray_directions(u.ravel(), v.ravel())
+        t = (start_z_mm - camera.centre_mm[2]) / dirs[:, 2]
+        origins = camera.centre_mm + t[:, None] * dirs
+        rad, land, reached = trace_batch(mi_scene, origins, dirs, max_depth=max_depth)
+        image[r0:r1] = rad.reshape(r1 - r0, w, spp).mean(axis=2, dtype=np.float64)
+        if landing is not None and reached_img is not None:
+            landing[r0:r1] = land.reshape(r1 - r0, w, spp, 2).mean(axis=2)
+            reached_img[r0:r1] = reached.reshape(r1 - r0, w, spp).all(axis=2)
+        if progress is not None:
+            progress(r1 - r0)
+    out: dict[str, NDArray[Any]] = {"image": image}
+    if landing is not None and reached_img is not None:
+        out["landing_mm"] = landing
+        out["reached"] = reached_img
+    return out

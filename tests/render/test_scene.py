@@ -1,0 +1,81 @@
+"""Scene files: loading, defaults, overrides and one-line errors for bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from render.scene import apply_overrides, load_scene, scene_from_dict
+from tests.render._scenes import small_scene_dict
+
+SCENES = sorted((Path(__file__).resolve().parents[2] / "scenes").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", SCENES, ids=[p.stem for p in SCENES])
+def test_shipped_scenes_load(path: Path) -> None:
+    scene = load_scene(path)
+    assert scene.name == path.stem
+    assert set(scene.cameras.camera_angles()) == {"vertical", "left", "right"}
+    d = scene.to_dict()
+    assert d["interface"]["kind"] == scene.interface.kind
+
+
+def test_thesis_defaults() -> None:
+    scene = load_scene(Path(SCENES[0]).parent / "plexiglas_wave_orx.toml")
+    cams = scene.cameras
+    assert cams.distance_mm == 1600 and cams.focal_length_mm == 200
+    assert cams.resolution_px == 2048
+    # 7.4 um pixels at 1600 mm with f = 200 mm: ~0.052 mm/px (thesis calibration: 0.0532)
+    assert cams.mm_per_px == pytest.approx(0.0518, abs=5e-4)
+    assert scene.calibration.shift_mm == 1.87
+    assert scene.pattern.density == 0.40 and scene.pattern.dot_diameter_mm == 0.2
+
+
+def test_resolution_keeps_field_of_view() -> None:
+    scene = load_scene(Path(SCENES[0]).parent / "plexiglas_wave_orx.toml", resolution_px=512)
+    assert scene.cameras.resolution_px == 512
+    assert scene.cameras.mm_per_px * 512 == pytest.approx(0.0518 * 2048, rel=1e-2)
+
+
+def test_set_override_is_validated() -> None:
+    base = small_scene_dict({"kind": "cosine", "mean_height_mm": 10.0, "amplitude_mm": 0.5,
+                             "wavelength_mm": 20.0})
+    data = apply_overrides(base, ["interface.mean_height_mm=12", "stack.index=1.33",
+                                  "cameras.stereo_angles_deg=[-5, 5]"])
+    scene = scene_from_dict(data)
+    assert scene.interface.mean_height_mm == 12.0
+    assert scene.stack.index == 1.33
+    assert scene.cameras.stereo_angles_deg == (-5.0, 5.0)
+    assert base["interface"]["mean_height_mm"] == 10.0  # the input is not mutated
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        (["stack.index=0.8"], r"stack\.index=0\.8 .*1 <= n <= 4"),
+        (["interface.height_mm=-2"], r"height_mm"),
+        (["interface.height_mm=0.01"], r"pierces the slab bottom"),
+        (["stack.thickness_mm=3"], r"stack\.thickness_mm: unknown field"),
+        (["cameras.pixel_pitch_um=200"], r"camera 'vertical' does not see the pattern"),
+        (["cameras.distance_mm=100", "cameras.focal_length_mm=20",
+          "interface.height_mm=150"], r"not above the interface|distance_mm"),
+        (["render.mode=\"fancy\""], r"render\.mode"),
+        (["cameras.resolution_px=3"], r"resolution_px"),
+        (["bogus=1"], r"bogus: unknown scene section"),
+    ],
+)
+def test_bad_input_one_line_error(overrides: list[str], match: str) -> None:
+    base = small_scene_dict({"kind": "flat", "height_mm": 5.0})
+    with pytest.raises(ValueError, match=match) as info:
+        scene_from_dict(apply_overrides(base, overrides))
+    assert "\n" not in str(info.value)
+
+
+def test_missing_interface_and_file() -> None:
+    with pytest.raises(ValueError, match="interface"):
+        scene_from_dict({"name": "x"})
+    with pytest.raises(ValueError, match="not found"):
+        load_scene("/nonexistent/scene.toml")
+    with pytest.raises(ValueError, match="FIELD=VALUE"):
+        apply_overrides({}, ["novalue"])
