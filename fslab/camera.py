@@ -89,7 +89,8 @@ class PinholeCamera:
     def __post_init__(self) -> None:
         if self.width_px < 1 or self.height_px < 1:
             raise ValueError(
-                f"PinholeCamera.width_px/height_px={self.width_px}x{self.height_px} px: must be >= 1"
+                f"PinholeCamera.width_px/height_px={self.width_px}x{self.height_px} px: "
+                "must be >= 1"
             )
         if self.fx_px <= 0 or self.fy_px <= 0:
             raise ValueError(f"PinholeCamera.fx_px={self.fx_px}: focal length must be > 0 px")

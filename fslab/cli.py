@@ -1,7 +1,8 @@
 """The ``fslab`` command line.
 
-Subcommands: ``render`` (scene file to run directory) and ``demo`` (the
-default scene end to end). Every subcommand has ``--help``; bad input gives a
+Subcommands: ``render`` (scene file to run directory), ``reconstruct`` (run
+directory to height map and scores) and ``demo`` (the default scene end to
+end). Every subcommand has ``--help``; bad input gives a
 one-line reason and exit status 2, and leaves no half-written output.
 """
 
@@ -19,7 +20,7 @@ SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
 DEFAULT_SCENE = SCENES_DIR / "plexiglas_wave_orx.toml"
 
 
-def _add_render(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_render(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "render",
         help="render a scene file into a run directory",
@@ -59,7 +60,72 @@ def _add_render(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
-def _add_demo(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _window(text: str) -> tuple[int, int]:
+    """Parse ``WxH`` (width x height, px) into PIV's (height, width)."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--window {text!r}: expected WIDTHxHEIGHT in px, e.g. 36x50"
+        ) from None
+    return (h, w)
+
+
+def _add_reconstruct(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "reconstruct",
+        help="reconstruct the interface height from a run directory",
+        description=(
+            "Run a reconstruction method on a run directory (rendered by `fslab render`, or "
+            "real images laid out the same way) and write RUN/recon/<method>/: height map, "
+            "PIV vectors, metrics.json (errors against the exact surface when the run has "
+            "truth) and figures. fsss: Free-Surface Synthetic Schlieren (Moisy et al. 2009) "
+            "with the vertical camera, flat_reference -> measurement."
+        ),
+        epilog="example: fslab reconstruct runs/orx --method fsss --window 36x50",
+    )
+    p.add_argument("run", type=Path, help="run directory")
+    p.add_argument("--method", choices=["fsss"], default="fsss", help="reconstruction method")
+    p.add_argument("--window", type=_window, metavar="WxH",
+                   help="final PIV window width x height in px (default: 36 along the wave, "
+                        "50 across it for a cosine wave; 36x36 otherwise)")
+    p.add_argument("--overlap", type=float, default=0.5, help="window overlap (default 0.5)")
+    p.add_argument("--passes", type=int, default=3, help="coarse-to-fine PIV passes (default 3)")
+    p.add_argument("--no-correction", action="store_true",
+                   help="plain linear FS-SS: no finite-amplitude correction")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+
+def _cmd_reconstruct(args: argparse.Namespace) -> int:
+    from reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
+
+    settings = FSSSRunSettings(window_px=args.window, overlap=args.overlap,
+                               n_passes=args.passes,
+                               finite_amplitude_correction=not args.no_correction)
+    report = reconstruct_fsss(args.run, settings, progress=not args.quiet,
+                              figures=not args.no_figures)
+    print(_summary(report))
+    print(f"wrote {Path(args.run) / 'recon' / report['method']}")
+    return 0
+
+
+def _summary(report: dict[str, object]) -> str:
+    m = report["metrics"]
+    assert isinstance(m, dict)
+    parts = [f"RMS error {m['rms_error_mm']:.4f} mm",
+             f"mean height error {m['mean_height_error_rel_pct']:+.3f} %"]
+    if m.get("amplitude_error_rel_pct") is not None:
+        parts.append(f"amplitude {m['amplitude_error_rel_pct']:+.2f} %")
+    if m.get("wavelength_error_rel_pct") is not None:
+        parts.append(f"wavelength {m['wavelength_error_rel_pct']:+.2f} %")
+    piv = report.get("piv_error_vs_truth")
+    if isinstance(piv, dict) and "rms_px" in piv:
+        parts.append(f"PIV RMS {piv['rms_px']:.3f} px")
+    return f"{report['method']} on {report['scene']}: " + ", ".join(parts)
+
+
+def _add_demo(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "demo",
         help="render the default scene (Plexiglas wave OrX) and summarise it",
@@ -125,9 +191,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_render(sub)
+    _add_reconstruct(sub)
     _add_demo(sub)
     args = parser.parse_args(argv)
-    handlers = {"render": _cmd_render, "demo": _cmd_demo}
+    handlers = {"render": _cmd_render, "reconstruct": _cmd_reconstruct, "demo": _cmd_demo}
     from render.backend import BackendError
 
     try:

@@ -151,7 +151,7 @@ class RunWriter:
         """Store ``truth/<name>.npz`` (compressed)."""
         d = self.tmp / "truth"
         d.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(d / f"{name}.npz", **arrays)
+        np.savez_compressed(d / f"{name}.npz", allow_pickle=False, **arrays)
 
     def path(self, *parts: str) -> Path:
         """A path inside the (temporary) run directory, parents created."""

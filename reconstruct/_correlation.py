@@ -117,13 +117,13 @@ def _centre(
     """
     a = np.asarray(win, dtype=np.float32)
     if weight is None:
-        a = a - a.mean(axis=(1, 2), dtype=np.float64, keepdims=True).astype(np.float32)
+        a = a - a.mean(axis=(1, 2), keepdims=True)
     else:
         m = weight.astype(np.float32)
-        n = m.sum(axis=(1, 2), dtype=np.float64, keepdims=True)
-        mean = (a * m).sum(axis=(1, 2), dtype=np.float64, keepdims=True) / np.maximum(n, 1.0)
-        a = (a - mean.astype(np.float32)) * m
-    energy = np.einsum("nij,nij->n", a, a, dtype=np.float64)
+        n = m.sum(axis=(1, 2), keepdims=True)
+        mean = (a * m).sum(axis=(1, 2), keepdims=True) / np.maximum(n, 1.0)
+        a = (a - mean) * m
+    energy = np.square(a).sum(axis=(1, 2), dtype=np.float64)
     return a, energy
 
 

@@ -58,7 +58,8 @@ class GridInterpolant:
     continued by its second-order Taylor expansion at the nearest edge point:
     a constant continuation would bias edge vectors in any gradient, a linear
     one in any curvature (about 0.03 px at the edge of a 3 px, 200 px
-    wavelength sinusoid with 32 px windows).
+    wavelength sinusoid with 32 px windows).  Extrapolated values are clipped
+    to the grid's value range widened by 25 % of it on each side.
     """
 
     def __init__(
@@ -77,6 +78,9 @@ class GridInterpolant:
         if x.size == 1:
             x = np.array([x[0] - 1.0, x[0] + 1.0])
             z = np.hstack([z, z])
+        lo, hi = float(z.min()), float(z.max())
+        margin = 0.25 * (hi - lo)
+        self._v_lim = (lo - margin, hi + margin)
         self._y_lim = (float(y[0]), float(y[-1]))
         self._x_lim = (float(x[0]), float(x[-1]))
         self._ky, self._kx = min(3, y.size - 1), min(3, x.size - 1)
@@ -139,6 +143,13 @@ class GridInterpolant:
             out[np.ix_(rows, cols)] += (
                 spl(yc[rows], xc[cols], dx=1, dy=1) * dy[rows, None] * dx[None, cols]
             )
+        # Extrapolation is bounded: within 25 % of the grid's value range beyond
+        # it (a linear gradient continued half a step stays well inside), so a
+        # badly resolved coarse grid cannot throw the predictor off the image.
+        if rows.size:
+            out[rows, :] = np.clip(out[rows, :], *self._v_lim)
+        if cols.size:
+            out[:, cols] = np.clip(out[:, cols], *self._v_lim)
         return out
 
 

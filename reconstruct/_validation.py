@@ -9,7 +9,8 @@ the median residual of those neighbours::
 for each component (``Um``: median of the neighbours, centre excluded).  The
 two components are combined as ``sqrt(r_u*² + r_v*²)``; a vector is an outlier
 when that exceeds the threshold (2 with eps = 0.1 px and a 3 x 3 neighbourhood
-in the paper).  NaN entries (masked windows, earlier outliers) are ignored as
+in the paper) and, by default, also disagrees with a curvature-exact
+reference built from its neighbours (see ``normalized_median_test``).  NaN entries (masked windows, earlier outliers) are ignored as
 neighbours and never flagged.  At the edge of the grid the neighbourhood is
 completed by linear extrapolation (odd reflection), see ``_neighbours``; at the
 rim of an interior masked region it is not (one-sided neighbourhood).
@@ -26,6 +27,7 @@ import numpy.typing as npt
 from scipy import ndimage
 
 __all__ = [
+    "directional_estimates",
     "fill_nan",
     "iterative_median_test",
     "normalized_median_test",
@@ -78,6 +80,7 @@ def normalized_median_test(
     eps_px: float = 0.1,
     radius: int = 1,
     min_neighbours: int = 3,
+    curvature_check: bool = True,
 ) -> BoolArray:
     """Flag outliers with the normalized median test (Westerweel & Scarano 2005).
 
@@ -93,6 +96,18 @@ def normalized_median_test(
         Neighbourhood half-size: 1 gives the 3 x 3 neighbourhood.
     min_neighbours : int
         Vectors with fewer valid neighbours are not tested (not flagged).
+    curvature_check : bool
+        Confirm each flagged vector against a curvature-exact reference: the
+        median of the :func:`directional_estimates` built from the unflagged
+        vectors, with the same normalisation ``rm + eps``.  A vector that
+        agrees with it (normalised residual <= threshold) is kept.  The plain
+        3 x 3 median is biased at the crest of a smooth wave by the
+        neighbour-to-neighbour curvature, which on clean data exceeds
+        ``threshold * eps`` (0.2 px) once a wave of a few px amplitude is
+        sampled with fewer than ~15 points per wavelength; without the check
+        every crest would be "replaced" by a worse value.  A true outlier
+        disagrees with both references and stays flagged, clusters included
+        (their members are all excluded from the second reference).
 
     Returns
     -------
@@ -105,13 +120,25 @@ def normalized_median_test(
     nv = _neighbours(v, radius)
     count = np.sum(np.isfinite(nu) & np.isfinite(nv), axis=-1)
     score = np.zeros(u.shape)
+    norms = []
     for comp, nb in ((u, nu), (v, nv)):
         med = _nanmedian_last(nb)
         res = _nanmedian_last(np.abs(nb - med[..., None]))
-        score += ((comp - med) / (res + eps_px)) ** 2
+        norms.append(res + eps_px)
+        score += ((comp - med) / norms[-1]) ** 2
     with np.errstate(invalid="ignore"):
         bad = np.sqrt(score) > threshold
-    return bad & np.isfinite(u) & np.isfinite(v) & (count >= min_neighbours)
+    bad &= np.isfinite(u) & np.isfinite(v) & (count >= min_neighbours)
+    if curvature_check and bad.any():
+        uc = np.where(bad, np.nan, u)
+        vc = np.where(bad, np.nan, v)
+        ru = _nanmedian_last(directional_estimates(uc))
+        rv = _nanmedian_last(directional_estimates(vc))
+        with np.errstate(invalid="ignore"):
+            s2 = np.hypot((u - ru) / norms[0], (v - rv) / norms[1])
+            agrees = np.isfinite(s2) & (s2 <= threshold)
+        bad &= ~agrees
+    return bad
 
 
 def iterative_median_test(
@@ -122,6 +149,7 @@ def iterative_median_test(
     threshold: float = 2.0,
     eps_px: float = 0.1,
     radius: int = 1,
+    curvature_check: bool = True,
 ) -> BoolArray:
     """Repeat the normalized median test, removing the outliers found so far.
 
@@ -138,13 +166,52 @@ def iterative_median_test(
     vv = np.array(v, dtype=np.float64)
     flagged = np.zeros(uu.shape, dtype=bool)
     for _ in range(max(1, iterations)):
-        new = normalized_median_test(uu, vv, threshold=threshold, eps_px=eps_px, radius=radius)
+        new = normalized_median_test(uu, vv, threshold=threshold, eps_px=eps_px, radius=radius,
+                                     curvature_check=curvature_check)
         if not new.any():
             break
         flagged |= new
         uu[new] = np.nan
         vv[new] = np.nan
     return flagged
+
+
+def _odd_pad(field: FloatArray, width: int) -> FloatArray:
+    """Pad by odd reflection (linear extrapolation) where an axis is long enough."""
+    f = np.asarray(field, dtype=np.float64)
+    for axis in (0, 1):
+        pw = [(0, 0), (0, 0)]
+        pw[axis] = (width, width)
+        if f.shape[axis] > width:
+            f = np.pad(f, pw, mode="reflect", reflect_type="odd")
+        else:
+            f = np.pad(f, pw, constant_values=np.nan)
+    return f
+
+
+def directional_estimates(field: FloatArray) -> FloatArray:
+    """Estimates of every grid value from its neighbours along 4 lines: ``(ny, nx, 4)``.
+
+    Along each line through the point (row, column, both diagonals) the value
+    is estimated from the neighbours at ±1 and ±2 steps with the cubic-exact
+    stencil ``(4 (u₋₁ + u₊₁) - (u₋₂ + u₊₂)) / 6``, or from ±1 alone
+    (``(u₋₁ + u₊₁) / 2``, linear-exact) when a ±2 neighbour is missing.  The
+    centre value itself is never used.  Unlike the neighbour median, these
+    estimates are not biased at the crest of a smooth wave: for a sinusoid
+    sampled with 10 points per wavelength the cubic stencil is 2.4 % low at the
+    crest, the 3 x 3 median of a 1-D wave 19 %.  Missing lines give NaN.
+    """
+    ny, nx = field.shape
+    f = _odd_pad(field, 2)
+    out = []
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        def at(k: int, dy: int = dy, dx: int = dx) -> FloatArray:
+            return f[2 + k * dy : 2 + k * dy + ny, 2 + k * dx : 2 + k * dx + nx]
+
+        lin = 0.5 * (at(1) + at(-1))
+        cub = (4.0 * (at(1) + at(-1)) - (at(2) + at(-2))) / 6.0
+        out.append(np.where(np.isfinite(cub), cub, lin))
+    return np.stack(out, axis=-1)
 
 
 def replace_outliers(
@@ -155,12 +222,13 @@ def replace_outliers(
     radius: int = 1,
     max_iter: int = 50,
 ) -> tuple[FloatArray, FloatArray, BoolArray]:
-    """Replace outliers by the median of their valid neighbours, iteratively.
+    """Replace outliers from their valid neighbours, iteratively.
 
-    Each round fills the outliers that have at least one valid neighbour (the
-    median of the neighbours valid at the start of the round), so holes are
-    filled from their rim inward.  Entries that are NaN and not outliers
-    (masked windows) are never filled and never used.
+    Each round fills the outliers that can be estimated from neighbours valid
+    at the start of the round: the median of the :func:`directional_estimates`
+    where any exists, else the median of the valid neighbours within
+    ``radius``.  Holes are thus filled from their rim inward.  Entries that
+    are NaN and not outliers (masked windows) are never filled and never used.
 
     Returns
     -------
@@ -178,10 +246,13 @@ def replace_outliers(
     for _ in range(max_iter):
         if not todo.any():
             break
-        nu = _neighbours(uu, radius)
-        nv = _neighbours(vv, radius)
-        mu = _nanmedian_last(nu)
-        mv = _nanmedian_last(nv)
+        mu = _nanmedian_last(directional_estimates(uu))
+        mv = _nanmedian_last(directional_estimates(vv))
+        med_u = _nanmedian_last(_neighbours(uu, radius))
+        med_v = _nanmedian_last(_neighbours(vv, radius))
+        use_dir = np.isfinite(mu) & np.isfinite(mv)
+        mu = np.where(use_dir, mu, med_u)
+        mv = np.where(use_dir, mv, med_v)
         fill = todo & np.isfinite(mu) & np.isfinite(mv)
         if not fill.any():
             break

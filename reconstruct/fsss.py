@@ -27,7 +27,7 @@ Sign check (2-D Snell, vertical ray): a surface rising toward +x
 (∂h/∂x = θ > 0) has its normal tilted toward −x; a vertical ray refracts
 toward the normal's downward continuation, i.e. toward +x, by (1 − n₁/n₂)θ,
 so the pixel above x_s sees the pattern point x_s + α h θ.  That point was
-seen at x_s + α h θ in the reference image, so the apparent displacement is
+seen at x_s + α h θ in the reference image (L → ∞), so the apparent displacement is
 δr = −α h θ: *the pattern appears shifted toward −x, downhill*, and
 ∇h = −δr / h* with h* > 0.  ``tests/reconstruct/test_fsss.py`` checks it
 with the exact ray trace :func:`_forward_displacement`.
@@ -52,7 +52,9 @@ X₀(1 − D/L) with the apparent-depth shift D = Σ_all t (1 − n₁/n) (liqui
 included).  Wavy interface h = h_p + η of slope θ: the liquid ray is at
 kβ + αθ (k = n₁/n₂, α = 1 − k) and lands at
 X₀(1 − D/L) − αβη + αθ(h_pm + η).  Equating the landing points of the
-measurement pixel p and the reference pixel q and keeping first-order terms,
+measurement pixel p and the reference pixel q, keeping first-order terms and
+dropping αβη (relative size β η / (h_pm θ) ~ β / (κ h_pm), 0.5 % at the edge
+of the thesis field),
 
     δr = p − q = −α h_pm θ / (1 − D/L)   ⇒   h* = α h_pm / (1 − D/L).
 
@@ -113,7 +115,9 @@ from scipy.sparse.linalg import spsolve
 __all__ = [
     "FSSSGeometry",
     "FSSSResult",
+    "IntegrationMethod",
     "Layer",
+    "SamplePosition",
     "equivalent_height_mm",
     "fsss_height",
     "gradient_from_displacement",

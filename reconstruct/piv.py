@@ -3,7 +3,7 @@
 Pipeline (one call of :func:`piv`):
 
 1. Coarse-to-fine passes: window sizes from ``initial_window_px`` (default
-   ``2**(n_passes-1)`` times the final window) down to ``window_px``.  The first
+   twice the final window) down to ``window_px``, spaced geometrically.  The first
    pass correlates the undeformed images.
 2. Every later pass interpolates the previous displacement field to every
    pixel (bicubic spline), deforms both images symmetrically by ``∓d/2``
@@ -115,8 +115,9 @@ class PIVSettings:
         (1 = single pass).  1..8.
     initial_window_px : (int, int) or None
         Window of the first pass (each side >= the final one).  Default
-        ``window_px * 2**(n_passes - 1)``; intermediate passes are spaced
-        geometrically.  A coarse window larger than the image is clipped to it.
+        ``2 * window_px`` (a displacement range of about half the final
+        window); intermediate passes are spaced geometrically, e.g. 64, 45,
+        32 px for three passes.  A coarse window larger than the image is clipped to it.
     max_refine : int
         Extra passes at the final window size (0..20), stopped early when the
         RMS change of the field between two passes is below ``convergence_px``.
@@ -176,7 +177,7 @@ class PIVSettings:
     overlap: float = 0.5
     n_passes: int = 3
     initial_window_px: tuple[int, int] | None = None
-    max_refine: int = 2
+    max_refine: int = 4
     convergence_px: float = 0.01
     subpixel: SubpixelMethod = "gauss3"
     correlation: CorrelationMode = "circular"
@@ -398,7 +399,7 @@ def _check_window_fits(shape: tuple[int, int], window: tuple[int, int]) -> None:
 def _pass_windows(settings: PIVSettings, shape: tuple[int, int]) -> list[tuple[int, int]]:
     n = settings.n_passes
     final = settings.window_px
-    init = settings.initial_window_px or (final[0] * 2 ** (n - 1), final[1] * 2 ** (n - 1))
+    init = settings.initial_window_px or (2 * final[0], 2 * final[1])
     out: list[tuple[int, int]] = []
     for i in range(n):
         t = i / (n - 1) if n > 1 else 1.0
@@ -460,6 +461,17 @@ def _gather(img: npt.NDArray[np.generic], tops: npt.NDArray[np.intp],
     return view[tops, lefts]
 
 
+def _window_sums(img: BoolArray, tops: npt.NDArray[np.intp], lefts: npt.NDArray[np.intp],
+                 window: tuple[int, int]) -> npt.NDArray[np.int64]:
+    """Number of True pixels in each window, from an integral image."""
+    h, w = window
+    sat = np.zeros((img.shape[0] + 1, img.shape[1] + 1), dtype=np.int64)
+    np.cumsum(np.cumsum(img, axis=0, dtype=np.int64), axis=1, out=sat[1:, 1:])
+    out: npt.NDArray[np.int64] = (sat[tops + h, lefts + w] - sat[tops, lefts + w]
+                                  - sat[tops + h, lefts] + sat[tops, lefts])
+    return out
+
+
 @dataclass
 class _PassOutput:
     u: FloatArray  # (ny, nx) after validation; outliers replaced, masked NaN
@@ -491,51 +503,75 @@ def _correlate_grid(
     dv = np.full(ny * nx, np.nan)
     pr = np.full(ny * nx, np.nan)
     usable = np.zeros(ny * nx, dtype=bool)
-    for s in range(0, ny * nx, per_chunk):
-        idx = np.arange(s, min(s + per_chunk, ny * nx))
-        iy, ix = np.divmod(idx, nx)
-        ta, la = grid.top[iy], grid.left[ix]
-        tb, lb = ta, la
-        if offset_a is not None and offset_b is not None:
-            ta, la = ta + offset_a[0][iy, ix], la + offset_a[1][iy, ix]
-            tb, lb = tb + offset_b[0][iy, ix], lb + offset_b[1][iy, ix]
-        wa = _gather(img_a, ta, la, grid.window)
-        wb = _gather(img_b, tb, lb, grid.window)
-        ma = None if wgt_a is None else _gather(wgt_a, ta, la, grid.window)
-        mb = None if wgt_b is None else _gather(wgt_b, tb, lb, grid.window)
-        # After deformation pixel (i, j) of both windows shows the same pattern
-        # point, so a pixel counts only where it is valid in both.
-        both = mb if ma is None else (ma if mb is None else ma & mb)
-        res = correlate_windows(wa, wb, weight_a=both, weight_b=both, mode=settings.correlation,
-                                subpixel=settings.subpixel)
-        ok = res.usable.copy()
-        if both is not None:
-            ok &= both.mean(axis=(1, 2)) >= settings.min_valid_fraction
-        du[idx] = np.where(ok, res.dx_px, np.nan)
-        dv[idx] = np.where(ok, res.dy_px, np.nan)
-        pr[idx] = np.where(ok, res.peak_ratio, np.nan)
-        usable[idx] = ok
+    iy, ix = np.divmod(np.arange(ny * nx), nx)
+    ta, la = grid.top[iy], grid.left[ix]
+    tb, lb = ta, la
+    if offset_a is not None and offset_b is not None:
+        ta, la = ta + offset_a[0][iy, ix], la + offset_a[1][iy, ix]
+        tb, lb = tb + offset_b[0][iy, ix], lb + offset_b[1][iy, ix]
+    # Valid-pixel counts from integral images: fully valid windows take the
+    # fast unweighted path, nearly empty ones are skipped, only the partial
+    # ones (image edges, mask rims) gather their masks.
+    full_count = h * w
+    count = np.full(ny * nx, full_count)
+    for wgt, t, lft in ((wgt_a, ta, la), (wgt_b, tb, lb)):
+        if wgt is not None:
+            count = np.minimum(count, _window_sums(wgt, t, lft, grid.window))
+    full = count == full_count
+    partial = ~full & (count >= settings.min_valid_fraction * full_count)
+    for group, weighted in ((np.flatnonzero(full), False), (np.flatnonzero(partial), True)):
+        for s in range(0, group.size, per_chunk):
+            idx = group[s : s + per_chunk]
+            wa = _gather(img_a, ta[idx], la[idx], grid.window)
+            wb = _gather(img_b, tb[idx], lb[idx], grid.window)
+            both: BoolArray | None = None
+            if weighted:
+                # After deformation pixel (i, j) of both windows shows the same
+                # pattern point, so a pixel counts only where valid in both.
+                ones = np.ones((idx.size, h, w), dtype=bool)
+                ma = ones if wgt_a is None else _gather(wgt_a, ta[idx], la[idx], grid.window)
+                mb = ones if wgt_b is None else _gather(wgt_b, tb[idx], lb[idx], grid.window)
+                both = ma & mb
+            res = correlate_windows(wa, wb, weight_a=both, weight_b=both,
+                                    mode=settings.correlation, subpixel=settings.subpixel)
+            ok = res.usable.copy()
+            if both is not None:
+                ok &= both.mean(axis=(1, 2)) >= settings.min_valid_fraction
+            du[idx] = np.where(ok, res.dx_px, np.nan)
+            dv[idx] = np.where(ok, res.dy_px, np.nan)
+            pr[idx] = np.where(ok, res.peak_ratio, np.nan)
+            usable[idx] = ok
     shape = (ny, nx)
     return du.reshape(shape), dv.reshape(shape), pr.reshape(shape), usable.reshape(shape)
 
 
-def _validate(u: FloatArray, v: FloatArray, pr: FloatArray, usable: BoolArray,
-              settings: PIVSettings) -> _PassOutput:
-    outlier = np.zeros(u.shape, dtype=bool)
+def _validate(pu: FloatArray | float, pv: FloatArray | float, du: FloatArray, dv: FloatArray,
+              pr: FloatArray, usable: BoolArray, settings: PIVSettings) -> _PassOutput:
+    """Validate and replace on the *correction* ``(du, dv)`` to the predictor ``(pu, pv)``.
+
+    The vector is ``d = p + du``.  Testing ``du`` rather than ``d`` removes the
+    large-scale structure the predictor already holds: with exact synthetic
+    data the 3 x 3 test on ``d`` itself flags the crest of every smooth wave
+    whose neighbour-to-neighbour curvature exceeds ~2 eps (0.2 px), and the
+    neighbour median that replaces it is then biased by that curvature.  An
+    outlier becomes ``p + median(du of its neighbours)``.  In the first pass
+    ``p = 0``: the classic test on ``d``.
+    """
+    outlier = np.zeros(du.shape, dtype=bool)
     if settings.min_peak_ratio is not None:
         outlier |= usable & ~(pr >= settings.min_peak_ratio)
-    uo = np.where(outlier, np.nan, u)
-    vo = np.where(outlier, np.nan, v)
+    uo = np.where(outlier, np.nan, du)
+    vo = np.where(outlier, np.nan, dv)
     if settings.validation == "normalized_median":
         outlier |= iterative_median_test(
             uo, vo, iterations=settings.validation_iterations,
             threshold=settings.median_threshold, eps_px=settings.median_eps_px,
             radius=settings.median_radius,
         )
-        uo = np.where(outlier, np.nan, u)
-        vo = np.where(outlier, np.nan, v)
+        uo = np.where(outlier, np.nan, du)
+        vo = np.where(outlier, np.nan, dv)
     ur, vr, replaced = replace_outliers(uo, vo, outlier, radius=settings.median_radius)
-    return _PassOutput(ur, vr, uo, vo, usable, outlier, replaced, pr)
+    return _PassOutput(pu + ur, pv + vr, pu + uo, pv + vo, usable, outlier, replaced, pr)
 
 
 def _predictor(
@@ -611,7 +647,7 @@ def piv(
         grid = _make_grid((a.shape[0], a.shape[1]), window, settings.overlap)
         if pred is None:
             du, dv, pr, usable = _correlate_grid(a, b, m, m, grid, settings)
-            return grid, _validate(du, dv, pr, usable, settings)
+            return grid, _validate(0.0, 0.0, du, dv, pr, usable, settings)
         pu = pred[0](grid.y_px, grid.x_px)
         pv = pred[1](grid.y_px, grid.x_px)
         if settings.deformation == "symmetric":
@@ -623,7 +659,7 @@ def piv(
                 valid=m, row_range=grid.row_range, col_range=grid.col_range,
             )
             du, dv, pr, usable = _correlate_grid(ad, bd, va, vb, grid, settings)
-            return grid, _validate(pu + du, pv + dv, pr, usable, settings)
+            return grid, _validate(pu, pv, du, dv, pr, usable, settings)
         # Integer window offset, split between the two images.
         sy = np.rint(pv).astype(np.intp)
         sx = np.rint(pu).astype(np.intp)
@@ -636,7 +672,7 @@ def piv(
         vp = np.pad(vm, pad)  # outside the image: invalid
         shifted = _Grid(grid.window, grid.top + pad, grid.left + pad)
         du, dv, pr, usable = _correlate_grid(ap, bp, vp, vp, shifted, settings, oa, ob)
-        return grid, _validate(sx + du, sy + dv, pr, usable, settings)
+        return grid, _validate(pu, pv, sx - pu + du, sy - pv + dv, pr, usable, settings)
 
     history: list[float] = []
     ran: list[tuple[int, int]] = []

@@ -150,7 +150,7 @@ def select_variant(variant: str | None = None) -> str:
             # A tiny kernel: fails here, with a Python error, if the backend is unusable.
             _ = dr.sum(dr.arange(mi.Float, 4) * 2.0)
             dr.eval(_)
-        except Exception as exc:  # noqa: BLE001 - any failure means "try the next one"
+        except Exception as exc:
             errors.append(f"{name}: {type(exc).__name__}: {exc}".splitlines()[0])
             continue
         _selected["variant"] = name

@@ -102,7 +102,8 @@ class _SceneCache:
             self.timings[f"mesh_{surface.kind}_s"] = time.perf_counter() - t0
             top = parts[0][0]
             err = mesh_error(surface, top)
-            self.mesh_stats[surface.kind if surface is self.scene.interface else "flat_reference"] = {
+            name = surface.kind if surface is self.scene.interface else "flat_reference"
+            self.mesh_stats[name] = {
                 "top_vertices": len(top.vertices_mm),
                 "top_faces": len(top.faces),
                 **{k: float(v) for k, v in err.items()},
@@ -220,7 +221,7 @@ def mesh_check(
 def _height_truth(scene: Scene) -> dict[str, NDArray[np.float64]]:
     fx, fy = scene.stack.footprint_mm
     step = scene.cameras.mm_per_px
-    nx, ny = int(round(fx / step)) + 1, int(round(fy / step)) + 1
+    nx, ny = round(fx / step) + 1, round(fy / step) + 1
     x = np.linspace(-fx / 2, fx / 2, nx)
     y = np.linspace(-fy / 2, fy / 2, ny)
     xx, yy = np.meshgrid(x, y)

@@ -39,8 +39,8 @@ from render.patterns import CalibrationTarget, Pattern, pattern_from_config
 from render.surfaces import Surface, surface_from_config
 
 __all__ = [
-    "CameraSetup",
     "CalibrationSetup",
+    "CameraSetup",
     "OpticalPlane",
     "RenderSettings",
     "Scene",
@@ -405,7 +405,8 @@ class Scene:
                 raise ValueError(
                     f"cameras: camera {cam.name!r} does not see the pattern: it covers "
                     f"{100 * seen:.0f} % of the image (allowed >= {100 * MIN_PATTERN_FRACTION:.0f} "
-                    f"%; field of view {np.ptp(xy[..., 0]):.0f} mm vs the {sx:g} x {sy:g} mm pattern)"
+                    f"%; field of view {np.ptp(xy[..., 0]):.0f} mm vs the {sx:g} x {sy:g} mm "
+                    "pattern)"
                 )
 
     @property
@@ -430,6 +431,7 @@ class Scene:
             data = {"kind": obj.kind} if hasattr(obj, "kind") else {}
             data.update(_public_fields(obj))
             out[key] = data
+        out["interface"]["mean_height_mm"] = float(self.interface.mean_height_mm)
         return out
 
 
@@ -496,7 +498,9 @@ def scene_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None) ->
     allowed = {"name", "description", "interface", "pattern", *_SECTIONS}
     unknown = sorted(set(data) - allowed)
     if unknown:
-        raise ValueError(f"{unknown[0]}: unknown scene section; allowed: {', '.join(sorted(allowed))}")
+        raise ValueError(
+            f"{unknown[0]}: unknown scene section; allowed: {', '.join(sorted(allowed))}"
+        )
     if "interface" not in data:
         raise ValueError("interface: missing section [interface] (kind = 'flat' | 'cosine' | ...)")
     iface = dict(data["interface"])
@@ -533,7 +537,9 @@ def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str]) -> dict[s
     for item in overrides:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
-            raise ValueError(f"--set {item!r}: expected FIELD=VALUE, e.g. interface.mean_height_mm=12")
+            raise ValueError(
+                f"--set {item!r}: expected FIELD=VALUE, e.g. interface.mean_height_mm=12"
+            )
         parts = key.strip().split(".")
         if len(parts) == 1:
             out[parts[0]] = _parse_value(value.strip())

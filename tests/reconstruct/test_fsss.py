@@ -230,8 +230,11 @@ X_WAVE = np.arange(-50.0, 50.0, 1.0) + 0.5  # ≈ PIV spacing (18 px × 0.0532 m
 Y_WAVE = np.arange(-6.0, 6.0, 1.0) + 0.5
 
 
-@pytest.mark.parametrize("sample_position", ["midpoint", "reference"])
-def test_round_trip_exact_cosine(sample_position: str) -> None:
+@pytest.mark.parametrize(
+    ("sample_position", "orientation"),
+    [("midpoint", "OrX"), ("reference", "OrX"), ("midpoint", "OrY")],
+)
+def test_round_trip_exact_cosine(sample_position: str, orientation: str) -> None:
     """Exact 3-D trace → fsss_height, with and without the finite-amplitude correction.
 
     Measured (midpoint vectors): linear FS-SS amplitude +0.73 %, wavelength
@@ -240,10 +243,19 @@ def test_round_trip_exact_cosine(sample_position: str) -> None:
     RMS 6e-5 mm.  Reference-position vectors: −0.28 %, +1.19 % → −0.019 %.
     """
     hf = cosine_x(20.0, 0.5, 20.0)
-    xx, yy = np.meshgrid(X_WAVE, Y_WAVE)
+    xs, ys = X_WAVE, Y_WAVE
+    if orientation == "OrY":  # same wave along y: swap the roles of x and y
+        hx = hf
+
+        def hf(x, y):
+            h, gy, gx = hx(y, x)
+            return h, gx, gy
+
+        xs, ys = Y_WAVE, X_WAVE
+    xx, yy = np.meshgrid(xs, ys)
     truth = hf(xx, yy)[0]
     pos = cast(SamplePosition, sample_position)
-    dx, dy = _forward_displacement(X_WAVE, Y_WAVE, PLEXI, hf, sample_position=pos)
+    dx, dy = _forward_displacement(xs, ys, PLEXI, hf, sample_position=pos)
     out = {}
     for corr in (False, True):
         res = fsss_height(
@@ -251,21 +263,23 @@ def test_round_trip_exact_cosine(sample_position: str) -> None:
             dy,
             PLEXI,
             spacing_mm=1.0,
-            x_mm=X_WAVE,
-            y_mm=Y_WAVE,
+            x_mm=xs,
+            y_mm=ys,
             finite_amplitude_correction=corr,
             sample_position=pos,
         )
-        out[corr] = (res, score(res.height_mm, truth, X_WAVE, Y_WAVE, wave="cosine"))
+        out[corr] = (res, score(res.height_mm, truth, xs, ys, wave="cosine"))
     (r0, m0), (r1, m1) = out[False], out[True]
     print(
-        f"\n[{sample_position}] linear: amplitude {m0.amplitude_error_rel_pct:+.3f} %, "
+        f"\n[{orientation}, {sample_position}] linear: "
+        f"amplitude {m0.amplitude_error_rel_pct:+.3f} %, "
         f"wavelength {m0.wavelength_error_rel_pct:+.3f} %, RMS {m0.rms_error_mm:.2e} mm; "
         f"corrected: {m1.amplitude_error_rel_pct:+.4f} %, "
         f"{m1.wavelength_error_rel_pct:+.4f} %, RMS {m1.rms_error_mm:.2e} mm "
         f"({r1.n_iterations} iterations)"
     )
-    assert m1.main_profile == "meanY0" and m1.correlation_sign == 1
+    assert m1.main_profile == ("meanY0" if orientation == "OrX" else "meanX0")
+    assert m1.correlation_sign == 1
     # linear theory: the errors the correction removes are real
     assert abs(_num(m0.wavelength_error_rel_pct)) > 1.0
     assert m0.rms_error_mm > 0.03
@@ -324,6 +338,19 @@ def test_round_trip_water_tank_layers() -> None:
     assert abs(_num(m.amplitude_error_rel_pct)) < 0.1
     assert abs(_num(m.wavelength_error_rel_pct)) < 0.05
     assert m.n_nan_rec == int((~mask).sum())
+
+
+def test_rows_stored_top_down() -> None:
+    """y_mm decreasing (image rows) with a negative row step: same surface, flipped."""
+    hf = cosine_x(20.0, 0.5, 20.0)
+    x = np.arange(-20.0, 20.0, 1.0) + 0.5
+    y = np.arange(-4.0, 4.0, 1.0) + 0.5
+    dx, dy = _forward_displacement(x, y, PLEXI, hf)
+    up = fsss_height(dx, dy, PLEXI, spacing_mm=1.0, x_mm=x, y_mm=y)
+    down = fsss_height(dx[::-1], dy[::-1], PLEXI, spacing_mm=(-1.0, 1.0), x_mm=x, y_mm=y[::-1])
+    assert np.max(np.abs(down.height_mm[::-1] - up.height_mm)) < 1e-9
+    with pytest.raises(ValueError, match="y_mm"):
+        fsss_height(dx, dy, PLEXI, spacing_mm=1.0, x_mm=x, y_mm=y[::-1])
 
 
 def test_subtract_mean_and_linear_gradient() -> None:

@@ -121,3 +121,27 @@ def test_physical_mode_renders_noisy_dots(tmp_path) -> None:
     # normal incidence; the mean over 37 000 pixels carries < 0.5 % Monte-Carlo noise
     t_expected = 1 - ((1.5 - 1) / (1.5 + 1)) ** 2
     assert meas.mean() / ref.mean() == pytest.approx(t_expected, abs=0.01)
+
+
+def test_user_height_map_scene_renders(tmp_path) -> None:
+    """A .npy height map next to a scene file (relative path) renders and agrees with its
+    own analytic (spline) trace."""
+    from render.scene import load_scene
+
+    x = np.linspace(-25, 25, 201)
+    xx, yy = np.meshgrid(x, x)
+    np.save(tmp_path / "bump.npy", 8.0 + 0.4 * np.exp(-(xx**2 + yy**2) / 40.0))
+    data = small_scene_dict({"kind": "flat", "height_mm": 5.0})
+    lines = ['name = "bump"', "[interface]", 'kind = "heightmap"', 'path = "bump.npy"',
+             "extent_mm = [-25.0, 25.0, -25.0, 25.0]"]
+    for section in ("stack", "pattern", "calibration", "cameras", "render"):
+        lines.append(f"[{section}]")
+        for key, value in data[section].items():
+            lines.append(f"{key} = {value!r}".replace("'", '"'))
+    (tmp_path / "bump.toml").write_text("\n".join(lines) + "\n")
+    scene = load_scene(tmp_path / "bump.toml")
+    assert scene.interface.height_mm(0.0, 0.0) == pytest.approx(8.4, abs=1e-3)
+    out = render_run(scene, tmp_path / "run", cameras=["right"], images=["measurement"],
+                     progress=False)
+    c = load_run(out).manifest["mesh_check"]["right"]
+    assert c["p99_px"] < 0.01, c

@@ -1,0 +1,302 @@
+"""FS-SS on a run directory: PIV of the vertical camera, height map, scores, figures.
+
+Pure core :func:`fsss_from_images` (images and camera in, height map out) and
+the I/O edge :func:`reconstruct_fsss` (reads a run, writes ``recon/fsss/``).
+
+Displacement in mm: a PIV vector d (px) at grid point m (midpoint convention,
+see :mod:`reconstruct.truth`) becomes δr = P0(m + d/2) − P0(m − d/2), with P0
+the camera ray's intersection with the pattern plane z = 0 (the calibration
+of the reference plane), placed at P0(m).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import RegularGridInterpolator
+
+from fslab.camera import PinholeCamera
+from fslab.rundir import Run, load_run
+from reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
+from reconstruct.metrics import Metrics, score
+from reconstruct.piv import PIVResult, PIVSettings, piv
+from reconstruct.truth import correspondence, displacement_at
+
+__all__ = [
+    "FSSSOutput",
+    "FSSSRunSettings",
+    "fsss_from_images",
+    "fsss_geometry_from_scene",
+    "piv_error",
+    "reconstruct_fsss",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FSSSRunSettings:
+    """How FS-SS is run on a run directory.
+
+    Parameters
+    ----------
+    window_px : (int, int) or None
+        Final PIV window (height, width) in px. ``None``: 36 px along the wave
+        and 50 px across it for a cosine wave (the thesis's rectangular window,
+        short side along the wave), 36 x 36 otherwise.
+    overlap : float
+        Window overlap (0.5 = 50 %).
+    n_passes : int
+        Coarse-to-fine PIV passes.
+    finite_amplitude_correction : bool
+        Remap the slope to the interface crossing point and iterate.
+    camera : str
+        The vertical camera's name.
+    """
+
+    window_px: tuple[int, int] | None = None
+    overlap: float = 0.5
+    n_passes: int = 3
+    finite_amplitude_correction: bool = True
+    camera: str = "vertical"
+
+    def __post_init__(self) -> None:
+        if self.window_px is not None and (
+            len(self.window_px) != 2 or min(self.window_px) < 8
+        ):
+            raise ValueError(f"fsss.window_px={self.window_px!r}: need two sizes >= 8 px")
+        if not 0 <= self.overlap < 1:
+            raise ValueError(f"fsss.overlap={self.overlap!r}: allowed 0 <= overlap < 1")
+        if not 1 <= self.n_passes <= 8:
+            raise ValueError(f"fsss.n_passes={self.n_passes!r}: allowed 1..8")
+
+
+def fsss_geometry_from_scene(scene: dict[str, Any], camera: PinholeCamera) -> FSSSGeometry:
+    """FS-SS geometry (depth, indices, layers, camera distance) from a resolved scene."""
+    stack = scene["stack"]
+    mean = float(scene["interface"]["mean_height_mm"])
+    if stack["kind"] == "tank":
+        base = float(stack["air_gap_mm"]) + float(stack["glass_thickness_mm"])
+        layers: tuple[Layer, ...] = (
+            Layer(float(stack["glass_thickness_mm"]), float(stack["glass_index"])),
+            Layer(float(stack["air_gap_mm"]), float(stack["index_above"])),
+        )
+        depth = mean - base
+    else:
+        layers, depth = (), mean
+    return FSSSGeometry(
+        mean_height_mm=depth,
+        index_liquid=float(stack["index"]),
+        index_above=float(stack["index_above"]),
+        layers_below=layers,
+        camera_distance_mm=float(camera.centre_mm[2]),
+    )
+
+
+def _default_window(scene: dict[str, Any]) -> tuple[int, int]:
+    iface = scene["interface"]
+    if iface.get("kind") == "cosine":
+        angle = float(iface.get("orientation_deg", 0.0)) % 180.0
+        if abs(angle - 90.0) < 1e-6:
+            return (36, 50)  # varies along y: short side (rows) along y
+        if angle < 1e-6 or abs(angle - 180.0) < 1e-6:
+            return (50, 36)  # varies along x: short side (columns) along x
+    return (36, 36)
+
+
+@dataclass(frozen=True)
+class FSSSOutput:
+    """FS-SS result on the pattern-plane grid (y increasing along rows)."""
+
+    result: FSSSResult
+    piv: PIVResult
+    elevation_mm: FloatArray  # (ny, nx) interface elevation above the pattern
+    dx_mm: FloatArray
+    dy_mm: FloatArray
+    x_mm: FloatArray
+    y_mm: FloatArray
+
+
+def fsss_from_images(
+    reference: NDArray[Any],
+    measurement: NDArray[Any],
+    camera: PinholeCamera,
+    geometry: FSSSGeometry,
+    *,
+    piv_settings: PIVSettings,
+    finite_amplitude_correction: bool = True,
+    mask: NDArray[np.bool_] | None = None,
+    progress: bool = False,
+) -> FSSSOutput:
+    """FS-SS height from a flat-interface reference and a measurement image.
+
+    Parameters
+    ----------
+    reference, measurement : ndarray, shape (H, W)
+        Vertical-camera images (flat interface at the mean height; deformed).
+    camera : PinholeCamera
+        The calibrated vertical camera (its z = 0 mapping converts px to mm).
+    geometry : FSSSGeometry
+    piv_settings : PIVSettings
+    finite_amplitude_correction : bool
+    mask : ndarray of bool, optional
+        Pixels with pattern (True) in the measurement image.
+    progress : bool
+
+    Returns
+    -------
+    FSSSOutput
+    """
+    if abs(camera.angle_deg) > 1.0:
+        raise ValueError(
+            f"FS-SS needs a vertical camera: {camera.name!r} is tilted {camera.angle_deg:.1f} deg"
+        )
+    res = piv(reference, measurement, settings=piv_settings, mask=mask, progress=progress)
+    uu, vv = np.meshgrid(res.x_px, res.y_px)
+    d = np.stack([res.u_px, res.v_px], axis=-1)
+    p_plus = camera.intersect_plane(uu + d[..., 0] / 2, vv + d[..., 1] / 2, 0.0)
+    p_minus = camera.intersect_plane(uu - d[..., 0] / 2, vv - d[..., 1] / 2, 0.0)
+    centre = camera.intersect_plane(uu, vv, 0.0)
+    delta = p_plus - p_minus
+    # rows of the image run toward -y: flip so y increases with the row index
+    if centre[0, 0, 1] > centre[-1, 0, 1]:
+        delta, centre = delta[::-1], centre[::-1]
+        valid = res.valid[::-1]
+    else:
+        valid = res.valid
+    x_mm = centre[0, :, 0]
+    y_mm = centre[:, 0, 1]
+    spacing = (float(np.mean(np.diff(y_mm))), float(np.mean(np.diff(x_mm))))
+    fs = fsss_height(delta[..., 0], delta[..., 1], geometry, spacing_mm=spacing,
+                     mask=valid, finite_amplitude_correction=finite_amplitude_correction,
+                     x_mm=x_mm, y_mm=y_mm, sample_position="midpoint")
+    return FSSSOutput(result=fs, piv=res, elevation_mm=fs.height_mm + geometry.stack_thickness_mm,
+                      dx_mm=delta[..., 0], dy_mm=delta[..., 1], x_mm=fs.x_mm, y_mm=fs.y_mm)
+
+
+def piv_error(res: PIVResult, d_true: FloatArray) -> dict[str, float]:
+    """RMS and bias (px) of PIV vectors against the exact displacement at the same points."""
+    ok = res.valid & np.isfinite(d_true).all(axis=-1)
+    if not ok.any():
+        return {"n_vectors": 0}
+    eu = res.u_px[ok] - d_true[..., 0][ok]
+    ev = res.v_px[ok] - d_true[..., 1][ok]
+    return {
+        "n_vectors": int(ok.sum()),
+        "rms_u_px": float(np.sqrt(np.mean(eu**2))),
+        "rms_v_px": float(np.sqrt(np.mean(ev**2))),
+        "rms_px": float(np.sqrt(np.mean(eu**2 + ev**2))),
+        "bias_u_px": float(eu.mean()),
+        "bias_v_px": float(ev.mean()),
+        "max_abs_px": float(np.max(np.hypot(eu, ev))),
+    }
+
+
+def _wave_kind(scene: dict[str, Any]) -> str:
+    return {"cosine": "cosine", "circular_ripple": "circular"}.get(
+        scene["interface"].get("kind", ""), "none")
+
+
+def _true_height(run: Run, x_mm: FloatArray, y_mm: FloatArray) -> FloatArray:
+    t = run.truth("height")
+    interp = RegularGridInterpolator((t["y_mm"], t["x_mm"]), t["height_mm"].astype(np.float64),
+                                     method="cubic", bounds_error=False, fill_value=np.nan)
+    yy, xx = np.meshgrid(y_mm, x_mm, indexing="ij")
+    return np.asarray(interp(np.stack([yy, xx], axis=-1)))
+
+
+def reconstruct_fsss(
+    run_dir: str | Path,
+    settings: FSSSRunSettings = FSSSRunSettings(),
+    *,
+    progress: bool = True,
+    figures: bool = True,
+) -> dict[str, Any]:
+    """Run FS-SS on a run directory and write ``recon/fsss/`` atomically.
+
+    Writes ``height.npz`` (x_mm, y_mm, elevation_mm, true_mm, mask),
+    ``piv.npz`` (grid, vectors, exact midpoint displacement), ``metrics.json``
+    and, with ``figures``, ``profiles.png`` and ``height_error.png``.
+
+    Returns
+    -------
+    dict
+        The metrics written to ``metrics.json``.
+    """
+    run = load_run(run_dir)
+    if settings.camera not in run.cameras:
+        raise ValueError(f"run {run.path}: no camera {settings.camera!r} "
+                         f"(has {', '.join(run.cameras)}); FS-SS needs the vertical camera")
+    cam = run.cameras[settings.camera]
+    scene = run.scene
+    geometry = fsss_geometry_from_scene(scene, cam)
+    window = settings.window_px or _default_window(scene)
+    piv_settings = PIVSettings(window_px=window, overlap=settings.overlap,
+                               n_passes=settings.n_passes)
+    ref = run.image(settings.camera, "flat_reference")
+    meas = run.image(settings.camera, "measurement")
+    t0 = time.perf_counter()
+    out = fsss_from_images(ref, meas, cam, geometry, piv_settings=piv_settings,
+                           finite_amplitude_correction=settings.finite_amplitude_correction,
+                           progress=progress)
+    seconds = time.perf_counter() - t0
+
+    truth = run.truth(settings.camera)
+    q = correspondence(truth["landing_flatref_mm"], truth["landing_mm"])
+    uu, vv = np.meshgrid(out.piv.x_px, out.piv.y_px)
+    d_true = displacement_at(q, uu, vv, convention="midpoint")
+    true_mm = _true_height(run, out.x_mm, out.y_mm)
+    mask = out.result.mask & np.isfinite(true_mm)
+    metrics: Metrics = score(out.elevation_mm, true_mm, out.x_mm, out.y_mm, mask=mask,
+                             wave=_wave_kind(scene))  # type: ignore[arg-type]
+    report = {
+        "method": "fsss",
+        "run": str(run.path),
+        "scene": scene["name"],
+        "settings": {**asdict(settings), "window_px": list(window)},
+        "geometry": {"h_p_mm": geometry.mean_height_mm, "h_star_mm": geometry.h_star_mm,
+                     "camera_distance_mm": geometry.camera_distance_mm},
+        "piv_error_vs_truth": piv_error(out.piv, d_true),
+        "n_iterations": out.result.n_iterations,
+        "converged": out.result.converged,
+        "seconds": seconds,
+        "metrics": metrics.to_dict(),
+    }
+    recon = run.path / "recon"
+    recon.mkdir(exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".fsss.partial-", dir=recon))
+    try:
+        np.savez_compressed(tmp / "height.npz", x_mm=out.x_mm, y_mm=out.y_mm,
+                            elevation_mm=out.elevation_mm, true_mm=true_mm, mask=mask)
+        np.savez_compressed(tmp / "piv.npz", x_px=out.piv.x_px, y_px=out.piv.y_px,
+                            u_px=out.piv.u_px, v_px=out.piv.v_px, valid=out.piv.valid,
+                            u_true_px=d_true[..., 0], v_true_px=d_true[..., 1],
+                            dx_mm=out.dx_mm, dy_mm=out.dy_mm)
+        (tmp / "metrics.json").write_text(json.dumps(report, indent=2))
+        if figures:
+            from reconstruct.figures import plot_height_and_error, plot_profiles
+
+            h_plot = np.where(mask, out.elevation_mm, np.nan)
+            title = f"FS-SS, {scene['name']}"
+            plot_profiles(h_plot, true_mm, out.x_mm, out.y_mm, tmp / "profiles.png", title=title)
+            plot_height_and_error(h_plot, true_mm, out.x_mm, out.y_mm, tmp / "height_error.png",
+                                  title=title)
+        final = recon / "fsss"
+        if final.exists():
+            old = recon / f".fsss.old-{os.getpid()}"
+            os.replace(final, old)
+            shutil.rmtree(old, ignore_errors=True)
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return report

@@ -1,0 +1,63 @@
+"""Exact analytic trace: caustic and validity masks, Newton intersection accuracy."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from render.scene import StackConfig
+from render.surfaces import surface_from_config
+from render.trace import intersect_height_field, trace_camera
+from tests.render._scenes import small_scene
+
+
+def test_intersection_lies_on_surface(rng: np.random.Generator) -> None:
+    s = surface_from_config("cosine", mean_height_mm=10.0, amplitude_mm=1.0, wavelength_mm=7.0,
+                            orientation_deg=30.0)
+    n = 2000
+    origins = np.column_stack([rng.uniform(-20, 20, n), rng.uniform(-20, 20, n),
+                               np.full(n, 400.0)])
+    d = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n), -np.ones(n)])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    p = intersect_height_field(origins, d, s, (9.0, 11.0))
+    np.testing.assert_allclose(p[:, 2], s.height_mm(p[:, 0], p[:, 1]), atol=1e-10)
+    # and p is on the ray
+    t = (p - origins) / d
+    np.testing.assert_allclose(t[:, 0], t[:, 2], rtol=1e-9)
+
+
+def test_caustics_flagged_under_crests_of_a_steep_wave() -> None:
+    """Vertical view: the refracted ray tilts toward the up-slope side by (1 - 1/n) h', so
+    X(x) ~ x + h (1 - 1/n) h'(x) and dX/dx < 0 where h (1 - 1/n) A k^2 cos kx > 1: under the
+    crests, which act as converging lenses (cos kx > 1/6.2 here)."""
+    wave = {"kind": "cosine", "mean_height_mm": 20.0, "amplitude_mm": 1.5, "wavelength_mm": 8.0}
+    scene = small_scene(wave, resolution=128)
+    cam = scene.cameras.cameras(["vertical"])["vertical"]
+    truth = trace_camera(cam, scene.interface, scene.stack)
+    caustic = truth["caustic"]
+    assert 0.05 < caustic.mean() < 0.9
+    k = 2 * np.pi / 8.0
+    x_s = truth["surface_mm"][..., 0]
+    strength = 20.0 * (1 - 1 / 1.5) * 1.5 * k**2
+    assert np.mean(np.cos(k * x_s[caustic]) > 1 / strength - 0.05) > 0.95
+    assert not np.any(truth["valid"] & caustic)
+
+
+def test_gentle_wave_has_no_caustic_and_full_validity() -> None:
+    wave = {"kind": "cosine", "mean_height_mm": 20.0, "amplitude_mm": 0.1, "wavelength_mm": 20.0}
+    scene = small_scene(wave, resolution=96)
+    for cam in scene.cameras.cameras().values():
+        truth = trace_camera(cam, scene.interface, scene.stack)
+        assert not truth["caustic"].any()
+        assert truth["valid"].all()  # 40 mm slab under a 9.6 mm view
+
+
+def test_outside_footprint_is_masked() -> None:
+    scene = small_scene({"kind": "flat", "height_mm": 5.0})
+    stack = StackConfig(kind="solid", index=1.5, footprint_mm=(10.0, 40.0))
+    cam = scene.cameras.cameras(["vertical"])["vertical"]
+    truth = trace_camera(cam, scene.interface, stack)
+    x_flat = truth["landing_flat_mm"][..., 0]
+    # the 19.2 mm view over a 10 mm wide slab: pixels well outside |x| > 5 mm are invalid
+    assert not truth["valid"][np.abs(x_flat) > 5.2].any()
+    assert truth["valid"][np.abs(x_flat) < 4.8].all()
+    assert np.isnan(truth["landing_mm"][~truth["valid"]]).all()
