@@ -185,11 +185,12 @@ def main(argv: list[str] | None = None) -> int:
     windows = [args.window * 2 ** (args.passes - 1 - i) for i in range(args.passes)]
 
     rows: dict[str, dict[str, Any]] = {}
+    init = (windows[0], windows[0])
     same = PIVSettings(window_px=(args.window, args.window), overlap=args.overlap,
-                       n_passes=args.passes, max_refine=0)
+                       n_passes=args.passes, initial_window_px=init, max_refine=0)
     rows["fslab (same passes)"] = run_fslab(a, b, same, truth)
     conv = PIVSettings(window_px=(args.window, args.window), overlap=args.overlap,
-                       n_passes=args.passes)
+                       n_passes=args.passes, initial_window_px=init)
     rows["fslab (+refine)"] = run_fslab(a, b, conv, truth)
     if not args.no_openpiv:
         with warnings.catch_warnings():

@@ -115,14 +115,14 @@ def _centre(
 
     Returns the centred ``(N, h, w)`` float32 stack and its energy ``sum a²`` (N,).
     """
-    a = np.asarray(win, dtype=np.float32)
+    a = np.array(win, dtype=np.float32)  # a private copy, modified in place below
     if weight is None:
-        a = a - a.mean(axis=(1, 2), keepdims=True)
+        a -= a.mean(axis=(1, 2), keepdims=True)
     else:
         m = weight.astype(np.float32)
         n = m.sum(axis=(1, 2), keepdims=True)
-        mean = (a * m).sum(axis=(1, 2), keepdims=True) / np.maximum(n, 1.0)
-        a = (a - mean) * m
+        a -= (a * m).sum(axis=(1, 2), keepdims=True) / np.maximum(n, 1.0)
+        a *= m
     energy = np.square(a).sum(axis=(1, 2), dtype=np.float64)
     return a, energy
 

@@ -107,7 +107,8 @@ def normalized_median_test(
         sampled with fewer than ~15 points per wavelength; without the check
         every crest would be "replaced" by a worse value.  A true outlier
         disagrees with both references and stays flagged, clusters included
-        (their members are all excluded from the second reference).
+        (their members are excluded from the second reference as long as
+        another line through the point is left).
 
     Returns
     -------
@@ -130,10 +131,15 @@ def normalized_median_test(
         bad = np.sqrt(score) > threshold
     bad &= np.isfinite(u) & np.isfinite(v) & (count >= min_neighbours)
     if curvature_check and bad.any():
-        uc = np.where(bad, np.nan, u)
-        vc = np.where(bad, np.nan, v)
-        ru = _nanmedian_last(directional_estimates(uc))
-        rv = _nanmedian_last(directional_estimates(vc))
+        # Reference from the unflagged vectors; where that leaves no line
+        # (neighbouring candidates, e.g. a whole crest row beside a hole), from
+        # all vectors but the tested one.
+        ru = _nanmedian_last(directional_estimates(np.where(bad, np.nan, u)))
+        rv = _nanmedian_last(directional_estimates(np.where(bad, np.nan, v)))
+        none = ~(np.isfinite(ru) & np.isfinite(rv)) & bad
+        if none.any():
+            ru = np.where(none, _nanmedian_last(directional_estimates(u)), ru)
+            rv = np.where(none, _nanmedian_last(directional_estimates(v)), rv)
         with np.errstate(invalid="ignore"):
             s2 = np.hypot((u - ru) / norms[0], (v - rv) / norms[1])
             agrees = np.isfinite(s2) & (s2 <= threshold)
@@ -263,11 +269,16 @@ def replace_outliers(
     return uu, vv, replaced
 
 
-def fill_nan(field: FloatArray) -> FloatArray:
-    """Fill every NaN of a field with its nearest finite value (for predictors).
+def fill_nan(field: FloatArray, *, rings: int = 2) -> FloatArray:
+    """Fill every NaN of a field for use as a deformation predictor.
 
-    Used only to build a deformation predictor that covers masked windows; the
-    filled values are never reported.  An all-NaN field becomes zeros.
+    The first ``rings`` rings of a hole are filled by linear extrapolation
+    from its rim (``2 u₁ - u₂`` along each grid axis with two valid points,
+    averaged over the axes; the mean of the valid 4-neighbours otherwise), so
+    the predictor keeps its gradient where the pixels of a valid window near a
+    masked region lie between a valid and a masked grid node; the rest gets
+    the nearest filled value.  The filled values are never reported.  An
+    all-NaN field becomes zeros.
     """
     out = np.array(field, dtype=np.float64)
     miss = ~np.isfinite(out)
@@ -275,5 +286,28 @@ def fill_nan(field: FloatArray) -> FloatArray:
         return out
     if miss.all():
         return np.zeros_like(out)
-    idx = ndimage.distance_transform_edt(miss, return_distances=False, return_indices=True)
-    return out[tuple(idx)]
+    ny, nx = out.shape
+    for _ in range(rings):
+        miss = ~np.isfinite(out)
+        if not miss.any():
+            return out
+        pad = np.pad(out, 2, constant_values=np.nan)
+
+        def at(dy: int, dx: int, p: FloatArray = pad) -> FloatArray:
+            return p[2 + dy : 2 + dy + ny, 2 + dx : 2 + dx + nx]
+
+        ext = np.stack([2.0 * at(dy, dx) - at(2 * dy, 2 * dx)
+                        for dy, dx in ((0, 1), (0, -1), (1, 0), (-1, 0))], axis=-1)
+        nb = np.stack([at(dy, dx) for dy, dx in ((0, 1), (0, -1), (1, 0), (-1, 0))], axis=-1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            est = np.where(np.isfinite(ext).any(-1), np.nanmean(ext, -1), np.nanmean(nb, -1))
+        ring = miss & np.isfinite(est)
+        if not ring.any():
+            break
+        out[ring] = est[ring]
+    miss = ~np.isfinite(out)
+    if miss.any():
+        idx = ndimage.distance_transform_edt(miss, return_distances=False, return_indices=True)
+        out = out[tuple(idx)]
+    return out

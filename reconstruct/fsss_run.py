@@ -18,7 +18,7 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,6 +33,8 @@ from reconstruct.truth import correspondence, displacement_at
 
 __all__ = [
     "FSSSOutput",
+    "roi_mask",
+    "window_coverage",
     "FSSSRunSettings",
     "fsss_from_images",
     "fsss_geometry_from_scene",
@@ -61,6 +63,11 @@ class FSSSRunSettings:
         Remap the slope to the interface crossing point and iterate.
     camera : str
         The vertical camera's name.
+    roi : {"truth", "none"}
+        Region of interest for the PIV: ``"truth"`` masks pixels whose ray does
+        not cross the interface's top face (outside the slab, walls, caustics),
+        as an experimenter masks the region outside the liquid; ``"none"``
+        correlates the whole image (real images without truth).
     """
 
     window_px: tuple[int, int] | None = None
@@ -68,6 +75,7 @@ class FSSSRunSettings:
     n_passes: int = 3
     finite_amplitude_correction: bool = True
     camera: str = "vertical"
+    roi: Literal["truth", "none"] = "truth"
 
     def __post_init__(self) -> None:
         if self.window_px is not None and (
@@ -78,6 +86,8 @@ class FSSSRunSettings:
             raise ValueError(f"fsss.overlap={self.overlap!r}: allowed 0 <= overlap < 1")
         if not 1 <= self.n_passes <= 8:
             raise ValueError(f"fsss.n_passes={self.n_passes!r}: allowed 1..8")
+        if self.roi not in ("truth", "none"):
+            raise ValueError(f"fsss.roi={self.roi!r}: allowed 'truth' or 'none'")
 
 
 def fsss_geometry_from_scene(scene: dict[str, Any], camera: PinholeCamera) -> FSSSGeometry:
@@ -183,9 +193,43 @@ def fsss_from_images(
                       dx_mm=delta[..., 0], dy_mm=delta[..., 1], x_mm=fs.x_mm, y_mm=fs.y_mm)
 
 
-def piv_error(res: PIVResult, d_true: FloatArray) -> dict[str, float]:
-    """RMS and bias (px) of PIV vectors against the exact displacement at the same points."""
+def roi_mask(truth: dict[str, NDArray[Any]], *, erode_px: int = 2) -> NDArray[np.bool_]:
+    """Pixels seen through the interface's top face in both images (eroded).
+
+    Parameters
+    ----------
+    truth : dict
+        ``truth/<camera>.npz`` of a run (``valid``, ``landing_flatref_mm``).
+    erode_px : int
+        Erosion, so that windows do not straddle the slab's edge.
+    """
+    from scipy.ndimage import binary_erosion
+
+    m = truth["valid"] & np.isfinite(truth["landing_flatref_mm"]).all(axis=-1)
+    return np.asarray(binary_erosion(m, iterations=erode_px), dtype=bool) if erode_px else m
+
+
+def window_coverage(mask: NDArray[np.bool_], res: PIVResult) -> FloatArray:
+    """Fraction of each final PIV window (at its grid point) inside ``mask``."""
+    from scipy.ndimage import uniform_filter
+
+    h, w = res.settings.window_px
+    frac = uniform_filter(mask.astype(np.float64), size=(h, w), mode="constant", cval=0.0)
+    rows = np.clip(np.rint(res.y_px).astype(int), 0, mask.shape[0] - 1)
+    cols = np.clip(np.rint(res.x_px).astype(int), 0, mask.shape[1] - 1)
+    return frac[np.ix_(rows, cols)]
+
+
+def piv_error(
+    res: PIVResult, d_true: FloatArray, *, select: NDArray[np.bool_] | None = None
+) -> dict[str, float]:
+    """RMS and bias (px) of PIV vectors against the exact displacement at the same points.
+
+    ``select`` restricts the statistics (e.g. to windows entirely inside the region).
+    """
     ok = res.valid & np.isfinite(d_true).all(axis=-1)
+    if select is not None:
+        ok &= select
     if not ok.any():
         return {"n_vectors": 0}
     eu = res.u_px[ok] - d_true[..., 0][ok]
@@ -244,13 +288,14 @@ def reconstruct_fsss(
                                n_passes=settings.n_passes)
     ref = run.image(settings.camera, "flat_reference")
     meas = run.image(settings.camera, "measurement")
+    truth = run.truth(settings.camera)
+    roi = roi_mask(truth) if settings.roi == "truth" else None
     t0 = time.perf_counter()
     out = fsss_from_images(ref, meas, cam, geometry, piv_settings=piv_settings,
                            finite_amplitude_correction=settings.finite_amplitude_correction,
-                           progress=progress)
+                           mask=roi, progress=progress)
     seconds = time.perf_counter() - t0
 
-    truth = run.truth(settings.camera)
     q = correspondence(truth["landing_flatref_mm"], truth["landing_mm"])
     uu, vv = np.meshgrid(out.piv.x_px, out.piv.y_px)
     d_true = displacement_at(q, uu, vv, convention="midpoint")
@@ -266,6 +311,10 @@ def reconstruct_fsss(
         "geometry": {"h_p_mm": geometry.mean_height_mm, "h_star_mm": geometry.h_star_mm,
                      "camera_distance_mm": geometry.camera_distance_mm},
         "piv_error_vs_truth": piv_error(out.piv, d_true),
+        "piv_error_vs_truth_interior": piv_error(
+            out.piv, d_true,
+            select=window_coverage(roi if roi is not None else roi_mask(truth), out.piv) > 0.999,
+        ),
         "n_iterations": out.result.n_iterations,
         "converged": out.result.converged,
         "seconds": seconds,

@@ -1,0 +1,71 @@
+"""FS-SS end to end on a small rendered Plexiglas-like wave (256 px, 0.1 mm/px)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from fslab.cli import main
+from reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
+from render.run import render_run
+from render.scene import scene_from_dict
+from tests.render._scenes import small_scene_dict
+
+
+@pytest.fixture(scope="module", params=[0.0, 90.0], ids=["OrX", "OrY"])
+def wave_run(request, tmp_path_factory):
+    iface = {"kind": "cosine", "mean_height_mm": 10.0, "amplitude_mm": 0.3,
+             "wavelength_mm": 10.0, "orientation_deg": request.param}
+    data = small_scene_dict(iface, resolution=256, index=1.49)
+    data["cameras"]["pixel_pitch_um"] = 0.1 / 7.0 * 1000.0  # 0.1 mm/px at 256 px
+    out = tmp_path_factory.mktemp("fsss") / "wave"
+    render_run(scene_from_dict(data), out, cameras=["vertical"],
+               images=["flat_reference", "measurement"], progress=False, check_mesh=False)
+    return out, request.param
+
+
+def _window(orientation: float) -> tuple[int, int]:
+    return (24, 16) if orientation == 0.0 else (16, 24)  # short side along the wave
+
+
+def test_fsss_recovers_wave(wave_run) -> None:
+    out, orientation = wave_run
+    plain = reconstruct_fsss(out, FSSSRunSettings(window_px=_window(orientation),
+                                                  finite_amplitude_correction=False),
+                             progress=False, figures=False)
+    corr = reconstruct_fsss(out, FSSSRunSettings(window_px=_window(orientation)),
+                            progress=False)
+    m0, m1 = plain["metrics"], corr["metrics"]
+    assert m1["correlation_sign"] == 1 and m1["correlation"] > 0.99
+    # 16 px windows span 1.6 mm = 0.16 wavelength; with iterative deformation the measured
+    # attenuation is ~0.2 %, and 1 % bounds it with margin for the 4-spp anti-aliasing noise
+    assert abs(m1["amplitude_error_rel_pct"]) < 1.0
+    # the finite-amplitude correction removes the slope-position error that stretches the
+    # wave by ~(1 - 1/n) h A k^2 ~ 0.7 % here: measured 0.66 % without, 0.05 % with it
+    assert abs(m0["wavelength_error_rel_pct"]) > 0.3
+    assert abs(m1["wavelength_error_rel_pct"]) < 0.2
+    piv = corr["piv_error_vs_truth_interior"]
+    # rendered 4-spp images, 4-px dots: the engine's error against the midpoint truth
+    assert piv["rms_px"] < 0.06 and abs(piv["bias_u_px"]) < 0.01
+    files = {p.name for p in (out / "recon" / "fsss").iterdir()}
+    assert {"height.npz", "piv.npz", "metrics.json", "profiles.png", "height_error.png"} <= files
+    written = json.loads((out / "recon" / "fsss" / "metrics.json").read_text())
+    assert written["metrics"]["amplitude_error_rel_pct"] == m1["amplitude_error_rel_pct"]
+
+
+def test_cli_reconstruct(wave_run, capsys) -> None:
+    out, orientation = wave_run
+    win = "16x24" if orientation == 0.0 else "24x16"
+    assert main(["reconstruct", str(out), "--method", "fsss", "--window", win, "-q",
+                 "--no-figures"]) == 0
+    assert "amplitude" in capsys.readouterr().out
+
+
+def test_reconstruct_errors(tmp_path, capsys) -> None:
+    assert main(["reconstruct", str(tmp_path), "-q"]) == 2
+    assert "not a complete fslab run" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["reconstruct", str(tmp_path), "--window", "axb"])
+    with pytest.raises(ValueError, match="overlap"):
+        FSSSRunSettings(overlap=1.5)
