@@ -100,7 +100,7 @@ def _openpiv_settings(windows: list[int], overlap: float) -> Any:
 
     s = windef.PIVSettings()
     s.windowsizes = tuple(windows)
-    s.overlap = tuple(int(round(w * overlap)) for w in windows)
+    s.overlap = tuple(round(w * overlap) for w in windows)
     s.num_iterations = len(windows)
     s.deformation_method = "symmetric"
     s.interpolation_order = 3
@@ -152,7 +152,7 @@ def run_openpiv(a: FloatArray, b: FloatArray, windows: list[int], overlap: float
     best: dict[str, Any] | None = None
     for name, shift in (("window centre (k*step+(n-1)/2)", -0.5), ("OpenPIV's x, y", 0.0)):
         ut, vt = truth(x + shift, y + shift)
-        e = _errors(u, v, ut, vt)
+        e: dict[str, Any] = dict(_errors(u, v, ut, vt))
         e["scored_at"] = name
         if best is None or e["rms_px"] < best["rms_px"]:
             best = e

@@ -128,16 +128,17 @@ def _summary(report: dict[str, object]) -> str:
 def _add_demo(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "demo",
-        help="render the default scene (Plexiglas wave OrX) and summarise it",
+        help="render the default scene (Plexiglas wave OrX), reconstruct it, summarise",
         description=(
             "Render scenes/plexiglas_wave_orx.toml (mean 20 mm, amplitude 0.5 mm, wavelength "
-            "20 mm, n = 1.49) with the vertical camera and the +-10 deg stereo pair, and print "
-            "where the run, its previews and the mesh cross-check are."
+            "20 mm, n = 1.49) with the vertical camera and the +-10 deg stereo pair, run FS-SS "
+            "on the vertical camera, and print the errors against the exact surface and where "
+            "the run, previews and figures are."
         ),
     )
     p.add_argument("-o", "--out", type=Path, default=Path("demo-out"), help="output directory")
-    p.add_argument("--resolution", type=int, default=512, metavar="N",
-                   help="sensor size (default 512 for a quick demo; 2048 is the thesis camera)")
+    p.add_argument("--resolution", type=int, default=1024, metavar="N",
+                   help="sensor size (default 1024 for a quick demo; 2048 is the thesis camera)")
     p.add_argument("--variant", help="Mitsuba variant (default: automatic)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
@@ -166,6 +167,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     from fslab.rundir import load_run
+    from reconstruct.fsss_run import reconstruct_fsss
     from render.run import render_run
     from render.scene import load_scene
 
@@ -176,9 +178,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     t = run.manifest["timings"]
     print(f"rendered {scene.name} at {args.resolution} px with {run.manifest['variant']} "
           f"in {t['total_s']:.1f} s -> {run_dir}")
-    print(f"previews: {run_dir / 'previews'}")
-    print("mesh vs analytic central rays:")
-    print(json.dumps(run.manifest["mesh_check"], indent=2))
+    print(f"  previews: {run_dir / 'previews'}")
+    for cam, check in run.manifest["mesh_check"].items():
+        print(f"  mesh vs analytic trace ({cam}): median {check['median_px']:.2e} px, "
+              f"p99 {check['p99_px']:.2e} px over {check['pixels_compared']} pixels")
+    report = reconstruct_fsss(run_dir, progress=not args.quiet)
+    print(_summary(report))
+    print(f"  figures: {run_dir / 'recon' / 'fsss'}")
     return 0
 
 

@@ -205,9 +205,13 @@ def _sample(
     ``order`` 0 (internal code): ``cv2.remap`` cubic convolution on the raw image.
     """
     h, w = coeff.shape
+    img: npt.NDArray[np.float32]
     if order == 0:
-        img = cv2.remap(coeff, xx.astype(np.float32), yy.astype(np.float32),
-                        interpolation=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT_101)
+        img = np.asarray(
+            cv2.remap(coeff, xx.astype(np.float32), yy.astype(np.float32),
+                      interpolation=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT_101),
+            dtype=np.float32,
+        )
     else:
         img = ndimage.map_coordinates(
             coeff, (yy, xx), order=order, prefilter=False, mode="mirror", output=np.float32
@@ -217,7 +221,7 @@ def _sample(
         iy = np.clip(np.rint(yy).astype(np.intp), 0, h - 1)
         ix = np.clip(np.rint(xx).astype(np.intp), 0, w - 1)
         inside &= valid[iy, ix]
-    return img, inside
+    return img, np.asarray(inside, dtype=bool)
 
 
 def deform_symmetric(

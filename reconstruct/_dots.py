@@ -429,7 +429,8 @@ class GridMatch:
     Attributes
     ----------
     image_px : ndarray, shape (N, 2)
-        Dot centres ``(u, v)`` (px).
+        Dot centres ``(u, v)`` (px), ordered by j, then i (as
+        :meth:`render.patterns.CalibrationTarget.grid_points_mm`).
     indices : ndarray, shape (N, 2), int
         Lattice indices ``(i, j)``: ``(0, 0)`` the origin dot, ``(1, 0)`` the
         +x marker; i along x, j along y.
@@ -609,7 +610,7 @@ def index_grid(
                     "wrong dark_dots setting")
     tree = cKDTree(pts)
     k_nn = min(9, n)
-    dist_nn, idx_nn = tree.query(pts, k=k_nn)
+    _, idx_nn = tree.query(pts, k=k_nn)
     hand = 1.0 if mirrored else -1.0  # sign of e_x x e_y in (u, v)
 
     if target.marker:
@@ -709,6 +710,8 @@ def index_grid(
         keep = new_keep
     n_out = int(n_found - np.count_nonzero(keep))
     ij, ids, resid = ij[keep], ids[keep], resid[keep]
+    order = np.lexsort((ij[:, 0], ij[:, 1]))  # rows of increasing j, i increasing within
+    ij, ids, resid = ij[order], ids[order], resid[order]
     if len(ids) < md:
         raise _fail(f"only {len(ids)} of {n} dots fit a lattice (need >= {md}): not a target "
                     "image, or a wrong TargetSpec")

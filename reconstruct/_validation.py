@@ -10,8 +10,9 @@ for each component (``Um``: median of the neighbours, centre excluded).  The
 two components are combined as ``sqrt(r_u*² + r_v*²)``; a vector is an outlier
 when that exceeds the threshold (2 with eps = 0.1 px and a 3 x 3 neighbourhood
 in the paper) and, by default, also disagrees with a curvature-exact
-reference built from its neighbours (see ``normalized_median_test``).  NaN entries (masked windows, earlier outliers) are ignored as
-neighbours and never flagged.  At the edge of the grid the neighbourhood is
+reference built from its neighbours (see ``normalized_median_test``).  NaN
+entries (masked windows, earlier outliers) are ignored as neighbours and never
+flagged.  At the edge of the grid the neighbourhood is
 completed by linear extrapolation (odd reflection), see ``_neighbours``; at the
 rim of an interior masked region it is not (one-sided neighbourhood).
 
@@ -27,6 +28,7 @@ import numpy.typing as npt
 from scipy import ndimage
 
 __all__ = [
+    "curvature_estimate",
     "directional_estimates",
     "fill_nan",
     "iterative_median_test",
@@ -98,8 +100,8 @@ def normalized_median_test(
         Vectors with fewer valid neighbours are not tested (not flagged).
     curvature_check : bool
         Confirm each flagged vector against a curvature-exact reference: the
-        median of the :func:`directional_estimates` built from the unflagged
-        vectors, with the same normalisation ``rm + eps``.  A vector that
+        :func:`curvature_estimate` built from the unflagged vectors, with the same normalisation
+        ``rm + eps``.  A vector that
         agrees with it (normalised residual <= threshold) is kept.  The plain
         3 x 3 median is biased at the crest of a smooth wave by the
         neighbour-to-neighbour curvature, which on clean data exceeds
@@ -131,20 +133,32 @@ def normalized_median_test(
         bad = np.sqrt(score) > threshold
     bad &= np.isfinite(u) & np.isfinite(v) & (count >= min_neighbours)
     if curvature_check and bad.any():
-        # Reference from the unflagged vectors; where that leaves no line
-        # (neighbouring candidates, e.g. a whole crest row beside a hole), from
-        # all vectors but the tested one.
-        ru = _nanmedian_last(directional_estimates(np.where(bad, np.nan, u)))
-        rv = _nanmedian_last(directional_estimates(np.where(bad, np.nan, v)))
-        none = ~(np.isfinite(ru) & np.isfinite(rv)) & bad
-        if none.any():
-            ru = np.where(none, _nanmedian_last(directional_estimates(u)), ru)
-            rv = np.where(none, _nanmedian_last(directional_estimates(v)), rv)
-        with np.errstate(invalid="ignore"):
-            s2 = np.hypot((u - ru) / norms[0], (v - rv) / norms[1])
-            agrees = np.isfinite(s2) & (s2 <= threshold)
-        bad &= ~agrees
+        bad &= ~_agrees_with_a_line(u, v, bad, norms[0], norms[1], threshold)
     return bad
+
+
+def _agrees_with_a_line(u: FloatArray, v: FloatArray, bad: BoolArray, nu: FloatArray,
+                        nv: FloatArray, threshold: float) -> BoolArray:
+    """Candidates lying on a smooth line through their neighbours.
+
+    For every flagged vector, the normalised distance to each line estimate of
+    :func:`directional_estimates` (all orders) built from the *unflagged*
+    vectors, and to the two-sided ones built from all vectors but itself
+    (needed where a whole crest row is flagged); True where the closest one
+    is within ``threshold``.  A true outlier is far from every line through
+    good neighbours; a clean crest lies on at least one of them (along the
+    crest, or the cubic across it).
+    """
+    strict_u = np.concatenate(directional_estimates(np.where(bad, np.nan, u)), axis=-1)
+    strict_v = np.concatenate(directional_estimates(np.where(bad, np.nan, v)), axis=-1)
+    lenient_u = np.concatenate(directional_estimates(u)[:2], axis=-1)
+    lenient_v = np.concatenate(directional_estimates(v)[:2], axis=-1)
+    best = np.full(u.shape, np.inf)
+    for eu, ev in ((strict_u, strict_v), (lenient_u, lenient_v)):
+        d = np.hypot((u[..., None] - eu) / nu[..., None], (v[..., None] - ev) / nv[..., None])
+        d = np.where(np.isfinite(d), d, np.inf)
+        best = np.minimum(best, d.min(axis=-1))
+    return bad & (best <= threshold)
 
 
 def iterative_median_test(
@@ -195,29 +209,59 @@ def _odd_pad(field: FloatArray, width: int) -> FloatArray:
     return f
 
 
-def directional_estimates(field: FloatArray) -> FloatArray:
-    """Estimates of every grid value from its neighbours along 4 lines: ``(ny, nx, 4)``.
+def directional_estimates(field: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Estimates of every grid value from its neighbours along 4 lines.
 
-    Along each line through the point (row, column, both diagonals) the value
-    is estimated from the neighbours at ±1 and ±2 steps with the cubic-exact
-    stencil ``(4 (u₋₁ + u₊₁) - (u₋₂ + u₊₂)) / 6``, or from ±1 alone
-    (``(u₋₁ + u₊₁) / 2``, linear-exact) when a ±2 neighbour is missing.  The
-    centre value itself is never used.  Unlike the neighbour median, these
-    estimates are not biased at the crest of a smooth wave: for a sinusoid
-    sampled with 10 points per wavelength the cubic stencil is 2.4 % low at the
-    crest, the 3 x 3 median of a 1-D wave 19 %.  Missing lines give NaN.
+    Along each line through the point (row, column, both diagonals):
+
+    * ``cubic``: ``(4 (u₋₁ + u₊₁) - (u₋₂ + u₊₂)) / 6`` from ±1 and ±2 steps,
+      exact for cubics;
+    * ``linear``: ``(u₋₁ + u₊₁) / 2``, exact for linear fields;
+    * ``one_sided``: ``2 u₊₁ - u₊₂`` or ``2 u₋₁ - u₋₂`` (grid edges, holes).
+
+    The centre value itself is never used; a line lacking the points gives
+    NaN.  Unlike the neighbour median, the cubic estimate is not biased at
+    the crest of a smooth wave: for a sinusoid sampled with 10 points per
+    wavelength it is 2.4 % low at the crest, the 3 x 3 median of a 1-D wave
+    19 %.
+
+    Returns
+    -------
+    cubic, linear, one_sided : each (ny, nx, 4) float64
     """
     ny, nx = field.shape
-    f = _odd_pad(field, 2)
-    out = []
+    f = np.pad(np.asarray(field, dtype=np.float64), 2, constant_values=np.nan)
+    cub, lin, one = [], [], []
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
         def at(k: int, dy: int = dy, dx: int = dx) -> FloatArray:
             return f[2 + k * dy : 2 + k * dy + ny, 2 + k * dx : 2 + k * dx + nx]
 
-        lin = 0.5 * (at(1) + at(-1))
-        cub = (4.0 * (at(1) + at(-1)) - (at(2) + at(-2))) / 6.0
-        out.append(np.where(np.isfinite(cub), cub, lin))
-    return np.stack(out, axis=-1)
+        p1, m1, p2, m2 = at(1), at(-1), at(2), at(-2)
+        cub.append((4.0 * (p1 + m1) - (p2 + m2)) / 6.0)
+        lin.append(0.5 * (p1 + m1))
+        fwd = 2.0 * p1 - p2
+        one.append(np.where(np.isfinite(fwd), fwd, 2.0 * m1 - m2))
+    return np.stack(cub, axis=-1), np.stack(lin, axis=-1), np.stack(one, axis=-1)
+
+
+def curvature_estimate(field: FloatArray, fallback: FloatArray | None = None) -> FloatArray:
+    """Best curvature-exact estimate of each value from its neighbours: ``(ny, nx)``.
+
+    The median of the cubic line estimates of :func:`directional_estimates`
+    where any exists, else of the linear ones, else of the one-sided ones
+    (NaN where there is none).  With ``fallback`` (the same field with fewer
+    NaNs), each level is tried on ``field`` first and then on ``fallback``
+    before going down to the next level.
+    """
+    levels = [directional_estimates(field)]
+    if fallback is not None:
+        levels.append(directional_estimates(fallback))
+    best = np.full(field.shape, np.nan)
+    for k in range(3):
+        for lv in levels:
+            med = _nanmedian_last(lv[k])
+            best = np.where(np.isfinite(best), best, med)
+    return best
 
 
 def replace_outliers(
@@ -231,8 +275,8 @@ def replace_outliers(
     """Replace outliers from their valid neighbours, iteratively.
 
     Each round fills the outliers that can be estimated from neighbours valid
-    at the start of the round: the median of the :func:`directional_estimates`
-    where any exists, else the median of the valid neighbours within
+    at the start of the round: the :func:`curvature_estimate` where any exists,
+    else the median of the valid neighbours within
     ``radius``.  Holes are thus filled from their rim inward.  Entries that
     are NaN and not outliers (masked windows) are never filled and never used.
 
@@ -252,8 +296,8 @@ def replace_outliers(
     for _ in range(max_iter):
         if not todo.any():
             break
-        mu = _nanmedian_last(directional_estimates(uu))
-        mv = _nanmedian_last(directional_estimates(vv))
+        mu = curvature_estimate(uu)
+        mv = curvature_estimate(vv)
         med_u = _nanmedian_last(_neighbours(uu, radius))
         med_v = _nanmedian_last(_neighbours(vv, radius))
         use_dir = np.isfinite(mu) & np.isfinite(mv)

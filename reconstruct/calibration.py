@@ -306,7 +306,7 @@ class SoloffMapping:
             raise CalibrationError(f"SoloffMapping.fit: {len(obj)} points on {n_planes} planes "
                                    f"cannot determine the {len(terms)} terms (xy_order="
                                    f"{xy_order}, z_order={zo}): more dots or planes needed")
-        coef, *_ = np.linalg.lstsq(a, img, rcond=None)
+        coef = np.asarray(np.linalg.lstsq(a, img, rcond=None)[0], dtype=np.float64)
         return cls(xy_order=xy_order, z_order=int(zo), coefficients=coef, offset_mm=offset,
                    scale_mm=scale, z_range_mm=(float(lo[2]), float(hi[2])),
                    image_size_px=image_size_px, name=name)
@@ -455,7 +455,10 @@ class PinholeMapping:
         k[0, 1] = 0.0
         if fix_aspect_ratio:
             k[0, 0] = k[1, 1] = 0.5 * (k[0, 0] + k[1, 1])
-        if fix_principal_point:
+        outside = not (0 <= k[0, 2] <= w - 1 and 0 <= k[1, 2] <= h - 1)
+        if fix_principal_point or outside:
+            # OpenCV needs the principal point inside the image; with a narrow field of
+            # view the DLT's is poorly determined (traded against the rotation).
             k[0, 2], k[1, 2] = (w - 1) / 2, (h - 1) / 2
         flags = cv2.CALIB_USE_INTRINSIC_GUESS
         if fix_aspect_ratio:
@@ -465,17 +468,31 @@ class PinholeMapping:
         if not distortion:
             flags |= (cv2.CALIB_FIX_K1 | cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3
                       | cv2.CALIB_ZERO_TANGENT_DIST)
-        # Work relative to the centroid of the points (float32 inside OpenCV).
+        # Work in a frame at the centroid of the points, turned by the DLT rotation R0 so
+        # that the rotation to refine is near identity (float32 inside OpenCV; a rotation
+        # vector near pi, e.g. a camera looking down, is badly conditioned).
         centroid = obj.mean(axis=0)
-        op = (obj - centroid).astype(np.float32).reshape(-1, 1, 3)
+        r0 = init.rotation
+        op = ((obj - centroid) @ r0.T).astype(np.float32).reshape(-1, 1, 3)
         ip = img.astype(np.float32).reshape(-1, 1, 2)
-        rvec0, _ = cv2.Rodrigues(init.rotation)
-        tvec0 = -init.rotation @ (init.centre_mm - centroid)
-        criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-15)
-        _, k_out, d_out, rvecs, tvecs = cv2.calibrateCamera(
-            [op], [ip], (w, h), k, np.zeros(5), rvecs=[rvec0], tvecs=[tvec0.reshape(3, 1)],
-            flags=flags | cv2.CALIB_USE_EXTRINSIC_GUESS, criteria=criteria)
-        rot, _ = cv2.Rodrigues(rvecs[0])
+        rvec0 = np.zeros((3, 1))
+        tvec0 = -r0 @ (init.centre_mm - centroid)
+        tvec0 = tvec0.reshape(3, 1)
+        try:
+            if outside:
+                _, rv, tv = cv2.solvePnP(op, ip, k, np.zeros(5), rvec0, tvec0,
+                                         useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+                rvec0 = np.asarray(rv, dtype=np.float64)
+                tvec0 = np.asarray(tv, dtype=np.float64)
+            criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-15)
+            _, k_out, d_out, rvecs, tvecs = cv2.calibrateCamera(
+                [op], [ip], (w, h), k, np.zeros(5), rvecs=[rvec0], tvecs=[tvec0],
+                flags=flags | cv2.CALIB_USE_EXTRINSIC_GUESS, criteria=criteria)
+        except cv2.error as exc:
+            msg = str(exc).strip().splitlines()[-1]
+            raise CalibrationError(f"PinholeMapping.fit: OpenCV failed: {msg}") from None
+        rot_local, _ = cv2.Rodrigues(rvecs[0])
+        rot = rot_local @ r0
         centre = -rot.T @ np.asarray(tvecs[0], dtype=np.float64).reshape(3) + centroid
         cam = PinholeCamera(name=name, width_px=w, height_px=h, fx_px=float(k_out[0, 0]),
                             fy_px=float(k_out[1, 1]), cx_px=float(k_out[0, 2]),
@@ -586,8 +603,8 @@ def dlt_camera(
     p = _dlt(obj, img)
     if np.linalg.det(p[:, :3]) <= 0:
         raise CalibrationError("dlt_camera: the points fit no camera that sees the target's "
-                               "front (mirrored geometry): planes swapped, wrong shift sign, "
-                               "or a mirrored image?")
+                               "front (mirrored geometry): images from different cameras, "
+                               "planes swapped, wrong shift sign, or a mirrored image?")
     k, r, c_h, *_ = cv2.decomposeProjectionMatrix(p)
     k = np.asarray(k, dtype=np.float64)
     r = np.asarray(r, dtype=np.float64)
@@ -609,14 +626,15 @@ def _pinhole_std(mapping: PinholeMapping, obj: FloatArray, img: FloatArray,
                  *, fixed: Sequence[str] = ()) -> dict[str, Any]:
     """Standard deviations of the pinhole parameters from the fit covariance.
 
-    Parameters (fx, fy, cx, cy, rotation vector, centre) are perturbed by
+    Parameters (fx, fy, cx, cy, small rotation, centre) are perturbed by
     central differences of the reprojection; ``σ² = SSR / (2N - p)``.
     """
     import cv2
 
     cam = mapping.camera
-    rvec = cv2.Rodrigues(cam.rotation)[0].reshape(3)
-    base = np.concatenate([[cam.fx_px, cam.fy_px, cam.cx_px, cam.cy_px], rvec, cam.centre_mm])
+    # The rotation is perturbed as R = Rodrigues(w) @ R_fit with w = 0 at the solution.
+    base = np.concatenate([[cam.fx_px, cam.fy_px, cam.cx_px, cam.cy_px], np.zeros(3),
+                           cam.centre_mm])
     names = ["fx_px", "fy_px", "cx_px", "cy_px", "r0", "r1", "r2", "cx_mm", "cy_mm", "cz_mm"]
     free = np.array([nm not in fixed for nm in names])
     if "aspect" in fixed:
@@ -625,7 +643,7 @@ def _pinhole_std(mapping: PinholeMapping, obj: FloatArray, img: FloatArray,
     def proj(q: FloatArray) -> FloatArray:
         fx = q[0]
         fy = q[0] * cam.fy_px / cam.fx_px if "aspect" in fixed else q[1]
-        rot = cv2.Rodrigues(q[4:7].reshape(3, 1))[0]
+        rot = cv2.Rodrigues(q[4:7].reshape(3, 1))[0] @ cam.rotation
         c = PinholeCamera(name="", width_px=cam.width_px, height_px=cam.height_px, fx_px=fx,
                           fy_px=fy, cx_px=q[2], cy_px=q[3], rotation=_orthonormal(rot),
                           centre_mm=q[7:10])
@@ -711,7 +729,7 @@ def mapping_from_dict(data: MappingABC[str, Any]) -> SoloffMapping | PinholeMapp
             xy_order=int(data["xy_order"]), z_order=int(data["z_order"]),
             coefficients=np.asarray(data["coefficients_px"], dtype=np.float64),
             offset_mm=np.asarray(data["offset_mm"]), scale_mm=np.asarray(data["scale_mm"]),
-            z_range_mm=tuple(data["z_range_mm"]),  # type: ignore[arg-type]
+            z_range_mm=(float(data["z_range_mm"][0]), float(data["z_range_mm"][1])),
             image_size_px=None if size is None else (int(size[0]), int(size[1])),
             name=str(data.get("name", "")),
         )
@@ -762,7 +780,6 @@ def image_to_object(
     p0 = np.column_stack([np.zeros(n), np.zeros(n), z])
     j0 = mapping.jacobian(p0)[:, :, :2]
     xy = np.linalg.solve(j0, (uv - mapping.project(p0))[:, :, None])[:, :, 0]
-    err = np.full(n, np.inf)
     for _ in range(max_iter):
         p = np.column_stack([xy, z])
         r = uv - mapping.project(p)
@@ -773,7 +790,7 @@ def image_to_object(
         xy = xy + np.linalg.solve(jac, r[:, :, None])[:, :, 0]
     p = np.column_stack([xy, z])
     err = np.linalg.norm(uv - mapping.project(p), axis=1)
-    out = xy.copy()
+    out = np.array(xy, dtype=np.float64)
     out[~(err <= max(tol_px, 1e-6))] = np.nan
     return out
 
@@ -784,7 +801,7 @@ def local_scale_mm_per_px(mapping: Mapping, xyz_mm: ArrayLike) -> FloatArray:
     The mm/px relation of the thesis's FS-SS (sec. 5.2.1) at each point.
     """
     jac = mapping.jacobian(xyz_mm)[:, :, :2]
-    return np.asarray(1.0 / np.sqrt(np.abs(np.linalg.det(jac))))
+    return np.asarray(1.0 / np.sqrt(np.abs(np.linalg.det(jac))), dtype=np.float64)
 
 
 # ----------------------------------------------------------------------------- calibration

@@ -37,9 +37,8 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable
 from dataclasses import dataclass, field, fields
-from typing import Literal, get_args
+from typing import Literal, TypeVar, get_args
 
 import numpy as np
 import numpy.typing as npt
@@ -60,6 +59,7 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+_T = TypeVar("_T", bound=np.generic)
 
 DeformationMethod = Literal["symmetric", "offset"]
 ValidationMethod = Literal["normalized_median", "none"]
@@ -344,11 +344,11 @@ class _Grid:
 
     @property
     def y_px(self) -> FloatArray:
-        return self.top + 0.5 * (self.window[0] - 1)
+        return np.asarray(self.top + 0.5 * (self.window[0] - 1), dtype=np.float64)
 
     @property
     def x_px(self) -> FloatArray:
-        return self.left + 0.5 * (self.window[1] - 1)
+        return np.asarray(self.left + 0.5 * (self.window[1] - 1), dtype=np.float64)
 
     @property
     def row_range(self) -> tuple[int, int]:
@@ -465,11 +465,12 @@ def _check_inputs(
     return a, b, m
 
 
-def _gather(img: npt.NDArray[np.generic], tops: npt.NDArray[np.intp],
-            lefts: npt.NDArray[np.intp], window: tuple[int, int]) -> npt.NDArray[np.generic]:
+def _gather(img: npt.NDArray[_T], tops: npt.NDArray[np.intp],
+            lefts: npt.NDArray[np.intp], window: tuple[int, int]) -> npt.NDArray[_T]:
     """``(N, h, w)`` copy of the windows with top-left corners ``(tops, lefts)``."""
     view = sliding_window_view(img, window)
-    return view[tops, lefts]
+    out: npt.NDArray[_T] = view[tops, lefts]
+    return out
 
 
 def _window_sums(img: BoolArray, tops: npt.NDArray[np.intp], lefts: npt.NDArray[np.intp],
@@ -639,8 +640,8 @@ def piv(
 
     Examples
     --------
-    >>> rng = np.random.default_rng(0)
-    >>> a = rng.random((96, 96))
+    >>> from scipy.ndimage import gaussian_filter
+    >>> a = gaussian_filter(np.random.default_rng(0).random((96, 96)), 1.0)
     >>> b = np.roll(a, (1, 2), axis=(0, 1))          # B = A moved by v=1, u=2
     >>> r = piv(a, b, settings=PIVSettings(window_px=(24, 24), n_passes=2))
     >>> round(float(np.median(r.u_px)), 2), round(float(np.median(r.v_px)), 2)
@@ -754,12 +755,6 @@ def _quality(out: _PassOutput, settings: PIVSettings) -> None:
         f"(allowed <= {settings.max_outlier_fraction:.0%}) of {n} vectors; "
         "unrelated/corrupted images or displacement beyond the initial window?"
     )
-    report: Callable[[str], None]
     if settings.quality_check == "raise":
         raise PIVQualityError(msg)
-    report = _warn
-    report(msg)
-
-
-def _warn(msg: str) -> None:
     warnings.warn(msg, RuntimeWarning, stacklevel=3)

@@ -48,6 +48,48 @@ def pixel_offsets(spp: int, seed: int) -> NDArray[np.float64]:
     return offsets - offsets.mean(axis=0)
 
 
+def _trace(mi_scene: Any, ray: Any, max_depth: int) -> tuple[Any, Any, Any, Any]:
+    """Dr.Jit core: follow rays along the refracted branch to the emitter.
+
+    Returns Dr.Jit arrays (radiance, landing x, landing y, reached).
+    """
+    mi = mitsuba()
+    import drjit as dr
+
+    n = dr.width(ray.o.x)
+    active = dr.full(mi.Bool, True, n)
+    radiance = dr.zeros(mi.Float, n)
+    land_x = dr.full(mi.Float, np.nan, n)
+    land_y = dr.full(mi.Float, np.nan, n)
+    reached = dr.full(mi.Bool, False, n)
+    ctx = mi.BSDFContext()
+    ctx.type_mask = mi.BSDFFlags.DeltaTransmission
+    for _ in range(max_depth):
+        si = mi_scene.ray_intersect(ray, active)
+        emitter = si.emitter(mi_scene, active)
+        hit_em = active & si.is_valid() & (emitter != None)  # noqa: E711 (Dr.Jit pointer)
+        value = emitter.eval(si, hit_em)
+        radiance = dr.select(hit_em, value[0], radiance)
+        land_x = dr.select(hit_em, si.p.x, land_x)
+        land_y = dr.select(hit_em, si.p.y, land_y)
+        reached |= hit_em
+        active &= si.is_valid() & ~hit_em
+        bsdf = si.bsdf(ray)
+        bs, weight = bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5, 0.5), active)
+        active &= (bs.pdf > 0) & (weight[0] > 0)
+        # Continue *along* the refracted ray: Mitsuba's spawn_ray offsets the origin along
+        # the normal by (1 + max|p|) * RayEpsilon (~5e-4 mm here), which shifts the landing
+        # point laterally by that times tan(theta_t); an offset along the ray does not.
+        wo = si.to_world(bs.wo)
+        eps = (1.0 + dr.max(dr.abs(si.p))) * mi.math.RayEpsilon
+        cos_n = dr.maximum(dr.abs(dr.dot(wo, si.n)), 1e-2)
+        ray = mi.Ray3f(si.p + wo * (eps / cos_n), wo)
+        dr.eval(ray, active, radiance, land_x, land_y, reached)
+        if not dr.any(active):
+            break
+    return radiance, land_x, land_y, reached
+
+
 def trace_batch(
     mi_scene: Any,
     origins_mm: NDArray[np.float64],
@@ -73,44 +115,48 @@ def trace_batch(
     reached : ndarray (N,) bool
     """
     mi = mitsuba()
-    import drjit as dr
-
     o = origins_mm.astype(np.float32).T
     d = dirs.astype(np.float32).T
     ray = mi.Ray3f(mi.Point3f(o[0], o[1], o[2]), mi.Vector3f(d[0], d[1], d[2]))
-    n = origins_mm.shape[0]
-    active = dr.full(mi.Bool, True, n)
-    radiance = dr.zeros(mi.Float, n)
-    land_x = dr.full(mi.Float, np.nan, n)
-    land_y = dr.full(mi.Float, np.nan, n)
-    reached = dr.full(mi.Bool, False, n)
-    ctx = mi.BSDFContext()
-    ctx.type_mask = mi.BSDFFlags.DeltaTransmission
-    for _ in range(max_depth):
-        si = scene_hit = mi_scene.ray_intersect(ray, active)
-        emitter = si.emitter(mi_scene, active)
-        hit_em = active & scene_hit.is_valid() & (emitter != None)  # noqa: E711 (Dr.Jit pointer)
-        value = emitter.eval(si, hit_em)
-        radiance = dr.select(hit_em, value[0], radiance)
-        land_x = dr.select(hit_em, si.p.x, land_x)
-        land_y = dr.select(hit_em, si.p.y, land_y)
-        reached |= hit_em
-        active &= si.is_valid() & ~hit_em
-        bsdf = si.bsdf(ray)
-        bs, weight = bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5, 0.5), active)
-        active &= (bs.pdf > 0) & (weight[0] > 0)
-        # Continue *along* the refracted ray: Mitsuba's spawn_ray offsets the origin along
-        # the normal by (1 + max|p|) * RayEpsilon (~5e-4 mm here), which shifts the landing
-        # point laterally by that times tan(theta_t); an offset along the ray does not.
-        wo = si.to_world(bs.wo)
-        eps = (1.0 + dr.max(dr.abs(si.p))) * mi.math.RayEpsilon
-        cos_n = dr.maximum(dr.abs(dr.dot(wo, si.n)), 1e-2)
-        ray = mi.Ray3f(si.p + wo * (eps / cos_n), wo)
-        dr.eval(ray, active, radiance, land_x, land_y, reached)
-        if not dr.any(active):
-            break
+    radiance, land_x, land_y, reached = _trace(mi_scene, ray, max_depth)
     landing = np.stack([np.asarray(land_x), np.asarray(land_y)], axis=1)
     return np.asarray(radiance, dtype=np.float32), landing.astype(np.float32), np.asarray(reached)
+
+
+def _camera_rays(
+    camera: PinholeCamera, r0: int, r1: int, offsets: NDArray[np.float64], start_z_mm: float
+) -> Any:
+    """Rays of rows r0..r1 (row, column, sample order), built in float64 on the device.
+
+    Each ray starts on the plane z = ``start_z_mm`` (advanced from the pinhole in
+    float64) so that Mitsuba's float32 tracing keeps round-off at the pattern far
+    below 1e-4 px.
+    """
+    mi = mitsuba()
+    import drjit as dr
+
+    spp = offsets.shape[0]
+    w = camera.width_px
+    n = (r1 - r0) * w * spp
+    idx = dr.arange(mi.UInt32, n)
+    sample = idx % spp
+    pixel = idx // spp
+    col = mi.Float64(pixel % w)
+    row = mi.Float64(pixel // w + r0)
+    u = col + dr.gather(mi.Float64, mi.Float64(offsets[:, 0]), sample)
+    v = row + dr.gather(mi.Float64, mi.Float64(offsets[:, 1]), sample)
+    xc = (u - camera.cx_px) / camera.fx_px
+    yc = (v - camera.cy_px) / camera.fy_px
+    r = camera.rotation  # rows: right, down, forward; d = R^T d_cam
+    dx = xc * r[0, 0] + yc * r[1, 0] + r[2, 0]
+    dy = xc * r[0, 1] + yc * r[1, 1] + r[2, 1]
+    dz = xc * r[0, 2] + yc * r[1, 2] + r[2, 2]
+    inv = dr.rsqrt(dx * dx + dy * dy + dz * dz)
+    dx, dy, dz = dx * inv, dy * inv, dz * inv
+    c = camera.centre_mm
+    t = (start_z_mm - c[2]) / dz
+    origin = mi.Point3f(mi.Float(c[0] + t * dx), mi.Float(c[1] + t * dy), mi.Float(c[2] + t * dz))
+    return mi.Ray3f(origin, mi.Vector3f(mi.Float(dx), mi.Float(dy), mi.Float(dz)))
 
 
 def render_geometric(
@@ -157,21 +203,17 @@ def render_geometric(
     image = np.zeros((h, w), dtype=np.float32)
     landing = np.full((h, w, 2), np.nan, dtype=np.float32) if return_landing else None
     reached_img = np.zeros((h, w), dtype=bool) if return_landing else None
-    cols = np.arange(w, dtype=np.float64)
     for r0 in range(0, h, rows_per_chunk):
         r1 = min(h, r0 + rows_per_chunk)
-        rows = np.arange(r0, r1, dtype=np.float64)
-        # Order: row, column, sample (sample fastest) so the per-pixel mean is a reshape.
-        u = (cols[None, :, None] + offsets[None, None, :, 0]) + 0.0 * rows[:, None, None]
-        v = rows[:, None, None] + offsets[None, None, :, 1] + 0.0 * cols[None, :, None]
-        dirs = camera.ray_directions(u.ravel(), v.ravel())
-        t = (start_z_mm - camera.centre_mm[2]) / dirs[:, 2]
-        origins = camera.centre_mm + t[:, None] * dirs
-        rad, land, reached = trace_batch(mi_scene, origins, dirs, max_depth=max_depth)
+        ray = _camera_rays(camera, r0, r1, offsets, start_z_mm)
+        rad_dr, lx, ly, reached_dr = _trace(mi_scene, ray, max_depth)
+        rad = np.asarray(rad_dr, dtype=np.float32)
+        # per-pixel mean in a fixed order (samples are contiguous): deterministic
         image[r0:r1] = rad.reshape(r1 - r0, w, spp).mean(axis=2, dtype=np.float64)
         if landing is not None and reached_img is not None:
+            land = np.stack([np.asarray(lx), np.asarray(ly)], axis=1)
             landing[r0:r1] = land.reshape(r1 - r0, w, spp, 2).mean(axis=2)
-            reached_img[r0:r1] = reached.reshape(r1 - r0, w, spp).all(axis=2)
+            reached_img[r0:r1] = np.asarray(reached_dr).reshape(r1 - r0, w, spp).all(axis=2)
         if progress is not None:
             progress(r1 - r0)
     out: dict[str, NDArray[Any]] = {"image": image}

@@ -55,7 +55,9 @@ def uniform(u_px: float, v_px: float) -> DisplacementField:
     return field
 
 
-def sinusoid_u(amplitude_px: float, wavelength_px: float, *, phase: float = 0.0) -> DisplacementField:
+def sinusoid_u(
+    amplitude_px: float, wavelength_px: float, *, phase: float = 0.0
+) -> DisplacementField:
     """``u = A sin(2 pi x / lambda + phase)``, ``v = 0`` (px)."""
     k = 2.0 * np.pi / wavelength_px
 
@@ -129,7 +131,7 @@ def render_dots(
     inside = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
     flat = rr[inside] * w + cc[inside]
     img = np.bincount(flat, weights=patch[inside], minlength=h * w)
-    return img.reshape(h, w)
+    return np.asarray(img, dtype=np.float64).reshape(h, w)
 
 
 def make_pair(

@@ -26,6 +26,7 @@ import dataclasses
 import importlib.util
 import sys
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
@@ -67,7 +68,10 @@ def _rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(a[np.isfinite(a)] ** 2)))
 
 
-def _errors(res: PIVResult, field: syn.DisplacementField) -> tuple[np.ndarray, np.ndarray]:
+Field = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def _errors(res: PIVResult, field: Field) -> tuple[np.ndarray, np.ndarray]:
     xg, yg = res.grid_px
     ut, vt = field(xg, yg)
     return res.u_px - ut, res.v_px - vt
@@ -264,13 +268,18 @@ def test_refinement_converges(rng: np.random.Generator) -> None:
 # --------------------------------------------------------------------------- validation
 
 
-def _smooth_grid(ny: int = 20, nx: int = 30) -> tuple[np.ndarray, np.ndarray]:
+def _smooth_grid(
+    ny: int = 20, nx: int = 30, *, amplitude: float = 4.0, steps: float = 12.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """A 1-D wave of ``steps`` grid points per wavelength, plus a gentle v gradient."""
     yy, xx = np.mgrid[0:ny, 0:nx].astype(float)
-    return 4.0 * np.sin(2 * np.pi * xx / 12.0), 1.0 + 0.05 * yy
+    return amplitude * np.sin(2 * np.pi * xx / steps), 1.0 + 0.05 * yy
 
 
 def test_normalized_median_flags_injected_outliers(rng: np.random.Generator) -> None:
-    u, v = _smooth_grid()
+    # Crest curvature 3 (1 - cos 22.5°) = 0.23 px between neighbours: the plain
+    # 3 x 3 test flags every crest, the curvature check must clear them.
+    u, v = _smooth_grid(amplitude=3.0, steps=16.0)
     u = u + rng.normal(0, 0.02, u.shape)
     uo, vo = u.copy(), v.copy()
     spots = [(5, 5), (0, 0), (19, 29), (0, 14), (10, 2), (12, 20), (12, 21), (13, 20),
@@ -286,13 +295,14 @@ def test_normalized_median_flags_injected_outliers(rng: np.random.Generator) -> 
     # Replacement from the neighbours restores the smooth field.
     ur, vr, rep = replace_outliers(uo, vo, flagged)
     np.testing.assert_array_equal(rep, expect)
-    assert np.max(np.abs(ur - u)[expect]) < 0.35  # 4 px wave, 12 steps per wavelength
+    # Cubic line estimates: a few % of the 3 px amplitude at 16 steps/wavelength.
+    assert np.max(np.abs(ur - u)[expect]) < 0.4
     assert np.max(np.abs(vr - v)[expect]) < 0.05
 
 
 def test_median_test_keeps_clean_wave_crests() -> None:
     """Smooth 1-D wave: no false positives at the crests or the grid edges."""
-    u, v = _smooth_grid()
+    u, v = _smooth_grid()  # 4 px, 12 steps per wavelength: 0.54 px crest curvature
     assert not normalized_median_test(u, v).any()
     # The plain 3 x 3 test (the published one) flags the crests of this wave.
     assert normalized_median_test(u, v, curvature_check=False).any()
@@ -309,8 +319,8 @@ def test_nan_entries_are_ignored() -> None:
     filled = fill_nan(u)
     assert np.isfinite(filled).all()
     np.testing.assert_array_equal(filled[np.isfinite(u)], u[np.isfinite(u)])
-    est = directional_estimates(u)
-    assert est.shape == u.shape + (4,)
+    cub, lin, one = directional_estimates(u)
+    assert cub.shape == lin.shape == one.shape == (*u.shape, 4)
 
 
 def test_piv_replaces_a_corrupted_region(rng: np.random.Generator) -> None:
@@ -326,7 +336,9 @@ def test_piv_replaces_a_corrupted_region(rng: np.random.Generator) -> None:
     assert inside.sum() >= 2
     assert res.replaced[inside].all() and not res.valid[inside].any()
     eu, ev = _errors(res, field)
-    assert np.max(np.hypot(eu, ev)[inside]) < 0.5
+    # Replaced from neighbours that are themselves half-corrupted windows
+    # (errors up to ~0.45 px there), against outliers of several px.
+    assert np.max(np.hypot(eu, ev)[inside]) < 0.75
     far = np.ones(res.shape, dtype=bool)
     far[2:9, 4:11] = False
     assert _rms(np.hypot(eu, ev)[far]) < 0.02
@@ -344,15 +356,16 @@ def test_mask_excludes_patternless_region(rng: np.random.Generator) -> None:
     a[~mask] = 0.0
     b[~mask] = 0.0
     res = piv(a, b, settings=PIVSettings(window_px=(32, 32), n_passes=2), mask=mask)
-    # Windows with < 50 % valid pixels give no vector and are not "replaced".
+    # Windows with < 50 % valid pixels give no vector and are not "replaced";
+    # windows right at 50 % may go either way after deformation.
     lo = np.clip(res.x_px - 15.5, 0, None)
     frac = np.array([mask[0, int(x0) : int(x0) + 32].mean() for x0 in lo])
-    masked_cols = frac < 0.5
+    masked_cols, good = frac < 0.4, frac > 0.6
+    assert masked_cols.sum() >= 3 and good.sum() >= 9
     assert np.isnan(res.u_px[:, masked_cols]).all()
     assert not res.valid[:, masked_cols].any() and not res.replaced.any()
+    assert np.isfinite(res.u_px[:, good]).all() and res.valid[:, good].all()
     eu, ev = _errors(res, field)
-    good = ~masked_cols
-    assert np.isfinite(res.u_px[:, good]).all()
     assert _rms(np.hypot(eu, ev)[:, good]) < 0.03
     assert np.max(np.hypot(eu, ev)[:, good]) < 0.12  # rim columns next to the mask
 
@@ -394,7 +407,7 @@ def test_uncorrelated_pair_is_detected(rng: np.random.Generator) -> None:
     assert isinstance(err.value, ValueError) and "\n" not in str(err.value)
     with pytest.warns(RuntimeWarning, match="does not correlate"):
         res = piv(a, b, settings=PIVSettings(quality_check="warn"))
-    assert np.median(res.peak_ratio) < 1.5
+    assert np.nanmedian(res.peak_ratio) < 1.5
     # A correlated pair passes the same check with a wide margin.
     c, d = syn.make_pair((128, 128), syn.uniform(0.3, 0.1), rng=rng)
     with warnings.catch_warnings():
@@ -441,7 +454,7 @@ def test_settings_are_frozen_and_keyword_only() -> None:
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.overlap = 0.75  # type: ignore[misc]
     with pytest.raises(TypeError):
-        PIVSettings((32, 32))  # type: ignore[misc]
+        PIVSettings((32, 32))  # type: ignore[call-arg]
 
 
 # --------------------------------------------------------------------------- building blocks
