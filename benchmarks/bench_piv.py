@@ -12,7 +12,8 @@ and the same number of passes.  fslab is run twice: with no refinement pass
 (exactly the same number of passes as OpenPIV) and with its default
 convergence-controlled refinement.  Accuracy (RMS and bias of the error against
 the exact displacement at each window centre) and speed (vectors per second of
-the final grid, wall clock, after a warm-up) are reported side by side, with
+the final grid, best wall clock of ``--repeat`` runs after a warm-up, since
+the CPUs may be shared) are reported side by side, with
 the ratio fslab / OpenPIV from the same run.
 
 Run::
@@ -30,6 +31,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import math
 import sys
 import time
 import warnings
@@ -82,11 +84,21 @@ def _errors(u: FloatArray, v: FloatArray, ut: FloatArray, vt: FloatArray) -> dic
     }
 
 
-def run_fslab(a: FloatArray, b: FloatArray, settings: PIVSettings, truth: Any) -> dict[str, Any]:
+def _best_time(fn: Any, repeat: int) -> tuple[Any, float]:
+    """Result of ``fn()`` and its best wall-clock time over ``repeat`` runs (shared CPUs)."""
+    best = math.inf
+    out = None
+    for _ in range(max(1, repeat)):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return out, best
+
+
+def run_fslab(a: FloatArray, b: FloatArray, settings: PIVSettings, truth: Any,
+              repeat: int = 1) -> dict[str, Any]:
     piv(a[:256, :256], b[:256, :256], settings=PIVSettings(window_px=(32, 32), n_passes=2))
-    t0 = time.perf_counter()
-    res = piv(a, b, settings=settings)
-    dt = time.perf_counter() - t0
+    res, dt = _best_time(lambda: piv(a, b, settings=settings), repeat)
     xg, yg = res.grid_px
     ut, vt = truth(xg, yg)
     out = _errors(res.u_px, res.v_px, ut, vt)
@@ -143,11 +155,9 @@ def _openpiv_v_sign() -> float:
 
 
 def run_openpiv(a: FloatArray, b: FloatArray, windows: list[int], overlap: float,
-                truth: Any) -> dict[str, Any]:
+                truth: Any, repeat: int = 1) -> dict[str, Any]:
     sign = _openpiv_v_sign()  # also the warm-up
-    t0 = time.perf_counter()
-    x, y, u, v, flags = _openpiv_raw(a, b, windows, overlap)
-    dt = time.perf_counter() - t0
+    (x, y, u, v, flags), dt = _best_time(lambda: _openpiv_raw(a, b, windows, overlap), repeat)
     v = sign * v
     best: dict[str, Any] | None = None
     for name, shift in (("window centre (k*step+(n-1)/2)", -0.5), ("OpenPIV's x, y", 0.0)):
@@ -171,6 +181,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--amplitude", type=float, default=3.0, help="u amplitude (px); v is half")
     p.add_argument("--wavelength", type=float, default=256.0, help="wavelength (px)")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--repeat", type=int, default=3,
+                   help="time each method this many times and keep the best (default 3)")
     p.add_argument("--no-openpiv", action="store_true", help="skip the OpenPIV run")
     p.add_argument("--json", type=Path, default=None, help="write the results to this file")
     args = p.parse_args(argv)
@@ -188,14 +200,15 @@ def main(argv: list[str] | None = None) -> int:
     init = (windows[0], windows[0])
     same = PIVSettings(window_px=(args.window, args.window), overlap=args.overlap,
                        n_passes=args.passes, initial_window_px=init, max_refine=0)
-    rows["fslab (same passes)"] = run_fslab(a, b, same, truth)
+    rows["fslab (same passes)"] = run_fslab(a, b, same, truth, args.repeat)
     conv = PIVSettings(window_px=(args.window, args.window), overlap=args.overlap,
                        n_passes=args.passes, initial_window_px=init)
-    rows["fslab (+refine)"] = run_fslab(a, b, conv, truth)
+    rows["fslab (+refine)"] = run_fslab(a, b, conv, truth, args.repeat)
     if not args.no_openpiv:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            rows["openpiv windef"] = run_openpiv(a, b, windows, args.overlap, truth)
+            rows["openpiv windef"] = run_openpiv(a, b, windows, args.overlap, truth,
+                                                 args.repeat)
 
     print(f"\nwindows {windows} px, overlap {args.overlap:.0%}, field u = {args.amplitude:g} "
           f"sin(2 pi x/{args.wavelength:g}), v = {args.amplitude / 2:g} cos(2 pi y/"

@@ -9,7 +9,6 @@ one-line reason and exit status 2, and leaves no half-written output.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -80,32 +79,54 @@ def _add_reconstruct(sub: argparse._SubParsersAction) -> None:
             "real images laid out the same way) and write RUN/recon/<method>/: height map, "
             "PIV vectors, metrics.json (errors against the exact surface when the run has "
             "truth) and figures. fsss: Free-Surface Synthetic Schlieren (Moisy et al. 2009) "
-            "with the vertical camera, flat_reference -> measurement."
+            "with the vertical camera, flat_reference -> measurement. stereo: Stereo-PIV "
+            "synthetic Schlieren with the left/right pair, reference -> measurement, "
+            "calibrated from the target images; no flat reference needed."
         ),
-        epilog="example: fslab reconstruct runs/orx --method fsss --window 36x50",
+        epilog=("examples: fslab reconstruct runs/orx --method fsss --window 36x50\n"
+                "          fslab reconstruct runs/flat --method stereo --calibration pinhole"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("run", type=Path, help="run directory")
-    p.add_argument("--method", choices=["fsss"], default="fsss", help="reconstruction method")
+    p.add_argument("--method", choices=["fsss", "stereo"], default="fsss",
+                   help="reconstruction method (default fsss)")
     p.add_argument("--window", type=_window, metavar="WxH",
-                   help="final PIV window width x height in px (default: 36 along the wave, "
-                        "50 across it for a cosine wave; 36x36 otherwise)")
+                   help="final PIV window width x height in px (fsss default: 36 along the "
+                        "wave, 50 across it for a cosine wave, else 36x36; stereo: 36x36)")
     p.add_argument("--overlap", type=float, default=0.5, help="window overlap (default 0.5)")
     p.add_argument("--passes", type=int, default=3, help="coarse-to-fine PIV passes (default 3)")
     p.add_argument("--no-correction", action="store_true",
-                   help="plain linear FS-SS: no finite-amplitude correction")
+                   help="fsss: plain linear FS-SS, no finite-amplitude correction")
+    p.add_argument("--estimator", choices=["dz", "slope", "both"], default="both",
+                   help="stereo: height from dz (thesis eq. 4.6), from the slope carried by "
+                        "dx, dy (levelled by the mean of dz), or both (default)")
+    p.add_argument("--calibration", choices=["pinhole", "soloff", "exact"], default="pinhole",
+                   help="stereo: mapping function from the target images (pinhole, soloff) or "
+                        "the run's exact cameras (default pinhole)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
 def _cmd_reconstruct(args: argparse.Namespace) -> int:
-    from reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
+    if args.method == "stereo":
+        from reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
 
-    settings = FSSSRunSettings(window_px=args.window, overlap=args.overlap,
-                               n_passes=args.passes,
-                               finite_amplitude_correction=not args.no_correction)
-    report = reconstruct_fsss(args.run, settings, progress=not args.quiet,
-                              figures=not args.no_figures)
-    print(_summary(report))
+        st = StereoRunSettings(window_px=args.window or (36, 36), overlap=args.overlap,
+                               n_passes=args.passes, estimator=args.estimator,
+                               calibration=args.calibration)
+        report = reconstruct_stereo(args.run, st, progress=not args.quiet,
+                                    figures=not args.no_figures)
+        for est, m in report["metrics"].items():
+            print(_summary({**report, "method": f"stereo/{est}", "metrics": m}))
+    else:
+        from reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
+
+        settings = FSSSRunSettings(window_px=args.window, overlap=args.overlap,
+                                   n_passes=args.passes,
+                                   finite_amplitude_correction=not args.no_correction)
+        report = reconstruct_fsss(args.run, settings, progress=not args.quiet,
+                                  figures=not args.no_figures)
+        print(_summary(report))
     print(f"wrote {Path(args.run) / 'recon' / report['method']}")
     return 0
 
@@ -122,6 +143,8 @@ def _summary(report: dict[str, object]) -> str:
     piv = report.get("piv_error_vs_truth")
     if isinstance(piv, dict) and "rms_px" in piv:
         parts.append(f"PIV RMS {piv['rms_px']:.3f} px")
+    if m.get("correlation_sign") == -1:
+        parts.append("AMPLITUDE REVERSED")
     return f"{report['method']} on {report['scene']}: " + ", ".join(parts)
 
 

@@ -1,1 +1,86 @@
-"""reconstruct."""
+"""fslab.reconstruct: PIV, FS-SS and scoring against the exact surface.
+
+Never imports Mitsuba: everything works from images and a run manifest, so it
+serves real camera images as well as rendered ones.
+"""
+
+from reconstruct.calibration import (
+    CalibrationError,
+    CalibrationOptions,
+    CalibrationResult,
+    DotDetection,
+    ExactMapping,
+    PinholeMapping,
+    SoloffMapping,
+    TargetSpec,
+    calibrate_camera,
+    calibrate_planes,
+    calibrate_run,
+    detect_dots,
+    image_to_object,
+    index_grid,
+    mapping_from_dict,
+)
+from reconstruct.calibration import Mapping as CameraMapping
+from reconstruct.fsss import (
+    FSSSGeometry,
+    FSSSResult,
+    Layer,
+    equivalent_height_mm,
+    fsss_height,
+    gradient_from_displacement,
+    integrate_gradient,
+)
+from reconstruct.fsss_run import FSSSRunSettings, fsss_from_images, reconstruct_fsss
+from reconstruct.metrics import Metrics, fit_circular_wave, fit_sinusoid, score, sections
+from reconstruct.piv import PIVQualityError, PIVResult, PIVSettings, piv, piv_grid
+from reconstruct.stereo import PseudoVectors, StereoStack, pseudo_vectors, stereo_heights
+from reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
+from reconstruct.truth import correspondence, displacement_at
+
+__all__ = [
+    "CalibrationError",
+    "CalibrationOptions",
+    "CalibrationResult",
+    "CameraMapping",
+    "DotDetection",
+    "ExactMapping",
+    "FSSSGeometry",
+    "FSSSResult",
+    "FSSSRunSettings",
+    "Layer",
+    "Metrics",
+    "PIVQualityError",
+    "PIVResult",
+    "PIVSettings",
+    "PinholeMapping",
+    "PseudoVectors",
+    "SoloffMapping",
+    "StereoRunSettings",
+    "StereoStack",
+    "TargetSpec",
+    "calibrate_camera",
+    "calibrate_planes",
+    "calibrate_run",
+    "correspondence",
+    "detect_dots",
+    "displacement_at",
+    "equivalent_height_mm",
+    "fit_circular_wave",
+    "fit_sinusoid",
+    "fsss_from_images",
+    "fsss_height",
+    "gradient_from_displacement",
+    "image_to_object",
+    "index_grid",
+    "integrate_gradient",
+    "mapping_from_dict",
+    "piv",
+    "piv_grid",
+    "pseudo_vectors",
+    "reconstruct_fsss",
+    "reconstruct_stereo",
+    "score",
+    "sections",
+    "stereo_heights",
+]

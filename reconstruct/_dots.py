@@ -16,19 +16,25 @@ Detection
    ``[min_area_px, max_area_px]`` or that come within ``border_px`` of the
    image edge once grown (cut dots have biased centres).
 4. Grow every blob by ``grow_px`` (each pixel goes to its nearest blob, so
-   neighbours never merge); the local background ``b`` is the median of a
-   two-pixel ring outside it. The centre is the intensity-weighted centroid
-   ``Σ w p / Σ w`` with ``w = b − I`` over the grown blob (unclipped, so
-   background noise averages out). A centroid cut at the threshold would
-   miss the anti-aliased rim and be biased by up to ~0.05 px; the grown one
-   measured 0.003 px on 16-spp renders. The area (px²) is ``Σ w / (b − d)``
-   with ``d`` the median of the blobs' darkest values (the dot level): for
-   black dots on a light background it is the dot's area, independent of
-   blur, which is what the marker test compares.
+   neighbours never merge); the local background ``b(u, v)`` is a plane
+   fitted to a two-pixel ring outside it, the dot level ``d`` the median of
+   the blobs' darkest values. The centre is the weighted centroid
+   ``Σ w p / Σ w`` over the grown blob with ``w = (b − I) / (b − d)``, the
+   fraction of each pixel covered by the dot (unclipped, so background noise
+   averages out). Normalising by the local contrast removes the bias of an
+   illumination gradient across the dot (0.06 px for a 2 %/px gradient
+   over a 7 px dot without it). A centroid cut at the threshold misses
+   the anti-aliased rim: on 16-spp renders of 7 px dots seen at 20° it is
+   off by 0.05 px RMS, 0.08 px max (``grow_px=0``); grown by 1-3 px,
+   0.001-0.004 px RMS, 0.006 px max. The area (px²) is ``Σ w``:
+   the dot's area, independent of blur, which the marker test compares.
 
-Perspective bias: the centroid of the image of a disc is not the image of its
-centre; the offset is of order ``r² / D`` on the object (r dot radius, D the
-distance): 4·10⁻⁵ mm for 0.5 mm dots at 1600 mm, far below the detection noise.
+Perspective bias: the centroid of the image of a disc (an ellipse) is not the
+image of its centre; the offset is of order ``r² sin α / D`` on the object (r
+dot radius, α the tilt, D the distance). Computed exactly for the thesis
+setup (1 mm dots, 1600 mm, 0.053 mm/px): 0.0011 px at α = 23.5°, 0.0016 px
+at 45°, almost uniform over the field (so the mapping absorbs it as a
+5·10⁻⁵ mm shift); 0.00025 px for the 192 px test scenes.
 
 Indexing
 --------
@@ -310,6 +316,47 @@ def _otsu(values: FloatArray, bins: int = 1024) -> float:
     return float(edges[k + 1])
 
 
+def _ring_planes(f: FloatArray, labels: NDArray[np.int32], ring: NDArray[np.int32],
+                 n: int) -> FloatArray:
+    """Least-squares background plane of every blob from its ring of pixels.
+
+    Returns
+    -------
+    ndarray, shape (n + 1, 5)
+        Per label ``(b0, b_u, b_v, u0, v0)``: ``b(u, v) = b0 + b_u (u - u0) + b_v (v - v0)``
+        with (u0, v0) the centroid of the blob's thresholded pixels. Labels with a
+        degenerate ring get a flat plane at the median of all ring pixels.
+    """
+    out = np.zeros((n + 1, 5))
+    vb, ub = np.nonzero(labels)
+    lb = labels[vb, ub]
+    cnt = np.maximum(np.bincount(lb, minlength=n + 1), 1)
+    out[:, 3] = np.bincount(lb, weights=ub, minlength=n + 1) / cnt
+    out[:, 4] = np.bincount(lb, weights=vb, minlength=n + 1) / cnt
+    vr, ur = np.nonzero(ring)
+    lr = ring[vr, ur]
+    fr = f[vr, ur]
+    du, dv = ur - out[lr, 3], vr - out[lr, 4]
+
+    def s(w: FloatArray) -> FloatArray:
+        return np.asarray(np.bincount(lr, weights=w, minlength=n + 1), dtype=np.float64)
+
+    one = np.ones_like(du)
+    a = np.empty((n + 1, 3, 3))
+    cols = (one, du, dv)
+    for i in range(3):
+        for j in range(i, 3):
+            a[:, i, j] = a[:, j, i] = s(cols[i] * cols[j])
+    b = np.stack([s(fr * c) for c in cols], axis=1)
+    fallback = float(np.median(fr)) if fr.size else float(np.median(f))
+    ok = a[:, 0, 0] >= 6
+    ok[ok] = np.linalg.cond(a[ok]) < 1e8
+    out[:, 0] = fallback
+    if np.any(ok):
+        out[ok, :3] = np.linalg.solve(a[ok], b[ok][:, :, None])[:, :, 0]
+    return out
+
+
 def detect_dots(
     image: ArrayLike,
     *,
@@ -393,26 +440,24 @@ def detect_dots(
     ring = np.where((dist > opts.grow_px + 1e-9) & (dist <= opts.grow_px + _RING_PX + 1e-9),
                     nearest, 0)
     kept = ids[keep]
-    bg_level = np.asarray(ndimage.median(f, labels=ring, index=kept), dtype=np.float64)
-    bad_bg = ~np.isfinite(bg_level)
-    if np.any(bad_bg):
-        bg_level[bad_bg] = float(np.median(f[~mask]))
     dark = np.asarray(ndimage.minimum(f, labels=labels, index=kept), dtype=np.float64)
     dot_level = float(np.median(dark))
-    # Weighted centroids over the grown blobs, weights w = b - f (per blob b).
-    bg_map = np.zeros(n + 1)
-    bg_map[kept] = bg_level
+    plane = _ring_planes(f, labels, ring, n)
+    # Weighted centroids over the grown blobs: w = (b - f) / (b - d), b the blob's local
+    # background plane, d the dot level (the coverage of each pixel by the dot).
     sel = grown > 0
     lab = grown[sel]
-    wgt = bg_map[lab] - f[sel]
     vv, uu = np.nonzero(sel)
+    c0, cu, cv, ru, rv = (plane[:, k][lab] for k in range(5))
+    bg = c0 + cu * (uu - ru) + cv * (vv - rv)
+    contrast = bg - dot_level
+    wgt = (bg - f[sel]) / np.where(contrast > 0, contrast, np.inf)
     sw = np.bincount(lab, weights=wgt, minlength=n + 1)[kept]
     su = np.bincount(lab, weights=wgt * uu, minlength=n + 1)[kept]
     sv = np.bincount(lab, weights=wgt * vv, minlength=n + 1)[kept]
-    contrast = bg_level - dot_level
-    good = (sw > 0) & (contrast > 0)
+    good = (sw > 0) & (plane[kept, 0] > dot_level)
     centres = np.stack([su[good] / sw[good], sv[good] / sw[good]], axis=1)
-    areas = sw[good] / contrast[good]
+    areas = sw[good]
     pix = counts[keep][good].astype(np.int64)
     order = np.argsort(-areas, kind="stable")
     return Dots(centres[order], areas[order], pix[order], (h, w), thr,

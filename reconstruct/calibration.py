@@ -31,7 +31,13 @@ The monomials are taken in coordinates normalised to [-1, 1] over the
 calibrated volume (for conditioning); this set of monomials is closed under
 shifts and scalings of each axis, so the normalisation does not change the
 function space. The map is linear in z with two planes: valid between the
-planes and a little outside, not far from them.
+planes and a little outside, not far from them. Its ∂(u, v)/∂z is the chord
+slope between the planes, whereas the perspective image moves on a curve:
+at z = 0 the chord differs from the tangent by ``cos α · Δz / D`` relative
+(0.11 % for 1.87 mm at 1600 mm, any α; measured 0.15 % with detection
+noise at 20°). A dz from a Soloff-two-plane stereo solve carries that
+relative error. ``z_order = 2`` (three planes) or the pinhole model remove
+it (pinhole: 0.008 %).
 
 ``PinholeMapping``: a DLT on the non-coplanar 3-D points of the planes for K,
 R, t (``cv2.decomposeProjectionMatrix``), refined by ``cv2.calibrateCamera``
@@ -54,6 +60,13 @@ Using a mapping on the object grid (stereo solve)
 >>> xyz = np.column_stack([xg.ravel(), yg.ravel(), np.zeros(xg.size)])  # doctest: +SKIP
 >>> uv = mapping.project(xyz)       # (N, 2): where to sample the PIV field   # doctest: +SKIP
 >>> grad = mapping.jacobian(xyz)    # (N, 2, 3) px/mm: d(u, v)/d(x, y, z)    # doctest: +SKIP
+
+What the checks cannot see
+--------------------------
+Plane images from two cameras at ±α of a symmetric target look alike up to
+the keystone: mixing them leaves a DLT residual of only ~0.07 px (192 px
+scene), below ``max_consistency_px``. Images from cameras at different
+|α| (e.g. the vertical and a tilted one) and swapped planes are caught.
 """
 
 from __future__ import annotations
@@ -421,6 +434,10 @@ class PinholeMapping:
     ) -> PinholeMapping:
         """DLT initialisation, then ``cv2.calibrateCamera`` on all points as one view.
 
+        A DLT principal point outside the image (possible for a narrow field,
+        where it trades against the rotation) is replaced by the image centre
+        and the pose re-estimated with ``cv2.solvePnP`` before the refinement.
+
         Parameters
         ----------
         object_mm : array_like, shape (N, 3)
@@ -627,7 +644,9 @@ def _pinhole_std(mapping: PinholeMapping, obj: FloatArray, img: FloatArray,
     """Standard deviations of the pinhole parameters from the fit covariance.
 
     Parameters (fx, fy, cx, cy, small rotation, centre) are perturbed by
-    central differences of the reprojection; ``σ² = SSR / (2N - p)``.
+    central differences of the reprojection; ``σ² = SSR / (2N - p)``. Lens
+    distortion, if fitted, is held at its values (its correlation with the
+    intrinsics is not included).
     """
     import cv2
 
@@ -668,12 +687,16 @@ def _pinhole_std(mapping: PinholeMapping, obj: FloatArray, img: FloatArray,
     std = np.sqrt(np.clip(np.diag(cov), 0, None))
     cov_c = cov[7:10, 7:10]
     axis = cam.rotation[2]
+    perp = np.eye(3) - np.outer(axis, axis)
+    across = float(np.sqrt(max(float(np.linalg.eigvalsh(perp @ cov_c @ perp).max()), 0.0)))
     return {
-        "fx_px": float(std[0]), "fy_px": float(std[1]) if free[1] else 0.0,
+        "fx_px": float(std[0]),
+        "fy_px": float(std[1]) if free[1] else float(std[0]) * cam.fy_px / cam.fx_px,
         "cx_px": float(std[2]), "cy_px": float(std[3]),
         "rotation_deg": np.degrees(std[4:7]),
         "centre_mm": std[7:10],
         "centre_along_axis_mm": float(math.sqrt(max(float(axis @ cov_c @ axis), 0.0))),
+        "centre_across_axis_mm": across,
         "sigma_px": math.sqrt(sigma2),
     }
 
@@ -921,7 +944,10 @@ class CalibrationResult:
     parameter_std : dict
         Pinhole only: standard deviations (``fx_px``, ``fy_px``, ``cx_px``,
         ``cy_px``, ``rotation_deg`` (3,), ``centre_mm`` (3,),
-        ``centre_along_axis_mm``, ``sigma_px``) from the fit covariance.
+        ``centre_along_axis_mm`` (along the viewing axis),
+        ``centre_across_axis_mm`` (largest across it), ``sigma_px`` (per
+        coordinate)) from the fit covariance; a fixed principal point has NaN
+        and a fixed aspect ratio gives ``fy_px = fx_px * fy / fx``.
     """
 
     mapping: Mapping

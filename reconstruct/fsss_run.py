@@ -22,24 +22,24 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import RegularGridInterpolator
 
 from fslab.camera import PinholeCamera
-from fslab.rundir import Run, load_run
+from fslab.rundir import load_run
 from reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
 from reconstruct.metrics import Metrics, score
 from reconstruct.piv import PIVResult, PIVSettings, piv
+from reconstruct.scoring import true_height, wave_kind
 from reconstruct.truth import correspondence, displacement_at
 
 __all__ = [
     "FSSSOutput",
-    "roi_mask",
-    "window_coverage",
     "FSSSRunSettings",
     "fsss_from_images",
     "fsss_geometry_from_scene",
     "piv_error",
     "reconstruct_fsss",
+    "roi_mask",
+    "window_coverage",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -245,19 +245,6 @@ def piv_error(
     }
 
 
-def _wave_kind(scene: dict[str, Any]) -> str:
-    return {"cosine": "cosine", "circular_ripple": "circular"}.get(
-        scene["interface"].get("kind", ""), "none")
-
-
-def _true_height(run: Run, x_mm: FloatArray, y_mm: FloatArray) -> FloatArray:
-    t = run.truth("height")
-    interp = RegularGridInterpolator((t["y_mm"], t["x_mm"]), t["height_mm"].astype(np.float64),
-                                     method="cubic", bounds_error=False, fill_value=np.nan)
-    yy, xx = np.meshgrid(y_mm, x_mm, indexing="ij")
-    return np.asarray(interp(np.stack([yy, xx], axis=-1)))
-
-
 def reconstruct_fsss(
     run_dir: str | Path,
     settings: FSSSRunSettings = FSSSRunSettings(),
@@ -299,10 +286,10 @@ def reconstruct_fsss(
     q = correspondence(truth["landing_flatref_mm"], truth["landing_mm"])
     uu, vv = np.meshgrid(out.piv.x_px, out.piv.y_px)
     d_true = displacement_at(q, uu, vv, convention="midpoint")
-    true_mm = _true_height(run, out.x_mm, out.y_mm)
+    true_mm = true_height(run, out.x_mm, out.y_mm)
     mask = out.result.mask & np.isfinite(true_mm)
     metrics: Metrics = score(out.elevation_mm, true_mm, out.x_mm, out.y_mm, mask=mask,
-                             wave=_wave_kind(scene))  # type: ignore[arg-type]
+                             wave=wave_kind(scene))
     report = {
         "method": "fsss",
         "run": str(run.path),

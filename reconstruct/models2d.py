@@ -39,13 +39,28 @@ Coordinates and names (project convention)
       δ_c = dx − dz · tan a_c          (parallel projection)
 
   so dz = (δ₂ − δ₁)/(tan a₁ − tan a₂), dx = (δ₁ tan a₂ − δ₂ tan a₁)/(tan a₂ − tan a₁);
-  symmetric cameras: dz = (δ₂ − δ₁)/(2 tan α), dx = (δ₁ + δ₂)/2.  With a
-  finite H the exact solve intersects the lines from each pinhole through
-  (x + δ_c, 0); its linearisation at (x, 0) (``solve="linearised"``, what a
-  one-step 4 × 3 Soloff solve gives) reads δ_c = dx − dz (C_x − x)/C_z and
-  overestimates (dx, dz) by the factor C_z/(C_z − dz) (≈ 0.8 % for the
-  thesis flat, 20 mm, n = 1.49, α = 10°): iterate, or intersect the rays.
+  symmetric cameras: dz = (δ₂ − δ₁)/(2 tan α), dx = (δ₁ + δ₂)/2.
   dz > 0 (the particle appears raised), dx > 0 toward +x.
+
+Finite H: what the stereo solve must respect (thesis flat, 20 mm, n = 1.49, α = ±10°)
+------------------------------------------------------------------------------------
+* The exact solve intersects the rays from each pinhole through (x + δ_c, 0)
+  (eqs. 4.4–4.5); with reference-sampled δ it reproduces the exact flat model
+  to 1e-15.  Its one-step linearisation at (x, 0), δ_c = dx − dz (C_x − x)/C_z
+  (``solve="linearised"``, a 4 × 3 Soloff solve with the mapping gradients at
+  z = 0), overestimates (dx, dz) by C_z/(C_z − dz): +0.43 %.  Iterate with the
+  gradients at the half-displaced point, or intersect the rays.
+* Midpoint-sampled δ (symmetric-deformation PIV) fed to the reference-point
+  intersection: dz −0.22 % (measurement-sampled: −0.44 %).  Either resample
+  each camera's field to the reference points first (δ_ref(x) = δ(x + w δ_ref(x)),
+  then the solve is exact), or invert with the flat model for the same
+  sampling and solve.
+* Eq. 4.6 inverted on the exact dz: +0.014 % on the axis but +0.18 % at
+  x = ±50 mm (dz is parabolic in x, ∝ (x/H)²); for a mean-height error
+  ≤ 0.05 % over the field use ``height_from_dz(model="exact", x_mm=x)``.
+* The surface point under a pattern-plane point x is at about x (1 − h/C_z)
+  plus the crossing offsets: reconstructed wavelengths on the pattern grid are
+  1.27 % too long (h = 20 mm) unless mapped back to interface coordinates.
 
 Mapping to the thesis's figures (ch. 4)
 ---------------------------------------
@@ -71,9 +86,11 @@ air rays pass through (±h tan i_r, h) at ±α, and meet at x = 0,
 
 with t_c = tan a_c, g_c = tan a_c − tan i_r,c.  Small angle: dz = (1 − k) h
 (eq. 4.8), dx = 0.  Next order: dz/h = 1 − k + k(1 − k²) α²/2 + O(α⁴), so eq.
-4.8 is low by k(1 + k)α²/2 relative (0.85 % at 10°, 4.8 % at 23.5°).  The exact
-dz is parabolic in x about the axis with curvature ∝ 1/H² and offset
-O(h α² · h/H) on the axis; the exact dx is odd (linear) in x, O(h x/H).
+4.8 is low by k(1 + k)α²/2 relative (1.7 % at 10°; 9.0 % at 23.5°, where the
+O(α⁴) terms count).  The exact dz is parabolic in x about the axis
+(∝ (x/H)², +0.011 mm at x = 50 mm for the thesis flat) and exceeds eq. 4.6 on
+the axis by h c_z'(α) h g cos α / H (c_z' = dc_z/da, 0.96 µm); the exact dx is
+odd and nearly linear in x (∝ x/H, 7 µm at 50 mm).
 
 Sloped, locally planar interface (sec. 4.3, eqs. 4.9–4.25)
 ----------------------------------------------------------
@@ -133,7 +150,13 @@ G_s = (c_z Q_x − c_x Q_z)/(iκ h_p (c_z F_x − c_x F_z)) with (Q_x, Q_z) the 
 of (dx, dz); symmetric: G_s = (h_p f̃ cos κd − g sin(κd)/κ)/(h_p f̃ − g d) → 1 as
 κ → 0.  Both G_dz and G_s → 1 exactly (to first order) when each camera's
 displacement is taken at its own crossing, x − d_c (``register=True``, d_c
-from h̄): the crossing-point registration removes the OrX error.
+from h̄): the crossing-point registration removes the first-order OrX error.
+It is robust for the slope estimator (1.00 for the thesis wave) but not for
+the dz estimator, whose gain amplifies any error of h̄: a relative error ε
+leaves offsets −ε d and G ≈ 1 + ε κ² h_p d (−f̃/g) (≈ 1 + 33 ε for the thesis
+wave).  The mean of the displacements carries an O(A²) bias (−0.84 % for the
+thesis wave), so with h̄ from the data G_dz = 0.71 (A = 0.5 mm), 0.93 (0.25),
+0.99 (0.1); with the true h_p (``mean_height_known``) 0.986 at A = 0.5 mm.
 
 Crest/trough criterion (sec. 5.4, eqs. 5.4–5.7)
 -----------------------------------------------
@@ -154,17 +177,31 @@ cosine one (3.9 mm with reference sampling).
 Typos found in the printed equations (transcription as given)
 -------------------------------------------------------------
 * eq. 4.1: a₁,₂ = L cos α should be L cos α − h (the vertical distance from
-  the crossing to the pinhole, as used in M₁, M₂ of eqs. 4.4–4.5); the
-  printed form shifts dz by O(h²/L) (≈ 1.5 µm for the thesis flat).
+  the crossing to the pinhole, as used in M₁, M₂ of eqs. 4.4–4.5).  Taken
+  literally it gives dz = 6.858 mm instead of 6.691 mm (+2.5 %) for the thesis
+  flat — larger than every effect plotted in figs. 4.2–4.5, so the thesis's
+  code cannot have used it (its CAD check would have failed).
 * eq. 4.2: "h₁" is the interface height h (h_a, h_b of fig. 4.1).
 * sec. 4.2: "the i₂ value" is i_r; "k … is 1.5 for a glass water interface"
   means n₂/n₁ (k = n₁/n₂ < 1).
 * sec. 4.3, a₁: (D − px + x₁) tan θ should be (D − px − x₁) tan θ (the height at
   the right camera's crossing px + x₁, as in eqs. 4.10 and 4.14).
-* eq. 4.25 drops the k α² θ² (D − px) term of the same derivation (fourth order).
+* eqs. 4.24–4.25 use (D − px) θ for the height, i.e. tan θ ≈ θ (−0.7 % at 8°);
+  4.25 also drops a k α² θ² (D − px) term of the same derivation (fourth order).
 * eq. 5.5: x_b = (h_p − L_λ tan θ)/(cot(i_r,b + θ) + tan θ) should read
   (h_p − L_λ tan θ)/(cot(i_r,b − θ) − tan θ) — the trough facet tilts the normal
-  the other way, consistent with i_i,b = α + θ.
+  the other way, consistent with i_i,b = α + θ.  As printed it gives a
+  negative dz_b (−11.1 mm instead of +10.4 mm at h_p = 20 mm).
+
+Numbers for the thesis OrX wave (h_p = 20, A = 0.5, λ = 20 mm, n = 1.49, ±10°, H = 1600 mm)
+-----------------------------------------------------------------------------------------
+dz estimator, exact trace (first-order G): reference −23.2 (−23.5), midpoint
+−28.2 (−28.2), measurement −32.1 (−31.9) — reversed and ~14 mm instead of
+0.5 mm.  Slope estimator: 0.73 (0.74), 0.60 (0.61), 0.45 (0.46); registered at
+the crossings: 0.99–1.01 (slope), 0.66–0.76 (dz, h̄ from the data), 0.98–0.99
+(dz, h_p known).  OrY: 0.98 (dz), 0.99 (slope).  Mean of the dz height:
+−0.84 % (second order in A, parallel projection; the finite-H solve adds its
+own sample-position bias, see above).
 """
 
 from __future__ import annotations
@@ -172,7 +209,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -219,6 +256,7 @@ _SAMPLE_W: dict[str, float] = {"reference": 0.0, "midpoint": 0.5, "measurement":
 _INDEX_RANGE = (1.0, 4.0)
 _MAX_ANGLE_DEG = 80.0
 _MAX_ITER = 200
+_REGISTER_ITER = 8
 
 
 # --------------------------------------------------------------------------- validation
@@ -265,6 +303,15 @@ def _positive_array(name: str, value: ArrayLike, unit: str) -> FloatArray:
     return a
 
 
+def _out(a: NDArray[Any]) -> Any:
+    """A 0-d result as a numpy scalar (numpy's own convention), else the array."""
+    return np.asarray(a)[()]
+
+
+def _out2(t: tuple[FloatArray, FloatArray]) -> tuple[Any, Any]:
+    return _out(t[0]), _out(t[1])
+
+
 # --------------------------------------------------------------------------- settings
 
 
@@ -284,8 +331,8 @@ class Camera2D:
 
     Examples
     --------
-    >>> Camera2D(10.0).position_mm
-    (277.8371..., 1575.6924...)
+    >>> [round(v, 3) for v in Camera2D(10.0).position_mm]
+    [277.837, 1575.692]
     """
 
     angle_deg: float
@@ -426,7 +473,9 @@ class Surface2D:
         )
 
     @classmethod
-    def triangle(cls, mean_height_mm: float, amplitude_mm: float, wavelength_mm: float) -> Surface2D:
+    def triangle(
+        cls, mean_height_mm: float, amplitude_mm: float, wavelength_mm: float
+    ) -> Surface2D:
         """Triangle wave of period λ with a crest h_p + A at x = 0 and troughs h_p − A at
         x = ±λ/2 (slope ∓4A/λ): the crest/trough model of thesis sec. 5.4."""
         _check_positive("mean_height_mm", mean_height_mm, "mm")
@@ -620,8 +669,9 @@ def trace_2d(
     k = _check_indices(n1, n2)
     x = np.asarray(apparent_x_mm, dtype=np.float64)
     a = np.asarray(camera.angle_rad)
-    return _landing(a, camera.distance_mm, x, surface.height, surface.slope,
+    land = _landing(a, camera.distance_mm, x, surface.height, surface.slope,
                     surface.z_min_mm, surface.z_max_mm, k)
+    return _out(land)
 
 
 def _sampled_apparent(
@@ -685,7 +735,7 @@ def apparent_position(
         np.asarray(camera.angle_rad), camera.distance_mm, np.asarray(pattern_x_mm, np.float64),
         surface.height, surface.slope, surface.z_min_mm, surface.z_max_mm, k, 0.0,
     )
-    return xa
+    return _out(xa)
 
 
 def apparent_displacement(
@@ -721,7 +771,7 @@ def apparent_displacement(
         surface.height, surface.slope, surface.z_min_mm, surface.z_max_mm, k,
         _SAMPLE_W[sample_position],
     )
-    return xa - xp
+    return _out(xa - xp)
 
 
 # --------------------------------------------------------------------------- stereo solve
@@ -736,11 +786,19 @@ def _pseudo_vector(
     dist1: float,
     dist2: float,
     solve: str,
+    w: float = 0.0,
 ) -> tuple[FloatArray, FloatArray]:
     def _dir(a: FloatArray, dist: float, p: FloatArray) -> tuple[FloatArray, FloatArray]:
         if math.isinf(dist):
             return np.sin(a) + 0.0 * p, np.cos(a) + 0.0 * p
         return dist * np.sin(a) - p, dist * np.cos(a) + 0.0 * p
+
+    def _meet(p1: FloatArray, p2: FloatArray) -> tuple[FloatArray, FloatArray]:
+        # p1 + t1 v1 = p2 + t2 v2  ->  t1 = cross(p2 - p1, v2) / cross(v1, v2)
+        vx1, vz1 = _dir(a1, dist1, p1)
+        vx2, vz2 = _dir(a2, dist2, p2)
+        t1 = ((p2 - p1) * vz2) / (vx1 * vz2 - vz1 * vx2)
+        return p1 + t1 * vx1, t1 * vz1
 
     if solve == "linearised":
         vx1, vz1 = _dir(a1, dist1, x)
@@ -748,12 +806,11 @@ def _pseudo_vector(
         r1, r2 = vx1 / vz1, vx2 / vz2
         dz = (d2 - d1) / (r1 - r2)
         return d1 + dz * r1, dz
-    p1, p2 = x + d1, x + d2
-    vx1, vz1 = _dir(a1, dist1, p1)
-    vx2, vz2 = _dir(a2, dist2, p2)
-    # p1 + t1 v1 = p2 + t2 v2  ->  t1 = cross(p2 - p1, v2) / cross(v1, v2)
-    t1 = ((p2 - p1) * vz2) / (vx1 * vz2 - vz1 * vx2)
-    return p1 + t1 * vx1 - x, t1 * vz1
+    mx, mz = _meet(x + (1.0 - w) * d1, x + (1.0 - w) * d2)  # measurement rays
+    if w == 0.0:
+        return mx - x, mz
+    rx, rz = _meet(x - w * d1, x - w * d2)  # reference rays
+    return mx - rx, mz - rz
 
 
 def pseudo_vector_2d(
@@ -764,23 +821,33 @@ def pseudo_vector_2d(
     camera2: Camera2D,
     *,
     solve: StereoSolve = "exact",
+    sample_position: SamplePosition = "reference",
 ) -> tuple[FloatArray, FloatArray]:
     """Stereo pseudo vector (dx, dz) from two cameras' apparent displacements (thesis fig. 3.5).
 
     Parameters
     ----------
     x_mm : array_like, shape (...)
-        Grid point on z = 0 (origin of the virtual particle), mm.
+        Grid point on z = 0 where both displacements are reported, mm.
     delta1_mm, delta2_mm : array_like, shape (...)
         Apparent displacements δ₁, δ₂ along x on z = 0, mm, of cameras 1 and 2.
     camera1, camera2 : Camera2D
         The two cameras (their angles must differ).
     solve : {"exact", "linearised"}
-        ``"exact"``: intersection of the lines from each pinhole through
-        (x + δ_c, 0) (eqs. 4.4–4.5).  ``"linearised"``: δ_c = dx − dz (C_x − x)/C_z,
-        the projection's gradient at (x, 0), as a one-step Soloff 4 × 3 solve
-        (biased by C_z/(C_z − dz)).  Identical for parallel cameras, where
+        ``"exact"``: camera c's measurement ray passes through
+        q_c + δ_c and its reference ray through q_c = x − w δ_c (w = 0, ½, 1 for
+        ``sample_position``); the pseudo vector is the meeting point of the
+        measurement rays minus that of the reference rays (reference sampling:
+        the lines from each pinhole through (x + δ_c, 0), eqs. 4.4–4.5).
+        ``"linearised"``: δ_c = dx − dz (C_x − x)/C_z, the projection's gradient
+        at (x, 0), as a one-step Soloff 4 × 3 solve; it overestimates (dx, dz) by
+        C_z/(C_z − dz).  Both are identical for parallel cameras, where
         δ_c = dx − dz tan a_c.
+    sample_position : {"reference", "midpoint", "measurement"}
+        Where the displacements are reported (exact solve only).  Treating
+        midpoint or measurement vectors as reference ones biases dz (−0.22 % and
+        −0.44 % for the thesis flat); the ray-pair construction is not exact
+        either (+0.21 %, +0.41 %): resample to reference points for an exact solve.
 
     Returns
     -------
@@ -788,15 +855,16 @@ def pseudo_vector_2d(
         Pseudo vector, mm; dz > 0 when the pattern appears raised, dx > 0 toward +x.
     """
     _check_choice("solve", solve, ("exact", "linearised"))
-    if camera1.angle_deg == camera2.angle_deg:
-        raise ValueError(
-            f"camera2.angle_deg = {camera2.angle_deg!r} deg: must differ from camera1's"
-        )
+    _check_choice("sample_position", sample_position, tuple(_SAMPLE_W))
+    _check_stereo_pair(camera1, camera2)
     x, d1, d2 = np.broadcast_arrays(
         *(np.asarray(v, dtype=np.float64) for v in (x_mm, delta1_mm, delta2_mm))
     )
-    return _pseudo_vector(x, d1, d2, np.asarray(camera1.angle_rad), np.asarray(camera2.angle_rad),
-                          camera1.distance_mm, camera2.distance_mm, solve)
+    dx, dz = _pseudo_vector(
+        x, d1, d2, np.asarray(camera1.angle_rad), np.asarray(camera2.angle_rad),
+        camera1.distance_mm, camera2.distance_mm, solve, _SAMPLE_W[sample_position],
+    )
+    return _out(dx), _out(dz)
 
 
 # --------------------------------------------------------------------------- plane models
@@ -853,8 +921,8 @@ def _plane_pseudo_vector(
     d1_, d2_ = (camera1.distance_mm, camera2.distance_mm) if model == "exact" else (math.inf,) * 2
     d1 = _plane_delta(camera1.angle_rad, d1_, h, s, x, k)
     d2 = _plane_delta(camera2.angle_rad, d2_, h, s, x, k)
-    return _pseudo_vector(x, d1, d2, np.asarray(camera1.angle_rad), np.asarray(camera2.angle_rad),
-                          d1_, d2_, "exact")
+    a1, a2 = np.asarray(camera1.angle_rad), np.asarray(camera2.angle_rad)
+    return _pseudo_vector(x, d1, d2, a1, a2, d1_, d2_, "exact")
 
 
 def _check_stereo_pair(camera1: Camera2D, camera2: Camera2D) -> None:
@@ -904,7 +972,7 @@ def flat_pseudo_vector(
     h = _positive_array("height_mm", height_mm, "mm")
     x = np.asarray(x_mm, dtype=np.float64)
     h, x = np.broadcast_arrays(h, x)
-    return _plane_pseudo_vector(h, np.zeros_like(h), x, camera1, camera2, k, model)
+    return _out2(_plane_pseudo_vector(h, np.zeros_like(h), x, camera1, camera2, k, model))
 
 
 def sloped_pseudo_vector(
@@ -952,7 +1020,7 @@ def sloped_pseudo_vector(
         raise ValueError(f"slope_deg = {slope_deg!r} deg: allowed range is (-{lim:.1f}, {lim:.1f})")
     x = np.asarray(x_mm, dtype=np.float64)
     h, th, x = np.broadcast_arrays(h, th, x)
-    return _plane_pseudo_vector(h, np.tan(np.deg2rad(th)), x, camera1, camera2, k, model)
+    return _out2(_plane_pseudo_vector(h, np.tan(np.deg2rad(th)), x, camera1, camera2, k, model))
 
 
 # --------------------------------------------------------------------------- stereo factors
@@ -1084,12 +1152,12 @@ def height_from_dz(
     k = _check_indices(n1, n2)
     dz = _positive_array("dz_mm", dz_mm, "mm")
     if model == "small_angle":
-        return dz / (1.0 - k)
-    cz, *_ = _factors_arrays(np.asarray(camera1.angle_rad), np.asarray(camera2.angle_rad), k,
-                             0.0, True)
+        return _out(dz / (1.0 - k))
+    a1, a2 = np.asarray(camera1.angle_rad), np.asarray(camera2.angle_rad)
+    cz = _factors_arrays(a1, a2, k, 0.0, True)[0]
     h0 = dz / cz
     if model == "paraxial":
-        return h0
+        return _out(h0)
     x = np.asarray(x_mm, dtype=np.float64)
     dz, x = np.broadcast_arrays(dz, x)
     h0 = np.broadcast_to(h0, dz.shape)
@@ -1098,7 +1166,7 @@ def height_from_dz(
         hh = np.maximum(h, 1e-9)
         return _plane_pseudo_vector(hh, np.zeros_like(hh), x, camera1, camera2, k, "exact")[1] - dz
 
-    return _solve_increasing(fun, h0.copy(), 0.02 * h0 + 1e-6, xtol=1e-13)
+    return _out(_solve_increasing(fun, h0.copy(), 0.02 * h0 + 1e-6, xtol=1e-13))
 
 
 def slope_from_pseudo_vector(
@@ -1130,7 +1198,7 @@ def slope_from_pseudo_vector(
     f = factors
     dx, dz = np.asarray(dx_mm, np.float64), np.asarray(dz_mm, np.float64)
     den = mean_height_mm * (f.dz_per_height * f.dx_per_slope - f.dx_per_height * f.dz_per_slope)
-    return (f.dz_per_height * dx - f.dx_per_height * dz) / den
+    return _out((f.dz_per_height * dx - f.dx_per_height * dz) / den)
 
 
 # --------------------------------------------------------------------------- transfer model
@@ -1217,8 +1285,9 @@ def transfer_dz(
         cos κd + κ h_p (f̃/g) sin κd ≈ cos κd − (κ h_p/α) sin κd.  Valid to
         first order in A κ and paraxial.
     """
-    return _transfer(kappa_per_mm, mean_height_mm, alpha_deg, n2, n1, alpha2_deg,
-                     sample_position, register)[0]
+    g_dz, _g_s = _transfer(kappa_per_mm, mean_height_mm, alpha_deg, n2, n1, alpha2_deg,
+                           sample_position, register)
+    return _out(g_dz)
 
 
 def transfer_slope(
@@ -1243,8 +1312,9 @@ def transfer_slope(
     -------
     ndarray of complex, broadcast shape
     """
-    return _transfer(kappa_per_mm, mean_height_mm, alpha_deg, n2, n1, alpha2_deg,
-                     sample_position, register)[1]
+    _g_dz, g_s = _transfer(kappa_per_mm, mean_height_mm, alpha_deg, n2, n1, alpha2_deg,
+                           sample_position, register)
+    return _out(g_s)
 
 
 # --------------------------------------------------------------------------- crest / trough
@@ -1477,14 +1547,18 @@ def _ory_sampled_delta(
 def _fit_harmonic(
     x: FloatArray, y: FloatArray, kap: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Least-squares y ≈ c0 + cc cos κx + cs sin κx along the last axis; returns (c0, cc, cs)."""
+    """Least squares y ≈ c0 + c1 x + cc cos κx + cs sin κx + (second harmonic) along the last
+    axis; returns (c0, cc, cs).  The linear term absorbs the perspective trend of asymmetric
+    pairs; the second harmonic (the O(A²) part) must be in the basis so it does not leak
+    into the linear term and from there into the fundamental."""
     c, s = np.cos(kap * x), np.sin(kap * x)
+    c2, s2 = 2.0 * c * c - 1.0, 2.0 * s * c
     one = np.ones_like(c)
-    basis = np.stack(np.broadcast_arrays(one, c, s), axis=-1)  # (..., n, 3)
+    basis = np.stack(np.broadcast_arrays(one, x, c, s, c2, s2), axis=-1)  # (..., n, 6)
     ata = np.einsum("...ni,...nj->...ij", basis, basis)
     aty = np.einsum("...ni,...n->...i", basis, y)
     coef = np.linalg.solve(ata, aty[..., None])[..., 0]
-    return coef[..., 0], coef[..., 1], coef[..., 2]
+    return coef[..., 0], coef[..., 2], coef[..., 3]
 
 
 def amplitude_ratio_exact(
@@ -1501,6 +1575,7 @@ def amplitude_ratio_exact(
     distance_mm: float = 1600.0,
     sample_position: SamplePosition = "midpoint",
     register: bool = False,
+    mean_height_known: bool = False,
     n_wavelengths: int = 2,
     points_per_wavelength: int = 48,
 ) -> ComplexArray:
@@ -1534,7 +1609,14 @@ def amplitude_ratio_exact(
     sample_position : {"reference", "midpoint", "measurement"}
         Where each camera's displacement is reported (PIV convention).
     register : bool
-        Take camera c's displacement at x − d_c (its crossing offset from h̄).
+        Take camera c's displacement where its ray crosses the mean interface
+        z = h̄ at x (d_c from the flat model at h̄, finite H included) and invert
+        the local first-order response δ'_c = −g_c h' + h̄ f̃_c s (local view
+        angles) for the height and slope perturbations.
+    mean_height_known : bool
+        With ``register``: use the true h_p as h̄ (e.g. from a flat reference or
+        the liquid volume) instead of the data's own mean, which carries an
+        O(A²) bias that the dz estimator's gain amplifies.
     n_wavelengths, points_per_wavelength : int
         Sampling (the fit uses whole wavelengths centred on x = 0, a crest).
 
@@ -1582,39 +1664,89 @@ def amplitude_ratio_exact(
 
     cz, cx, fx, fz, fy = (v[..., None] for v in _factors_arrays(a1, a2, k, w, register))
     dist = float(distance_mm)
+    # the surface point under a pattern-plane point x is at x (1 - h/C_z) (+ offsets): fit the
+    # pattern-plane profile with the correspondingly stretched wavenumber
+    inv_cz = 0.0 if math.isinf(dist) else 0.5 / (dist * np.cos(a1_)) + 0.5 / (dist * np.cos(a2_))
 
     if orientation == "OrY":
         d1x, d1y = _ory_sampled_delta(a1_, dist, x, height, slope, zmin, zmax, k, w)
         d2x, d2y = _ory_sampled_delta(a2_, dist, x, height, slope, zmin, zmax, k, w)
-        _dx, dz = _pseudo_vector(np.zeros_like(x), d1x, d2x, a1_, a2_, dist, dist, "exact")
+        _dx, dz = _pseudo_vector(np.zeros_like(x), d1x, d2x, a1_, a2_, dist, dist, "exact", w)
         h_dz = dz / cz
+        hbar = np.mean(h_dz, axis=-1, keepdims=True)
+        kfit = kap * (1.0 - hbar * inv_cz)
         if estimator == "dz":
-            _c0, cc, cs = _fit_harmonic(x, h_dz, kap)
+            _c0, cc, cs = _fit_harmonic(x, h_dz, kfit)
         else:
-            hbar = np.mean(h_dz, axis=-1, keepdims=True)
             s_est = 0.5 * (d1y + d2y) / (hbar * fy)
-            _c0, bc, bs = _fit_harmonic(x, s_est, kap)
+            _c0, bc, bs = _fit_harmonic(x, s_est, kfit)
             cc, cs = -bs / kap[..., 0], bc / kap[..., 0]
-        return np.asarray((cc - 1j * cs) / amp, np.complex128)
+        return np.asarray((cc - 1j * cs) / amp, np.complex128)[()]
 
-    def deltas(shift1: FloatArray | float, shift2: FloatArray | float) -> tuple[FloatArray, ...]:
-        xa1, xp1 = _sampled_apparent(a1_, dist, x - shift1, height, slope, zmin, zmax, k, w)
-        xa2, xp2 = _sampled_apparent(a2_, dist, x - shift2, height, slope, zmin, zmax, k, w)
-        return _pseudo_vector(x, xa1 - xp1, xa2 - xp2, a1_, a2_, dist, dist, "exact")
+    def delta(angle: FloatArray, xs: FloatArray, hf: HeightFn, sf: HeightFn,
+              lo: FloatArray, hi: FloatArray) -> FloatArray:
+        xa, xp = _sampled_apparent(angle, dist, xs, hf, sf, lo, hi, k, w)
+        return xa - xp
 
-    dx, dz = deltas(0.0, 0.0)
+    d1 = delta(a1_, x, height, slope, zmin, zmax)
+    d2 = delta(a2_, x, height, slope, zmin, zmax)
+    dx, dz = _pseudo_vector(x, d1, d2, a1_, a2_, dist, dist, "exact", w)
     hbar = np.mean(dz / cz, axis=-1, keepdims=True)
     if register:
-        _t1, _g1, _f1, r1 = _flat_coeffs(a1_, k)
-        _t2, _g2, _f2, r2 = _flat_coeffs(a2_, k)
-        off1 = hbar * ((1.0 - w) * r1 + w * np.tan(a1_))
-        off2 = hbar * ((1.0 - w) * r2 + w * np.tan(a2_))
-        dx, dz = deltas(off1, off2)
-        hbar = np.mean(dz / cz, axis=-1, keepdims=True)
+        # take camera c's displacement at the sample point whose measurement ray crosses the
+        # mean interface z = h̄ at x (flat model at h̄, finite H), subtract the flat-h̄
+        # displacement there, and invert the local first-order response
+        # δ'_c = −g_c h' + h̄ f̃_c s (local view angles from (x, h̄) to each pinhole).
+        def hflat(xx: FloatArray) -> FloatArray:
+            return hbar + 0.0 * xx
+
+        def sflat(xx: FloatArray) -> FloatArray:
+            return 0.0 * xx
+
+        def registered(hb: FloatArray) -> tuple[FloatArray, FloatArray]:
+            per, gl, fl = [], [], []
+            for ang in (a1_, a2_):
+                _t, _g, _f, tr = _flat_coeffs(ang, k)
+                xs = x - hb * ((1.0 - w) * tr + w * np.tan(ang))
+                for _ in range(4 if not math.isinf(dist) else 0):
+                    xa, _xp = _sampled_apparent(ang, dist, xs, hflat, sflat, hb, hb, k, w)
+                    xs = xs + (x - xa - hb * _ray_ux(ang, dist, xa))
+                per.append(delta(ang, xs, height, slope, zmin, zmax)
+                           - delta(ang, xs, hflat, sflat, hb, hb))
+                if math.isinf(dist):
+                    loc = ang + 0.0 * x
+                else:
+                    loc = np.arctan((dist * np.sin(ang) - x) / (dist * np.cos(ang) - hb))
+                _t, g_loc, f_loc, _tr = _flat_coeffs(loc, k)
+                gl.append(g_loc)
+                fl.append(f_loc)
+            det = gl[0] * fl[1] - gl[1] * fl[0]
+            h_reg = hb + (fl[0] * per[1] - fl[1] * per[0]) / det
+            return h_reg, (gl[1] * per[0] - gl[0] * per[1]) / (-hb * det)
+
+        if mean_height_known:
+            hbar = hp_ + 0.0 * hbar
+        else:  # h̄ consistent with the registered estimate (finite H): a fixed point
+            for _ in range(_REGISTER_ITER):
+                hp_est, s_reg = registered(hbar)
+                hnew = np.mean(hp_est, axis=-1, keepdims=True)
+                done = float(np.max(np.abs(hnew - hbar))) < 1e-10
+                hbar = hnew
+                if done:
+                    break
+        hp_est, s_reg = registered(hbar)
+        if estimator == "slope":
+            _c0, bc, bs = _fit_harmonic(x, s_reg, kap)
+            cc, cs = -bs / kap[..., 0], bc / kap[..., 0]
+        else:
+            _c0, cc, cs = _fit_harmonic(x, hp_est, kap)
+        return np.asarray((cc - 1j * cs) / amp, np.complex128)[()]
+    hp_est = dz / cz
+    kfit = kap * (1.0 - hbar * inv_cz)
     if estimator == "dz":
-        _c0, cc, cs = _fit_harmonic(x, dz / cz, kap)
+        _c0, cc, cs = _fit_harmonic(x, hp_est, kfit)
     else:
         s_est = (cz * dx - cx * dz) / (hbar * (cz * fx - cx * fz))
-        _c0, bc, bs = _fit_harmonic(x, s_est, kap)
+        _c0, bc, bs = _fit_harmonic(x, s_est, kfit)
         cc, cs = -bs / kap[..., 0], bc / kap[..., 0]
-    return np.asarray((cc - 1j * cs) / amp, np.complex128)
+    return np.asarray((cc - 1j * cs) / amp, np.complex128)[()]

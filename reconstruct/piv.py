@@ -10,9 +10,12 @@ Pipeline (one call of :func:`piv`):
    (:mod:`reconstruct._deform`), correlates the deformed windows
    (:mod:`reconstruct._correlation`, all windows of a chunk in one FFT) and adds
    the measured correction to the predictor at the grid point.
-3. After every pass: normalized median test (Westerweel & Scarano 2005) and
-   replacement of outliers by the median of their neighbours
-   (:mod:`reconstruct._validation`).
+3. After every pass: normalized median test (Westerweel & Scarano 2005,
+   3 x 3, eps = 0.1 px, threshold 2) on the *correction* to the predictor,
+   with a curvature check that keeps clean wave crests, and replacement of
+   outliers from their neighbours (:mod:`reconstruct._validation`).  The
+   predictor of the next pass is smoothed by a 3 x 3 binomial filter (not
+   between refinement passes).
 4. Refinement passes at the final window size until the RMS change of the
    field between two passes is below ``convergence_px`` or ``max_refine``
    passes have run.
@@ -163,6 +166,12 @@ class PIVSettings:
         Neighbourhood half-size (1 = 3 x 3), 1..3.
     validation_iterations : int
         Rounds of the test, each removing the outliers found so far (1..10).
+    median_curvature_check : bool
+        Keep a flagged vector that lies on a smooth (cubic) line through its
+        unflagged neighbours (see
+        :func:`reconstruct._validation.normalized_median_test`).  False gives
+        the published test unchanged, which on clean data flags the crests of
+        waves with more than ~0.2 px neighbour-to-neighbour curvature.
     replace_outliers : bool
         Final output only: True puts the neighbour median in place of each
         outlier (``PIVResult.replaced``), False leaves NaN.  Intermediate passes
@@ -200,6 +209,7 @@ class PIVSettings:
     median_eps_px: float = 0.1
     median_radius: int = 1
     validation_iterations: int = 3
+    median_curvature_check: bool = True
     replace_outliers: bool = True
     min_peak_ratio: float | None = None
     min_valid_fraction: float = 0.5
@@ -238,7 +248,8 @@ class PIVSettings:
         self._number("median_eps_px", "px", 0.0, math.inf, ">= 0")
         self._integer("median_radius", 1, 3)
         self._integer("validation_iterations", 1, 10)
-        for flag in ("replace_outliers", "smooth_predictor", "fast_coarse_passes"):
+        for flag in ("replace_outliers", "smooth_predictor", "fast_coarse_passes",
+                     "median_curvature_check"):
             if not isinstance(getattr(self, flag), bool):
                 raise _bad(flag, getattr(self, flag), "flag", "True or False")
         if self.min_peak_ratio is not None:
@@ -581,7 +592,7 @@ def _validate(pu: FloatArray | float, pv: FloatArray | float, du: FloatArray, dv
         outlier |= iterative_median_test(
             uo, vo, iterations=settings.validation_iterations,
             threshold=settings.median_threshold, eps_px=settings.median_eps_px,
-            radius=settings.median_radius,
+            radius=settings.median_radius, curvature_check=settings.median_curvature_check,
         )
         uo = np.where(outlier, np.nan, du)
         vo = np.where(outlier, np.nan, dv)

@@ -1,0 +1,225 @@
+"""Stereo-PIV-SS on a run directory: calibration, PIV per camera, pseudo vectors, heights.
+
+I/O edge around :mod:`reconstruct.stereo`. Writes ``recon/stereo/`` atomically:
+``height.npz`` (object grid, both estimators' elevations, the truth, dx, dy,
+dz, disparity), ``metrics.json`` (per estimator, against the exact surface),
+and figures (dx / dy / dz contour maps as the thesis's fig. 5.16, profiles and
+error maps per estimator).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fslab.rundir import Run, load_run
+from reconstruct.calibration import calibrate_run, local_scale_mm_per_px
+from reconstruct.fsss_run import piv_error, roi_mask
+from reconstruct.metrics import score
+from reconstruct.piv import PIVResult, PIVSettings, piv
+from reconstruct.scoring import true_height, wave_kind
+from reconstruct.stereo import PseudoVectors, StereoStack, pseudo_vectors, stereo_heights
+from reconstruct.truth import correspondence, displacement_at
+
+__all__ = ["StereoRunSettings", "reconstruct_stereo", "stereo_stack_from_scene"]
+
+Estimator = Literal["dz", "slope", "both"]
+CalibrationModel = Literal["exact", "pinhole", "soloff"]
+
+
+@dataclass(frozen=True)
+class StereoRunSettings:
+    """How Stereo-PIV-SS is run on a run directory.
+
+    Parameters
+    ----------
+    window_px : (int, int)
+        Final PIV window (height, width), px (thesis: 36-100 px).
+    overlap : float
+        PIV window overlap.
+    n_passes : int
+        Coarse-to-fine PIV passes.
+    calibration : {"pinhole", "soloff", "exact"}
+        Mapping function from the calibration-target images (pinhole: OpenCV
+        camera model, exact for a rendered pinhole; soloff: the polynomial of
+        Soloff et al. 1997, linear in z with two planes), or the manifest's
+        exact cameras (separates calibration error from method error).
+    estimator : {"dz", "slope", "both"}
+        Height from dz (thesis eq. 4.6 inverted), from the slope carried by
+        (dx, dy) integrated and levelled by the mean of the dz height, or both.
+    cameras : (str, str)
+        The stereo pair (first two define the baseline).
+    roi : {"truth", "none"}
+        Mask pixels whose ray does not cross the interface's top face.
+    """
+
+    window_px: tuple[int, int] = (36, 36)
+    overlap: float = 0.5
+    n_passes: int = 3
+    calibration: CalibrationModel = "pinhole"
+    estimator: Estimator = "both"
+    cameras: tuple[str, str] = ("left", "right")
+    roi: Literal["truth", "none"] = "truth"
+
+    def __post_init__(self) -> None:
+        if len(self.window_px) != 2 or min(self.window_px) < 8:
+            raise ValueError(f"stereo.window_px={self.window_px!r}: need two sizes >= 8 px")
+        if not 0 <= self.overlap < 1:
+            raise ValueError(f"stereo.overlap={self.overlap!r}: allowed 0 <= overlap < 1")
+        if self.calibration not in ("exact", "pinhole", "soloff"):
+            raise ValueError(f"stereo.calibration={self.calibration!r}: allowed 'pinhole', "
+                             "'soloff', 'exact'")
+        if self.estimator not in ("dz", "slope", "both"):
+            raise ValueError(f"stereo.estimator={self.estimator!r}: allowed 'dz', 'slope', "
+                             "'both'")
+        if len(self.cameras) != 2 or self.cameras[0] == self.cameras[1]:
+            raise ValueError(f"stereo.cameras={self.cameras!r}: need two different cameras")
+
+
+def stereo_stack_from_scene(scene: dict[str, Any]) -> StereoStack:
+    """Indices and fixed layers of a resolved scene's stack."""
+    st = scene["stack"]
+    layers: tuple[tuple[float, float], ...] = ()
+    if st["kind"] == "tank":
+        layers = ((float(st["glass_thickness_mm"]), float(st["glass_index"])),
+                  (float(st["air_gap_mm"]), float(st["index_above"])))
+    return StereoStack(index_liquid=float(st["index"]), index_above=float(st["index_above"]),
+                       layers_below=layers)
+
+
+def _object_grid(run: Run, fields: list[PIVResult], mappings: list[Any]
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A regular grid over the slab footprint at the PIV vector spacing."""
+    fx, fy = (float(v) for v in run.scene["stack"]["footprint_mm"])
+    scale = float(np.mean([local_scale_mm_per_px(m, np.zeros((1, 3)))[0] for m in mappings]))
+    step_px = float(np.mean([np.diff(f.x_px).mean() for f in fields]))
+    step = step_px * scale
+    nx = int(np.floor(fx / step)) + 1
+    ny = int(np.floor(fy / step)) + 1
+    x = (np.arange(nx, dtype=np.float64) - (nx - 1) / 2) * step
+    y = (np.arange(ny, dtype=np.float64) - (ny - 1) / 2) * step
+    return x, y
+
+
+def _contours(pv: PseudoVectors, path: Path, title: str) -> None:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(13, 4), dpi=110)
+    for k, (name, data) in enumerate((("dx", pv.dx_mm), ("dy", pv.dy_mm), ("dz", pv.dz_mm))):
+        ax = fig.add_subplot(1, 3, k + 1)
+        d = np.where(pv.valid, data, np.nan)
+        cs = ax.contourf(pv.x_mm, pv.y_mm, d, levels=20, cmap="RdBu_r")
+        fig.colorbar(cs, ax=ax, label=f"{name} [mm]")
+        ax.set_title(f"{name} (pseudo vector)")
+        ax.set_xlabel("x [mm]")
+        ax.set_ylabel("y [mm]")
+        ax.set_aspect("equal")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def reconstruct_stereo(
+    run_dir: str | Path,
+    settings: StereoRunSettings = StereoRunSettings(),
+    *,
+    progress: bool = True,
+    figures: bool = True,
+) -> dict[str, Any]:
+    """Run Stereo-PIV-SS on a run directory and write ``recon/stereo/`` atomically.
+
+    Returns
+    -------
+    dict
+        The report written to ``metrics.json``.
+    """
+    run = load_run(run_dir)
+    missing = [c for c in settings.cameras if c not in run.cameras]
+    if missing:
+        raise ValueError(f"run {run.path}: no camera {missing[0]!r} (has "
+                         f"{', '.join(run.cameras)}); Stereo-PIV-SS needs a stereo pair")
+    t0 = time.perf_counter()
+    calib = calibrate_run(run, model=settings.calibration, cameras=list(settings.cameras))
+    t_cal = time.perf_counter() - t0
+    mappings = [calib[c].mapping for c in settings.cameras]
+    piv_settings = PIVSettings(window_px=settings.window_px, overlap=settings.overlap,
+                               n_passes=settings.n_passes)
+    fields: list[PIVResult] = []
+    piv_stats: dict[str, Any] = {}
+    t0 = time.perf_counter()
+    for cam in settings.cameras:
+        truth = run.truth(cam)
+        mask = roi_mask(truth) if settings.roi == "truth" else None
+        res = piv(run.image(cam, "reference"), run.image(cam, "measurement"),
+                  settings=piv_settings, mask=mask, progress=progress)
+        fields.append(res)
+        q = correspondence(truth["landing_flat_mm"], truth["landing_mm"])
+        uu, vv = np.meshgrid(res.x_px, res.y_px)
+        piv_stats[cam] = piv_error(res, displacement_at(q, uu, vv, convention="midpoint"))
+    t_piv = time.perf_counter() - t0
+    x_mm, y_mm = _object_grid(run, fields, mappings)
+    pv = pseudo_vectors(mappings, fields, x_mm, y_mm)
+    stack = stereo_stack_from_scene(run.scene)
+    heights = stereo_heights(pv, stack)
+    true_mm = true_height(run, x_mm, y_mm)
+    wave = wave_kind(run.scene)
+    estimators = ["dz", "slope"] if settings.estimator == "both" else [settings.estimator]
+    metrics = {}
+    for est in estimators:
+        mask = np.isfinite(heights[est]) & np.isfinite(true_mm)
+        metrics[est] = score(heights[est], true_mm, x_mm, y_mm, mask=mask, wave=wave).to_dict()
+    report = {
+        "method": "stereo",
+        "run": str(run.path),
+        "scene": run.scene["name"],
+        "settings": asdict(settings),
+        "calibration": {c: {"model": settings.calibration,
+                            "residual_rms_px": calib[c].residual_rms_px,
+                            "residual_max_px": calib[c].residual_max_px}
+                        for c in settings.cameras},
+        "piv_error_vs_truth": piv_stats,
+        "disparity_rms_px": float(np.sqrt(np.nanmean(pv.residual_px**2))),
+        "mean_dz_mm": float(np.nanmean(pv.dz_mm)),
+        "seconds": {"calibration": t_cal, "piv": t_piv, "total": time.perf_counter() - t0 + t_cal},
+        "metrics": metrics,
+    }
+    recon = run.path / "recon"
+    recon.mkdir(exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".stereo.partial-", dir=recon))
+    try:
+        np.savez_compressed(
+            tmp / "height.npz", x_mm=x_mm, y_mm=y_mm, elevation_dz_mm=heights["dz"],
+            elevation_slope_mm=heights["slope"], true_mm=true_mm, dx_mm=pv.dx_mm,
+            dy_mm=pv.dy_mm, dz_mm=pv.dz_mm, disparity_px=pv.residual_px,
+            slope_x=heights["slope_x"], slope_y=heights["slope_y"],
+        )
+        (tmp / "metrics.json").write_text(json.dumps(report, indent=2, default=float))
+        if figures:
+            from reconstruct.figures import plot_height_and_error, plot_profiles
+
+            _contours(pv, tmp / "pseudo_vectors.png", f"Stereo-PIV-SS, {run.scene['name']}")
+            for est in estimators:
+                title = f"Stereo-PIV-SS ({est} estimator), {run.scene['name']}"
+                plot_profiles(heights[est], true_mm, x_mm, y_mm, tmp / f"profiles_{est}.png",
+                              title=title)
+                plot_height_and_error(heights[est], true_mm, x_mm, y_mm,
+                                      tmp / f"height_error_{est}.png", title=title)
+        final = recon / "stereo"
+        if final.exists():
+            old = recon / f".stereo.old-{os.getpid()}"
+            os.replace(final, old)
+            shutil.rmtree(old, ignore_errors=True)
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return report
