@@ -1,0 +1,170 @@
+"""One benchmark case: render a scene (or reuse its run), run methods, score, as tidy rows.
+
+Shared by ``fslab bench`` (the thesis suite) and ``fslab sweep`` (parameter
+studies): a case never raises; a failure becomes rows with ``status="failed"``
+and the reason, so the other cases still run.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+__all__ = ["METRIC_KEYS", "CaseSpec", "Method", "run_case"]
+
+Method = Literal["fsss", "stereo"]
+SCENES = Path(__file__).resolve().parent.parent / "scenes"
+
+#: Metric columns copied from a method's ``metrics`` into each row.
+METRIC_KEYS = (
+    "rms_error_mm", "max_abs_error_mm", "mean_height_true_mm", "mean_height_rec_mm",
+    "mean_height_error_mm", "mean_height_error_rel_pct", "amplitude_true_mm",
+    "amplitude_rec_mm", "amplitude_error_mm", "amplitude_error_rel_pct", "wavelength_true_mm",
+    "wavelength_rec_mm", "wavelength_error_mm", "wavelength_error_rel_pct", "correlation",
+    "correlation_sign", "n_valid",
+)
+
+
+@dataclass(frozen=True)
+class CaseSpec:
+    """A case: scene file, overrides and the methods to run.
+
+    Parameters
+    ----------
+    name : str
+        Unique case name (the run directory is ``<runs>/<name>``).
+    scene : str
+        Scene file name in ``scenes/`` (or a path).
+    overrides : tuple of str
+        ``SECTION.FIELD=VALUE`` scene overrides.
+    methods : tuple of {"fsss", "stereo"}
+    resolution_px : int, optional
+        Sensor size (same field of view).
+    fsss : dict
+        Keyword arguments of :class:`reconstruct.fsss_run.FSSSRunSettings`.
+    stereo : dict
+        Keyword arguments of :class:`reconstruct.stereo_run.StereoRunSettings`.
+    params : dict
+        Extra columns copied into every row (e.g. the swept parameters).
+    """
+
+    name: str
+    scene: str
+    overrides: tuple[str, ...] = ()
+    methods: tuple[Method, ...] = ("fsss", "stereo")
+    resolution_px: int | None = None
+    fsss: dict[str, Any] = field(default_factory=dict)
+    stereo: dict[str, Any] = field(default_factory=dict)
+    params: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.name or "/" in self.name:
+            raise ValueError(f"CaseSpec.name={self.name!r}: need a non-empty name without '/'")
+        bad = [m for m in self.methods if m not in ("fsss", "stereo")]
+        if bad or not self.methods:
+            raise ValueError(f"CaseSpec.methods={self.methods!r}: allowed 'fsss', 'stereo'")
+
+    def scene_path(self) -> Path:
+        """The scene file."""
+        p = Path(self.scene)
+        return p if p.is_absolute() or p.exists() else SCENES / (
+            self.scene if self.scene.endswith(".toml") else f"{self.scene}.toml")
+
+
+def _render_plan(methods: Sequence[str]) -> tuple[list[str], list[str]]:
+    cams: list[str] = []
+    images: list[str] = []
+    if "fsss" in methods:
+        cams.append("vertical")
+        images += ["flat_reference", "measurement"]
+    if "stereo" in methods:
+        cams += ["left", "right"]
+        images += ["calib_z0", "calib_z1", "reference", "measurement"]
+    return cams, list(dict.fromkeys(images))
+
+
+def _ensure_run(spec: CaseSpec, runs: Path, *, reuse: bool, progress: bool) -> tuple[Path, float]:
+    from render.run import render_run
+    from render.scene import load_scene
+
+    out = runs / spec.name
+    if reuse and (out / "manifest.json").is_file():
+        return out, 0.0
+    scene = load_scene(spec.scene_path(), overrides=spec.overrides,
+                       resolution_px=spec.resolution_px)
+    cams, images = _render_plan(spec.methods)
+    t0 = time.perf_counter()
+    render_run(scene, out, cameras=cams, images=images, overwrite=True, progress=progress,
+               previews=True)
+    return out, time.perf_counter() - t0
+
+
+def _row(spec: CaseSpec, method: str, estimator: str, **extra: Any) -> dict[str, Any]:
+    return {"case": spec.name, "scene": spec.scene, "method": method, "estimator": estimator,
+            **spec.params, **extra}
+
+
+def _metric_columns(metrics: dict[str, Any]) -> dict[str, Any]:
+    return {k: metrics.get(k) for k in METRIC_KEYS}
+
+
+def run_case(
+    spec: CaseSpec,
+    runs_dir: str | Path,
+    *,
+    reuse: bool = True,
+    progress: bool = False,
+    figures: bool = True,
+) -> list[dict[str, Any]]:
+    """Render (or reuse) and reconstruct one case; never raises.
+
+    Returns
+    -------
+    list of dict
+        One row per method and estimator (``fsss``/``-``, ``stereo``/``dz``,
+        ``stereo``/``slope``) with the metric columns of :data:`METRIC_KEYS`,
+        ``status`` ("ok" or "failed"), ``error`` (one line), ``render_s``,
+        ``recon_s``, ``piv_rms_px`` and ``run_dir``.
+    """
+    runs = Path(runs_dir)
+    runs.mkdir(parents=True, exist_ok=True)
+    try:
+        run_dir, render_s = _ensure_run(spec, runs, reuse=reuse, progress=progress)
+    except Exception as exc:  # noqa: BLE001 - reported, the suite goes on
+        reason = f"render: {type(exc).__name__}: {exc}".splitlines()[0]
+        return [_row(spec, m, "-", status="failed", error=reason) for m in spec.methods]
+    rows: list[dict[str, Any]] = []
+    for method in spec.methods:
+        t0 = time.perf_counter()
+        try:
+            if method == "fsss":
+                from reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
+
+                rep = reconstruct_fsss(run_dir, FSSSRunSettings(**spec.fsss), progress=False,
+                                       figures=figures)
+                piv = rep["piv_error_vs_truth_interior"].get("rms_px")
+                rows.append(_row(spec, "fsss", "-", status="ok", error="", render_s=render_s,
+                                 recon_s=time.perf_counter() - t0, piv_rms_px=piv,
+                                 run_dir=str(run_dir), **_metric_columns(rep["metrics"])))
+            else:
+                from reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
+
+                rep = reconstruct_stereo(run_dir, StereoRunSettings(**spec.stereo),
+                                         progress=False, figures=figures)
+                piv_stats = rep["piv_error_vs_truth"]
+                piv = max((p.get("rms_px") or 0.0) for p in piv_stats.values())
+                seconds = time.perf_counter() - t0
+                for est, m in rep["metrics"].items():
+                    rows.append(_row(spec, "stereo", est, status="ok", error="",
+                                     render_s=render_s, recon_s=seconds, piv_rms_px=piv,
+                                     run_dir=str(run_dir), **_metric_columns(m)))
+        except Exception as exc:  # noqa: BLE001 - reported, the suite goes on
+            reason = f"{method}: {type(exc).__name__}: {exc}".splitlines()[0]
+            rows.append(_row(spec, method, "-", status="failed", error=reason,
+                             render_s=render_s, run_dir=str(run_dir),
+                             traceback=traceback.format_exc(limit=3)))
+    return rows
