@@ -29,7 +29,7 @@ from reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
 from reconstruct.metrics import Metrics, score
 from reconstruct.piv import PIVResult, PIVSettings, piv
 from reconstruct.scoring import true_height, wave_kind
-from reconstruct.truth import correspondence, displacement_at
+from reconstruct.truth import displacement_between
 
 __all__ = [
     "FSSSOutput",
@@ -283,9 +283,9 @@ def reconstruct_fsss(
                            mask=roi, progress=progress)
     seconds = time.perf_counter() - t0
 
-    q = correspondence(truth["landing_flatref_mm"], truth["landing_mm"])
     uu, vv = np.meshgrid(out.piv.x_px, out.piv.y_px)
-    d_true = displacement_at(q, uu, vv, convention="midpoint")
+    d_true = displacement_between(truth["landing_flatref_mm"], truth["landing_mm"], uu, vv,
+                                  convention="midpoint")
     true_mm = true_height(run, out.x_mm, out.y_mm)
     mask = out.result.mask & np.isfinite(true_mm)
     metrics: Metrics = score(out.elevation_mm, true_mm, out.x_mm, out.y_mm, mask=mask,

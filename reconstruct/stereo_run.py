@@ -28,7 +28,7 @@ from reconstruct.metrics import score
 from reconstruct.piv import PIVResult, PIVSettings, piv
 from reconstruct.scoring import true_height, wave_kind
 from reconstruct.stereo import PseudoVectors, StereoStack, pseudo_vectors, stereo_heights
-from reconstruct.truth import correspondence, displacement_at
+from reconstruct.truth import displacement_between
 
 __all__ = ["StereoRunSettings", "reconstruct_stereo", "stereo_stack_from_scene"]
 
@@ -162,9 +162,10 @@ def reconstruct_stereo(
         res = piv(run.image(cam, "reference"), run.image(cam, "measurement"),
                   settings=piv_settings, mask=mask, progress=progress)
         fields.append(res)
-        q = correspondence(truth["landing_flat_mm"], truth["landing_mm"])
         uu, vv = np.meshgrid(res.x_px, res.y_px)
-        piv_stats[cam] = piv_error(res, displacement_at(q, uu, vv, convention="midpoint"))
+        d_true = displacement_between(truth["landing_flat_mm"], truth["landing_mm"], uu, vv,
+                                      convention="midpoint")
+        piv_stats[cam] = piv_error(res, d_true)
     t_piv = time.perf_counter() - t0
     x_mm, y_mm = _object_grid(run, fields, mappings)
     pv = pseudo_vectors(mappings, fields, x_mm, y_mm)

@@ -24,7 +24,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import map_coordinates
 
-__all__ = ["Convention", "correspondence", "displacement_at", "sample_field"]
+__all__ = [
+    "Convention",
+    "correspondence",
+    "displacement_at",
+    "displacement_between",
+    "sample_field",
+]
 
 FloatArray = NDArray[np.float64]
 Convention = Literal["midpoint", "measurement", "reference"]
@@ -166,3 +172,68 @@ def displacement_at(
             break
         p = p_new
     return sample_field(d_field, p[..., 0], p[..., 1], order=order)
+
+
+def _jacobian_field(landing: FloatArray) -> FloatArray:
+    """d(x, y)/d(u, v) per pixel, flattened to (H, W, 4): xu, yu, xv, yv."""
+    return np.concatenate([np.gradient(landing, axis=1), np.gradient(landing, axis=0)], axis=-1)
+
+
+def displacement_between(
+    landing_ref_mm: FloatArray,
+    landing_meas_mm: FloatArray,
+    u_px: FloatArray,
+    v_px: FloatArray,
+    *,
+    convention: Convention = "midpoint",
+    max_iter: int = 30,
+    tol_px: float = 1e-7,
+) -> FloatArray:
+    """Exact displacement d = p - q at given points only (no full-field inversion).
+
+    Newton's method on F(d) = landing_meas(p) - landing_ref(q) = 0 with
+    (p, q) = (m + d/2, m - d/2) for ``"midpoint"``, (m, m - d) for
+    ``"measurement"`` and (m + d, m) for ``"reference"``; the landing maps and
+    their Jacobians are interpolated with cubic splines. Costs a few
+    interpolations per point instead of inverting the whole pixel map, so it
+    serves 2048^2 images.
+
+    Parameters
+    ----------
+    landing_ref_mm, landing_meas_mm : ndarray, shape (H, W, 2)
+    u_px, v_px : ndarray
+        Where the displacement is wanted.
+    convention : {"midpoint", "measurement", "reference"}
+
+    Returns
+    -------
+    ndarray, shape u_px.shape + (2,)
+    """
+    wp, wq = {"midpoint": (0.5, -0.5), "measurement": (0.0, -1.0),
+              "reference": (1.0, 0.0)}[convention]
+    ref = np.asarray(landing_ref_mm, np.float64)
+    meas = np.asarray(landing_meas_mm, np.float64)
+    jr = _jacobian_field(ref)
+    jm = _jacobian_field(meas)
+    m = np.stack([np.asarray(u_px, np.float64), np.asarray(v_px, np.float64)], axis=-1)
+    shape = m.shape
+    m = m.reshape(-1, 2)
+    d = np.zeros_like(m)
+    for _ in range(max_iter):
+        p = m + wp * d
+        q = m + wq * d
+        lp = sample_field(meas, p[:, 0], p[:, 1], order=3)
+        lq = sample_field(ref, q[:, 0], q[:, 1], order=3)
+        jp = sample_field(jm, p[:, 0], p[:, 1], order=3).reshape(-1, 2, 2)
+        jq = sample_field(jr, q[:, 0], q[:, 1], order=3).reshape(-1, 2, 2)
+        f = lp - lq
+        # dF/dd = wp J_meas(p) - wq J_ref(q); J[:, :, 0] = d/du, J[:, :, 1] = d/dv
+        jac = wp * np.transpose(jp, (0, 2, 1)) - wq * np.transpose(jq, (0, 2, 1))
+        with np.errstate(invalid="ignore"):
+            step = np.linalg.solve(np.where(np.isfinite(jac), jac, np.eye(2)),
+                                   np.where(np.isfinite(f), -f, np.nan)[:, :, None])[:, :, 0]
+        d = d + step
+        finite = np.isfinite(step).all(axis=1)
+        if not finite.any() or np.max(np.abs(step[finite])) < tol_px:
+            break
+    return d.reshape(shape)

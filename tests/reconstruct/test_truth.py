@@ -62,3 +62,16 @@ def test_rendered_flat_slab_correspondence_matches_projection() -> None:
     assert ok.mean() > 0.9
     # the no-interface view of a pinhole is a homography: bilinear inversion error ~1e-4 px
     np.testing.assert_allclose(d[ok], t["disp_px"][ok], atol=1e-3)
+
+
+@pytest.mark.parametrize("convention", ["midpoint", "measurement", "reference"])
+def test_pointwise_displacement_matches_full_field(convention: str) -> None:
+    from reconstruct.truth import displacement_between
+
+    ref, meas = _maps()
+    q = correspondence(ref, meas)
+    u = np.linspace(12, 68, 15)
+    v = np.full_like(u, 30.0)
+    full = displacement_at(q, u, v, convention=convention)
+    point = displacement_between(ref, meas, u, v, convention=convention)
+    np.testing.assert_allclose(point, full, atol=1e-4)

@@ -1,0 +1,215 @@
+"""``fslab bench``: run a benchmark suite, write its report, check it against thresholds.
+
+Wired into :mod:`fslab.cli` with :func:`add_parser` and :func:`run`; also runs
+alone as ``python -m benchmarks.cli_bench ...``. Exit status: 0 done (and, with
+``--check``, every threshold met), 1 ``--check`` found a case or metric worse
+than its threshold (each named on stderr), 2 bad input (one line on stderr),
+130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["DEFAULT_THRESHOLDS", "add_parser", "main", "run"]
+
+DEFAULT_THRESHOLDS = Path(__file__).resolve().parent / "thresholds.toml"
+_PROG = "fslab bench"
+
+
+def _positive(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{v}: need at least 1")
+    return v
+
+
+def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    from benchmarks.suite import SUITES
+
+    p.add_argument("--suite", choices=SUITES, default="thesis",
+                   help="thesis: every thesis case at the thesis camera (2048 px; an hour and "
+                        "more on 2 cores); quick: the same cases at 192 px (a few minutes). "
+                        "Default thesis")
+    p.add_argument("--resolution", type=_positive, metavar="N",
+                   help="sensor N x N px, same field of view; PIV windows scale with it "
+                        "(default: the suite's, 2048 or 192)")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="report folder; runs go to DIR/runs/<case> (default runs/bench/<suite>)")
+    p.add_argument("--only", nargs="+", metavar="CASE",
+                   help="run only these cases (see --list)")
+    p.add_argument("--check", action="store_true",
+                   help="exit 1 naming each case and metric worse than its threshold (and each "
+                        "failed case)")
+    p.add_argument("--thresholds", type=Path, default=DEFAULT_THRESHOLDS, metavar="FILE",
+                   help="versioned thresholds file for --check (default "
+                        "benchmarks/thresholds.toml)")
+    p.add_argument("--jobs", type=_positive, default=1, metavar="N",
+                   help="cases at once, each in its own process (default 1: in this process)")
+    p.add_argument("--reuse", action="store_true",
+                   help="reuse a finished run of a case when it was rendered from exactly the "
+                        "same scene (otherwise render again)")
+    p.add_argument("--no-peer", action="store_true",
+                   help="skip the fslab-vs-OpenPIV PIV timing of the performance section")
+    p.add_argument("--no-figures", action="store_true",
+                   help="skip the report's 3-D / contour and fig. 5.16 figures (the runs' own "
+                        "figures are still copied)")
+    p.add_argument("--list", action="store_true", help="list the suite's cases and exit")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+_DESCRIPTION = (
+    "Render (or reuse) every case of a benchmark suite, run each method that applies (FS-SS; "
+    "Stereo-PIV-SS with the dz and slope estimators), score it against the exact surface and "
+    "write DIR/report.md, DIR/report.html (self-contained), DIR/results.json and "
+    "DIR/results.csv, with the thesis's numbers beside ours, figures, a performance section "
+    "(render, PIV vs OpenPIV, end to end, memory) and, with --check, the regression check. A "
+    "case that fails to render or reconstruct is reported as failed with its reason; the "
+    "others still run."
+)
+_EPILOG = ("examples: fslab bench --suite quick\n"
+           "          fslab bench --suite quick --only wave_ory_a10 flat20_a10 --check\n"
+           "          fslab bench --suite thesis --out benchmarks/results/thesis_2048 --reuse")
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``bench`` subcommand to an ``argparse`` subparsers object.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        From ``parser.add_subparsers()``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The subcommand's parser (dispatch with :func:`run`).
+    """
+    p = subparsers.add_parser("bench", help="run the benchmark suite and write its report",
+                              description=_DESCRIPTION, epilog=_EPILOG,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    return _configure(p)
+
+
+def _command(args: argparse.Namespace) -> str:
+    """The canonical command line of these arguments."""
+    parts = ["fslab", "bench", "--suite", args.suite]
+    if args.resolution:
+        parts += ["--resolution", str(args.resolution)]
+    parts += ["--out", str(args.out)]
+    if args.only:
+        parts += ["--only", *args.only]
+    if args.check:
+        parts.append("--check")
+        if Path(args.thresholds).resolve() != DEFAULT_THRESHOLDS:
+            parts += ["--thresholds", str(args.thresholds)]
+    if args.jobs != 1:
+        parts += ["--jobs", str(args.jobs)]
+    for flag in ("reuse", "no_peer", "no_figures"):
+        if getattr(args, flag):
+            parts.append("--" + flag.replace("_", "-"))
+    return shlex.join(parts)
+
+
+def _error(msg: str) -> int:
+    print(f"{_PROG}: error: {msg}".splitlines()[0], file=sys.stderr)
+    return 2
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``fslab bench`` with parsed arguments.
+
+    Returns
+    -------
+    int
+        0 done, 1 ``--check`` failed, 2 bad input, 130 interrupted.
+    """
+    from benchmarks.report import check, load_thresholds, write_report
+    from benchmarks.suite import get_suite, run_suite
+
+    try:
+        cases = get_suite(args.suite, resolution_px=args.resolution)
+    except ValueError as exc:
+        return _error(str(exc))
+    names = [c.name for c in cases]
+    if args.list:
+        for c in cases:
+            print(f"{c.name:18s} {'+'.join(c.spec.methods):12s} {c.title}")
+        return 0
+    if args.only:
+        unknown = [n for n in args.only if n not in names]
+        if unknown:
+            return _error(f"--only: no case {', '.join(map(repr, unknown))} in suite "
+                          f"{args.suite} (fslab bench --suite {args.suite} --list)")
+        cases = tuple(c for c in cases if c.name in set(args.only))
+    if args.out is None:
+        args.out = Path("runs") / "bench" / args.suite
+    thresholds = None
+    if args.check:
+        try:
+            thresholds = load_thresholds(args.thresholds, args.suite, cases=names)
+        except ValueError as exc:
+            return _error(str(exc))
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        return _error(f"--out {str(out)!r} exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return _error(f"--out {str(out)!r}: {exc.strerror or exc}")
+    command = _command(args)
+    print(f"{_PROG}: suite {args.suite}, {len(cases)} cases -> {out}", file=sys.stderr)
+    t0 = time.perf_counter()
+    try:
+        result = run_suite(cases, out, suite=args.suite, resolution_px=args.resolution,
+                           reuse=args.reuse, jobs=args.jobs, progress=not args.quiet,
+                           peer=not args.no_peer, command=command)
+        chk = None if thresholds is None else check(result.rows, thresholds,
+                                                    resolution_px=args.resolution)
+        paths = write_report(result, out, check_result=chk, figures=not args.no_figures)
+    except ValueError as exc:
+        return _error(str(exc))
+    except KeyboardInterrupt:
+        print(f"{_PROG}: interrupted", file=sys.stderr)
+        return 130
+    n_ok = sum(r.get("status") == "ok" for r in result.rows)
+    print(f"{len(result.cases)} cases, {n_ok} of {len(result.rows)} method rows ok, "
+          f"{time.perf_counter() - t0:.0f} s")
+    for r in result.failed:
+        est = "" if r.get("estimator") in (None, "-") else f"/{r['estimator']}"
+        print(f"  FAILED {r['case']} {r['method']}{est}: {r.get('error', '')}")
+    print(f"wrote {paths['md']}, {paths['html'].name}, {paths['json'].name}, "
+          f"{paths['csv'].name}")
+    if chk is not None:
+        if chk.note:
+            print(f"check: note: {chk.note}", file=sys.stderr)
+        for v in chk.violations:
+            print(f"check: {v.line()}", file=sys.stderr)
+        if not chk.passed:
+            print(f"{_PROG}: check failed: {len(chk.violations)} case/metric(s) worse than "
+                  f"{chk.thresholds.path}", file=sys.stderr)
+            return 1
+        print(f"check passed: {chk.n_checked} thresholds met")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m benchmarks.cli_bench`` (the same as ``fslab bench``)."""
+    parser = _configure(argparse.ArgumentParser(
+        prog=_PROG, description=_DESCRIPTION, epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter))
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
