@@ -25,6 +25,8 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -39,9 +41,11 @@ __all__ = [
     "IMAGE_NAMES",
     "Run",
     "RunWriter",
+    "atomic_dir",
     "load_run",
     "read_exr",
     "read_tiff",
+    "replace_dir",
     "write_exr",
     "write_tiff",
 ]
@@ -85,6 +89,40 @@ def read_exr(path: Path) -> NDArray[np.float32]:
         channels = f.channels()
         key = "Y" if "Y" in channels else next(iter(channels))
         return np.array(channels[key].pixels, dtype=np.float32)
+
+
+def replace_dir(tmp: Path, final: Path) -> Path:
+    """Move the finished directory ``tmp`` to ``final``, replacing what was there.
+
+    The old directory is first renamed aside, so ``final`` is at every moment
+    either the old complete directory or the new one.
+    """
+    if final.exists():
+        old = final.with_name(f".{final.name}.old-{os.getpid()}")
+        os.replace(final, old)
+        os.replace(tmp, final)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, final)
+    return final
+
+
+@contextmanager
+def atomic_dir(final: str | Path) -> Iterator[Path]:
+    """Write a directory atomically: yields a hidden temporary sibling of ``final``.
+
+    On normal exit it replaces ``final`` (:func:`replace_dir`); on an exception
+    it is removed and ``final`` is untouched.
+    """
+    target = Path(final)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=target.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    replace_dir(tmp, target)
 
 
 class RunWriter:
@@ -162,15 +200,9 @@ class RunWriter:
     def commit(self, manifest: dict[str, Any]) -> Path:
         """Write ``manifest.json`` and move the run into place."""
         (self.tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, default=_json_default))
-        if self.out_dir.exists():
-            if not self.overwrite:
-                raise ValueError(f"{self.out_dir} appeared while rendering; not overwritten")
-            old = self.out_dir.with_name(f".{self.out_dir.name}.old-{os.getpid()}")
-            os.replace(self.out_dir, old)
-            os.replace(self.tmp, self.out_dir)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(self.tmp, self.out_dir)
+        if self.out_dir.exists() and not self.overwrite:
+            raise ValueError(f"{self.out_dir} appeared while rendering; not overwritten")
+        replace_dir(self.tmp, self.out_dir)
         self._committed = True
         return self.out_dir
 

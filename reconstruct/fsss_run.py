@@ -12,9 +12,6 @@ of the reference plane), placed at P0(m).
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -24,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab.camera import PinholeCamera
-from fslab.rundir import load_run
+from fslab.rundir import atomic_dir, load_run
 from reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
 from reconstruct.metrics import Metrics, score
 from reconstruct.piv import PIVResult, PIVSettings, piv
@@ -307,10 +304,7 @@ def reconstruct_fsss(
         "seconds": seconds,
         "metrics": metrics.to_dict(),
     }
-    recon = run.path / "recon"
-    recon.mkdir(exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".fsss.partial-", dir=recon))
-    try:
+    with atomic_dir(run.path / "recon" / "fsss") as tmp:
         np.savez_compressed(tmp / "height.npz", x_mm=out.x_mm, y_mm=out.y_mm,
                             elevation_mm=out.elevation_mm, true_mm=true_mm, mask=mask)
         np.savez_compressed(tmp / "piv.npz", x_px=out.piv.x_px, y_px=out.piv.y_px,
@@ -326,13 +320,4 @@ def reconstruct_fsss(
             plot_profiles(h_plot, true_mm, out.x_mm, out.y_mm, tmp / "profiles.png", title=title)
             plot_height_and_error(h_plot, true_mm, out.x_mm, out.y_mm, tmp / "height_error.png",
                                   title=title)
-        final = recon / "fsss"
-        if final.exists():
-            old = recon / f".fsss.old-{os.getpid()}"
-            os.replace(final, old)
-            shutil.rmtree(old, ignore_errors=True)
-        os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return report

@@ -10,9 +10,6 @@ error maps per estimator).
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -21,7 +18,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from fslab.rundir import Run, load_run
+from fslab.rundir import Run, atomic_dir, load_run
 from reconstruct.calibration import calibrate_run, local_scale_mm_per_px
 from reconstruct.fsss_run import piv_error, roi_mask
 from reconstruct.metrics import score
@@ -193,10 +190,7 @@ def reconstruct_stereo(
         "seconds": {"calibration": t_cal, "piv": t_piv, "total": time.perf_counter() - t0 + t_cal},
         "metrics": metrics,
     }
-    recon = run.path / "recon"
-    recon.mkdir(exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".stereo.partial-", dir=recon))
-    try:
+    with atomic_dir(run.path / "recon" / "stereo") as tmp:
         np.savez_compressed(
             tmp / "height.npz", x_mm=x_mm, y_mm=y_mm, elevation_dz_mm=heights["dz"],
             elevation_slope_mm=heights["slope"], true_mm=true_mm, dx_mm=pv.dx_mm,
@@ -214,13 +208,4 @@ def reconstruct_stereo(
                               title=title)
                 plot_height_and_error(heights[est], true_mm, x_mm, y_mm,
                                       tmp / f"height_error_{est}.png", title=title)
-        final = recon / "stereo"
-        if final.exists():
-            old = recon / f".stereo.old-{os.getpid()}"
-            os.replace(final, old)
-            shutil.rmtree(old, ignore_errors=True)
-        os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return report
