@@ -106,6 +106,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                                "render_s": t_render, "recon_s": rep["seconds"]["total"],
                                "calibration": rep["calibration"],
                                "piv": rep["piv_error_vs_truth"],
+                               "piv_interior": rep["piv_error_vs_truth_interior"],
                                "disparity_rms_px": rep["disparity_rms_px"]}
         for est, m in rep["metrics"].items():
             row[est] = {k: m.get(k) for k in (

@@ -155,7 +155,7 @@ def run_case(
 
                 rep = reconstruct_stereo(run_dir, StereoRunSettings(**spec.stereo),
                                          progress=False, figures=figures)
-                piv_stats = rep["piv_error_vs_truth"]
+                piv_stats = rep["piv_error_vs_truth_interior"]
                 piv = max((p.get("rms_px") or 0.0) for p in piv_stats.values())
                 seconds = time.perf_counter() - t0
                 for est, m in rep["metrics"].items():

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from fslab.rundir import Run, atomic_dir, load_run
 from reconstruct.calibration import calibrate_run, local_scale_mm_per_px
-from reconstruct.fsss_run import piv_error, roi_mask
+from reconstruct.fsss_run import piv_error, roi_mask, window_coverage
 from reconstruct.metrics import score
 from reconstruct.piv import PIVResult, PIVSettings, piv
 from reconstruct.scoring import true_height, wave_kind
@@ -152,6 +152,7 @@ def reconstruct_stereo(
                                n_passes=settings.n_passes)
     fields: list[PIVResult] = []
     piv_stats: dict[str, Any] = {}
+    piv_interior: dict[str, Any] = {}
     t0 = time.perf_counter()
     for cam in settings.cameras:
         truth = run.truth(cam)
@@ -163,6 +164,8 @@ def reconstruct_stereo(
         d_true = displacement_between(truth["landing_flat_mm"], truth["landing_mm"], uu, vv,
                                       convention="midpoint")
         piv_stats[cam] = piv_error(res, d_true)
+        inside = window_coverage(mask if mask is not None else roi_mask(truth), res) > 0.999
+        piv_interior[cam] = piv_error(res, d_true, select=inside)
     t_piv = time.perf_counter() - t0
     x_mm, y_mm = _object_grid(run, fields, mappings)
     pv = pseudo_vectors(mappings, fields, x_mm, y_mm)
@@ -185,6 +188,7 @@ def reconstruct_stereo(
                             "residual_max_px": calib[c].residual_max_px}
                         for c in settings.cameras},
         "piv_error_vs_truth": piv_stats,
+        "piv_error_vs_truth_interior": piv_interior,
         "disparity_rms_px": float(np.sqrt(np.nanmean(pv.residual_px**2))),
         "mean_dz_mm": float(np.nanmean(pv.dz_mm)),
         "seconds": {"calibration": t_cal, "piv": t_piv, "total": time.perf_counter() - t0 + t_cal},

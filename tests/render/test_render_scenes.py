@@ -145,3 +145,28 @@ def test_user_height_map_scene_renders(tmp_path) -> None:
                      progress=False)
     c = load_run(out).manifest["mesh_check"]["right"]
     assert c["p99_px"] < 0.01, c
+
+
+def test_thin_lens_focused_on_the_pattern(tmp_path) -> None:
+    """Physical mode with the f/11 thin lens focused on the pattern: as sharp as the pinhole
+    where the pattern is in focus (vertical camera), and the aperture is the lens's f / 2N."""
+    data = small_scene_dict({"kind": "flat", "height_mm": 5.0}, spp=32, resolution=96)
+    data["render"]["mode"] = "physical"
+    data["sensor"] = {"read_noise_e": 0.0, "full_well_e": 1e6}
+    images = {}
+    for lens in ("pinhole", "thinlens"):
+        data["cameras"]["lens"] = lens
+        out = render_run(scene_from_dict(data), tmp_path / lens, cameras=["vertical"],
+                         images=["reference"], progress=False, check_mesh=False)
+        images[lens] = load_run(out).image("vertical", "reference")
+    a, b = images["pinhole"], images["thinlens"]
+    # in-focus plane: the blur circle is 0 on the axis and < 0.05 px at the field edge
+    # (depth variation of a flat pattern seen straight on), so the images agree up to noise
+    assert np.corrcoef(a.ravel(), b.ravel())[0, 1] > 0.97
+    assert b.mean() == pytest.approx(a.mean(), rel=0.02)
+    cam = scene_from_dict(data).cameras
+    sensor = perspective_sensor(cam.cameras(["vertical"])["vertical"], spp=4, seed=0,
+                                aperture_radius_mm=cam.focal_length_mm / (2 * cam.f_number),
+                                focus_distance_mm=cam.distance_mm)
+    assert sensor["type"] == "thinlens"
+    assert sensor["aperture_radius"] == pytest.approx(200.0 / 22.0)
