@@ -134,7 +134,7 @@ def run_case(
     runs.mkdir(parents=True, exist_ok=True)
     try:
         run_dir, render_s = _ensure_run(spec, runs, reuse=reuse, progress=progress)
-    except Exception as exc:  # noqa: BLE001 - reported, the suite goes on
+    except Exception as exc:  # reported; the suite goes on
         reason = f"render: {type(exc).__name__}: {exc}".splitlines()[0]
         return [_row(spec, m, "-", status="failed", error=reason) for m in spec.methods]
     rows: list[dict[str, Any]] = []
@@ -162,7 +162,7 @@ def run_case(
                     rows.append(_row(spec, "stereo", est, status="ok", error="",
                                      render_s=render_s, recon_s=seconds, piv_rms_px=piv,
                                      run_dir=str(run_dir), **_metric_columns(m)))
-        except Exception as exc:  # noqa: BLE001 - reported, the suite goes on
+        except Exception as exc:  # reported; the suite goes on
             reason = f"{method}: {type(exc).__name__}: {exc}".splitlines()[0]
             rows.append(_row(spec, method, "-", status="failed", error=reason,
                              render_s=render_s, run_dir=str(run_dir),
