@@ -24,7 +24,14 @@ from reconstruct.fsss_run import piv_error, roi_mask, window_coverage
 from reconstruct.metrics import score
 from reconstruct.piv import PIVResult, PIVSettings, piv
 from reconstruct.scoring import true_height, wave_kind
-from reconstruct.stereo import PseudoVectors, StereoStack, pseudo_vectors, stereo_heights
+from reconstruct.stereo import (
+    PseudoVectors,
+    StereoStack,
+    apparent_flat_shift,
+    pseudo_vectors,
+    ray_tangent,
+    stereo_heights,
+)
 from reconstruct.truth import displacement_between
 
 __all__ = ["StereoRunSettings", "reconstruct_stereo", "stereo_stack_from_scene"]
@@ -57,6 +64,11 @@ class StereoRunSettings:
         The stereo pair (first two define the baseline).
     roi : {"truth", "none"}
         Mask pixels whose ray does not cross the interface's top face.
+    initial_window_px : int or None
+        First-pass PIV window (square). ``None``: twice the final window, or
+        larger when the flat-interface displacement expected from the scene's
+        mean height and camera angle needs it (at least 4x that shift: a flat
+        20 mm slab at 23.5 deg moves the pattern ~60 px at 2048 px).
     """
 
     window_px: tuple[int, int] = (36, 36)
@@ -66,6 +78,7 @@ class StereoRunSettings:
     estimator: Estimator = "both"
     cameras: tuple[str, str] = ("left", "right")
     roi: Literal["truth", "none"] = "truth"
+    initial_window_px: int | None = None
 
     def __post_init__(self) -> None:
         if len(self.window_px) != 2 or min(self.window_px) < 8:
@@ -78,6 +91,9 @@ class StereoRunSettings:
         if self.estimator not in ("dz", "slope", "both"):
             raise ValueError(f"stereo.estimator={self.estimator!r}: allowed 'dz', 'slope', "
                              "'both'")
+        if self.initial_window_px is not None and self.initial_window_px < max(self.window_px):
+            raise ValueError(f"stereo.initial_window_px={self.initial_window_px!r}: must be >= "
+                             f"the final window {max(self.window_px)} px")
         if len(self.cameras) != 2 or self.cameras[0] == self.cameras[1]:
             raise ValueError(f"stereo.cameras={self.cameras!r}: need two different cameras")
 
@@ -91,6 +107,20 @@ def stereo_stack_from_scene(scene: dict[str, Any]) -> StereoStack:
                   (float(st["air_gap_mm"]), float(st["index_above"])))
     return StereoStack(index_liquid=float(st["index"]), index_above=float(st["index_above"]),
                        layers_below=layers)
+
+
+def _initial_window(settings: StereoRunSettings, mappings: list[Any], stack: StereoStack,
+                    depth_mm: float, image_px: int) -> int:
+    """First-pass window: 2x the final one, or 4x the expected flat-interface shift."""
+    if settings.initial_window_px is not None:
+        return settings.initial_window_px
+    shift_px = 0.0
+    for mp in mappings:
+        t = ray_tangent(mp, np.zeros((1, 3)))
+        shift_mm = float(np.linalg.norm(apparent_flat_shift(t, stack, depth_mm)))
+        shift_px = max(shift_px, shift_mm / float(local_scale_mm_per_px(mp, np.zeros((1, 3)))[0]))
+    need = int(np.ceil(4 * shift_px / 8.0) * 8)
+    return int(min(max(2 * max(settings.window_px), need), image_px // 2))
 
 
 def _object_grid(run: Run, fields: list[PIVResult], mappings: list[Any]
@@ -148,8 +178,13 @@ def reconstruct_stereo(
     calib = calibrate_run(run, model=settings.calibration, cameras=list(settings.cameras))
     t_cal = time.perf_counter() - t0
     mappings = [calib[c].mapping for c in settings.cameras]
+    stack = stereo_stack_from_scene(run.scene)
+    depth = float(run.scene["interface"]["mean_height_mm"]) - stack.base_mm
+    first = _initial_window(settings, mappings, stack, depth,
+                            min(run.cameras[settings.cameras[0]].width_px,
+                                run.cameras[settings.cameras[0]].height_px))
     piv_settings = PIVSettings(window_px=settings.window_px, overlap=settings.overlap,
-                               n_passes=settings.n_passes)
+                               n_passes=settings.n_passes, initial_window_px=(first, first))
     fields: list[PIVResult] = []
     piv_stats: dict[str, Any] = {}
     piv_interior: dict[str, Any] = {}
@@ -169,7 +204,6 @@ def reconstruct_stereo(
     t_piv = time.perf_counter() - t0
     x_mm, y_mm = _object_grid(run, fields, mappings)
     pv = pseudo_vectors(mappings, fields, x_mm, y_mm)
-    stack = stereo_stack_from_scene(run.scene)
     heights = stereo_heights(pv, stack)
     true_mm = true_height(run, x_mm, y_mm)
     wave = wave_kind(run.scene)
@@ -182,7 +216,7 @@ def reconstruct_stereo(
         "method": "stereo",
         "run": str(run.path),
         "scene": run.scene["name"],
-        "settings": asdict(settings),
+        "settings": {**asdict(settings), "initial_window_px": first},
         "calibration": {c: {"model": settings.calibration,
                             "residual_rms_px": calib[c].residual_rms_px,
                             "residual_max_px": calib[c].residual_max_px}
