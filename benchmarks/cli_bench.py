@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+import textwrap
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -38,11 +39,11 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
     p.add_argument("--suite", choices=SUITES, default="thesis",
                    help="thesis: every thesis case at the thesis camera (2048 px; an hour and "
-                        "more on 2 cores); quick: the same cases at 192 px (a few minutes). "
+                        "more on 2 cores); quick: the same cases at 256 px (a few minutes). "
                         "Default thesis")
     p.add_argument("--resolution", type=_positive, metavar="N",
                    help="sensor N x N px, same field of view; PIV windows scale with it "
-                        "(default: the suite's, 2048 or 192)")
+                        "(default: the suite's, 2048 or 256)")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="report folder; runs go to DIR/runs/<case> (default runs/bench/<suite>)")
     p.add_argument("--only", nargs="+", metavar="CASE",
@@ -77,6 +78,7 @@ _DESCRIPTION = (
     "case that fails to render or reconstruct is reported as failed with its reason; the "
     "others still run."
 )
+_DESCRIPTION = textwrap.fill(_DESCRIPTION, 88)
 _EPILOG = ("examples: fslab bench --suite quick\n"
            "          fslab bench --suite quick --only wave_ory_a10 flat20_a10 --check\n"
            "          fslab bench --suite thesis --out benchmarks/results/thesis_2048 --reuse")
@@ -193,6 +195,8 @@ def run(args: argparse.Namespace) -> int:
     if chk is not None:
         if chk.note:
             print(f"check: note: {chk.note}", file=sys.stderr)
+        for k in chk.known:
+            print(f"check: {k}", file=sys.stderr)
         for v in chk.violations:
             print(f"check: {v.line()}", file=sys.stderr)
         if not chk.passed:

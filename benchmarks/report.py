@@ -37,10 +37,11 @@ import json
 import math
 import shutil
 import tomllib
+import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -67,7 +68,7 @@ CSV_COLUMNS: tuple[str, ...] = (
 
 #: Metrics a threshold may name.
 CHECKABLE: tuple[str, ...] = (*METRIC_KEYS, "piv_rms_px")
-_METHOD_KEYS = ("fsss", "stereo/dz", "stereo/slope")
+_METHOD_KEYS = ("fsss", "stereo", "stereo/dz", "stereo/slope")
 _THRESHOLDS_VERSION = 1
 
 
@@ -127,6 +128,10 @@ class Thresholds:
     limits : dict
         ``(case, method key, metric) -> Limit``; method keys ``fsss``,
         ``stereo/dz``, ``stereo/slope``.
+    known_failures : dict
+        ``(case, method) -> reason``: a failure of that method is expected
+        (``known_failure = "..."`` in ``[SUITE.CASE.fsss]`` or
+        ``[SUITE.CASE.stereo]``); ``--check`` reports it without failing.
     """
 
     path: str
@@ -134,6 +139,7 @@ class Thresholds:
     suite: str
     resolution_px: int | None
     limits: dict[tuple[str, str, str], Limit]
+    known_failures: dict[tuple[str, str], str] = field(default_factory=dict)
 
 
 def _limit(value: Any, where: str) -> Limit:
@@ -167,9 +173,11 @@ def load_thresholds(path: str | Path, suite: str, *,
     Parameters
     ----------
     path : str or Path
-        TOML file: ``version = 1``, then ``[SUITE.CASE."METHOD"]`` tables of
-        ``metric = X`` (``|metric| <= X``) or ``metric = { min = X }``; an
-        optional ``resolution_px`` in ``[SUITE]``.
+        TOML file: ``version = 1``, then ``[SUITE.CASE."METHOD"]`` tables
+        (METHOD ``fsss``, ``stereo/dz``, ``stereo/slope``) of ``metric = X``
+        (``|metric| <= X``) or ``metric = { min = X }``, or
+        ``known_failure = "reason"`` in ``[SUITE.CASE.fsss]`` /
+        ``[SUITE.CASE.stereo]``; an optional ``resolution_px`` in ``[SUITE]``.
     suite : str
         Which suite's section to read.
     cases : sequence of str, optional
@@ -201,6 +209,7 @@ def load_thresholds(path: str | Path, suite: str, *,
         raise ValueError(f"thresholds file {str(p)!r}: [{suite}] is not a table")
     res = section.get("resolution_px")
     limits: dict[tuple[str, str, str], Limit] = {}
+    known_failures: dict[tuple[str, str], str] = {}
     known = set(cases) if cases is not None else None
     for case, methods in section.items():
         if case in ("resolution_px", "note"):
@@ -217,12 +226,21 @@ def load_thresholds(path: str | Path, suite: str, *,
             if not isinstance(metrics, dict):
                 raise ValueError(f"{w}: expected a table of metrics")
             for metric, value in metrics.items():
+                if metric == "known_failure" and mkey in ("fsss", "stereo"):
+                    if not isinstance(value, str) or not value.strip():
+                        raise ValueError(f"{w} known_failure: expected the reason as a string")
+                    known_failures[(case, mkey)] = value.strip()
+                    continue
+                if mkey == "stereo":
+                    raise ValueError(f'{w} {metric}: [..."stereo"] holds only known_failure; '
+                                     'put metrics under "stereo/dz" or "stereo/slope"')
                 if metric not in CHECKABLE:
                     raise ValueError(f"{w} {metric}: unknown metric; allowed "
                                      f"{', '.join(CHECKABLE)}")
                 limits[(case, mkey, metric)] = _limit(value, f"{w} {metric}")
     return Thresholds(path=str(p), version=int(version), suite=suite,
-                      resolution_px=int(res) if isinstance(res, int) else None, limits=limits)
+                      resolution_px=int(res) if isinstance(res, int) else None, limits=limits,
+                      known_failures=known_failures)
 
 
 @dataclass(frozen=True)
@@ -264,12 +282,16 @@ class CheckResult:
         Thresholds that applied to this run.
     note : str
         E.g. that the run's resolution differs from the thresholds'.
+    known : tuple of str
+        Expected failures that happened (``known_failure``), and known
+        failures that now pass (to be removed from the file), one line each.
     """
 
     thresholds: Thresholds
     violations: tuple[Violation, ...]
     n_checked: int
     note: str = ""
+    known: tuple[str, ...] = ()
 
     @property
     def passed(self) -> bool:
@@ -281,11 +303,11 @@ class CheckResult:
         t = self.thresholds
         return {"thresholds": t.path, "version": t.version, "suite": t.suite,
                 "thresholds_resolution_px": t.resolution_px, "n_checked": self.n_checked,
-                "passed": self.passed, "note": self.note,
+                "passed": self.passed, "note": self.note, "known": list(self.known),
                 "violations": [asdict(v) for v in self.violations]}
 
 
-def _finite(v: Any) -> bool:
+def _finite(v: Any) -> TypeGuard[int | float]:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
@@ -293,9 +315,9 @@ def check(rows: Sequence[Mapping[str, Any]], thresholds: Thresholds, *,
           resolution_px: int | None = None) -> CheckResult:
     """Compare a run's rows with the thresholds.
 
-    Every failed case or method is a violation (metric ``status``); every
-    threshold of a case that ran is checked; thresholds of cases that did not
-    run (``--only``) are skipped.
+    Every failed case or method is a violation (metric ``status``) unless the
+    file names it a ``known_failure``; every threshold of a case that ran is
+    checked; thresholds of cases that did not run (``--only``) are skipped.
 
     Parameters
     ----------
@@ -310,16 +332,28 @@ def check(rows: Sequence[Mapping[str, Any]], thresholds: Thresholds, *,
     CheckResult
     """
     out: list[Violation] = []
+    known: list[str] = []
     failed: set[tuple[str, str]] = set()
     by_key: dict[tuple[str, str], Mapping[str, Any]] = {}
     ran = {str(r["case"]) for r in rows}
     for r in rows:
+        cm = (str(r["case"]), str(r["method"]))
         if r.get("status") != "ok":
-            failed.add((str(r["case"]), str(r["method"])))
-            out.append(Violation(str(r["case"]), method_key(r), "status", None, "ok",
-                                 f"failed: {r.get('error') or 'no reason given'}"))
+            if cm in failed:
+                continue
+            failed.add(cm)
+            reason = f"failed: {r.get('error') or 'no reason given'}"
+            if cm in thresholds.known_failures:
+                known.append(f"{cm[0]} {cm[1]}: known failure ({thresholds.known_failures[cm]})"
+                             f", {reason}")
+            else:
+                out.append(Violation(cm[0], method_key(r), "status", None, "ok", reason))
         else:
-            by_key[(str(r["case"]), method_key(r))] = r
+            by_key[(cm[0], method_key(r))] = r
+    for (case, method), why in sorted(thresholds.known_failures.items()):
+        if case in ran and (case, method) not in failed:
+            known.append(f"{case} {method}: listed as known failure ({why}) but passed now; "
+                         "remove known_failure and set thresholds")
     n = 0
     for (case, mkey, metric), lim in sorted(thresholds.limits.items()):
         if case not in ran or (case, mkey.split("/")[0]) in failed:
@@ -334,14 +368,17 @@ def check(rows: Sequence[Mapping[str, Any]], thresholds: Thresholds, *,
         if not _finite(v):
             out.append(Violation(case, mkey, metric, None, lim.describe(),
                                  f"no value (threshold {lim.describe()})"))
-        elif not lim.ok(float(v)):
-            out.append(Violation(case, mkey, metric, float(v), lim.describe(),
-                                 f"{float(v):.6g} is worse than the threshold {lim.describe()}"))
+            continue
+        x = float(v)
+        if not lim.ok(x):
+            out.append(Violation(case, mkey, metric, x, lim.describe(),
+                                 f"{x:.6g} is worse than the threshold {lim.describe()}"))
     note = ""
     if thresholds.resolution_px and resolution_px and resolution_px != thresholds.resolution_px:
         note = (f"thresholds were set at {thresholds.resolution_px} px; this run is at "
                 f"{resolution_px} px")
-    return CheckResult(thresholds=thresholds, violations=tuple(out), n_checked=n, note=note)
+    return CheckResult(thresholds=thresholds, violations=tuple(out), n_checked=n, note=note,
+                       known=tuple(known))
 
 
 # --------------------------------------------------------------------------- formatting
@@ -426,9 +463,13 @@ def _tables(result: SuiteResult) -> _Tables:
             if r.get("status") != "ok":
                 ours, verdict = "failed", "–"
             elif t.metric is None:
-                ours = (f"amplitude {_f(r.get('amplitude_error_rel_pct'), '+.2f')} %, "
-                        f"RMS {_f(r.get('rms_error_mm'), '.4f')} mm, "
-                        f"correlation {_f(r.get('correlation'), '+.3f')}")
+                ours = ", ".join(
+                    f"{label} {_f(r.get(key), fmt)}{unit}" for label, key, fmt, unit in (
+                        ("amplitude", "amplitude_error_rel_pct", "+.2f", " %"),
+                        ("wavelength", "wavelength_error_rel_pct", "+.2f", " %"),
+                        ("RMS", "rms_error_mm", ".4f", " mm"),
+                        ("correlation", "correlation", "+.3f", ""))
+                    if _finite(r.get(key)))
                 verdict = "see figures"
             else:
                 ours = _f(r.get(t.metric), "+.4g")
@@ -492,19 +533,21 @@ def _header_lines(result: SuiteResult) -> list[tuple[str, str]]:
         ("OS, Python", f"{m.get('os')}, Python {m.get('python')}"),
         ("versions", ", ".join(f"{k} {v}" for k, v in pk.items() if v)),
         ("Mitsuba variant", ", ".join(variants) or "–"),
-        ("git", f"{git.get('commit') or '–'}{' (uncommitted changes)' if git.get('dirty') else ''}"),
+        ("git", f"{git.get('commit') or '–'}"
+                f"{' (uncommitted changes)' if git.get('dirty') else ''}"),
     ]
 
 
 # --------------------------------------------------------------------------- figures
 
-def _save(fig: Any, path: Path, dpi: int = 100) -> Path:
+def _save(fig: Any, path: Path, dpi: int = 90) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=dpi)
-    return path
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=dpi, format="png")
+    return _compact_png(buf, path)
 
 
 def _maps3d(x: Any, y: Any, h: Any, true: Any, path: Path, title: str) -> Path:
@@ -513,10 +556,13 @@ def _maps3d(x: Any, y: Any, h: Any, true: Any, path: Path, title: str) -> Path:
 
     h = np.asarray(h, dtype=np.float64)
     true = np.asarray(true, dtype=np.float64)
-    fig = Figure(figsize=(15, 4.6), layout="constrained")
+    fig = Figure(figsize=(15, 4.6))
+    fig.subplots_adjust(left=0.02, right=0.97, bottom=0.12, top=0.86, wspace=0.4)
     ax = fig.add_subplot(1, 3, 1, projection="3d")
     xx, yy = np.meshgrid(x, y)
-    ax.plot_surface(xx, yy, h, cmap="viridis", linewidth=0, antialiased=False)
+    step = max(1, int(np.ceil(max(h.shape) / 40)))  # at most ~40 x 40 facets
+    ax.plot_surface(xx[::step, ::step], yy[::step, ::step], h[::step, ::step], cmap="viridis",
+                    linewidth=0, antialiased=False)
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("y [mm]")
     ax.set_zlabel("h [mm]")
@@ -524,12 +570,18 @@ def _maps3d(x: Any, y: Any, h: Any, true: Any, path: Path, title: str) -> Path:
     finite = np.concatenate([h[np.isfinite(h)], true[np.isfinite(true)]])
     lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
     levels = np.linspace(lo, hi if hi > lo else lo + 1e-6, 21)
+    ok = np.isfinite(h)
     for k, (data, name) in enumerate(((h, "reconstructed h (contours)"),
                                       (true, "exact h (contours)"))):
         a = fig.add_subplot(1, 3, k + 2)
         if np.isfinite(data).any():
             cs = a.contourf(x, y, data, levels=levels, cmap="viridis")
             fig.colorbar(cs, ax=a, label="h [mm]")
+        if ok.any():  # both panels over the reconstructed region
+            xs = np.asarray(x)[np.flatnonzero(ok.any(axis=0))]
+            ys = np.asarray(y)[np.flatnonzero(ok.any(axis=1))]
+            a.set_xlim(float(xs.min()), float(xs.max()))
+            a.set_ylim(float(ys.min()), float(ys.max()))
         a.set_title(name)
         a.set_xlabel("x [mm]")
         a.set_ylabel("y [mm]")
@@ -542,7 +594,8 @@ def _fig516(fsss: Mapping[str, Any], stereo: Mapping[str, Any], path: Path, titl
     """FS-SS height beside the stereo pseudo vectors dz, dx, dy (thesis fig. 5.16)."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(11, 9), layout="constrained")
+    fig = Figure(figsize=(11, 9))
+    fig.subplots_adjust(left=0.07, right=0.96, bottom=0.06, top=0.92, wspace=0.3, hspace=0.3)
     panels = (("FS-SS height h [mm]", fsss["x_mm"], fsss["y_mm"],
                np.where(fsss["mask"], fsss["elevation_mm"], np.nan)),
               ("Stereo dz [mm]", stereo["x_mm"], stereo["y_mm"], stereo["dz_mm"]),
@@ -551,9 +604,14 @@ def _fig516(fsss: Mapping[str, Any], stereo: Mapping[str, Any], path: Path, titl
     for k, (name, x, y, data) in enumerate(panels):
         a = fig.add_subplot(2, 2, k + 1)
         d = np.asarray(data, dtype=np.float64)
-        if np.isfinite(d).any():
+        ok = np.isfinite(d)
+        if ok.any():
             cs = a.contourf(x, y, d, levels=20, cmap="RdBu_r")
             fig.colorbar(cs, ax=a)
+            cols, rows = np.flatnonzero(ok.any(axis=0)), np.flatnonzero(ok.any(axis=1))
+            xs, ys = np.asarray(x)[cols], np.asarray(y)[rows]
+            a.set_xlim(float(xs.min()), float(xs.max()))
+            a.set_ylim(float(ys.min()), float(ys.max()))
         a.set_title(name)
         a.set_xlabel("x [mm]")
         a.set_ylabel("y [mm]")
@@ -562,16 +620,32 @@ def _fig516(fsss: Mapping[str, Any], stereo: Mapping[str, Any], path: Path, titl
     return _save(fig, path)
 
 
-def _compact_png(src: Path, dst: Path) -> Path:
-    """Copy a PNG as a 256-colour palette image (a third of the size; plots survive it)."""
+#: Figures in the report are at most this wide (px).
+_MAX_WIDTH_PX = 1100
+
+
+def _compact_png(src: Path | io.BytesIO, dst: Path) -> Path:
+    """Write a PNG at most :data:`_MAX_WIDTH_PX` wide as a 256-colour palette image.
+
+    Plots survive the palette; the report stays a few MB. Without Pillow the
+    file is copied as it is.
+    """
     dst.parent.mkdir(parents=True, exist_ok=True)
     try:
         from PIL import Image
 
         with Image.open(src) as im:
-            im.convert("RGB").quantize(colors=256).save(dst, optimize=True)
+            rgb = im.convert("RGB")
+            if rgb.width > _MAX_WIDTH_PX:
+                h = round(rgb.height * _MAX_WIDTH_PX / rgb.width)
+                rgb = rgb.resize((_MAX_WIDTH_PX, h), Image.Resampling.BILINEAR,
+                                 reducing_gap=2.0)
+            rgb.quantize(colors=256, method=Image.Quantize.FASTOCTREE).save(dst)
     except (ImportError, OSError, ValueError):
-        shutil.copyfile(src, dst)
+        if isinstance(src, io.BytesIO):
+            dst.write_bytes(src.getvalue())
+        else:
+            shutil.copyfile(src, dst)
     return dst
 
 
@@ -586,7 +660,8 @@ _RECON_FIGURES = {
 }
 
 
-def _case_figures(result: SuiteResult, out: Path, *, make: bool) -> dict[str, list[tuple[str, Path]]]:
+def _case_figures(result: SuiteResult, out: Path, *,
+                  make: bool) -> dict[str, list[tuple[str, Path]]]:
     """Per case: (caption, file under ``out/figures``) in report order."""
     figs: dict[str, list[tuple[str, Path]]] = {}
     root = out / "figures"
@@ -631,14 +706,14 @@ def _case_figures(result: SuiteResult, out: Path, *, make: bool) -> dict[str, li
                     p = _maps3d(data["x_mm"], data["y_mm"], h, data["true_mm"],
                                 dst / f"{name}_maps3d.png", f"{label}, {c.name}: {c.title}")
                     items.append((f"{label}: 3-D and contour maps, reconstructed vs exact", p))
-            except Exception as exc:  # noqa: BLE001 - a figure must not sink the report
+            except Exception as exc:
                 items.append((f"{method}: figure failed ({type(exc).__name__}: {exc})", Path()))
         if make and "fsss" in loaded and "stereo" in loaded:
             try:
                 p = _fig516(loaded["fsss"], loaded["stereo"], dst / "fig516_fsss_vs_dxdydz.png",
                             f"{c.name}: FS-SS height vs Stereo-PIV-SS dz, dx, dy (fig. 5.16)")
                 items.append(("FS-SS height beside stereo dz, dx, dy (as thesis fig. 5.16)", p))
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:
                 items.append((f"fig. 5.16 failed ({type(exc).__name__}: {exc})", Path()))
         figs[c.name] = items
     return figs
@@ -697,6 +772,8 @@ def _check_lines(chk: CheckResult | None) -> list[str]:
              f"{len(chk.violations)} violations: **{'PASSED' if chk.passed else 'FAILED'}**."]
     if chk.note:
         lines += ["", f"Note: {chk.note}."]
+    if chk.known:
+        lines += [""] + [f"- {k}" for k in chk.known]
     if chk.violations:
         lines += [""]
         lines += _table(("case", "method", "metric", "value", "threshold", "reason"),
@@ -757,6 +834,8 @@ def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Pa
                      f"{chk.thresholds.version}): {chk.n_checked} applied, "
                      f"{len(chk.violations)} violations: <span class=\"{cls}\">{word}</span>"
                      f"{'. ' + e(chk.note) if chk.note else ''}</p>")
+        if chk.known:
+            parts.append("<ul>" + "".join(f"<li>{e(k)}</li>" for k in chk.known) + "</ul>")
         if chk.violations:
             parts.append(_html_table(
                 ("case", "method", "metric", "value", "threshold", "reason"),
@@ -847,7 +926,9 @@ def write_report(
     """
     out = Path(out_dir if out_dir is not None else result.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    figs = _case_figures(result, out, make=figures)
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)  # NaNs outside the masks
+        figs = _case_figures(result, out, make=figures)
     tables = _tables(result)
     paths = {"md": out / "report.md", "html": out / "report.html",
              "json": out / "results.json", "csv": out / "results.csv"}

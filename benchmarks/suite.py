@@ -6,11 +6,13 @@ Two suites hold the same cases:
     The thesis's camera (2048 x 2048 px, 100 mm field of view) and PIV
     windows; the real numbers (about an hour and more on 2 cores).
 ``quick``
-    Each case shrunk to 192 x 192 px at 0.1 mm/px (19.2 mm field of view,
-    0.4 mm dots, 40 mm pattern and slab, a 9 x 9 target at 2.5 mm pitch, 4
-    samples per pixel) with windows scaled to match; a few minutes on 2 cores.
-    The same physics at a coarser sampling: its numbers are loose, its
-    structure is the thesis suite's.
+    Each case shrunk to 256 x 256 px at 0.2 mm/px (51.2 mm field of view,
+    0.8 mm dots, 80 mm pattern and slab, an 11 x 11 target at 5 mm pitch, 4
+    samples per pixel) with windows to match; a few minutes on 2 cores. The
+    same physics at a coarser sampling: its numbers are loose, its structure
+    is the thesis suite's. (A 19.2 mm field of view is too small: the two
+    stereo cameras cross a 20 mm slab h tan(alpha) to either side of the
+    centre, 8.7 mm at 23.5 deg, and the view they share vanishes.)
 
 Cases (names as in ``--only``): ``flat20_a05 .. flat20_a23p5`` (20 mm
 Plexiglas flat at 5, 10, 15 and 23.5 deg), ``flat_glass_1p88``,
@@ -33,9 +35,11 @@ report.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as _dt
 import importlib.metadata
+import io
 import json
 import os
 import platform
@@ -44,9 +48,8 @@ import sys
 import threading
 import time
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -71,14 +74,15 @@ SuiteName = Literal["thesis", "quick"]
 SUITES: tuple[SuiteName, ...] = ("thesis", "quick")
 
 #: Sensor size (px) the windows of each suite are chosen for.
-BASE_RESOLUTION: dict[str, int] = {"thesis": 2048, "quick": 192}
+BASE_RESOLUTION: dict[str, int] = {"thesis": 2048, "quick": 256}
 
-#: The quick suite's shrink of a thesis scene: 192 px at 0.1 mm/px.
+#: The quick suite's shrink of a thesis scene: 256 px at 0.2 mm/px (the thesis camera's
+#: 7.6 um pixel pitch scaled so that 256 px span 51.2 mm), dots 4 px as in the thesis.
 QUICK_OVERRIDES: tuple[str, ...] = (
-    "cameras.resolution_px=192", "cameras.pixel_pitch_um=14.2857", "pattern.size_mm=[40, 40]",
-    "pattern.dot_diameter_mm=0.4", "stack.footprint_mm=[40, 40]",
-    "calibration.size_mm=[40, 40]", "calibration.rows=9", "calibration.cols=9",
-    "calibration.pitch_mm=2.5", "calibration.dot_diameter_mm=0.7", "render.spp=4",
+    "cameras.resolution_px=256", "cameras.pixel_pitch_um=28.5714", "pattern.size_mm=[80, 80]",
+    "pattern.dot_diameter_mm=0.8", "stack.footprint_mm=[80, 80]",
+    "calibration.size_mm=[60, 60]", "calibration.rows=11", "calibration.cols=11",
+    "calibration.pitch_mm=5.0", "calibration.dot_diameter_mm=1.4", "render.spp=4",
 )
 
 #: Samples per pixel of the physical-mode cases (path tracer; thesis, quick).
@@ -160,7 +164,7 @@ class BenchCase:
                 "thesis": [dataclasses.asdict(t) for t in self.thesis]}
 
 
-def method_key(row: dict[str, Any]) -> str:
+def method_key(row: Mapping[str, Any]) -> str:
     """``fsss``, ``stereo/dz``, ``stereo/slope`` (or ``stereo`` for a failed stereo run)."""
     est = row.get("estimator") or "-"
     return str(row["method"]) if est == "-" else f"{row['method']}/{est}"
@@ -230,7 +234,7 @@ def _flat20(a: float) -> tuple[ThesisRef, ...]:
 
 
 def _case_table() -> list[dict[str, Any]]:
-    """Suite-independent description of every case (windows at 2048 px / 192 px)."""
+    """Suite-independent description of every case (windows at 2048 px / 256 px)."""
     cases: list[dict[str, Any]] = []
     for a in _ANGLES:
         cases.append(dict(name=f"flat20_{_tag(a)}", scene="flat_plexiglas_20mm", kind="flat",
@@ -259,14 +263,14 @@ def _case_table() -> list[dict[str, Any]]:
                 angle=a, methods=("fsss", "stereo") if both else ("stereo",),
                 fsss=fs_win, stereo=((36, 36), (24, 24)), thesis=refs))
     cases.append(dict(
-        name="lens_convex", scene="lens_spherical_convex", kind="lens",
+        name="lens_convex", own_footprint=True, scene="lens_spherical_convex", kind="lens",
         title="spherical convex lens f = 300 mm (R = 150 mm), +-15 deg", angle=15.0,
         methods=("fsss", "stereo"), fsss=((36, 36), (16, 16)), stereo=((36, 36), (24, 24)),
         thesis=(ThesisRef("stereo", "max profile error 0.113 mm (X0), 0.1378 mm (Y0), edges "
                           "excluded, 15 deg", "max_abs_error_mm", 0.1378,
                           "ch. 5.2.2, fig. 5.11"),)))
     cases.append(dict(
-        name="lens_concave", scene="lens_cylindrical_concave", kind="lens",
+        name="lens_concave", own_footprint=True, scene="lens_cylindrical_concave", kind="lens",
         title="cylindrical concave lens f = 300 mm (R = 150 mm), +-23.5 deg", angle=23.5,
         methods=("fsss", "stereo"), fsss=((36, 36), (16, 16)), stereo=((36, 36), (24, 24)),
         thesis=(ThesisRef("stereo", "max profile error 0.1788 mm (Y0), 0.0888 mm (X0), edges "
@@ -317,7 +321,7 @@ def get_suite(name: str, *, resolution_px: int | None = None) -> tuple[BenchCase
     name : {"thesis", "quick"}
     resolution_px : int, optional
         Sensor size N x N px (same field of view); the PIV windows are scaled
-        by ``N / base`` (base 2048 for ``thesis``, 192 for ``quick``), kept
+        by ``N / base`` (base 2048 for ``thesis``, 256 for ``quick``), kept
         even and at least 12 px. Default: the suite's own size.
 
     Returns
@@ -341,7 +345,9 @@ def get_suite(name: str, *, resolution_px: int | None = None) -> tuple[BenchCase
     out: list[BenchCase] = []
     for c in _case_table():
         a = float(c["angle"])
-        overrides = [*(QUICK_OVERRIDES if quick else ()), _angles(a)]
+        shrink = [o for o in QUICK_OVERRIDES
+                  if not (c.get("own_footprint") and o.startswith("stack.footprint_mm="))]
+        overrides = [*(shrink if quick else ()), _angles(a)]
         mode = "physical" if c.get("physical") else "geometric"
         if mode == "physical":
             overrides += ['render.mode="physical"', f"render.spp={PHYSICAL_SPP[name]}"]
@@ -422,7 +428,7 @@ def _rss_mb() -> float | None:
         return None
 
 
-@contextmanager
+@contextlib.contextmanager
 def _peak_rss(interval_s: float = 0.05) -> Iterator[dict[str, float | None]]:
     """Sample this process's resident memory while the block runs (MiB).
 
@@ -474,8 +480,16 @@ def _render_stats(run_dir: Path) -> dict[str, Any]:
         "seconds_total": total, "s_per_image": total / len(secs) if secs else None,
         "camera_rays": sum(rays), "rays_per_s": sum(rays) / total if total > 0 else None,
         "run_total_s": m.get("timings", {}).get("total_s"),
-        "resolution_px": next(iter(m.get("cameras", {}).values()), {}).get("width_px"),
+        "resolution_px": _first_width(m.get("cameras")),
     }
+
+
+def _first_width(cameras: Any) -> int | None:
+    if isinstance(cameras, dict):
+        for cam in cameras.values():
+            if isinstance(cam, dict) and "width_px" in cam:
+                return int(cam["width_px"])
+    return None
 
 
 def _reusable(spec: CaseSpec, runs: Path) -> tuple[bool, str]:
@@ -505,16 +519,16 @@ def _reusable(spec: CaseSpec, runs: Path) -> tuple[bool, str]:
 def _run_one(spec: CaseSpec, runs: str, reuse: bool) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Run one case (in this process or a worker); never raises."""
     t0 = time.perf_counter()
-    with _peak_rss() as mem:
+    with _peak_rss() as mem, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
         try:
             rows = run_case(spec, runs, reuse=reuse, progress=False, figures=True)
-        except Exception as exc:  # noqa: BLE001 - run_case should not raise; be sure
-            reason = f"{type(exc).__name__}: {exc}".splitlines()[0]
-            rows = [{"case": spec.name, "scene": spec.scene, "method": m, "estimator": "-",
-                     **spec.params, "status": "failed", "error": reason}
-                    for m in spec.methods]
+        except Exception as exc:
+            rows = _failed_rows(spec, f"{type(exc).__name__}: {exc}".splitlines()[0])
+    seen = list(dict.fromkeys(f"{w.category.__name__}: {w.message} ({Path(w.filename).name}:"
+                              f"{w.lineno})" for w in caught))
     stats = {"wall_s": time.perf_counter() - t0, "peak_rss_mb": mem["peak_mb"],
-             "rss_start_mb": mem["start_mb"], "pid": os.getpid()}
+             "rss_start_mb": mem["start_mb"], "pid": os.getpid(), "warnings": seen[:20]}
     return rows, stats
 
 
@@ -573,8 +587,8 @@ def machine_info() -> dict[str, Any]:
         load: list[float] | None = [round(v, 2) for v in os.getloadavg()]
     except OSError:
         load = None
-    packages = ("fslab", "mitsuba", "drjit", "numpy", "scipy", "matplotlib", "opencv-python-headless",
-                "openpiv", "tqdm", "dask")
+    packages = ("fslab", "mitsuba", "drjit", "numpy", "scipy", "matplotlib",
+                "opencv-python-headless", "openpiv", "tqdm", "dask")
     return {
         "host": platform.node(), "os": platform.platform(), "cpu": _cpu_model(),
         "cpu_count": os.cpu_count(), "cpus_usable": cores_usable,
@@ -616,7 +630,7 @@ def _peer_piv(run_dir: Path, camera: str, ref: str, truth_key: str, window: int,
                            "crop_px": crop, "windows_px": windows, "overlap": 0.5}
     out["fslab"] = run_fslab(a, b, same, exact, repeat=repeat)
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
             out["openpiv"] = run_openpiv(a, b, windows, 0.5, exact, repeat=repeat)
     except ImportError as exc:
@@ -648,7 +662,7 @@ def _performance(cases: Sequence[BenchCase], rows: Sequence[dict[str, Any]], bas
         try:
             pairs.append({"case": case, **_peer_piv(run_dirs[case], camera, ref, key, window,
                                                     repeat)})
-        except Exception as exc:  # noqa: BLE001 - the report says why
+        except Exception as exc:
             pairs.append({"case": case, "camera": camera,
                           "error": f"{type(exc).__name__}: {exc}".splitlines()[0]})
     return {"piv_vs_openpiv": pairs, "repeat": repeat}
@@ -732,7 +746,7 @@ def run_suite(
                     c = futures[fut]
                     try:
                         results[c.name] = fut.result()
-                    except Exception as exc:  # noqa: BLE001 - a crashed worker is a failed case
+                    except Exception as exc:
                         reason = f"worker: {type(exc).__name__}: {exc}".splitlines()[0]
                         results[c.name] = (_failed_rows(c.spec, reason), {"wall_s": None})
                     bar.set_postfix_str(c.name)
@@ -748,7 +762,8 @@ def run_suite(
               "render": _render_stats(run_dir) if run_dir else {}}
         stats[c.name] = st
         for r in case_rows:
-            rows.append({**r, "case_wall_s": st.get("wall_s"), "peak_rss_mb": st.get("peak_rss_mb")})
+            rows.append({**r, "case_wall_s": st.get("wall_s"),
+                         "peak_rss_mb": st.get("peak_rss_mb")})
     base = BASE_RESOLUTION.get(suite, 2048)
     perf = _performance(cases, rows, base, resolution_px) if peer else {}
     return SuiteResult(suite=suite, resolution_px=resolution_px, cases=tuple(cases),

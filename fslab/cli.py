@@ -1,8 +1,9 @@
 """The ``fslab`` command line.
 
 Subcommands: ``render`` (scene file to run directory), ``reconstruct`` (run
-directory to height map and scores), ``sweep`` (parameter studies on Dask) and
-``demo`` (the default scene end to end). Every subcommand has ``--help``; bad input gives a
+directory to height map and scores), ``bench`` (the thesis suite and its
+report), ``sweep`` (parameter studies on Dask) and ``demo`` (the default scene
+end to end). Every subcommand has ``--help``; bad input gives a
 one-line reason and exit status 2, and leaves no half-written output.
 """
 
@@ -221,13 +222,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_render(sub)
     _add_reconstruct(sub)
-    from benchmarks import cli_sweep
+    from benchmarks import cli_bench, cli_sweep
 
+    cli_bench.add_parser(sub)
     cli_sweep.add_parser(sub)
     _add_demo(sub)
     args = parser.parse_args(argv)
     handlers = {"render": _cmd_render, "reconstruct": _cmd_reconstruct, "demo": _cmd_demo,
-                "sweep": cli_sweep.run}
+                "sweep": cli_sweep.run, "bench": cli_bench.run}
     from render.backend import BackendError
 
     try:

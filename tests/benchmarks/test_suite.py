@@ -1,0 +1,266 @@
+"""The benchmark harness: suites, report structure, failed cases, thresholds and --check.
+
+One tiny subset of the quick suite is rendered once per module (an FS-SS wave
+whose stereo run is given an invalid window, a stereo flat, and a case whose
+scene override is invalid); the rest checks the report it gives and the
+exit codes of ``fslab bench``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from benchmarks import cli_bench, suite
+from benchmarks.cases import METRIC_KEYS
+from benchmarks.report import CSV_COLUMNS, check, load_thresholds, write_report
+from benchmarks.suite import BenchCase, get_suite, run_suite
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+# --------------------------------------------------------------------------- no rendering
+
+def test_suites_hold_every_thesis_case() -> None:
+    for name in ("thesis", "quick"):
+        cases = {c.name: c for c in get_suite(name)}
+        for a in ("a05", "a10", "a15", "a23p5"):
+            assert cases[f"flat20_{a}"].spec.methods == ("stereo",)
+            for orient in ("orx", "ory"):
+                assert "stereo" in cases[f"wave_{orient}_{a}"].spec.methods
+        for n in ("flat_glass_1p88", "flat_glass_10", "lens_convex", "lens_concave",
+                  "circular_appB", "tank_droplet", "tank_two_source"):
+            assert n in cases
+        for n in ("wave_orx_a10", "wave_ory_a10", "tank_droplet", "tank_two_source",
+                  "circular_appB"):
+            assert cases[n].spec.methods == ("fsss", "stereo")
+        phys = [c for c in cases.values() if c.spec.params["mode"] == "physical"]
+        assert {c.name for c in phys} >= {"flat20_a10_phys", "wave_ory_a10_phys"}
+        assert all('render.mode="physical"' in c.spec.overrides for c in phys)
+        assert "cameras.stereo_angles_deg=[-23.5, 23.5]" in cases["flat20_a23p5"].spec.overrides
+
+
+def test_thesis_table_numbers_are_attached() -> None:
+    cases = {c.name: c for c in get_suite("thesis")}
+
+    def value(case: str, method: str, metric: str) -> float | None:
+        return next((t.value for t in cases[case].thesis
+                     if t.method == method and t.metric == metric), None)
+
+    assert value("wave_orx_a10", "fsss", "wavelength_error_rel_pct") == 3.38
+    assert value("flat20_a23p5", "stereo", "mean_height_error_rel_pct") == 0.073
+    assert value("flat20_a10", "stereo", "mean_height_error_rel_pct") == 0.353
+    assert value("flat20_a05", "stereo", "mean_height_error_rel_pct") == 0.097
+    assert value("flat_glass_1p88", "stereo", "mean_height_error_mm") == 0.2447
+    assert value("flat_glass_10", "stereo", "mean_height_error_mm") == 0.1623
+    assert value("flat20_a10", "stereo", "mean_height_error_mm") == 0.0138
+    assert value("wave_ory_a15", "stereo", "amplitude_error_rel_pct") == 8.0
+    assert value("wave_orx_a05", "stereo", "correlation_sign") == -1.0
+    assert value("lens_concave", "stereo", "max_abs_error_mm") == 0.1788
+
+
+def test_resolution_scales_windows_and_is_validated() -> None:
+    base = {c.name: c for c in get_suite("quick")}
+    half = {c.name: c for c in get_suite("quick", resolution_px=128)}
+    assert half["flat20_a10"].spec.resolution_px == 128
+    w0 = base["wave_ory_a10"].spec.fsss["window_px"]
+    w1 = half["wave_ory_a10"].spec.fsss["window_px"]
+    assert all(b <= a for a, b in zip(w0, w1, strict=True)) and min(w1) >= 12
+    with pytest.raises(ValueError, match="--resolution"):
+        get_suite("quick", resolution_px=8)
+    with pytest.raises(ValueError, match="suite"):
+        get_suite("nope")
+
+
+def _rows() -> list[dict[str, Any]]:
+    return [
+        {"case": "a", "method": "fsss", "estimator": "-", "status": "ok",
+         "amplitude_error_rel_pct": -2.0, "correlation_sign": 1},
+        {"case": "a", "method": "stereo", "estimator": "dz", "status": "ok",
+         "amplitude_error_rel_pct": None, "correlation_sign": -1},
+        {"case": "b", "method": "stereo", "estimator": "-", "status": "failed",
+         "error": "render: ValueError: stack.index=0.5 is out of range"},
+    ]
+
+
+def test_thresholds_file_and_check(tmp_path: Path) -> None:
+    f = tmp_path / "t.toml"
+    f.write_text('version = 1\n[quick]\nresolution_px = 256\n'
+                 '[quick.a.fsss]\namplitude_error_rel_pct = 3.0  # passes\n'
+                 'correlation_sign = { min = 1 }\n'
+                 '[quick.a."stereo/dz"]\namplitude_error_rel_pct = 1.0  # no value\n'
+                 'correlation_sign = { min = 1 }  # fails\n'
+                 '[quick.c.fsss]\nrms_error_mm = 0.1  # case not run: skipped\n')
+    th = load_thresholds(f, "quick")
+    assert th.version == 1 and th.resolution_px == 256 and len(th.limits) == 5
+    res = check(_rows(), th, resolution_px=128)
+    got = {(v.case, v.method, v.metric) for v in res.violations}
+    assert got == {("a", "stereo/dz", "amplitude_error_rel_pct"),
+                   ("a", "stereo/dz", "correlation_sign"), ("b", "stereo", "status")}
+    assert res.n_checked == 4 and not res.passed and "256 px" in res.note
+    assert "stack.index=0.5" in next(v.reason for v in res.violations if v.case == "b")
+    with pytest.raises(ValueError, match="no case 'a'"):
+        load_thresholds(f, "quick", cases=["b"])
+    for bad, msg in (('version = 2\n', "version"),
+                     ('version = 1\n[quick.a.fsss]\nnot_a_metric = 1\n', "unknown metric"),
+                     ('version = 1\n[quick.a.fs]\nrms_error_mm = 1\n', "method must be"),
+                     ('version = 1\n[quick.a.fsss]\nrms_error_mm = "x"\n', "expected a number"),
+                     ('version = 1\n[quick.a.fsss\n', "invalid TOML")):
+        f.write_text(bad)
+        with pytest.raises(ValueError, match=msg):
+            load_thresholds(f, "quick")
+    with pytest.raises(ValueError, match="not found"):
+        load_thresholds(tmp_path / "missing.toml", "quick")
+
+
+def test_known_failure_does_not_fail_check(tmp_path: Path) -> None:
+    f = tmp_path / "t.toml"
+    f.write_text('version = 1\n[quick.b.stereo]\nknown_failure = "issue 9: tank stereo"\n'
+                 '[quick.a.fsss]\nknown_failure = "was broken"\n')
+    res = check(_rows(), load_thresholds(f, "quick"))
+    assert res.passed and len(res.known) == 2
+    assert "issue 9" in res.known[1] or "issue 9" in res.known[0]
+    assert any("passed now" in k for k in res.known)
+    f.write_text('version = 1\n[quick.b.stereo]\nrms_error_mm = 1\n')
+    with pytest.raises(ValueError, match="only known_failure"):
+        load_thresholds(f, "quick")
+
+
+def test_shipped_thresholds_parse() -> None:
+    for name in ("thesis", "quick"):
+        th = load_thresholds(REPO / "benchmarks" / "thresholds.toml", name,
+                             cases=[c.name for c in get_suite(name)])
+        assert th.limits, name
+
+
+# --------------------------------------------------------------------------- tiny run
+
+def _tiny_cases() -> list[BenchCase]:
+    quick = {c.name: c for c in get_suite("quick")}
+    wave = quick["wave_ory_a10"]
+    wave = dataclasses.replace(wave, spec=dataclasses.replace(
+        wave.spec, stereo={"window_px": (4, 4)}))  # stereo fails to reconstruct
+    flat = quick["flat_glass_10"]
+    bad = dataclasses.replace(flat, spec=dataclasses.replace(
+        flat.spec, name="bad_index", overrides=(*flat.spec.overrides, "stack.index=0.5")))
+    return [wave, flat, bad]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, dict[str, Path], Path]:
+    out = tmp_path_factory.mktemp("bench")
+    result = run_suite(_tiny_cases(), out, suite="quick", progress=False, peer=True,
+                       command="pytest tiny")
+    paths = write_report(result, out)
+    return result, paths, out
+
+
+def test_failed_cases_reported_while_others_run(tiny: Any) -> None:
+    result, _, _ = tiny
+    by = {(r["case"], r["method"], r["estimator"]): r for r in result.rows}
+    bad = by[("bad_index", "stereo", "-")]
+    assert bad["status"] == "failed" and "stack.index=0.5" in bad["error"]
+    assert "\n" not in bad["error"]
+    stereo_fail = by[("wave_ory_a10", "stereo", "-")]
+    assert stereo_fail["status"] == "failed" and "window_px" in stereo_fail["error"]
+    fsss = by[("wave_ory_a10", "fsss", "-")]
+    assert fsss["status"] == "ok" and math.isfinite(fsss["amplitude_error_rel_pct"])
+    assert abs(fsss["amplitude_error_rel_pct"]) < 30 and fsss["correlation_sign"] == 1
+    for est in ("dz", "slope"):
+        r = by[("flat_glass_10", "stereo", est)]
+        assert r["status"] == "ok" and abs(r["mean_height_error_mm"]) < 1.0
+    assert result.case_stats["flat_glass_10"]["peak_rss_mb"] > 0
+    assert result.case_stats["flat_glass_10"]["render"]["rays_per_s"] > 0
+
+
+def test_report_files_and_columns(tiny: Any) -> None:
+    result, paths, out = tiny
+    for key in ("md", "html", "json", "csv"):
+        assert paths[key].is_file() and paths[key].stat().st_size > 0
+    with paths["csv"].open() as f:
+        reader = csv.DictReader(f)
+        assert tuple(reader.fieldnames or ()) == CSV_COLUMNS
+        rows = list(reader)
+    assert len(rows) == len(result.rows)
+    bad = [r for r in rows if r["case"] == "bad_index"]
+    assert bad and all(r["status"] == "failed" and "stack.index" in r["error"] for r in bad)
+    ok = [r for r in rows if r["status"] == "ok"]
+    assert len(ok) == 3 and all(float(r["rms_error_mm"]) >= 0 for r in ok)
+    assert any("3.38 %" in r["thesis"] for r in rows if r["case"] == "wave_ory_a10")
+    doc = json.loads(paths["json"].read_text())
+    for key in ("schema", "suite", "command", "machine", "cases", "rows", "performance",
+                "wall_s"):
+        assert key in doc
+    assert doc["machine"]["packages"]["mitsuba"]
+    assert {c["name"] for c in doc["cases"]} == {"wave_ory_a10", "flat_glass_10", "bad_index"}
+    assert all(set(METRIC_KEYS) <= set(r) for r in doc["rows"] if r["status"] == "ok")
+    pairs = doc["performance"]["piv_vs_openpiv"]
+    assert pairs and pairs[0]["fslab"]["vectors_per_s"] > 0
+    md = paths["md"].read_text()
+    for heading in ("## Thesis numbers beside ours", "## Results", "## Failures",
+                    "## Performance", "## Figures"):
+        assert heading in md
+    failures = md.split("## Failures")[1].split("##")[0]
+    assert "bad_index" in failures and "stack.index=0.5" in failures
+    for link in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md):
+        assert (out / link).is_file(), link
+    assert (out / "figures" / "wave_ory_a10" / "fsss_maps3d.png").is_file()
+
+
+def test_html_is_self_contained(tiny: Any) -> None:
+    _, paths, _ = tiny
+    text = paths["html"].read_text()
+    srcs = re.findall(r'src="([^"]*)"', text)
+    assert len(srcs) >= 5 and all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert not re.search(r'href="(?!#)', text) and "<link" not in text and "<script" not in text
+    assert "bad_index" in text and "stack.index=0.5" in text
+
+
+def _write(path: Path, body: str) -> Path:
+    path.write_text("version = 1\n" + body)
+    return path
+
+
+def test_cli_check_exit_codes(tiny: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                              capsys: pytest.CaptureFixture[str]) -> None:
+    _, _, out = tiny
+    cases = _tiny_cases()
+    cases[0] = dataclasses.replace(cases[0], spec=dataclasses.replace(
+        cases[0].spec, methods=("fsss",)))  # its render is reused, FS-SS only
+    monkeypatch.setattr(suite, "get_suite", lambda name, resolution_px=None: tuple(cases))
+    common = ["--suite", "quick", "--out", str(out), "--reuse", "--no-peer", "--no-figures",
+              "-q", "--check"]
+    good = _write(tmp_path / "good.toml", '[quick.wave_ory_a10.fsss]\n'
+                  'amplitude_error_rel_pct = 30.0\ncorrelation_sign = { min = 1 }\n')
+    strict = _write(tmp_path / "strict.toml", '[quick.wave_ory_a10.fsss]\n'
+                    'amplitude_error_rel_pct = 1e-9\n')
+    args = [*common, "--only", "wave_ory_a10"]
+    assert cli_bench.main([*args, "--thresholds", str(good)]) == 0
+    capsys.readouterr()
+    assert cli_bench.main([*args, "--thresholds", str(strict)]) == 1
+    err = capsys.readouterr().err
+    assert "wave_ory_a10 fsss amplitude_error_rel_pct" in err and "check failed" in err
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["check"]["passed"] is False and "--check" in doc["command"]
+
+    assert cli_bench.main([*common, "--only", "bad_index", "--thresholds", str(good)]) == 1
+    err = capsys.readouterr().err
+    assert "bad_index stereo status: failed: render: ValueError: stack.index=0.5" in err
+
+    for argv in ([*common, "--only", "nosuch"],
+                 [*common, "--only", "bad_index", "--thresholds", str(tmp_path / "no.toml")],
+                 [*common, "--only", "bad_index", "--thresholds",
+                  str(_write(tmp_path / "bad.toml", '[quick.wave_ory_a10.fsss]\nfoo = 1\n'))]):
+        assert cli_bench.main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("fslab bench: error:") and "\n" not in err
+    with pytest.raises(SystemExit) as info:
+        cli_bench.main(["--jobs", "0"])
+    assert info.value.code == 2
