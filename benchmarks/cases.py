@@ -159,7 +159,8 @@ def run_case(
                 piv = max((p.get("rms_px") or 0.0) for p in piv_stats.values())
                 seconds = time.perf_counter() - t0
                 for est, m in rep["metrics"].items():
-                    rows.append(_row(spec, "stereo", est, status="ok", error="",
+                    rows.append(_row(spec, "stereo", est, status=m.get("status", "ok"),
+                                     error=m.get("error", ""),
                                      render_s=render_s, recon_s=seconds, piv_rms_px=piv,
                                      run_dir=str(run_dir), **_metric_columns(m)))
         except Exception as exc:  # reported; the suite goes on

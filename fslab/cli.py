@@ -135,6 +135,8 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
 def _summary(report: dict[str, object]) -> str:
     m = report["metrics"]
     assert isinstance(m, dict)
+    if m.get("status") == "failed":
+        return f"{report['method']} on {report['scene']}: FAILED: {m.get('error')}"
     parts = [f"RMS error {m['rms_error_mm']:.4f} mm",
              f"mean height error {m['mean_height_error_rel_pct']:+.3f} %"]
     if m.get("amplitude_error_rel_pct") is not None:

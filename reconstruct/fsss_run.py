@@ -90,7 +90,8 @@ class FSSSRunSettings:
 def fsss_geometry_from_scene(scene: dict[str, Any], camera: PinholeCamera) -> FSSSGeometry:
     """FS-SS geometry (depth, indices, layers, camera distance) from a resolved scene."""
     stack = scene["stack"]
-    mean = float(scene["interface"]["mean_height_mm"])
+    iface = scene["interface"]
+    mean = float(iface.get("footprint_mean_mm", iface["mean_height_mm"]))
     if stack["kind"] == "tank":
         base = float(stack["air_gap_mm"]) + float(stack["glass_thickness_mm"])
         layers: tuple[Layer, ...] = (

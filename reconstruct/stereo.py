@@ -338,8 +338,10 @@ def _sample_grid(field: FloatArray, pv: PseudoVectors, xy: FloatArray) -> FloatA
     """Cubic interpolation of a (ny, nx, k) grid field at (..., 2) positions in mm."""
     sx = float(pv.x_mm[1] - pv.x_mm[0])
     sy = float(pv.y_mm[1] - pv.y_mm[0])
+    # cubic, but only samples touching a NaN node's cell are NaN (the nearest-value fill
+    # extrapolates smoothly): a margin of 3 nodes would cost ~4 mm of every edge
     return sample_field(field, (xy[..., 0] - pv.x_mm[0]) / sx, (xy[..., 1] - pv.y_mm[0]) / sy,
-                        order=3)
+                        order=3, nan_margin=1)
 
 
 def slope_from_pseudo_vectors(

@@ -179,7 +179,8 @@ def reconstruct_stereo(
     t_cal = time.perf_counter() - t0
     mappings = [calib[c].mapping for c in settings.cameras]
     stack = stereo_stack_from_scene(run.scene)
-    depth = float(run.scene["interface"]["mean_height_mm"]) - stack.base_mm
+    iface = run.scene["interface"]
+    depth = float(iface.get("footprint_mean_mm", iface["mean_height_mm"])) - stack.base_mm
     first = _initial_window(settings, mappings, stack, depth,
                             min(run.cameras[settings.cameras[0]].width_px,
                                 run.cameras[settings.cameras[0]].height_px))
@@ -211,7 +212,12 @@ def reconstruct_stereo(
     metrics = {}
     for est in estimators:
         mask = np.isfinite(heights[est]) & np.isfinite(true_mm)
-        metrics[est] = score(heights[est], true_mm, x_mm, y_mm, mask=mask, wave=wave).to_dict()
+        try:
+            metrics[est] = score(heights[est], true_mm, x_mm, y_mm, mask=mask,
+                                 wave=wave).to_dict()
+        except ValueError as exc:  # one estimator failing must not discard the other
+            metrics[est] = {"status": "failed", "error": str(exc).splitlines()[0],
+                            "n_valid": int(mask.sum())}
     report = {
         "method": "stereo",
         "run": str(run.path),

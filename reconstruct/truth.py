@@ -36,8 +36,8 @@ FloatArray = NDArray[np.float64]
 Convention = Literal["midpoint", "measurement", "reference"]
 
 
-def sample_field(field: FloatArray, u_px: FloatArray, v_px: FloatArray, *, order: int = 1
-                 ) -> FloatArray:
+def sample_field(field: FloatArray, u_px: FloatArray, v_px: FloatArray, *, order: int = 1,
+                 nan_margin: int | None = None) -> FloatArray:
     """Interpolate a (H, W, k) field at pixel positions (NaN outside or near NaN).
 
     Parameters
@@ -47,27 +47,38 @@ def sample_field(field: FloatArray, u_px: FloatArray, v_px: FloatArray, *, order
         Column and row positions (pixel centres at integers).
     order : int
         Spline order (1 = bilinear).
+    nan_margin : int, optional
+        Samples within this many cells of a NaN cell are NaN (default
+        ``order``, the spline's reach). NaN cells are filled with their nearest
+        valid value before the spline prefilter, so a smaller margin only
+        extrapolates smoothly near the edge.
 
     Returns
     -------
     ndarray, shape u_px.shape + (k,)
     """
+    from scipy.ndimage import binary_dilation, distance_transform_edt
+
     f = np.asarray(field, dtype=np.float64)
     if f.ndim == 2:
         f = f[..., None]
     nan = np.asarray(~np.isfinite(f).all(axis=2), dtype=bool)
-    filled = np.where(nan[..., None], 0.0, f)
+    if nan.all():
+        return np.full((*np.shape(u_px), f.shape[2]), np.nan)
+    if nan.any():
+        idx = distance_transform_edt(nan, return_distances=False, return_indices=True)
+        filled = f[idx[0], idx[1]]
+    else:
+        filled = f
     coords = [np.asarray(v_px, dtype=np.float64), np.asarray(u_px, dtype=np.float64)]
     out = np.stack(
         [map_coordinates(filled[..., k], coords, order=order, mode="constant", cval=np.nan)
          for k in range(f.shape[2])],
         axis=-1,
     )
-    if order > 1 and nan.any():
-        # a spline's support reaches ~order px: keep values near NaN regions out of it
-        from scipy.ndimage import binary_dilation
-
-        nan = binary_dilation(nan, iterations=order)
+    margin = order if nan_margin is None else nan_margin
+    if margin > 1 and nan.any():
+        nan = binary_dilation(nan, iterations=margin - 1)
     bad = map_coordinates(nan.astype(np.float64), coords, order=1, mode="constant", cval=1.0)
     out[bad > 1e-9] = np.nan
     return out

@@ -418,9 +418,22 @@ class Scene:
         """The same scene with ``resolution_px`` pixels across (same field of view)."""
         return dataclasses.replace(self, cameras=self.cameras.with_resolution(resolution_px))
 
+    @property
+    def footprint_mean_mm(self) -> float:
+        """Mean interface height over the slab footprint (midpoint rule, 400 x 400 cells).
+
+        The level of the liquid at rest (volume conservation) and the FS-SS
+        reference; equal to the nominal mean for waves over whole wavelengths,
+        but not for a lens, whose nominal "mean" is its centre height.
+        """
+        fx, fy = self.stack.footprint_mm
+        c = (np.arange(400) + 0.5) / 400 - 0.5
+        xx, yy = np.meshgrid(c * fx, c * fy)
+        return float(np.mean(self.interface.height_mm(xx, yy)))
+
     def flat_interface(self) -> Surface:
-        """Flat interface at the mean height: the FS-SS reference."""
-        return surface_from_config("flat", height_mm=self.interface.mean_height_mm)
+        """Flat interface at the footprint-mean height: the FS-SS reference."""
+        return surface_from_config("flat", height_mm=self.footprint_mean_mm)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved scene (every field, defaults included), JSON-ready."""
@@ -432,6 +445,7 @@ class Scene:
             data.update(_public_fields(obj))
             out[key] = data
         out["interface"]["mean_height_mm"] = float(self.interface.mean_height_mm)
+        out["interface"]["footprint_mean_mm"] = self.footprint_mean_mm
         return out
 
 
