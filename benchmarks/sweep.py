@@ -104,6 +104,7 @@ from typing import Any, Literal
 import numpy as np
 
 from benchmarks.cases import METRIC_KEYS, CaseSpec, Method, run_case
+from fslab.rundir import json_default
 
 __all__ = [
     "STUDIES",
@@ -1165,7 +1166,7 @@ def _execute(todo: list[CaseSpec], records: dict[str, dict[str, Any]], cases_dir
                 row.update(case_wall_s=wall, worker=worker, failure=failure)
             rec = _case_record(case, rows, wall, worker, failure)
             _atomic_write(cases_dir / f"{case.name}.json",
-                          json.dumps(rec, indent=1, default=_json_default))
+                          json.dumps(rec, indent=1, default=json_default))
             records[case.name] = rec
             if rec["status"] == "ok":
                 n_ok += 1
@@ -1186,11 +1187,3 @@ def _execute(todo: list[CaseSpec], records: dict[str, dict[str, Any]], cases_dir
             cluster.close()
 
 
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")

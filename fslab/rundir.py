@@ -42,6 +42,7 @@ __all__ = [
     "Run",
     "RunWriter",
     "atomic_dir",
+    "json_default",
     "load_run",
     "read_exr",
     "read_tiff",
@@ -199,7 +200,7 @@ class RunWriter:
 
     def commit(self, manifest: dict[str, Any]) -> Path:
         """Write ``manifest.json`` and move the run into place."""
-        (self.tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, default=_json_default))
+        (self.tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, default=json_default))
         if self.out_dir.exists() and not self.overwrite:
             raise ValueError(f"{self.out_dir} appeared while rendering; not overwritten")
         replace_dir(self.tmp, self.out_dir)
@@ -207,7 +208,8 @@ class RunWriter:
         return self.out_dir
 
 
-def _json_default(obj: Any) -> Any:
+def json_default(obj: Any) -> Any:
+    """``json.dumps`` fallback for numpy scalars and arrays and paths."""
     if isinstance(obj, np.generic):
         return obj.item()
     if isinstance(obj, np.ndarray):

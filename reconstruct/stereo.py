@@ -244,16 +244,13 @@ def _layers(stack: StereoStack, depth_mm: FloatArray | float) -> list[tuple[Floa
 
 def apparent_flat_shift(t_vec: FloatArray, stack: StereoStack, depth_mm: FloatArray | float
                         ) -> FloatArray:
-    """delta_flat (..., 2) mm: apparent minus true landing for a flat stack."""
-    tan_a = np.linalg.norm(t_vec, axis=-1)
-    sin_a = tan_a / np.sqrt(1 + tan_a**2)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        e = np.where(tan_a[..., None] > 0, t_vec / tan_a[..., None], 0.0)
-    total = np.zeros_like(tan_a)
-    for h, n in _layers(stack, depth_mm):
-        s = stack.index_above * sin_a / n
-        total = total + h * (s / np.sqrt(1 - s**2) - tan_a)
-    return total[..., None] * e
+    """delta_flat (..., 2) mm: apparent minus true landing for a flat stack.
+
+    The straight continuation of the air ray lands (sum_k h_k) T beyond the
+    crossing point, the refracted ray lands :func:`crossing_offset` beyond it.
+    """
+    total_mm = np.asarray(depth_mm, np.float64) + stack.base_mm
+    return crossing_offset(t_vec, stack, depth_mm) - total_mm[..., None] * t_vec
 
 
 def slope_matrix(t_vec: FloatArray, stack: StereoStack, depth_mm: FloatArray | float
