@@ -36,6 +36,49 @@ FloatArray = NDArray[np.float64]
 Convention = Literal["midpoint", "measurement", "reference"]
 
 
+class _FieldSpline:
+    """A (H, W, k) field prepared once for repeated spline sampling.
+
+    NaN cells are filled with their nearest valid value and the spline
+    coefficients are computed once (``scipy.ndimage.spline_filter``); samples
+    within ``nan_margin`` cells of a NaN cell come back NaN.
+    """
+
+    def __init__(self, field: FloatArray, order: int, nan_margin: int | None) -> None:
+        from scipy.ndimage import binary_dilation, distance_transform_edt, spline_filter
+
+        f = np.asarray(field, dtype=np.float64)
+        if f.ndim == 2:
+            f = f[..., None]
+        nan = np.asarray(~np.isfinite(f).all(axis=2), dtype=bool)
+        self.k = f.shape[2]
+        self.order = order
+        self.empty = bool(nan.all())
+        if self.empty:
+            return
+        if nan.any():
+            idx = distance_transform_edt(nan, return_distances=False, return_indices=True)
+            f = f[idx[0], idx[1]]
+        self.coeffs = [spline_filter(f[..., c], order=order) if order > 1 else f[..., c]
+                       for c in range(self.k)]
+        margin = order if nan_margin is None else nan_margin
+        if margin > 1 and nan.any():
+            nan = binary_dilation(nan, iterations=margin - 1)
+        self.nan = nan.astype(np.float64) if nan.any() else None
+
+    def __call__(self, u_px: FloatArray, v_px: FloatArray) -> FloatArray:
+        if self.empty:
+            return np.full((*np.shape(u_px), self.k), np.nan)
+        coords = [np.asarray(v_px, dtype=np.float64), np.asarray(u_px, dtype=np.float64)]
+        out = np.stack([map_coordinates(c, coords, order=self.order, mode="constant",
+                                        cval=np.nan, prefilter=False) for c in self.coeffs],
+                       axis=-1)
+        if self.nan is not None:
+            bad = map_coordinates(self.nan, coords, order=1, mode="constant", cval=1.0)
+            out[bad > 1e-9] = np.nan
+        return out
+
+
 def sample_field(field: FloatArray, u_px: FloatArray, v_px: FloatArray, *, order: int = 1,
                  nan_margin: int | None = None) -> FloatArray:
     """Interpolate a (H, W, k) field at pixel positions (NaN outside or near NaN).
@@ -57,31 +100,7 @@ def sample_field(field: FloatArray, u_px: FloatArray, v_px: FloatArray, *, order
     -------
     ndarray, shape u_px.shape + (k,)
     """
-    from scipy.ndimage import binary_dilation, distance_transform_edt
-
-    f = np.asarray(field, dtype=np.float64)
-    if f.ndim == 2:
-        f = f[..., None]
-    nan = np.asarray(~np.isfinite(f).all(axis=2), dtype=bool)
-    if nan.all():
-        return np.full((*np.shape(u_px), f.shape[2]), np.nan)
-    if nan.any():
-        idx = distance_transform_edt(nan, return_distances=False, return_indices=True)
-        filled = f[idx[0], idx[1]]
-    else:
-        filled = f
-    coords = [np.asarray(v_px, dtype=np.float64), np.asarray(u_px, dtype=np.float64)]
-    out = np.stack(
-        [map_coordinates(filled[..., k], coords, order=order, mode="constant", cval=np.nan)
-         for k in range(f.shape[2])],
-        axis=-1,
-    )
-    margin = order if nan_margin is None else nan_margin
-    if margin > 1 and nan.any():
-        nan = binary_dilation(nan, iterations=margin - 1)
-    bad = map_coordinates(nan.astype(np.float64), coords, order=1, mode="constant", cval=1.0)
-    out[bad > 1e-9] = np.nan
-    return out
+    return _FieldSpline(field, order, nan_margin)(u_px, v_px)
 
 
 def correspondence(
@@ -224,8 +243,9 @@ def displacement_between(
               "reference": (1.0, 0.0)}[convention]
     ref = np.asarray(landing_ref_mm, np.float64)
     meas = np.asarray(landing_meas_mm, np.float64)
-    jr = _jacobian_field(ref)
-    jm = _jacobian_field(meas)
+    # one spline each (map and Jacobian), prepared once: 4 Mpx fields are not re-filtered
+    s_ref = _FieldSpline(np.concatenate([ref, _jacobian_field(ref)], axis=-1), 3, None)
+    s_meas = _FieldSpline(np.concatenate([meas, _jacobian_field(meas)], axis=-1), 3, None)
     m = np.stack([np.asarray(u_px, np.float64), np.asarray(v_px, np.float64)], axis=-1)
     shape = m.shape
     m = m.reshape(-1, 2)
@@ -233,10 +253,10 @@ def displacement_between(
     for _ in range(max_iter):
         p = m + wp * d
         q = m + wq * d
-        lp = sample_field(meas, p[:, 0], p[:, 1], order=3)
-        lq = sample_field(ref, q[:, 0], q[:, 1], order=3)
-        jp = sample_field(jm, p[:, 0], p[:, 1], order=3).reshape(-1, 2, 2)
-        jq = sample_field(jr, q[:, 0], q[:, 1], order=3).reshape(-1, 2, 2)
+        sp = s_meas(p[:, 0], p[:, 1])
+        sq = s_ref(q[:, 0], q[:, 1])
+        lp, jp = sp[:, :2], sp[:, 2:].reshape(-1, 2, 2)
+        lq, jq = sq[:, :2], sq[:, 2:].reshape(-1, 2, 2)
         f = lp - lq
         # dF/dd = wp J_meas(p) - wq J_ref(q); J[:, :, 0] = d/du, J[:, :, 1] = d/dv
         jac = wp * np.transpose(jp, (0, 2, 1)) - wq * np.transpose(jq, (0, 2, 1))
