@@ -360,12 +360,20 @@ def slope_from_pseudo_vectors(
     """
     xx, yy = np.meshgrid(pv.x_mm, pv.y_mm)
     grid = np.stack([xx, yy], axis=-1)
+    total_mm = depth_mm + stack.base_mm
     rows_a = []
     rows_b = []
     for delta, t in zip(pv.apparent_mm, pv.tangent, strict=True):
         if register:
+            # the pattern point X_c whose ray crosses the interface at S: S = X_c + offset,
+            # offset = delta + H T (the apparent landing moved back up the air ray), which
+            # includes the slope's own deflection; fixed point from the flat-model guess
+            fields = np.concatenate([delta, t], axis=-1)
             where = grid - crossing_offset(t, stack, depth_mm)
-            both = _sample_grid(np.concatenate([delta, t], axis=-1), pv, where)
+            for _ in range(3):
+                both = _sample_grid(fields, pv, where)
+                where = grid - (both[..., :2] + total_mm * both[..., 2:])
+            both = _sample_grid(fields, pv, where)
             delta, t = both[..., :2], both[..., 2:]
         s = slope_matrix(t, stack, depth_mm)
         rows_a.append(np.concatenate([s, t[..., :, None]], axis=-1))  # (..., 2, 3)
@@ -386,13 +394,16 @@ def _to_surface_grid(values: FloatArray, pv: PseudoVectors, stack: StereoStack,
     """Resample values known at pattern points X onto the regular grid of surface points.
 
     A dz height at X belongs to the mean of the cameras' crossing points,
-    X + mean_c offset_c (about x (1 - h / D) in perspective); without this the
-    wavelength comes out ~1 % long.
+    A_c = X + delta_c + H T_c (the apparent landing moved back up the air ray to the
+    interface; about x (1 - h / D) in perspective, plus the slope's deflection).
+    Without this the wavelength comes out ~1 % long and OrY amplitudes are biased.
     """
     from scipy.interpolate import griddata
 
     xx, yy = np.meshgrid(pv.x_mm, pv.y_mm)
-    off = np.mean([crossing_offset(t, stack, depth_mm) for t in pv.tangent], axis=0)
+    total = (np.asarray(depth_mm, np.float64) + stack.base_mm)[..., None]
+    off = np.mean([d + total * t for d, t in zip(pv.apparent_mm, pv.tangent, strict=True)],
+                  axis=0)
     px, py = xx + off[..., 0], yy + off[..., 1]
     ok = np.isfinite(values) & np.isfinite(px) & np.isfinite(py)
     if ok.sum() < 4:
