@@ -204,7 +204,9 @@ def tiny_sweep(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("sweep")
     spec = load_spec(_spec(tmp, TINY))
     out = tmp / "out"
-    first = run_sweep(spec, out, workers=2, allowed_failures=0, progress=False,
+    # one worker per case: Dask may hand a worker a second task while it runs the first,
+    # and the dying case would take that innocent one down with it (seen in CI-like runs)
+    first = run_sweep(spec, out, workers=4, allowed_failures=0, progress=False,
                       case_fn=_dying_case)
     mtimes = {p.name: p.stat().st_mtime_ns for p in (out / "cases").glob("*.json")}
     second = run_sweep(spec, out, workers=2, allowed_failures=0, progress=False,
@@ -216,7 +218,7 @@ def test_tiny_sweep_table_failures_and_worker_death(tiny_sweep: dict[str, Any]) 
     first, out = tiny_sweep["first"], tiny_sweep["out"]
     assert (first.n_cases, first.n_run, first.n_skipped) == (4, 4, 0)
     assert (first.n_ok, first.n_failed) == (2, 2)
-    assert first.workers == 2 and first.seconds_per_case > 0
+    assert first.workers == 4 and first.seconds_per_case > 0
     rows = {r["k"]: r for r in read_table(out / "results.csv")}
     assert sorted(rows) == [0, 1, 2, 3]
     for k in (0, 1):  # finished, scored, with parameters and metrics as columns
