@@ -577,15 +577,7 @@ def _maps3d(x: Any, y: Any, h: Any, true: Any, path: Path, title: str) -> Path:
         if np.isfinite(data).any():
             cs = a.contourf(x, y, data, levels=levels, cmap="viridis")
             fig.colorbar(cs, ax=a, label="h [mm]")
-        if ok.any():  # both panels over the reconstructed region
-            xs = np.asarray(x)[np.flatnonzero(ok.any(axis=0))]
-            ys = np.asarray(y)[np.flatnonzero(ok.any(axis=1))]
-            a.set_xlim(float(xs.min()), float(xs.max()))
-            a.set_ylim(float(ys.min()), float(ys.max()))
-        a.set_title(name)
-        a.set_xlabel("x [mm]")
-        a.set_ylabel("y [mm]")
-        a.set_aspect("equal")
+        _frame_map(a, x, y, ok, name)  # both panels over the reconstructed region
     fig.suptitle(title)
     return _save(fig, path)
 
@@ -608,16 +600,22 @@ def _fig516(fsss: Mapping[str, Any], stereo: Mapping[str, Any], path: Path, titl
         if ok.any():
             cs = a.contourf(x, y, d, levels=20, cmap="RdBu_r")
             fig.colorbar(cs, ax=a)
-            cols, rows = np.flatnonzero(ok.any(axis=0)), np.flatnonzero(ok.any(axis=1))
-            xs, ys = np.asarray(x)[cols], np.asarray(y)[rows]
-            a.set_xlim(float(xs.min()), float(xs.max()))
-            a.set_ylim(float(ys.min()), float(ys.max()))
-        a.set_title(name)
-        a.set_xlabel("x [mm]")
-        a.set_ylabel("y [mm]")
-        a.set_aspect("equal")
+        _frame_map(a, x, y, ok, name)
     fig.suptitle(title)
     return _save(fig, path)
+
+
+def _frame_map(a: Any, x: Any, y: Any, ok: Any, name: str) -> None:
+    """Title, mm labels, equal aspect, limits cropped to the finite region ``ok``."""
+    if ok.any():
+        xs = np.asarray(x)[np.flatnonzero(ok.any(axis=0))]
+        ys = np.asarray(y)[np.flatnonzero(ok.any(axis=1))]
+        a.set_xlim(float(xs.min()), float(xs.max()))
+        a.set_ylim(float(ys.min()), float(ys.max()))
+    a.set_title(name)
+    a.set_xlabel("x [mm]")
+    a.set_ylabel("y [mm]")
+    a.set_aspect("equal")
 
 
 #: Figures in the report are at most this wide (px).
