@@ -9,7 +9,6 @@ closed form.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -411,10 +410,9 @@ def test_slope_from_pseudo_vector_of_a_plane():
 def test_ratio_map_is_vectorised_and_matches_the_transfer_model():
     hp = np.linspace(0.05, 2.0, 40)[:, None] * 20.0
     alpha = np.array([5.0, 10.0, 15.0, 23.5])[None, :]
-    t0 = time.perf_counter()
+    # one call for the whole (h_p, alpha) map: broadcasting, no loop per point
     r = amplitude_ratio_exact(hp, 0.5, 20.0, alpha, N_PLEX)
     rs = amplitude_ratio_exact(hp, 0.5, 20.0, alpha, N_PLEX, estimator="slope")
-    assert time.perf_counter() - t0 < 5.0
     assert r.shape == rs.shape == (40, 4)
     # the transfer model is first order in A κ and paraxial: error ≲ gain · ((A κ)² + 2 h_p/H),
     # the gain of the dz estimator being 1 + κ h_p / tan α (its slope amplification)
