@@ -647,6 +647,32 @@ def _compact_png(src: Path | io.BytesIO, dst: Path) -> Path:
     return dst
 
 
+#: Side of the native-resolution crop shown of each measurement image (px).
+_CROP_PX = 384
+
+
+def _central_crop_png(src: Path, dst: Path, size_px: int = _CROP_PX) -> Path:
+    """Write the central ``size_px`` square of a preview at full resolution, as grey.
+
+    Random dots do not compress: a whole 2048 px preview, downsampled, is a grey
+    blur of ~1 MB, while a crop at native resolution shows the dots and their
+    distortion in ~100 kB. Without Pillow the file is copied as it is.
+    """
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        from PIL import Image
+
+        with Image.open(src) as im:
+            grey = im.convert("L")
+            w, h = grey.size
+            side = min(size_px, w, h)
+            left, top = (w - side) // 2, (h - side) // 2
+            grey.crop((left, top, left + side, top + side)).save(dst, optimize=True)
+    except (ImportError, OSError, ValueError):
+        shutil.copyfile(src, dst)
+    return dst
+
+
 _RECON_FIGURES = {
     "fsss": (("profiles.png", "FS-SS: sections X0, Y0 and mean profiles vs exact"),
              ("height_error.png", "FS-SS: height, exact and error maps")),
@@ -675,8 +701,9 @@ def _case_figures(result: SuiteResult, out: Path, *,
         cam = "vertical" if "fsss" in c.spec.methods else "left"
         prev = run_dir / "previews" / f"{cam}_measurement.png"
         if prev.is_file():
-            items.append((f"{cam} camera, measurement image (preview)",
-                          _compact_png(prev, dst / f"{cam}_measurement.png")))
+            items.append((f"{cam} camera, measurement image (central {_CROP_PX} px at full "
+                          "resolution)",
+                          _central_crop_png(prev, dst / f"{cam}_measurement.png")))
         loaded: dict[str, Any] = {}
         for method in ("fsss", "stereo"):
             if method not in ok:
