@@ -21,9 +21,9 @@ Plexiglas flat at 5, 10, 15 and 23.5 deg), ``flat_glass_1p88``,
 case: the vertical camera does not depend on the stereo angle),
 ``lens_convex``, ``lens_concave``, ``circular_appB``, ``tank_droplet``,
 ``tank_two_source`` and, in physical mode (path tracer, Fresnel, sensor
-noise), ``flat20_a10_phys`` and ``wave_ory_a10_phys``. FS-SS is not run on the
-flats (a flat has no slope: FS-SS returns its reference height by
-construction).
+noise), ``flat20_a10_phys``, ``wave_ory_a10_phys`` and ``tank_droplet_phys``.
+FS-SS is not run on the flats (a flat has no slope: FS-SS returns its reference
+height by construction).
 
 :func:`run_suite` renders (or reuses) and reconstructs each case with
 :func:`benchmarks.cases.run_case`, which never raises, so a failing case is
@@ -206,6 +206,12 @@ _ORY = (
 _ORX_MEAN = {5.0: 0.286, 10.0: 0.12, 15.0: 0.101, 23.5: 0.15}
 _FLAT20_REL = {5.0: 0.097, 10.0: 0.353, 23.5: 0.073}
 
+#: What the thesis saw on the droplet ripple in the tank (real images).
+_TANK_DROPLET: tuple[ThesisRef, ...] = (
+    ThesisRef("fsss", "smooth ripple, 28 x 28 px windows", source="fig. 5.13"),
+    ThesisRef("stereo", "section X0 matches FS-SS to sub-mm; Y0 amplitude much too large, "
+              "mean height sub-mm", source="figs. 5.14-5.15"))
+
 
 def _orx(a: float) -> tuple[ThesisRef, ...]:
     return (
@@ -290,9 +296,7 @@ def _case_table() -> list[dict[str, Any]]:
         title="water tank, droplet ripple on 5.3 mm water (air 7.6, glass 5 mm), +-10 deg",
         angle=10.0, methods=("fsss", "stereo"), fsss=((28, 28), (16, 16)),
         stereo=((36, 36), (24, 24)),
-        thesis=(ThesisRef("fsss", "smooth ripple, 28 x 28 px windows", source="fig. 5.13"),
-                ThesisRef("stereo", "section X0 matches FS-SS to sub-mm; Y0 amplitude much "
-                          "too large, mean height sub-mm", source="figs. 5.14-5.15"))))
+        thesis=_TANK_DROPLET))
     cases.append(dict(
         name="tank_two_source", scene="tank_two_source", kind="tank",
         title="water tank, two-source interference on 5.3 mm water, +-10 deg", angle=10.0,
@@ -300,7 +304,10 @@ def _case_table() -> list[dict[str, Any]]:
         thesis=(ThesisRef("fsss", "reference pattern of crests and troughs", source="fig. 5.16"),
                 ThesisRef("stereo", "dy reproduces the pattern (shift <= 2 mm); dx and dz do "
                           "not", source="fig. 5.16"))))
-    # physical mode: the path tracer (Fresnel split, sensor noise) on two thesis cases
+    # physical mode: the path tracer (Fresnel split, sensor noise) on three thesis cases: the
+    # flat (level), the OrY wave (both methods) and the tank (four interfaces, where Fresnel
+    # losses and the weaker signal of water matter most). Geometry is the same as in
+    # geometric mode, so these measure what light transport and noise add.
     cases.append(dict(
         name="flat20_a10_phys", scene="flat_plexiglas_20mm", kind="flat", physical=True,
         title="Plexiglas flat 20 mm, +-10 deg, physical mode (path tracer, sensor noise)",
@@ -310,6 +317,12 @@ def _case_table() -> list[dict[str, Any]]:
         title="Plexiglas cosine wave OrY, +-10 deg, physical mode (path tracer, sensor noise)",
         angle=10.0, methods=("fsss", "stereo"), fsss=((36, 50), (16, 24)),
         stereo=((36, 36), (24, 24)), thesis=(_FSSS_WAVE, _FSSS_AMP, _FSSS_WL, *_ORY)))
+    cases.append(dict(
+        name="tank_droplet_phys", scene="tank_droplet_ripple", kind="tank", physical=True,
+        title="water tank, droplet ripple, +-10 deg, physical mode (path tracer, sensor noise)",
+        angle=10.0, methods=("fsss", "stereo"), fsss=((28, 28), (16, 16)),
+        stereo=((36, 36), (24, 24)),
+        thesis=_TANK_DROPLET))
     return cases
 
 

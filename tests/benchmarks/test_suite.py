@@ -42,7 +42,8 @@ def test_suites_hold_every_thesis_case() -> None:
                   "circular_appB"):
             assert cases[n].spec.methods == ("fsss", "stereo")
         phys = [c for c in cases.values() if c.spec.params["mode"] == "physical"]
-        assert {c.name for c in phys} >= {"flat20_a10_phys", "wave_ory_a10_phys"}
+        assert {c.name for c in phys} >= {"flat20_a10_phys", "wave_ory_a10_phys",
+                                          "tank_droplet_phys"}
         assert all('render.mode="physical"' in c.spec.overrides for c in phys)
         assert "cameras.stereo_angles_deg=[-23.5, 23.5]" in cases["flat20_a23p5"].spec.overrides
 
