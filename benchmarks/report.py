@@ -166,6 +166,15 @@ def _limit(value: Any, where: str) -> Limit:
         raise ValueError(f"{where}: {exc}") from None
 
 
+def _shown_path(path: str | Path) -> str:
+    """``path`` relative to the working directory when inside it (reports are shared)."""
+    p = Path(path)
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(p)
+
+
 def load_thresholds(path: str | Path, suite: str, *,
                     cases: Sequence[str] | None = None) -> Thresholds:
     """Read a suite's thresholds.
@@ -792,7 +801,8 @@ def _md(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path
 def _check_lines(chk: CheckResult | None) -> list[str]:
     if chk is None:
         return ["Not run (`fslab bench --check`)."]
-    lines = [f"Thresholds `{chk.thresholds.path}` (version {chk.thresholds.version}, suite "
+    lines = [f"Thresholds `{_shown_path(chk.thresholds.path)}` "
+             f"(version {chk.thresholds.version}, suite "
              f"{chk.thresholds.suite}): {chk.n_checked} applied, "
              f"{len(chk.violations)} violations: **{'PASSED' if chk.passed else 'FAILED'}**."]
     if chk.note:
@@ -855,7 +865,7 @@ def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Pa
         parts.append("<p>Not run (<code>fslab bench --check</code>).</p>")
     else:
         cls, word = ("pass", "PASSED") if chk.passed else ("fail", "FAILED")
-        parts.append(f"<p>Thresholds <code>{e(chk.thresholds.path)}</code> (version "
+        parts.append(f"<p>Thresholds <code>{e(_shown_path(chk.thresholds.path))}</code> (version "
                      f"{chk.thresholds.version}): {chk.n_checked} applied, "
                      f"{len(chk.violations)} violations: <span class=\"{cls}\">{word}</span>"
                      f"{'. ' + e(chk.note) if chk.note else ''}</p>")
