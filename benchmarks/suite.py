@@ -577,12 +577,23 @@ def _memory_gib() -> float | None:
     return None
 
 
-def _git() -> dict[str, Any]:
+def _git(out: Path | None = None) -> dict[str, Any]:
+    """Commit of the checkout and whether tracked files differ from it.
+
+    The report folder ``out`` is left out of the comparison: a committed report
+    being regenerated is the run's output, not a change to what made it.
+    """
     root = Path(__file__).resolve().parent.parent
+    spec = ["--", "."]
+    if out is not None:
+        try:
+            spec.append(f":(exclude){out.resolve().relative_to(root)}")
+        except ValueError:  # report outside the checkout
+            pass
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
                                 text=True, timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", *spec],
                                cwd=root, capture_output=True, text=True, timeout=10,
                                check=True).stdout.strip()
     except (OSError, subprocess.SubprocessError):
@@ -590,8 +601,11 @@ def _git() -> dict[str, Any]:
     return {"commit": commit, "dirty": bool(dirty)}
 
 
-def machine_info() -> dict[str, Any]:
-    """Host, CPU, memory, OS, Python and package versions, git commit, load average."""
+def machine_info(report_dir: Path | None = None) -> dict[str, Any]:
+    """Host, CPU, memory, OS, Python and package versions, git commit, load average.
+
+    ``report_dir`` (the run's output) does not count as an uncommitted change.
+    """
     try:
         cores_usable: int | None = len(os.sched_getaffinity(0))
     except AttributeError:
@@ -608,7 +622,7 @@ def machine_info() -> dict[str, Any]:
         "memory_gib": _memory_gib(), "load_average_at_start": load,
         "python": sys.version.split()[0],
         "packages": {p: _package_version(p) for p in packages},
-        "git": _git(),
+        "git": _git(report_dir),
     }
 
 
@@ -735,7 +749,7 @@ def run_suite(
     runs = out / "runs"
     runs.mkdir(parents=True, exist_ok=True)
     started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
-    machine = machine_info()
+    machine = machine_info(out)
     t0 = time.perf_counter()
     plan: dict[str, tuple[bool, str]] = {}
     for c in cases:
