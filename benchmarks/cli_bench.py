@@ -137,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
         0 done, 1 ``--check`` failed, 2 bad input, 130 interrupted.
     """
     from benchmarks.report import check, load_thresholds, write_report
-    from benchmarks.suite import get_suite, run_suite
+    from benchmarks.suite import get_suite, method_key, run_suite
 
     try:
         cases = get_suite(args.suite, resolution_px=args.resolution)
@@ -188,8 +188,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"{len(result.cases)} cases, {n_ok} of {len(result.rows)} method rows ok, "
           f"{time.perf_counter() - t0:.0f} s")
     for r in result.failed:
-        est = "" if r.get("estimator") in (None, "-") else f"/{r['estimator']}"
-        print(f"  FAILED {r['case']} {r['method']}{est}: {r.get('error', '')}")
+        print(f"  FAILED {r['case']} {method_key(r)}: {r.get('error', '')}")
     print(f"wrote {paths['md']}, {paths['html'].name}, {paths['json'].name}, "
           f"{paths['csv'].name}")
     if chk is not None:

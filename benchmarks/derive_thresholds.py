@@ -34,6 +34,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from benchmarks.suite import method_key
+
 __all__ = ["DEFAULT_FLOORS", "PLAN", "DeriveSettings", "derive_block", "main", "round_up_2sig"]
 
 #: Metrics checked per (case kind or wave orientation, method key). ``corr`` stands for
@@ -142,11 +144,6 @@ def _plan_key(case: str, kind: str) -> str:
     return kind
 
 
-def _method_key(row: Mapping[str, Any]) -> str:
-    est = row.get("estimator") or "-"
-    return str(row["method"]) if est == "-" else f"{row['method']}/{est}"
-
-
 def _thesis_note(case: Mapping[str, Any], method: str, metric: str) -> str:
     for ref in case.get("thesis", ()):
         if ref.get("metric") == metric and method.startswith(str(ref.get("method"))):
@@ -196,7 +193,7 @@ def derive_block(results: Mapping[str, Any], settings: DeriveSettings) -> str:
         lines.append(f"resolution_px = {int(res)}")
     failed: set[tuple[str, str]] = set()
     for row in rows:
-        case, kind, mkey = str(row["case"]), str(row["kind"]), _method_key(row)
+        case, kind, mkey = str(row["case"]), str(row["kind"]), method_key(row)
         if row.get("status") != "ok":
             key = (case, str(row["method"]))
             if key in failed:
