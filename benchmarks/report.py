@@ -36,7 +36,6 @@ import io
 import json
 import math
 import shutil
-import tomllib
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -47,6 +46,7 @@ import numpy as np
 
 from benchmarks.cases import METRIC_KEYS
 from benchmarks.suite import BenchCase, SuiteResult, method_key
+from fslab.tomlfile import read_toml
 
 __all__ = [
     "CSV_COLUMNS",
@@ -203,12 +203,7 @@ def load_thresholds(path: str | Path, suite: str, *,
         Missing or invalid file, unknown version, case, method or metric.
     """
     p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"thresholds file {str(p)!r} not found")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"thresholds file {str(p)!r}: invalid TOML: {exc}") from None
+    data = read_toml(p, "thresholds file")
     version = data.get("version")
     if version != _THRESHOLDS_VERSION:
         raise ValueError(f"thresholds file {str(p)!r}: version = {version!r}; this fslab reads "

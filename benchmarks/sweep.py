@@ -93,7 +93,6 @@ import signal
 import socket
 import tempfile
 import time
-import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -105,6 +104,7 @@ import numpy as np
 
 from benchmarks.cases import METRIC_KEYS, CaseSpec, Method, run_case
 from fslab.rundir import json_default
+from fslab.tomlfile import parse_toml_value, read_toml
 
 __all__ = [
     "STUDIES",
@@ -209,13 +209,6 @@ def _render(template: str, names: Mapping[str, Any]) -> str:
         return _toml_literal(_evaluate(match.group(1), names))
 
     return _TEMPLATE_RE.sub(repl, template)
-
-
-def _parse_literal(text: str) -> Any:
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
 
 
 def _tuples(value: Any) -> Any:
@@ -536,14 +529,7 @@ def load_spec(path: str | Path) -> SweepSpec:
     ValueError
         One line naming the file, the field, the value and what is allowed.
     """
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"sweep spec {str(p)!r} not found")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"sweep spec {str(p)!r}: invalid TOML: {exc}") from None
-    return spec_from_dict(data, source=str(p))
+    return spec_from_dict(read_toml(path, "sweep spec"), source=str(Path(path)))
 
 
 # --------------------------------------------------------------------------- cases
@@ -640,11 +626,11 @@ def expand_cases(spec: SweepSpec, *, validate: bool = True) -> list[CaseSpec]:
                 raise ValueError(f"{label}: {item!r}: {exc}") from None
             section, fname, value = _check_assignment(label, text)
             if section in METHOD_SECTIONS:
-                methods[section][fname] = _tuples(_parse_literal(value))
+                methods[section][fname] = _tuples(parse_toml_value(value))
             else:
                 scene_over.append(f"{section}.{fname}={value}")
             if item not in spec.overrides:
-                columns[f"{section}.{fname}"] = _clean_float(_parse_literal(value))
+                columns[f"{section}.{fname}"] = _clean_float(parse_toml_value(value))
         payload = {"scene": spec.scene, "scene_text": scene_text, "overrides": scene_over,
                    "methods": list(spec.methods), "resolution_px": spec.resolution_px,
                    "fsss": methods["fsss"] if "fsss" in spec.methods else {},

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +34,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 
 from fslab.camera import PinholeCamera, look_at_rotation
+from fslab.tomlfile import parse_toml_value, read_toml
 from render.patterns import CalibrationTarget, Pattern, pattern_from_config
 from render.surfaces import Surface, surface_from_config
 
@@ -533,13 +533,6 @@ def scene_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None) ->
     )
 
 
-def _parse_value(text: str) -> Any:
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
 def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
     """Apply ``SECTION.FIELD=VALUE`` overrides to a raw scene mapping.
 
@@ -556,7 +549,7 @@ def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str]) -> dict[s
             )
         parts = key.strip().split(".")
         if len(parts) == 1:
-            out[parts[0]] = _parse_value(value.strip())
+            out[parts[0]] = parse_toml_value(value.strip())
             continue
         if len(parts) != 2:
             raise ValueError(f"--set {item!r}: FIELD must be SECTION.NAME (one dot)")
@@ -564,7 +557,7 @@ def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str]) -> dict[s
         table = out.setdefault(section, {})
         if not isinstance(table, dict):
             raise ValueError(f"--set {item!r}: {section} is not a table")
-        table[name] = _parse_value(value.strip())
+        table[name] = parse_toml_value(value.strip())
     return out
 
 
@@ -586,13 +579,7 @@ def load_scene(
         Render at this sensor size, keeping the field of view.
     """
     p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"scene file {str(p)!r} not found")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"scene file {str(p)!r}: invalid TOML: {exc}") from None
-    data = apply_overrides(data, overrides)
+    data = apply_overrides(read_toml(p, "scene file"), overrides)
     data.setdefault("name", p.stem)
     scene = scene_from_dict(data, base_dir=p.parent)
     return scene.with_resolution(resolution_px) if resolution_px else scene
