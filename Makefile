@@ -27,11 +27,13 @@ test-all: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)
-	$(BIN)/ruff check fslab render reconstruct benchmarks tests
+	$(BIN)/ruff check fslab render reconstruct benchmarks scenes scripts tests
+	@$(BIN)/python scripts/link_tree.py >/dev/null
 	$(BIN)/mypy
+	$(BIN)/mypy benchmarks/scripts scripts
 
 bench-render: $(STAMP)
-	$(BIN)/python -m benchmarks.bench_render
+	$(BIN)/python benchmarks/scripts/bench_render.py
 
 clean:
-	rm -rf demo-out .pytest_cache .mypy_cache .ruff_cache
+	rm -rf demo-out build .pytest_cache .mypy_cache .ruff_cache

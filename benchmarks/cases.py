@@ -17,7 +17,6 @@ from typing import Any, Literal
 __all__ = ["METRIC_KEYS", "CaseSpec", "Method", "run_case"]
 
 Method = Literal["fsss", "stereo"]
-SCENES = Path(__file__).resolve().parent.parent / "scenes"
 
 #: Metric columns copied from a method's ``metrics`` into each row.
 METRIC_KEYS = (
@@ -45,9 +44,9 @@ class CaseSpec:
     resolution_px : int, optional
         Sensor size (same field of view).
     fsss : dict
-        Keyword arguments of :class:`reconstruct.fsss_run.FSSSRunSettings`.
+        Keyword arguments of :class:`fslab.reconstruct.fsss_run.FSSSRunSettings`.
     stereo : dict
-        Keyword arguments of :class:`reconstruct.stereo_run.StereoRunSettings`.
+        Keyword arguments of :class:`fslab.reconstruct.stereo_run.StereoRunSettings`.
     params : dict
         Extra columns copied into every row (e.g. the swept parameters).
     """
@@ -69,10 +68,10 @@ class CaseSpec:
             raise ValueError(f"CaseSpec.methods={self.methods!r}: allowed 'fsss', 'stereo'")
 
     def scene_path(self) -> Path:
-        """The scene file."""
-        p = Path(self.scene)
-        return p if p.is_absolute() or p.exists() else SCENES / (
-            self.scene if self.scene.endswith(".toml") else f"{self.scene}.toml")
+        """The scene file (:func:`fslab.scenes.resolve_scene`)."""
+        from fslab.scenes import resolve_scene
+
+        return resolve_scene(self.scene)
 
 
 def _render_plan(methods: Sequence[str]) -> tuple[list[str], list[str]]:
@@ -88,8 +87,8 @@ def _render_plan(methods: Sequence[str]) -> tuple[list[str], list[str]]:
 
 
 def _ensure_run(spec: CaseSpec, runs: Path, *, reuse: bool, progress: bool) -> tuple[Path, float]:
-    from render.run import render_run
-    from render.scene import load_scene
+    from fslab.render.run import render_run
+    from fslab.render.scene import load_scene
 
     out = runs / spec.name
     if reuse and (out / "manifest.json").is_file():
@@ -142,7 +141,7 @@ def run_case(
         t0 = time.perf_counter()
         try:
             if method == "fsss":
-                from reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
+                from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
 
                 rep = reconstruct_fsss(run_dir, FSSSRunSettings(**spec.fsss), progress=False,
                                        figures=figures)
@@ -151,7 +150,7 @@ def run_case(
                                  recon_s=time.perf_counter() - t0, piv_rms_px=piv,
                                  run_dir=str(run_dir), **_metric_columns(rep["metrics"])))
             else:
-                from reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
+                from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
 
                 rep = reconstruct_stereo(run_dir, StereoRunSettings(**spec.stereo),
                                          progress=False, figures=figures)

@@ -263,11 +263,11 @@ def _readme(meta: Mapping[str, Any]) -> str:
     lines = [
         f"# fslab data set ({meta['n_samples']} samples)",
         "",
-        f"Written {meta['created']} by `benchmarks.dataset.export_dataset` "
+        f"Written {meta['created']} by `fslab.benchmarks.dataset.export_dataset` "
         f"(layout version {meta['version']}). Load it with:",
         "",
         "```python",
-        "from benchmarks.dataset import load_dataset",
+        "from fslab.benchmarks.dataset import load_dataset",
         f'ds = load_dataset("{meta["name"]}")',
         "s = ds[0]; s.images, s.truth, s.height_mm, s.params",
         "```",
@@ -446,7 +446,7 @@ def load_dataset(path: str | Path) -> Dataset:
     if meta.get("version") != DATASET_VERSION:
         raise ValueError(f"{str(p)!r}: data set version {meta.get('version')!r}; this loader "
                          f"reads version {DATASET_VERSION}")
-    from benchmarks.sweep import read_table
+    from fslab.benchmarks.sweep import read_table
 
     index = tuple(read_table(p / "index.csv")) if meta["n_samples"] else ()
     return Dataset(path=p, meta=meta, index=index)

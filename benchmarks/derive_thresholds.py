@@ -17,7 +17,7 @@ error, and so on (:data:`PLAN`).
 
 Usage::
 
-    python -m benchmarks.derive_thresholds benchmarks/results/thesis_2048 > block.toml
+    python -m fslab.benchmarks.derive_thresholds benchmarks/results/thesis_2048 > block.toml
 
 The output replaces the suite's block in ``benchmarks/thresholds.toml`` by
 hand, so that a reviewer sees every change in the diff.
@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from benchmarks.suite import method_key
+from fslab.benchmarks.suite import method_key
 
 __all__ = ["DEFAULT_FLOORS", "PLAN", "DeriveSettings", "derive_block", "main", "round_up_2sig"]
 
@@ -179,7 +179,8 @@ def derive_block(results: Mapping[str, Any], settings: DeriveSettings) -> str:
     date = str(results.get("started", ""))[:10] or "unknown date"
     s = settings.suite
     lines = [
-        f"# Derived by `python -m benchmarks.derive_thresholds` from `{results.get('command')}`",
+        f"# Derived by `python -m fslab.benchmarks.derive_thresholds` from "
+        f"`{results.get('command')}`",
         f"# ({date}): each threshold is {settings.factor:g}x |measured value|, rounded up to two "
         "significant digits,",
         "# floored at:",
@@ -228,7 +229,7 @@ def derive_block(results: Mapping[str, Any], settings: DeriveSettings) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: print the thresholds block of a finished run."""
     p = argparse.ArgumentParser(
-        prog="python -m benchmarks.derive_thresholds",
+        prog="python -m fslab.benchmarks.derive_thresholds",
         description="Print the regression-thresholds block (TOML) of a finished `fslab bench` "
                     "run: each checked metric at FACTOR x its measured value, floored, with "
                     "the measured value and the thesis's number as comments. Paste it over "

@@ -44,8 +44,8 @@ from typing import Any, TypeGuard
 
 import numpy as np
 
-from benchmarks.cases import METRIC_KEYS
-from benchmarks.suite import BenchCase, SuiteResult, method_key
+from fslab.benchmarks.cases import METRIC_KEYS
+from fslab.benchmarks.suite import BenchCase, SuiteResult, method_key
 from fslab.tomlfile import read_toml
 
 __all__ = [
@@ -940,7 +940,7 @@ def write_report(
     Parameters
     ----------
     result : SuiteResult
-        From :func:`benchmarks.suite.run_suite`.
+        From :func:`fslab.benchmarks.suite.run_suite`.
     out_dir : str or Path, optional
         Default: ``result.out_dir``.
     check_result : CheckResult, optional

@@ -6,9 +6,9 @@ Three studies (``[sweep] study = ...`` in ``benchmarks/sweeps/*.toml``):
     OrX cosine waves, Stereo-PIV-SS: signed amplitude ratio (Re of the complex
     gain of the fundamental, column ``amplitude_ratio``) of the dz and the
     registered slope estimator over h_p/λ and the camera angle α, with the
-    first-order transfer (:func:`reconstruct.models2d.transfer_dz`,
-    :func:`~reconstruct.models2d.transfer_slope`) and the exact 2-D ray model
-    (:func:`~reconstruct.models2d.amplitude_ratio_exact`) on the same axes,
+    first-order transfer (:func:`fslab.reconstruct.models2d.transfer_dz`,
+    :func:`~fslab.reconstruct.models2d.transfer_slope`) and the exact 2-D ray model
+    (:func:`~fslab.reconstruct.models2d.amplitude_ratio_exact`) on the same axes,
     both for the pipeline's conventions (displacements sampled at the reference
     points; slope estimator registered at the crossings).
 ``orientation``
@@ -24,7 +24,7 @@ Three studies (``[sweep] study = ...`` in ``benchmarks/sweeps/*.toml``):
 
 Run::
 
-    python -m benchmarks.studies SWEEP_OUT [--out DIR] [--study NAME]
+    python -m fslab.benchmarks.studies SWEEP_OUT [--out DIR] [--study NAME]
 
 writes ``DIR/<study>.png``, ``DIR/findings.md`` and (when DIR is not
 SWEEP_OUT) a copy of ``results.csv`` without the machine-specific columns
@@ -43,7 +43,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from benchmarks.sweep import STUDIES, SweepSpec, expand_cases, load_spec, read_table, write_table
+from fslab.benchmarks.sweep import (
+    STUDIES,
+    SweepSpec,
+    expand_cases,
+    load_spec,
+    read_table,
+    write_table,
+)
 
 __all__ = ["make_study", "orientation_figure", "reversal_map_figure", "setup_figure"]
 
@@ -59,7 +66,7 @@ _LABELS = {("fsss", "-"): "FS-SS", ("stereo", "dz"): "stereo dz", ("stereo", "sl
 
 def _base_scene(spec: SweepSpec) -> dict[str, Any]:
     """The resolved scene of the sweep's first case (values the axes do not change)."""
-    from render.scene import load_scene
+    from fslab.render.scene import load_scene
 
     case = expand_cases(spec, validate=False)[0]
     scene = load_scene(case.scene_path(), overrides=case.overrides,
@@ -95,7 +102,7 @@ def _zero_crossing(x: Sequence[float], y: Sequence[float]) -> float:
 def _models(est: str, hp: FloatArray, lam: float, amp: float, alpha: FloatArray, n2: float,
             distance: float) -> tuple[FloatArray, FloatArray]:
     """(first-order, exact) signed amplitude ratio of an OrX cosine, pipeline conventions."""
-    from reconstruct.models2d import amplitude_ratio_exact, transfer_dz, transfer_slope
+    from fslab.reconstruct.models2d import amplitude_ratio_exact, transfer_dz, transfer_slope
 
     kap = 2.0 * math.pi / lam
     if est == "dz":
@@ -243,7 +250,7 @@ def _reversal_findings(data: Mapping[str, Mapping[float, list[tuple[float, float
                        curves: Mapping[str, tuple[FloatArray, FloatArray]], q_fine: FloatArray,
                        alphas: Sequence[float], devs: Mapping[str, list[float]], lam: float,
                        amp: float, n2: float, dist: float) -> list[str]:
-    from reconstruct.models2d import reversal_mean_height_mm
+    from fslab.reconstruct.models2d import reversal_mean_height_mm
 
     lines = ["| α [deg] | reversal h_p/λ: measured | exact 2-D | first order | dz ratio at the "
              "largest h_p/λ: measured / exact | slope ratio: mean (min–max) |",
@@ -277,7 +284,7 @@ def _reversal_findings(data: Mapping[str, Mapping[float, list[tuple[float, float
 
 def _orientation_models(est: str, theta_deg: FloatArray, hp: float, lam: float, amp: float,
                         alpha: float, n2: float, dist: float) -> tuple[FloatArray, FloatArray]:
-    from reconstruct.models2d import amplitude_ratio_exact
+    from fslab.reconstruct.models2d import amplitude_ratio_exact
 
     th = np.radians(theta_deg)
     c = np.cos(th)
@@ -488,7 +495,7 @@ def make_study(sweep_out: str | Path, out_dir: str | Path, *, study: str | None 
             f"Sweep `{spec.name}` ({n_cases} cases, {n_failed} with a failed row), figure "
             f"`{png.name}`. Regenerate:", "", "```sh",
             f"fslab sweep benchmarks/sweeps/{spec.name}.toml --out runs/sweeps/{spec.name}",
-            f"python -m benchmarks.studies runs/sweeps/{spec.name} --out "
+            f"python -m fslab.benchmarks.studies runs/sweeps/{spec.name} --out "
             f"benchmarks/results/sweeps/{spec.name}", "```", "", *findings, ""]
     md.write_text("\n".join(text))
     written = [png, md]
@@ -500,8 +507,8 @@ def make_study(sweep_out: str | Path, out_dir: str | Path, *, study: str | None 
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m benchmarks.studies SWEEP_OUT [--out DIR] [--study NAME]``."""
-    p = argparse.ArgumentParser(prog="python -m benchmarks.studies",
+    """``python -m fslab.benchmarks.studies SWEEP_OUT [--out DIR] [--study NAME]``."""
+    p = argparse.ArgumentParser(prog="python -m fslab.benchmarks.studies",
                                 description="Draw a sweep study's figure and findings.")
     p.add_argument("sweep_out", type=Path, help="sweep output directory")
     p.add_argument("--out", type=Path, help="output directory (default: SWEEP_OUT)")

@@ -26,10 +26,10 @@ FS-SS is not run on the flats (a flat has no slope: FS-SS returns its reference
 height by construction).
 
 :func:`run_suite` renders (or reuses) and reconstructs each case with
-:func:`benchmarks.cases.run_case`, which never raises, so a failing case is
+:func:`fslab.benchmarks.cases.run_case`, which never raises, so a failing case is
 reported with its reason while the others run on; it records the end-to-end
 time and peak memory of each case, the machine, and compares fslab's PIV with
-OpenPIV on image pairs of the same run. :mod:`benchmarks.report` writes the
+OpenPIV on image pairs of the same run. :mod:`fslab.benchmarks.report` writes the
 report.
 """
 
@@ -54,7 +54,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from benchmarks.cases import METRIC_KEYS, CaseSpec, run_case
+from fslab.benchmarks.cases import METRIC_KEYS, CaseSpec, run_case
 
 __all__ = [
     "BASE_RESOLUTION",
@@ -107,7 +107,7 @@ class ThesisRef:
         The thesis's statement, with units.
     metric : str, optional
         The column of ours to show beside it (one of
-        :data:`benchmarks.cases.METRIC_KEYS`); ``None`` for a qualitative
+        :data:`fslab.benchmarks.cases.METRIC_KEYS`); ``None`` for a qualitative
         statement.
     value : float, optional
         The thesis's number in that column's unit (a magnitude).
@@ -381,7 +381,7 @@ def get_suite(name: str, *, resolution_px: int | None = None) -> tuple[BenchCase
 
 @dataclass(frozen=True)
 class SuiteResult:
-    """Everything one suite run produced (what :mod:`benchmarks.report` writes).
+    """Everything one suite run produced (what :mod:`fslab.benchmarks.report` writes).
 
     Parameters
     ----------
@@ -393,7 +393,7 @@ class SuiteResult:
         The cases, in order.
     rows : tuple of dict
         One row per case, method and estimator (see
-        :func:`benchmarks.cases.run_case`), with ``case_wall_s`` and
+        :func:`fslab.benchmarks.cases.run_case`), with ``case_wall_s`` and
         ``peak_rss_mb`` added.
     case_stats : dict
         Per case: ``wall_s`` (end to end), ``peak_rss_mb`` and ``rss_start_mb``
@@ -511,7 +511,7 @@ def _reusable(spec: CaseSpec, runs: Path) -> tuple[bool, str]:
     if not manifest.is_file():
         return False, "no finished run"
     try:
-        from render.scene import load_scene
+        from fslab.render.scene import load_scene
 
         scene = load_scene(spec.scene_path(), overrides=spec.overrides,
                            resolution_px=spec.resolution_px)
@@ -583,7 +583,9 @@ def _git(out: Path | None = None) -> dict[str, Any]:
     The report folder ``out`` is left out of the comparison: a committed report
     being regenerated is the run's output, not a change to what made it.
     """
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parent.parent  # the source checkout, when there is one
+    if not (root / "pyproject.toml").is_file() or not (root / ".git").exists():
+        return {"commit": None, "dirty": None}  # an installed package: its version says it
     spec = ["--", "."]
     if out is not None:
         try:
@@ -631,10 +633,10 @@ def _peer_piv(run_dir: Path, camera: str, ref: str, truth_key: str, window: int,
     """fslab's PIV and OpenPIV's windef on one rendered pair, same windows (a central crop)."""
     import numpy as np
 
-    from benchmarks.bench_piv import run_fslab, run_openpiv
+    from fslab.benchmarks.peer_piv import run_fslab, run_openpiv
+    from fslab.reconstruct.correspondence import correspondence, displacement_at
+    from fslab.reconstruct.piv import PIVSettings
     from fslab.rundir import load_run
-    from reconstruct.piv import PIVSettings
-    from reconstruct.truth import correspondence, displacement_at
 
     run = load_run(run_dir)
     a = run.image(camera, ref).astype(np.float64)

@@ -34,13 +34,13 @@ arithmetic expression (``+ - * / ** //  %``, ``sqrt sin cos tan radians
 degrees abs min max round``, ``pi``) of the constants, the case's axis values
 and ``v`` (this axis's value), inserted as a TOML literal (strings quoted).
 Sections ``fsss`` and ``stereo`` set method parameters
-(:class:`reconstruct.fsss_run.FSSSRunSettings`,
-:class:`reconstruct.stereo_run.StereoRunSettings`); every other section is a
+(:class:`fslab.reconstruct.fsss_run.FSSSRunSettings`,
+:class:`fslab.reconstruct.stereo_run.StereoRunSettings`); every other section is a
 scene override, validated like ``fslab render --set``.  Every case is
 validated when the spec is loaded: a bad value is a one-line
 :class:`ValueError` naming the case, field and value.
 
-Execution: one Dask task per case (:func:`benchmarks.cases.run_case`), on a
+Execution: one Dask task per case (:func:`fslab.benchmarks.cases.run_case`), on a
 :class:`dask.distributed.LocalCluster` (``workers`` processes, one thread
 each; Dr.Jit's thread pool is limited to the same count) or an existing
 scheduler (``scheduler="tcp://host:8786"``; run directories are written by
@@ -67,12 +67,12 @@ Case names are ``<sweep>-<hash>`` of everything that defines the case (scene
 file text, overrides, methods, settings), so an edited case is recomputed and
 an unchanged one is not.
 
-Besides the metrics of :data:`benchmarks.cases.METRIC_KEYS`, rows of a cosine
+Besides the metrics of :data:`fslab.benchmarks.cases.METRIC_KEYS`, rows of a cosine
 interface get ``amplitude_ratio`` / ``amplitude_ratio_im``: the complex gain
 of the reconstructed fundamental against the truth's, fitted on the method's
 grid at the known wave vector (any orientation; Re = signed amplitude ratio,
-< 0 = reversal), the quantity :func:`reconstruct.models2d.transfer_dz` and
-:func:`reconstruct.models2d.amplitude_ratio_exact` predict.
+< 0 = reversal), the quantity :func:`fslab.reconstruct.models2d.transfer_dz` and
+:func:`fslab.reconstruct.models2d.amplitude_ratio_exact` predict.
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from benchmarks.cases import METRIC_KEYS, CaseSpec, Method, run_case
+from fslab.benchmarks.cases import METRIC_KEYS, CaseSpec, Method, run_case
 from fslab.rundir import json_default
 from fslab.tomlfile import parse_toml_value, read_toml
 
@@ -125,7 +125,7 @@ Sampling = Literal["grid", "random"]
 CaseFn = Callable[..., list[dict[str, Any]]]
 """``fn(spec, runs_dir, *, reuse, progress, figures) -> rows``, like :func:`run_case`."""
 
-#: Study figures that :mod:`benchmarks.studies` knows how to draw.
+#: Study figures that :mod:`fslab.benchmarks.studies` knows how to draw.
 STUDIES = ("reversal_map", "orientation", "setup")
 SCENE_SECTIONS = ("interface", "stack", "pattern", "calibration", "cameras", "render", "sensor")
 METHOD_SECTIONS = ("fsss", "stereo")
@@ -553,18 +553,18 @@ def _case_hash(payload: Mapping[str, Any]) -> str:
 
 def _method_fields(method: str) -> tuple[str, ...]:
     if method == "fsss":
-        from reconstruct.fsss_run import FSSSRunSettings
+        from fslab.reconstruct.fsss_run import FSSSRunSettings
 
         return tuple(f.name for f in dataclasses.fields(FSSSRunSettings))
-    from reconstruct.stereo_run import StereoRunSettings
+    from fslab.reconstruct.stereo_run import StereoRunSettings
 
     return tuple(f.name for f in dataclasses.fields(StereoRunSettings))
 
 
 def _validate_case(case: CaseSpec, label: str) -> None:
-    from reconstruct.fsss_run import FSSSRunSettings
-    from reconstruct.stereo_run import StereoRunSettings
-    from render.scene import load_scene
+    from fslab.reconstruct.fsss_run import FSSSRunSettings
+    from fslab.reconstruct.stereo_run import StereoRunSettings
+    from fslab.render.scene import load_scene
 
     try:
         load_scene(case.scene_path(), overrides=case.overrides, resolution_px=case.resolution_px)
@@ -603,10 +603,10 @@ def expand_cases(spec: SweepSpec, *, validate: bool = True) -> list[CaseSpec]:
     """
     consts = dict(spec.constants)
     probe = CaseSpec(name="probe", scene=spec.scene)
-    scene_path = probe.scene_path()
-    if not scene_path.is_file():
-        raise ValueError(f"{spec.source}: sweep.scene={spec.scene!r}: scene file "
-                         f"{str(scene_path)!r} not found")
+    try:
+        scene_path = probe.scene_path()
+    except ValueError as exc:
+        raise ValueError(f"{spec.source}: sweep.scene={spec.scene!r}: {exc}") from None
     scene_text = scene_path.read_text()
     cases: list[CaseSpec] = []
     seen: set[str] = set()
@@ -746,7 +746,7 @@ def _add_gains(rows: list[dict[str, Any]]) -> None:
 def _limit_threads(threads: int) -> None:
     """Keep Dr.Jit's CPU thread pool to the worker's share of the machine."""
     try:
-        from render.backend import select_variant
+        from fslab.render.backend import select_variant
 
         select_variant()
         import drjit as dr
@@ -1016,7 +1016,7 @@ def run_sweep(
     progress : bool
         tqdm bar with cases done, failed and remaining.
     case_fn : callable, optional
-        Replaces :func:`benchmarks.cases.run_case` (tests; must be importable
+        Replaces :func:`fslab.benchmarks.cases.run_case` (tests; must be importable
         by the workers).
 
     Returns

@@ -4,7 +4,7 @@ Never imports Mitsuba: everything works from images and a run manifest, so it
 serves real camera images as well as rendered ones.
 """
 
-from reconstruct.calibration import (
+from fslab.reconstruct.calibration import (
     CalibrationError,
     CalibrationOptions,
     CalibrationResult,
@@ -21,22 +21,22 @@ from reconstruct.calibration import (
     index_grid,
     mapping_from_dict,
 )
-from reconstruct.calibration import Mapping as CameraMapping
-from reconstruct.fsss import (
+from fslab.reconstruct.calibration import Mapping as CameraMapping
+from fslab.reconstruct.correspondence import correspondence, displacement_at
+from fslab.reconstruct.fsss import (
     FSSSGeometry,
     FSSSResult,
     Layer,
     equivalent_height_mm,
     fsss_height,
     gradient_from_displacement,
-    integrate_gradient,
 )
-from reconstruct.fsss_run import FSSSRunSettings, fsss_from_images, reconstruct_fsss
-from reconstruct.metrics import Metrics, fit_circular_wave, fit_sinusoid, score, sections
-from reconstruct.piv import PIVQualityError, PIVResult, PIVSettings, piv, piv_grid
-from reconstruct.stereo import PseudoVectors, StereoStack, pseudo_vectors, stereo_heights
-from reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
-from reconstruct.truth import correspondence, displacement_at
+from fslab.reconstruct.fsss_run import FSSSRunSettings, fsss_from_images, reconstruct_fsss
+from fslab.reconstruct.integration import integrate_gradient
+from fslab.reconstruct.metrics import Metrics, fit_circular_wave, fit_sinusoid, score, sections
+from fslab.reconstruct.piv import PIVQualityError, PIVResult, PIVSettings, piv, piv_grid
+from fslab.reconstruct.stereo import PseudoVectors, StereoStack, pseudo_vectors, stereo_heights
+from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
 
 __all__ = [
     "CalibrationError",

@@ -1,7 +1,7 @@
 r"""Dot detection and automatic grid indexing for calibration-target images.
 
 Pure numpy/scipy (no Mitsuba, no renderer): it works on real camera images.
-Public names are re-exported by :mod:`reconstruct.calibration`.
+Public names are re-exported by :mod:`fslab.reconstruct.calibration`.
 
 Pixel convention: ``(u, v)`` = (column, row), the centre of the top-left
 pixel at (0, 0) (as :class:`fslab.camera.PinholeCamera`).
@@ -137,7 +137,7 @@ class TargetSpec:
         Whether the origin dot and the +x dot are enlarged (default True).
     origin_marker_scale, axis_marker_scale : float
         Their diameters relative to ``dot_diameter_mm`` (2.0 and 1.5, as
-        :class:`render.patterns.CalibrationTarget`); ``origin > axis > 1``.
+        :class:`fslab.render.patterns.CalibrationTarget`); ``origin > axis > 1``.
     """
 
     rows: int = 23
@@ -475,7 +475,7 @@ class GridMatch:
     ----------
     image_px : ndarray, shape (N, 2)
         Dot centres ``(u, v)`` (px), ordered by j, then i (as
-        :meth:`render.patterns.CalibrationTarget.grid_points_mm`).
+        :meth:`fslab.render.patterns.CalibrationTarget.grid_points_mm`).
     indices : ndarray, shape (N, 2), int
         Lattice indices ``(i, j)``: ``(0, 0)`` the origin dot, ``(1, 0)`` the
         +x marker; i along x, j along y.

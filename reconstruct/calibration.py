@@ -1,10 +1,10 @@
 r"""Camera calibration from dot-target images: mapping functions object → image.
 
-Pure numpy/scipy/OpenCV (never Mitsuba or :mod:`render`): it calibrates real
+Pure numpy/scipy/OpenCV (never Mitsuba or :mod:`fslab.render`): it calibrates real
 cameras the same way as rendered ones. The thesis (sec. 3.1.2) calibrates each
 Stereo-PIV camera from images of a dot target at z = 0 and at z = Δz (a
 1.87 mm shift plate); here the grid is indexed automatically from the
-target's marker dots (:mod:`reconstruct._dots`), no clicking.
+target's marker dots (:mod:`fslab.reconstruct._dots`), no clicking.
 
 Conventions
 -----------
@@ -81,7 +81,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fslab.camera import PinholeCamera
-from reconstruct._dots import (
+from fslab.reconstruct._dots import (
     CalibrationError,
     DotDetection,
     Dots,

@@ -1,7 +1,7 @@
 """PNG figures of a reconstruction against the exact height (matplotlib, Agg, no pyplot).
 
-The only module of :mod:`reconstruct` that writes files.  Arrays follow the
-convention of :mod:`reconstruct.metrics`: ``h[i, j]`` at ``(x_mm[j], y_mm[i])``,
+The only module of :mod:`fslab.reconstruct` that writes files.  Arrays follow the
+convention of :mod:`fslab.reconstruct.metrics`: ``h[i, j]`` at ``(x_mm[j], y_mm[i])``,
 mm.
 """
 
@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from reconstruct.metrics import sections
+from fslab.reconstruct.metrics import sections
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

@@ -4,7 +4,7 @@ Pure core :func:`fsss_from_images` (images and camera in, height map out) and
 the I/O edge :func:`reconstruct_fsss` (reads a run, writes ``recon/fsss/``).
 
 Displacement in mm: a PIV vector d (px) at grid point m (midpoint convention,
-see :mod:`reconstruct.truth`) becomes δr = P0(m + d/2) − P0(m − d/2), with P0
+see :mod:`fslab.reconstruct.correspondence`) becomes δr = P0(m + d/2) − P0(m − d/2), with P0
 the camera ray's intersection with the pattern plane z = 0 (the calibration
 of the reference plane), placed at P0(m).
 """
@@ -21,22 +21,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab.camera import PinholeCamera
+from fslab.reconstruct.correspondence import displacement_between
+from fslab.reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
+from fslab.reconstruct.metrics import Metrics, score
+from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
+from fslab.reconstruct.truth import piv_error, roi_mask, true_height, wave_kind, window_coverage
 from fslab.rundir import atomic_dir, load_run
-from reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
-from reconstruct.metrics import Metrics, score
-from reconstruct.piv import PIVResult, PIVSettings, piv
-from reconstruct.scoring import true_height, wave_kind
-from reconstruct.truth import displacement_between
 
 __all__ = [
     "FSSSOutput",
     "FSSSRunSettings",
     "fsss_from_images",
     "fsss_geometry_from_scene",
-    "piv_error",
     "reconstruct_fsss",
-    "roi_mask",
-    "window_coverage",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -191,58 +188,6 @@ def fsss_from_images(
                       dx_mm=delta[..., 0], dy_mm=delta[..., 1], x_mm=fs.x_mm, y_mm=fs.y_mm)
 
 
-def roi_mask(truth: dict[str, NDArray[Any]], *, erode_px: int = 2) -> NDArray[np.bool_]:
-    """Pixels seen through the interface's top face in both images (eroded).
-
-    Parameters
-    ----------
-    truth : dict
-        ``truth/<camera>.npz`` of a run (``valid``, ``landing_flatref_mm``).
-    erode_px : int
-        Erosion, so that windows do not straddle the slab's edge.
-    """
-    from scipy.ndimage import binary_erosion
-
-    m = truth["valid"] & np.isfinite(truth["landing_flatref_mm"]).all(axis=-1)
-    return np.asarray(binary_erosion(m, iterations=erode_px), dtype=bool) if erode_px else m
-
-
-def window_coverage(mask: NDArray[np.bool_], res: PIVResult) -> FloatArray:
-    """Fraction of each final PIV window (at its grid point) inside ``mask``."""
-    from scipy.ndimage import uniform_filter
-
-    h, w = res.settings.window_px
-    frac = uniform_filter(mask.astype(np.float64), size=(h, w), mode="constant", cval=0.0)
-    rows = np.clip(np.rint(res.y_px).astype(int), 0, mask.shape[0] - 1)
-    cols = np.clip(np.rint(res.x_px).astype(int), 0, mask.shape[1] - 1)
-    return frac[np.ix_(rows, cols)]
-
-
-def piv_error(
-    res: PIVResult, d_true: FloatArray, *, select: NDArray[np.bool_] | None = None
-) -> dict[str, float]:
-    """RMS and bias (px) of PIV vectors against the exact displacement at the same points.
-
-    ``select`` restricts the statistics (e.g. to windows entirely inside the region).
-    """
-    ok = res.valid & np.isfinite(d_true).all(axis=-1)
-    if select is not None:
-        ok &= select
-    if not ok.any():
-        return {"n_vectors": 0}
-    eu = res.u_px[ok] - d_true[..., 0][ok]
-    ev = res.v_px[ok] - d_true[..., 1][ok]
-    return {
-        "n_vectors": int(ok.sum()),
-        "rms_u_px": float(np.sqrt(np.mean(eu**2))),
-        "rms_v_px": float(np.sqrt(np.mean(ev**2))),
-        "rms_px": float(np.sqrt(np.mean(eu**2 + ev**2))),
-        "bias_u_px": float(eu.mean()),
-        "bias_v_px": float(ev.mean()),
-        "max_abs_px": float(np.max(np.hypot(eu, ev))),
-    }
-
-
 def reconstruct_fsss(
     run_dir: str | Path,
     settings: FSSSRunSettings = FSSSRunSettings(),
@@ -314,7 +259,7 @@ def reconstruct_fsss(
                             dx_mm=out.dx_mm, dy_mm=out.dy_mm)
         (tmp / "metrics.json").write_text(json.dumps(report, indent=2))
         if figures:
-            from reconstruct.figures import plot_height_and_error, plot_profiles
+            from fslab.reconstruct.figures import plot_height_and_error, plot_profiles
 
             h_plot = np.where(mask, out.elevation_mm, np.nan)
             title = f"FS-SS, {scene['name']}"

@@ -26,7 +26,7 @@ Coordinates and names (project convention)
   image, mapped to the pattern plane by the z = 0 calibration, measures).
   *Flat interface: δ_c = −h g(a_c) with g(a) = tan a − tan i_r(a),
   sin i_r = k sin a: the pattern appears shifted away from the camera.*
-* Sample position (``SamplePosition``, same names as ``reconstruct.fsss``):
+* Sample position (``SamplePosition``, same names as ``fslab.reconstruct.fsss``):
   where δ is reported on z = 0 — ``"reference"`` (at x_p, the pattern point:
   the thesis's construction of fig. 3.5), ``"measurement"`` (at X), or
   ``"midpoint"`` (at (x_p + X)/2: what a PIV with symmetric window

@@ -7,13 +7,13 @@ Pipeline (one call of :func:`piv`):
    pass correlates the undeformed images.
 2. Every later pass interpolates the previous displacement field to every
    pixel (bicubic spline), deforms both images symmetrically by ``∓d/2``
-   (:mod:`reconstruct._deform`), correlates the deformed windows
-   (:mod:`reconstruct._correlation`, all windows of a chunk in one FFT) and adds
+   (:mod:`fslab.reconstruct._deform`), correlates the deformed windows
+   (:mod:`fslab.reconstruct._correlation`, all windows of a chunk in one FFT) and adds
    the measured correction to the predictor at the grid point.
 3. After every pass: normalized median test (Westerweel & Scarano 2005,
    3 x 3, eps = 0.1 px, threshold 2) on the *correction* to the predictor,
    with a curvature check that keeps clean wave crests, and replacement of
-   outliers from their neighbours (:mod:`reconstruct._validation`).  The
+   outliers from their neighbours (:mod:`fslab.reconstruct._validation`).  The
    predictor of the next pass is smoothed by a 3 x 3 binomial filter (not
    between refinement passes).
 4. Refinement passes at the final window size until the RMS change of the
@@ -48,9 +48,14 @@ import numpy.typing as npt
 from numpy.lib.stride_tricks import sliding_window_view
 from tqdm.auto import tqdm
 
-from ._correlation import CorrelationMode, SubpixelMethod, correlate_windows, plane_shape
-from ._deform import GridInterpolant, binomial_smooth, deform_symmetric, prefilter
-from ._validation import fill_nan, iterative_median_test, replace_outliers
+from fslab.reconstruct._correlation import (
+    CorrelationMode,
+    SubpixelMethod,
+    correlate_windows,
+    plane_shape,
+)
+from fslab.reconstruct._deform import GridInterpolant, binomial_smooth, deform_symmetric, prefilter
+from fslab.reconstruct._validation import fill_nan, iterative_median_test, replace_outliers
 
 __all__ = [
     "PIVQualityError",
@@ -154,7 +159,7 @@ class PIVSettings:
         (3 = cubic, prefiltered once per image).  ``cv2.remap`` (INTER_CUBIC)
         is not offered there: its 1/32 px position quantisation and Keys kernel
         give a 5x larger shift-dependent bias (0.037 px vs 0.007 px, see
-        :mod:`reconstruct._deform`); order 5 cuts the B-spline's to 0.002 px
+        :mod:`fslab.reconstruct._deform`); order 5 cuts the B-spline's to 0.002 px
         at about twice the deformation cost.
     validation : {"normalized_median", "none"}
         Outlier detection after every pass.
@@ -169,7 +174,7 @@ class PIVSettings:
     median_curvature_check : bool
         Keep a flagged vector that lies on a smooth (cubic) line through its
         unflagged neighbours (see
-        :func:`reconstruct._validation.normalized_median_test`).  False gives
+        :func:`fslab.reconstruct._validation.normalized_median_test`).  False gives
         the published test unchanged, which on clean data flags the crests of
         waves with more than ~0.2 px neighbour-to-neighbour curvature.
     replace_outliers : bool

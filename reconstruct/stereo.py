@@ -1,6 +1,6 @@
 """Stereo-PIV synthetic Schlieren: pseudo vectors and the two height estimators.
 
-Pure array-in/array-out (no I/O); :mod:`reconstruct.stereo_run` is the edge.
+Pure array-in/array-out (no I/O); :mod:`fslab.reconstruct.stereo_run` is the edge.
 
 Pseudo vectors (thesis ch. 3.1.2, 3.2.2). Each camera c images the pattern
 through the interface; its PIV (reference without interface -> measurement)
@@ -56,18 +56,18 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from reconstruct.calibration import Mapping, image_to_object
-from reconstruct.fsss import integrate_gradient
-from reconstruct.piv import PIVResult
-from reconstruct.truth import sample_field
+from fslab.reconstruct.calibration import Mapping, image_to_object
+from fslab.reconstruct.correspondence import sample_field
+from fslab.reconstruct.integration import integrate_gradient
+from fslab.reconstruct.piv import PIVResult
 
 __all__ = [
     "PseudoVectors",
     "StereoStack",
     "apparent_flat_shift",
     "crossing_offset",
+    "depth_from_dz",
     "displacement_at_reference",
-    "height_from_dz",
     "pseudo_vectors",
     "ray_tangent",
     "slope_from_pseudo_vectors",
@@ -280,7 +280,7 @@ def slope_matrix(t_vec: FloatArray, stack: StereoStack, depth_mm: FloatArray | f
             + g_perp[..., None, None] * e_perp[..., :, None] * e_perp[..., None, :])
 
 
-def height_from_dz(
+def depth_from_dz(
     dz_mm: FloatArray,
     tangents: FloatArray,
     stack: StereoStack,
@@ -432,7 +432,7 @@ def stereo_heights(
         valid &= mask
     if not valid.any():
         raise ValueError("stereo: no valid pseudo vector (check the PIV and the mapping)")
-    depth = height_from_dz(pv.dz_mm, pv.tangent, stack)
+    depth = depth_from_dz(pv.dz_mm, pv.tangent, stack)
     depth = np.where(valid, depth, np.nan)
     elev_dz = _to_surface_grid(depth, pv, stack, depth) + stack.base_mm
     mean_depth = float(np.nanmean(depth))

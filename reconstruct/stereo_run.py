@@ -1,6 +1,6 @@
 """Stereo-PIV-SS on a run directory: calibration, PIV per camera, pseudo vectors, heights.
 
-I/O edge around :mod:`reconstruct.stereo`. Writes ``recon/stereo/`` atomically:
+I/O edge around :mod:`fslab.reconstruct.stereo`. Writes ``recon/stereo/`` atomically:
 ``height.npz`` (object grid, both estimators' elevations, the truth, dx, dy,
 dz, disparity), ``metrics.json`` (per estimator, against the exact surface),
 and figures (dx / dy / dz contour maps as the thesis's fig. 5.16, profiles and
@@ -18,13 +18,11 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from fslab.rundir import Run, atomic_dir, load_run
-from reconstruct.calibration import calibrate_run, local_scale_mm_per_px
-from reconstruct.fsss_run import piv_error, roi_mask, window_coverage
-from reconstruct.metrics import score
-from reconstruct.piv import PIVResult, PIVSettings, piv
-from reconstruct.scoring import true_height, wave_kind
-from reconstruct.stereo import (
+from fslab.reconstruct.calibration import calibrate_run, local_scale_mm_per_px
+from fslab.reconstruct.correspondence import displacement_between
+from fslab.reconstruct.metrics import score
+from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
+from fslab.reconstruct.stereo import (
     PseudoVectors,
     StereoStack,
     apparent_flat_shift,
@@ -32,7 +30,8 @@ from reconstruct.stereo import (
     ray_tangent,
     stereo_heights,
 )
-from reconstruct.truth import displacement_between
+from fslab.reconstruct.truth import piv_error, roi_mask, true_height, wave_kind, window_coverage
+from fslab.rundir import Run, atomic_dir, load_run
 
 __all__ = ["StereoRunSettings", "reconstruct_stereo", "stereo_stack_from_scene"]
 
@@ -243,7 +242,7 @@ def reconstruct_stereo(
         )
         (tmp / "metrics.json").write_text(json.dumps(report, indent=2, default=float))
         if figures:
-            from reconstruct.figures import plot_height_and_error, plot_profiles
+            from fslab.reconstruct.figures import plot_height_and_error, plot_profiles
 
             _contours(pv, tmp / "pseudo_vectors.png", f"Stereo-PIV-SS, {run.scene['name']}")
             for est in estimators:

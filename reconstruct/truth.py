@@ -1,270 +1,113 @@
-"""Exact image-to-image correspondence from per-pixel landing maps (the PIV truth).
+"""A run's exact truth where a method needs it: height on its grid, region, PIV error.
 
-Convention (used everywhere in fslab): for a *reference* image and a
-*measurement* image of the same pattern, a pattern point P seen at pixel q in
-the reference and at pixel p in the measurement has displacement
-
-    d = p - q   (px, u = column, v = row),
-
-and a PIV with symmetric window deformation reports d at the **midpoint**
-m = (p + q) / 2. :func:`correspondence` gives q(p) on the measurement pixel
-grid from the landing maps (where each pixel's central ray lands on the
-pattern plane, stored by the renderer in ``truth/<camera>.npz``), and
-:func:`displacement_at` samples d at arbitrary positions under either
-convention.
-
-Pure numpy/scipy: works on any pair of landing maps (rendered or modelled).
+Shared by every reconstruction method (FS-SS, Stereo-PIV-SS), so neither
+imports the other. Only runs that carry truth (rendered ones) are scored.
 """
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import map_coordinates
+from scipy.interpolate import RegularGridInterpolator
 
-__all__ = [
-    "Convention",
-    "correspondence",
-    "displacement_at",
-    "displacement_between",
-    "sample_field",
-]
+from fslab.reconstruct.piv import PIVResult
+from fslab.rundir import Run
 
 FloatArray = NDArray[np.float64]
-Convention = Literal["midpoint", "measurement", "reference"]
+
+__all__ = [
+    "piv_error",
+    "roi_mask",
+    "true_height",
+    "vector_errors",
+    "wave_kind",
+    "window_coverage",
+]
 
 
-class _FieldSpline:
-    """A (H, W, k) field prepared once for repeated spline sampling.
-
-    NaN cells are filled with their nearest valid value and the spline
-    coefficients are computed once (``scipy.ndimage.spline_filter``); samples
-    within ``nan_margin`` cells of a NaN cell come back NaN.
-    """
-
-    def __init__(self, field: FloatArray, order: int, nan_margin: int | None) -> None:
-        from scipy.ndimage import binary_dilation, distance_transform_edt, spline_filter
-
-        f = np.asarray(field, dtype=np.float64)
-        if f.ndim == 2:
-            f = f[..., None]
-        nan = np.asarray(~np.isfinite(f).all(axis=2), dtype=bool)
-        self.k = f.shape[2]
-        self.order = order
-        self.empty = bool(nan.all())
-        if self.empty:
-            return
-        if nan.any():
-            idx = distance_transform_edt(nan, return_distances=False, return_indices=True)
-            f = f[idx[0], idx[1]]
-        self.coeffs = [spline_filter(f[..., c], order=order) if order > 1 else f[..., c]
-                       for c in range(self.k)]
-        margin = order if nan_margin is None else nan_margin
-        if margin > 1 and nan.any():
-            nan = binary_dilation(nan, iterations=margin - 1)
-        self.nan = nan.astype(np.float64) if nan.any() else None
-
-    def __call__(self, u_px: FloatArray, v_px: FloatArray) -> FloatArray:
-        if self.empty:
-            return np.full((*np.shape(u_px), self.k), np.nan)
-        coords = [np.asarray(v_px, dtype=np.float64), np.asarray(u_px, dtype=np.float64)]
-        out = np.stack([map_coordinates(c, coords, order=self.order, mode="constant",
-                                        cval=np.nan, prefilter=False) for c in self.coeffs],
-                       axis=-1)
-        if self.nan is not None:
-            bad = map_coordinates(self.nan, coords, order=1, mode="constant", cval=1.0)
-            out[bad > 1e-9] = np.nan
-        return out
+def wave_kind(scene: dict[str, Any]) -> Literal["cosine", "circular", "none"]:
+    """Which wave fit the metrics use for a scene's interface."""
+    kind = scene["interface"].get("kind", "")
+    if kind == "cosine":
+        return "cosine"
+    if kind == "circular_ripple":
+        return "circular"
+    return "none"
 
 
-def sample_field(field: FloatArray, u_px: FloatArray, v_px: FloatArray, *, order: int = 1,
-                 nan_margin: int | None = None) -> FloatArray:
-    """Interpolate a (H, W, k) field at pixel positions (NaN outside or near NaN).
+def true_height(run: Run, x_mm: NDArray[np.float64], y_mm: NDArray[np.float64]
+                ) -> NDArray[np.float64]:
+    """Exact interface elevation (mm) at the grid ``y_mm`` x ``x_mm`` (cubic interpolation
+    of ``truth/height.npz``, sampled at the camera's pixel footprint; NaN outside it)."""
+    t = run.truth("height")
+    interp = RegularGridInterpolator((t["y_mm"], t["x_mm"]), t["height_mm"].astype(np.float64),
+                                     method="cubic", bounds_error=False, fill_value=np.nan)
+    yy, xx = np.meshgrid(y_mm, x_mm, indexing="ij")
+    return np.asarray(interp(np.stack([yy, xx], axis=-1)))
+
+
+def roi_mask(truth: dict[str, NDArray[Any]], *, erode_px: int = 2) -> NDArray[np.bool_]:
+    """Pixels seen through the interface's top face in both images (eroded).
 
     Parameters
     ----------
-    field : ndarray, shape (H, W, k)
-    u_px, v_px : ndarray
-        Column and row positions (pixel centres at integers).
-    order : int
-        Spline order (1 = bilinear).
-    nan_margin : int, optional
-        Samples within this many cells of a NaN cell are NaN (default
-        ``order``, the spline's reach). NaN cells are filled with their nearest
-        valid value before the spline prefilter, so a smaller margin only
-        extrapolates smoothly near the edge.
-
-    Returns
-    -------
-    ndarray, shape u_px.shape + (k,)
+    truth : dict
+        ``truth/<camera>.npz`` of a run (``valid``, ``landing_flatref_mm``).
+    erode_px : int
+        Erosion, so that windows do not straddle the slab's edge.
     """
-    return _FieldSpline(field, order, nan_margin)(u_px, v_px)
+    from scipy.ndimage import binary_erosion
+
+    m = truth["valid"] & np.isfinite(truth["landing_flatref_mm"]).all(axis=-1)
+    return np.asarray(binary_erosion(m, iterations=erode_px), dtype=bool) if erode_px else m
 
 
-def correspondence(
-    landing_ref_mm: FloatArray,
-    landing_meas_mm: FloatArray,
-    *,
-    max_iter: int = 20,
-    tol_px: float = 1e-6,
-) -> FloatArray:
-    """Reference pixel q(p) seeing the pattern point that measurement pixel p sees.
+def window_coverage(mask: NDArray[np.bool_], res: PIVResult) -> FloatArray:
+    """Fraction of each final PIV window (at its grid point) inside ``mask``."""
+    from scipy.ndimage import uniform_filter
 
-    Solves ``landing_ref(q) = landing_meas(p)`` for every measurement pixel by
-    Newton iterations on the bilinearly interpolated reference landing map
-    (its Jacobian from central differences), started from the pixel itself
-    shifted by the first-order estimate.
+    h, w = res.settings.window_px
+    frac = uniform_filter(mask.astype(np.float64), size=(h, w), mode="constant", cval=0.0)
+    rows = np.clip(np.rint(res.y_px).astype(int), 0, mask.shape[0] - 1)
+    cols = np.clip(np.rint(res.x_px).astype(int), 0, mask.shape[1] - 1)
+    return frac[np.ix_(rows, cols)]
 
-    Parameters
-    ----------
-    landing_ref_mm, landing_meas_mm : ndarray, shape (H, W, 2)
-        Landing points (x, y) in mm of the central ray of each pixel of the
-        reference and the measurement camera views (NaN where invalid).
-    max_iter : int
-    tol_px : float
-        Convergence of the Newton step.
 
-    Returns
-    -------
-    ndarray, shape (H, W, 2)
-        q = (u, v) in px (NaN where no solution within the reference image).
+def vector_errors(u_px: FloatArray, v_px: FloatArray, u_true_px: FloatArray,
+                  v_true_px: FloatArray, *, select: NDArray[np.bool_] | None = None
+                  ) -> dict[str, float]:
+    """RMS, bias and largest error (px) of vectors against the exact ones at the same points.
+
+    Points where either is not finite, or outside ``select``, are left out;
+    ``n_vectors`` counts the points used.
     """
-    ref = np.asarray(landing_ref_mm, dtype=np.float64)
-    target = np.asarray(landing_meas_mm, dtype=np.float64)
-    h, w, _ = ref.shape
-    # Jacobian of the reference map d(x, y)/d(u, v), per pixel
-    jac = np.empty((h, w, 2, 2))
-    jac[..., 0] = np.gradient(ref, axis=1)  # d/du
-    jac[..., 1] = np.gradient(ref, axis=0)  # d/dv
-    v0, u0 = np.mgrid[0:h, 0:w].astype(np.float64)
-    q = np.stack([u0, v0], axis=-1)
-    for _ in range(max_iter):
-        lq = sample_field(ref, q[..., 0], q[..., 1])
-        jq = sample_field(jac.reshape(h, w, 4), q[..., 0], q[..., 1]).reshape(h, w, 2, 2)
-        r = target - lq
-        with np.errstate(invalid="ignore"):
-            det = jq[..., 0, 0] * jq[..., 1, 1] - jq[..., 0, 1] * jq[..., 1, 0]
-            du = (jq[..., 1, 1] * r[..., 0] - jq[..., 0, 1] * r[..., 1]) / det
-            dv = (-jq[..., 1, 0] * r[..., 0] + jq[..., 0, 0] * r[..., 1]) / det
-        step = np.stack([du, dv], axis=-1)
-        q = q + step
-        finite = np.isfinite(step).all(axis=2)
-        if not finite.any() or np.nanmax(np.abs(step[finite])) < tol_px:
-            break
-    return q
+    ok = (np.isfinite(u_px) & np.isfinite(v_px) & np.isfinite(u_true_px)
+          & np.isfinite(v_true_px))
+    if select is not None:
+        ok &= select
+    if not ok.any():
+        return {"n_vectors": 0}
+    eu = (u_px - u_true_px)[ok]
+    ev = (v_px - v_true_px)[ok]
+    return {
+        "n_vectors": int(ok.sum()),
+        "rms_u_px": float(np.sqrt(np.mean(eu**2))),
+        "rms_v_px": float(np.sqrt(np.mean(ev**2))),
+        "rms_px": float(np.sqrt(np.mean(eu**2 + ev**2))),
+        "bias_u_px": float(eu.mean()),
+        "bias_v_px": float(ev.mean()),
+        "max_abs_px": float(np.max(np.hypot(eu, ev))),
+    }
 
 
-def displacement_at(
-    q_of_p: FloatArray,
-    u_px: FloatArray,
-    v_px: FloatArray,
-    *,
-    convention: Convention = "midpoint",
-    max_iter: int = 30,
-    order: int = 3,
-) -> FloatArray:
-    """Exact displacement d = p - q at given positions.
+def piv_error(
+    res: PIVResult, d_true: FloatArray, *, select: NDArray[np.bool_] | None = None
+) -> dict[str, float]:
+    """:func:`vector_errors` of the valid PIV vectors against ``d_true`` (..., 2) px.
 
-    Parameters
-    ----------
-    q_of_p : ndarray, shape (H, W, 2)
-        Output of :func:`correspondence` on the measurement pixel grid.
-    u_px, v_px : ndarray
-        Where to sample (e.g. the PIV grid).
-    convention : {"midpoint", "measurement", "reference"}
-        ``"midpoint"``: the d whose midpoint (p + q)/2 is at (u, v) (symmetric
-        window deformation); ``"measurement"``: p at (u, v); ``"reference"``:
-        q at (u, v).
-    order : int
-        Interpolation order of the pixel field (3: cubic spline).
-
-    Returns
-    -------
-    ndarray, shape u_px.shape + (2,)
-        (du, dv) in px; NaN where undefined.
+    ``select`` restricts the statistics (e.g. to windows entirely inside the region).
     """
-    h, w, _ = q_of_p.shape
-    v0, u0 = np.mgrid[0:h, 0:w].astype(np.float64)
-    d_field = np.stack([u0, v0], axis=-1) - q_of_p
-    m = np.stack([np.asarray(u_px, np.float64), np.asarray(v_px, np.float64)], axis=-1)
-    if convention == "measurement":
-        return sample_field(d_field, m[..., 0], m[..., 1], order=order)
-    frac = {"midpoint": 0.5, "reference": 1.0}[convention]
-    # p = m + frac * d(p): fixed point, contracting while frac |grad d| < 1
-    p = m.copy()
-    for _ in range(max_iter):
-        d = sample_field(d_field, p[..., 0], p[..., 1], order=order)
-        p_new = m + frac * d
-        if np.nanmax(np.abs(p_new - p), initial=0.0) < 1e-7:
-            p = p_new
-            break
-        p = p_new
-    return sample_field(d_field, p[..., 0], p[..., 1], order=order)
-
-
-def _jacobian_field(landing: FloatArray) -> FloatArray:
-    """d(x, y)/d(u, v) per pixel, flattened to (H, W, 4): xu, yu, xv, yv."""
-    return np.concatenate([np.gradient(landing, axis=1), np.gradient(landing, axis=0)], axis=-1)
-
-
-def displacement_between(
-    landing_ref_mm: FloatArray,
-    landing_meas_mm: FloatArray,
-    u_px: FloatArray,
-    v_px: FloatArray,
-    *,
-    convention: Convention = "midpoint",
-    max_iter: int = 30,
-    tol_px: float = 1e-7,
-) -> FloatArray:
-    """Exact displacement d = p - q at given points only (no full-field inversion).
-
-    Newton's method on F(d) = landing_meas(p) - landing_ref(q) = 0 with
-    (p, q) = (m + d/2, m - d/2) for ``"midpoint"``, (m, m - d) for
-    ``"measurement"`` and (m + d, m) for ``"reference"``; the landing maps and
-    their Jacobians are interpolated with cubic splines. Costs a few
-    interpolations per point instead of inverting the whole pixel map, so it
-    serves 2048^2 images.
-
-    Parameters
-    ----------
-    landing_ref_mm, landing_meas_mm : ndarray, shape (H, W, 2)
-    u_px, v_px : ndarray
-        Where the displacement is wanted.
-    convention : {"midpoint", "measurement", "reference"}
-
-    Returns
-    -------
-    ndarray, shape u_px.shape + (2,)
-    """
-    wp, wq = {"midpoint": (0.5, -0.5), "measurement": (0.0, -1.0),
-              "reference": (1.0, 0.0)}[convention]
-    ref = np.asarray(landing_ref_mm, np.float64)
-    meas = np.asarray(landing_meas_mm, np.float64)
-    # one spline each (map and Jacobian), prepared once: 4 Mpx fields are not re-filtered
-    s_ref = _FieldSpline(np.concatenate([ref, _jacobian_field(ref)], axis=-1), 3, None)
-    s_meas = _FieldSpline(np.concatenate([meas, _jacobian_field(meas)], axis=-1), 3, None)
-    m = np.stack([np.asarray(u_px, np.float64), np.asarray(v_px, np.float64)], axis=-1)
-    shape = m.shape
-    m = m.reshape(-1, 2)
-    d = np.zeros_like(m)
-    for _ in range(max_iter):
-        p = m + wp * d
-        q = m + wq * d
-        sp = s_meas(p[:, 0], p[:, 1])
-        sq = s_ref(q[:, 0], q[:, 1])
-        lp, jp = sp[:, :2], sp[:, 2:].reshape(-1, 2, 2)
-        lq, jq = sq[:, :2], sq[:, 2:].reshape(-1, 2, 2)
-        f = lp - lq
-        # dF/dd = wp J_meas(p) - wq J_ref(q); J[:, :, 0] = d/du, J[:, :, 1] = d/dv
-        jac = wp * np.transpose(jp, (0, 2, 1)) - wq * np.transpose(jq, (0, 2, 1))
-        with np.errstate(invalid="ignore"):
-            step = np.linalg.solve(np.where(np.isfinite(jac), jac, np.eye(2)),
-                                   np.where(np.isfinite(f), -f, np.nan)[:, :, None])[:, :, 0]
-        d = d + step
-        finite = np.isfinite(step).all(axis=1)
-        if not finite.any() or np.max(np.abs(step[finite])) < tol_px:
-            break
-    return d.reshape(shape)
+    keep = res.valid if select is None else res.valid & select
+    return vector_errors(res.u_px, res.v_px, d_true[..., 0], d_true[..., 1], select=keep)

@@ -1,16 +1,16 @@
 """fslab.render: Mitsuba 3 scenes of refractive interfaces over a backlit dot pattern.
 
-Mitsuba is imported lazily (on the first render), through :mod:`render.backend`,
+Mitsuba is imported lazily (on the first render), through :mod:`fslab.render.backend`,
 which picks the variant and the libLLVM for Dr.Jit's CPU backend.
 """
 
-from render.backend import BackendError, find_libllvm, select_variant
-from render.mesh import MeshPart, build_plate, build_slab, mesh_error
-from render.patterns import CalibrationTarget, Checkerboard, RandomDots, pattern_from_config
-from render.run import render_run
-from render.scene import Scene, apply_overrides, load_scene, scene_from_dict
-from render.surfaces import SURFACE_KINDS, Surface, surface_from_config
-from render.trace import trace_camera, trace_rays
+from fslab.render.backend import BackendError, find_libllvm, select_variant
+from fslab.render.mesh import MeshPart, build_plate, build_slab, mesh_error
+from fslab.render.patterns import CalibrationTarget, Checkerboard, RandomDots, pattern_from_config
+from fslab.render.run import render_run
+from fslab.render.scene import Scene, apply_overrides, load_scene, scene_from_dict
+from fslab.render.surfaces import SURFACE_KINDS, Surface, surface_from_config
+from fslab.render.trace import trace_camera, trace_rays
 
 __all__ = [
     "SURFACE_KINDS",

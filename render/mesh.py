@@ -1,7 +1,7 @@
 """Triangle meshes of interface slabs and flat plates, as plain arrays.
 
 A refracting layer is rendered as a solid whose top is the interface height
-field (:mod:`render.surfaces`), with vertical side walls and, optionally, a
+field (:mod:`fslab.render.surfaces`), with vertical side walls and, optionally, a
 flat bottom.  This module builds those meshes as numpy arrays
 (:class:`MeshPart`, one Mitsuba shape each); wrapping them into Mitsuba
 shapes happens elsewhere.  Nothing here imports Mitsuba.
@@ -55,7 +55,7 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:
     import trimesh
 
-    from render.surfaces import Surface
+    from fslab.render.surfaces import Surface
 
 __all__ = [
     "MAX_VERTICES_PER_SIDE",

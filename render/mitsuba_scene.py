@@ -1,12 +1,12 @@
 """Assemble Mitsuba scenes: the emissive pattern plane and the dielectric slab meshes.
 
-All Mitsuba-specific construction lives here and in :mod:`render.tracer`.
+All Mitsuba-specific construction lives here and in :mod:`fslab.render.tracer`.
 
 - The backlit pattern is a one-sided ``rectangle`` at z = ``pattern_z_mm``
   (normal +z) with an ``area`` emitter whose radiance is a ``bitmap`` texture
   (``raw``, bilinear, clamped). Bitmap row 0 is the lowest y, matching
-  :mod:`render.patterns` (checked in the tests through the calibration marker).
-- The interface is the top of a slab mesh from :func:`render.mesh.build_slab`
+  :mod:`fslab.render.patterns` (checked in the tests through the calibration marker).
+- The interface is the top of a slab mesh from :func:`fslab.render.mesh.build_slab`
   with analytic vertex normals; walls have split vertices. A solid resting on
   the pattern has no bottom face (DESIGN.md trap 1): its rays reach the
   emitter from inside the dielectric. In the tank the liquid's bottom is the
@@ -24,10 +24,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab.camera import PinholeCamera
-from render.backend import mitsuba
-from render.mesh import MeshPart, build_plate, build_slab
-from render.scene import StackConfig
-from render.surfaces import Surface
+from fslab.render.backend import mitsuba
+from fslab.render.mesh import MeshPart, build_plate, build_slab
+from fslab.render.scene import StackConfig
+from fslab.render.surfaces import Surface
 
 __all__ = ["build_scene", "mesh_parts", "perspective_sensor"]
 

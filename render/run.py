@@ -1,6 +1,6 @@
 """Render a scene into a run directory: images per camera, exact truth, manifest.
 
-This is the I/O edge of :mod:`render`: it rasterises the pattern, builds the
+This is the I/O edge of :mod:`fslab.render`: it rasterises the pattern, builds the
 Mitsuba scenes, renders every image of every camera, traces the exact truth,
 cross-checks the mesh render against it, and writes the run atomically.
 """
@@ -19,15 +19,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab.camera import PinholeCamera
+from fslab.render.backend import mitsuba, select_variant
+from fslab.render.mesh import mesh_error
+from fslab.render.mitsuba_scene import build_scene, mesh_parts, perspective_sensor
+from fslab.render.scene import Scene
+from fslab.render.sensor import apply_sensor
+from fslab.render.surfaces import Surface
+from fslab.render.trace import trace_camera
+from fslab.render.tracer import render_geometric
 from fslab.rundir import IMAGE_NAMES, RunWriter
-from render.backend import mitsuba, select_variant
-from render.mesh import mesh_error
-from render.mitsuba_scene import build_scene, mesh_parts, perspective_sensor
-from render.scene import Scene
-from render.sensor import apply_sensor
-from render.surfaces import Surface
-from render.trace import trace_camera
-from render.tracer import render_geometric
 
 __all__ = ["ImageJob", "mesh_check", "render_images", "render_run"]
 
@@ -251,7 +251,7 @@ def render_run(
     images : sequence of str
         Subset of :data:`fslab.rundir.IMAGE_NAMES`.
     variant : str, optional
-        Mitsuba variant (default: automatic, see :mod:`render.backend`).
+        Mitsuba variant (default: automatic, see :mod:`fslab.render.backend`).
     overwrite : bool
         Replace an existing run.
     progress : bool

@@ -34,9 +34,9 @@ from typing import Any, Literal, get_args
 import numpy as np
 
 from fslab.camera import PinholeCamera, look_at_rotation
+from fslab.render.patterns import CalibrationTarget, Pattern, pattern_from_config
+from fslab.render.surfaces import Surface, surface_from_config
 from fslab.tomlfile import parse_toml_value, read_toml
-from render.patterns import CalibrationTarget, Pattern, pattern_from_config
-from render.surfaces import Surface, surface_from_config
 
 __all__ = [
     "CalibrationSetup",
@@ -159,7 +159,7 @@ class CalibrationSetup:
     ----------
     shift_mm : float
         Height of the second target plane (the thesis shift plate: 1.87 mm).
-    rows, cols, dot_diameter_mm, pitch_mm : see :class:`render.patterns.CalibrationTarget`.
+    rows, cols, dot_diameter_mm, pitch_mm : see :class:`fslab.render.patterns.CalibrationTarget`.
     """
 
     shift_mm: float = 1.87

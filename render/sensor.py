@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from render.scene import SensorSettings
+from fslab.render.scene import SensorSettings
 
 __all__ = ["apply_sensor"]
 

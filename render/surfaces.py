@@ -6,7 +6,7 @@ pattern plane at z = 0, the origin at the centre of the field of view, lengths
 in millimetres and angles in degrees.  A :class:`Surface` gives heights, exact
 analytic gradients, its nominal mean level (for the flat-interface reference
 image), its height range and a curvature bound over a centred footprint (used
-by :mod:`render.mesh` to choose the tessellation).
+by :mod:`fslab.render.mesh` to choose the tessellation).
 
 Kinds (``SURFACE_KINDS``, built from scene files with :func:`surface_from_config`):
 
@@ -284,7 +284,7 @@ class Surface(ABC):
 
         This is ``max |∂²h/∂u²|`` over all unit directions u, so it also bounds
         each of ``|h_xx|``, ``|h_yy|`` and ``|h_xy|``.  ``inf`` where h has a
-        kink (e.g. a cone tip).  Used by :func:`render.mesh.build_slab` to
+        kink (e.g. a cone tip).  Used by :func:`fslab.render.mesh.build_slab` to
         choose the grid spacing.
         """
 

@@ -4,7 +4,7 @@ This is the ground truth: it never looks at the mesh. A ray from the camera
 is intersected with the analytic height field z = h(x, y) by a safeguarded
 Newton iteration, refracted with the analytic normal, then refracted through
 the flat faces of the stack (glass plate, air gap) down to the pattern plane
-z = 0. The mesh render is checked against it (see ``render.run``).
+z = 0. The mesh render is checked against it (see ``fslab.render.run``).
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab.camera import PinholeCamera
-from render.scene import StackConfig
-from render.surfaces import Surface
+from fslab.render.scene import StackConfig
+from fslab.render.surfaces import Surface
 
 __all__ = ["TraceResult", "intersect_height_field", "refract", "trace_camera", "trace_rays"]
 

@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab.camera import PinholeCamera
-from render.backend import mitsuba
+from fslab.render.backend import mitsuba
 
 __all__ = ["pixel_offsets", "render_geometric", "trace_batch"]
 

@@ -8,8 +8,8 @@ from typing import Any
 
 import pytest
 
-from benchmarks.derive_thresholds import DeriveSettings, derive_block, main, round_up_2sig
-from benchmarks.report import load_thresholds
+from fslab.benchmarks.derive_thresholds import DeriveSettings, derive_block, main, round_up_2sig
+from fslab.benchmarks.report import load_thresholds
 
 
 def _row(case: str, kind: str, method: str, estimator: str = "-", status: str = "ok",

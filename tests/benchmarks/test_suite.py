@@ -18,10 +18,11 @@ from typing import Any
 
 import pytest
 
-from benchmarks import cli_bench, suite
-from benchmarks.cases import METRIC_KEYS
-from benchmarks.report import CSV_COLUMNS, check, load_thresholds, write_report
-from benchmarks.suite import BenchCase, get_suite, run_suite
+from fslab.benchmarks import suite
+from fslab.benchmarks.cases import METRIC_KEYS
+from fslab.benchmarks.report import CSV_COLUMNS, check, load_thresholds, write_report
+from fslab.benchmarks.suite import BenchCase, get_suite, run_suite
+from fslab.cli import main as fslab_main
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -243,15 +244,15 @@ def test_cli_check_exit_codes(tiny: Any, tmp_path: Path, monkeypatch: pytest.Mon
     strict = _write(tmp_path / "strict.toml", '[quick.wave_ory_a10.fsss]\n'
                     'amplitude_error_rel_pct = 1e-9\n')
     args = [*common, "--only", "wave_ory_a10"]
-    assert cli_bench.main([*args, "--thresholds", str(good)]) == 0
+    assert fslab_main(["bench", *args, "--thresholds", str(good)]) == 0
     capsys.readouterr()
-    assert cli_bench.main([*args, "--thresholds", str(strict)]) == 1
+    assert fslab_main(["bench", *args, "--thresholds", str(strict)]) == 1
     err = capsys.readouterr().err
     assert "wave_ory_a10 fsss amplitude_error_rel_pct" in err and "check failed" in err
     doc = json.loads((out / "results.json").read_text())
     assert doc["check"]["passed"] is False and "--check" in doc["command"]
 
-    assert cli_bench.main([*common, "--only", "bad_index", "--thresholds", str(good)]) == 1
+    assert fslab_main(["bench", *common, "--only", "bad_index", "--thresholds", str(good)]) == 1
     err = capsys.readouterr().err
     assert "bad_index stereo status: failed: render: ValueError: stack.index=0.5" in err
 
@@ -259,9 +260,9 @@ def test_cli_check_exit_codes(tiny: Any, tmp_path: Path, monkeypatch: pytest.Mon
                  [*common, "--only", "bad_index", "--thresholds", str(tmp_path / "no.toml")],
                  [*common, "--only", "bad_index", "--thresholds",
                   str(_write(tmp_path / "bad.toml", '[quick.wave_ory_a10.fsss]\nfoo = 1\n'))]):
-        assert cli_bench.main(argv) == 2
+        assert fslab_main(["bench", *argv]) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("fslab bench: error:") and "\n" not in err
     with pytest.raises(SystemExit) as info:
-        cli_bench.main(["--jobs", "0"])
+        fslab_main(["bench", "--jobs", "0"])
     assert info.value.code == 2

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from benchmarks.cases import CaseSpec, run_case
-from benchmarks.sweep import (
+from fslab.benchmarks.cases import CaseSpec, run_case
+from fslab.benchmarks.sweep import (
     expand_cases,
     load_spec,
     read_table,
@@ -146,7 +146,10 @@ def test_bad_spec_is_one_line_value_error(data: dict[str, Any], needle: str) -> 
 
 def test_cli_bad_spec_exits_2_with_one_line(tmp_path: Path,
                                             capsys: pytest.CaptureFixture[str]) -> None:
-    from benchmarks.cli_sweep import main
+    from fslab.cli import main as fslab_main
+
+    def main(argv: list[str]) -> int:
+        return fslab_main(["sweep", *argv])
 
     path = _spec(tmp_path, '[sweep]\nname = "x"\nscene = "plexiglas_wave_orx"\n'
                            '[[axis]]\nfield = "interface.amplitude_mm"\nvalues = [-1]\n')
@@ -261,7 +264,7 @@ def test_retry_failed_reruns_only_failed_cases(tiny_sweep: dict[str, Any],
 
 
 def test_dataset_export_and_loader(tiny_sweep: dict[str, Any], tmp_path: Path) -> None:
-    from benchmarks.dataset import export_sweep_dataset, load_dataset
+    from fslab.benchmarks.dataset import export_sweep_dataset, load_dataset
 
     info = export_sweep_dataset(tiny_sweep["out"], tmp_path / "ds", progress=False)
     assert info.n_samples == 3  # k = 2 never rendered (its worker died)

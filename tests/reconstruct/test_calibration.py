@@ -18,8 +18,7 @@ import numpy as np
 import pytest
 
 from fslab.camera import PinholeCamera, look_at_rotation
-from fslab.rundir import Run, load_run
-from reconstruct.calibration import (
+from fslab.reconstruct.calibration import (
     CalibrationError,
     CalibrationOptions,
     DotDetection,
@@ -37,7 +36,8 @@ from reconstruct.calibration import (
     mapping_from_dict,
     soloff_terms,
 )
-from render.patterns import CalibrationTarget
+from fslab.render.patterns import CalibrationTarget
+from fslab.rundir import Run, load_run
 
 SHIFT_MM = 1.87
 PITCH_MM = 2.5
@@ -57,8 +57,8 @@ def _scene_dict(**kw):
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory) -> Run:
-    from render.run import render_run
-    from render.scene import scene_from_dict
+    from fslab.render.run import render_run
+    from fslab.render.scene import scene_from_dict
 
     out = tmp_path_factory.mktemp("calib") / "run"
     render_run(scene_from_dict(_scene_dict()), out, images=["calib_z0", "calib_z1", "reference"],
@@ -69,9 +69,9 @@ def run(tmp_path_factory) -> Run:
 @pytest.fixture(scope="module")
 def render_target():
     """``f(target, camera, z_mm) -> image``: the target alone at height z, 16 spp."""
-    from render.backend import select_variant
-    from render.mitsuba_scene import build_scene
-    from render.tracer import render_geometric
+    from fslab.render.backend import select_variant
+    from fslab.render.mitsuba_scene import build_scene
+    from fslab.render.tracer import render_geometric
 
     select_variant(None)
     cache: dict[int, np.ndarray] = {}

@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from reconstruct.fsss import (
+from fslab.reconstruct.fsss import (
     FSSSGeometry,
-    IntegrationMethod,
     Layer,
     SamplePosition,
     _forward_displacement,
@@ -19,9 +18,9 @@ from reconstruct.fsss import (
     equivalent_height_mm,
     fsss_height,
     gradient_from_displacement,
-    integrate_gradient,
 )
-from reconstruct.metrics import score
+from fslab.reconstruct.integration import IntegrationMethod, integrate_gradient
+from fslab.reconstruct.metrics import score
 
 PLEXI = FSSSGeometry(mean_height_mm=20.0, index_liquid=1.49)  # thesis Plexiglas wave
 TANK_LAYERS = (Layer(7.6, 1.0), Layer(5.0, 1.52))  # air gap, tank glass

@@ -7,9 +7,9 @@ import json
 import pytest
 
 from fslab.cli import main
-from reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
-from render.run import render_run
-from render.scene import scene_from_dict
+from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
+from fslab.render.run import render_run
+from fslab.render.scene import scene_from_dict
 from tests.render._scenes import small_scene_dict
 
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reconstruct.figures import plot_height_and_error, plot_profiles
-from reconstruct.metrics import fit_circular_wave, fit_sinusoid, score, sections
+from fslab.reconstruct.figures import plot_height_and_error, plot_profiles
+from fslab.reconstruct.metrics import fit_circular_wave, fit_sinusoid, score, sections
 
 X = np.arange(-50.0, 50.0, 1.0) + 0.5
 Y = np.arange(-10.0, 10.0, 1.0) + 0.5

@@ -1,4 +1,4 @@
-"""Tests of reconstruct.models2d: every model against the numerical 2-D ray trace.
+"""Tests of fslab.reconstruct.models2d: every model against the numerical 2-D ray trace.
 
 Tolerances follow each model's approximation order (paraxial ∝ 1/H on the axis
 and (x/H)² across the field, small angle ∝ α², first-order transfer ∝ (Aκ)²),
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from reconstruct.models2d import (
+from fslab.reconstruct.models2d import (
     Camera2D,
     StereoFactors,
     Surface2D,

@@ -7,8 +7,8 @@ import sys
 
 
 def test_reconstruct_imports_without_mitsuba() -> None:
-    code = ("import sys, reconstruct, reconstruct.fsss_run, fslab.rundir; "
-            "bad = [m for m in ('mitsuba', 'drjit', 'render') if m in sys.modules]; "
+    code = ("import sys, fslab.reconstruct, fslab.reconstruct.fsss_run, fslab.rundir; "
+            "bad = [m for m in ('mitsuba', 'drjit', 'fslab.render') if m in sys.modules]; "
             "print(bad); sys.exit(1 if bad else 0)")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=False)

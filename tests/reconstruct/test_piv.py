@@ -1,6 +1,6 @@
 """PIV displacement engine against analytic ground truth.
 
-Images are exact renders of Gaussian dots (``_synthetic.py``; e⁻² diameter
+Images are exact renders of Gaussian dots (:mod:`fslab.benchmarks.synthetic`; e⁻² diameter
 4 sigma = 3.6 px, ~0.06 dots/px², no noise) with a known displacement in the
 midpoint convention, so the truth at a grid point is the imposed field there.
 
@@ -23,44 +23,24 @@ Where the tolerances come from
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
-import sys
 import warnings
 from collections.abc import Callable
-from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 import pytest
 from numpy.lib.stride_tricks import sliding_window_view
 
-from reconstruct._correlation import correlate_windows
-from reconstruct._deform import GridInterpolant, binomial_smooth
-from reconstruct._validation import (
+from fslab.benchmarks import synthetic as syn
+from fslab.reconstruct._correlation import correlate_windows
+from fslab.reconstruct._deform import GridInterpolant, binomial_smooth
+from fslab.reconstruct._validation import (
     directional_estimates,
     fill_nan,
     iterative_median_test,
     normalized_median_test,
     replace_outliers,
 )
-from reconstruct.piv import PIVQualityError, PIVResult, PIVSettings, piv, piv_grid
-
-
-def _load_synthetic() -> ModuleType:
-    # Loaded by path under a unique name: tests/ is not a package and other test
-    # folders may hold a helper of the same name.
-    name = "fslab_tests_reconstruct_synthetic"
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name("_synthetic.py"))
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-syn = _load_synthetic()
+from fslab.reconstruct.piv import PIVQualityError, PIVResult, PIVSettings, piv, piv_grid
 
 
 def _rms(a: np.ndarray) -> float:

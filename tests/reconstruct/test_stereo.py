@@ -8,13 +8,18 @@ import numpy as np
 import pytest
 
 from fslab.camera import PinholeCamera, look_at_rotation
-from reconstruct.calibration import ExactMapping, image_to_object
-from reconstruct.models2d import Camera2D, Surface2D, amplitude_ratio_exact, apparent_displacement
-from reconstruct.piv import PIVResult, PIVSettings
-from reconstruct.stereo import (
+from fslab.reconstruct.calibration import ExactMapping, image_to_object
+from fslab.reconstruct.models2d import (
+    Camera2D,
+    Surface2D,
+    amplitude_ratio_exact,
+    apparent_displacement,
+)
+from fslab.reconstruct.piv import PIVResult, PIVSettings
+from fslab.reconstruct.stereo import (
     StereoStack,
     apparent_flat_shift,
-    height_from_dz,
+    depth_from_dz,
     pseudo_vectors,
     slope_matrix,
 )
@@ -90,20 +95,20 @@ def test_height_from_dz_inverts_the_flat_model() -> None:
             d1 = apparent_flat_shift(t[0], stack, depth)[..., 0]
             d2 = apparent_flat_shift(t[1], stack, depth)[..., 0]
             dz = -(d1 - d2) / (t[0][..., 0] - t[1][..., 0])
-            np.testing.assert_allclose(height_from_dz(dz, t, stack), depth, rtol=1e-12)
+            np.testing.assert_allclose(depth_from_dz(dz, t, stack), depth, rtol=1e-12)
     # thesis eq. 4.6: h = dz tan a / (tan a - tan r) for one layer, symmetric
     a = math.radians(10.0)
     r = math.asin(math.sin(a) / 1.49)
     t = np.array([[[math.tan(a), 0.0]], [[-math.tan(a), 0.0]]])
-    h = height_from_dz(np.array([[6.0]]), t, StereoStack(1.49))
+    h = depth_from_dz(np.array([[6.0]]), t, StereoStack(1.49))
     assert h[0, 0] == pytest.approx(6.0 * math.tan(a) / (math.tan(a) - math.tan(r)), rel=1e-12)
 
 
 # ---------------------------------------------------------------- end to end (rendered)
 
 def _render(tmp_path_factory, iface):
-    from render.run import render_run
-    from render.scene import scene_from_dict
+    from fslab.render.run import render_run
+    from fslab.render.scene import scene_from_dict
     from tests.render._scenes import small_scene_dict
 
     d = small_scene_dict(iface, resolution=256, index=1.49, spp=4)
@@ -129,7 +134,7 @@ def orx_run(tmp_path_factory):
 
 @pytest.mark.parametrize("calibration", ["exact", "pinhole", "soloff"])
 def test_flat_slab_mean_height(flat_run, calibration: str) -> None:
-    from reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
+    from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
 
     rep = reconstruct_stereo(flat_run, StereoRunSettings(window_px=(24, 24),
                                                          calibration=calibration),
@@ -148,7 +153,7 @@ def test_flat_slab_mean_height(flat_run, calibration: str) -> None:
 
 
 def test_orx_wave_amplitude_reversal_matches_2d_model(orx_run) -> None:
-    from reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
+    from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
 
     rep = reconstruct_stereo(orx_run, StereoRunSettings(window_px=(24, 24), calibration="exact"),
                              progress=False, figures=False)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from render.scene import Scene, scene_from_dict
+from fslab.render.scene import Scene, scene_from_dict
 
 #: Pixel pitch that gives 0.1 mm/px on the pattern at 1600 mm with f = 200 mm
 #: (the pinhole image distance is f D / (D - f) = 228.57 mm, magnification 1/7).

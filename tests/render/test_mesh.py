@@ -1,4 +1,4 @@
-"""Tests for render.mesh: slab and plate meshes for the renderer."""
+"""Tests for fslab.render.mesh: slab and plate meshes for the renderer."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from render.mesh import (
+from fslab.render.mesh import (
     MAX_VERTICES_PER_SIDE,
     MeshPart,
     build_plate,
@@ -16,7 +16,7 @@ from render.mesh import (
     mesh_error,
     to_trimesh,
 )
-from render.surfaces import CircularRipple, Cosine, Flat, SphericalCap, Surface
+from fslab.render.surfaces import CircularRipple, Cosine, Flat, SphericalCap, Surface
 
 WAVE = Cosine(20.0, 0.5, 20.0)  # the thesis Plexiglas wave, OrX
 

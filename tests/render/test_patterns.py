@@ -1,4 +1,4 @@
-"""Tests of render.patterns against analytic truth."""
+"""Tests of fslab.render.patterns against analytic truth."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pytest
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from render import patterns
-from render.patterns import (
+from fslab.render import patterns
+from fslab.render.patterns import (
     PATTERN_KINDS,
     CalibrationTarget,
     Checkerboard,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fslab.render.run import render_run
+from fslab.render.trace import trace_camera
 from fslab.rundir import load_run
-from render.run import render_run
-from render.trace import trace_camera
 from tests.render._scenes import small_scene
 
 THICKNESS_MM = 5.0
@@ -121,7 +121,7 @@ def test_geometric_mode_is_deterministic(flat_scene, tmp_path) -> None:
 
 
 def test_failed_render_leaves_nothing(flat_scene, tmp_path, monkeypatch) -> None:
-    import render.run as run_mod
+    import fslab.render.run as run_mod
 
     def boom(*args, **kwargs):
         raise RuntimeError("simulated failure")

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from fslab.render.backend import mitsuba
+from fslab.render.mitsuba_scene import perspective_sensor
+from fslab.render.run import render_run
+from fslab.render.scene import scene_from_dict
 from fslab.rundir import load_run
-from render.backend import mitsuba
-from render.mitsuba_scene import perspective_sensor
-from render.run import render_run
-from render.scene import scene_from_dict
 from tests.render._scenes import small_scene, small_scene_dict
 
 WAVE = {"kind": "cosine", "mean_height_mm": 10.0, "amplitude_mm": 0.5, "wavelength_mm": 10.0}
@@ -126,7 +126,7 @@ def test_physical_mode_renders_noisy_dots(tmp_path) -> None:
 def test_user_height_map_scene_renders(tmp_path) -> None:
     """A .npy height map next to a scene file (relative path) renders and agrees with its
     own analytic (spline) trace."""
-    from render.scene import load_scene
+    from fslab.render.scene import load_scene
 
     x = np.linspace(-25, 25, 201)
     xx, yy = np.meshgrid(x, x)

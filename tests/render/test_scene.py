@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from render.scene import apply_overrides, load_scene, scene_from_dict
+from fslab.render.scene import apply_overrides, load_scene, scene_from_dict
 from tests.render._scenes import small_scene_dict
 
 SCENES = sorted((Path(__file__).resolve().parents[2] / "scenes").glob("*.toml"))

@@ -1,4 +1,4 @@
-"""Tests for render.surfaces: analytic interface height fields."""
+"""Tests for fslab.render.surfaces: analytic interface height fields."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import OpenEXR
 import pytest
 import trimesh
 
-from render import surfaces as sf
-from render.surfaces import (
+from fslab.render import surfaces as sf
+from fslab.render.surfaces import (
     SURFACE_KINDS,
     CircularRipple,
     Cosine,

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from render.scene import StackConfig
-from render.surfaces import surface_from_config
-from render.trace import intersect_height_field, trace_camera
+from fslab.render.scene import StackConfig
+from fslab.render.surfaces import surface_from_config
+from fslab.render.trace import intersect_height_field, trace_camera
 from tests.render._scenes import small_scene
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reconstruct.truth import correspondence, displacement_at
+from fslab.reconstruct.correspondence import correspondence, displacement_at
 
 H, W = 64, 80
 AMP, K = 3.0, 2 * np.pi / 40.0
@@ -48,7 +48,7 @@ def test_displacement_conventions(convention: str) -> None:
 
 def test_rendered_flat_slab_correspondence_matches_projection() -> None:
     """On a rendered camera, correspondence() reproduces the renderer's disp_px."""
-    from render.trace import trace_camera
+    from fslab.render.trace import trace_camera
     from tests.render._scenes import small_scene
 
     wave = {"kind": "cosine", "mean_height_mm": 10.0, "amplitude_mm": 0.3, "wavelength_mm": 8.0}
@@ -66,7 +66,7 @@ def test_rendered_flat_slab_correspondence_matches_projection() -> None:
 
 @pytest.mark.parametrize("convention", ["midpoint", "measurement", "reference"])
 def test_pointwise_displacement_matches_full_field(convention: str) -> None:
-    from reconstruct.truth import displacement_between
+    from fslab.reconstruct.correspondence import displacement_between
 
     ref, meas = _maps()
     q = correspondence(ref, meas)

@@ -1,18 +1,13 @@
-"""``fslab sweep``: run a parameter sweep on Dask (see :mod:`benchmarks.sweep`).
-
-Wired into ``fslab/cli.py`` through :func:`add_parser` and :func:`run`; also
-runnable on its own: ``python -m benchmarks.cli_sweep SPEC.toml ...``.
-"""
+"""``fslab sweep``: run a parameter sweep on Dask (see :mod:`fslab.benchmarks.sweep`)."""
 
 from __future__ import annotations
 
 import argparse
 import math
 import sys
-from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["add_parser", "main", "run"]
+__all__ = ["add_parser", "run"]
 
 _DESCRIPTION = """\
 Run a parameter sweep: a base scene plus axes over any scene field or method
@@ -32,6 +27,7 @@ in the table), 2 on a bad spec, 130 when interrupted (re-run to resume)."""
 _EPILOG = """\
 examples:
   fslab sweep benchmarks/sweeps/orx_reversal.toml --out runs/sweeps/orx_reversal
+  fslab sweep orx_reversal                   # the same shipped spec, by name
   fslab sweep benchmarks/sweeps/orientation.toml --workers 2 --export-dataset runs/ds
   fslab sweep SPEC.toml --scheduler tcp://10.0.0.5:8786 --runs /shared/runs
   fslab sweep SPEC.toml --dry-run            # list the cases, run nothing"""
@@ -44,7 +40,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         description=_DESCRIPTION, epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("spec", type=Path, help="sweep spec (TOML), see benchmarks/sweeps/")
+    p.add_argument("spec", help="sweep spec (TOML), or the name of a shipped one "
+                                "(orx_reversal, orientation, setup; benchmarks/sweeps/)")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="output directory (default runs/sweeps/<sweep name>)")
     p.add_argument("--scheduler", metavar="ADDRESS",
@@ -79,9 +76,10 @@ def _default_out(name: str) -> Path:
 
 
 def _dry_run(args: argparse.Namespace) -> int:
-    from benchmarks.sweep import expand_cases, load_spec
+    from fslab.benchmarks.shipped import resolve_sweep
+    from fslab.benchmarks.sweep import expand_cases, load_spec
 
-    spec = load_spec(args.spec)
+    spec = load_spec(resolve_sweep(args.spec))
     out = args.out or _default_out(spec.name)
     cases = expand_cases(spec)
     done = 0
@@ -105,11 +103,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from benchmarks.sweep import load_spec, run_sweep
+    from fslab.benchmarks.shipped import resolve_sweep
+    from fslab.benchmarks.sweep import load_spec, run_sweep
 
     if args.dry_run:
         return _dry_run(args)
-    spec = load_spec(args.spec)
+    spec = load_spec(resolve_sweep(args.spec))
     out: Path = args.out or _default_out(spec.name)
     try:
         summary = run_sweep(
@@ -136,7 +135,7 @@ def _run(args: argparse.Namespace) -> int:
     for table in summary.tables:
         print(f"wrote {table}")
     if spec.study and not args.no_study and summary.tables:
-        from benchmarks.studies import make_study
+        from fslab.benchmarks.studies import make_study
 
         try:
             for path in make_study(out, out):
@@ -144,7 +143,7 @@ def _run(args: argparse.Namespace) -> int:
         except ValueError as exc:  # the sweep itself is done: say why, keep status 0
             print(f"fslab sweep: study figure skipped: {exc}", file=sys.stderr)
     if args.export_dataset is not None:
-        from benchmarks.dataset import export_sweep_dataset
+        from fslab.benchmarks.dataset import export_sweep_dataset
 
         ds: Path = args.export_dataset
         # a data set written by an earlier run of this command is replaced; anything else
@@ -154,15 +153,3 @@ def _run(args: argparse.Namespace) -> int:
         print(f"wrote data set {info.path}: {info.n_samples} samples, "
               f"{info.bytes_total / 1e6:.1f} MB ({info.bytes_per_sample / 1e6:.2f} MB per sample)")
     return 0
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Stand-alone entry point: ``python -m benchmarks.cli_sweep SPEC.toml ...``."""
-    parser = argparse.ArgumentParser(prog="fslab")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    add_parser(sub)
-    return run(parser.parse_args(["sweep", *(sys.argv[1:] if argv is None else argv)]))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,11 +1,11 @@
 """PIV engine benchmark: fslab vs OpenPIV on the same synthetic image pair.
 
-One synthetic pair of exact Gaussian dots (``tests/reconstruct/_synthetic.py``)
+One synthetic pair of exact Gaussian dots (:mod:`fslab.benchmarks.synthetic`)
 with a smooth known displacement (midpoint convention)::
 
     u = A sin(2 pi x / lambda),   v = (A / 2) cos(2 pi y / lambda)
 
-goes through ``reconstruct.piv`` and through OpenPIV's ``windef`` multipass
+goes through ``fslab.reconstruct.piv`` and through OpenPIV's ``windef`` multipass
 (symmetric deformation, cubic B-spline, Gaussian sub-pixel fit), both with the
 same window sizes (``window * 2**(passes-1)`` down to ``window``), 50 % overlap
 and the same number of passes.  fslab is run twice: with no refinement pass
@@ -18,8 +18,8 @@ the ratio fslab / OpenPIV from the same run.
 
 Run::
 
-    .venv/bin/python -m benchmarks.bench_piv --size 1024 --window 32 --passes 3
-    .venv/bin/python -m benchmarks.bench_piv --size 2048 --json out.json
+    .venv/bin/python -m fslab.benchmarks.peer_piv --size 1024 --window 32 --passes 3
+    .venv/bin/python -m fslab.benchmarks.peer_piv --size 2048 --json out.json
 
 OpenPIV's window centres are ``k * step + size / 2``, half a pixel off the
 centre ``k * step + (size - 1) / 2`` of the pixels it correlates; it is scored at
@@ -29,36 +29,21 @@ whichever of the two gives it the lower RMS (the table says which).
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import math
-import sys
 import time
 import warnings
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from reconstruct.piv import PIVSettings, piv
+from fslab.benchmarks import synthetic as syn
+from fslab.reconstruct.piv import PIVSettings, piv
+from fslab.reconstruct.truth import vector_errors
 
 FloatArray = npt.NDArray[np.float64]
-
-_ROOT = Path(__file__).resolve().parents[1]
-
-
-def _load_synthetic() -> ModuleType:
-    path = _ROOT / "tests" / "reconstruct" / "_synthetic.py"
-    spec = importlib.util.spec_from_file_location("fslab_bench_synthetic", path)
-    if spec is None or spec.loader is None:
-        raise ImportError(f"cannot load the synthetic-image helper {path}")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
 
 def _field(amplitude: float, wavelength: float) -> Any:
     k = 2 * np.pi / wavelength
@@ -67,21 +52,6 @@ def _field(amplitude: float, wavelength: float) -> Any:
         return amplitude * np.sin(k * x), 0.5 * amplitude * np.cos(k * y)
 
     return f
-
-
-def _errors(u: FloatArray, v: FloatArray, ut: FloatArray, vt: FloatArray) -> dict[str, float]:
-    ok = np.isfinite(u) & np.isfinite(v)
-    eu, ev = (u - ut)[ok], (v - vt)[ok]
-    return {
-        "rms_px": float(np.sqrt(np.mean(eu**2 + ev**2))),
-        "rms_u_px": float(np.sqrt(np.mean(eu**2))),
-        "rms_v_px": float(np.sqrt(np.mean(ev**2))),
-        "bias_u_px": float(np.mean(eu)),
-        "bias_v_px": float(np.mean(ev)),
-        "max_px": float(np.max(np.hypot(eu, ev))),
-        "n_vectors": int(u.size),
-        "n_finite": int(ok.sum()),
-    }
 
 
 def _best_time(fn: Any, repeat: int) -> tuple[Any, float]:
@@ -101,8 +71,9 @@ def run_fslab(a: FloatArray, b: FloatArray, settings: PIVSettings, truth: Any,
     res, dt = _best_time(lambda: piv(a, b, settings=settings), repeat)
     xg, yg = res.grid_px
     ut, vt = truth(xg, yg)
-    out = _errors(res.u_px, res.v_px, ut, vt)
-    out.update(seconds=dt, vectors_per_s=res.u_px.size / dt, passes=len(res.pass_windows_px),
+    out: dict[str, Any] = dict(vector_errors(res.u_px, res.v_px, ut, vt))
+    out.update(n_scored=out["n_vectors"], n_vectors=int(res.u_px.size), seconds=dt,
+               vectors_per_s=res.u_px.size / dt, passes=len(res.pass_windows_px),
                replaced=int(res.replaced.sum()))
     return out
 
@@ -162,12 +133,13 @@ def run_openpiv(a: FloatArray, b: FloatArray, windows: list[int], overlap: float
     best: dict[str, Any] | None = None
     for name, shift in (("window centre (k*step+(n-1)/2)", -0.5), ("OpenPIV's x, y", 0.0)):
         ut, vt = truth(x + shift, y + shift)
-        e: dict[str, Any] = dict(_errors(u, v, ut, vt))
+        e: dict[str, Any] = dict(vector_errors(u, v, ut, vt))
         e["scored_at"] = name
         if best is None or e["rms_px"] < best["rms_px"]:
             best = e
     assert best is not None
-    best.update(seconds=dt, vectors_per_s=u.size / dt, passes=len(windows),
+    best.update(n_scored=best["n_vectors"], n_vectors=int(u.size), seconds=dt,
+                vectors_per_s=u.size / dt, passes=len(windows),
                 replaced=int(np.count_nonzero(flags)))
     return best
 
@@ -187,7 +159,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, default=None, help="write the results to this file")
     args = p.parse_args(argv)
 
-    syn = _load_synthetic()
     truth = _field(args.amplitude, args.wavelength)
     rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
@@ -222,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:22s} {r['passes']:6d} {r['n_vectors']:8d} {r['seconds']:8.2f} "
               f"{r['vectors_per_s']:9.0f} {r['rms_px']:8.4f} {r['rms_u_px']:8.4f} "
               f"{r['rms_v_px']:8.4f} {r['bias_u_px']:+8.4f} {r['bias_v_px']:+8.4f} "
-              f"{r['max_px']:7.3f}")
+              f"{r['max_abs_px']:7.3f}")
     ratios: dict[str, float] = {}
     if "openpiv windef" in rows:
         o = rows["openpiv windef"]

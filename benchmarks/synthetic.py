@@ -1,4 +1,4 @@
-"""Synthetic dot-image pairs with an exactly known displacement, for PIV tests.
+"""Synthetic dot-image pairs with an exactly known displacement, for PIV tests and benchmarks.
 
 Dots are rendered analytically: every dot is an isotropic Gaussian whose
 intensity is integrated exactly over each pixel's square footprint (a product
@@ -12,8 +12,7 @@ Two conventions for the displacement callable ``f(x, y) -> (u, v)`` (px):
 ``"midpoint"`` (default)
     A dot whose midpoint is ``m`` sits at ``m - f(m)/2`` in A and at
     ``m + f(m)/2`` in B.  ``f`` is then exactly the truth a PIV with symmetric
-    window deformation reports at its grid point ``m`` (DESIGN.md, "Which truth
-    a PIV vector is compared with").
+    window deformation reports at its grid point ``m``.
 ``"reference"``
     A dot at ``q`` in A moves to ``p = q + f(q)`` in B: ``f`` is sampled at the
     reference-image position.  Use :func:`midpoint_truth` to get the midpoint

@@ -1,7 +1,6 @@
 """``fslab bench``: run a benchmark suite, write its report, check it against thresholds.
 
-Wired into :mod:`fslab.cli` with :func:`add_parser` and :func:`run`; also runs
-alone as ``python -m benchmarks.cli_bench ...``. Exit status: 0 done (and, with
+Exit status: 0 done (and, with
 ``--check``, every threshold met), 1 ``--check`` found a case or metric worse
 than its threshold (each named on stderr), 2 bad input (one line on stderr),
 130 interrupted.
@@ -14,13 +13,11 @@ import shlex
 import sys
 import textwrap
 import time
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["DEFAULT_THRESHOLDS", "add_parser", "main", "run"]
+__all__ = ["add_parser", "run"]
 
-DEFAULT_THRESHOLDS = Path(__file__).resolve().parent / "thresholds.toml"
 _PROG = "fslab bench"
 
 
@@ -35,7 +32,7 @@ def _positive(text: str) -> int:
 
 
 def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    from benchmarks.suite import SUITES
+    from fslab.benchmarks.suite import SUITES
 
     p.add_argument("--suite", choices=SUITES, default="thesis",
                    help="thesis: every thesis case at the thesis camera (2048 px; an hour and "
@@ -51,9 +48,9 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--check", action="store_true",
                    help="exit 1 naming each case and metric worse than its threshold (and each "
                         "failed case)")
-    p.add_argument("--thresholds", type=Path, default=DEFAULT_THRESHOLDS, metavar="FILE",
-                   help="versioned thresholds file for --check (default "
-                        "benchmarks/thresholds.toml)")
+    p.add_argument("--thresholds", type=Path, metavar="FILE",
+                   help="versioned thresholds file for --check (default: the one shipped "
+                        "with fslab, benchmarks/thresholds.toml in the source tree)")
     p.add_argument("--jobs", type=_positive, default=1, metavar="N",
                    help="cases at once, each in its own process (default 1: in this process)")
     p.add_argument("--reuse", action="store_true",
@@ -113,7 +110,7 @@ def _command(args: argparse.Namespace) -> str:
         parts += ["--only", *args.only]
     if args.check:
         parts.append("--check")
-        if Path(args.thresholds).resolve() != DEFAULT_THRESHOLDS:
+        if args.thresholds is not None:
             parts += ["--thresholds", str(args.thresholds)]
     if args.jobs != 1:
         parts += ["--jobs", str(args.jobs)]
@@ -136,8 +133,9 @@ def run(args: argparse.Namespace) -> int:
     int
         0 done, 1 ``--check`` failed, 2 bad input, 130 interrupted.
     """
-    from benchmarks.report import check, load_thresholds, write_report
-    from benchmarks.suite import get_suite, method_key, run_suite
+    from fslab.benchmarks.report import check, load_thresholds, write_report
+    from fslab.benchmarks.shipped import thresholds_path
+    from fslab.benchmarks.suite import get_suite, method_key, run_suite
 
     try:
         cases = get_suite(args.suite, resolution_px=args.resolution)
@@ -159,7 +157,8 @@ def run(args: argparse.Namespace) -> int:
     thresholds = None
     if args.check:
         try:
-            thresholds = load_thresholds(args.thresholds, args.suite, cases=names)
+            thresholds = load_thresholds(args.thresholds or thresholds_path(), args.suite,
+                                         cases=names)
         except ValueError as exc:
             return _error(str(exc))
     out = Path(args.out)
@@ -204,15 +203,3 @@ def run(args: argparse.Namespace) -> int:
             return 1
         print(f"check passed: {chk.n_checked} thresholds met")
     return 0
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m benchmarks.cli_bench`` (the same as ``fslab bench``)."""
-    parser = _configure(argparse.ArgumentParser(
-        prog=_PROG, description=_DESCRIPTION, epilog=_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter))
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

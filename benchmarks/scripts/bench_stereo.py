@@ -1,12 +1,13 @@
 """Stereo-PIV-SS on the thesis cases at full size, against the exact surface and the 2-D model.
 
-Run as ``.venv/bin/python -m benchmarks.bench_stereo [--resolution 2048] [--only CASE ...]``.
+Run as ``.venv/bin/python benchmarks/scripts/bench_stereo.py [--resolution 2048]
+[--only CASE ...]``.
 
 Every case is rendered (geometric mode, stereo pair only; reused from
 ``--runs`` when there), calibrated from its target images (pinhole model by
 default), reconstructed with both estimators, and scored. For the OrX wave the
 dz estimator's signed amplitude ratio is compared with the exact 2-D ray model
-(:func:`reconstruct.models2d.amplitude_ratio_exact`, same geometry, reference
+(:func:`fslab.reconstruct.models2d.amplitude_ratio_exact`, same geometry, reference
 sampling as the pipeline uses). Results: ``--json`` and a Markdown table.
 """
 
@@ -18,9 +19,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
-
-SCENES = Path(__file__).resolve().parent.parent / "scenes"
+from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
+from fslab.scenes import scene_path
 
 
 def _angles(a: float) -> str:
@@ -43,22 +43,22 @@ CASES: dict[str, tuple[str, tuple[str, ...], str]] = {
 
 
 def _ensure_run(case: str, resolution: int, runs: Path) -> Path:
-    from render.run import render_run
-    from render.scene import load_scene
+    from fslab.render.run import render_run
+    from fslab.render.scene import load_scene
 
     name, overrides, _ = CASES[case]
     out = runs / f"stereo_{case}_{resolution}"
     if (out / "manifest.json").is_file():
         return out
-    scene = load_scene(SCENES / f"{name}.toml", resolution_px=resolution, overrides=overrides)
+    scene = load_scene(scene_path(name), resolution_px=resolution, overrides=overrides)
     render_run(scene, out, cameras=["left", "right"],
                images=["calib_z0", "calib_z1", "reference", "measurement"], overwrite=True)
     return out
 
 
 def _model_ratio(report: dict[str, Any], run: Path) -> float | None:
+    from fslab.reconstruct.models2d import amplitude_ratio_exact
     from fslab.rundir import load_run
-    from reconstruct.models2d import amplitude_ratio_exact
 
     scene = load_run(run).scene
     iface = scene["interface"]

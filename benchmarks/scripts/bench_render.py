@@ -1,6 +1,6 @@
 """Render speed: geometric tracer vs Mitsuba's stock path tracer at equal image noise.
 
-Run as ``.venv/bin/python -m benchmarks.bench_render [--resolution 2048]``.
+Run as ``.venv/bin/python benchmarks/scripts/bench_render.py [--resolution 2048]``.
 
 1. One full-size geometric-mode image (vertical camera, measurement through
    the Plexiglas wave): seconds and camera rays per second.
@@ -29,12 +29,11 @@ from typing import Any
 import numpy as np
 
 from fslab.camera import PinholeCamera
-from render.backend import mitsuba, select_variant
-from render.mitsuba_scene import build_scene, mesh_parts, perspective_sensor
-from render.scene import load_scene
-from render.tracer import render_geometric
-
-SCENE = Path(__file__).resolve().parent.parent / "scenes" / "plexiglas_wave_orx.toml"
+from fslab.render.backend import mitsuba, select_variant
+from fslab.render.mitsuba_scene import build_scene, mesh_parts, perspective_sensor
+from fslab.render.scene import load_scene
+from fslab.render.tracer import render_geometric
+from fslab.scenes import DEFAULT_SCENE, scene_path
 
 
 def _crop(cam: PinholeCamera, size: int) -> tuple[PinholeCamera, int]:
@@ -74,7 +73,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = ap.parse_args(argv)
 
     variant = select_variant(args.variant)
-    scene = load_scene(SCENE, resolution_px=args.resolution)
+    scene = load_scene(scene_path(DEFAULT_SCENE), resolution_px=args.resolution)
     cam = scene.cameras.cameras(["vertical"])["vertical"]
     t0 = time.perf_counter()
     texture = scene.pattern.rasterize(scene.texel_mm)

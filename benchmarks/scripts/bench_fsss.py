@@ -1,6 +1,6 @@
 """FS-SS accuracy on the rendered Plexiglas wave, and fslab PIV vs OpenPIV on the same images.
 
-Run as ``.venv/bin/python -m benchmarks.bench_fsss [--resolution 2048]``.
+Run as ``.venv/bin/python benchmarks/scripts/bench_fsss.py [--resolution 2048]``.
 
 1. Renders the vertical camera's flat reference and measurement of
    ``scenes/plexiglas_wave_orx.toml`` and ``..._ory.toml`` (geometric mode;
@@ -31,26 +31,26 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.bench_piv import run_fslab, run_openpiv
+from fslab.benchmarks.peer_piv import run_fslab, run_openpiv
+from fslab.reconstruct.correspondence import correspondence, displacement_at
+from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
+from fslab.reconstruct.piv import PIVSettings
 from fslab.rundir import load_run
-from reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
-from reconstruct.piv import PIVSettings
-from reconstruct.truth import correspondence, displacement_at
+from fslab.scenes import scene_path
 
-SCENES = Path(__file__).resolve().parent.parent / "scenes"
 THESIS = {"amplitude_error_rel_pct": 3.0, "wavelength_error_rel_pct": 3.38,
           "mean_height_error_rel_pct": 2.0}
 
 
 def _ensure_run(name: str, resolution: int, runs: Path, overrides: tuple[str, ...] = (),
                 tag: str = "") -> Path:
-    from render.run import render_run
-    from render.scene import load_scene
+    from fslab.render.run import render_run
+    from fslab.render.scene import load_scene
 
     out = runs / f"{name}{tag}_{resolution}"
     if (out / "manifest.json").is_file():
         return out
-    scene = load_scene(SCENES / f"{name}.toml", resolution_px=resolution, overrides=overrides)
+    scene = load_scene(scene_path(name), resolution_px=resolution, overrides=overrides)
     render_run(scene, out, cameras=["vertical"], images=["flat_reference", "measurement"],
                overwrite=True)
     return out

@@ -1,0 +1,5 @@
+"""``python -m fslab``: the ``fslab`` console script."""
+
+from fslab.cli.app import main
+
+raise SystemExit(main())

@@ -1,0 +1,16 @@
+"""The ``fslab`` command line: the top layer, above every package it drives.
+
+Subcommands: ``render`` (scene file to run directory), ``reconstruct`` (run
+directory to height map and scores), ``bench`` (the thesis suite and its
+report), ``sweep`` (parameter studies on Dask) and ``demo`` (the default scene
+end to end). Each lives in its own module of this package with an
+``add_parser(subparsers)`` and a ``run(args) -> int``. Every subcommand has
+``--help``; bad input gives a one-line reason and exit status 2, and leaves
+no half-written output.
+"""
+
+from __future__ import annotations
+
+from fslab.cli.app import main
+
+__all__ = ["main"]

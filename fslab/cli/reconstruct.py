@@ -1,0 +1,105 @@
+"""``fslab reconstruct``: a run directory to a height map and its scores."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_parser", "run", "summary"]
+
+
+def _window(text: str) -> tuple[int, int]:
+    """Parse ``WxH`` (width x height, px) into PIV's (height, width)."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--window {text!r}: expected WIDTHxHEIGHT in px, e.g. 36x50"
+        ) from None
+    return (h, w)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the ``reconstruct`` subcommand."""
+    p: argparse.ArgumentParser = sub.add_parser(
+        "reconstruct",
+        help="reconstruct the interface height from a run directory",
+        description=(
+            "Run a reconstruction method on a run directory (rendered by `fslab render`, or "
+            "real images laid out the same way) and write RUN/recon/<method>/: height map, "
+            "PIV vectors, metrics.json (errors against the exact surface when the run has "
+            "truth) and figures. fsss: Free-Surface Synthetic Schlieren (Moisy et al. 2009) "
+            "with the vertical camera, flat_reference -> measurement. stereo: Stereo-PIV "
+            "synthetic Schlieren with the left/right pair, reference -> measurement, "
+            "calibrated from the target images; no flat reference needed."
+        ),
+        epilog=("examples: fslab reconstruct runs/orx --method fsss --window 36x50\n"
+                "          fslab reconstruct runs/flat --method stereo --calibration pinhole"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("run", type=Path, help="run directory")
+    p.add_argument("--method", choices=["fsss", "stereo"], default="fsss",
+                   help="reconstruction method (default fsss)")
+    p.add_argument("--window", type=_window, metavar="WxH",
+                   help="final PIV window width x height in px (fsss default: 36 along the "
+                        "wave, 50 across it for a cosine wave, else 36x36; stereo: 36x36)")
+    p.add_argument("--overlap", type=float, default=0.5, help="window overlap (default 0.5)")
+    p.add_argument("--passes", type=int, default=3, help="coarse-to-fine PIV passes (default 3)")
+    p.add_argument("--no-correction", action="store_true",
+                   help="fsss: plain linear FS-SS, no finite-amplitude correction")
+    p.add_argument("--estimator", choices=["dz", "slope", "both"], default="both",
+                   help="stereo: height from dz (the first-order stereo relation), from the "
+                        "slope carried by dx, dy (levelled by the mean of dz), or both "
+                        "(default)")
+    p.add_argument("--calibration", choices=["pinhole", "soloff", "exact"], default="pinhole",
+                   help="stereo: mapping function from the target images (pinhole, soloff) or "
+                        "the run's exact cameras (default pinhole)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``fslab reconstruct``; returns the exit status."""
+    if args.method == "stereo":
+        from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
+
+        st = StereoRunSettings(window_px=args.window or (36, 36), overlap=args.overlap,
+                               n_passes=args.passes, estimator=args.estimator,
+                               calibration=args.calibration)
+        report = reconstruct_stereo(args.run, st, progress=not args.quiet,
+                                    figures=not args.no_figures)
+        for est, m in report["metrics"].items():
+            print(summary({**report, "method": f"stereo/{est}", "metrics": m}))
+    else:
+        from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
+
+        settings = FSSSRunSettings(window_px=args.window, overlap=args.overlap,
+                                   n_passes=args.passes,
+                                   finite_amplitude_correction=not args.no_correction)
+        report = reconstruct_fsss(args.run, settings, progress=not args.quiet,
+                                  figures=not args.no_figures)
+        print(summary(report))
+    print(f"wrote {Path(args.run) / 'recon' / report['method']}")
+    return 0
+
+
+def summary(report: dict[str, Any]) -> str:
+    """One line: a reconstruction's errors against the exact surface."""
+    m = report["metrics"]
+    assert isinstance(m, dict)
+    if m.get("status") == "failed":
+        return f"{report['method']} on {report['scene']}: FAILED: {m.get('error')}"
+    parts = [f"RMS error {m['rms_error_mm']:.4f} mm",
+             f"mean height error {m['mean_height_error_rel_pct']:+.3f} %"]
+    if m.get("amplitude_error_rel_pct") is not None:
+        parts.append(f"amplitude {m['amplitude_error_rel_pct']:+.2f} %")
+    if m.get("wavelength_error_rel_pct") is not None:
+        parts.append(f"wavelength {m['wavelength_error_rel_pct']:+.2f} %")
+    piv = report.get("piv_error_vs_truth")
+    if isinstance(piv, dict) and "rms_px" in piv:
+        parts.append(f"PIV RMS {piv['rms_px']:.3f} px")
+    if m.get("correlation_sign") == -1:
+        parts.append("AMPLITUDE REVERSED")
+    return f"{report['method']} on {report['scene']}: " + ", ".join(parts)

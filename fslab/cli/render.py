@@ -1,0 +1,78 @@
+"""``fslab render``: a scene file to a run directory."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the ``render`` subcommand."""
+    p: argparse.ArgumentParser = sub.add_parser(
+        "render",
+        help="render a scene file into a run directory",
+        description=(
+            "Render the images of every camera (calibration target at z = 0 and z = shift, "
+            "reference without interface, flat-interface reference at the mean height, "
+            "measurement through the interface), trace the exact truth, and write the run "
+            "directory OUT atomically (manifest.json, images/, truth/, previews/)."
+        ),
+        epilog=(
+            "example: fslab render scenes/plexiglas_wave_orx.toml -o runs/orx --resolution 512 "
+            "--set interface.amplitude_mm=0.3\n"
+            "         fslab render plexiglas_wave_ory -o runs/ory   (a shipped scene by name)"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("scene", help="scene file (TOML), or the name of a shipped scene "
+                                 "(plexiglas_wave_orx, ...)")
+    p.add_argument("-o", "--out", type=Path, required=True, help="run directory to create")
+    p.add_argument("--resolution", type=int, metavar="N",
+                   help="sensor size N x N px, keeping the field of view (default: scene, 2048)")
+    p.add_argument("--spp", type=int, metavar="N", help="samples per pixel (default: scene, 16)")
+    p.add_argument("--mode", choices=["geometric", "physical"],
+                   help="geometric: deterministic refracted rays, noise free; physical: "
+                        "Mitsuba path tracer with Fresnel, optional thin lens, sensor noise")
+    p.add_argument("--variant", help="Mitsuba variant (default: cuda_ad_mono if a GPU works, "
+                                     "else llvm_ad_mono)")
+    p.add_argument("--cameras", nargs="+", metavar="CAM",
+                   help="subset of cameras: vertical left right (default: all)")
+    p.add_argument("--images", nargs="+", metavar="NAME",
+                   help="subset of images: calib_z0 calib_z1 reference flat_reference "
+                        "measurement (default: all)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override a scene field, e.g. interface.mean_height_mm=12 (repeatable; "
+                        "validated like the file)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+    p.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
+    p.add_argument("--no-mesh-check", action="store_true",
+                   help="skip the mesh-vs-analytic central-ray cross-check")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def _overrides(args: argparse.Namespace) -> list[str]:
+    out = list(args.overrides)
+    if args.spp is not None:
+        out.append(f"render.spp={args.spp}")
+    if args.mode is not None:
+        out.append(f'render.mode="{args.mode}"')
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``fslab render``; returns the exit status."""
+    from fslab.render.run import render_run
+    from fslab.render.scene import load_scene
+    from fslab.scenes import resolve_scene
+
+    scene = load_scene(resolve_scene(args.scene), overrides=_overrides(args),
+                       resolution_px=args.resolution)
+    kwargs = {} if args.images is None else {"images": args.images}
+    out = render_run(scene, args.out, cameras=args.cameras, variant=args.variant,
+                     overwrite=args.overwrite, progress=not args.quiet,
+                     previews=not args.no_previews, check_mesh=not args.no_mesh_check, **kwargs)
+    print(f"wrote {out}")
+    return 0

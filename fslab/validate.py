@@ -1,0 +1,235 @@
+"""Checks for settings and arguments: one wording for every bad value in fslab.
+
+Every check takes ``where`` (the field as the user wrote it, e.g.
+``"stack.index"`` in a scene file, or ``"Cosine.amplitude_mm"`` for a
+dataclass) and the value, and returns the value normalised (a ``float``, an
+``int``, a tuple) or raises :class:`ValueError` with one line::
+
+    stack.index=0.5 is out of range: must be >= 1 (refractive index)
+    render.spp=2.5 is invalid: must be a whole number
+
+"is invalid" means the value has the wrong type (a string for a number, 2.5
+for a count, "no" for a yes/no field); "is out of range" means the type is
+right and the value is not allowed. Booleans are never numbers here, and
+strings are never booleans.
+
+>>> real("interface.amplitude_mm", 0.5, unit="mm", ge=0)
+0.5
+>>> integer("render.spp", 2.5, ge=1)
+Traceback (most recent call last):
+...
+ValueError: render.spp=2.5 is invalid: must be a whole number
+>>> boolean("cameras.vertical", "no")
+Traceback (most recent call last):
+...
+ValueError: cameras.vertical='no' is invalid: must be true or false
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from numbers import Integral, Real
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "INDEX_RANGE",
+    "boolean",
+    "choice",
+    "field",
+    "integer",
+    "optional_real",
+    "real",
+    "real_array",
+    "real_pair",
+    "refractive_index",
+    "store",
+]
+
+#: Refractive indices fslab accepts (air to beyond diamond).
+INDEX_RANGE = (1.0, 4.0)
+
+
+def field(obj: object, name: str) -> str:
+    """``"ClassName.name"``: the ``where`` of a dataclass field."""
+    return f"{type(obj).__name__}.{name}"
+
+
+def store(obj: object, name: str, value: object) -> None:
+    """Store a normalised field value on a frozen dataclass (in ``__post_init__`` only)."""
+    object.__setattr__(obj, name, value)
+
+
+def _unit(unit: str) -> str:
+    return f" {unit}" if unit else ""
+
+
+def _invalid(where: str, value: object, must: str) -> ValueError:
+    return ValueError(f"{where}={value!r} is invalid: must be {must}")
+
+
+def _out_of_range(where: str, value: object, must: str) -> ValueError:
+    return ValueError(f"{where}={value!r} is out of range: must be {must}")
+
+
+def _is_real(value: object) -> bool:
+    return not isinstance(value, bool | np.bool_) and isinstance(value, Real)
+
+
+def real(
+    where: str,
+    value: object,
+    *,
+    unit: str = "",
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    le: float | None = None,
+    nonzero: bool = False,
+) -> float:
+    """``value`` as a finite ``float`` within the bounds given.
+
+    Parameters
+    ----------
+    where : str
+        The field, for the message.
+    value : object
+        An int or float (not a bool, not a string).
+    unit : str
+        Unit for the message (``"mm"``, ``"deg"``).
+    gt, ge, lt, le : float, optional
+        Strict and inclusive lower and upper bounds.
+    nonzero : bool
+        Refuse 0.
+
+    Raises
+    ------
+    ValueError
+        One line naming ``where``, the value and the rule.
+    """
+    if not _is_real(value):
+        raise _invalid(where, value, "a number" + (f" in {unit}" if unit else ""))
+    v = float(value)  # type: ignore[arg-type]
+    u = _unit(unit)
+    if not math.isfinite(v):
+        raise _out_of_range(where, value, f"finite{u}")
+    lower = (f"{gt:g} <" if gt is not None else f"{ge:g} <=" if ge is not None else "")
+    upper = (f"< {lt:g}" if lt is not None else f"<= {le:g}" if le is not None else "")
+    inside = ((gt is None or v > gt) and (ge is None or v >= ge)
+              and (lt is None or v < lt) and (le is None or v <= le))
+    if not inside:
+        if lower and upper:
+            rule = f"{lower} value {upper}{u}"
+        elif gt is not None:
+            rule = f"> {gt:g}{u}"
+        elif ge is not None:
+            rule = f">= {ge:g}{u}"
+        else:
+            rule = f"{upper}{u}"
+        raise _out_of_range(where, value, rule)
+    if nonzero and v == 0.0:
+        raise _out_of_range(where, value, f"!= 0{u}")
+    return v
+
+
+def optional_real(where: str, value: object, **bounds: Any) -> float | None:
+    """``None``, or :func:`real` of ``value``."""
+    return None if value is None else real(where, value, **bounds)
+
+
+def integer(where: str, value: object, *, ge: int | None = None, le: int | None = None) -> int:
+    """``value`` as an ``int`` (a whole number, not 2.5, not a bool) within ``[ge, le]``.
+
+    >>> integer("render.max_depth", 12, ge=2, le=64)
+    12
+    >>> integer("render.max_depth", 99, ge=2, le=64)
+    Traceback (most recent call last):
+    ...
+    ValueError: render.max_depth=99 is out of range: must be 2..64
+    """
+    if isinstance(value, bool | np.bool_) or not isinstance(value, Integral):
+        raise _invalid(where, value, "a whole number")
+    v = int(value)
+    if (ge is not None and v < ge) or (le is not None and v > le):
+        if ge is not None and le is not None:
+            rule = f"{ge}..{le}"
+        else:
+            rule = f">= {ge}" if ge is not None else f"<= {le}"
+        raise _out_of_range(where, value, rule)
+    return v
+
+
+def boolean(where: str, value: object) -> bool:
+    """``value`` if it is ``True`` or ``False`` (a string such as ``"no"`` is refused)."""
+    if not isinstance(value, bool | np.bool_):
+        raise _invalid(where, value, "true or false")
+    return bool(value)
+
+
+def choice(where: str, value: object, allowed: Sequence[str]) -> str:
+    """``value`` if it is one of the ``allowed`` strings.
+
+    >>> choice("render.mode", "fancy", ("geometric", "physical"))
+    Traceback (most recent call last):
+    ...
+    ValueError: render.mode='fancy' is invalid: must be one of 'geometric', 'physical'
+    """
+    if not isinstance(value, str) or value not in allowed:
+        raise _invalid(where, value, "one of " + ", ".join(repr(a) for a in allowed))
+    return value
+
+
+def refractive_index(where: str, value: object) -> float:
+    """A refractive index in :data:`INDEX_RANGE`."""
+    lo, hi = INDEX_RANGE
+    if not _is_real(value):
+        raise _invalid(where, value, "a refractive index (a number)")
+    v = float(value)  # type: ignore[arg-type]
+    if not (math.isfinite(v) and lo <= v <= hi):
+        raise _out_of_range(where, value, f"{lo:g} <= n <= {hi:g} (refractive index)")
+    return v
+
+
+def real_pair(where: str, value: object, *, unit: str = "", gt: float | None = None,
+              ge: float | None = None, le: float | None = None,
+              names: str = "(x, y)") -> tuple[float, float]:
+    """Two numbers ``names`` (e.g. a footprint's (width, height)), each within the bounds.
+
+    >>> real_pair("stack.footprint_mm", [100, 80], unit="mm", gt=0)
+    (100.0, 80.0)
+    >>> real_pair("stack.footprint_mm", 100.0, unit="mm", gt=0)
+    Traceback (most recent call last):
+    ...
+    ValueError: stack.footprint_mm=100.0 is invalid: must be two numbers (x, y) in mm
+    """
+    if (isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray)
+            or len(value) != 2):
+        raise _invalid(where, value, f"two numbers {names}" + (f" in {unit}" if unit else ""))
+    a, b = value
+    try:
+        return (real(where, a, unit=unit, gt=gt, ge=ge, le=le),
+                real(where, b, unit=unit, gt=gt, ge=ge, le=le))
+    except ValueError as exc:
+        rule = str(exc).split(": must be ", 1)[1]
+        kind = "invalid" if "is invalid" in str(exc) else "out of range"
+        raise ValueError(f"{where}={value!r} is {kind}: both must be {rule}") from None
+
+
+def real_array(where: str, value: ArrayLike, *, unit: str = "", gt: float | None = None,
+               lt_abs: float | None = None) -> NDArray[np.float64]:
+    """``value`` as a finite float64 array, every element ``> gt`` / ``|x| < lt_abs``."""
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise _invalid(where, value, "numbers" + (f" in {unit}" if unit else "")) from None
+    u = _unit(unit)
+    if not np.all(np.isfinite(a)):
+        raise _out_of_range(where, value, f"finite{u}")
+    if gt is not None and not np.all(a > gt):
+        raise _out_of_range(where, value, f"> {gt:g}{u}")
+    if lt_abs is not None and not np.all(np.abs(a) < lt_abs):
+        raise _out_of_range(where, value, f"-{lt_abs:g} < value < {lt_abs:g}{u}")
+    return a

@@ -1,0 +1,116 @@
+"""The package's structure: one namespace, every folder shipped, layers that only import down.
+
+The layers, bottom to top (drawn from the imports of every module):
+
+0. the core: ``fslab`` itself (camera model, run directory, TOML reader,
+   checks, resources) and ``fslab.scenes``;
+1. ``fslab.render`` (knows Mitsuba) and ``fslab.reconstruct`` (never imports
+   the renderer, so it serves real camera images), side by side;
+2. ``fslab.benchmarks`` (joins rendering and reconstruction);
+3. ``fslab.cli`` (the command line, above every package it drives).
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from tests._namespace import PACKAGES, ROOT, modules
+
+_LAYERS = {"fslab.render": 1, "fslab.reconstruct": 1, "fslab.benchmarks": 2, "fslab.cli": 3}
+
+
+def _layer(module: str) -> tuple[int, str]:
+    for prefix, rank in _LAYERS.items():
+        if module == prefix or module.startswith(prefix + "."):
+            return rank, prefix
+    return 0, "fslab"
+
+
+def _imports(path: Path, module: str) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+            base = importlib.util.resolve_name("." * node.level + (node.module or ""), package)
+            found.add(base)
+            found.update(f"{base}.{a.name}" for a in node.names)
+    return {m for m in found if m == "fslab" or m.startswith("fslab.")}
+
+
+def test_every_package_folder_is_listed_in_pyproject() -> None:
+    expected = {name for name, path in modules().items() if path.name == "__init__.py"}
+    assert expected == set(PACKAGES), (
+        "pyproject.toml [tool.setuptools] packages must list exactly the package folders: "
+        f"missing {sorted(expected - set(PACKAGES))}, stale {sorted(set(PACKAGES) - expected)}"
+    )
+
+
+def test_layers_only_import_downward() -> None:
+    found = modules()
+    assert len(found) > 50  # the walk found the namespace
+    upward = []
+    for name, path in sorted(found.items()):
+        if name.endswith("__main__"):
+            continue  # `python -m` entry points sit above everything by definition
+        rank, layer = _layer(name)
+        for imported in sorted(_imports(path, name)):
+            irank, ilayer = _layer(imported)
+            if irank > rank or (irank == rank and ilayer != layer):
+                upward.append(f"{name} ({layer}) imports {imported} ({ilayer})")
+    assert not upward, "imports that do not point down:\n" + "\n".join(upward)
+
+
+def test_stereo_and_fsss_share_code_through_common_modules() -> None:
+    """Neither method imports the other: what both use lives in a module of its own."""
+    found = modules()
+    pairs = []
+    for name, path in found.items():
+        leaf = name.rsplit(".", 1)[-1]
+        for imported in _imports(path, name):
+            ileaf = imported.rsplit(".", 1)[-1]
+            if ({leaf.split("_")[0], ileaf.split("_")[0]} == {"stereo", "fsss"}
+                    and imported in found):
+                pairs.append(f"{name} imports {imported}")
+    assert not pairs, pairs
+
+
+def test_bare_folder_names_are_not_importable_from_elsewhere(tmp_path: Path) -> None:
+    """Outside the source tree only ``fslab`` is importable (no top-level ``render`` etc.)."""
+    code = ("import importlib.util as u; "
+            "print([n for n in ('render', 'reconstruct', 'benchmarks', 'scenes') "
+            "if u.find_spec(n) is not None])")
+    res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                         text=True, check=True)
+    assert res.stdout.strip() == "[]"
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory: pytest.TempPathFactory) -> zipfile.ZipFile:
+    out = tmp_path_factory.mktemp("wheel")
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps",
+                    "--no-build-isolation", "-w", str(out), str(ROOT)], check=True,
+                   capture_output=True)
+    (whl,) = out.glob("fslab-*.whl")
+    return zipfile.ZipFile(whl)
+
+
+def test_wheel_is_one_namespace_with_its_data(wheel: zipfile.ZipFile) -> None:
+    names = wheel.namelist()
+    tops = {n.split("/")[0] for n in names}
+    assert {t for t in tops if not t.endswith(".dist-info")} == {"fslab"}
+    shipped = {n.removeprefix("fslab/") for n in names if not n.endswith(".py")}
+    scenes = {f"scenes/{p.name}" for p in (ROOT / "scenes").glob("*.toml")}
+    sweeps = {f"benchmarks/sweeps/{p.name}" for p in (ROOT / "benchmarks/sweeps").glob("*.toml")}
+    assert scenes | sweeps | {"benchmarks/thresholds.toml"} <= shipped
+    assert not any("results/" in n or "tests/" in n for n in names)
+    assert any(n.endswith("licenses/LICENSE") for n in names)
