@@ -79,7 +79,9 @@ class _SceneCache:
         self.scene = scene
         self.timings = timings
         self._textures: dict[str, NDArray[np.float32]] = {}
-        self._parts: dict[int, Any] = {}
+        # keyed by id(), with the surface itself kept in the value: while the cache holds
+        # it, its id cannot be reused by another object
+        self._parts: dict[int, tuple[Surface, Any]] = {}
         self._mi: dict[tuple[str, float, int], Any] = {}
         self.mesh_stats: dict[str, Any] = {}
 
@@ -95,7 +97,7 @@ class _SceneCache:
         if surface is None:
             return None
         key = id(surface)
-        if key not in self._parts:
+        if key not in self._parts or self._parts[key][0] is not surface:
             t0 = time.perf_counter()
             parts = mesh_parts(surface, self.scene.stack,
                                tolerance_mm=self.scene.render.mesh_tolerance_mm)
@@ -108,11 +110,11 @@ class _SceneCache:
                 "top_faces": len(top.faces),
                 **{k: float(v) for k, v in err.items()},
             }
-            self._parts[key] = parts
-        return self._parts[key]
+            self._parts[key] = (surface, parts)
+        return self._parts[key][1]
 
     def mitsuba_scene(self, job: ImageJob) -> Any:
-        key = (job.backdrop, job.z_mm, id(job.interface))
+        key = (job.backdrop, job.z_mm, id(self.parts(job.interface)))
         if key not in self._mi:
             size = (self.scene.pattern.size_mm if job.backdrop == "pattern"
                     else self.scene.calibration.size_mm)

@@ -74,13 +74,14 @@ def render_target():
     from fslab.render.tracer import render_geometric
 
     select_variant(None)
-    cache: dict[int, np.ndarray] = {}
+    # keyed by the target's value (a frozen dataclass): an id() would be reused by a new
+    # target once the old one is freed, and hand it the old target's raster
+    cache: dict[CalibrationTarget, np.ndarray] = {}
 
     def render(target: CalibrationTarget, camera: PinholeCamera, z_mm: float) -> np.ndarray:
-        key = id(target)
-        if key not in cache:
-            cache[key] = target.rasterize(0.025)
-        scene = build_scene(cache[key], target.size_mm, pattern_z_mm=z_mm)
+        if target not in cache:
+            cache[target] = target.rasterize(0.025)
+        scene = build_scene(cache[target], target.size_mm, pattern_z_mm=z_mm)
         out = render_geometric(scene, camera, spp=16, seed=0, max_depth=8,
                                start_z_mm=z_mm + 5.0)
         return np.asarray(out["image"], dtype=np.float32)
