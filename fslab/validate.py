@@ -39,6 +39,7 @@ __all__ = [
     "INDEX_RANGE",
     "boolean",
     "choice",
+    "extent",
     "field",
     "integer",
     "optional_real",
@@ -216,6 +217,29 @@ def real_pair(where: str, value: object, *, unit: str = "", gt: float | None = N
         rule = str(exc).split(": must be ", 1)[1]
         kind = "invalid" if "is invalid" in str(exc) else "out of range"
         raise ValueError(f"{where}={value!r} is {kind}: both must be {rule}") from None
+
+
+def extent(where: str, value: object, *, unit: str = "mm") -> tuple[float, float, float, float]:
+    """Four numbers (x0, x1, y0, y1): a box on the plane, increasing along x and along y.
+
+    >>> extent("map.extent_mm", [-50, 50, -40, 40])
+    (-50.0, 50.0, -40.0, 40.0)
+    >>> extent("map.extent_mm", [0, 1, 0])
+    Traceback (most recent call last):
+    ...
+    ValueError: map.extent_mm=[0, 1, 0] is invalid: must be four numbers (x0, x1, y0, y1) in mm
+    """
+    if (isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray)
+            or len(value) != 4 or not all(_is_real(v) for v in value)):
+        raise _invalid(where, value,
+                       "four numbers (x0, x1, y0, y1)" + (f" in {unit}" if unit else ""))
+    x0, x1, y0, y1 = (float(v) for v in value)
+    if not all(math.isfinite(v) for v in (x0, x1, y0, y1)):
+        raise _out_of_range(where, value, f"finite{_unit(unit)}")
+    if not (x0 < x1 and y0 < y1):
+        raise _out_of_range(where, value,
+                            "increasing, x0 < x1 and y0 < y1" + (f" ({unit})" if unit else ""))
+    return x0, x1, y0, y1
 
 
 def real_array(where: str, value: ArrayLike, *, unit: str = "", gt: float | None = None,

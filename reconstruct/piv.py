@@ -31,9 +31,9 @@ Conventions
   image B that shows the same pattern point; ``u`` along x (columns), ``v``
   along y (rows), positive toward larger index, in px.
 * With symmetric deformation the vector at grid point ``m`` is the
-  displacement whose *midpoint* ``(p + q)/2`` is ``m`` (DESIGN.md, "Which truth
-  a PIV vector is compared with").  Compare it with the truth at the
-  midpoint, not at ``q`` or ``p``.
+  displacement whose *midpoint* ``(p + q)/2`` is ``m`` (see
+  ``docs/conventions.md``).  Compare it with the truth at the midpoint, not
+  at ``q`` or ``p``.
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ import numpy.typing as npt
 from numpy.lib.stride_tricks import sliding_window_view
 from tqdm.auto import tqdm
 
+from fslab import validate as v
 from fslab.reconstruct._correlation import (
     CorrelationMode,
     SubpixelMethod,
@@ -88,21 +89,27 @@ class PIVQualityError(ValueError):
     """
 
 
-def _bad(name: str, value: object, unit: str, allowed: str) -> ValueError:
-    return ValueError(f"PIVSettings.{name} = {value!r} ({unit}) is invalid: allowed {allowed}")
+def _window_pair(where: str, value: object) -> tuple[int, int]:
+    """A window ``(height, width)`` in px: two whole numbers, each >= 4."""
+    if not isinstance(value, tuple | list) or len(value) != 2:
+        raise ValueError(f"{where}={value!r} is invalid: must be (height, width), two whole "
+                         "numbers in px")
+    try:
+        return v.integer(where, value[0], ge=4), v.integer(where, value[1], ge=4)
+    except ValueError as exc:
+        rule = str(exc).split(": must be ", 1)[1]
+        kind = "invalid" if "is invalid" in str(exc) else "out of range"
+        raise ValueError(f"{where}={value!r} is {kind}: must be {rule} (height and width, "
+                         "px)") from None
 
 
-def _window_pair(name: str, value: object) -> tuple[int, int]:
-    if (
-        not isinstance(value, tuple | list)
-        or len(value) != 2
-        or not all(isinstance(k, int | np.integer) and not isinstance(k, bool) for k in value)
-    ):
-        raise _bad(name, value, "px", "a tuple (height, width) of two integers")
-    pair = (int(value[0]), int(value[1]))
-    if min(pair) < 4:
-        raise _bad(name, value, "px", "height and width >= 4")
-    return pair
+def _number(where: str, value: object, *, unbounded: bool = False, unit: str = "",
+            gt: float | None = None, ge: float | None = None, lt: float | None = None,
+            le: float | None = None) -> None:
+    """:func:`fslab.validate.real`; ``unbounded`` also accepts +inf (no upper bound)."""
+    if unbounded and isinstance(value, float | np.floating) and value == math.inf:
+        return
+    v.real(where, value, unit=unit, gt=gt, ge=ge, lt=lt, le=le)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -224,70 +231,44 @@ class PIVSettings:
     max_outlier_fraction: float = 0.5
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "window_px", _window_pair("window_px", self.window_px))
+        def f(name: str) -> str:
+            return v.field(self, name)
+
+        v.store(self, "window_px", _window_pair(f("window_px"), self.window_px))
         if self.initial_window_px is not None:
-            init = _window_pair("initial_window_px", self.initial_window_px)
+            init = _window_pair(f("initial_window_px"), self.initial_window_px)
             if init[0] < self.window_px[0] or init[1] < self.window_px[1]:
-                raise _bad(
-                    "initial_window_px", self.initial_window_px, "px",
-                    f"each side >= window_px {self.window_px}",
-                )
+                raise ValueError(f"{f('initial_window_px')}={self.initial_window_px!r} is out of "
+                                 f"range: must be >= window_px {self.window_px} on each side")
             if self.n_passes < 2 and init != self.window_px:
-                raise _bad("initial_window_px", self.initial_window_px, "px",
-                           "None or equal to window_px when n_passes = 1")
-            object.__setattr__(self, "initial_window_px", init)
-        self._number("overlap", "fraction of the window", 0.0, 1.0, "0 <= overlap < 1",
-                      hi_open=True)
-        self._integer("n_passes", 1, 8)
-        self._integer("max_refine", 0, 20)
-        self._number("convergence_px", "px", 0.0, math.inf, "> 0", lo_open=True)
-        self._choice("subpixel", SubpixelMethod)
-        self._choice("correlation", CorrelationMode)
-        self._choice("deformation", DeformationMethod)
+                raise ValueError(f"{f('initial_window_px')}={self.initial_window_px!r} is out of "
+                                 "range: must be None or equal to window_px when n_passes = 1")
+            v.store(self, "initial_window_px", init)
+        _number(f("overlap"), self.overlap, ge=0.0, lt=1.0)
+        v.integer(f("n_passes"), self.n_passes, ge=1, le=8)
+        v.integer(f("max_refine"), self.max_refine, ge=0, le=20)
+        _number(f("convergence_px"), self.convergence_px, unbounded=True, unit="px", gt=0.0)
+        for name, kind in (("subpixel", SubpixelMethod), ("correlation", CorrelationMode),
+                           ("deformation", DeformationMethod)):
+            v.choice(f(name), getattr(self, name), get_args(kind))
         if self.interpolation_order not in (1, 3, 5) or isinstance(self.interpolation_order, bool):
-            raise _bad("interpolation_order", self.interpolation_order, "B-spline order",
-                       "1, 3 or 5")
-        self._choice("validation", ValidationMethod)
-        self._number("median_threshold", "normalised residual", 0.0, math.inf, "> 0",
-                     lo_open=True)
-        self._number("median_eps_px", "px", 0.0, math.inf, ">= 0")
-        self._integer("median_radius", 1, 3)
-        self._integer("validation_iterations", 1, 10)
+            raise ValueError(f"{f('interpolation_order')}={self.interpolation_order!r} is "
+                             "invalid: must be 1, 3 or 5 (B-spline order)")
+        v.choice(f("validation"), self.validation, get_args(ValidationMethod))
+        _number(f("median_threshold"), self.median_threshold, unbounded=True, gt=0.0)
+        _number(f("median_eps_px"), self.median_eps_px, unbounded=True, unit="px", ge=0.0)
+        v.integer(f("median_radius"), self.median_radius, ge=1, le=3)
+        v.integer(f("validation_iterations"), self.validation_iterations, ge=1, le=10)
         for flag in ("replace_outliers", "smooth_predictor", "fast_coarse_passes",
                      "median_curvature_check"):
-            if not isinstance(getattr(self, flag), bool):
-                raise _bad(flag, getattr(self, flag), "flag", "True or False")
+            v.store(self, flag, v.boolean(f(flag), getattr(self, flag)))
         if self.min_peak_ratio is not None:
-            self._number("min_peak_ratio", "ratio", 1.0, math.inf, "None or >= 1")
-        self._number("min_valid_fraction", "fraction of window pixels", 0.0, 1.0,
-                     "0 < fraction <= 1", lo_open=True)
-        self._integer("chunk_windows", 1, 2**31)
-        self._choice("quality_check", QualityAction)
-        self._number("min_median_peak_ratio", "ratio", 1.0, math.inf, ">= 1")
-        self._number("max_outlier_fraction", "fraction of vectors", 0.0, 1.0,
-                     "0 < fraction <= 1", lo_open=True)
-
-    def _number(self, name: str, unit: str, lo: float, hi: float, allowed: str, *,
-                lo_open: bool = False, hi_open: bool = False) -> None:
-        val = getattr(self, name)
-        ok = isinstance(val, int | float | np.floating | np.integer) and not isinstance(val, bool)
-        if ok:
-            x = float(val)
-            ok = math.isfinite(x) or (x == math.inf and hi == math.inf and not hi_open)
-            ok = ok and (x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi)
-        if not ok:
-            raise _bad(name, val, unit, allowed)
-
-    def _integer(self, name: str, lo: int, hi: int) -> None:
-        val = getattr(self, name)
-        if not isinstance(val, int | np.integer) or isinstance(val, bool) or not lo <= val <= hi:
-            raise _bad(name, val, "count", f"an integer {lo}..{hi}")
-
-    def _choice(self, name: str, kind: object) -> None:
-        val = getattr(self, name)
-        allowed = get_args(kind)
-        if val not in allowed:
-            raise _bad(name, val, "choice", " | ".join(repr(a) for a in allowed))
+            _number(f("min_peak_ratio"), self.min_peak_ratio, unbounded=True, ge=1.0)
+        _number(f("min_valid_fraction"), self.min_valid_fraction, gt=0.0, le=1.0)
+        v.integer(f("chunk_windows"), self.chunk_windows, ge=1, le=2**31)
+        v.choice(f("quality_check"), self.quality_check, get_args(QualityAction))
+        _number(f("min_median_peak_ratio"), self.min_median_peak_ratio, unbounded=True, ge=1.0)
+        _number(f("max_outlier_fraction"), self.max_outlier_fraction, gt=0.0, le=1.0)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -56,6 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from fslab import validate as v
 from fslab.reconstruct.calibration import Mapping, image_to_object
 from fslab.reconstruct.correspondence import sample_field
 from fslab.reconstruct.integration import integrate_gradient
@@ -97,15 +98,16 @@ class StereoStack:
     layers_below: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
-        if not 1.0 <= self.index_liquid <= 4.0:
-            raise ValueError(f"StereoStack.index_liquid={self.index_liquid}: allowed 1..4")
-        if not 1.0 <= self.index_above <= self.index_liquid:
-            raise ValueError(f"StereoStack.index_above={self.index_above}: allowed "
-                             f"1..index_liquid")
-        for t, n in self.layers_below:
-            if t < 0 or not 1.0 <= n <= 4.0:
-                raise ValueError(f"StereoStack.layers_below: ({t}, {n}) needs thickness >= 0 "
-                                 "mm and 1 <= index <= 4")
+        v.refractive_index(v.field(self, "index_liquid"), self.index_liquid)
+        where = v.field(self, "index_above")
+        v.refractive_index(where, self.index_above)
+        if not self.index_above <= self.index_liquid:
+            raise ValueError(f"{where}={self.index_above!r} is out of range: must be <= "
+                             f"index_liquid={self.index_liquid!r}")
+        layers = v.field(self, "layers_below")
+        for i, (t, n) in enumerate(self.layers_below):
+            v.real(f"{layers}[{i}].thickness_mm", t, unit="mm", ge=0)
+            v.refractive_index(f"{layers}[{i}].index", n)
 
     @property
     def base_mm(self) -> float:

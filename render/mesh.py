@@ -6,7 +6,7 @@ flat bottom.  This module builds those meshes as numpy arrays
 (:class:`MeshPart`, one Mitsuba shape each); wrapping them into Mitsuba
 shapes happens elsewhere.  Nothing here imports Mitsuba.
 
-Three rendering traps (DESIGN.md, "Rendering") shape the output:
+Three rendering traps shape the output:
 
 1. A face lying on (or microns above) the pattern plane z = 0 loses rays,
    because Mitsuba offsets spawned rays by ~5 µm.  :func:`build_slab`
@@ -47,10 +47,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
+
+from fslab.validate import real, real_pair
 
 if TYPE_CHECKING:
     import trimesh
@@ -141,50 +143,6 @@ class MeshPart:
 
 
 # --------------------------------------------------------------------------------------
-# argument checks
-# --------------------------------------------------------------------------------------
-
-
-def _footprint(owner: str, footprint_mm: Any) -> tuple[float, float]:
-    try:
-        fx, fy = (float(v) for v in footprint_mm)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"{owner}.footprint_mm={footprint_mm!r} is invalid: must be (width, height) in mm"
-        ) from None
-    if not all(math.isfinite(v) and v > 0.0 for v in (fx, fy)):
-        raise ValueError(
-            f"{owner}.footprint_mm={footprint_mm!r} is out of range: both sides must be "
-            "finite and > 0 mm"
-        )
-    return fx, fy
-
-
-def _positive(owner: str, name: str, value: Any, unit: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"{owner}.{name}={value!r} is invalid: must be a number in {unit}"
-        ) from None
-    if not (math.isfinite(v) and v > 0.0):
-        raise ValueError(f"{owner}.{name}={value!r} is out of range: must be > 0 {unit}")
-    return v
-
-
-def _finite(owner: str, name: str, value: Any, unit: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"{owner}.{name}={value!r} is invalid: must be a number in {unit}"
-        ) from None
-    if not math.isfinite(v):
-        raise ValueError(f"{owner}.{name}={value!r} is out of range: must be finite ({unit})")
-    return v
-
-
-# --------------------------------------------------------------------------------------
 # grid planning
 # --------------------------------------------------------------------------------------
 
@@ -224,12 +182,13 @@ def grid_shape(
         ``spacing_mm``) or a grid above ``MAX_VERTICES_PER_SIDE``.
     """
     owner = "build_slab"
-    fx, fy = _footprint(owner, footprint_mm)
+    fx, fy = real_pair(f"{owner}.footprint_mm", footprint_mm, unit="mm",
+                       gt=0.0, names="(width, height)")
     if spacing_mm is not None:
-        step = _positive(owner, "spacing_mm", spacing_mm, "mm")
+        step = real(f"{owner}.spacing_mm", spacing_mm, unit="mm", gt=0.0)
         why = f"spacing_mm={step:g} mm"
     else:
-        tol = _positive(owner, "max_height_error_mm", max_height_error_mm, "mm")
+        tol = real(f"{owner}.max_height_error_mm", max_height_error_mm, unit="mm", gt=0.0)
         curv = float(surface.curvature_bound_per_mm((fx, fy)))
         if math.isinf(curv):
             raise ValueError(
@@ -369,9 +328,10 @@ def build_slab(
         a solid resting on the pattern plane must not have a face on z = 0,
         because Mitsuba offsets rays spawned at a surface by ~5 µm (at 50 mm
         from the origin), so rays leaving a bottom face at, or microns above,
-        z = 0 start below the pattern and miss it (DESIGN.md trap 1).  An open
-        slab over the emitter refracts once at the top and reaches the pattern
-        inside the medium, which is the physics of a solid on the pattern.
+        z = 0 start below the pattern and miss it (trap 1 in the module
+        docstring).  An open slab over the emitter refracts once at the top and
+        reaches the pattern inside the medium, which is the physics of a solid
+        on the pattern.
         Close the bottom for a layer that floats above the pattern by well
         more than that offset, or for volume/watertightness checks.
 
@@ -381,8 +341,8 @@ def build_slab(
         ``"top"``: the (ny, nx) grid of the height field, index j·nx + i with i
         along x, each quad cut along the diagonal (i, j)–(i+1, j+1) (a
         consistent choice; rays that hit those shared diagonals exactly are
-        trap 3 of DESIGN.md, not handled here); per-vertex normals from the
-        analytic gradient, n ∝ (−h_x, −h_y, 1).  ``"walls"``: four vertical
+        trap 3 in the module docstring, not handled here); per-vertex normals
+        from the analytic gradient, n ∝ (−h_x, −h_y, 1).  ``"walls"``: four vertical
         sides from ``bottom_z_mm`` to the top's edge profile, each with its own
         vertices and its face normal (split at every crease, trap 2).
         ``"bottom"`` (only if ``closed_bottom``).  Merged by position
@@ -395,8 +355,9 @@ def build_slab(
         defined over the footprint; or an interface that comes within
         ``MIN_CLEARANCE_MM`` of the bottom (pierces it).
     """
-    fx, fy = _footprint("build_slab", footprint_mm)
-    bottom = _finite("build_slab", "bottom_z_mm", bottom_z_mm, "mm")
+    fx, fy = real_pair("build_slab.footprint_mm", footprint_mm, unit="mm",
+                       gt=0.0, names="(width, height)")
+    bottom = real("build_slab.bottom_z_mm", bottom_z_mm, unit="mm")
     nx, ny = grid_shape(
         surface,
         footprint_mm=(fx, fy),
@@ -454,12 +415,14 @@ def build_plate(
         normals, so that the caller can give each face its own BSDF (e.g. the
         top a glass/water interface when a liquid rests on it).  Merged by
         position the plate is watertight.  Keep ``z_bottom_mm`` well above the
-        pattern plane (DESIGN.md trap 1) or leave out the bottom part.
+        pattern plane (trap 1 in the module docstring) or leave out the bottom
+        part.
     """
     owner = "build_plate"
-    fx, fy = _footprint(owner, footprint_mm)
-    zb = _finite(owner, "z_bottom_mm", z_bottom_mm, "mm")
-    zt = _finite(owner, "z_top_mm", z_top_mm, "mm")
+    fx, fy = real_pair(f"{owner}.footprint_mm", footprint_mm, unit="mm",
+                       gt=0.0, names="(width, height)")
+    zb = real(f"{owner}.z_bottom_mm", z_bottom_mm, unit="mm")
+    zt = real(f"{owner}.z_top_mm", z_top_mm, unit="mm")
     if not zt > zb:
         raise ValueError(
             f"{owner}.z_top_mm={zt!r} is out of range: must be > z_bottom_mm={zb!r} mm"

@@ -8,7 +8,7 @@ All Mitsuba-specific construction lives here and in :mod:`fslab.render.tracer`.
   :mod:`fslab.render.patterns` (checked in the tests through the calibration marker).
 - The interface is the top of a slab mesh from :func:`fslab.render.mesh.build_slab`
   with analytic vertex normals; walls have split vertices. A solid resting on
-  the pattern has no bottom face (DESIGN.md trap 1): its rays reach the
+  the pattern has no bottom face (trap 1 of :mod:`fslab.render.mesh`): its rays reach the
   emitter from inside the dielectric. In the tank the liquid's bottom is the
   glass plate's top face, a separate shape whose dielectric has the
   liquid/glass index pair.
@@ -26,8 +26,8 @@ from numpy.typing import NDArray
 from fslab.camera import PinholeCamera
 from fslab.render.backend import mitsuba
 from fslab.render.mesh import MeshPart, build_plate, build_slab
-from fslab.render.scene import StackConfig
 from fslab.render.surfaces import Surface
+from fslab.sections import StackConfig
 
 __all__ = ["build_scene", "mesh_parts", "perspective_sensor"]
 

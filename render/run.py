@@ -22,7 +22,7 @@ from fslab.camera import PinholeCamera
 from fslab.render.backend import mitsuba, select_variant
 from fslab.render.mesh import mesh_error
 from fslab.render.mitsuba_scene import build_scene, mesh_parts, perspective_sensor
-from fslab.render.scene import Scene
+from fslab.render.scene import Scene, calibration_target
 from fslab.render.sensor import apply_sensor
 from fslab.render.surfaces import Surface
 from fslab.render.trace import trace_camera
@@ -88,7 +88,8 @@ class _SceneCache:
     def texture(self, backdrop: str) -> NDArray[np.float32]:
         if backdrop not in self._textures:
             t0 = time.perf_counter()
-            pat = self.scene.pattern if backdrop == "pattern" else self.scene.calibration.target()
+            pat = (self.scene.pattern if backdrop == "pattern"
+                   else calibration_target(self.scene.calibration))
             self._textures[backdrop] = pat.rasterize(self.scene.texel_mm)
             self.timings[f"rasterize_{backdrop}_s"] = time.perf_counter() - t0
         return self._textures[backdrop]
@@ -132,7 +133,7 @@ def _radiance_in_solid(
 ) -> NDArray[np.float32]:
     """Pattern radiance as seen from inside a solid resting on it (physical mode).
 
-    The solid has no bottom face (DESIGN.md trap 1), so the emitter sits inside
+    The solid has no bottom face (trap 1 of :mod:`fslab.render.mesh`), so the emitter sits inside
     the dielectric. The backlight's radiance entering a medium of index n from
     air is multiplied by n^2 (radiance is conserved as L / n^2); the path
     tracer divides by n^2 again when the ray leaves through the top. Without

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from fslab.render.scene import SensorSettings
+from fslab.sections import SensorSettings
 
 __all__ = ["apply_sensor"]
 

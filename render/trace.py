@@ -15,8 +15,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab.camera import PinholeCamera
-from fslab.render.scene import StackConfig
 from fslab.render.surfaces import Surface
+from fslab.sections import StackConfig
 
 __all__ = ["TraceResult", "intersect_height_field", "refract", "trace_camera", "trace_rays"]
 

@@ -128,6 +128,8 @@ def _run(args: argparse.Namespace) -> int:
             per += f", {comp:.2f} s compute per case on a worker"
         ran = (f"ran {summary.n_run} in {summary.wall_s:.1f} s on {summary.workers} "
                f"workers ({per})")
+        if summary.retried:
+            ran += f", {summary.retried} run again after their worker died"
     else:
         ran = "nothing to run"
     print(f"sweep {spec.name}: {summary.n_cases} cases, {summary.n_skipped} already finished, "

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import stat
 from pathlib import Path
 from typing import Any
 
@@ -161,6 +162,72 @@ def test_cli_bad_spec_exits_2_with_one_line(tmp_path: Path,
     assert main([str(tmp_path / "missing.toml")]) == 2
 
 
+@pytest.mark.parametrize("template, needle", [
+    ("{9**9**9**9}", "too large"),
+    ("{2**300}", "too large"),
+    ("{'a' * 10**6}", "too long"),
+    ("{1e308 * 10}", "not finite"),
+])
+def test_template_evaluator_is_bounded(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                       template: str, needle: str) -> None:
+    """A huge expression is refused before it is computed: exit 2 and one line, no hang."""
+    from fslab.cli import main as fslab_main
+
+    path = _spec(tmp_path, '[sweep]\nname = "x"\nscene = "plexiglas_wave_orx"\n'
+                           '[[axis]]\nname = "k"\nvalues = [1]\n'
+                           f'set = ["interface.amplitude_mm={template}"]\n')
+    assert fslab_main(["sweep", str(path), "--dry-run", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("fslab sweep: error:") and needle in err
+    assert len(err.splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("address", ["tcp://127.0.0.1:99999", "127.0.0.1:8786",
+                                     "tcp://:8786", "tcp://host:port", "http://h:80"])
+def test_bad_scheduler_address_is_refused_before_connecting(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], address: str) -> None:
+    from fslab.cli import main as fslab_main
+
+    path = _spec(tmp_path, '[sweep]\nname = "x"\nscene = "plexiglas_wave_orx"\n'
+                           '[[axis]]\nfield = "interface.amplitude_mm"\nvalues = [0.1]\n')
+    out = tmp_path / "out"
+    assert fslab_main(["sweep", str(path), "--scheduler", address, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"fslab sweep: error: --scheduler {address!r}:")
+    assert len(err.splitlines()) == 1
+    assert not out.exists()
+
+
+def _flaky_case(spec: CaseSpec, runs_dir: str, **kwargs: Any) -> list[dict[str, Any]]:
+    """Kills its worker the first time it runs, succeeds the second time (no rendering)."""
+    marker = Path(runs_dir) / f"{spec.name}.tried"
+    if spec.params.get("k") == 1 and not marker.exists():
+        marker.write_text("died here once")
+        os._exit(3)
+    return [{"case": spec.name, "scene": spec.scene, "method": "fsss", "estimator": "-",
+             **spec.params, "status": "ok", "error": ""}]
+
+
+def test_a_case_run_again_after_its_worker_died_is_recorded(tmp_path: Path) -> None:
+    spec = load_spec(_spec(tmp_path, '[sweep]\nname = "flaky"\nscene = "plexiglas_wave_orx"\n'
+                                     'methods = ["fsss"]\n[[axis]]\nname = "k"\n'
+                                     'values = [0, 1]\nset = ["interface.amplitude_mm='
+                                     '{0.1 + 0.1 * k}"]\n'))
+    out = tmp_path / "out"
+    summary = run_sweep(spec, out, workers=2, allowed_failures=1, progress=False,
+                        case_fn=_flaky_case)
+    assert (summary.n_ok, summary.n_failed, summary.retried) == (2, 0, 1)
+    assert summary.workers >= 2 and 1 <= summary.workers_used <= summary.workers
+    records = {json.loads(p.read_text())["params"]["k"]: json.loads(p.read_text())
+               for p in (out / "cases").glob("*.json")}
+    assert (records[0]["attempts"], records[0]["worker_deaths"]) == (1, 0)
+    assert (records[1]["attempts"], records[1]["worker_deaths"]) == (2, 1)
+    assert {r["k"]: r["attempts"] for r in read_table(out)} == {0: 1, 1: 2}
+    sweep_json = json.loads((out / "sweep.json").read_text())
+    assert sweep_json["retried"] == 1 and sweep_json["workers_used"] == summary.workers_used
+
+
 # --------------------------------------------------------------------------- gain, table
 
 
@@ -183,20 +250,61 @@ def test_wave_gain_recovers_a_known_complex_gain(orientation: float,
     assert wave_gain(x, y, np.full_like(rec, np.nan), true, 6.0, orientation) is None
 
 
+TABLE_ROWS = [{"case": "a", "method": "fsss", "estimator": "-", "status": "ok", "error": "",
+               "alpha": 5, "win": [16, 16], "rms_error_mm": 0.01, "run_dir": "/x"},
+              {"case": "b", "method": "fsss", "estimator": "-", "status": "failed",
+               "error": "boom, with a comma", "alpha": 10, "traceback": "tb"}]
+TABLE_HEADER = ["case", "method", "estimator", "status", "error", "alpha", "win",
+                "rms_error_mm", "run_dir"]
+
+
+def _parquet() -> Any:
+    """``pyarrow.parquet``, or None: write_table adds results.parquet only when it imports."""
+    try:
+        import pyarrow.parquet as pq  # type: ignore[import-not-found, unused-ignore]
+    except ImportError:
+        return None
+    return pq
+
+
 def test_table_round_trip(tmp_path: Path) -> None:
-    rows = [{"case": "a", "method": "fsss", "estimator": "-", "status": "ok", "error": "",
-             "alpha": 5, "win": [16, 16], "rms_error_mm": 0.01, "run_dir": "/x"},
-            {"case": "b", "method": "fsss", "estimator": "-", "status": "failed",
-             "error": "boom, with a comma", "alpha": 10, "traceback": "tb"}]
-    (path,) = write_table(rows, tmp_path)
+    pq = _parquet()
+    written = write_table(TABLE_ROWS, tmp_path)
+    path = tmp_path / "results.csv"
+    assert written == [path] + ([tmp_path / "results.parquet"] if pq is not None else [])
     back = read_table(path)
     assert [r["case"] for r in back] == ["a", "b"]
     assert back[0]["win"] == [16, 16] and back[0]["alpha"] == 5
     assert back[1]["rms_error_mm"] is None and back[1]["error"] == "boom, with a comma"
     assert "traceback" not in back[0]
     header = path.read_text().splitlines()[0].split(",")
-    assert header == ["case", "method", "estimator", "status", "error", "alpha", "win",
-                      "rms_error_mm", "run_dir"]
+    assert header == TABLE_HEADER
+    if pq is None:
+        return
+    table = pq.read_table(written[1])
+    assert table.column_names == TABLE_HEADER
+    assert table.to_pylist() == [
+        {**{k: r.get(k) for k in TABLE_HEADER}, "win": None if "win" not in r else "[16, 16]"}
+        for r in TABLE_ROWS]
+
+
+def test_table_columns_do_not_depend_on_the_first_row(tmp_path: Path) -> None:
+    pq = _parquet()
+    written = write_table(TABLE_ROWS[::-1], tmp_path)  # the failed row, without metrics, first
+    header = written[0].read_text().splitlines()[0].split(",")
+    assert sorted(header) == sorted(TABLE_HEADER)
+    assert [r["rms_error_mm"] for r in read_table(written[0])] == [None, 0.01]
+    if pq is not None:
+        table = pq.read_table(written[1])
+        assert table.column_names == header
+        assert table.column("rms_error_mm").to_pylist() == [None, 0.01]
+
+
+def test_table_files_have_the_same_mode(tmp_path: Path) -> None:
+    written = write_table(TABLE_ROWS, tmp_path)
+    assert len(written) == (1 if _parquet() is None else 2)
+    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in written}
+    assert set(modes.values()) == {0o644}, modes
 
 
 # --------------------------------------------------------------------------- tiny sweep

@@ -13,12 +13,11 @@ from fslab.reconstruct.fsss import (
     FSSSGeometry,
     Layer,
     SamplePosition,
-    _forward_displacement,
-    _trace_landing,
     equivalent_height_mm,
     fsss_height,
     gradient_from_displacement,
 )
+from fslab.reconstruct.fsss.correction import _forward_displacement, _trace_landing
 from fslab.reconstruct.integration import IntegrationMethod, integrate_gradient
 from fslab.reconstruct.metrics import score
 

@@ -422,10 +422,11 @@ def test_uncorrelated_pair_is_detected(rng: np.random.Generator) -> None:
     ],
 )
 def test_settings_are_validated(kwargs: dict[str, object], field: str) -> None:
-    with pytest.raises(ValueError, match=rf"PIVSettings\.{field} = ") as err:
+    with pytest.raises(ValueError, match=rf"PIVSettings\.{field}=") as err:
         PIVSettings(**kwargs)  # type: ignore[arg-type]
     msg = str(err.value)
-    assert "\n" not in msg and "allowed" in msg
+    assert f"{field}={kwargs[field]!r} is " in msg  # names the field and the value
+    assert "\n" not in msg and ": must be " in msg
 
 
 def test_settings_are_frozen_and_keyword_only() -> None:

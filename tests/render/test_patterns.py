@@ -9,13 +9,14 @@ import pytest
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from fslab.render import patterns
 from fslab.render.patterns import (
     PATTERN_KINDS,
     CalibrationTarget,
     Checkerboard,
     RandomDots,
     pattern_from_config,
+    random_dots,
+    raster,
     raster_shape,
     texel_centers_mm,
 )
@@ -34,9 +35,17 @@ def test_raster_shape_and_texel_centres_follow_the_convention() -> None:
     np.testing.assert_allclose(x + x[::-1], 0, atol=1e-12)  # centred on the origin
 
 
-@pytest.mark.parametrize("texel", [0.0, -0.1, float("nan"), "0.1"])
-def test_bad_texel_is_refused(texel: object) -> None:
-    with pytest.raises(ValueError, match=r"texel_mm=.* is out of range: allowed texel_mm > 0"):
+@pytest.mark.parametrize(
+    ("texel", "message"),
+    [
+        (0.0, r"^rasterize\.texel_mm=0\.0 is out of range: must be > 0 mm$"),
+        (-0.1, r"^rasterize\.texel_mm=-0\.1 is out of range: must be > 0 mm$"),
+        (float("nan"), r"^rasterize\.texel_mm=nan is out of range: must be finite mm$"),
+        ("0.1", r"^rasterize\.texel_mm='0\.1' is invalid: must be a number in mm$"),
+    ],
+)
+def test_bad_texel_is_refused(texel: object, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
         Checkerboard(size_mm=(10.0, 10.0)).rasterize(texel)  # type: ignore[arg-type]
 
 
@@ -69,7 +78,7 @@ def test_single_disc_coverage_is_exact(rng: np.random.Generator, r_texels: float
     shape = raster_shape(size, texel)
     r = r_texels * texel
     centre = rng.uniform(-0.05, 0.05, size=2)  # random sub-texel offset, well inside
-    img = patterns._disc_coverage(centre[None, :], np.array([r]), size, shape)
+    img = raster._disc_coverage(centre[None, :], np.array([r]), size, shape)
     assert img.dtype == np.float32 and img.shape == (40, 40)
     assert img.min() >= 0 and img.max() <= 1
     # The sum of the anti-aliased coverage is the disc area in texels; float32 storage of
@@ -85,7 +94,7 @@ def test_single_disc_coverage_is_exact(rng: np.random.Generator, r_texels: float
 def test_disc_clipped_at_the_raster_edge() -> None:
     # A disc centred on the left edge keeps exactly half its area.
     r = 0.05
-    img = patterns._disc_coverage(np.array([[-0.2, 0.013]]), np.array([r]), (0.4, 0.4), (40, 40))
+    img = raster._disc_coverage(np.array([[-0.2, 0.013]]), np.array([r]), (0.4, 0.4), (40, 40))
     np.testing.assert_allclose(img.sum(dtype=np.float64) * 0.01**2, math.pi * r * r / 2, rtol=1e-6)
 
 
@@ -134,7 +143,7 @@ def test_random_dots_are_reproducible_and_seeded() -> None:
     a = RandomDots(size_mm=(10.0, 10.0), seed=7)
     ca = np.array(a.dot_centers_mm())
     ia = a.rasterize(0.05)
-    patterns._random_dot_centers.cache_clear()  # recompute from scratch, not from the cache
+    random_dots._random_dot_centers.cache_clear()  # recompute from scratch, not from the cache
     b = RandomDots(size_mm=(10.0, 10.0), seed=7)
     np.testing.assert_array_equal(b.dot_centers_mm(), ca)
     np.testing.assert_array_equal(b.rasterize(0.05), ia)
@@ -160,19 +169,19 @@ def test_resolve_batch_equals_one_by_one_addition(rng: np.random.Generator) -> N
     for j in range(len(pts)):
         if all(np.hypot(*(pts[j] - pts[i])) >= 0.08 for i in keep):
             keep.append(j)
-    np.testing.assert_array_equal(np.flatnonzero(patterns._resolve_batch(pts, 0.08)), keep)
+    np.testing.assert_array_equal(np.flatnonzero(random_dots._resolve_batch(pts, 0.08)), keep)
 
 
 def test_saturation_is_reported(monkeypatch: pytest.MonkeyPatch) -> None:
     dist = 0.2 * 1.2
-    with pytest.raises(patterns._Jammed) as jam:
-        patterns._random_sequential_addition((2.0, 2.0), 200, dist, 0)
+    with pytest.raises(random_dots._Jammed) as jam:
+        random_dots._random_sequential_addition((2.0, 2.0), 200, dist, 0)
     # A saturated (maximal) packing covers about 0.547 of the box grown by dist/2 with discs
     # of diameter dist: a premature stop would fall well below 0.5.
     theta = jam.value.placed * math.pi * dist**2 / 4 / (2.0 + dist) ** 2
     assert 0.50 < theta < 0.60
     # Through the public class (the construction-time jamming check disabled to get there).
-    monkeypatch.setattr(patterns, "RSA_JAMMING_COVERAGE", 1.0)
+    monkeypatch.setattr(random_dots, "RSA_JAMMING_COVERAGE", 1.0)
     dots = RandomDots(size_mm=(2.0, 2.0), density=0.54, min_spacing_frac=0.2)
     with pytest.raises(ValueError, match=r"RandomDots.density=0.54 cannot be reached: .* jammed"):
         dots.dot_centers_mm()
@@ -183,8 +192,7 @@ def test_saturation_is_reported(monkeypatch: pytest.MonkeyPatch) -> None:
     [
         (
             {"density": 1.3},
-            r"^RandomDots.density=1.3 is out of range: allowed 0 < density < 0.55 "
-            r"\(fraction of area\)$",
+            r"^RandomDots\.density=1\.3 is out of range: must be 0 < value < 0\.55$",
         ),
         ({"density": 0.0}, r"RandomDots.density=0.0 is out of range"),
         ({"density": 0.53}, r"RandomDots.density=0.53 cannot be reached: .* jams near 0.547"),
@@ -308,11 +316,14 @@ def test_calibration_without_marker_has_equal_dots() -> None:
 @pytest.mark.parametrize(
     ("fields", "message"),
     [
-        ({"rows": 4}, r"^CalibrationTarget.rows=4 is out of range: allowed odd integers >= 3"),
+        ({"rows": 4}, r"^CalibrationTarget\.rows=4 is out of range: must be odd and >= 3"),
         ({"cols": 1}, r"CalibrationTarget.cols=1 is out of range"),
-        ({"rows": 3.0}, r"CalibrationTarget.rows=3.0 is out of range"),
+        ({"rows": 3.0}, r"CalibrationTarget\.rows=3\.0 is invalid: must be a whole number"),
         ({"dot_diameter_mm": -1.0}, r"CalibrationTarget.dot_diameter_mm=-1.0 is out of range"),
-        ({"pitch_mm": 2.0}, r"CalibrationTarget.pitch_mm=2.0 is out of range: allowed pitch_mm > "),
+        (
+            {"pitch_mm": 2.0},
+            r"CalibrationTarget\.pitch_mm=2\.0 is out of range: must be > 2 x dot_diameter_mm",
+        ),
         ({"size_mm": (30.0, 30.0)}, r"CalibrationTarget.size_mm=\(30.0, 30.0\) .* does not fit"),
     ],
 )

@@ -12,7 +12,6 @@ import OpenEXR
 import pytest
 import trimesh
 
-from fslab.render import surfaces as sf
 from fslab.render.surfaces import (
     SURFACE_KINDS,
     CircularRipple,
@@ -24,6 +23,7 @@ from fslab.render.surfaces import (
     SphericalCap,
     Surface,
     TwoSource,
+    gridded,
     surface_from_config,
 )
 
@@ -365,9 +365,9 @@ def test_heightmap_file_is_cached_by_mtime(tmp_path: Path) -> None:
     path = tmp_path / "h.npy"
     np.save(path, np.full((5, 5), 3.0))
     first = HeightMap(str(path), (0.0, 1.0, 0.0, 1.0))
-    hits = sf._read_height_file.cache_info().hits
+    hits = gridded._read_height_file.cache_info().hits
     assert HeightMap(str(path), (0.0, 1.0, 0.0, 1.0)) == first
-    assert sf._read_height_file.cache_info().hits == hits + 1
+    assert gridded._read_height_file.cache_info().hits == hits + 1
     np.save(path, np.full((5, 5), 4.0))
     st = os.stat(path)
     os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
@@ -389,10 +389,14 @@ def test_heightmap_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"HeightMap\.path=.*1 NaN"):
         HeightMap(str(tmp_path / "nan.npy"), ext)
     np.save(tmp_path / "ok.npy", np.ones((6, 6)))
-    with pytest.raises(ValueError, match=r"HeightMap\.extent_mm=.*must be increasing"):
-        HeightMap(str(tmp_path / "ok.npy"), (1.0, 0.0, 0.0, 1.0))
-    with pytest.raises(ValueError, match=r"HeightMap\.extent_mm=.*4 finite"):
-        HeightMap(str(tmp_path / "ok.npy"), (0.0, 1.0, 0.0))  # type: ignore[arg-type]
+    bad_extents = [
+        ((1.0, 0.0, 0.0, 1.0), r"=\(1\.0, 0\.0, 0\.0, 1\.0\) is out of range: must be increasing"),
+        ((0.0, 1.0, 0.0), r"=\(0\.0, 1\.0, 0\.0\) is invalid: must be four numbers"),
+        ((0.0, math.nan, 0.0, 1.0), r"=\(0\.0, nan, 0\.0, 1\.0\) is out of range: must be finite"),
+    ]
+    for extent, message in bad_extents:
+        with pytest.raises(ValueError, match=r"HeightMap\.extent_mm" + message):
+            HeightMap(str(tmp_path / "ok.npy"), extent)  # type: ignore[arg-type]
     (tmp_path / "h.txt").write_text("1")
     with pytest.raises(ValueError, match=r"HeightMap\.path=.*\.npy or \.exr"):
         HeightMap(str(tmp_path / "h.txt"), ext)

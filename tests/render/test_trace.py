@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from fslab.render.scene import StackConfig
 from fslab.render.surfaces import surface_from_config
 from fslab.render.trace import intersect_height_field, trace_camera
+from fslab.sections import StackConfig
 from tests.render._scenes import small_scene
 
 

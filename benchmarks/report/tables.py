@@ -1,0 +1,165 @@
+"""The report's tables: cells formatted from a :class:`SuiteResult`, and markdown tables."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from fslab.benchmarks.report.thresholds import _finite
+from fslab.benchmarks.suite import BenchCase, SuiteResult, method_key
+
+
+def _f(v: Any, fmt: str = ".4g") -> str:
+    if not _finite(v):
+        return "–"
+    return format(float(v), fmt)
+
+
+def _err(row: Mapping[str, Any], stem: str) -> str:
+    a, r = row.get(f"{stem}_error_mm"), row.get(f"{stem}_error_rel_pct")
+    if not _finite(a):
+        return "–"
+    return f"{_f(a, '+.4f')} ({_f(r, '+.2f')} %)"
+
+
+def _thesis_for(case: BenchCase | None, method: str) -> list[Any]:
+    return [] if case is None else [t for t in case.thesis if t.method == method]
+
+
+def _thesis_text(case: BenchCase | None, method: str) -> str:
+    return "; ".join(t.text for t in _thesis_for(case, method))
+
+
+def _verdict(metric: str, ours: Any, thesis: float) -> str:
+    if not _finite(ours):
+        return "no value"
+    if metric == "correlation_sign":
+        return "same as thesis" if float(ours) == thesis else "differs from thesis"
+    return "better than thesis" if abs(float(ours)) <= thesis else "worse than thesis"
+
+
+def _table(head: Sequence[str], body: Sequence[Sequence[str]]) -> list[str]:
+    def esc(c: str) -> str:
+        return c.replace("|", "\\|").replace("\n", " ")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(esc(c) for c in r) + " |" for r in body]
+    return lines
+
+
+@dataclass(frozen=True)
+class _Tables:
+    thesis: tuple[tuple[str, ...], ...]
+    results: tuple[tuple[str, ...], ...]
+    failures: tuple[tuple[str, ...], ...]
+    render: tuple[tuple[str, ...], ...]
+    piv: tuple[tuple[str, ...], ...]
+
+
+_THESIS_HEAD = ("case", "method", "thesis (real images)", "source", "metric", "ours", "verdict")
+_RESULTS_HEAD = ("case", "method", "mode", "status", "mean-height err mm (%)",
+                 "amplitude err mm (%)", "wavelength err mm (%)", "RMS mm", "max mm",
+                 "correlation (sign)", "PIV RMS px", "thesis")
+_FAIL_HEAD = ("case", "method", "reason")
+_RENDER_HEAD = ("case", "mode", "images", "s / image", "Mrays / s", "render s", "recon s",
+                "end to end s", "peak RSS MiB", "run")
+_PIV_HEAD = ("case", "pair", "crop px", "windows px", "engine", "vectors", "s", "vectors / s",
+             "RMS px", "fslab / OpenPIV speed", "RMS ratio")
+
+
+def _tables(result: SuiteResult) -> _Tables:
+    cases = {c.name: c for c in result.cases}
+    thesis: list[tuple[str, ...]] = []
+    results: list[tuple[str, ...]] = []
+    failures: list[tuple[str, ...]] = []
+    for r in result.rows:
+        case = cases.get(str(r["case"]))
+        mk = method_key(r)
+        if r.get("status") == "ok":
+            corr = f"{_f(r.get('correlation'), '+.3f')} ({_f(r.get('correlation_sign'), '+.0f')})"
+            results.append((str(r["case"]), mk, str(r.get("mode", "")), "ok",
+                            _err(r, "mean_height"), _err(r, "amplitude"), _err(r, "wavelength"),
+                            _f(r.get("rms_error_mm"), ".4f"), _f(r.get("max_abs_error_mm"), ".4f"),
+                            corr, _f(r.get("piv_rms_px"), ".3f"),
+                            _thesis_text(case, str(r["method"]))))
+        else:
+            results.append((str(r["case"]), mk, str(r.get("mode", "")), "**FAILED**",
+                            *("–",) * 7, _thesis_text(case, str(r["method"]))))
+            failures.append((str(r["case"]), mk, str(r.get("error", ""))))
+        for t in _thesis_for(case, str(r["method"])):
+            if r.get("status") != "ok":
+                ours, verdict = "failed", "–"
+            elif t.metric is None:
+                ours = ", ".join(
+                    f"{label} {_f(r.get(key), fmt)}{unit}" for label, key, fmt, unit in (
+                        ("amplitude", "amplitude_error_rel_pct", "+.2f", " %"),
+                        ("wavelength", "wavelength_error_rel_pct", "+.2f", " %"),
+                        ("RMS", "rms_error_mm", ".4f", " mm"),
+                        ("correlation", "correlation", "+.3f", ""))
+                    if _finite(r.get(key)))
+                verdict = "see figures"
+            else:
+                ours = _f(r.get(t.metric), "+.4g")
+                verdict = _verdict(t.metric, r.get(t.metric), float(t.value or 0.0))
+            thesis.append((str(r["case"]), mk, t.text, t.source, t.metric or "–", ours, verdict))
+    render: list[tuple[str, ...]] = []
+    for c in result.cases:
+        st = result.case_stats.get(c.name, {})
+        rs = st.get("render", {}) or {}
+        rows = [r for r in result.rows if r["case"] == c.name]
+        rec = max((float(r["recon_s"]) for r in rows if _finite(r.get("recon_s"))), default=None)
+        ren = next((r.get("render_s") for r in rows if _finite(r.get("render_s"))), None)
+        mrays = None if not _finite(rs.get("rays_per_s")) else float(rs["rays_per_s"]) / 1e6
+        render.append((c.name, str(c.spec.params.get("mode", "")), str(rs.get("images", "–")),
+                       _f(rs.get("s_per_image"), ".3f"), _f(mrays, ".2f"),
+                       _f(ren, ".1f"), _f(rec, ".1f"), _f(st.get("wall_s"), ".1f"),
+                       _f(st.get("peak_rss_mb"), ".0f"),
+                       "reused" if st.get("reused") else "rendered"))
+    piv: list[tuple[str, ...]] = []
+    for p in result.performance.get("piv_vs_openpiv", []):
+        if "error" in p:
+            piv.append((str(p.get("case")), str(p.get("camera", "")), "–", "–",
+                        f"error: {p['error']}", *("–",) * 6))
+            continue
+        for engine in ("fslab", "openpiv"):
+            e = p.get(engine, {})
+            if "error" in e:
+                piv.append((str(p["case"]), f"{p['camera']}: {p['pair']}", str(p["crop_px"]),
+                            "/".join(map(str, p["windows_px"])), engine, f"error: {e['error']}",
+                            *("–",) * 5))
+                continue
+            piv.append((str(p["case"]), f"{p['camera']}: {p['pair']}", str(p["crop_px"]),
+                        "/".join(map(str, p["windows_px"])), engine, str(e.get("n_vectors")),
+                        _f(e.get("seconds"), ".3f"), _f(e.get("vectors_per_s"), ".0f"),
+                        _f(e.get("rms_px"), ".4f"),
+                        _f(p.get("speed_ratio"), ".2f") if engine == "fslab" else "",
+                        _f(p.get("error_ratio"), ".3f") if engine == "fslab" else ""))
+    return _Tables(tuple(thesis), tuple(results), tuple(failures), tuple(render), tuple(piv))
+
+
+def _header_lines(result: SuiteResult) -> list[tuple[str, str]]:
+    m = result.machine
+    pk = m.get("packages", {})
+    git = m.get("git", {})
+    variants = sorted({str(s.get("render", {}).get("variant")) for s in result.case_stats.values()
+                       if s.get("render", {}).get("variant")})
+    n_ok = sum(r.get("status") == "ok" for r in result.rows)
+    res = result.resolution_px or next(
+        (s.get("render", {}).get("resolution_px") for s in result.case_stats.values()
+         if s.get("render", {}).get("resolution_px")), None)
+    return [
+        ("command", f"`{result.command}`" if result.command else "–"),
+        ("suite", f"{result.suite}, {len(result.cases)} cases, sensor {res or '–'} px"),
+        ("results", f"{n_ok} of {len(result.rows)} method rows ok, "
+                    f"{len(result.rows) - n_ok} failed"),
+        ("started (UTC)", result.started),
+        ("wall time", f"{result.wall_s:.1f} s ({result.wall_s / 60:.1f} min)"),
+        ("machine", f"{m.get('cpu')}, {m.get('cpus_usable')} of {m.get('cpu_count')} cores "
+                    f"usable, {_f(m.get('memory_gib'), '.1f')} GiB, load at start "
+                    f"{m.get('load_average_at_start')}"),
+        ("OS, Python", f"{m.get('os')}, Python {m.get('python')}"),
+        ("versions", ", ".join(f"{k} {v}" for k, v in pk.items() if v)),
+        ("Mitsuba variant", ", ".join(variants) or "–"),
+        ("git", f"{git.get('commit') or '–'}"
+                f"{' (uncommitted changes)' if git.get('dirty') else ''}"),
+    ]

@@ -1,0 +1,280 @@
+"""Writing the report: report.md, report.html, results.json and results.csv."""
+
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import io
+import json
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fslab.benchmarks.cases import METRIC_KEYS
+from fslab.benchmarks.report.figures import _case_figures
+from fslab.benchmarks.report.tables import (
+    _FAIL_HEAD,
+    _PIV_HEAD,
+    _RENDER_HEAD,
+    _RESULTS_HEAD,
+    _THESIS_HEAD,
+    _f,
+    _header_lines,
+    _table,
+    _Tables,
+    _tables,
+    _thesis_text,
+)
+from fslab.benchmarks.report.thresholds import CheckResult
+from fslab.benchmarks.suite import SuiteResult
+
+#: Columns of ``results.csv``.
+CSV_COLUMNS: tuple[str, ...] = (
+    "case", "kind", "mode", "angle_deg", "method", "estimator", "status", "error",
+    *METRIC_KEYS, "piv_rms_px", "render_s", "recon_s", "case_wall_s", "peak_rss_mb", "thesis",
+    "run_dir",
+)
+
+
+def _shown_path(path: str | Path) -> str:
+    """``path`` relative to the working directory when inside it (reports are shared)."""
+    p = Path(path)
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(p)
+
+
+def _md(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path]]],
+        chk: CheckResult | None, out: Path) -> str:
+    lines = [f"# fslab benchmark: suite `{result.suite}`", ""]
+    lines += _table(("", ""), _header_lines(result))
+    lines += ["", "Errors are reconstructed minus exact (signed); relative errors in % of the "
+              "exact value. The thesis's numbers were measured on real images; ours on "
+              "synthetic images against the exact surface. `stereo/dz` is the thesis's "
+              "estimator (eq. 4.6), `stereo/slope` integrates the slope carried by dx, dy.", ""]
+    lines += ["## Thesis numbers beside ours", ""]
+    lines += _table(_THESIS_HEAD, t.thesis) if t.thesis else ["(no thesis numbers)"]
+    lines += ["", "## Results", ""]
+    lines += _table(_RESULTS_HEAD, t.results)
+    lines += ["", "## Failures", ""]
+    lines += _table(_FAIL_HEAD, t.failures) if t.failures else ["None."]
+    lines += ["", "## Regression check", ""]
+    lines += _check_lines(chk)
+    lines += ["", "## Performance", "",
+              "Rendering from each run's manifest (seconds per rendered image, camera rays per "
+              "second); render and reconstruction seconds from this run (0 when the render was "
+              "reused); end to end per case; peak resident memory of the process that ran the "
+              "case (sampled every 50 ms).", ""]
+    lines += _table(_RENDER_HEAD, t.render)
+    lines += ["", "### PIV: fslab vs OpenPIV on the same rendered image pairs", "",
+              "Central crop, the same window sequence, 50 % overlap and passes for both; "
+              "vectors per second is the best of "
+              f"{result.performance.get('repeat', '–')} runs; RMS error against the exact "
+              "midpoint displacement.", ""]
+    lines += _table(_PIV_HEAD, t.piv) if t.piv else ["(not run)"]
+    lines += ["", "## Figures", ""]
+    for c in result.cases:
+        lines += [f"### {c.name}: {c.title}", ""]
+        items = figs.get(c.name, [])
+        if not items:
+            lines += ["(no figures: the case failed)", ""]
+        for caption, p in items:
+            if p == Path():
+                lines += [f"- {caption}", ""]
+            else:
+                lines += [f"**{caption}**", "", f"![{caption}]({p.relative_to(out).as_posix()})",
+                          ""]
+    return "\n".join(lines) + "\n"
+
+
+def _check_lines(chk: CheckResult | None) -> list[str]:
+    if chk is None:
+        return ["Not run (`fslab bench --check`)."]
+    lines = [f"Thresholds `{_shown_path(chk.thresholds.path)}` "
+             f"(version {chk.thresholds.version}, suite "
+             f"{chk.thresholds.suite}): {chk.n_checked} applied, "
+             f"{len(chk.violations)} violations: **{'PASSED' if chk.passed else 'FAILED'}**."]
+    if chk.note:
+        lines += ["", f"Note: {chk.note}."]
+    if chk.known:
+        lines += [""] + [f"- {k}" for k in chk.known]
+    if chk.violations:
+        lines += [""]
+        lines += _table(("case", "method", "metric", "value", "threshold", "reason"),
+                        [(v.case, v.method, v.metric, _f(v.value, ".6g"), v.limit, v.reason)
+                         for v in chk.violations])
+    return lines
+
+
+_CSS = """
+body{font-family:system-ui,sans-serif;margin:2em;max-width:1400px;color:#222}
+table{border-collapse:collapse;margin:.5em 0 1.5em;font-size:.85em}
+th,td{border:1px solid #ccc;padding:.25em .5em;text-align:left;vertical-align:top}
+th{background:#f0f0f0}tr.failed td{background:#fde8e8}
+code{background:#f4f4f4;padding:0 .2em}img{max-width:100%;border:1px solid #ddd}
+details{margin:.5em 0;border:1px solid #ddd;padding:.3em .6em}summary{font-weight:bold}
+figure{margin:1em 0}figcaption{font-size:.9em;color:#555}
+.pass{color:#070;font-weight:bold}.fail{color:#b00;font-weight:bold}
+"""
+
+
+def _html_table(head: Sequence[str], body: Sequence[Sequence[str]], *,
+                failed_col: int | None = None) -> str:
+    out = ["<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"]
+    for r in body:
+        cls = ' class="failed"' if failed_col is not None and "FAILED" in r[failed_col] else ""
+        cells = "".join(f"<td>{html.escape(c.replace('**', ''))}</td>" for c in r)
+        out.append(f"<tr{cls}>{cells}</tr>")
+    out.append("</table>")
+    return "\n".join(out)
+
+
+def _data_uri(p: Path) -> str:
+    return "data:image/png;base64," + base64.b64encode(p.read_bytes()).decode("ascii")
+
+
+def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path]]],
+          chk: CheckResult | None) -> str:
+    e = html.escape
+    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+             f"<title>fslab benchmark: {e(result.suite)}</title>", f"<style>{_CSS}</style>",
+             "</head><body>", f"<h1>fslab benchmark: suite <code>{e(result.suite)}</code></h1>"]
+    parts.append(_html_table(("", ""), [(k, v.strip("`")) for k, v in _header_lines(result)]))
+    parts.append("<p>Errors are reconstructed minus exact (signed); relative errors in % of the "
+                 "exact value. The thesis measured real images; ours are synthetic, scored "
+                 "against the exact surface. <code>stereo/dz</code> is the thesis's estimator "
+                 "(eq. 4.6), <code>stereo/slope</code> integrates the slope carried by dx, "
+                 "dy.</p>")
+    parts += ["<h2>Thesis numbers beside ours</h2>", _html_table(_THESIS_HEAD, t.thesis)]
+    parts += ["<h2>Results</h2>", _html_table(_RESULTS_HEAD, t.results, failed_col=3)]
+    parts.append("<h2>Failures</h2>")
+    parts.append(_html_table(_FAIL_HEAD, t.failures) if t.failures else "<p>None.</p>")
+    parts.append("<h2>Regression check</h2>")
+    if chk is None:
+        parts.append("<p>Not run (<code>fslab bench --check</code>).</p>")
+    else:
+        cls, word = ("pass", "PASSED") if chk.passed else ("fail", "FAILED")
+        parts.append(f"<p>Thresholds <code>{e(_shown_path(chk.thresholds.path))}</code> (version "
+                     f"{chk.thresholds.version}): {chk.n_checked} applied, "
+                     f"{len(chk.violations)} violations: <span class=\"{cls}\">{word}</span>"
+                     f"{'. ' + e(chk.note) if chk.note else ''}</p>")
+        if chk.known:
+            parts.append("<ul>" + "".join(f"<li>{e(k)}</li>" for k in chk.known) + "</ul>")
+        if chk.violations:
+            parts.append(_html_table(
+                ("case", "method", "metric", "value", "threshold", "reason"),
+                [(v.case, v.method, v.metric, _f(v.value, ".6g"), v.limit, v.reason)
+                 for v in chk.violations]))
+    parts += ["<h2>Performance</h2>",
+              "<p>Seconds per rendered image and camera rays per second from each run's "
+              "manifest; end to end per case; peak resident memory of the process that ran "
+              "the case.</p>", _html_table(_RENDER_HEAD, t.render),
+              "<h3>PIV: fslab vs OpenPIV on the same rendered image pairs</h3>",
+              _html_table(_PIV_HEAD, t.piv) if t.piv else "<p>(not run)</p>",
+              "<h2>Figures</h2>"]
+    for c in result.cases:
+        failed = any(r.get("status") != "ok" for r in result.rows if r["case"] == c.name)
+        mark = " (FAILED)" if failed else ""
+        parts.append(f"<details><summary>{e(c.name)}: {e(c.title)}{mark}</summary>")
+        items = figs.get(c.name, [])
+        if not items:
+            parts.append("<p>No figures: the case failed.</p>")
+        for caption, p in items:
+            if p == Path() or not p.is_file():
+                parts.append(f"<p>{e(caption)}</p>")
+                continue
+            parts.append(f'<figure><img alt="{e(caption)}" src="{_data_uri(p)}">'
+                         f"<figcaption>{e(caption)}</figcaption></figure>")
+        parts.append("</details>")
+    parts.append("</body></html>")
+    return "\n".join(parts) + "\n"
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.generic):
+        return _jsonable(v.item())
+    if isinstance(v, Path):
+        return str(v)
+    return v
+
+
+def _write_csv(result: SuiteResult, path: Path) -> None:
+    cases = {c.name: c for c in result.cases}
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(CSV_COLUMNS), extrasaction="ignore",
+                       lineterminator="\n")
+    w.writeheader()
+    for r in result.rows:
+        row = {k: r.get(k) for k in CSV_COLUMNS}
+        row["thesis"] = _thesis_text(cases.get(str(r["case"])), str(r["method"]))
+        for k, v in row.items():
+            if isinstance(v, float) and not math.isfinite(v):
+                row[k] = ""
+            elif v is None:
+                row[k] = ""
+        w.writerow(row)
+    path.write_text(buf.getvalue())
+
+
+def write_report(
+    result: SuiteResult,
+    out_dir: str | Path | None = None,
+    *,
+    check_result: CheckResult | None = None,
+    figures: bool = True,
+) -> dict[str, Path]:
+    """Write report.md, report.html, results.json, results.csv and figures/.
+
+    Parameters
+    ----------
+    result : SuiteResult
+        From :func:`fslab.benchmarks.suite.run_suite`.
+    out_dir : str or Path, optional
+        Default: ``result.out_dir``.
+    check_result : CheckResult, optional
+        The regression check, shown in the report and stored in results.json.
+    figures : bool
+        Also draw the 3-D / contour maps and the fig. 5.16 comparison (the
+        runs' own figures are copied in any case).
+
+    Returns
+    -------
+    dict
+        ``md``, ``html``, ``json``, ``csv`` -> path.
+    """
+    out = Path(out_dir if out_dir is not None else result.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)  # NaNs outside the masks
+        figs = _case_figures(result, out, make=figures)
+    tables = _tables(result)
+    paths = {"md": out / "report.md", "html": out / "report.html",
+             "json": out / "results.json", "csv": out / "results.csv"}
+    paths["md"].write_text(_md(result, tables, figs, check_result, out))
+    paths["html"].write_text(_html(result, tables, figs, check_result))
+    doc = {
+        "schema": "fslab-bench/1", "suite": result.suite, "resolution_px": result.resolution_px,
+        "command": result.command, "started": result.started, "wall_s": result.wall_s,
+        "machine": result.machine,
+        "cases": [{**c.to_dict(), "stats": result.case_stats.get(c.name, {})}
+                  for c in result.cases],
+        "rows": list(result.rows), "performance": result.performance,
+        "check": check_result.to_dict() if check_result is not None else None,
+        "figures": {k: [str(p.relative_to(out)) for _, p in v if p != Path()]
+                    for k, v in figs.items()},
+    }
+    paths["json"].write_text(json.dumps(_jsonable(doc), indent=2, default=str) + "\n")
+    _write_csv(result, paths["csv"])
+    return paths

@@ -1,0 +1,81 @@
+"""The peer comparison: fslab's PIV against OpenPIV on image pairs rendered by the suite."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from fslab.benchmarks.suite.catalogue import BenchCase
+
+
+def _peer_piv(run_dir: Path, camera: str, ref: str, truth_key: str, window: int,
+              repeat: int) -> dict[str, Any]:
+    """fslab's PIV and OpenPIV's windef on one rendered pair, same windows (a central crop)."""
+    import numpy as np
+
+    from fslab.benchmarks.peer_piv import run_fslab, run_openpiv
+    from fslab.reconstruct.correspondence import correspondence, displacement_at
+    from fslab.reconstruct.piv import PIVSettings
+    from fslab.rundir import load_run
+
+    run = load_run(run_dir)
+    a = run.image(camera, ref).astype(np.float64)
+    b = run.image(camera, "measurement").astype(np.float64)
+    truth = run.truth(camera)
+    q = correspondence(truth[truth_key], truth["landing_mm"])
+    n = a.shape[0]
+    crop = min(1024, n - 2 * int(0.08 * n))
+    c0 = (n - crop) // 2
+    a, b = a[c0:c0 + crop, c0:c0 + crop], b[c0:c0 + crop, c0:c0 + crop]
+
+    def exact(x: Any, y: Any) -> tuple[Any, Any]:
+        d = displacement_at(q, np.asarray(x) + c0, np.asarray(y) + c0, convention="midpoint")
+        return d[..., 0], d[..., 1]
+
+    windows = [4 * window, 2 * window, window]
+    same = PIVSettings(window_px=(window, window), overlap=0.5, n_passes=3,
+                       initial_window_px=(windows[0], windows[0]), max_refine=0)
+    out: dict[str, Any] = {"run": run_dir.name, "camera": camera, "pair": f"{ref} -> measurement",
+                           "crop_px": crop, "windows_px": windows, "overlap": 0.5}
+    out["fslab"] = run_fslab(a, b, same, exact, repeat=repeat)
+    try:
+        with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
+            warnings.simplefilter("ignore")
+            out["openpiv"] = run_openpiv(a, b, windows, 0.5, exact, repeat=repeat)
+    except ImportError as exc:
+        out["openpiv"] = {"error": f"OpenPIV not available: {exc}"}
+        return out
+    f, o = out["fslab"], out["openpiv"]
+    out["speed_ratio"] = f["vectors_per_s"] / o["vectors_per_s"]
+    out["error_ratio"] = f["rms_px"] / o["rms_px"] if o["rms_px"] > 0 else None
+    return out
+
+
+def _performance(cases: Sequence[BenchCase], rows: Sequence[dict[str, Any]], base: int,
+                 resolution_px: int | None, repeat: int = 2) -> dict[str, Any]:
+    """PIV vectors per second, fslab vs OpenPIV, on a FS-SS pair and a stereo pair of the run."""
+    ok = {(r["case"], r["method"]) for r in rows if r.get("status") == "ok"}
+    run_dirs = {r["case"]: Path(r["run_dir"]) for r in rows if r.get("run_dir")}
+    res = resolution_px or base
+    window = 32 if res >= 1024 else 16
+    picks: list[tuple[str, str, str, str]] = []  # case, camera, reference image, truth key
+    for method, camera, ref, key in (("fsss", "vertical", "flat_reference", "landing_flatref_mm"),
+                                     ("stereo", "left", "reference", "landing_flat_mm")):
+        for c in cases:
+            if c.kind == "wave" and c.spec.params.get("mode") == "geometric" and (
+                    c.name, method) in ok:
+                picks.append((c.name, camera, ref, key))
+                break
+    pairs: list[dict[str, Any]] = []
+    for case, camera, ref, key in picks:
+        try:
+            pairs.append({"case": case, **_peer_piv(run_dirs[case], camera, ref, key, window,
+                                                    repeat)})
+        except Exception as exc:
+            pairs.append({"case": case, "camera": camera,
+                          "error": f"{type(exc).__name__}: {exc}".splitlines()[0]})
+    return {"piv_vs_openpiv": pairs, "repeat": repeat}

@@ -1,0 +1,296 @@
+"""Running a suite: every case in this process or a process pool, with its time and peak RSS."""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import os
+import threading
+import time
+import warnings
+from collections.abc import Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from fslab.benchmarks.cases import CaseSpec, run_case
+from fslab.benchmarks.suite.catalogue import BASE_RESOLUTION, BenchCase
+from fslab.benchmarks.suite.machine import machine_info
+from fslab.benchmarks.suite.peer import _performance
+
+
+@dataclass(frozen=True)
+class SuiteResult:
+    """Everything one suite run produced (what :mod:`fslab.benchmarks.report` writes).
+
+    Parameters
+    ----------
+    suite : str
+        ``thesis``, ``quick`` or a custom label.
+    resolution_px : int or None
+        ``--resolution`` (None: each suite's own size).
+    cases : tuple of BenchCase
+        The cases, in order.
+    rows : tuple of dict
+        One row per case, method and estimator (see
+        :func:`fslab.benchmarks.cases.run_case`), with ``case_wall_s`` and
+        ``peak_rss_mb`` added.
+    case_stats : dict
+        Per case: ``wall_s`` (end to end), ``peak_rss_mb`` and ``rss_start_mb``
+        (sampled resident memory of the process running it), ``reused``, and
+        ``render`` (images, seconds per image, camera rays per second, from the
+        run's manifest).
+    performance : dict
+        ``piv_vs_openpiv``: fslab and OpenPIV on the same rendered pairs.
+    machine : dict
+        Host, CPU, memory, Python and package versions, git commit.
+    started : str
+        ISO time stamp (UTC).
+    wall_s : float
+        Whole run, seconds.
+    out_dir : str
+        Report folder (runs are in ``out_dir/runs``).
+    command : str
+        The command line that made it.
+    """
+
+    suite: str
+    resolution_px: int | None
+    cases: tuple[BenchCase, ...]
+    rows: tuple[dict[str, Any], ...]
+    case_stats: dict[str, dict[str, Any]]
+    performance: dict[str, Any]
+    machine: dict[str, Any]
+    started: str
+    wall_s: float
+    out_dir: str
+    command: str = ""
+
+    @property
+    def failed(self) -> list[dict[str, Any]]:
+        """The failed rows."""
+        return [r for r in self.rows if r.get("status") != "ok"]
+
+
+def _rss_mb() -> float | None:
+    try:
+        with open("/proc/self/statm") as f:
+            pages = int(f.read().split()[1])
+        return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+@contextlib.contextmanager
+def _peak_rss(interval_s: float = 0.05) -> Iterator[dict[str, float | None]]:
+    """Sample this process's resident memory while the block runs (MiB).
+
+    Yields a dict that holds ``start_mb`` and, after the block, ``peak_mb``
+    (the largest sample; on systems without ``/proc``, the process's
+    lifetime peak from :func:`resource.getrusage`).
+    """
+    box: dict[str, float | None] = {"start_mb": _rss_mb(), "peak_mb": None}
+    peak = [box["start_mb"] or 0.0]
+    stop = threading.Event()
+
+    def sample() -> None:
+        while not stop.wait(interval_s):
+            v = _rss_mb()
+            if v is not None and v > peak[0]:
+                peak[0] = v
+
+    thread = threading.Thread(target=sample, daemon=True)
+    thread.start()
+    try:
+        yield box
+    finally:
+        stop.set()
+        thread.join()
+        end = _rss_mb()
+        if box["start_mb"] is None or end is None:
+            try:
+                import resource
+
+                box["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            except (ImportError, OSError):
+                box["peak_mb"] = None
+        else:
+            box["peak_mb"] = max(peak[0], end)
+
+
+def _render_stats(run_dir: Path) -> dict[str, Any]:
+    """Seconds per image and camera rays per second from a run's manifest."""
+    try:
+        m = json.loads((run_dir / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    images = m.get("timings", {}).get("images", {})
+    secs = [float(v["seconds"]) for v in images.values() if "seconds" in v]
+    rays = [float(v.get("camera_rays", 0)) for v in images.values()]
+    total = sum(secs)
+    return {
+        "mode": m.get("mode"), "variant": m.get("variant"), "images": len(secs),
+        "seconds_total": total, "s_per_image": total / len(secs) if secs else None,
+        "camera_rays": sum(rays), "rays_per_s": sum(rays) / total if total > 0 else None,
+        "run_total_s": m.get("timings", {}).get("total_s"),
+        "resolution_px": _first_width(m.get("cameras")),
+    }
+
+
+def _first_width(cameras: Any) -> int | None:
+    if isinstance(cameras, dict):
+        for cam in cameras.values():
+            if isinstance(cam, dict) and "width_px" in cam:
+                return int(cam["width_px"])
+    return None
+
+
+def _reusable(spec: CaseSpec, runs: Path) -> tuple[bool, str]:
+    """Whether ``runs/<name>`` was rendered from exactly this scene, with the images needed."""
+    manifest = runs / spec.name / "manifest.json"
+    if not manifest.is_file():
+        return False, "no finished run"
+    try:
+        from fslab.render.scene import load_scene
+
+        scene = load_scene(spec.scene_path(), overrides=spec.overrides,
+                           resolution_px=spec.resolution_px)
+        want = json.loads(json.dumps(scene.to_dict(), default=str))
+        m = json.loads(manifest.read_text())
+    except (ValueError, OSError) as exc:
+        return False, f"cannot compare: {exc}"
+    if m.get("scene") != want:
+        return False, "scene changed"
+    need = {"fsss": {"flat_reference", "measurement"},
+            "stereo": {"calib_z0", "calib_z1", "reference", "measurement"}}
+    have = set(m.get("images", []))
+    if any(not need[meth] <= have for meth in spec.methods):
+        return False, "images missing"
+    return True, "reused"
+
+
+def _run_one(spec: CaseSpec, runs: str, reuse: bool) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Run one case (in this process or a worker); never raises."""
+    t0 = time.perf_counter()
+    with _peak_rss() as mem, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        try:
+            rows = run_case(spec, runs, reuse=reuse, progress=False, figures=True)
+        except Exception as exc:
+            rows = _failed_rows(spec, f"{type(exc).__name__}: {exc}".splitlines()[0])
+    seen = list(dict.fromkeys(f"{w.category.__name__}: {w.message} ({Path(w.filename).name}:"
+                              f"{w.lineno})" for w in caught))
+    stats = {"wall_s": time.perf_counter() - t0, "peak_rss_mb": mem["peak_mb"],
+             "rss_start_mb": mem["start_mb"], "pid": os.getpid(), "warnings": seen[:20]}
+    return rows, stats
+
+
+def _failed_rows(spec: CaseSpec, reason: str) -> list[dict[str, Any]]:
+    return [{"case": spec.name, "scene": spec.scene, "method": m, "estimator": "-",
+             **spec.params, "status": "failed", "error": reason} for m in spec.methods]
+
+
+def run_suite(
+    cases: Sequence[BenchCase],
+    out_dir: str | Path,
+    *,
+    suite: str = "custom",
+    resolution_px: int | None = None,
+    reuse: bool = False,
+    jobs: int = 1,
+    progress: bool = True,
+    peer: bool = True,
+    command: str = "",
+) -> SuiteResult:
+    """Render (or reuse) and reconstruct every case; a failing case does not stop the others.
+
+    Parameters
+    ----------
+    cases : sequence of BenchCase
+        From :func:`get_suite` (or hand-made).
+    out_dir : str or Path
+        Report folder; run directories go to ``out_dir/runs/<case>``.
+    suite : str
+        Label for the report (and the thresholds section used by ``--check``).
+    resolution_px : int, optional
+        The ``--resolution`` the cases were built with (for the report).
+    reuse : bool
+        Reuse a finished run directory when its manifest's scene is exactly
+        this case's scene and has the images the methods need; otherwise
+        render again.
+    jobs : int
+        Cases run at once. 1: in this process. More: separate processes
+        (``spawn``), one case each, so a crash in one is reported as that
+        case's failure.
+    progress : bool
+        A progress bar over the cases.
+    peer : bool
+        Also time fslab's PIV against OpenPIV on two rendered pairs.
+    command : str
+        The command line, for the report.
+
+    Returns
+    -------
+    SuiteResult
+    """
+    if jobs < 1:
+        raise ValueError(f"--jobs {jobs}: need at least 1")
+    names = [c.name for c in cases]
+    if len(set(names)) != len(names):
+        raise ValueError(f"case names must be unique: {names}")
+    from tqdm.auto import tqdm
+
+    out = Path(out_dir)
+    runs = out / "runs"
+    runs.mkdir(parents=True, exist_ok=True)
+    started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    machine = machine_info(out)
+    t0 = time.perf_counter()
+    plan: dict[str, tuple[bool, str]] = {}
+    for c in cases:
+        plan[c.name] = _reusable(c.spec, runs) if reuse else (False, "not asked")
+    results: dict[str, tuple[list[dict[str, Any]], dict[str, Any]]] = {}
+    bar = tqdm(total=len(cases), desc=f"fslab bench {suite}", unit="case", disable=not progress)
+    try:
+        if jobs == 1:
+            for c in cases:
+                bar.set_postfix_str(c.name)
+                results[c.name] = _run_one(c.spec, str(runs), plan[c.name][0])
+                bar.update()
+        else:
+            import multiprocessing
+
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+                futures: dict[Future[Any], BenchCase] = {
+                    pool.submit(_run_one, c.spec, str(runs), plan[c.name][0]): c for c in cases}
+                for fut in as_completed(futures):
+                    c = futures[fut]
+                    try:
+                        results[c.name] = fut.result()
+                    except Exception as exc:
+                        reason = f"worker: {type(exc).__name__}: {exc}".splitlines()[0]
+                        results[c.name] = (_failed_rows(c.spec, reason), {"wall_s": None})
+                    bar.set_postfix_str(c.name)
+                    bar.update()
+    finally:
+        bar.close()
+    rows: list[dict[str, Any]] = []
+    stats: dict[str, dict[str, Any]] = {}
+    for c in cases:
+        case_rows, st = results[c.name]
+        run_dir = next((Path(r["run_dir"]) for r in case_rows if r.get("run_dir")), None)
+        st = {**st, "reused": plan[c.name][0], "reuse_note": plan[c.name][1],
+              "render": _render_stats(run_dir) if run_dir else {}}
+        stats[c.name] = st
+        for r in case_rows:
+            rows.append({**r, "case_wall_s": st.get("wall_s"),
+                         "peak_rss_mb": st.get("peak_rss_mb")})
+    base = BASE_RESOLUTION.get(suite, 2048)
+    perf = _performance(cases, rows, base, resolution_px) if peer else {}
+    return SuiteResult(suite=suite, resolution_px=resolution_px, cases=tuple(cases),
+                       rows=tuple(rows), case_stats=stats, performance=perf, machine=machine,
+                       started=started, wall_s=time.perf_counter() - t0, out_dir=str(out),
+                       command=command)

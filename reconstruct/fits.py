@@ -1,0 +1,300 @@
+"""Least-squares wave fits of height profiles and maps.
+
+Used by the scores of :mod:`fslab.reconstruct.metrics`.  Conventions:
+
+* Sinusoid: h(s) = mean + A cos(2π s / λ + φ), A ≥ 0, φ in (−π, π].
+* Circular wave: h = mean + A cos(2π r / λ + φ), r the distance to the
+  centre (x_c, y_c).
+
+>>> import numpy as np
+>>> s = np.linspace(0.0, 60.0, 121)
+>>> fit = fit_sinusoid(s, 20.0 + 0.5 * np.cos(2 * np.pi * s / 25.0 + 0.3))
+>>> round(fit.amplitude_mm, 6), round(fit.wavelength_mm, 6), round(fit.phase_rad, 6)
+(0.5, 25.0, 0.3)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import least_squares
+
+from fslab import validate as v
+
+__all__ = [
+    "CircularWaveFit",
+    "SinusoidFit",
+    "fit_circular_wave",
+    "fit_sinusoid",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SinusoidFit:
+    """Least-squares sinusoid h(s) = mean + A cos(2π s/λ + φ).
+
+    Attributes
+    ----------
+    mean_mm, amplitude_mm, wavelength_mm : float
+        mm; amplitude ≥ 0, wavelength > 0.
+    phase_rad : float
+        φ in (−π, π], rad, at s = 0.
+    rms_residual_mm : float
+        RMS of data − model, mm.
+    n_points : int
+        Finite samples used.
+    """
+
+    mean_mm: float
+    amplitude_mm: float
+    wavelength_mm: float
+    phase_rad: float
+    rms_residual_mm: float
+    n_points: int
+
+    def __post_init__(self) -> None:
+        if not self.amplitude_mm >= 0:
+            raise ValueError(f"amplitude_mm = {self.amplitude_mm!r} mm: must be >= 0")
+        if not self.wavelength_mm > 0:
+            raise ValueError(f"wavelength_mm = {self.wavelength_mm!r} mm: must be > 0")
+
+    def __call__(self, s_mm: ArrayLike) -> FloatArray:
+        """Evaluate the fitted sinusoid at ``s_mm``."""
+        s = np.asarray(s_mm, dtype=np.float64)
+        return self.mean_mm + self.amplitude_mm * np.cos(
+            2 * np.pi * s / self.wavelength_mm + self.phase_rad
+        )
+
+
+@dataclass(frozen=True)
+class CircularWaveFit:
+    """Least-squares circular wave h = mean + A cos(2π r/λ + φ), r = |(x, y) − centre|.
+
+    Attributes
+    ----------
+    mean_mm, amplitude_mm, wavelength_mm : float
+        mm; amplitude ≥ 0.
+    phase_rad : float
+        φ at the centre, rad.
+    center_x_mm, center_y_mm : float
+        Centre, mm.
+    rms_residual_mm : float
+    n_points : int
+    """
+
+    mean_mm: float
+    amplitude_mm: float
+    wavelength_mm: float
+    phase_rad: float
+    center_x_mm: float
+    center_y_mm: float
+    rms_residual_mm: float
+    n_points: int
+
+
+def _linear_sinusoid(s: FloatArray, h: FloatArray, kappa: float) -> tuple[FloatArray, float]:
+    """Best (mean, a, b) of mean + a cos κs + b sin κs and its residual sum of squares."""
+    design = np.column_stack([np.ones_like(s), np.cos(kappa * s), np.sin(kappa * s)])
+    coef, *_ = np.linalg.lstsq(design, h, rcond=None)
+    res = h - design @ coef
+    return coef, float(res @ res)
+
+
+def _seed_wavenumber(s: FloatArray, h: FloatArray) -> float:
+    """FFT peak of the (uniformly resampled, zero-padded) profile, refined by a scan."""
+    order = np.argsort(s)
+    s, h = s[order], h[order]
+    n = s.size
+    span = s[-1] - s[0]
+    su = np.linspace(s[0], s[-1], n)
+    hu = np.interp(su, s, h) - h.mean()
+    hu = hu * np.hanning(n)
+    pad = 16 * max(n, 64)
+    spec = np.abs(np.fft.rfft(hu, pad))
+    freqs = np.fft.rfftfreq(pad, d=span / (n - 1))
+    # Ignore wavelengths longer than twice the record (no usable period).
+    spec[freqs < 0.5 / span] = 0.0
+    f0 = freqs[int(np.argmax(spec))]
+    kappas = 2 * np.pi * np.linspace(0.7 * f0, 1.3 * f0, 121) if f0 > 0 else np.array([])
+    if kappas.size == 0:
+        return float(2 * np.pi / span)
+    rss = [_linear_sinusoid(s, h, k)[1] for k in kappas]
+    return float(kappas[int(np.argmin(rss))])
+
+
+def _wrap(phase: float) -> float:
+    w = math.remainder(phase, 2 * math.pi)
+    return math.pi if w == -math.pi else w
+
+
+def fit_sinusoid(
+    s_mm: ArrayLike,
+    h_mm: ArrayLike,
+    *,
+    wavelength_guess_mm: float | None = None,
+) -> SinusoidFit:
+    """Fit h(s) = mean + A cos(2π s/λ + φ) by nonlinear least squares.
+
+    Seeded from the FFT peak of the profile (or ``wavelength_guess_mm``),
+    the linear coefficients at that wavelength, then refined with
+    :func:`scipy.optimize.least_squares` over (mean, a, b, κ) with
+    a cos κs + b sin κs = A cos(κs + φ).
+
+    Parameters
+    ----------
+    s_mm : array_like, shape (n,)
+        Positions along the profile, mm (any order; need not be uniform).
+    h_mm : array_like, shape (n,)
+        Heights, mm; NaNs are ignored.
+    wavelength_guess_mm : float, optional
+        Starting wavelength, mm; default from the FFT peak.
+
+    Returns
+    -------
+    SinusoidFit
+
+    Raises
+    ------
+    ValueError
+        Fewer than 5 finite samples, or mismatched shapes.
+    """
+    s = np.asarray(s_mm, dtype=np.float64).ravel()
+    h = np.asarray(h_mm, dtype=np.float64).ravel()
+    if s.shape != h.shape:
+        raise ValueError(f"s_mm shape {s.shape} and h_mm shape {h.shape}: must match")
+    ok = np.isfinite(s) & np.isfinite(h)
+    s, h = s[ok], h[ok]
+    if s.size < 5:
+        raise ValueError(f"fit_sinusoid: {s.size} finite samples, need at least 5")
+    if wavelength_guess_mm is not None:
+        wavelength_guess_mm = v.real("wavelength_guess_mm", wavelength_guess_mm, unit="mm", gt=0)
+        kappa0 = 2 * np.pi / wavelength_guess_mm
+    else:
+        kappa0 = _seed_wavenumber(s, h)
+    coef0, _ = _linear_sinusoid(s, h, kappa0)
+    s_ref = 0.5 * (s.min() + s.max())  # centre the phase for conditioning
+    sc = s - s_ref
+    # re-express (a, b) about s_ref
+    a0 = coef0[1] * np.cos(kappa0 * s_ref) + coef0[2] * np.sin(kappa0 * s_ref)
+    b0 = -coef0[1] * np.sin(kappa0 * s_ref) + coef0[2] * np.cos(kappa0 * s_ref)
+
+    def resid(p: FloatArray) -> FloatArray:
+        out = p[0] + p[1] * np.cos(p[3] * sc) + p[2] * np.sin(p[3] * sc) - h
+        return np.asarray(out, dtype=np.float64)
+
+    sol = least_squares(
+        resid, np.array([coef0[0], a0, b0, kappa0]), method="lm", xtol=1e-14, ftol=1e-14, gtol=1e-14
+    )
+    mean, a, b, kappa = (float(v) for v in sol.x)
+    if kappa < 0:
+        kappa, b = -kappa, -b
+    amplitude = math.hypot(a, b)
+    # a cos κs' + b sin κs' = A cos(κ s' − atan2(b, a)),  s' = s − s_ref
+    phase = _wrap(-math.atan2(b, a) - kappa * s_ref)
+    rms = float(np.sqrt(np.mean(resid(sol.x) ** 2)))
+    return SinusoidFit(mean, amplitude, 2 * np.pi / kappa, phase, rms, int(s.size))
+
+
+def _radial_centre(x: FloatArray, y: FloatArray, h: FloatArray) -> tuple[float, float]:
+    """Point nearest (least squares) to all lines through the nodes along ∇h."""
+    if h.shape[0] < 3 or h.shape[1] < 3:
+        return float(np.nanmean(x)), float(np.nanmean(y))
+    hx = np.gradient(h, axis=1) / np.gradient(x, axis=1)
+    hy = np.gradient(h, axis=0) / np.gradient(y, axis=0)
+    w = hx**2 + hy**2
+    ok = np.isfinite(w) & (w > 0)
+    if ok.sum() < 2:
+        return float(np.nanmean(x)), float(np.nanmean(y))
+    gx, gy, wv = hx[ok], hy[ok], w[ok]
+    ux, uy = gx / np.sqrt(wv), gy / np.sqrt(wv)
+    # (I − u uᵀ) projector per node; Σ w P c = Σ w P p
+    pxx, pxy, pyy = 1 - ux * ux, -ux * uy, 1 - uy * uy
+    a = np.array([[np.sum(wv * pxx), np.sum(wv * pxy)], [np.sum(wv * pxy), np.sum(wv * pyy)]])
+    px, py = x[ok], y[ok]
+    b = np.array([np.sum(wv * (pxx * px + pxy * py)), np.sum(wv * (pxy * px + pyy * py))])
+    try:
+        c = np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:
+        return float(np.nanmean(x)), float(np.nanmean(y))
+    return float(c[0]), float(c[1])
+
+
+def fit_circular_wave(
+    x_mm: ArrayLike,
+    y_mm: ArrayLike,
+    h_mm: ArrayLike,
+    *,
+    center_guess_mm: tuple[float, float] | None = None,
+    wavelength_guess_mm: float | None = None,
+) -> CircularWaveFit:
+    """Fit a circular wave h = mean + A cos(2π r/λ + φ), r = |(x, y) − centre|.
+
+    Parameters
+    ----------
+    x_mm : array_like, shape (nx,) or (ny, nx)
+    y_mm : array_like, shape (ny,) or (ny, nx)
+        Node coordinates (1-D axes are meshed), mm.
+    h_mm : array_like, shape (ny, nx)
+        Heights, mm; NaNs are ignored.
+    center_guess_mm : (x, y), optional
+        Starting centre, mm; default the least-squares intersection of the
+        lines through every node along its height gradient (radial for a
+        circular wave), weighted by the squared gradient.
+    wavelength_guess_mm : float, optional
+        Starting wavelength; default from a sinusoid fit of the radial profile.
+
+    Returns
+    -------
+    CircularWaveFit
+    """
+    h = np.asarray(h_mm, dtype=np.float64)
+    xa, ya = np.asarray(x_mm, dtype=np.float64), np.asarray(y_mm, dtype=np.float64)
+    if xa.ndim == 1 and ya.ndim == 1:
+        xa, ya = np.meshgrid(xa, ya)
+    if xa.shape != h.shape or ya.shape != h.shape:
+        raise ValueError(
+            f"x_mm {xa.shape}, y_mm {ya.shape}, h_mm {h.shape}: need 1-D axes (nx,), (ny,) "
+            "or arrays of the height's shape"
+        )
+    ok = np.isfinite(h) & np.isfinite(xa) & np.isfinite(ya)
+    x, y, hv = xa[ok], ya[ok], h[ok]
+    if hv.size < 8:
+        raise ValueError(f"fit_circular_wave: {hv.size} finite samples, need at least 8")
+    if center_guess_mm is None:
+        xc0, yc0 = _radial_centre(xa, ya, h)
+    else:
+        xc0, yc0 = (float(v) for v in center_guess_mm)
+    r0 = np.hypot(x - xc0, y - yc0)
+    if wavelength_guess_mm is None:
+        radial = fit_sinusoid(r0, hv)
+        kappa0 = 2 * np.pi / radial.wavelength_mm
+    else:
+        kappa0 = 2 * np.pi / wavelength_guess_mm
+    coef0, _ = _linear_sinusoid(r0, hv, kappa0)
+
+    def resid(p: FloatArray) -> FloatArray:
+        r = np.hypot(x - p[4], y - p[5])
+        out = p[0] + p[1] * np.cos(p[3] * r) + p[2] * np.sin(p[3] * r) - hv
+        return np.asarray(out, dtype=np.float64)
+
+    p0 = np.array([coef0[0], coef0[1], coef0[2], kappa0, xc0, yc0])
+    sol = least_squares(resid, p0, method="lm", xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    mean, a, b, kappa, xc, yc = (float(v) for v in sol.x)
+    if kappa < 0:
+        kappa, b = -kappa, -b
+    rms = float(np.sqrt(np.mean(resid(sol.x) ** 2)))
+    return CircularWaveFit(
+        mean,
+        math.hypot(a, b),
+        2 * np.pi / kappa,
+        _wrap(-math.atan2(b, a)),
+        xc,
+        yc,
+        rms,
+        int(hv.size),
+    )
