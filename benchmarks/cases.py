@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-__all__ = ["METRIC_KEYS", "CaseSpec", "Method", "run_case"]
+from fslab.rundir import EstimatorResult, ReconResult, is_run
+
+__all__ = ["METRIC_KEYS", "CaseSpec", "Method", "ensure_run", "run_case"]
 
 Method = Literal["fsss", "stereo"]
 
@@ -86,12 +88,17 @@ def _render_plan(methods: Sequence[str]) -> tuple[list[str], list[str]]:
     return cams, list(dict.fromkeys(images))
 
 
-def _ensure_run(spec: CaseSpec, runs: Path, *, reuse: bool, progress: bool) -> tuple[Path, float]:
+def ensure_run(spec: CaseSpec, runs: Path, *, reuse: bool, progress: bool) -> tuple[Path, float]:
+    """Render ``spec`` into ``runs/<name>`` (the cameras and images its methods need).
+
+    With ``reuse``, a finished run already there is kept. Returns the run
+    directory and the seconds spent rendering (0 when reused).
+    """
     from fslab.render.run import render_run
     from fslab.render.scene import load_scene
 
     out = runs / spec.name
-    if reuse and (out / "manifest.json").is_file():
+    if reuse and is_run(out):
         return out, 0.0
     scene = load_scene(spec.scene_path(), overrides=spec.overrides,
                        resolution_px=spec.resolution_px)
@@ -107,8 +114,23 @@ def _row(spec: CaseSpec, method: str, estimator: str, **extra: Any) -> dict[str,
             **spec.params, **extra}
 
 
-def _metric_columns(metrics: dict[str, Any]) -> dict[str, Any]:
-    return {k: metrics.get(k) for k in METRIC_KEYS}
+def _metric_columns(est: EstimatorResult) -> dict[str, Any]:
+    cols = {k: est.metrics.get(k) for k in METRIC_KEYS}
+    if cols["n_valid"] is None:  # a failed estimator has no metrics, but a count
+        cols["n_valid"] = est.n_valid
+    return cols
+
+
+def _reconstruct(spec: CaseSpec, method: str, run_dir: Path, figures: bool) -> ReconResult:
+    if method == "fsss":
+        from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
+
+        return reconstruct_fsss(run_dir, FSSSRunSettings(**spec.fsss), progress=False,
+                                figures=figures)
+    from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
+
+    return reconstruct_stereo(run_dir, StereoRunSettings(**spec.stereo), progress=False,
+                              figures=figures)
 
 
 def run_case(
@@ -132,7 +154,7 @@ def run_case(
     runs = Path(runs_dir)
     runs.mkdir(parents=True, exist_ok=True)
     try:
-        run_dir, render_s = _ensure_run(spec, runs, reuse=reuse, progress=progress)
+        run_dir, render_s = ensure_run(spec, runs, reuse=reuse, progress=progress)
     except Exception as exc:  # reported; the suite goes on
         reason = f"render: {type(exc).__name__}: {exc}".splitlines()[0]
         return [_row(spec, m, "-", status="failed", error=reason) for m in spec.methods]
@@ -140,28 +162,14 @@ def run_case(
     for method in spec.methods:
         t0 = time.perf_counter()
         try:
-            if method == "fsss":
-                from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
-
-                rep = reconstruct_fsss(run_dir, FSSSRunSettings(**spec.fsss), progress=False,
-                                       figures=figures)
-                piv = rep["piv_error_vs_truth_interior"].get("rms_px")
-                rows.append(_row(spec, "fsss", "-", status="ok", error="", render_s=render_s,
-                                 recon_s=time.perf_counter() - t0, piv_rms_px=piv,
-                                 run_dir=str(run_dir), **_metric_columns(rep["metrics"])))
-            else:
-                from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
-
-                rep = reconstruct_stereo(run_dir, StereoRunSettings(**spec.stereo),
-                                         progress=False, figures=figures)
-                piv_stats = rep["piv_error_vs_truth_interior"]
-                piv = max((p.get("rms_px") or 0.0) for p in piv_stats.values())
-                seconds = time.perf_counter() - t0
-                for est, m in rep["metrics"].items():
-                    rows.append(_row(spec, "stereo", est, status=m.get("status", "ok"),
-                                     error=m.get("error", ""),
-                                     render_s=render_s, recon_s=seconds, piv_rms_px=piv,
-                                     run_dir=str(run_dir), **_metric_columns(m)))
+            result = _reconstruct(spec, method, run_dir, figures)
+            seconds = time.perf_counter() - t0
+            piv = result.piv_rms_px()
+            for est_name, est in result.estimators.items():
+                rows.append(_row(spec, method, "-" if method == "fsss" else est_name,
+                                 status=est.status, error=est.error, render_s=render_s,
+                                 recon_s=seconds, piv_rms_px=piv, run_dir=str(run_dir),
+                                 **_metric_columns(est)))
         except Exception as exc:  # reported; the suite goes on
             reason = f"{method}: {type(exc).__name__}: {exc}".splitlines()[0]
             rows.append(_row(spec, method, "-", status="failed", error=reason,

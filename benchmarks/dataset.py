@@ -71,6 +71,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from fslab.rundir import is_run
+
 __all__ = [
     "DATASET_VERSION",
     "Dataset",
@@ -190,6 +192,7 @@ def _sample_arrays(run_dir: Path, sample_id: str, case: str, params: Mapping[str
                    images: Sequence[str], cameras: Sequence[str] | None,
                    image_dtype: ImageDtype) -> dict[str, NDArray[Any]]:
     from fslab.rundir import load_run
+    from fslab.rundir.layout import image_path
 
     run = load_run(run_dir)
     cams = [c for c in run.cameras if cameras is None or c in cameras]
@@ -201,30 +204,28 @@ def _sample_arrays(run_dir: Path, sample_id: str, case: str, params: Mapping[str
     for cam in cams:
         names_out[cam] = []
         for name in images:
-            p = run.path / "images" / cam / f"{name}.exr"
-            if not p.is_file():
+            if not image_path(run.path, cam, name).is_file():
                 continue
             img = (run.image(cam, name) if image_dtype == "float32"
                    else run.image(cam, name, fmt="tif").astype(np.uint16))
             arrays[f"image.{cam}.{name}"] = np.asarray(img, dtype=image_dtype)
             names_out[cam].append(name)
         t = run.truth(cam)
-        arrays[f"truth.{cam}.disp_px"] = t["disp_px"].astype(np.float32)
-        if "disp_flatref_px" in t:
-            arrays[f"truth.{cam}.disp_flatref_px"] = t["disp_flatref_px"].astype(np.float32)
-        arrays[f"truth.{cam}.valid"] = t["valid"].astype(bool)
-        arrays[f"truth.{cam}.surface_height_mm"] = t["surface_mm"][..., 2].astype(np.float32)
-        arrays[f"truth.{cam}.surface_xy_mm"] = t["surface_mm"][..., :2].astype(np.float32)
-        c = run.manifest["cameras"][cam]
-        arrays[f"camera.{cam}.K"] = np.asarray(c["K"], np.float64)
-        arrays[f"camera.{cam}.R_world_to_camera"] = np.asarray(c["R_world_to_camera"],
-                                                               np.float64)
-        arrays[f"camera.{cam}.centre_mm"] = np.asarray(c["centre_mm"], np.float64)
-    h = run.truth("height")
-    arrays["truth.height_mm"] = h["height_mm"].astype(np.float32)
-    arrays["truth.x_mm"] = h["x_mm"].astype(np.float64)
-    arrays["truth.y_mm"] = h["y_mm"].astype(np.float64)
-    meta = {"id": sample_id, "case": case, "params": dict(params), "scene": run.scene,
+        arrays[f"truth.{cam}.disp_px"] = t.disp_px.astype(np.float32)
+        arrays[f"truth.{cam}.disp_flatref_px"] = t.disp_flatref_px.astype(np.float32)
+        arrays[f"truth.{cam}.valid"] = t.valid.astype(bool)
+        arrays[f"truth.{cam}.surface_height_mm"] = t.surface_mm[..., 2].astype(np.float32)
+        arrays[f"truth.{cam}.surface_xy_mm"] = t.surface_mm[..., :2].astype(np.float32)
+        c = run.cameras[cam]
+        arrays[f"camera.{cam}.K"] = c.intrinsics.astype(np.float64)
+        arrays[f"camera.{cam}.R_world_to_camera"] = np.asarray(c.rotation, np.float64)
+        arrays[f"camera.{cam}.centre_mm"] = np.asarray(c.centre_mm, np.float64)
+    h = run.height_truth()
+    arrays["truth.height_mm"] = h.height_mm.astype(np.float32)
+    arrays["truth.x_mm"] = h.x_mm.astype(np.float64)
+    arrays["truth.y_mm"] = h.y_mm.astype(np.float64)
+    meta = {"id": sample_id, "case": case, "params": dict(params),
+            "scene": run.scene.to_dict(),
             "cameras": cams, "images": names_out, "run_dir": str(run.path)}
     arrays["meta"] = np.asarray(json.dumps(meta, default=str))
     return arrays
@@ -422,7 +423,7 @@ def export_sweep_dataset(sweep_out: str | Path, out: str | Path, **kwargs: Any) 
     for f in sorted(cases_dir.glob("*.json")):
         rec = json.loads(f.read_text())
         run_dir = next((r.get("run_dir") for r in rec.get("rows", []) if r.get("run_dir")), None)
-        if not run_dir or not (Path(run_dir) / "manifest.json").is_file():
+        if not run_dir or not is_run(Path(run_dir)):
             continue
         params = {"case": rec["case"], **rec.get("params", {})}
         runs.append(((int(params.get("index", 0)), rec["case"]), Path(run_dir), params))

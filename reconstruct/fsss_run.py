@@ -11,7 +11,6 @@ of the reference plane), placed at P0(m).
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -26,7 +25,17 @@ from fslab.reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
 from fslab.reconstruct.metrics import Metrics, score
 from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
 from fslab.reconstruct.truth import piv_error, roi_mask, true_height, wave_kind, window_coverage
-from fslab.rundir import atomic_dir, load_run
+from fslab.rundir import (
+    EstimatorResult,
+    HeightMaps,
+    PivStats,
+    ReconResult,
+    SceneRecord,
+    VectorField,
+    atomic_dir,
+    load_run,
+    write_result,
+)
 
 __all__ = [
     "FSSSOutput",
@@ -84,33 +93,22 @@ class FSSSRunSettings:
             raise ValueError(f"fsss.roi={self.roi!r}: allowed 'truth' or 'none'")
 
 
-def fsss_geometry_from_scene(scene: dict[str, Any], camera: PinholeCamera) -> FSSSGeometry:
+def fsss_geometry_from_scene(scene: SceneRecord, camera: PinholeCamera) -> FSSSGeometry:
     """FS-SS geometry (depth, indices, layers, camera distance) from a resolved scene."""
-    stack = scene["stack"]
-    iface = scene["interface"]
-    mean = float(iface.get("footprint_mean_mm", iface["mean_height_mm"]))
-    if stack["kind"] == "tank":
-        base = float(stack["air_gap_mm"]) + float(stack["glass_thickness_mm"])
-        layers: tuple[Layer, ...] = (
-            Layer(float(stack["glass_thickness_mm"]), float(stack["glass_index"])),
-            Layer(float(stack["air_gap_mm"]), float(stack["index_above"])),
-        )
-        depth = mean - base
-    else:
-        layers, depth = (), mean
+    stack = scene.stack
     return FSSSGeometry(
-        mean_height_mm=depth,
-        index_liquid=float(stack["index"]),
-        index_above=float(stack["index_above"]),
-        layers_below=layers,
+        mean_height_mm=scene.depth_mm,
+        index_liquid=stack.index,
+        index_above=stack.index_above,
+        layers_below=tuple(Layer(t, n) for t, n in stack.layers_below()),
         camera_distance_mm=float(camera.centre_mm[2]),
     )
 
 
-def _default_window(scene: dict[str, Any]) -> tuple[int, int]:
-    iface = scene["interface"]
-    if iface.get("kind") == "cosine":
-        angle = float(iface.get("orientation_deg", 0.0)) % 180.0
+def _default_window(scene: SceneRecord) -> tuple[int, int]:
+    iface = scene.interface
+    if iface.kind == "cosine":
+        angle = (iface.orientation_deg or 0.0) % 180.0
         if abs(angle - 90.0) < 1e-6:
             return (36, 50)  # varies along y: short side (rows) along y
         if angle < 1e-6 or abs(angle - 180.0) < 1e-6:
@@ -194,17 +192,18 @@ def reconstruct_fsss(
     *,
     progress: bool = True,
     figures: bool = True,
-) -> dict[str, Any]:
+) -> ReconResult:
     """Run FS-SS on a run directory and write ``recon/fsss/`` atomically.
 
-    Writes ``height.npz`` (x_mm, y_mm, elevation_mm, true_mm, mask),
-    ``piv.npz`` (grid, vectors, exact midpoint displacement), ``metrics.json``
-    and, with ``figures``, ``profiles.png`` and ``height_error.png``.
+    Writes ``result.json``, ``height.npz`` (elevation ``fsss``, true elevation
+    and ``mask``, ``dx_mm``, ``dy_mm``), ``vectors_<camera>.npz`` and, with
+    ``figures``, ``profiles.png`` and ``height_error.png``. A run without truth
+    (a lab's own images) gets the height and the PIV, no errors.
 
     Returns
     -------
-    dict
-        The metrics written to ``metrics.json``.
+    ReconResult
+        What ``result.json`` holds.
     """
     run = load_run(run_dir)
     if settings.camera not in run.cameras:
@@ -218,52 +217,58 @@ def reconstruct_fsss(
                                n_passes=settings.n_passes)
     ref = run.image(settings.camera, "flat_reference")
     meas = run.image(settings.camera, "measurement")
-    truth = run.truth(settings.camera)
-    roi = roi_mask(truth) if settings.roi == "truth" else None
+    truth = run.truth(settings.camera) if run.has_truth else None
+    roi = roi_mask(truth) if settings.roi == "truth" and truth is not None else None
     t0 = time.perf_counter()
     out = fsss_from_images(ref, meas, cam, geometry, piv_settings=piv_settings,
                            finite_amplitude_correction=settings.finite_amplitude_correction,
                            mask=roi, progress=progress)
     seconds = time.perf_counter() - t0
 
-    uu, vv = np.meshgrid(out.piv.x_px, out.piv.y_px)
-    d_true = displacement_between(truth["landing_flatref_mm"], truth["landing_mm"], uu, vv,
-                                  convention="midpoint")
-    true_mm = true_height(run, out.x_mm, out.y_mm)
-    mask = out.result.mask & np.isfinite(true_mm)
-    metrics: Metrics = score(out.elevation_mm, true_mm, out.x_mm, out.y_mm, mask=mask,
-                             wave=wave_kind(scene))
-    report = {
-        "method": "fsss",
-        "run": str(run.path),
-        "scene": scene["name"],
-        "settings": {**asdict(settings), "window_px": list(window)},
-        "geometry": {"h_p_mm": geometry.mean_height_mm, "h_star_mm": geometry.h_star_mm,
-                     "camera_distance_mm": geometry.camera_distance_mm},
-        "piv_error_vs_truth": piv_error(out.piv, d_true),
-        "piv_error_vs_truth_interior": piv_error(
-            out.piv, d_true,
-            select=window_coverage(roi if roi is not None else roi_mask(truth), out.piv) > 0.999,
-        ),
-        "n_iterations": out.result.n_iterations,
-        "converged": out.result.converged,
-        "seconds": seconds,
-        "metrics": metrics.to_dict(),
-    }
-    with atomic_dir(run.path / "recon" / "fsss") as tmp:
-        np.savez_compressed(tmp / "height.npz", x_mm=out.x_mm, y_mm=out.y_mm,
-                            elevation_mm=out.elevation_mm, true_mm=true_mm, mask=mask)
-        np.savez_compressed(tmp / "piv.npz", x_px=out.piv.x_px, y_px=out.piv.y_px,
-                            u_px=out.piv.u_px, v_px=out.piv.v_px, valid=out.piv.valid,
-                            u_true_px=d_true[..., 0], v_true_px=d_true[..., 1],
-                            dx_mm=out.dx_mm, dy_mm=out.dy_mm)
-        (tmp / "metrics.json").write_text(json.dumps(report, indent=2))
-        if figures:
+    true_mm = None
+    mask = out.result.mask
+    d_true = None
+    piv_all: dict[str, PivStats] = {}
+    piv_inside: dict[str, PivStats] = {}
+    estimate = EstimatorResult(n_valid=int(mask.sum()))
+    if truth is not None:
+        uu, vv = np.meshgrid(out.piv.x_px, out.piv.y_px)
+        d_true = displacement_between(truth.landing_flatref_mm, truth.landing_mm, uu, vv,
+                                      convention="midpoint")
+        true_mm = true_height(run, out.x_mm, out.y_mm)
+        mask = mask & np.isfinite(true_mm)
+        metrics: Metrics = score(out.elevation_mm, true_mm, out.x_mm, out.y_mm, mask=mask,
+                                 wave=wave_kind(scene))
+        estimate = EstimatorResult(metrics=metrics.to_dict(), n_valid=int(mask.sum()))
+        inside = window_coverage(roi if roi is not None else roi_mask(truth), out.piv) > 0.999
+        piv_all[settings.camera] = PivStats.from_dict(piv_error(out.piv, d_true))
+        piv_inside[settings.camera] = PivStats.from_dict(piv_error(out.piv, d_true,
+                                                                   select=inside))
+    result = ReconResult(
+        method="fsss", scene=scene.name, run=str(run.path),
+        settings={**asdict(settings), "window_px": list(window)},
+        estimators={"fsss": estimate}, has_truth=truth is not None,
+        piv=piv_all, piv_interior=piv_inside, seconds={"total": seconds},
+        diagnostics={"h_p_mm": geometry.mean_height_mm, "h_star_mm": geometry.h_star_mm,
+                     "camera_distance_mm": geometry.camera_distance_mm,
+                     "n_iterations": out.result.n_iterations,
+                     "converged": out.result.converged},
+    )
+    with atomic_dir(run.recon_dir("fsss")) as tmp:
+        HeightMaps(x_mm=out.x_mm, y_mm=out.y_mm, elevation_mm={"fsss": out.elevation_mm},
+                   true_mm=true_mm, fields={"mask": mask, "dx_mm": out.dx_mm,
+                                            "dy_mm": out.dy_mm}).write(tmp)
+        VectorField(camera=settings.camera, x_px=out.piv.x_px, y_px=out.piv.y_px,
+                    u_px=out.piv.u_px, v_px=out.piv.v_px, valid=out.piv.valid,
+                    u_true_px=None if d_true is None else d_true[..., 0],
+                    v_true_px=None if d_true is None else d_true[..., 1]).write(tmp)
+        write_result(tmp, result)
+        if figures and true_mm is not None:
             from fslab.reconstruct.figures import plot_height_and_error, plot_profiles
 
             h_plot = np.where(mask, out.elevation_mm, np.nan)
-            title = f"FS-SS, {scene['name']}"
+            title = f"FS-SS, {scene.name}"
             plot_profiles(h_plot, true_mm, out.x_mm, out.y_mm, tmp / "profiles.png", title=title)
             plot_height_and_error(h_plot, true_mm, out.x_mm, out.y_mm, tmp / "height_error.png",
                                   title=title)
-    return report
+    return result

@@ -43,6 +43,7 @@ __all__ = [
     "fit_sinusoid",
     "score",
     "sections",
+    "wave_gain",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -425,3 +426,59 @@ def score(
         main_profile=main.name,
         profiles=profiles,
     )
+
+
+# --------------------------------------------------------------------------------------
+# complex gain of a plane wave
+# --------------------------------------------------------------------------------------
+
+
+def wave_gain(
+    x_mm: ArrayLike,
+    y_mm: ArrayLike,
+    rec_mm: ArrayLike,
+    true_mm: ArrayLike,
+    wavelength_mm: float,
+    orientation_deg: float,
+    *,
+    min_points: int = 12,
+) -> complex | None:
+    """Complex gain of a reconstructed plane cosine wave against the truth.
+
+    Both maps are fitted, in the least-squares sense on the nodes where both are
+    finite, with c₀ + c_x x + c_y y + a cos φ + b sin φ, φ = κ (x cos θ + y sin θ);
+    the gain is (a_rec − i b_rec)/(a_true − i b_true).
+
+    Parameters
+    ----------
+    x_mm : ndarray, shape (nx,)
+    y_mm : ndarray, shape (ny,)
+    rec_mm, true_mm : ndarray, shape (ny, nx)
+        Reconstructed and exact heights, mm (NaN where unknown).
+    wavelength_mm, orientation_deg : float
+        The wave (``interface.wavelength_mm``, ``interface.orientation_deg``).
+    min_points : int
+        Fewest common finite nodes for a fit.
+
+    Returns
+    -------
+    complex or None
+        Re = signed amplitude ratio (negative: reversal), Im = quadrature; None
+        when too few nodes.
+    """
+    xx, yy = np.meshgrid(np.asarray(x_mm, np.float64), np.asarray(y_mm, np.float64))
+    rec_mm, true_mm = np.asarray(rec_mm, np.float64), np.asarray(true_mm, np.float64)
+    th = math.radians(orientation_deg)
+    phase = 2.0 * math.pi / wavelength_mm * (xx * math.cos(th) + yy * math.sin(th))
+    ok = np.isfinite(rec_mm) & np.isfinite(true_mm)
+    if int(ok.sum()) < min_points:
+        return None
+    basis = np.stack([np.ones(int(ok.sum())), xx[ok], yy[ok], np.cos(phase[ok]),
+                      np.sin(phase[ok])], axis=-1)
+    phasors = []
+    for z in (rec_mm, true_mm):
+        coef = np.linalg.lstsq(basis, np.asarray(z, np.float64)[ok], rcond=None)[0]
+        phasors.append(complex(coef[3], -coef[4]))
+    if abs(phasors[1]) == 0:
+        return None
+    return phasors[0] / phasors[1]

@@ -9,7 +9,6 @@ error maps per estimator).
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -31,7 +30,19 @@ from fslab.reconstruct.stereo import (
     stereo_heights,
 )
 from fslab.reconstruct.truth import piv_error, roi_mask, true_height, wave_kind, window_coverage
-from fslab.rundir import Run, atomic_dir, load_run
+from fslab.rundir import (
+    CalibrationQuality,
+    EstimatorResult,
+    HeightMaps,
+    PivStats,
+    ReconResult,
+    Run,
+    SceneRecord,
+    VectorField,
+    atomic_dir,
+    load_run,
+    write_result,
+)
 
 __all__ = ["StereoRunSettings", "reconstruct_stereo", "stereo_stack_from_scene"]
 
@@ -97,15 +108,11 @@ class StereoRunSettings:
             raise ValueError(f"stereo.cameras={self.cameras!r}: need two different cameras")
 
 
-def stereo_stack_from_scene(scene: dict[str, Any]) -> StereoStack:
+def stereo_stack_from_scene(scene: SceneRecord) -> StereoStack:
     """Indices and fixed layers of a resolved scene's stack."""
-    st = scene["stack"]
-    layers: tuple[tuple[float, float], ...] = ()
-    if st["kind"] == "tank":
-        layers = ((float(st["glass_thickness_mm"]), float(st["glass_index"])),
-                  (float(st["air_gap_mm"]), float(st["index_above"])))
-    return StereoStack(index_liquid=float(st["index"]), index_above=float(st["index_above"]),
-                       layers_below=layers)
+    st = scene.stack
+    return StereoStack(index_liquid=st.index, index_above=st.index_above,
+                       layers_below=st.layers_below())
 
 
 def _initial_window(settings: StereoRunSettings, mappings: list[Any], stack: StereoStack,
@@ -125,7 +132,7 @@ def _initial_window(settings: StereoRunSettings, mappings: list[Any], stack: Ste
 def _object_grid(run: Run, fields: list[PIVResult], mappings: list[Any]
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """A regular grid over the slab footprint at the PIV vector spacing."""
-    fx, fy = (float(v) for v in run.scene["stack"]["footprint_mm"])
+    fx, fy = run.scene.stack.footprint_mm
     scale = float(np.mean([local_scale_mm_per_px(m, np.zeros((1, 3)))[0] for m in mappings]))
     step_px = float(np.mean([np.diff(f.x_px).mean() for f in fields]))
     step = step_px * scale
@@ -160,13 +167,19 @@ def reconstruct_stereo(
     *,
     progress: bool = True,
     figures: bool = True,
-) -> dict[str, Any]:
+) -> ReconResult:
     """Run Stereo-PIV-SS on a run directory and write ``recon/stereo/`` atomically.
+
+    Writes ``result.json``, ``height.npz`` (elevations ``dz`` and ``slope``, the
+    pseudo vectors, the registered slopes), ``vectors_<camera>.npz`` and, with
+    ``figures``, the pseudo-vector contours and per estimator the profiles
+    and the height error. A run without truth gets heights, PIV and
+    calibration quality, no errors.
 
     Returns
     -------
-    dict
-        The report written to ``metrics.json``.
+    ReconResult
+        What ``result.json`` holds.
     """
     run = load_run(run_dir)
     missing = [c for c in settings.cameras if c not in run.cameras]
@@ -178,77 +191,87 @@ def reconstruct_stereo(
     t_cal = time.perf_counter() - t0
     mappings = [calib[c].mapping for c in settings.cameras]
     stack = stereo_stack_from_scene(run.scene)
-    iface = run.scene["interface"]
-    depth = float(iface.get("footprint_mean_mm", iface["mean_height_mm"])) - stack.base_mm
-    first = _initial_window(settings, mappings, stack, depth,
+    first = _initial_window(settings, mappings, stack, run.scene.depth_mm,
                             min(run.cameras[settings.cameras[0]].width_px,
                                 run.cameras[settings.cameras[0]].height_px))
     piv_settings = PIVSettings(window_px=settings.window_px, overlap=settings.overlap,
                                n_passes=settings.n_passes, initial_window_px=(first, first))
     fields: list[PIVResult] = []
-    piv_stats: dict[str, Any] = {}
-    piv_interior: dict[str, Any] = {}
+    vectors: list[VectorField] = []
+    piv_stats: dict[str, PivStats] = {}
+    piv_interior: dict[str, PivStats] = {}
     t0 = time.perf_counter()
     for cam in settings.cameras:
-        truth = run.truth(cam)
-        mask = roi_mask(truth) if settings.roi == "truth" else None
+        truth = run.truth(cam) if run.has_truth else None
+        mask = roi_mask(truth) if settings.roi == "truth" and truth is not None else None
         res = piv(run.image(cam, "reference"), run.image(cam, "measurement"),
                   settings=piv_settings, mask=mask, progress=progress)
         fields.append(res)
-        uu, vv = np.meshgrid(res.x_px, res.y_px)
-        d_true = displacement_between(truth["landing_flat_mm"], truth["landing_mm"], uu, vv,
-                                      convention="midpoint")
-        piv_stats[cam] = piv_error(res, d_true)
-        inside = window_coverage(mask if mask is not None else roi_mask(truth), res) > 0.999
-        piv_interior[cam] = piv_error(res, d_true, select=inside)
+        d_true = None
+        if truth is not None:
+            uu, vv = np.meshgrid(res.x_px, res.y_px)
+            d_true = displacement_between(truth.landing_flat_mm, truth.landing_mm, uu, vv,
+                                          convention="midpoint")
+            piv_stats[cam] = PivStats.from_dict(piv_error(res, d_true))
+            inside = window_coverage(mask if mask is not None else roi_mask(truth), res) > 0.999
+            piv_interior[cam] = PivStats.from_dict(piv_error(res, d_true, select=inside))
+        vectors.append(VectorField(
+            camera=cam, x_px=res.x_px, y_px=res.y_px, u_px=res.u_px, v_px=res.v_px,
+            valid=res.valid, u_true_px=None if d_true is None else d_true[..., 0],
+            v_true_px=None if d_true is None else d_true[..., 1]))
     t_piv = time.perf_counter() - t0
     x_mm, y_mm = _object_grid(run, fields, mappings)
     pv = pseudo_vectors(mappings, fields, x_mm, y_mm)
     heights = stereo_heights(pv, stack)
-    true_mm = true_height(run, x_mm, y_mm)
+    true_mm = true_height(run, x_mm, y_mm) if run.has_truth else None
     wave = wave_kind(run.scene)
     estimators = ["dz", "slope"] if settings.estimator == "both" else [settings.estimator]
-    metrics = {}
+    outcomes: dict[str, EstimatorResult] = {}
     for est in estimators:
-        mask = np.isfinite(heights[est]) & np.isfinite(true_mm)
+        ok = np.isfinite(heights[est])
+        if true_mm is None:
+            outcomes[est] = EstimatorResult(n_valid=int(ok.sum()))
+            continue
+        ok &= np.isfinite(true_mm)
         try:
-            metrics[est] = score(heights[est], true_mm, x_mm, y_mm, mask=mask,
-                                 wave=wave).to_dict()
+            metrics = score(heights[est], true_mm, x_mm, y_mm, mask=ok, wave=wave).to_dict()
+            outcomes[est] = EstimatorResult(metrics=metrics, n_valid=int(ok.sum()))
         except ValueError as exc:  # one estimator failing must not discard the other
-            metrics[est] = {"status": "failed", "error": str(exc).splitlines()[0],
-                            "n_valid": int(mask.sum())}
-    report = {
-        "method": "stereo",
-        "run": str(run.path),
-        "scene": run.scene["name"],
-        "settings": {**asdict(settings), "initial_window_px": first},
-        "calibration": {c: {"model": settings.calibration,
-                            "residual_rms_px": calib[c].residual_rms_px,
-                            "residual_max_px": calib[c].residual_max_px}
-                        for c in settings.cameras},
-        "piv_error_vs_truth": piv_stats,
-        "piv_error_vs_truth_interior": piv_interior,
-        "disparity_rms_px": float(np.sqrt(np.nanmean(pv.residual_px**2))),
-        "mean_dz_mm": float(np.nanmean(pv.dz_mm)),
-        "seconds": {"calibration": t_cal, "piv": t_piv, "total": time.perf_counter() - t0 + t_cal},
-        "metrics": metrics,
-    }
-    with atomic_dir(run.path / "recon" / "stereo") as tmp:
-        np.savez_compressed(
-            tmp / "height.npz", x_mm=x_mm, y_mm=y_mm, elevation_dz_mm=heights["dz"],
-            elevation_slope_mm=heights["slope"], true_mm=true_mm, dx_mm=pv.dx_mm,
-            dy_mm=pv.dy_mm, dz_mm=pv.dz_mm, disparity_px=pv.residual_px,
-            slope_x=heights["slope_x"], slope_y=heights["slope_y"],
-        )
-        (tmp / "metrics.json").write_text(json.dumps(report, indent=2, default=float))
+            outcomes[est] = EstimatorResult(status="failed", error=str(exc).splitlines()[0],
+                                            n_valid=int(ok.sum()))
+    result = ReconResult(
+        method="stereo", scene=run.scene.name, run=str(run.path),
+        settings={**asdict(settings), "initial_window_px": first},
+        estimators=outcomes, has_truth=true_mm is not None,
+        piv=piv_stats, piv_interior=piv_interior,
+        calibration={c: CalibrationQuality(settings.calibration, calib[c].residual_rms_px,
+                                           calib[c].residual_max_px)
+                     for c in settings.cameras},
+        seconds={"calibration": t_cal, "piv": t_piv,
+                 "total": time.perf_counter() - t0 + t_cal},
+        diagnostics={"disparity_rms_px": float(np.sqrt(np.nanmean(pv.residual_px**2))),
+                     "mean_dz_mm": float(np.nanmean(pv.dz_mm))},
+    )
+    with atomic_dir(run.recon_dir("stereo")) as tmp:
+        HeightMaps(
+            x_mm=x_mm, y_mm=y_mm,
+            elevation_mm={"dz": heights["dz"], "slope": heights["slope"]}, true_mm=true_mm,
+            fields={"dx_mm": pv.dx_mm, "dy_mm": pv.dy_mm, "dz_mm": pv.dz_mm,
+                    "disparity_px": pv.residual_px, "slope_x": heights["slope_x"],
+                    "slope_y": heights["slope_y"]},
+        ).write(tmp)
+        for vf in vectors:
+            vf.write(tmp)
+        write_result(tmp, result)
         if figures:
+            _contours(pv, tmp / "pseudo_vectors.png", f"Stereo-PIV-SS, {run.scene.name}")
+        if figures and true_mm is not None:
             from fslab.reconstruct.figures import plot_height_and_error, plot_profiles
 
-            _contours(pv, tmp / "pseudo_vectors.png", f"Stereo-PIV-SS, {run.scene['name']}")
             for est in estimators:
-                title = f"Stereo-PIV-SS ({est} estimator), {run.scene['name']}"
+                title = f"Stereo-PIV-SS ({est} estimator), {run.scene.name}"
                 plot_profiles(heights[est], true_mm, x_mm, y_mm, tmp / f"profiles_{est}.png",
                               title=title)
                 plot_height_and_error(heights[est], true_mm, x_mm, y_mm,
                                       tmp / f"height_error_{est}.png", title=title)
-    return report
+    return result

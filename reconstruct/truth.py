@@ -6,14 +6,14 @@ imports the other. Only runs that carry truth (rendered ones) are scored.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import RegularGridInterpolator
 
 from fslab.reconstruct.piv import PIVResult
-from fslab.rundir import Run
+from fslab.rundir import CameraTruth, Run, SceneRecord
 
 FloatArray = NDArray[np.float64]
 
@@ -27,9 +27,9 @@ __all__ = [
 ]
 
 
-def wave_kind(scene: dict[str, Any]) -> Literal["cosine", "circular", "none"]:
+def wave_kind(scene: SceneRecord) -> Literal["cosine", "circular", "none"]:
     """Which wave fit the metrics use for a scene's interface."""
-    kind = scene["interface"].get("kind", "")
+    kind = scene.interface.kind
     if kind == "cosine":
         return "cosine"
     if kind == "circular_ripple":
@@ -41,26 +41,26 @@ def true_height(run: Run, x_mm: NDArray[np.float64], y_mm: NDArray[np.float64]
                 ) -> NDArray[np.float64]:
     """Exact interface elevation (mm) at the grid ``y_mm`` x ``x_mm`` (cubic interpolation
     of ``truth/height.npz``, sampled at the camera's pixel footprint; NaN outside it)."""
-    t = run.truth("height")
-    interp = RegularGridInterpolator((t["y_mm"], t["x_mm"]), t["height_mm"].astype(np.float64),
+    t = run.height_truth()
+    interp = RegularGridInterpolator((t.y_mm, t.x_mm), t.height_mm.astype(np.float64),
                                      method="cubic", bounds_error=False, fill_value=np.nan)
     yy, xx = np.meshgrid(y_mm, x_mm, indexing="ij")
     return np.asarray(interp(np.stack([yy, xx], axis=-1)))
 
 
-def roi_mask(truth: dict[str, NDArray[Any]], *, erode_px: int = 2) -> NDArray[np.bool_]:
+def roi_mask(truth: CameraTruth, *, erode_px: int = 2) -> NDArray[np.bool_]:
     """Pixels seen through the interface's top face in both images (eroded).
 
     Parameters
     ----------
-    truth : dict
-        ``truth/<camera>.npz`` of a run (``valid``, ``landing_flatref_mm``).
+    truth : CameraTruth
+        A camera's truth (``valid``, ``landing_flatref_mm``).
     erode_px : int
         Erosion, so that windows do not straddle the slab's edge.
     """
     from scipy.ndimage import binary_erosion
 
-    m = truth["valid"] & np.isfinite(truth["landing_flatref_mm"]).all(axis=-1)
+    m = truth.valid & np.isfinite(truth.landing_flatref_mm).all(axis=-1)
     return np.asarray(binary_erosion(m, iterations=erode_px), dtype=bool) if erode_px else m
 
 

@@ -8,6 +8,7 @@ cross-checks the mesh render against it, and writes the run atomically.
 from __future__ import annotations
 
 import platform
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -27,7 +28,15 @@ from fslab.render.sensor import apply_sensor
 from fslab.render.surfaces import Surface
 from fslab.render.trace import trace_camera
 from fslab.render.tracer import render_geometric
-from fslab.rundir import IMAGE_NAMES, RunWriter
+from fslab.rundir import (
+    IMAGE_NAMES,
+    CameraTruth,
+    HeightTruth,
+    Manifest,
+    MeshCheck,
+    RunWriter,
+    SceneRecord,
+)
 
 __all__ = ["ImageJob", "mesh_check", "render_images", "render_run"]
 
@@ -193,42 +202,55 @@ def render_images(
 
 
 def mesh_check(
-    scene: Scene, cache: _SceneCache, camera: PinholeCamera, truth: dict[str, NDArray[Any]]
-) -> dict[str, Any]:
+    scene: Scene, cache: _SceneCache, camera: PinholeCamera, truth: CameraTruth
+) -> MeshCheck:
     """Central-ray landing points of the mesh render against the analytic trace.
 
-    Returns statistics (mm and px) over pixels valid in both, and how many
-    pixels disagree by more than 0.01 px.
+    Statistics (mm and px) over pixels valid in both, and how many pixels
+    disagree by more than 0.01 px.
     """
     job = _jobs(scene, ["measurement"])[0]
     out = render_geometric(cache.mitsuba_scene(job), camera, spp=1, seed=0,
                            max_depth=scene.render.max_depth, start_z_mm=_start_z(scene),
                            return_landing=True)
-    both = truth["valid"] & out["reached"]
-    diff = np.linalg.norm(out["landing_mm"].astype(np.float64) - truth["landing_mm"], axis=2)[both]
+    both = truth.valid & out["reached"]
+    diff = np.linalg.norm(out["landing_mm"].astype(np.float64) - truth.landing_mm, axis=2)[both]
     px = scene.cameras.mm_per_px
     if diff.size == 0:
-        return {"pixels_compared": 0}
-    return {
-        "pixels_compared": int(diff.size),
-        "median_mm": float(np.median(diff)),
-        "p99_mm": float(np.percentile(diff, 99)),
-        "max_mm": float(diff.max()),
-        "median_px": float(np.median(diff) / px),
-        "p99_px": float(np.percentile(diff, 99) / px),
-        "pixels_over_0.01px": int(np.count_nonzero(diff > 0.01 * px)),
-        "reached_not_valid": int(np.count_nonzero(out["reached"] & ~truth["valid"])),
-    }
+        return MeshCheck(pixels_compared=0)
+    return MeshCheck(
+        pixels_compared=int(diff.size),
+        median_mm=float(np.median(diff)),
+        p99_mm=float(np.percentile(diff, 99)),
+        max_mm=float(diff.max()),
+        median_px=float(np.median(diff) / px),
+        p99_px=float(np.percentile(diff, 99) / px),
+        pixels_over_0p01px=int(np.count_nonzero(diff > 0.01 * px)),
+        reached_not_valid=int(np.count_nonzero(out["reached"] & ~truth.valid)),
+    )
 
 
-def _height_truth(scene: Scene) -> dict[str, NDArray[np.float64]]:
+def _say(line: str) -> None:
+    """One line for the user on stderr (what was cleaned up, and why)."""
+    print(f"fslab: {line}", file=sys.stderr)
+
+
+def _height_truth(scene: Scene) -> HeightTruth:
     fx, fy = scene.stack.footprint_mm
     step = scene.cameras.mm_per_px
     nx, ny = round(fx / step) + 1, round(fy / step) + 1
     x = np.linspace(-fx / 2, fx / 2, nx)
     y = np.linspace(-fy / 2, fy / 2, ny)
     xx, yy = np.meshgrid(x, y)
-    return {"x_mm": x, "y_mm": y, "height_mm": scene.interface.height_mm(xx, yy).astype(np.float32)}
+    return HeightTruth(x, y, scene.interface.height_mm(xx, yy).astype(np.float32))
+
+
+def _camera_truth(scene: Scene, camera: PinholeCamera) -> CameraTruth:
+    """The exact trace of ``camera`` through the interface and through the flat reference."""
+    truth = trace_camera(camera, scene.interface, scene.stack)
+    flat_ref = trace_camera(camera, scene.flat_interface(), scene.stack)
+    return CameraTruth(**truth, landing_flatref_mm=flat_ref["landing_mm"],
+                       disp_flatref_px=flat_ref["disp_px"])
 
 
 def render_run(
@@ -273,14 +295,14 @@ def render_run(
 
     cams = scene.cameras.cameras(cameras)
     jobs = _jobs(scene, images)
-    with RunWriter(out_dir, overwrite=overwrite) as writer:
+    with RunWriter(out_dir, overwrite=overwrite, report=_say) as writer:
         active_variant = select_variant(variant)
         timings: dict[str, Any] = {"images": {}}
         cache = _SceneCache(scene, timings)
         t_start = time.perf_counter()
         n = next(iter(cams.values())).height_px
         total = n * len(cams) * (len(jobs) + (1 if check_mesh else 0))
-        checks: dict[str, Any] = {}
+        checks: dict[str, MeshCheck] = {}
         with tqdm(total=total, desc=f"render {scene.name}", unit="row", disable=not progress,
                   leave=False) as bar:
             for ci, (name, cam) in enumerate(cams.items()):
@@ -296,36 +318,32 @@ def render_run(
                         "seconds": seconds, "camera_rays": rays, "rays_per_s": rays / seconds,
                     }
                 t0 = time.perf_counter()
-                truth = trace_camera(cam, scene.interface, scene.stack)
-                flat_ref = trace_camera(cam, scene.flat_interface(), scene.stack)
+                truth = _camera_truth(scene, cam)
                 timings[f"truth_{name}_s"] = time.perf_counter() - t0
-                writer.truth(name, **truth, landing_flatref_mm=flat_ref["landing_mm"],
-                             disp_flatref_px=flat_ref["disp_px"])
+                writer.camera_truth(name, truth)
                 if check_mesh:
                     checks[name] = mesh_check(scene, cache, cam, truth)
                     bar.update(n)
-        writer.truth("height", **_height_truth(scene))
+        writer.height_truth(_height_truth(scene))
         timings["total_s"] = time.perf_counter() - t_start
-        manifest = {
-            "fslab_run": 1,
-            "scene": scene.to_dict(),
-            "variant": active_variant,
-            "mode": scene.render.mode,
-            "cameras": {name: cam.to_dict() for name, cam in cams.items()},
-            "images": [j.name for j in jobs],
-            "pattern": {"texel_mm": scene.texel_mm,
-                        "texture_shape": list(cache.texture("pattern").shape)},
-            "mm_per_px_vertical": scene.cameras.mm_per_px,
-            "mesh": cache.mesh_stats,
-            "mesh_check": checks,
-            "timings": timings,
-            "versions": _versions(),
-            "truth_conventions": {
+        manifest = Manifest(
+            scene=SceneRecord.from_dict(scene.to_dict()),
+            cameras=cams,
+            images=tuple(j.name for j in jobs),
+            has_truth=True,
+            variant=active_variant,
+            mode=scene.render.mode,
+            texel_mm=scene.texel_mm,
+            mesh_check=checks,
+            mesh=cache.mesh_stats,
+            timings=timings,
+            versions=_versions(),
+            truth_conventions={
                 "disp_px": "p - q: measurement pixel p minus the reference pixel q that sees "
                            "the same pattern point, sampled at p",
                 "landing_mm": "central ray of each pixel on z = 0 through the interface",
                 "landing_flat_mm": "central ray on z = 0 without any interface",
                 "landing_flatref_mm": "central ray through the flat interface at the mean height",
             },
-        }
+        )
         return writer.commit(manifest)

@@ -10,6 +10,7 @@ z = 0. The mesh render is checked against it (see ``fslab.render.run``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -206,7 +207,7 @@ def trace_camera(
     stack: StackConfig,
     *,
     rows_per_chunk: int = 256,
-) -> dict[str, NDArray[np.generic]]:
+) -> dict[str, NDArray[Any]]:
     """Exact per-pixel truth for one camera (central ray of every pixel).
 
     Returns

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import io
 import shutil
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from fslab.benchmarks.suite import SuiteResult
+from fslab.rundir import HeightMaps
+from fslab.rundir.layout import recon_dir
 
 
 def _save(fig: Any, path: Path, dpi: int = 90) -> Path:
@@ -55,17 +56,17 @@ def _maps3d(x: Any, y: Any, h: Any, true: Any, path: Path, title: str) -> Path:
     return _save(fig, path)
 
 
-def _fig516(fsss: Mapping[str, Any], stereo: Mapping[str, Any], path: Path, title: str) -> Path:
+def _fig516(fsss: HeightMaps, stereo: HeightMaps, path: Path, title: str) -> Path:
     """FS-SS height beside the stereo pseudo vectors dz, dx, dy (thesis fig. 5.16)."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(11, 9))
     fig.subplots_adjust(left=0.07, right=0.96, bottom=0.06, top=0.92, wspace=0.3, hspace=0.3)
-    panels = (("FS-SS height h [mm]", fsss["x_mm"], fsss["y_mm"],
-               np.where(fsss["mask"], fsss["elevation_mm"], np.nan)),
-              ("Stereo dz [mm]", stereo["x_mm"], stereo["y_mm"], stereo["dz_mm"]),
-              ("Stereo dx [mm]", stereo["x_mm"], stereo["y_mm"], stereo["dx_mm"]),
-              ("Stereo dy [mm]", stereo["x_mm"], stereo["y_mm"], stereo["dy_mm"]))
+    panels = (("FS-SS height h [mm]", fsss.x_mm, fsss.y_mm,
+               np.where(fsss.fields["mask"], fsss.elevation_mm["fsss"], np.nan)),
+              ("Stereo dz [mm]", stereo.x_mm, stereo.y_mm, stereo.fields["dz_mm"]),
+              ("Stereo dx [mm]", stereo.x_mm, stereo.y_mm, stereo.fields["dx_mm"]),
+              ("Stereo dy [mm]", stereo.x_mm, stereo.y_mm, stereo.fields["dy_mm"]))
     for k, (name, x, y, data) in enumerate(panels):
         a = fig.add_subplot(2, 2, k + 1)
         d = np.asarray(data, dtype=np.float64)
@@ -177,31 +178,27 @@ def _case_figures(result: SuiteResult, out: Path, *,
             items.append((f"{cam} camera, measurement image (central {_CROP_PX} px at full "
                           "resolution)",
                           _central_crop_png(prev, dst / f"{cam}_measurement.png")))
-        loaded: dict[str, Any] = {}
+        loaded: dict[str, HeightMaps] = {}
         for method in ("fsss", "stereo"):
             if method not in ok:
                 continue
-            rdir = run_dir / "recon" / method
+            rdir = recon_dir(run_dir, method)
             for name, caption in _RECON_FIGURES[method]:
                 if (rdir / name).is_file():
                     items.append((caption, _compact_png(rdir / name, dst / f"{method}_{name}")))
-            npz = rdir / "height.npz"
-            if not (make and npz.is_file()):
+            if not (make and (rdir / HeightMaps.FILE).is_file()):
                 continue
             try:
-                with np.load(npz) as d:
-                    loaded[method] = {k: d[k] for k in d.files}
-                data = loaded[method]
-                ests = (("fsss", "elevation_mm"),) if method == "fsss" else (
-                    ("stereo/dz", "elevation_dz_mm"), ("stereo/slope", "elevation_slope_mm"))
-                for label, key in ests:
-                    if key not in data:
+                maps = loaded[method] = HeightMaps.read(rdir)
+                mask = maps.fields.get("mask")
+                for est, h in maps.elevation_mm.items():
+                    if maps.true_mm is None:
                         continue
-                    h = data[key]
-                    if "mask" in data:
-                        h = np.where(data["mask"], h, np.nan)
+                    label = method if est == method else f"{method}/{est}"
+                    if mask is not None:
+                        h = np.where(mask, h, np.nan)
                     name = label.replace("/", "_")
-                    p = _maps3d(data["x_mm"], data["y_mm"], h, data["true_mm"],
+                    p = _maps3d(maps.x_mm, maps.y_mm, h, maps.true_mm,
                                 dst / f"{name}_maps3d.png", f"{label}, {c.name}: {c.title}")
                     items.append((f"{label}: 3-D and contour maps, reconstructed vs exact", p))
             except Exception as exc:

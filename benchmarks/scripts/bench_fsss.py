@@ -31,12 +31,12 @@ from typing import Any
 
 import numpy as np
 
+from fslab.benchmarks.cases import CaseSpec, ensure_run
 from fslab.benchmarks.peer_piv import run_fslab, run_openpiv
 from fslab.reconstruct.correspondence import correspondence, displacement_at
 from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
 from fslab.reconstruct.piv import PIVSettings
 from fslab.rundir import load_run
-from fslab.scenes import scene_path
 
 THESIS = {"amplitude_error_rel_pct": 3.0, "wavelength_error_rel_pct": 3.38,
           "mean_height_error_rel_pct": 2.0}
@@ -44,34 +44,27 @@ THESIS = {"amplitude_error_rel_pct": 3.0, "wavelength_error_rel_pct": 3.38,
 
 def _ensure_run(name: str, resolution: int, runs: Path, overrides: tuple[str, ...] = (),
                 tag: str = "") -> Path:
-    from fslab.render.run import render_run
-    from fslab.render.scene import load_scene
-
-    out = runs / f"{name}{tag}_{resolution}"
-    if (out / "manifest.json").is_file():
-        return out
-    scene = load_scene(scene_path(name), resolution_px=resolution, overrides=overrides)
-    render_run(scene, out, cameras=["vertical"], images=["flat_reference", "measurement"],
-               overwrite=True)
-    return out
+    spec = CaseSpec(name=f"{name}{tag}_{resolution}", scene=name, overrides=overrides,
+                    methods=("fsss",), resolution_px=resolution)
+    return ensure_run(spec, runs, reuse=True, progress=True)[0]
 
 
 def _fsss_rows(run_dir: Path) -> list[dict[str, Any]]:
     rows = []
     for corr in (False, True):
-        rep = reconstruct_fsss(run_dir, FSSSRunSettings(finite_amplitude_correction=corr),
+        res = reconstruct_fsss(run_dir, FSSSRunSettings(finite_amplitude_correction=corr),
                                progress=False)
-        m = rep["metrics"]
+        m = res.estimators["fsss"].metrics
+        piv = res.piv_interior["vertical"]
         rows.append({
-            "scene": rep["scene"], "correction": corr, "window_px": rep["settings"]["window_px"],
+            "scene": res.scene, "correction": corr, "window_px": res.settings["window_px"],
             "amplitude_error_rel_pct": m["amplitude_error_rel_pct"],
             "wavelength_error_rel_pct": m["wavelength_error_rel_pct"],
             "mean_height_error_rel_pct": m["mean_height_error_rel_pct"],
             "rms_error_mm": m["rms_error_mm"], "max_abs_error_mm": m["max_abs_error_mm"],
             "correlation_sign": m["correlation_sign"],
-            "piv_rms_px": rep["piv_error_vs_truth_interior"].get("rms_px"),
-            "piv_bias_u_px": rep["piv_error_vs_truth_interior"].get("bias_u_px"),
-            "seconds": rep["seconds"],
+            "piv_rms_px": piv.rms_px, "piv_bias_u_px": piv.bias_u_px,
+            "seconds": res.seconds["total"],
         })
     return rows
 
@@ -81,7 +74,7 @@ def _piv_vs_openpiv(run_dir: Path, crop: int, repeat: int) -> dict[str, Any]:
     a = run.image("vertical", "flat_reference").astype(np.float64)
     b = run.image("vertical", "measurement").astype(np.float64)
     truth = run.truth("vertical")
-    q = correspondence(truth["landing_flatref_mm"], truth["landing_mm"])
+    q = correspondence(truth.landing_flatref_mm, truth.landing_mm)
     c0 = (a.shape[0] - crop) // 2
     a, b = a[c0:c0 + crop, c0:c0 + crop], b[c0:c0 + crop, c0:c0 + crop]
 

@@ -19,8 +19,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from fslab.benchmarks.cases import CaseSpec, ensure_run
 from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
-from fslab.scenes import scene_path
 
 
 def _angles(a: float) -> str:
@@ -43,34 +43,27 @@ CASES: dict[str, tuple[str, tuple[str, ...], str]] = {
 
 
 def _ensure_run(case: str, resolution: int, runs: Path) -> Path:
-    from fslab.render.run import render_run
-    from fslab.render.scene import load_scene
-
     name, overrides, _ = CASES[case]
-    out = runs / f"stereo_{case}_{resolution}"
-    if (out / "manifest.json").is_file():
-        return out
-    scene = load_scene(scene_path(name), resolution_px=resolution, overrides=overrides)
-    render_run(scene, out, cameras=["left", "right"],
-               images=["calib_z0", "calib_z1", "reference", "measurement"], overwrite=True)
-    return out
+    spec = CaseSpec(name=f"stereo_{case}_{resolution}", scene=name, overrides=overrides,
+                    methods=("stereo",), resolution_px=resolution)
+    return ensure_run(spec, runs, reuse=True, progress=True)[0]
 
 
-def _model_ratio(report: dict[str, Any], run: Path) -> float | None:
+def _model_ratio(run: Path) -> float | None:
     from fslab.reconstruct.models2d import amplitude_ratio_exact
     from fslab.rundir import load_run
 
     scene = load_run(run).scene
-    iface = scene["interface"]
-    if iface["kind"] != "cosine":
+    iface = scene.interface
+    if iface.kind != "cosine":
         return None
-    alpha = float(scene["cameras"]["stereo_angles_deg"][1])
+    left, right = scene.cameras.stereo_angles_deg
     g = amplitude_ratio_exact(
-        float(iface["mean_height_mm"]), float(iface["amplitude_mm"]),
-        float(iface["wavelength_mm"]), alpha, float(scene["stack"]["index"]),
-        estimator="dz", orientation="OrX" if float(iface["orientation_deg"]) == 0 else "OrY",
-        alpha2_deg=float(scene["cameras"]["stereo_angles_deg"][0]),
-        distance_mm=float(scene["cameras"]["distance_mm"]), sample_position="reference",
+        iface.mean_height_mm, float(iface.params["amplitude_mm"]),
+        float(iface.params["wavelength_mm"]),
+        right, scene.stack.index, estimator="dz",
+        orientation="OrX" if iface.orientation_deg == 0 else "OrY",
+        alpha2_deg=left, distance_mm=scene.cameras.distance_mm, sample_position="reference",
     )
     return float(complex(g).real)
 
@@ -95,7 +88,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         try:
             run = _ensure_run(case, args.resolution, args.runs)
             t_render = time.perf_counter() - t0
-            rep = reconstruct_stereo(run, StereoRunSettings(
+            res = reconstruct_stereo(run, StereoRunSettings(
                 window_px=(args.window, args.window), calibration=args.calibration),
                 progress=False)
         except Exception as exc:
@@ -103,18 +96,20 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             print(f"{case}: FAILED {exc}")
             continue
         row: dict[str, Any] = {"case": case, "thesis": CASES[case][2],
-                               "render_s": t_render, "recon_s": rep["seconds"]["total"],
-                               "calibration": rep["calibration"],
-                               "piv": rep["piv_error_vs_truth"],
-                               "piv_interior": rep["piv_error_vs_truth_interior"],
-                               "disparity_rms_px": rep["disparity_rms_px"]}
-        for est, m in rep["metrics"].items():
-            row[est] = {k: m.get(k) for k in (
+                               "render_s": t_render, "recon_s": res.seconds["total"],
+                               "calibration": {c: q.to_dict()
+                                               for c, q in res.calibration.items()},
+                               "piv": {c: s.to_dict() for c, s in res.piv.items()},
+                               "piv_interior": {c: s.to_dict()
+                                                for c, s in res.piv_interior.items()},
+                               "disparity_rms_px": res.diagnostics["disparity_rms_px"]}
+        for est, outcome in res.estimators.items():
+            row[est] = {k: outcome.metrics.get(k) for k in (
                 "rms_error_mm", "max_abs_error_mm", "mean_height_true_mm", "mean_height_rec_mm",
                 "mean_height_error_mm", "mean_height_error_rel_pct", "amplitude_true_mm",
                 "amplitude_rec_mm", "amplitude_error_rel_pct", "wavelength_error_rel_pct",
                 "correlation_sign")}
-        ratio = _model_ratio(rep, run)
+        ratio = _model_ratio(run)
         if ratio is not None:
             row["model_dz_amplitude_ratio"] = ratio
             a_true = row["dz"]["amplitude_true_mm"]

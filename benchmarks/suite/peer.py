@@ -10,9 +10,10 @@ from pathlib import Path
 from typing import Any
 
 from fslab.benchmarks.suite.catalogue import BenchCase
+from fslab.rundir.truth import Landing
 
 
-def _peer_piv(run_dir: Path, camera: str, ref: str, truth_key: str, window: int,
+def _peer_piv(run_dir: Path, camera: str, ref: str, through: Landing, window: int,
               repeat: int) -> dict[str, Any]:
     """fslab's PIV and OpenPIV's windef on one rendered pair, same windows (a central crop)."""
     import numpy as np
@@ -26,7 +27,7 @@ def _peer_piv(run_dir: Path, camera: str, ref: str, truth_key: str, window: int,
     a = run.image(camera, ref).astype(np.float64)
     b = run.image(camera, "measurement").astype(np.float64)
     truth = run.truth(camera)
-    q = correspondence(truth[truth_key], truth["landing_mm"])
+    q = correspondence(truth.landing(through), truth.landing_mm)
     n = a.shape[0]
     crop = min(1024, n - 2 * int(0.08 * n))
     c0 = (n - crop) // 2
@@ -62,9 +63,10 @@ def _performance(cases: Sequence[BenchCase], rows: Sequence[dict[str, Any]], bas
     run_dirs = {r["case"]: Path(r["run_dir"]) for r in rows if r.get("run_dir")}
     res = resolution_px or base
     window = 32 if res >= 1024 else 16
-    picks: list[tuple[str, str, str, str]] = []  # case, camera, reference image, truth key
-    for method, camera, ref, key in (("fsss", "vertical", "flat_reference", "landing_flatref_mm"),
-                                     ("stereo", "left", "reference", "landing_flat_mm")):
+    picks: list[tuple[str, str, str, Landing]] = []  # case, camera, reference image, landing
+    pairs_of: tuple[tuple[str, str, str, Landing], ...] = (
+        ("fsss", "vertical", "flat_reference", "flatref"), ("stereo", "left", "reference", "flat"))
+    for method, camera, ref, key in pairs_of:
         for c in cases:
             if c.kind == "wave" and c.spec.params.get("mode") == "geometric" and (
                     c.name, method) in ok:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import json
 import os
 import threading
 import time
@@ -122,51 +121,44 @@ def _peak_rss(interval_s: float = 0.05) -> Iterator[dict[str, float | None]]:
 
 def _render_stats(run_dir: Path) -> dict[str, Any]:
     """Seconds per image and camera rays per second from a run's manifest."""
+    from fslab.rundir import load_run
+
     try:
-        m = json.loads((run_dir / "manifest.json").read_text())
-    except (OSError, ValueError):
+        m = load_run(run_dir).manifest
+    except ValueError:
         return {}
-    images = m.get("timings", {}).get("images", {})
+    images = m.timings.get("images", {})
     secs = [float(v["seconds"]) for v in images.values() if "seconds" in v]
     rays = [float(v.get("camera_rays", 0)) for v in images.values()]
     total = sum(secs)
     return {
-        "mode": m.get("mode"), "variant": m.get("variant"), "images": len(secs),
+        "mode": m.mode, "variant": m.variant, "images": len(secs),
         "seconds_total": total, "s_per_image": total / len(secs) if secs else None,
         "camera_rays": sum(rays), "rays_per_s": sum(rays) / total if total > 0 else None,
-        "run_total_s": m.get("timings", {}).get("total_s"),
-        "resolution_px": _first_width(m.get("cameras")),
+        "run_total_s": m.timings.get("total_s"),
+        "resolution_px": next((c.width_px for c in m.cameras.values()), None),
     }
-
-
-def _first_width(cameras: Any) -> int | None:
-    if isinstance(cameras, dict):
-        for cam in cameras.values():
-            if isinstance(cam, dict) and "width_px" in cam:
-                return int(cam["width_px"])
-    return None
 
 
 def _reusable(spec: CaseSpec, runs: Path) -> tuple[bool, str]:
     """Whether ``runs/<name>`` was rendered from exactly this scene, with the images needed."""
-    manifest = runs / spec.name / "manifest.json"
-    if not manifest.is_file():
+    from fslab.render.scene import load_scene
+    from fslab.rundir import SceneRecord, is_run, load_run
+
+    if not is_run(runs / spec.name):
         return False, "no finished run"
     try:
-        from fslab.render.scene import load_scene
-
         scene = load_scene(spec.scene_path(), overrides=spec.overrides,
                            resolution_px=spec.resolution_px)
-        want = json.loads(json.dumps(scene.to_dict(), default=str))
-        m = json.loads(manifest.read_text())
+        want = SceneRecord.from_dict(scene.to_dict())
+        manifest = load_run(runs / spec.name).manifest
     except (ValueError, OSError) as exc:
         return False, f"cannot compare: {exc}"
-    if m.get("scene") != want:
+    if manifest.scene != want:
         return False, "scene changed"
     need = {"fsss": {"flat_reference", "measurement"},
             "stereo": {"calib_z0", "calib_z1", "reference", "measurement"}}
-    have = set(m.get("images", []))
-    if any(not need[meth] <= have for meth in spec.methods):
+    if any(not need[meth] <= set(manifest.images) for meth in spec.methods):
         return False, "images missing"
     return True, "reused"
 

@@ -80,7 +80,7 @@ Modules: :mod:`~fslab.benchmarks.sweep.expressions` (the template evaluator),
 :mod:`~fslab.benchmarks.sweep.runner` (the Dask runner, the wave gain).
 """
 
-from fslab.benchmarks.sweep.runner import CaseFn, SweepSummary, run_sweep, wave_gain
+from fslab.benchmarks.sweep.runner import CaseFn, SweepSummary, run_sweep
 from fslab.benchmarks.sweep.spec import (
     STUDIES,
     Axis,
@@ -102,6 +102,5 @@ __all__ = [
     "read_table",
     "run_sweep",
     "spec_from_dict",
-    "wave_gain",
     "write_table",
 ]

@@ -22,87 +22,32 @@ import numpy as np
 from fslab.benchmarks.cases import CaseSpec, run_case
 from fslab.benchmarks.sweep.spec import SweepSpec, expand_cases
 from fslab.benchmarks.sweep.table import _atomic_write, write_table
-from fslab.rundir import json_default
+from fslab.reconstruct.metrics import wave_gain
+from fslab.rundir.jsonio import jsonable
 
 CaseFn = Callable[..., list[dict[str, Any]]]
 """``fn(spec, runs_dir, *, reuse, progress, figures) -> rows``, like :func:`run_case`."""
 
 
-# --------------------------------------------------------------------------- wave gain
-
-
-def wave_gain(
-    x_mm: np.ndarray,
-    y_mm: np.ndarray,
-    rec_mm: np.ndarray,
-    true_mm: np.ndarray,
-    wavelength_mm: float,
-    orientation_deg: float,
-    *,
-    min_points: int = 12,
-) -> complex | None:
-    """Complex gain of a reconstructed plane cosine wave against the truth.
-
-    Both maps are fitted, in the least-squares sense on the nodes where both are
-    finite, with c₀ + c_x x + c_y y + a cos φ + b sin φ, φ = κ (x cos θ + y sin θ);
-    the gain is (a_rec − i b_rec)/(a_true − i b_true).
-
-    Parameters
-    ----------
-    x_mm : ndarray, shape (nx,)
-    y_mm : ndarray, shape (ny,)
-    rec_mm, true_mm : ndarray, shape (ny, nx)
-        Reconstructed and exact heights, mm (NaN where unknown).
-    wavelength_mm, orientation_deg : float
-        The wave (``interface.wavelength_mm``, ``interface.orientation_deg``).
-    min_points : int
-        Fewest common finite nodes for a fit.
-
-    Returns
-    -------
-    complex or None
-        Re = signed amplitude ratio (negative: reversal), Im = quadrature; None
-        when too few nodes.
-    """
-    xx, yy = np.meshgrid(np.asarray(x_mm, np.float64), np.asarray(y_mm, np.float64))
-    th = math.radians(orientation_deg)
-    phase = 2.0 * math.pi / wavelength_mm * (xx * math.cos(th) + yy * math.sin(th))
-    ok = np.isfinite(rec_mm) & np.isfinite(true_mm)
-    if int(ok.sum()) < min_points:
-        return None
-    basis = np.stack([np.ones(int(ok.sum())), xx[ok], yy[ok], np.cos(phase[ok]),
-                      np.sin(phase[ok])], axis=-1)
-    phasors = []
-    for z in (rec_mm, true_mm):
-        coef = np.linalg.lstsq(basis, np.asarray(z, np.float64)[ok], rcond=None)[0]
-        phasors.append(complex(coef[3], -coef[4]))
-    if abs(phasors[1]) == 0:
-        return None
-    return phasors[0] / phasors[1]
-
-
-_HEIGHT_KEYS = {("fsss", "-"): "elevation_mm", ("stereo", "dz"): "elevation_dz_mm",
-                ("stereo", "slope"): "elevation_slope_mm"}
-
-
 def _add_gains(rows: list[dict[str, Any]]) -> None:
-    cache: dict[str, Any] = {}
+    """Each ok row of a plane cosine wave gets its complex amplitude ratio (wave_gain)."""
+    from fslab.rundir import HeightMaps, load_run
+
     for row in rows:
-        key = _HEIGHT_KEYS.get((row.get("method", ""), row.get("estimator", "")))
-        if row.get("status") != "ok" or not row.get("run_dir") or key is None:
+        if row.get("status") != "ok" or not row.get("run_dir"):
             continue
-        run_dir = Path(row["run_dir"])
+        estimator = row["method"] if row.get("estimator") in (None, "-") else row["estimator"]
         try:
-            if "iface" not in cache:
-                manifest = json.loads((run_dir / "manifest.json").read_text())
-                cache["iface"] = manifest["scene"]["interface"]
-            iface = cache["iface"]
-            if iface.get("kind") != "cosine":
+            run = load_run(row["run_dir"])
+            iface = run.scene.interface
+            if iface.kind != "cosine" or iface.wavelength_mm is None:
                 return
-            with np.load(run_dir / "recon" / row["method"] / "height.npz") as d:
-                g = wave_gain(d["x_mm"], d["y_mm"], d[key], d["true_mm"],
-                              float(iface["wavelength_mm"]), float(iface["orientation_deg"]))
-        except (OSError, KeyError, ValueError, np.linalg.LinAlgError):
+            maps = HeightMaps.read(run.recon_dir(row["method"]))
+            if estimator not in maps.elevation_mm or maps.true_mm is None:
+                continue
+            g = wave_gain(maps.x_mm, maps.y_mm, maps.elevation_mm[estimator], maps.true_mm,
+                          iface.wavelength_mm, iface.orientation_deg or 0.0)
+        except (OSError, ValueError, np.linalg.LinAlgError):
             continue
         if g is not None:
             row["amplitude_ratio"] = g.real
@@ -481,7 +426,7 @@ def _execute(todo: list[CaseSpec], records: dict[str, dict[str, Any]], cases_dir
                 row.update(case_wall_s=wall, worker=worker, failure=failure, attempts=attempts)
             rec = _case_record(case, rows, wall, worker, failure, attempts, deaths)
             _atomic_write(cases_dir / f"{case.name}.json",
-                          json.dumps(rec, indent=1, default=json_default))
+                          json.dumps(jsonable(rec), indent=1))
             records[case.name] = rec
             if rec["status"] == "ok":
                 n_ok += 1

@@ -41,15 +41,14 @@ def run(args: argparse.Namespace) -> int:
     scene = load_scene(scene_path(DEFAULT_SCENE), resolution_px=args.resolution)
     run_dir = args.out / "render"
     render_run(scene, run_dir, variant=args.variant, overwrite=True, progress=not args.quiet)
-    run_ = load_run(run_dir)
-    t = run_.manifest["timings"]
-    print(f"rendered {scene.name} at {args.resolution} px with {run_.manifest['variant']} "
-          f"in {t['total_s']:.1f} s -> {run_dir}")
+    manifest = load_run(run_dir).manifest
+    print(f"rendered {scene.name} at {args.resolution} px with {manifest.variant} "
+          f"in {manifest.timings['total_s']:.1f} s -> {run_dir}")
     print(f"  previews: {run_dir / 'previews'}")
-    for cam, check in run_.manifest["mesh_check"].items():
-        print(f"  mesh vs analytic trace ({cam}): median {check['median_px']:.2e} px, "
-              f"p99 {check['p99_px']:.2e} px over {check['pixels_compared']} pixels")
-    report = reconstruct_fsss(run_dir, progress=not args.quiet)
-    print(summary(report))
+    for cam, check in manifest.mesh_check.items():
+        print(f"  mesh vs analytic trace ({cam}): median {check.median_px:.2e} px, "
+              f"p99 {check.p99_px:.2e} px over {check.pixels_compared} pixels")
+    for line in summary(reconstruct_fsss(run_dir, progress=not args.quiet)):
+        print(line)
     print(f"  figures: {run_dir / 'recon' / 'fsss'}")
     return 0

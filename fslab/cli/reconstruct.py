@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from fslab.rundir import ReconResult
 
 __all__ = ["add_parser", "run", "summary"]
 
@@ -62,44 +65,53 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``fslab reconstruct``; returns the exit status."""
+    result: ReconResult
     if args.method == "stereo":
         from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
 
         st = StereoRunSettings(window_px=args.window or (36, 36), overlap=args.overlap,
                                n_passes=args.passes, estimator=args.estimator,
                                calibration=args.calibration)
-        report = reconstruct_stereo(args.run, st, progress=not args.quiet,
+        result = reconstruct_stereo(args.run, st, progress=not args.quiet,
                                     figures=not args.no_figures)
-        for est, m in report["metrics"].items():
-            print(summary({**report, "method": f"stereo/{est}", "metrics": m}))
     else:
         from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
 
         settings = FSSSRunSettings(window_px=args.window, overlap=args.overlap,
                                    n_passes=args.passes,
                                    finite_amplitude_correction=not args.no_correction)
-        report = reconstruct_fsss(args.run, settings, progress=not args.quiet,
+        result = reconstruct_fsss(args.run, settings, progress=not args.quiet,
                                   figures=not args.no_figures)
-        print(summary(report))
-    print(f"wrote {Path(args.run) / 'recon' / report['method']}")
+    for line in summary(result):
+        print(line)
+    print(f"wrote {Path(args.run) / 'recon' / result.method}")
     return 0
 
 
-def summary(report: dict[str, Any]) -> str:
-    """One line: a reconstruction's errors against the exact surface."""
-    m = report["metrics"]
-    assert isinstance(m, dict)
-    if m.get("status") == "failed":
-        return f"{report['method']} on {report['scene']}: FAILED: {m.get('error')}"
-    parts = [f"RMS error {m['rms_error_mm']:.4f} mm",
-             f"mean height error {m['mean_height_error_rel_pct']:+.3f} %"]
-    if m.get("amplitude_error_rel_pct") is not None:
-        parts.append(f"amplitude {m['amplitude_error_rel_pct']:+.2f} %")
-    if m.get("wavelength_error_rel_pct") is not None:
-        parts.append(f"wavelength {m['wavelength_error_rel_pct']:+.2f} %")
-    piv = report.get("piv_error_vs_truth")
-    if isinstance(piv, dict) and "rms_px" in piv:
-        parts.append(f"PIV RMS {piv['rms_px']:.3f} px")
-    if m.get("correlation_sign") == -1:
-        parts.append("AMPLITUDE REVERSED")
-    return f"{report['method']} on {report['scene']}: " + ", ".join(parts)
+def summary(result: ReconResult) -> list[str]:
+    """One line per height estimator: its errors against the exact surface."""
+    lines = []
+    for name, est in result.estimators.items():
+        label = result.method if name == result.method else f"{result.method}/{name}"
+        head = f"{label} on {result.scene}: "
+        if est.status == "failed":
+            lines.append(head + f"FAILED: {est.error}")
+            continue
+        if not result.has_truth:
+            lines.append(head + f"{est.n_valid} heights (the run has no truth: no errors)")
+            continue
+        parts = [f"RMS error {est.value('rms_error_mm') or float('nan'):.4f} mm",
+                 f"mean height error {est.value('mean_height_error_rel_pct') or 0.0:+.3f} %"]
+        for key, what in (("amplitude_error_rel_pct", "amplitude"),
+                          ("wavelength_error_rel_pct", "wavelength")):
+            value = est.value(key)
+            if value is not None:
+                parts.append(f"{what} {value:+.2f} %")
+        piv = result.piv_rms_px()
+        if piv is not None:
+            parts.append(f"PIV RMS {piv:.3f} px")
+        if est.value("correlation_sign") == -1:
+            parts.append("AMPLITUDE REVERSED")
+        lines.append(head + ", ".join(parts))
+    lines += [f"warning: {w}" for w in result.warnings]
+    return lines

@@ -345,7 +345,7 @@ def calibrate_camera(
     image_z0, image_z1 : array_like, shape (H, W)
         Target images on the two planes.
     target : TargetSpec
-        The target (``TargetSpec.from_scene(run.scene["calibration"])``).
+        The target (``TargetSpec.from_setup(run.scene.calibration)``).
     shift_mm : float
         Height of the second plane (mm, non-zero; thesis: 1.87).
     model : {"soloff", "pinhole"}
@@ -403,11 +403,8 @@ def calibrate_run(
                          + ", ".join(run.cameras))
     if model == "exact":
         return {c: CalibrationResult(mapping=ExactMapping(run.cameras[c])) for c in names}
-    calib = run.scene.get("calibration")
-    if not calib:
-        raise ValueError(f"calibrate_run: run {run.path} has no [calibration] table")
-    target = TargetSpec.from_scene(calib)
-    shift = float(calib["shift_mm"])
+    target = TargetSpec.from_setup(run.scene.calibration)
+    shift = run.scene.calibration.shift_mm
     out: dict[str, CalibrationResult] = {}
     for c in names:
         try:

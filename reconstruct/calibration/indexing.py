@@ -45,6 +45,7 @@ from fslab.reconstruct.calibration._common import (
     _normalise,
 )
 from fslab.reconstruct.calibration.detection import Dots
+from fslab.sections import CalibrationSetup
 from fslab.validate import boolean, field, integer, real, store
 
 __all__ = ["GridMatch", "TargetSpec", "index_grid"]
@@ -108,18 +109,14 @@ class TargetSpec:
         store(self, "origin_marker_scale", o)
 
     @classmethod
-    def from_scene(cls, calibration: dict[str, object]) -> TargetSpec:
-        """From a scene's ``[calibration]`` table (``run.scene["calibration"]``).
+    def from_setup(cls, setup: CalibrationSetup, *, marker: bool = True) -> TargetSpec:
+        """The target of a scene's ``[calibration]`` section (``run.scene.calibration``).
 
-        Reads ``rows``, ``cols``, ``pitch_mm``, ``dot_diameter_mm`` (and
-        ``marker`` if present); other keys (``shift_mm``, ``size_mm``) are ignored.
+        Uses ``rows``, ``cols``, ``pitch_mm`` and ``dot_diameter_mm``; ``marker``:
+        whether the target carries fslab's marker dots (origin and +x axis).
         """
-        try:
-            kw = {k: calibration[k] for k in ("rows", "cols", "pitch_mm", "dot_diameter_mm")}
-        except KeyError as exc:
-            raise ValueError(f"calibration table lacks {exc.args[0]!r}: need rows, cols, "
-                             "pitch_mm, dot_diameter_mm") from None
-        return cls(**kw, marker=calibration.get("marker", True))  # type: ignore[arg-type]
+        return cls(rows=setup.rows, cols=setup.cols, pitch_mm=setup.pitch_mm,
+                   dot_diameter_mm=setup.dot_diameter_mm, marker=marker)
 
     @property
     def half_cols(self) -> int:

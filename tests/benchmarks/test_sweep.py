@@ -25,9 +25,9 @@ from fslab.benchmarks.sweep import (
     read_table,
     run_sweep,
     spec_from_dict,
-    wave_gain,
     write_table,
 )
+from fslab.reconstruct.metrics import wave_gain
 
 SMALL_96 = [
     "cameras.resolution_px=96", "cameras.pixel_pitch_um=28.5714", "pattern.size_mm=[40, 40]",

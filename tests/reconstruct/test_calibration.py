@@ -38,6 +38,7 @@ from fslab.reconstruct.calibration import (
 )
 from fslab.render.patterns import CalibrationTarget
 from fslab.rundir import Run, load_run
+from fslab.sections import CalibrationSetup
 
 SHIFT_MM = 1.87
 PITCH_MM = 2.5
@@ -553,9 +554,7 @@ def test_settings_validation() -> None:
         CalibrationOptions(max_residual_px=0.0)
     with pytest.raises(ValueError, match="z_order"):
         CalibrationOptions(z_order=5)
-    spec = TargetSpec.from_scene({"rows": 23, "cols": 23, "pitch_mm": 5.0,
-                                  "dot_diameter_mm": 1.0, "shift_mm": 1.87,
-                                  "size_mm": [120, 120]})
-    assert spec == TargetSpec()
-    with pytest.raises(ValueError, match="lacks 'pitch_mm'"):
-        TargetSpec.from_scene({"rows": 7, "cols": 7, "dot_diameter_mm": 1.0})
+    assert TargetSpec.from_setup(CalibrationSetup()) == TargetSpec()
+    small = CalibrationSetup(rows=7, cols=9, pitch_mm=4.0, dot_diameter_mm=1.2)
+    assert TargetSpec.from_setup(small, marker=False) == TargetSpec(
+        rows=7, cols=9, pitch_mm=4.0, dot_diameter_mm=1.2, marker=False)

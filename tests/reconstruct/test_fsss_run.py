@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import json
-
+import numpy as np
 import pytest
 
 from fslab.cli import main
 from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
 from fslab.render.run import render_run
 from fslab.render.scene import scene_from_dict
+from fslab.rundir import HeightMaps, load_run
 from tests.render._scenes import small_scene_dict
 
 
@@ -36,7 +36,7 @@ def test_fsss_recovers_wave(wave_run) -> None:
                              progress=False, figures=False)
     corr = reconstruct_fsss(out, FSSSRunSettings(window_px=_window(orientation)),
                             progress=False)
-    m0, m1 = plain["metrics"], corr["metrics"]
+    m0, m1 = plain.estimators["fsss"].metrics, corr.estimators["fsss"].metrics
     assert m1["correlation_sign"] == 1 and m1["correlation"] > 0.99
     # 16 px windows span 1.6 mm = 0.16 wavelength; with iterative deformation the measured
     # attenuation is ~0.2 %, and 1 % bounds it with margin for the 4-spp anti-aliasing noise
@@ -45,13 +45,16 @@ def test_fsss_recovers_wave(wave_run) -> None:
     # wave by ~(1 - 1/n) h A k^2 ~ 0.7 % here: measured 0.66 % without, 0.05 % with it
     assert abs(m0["wavelength_error_rel_pct"]) > 0.3
     assert abs(m1["wavelength_error_rel_pct"]) < 0.2
-    piv = corr["piv_error_vs_truth_interior"]
+    piv = corr.piv_interior["vertical"]
     # rendered 4-spp images, 4-px dots: the engine's error against the midpoint truth
-    assert piv["rms_px"] < 0.06 and abs(piv["bias_u_px"]) < 0.01
+    assert piv.rms_px < 0.06 and abs(piv.bias_u_px) < 0.01
     files = {p.name for p in (out / "recon" / "fsss").iterdir()}
-    assert {"height.npz", "piv.npz", "metrics.json", "profiles.png", "height_error.png"} <= files
-    written = json.loads((out / "recon" / "fsss" / "metrics.json").read_text())
-    assert written["metrics"]["amplitude_error_rel_pct"] == m1["amplitude_error_rel_pct"]
+    assert {"height.npz", "vectors_vertical.npz", "result.json", "profiles.png",
+            "height_error.png"} <= files
+    written = load_run(out).result("fsss")
+    assert written.estimators["fsss"].metrics["amplitude_error_rel_pct"] == \
+        m1["amplitude_error_rel_pct"]
+    assert written.piv_interior["vertical"] == piv
 
 
 def test_cli_reconstruct(wave_run, capsys) -> None:
@@ -69,3 +72,30 @@ def test_reconstruct_errors(tmp_path, capsys) -> None:
         main(["reconstruct", str(tmp_path), "--window", "axb"])
     with pytest.raises(ValueError, match="overlap"):
         FSSSRunSettings(overlap=1.5)
+
+
+def test_fsss_on_a_run_without_truth(wave_run, tmp_path, capsys) -> None:
+    """A lab's own images: no truth folder, ``has_truth`` false -> heights, no errors."""
+    import json
+    import shutil
+
+    out, orientation = wave_run
+    lab = tmp_path / "lab"
+    shutil.copytree(out, lab, ignore=shutil.ignore_patterns("truth", "recon"))
+    manifest = json.loads((lab / "manifest.json").read_text())
+    manifest["has_truth"] = False
+    (lab / "manifest.json").write_text(json.dumps(manifest))
+    res = reconstruct_fsss(lab, FSSSRunSettings(window_px=_window(orientation), roi="none"),
+                           progress=False)
+    assert not res.has_truth and not res.piv and not res.estimators["fsss"].metrics
+    maps = HeightMaps.read(lab / "recon" / "fsss")
+    assert maps.true_mm is None
+    h = maps.elevation_mm["fsss"]
+    assert res.estimators["fsss"].n_valid == int(np.isfinite(h).sum()) > 0
+    # the height is still the wave's: FS-SS levels it at the flat reference (10 mm) and
+    # the 0.3 mm amplitude shows as a ~0.6 mm peak-to-peak range
+    assert abs(np.nanmean(h) - 10.0) < 0.05
+    assert 0.5 < np.nanmax(h) - np.nanmin(h) < 0.7
+    assert main(["reconstruct", str(lab), "--window", "16x24" if orientation else "24x16",
+                 "-q"]) == 0
+    assert "the run has no truth" in capsys.readouterr().out

@@ -140,16 +140,16 @@ def test_flat_slab_mean_height(flat_run, calibration: str) -> None:
                                                          calibration=calibration),
                              progress=False, figures=calibration == "pinhole")
     for est in ("dz", "slope"):
-        m = rep["metrics"][est]
+        m = rep.estimators[est].metrics
         # 256 px, 4 spp: PIV bias ~0.003 px of a ~9 px shift -> ~0.04 %; Soloff's linear-z
         # map adds ~Delta z / D = 0.1 %; 0.15 % bounds all three models
         assert abs(m["mean_height_error_rel_pct"]) < 0.15, (est, m)
     if calibration != "exact":
-        assert max(c["residual_rms_px"] for c in rep["calibration"].values()) < 0.02
+        assert max(c.residual_rms_px for c in rep.calibration.values()) < 0.02
     if calibration == "pinhole":
         files = {p.name for p in (flat_run / "recon" / "stereo").iterdir()}
-        assert {"height.npz", "metrics.json", "pseudo_vectors.png", "profiles_dz.png",
-                "profiles_slope.png"} <= files
+        assert {"height.npz", "result.json", "vectors_left.npz", "vectors_right.npz",
+                "pseudo_vectors.png", "profiles_dz.png", "profiles_slope.png"} <= files
 
 
 def test_orx_wave_amplitude_reversal_matches_2d_model(orx_run) -> None:
@@ -157,7 +157,7 @@ def test_orx_wave_amplitude_reversal_matches_2d_model(orx_run) -> None:
 
     rep = reconstruct_stereo(orx_run, StereoRunSettings(window_px=(24, 24), calibration="exact"),
                              progress=False, figures=False)
-    dz, slope = rep["metrics"]["dz"], rep["metrics"]["slope"]
+    dz, slope = rep.estimators["dz"].metrics, rep.estimators["slope"].metrics
     measured = dz["amplitude_rec_mm"] / dz["amplitude_true_mm"]
     model = amplitude_ratio_exact(10.0, 0.3, 10.0, 10.0, 1.49, estimator="dz",
                                   orientation="OrX", alpha2_deg=-10.0, distance_mm=1600.0,

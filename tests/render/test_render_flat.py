@@ -64,10 +64,10 @@ def test_truth_landing_matches_closed_form_snell(flat_scene, camera: str) -> Non
 
 def test_mesh_render_landing_matches_truth(flat_run) -> None:
     for camera in ("vertical", "right"):
-        check = flat_run.manifest["mesh_check"][camera]
-        assert check["pixels_compared"] > 0.99 * 192 * 192
+        check = flat_run.manifest.mesh_check[camera]
+        assert check.pixels_compared > 0.99 * 192 * 192
         # Mitsuba traces in float32: at |p| ~ 20 mm, 1 ulp ~ 2e-6 mm; allow 1e-3 px (1e-4 mm)
-        assert check["p99_px"] < 1e-3, check
+        assert check.p99_px < 1e-3, check
 
 
 def _best_offset(ref: np.ndarray, meas: np.ndarray, disp: np.ndarray, axis: int) -> float:
@@ -97,7 +97,7 @@ def test_image_shift_matches_truth(flat_run, camera: str) -> None:
     """
     ref = flat_run.image(camera, "reference").astype(np.float64)
     meas = flat_run.image(camera, "measurement").astype(np.float64)
-    disp = flat_run.truth(camera)["disp_px"]
+    disp = flat_run.truth(camera).disp_px
     for axis in (0, 1):
         # 0.01 px: the residual is a parabola in the offset whose minimum is set by
         # cubic-interpolation error of 4-px dots, well below 0.01 px.

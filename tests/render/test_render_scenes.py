@@ -54,15 +54,15 @@ def test_wave_mesh_render_matches_analytic_trace(tmp_path) -> None:
     scene = small_scene(WAVE, angles=(-15.0, 15.0))
     out = render_run(scene, tmp_path / "wave", cameras=["vertical", "right"],
                      images=["measurement"], progress=False)
-    checks = load_run(out).manifest["mesh_check"]
+    checks = load_run(out).manifest.mesh_check
     for cam in ("vertical", "right"):
         c = checks[cam]
-        assert c["pixels_compared"] > 0.95 * 192 * 192
+        assert c.pixels_compared > 0.95 * 192 * 192
         # mesh tolerance 2e-4 mm in height; slope error of the tessellation with analytic
         # vertex normals -> landing error ~ h * dslope * (1 - 1/n): < 0.01 px at 0.1 mm/px
-        assert c["p99_px"] < 0.01, c
-        assert c["pixels_over_0.01px"] < 0.01 * c["pixels_compared"], c
-    mesh = load_run(out).manifest["mesh"]["cosine"]
+        assert c.p99_px < 0.01, c
+        assert c.pixels_over_0p01px < 0.01 * c.pixels_compared, c
+    mesh = load_run(out).manifest.mesh["cosine"]
     assert mesh["max_height_error_mm"] <= 2e-4
 
 
@@ -75,8 +75,8 @@ def test_tank_stack_matches_analytic_trace(tmp_path) -> None:
     out = render_run(scene, tmp_path / "tank", cameras=["right"], images=["measurement"],
                      progress=False)
     run = load_run(out)
-    c = run.manifest["mesh_check"]["right"]
-    assert c["p99_px"] < 1e-3, c
+    c = run.manifest.mesh_check["right"]
+    assert c.p99_px < 1e-3, c
     t = run.truth("right")
     # closed form for three flat layers: sum of h_k tan(theta_k) against the no-interface ray
     cam = run.cameras["right"]
@@ -85,7 +85,7 @@ def test_tank_stack_matches_analytic_trace(tmp_path) -> None:
     tan = [np.tan(np.arcsin(s / n)) for n in (1.33, 1.52, 1.0)]
     shift = 5.3 * tan[0] + 5.0 * tan[1] + 7.6 * tan[2] - 17.9 * np.tan(np.arcsin(s))
     mid = cam.height_px // 2
-    dx = t["landing_mm"][mid, mid, 0] - t["landing_flat_mm"][mid, mid, 0]
+    dx = t.landing_mm[mid, mid, 0] - t.landing_flat_mm[mid, mid, 0]
     assert dx == pytest.approx(-shift, abs=1e-3)  # pixel centre vs image centre: 0.5 px apart
 
 
@@ -143,8 +143,8 @@ def test_user_height_map_scene_renders(tmp_path) -> None:
     assert scene.interface.height_mm(0.0, 0.0) == pytest.approx(8.4, abs=1e-3)
     out = render_run(scene, tmp_path / "run", cameras=["right"], images=["measurement"],
                      progress=False)
-    c = load_run(out).manifest["mesh_check"]["right"]
-    assert c["p99_px"] < 0.01, c
+    c = load_run(out).manifest.mesh_check["right"]
+    assert c.p99_px < 0.01, c
 
 
 def test_thin_lens_focused_on_the_pattern(tmp_path) -> None:

@@ -1,0 +1,87 @@
+"""The run directory: the contract between rendering, reconstruction and benchmarks.
+
+Layout (``docs/run-directory.md`` describes every file, array, unit and
+convention, so a run can also be written by hand from a lab's own images)::
+
+    RUN/
+      manifest.json              what the run is (Manifest): scene as resolved,
+                                 cameras, scaling, versions, mesh check, timings
+      images/<camera>/<name>.exr float32 image; <name>.tif 16-bit
+                                 names: calib_z0 calib_z1 reference flat_reference measurement
+      truth/height.npz           exact elevation on the object grid (HeightTruth)
+      truth/<camera>.npz         per pixel: where the central ray lands (CameraTruth)
+      previews/*.png             8-bit previews
+      recon/<method>/            result.json (ReconResult), height.npz (HeightMaps),
+                                 vectors_<camera>.npz (VectorField), figures
+
+This package owns every file of it: each record has one reader and one
+writer here, and nothing else opens these files by path. Runs and
+reconstructions are written atomically (:mod:`fslab.rundir.atomic`). It never
+imports Mitsuba, so it serves real camera images as well.
+"""
+
+from __future__ import annotations
+
+from fslab.rundir.atomic import atomic_dir, clean_stale, make_parent, replace_dir
+from fslab.rundir.imageio import read_exr, read_image, read_tiff, write_exr, write_tiff
+from fslab.rundir.layout import FORMAT_VERSION, IMAGE_NAMES, MANIFEST
+from fslab.rundir.manifest import (
+    InterfaceRecord,
+    Manifest,
+    ManifestError,
+    MeshCheck,
+    PatternRecord,
+    ScaledSetting,
+    SceneRecord,
+)
+from fslab.rundir.results import (
+    CalibrationQuality,
+    EstimatorResult,
+    HeightMaps,
+    PivStats,
+    ReconResult,
+    ResultError,
+    VectorField,
+    read_result,
+    write_result,
+)
+from fslab.rundir.run import Run, RunWriter, is_run, load_run
+from fslab.rundir.truth import CameraTruth, HeightTruth, TruthError
+
+__all__ = [
+    "FORMAT_VERSION",
+    "IMAGE_NAMES",
+    "MANIFEST",
+    "CalibrationQuality",
+    "CameraTruth",
+    "EstimatorResult",
+    "HeightMaps",
+    "HeightTruth",
+    "InterfaceRecord",
+    "Manifest",
+    "ManifestError",
+    "MeshCheck",
+    "PatternRecord",
+    "PivStats",
+    "ReconResult",
+    "ResultError",
+    "Run",
+    "RunWriter",
+    "ScaledSetting",
+    "SceneRecord",
+    "TruthError",
+    "VectorField",
+    "atomic_dir",
+    "clean_stale",
+    "is_run",
+    "load_run",
+    "make_parent",
+    "read_exr",
+    "read_image",
+    "read_result",
+    "read_tiff",
+    "replace_dir",
+    "write_exr",
+    "write_result",
+    "write_tiff",
+]

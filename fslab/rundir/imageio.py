@@ -1,0 +1,102 @@
+"""Image files of a run directory: the one owner of the TIFF, EXR and PNG formats.
+
+Float images are stored twice: ``.exr`` (float32, what the reconstruction
+reads) and ``.tif`` (16-bit; floats in [0, 1] scaled to 0..65535, or a
+sensor's digital numbers as they are). PNG is for 8-bit previews only. A file
+that cannot be read gives one line naming it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["read_exr", "read_image", "read_tiff", "write_exr", "write_preview", "write_tiff"]
+
+
+def write_tiff(path: Path, image: NDArray[Any]) -> None:
+    """Write a 16-bit grayscale TIFF (floats in [0, 1] are scaled to 0..65535)."""
+    import tifffile
+
+    if np.issubdtype(image.dtype, np.floating):
+        data = np.clip(np.rint(np.nan_to_num(image) * 65535.0), 0, 65535).astype(np.uint16)
+    else:
+        data = image.astype(np.uint16)
+    tifffile.imwrite(path, data, compression="zlib")
+
+
+def read_tiff(path: Path) -> NDArray[Any]:
+    """Read a TIFF image as stored.
+
+    Raises
+    ------
+    ValueError
+        ``"PATH: not a readable TIFF image (...)"``.
+    """
+    import tifffile
+
+    try:
+        return np.asarray(tifffile.imread(path))
+    except Exception as exc:  # tifffile raises several kinds for damaged files
+        raise ValueError(f"{path}: not a readable TIFF image ({_reason(exc)})") from None
+
+
+def write_exr(path: Path, image: NDArray[Any], channel: str = "Y") -> None:
+    """Write one float32 channel to an OpenEXR file (ZIP compressed)."""
+    import OpenEXR
+
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with OpenEXR.File(header, {channel: np.ascontiguousarray(image, dtype=np.float32)}) as f:
+        f.write(str(path))
+
+
+def read_exr(path: Path) -> NDArray[np.float32]:
+    """Read the first channel (``Y`` if present) of an OpenEXR file as float32.
+
+    Raises
+    ------
+    ValueError
+        ``"PATH: not a readable EXR image (...)"`` (e.g. a truncated file).
+    """
+    import OpenEXR
+
+    try:
+        with OpenEXR.File(str(path)) as f:
+            channels = f.channels()
+            key = "Y" if "Y" in channels else next(iter(channels))
+            return np.array(channels[key].pixels, dtype=np.float32)
+    except Exception as exc:  # OpenEXR raises RuntimeError/OSError/StopIteration
+        raise ValueError(f"{path}: not a readable EXR image ({_reason(exc)})") from None
+
+
+def read_image(path: Path) -> NDArray[Any]:
+    """An image by its suffix: ``.exr`` (float32), ``.tif``/``.tiff`` or ``.png`` (as stored)."""
+    suffix = path.suffix.lower()
+    if suffix == ".exr":
+        return read_exr(path)
+    if suffix in (".tif", ".tiff"):
+        return read_tiff(path)
+    if suffix == ".png":
+        import cv2
+
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise ValueError(f"{path}: not a readable PNG image")
+        return np.asarray(img)
+    raise ValueError(f"{path}: unknown image type {suffix!r} (allowed .exr, .tif, .tiff, .png)")
+
+
+def write_preview(path: Path, image: NDArray[Any]) -> None:
+    """An 8-bit PNG of a float image in [0, 1] (NaN as 0)."""
+    import cv2
+
+    img = np.clip(np.nan_to_num(image.astype(np.float64)), 0, 1)
+    cv2.imwrite(str(path), np.rint(img * 255).astype(np.uint8))
+
+
+def _reason(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__

@@ -1,0 +1,50 @@
+"""Names and places inside a run directory (one definition of each).
+
+See ``docs/run-directory.md`` for the whole format.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = [
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "HEIGHT_TRUTH",
+    "IMAGE_NAMES",
+    "MANIFEST",
+    "RESULT",
+    "image_path",
+    "recon_dir",
+    "truth_path",
+]
+
+#: ``manifest.json``'s ``format`` field: what marks a folder as an fslab run.
+FORMAT_NAME = "fslab-run"
+#: Version of the format written by this fslab (``manifest.json``'s ``format_version``).
+#: 1: the first format (``"fslab_run": 1``); 2: adds ``scaling`` and ``has_truth``,
+#: per-camera PIV statistics and ``recon/<method>/result.json``.
+FORMAT_VERSION = 2
+
+MANIFEST = "manifest.json"
+#: The images each camera may have, in render order.
+IMAGE_NAMES = ("calib_z0", "calib_z1", "reference", "flat_reference", "measurement")
+#: Name of the height truth (``truth/height.npz``) beside the per-camera truths.
+HEIGHT_TRUTH = "height"
+#: A reconstruction's record inside ``recon/<method>/``.
+RESULT = "result.json"
+
+
+def image_path(run: Path, camera: str, name: str, fmt: str = "exr") -> Path:
+    """``images/<camera>/<name>.<fmt>``."""
+    return run / "images" / camera / f"{name}.{fmt}"
+
+
+def truth_path(run: Path, name: str) -> Path:
+    """``truth/<name>.npz`` (a camera's truth, or :data:`HEIGHT_TRUTH`)."""
+    return run / "truth" / f"{name}.npz"
+
+
+def recon_dir(run: Path, method: str) -> Path:
+    """``recon/<method>/``: written by a reconstruction."""
+    return run / "recon" / method

@@ -1,0 +1,119 @@
+"""``truth/``: the exact surface and, per camera, where each pixel's central ray lands.
+
+Written by the renderer from a float64 trace of the analytic surface (never
+from the images); read by the scoring. See ``docs/run-directory.md`` for the
+conventions: pixel centres at integer coordinates, ``disp_px = p - q``
+sampled at the measurement pixel ``p``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["CameraTruth", "HeightTruth", "Landing", "TruthError", "read_npz", "write_npz"]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+Landing = Literal["interface", "flat", "flatref"]
+
+
+class TruthError(ValueError):
+    """A truth file that is missing or incomplete (one line naming it)."""
+
+
+def write_npz(path: Path, arrays: dict[str, NDArray[Any]]) -> None:
+    """Write arrays to a compressed ``.npz`` (no pickled objects)."""
+    np.savez_compressed(path, allow_pickle=False, **arrays)
+
+
+def read_npz(path: Path, required: tuple[str, ...] = ()) -> dict[str, NDArray[Any]]:
+    """Arrays of an ``.npz`` file; one line naming it when it is missing or lacks a key."""
+    if not path.is_file():
+        raise TruthError(f"no file {path}")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError) as exc:
+        raise TruthError(f"{path}: not a readable .npz file ({exc})") from None
+    missing = [k for k in required if k not in arrays]
+    if missing:
+        raise TruthError(f"{path}: missing array {missing[0]!r}")
+    return arrays
+
+
+@dataclass(frozen=True, eq=False)
+class CameraTruth:
+    """Exact per-pixel truth of one camera (all arrays (H, W[, k]), float64 or bool).
+
+    Attributes
+    ----------
+    landing_mm : (H, W, 2)
+        Where the pixel's central ray lands on the pattern plane z = 0, through
+        the interface (NaN where it does not get there).
+    landing_flat_mm : (H, W, 2)
+        The same without any interface (what the reference image sees).
+    landing_flatref_mm : (H, W, 2)
+        The same through a flat interface at the footprint-mean height (what
+        the FS-SS flat reference image sees).
+    surface_mm : (H, W, 3)
+        Where the ray crosses the interface.
+    disp_px : (H, W, 2)
+        ``p - q``: the measurement pixel minus the reference pixel that sees the
+        same pattern point, sampled at the measurement pixel ``p``.
+    disp_flatref_px : (H, W, 2)
+        The same against the flat-interface reference.
+    valid, tir, outside, caustic : (H, W) bool
+        Usable pixels; total internal reflection; ray leaves the slab or misses
+        the pattern; rays cross (the pixel-to-pattern map folds).
+    """
+
+    landing_mm: FloatArray
+    landing_flat_mm: FloatArray
+    landing_flatref_mm: FloatArray
+    surface_mm: FloatArray
+    disp_px: FloatArray
+    disp_flatref_px: FloatArray
+    valid: BoolArray
+    tir: BoolArray
+    outside: BoolArray
+    caustic: BoolArray
+
+    def landing(self, through: Landing) -> FloatArray:
+        """Landing points through the ``"interface"``, without one (``"flat"``), or the flat one."""
+        return {"interface": self.landing_mm, "flat": self.landing_flat_mm,
+                "flatref": self.landing_flatref_mm}[through]
+
+    def to_arrays(self) -> dict[str, NDArray[Any]]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, NDArray[Any]], source: Path) -> CameraTruth:
+        names = [f.name for f in fields(cls)]
+        missing = [n for n in names if n not in arrays]
+        if missing:
+            raise TruthError(f"{source}: missing array {missing[0]!r}")
+        return cls(**{n: arrays[n] for n in names})
+
+
+@dataclass(frozen=True, eq=False)
+class HeightTruth:
+    """The analytic elevation on the object grid: ``height_mm[i, j]`` at ``(x_mm[j], y_mm[i])``."""
+
+    x_mm: FloatArray
+    y_mm: FloatArray
+    height_mm: NDArray[np.floating]
+
+    def to_arrays(self) -> dict[str, NDArray[Any]]:
+        return {"x_mm": self.x_mm, "y_mm": self.y_mm, "height_mm": self.height_mm}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, NDArray[Any]], source: Path) -> HeightTruth:
+        for n in ("x_mm", "y_mm", "height_mm"):
+            if n not in arrays:
+                raise TruthError(f"{source}: missing array {n!r}")
+        return cls(arrays["x_mm"], arrays["y_mm"], arrays["height_mm"])

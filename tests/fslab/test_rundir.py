@@ -1,0 +1,271 @@
+"""The run directory: typed records round-trip, old formats migrate, bad files are one line,
+nothing of the user's is replaced, stale partial copies are cleaned."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fslab.rundir import (
+    CameraTruth,
+    EstimatorResult,
+    HeightMaps,
+    Manifest,
+    MeshCheck,
+    PivStats,
+    ReconResult,
+    ResultError,
+    RunWriter,
+    ScaledSetting,
+    SceneRecord,
+    VectorField,
+    atomic_dir,
+    is_run,
+    load_run,
+    read_result,
+    write_exr,
+    write_result,
+)
+from fslab.sections import CameraSetup
+
+SCENE = {"name": "t", "description": "a test",
+         "interface": {"kind": "cosine", "mean_height_mm": 20.0, "footprint_mean_mm": 20.0,
+                       "amplitude_mm": 0.5, "wavelength_mm": 20.0, "orientation_deg": 90.0},
+         "stack": {"kind": "tank", "index": 1.33, "footprint_mm": [100, 100]},
+         "pattern": {"kind": "random_dots", "dot_diameter_mm": 0.2},
+         "cameras": {"resolution_px": 64, "pixel_pitch_um": 236.8}}
+
+
+def _manifest() -> Manifest:
+    scene = SceneRecord.from_dict(SCENE)
+    return Manifest(scene=scene, cameras=scene.cameras.cameras(), variant="llvm_ad_mono",
+                    scaling=(ScaledSetting("pattern.dot_diameter_mm", 0.2, 0.8, "dots 1 px"),),
+                    texel_mm=0.01, mesh_check={"vertical": MeshCheck(10, median_px=1e-3)},
+                    timings={"total_s": 1.5}, versions={"fslab": "0.1.0"})
+
+
+def _write_run(path: Path, manifest: Manifest | None = None) -> Path:
+    with RunWriter(path) as w:
+        w.image("vertical", "reference", np.full((8, 8), 0.5, np.float32))
+        return w.commit(manifest or _manifest())
+
+
+def test_manifest_round_trip_keeps_every_record(tmp_path: Path) -> None:
+    m = _manifest()
+    back = Manifest.from_dict(json.loads(json.dumps(m.to_dict())))
+    assert back.scene == m.scene
+    assert back.scene.stack.kind == "tank" and back.scene.stack.footprint_mm == (100.0, 100.0)
+    assert back.scene.interface.wavelength_mm == 20.0
+    assert back.scene.interface.orientation_deg == 90.0
+    assert back.scene.depth_mm == pytest.approx(20.0 - 7.6 - 5.0)
+    assert back.scaling == m.scaling
+    assert back.mesh_check["vertical"].pixels_compared == 10
+    assert np.isnan(back.mesh_check["vertical"].p99_px)  # NaN is written as null
+    assert list(back.cameras) == ["vertical", "left", "right"]
+    for name, cam in m.cameras.items():
+        np.testing.assert_allclose(back.cameras[name].rotation, cam.rotation)
+        np.testing.assert_allclose(back.cameras[name].centre_mm, cam.centre_mm)
+    run = load_run(_write_run(tmp_path / "run", m))
+    assert run.manifest.format_version == 2 and run.has_truth
+    assert "NaN" not in (tmp_path / "run" / "manifest.json").read_text()
+
+
+def test_a_first_format_manifest_is_migrated(tmp_path: Path) -> None:
+    """Format 1 (``"fslab_run": 1``, no scaling, no has_truth) reads as the current format."""
+    scene = SceneRecord.from_dict(SCENE)
+    v1 = {"fslab_run": 1, "scene": SCENE, "variant": "llvm_ad_mono", "mode": "geometric",
+          "cameras": {n: c.to_dict() for n, c in CameraSetup(resolution_px=64).cameras().items()},
+          "images": ["reference"], "pattern": {"texel_mm": 0.01, "texture_shape": [10, 10]},
+          "mesh_check": {"vertical": {"pixels_compared": 5, "median_px": 1e-4,
+                                      "pixels_over_0.01px": 2}},
+          "timings": {"total_s": 2.0}, "versions": {"fslab": "0.1.0"}}
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "manifest.json").write_text(json.dumps(v1))
+    run = load_run(tmp_path / "old")
+    assert run.manifest.format_version == 1 and run.has_truth
+    assert run.scene == scene and run.manifest.images == ("reference",)
+    assert run.manifest.mesh_check["vertical"].pixels_over_0p01px == 2
+    assert is_run(tmp_path / "old")
+
+
+@pytest.mark.parametrize("change, needle", [
+    (lambda d: d.update(format_version=3), "written by a newer fslab (run format 3)"),
+    (lambda d: d.pop("scene"), "missing 'scene'"),
+    (lambda d: d["scene"].pop("interface"), "scene: missing 'interface'"),
+    (lambda d: d["scene"]["stack"].update(index="plexiglas"), "scene.stack: stack.index="),
+    (lambda d: d["scene"]["render"].update(spp=2.5), "render.spp=2.5 is invalid"),
+    (lambda d: d.pop("format"), "not an fslab run manifest"),
+])
+def test_a_bad_manifest_is_one_line_naming_the_file(tmp_path: Path, change, needle) -> None:
+    path = _write_run(tmp_path / "run")
+    data = json.loads((path / "manifest.json").read_text())
+    change(data)
+    (path / "manifest.json").write_text(json.dumps(data))
+    with pytest.raises(ValueError) as info:
+        load_run(path)
+    msg = str(info.value)
+    assert needle in msg and "\n" not in msg
+    assert msg.startswith(str(path / "manifest.json"))
+
+
+def test_unreadable_files_are_named(tmp_path: Path) -> None:
+    path = _write_run(tmp_path / "run")
+    (path / "manifest.json").write_text('{"format": "fslab-run", ')  # cut short
+    with pytest.raises(ValueError, match=r"manifest\.json: not a readable JSON file"):
+        load_run(path)
+    exr = tmp_path / "x.exr"
+    write_exr(exr, np.ones((16, 16), np.float32))
+    exr.write_bytes(exr.read_bytes()[:40])  # truncated
+    from fslab.rundir import read_exr
+
+    with pytest.raises(ValueError) as info:
+        read_exr(exr)
+    assert str(info.value).startswith(f"{exr}: not a readable EXR image")
+    assert "\n" not in str(info.value)
+
+
+def test_truth_is_typed_and_its_absence_is_one_line(tmp_path: Path) -> None:
+    shape = (4, 5)
+    arrays = {n: np.zeros((*shape, 2)) for n in ("landing_mm", "landing_flat_mm",
+                                                 "landing_flatref_mm", "disp_px",
+                                                 "disp_flatref_px")}
+    arrays["surface_mm"] = np.zeros((*shape, 3))
+    arrays.update({n: np.ones(shape, bool) for n in ("valid", "tir", "outside", "caustic")})
+    with RunWriter(tmp_path / "run") as w:
+        w.camera_truth("vertical", CameraTruth(**arrays))
+        w.commit(_manifest())
+    run = load_run(tmp_path / "run")
+    assert run.truth("vertical").valid.shape == shape
+    with pytest.raises(ValueError, match=r"no truth file truth/left\.npz"):
+        run.truth("left")
+    with pytest.raises(ValueError, match=r"no truth file truth/height\.npz"):
+        run.height_truth()
+
+
+# --------------------------------------------------------------------------- results
+
+
+def test_result_records_round_trip(tmp_path: Path) -> None:
+    res = ReconResult(
+        method="stereo", scene="t", run="r", settings={"window_px": [36, 36]},
+        estimators={"dz": EstimatorResult(metrics={"rms_error_mm": 0.01, "x": float("nan")},
+                                          n_valid=10),
+                    "slope": EstimatorResult(status="failed", error="too few points")},
+        piv={"left": PivStats(5, 0.1)}, piv_interior={"left": PivStats(4, 0.05)},
+        seconds={"total": 3.0}, warnings=("dots are 1.0 px",), diagnostics={"mean_dz_mm": 1.0})
+    write_result(tmp_path, res)
+    back = read_result(tmp_path)
+    assert back.estimators["dz"].value("rms_error_mm") == 0.01
+    assert back.estimators["dz"].value("x") is None  # NaN comes back as absent
+    assert back.estimators["slope"].status == "failed"
+    assert back.piv_interior == res.piv_interior and back.warnings == res.warnings
+    assert back.piv_rms_px() == 0.05
+    maps = HeightMaps(np.arange(3.0), np.arange(2.0), {"dz": np.ones((2, 3))},
+                      true_mm=np.zeros((2, 3)), fields={"dz_mm": np.ones((2, 3))})
+    maps.write(tmp_path)
+    m2 = HeightMaps.read(tmp_path)
+    assert set(m2.elevation_mm) == {"dz"} and set(m2.fields) == {"dz_mm"}
+    vf = VectorField("left", np.arange(3.0), np.arange(2.0), np.ones((2, 3)), np.ones((2, 3)),
+                     np.ones((2, 3), bool))
+    vf.write(tmp_path)
+    assert VectorField.read(tmp_path, "left").u_true_px is None
+
+
+def test_an_old_or_missing_result_is_one_line(tmp_path: Path) -> None:
+    with pytest.raises(ResultError, match="no reconstruction result"):
+        read_result(tmp_path)
+    (tmp_path / "result.json").write_text(json.dumps({"method": "fsss"}))
+    with pytest.raises(ResultError, match="reconstruct again"):
+        read_result(tmp_path)
+
+
+# --------------------------------------------------------------------------- nothing lost
+
+
+def test_overwrite_replaces_only_an_fslab_run(tmp_path: Path) -> None:
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.docx").write_text("years of work")
+    with pytest.raises(ValueError) as info:
+        RunWriter(mine, overwrite=True)
+    assert "is not an fslab run" in str(info.value) and "\n" not in str(info.value)
+    assert (mine / "thesis.docx").read_text() == "years of work"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]  # no partial left
+    run = _write_run(tmp_path / "run")
+    with pytest.raises(ValueError, match="already exists"):
+        RunWriter(run)
+    with RunWriter(run, overwrite=True) as w:
+        w.commit(_manifest())
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    _write_run(empty)  # an empty folder holds nothing to lose
+    assert is_run(empty)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty", "mine", "run"]
+
+
+def test_a_file_is_never_replaced(tmp_path: Path) -> None:
+    f = tmp_path / "notes.txt"
+    f.write_text("keep")
+    for target in (f, f / "run"):
+        with pytest.raises(ValueError) as info:
+            RunWriter(target, overwrite=True)
+        assert "is a file" in str(info.value) and "\n" not in str(info.value)
+    assert f.read_text() == "keep"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+
+
+def test_unwritable_folder_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(os, "access", lambda path, mode: False)
+    with pytest.raises(ValueError) as info:
+        RunWriter(tmp_path / "run")
+    assert "is not writable" in str(info.value) and "\n" not in str(info.value)
+
+
+def _dead_pid() -> int:
+    proc = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    return int(proc.stdout)
+
+
+def test_stale_partial_copies_are_removed_and_reported(tmp_path: Path) -> None:
+    host = socket.gethostname().split(".")[0].replace("-", "_")
+    dead = _dead_pid()
+    stale = [tmp_path / f".run.partial-{host}-{dead}-abc", tmp_path / f".run.old-{host}-{dead}"]
+    alive = tmp_path / f".run.partial-{host}-{os.getpid()}-xyz"
+    other_host = tmp_path / f".run.partial-otherhost-{dead}-abc"
+    other_name = tmp_path / f".runs.partial-{host}-{dead}-abc"
+    for d in [*stale, alive, other_host, other_name]:
+        d.mkdir()
+        (d / "image.exr").write_text("half written")
+    said: list[str] = []
+    with RunWriter(tmp_path / "run", report=said.append) as w:
+        w.commit(_manifest())
+    assert not any(d.exists() for d in stale)
+    assert alive.exists() and other_host.exists() and other_name.exists()
+    assert len(said) == 2 and all("interrupted" in s for s in said)
+    (tmp_path / f".rec.partial-{host}-{dead}-q").mkdir()
+    with atomic_dir(tmp_path / "rec", report=said.append) as tmp:
+        (tmp / "a").write_text("x")
+    assert not (tmp_path / f".rec.partial-{host}-{dead}-q").exists() and len(said) == 3
+
+
+def test_a_killed_render_leaves_a_partial_that_the_next_run_removes(tmp_path: Path) -> None:
+    """A process killed while writing leaves only a hidden partial copy, cleaned next time."""
+    code = ("import os, sys, numpy as np; from fslab.rundir import RunWriter; "
+            "w = RunWriter(sys.argv[1]); "
+            "w.image('vertical', 'reference', np.zeros((4, 4), np.float32)); os._exit(9)")
+    proc = subprocess.run([sys.executable, "-c", code, str(tmp_path / "run")], check=False)
+    assert proc.returncode == 9
+    left = [p.name for p in tmp_path.iterdir()]
+    assert len(left) == 1 and left[0].startswith(".run.partial-")
+    said: list[str] = []
+    with RunWriter(tmp_path / "run", report=said.append) as w:
+        w.commit(_manifest())
+    assert [p.name for p in tmp_path.iterdir()] == ["run"] and len(said) == 1
