@@ -59,11 +59,8 @@ import csv
 import hashlib
 import io
 import json
-import os
-import shutil
-import tempfile
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -71,13 +68,14 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from fslab.rundir import is_run
+from fslab.rundir import atomic_dir, is_run
 
 __all__ = [
     "DATASET_VERSION",
     "Dataset",
     "DatasetInfo",
     "Sample",
+    "check_export_target",
     "export_dataset",
     "export_sweep_dataset",
     "load_dataset",
@@ -305,6 +303,22 @@ _CONVENTIONS = {
 }
 
 
+def check_export_target(out: Path, overwrite: bool) -> None:
+    """Refuse, in one line, to replace anything but an fslab data set (or an empty folder)."""
+    if not (out.exists() or out.is_symlink()):
+        return
+    if not out.is_dir() or out.is_symlink():
+        raise ValueError(f"data set folder {str(out)!r} is a file: choose another path")
+    if not any(out.iterdir()):
+        return
+    if not (out / "dataset.json").is_file():
+        raise ValueError(f"data set folder {str(out)!r} exists and is not an fslab data set "
+                         "(no dataset.json): not touched; choose a new or empty folder")
+    if not overwrite:
+        raise ValueError(f"data set folder {str(out)!r} holds a data set already: choose a "
+                         "new folder, or replace it (overwrite=True)")
+
+
 def export_dataset(
     runs: Sequence[tuple[str | Path, Mapping[str, Any]]],
     out: str | Path,
@@ -315,6 +329,7 @@ def export_dataset(
     image_dtype: ImageDtype = "float32",
     overwrite: bool = False,
     progress: bool = True,
+    report: Callable[[str], None] | None = None,
 ) -> DatasetInfo:
     """Export run directories as a learning data set (layout: module docstring).
 
@@ -333,26 +348,30 @@ def export_dataset(
         Subset of cameras (default all of each run).
     image_dtype : {"float32", "uint16"}
     overwrite : bool
-        Replace an existing data set.
+        Replace an existing data set there. Anything else at ``out`` (a file,
+        a folder that is not an fslab data set) is never replaced.
     progress : bool
         tqdm bar.
+    report : callable, optional
+        Called with one line for each stale partial copy removed.
 
     Returns
     -------
     DatasetInfo
+
+    Raises
+    ------
+    ValueError
+        One line when ``out`` cannot be written or holds something else.
     """
     if image_dtype not in ("float32", "uint16"):
         raise ValueError(f"image_dtype={image_dtype!r}: allowed 'float32', 'uint16'")
     out = Path(out)
-    if out.exists() and not overwrite:
-        raise ValueError(f"data set {str(out)!r} already exists: choose a new directory or "
-                         "pass overwrite=True")
+    check_export_target(out, overwrite)
     names = list(images) + (list(CALIBRATION_IMAGES) if include_calibration else [])
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
     from tqdm import tqdm
 
-    try:
+    with atomic_dir(out, report=report) as tmp:
         (tmp / "samples").mkdir()
         index: list[dict[str, Any]] = []
         skipped: list[str] = []
@@ -399,14 +418,6 @@ def export_dataset(
         meta["bytes_total"] = total
         (tmp / "dataset.json").write_text(json.dumps(meta, indent=2))
         (tmp / "README.md").write_text(_readme(meta))
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            os.replace(out, old)
-            shutil.rmtree(old, ignore_errors=True)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return DatasetInfo(path=out, n_samples=len(index), bytes_total=total,
                        bytes_per_sample=float(meta["bytes_per_sample"]), skipped=tuple(skipped))
 

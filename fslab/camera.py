@@ -179,6 +179,16 @@ class PinholeCamera:
         t = (z_mm - self.centre_mm[2]) / d[..., 2]
         return self.centre_mm[:2] + t[..., None] * d[..., :2]
 
+    def mm_per_px(self, z_mm: float = 0.0) -> float:
+        """Pixel footprint on the plane ``z = z_mm`` at the image centre (mm per px).
+
+        The geometric mean of the steps one pixel along u and along v make on
+        the plane (they differ by ``cos`` of the tilt for a tilted camera).
+        """
+        u, v = (self.width_px - 1) / 2, (self.height_px - 1) / 2
+        p = self.intersect_plane(np.array([u, u + 1, u]), np.array([v, v, v + 1]), z_mm)
+        return float(np.sqrt(np.linalg.norm(p[1] - p[0]) * np.linalg.norm(p[2] - p[0])))
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description (intrinsics, rotation, centre)."""
         return {

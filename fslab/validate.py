@@ -48,6 +48,7 @@ __all__ = [
     "real_pair",
     "refractive_index",
     "store",
+    "whole_pair",
 ]
 
 #: Refractive indices fslab accepts (air to beyond diamond).
@@ -240,6 +241,29 @@ def extent(where: str, value: object, *, unit: str = "mm") -> tuple[float, float
         raise _out_of_range(where, value,
                             "increasing, x0 < x1 and y0 < y1" + (f" ({unit})" if unit else ""))
     return x0, x1, y0, y1
+
+
+def whole_pair(where: str, value: object, *, ge: int | None = None,
+               names: str = "(height, width)", unit: str = "px") -> tuple[int, int]:
+    """Two whole numbers ``names`` (e.g. a PIV window's (height, width) in px), each ``>= ge``.
+
+    >>> whole_pair("fsss.window_px", [36, 50], ge=8)
+    (36, 50)
+    >>> whole_pair("fsss.window_px", (4, 50), ge=8)
+    Traceback (most recent call last):
+    ...
+    ValueError: fsss.window_px=(4, 50) is out of range: both must be >= 8 (height, width) px
+    """
+    if (isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray)
+            or len(value) != 2):
+        raise _invalid(where, value, f"two whole numbers {names} in {unit}")
+    try:
+        return integer(where, value[0], ge=ge), integer(where, value[1], ge=ge)
+    except ValueError as exc:
+        rule = str(exc).split(": must be ", 1)[1]
+        kind = "invalid" if "is invalid" in str(exc) else "out of range"
+        raise ValueError(f"{where}={value!r} is {kind}: both must be {rule} {names} "
+                         f"{unit}") from None
 
 
 def real_array(where: str, value: ArrayLike, *, unit: str = "", gt: float | None = None,

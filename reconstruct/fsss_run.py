@@ -19,7 +19,9 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from fslab import validate as v
 from fslab.camera import PinholeCamera
+from fslab.reconstruct.advice import default_window, input_warnings
 from fslab.reconstruct.correspondence import displacement_between
 from fslab.reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
 from fslab.reconstruct.metrics import Metrics, score
@@ -55,9 +57,11 @@ class FSSSRunSettings:
     Parameters
     ----------
     window_px : (int, int) or None
-        Final PIV window (height, width) in px. ``None``: 36 px along the wave
-        and 50 px across it for a cosine wave (the thesis's rectangular window,
-        short side along the wave), 36 x 36 otherwise.
+        Final PIV window (height, width) in px. ``None``: the thesis's window
+        at the thesis camera, 36 px along a cosine wave and 50 px across it
+        (36 x 36 otherwise), kept at the same footprint on the pattern at the
+        run's pixel size and at most 0.093 wavelengths along the wave, never
+        below 8 px (:func:`fslab.reconstruct.advice.default_window`).
     overlap : float
         Window overlap (0.5 = 50 %).
     n_passes : int
@@ -81,16 +85,14 @@ class FSSSRunSettings:
     roi: Literal["truth", "none"] = "truth"
 
     def __post_init__(self) -> None:
-        if self.window_px is not None and (
-            len(self.window_px) != 2 or min(self.window_px) < 8
-        ):
-            raise ValueError(f"fsss.window_px={self.window_px!r}: need two sizes >= 8 px")
-        if not 0 <= self.overlap < 1:
-            raise ValueError(f"fsss.overlap={self.overlap!r}: allowed 0 <= overlap < 1")
-        if not 1 <= self.n_passes <= 8:
-            raise ValueError(f"fsss.n_passes={self.n_passes!r}: allowed 1..8")
-        if self.roi not in ("truth", "none"):
-            raise ValueError(f"fsss.roi={self.roi!r}: allowed 'truth' or 'none'")
+        c = "fsss"
+        if self.window_px is not None:
+            v.store(self, "window_px", v.whole_pair(f"{c}.window_px", self.window_px, ge=8))
+        v.store(self, "overlap", v.real(f"{c}.overlap", self.overlap, ge=0, lt=1))
+        v.store(self, "n_passes", v.integer(f"{c}.n_passes", self.n_passes, ge=1, le=8))
+        v.store(self, "finite_amplitude_correction", v.boolean(
+            f"{c}.finite_amplitude_correction", self.finite_amplitude_correction))
+        v.choice(f"{c}.roi", self.roi, ("truth", "none"))
 
 
 def fsss_geometry_from_scene(scene: SceneRecord, camera: PinholeCamera) -> FSSSGeometry:
@@ -103,17 +105,6 @@ def fsss_geometry_from_scene(scene: SceneRecord, camera: PinholeCamera) -> FSSSG
         layers_below=tuple(Layer(t, n) for t, n in stack.layers_below()),
         camera_distance_mm=float(camera.centre_mm[2]),
     )
-
-
-def _default_window(scene: SceneRecord) -> tuple[int, int]:
-    iface = scene.interface
-    if iface.kind == "cosine":
-        angle = (iface.orientation_deg or 0.0) % 180.0
-        if abs(angle - 90.0) < 1e-6:
-            return (36, 50)  # varies along y: short side (rows) along y
-        if angle < 1e-6 or abs(angle - 180.0) < 1e-6:
-            return (50, 36)  # varies along x: short side (columns) along x
-    return (36, 36)
 
 
 @dataclass(frozen=True)
@@ -212,7 +203,9 @@ def reconstruct_fsss(
     cam = run.cameras[settings.camera]
     scene = run.scene
     geometry = fsss_geometry_from_scene(scene, cam)
-    window = settings.window_px or _default_window(scene)
+    mm_px = cam.mm_per_px()
+    window = settings.window_px or default_window(scene, mm_px, reference_px=(36, 50))
+    warnings = input_warnings(scene, mm_px, window)
     piv_settings = PIVSettings(window_px=window, overlap=settings.overlap,
                                n_passes=settings.n_passes)
     ref = run.image(settings.camera, "flat_reference")
@@ -248,7 +241,7 @@ def reconstruct_fsss(
         method="fsss", scene=scene.name, run=str(run.path),
         settings={**asdict(settings), "window_px": list(window)},
         estimators={"fsss": estimate}, has_truth=truth is not None,
-        piv=piv_all, piv_interior=piv_inside, seconds={"total": seconds},
+        piv=piv_all, piv_interior=piv_inside, seconds={"total": seconds}, warnings=warnings,
         diagnostics={"h_p_mm": geometry.mean_height_mm, "h_star_mm": geometry.h_star_mm,
                      "camera_distance_mm": geometry.camera_distance_mm,
                      "n_iterations": out.result.n_iterations,

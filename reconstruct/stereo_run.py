@@ -17,6 +17,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from fslab import validate as v
+from fslab.reconstruct.advice import default_window, input_warnings
 from fslab.reconstruct.calibration import calibrate_run, local_scale_mm_per_px
 from fslab.reconstruct.correspondence import displacement_between
 from fslab.reconstruct.metrics import score
@@ -56,8 +58,11 @@ class StereoRunSettings:
 
     Parameters
     ----------
-    window_px : (int, int)
-        Final PIV window (height, width), px (thesis: 36-100 px).
+    window_px : (int, int) or None
+        Final PIV window (height, width), px (thesis: 36-100 px). ``None``:
+        36 x 36 px at the thesis camera, kept at the same footprint on the
+        pattern at the run's pixel size and at most 0.093 wavelengths of a
+        wave (:func:`fslab.reconstruct.advice.default_window`).
     overlap : float
         PIV window overlap.
     n_passes : int
@@ -81,7 +86,7 @@ class StereoRunSettings:
         20 mm slab at 23.5 deg moves the pattern ~60 px at 2048 px).
     """
 
-    window_px: tuple[int, int] = (36, 36)
+    window_px: tuple[int, int] | None = None
     overlap: float = 0.5
     n_passes: int = 3
     calibration: CalibrationModel = "pinhole"
@@ -91,21 +96,23 @@ class StereoRunSettings:
     initial_window_px: int | None = None
 
     def __post_init__(self) -> None:
-        if len(self.window_px) != 2 or min(self.window_px) < 8:
-            raise ValueError(f"stereo.window_px={self.window_px!r}: need two sizes >= 8 px")
-        if not 0 <= self.overlap < 1:
-            raise ValueError(f"stereo.overlap={self.overlap!r}: allowed 0 <= overlap < 1")
-        if self.calibration not in ("exact", "pinhole", "soloff"):
-            raise ValueError(f"stereo.calibration={self.calibration!r}: allowed 'pinhole', "
-                             "'soloff', 'exact'")
-        if self.estimator not in ("dz", "slope", "both"):
-            raise ValueError(f"stereo.estimator={self.estimator!r}: allowed 'dz', 'slope', "
-                             "'both'")
-        if self.initial_window_px is not None and self.initial_window_px < max(self.window_px):
-            raise ValueError(f"stereo.initial_window_px={self.initial_window_px!r}: must be >= "
-                             f"the final window {max(self.window_px)} px")
-        if len(self.cameras) != 2 or self.cameras[0] == self.cameras[1]:
-            raise ValueError(f"stereo.cameras={self.cameras!r}: need two different cameras")
+        c = "stereo"
+        if self.window_px is not None:
+            v.store(self, "window_px", v.whole_pair(f"{c}.window_px", self.window_px, ge=8))
+        v.store(self, "overlap", v.real(f"{c}.overlap", self.overlap, ge=0, lt=1))
+        v.store(self, "n_passes", v.integer(f"{c}.n_passes", self.n_passes, ge=1, le=8))
+        v.choice(f"{c}.calibration", self.calibration, ("pinhole", "soloff", "exact"))
+        v.choice(f"{c}.estimator", self.estimator, ("dz", "slope", "both"))
+        v.choice(f"{c}.roi", self.roi, ("truth", "none"))
+        if self.initial_window_px is not None:
+            first = v.integer(f"{c}.initial_window_px", self.initial_window_px, ge=8)
+            if self.window_px is not None and first < max(self.window_px):
+                raise ValueError(f"{c}.initial_window_px={first} is out of range: must be >= "
+                                 f"the final window {max(self.window_px)} px")
+        if (isinstance(self.cameras, str) or len(self.cameras) != 2
+                or self.cameras[0] == self.cameras[1]):
+            raise ValueError(f"{c}.cameras={self.cameras!r} is invalid: must be two different "
+                             "camera names")
 
 
 def stereo_stack_from_scene(scene: SceneRecord) -> StereoStack:
@@ -115,8 +122,8 @@ def stereo_stack_from_scene(scene: SceneRecord) -> StereoStack:
                        layers_below=st.layers_below())
 
 
-def _initial_window(settings: StereoRunSettings, mappings: list[Any], stack: StereoStack,
-                    depth_mm: float, image_px: int) -> int:
+def _initial_window(settings: StereoRunSettings, window: tuple[int, int], mappings: list[Any],
+                    stack: StereoStack, depth_mm: float, image_px: int) -> int:
     """First-pass window: 2x the final one, or 4x the expected flat-interface shift."""
     if settings.initial_window_px is not None:
         return settings.initial_window_px
@@ -126,7 +133,7 @@ def _initial_window(settings: StereoRunSettings, mappings: list[Any], stack: Ste
         shift_mm = float(np.linalg.norm(apparent_flat_shift(t, stack, depth_mm)))
         shift_px = max(shift_px, shift_mm / float(local_scale_mm_per_px(mp, np.zeros((1, 3)))[0]))
     need = int(np.ceil(4 * shift_px / 8.0) * 8)
-    return int(min(max(2 * max(settings.window_px), need), image_px // 2))
+    return int(min(max(2 * max(window), need), image_px // 2))
 
 
 def _object_grid(run: Run, fields: list[PIVResult], mappings: list[Any]
@@ -191,10 +198,13 @@ def reconstruct_stereo(
     t_cal = time.perf_counter() - t0
     mappings = [calib[c].mapping for c in settings.cameras]
     stack = stereo_stack_from_scene(run.scene)
-    first = _initial_window(settings, mappings, stack, run.scene.depth_mm,
+    mm_px = float(np.mean([local_scale_mm_per_px(m, np.zeros((1, 3)))[0] for m in mappings]))
+    window = settings.window_px or default_window(run.scene, mm_px)
+    warnings = input_warnings(run.scene, mm_px, window)
+    first = _initial_window(settings, window, mappings, stack, run.scene.depth_mm,
                             min(run.cameras[settings.cameras[0]].width_px,
                                 run.cameras[settings.cameras[0]].height_px))
-    piv_settings = PIVSettings(window_px=settings.window_px, overlap=settings.overlap,
+    piv_settings = PIVSettings(window_px=window, overlap=settings.overlap,
                                n_passes=settings.n_passes, initial_window_px=(first, first))
     fields: list[PIVResult] = []
     vectors: list[VectorField] = []
@@ -241,7 +251,7 @@ def reconstruct_stereo(
                                             n_valid=int(ok.sum()))
     result = ReconResult(
         method="stereo", scene=run.scene.name, run=str(run.path),
-        settings={**asdict(settings), "initial_window_px": first},
+        settings={**asdict(settings), "window_px": list(window), "initial_window_px": first},
         estimators=outcomes, has_truth=true_mm is not None,
         piv=piv_stats, piv_interior=piv_interior,
         calibration={c: CalibrationQuality(settings.calibration, calib[c].residual_rms_px,
@@ -249,6 +259,7 @@ def reconstruct_stereo(
                      for c in settings.cameras},
         seconds={"calibration": t_cal, "piv": t_piv,
                  "total": time.perf_counter() - t0 + t_cal},
+        warnings=warnings,
         diagnostics={"disparity_rms_px": float(np.sqrt(np.nanmean(pv.residual_px**2))),
                      "mean_dz_mm": float(np.nanmean(pv.dz_mm))},
     )

@@ -331,6 +331,7 @@ def render_run(
             cameras=cams,
             images=tuple(j.name for j in jobs),
             has_truth=True,
+            scaling=scene.scaling,
             variant=active_variant,
             mode=scene.render.mode,
             texel_mm=scene.texel_mm,

@@ -27,6 +27,7 @@ one-line message naming the field, the value, the unit and what is allowed.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,8 +35,17 @@ from typing import Any
 
 import numpy as np
 
-from fslab.render.patterns import CalibrationTarget, Pattern, pattern_from_config
+from fslab.render.patterns import CalibrationTarget, Checkerboard, Pattern, pattern_from_config
 from fslab.render.surfaces import Surface, surface_from_config
+from fslab.resolution import (
+    MIN_TARGET_DOT_PX,
+    REFERENCE_DOT_MM,
+    REFERENCE_MM_PER_PX,
+    default_dot_mm,
+    dot_warning,
+    target_layout,
+)
+from fslab.rundir.manifest import ScaledSetting
 from fslab.sections import (
     MIN_CLEARANCE_MM,
     CalibrationSetup,
@@ -54,6 +64,11 @@ __all__ = [
     "scene_from_dict",
 ]
 
+#: Pattern sizes that are sizes in pixels: (field, size at the reference camera) per kind.
+_REFERENCE_SIZE: dict[str, tuple[str, float]] = {
+    "random_dots": ("dot_diameter_mm", REFERENCE_DOT_MM),
+    "checkerboard": ("period_mm", Checkerboard().period_mm),
+}
 #: Smallest fraction of a camera image that must show the pattern.
 MIN_PATTERN_FRACTION = 0.25
 
@@ -87,6 +102,7 @@ class Scene:
     render: RenderSettings = field(default_factory=RenderSettings)
     sensor: SensorSettings = field(default_factory=SensorSettings)
     description: str = ""
+    scaling: tuple[ScaledSetting, ...] = ()
     source: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -122,9 +138,19 @@ class Scene:
         """Pattern texel size: the pixel footprint divided by the oversampling."""
         return self.cameras.mm_per_px / self.render.texel_oversample
 
-    def with_resolution(self, resolution_px: int) -> Scene:
-        """The same scene with ``resolution_px`` pixels across (same field of view)."""
-        return dataclasses.replace(self, cameras=self.cameras.with_resolution(resolution_px))
+    def warnings(self) -> list[str]:
+        """One line for each setting out of what the reconstruction can use at this resolution."""
+        out = []
+        dot = getattr(self.pattern, "dot_diameter_mm", None)
+        if isinstance(dot, float):
+            w = dot_warning(dot, self.cameras.mm_per_px)
+            if w:
+                out.append(w)
+        w = dot_warning(self.calibration.dot_diameter_mm, self.cameras.mm_per_px,
+                        "calibration.dot_diameter_mm")
+        if w and self.calibration.dot_diameter_mm / self.cameras.mm_per_px < MIN_TARGET_DOT_PX:
+            out.append(w)
+        return out
 
     @property
     def footprint_mean_mm(self) -> float:
@@ -211,7 +237,45 @@ def _kind_section(factory: Any, section: str, data: Mapping[str, Any], default: 
     return factory(str(data.get("kind", default)), **fields)
 
 
-def scene_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None) -> Scene:
+def _pattern_defaults(data: Mapping[str, Any], mm_px: float
+                      ) -> tuple[dict[str, Any], list[ScaledSetting]]:
+    """The ``[pattern]`` table with its unset size at the reference size in pixels."""
+    pattern = dict(data.get("pattern", {}))
+    own = _REFERENCE_SIZE.get(str(pattern.get("kind", "random_dots")))
+    if own is None or own[0] in pattern:
+        return pattern, []
+    name, ref = own
+    value = default_dot_mm(mm_px, ref)
+    if math.isclose(value, ref, rel_tol=1e-9):
+        return pattern, []
+    pattern[name] = value
+    why = (f"{ref / REFERENCE_MM_PER_PX:.2g} px at {mm_px:.3g} mm/px, as at the reference "
+           "camera")
+    return pattern, [ScaledSetting(f"pattern.{name}", ref, value, why)]
+
+
+def _target_defaults(calib: CalibrationSetup, given: Mapping[str, Any], mm_px: float
+                     ) -> tuple[CalibrationSetup, list[ScaledSetting]]:
+    """The target with dots the camera resolves, unless the scene sets its layout."""
+    keys = ("dot_diameter_mm", "pitch_mm", "rows", "cols")
+    if any(k in given for k in keys):
+        return calib, []
+    layout = target_layout(calib.dot_diameter_mm, calib.pitch_mm, calib.rows, calib.cols,
+                           calib.size_mm, mm_px)
+    if layout is None:
+        return calib, []
+    old = (calib.dot_diameter_mm, calib.pitch_mm, calib.rows, calib.cols)
+    why = (f"target dots of {calib.dot_diameter_mm / mm_px:.2g} px are not found reliably at "
+           f"{mm_px:.3g} mm/px (need {MIN_TARGET_DOT_PX:g} px)")
+    scaled = [ScaledSetting(f"calibration.{k}", a, b, why)
+              for k, a, b in zip(keys, old, layout, strict=True) if a != b]
+    dot, pitch, rows, cols = layout
+    return dataclasses.replace(calib, dot_diameter_mm=dot, pitch_mm=pitch, rows=rows,
+                               cols=cols), scaled
+
+
+def scene_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None,
+                    resolution_px: int | None = None) -> Scene:
     """Build a validated :class:`Scene` from a parsed TOML mapping.
 
     Parameters
@@ -220,6 +284,10 @@ def scene_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None) ->
         The scene tables (see module docstring).
     base_dir : Path, optional
         Directory against which relative file paths (height maps, meshes) resolve.
+    resolution_px : int, optional
+        Render at this sensor size, keeping the field of view (8..16384 px).
+        The pattern's unset sizes follow the pixel size (:mod:`fslab.resolution`),
+        at any resolution; what was changed is in :attr:`Scene.scaling`.
     """
     allowed = {"name", "description", "interface", "pattern", *_SECTIONS}
     unknown = sorted(set(data) - allowed)
@@ -229,19 +297,28 @@ def scene_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None) ->
         )
     if "interface" not in data:
         raise ValueError("interface: missing section [interface] (kind = 'flat' | 'cosine' | ...)")
-    if not isinstance(data["interface"], Mapping):
-        raise ValueError(f"[interface] must be a table, got {type(data['interface']).__name__}")
+    for section in _TABLES:
+        if section in data and not isinstance(data[section], Mapping):
+            raise ValueError(f"[{section}] must be a table, got {type(data[section]).__name__}")
     iface = dict(data["interface"])
     if base_dir is not None and "path" in iface and not Path(iface["path"]).is_absolute():
         iface["path"] = str((base_dir / iface["path"]).resolve())
     interface = _kind_section(surface_from_config, "interface", iface, "flat")
-    pattern = _kind_section(pattern_from_config, "pattern", data.get("pattern", {}), "random_dots")
     sections = {k: _build_section(cls, k, data.get(k, {})) for k, cls in _SECTIONS.items()}
+    if resolution_px is not None:
+        sections["cameras"] = sections["cameras"].with_resolution(resolution_px)
+    mm_px = sections["cameras"].mm_per_px
+    pattern_table, scaled = _pattern_defaults(data, mm_px)
+    pattern = _kind_section(pattern_from_config, "pattern", pattern_table, "random_dots")
+    sections["calibration"], scaled_target = _target_defaults(
+        sections["calibration"], data.get("calibration", {}), mm_px)
+    scaled += scaled_target
     return Scene(
         name=str(data.get("name", "scene")),
         description=str(data.get("description", "")),
         interface=interface,
         pattern=pattern,
+        scaling=tuple(scaled),
         source=dict(data),
         **sections,
     )
@@ -298,5 +375,4 @@ def load_scene(
     p = Path(path)
     data = apply_overrides(read_toml(p, "scene file"), overrides)
     data.setdefault("name", p.stem)
-    scene = scene_from_dict(data, base_dir=p.parent)
-    return scene if resolution_px is None else scene.with_resolution(resolution_px)
+    return scene_from_dict(data, base_dir=p.parent, resolution_px=resolution_px)

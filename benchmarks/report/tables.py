@@ -112,7 +112,8 @@ def _tables(result: SuiteResult) -> _Tables:
         mrays = None if not _finite(rs.get("rays_per_s")) else float(rs["rays_per_s"]) / 1e6
         render.append((c.name, str(c.spec.params.get("mode", "")), str(rs.get("images", "–")),
                        _f(rs.get("s_per_image"), ".3f"), _f(mrays, ".2f"),
-                       _f(ren, ".1f"), _f(rec, ".1f"), _f(st.get("wall_s"), ".1f"),
+                       "reused" if st.get("reused") else _f(ren, ".1f"), _f(rec, ".1f"),
+                       _f(st.get("wall_s"), ".1f"),
                        _f(st.get("peak_rss_mb"), ".0f"),
                        "reused" if st.get("reused") else "rendered"))
     piv: list[tuple[str, ...]] = []

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from fslab.cli.reconstruct import summary
@@ -48,7 +49,10 @@ def run(args: argparse.Namespace) -> int:
     for cam, check in manifest.mesh_check.items():
         print(f"  mesh vs analytic trace ({cam}): median {check.median_px:.2e} px, "
               f"p99 {check.p99_px:.2e} px over {check.pixels_compared} pixels")
-    for line in summary(reconstruct_fsss(run_dir, progress=not args.quiet)):
+    result = reconstruct_fsss(run_dir, progress=not args.quiet)
+    for line in summary(result):
         print(line)
+    for w in result.warnings:
+        print(f"fslab demo: warning: {w}", file=sys.stderr)
     print(f"  figures: {run_dir / 'recon' / 'fsss'}")
     return 0

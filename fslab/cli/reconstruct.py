@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -45,8 +46,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--method", choices=["fsss", "stereo"], default="fsss",
                    help="reconstruction method (default fsss)")
     p.add_argument("--window", type=_window, metavar="WxH",
-                   help="final PIV window width x height in px (fsss default: 36 along the "
-                        "wave, 50 across it for a cosine wave, else 36x36; stereo: 36x36)")
+                   help="final PIV window width x height in px (default: the thesis window "
+                        "at the thesis camera, fsss 36 px along a cosine wave and 50 across, "
+                        "else 36x36, kept at the same size in mm at the run's pixel size and "
+                        "short against the wavelength, at least 8 px)")
     p.add_argument("--overlap", type=float, default=0.5, help="window overlap (default 0.5)")
     p.add_argument("--passes", type=int, default=3, help="coarse-to-fine PIV passes (default 3)")
     p.add_argument("--no-correction", action="store_true",
@@ -69,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     if args.method == "stereo":
         from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
 
-        st = StereoRunSettings(window_px=args.window or (36, 36), overlap=args.overlap,
+        st = StereoRunSettings(window_px=args.window, overlap=args.overlap,
                                n_passes=args.passes, estimator=args.estimator,
                                calibration=args.calibration)
         result = reconstruct_stereo(args.run, st, progress=not args.quiet,
@@ -84,6 +87,8 @@ def run(args: argparse.Namespace) -> int:
                                   figures=not args.no_figures)
     for line in summary(result):
         print(line)
+    for w in result.warnings:
+        print(f"fslab reconstruct: warning: {w}", file=sys.stderr)
     print(f"wrote {Path(args.run) / 'recon' / result.method}")
     return 0
 
@@ -113,5 +118,4 @@ def summary(result: ReconResult) -> list[str]:
         if est.value("correlation_sign") == -1:
             parts.append("AMPLITUDE REVERSED")
         lines.append(head + ", ".join(parts))
-    lines += [f"warning: {w}" for w in result.warnings]
     return lines

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 __all__ = ["add_parser", "run"]
@@ -70,6 +71,11 @@ def run(args: argparse.Namespace) -> int:
 
     scene = load_scene(resolve_scene(args.scene), overrides=_overrides(args),
                        resolution_px=args.resolution)
+    for s in scene.scaling:
+        print(f"fslab render: {s.field} = {s.value:g} instead of {s.nominal:g}: {s.reason}",
+              file=sys.stderr)
+    for w in scene.warnings():
+        print(f"fslab render: warning: {w}", file=sys.stderr)
     kwargs = {} if args.images is None else {"images": args.images}
     out = render_run(scene, args.out, cameras=args.cameras, variant=args.variant,
                      overwrite=args.overwrite, progress=not args.quiet,

@@ -110,6 +110,10 @@ def _run(args: argparse.Namespace) -> int:
         return _dry_run(args)
     spec = load_spec(resolve_sweep(args.spec))
     out: Path = args.out or _default_out(spec.name)
+    if args.export_dataset is not None:  # refuse a bad target now, not after the sweep
+        from fslab.benchmarks.dataset import check_export_target
+
+        check_export_target(args.export_dataset, overwrite=True)
     try:
         summary = run_sweep(
             spec, out, scheduler=args.scheduler, workers=args.workers,
@@ -149,9 +153,10 @@ def _run(args: argparse.Namespace) -> int:
 
         ds: Path = args.export_dataset
         # a data set written by an earlier run of this command is replaced; anything else
-        # at that path is an error (export_dataset refuses)
-        info = export_sweep_dataset(out, ds, progress=not args.quiet,
-                                    overwrite=(ds / "dataset.json").is_file())
+        # at that path was refused before the sweep ran
+        info = export_sweep_dataset(out, ds, progress=not args.quiet, overwrite=True,
+                                    report=lambda line: print(f"fslab sweep: {line}",
+                                                              file=sys.stderr))
         print(f"wrote data set {info.path}: {info.n_samples} samples, "
               f"{info.bytes_total / 1e6:.1f} MB ({info.bytes_per_sample / 1e6:.2f} MB per sample)")
     return 0

@@ -37,6 +37,7 @@ from fslab.reconstruct.calibration.pinhole import (
     dlt_camera,
 )
 from fslab.reconstruct.calibration.soloff import SoloffMapping
+from fslab.resolution import MIN_TARGET_DOT_PX
 from fslab.validate import boolean, choice, integer, real, real_array, store
 from fslab.validate import field as field_name
 
@@ -369,6 +370,10 @@ def calibrate_camera(
                             model=model, options=options, name=name)
 
 
+#: Calibration-target dots smaller than this (px) are refused before detection.
+TARGET_DOT_PX_LIMIT = 2.0
+
+
 def calibrate_run(
     run: Run,
     *,
@@ -403,14 +408,25 @@ def calibrate_run(
                          + ", ".join(run.cameras))
     if model == "exact":
         return {c: CalibrationResult(mapping=ExactMapping(run.cameras[c])) for c in names}
-    target = TargetSpec.from_setup(run.scene.calibration)
-    shift = run.scene.calibration.shift_mm
+    setup = run.scene.calibration
+    target = TargetSpec.from_setup(setup)
     out: dict[str, CalibrationResult] = {}
     for c in names:
+        dot_px = setup.dot_diameter_mm / run.cameras[c].mm_per_px()
+        if dot_px < TARGET_DOT_PX_LIMIT:
+            raise CalibrationError(
+                f"camera {c!r}: the calibration target's dots are {dot_px:.2g} px across at "
+                f"this resolution, too small to be found (need {TARGET_DOT_PX_LIMIT:g} px, "
+                f"better {MIN_TARGET_DOT_PX:g}): use larger target dots "
+                "(calibration.dot_diameter_mm, with pitch_mm above twice that) or a higher "
+                "resolution")
         try:
             out[c] = calibrate_camera(run.image(c, "calib_z0"), run.image(c, "calib_z1"),
-                                      target=target, shift_mm=shift, model=model,
+                                      target=target, shift_mm=setup.shift_mm, model=model,
                                       options=options, name=c)
         except CalibrationError as exc:
-            raise CalibrationError(f"camera {c!r}: {exc}") from None
+            small = (f" (the target's dots are {dot_px:.2g} px across here; below "
+                     f"{MIN_TARGET_DOT_PX:g} px they may not be found)"
+                     if dot_px < MIN_TARGET_DOT_PX else "")
+            raise CalibrationError(f"camera {c!r}: {exc}{small}") from None
     return out

@@ -23,6 +23,7 @@ from fslab.render.patterns.raster import (
     _to_config,
     raster_shape,
 )
+from fslab.resolution import REFERENCE_DOT_MM
 from fslab.validate import field, integer, real, real_pair, store
 
 __all__ = ["RSA_JAMMING_COVERAGE", "RandomDots"]
@@ -244,7 +245,7 @@ class RandomDots:
 
     size_mm: tuple[float, float] = (120.0, 120.0)
     density: float = 0.40
-    dot_diameter_mm: float = 0.2
+    dot_diameter_mm: float = REFERENCE_DOT_MM
     min_spacing_frac: float = 0.03
     seed: int = 0
 

@@ -246,6 +246,11 @@ def test_cli_check_exit_codes(tiny: Any, tmp_path: Path, monkeypatch: pytest.Mon
     args = [*common, "--only", "wave_ory_a10"]
     assert fslab_main(["bench", *args, "--thresholds", str(good)]) == 0
     capsys.readouterr()
+    render_rows = [[c.strip() for c in line.strip("|").split("|")]
+                   for line in (out / "report.md").read_text().splitlines()
+                   if line.startswith("| wave_ory_a10 |") and line.rstrip().endswith("|")]
+    reused = [cells for cells in render_rows if cells[-1] == "reused"]
+    assert reused and reused[0][5] == "reused"  # render s: not "0.0" for a reused run
     assert fslab_main(["bench", *args, "--thresholds", str(strict)]) == 1
     err = capsys.readouterr().err
     assert "wave_ory_a10 fsss amplitude_error_rel_pct" in err and "check failed" in err

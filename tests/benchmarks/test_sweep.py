@@ -390,5 +390,34 @@ def test_dataset_export_and_loader(tiny_sweep: dict[str, Any], tmp_path: Path) -
     assert np.nanmax(s.height_mm) == pytest.approx(3.1, abs=1e-3)
     assert s.cameras["vertical"]["K"].shape == (3, 3)
     assert "samples/<id>.npz" in (tmp_path / "ds" / "README.md").read_text()
-    with pytest.raises(ValueError, match="already exists"):
+    with pytest.raises(ValueError, match="holds a data set already"):
         export_sweep_dataset(tiny_sweep["out"], tmp_path / "ds", progress=False)
+    again = export_sweep_dataset(tiny_sweep["out"], tmp_path / "ds", progress=False,
+                                 overwrite=True)
+    assert again.n_samples == 3
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    for overwrite in (False, True):  # a user's folder is never replaced
+        with pytest.raises(ValueError, match="is not an fslab data set"):
+            export_sweep_dataset(tiny_sweep["out"], mine, progress=False, overwrite=overwrite)
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "mine"]
+
+
+def test_cli_export_dataset_into_a_user_folder_is_refused_before_the_sweep(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from fslab.cli import main as fslab_main
+
+    path = _spec(tmp_path, '[sweep]\nname = "x"\nscene = "plexiglas_wave_orx"\n'
+                           '[[axis]]\nfield = "interface.amplitude_mm"\nvalues = [0.1]\n')
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    out = tmp_path / "out"
+    assert fslab_main(["sweep", str(path), "--out", str(out), "--export-dataset",
+                       str(mine), "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("fslab sweep: error: data set folder") and len(err.splitlines()) == 1
+    assert "overwrite" not in err and "not an fslab data set" in err
+    assert not out.exists() and [p.name for p in mine.iterdir()] == ["notes.txt"]

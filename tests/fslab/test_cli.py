@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -73,3 +77,164 @@ def test_render_small_scene_and_refuse_overwrite(tmp_path: Path,
     assert "already exists" in capsys.readouterr().err
     assert (out / "manifest.json").read_text() == before
     assert main([*args, "--overwrite"]) == 0
+
+
+def _nothing_written(parent: Path, expected: set[str]) -> None:
+    """No output and no hidden partial copy appeared in ``parent``."""
+    assert {p.name for p in parent.iterdir()} == expected
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--resolution", "0"], "--resolution=0 is out of range"),
+    (["--resolution", "-5"], "--resolution=-5 is out of range"),
+    (["--set", "render.spp=2.5"], "render.spp=2.5 is invalid"),
+    (["--spp", "0"], "render.spp=0 is out of range"),
+    (["--set", "render.max_depth=3.5"], "render.max_depth=3.5 is invalid"),
+    (["--set", "interface=5"], "[interface] is a section"),
+    (["--set", 'cameras.vertical="no"'], "cameras.vertical='no' is invalid"),
+    (["--set", "cameras.vertical=no"], "cameras.vertical='no' is invalid"),
+    (["--set", 'stack.index="plexiglas"'], "stack.index='plexiglas' is invalid"),
+    (["--set", "stack.footprint_mm=100.0"], "stack.footprint_mm=100.0 is invalid"),
+    (["--set", "render.spp=abc"], "render.spp='abc' is invalid"),
+    (["--set", "pattern.dot_diameter_mm=-1"], "RandomDots.dot_diameter_mm=-1"),
+])
+def test_bad_value_is_one_line_naming_the_field(tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str],
+                                                args: list[str], field: str) -> None:
+    code = main(["render", "plexiglas_wave_orx", "-o", str(tmp_path / "x"), "-q", *args])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert err.startswith("fslab render: error: ") and "\n" not in err
+    assert field in err, err
+    _nothing_written(tmp_path, set())
+
+
+def test_output_below_a_file_or_in_a_locked_folder_is_one_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "notes.txt").write_text("keep")
+    assert main(["render", "plexiglas_wave_orx", "-o", str(tmp_path / "notes.txt" / "run"),
+                 *SMALL]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "is a file, not a folder" in err and "\n" not in err
+    assert main(["render", "plexiglas_wave_orx", "-o", str(tmp_path / "notes.txt"),
+                 "--overwrite", *SMALL]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "is a file, not a run directory" in err and "\n" not in err
+    assert (tmp_path / "notes.txt").read_text() == "keep"
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    monkeypatch.setattr(os, "access", lambda path, mode: Path(path) != locked)
+    assert main(["render", "plexiglas_wave_orx", "-o", str(locked / "run"), *SMALL]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "is not writable" in err and "\n" not in err
+    _nothing_written(tmp_path, {"notes.txt", "locked"})
+    _nothing_written(locked, set())
+
+
+def test_overwrite_never_deletes_a_users_folder(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    mine = tmp_path / "results"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("\\chapter{Results}")
+    assert main(["render", "plexiglas_wave_orx", "-o", str(mine), "--overwrite", *SMALL]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "is not an fslab run" in err and "\n" not in err
+    assert [p.name for p in mine.iterdir()] == ["thesis.tex"]
+    _nothing_written(tmp_path, {"results"})
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("cli") / "run"
+    assert main(["render", "plexiglas_wave_ory", "-o", str(out), *SMALL, "--cameras", "vertical",
+                 "--images", "flat_reference", "measurement"]) == 0
+    return out
+
+
+@pytest.mark.parametrize("damage, needle", [
+    (lambda d: d.pop("scene"), "manifest.json: missing 'scene'"),
+    (lambda d: d["scene"].pop("interface"), "manifest.json: scene: missing 'interface'"),
+])
+def test_reconstruct_a_damaged_manifest_is_one_line(
+        small_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        damage: Any, needle: str) -> None:
+    run = tmp_path / "run"
+    shutil.copytree(small_run, run)
+    data = json.loads((run / "manifest.json").read_text())
+    damage(data)
+    (run / "manifest.json").write_text(json.dumps(data))
+    assert main(["reconstruct", str(run), "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("fslab reconstruct: error: ") and needle in err and "\n" not in err
+    assert not (run / "recon").exists()
+
+
+def test_reconstruct_unreadable_files_name_the_file(small_run: Path, tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    run = tmp_path / "run"
+    shutil.copytree(small_run, run)
+    (run / "manifest.json").write_text("{not json")
+    assert main(["reconstruct", str(run), "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"{run / 'manifest.json'}: not a readable JSON file" in err and "\n" not in err
+    shutil.copy(small_run / "manifest.json", run / "manifest.json")
+    exr = run / "images" / "vertical" / "measurement.exr"
+    exr.write_bytes(exr.read_bytes()[:200])
+    assert main(["reconstruct", str(run), "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"{exr}: not a readable EXR image" in err and "\n" not in err
+    assert not (run / "recon").exists()
+
+
+def test_defaults_follow_the_resolution(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                        ) -> None:
+    """At 64 px (a 106 mm field) the default dots keep their 3.9 px and the scaling is
+    recorded; dots set explicitly are used as given, with a warning that carries through."""
+    out = tmp_path / "scaled"
+    assert main(["render", "plexiglas_wave_orx", "-o", str(out), "--resolution", "64",
+                 "--cameras", "vertical", "--images", "reference", "-q"]) == 0
+    err = capsys.readouterr().err
+    assert "pattern.dot_diameter_mm = 6.4 instead of 0.2" in err
+    run = load_run(out)
+    scaled = {s.field: s for s in run.manifest.scaling}
+    assert scaled["pattern.dot_diameter_mm"].value == pytest.approx(6.4)
+    assert run.scene.pattern.number("dot_diameter_mm") == pytest.approx(6.4)
+    assert "calibration.dot_diameter_mm" in scaled  # 1 mm target dots: 0.6 px at 64 px
+    explicit = tmp_path / "explicit"
+    assert main(["render", "plexiglas_wave_orx", "-o", str(explicit), "--resolution", "64",
+                 "--cameras", "vertical", "--images", "reference", "-q",
+                 "--set", "pattern.dot_diameter_mm=0.4"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    # the target's layout is still scaled (it is not set), then one warning for the dots
+    assert all(line.startswith("fslab render: calibration.") for line in err[:-1])
+    assert err[-1].startswith("fslab render: warning: pattern.dot_diameter_mm=0.4 mm is 0.24 px")
+    assert not any(s.field.startswith("pattern") for s in load_run(explicit).manifest.scaling)
+
+
+def test_a_window_too_long_for_the_wave_is_warned_and_recorded(
+        small_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run = tmp_path / "run"
+    shutil.copytree(small_run, run)
+    # 0.2 mm/px: a 32 px window spans 6.4 mm, a third of the 20 mm wavelength
+    assert main(["reconstruct", str(run), "--window", "32x32", "-q", "--no-figures"]) == 0
+    captured = capsys.readouterr()
+    warns = [line for line in captured.err.splitlines() if "warning" in line]
+    assert len(warns) == 1 and warns[0].startswith("fslab reconstruct: warning: PIV window")
+    assert "of the 20 mm wavelength" in warns[0]
+    assert load_run(run).result("fsss").warnings == (warns[0].split("warning: ", 1)[1],)
+
+
+def test_calibration_dots_too_small_to_find_are_named(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """Target dots of 1 px: the calibration says so, instead of failing on the geometry."""
+    out = tmp_path / "run"
+    assert main(["render", "plexiglas_wave_ory", "-o", str(out), "--resolution", "192", "-q",
+                 "--cameras", "left", "right", "--images", "calib_z0", "calib_z1", "reference",
+                 "measurement", "--set", "calibration.dot_diameter_mm=0.6",
+                 "--no-mesh-check", "--no-previews"]) == 0
+    assert "calibration.dot_diameter_mm=0.6 mm is 1.1 px" in capsys.readouterr().err
+    assert main(["reconstruct", str(out), "--method", "stereo", "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("fslab reconstruct: error: camera 'left': the calibration target's "
+                          "dots are 1.1 px across") and "\n" not in err
