@@ -55,9 +55,7 @@ Read it back with :func:`load_dataset`::
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import io
 import json
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -68,6 +66,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from fslab.benchmarks.sweep.table import csv_text
 from fslab.rundir import atomic_dir, is_run
 
 __all__ = [
@@ -252,12 +251,6 @@ def _read_sample(path: Path) -> Sample:
                   y_mm=data["truth.y_mm"], truth=truth, cameras=cameras)
 
 
-def _cell(value: Any) -> Any:
-    if value is None:
-        return ""
-    return json.dumps(value) if isinstance(value, list | tuple | dict) else value
-
-
 def _readme(meta: Mapping[str, Any]) -> str:
     lines = [
         f"# fslab data set ({meta['n_samples']} samples)",
@@ -394,15 +387,7 @@ def export_dataset(
             index.append({"id": sample_id, "case": case, "split": _split_of(case),
                           "file": f"samples/{sample_id}.npz", "bytes": path.stat().st_size,
                           **{key: v for key, v in params.items() if key != "case"}})
-        columns: list[str] = []
-        for r in index:
-            columns += [key for key in r if key not in columns]
-        buf = io.StringIO()
-        writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
-        writer.writeheader()
-        for r in index:
-            writer.writerow({key: _cell(r.get(key)) for key in columns})
-        (tmp / "index.csv").write_text(buf.getvalue())
+        (tmp / "index.csv").write_text(csv_text(index))
         sample_bytes = sum(int(r["bytes"]) for r in index)
         meta: dict[str, Any] = {
             "version": DATASET_VERSION, "name": out.name, "n_samples": len(index),

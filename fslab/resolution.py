@@ -43,6 +43,7 @@ __all__ = [
     "default_dot_mm",
     "dot_warning",
     "target_layout",
+    "target_warning",
     "window_px",
     "window_warning",
 ]
@@ -133,6 +134,17 @@ def dot_warning(dot_mm: float, mm_per_px: float, where: str = "pattern.dot_diame
     return (f"{where}={dot_mm:g} mm is {px:.2g} px at {mm_per_px:.3g} mm/px, under "
             f"{MIN_DOT_PX:g} px: PIV on undersampled dots is biased toward whole pixels; use "
             f"dots of {MIN_DOT_PX * mm_per_px:.2g} mm or more, or a higher resolution")
+
+
+def target_warning(dot_mm: float, mm_per_px: float) -> str | None:
+    """One line when calibration-target dots are below :data:`MIN_TARGET_DOT_PX`."""
+    px = dot_mm / mm_per_px
+    if px >= MIN_TARGET_DOT_PX:
+        return None
+    return (f"calibration.dot_diameter_mm={dot_mm:g} mm is {px:.2g} px at {mm_per_px:.3g} "
+            f"mm/px, under {MIN_TARGET_DOT_PX:g} px: the target's dots may not be found; use "
+            f"dots of {MIN_TARGET_DOT_PX * mm_per_px:.2g} mm or more (pitch_mm above twice "
+            "that), or a higher resolution")
 
 
 def window_warning(window: int, mm_per_px: float, wavelength_mm: float | None,

@@ -174,7 +174,11 @@ class CalibrationSetup:
         v.store(self, "shift_mm", v.real(f"{c}.shift_mm", self.shift_mm, unit="mm",
                                          ge=MIN_CLEARANCE_MM, le=100))
         for name in ("rows", "cols"):
-            v.store(self, name, v.integer(f"{c}.{name}", getattr(self, name), ge=1, le=1001))
+            n = v.integer(f"{c}.{name}", getattr(self, name), ge=3, le=1001)
+            if n % 2 == 0:
+                raise ValueError(f"{c}.{name}={n} is out of range: must be odd (a dot sits on "
+                                 "the origin), 3..1001")
+            v.store(self, name, n)
         for name in ("dot_diameter_mm", "pitch_mm"):
             v.store(self, name, v.real(f"{c}.{name}", getattr(self, name), unit="mm", gt=0))
         v.store(self, "size_mm", v.real_pair(f"{c}.size_mm", self.size_mm, unit="mm", gt=0,

@@ -44,6 +44,7 @@ from fslab.resolution import (
     default_dot_mm,
     dot_warning,
     target_layout,
+    target_warning,
 )
 from fslab.rundir.manifest import ScaledSetting
 from fslab.sections import (
@@ -146,9 +147,8 @@ class Scene:
             w = dot_warning(dot, self.cameras.mm_per_px)
             if w:
                 out.append(w)
-        w = dot_warning(self.calibration.dot_diameter_mm, self.cameras.mm_per_px,
-                        "calibration.dot_diameter_mm")
-        if w and self.calibration.dot_diameter_mm / self.cameras.mm_per_px < MIN_TARGET_DOT_PX:
+        w = target_warning(self.calibration.dot_diameter_mm, self.cameras.mm_per_px)
+        if w:
             out.append(w)
         return out
 
@@ -234,7 +234,22 @@ def _kind_section(factory: Any, section: str, data: Mapping[str, Any], default: 
     if not isinstance(data, Mapping):
         raise ValueError(f"[{section}] must be a table, got {type(data).__name__}")
     fields = {k: _tuplify(v) for k, v in data.items() if k != "kind"}
-    return factory(str(data.get("kind", default)), **fields)
+    try:
+        return factory(str(data.get("kind", default)), **fields)
+    except ValueError as exc:
+        raise ValueError(_in_section(str(exc), section)) from None
+
+
+def _in_section(message: str, section: str) -> str:
+    """A kind's error as the scene file spells it: ``Cosine.amplitude_mm=...`` becomes
+    ``interface.amplitude_mm=...``, ``Cosine got unknown field(s)`` ``interface (cosine) ...``."""
+    head, dot, rest = message.partition(".")
+    if dot and head.isidentifier() and head[:1].isupper() and " " not in head:
+        return f"{section}.{rest}"
+    head, space, rest = message.partition(" got ")
+    if space and head.isidentifier() and head[:1].isupper():
+        return f"[{section}] ({head}) got {rest}"
+    return message
 
 
 def _pattern_defaults(data: Mapping[str, Any], mm_px: float

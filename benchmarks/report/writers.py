@@ -11,7 +11,6 @@ import math
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -32,6 +31,7 @@ from fslab.benchmarks.report.tables import (
 )
 from fslab.benchmarks.report.thresholds import CheckResult
 from fslab.benchmarks.suite import SuiteResult
+from fslab.rundir.jsonio import jsonable
 
 #: Columns of ``results.csv``.
 CSV_COLUMNS: tuple[str, ...] = (
@@ -196,20 +196,6 @@ def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Pa
     return "\n".join(parts) + "\n"
 
 
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.generic):
-        return _jsonable(v.item())
-    if isinstance(v, Path):
-        return str(v)
-    return v
-
-
 def _write_csv(result: SuiteResult, path: Path) -> None:
     cases = {c.name: c for c in result.cases}
     buf = io.StringIO()
@@ -275,6 +261,6 @@ def write_report(
         "figures": {k: [str(p.relative_to(out)) for _, p in v if p != Path()]
                     for k, v in figs.items()},
     }
-    paths["json"].write_text(json.dumps(_jsonable(doc), indent=2, default=str) + "\n")
+    paths["json"].write_text(json.dumps(jsonable(doc), indent=2, default=str) + "\n")
     _write_csv(result, paths["csv"])
     return paths

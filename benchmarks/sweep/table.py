@@ -44,6 +44,20 @@ def _cell(value: Any) -> Any:
     return value
 
 
+def csv_text(rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None) -> str:
+    """``rows`` as CSV text: ``columns`` (default: every key, in first-seen order), list
+    and dict values as JSON text, missing values empty, non-finite floats as ``nan``/``inf``."""
+    if columns is None:
+        columns = list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="ignore",
+                            lineterminator="\n")
+    writer.writeheader()
+    for r in rows:
+        writer.writerow({k: _cell(r.get(k)) for k in columns})
+    return buf.getvalue()
+
+
 def write_table(rows: Sequence[Mapping[str, Any]], out: str | Path) -> list[Path]:
     """Write the tidy table ``out/results.csv`` (and ``results.parquet`` with pyarrow).
 
@@ -65,13 +79,8 @@ def write_table(rows: Sequence[Mapping[str, Any]], out: str | Path) -> list[Path
     last = [k for k in _LAST_COLUMNS if k in keys]
     params = [k for k in keys if k not in first + metric + last]
     columns = first + params + metric + last
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
-    writer.writeheader()
-    for r in rows:
-        writer.writerow({k: _cell(r.get(k)) for k in columns})
     written = [out / "results.csv"]
-    _atomic_write(written[0], buf.getvalue())
+    _atomic_write(written[0], csv_text(rows, columns))
     try:
         import pyarrow as pa  # type: ignore[import-not-found, unused-ignore]
         import pyarrow.parquet as pq  # type: ignore[import-not-found, unused-ignore]

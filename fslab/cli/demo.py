@@ -40,6 +40,8 @@ def run(args: argparse.Namespace) -> int:
     from fslab.scenes import DEFAULT_SCENE, scene_path
 
     scene = load_scene(scene_path(DEFAULT_SCENE), resolution_px=args.resolution)
+    for s in scene.scaling:
+        print(f"fslab demo: {s.line()}", file=sys.stderr)
     run_dir = args.out / "render"
     render_run(scene, run_dir, variant=args.variant, overwrite=True, progress=not args.quiet)
     manifest = load_run(run_dir).manifest

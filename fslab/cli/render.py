@@ -72,8 +72,7 @@ def run(args: argparse.Namespace) -> int:
     scene = load_scene(resolve_scene(args.scene), overrides=_overrides(args),
                        resolution_px=args.resolution)
     for s in scene.scaling:
-        print(f"fslab render: {s.field} = {s.value:g} instead of {s.nominal:g}: {s.reason}",
-              file=sys.stderr)
+        print(f"fslab render: {s.line()}", file=sys.stderr)
     for w in scene.warnings():
         print(f"fslab render: warning: {w}", file=sys.stderr)
     kwargs = {} if args.images is None else {"images": args.images}

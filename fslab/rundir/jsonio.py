@@ -5,12 +5,15 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
+from dataclasses import fields
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
-__all__ = ["jsonable", "read_json", "write_json"]
+__all__ = ["fields_dict", "jsonable", "number", "numbers_record", "read_json", "write_json"]
+
+R = TypeVar("R")
 
 
 def jsonable(obj: Any) -> Any:
@@ -55,3 +58,24 @@ def read_json(path: Path, what: str) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ValueError(f"{path}: expected a JSON object, got {type(data).__name__}")
     return data
+
+
+def number(table: Mapping[str, Any], name: str) -> float | None:
+    """``table[name]`` as a float when it is a number (not a bool), else ``None``."""
+    value = table.get(name)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    return float(value)
+
+
+def numbers_record(cls: type[R], data: Mapping[str, Any]) -> R:
+    """A dataclass of numbers from JSON: ``None`` (JSON's NaN) as NaN, other keys ignored."""
+    names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+    values: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in data.items()
+                              if k in names}
+    return cls(**values)
+
+
+def fields_dict(record: Any) -> dict[str, Any]:
+    """A dataclass's fields by name (its JSON form before :func:`jsonable`)."""
+    return {f.name: getattr(record, f.name) for f in fields(record)}

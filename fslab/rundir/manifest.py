@@ -17,6 +17,7 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from fslab.camera import PinholeCamera
+from fslab.rundir.jsonio import fields_dict, number, numbers_record
 from fslab.rundir.layout import FORMAT_NAME, FORMAT_VERSION, IMAGE_NAMES
 from fslab.sections import (
     CalibrationSetup,
@@ -106,10 +107,7 @@ class InterfaceRecord:
 
     def number(self, name: str) -> float | None:
         """A numeric parameter (``"wavelength_mm"``...), or ``None`` when the interface has none."""
-        value = self.params.get(name)
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            return None
-        return float(value)
+        return number(self.params, name)
 
     @property
     def wavelength_mm(self) -> float | None:
@@ -157,10 +155,7 @@ class PatternRecord:
 
     def number(self, name: str) -> float | None:
         """A numeric parameter (``"dot_diameter_mm"``...), or ``None``."""
-        value = self.params.get(name)
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            return None
-        return float(value)
+        return number(self.params, name)
 
     @classmethod
     def from_dict(cls, data: object, where: str = "scene.pattern") -> PatternRecord:
@@ -249,6 +244,10 @@ class ScaledSetting:
         except KeyError as exc:
             raise ManifestError(f"scaling: entry without {exc.args[0]!r}") from None
 
+    def line(self) -> str:
+        """``"FIELD = VALUE instead of NOMINAL: REASON"``, for the user."""
+        return f"{self.field} = {self.value:g} instead of {self.nominal:g}: {self.reason}"
+
     def to_dict(self) -> dict[str, Any]:
         return {"field": self.field, "nominal": _lists(self.nominal),
                 "value": _lists(self.value), "reason": self.reason}
@@ -276,13 +275,10 @@ class MeshCheck:
         t = dict(_table("mesh_check", data))
         if "pixels_over_0.01px" in t:  # the key's first spelling
             t["pixels_over_0p01px"] = t.pop("pixels_over_0.01px")
-        names = {f.name for f in fields(cls)}
-        values: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in t.items()
-                                  if k in names}
-        return cls(**values)
+        return numbers_record(cls, t)
 
     def to_dict(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return fields_dict(self)
 
 
 @dataclass(frozen=True)

@@ -19,14 +19,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from fslab.rundir.jsonio import jsonable, read_json, write_json
+from fslab.rundir.jsonio import fields_dict, jsonable, numbers_record, read_json, write_json
 from fslab.rundir.layout import FORMAT_VERSION, RESULT
 from fslab.rundir.truth import TruthError, read_npz, write_npz
 
@@ -66,13 +66,10 @@ class PivStats:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> PivStats:
-        names = {f.name for f in fields(cls)}
-        values: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in data.items()
-                                  if k in names}
-        return cls(**values)
+        return numbers_record(cls, data)
 
     def to_dict(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return fields_dict(self)
 
 
 @dataclass(frozen=True)
@@ -89,7 +86,7 @@ class CalibrationQuality:
                    float(data["residual_max_px"]))
 
     def to_dict(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return fields_dict(self)
 
 
 @dataclass(frozen=True)

@@ -96,7 +96,9 @@ def _nothing_written(parent: Path, expected: set[str]) -> None:
     (["--set", 'stack.index="plexiglas"'], "stack.index='plexiglas' is invalid"),
     (["--set", "stack.footprint_mm=100.0"], "stack.footprint_mm=100.0 is invalid"),
     (["--set", "render.spp=abc"], "render.spp='abc' is invalid"),
-    (["--set", "pattern.dot_diameter_mm=-1"], "RandomDots.dot_diameter_mm=-1"),
+    (["--set", "pattern.dot_diameter_mm=-1"], "pattern.dot_diameter_mm=-1 is out of range"),
+    (["--set", "interface.amplitude_mm=-1"], "interface.amplitude_mm=-1 is out of range"),
+    (["--set", "calibration.rows=4"], "calibration.rows=4 is out of range: must be odd"),
 ])
 def test_bad_value_is_one_line_naming_the_field(tmp_path: Path,
                                                 capsys: pytest.CaptureFixture[str],
