@@ -6,32 +6,19 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from fslab.benchmarks.cases import METRIC_KEYS
+from fslab.rundir.atomic import atomic_file
 
 _FIRST_COLUMNS = ("case", "index", "sweep", "scene", "method", "estimator", "status", "error")
 _LAST_COLUMNS = ("amplitude_ratio", "amplitude_ratio_im", "piv_rms_px", "render_s", "recon_s",
                  "case_wall_s", "worker", "failure", "run_dir")
-#: Mode of every file written here: ``mkstemp`` makes 0600, these are ordinary results.
-_FILE_MODE = 0o644
-
-
 def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            os.fchmod(f.fileno(), _FILE_MODE)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_file(path) as tmp:
+        tmp.write_text(text)
 
 
 def _cell(value: Any) -> Any:
@@ -91,15 +78,8 @@ def write_table(rows: Sequence[Mapping[str, Any]], out: str | Path) -> list[Path
     table = pa.Table.from_pydict({k: [(json.dumps(v) if isinstance(v, list | tuple | dict)
                                        else v) for v in (r.get(k) for r in rows)]
                                   for k in columns})
-    fd, tmp = tempfile.mkstemp(prefix=".results.parquet.", dir=out)
-    os.close(fd)
-    try:
-        pq.write_table(table, tmp)
-        os.chmod(tmp, _FILE_MODE)
-        os.replace(tmp, out / "results.parquet")
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_file(out / "results.parquet") as tmp:
+        pq.write_table(table, str(tmp))
     written.append(out / "results.parquet")
     return written
 

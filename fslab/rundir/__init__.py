@@ -22,7 +22,7 @@ imports Mitsuba, so it serves real camera images as well.
 
 from __future__ import annotations
 
-from fslab.rundir.atomic import atomic_dir, clean_stale, make_parent, replace_dir
+from fslab.rundir.atomic import atomic_dir, atomic_file, clean_stale, make_parent, replace_dir
 from fslab.rundir.imageio import read_exr, read_image, read_tiff, write_exr, write_tiff
 from fslab.rundir.layout import FORMAT_VERSION, IMAGE_NAMES, MANIFEST
 from fslab.rundir.manifest import (
@@ -72,6 +72,7 @@ __all__ = [
     "TruthError",
     "VectorField",
     "atomic_dir",
+    "atomic_file",
     "clean_stale",
     "is_run",
     "load_run",

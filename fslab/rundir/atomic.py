@@ -22,13 +22,19 @@ from contextlib import contextmanager
 from pathlib import Path
 
 __all__ = [
+    "FILE_MODE",
     "atomic_dir",
+    "atomic_file",
     "clean_stale",
     "make_parent",
     "new_partial",
     "process_alive",
     "replace_dir",
 ]
+
+
+#: Mode of the files written atomically (``mkstemp`` would give 0600): ordinary results.
+FILE_MODE = 0o644
 
 
 def _host() -> str:
@@ -155,3 +161,34 @@ def atomic_dir(final: str | Path, *,
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     replace_dir(tmp, target)
+
+
+@contextmanager
+def atomic_file(final: str | Path, *,
+                report: Callable[[str], None] | None = None) -> Iterator[Path]:
+    """Write a file atomically: yields a hidden temporary sibling path of ``final``.
+
+    The caller writes the temporary path (with any writer: text, Parquet, ...);
+    on normal exit it gets mode :data:`FILE_MODE` and replaces ``final`` in one
+    rename; on an exception it is removed. Stale partial copies of ``final``
+    left by dead processes are removed first and named to ``report``.
+    """
+    target = Path(final)
+    make_parent(target, flag="output")
+    if target.is_dir():
+        raise ValueError(f"{str(target)!r} is a folder, not a file; not replaced")
+    for stale in clean_stale(target):
+        if report is not None:
+            report(f"removed {stale}, left by an interrupted earlier run")
+    fd, name = tempfile.mkstemp(prefix=f".{target.name}.partial-{_host()}-{os.getpid()}-",
+                                dir=target.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        os.chmod(tmp, FILE_MODE)
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+

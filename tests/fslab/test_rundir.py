@@ -269,3 +269,24 @@ def test_a_killed_render_leaves_a_partial_that_the_next_run_removes(tmp_path: Pa
     with RunWriter(tmp_path / "run", report=said.append) as w:
         w.commit(_manifest())
     assert [p.name for p in tmp_path.iterdir()] == ["run"] and len(said) == 1
+
+
+def test_atomic_file_replaces_in_one_step_and_cleans_stale_copies(tmp_path: Path) -> None:
+    import stat
+
+    from fslab.rundir import atomic_file
+
+    host = socket.gethostname().split(".")[0].replace("-", "_")
+    stale = tmp_path / f".case.json.partial-{host}-{_dead_pid()}-abc"
+    stale.write_text("{half")
+    said: list[str] = []
+    with atomic_file(tmp_path / "case.json", report=said.append) as tmp:
+        tmp.write_text('{"ok": true}')
+    assert (tmp_path / "case.json").read_text() == '{"ok": true}'
+    assert stat.S_IMODE((tmp_path / "case.json").stat().st_mode) == 0o644
+    assert not stale.exists() and len(said) == 1
+    with pytest.raises(RuntimeError), atomic_file(tmp_path / "case.json") as tmp:
+        tmp.write_text("broken")
+        raise RuntimeError("killed")
+    assert (tmp_path / "case.json").read_text() == '{"ok": true}'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["case.json"]
