@@ -3,7 +3,7 @@
 Two suites hold the same cases:
 
 ``thesis``
-    The thesis's camera (2048 x 2048 px, 100 mm field of view) and PIV
+    The thesis's camera (2048 x 2048 px at 0.0518 mm/px, a 106 mm field of view) and PIV
     windows; the real numbers (about an hour and more on 2 cores).
 ``quick``
     Each case shrunk to 256 x 256 px at 0.2 mm/px (51.2 mm field of view,

@@ -20,8 +20,9 @@ SUITES: tuple[SuiteName, ...] = ("thesis", "quick")
 #: Sensor size (px) the windows of each suite are chosen for.
 BASE_RESOLUTION: dict[str, int] = {"thesis": 2048, "quick": 256}
 
-#: The quick suite's shrink of a thesis scene: 256 px at 0.2 mm/px (the thesis camera's
-#: 7.6 um pixel pitch scaled so that 256 px span 51.2 mm), dots 4 px as in the thesis.
+#: The quick suite's shrink of a thesis scene: 256 px at 0.2 mm/px (a 28.57 um pixel pitch
+#: with the thesis camera's distance and lens, so that 256 px span 51.2 mm), dots 4 px as
+#: in the thesis.
 QUICK_OVERRIDES: tuple[str, ...] = (
     "cameras.resolution_px=256", "cameras.pixel_pitch_um=28.5714", "pattern.size_mm=[80, 80]",
     "pattern.dot_diameter_mm=0.8", "stack.footprint_mm=[80, 80]",
