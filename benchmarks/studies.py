@@ -51,6 +51,7 @@ from fslab.benchmarks.sweep import (
     read_table,
     write_table,
 )
+from fslab.rundir import SceneRecord
 
 __all__ = ["make_study", "orientation_figure", "reversal_map_figure", "setup_figure"]
 
@@ -64,24 +65,31 @@ _LABELS = {("fsss", "-"): "FS-SS", ("stereo", "dz"): "stereo dz", ("stereo", "sl
 # --------------------------------------------------------------------------- helpers
 
 
-def _base_scene(spec: SweepSpec) -> dict[str, Any]:
+def _base_scene(spec: SweepSpec) -> SceneRecord:
     """The resolved scene of the sweep's first case (values the axes do not change)."""
     from fslab.render.scene import load_scene
 
     case = expand_cases(spec, validate=False)[0]
     scene = load_scene(case.scene_path(), overrides=case.overrides,
                        resolution_px=case.resolution_px)
-    return scene.to_dict()
+    return SceneRecord.from_dict(scene.to_dict())
 
 
-def _value(row: Mapping[str, Any], field: str, scene: Mapping[str, Any]) -> Any:
+def _value(row: Mapping[str, Any], field: str, scene: SceneRecord) -> Any:
+    """The row's value of a swept ``SECTION.FIELD``, else the base scene's."""
     if row.get(field) is not None:
         return row[field]
-    section, name = field.split(".")
-    return scene[section][name]
+    return scene.value(field)
 
 
-def _alpha(row: Mapping[str, Any], scene: Mapping[str, Any]) -> float:
+def _wave(scene: SceneRecord) -> tuple[float, float, float, float]:
+    """The base wave and setup: wavelength, amplitude (mm), index, camera distance (mm)."""
+    return (float(scene.value("interface.wavelength_mm")),
+            float(scene.value("interface.amplitude_mm")), scene.stack.index,
+            scene.cameras.distance_mm)
+
+
+def _alpha(row: Mapping[str, Any], scene: SceneRecord) -> float:
     angles = _value(row, "cameras.stereo_angles_deg", scene)
     return float(max(angles))
 
@@ -124,7 +132,7 @@ def _new_figure(w: float, h: float) -> Any:
 # --------------------------------------------------------------------------- reversal map
 
 
-def reversal_map_figure(rows: Sequence[Row], scene: Mapping[str, Any], out_png: Path
+def reversal_map_figure(rows: Sequence[Row], scene: SceneRecord, out_png: Path
                         ) -> list[str]:
     """Draw the OrX amplitude-reversal study; returns the findings (markdown lines).
 
@@ -133,16 +141,13 @@ def reversal_map_figure(rows: Sequence[Row], scene: Mapping[str, Any], out_png: 
     rows : sequence of dict
         ``results.csv`` rows with ``alpha_deg`` (or ``cameras.stereo_angles_deg``),
         ``interface.mean_height_mm`` and ``amplitude_ratio``.
-    scene : dict
+    scene : SceneRecord
         Resolved base scene (wavelength, amplitude, index, distance).
     out_png : Path
     """
     from matplotlib.colors import SymLogNorm
 
-    lam = float(_value({}, "interface.wavelength_mm", scene))
-    amp = float(_value({}, "interface.amplitude_mm", scene))
-    n2 = float(scene["stack"]["index"])
-    dist = float(scene["cameras"]["distance_mm"])
+    lam, amp, n2, dist = _wave(scene)
     data: dict[str, dict[float, list[tuple[float, float]]]] = {}
     for est in ("dz", "slope"):
         per: dict[float, list[tuple[float, float]]] = {}
@@ -310,13 +315,10 @@ def _orientation_models(est: str, theta_deg: FloatArray, hp: float, lam: float, 
     return first, exact
 
 
-def orientation_figure(rows: Sequence[Row], scene: Mapping[str, Any], out_png: Path
+def orientation_figure(rows: Sequence[Row], scene: SceneRecord, out_png: Path
                        ) -> list[str]:
     """Draw the orientation study (θ = 0° OrX … 90° OrY); returns the findings."""
-    lam = float(scene["interface"]["wavelength_mm"])
-    amp = float(scene["interface"]["amplitude_mm"])
-    n2 = float(scene["stack"]["index"])
-    dist = float(scene["cameras"]["distance_mm"])
+    lam, amp, n2, dist = _wave(scene)
     methods = [(m, e) for m, e in _LABELS if _ok(rows, m, e)]
     if not methods:
         raise ValueError("orientation: no ok row with amplitude_ratio in the table")
@@ -389,10 +391,9 @@ def orientation_figure(rows: Sequence[Row], scene: Mapping[str, Any], out_png: P
 # --------------------------------------------------------------------------- setup design
 
 
-def setup_figure(rows: Sequence[Row], scene: Mapping[str, Any], out_png: Path) -> list[str]:
+def setup_figure(rows: Sequence[Row], scene: SceneRecord, out_png: Path) -> list[str]:
     """Draw the setup-design study (error vs angle and distance per depth); returns findings."""
-    lam = float(scene["interface"]["wavelength_mm"])
-    amp = float(scene["interface"]["amplitude_mm"])
+    lam, amp, _, _ = _wave(scene)
     methods = [(m, e) for m, e in _LABELS if _ok(rows, m, e)]
     if not methods:
         raise ValueError("setup: no ok row with amplitude_ratio in the table")
@@ -448,7 +449,7 @@ def setup_figure(rows: Sequence[Row], scene: Mapping[str, Any], out_png: Path) -
 
 # --------------------------------------------------------------------------- entry points
 
-_FIGURES: dict[str, Callable[[Sequence[Row], Mapping[str, Any], Path], list[str]]] = {
+_FIGURES: dict[str, Callable[[Sequence[Row], SceneRecord, Path], list[str]]] = {
     "reversal_map": reversal_map_figure, "orientation": orientation_figure,
     "setup": setup_figure,
 }

@@ -166,6 +166,9 @@ class PatternRecord:
         return {"kind": self.kind, **{k: _lists(v) for k, v in self.params.items()}}
 
 
+_SECTION_NAMES = ("interface", "stack", "pattern", "calibration", "cameras", "render", "sensor")
+
+
 @dataclass(frozen=True)
 class SceneRecord:
     """The resolved scene: the plain-data sections typed, interface and pattern as records."""
@@ -184,6 +187,28 @@ class SceneRecord:
     def depth_mm(self) -> float:
         """Mean liquid (or solid) depth above the bottom of its medium."""
         return self.interface.footprint_mean_mm - self.stack.base_z_mm
+
+    def value(self, field_name: str) -> Any:
+        """A field by its scene-file name, ``"SECTION.FIELD"`` (``"interface.wavelength_mm"``).
+
+        Raises
+        ------
+        ValueError
+            If the scene has no such field.
+        """
+        section, _, name = field_name.partition(".")
+        record = getattr(self, section, None) if section in _SECTION_NAMES else None
+        if record is None or not name:
+            raise ValueError(f"{field_name!r}: not a scene field (SECTION.FIELD with SECTION "
+                             f"one of {', '.join(_SECTION_NAMES)})")
+        if isinstance(record, InterfaceRecord | PatternRecord):
+            if hasattr(record, name) and name != "params":
+                return getattr(record, name)
+            if name in record.params:
+                return record.params[name]
+        elif name in {f.name for f in fields(record) if f.init}:
+            return getattr(record, name)
+        raise ValueError(f"{field_name!r}: the scene's [{section}] has no field {name!r}")
 
     @classmethod
     def from_dict(cls, data: object, where: str = "scene") -> SceneRecord:
