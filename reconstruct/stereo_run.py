@@ -9,8 +9,10 @@ error maps per estimator).
 
 from __future__ import annotations
 
+import dataclasses
 import time
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -18,9 +20,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab import validate as v
-from fslab.reconstruct.advice import default_window, input_warnings
+from fslab.reconstruct.advice import default_window, input_warnings, wavelength_mm
 from fslab.reconstruct.calibration import calibrate_run, local_scale_mm_per_px
 from fslab.reconstruct.correspondence import displacement_between
+from fslab.reconstruct.exact import ExactHeights, ExactSettings, Optics, exact_heights
 from fslab.reconstruct.metrics import score
 from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
 from fslab.reconstruct.stereo import (
@@ -48,7 +51,11 @@ from fslab.rundir import (
 
 __all__ = ["StereoRunSettings", "reconstruct_stereo", "stereo_stack_from_scene"]
 
-Estimator = Literal["dz", "slope", "both"]
+Estimator = Literal["dz", "slope", "both", "exact", "all"]
+#: The height estimators each ``estimator`` setting runs.
+ESTIMATORS: dict[str, tuple[str, ...]] = {"dz": ("dz",), "slope": ("slope",),
+                                          "both": ("dz", "slope"), "exact": ("exact",),
+                                          "all": ("dz", "slope", "exact")}
 CalibrationModel = Literal["exact", "pinhole", "soloff"]
 
 
@@ -72,11 +79,18 @@ class StereoRunSettings:
         camera model, exact for a rendered pinhole; soloff: the polynomial of
         Soloff et al. 1997, linear in z with two planes), or the manifest's
         exact cameras (separates calibration error from method error).
-    estimator : {"dz", "slope", "both"}
+    estimator : {"dz", "slope", "both", "exact", "all"}
         Height from dz (thesis eq. 4.6 inverted), from the slope carried by
-        (dx, dy) integrated and levelled by the mean of the dz height, or both.
-    cameras : (str, str)
-        The stereo pair (first two define the baseline).
+        (dx, dy) integrated and levelled by the mean of the dz height, both;
+        ``exact``: the surface whose refracted rays reproduce what every camera
+        saw (:mod:`fslab.reconstruct.exact`, started from the slope estimate);
+        ``all``: the three.
+    cameras : tuple of str
+        The cameras: the first two are the stereo pair of dz and slope; the
+        exact estimator uses every camera given (a third, e.g. the vertical
+        one, adds its rays).
+    exact : ExactSettings
+        Settings of the exact estimator (knot spacing, index fit, ...).
     roi : {"truth", "none"}
         Mask pixels whose ray does not cross the interface's top face.
     initial_window_px : int or None
@@ -91,9 +105,10 @@ class StereoRunSettings:
     n_passes: int = 3
     calibration: CalibrationModel = "pinhole"
     estimator: Estimator = "both"
-    cameras: tuple[str, str] = ("left", "right")
+    cameras: tuple[str, ...] = ("left", "right")
     roi: Literal["truth", "none"] = "truth"
     initial_window_px: int | None = None
+    exact: ExactSettings = field(default_factory=ExactSettings)
 
     def __post_init__(self) -> None:
         c = "stereo"
@@ -102,17 +117,22 @@ class StereoRunSettings:
         v.store(self, "overlap", v.real(f"{c}.overlap", self.overlap, ge=0, lt=1))
         v.store(self, "n_passes", v.integer(f"{c}.n_passes", self.n_passes, ge=1, le=8))
         v.choice(f"{c}.calibration", self.calibration, ("pinhole", "soloff", "exact"))
-        v.choice(f"{c}.estimator", self.estimator, ("dz", "slope", "both"))
+        v.choice(f"{c}.estimator", self.estimator, tuple(ESTIMATORS))
         v.choice(f"{c}.roi", self.roi, ("truth", "none"))
         if self.initial_window_px is not None:
             first = v.integer(f"{c}.initial_window_px", self.initial_window_px, ge=8)
             if self.window_px is not None and first < max(self.window_px):
                 raise ValueError(f"{c}.initial_window_px={first} is out of range: must be >= "
                                  f"the final window {max(self.window_px)} px")
-        if (isinstance(self.cameras, str) or len(self.cameras) != 2
-                or self.cameras[0] == self.cameras[1]):
-            raise ValueError(f"{c}.cameras={self.cameras!r} is invalid: must be two different "
-                             "camera names")
+        if (isinstance(self.cameras, str) or len(self.cameras) < 2
+                or len(set(self.cameras)) != len(self.cameras)):
+            raise ValueError(f"{c}.cameras={self.cameras!r} is invalid: must be two or more "
+                             "different camera names")
+        v.store(self, "cameras", tuple(str(n) for n in self.cameras))
+        if isinstance(self.exact, Mapping):  # from a sweep spec or case table
+            v.store(self, "exact", ExactSettings(**self.exact))
+        if not isinstance(self.exact, ExactSettings):
+            raise ValueError(f"{c}.exact={self.exact!r} is invalid: must be exact settings")
 
 
 def stereo_stack_from_scene(scene: SceneRecord) -> StereoStack:
@@ -166,6 +186,51 @@ def _contours(pv: PseudoVectors, path: Path, title: str) -> None:
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path)
+
+
+def _exact(settings: StereoRunSettings, mappings: list[Any], fields: list[PIVResult],
+           stack: StereoStack, x_mm: NDArray[np.float64], y_mm: NDArray[np.float64],
+           heights: dict[str, NDArray[np.float64]], wavelength: float | None) -> ExactHeights:
+    """The exact estimator, started from the slope estimate (the dz one where it has none)."""
+    start = heights["slope"]
+    if np.isfinite(start).mean() < 0.5:
+        start = heights["dz"]
+    optics = Optics(index_above=stack.index_above, index_liquid=stack.index_liquid,
+                    base_mm=stack.base_mm, layers_below=stack.layers_below)
+    return exact_heights(mappings, fields, settings.cameras, optics, x_mm, y_mm, start,
+                         settings=settings.exact, wavelength_mm=wavelength)
+
+
+def _exact_warnings(ex: ExactHeights, outlier_sigma: float) -> tuple[str, ...]:
+    sol = ex.solution
+    out = []
+    for name, (masked, total) in ex.masked_per_camera().items():
+        if masked:
+            out.append(f"exact: camera {name!r}: {masked} of {total} rays masked, their "
+                       f"residual over {outlier_sigma:g} sigma ({sol.noise_mm * 1e3:.2g} um): "
+                       "caustics, total internal reflection or PIV outliers")
+    if abs(sol.index_level_correlation) > 0.95:
+        out.append(f"exact: the fitted index {sol.index_liquid:.4f} trades off against the "
+                   f"mean level (correlation {sol.index_level_correlation:+.2f}): this surface "
+                   "cannot tell a deeper, weaker refractor from a shallower, stronger one (a "
+                   "flat surface, or slopes across the cameras' plane); both may be off")
+    if not sol.converged:
+        out.append(f"exact: the inversion stopped after {sol.iterations} iterations without "
+                   "converging; its heights may be off")
+    return tuple(out)
+
+
+def _exact_diagnostics(ex: ExactHeights) -> dict[str, Any]:
+    sol = ex.solution
+    return {"exact_iterations": sol.iterations, "exact_converged": sol.converged,
+            "exact_noise_mm": sol.noise_mm, "exact_index": sol.index_liquid,
+            "exact_index_sigma": sol.index_sigma,
+            "exact_index_level_correlation": sol.index_level_correlation,
+            "exact_rays": int(sol.used.sum()),
+            "exact_masked": int(sol.masked.sum()), "exact_start": ex.start,
+            "exact_knots": [sol.grid.nx, sol.grid.ny],
+            "exact_sigma_median_mm": float(np.nanmedian(ex.sigma_mm))
+            if np.isfinite(ex.sigma_mm).any() else None}
 
 
 def reconstruct_stereo(
@@ -235,7 +300,22 @@ def reconstruct_stereo(
     heights = stereo_heights(pv, stack)
     true_mm = true_height(run, x_mm, y_mm) if run.has_truth else None
     wave = wave_kind(run.scene)
-    estimators = ["dz", "slope"] if settings.estimator == "both" else [settings.estimator]
+    estimators = ESTIMATORS[settings.estimator]
+    extra: dict[str, NDArray[Any]] = {}
+    seconds: dict[str, float] = {"calibration": t_cal, "piv": t_piv}
+    diagnostics: dict[str, Any] = {}
+    if "exact" in estimators:
+        t1 = time.perf_counter()
+        ex = _exact(settings, mappings, fields, stack, x_mm, y_mm, heights,
+                    wavelength_mm(run.scene))
+        seconds["exact"] = time.perf_counter() - t1
+        heights["exact"] = ex.elevation_mm
+        extra["exact_sigma_mm"] = ex.sigma_mm
+        for k, vf in enumerate(vectors):
+            vectors[k] = dataclasses.replace(vf, fields={
+                **vf.fields, "exact_residual_mm": ex.residual_map(k, vf.u_px.shape)})
+        warnings = (*warnings, *_exact_warnings(ex, settings.exact.outlier_sigma))
+        diagnostics.update(_exact_diagnostics(ex))
     outcomes: dict[str, EstimatorResult] = {}
     for est in estimators:
         ok = np.isfinite(heights[est])
@@ -257,19 +337,19 @@ def reconstruct_stereo(
         calibration={c: CalibrationQuality(settings.calibration, calib[c].residual_rms_px,
                                            calib[c].residual_max_px)
                      for c in settings.cameras},
-        seconds={"calibration": t_cal, "piv": t_piv,
-                 "total": time.perf_counter() - t0 + t_cal},
+        seconds={**seconds, "total": time.perf_counter() - t0 + t_cal},
         warnings=warnings,
         diagnostics={"disparity_rms_px": float(np.sqrt(np.nanmean(pv.residual_px**2))),
-                     "mean_dz_mm": float(np.nanmean(pv.dz_mm))},
+                     "mean_dz_mm": float(np.nanmean(pv.dz_mm)), **diagnostics},
     )
     with atomic_dir(run.recon_dir("stereo")) as tmp:
         HeightMaps(
             x_mm=x_mm, y_mm=y_mm,
-            elevation_mm={"dz": heights["dz"], "slope": heights["slope"]}, true_mm=true_mm,
+            elevation_mm={k: heights[k] for k in ("dz", "slope", "exact") if k in heights},
+            true_mm=true_mm,
             fields={"dx_mm": pv.dx_mm, "dy_mm": pv.dy_mm, "dz_mm": pv.dz_mm,
                     "disparity_px": pv.residual_px, "slope_x": heights["slope_x"],
-                    "slope_y": heights["slope_y"]},
+                    "slope_y": heights["slope_y"], **extra},
         ).write(tmp)
         for vf in vectors:
             vf.write(tmp)

@@ -214,6 +214,12 @@ def _case_table() -> list[dict[str, Any]]:
                 angle=a, methods=("fsss", "stereo") if both else ("stereo",),
                 fsss=fs_win, stereo=((36, 36), (24, 24)), thesis=refs))
     cases.append(dict(
+        name="wave_oblique_a10", scene="plexiglas_wave_oblique", kind="wave",
+        title="Plexiglas cosine wave at 45 deg (crests at 45 deg to the camera plane), mean "
+              "20 mm, A 0.5 mm, lambda 20 mm, +-10 deg",
+        angle=10.0, methods=("stereo",), stereo=((36, 36), (24, 24)),
+        thesis=(ThesisRef("stereo", "not studied (between OrX and OrY)", source="ch. 5.4"),)))
+    cases.append(dict(
         name="lens_convex", own_footprint=True, scene="lens_spherical_convex", kind="lens",
         title="spherical convex lens f = 300 mm (R = 150 mm), +-15 deg", angle=15.0,
         methods=("fsss", "stereo"), fsss=((36, 36), (16, 16)), stereo=((36, 36), (24, 24)),
@@ -311,7 +317,7 @@ def get_suite(name: str, *, resolution_px: int | None = None) -> tuple[BenchCase
             overrides += ['render.mode="physical"', f"render.spp={PHYSICAL_SPP[name]}"]
         pick = 1 if quick else 0
         fsss = {"window_px": _scaled(c["fsss"][pick], factor)} if "fsss" in c else {}
-        stereo = {"window_px": _scaled(c["stereo"][pick], factor)}
+        stereo = {"window_px": _scaled(c["stereo"][pick], factor), "estimator": "all"}
         scene = str(c["scene"])
         params = {"suite": name, "kind": c["kind"], "mode": mode, "angle_deg": a}
         spec = CaseSpec(name=str(c["name"]), scene=scene, overrides=tuple(overrides),

@@ -54,10 +54,19 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--passes", type=int, default=3, help="coarse-to-fine PIV passes (default 3)")
     p.add_argument("--no-correction", action="store_true",
                    help="fsss: plain linear FS-SS, no finite-amplitude correction")
-    p.add_argument("--estimator", choices=["dz", "slope", "both"], default="both",
+    p.add_argument("--estimator", choices=["dz", "slope", "both", "exact", "all"],
+                   default="both",
                    help="stereo: height from dz (the first-order stereo relation), from the "
-                        "slope carried by dx, dy (levelled by the mean of dz), or both "
-                        "(default)")
+                        "slope carried by dx, dy (levelled by the mean of dz), both "
+                        "(default); exact: the surface whose refracted rays reproduce what "
+                        "every camera saw (no linearisation, any orientation); all: the three")
+    p.add_argument("--fit-index", action="store_true",
+                   help="stereo, exact estimator: also estimate the liquid's refractive index "
+                        "(the scene's is the start)")
+    p.add_argument("--cameras", nargs="+", metavar="CAM",
+                   help="stereo: cameras to use (default: left right); the first two are the "
+                        "pair of dz and slope, the exact estimator uses all (e.g. left right "
+                        "vertical)")
     p.add_argument("--calibration", choices=["pinhole", "soloff", "exact"], default="pinhole",
                    help="stereo: mapping function from the target images (pinhole, soloff) or "
                         "the run's exact cameras (default pinhole)")
@@ -70,11 +79,14 @@ def run(args: argparse.Namespace) -> int:
     """Run ``fslab reconstruct``; returns the exit status."""
     result: ReconResult
     if args.method == "stereo":
+        from fslab.reconstruct.exact import ExactSettings
         from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
 
         st = StereoRunSettings(window_px=args.window, overlap=args.overlap,
                                n_passes=args.passes, estimator=args.estimator,
-                               calibration=args.calibration)
+                               calibration=args.calibration,
+                               cameras=tuple(args.cameras or ("left", "right")),
+                               exact=ExactSettings(fit_index=args.fit_index))
         result = reconstruct_stereo(args.run, st, progress=not args.quiet,
                                     figures=not args.no_figures)
     else:
@@ -117,5 +129,8 @@ def summary(result: ReconResult) -> list[str]:
             parts.append(f"PIV RMS {piv:.3f} px")
         if est.value("correlation_sign") == -1:
             parts.append("AMPLITUDE REVERSED")
+        if name == "exact" and result.diagnostics.get("exact_index_sigma"):
+            parts.append(f"index {result.diagnostics['exact_index']:.4f} +- "
+                         f"{result.diagnostics['exact_index_sigma']:.4f}")
         lines.append(head + ", ".join(parts))
     return lines

@@ -175,7 +175,7 @@ def test_failed_cases_reported_while_others_run(tiny: Any) -> None:
     fsss = by[("wave_ory_a10", "fsss", "-")]
     assert fsss["status"] == "ok" and math.isfinite(fsss["amplitude_error_rel_pct"])
     assert abs(fsss["amplitude_error_rel_pct"]) < 30 and fsss["correlation_sign"] == 1
-    for est in ("dz", "slope"):
+    for est in ("dz", "slope", "exact"):
         r = by[("flat_glass_10", "stereo", est)]
         assert r["status"] == "ok" and abs(r["mean_height_error_mm"]) < 1.0
     assert result.case_stats["flat_glass_10"]["peak_rss_mb"] > 0
@@ -194,7 +194,8 @@ def test_report_files_and_columns(tiny: Any) -> None:
     bad = [r for r in rows if r["case"] == "bad_index"]
     assert bad and all(r["status"] == "failed" and "stack.index" in r["error"] for r in bad)
     ok = [r for r in rows if r["status"] == "ok"]
-    assert len(ok) == 3 and all(float(r["rms_error_mm"]) >= 0 for r in ok)
+    # FS-SS of the wave; the three stereo estimators (dz, slope, exact) of the glass flat
+    assert len(ok) == 4 and all(float(r["rms_error_mm"]) >= 0 for r in ok)
     assert any("3.38 %" in r["thesis"] for r in rows if r["case"] == "wave_ory_a10")
     doc = json.loads(paths["json"].read_text())
     for key in ("schema", "suite", "command", "machine", "cases", "rows", "performance",

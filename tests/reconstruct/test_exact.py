@@ -1,0 +1,252 @@
+"""The exact refraction-stereo inversion: its spline, its forward model against the float64
+trace of the renderer, the solver on exact rays, and end to end on a rendered run where the
+first-order dz estimator reverses the wave."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fslab.reconstruct.exact import ExactSettings, Observations, Optics, SplineGrid, solve_surface
+from fslab.reconstruct.exact.forward import crossing, landing
+from fslab.render.surfaces import surface_from_config
+from fslab.render.trace import trace_rays
+from fslab.sections import CameraSetup, StackConfig
+
+# --------------------------------------------------------------------------- spline
+
+
+def test_spline_reproduces_a_cubic_with_its_slopes_and_curvatures() -> None:
+    grid = SplineGrid(x0_mm=-6.0, y0_mm=-5.0, dx_mm=0.7, dy_mm=0.9, nx=20, ny=14)
+    rng = np.random.default_rng(1)
+    x, y = rng.uniform(-4.5, 4.5, 400), rng.uniform(-3.5, 3.5, 400)
+
+    def f(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
+        return (1 + 0.3 * x - 0.2 * y + 0.05 * x * y + 0.02 * x**3 - 0.01 * y**3,
+                0.3 + 0.05 * y + 0.06 * x**2, -0.2 + 0.05 * x - 0.03 * y**2,
+                0.12 * x, np.full_like(x, 0.05), -0.06 * y)
+
+    xs, ys = np.meshgrid(np.linspace(-5.5, 5.5, 60), np.linspace(-4.5, 4.5, 50))
+    coef = grid.fit(xs, ys, f(xs, ys)[0], smoothing=0.0)
+    got = grid.evaluate(coef, x, y)
+    for g, want in zip(got, f(x, y), strict=True):  # cubic splines hold cubics exactly
+        np.testing.assert_allclose(g, want, atol=1e-8)
+    assert np.isnan(grid.evaluate(coef, np.array([20.0]), np.array([0.0]))[0]).all()
+
+
+# --------------------------------------------------------------------------- forward model
+
+
+def _rays(cams: dict, step_px: float = 4.0, margin_px: float = 8.0):
+    out = []
+    for k, cam in enumerate(cams.values()):
+        u = np.arange(margin_px, cam.width_px - margin_px, step_px)
+        uu, vv = np.meshgrid(u, u)
+        d = cam.ray_directions(uu.ravel(), vv.ravel())
+        out.append((k, np.broadcast_to(cam.centre_mm, d.shape).copy(), d))
+    return out
+
+
+@pytest.mark.parametrize("stack", [
+    StackConfig(kind="solid", index=1.49, footprint_mm=(200.0, 200.0)),
+    StackConfig(kind="tank", index=1.33, footprint_mm=(200.0, 200.0)),
+])
+def test_landing_matches_the_renderers_float64_trace(stack: StackConfig) -> None:
+    """Given the true crossing distance and slope, the inversion's forward model lands where
+    the renderer's independent Snell trace does (to round-off)."""
+    mean = 20.0 if stack.kind == "solid" else 18.0
+    surf = surface_from_config("cosine", mean_height_mm=mean, amplitude_mm=0.5,
+                               wavelength_mm=20.0, orientation_deg=30.0)
+    cams = CameraSetup(stereo_angles_deg=(-15.0, 15.0)).with_resolution(64).cameras()
+    optics = Optics(stack.index_above, stack.index, stack.base_z_mm, stack.layers_below())
+    for _, origin, direction in _rays(cams):
+        ref = trace_rays(origin, direction, surf, stack)
+        ok = np.isfinite(ref.landing_mm).all(axis=1)
+        s = ref.surface_mm[ok]
+        t = np.linalg.norm(s - origin[ok], axis=1)
+        slope = np.stack(surf.gradient(s[:, 0], s[:, 1]), axis=1)
+        land, good = landing(origin[ok], direction[ok], t, slope, optics)
+        assert good.all()
+        np.testing.assert_allclose(land, ref.landing_mm[ok], atol=1e-9)
+
+
+def test_crossing_finds_the_surface_along_each_ray() -> None:
+    grid = SplineGrid.covering(np.array([-60.0, 60.0]), np.array([-60.0, 60.0]), 2.0)
+    xs, ys = np.meshgrid(np.linspace(-60, 60, 121), np.linspace(-60, 60, 121))
+    coef = grid.fit(xs, ys, 10 + 0.3 * np.sin(xs / 4) + 0.1 * ys / 60)
+    cams = CameraSetup().with_resolution(32).cameras()
+    for _, origin, direction in _rays(cams, step_px=3.0, margin_px=2.0):
+        t0 = (origin[:, 2] - 10.0) / -direction[:, 2]
+        cr = crossing(origin, direction, grid, coef, t0)
+        assert cr.ok.all()
+        h = grid.evaluate(coef, cr.point[:, 0], cr.point[:, 1])[0]
+        np.testing.assert_allclose(cr.point[:, 2], h, atol=1e-9)
+
+
+# --------------------------------------------------------------------------- solver
+
+
+#: Pixel pitch giving 0.1 mm/px on the pattern at 1600 mm with f = 200 mm.
+_PITCH_UM = 0.1 / 7.0 * 1000.0
+
+
+def _observations(surf, stack: StackConfig, *, angles=(-10.0, 10.0), field_px: int = 256,
+                  step_px: float = 4.0) -> Observations:
+    """Exact rays of a 0.1 mm/px stereo pair, one every ``step_px``, from the renderer's trace."""
+    cams = CameraSetup(resolution_px=field_px, pixel_pitch_um=_PITCH_UM,
+                       stereo_angles_deg=angles).cameras(["left", "right"])
+    cam_ids, origins, dirs, targets = [], [], [], []
+    for k, origin, direction in _rays(cams, step_px=step_px):
+        ref = trace_rays(origin, direction, surf, stack)
+        ok = np.isfinite(ref.landing_mm).all(axis=1)
+        cam_ids.append(np.full(int(ok.sum()), k))
+        origins.append(origin[ok])
+        dirs.append(direction[ok])
+        targets.append(ref.landing_mm[ok])
+    n = sum(len(c) for c in cam_ids)
+    return Observations(camera=np.concatenate(cam_ids), origin=np.concatenate(origins),
+                        direction=np.concatenate(dirs), target_mm=np.concatenate(targets),
+                        names=tuple(cams), cell=np.arange(n))
+
+
+#: A deep OrX wave (h_p / lambda = 1): the first-order dz estimator reverses it 20-fold.
+_ORX = {"mean_height_mm": 10.0, "amplitude_mm": 0.3, "wavelength_mm": 10.0,
+        "orientation_deg": 0.0}
+_SOLID = StackConfig(kind="solid", index=1.49, footprint_mm=(300.0, 300.0))
+
+
+@pytest.fixture(scope="module")
+def orx_rays() -> Observations:
+    return _observations(surface_from_config("cosine", **_ORX), _SOLID)
+
+
+def _grid() -> SplineGrid:
+    """Knots every 1 mm (10 per wavelength) over the 25.6 mm field."""
+    return SplineGrid.covering(np.array([-12.0, 12.0]), np.array([-12.0, 12.0]), 1.0)
+
+
+def _errors(sol, surf) -> tuple[float, float]:
+    x = np.linspace(-10, 10, 81)
+    xx, yy = np.meshgrid(x, x)
+    err = sol.height(xx, yy) - surf.height_mm(xx, yy)
+    return float(np.sqrt(np.nanmean(err**2))), float(np.nanmean(err))
+
+
+def test_exact_rays_give_the_reversed_wave_back_from_any_start(orx_rays: Observations) -> None:
+    surf = surface_from_config("cosine", **_ORX)
+    grid = _grid()
+    optics = Optics(1.0, 1.49)
+    flat = solve_surface(orx_rays, grid, np.full(grid.size, 9.0), optics)
+    xs, ys = np.meshgrid(np.linspace(-14, 14, 57), np.linspace(-14, 14, 57))
+    tilted = grid.fit(xs, ys, 10.5 + 0.02 * xs)  # a wrong, tilted start
+    other = solve_surface(orx_rays, grid, tilted, optics)
+    for sol in (flat, other):
+        rms, mean = _errors(sol, surf)
+        # the spline (10 knots per wavelength) represents the wave to ~3e-4 of its amplitude:
+        # 0.1 um; 1 um bounds it with the rays' own discretisation
+        assert sol.converged and rms < 1e-3 and abs(mean) < 1e-3, (rms, mean)
+    x = np.linspace(-10, 10, 81)
+    diff = flat.height(*np.meshgrid(x, x)) - other.height(*np.meshgrid(x, x))
+    assert np.nanmax(np.abs(diff)) < 1e-4  # the start does not matter
+
+
+def test_the_index_comes_out_of_a_wave_with_slopes_in_the_camera_plane(
+        orx_rays: Observations) -> None:
+    grid = _grid()
+    sol = solve_surface(orx_rays, grid, np.full(grid.size, 9.5), Optics(1.0, 1.45),
+                        ExactSettings(fit_index=True))
+    assert abs(sol.index_liquid - 1.49) < 1e-4
+    assert abs(sol.index_level_correlation) < 0.95
+    assert _errors(sol, surface_from_config("cosine", **_ORX))[0] < 1e-3
+
+
+def test_a_flat_surface_cannot_separate_index_and_depth() -> None:
+    """To first order a flat slab shifts the pattern by h (1 - 1/n) only: the fit says so."""
+    surf = surface_from_config("flat", height_mm=10.0)
+    obs = _observations(surf, _SOLID, field_px=128)
+    grid = _grid()
+    sol = solve_surface(obs, grid, np.full(grid.size, 10.0), Optics(1.0, 1.49),
+                        ExactSettings(fit_index=True, max_iter=10))
+    assert abs(sol.index_level_correlation) > 0.95
+
+
+# --------------------------------------------------------------------------- end to end
+
+
+@pytest.fixture(scope="module")
+def reversed_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """256 px at 0.1 mm/px, the deep OrX wave, stereo pair and vertical camera."""
+    from fslab.render.run import render_run
+    from fslab.render.scene import scene_from_dict
+    from tests.render._scenes import small_scene_dict
+
+    d = small_scene_dict({"kind": "cosine", **_ORX}, resolution=256, index=1.49, spp=4)
+    d["cameras"]["pixel_pitch_um"] = 0.1 / 7.0 * 1000.0
+    d["calibration"] = {"size_mm": [40.0, 40.0], "rows": 9, "cols": 9, "pitch_mm": 2.5,
+                        "dot_diameter_mm": 0.7}
+    out = tmp_path_factory.mktemp("exact") / "run"
+    render_run(scene_from_dict(d), out, images=["calib_z0", "calib_z1", "reference",
+                                                "measurement"],
+               progress=False, check_mesh=False, previews=False)
+    return out
+
+
+def test_exact_is_right_where_dz_reverses(reversed_run: Path) -> None:
+    from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
+
+    res = reconstruct_stereo(reversed_run, StereoRunSettings(window_px=(24, 24),
+                                                             estimator="all"),
+                             progress=False, figures=True)
+    dz, exact = res.estimators["dz"], res.estimators["exact"]
+    assert dz.value("correlation_sign") == -1  # dz reverses this wave
+    assert exact.value("correlation_sign") == 1
+    # 24 px windows average over a quarter wavelength (measured +0.46 %, -0.20 %, +0.03 %)
+    assert abs(exact.value("amplitude_error_rel_pct")) < 1.0
+    assert abs(exact.value("wavelength_error_rel_pct")) < 0.4
+    assert abs(exact.value("mean_height_error_rel_pct")) < 0.1
+    maps = (reversed_run / "recon" / "stereo")
+    from fslab.rundir import HeightMaps, VectorField
+
+    hm = HeightMaps.read(maps)
+    assert {"dz", "slope", "exact"} <= set(hm.elevation_mm)
+    assert np.nanmedian(hm.fields["exact_sigma_mm"]) > 0
+    assert VectorField.read(maps, "left").fields["exact_residual_mm"].shape[-1] == 2
+    assert (maps / "height_error_exact.png").is_file()
+    assert res.seconds["exact"] > 0 and res.diagnostics["exact_converged"]
+
+
+def test_a_third_camera_adds_its_rays(reversed_run: Path) -> None:
+    from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
+
+    two = reconstruct_stereo(reversed_run, StereoRunSettings(window_px=(24, 24),
+                                                             estimator="exact"),
+                             progress=False, figures=False)
+    three = reconstruct_stereo(reversed_run, StereoRunSettings(
+        window_px=(24, 24), estimator="exact", cameras=("left", "right", "vertical")),
+        progress=False, figures=False)
+    assert three.diagnostics["exact_rays"] > 1.4 * two.diagnostics["exact_rays"]
+    assert set(three.piv_interior) == {"left", "right", "vertical"}
+    assert abs(three.estimators["exact"].value("amplitude_error_rel_pct")) < 1.0
+
+
+def test_cli_fits_an_unknown_index(reversed_run: Path, tmp_path: Path,
+                                   capsys: pytest.CaptureFixture[str]) -> None:
+    from fslab.cli import main
+    from fslab.rundir import load_run
+
+    run = tmp_path / "run"
+    shutil.copytree(reversed_run, run, ignore=shutil.ignore_patterns("recon"))
+    manifest = json.loads((run / "manifest.json").read_text())
+    manifest["scene"]["stack"]["index"] = 1.46  # the nominal index is wrong by 0.03
+    (run / "manifest.json").write_text(json.dumps(manifest))
+    assert main(["reconstruct", str(run), "--method", "stereo", "--estimator", "exact",
+                 "--fit-index", "--window", "24x24", "-q", "--no-figures"]) == 0
+    out = capsys.readouterr().out
+    assert "stereo/exact" in out and "index 1.4" in out
+    res = load_run(run).result("stereo")
+    assert abs(res.diagnostics["exact_index"] - 1.49) < 0.005
+    assert not any("trades off" in w for w in res.warnings)
