@@ -58,7 +58,8 @@ __all__ = ["make_study", "orientation_figure", "reversal_map_figure", "setup_fig
 FloatArray = NDArray[np.float64]
 Row = dict[str, Any]
 _COLORS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02", "#a6761d")
-_LABELS = {("fsss", "-"): "FS-SS", ("stereo", "dz"): "stereo dz", ("stereo", "slope"):
+_LABELS = {("fsss", "-"): "FS-SS", ("stereo", "dz"): "stereo dz", ("stereo", "exact"):
+           "stereo exact", ("stereo", "slope"):
            "stereo slope"}
 
 
@@ -149,7 +150,7 @@ def reversal_map_figure(rows: Sequence[Row], scene: SceneRecord, out_png: Path
 
     lam, amp, n2, dist = _wave(scene)
     data: dict[str, dict[float, list[tuple[float, float]]]] = {}
-    for est in ("dz", "slope"):
+    for est in ("dz", "slope", "exact"):
         per: dict[float, list[tuple[float, float]]] = {}
         for r in _ok(rows, "stereo", est):
             hp = float(_value(r, "interface.mean_height_mm", scene))
@@ -176,6 +177,9 @@ def reversal_map_figure(rows: Sequence[Row], scene: SceneRecord, out_png: Path
             if a in data[est]:
                 q, g = zip(*data[est][a], strict=True)
                 ax.plot(q, g, "o", color=c, ms=4.5, label=f"α = {a:g}°")
+            if est == "slope" and a in data["exact"]:
+                q, g = zip(*data["exact"][a], strict=True)
+                ax.plot(q, g, "^", color=c, ms=4.5, mfc="none")
         ax.axhline(0.0, color="k", lw=0.6)
         ax.axhline(1.0, color="0.6", lw=0.6, ls=":")
         ax.set_xlabel("h_p / λ")
@@ -184,9 +188,13 @@ def reversal_map_figure(rows: Sequence[Row], scene: SceneRecord, out_png: Path
             ax.set_yscale("symlog", linthresh=1.0)
             ax.set_title("stereo dz estimator (eq. 4.6 inverted), OrX")
         else:
-            ax.set_title("stereo slope estimator (registered), OrX")
-            lo = min(0.8, float(np.nanmin([g for v in data[est].values() for _, g in v])) - 0.02)
-            ax.set_ylim(lo, 1.1)
+            shown = [g for e in ("slope", "exact") for v in data[e].values() for _, g in v]
+            if data["exact"]:
+                ax.set_title("stereo slope (registered, dots) and exact (triangles), OrX")
+                ax.plot([], [], "k^", mfc="none", label="exact estimator (expect 1)")
+            else:
+                ax.set_title("stereo slope estimator (registered), OrX")
+            ax.set_ylim(min(0.8, float(np.nanmin(shown)) - 0.02), 1.1)
         ax.plot([], [], "k-", lw=1.4, label="exact 2-D ray model")
         ax.plot([], [], "k--", lw=1.0, label="first-order transfer")
         ax.legend(fontsize=8, loc="lower left" if est == "dz" else "lower right")
@@ -248,6 +256,13 @@ def reversal_map_figure(rows: Sequence[Row], scene: SceneRecord, out_png: Path
             lines.append(f"- {est}, where |exact| >= 1: measured / exact median "
                          f"{np.median(values):.3f} (min {min(values):.3f}, max "
                          f"{max(values):.3f}, {len(values)} cases).")
+    exact_ratios = [g for v in data["exact"].values() for _, g in v]
+    if exact_ratios:
+        inside = sum(0.98 <= g <= 1.02 for g in exact_ratios)
+        lines.append(f"- exact estimator: amplitude ratio median {np.median(exact_ratios):.4f} "
+                     f"(min {min(exact_ratios):.4f}, max {max(exact_ratios):.4f}); within "
+                     f"0.98-1.02 in {inside} of {len(exact_ratios)} cases. It does not reverse: "
+                     "it inverts the refraction instead of linearising it.")
     return lines
 
 
@@ -325,10 +340,14 @@ def orientation_figure(rows: Sequence[Row], scene: SceneRecord, out_png: Path
     depths = sorted({float(_value(r, "interface.mean_height_mm", scene))
                      for m, e in methods for r in _ok(rows, m, e)})
     alpha = _alpha(_ok(rows, *methods[0])[0], scene)
-    fig = _new_figure(14.0, 9.5)
-    axes = fig.subplots(2, 2)
+    exact = ("stereo", "exact") in methods
+    fig = _new_figure(20.0 if exact else 14.0, 9.5)
+    axes = fig.subplots(2, 3 if exact else 2)
     panels = {("stereo", "dz"): axes[0, 0], ("stereo", "slope"): axes[0, 1],
               ("fsss", "-"): axes[1, 0]}
+    if exact:
+        panels[("stereo", "exact")] = axes[0, 2]
+        axes[1, 2].set_visible(False)
     th_fine = np.linspace(0.0, 90.0, 46)
     lines = ["| method | h_p/λ | ratio at 0° (OrX) | 45° | 90° (OrY) | RMS error / A at 0° | "
              "at 90° |", "|---|---|---|---|---|---|---|"]
@@ -346,12 +365,13 @@ def orientation_figure(rows: Sequence[Row], scene: SceneRecord, out_png: Path
                 continue
             th, g, e = (np.asarray(v) for v in zip(*pts, strict=True))
             ax.plot(th, g, "o", color=c, ms=5, label=f"h_p/λ = {hp / lam:.2f}")
-            if key[0] == "stereo":
+            if key[0] == "stereo" and key[1] != "exact":
                 fo, ex = _orientation_models(key[1], th_fine, hp, lam, amp, alpha, n2, dist)
                 ax.plot(th_fine, ex, "-", color=c, lw=1.3)
                 ax.plot(th_fine, fo, "--", color=c, lw=0.9)
-            axes[1, 1].plot(th, e, ("o-", "s--", "^:")[list(panels).index(key)], color=c, ms=4,
-                            lw=0.9, label=f"{_LABELS[key]}, h_p/λ = {hp / lam:.2f}")
+            axes[1, 1].plot(th, e, ("o-", "s--", "^:", "d-.")[list(panels).index(key)],
+                            color=c, ms=4, lw=0.9,
+                            label=f"{_LABELS[key]}, h_p/λ = {hp / lam:.2f}")
 
             def at(t: float, arr: FloatArray, th: FloatArray = th) -> str:
                 k = np.flatnonzero(np.isclose(th, t))
@@ -361,7 +381,7 @@ def orientation_figure(rows: Sequence[Row], scene: SceneRecord, out_png: Path
                          f"{at(90, g)} | {at(0, e).lstrip('+')} | {at(90, e).lstrip('+')} |")
         ax.axhline(1.0, color="0.6", lw=0.6, ls=":")
         ax.axhline(0.0, color="k", lw=0.6)
-        if key[0] == "stereo":
+        if key[0] == "stereo" and key[1] != "exact":
             ax.plot([], [], "k-", label="exact 2-D (projected λ/cos θ)")
             ax.plot([], [], "k--", label="first order, κ cos θ")
         if key == ("stereo", "dz"):

@@ -5,6 +5,8 @@ Used by the scores of :mod:`fslab.reconstruct.metrics`.  Conventions:
 * Sinusoid: h(s) = mean + A cos(2π s / λ + φ), A ≥ 0, φ in (−π, π].
 * Circular wave: h = mean + A cos(2π r / λ + φ), r the distance to the
   centre (x_c, y_c).
+* Plane wave: h = mean + A cos(2π (x cos θ + y sin θ) / λ + φ), θ the
+  direction of the wave vector (0: crests parallel to y), in [0°, 180°).
 
 >>> import numpy as np
 >>> s = np.linspace(0.0, 60.0, 121)
@@ -26,8 +28,10 @@ from fslab import validate as v
 
 __all__ = [
     "CircularWaveFit",
+    "PlaneWaveFit",
     "SinusoidFit",
     "fit_circular_wave",
+    "fit_plane_wave",
     "fit_sinusoid",
 ]
 
@@ -93,6 +97,31 @@ class CircularWaveFit:
     phase_rad: float
     center_x_mm: float
     center_y_mm: float
+    rms_residual_mm: float
+    n_points: int
+
+
+@dataclass(frozen=True)
+class PlaneWaveFit:
+    """Least-squares plane wave h = mean + A cos(2π (x cos θ + y sin θ)/λ + φ).
+
+    Attributes
+    ----------
+    mean_mm, amplitude_mm, wavelength_mm : float
+        mm; amplitude ≥ 0, wavelength > 0.
+    orientation_deg : float
+        θ, the direction of the wave vector, deg in [0, 180).
+    phase_rad : float
+        φ at the origin, rad.
+    rms_residual_mm : float
+    n_points : int
+    """
+
+    mean_mm: float
+    amplitude_mm: float
+    wavelength_mm: float
+    orientation_deg: float
+    phase_rad: float
     rms_residual_mm: float
     n_points: int
 
@@ -298,3 +327,110 @@ def fit_circular_wave(
         rms,
         int(hv.size),
     )
+
+
+def _seed_wavevector(x: FloatArray, y: FloatArray, h: FloatArray) -> tuple[float, float]:
+    """Wave vector (k_x, k_y) of the 2-D FFT peak of the NaN-filled, windowed map."""
+    hz = np.where(np.isfinite(h), h - np.nanmean(h), 0.0)
+    hz = hz * np.outer(np.hanning(h.shape[0]), np.hanning(h.shape[1]))
+    dx = float(np.mean(np.diff(x)))
+    dy = float(np.mean(np.diff(y)))
+    pad = (8 * max(h.shape[0], 32), 8 * max(h.shape[1], 32))
+    spec = np.abs(np.fft.rfft2(hz, pad))
+    fy = np.fft.fftfreq(pad[0], d=dy)
+    fx = np.fft.rfftfreq(pad[1], d=dx)
+    # Ignore wavelengths longer than twice the record (no usable period).
+    span = min(abs(x[-1] - x[0]), abs(y[-1] - y[0]))
+    spec[np.hypot(*np.meshgrid(fx, fy)) < 0.5 / span] = 0.0
+    i, j = np.unravel_index(int(np.argmax(spec)), spec.shape)
+    return float(2 * np.pi * fx[j]), float(2 * np.pi * fy[i])
+
+
+def fit_plane_wave(
+    x_mm: ArrayLike,
+    y_mm: ArrayLike,
+    h_mm: ArrayLike,
+    *,
+    wavelength_guess_mm: float | None = None,
+    orientation_guess_deg: float | None = None,
+) -> PlaneWaveFit:
+    """Fit a plane wave h = mean + A cos(2π (x cos θ + y sin θ)/λ + φ) to a height map.
+
+    The score of a cosine wave at an oblique orientation: a section or a mean
+    profile along x or y sees the projected wavelength, and a mean over
+    sections at different phases averages the wave away.
+
+    Parameters
+    ----------
+    x_mm : array_like, shape (nx,)
+    y_mm : array_like, shape (ny,)
+        Uniform node axes, mm.
+    h_mm : array_like, shape (ny, nx)
+        Heights, mm; NaNs are ignored.
+    wavelength_guess_mm, orientation_guess_deg : float, optional
+        Starting wave; both or neither (default: the 2-D FFT peak of the map).
+
+    Returns
+    -------
+    PlaneWaveFit
+
+    Raises
+    ------
+    ValueError
+        Fewer than 8 finite nodes, mismatched shapes, or only one of the guesses.
+
+    Examples
+    --------
+    >>> x = np.linspace(-30.0, 30.0, 61); y = np.linspace(-20.0, 20.0, 41)
+    >>> xx, yy = np.meshgrid(x, y)
+    >>> h = 5.0 + 0.2 * np.cos(2 * np.pi * (xx + yy) / np.sqrt(2) / 12.0 + 1.0)
+    >>> f = fit_plane_wave(x, y, h)
+    >>> round(f.amplitude_mm, 9), round(f.wavelength_mm, 9), round(f.orientation_deg, 6)
+    (0.2, 12.0, 45.0)
+    """
+    h = np.asarray(h_mm, dtype=np.float64)
+    x = np.asarray(x_mm, dtype=np.float64)
+    y = np.asarray(y_mm, dtype=np.float64)
+    if h.ndim != 2 or x.shape != (h.shape[1],) or y.shape != (h.shape[0],):
+        raise ValueError(
+            f"x_mm {x.shape}, y_mm {y.shape}, h_mm {h.shape}: need x (nx,), y (ny,), h (ny, nx)"
+        )
+    if (wavelength_guess_mm is None) != (orientation_guess_deg is None):
+        raise ValueError("fit_plane_wave: give both wavelength_guess_mm and "
+                         "orientation_guess_deg, or neither")
+    xx, yy = np.meshgrid(x, y)
+    ok = np.isfinite(h)
+    if int(ok.sum()) < 8:
+        raise ValueError(f"fit_plane_wave: {int(ok.sum())} finite samples, need at least 8")
+    if wavelength_guess_mm is None or orientation_guess_deg is None:
+        kx0, ky0 = _seed_wavevector(x, y, h)
+    else:
+        lam = v.real("wavelength_guess_mm", wavelength_guess_mm, unit="mm", gt=0)
+        th = math.radians(v.real("orientation_guess_deg", orientation_guess_deg, unit="deg"))
+        kx0, ky0 = 2 * np.pi / lam * math.cos(th), 2 * np.pi / lam * math.sin(th)
+    # centre the coordinates for conditioning; the phase is moved back to the origin below
+    x_ref, y_ref = float(xx[ok].mean()), float(yy[ok].mean())
+    xc, yc, hv = xx[ok] - x_ref, yy[ok] - y_ref, h[ok]
+
+    def design(kx: float, ky: float) -> FloatArray:
+        ph = kx * xc + ky * yc
+        return np.column_stack([np.ones_like(ph), np.cos(ph), np.sin(ph)])
+
+    coef0 = np.linalg.lstsq(design(kx0, ky0), hv, rcond=None)[0]
+
+    def resid(p: FloatArray) -> FloatArray:
+        ph = p[3] * xc + p[4] * yc
+        return np.asarray(p[0] + p[1] * np.cos(ph) + p[2] * np.sin(ph) - hv, dtype=np.float64)
+
+    sol = least_squares(resid, np.array([*coef0, kx0, ky0]), method="lm", xtol=1e-14,
+                        ftol=1e-14, gtol=1e-14)
+    mean, a, b, kx, ky = (float(q) for q in sol.x)
+    theta = math.atan2(ky, kx)
+    if not 0.0 <= theta < math.pi:  # the same wave with k -> -k, phi -> -phi
+        kx, ky, b = -kx, -ky, -b
+        theta = math.atan2(ky, kx) % math.pi
+    kappa = math.hypot(kx, ky)
+    phase = _wrap(-math.atan2(b, a) - (kx * x_ref + ky * y_ref))
+    rms = float(np.sqrt(np.mean(resid(sol.x) ** 2)))
+    return PlaneWaveFit(mean, math.hypot(a, b), 2 * np.pi / kappa, math.degrees(theta), phase,
+                        rms, int(hv.size))

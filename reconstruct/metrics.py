@@ -31,15 +31,24 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fslab.reconstruct.fits import CircularWaveFit, SinusoidFit, fit_circular_wave, fit_sinusoid
+from fslab.reconstruct.fits import (
+    CircularWaveFit,
+    PlaneWaveFit,
+    SinusoidFit,
+    fit_circular_wave,
+    fit_plane_wave,
+    fit_sinusoid,
+)
 
 __all__ = [
     "CircularWaveFit",
     "Metrics",
+    "PlaneWaveFit",
     "ProfileMetrics",
     "Sections",
     "SinusoidFit",
     "fit_circular_wave",
+    "fit_plane_wave",
     "fit_sinusoid",
     "score",
     "sections",
@@ -211,7 +220,8 @@ class Metrics:
     amplitude_true_mm, amplitude_rec_mm, amplitude_error_mm, amplitude_error_rel_pct : float or None
         From the main fit: the mean profile along the wave for ``"cosine"``
         (meanY0 for an OrX wave, meanX0 for OrY), the 2-D fit for
-        ``"circular"``; None for ``"none"``.  ``amplitude_rec_mm`` is signed
+        ``"circular"`` and for an oblique ``"cosine"`` (see :func:`score`);
+        None for ``"none"``.  ``amplitude_rec_mm`` is signed
         by the correlation.
     wavelength_true_mm, wavelength_rec_mm : float or None
     wavelength_error_mm, wavelength_error_rel_pct : float or None
@@ -223,6 +233,8 @@ class Metrics:
         direction (Y0, meanY0 for OrX; X0, meanX0 for OrY).
     circular_true, circular_rec : CircularWaveFit or None
         For ``"circular"``.
+    plane_true, plane_rec : PlaneWaveFit or None
+        For an oblique ``"cosine"`` wave (main profile ``"2d"``).
     """
 
     wave: str
@@ -248,6 +260,8 @@ class Metrics:
     profiles: tuple[ProfileMetrics, ...] = ()
     circular_true: CircularWaveFit | None = None
     circular_rec: CircularWaveFit | None = None
+    plane_true: PlaneWaveFit | None = None
+    plane_rec: PlaneWaveFit | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (JSON-ready: NaN becomes None)."""
@@ -266,6 +280,12 @@ def _clean(obj: Any) -> Any:
     if isinstance(obj, np.integer):
         return int(obj)
     return obj
+
+
+# A cosine wave is scored on its mean profile along x or y when that profile keeps at
+# least this share of the truth's variance (amplitude attenuated by at most 1/sqrt(2));
+# an OrX or OrY wave keeps all of it, one 10 deg off an axis over three wavelengths 37 %.
+_ALIGNED_VARIANCE_SHARE = 0.5
 
 
 def _profile_metrics(
@@ -326,7 +346,11 @@ def score(
     wave : {"none", "cosine", "circular"}
         ``"cosine"``: a plane wave; the direction is the axis along which the
         true mean profiles vary most (meanY0 → along x, OrX; meanX0 → along
-        y, OrY), and the section and mean profile along it are fitted.
+        y, OrY), and the section and mean profile along it are fitted.  When
+        that mean profile keeps less than half the variance of the truth
+        (an oblique wave, whose sections are averaged at different phases),
+        the main amplitude and wavelength come from 2-D plane-wave fits
+        (:func:`~fslab.reconstruct.fits.fit_plane_wave`) instead.
         ``"circular"``: 2-D circular-wave fits of both maps.
     wavelength_guess_mm : float, optional
         Seed for the fits of the truth.
@@ -402,7 +426,8 @@ def score(
             circular_rec=cr,
         )
     st, sr = sections(true_m, x, y), sections(rec_m, x, y)
-    along_x = float(np.nanvar(st.mean_y0_mm)) >= float(np.nanvar(st.mean_x0_mm))
+    var_y0, var_x0 = float(np.nanvar(st.mean_y0_mm)), float(np.nanvar(st.mean_x0_mm))
+    along_x = var_y0 >= var_x0
     if along_x:
         pairs = [("Y0", st.y0_mm, sr.y0_mm), ("meanY0", st.mean_y0_mm, sr.mean_y0_mm)]
         s_axis, axis = x, "x"
@@ -412,20 +437,43 @@ def score(
     profiles = tuple(
         _profile_metrics(name, axis, s_axis, t, r, wavelength_guess_mm) for name, t, r in pairs
     )
-    main = profiles[1]
+    if max(var_y0, var_x0) >= _ALIGNED_VARIANCE_SHARE * float(np.var(true[sel])):
+        main = profiles[1]
+        return Metrics(
+            **base,
+            amplitude_true_mm=main.amplitude_true_mm,
+            amplitude_rec_mm=main.amplitude_rec_mm,
+            amplitude_error_mm=main.amplitude_error_mm,
+            amplitude_error_rel_pct=main.amplitude_error_rel_pct,
+            wavelength_true_mm=main.wavelength_true_mm,
+            wavelength_rec_mm=main.wavelength_rec_mm,
+            wavelength_error_mm=main.wavelength_error_mm,
+            wavelength_error_rel_pct=main.wavelength_error_rel_pct,
+            main_profile=main.name,
+            profiles=profiles,
+        )
+    # Oblique wave: a mean over sections at different phases averages it away, so the
+    # main amplitude and wavelength come from 2-D plane-wave fits of both maps.
+    pt = fit_plane_wave(x, y, true_m)
+    pr = fit_plane_wave(x, y, rec_m, wavelength_guess_mm=pt.wavelength_mm,
+                        orientation_guess_deg=pt.orientation_deg)
+    a_rec = (-1.0 if corr < 0 else 1.0) * pr.amplitude_mm
     return Metrics(
         **base,
-        amplitude_true_mm=main.amplitude_true_mm,
-        amplitude_rec_mm=main.amplitude_rec_mm,
-        amplitude_error_mm=main.amplitude_error_mm,
-        amplitude_error_rel_pct=main.amplitude_error_rel_pct,
-        wavelength_true_mm=main.wavelength_true_mm,
-        wavelength_rec_mm=main.wavelength_rec_mm,
-        wavelength_error_mm=main.wavelength_error_mm,
-        wavelength_error_rel_pct=main.wavelength_error_rel_pct,
-        main_profile=main.name,
+        amplitude_true_mm=pt.amplitude_mm,
+        amplitude_rec_mm=a_rec,
+        amplitude_error_mm=a_rec - pt.amplitude_mm,
+        amplitude_error_rel_pct=_pct(a_rec - pt.amplitude_mm, pt.amplitude_mm),
+        wavelength_true_mm=pt.wavelength_mm,
+        wavelength_rec_mm=pr.wavelength_mm,
+        wavelength_error_mm=pr.wavelength_mm - pt.wavelength_mm,
+        wavelength_error_rel_pct=_pct(pr.wavelength_mm - pt.wavelength_mm, pt.wavelength_mm),
+        main_profile="2d",
         profiles=profiles,
+        plane_true=pt,
+        plane_rec=pr,
     )
+
 
 
 # --------------------------------------------------------------------------------------

@@ -68,8 +68,8 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 _DESCRIPTION = (
     "Render (or reuse) every case of a benchmark suite, run each method that applies (FS-SS; "
-    "Stereo-PIV-SS with the dz and slope estimators), score it against the exact surface and "
-    "write DIR/report.md, DIR/report.html (self-contained), DIR/results.json and "
+    "Stereo-PIV-SS with the dz, slope and exact estimators), score it against the exact "
+    "surface and write DIR/report.md, DIR/report.html (self-contained), DIR/results.json and "
     "DIR/results.csv, with the thesis's numbers beside ours, figures, a performance section "
     "(render, PIV vs OpenPIV, end to end, memory) and, with --check, the regression check. A "
     "case that fails to render or reconstruct is reported as failed with its reason; the "

@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 
 from fslab.reconstruct.figures import plot_height_and_error, plot_profiles
-from fslab.reconstruct.metrics import fit_circular_wave, fit_sinusoid, score, sections
+from fslab.reconstruct.metrics import (
+    fit_circular_wave,
+    fit_plane_wave,
+    fit_sinusoid,
+    score,
+    sections,
+)
 
 X = np.arange(-50.0, 50.0, 1.0) + 0.5
 Y = np.arange(-10.0, 10.0, 1.0) + 0.5
@@ -138,6 +144,47 @@ def test_fit_circular_wave(rng: np.random.Generator) -> None:
     m = score(h, 10.0 + 0.5 * np.cos(2 * np.pi * r / 20.0 + 0.4), x, y, wave="circular")
     assert m.main_profile == "2d"
     assert m.amplitude_error_rel_pct is not None and abs(m.amplitude_error_rel_pct) < 0.5
+
+
+def test_fit_plane_wave_oblique_with_noise_and_nan(rng: np.random.Generator) -> None:
+    x = np.linspace(-40, 40, 81)
+    y = np.linspace(-30, 30, 61)
+    xx, yy = np.meshgrid(x, y)
+    th = math.radians(120.0)
+    phase = 2 * np.pi * (xx * math.cos(th) + yy * math.sin(th)) / 14.0 - 2.5
+    sigma = 0.01
+    h = 3.0 + 0.4 * np.cos(phase) + rng.normal(0, sigma, xx.shape)
+    h[:, :12] = np.nan
+    fit = fit_plane_wave(x, y, h)
+    n = int(np.isfinite(h).sum())
+    assert fit.n_points == n
+    # ~5 standard errors of the amplitude, sigma sqrt(2/N); wavelength and angle far tighter
+    assert fit.amplitude_mm == pytest.approx(0.4, abs=5 * sigma * math.sqrt(2 / n))
+    assert fit.wavelength_mm == pytest.approx(14.0, rel=1e-3)
+    assert fit.orientation_deg == pytest.approx(120.0, abs=0.05)
+    assert math.remainder(fit.phase_rad + 2.5, 2 * math.pi) == pytest.approx(0.0, abs=0.02)
+    assert fit.rms_residual_mm == pytest.approx(sigma, rel=0.15)
+    with pytest.raises(ValueError, match="both"):
+        fit_plane_wave(x, y, h, wavelength_guess_mm=14.0)
+
+
+def test_score_oblique_cosine_uses_the_plane_wave_fit() -> None:
+    x = np.linspace(-50, 50, 101)
+    y = np.linspace(-40, 40, 81)
+    xx, yy = np.meshgrid(x, y)
+    s45 = (xx + yy) / math.sqrt(2)
+    true = 20.0 + 0.5 * np.cos(2 * np.pi * s45 / 20.0)
+    rec = 20.0 + 0.515 * np.cos(2 * np.pi * s45 / 20.2)
+    m = score(rec, true, x, y, wave="cosine")
+    # meanY0 of a 45 deg wave averages about 4 projected wavelengths: almost nothing is left
+    assert m.main_profile == "2d"
+    assert m.plane_true is not None and m.plane_rec is not None
+    assert m.plane_true.orientation_deg == pytest.approx(45.0, abs=1e-6)
+    assert m.amplitude_true_mm == pytest.approx(0.5, rel=1e-9)
+    assert m.wavelength_error_rel_pct == pytest.approx(1.0, rel=1e-3)
+    assert m.amplitude_error_rel_pct == pytest.approx(3.0, rel=1e-3)
+    assert len(m.profiles) == 2  # the section and mean profile are still reported
+    json.dumps(m.to_dict())
 
 
 def test_figures_write_png(tmp_path: Path) -> None:
