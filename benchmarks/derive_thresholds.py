@@ -44,6 +44,7 @@ PLAN: dict[str, dict[str, tuple[str, ...]]] = {
     "flat": {
         "stereo/dz": ("mean_height_error_mm", "rms_error_mm"),
         "stereo/slope": ("mean_height_error_mm", "rms_error_mm"),
+        "stereo/exact": ("mean_height_error_mm", "rms_error_mm"),
     },
     "ory": {
         "fsss": ("amplitude_error_rel_pct", "wavelength_error_rel_pct",
@@ -52,6 +53,8 @@ PLAN: dict[str, dict[str, tuple[str, ...]]] = {
                       "corr"),
         "stereo/slope": ("amplitude_error_rel_pct", "wavelength_error_rel_pct", "rms_error_mm",
                          "corr"),
+        "stereo/exact": ("amplitude_error_rel_pct", "wavelength_error_rel_pct",
+                         "mean_height_error_rel_pct", "rms_error_mm", "corr"),
     },
     "orx": {
         "fsss": ("amplitude_error_rel_pct", "wavelength_error_rel_pct",
@@ -60,17 +63,28 @@ PLAN: dict[str, dict[str, tuple[str, ...]]] = {
         "stereo/dz": ("wavelength_error_rel_pct", "mean_height_error_rel_pct"),
         "stereo/slope": ("amplitude_error_rel_pct", "wavelength_error_rel_pct", "rms_error_mm",
                          "corr"),
+        "stereo/exact": ("amplitude_error_rel_pct", "wavelength_error_rel_pct",
+                         "mean_height_error_rel_pct", "rms_error_mm", "corr"),
+    },
+    "oblique": {
+        # the dz estimator is no estimator here (the OrX part of the wave reverses)
+        "stereo/slope": ("amplitude_error_rel_pct", "wavelength_error_rel_pct", "corr"),
+        "stereo/exact": ("amplitude_error_rel_pct", "wavelength_error_rel_pct",
+                         "mean_height_error_rel_pct", "rms_error_mm", "corr"),
     },
     "lens": {
         "fsss": ("rms_error_mm", "max_abs_error_mm"),
         "stereo/dz": ("rms_error_mm", "max_abs_error_mm"),
         "stereo/slope": ("rms_error_mm", "max_abs_error_mm"),
+        "stereo/exact": ("rms_error_mm", "max_abs_error_mm"),
     },
     "circular": {
         "fsss": ("amplitude_error_rel_pct", "wavelength_error_rel_pct", "rms_error_mm", "corr"),
         "stereo/dz": ("mean_height_error_rel_pct",),
         "stereo/slope": ("amplitude_error_rel_pct", "wavelength_error_rel_pct", "rms_error_mm",
                          "corr"),
+        "stereo/exact": ("amplitude_error_rel_pct", "wavelength_error_rel_pct",
+                         "mean_height_error_rel_pct", "rms_error_mm", "corr"),
     },
     "tank": {
         "fsss": ("amplitude_error_rel_pct", "wavelength_error_rel_pct",
@@ -78,6 +92,8 @@ PLAN: dict[str, dict[str, tuple[str, ...]]] = {
         # dz: the ripple's amplitude is reversed like OrX (thesis fig. 5.15): only its level
         "stereo/dz": ("mean_height_error_rel_pct",),
         "stereo/slope": ("amplitude_error_rel_pct", "wavelength_error_rel_pct",
+                         "mean_height_error_rel_pct", "rms_error_mm", "corr"),
+        "stereo/exact": ("amplitude_error_rel_pct", "wavelength_error_rel_pct",
                          "mean_height_error_rel_pct", "rms_error_mm", "corr"),
     },
 }
@@ -140,7 +156,7 @@ def round_up_2sig(x: float) -> float:
 
 def _plan_key(case: str, kind: str) -> str:
     if kind == "wave":
-        return "orx" if "orx" in case else "ory"
+        return "orx" if "orx" in case else "oblique" if "oblique" in case else "ory"
     return kind
 
 

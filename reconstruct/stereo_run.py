@@ -93,6 +93,10 @@ class StereoRunSettings:
         Settings of the exact estimator (knot spacing, index fit, ...).
     roi : {"truth", "none"}
         Mask pixels whose ray does not cross the interface's top face.
+    displacement : {"piv", "truth"}
+        What the heights are computed from: the PIV of the images, or (a run
+        with truth only) the exact displacement at the same PIV vectors, which
+        separates the estimators' own error from the PIV's.
     initial_window_px : int or None
         First-pass PIV window (square). ``None``: twice the final window, or
         larger when the flat-interface displacement expected from the scene's
@@ -107,6 +111,7 @@ class StereoRunSettings:
     estimator: Estimator = "both"
     cameras: tuple[str, ...] = ("left", "right")
     roi: Literal["truth", "none"] = "truth"
+    displacement: Literal["piv", "truth"] = "piv"
     initial_window_px: int | None = None
     exact: ExactSettings = field(default_factory=ExactSettings)
 
@@ -119,6 +124,7 @@ class StereoRunSettings:
         v.choice(f"{c}.calibration", self.calibration, ("pinhole", "soloff", "exact"))
         v.choice(f"{c}.estimator", self.estimator, tuple(ESTIMATORS))
         v.choice(f"{c}.roi", self.roi, ("truth", "none"))
+        v.choice(f"{c}.displacement", self.displacement, ("piv", "truth"))
         if self.initial_window_px is not None:
             first = v.integer(f"{c}.initial_window_px", self.initial_window_px, ge=8)
             if self.window_px is not None and first < max(self.window_px):
@@ -154,6 +160,13 @@ def _initial_window(settings: StereoRunSettings, window: tuple[int, int], mappin
         shift_px = max(shift_px, shift_mm / float(local_scale_mm_per_px(mp, np.zeros((1, 3)))[0]))
     need = int(np.ceil(4 * shift_px / 8.0) * 8)
     return int(min(max(2 * max(window), need), image_px // 2))
+
+
+def _with_displacement(res: PIVResult, d: NDArray[np.float64]) -> PIVResult:
+    """The PIV result with its vectors replaced by ``d`` (ny, nx, 2) where both are valid."""
+    ok = res.valid & np.isfinite(d).all(axis=-1)
+    return dataclasses.replace(res, u_px=np.where(ok, d[..., 0], np.nan),
+                               v_px=np.where(ok, d[..., 1], np.nan), valid=ok)
 
 
 def _object_grid(run: Run, fields: list[PIVResult], mappings: list[Any]
@@ -193,7 +206,7 @@ def _exact(settings: StereoRunSettings, mappings: list[Any], fields: list[PIVRes
            heights: dict[str, NDArray[np.float64]], wavelength: float | None) -> ExactHeights:
     """The exact estimator, started from the slope estimate (the dz one where it has none)."""
     start = heights["slope"]
-    if np.isfinite(start).mean() < 0.5:
+    if np.isfinite(start).sum() < 0.5 * np.isfinite(heights["dz"]).sum():
         start = heights["dz"]
     optics = Optics(index_above=stack.index_above, index_liquid=stack.index_liquid,
                     base_mm=stack.base_mm, layers_below=stack.layers_below)
@@ -258,6 +271,9 @@ def reconstruct_stereo(
     if missing:
         raise ValueError(f"run {run.path}: no camera {missing[0]!r} (has "
                          f"{', '.join(run.cameras)}); Stereo-PIV-SS needs a stereo pair")
+    if settings.displacement == "truth" and not run.has_truth:
+        raise ValueError(f"run {run.path}: stereo.displacement = 'truth' needs a run with "
+                         "truth (rendered by fslab); this one has none")
     t0 = time.perf_counter()
     calib = calibrate_run(run, model=settings.calibration, cameras=list(settings.cameras))
     t_cal = time.perf_counter() - t0
@@ -290,6 +306,9 @@ def reconstruct_stereo(
             piv_stats[cam] = PivStats.from_dict(piv_error(res, d_true))
             inside = window_coverage(mask if mask is not None else roi_mask(truth), res) > 0.999
             piv_interior[cam] = PivStats.from_dict(piv_error(res, d_true, select=inside))
+            if settings.displacement == "truth":
+                res = _with_displacement(res, d_true)
+                fields[-1] = res
         vectors.append(VectorField(
             camera=cam, x_px=res.x_px, y_px=res.y_px, u_px=res.u_px, v_px=res.v_px,
             valid=res.valid, u_true_px=None if d_true is None else d_true[..., 0],

@@ -70,6 +70,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--calibration", choices=["pinhole", "soloff", "exact"], default="pinhole",
                    help="stereo: mapping function from the target images (pinhole, soloff) or "
                         "the run's exact cameras (default pinhole)")
+    p.add_argument("--displacement", choices=["piv", "truth"], default="piv",
+                   help="stereo: compute the heights from the images' PIV (default) or, on a "
+                        "rendered run, from the exact displacement at the same vectors (the "
+                        "estimators' own error, without the PIV's)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     return p
@@ -86,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
                                n_passes=args.passes, estimator=args.estimator,
                                calibration=args.calibration,
                                cameras=tuple(args.cameras or ("left", "right")),
+                               displacement=args.displacement,
                                exact=ExactSettings(fit_index=args.fit_index))
         result = reconstruct_stereo(args.run, st, progress=not args.quiet,
                                     figures=not args.no_figures)

@@ -41,7 +41,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("spec", help="sweep spec (TOML), or the name of a shipped one "
-                                "(orx_reversal, orientation, setup; benchmarks/sweeps/)")
+                                "(orx_reversal, orx_reversal_truth, orientation, setup; "
+                                "benchmarks/sweeps/)")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="output directory (default runs/sweeps/<sweep name>)")
     p.add_argument("--scheduler", metavar="ADDRESS",

@@ -115,6 +115,11 @@ class ExactHeights:
 KNOTS_PER_WAVELENGTH = 10
 
 
+#: Fewest finite start heights for a spline fit of the start surface (one knot cell's
+#: 4 x 4 coefficients).
+_MIN_START_POINTS = 16
+
+
 #: Heights whose uncertainty exceeds this many times the median are not reported: the
 #: edges of the region the rays cover, where the spline is held from one side only.
 UNCERTAIN = 5.0
@@ -136,12 +141,12 @@ def exact_heights(mappings: Sequence[Mapping], fields: Sequence[PIVResult],
         The object grid (the same as the other estimators').
     start_mm : ndarray (ny, nx)
         Start surface on that grid (e.g. the slope estimator's elevation). With
-        ``settings.start == "flat"``, or when less than half of it is finite, a
-        flat surface at its finite mean is the start instead.
+        ``settings.start == "flat"``, or when it has fewer than 16 finite heights,
+        a flat surface at its finite mean is the start instead.
     settings : ExactSettings, optional
     wavelength_mm : float, optional
         The surface's wavelength, when known: the default knot spacing is then at
-        most 1/:data:`KNOTS_PER_WAVELENGTH` of it.
+        most 1/:data:`KNOTS_PER_WAVELENGTH` of it, but not below the grid spacing.
     """
     settings = settings or ExactSettings()
     if len(mappings) < 2:
@@ -149,11 +154,12 @@ def exact_heights(mappings: Sequence[Mapping], fields: Sequence[PIVResult],
     finite = np.isfinite(start_mm)
     if not finite.any():
         raise ValueError("exact: the start surface has no finite height")
-    start = settings.start if finite.mean() > 0.5 else "flat"
+    start = settings.start if finite.sum() >= _MIN_START_POINTS else "flat"
     level = float(np.nanmean(start_mm))
-    spacing = settings.knot_spacing_mm or 2 * float(np.mean(np.diff(x_mm)))
+    vector_spacing = float(np.mean(np.diff(x_mm)))
+    spacing = settings.knot_spacing_mm or 2 * vector_spacing
     if settings.knot_spacing_mm is None and wavelength_mm:
-        spacing = min(spacing, wavelength_mm / KNOTS_PER_WAVELENGTH)
+        spacing = max(vector_spacing, min(spacing, wavelength_mm / KNOTS_PER_WAVELENGTH))
     grid = SplineGrid.covering(x_mm, y_mm, spacing)
     xx, yy = np.meshgrid(x_mm, y_mm)
     if start == "slope":

@@ -63,7 +63,9 @@ class ExactSettings:
     knot_spacing_mm : float or None
         Spline knot spacing; ``None``: twice the PIV vector spacing on the pattern
         (about one knot per PIV window at 50 % overlap, the PIV's own resolution),
-        and at most a tenth of the wavelength when the surface's is known.
+        and at most a tenth of the wavelength when the surface's is known, but
+        never below the vector spacing (finer knots than data leave surface modes
+        that no ray fixes, and the level drifts with them).
     max_iter : int
         Levenberg-Marquardt iterations at most (per masking round).
     tol_mm : float

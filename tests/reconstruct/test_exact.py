@@ -204,7 +204,7 @@ def test_exact_is_right_where_dz_reverses(reversed_run: Path) -> None:
     dz, exact = res.estimators["dz"], res.estimators["exact"]
     assert dz.value("correlation_sign") == -1  # dz reverses this wave
     assert exact.value("correlation_sign") == 1
-    # 24 px windows average over a quarter wavelength (measured +0.46 %, -0.20 %, +0.03 %)
+    # 24 px windows average over a quarter wavelength (measured +0.11 %, +0.05 %, -0.06 %)
     assert abs(exact.value("amplitude_error_rel_pct")) < 1.0
     assert abs(exact.value("wavelength_error_rel_pct")) < 0.4
     assert abs(exact.value("mean_height_error_rel_pct")) < 0.1
@@ -231,6 +231,32 @@ def test_a_third_camera_adds_its_rays(reversed_run: Path) -> None:
     assert three.diagnostics["exact_rays"] > 1.4 * two.diagnostics["exact_rays"]
     assert set(three.piv_interior) == {"left", "right", "vertical"}
     assert abs(three.estimators["exact"].value("amplitude_error_rel_pct")) < 1.0
+
+
+def test_exact_displacements_replace_the_piv_on_request(reversed_run: Path,
+                                                       tmp_path: Path) -> None:
+    from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
+    from fslab.rundir import VectorField
+
+    run = tmp_path / "run"
+    shutil.copytree(reversed_run, run, ignore=shutil.ignore_patterns("recon"))
+    st = StereoRunSettings(window_px=(24, 24), estimator="exact", displacement="truth")
+    res = reconstruct_stereo(run, st, progress=False, figures=False)
+    vf = VectorField.read(run / "recon" / "stereo", "left")
+    assert vf.u_true_px is not None and vf.valid.sum() > 100
+    np.testing.assert_array_equal(vf.u_px[vf.valid], vf.u_true_px[vf.valid])
+    assert res.piv["left"].rms_px > 0.005  # the images' PIV is still scored as it was
+    # what is left is the estimator's own error here: the spline through rays 1.4 mm apart
+    # (7 knots per wavelength) and the pinhole calibration from the targets (measured
+    # +0.14 % amplitude, -0.06 % level, as with the PIV: +0.11 %, -0.06 %)
+    assert abs(res.estimators["exact"].value("amplitude_error_rel_pct")) < 0.3
+    assert abs(res.estimators["exact"].value("mean_height_error_rel_pct")) < 0.1
+    manifest = json.loads((run / "manifest.json").read_text())
+    manifest["has_truth"] = False
+    (run / "manifest.json").write_text(json.dumps(manifest))
+    shutil.rmtree(run / "truth")
+    with pytest.raises(ValueError, match="needs a run with truth"):
+        reconstruct_stereo(run, st, progress=False, figures=False)
 
 
 def test_cli_fits_an_unknown_index(reversed_run: Path, tmp_path: Path,
