@@ -409,22 +409,7 @@ def score(
             center_guess_mm=(ct.center_x_mm, ct.center_y_mm),
             wavelength_guess_mm=ct.wavelength_mm,
         )
-        sign = -1.0 if corr < 0 else 1.0
-        a_rec = sign * cr.amplitude_mm
-        return Metrics(
-            **base,
-            amplitude_true_mm=ct.amplitude_mm,
-            amplitude_rec_mm=a_rec,
-            amplitude_error_mm=a_rec - ct.amplitude_mm,
-            amplitude_error_rel_pct=_pct(a_rec - ct.amplitude_mm, ct.amplitude_mm),
-            wavelength_true_mm=ct.wavelength_mm,
-            wavelength_rec_mm=cr.wavelength_mm,
-            wavelength_error_mm=cr.wavelength_mm - ct.wavelength_mm,
-            wavelength_error_rel_pct=_pct(cr.wavelength_mm - ct.wavelength_mm, ct.wavelength_mm),
-            main_profile="2d",
-            circular_true=ct,
-            circular_rec=cr,
-        )
+        return _two_d(base, corr, ct, cr, circular_true=ct, circular_rec=cr)
     st, sr = sections(true_m, x, y), sections(rec_m, x, y)
     var_y0, var_x0 = float(np.nanvar(st.mean_y0_mm)), float(np.nanvar(st.mean_x0_mm))
     along_x = var_y0 >= var_x0
@@ -457,21 +442,27 @@ def score(
     pt = fit_plane_wave(x, y, true_m)
     pr = fit_plane_wave(x, y, rec_m, wavelength_guess_mm=pt.wavelength_mm,
                         orientation_guess_deg=pt.orientation_deg)
-    a_rec = (-1.0 if corr < 0 else 1.0) * pr.amplitude_mm
+    return _two_d(base, corr, pt, pr, profiles=profiles, plane_true=pt, plane_rec=pr)
+
+
+def _two_d(base: dict[str, Any], corr: float, true_fit: CircularWaveFit | PlaneWaveFit,
+           rec_fit: CircularWaveFit | PlaneWaveFit, **extra: Any) -> Metrics:
+    """Metrics whose main amplitude and wavelength come from 2-D fits of both maps
+    (the reconstruction's amplitude signed by the correlation)."""
+    a_true, l_true = true_fit.amplitude_mm, true_fit.wavelength_mm
+    a_rec = (-1.0 if corr < 0 else 1.0) * rec_fit.amplitude_mm
     return Metrics(
         **base,
-        amplitude_true_mm=pt.amplitude_mm,
+        amplitude_true_mm=a_true,
         amplitude_rec_mm=a_rec,
-        amplitude_error_mm=a_rec - pt.amplitude_mm,
-        amplitude_error_rel_pct=_pct(a_rec - pt.amplitude_mm, pt.amplitude_mm),
-        wavelength_true_mm=pt.wavelength_mm,
-        wavelength_rec_mm=pr.wavelength_mm,
-        wavelength_error_mm=pr.wavelength_mm - pt.wavelength_mm,
-        wavelength_error_rel_pct=_pct(pr.wavelength_mm - pt.wavelength_mm, pt.wavelength_mm),
+        amplitude_error_mm=a_rec - a_true,
+        amplitude_error_rel_pct=_pct(a_rec - a_true, a_true),
+        wavelength_true_mm=l_true,
+        wavelength_rec_mm=rec_fit.wavelength_mm,
+        wavelength_error_mm=rec_fit.wavelength_mm - l_true,
+        wavelength_error_rel_pct=_pct(rec_fit.wavelength_mm - l_true, l_true),
         main_profile="2d",
-        profiles=profiles,
-        plane_true=pt,
-        plane_rec=pr,
+        **extra,
     )
 
 
