@@ -19,7 +19,7 @@ from fslab.tomlfile import read_toml
 
 #: Metrics a threshold may name.
 CHECKABLE: tuple[str, ...] = (*METRIC_KEYS, "piv_rms_px")
-_METHOD_KEYS = ("fsss", "stereo", "stereo/dz", "stereo/slope")
+_METHOD_KEYS = ("fsss", "stereo", "stereo/dz", "stereo/slope", "stereo/exact")
 _THRESHOLDS_VERSION = 1
 
 
@@ -177,7 +177,8 @@ def load_thresholds(path: str | Path, suite: str, *,
                     continue
                 if mkey == "stereo":
                     raise ValueError(f'{w} {metric}: [..."stereo"] holds only known_failure; '
-                                     'put metrics under "stereo/dz" or "stereo/slope"')
+                                     'put metrics under "stereo/dz", "stereo/slope" or '
+                                     '"stereo/exact"')
                 if metric not in CHECKABLE:
                     raise ValueError(f"{w} {metric}: unknown metric; allowed "
                                      f"{', '.join(CHECKABLE)}")

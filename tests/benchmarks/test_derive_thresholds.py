@@ -34,6 +34,11 @@ def _results() -> dict[str, Any]:
                  correlation_sign=-1),
             _row("flat20_a10", "flat", "stereo", "slope", mean_height_error_mm=-0.0123,
                  rms_error_mm=0.0131),
+            _row("wave_orx_a10", "wave", "stereo", "exact", amplitude_error_rel_pct=-0.008,
+                 wavelength_error_rel_pct=-0.001, mean_height_error_rel_pct=-0.0008,
+                 rms_error_mm=0.00032, correlation_sign=1),
+            _row("wave_oblique_a10", "wave", "stereo", "dz", amplitude_error_rel_pct=-1349.0,
+                 wavelength_error_rel_pct=-0.93, correlation_sign=-1),
             _row("tank_droplet", "tank", "stereo", "dz", status="failed",
                  error='stereo: ValueError: "no node"\nsecond line'),
             _row("tank_droplet", "tank", "stereo", "slope", status="failed", error="same"),
@@ -55,7 +60,7 @@ def test_block_values_floors_and_failures(tmp_path: Path) -> None:
     f = tmp_path / "t.toml"
     f.write_text("version = 1\n" + text)
     th = load_thresholds(f, "thesis", cases=["wave_ory_a10", "wave_orx_a10", "flat20_a10",
-                                             "tank_droplet"])
+                                             "tank_droplet", "wave_oblique_a10"])
     assert th.resolution_px == 2048
     lim = th.limits
     # 2x the measured magnitude, rounded up to 2 digits
@@ -73,6 +78,12 @@ def test_block_values_floors_and_failures(tmp_path: Path) -> None:
     assert ("wave_orx_a10", "stereo/dz", "correlation_sign") not in lim
     assert lim[("wave_orx_a10", "stereo/dz", "wavelength_error_rel_pct")].max_abs == \
         pytest.approx(0.62)
+    # the exact estimator is held to its amplitude, wavelength, level and sign on OrX
+    assert {m for c, k, m in lim if (c, k) == ("wave_orx_a10", "stereo/exact")} == {
+        "amplitude_error_rel_pct", "wavelength_error_rel_pct", "mean_height_error_rel_pct",
+        "rms_error_mm", "correlation_sign"}
+    # the dz estimator is no estimator of an oblique wave (its OrX part reverses)
+    assert not any((c, k) == ("wave_oblique_a10", "stereo/dz") for c, k, _ in lim)
     # a failed method becomes one known failure with the run's reason on one line
     assert list(th.known_failures) == [("tank_droplet", "stereo")]
     assert "\n" not in th.known_failures[("tank_droplet", "stereo")]
