@@ -1,4 +1,5 @@
-"""PNG figures of a reconstruction against the exact height (matplotlib, Agg, no pyplot).
+"""PNG figures of a reconstruction: against the exact height, and the exact estimator's
+diagnostics (matplotlib, Agg, no pyplot).
 
 The only module of :mod:`fslab.reconstruct` that writes files.  Arrays follow the
 convention of :mod:`fslab.reconstruct.metrics`: ``h[i, j]`` at ``(x_mm[j], y_mm[i])``,
@@ -7,6 +8,7 @@ mm.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -18,7 +20,7 @@ from fslab.reconstruct.metrics import sections
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["plot_height_and_error", "plot_profiles"]
+__all__ = ["plot_exact_diagnostics", "plot_height_and_error", "plot_profiles"]
 
 
 def _save(fig: Figure, path: str | Path, dpi: int) -> Path:
@@ -153,6 +155,74 @@ def plot_height_and_error(
         ax.set_xlabel("x [mm]")
         ax.set_ylabel("y [mm]")
         fig.colorbar(im, ax=ax, label="mm", shrink=0.85)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path, dpi)
+
+
+def plot_exact_diagnostics(
+    sigma_mm: ArrayLike,
+    x_mm: ArrayLike,
+    y_mm: ArrayLike,
+    residuals: Sequence[tuple[str, ArrayLike, ArrayLike, ArrayLike, ArrayLike]],
+    noise_mm: float,
+    path: str | Path,
+    *,
+    title: str | None = None,
+    dpi: int = 110,
+) -> Path:
+    """The exact estimator's height uncertainty and each camera's ray residual map.
+
+    Parameters
+    ----------
+    sigma_mm : array_like, shape (ny, nx)
+        One-sigma height uncertainty on the object grid, mm (NaN where no height).
+    x_mm : array_like, shape (nx,)
+    y_mm : array_like, shape (ny,)
+    residuals : sequence of (camera, x_px, y_px, residual_mm, masked)
+        Per camera: its vector grid (``x_px`` (nx,), ``y_px`` (ny,)), the norm of the ray
+        residual on it, mm (NaN where no ray was used), and the rays masked as outliers.
+    noise_mm : float
+        The fitted per-axis ray noise sigma, mm (the residuals' colour scale ends at 5 of it).
+    path : str or Path
+        PNG to write.
+    title : str, optional
+    dpi : int
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    from matplotlib.figure import Figure
+
+    sig = np.asarray(sigma_mm, dtype=np.float64) * 1e3
+    x = np.asarray(x_mm, dtype=np.float64)
+    y = np.asarray(y_mm, dtype=np.float64)
+    fig = Figure(figsize=(4.6 * (1 + len(residuals)), 4.4), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, 1 + len(residuals)))
+    shown = sig[:, ::-1] if x[-1] < x[0] else sig
+    im = axes[0].imshow(shown, extent=(x.min(), x.max(), y.min(), y.max()),
+                        origin="lower" if y[-1] >= y[0] else "upper", cmap="magma",
+                        aspect="equal", interpolation="nearest")
+    axes[0].set_title("height uncertainty (1 sigma)")
+    axes[0].set_xlabel("x [mm]")
+    axes[0].set_ylabel("y [mm]")
+    fig.colorbar(im, ax=axes[0], label="µm", shrink=0.85)
+    vmax = 5e3 * noise_mm if np.isfinite(noise_mm) and noise_mm > 0 else None
+    for ax, (name, xp, yp, norm, masked) in zip(axes[1:], residuals, strict=True):
+        xs, ys = np.asarray(xp, dtype=np.float64), np.asarray(yp, dtype=np.float64)
+        r = np.asarray(norm, dtype=np.float64) * 1e3
+        im = ax.imshow(r, extent=(xs.min(), xs.max(), ys.max(), ys.min()), cmap="viridis",
+                       vmin=0.0, vmax=vmax, aspect="equal", interpolation="nearest")
+        iy, ix = np.nonzero(np.asarray(masked, dtype=bool))
+        if iy.size:
+            ax.plot(xs[ix], ys[iy], "x", color="red", ms=3, label=f"masked ({iy.size})")
+            ax.legend(loc="upper right", fontsize=8)
+        ax.set_title(f"ray residual, camera {name}")
+        ax.set_xlabel("x [px]")
+        ax.set_ylabel("y [px]")
+        fig.colorbar(im, ax=ax, label="|landing − target| [µm]", shrink=0.85)
     if title:
         fig.suptitle(title)
     return _save(fig, path, dpi)

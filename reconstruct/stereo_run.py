@@ -220,7 +220,8 @@ def _exact_warnings(ex: ExactHeights, outlier_sigma: float) -> tuple[str, ...]:
     for name, (masked, total) in ex.masked_per_camera().items():
         if masked:
             out.append(f"exact: camera {name!r}: {masked} of {total} rays masked, their "
-                       f"residual over {outlier_sigma:g} sigma ({sol.noise_mm * 1e3:.2g} um): "
+                       f"residual over {outlier_sigma:g} sigma "
+                       f"(sigma {sol.noise_mm * 1e3:.2g} um): "
                        "caustics, total internal reflection or PIV outliers")
     if abs(sol.index_level_correlation) > 0.95:
         out.append(f"exact: the fitted index {sol.index_liquid:.4f} trades off against the "
@@ -323,6 +324,7 @@ def reconstruct_stereo(
     extra: dict[str, NDArray[Any]] = {}
     seconds: dict[str, float] = {"calibration": t_cal, "piv": t_piv}
     diagnostics: dict[str, Any] = {}
+    ex: ExactHeights | None = None
     if "exact" in estimators:
         t1 = time.perf_counter()
         ex = _exact(settings, mappings, fields, stack, x_mm, y_mm, heights,
@@ -375,6 +377,16 @@ def reconstruct_stereo(
         write_result(tmp, result)
         if figures:
             _contours(pv, tmp / "pseudo_vectors.png", f"Stereo-PIV-SS, {run.scene.name}")
+        if figures and ex is not None:
+            from fslab.reconstruct.figures import plot_exact_diagnostics
+
+            plot_exact_diagnostics(
+                ex.sigma_mm, x_mm, y_mm,
+                [(vf.camera, vf.x_px, vf.y_px,
+                  np.linalg.norm(vf.fields["exact_residual_mm"], axis=-1),
+                  ex.masked_map(k, vf.u_px.shape)) for k, vf in enumerate(vectors)],
+                ex.solution.noise_mm, tmp / "exact_diagnostics.png",
+                title=f"Exact estimator, {run.scene.name}")
         if figures and true_mm is not None:
             from fslab.reconstruct.figures import plot_height_and_error, plot_profiles
 

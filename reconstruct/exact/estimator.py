@@ -32,6 +32,7 @@ from fslab.reconstruct.piv import PIVResult
 __all__ = ["ExactHeights", "exact_heights", "observations_from_piv"]
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 
 def observations_from_piv(mappings: Sequence[Mapping], fields: Sequence[PIVResult],
@@ -101,6 +102,13 @@ class ExactHeights:
         mine = self.observations.camera == camera
         out[self.observations.cell[mine]] = self.solution.residual_mm[mine]
         return out.reshape(*shape, 2)
+
+    def masked_map(self, camera: int, shape: tuple[int, int]) -> BoolArray:
+        """Which of one camera's vectors (ny, nx) had their ray masked as an outlier."""
+        out = np.zeros(shape[0] * shape[1], dtype=bool)
+        mine = self.observations.camera == camera
+        out[self.observations.cell[mine]] = self.solution.masked[mine]
+        return out.reshape(shape)
 
     def masked_per_camera(self) -> dict[str, tuple[int, int]]:
         """Per camera name: (rays masked as outliers, rays of that camera)."""

@@ -293,6 +293,11 @@ def solve_surface(obs: Observations, grid: SplineGrid, coef0: FloatArray, optics
             coef, index, it, converged, t0 = _levenberg_marquardt(
                 obs, grid, coef, optics, index, t0, use, pen_ata, stage)
             iterations += it
+            if fit_index and _round == 0:
+                # rays masked at the given index are examined again once the index is free:
+                # at a wrong index the residuals of good rays are large too
+                use[:] = True
+                masked[:] = False
             cr, resid, ok = _state(obs, grid, coef, optics.with_index(index), t0, use)
             noise = _noise(resid[ok])
             norm = np.linalg.norm(np.nan_to_num(resid), axis=1)

@@ -216,6 +216,7 @@ def test_exact_is_right_where_dz_reverses(reversed_run: Path) -> None:
     assert np.nanmedian(hm.fields["exact_sigma_mm"]) > 0
     assert VectorField.read(maps, "left").fields["exact_residual_mm"].shape[-1] == 2
     assert (maps / "height_error_exact.png").is_file()
+    assert (maps / "exact_diagnostics.png").is_file()
     assert res.seconds["exact"] > 0 and res.diagnostics["exact_converged"]
 
 
