@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from fslab.reconstruct.metrics import sections
 
@@ -31,6 +31,20 @@ def _save(fig: Figure, path: str | Path, dpi: int) -> Path:
     FigureCanvasAgg(fig)
     fig.savefig(out, dpi=dpi)
     return out
+
+
+def _object_map(fig: Figure, ax: Any, data: NDArray[np.float64], x: NDArray[np.float64],
+                y: NDArray[np.float64], name: str, unit: str, cmap: str,
+                lim: tuple[float | None, float | None]) -> None:
+    """One map on the object grid, x to the right and y up whatever the grids' order."""
+    shown = data[:, ::-1] if x[-1] < x[0] else data
+    im = ax.imshow(shown, extent=(x.min(), x.max(), y.min(), y.max()),
+                   origin="lower" if y[-1] >= y[0] else "upper", cmap=cmap,
+                   vmin=lim[0], vmax=lim[1], aspect="equal", interpolation="nearest")
+    ax.set_title(name)
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    fig.colorbar(im, ax=ax, label=unit, shrink=0.85)
 
 
 def plot_profiles(
@@ -133,28 +147,12 @@ def plot_height_and_error(
     vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
     emax = float(np.nanmax(np.abs(err))) if np.isfinite(err).any() else 1.0
     emax = emax if emax > 0 else 1.0
-    extent = (x.min(), x.max(), y.min(), y.max())
-    origin = "lower" if y[-1] >= y[0] else "upper"
     for ax, data, name, cmap, lim in (
         (axes[0], rec, "reconstructed h", "viridis", (vmin, vmax)),
         (axes[1], true, "exact h", "viridis", (vmin, vmax)),
         (axes[2], err, "error (rec − exact)", "RdBu_r", (-emax, emax)),
     ):
-        shown = data[:, ::-1] if x[-1] < x[0] else data
-        im = ax.imshow(
-            shown,
-            extent=extent,
-            origin=origin,
-            cmap=cmap,
-            vmin=lim[0],
-            vmax=lim[1],
-            aspect="equal",
-            interpolation="nearest",
-        )
-        ax.set_title(name)
-        ax.set_xlabel("x [mm]")
-        ax.set_ylabel("y [mm]")
-        fig.colorbar(im, ax=ax, label="mm", shrink=0.85)
+        _object_map(fig, ax, data, x, y, name, "mm", cmap, lim)
     if title:
         fig.suptitle(title)
     return _save(fig, path, dpi)
@@ -201,14 +199,8 @@ def plot_exact_diagnostics(
     y = np.asarray(y_mm, dtype=np.float64)
     fig = Figure(figsize=(4.6 * (1 + len(residuals)), 4.4), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, 1 + len(residuals)))
-    shown = sig[:, ::-1] if x[-1] < x[0] else sig
-    im = axes[0].imshow(shown, extent=(x.min(), x.max(), y.min(), y.max()),
-                        origin="lower" if y[-1] >= y[0] else "upper", cmap="magma",
-                        aspect="equal", interpolation="nearest")
-    axes[0].set_title("height uncertainty (1 sigma)")
-    axes[0].set_xlabel("x [mm]")
-    axes[0].set_ylabel("y [mm]")
-    fig.colorbar(im, ax=axes[0], label="µm", shrink=0.85)
+    _object_map(fig, axes[0], sig, x, y, "height uncertainty (1 sigma)", "µm", "magma",
+                (None, None))
     vmax = 5e3 * noise_mm if np.isfinite(noise_mm) and noise_mm > 0 else None
     for ax, (name, xp, yp, norm, masked) in zip(axes[1:], residuals, strict=True):
         xs, ys = np.asarray(xp, dtype=np.float64), np.asarray(yp, dtype=np.float64)
