@@ -1,0 +1,47 @@
+"""``fslab export``: a reconstruction in the formats other PIV and analysis tools read."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the ``export`` subcommand."""
+    from fslab.exports import FORMATS
+
+    p: argparse.ArgumentParser = sub.add_parser(
+        "export",
+        help="write a reconstruction as OpenPIV text, MATLAB .mat or NetCDF",
+        description=(
+            "Write what `fslab reconstruct` left in RUN/recon/<method>/ in the formats PIV "
+            "users exchange, into OUT (the run directory is not changed). txt: one file per "
+            "camera, the columns x y u v flags mask of OpenPIV's text files (px, image "
+            "convention, y down; flags 1 = invalid). mat: a MATLAB file with the heights "
+            "(x_mm, y_mm, elevation_<estimator>_mm, ...) and a struct per camera's vectors. "
+            "nc: NetCDF 3 with units and coordinates (xarray, ParaView, MATLAB ncread)."
+        ),
+        epilog="example: fslab export runs/orx --method stereo --format nc mat -o exports/orx",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("run", type=Path, help="run directory (reconstructed)")
+    p.add_argument("--method", choices=["fsss", "stereo"], default="fsss",
+                   help="which reconstruction (default fsss)")
+    p.add_argument("--format", nargs="+", choices=FORMATS, default=list(FORMATS),
+                   dest="formats", help="formats to write (default: all)")
+    p.add_argument("-o", "--out", type=Path, required=True, help="output folder")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``fslab export``; returns the exit status."""
+    from fslab.exports import export, load_reconstruction
+    from fslab.rundir import load_run
+
+    r = load_run(args.run)
+    rec = load_reconstruction(r.recon_dir(args.method), args.method, r.scene.name)
+    for path in export(rec, args.out, args.formats):
+        print(f"wrote {path}")
+    return 0

@@ -1,0 +1,88 @@
+"""Exports of a reconstruction in the formats PIV and surface-measurement users exchange.
+
+One module per format, each the only writer of its format: :mod:`.openpiv_text`
+(OpenPIV's tab-separated vector columns), :mod:`.matlab` (a MATLAB ``.mat`` file) and
+:mod:`.netcdf` (NetCDF with units and coordinates, through xarray). They read what
+``fslab reconstruct`` wrote in ``RUN/recon/<method>/`` (:class:`Reconstruction`) and
+write into a folder of the user's choice; nothing in the run directory changes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from fslab.rundir.results import HeightMaps, ResultError, VectorField
+
+__all__ = ["FORMATS", "Reconstruction", "export", "load_reconstruction"]
+
+#: Export formats by name, in the order they are written.
+FORMATS = ("txt", "mat", "nc")
+
+
+@dataclass(frozen=True)
+class Reconstruction:
+    """What one method's reconstruction of a run holds: heights and vectors per camera.
+
+    Parameters
+    ----------
+    method : str
+        ``fsss`` or ``stereo``.
+    scene : str
+        The scene name (for file attributes).
+    heights : HeightMaps
+    vectors : tuple of VectorField
+        One per camera, in name order.
+    """
+
+    method: str
+    scene: str
+    heights: HeightMaps
+    vectors: tuple[VectorField, ...]
+
+
+def load_reconstruction(recon_dir: str | Path, method: str, scene: str) -> Reconstruction:
+    """Read ``height.npz`` and every ``vectors_<camera>.npz`` of a reconstruction folder.
+
+    Raises
+    ------
+    ResultError
+        If the folder holds no reconstruction.
+    """
+    folder = Path(recon_dir)
+    if not (folder / HeightMaps.FILE).is_file():
+        raise ResultError(f"{folder}: no {HeightMaps.FILE}: run `fslab reconstruct` first")
+    cameras = sorted(p.name[len("vectors_"):-len(".npz")] for p in folder.glob("vectors_*.npz"))
+    return Reconstruction(method=method, scene=scene, heights=HeightMaps.read(folder),
+                          vectors=tuple(VectorField.read(folder, c) for c in cameras))
+
+
+def export(rec: Reconstruction, out_dir: str | Path, formats: Sequence[str] = FORMATS
+           ) -> list[Path]:
+    """Write a reconstruction in the given formats into ``out_dir``; returns the files.
+
+    File names start with the method: ``<method>_vectors_<camera>.txt`` (one per
+    camera), ``<method>.mat``, ``<method>.nc``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown format.
+    """
+    from fslab.exports import matlab, netcdf, openpiv_text
+
+    unknown = [f for f in formats if f not in FORMATS]
+    if unknown:
+        raise ValueError(f"export format {unknown[0]!r}: choose from {', '.join(FORMATS)}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    if "txt" in formats:
+        written += [openpiv_text.write(vf, out / f"{rec.method}_vectors_{vf.camera}.txt")
+                    for vf in rec.vectors]
+    if "mat" in formats:
+        written.append(matlab.write(rec, out / f"{rec.method}.mat"))
+    if "nc" in formats:
+        written.append(netcdf.write(rec, out / f"{rec.method}.nc"))
+    return written

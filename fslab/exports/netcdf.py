@@ -1,0 +1,88 @@
+"""A reconstruction as NetCDF with units and coordinates (xarray; NetCDF 3, scipy engine).
+
+One file: the heights on dimensions ``(y, x)`` with coordinates ``x``, ``y`` in mm,
+variables ``elevation_<estimator>`` (attribute ``units = "mm"``), ``elevation_true``
+when the run has truth, and the method-specific maps of ``height.npz``; per camera the
+PIV vectors on its own dimensions ``(y_<camera>, x_<camera>)`` in pixels:
+``u_<camera>``, ``v_<camera>``, ``valid_<camera>`` (1 valid, 0 invalid; NetCDF 3 has no
+booleans) and the per-vector maps (a trailing axis of 2, as the exact estimator's
+residual, becomes the dimension ``component`` = x, y). Opens in xarray, ParaView,
+MATLAB's ``ncread`` or any NetCDF reader; NaN is the fill value.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from fslab.rundir.atomic import atomic_file
+
+if TYPE_CHECKING:
+    from fslab.exports import Reconstruction
+
+__all__ = ["dataset", "write"]
+
+
+def _unit(name: str) -> str:
+    for suffix, unit in (("_mm", "mm"), ("_px", "px")):
+        if name.endswith(suffix):
+            return unit
+    return "1"
+
+
+def _strip(name: str) -> str:
+    return name[:-3] if name.endswith(("_mm", "_px")) else name
+
+
+def dataset(rec: Reconstruction) -> Any:
+    """The reconstruction as an :class:`xarray.Dataset` (what :func:`write` stores)."""
+    import xarray as xr
+
+    hm = rec.heights
+    grid = ("y", "x")
+    data: dict[str, Any] = {}
+    for k, v in hm.elevation_mm.items():
+        data[f"elevation_{k}"] = (grid, v, {"units": "mm",
+                                            "long_name": f"interface elevation ({k})"})
+    if hm.true_mm is not None:
+        data["elevation_true"] = (grid, hm.true_mm, {"units": "mm",
+                                                     "long_name": "exact elevation"})
+    for k, v in hm.fields.items():
+        a = np.asarray(v)
+        data[_strip(k)] = (grid, a.astype(np.int8) if a.dtype == bool else a,
+                           {"units": _unit(k)})
+    coords: dict[str, Any] = {"x": ("x", hm.x_mm, {"units": "mm"}),
+                              "y": ("y", hm.y_mm, {"units": "mm"}),
+                              "component": ("component", ["x", "y"])}
+    for vf in rec.vectors:
+        c = vf.camera
+        dims = (f"y_{c}", f"x_{c}")
+        coords[f"x_{c}"] = (f"x_{c}", vf.x_px, {"units": "px"})
+        coords[f"y_{c}"] = (f"y_{c}", vf.y_px, {"units": "px"})
+        items: list[tuple[str, Any, str]] = [
+            ("u", vf.u_px, "px"), ("v", vf.v_px, "px"), ("valid", vf.valid, "1")]
+        if vf.u_true_px is not None and vf.v_true_px is not None:
+            items += [("u_true", vf.u_true_px, "px"), ("v_true", vf.v_true_px, "px")]
+        items += [(_strip(k), v, _unit(k)) for k, v in vf.fields.items()]
+        for k, v, unit in items:
+            a = np.asarray(v)
+            a = a.astype(np.int8) if a.dtype == bool else a
+            d = (*dims, "component") if a.ndim == 3 else dims
+            data[f"{k}_{c}"] = (d, a, {"units": unit})
+    return xr.Dataset(data, coords=coords,
+                      attrs={"method": rec.method, "scene": rec.scene,
+                             "source": "fslab reconstruction",
+                             "conventions": "heights [i, j] at (x[j], y[i]), mm, z up from "
+                                            "the pattern plane; vectors in image pixels, "
+                                            "y down the rows"})
+
+
+def write(rec: Reconstruction, path: str | Path) -> Path:
+    """Write the NetCDF file (atomically); returns the path."""
+    out = Path(path)
+    ds = dataset(rec)
+    with atomic_file(out) as tmp:
+        ds.to_netcdf(tmp, engine="scipy", format="NETCDF3_64BIT")
+    return out
