@@ -33,6 +33,7 @@ __all__ = [
     "fit_circular_wave",
     "fit_plane_wave",
     "fit_sinusoid",
+    "height_grid",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -329,6 +330,25 @@ def fit_circular_wave(
     )
 
 
+def height_grid(h_mm: ArrayLike, x_mm: ArrayLike, y_mm: ArrayLike
+                ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """A height map and its grid as float arrays, checked: ``h[i, j]`` at ``(x[j], y[i])``.
+
+    Raises
+    ------
+    ValueError
+        Unless ``h`` is (ny, nx), ``x`` (nx,) and ``y`` (ny,).
+    """
+    h = np.asarray(h_mm, dtype=np.float64)
+    x = np.asarray(x_mm, dtype=np.float64)
+    y = np.asarray(y_mm, dtype=np.float64)
+    if h.ndim != 2 or x.shape != (h.shape[1],) or y.shape != (h.shape[0],):
+        raise ValueError(
+            f"h_mm {h.shape}, x_mm {x.shape}, y_mm {y.shape}: need h (ny, nx), x (nx,), y (ny,)"
+        )
+    return h, x, y
+
+
 def _seed_wavevector(x: FloatArray, y: FloatArray, h: FloatArray) -> tuple[float, float]:
     """Wave vector (k_x, k_y) of the 2-D FFT peak of the NaN-filled, windowed map."""
     hz = np.where(np.isfinite(h), h - np.nanmean(h), 0.0)
@@ -388,13 +408,7 @@ def fit_plane_wave(
     >>> round(f.amplitude_mm, 9), round(f.wavelength_mm, 9), round(f.orientation_deg, 6)
     (0.2, 12.0, 45.0)
     """
-    h = np.asarray(h_mm, dtype=np.float64)
-    x = np.asarray(x_mm, dtype=np.float64)
-    y = np.asarray(y_mm, dtype=np.float64)
-    if h.ndim != 2 or x.shape != (h.shape[1],) or y.shape != (h.shape[0],):
-        raise ValueError(
-            f"x_mm {x.shape}, y_mm {y.shape}, h_mm {h.shape}: need x (nx,), y (ny,), h (ny, nx)"
-        )
+    h, x, y = height_grid(h_mm, x_mm, y_mm)
     if (wavelength_guess_mm is None) != (orientation_guess_deg is None):
         raise ValueError("fit_plane_wave: give both wavelength_guess_mm and "
                          "orientation_guess_deg, or neither")

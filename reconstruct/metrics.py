@@ -38,6 +38,7 @@ from fslab.reconstruct.fits import (
     fit_circular_wave,
     fit_plane_wave,
     fit_sinusoid,
+    height_grid,
 )
 
 __all__ = [
@@ -118,13 +119,7 @@ def sections(h_mm: ArrayLike, x_mm: ArrayLike, y_mm: ArrayLike) -> Sections:
         X0 takes the column whose x is nearest 0 (the first of two equally
         near), Y0 likewise the row nearest y = 0.
     """
-    h = np.asarray(h_mm, dtype=np.float64)
-    x = np.asarray(x_mm, dtype=np.float64)
-    y = np.asarray(y_mm, dtype=np.float64)
-    if h.ndim != 2 or x.shape != (h.shape[1],) or y.shape != (h.shape[0],):
-        raise ValueError(
-            f"h_mm {h.shape}, x_mm {x.shape}, y_mm {y.shape}: need h (ny, nx), x (nx,), y (ny,)"
-        )
+    h, x, y = height_grid(h_mm, x_mm, y_mm)
     j0 = int(np.argmin(np.abs(x)))
     i0 = int(np.argmin(np.abs(y)))
     return Sections(

@@ -36,6 +36,12 @@ def _strip(name: str) -> str:
     return name[:-3] if name.endswith(("_mm", "_px")) else name
 
 
+def _stored(values: Any) -> Any:
+    """An array as NetCDF 3 can hold it: booleans as int8 (1 true, 0 false)."""
+    a = np.asarray(values)
+    return a.astype(np.int8) if a.dtype == bool else a
+
+
 def dataset(rec: Reconstruction) -> Any:
     """The reconstruction as an :class:`xarray.Dataset` (what :func:`write` stores)."""
     import xarray as xr
@@ -50,9 +56,7 @@ def dataset(rec: Reconstruction) -> Any:
         data["elevation_true"] = (grid, hm.true_mm, {"units": "mm",
                                                      "long_name": "exact elevation"})
     for k, v in hm.fields.items():
-        a = np.asarray(v)
-        data[_strip(k)] = (grid, a.astype(np.int8) if a.dtype == bool else a,
-                           {"units": _unit(k)})
+        data[_strip(k)] = (grid, _stored(v), {"units": _unit(k)})
     coords: dict[str, Any] = {"x": ("x", hm.x_mm, {"units": "mm"}),
                               "y": ("y", hm.y_mm, {"units": "mm"}),
                               "component": ("component", ["x", "y"])}
@@ -67,8 +71,7 @@ def dataset(rec: Reconstruction) -> Any:
             items += [("u_true", vf.u_true_px, "px"), ("v_true", vf.v_true_px, "px")]
         items += [(_strip(k), v, _unit(k)) for k, v in vf.fields.items()]
         for k, v, unit in items:
-            a = np.asarray(v)
-            a = a.astype(np.int8) if a.dtype == bool else a
+            a = _stored(v)
             d = (*dims, "component") if a.ndim == 3 else dims
             data[f"{k}_{c}"] = (d, a, {"units": unit})
     return xr.Dataset(data, coords=coords,

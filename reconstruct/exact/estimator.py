@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -95,20 +96,23 @@ class ExactHeights:
     observations: Observations
     start: str
 
+    def _on_vector_grid(self, per_ray: NDArray[Any], camera: int, shape: tuple[int, int],
+                        fill: Any) -> NDArray[Any]:
+        """One camera's rays' values placed on its vector grid (ny, nx, ...), ``fill``
+        where it has no ray."""
+        out = np.full((shape[0] * shape[1], *per_ray.shape[1:]), fill, dtype=per_ray.dtype)
+        mine = self.observations.camera == camera
+        out[self.observations.cell[mine]] = per_ray[mine]
+        return out.reshape(*shape, *per_ray.shape[1:])
+
     def residual_map(self, camera: int, shape: tuple[int, int]) -> FloatArray:
         """The residual (landing minus target, mm) of one camera's rays on its vector grid,
         (ny, nx, 2); NaN where the vector was invalid or its ray not used."""
-        out = np.full((shape[0] * shape[1], 2), np.nan)
-        mine = self.observations.camera == camera
-        out[self.observations.cell[mine]] = self.solution.residual_mm[mine]
-        return out.reshape(*shape, 2)
+        return self._on_vector_grid(self.solution.residual_mm, camera, shape, np.nan)
 
     def masked_map(self, camera: int, shape: tuple[int, int]) -> BoolArray:
         """Which of one camera's vectors (ny, nx) had their ray masked as an outlier."""
-        out = np.zeros(shape[0] * shape[1], dtype=bool)
-        mine = self.observations.camera == camera
-        out[self.observations.cell[mine]] = self.solution.masked[mine]
-        return out.reshape(shape)
+        return self._on_vector_grid(self.solution.masked, camera, shape, False)
 
     def masked_per_camera(self) -> dict[str, tuple[int, int]]:
         """Per camera name: (rays masked as outliers, rays of that camera)."""
