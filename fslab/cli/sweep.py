@@ -29,7 +29,7 @@ examples:
   fslab sweep benchmarks/sweeps/orx_reversal.toml --out runs/sweeps/orx_reversal
   fslab sweep orx_reversal                   # the same shipped spec, by name
   fslab sweep benchmarks/sweeps/orientation.toml --workers 2 --export-dataset runs/ds
-  fslab sweep SPEC.toml --scheduler tcp://10.0.0.5:8786 --runs /shared/runs
+  fslab sweep SPEC.toml --scheduler tcp://10.0.0.5:8786 --runs /mnt/cluster/runs
   fslab sweep SPEC.toml --dry-run            # list the cases, run nothing"""
 
 
