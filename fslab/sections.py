@@ -33,21 +33,34 @@ from fslab import validate as v
 from fslab.camera import PinholeCamera, look_at_rotation
 
 __all__ = [
+    "IMAGE_DIRECTIONS",
     "MIN_CLEARANCE_MM",
+    "TARGET_MARKERS",
     "CalibrationSetup",
     "CameraSetup",
+    "ImageDirection",
     "Lens",
     "Mode",
     "OpticalPlane",
+    "PIVValidation",
     "RenderSettings",
     "SensorSettings",
     "StackConfig",
     "StackKind",
+    "TargetKind",
+    "TargetMarkers",
 ]
 
 Mode = Literal["geometric", "physical"]
 Lens = Literal["pinhole", "thinlens"]
 StackKind = Literal["solid", "tank"]
+TargetMarkers = Literal["origin_and_axis", "centre_dot", "none"]
+ImageDirection = Literal["+u", "-u", "+v", "-v"]
+TargetKind = Literal["dots"]
+#: How a calibration target may mark its origin and axes (``calibration.markers``).
+TARGET_MARKERS: tuple[str, ...] = ("origin_and_axis", "centre_dot", "none")
+#: Image directions: +u along the columns (right), +v along the rows (down).
+IMAGE_DIRECTIONS: tuple[str, ...] = ("+u", "-u", "+v", "-v")
 
 #: Smallest vertical clearance (mm) between stacked faces and the pattern plane;
 #: far above Mitsuba's ray-spawn offset (about 5 um at |p| = 50 mm): a face closer
@@ -157,6 +170,26 @@ class CalibrationSetup:
         Dot diameter and grid pitch.
     size_mm : (float, float)
         Printed target size (x, y).
+    planes_mm : tuple of float
+        Heights of every target plane, one image ``calib_z<k>`` each (k = 0,
+        1, ...), at least two distinct; empty (the default): the two planes
+        ``(0, shift_mm)``.
+    markers : {"origin_and_axis", "centre_dot", "none"}
+        How the target marks its origin and +x axis: fslab's two enlarged dots
+        (the origin dot twice, the +x dot 1.5 times the diameter: found
+        automatically), a larger centre dot only (the origin; +x is the lattice
+        direction nearest ``x_axis_image``), or nothing (the origin and a point
+        on +x are given by hand per camera).
+    x_axis_image : {"+u", "-u", "+v", "-v"}
+        With ``markers = "centre_dot"``: the image direction the target's +x
+        axis points closest to (columns +u, rows +v), the same for every camera.
+    target : {"dots"}
+        The target's kind: a dot grid (``rows`` x ``cols`` dots). Checkerboards
+        are found by :func:`fslab.reconstruct.calibration.find_checkerboard`
+        but not yet calibrated from a run.
+    distortion : bool
+        Fit OpenCV's lens distortion (k1, k2, p1, p2, k3) in the pinhole
+        calibration (a rendered pinhole has none: off by default).
 
     Whether the grid fits the target (and its marker dots) is checked where
     the target is drawn (:func:`fslab.render.scene.calibration_target`).
@@ -168,6 +201,11 @@ class CalibrationSetup:
     dot_diameter_mm: float = 1.0
     pitch_mm: float = 5.0
     size_mm: tuple[float, float] = (120.0, 120.0)
+    planes_mm: tuple[float, ...] = ()
+    markers: TargetMarkers = "origin_and_axis"
+    x_axis_image: ImageDirection = "+u"
+    target: TargetKind = "dots"
+    distortion: bool = False
 
     def __post_init__(self) -> None:
         c = "calibration"
@@ -183,6 +221,24 @@ class CalibrationSetup:
             v.store(self, name, v.real(f"{c}.{name}", getattr(self, name), unit="mm", gt=0))
         v.store(self, "size_mm", v.real_pair(f"{c}.size_mm", self.size_mm, unit="mm", gt=0,
                                              le=10000))
+        if isinstance(self.planes_mm, str | bytes) or not isinstance(self.planes_mm, Sequence):
+            raise ValueError(f"{c}.planes_mm={self.planes_mm!r} is invalid: must be a list of "
+                             "plane heights in mm")
+        planes = tuple(v.real(f"{c}.planes_mm[{k}]", z, unit="mm", ge=-100, le=100)
+                       for k, z in enumerate(self.planes_mm))
+        if planes and len(set(planes)) < 2:
+            raise ValueError(f"{c}.planes_mm={list(planes)!r} is invalid: needs at least two "
+                             "different heights (or none: the planes 0 and shift_mm)")
+        v.store(self, "planes_mm", planes)
+        v.choice(f"{c}.markers", self.markers, TARGET_MARKERS)
+        v.choice(f"{c}.x_axis_image", self.x_axis_image, IMAGE_DIRECTIONS)
+        v.choice(f"{c}.target", self.target, ("dots",))
+        v.store(self, "distortion", v.boolean(f"{c}.distortion", self.distortion))
+
+    @property
+    def plane_heights_mm(self) -> tuple[float, ...]:
+        """Height of each target plane (mm): image ``calib_z<k>`` shows plane k."""
+        return self.planes_mm if self.planes_mm else (0.0, self.shift_mm)
 
 
 @dataclass(frozen=True)
@@ -373,3 +429,39 @@ class SensorSettings:
                              "or 16 bits")
         v.store(self, "bit_depth", bits)
         v.store(self, "seed", v.integer(f"{c}.seed", self.seed, ge=0))
+
+
+@dataclass(frozen=True)
+class PIVValidation:
+    """How PIV vectors are validated: the ``[piv]`` section of a setup file.
+
+    Parameters
+    ----------
+    median_threshold : float
+        Threshold of the normalized median test (> 0; Westerweel & Scarano
+        2005: 2).
+    median_radius : int
+        Its neighbourhood half-size, 1..3 (1: 3 x 3 vectors).
+    min_peak_ratio : float or None
+        Vectors whose correlation peak ratio (primary over secondary) is below
+        this (>= 1) are outliers too; ``None``: no peak-ratio test.
+    replace_outliers : bool
+        Put the neighbours' median in place of an outlier (True), or leave it
+        out (NaN).
+    """
+
+    median_threshold: float = 2.0
+    median_radius: int = 1
+    min_peak_ratio: float | None = None
+    replace_outliers: bool = True
+
+    def __post_init__(self) -> None:
+        c = "piv"
+        v.store(self, "median_threshold", v.real(f"{c}.median_threshold",
+                                                 self.median_threshold, gt=0, le=100))
+        v.store(self, "median_radius", v.integer(f"{c}.median_radius", self.median_radius,
+                                                 ge=1, le=3))
+        v.store(self, "min_peak_ratio", v.optional_real(f"{c}.min_peak_ratio",
+                                                        self.min_peak_ratio, ge=1, le=100))
+        v.store(self, "replace_outliers", v.boolean(f"{c}.replace_outliers",
+                                                    self.replace_outliers))

@@ -1,5 +1,5 @@
-"""PNG figures of a reconstruction: against the exact height, and the exact estimator's
-diagnostics (matplotlib, Agg, no pyplot).
+"""PNG figures of a reconstruction: against the exact height, the PIV's quality, and the
+exact estimator's diagnostics (matplotlib, Agg, no pyplot).
 
 The only module of :mod:`fslab.reconstruct` that writes files.  Arrays follow the
 convention of :mod:`fslab.reconstruct.metrics`: ``h[i, j]`` at ``(x_mm[j], y_mm[i])``,
@@ -20,7 +20,8 @@ from fslab.reconstruct.metrics import sections
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["plot_exact_diagnostics", "plot_height_and_error", "plot_profiles"]
+__all__ = ["plot_exact_diagnostics", "plot_height_and_error", "plot_piv_quality",
+           "plot_profiles"]
 
 
 def _save(fig: Figure, path: str | Path, dpi: int) -> Path:
@@ -215,6 +216,57 @@ def plot_exact_diagnostics(
         ax.set_xlabel("x [px]")
         ax.set_ylabel("y [px]")
         fig.colorbar(im, ax=ax, label="|landing − target| [µm]", shrink=0.85)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path, dpi)
+
+
+def plot_piv_quality(
+    cameras: Sequence[tuple[str, ArrayLike, ArrayLike, ArrayLike, ArrayLike, float | None]],
+    path: str | Path,
+    *,
+    title: str | None = None,
+    dpi: int = 110,
+) -> Path:
+    """Per camera: the PIV's correlation peak ratio with its replaced vectors marked.
+
+    What a run without truth can show of its quality (also drawn with truth).
+
+    Parameters
+    ----------
+    cameras : sequence of (camera, x_px, y_px, peak_ratio, replaced, calibration_rms_px)
+        Per camera: its vector grid (``x_px`` (nx,), ``y_px`` (ny,)), the peak
+        ratio (ny, nx) (NaN where no vector), the vectors replaced by their
+        neighbours' median, and the calibration's RMS residual (px) or None.
+    path : str or Path
+        PNG to write.
+    title : str, optional
+    dpi : int
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4.8 * len(cameras), 4.4), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(cameras)))
+    for ax, (name, xp, yp, ratio, replaced, rms) in zip(axes, cameras, strict=True):
+        xs, ys = np.asarray(xp, dtype=np.float64), np.asarray(yp, dtype=np.float64)
+        pr = np.asarray(ratio, dtype=np.float64)
+        top = float(np.nanpercentile(pr, 99)) if np.isfinite(pr).any() else None
+        im = ax.imshow(pr, extent=(xs.min(), xs.max(), ys.max(), ys.min()), cmap="cividis",
+                       vmin=1.0, vmax=top, aspect="equal", interpolation="nearest")
+        iy, ix = np.nonzero(np.asarray(replaced, dtype=bool))
+        if iy.size:
+            ax.plot(xs[ix], ys[iy], "x", color="red", ms=3, label=f"replaced ({iy.size})")
+            ax.legend(loc="upper right", fontsize=8)
+        cal = "" if rms is None else f", calibration {rms:.3f} px RMS"
+        ax.set_title(f"camera {name}: peak ratio{cal}", fontsize=9)
+        ax.set_xlabel("x [px]")
+        ax.set_ylabel("y [px]")
+        fig.colorbar(im, ax=ax, label="primary / secondary peak", shrink=0.85)
     if title:
         fig.suptitle(title)
     return _save(fig, path, dpi)

@@ -12,7 +12,8 @@ of the reference plane), placed at P0(m).
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -22,22 +23,33 @@ from numpy.typing import NDArray
 from fslab import validate as v
 from fslab.camera import PinholeCamera
 from fslab.reconstruct.advice import default_window, input_warnings
+from fslab.reconstruct.calibration import (
+    CalibrationResult,
+    PinholeMapping,
+    calibrate_run,
+    image_to_object,
+)
 from fslab.reconstruct.correspondence import displacement_between
 from fslab.reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
 from fslab.reconstruct.metrics import Metrics, score
 from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
+from fslab.reconstruct.runinputs import camera_mask, piv_validation, validation_fields
 from fslab.reconstruct.truth import piv_error, roi_mask, true_height, wave_kind, window_coverage
 from fslab.rundir import (
+    CalibrationQuality,
     EstimatorResult,
     HeightMaps,
     PivStats,
     ReconResult,
+    Run,
     SceneRecord,
     VectorField,
     atomic_dir,
+    calib_image,
     load_run,
     write_result,
 )
+from fslab.sections import PIVValidation
 
 __all__ = [
     "FSSSOutput",
@@ -75,6 +87,17 @@ class FSSSRunSettings:
         not cross the interface's top face (outside the slab, walls, caustics),
         as an experimenter masks the region outside the liquid; ``"none"``
         correlates the whole image (real images without truth).
+    calibration : {"auto", "exact", "pinhole"}
+        The camera's mapping onto the pattern plane: the run's exact camera
+        (a rendered run), the pinhole fitted to its target images (with lens
+        distortion when ``calibration.distortion`` says), or ``"auto"``: exact
+        with truth, else pinhole where the camera has target images, else
+        the run's (nominal) camera.
+    validation : PIVValidation or None
+        PIV validation (median test, peak ratio, replacement); None: the
+        run's setup's, else the defaults.
+    mask_files : mapping of str to str
+        A mask image per camera (non-zero: pixels to use), replacing the run's.
     """
 
     window_px: tuple[int, int] | None = None
@@ -83,6 +106,9 @@ class FSSSRunSettings:
     finite_amplitude_correction: bool = True
     camera: str = "vertical"
     roi: Literal["truth", "none"] = "truth"
+    calibration: Literal["auto", "exact", "pinhole"] = "auto"
+    validation: PIVValidation | None = None
+    mask_files: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         c = "fsss"
@@ -93,6 +119,13 @@ class FSSSRunSettings:
         v.store(self, "finite_amplitude_correction", v.boolean(
             f"{c}.finite_amplitude_correction", self.finite_amplitude_correction))
         v.choice(f"{c}.roi", self.roi, ("truth", "none"))
+        v.choice(f"{c}.calibration", self.calibration, ("auto", "exact", "pinhole"))
+        if isinstance(self.validation, Mapping):  # from a sweep spec or case table
+            v.store(self, "validation", PIVValidation(**self.validation))
+        if self.validation is not None and not isinstance(self.validation, PIVValidation):
+            raise ValueError(f"{c}.validation={self.validation!r} is invalid: must be PIV "
+                             "validation settings")
+        v.store(self, "mask_files", {str(k): str(p) for k, p in dict(self.mask_files).items()})
 
 
 def fsss_geometry_from_scene(scene: SceneRecord, camera: PinholeCamera) -> FSSSGeometry:
@@ -130,6 +163,7 @@ def fsss_from_images(
     finite_amplitude_correction: bool = True,
     mask: NDArray[np.bool_] | None = None,
     progress: bool = False,
+    mapping: PinholeMapping | None = None,
 ) -> FSSSOutput:
     """FS-SS height from a flat-interface reference and a measurement image.
 
@@ -145,6 +179,9 @@ def fsss_from_images(
     mask : ndarray of bool, optional
         Pixels with pattern (True) in the measurement image.
     progress : bool
+    mapping : PinholeMapping, optional
+        The calibrated camera with its lens distortion: image positions go
+        onto the pattern plane through it (``camera`` is then its pinhole).
 
     Returns
     -------
@@ -157,9 +194,9 @@ def fsss_from_images(
     res = piv(reference, measurement, settings=piv_settings, mask=mask, progress=progress)
     uu, vv = np.meshgrid(res.x_px, res.y_px)
     d = np.stack([res.u_px, res.v_px], axis=-1)
-    p_plus = camera.intersect_plane(uu + d[..., 0] / 2, vv + d[..., 1] / 2, 0.0)
-    p_minus = camera.intersect_plane(uu - d[..., 0] / 2, vv - d[..., 1] / 2, 0.0)
-    centre = camera.intersect_plane(uu, vv, 0.0)
+    p_plus = _on_pattern(camera, mapping, uu + d[..., 0] / 2, vv + d[..., 1] / 2)
+    p_minus = _on_pattern(camera, mapping, uu - d[..., 0] / 2, vv - d[..., 1] / 2)
+    centre = _on_pattern(camera, mapping, uu, vv)
     delta = p_plus - p_minus
     # rows of the image run toward -y: flip so y increases with the row index
     if centre[0, 0, 1] > centre[-1, 0, 1]:
@@ -167,14 +204,64 @@ def fsss_from_images(
         valid = res.valid[::-1]
     else:
         valid = res.valid
-    x_mm = centre[0, :, 0]
-    y_mm = centre[:, 0, 1]
+    # A calibrated camera is never exactly vertical: its grid on the pattern is a slight
+    # homography of the PIV grid. The height is integrated on the uniform grid nearest it
+    # (exact for an ideal vertical camera; a 1 deg tilt changes the spacing by ~1e-4).
+    x_mm = _uniform(np.nanmean(centre[..., 0], axis=0))
+    y_mm = _uniform(np.nanmean(centre[..., 1], axis=1))
     spacing = (float(np.mean(np.diff(y_mm))), float(np.mean(np.diff(x_mm))))
     fs = fsss_height(delta[..., 0], delta[..., 1], geometry, spacing_mm=spacing,
                      mask=valid, finite_amplitude_correction=finite_amplitude_correction,
                      x_mm=x_mm, y_mm=y_mm, sample_position="midpoint")
     return FSSSOutput(result=fs, piv=res, elevation_mm=fs.height_mm + geometry.stack_thickness_mm,
                       dx_mm=delta[..., 0], dy_mm=delta[..., 1], x_mm=fs.x_mm, y_mm=fs.y_mm)
+
+
+def _uniform(values: FloatArray) -> FloatArray:
+    """The evenly spaced values nearest ``values`` (a least-squares line over the index)."""
+    k = np.arange(len(values), dtype=np.float64)
+    if len(values) < 2:
+        return np.asarray(values, dtype=np.float64)
+    slope, offset = np.polyfit(k, values, 1)
+    return np.asarray(offset + slope * k, dtype=np.float64)
+
+
+def _on_pattern(camera: PinholeCamera, mapping: PinholeMapping | None, u_px: FloatArray,
+                v_px: FloatArray) -> FloatArray:
+    """Where image points land on the pattern plane z = 0 (mm), shape (..., 3)."""
+    if mapping is None or not mapping.has_distortion:
+        return camera.intersect_plane(u_px, v_px, 0.0)
+    uv = np.stack([np.ravel(u_px), np.ravel(v_px)], axis=1)
+    ok = np.isfinite(uv).all(axis=1)
+    xy = np.full((len(uv), 2), np.nan)
+    xy[ok] = image_to_object(mapping, uv[ok], z_mm=0.0)
+    out = np.concatenate([xy, np.zeros((len(uv), 1))], axis=1)
+    return out.reshape(*np.shape(u_px), 3)
+
+
+def _camera(run: Run, settings: FSSSRunSettings
+            ) -> tuple[PinholeCamera, CalibrationResult | None, str, tuple[str, ...]]:
+    """The camera to use, its calibration (pinhole only), what it is, and warnings."""
+    name = settings.camera
+    model = settings.calibration
+    has_target = all(calib_image(k) in run.manifest.images
+                     for k in range(len(run.scene.calibration.plane_heights_mm)))
+    if model == "auto":
+        model = "exact" if run.has_truth else ("pinhole" if has_target else "exact")
+        if model == "exact" and not run.has_truth:
+            return (run.cameras[name], None, "nominal",
+                    (f"camera {name!r} has no target images: FS-SS uses the setup's nominal "
+                     "camera, whose scale is only as good as its distance, focal length and "
+                     "pixel pitch",))
+    if model == "exact":
+        if not run.has_truth:
+            raise ValueError(f"run {run.path}: fsss.calibration = 'exact' needs a rendered run; "
+                             "use 'pinhole' (from the target images) or 'auto'")
+        return run.cameras[name], None, "exact", ()
+    res = calibrate_run(run, model="pinhole", cameras=[name])[name]
+    if not isinstance(res.mapping, PinholeMapping):  # calibrated as a pinhole above
+        raise TypeError(f"camera {name!r}: expected a pinhole calibration")
+    return res.mapping.camera, res, "pinhole", ()
 
 
 def reconstruct_fsss(
@@ -200,22 +287,29 @@ def reconstruct_fsss(
     if settings.camera not in run.cameras:
         raise ValueError(f"run {run.path}: no camera {settings.camera!r} "
                          f"(has {', '.join(run.cameras)}); FS-SS needs the vertical camera")
-    cam = run.cameras[settings.camera]
+    t0 = time.perf_counter()
+    cam, calib, cam_kind, cam_warnings = _camera(run, settings)
+    mapping = None if calib is None else calib.mapping
+    if mapping is not None and not isinstance(mapping, PinholeMapping):
+        raise TypeError("FS-SS: expected a pinhole calibration")
+    t_cal = time.perf_counter() - t0
     scene = run.scene
     geometry = fsss_geometry_from_scene(scene, cam)
     mm_px = cam.mm_per_px()
     window = settings.window_px or default_window(scene, mm_px, reference_px=(36, 50))
-    warnings = input_warnings(scene, mm_px, window)
+    warnings = (*cam_warnings, *input_warnings(scene, mm_px, window))
+    validation = piv_validation(run, settings.validation)
     piv_settings = PIVSettings(window_px=window, overlap=settings.overlap,
-                               n_passes=settings.n_passes)
+                               n_passes=settings.n_passes, **validation_fields(validation))
     ref = run.image(settings.camera, "flat_reference")
     meas = run.image(settings.camera, "measurement")
     truth = run.truth(settings.camera) if run.has_truth else None
     roi = roi_mask(truth) if settings.roi == "truth" and truth is not None else None
+    roi = camera_mask(run, settings.camera, settings.mask_files, roi)
     t0 = time.perf_counter()
     out = fsss_from_images(ref, meas, cam, geometry, piv_settings=piv_settings,
                            finite_amplitude_correction=settings.finite_amplitude_correction,
-                           mask=roi, progress=progress)
+                           mask=roi, progress=progress, mapping=mapping)
     seconds = time.perf_counter() - t0
 
     true_mm = None
@@ -239,9 +333,14 @@ def reconstruct_fsss(
                                                                    select=inside))
     result = ReconResult(
         method="fsss", scene=scene.name, run=str(run.path),
-        settings={**asdict(settings), "window_px": list(window)},
+        settings={**asdict(settings), "window_px": list(window),
+                  "validation": asdict(validation), "calibration": cam_kind},
         estimators={"fsss": estimate}, has_truth=truth is not None,
-        piv=piv_all, piv_interior=piv_inside, seconds={"total": seconds}, warnings=warnings,
+        piv=piv_all, piv_interior=piv_inside,
+        calibration={} if calib is None else {settings.camera: CalibrationQuality(
+            "pinhole", calib.residual_rms_px, calib.residual_max_px)},
+        seconds={"calibration": t_cal, "piv_and_height": seconds, "total": seconds + t_cal},
+        warnings=warnings,
         diagnostics={"h_p_mm": geometry.mean_height_mm, "h_star_mm": geometry.h_star_mm,
                      "camera_distance_mm": geometry.camera_distance_mm,
                      "n_iterations": out.result.n_iterations,
@@ -254,8 +353,17 @@ def reconstruct_fsss(
         VectorField(camera=settings.camera, x_px=out.piv.x_px, y_px=out.piv.y_px,
                     u_px=out.piv.u_px, v_px=out.piv.v_px, valid=out.piv.valid,
                     u_true_px=None if d_true is None else d_true[..., 0],
-                    v_true_px=None if d_true is None else d_true[..., 1]).write(tmp)
+                    v_true_px=None if d_true is None else d_true[..., 1],
+                    fields={"peak_ratio": out.piv.peak_ratio,
+                            "replaced": out.piv.replaced}).write(tmp)
         write_result(tmp, result)
+        if figures:
+            from fslab.reconstruct.figures import plot_piv_quality
+
+            plot_piv_quality([(settings.camera, out.piv.x_px, out.piv.y_px, out.piv.peak_ratio,
+                               out.piv.replaced,
+                               None if calib is None else calib.residual_rms_px)],
+                             tmp / "quality.png", title=f"FS-SS PIV quality, {scene.name}")
         if figures and true_mm is not None:
             from fslab.reconstruct.figures import plot_height_and_error, plot_profiles
 

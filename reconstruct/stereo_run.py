@@ -26,6 +26,7 @@ from fslab.reconstruct.correspondence import displacement_between
 from fslab.reconstruct.exact import ExactHeights, ExactSettings, Optics, exact_heights
 from fslab.reconstruct.metrics import score
 from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
+from fslab.reconstruct.runinputs import camera_mask, piv_validation, validation_fields
 from fslab.reconstruct.stereo import (
     PseudoVectors,
     StereoStack,
@@ -48,6 +49,7 @@ from fslab.rundir import (
     load_run,
     write_result,
 )
+from fslab.sections import PIVValidation
 
 __all__ = ["StereoRunSettings", "reconstruct_stereo", "stereo_stack_from_scene"]
 
@@ -102,6 +104,11 @@ class StereoRunSettings:
         larger when the flat-interface displacement expected from the scene's
         mean height and camera angle needs it (at least 4x that shift: a flat
         20 mm slab at 23.5 deg moves the pattern ~60 px at 2048 px).
+    validation : PIVValidation or None
+        PIV validation (median test, peak ratio, replacement); None: the
+        run's setup's, else the defaults.
+    mask_files : mapping of str to str
+        A mask image per camera (non-zero: pixels to use), replacing the run's.
     """
 
     window_px: tuple[int, int] | None = None
@@ -114,6 +121,8 @@ class StereoRunSettings:
     displacement: Literal["piv", "truth"] = "piv"
     initial_window_px: int | None = None
     exact: ExactSettings = field(default_factory=ExactSettings)
+    validation: PIVValidation | None = None
+    mask_files: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         c = "stereo"
@@ -139,6 +148,12 @@ class StereoRunSettings:
             v.store(self, "exact", ExactSettings(**self.exact))
         if not isinstance(self.exact, ExactSettings):
             raise ValueError(f"{c}.exact={self.exact!r} is invalid: must be exact settings")
+        if isinstance(self.validation, Mapping):
+            v.store(self, "validation", PIVValidation(**self.validation))
+        if self.validation is not None and not isinstance(self.validation, PIVValidation):
+            raise ValueError(f"{c}.validation={self.validation!r} is invalid: must be PIV "
+                             "validation settings")
+        v.store(self, "mask_files", {str(k): str(p) for k, p in dict(self.mask_files).items()})
 
 
 def stereo_stack_from_scene(scene: SceneRecord) -> StereoStack:
@@ -286,8 +301,10 @@ def reconstruct_stereo(
     first = _initial_window(settings, window, mappings, stack, run.scene.depth_mm,
                             min(run.cameras[settings.cameras[0]].width_px,
                                 run.cameras[settings.cameras[0]].height_px))
+    validation = piv_validation(run, settings.validation)
     piv_settings = PIVSettings(window_px=window, overlap=settings.overlap,
-                               n_passes=settings.n_passes, initial_window_px=(first, first))
+                               n_passes=settings.n_passes, initial_window_px=(first, first),
+                               **validation_fields(validation))
     fields: list[PIVResult] = []
     vectors: list[VectorField] = []
     piv_stats: dict[str, PivStats] = {}
@@ -296,6 +313,7 @@ def reconstruct_stereo(
     for cam in settings.cameras:
         truth = run.truth(cam) if run.has_truth else None
         mask = roi_mask(truth) if settings.roi == "truth" and truth is not None else None
+        mask = camera_mask(run, cam, settings.mask_files, mask)
         res = piv(run.image(cam, "reference"), run.image(cam, "measurement"),
                   settings=piv_settings, mask=mask, progress=progress)
         fields.append(res)
@@ -313,7 +331,8 @@ def reconstruct_stereo(
         vectors.append(VectorField(
             camera=cam, x_px=res.x_px, y_px=res.y_px, u_px=res.u_px, v_px=res.v_px,
             valid=res.valid, u_true_px=None if d_true is None else d_true[..., 0],
-            v_true_px=None if d_true is None else d_true[..., 1]))
+            v_true_px=None if d_true is None else d_true[..., 1],
+            fields={"peak_ratio": res.peak_ratio, "replaced": res.replaced}))
     t_piv = time.perf_counter() - t0
     x_mm, y_mm = _object_grid(run, fields, mappings)
     pv = pseudo_vectors(mappings, fields, x_mm, y_mm)
@@ -352,7 +371,8 @@ def reconstruct_stereo(
                                             n_valid=int(ok.sum()))
     result = ReconResult(
         method="stereo", scene=run.scene.name, run=str(run.path),
-        settings={**asdict(settings), "window_px": list(window), "initial_window_px": first},
+        settings={**asdict(settings), "window_px": list(window), "initial_window_px": first,
+                  "validation": asdict(validation)},
         estimators=outcomes, has_truth=true_mm is not None,
         piv=piv_stats, piv_interior=piv_interior,
         calibration={c: CalibrationQuality(settings.calibration, calib[c].residual_rms_px,
@@ -376,7 +396,14 @@ def reconstruct_stereo(
             vf.write(tmp)
         write_result(tmp, result)
         if figures:
+            from fslab.reconstruct.figures import plot_piv_quality
+
             _contours(pv, tmp / "pseudo_vectors.png", f"Stereo-PIV-SS, {run.scene.name}")
+            plot_piv_quality([(vf.camera, vf.x_px, vf.y_px, vf.fields["peak_ratio"],
+                               vf.fields["replaced"], calib[vf.camera].residual_rms_px
+                               if np.isfinite(calib[vf.camera].residual_rms_px) else None)
+                              for vf in vectors], tmp / "quality.png",
+                             title=f"Stereo-PIV-SS PIV quality, {run.scene.name}")
         if figures and ex is not None:
             from fslab.reconstruct.figures import plot_exact_diagnostics
 

@@ -18,6 +18,7 @@ All Mitsuba-specific construction lives here and in :mod:`fslab.render.tracer`.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -29,7 +30,14 @@ from fslab.render.mesh import MeshPart, build_plate, build_slab
 from fslab.render.surfaces import Surface
 from fslab.sections import StackConfig
 
-__all__ = ["build_scene", "mesh_parts", "perspective_sensor"]
+__all__ = [
+    "MeshShape",
+    "build_scene",
+    "load_scene_dict",
+    "mesh_parts",
+    "perspective_sensor",
+    "scene_dict",
+]
 
 
 def _dielectric(int_ior: float, ext_ior: float) -> dict[str, Any]:
@@ -70,6 +78,25 @@ def mesh_parts(
     return parts
 
 
+@dataclass(frozen=True, eq=False)
+class MeshShape:
+    """A mesh entry of :func:`scene_dict`: its arrays and its BSDF dictionary.
+
+    Mitsuba's dictionary format has no mesh given by arrays, so
+    :func:`build_scene` turns each into a ``mitsuba.Mesh`` with the BSDF
+    attached, and :mod:`fslab.render.scene_export` writes it as a PLY file.
+
+    Attributes
+    ----------
+    part : MeshPart
+    bsdf : dict
+        The part's ``dielectric`` dictionary (from :func:`mesh_parts`).
+    """
+
+    part: MeshPart
+    bsdf: dict[str, Any]
+
+
 def _to_mitsuba_mesh(part: MeshPart, bsdf: dict[str, Any]) -> Any:
     mi = mitsuba()
     import drjit as dr
@@ -86,7 +113,7 @@ def _to_mitsuba_mesh(part: MeshPart, bsdf: dict[str, Any]) -> Any:
     return mesh
 
 
-def build_scene(
+def scene_dict(
     texture: NDArray[np.float32],
     pattern_size_mm: tuple[float, float],
     *,
@@ -94,21 +121,18 @@ def build_scene(
     parts: list[tuple[MeshPart, dict[str, Any]]] | None = None,
     sensor: dict[str, Any] | None = None,
     integrator: dict[str, Any] | None = None,
-) -> Any:
-    """A Mitsuba scene of the backlit pattern and optional slab meshes.
+) -> dict[str, Any]:
+    """The Mitsuba scene dictionary that :func:`build_scene` loads.
 
-    Parameters
-    ----------
-    texture : ndarray, shape (ny, nx), float32
-        Pattern radiance (row 0 at the lowest y).
-    pattern_size_mm : (float, float)
-        Extent of the pattern, centred on the origin.
-    pattern_z_mm : float
-        Height of the pattern plane (0, or the shifted calibration plane).
-    parts : list, optional
-        Meshes and BSDFs from :func:`mesh_parts`.
-    sensor, integrator : dict, optional
-        Mitsuba dictionaries for physical-mode rendering.
+    Parameters are those of :func:`build_scene`.
+
+    Returns
+    -------
+    dict
+        A ``mitsuba.load_dict`` dictionary, except that each mesh is a
+        :class:`MeshShape` (keys ``mesh_<i>_<part name>``). The pattern's
+        ``to_world`` is a ``mitsuba.ScalarTransform4f``, its radiance bitmap
+        a ``mitsuba.Bitmap``.
     """
     mi = mitsuba()
     sx, sy = pattern_size_mm
@@ -134,12 +158,54 @@ def build_scene(
         },
     }
     for i, (part, bsdf) in enumerate(parts or []):
-        desc[f"mesh_{i}_{part.name}"] = _to_mitsuba_mesh(part, bsdf)
+        desc[f"mesh_{i}_{part.name}"] = MeshShape(part, bsdf)
     if sensor is not None:
         desc["sensor"] = sensor
     if integrator is not None:
         desc["integrator"] = integrator
-    return mi.load_dict(desc)
+    return desc
+
+
+def load_scene_dict(desc: dict[str, Any]) -> Any:
+    """Load a :func:`scene_dict` dictionary into a ``mitsuba.Scene``."""
+    mi = mitsuba()
+    return mi.load_dict({
+        key: _to_mitsuba_mesh(value.part, value.bsdf) if isinstance(value, MeshShape) else value
+        for key, value in desc.items()
+    })
+
+
+def build_scene(
+    texture: NDArray[np.float32],
+    pattern_size_mm: tuple[float, float],
+    *,
+    pattern_z_mm: float = 0.0,
+    parts: list[tuple[MeshPart, dict[str, Any]]] | None = None,
+    sensor: dict[str, Any] | None = None,
+    integrator: dict[str, Any] | None = None,
+) -> Any:
+    """A Mitsuba scene of the backlit pattern and optional slab meshes.
+
+    Parameters
+    ----------
+    texture : ndarray, shape (ny, nx), float32
+        Pattern radiance (row 0 at the lowest y).
+    pattern_size_mm : (float, float)
+        Extent of the pattern, centred on the origin.
+    pattern_z_mm : float
+        Height of the pattern plane (0, or the shifted calibration plane).
+    parts : list, optional
+        Meshes and BSDFs from :func:`mesh_parts`.
+    sensor, integrator : dict, optional
+        Mitsuba dictionaries for physical-mode rendering.
+
+    Returns
+    -------
+    mitsuba.Scene
+        :func:`scene_dict` loaded by :func:`load_scene_dict`.
+    """
+    return load_scene_dict(scene_dict(texture, pattern_size_mm, pattern_z_mm=pattern_z_mm,
+                                      parts=parts, sensor=sensor, integrator=integrator))
 
 
 def perspective_sensor(

@@ -22,8 +22,14 @@ from numpy.typing import NDArray
 from fslab.camera import PinholeCamera
 from fslab.render.backend import mitsuba, select_variant
 from fslab.render.mesh import mesh_error
-from fslab.render.mitsuba_scene import build_scene, mesh_parts, perspective_sensor
+from fslab.render.mitsuba_scene import (
+    load_scene_dict,
+    mesh_parts,
+    perspective_sensor,
+    scene_dict,
+)
 from fslab.render.scene import Scene, calibration_target
+from fslab.render.scene_export import SceneExport
 from fslab.render.sensor import apply_sensor
 from fslab.render.surfaces import Surface
 from fslab.render.trace import trace_camera
@@ -52,18 +58,20 @@ class ImageJob:
 
 
 def _jobs(scene: Scene, names: Sequence[str]) -> list[ImageJob]:
+    """The images to render; ``calib_z1`` stands for every target plane after the first."""
+    planes = scene.calibration.plane_heights_mm
+    calib = [ImageJob(f"calib_z{k}", "target", z, None) for k, z in enumerate(planes)]
     all_jobs = {
-        "calib_z0": ImageJob("calib_z0", "target", 0.0, None),
-        "calib_z1": ImageJob("calib_z1", "target", scene.calibration.shift_mm, None),
+        "calib_z0": calib[0],
         "reference": ImageJob("reference", "pattern", 0.0, None),
         "flat_reference": ImageJob("flat_reference", "pattern", 0.0, scene.flat_interface()),
         "measurement": ImageJob("measurement", "pattern", 0.0, scene.interface),
     }
-    unknown = [n for n in names if n not in all_jobs]
+    unknown = [n for n in names if n not in all_jobs and n != "calib_z1"]
     if unknown:
         raise ValueError(f"images={list(names)!r}: unknown {unknown[0]!r}; allowed: "
                          + ", ".join(IMAGE_NAMES))
-    return [all_jobs[n] for n in names]
+    return [job for n in names for job in (calib[1:] if n == "calib_z1" else [all_jobs[n]])]
 
 
 def _versions() -> dict[str, str]:
@@ -78,7 +86,7 @@ def _versions() -> dict[str, str]:
 
 def _start_z(scene: Scene) -> float:
     return max(scene.interface.height_range_mm(scene.stack.footprint_mm)[1],
-               scene.calibration.shift_mm) + 5.0
+               *scene.calibration.plane_heights_mm) + 5.0
 
 
 class _SceneCache:
@@ -123,17 +131,20 @@ class _SceneCache:
             self._parts[key] = (surface, parts)
         return self._parts[key][1]
 
+    def description(self, job: ImageJob) -> dict[str, Any]:
+        """The scene dictionary of ``job`` (:func:`scene_dict`; built anew, not kept)."""
+        size = (self.scene.pattern.size_mm if job.backdrop == "pattern"
+                else self.scene.calibration.size_mm)
+        texture = self.texture(job.backdrop)
+        if (self.scene.render.mode == "physical" and job.interface is not None
+                and self.scene.stack.kind == "solid"):
+            texture = _radiance_in_solid(texture, size, self.scene.stack)
+        return scene_dict(texture, size, pattern_z_mm=job.z_mm, parts=self.parts(job.interface))
+
     def mitsuba_scene(self, job: ImageJob) -> Any:
         key = (job.backdrop, job.z_mm, id(self.parts(job.interface)))
         if key not in self._mi:
-            size = (self.scene.pattern.size_mm if job.backdrop == "pattern"
-                    else self.scene.calibration.size_mm)
-            texture = self.texture(job.backdrop)
-            if (self.scene.render.mode == "physical" and job.interface is not None
-                    and self.scene.stack.kind == "solid"):
-                texture = _radiance_in_solid(texture, size, self.scene.stack)
-            self._mi[key] = build_scene(texture, size, pattern_z_mm=job.z_mm,
-                                        parts=self.parts(job.interface))
+            self._mi[key] = load_scene_dict(self.description(job))
         return self._mi[key]
 
 
@@ -158,17 +169,26 @@ def _radiance_in_solid(
     return np.where(inside, texture * np.float32(stack.index**2), texture).astype(np.float32)
 
 
+def _physical_setup(scene: Scene, camera: PinholeCamera, stream: int) -> tuple[
+    dict[str, Any], dict[str, Any]
+]:
+    """The sensor and integrator dictionaries physical mode renders image ``stream`` with."""
+    cams = scene.cameras
+    aperture = (cams.focal_length_mm / (2 * cams.f_number) if cams.lens == "thinlens" else None)
+    sensor = perspective_sensor(
+        camera, spp=scene.render.spp, seed=scene.render.seed + stream,
+        aperture_radius_mm=aperture, focus_distance_mm=cams.distance_mm,
+    )
+    return sensor, {"type": "path", "max_depth": scene.render.max_depth + 4}
+
+
 def _render_physical(scene: Scene, mi_scene: Any, camera: PinholeCamera, stream: int) -> tuple[
     NDArray[np.float32], NDArray[np.uint16]
 ]:
     mi = mitsuba()
-    cams = scene.cameras
-    aperture = (cams.focal_length_mm / (2 * cams.f_number) if cams.lens == "thinlens" else None)
-    sensor = mi.load_dict(perspective_sensor(
-        camera, spp=scene.render.spp, seed=scene.render.seed + stream,
-        aperture_radius_mm=aperture, focus_distance_mm=cams.distance_mm,
-    ))
-    integrator = mi.load_dict({"type": "path", "max_depth": scene.render.max_depth + 4})
+    sensor_dict, integrator_dict = _physical_setup(scene, camera, stream)
+    sensor = mi.load_dict(sensor_dict)
+    integrator = mi.load_dict(integrator_dict)
     img = np.asarray(mi.render(mi_scene, sensor=sensor, integrator=integrator,
                                spp=scene.render.spp, seed=scene.render.seed + stream))
     radiance = img.reshape(camera.height_px, camera.width_px).astype(np.float32)
@@ -230,6 +250,57 @@ def mesh_check(
     )
 
 
+def _scene_comment(scene: Scene, camera: str, job: ImageJob, stream: int, variant: str) -> str:
+    """How the run made ``images/<camera>/<job>.exr`` from its exported scene (an XML comment)."""
+    r = scene.render
+    image = f"images/{camera}/{job.name}.exr"
+    lines = [f"The scene of {image} in the fslab run of scene {scene.name!r}",
+             f"(Mitsuba {variant}; mm, z up, pattern plane at z = {job.z_mm!r} mm)."]
+    if r.mode == "geometric":
+        lines += [
+            f"{image} is not Mitsuba's render of this file: fslab's geometric mode",
+            "(fslab.render.tracer.render_geometric) traced the pinhole rays of camera",
+            f"{camera!r} (manifest.json) through it along the refracted branch only,",
+            f"spp={r.spp}, seed={r.seed}, max_depth={r.max_depth}, each ray started on",
+            f"z = {_start_z(scene)!r} mm.",
+            "The sensor and integrator below are those of physical mode (Mitsuba's path",
+            "tracer: Fresnel reflection, sampling noise), for viewing; physical mode also",
+            "scales the pattern radiance under a solid by its index squared.",
+        ]
+    else:
+        levels = 2**scene.sensor.bit_depth - 1
+        lines += [
+            f"{image} is mitsuba.render(scene, seed={r.seed + stream}) of this file",
+            f"({r.spp} samples per pixel) through fslab's sensor model:",
+            "fslab.render.sensor.apply_sensor(radiance, the [sensor] of manifest.json,",
+            f"stream={stream}) / {levels}.",
+        ]
+    return "\n".join(lines)
+
+
+def _export_image_scene(
+    export: SceneExport,
+    plain: dict[str, dict[str, Any]],
+    scene: Scene,
+    cache: _SceneCache,
+    camera: tuple[str, PinholeCamera],
+    job: ImageJob,
+    stream: int,
+    variant: str,
+) -> None:
+    """Write ``scene/<camera>/<job>.xml``: the image's scene with its sensor and integrator.
+
+    ``plain`` keeps each image's scene with its meshes and textures already
+    written (the same for every camera).
+    """
+    if job.name not in plain:
+        plain[job.name] = export.plain(job.name, cache.description(job))
+    sensor, integrator = _physical_setup(scene, camera[1], stream)
+    export.add(camera[0], job.name,
+               {**plain[job.name], "sensor": sensor, "integrator": integrator},
+               comment=_scene_comment(scene, camera[0], job, stream, variant))
+
+
 def _say(line: str) -> None:
     """One line for the user on stderr (what was cleaned up, and why)."""
     print(f"fslab: {line}", file=sys.stderr)
@@ -264,6 +335,7 @@ def render_run(
     progress: bool = True,
     previews: bool = True,
     check_mesh: bool = True,
+    export_scene: bool = False,
 ) -> Path:
     """Render ``scene`` into the run directory ``out_dir`` (atomically).
 
@@ -285,6 +357,9 @@ def render_run(
         Write 8-bit PNG previews.
     check_mesh : bool
         Cross-check the mesh render's central rays against the analytic trace.
+    export_scene : bool
+        Also write the scene of every image as Mitsuba 3 XML, its meshes as PLY and
+        its textures as OpenEXR, under ``scene/`` (:mod:`fslab.render.scene_export`).
 
     Returns
     -------
@@ -303,13 +378,16 @@ def render_run(
         n = next(iter(cams.values())).height_px
         total = n * len(cams) * (len(jobs) + (1 if check_mesh else 0))
         checks: dict[str, MeshCheck] = {}
+        export = SceneExport(writer.scene_file) if export_scene else None
+        exported: dict[str, dict[str, Any]] = {}
         with tqdm(total=total, desc=f"render {scene.name}", unit="row", disable=not progress,
                   leave=False) as bar:
             for ci, (name, cam) in enumerate(cams.items()):
                 for ji, job in enumerate(jobs):
                     bar.set_postfix_str(f"{name}/{job.name}")
+                    stream = ci * 16 + ji
                     image, dn, seconds = render_images(scene, cache, cam, job,
-                                                       stream=ci * 16 + ji, progress=bar.update)
+                                                       stream=stream, progress=bar.update)
                     writer.image(name, job.name, image, tiff_image=dn)
                     if previews:
                         writer.preview(name, job.name, image)
@@ -317,6 +395,12 @@ def render_run(
                     timings["images"][f"{name}/{job.name}"] = {
                         "seconds": seconds, "camera_rays": rays, "rays_per_s": rays / seconds,
                     }
+                    if export is not None:
+                        t0 = time.perf_counter()
+                        _export_image_scene(export, exported, scene, cache, (name, cam), job,
+                                            stream, active_variant)
+                        timings["export_scene_s"] = (timings.get("export_scene_s", 0.0)
+                                                     + time.perf_counter() - t0)
                 t0 = time.perf_counter()
                 truth = _camera_truth(scene, cam)
                 timings[f"truth_{name}_s"] = time.perf_counter() - t0

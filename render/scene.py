@@ -85,6 +85,7 @@ def calibration_target(setup: CalibrationSetup) -> CalibrationTarget:
     return CalibrationTarget(
         size_mm=setup.size_mm, rows=setup.rows, cols=setup.cols,
         dot_diameter_mm=setup.dot_diameter_mm, pitch_mm=setup.pitch_mm,
+        markers=setup.markers,
     )
 
 

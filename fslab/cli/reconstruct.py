@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from fslab.rundir import ReconResult
+    from fslab.sections import PIVValidation
 
 __all__ = ["add_parser", "run", "summary"]
 
@@ -67,29 +68,78 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="stereo: cameras to use (default: left right); the first two are the "
                         "pair of dz and slope, the exact estimator uses all (e.g. left right "
                         "vertical)")
-    p.add_argument("--calibration", choices=["pinhole", "soloff", "exact"], default="pinhole",
-                   help="stereo: mapping function from the target images (pinhole, soloff) or "
-                        "the run's exact cameras (default pinhole)")
+    p.add_argument("--calibration", choices=["auto", "pinhole", "soloff", "exact"],
+                   default="auto",
+                   help="mapping function from the target images (pinhole, with lens "
+                        "distortion when the run's calibration.distortion says; soloff: stereo "
+                        "only) or a rendered run's exact cameras; auto (default): stereo "
+                        "pinhole, fsss the exact camera of a rendered run and pinhole on a "
+                        "lab's images")
     p.add_argument("--displacement", choices=["piv", "truth"], default="piv",
                    help="stereo: compute the heights from the images' PIV (default) or, on a "
                         "rendered run, from the exact displacement at the same vectors (the "
                         "estimators' own error, without the PIV's)")
+    p.add_argument("--mask", action="append", default=[], metavar="[CAMERA=]FILE",
+                   help="a mask image (non-zero: pixels to correlate), the camera's size; "
+                        "replaces the run's mask of that camera. Without CAMERA= it is the "
+                        "method's first camera's (fsss: vertical). Repeat per camera")
+    p.add_argument("--median-threshold", type=float, metavar="T",
+                   help="PIV: threshold of the normalized median test (default: the run's "
+                        "setup, else 2)")
+    p.add_argument("--median-radius", type=int, metavar="R",
+                   help="PIV: neighbourhood half-size of the median test, 1..3 (default: the "
+                        "run's setup, else 1 = 3x3)")
+    p.add_argument("--min-peak-ratio", type=float, metavar="P",
+                   help="PIV: vectors whose correlation peak ratio is below P are outliers "
+                        "(default: the run's setup, else no peak-ratio test)")
+    p.add_argument("--replace", choices=["on", "off"],
+                   help="PIV: replace outliers by their neighbours' median (on) or leave "
+                        "them out (off) (default: the run's setup, else on)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     return p
 
 
+def _masks(items: list[str], first_camera: str) -> dict[str, str]:
+    """``--mask [CAMERA=]FILE`` values by camera."""
+    out: dict[str, str] = {}
+    for item in items:
+        cam, sep, path = item.partition("=")
+        if not sep:
+            cam, path = first_camera, item
+        if not cam or not path:
+            raise ValueError(f"--mask {item!r}: expected [CAMERA=]FILE")
+        out[cam] = path
+    return out
+
+
+def _validation(args: argparse.Namespace) -> PIVValidation:
+    """The run's PIV validation with the command line's flags applied."""
+    from fslab.reconstruct.runinputs import piv_validation
+    from fslab.rundir import load_run
+
+    flags = {"median_threshold": args.median_threshold, "median_radius": args.median_radius,
+             "min_peak_ratio": args.min_peak_ratio,
+             "replace_outliers": None if args.replace is None else args.replace == "on"}
+    return piv_validation(load_run(args.run), None, flags)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``fslab reconstruct``; returns the exit status."""
     result: ReconResult
+    validation = _validation(args)
     if args.method == "stereo":
         from fslab.reconstruct.exact import ExactSettings
         from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
 
+        cameras = tuple(args.cameras or ("left", "right"))
+        if args.calibration == "auto":
+            args.calibration = "pinhole"
         st = StereoRunSettings(window_px=args.window, overlap=args.overlap,
                                n_passes=args.passes, estimator=args.estimator,
-                               calibration=args.calibration,
-                               cameras=tuple(args.cameras or ("left", "right")),
+                               calibration=args.calibration, validation=validation,
+                               mask_files=_masks(args.mask, cameras[0]),
+                               cameras=cameras,
                                displacement=args.displacement,
                                exact=ExactSettings(fit_index=args.fit_index))
         result = reconstruct_stereo(args.run, st, progress=not args.quiet,
@@ -97,9 +147,14 @@ def run(args: argparse.Namespace) -> int:
     else:
         from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
 
+        if args.calibration == "soloff":
+            raise ValueError("--calibration soloff: FS-SS needs a pinhole camera (its distance "
+                             "to the pattern): use auto, pinhole or exact")
         settings = FSSSRunSettings(window_px=args.window, overlap=args.overlap,
                                    n_passes=args.passes,
-                                   finite_amplitude_correction=not args.no_correction)
+                                   finite_amplitude_correction=not args.no_correction,
+                                   calibration=args.calibration, validation=validation,
+                                   mask_files=_masks(args.mask, "vertical"))
         result = reconstruct_fsss(args.run, settings, progress=not args.quiet,
                                   figures=not args.no_figures)
     for line in summary(result):

@@ -50,6 +50,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
     p.add_argument("--no-mesh-check", action="store_true",
                    help="skip the mesh-vs-analytic central-ray cross-check")
+    p.add_argument("--export-scene", action="store_true",
+                   help="also write the scene of each image as Mitsuba 3 files: "
+                        "OUT/scene/<camera>/<image>.xml (mitsuba.load_file opens it) with its "
+                        "meshes (PLY) and pattern texture (EXR) under OUT/scene/")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -78,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
     kwargs = {} if args.images is None else {"images": args.images}
     out = render_run(scene, args.out, cameras=args.cameras, variant=args.variant,
                      overwrite=args.overwrite, progress=not args.quiet,
-                     previews=not args.no_previews, check_mesh=not args.no_mesh_check, **kwargs)
+                     previews=not args.no_previews, check_mesh=not args.no_mesh_check,
+                     export_scene=args.export_scene, **kwargs)
     print(f"wrote {out}")
     return 0

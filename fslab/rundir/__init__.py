@@ -7,7 +7,9 @@ convention, so a run can also be written by hand from a lab's own images)::
       manifest.json              what the run is (Manifest): scene as resolved,
                                  cameras, scaling, versions, mesh check, timings
       images/<camera>/<name>.exr float32 image; <name>.tif 16-bit
-                                 names: calib_z0 calib_z1 reference flat_reference measurement
+                                 names: calib_z0 calib_z1 (calib_z<k>: target plane k)
+                                 reference flat_reference measurement
+      masks/<camera>.png         the user's mask (a lab's run; non-zero: pixels to use)
       truth/height.npz           exact elevation on the object grid (HeightTruth)
       truth/<camera>.npz         per pixel: where the central ray lands (CameraTruth)
       previews/*.png             8-bit previews
@@ -23,8 +25,16 @@ imports Mitsuba, so it serves real camera images as well.
 from __future__ import annotations
 
 from fslab.rundir.atomic import atomic_dir, atomic_file, clean_stale, make_parent, replace_dir
-from fslab.rundir.imageio import read_exr, read_image, read_tiff, write_exr, write_tiff
-from fslab.rundir.layout import FORMAT_VERSION, IMAGE_NAMES, MANIFEST
+from fslab.rundir.imageio import (
+    read_exr,
+    read_image,
+    read_mask,
+    read_tiff,
+    write_exr,
+    write_tiff,
+)
+from fslab.rundir.lab import LabRecord
+from fslab.rundir.layout import FORMAT_VERSION, IMAGE_NAMES, MANIFEST, calib_image
 from fslab.rundir.manifest import (
     InterfaceRecord,
     Manifest,
@@ -58,6 +68,7 @@ __all__ = [
     "HeightMaps",
     "HeightTruth",
     "InterfaceRecord",
+    "LabRecord",
     "Manifest",
     "ManifestError",
     "MeshCheck",
@@ -73,12 +84,14 @@ __all__ = [
     "VectorField",
     "atomic_dir",
     "atomic_file",
+    "calib_image",
     "clean_stale",
     "is_run",
     "load_run",
     "make_parent",
     "read_exr",
     "read_image",
+    "read_mask",
     "read_result",
     "read_tiff",
     "replace_dir",

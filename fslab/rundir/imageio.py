@@ -14,7 +14,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["read_exr", "read_image", "read_tiff", "write_exr", "write_preview", "write_tiff"]
+__all__ = [
+    "read_exr",
+    "read_image",
+    "read_mask",
+    "read_tiff",
+    "write_exr",
+    "write_mask",
+    "write_preview",
+    "write_tiff",
+]
 
 
 def write_tiff(path: Path, image: NDArray[Any]) -> None:
@@ -95,6 +104,27 @@ def write_preview(path: Path, image: NDArray[Any]) -> None:
 
     img = np.clip(np.nan_to_num(image.astype(np.float64)), 0, 1)
     cv2.imwrite(str(path), np.rint(img * 255).astype(np.uint8))
+
+
+def write_mask(path: Path, mask: NDArray[np.bool_]) -> None:
+    """An 8-bit PNG of a boolean mask: 255 where True (pixels to use), 0 elsewhere."""
+    import cv2
+
+    cv2.imwrite(str(path), np.where(np.asarray(mask, dtype=bool), 255, 0).astype(np.uint8))
+
+
+def read_mask(path: Path) -> NDArray[np.bool_]:
+    """A mask image (PNG, TIFF, ...; any channel count) as bool: True where non-zero.
+
+    Raises
+    ------
+    ValueError
+        One line naming the file when it cannot be read.
+    """
+    img = read_image(path)
+    if img.ndim == 3:
+        img = img.max(axis=2)
+    return np.asarray(img > 0)
 
 
 def _reason(exc: BaseException) -> str:

@@ -14,8 +14,12 @@ __all__ = [
     "IMAGE_NAMES",
     "MANIFEST",
     "RESULT",
+    "SCENE_DIR",
+    "calib_image",
     "image_path",
+    "mask_path",
     "recon_dir",
+    "scene_path",
     "truth_path",
 ]
 
@@ -33,11 +37,23 @@ IMAGE_NAMES = ("calib_z0", "calib_z1", "reference", "flat_reference", "measureme
 HEIGHT_TRUTH = "height"
 #: A reconstruction's record inside ``recon/<method>/``.
 RESULT = "result.json"
+#: The folder of the rendered scene as Mitsuba 3 files (``fslab render --export-scene``).
+SCENE_DIR = "scene"
 
 
 def image_path(run: Path, camera: str, name: str, fmt: str = "exr") -> Path:
     """``images/<camera>/<name>.<fmt>``."""
     return run / "images" / camera / f"{name}.{fmt}"
+
+
+def calib_image(plane: int) -> str:
+    """Name of the calibration-target image on plane ``plane`` (0, 1, ...): ``calib_z<k>``."""
+    return f"calib_z{plane}"
+
+
+def mask_path(run: Path, camera: str) -> Path:
+    """``masks/<camera>.png``: the user's mask of a camera (non-zero: pixels to use)."""
+    return run / "masks" / f"{camera}.png"
 
 
 def truth_path(run: Path, name: str) -> Path:
@@ -48,3 +64,17 @@ def truth_path(run: Path, name: str) -> Path:
 def recon_dir(run: Path, method: str) -> Path:
     """``recon/<method>/``: written by a reconstruction."""
     return run / "recon" / method
+
+
+def scene_path(run: Path, name: str) -> Path:
+    """``scene/<name>``: a file of the Mitsuba scene export (``name`` may hold folders).
+
+    Raises
+    ------
+    ValueError
+        A ``name`` that is absolute or climbs out of ``scene/`` with ``..``.
+    """
+    rel = Path(name)
+    if rel.is_absolute() or ".." in rel.parts or not rel.parts:
+        raise ValueError(f"scene file {name!r}: must be a relative path inside {SCENE_DIR}/")
+    return run / SCENE_DIR / rel

@@ -18,6 +18,7 @@ from typing import Any
 
 from fslab.camera import PinholeCamera
 from fslab.rundir.jsonio import fields_dict, number, numbers_record
+from fslab.rundir.lab import LabRecord
 from fslab.rundir.layout import FORMAT_NAME, FORMAT_VERSION, IMAGE_NAMES
 from fslab.sections import (
     CalibrationSetup,
@@ -329,6 +330,8 @@ class Manifest:
     mesh_check : dict of str to MeshCheck
     mesh, timings, versions, truth_conventions : mapping
         Diagnostics, kept as written.
+    lab : LabRecord or None
+        A run of a lab's own images (``fslab import``): where they came from.
     format_version : int
         The version this manifest was read from (written: always the current).
     """
@@ -346,6 +349,7 @@ class Manifest:
     timings: Mapping[str, Any] = field(default_factory=dict)
     versions: Mapping[str, str] = field(default_factory=dict)
     truth_conventions: Mapping[str, str] = field(default_factory=dict)
+    lab: LabRecord | None = None
     format_version: int = FORMAT_VERSION
 
     @property
@@ -393,6 +397,10 @@ class Manifest:
             raise ManifestError(f"cameras: {exc}") from None
         images = tuple(str(i) for i in t.get("images", IMAGE_NAMES))
         pattern = t.get("pattern", {})
+        try:
+            lab = LabRecord.from_dict(t["lab"]) if t.get("lab") is not None else None
+        except ValueError as exc:
+            raise ManifestError(str(exc)) from None
         return cls(
             scene=SceneRecord.from_dict(t["scene"]),
             cameras=cameras,
@@ -408,6 +416,7 @@ class Manifest:
             timings=dict(_table("timings", t.get("timings", {}))),
             versions={str(k): str(v) for k, v in _table("versions", t.get("versions", {})).items()},
             truth_conventions=dict(_table("truth_conventions", t.get("truth_conventions", {}))),
+            lab=lab,
             format_version=version,
         )
 
@@ -430,4 +439,5 @@ class Manifest:
             "timings": dict(self.timings),
             "versions": dict(self.versions),
             "truth_conventions": dict(self.truth_conventions),
+            "lab": None if self.lab is None else self.lab.to_dict(),
         }

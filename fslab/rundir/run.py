@@ -9,18 +9,29 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import numpy as np
 from numpy.typing import NDArray
 
 from fslab.camera import PinholeCamera
 from fslab.rundir.atomic import clean_stale, make_parent, new_partial, replace_dir
-from fslab.rundir.imageio import read_exr, read_tiff, write_exr, write_preview, write_tiff
+from fslab.rundir.imageio import (
+    read_exr,
+    read_mask,
+    read_tiff,
+    write_exr,
+    write_mask,
+    write_preview,
+    write_tiff,
+)
 from fslab.rundir.jsonio import read_json, write_json
 from fslab.rundir.layout import (
     FORMAT_NAME,
     HEIGHT_TRUTH,
     MANIFEST,
     image_path,
+    mask_path,
     recon_dir,
+    scene_path,
     truth_path,
 )
 from fslab.rundir.manifest import Manifest, ManifestError, SceneRecord
@@ -73,6 +84,11 @@ class Run:
         if not p.is_file():
             raise ValueError(f"run {self.path}: no image {camera}/{name}.{fmt}")
         return read_exr(p) if fmt == "exr" else read_tiff(p)
+
+    def mask(self, camera: str) -> NDArray[np.bool_] | None:
+        """The user's mask of ``camera`` (True: pixels to use), or None when it has none."""
+        p = mask_path(self.path, camera)
+        return read_mask(p) if p.is_file() else None
 
     def truth(self, camera: str) -> CameraTruth:
         """The exact per-pixel truth of ``camera``.
@@ -198,11 +214,23 @@ class RunWriter:
         write_tiff(image_path(self.tmp, camera, name, "tif"),
                    image if tiff_image is None else tiff_image)
 
+    def mask(self, camera: str, mask: NDArray[np.bool_]) -> None:
+        """Store ``masks/<camera>.png`` (True: pixels to use)."""
+        p = mask_path(self.tmp, camera)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        write_mask(p, mask)
+
     def preview(self, camera: str, name: str, image: NDArray[Any]) -> None:
         """Store an 8-bit PNG preview under ``previews/``."""
         d = self.tmp / "previews"
         d.mkdir(parents=True, exist_ok=True)
         write_preview(d / f"{camera}_{name}.png", image)
+
+    def scene_file(self, name: str, data: bytes) -> None:
+        """Store ``scene/<name>``: one file of the Mitsuba scene export (XML, PLY, EXR)."""
+        p = scene_path(self.tmp, name)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(data)
 
     def camera_truth(self, camera: str, truth: CameraTruth) -> None:
         """Store ``truth/<camera>.npz``."""

@@ -1,4 +1,4 @@
-r"""Camera calibration from dot-target images: mapping functions object → image.
+r"""Camera calibration from dot-target or checkerboard images: mapping functions object → image.
 
 Pure numpy/scipy/OpenCV (never Mitsuba or :mod:`fslab.render`): it calibrates real
 cameras the same way as rendered ones. The thesis (sec. 3.1.2) calibrates each
@@ -12,6 +12,9 @@ Modules
   centres in a target image;
 * :mod:`~fslab.reconstruct.calibration.indexing`: the target geometry and the
   marker-based automatic indexing of the dots on its lattice;
+* :mod:`~fslab.reconstruct.calibration.checkerboard`: checkerboard targets,
+  their inner corners found (OpenCV), refined to sub-pixel and indexed on the
+  board's lattice (origin corner and +x given, +y from right-handedness);
 * :mod:`~fslab.reconstruct.calibration.soloff`: the Soloff polynomial mapping;
 * :mod:`~fslab.reconstruct.calibration.pinhole`: the pinhole mapping (DLT and
   OpenCV, optional lens distortion) and the exact camera of a run;
@@ -23,7 +26,9 @@ Modules
 Conventions
 -----------
 * Object ``(x, y, z)`` in mm, z up, the target's origin dot at (0, 0, 0), +x
-  toward its +x marker dot, second plane at ``z = shift_mm``.
+  toward its +x marker dot (a checkerboard: its origin corner, +x along the
+  lattice direction nearest the given image direction), second plane at
+  ``z = shift_mm``.
 * Image ``(u, v)`` in px = (column, row), the centre of the top-left pixel at
   (0, 0) (as :class:`fslab.camera.PinholeCamera` and OpenCV).
 * Every mapping has ``project(xyz_mm) -> uv_px`` ((N, 3) → (N, 2)) and
@@ -49,6 +54,12 @@ from fslab.reconstruct.calibration.calibrate import (
     calibrate_run,
     local_scale_mm_per_px,
 )
+from fslab.reconstruct.calibration.checkerboard import (
+    CheckerboardOrigin,
+    CheckerboardSpec,
+    ImageAxis,
+    find_checkerboard,
+)
 from fslab.reconstruct.calibration.detection import DotDetection, Dots, ThresholdMethod, detect_dots
 from fslab.reconstruct.calibration.indexing import GridMatch, TargetSpec, index_grid
 from fslab.reconstruct.calibration.mapping import Mapping, image_to_object, mapping_from_dict
@@ -60,10 +71,13 @@ __all__ = [
     "CalibrationModel",
     "CalibrationOptions",
     "CalibrationResult",
+    "CheckerboardOrigin",
+    "CheckerboardSpec",
     "DotDetection",
     "Dots",
     "ExactMapping",
     "GridMatch",
+    "ImageAxis",
     "Mapping",
     "MappingModel",
     "PinholeMapping",
@@ -76,6 +90,7 @@ __all__ = [
     "calibrate_run",
     "detect_dots",
     "dlt_camera",
+    "find_checkerboard",
     "image_to_object",
     "index_grid",
     "local_scale_mm_per_px",

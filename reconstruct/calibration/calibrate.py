@@ -38,6 +38,7 @@ from fslab.reconstruct.calibration.pinhole import (
 )
 from fslab.reconstruct.calibration.soloff import SoloffMapping
 from fslab.resolution import MIN_TARGET_DOT_PX
+from fslab.rundir import calib_image
 from fslab.validate import boolean, choice, integer, real, real_array, store
 from fslab.validate import field as field_name
 
@@ -235,6 +236,8 @@ def calibrate_planes(
     model: CalibrationModel = "soloff",
     options: CalibrationOptions | None = None,
     name: str = "",
+    origin_px: tuple[float, float] | None = None,
+    x_point_px: tuple[float, float] | None = None,
 ) -> CalibrationResult:
     """Calibrate one camera from target images on two or more planes.
 
@@ -252,6 +255,9 @@ def calibrate_planes(
         Detection, indexing and fit settings.
     name : str
         Camera name (stored in the mapping).
+    origin_px, x_point_px : (float, float), optional
+        A target without markers: its origin dot and a point along +x in
+        this camera's images (px, by hand; see :func:`index_grid`).
 
     Returns
     -------
@@ -283,7 +289,8 @@ def calibrate_planes(
         try:
             match = index_grid(_detect(img, opts.detection), target,
                                search_fraction=opts.search_fraction, min_dots=opts.min_dots,
-                               mirrored=opts.mirrored)
+                               mirrored=opts.mirrored, origin_px=origin_px,
+                               x_point_px=x_point_px)
         except CalibrationError as exc:
             raise CalibrationError(f"plane z = {z:g} mm: {exc}") from None
         fits.append((float(z), match))
@@ -381,7 +388,11 @@ def calibrate_run(
     cameras: Sequence[str] | None = None,
     options: CalibrationOptions | None = None,
 ) -> dict[str, CalibrationResult]:
-    """Calibrate the cameras of a run from its ``calib_z0`` / ``calib_z1`` images.
+    """Calibrate the cameras of a run from its target images ``calib_z<k>``.
+
+    The planes are ``run.scene.calibration.plane_heights_mm`` (two or more);
+    a target without markers takes each camera's origin and +x point from the
+    run's ``lab`` record (given by hand in the setup file).
 
     Parameters
     ----------
@@ -389,11 +400,13 @@ def calibrate_run(
         From :func:`fslab.rundir.load_run`.
     model : {"soloff", "pinhole", "exact"}
         ``"exact"`` wraps the manifest's cameras (:class:`ExactMapping`,
-        no images read, residuals NaN).
+        no images read, residuals NaN); only a rendered run (with truth) has
+        exact cameras.
     cameras : sequence of str, optional
         Subset of the run's cameras (default all).
     options : CalibrationOptions, optional
-        Settings for "soloff" and "pinhole".
+        Settings for "soloff" and "pinhole" (default: lens distortion as
+        ``run.scene.calibration.distortion`` says).
 
     Returns
     -------
@@ -407,9 +420,16 @@ def calibrate_run(
         raise ValueError(f"calibrate_run: camera {unknown[0]!r} is not in the run: allowed "
                          + ", ".join(run.cameras))
     if model == "exact":
+        if not run.has_truth:
+            raise ValueError(f"run {run.path}: calibration 'exact' needs a rendered run; the "
+                             "cameras of a lab's images are only known from their target "
+                             "images: use 'pinhole' or 'soloff'")
         return {c: CalibrationResult(mapping=ExactMapping(run.cameras[c])) for c in names}
     setup = run.scene.calibration
     target = TargetSpec.from_setup(setup)
+    if options is None:
+        options = CalibrationOptions(distortion=setup.distortion)
+    lab = run.manifest.lab
     out: dict[str, CalibrationResult] = {}
     for c in names:
         dot_px = setup.dot_diameter_mm / run.cameras[c].mm_per_px()
@@ -420,10 +440,13 @@ def calibrate_run(
                 f"better {MIN_TARGET_DOT_PX:g}): use larger target dots "
                 "(calibration.dot_diameter_mm, with pitch_mm above twice that) or a higher "
                 "resolution")
+        planes = [(run.image(c, calib_image(k)), z)
+                  for k, z in enumerate(setup.plane_heights_mm)]
         try:
-            out[c] = calibrate_camera(run.image(c, "calib_z0"), run.image(c, "calib_z1"),
-                                      target=target, shift_mm=setup.shift_mm, model=model,
-                                      options=options, name=c)
+            out[c] = calibrate_planes(
+                planes, target=target, model=model, options=options, name=c,
+                origin_px=None if lab is None else lab.target_point(c, "origin"),
+                x_point_px=None if lab is None else lab.target_point(c, "x_point"))
         except CalibrationError as exc:
             small = (f" (the target's dots are {dot_px:.2g} px across here; below "
                      f"{MIN_TARGET_DOT_PX:g} px they may not be found)"

@@ -1,4 +1,4 @@
-r"""Automatic grid indexing of detected dots on the target lattice, from its marker dots.
+r"""Grid indexing of detected dots on the target lattice, from its marker dots or hints.
 
 Pure numpy/scipy (no Mitsuba, no renderer): it works on real camera images;
 no clicking.  :class:`TargetSpec` is the target geometry the indexing needs.
@@ -9,7 +9,10 @@ Integer lattice indices ``(i, j)`` (object ``x = i·pitch``, ``y = j·pitch``),
 ``(0, 0)`` the origin marker dot:
 
 1. origin = the largest dot (area ≈ ``origin_marker_scale²`` = 4 × its
-   neighbours'), +x = the largest of its four nearest neighbours (≈ 2.25 ×);
+   neighbours'), +x = the largest of its four nearest neighbours (≈ 2.25 ×).
+   A target with only a larger centre dot: +x = the neighbour nearest a given
+   image direction; a target without markers: the origin and a point on +x
+   are given by hand (the nearest dots are taken);
 2. +y from right-handedness. Seen from the +z side (the cameras), +y is +x
    turned 90° counter-clockwise. The image v axis points *down*, so in
    ``(u, v)`` the turn is clockwise: for a camera looking straight down with
@@ -45,8 +48,14 @@ from fslab.reconstruct.calibration._common import (
     _normalise,
 )
 from fslab.reconstruct.calibration.detection import Dots
-from fslab.sections import CalibrationSetup
-from fslab.validate import boolean, field, integer, real, store
+from fslab.sections import (
+    IMAGE_DIRECTIONS,
+    TARGET_MARKERS,
+    CalibrationSetup,
+    ImageDirection,
+    TargetMarkers,
+)
+from fslab.validate import choice, field, integer, real, real_pair, store
 
 __all__ = ["GridMatch", "TargetSpec", "index_grid"]
 
@@ -69,20 +78,26 @@ class TargetSpec:
         Centre distance of neighbouring dots (mm), > 0.
     dot_diameter_mm : float
         Diameter of the ordinary dots (mm), in (0, pitch_mm).
-    marker : bool
-        Whether the origin dot and the +x dot are enlarged (default True).
+    markers : {"origin_and_axis", "centre_dot", "none"}
+        What marks the origin and the +x axis: the origin dot and the +x dot
+        enlarged (fslab's target), only the origin (centre) dot enlarged, or
+        nothing (the origin and +x come from :func:`index_grid`'s hints).
     origin_marker_scale, axis_marker_scale : float
         Their diameters relative to ``dot_diameter_mm`` (2.0 and 1.5, as
         :class:`fslab.render.patterns.CalibrationTarget`); ``origin > axis > 1``.
+    x_axis_image : {"+u", "-u", "+v", "-v"}
+        The image direction the target's +x axis points closest to, where no
+        marker or hand-given point fixes it.
     """
 
     rows: int = 23
     cols: int = 23
     pitch_mm: float = 5.0
     dot_diameter_mm: float = 1.0
-    marker: bool = True
+    markers: TargetMarkers = "origin_and_axis"
     origin_marker_scale: float = 2.0
     axis_marker_scale: float = 1.5
+    x_axis_image: ImageDirection = "+u"
 
     def __post_init__(self) -> None:
         for name in ("rows", "cols"):
@@ -99,7 +114,8 @@ class TargetSpec:
             raise ValueError(f"{field(self, 'dot_diameter_mm')}={self.dot_diameter_mm!r} is out "
                              f"of range: must be <= pitch_mm={p:g} mm")
         store(self, "dot_diameter_mm", d)
-        store(self, "marker", boolean(field(self, "marker"), self.marker))
+        choice(field(self, "markers"), self.markers, TARGET_MARKERS)
+        choice(field(self, "x_axis_image"), self.x_axis_image, IMAGE_DIRECTIONS)
         a = real(field(self, "axis_marker_scale"), self.axis_marker_scale, gt=1)
         o = real(field(self, "origin_marker_scale"), self.origin_marker_scale)
         if not o > a:
@@ -109,14 +125,15 @@ class TargetSpec:
         store(self, "origin_marker_scale", o)
 
     @classmethod
-    def from_setup(cls, setup: CalibrationSetup, *, marker: bool = True) -> TargetSpec:
+    def from_setup(cls, setup: CalibrationSetup) -> TargetSpec:
         """The target of a scene's ``[calibration]`` section (``run.scene.calibration``).
 
-        Uses ``rows``, ``cols``, ``pitch_mm`` and ``dot_diameter_mm``; ``marker``:
-        whether the target carries fslab's marker dots (origin and +x axis).
+        Uses ``rows``, ``cols``, ``pitch_mm``, ``dot_diameter_mm``, ``markers`` and
+        ``x_axis_image``.
         """
         return cls(rows=setup.rows, cols=setup.cols, pitch_mm=setup.pitch_mm,
-                   dot_diameter_mm=setup.dot_diameter_mm, marker=marker)
+                   dot_diameter_mm=setup.dot_diameter_mm, markers=setup.markers,
+                   x_axis_image=setup.x_axis_image)
 
     @property
     def half_cols(self) -> int:
@@ -130,6 +147,11 @@ class TargetSpec:
 
 
 # ----------------------------------------------------------------------------- indexing
+
+#: Image directions as (du, dv): +u along the columns, +v down the rows.
+_IMAGE_DIRECTION: dict[str, FloatArray] = {
+    "+u": np.array([1.0, 0.0]), "-u": np.array([-1.0, 0.0]),
+    "+v": np.array([0.0, 1.0]), "-v": np.array([0.0, -1.0])}
 
 
 @dataclass(frozen=True, eq=False)
@@ -268,17 +290,23 @@ def index_grid(
     outlier_sigma: float = 6.0,
     outlier_floor_px: float = 0.1,
     mirrored: bool = False,
+    origin_px: tuple[float, float] | None = None,
+    x_point_px: tuple[float, float] | None = None,
 ) -> GridMatch:
-    """Index the dots of a target image on the target lattice (no clicking).
+    """Index the dots of a target image on the target lattice.
 
     Parameters
     ----------
     dots : Dots
         From :func:`detect_dots`.
     target : TargetSpec
-        Target geometry; ``target.marker`` False indexes relative to the dot
-        nearest the centre of the dots with +x the image direction closest
-        to +u (only meaningful for a single camera, e.g. a mm/px scale).
+        Target geometry. ``target.markers``: ``"origin_and_axis"`` finds the
+        origin and +x from the enlarged dots; ``"centre_dot"`` the origin from
+        the enlarged dot and +x as the lattice direction nearest
+        ``target.x_axis_image``; ``"none"`` takes the dot nearest ``origin_px``
+        as the origin (without it: the dot nearest the centre of the dots, only
+        meaningful for a single camera, e.g. a mm/px scale) and +x toward
+        ``x_point_px`` (without it: ``target.x_axis_image``).
     search_fraction : float
         Accept the nearest dot within this fraction of the local lattice
         step of the predicted position (0.05..0.5).
@@ -290,6 +318,10 @@ def index_grid(
     mirrored : bool
         The image is mirrored (target seen from below or via a mirror): the
         handedness test is reversed.
+    origin_px, x_point_px : (float, float), optional
+        ``markers = "none"``: where the origin dot is in the image, and a
+        point along the target's +x axis from it (px, e.g. read off the image
+        by hand; the nearest dot is taken, so a few px off is fine).
 
     Returns
     -------
@@ -315,7 +347,12 @@ def index_grid(
     _, idx_nn = tree.query(pts, k=k_nn)
     hand = 1.0 if mirrored else -1.0  # sign of e_x x e_y in (u, v)
 
-    if target.marker:
+    toward = _IMAGE_DIRECTION[target.x_axis_image]
+    if origin_px is not None:
+        origin_px = real_pair("index_grid.origin_px", origin_px, unit="px")
+    if x_point_px is not None:
+        x_point_px = real_pair("index_grid.x_point_px", x_point_px, unit="px")
+    if target.markers == "origin_and_axis":
         origin = int(np.argmax(areas))
         neigh = idx_nn[origin, 1:]
         near4 = neigh[:4]
@@ -335,10 +372,26 @@ def index_grid(
                         f"{r_a:.2f} x the ordinary area (the marker: {sa:.2f} x, accepted "
                         f"{a_lo:.2f}..{a_hi:.2f})")
     else:
-        origin = int(np.argmin(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))
+        if target.markers == "centre_dot":
+            origin = int(np.argmax(areas))
+            a_ref = float(np.median(areas[idx_nn[origin, 1:]]))
+            so = target.origin_marker_scale ** 2
+            lo, hi = math.sqrt(so), so * math.sqrt(so)
+            if not lo <= areas[origin] / a_ref <= hi:
+                raise _fail(f"no centre dot: the largest dot has {areas[origin] / a_ref:.2f} x "
+                            f"the area of its neighbours (the centre dot: {so:.2f} x, accepted "
+                            f"{lo:.2f}..{hi:.2f})")
+        else:
+            at = np.asarray(origin_px) if origin_px is not None else pts.mean(axis=0)
+            origin = int(np.argmin(np.linalg.norm(pts - at, axis=1)))
         near4 = idx_nn[origin, 1:5]
+        if origin_px is not None and x_point_px is not None and target.markers == "none":
+            toward = np.asarray(x_point_px) - np.asarray(origin_px)
+            if float(np.linalg.norm(toward)) == 0.0:
+                raise _fail("x_point_px equals origin_px: give a point along +x from the origin")
         d = pts[near4] - pts[origin]
-        axis = int(near4[np.argmax(d[:, 0] / np.linalg.norm(d, axis=1))])
+        axis = int(near4[np.argmax(d @ toward / (np.linalg.norm(d, axis=1)
+                                                 * float(np.linalg.norm(toward))))])
     e_x = pts[axis] - pts[origin]
     step = float(np.linalg.norm(e_x))
     if step <= 0:

@@ -9,7 +9,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab.render.patterns.raster import FloatArray, _disc_coverage, _to_config, raster_shape
-from fslab.validate import boolean, field, integer, real, real_pair, store
+from fslab.sections import TARGET_MARKERS, TargetMarkers
+from fslab.validate import choice, field, integer, real, real_pair, store
 
 __all__ = ["CalibrationTarget"]
 
@@ -19,8 +20,9 @@ class CalibrationTarget:
     """Calibration target: black dots on a light background (background 1, dots 0).
 
     A ``rows x cols`` grid of dots at ``pitch_mm`` centred on the origin, the
-    centre dot at (0, 0). With ``marker=True`` two dots fix the origin and the
-    axes, so that the grid can be indexed without clicking:
+    centre dot at (0, 0). With ``markers="origin_and_axis"`` (the default) two
+    dots fix the origin and the axes, so that the grid can be indexed without
+    clicking:
 
     - the **origin** dot (0, 0) has diameter ``2 * dot_diameter_mm``;
     - the **+x** dot (``pitch_mm``, 0), one step along +x, has diameter
@@ -28,7 +30,9 @@ class CalibrationTarget:
     - all other dots have ``dot_diameter_mm``.
 
     +y then follows from right-handedness with z up (toward the cameras):
-    seen from above, +y is +x turned 90 degrees counter-clockwise.
+    seen from above, +y is +x turned 90 degrees counter-clockwise. With
+    ``markers="centre_dot"`` only the origin dot is enlarged; with ``"none"``
+    all dots are alike (a plain grid, as many commercial targets).
 
     Parameters
     ----------
@@ -43,8 +47,8 @@ class CalibrationTarget:
         Centre distance between neighbouring dots (mm); more than
         ``2 * dot_diameter_mm`` with the marker (the origin dot is doubled),
         more than ``dot_diameter_mm`` without.
-    marker : bool
-        Enlarge the origin and +x dots as described above.
+    markers : {"origin_and_axis", "centre_dot", "none"}
+        Which dots are enlarged, as described above.
     """
 
     kind: ClassVar[str] = "calibration_target"
@@ -58,7 +62,7 @@ class CalibrationTarget:
     cols: int = 23
     dot_diameter_mm: float = 1.0
     pitch_mm: float = 5.0
-    marker: bool = True
+    markers: TargetMarkers = "origin_and_axis"
 
     def __post_init__(self) -> None:
         c = type(self).__name__
@@ -74,14 +78,15 @@ class CalibrationTarget:
                 )
             store(self, name, n)
         d = real(field(self, "dot_diameter_mm"), self.dot_diameter_mm, unit="mm", gt=0.0)
-        store(self, "marker", boolean(field(self, "marker"), self.marker))
-        factor = self.origin_marker_scale if self.marker else 1.0
+        choice(field(self, "markers"), self.markers, TARGET_MARKERS)
+        factor = self.origin_marker_scale if self.markers != "none" else 1.0
         p = real(field(self, "pitch_mm"), self.pitch_mm, unit="mm")
         if not p > factor * d:
             raise ValueError(
                 f"{field(self, 'pitch_mm')}={self.pitch_mm!r} is out of range: must be > "
                 f"{factor:g} x dot_diameter_mm = {factor * d:g} mm (dots must not overlap"
-                + ("; the origin marker dot has twice the diameter)" if self.marker else ")")
+                + ("; the origin marker dot has twice the diameter)"
+                   if self.markers != "none" else ")")
             )
         store(self, "dot_diameter_mm", d)
         store(self, "pitch_mm", p)
@@ -122,9 +127,10 @@ class CalibrationTarget:
             Diameters (mm): ``dot_diameter_mm`` except the marker dots.
         """
         dia = np.full(self.rows * self.cols, self.dot_diameter_mm)
-        if self.marker:
-            origin = (self.rows // 2) * self.cols + self.cols // 2
+        origin = (self.rows // 2) * self.cols + self.cols // 2
+        if self.markers != "none":
             dia[origin] *= self.origin_marker_scale
+        if self.markers == "origin_and_axis":
             dia[origin + 1] *= self.axis_marker_scale
         return dia
 

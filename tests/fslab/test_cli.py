@@ -35,7 +35,7 @@ def test_help_mentions_every_option(capsys: pytest.CaptureFixture[str]) -> None:
     assert info.value.code == 0
     out = capsys.readouterr().out
     for opt in ("--resolution", "--spp", "--mode", "--variant", "--cameras", "--set",
-                "--overwrite", "--images"):
+                "--overwrite", "--images", "--export-scene"):
         assert opt in out
 
 

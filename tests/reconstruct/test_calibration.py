@@ -234,11 +234,11 @@ def test_index_grid_target_larger_than_the_view(render_target) -> None:
 
 def test_index_grid_without_marker_is_relative(render_target) -> None:
     target = CalibrationTarget(size_mm=(20.0, 20.0), rows=7, cols=7, dot_diameter_mm=DOT_MM,
-                               pitch_mm=PITCH_MM, marker=False)
+                               pitch_mm=PITCH_MM, markers="none")
     cam = _camera("vertical", [0.0, 0.0, 1600.0], [0.0, 1.0, 0.0])
     dots = detect_dots(render_target(target, cam, 0.0))
     # the centre dot and +u as +x: the true frame for this view
-    match = index_grid(dots, replace(TARGET, marker=False))
+    match = index_grid(dots, replace(TARGET, markers="none"))
     assert len(match) == 49
     assert _match_error(match, cam, 0.0).max() < 0.01
 
@@ -510,7 +510,7 @@ def test_ungridable_images_give_clear_errors(run, render_target, rng) -> None:
         index_grid(detect_dots(random_dots, dark_dots=False), TARGET)
     # a target without the marker when the spec says it has one
     plain = CalibrationTarget(size_mm=(20.0, 20.0), rows=7, cols=7, dot_diameter_mm=DOT_MM,
-                              pitch_mm=PITCH_MM, marker=False)
+                              pitch_mm=PITCH_MM, markers="none")
     cam = run.cameras["vertical"]
     with pytest.raises(CalibrationError, match="no origin marker"):
         calibrate_camera(render_target(plain, cam, 0.0), render_target(plain, cam, SHIFT_MM),
@@ -556,5 +556,5 @@ def test_settings_validation() -> None:
         CalibrationOptions(z_order=5)
     assert TargetSpec.from_setup(CalibrationSetup()) == TargetSpec()
     small = CalibrationSetup(rows=7, cols=9, pitch_mm=4.0, dot_diameter_mm=1.2)
-    assert TargetSpec.from_setup(small, marker=False) == TargetSpec(
-        rows=7, cols=9, pitch_mm=4.0, dot_diameter_mm=1.2, marker=False)
+    assert TargetSpec.from_setup(replace(small, markers="none")) == TargetSpec(
+        rows=7, cols=9, pitch_mm=4.0, dot_diameter_mm=1.2, markers="none")

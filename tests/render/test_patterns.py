@@ -306,7 +306,7 @@ def test_calibration_grid_order() -> None:
 
 
 def test_calibration_without_marker_has_equal_dots() -> None:
-    t = CalibrationTarget(size_mm=(20.0, 20.0), rows=3, cols=3, pitch_mm=1.5, marker=False)
+    t = CalibrationTarget(size_mm=(20.0, 20.0), rows=3, cols=3, pitch_mm=1.5, markers="none")
     np.testing.assert_allclose(t.dot_diameters_mm(), 1.0)
     img = t.rasterize(0.05)
     dark_mm2 = (1 - img).sum(dtype=np.float64) * 0.05**2

@@ -1,0 +1,310 @@
+"""The setup file of a lab's own experiment: what ``fslab import`` needs to know.
+
+A setup file (TOML) describes what a lab knows about its experiment: the
+cameras (which image files belong to which camera, their nominal angle and
+distance, pixel pitch and focal length where known), the stack under the
+interface, the calibration target and the heights of its planes, the PIV
+validation, and masks. ``docs/setup-file.md`` is the reference;
+:func:`read_setup` reads one into frozen, validated records. Every wrong or
+unknown field is one line naming ``[section].field``, the value and what is
+allowed; file names are only checked against the disk by the import
+(:mod:`fslab.reconstruct.labimport`).
+
+>>> setup = setup_from_dict({"interface": {"mean_height_mm": 20.0},
+...                          "target": {"planes_mm": [0.0, 2.0]},
+...                          "cameras": {"vertical": {"measurement": "m.tif",
+...                                                   "flat_reference": "f.tif"}}})
+>>> setup.calibration.plane_heights_mm, list(setup.cameras)
+((0.0, 2.0), ['vertical'])
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fslab import validate as v
+from fslab.camera import PinholeCamera, look_at_rotation
+from fslab.sections import CalibrationSetup, PIVValidation, StackConfig
+from fslab.tomlfile import read_toml
+
+__all__ = ["CameraEntry", "LabSetup", "read_setup", "setup_from_dict"]
+
+#: Image roles a camera may list in the setup file, besides ``calibration``.
+IMAGE_ROLES = ("reference", "flat_reference", "measurement")
+#: Fields of ``[target]`` and the ``[calibration]`` fields they set.
+_TARGET_FIELDS = {"kind": "target", "rows": "rows", "cols": "cols", "pitch_mm": "pitch_mm",
+                  "dot_diameter_mm": "dot_diameter_mm", "size_mm": "size_mm",
+                  "planes_mm": "planes_mm", "markers": "markers",
+                  "x_axis_image": "x_axis_image", "distortion": "distortion"}
+
+
+def _pair_px(where: str, value: object) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    return v.real_pair(where, value, unit="px", names="(u, v)")
+
+
+@dataclass(frozen=True)
+class CameraEntry:
+    """One camera of a setup file (``[cameras.NAME]``).
+
+    Parameters
+    ----------
+    name : str
+        The camera's name in the run (``vertical`` for FS-SS, ``left`` and
+        ``right`` for Stereo-PIV-SS by default).
+    calibration : tuple of str
+        Target image files, one per plane of ``[target].planes_mm``, in
+        that order (relative to the images folder; a glob must match one file).
+    reference, flat_reference, measurement : str or None
+        Image files: the pattern without the interface (stereo), through the
+        flat interface at rest (FS-SS), through the interface.
+    angle_deg : float
+        Nominal tilt of the view axis from the vertical, positive toward +x.
+    distance_mm, focal_length_mm, pixel_pitch_um : float or None
+        Nominal lens-to-pattern distance, focal length and pixel pitch, where
+        known (a camera without target images needs all three).
+    target_origin_px, target_x_px : (float, float) or None
+        A target without markers: where its origin dot is in this camera's
+        target images, and a point along +x from it (px, by hand).
+    mask : str or None
+        A mask image file (non-zero: pixels to use), the camera's size.
+    mask_polygon_px : tuple of (float, float)
+        Or a polygon (u, v) around the pixels to use.
+    """
+
+    name: str
+    calibration: tuple[str, ...] = ()
+    reference: str | None = None
+    flat_reference: str | None = None
+    measurement: str | None = None
+    angle_deg: float = 0.0
+    distance_mm: float | None = None
+    focal_length_mm: float | None = None
+    pixel_pitch_um: float | None = None
+    target_origin_px: tuple[float, float] | None = None
+    target_x_px: tuple[float, float] | None = None
+    mask: str | None = None
+    mask_polygon_px: tuple[tuple[float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        c = f"cameras.{self.name}"
+        if isinstance(self.calibration, str):
+            v.store(self, "calibration", (self.calibration,))
+        v.store(self, "calibration", tuple(self._file(f"calibration[{k}]", f)
+                                           for k, f in enumerate(self.calibration)))
+        for role in (*IMAGE_ROLES, "mask"):
+            value = getattr(self, role)
+            if value is not None:
+                v.store(self, role, self._file(role, value))
+        v.store(self, "angle_deg", v.real(f"{c}.angle_deg", self.angle_deg, unit="deg",
+                                          ge=-80, le=80))
+        v.store(self, "distance_mm", v.optional_real(f"{c}.distance_mm", self.distance_mm,
+                                                     unit="mm", gt=0))
+        v.store(self, "focal_length_mm", v.optional_real(
+            f"{c}.focal_length_mm", self.focal_length_mm, unit="mm", gt=0))
+        v.store(self, "pixel_pitch_um", v.optional_real(
+            f"{c}.pixel_pitch_um", self.pixel_pitch_um, unit="um", gt=0))
+        if (self.distance_mm is not None and self.focal_length_mm is not None
+                and not self.focal_length_mm < self.distance_mm / 2):
+            raise ValueError(f"{c}.focal_length_mm={self.focal_length_mm:g} is out of range: "
+                             f"must be < distance_mm / 2 = {self.distance_mm / 2:g} mm")
+        v.store(self, "target_origin_px", _pair_px(f"{c}.target_origin_px",
+                                                   self.target_origin_px))
+        v.store(self, "target_x_px", _pair_px(f"{c}.target_x_px", self.target_x_px))
+        if (self.target_origin_px is None) != (self.target_x_px is None):
+            raise ValueError(f"{c}: give both target_origin_px and target_x_px (the origin "
+                             "dot and a point along +x), or neither")
+        poly = self.mask_polygon_px
+        if isinstance(poly, str) or not isinstance(poly, Sequence):
+            raise ValueError(f"{c}.mask_polygon_px={poly!r} is invalid: must be a list of "
+                             "[u, v] points in px")
+        pts = tuple(v.real_pair(f"{c}.mask_polygon_px[{k}]", p, unit="px", names="(u, v)")
+                    for k, p in enumerate(poly))
+        if pts and len(pts) < 3:
+            raise ValueError(f"{c}.mask_polygon_px has {len(pts)} points: a polygon needs at "
+                             "least 3")
+        if pts and self.mask is not None:
+            raise ValueError(f"{c}: give mask or mask_polygon_px, not both")
+        v.store(self, "mask_polygon_px", pts)
+        if not (self.measurement or self.calibration):
+            raise ValueError(f"{c}: no images: give at least measurement (and reference or "
+                             "flat_reference) and the calibration target images")
+
+    def _file(self, role: str, value: object) -> str:
+        if not isinstance(value, str) or not value.strip():
+            raise ValueError(f"cameras.{self.name}.{role}={value!r} is invalid: must be a file "
+                             "name (or a glob) relative to the images folder")
+        return value
+
+    @property
+    def images(self) -> dict[str, str]:
+        """The image roles this camera has and their file names (not the calibration)."""
+        return {r: f for r in IMAGE_ROLES if (f := getattr(self, r)) is not None}
+
+    def nominal_camera(self, width_px: int, height_px: int) -> PinholeCamera | None:
+        """The pinhole camera the nominal values describe, or None when one is unknown.
+
+        It looks at the origin from ``distance_mm`` along its axis, tilted by
+        ``angle_deg`` about y, with the thin-lens image distance
+        ``f D / (D - f)`` over the pixel pitch as its focal length in px.
+        """
+        d, f, pitch = self.distance_mm, self.focal_length_mm, self.pixel_pitch_um
+        if d is None or f is None or pitch is None:
+            return None
+        a = math.radians(self.angle_deg)
+        centre = d * np.array([math.sin(a), 0.0, math.cos(a)])
+        f_px = f * d / (d - f) / (pitch * 1e-3)
+        return PinholeCamera(name=self.name, width_px=width_px, height_px=height_px,
+                             fx_px=f_px, fy_px=f_px, cx_px=(width_px - 1) / 2,
+                             cy_px=(height_px - 1) / 2,
+                             rotation=look_at_rotation(centre, np.zeros(3), up=(0.0, 1.0, 0.0)),
+                             centre_mm=centre)
+
+
+@dataclass(frozen=True)
+class LabSetup:
+    """A setup file, read and validated.
+
+    Parameters
+    ----------
+    cameras : mapping of str to CameraEntry
+    mean_height_mm : float
+        The interface's level at rest above the pattern plane (mm): the FS-SS
+        reference height and the stereo estimators' start.
+    interface : mapping
+        What else the lab knows of the interface (``kind``, and e.g. a machined
+        wave's ``wavelength_mm``, ``orientation_deg``), kept as given; the kind
+        is ``"unknown"`` unless said.
+    stack : StackConfig
+    calibration : CalibrationSetup
+        The target (``[target]``): its grid, markers and plane heights.
+    piv : PIVValidation
+    bit_depth : int or None
+        Bits per pixel of the camera files, when fewer than their type holds
+        (a 12-bit camera writing 16-bit TIFFs); None: the files' type.
+    pattern : mapping
+        The random-dot pattern, if known (``dot_diameter_mm``: checks the
+        dots' size in px).
+    name, description : str
+    source : str
+        The file it was read from.
+    """
+
+    cameras: Mapping[str, CameraEntry]
+    mean_height_mm: float
+    interface: Mapping[str, Any] = field(default_factory=dict)
+    stack: StackConfig = field(default_factory=StackConfig)
+    calibration: CalibrationSetup = field(default_factory=CalibrationSetup)
+    piv: PIVValidation = field(default_factory=PIVValidation)
+    bit_depth: int | None = None
+    pattern: Mapping[str, Any] = field(default_factory=dict)
+    name: str = "experiment"
+    description: str = ""
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        v.store(self, "mean_height_mm", v.real("interface.mean_height_mm", self.mean_height_mm,
+                                               unit="mm", gt=0, le=1000))
+        if self.bit_depth is not None:
+            v.store(self, "bit_depth", v.integer("images.bit_depth", self.bit_depth,
+                                                 ge=1, le=16))
+        if not self.cameras:
+            raise ValueError("[cameras]: no camera: add a [cameras.NAME] table per camera")
+        n_planes = len(self.calibration.plane_heights_mm)
+        for cam in self.cameras.values():
+            if cam.calibration and len(cam.calibration) != n_planes:
+                raise ValueError(f"cameras.{cam.name}.calibration lists {len(cam.calibration)} "
+                                 f"target images for {n_planes} planes ([target].planes_mm "
+                                 f"= {list(self.calibration.plane_heights_mm)}): one per plane")
+            if self.calibration.markers == "none" and cam.calibration \
+                    and cam.target_origin_px is None:
+                raise ValueError(f"cameras.{cam.name}: the target has no markers ([target]."
+                                 "markers = 'none'): give target_origin_px and target_x_px "
+                                 "(the origin dot and a point along +x in its target images)")
+
+
+def _table(where: str, value: object) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ValueError(f"[{where}] must be a table, got {type(value).__name__}")
+    return value
+
+
+def _known(where: str, table: Mapping[str, Any], allowed: Sequence[str]) -> None:
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise ValueError(f"[{where}].{unknown[0]}: unknown field (allowed: "
+                         f"{', '.join(sorted(allowed))})")
+
+
+def _tuples(value: Any) -> Any:
+    return tuple(_tuples(x) for x in value) if isinstance(value, list) else value
+
+
+def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
+    """A setup from its parsed TOML tables (see ``docs/setup-file.md``).
+
+    Raises
+    ------
+    ValueError
+        One line naming the section and field.
+    """
+    _known("setup", data, ("name", "description", "interface", "stack", "target", "piv",
+                           "images", "pattern", "cameras"))
+    interface = dict(_table("interface", data.get("interface", {})))
+    if "mean_height_mm" not in interface:
+        raise ValueError("[interface].mean_height_mm is missing: the interface's level at "
+                         "rest above the pattern plane, in mm")
+    mean = interface.pop("mean_height_mm")
+    interface.setdefault("kind", "unknown")
+    stack_t = _table("stack", data.get("stack", {}))
+    _known("stack", stack_t, [f.name for f in fields(StackConfig)])
+    target_t = _table("target", data.get("target", {}))
+    _known("target", target_t, list(_TARGET_FIELDS))
+    calib = {_TARGET_FIELDS[k]: _tuples(val) for k, val in target_t.items()}
+    if "size_mm" not in calib and ("rows" in calib or "cols" in calib or "pitch_mm" in calib):
+        pitch = float(calib.get("pitch_mm", CalibrationSetup.pitch_mm))
+        calib["size_mm"] = (pitch * (int(calib.get("cols", 23)) + 1),
+                            pitch * (int(calib.get("rows", 23)) + 1))
+    piv_t = _table("piv", data.get("piv", {}))
+    _known("piv", piv_t, [f.name for f in fields(PIVValidation)])
+    images_t = _table("images", data.get("images", {}))
+    _known("images", images_t, ("bit_depth",))
+    cams_t = _table("cameras", data.get("cameras", {}))
+    names = [f.name for f in fields(CameraEntry) if f.name != "name"]
+    cameras = {}
+    for name, entry in cams_t.items():
+        t = _table(f"cameras.{name}", entry)
+        _known(f"cameras.{name}", t, names)
+        cameras[str(name)] = CameraEntry(name=str(name), **{k: _tuples(x) for k, x in t.items()})
+    return LabSetup(
+        cameras=cameras, mean_height_mm=mean, interface=interface,
+        stack=StackConfig(**{k: _tuples(x) for k, x in stack_t.items()}),
+        calibration=CalibrationSetup(**calib), piv=PIVValidation(**piv_t),
+        bit_depth=images_t.get("bit_depth"),
+        pattern=dict(_table("pattern", data.get("pattern", {}))),
+        name=str(data.get("name", Path(source).stem if source else "experiment")),
+        description=str(data.get("description", "")), source=source,
+    )
+
+
+def read_setup(path: str | Path) -> LabSetup:
+    """Read and validate a setup file.
+
+    Raises
+    ------
+    ValueError
+        One line: ``"setup file 'PATH': [section].field ..."``.
+    """
+    data = read_toml(path, "setup file")
+    try:
+        return setup_from_dict(data, source=str(path))
+    except (ValueError, TypeError) as exc:
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(f"setup file {str(path)!r}: {text}") from None

@@ -1,0 +1,344 @@
+"""A lab's own images into a run directory: ``fslab import SETUP.toml --images DIR -o RUN``.
+
+:func:`import_run` reads a setup file (:mod:`fslab.labsetup`) and the image
+files it names, checks everything against the images before anything is
+written (missing file, wrong size, wrong bit depth, colour images, target not
+found), calibrates every camera that has target images (the pinhole model,
+with OpenCV's lens distortion when ``[target].distortion`` asks), and writes a
+run directory without truth that ``fslab reconstruct`` reads like a rendered
+one. The files keep their numbers: integer images become floats in [0, 1]
+(divided by ``2**bits - 1``) for the reconstruction, and their TIFF copies
+hold the original digital numbers.
+"""
+
+from __future__ import annotations
+
+import glob
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fslab.camera import PinholeCamera
+from fslab.labsetup import CameraEntry, LabSetup, read_setup
+from fslab.reconstruct.calibration import (
+    CalibrationError,
+    CalibrationOptions,
+    CalibrationResult,
+    PinholeMapping,
+    TargetSpec,
+    calibrate_planes,
+)
+from fslab.rundir import (
+    InterfaceRecord,
+    LabRecord,
+    Manifest,
+    PatternRecord,
+    RunWriter,
+    SceneRecord,
+    calib_image,
+    read_image,
+    read_mask,
+)
+from fslab.sections import CameraSetup
+
+__all__ = ["ImportedImage", "import_run", "read_camera_image"]
+
+
+@dataclass(frozen=True)
+class ImportedImage:
+    """One image file as the reconstruction reads it.
+
+    Attributes
+    ----------
+    path : Path
+    image : ndarray, float32 (H, W)
+        Integer files divided by ``2**bits - 1``; floating-point files as read.
+    raw : ndarray (H, W)
+        The file's own numbers.
+    bits : int
+        Bits per pixel (32: floating point).
+    """
+
+    path: Path
+    image: NDArray[np.float32]
+    raw: NDArray[Any]
+    bits: int
+
+
+def _resolve(images_dir: Path, pattern: str, where: str) -> Path:
+    """The one file ``pattern`` (a name or a glob) names under ``images_dir``."""
+    if glob.has_magic(pattern):
+        hits = sorted(Path(p) for p in glob.glob(str(images_dir / pattern)))
+        if not hits:
+            raise ValueError(f"{where}: no file matches {pattern!r} in {str(images_dir)!r}")
+        if len(hits) > 1:
+            raise ValueError(f"{where}: {pattern!r} matches {len(hits)} files "
+                             f"({hits[0].name}, {hits[1].name}, ...): name one file")
+        return hits[0]
+    p = images_dir / pattern
+    if not p.is_file():
+        raise ValueError(f"{where}: file {str(p)!r} not found")
+    return p
+
+
+def read_camera_image(path: Path, *, bit_depth: int | None = None) -> ImportedImage:
+    """Read one camera image (TIFF 8/16-bit, PNG 8/16-bit, EXR) and check its type.
+
+    Parameters
+    ----------
+    path : Path
+    bit_depth : int, optional
+        Bits the camera uses (1..16); the file's type must hold them and no
+        value may exceed ``2**bit_depth - 1``. None: the file's type.
+
+    Raises
+    ------
+    ValueError
+        One line naming the file: unreadable, colour, an unsupported pixel
+        type, or a bit depth that does not match.
+    """
+    raw = read_image(path)
+    if raw.ndim == 3 and raw.shape[2] == 1:
+        raw = raw[:, :, 0]
+    if raw.ndim != 2:
+        raise ValueError(f"{path}: a {raw.shape[2] if raw.ndim == 3 else raw.ndim}-channel "
+                         "image; fslab needs single-channel (grayscale) camera images")
+    if np.issubdtype(raw.dtype, np.floating):
+        if bit_depth is not None:
+            raise ValueError(f"{path}: floating-point pixels, but the setup says "
+                             f"[images].bit_depth = {bit_depth}")
+        img = raw.astype(np.float32)
+        if not np.isfinite(img).all():
+            raise ValueError(f"{path}: has NaN or infinite pixels")
+        return ImportedImage(path, img, raw, 32)
+    if raw.dtype not in (np.uint8, np.uint16):
+        raise ValueError(f"{path}: pixel type {raw.dtype} is not supported (8- or 16-bit "
+                         "unsigned integers, or floating point)")
+    held = 8 * raw.dtype.itemsize
+    bits = held if bit_depth is None else bit_depth
+    if bits > held:
+        raise ValueError(f"{path}: is {held}-bit, but the setup says [images].bit_depth = "
+                         f"{bits}")
+    top = int(raw.max())
+    if top > 2**bits - 1:
+        raise ValueError(f"{path}: has values up to {top}, above {bits}-bit "
+                         f"({2**bits - 1}): wrong [images].bit_depth?")
+    img = (raw.astype(np.float32) / np.float32(2**bits - 1)).astype(np.float32)
+    return ImportedImage(path, img, raw, bits)
+
+
+def _mask(entry: CameraEntry, images_dir: Path, shape: tuple[int, int]
+          ) -> NDArray[np.bool_] | None:
+    where = f"cameras.{entry.name}"
+    if entry.mask is not None:
+        p = _resolve(images_dir, entry.mask, f"{where}.mask")
+        mask = read_mask(p)
+        if mask.shape != shape:
+            raise ValueError(f"{where}.mask: {p} is {mask.shape[1]}x{mask.shape[0]} px, the "
+                             f"camera's images are {shape[1]}x{shape[0]} px")
+        if not mask.any():
+            raise ValueError(f"{where}.mask: {p} masks every pixel (no non-zero pixel)")
+        return mask
+    if entry.mask_polygon_px:
+        import cv2
+
+        canvas = np.zeros(shape, dtype=np.uint8)
+        pts = np.rint(np.asarray(entry.mask_polygon_px)).astype(np.int32)
+        cv2.fillPoly(canvas, [pts], 1)
+        if not canvas.any():
+            raise ValueError(f"{where}.mask_polygon_px: the polygon covers no pixel of the "
+                             f"{shape[1]}x{shape[0]} px images")
+        return canvas.astype(bool)
+    return None
+
+
+def _calibrate(entry: CameraEntry, setup: LabSetup, planes: list[ImportedImage]
+               ) -> CalibrationResult:
+    heights = setup.calibration.plane_heights_mm
+    try:
+        return calibrate_planes(
+            [(p.image, z) for p, z in zip(planes, heights, strict=True)],
+            target=TargetSpec.from_setup(setup.calibration), model="pinhole",
+            options=CalibrationOptions(distortion=setup.calibration.distortion),
+            name=entry.name, origin_px=entry.target_origin_px, x_point_px=entry.target_x_px)
+    except CalibrationError as exc:
+        text = str(exc)
+        for p, z in zip(planes, heights, strict=True):  # name the file of the failing plane
+            text = text.replace(f"plane z = {z:g} mm:", f"plane z = {z:g} mm ({p.path}):")
+        raise CalibrationError(f"camera {entry.name!r}: {text}") from None
+
+
+def _camera_setup(cameras: dict[str, PinholeCamera], setup: LabSetup) -> CameraSetup:
+    """The scene's ``[cameras]`` section, consistent with the first camera's scale."""
+    first = cameras.get("vertical") or next(iter(cameras.values()))
+    entry = setup.cameras[first.name]
+    pitch_um = entry.pixel_pitch_um or 10.0
+    distance = float(np.clip(np.linalg.norm(first.centre_mm), 100.0, 1e5))
+    image_mm = first.fx_px * pitch_um * 1e-3
+    focal = image_mm * distance / (image_mm + distance)
+    angles = tuple(cameras[n].angle_deg if n in cameras else a
+                   for n, a in (("left", -10.0), ("right", 10.0)))
+    return CameraSetup(distance_mm=distance, focal_length_mm=min(focal, 0.49 * distance),
+                       pixel_pitch_um=pitch_um,
+                       resolution_px=max(first.width_px, first.height_px),
+                       stereo_angles_deg=(float(np.clip(angles[0], -60, 60)),
+                                          float(np.clip(angles[1], -60, 60))),
+                       vertical="vertical" in cameras)
+
+
+def _interface(setup: LabSetup) -> InterfaceRecord:
+    params = dict(setup.interface)
+    kind = str(params.pop("kind"))
+    return InterfaceRecord(kind=kind, mean_height_mm=setup.mean_height_mm,
+                           footprint_mean_mm=setup.mean_height_mm, params=params)
+
+
+def import_run(
+    setup_file: str | Path,
+    images_dir: str | Path,
+    out_dir: str | Path,
+    *,
+    overwrite: bool = False,
+    progress: bool = True,
+    report: Callable[[str], None] | None = None,
+) -> Path:
+    """Build a run directory from a lab's setup file and image files.
+
+    Everything is read and checked first (every file, its type and size, and
+    every camera's calibration); only then is the run written, atomically, so
+    a failed import leaves nothing behind.
+
+    Parameters
+    ----------
+    setup_file : str or Path
+        The setup file (``docs/setup-file.md``).
+    images_dir : str or Path
+        Folder the setup's file names and globs are relative to.
+    out_dir : str or Path
+        The run directory to write.
+    overwrite : bool
+        Replace an existing run at ``out_dir``.
+    progress : bool
+        Show a progress bar while reading.
+    report : callable, optional
+        Called with one line per camera (its calibration residual, or that
+        it has none).
+
+    Returns
+    -------
+    Path
+        The run directory.
+
+    Raises
+    ------
+    ValueError
+        One line: a bad setup field, a missing or wrong file, a target that
+        is not found (:class:`fslab.reconstruct.calibration.CalibrationError`).
+    """
+    from tqdm import tqdm
+
+    say = report or (lambda _line: None)
+    setup = read_setup(setup_file)
+    folder = Path(images_dir)
+    if not folder.is_dir():
+        raise ValueError(f"--images {str(folder)!r}: not a folder")
+    jobs: list[tuple[str, str, str, str]] = []  # camera, image name, setup field, pattern
+    for entry in setup.cameras.values():
+        for k, pattern in enumerate(entry.calibration):
+            jobs.append((entry.name, calib_image(k), f"calibration[{k}]", pattern))
+        for role, pattern in entry.images.items():
+            jobs.append((entry.name, role, role, pattern))
+    read: dict[str, dict[str, ImportedImage]] = {c: {} for c in setup.cameras}
+    for cam, name, role, pattern in tqdm(jobs, desc="import", unit="image", disable=not progress,
+                                         leave=False):
+        where = f"cameras.{cam}.{role}"
+        path = _resolve(folder, pattern, where)
+        read[cam][name] = read_camera_image(path, bit_depth=setup.bit_depth)
+    cameras: dict[str, PinholeCamera] = {}
+    source: dict[str, str] = {}
+    rms: dict[str, float] = {}
+    masks: dict[str, NDArray[np.bool_]] = {}
+    bits: dict[str, int] = {}
+    for entry in setup.cameras.values():
+        imgs = read[entry.name]
+        shapes = {n: im.image.shape for n, im in imgs.items()}
+        first_name, shape = next(iter(shapes.items()))
+        for n, s in shapes.items():
+            if s != shape:
+                raise ValueError(f"cameras.{entry.name}: {imgs[n].path} is {s[1]}x{s[0]} px, "
+                                 f"{imgs[first_name].path} is {shape[1]}x{shape[0]} px: all "
+                                 "images of a camera must have one size")
+        depths = {im.bits for im in imgs.values()}
+        if len(depths) > 1:
+            raise ValueError(f"cameras.{entry.name}: its files mix bit depths "
+                             f"{sorted(depths)}: all images of a camera must have one type")
+        bits[entry.name] = depths.pop()
+        h, w = shape
+        if entry.calibration:
+            res = _calibrate(entry, setup, [imgs[calib_image(k)]
+                                            for k in range(len(entry.calibration))])
+            if not isinstance(res.mapping, PinholeMapping):  # calibrated as a pinhole above
+                raise TypeError(f"camera {entry.name!r}: expected a pinhole calibration")
+            cameras[entry.name] = res.mapping.camera
+            source[entry.name] = "calibrated"
+            rms[entry.name] = res.residual_rms_px
+            say(f"camera {entry.name!r}: calibrated on {len(res.planes)} planes, "
+                f"{sum(len(p.match) for p in res.planes)} target points, residual "
+                f"{res.residual_rms_px:.3f} px RMS, view {res.mapping.camera.angle_deg:+.2f} "
+                "deg from the vertical")
+            nominal = entry.nominal_camera(w, h)
+            if nominal is not None and abs(nominal.angle_deg
+                                           - cameras[entry.name].angle_deg) > 5.0:
+                say(f"camera {entry.name!r}: warning: calibrated at "
+                    f"{cameras[entry.name].angle_deg:+.1f} deg, the setup says "
+                    f"{entry.angle_deg:+.1f} deg: check angle_deg or the target images")
+        else:
+            nominal = entry.nominal_camera(w, h)
+            if nominal is None:
+                raise ValueError(f"cameras.{entry.name}: no calibration target images and no "
+                                 "nominal camera (distance_mm, focal_length_mm, "
+                                 "pixel_pitch_um): fslab cannot tell its scale")
+            cameras[entry.name] = nominal
+            source[entry.name] = "nominal"
+            say(f"camera {entry.name!r}: no target images: the nominal camera of the setup "
+                f"({nominal.mm_per_px():.4g} mm/px)")
+        mask = _mask(entry, folder, shape)
+        if mask is not None:
+            masks[entry.name] = mask
+    names = sorted({n for imgs in read.values() for n in imgs},
+                   key=lambda n: (not n.startswith("calib_"), n))
+    scene = SceneRecord(
+        name=setup.name, description=setup.description, interface=_interface(setup),
+        stack=setup.stack, pattern=PatternRecord("random_dots", dict(setup.pattern)),
+        calibration=setup.calibration, cameras=_camera_setup(cameras, setup))
+    lab = LabRecord(
+        setup_file=str(setup_file),
+        sources={c: {n: str(im.path) for n, im in imgs.items()} for c, imgs in read.items()},
+        bit_depth=bits,
+        target_points_px={e.name: {"origin": e.target_origin_px, "x_point": e.target_x_px}
+                          for e in setup.cameras.values()
+                          if e.target_origin_px is not None and e.target_x_px is not None},
+        piv=setup.piv, masks=tuple(masks), camera_source=source, calibration_rms_px=rms)
+    manifest = Manifest(scene=scene, cameras=cameras, images=tuple(names), has_truth=False,
+                        mode="lab", lab=lab)
+    with RunWriter(out_dir, overwrite=overwrite, report=report) as writer:
+        for cam, imgs in read.items():
+            for name, im in imgs.items():
+                writer.image(cam, name, im.image,
+                             tiff_image=None if im.bits == 32 else im.raw)
+                writer.preview(cam, name, _preview(im.image))
+        for cam, mask in masks.items():
+            writer.mask(cam, mask)
+        return writer.commit(manifest)
+
+
+def _preview(image: NDArray[np.float32]) -> NDArray[np.float32]:
+    """The image stretched to its 0.5-99.5 % range, for an 8-bit preview."""
+    lo, hi = np.percentile(image, [0.5, 99.5])
+    scale = float(hi - lo) if math.isfinite(float(hi - lo)) and hi > lo else 1.0
+    return ((image - lo) / scale).astype(np.float32)
