@@ -16,13 +16,14 @@ columns increase with +x, rows increase with -y.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["PinholeCamera", "look_at_rotation"]
+__all__ = ["PinholeCamera", "look_at_rotation", "tilted_camera"]
 
 FloatArray = NDArray[np.float64]
 
@@ -221,3 +222,23 @@ class PinholeCamera:
             rotation=np.asarray(data["R_world_to_camera"], dtype=np.float64),
             centre_mm=np.asarray(data["centre_mm"], dtype=np.float64),
         )
+
+
+def tilted_camera(name: str, *, angle_deg: float, distance_mm: float, image_distance_mm: float,
+                  pixel_pitch_um: float, width_px: int, height_px: int) -> PinholeCamera:
+    """A pinhole looking at the origin, tilted by ``angle_deg`` about y (toward +x).
+
+    The camera sits ``distance_mm`` from the origin along its view axis, in the
+    x-z plane (at x > 0 for a positive angle), with +y toward the top of the
+    image, square pixels of ``pixel_pitch_um`` at ``image_distance_mm`` behind
+    the pinhole and the principal point at the sensor centre.
+    """
+    a = math.radians(angle_deg)
+    centre = distance_mm * np.array([math.sin(a), 0.0, math.cos(a)])
+    f_px = image_distance_mm / (pixel_pitch_um * 1e-3)
+    return PinholeCamera(
+        name=name, width_px=width_px, height_px=height_px, fx_px=f_px, fy_px=f_px,
+        cx_px=(width_px - 1) / 2, cy_px=(height_px - 1) / 2,
+        rotation=look_at_rotation(centre, np.zeros(3), up=(0.0, 1.0, 0.0)),
+        centre_mm=centre,
+    )

@@ -20,18 +20,15 @@ allowed; file names are only checked against the disk by the import
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from fslab import validate as v
-from fslab.camera import PinholeCamera, look_at_rotation
+from fslab.camera import PinholeCamera, tilted_camera
 from fslab.sections import CalibrationSetup, PIVValidation, StackConfig
-from fslab.tomlfile import read_toml
+from fslab.tomlfile import build_section, check_fields, read_toml, table, tuples
 
 __all__ = ["CameraEntry", "LabSetup", "read_setup", "setup_from_dict"]
 
@@ -158,14 +155,9 @@ class CameraEntry:
         d, f, pitch = self.distance_mm, self.focal_length_mm, self.pixel_pitch_um
         if d is None or f is None or pitch is None:
             return None
-        a = math.radians(self.angle_deg)
-        centre = d * np.array([math.sin(a), 0.0, math.cos(a)])
-        f_px = f * d / (d - f) / (pitch * 1e-3)
-        return PinholeCamera(name=self.name, width_px=width_px, height_px=height_px,
-                             fx_px=f_px, fy_px=f_px, cx_px=(width_px - 1) / 2,
-                             cy_px=(height_px - 1) / 2,
-                             rotation=look_at_rotation(centre, np.zeros(3), up=(0.0, 1.0, 0.0)),
-                             centre_mm=centre)
+        return tilted_camera(self.name, angle_deg=self.angle_deg, distance_mm=d,
+                             image_distance_mm=f * d / (d - f), pixel_pitch_um=pitch,
+                             width_px=width_px, height_px=height_px)
 
 
 @dataclass(frozen=True)
@@ -230,23 +222,6 @@ class LabSetup:
                                  "(the origin dot and a point along +x in its target images)")
 
 
-def _table(where: str, value: object) -> Mapping[str, Any]:
-    if not isinstance(value, Mapping):
-        raise ValueError(f"[{where}] must be a table, got {type(value).__name__}")
-    return value
-
-
-def _known(where: str, table: Mapping[str, Any], allowed: Sequence[str]) -> None:
-    unknown = sorted(set(table) - set(allowed))
-    if unknown:
-        raise ValueError(f"[{where}].{unknown[0]}: unknown field (allowed: "
-                         f"{', '.join(sorted(allowed))})")
-
-
-def _tuples(value: Any) -> Any:
-    return tuple(_tuples(x) for x in value) if isinstance(value, list) else value
-
-
 def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
     """A setup from its parsed TOML tables (see ``docs/setup-file.md``).
 
@@ -255,40 +230,36 @@ def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
     ValueError
         One line naming the section and field.
     """
-    _known("setup", data, ("name", "description", "interface", "stack", "target", "piv",
-                           "images", "pattern", "cameras"))
-    interface = dict(_table("interface", data.get("interface", {})))
+    check_fields("setup", data, ("name", "description", "interface", "stack", "target", "piv",
+                                 "images", "pattern", "cameras"))
+    interface = dict(table("interface", data.get("interface", {})))
     if "mean_height_mm" not in interface:
         raise ValueError("[interface].mean_height_mm is missing: the interface's level at "
                          "rest above the pattern plane, in mm")
     mean = interface.pop("mean_height_mm")
     interface.setdefault("kind", "unknown")
-    stack_t = _table("stack", data.get("stack", {}))
-    _known("stack", stack_t, [f.name for f in fields(StackConfig)])
-    target_t = _table("target", data.get("target", {}))
-    _known("target", target_t, list(_TARGET_FIELDS))
-    calib = {_TARGET_FIELDS[k]: _tuples(val) for k, val in target_t.items()}
+    target_t = table("target", data.get("target", {}))
+    check_fields("target", target_t, _TARGET_FIELDS)
+    calib = {_TARGET_FIELDS[k]: tuples(val) for k, val in target_t.items()}
     if "size_mm" not in calib and ("rows" in calib or "cols" in calib or "pitch_mm" in calib):
         pitch = float(calib.get("pitch_mm", CalibrationSetup.pitch_mm))
-        calib["size_mm"] = (pitch * (int(calib.get("cols", 23)) + 1),
-                            pitch * (int(calib.get("rows", 23)) + 1))
-    piv_t = _table("piv", data.get("piv", {}))
-    _known("piv", piv_t, [f.name for f in fields(PIVValidation)])
-    images_t = _table("images", data.get("images", {}))
-    _known("images", images_t, ("bit_depth",))
-    cams_t = _table("cameras", data.get("cameras", {}))
+        calib["size_mm"] = (pitch * (int(calib.get("cols", CalibrationSetup.cols)) + 1),
+                            pitch * (int(calib.get("rows", CalibrationSetup.rows)) + 1))
+    images_t = table("images", data.get("images", {}))
+    check_fields("images", images_t, ("bit_depth",))
     names = [f.name for f in fields(CameraEntry) if f.name != "name"]
     cameras = {}
-    for name, entry in cams_t.items():
-        t = _table(f"cameras.{name}", entry)
-        _known(f"cameras.{name}", t, names)
-        cameras[str(name)] = CameraEntry(name=str(name), **{k: _tuples(x) for k, x in t.items()})
+    for name, entry in table("cameras", data.get("cameras", {})).items():
+        t = table(f"cameras.{name}", entry)
+        check_fields(f"cameras.{name}", t, names)
+        cameras[str(name)] = CameraEntry(name=str(name), **{k: tuples(x) for k, x in t.items()})
     return LabSetup(
         cameras=cameras, mean_height_mm=mean, interface=interface,
-        stack=StackConfig(**{k: _tuples(x) for k, x in stack_t.items()}),
-        calibration=CalibrationSetup(**calib), piv=PIVValidation(**piv_t),
+        stack=build_section(StackConfig, "stack", data.get("stack", {})),
+        calibration=CalibrationSetup(**calib),
+        piv=build_section(PIVValidation, "piv", data.get("piv", {})),
         bit_depth=images_t.get("bit_depth"),
-        pattern=dict(_table("pattern", data.get("pattern", {}))),
+        pattern=dict(table("pattern", data.get("pattern", {}))),
         name=str(data.get("name", Path(source).stem if source else "experiment")),
         description=str(data.get("description", "")), source=source,
     )

@@ -22,18 +22,16 @@ ValueError: render.spp=2.5 is invalid: must be a whole number
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-import numpy as np
-
 from fslab import validate as v
-from fslab.camera import PinholeCamera, look_at_rotation
+from fslab.camera import PinholeCamera, tilted_camera
 
 __all__ = [
     "IMAGE_DIRECTIONS",
+    "IMAGE_DIRECTION_UV",
     "MIN_CLEARANCE_MM",
     "TARGET_MARKERS",
     "CalibrationSetup",
@@ -59,8 +57,11 @@ ImageDirection = Literal["+u", "-u", "+v", "-v"]
 TargetKind = Literal["dots"]
 #: How a calibration target may mark its origin and axes (``calibration.markers``).
 TARGET_MARKERS: tuple[str, ...] = ("origin_and_axis", "centre_dot", "none")
-#: Image directions: +u along the columns (right), +v along the rows (down).
-IMAGE_DIRECTIONS: tuple[str, ...] = ("+u", "-u", "+v", "-v")
+#: Image directions as (du, dv): +u along the columns (right), +v down the rows.
+IMAGE_DIRECTION_UV: dict[str, tuple[float, float]] = {
+    "+u": (1.0, 0.0), "-u": (-1.0, 0.0), "+v": (0.0, 1.0), "-v": (0.0, -1.0)}
+#: Their names (``calibration.x_axis_image``).
+IMAGE_DIRECTIONS: tuple[str, ...] = tuple(IMAGE_DIRECTION_UV)
 
 #: Smallest vertical clearance (mm) between stacked faces and the pattern plane;
 #: far above Mitsuba's ray-spawn offset (about 5 um at |p| = 50 mm): a face closer
@@ -326,16 +327,10 @@ class CameraSetup:
 
     def camera(self, name: str, angle_deg: float) -> PinholeCamera:
         """The pinhole camera at ``angle_deg`` looking at the origin."""
-        a = math.radians(angle_deg)
-        centre = self.distance_mm * np.array([math.sin(a), 0.0, math.cos(a)])
-        f_px = self.image_distance_mm / (self.pixel_pitch_um * 1e-3)
-        n = self.resolution_px
-        return PinholeCamera(
-            name=name, width_px=n, height_px=n, fx_px=f_px, fy_px=f_px,
-            cx_px=(n - 1) / 2, cy_px=(n - 1) / 2,
-            rotation=look_at_rotation(centre, np.zeros(3), up=(0.0, 1.0, 0.0)),
-            centre_mm=centre,
-        )
+        return tilted_camera(name, angle_deg=angle_deg, distance_mm=self.distance_mm,
+                             image_distance_mm=self.image_distance_mm,
+                             pixel_pitch_um=self.pixel_pitch_um,
+                             width_px=self.resolution_px, height_px=self.resolution_px)
 
     def cameras(self, only: Sequence[str] | None = None) -> dict[str, PinholeCamera]:
         """All cameras (or those named in ``only``) by name."""

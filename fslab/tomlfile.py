@@ -2,15 +2,20 @@
 
 Each file kind is read the same way: a missing file or a syntax error is one
 line that names the kind of file and its path, and nothing else is touched.
+Its sections are checked the same way too (:func:`build_section`): a value that
+is not a table, or an unknown field, is one line naming the section.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["parse_toml_value", "read_toml"]
+__all__ = ["build_section", "check_fields", "parse_toml_value", "read_toml", "table",
+           "tuples"]
 
 
 def read_toml(path: str | Path, what: str) -> dict[str, Any]:
@@ -46,3 +51,46 @@ def parse_toml_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+
+
+def tuples(value: Any) -> Any:
+    """TOML arrays (lists) as tuples, recursively: the frozen settings hold tuples."""
+    return tuple(tuples(v) for v in value) if isinstance(value, list) else value
+
+
+def table(section: str, value: object) -> Mapping[str, Any]:
+    """``value`` if it is a TOML table; else ``ValueError`` ``"[SECTION] must be a table, ..."``."""
+    if not isinstance(value, Mapping):
+        raise ValueError(f"[{section}] must be a table, got {type(value).__name__}")
+    return value
+
+
+def check_fields(section: str, data: Mapping[str, Any], allowed: Iterable[str]) -> None:
+    """Refuse a field of ``data`` not in ``allowed``.
+
+    Raises
+    ------
+    ValueError
+        ``"SECTION.FIELD: unknown field; allowed: ..."``.
+    """
+    names = set(allowed)
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"{section}.{unknown[0]}: unknown field; allowed: "
+                         f"{', '.join(sorted(names))}")
+
+
+def build_section(cls: type, section: str, data: object) -> Any:
+    """The frozen settings dataclass ``cls`` built from the table ``data`` of ``[section]``.
+
+    Raises
+    ------
+    ValueError
+        One line: not a table, an unknown field, or the dataclass's own check.
+    """
+    t = table(section, data)
+    check_fields(section, t, (f.name for f in dataclasses.fields(cls) if f.init))
+    try:
+        return cls(**{k: tuples(v) for k, v in t.items()})
+    except TypeError as exc:
+        raise ValueError(f"[{section}]: {exc}") from None

@@ -48,6 +48,23 @@ def _object_map(fig: Figure, ax: Any, data: NDArray[np.float64], x: NDArray[np.f
     fig.colorbar(im, ax=ax, label=unit, shrink=0.85)
 
 
+def _vector_map(fig: Figure, ax: Any, x_px: ArrayLike, y_px: ArrayLike,
+                data: NDArray[np.float64], marked: ArrayLike, what: str, *, cmap: str,
+                lim: tuple[float | None, float | None], title: str, label: str) -> None:
+    """One map on a camera's vector grid (image axes, y down), ``marked`` vectors as red x."""
+    xs, ys = np.asarray(x_px, dtype=np.float64), np.asarray(y_px, dtype=np.float64)
+    im = ax.imshow(data, extent=(xs.min(), xs.max(), ys.max(), ys.min()), cmap=cmap,
+                   vmin=lim[0], vmax=lim[1], aspect="equal", interpolation="nearest")
+    iy, ix = np.nonzero(np.asarray(marked, dtype=bool))
+    if iy.size:
+        ax.plot(xs[ix], ys[iy], "x", color="red", ms=3, label=f"{what} ({iy.size})")
+        ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("x [px]")
+    ax.set_ylabel("y [px]")
+    fig.colorbar(im, ax=ax, label=label, shrink=0.85)
+
+
 def plot_profiles(
     h_rec_mm: ArrayLike,
     h_true_mm: ArrayLike,
@@ -204,18 +221,9 @@ def plot_exact_diagnostics(
                 (None, None))
     vmax = 5e3 * noise_mm if np.isfinite(noise_mm) and noise_mm > 0 else None
     for ax, (name, xp, yp, norm, masked) in zip(axes[1:], residuals, strict=True):
-        xs, ys = np.asarray(xp, dtype=np.float64), np.asarray(yp, dtype=np.float64)
-        r = np.asarray(norm, dtype=np.float64) * 1e3
-        im = ax.imshow(r, extent=(xs.min(), xs.max(), ys.max(), ys.min()), cmap="viridis",
-                       vmin=0.0, vmax=vmax, aspect="equal", interpolation="nearest")
-        iy, ix = np.nonzero(np.asarray(masked, dtype=bool))
-        if iy.size:
-            ax.plot(xs[ix], ys[iy], "x", color="red", ms=3, label=f"masked ({iy.size})")
-            ax.legend(loc="upper right", fontsize=8)
-        ax.set_title(f"ray residual, camera {name}")
-        ax.set_xlabel("x [px]")
-        ax.set_ylabel("y [px]")
-        fig.colorbar(im, ax=ax, label="|landing − target| [µm]", shrink=0.85)
+        _vector_map(fig, ax, xp, yp, np.asarray(norm, dtype=np.float64) * 1e3, masked,
+                    "masked", cmap="viridis", lim=(0.0, vmax),
+                    title=f"ray residual, camera {name}", label="|landing − target| [µm]")
     if title:
         fig.suptitle(title)
     return _save(fig, path, dpi)
@@ -253,20 +261,11 @@ def plot_piv_quality(
     fig = Figure(figsize=(4.8 * len(cameras), 4.4), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, len(cameras)))
     for ax, (name, xp, yp, ratio, replaced, rms) in zip(axes, cameras, strict=True):
-        xs, ys = np.asarray(xp, dtype=np.float64), np.asarray(yp, dtype=np.float64)
         pr = np.asarray(ratio, dtype=np.float64)
         top = float(np.nanpercentile(pr, 99)) if np.isfinite(pr).any() else None
-        im = ax.imshow(pr, extent=(xs.min(), xs.max(), ys.max(), ys.min()), cmap="cividis",
-                       vmin=1.0, vmax=top, aspect="equal", interpolation="nearest")
-        iy, ix = np.nonzero(np.asarray(replaced, dtype=bool))
-        if iy.size:
-            ax.plot(xs[ix], ys[iy], "x", color="red", ms=3, label=f"replaced ({iy.size})")
-            ax.legend(loc="upper right", fontsize=8)
         cal = "" if rms is None else f", calibration {rms:.3f} px RMS"
-        ax.set_title(f"camera {name}: peak ratio{cal}", fontsize=9)
-        ax.set_xlabel("x [px]")
-        ax.set_ylabel("y [px]")
-        fig.colorbar(im, ax=ax, label="primary / secondary peak", shrink=0.85)
+        _vector_map(fig, ax, xp, yp, pr, replaced, "replaced", cmap="cividis", lim=(1.0, top),
+                    title=f"camera {name}: peak ratio{cal}", label="primary / secondary peak")
     if title:
         fig.suptitle(title)
     return _save(fig, path, dpi)

@@ -24,7 +24,6 @@ from fslab import validate as v
 from fslab.camera import PinholeCamera
 from fslab.reconstruct.advice import default_window, input_warnings
 from fslab.reconstruct.calibration import (
-    CalibrationResult,
     PinholeMapping,
     calibrate_run,
     image_to_object,
@@ -33,7 +32,12 @@ from fslab.reconstruct.correspondence import displacement_between
 from fslab.reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
 from fslab.reconstruct.metrics import Metrics, score
 from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
-from fslab.reconstruct.runinputs import camera_mask, piv_validation, validation_fields
+from fslab.reconstruct.runinputs import (
+    camera_mask,
+    check_inputs,
+    piv_validation,
+    validation_fields,
+)
 from fslab.reconstruct.truth import piv_error, roi_mask, true_height, wave_kind, window_coverage
 from fslab.rundir import (
     CalibrationQuality,
@@ -120,12 +124,7 @@ class FSSSRunSettings:
             f"{c}.finite_amplitude_correction", self.finite_amplitude_correction))
         v.choice(f"{c}.roi", self.roi, ("truth", "none"))
         v.choice(f"{c}.calibration", self.calibration, ("auto", "exact", "pinhole"))
-        if isinstance(self.validation, Mapping):  # from a sweep spec or case table
-            v.store(self, "validation", PIVValidation(**self.validation))
-        if self.validation is not None and not isinstance(self.validation, PIVValidation):
-            raise ValueError(f"{c}.validation={self.validation!r} is invalid: must be PIV "
-                             "validation settings")
-        v.store(self, "mask_files", {str(k): str(p) for k, p in dict(self.mask_files).items()})
+        check_inputs(self, c)
 
 
 def fsss_geometry_from_scene(scene: SceneRecord, camera: PinholeCamera) -> FSSSGeometry:
@@ -239,29 +238,41 @@ def _on_pattern(camera: PinholeCamera, mapping: PinholeMapping | None, u_px: Flo
     return out.reshape(*np.shape(u_px), 3)
 
 
-def _camera(run: Run, settings: FSSSRunSettings
-            ) -> tuple[PinholeCamera, CalibrationResult | None, str, tuple[str, ...]]:
-    """The camera to use, its calibration (pinhole only), what it is, and warnings."""
+@dataclass(frozen=True)
+class _Camera:
+    """The vertical camera FS-SS uses: what it is, its lens distortion and calibration quality."""
+
+    camera: PinholeCamera
+    kind: Literal["exact", "pinhole", "nominal"]
+    mapping: PinholeMapping | None = None
+    quality: CalibrationQuality | None = None
+    warnings: tuple[str, ...] = ()
+
+
+def _camera(run: Run, settings: FSSSRunSettings) -> _Camera:
+    """The run's exact camera, the pinhole calibrated from its target images, or the nominal one."""
     name = settings.camera
     model = settings.calibration
-    has_target = all(calib_image(k) in run.manifest.images
-                     for k in range(len(run.scene.calibration.plane_heights_mm)))
-    if model == "auto":
-        model = "exact" if run.has_truth else ("pinhole" if has_target else "exact")
-        if model == "exact" and not run.has_truth:
-            return (run.cameras[name], None, "nominal",
-                    (f"camera {name!r} has no target images: FS-SS uses the setup's nominal "
-                     "camera, whose scale is only as good as its distance, focal length and "
-                     "pixel pitch",))
+    if model == "auto" and run.has_truth:
+        model = "exact"
+    elif model == "auto":
+        planes = range(len(run.scene.calibration.plane_heights_mm))
+        if not all(calib_image(k) in run.manifest.images for k in planes):
+            return _Camera(run.cameras[name], "nominal", warnings=(
+                f"camera {name!r} has no target images: FS-SS uses the setup's nominal "
+                "camera, whose scale is only as good as its distance, focal length and "
+                "pixel pitch",))
+        model = "pinhole"
     if model == "exact":
         if not run.has_truth:
             raise ValueError(f"run {run.path}: fsss.calibration = 'exact' needs a rendered run; "
                              "use 'pinhole' (from the target images) or 'auto'")
-        return run.cameras[name], None, "exact", ()
+        return _Camera(run.cameras[name], "exact")
     res = calibrate_run(run, model="pinhole", cameras=[name])[name]
     if not isinstance(res.mapping, PinholeMapping):  # calibrated as a pinhole above
         raise TypeError(f"camera {name!r}: expected a pinhole calibration")
-    return res.mapping.camera, res, "pinhole", ()
+    return _Camera(res.mapping.camera, "pinhole", res.mapping,
+                   CalibrationQuality("pinhole", res.residual_rms_px, res.residual_max_px))
 
 
 def reconstruct_fsss(
@@ -288,16 +299,14 @@ def reconstruct_fsss(
         raise ValueError(f"run {run.path}: no camera {settings.camera!r} "
                          f"(has {', '.join(run.cameras)}); FS-SS needs the vertical camera")
     t0 = time.perf_counter()
-    cam, calib, cam_kind, cam_warnings = _camera(run, settings)
-    mapping = None if calib is None else calib.mapping
-    if mapping is not None and not isinstance(mapping, PinholeMapping):
-        raise TypeError("FS-SS: expected a pinhole calibration")
+    used = _camera(run, settings)
+    cam = used.camera
     t_cal = time.perf_counter() - t0
     scene = run.scene
     geometry = fsss_geometry_from_scene(scene, cam)
     mm_px = cam.mm_per_px()
     window = settings.window_px or default_window(scene, mm_px, reference_px=(36, 50))
-    warnings = (*cam_warnings, *input_warnings(scene, mm_px, window))
+    warnings = (*used.warnings, *input_warnings(scene, mm_px, window))
     validation = piv_validation(run, settings.validation)
     piv_settings = PIVSettings(window_px=window, overlap=settings.overlap,
                                n_passes=settings.n_passes, **validation_fields(validation))
@@ -309,7 +318,7 @@ def reconstruct_fsss(
     t0 = time.perf_counter()
     out = fsss_from_images(ref, meas, cam, geometry, piv_settings=piv_settings,
                            finite_amplitude_correction=settings.finite_amplitude_correction,
-                           mask=roi, progress=progress, mapping=mapping)
+                           mask=roi, progress=progress, mapping=used.mapping)
     seconds = time.perf_counter() - t0
 
     true_mm = None
@@ -334,11 +343,10 @@ def reconstruct_fsss(
     result = ReconResult(
         method="fsss", scene=scene.name, run=str(run.path),
         settings={**asdict(settings), "window_px": list(window),
-                  "validation": asdict(validation), "calibration": cam_kind},
+                  "validation": asdict(validation), "calibration": used.kind},
         estimators={"fsss": estimate}, has_truth=truth is not None,
         piv=piv_all, piv_interior=piv_inside,
-        calibration={} if calib is None else {settings.camera: CalibrationQuality(
-            "pinhole", calib.residual_rms_px, calib.residual_max_px)},
+        calibration={} if used.quality is None else {settings.camera: used.quality},
         seconds={"calibration": t_cal, "piv_and_height": seconds, "total": seconds + t_cal},
         warnings=warnings,
         diagnostics={"h_p_mm": geometry.mean_height_mm, "h_star_mm": geometry.h_star_mm,
@@ -362,7 +370,7 @@ def reconstruct_fsss(
 
             plot_piv_quality([(settings.camera, out.piv.x_px, out.piv.y_px, out.piv.peak_ratio,
                                out.piv.replaced,
-                               None if calib is None else calib.residual_rms_px)],
+                               None if used.quality is None else used.quality.residual_rms_px)],
                              tmp / "quality.png", title=f"FS-SS PIV quality, {scene.name}")
         if figures and true_mm is not None:
             from fslab.reconstruct.figures import plot_height_and_error, plot_profiles

@@ -25,14 +25,8 @@ from numpy.typing import NDArray
 
 from fslab.camera import PinholeCamera
 from fslab.labsetup import CameraEntry, LabSetup, read_setup
-from fslab.reconstruct.calibration import (
-    CalibrationError,
-    CalibrationOptions,
-    CalibrationResult,
-    PinholeMapping,
-    TargetSpec,
-    calibrate_planes,
-)
+from fslab.reconstruct.calibration import PinholeMapping, calibrate_target_images
+from fslab.reconstruct.runinputs import check_mask, mask_file
 from fslab.rundir import (
     InterfaceRecord,
     LabRecord,
@@ -42,7 +36,6 @@ from fslab.rundir import (
     SceneRecord,
     calib_image,
     read_image,
-    read_mask,
 )
 from fslab.sections import CameraSetup
 
@@ -137,40 +130,17 @@ def _mask(entry: CameraEntry, images_dir: Path, shape: tuple[int, int]
     where = f"cameras.{entry.name}"
     if entry.mask is not None:
         p = _resolve(images_dir, entry.mask, f"{where}.mask")
-        mask = read_mask(p)
-        if mask.shape != shape:
-            raise ValueError(f"{where}.mask: {p} is {mask.shape[1]}x{mask.shape[0]} px, the "
-                             f"camera's images are {shape[1]}x{shape[0]} px")
-        if not mask.any():
-            raise ValueError(f"{where}.mask: {p} masks every pixel (no non-zero pixel)")
-        return mask
+        return mask_file(p, shape, f"{where}.mask: {p}")
     if entry.mask_polygon_px:
         import cv2
 
         canvas = np.zeros(shape, dtype=np.uint8)
         pts = np.rint(np.asarray(entry.mask_polygon_px)).astype(np.int32)
         cv2.fillPoly(canvas, [pts], 1)
-        if not canvas.any():
-            raise ValueError(f"{where}.mask_polygon_px: the polygon covers no pixel of the "
-                             f"{shape[1]}x{shape[0]} px images")
-        return canvas.astype(bool)
+        mask = canvas.astype(bool)
+        check_mask(mask, shape, f"{where}.mask_polygon_px")
+        return mask
     return None
-
-
-def _calibrate(entry: CameraEntry, setup: LabSetup, planes: list[ImportedImage]
-               ) -> CalibrationResult:
-    heights = setup.calibration.plane_heights_mm
-    try:
-        return calibrate_planes(
-            [(p.image, z) for p, z in zip(planes, heights, strict=True)],
-            target=TargetSpec.from_setup(setup.calibration), model="pinhole",
-            options=CalibrationOptions(distortion=setup.calibration.distortion),
-            name=entry.name, origin_px=entry.target_origin_px, x_point_px=entry.target_x_px)
-    except CalibrationError as exc:
-        text = str(exc)
-        for p, z in zip(planes, heights, strict=True):  # name the file of the failing plane
-            text = text.replace(f"plane z = {z:g} mm:", f"plane z = {z:g} mm ({p.path}):")
-        raise CalibrationError(f"camera {entry.name!r}: {text}") from None
 
 
 def _camera_setup(cameras: dict[str, PinholeCamera], setup: LabSetup) -> CameraSetup:
@@ -279,26 +249,29 @@ def import_run(
                              f"{sorted(depths)}: all images of a camera must have one type")
         bits[entry.name] = depths.pop()
         h, w = shape
+        nominal = entry.nominal_camera(w, h)
         if entry.calibration:
-            res = _calibrate(entry, setup, [imgs[calib_image(k)]
-                                            for k in range(len(entry.calibration))])
+            planes = [imgs[calib_image(k)] for k in range(len(entry.calibration))]
+            res = calibrate_target_images(
+                [p.image for p in planes], setup.calibration, model="pinhole", name=entry.name,
+                mm_per_px=None if nominal is None else nominal.mm_per_px(),
+                origin_px=entry.target_origin_px, x_point_px=entry.target_x_px,
+                labels=[str(p.path) for p in planes])
             if not isinstance(res.mapping, PinholeMapping):  # calibrated as a pinhole above
                 raise TypeError(f"camera {entry.name!r}: expected a pinhole calibration")
-            cameras[entry.name] = res.mapping.camera
+            cam = res.mapping.camera
+            cameras[entry.name] = cam
             source[entry.name] = "calibrated"
             rms[entry.name] = res.residual_rms_px
             say(f"camera {entry.name!r}: calibrated on {len(res.planes)} planes, "
                 f"{sum(len(p.match) for p in res.planes)} target points, residual "
-                f"{res.residual_rms_px:.3f} px RMS, view {res.mapping.camera.angle_deg:+.2f} "
-                "deg from the vertical")
-            nominal = entry.nominal_camera(w, h)
-            if nominal is not None and abs(nominal.angle_deg
-                                           - cameras[entry.name].angle_deg) > 5.0:
-                say(f"camera {entry.name!r}: warning: calibrated at "
-                    f"{cameras[entry.name].angle_deg:+.1f} deg, the setup says "
-                    f"{entry.angle_deg:+.1f} deg: check angle_deg or the target images")
+                f"{res.residual_rms_px:.3f} px RMS, view {cam.angle_deg:+.2f} deg from the "
+                "vertical")
+            if abs(entry.angle_deg - cam.angle_deg) > 5.0:
+                say(f"camera {entry.name!r}: warning: calibrated at {cam.angle_deg:+.1f} deg, "
+                    f"the setup says {entry.angle_deg:+.1f} deg: check angle_deg or the "
+                    "target images")
         else:
-            nominal = entry.nominal_camera(w, h)
             if nominal is None:
                 raise ValueError(f"cameras.{entry.name}: no calibration target images and no "
                                  "nominal camera (distance_mm, focal_length_mm, "

@@ -19,8 +19,16 @@ from numpy.typing import NDArray
 
 from fslab.rundir import Run, read_mask
 from fslab.sections import PIVValidation
+from fslab.validate import store
 
-__all__ = ["camera_mask", "piv_validation", "validation_fields"]
+__all__ = [
+    "camera_mask",
+    "check_inputs",
+    "check_mask",
+    "mask_file",
+    "piv_validation",
+    "validation_fields",
+]
 
 
 def piv_validation(run: Run, given: PIVValidation | None,
@@ -38,12 +46,24 @@ def piv_validation(run: Run, given: PIVValidation | None,
     return dataclasses.replace(base, **changes) if changes else base
 
 
+def check_inputs(settings: Any, section: str) -> None:
+    """Validate a method's ``validation`` and ``mask_files`` settings in place.
+
+    A mapping for ``validation`` (from a sweep spec or case table) becomes a
+    :class:`PIVValidation`; anything else but one or None is refused with one
+    line naming ``SECTION.validation``.
+    """
+    if isinstance(settings.validation, Mapping):
+        store(settings, "validation", PIVValidation(**settings.validation))
+    if settings.validation is not None and not isinstance(settings.validation, PIVValidation):
+        raise ValueError(f"{section}.validation={settings.validation!r} is invalid: must be PIV "
+                         "validation settings")
+    store(settings, "mask_files", {str(k): str(p) for k, p in dict(settings.mask_files).items()})
+
+
 def validation_fields(validation: PIVValidation) -> dict[str, Any]:
-    """The :class:`fslab.reconstruct.piv.PIVSettings` fields a validation sets."""
-    return {"median_threshold": validation.median_threshold,
-            "median_radius": validation.median_radius,
-            "min_peak_ratio": validation.min_peak_ratio,
-            "replace_outliers": validation.replace_outliers}
+    """The :class:`fslab.reconstruct.piv.PIVSettings` fields a validation sets (same names)."""
+    return dataclasses.asdict(validation)
 
 
 def camera_mask(run: Run, camera: str, mask_files: Mapping[str, str],
@@ -68,16 +88,29 @@ def camera_mask(run: Run, camera: str, mask_files: Mapping[str, str],
     shape = (run.cameras[camera].height_px, run.cameras[camera].width_px)
     if camera in mask_files:
         p = Path(mask_files[camera])
-        if not p.is_file():
-            raise ValueError(f"--mask {camera}={p}: file not found")
-        user: NDArray[np.bool_] | None = read_mask(p)
-        where = f"--mask {camera}={p}"
+        user: NDArray[np.bool_] | None = mask_file(p, shape, f"--mask {camera}={p}")
     else:
         user = run.mask(camera)
-        where = f"run {run.path}: masks/{camera}.png"
-    if user is not None and user.shape != shape:
-        raise ValueError(f"{where} is {user.shape[1]}x{user.shape[0]} px, camera {camera!r} "
-                         f"has {shape[1]}x{shape[0]} px")
+        if user is not None:
+            check_mask(user, shape, f"run {run.path}: masks/{camera}.png")
     if user is None:
         return roi
     return user if roi is None else user & roi
+
+
+def check_mask(mask: NDArray[np.bool_], shape: tuple[int, int], where: str) -> None:
+    """Refuse a mask of the wrong size or one that masks every pixel (one line naming ``where``)."""
+    if mask.shape != shape:
+        raise ValueError(f"{where} is {mask.shape[1]}x{mask.shape[0]} px, the camera's images "
+                         f"are {shape[1]}x{shape[0]} px")
+    if not mask.any():
+        raise ValueError(f"{where} masks every pixel (no non-zero pixel)")
+
+
+def mask_file(path: Path, shape: tuple[int, int], where: str) -> NDArray[np.bool_]:
+    """A mask image file (non-zero: pixels to use), checked against the camera's size."""
+    if not path.is_file():
+        raise ValueError(f"{where}: file not found")
+    mask = read_mask(path)
+    check_mask(mask, shape, where)
+    return mask

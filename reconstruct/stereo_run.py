@@ -26,7 +26,12 @@ from fslab.reconstruct.correspondence import displacement_between
 from fslab.reconstruct.exact import ExactHeights, ExactSettings, Optics, exact_heights
 from fslab.reconstruct.metrics import score
 from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
-from fslab.reconstruct.runinputs import camera_mask, piv_validation, validation_fields
+from fslab.reconstruct.runinputs import (
+    camera_mask,
+    check_inputs,
+    piv_validation,
+    validation_fields,
+)
 from fslab.reconstruct.stereo import (
     PseudoVectors,
     StereoStack,
@@ -148,12 +153,7 @@ class StereoRunSettings:
             v.store(self, "exact", ExactSettings(**self.exact))
         if not isinstance(self.exact, ExactSettings):
             raise ValueError(f"{c}.exact={self.exact!r} is invalid: must be exact settings")
-        if isinstance(self.validation, Mapping):
-            v.store(self, "validation", PIVValidation(**self.validation))
-        if self.validation is not None and not isinstance(self.validation, PIVValidation):
-            raise ValueError(f"{c}.validation={self.validation!r} is invalid: must be PIV "
-                             "validation settings")
-        v.store(self, "mask_files", {str(k): str(p) for k, p in dict(self.mask_files).items()})
+        check_inputs(self, c)
 
 
 def stereo_stack_from_scene(scene: SceneRecord) -> StereoStack:

@@ -55,7 +55,7 @@ from fslab.sections import (
     SensorSettings,
     StackConfig,
 )
-from fslab.tomlfile import parse_toml_value, read_toml
+from fslab.tomlfile import build_section, parse_toml_value, read_toml, table, tuples
 
 __all__ = [
     "Scene",
@@ -211,30 +211,9 @@ _SECTIONS: dict[str, type] = {
 _TABLES = ("interface", "pattern", *_SECTIONS)
 
 
-def _tuplify(value: Any) -> Any:
-    return tuple(_tuplify(v) for v in value) if isinstance(value, list) else value
-
-
-def _build_section(cls: type, section: str, data: Mapping[str, Any]) -> Any:
-    if not isinstance(data, Mapping):
-        raise ValueError(f"[{section}] must be a table, got {type(data).__name__}")
-    names = {f.name for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ValueError(
-            f"{section}.{unknown[0]}: unknown field; allowed: {', '.join(sorted(names))}"
-        )
-    kwargs = {k: _tuplify(v) for k, v in data.items()}
-    try:
-        return cls(**kwargs)
-    except TypeError as exc:
-        raise ValueError(f"[{section}]: {exc}") from None
-
-
 def _kind_section(factory: Any, section: str, data: Mapping[str, Any], default: str) -> Any:
-    if not isinstance(data, Mapping):
-        raise ValueError(f"[{section}] must be a table, got {type(data).__name__}")
-    fields = {k: _tuplify(v) for k, v in data.items() if k != "kind"}
+    table(section, data)
+    fields = {k: tuples(v) for k, v in data.items() if k != "kind"}
     try:
         return factory(str(data.get("kind", default)), **fields)
     except ValueError as exc:
@@ -314,13 +293,13 @@ def scene_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None,
     if "interface" not in data:
         raise ValueError("interface: missing section [interface] (kind = 'flat' | 'cosine' | ...)")
     for section in _TABLES:
-        if section in data and not isinstance(data[section], Mapping):
-            raise ValueError(f"[{section}] must be a table, got {type(data[section]).__name__}")
+        if section in data:
+            table(section, data[section])
     iface = dict(data["interface"])
     if base_dir is not None and "path" in iface and not Path(iface["path"]).is_absolute():
         iface["path"] = str((base_dir / iface["path"]).resolve())
     interface = _kind_section(surface_from_config, "interface", iface, "flat")
-    sections = {k: _build_section(cls, k, data.get(k, {})) for k, cls in _SECTIONS.items()}
+    sections = {k: build_section(cls, k, data.get(k, {})) for k, cls in _SECTIONS.items()}
     if resolution_px is not None:
         sections["cameras"] = sections["cameras"].with_resolution(resolution_px)
     mm_px = sections["cameras"].mm_per_px

@@ -133,11 +133,10 @@ def run(args: argparse.Namespace) -> int:
         from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
 
         cameras = tuple(args.cameras or ("left", "right"))
-        if args.calibration == "auto":
-            args.calibration = "pinhole"
         st = StereoRunSettings(window_px=args.window, overlap=args.overlap,
                                n_passes=args.passes, estimator=args.estimator,
-                               calibration=args.calibration, validation=validation,
+                               calibration="pinhole" if args.calibration == "auto"
+                               else args.calibration, validation=validation,
                                mask_files=_masks(args.mask, cameras[0]),
                                cameras=cameras,
                                displacement=args.displacement,

@@ -11,21 +11,13 @@ images, or the setup's nominal camera).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from fslab.sections import PIVValidation
+from fslab.validate import real_pair
 
 __all__ = ["LabRecord"]
-
-
-def _pair(value: Any, where: str) -> tuple[float, float]:
-    try:
-        u, v = (float(x) for x in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{where}={value!r} is invalid: must be two numbers (u, v) in px"
-                         ) from None
-    return (u, v)
 
 
 @dataclass(frozen=True)
@@ -75,7 +67,8 @@ class LabRecord:
         """Read the record (``ValueError`` with one line when a field is wrong)."""
         if not isinstance(data, Mapping):
             raise ValueError(f"lab: expected a table, got {type(data).__name__}")
-        points = {str(c): {str(k): _pair(p, f"lab.target_points_px.{c}.{k}")
+        points = {str(c): {str(k): real_pair(f"lab.target_points_px.{c}.{k}", p, unit="px",
+                                             names="(u, v)")
                            for k, p in dict(t).items()}
                   for c, t in dict(data.get("target_points_px", {})).items()}
         piv = dict(data.get("piv", {}))
@@ -101,10 +94,7 @@ class LabRecord:
             "bit_depth": dict(self.bit_depth),
             "target_points_px": {c: {k: list(p) for k, p in t.items()}
                                  for c, t in self.target_points_px.items()},
-            "piv": {"median_threshold": self.piv.median_threshold,
-                    "median_radius": self.piv.median_radius,
-                    "min_peak_ratio": self.piv.min_peak_ratio,
-                    "replace_outliers": self.piv.replace_outliers},
+            "piv": asdict(self.piv),
             "masks": list(self.masks),
             "camera_source": dict(self.camera_source),
             "calibration_rms_px": dict(self.calibration_rms_px),

@@ -52,12 +52,12 @@ from fslab.reconstruct.calibration.calibrate import (
     calibrate_camera,
     calibrate_planes,
     calibrate_run,
+    calibrate_target_images,
     local_scale_mm_per_px,
 )
 from fslab.reconstruct.calibration.checkerboard import (
     CheckerboardOrigin,
     CheckerboardSpec,
-    ImageAxis,
     find_checkerboard,
 )
 from fslab.reconstruct.calibration.detection import DotDetection, Dots, ThresholdMethod, detect_dots
@@ -77,7 +77,6 @@ __all__ = [
     "Dots",
     "ExactMapping",
     "GridMatch",
-    "ImageAxis",
     "Mapping",
     "MappingModel",
     "PinholeMapping",
@@ -88,6 +87,7 @@ __all__ = [
     "calibrate_camera",
     "calibrate_planes",
     "calibrate_run",
+    "calibrate_target_images",
     "detect_dots",
     "dlt_camera",
     "find_checkerboard",

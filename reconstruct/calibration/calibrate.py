@@ -39,6 +39,7 @@ from fslab.reconstruct.calibration.pinhole import (
 from fslab.reconstruct.calibration.soloff import SoloffMapping
 from fslab.resolution import MIN_TARGET_DOT_PX
 from fslab.rundir import calib_image
+from fslab.sections import CalibrationSetup
 from fslab.validate import boolean, choice, integer, real, real_array, store
 from fslab.validate import field as field_name
 
@@ -54,6 +55,7 @@ __all__ = [
     "calibrate_camera",
     "calibrate_planes",
     "calibrate_run",
+    "calibrate_target_images",
     "local_scale_mm_per_px",
 ]
 
@@ -238,6 +240,7 @@ def calibrate_planes(
     name: str = "",
     origin_px: tuple[float, float] | None = None,
     x_point_px: tuple[float, float] | None = None,
+    labels: Sequence[str] | None = None,
 ) -> CalibrationResult:
     """Calibrate one camera from target images on two or more planes.
 
@@ -258,6 +261,8 @@ def calibrate_planes(
     origin_px, x_point_px : (float, float), optional
         A target without markers: its origin dot and a point along +x in
         this camera's images (px, by hand; see :func:`index_grid`).
+    labels : sequence of str, optional
+        What each plane image is (e.g. its file), named with the plane in errors.
 
     Returns
     -------
@@ -284,15 +289,18 @@ def calibrate_planes(
         raise CalibrationError(f"calibrate_planes: the plane images differ in shape "
                                f"{sorted(shapes)}: all must come from the same camera")
     h, w = next(iter(shapes))[:2]
+    if labels is not None and len(labels) != len(items):
+        raise ValueError(f"calibrate_planes: {len(labels)} labels for {len(items)} planes")
     fits: list[tuple[float, GridMatch]] = []
-    for img, z in items:
+    for k, (img, z) in enumerate(items):
         try:
             match = index_grid(_detect(img, opts.detection), target,
                                search_fraction=opts.search_fraction, min_dots=opts.min_dots,
                                mirrored=opts.mirrored, origin_px=origin_px,
                                x_point_px=x_point_px)
         except CalibrationError as exc:
-            raise CalibrationError(f"plane z = {z:g} mm: {exc}") from None
+            label = "" if labels is None else f" ({labels[k]})"
+            raise CalibrationError(f"plane z = {z:g} mm{label}: {exc}") from None
         fits.append((float(z), match))
     obj = np.vstack([m.object_xyz_mm(z) for z, m in fits])
     img_pts = np.vstack([m.image_px for _, m in fits])
@@ -425,31 +433,79 @@ def calibrate_run(
                              "cameras of a lab's images are only known from their target "
                              "images: use 'pinhole' or 'soloff'")
         return {c: CalibrationResult(mapping=ExactMapping(run.cameras[c])) for c in names}
-    setup = run.scene.calibration
-    target = TargetSpec.from_setup(setup)
-    if options is None:
-        options = CalibrationOptions(distortion=setup.distortion)
     lab = run.manifest.lab
     out: dict[str, CalibrationResult] = {}
     for c in names:
-        dot_px = setup.dot_diameter_mm / run.cameras[c].mm_per_px()
-        if dot_px < TARGET_DOT_PX_LIMIT:
-            raise CalibrationError(
-                f"camera {c!r}: the calibration target's dots are {dot_px:.2g} px across at "
-                f"this resolution, too small to be found (need {TARGET_DOT_PX_LIMIT:g} px, "
-                f"better {MIN_TARGET_DOT_PX:g}): use larger target dots "
-                "(calibration.dot_diameter_mm, with pitch_mm above twice that) or a higher "
-                "resolution")
-        planes = [(run.image(c, calib_image(k)), z)
-                  for k, z in enumerate(setup.plane_heights_mm)]
-        try:
-            out[c] = calibrate_planes(
-                planes, target=target, model=model, options=options, name=c,
-                origin_px=None if lab is None else lab.target_point(c, "origin"),
-                x_point_px=None if lab is None else lab.target_point(c, "x_point"))
-        except CalibrationError as exc:
-            small = (f" (the target's dots are {dot_px:.2g} px across here; below "
-                     f"{MIN_TARGET_DOT_PX:g} px they may not be found)"
-                     if dot_px < MIN_TARGET_DOT_PX else "")
-            raise CalibrationError(f"camera {c!r}: {exc}{small}") from None
+        images = [run.image(c, calib_image(k))
+                  for k in range(len(run.scene.calibration.plane_heights_mm))]
+        out[c] = calibrate_target_images(
+            images, run.scene.calibration, model=model, options=options, name=c,
+            mm_per_px=run.cameras[c].mm_per_px(),
+            origin_px=None if lab is None else lab.target_point(c, "origin"),
+            x_point_px=None if lab is None else lab.target_point(c, "x_point"))
     return out
+
+
+def calibrate_target_images(
+    images: Sequence[ArrayLike],
+    setup: CalibrationSetup,
+    *,
+    model: CalibrationModel = "pinhole",
+    options: CalibrationOptions | None = None,
+    name: str = "",
+    mm_per_px: float | None = None,
+    origin_px: tuple[float, float] | None = None,
+    x_point_px: tuple[float, float] | None = None,
+    labels: Sequence[str] | None = None,
+) -> CalibrationResult:
+    """Calibrate one camera from its images of the target a ``[calibration]`` section describes.
+
+    Parameters
+    ----------
+    images : sequence of array_like, shape (H, W)
+        One image per plane of ``setup.plane_heights_mm``, in that order.
+    setup : CalibrationSetup
+        The target (grid, markers) and its plane heights.
+    model : {"soloff", "pinhole"}
+    options : CalibrationOptions, optional
+        Default: lens distortion as ``setup.distortion`` says.
+    name : str
+        The camera's name (in the mapping and in errors).
+    mm_per_px : float, optional
+        The camera's scale on the pattern, where known: dots too small to be
+        found are refused before detection, and a failure says when they are
+        small.
+    origin_px, x_point_px : (float, float), optional
+        A target without markers: see :func:`calibrate_planes`.
+    labels : sequence of str, optional
+        What each image is (its file), named in errors.
+
+    Raises
+    ------
+    CalibrationError
+        One line starting ``camera 'NAME':`` (see :func:`calibrate_planes`).
+    """
+    heights = setup.plane_heights_mm
+    if len(images) != len(heights):
+        raise ValueError(f"camera {name!r}: {len(images)} target images for {len(heights)} "
+                         f"planes (calibration.planes_mm = {list(heights)})")
+    dot_px = None if mm_per_px is None else setup.dot_diameter_mm / mm_per_px
+    if dot_px is not None and dot_px < TARGET_DOT_PX_LIMIT:
+        raise CalibrationError(
+            f"camera {name!r}: the calibration target's dots are {dot_px:.2g} px across at "
+            f"this resolution, too small to be found (need {TARGET_DOT_PX_LIMIT:g} px, "
+            f"better {MIN_TARGET_DOT_PX:g}): use larger target dots "
+            "(calibration.dot_diameter_mm, with pitch_mm above twice that) or a higher "
+            "resolution")
+    try:
+        return calibrate_planes(
+            list(zip(images, heights, strict=True)), target=TargetSpec.from_setup(setup),
+            model=model,
+            options=options if options is not None else CalibrationOptions(
+                distortion=setup.distortion),
+            name=name, origin_px=origin_px, x_point_px=x_point_px, labels=labels)
+    except CalibrationError as exc:
+        small = (f" (the target's dots are {dot_px:.2g} px across here; below "
+                 f"{MIN_TARGET_DOT_PX:g} px they may not be found)"
+                 if dot_px is not None and dot_px < MIN_TARGET_DOT_PX else "")
+        raise CalibrationError(f"camera {name!r}: {exc}{small}") from None

@@ -74,15 +74,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from fslab.reconstruct.calibration._common import CalibrationError, FloatArray
 from fslab.reconstruct.calibration.indexing import GridMatch, _global_fit
+from fslab.sections import IMAGE_DIRECTION_UV, IMAGE_DIRECTIONS, ImageDirection
 from fslab.validate import boolean, choice, field, integer, real, real_pair, store
 
-__all__ = ["CheckerboardOrigin", "CheckerboardSpec", "ImageAxis", "find_checkerboard"]
+__all__ = ["CheckerboardOrigin", "CheckerboardSpec", "find_checkerboard"]
 
 CheckerboardOrigin = Literal["centre", "pixel"]
-ImageAxis = Literal["+u", "-u", "+v", "-v"]
 
-_AXES: dict[str, tuple[float, float]] = {"+u": (1.0, 0.0), "-u": (-1.0, 0.0),
-                                         "+v": (0.0, 1.0), "-v": (0.0, -1.0)}
 _MAX_AXIS_DEG = 40.0  # largest angle between x_axis and the chosen lattice direction
 _STRETCH_PERCENT = 0.1  # the 8-bit copy for OpenCV spans these percentiles
 _WIDTH_FRACTION = 0.2  # refinement window width / local square side
@@ -121,14 +119,14 @@ class CheckerboardSpec:
     pitch_mm: float
     origin: CheckerboardOrigin = "centre"
     origin_px: tuple[float, float] | None = None
-    x_axis: ImageAxis = "+u"
+    x_axis: ImageDirection = "+u"
 
     def __post_init__(self) -> None:
         for name in ("corners_x", "corners_y"):
             store(self, name, integer(field(self, name), getattr(self, name), ge=3, le=1000))
         store(self, "pitch_mm", real(field(self, "pitch_mm"), self.pitch_mm, unit="mm", gt=0))
         choice(field(self, "origin"), self.origin, ("centre", "pixel"))
-        choice(field(self, "x_axis"), self.x_axis, tuple(_AXES))
+        choice(field(self, "x_axis"), self.x_axis, IMAGE_DIRECTIONS)
         if self.origin == "centre":
             if self.origin_px is not None:
                 raise ValueError(f"{field(self, 'origin_px')}={self.origin_px!r} is invalid: "
@@ -182,7 +180,7 @@ def _sb(u8: NDArray[np.uint8], size: tuple[int, int]) -> FloatArray | None:
 
 def _counts_xy(grid: FloatArray, spec: CheckerboardSpec) -> tuple[int, int]:
     """Inner corners of a grid along the board axis nearest ``x_axis`` and along the other."""
-    hint = np.asarray(_AXES[spec.x_axis])
+    hint = np.asarray(IMAGE_DIRECTION_UV[spec.x_axis])
     along_cols = np.mean(np.diff(grid, axis=1), axis=(0, 1))
     along_rows = np.mean(np.diff(grid, axis=0), axis=(0, 1))
     c_cols = abs(float(along_cols @ hint)) / max(float(np.linalg.norm(along_cols)), 1e-300)
@@ -329,7 +327,7 @@ def _indices(grid: FloatArray, spec: CheckerboardSpec,
             raise _fail(f"origin_px={spec.origin_px} is {d[b0, a0]:.1f} px from the nearest "
                         f"inner corner (allowed half a square, {half:.1f} px): not on the board")
     steps = {1: _lattice_step(grid, b0, a0, 1), 0: _lattice_step(grid, b0, a0, 0)}
-    hint = np.asarray(_AXES[spec.x_axis])
+    hint = np.asarray(IMAGE_DIRECTION_UV[spec.x_axis])
     best: tuple[float, int, int] = (-2.0, 1, 1)
     for axis, vec in steps.items():
         for sign in (1, -1):

@@ -49,6 +49,7 @@ from fslab.reconstruct.calibration._common import (
 )
 from fslab.reconstruct.calibration.detection import Dots
 from fslab.sections import (
+    IMAGE_DIRECTION_UV,
     IMAGE_DIRECTIONS,
     TARGET_MARKERS,
     CalibrationSetup,
@@ -147,11 +148,6 @@ class TargetSpec:
 
 
 # ----------------------------------------------------------------------------- indexing
-
-#: Image directions as (du, dv): +u along the columns, +v down the rows.
-_IMAGE_DIRECTION: dict[str, FloatArray] = {
-    "+u": np.array([1.0, 0.0]), "-u": np.array([-1.0, 0.0]),
-    "+v": np.array([0.0, 1.0]), "-v": np.array([0.0, -1.0])}
 
 
 @dataclass(frozen=True, eq=False)
@@ -347,7 +343,7 @@ def index_grid(
     _, idx_nn = tree.query(pts, k=k_nn)
     hand = 1.0 if mirrored else -1.0  # sign of e_x x e_y in (u, v)
 
-    toward = _IMAGE_DIRECTION[target.x_axis_image]
+    toward = np.asarray(IMAGE_DIRECTION_UV[target.x_axis_image])
     if origin_px is not None:
         origin_px = real_pair("index_grid.origin_px", origin_px, unit="px")
     if x_point_px is not None:

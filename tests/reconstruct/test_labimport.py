@@ -189,7 +189,7 @@ def test_import_errors_are_one_line_and_write_nothing(rendered: Path, tmp_path: 
     fails(text + "[images]\nbit_depth = 12\n", "above 12-bit")
     fails(text.replace("planes_mm = [0.0, 1.87]", "planes_mm = [0.0, 1.87, 3.74]"),
           "2 target images for 3 planes")
-    fails(text.replace("rows = 9", "rowz = 9"), "[target].rowz: unknown field")
+    fails(text.replace("rows = 9", "rowz = 9"), "target.rowz: unknown field; allowed:")
     fails(text.replace('markers = "origin_and_axis"', 'markers = "none"'),
           "give target_origin_px and target_x_px")
     # a random-dot image where the target should be
