@@ -35,6 +35,7 @@ from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
 from fslab.reconstruct.runinputs import (
     camera_mask,
     check_inputs,
+    mask_warning,
     piv_validation,
     validation_fields,
 )
@@ -315,6 +316,7 @@ def reconstruct_fsss(
     truth = run.truth(settings.camera) if run.has_truth else None
     roi = roi_mask(truth) if settings.roi == "truth" and truth is not None else None
     roi = camera_mask(run, settings.camera, settings.mask_files, roi)
+    warnings = (*warnings, *mask_warning(run, settings.camera, roi))
     t0 = time.perf_counter()
     out = fsss_from_images(ref, meas, cam, geometry, piv_settings=piv_settings,
                            finite_amplitude_correction=settings.finite_amplitude_correction,

@@ -26,6 +26,7 @@ __all__ = [
     "check_inputs",
     "check_mask",
     "mask_file",
+    "mask_warning",
     "piv_validation",
     "validation_fields",
 ]
@@ -96,6 +97,15 @@ def camera_mask(run: Run, camera: str, mask_files: Mapping[str, str],
     if user is None:
         return roi
     return user if roi is None else user & roi
+
+
+def mask_warning(run: Run, camera: str, mask: NDArray[np.bool_] | None) -> tuple[str, ...]:
+    """A warning when a run without truth correlates every pixel of ``camera`` (no mask)."""
+    if mask is not None or run.has_truth:
+        return ()
+    return (f"camera {camera!r} has no mask: every pixel is correlated, those outside the "
+            "liquid or slab too, and their vectors enter the heights; give a mask around it "
+            "(the setup's mask or mask_polygon_px, or --mask)",)
 
 
 def check_mask(mask: NDArray[np.bool_], shape: tuple[int, int], where: str) -> None:

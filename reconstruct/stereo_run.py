@@ -29,6 +29,7 @@ from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
 from fslab.reconstruct.runinputs import (
     camera_mask,
     check_inputs,
+    mask_warning,
     piv_validation,
     validation_fields,
 )
@@ -314,6 +315,7 @@ def reconstruct_stereo(
         truth = run.truth(cam) if run.has_truth else None
         mask = roi_mask(truth) if settings.roi == "truth" and truth is not None else None
         mask = camera_mask(run, cam, settings.mask_files, mask)
+        warnings = (*warnings, *mask_warning(run, cam, mask))
         res = piv(run.image(cam, "reference"), run.image(cam, "measurement"),
                   settings=piv_settings, mask=mask, progress=progress)
         fields.append(res)

@@ -131,6 +131,7 @@ def test_import_has_no_truth_and_keeps_the_files(reconstructed: dict[str, Path])
     np.testing.assert_allclose(run.image("left", "measurement"), raw / 65535.0, atol=1e-7)
     result = run.result("stereo")
     assert not result.has_truth and result.calibration["left"].residual_rms_px < 0.1
+    assert any("camera 'left' has no mask" in w for w in result.warnings)
     # the quality a run without truth can show: peak ratios, replaced vectors, a figure
     vec = np.load(run.recon_dir("stereo") / "vectors_left.npz")
     ok = vec["valid"]
@@ -237,6 +238,7 @@ def test_setup_and_cli_options(reconstructed: dict[str, Path], tmp_path: Path) -
     assert m is not None and m[:, :90].all() and not m[:, 92:].any()
     assert main(["reconstruct", str(out), "--method", "fsss", "-q", "--no-figures"]) == 0
     assert masked.result("fsss").settings["validation"]["min_peak_ratio"] == 1.3
+    assert not any("no mask" in w for w in masked.result("fsss").warnings)
 
 
 def test_three_target_planes_with_lens_distortion(tmp_path: Path) -> None:
