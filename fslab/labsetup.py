@@ -187,6 +187,11 @@ class LabSetup:
     name, description : str
     source : str
         The file it was read from.
+    frame_rate_hz : float or None
+        ``[series]``: the measurement globs are the frames of a time series at
+        this rate (None: one measurement per camera).
+    start_s : float
+        ``[series]``: the time of the first frame (s).
     """
 
     cameras: Mapping[str, CameraEntry]
@@ -200,10 +205,15 @@ class LabSetup:
     name: str = "experiment"
     description: str = ""
     source: str = ""
+    frame_rate_hz: float | None = None
+    start_s: float = 0.0
 
     def __post_init__(self) -> None:
         v.store(self, "mean_height_mm", v.real("interface.mean_height_mm", self.mean_height_mm,
                                                unit="mm", gt=0, le=1000))
+        v.store(self, "frame_rate_hz", v.optional_real("series.frame_rate_hz",
+                                                       self.frame_rate_hz, unit="Hz", gt=0))
+        v.store(self, "start_s", v.real("series.start_s", self.start_s, unit="s"))
         if self.bit_depth is not None:
             v.store(self, "bit_depth", v.integer("images.bit_depth", self.bit_depth,
                                                  ge=1, le=16))
@@ -231,7 +241,9 @@ def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
         One line naming the section and field.
     """
     check_fields("setup", data, ("name", "description", "interface", "stack", "target", "piv",
-                                 "images", "pattern", "cameras"))
+                                 "images", "pattern", "cameras", "series"))
+    series_t = table("series", data.get("series", {}))
+    check_fields("series", series_t, ("frame_rate_hz", "start_s"))
     interface = dict(table("interface", data.get("interface", {})))
     if "mean_height_mm" not in interface:
         raise ValueError("[interface].mean_height_mm is missing: the interface's level at "
@@ -262,6 +274,7 @@ def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
         pattern=dict(table("pattern", data.get("pattern", {}))),
         name=str(data.get("name", Path(source).stem if source else "experiment")),
         description=str(data.get("description", "")), source=source,
+        frame_rate_hz=series_t.get("frame_rate_hz"), start_s=series_t.get("start_s", 0.0),
     )
 
 

@@ -1,4 +1,5 @@
-"""Scene sections that are plain data: [stack], [calibration], [cameras], [render], [sensor].
+"""Scene sections that are plain data: [stack], [calibration], [cameras], [render], [sensor],
+[series].
 
 They are read from scene files (:mod:`fslab.render.scene`) and written to and
 read back from run directories (:mod:`fslab.rundir`), so they live in the core,
@@ -43,6 +44,7 @@ __all__ = [
     "PIVValidation",
     "RenderSettings",
     "SensorSettings",
+    "SeriesSettings",
     "StackConfig",
     "StackKind",
     "TargetKind",
@@ -424,6 +426,39 @@ class SensorSettings:
                              "or 16 bits")
         v.store(self, "bit_depth", bits)
         v.store(self, "seed", v.integer(f"{c}.seed", self.seed, ge=0))
+
+
+@dataclass(frozen=True)
+class SeriesSettings:
+    """A time series: the measurement is filmed as frames at a frame rate.
+
+    Frame k is taken at ``start_s + k / frame_rate_hz``; every frame shares
+    the run's calibration and reference images.
+
+    Parameters
+    ----------
+    frames : int
+        Number of measurement frames, 1..10000.
+    frame_rate_hz : float
+        Frames per second, > 0.
+    start_s : float
+        Time of the first frame (s).
+    """
+
+    frames: int = 20
+    frame_rate_hz: float = 100.0
+    start_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        c = "series"
+        v.store(self, "frames", v.integer(f"{c}.frames", self.frames, ge=1, le=10000))
+        v.store(self, "frame_rate_hz", v.real(f"{c}.frame_rate_hz", self.frame_rate_hz,
+                                              unit="Hz", gt=0, le=1e7))
+        v.store(self, "start_s", v.real(f"{c}.start_s", self.start_s, unit="s"))
+
+    def times_s(self) -> tuple[float, ...]:
+        """The instant of every frame (s)."""
+        return tuple(self.start_s + k / self.frame_rate_hz for k in range(self.frames))
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ __all__ = ["default_window", "input_warnings", "wave_axis", "wavelength_mm"]
 
 def wavelength_mm(scene: SceneRecord) -> float | None:
     """The interface's wavelength when it is a wave (cosine or circular ripple), else None."""
-    if scene.interface.kind in ("cosine", "circular_ripple"):
+    if scene.interface.wave is not None:
         return scene.interface.wavelength_mm
     return None
 
@@ -26,7 +26,7 @@ def wave_axis(scene: SceneRecord) -> int | None:
 
     The vertical camera sees +x along its columns and y along its rows.
     """
-    if scene.interface.kind != "cosine":
+    if scene.interface.wave != "plane":
         return None
     angle = (scene.interface.orientation_deg or 0.0) % 180.0
     if abs(angle - 90.0) < 1e-6:

@@ -1,5 +1,6 @@
-"""PNG figures of a reconstruction: against the exact height, the PIV's quality, and the
-exact estimator's diagnostics (matplotlib, Agg, no pyplot).
+"""Figures of a reconstruction: against the exact height, the PIV's quality, the exact
+estimator's diagnostics, and a time series' space-time map and animation (matplotlib, Agg,
+no pyplot).
 
 The only module of :mod:`fslab.reconstruct` that writes files.  Arrays follow the
 convention of :mod:`fslab.reconstruct.metrics`: ``h[i, j]`` at ``(x_mm[j], y_mm[i])``,
@@ -16,12 +17,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fslab.reconstruct.metrics import sections
+from fslab.rundir import HeightSeries
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 __all__ = ["plot_exact_diagnostics", "plot_height_and_error", "plot_piv_quality",
-           "plot_profiles"]
+           "plot_profiles", "plot_series_animation", "plot_spacetime"]
 
 
 def _save(fig: Figure, path: str | Path, dpi: int) -> Path:
@@ -269,3 +271,135 @@ def plot_piv_quality(
     if title:
         fig.suptitle(title)
     return _save(fig, path, dpi)
+
+
+def _section_axis(cube: HeightSeries, name: str) -> int:
+    """The axis a space-time section runs along: 1 (x, the middle row) or 0 (y, the middle
+    column), whichever the heights vary more along."""
+    ref = cube.true_mm if cube.true_mm is not None else cube.elevation_mm[name]
+    mid_row = ref[:, ref.shape[1] // 2, :]
+    mid_col = ref[:, :, ref.shape[2] // 2]
+    return 1 if np.nanvar(mid_row) >= np.nanvar(mid_col) else 0
+
+
+def plot_spacetime(cube: HeightSeries, path: str | Path, *, title: str | None = None,
+                   dpi: int = 110) -> Path:
+    """Space-time maps of a section through the middle of the grid: every estimator's height,
+    the exact one and the first estimator's error (with truth).
+
+    Parameters
+    ----------
+    cube : HeightSeries
+        The frames' heights on one grid.
+    path : str or Path
+        PNG to write.
+    title : str, optional
+    dpi : int
+
+    Returns
+    -------
+    Path
+    """
+    from matplotlib.figure import Figure
+
+    names = list(cube.elevation_mm)
+    axis = _section_axis(cube, names[0])
+    s, label = (cube.x_mm, "x [mm]") if axis == 1 else (cube.y_mm, "y [mm]")
+
+    def section(a: NDArray[np.float64]) -> NDArray[np.float64]:
+        return a[:, a.shape[1] // 2, :] if axis == 1 else a[:, :, a.shape[2] // 2]
+
+    at = (f"y = {cube.y_mm[len(cube.y_mm) // 2]:.3g} mm" if axis == 1
+          else f"x = {cube.x_mm[len(cube.x_mm) // 2]:.3g} mm")
+    maps = [(f"{n}", section(cube.elevation_mm[n]), "viridis") for n in names]
+    if cube.true_mm is not None:
+        true = section(cube.true_mm)
+        maps.append(("exact", true, "viridis"))
+        maps.append((f"{names[0]} - exact", maps[0][1] - true, "RdBu_r"))
+    heights = np.concatenate([m[1].ravel() for m in maps if m[2] == "viridis"])
+    lim = (float(np.nanmin(heights)), float(np.nanmax(heights)))
+    t = cube.time_s
+    dt = float(np.mean(np.diff(t))) if len(t) > 1 else 1.0
+    extent = (float(s.min()), float(s.max()), float(t[0] - dt / 2), float(t[-1] + dt / 2))
+    fig = Figure(figsize=(4.2 * len(maps), 4.2), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(maps)))
+    for ax, (name, data, cmap) in zip(axes, maps, strict=True):
+        shown = data[:, ::-1] if s[-1] < s[0] else data
+        span = _symmetric(data) if cmap == "RdBu_r" else lim
+        im = ax.imshow(shown, extent=extent, origin="lower", aspect="auto", cmap=cmap,
+                       vmin=span[0], vmax=span[1], interpolation="nearest")
+        ax.set_title(name)
+        ax.set_xlabel(label)
+        ax.set_ylabel("t [s]")
+        fig.colorbar(im, ax=ax, label="mm", shrink=0.85)
+    fig.suptitle(f"{title + ': ' if title else ''}section at {at}, {len(t)} frames")
+    return _save(fig, path, dpi)
+
+
+def plot_series_animation(cube: HeightSeries, path: str | Path, *, title: str | None = None,
+                          fps: int = 5, dpi: int = 72) -> Path:
+    """An animated GIF of the first estimator's height map, frame by frame (and its error).
+
+    Parameters
+    ----------
+    cube : HeightSeries
+    path : str or Path
+        GIF to write (Pillow, through matplotlib's writer).
+    title : str, optional
+    fps : int
+        Playback frames per second.
+    dpi : int
+
+    Returns
+    -------
+    Path
+    """
+    from matplotlib.animation import PillowWriter
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    name = next(iter(cube.elevation_mm))
+    h = cube.elevation_mm[name]
+    panels = [(name, h, "viridis")]
+    if cube.true_mm is not None:
+        panels.append((f"{name} - exact", h - cube.true_mm, "RdBu_r"))
+    fig = Figure(figsize=(4.6 * len(panels), 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = np.atleast_1d(fig.subplots(1, len(panels)))
+    images = []
+    x, y = cube.x_mm, cube.y_mm
+    extent = (float(x.min()), float(x.max()), float(y.min()), float(y.max()))
+    for ax, (label, data, cmap) in zip(axes, panels, strict=True):
+        lim = (_symmetric(data) if cmap == "RdBu_r"
+               else (float(np.nanmin(data)), float(np.nanmax(data))))
+        im = ax.imshow(_oriented(data[0], x, y), extent=extent, origin="lower", cmap=cmap,
+                       vmin=lim[0], vmax=lim[1], aspect="equal", interpolation="nearest")
+        ax.set_title(label)
+        ax.set_xlabel("x [mm]")
+        ax.set_ylabel("y [mm]")
+        fig.colorbar(im, ax=ax, label="mm", shrink=0.85)
+        images.append((im, data))
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    writer = PillowWriter(fps=fps)
+    with writer.saving(fig, str(out), dpi):
+        for k, t in enumerate(cube.time_s):
+            for im, data in images:
+                im.set_data(_oriented(data[k], x, y))
+            fig.suptitle(f"{title + ', ' if title else ''}frame {int(cube.frame[k])}, "
+                         f"t = {t:.4g} s")
+            writer.grab_frame()
+    return out
+
+
+def _symmetric(data: NDArray[np.float64]) -> tuple[float | None, float | None]:
+    """Colour limits (-e, e) around zero for an error map (e its largest magnitude)."""
+    e = float(np.nanmax(np.abs(data))) if np.isfinite(data).any() else 1.0
+    return (-e, e)
+
+
+def _oriented(data: NDArray[np.float64], x: NDArray[np.float64], y: NDArray[np.float64]
+              ) -> NDArray[np.float64]:
+    """A map with x increasing to the right and y upwards (for ``origin="lower"``)."""
+    shown = data[:, ::-1] if x[-1] < x[0] else data
+    return shown[::-1] if y[-1] < y[0] else shown

@@ -35,6 +35,7 @@ from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
 from fslab.reconstruct.runinputs import (
     camera_mask,
     check_inputs,
+    frame_diagnostics,
     mask_warning,
     piv_validation,
     validation_fields,
@@ -57,8 +58,10 @@ from fslab.rundir import (
 from fslab.sections import PIVValidation
 
 __all__ = [
+    "FSSSCamera",
     "FSSSOutput",
     "FSSSRunSettings",
+    "fsss_camera",
     "fsss_from_images",
     "fsss_geometry_from_scene",
     "reconstruct_fsss",
@@ -240,7 +243,7 @@ def _on_pattern(camera: PinholeCamera, mapping: PinholeMapping | None, u_px: Flo
 
 
 @dataclass(frozen=True)
-class _Camera:
+class FSSSCamera:
     """The vertical camera FS-SS uses: what it is, its lens distortion and calibration quality."""
 
     camera: PinholeCamera
@@ -250,8 +253,14 @@ class _Camera:
     warnings: tuple[str, ...] = ()
 
 
-def _camera(run: Run, settings: FSSSRunSettings) -> _Camera:
-    """The run's exact camera, the pinhole calibrated from its target images, or the nominal one."""
+def fsss_camera(run: Run, settings: FSSSRunSettings) -> FSSSCamera:
+    """The run's exact camera, the pinhole calibrated from its target images, or the nominal one.
+
+    Raises
+    ------
+    ValueError
+        ``calibration = "exact"`` on a run without truth, or a target not found.
+    """
     name = settings.camera
     model = settings.calibration
     if model == "auto" and run.has_truth:
@@ -259,7 +268,7 @@ def _camera(run: Run, settings: FSSSRunSettings) -> _Camera:
     elif model == "auto":
         planes = range(len(run.scene.calibration.plane_heights_mm))
         if not all(calib_image(k) in run.manifest.images for k in planes):
-            return _Camera(run.cameras[name], "nominal", warnings=(
+            return FSSSCamera(run.cameras[name], "nominal", warnings=(
                 f"camera {name!r} has no target images: FS-SS uses the setup's nominal "
                 "camera, whose scale is only as good as its distance, focal length and "
                 "pixel pitch",))
@@ -268,20 +277,22 @@ def _camera(run: Run, settings: FSSSRunSettings) -> _Camera:
         if not run.has_truth:
             raise ValueError(f"run {run.path}: fsss.calibration = 'exact' needs a rendered run; "
                              "use 'pinhole' (from the target images) or 'auto'")
-        return _Camera(run.cameras[name], "exact")
+        return FSSSCamera(run.cameras[name], "exact")
     res = calibrate_run(run, model="pinhole", cameras=[name])[name]
     if not isinstance(res.mapping, PinholeMapping):  # calibrated as a pinhole above
         raise TypeError(f"camera {name!r}: expected a pinhole calibration")
-    return _Camera(res.mapping.camera, "pinhole", res.mapping,
+    return FSSSCamera(res.mapping.camera, "pinhole", res.mapping,
                    CalibrationQuality("pinhole", res.residual_rms_px, res.residual_max_px))
 
 
 def reconstruct_fsss(
-    run_dir: str | Path,
+    run_dir: str | Path | Run,
     settings: FSSSRunSettings = FSSSRunSettings(),
     *,
     progress: bool = True,
     figures: bool = True,
+    out_dir: Path | None = None,
+    camera: FSSSCamera | None = None,
 ) -> ReconResult:
     """Run FS-SS on a run directory and write ``recon/fsss/`` atomically.
 
@@ -290,17 +301,29 @@ def reconstruct_fsss(
     ``figures``, ``profiles.png`` and ``height_error.png``. A run without truth
     (a lab's own images) gets the height and the PIV, no errors.
 
+    Parameters
+    ----------
+    run_dir : str, Path or Run
+        The run, or a frame of a time series (:meth:`fslab.rundir.Run.at_frame`).
+    settings : FSSSRunSettings
+    progress, figures : bool
+        Show a progress bar; draw the figures.
+    out_dir : Path, optional
+        Write here instead of ``recon/fsss/`` (a frame of a time series).
+    camera : FSSSCamera, optional
+        The camera from :func:`fsss_camera` (calibrated once for every frame).
+
     Returns
     -------
     ReconResult
         What ``result.json`` holds.
     """
-    run = load_run(run_dir)
+    run = run_dir if isinstance(run_dir, Run) else load_run(run_dir)
     if settings.camera not in run.cameras:
         raise ValueError(f"run {run.path}: no camera {settings.camera!r} "
                          f"(has {', '.join(run.cameras)}); FS-SS needs the vertical camera")
     t0 = time.perf_counter()
-    used = _camera(run, settings)
+    used = camera or fsss_camera(run, settings)
     cam = used.camera
     t_cal = time.perf_counter() - t0
     scene = run.scene
@@ -354,9 +377,9 @@ def reconstruct_fsss(
         diagnostics={"h_p_mm": geometry.mean_height_mm, "h_star_mm": geometry.h_star_mm,
                      "camera_distance_mm": geometry.camera_distance_mm,
                      "n_iterations": out.result.n_iterations,
-                     "converged": out.result.converged},
+                     "converged": out.result.converged, **frame_diagnostics(run)},
     )
-    with atomic_dir(run.recon_dir("fsss")) as tmp:
+    with atomic_dir(out_dir or run.recon_dir("fsss")) as tmp:
         HeightMaps(x_mm=out.x_mm, y_mm=out.y_mm, elevation_mm={"fsss": out.elevation_mm},
                    true_mm=true_mm, fields={"mask": mask, "dx_mm": out.dx_mm,
                                             "dy_mm": out.dy_mm}).write(tmp)

@@ -8,13 +8,16 @@ with OpenCV's lens distortion when ``[target].distortion`` asks), and writes a
 run directory without truth that ``fslab reconstruct`` reads like a rendered
 one. The files keep their numbers: integer images become floats in [0, 1]
 (divided by ``2**bits - 1``) for the reconstruction, and their TIFF copies
-hold the original digital numbers.
+hold the original digital numbers. A measurement glob that matches several
+files, with ``[series] frame_rate_hz``, is a time series: its files, in natural
+order (``img_2`` before ``img_10``), are the frames ``measurement_0000``, ...
 """
 
 from __future__ import annotations
 
 import glob
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +31,7 @@ from fslab.labsetup import CameraEntry, LabSetup, read_setup
 from fslab.reconstruct.calibration import PinholeMapping, calibrate_target_images
 from fslab.reconstruct.runinputs import check_mask, mask_file
 from fslab.rundir import (
+    MEASUREMENT,
     InterfaceRecord,
     LabRecord,
     Manifest,
@@ -35,9 +39,10 @@ from fslab.rundir import (
     RunWriter,
     SceneRecord,
     calib_image,
+    frame_image,
     read_image,
 )
-from fslab.sections import CameraSetup
+from fslab.sections import CameraSetup, SeriesSettings
 
 __all__ = ["ImportedImage", "import_run", "read_camera_image"]
 
@@ -63,20 +68,58 @@ class ImportedImage:
     bits: int
 
 
-def _resolve(images_dir: Path, pattern: str, where: str) -> Path:
-    """The one file ``pattern`` (a name or a glob) names under ``images_dir``."""
+def _natural_key(path: Path) -> list[Any]:
+    """Sort key that orders ``img_2`` before ``img_10`` (digit runs compared as numbers)."""
+    return [int(part) if part.isdigit() else part
+            for part in re.split(r"(\d+)", path.name)]
+
+
+def _matches(images_dir: Path, pattern: str, where: str) -> list[Path]:
+    """The files ``pattern`` (a name or a glob) names under ``images_dir``, in natural order."""
     if glob.has_magic(pattern):
-        hits = sorted(Path(p) for p in glob.glob(str(images_dir / pattern)))
+        hits = sorted((Path(p) for p in glob.glob(str(images_dir / pattern))
+                       if Path(p).is_file()), key=_natural_key)
         if not hits:
             raise ValueError(f"{where}: no file matches {pattern!r} in {str(images_dir)!r}")
-        if len(hits) > 1:
-            raise ValueError(f"{where}: {pattern!r} matches {len(hits)} files "
-                             f"({hits[0].name}, {hits[1].name}, ...): name one file")
-        return hits[0]
+        return hits
     p = images_dir / pattern
     if not p.is_file():
         raise ValueError(f"{where}: file {str(p)!r} not found")
-    return p
+    return [p]
+
+
+def _resolve(images_dir: Path, pattern: str, where: str) -> Path:
+    """The one file ``pattern`` (a name or a glob) names under ``images_dir``."""
+    hits = _matches(images_dir, pattern, where)
+    if len(hits) > 1:
+        raise ValueError(f"{where}: {pattern!r} matches {len(hits)} files "
+                         f"({hits[0].name}, {hits[1].name}, ...): name one file")
+    return hits[0]
+
+
+def _frames(setup: LabSetup, folder: Path) -> dict[str, list[Path]] | None:
+    """Each camera's measurement frames, when the setup films a time series (else None).
+
+    A measurement glob matching several files is a time series; it needs
+    ``[series] frame_rate_hz``, and every camera must have as many frames.
+    """
+    found = {e.name: _matches(folder, e.measurement, f"cameras.{e.name}.measurement")
+             for e in setup.cameras.values() if e.measurement}
+    several = [c for c, files in found.items() if len(files) > 1]
+    if setup.frame_rate_hz is None:
+        if several:
+            c = several[0]
+            raise ValueError(f"cameras.{c}.measurement: {setup.cameras[c].measurement!r} "
+                             f"matches {len(found[c])} files ({found[c][0].name}, "
+                             f"{found[c][1].name}, ...): a time series needs [series] "
+                             "frame_rate_hz (or name one file)")
+        return None
+    counts = {c: len(files) for c, files in found.items()}
+    if len(set(counts.values())) > 1:
+        raise ValueError("cameras: the measurement frames differ in number between cameras ("
+                         + ", ".join(f"{c}: {n}" for c, n in counts.items())
+                         + "): every camera films every frame")
+    return found
 
 
 def read_camera_image(path: Path, *, bit_depth: int | None = None) -> ImportedImage:
@@ -217,17 +260,22 @@ def import_run(
     folder = Path(images_dir)
     if not folder.is_dir():
         raise ValueError(f"--images {str(folder)!r}: not a folder")
-    jobs: list[tuple[str, str, str, str]] = []  # camera, image name, setup field, pattern
+    frames = _frames(setup, folder)
+    jobs: list[tuple[str, str, Path]] = []  # camera, image name, file
     for entry in setup.cameras.values():
         for k, pattern in enumerate(entry.calibration):
-            jobs.append((entry.name, calib_image(k), f"calibration[{k}]", pattern))
+            jobs.append((entry.name, calib_image(k),
+                         _resolve(folder, pattern, f"cameras.{entry.name}.calibration[{k}]")))
         for role, pattern in entry.images.items():
-            jobs.append((entry.name, role, role, pattern))
+            if role == MEASUREMENT and frames is not None:
+                jobs += [(entry.name, frame_image(k), p)
+                         for k, p in enumerate(frames[entry.name])]
+            else:
+                jobs.append((entry.name, role,
+                             _resolve(folder, pattern, f"cameras.{entry.name}.{role}")))
     read: dict[str, dict[str, ImportedImage]] = {c: {} for c in setup.cameras}
-    for cam, name, role, pattern in tqdm(jobs, desc="import", unit="image", disable=not progress,
-                                         leave=False):
-        where = f"cameras.{cam}.{role}"
-        path = _resolve(folder, pattern, where)
+    for cam, name, path in tqdm(jobs, desc="import", unit="image", disable=not progress,
+                                leave=False):
         read[cam][name] = read_camera_image(path, bit_depth=setup.bit_depth)
     cameras: dict[str, PinholeCamera] = {}
     source: dict[str, str] = {}
@@ -297,8 +345,12 @@ def import_run(
                           for e in setup.cameras.values()
                           if e.target_origin_px is not None and e.target_x_px is not None},
         piv=setup.piv, masks=tuple(masks), camera_source=source, calibration_rms_px=rms)
+    series = None
+    if frames is not None and setup.frame_rate_hz is not None:
+        series = SeriesSettings(frames=len(next(iter(frames.values()))),
+                                frame_rate_hz=setup.frame_rate_hz, start_s=setup.start_s)
     manifest = Manifest(scene=scene, cameras=cameras, images=tuple(names), has_truth=False,
-                        mode="lab", lab=lab)
+                        mode="lab", lab=lab, series=series)
     with RunWriter(out_dir, overwrite=overwrite, report=report) as writer:
         for cam, imgs in read.items():
             for name, im in imgs.items():

@@ -25,6 +25,7 @@ __all__ = [
     "camera_mask",
     "check_inputs",
     "check_mask",
+    "frame_diagnostics",
     "mask_file",
     "mask_warning",
     "piv_validation",
@@ -45,6 +46,13 @@ def piv_validation(run: Run, given: PIVValidation | None,
         base = lab.piv if lab is not None else PIVValidation()
     changes = {k: val for k, val in (overrides or {}).items() if val is not None}
     return dataclasses.replace(base, **changes) if changes else base
+
+
+def frame_diagnostics(run: Run) -> dict[str, Any]:
+    """Which frame of a time series a reconstruction is of (its index and instant), or nothing."""
+    if run.frame is None:
+        return {}
+    return {"frame": run.frame, "time_s": run.time_s}
 
 
 def check_inputs(settings: Any, section: str) -> None:

@@ -21,7 +21,11 @@ from numpy.typing import NDArray
 
 from fslab import validate as v
 from fslab.reconstruct.advice import default_window, input_warnings, wavelength_mm
-from fslab.reconstruct.calibration import calibrate_run, local_scale_mm_per_px
+from fslab.reconstruct.calibration import (
+    CalibrationResult,
+    calibrate_run,
+    local_scale_mm_per_px,
+)
 from fslab.reconstruct.correspondence import displacement_between
 from fslab.reconstruct.exact import ExactHeights, ExactSettings, Optics, exact_heights
 from fslab.reconstruct.metrics import score
@@ -29,6 +33,7 @@ from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
 from fslab.reconstruct.runinputs import (
     camera_mask,
     check_inputs,
+    frame_diagnostics,
     mask_warning,
     piv_validation,
     validation_fields,
@@ -57,7 +62,12 @@ from fslab.rundir import (
 )
 from fslab.sections import PIVValidation
 
-__all__ = ["StereoRunSettings", "reconstruct_stereo", "stereo_stack_from_scene"]
+__all__ = [
+    "StereoRunSettings",
+    "reconstruct_stereo",
+    "stereo_calibration",
+    "stereo_stack_from_scene",
+]
 
 Estimator = Literal["dz", "slope", "both", "exact", "all"]
 #: The height estimators each ``estimator`` setting runs.
@@ -263,12 +273,19 @@ def _exact_diagnostics(ex: ExactHeights) -> dict[str, Any]:
             if np.isfinite(ex.sigma_mm).any() else None}
 
 
+def stereo_calibration(run: Run, settings: StereoRunSettings) -> dict[str, CalibrationResult]:
+    """Each camera's mapping as ``settings.calibration`` says (from the target images)."""
+    return calibrate_run(run, model=settings.calibration, cameras=list(settings.cameras))
+
+
 def reconstruct_stereo(
-    run_dir: str | Path,
+    run_dir: str | Path | Run,
     settings: StereoRunSettings = StereoRunSettings(),
     *,
     progress: bool = True,
     figures: bool = True,
+    out_dir: Path | None = None,
+    calibration: Mapping[str, CalibrationResult] | None = None,
 ) -> ReconResult:
     """Run Stereo-PIV-SS on a run directory and write ``recon/stereo/`` atomically.
 
@@ -278,12 +295,24 @@ def reconstruct_stereo(
     and the height error. A run without truth gets heights, PIV and
     calibration quality, no errors.
 
+    Parameters
+    ----------
+    run_dir : str, Path or Run
+        The run, or a frame of a time series (:meth:`fslab.rundir.Run.at_frame`).
+    settings : StereoRunSettings
+    progress, figures : bool
+        Show a progress bar; draw the figures.
+    out_dir : Path, optional
+        Write here instead of ``recon/stereo/`` (a frame of a time series).
+    calibration : mapping of str to CalibrationResult, optional
+        From :func:`stereo_calibration` (calibrated once for every frame).
+
     Returns
     -------
     ReconResult
         What ``result.json`` holds.
     """
-    run = load_run(run_dir)
+    run = run_dir if isinstance(run_dir, Run) else load_run(run_dir)
     missing = [c for c in settings.cameras if c not in run.cameras]
     if missing:
         raise ValueError(f"run {run.path}: no camera {missing[0]!r} (has "
@@ -292,7 +321,7 @@ def reconstruct_stereo(
         raise ValueError(f"run {run.path}: stereo.displacement = 'truth' needs a run with "
                          "truth (rendered by fslab); this one has none")
     t0 = time.perf_counter()
-    calib = calibrate_run(run, model=settings.calibration, cameras=list(settings.cameras))
+    calib = calibration or stereo_calibration(run, settings)
     t_cal = time.perf_counter() - t0
     mappings = [calib[c].mapping for c in settings.cameras]
     stack = stereo_stack_from_scene(run.scene)
@@ -383,9 +412,10 @@ def reconstruct_stereo(
         seconds={**seconds, "total": time.perf_counter() - t0 + t_cal},
         warnings=warnings,
         diagnostics={"disparity_rms_px": float(np.sqrt(np.nanmean(pv.residual_px**2))),
-                     "mean_dz_mm": float(np.nanmean(pv.dz_mm)), **diagnostics},
+                     "mean_dz_mm": float(np.nanmean(pv.dz_mm)), **diagnostics,
+                     **frame_diagnostics(run)},
     )
-    with atomic_dir(run.recon_dir("stereo")) as tmp:
+    with atomic_dir(out_dir or run.recon_dir("stereo")) as tmp:
         HeightMaps(
             x_mm=x_mm, y_mm=y_mm,
             elevation_mm={k: heights[k] for k in ("dz", "slope", "exact") if k in heights},

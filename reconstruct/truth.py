@@ -29,10 +29,10 @@ __all__ = [
 
 def wave_kind(scene: SceneRecord) -> Literal["cosine", "circular", "none"]:
     """Which wave fit the metrics use for a scene's interface."""
-    kind = scene.interface.kind
-    if kind == "cosine":
+    wave = scene.interface.wave
+    if wave == "plane":
         return "cosine"
-    if kind == "circular_ripple":
+    if wave == "circular":
         return "circular"
     return "none"
 

@@ -36,12 +36,14 @@ from fslab.render.trace import trace_camera
 from fslab.render.tracer import render_geometric
 from fslab.rundir import (
     IMAGE_NAMES,
+    MEASUREMENT,
     CameraTruth,
     HeightTruth,
     Manifest,
     MeshCheck,
     RunWriter,
     SceneRecord,
+    frame_image,
 )
 
 __all__ = ["ImageJob", "mesh_check", "render_images", "render_run"]
@@ -49,29 +51,45 @@ __all__ = ["ImageJob", "mesh_check", "render_images", "render_run"]
 
 @dataclass(frozen=True)
 class ImageJob:
-    """One image kind: what backdrop, at which height, through which interface."""
+    """One image kind: what backdrop, at which height, through which interface.
+
+    ``frame`` is the frame of a time series a measurement image shows (None otherwise).
+    """
 
     name: str
     backdrop: str  # "pattern" | "target"
     z_mm: float
     interface: Surface | None
+    frame: int | None = None
+
+    @property
+    def measures(self) -> bool:
+        """Whether the image looks through the interface being measured."""
+        return self.name == MEASUREMENT or self.frame is not None
 
 
 def _jobs(scene: Scene, names: Sequence[str]) -> list[ImageJob]:
-    """The images to render; ``calib_z1`` stands for every target plane after the first."""
+    """The images to render; ``calib_z1`` stands for every target plane after the first,
+    ``measurement`` for every frame of a time series."""
     planes = scene.calibration.plane_heights_mm
     calib = [ImageJob(f"calib_z{k}", "target", z, None) for k, z in enumerate(planes)]
+    if scene.series is None:
+        measured = [ImageJob(MEASUREMENT, "pattern", 0.0, scene.interface)]
+    else:
+        measured = [ImageJob(frame_image(k), "pattern", 0.0, surface, frame=k)
+                    for k, surface in enumerate(scene.frames)]
     all_jobs = {
-        "calib_z0": calib[0],
-        "reference": ImageJob("reference", "pattern", 0.0, None),
-        "flat_reference": ImageJob("flat_reference", "pattern", 0.0, scene.flat_interface()),
-        "measurement": ImageJob("measurement", "pattern", 0.0, scene.interface),
+        "calib_z0": [calib[0]],
+        "calib_z1": calib[1:],
+        "reference": [ImageJob("reference", "pattern", 0.0, None)],
+        "flat_reference": [ImageJob("flat_reference", "pattern", 0.0, scene.flat_interface())],
+        MEASUREMENT: measured,
     }
-    unknown = [n for n in names if n not in all_jobs and n != "calib_z1"]
+    unknown = [n for n in names if n not in all_jobs]
     if unknown:
         raise ValueError(f"images={list(names)!r}: unknown {unknown[0]!r}; allowed: "
                          + ", ".join(IMAGE_NAMES))
-    return [job for n in names for job in (calib[1:] if n == "calib_z1" else [all_jobs[n]])]
+    return [job for n in names for job in all_jobs[n]]
 
 
 def _versions() -> dict[str, str]:
@@ -85,8 +103,7 @@ def _versions() -> dict[str, str]:
 
 
 def _start_z(scene: Scene) -> float:
-    return max(scene.interface.height_range_mm(scene.stack.footprint_mm)[1],
-               *scene.calibration.plane_heights_mm) + 5.0
+    return max(scene.height_range_mm()[1], *scene.calibration.plane_heights_mm) + 5.0
 
 
 class _SceneCache:
@@ -122,7 +139,12 @@ class _SceneCache:
             self.timings[f"mesh_{surface.kind}_s"] = time.perf_counter() - t0
             top = parts[0][0]
             err = mesh_error(surface, top)
-            name = surface.kind if surface is self.scene.interface else "flat_reference"
+            name = (surface.kind if any(surface is f for f in self.scene.frames)
+                    else "flat_reference")
+            worst = self.mesh_stats.get(name, {}).get("max_height_error_mm", -1.0)
+            if name != "flat_reference" and worst >= float(err["max_height_error_mm"]):
+                self._parts[key] = (surface, parts)  # frames: the stats keep the worst
+                return parts
             self.mesh_stats[name] = {
                 "top_vertices": len(top.vertices_mm),
                 "top_faces": len(top.faces),
@@ -130,6 +152,12 @@ class _SceneCache:
             }
             self._parts[key] = (surface, parts)
         return self._parts[key][1]
+
+    def release(self, surface: Surface) -> None:
+        """Forget the meshes and Mitsuba scenes of ``surface`` (a frame that is done)."""
+        entry = self._parts.pop(id(surface), None)
+        if entry is not None:
+            self._mi = {k: v for k, v in self._mi.items() if k[2] != id(entry[1])}
 
     def description(self, job: ImageJob) -> dict[str, Any]:
         """The scene dictionary of ``job`` (:func:`scene_dict`; built anew, not kept)."""
@@ -222,14 +250,16 @@ def render_images(
 
 
 def mesh_check(
-    scene: Scene, cache: _SceneCache, camera: PinholeCamera, truth: CameraTruth
+    scene: Scene, cache: _SceneCache, camera: PinholeCamera, truth: CameraTruth,
+    job: ImageJob | None = None,
 ) -> MeshCheck:
     """Central-ray landing points of the mesh render against the analytic trace.
 
     Statistics (mm and px) over pixels valid in both, and how many pixels
-    disagree by more than 0.01 px.
+    disagree by more than 0.01 px. ``job`` is the measurement image whose
+    interface is checked (default: the scene's).
     """
-    job = _jobs(scene, ["measurement"])[0]
+    job = job or _jobs(scene, [MEASUREMENT])[0]
     out = render_geometric(cache.mitsuba_scene(job), camera, spp=1, seed=0,
                            max_depth=scene.render.max_depth, start_z_mm=_start_z(scene),
                            return_landing=True)
@@ -306,22 +336,42 @@ def _say(line: str) -> None:
     print(f"fslab: {line}", file=sys.stderr)
 
 
-def _height_truth(scene: Scene) -> HeightTruth:
+def _height_truth(scene: Scene, surface: Surface) -> HeightTruth:
     fx, fy = scene.stack.footprint_mm
     step = scene.cameras.mm_per_px
     nx, ny = round(fx / step) + 1, round(fy / step) + 1
     x = np.linspace(-fx / 2, fx / 2, nx)
     y = np.linspace(-fy / 2, fy / 2, ny)
     xx, yy = np.meshgrid(x, y)
-    return HeightTruth(x, y, scene.interface.height_mm(xx, yy).astype(np.float32))
+    return HeightTruth(x, y, surface.height_mm(xx, yy).astype(np.float32))
 
 
-def _camera_truth(scene: Scene, camera: PinholeCamera) -> CameraTruth:
-    """The exact trace of ``camera`` through the interface and through the flat reference."""
-    truth = trace_camera(camera, scene.interface, scene.stack)
-    flat_ref = trace_camera(camera, scene.flat_interface(), scene.stack)
-    return CameraTruth(**truth, landing_flatref_mm=flat_ref["landing_mm"],
-                       disp_flatref_px=flat_ref["disp_px"])
+class _Truths:
+    """The exact trace of each camera through a measured interface; the flat reference's once."""
+
+    def __init__(self, scene: Scene, timings: dict[str, Any]) -> None:
+        self.scene = scene
+        self.timings = timings
+        self._flat: dict[str, dict[str, Any]] = {}
+
+    def camera(self, name: str, camera: PinholeCamera, surface: Surface) -> CameraTruth:
+        t0 = time.perf_counter()
+        if name not in self._flat:
+            self._flat[name] = trace_camera(camera, self.scene.flat_interface(),
+                                            self.scene.stack)
+        truth = trace_camera(camera, surface, self.scene.stack)
+        flat_ref = self._flat[name]
+        key = f"truth_{name}_s"
+        self.timings[key] = self.timings.get(key, 0.0) + time.perf_counter() - t0
+        return CameraTruth(**truth, landing_flatref_mm=flat_ref["landing_mm"],
+                           disp_flatref_px=flat_ref["disp_px"])
+
+
+def _worse(a: MeshCheck | None, b: MeshCheck) -> MeshCheck:
+    """The mesh check with the larger 99th percentile (a time series keeps its worst frame)."""
+    if a is None or not (a.p99_mm >= b.p99_mm):
+        return b
+    return a
 
 
 def render_run(
@@ -370,50 +420,64 @@ def render_run(
 
     cams = scene.cameras.cameras(cameras)
     jobs = _jobs(scene, images)
+    # the truth follows the interface being measured, rendered or not
+    measured = [j for j in jobs if j.measures] or _jobs(scene, [MEASUREMENT])
     with RunWriter(out_dir, overwrite=overwrite, report=_say) as writer:
         active_variant = select_variant(variant)
         timings: dict[str, Any] = {"images": {}}
         cache = _SceneCache(scene, timings)
+        truths = _Truths(scene, timings)
         t_start = time.perf_counter()
         n = next(iter(cams.values())).height_px
-        total = n * len(cams) * (len(jobs) + (1 if check_mesh else 0))
+        total = n * len(cams) * (len(jobs) + (len(measured) if check_mesh else 0))
         checks: dict[str, MeshCheck] = {}
         export = SceneExport(writer.scene_file) if export_scene else None
         exported: dict[str, dict[str, Any]] = {}
+        streams = max(16, len(jobs))  # per camera; 16 keeps the streams of every earlier run
+        shown = [j for j in jobs if not j.measures]
+        # the images that do not see the measured interface, then each measured one (a frame
+        # of a time series) with its truth, so that one frame's meshes are held at a time
+        steps = [(j, True) for j in shown] + [(j, any(j is i for i in jobs)) for j in measured]
         with tqdm(total=total, desc=f"render {scene.name}", unit="row", disable=not progress,
                   leave=False) as bar:
-            for ci, (name, cam) in enumerate(cams.items()):
-                for ji, job in enumerate(jobs):
-                    bar.set_postfix_str(f"{name}/{job.name}")
-                    stream = ci * 16 + ji
-                    image, dn, seconds = render_images(scene, cache, cam, job,
-                                                       stream=stream, progress=bar.update)
-                    writer.image(name, job.name, image, tiff_image=dn)
-                    if previews:
-                        writer.preview(name, job.name, image)
-                    rays = cam.width_px * cam.height_px * scene.render.spp
-                    timings["images"][f"{name}/{job.name}"] = {
-                        "seconds": seconds, "camera_rays": rays, "rays_per_s": rays / seconds,
-                    }
-                    if export is not None:
-                        t0 = time.perf_counter()
-                        _export_image_scene(export, exported, scene, cache, (name, cam), job,
-                                            stream, active_variant)
-                        timings["export_scene_s"] = (timings.get("export_scene_s", 0.0)
-                                                     + time.perf_counter() - t0)
-                t0 = time.perf_counter()
-                truth = _camera_truth(scene, cam)
-                timings[f"truth_{name}_s"] = time.perf_counter() - t0
-                writer.camera_truth(name, truth)
-                if check_mesh:
-                    checks[name] = mesh_check(scene, cache, cam, truth)
-                    bar.update(n)
-        writer.height_truth(_height_truth(scene))
+            for job, is_image in steps:
+                for ci, (name, cam) in enumerate(cams.items()):
+                    if is_image:
+                        bar.set_postfix_str(f"{name}/{job.name}")
+                        stream = ci * streams + jobs.index(job)
+                        image, dn, seconds = render_images(scene, cache, cam, job,
+                                                           stream=stream, progress=bar.update)
+                        writer.image(name, job.name, image, tiff_image=dn)
+                        if previews:
+                            writer.preview(name, job.name, image)
+                        rays = cam.width_px * cam.height_px * scene.render.spp
+                        timings["images"][f"{name}/{job.name}"] = {
+                            "seconds": seconds, "camera_rays": rays,
+                            "rays_per_s": rays / seconds,
+                        }
+                        if export is not None:
+                            t0 = time.perf_counter()
+                            _export_image_scene(export, exported, scene, cache, (name, cam), job,
+                                                stream, active_variant)
+                            timings["export_scene_s"] = (timings.get("export_scene_s", 0.0)
+                                                         + time.perf_counter() - t0)
+                    if job.measures and job.interface is not None:
+                        truth = truths.camera(name, cam, job.interface)
+                        writer.camera_truth(name, truth, frame=job.frame)
+                        if check_mesh:
+                            checks[name] = _worse(checks.get(name),
+                                                  mesh_check(scene, cache, cam, truth, job))
+                            bar.update(n)
+                if job.measures and job.interface is not None:
+                    writer.height_truth(_height_truth(scene, job.interface), frame=job.frame)
+                    if job.frame is not None:
+                        cache.release(job.interface)
         timings["total_s"] = time.perf_counter() - t_start
         manifest = Manifest(
             scene=SceneRecord.from_dict(scene.to_dict()),
             cameras=cams,
             images=tuple(j.name for j in jobs),
+            series=scene.series,
             has_truth=True,
             scaling=scene.scaling,
             variant=active_variant,

@@ -1,8 +1,9 @@
 """Scene description: TOML files loaded into frozen, validated dataclasses.
 
 A scene file has the sections ``[interface]``, ``[stack]``, ``[pattern]``,
-``[calibration]``, ``[cameras]``, ``[render]`` and ``[sensor]`` (all but
-``[interface]`` optional; every field defaults to the reference setup, see
+``[calibration]``, ``[cameras]``, ``[render]``, ``[sensor]`` and ``[series]`` (all but
+``[interface]`` optional; ``[series]`` films an interface that changes in time as
+frames; every field defaults to the reference setup, see
 ``docs/scenes.md``). The plain-data sections are :mod:`fslab.sections`; the
 interface and the pattern are the renderer's own (:mod:`fslab.render.surfaces`,
 :mod:`fslab.render.patterns`). Example::
@@ -53,6 +54,7 @@ from fslab.sections import (
     CameraSetup,
     RenderSettings,
     SensorSettings,
+    SeriesSettings,
     StackConfig,
 )
 from fslab.tomlfile import build_section, parse_toml_value, read_toml, table, tuples
@@ -105,16 +107,24 @@ class Scene:
     sensor: SensorSettings = field(default_factory=SensorSettings)
     description: str = ""
     scaling: tuple[ScaledSetting, ...] = ()
+    series: SeriesSettings | None = None
     source: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    frames: tuple[Surface, ...] = field(init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         calibration_target(self.calibration)  # the grid fits the target
-        lo, hi = self.interface.height_range_mm(self.stack.footprint_mm)
+        if self.series is None:
+            frames: tuple[Surface, ...] = (self.interface,)
+        else:
+            frames = tuple(self.interface.at_time(t) for t in self.series.times_s())
+        object.__setattr__(self, "frames", frames)
+        lo, hi = self.height_range_mm()
         base = self.stack.base_z_mm
         if lo <= base + MIN_CLEARANCE_MM:
             raise ValueError(
                 f"interface: lowest height {lo:.4g} mm pierces the slab bottom at z = {base:.4g} "
                 f"mm: must stay > {base + MIN_CLEARANCE_MM:.4g} mm over the footprint"
+                + ("" if self.series is None else " (in some frame)")
             )
         for cam in self.cameras.cameras().values():
             if cam.centre_mm[2] <= hi + 1.0:
@@ -134,6 +144,11 @@ class Scene:
                     f"%; field of view {np.ptp(xy[..., 0]):.0f} mm vs the {sx:g} x {sy:g} mm "
                     "pattern)"
                 )
+
+    def height_range_mm(self) -> tuple[float, float]:
+        """(min, max) interface height over the footprint, over every frame (mm)."""
+        ranges = [f.height_range_mm(self.stack.footprint_mm) for f in self.frames]
+        return min(r[0] for r in ranges), max(r[1] for r in ranges)
 
     @property
     def texel_mm(self) -> float:
@@ -208,7 +223,7 @@ _SECTIONS: dict[str, type] = {
 
 
 #: The sections of a scene file that are tables.
-_TABLES = ("interface", "pattern", *_SECTIONS)
+_TABLES = ("interface", "pattern", "series", *_SECTIONS)
 
 
 def _kind_section(factory: Any, section: str, data: Mapping[str, Any], default: str) -> Any:
@@ -284,7 +299,7 @@ def scene_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None,
         The pattern's unset sizes follow the pixel size (:mod:`fslab.resolution`),
         at any resolution; what was changed is in :attr:`Scene.scaling`.
     """
-    allowed = {"name", "description", "interface", "pattern", *_SECTIONS}
+    allowed = {"name", "description", "interface", "pattern", "series", *_SECTIONS}
     unknown = sorted(set(data) - allowed)
     if unknown:
         raise ValueError(
@@ -299,6 +314,16 @@ def scene_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None,
     if base_dir is not None and "path" in iface and not Path(iface["path"]).is_absolute():
         iface["path"] = str((base_dir / iface["path"]).resolve())
     interface = _kind_section(surface_from_config, "interface", iface, "flat")
+    series = None
+    if "series" in data:
+        series = build_section(SeriesSettings, "series", data["series"])
+        if "time_s" in iface:
+            raise ValueError("interface.time_s: a [series] starts at series.start_s (frame k "
+                             "at start_s + k / frame_rate_hz): set that instead")
+        try:
+            interface = interface.at_time(series.start_s)
+        except ValueError as exc:
+            raise ValueError(f"[series]: {exc}") from None
     sections = {k: build_section(cls, k, data.get(k, {})) for k, cls in _SECTIONS.items()}
     if resolution_px is not None:
         sections["cameras"] = sections["cameras"].with_resolution(resolution_px)
@@ -314,6 +339,7 @@ def scene_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None,
         interface=interface,
         pattern=pattern,
         scaling=tuple(scaled),
+        series=series,
         source=dict(data),
         **sections,
     )

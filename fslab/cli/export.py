@@ -21,7 +21,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "camera, the columns x y u v flags mask of OpenPIV's text files (px, image "
             "convention, y down; flags 1 = invalid). mat: a MATLAB file with the heights "
             "(x_mm, y_mm, elevation_<estimator>_mm, ...) and a struct per camera's vectors. "
-            "nc: NetCDF 3 with units and coordinates (xarray, ParaView, MATLAB ncread)."
+            "nc: NetCDF 3 with units and coordinates (xarray, ParaView, MATLAB ncread). A time "
+            "series: every frame's files, named with the frame number (_0007), and "
+            "<method>_series.nc with the heights on (time, y, x)."
         ),
         epilog="example: fslab export runs/orx --method stereo --format nc mat -o exports/orx",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -37,10 +39,17 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``fslab export``; returns the exit status."""
-    from fslab.exports import export, load_reconstruction
+    from fslab.exports import export, export_series, load_reconstruction
     from fslab.rundir import load_run
 
     r = load_run(args.run)
+    if r.series is not None:
+        paths = export_series(r.recon_dir(args.method), args.method, r.scene.name, args.out,
+                              args.formats)
+        print(f"wrote {len(paths)} files to {args.out} (each frame's, ending in its number"
+              + (f", and {args.method}_series.nc with a time axis)" if "nc" in args.formats
+                 else ")"))
+        return 0
     rec = load_reconstruction(r.recon_dir(args.method), args.method, r.scene.name)
     for path in export(rec, args.out, args.formats):
         print(f"wrote {path}")

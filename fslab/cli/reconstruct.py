@@ -8,10 +8,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from fslab.rundir import ReconResult
+    from fslab.reconstruct.fsss_run import FSSSRunSettings
+    from fslab.reconstruct.stereo_run import StereoRunSettings
+    from fslab.rundir import ReconResult, SeriesResult
     from fslab.sections import PIVValidation
 
-__all__ = ["add_parser", "run", "summary"]
+__all__ = ["add_parser", "run", "series_table", "summary"]
 
 
 def _window(text: str) -> tuple[int, int]:
@@ -95,6 +97,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--replace", choices=["on", "off"],
                    help="PIV: replace outliers by their neighbours' median (on) or leave "
                         "them out (off) (default: the run's setup, else on)")
+    p.add_argument("--frames", metavar="A:B",
+                   help="a time series: the frames to reconstruct (A:B is A..B-1, A:B:STEP, "
+                        "a list 3,5,8, or all; default all)")
+    p.add_argument("--jobs", type=int, metavar="N",
+                   help="a time series: frames reconstructed at once, in separate processes "
+                        "(default: one per core)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     return p
@@ -126,34 +134,38 @@ def _validation(args: argparse.Namespace) -> PIVValidation:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``fslab reconstruct``; returns the exit status."""
+    from fslab.rundir import load_run
+
     result: ReconResult
+    series = load_run(args.run).series
+    if series is None and (args.frames is not None or args.jobs is not None):
+        raise ValueError(f"--frames/--jobs: run {args.run} is not a time series")
     validation = _validation(args)
+    settings = _settings(args, validation)
+    if series is not None:
+        from fslab.reconstruct.series_run import parse_frames, reconstruct_series
+
+        frames = None if args.frames is None else parse_frames(args.frames, series.frames)
+        out = reconstruct_series(args.run, args.method, settings, frames=frames,
+                                 jobs=args.jobs, progress=not args.quiet,
+                                 figures=not args.no_figures)
+        for line in series_table(out):
+            print(line)
+        for w in out.warnings:
+            print(f"fslab reconstruct: warning: {w}", file=sys.stderr)
+        print(f"wrote {Path(args.run) / 'recon' / args.method} ({len(out.frames)} frames, "
+              f"{out.seconds['total']:.1f} s, {out.jobs} at once)")
+        return 0
     if args.method == "stereo":
-        from fslab.reconstruct.exact import ExactSettings
         from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
 
-        cameras = tuple(args.cameras or ("left", "right"))
-        st = StereoRunSettings(window_px=args.window, overlap=args.overlap,
-                               n_passes=args.passes, estimator=args.estimator,
-                               calibration="pinhole" if args.calibration == "auto"
-                               else args.calibration, validation=validation,
-                               mask_files=_masks(args.mask, cameras[0]),
-                               cameras=cameras,
-                               displacement=args.displacement,
-                               exact=ExactSettings(fit_index=args.fit_index))
-        result = reconstruct_stereo(args.run, st, progress=not args.quiet,
+        assert isinstance(settings, StereoRunSettings)
+        result = reconstruct_stereo(args.run, settings, progress=not args.quiet,
                                     figures=not args.no_figures)
     else:
         from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
 
-        if args.calibration == "soloff":
-            raise ValueError("--calibration soloff: FS-SS needs a pinhole camera (its distance "
-                             "to the pattern): use auto, pinhole or exact")
-        settings = FSSSRunSettings(window_px=args.window, overlap=args.overlap,
-                                   n_passes=args.passes,
-                                   finite_amplitude_correction=not args.no_correction,
-                                   calibration=args.calibration, validation=validation,
-                                   mask_files=_masks(args.mask, "vertical"))
+        assert isinstance(settings, FSSSRunSettings)
         result = reconstruct_fsss(args.run, settings, progress=not args.quiet,
                                   figures=not args.no_figures)
     for line in summary(result):
@@ -162,6 +174,56 @@ def run(args: argparse.Namespace) -> int:
         print(f"fslab reconstruct: warning: {w}", file=sys.stderr)
     print(f"wrote {Path(args.run) / 'recon' / result.method}")
     return 0
+
+
+def _settings(args: argparse.Namespace, validation: PIVValidation
+              ) -> FSSSRunSettings | StereoRunSettings:
+    """The method's settings from the command line."""
+    if args.method == "stereo":
+        from fslab.reconstruct.exact import ExactSettings
+        from fslab.reconstruct.stereo_run import StereoRunSettings
+
+        cameras = tuple(args.cameras or ("left", "right"))
+        return StereoRunSettings(window_px=args.window, overlap=args.overlap,
+                                 n_passes=args.passes, estimator=args.estimator,
+                                 calibration="pinhole" if args.calibration == "auto"
+                                 else args.calibration, validation=validation,
+                                 mask_files=_masks(args.mask, cameras[0]),
+                                 cameras=cameras,
+                                 displacement=args.displacement,
+                                 exact=ExactSettings(fit_index=args.fit_index))
+    from fslab.reconstruct.fsss_run import FSSSRunSettings
+
+    if args.calibration == "soloff":
+        raise ValueError("--calibration soloff: FS-SS needs a pinhole camera (its distance "
+                         "to the pattern): use auto, pinhole or exact")
+    return FSSSRunSettings(window_px=args.window, overlap=args.overlap,
+                           n_passes=args.passes,
+                           finite_amplitude_correction=not args.no_correction,
+                           calibration=args.calibration, validation=validation,
+                           mask_files=_masks(args.mask, "vertical"))
+
+
+def series_table(result: SeriesResult) -> list[str]:
+    """A time series' per-frame errors as a fixed-width table, one line per frame and estimator."""
+    if not result.has_truth:
+        head = f"{'frame':>5} {'t [s]':>9} {'estimator':<9} {'heights':>8}"
+        return [f"{result.method} on {result.scene}: the run has no truth: no errors", head,
+                *(f"{r.frame:>5} {r.time_s:>9.4f} {r.estimator:<9} {r.n_valid:>8}"
+                  for r in result.rows)]
+    head = (f"{'frame':>5} {'t [s]':>9} {'estimator':<9} {'RMS [mm]':>9} {'max [mm]':>9} "
+            f"{'mean %':>8} {'ampl. %':>8} {'wavel. %':>8} {'PIV px':>7}")
+    lines = [f"{result.method} on {result.scene}: errors against the exact surface per frame",
+             head]
+    for r in result.rows:
+        if r.status == "failed":
+            lines.append(f"{r.frame:>5} {r.time_s:>9.4f} {r.estimator:<9} FAILED")
+            continue
+        lines.append(f"{r.frame:>5} {r.time_s:>9.4f} {r.estimator:<9} {r.rms_error_mm:>9.4f} "
+                     f"{r.max_abs_error_mm:>9.4f} {r.mean_height_error_rel_pct:>+8.3f} "
+                     f"{r.amplitude_error_rel_pct:>+8.2f} {r.wavelength_error_rel_pct:>+8.2f} "
+                     f"{r.piv_rms_px:>7.3f}")
+    return lines
 
 
 def summary(result: ReconResult) -> list[str]:

@@ -18,12 +18,16 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "Render the images of every camera (calibration target at z = 0 and z = shift, "
             "reference without interface, flat-interface reference at the mean height, "
             "measurement through the interface), trace the exact truth, and write the run "
-            "directory OUT atomically (manifest.json, images/, truth/, previews/)."
+            "directory OUT atomically (manifest.json, images/, truth/, previews/). A scene "
+            "with [series] is a time series: one measurement per frame (measurement_0000, "
+            "...) with its own truth, sharing the target and reference images."
         ),
         epilog=(
             "example: fslab render scenes/plexiglas_wave_orx.toml -o runs/orx --resolution 512 "
             "--set interface.amplitude_mm=0.3\n"
-            "         fslab render plexiglas_wave_ory -o runs/ory   (a shipped scene by name)"
+            "         fslab render plexiglas_wave_ory -o runs/ory   (a shipped scene by name)\n"
+            "         fslab render travelling_wave_series -o runs/tw --resolution 512 "
+            "--cameras vertical   (20 frames)"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -42,7 +46,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="subset of cameras: vertical left right (default: all)")
     p.add_argument("--images", nargs="+", metavar="NAME",
                    help="subset of images: calib_z0 calib_z1 reference flat_reference "
-                        "measurement (default: all)")
+                        "measurement (a time series: every frame) (default: all)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a scene field, e.g. interface.mean_height_mm=12 (repeatable; "
                         "validated like the file)")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from fslab.rundir.results import HeightMaps, ResultError, VectorField
 
-__all__ = ["FORMATS", "Reconstruction", "export", "load_reconstruction"]
+__all__ = ["FORMATS", "Reconstruction", "export", "export_series", "load_reconstruction"]
 
 #: Export formats by name, in the order they are written.
 FORMATS = ("txt", "mat", "nc")
@@ -58,12 +58,13 @@ def load_reconstruction(recon_dir: str | Path, method: str, scene: str) -> Recon
                           vectors=tuple(VectorField.read(folder, c) for c in cameras))
 
 
-def export(rec: Reconstruction, out_dir: str | Path, formats: Sequence[str] = FORMATS
-           ) -> list[Path]:
+def export(rec: Reconstruction, out_dir: str | Path, formats: Sequence[str] = FORMATS, *,
+           suffix: str = "") -> list[Path]:
     """Write a reconstruction in the given formats into ``out_dir``; returns the files.
 
     File names start with the method: ``<method>_vectors_<camera>.txt`` (one per
-    camera), ``<method>.mat``, ``<method>.nc``.
+    camera), ``<method>.mat``, ``<method>.nc``; ``suffix`` is appended to each
+    name (a frame of a time series: ``_0007``).
 
     Raises
     ------
@@ -79,10 +80,39 @@ def export(rec: Reconstruction, out_dir: str | Path, formats: Sequence[str] = FO
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     if "txt" in formats:
-        written += [openpiv_text.write(vf, out / f"{rec.method}_vectors_{vf.camera}.txt")
+        written += [openpiv_text.write(vf, out / f"{rec.method}_vectors_{vf.camera}{suffix}.txt")
                     for vf in rec.vectors]
     if "mat" in formats:
-        written.append(matlab.write(rec, out / f"{rec.method}.mat"))
+        written.append(matlab.write(rec, out / f"{rec.method}{suffix}.mat"))
     if "nc" in formats:
-        written.append(netcdf.write(rec, out / f"{rec.method}.nc"))
+        written.append(netcdf.write(rec, out / f"{rec.method}{suffix}.nc"))
+    return written
+
+
+def export_series(recon_dir: str | Path, method: str, scene: str, out_dir: str | Path,
+                  formats: Sequence[str] = FORMATS) -> list[Path]:
+    """Write a time series' reconstruction: each frame as :func:`export` does (names ending
+    in the frame, ``_0007``), and with ``nc`` also ``<method>_series.nc``: every frame's
+    heights on the dimensions (time, y, x).
+
+    Raises
+    ------
+    ResultError
+        If the folder holds no time-series reconstruction.
+    """
+    from fslab.exports import netcdf
+    from fslab.rundir.series import HeightSeries, frame_dir
+
+    folder = Path(recon_dir)
+    if not (folder / HeightSeries.FILE).is_file():
+        raise ResultError(f"{folder}: no {HeightSeries.FILE}: run `fslab reconstruct` first")
+    cube = HeightSeries.read(folder)
+    written: list[Path] = []
+    for k in cube.frame:
+        rec = load_reconstruction(frame_dir(folder, int(k)), method, scene)
+        written += export(rec, out_dir, [f for f in formats if f != "nc"],
+                          suffix=f"_{int(k):04d}")
+    if "nc" in formats:
+        written.append(netcdf.write_series(cube, method, scene,
+                                           Path(out_dir) / f"{method}_series.nc"))
     return written

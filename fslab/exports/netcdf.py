@@ -8,6 +8,10 @@ PIV vectors on its own dimensions ``(y_<camera>, x_<camera>)`` in pixels:
 booleans) and the per-vector maps (a trailing axis of 2, as the exact estimator's
 residual, becomes the dimension ``component`` = x, y). Opens in xarray, ParaView,
 MATLAB's ``ncread`` or any NetCDF reader; NaN is the fill value.
+
+A time series (:func:`write_series`) is one file with every frame's heights on
+``(time, y, x)``: coordinates ``time`` (s) and ``frame``, variables
+``elevation_<estimator>`` and ``elevation_true``.
 """
 
 from __future__ import annotations
@@ -21,8 +25,9 @@ from fslab.rundir.atomic import atomic_file
 
 if TYPE_CHECKING:
     from fslab.exports import Reconstruction
+    from fslab.rundir.series import HeightSeries
 
-__all__ = ["dataset", "write"]
+__all__ = ["dataset", "series_dataset", "write", "write_series"]
 
 
 def _unit(name: str) -> str:
@@ -86,6 +91,36 @@ def write(rec: Reconstruction, path: str | Path) -> Path:
     """Write the NetCDF file (atomically); returns the path."""
     out = Path(path)
     ds = dataset(rec)
+    with atomic_file(out) as tmp:
+        ds.to_netcdf(tmp, engine="scipy", format="NETCDF3_64BIT")
+    return out
+
+
+def series_dataset(cube: HeightSeries, method: str, scene: str) -> Any:
+    """A time series' heights as an :class:`xarray.Dataset` on (time, y, x)."""
+    import xarray as xr
+
+    dims = ("time", "y", "x")
+    data: dict[str, Any] = {
+        f"elevation_{k}": (dims, v, {"units": "mm", "long_name": f"interface elevation ({k})"})
+        for k, v in cube.elevation_mm.items()}
+    if cube.true_mm is not None:
+        data["elevation_true"] = (dims, cube.true_mm, {"units": "mm",
+                                                       "long_name": "exact elevation"})
+    coords = {"time": ("time", cube.time_s, {"units": "s"}),
+              "frame": ("time", cube.frame.astype(np.int32), {"units": "1"}),
+              "x": ("x", cube.x_mm, {"units": "mm"}), "y": ("y", cube.y_mm, {"units": "mm"})}
+    return xr.Dataset(data, coords=coords,
+                      attrs={"method": method, "scene": scene,
+                             "source": "fslab reconstruction, time series",
+                             "conventions": "heights [t, i, j] at (time[t], y[i], x[j]), mm, "
+                                            "z up from the pattern plane"})
+
+
+def write_series(cube: HeightSeries, method: str, scene: str, path: str | Path) -> Path:
+    """Write a time series' NetCDF file (atomically); returns the path."""
+    out = Path(path)
+    ds = series_dataset(cube, method, scene)
     with atomic_file(out) as tmp:
         ds.to_netcdf(tmp, engine="scipy", format="NETCDF3_64BIT")
     return out

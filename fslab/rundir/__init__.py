@@ -9,12 +9,17 @@ convention, so a run can also be written by hand from a lab's own images)::
       images/<camera>/<name>.exr float32 image; <name>.tif 16-bit
                                  names: calib_z0 calib_z1 (calib_z<k>: target plane k)
                                  reference flat_reference measurement
+                                 (a time series: measurement_0000, measurement_0001, ...)
       masks/<camera>.png         the user's mask (a lab's run; non-zero: pixels to use)
       truth/height.npz           exact elevation on the object grid (HeightTruth)
       truth/<camera>.npz         per pixel: where the central ray lands (CameraTruth)
+                                 (a time series: truth/<camera>_0007.npz and
+                                 truth/height_0007.npz per frame)
       previews/*.png             8-bit previews
       recon/<method>/            result.json (ReconResult), height.npz (HeightMaps),
                                  vectors_<camera>.npz (VectorField), figures
+                                 (a time series: frames/<k>/ each as above, series.json
+                                 (SeriesResult), errors.csv, series.npz (HeightSeries))
 
 This package owns every file of it: each record has one reader and one
 writer here, and nothing else opens these files by path. Runs and
@@ -34,7 +39,14 @@ from fslab.rundir.imageio import (
     write_tiff,
 )
 from fslab.rundir.lab import LabRecord
-from fslab.rundir.layout import FORMAT_VERSION, IMAGE_NAMES, MANIFEST, calib_image
+from fslab.rundir.layout import (
+    FORMAT_VERSION,
+    IMAGE_NAMES,
+    MANIFEST,
+    MEASUREMENT,
+    calib_image,
+    frame_image,
+)
 from fslab.rundir.manifest import (
     InterfaceRecord,
     Manifest,
@@ -56,16 +68,27 @@ from fslab.rundir.results import (
     write_result,
 )
 from fslab.rundir.run import Run, RunWriter, is_run, load_run
+from fslab.rundir.series import (
+    FrameRow,
+    HeightSeries,
+    SeriesResult,
+    frame_dir,
+    frame_rows,
+    read_series,
+)
 from fslab.rundir.truth import CameraTruth, HeightTruth, TruthError
 
 __all__ = [
     "FORMAT_VERSION",
     "IMAGE_NAMES",
     "MANIFEST",
+    "MEASUREMENT",
     "CalibrationQuality",
     "CameraTruth",
     "EstimatorResult",
+    "FrameRow",
     "HeightMaps",
+    "HeightSeries",
     "HeightTruth",
     "InterfaceRecord",
     "LabRecord",
@@ -80,12 +103,16 @@ __all__ = [
     "RunWriter",
     "ScaledSetting",
     "SceneRecord",
+    "SeriesResult",
     "TruthError",
     "VectorField",
     "atomic_dir",
     "atomic_file",
     "calib_image",
     "clean_stale",
+    "frame_dir",
+    "frame_image",
+    "frame_rows",
     "is_run",
     "load_run",
     "make_parent",
@@ -93,6 +120,7 @@ __all__ = [
     "read_image",
     "read_mask",
     "read_result",
+    "read_series",
     "read_tiff",
     "replace_dir",
     "write_exr",

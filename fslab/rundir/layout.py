@@ -10,12 +10,16 @@ from pathlib import Path
 __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
+    "FORMAT_VERSION_STILL",
     "HEIGHT_TRUTH",
     "IMAGE_NAMES",
     "MANIFEST",
+    "MEASUREMENT",
     "RESULT",
     "SCENE_DIR",
     "calib_image",
+    "frame_image",
+    "frame_truth_name",
     "image_path",
     "mask_path",
     "recon_dir",
@@ -27,12 +31,18 @@ __all__ = [
 FORMAT_NAME = "fslab-run"
 #: Version of the format written by this fslab (``manifest.json``'s ``format_version``).
 #: 1: the first format (``"fslab_run": 1``); 2: adds ``scaling`` and ``has_truth``,
-#: per-camera PIV statistics and ``recon/<method>/result.json``.
-FORMAT_VERSION = 2
+#: per-camera PIV statistics and ``recon/<method>/result.json``; 3: a time series
+#: (``series``, frame images and truths). A run that is not a time series is written
+#: as format 2, which an fslab without time series still reads.
+FORMAT_VERSION = 3
+#: The format a run without a time series is written in.
+FORMAT_VERSION_STILL = 2
 
 MANIFEST = "manifest.json"
 #: The images each camera may have, in render order.
 IMAGE_NAMES = ("calib_z0", "calib_z1", "reference", "flat_reference", "measurement")
+#: The image of the deformed interface (a time series has one per frame: :func:`frame_image`).
+MEASUREMENT = "measurement"
 #: Name of the height truth (``truth/height.npz``) beside the per-camera truths.
 HEIGHT_TRUTH = "height"
 #: A reconstruction's record inside ``recon/<method>/``.
@@ -49,6 +59,16 @@ def image_path(run: Path, camera: str, name: str, fmt: str = "exr") -> Path:
 def calib_image(plane: int) -> str:
     """Name of the calibration-target image on plane ``plane`` (0, 1, ...): ``calib_z<k>``."""
     return f"calib_z{plane}"
+
+
+def frame_image(frame: int) -> str:
+    """Name of the measurement image of frame ``frame`` of a time series: ``measurement_0007``."""
+    return f"{MEASUREMENT}_{frame:04d}"
+
+
+def frame_truth_name(name: str, frame: int) -> str:
+    """Name of frame ``frame``'s truth of a camera or of the height: ``<name>_0007``."""
+    return f"{name}_{frame:04d}"
 
 
 def mask_path(run: Path, camera: str) -> Path:

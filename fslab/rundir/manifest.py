@@ -14,17 +14,18 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Any, ClassVar, Literal
 
 from fslab.camera import PinholeCamera
 from fslab.rundir.jsonio import fields_dict, number, numbers_record
 from fslab.rundir.lab import LabRecord
-from fslab.rundir.layout import FORMAT_NAME, FORMAT_VERSION, IMAGE_NAMES
+from fslab.rundir.layout import FORMAT_NAME, FORMAT_VERSION, FORMAT_VERSION_STILL, IMAGE_NAMES
 from fslab.sections import (
     CalibrationSetup,
     CameraSetup,
     RenderSettings,
     SensorSettings,
+    SeriesSettings,
     StackConfig,
 )
 
@@ -109,6 +110,19 @@ class InterfaceRecord:
     def number(self, name: str) -> float | None:
         """A numeric parameter (``"wavelength_mm"``...), or ``None`` when the interface has none."""
         return number(self.params, name)
+
+    #: Interface kinds that are plane waves, and circular waves of one wavelength.
+    PLANE_WAVES: ClassVar[tuple[str, ...]] = ("cosine", "travelling_cosine")
+    CIRCULAR_WAVES: ClassVar[tuple[str, ...]] = ("circular_ripple",)
+
+    @property
+    def wave(self) -> Literal["plane", "circular"] | None:
+        """What kind of wave of one wavelength the interface is, ``None`` if it is not one."""
+        if self.kind in self.PLANE_WAVES:
+            return "plane"
+        if self.kind in self.CIRCULAR_WAVES:
+            return "circular"
+        return None
 
     @property
     def wavelength_mm(self) -> float | None:
@@ -332,6 +346,8 @@ class Manifest:
         Diagnostics, kept as written.
     lab : LabRecord or None
         A run of a lab's own images (``fslab import``): where they came from.
+    series : SeriesSettings or None
+        A time series: the measurement images are the frames ``measurement_0000``, ...
     format_version : int
         The version this manifest was read from (written: always the current).
     """
@@ -350,6 +366,7 @@ class Manifest:
     versions: Mapping[str, str] = field(default_factory=dict)
     truth_conventions: Mapping[str, str] = field(default_factory=dict)
     lab: LabRecord | None = None
+    series: SeriesSettings | None = None
     format_version: int = FORMAT_VERSION
 
     @property
@@ -417,6 +434,8 @@ class Manifest:
             versions={str(k): str(v) for k, v in _table("versions", t.get("versions", {})).items()},
             truth_conventions=dict(_table("truth_conventions", t.get("truth_conventions", {}))),
             lab=lab,
+            series=(None if t.get("series") is None
+                    else _section(SeriesSettings, "series", t["series"])),
             format_version=version,
         )
 
@@ -424,7 +443,7 @@ class Manifest:
         """The current format's JSON-ready mapping."""
         return {
             "format": FORMAT_NAME,
-            "format_version": FORMAT_VERSION,
+            "format_version": FORMAT_VERSION_STILL if self.series is None else FORMAT_VERSION,
             "scene": self.scene.to_dict(),
             "cameras": {name: cam.to_dict() for name, cam in self.cameras.items()},
             "images": list(self.images),
@@ -440,4 +459,5 @@ class Manifest:
             "versions": dict(self.versions),
             "truth_conventions": dict(self.truth_conventions),
             "lab": None if self.lab is None else self.lab.to_dict(),
+            "series": None if self.series is None else _public(self.series),
         }

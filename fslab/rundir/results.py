@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab.rundir.jsonio import fields_dict, jsonable, numbers_record, read_json, write_json
-from fslab.rundir.layout import FORMAT_VERSION, RESULT
+from fslab.rundir.layout import FORMAT_VERSION, FORMAT_VERSION_STILL, RESULT
 from fslab.rundir.truth import TruthError, read_npz, write_npz
 
 __all__ = [
@@ -182,7 +182,7 @@ class ReconResult:
 
     def to_dict(self) -> dict[str, Any]:
         return jsonable({
-            "format_version": FORMAT_VERSION,
+            "format_version": FORMAT_VERSION_STILL,
             "method": self.method, "scene": self.scene, "run": self.run,
             "settings": dict(self.settings),
             "has_truth": self.has_truth,

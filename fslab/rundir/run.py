@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -28,6 +29,9 @@ from fslab.rundir.layout import (
     FORMAT_NAME,
     HEIGHT_TRUTH,
     MANIFEST,
+    MEASUREMENT,
+    frame_image,
+    frame_truth_name,
     image_path,
     mask_path,
     recon_dir,
@@ -37,6 +41,7 @@ from fslab.rundir.layout import (
 from fslab.rundir.manifest import Manifest, ManifestError, SceneRecord
 from fslab.rundir.results import ReconResult, read_result
 from fslab.rundir.truth import CameraTruth, HeightTruth, TruthError, read_npz, write_npz
+from fslab.sections import SeriesSettings
 
 __all__ = ["Run", "RunWriter", "is_run", "load_run"]
 
@@ -54,19 +59,59 @@ def is_run(path: Path) -> bool:
 class Run:
     """A run directory read back; images, truth and results load on demand.
 
+    A time series (``manifest.series``) is read one frame at a time: :meth:`at_frame`
+    gives the run as frame k sees it, whose ``"measurement"`` image, truth and scene
+    are those of that frame.
+
     Attributes
     ----------
     path : Path
     manifest : Manifest
+    frame : int or None
+        The frame of a time series this view shows (None: the run itself).
     """
 
     path: Path
     manifest: Manifest
+    frame: int | None = None
+
+    @property
+    def series(self) -> SeriesSettings | None:
+        """The time series of the run, or None when it has one measurement."""
+        return self.manifest.series
+
+    def at_frame(self, frame: int) -> Run:
+        """The run as frame ``frame`` of its time series sees it.
+
+        Raises
+        ------
+        ValueError
+            If the run is not a time series, or has no such frame.
+        """
+        if self.series is None:
+            raise ValueError(f"run {self.path} is not a time series (it has one measurement)")
+        if not 0 <= frame < self.series.frames:
+            raise ValueError(f"run {self.path}: no frame {frame} (frames 0.."
+                             f"{self.series.frames - 1})")
+        return dataclasses.replace(self, frame=frame)
+
+    @property
+    def time_s(self) -> float | None:
+        """The instant of this view's frame (s), None for a run that is not a time series."""
+        if self.series is None or self.frame is None:
+            return None
+        return self.series.times_s()[self.frame]
 
     @property
     def scene(self) -> SceneRecord:
-        """The resolved scene."""
-        return self.manifest.scene
+        """The resolved scene (a frame's: with the interface at the frame's instant)."""
+        scene = self.manifest.scene
+        t = self.time_s
+        if t is None or "time_s" not in scene.interface.params:
+            return scene
+        interface = dataclasses.replace(scene.interface,
+                                        params={**scene.interface.params, "time_s": t})
+        return dataclasses.replace(scene, interface=interface)
 
     @property
     def cameras(self) -> Mapping[str, PinholeCamera]:
@@ -78,11 +123,20 @@ class Run:
         """Whether the run carries the exact surface and correspondences."""
         return self.manifest.has_truth
 
+    def _name(self, name: str) -> str:
+        """The stored name of image ``name`` (``"measurement"``: this frame's)."""
+        if name != MEASUREMENT or self.series is None:
+            return name
+        if self.frame is None:
+            raise ValueError(f"run {self.path} is a time series of {self.series.frames} "
+                             "frames: read a frame's measurement through Run.at_frame(k)")
+        return frame_image(self.frame)
+
     def image(self, camera: str, name: str, *, fmt: str = "exr") -> NDArray[Any]:
         """Image ``name`` of ``camera`` (``fmt`` "exr": float32, "tif": as stored)."""
-        p = image_path(self.path, camera, name, fmt)
+        p = image_path(self.path, camera, self._name(name), fmt)
         if not p.is_file():
-            raise ValueError(f"run {self.path}: no image {camera}/{name}.{fmt}")
+            raise ValueError(f"run {self.path}: no image {camera}/{p.name}")
         return read_exr(p) if fmt == "exr" else read_tiff(p)
 
     def mask(self, camera: str) -> NDArray[np.bool_] | None:
@@ -90,8 +144,17 @@ class Run:
         p = mask_path(self.path, camera)
         return read_mask(p) if p.is_file() else None
 
+    def _frame_name(self, name: str) -> str | None:
+        """``name``'s truth file of this frame (None: the run is not a time series)."""
+        if self.series is None:
+            return None
+        if self.frame is None:
+            raise TruthError(f"run {self.path} is a time series: its truth is per frame "
+                             "(Run.at_frame(k))")
+        return frame_truth_name(name, self.frame)
+
     def truth(self, camera: str) -> CameraTruth:
-        """The exact per-pixel truth of ``camera``.
+        """The exact per-pixel truth of ``camera`` (of this frame, in a time series).
 
         Raises
         ------
@@ -100,11 +163,17 @@ class Run:
         """
         p = truth_path(self.path, camera)
         self._need_truth(p)
-        return CameraTruth.from_arrays(read_npz(p), p)
+        arrays = read_npz(p)
+        frame = self._frame_name(camera)
+        if frame is not None:
+            p = truth_path(self.path, frame)
+            self._need_truth(p)
+            arrays.update(read_npz(p))
+        return CameraTruth.from_arrays(arrays, p)
 
     def height_truth(self) -> HeightTruth:
-        """The analytic interface elevation on the object grid."""
-        p = truth_path(self.path, HEIGHT_TRUTH)
+        """The analytic interface elevation on the object grid (of this frame)."""
+        p = truth_path(self.path, self._frame_name(HEIGHT_TRUTH) or HEIGHT_TRUTH)
         self._need_truth(p)
         return HeightTruth.from_arrays(read_npz(p), p)
 
@@ -232,13 +301,24 @@ class RunWriter:
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_bytes(data)
 
-    def camera_truth(self, camera: str, truth: CameraTruth) -> None:
-        """Store ``truth/<camera>.npz``."""
-        self._truth(camera, truth.to_arrays())
+    def camera_truth(self, camera: str, truth: CameraTruth, *, frame: int | None = None
+                     ) -> None:
+        """Store ``truth/<camera>.npz``; of a time series' frame, ``truth/<camera>_0007.npz``.
 
-    def height_truth(self, truth: HeightTruth) -> None:
-        """Store ``truth/height.npz``."""
-        self._truth(HEIGHT_TRUTH, truth.to_arrays())
+        A frame's file holds what changes with the frame; ``truth/<camera>.npz``
+        then holds what every frame shares (written with the first frame stored).
+        """
+        if frame is None:
+            self._truth(camera, truth.to_arrays())
+            return
+        if not truth_path(self.tmp, camera).is_file():
+            self._truth(camera, truth.shared_arrays())
+        self._truth(frame_truth_name(camera, frame), truth.frame_arrays())
+
+    def height_truth(self, truth: HeightTruth, *, frame: int | None = None) -> None:
+        """Store ``truth/height.npz`` (of a time series' frame: ``truth/height_0007.npz``)."""
+        name = HEIGHT_TRUTH if frame is None else frame_truth_name(HEIGHT_TRUTH, frame)
+        self._truth(name, truth.to_arrays())
 
     def _truth(self, name: str, arrays: dict[str, NDArray[Any]]) -> None:
         p = truth_path(self.tmp, name)

@@ -88,8 +88,19 @@ class CameraTruth:
         return {"interface": self.landing_mm, "flat": self.landing_flat_mm,
                 "flatref": self.landing_flatref_mm}[through]
 
+    #: The arrays every frame of a time series shares (they do not see the interface).
+    SHARED_BY_FRAMES = ("landing_flat_mm", "landing_flatref_mm")
+
     def to_arrays(self) -> dict[str, NDArray[Any]]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def shared_arrays(self) -> dict[str, NDArray[Any]]:
+        """The arrays that do not change from frame to frame (:attr:`SHARED_BY_FRAMES`)."""
+        return {n: getattr(self, n) for n in self.SHARED_BY_FRAMES}
+
+    def frame_arrays(self) -> dict[str, NDArray[Any]]:
+        """The arrays of one frame: all but :attr:`SHARED_BY_FRAMES`."""
+        return {k: a for k, a in self.to_arrays().items() if k not in self.SHARED_BY_FRAMES}
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, NDArray[Any]], source: Path) -> CameraTruth:

@@ -17,6 +17,10 @@ Kinds (``SURFACE_KINDS``, built from scene files with :func:`surface_from_config
 ``cylindrical_concave``       :class:`CylindricalConcave`, plano-concave cylinder lens
 ``circular_ripple``           :class:`CircularRipple`, a circular wave (thesis app. B)
 ``two_source``                :class:`TwoSource`, two interfering circular waves
+``travelling_cosine``         :class:`TravellingCosine`, a plane wave moving at its
+                              capillary-gravity phase speed (changes in time)
+``expanding_ripple``          :class:`ExpandingRipple`, the ripple spreading from a
+                              released hump of liquid (changes in time)
 ``heightmap``                 :class:`HeightMap`, user heights from ``.npy`` / ``.exr``
 ``mesh``                      :class:`MeshSurface`, a user triangle mesh, seen from above
 ============================  ==========================================================
@@ -36,6 +40,7 @@ Examples
 from __future__ import annotations
 
 from fslab.render.surfaces.base import Surface
+from fslab.render.surfaces.evolving import ExpandingRipple, TravellingCosine
 from fslab.render.surfaces.gridded import HeightMap, MeshSurface
 from fslab.render.surfaces.lenses import CylindricalConcave, SphericalCap
 from fslab.render.surfaces.registry import SURFACE_KINDS, surface_from_config
@@ -46,11 +51,13 @@ __all__ = [
     "CircularRipple",
     "Cosine",
     "CylindricalConcave",
+    "ExpandingRipple",
     "Flat",
     "HeightMap",
     "MeshSurface",
     "SphericalCap",
     "Surface",
+    "TravellingCosine",
     "TwoSource",
     "surface_from_config",
 ]

@@ -156,6 +156,24 @@ class Surface(ABC):
         choose the grid spacing.
         """
 
+    @property
+    def evolves(self) -> bool:
+        """Whether the surface changes in time (it has a ``time_s`` field)."""
+        return any(f.name == "time_s" for f in dataclasses.fields(self))
+
+    def at_time(self, time_s: float) -> Surface:
+        """The same surface at time ``time_s`` (s).
+
+        Raises
+        ------
+        ValueError
+            If the surface does not change in time (one line naming its kind).
+        """
+        if not self.evolves:
+            raise ValueError(f"interface kind {self.kind!r} does not change in time: a time "
+                             "series needs one that does (travelling_cosine, expanding_ripple)")
+        return dataclasses.replace(self, time_s=time_s)  # type: ignore[call-arg]
+
     def normal(self, x_mm: ArrayLike, y_mm: ArrayLike) -> FloatArray:
         """Unit upward normal ``(−h_x, −h_y, 1) / |·|``, shape ``broadcast + (3,)``."""
         gx, gy = self.gradient(x_mm, y_mm)

@@ -7,6 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 from fslab.render.surfaces.base import Surface
+from fslab.render.surfaces.evolving import ExpandingRipple, TravellingCosine
 from fslab.render.surfaces.gridded import HeightMap, MeshSurface
 from fslab.render.surfaces.lenses import CylindricalConcave, SphericalCap
 from fslab.render.surfaces.waves import CircularRipple, Cosine, Flat, TwoSource
@@ -22,6 +23,8 @@ SURFACE_KINDS: dict[str, type[Surface]] = {
         CylindricalConcave,
         CircularRipple,
         TwoSource,
+        TravellingCosine,
+        ExpandingRipple,
         HeightMap,
         MeshSurface,
     )

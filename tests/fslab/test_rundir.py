@@ -96,7 +96,7 @@ def test_a_first_format_manifest_is_migrated(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("change, needle", [
-    (lambda d: d.update(format_version=3), "written by a newer fslab (run format 3)"),
+    (lambda d: d.update(format_version=99), "written by a newer fslab (run format 99)"),
     (lambda d: d.pop("scene"), "missing 'scene'"),
     (lambda d: d["scene"].pop("interface"), "scene: missing 'interface'"),
     (lambda d: d["scene"]["stack"].update(index="plexiglas"), "scene.stack: stack.index="),

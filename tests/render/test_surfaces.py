@@ -17,11 +17,13 @@ from fslab.render.surfaces import (
     CircularRipple,
     Cosine,
     CylindricalConcave,
+    ExpandingRipple,
     Flat,
     HeightMap,
     MeshSurface,
     SphericalCap,
     Surface,
+    TravellingCosine,
     TwoSource,
     gridded,
     surface_from_config,
@@ -68,6 +70,10 @@ def _analytic_surfaces() -> dict[str, Surface]:
             envelope="exponential",
         ),
         "two_source": TwoSource(10.0, 0.4, 15.0, 25.0, orientation_deg=35.0, envelope_mm=40.0),
+        "travelling_cosine": TravellingCosine(20.0, 0.5, 20.0, orientation_deg=30.0,
+                                              time_s=0.013, depth_mm=7.4),
+        "expanding_ripple": ExpandingRipple(10.0, 0.5, 3.0, center_x_mm=4.0, time_s=0.03,
+                                            depth_mm=5.3),
     }
 
 
@@ -106,6 +112,8 @@ def test_registry_covers_every_kind() -> None:
         "cylindrical_concave",
         "circular_ripple",
         "two_source",
+        "travelling_cosine",
+        "expanding_ripple",
         "heightmap",
         "mesh",
     }
