@@ -68,8 +68,9 @@ class CameraEntry:
         Nominal lens-to-pattern distance, focal length and pixel pitch, where
         known (a camera without target images needs all three).
     target_origin_px, target_x_px : (float, float) or None
-        A target without markers: where its origin dot is in this camera's
-        target images, and a point along +x from it (px, by hand).
+        A dot target without markers: where its origin dot is in this camera's
+        target images, and a point along +x from it (px, by hand). A
+        checkerboard: its origin corner only (default the centre corner).
     mask : str or None
         A mask image file (non-zero: pixels to use), the camera's size.
     mask_polygon_px : tuple of (float, float)
@@ -115,9 +116,6 @@ class CameraEntry:
         v.store(self, "target_origin_px", _pair_px(f"{c}.target_origin_px",
                                                    self.target_origin_px))
         v.store(self, "target_x_px", _pair_px(f"{c}.target_x_px", self.target_x_px))
-        if (self.target_origin_px is None) != (self.target_x_px is None):
-            raise ValueError(f"{c}: give both target_origin_px and target_x_px (the origin "
-                             "dot and a point along +x), or neither")
         poly = self.mask_polygon_px
         if isinstance(poly, str) or not isinstance(poly, Sequence):
             raise ValueError(f"{c}.mask_polygon_px={poly!r} is invalid: must be a list of "
@@ -225,9 +223,19 @@ class LabSetup:
                 raise ValueError(f"cameras.{cam.name}.calibration lists {len(cam.calibration)} "
                                  f"target images for {n_planes} planes ([target].planes_mm "
                                  f"= {list(self.calibration.plane_heights_mm)}): one per plane")
+            where = f"cameras.{cam.name}"
+            if self.calibration.target == "checkerboard":
+                if cam.target_x_px is not None:
+                    raise ValueError(f"{where}.target_x_px: a checkerboard's +x is the lattice "
+                                     "direction nearest [target].x_axis_image; give only "
+                                     "target_origin_px (its origin corner), if any")
+                continue
+            if (cam.target_origin_px is None) != (cam.target_x_px is None):
+                raise ValueError(f"{where}: give both target_origin_px and target_x_px (the "
+                                 "origin dot and a point along +x), or neither")
             if self.calibration.markers == "none" and cam.calibration \
                     and cam.target_origin_px is None:
-                raise ValueError(f"cameras.{cam.name}: the target has no markers ([target]."
+                raise ValueError(f"{where}: the target has no markers ([target]."
                                  "markers = 'none'): give target_origin_px and target_x_px "
                                  "(the origin dot and a point along +x in its target images)")
 

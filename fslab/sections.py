@@ -56,7 +56,7 @@ Lens = Literal["pinhole", "thinlens"]
 StackKind = Literal["solid", "tank"]
 TargetMarkers = Literal["origin_and_axis", "centre_dot", "none"]
 ImageDirection = Literal["+u", "-u", "+v", "-v"]
-TargetKind = Literal["dots"]
+TargetKind = Literal["dots", "checkerboard"]
 #: How a calibration target may mark its origin and axes (``calibration.markers``).
 TARGET_MARKERS: tuple[str, ...] = ("origin_and_axis", "centre_dot", "none")
 #: Image directions as (du, dv): +u along the columns (right), +v down the rows.
@@ -168,9 +168,11 @@ class CalibrationSetup:
         Height of the second target plane (the reference study's shift plate:
         1.87 mm).
     rows, cols : int
-        Dots of the target grid (odd, so a dot sits on the origin).
+        Dots of the target grid (odd, so a dot sits on the origin); of a
+        checkerboard, its inner corners along y and x (>= 3; odd puts a corner
+        on the origin, the board's centre).
     dot_diameter_mm, pitch_mm : float
-        Dot diameter and grid pitch.
+        Dot diameter and grid pitch (a checkerboard: the side of a square; no dots).
     size_mm : (float, float)
         Printed target size (x, y).
     planes_mm : tuple of float
@@ -186,10 +188,12 @@ class CalibrationSetup:
     x_axis_image : {"+u", "-u", "+v", "-v"}
         With ``markers = "centre_dot"``: the image direction the target's +x
         axis points closest to (columns +u, rows +v), the same for every camera.
-    target : {"dots"}
-        The target's kind: a dot grid (``rows`` x ``cols`` dots). Checkerboards
-        are found by :func:`fslab.reconstruct.calibration.find_checkerboard`
-        but not yet calibrated from a run.
+    target : {"dots", "checkerboard"}
+        The target's kind: a dot grid (``rows`` x ``cols`` dots, ``markers`` as
+        above), or a checkerboard of ``(cols + 1) x (rows + 1)`` squares with a
+        light margin (no markers: its origin is the centre corner, or a corner
+        given by hand per camera; +x the lattice direction nearest
+        ``x_axis_image``).
     distortion : bool
         Fit OpenCV's lens distortion (k1, k2, p1, p2, k3) in the pinhole
         calibration (a rendered pinhole has none: off by default).
@@ -214,9 +218,10 @@ class CalibrationSetup:
         c = "calibration"
         v.store(self, "shift_mm", v.real(f"{c}.shift_mm", self.shift_mm, unit="mm",
                                          ge=MIN_CLEARANCE_MM, le=100))
+        v.choice(f"{c}.target", self.target, ("dots", "checkerboard"))
         for name in ("rows", "cols"):
             n = v.integer(f"{c}.{name}", getattr(self, name), ge=3, le=1001)
-            if n % 2 == 0:
+            if n % 2 == 0 and self.target == "dots":
                 raise ValueError(f"{c}.{name}={n} is out of range: must be odd (a dot sits on "
                                  "the origin), 3..1001")
             v.store(self, name, n)
@@ -235,7 +240,6 @@ class CalibrationSetup:
         v.store(self, "planes_mm", planes)
         v.choice(f"{c}.markers", self.markers, TARGET_MARKERS)
         v.choice(f"{c}.x_axis_image", self.x_axis_image, IMAGE_DIRECTIONS)
-        v.choice(f"{c}.target", self.target, ("dots",))
         v.store(self, "distortion", v.boolean(f"{c}.distortion", self.distortion))
 
     @property

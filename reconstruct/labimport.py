@@ -341,9 +341,10 @@ def import_run(
         setup_file=str(setup_file),
         sources={c: {n: str(im.path) for n, im in imgs.items()} for c, imgs in read.items()},
         bit_depth=bits,
-        target_points_px={e.name: {"origin": e.target_origin_px, "x_point": e.target_x_px}
-                          for e in setup.cameras.values()
-                          if e.target_origin_px is not None and e.target_x_px is not None},
+        target_points_px={e.name: {k: p for k, p in (("origin", e.target_origin_px),
+                                                     ("x_point", e.target_x_px))
+                                   if p is not None}
+                          for e in setup.cameras.values() if e.target_origin_px is not None},
         piv=setup.piv, masks=tuple(masks), camera_source=source, calibration_rms_px=rms)
     series = None
     if frames is not None and setup.frame_rate_hz is not None:

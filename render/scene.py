@@ -36,7 +36,13 @@ from typing import Any
 
 import numpy as np
 
-from fslab.render.patterns import CalibrationTarget, Checkerboard, Pattern, pattern_from_config
+from fslab.render.patterns import (
+    CalibrationTarget,
+    Checkerboard,
+    CheckerboardTarget,
+    Pattern,
+    pattern_from_config,
+)
 from fslab.render.surfaces import Surface, surface_from_config
 from fslab.resolution import (
     MIN_TARGET_DOT_PX,
@@ -76,7 +82,7 @@ _REFERENCE_SIZE: dict[str, tuple[str, float]] = {
 MIN_PATTERN_FRACTION = 0.25
 
 
-def calibration_target(setup: CalibrationSetup) -> CalibrationTarget:
+def calibration_target(setup: CalibrationSetup) -> CalibrationTarget | CheckerboardTarget:
     """The calibration target pattern of a scene's ``[calibration]`` section.
 
     Raises
@@ -84,6 +90,13 @@ def calibration_target(setup: CalibrationSetup) -> CalibrationTarget:
     ValueError
         If the grid does not fit the target (one line naming the field).
     """
+    if setup.target == "checkerboard":
+        try:
+            return CheckerboardTarget(size_mm=setup.size_mm, rows=setup.rows, cols=setup.cols,
+                                      pitch_mm=setup.pitch_mm)
+        except ValueError as exc:
+            raise ValueError(str(exc).replace("CheckerboardTarget.", "calibration.", 1)
+                             ) from None
     return CalibrationTarget(
         size_mm=setup.size_mm, rows=setup.rows, cols=setup.cols,
         dot_diameter_mm=setup.dot_diameter_mm, pitch_mm=setup.pitch_mm,
@@ -163,7 +176,8 @@ class Scene:
             w = dot_warning(dot, self.cameras.mm_per_px)
             if w:
                 out.append(w)
-        w = target_warning(self.calibration.dot_diameter_mm, self.cameras.mm_per_px)
+        w = (target_warning(self.calibration.dot_diameter_mm, self.cameras.mm_per_px)
+             if self.calibration.target == "dots" else None)
         if w:
             out.append(w)
         return out
@@ -268,7 +282,7 @@ def _target_defaults(calib: CalibrationSetup, given: Mapping[str, Any], mm_px: f
                      ) -> tuple[CalibrationSetup, list[ScaledSetting]]:
     """The target with dots the camera resolves, unless the scene sets its layout."""
     keys = ("dot_diameter_mm", "pitch_mm", "rows", "cols")
-    if any(k in given for k in keys):
+    if any(k in given for k in keys) or calib.target != "dots":
         return calib, []
     layout = target_layout(calib.dot_diameter_mm, calib.pitch_mm, calib.rows, calib.cols,
                            calib.size_mm, mm_px)

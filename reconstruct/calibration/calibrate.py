@@ -1,6 +1,7 @@
-r"""Calibrating cameras: dot-target images on two or more planes → a mapping per camera.
+r"""Calibrating cameras: target images on two or more planes → a mapping per camera.
 
-:func:`calibrate_planes` detects and indexes the dots of each plane image,
+:func:`calibrate_planes` detects and indexes the dots (or the checkerboard
+corners, :mod:`~fslab.reconstruct.calibration.checkerboard`) of each plane image,
 checks that the planes belong together (a linear pinhole fit to all of them)
 and fits the mapping; :func:`calibrate_camera` is the thesis's two-plane case
 (sec. 3.1.2: z = 0 and the shift plate), :func:`calibrate_run` calibrates the
@@ -27,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fslab.reconstruct.calibration._common import CalibrationError, FloatArray
+from fslab.reconstruct.calibration.checkerboard import CheckerboardSpec, find_checkerboard
 from fslab.reconstruct.calibration.detection import DotDetection, Dots, detect_dots
 from fslab.reconstruct.calibration.indexing import GridMatch, TargetSpec, index_grid
 from fslab.reconstruct.calibration.mapping import Mapping
@@ -234,7 +236,7 @@ def _detect(image: ArrayLike, det: DotDetection) -> Dots:
 def calibrate_planes(
     planes: Sequence[tuple[ArrayLike, float]],
     *,
-    target: TargetSpec,
+    target: TargetSpec | CheckerboardSpec,
     model: CalibrationModel = "soloff",
     options: CalibrationOptions | None = None,
     name: str = "",
@@ -250,8 +252,9 @@ def calibrate_planes(
         Target images (H, W) with the height of the target plane (mm), at
         least two distinct heights; the target must not move in x, y
         between them.
-    target : TargetSpec
-        The target.
+    target : TargetSpec or CheckerboardSpec
+        The target: a dot grid, or a checkerboard (its corners found by
+        :func:`~fslab.reconstruct.calibration.find_checkerboard`).
     model : {"soloff", "pinhole"}
         Mapping function.
     options : CalibrationOptions, optional
@@ -259,7 +262,7 @@ def calibrate_planes(
     name : str
         Camera name (stored in the mapping).
     origin_px, x_point_px : (float, float), optional
-        A target without markers: its origin dot and a point along +x in
+        A dot target without markers: its origin dot and a point along +x in
         this camera's images (px, by hand; see :func:`index_grid`).
     labels : sequence of str, optional
         What each plane image is (e.g. its file), named with the plane in errors.
@@ -276,8 +279,9 @@ def calibrate_planes(
     """
     opts = options if options is not None else CalibrationOptions()
     choice("calibrate_planes.model", model, ("soloff", "pinhole"))
-    if not isinstance(target, TargetSpec):
-        raise ValueError(f"calibrate_planes.target={target!r} is invalid: must be a TargetSpec")
+    if not isinstance(target, TargetSpec | CheckerboardSpec):
+        raise ValueError(f"calibrate_planes.target={target!r} is invalid: must be a TargetSpec "
+                         "or a CheckerboardSpec")
     items = list(planes)
     zs = [float(z) for _, z in items]
     if len(set(zs)) < 2:
@@ -294,10 +298,13 @@ def calibrate_planes(
     fits: list[tuple[float, GridMatch]] = []
     for k, (img, z) in enumerate(items):
         try:
-            match = index_grid(_detect(img, opts.detection), target,
-                               search_fraction=opts.search_fraction, min_dots=opts.min_dots,
-                               mirrored=opts.mirrored, origin_px=origin_px,
-                               x_point_px=x_point_px)
+            if isinstance(target, CheckerboardSpec):
+                match = find_checkerboard(img, target, mirrored=opts.mirrored)
+            else:
+                match = index_grid(_detect(img, opts.detection), target,
+                                   search_fraction=opts.search_fraction, min_dots=opts.min_dots,
+                                   mirrored=opts.mirrored, origin_px=origin_px,
+                                   x_point_px=x_point_px)
         except CalibrationError as exc:
             label = "" if labels is None else f" ({labels[k]})"
             raise CalibrationError(f"plane z = {z:g} mm{label}: {exc}") from None
@@ -389,6 +396,29 @@ def calibrate_camera(
 TARGET_DOT_PX_LIMIT = 2.0
 
 
+def _calibrate_checkerboard(images: Sequence[ArrayLike], setup: CalibrationSetup, *,
+                            model: CalibrationModel, options: CalibrationOptions | None,
+                            name: str, origin_px: tuple[float, float] | None,
+                            labels: Sequence[str] | None) -> CalibrationResult:
+    """:func:`calibrate_target_images` for a checkerboard target."""
+    if origin_px is None and (setup.rows % 2 == 0 or setup.cols % 2 == 0):
+        raise CalibrationError(
+            f"camera {name!r}: a checkerboard of {setup.cols} x {setup.rows} inner corners has "
+            "no centre corner: give the origin corner by hand (target_origin_px)")
+    spec = CheckerboardSpec(corners_x=setup.cols, corners_y=setup.rows,
+                            pitch_mm=setup.pitch_mm,
+                            origin="centre" if origin_px is None else "pixel",
+                            origin_px=origin_px, x_axis=setup.x_axis_image)
+    try:
+        return calibrate_planes(
+            list(zip(images, setup.plane_heights_mm, strict=True)), target=spec, model=model,
+            options=options if options is not None else CalibrationOptions(
+                distortion=setup.distortion),
+            name=name, labels=labels)
+    except CalibrationError as exc:
+        raise CalibrationError(f"camera {name!r}: {exc}") from None
+
+
 def calibrate_run(
     run: Run,
     *,
@@ -476,7 +506,9 @@ def calibrate_target_images(
         found are refused before detection, and a failure says when they are
         small.
     origin_px, x_point_px : (float, float), optional
-        A target without markers: see :func:`calibrate_planes`.
+        A dot target without markers: see :func:`calibrate_planes`. A
+        checkerboard takes ``origin_px`` as its origin corner (default: the
+        centre corner) and +x from ``setup.x_axis_image``.
     labels : sequence of str, optional
         What each image is (its file), named in errors.
 
@@ -489,6 +521,9 @@ def calibrate_target_images(
     if len(images) != len(heights):
         raise ValueError(f"camera {name!r}: {len(images)} target images for {len(heights)} "
                          f"planes (calibration.planes_mm = {list(heights)})")
+    if setup.target == "checkerboard":
+        return _calibrate_checkerboard(images, setup, model=model, options=options, name=name,
+                                       origin_px=origin_px, labels=labels)
     dot_px = None if mm_per_px is None else setup.dot_diameter_mm / mm_per_px
     if dot_px is not None and dot_px < TARGET_DOT_PX_LIMIT:
         raise CalibrationError(

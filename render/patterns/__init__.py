@@ -1,13 +1,14 @@
 """Backdrop textures for the backlit pattern plane z = 0.
 
-Pure numpy/scipy; no Mitsuba. Three patterns, each a frozen, validated
+Pure numpy/scipy; no Mitsuba. Four patterns, each a frozen, validated
 dataclass with a ``kind`` and a ``size_mm`` (full extent, centred on the
 origin):
 
 - :class:`RandomDots` -- the thesis pattern: transparent dots on black;
 - :class:`Checkerboard` -- squares of side ``period_mm / 2``;
 - :class:`CalibrationTarget` -- the thesis calibration target: black dots on a
-  light background, with an origin/axis marker.
+  light background, with an origin/axis marker;
+- :class:`CheckerboardTarget` -- a checkerboard calibration target on a light margin.
 
 Coordinates are in mm with the origin at the pattern centre, x to the right,
 y up (z up, toward the cameras).
@@ -49,7 +50,7 @@ dots and 4 s to rasterise on one core, with a peak memory under 0.5 GB.
 from __future__ import annotations
 
 from fslab.render.patterns.calibration import CalibrationTarget
-from fslab.render.patterns.checkerboard import Checkerboard
+from fslab.render.patterns.checkerboard import Checkerboard, CheckerboardTarget
 from fslab.render.patterns.random_dots import RSA_JAMMING_COVERAGE, RandomDots
 from fslab.render.patterns.raster import MAX_TEXELS, raster_shape, texel_centers_mm
 from fslab.render.patterns.registry import PATTERN_KINDS, Pattern, pattern_from_config
@@ -60,6 +61,7 @@ __all__ = [
     "RSA_JAMMING_COVERAGE",
     "CalibrationTarget",
     "Checkerboard",
+    "CheckerboardTarget",
     "Pattern",
     "RandomDots",
     "pattern_from_config",

@@ -13,6 +13,7 @@ from fslab.render.patterns import (
     PATTERN_KINDS,
     CalibrationTarget,
     Checkerboard,
+    CheckerboardTarget,
     RandomDots,
     pattern_from_config,
     random_dots,
@@ -242,6 +243,27 @@ def test_checkerboard_matches_supersampling() -> None:
     # n x n midpoint sub-samples misjudge at most one sub-sample row and one column per
     # square edge crossing a texel: |error| <= 2/n.
     np.testing.assert_allclose(img, ref, atol=2 / n)
+
+
+@pytest.mark.parametrize(("rows", "cols"), [(7, 7), (6, 9)])
+def test_checkerboard_target_matches_supersampling(rows: int, cols: int) -> None:
+    """The board's squares and margin, box filtered exactly; the corner square at low x, y dark."""
+    pitch, size, texel, n = 1.3, (16.0, 14.0), 0.37, 24
+    img = CheckerboardTarget(size_mm=size, rows=rows, cols=cols, pitch_mm=pitch).rasterize(texel)
+    ny, nx = img.shape
+    xs = -size[0] / 2 + (np.arange(nx * n) + 0.5) * size[0] / (nx * n)
+    ys = -size[1] / 2 + (np.arange(ny * n) + 0.5) * size[1] / (ny * n)
+    x0, y0 = -(cols + 1) * pitch / 2, -(rows + 1) * pitch / 2
+    a, b = np.floor((xs - x0) / pitch), np.floor((ys - y0) / pitch)
+    on = ((a >= 0) & (a <= cols))[None, :] & ((b >= 0) & (b <= rows))[:, None]
+    dark = on & ((a[None, :] + b[:, None]) % 2 == 0)
+    ref = (~dark).reshape(ny, n, nx, n).mean(axis=(1, 3))
+    np.testing.assert_allclose(img, ref, atol=2 / n)  # as for the backdrop
+    corners = CheckerboardTarget(size_mm=size, rows=rows, cols=cols, pitch_mm=pitch).corners_mm()
+    assert len(corners) == rows * cols
+    np.testing.assert_allclose(corners.mean(axis=0), 0.0, atol=1e-12)  # centred on the origin
+    with pytest.raises(ValueError, match="is too small: the board of"):
+        CheckerboardTarget(size_mm=(8.0, 8.0), rows=rows, cols=cols, pitch_mm=pitch)
 
 
 def test_checkerboard_validation() -> None:
