@@ -22,8 +22,8 @@ from fslab.rundir import HeightSeries
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["plot_exact_diagnostics", "plot_height_and_error", "plot_piv_quality",
-           "plot_profiles", "plot_series_animation", "plot_spacetime"]
+__all__ = ["plot_calibration_residuals", "plot_exact_diagnostics", "plot_height_and_error",
+           "plot_piv_quality", "plot_profiles", "plot_series_animation", "plot_spacetime"]
 
 
 def _save(fig: Figure, path: str | Path, dpi: int) -> Path:
@@ -268,6 +268,61 @@ def plot_piv_quality(
         cal = "" if rms is None else f", calibration {rms:.3f} px RMS"
         _vector_map(fig, ax, xp, yp, pr, replaced, "replaced", cmap="cividis", lim=(1.0, top),
                     title=f"camera {name}: peak ratio{cal}", label="primary / secondary peak")
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path, dpi)
+
+
+def plot_calibration_residuals(
+    cameras: Sequence[tuple[str, ArrayLike, ArrayLike, ArrayLike, tuple[int, int]]],
+    path: str | Path,
+    *,
+    title: str | None = None,
+    dpi: int = 110,
+) -> Path:
+    """Per camera: the calibration's residual at every target point, as magnified arrows.
+
+    Parameters
+    ----------
+    cameras : sequence of (camera, points_px, residual_px, plane, (width, height))
+        Per camera: the target points' image positions (N, 2), their residuals
+        (detected minus the mapping's projection, N x 2 px), each point's plane
+        index (N,) and the image size.
+    path : str or Path
+        PNG to write.
+    title : str, optional
+    dpi : int
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4.8 * len(cameras), 4.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(cameras)))
+    for ax, (name, pts, res, plane, (w, h)) in zip(axes, cameras, strict=True):
+        uv = np.asarray(pts, dtype=np.float64)
+        r = np.asarray(res, dtype=np.float64)
+        k = np.asarray(plane)
+        norm = np.hypot(r[:, 0], r[:, 1]) if len(r) else np.zeros(0)
+        big = float(norm.max()) if norm.size and norm.max() > 0 else 1.0
+        scale = 0.06 * max(w, h) / big  # the largest arrow is 6 % of the image
+        for j in np.unique(k):
+            sel = k == j
+            ax.quiver(uv[sel, 0], uv[sel, 1], r[sel, 0] * scale, r[sel, 1] * scale,
+                      color=f"C{int(j)}", angles="xy", scale_units="xy", scale=1.0,
+                      width=0.004, label=f"plane {int(j)}")
+        ax.set_xlim(0, w)
+        ax.set_ylim(h, 0)
+        ax.set_aspect("equal")
+        rms = float(np.sqrt(np.mean(norm**2))) if norm.size else float("nan")
+        ax.set_title(f"camera {name}: {rms:.3f} px RMS, max {big if norm.size else 0:.3f} px\n"
+                     f"arrows x {scale:.3g}")
+        ax.set_xlabel("u [px]")
+        ax.set_ylabel("v [px]")
+        ax.legend(loc="upper right", fontsize="small")
     if title:
         fig.suptitle(title)
     return _save(fig, path, dpi)

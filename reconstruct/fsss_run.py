@@ -24,6 +24,7 @@ from fslab import validate as v
 from fslab.camera import PinholeCamera
 from fslab.reconstruct.advice import default_window, input_warnings
 from fslab.reconstruct.calibration import (
+    CalibrationResult,
     PinholeMapping,
     calibrate_run,
     image_to_object,
@@ -251,6 +252,7 @@ class FSSSCamera:
     mapping: PinholeMapping | None = None
     quality: CalibrationQuality | None = None
     warnings: tuple[str, ...] = ()
+    calibration: CalibrationResult | None = None
 
 
 def fsss_camera(run: Run, settings: FSSSRunSettings) -> FSSSCamera:
@@ -282,7 +284,8 @@ def fsss_camera(run: Run, settings: FSSSRunSettings) -> FSSSCamera:
     if not isinstance(res.mapping, PinholeMapping):  # calibrated as a pinhole above
         raise TypeError(f"camera {name!r}: expected a pinhole calibration")
     return FSSSCamera(res.mapping.camera, "pinhole", res.mapping,
-                   CalibrationQuality("pinhole", res.residual_rms_px, res.residual_max_px))
+                      CalibrationQuality("pinhole", res.residual_rms_px, res.residual_max_px),
+                      calibration=res)
 
 
 def reconstruct_fsss(
@@ -397,6 +400,14 @@ def reconstruct_fsss(
                                out.piv.replaced,
                                None if used.quality is None else used.quality.residual_rms_px)],
                              tmp / "quality.png", title=f"FS-SS PIV quality, {scene.name}")
+        if figures and used.calibration is not None:
+            from fslab.reconstruct.figures import plot_calibration_residuals
+
+            uv, res, plane = used.calibration.residual_points()
+            plot_calibration_residuals([(settings.camera, uv, res, plane,
+                                         (cam.width_px, cam.height_px))],
+                                       tmp / "calibration.png",
+                                       title=f"Calibration residuals, {scene.name}")
         if figures and true_mm is not None:
             from fslab.reconstruct.figures import plot_height_and_error, plot_profiles
 

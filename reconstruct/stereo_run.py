@@ -209,6 +209,22 @@ def _object_grid(run: Run, fields: list[PIVResult], mappings: list[Any]
     return x, y
 
 
+def _calibration_figure(calib: Mapping[str, CalibrationResult], cameras: tuple[str, ...],
+                        run: Run, path: Path) -> None:
+    """``calibration.png``: each camera's target residuals (none for exact cameras)."""
+    from fslab.reconstruct.figures import plot_calibration_residuals
+
+    shown = []
+    for c in cameras:
+        if calib[c].planes:
+            uv, res, plane = calib[c].residual_points()
+            cam = run.cameras[c]
+            shown.append((c, uv, res, plane, (cam.width_px, cam.height_px)))
+    if shown:
+        plot_calibration_residuals(shown, path,
+                                   title=f"Calibration residuals, {run.scene.name}")
+
+
 def _contours(pv: PseudoVectors, path: Path, title: str) -> None:
     from matplotlib.figure import Figure
 
@@ -436,6 +452,7 @@ def reconstruct_stereo(
                                if np.isfinite(calib[vf.camera].residual_rms_px) else None)
                               for vf in vectors], tmp / "quality.png",
                              title=f"Stereo-PIV-SS PIV quality, {run.scene.name}")
+            _calibration_figure(calib, settings.cameras, run, tmp / "calibration.png")
         if figures and ex is not None:
             from fslab.reconstruct.figures import plot_exact_diagnostics
 

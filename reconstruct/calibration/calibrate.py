@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from fslab.reconstruct.calibration._common import CalibrationError, FloatArray
 from fslab.reconstruct.calibration.checkerboard import CheckerboardSpec, find_checkerboard
@@ -224,6 +224,17 @@ class CalibrationResult:
                 for pl in self.planes
             ],
         }
+
+    def residual_points(self) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+        """Every target point of every plane: image position (N, 2) px, residual (N, 2) px
+        and plane index (N,); empty arrays for "exact"."""
+        if not self.planes:
+            return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
+        uv = np.vstack([p.match.image_px for p in self.planes])
+        res = np.vstack([p.residual_px for p in self.planes])
+        plane = np.concatenate([np.full(len(p.match.image_px), k, dtype=np.int64)
+                                for k, p in enumerate(self.planes)])
+        return uv, res, plane
 
 
 def _detect(image: ArrayLike, det: DotDetection) -> Dots:

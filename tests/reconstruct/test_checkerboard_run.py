@@ -70,6 +70,9 @@ def test_rendered_board_calibrates_every_camera(runs: dict[str, Path]) -> None:
                     for z in (0.0, 1.87)])
     for cam, res in calibrate_run(run, model="pinhole").items():
         assert all(len(p.match) == 49 for p in res.planes)
+        uv, resid, plane = res.residual_points()  # what calibration.png draws
+        assert uv.shape == resid.shape == (98, 2) and list(np.bincount(plane)) == [49, 49]
+        assert np.sqrt(np.mean(np.sum(resid**2, axis=1))) == pytest.approx(res.residual_rms_px)
         assert res.residual_rms_px < 0.02, cam  # measured 0.002-0.004 px
         err = np.linalg.norm(res.mapping.project(pts) - run.cameras[cam].project(pts), axis=1)
         assert err.max() < 0.05, cam  # against the exact camera; measured <= 0.015 px

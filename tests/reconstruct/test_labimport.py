@@ -136,8 +136,9 @@ def test_import_has_no_truth_and_keeps_the_files(reconstructed: dict[str, Path])
     vec = np.load(run.recon_dir("stereo") / "vectors_left.npz")
     ok = vec["valid"]
     assert ok.any() and (vec["peak_ratio"][ok] >= 1.0).all() and vec["replaced"].dtype == bool
-    assert (run.recon_dir("stereo") / "quality.png").is_file()
-    assert (run.recon_dir("fsss") / "quality.png").is_file()
+    for method in ("stereo", "fsss"):
+        for figure in ("quality.png", "calibration.png"):  # calibrated from the targets
+            assert (run.recon_dir(method) / figure).is_file()
 
 
 @pytest.mark.parametrize(("method", "estimator"), [("fsss", "fsss"), ("stereo", "exact")])
