@@ -364,8 +364,8 @@ def plot_spacetime(cube: HeightSeries, path: str | Path, *, title: str | None = 
     def section(a: NDArray[np.float64]) -> NDArray[np.float64]:
         return a[:, a.shape[1] // 2, :] if axis == 1 else a[:, :, a.shape[2] // 2]
 
-    at = (f"y = {cube.y_mm[len(cube.y_mm) // 2]:.3g} mm" if axis == 1
-          else f"x = {cube.x_mm[len(cube.x_mm) // 2]:.3g} mm")
+    where = cube.y_mm[len(cube.y_mm) // 2] if axis == 1 else cube.x_mm[len(cube.x_mm) // 2]
+    at = f"{'y' if axis == 1 else 'x'} = {round(float(where), 3) + 0.0:g} mm"
     maps = [(f"{n}", section(cube.elevation_mm[n]), "viridis") for n in names]
     if cube.true_mm is not None:
         true = section(cube.true_mm)

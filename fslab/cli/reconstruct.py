@@ -219,11 +219,19 @@ def series_table(result: SeriesResult) -> list[str]:
         if r.status == "failed":
             lines.append(f"{r.frame:>5} {r.time_s:>9.4f} {r.estimator:<9} FAILED")
             continue
-        lines.append(f"{r.frame:>5} {r.time_s:>9.4f} {r.estimator:<9} {r.rms_error_mm:>9.4f} "
-                     f"{r.max_abs_error_mm:>9.4f} {r.mean_height_error_rel_pct:>+8.3f} "
-                     f"{r.amplitude_error_rel_pct:>+8.2f} {r.wavelength_error_rel_pct:>+8.2f} "
-                     f"{r.piv_rms_px:>7.3f}")
+        lines.append(f"{r.frame:>5} {r.time_s:>9.4f} {r.estimator:<9} "
+                     f"{_cell(r.rms_error_mm, 9, '.4f')} {_cell(r.max_abs_error_mm, 9, '.4f')} "
+                     f"{_cell(r.mean_height_error_rel_pct, 8, '+.3f')} "
+                     f"{_cell(r.amplitude_error_rel_pct, 8, '+.2f')} "
+                     f"{_cell(r.wavelength_error_rel_pct, 8, '+.2f')} "
+                     f"{_cell(r.piv_rms_px, 7, '.3f')}")
     return lines
+
+
+def _cell(value: float, width: int, fmt: str) -> str:
+    """A table cell: the number, or "-" where there is none (not a wave, no truth)."""
+    text = "-" if value != value else format(value, fmt)  # NaN is not equal to itself
+    return f"{text:>{width}}"
 
 
 def summary(result: ReconResult) -> list[str]:

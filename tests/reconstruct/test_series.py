@@ -211,3 +211,30 @@ def test_export_of_a_series(reconstructed: Path, series_run: Path, tmp_path: Pat
     mat = loadmat(tmp_path / "fsss_0007.mat")
     np.testing.assert_array_equal(mat["elevation_fsss_mm"], cube.elevation_mm["fsss"][7])
     assert (tmp_path / "fsss_vectors_vertical_0019.txt").is_file()
+
+
+def test_the_expanding_ripple_frames(tmp_path: Path) -> None:
+    """The ripple from a released hump (A 0.3 mm, radius 1.5 mm) at 5, 10 and 15 ms, 160 px."""
+    ripple = {"kind": "expanding_ripple", "mean_height_mm": 10.0, "amplitude_mm": 0.3,
+              "source_radius_mm": 1.5, "depth_mm": 10.0}
+    data = small_scene_dict(ripple, resolution=160, index=1.33)
+    data["cameras"]["pixel_pitch_um"] = 0.1 / 7.0 * 1000.0
+    data["series"] = {"frames": 3, "frame_rate_hz": 200.0, "start_s": 0.005}
+    out = tmp_path / "ripple"
+    render_run(scene_from_dict(data), out, cameras=["vertical"],
+               images=["flat_reference", "measurement"], progress=False, check_mesh=True)
+    mesh = load_run(out).manifest.mesh_check["vertical"]
+    assert mesh.pixels_compared > 0 and mesh.p99_px < 0.01  # the worst frame's mesh
+    assert main(["reconstruct", str(out), "-q", "--jobs", "1", "--no-figures"]) == 0
+    cube = HeightSeries.read(out / "recon" / "fsss")
+    assert cube.true_mm is not None
+    for k in range(3):
+        err = cube.elevation_mm["fsss"][k] - cube.true_mm[k]
+        shape = err - np.nanmean(err)
+        swing = float(np.nanmax(np.abs(cube.true_mm[k] - 10.0)))  # 82, 57, 44 um
+        # the rings' shape to 1.2-1.3 um RMS (measured), 1.6-2.8 % of the frame's swing
+        assert float(np.sqrt(np.nanmean(shape**2))) < 0.05 * swing, k
+        # FS-SS levels the view at the liquid's rest level, but the hump's volume raises the
+        # mean over this 16 mm view by 9-10 um: the level error is that excess
+        excess = float(np.nanmean(cube.true_mm[k])) - 10.0
+        assert float(np.nanmean(err)) == pytest.approx(-excess, abs=2e-3), k
