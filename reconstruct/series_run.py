@@ -17,6 +17,7 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -118,6 +119,11 @@ def _run_frames(method: str, run: Run, settings: Settings, frames: Sequence[int]
                 results[k] = fut.result()
             except ValueError as exc:
                 raise ValueError(f"frame {k}: {exc}") from None
+            except BrokenProcessPool:
+                raise ValueError(
+                    f"frame {k}: a worker process died (out of memory, or a script that "
+                    "starts processes without `if __name__ == \"__main__\":`): use fewer "
+                    "--jobs, or --jobs 1") from None
             tick(k)
     return results
 
