@@ -1,5 +1,5 @@
 """Scene sections that are plain data: [stack], [calibration], [cameras], [render], [sensor],
-[series].
+[series], [imperfections].
 
 They are read from scene files (:mod:`fslab.render.scene`) and written to and
 read back from run directories (:mod:`fslab.rundir`), so they live in the core,
@@ -23,9 +23,13 @@ ValueError: render.spp=2.5 is invalid: must be a whole number
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
 
 from fslab import validate as v
 from fslab.camera import PinholeCamera, tilted_camera
@@ -38,6 +42,7 @@ __all__ = [
     "CalibrationSetup",
     "CameraSetup",
     "ImageDirection",
+    "Imperfections",
     "Lens",
     "Mode",
     "OpticalPlane",
@@ -51,6 +56,7 @@ __all__ = [
     "TargetMarkers",
 ]
 
+FloatMatrix = NDArray[np.float64]
 Mode = Literal["geometric", "physical"]
 Lens = Literal["pinhole", "thinlens"]
 StackKind = Literal["solid", "tank"]
@@ -430,6 +436,124 @@ class SensorSettings:
                              "or 16 bits")
         v.store(self, "bit_depth", bits)
         v.store(self, "seed", v.integer(f"{c}.seed", self.seed, ge=0))
+
+
+def _rotation_deg(angles_deg: Sequence[float]) -> FloatMatrix:
+    """The rotation Rz Ry Rx of small angles about the world x, y and z axes (deg)."""
+    ax, ay, az = (math.radians(a) for a in angles_deg)
+    cx, sx, cy, sy, cz, sz = (math.cos(ax), math.sin(ax), math.cos(ay), math.sin(ay),
+                              math.cos(az), math.sin(az))
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return np.asarray(rz @ ry @ rx, dtype=np.float64)
+
+
+def _per_camera(where: str, value: object, limit: float, unit: str
+                ) -> dict[str, tuple[float, float, float]]:
+    """A table ``{camera: [x, y, z]}`` of small vectors, checked."""
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{where}={value!r} is invalid: must be a table {{CAMERA = [x, y, z]}}, "
+                         f"e.g. {{ right = [0, 0.1, 0] }}")
+    out: dict[str, tuple[float, float, float]] = {}
+    for cam, vec in value.items():
+        if isinstance(vec, str | bytes) or not isinstance(vec, Sequence) or len(vec) != 3:
+            raise ValueError(f"{where}.{cam}={vec!r} is invalid: must be [x, y, z] in {unit}")
+        out[str(cam)] = tuple(  # type: ignore[assignment]
+            v.real(f"{where}.{cam}[{k}]", c, unit=unit, ge=-limit, le=limit)
+            for k, c in enumerate(vec))
+    return out
+
+
+@dataclass(frozen=True)
+class Imperfections:
+    """What a real setup gets wrong, applied where it acts in the render (all off by default).
+
+    The truth stays the exact surface, and the manifest's cameras stay those the
+    target images were taken with (what a perfect calibration finds): an
+    imperfection shows in the reconstruction as what it would do in a lab.
+
+    Parameters
+    ----------
+    camera_rotation_deg : mapping of str to (float, float, float)
+        Per camera, a rotation about its own centre by these angles about the
+        world x, y and z axes (deg, applied z after y after x), after the
+        target images were taken: the reference, flat-reference and
+        measurement images see through the moved camera. ``|angle| <= 10``.
+    camera_shift_mm : mapping of str to (float, float, float)
+        Per camera, a translation of its centre (mm, world axes) after the
+        target images, as above. ``|shift| <= 1000``.
+    target_plane_error_mm : float
+        Every target plane after the first is this much higher than its
+        nominal height (a shift plate thicker than stated), ``|error| <= 10``.
+    target_tilt_deg : float
+        The target is tilted about the world x axis through the origin by this
+        angle on every plane, ``|tilt| <= 10``.
+    target_scale_pct : float
+        The printed target is this much larger than nominal (pitch, dots and
+        size), ``|scale| <= 10``.
+    """
+
+    camera_rotation_deg: Mapping[str, tuple[float, float, float]] = dataclasses.field(
+        default_factory=dict)
+    camera_shift_mm: Mapping[str, tuple[float, float, float]] = dataclasses.field(
+        default_factory=dict)
+    target_plane_error_mm: float = 0.0
+    target_tilt_deg: float = 0.0
+    target_scale_pct: float = 0.0
+
+    def __post_init__(self) -> None:
+        c = "imperfections"
+        v.store(self, "camera_rotation_deg", _per_camera(
+            f"{c}.camera_rotation_deg", self.camera_rotation_deg, 10.0, "deg"))
+        v.store(self, "camera_shift_mm", _per_camera(
+            f"{c}.camera_shift_mm", self.camera_shift_mm, 1000.0, "mm"))
+        for name, unit in (("target_plane_error_mm", "mm"), ("target_tilt_deg", "deg"),
+                           ("target_scale_pct", "%")):
+            v.store(self, name, v.real(f"{c}.{name}", getattr(self, name), unit=unit,
+                                       ge=-10, le=10))
+
+    @property
+    def active(self) -> bool:
+        """Whether any imperfection is on."""
+        return bool(any(any(x) for x in self.camera_rotation_deg.values())
+                    or any(any(x) for x in self.camera_shift_mm.values())
+                    or self.target_plane_error_mm or self.target_tilt_deg
+                    or self.target_scale_pct)
+
+    def check_cameras(self, names: Sequence[str]) -> None:
+        """Refuse a camera the scene does not have (one line)."""
+        for field_name in ("camera_rotation_deg", "camera_shift_mm"):
+            unknown = [c for c in getattr(self, field_name) if c not in names]
+            if unknown:
+                raise ValueError(f"imperfections.{field_name}.{unknown[0]}: no such camera; "
+                                 f"allowed: {', '.join(names)}")
+
+    def moved(self, camera: PinholeCamera) -> PinholeCamera:
+        """``camera`` as it took the images after the target's (rotated about its centre,
+        then shifted)."""
+        angles = self.camera_rotation_deg.get(camera.name, (0.0, 0.0, 0.0))
+        shift = self.camera_shift_mm.get(camera.name, (0.0, 0.0, 0.0))
+        if not any(angles) and not any(shift):
+            return camera
+        # the camera's axes (the rows of R, in world coordinates) turn with the body
+        rotation = camera.rotation @ _rotation_deg(angles).T
+        return dataclasses.replace(camera, rotation=rotation,
+                                   centre_mm=camera.centre_mm + np.asarray(shift))
+
+    def target(self, setup: CalibrationSetup) -> CalibrationSetup:
+        """The target as printed: ``setup`` scaled by ``target_scale_pct``."""
+        if not self.target_scale_pct:
+            return setup
+        k = 1.0 + self.target_scale_pct / 100.0
+        return dataclasses.replace(setup, pitch_mm=setup.pitch_mm * k,
+                                   dot_diameter_mm=setup.dot_diameter_mm * k,
+                                   size_mm=(setup.size_mm[0] * k, setup.size_mm[1] * k))
+
+    def plane_heights_mm(self, setup: CalibrationSetup) -> tuple[float, ...]:
+        """Where the target planes really are: after the first, ``target_plane_error_mm`` higher."""
+        planes = setup.plane_heights_mm
+        return (planes[0], *(z + self.target_plane_error_mm for z in planes[1:]))
 
 
 @dataclass(frozen=True)

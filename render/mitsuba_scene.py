@@ -121,10 +121,13 @@ def scene_dict(
     parts: list[tuple[MeshPart, dict[str, Any]]] | None = None,
     sensor: dict[str, Any] | None = None,
     integrator: dict[str, Any] | None = None,
+    pattern_tilt_deg: float = 0.0,
 ) -> dict[str, Any]:
     """The Mitsuba scene dictionary that :func:`build_scene` loads.
 
-    Parameters are those of :func:`build_scene`.
+    Parameters are those of :func:`build_scene`; ``pattern_tilt_deg`` tilts the
+    pattern about the x axis through (0, 0, ``pattern_z_mm``) (a target that is
+    not level).
 
     Returns
     -------
@@ -136,9 +139,10 @@ def scene_dict(
     """
     mi = mitsuba()
     sx, sy = pattern_size_mm
-    to_world = mi.ScalarTransform4f().translate([0.0, 0.0, pattern_z_mm]).scale(
-        [sx / 2, sy / 2, 1.0]
-    )
+    to_world = mi.ScalarTransform4f().translate([0.0, 0.0, pattern_z_mm])
+    if pattern_tilt_deg:
+        to_world = to_world.rotate([1.0, 0.0, 0.0], pattern_tilt_deg)
+    to_world = to_world.scale([sx / 2, sy / 2, 1.0])
     desc: dict[str, Any] = {
         "type": "scene",
         "pattern": {

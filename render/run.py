@@ -45,6 +45,7 @@ from fslab.rundir import (
     SceneRecord,
     frame_image,
 )
+from fslab.sections import CalibrationSetup
 
 __all__ = ["ImageJob", "mesh_check", "render_images", "render_run"]
 
@@ -71,7 +72,7 @@ class ImageJob:
 def _jobs(scene: Scene, names: Sequence[str]) -> list[ImageJob]:
     """The images to render; ``calib_z1`` stands for every target plane after the first,
     ``measurement`` for every frame of a time series."""
-    planes = scene.calibration.plane_heights_mm
+    planes = scene.imperfections.plane_heights_mm(scene.calibration)  # where they really are
     calib = [ImageJob(f"calib_z{k}", "target", z, None) for k, z in enumerate(planes)]
     if scene.series is None:
         measured = [ImageJob(MEASUREMENT, "pattern", 0.0, scene.interface)]
@@ -123,7 +124,7 @@ class _SceneCache:
         if backdrop not in self._textures:
             t0 = time.perf_counter()
             pat = (self.scene.pattern if backdrop == "pattern"
-                   else calibration_target(self.scene.calibration))
+                   else calibration_target(self._target()))
             self._textures[backdrop] = pat.rasterize(self.scene.texel_mm)
             self.timings[f"rasterize_{backdrop}_s"] = time.perf_counter() - t0
         return self._textures[backdrop]
@@ -159,15 +160,21 @@ class _SceneCache:
         if entry is not None:
             self._mi = {k: v for k, v in self._mi.items() if k[2] != id(entry[1])}
 
+    def _target(self) -> CalibrationSetup:
+        """The calibration target as printed (``[imperfections]``: maybe scaled)."""
+        return self.scene.imperfections.target(self.scene.calibration)
+
     def description(self, job: ImageJob) -> dict[str, Any]:
         """The scene dictionary of ``job`` (:func:`scene_dict`; built anew, not kept)."""
-        size = (self.scene.pattern.size_mm if job.backdrop == "pattern"
-                else self.scene.calibration.size_mm)
+        target = job.backdrop == "target"
+        size = self._target().size_mm if target else self.scene.pattern.size_mm
         texture = self.texture(job.backdrop)
         if (self.scene.render.mode == "physical" and job.interface is not None
                 and self.scene.stack.kind == "solid"):
             texture = _radiance_in_solid(texture, size, self.scene.stack)
-        return scene_dict(texture, size, pattern_z_mm=job.z_mm, parts=self.parts(job.interface))
+        return scene_dict(texture, size, pattern_z_mm=job.z_mm, parts=self.parts(job.interface),
+                          pattern_tilt_deg=self.scene.imperfections.target_tilt_deg
+                          if target else 0.0)
 
     def mitsuba_scene(self, job: ImageJob) -> Any:
         key = (job.backdrop, job.z_mm, id(self.parts(job.interface)))
@@ -418,7 +425,8 @@ def render_run(
     """
     from tqdm import tqdm
 
-    cams = scene.cameras.cameras(cameras)
+    cams = scene.cameras.cameras(cameras)  # as the target images were taken
+    posed = {n: scene.imperfections.moved(c) for n, c in cams.items()}  # then, maybe moved
     jobs = _jobs(scene, images)
     # the truth follows the interface being measured, rendered or not
     measured = [j for j in jobs if j.measures] or _jobs(scene, [MEASUREMENT])
@@ -441,7 +449,8 @@ def render_run(
         with tqdm(total=total, desc=f"render {scene.name}", unit="row", disable=not progress,
                   leave=False) as bar:
             for job, is_image in steps:
-                for ci, (name, cam) in enumerate(cams.items()):
+                for ci, name in enumerate(cams):
+                    cam = cams[name] if job.backdrop == "target" else posed[name]
                     if is_image:
                         bar.set_postfix_str(f"{name}/{job.name}")
                         stream = ci * streams + jobs.index(job)

@@ -58,6 +58,7 @@ from fslab.sections import (
     MIN_CLEARANCE_MM,
     CalibrationSetup,
     CameraSetup,
+    Imperfections,
     RenderSettings,
     SensorSettings,
     SeriesSettings,
@@ -118,6 +119,7 @@ class Scene:
     cameras: CameraSetup = field(default_factory=CameraSetup)
     render: RenderSettings = field(default_factory=RenderSettings)
     sensor: SensorSettings = field(default_factory=SensorSettings)
+    imperfections: Imperfections = field(default_factory=Imperfections)
     description: str = ""
     scaling: tuple[ScaledSetting, ...] = ()
     series: SeriesSettings | None = None
@@ -126,6 +128,7 @@ class Scene:
 
     def __post_init__(self) -> None:
         calibration_target(self.calibration)  # the grid fits the target
+        self.imperfections.check_cameras(list(self.cameras.camera_angles()))
         if self.series is None:
             frames: tuple[Surface, ...] = (self.interface,)
         else:
@@ -203,7 +206,7 @@ class Scene:
         """The resolved scene (every field, defaults included), JSON-ready."""
         out: dict[str, Any] = {"name": self.name, "description": self.description}
         for key in ("interface", "stack", "pattern", "calibration", "cameras", "render",
-                    "sensor"):
+                    "sensor", "imperfections"):
             obj = getattr(self, key)
             data = {"kind": obj.kind} if hasattr(obj, "kind") else {}
             data.update(_public_fields(obj))
@@ -233,6 +236,7 @@ _SECTIONS: dict[str, type] = {
     "cameras": CameraSetup,
     "render": RenderSettings,
     "sensor": SensorSettings,
+    "imperfections": Imperfections,
 }
 
 

@@ -23,6 +23,7 @@ from fslab.rundir.layout import FORMAT_NAME, FORMAT_VERSION, FORMAT_VERSION_STIL
 from fslab.sections import (
     CalibrationSetup,
     CameraSetup,
+    Imperfections,
     RenderSettings,
     SensorSettings,
     SeriesSettings,
@@ -181,7 +182,8 @@ class PatternRecord:
         return {"kind": self.kind, **{k: _lists(v) for k, v in self.params.items()}}
 
 
-_SECTION_NAMES = ("interface", "stack", "pattern", "calibration", "cameras", "render", "sensor")
+_SECTION_NAMES = ("interface", "stack", "pattern", "calibration", "cameras", "render", "sensor",
+                  "imperfections")
 
 
 @dataclass(frozen=True)
@@ -196,6 +198,7 @@ class SceneRecord:
     cameras: CameraSetup = field(default_factory=CameraSetup)
     render: RenderSettings = field(default_factory=RenderSettings)
     sensor: SensorSettings = field(default_factory=SensorSettings)
+    imperfections: Imperfections = field(default_factory=Imperfections)
     description: str = ""
 
     @property
@@ -235,7 +238,8 @@ class SceneRecord:
                                           ("calibration", CalibrationSetup),
                                           ("cameras", CameraSetup),
                                           ("render", RenderSettings),
-                                          ("sensor", SensorSettings)) if name in table}
+                                          ("sensor", SensorSettings),
+                                          ("imperfections", Imperfections)) if name in table}
         return cls(
             name=str(table.get("name", "scene")),
             description=str(table.get("description", "")),
@@ -250,7 +254,7 @@ class SceneRecord:
             "interface": self.interface.to_dict(), "stack": _public(self.stack),
             "pattern": self.pattern.to_dict(), "calibration": _public(self.calibration),
             "cameras": _public(self.cameras), "render": _public(self.render),
-            "sensor": _public(self.sensor),
+            "sensor": _public(self.sensor), "imperfections": _public(self.imperfections),
         }
 
 

@@ -1,0 +1,182 @@
+"""Imperfections of a real setup, rendered where they act: each changes what a hand
+calculation says it should, and nothing else.
+
+- A camera moved after its calibration: FS-SS maps the moved camera's pixels with the
+  calibrated one. Raised by dL, it sees the pattern smaller by k = L / (L + dL): the
+  displacements and their positions shrink by k, the integrated heights by k**2.
+  Turned by d about y, it looks (L - h) tan d further along x at the interface.
+- A shift plate thicker by e than stated: the calibration sees plane 1 at z1 + e but
+  takes it for z1. A pinhole keeps its scale on z = 0, m = f / L, and matches the
+  scale ratio between the planes, L / (L - z1 - e): it lands at L' = L z1 / (z1 + e),
+  and every height it triangulates is compressed by about z1 / (z1 + e).
+- A target printed larger by s: every calibrated length across the view is shorter by
+  1 / (1 + s); heights, which the plate's known thickness calibrates, stay.
+- A target tilted by t: the stereo methods measure the thickness above the pattern
+  along the rays, which the tilt does not change: a level flat stays level.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fslab.cli import main
+from fslab.reconstruct.calibration import calibrate_run
+from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
+from fslab.render.run import render_run
+from fslab.render.scene import scene_from_dict
+from fslab.rundir import HeightMaps, load_run
+from fslab.sections import Imperfections
+from tests.render._scenes import small_scene_dict
+
+#: The stereo flat (20 mm Plexiglas, +-10 deg) at 256 px, 0.125 mm/px, a 10 mm shift plate.
+FLAT = [
+    "--set", "cameras.resolution_px=256", "--set", "cameras.pixel_pitch_um=13.4",
+    "--set", "pattern.size_mm=[50, 50]", "--set", "pattern.dot_diameter_mm=0.4",
+    "--set", "stack.footprint_mm=[30, 30]", "--set", "calibration.size_mm=[50, 50]",
+    "--set", "calibration.rows=9", "--set", "calibration.cols=9",
+    "--set", "calibration.pitch_mm=4.0", "--set", "calibration.dot_diameter_mm=1.2",
+    "--set", "calibration.shift_mm=10.0", "--spp", "8", "-q", "--no-mesh-check",
+    "--images", "calib_z0", "calib_z1", "reference", "measurement",
+]
+FLAT_CASES = {"nominal": [], "plate_plus": ["target_plane_error_mm=0.1"],
+              "plate_minus": ["target_plane_error_mm=-0.1"], "tilt": ["target_tilt_deg=0.5"],
+              "scale": ["target_scale_pct=1.0"]}
+
+
+@pytest.fixture(scope="module")
+def flats(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("imperfect")
+    out = {}
+    for name, sets in FLAT_CASES.items():
+        args = [a for s in sets for a in ("--set", f"imperfections.{s}")]
+        assert main(["render", "flat_plexiglas_20mm", "-o", str(root / name), *FLAT,
+                     *args]) == 0
+        assert main(["reconstruct", str(root / name), "--method", "stereo", "--estimator",
+                     "all", "-q", "--no-figures"]) == 0
+        out[name] = root / name
+    return out
+
+
+def _mean_error_pct(run: Path, estimator: str) -> float:
+    value = load_run(run).result("stereo").estimators[estimator].value(
+        "mean_height_error_rel_pct")
+    assert value is not None
+    return value
+
+
+def test_the_settings_are_recorded_and_checked(flats: dict[str, Path]) -> None:
+    scene = load_run(flats["plate_plus"]).scene
+    assert scene.imperfections.target_plane_error_mm == 0.1 and scene.imperfections.active
+    assert not load_run(flats["nominal"]).scene.imperfections.active
+    # the manifest keeps the cameras of the target images, the planes their nominal heights
+    assert scene.calibration.plane_heights_mm == (0.0, 10.0)
+    with pytest.raises(ValueError, match=r"imperfections.camera_shift_mm.up: no such camera"):
+        scene_from_dict({**small_scene_dict({"kind": "flat", "height_mm": 10.0}),
+                         "imperfections": {"camera_shift_mm": {"up": [0, 0, 1]}}})
+    with pytest.raises(ValueError, match=r"camera_rotation_deg.left\[1\]=20 is out of range"):
+        Imperfections(camera_rotation_deg={"left": (0, 20, 0)})
+    with pytest.raises(ValueError, match=r"camera_shift_mm=3 is invalid: must be a table"):
+        Imperfections(camera_shift_mm=3)  # type: ignore[arg-type]
+
+
+def test_a_thicker_shift_plate_compresses_the_heights(flats: dict[str, Path]) -> None:
+    z1, e = 10.0, 0.1
+    nominal = {c: r.mapping.camera for c, r in calibrate_run(
+        load_run(flats["nominal"]), model="pinhole", cameras=["vertical"]).items()}
+    plus = calibrate_run(load_run(flats["plate_plus"]), model="pinhole", cameras=["vertical"])
+    # the calibrated distance: L z1 / (z1 + e), 15.8 mm closer (measured 15.9)
+    want = 1600.0 * z1 / (z1 + e) - 1600.0
+    got = float(plus["vertical"].mapping.camera.centre_mm[2]
+                - nominal["vertical"].centre_mm[2])
+    assert got == pytest.approx(want, rel=0.05)
+    for case, err in (("plate_plus", e), ("plate_minus", -e)):
+        want_pct = 100.0 * (z1 / (z1 + err) - 1.0)  # -0.990 %, +1.010 %
+        for est in ("dz", "slope", "exact"):
+            change = _mean_error_pct(flats[case], est) - _mean_error_pct(flats["nominal"], est)
+            # measured -1.027 % and +1.048 %: 3.7 % more than the estimate in both signs, a
+            # first-order term it leaves out (the tilted cameras' zero-skew pinhole cannot
+            # take the compression exactly); 10 % of the change bounds it
+            assert change == pytest.approx(want_pct, rel=0.10), (case, est, change)
+
+
+def test_a_larger_print_shortens_every_length(flats: dict[str, Path]) -> None:
+    nominal = calibrate_run(load_run(flats["nominal"]), model="pinhole")
+    scaled = calibrate_run(load_run(flats["scale"]), model="pinhole")
+    for cam in nominal:
+        ratio = (scaled[cam].mapping.camera.mm_per_px()
+                 / nominal[cam].mapping.camera.mm_per_px())
+        assert ratio == pytest.approx(1.0 / 1.01, abs=1e-4), cam  # measured 0.99009-0.99011
+    change = _mean_error_pct(flats["scale"], "exact") - _mean_error_pct(flats["nominal"], "exact")
+    assert abs(change) < 0.1  # measured +0.035 %: not the 1 % of the lengths
+
+
+def test_a_tilted_target_leaves_a_level_flat_level(flats: dict[str, Path]) -> None:
+    for case in ("nominal", "tilt"):
+        h = HeightMaps.read(flats[case] / "recon" / "stereo")
+        e = h.elevation_mm["exact"]
+        xx, yy = np.meshgrid(h.x_mm, h.y_mm)
+        ok = np.isfinite(e)
+        c = np.linalg.lstsq(np.stack([np.ones(ok.sum()), xx[ok], yy[ok]], axis=1), e[ok],
+                            rcond=None)[0]
+        # measured: 0.001 deg either way, against the target's 0.5 deg
+        assert abs(math.degrees(math.atan(c[2]))) < 0.01 and abs(c[1]) < 2e-4, (case, c)
+    change = _mean_error_pct(flats["tilt"], "exact") - _mean_error_pct(flats["nominal"], "exact")
+    assert abs(change) < 0.02  # measured -0.007 %
+
+
+@pytest.fixture(scope="module")
+def waves(tmp_path_factory: pytest.TempPathFactory) -> dict[str, HeightMaps]:
+    """FS-SS of the OrX wave (A 0.3, wavelength 10 mm, 256 px at 0.1 mm/px), camera moved."""
+    root = tmp_path_factory.mktemp("moved")
+    iface = {"kind": "cosine", "mean_height_mm": 10.0, "amplitude_mm": 0.3,
+             "wavelength_mm": 10.0}
+    out = {}
+    for name, imp in (("nominal", {}), ("raised", {"camera_shift_mm": {"vertical": [0, 0, 16]}}),
+                      ("turned", {"camera_rotation_deg": {"vertical": [0, 0.05, 0]}})):
+        data = small_scene_dict(iface, resolution=256, index=1.49)
+        data["cameras"]["pixel_pitch_um"] = 0.1 / 7.0 * 1000.0
+        data["imperfections"] = imp
+        render_run(scene_from_dict(data), root / name, cameras=["vertical"],
+                   images=["flat_reference", "measurement"], progress=False, check_mesh=False)
+        reconstruct_fsss(root / name, FSSSRunSettings(window_px=(24, 16)), progress=False,
+                         figures=False)
+        out[name] = HeightMaps.read(root / name / "recon" / "fsss")
+    return out
+
+
+def _fit(h: HeightMaps, which: str) -> tuple[float, float, float]:
+    """Amplitude, wavelength and crest position along x of the mean profile (mm)."""
+    from fslab.reconstruct.fits import fit_sinusoid
+
+    field = h.true_mm if which == "true" else h.elevation_mm["fsss"]
+    assert field is not None
+    fit = fit_sinusoid(h.x_mm, np.nanmean(field, axis=0), wavelength_guess_mm=10.0)
+    crest = -fit.phase_rad * fit.wavelength_mm / (2 * math.pi)  # cos(2 pi s / wl + phase) = 1
+    return fit.amplitude_mm, fit.wavelength_mm, crest
+
+
+def test_a_raised_camera_shrinks_the_wave(waves: dict[str, HeightMaps]) -> None:
+    k = 1600.0 / 1616.0
+    a0, w0, _ = _fit(waves["nominal"], "rec")
+    a1, w1, _ = _fit(waves["raised"], "rec")
+    # measured -1.996 % and -0.998 % against k**2 - 1 = -1.970 % and k - 1 = -0.990 %
+    assert 100 * (a1 / a0 - 1) == pytest.approx(100 * (k**2 - 1), abs=0.1)
+    assert 100 * (w1 / w0 - 1) == pytest.approx(100 * (k - 1), abs=0.05)
+
+
+def test_a_turned_camera_moves_the_wave(waves: dict[str, HeightMaps]) -> None:
+    shift = {}
+    for name in ("nominal", "turned"):
+        _, wl, rec = _fit(waves[name], "rec")
+        _, _, true = _fit(waves[name], "true")
+        shift[name] = (rec - true + wl / 2) % wl - wl / 2
+    # (L - h) tan d = 1590 mm x tan 0.05 deg = 1.3875 mm (measured 1.3874)
+    want = 1590.0 * math.tan(math.radians(0.05))
+    assert shift["turned"] - shift["nominal"] == pytest.approx(want, abs=0.01)
+    a0, _, _ = _fit(waves["nominal"], "rec")
+    a1, _, _ = _fit(waves["turned"], "rec")
+    assert a1 / a0 == pytest.approx(1.0, abs=2e-3)  # and nothing else
