@@ -107,6 +107,12 @@ class FSSSRunSettings:
         run's setup's, else the defaults.
     mask_files : mapping of str to str
         A mask image per camera (non-zero: pixels to use), replacing the run's.
+    index_error : float
+        The liquid's refractive index FS-SS assumes is the run's plus this (an
+        imperfection of the reconstruction; 0: the true one).
+    mean_height_error_mm : float
+        The mean height FS-SS assumes is the run's plus this (mm; a thickness
+        tolerance; 0: the true one).
     """
 
     window_px: tuple[int, int] | None = None
@@ -118,6 +124,8 @@ class FSSSRunSettings:
     calibration: Literal["auto", "exact", "pinhole"] = "auto"
     validation: PIVValidation | None = None
     mask_files: Mapping[str, str] = field(default_factory=dict)
+    index_error: float = 0.0
+    mean_height_error_mm: float = 0.0
 
     def __post_init__(self) -> None:
         c = "fsss"
@@ -130,14 +138,24 @@ class FSSSRunSettings:
         v.choice(f"{c}.roi", self.roi, ("truth", "none"))
         v.choice(f"{c}.calibration", self.calibration, ("auto", "exact", "pinhole"))
         check_inputs(self, c)
+        v.store(self, "index_error", v.real(f"{c}.index_error", self.index_error,
+                                            ge=-0.5, le=0.5))
+        v.store(self, "mean_height_error_mm", v.real(
+            f"{c}.mean_height_error_mm", self.mean_height_error_mm, unit="mm", ge=-100, le=100))
 
 
-def fsss_geometry_from_scene(scene: SceneRecord, camera: PinholeCamera) -> FSSSGeometry:
-    """FS-SS geometry (depth, indices, layers, camera distance) from a resolved scene."""
+def fsss_geometry_from_scene(scene: SceneRecord, camera: PinholeCamera, *,
+                             index_error: float = 0.0,
+                             mean_height_error_mm: float = 0.0) -> FSSSGeometry:
+    """FS-SS geometry (depth, indices, layers, camera distance) from a resolved scene.
+
+    ``index_error`` and ``mean_height_error_mm`` are added to the scene's index and
+    depth: what a reconstruction assumes when it gets them wrong.
+    """
     stack = scene.stack
     return FSSSGeometry(
-        mean_height_mm=scene.depth_mm,
-        index_liquid=stack.index,
+        mean_height_mm=scene.depth_mm + mean_height_error_mm,
+        index_liquid=stack.index + index_error,
         index_above=stack.index_above,
         layers_below=tuple(Layer(t, n) for t, n in stack.layers_below()),
         camera_distance_mm=float(camera.centre_mm[2]),
@@ -330,7 +348,8 @@ def reconstruct_fsss(
     cam = used.camera
     t_cal = time.perf_counter() - t0
     scene = run.scene
-    geometry = fsss_geometry_from_scene(scene, cam)
+    geometry = fsss_geometry_from_scene(scene, cam, index_error=settings.index_error,
+                                        mean_height_error_mm=settings.mean_height_error_mm)
     mm_px = cam.mm_per_px()
     window = settings.window_px or default_window(scene, mm_px, reference_px=(36, 50))
     warnings = (*used.warnings, *input_warnings(scene, mm_px, window))

@@ -125,6 +125,9 @@ class StereoRunSettings:
         run's setup's, else the defaults.
     mask_files : mapping of str to str
         A mask image per camera (non-zero: pixels to use), replacing the run's.
+    index_error : float
+        The liquid's refractive index the estimators assume is the run's plus this
+        (an imperfection of the reconstruction; 0: the true one).
     """
 
     window_px: tuple[int, int] | None = None
@@ -139,6 +142,7 @@ class StereoRunSettings:
     exact: ExactSettings = field(default_factory=ExactSettings)
     validation: PIVValidation | None = None
     mask_files: Mapping[str, str] = field(default_factory=dict)
+    index_error: float = 0.0
 
     def __post_init__(self) -> None:
         c = "stereo"
@@ -165,12 +169,15 @@ class StereoRunSettings:
         if not isinstance(self.exact, ExactSettings):
             raise ValueError(f"{c}.exact={self.exact!r} is invalid: must be exact settings")
         check_inputs(self, c)
+        v.store(self, "index_error", v.real(f"{c}.index_error", self.index_error,
+                                            ge=-0.5, le=0.5))
 
 
-def stereo_stack_from_scene(scene: SceneRecord) -> StereoStack:
-    """Indices and fixed layers of a resolved scene's stack."""
+def stereo_stack_from_scene(scene: SceneRecord, *, index_error: float = 0.0) -> StereoStack:
+    """Indices and fixed layers of a resolved scene's stack (the liquid's index plus
+    ``index_error``: what a reconstruction assumes when it gets it wrong)."""
     st = scene.stack
-    return StereoStack(index_liquid=st.index, index_above=st.index_above,
+    return StereoStack(index_liquid=st.index + index_error, index_above=st.index_above,
                        layers_below=st.layers_below())
 
 
@@ -340,7 +347,7 @@ def reconstruct_stereo(
     calib = calibration or stereo_calibration(run, settings)
     t_cal = time.perf_counter() - t0
     mappings = [calib[c].mapping for c in settings.cameras]
-    stack = stereo_stack_from_scene(run.scene)
+    stack = stereo_stack_from_scene(run.scene, index_error=settings.index_error)
     mm_px = float(np.mean([local_scale_mm_per_px(m, np.zeros((1, 3)))[0] for m in mappings]))
     window = settings.window_px or default_window(run.scene, mm_px)
     warnings = input_warnings(run.scene, mm_px, window)

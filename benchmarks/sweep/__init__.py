@@ -2,8 +2,10 @@ r"""Parameter sweeps on Dask: a base scene, axes over any scene field or method 
 
 A sweep spec (TOML, see ``benchmarks/sweeps/``) names a base scene with
 overrides, the methods to run and their settings, and *axes*; the cases are
-the grid of the axes (``sampling = "grid"``) or a seeded random sample of
-``n_cases`` points (``sampling = "random"``)::
+the grid of the axes (``sampling = "grid"``), a seeded random sample of
+``n_cases`` points (``sampling = "random"``), or a one-at-a-time sensitivity study
+(``sampling = "one_at_a_time"``: the baseline, every axis at its ``baseline = ...``,
+then each axis's values in turn with the others at their baselines)::
 
     [sweep]
     name = "orx_reversal"

@@ -22,15 +22,17 @@ from fslab.benchmarks.cases import METRIC_KEYS, CaseSpec, Method
 from fslab.benchmarks.sweep.expressions import _clean_float, _render, _tuples
 from fslab.tomlfile import parse_toml_value, read_toml
 
-Sampling = Literal["grid", "random"]
+Sampling = Literal["grid", "random", "one_at_a_time"]
 
 #: Study figures that :mod:`fslab.benchmarks.studies` knows how to draw.
 STUDIES = ("reversal_map", "orientation", "setup")
-SCENE_SECTIONS = ("interface", "stack", "pattern", "calibration", "cameras", "render", "sensor")
+SCENE_SECTIONS = ("interface", "stack", "pattern", "calibration", "cameras", "render", "sensor",
+                  "imperfections")
 METHOD_SECTIONS = ("fsss", "stereo")
 _SWEEP_KEYS = {"name", "description", "scene", "methods", "overrides", "resolution_px",
                "sampling", "n_cases", "seed", "figures", "study", "constants", "fsss", "stereo"}
-_AXIS_KEYS = {"name", "field", "values", "linspace", "geomspace", "range", "log", "set"}
+_AXIS_KEYS = {"name", "field", "values", "linspace", "geomspace", "range", "log", "set",
+              "baseline"}
 #: Row columns that axis and constant names must not shadow.
 _RESERVED = {"case", "scene", "method", "estimator", "status", "error", "render_s", "recon_s",
              "piv_rms_px", "run_dir", "traceback", "sweep", "index", "case_wall_s", "worker",
@@ -61,6 +63,8 @@ class Axis:
     column : bool
         Copy the value into the rows as column ``name`` (False for the
         ``field = ...`` shorthand, whose field column carries the value).
+    baseline : object, optional
+        One-at-a-time sampling: the value this axis keeps while another varies.
     """
 
     name: str
@@ -70,6 +74,7 @@ class Axis:
     high: float | None = None
     log: bool = False
     column: bool = True
+    baseline: Any = None
 
     def __post_init__(self) -> None:
         if not self.name.isidentifier() or self.name in _RESERVED:
@@ -135,7 +140,10 @@ class SweepSpec:
         Base method settings (keyword arguments).
     constants : tuple of (str, value)
         Names for the templates, also copied into every row.
-    sampling : {"grid", "random"}
+    sampling : {"grid", "random", "one_at_a_time"}
+        Every combination of the axes' values; ``n_cases`` random draws; or
+        the baseline (every axis at its ``baseline``) and then each axis's
+        values in turn with the others at their baselines (a sensitivity study).
     n_cases : int, optional
         Random sampling: number of cases.
     seed : int
@@ -171,19 +179,25 @@ class SweepSpec:
             raise ValueError(f"sweep.name={self.name!r}: allowed letters, digits, '_', '-', '.'")
         if not self.methods or any(m not in ("fsss", "stereo") for m in self.methods):
             raise ValueError(f"sweep.methods={list(self.methods)!r}: allowed 'fsss', 'stereo'")
-        if self.sampling not in ("grid", "random"):
-            raise ValueError(f"sweep.sampling={self.sampling!r}: allowed 'grid', 'random'")
+        if self.sampling not in ("grid", "random", "one_at_a_time"):
+            raise ValueError(f"sweep.sampling={self.sampling!r}: allowed 'grid', 'random', "
+                             "'one_at_a_time'")
         if self.sampling == "random":
             if not (isinstance(self.n_cases, int) and self.n_cases >= 1):
                 raise ValueError(f"sweep.n_cases={self.n_cases!r}: random sampling needs an "
                                  "integer >= 1")
         elif self.n_cases is not None:
             raise ValueError(f"sweep.n_cases={self.n_cases!r}: only with sampling='random'")
-        if self.sampling == "grid":
+        if self.sampling in ("grid", "one_at_a_time"):
             bad = [a.name for a in self.axes if not a.values]
             if bad:
                 raise ValueError(f"axis {bad[0]}: range=[low, high] needs sampling='random' "
                                  "(use values, linspace or geomspace for a grid)")
+        if self.sampling == "one_at_a_time":
+            bad = [a.name for a in self.axes if a.baseline is None]
+            if bad:
+                raise ValueError(f"axis {bad[0]}: sampling='one_at_a_time' needs baseline = "
+                                 "the value it keeps while the other axes vary")
         if self.resolution_px is not None and not (isinstance(self.resolution_px, int)
                                                    and 8 <= self.resolution_px <= 16384):
             raise ValueError(f"sweep.resolution_px={self.resolution_px!r}: allowed 8..16384")
@@ -208,6 +222,8 @@ class SweepSpec:
         if self.sampling == "random":
             assert self.n_cases is not None
             return self.n_cases
+        if self.sampling == "one_at_a_time":
+            return 1 + sum(sum(v != a.baseline for v in a.values) for a in self.axes)
         return math.prod(len(a.values) for a in self.axes) if self.axes else 1
 
 
@@ -275,8 +291,10 @@ def _axis_from_dict(i: int, raw: Any) -> Axis:
     log = raw.get("log", False)
     if not isinstance(log, bool):
         raise ValueError(f"{where}: log={log!r}: need true or false")
+    baseline = raw.get("baseline")
     return Axis(name=name, set=tuple(sets), values=values, low=low, high=high, log=log,
-                column=column)
+                column=column, baseline=None if baseline is None else _tuples(
+                    _clean_float(baseline)))
 
 
 def spec_from_dict(data: Mapping[str, Any], *, source: str = "<spec>") -> SweepSpec:
@@ -350,6 +368,13 @@ def _points(spec: SweepSpec) -> Iterator[dict[str, Any]]:
     if spec.sampling == "grid":
         for combo in itertools.product(*(a.values for a in spec.axes)):
             yield dict(zip((a.name for a in spec.axes), combo, strict=True))
+    elif spec.sampling == "one_at_a_time":
+        base = {a.name: a.baseline for a in spec.axes}
+        yield dict(base)
+        for axis in spec.axes:
+            for value in axis.values:
+                if value != axis.baseline:
+                    yield {**base, axis.name: value}
     else:
         rng = np.random.default_rng(spec.seed)
         assert spec.n_cases is not None

@@ -112,6 +112,29 @@ def test_random_sampling_is_seeded_and_in_range() -> None:
     assert {x.params["interface.orientation_deg"] for x in a + c} <= {0, 45, 90}
 
 
+def test_one_at_a_time_varies_each_axis_from_the_baseline() -> None:
+    spec = spec_from_dict({
+        "sweep": {"name": "oat", "scene": "flat_plexiglas_20mm", "sampling": "one_at_a_time",
+                  "methods": ["stereo"]},
+        "axis": [
+            {"field": "imperfections.target_plane_error_mm", "values": [-0.1, 0.0, 0.1],
+             "baseline": 0.0},
+            {"field": "stereo.index_error", "values": [-0.01, 0.01], "baseline": 0.0},
+        ],
+    })
+    cases = expand_cases(spec)
+    assert len(cases) == spec.n_planned == 5  # the baseline, 2 plate errors, 2 index errors
+    got = [(c.params["imperfections.target_plane_error_mm"], c.params["stereo.index_error"])
+           for c in cases]
+    assert got == [(0.0, 0.0), (-0.1, 0.0), (0.1, 0.0), (0.0, -0.01), (0.0, 0.01)]
+    assert cases[1].overrides == ("imperfections.target_plane_error_mm=-0.1",)
+    assert cases[3].stereo == {"index_error": -0.01}
+    with pytest.raises(ValueError, match="needs baseline = the value it keeps"):
+        spec_from_dict({"sweep": {"name": "oat", "scene": "flat_plexiglas_20mm",
+                                  "sampling": "one_at_a_time"},
+                        "axis": [{"field": "imperfections.target_tilt_deg", "values": [1.0]}]})
+
+
 BAD_SPECS = [
     ({"sweep": {"name": "b", "scene": "plexiglas_wave_orx", "colour": 1}}, "sweep.colour"),
     ({"sweep": {"name": "b", "scene": "nope"}}, "not found"),

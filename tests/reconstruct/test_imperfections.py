@@ -13,6 +13,8 @@ calculation says it should, and nothing else.
   1 / (1 + s); heights, which the plate's known thickness calibrates, stay.
 - A target tilted by t: the stereo methods measure the thickness above the pattern
   along the rays, which the tilt does not change: a level flat stays level.
+- A reconstruction that assumes the wrong index or depth: FS-SS's h* ~ (1 - 1/n) h_p and
+  the stereo layers' apparent depth 1 - tan(r)/tan(i) scale the heights by their ratios.
 """
 
 from __future__ import annotations
@@ -180,3 +182,54 @@ def test_a_turned_camera_moves_the_wave(waves: dict[str, HeightMaps]) -> None:
     a0, _, _ = _fit(waves["nominal"], "rec")
     a1, _, _ = _fit(waves["turned"], "rec")
     assert a1 / a0 == pytest.approx(1.0, abs=2e-3)  # and nothing else
+
+
+def _refraction_ratio(n: float, angle_deg: float) -> float:
+    """1 - tan(r) / tan(i): how much shallower a layer looks along a ray at incidence i."""
+    i = math.radians(angle_deg)
+    return 1.0 - math.tan(math.asin(math.sin(i) / n)) / math.tan(i)
+
+
+def test_a_wrong_index_or_depth_in_fsss(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """FS-SS's slope is the displacement over h* ~ (1 - 1/n) h_p: a wrong n or h_p scales
+    the heights by the ratio of the two h*; a wrong h_p also moves the level by its error."""
+    root = tmp_path_factory.mktemp("assumed")
+    iface = {"kind": "cosine", "mean_height_mm": 10.0, "amplitude_mm": 0.3,
+             "wavelength_mm": 10.0}
+    data = small_scene_dict(iface, resolution=256, index=1.49)
+    data["cameras"]["pixel_pitch_um"] = 0.1 / 7.0 * 1000.0
+    render_run(scene_from_dict(data), root / "wave", cameras=["vertical"],
+               images=["flat_reference", "measurement"], progress=False, check_mesh=False)
+    out = {}
+    for name, extra in (("nominal", {}), ("index", {"index_error": 0.01}),
+                        ("depth", {"mean_height_error_mm": 0.2})):
+        r = reconstruct_fsss(root / "wave", FSSSRunSettings(window_px=(24, 16), **extra),
+                             progress=False, figures=False)
+        m = r.estimators["fsss"].metrics
+        out[name] = (m["amplitude_error_rel_pct"], m["mean_height_error_rel_pct"])
+    alpha = {n: 1.0 - 1.0 / n for n in (1.49, 1.50)}
+    want_index = 100.0 * (alpha[1.49] / alpha[1.50] - 1.0)  # -1.342 %
+    want_depth = 100.0 * (10.0 / 10.2 - 1.0)  # -1.961 %
+    assert out["index"][0] - out["nominal"][0] == pytest.approx(want_index, abs=0.05)
+    assert out["depth"][0] - out["nominal"][0] == pytest.approx(want_depth, abs=0.05)
+    assert out["index"][1] == pytest.approx(out["nominal"][1], abs=0.01)  # the level stays
+    assert out["depth"][1] - out["nominal"][1] == pytest.approx(2.0, abs=0.05)  # +0.2 mm
+
+
+def test_a_wrong_index_in_stereo(flats: dict[str, Path], tmp_path: Path) -> None:
+    """The stereo estimators turn the flat's apparent depth into a thickness through
+    1 - tan(r)/tan(i) at the cameras' 10 deg: a higher assumed index makes it thicker."""
+    import shutil
+
+    run = tmp_path / "flat"
+    shutil.copytree(flats["nominal"], run, ignore=shutil.ignore_patterns("recon"))
+    from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
+
+    wrong = reconstruct_stereo(run, StereoRunSettings(estimator="all", calibration="pinhole",
+                                                      index_error=0.01),
+                               progress=False, figures=False)
+    want = 100.0 * (_refraction_ratio(1.49, 10.0) / _refraction_ratio(1.50, 10.0) - 1.0)
+    for est in ("dz", "slope", "exact"):
+        change = (wrong.estimators[est].value("mean_height_error_rel_pct") or 0.0) \
+            - _mean_error_pct(flats["nominal"], est)
+        assert change == pytest.approx(want, abs=0.05), (est, change, want)  # -1.22 %
