@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 import traceback
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -76,11 +76,14 @@ class CaseSpec:
         return resolve_scene(self.scene)
 
 
-def _render_plan(methods: Sequence[str]) -> tuple[list[str], list[str]]:
+def _render_plan(methods: Sequence[str], fsss: Mapping[str, Any] | None = None
+                 ) -> tuple[list[str], list[str]]:
     cams: list[str] = []
     images: list[str] = []
     if "fsss" in methods:
         cams.append("vertical")
+        if (fsss or {}).get("calibration") == "pinhole":  # calibrated from the target
+            images += ["calib_z0", "calib_z1"]
         images += ["flat_reference", "measurement"]
     if "stereo" in methods:
         cams += ["left", "right"]
@@ -102,7 +105,7 @@ def ensure_run(spec: CaseSpec, runs: Path, *, reuse: bool, progress: bool) -> tu
         return out, 0.0
     scene = load_scene(spec.scene_path(), overrides=spec.overrides,
                        resolution_px=spec.resolution_px)
-    cams, images = _render_plan(spec.methods)
+    cams, images = _render_plan(spec.methods, spec.fsss)
     t0 = time.perf_counter()
     render_run(scene, out, cameras=cams, images=images, overwrite=True, progress=progress,
                previews=True)

@@ -111,6 +111,8 @@ def test_wheel_is_one_namespace_with_its_data(wheel: zipfile.ZipFile) -> None:
     shipped = {n.removeprefix("fslab/") for n in names if not n.endswith(".py")}
     scenes = {f"scenes/{p.name}" for p in (ROOT / "scenes").glob("*.toml")}
     sweeps = {f"benchmarks/sweeps/{p.name}" for p in (ROOT / "benchmarks/sweeps").glob("*.toml")}
-    assert scenes | sweeps | {"benchmarks/thresholds.toml"} <= shipped
+    budgets = {f"benchmarks/budgets/{p.name}"
+               for p in (ROOT / "benchmarks/budgets").glob("*.toml")}
+    assert budgets and scenes | sweeps | budgets | {"benchmarks/thresholds.toml"} <= shipped
     assert not any("results/" in n or "tests/" in n for n in names)
     assert any(n.endswith("licenses/LICENSE") for n in names)

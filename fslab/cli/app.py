@@ -6,13 +6,13 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from fslab.cli import bench, demo, export, importer, reconstruct, render, sweep
+from fslab.cli import bench, budget, demo, export, importer, reconstruct, render, sweep
 
 __all__ = ["main"]
 
 #: Subcommand modules, in ``--help`` order; each has ``add_parser`` and ``run``.
 _COMMANDS = {"render": render, "import": importer, "reconstruct": reconstruct,
-             "export": export, "bench": bench, "sweep": sweep, "demo": demo}
+             "export": export, "bench": bench, "sweep": sweep, "budget": budget, "demo": demo}
 
 
 def build_parser() -> argparse.ArgumentParser:

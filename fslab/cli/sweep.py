@@ -12,8 +12,8 @@ __all__ = ["add_parser", "run"]
 _DESCRIPTION = """\
 Run a parameter sweep: a base scene plus axes over any scene field or method
 parameter (see benchmarks/sweeps/*.toml and the docstring of benchmarks/sweep.py),
-as a grid, a seeded random sample or one axis at a time around a baseline. Each case (render + reconstruction +
-scores) is one Dask task, on a local cluster started here (--workers
+as a grid, a seeded random sample or one axis at a time around a baseline. Each
+case (render + reconstruction + scores) is one Dask task, on a local cluster started here (--workers
 processes, one thread each) or on a running scheduler (--scheduler). A case
 that fails or whose worker dies is recorded with its error and the sweep goes
 on. Results: OUT/cases/<case>.json (one per finished case, written

@@ -1,0 +1,407 @@
+"""Error budgets: which imperfection of a real setup moves a reconstruction, and by how much.
+
+A budget takes a scene, a method and the table of plausible imperfections
+(``benchmarks/budgets/magnitudes.toml``: each with the sweep assignments that apply
+it, its plausible magnitude and its source) and runs two sweeps on the sweep engine
+(:mod:`fslab.benchmarks.sweep`):
+
+- one imperfection at a time (``sampling = "one_at_a_time"``): the baseline (none)
+  and each imperfection at -1, -1/2, +1/2 and +1 times its plausible magnitude;
+  per imperfection and error metric a straight-line fit gives the **sensitivity**
+  (error per unit of imperfection), its **linearity** (the largest departure from
+  the line, relative to the change at the plausible magnitude) and the
+  **contribution** at the plausible magnitude;
+- a **Monte Carlo** over all of them at once, each drawn uniformly from
+  -plausible..+plausible (a tolerance band read as a uniform distribution): the
+  expected distribution of each error.
+
+:func:`run_budget` runs both and writes ``budget.md``, ``sensitivities.csv``,
+``monte_carlo.csv``, ``budget.json`` and the figures (``tornado.png``,
+``monte_carlo.png``; :mod:`fslab.benchmarks.report.budget_figures`).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fslab.benchmarks.sweep import Axis, SweepSpec, read_table, run_sweep
+from fslab.resources import package_folder
+from fslab.tomlfile import read_toml
+
+__all__ = ["METRICS", "SCALES", "Budget", "Imperfection", "MonteCarlo", "Sensitivity",
+           "budget_specs", "load_imperfections", "monte_carlo", "run_budget", "sensitivities"]
+
+#: The error metrics a budget follows (columns of the sweep table).
+METRICS = ("mean_height_error_rel_pct", "amplitude_error_rel_pct", "wavelength_error_rel_pct",
+           "rms_error_mm")
+#: Sensor size per scale, the field of view kept: "quick" renders at 512 px (the
+#: defaults follow the resolution), "thesis" at the scene's own (2048 px).
+SCALES: dict[str, int | None] = {"quick": 512, "thesis": None}
+#: One-at-a-time steps, in units of the plausible magnitude.
+STEPS = (-1.0, -0.5, 0.5, 1.0)
+#: The estimator a budget follows by default: FS-SS's own, the thesis's dz for stereo.
+DEFAULT_ESTIMATOR = {"fsss": "-", "stereo": "dz"}
+
+
+@dataclass(frozen=True)
+class Imperfection:
+    """One row of the magnitudes table.
+
+    Parameters
+    ----------
+    name : str
+        Identifier (a sweep axis and a column).
+    description : str
+    set : tuple of str
+        Sweep assignments ``SECTION.FIELD=TEMPLATE`` with ``{v}`` the signed magnitude.
+    unit : str
+    plausible : float
+        The plausible magnitude (> 0): the budget spans -plausible..+plausible.
+    methods : tuple of str
+        The methods it acts on.
+    source : str
+        Where the number comes from.
+    """
+
+    name: str
+    description: str
+    set: tuple[str, ...]
+    unit: str
+    plausible: float
+    methods: tuple[str, ...]
+    source: str
+
+    def __post_init__(self) -> None:
+        if not self.name.isidentifier():
+            raise ValueError(f"imperfection.name={self.name!r}: need an identifier")
+        if not (isinstance(self.plausible, int | float) and self.plausible > 0):
+            raise ValueError(f"imperfection {self.name}: plausible={self.plausible!r}: need > 0")
+        bad = [m for m in self.methods if m not in ("fsss", "stereo")]
+        if bad or not self.methods:
+            raise ValueError(f"imperfection {self.name}: methods={list(self.methods)!r}: "
+                             "allowed 'fsss', 'stereo'")
+        if not self.source:
+            raise ValueError(f"imperfection {self.name}: give its source")
+
+
+def load_imperfections(path: str | Path | None = None) -> tuple[Imperfection, ...]:
+    """The magnitudes table (default the shipped ``benchmarks/budgets/magnitudes.toml``).
+
+    Raises
+    ------
+    ValueError
+        One line naming the entry and the field.
+    """
+    p = Path(path) if path is not None else package_folder(
+        "fslab.benchmarks", "budgets") / "magnitudes.toml"
+    data = read_toml(p, "magnitudes table")
+    fields = {"name", "description", "set", "unit", "plausible", "methods", "source"}
+    out = []
+    for i, raw in enumerate(data.get("imperfection", [])):
+        unknown = sorted(set(raw) - fields)
+        if unknown:
+            raise ValueError(f"{p}: imperfection[{i}].{unknown[0]}: unknown field; allowed: "
+                             + ", ".join(sorted(fields)))
+        try:
+            out.append(Imperfection(
+                name=str(raw["name"]), description=str(raw.get("description", "")),
+                set=tuple(raw["set"]), unit=str(raw.get("unit", "")),
+                plausible=float(raw["plausible"]), methods=tuple(raw["methods"]),
+                source=str(raw.get("source", ""))))
+        except KeyError as exc:
+            raise ValueError(f"{p}: imperfection[{i}]: missing {exc.args[0]!r}") from None
+    names = [i.name for i in out]
+    if len(set(names)) != len(names):
+        raise ValueError(f"{p}: imperfection names must be unique")
+    return tuple(out)
+
+
+def budget_specs(scene: str, method: str, imperfections: Sequence[Imperfection], *,
+                 scale: str = "quick", n_mc: int = 24, seed: int = 0,
+                 overrides: Sequence[str] = (), resolution_px: int | None = None
+                 ) -> tuple[SweepSpec, SweepSpec]:
+    """The one-at-a-time sweep and the Monte Carlo sweep of a budget.
+
+    Both calibrate from the target images (pinhole), as a lab does, so that the
+    target's imperfections act. ``resolution_px`` replaces the scale's sensor size.
+    """
+    if scale not in SCALES:
+        raise ValueError(f"--scale {scale!r}: allowed {', '.join(SCALES)}")
+    if method not in ("fsss", "stereo"):
+        raise ValueError(f"--method {method!r}: allowed fsss, stereo")
+    used = [i for i in imperfections if method in i.methods]
+    if not used:
+        raise ValueError(f"no imperfection of the table acts on {method}")
+    base = {"methods": (method,), "overrides": tuple(overrides),
+            "resolution_px": resolution_px or SCALES[scale],
+            "fsss": (("calibration", "pinhole"),),
+            "stereo": (("calibration", "pinhole"), ("estimator", "all"))}
+    stem = f"budget-{Path(scene).stem}-{method}"
+    oat = SweepSpec(name=f"{stem}-oat", scene=scene, sampling="one_at_a_time",
+                    axes=tuple(Axis(name=i.name, set=i.set,
+                                    values=tuple(float(s * i.plausible) for s in STEPS),
+                                    baseline=0.0) for i in used),
+                    **base)  # type: ignore[arg-type]
+    mc = SweepSpec(name=f"{stem}-mc", scene=scene, sampling="random", n_cases=n_mc, seed=seed,
+                   axes=tuple(Axis(name=i.name, set=i.set, low=-i.plausible, high=i.plausible)
+                              for i in used),
+                   **base)  # type: ignore[arg-type]
+    return oat, mc
+
+
+@dataclass(frozen=True)
+class Sensitivity:
+    """How one error metric follows one imperfection (one-at-a-time).
+
+    Attributes
+    ----------
+    imperfection, metric : str
+    per_unit : float
+        Slope of the straight-line fit: metric change per unit of imperfection.
+    at_plausible : float
+        ``per_unit * plausible``: the change at the plausible magnitude.
+    linearity : float
+        Largest departure of the points from the line, over ``|at_plausible|``
+        (0: linear; NaN when the change is nil).
+    values, errors : tuple of float
+        The magnitudes (the baseline's 0 included) and the metric at each.
+    """
+
+    imperfection: str
+    metric: str
+    per_unit: float
+    at_plausible: float
+    linearity: float
+    values: tuple[float, ...]
+    errors: tuple[float, ...]
+
+
+def _rows_of(rows: Sequence[Mapping[str, Any]], method: str, estimator: str
+             ) -> list[Mapping[str, Any]]:
+    return [r for r in rows if r.get("method") == method and str(r.get("estimator")) ==
+            estimator and r.get("status") == "ok"]
+
+
+def sensitivities(rows: Sequence[Mapping[str, Any]], imperfections: Sequence[Imperfection],
+                  method: str, estimator: str) -> list[Sensitivity]:
+    """Sensitivities from the one-at-a-time sweep's table."""
+    mine = _rows_of(rows, method, estimator)
+    names = [i.name for i in imperfections if i.name in (mine[0] if mine else {})]
+    out = []
+    for imp in imperfections:
+        if imp.name not in names:
+            continue
+        pts = [r for r in mine if all(float(r[n]) == 0.0 for n in names if n != imp.name)]
+        for metric in METRICS:
+            xy = sorted((float(r[imp.name]), float(r[metric])) for r in pts
+                        if isinstance(r.get(metric), int | float)
+                        and math.isfinite(float(r[metric])))
+            if len(xy) < 2:
+                continue
+            x, y = np.array([p[0] for p in xy]), np.array([p[1] for p in xy])
+            slope, offset = np.polyfit(x, y, 1)
+            change = float(slope * imp.plausible)
+            dev = float(np.max(np.abs(y - (offset + slope * x))))
+            nil = abs(change) < 1e-9  # no effect: a linearity would be noise over zero
+            out.append(Sensitivity(imp.name, metric, float(slope), change,
+                                   math.nan if nil else dev / abs(change),
+                                   tuple(float(v) for v in x), tuple(float(v) for v in y)))
+    return out
+
+
+@dataclass(frozen=True)
+class MonteCarlo:
+    """The distribution of one error metric over the Monte Carlo cases."""
+
+    metric: str
+    n: int
+    mean: float
+    std: float
+    p05: float
+    p50: float
+    p95: float
+    values: tuple[float, ...]
+
+
+def monte_carlo(rows: Sequence[Mapping[str, Any]], method: str, estimator: str
+                ) -> list[MonteCarlo]:
+    """Each metric's distribution over the Monte Carlo sweep's table."""
+    mine = _rows_of(rows, method, estimator)
+    out = []
+    for metric in METRICS:
+        v = np.array([float(r[metric]) for r in mine if isinstance(r.get(metric), int | float)
+                      and math.isfinite(float(r[metric]))])
+        if v.size == 0:
+            continue
+        p05, p50, p95 = (float(q) for q in np.percentile(v, [5, 50, 95]))
+        out.append(MonteCarlo(metric, int(v.size), float(v.mean()),
+                              float(v.std(ddof=1)) if v.size > 1 else math.nan, p05, p50, p95,
+                              tuple(float(x) for x in v)))
+    return out
+
+
+@dataclass(frozen=True)
+class Budget:
+    """A budget's results (what ``budget.json`` holds)."""
+
+    scene: str
+    method: str
+    estimator: str
+    scale: str
+    imperfections: tuple[Imperfection, ...]
+    sensitivities: tuple[Sensitivity, ...]
+    monte_carlo: tuple[MonteCarlo, ...]
+    measured: Mapping[str, float]
+    failed_cases: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return json.loads(json.dumps(asdict(self), default=float))
+
+
+def _fmt(v: float, unit: str = "") -> str:
+    return "–" if not math.isfinite(v) else f"{v:+.4g}{unit}"
+
+
+def _markdown(b: Budget) -> str:
+    units = {i.name: i.unit for i in b.imperfections}
+    plaus = {i.name: i.plausible for i in b.imperfections}
+    est = "" if b.estimator == "-" else f", estimator {b.estimator}"
+    lines = [f"# Error budget: {b.scene}, {b.method}{est} ({b.scale} scale)", "",
+             "Each imperfection alone at -1, -1/2, +1/2, +1 times its plausible magnitude "
+             "(the baseline has none); the change of each error at the plausible magnitude, "
+             "its sensitivity per unit and its linearity (largest departure from the line "
+             "over that change). Sources: `benchmarks/budgets/magnitudes.toml`.", "",
+             "| imperfection | plausible | metric | change at plausible | per unit | "
+             "linearity |", "|---|---|---|---|---|---|"]
+    ranked = sorted(b.sensitivities, key=lambda s: (s.metric, -abs(s.at_plausible)))
+    for s in ranked:
+        lines.append(f"| {s.imperfection} | ±{plaus[s.imperfection]:g} {units[s.imperfection]}"
+                     f" | {s.metric} | {_fmt(s.at_plausible)} | {_fmt(s.per_unit)} per "
+                     f"{units[s.imperfection]} | "
+                     f"{'–' if not math.isfinite(s.linearity) else f'{s.linearity:.2f}'} |")
+    lines += ["", f"Monte Carlo: every imperfection at once, each uniform over its band "
+              f"({b.monte_carlo[0].n if b.monte_carlo else 0} cases):", "",
+              "| metric | mean | std | 5 % | median | 95 % | measured |",
+              "|---|---|---|---|---|---|---|"]
+    for m in b.monte_carlo:
+        meas = b.measured.get(m.metric)
+        lines.append(f"| {m.metric} | {_fmt(m.mean)} | {m.std:.4g} | {_fmt(m.p05)} | "
+                     f"{_fmt(m.p50)} | {_fmt(m.p95)} | {'' if meas is None else _fmt(meas)} |")
+    if b.failed_cases:
+        lines += ["", f"{b.failed_cases} case rows failed and are left out (see the sweeps' "
+                  "results.csv)."]
+    return "\n".join(lines) + "\n"
+
+
+def _write(b: Budget, out: Path) -> list[Path]:
+    from fslab.benchmarks.report.budget_figures import plot_monte_carlo, plot_tornado
+
+    paths = [out / "budget.md", out / "budget.json", out / "sensitivities.csv",
+             out / "monte_carlo.csv"]
+    paths[0].write_text(_markdown(b))
+    paths[1].write_text(json.dumps(b.to_dict(), indent=1) + "\n")
+    with paths[2].open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["imperfection", "metric", "per_unit", "at_plausible", "linearity"])
+        for s in b.sensitivities:
+            w.writerow([s.imperfection, s.metric, f"{s.per_unit:.6g}", f"{s.at_plausible:.6g}",
+                        f"{s.linearity:.4g}"])
+    with paths[3].open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["metric", "n", "mean", "std", "p05", "p50", "p95"])
+        for m in b.monte_carlo:
+            w.writerow([m.metric, m.n, *(f"{v:.6g}" for v in (m.mean, m.std, m.p05, m.p50,
+                                                              m.p95))])
+    title = f"{b.scene}, {b.method}" + ("" if b.estimator == "-" else f" ({b.estimator})")
+    units = {i.name: f"±{i.plausible:g} {i.unit}" for i in b.imperfections}
+    paths.append(plot_tornado(b.sensitivities, units, out / "tornado.png", title=title))
+    paths.append(plot_monte_carlo(b.monte_carlo, b.measured, out / "monte_carlo.png",
+                                  title=title))
+    return paths
+
+
+def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | None = None,
+               scale: str = "quick", n_mc: int = 24, seed: int = 0, workers: int = 2,
+               names: Sequence[str] | None = None, measured: Mapping[str, float] | None = None,
+               overrides: Sequence[str] = (), table: str | Path | None = None,
+               resolution_px: int | None = None, progress: bool = True
+               ) -> tuple[Budget, list[Path]]:
+    """Run a budget (both sweeps, resumable) and write its results into ``out``.
+
+    Parameters
+    ----------
+    scene : str
+        A scene file or the name of a shipped one.
+    method : {"fsss", "stereo"}
+    out : str or Path
+        Output folder: the sweeps in ``oat/`` and ``mc/``, the budget's files at the top.
+    estimator : str, optional
+        Stereo: ``dz`` (default), ``slope`` or ``exact``.
+    scale : {"quick", "thesis"}
+    n_mc : int
+        Monte Carlo cases.
+    seed : int
+        Monte Carlo seed.
+    workers : int
+        Local Dask workers.
+    names : sequence of str, optional
+        The imperfections to include (default every one that acts on the method).
+    measured : mapping of str to float, optional
+        Measured errors to mark on the Monte Carlo figure, by metric.
+    overrides : sequence of str
+        Extra scene overrides (``SECTION.FIELD=VALUE``), after the scale's.
+    table : str or Path, optional
+        Another magnitudes table.
+    resolution_px : int, optional
+        Sensor size instead of the scale's (the field of view kept).
+
+    Returns
+    -------
+    (Budget, list of Path)
+    """
+    from fslab.scenes import resolve_scene
+
+    est = estimator or DEFAULT_ESTIMATOR.get(method, "-")
+    if method == "fsss" and est not in ("-", "fsss"):
+        raise ValueError(f"--estimator {est!r}: FS-SS has one estimator")
+    if method == "stereo" and est not in ("dz", "slope", "exact"):
+        raise ValueError(f"--estimator {est!r}: allowed dz, slope, exact")
+    est = "-" if method == "fsss" else est
+    imps = load_imperfections(table)
+    if names:
+        unknown = [n for n in names if n not in {i.name for i in imps}]
+        if unknown:
+            raise ValueError(f"--imperfections: {unknown[0]!r} is not in the table; allowed: "
+                             + ", ".join(i.name for i in imps))
+        imps = tuple(i for i in imps if i.name in names)
+    scene_path = str(resolve_scene(scene))
+    oat, mc = budget_specs(scene_path, method, imps, scale=scale, n_mc=n_mc, seed=seed,
+                           overrides=overrides, resolution_px=resolution_px)
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    run_sweep(oat, folder / "oat", workers=workers, progress=progress)
+    run_sweep(mc, folder / "mc", workers=workers, progress=progress)
+    oat_rows, mc_rows = read_table(folder / "oat"), read_table(folder / "mc")
+    mine = [r for r in oat_rows if r.get("method") == method
+            and str(r.get("estimator")) == est]
+    if not any(r.get("status") == "ok" for r in mine):
+        first = next((str(r.get("error")) for r in mine if r.get("error")), "no rows")
+        raise ValueError(f"every case of the budget failed ({folder / 'oat' / 'results.csv'}): "
+                         f"{first}")
+    used = tuple(i for i in imps if method in i.methods)
+    failed = sum(1 for r in (*oat_rows, *mc_rows) if r.get("method") == method
+                 and str(r.get("estimator")) == est and r.get("status") != "ok")
+    budget = Budget(scene=Path(scene).stem, method=method, estimator=est, scale=scale,
+                    imperfections=used,
+                    sensitivities=tuple(sensitivities(oat_rows, used, method, est)),
+                    monte_carlo=tuple(monte_carlo(mc_rows, method, est)),
+                    measured=dict(measured or {}), failed_cases=failed)
+    return budget, _write(budget, folder)

@@ -1,0 +1,101 @@
+"""``fslab budget``: an error budget of a scene and method (see :mod:`fslab.benchmarks.budget`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+__all__ = ["add_parser", "run"]
+
+_DESCRIPTION = """\
+An error budget: which imperfection of a real setup (a camera bumped after its
+calibration, a shift plate thicker than stated, a target printed too large or not
+level, a wrong refractive index or depth in the reconstruction, ...) moves the
+reconstruction of SCENE by METHOD, and by how much. The plausible magnitudes and
+their sources are the table benchmarks/budgets/magnitudes.toml. Two sweeps run on
+the sweep engine (a local Dask cluster, resumable): each imperfection alone at
+-1, -1/2, +1/2, +1 times its plausible magnitude (sensitivities and their
+linearity), then a Monte Carlo over all of them at once (each uniform over its
+band). Writes OUT/budget.md, budget.json, sensitivities.csv, monte_carlo.csv,
+tornado.png and monte_carlo.png; the sweeps in OUT/oat and OUT/mc."""
+
+_EPILOG = """\
+examples:
+  fslab budget plexiglas_wave_orx --method fsss -o runs/budget/orx_fsss
+  fslab budget flat_plexiglas_20mm --method stereo --estimator dz --mc 40 \\
+      --measured mean_height_error_rel_pct=0.353 -o runs/budget/flat_stereo
+  fslab budget plexiglas_wave_orx --method fsss --scale thesis -o runs/budget/orx_2048"""
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the ``budget`` subcommand."""
+    p: argparse.ArgumentParser = sub.add_parser(
+        "budget", help="error budget: sensitivities to a setup's imperfections, Monte Carlo",
+        description=_DESCRIPTION, epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scene", help="scene file, or the name of a shipped scene")
+    p.add_argument("--method", choices=["fsss", "stereo"], required=True)
+    p.add_argument("--estimator", choices=["dz", "slope", "exact"],
+                   help="stereo: the height estimator followed (default dz, the thesis's)")
+    p.add_argument("--scale", choices=["quick", "thesis"], default="quick",
+                   help="quick: 512 px cameras, minutes; thesis: the scene's 2048 px")
+    p.add_argument("--resolution", type=int, metavar="N",
+                   help="sensor N x N px instead of the scale's, keeping the field of view")
+    p.add_argument("--mc", type=int, default=24, metavar="N",
+                   help="Monte Carlo cases (default 24)")
+    p.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (default 0)")
+    p.add_argument("--imperfections", nargs="+", metavar="NAME",
+                   help="only these imperfections of the table (default: all that act on "
+                        "the method)")
+    p.add_argument("--measured", action="append", default=[], metavar="METRIC=VALUE",
+                   help="a measured error to mark on the Monte Carlo figure, e.g. "
+                        "amplitude_error_rel_pct=3 (repeatable)")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="FIELD=VALUE", help="an extra scene override (repeatable)")
+    p.add_argument("--table", type=Path, help="another magnitudes table (TOML)")
+    p.add_argument("--workers", type=int, default=2, metavar="N",
+                   help="local Dask workers (default 2)")
+    p.add_argument("-o", "--out", type=Path, required=True, help="output folder")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    return p
+
+
+def _measured(items: list[str]) -> dict[str, float]:
+    from fslab.benchmarks.budget import METRICS
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in METRICS:
+            raise ValueError(f"--measured {item!r}: expected METRIC=VALUE with METRIC one of "
+                             + ", ".join(METRICS))
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise ValueError(f"--measured {item!r}: {value!r} is not a number") from None
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``fslab budget``; returns the exit status."""
+    from fslab.benchmarks.budget import run_budget
+
+    if args.mc < 2:
+        raise ValueError(f"--mc {args.mc}: need at least 2 Monte Carlo cases")
+    budget, paths = run_budget(
+        args.scene, args.method, args.out, estimator=args.estimator, scale=args.scale,
+        n_mc=args.mc, seed=args.seed, workers=args.workers, names=args.imperfections,
+        measured=_measured(args.measured), overrides=args.overrides, table=args.table,
+        resolution_px=args.resolution, progress=not args.quiet)
+    top = sorted(budget.sensitivities, key=lambda s: -abs(s.at_plausible))
+    for metric in ("amplitude_error_rel_pct", "mean_height_error_rel_pct"):
+        ranked = [s for s in top if s.metric == metric]
+        if ranked:
+            lead = ", ".join(f"{s.imperfection} {s.at_plausible:+.3g}" for s in ranked[:3])
+            print(f"{metric} at the plausible magnitudes: {lead}")
+    for m in budget.monte_carlo:
+        print(f"Monte Carlo {m.metric}: median {m.p50:+.4g}, 5-95 % [{m.p05:+.4g}, "
+              f"{m.p95:+.4g}] ({m.n} cases)")
+    for p in paths:
+        print(f"wrote {p}")
+    return 0

@@ -1,0 +1,61 @@
+"""The error budget end to end on a tiny FS-SS case, and its table of magnitudes.
+
+FS-SS of the OrX wave at 256 px (a 106 mm view, the defaults scaled), calibrated from
+its target images, with two imperfections whose effect a hand calculation gives: a
+target printed larger by s shrinks every length by k = 1 / (1 + s), so the wavelength by
+k and the integrated heights by k**2 (about -2 % amplitude per % of print scale); an
+index assumed too high by dn shrinks h* ~ (1 - 1/n) h_p, so the amplitude by
+d ln(1 - 1/n) / dn = 1 / (n (n - 1)) = -137 % per unit at n = 1.49.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from fslab.benchmarks.budget import budget_specs, load_imperfections
+from fslab.benchmarks.sweep import expand_cases
+from fslab.cli import main
+
+
+def test_the_magnitudes_table_has_a_source_for_every_entry() -> None:
+    imps = load_imperfections()
+    assert len(imps) >= 8 and all(i.source and i.plausible > 0 for i in imps)
+    oat, mc = budget_specs("plexiglas_wave_orx", "fsss", imps)
+    fsss = [i for i in imps if "fsss" in i.methods]
+    assert oat.n_planned == 1 + 4 * len(fsss) and mc.n_planned == 24
+    cases = expand_cases(oat)  # every imperfection's assignment is a valid case
+    assert all(c.fsss["calibration"] == "pinhole" for c in cases)
+
+
+def test_a_tiny_budget(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "budget"
+    assert main(["budget", "plexiglas_wave_orx", "--method", "fsss", "--resolution", "256",
+                 "--imperfections", "target_scale", "fsss_index", "--mc", "3", "-q",
+                 "--measured", "amplitude_error_rel_pct=3", "-o", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "Monte Carlo amplitude_error_rel_pct" in printed
+    data = json.loads((out / "budget.json").read_text())
+    sens = {(s["imperfection"], s["metric"]): s for s in data["sensitivities"]}
+    scale = sens[("target_scale", "amplitude_error_rel_pct")]
+    # k**2 - 1 = -1.99 % and k - 1 = -0.99 % per % of scale; measured -1.996 and -0.994,
+    # the points within 7 % and 11 % of the change of the line (the calibration's noise at
+    # 256 px): the tolerances
+    assert scale["per_unit"] == pytest.approx(-1.99, abs=0.2)
+    assert sens[("target_scale", "wavelength_error_rel_pct")]["per_unit"] == pytest.approx(
+        -0.99, abs=0.12)
+    index = sens[("fsss_index", "amplitude_error_rel_pct")]
+    assert index["per_unit"] == pytest.approx(-100 / (1.49 * 0.49), rel=0.05)  # -137 %
+    assert index["linearity"] < 0.05  # measured 0.00
+    assert {m["metric"]: m["n"] for m in data["monte_carlo"]}["amplitude_error_rel_pct"] == 3
+    for name in ("budget.md", "sensitivities.csv", "monte_carlo.csv", "tornado.png",
+                 "monte_carlo.png"):
+        assert (out / name).stat().st_size > 100
+    assert main(["budget", "plexiglas_wave_orx", "--method", "fsss", "--imperfections",
+                 "nope", "-o", str(tmp_path / "x")]) == 2
+    assert "'nope' is not in the table" in capsys.readouterr().err
+    assert main(["budget", "plexiglas_wave_orx", "--method", "fsss", "--measured", "rms=1",
+                 "-o", str(tmp_path / "x")]) == 2
+    assert "expected METRIC=VALUE" in capsys.readouterr().err
