@@ -483,6 +483,10 @@ class Imperfections:
     camera_shift_mm : mapping of str to (float, float, float)
         Per camera, a translation of its centre (mm, world axes) after the
         target images, as above. ``|shift| <= 1000``.
+    camera_motion_deg : mapping of str to (float, float, float)
+        Per camera, a rotation between its reference images and its measurement
+        images (vibration, a camera touched in between): the measurement images
+        only, on top of the above. ``|angle| <= 10``.
     target_plane_error_mm : float
         Every target plane after the first is this much higher than its
         nominal height (a shift plate thicker than stated), ``|error| <= 10``.
@@ -498,6 +502,8 @@ class Imperfections:
         default_factory=dict)
     camera_shift_mm: Mapping[str, tuple[float, float, float]] = dataclasses.field(
         default_factory=dict)
+    camera_motion_deg: Mapping[str, tuple[float, float, float]] = dataclasses.field(
+        default_factory=dict)
     target_plane_error_mm: float = 0.0
     target_tilt_deg: float = 0.0
     target_scale_pct: float = 0.0
@@ -508,6 +514,8 @@ class Imperfections:
             f"{c}.camera_rotation_deg", self.camera_rotation_deg, 10.0, "deg"))
         v.store(self, "camera_shift_mm", _per_camera(
             f"{c}.camera_shift_mm", self.camera_shift_mm, 1000.0, "mm"))
+        v.store(self, "camera_motion_deg", _per_camera(
+            f"{c}.camera_motion_deg", self.camera_motion_deg, 10.0, "deg"))
         for name, unit in (("target_plane_error_mm", "mm"), ("target_tilt_deg", "deg"),
                            ("target_scale_pct", "%")):
             v.store(self, name, v.real(f"{c}.{name}", getattr(self, name), unit=unit,
@@ -518,26 +526,31 @@ class Imperfections:
         """Whether any imperfection is on."""
         return bool(any(any(x) for x in self.camera_rotation_deg.values())
                     or any(any(x) for x in self.camera_shift_mm.values())
+                    or any(any(x) for x in self.camera_motion_deg.values())
                     or self.target_plane_error_mm or self.target_tilt_deg
                     or self.target_scale_pct)
 
     def check_cameras(self, names: Sequence[str]) -> None:
         """Refuse a camera the scene does not have (one line)."""
-        for field_name in ("camera_rotation_deg", "camera_shift_mm"):
+        for field_name in ("camera_rotation_deg", "camera_shift_mm", "camera_motion_deg"):
             unknown = [c for c in getattr(self, field_name) if c not in names]
             if unknown:
                 raise ValueError(f"imperfections.{field_name}.{unknown[0]}: no such camera; "
                                  f"allowed: {', '.join(names)}")
 
-    def moved(self, camera: PinholeCamera) -> PinholeCamera:
+    def moved(self, camera: PinholeCamera, *, measurement: bool = False) -> PinholeCamera:
         """``camera`` as it took the images after the target's (rotated about its centre,
-        then shifted)."""
-        angles = self.camera_rotation_deg.get(camera.name, (0.0, 0.0, 0.0))
-        shift = self.camera_shift_mm.get(camera.name, (0.0, 0.0, 0.0))
-        if not any(angles) and not any(shift):
+        then shifted); with ``measurement``, as it took the measurement images (then
+        turned by ``camera_motion_deg`` too)."""
+        zero = (0.0, 0.0, 0.0)
+        angles = self.camera_rotation_deg.get(camera.name, zero)
+        shift = self.camera_shift_mm.get(camera.name, zero)
+        motion = self.camera_motion_deg.get(camera.name, zero) if measurement else zero
+        if not any(angles) and not any(shift) and not any(motion):
             return camera
-        # the camera's axes (the rows of R, in world coordinates) turn with the body
-        rotation = camera.rotation @ _rotation_deg(angles).T
+        # the camera's axes (the rows of R, in world coordinates) turn with the body:
+        # first by the rotation after calibration, then by the motion before the measurement
+        rotation = camera.rotation @ _rotation_deg(angles).T @ _rotation_deg(motion).T
         return dataclasses.replace(camera, rotation=rotation,
                                    centre_mm=camera.centre_mm + np.asarray(shift))
 

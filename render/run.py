@@ -361,12 +361,14 @@ class _Truths:
         self.timings = timings
         self._flat: dict[str, dict[str, Any]] = {}
 
-    def camera(self, name: str, camera: PinholeCamera, surface: Surface) -> CameraTruth:
+    def camera(self, name: str, camera: PinholeCamera, surface: Surface,
+               reference: PinholeCamera) -> CameraTruth:
+        """The truth of ``camera``'s measurement; ``reference`` took the reference images."""
         t0 = time.perf_counter()
         if name not in self._flat:
-            self._flat[name] = trace_camera(camera, self.scene.flat_interface(),
+            self._flat[name] = trace_camera(reference, self.scene.flat_interface(),
                                             self.scene.stack)
-        truth = trace_camera(camera, surface, self.scene.stack)
+        truth = trace_camera(camera, surface, self.scene.stack, reference=reference)
         flat_ref = self._flat[name]
         key = f"truth_{name}_s"
         self.timings[key] = self.timings.get(key, 0.0) + time.perf_counter() - t0
@@ -427,6 +429,7 @@ def render_run(
 
     cams = scene.cameras.cameras(cameras)  # as the target images were taken
     posed = {n: scene.imperfections.moved(c) for n, c in cams.items()}  # then, maybe moved
+    measuring = {n: scene.imperfections.moved(c, measurement=True) for n, c in cams.items()}
     jobs = _jobs(scene, images)
     # the truth follows the interface being measured, rendered or not
     measured = [j for j in jobs if j.measures] or _jobs(scene, [MEASUREMENT])
@@ -450,7 +453,8 @@ def render_run(
                   leave=False) as bar:
             for job, is_image in steps:
                 for ci, name in enumerate(cams):
-                    cam = cams[name] if job.backdrop == "target" else posed[name]
+                    cam = (cams[name] if job.backdrop == "target"
+                           else measuring[name] if job.measures else posed[name])
                     if is_image:
                         bar.set_postfix_str(f"{name}/{job.name}")
                         stream = ci * streams + jobs.index(job)
@@ -471,7 +475,7 @@ def render_run(
                             timings["export_scene_s"] = (timings.get("export_scene_s", 0.0)
                                                          + time.perf_counter() - t0)
                     if job.measures and job.interface is not None:
-                        truth = truths.camera(name, cam, job.interface)
+                        truth = truths.camera(name, cam, job.interface, posed[name])
                         writer.camera_truth(name, truth, frame=job.frame)
                         if check_mesh:
                             checks[name] = _worse(checks.get(name),

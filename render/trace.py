@@ -206,9 +206,14 @@ def trace_camera(
     surface: Surface,
     stack: StackConfig,
     *,
+    reference: PinholeCamera | None = None,
     rows_per_chunk: int = 256,
 ) -> dict[str, NDArray[Any]]:
     """Exact per-pixel truth for one camera (central ray of every pixel).
+
+    ``reference`` is the camera the reference image was taken with, when it moved
+    before the measurement (default ``camera``): ``landing_flat_mm`` and ``disp_px``
+    are then its pixels'.
 
     Returns
     -------
@@ -238,10 +243,12 @@ def trace_camera(
         surf[r0:r1] = res.surface_mm.reshape(r1 - r0, w, 3)
         tir[r0:r1] = res.tir.reshape(r1 - r0, w)
         outside[r0:r1] = res.outside.reshape(r1 - r0, w)
-    flat = camera.intersect_plane(u_all, v_all, 0.0)
-    q = camera.project(np.concatenate([landing, np.zeros((h, w, 1))], axis=2))
+    ref = camera if reference is None else reference
+    own_flat = camera.intersect_plane(u_all, v_all, 0.0)
+    flat = own_flat if ref is camera else ref.intersect_plane(u_all, v_all, 0.0)
+    q = ref.project(np.concatenate([landing, np.zeros((h, w, 1))], axis=2))
     disp = np.stack([u_all, v_all], axis=-1) - q
-    caustic = _jacobian_sign_flip(landing, flat)
+    caustic = _jacobian_sign_flip(landing, own_flat)  # rays that cross, this camera's own
     valid = ~(tir | outside | caustic) & np.all(np.isfinite(landing), axis=2)
     return {
         "landing_mm": landing,

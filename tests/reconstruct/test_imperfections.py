@@ -1,6 +1,8 @@
 """Imperfections of a real setup, rendered where they act: each changes what a hand
 calculation says it should, and nothing else.
 
+- A camera that turns by d between the reference and the measurement: the pattern looks
+  displaced by L tan d, which FS-SS reads as a uniform slope -L tan d / h*.
 - A camera moved after its calibration: FS-SS maps the moved camera's pixels with the
   calibrated one. Raised by dL, it sees the pattern smaller by k = L / (L + dL): the
   displacements and their positions shrink by k, the integrated heights by k**2.
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -131,22 +134,24 @@ def test_a_tilted_target_leaves_a_level_flat_level(flats: dict[str, Path]) -> No
 
 
 @pytest.fixture(scope="module")
-def waves(tmp_path_factory: pytest.TempPathFactory) -> dict[str, HeightMaps]:
+def waves(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """FS-SS of the OrX wave (A 0.3, wavelength 10 mm, 256 px at 0.1 mm/px), camera moved."""
     root = tmp_path_factory.mktemp("moved")
     iface = {"kind": "cosine", "mean_height_mm": 10.0, "amplitude_mm": 0.3,
              "wavelength_mm": 10.0}
     out = {}
     for name, imp in (("nominal", {}), ("raised", {"camera_shift_mm": {"vertical": [0, 0, 16]}}),
-                      ("turned", {"camera_rotation_deg": {"vertical": [0, 0.05, 0]}})):
+                      ("turned", {"camera_rotation_deg": {"vertical": [0, 0.05, 0]}}),
+                      ("shaken", {"camera_motion_deg": {"vertical": [0, 0.001, 0]}})):
         data = small_scene_dict(iface, resolution=256, index=1.49)
         data["cameras"]["pixel_pitch_um"] = 0.1 / 7.0 * 1000.0
         data["imperfections"] = imp
         render_run(scene_from_dict(data), root / name, cameras=["vertical"],
                    images=["flat_reference", "measurement"], progress=False, check_mesh=False)
-        reconstruct_fsss(root / name, FSSSRunSettings(window_px=(24, 16)), progress=False,
-                         figures=False)
+        result = reconstruct_fsss(root / name, FSSSRunSettings(window_px=(24, 16)),
+                                  progress=False, figures=False)
         out[name] = HeightMaps.read(root / name / "recon" / "fsss")
+        out[f"{name}_result"] = result  # type: ignore[assignment]
     return out
 
 
@@ -161,7 +166,7 @@ def _fit(h: HeightMaps, which: str) -> tuple[float, float, float]:
     return fit.amplitude_mm, fit.wavelength_mm, crest
 
 
-def test_a_raised_camera_shrinks_the_wave(waves: dict[str, HeightMaps]) -> None:
+def test_a_raised_camera_shrinks_the_wave(waves: dict[str, Any]) -> None:
     k = 1600.0 / 1616.0
     a0, w0, _ = _fit(waves["nominal"], "rec")
     a1, w1, _ = _fit(waves["raised"], "rec")
@@ -170,7 +175,7 @@ def test_a_raised_camera_shrinks_the_wave(waves: dict[str, HeightMaps]) -> None:
     assert 100 * (w1 / w0 - 1) == pytest.approx(100 * (k - 1), abs=0.05)
 
 
-def test_a_turned_camera_moves_the_wave(waves: dict[str, HeightMaps]) -> None:
+def test_a_turned_camera_moves_the_wave(waves: dict[str, Any]) -> None:
     shift = {}
     for name in ("nominal", "turned"):
         _, wl, rec = _fit(waves[name], "rec")
@@ -233,3 +238,27 @@ def test_a_wrong_index_in_stereo(flats: dict[str, Path], tmp_path: Path) -> None
         change = (wrong.estimators[est].value("mean_height_error_rel_pct") or 0.0) \
             - _mean_error_pct(flats["nominal"], est)
         assert change == pytest.approx(want, abs=0.05), (est, change, want)  # -1.22 %
+
+
+def test_a_camera_that_moves_before_the_measurement_tilts_the_surface(
+        waves: dict[str, Any]) -> None:
+    """Turned by d between the flat reference and the measurement, the camera sees the whole
+    pattern displaced by L tan d on the pattern plane; FS-SS reads it as a uniform slope
+    -L tan d / h*: a tilt of the whole surface, 0.0085 for 0.001 deg here."""
+    tilt = {}
+    for name in ("nominal", "shaken"):
+        h = waves[name]
+        e = h.elevation_mm["fsss"] - h.true_mm
+        xx, yy = np.meshgrid(h.x_mm, h.y_mm)
+        ok = np.isfinite(e)
+        c = np.linalg.lstsq(np.stack([np.ones(ok.sum()), xx[ok], yy[ok]], axis=1), e[ok],
+                            rcond=None)[0]
+        tilt[name] = (float(c[1]), float(c[2]))
+    h_star = waves["shaken_result"].diagnostics["h_star_mm"]
+    want = -1600.0 * math.tan(math.radians(0.001)) / h_star
+    # measured -0.008483 against -0.008474
+    assert tilt["shaken"][0] - tilt["nominal"][0] == pytest.approx(want, rel=0.01)
+    assert abs(tilt["shaken"][1] - tilt["nominal"][1]) < 1e-4
+    # the truth follows the reference camera: the PIV's error against it is unchanged
+    piv = {n: waves[f"{n}_result"].piv_interior["vertical"].rms_px for n in ("nominal", "shaken")}
+    assert piv["shaken"] == pytest.approx(piv["nominal"], abs=0.005)
