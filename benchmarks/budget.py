@@ -170,7 +170,10 @@ class Sensitivity:
         ``per_unit * plausible``: the change at the plausible magnitude.
     linearity : float
         Largest departure of the points from the line, over ``|at_plausible|``
-        (0: linear; NaN when the change is nil).
+        (0: linear; NaN when the change is nil; large for an error that grows
+        both ways, as an RMS does: then read ``at_minus`` and ``at_plus``).
+    at_minus, at_plus : float
+        The measured change from the baseline at -plausible and +plausible.
     values, errors : tuple of float
         The magnitudes (the baseline's 0 included) and the metric at each.
     """
@@ -182,6 +185,8 @@ class Sensitivity:
     linearity: float
     values: tuple[float, ...]
     errors: tuple[float, ...]
+    at_minus: float = math.nan
+    at_plus: float = math.nan
 
 
 def _rows_of(rows: Sequence[Mapping[str, Any]], method: str, estimator: str
@@ -211,9 +216,11 @@ def sensitivities(rows: Sequence[Mapping[str, Any]], imperfections: Sequence[Imp
             change = float(slope * imp.plausible)
             dev = float(np.max(np.abs(y - (offset + slope * x))))
             nil = abs(change) < 1e-9  # no effect: a linearity would be noise over zero
+            base = float(y[np.argmin(np.abs(x))])
             out.append(Sensitivity(imp.name, metric, float(slope), change,
                                    math.nan if nil else dev / abs(change),
-                                   tuple(float(v) for v in x), tuple(float(v) for v in y)))
+                                   tuple(float(v) for v in x), tuple(float(v) for v in y),
+                                   at_minus=float(y[0]) - base, at_plus=float(y[-1]) - base))
     return out
 
 
@@ -276,15 +283,19 @@ def _markdown(b: Budget) -> str:
     est = "" if b.estimator == "-" else f", estimator {b.estimator}"
     lines = [f"# Error budget: {b.scene}, {b.method}{est} ({b.scale} scale)", "",
              "Each imperfection alone at -1, -1/2, +1/2, +1 times its plausible magnitude "
-             "(the baseline has none); the change of each error at the plausible magnitude, "
-             "its sensitivity per unit and its linearity (largest departure from the line "
-             "over that change). Sources: `benchmarks/budgets/magnitudes.toml`.", "",
-             "| imperfection | plausible | metric | change at plausible | per unit | "
-             "linearity |", "|---|---|---|---|---|---|"]
-    ranked = sorted(b.sensitivities, key=lambda s: (s.metric, -abs(s.at_plausible)))
+             "(the baseline has none); the change of each error from the baseline at the "
+             "band's two ends, the sensitivity per unit of the straight line through the "
+             "points and its linearity (largest departure from the line over the change "
+             "it gives at the plausible magnitude; large: the error grows both ways, as an "
+             "RMS does). Sources: `benchmarks/budgets/magnitudes.toml`.", "",
+             "| imperfection | plausible | metric | change at -plausible / +plausible | "
+             "per unit | linearity |", "|---|---|---|---|---|---|"]
+    ranked = sorted(b.sensitivities, key=lambda s: (s.metric, -max(abs(s.at_minus),
+                                                                  abs(s.at_plus))))
     for s in ranked:
         lines.append(f"| {s.imperfection} | ±{plaus[s.imperfection]:g} {units[s.imperfection]}"
-                     f" | {s.metric} | {_fmt(s.at_plausible)} | {_fmt(s.per_unit)} per "
+                     f" | {s.metric} | {_fmt(s.at_minus)} / {_fmt(s.at_plus)} | "
+                     f"{_fmt(s.per_unit)} per "
                      f"{units[s.imperfection]} | "
                      f"{'–' if not math.isfinite(s.linearity) else f'{s.linearity:.2f}'} |")
     lines += ["", f"Monte Carlo: every imperfection at once, each uniform over its band "
@@ -310,10 +321,11 @@ def _write(b: Budget, out: Path) -> list[Path]:
     paths[1].write_text(json.dumps(b.to_dict(), indent=1) + "\n")
     with paths[2].open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["imperfection", "metric", "per_unit", "at_plausible", "linearity"])
+        w.writerow(["imperfection", "metric", "per_unit", "at_plausible", "linearity",
+                    "at_minus", "at_plus"])
         for s in b.sensitivities:
             w.writerow([s.imperfection, s.metric, f"{s.per_unit:.6g}", f"{s.at_plausible:.6g}",
-                        f"{s.linearity:.4g}"])
+                        f"{s.linearity:.4g}", f"{s.at_minus:.6g}", f"{s.at_plus:.6g}"])
     with paths[3].open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["metric", "n", "mean", "std", "p05", "p50", "p95"])

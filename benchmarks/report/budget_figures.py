@@ -24,9 +24,7 @@ _LABELS = {"mean_height_error_rel_pct": "mean height error [%]",
 
 def _ends(s: Sensitivity) -> tuple[float, float]:
     """The metric's change from the baseline at the band's two ends (-plausible, +plausible)."""
-    values, errors = np.asarray(s.values), np.asarray(s.errors)
-    base = errors[np.argmin(np.abs(values))]
-    return float(errors[np.argmin(values)] - base), float(errors[np.argmax(values)] - base)
+    return s.at_minus, s.at_plus
 
 
 def plot_tornado(sens: Sequence[Sensitivity], bands: Mapping[str, str], path: Path, *,
