@@ -189,10 +189,11 @@ class Sensitivity:
     at_plus: float = math.nan
 
 
-def _rows_of(rows: Sequence[Mapping[str, Any]], method: str, estimator: str
-             ) -> list[Mapping[str, Any]]:
+def _rows_of(rows: Sequence[Mapping[str, Any]], method: str, estimator: str, *,
+             ok: bool = True) -> list[Mapping[str, Any]]:
+    """The rows of ``method``'s ``estimator`` (with ``ok``, only those that did not fail)."""
     return [r for r in rows if r.get("method") == method and str(r.get("estimator")) ==
-            estimator and r.get("status") == "ok"]
+            estimator and (not ok or r.get("status") == "ok")]
 
 
 def sensitivities(rows: Sequence[Mapping[str, Any]], imperfections: Sequence[Imperfection],
@@ -402,15 +403,14 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
     run_sweep(oat, folder / "oat", workers=workers, progress=progress)
     run_sweep(mc, folder / "mc", workers=workers, progress=progress)
     oat_rows, mc_rows = read_table(folder / "oat"), read_table(folder / "mc")
-    mine = [r for r in oat_rows if r.get("method") == method
-            and str(r.get("estimator")) == est]
+    mine = _rows_of(oat_rows, method, est, ok=False)
     if not any(r.get("status") == "ok" for r in mine):
         first = next((str(r.get("error")) for r in mine if r.get("error")), "no rows")
         raise ValueError(f"every case of the budget failed ({folder / 'oat' / 'results.csv'}): "
                          f"{first}")
     used = tuple(i for i in imps if method in i.methods)
-    failed = sum(1 for r in (*oat_rows, *mc_rows) if r.get("method") == method
-                 and str(r.get("estimator")) == est and r.get("status") != "ok")
+    failed = sum(r.get("status") != "ok"
+                 for r in _rows_of([*oat_rows, *mc_rows], method, est, ok=False))
     budget = Budget(scene=Path(scene).stem, method=method, estimator=est, scale=scale,
                     imperfections=used,
                     sensitivities=tuple(sensitivities(oat_rows, used, method, est)),

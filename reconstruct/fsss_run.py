@@ -268,9 +268,15 @@ class FSSSCamera:
     camera: PinholeCamera
     kind: Literal["exact", "pinhole", "nominal"]
     mapping: PinholeMapping | None = None
-    quality: CalibrationQuality | None = None
     warnings: tuple[str, ...] = ()
     calibration: CalibrationResult | None = None
+
+    @property
+    def quality(self) -> CalibrationQuality | None:
+        """The calibration's residuals (None: not calibrated from target images)."""
+        c = self.calibration
+        return None if c is None else CalibrationQuality("pinhole", c.residual_rms_px,
+                                                         c.residual_max_px)
 
 
 def fsss_camera(run: Run, settings: FSSSRunSettings) -> FSSSCamera:
@@ -301,9 +307,7 @@ def fsss_camera(run: Run, settings: FSSSRunSettings) -> FSSSCamera:
     res = calibrate_run(run, model="pinhole", cameras=[name])[name]
     if not isinstance(res.mapping, PinholeMapping):  # calibrated as a pinhole above
         raise TypeError(f"camera {name!r}: expected a pinhole calibration")
-    return FSSSCamera(res.mapping.camera, "pinhole", res.mapping,
-                      CalibrationQuality("pinhole", res.residual_rms_px, res.residual_max_px),
-                      calibration=res)
+    return FSSSCamera(res.mapping.camera, "pinhole", res.mapping, calibration=res)
 
 
 def reconstruct_fsss(

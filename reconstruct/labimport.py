@@ -97,8 +97,8 @@ def _resolve(images_dir: Path, pattern: str, where: str) -> Path:
     return hits[0]
 
 
-def _frames(setup: LabSetup, folder: Path) -> dict[str, list[Path]] | None:
-    """Each camera's measurement frames, when the setup films a time series (else None).
+def _measurements(setup: LabSetup, folder: Path) -> dict[str, list[Path]]:
+    """Each camera's measurement files: one, or the frames of a time series.
 
     A measurement glob matching several files is a time series; it needs
     ``[series] frame_rate_hz``, and every camera must have as many frames.
@@ -113,7 +113,7 @@ def _frames(setup: LabSetup, folder: Path) -> dict[str, list[Path]] | None:
                              f"matches {len(found[c])} files ({found[c][0].name}, "
                              f"{found[c][1].name}, ...): a time series needs [series] "
                              "frame_rate_hz (or name one file)")
-        return None
+        return found
     counts = {c: len(files) for c, files in found.items()}
     if len(set(counts.values())) > 1:
         raise ValueError("cameras: the measurement frames differ in number between cameras ("
@@ -260,16 +260,18 @@ def import_run(
     folder = Path(images_dir)
     if not folder.is_dir():
         raise ValueError(f"--images {str(folder)!r}: not a folder")
-    frames = _frames(setup, folder)
+    measured = _measurements(setup, folder)
+    series_files = setup.frame_rate_hz is not None
     jobs: list[tuple[str, str, Path]] = []  # camera, image name, file
     for entry in setup.cameras.values():
         for k, pattern in enumerate(entry.calibration):
             jobs.append((entry.name, calib_image(k),
                          _resolve(folder, pattern, f"cameras.{entry.name}.calibration[{k}]")))
         for role, pattern in entry.images.items():
-            if role == MEASUREMENT and frames is not None:
-                jobs += [(entry.name, frame_image(k), p)
-                         for k, p in enumerate(frames[entry.name])]
+            if role == MEASUREMENT:
+                files = measured[entry.name]
+                jobs += ([(entry.name, frame_image(k), p) for k, p in enumerate(files)]
+                         if series_files else [(entry.name, role, files[0])])
             else:
                 jobs.append((entry.name, role,
                              _resolve(folder, pattern, f"cameras.{entry.name}.{role}")))
@@ -347,8 +349,8 @@ def import_run(
                           for e in setup.cameras.values() if e.target_origin_px is not None},
         piv=setup.piv, masks=tuple(masks), camera_source=source, calibration_rms_px=rms)
     series = None
-    if frames is not None and setup.frame_rate_hz is not None:
-        series = SeriesSettings(frames=len(next(iter(frames.values()))),
+    if setup.frame_rate_hz is not None and measured:
+        series = SeriesSettings(frames=len(next(iter(measured.values()))),
                                 frame_rate_hz=setup.frame_rate_hz, start_s=setup.start_s)
     manifest = Manifest(scene=scene, cameras=cameras, images=tuple(names), has_truth=False,
                         mode="lab", lab=lab, series=series)

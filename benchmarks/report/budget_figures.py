@@ -22,11 +22,6 @@ _LABELS = {"mean_height_error_rel_pct": "mean height error [%]",
            "rms_error_mm": "RMS error [mm]"}
 
 
-def _ends(s: Sensitivity) -> tuple[float, float]:
-    """The metric's change from the baseline at the band's two ends (-plausible, +plausible)."""
-    return s.at_minus, s.at_plus
-
-
 def plot_tornado(sens: Sequence[Sensitivity], bands: Mapping[str, str], path: Path, *,
                  title: str = "") -> Path:
     """Per metric, each imperfection's change of the error at -plausible and +plausible,
@@ -57,10 +52,10 @@ def plot_tornado(sens: Sequence[Sensitivity], bands: Mapping[str, str], path: Pa
         ax.set_axis_off()
     for ax, metric in zip(axes, metrics, strict=False):
         rows = sorted((s for s in sens if s.metric == metric),
-                      key=lambda s: max(abs(v) for v in _ends(s)))
+                      key=lambda s: max(abs(s.at_minus), abs(s.at_plus)))
         y = np.arange(len(rows))
-        lo = [_ends(s)[0] for s in rows]
-        hi = [_ends(s)[1] for s in rows]
+        lo = [s.at_minus for s in rows]
+        hi = [s.at_plus for s in rows]
         ax.barh(y, lo, color="tab:blue", label="at -plausible")
         ax.barh(y, hi, color="tab:orange", alpha=0.8, label="at +plausible")
         ax.set_yticks(y, [f"{s.imperfection} ({bands.get(s.imperfection, '')})" for s in rows],

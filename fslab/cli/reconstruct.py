@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from fslab.reconstruct.fsss_run import FSSSRunSettings
     from fslab.reconstruct.stereo_run import StereoRunSettings
-    from fslab.rundir import ReconResult, SeriesResult
+    from fslab.rundir import ReconResult, Run, SeriesResult
     from fslab.sections import PIVValidation
 
 __all__ = ["add_parser", "run", "series_table", "summary"]
@@ -121,15 +121,14 @@ def _masks(items: list[str], first_camera: str) -> dict[str, str]:
     return out
 
 
-def _validation(args: argparse.Namespace) -> PIVValidation:
+def _validation(args: argparse.Namespace, run: Run) -> PIVValidation:
     """The run's PIV validation with the command line's flags applied."""
     from fslab.reconstruct.runinputs import piv_validation
-    from fslab.rundir import load_run
 
     flags = {"median_threshold": args.median_threshold, "median_radius": args.median_radius,
              "min_peak_ratio": args.min_peak_ratio,
              "replace_outliers": None if args.replace is None else args.replace == "on"}
-    return piv_validation(load_run(args.run), None, flags)
+    return piv_validation(run, None, flags)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -137,10 +136,11 @@ def run(args: argparse.Namespace) -> int:
     from fslab.rundir import load_run
 
     result: ReconResult
-    series = load_run(args.run).series
+    loaded = load_run(args.run)
+    series = loaded.series
     if series is None and (args.frames is not None or args.jobs is not None):
         raise ValueError(f"--frames/--jobs: run {args.run} is not a time series")
-    validation = _validation(args)
+    validation = _validation(args, loaded)
     settings = _settings(args, validation)
     if series is not None:
         from fslab.reconstruct.series_run import parse_frames, reconstruct_series

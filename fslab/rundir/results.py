@@ -244,6 +244,17 @@ def read_result(folder: Path) -> ReconResult:
         raise ResultError(str(exc)) from None
 
 
+def elevation_arrays(elevation_mm: Mapping[str, NDArray[Any]]) -> dict[str, NDArray[Any]]:
+    """Elevation maps under their file keys, ``elevation_<estimator>_mm``."""
+    return {f"elevation_{k}_mm": v for k, v in elevation_mm.items()}
+
+
+def pop_elevations(arrays: dict[str, NDArray[Any]]) -> dict[str, NDArray[Any]]:
+    """Take the ``elevation_<estimator>_mm`` arrays out of ``arrays``, by estimator."""
+    return {k[len("elevation_"):-len("_mm")]: arrays.pop(k) for k in list(arrays)
+            if k.startswith("elevation_") and k.endswith("_mm")}
+
+
 @dataclass(frozen=True, eq=False)
 class HeightMaps:
     """``height.npz``: elevation maps on the object grid, ``[i, j]`` at ``(x_mm[j], y_mm[i])``.
@@ -269,7 +280,7 @@ class HeightMaps:
 
     def write(self, folder: Path) -> Path:
         arrays: dict[str, NDArray[Any]] = {"x_mm": self.x_mm, "y_mm": self.y_mm}
-        arrays.update({f"elevation_{k}_mm": v for k, v in self.elevation_mm.items()})
+        arrays.update(elevation_arrays(self.elevation_mm))
         if self.true_mm is not None:
             arrays["true_mm"] = self.true_mm
         clash = set(self.fields) & set(arrays)
@@ -285,8 +296,7 @@ class HeightMaps:
             a = read_npz(folder / cls.FILE, required=("x_mm", "y_mm"))
         except TruthError as exc:
             raise ResultError(str(exc)) from None
-        elevation = {k[len("elevation_"):-len("_mm")]: a.pop(k) for k in list(a)
-                     if k.startswith("elevation_") and k.endswith("_mm")}
+        elevation = pop_elevations(a)
         return cls(x_mm=a.pop("x_mm"), y_mm=a.pop("y_mm"), elevation_mm=elevation,
                    true_mm=a.pop("true_mm", None), fields=a)
 

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from fslab.rundir.jsonio import jsonable, read_json, write_json
 from fslab.rundir.layout import FORMAT_VERSION
-from fslab.rundir.results import ReconResult, ResultError
+from fslab.rundir.results import ReconResult, ResultError, elevation_arrays, pop_elevations
 from fslab.rundir.truth import TruthError, read_npz, write_npz
 
 __all__ = ["FrameRow", "HeightSeries", "SeriesResult", "frame_dir", "frame_rows",
@@ -262,7 +262,7 @@ class HeightSeries:
     def write(self, folder: Path) -> Path:
         arrays: dict[str, NDArray[Any]] = {"frame": self.frame, "time_s": self.time_s,
                                            "x_mm": self.x_mm, "y_mm": self.y_mm}
-        arrays.update({f"elevation_{k}_mm": v for k, v in self.elevation_mm.items()})
+        arrays.update(elevation_arrays(self.elevation_mm))
         if self.true_mm is not None:
             arrays["true_mm"] = self.true_mm
         write_npz(folder / self.FILE, arrays)
@@ -274,7 +274,5 @@ class HeightSeries:
             a = read_npz(folder / cls.FILE, required=("frame", "time_s", "x_mm", "y_mm"))
         except TruthError as exc:
             raise ResultError(str(exc)) from None
-        elevation = {k[len("elevation_"):-len("_mm")]: v for k, v in a.items()
-                     if k.startswith("elevation_") and k.endswith("_mm")}
         return cls(frame=a["frame"], time_s=a["time_s"], x_mm=a["x_mm"], y_mm=a["y_mm"],
-                   elevation_mm=elevation, true_mm=a.get("true_mm"))
+                   elevation_mm=pop_elevations(a), true_mm=a.get("true_mm"))
