@@ -26,7 +26,7 @@ import csv
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,11 +37,12 @@ from fslab.resources import package_folder
 from fslab.tomlfile import read_toml
 
 __all__ = ["METRICS", "SCALES", "Budget", "Imperfection", "MonteCarlo", "Sensitivity",
-           "budget_specs", "load_imperfections", "monte_carlo", "run_budget", "sensitivities"]
+           "baseline", "budget_specs", "load_imperfections", "monte_carlo", "run_budget",
+           "sensitivities"]
 
 #: The error metrics a budget follows (columns of the sweep table).
-METRICS = ("mean_height_error_rel_pct", "amplitude_error_rel_pct", "wavelength_error_rel_pct",
-           "rms_error_mm")
+METRICS = ("mean_height_error_rel_pct", "mean_height_error_mm", "amplitude_error_rel_pct",
+           "wavelength_error_rel_pct", "rms_error_mm", "max_abs_error_mm")
 #: Sensor size per scale, the field of view kept: "quick" renders at 512 px (the
 #: defaults follow the resolution), "thesis" at the scene's own (2048 px).
 SCALES: dict[str, int | None] = {"quick": 512, "thesis": None}
@@ -126,12 +127,13 @@ def load_imperfections(path: str | Path | None = None) -> tuple[Imperfection, ..
 
 def budget_specs(scene: str, method: str, imperfections: Sequence[Imperfection], *,
                  scale: str = "quick", n_mc: int = 24, seed: int = 0,
-                 overrides: Sequence[str] = (), resolution_px: int | None = None
-                 ) -> tuple[SweepSpec, SweepSpec]:
+                 overrides: Sequence[str] = (), resolution_px: int | None = None,
+                 estimator: str = "dz") -> tuple[SweepSpec, SweepSpec]:
     """The one-at-a-time sweep and the Monte Carlo sweep of a budget.
 
     Both calibrate from the target images (pinhole), as a lab does, so that the
-    target's imperfections act. ``resolution_px`` replaces the scale's sensor size.
+    target's imperfections act, and run the stereo ``estimator`` followed only.
+    ``resolution_px`` replaces the scale's sensor size.
     """
     if scale not in SCALES:
         raise ValueError(f"--scale {scale!r}: allowed {', '.join(SCALES)}")
@@ -143,7 +145,7 @@ def budget_specs(scene: str, method: str, imperfections: Sequence[Imperfection],
     base = {"methods": (method,), "overrides": tuple(overrides),
             "resolution_px": resolution_px or SCALES[scale],
             "fsss": (("calibration", "pinhole"),),
-            "stereo": (("calibration", "pinhole"), ("estimator", "all"))}
+            "stereo": (("calibration", "pinhole"), ("estimator", estimator))}
     stem = f"budget-{Path(scene).stem}-{method}"
     oat = SweepSpec(name=f"{stem}-oat", scene=scene, sampling="one_at_a_time",
                     axes=tuple(Axis(name=i.name, set=i.set,
@@ -225,6 +227,18 @@ def sensitivities(rows: Sequence[Mapping[str, Any]], imperfections: Sequence[Imp
     return out
 
 
+def baseline(rows: Sequence[Mapping[str, Any]], imperfections: Sequence[Imperfection],
+             method: str, estimator: str) -> dict[str, float]:
+    """Each metric without any imperfection: the one-at-a-time sweep's baseline case."""
+    mine = _rows_of(rows, method, estimator)
+    names = [i.name for i in imperfections if i.name in (mine[0] if mine else {})]
+    base = [r for r in mine if all(float(r[n]) == 0.0 for n in names)]
+    if not base:
+        return {}
+    return {m: float(base[0][m]) for m in METRICS
+            if isinstance(base[0].get(m), int | float) and math.isfinite(float(base[0][m]))}
+
+
 @dataclass(frozen=True)
 class MonteCarlo:
     """The distribution of one error metric over the Monte Carlo cases."""
@@ -237,6 +251,12 @@ class MonteCarlo:
     p50: float
     p95: float
     values: tuple[float, ...]
+
+    def n_reaching(self, measured: float) -> int:
+        """How many cases have an error at least as large as ``measured`` in magnitude:
+        how often the imperfections alone reach a measured error (whose sign a source
+        seldom gives)."""
+        return int(np.sum(np.abs(np.asarray(self.values)) >= abs(measured)))
 
 
 def monte_carlo(rows: Sequence[Mapping[str, Any]], method: str, estimator: str
@@ -269,6 +289,9 @@ class Budget:
     monte_carlo: tuple[MonteCarlo, ...]
     measured: Mapping[str, float]
     failed_cases: int
+    resolution_px: int | None = None
+    overrides: tuple[str, ...] = ()
+    baseline: Mapping[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return json.loads(json.dumps(asdict(self), default=float))
@@ -282,7 +305,12 @@ def _markdown(b: Budget) -> str:
     units = {i.name: i.unit for i in b.imperfections}
     plaus = {i.name: i.plausible for i in b.imperfections}
     est = "" if b.estimator == "-" else f", estimator {b.estimator}"
+    setup = "".join(f", `--set {o}`" for o in b.overrides)
+    size = "" if b.resolution_px is None else f"{b.resolution_px} px"
+    base = ", ".join(f"{m} {_fmt(v)}" for m, v in b.baseline.items())
     lines = [f"# Error budget: {b.scene}, {b.method}{est} ({b.scale} scale)", "",
+             f"Sensor {size or 'of the scene'}{setup}. Without any imperfection (the "
+             f"method's own error at this size): {base or 'none'}.", "",
              "Each imperfection alone at -1, -1/2, +1/2, +1 times its plausible magnitude "
              "(the baseline has none); the change of each error from the baseline at the "
              "band's two ends, the sensitivity per unit of the straight line through the "
@@ -301,12 +329,17 @@ def _markdown(b: Budget) -> str:
                      f"{'–' if not math.isfinite(s.linearity) else f'{s.linearity:.2f}'} |")
     lines += ["", f"Monte Carlo: every imperfection at once, each uniform over its band "
               f"({b.monte_carlo[0].n if b.monte_carlo else 0} cases):", "",
-              "| metric | mean | std | 5 % | median | 95 % | measured |",
-              "|---|---|---|---|---|---|---|"]
+              "| metric | mean | std | 5 % | median | 95 % | measured | cases reaching it |",
+              "|---|---|---|---|---|---|---|---|"]
     for m in b.monte_carlo:
         meas = b.measured.get(m.metric)
+        reach = "" if meas is None else f"{m.n_reaching(meas)} of {m.n}"
         lines.append(f"| {m.metric} | {_fmt(m.mean)} | {m.std:.4g} | {_fmt(m.p05)} | "
-                     f"{_fmt(m.p50)} | {_fmt(m.p95)} | {'' if meas is None else _fmt(meas)} |")
+                     f"{_fmt(m.p50)} | {_fmt(m.p95)} | {'' if meas is None else _fmt(meas)} | "
+                     f"{reach} |")
+    if b.measured:
+        lines += ["", "A case reaches a measured error when its error is at least as large "
+                  "in magnitude (a source seldom gives the sign)."]
     if b.failed_cases:
         lines += ["", f"{b.failed_cases} case rows failed and are left out (see the sweeps' "
                   "results.csv)."]
@@ -397,7 +430,8 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
         imps = tuple(i for i in imps if i.name in names)
     scene_path = str(resolve_scene(scene))
     oat, mc = budget_specs(scene_path, method, imps, scale=scale, n_mc=n_mc, seed=seed,
-                           overrides=overrides, resolution_px=resolution_px)
+                           overrides=overrides, resolution_px=resolution_px,
+                           estimator=est if method == "stereo" else "dz")
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     run_sweep(oat, folder / "oat", workers=workers, progress=progress)
@@ -415,5 +449,7 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
                     imperfections=used,
                     sensitivities=tuple(sensitivities(oat_rows, used, method, est)),
                     monte_carlo=tuple(monte_carlo(mc_rows, method, est)),
-                    measured=dict(measured or {}), failed_cases=failed)
+                    measured=dict(measured or {}), failed_cases=failed,
+                    resolution_px=resolution_px or SCALES[scale], overrides=tuple(overrides),
+                    baseline=baseline(oat_rows, used, method, est))
     return budget, _write(budget, folder)

@@ -8,7 +8,10 @@ Pure numpy; no Mitsuba. Conventions (OpenCV's):
   are the camera's right, down and forward axes in world coordinates;
 - pixel coordinates ``(u, v)`` = (column, row) with the **centre of the
   top-left pixel at (0, 0)**; ``u = fx * x/z + cx``, ``v = fy * y/z + cy``;
-  the principal point of a centred sensor is ``((W - 1)/2, (H - 1)/2)``.
+  the principal point of a centred sensor is ``((W - 1)/2, (H - 1)/2)``;
+- a lens's radial distortion is OpenCV's (Brown's) on normalised coordinates:
+  ``(x, y) -> (x, y) * (1 + k1 r^2 + k2 r^4)`` with ``r^2 = x^2 + y^2``, applied
+  between the ideal ray and the pixel (zero for an ideal pinhole).
 
 A camera that looks straight down with ``up = +y`` sees the pattern as a map:
 columns increase with +x, rows increase with -y.
@@ -23,9 +26,31 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["PinholeCamera", "look_at_rotation", "tilted_camera"]
+__all__ = ["PinholeCamera", "distort_normalised", "look_at_rotation", "tilted_camera",
+           "undistort_normalised"]
 
 FloatArray = NDArray[np.float64]
+#: Fixed-point steps of :func:`undistort_normalised`: each shrinks the error by about
+#: the derivative of the distortion, ``2 k1 r^2 + 4 k2 r^4``, below 0.1 for a lens
+#: within 2 % at its corners, so twelve steps leave below 1e-13 of the radius.
+UNDISTORT_STEPS = 12
+
+
+def distort_normalised(x: Any, y: Any, k1: float, k2: float) -> tuple[Any, Any]:
+    """Ideal normalised image coordinates to distorted ones (numpy or Dr.Jit arrays)."""
+    r2 = x * x + y * y
+    s = 1.0 + k1 * r2 + k2 * r2 * r2
+    return x * s, y * s
+
+
+def undistort_normalised(xd: Any, yd: Any, k1: float, k2: float) -> tuple[Any, Any]:
+    """Inverse of :func:`distort_normalised` by fixed-point steps (numpy or Dr.Jit arrays)."""
+    x, y = xd, yd
+    for _ in range(UNDISTORT_STEPS):
+        r2 = x * x + y * y
+        s = 1.0 + k1 * r2 + k2 * r2 * r2
+        x, y = xd / s, yd / s
+    return x, y
 
 
 def look_at_rotation(centre_mm: ArrayLike, target_mm: ArrayLike, up: ArrayLike) -> FloatArray:
@@ -75,6 +100,8 @@ class PinholeCamera:
         World-to-camera rotation (rows: right, down, forward).
     centre_mm : ndarray, shape (3,)
         Camera centre (pinhole) in world mm.
+    k1, k2 : float
+        The lens's radial distortion (module docstring; 0: none).
     """
 
     name: str
@@ -86,6 +113,8 @@ class PinholeCamera:
     cy_px: float
     rotation: FloatArray
     centre_mm: FloatArray
+    k1: float = 0.0
+    k2: float = 0.0
 
     def __post_init__(self) -> None:
         if self.width_px < 1 or self.height_px < 1:
@@ -100,6 +129,13 @@ class PinholeCamera:
             raise ValueError("PinholeCamera.rotation must be a 3x3 orthonormal matrix")
         object.__setattr__(self, "rotation", rot)
         object.__setattr__(self, "centre_mm", np.asarray(self.centre_mm, dtype=np.float64))
+        if not (math.isfinite(self.k1) and math.isfinite(self.k2)):
+            raise ValueError(f"PinholeCamera.k1, k2={self.k1}, {self.k2}: must be finite")
+
+    @property
+    def distorted(self) -> bool:
+        """Whether the lens has radial distortion."""
+        return bool(self.k1 or self.k2)
 
     @property
     def intrinsics(self) -> FloatArray:
@@ -134,9 +170,10 @@ class PinholeCamera:
         p = np.asarray(points_mm, dtype=np.float64)
         cam = (p - self.centre_mm) @ self.rotation.T
         z = cam[..., 2]
-        u = self.fx_px * cam[..., 0] / z + self.cx_px
-        v = self.fy_px * cam[..., 1] / z + self.cy_px
-        return np.stack([u, v], axis=-1)
+        x, y = cam[..., 0] / z, cam[..., 1] / z
+        if self.distorted:
+            x, y = distort_normalised(x, y, self.k1, self.k2)
+        return np.stack([self.fx_px * x + self.cx_px, self.fy_px * y + self.cy_px], axis=-1)
 
     def ray_directions(self, u_px: ArrayLike, v_px: ArrayLike) -> FloatArray:
         """Unit world directions of the rays through pixel positions ``(u, v)``.
@@ -153,10 +190,10 @@ class PinholeCamera:
         u = np.asarray(u_px, dtype=np.float64)
         v = np.asarray(v_px, dtype=np.float64)
         u, v = np.broadcast_arrays(u, v)
-        d_cam = np.stack(
-            [(u - self.cx_px) / self.fx_px, (v - self.cy_px) / self.fy_px, np.ones_like(u)],
-            axis=-1,
-        )
+        x, y = (u - self.cx_px) / self.fx_px, (v - self.cy_px) / self.fy_px
+        if self.distorted:
+            x, y = undistort_normalised(x, y, self.k1, self.k2)
+        d_cam = np.stack([x, y, np.ones_like(u)], axis=-1)
         d = d_cam @ self.rotation
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
@@ -191,8 +228,8 @@ class PinholeCamera:
         return float(np.sqrt(np.linalg.norm(p[1] - p[0]) * np.linalg.norm(p[2] - p[0])))
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready description (intrinsics, rotation, centre)."""
-        return {
+        """JSON-ready description (intrinsics, rotation, centre; a distortion if any)."""
+        out: dict[str, Any] = {
             "name": self.name,
             "model": "pinhole",
             "width_px": self.width_px,
@@ -207,6 +244,9 @@ class PinholeCamera:
             "angle_deg": self.angle_deg,
             "pixel_convention": "centre of the top-left pixel at (0, 0); u = column, v = row",
         }
+        if self.distorted:
+            out["radial_distortion_k1_k2"] = [self.k1, self.k2]
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PinholeCamera:
@@ -221,6 +261,8 @@ class PinholeCamera:
             cy_px=float(data["cy_px"]),
             rotation=np.asarray(data["R_world_to_camera"], dtype=np.float64),
             centre_mm=np.asarray(data["centre_mm"], dtype=np.float64),
+            k1=float(data.get("radial_distortion_k1_k2", (0.0, 0.0))[0]),
+            k2=float(data.get("radial_distortion_k1_k2", (0.0, 0.0))[1]),
         )
 
 

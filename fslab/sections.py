@@ -75,6 +75,10 @@ IMAGE_DIRECTIONS: tuple[str, ...] = tuple(IMAGE_DIRECTION_UV)
 #: far above Mitsuba's ray-spawn offset (about 5 um at |p| = 50 mm): a face closer
 #: than that to the pattern loses the rays that leave it.
 MIN_CLEARANCE_MM = 0.05
+#: Largest radial distortion a lens imperfection may have at the sensor's corner (a
+#: fraction): far beyond a measuring lens's 0.1-0.5 %, and small enough that
+#: :func:`fslab.camera.undistort_normalised` converges to round-off.
+MAX_CORNER_DISTORTION = 0.02
 
 
 @dataclass(frozen=True)
@@ -449,6 +453,20 @@ def _rotation_deg(angles_deg: Sequence[float]) -> FloatMatrix:
     return np.asarray(rz @ ry @ rx, dtype=np.float64)
 
 
+def _per_camera_pair(where: str, value: object) -> dict[str, tuple[float, float]]:
+    """A table ``{camera: [k1, k2]}``, checked (the range is checked against the camera)."""
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{where}={value!r} is invalid: must be a table {{CAMERA = [k1, k2]}}, "
+                         f"e.g. {{ right = [0.4, 0] }}")
+    out: dict[str, tuple[float, float]] = {}
+    for cam, vec in value.items():
+        if isinstance(vec, str | bytes) or not isinstance(vec, Sequence) or len(vec) != 2:
+            raise ValueError(f"{where}.{cam}={vec!r} is invalid: must be [k1, k2]")
+        k1, k2 = (v.real(f"{where}.{cam}[{k}]", c, ge=-1e6, le=1e6) for k, c in enumerate(vec))
+        out[str(cam)] = (k1, k2)
+    return out
+
+
 def _per_camera(where: str, value: object, limit: float, unit: str
                 ) -> dict[str, tuple[float, float, float]]:
     """A table ``{camera: [x, y, z]}`` of small vectors, checked."""
@@ -469,9 +487,10 @@ def _per_camera(where: str, value: object, limit: float, unit: str
 class Imperfections:
     """What a real setup gets wrong, applied where it acts in the render (all off by default).
 
-    The truth stays the exact surface, and the manifest's cameras stay those the
-    target images were taken with (what a perfect calibration finds): an
-    imperfection shows in the reconstruction as what it would do in a lab.
+    The truth stays the exact surface, and the manifest's cameras stay the nominal
+    ideal pinholes the target images were meant to be taken with (what a perfect
+    calibration finds): an imperfection shows in the reconstruction as what it
+    would do in a lab.
 
     Parameters
     ----------
@@ -496,6 +515,12 @@ class Imperfections:
     target_scale_pct : float
         The printed target is this much larger than nominal (pitch, dots and
         size), ``|scale| <= 10``.
+    lens_distortion : mapping of str to (float, float)
+        Per camera, its lens's radial distortion ``[k1, k2]`` (OpenCV's model on
+        normalised coordinates, :mod:`fslab.camera`) in every image, target images
+        included; geometric mode only. The run's cameras stay ideal pinholes: a
+        reconstruction calibrates it away (``calibration.distortion``) or carries
+        it. At most ``MAX_CORNER_DISTORTION`` at the sensor's corner.
     """
 
     camera_rotation_deg: Mapping[str, tuple[float, float, float]] = dataclasses.field(
@@ -507,9 +532,13 @@ class Imperfections:
     target_plane_error_mm: float = 0.0
     target_tilt_deg: float = 0.0
     target_scale_pct: float = 0.0
+    lens_distortion: Mapping[str, tuple[float, float]] = dataclasses.field(
+        default_factory=dict)
 
     def __post_init__(self) -> None:
         c = "imperfections"
+        v.store(self, "lens_distortion", _per_camera_pair(f"{c}.lens_distortion",
+                                                          self.lens_distortion))
         v.store(self, "camera_rotation_deg", _per_camera(
             f"{c}.camera_rotation_deg", self.camera_rotation_deg, 10.0, "deg"))
         v.store(self, "camera_shift_mm", _per_camera(
@@ -528,15 +557,32 @@ class Imperfections:
                     or any(any(x) for x in self.camera_shift_mm.values())
                     or any(any(x) for x in self.camera_motion_deg.values())
                     or self.target_plane_error_mm or self.target_tilt_deg
-                    or self.target_scale_pct)
+                    or self.target_scale_pct
+                    or any(any(x) for x in self.lens_distortion.values()))
 
     def check_cameras(self, names: Sequence[str]) -> None:
         """Refuse a camera the scene does not have (one line)."""
-        for field_name in ("camera_rotation_deg", "camera_shift_mm", "camera_motion_deg"):
+        for field_name in ("camera_rotation_deg", "camera_shift_mm", "camera_motion_deg",
+                           "lens_distortion"):
             unknown = [c for c in getattr(self, field_name) if c not in names]
             if unknown:
                 raise ValueError(f"imperfections.{field_name}.{unknown[0]}: no such camera; "
                                  f"allowed: {', '.join(names)}")
+
+    def lensed(self, camera: PinholeCamera) -> PinholeCamera:
+        """``camera`` with its lens's distortion: as it takes every image."""
+        k1, k2 = self.lens_distortion.get(camera.name, (0.0, 0.0))
+        if not (k1 or k2):
+            return camera
+        r2 = max(((u - camera.cx_px) / camera.fx_px) ** 2 + ((w - camera.cy_px) / camera.fy_px) ** 2
+                 for u in (0, camera.width_px - 1) for w in (0, camera.height_px - 1))
+        corner = k1 * r2 + k2 * r2 * r2
+        if abs(corner) > MAX_CORNER_DISTORTION:
+            raise ValueError(
+                f"imperfections.lens_distortion.{camera.name}=[{k1:g}, {k2:g}] is out of range: "
+                f"{100 * corner:+.3g} % at the sensor's corner, allowed within "
+                f"±{100 * MAX_CORNER_DISTORTION:g} %")
+        return dataclasses.replace(camera, k1=k1, k2=k2)
 
     def moved(self, camera: PinholeCamera, *, measurement: bool = False) -> PinholeCamera:
         """``camera`` as it took the images after the target's (rotated about its centre,

@@ -427,9 +427,14 @@ def render_run(
     """
     from tqdm import tqdm
 
-    cams = scene.cameras.cameras(cameras)  # as the target images were taken
-    posed = {n: scene.imperfections.moved(c) for n, c in cams.items()}  # then, maybe moved
-    measuring = {n: scene.imperfections.moved(c, measurement=True) for n, c in cams.items()}
+    cams = scene.cameras.cameras(cameras)  # nominal: what the manifest records
+    imp = scene.imperfections
+    lensed = {n: imp.lensed(c) for n, c in cams.items()}  # as the target images were taken
+    posed = {n: imp.moved(c) for n, c in lensed.items()}  # then, maybe moved
+    measuring = {n: imp.moved(c, measurement=True) for n, c in lensed.items()}
+    if export_scene and any(c.distorted for c in lensed.values()):
+        raise ValueError("--export-scene: a Mitsuba perspective sensor has no lens distortion; "
+                         "render imperfections.lens_distortion without --export-scene")
     jobs = _jobs(scene, images)
     # the truth follows the interface being measured, rendered or not
     measured = [j for j in jobs if j.measures] or _jobs(scene, [MEASUREMENT])
@@ -453,7 +458,7 @@ def render_run(
                   leave=False) as bar:
             for job, is_image in steps:
                 for ci, name in enumerate(cams):
-                    cam = (cams[name] if job.backdrop == "target"
+                    cam = (lensed[name] if job.backdrop == "target"
                            else measuring[name] if job.measures else posed[name])
                     if is_image:
                         bar.set_postfix_str(f"{name}/{job.name}")

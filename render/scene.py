@@ -129,6 +129,11 @@ class Scene:
     def __post_init__(self) -> None:
         calibration_target(self.calibration)  # the grid fits the target
         self.imperfections.check_cameras(list(self.cameras.camera_angles()))
+        for cam in self.cameras.cameras().values():
+            if self.imperfections.lensed(cam).distorted and self.render.mode != "geometric":
+                raise ValueError(f"imperfections.lens_distortion.{cam.name}: a lens's distortion "
+                                 "is rendered in geometric mode only (render.mode = "
+                                 "\"geometric\")")
         if self.series is None:
             frames: tuple[Surface, ...] = (self.interface,)
         else:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fslab.camera import PinholeCamera
+from fslab.camera import PinholeCamera, undistort_normalised
 from fslab.render.backend import mitsuba
 
 __all__ = ["pixel_offsets", "render_geometric", "trace_batch"]
@@ -147,6 +147,8 @@ def _camera_rays(
     v = row + dr.gather(mi.Float64, mi.Float64(offsets[:, 1]), sample)
     xc = (u - camera.cx_px) / camera.fx_px
     yc = (v - camera.cy_px) / camera.fy_px
+    if camera.distorted:  # the lens: the ideal ray of the distorted pixel position
+        xc, yc = undistort_normalised(xc, yc, camera.k1, camera.k2)
     r = camera.rotation  # rows: right, down, forward; d = R^T d_cam
     dx = xc * r[0, 0] + yc * r[1, 0] + r[2, 0]
     dy = xc * r[0, 1] + yc * r[1, 1] + r[2, 1]

@@ -13,13 +13,16 @@ from fslab.benchmarks.report.figures import _save
 
 if TYPE_CHECKING:
     from fslab.benchmarks.budget import MonteCarlo, Sensitivity
+    from fslab.benchmarks.budget_summary import Confrontation
 
-__all__ = ["plot_monte_carlo", "plot_tornado"]
+__all__ = ["plot_confrontation", "plot_monte_carlo", "plot_tornado"]
 
 _LABELS = {"mean_height_error_rel_pct": "mean height error [%]",
            "amplitude_error_rel_pct": "amplitude error [%]",
            "wavelength_error_rel_pct": "wavelength error [%]",
-           "rms_error_mm": "RMS error [mm]"}
+           "mean_height_error_mm": "mean height error [mm]",
+           "rms_error_mm": "RMS error [mm]",
+           "max_abs_error_mm": "largest error [mm]"}
 
 
 def plot_tornado(sens: Sequence[Sensitivity], bands: Mapping[str, str], path: Path, *,
@@ -78,7 +81,8 @@ def plot_monte_carlo(mcs: Sequence[MonteCarlo], measured: Mapping[str, float], p
     ----------
     mcs : sequence of MonteCarlo
     measured : mapping of str to float
-        Measured errors by metric (e.g. the thesis's), marked in red.
+        Measured errors by metric (e.g. the thesis's), marked in red (the opposite value
+        dashed: a source seldom gives the sign).
     path : Path
         PNG to write.
     title : str
@@ -99,10 +103,56 @@ def plot_monte_carlo(mcs: Sequence[MonteCarlo], measured: Mapping[str, float], p
         meas: Any = measured.get(m.metric)
         if meas is not None:
             ax.axvline(float(meas), color="tab:red", lw=2.0, label=f"measured {meas:g}")
+            # a source seldom gives the sign: the opposite value, dashed
+            ax.axvline(-float(meas), color="tab:red", lw=1.2, ls="--")
         ax.set_xlabel(_LABELS.get(m.metric, m.metric))
         ax.set_ylabel("cases")
         ax.set_title(f"{m.n} cases", fontsize="small")
         ax.legend(fontsize="small")
     if title:
         fig.suptitle(f"Monte Carlo over every imperfection: {title}")
+    return _save(fig, path, dpi=110)
+
+
+def plot_confrontation(conf: Sequence[Confrontation], values: Sequence[Sequence[float]],
+                       path: Path) -> Path:
+    """Per measured error, the magnitudes of its Monte Carlo's cases (gray ticks), the
+    method's own error (cross) and the measured one (red), on a log axis.
+
+    Parameters
+    ----------
+    conf : sequence of Confrontation
+    values : sequence of sequence of float
+        Each confrontation's Monte Carlo errors.
+    path : Path
+        PNG to write.
+
+    Returns
+    -------
+    Path
+    """
+    import math
+
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9.0, 0.45 * max(len(conf), 1) + 1.4), layout="constrained")
+    ax = fig.subplots()
+    floor = 1e-5  # a zero error drawn at the axis's left end
+    for k, (c, vals) in enumerate(zip(conf, values, strict=True)):
+        v = np.abs(np.asarray(vals, dtype=float))
+        ax.plot(np.maximum(v, floor), np.full(v.size, k), "|", color="tab:gray", ms=8,
+                label="Monte Carlo cases" if k == 0 else None)
+        ax.plot([abs(c.measured)], [k], "o", color="tab:red", ms=7,
+                label="measured" if k == 0 else None)
+        if math.isfinite(c.own):
+            ax.plot([max(abs(c.own), floor)], [k], "x", color="black",
+                    label="method alone" if k == 0 else None)
+    ax.set_yticks(range(len(conf)), [f"{c.case}: {c.metric}" for c in conf],
+                  fontsize="small")
+    ax.set_xscale("log")
+    ax.set_xlabel("|error| (% or mm, as the metric)")
+    ax.grid(True, axis="x", which="both", alpha=0.3)
+    ax.invert_yaxis()
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+    fig.suptitle("Measured errors against the budgets' Monte Carlo")
     return _save(fig, path, dpi=110)

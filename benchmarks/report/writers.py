@@ -10,6 +10,7 @@ import json
 import math
 import warnings
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -50,8 +51,48 @@ def _shown_path(path: str | Path) -> str:
         return str(p)
 
 
+@dataclass(frozen=True)
+class _Budgets:
+    """The error budgets a report shows beside the suite (from their folder)."""
+
+    folder: Path
+    confrontation: list[list[str]]
+    tolerances: list[list[str]]
+
+    @classmethod
+    def load(cls, folder: str | Path) -> _Budgets:
+        from fslab.benchmarks.budget_summary import (
+            confront,
+            confrontation_rows,
+            load_budgets,
+            tolerance_rows,
+            tolerances,
+        )
+
+        budgets = load_budgets(folder)
+        return cls(Path(folder), confrontation_rows(confront(budgets)),
+                   tolerance_rows(tolerances(budgets)))
+
+
+def _budget_md(b: _Budgets | None) -> list[str]:
+    from fslab.benchmarks.budget_summary import (
+        CONFRONTATION_HEAD,
+        CONFRONTATION_TEXT,
+        TOLERANCE_HEAD,
+        TOLERANCE_TEXT,
+    )
+
+    if b is None:
+        return []
+    return ["## Error budgets: the setup's share of the thesis's errors", "",
+            f"From `{_shown_path(b.folder)}` (`fslab budget`; summary "
+            "`python -m fslab.benchmarks.budget_summary`). " + CONFRONTATION_TEXT, "",
+            *_table(CONFRONTATION_HEAD, b.confrontation), "", TOLERANCE_TEXT, "",
+            *_table(TOLERANCE_HEAD, b.tolerances), ""]
+
+
 def _md(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path]]],
-        chk: CheckResult | None, out: Path) -> str:
+        chk: CheckResult | None, out: Path, budgets: _Budgets | None = None) -> str:
     lines = [f"# fslab benchmark: suite `{result.suite}`", ""]
     lines += _table(("", ""), _header_lines(result))
     lines += ["", "Errors are reconstructed minus exact (signed); relative errors in % of the "
@@ -60,7 +101,7 @@ def _md(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path
               "estimator (eq. 4.6), `stereo/slope` integrates the slope carried by dx, dy.", ""]
     lines += ["## Thesis numbers beside ours", ""]
     lines += _table(_THESIS_HEAD, t.thesis) if t.thesis else ["(no thesis numbers)"]
-    lines += ["", "## Results", ""]
+    lines += ["", *_budget_md(budgets), "## Results", ""]
     lines += _table(_RESULTS_HEAD, t.results)
     lines += ["", "## Failures", ""]
     lines += _table(_FAIL_HEAD, t.failures) if t.failures else ["None."]
@@ -140,7 +181,7 @@ def _data_uri(p: Path) -> str:
 
 
 def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path]]],
-          chk: CheckResult | None) -> str:
+          chk: CheckResult | None, budgets: _Budgets | None = None) -> str:
     e = html.escape
     parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
              f"<title>fslab benchmark: {e(result.suite)}</title>", f"<style>{_CSS}</style>",
@@ -152,6 +193,13 @@ def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Pa
                  "(eq. 4.6), <code>stereo/slope</code> integrates the slope carried by dx, "
                  "dy.</p>")
     parts += ["<h2>Thesis numbers beside ours</h2>", _html_table(_THESIS_HEAD, t.thesis)]
+    if budgets is not None:
+        from fslab.benchmarks.budget_summary import CONFRONTATION_HEAD, TOLERANCE_HEAD
+
+        parts += ["<h2>Error budgets: the setup's share of the thesis's errors</h2>",
+                  f"<p>From <code>{e(_shown_path(budgets.folder))}</code>.</p>",
+                  _html_table(CONFRONTATION_HEAD, budgets.confrontation),
+                  _html_table(TOLERANCE_HEAD, budgets.tolerances)]
     parts += ["<h2>Results</h2>", _html_table(_RESULTS_HEAD, t.results, failed_col=3)]
     parts.append("<h2>Failures</h2>")
     parts.append(_html_table(_FAIL_HEAD, t.failures) if t.failures else "<p>None.</p>")
@@ -220,6 +268,7 @@ def write_report(
     *,
     check_result: CheckResult | None = None,
     figures: bool = True,
+    budgets: str | Path | None = None,
 ) -> dict[str, Path]:
     """Write report.md, report.html, results.json, results.csv and figures/.
 
@@ -234,6 +283,9 @@ def write_report(
     figures : bool
         Also draw the 3-D / contour maps and the fig. 5.16 comparison (the
         runs' own figures are copied in any case).
+    budgets : str or Path, optional
+        A folder of error budgets (``fslab budget`` outputs in its subfolders): their
+        confrontation with the thesis's errors and the tolerances for 1 % are shown.
 
     Returns
     -------
@@ -246,10 +298,11 @@ def write_report(
         warnings.simplefilter("ignore", RuntimeWarning)  # NaNs outside the masks
         figs = _case_figures(result, out, make=figures)
     tables = _tables(result)
+    shown = None if budgets is None else _Budgets.load(budgets)
     paths = {"md": out / "report.md", "html": out / "report.html",
              "json": out / "results.json", "csv": out / "results.csv"}
-    paths["md"].write_text(_md(result, tables, figs, check_result, out))
-    paths["html"].write_text(_html(result, tables, figs, check_result))
+    paths["md"].write_text(_md(result, tables, figs, check_result, out, shown))
+    paths["html"].write_text(_html(result, tables, figs, check_result, shown))
     doc = {
         "schema": "fslab-bench/1", "suite": result.suite, "resolution_px": result.resolution_px,
         "command": result.command, "started": result.started, "wall_s": result.wall_s,

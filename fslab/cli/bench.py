@@ -61,6 +61,10 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true",
                    help="skip the report's 3-D / contour and fig. 5.16 figures (the runs' own "
                         "figures are still copied)")
+    p.add_argument("--budgets", type=Path, metavar="DIR",
+                   help="also report the error budgets in DIR's subfolders (fslab budget "
+                        "outputs, e.g. benchmarks/results/budget): each thesis error against "
+                        "its Monte Carlo, and the tolerances for 1 %%")
     p.add_argument("--list", action="store_true", help="list the suite's cases and exit")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     return p
@@ -161,6 +165,13 @@ def run(args: argparse.Namespace) -> int:
                                          cases=names)
         except ValueError as exc:
             return _error(str(exc))
+    if args.budgets is not None:
+        from fslab.benchmarks.budget_summary import load_budgets
+
+        try:
+            load_budgets(args.budgets)  # refused before hours of work, not after
+        except ValueError as exc:
+            return _error(f"--budgets: {exc}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         return _error(f"--out {str(out)!r} exists and is not a folder")
@@ -177,7 +188,8 @@ def run(args: argparse.Namespace) -> int:
                            peer=not args.no_peer, command=command)
         chk = None if thresholds is None else check(result.rows, thresholds,
                                                     resolution_px=args.resolution)
-        paths = write_report(result, out, check_result=chk, figures=not args.no_figures)
+        paths = write_report(result, out, check_result=chk, figures=not args.no_figures,
+                             budgets=args.budgets)
     except ValueError as exc:
         return _error(str(exc))
     except KeyboardInterrupt:

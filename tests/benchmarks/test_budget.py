@@ -28,12 +28,25 @@ def test_the_magnitudes_table_has_a_source_for_every_entry() -> None:
     assert oat.n_planned == 1 + 4 * len(fsss) and mc.n_planned == 24
     cases = expand_cases(oat)  # every imperfection's assignment is a valid case
     assert all(c.fsss["calibration"] == "pinhole" for c in cases)
+    assert oat.resolution_px == 512  # quick; the thesis scale keeps the scene's sensor
+    thesis, _ = budget_specs("flat_plexiglas_20mm", "stereo", imps, scale="thesis",
+                             estimator="slope")
+    assert thesis.resolution_px is None and dict(thesis.stereo)["estimator"] == "slope"
+    assert all(c.stereo["estimator"] == "slope" for c in expand_cases(thesis))
 
 
 def test_a_tiny_budget(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "budget"
+    # a print scale band well above the calibration's noise at 256 px (the shipped
+    # table's is a glass target's 0.005 %)
+    table = tmp_path / "table.toml"
+    table.write_text("\n".join(
+        f'[[imperfection]]\nname = "{name}"\ndescription = "d"\nset = ["{field}={{v}}"]\n'
+        f'unit = "u"\nplausible = {band}\nmethods = ["fsss"]\nsource = "s"\n'
+        for name, field, band in (("target_scale", "imperfections.target_scale_pct", 1.0),
+                                  ("fsss_index", "fsss.index_error", 0.003))))
     assert main(["budget", "plexiglas_wave_orx", "--method", "fsss", "--resolution", "256",
-                 "--imperfections", "target_scale", "fsss_index", "--mc", "3", "-q",
+                 "--table", str(table), "--mc", "3", "-q",
                  "--measured", "amplitude_error_rel_pct=3", "-o", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "Monte Carlo amplitude_error_rel_pct" in printed
@@ -50,6 +63,10 @@ def test_a_tiny_budget(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     assert index["per_unit"] == pytest.approx(-100 / (1.49 * 0.49), rel=0.05)  # -137 %
     assert index["linearity"] < 0.05  # measured 0.00
     assert {m["metric"]: m["n"] for m in data["monte_carlo"]}["amplitude_error_rel_pct"] == 3
+    # the baseline is the case without imperfections: the method's own error, here small
+    assert abs(data["baseline"]["amplitude_error_rel_pct"]) < 0.5
+    assert data["resolution_px"] == 256 and data["overrides"] == []
+    assert "cases reaching it" in (out / "budget.md").read_text()
     for name in ("budget.md", "sensitivities.csv", "monte_carlo.csv", "tornado.png",
                  "monte_carlo.png"):
         assert (out / name).stat().st_size > 100

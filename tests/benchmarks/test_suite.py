@@ -124,11 +124,11 @@ def test_thresholds_file_and_check(tmp_path: Path) -> None:
 
 def test_known_failure_does_not_fail_check(tmp_path: Path) -> None:
     f = tmp_path / "t.toml"
-    f.write_text('version = 1\n[quick.b.stereo]\nknown_failure = "issue 9: tank stereo"\n'
+    f.write_text('version = 1\n[quick.b.stereo]\nknown_failure = "tank stereo: reversed"\n'
                  '[quick.a.fsss]\nknown_failure = "was broken"\n')
     res = check(_rows(), load_thresholds(f, "quick"))
     assert res.passed and len(res.known) == 2
-    assert "issue 9" in res.known[1] or "issue 9" in res.known[0]
+    assert "tank stereo: reversed" in res.known[1] or "tank stereo: reversed" in res.known[0]
     assert any("passed now" in k for k in res.known)
     f.write_text('version = 1\n[quick.b.stereo]\nrms_error_mm = 1\n')
     with pytest.raises(ValueError, match="only known_failure"):
@@ -215,6 +215,19 @@ def test_report_files_and_columns(tiny: Any) -> None:
     for link in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md):
         assert (out / link).is_file(), link
     assert (out / "figures" / "wave_ory_a10" / "fsss_maps3d.png").is_file()
+
+
+def test_the_report_shows_the_error_budgets(tiny: Any, tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    result, _, _ = tiny
+    paths = write_report(result, tmp_path, figures=False,
+                         budgets=REPO / "benchmarks" / "results" / "budget")
+    md = paths["md"].read_text()
+    assert "## Error budgets" in md and "| orx_fsss_quick | fsss | amplitude_error_rel_pct" in md
+    assert "tolerance for 1 %" in md
+    assert "Error budgets" in paths["html"].read_text()
+    assert fslab_main(["bench", "--budgets", str(tmp_path / "none"), "--only", "flat20_a05"]) == 2
+    assert "--budgets:" in capsys.readouterr().err
 
 
 def test_html_is_self_contained(tiny: Any) -> None:

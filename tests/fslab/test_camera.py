@@ -38,6 +38,29 @@ def test_project_inverts_rays(rng: np.random.Generator) -> None:
     np.testing.assert_allclose(back, np.column_stack([u, v]), atol=1e-8)
 
 
+@pytest.mark.parametrize("k1, k2", [(-20.0, 0.0), (20.0, -5000.0)])
+def test_a_distorted_lens_projects_its_rays_back(rng: np.random.Generator, k1: float,
+                                                 k2: float) -> None:
+    """With radial distortion the rays and the projection stay inverse to round-off, and
+    a pixel at normalised radius r_d sees the ideal direction at r with r (1 + k1 r^2
+    + k2 r^4) = r_d (OpenCV's model, here 2 % at the corner)."""
+    import dataclasses
+
+    cam = dataclasses.replace(_camera(17.0), k1=k1, k2=k2)
+    assert cam.distorted and not _camera().distorted
+    u, v = rng.uniform(0, 63, 50), rng.uniform(0, 63, 50)
+    xy = cam.intersect_plane(u, v, 3.0)
+    back = cam.project(np.column_stack([xy, np.full(50, 3.0)]))
+    np.testing.assert_allclose(back, np.column_stack([u, v]), atol=1e-8)
+    d = cam.ray_directions(0.0, 0.0) @ cam.rotation.T  # the corner pixel, camera frame
+    r = float(np.hypot(d[0], d[1]) / d[2])
+    r_d = float(np.hypot(31.5, 31.5) / 30000.0)
+    assert r * (1 + k1 * r**2 + k2 * r**4) == pytest.approx(r_d, rel=1e-12)
+    back_cam = PinholeCamera.from_dict(cam.to_dict())
+    assert (back_cam.k1, back_cam.k2) == (k1, k2)
+    assert "radial_distortion_k1_k2" not in _camera().to_dict()
+
+
 def test_angle_sign_convention() -> None:
     cam = _camera(10.0)
     assert cam.centre_mm[0] > 0

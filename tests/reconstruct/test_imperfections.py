@@ -15,6 +15,9 @@ calculation says it should, and nothing else.
   1 / (1 + s); heights, which the plate's known thickness calibrates, stay.
 - A target tilted by t: the stereo methods measure the thickness above the pattern
   along the rays, which the tilt does not change: a level flat stays level.
+- A lens with radial distortion k1: a dot the ideal pinhole sees at normalised radius r
+  appears at r (1 + k1 r^2), its centroid moved by that; a pinhole calibration without
+  distortion leaves it in the residual, one that fits distortion takes it out.
 - A reconstruction that assumes the wrong index or depth: FS-SS's h* ~ (1 - 1/n) h_p and
   the stereo layers' apparent depth 1 - tan(r)/tan(i) scale the heights by their ratios.
 """
@@ -30,6 +33,8 @@ import pytest
 
 from fslab.cli import main
 from fslab.reconstruct.calibration import calibrate_run
+from fslab.reconstruct.calibration.calibrate import CalibrationOptions
+from fslab.reconstruct.calibration.detection import detect_dots
 from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
 from fslab.render.run import render_run
 from fslab.render.scene import scene_from_dict
@@ -262,3 +267,70 @@ def test_a_camera_that_moves_before_the_measurement_tilts_the_surface(
     # the truth follows the reference camera: the PIV's error against it is unchanged
     piv = {n: waves[f"{n}_result"].piv_interior["vertical"].rms_px for n in ("nominal", "shaken")}
     assert piv["shaken"] == pytest.approx(piv["nominal"], abs=0.005)
+
+
+#: 0.5 % radial distortion at the sensor's corner of the 256 px vertical camera (0.9 px
+#: there; the target's outer dots move by up to 0.19 px).
+LENS_CORNER = 0.005
+
+
+@pytest.fixture(scope="module")
+def lenses(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    root = tmp_path_factory.mktemp("lens")
+    args = [a for a in FLAT if a not in ("--images", "calib_z0", "calib_z1", "reference",
+                                         "measurement")]
+    ideal = root / "ideal"
+    assert main(["render", "flat_plexiglas_20mm", "-o", str(ideal), *args, "--cameras",
+                 "vertical", "--images", "calib_z0", "calib_z1"]) == 0
+    cam = load_run(ideal).cameras["vertical"]
+    corner_r2 = ((cam.width_px - 1) / 2 / cam.fx_px) ** 2 + ((cam.height_px - 1) / 2
+                                                           / cam.fy_px) ** 2
+    k1 = LENS_CORNER / corner_r2
+    lens = root / "lens"
+    assert main(["render", "flat_plexiglas_20mm", "-o", str(lens), *args, "--cameras",
+                 "vertical", "--images", "calib_z0", "calib_z1", "--set",
+                 f"imperfections.lens_distortion={{vertical = [{k1!r}, 0]}}"]) == 0
+    return {"ideal": load_run(ideal), "lens": load_run(lens), "k1": k1}
+
+
+def test_a_distorting_lens_moves_each_dot_radially(lenses: dict[str, Any]) -> None:
+    """Every target dot moves from its ideal image position by k1 r^2 times its distance
+    from the principal point (the centroid of a dot a fraction of a percent larger is
+    its centre's image to far below the 0.005 px detection noise)."""
+    ideal, lens, k1 = lenses["ideal"], lenses["lens"], lenses["k1"]
+    cam = ideal.cameras["vertical"]
+    assert not lens.cameras["vertical"].distorted  # the run's camera stays ideal
+    assert lens.scene.imperfections.lens_distortion == {"vertical": (k1, 0.0)}
+    a = detect_dots(ideal.image("vertical", "calib_z0")).centres_px
+    b = detect_dots(lens.image("vertical", "calib_z0")).centres_px
+    pairs = np.argmin(np.linalg.norm(a[:, None] - b[None], axis=2), axis=1)
+    xn = (a[:, 0] - cam.cx_px) / cam.fx_px
+    yn = (a[:, 1] - cam.cy_px) / cam.fy_px
+    r2 = xn**2 + yn**2
+    want = np.stack([cam.fx_px * xn, cam.fy_px * yn], axis=1) * (k1 * r2)[:, None]
+    got = b[pairs] - a
+    far = r2 > 0.25 * r2.max()  # moved by up to 0.19 px
+    assert far.sum() >= 12
+    # measured: ratio 1.0004, residual 0.002 px (the detection's noise, 1 % of the shift)
+    ratio = float(np.sum(got[far] * want[far]) / np.sum(want[far] ** 2))
+    assert ratio == pytest.approx(1.0, abs=0.02)
+    assert float(np.sqrt(np.mean((got - want) ** 2))) < 0.01
+
+
+def test_a_distortion_is_left_in_a_pinhole_residual_and_fitted_away(
+        lenses: dict[str, Any]) -> None:
+    """Without a distortion model the pinhole fit's residual grows tenfold (the radial
+    shift's part that no pinhole takes up: 0.05 px RMS here); with one it falls back to
+    the ideal lens's 0.005 px, and the fitted k1 is the rendered one."""
+    rms = {}
+    for name in ("ideal", "lens"):
+        for dist in (False, True):
+            res = calibrate_run(lenses[name], model="pinhole",
+                                options=CalibrationOptions(distortion=dist))["vertical"]
+            rms[name, dist] = res.residual_rms_px
+            if name == "lens" and dist:
+                k1_fit = float(res.mapping.distortion[0])  # type: ignore[attr-defined]
+    assert rms["lens", False] > 5 * rms["ideal", False]
+    assert rms["lens", True] < 1.5 * rms["ideal", True]
+    # k1 is correlated with the higher orders over a small field of view: measured 2.5 % off
+    assert k1_fit == pytest.approx(lenses["k1"], rel=0.1)

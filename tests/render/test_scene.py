@@ -63,6 +63,12 @@ def test_set_override_is_validated() -> None:
         (["render.mode=\"fancy\""], r"render\.mode"),
         (["cameras.resolution_px=3"], r"resolution_px"),
         (["bogus=1"], r"bogus: unknown scene section"),
+        (["imperfections.lens_distortion={right = [1e5, 0]}"],
+         r"lens_distortion\.right=\[100000, 0\] is out of range: .* at the sensor's corner"),
+        (["imperfections.lens_distortion={right = [0.1]}"], r"must be \[k1, k2\]"),
+        (["imperfections.lens_distortion={middle = [0.1, 0]}"], r"middle: no such camera"),
+        (["imperfections.lens_distortion={right = [0.1, 0]}", "render.mode=\"physical\""],
+         r"geometric mode only"),
     ],
 )
 def test_bad_input_one_line_error(overrides: list[str], match: str) -> None:

@@ -225,3 +225,13 @@ def test_cli_export_scene_reaches_render_run(tmp_path: Path,
     args = ["render", "plexiglas_wave_orx", "-o", str(tmp_path / "run"), "-q"]
     assert main([*args, "--export-scene"]) == 0 and seen["export_scene"] is True
     assert main(args) == 0 and seen["export_scene"] is False
+
+
+def test_a_distorting_lens_is_not_exported(tmp_path: Path) -> None:
+    """A Mitsuba perspective sensor has no distortion: the export refuses, nothing written."""
+    data = small_scene_dict(WAVE, resolution=48, spp=2)
+    data["imperfections"] = {"lens_distortion": {"right": [0.4, 0.0]}}
+    with pytest.raises(ValueError, match="no lens distortion"):
+        render_run(scene_from_dict(data), tmp_path / "run", cameras=CAMERAS, progress=False,
+                   export_scene=True)
+    assert not (tmp_path / "run").exists()
