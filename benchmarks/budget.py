@@ -48,6 +48,8 @@ METRICS = ("mean_height_error_rel_pct", "mean_height_error_mm", "amplitude_error
 SCALES: dict[str, int | None] = {"quick": 512, "thesis": None}
 #: One-at-a-time steps, in units of the plausible magnitude.
 STEPS = (-1.0, -0.5, 0.5, 1.0)
+#: The steps of an imperfection that has no sign (a noise's RMS): 0..plausible.
+UNSIGNED_STEPS = (0.25, 0.5, 0.75, 1.0)
 #: The estimator a budget follows by default: FS-SS's own, the thesis's dz for stereo.
 DEFAULT_ESTIMATOR = {"fsss": "-", "stereo": "dz"}
 
@@ -70,6 +72,9 @@ class Imperfection:
         The methods it acts on.
     source : str
         Where the number comes from.
+    signed : bool
+        False for a magnitude without a sign (a noise's RMS): the budget spans
+        0..plausible.
     """
 
     name: str
@@ -79,6 +84,7 @@ class Imperfection:
     plausible: float
     methods: tuple[str, ...]
     source: str
+    signed: bool = True
 
     def __post_init__(self) -> None:
         if not self.name.isidentifier():
@@ -91,6 +97,21 @@ class Imperfection:
                              "allowed 'fsss', 'stereo'")
         if not self.source:
             raise ValueError(f"imperfection {self.name}: give its source")
+        if not isinstance(self.signed, bool):
+            raise ValueError(f"imperfection {self.name}: signed={self.signed!r}: need true or "
+                             "false")
+
+    @property
+    def band(self) -> str:
+        """The band as a label: ``"±0.02 mm"``, or ``"0..0.02 px"`` without a sign."""
+        return (f"±{self.plausible:g} {self.unit}" if self.signed
+                else f"0..{self.plausible:g} {self.unit}")
+
+    @property
+    def steps(self) -> tuple[float, ...]:
+        """The one-at-a-time magnitudes."""
+        return tuple(float(k * self.plausible)
+                     for k in (STEPS if self.signed else UNSIGNED_STEPS))
 
 
 def load_imperfections(path: str | Path | None = None) -> tuple[Imperfection, ...]:
@@ -104,7 +125,7 @@ def load_imperfections(path: str | Path | None = None) -> tuple[Imperfection, ..
     p = Path(path) if path is not None else package_folder(
         "fslab.benchmarks", "budgets") / "magnitudes.toml"
     data = read_toml(p, "magnitudes table")
-    fields = {"name", "description", "set", "unit", "plausible", "methods", "source"}
+    fields = {"name", "description", "set", "unit", "plausible", "methods", "source", "signed"}
     out = []
     for i, raw in enumerate(data.get("imperfection", [])):
         unknown = sorted(set(raw) - fields)
@@ -116,7 +137,7 @@ def load_imperfections(path: str | Path | None = None) -> tuple[Imperfection, ..
                 name=str(raw["name"]), description=str(raw.get("description", "")),
                 set=tuple(raw["set"]), unit=str(raw.get("unit", "")),
                 plausible=float(raw["plausible"]), methods=tuple(raw["methods"]),
-                source=str(raw.get("source", ""))))
+                source=str(raw.get("source", "")), signed=raw.get("signed", True)))
         except KeyError as exc:
             raise ValueError(f"{p}: imperfection[{i}]: missing {exc.args[0]!r}") from None
     names = [i.name for i in out]
@@ -149,11 +170,12 @@ def budget_specs(scene: str, method: str, imperfections: Sequence[Imperfection],
     stem = f"budget-{Path(scene).stem}-{method}"
     oat = SweepSpec(name=f"{stem}-oat", scene=scene, sampling="one_at_a_time",
                     axes=tuple(Axis(name=i.name, set=i.set,
-                                    values=tuple(float(s * i.plausible) for s in STEPS),
+                                    values=i.steps,
                                     baseline=0.0) for i in used),
                     **base)  # type: ignore[arg-type]
     mc = SweepSpec(name=f"{stem}-mc", scene=scene, sampling="random", n_cases=n_mc, seed=seed,
-                   axes=tuple(Axis(name=i.name, set=i.set, low=-i.plausible, high=i.plausible)
+                   axes=tuple(Axis(name=i.name, set=i.set,
+                                   low=-i.plausible if i.signed else 0.0, high=i.plausible)
                               for i in used),
                    **base)  # type: ignore[arg-type]
     return oat, mc
@@ -175,7 +197,8 @@ class Sensitivity:
         (0: linear; NaN when the change is nil; large for an error that grows
         both ways, as an RMS does: then read ``at_minus`` and ``at_plus``).
     at_minus, at_plus : float
-        The measured change from the baseline at -plausible and +plausible.
+        The measured change from the baseline at -plausible (NaN for an
+        imperfection without a sign) and +plausible.
     values, errors : tuple of float
         The magnitudes (the baseline's 0 included) and the metric at each.
     """
@@ -189,6 +212,12 @@ class Sensitivity:
     errors: tuple[float, ...]
     at_minus: float = math.nan
     at_plus: float = math.nan
+
+    @property
+    def largest_change(self) -> float:
+        """The larger magnitude of the two measured changes (0 if neither is finite)."""
+        return max((abs(v) for v in (self.at_minus, self.at_plus) if math.isfinite(v)),
+                   default=0.0)
 
 
 def _rows_of(rows: Sequence[Mapping[str, Any]], method: str, estimator: str, *,
@@ -223,7 +252,8 @@ def sensitivities(rows: Sequence[Mapping[str, Any]], imperfections: Sequence[Imp
             out.append(Sensitivity(imp.name, metric, float(slope), change,
                                    math.nan if nil else dev / abs(change),
                                    tuple(float(v) for v in x), tuple(float(v) for v in y),
-                                   at_minus=float(y[0]) - base, at_plus=float(y[-1]) - base))
+                                   at_minus=float(y[0]) - base if imp.signed else math.nan,
+                                   at_plus=float(y[-1]) - base))
     return out
 
 
@@ -303,7 +333,7 @@ def _fmt(v: float, unit: str = "") -> str:
 
 def _markdown(b: Budget) -> str:
     units = {i.name: i.unit for i in b.imperfections}
-    plaus = {i.name: i.plausible for i in b.imperfections}
+    bands = {i.name: i.band for i in b.imperfections}
     est = "" if b.estimator == "-" else f", estimator {b.estimator}"
     setup = "".join(f", `--set {o}`" for o in b.overrides)
     size = "" if b.resolution_px is None else f"{b.resolution_px} px"
@@ -319,10 +349,9 @@ def _markdown(b: Budget) -> str:
              "RMS does). Sources: `benchmarks/budgets/magnitudes.toml`.", "",
              "| imperfection | plausible | metric | change at -plausible / +plausible | "
              "per unit | linearity |", "|---|---|---|---|---|---|"]
-    ranked = sorted(b.sensitivities, key=lambda s: (s.metric, -max(abs(s.at_minus),
-                                                                  abs(s.at_plus))))
+    ranked = sorted(b.sensitivities, key=lambda s: (s.metric, -s.largest_change))
     for s in ranked:
-        lines.append(f"| {s.imperfection} | ±{plaus[s.imperfection]:g} {units[s.imperfection]}"
+        lines.append(f"| {s.imperfection} | {bands[s.imperfection]}"
                      f" | {s.metric} | {_fmt(s.at_minus)} / {_fmt(s.at_plus)} | "
                      f"{_fmt(s.per_unit)} per "
                      f"{units[s.imperfection]} | "
@@ -367,8 +396,8 @@ def _write(b: Budget, out: Path) -> list[Path]:
             w.writerow([m.metric, m.n, *(f"{v:.6g}" for v in (m.mean, m.std, m.p05, m.p50,
                                                               m.p95))])
     title = f"{b.scene}, {b.method}" + ("" if b.estimator == "-" else f" ({b.estimator})")
-    units = {i.name: f"±{i.plausible:g} {i.unit}" for i in b.imperfections}
-    paths.append(plot_tornado(b.sensitivities, units, out / "tornado.png", title=title))
+    bands = {i.name: i.band for i in b.imperfections}
+    paths.append(plot_tornado(b.sensitivities, bands, out / "tornado.png", title=title))
     paths.append(plot_monte_carlo(b.monte_carlo, b.measured, out / "monte_carlo.png",
                                   title=title))
     return paths

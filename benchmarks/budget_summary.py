@@ -105,6 +105,8 @@ class Tolerance:
         The magnitude that moves that error by 1 point, scaled linearly (inf: no change).
     must_control : bool
         Whether the plausible magnitude takes more than :data:`CONTROL_SHARE` of the 1 %.
+    signed : bool
+        False for a magnitude without a sign (a noise's RMS).
     """
 
     method: str
@@ -116,6 +118,7 @@ class Tolerance:
     worst_metric: str
     tolerance_for_1pct: float
     must_control: bool
+    signed: bool = True
 
 
 def load_budgets(folder: str | Path) -> dict[str, dict[str, Any]]:
@@ -130,9 +133,16 @@ def load_budgets(folder: str | Path) -> dict[str, dict[str, Any]]:
     return out
 
 
+def _num(v: Any) -> float:
+    """A JSON number (None, a non-finite value written as null, is NaN)."""
+    return math.nan if v is None else float(v)
+
+
 def _change(s: Mapping[str, Any]) -> float:
     """A sensitivity's largest change at the band's ends (magnitude)."""
-    return max(abs(float(s["at_minus"])), abs(float(s["at_plus"])))
+    ends = (s.get("at_minus"), s.get("at_plus"))
+    return max((abs(float(v)) for v in ends if v is not None and math.isfinite(float(v))),
+               default=0.0)
 
 
 def confront(budgets: Mapping[str, Mapping[str, Any]]) -> list[Confrontation]:
@@ -149,8 +159,8 @@ def confront(budgets: Mapping[str, Mapping[str, Any]]) -> list[Confrontation]:
             ranked = sorted((s for s in b["sensitivities"] if s["metric"] == metric),
                             key=_change, reverse=True)
             dominant = "–" if not ranked else (
-                f"{ranked[0]['imperfection']} ({float(ranked[0]['at_minus']):+.3g} / "
-                f"{float(ranked[0]['at_plus']):+.3g})")
+                f"{ranked[0]['imperfection']} ({_g(_num(ranked[0]['at_minus']))} / "
+                f"{_g(_num(ranked[0]['at_plus']))})")
             share = reach / len(values) if values else 0.0
             verdict = ("explained" if share >= EXPLAINED_SHARE
                        else "at the edge" if reach else "not explained")
@@ -182,7 +192,8 @@ def tolerances(budgets: Mapping[str, Mapping[str, Any]]) -> list[Tolerance]:
         out.append(Tolerance(method=method, imperfection=name, unit=str(imp["unit"]),
                              plausible=plausible, worst_change_pct=change, worst_case=case,
                              worst_metric=metric, tolerance_for_1pct=tol,
-                             must_control=change > CONTROL_SHARE))
+                             must_control=change > CONTROL_SHARE,
+                             signed=bool(imp.get("signed", True))))
     return sorted(out, key=lambda t: (t.method, -t.worst_change_pct))
 
 
@@ -228,9 +239,10 @@ def tolerance_rows(tols: Sequence[Tolerance]) -> list[list[str]]:
     rows = []
     for t in tols:
         tol = "–" if not math.isfinite(t.tolerance_for_1pct) else f"{t.tolerance_for_1pct:.3g}"
-        rows.append([t.method, t.imperfection, f"±{t.plausible:g} {t.unit}",
+        sign = "±" if t.signed else "0.."
+        rows.append([t.method, t.imperfection, f"{sign}{t.plausible:g} {t.unit}",
                      f"{t.worst_change_pct:.3g}", f"{t.worst_case} ({t.worst_metric})",
-                     f"±{tol} {t.unit}", "**yes**" if t.must_control else "no"])
+                     f"{sign}{tol} {t.unit}", "**yes**" if t.must_control else "no"])
     return rows
 
 

@@ -207,6 +207,14 @@ class CalibrationSetup:
     distortion : bool
         Fit OpenCV's lens distortion (k1, k2, p1, p2, k3) in the pinhole
         calibration (a rendered pinhole has none: off by default).
+    centroid_noise_px : float
+        An imperfection of the calibration (0: none): Gaussian noise of this RMS
+        (px, per coordinate, at most 1) added to every detected target dot or
+        corner before the fit, the detection noise of real target images. Each
+        magnitude draws its own realisation, per camera and plane, from
+        ``centroid_noise_seed``.
+    centroid_noise_seed : int
+        Seed of that noise.
 
     Whether the grid fits the target (and its marker dots) is checked where
     the target is drawn (:func:`fslab.render.scene.calibration_target`).
@@ -223,9 +231,16 @@ class CalibrationSetup:
     x_axis_image: ImageDirection = "+u"
     target: TargetKind = "dots"
     distortion: bool = False
+    centroid_noise_px: float = 0.0
+    centroid_noise_seed: int = 0
 
     def __post_init__(self) -> None:
         c = "calibration"
+        v.store(self, "centroid_noise_px", v.real(f"{c}.centroid_noise_px",
+                                                  self.centroid_noise_px, unit="px", ge=0,
+                                                  le=1))
+        v.store(self, "centroid_noise_seed", v.integer(f"{c}.centroid_noise_seed",
+                                                       self.centroid_noise_seed, ge=0))
         v.store(self, "shift_mm", v.real(f"{c}.shift_mm", self.shift_mm, unit="mm",
                                          ge=MIN_CLEARANCE_MM, le=100))
         v.choice(f"{c}.target", self.target, ("dots", "checkerboard"))

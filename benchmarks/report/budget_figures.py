@@ -54,10 +54,9 @@ def plot_tornado(sens: Sequence[Sensitivity], bands: Mapping[str, str], path: Pa
     for ax in axes[len(metrics):]:
         ax.set_axis_off()
     for ax, metric in zip(axes, metrics, strict=False):
-        rows = sorted((s for s in sens if s.metric == metric),
-                      key=lambda s: max(abs(s.at_minus), abs(s.at_plus)))
+        rows = sorted((s for s in sens if s.metric == metric), key=lambda s: s.largest_change)
         y = np.arange(len(rows))
-        lo = [s.at_minus for s in rows]
+        lo = [s.at_minus if np.isfinite(s.at_minus) else 0.0 for s in rows]  # no sign: none
         hi = [s.at_plus for s in rows]
         ax.barh(y, lo, color="tab:blue", label="at -plausible")
         ax.barh(y, hi, color="tab:orange", alpha=0.8, label="at +plausible")

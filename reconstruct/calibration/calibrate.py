@@ -19,7 +19,10 @@ scene), below ``max_consistency_px``. Images from cameras at different
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import struct
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
@@ -106,6 +109,13 @@ class CalibrationOptions:
         Largest RMS reprojection residual (px, > 0) of the fitted model.
     mirrored : bool
         Images are mirrored (see :func:`index_grid`).
+    centroid_noise_px : float
+        Gaussian noise of this RMS (px per coordinate, 0..1) added to every
+        detected dot or corner before the fit: the detection noise of real
+        target images, an imperfection for error budgets (0: none). Each
+        magnitude, camera name and plane draws its own realisation.
+    noise_seed : int
+        Seed of that noise.
     """
 
     detection: DotDetection = field(default_factory=DotDetection)
@@ -119,6 +129,8 @@ class CalibrationOptions:
     max_consistency_px: float = 3.0
     max_residual_px: float = 1.0
     mirrored: bool = False
+    centroid_noise_px: float = 0.0
+    noise_seed: int = 0
 
     def __post_init__(self) -> None:
         if not isinstance(self.detection, DotDetection):
@@ -139,6 +151,21 @@ class CalibrationOptions:
             store(self, name, real(field_name(self, name), getattr(self, name), unit="px", gt=0))
         for name in ("distortion", "fix_aspect_ratio", "fix_principal_point", "mirrored"):
             store(self, name, boolean(field_name(self, name), getattr(self, name)))
+        store(self, "centroid_noise_px", real(field_name(self, "centroid_noise_px"),
+                                              self.centroid_noise_px, unit="px", ge=0, le=1))
+        store(self, "noise_seed", integer(field_name(self, "noise_seed"), self.noise_seed,
+                                          ge=0))
+
+    def noisy(self, match: GridMatch, *, name: str, plane: int) -> GridMatch:
+        """``match`` with the centroid noise added (itself when there is none)."""
+        if not self.centroid_noise_px:
+            return match
+        # a realisation per magnitude, camera and plane: the same case gives the same draw
+        key = [self.noise_seed, plane, zlib.crc32(name.encode()),
+               zlib.crc32(struct.pack("<d", self.centroid_noise_px))]
+        noise = np.random.default_rng(key).normal(0.0, self.centroid_noise_px,
+                                                  match.image_px.shape)
+        return dataclasses.replace(match, image_px=match.image_px + noise)
 
 
 @dataclass(frozen=True, eq=False)
@@ -319,7 +346,7 @@ def calibrate_planes(
         except CalibrationError as exc:
             label = "" if labels is None else f" ({labels[k]})"
             raise CalibrationError(f"plane z = {z:g} mm{label}: {exc}") from None
-        fits.append((float(z), match))
+        fits.append((float(z), opts.noisy(match, name=name, plane=k)))
     obj = np.vstack([m.object_xyz_mm(z) for z, m in fits])
     img_pts = np.vstack([m.image_px for _, m in fits])
     size = (int(w), int(h))
@@ -424,7 +451,8 @@ def _calibrate_checkerboard(images: Sequence[ArrayLike], setup: CalibrationSetup
         return calibrate_planes(
             list(zip(images, setup.plane_heights_mm, strict=True)), target=spec, model=model,
             options=options if options is not None else CalibrationOptions(
-                distortion=setup.distortion),
+                distortion=setup.distortion, centroid_noise_px=setup.centroid_noise_px,
+                noise_seed=setup.centroid_noise_seed),
             name=name, labels=labels)
     except CalibrationError as exc:
         raise CalibrationError(f"camera {name!r}: {exc}") from None
@@ -548,7 +576,8 @@ def calibrate_target_images(
             list(zip(images, heights, strict=True)), target=TargetSpec.from_setup(setup),
             model=model,
             options=options if options is not None else CalibrationOptions(
-                distortion=setup.distortion),
+                distortion=setup.distortion, centroid_noise_px=setup.centroid_noise_px,
+                noise_seed=setup.centroid_noise_seed),
             name=name, origin_px=origin_px, x_point_px=x_point_px, labels=labels)
     except CalibrationError as exc:
         small = (f" (the target's dots are {dot_px:.2g} px across here; below "

@@ -11,11 +11,12 @@ d ln(1 - 1/n) / dn = 1 / (n (n - 1)) = -137 % per unit at n = 1.49.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
 
-from fslab.benchmarks.budget import budget_specs, load_imperfections
+from fslab.benchmarks.budget import Imperfection, budget_specs, load_imperfections, sensitivities
 from fslab.benchmarks.sweep import expand_cases
 from fslab.cli import main
 
@@ -29,6 +30,12 @@ def test_the_magnitudes_table_has_a_source_for_every_entry() -> None:
     cases = expand_cases(oat)  # every imperfection's assignment is a valid case
     assert all(c.fsss["calibration"] == "pinhole" for c in cases)
     assert oat.resolution_px == 512  # quick; the thesis scale keeps the scene's sensor
+    # a noise has no sign: 0..plausible
+    noise = next(i for i in imps if i.name == "centroid_noise")
+    assert not noise.signed and noise.band == "0..0.0125 px"
+    assert next(a for a in oat.axes if a.name == noise.name).values == pytest.approx(
+        (0.003125, 0.00625, 0.009375, 0.0125))
+    assert next(a for a in mc.axes if a.name == noise.name).low == 0.0
     thesis, _ = budget_specs("flat_plexiglas_20mm", "stereo", imps, scale="thesis",
                              estimator="slope")
     assert thesis.resolution_px is None and dict(thesis.stereo)["estimator"] == "slope"
@@ -76,3 +83,13 @@ def test_a_tiny_budget(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     assert main(["budget", "plexiglas_wave_orx", "--method", "fsss", "--measured", "rms=1",
                  "-o", str(tmp_path / "x")]) == 2
     assert "expected METRIC=VALUE" in capsys.readouterr().err
+
+
+def test_an_unsigned_imperfection_has_no_minus_end() -> None:
+    imp = Imperfection(name="noise", description="", set=("calibration.centroid_noise_px={v}",),
+                       unit="px", plausible=0.04, methods=("fsss",), source="s", signed=False)
+    rows = [{"method": "fsss", "estimator": "-", "status": "ok", "noise": x,
+             "rms_error_mm": 0.01 + 0.5 * x} for x in (0.0, *imp.steps)]
+    (s,) = [s for s in sensitivities(rows, [imp], "fsss", "-") if s.metric == "rms_error_mm"]
+    assert math.isnan(s.at_minus) and s.at_plus == pytest.approx(0.02)
+    assert s.per_unit == pytest.approx(0.5) and s.largest_change == pytest.approx(0.02)

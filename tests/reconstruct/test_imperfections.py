@@ -18,12 +18,15 @@ calculation says it should, and nothing else.
 - A lens with radial distortion k1: a dot the ideal pinhole sees at normalised radius r
   appears at r (1 + k1 r^2), its centroid moved by that; a pinhole calibration without
   distortion leaves it in the residual, one that fits distortion takes it out.
+- Noise of s px on each detected centroid: a least-squares fit keeps
+  sqrt(2 s^2 (1 - p / 2n)) of it in its RMS residual.
 - A reconstruction that assumes the wrong index or depth: FS-SS's h* ~ (1 - 1/n) h_p and
   the stereo layers' apparent depth 1 - tan(r)/tan(i) scale the heights by their ratios.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -334,3 +337,30 @@ def test_a_distortion_is_left_in_a_pinhole_residual_and_fitted_away(
     assert rms["lens", True] < 1.5 * rms["ideal", True]
     # k1 is correlated with the higher orders over a small field of view: measured 2.5 % off
     assert k1_fit == pytest.approx(lenses["k1"], rel=0.1)
+
+
+def test_centroid_noise_shows_in_the_calibration_residual(lenses: dict[str, Any]) -> None:
+    """Gaussian noise of s px per coordinate on each of the n detected dots leaves a least-
+    squares pinhole fit (p = 10 parameters over 2n coordinates) an RMS residual of
+    sqrt(2 s^2 (1 - p / 2n) + r0^2), r0 the noise-free residual; the same magnitude
+    draws the same realisation, the scene's setting reaches the calibration."""
+    run = lenses["ideal"]
+    clean = calibrate_run(run, model="pinhole")["vertical"]
+    n = sum(len(p.match.image_px) for p in clean.planes)
+    s = 0.1
+    noisy = calibrate_run(run, model="pinhole", options=CalibrationOptions(
+        centroid_noise_px=s))["vertical"]
+    want = math.sqrt(2 * s**2 * (1 - 10 / (2 * n)) + clean.residual_rms_px**2)
+    # the chi distribution of 2n - p degrees of freedom: a relative spread of 1/sqrt(2(2n - p)),
+    # 7.5 % for the 50 dots here; measured 0.1368 px against 0.1342
+    spread = 1 / math.sqrt(2 * (2 * n - 10))
+    assert noisy.residual_rms_px == pytest.approx(want, rel=3 * spread), (n, want)
+    again = calibrate_run(run, model="pinhole", options=CalibrationOptions(
+        centroid_noise_px=s))["vertical"]
+    assert again.residual_rms_px == noisy.residual_rms_px
+    from fslab.reconstruct.calibration import calibrate_target_images
+
+    setup = dataclasses.replace(run.scene.calibration, centroid_noise_px=s)
+    images = [run.image("vertical", f"calib_z{k}") for k in range(2)]
+    via_scene = calibrate_target_images(images, setup, name="vertical")
+    assert via_scene.residual_rms_px == noisy.residual_rms_px
