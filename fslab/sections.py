@@ -536,6 +536,13 @@ class Imperfections:
         included; geometric mode only. The run's cameras stay ideal pinholes: a
         reconstruction calibrates it away (``calibration.distortion``) or carries
         it. At most ``MAX_CORNER_DISTORTION`` at the sensor's corner.
+    blur_px : float
+        RMS radius (px, 0..5) of a Gaussian blur of every image, in either mode:
+        a lens's diffraction (0.42 lambda N on the sensor) or defocus.
+    sensor_noise : float
+        Geometric mode: the multiple (0..10) of the ``[sensor]`` model's noise (shot,
+        read, quantisation) added to every image, each image its own draw; 0 keeps
+        geometric images noise free (physical mode digitises with the sensor itself).
     """
 
     camera_rotation_deg: Mapping[str, tuple[float, float, float]] = dataclasses.field(
@@ -549,9 +556,14 @@ class Imperfections:
     target_scale_pct: float = 0.0
     lens_distortion: Mapping[str, tuple[float, float]] = dataclasses.field(
         default_factory=dict)
+    blur_px: float = 0.0
+    sensor_noise: float = 0.0
 
     def __post_init__(self) -> None:
         c = "imperfections"
+        v.store(self, "blur_px", v.real(f"{c}.blur_px", self.blur_px, unit="px", ge=0, le=5))
+        v.store(self, "sensor_noise", v.real(f"{c}.sensor_noise", self.sensor_noise, ge=0,
+                                             le=10))
         v.store(self, "lens_distortion", _per_camera_pair(f"{c}.lens_distortion",
                                                           self.lens_distortion))
         v.store(self, "camera_rotation_deg", _per_camera(
@@ -572,7 +584,7 @@ class Imperfections:
                     or any(any(x) for x in self.camera_shift_mm.values())
                     or any(any(x) for x in self.camera_motion_deg.values())
                     or self.target_plane_error_mm or self.target_tilt_deg
-                    or self.target_scale_pct
+                    or self.target_scale_pct or self.blur_px or self.sensor_noise
                     or any(any(x) for x in self.lens_distortion.values()))
 
     def check_cameras(self, names: Sequence[str]) -> None:

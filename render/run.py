@@ -30,7 +30,7 @@ from fslab.render.mitsuba_scene import (
 )
 from fslab.render.scene import Scene, calibration_target
 from fslab.render.scene_export import SceneExport
-from fslab.render.sensor import apply_sensor
+from fslab.render.sensor import apply_sensor, degrade
 from fslab.render.surfaces import Surface
 from fslab.render.trace import trace_camera
 from fslab.render.tracer import render_geometric
@@ -226,7 +226,8 @@ def _render_physical(scene: Scene, mi_scene: Any, camera: PinholeCamera, stream:
     integrator = mi.load_dict(integrator_dict)
     img = np.asarray(mi.render(mi_scene, sensor=sensor, integrator=integrator,
                                spp=scene.render.spp, seed=scene.render.seed + stream))
-    radiance = img.reshape(camera.height_px, camera.width_px).astype(np.float32)
+    radiance = degrade(img.reshape(camera.height_px, camera.width_px), scene.sensor,
+                       blur_px=scene.imperfections.blur_px)
     dn = apply_sensor(radiance, scene.sensor, stream=stream)
     levels = 2**scene.sensor.bit_depth - 1
     return (dn.astype(np.float32) / levels), dn
@@ -248,7 +249,9 @@ def render_images(
         out = render_geometric(mi_scene, camera, spp=scene.render.spp, seed=scene.render.seed,
                                max_depth=scene.render.max_depth, start_z_mm=_start_z(scene),
                                progress=progress)
-        image, dn = out["image"], None
+        imp = scene.imperfections
+        image, dn = degrade(out["image"], scene.sensor, blur_px=imp.blur_px,
+                            noise_scale=imp.sensor_noise, stream=stream), None
     else:
         image, dn = _render_physical(scene, mi_scene, camera, stream)
         if progress is not None:
@@ -312,6 +315,11 @@ def _scene_comment(scene: Scene, camera: str, job: ImageJob, stream: int, varian
             "fslab.render.sensor.apply_sensor(radiance, the [sensor] of manifest.json,",
             f"stream={stream}) / {levels}.",
         ]
+    imp = scene.imperfections
+    if imp.blur_px or imp.sensor_noise:
+        lines.append(f"The image was then degraded (fslab.render.sensor.degrade, before the "
+                     f"sensor in physical mode): blur_px={imp.blur_px!r}, noise_scale="
+                     f"{imp.sensor_noise!r}, stream={stream}.")
     return "\n".join(lines)
 
 

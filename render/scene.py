@@ -129,6 +129,10 @@ class Scene:
     def __post_init__(self) -> None:
         calibration_target(self.calibration)  # the grid fits the target
         self.imperfections.check_cameras(list(self.cameras.camera_angles()))
+        if self.imperfections.sensor_noise and self.render.mode != "geometric":
+            raise ValueError("imperfections.sensor_noise: physical mode digitises every image "
+                             "with the [sensor] model itself; the noise scale is for "
+                             "geometric mode")
         for cam in self.cameras.cameras().values():
             if self.imperfections.lensed(cam).distorted and self.render.mode != "geometric":
                 raise ValueError(f"imperfections.lens_distortion.{cam.name}: a lens's distortion "

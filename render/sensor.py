@@ -1,10 +1,13 @@
-"""Camera sensor model for physical mode: photon shot noise, read noise, ADC.
+"""Camera sensor model: photon shot noise, read noise, ADC; and the blur of a lens.
 
-Pure numpy. The rendered radiance L (pattern transmission, 1 = open dot) is
-turned into a digital number::
+Pure numpy and scipy. The rendered radiance L (pattern transmission, 1 = open
+dot) is turned into a digital number (physical mode)::
 
     electrons = Poisson(L * exposure * full_well) + Normal(0, read_noise)
     DN = clip(round(electrons / full_well * (2**bit_depth - 1)), 0, 2**bit_depth - 1)
+
+:func:`degrade` gives a noise-free geometric-mode image the same sensor's noise (scaled)
+and a Gaussian blur, as imperfections (``[imperfections] sensor_noise``, ``blur_px``).
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from numpy.typing import NDArray
 
 from fslab.sections import SensorSettings
 
-__all__ = ["apply_sensor"]
+__all__ = ["apply_sensor", "degrade"]
 
 
 def apply_sensor(
@@ -44,3 +47,40 @@ def apply_sensor(
     levels = 2**settings.bit_depth - 1
     dn = np.rint(electrons / settings.full_well_e * levels)
     return np.clip(dn, 0, levels).astype(np.uint16)
+
+
+def degrade(image: NDArray[np.floating], settings: SensorSettings, *, blur_px: float = 0.0,
+            noise_scale: float = 0.0, stream: int = 0) -> NDArray[np.float32]:
+    """A noise-free radiance image blurred, then given the sensor's noise.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W)
+        Rendered radiance.
+    settings : SensorSettings
+        The sensor whose noise is added (shot and read noise, quantisation).
+    blur_px : float
+        RMS radius of a Gaussian point spread function (px; 0: none), e.g. a lens's
+        diffraction (sigma = 0.42 lambda N on the sensor) or defocus.
+    noise_scale : float
+        The noise's multiple (0: none; 1: the sensor's own): the image plus
+        ``noise_scale`` times the difference between the sensor's digitised image, in
+        radiance units (DN / (2**bit_depth - 1) / exposure), and the blurred radiance.
+    stream : int
+        As :func:`apply_sensor`: each image its own noise.
+
+    Returns
+    -------
+    ndarray of float32, shape (H, W)
+        In the radiance's units.
+    """
+    from scipy.ndimage import gaussian_filter
+
+    out = np.asarray(image, dtype=np.float64)
+    if blur_px > 0:
+        out = gaussian_filter(out, blur_px, mode="nearest")
+    if noise_scale > 0:
+        levels = 2**settings.bit_depth - 1
+        digitised = apply_sensor(out, settings, stream=stream) / (levels * settings.exposure)
+        out = out + noise_scale * (digitised - out)
+    return out.astype(np.float32)

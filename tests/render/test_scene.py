@@ -69,6 +69,9 @@ def test_set_override_is_validated() -> None:
         (["imperfections.lens_distortion={middle = [0.1, 0]}"], r"middle: no such camera"),
         (["imperfections.lens_distortion={right = [0.1, 0]}", "render.mode=\"physical\""],
          r"geometric mode only"),
+        (["imperfections.sensor_noise=1", "render.mode=\"physical\""],
+         r"sensor_noise: physical mode digitises"),
+        (["imperfections.blur_px=-1"], r"blur_px=-1 .*out of range"),
     ],
 )
 def test_bad_input_one_line_error(overrides: list[str], match: str) -> None:
