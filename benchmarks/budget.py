@@ -26,7 +26,7 @@ import csv
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -75,6 +75,10 @@ class Imperfection:
     signed : bool
         False for a magnitude without a sign (a noise's RMS): the budget spans
         0..plausible.
+    reference_px : int, optional
+        A magnitude in pixels (a blur, a noise) that scales with the sensor: the
+        plausible value is for a sensor this many pixels across, and a budget takes
+        it in proportion to its own (:meth:`at`).
     """
 
     name: str
@@ -85,6 +89,7 @@ class Imperfection:
     methods: tuple[str, ...]
     source: str
     signed: bool = True
+    reference_px: int | None = None
 
     def __post_init__(self) -> None:
         if not self.name.isidentifier():
@@ -100,6 +105,18 @@ class Imperfection:
         if not isinstance(self.signed, bool):
             raise ValueError(f"imperfection {self.name}: signed={self.signed!r}: need true or "
                              "false")
+        if self.reference_px is not None and not (isinstance(self.reference_px, int)
+                                                  and self.reference_px >= 8):
+            raise ValueError(f"imperfection {self.name}: reference_px={self.reference_px!r}: "
+                             "need a sensor size in px (>= 8)")
+
+    def at(self, resolution_px: int) -> Imperfection:
+        """This imperfection on a sensor ``resolution_px`` across (itself if it does not
+        scale with the sensor)."""
+        if self.reference_px is None or resolution_px == self.reference_px:
+            return self
+        return replace(self, plausible=self.plausible * (resolution_px / self.reference_px),
+                       reference_px=resolution_px)
 
     @property
     def band(self) -> str:
@@ -125,7 +142,8 @@ def load_imperfections(path: str | Path | None = None) -> tuple[Imperfection, ..
     p = Path(path) if path is not None else package_folder(
         "fslab.benchmarks", "budgets") / "magnitudes.toml"
     data = read_toml(p, "magnitudes table")
-    fields = {"name", "description", "set", "unit", "plausible", "methods", "source", "signed"}
+    fields = {"name", "description", "set", "unit", "plausible", "methods", "source", "signed",
+              "reference_px"}
     out = []
     for i, raw in enumerate(data.get("imperfection", [])):
         unknown = sorted(set(raw) - fields)
@@ -137,7 +155,8 @@ def load_imperfections(path: str | Path | None = None) -> tuple[Imperfection, ..
                 name=str(raw["name"]), description=str(raw.get("description", "")),
                 set=tuple(raw["set"]), unit=str(raw.get("unit", "")),
                 plausible=float(raw["plausible"]), methods=tuple(raw["methods"]),
-                source=str(raw.get("source", "")), signed=raw.get("signed", True)))
+                source=str(raw.get("source", "")), signed=raw.get("signed", True),
+                reference_px=raw.get("reference_px")))
         except KeyError as exc:
             raise ValueError(f"{p}: imperfection[{i}]: missing {exc.args[0]!r}") from None
     names = [i.name for i in out]
@@ -403,6 +422,13 @@ def _write(b: Budget, out: Path) -> list[Path]:
     return paths
 
 
+def _scene_resolution(scene_path: str, overrides: Sequence[str]) -> int:
+    """The sensor size of a scene as given (px)."""
+    from fslab.render.scene import load_scene
+
+    return load_scene(scene_path, overrides=overrides).cameras.resolution_px
+
+
 def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | None = None,
                scale: str = "quick", n_mc: int = 24, seed: int = 0, workers: int = 2,
                names: Sequence[str] | None = None, measured: Mapping[str, float] | None = None,
@@ -458,6 +484,8 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
                              + ", ".join(i.name for i in imps))
         imps = tuple(i for i in imps if i.name in names)
     scene_path = str(resolve_scene(scene))
+    size = resolution_px or SCALES[scale] or _scene_resolution(scene_path, overrides)
+    imps = tuple(i.at(size) for i in imps)
     oat, mc = budget_specs(scene_path, method, imps, scale=scale, n_mc=n_mc, seed=seed,
                            overrides=overrides, resolution_px=resolution_px,
                            estimator=est if method == "stereo" else "dz")
@@ -479,6 +507,6 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
                     sensitivities=tuple(sensitivities(oat_rows, used, method, est)),
                     monte_carlo=tuple(monte_carlo(mc_rows, method, est)),
                     measured=dict(measured or {}), failed_cases=failed,
-                    resolution_px=resolution_px or SCALES[scale], overrides=tuple(overrides),
+                    resolution_px=size, overrides=tuple(overrides),
                     baseline=baseline(oat_rows, used, method, est))
     return budget, _write(budget, folder)

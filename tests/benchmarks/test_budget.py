@@ -30,9 +30,12 @@ def test_the_magnitudes_table_has_a_source_for_every_entry() -> None:
     cases = expand_cases(oat)  # every imperfection's assignment is a valid case
     assert all(c.fsss["calibration"] == "pinhole" for c in cases)
     assert oat.resolution_px == 512  # quick; the thesis scale keeps the scene's sensor
-    # a noise has no sign: 0..plausible
-    noise = next(i for i in imps if i.name == "centroid_noise")
+    # a noise has no sign: 0..plausible; in pixels, it follows the sensor (0.05 px at 2048)
+    noise = next(i for i in imps if i.name == "centroid_noise").at(512)
     assert not noise.signed and noise.band == "0..0.0125 px"
+    plate = next(i for i in imps if i.name == "plate_thickness")
+    assert plate.at(512) is plate
+    oat, mc = budget_specs("plexiglas_wave_orx", "fsss", [i.at(512) for i in imps])
     assert next(a for a in oat.axes if a.name == noise.name).values == pytest.approx(
         (0.003125, 0.00625, 0.009375, 0.0125))
     assert next(a for a in mc.axes if a.name == noise.name).low == 0.0
@@ -47,11 +50,13 @@ def test_a_tiny_budget(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     # a print scale band well above the calibration's noise at 256 px (the shipped
     # table's is a glass target's 0.005 %)
     table = tmp_path / "table.toml"
+    # (the index's band given for a 512 px sensor, to check that it follows the sensor)
     table.write_text("\n".join(
         f'[[imperfection]]\nname = "{name}"\ndescription = "d"\nset = ["{field}={{v}}"]\n'
-        f'unit = "u"\nplausible = {band}\nmethods = ["fsss"]\nsource = "s"\n'
-        for name, field, band in (("target_scale", "imperfections.target_scale_pct", 1.0),
-                                  ("fsss_index", "fsss.index_error", 0.003))))
+        f'unit = "u"\nplausible = {band}\nmethods = ["fsss"]\nsource = "s"\n{extra}'
+        for name, field, band, extra in (
+            ("target_scale", "imperfections.target_scale_pct", 1.0, ""),
+            ("fsss_index", "fsss.index_error", 0.006, "reference_px = 512\n"))))
     assert main(["budget", "plexiglas_wave_orx", "--method", "fsss", "--resolution", "256",
                  "--table", str(table), "--mc", "3", "-q",
                  "--measured", "amplitude_error_rel_pct=3", "-o", str(out)]) == 0
@@ -73,6 +78,7 @@ def test_a_tiny_budget(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     # the baseline is the case without imperfections: the method's own error, here small
     assert abs(data["baseline"]["amplitude_error_rel_pct"]) < 0.5
     assert data["resolution_px"] == 256 and data["overrides"] == []
+    assert {i["name"]: i["plausible"] for i in data["imperfections"]}["fsss_index"] == 0.003
     assert "cases reaching it" in (out / "budget.md").read_text()
     for name in ("budget.md", "sensitivities.csv", "monte_carlo.csv", "tornado.png",
                  "monte_carlo.png"):
