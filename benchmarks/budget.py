@@ -435,7 +435,8 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
                overrides: Sequence[str] = (), table: str | Path | None = None,
                resolution_px: int | None = None, progress: bool = True
                ) -> tuple[Budget, list[Path]]:
-    """Run a budget (both sweeps, resumable) and write its results into ``out``.
+    """Run a budget (both sweeps, resumable: failed cases are tried again) and write its
+    results into ``out``.
 
     Parameters
     ----------
@@ -491,8 +492,9 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
                            estimator=est if method == "stereo" else "dz")
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
-    run_sweep(oat, folder / "oat", workers=workers, progress=progress)
-    run_sweep(mc, folder / "mc", workers=workers, progress=progress)
+    # a budget run again retries its failed cases (a full disk, a killed worker)
+    run_sweep(oat, folder / "oat", workers=workers, progress=progress, retry_failed=True)
+    run_sweep(mc, folder / "mc", workers=workers, progress=progress, retry_failed=True)
     oat_rows, mc_rows = read_table(folder / "oat"), read_table(folder / "mc")
     mine = _rows_of(oat_rows, method, est, ok=False)
     if not any(r.get("status") == "ok" for r in mine):
@@ -500,8 +502,9 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
         raise ValueError(f"every case of the budget failed ({folder / 'oat' / 'results.csv'}): "
                          f"{first}")
     used = tuple(i for i in imps if method in i.methods)
-    failed = sum(r.get("status") != "ok"
-                 for r in _rows_of([*oat_rows, *mc_rows], method, est, ok=False))
+    # a case that failed as a whole has one row per method, without an estimator
+    failed = sum(r.get("status") != "ok" for r in [*oat_rows, *mc_rows]
+                 if r.get("method") == method and str(r.get("estimator")) in (est, "-"))
     budget = Budget(scene=Path(scene).stem, method=method, estimator=est, scale=scale,
                     imperfections=used,
                     sensitivities=tuple(sensitivities(oat_rows, used, method, est)),

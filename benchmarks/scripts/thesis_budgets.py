@@ -25,7 +25,7 @@ from fslab.benchmarks.budget_summary import write_summary
 
 
 def _angles(a: float) -> str:
-    return f"cameras.stereo_angles_deg=[{-a}, {a}]"
+    return f"cameras.stereo_angles_deg=[{-a:g}, {a:g}]"
 
 
 #: name -> (scene, method, overrides, the thesis's measured errors by metric)
