@@ -121,8 +121,8 @@ class Imperfection:
     @property
     def band(self) -> str:
         """The band as a label: ``"±0.02 mm"``, or ``"0..0.02 px"`` without a sign."""
-        return (f"±{self.plausible:g} {self.unit}" if self.signed
-                else f"0..{self.plausible:g} {self.unit}")
+        unit = "" if self.unit in ("", "1") else f" {self.unit}"  # a ratio shows no unit
+        return f"±{self.plausible:g}{unit}" if self.signed else f"0..{self.plausible:g}{unit}"
 
     @property
     def steps(self) -> tuple[float, ...]:

@@ -14,7 +14,8 @@ Two readings per method:
   without imperfections, and the imperfection that moves that metric most. A measured
   error reached by at least :data:`EXPLAINED_SHARE` of the cases is *explained* by the
   modelled imperfections at plausible magnitudes; by some but fewer, *at the edge*; by
-  none, *not explained*.
+  none, *not explained*; one that the method's own error at the budget's sensor size
+  already reaches, *the method alone* (the budget cannot tell).
 - **Tolerances for 1 %.** For each imperfection, the magnitude at which it alone moves
   a relative error (%) by 1 percentage point, from its largest change at the band's
   ends scaled linearly, the most demanding over the method's cases. An imperfection whose
@@ -68,7 +69,7 @@ class Confrontation:
     dominant : str
         The imperfection that moves the metric most (one at a time), with its change.
     verdict : str
-        ``"explained"``, ``"at the edge"`` or ``"not explained"``.
+        ``"explained"``, ``"at the edge"``, ``"not explained"`` or ``"the method alone"``.
     """
 
     case: str
@@ -162,11 +163,13 @@ def confront(budgets: Mapping[str, Mapping[str, Any]]) -> list[Confrontation]:
                 f"{ranked[0]['imperfection']} ({_g(_num(ranked[0]['at_minus']))} / "
                 f"{_g(_num(ranked[0]['at_plus']))})")
             share = reach / len(values) if values else 0.0
-            verdict = ("explained" if share >= EXPLAINED_SHARE
+            own = _num(b.get("baseline", {}).get(metric))
+            verdict = ("the method alone" if math.isfinite(own) and abs(own) >= abs(measured)
+                       else "explained" if share >= EXPLAINED_SHARE
                        else "at the edge" if reach else "not explained")
             out.append(Confrontation(
                 case=case, method=b["method"], estimator=b["estimator"], metric=metric,
-                measured=float(measured), own=float(b.get("baseline", {}).get(metric, math.nan)),
+                measured=float(measured), own=own,
                 n_reaching=reach, n=len(values), p05=float(mc["p05"]), p50=float(mc["p50"]),
                 p95=float(mc["p95"]), largest=max((abs(v) for v in values), default=math.nan),
                 dominant=dominant, verdict=verdict))
@@ -213,8 +216,9 @@ CONFRONTATION_TEXT = (
     "Each case's budget varies every imperfection of `benchmarks/budgets/magnitudes.toml` "
     "over its plausible band, alone and all at once (Monte Carlo). A measured error is "
     f"*explained* when at least {EXPLAINED_SHARE:.0%} of the Monte Carlo cases reach it in "
-    "magnitude, *at the edge* when fewer do, *not explained* when none does. The method's "
-    "own error is the case without imperfections at the budget's sensor size.")
+    "magnitude, *at the edge* when fewer do, *not explained* when none does, and *the "
+    "method alone* when the method's own error (the case without imperfections, at the "
+    "budget's sensor size) already reaches it.")
 TOLERANCE_TEXT = (
     "Per method, each imperfection's largest change of a relative error at its plausible "
     "magnitude over the method's cases, and the magnitude at which it alone costs 1 "
@@ -240,9 +244,10 @@ def tolerance_rows(tols: Sequence[Tolerance]) -> list[list[str]]:
     for t in tols:
         tol = "–" if not math.isfinite(t.tolerance_for_1pct) else f"{t.tolerance_for_1pct:.3g}"
         sign = "±" if t.signed else "0.."
-        rows.append([t.method, t.imperfection, f"{sign}{t.plausible:g} {t.unit}",
+        unit = "" if t.unit in ("", "1") else f" {t.unit}"  # a ratio shows no unit
+        rows.append([t.method, t.imperfection, f"{sign}{t.plausible:g}{unit}",
                      f"{t.worst_change_pct:.3g}", f"{t.worst_case} ({t.worst_metric})",
-                     f"{sign}{tol} {t.unit}", "**yes**" if t.must_control else "no"])
+                     f"{sign}{tol}{unit}", "**yes**" if t.must_control else "no"])
     return rows
 
 

@@ -49,6 +49,23 @@ def apply_sensor(
     return np.clip(dn, 0, levels).astype(np.uint16)
 
 
+def _gaussian_blur(image: NDArray[np.float64], sigma_px: float) -> NDArray[np.float64]:
+    """``image`` seen through a Gaussian point spread function of ``sigma_px``.
+
+    Applied as its transfer function exp(-2 pi^2 sigma^2 f^2) on the image's spectrum
+    (f in cycles per pixel), so that a blur well below a pixel, which a sampled kernel
+    cannot represent, still attenuates the fine detail as it should (5 % at the Nyquist
+    frequency for 0.1 px); the edges are mirrored first, so nothing wraps around.
+    """
+    from scipy.ndimage import fourier_gaussian
+
+    pad = int(np.ceil(4 * sigma_px)) + 2
+    padded = np.pad(image, pad, mode="symmetric")
+    spectrum = fourier_gaussian(np.fft.rfft2(padded), sigma_px, n=padded.shape[1])
+    blurred = np.fft.irfft2(spectrum, s=padded.shape)
+    return np.asarray(blurred[pad:-pad, pad:-pad], dtype=np.float64)
+
+
 def degrade(image: NDArray[np.floating], settings: SensorSettings, *, blur_px: float = 0.0,
             noise_scale: float = 0.0, stream: int = 0) -> NDArray[np.float32]:
     """A noise-free radiance image blurred, then given the sensor's noise.
@@ -61,7 +78,8 @@ def degrade(image: NDArray[np.floating], settings: SensorSettings, *, blur_px: f
         The sensor whose noise is added (shot and read noise, quantisation).
     blur_px : float
         RMS radius of a Gaussian point spread function (px; 0: none), e.g. a lens's
-        diffraction (sigma = 0.42 lambda N on the sensor) or defocus.
+        diffraction (sigma = 0.42 lambda N on the sensor) or defocus, applied on the
+        spectrum (:func:`_gaussian_blur`: right below a pixel too).
     noise_scale : float
         The noise's multiple (0: none; 1: the sensor's own): the image plus
         ``noise_scale`` times the difference between the sensor's digitised image, in
@@ -74,11 +92,9 @@ def degrade(image: NDArray[np.floating], settings: SensorSettings, *, blur_px: f
     ndarray of float32, shape (H, W)
         In the radiance's units.
     """
-    from scipy.ndimage import gaussian_filter
-
     out = np.asarray(image, dtype=np.float64)
     if blur_px > 0:
-        out = gaussian_filter(out, blur_px, mode="nearest")
+        out = _gaussian_blur(out, blur_px)
     if noise_scale > 0:
         levels = 2**settings.bit_depth - 1
         digitised = apply_sensor(out, settings, stream=stream) / (levels * settings.exposure)

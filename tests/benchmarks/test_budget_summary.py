@@ -40,6 +40,8 @@ def folder(tmp_path: Path) -> Path:
         # 1 of 40 (2.5 %) reaches 0.097: at the edge; plate costs 0.5 here
         "flat5": _budget("stereo", {m: 0.097}, [0.01] * 39 + [0.1],
                          [_sens("plate", m, -0.5, 0.5), _sens("index", m, 0.1, -0.1)], m),
+        # the method's own error (0.01) already reaches 0.005
+        "own": _budget("stereo", {m: 0.005}, [0.1] * 20, [_sens("plate", m, 0.1, -0.1)], m),
         # nothing reaches 3 %: not explained
         "wave": _budget("fsss", {"amplitude_error_rel_pct": 3.0}, [0.5, -0.6, 0.2],
                         [_sens("index", "amplitude_error_rel_pct", 0.4, -0.41),
@@ -59,6 +61,7 @@ def test_each_measured_error_gets_a_verdict(folder: Path) -> None:
     assert (conf["flat5"].n_reaching, conf["flat5"].verdict) == (1, "at the edge")
     assert (conf["wave"].n_reaching, conf["wave"].verdict) == (0, "not explained")
     assert conf["wave"].largest == 0.6 and conf["flat"].own == 0.01
+    assert conf["own"].verdict == "the method alone"
     assert conf["flat"].dominant.startswith("plate (+1.1 / -1)")
     assert conf["wave"].dominant.startswith("index")
 
@@ -81,7 +84,7 @@ def test_the_summary_is_written(folder: Path, capsys: pytest.CaptureFixture[str]
     assert "| flat | stereo/dz | mean_height_error_rel_pct | 0.35 |" in md
     assert "**not explained**" in md and "[flat5](flat5/budget.md)" in md
     data = json.loads((folder / "summary.json").read_text())
-    assert len(data["confrontation"]) == 3
+    assert len(data["confrontation"]) == 4
     assert (folder / "confrontation.png").stat().st_size > 1000
     assert main([str(folder / "nothing")]) == 2
     assert "no such folder" in capsys.readouterr().err

@@ -4,16 +4,17 @@ A pixel of radiance L collects Poisson(L e W) electrons (exposure e, full well W
 read noise r, so in radiance units its noise has the variance (L e W + r^2) / (e W)^2
 (and the quantisation step's q^2 / 12, q = 1 / ((2^bits - 1) e)); ``noise_scale`` s
 multiplies the noise by s. A Gaussian blur of sigma turns a step into an error function
-whose derivative is a Gaussian of standard deviation sigma.
+whose derivative is a Gaussian of standard deviation sigma, and keeps
+exp(-2 pi^2 sigma^2 f^2) of a cosine of f cycles per pixel.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.ndimage import gaussian_filter
 
 from fslab.render.run import render_run
 from fslab.render.scene import scene_from_dict
@@ -45,6 +46,19 @@ def test_the_noise_is_the_sensors(scale: float) -> None:
     np.testing.assert_array_equal(degrade(flat, s), flat.astype(np.float32))
 
 
+@pytest.mark.parametrize(("freq", "sigma"), [(0.25, 0.1), (0.5, 0.1), (0.1, 1.0), (1 / 3, 0.4)])
+def test_a_blur_attenuates_a_cosine_by_its_transfer_function(freq: float, sigma: float) -> None:
+    """A cosine of f cycles per pixel keeps exp(-2 pi^2 sigma^2 f^2) of its amplitude, also
+    for a blur well below a pixel (0.952 at the Nyquist frequency for 0.1 px), away from
+    the mirrored edges."""
+    x = np.arange(96)
+    wave = np.tile(np.cos(2 * np.pi * freq * x), (8, 1))
+    out = degrade(wave, SensorSettings(), blur_px=sigma).astype(np.float64)[4, 16:80]
+    amplitude = float(np.sum(out * wave[4, 16:80]) / np.sum(wave[4, 16:80] ** 2))
+    assert amplitude == pytest.approx(math.exp(-2 * math.pi**2 * sigma**2 * freq**2),
+                                      abs=5e-4)  # measured within 2e-4 (float32)
+
+
 def test_a_blur_spreads_an_edge_by_its_sigma() -> None:
     step = np.zeros((64, 200))
     step[:, 100:] = 1.0
@@ -53,7 +67,7 @@ def test_a_blur_spreads_an_edge_by_its_sigma() -> None:
     x = np.arange(profile.size) + 0.5
     mean = float(np.sum(x * profile) / np.sum(profile))
     sd = float(np.sqrt(np.sum((x - mean) ** 2 * profile) / np.sum(profile)))
-    assert mean == pytest.approx(99.5, abs=1e-6)
+    assert mean == pytest.approx(99.5, abs=1e-4)
     assert sd == pytest.approx(1.5, rel=0.01)  # a 1 px difference adds 1/12 px^2: 0.9 %
 
 
@@ -74,8 +88,10 @@ def test_a_run_gets_the_noise_and_blur_of_its_imperfections(tmp_path: Path) -> N
     for image in ("calib_z0", "measurement"):
         clean = runs["clean"].image("vertical", image).astype(np.float64)
         blurred = runs["blurred"].image("vertical", image).astype(np.float64)
-        np.testing.assert_allclose(blurred, gaussian_filter(clean, 0.8, mode="nearest"),
-                                   atol=1e-6)
+        np.testing.assert_allclose(blurred, degrade(clean, runs["blurred"].scene.sensor,
+                                                    blur_px=0.8), atol=1e-6)
+        assert float(np.mean(blurred)) == pytest.approx(float(np.mean(clean)), abs=2e-3)
+        assert float(np.std(blurred)) < float(np.std(clean))
         noise = runs["noisy"].image("vertical", image).astype(np.float64) - clean
         assert float(np.std(noise)) == pytest.approx(
             _noise_sd(clean, runs["noisy"].scene.sensor, 2.0), rel=0.05)  # 4096 pixels
