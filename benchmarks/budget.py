@@ -37,8 +37,8 @@ from fslab.resources import package_folder
 from fslab.tomlfile import read_toml
 
 __all__ = ["METRICS", "SCALES", "Budget", "Imperfection", "MonteCarlo", "Sensitivity",
-           "baseline", "budget_specs", "load_imperfections", "monte_carlo", "run_budget",
-           "sensitivities"]
+           "band_label", "baseline", "budget_specs", "load_imperfections", "monte_carlo",
+           "run_budget", "sensitivities"]
 
 #: The error metrics a budget follows (columns of the sweep table).
 METRICS = ("mean_height_error_rel_pct", "mean_height_error_mm", "amplitude_error_rel_pct",
@@ -52,6 +52,13 @@ STEPS = (-1.0, -0.5, 0.5, 1.0)
 UNSIGNED_STEPS = (0.25, 0.5, 0.75, 1.0)
 #: The estimator a budget follows by default: FS-SS's own, the thesis's dz for stereo.
 DEFAULT_ESTIMATOR = {"fsss": "-", "stereo": "dz"}
+
+
+def band_label(magnitude: str, unit: str, *, signed: bool = True) -> str:
+    """A band of ``magnitude`` as a label: ``"±0.02 mm"``, or ``"0..0.02 px"`` without a
+    sign; a ratio (unit ``"1"``) shows no unit."""
+    shown = "" if unit in ("", "1") else f" {unit}"
+    return f"{'±' if signed else '0..'}{magnitude}{shown}"
 
 
 @dataclass(frozen=True)
@@ -121,8 +128,7 @@ class Imperfection:
     @property
     def band(self) -> str:
         """The band as a label: ``"±0.02 mm"``, or ``"0..0.02 px"`` without a sign."""
-        unit = "" if self.unit in ("", "1") else f" {self.unit}"  # a ratio shows no unit
-        return f"±{self.plausible:g}{unit}" if self.signed else f"0..{self.plausible:g}{unit}"
+        return band_label(f"{self.plausible:g}", self.unit, signed=self.signed)
 
     @property
     def steps(self) -> tuple[float, ...]:
@@ -246,20 +252,36 @@ def _rows_of(rows: Sequence[Mapping[str, Any]], method: str, estimator: str, *,
             estimator and (not ok or r.get("status") == "ok")]
 
 
+def _value(row: Mapping[str, Any], metric: str) -> float | None:
+    """A row's finite value of ``metric`` (None when missing or not finite)."""
+    v = row.get(metric)
+    return float(v) if isinstance(v, int | float) and math.isfinite(float(v)) else None
+
+
+def _axes(rows: Sequence[Mapping[str, Any]], imperfections: Sequence[Imperfection]
+          ) -> list[str]:
+    """The imperfections that are columns of the sweep's rows."""
+    return [i.name for i in imperfections if i.name in (rows[0] if rows else {})]
+
+
+def _at_zero(row: Mapping[str, Any], names: Sequence[str]) -> bool:
+    """Whether every imperfection ``names`` is off in ``row``."""
+    return all(float(row[n]) == 0.0 for n in names)
+
+
 def sensitivities(rows: Sequence[Mapping[str, Any]], imperfections: Sequence[Imperfection],
                   method: str, estimator: str) -> list[Sensitivity]:
     """Sensitivities from the one-at-a-time sweep's table."""
     mine = _rows_of(rows, method, estimator)
-    names = [i.name for i in imperfections if i.name in (mine[0] if mine else {})]
+    names = _axes(mine, imperfections)
     out = []
     for imp in imperfections:
         if imp.name not in names:
             continue
-        pts = [r for r in mine if all(float(r[n]) == 0.0 for n in names if n != imp.name)]
+        pts = [r for r in mine if _at_zero(r, [n for n in names if n != imp.name])]
         for metric in METRICS:
-            xy = sorted((float(r[imp.name]), float(r[metric])) for r in pts
-                        if isinstance(r.get(metric), int | float)
-                        and math.isfinite(float(r[metric])))
+            xy = sorted((float(r[imp.name]), v) for r in pts
+                        if (v := _value(r, metric)) is not None)
             if len(xy) < 2:
                 continue
             x, y = np.array([p[0] for p in xy]), np.array([p[1] for p in xy])
@@ -280,12 +302,11 @@ def baseline(rows: Sequence[Mapping[str, Any]], imperfections: Sequence[Imperfec
              method: str, estimator: str) -> dict[str, float]:
     """Each metric without any imperfection: the one-at-a-time sweep's baseline case."""
     mine = _rows_of(rows, method, estimator)
-    names = [i.name for i in imperfections if i.name in (mine[0] if mine else {})]
-    base = [r for r in mine if all(float(r[n]) == 0.0 for n in names)]
-    if not base:
+    names = _axes(mine, imperfections)
+    base = next((r for r in mine if _at_zero(r, names)), None)
+    if base is None:
         return {}
-    return {m: float(base[0][m]) for m in METRICS
-            if isinstance(base[0].get(m), int | float) and math.isfinite(float(base[0][m]))}
+    return {m: v for m in METRICS if (v := _value(base, m)) is not None}
 
 
 @dataclass(frozen=True)
@@ -314,8 +335,7 @@ def monte_carlo(rows: Sequence[Mapping[str, Any]], method: str, estimator: str
     mine = _rows_of(rows, method, estimator)
     out = []
     for metric in METRICS:
-        v = np.array([float(r[metric]) for r in mine if isinstance(r.get(metric), int | float)
-                      and math.isfinite(float(r[metric]))])
+        v = np.array([x for r in mine if (x := _value(r, metric)) is not None])
         if v.size == 0:
             continue
         p05, p50, p95 = (float(q) for q in np.percentile(v, [5, 50, 95]))

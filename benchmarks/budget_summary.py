@@ -34,6 +34,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from fslab.benchmarks.budget import MonteCarlo, Sensitivity, band_label
+from fslab.benchmarks.report.tables import _table
+
 __all__ = ["CONFRONTATION_HEAD", "CONTROL_SHARE", "EXPLAINED_SHARE", "TOLERANCE_HEAD",
            "Confrontation", "Tolerance", "confront", "confrontation_rows", "load_budgets",
            "main", "tolerance_rows", "tolerances", "write_summary"]
@@ -139,29 +142,29 @@ def _num(v: Any) -> float:
     return math.nan if v is None else float(v)
 
 
-def _change(s: Mapping[str, Any]) -> float:
-    """A sensitivity's largest change at the band's ends (magnitude)."""
-    ends = (s.get("at_minus"), s.get("at_plus"))
-    return max((abs(float(v)) for v in ends if v is not None and math.isfinite(float(v))),
-               default=0.0)
+def _sensitivities(b: Mapping[str, Any]) -> list[Sensitivity]:
+    """A budget's sensitivities, as :func:`~fslab.benchmarks.budget.run_budget` made them."""
+    return [Sensitivity(**{**s, "at_minus": _num(s.get("at_minus")),
+                           "at_plus": _num(s.get("at_plus"))}) for s in b["sensitivities"]]
 
 
 def confront(budgets: Mapping[str, Mapping[str, Any]]) -> list[Confrontation]:
     """Each measured error of each budget against the budget's Monte Carlo."""
     out = []
     for case, b in budgets.items():
-        mcs = {m["metric"]: m for m in b["monte_carlo"]}
+        mcs = {m["metric"]: MonteCarlo(**m) for m in b["monte_carlo"]}
+        sens = _sensitivities(b)
         for metric, measured in b.get("measured", {}).items():
             mc = mcs.get(metric)
             if mc is None:
                 continue
-            values = [float(v) for v in mc["values"]]
-            reach = sum(abs(v) >= abs(float(measured)) for v in values)
-            ranked = sorted((s for s in b["sensitivities"] if s["metric"] == metric),
-                            key=_change, reverse=True)
+            values = [float(v) for v in mc.values]
+            reach = mc.n_reaching(float(measured))
+            ranked = sorted((s for s in sens if s.metric == metric),
+                            key=lambda s: s.largest_change, reverse=True)
             dominant = "–" if not ranked else (
-                f"{ranked[0]['imperfection']} ({_g(_num(ranked[0]['at_minus']))} / "
-                f"{_g(_num(ranked[0]['at_plus']))})")
+                f"{ranked[0].imperfection} ({_g(ranked[0].at_minus)} / "
+                f"{_g(ranked[0].at_plus)})")
             share = reach / len(values) if values else 0.0
             own = _num(b.get("baseline", {}).get(metric))
             verdict = ("the method alone" if math.isfinite(own) and abs(own) >= abs(measured)
@@ -170,8 +173,8 @@ def confront(budgets: Mapping[str, Mapping[str, Any]]) -> list[Confrontation]:
             out.append(Confrontation(
                 case=case, method=b["method"], estimator=b["estimator"], metric=metric,
                 measured=float(measured), own=own,
-                n_reaching=reach, n=len(values), p05=float(mc["p05"]), p50=float(mc["p50"]),
-                p95=float(mc["p95"]), largest=max((abs(v) for v in values), default=math.nan),
+                n_reaching=reach, n=len(values), p05=mc.p05, p50=mc.p50,
+                p95=mc.p95, largest=max((abs(v) for v in values), default=math.nan),
                 dominant=dominant, verdict=verdict))
     return out
 
@@ -181,13 +184,13 @@ def tolerances(budgets: Mapping[str, Mapping[str, Any]]) -> list[Tolerance]:
     worst: dict[tuple[str, str], tuple[float, str, str, Mapping[str, Any]]] = {}
     for case, b in budgets.items():
         imps = {i["name"]: i for i in b["imperfections"]}
-        for s in b["sensitivities"]:
-            if s["metric"] not in RELATIVE_METRICS:
+        for s in _sensitivities(b):
+            if s.metric not in RELATIVE_METRICS:
                 continue
-            key = (b["method"], s["imperfection"])
-            change = _change(s)
+            key = (b["method"], s.imperfection)
+            change = s.largest_change
             if key not in worst or change > worst[key][0]:
-                worst[key] = (change, case, s["metric"], imps[s["imperfection"]])
+                worst[key] = (change, case, s.metric, imps[s.imperfection])
     out = []
     for (method, name), (change, case, metric, imp) in sorted(worst.items()):
         plausible = float(imp["plausible"])
@@ -243,27 +246,22 @@ def tolerance_rows(tols: Sequence[Tolerance]) -> list[list[str]]:
     rows = []
     for t in tols:
         tol = "–" if not math.isfinite(t.tolerance_for_1pct) else f"{t.tolerance_for_1pct:.3g}"
-        sign = "±" if t.signed else "0.."
-        unit = "" if t.unit in ("", "1") else f" {t.unit}"  # a ratio shows no unit
-        rows.append([t.method, t.imperfection, f"{sign}{t.plausible:g}{unit}",
+        rows.append([t.method, t.imperfection,
+                     band_label(f"{t.plausible:g}", t.unit, signed=t.signed),
                      f"{t.worst_change_pct:.3g}", f"{t.worst_case} ({t.worst_metric})",
-                     f"{sign}{tol}{unit}", "**yes**" if t.must_control else "no"])
+                     band_label(tol, t.unit, signed=t.signed),
+                     "**yes**" if t.must_control else "no"])
     return rows
-
-
-def _md_table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
-    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head),
-            *("| " + " | ".join(r) + " |" for r in rows)]
 
 
 def _markdown(conf: Sequence[Confrontation], tols: Sequence[Tolerance],
               budgets: Mapping[str, Mapping[str, Any]]) -> str:
     lines = ["# Error budgets: the thesis's measured errors against the modelled "
              "imperfections", "", CONFRONTATION_TEXT, "", "## Confrontation", "",
-             *_md_table(CONFRONTATION_HEAD, confrontation_rows(conf)),
+             *_table(CONFRONTATION_HEAD, confrontation_rows(conf)),
              "", "![confrontation](confrontation.png)", "",
              "## What to control for 1 %", "", TOLERANCE_TEXT, "",
-             *_md_table(TOLERANCE_HEAD, tolerance_rows(tols)), "", "## Cases", ""]
+             *_table(TOLERANCE_HEAD, tolerance_rows(tols)), "", "## Cases", ""]
     for case, b in budgets.items():
         setup = ", ".join(f"`--set {o}`" for o in b.get("overrides", [])) or "as shipped"
         lines.append(f"- [{case}]({case}/budget.md): {b['scene']} ({setup}), {b['method']}"

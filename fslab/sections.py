@@ -468,33 +468,22 @@ def _rotation_deg(angles_deg: Sequence[float]) -> FloatMatrix:
     return np.asarray(rz @ ry @ rx, dtype=np.float64)
 
 
-def _per_camera_pair(where: str, value: object) -> dict[str, tuple[float, float]]:
-    """A table ``{camera: [k1, k2]}``, checked (the range is checked against the camera)."""
+def _per_camera(where: str, value: object, limit: float, unit: str = "", *,
+                components: str = "[x, y, z]", example: str = "[0, 0.1, 0]"
+                ) -> dict[str, tuple[float, ...]]:
+    """A table ``{camera: COMPONENTS}`` of small vectors, each component within
+    ``±limit``, checked."""
     if not isinstance(value, Mapping):
-        raise ValueError(f"{where}={value!r} is invalid: must be a table {{CAMERA = [k1, k2]}}, "
-                         f"e.g. {{ right = [0.4, 0] }}")
-    out: dict[str, tuple[float, float]] = {}
+        raise ValueError(f"{where}={value!r} is invalid: must be a table {{CAMERA = "
+                         f"{components}}}, e.g. {{ right = {example} }}")
+    n = components.count(",") + 1
+    out: dict[str, tuple[float, ...]] = {}
     for cam, vec in value.items():
-        if isinstance(vec, str | bytes) or not isinstance(vec, Sequence) or len(vec) != 2:
-            raise ValueError(f"{where}.{cam}={vec!r} is invalid: must be [k1, k2]")
-        k1, k2 = (v.real(f"{where}.{cam}[{k}]", c, ge=-1e6, le=1e6) for k, c in enumerate(vec))
-        out[str(cam)] = (k1, k2)
-    return out
-
-
-def _per_camera(where: str, value: object, limit: float, unit: str
-                ) -> dict[str, tuple[float, float, float]]:
-    """A table ``{camera: [x, y, z]}`` of small vectors, checked."""
-    if not isinstance(value, Mapping):
-        raise ValueError(f"{where}={value!r} is invalid: must be a table {{CAMERA = [x, y, z]}}, "
-                         f"e.g. {{ right = [0, 0.1, 0] }}")
-    out: dict[str, tuple[float, float, float]] = {}
-    for cam, vec in value.items():
-        if isinstance(vec, str | bytes) or not isinstance(vec, Sequence) or len(vec) != 3:
-            raise ValueError(f"{where}.{cam}={vec!r} is invalid: must be [x, y, z] in {unit}")
-        out[str(cam)] = tuple(  # type: ignore[assignment]
-            v.real(f"{where}.{cam}[{k}]", c, unit=unit, ge=-limit, le=limit)
-            for k, c in enumerate(vec))
+        if isinstance(vec, str | bytes) or not isinstance(vec, Sequence) or len(vec) != n:
+            raise ValueError(f"{where}.{cam}={vec!r} is invalid: must be {components}"
+                             + (f" in {unit}" if unit else ""))
+        out[str(cam)] = tuple(v.real(f"{where}.{cam}[{k}]", c, unit=unit, ge=-limit, le=limit)
+                              for k, c in enumerate(vec))
     return out
 
 
@@ -564,8 +553,10 @@ class Imperfections:
         v.store(self, "blur_px", v.real(f"{c}.blur_px", self.blur_px, unit="px", ge=0, le=5))
         v.store(self, "sensor_noise", v.real(f"{c}.sensor_noise", self.sensor_noise, ge=0,
                                              le=10))
-        v.store(self, "lens_distortion", _per_camera_pair(f"{c}.lens_distortion",
-                                                          self.lens_distortion))
+        # the range at the sensor's corner is checked against the camera (lensed)
+        v.store(self, "lens_distortion", _per_camera(
+            f"{c}.lens_distortion", self.lens_distortion, 1e6, components="[k1, k2]",
+            example="[0.4, 0]"))
         v.store(self, "camera_rotation_deg", _per_camera(
             f"{c}.camera_rotation_deg", self.camera_rotation_deg, 10.0, "deg"))
         v.store(self, "camera_shift_mm", _per_camera(

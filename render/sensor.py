@@ -92,6 +92,8 @@ def degrade(image: NDArray[np.floating], settings: SensorSettings, *, blur_px: f
     ndarray of float32, shape (H, W)
         In the radiance's units.
     """
+    if blur_px <= 0 and noise_scale <= 0:
+        return np.asarray(image, dtype=np.float32)  # nothing to do: no copy of a float32 image
     out = np.asarray(image, dtype=np.float64)
     if blur_px > 0:
         out = _gaussian_blur(out, blur_px)

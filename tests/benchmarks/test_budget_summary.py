@@ -15,7 +15,8 @@ from fslab.benchmarks.budget_summary import confront, load_budgets, main, tolera
 
 def _sens(name: str, metric: str, at_minus: float, at_plus: float) -> dict[str, Any]:
     return {"imperfection": name, "metric": metric, "per_unit": 0.0, "at_plausible": at_plus,
-            "linearity": 0.0, "x": [], "y": [], "at_minus": at_minus, "at_plus": at_plus}
+            "linearity": 0.0, "values": [], "errors": [], "at_minus": at_minus,
+            "at_plus": at_plus}
 
 
 def _budget(method: str, measured: dict[str, float], values: list[float],
