@@ -532,6 +532,21 @@ class Imperfections:
         Geometric mode: the multiple (0..10) of the ``[sensor]`` model's noise (shot,
         read, quantisation) added to every image, each image its own draw; 0 keeps
         geometric images noise free (physical mode digitises with the sensor itself).
+    interface_tilt_deg : (float, float)
+        The interface's top rises by ``tan`` of these angles per mm along x and along y
+        (deg, ``|angle| <= 5``) about the footprint's centre, every frame: a plate whose
+        faces are not parallel, a liquid over a tank bottom that is not level. It is
+        part of the truth (the exact surface is the inclined one); the flat reference
+        image stays level, at the same footprint-mean height.
+    pattern_dot_gain_pct : float
+        The random-dot pattern's dots are printed this much wider than designed
+        (diameter, %, -50..50), every centre where it was designed: a print's dot gain
+        or loss, which moves its coverage (density) by ``(1 + gain)^2``. Dots that grow
+        into a neighbour merge. Random-dot patterns only.
+    backlight_falloff_pct : float
+        The backlight under the pattern and the target is this much dimmer (%, 0..90)
+        at the pattern's corners than at its centre, falling off with the square of
+        the distance from the centre: a light panel's edges, a lamp's cos^4.
     """
 
     camera_rotation_deg: Mapping[str, tuple[float, float, float]] = dataclasses.field(
@@ -547,9 +562,19 @@ class Imperfections:
         default_factory=dict)
     blur_px: float = 0.0
     sensor_noise: float = 0.0
+    interface_tilt_deg: tuple[float, float] = (0.0, 0.0)
+    pattern_dot_gain_pct: float = 0.0
+    backlight_falloff_pct: float = 0.0
 
     def __post_init__(self) -> None:
         c = "imperfections"
+        v.store(self, "interface_tilt_deg", v.real_pair(
+            f"{c}.interface_tilt_deg", self.interface_tilt_deg, unit="deg", ge=-5, le=5,
+            names="(along x, along y)"))
+        v.store(self, "pattern_dot_gain_pct", v.real(
+            f"{c}.pattern_dot_gain_pct", self.pattern_dot_gain_pct, unit="%", ge=-50, le=50))
+        v.store(self, "backlight_falloff_pct", v.real(
+            f"{c}.backlight_falloff_pct", self.backlight_falloff_pct, unit="%", ge=0, le=90))
         v.store(self, "blur_px", v.real(f"{c}.blur_px", self.blur_px, unit="px", ge=0, le=5))
         v.store(self, "sensor_noise", v.real(f"{c}.sensor_noise", self.sensor_noise, ge=0,
                                              le=10))
@@ -576,7 +601,15 @@ class Imperfections:
                     or any(any(x) for x in self.camera_motion_deg.values())
                     or self.target_plane_error_mm or self.target_tilt_deg
                     or self.target_scale_pct or self.blur_px or self.sensor_noise
-                    or any(any(x) for x in self.lens_distortion.values()))
+                    or any(any(x) for x in self.lens_distortion.values())
+                    or any(self.interface_tilt_deg) or self.pattern_dot_gain_pct
+                    or self.backlight_falloff_pct)
+
+    @property
+    def interface_slopes(self) -> tuple[float, float]:
+        """The slopes ``(dh/dx, dh/dy)`` the interface's tilt adds."""
+        ax, ay = self.interface_tilt_deg
+        return math.tan(math.radians(ax)), math.tan(math.radians(ay))
 
     def check_cameras(self, names: Sequence[str]) -> None:
         """Refuse a camera the scene does not have (one line)."""

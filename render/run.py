@@ -28,6 +28,7 @@ from fslab.render.mitsuba_scene import (
     perspective_sensor,
     scene_dict,
 )
+from fslab.render.patterns import RandomDots, backlit
 from fslab.render.scene import Scene, calibration_target
 from fslab.render.scene_export import SceneExport
 from fslab.render.sensor import apply_sensor, degrade
@@ -75,7 +76,7 @@ def _jobs(scene: Scene, names: Sequence[str]) -> list[ImageJob]:
     planes = scene.imperfections.plane_heights_mm(scene.calibration)  # where they really are
     calib = [ImageJob(f"calib_z{k}", "target", z, None) for k, z in enumerate(planes)]
     if scene.series is None:
-        measured = [ImageJob(MEASUREMENT, "pattern", 0.0, scene.interface)]
+        measured = [ImageJob(MEASUREMENT, "pattern", 0.0, scene.frames[0])]
     else:
         measured = [ImageJob(frame_image(k), "pattern", 0.0, surface, frame=k)
                     for k, surface in enumerate(scene.frames)]
@@ -121,11 +122,22 @@ class _SceneCache:
         self.mesh_stats: dict[str, Any] = {}
 
     def texture(self, backdrop: str) -> NDArray[np.float32]:
+        """The backdrop as printed (maybe with a dot gain) under the backlight."""
         if backdrop not in self._textures:
             t0 = time.perf_counter()
-            pat = (self.scene.pattern if backdrop == "pattern"
-                   else calibration_target(self._target()))
-            self._textures[backdrop] = pat.rasterize(self.scene.texel_mm)
+            imp = self.scene.imperfections
+            if backdrop == "pattern":
+                size = self.scene.pattern.size_mm
+                if isinstance(self.scene.pattern, RandomDots):
+                    texture = self.scene.pattern.rasterize(
+                        self.scene.texel_mm, dot_scale=1.0 + imp.pattern_dot_gain_pct / 100.0)
+                else:
+                    texture = self.scene.pattern.rasterize(self.scene.texel_mm)
+            else:
+                size = self._target().size_mm
+                texture = calibration_target(self._target()).rasterize(self.scene.texel_mm)
+            self._textures[backdrop] = backlit(texture, size, imp.backlight_falloff_pct,
+                                               panel_mm=self.scene.pattern.size_mm)
             self.timings[f"rasterize_{backdrop}_s"] = time.perf_counter() - t0
         return self._textures[backdrop]
 

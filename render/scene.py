@@ -41,9 +41,10 @@ from fslab.render.patterns import (
     Checkerboard,
     CheckerboardTarget,
     Pattern,
+    RandomDots,
     pattern_from_config,
 )
-from fslab.render.surfaces import Surface, surface_from_config
+from fslab.render.surfaces import Surface, Tilted, surface_from_config
 from fslab.resolution import (
     MIN_TARGET_DOT_PX,
     REFERENCE_DOT_MM,
@@ -124,6 +125,8 @@ class Scene:
     scaling: tuple[ScaledSetting, ...] = ()
     series: SeriesSettings | None = None
     source: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    #: The measured surfaces, one per frame (one without a series), as the images see
+    #: them: ``interface`` with the ``[imperfections]`` tilt.
     frames: tuple[Surface, ...] = field(init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -138,10 +141,17 @@ class Scene:
                 raise ValueError(f"imperfections.lens_distortion.{cam.name}: a lens's distortion "
                                  "is rendered in geometric mode only (render.mode = "
                                  "\"geometric\")")
+        if self.imperfections.pattern_dot_gain_pct and not isinstance(self.pattern, RandomDots):
+            raise ValueError(f"imperfections.pattern_dot_gain_pct: a pattern of kind "
+                             f"{self.pattern.kind!r} has no dots; the dot gain is for "
+                             "random_dots patterns")
         if self.series is None:
             frames: tuple[Surface, ...] = (self.interface,)
         else:
             frames = tuple(self.interface.at_time(t) for t in self.series.times_s())
+        slope_x, slope_y = self.imperfections.interface_slopes
+        if slope_x or slope_y:  # the surfaces as they really are: the truth
+            frames = tuple(Tilted(f, slope_x=slope_x, slope_y=slope_y) for f in frames)
         object.__setattr__(self, "frames", frames)
         lo, hi = self.height_range_mm()
         base = self.stack.base_z_mm

@@ -49,6 +49,7 @@ dots and 4 s to rasterise on one core, with a peak memory under 0.5 GB.
 
 from __future__ import annotations
 
+from fslab.render.patterns.backlight import backlit
 from fslab.render.patterns.calibration import CalibrationTarget
 from fslab.render.patterns.checkerboard import Checkerboard, CheckerboardTarget
 from fslab.render.patterns.random_dots import RSA_JAMMING_COVERAGE, RandomDots
@@ -64,6 +65,7 @@ __all__ = [
     "CheckerboardTarget",
     "Pattern",
     "RandomDots",
+    "backlit",
     "pattern_from_config",
     "raster_shape",
     "texel_centers_mm",

@@ -316,7 +316,7 @@ class RandomDots:
                 "lower density or min_spacing_frac"
             ) from None
 
-    def rasterize(self, texel_mm: float) -> NDArray[np.float32]:
+    def rasterize(self, texel_mm: float, *, dot_scale: float = 1.0) -> NDArray[np.float32]:
         """Exact texel coverage of the dots (1 = dot, transmitting; 0 = black).
 
         Parameters
@@ -324,15 +324,21 @@ class RandomDots:
         texel_mm : float
             Requested texel size (mm); see :mod:`fslab.render.patterns` for the
             array convention and the effective texel.
+        dot_scale : float
+            The dots as printed: this many times the designed diameter about the
+            designed centres (a print's dot gain), > 0. Dots grown into a neighbour
+            (``dot_scale > 1 + min_spacing_frac``) merge: a texel's coverage is the
+            sum of the dots' up to 1, exact where the overlap covers whole texels.
 
         Returns
         -------
         ndarray, shape (ny, nx), float32
             Area fraction of each texel covered by dots, in [0, 1].
         """
+        scale = real("dot_scale", dot_scale, gt=0.0, le=10.0)
         shape = raster_shape(self.size_mm, texel_mm)
         centers = self.dot_centers_mm()
-        radii = np.full(len(centers), self.dot_diameter_mm / 2)
+        radii = np.full(len(centers), scale * self.dot_diameter_mm / 2)
         return _disc_coverage(centers, radii, self.size_mm, shape)
 
     def to_config(self) -> dict[str, Any]:

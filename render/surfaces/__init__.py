@@ -25,6 +25,9 @@ Kinds (``SURFACE_KINDS``, built from scene files with :func:`surface_from_config
 ``mesh``                      :class:`MeshSurface`, a user triangle mesh, seen from above
 ============================  ==========================================================
 
+:class:`Tilted` (any of them plus a plane) is how a scene's ``[imperfections]
+interface_tilt_deg`` inclines its interface; it is not a scene-file kind.
+
 Pure numpy/scipy; nothing here imports Mitsuba.
 
 Examples
@@ -44,6 +47,7 @@ from fslab.render.surfaces.evolving import ExpandingRipple, TravellingCosine
 from fslab.render.surfaces.gridded import HeightMap, MeshSurface
 from fslab.render.surfaces.lenses import CylindricalConcave, SphericalCap
 from fslab.render.surfaces.registry import SURFACE_KINDS, surface_from_config
+from fslab.render.surfaces.tilted import Tilted
 from fslab.render.surfaces.waves import CircularRipple, Cosine, Flat, TwoSource
 
 __all__ = [
@@ -57,6 +61,7 @@ __all__ = [
     "MeshSurface",
     "SphericalCap",
     "Surface",
+    "Tilted",
     "TravellingCosine",
     "TwoSource",
     "surface_from_config",

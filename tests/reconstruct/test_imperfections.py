@@ -43,6 +43,7 @@ from fslab.render.run import render_run
 from fslab.render.scene import scene_from_dict
 from fslab.rundir import HeightMaps, load_run
 from fslab.sections import Imperfections
+from tests.reconstruct._fsss_cases import WAVE, fsss_case
 from tests.render._scenes import small_scene_dict
 
 #: The stereo flat (20 mm Plexiglas, +-10 deg) at 256 px, 0.125 mm/px, a 10 mm shift plate.
@@ -57,7 +58,7 @@ FLAT = [
 ]
 FLAT_CASES = {"nominal": [], "plate_plus": ["target_plane_error_mm=0.1"],
               "plate_minus": ["target_plane_error_mm=-0.1"], "tilt": ["target_tilt_deg=0.5"],
-              "scale": ["target_scale_pct=1.0"]}
+              "scale": ["target_scale_pct=1.0"], "wedge": ["interface_tilt_deg=[0.5, 0]"]}
 
 
 @pytest.fixture(scope="module")
@@ -141,23 +142,37 @@ def test_a_tilted_target_leaves_a_level_flat_level(flats: dict[str, Path]) -> No
     assert abs(change) < 0.02  # measured -0.007 %
 
 
+def test_an_inclined_flat_is_measured_inclined(flats: dict[str, Path]) -> None:
+    """A flat whose top rises by tan 0.5 deg along x (a wedge): the estimators that
+    triangulate each point (slope, exact) find the slope to the PIV's resolution."""
+    slopes = {}
+    for case in ("nominal", "wedge"):
+        h = HeightMaps.read(flats[case] / "recon" / "stereo")
+        xx, yy = np.meshgrid(h.x_mm, h.y_mm)
+        for est in ("slope", "exact"):
+            e = h.elevation_mm[est]
+            ok = np.isfinite(e)
+            c = np.linalg.lstsq(np.stack([np.ones(ok.sum()), xx[ok], yy[ok]], axis=1), e[ok],
+                                rcond=None)[0]
+            slopes[case, est] = (float(c[1]), float(c[2]))
+    want = math.tan(math.radians(0.5))
+    for est in ("slope", "exact"):
+        # measured -0.5 % and -0.3 %; dz, which reads the layer's apparent depth along the
+        # rays, takes the wedge's refraction for depth: +19 % (the budget's business)
+        assert slopes["wedge", est][0] - slopes["nominal", est][0] == pytest.approx(
+            want, rel=0.01), est
+        assert abs(slopes["wedge", est][1] - slopes["nominal", est][1]) < 1e-4, est
+
+
 @pytest.fixture(scope="module")
 def waves(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """FS-SS of the OrX wave (A 0.3, wavelength 10 mm, 256 px at 0.1 mm/px), camera moved."""
     root = tmp_path_factory.mktemp("moved")
-    iface = {"kind": "cosine", "mean_height_mm": 10.0, "amplitude_mm": 0.3,
-             "wavelength_mm": 10.0}
     out = {}
     for name, imp in (("nominal", {}), ("raised", {"camera_shift_mm": {"vertical": [0, 0, 16]}}),
                       ("turned", {"camera_rotation_deg": {"vertical": [0, 0.05, 0]}}),
                       ("shaken", {"camera_motion_deg": {"vertical": [0, 0.001, 0]}})):
-        data = small_scene_dict(iface, resolution=256, index=1.49)
-        data["cameras"]["pixel_pitch_um"] = 0.1 / 7.0 * 1000.0
-        data["imperfections"] = imp
-        render_run(scene_from_dict(data), root / name, cameras=["vertical"],
-                   images=["flat_reference", "measurement"], progress=False, check_mesh=False)
-        result = reconstruct_fsss(root / name, FSSSRunSettings(window_px=(24, 16)),
-                                  progress=False, figures=False)
+        result = fsss_case(root / name, WAVE, imp)
         out[name] = HeightMaps.read(root / name / "recon" / "fsss")
         out[f"{name}_result"] = result  # type: ignore[assignment]
     return out

@@ -15,6 +15,7 @@ from fslab.render.patterns import (
     Checkerboard,
     CheckerboardTarget,
     RandomDots,
+    backlit,
     pattern_from_config,
     random_dots,
     raster,
@@ -162,6 +163,41 @@ def test_single_random_dot_has_the_disc_area() -> None:
     assert dots.n_dots == 1
     img = dots.rasterize(texel)
     np.testing.assert_allclose(img.sum(dtype=np.float64), math.pi * d * d / 4 / texel**2, rtol=1e-6)
+
+
+def test_a_dot_gain_widens_every_dot_about_its_centre() -> None:
+    """Printed dot_scale times wider, a dot covers dot_scale^2 its area, centred alike."""
+    d, texel = 0.2, 0.01
+    density = math.pi * d * d / 4 / 4.0  # exactly one dot on 2 x 2 mm
+    for seed in range(50):
+        dots = RandomDots(size_mm=(2.0, 2.0), density=density, seed=seed)
+        if np.all(np.abs(dots.dot_centers_mm()) < 1.0 - d):  # not clipped, grown or not
+            break
+    x, y = texel_centers_mm(dots.size_mm, texel)
+    for scale in (0.9, 1.1):
+        img = dots.rasterize(texel, dot_scale=scale).astype(np.float64)
+        np.testing.assert_allclose(img.sum(), scale**2 * math.pi * d * d / 4 / texel**2,
+                                   rtol=1e-6)
+        centre = (img.sum(axis=0) @ x / img.sum(), img.sum(axis=1) @ y / img.sum())
+        # the raster's centroid of a disc lies within 1e-3 texel of its centre
+        # (measured 5e-6 mm, scaled or not)
+        np.testing.assert_allclose(centre, dots.dot_centers_mm()[0], atol=1e-5)
+    with pytest.raises(ValueError, match=r"dot_scale=0 is out of range"):
+        dots.rasterize(texel, dot_scale=0)
+
+
+def test_a_backlight_falls_off_with_the_square_of_the_radius() -> None:
+    ones = np.ones((40, 40), dtype=np.float32)
+    lit = backlit(ones, (20.0, 20.0), 30.0, panel_mm=(20.0, 20.0))
+    x, y = texel_centers_mm((20.0, 20.0), 0.5)
+    r2 = (x[None, :] ** 2 + y[:, None] ** 2) / 200.0
+    np.testing.assert_allclose(lit, 1.0 - 0.3 * r2, rtol=1e-6)
+    # a target larger than the panel: its corners get the panel's corners' radiance
+    big = backlit(ones, (40.0, 40.0), 30.0, panel_mm=(20.0, 20.0))
+    assert float(big.min()) == pytest.approx(0.7, rel=1e-6)
+    assert backlit(ones, (20.0, 20.0), 0.0, panel_mm=(20.0, 20.0)) is ones
+    with pytest.raises(ValueError, match=r"backlight_falloff_pct=95.0 is out of range"):
+        backlit(ones, (20.0, 20.0), 95.0, panel_mm=(20.0, 20.0))
 
 
 def test_resolve_batch_equals_one_by_one_addition(rng: np.random.Generator) -> None:

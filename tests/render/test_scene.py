@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -72,6 +73,10 @@ def test_set_override_is_validated() -> None:
         (["imperfections.sensor_noise=1", "render.mode=\"physical\""],
          r"sensor_noise: physical mode digitises"),
         (["imperfections.blur_px=-1"], r"blur_px=-1 .*out of range"),
+        (["imperfections.interface_tilt_deg=[6, 0]"], r"interface_tilt_deg.* out of range"),
+        (["imperfections.interface_tilt_deg=0.1"], r"interface_tilt_deg=0.1 is invalid"),
+        (["imperfections.pattern_dot_gain_pct=60"], r"pattern_dot_gain_pct=60 .*out of range"),
+        (["imperfections.backlight_falloff_pct=-5"], r"backlight_falloff_pct=-5 .*out of range"),
     ],
 )
 def test_bad_input_one_line_error(overrides: list[str], match: str) -> None:
@@ -88,3 +93,28 @@ def test_missing_interface_and_file() -> None:
         load_scene("/nonexistent/scene.toml")
     with pytest.raises(ValueError, match="FIELD=VALUE"):
         apply_overrides({}, ["novalue"])
+
+
+def test_a_dot_gain_needs_dots() -> None:
+    data = small_scene_dict({"kind": "flat", "height_mm": 5.0})
+    data["pattern"] = {"kind": "checkerboard", "size_mm": [40.0, 40.0], "period_mm": 1.0}
+    data["imperfections"] = {"pattern_dot_gain_pct": 5.0}
+    with pytest.raises(ValueError, match=r"pattern of kind 'checkerboard' has no dots"):
+        scene_from_dict(data)
+
+
+def test_an_inclined_interface_is_what_the_images_see() -> None:
+    base = small_scene_dict({"kind": "cosine", "mean_height_mm": 5.0, "amplitude_mm": 0.2,
+                             "wavelength_mm": 10.0})
+    level = scene_from_dict(base)
+    scene = scene_from_dict(apply_overrides(base, ["imperfections.interface_tilt_deg=[1, -2]"]))
+    surface = scene.frames[0]
+    assert scene.interface == level.interface  # the designed surface, as recorded
+    sx, sy = math.tan(math.radians(1.0)), math.tan(math.radians(-2.0))
+    assert surface.height_mm(3.0, 4.0) == pytest.approx(
+        float(level.interface.height_mm(3.0, 4.0)) + 3.0 * sx + 4.0 * sy)
+    # the footprint's mean, the flat reference's level, stays
+    assert scene.footprint_mean_mm == pytest.approx(level.footprint_mean_mm, abs=1e-12)
+    lo, hi = scene.height_range_mm()
+    assert hi - lo > level.height_range_mm()[1] - level.height_range_mm()[0]
+    assert list(scene.to_dict()["imperfections"]["interface_tilt_deg"]) == [1.0, -2.0]

@@ -23,6 +23,7 @@ from fslab.render.surfaces import (
     MeshSurface,
     SphericalCap,
     Surface,
+    Tilted,
     TravellingCosine,
     TwoSource,
     gridded,
@@ -534,3 +535,26 @@ def test_surfaces_are_frozen_and_hashable() -> None:
     assert len({s, Cosine(20, 0.5, 20), Cosine(20.0, 0.5, 20.0, phase_deg=1.0)}) == 2
     _, hm = _cosine_map(n=21)
     assert hm in {hm}
+
+
+def test_a_tilted_surface_is_its_base_plus_a_plane(rng: np.random.Generator) -> None:
+    base = Cosine(mean_height_mm=10.0, amplitude_mm=0.3, wavelength_mm=10.0)
+    t = Tilted(base, slope_x=0.01, slope_y=-0.02)
+    x, y = rng.uniform(-20, 20, 50), rng.uniform(-20, 20, 50)
+    np.testing.assert_allclose(t.height_mm(x, y), base.height_mm(x, y) + 0.01 * x - 0.02 * y)
+    gx, gy = t.gradient(x, y)
+    bx, by = base.gradient(x, y)
+    np.testing.assert_allclose(gx, bx + 0.01)
+    np.testing.assert_allclose(gy, by - 0.02)
+    lo, hi = t.height_range_mm((40.0, 40.0))
+    assert (lo, hi) == pytest.approx((9.7 - 0.6, 10.3 + 0.6))
+    assert t.curvature_bound_per_mm((40.0, 40.0)) == base.curvature_bound_per_mm((40.0, 40.0))
+    assert t.to_config() == base.to_config() and t.mean_height_mm == 10.0
+    moving = Tilted(TravellingCosine(mean_height_mm=10.0, amplitude_mm=0.3, wavelength_mm=10.0),
+                    slope_x=0.01)
+    later = moving.at_time(0.01)
+    assert isinstance(later, Tilted) and later.slope_x == 0.01
+    np.testing.assert_allclose(later.height_mm(x, y),
+                               moving.base.at_time(0.01).height_mm(x, y) + 0.01 * x)
+    with pytest.raises(ValueError, match=r"Tilted.slope_x=0.5 is out of range"):
+        Tilted(base, slope_x=0.5)
