@@ -1,4 +1,5 @@
-"""fslab.reconstruct: PIV, FS-SS and scoring against the exact surface.
+"""fslab.reconstruct: PIV, fast checkerboard demodulation, FS-SS and scoring against the exact
+surface.
 
 Never imports Mitsuba: everything works from images and a run manifest, so it
 serves real camera images as well as rendered ones.
@@ -23,6 +24,7 @@ from fslab.reconstruct.calibration import (
 )
 from fslab.reconstruct.calibration import Mapping as CameraMapping
 from fslab.reconstruct.correspondence import correspondence, displacement_at
+from fslab.reconstruct.fcd import FCDResult, FCDSettings, fcd, find_carriers
 from fslab.reconstruct.fsss import (
     FSSSGeometry,
     FSSSResult,
@@ -45,6 +47,8 @@ __all__ = [
     "CameraMapping",
     "DotDetection",
     "ExactMapping",
+    "FCDResult",
+    "FCDSettings",
     "FSSSGeometry",
     "FSSSResult",
     "FSSSRunSettings",
@@ -66,6 +70,8 @@ __all__ = [
     "detect_dots",
     "displacement_at",
     "equivalent_height_mm",
+    "fcd",
+    "find_carriers",
     "fit_circular_wave",
     "fit_sinusoid",
     "fsss_from_images",

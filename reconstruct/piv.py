@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Literal, TypeVar, get_args
 
 import numpy as np
@@ -57,6 +57,7 @@ from fslab.reconstruct._correlation import (
 )
 from fslab.reconstruct._deform import GridInterpolant, binomial_smooth, deform_symmetric, prefilter
 from fslab.reconstruct._validation import fill_nan, iterative_median_test, replace_outliers
+from fslab.reconstruct.displacements import DisplacementField
 
 __all__ = [
     "PIVQualityError",
@@ -272,7 +273,7 @@ class PIVSettings:
 
 
 @dataclass(frozen=True, kw_only=True)
-class PIVResult:
+class PIVResult(DisplacementField):
     """Displacement field on the PIV grid (all arrays read-only).
 
     Attributes
@@ -302,33 +303,11 @@ class PIVResult:
         RMS change of the field for each refinement pass (convergence history).
     """
 
-    x_px: FloatArray
-    y_px: FloatArray
-    u_px: FloatArray
-    v_px: FloatArray
-    valid: BoolArray
     replaced: BoolArray
     peak_ratio: FloatArray
     settings: PIVSettings
     pass_windows_px: tuple[tuple[int, int], ...] = field(default=())
     rms_change_px: tuple[float, ...] = field(default=())
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            val = getattr(self, f.name)
-            if isinstance(val, np.ndarray):
-                val.flags.writeable = False
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        """Grid shape ``(ny, nx)``."""
-        return (self.y_px.size, self.x_px.size)
-
-    @property
-    def grid_px(self) -> tuple[FloatArray, FloatArray]:
-        """2-D ``(x, y)`` coordinates of every vector, each ``(ny, nx)``."""
-        xg, yg = np.meshgrid(self.x_px, self.y_px)
-        return xg, yg
 
 
 @dataclass(frozen=True)

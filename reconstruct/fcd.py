@@ -1,0 +1,494 @@
+"""Fast checkerboard demodulation (FCD): per-pixel displacements from the phases of the two
+carrier peaks of a periodic backdrop.
+
+A checkerboard's image has, besides its mean, two independent carrier waves
+``cos(k_i . r)``; seen through an interface that displaces it by ``u(r)``, the
+measurement image is ``I(r) = I0(r - u(r))``. Each carrier's neighbourhood in Fourier
+space, cut out with a band-pass of radius ``filter_radius |k_i|`` and transformed back,
+is a complex signal whose phase is the carrier's: ``g_i(r) = g0_i(r - u(r))``. The phase
+difference ``phi_i = arg g0_i(r) - arg g_i(r) = Phi0_i(r) - Phi0_i(r - u)`` is, to third
+order in ``u``, the reference's local wavevector at the pair's midpoint dotted with the
+displacement, ``k_i(r - u/2) . u``: two equations per pixel, solved for ``u``. A few FFTs
+for a whole image (Wildeman, Exp. Fluids 59, 97, 2018).
+
+Conventions (those of :mod:`fslab.reconstruct.piv` and the run's truth): pixel centres at
+integer coordinates, ``u`` along columns (x) and ``v`` along rows (y), the displacement
+``d = p - q`` from the reference point ``q`` to the measurement point ``p`` at which the
+same backdrop point is seen, placed at the pair's midpoint ``(p + q) / 2``; the field is
+returned on the pixel grid of those midpoints.
+
+Where this differs from the published method and its MATLAB implementation (``fcd``,
+which returns ``u`` at the measurement point, ``Idef = Iref(x - u, y - v)``, and solves with
+one wavevector per carrier, found from the reference's spectrum):
+
+- the wavevector is the reference's *local* one, the gradient of its demodulated phase,
+  so that a tilted camera's perspective (a carrier whose period changes across the
+  image) is no error;
+- it is taken at the pair's midpoint, found by iteration (``iterations``): the
+  correction for displacements that are not small against the period, exact to third
+  order in ``u``;
+- the field is resampled from the measurement points onto the midpoints' grid, the
+  convention of this project's PIV and truth, so the engines compare pixel by pixel.
+
+Validity: a pixel is masked, not returned wrong, where
+
+- a carrier's phase moved by more than ``max_period_fraction`` of a period
+  (``|k_i . u| > 2 pi max_period_fraction``; a phase is known modulo a period, so a
+  displacement near half a period is ambiguous) unless ``unwrap`` follows the phase
+  across the image from where it is small;
+- a carrier's modulation fell below ``min_modulation`` of the reference's (blur, a
+  caustic, rays that cross);
+- the measurement's local wavevector left the band-pass (``max_chirp`` of its radius):
+  the backdrop is compressed or stretched too much, ``|grad u|`` approaching
+  ``filter_radius``, the onset of crossing rays;
+- the caller's ``mask`` excludes it.
+
+Pure numpy/scipy/OpenCV and scikit-image's phase unwrapping; no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+from scipy import fft as sfft
+from scipy import ndimage
+
+from fslab import validate as v
+from fslab.reconstruct.displacements import DisplacementField
+
+FloatArray = npt.NDArray[np.float64]
+F32 = npt.NDArray[np.float32]
+BoolArray = npt.NDArray[np.bool_]
+Filter = Literal["tophat", "hann"]
+
+__all__ = ["FCDResult", "FCDSettings", "fcd", "find_carriers"]
+
+#: Lowest carrier frequency searched, in cycles across the image's smaller side.
+MIN_CYCLES = 4
+#: Both images fall to zero over this many band-pass kernels (2 pi / radius) at their
+#: edges before the transform, so that a field that is not periodic across the image
+#: does not ring into it (measured on a 256 px pair: 0.013 px RMS error without, 8e-4
+#: with); the first kernel from each edge, where the taper leaves too little signal, is
+#: masked.
+TAPER_KERNELS = 3
+#: Smallest share of the image a connected region of trusted pixels must cover for its
+#: phases' whole turns to be fixed (its median displacement taken under half a period).
+MIN_REGION = 0.25
+#: The midpoint iterations stop when no displacement changes by more than this (px).
+CONVERGED_PX = 1e-4
+
+
+@dataclass(frozen=True)
+class FCDSettings:
+    """How FCD demodulates a pair (frozen, validated).
+
+    Parameters
+    ----------
+    filter_radius : float
+        Radius of each carrier's band-pass as a fraction of its ``|k|`` (0 < r <= 0.7;
+        0.5 the published choice): the spatial resolution, about ``period / radius``.
+    filter : {"tophat", "hann"}
+        The band-pass's shape: a flat disc (the published one: no loss inside, rings
+        outside) or a Hann taper to its edge (less ringing, a gentler cut).
+    unwrap : bool
+        Unwrap each phase across the image (scikit-image) instead of masking a phase
+        beyond ``max_period_fraction``: for displacements larger than half a period
+        that grow from where they are small.
+    max_period_fraction : float
+        Without ``unwrap``: the largest displacement along a carrier, as a fraction of
+        its period, that is returned (0 < f < 0.5; beyond it a pixel is masked).
+    min_modulation : float
+        Smallest carrier amplitude of the measurement relative to the reference's
+        (0 <= m < 1) that is trusted.
+    max_chirp : float
+        Largest offset of the measurement's local wavevector from the carrier, as a
+        fraction of the band-pass radius (0 < c <= 1), that is trusted.
+    max_residual : float
+        Largest local RMS difference between the measurement and the reference moved
+        by the field, over the pattern's local RMS contrast (0 < r <= 2), that is
+        trusted: a field that does not explain the image (rays that cross, a field
+        finer than the band-pass resolves) is masked.
+    iterations : int
+        Midpoint iterations (1..50): the wavevector at the pair's midpoint and the
+        resampling onto the midpoints' grid.
+    period_px : float or None
+        The backdrop's expected period in pixels (along its squares' sides): the search
+        for carriers keeps to 0.7..1.4 of it. None searches every frequency above
+        ``MIN_CYCLES`` across the image.
+    """
+
+    filter_radius: float = 0.5
+    filter: Filter = "tophat"
+    unwrap: bool = False
+    max_period_fraction: float = 0.4
+    min_modulation: float = 0.5
+    max_chirp: float = 0.8
+    max_residual: float = 0.5
+    iterations: int = 8
+    period_px: float | None = None
+
+    def __post_init__(self) -> None:
+        c = "fcd"
+        v.store(self, "filter_radius", v.real(f"{c}.filter_radius", self.filter_radius,
+                                              gt=0, le=0.7))
+        v.choice(f"{c}.filter", self.filter, ("tophat", "hann"))
+        v.store(self, "unwrap", v.boolean(f"{c}.unwrap", self.unwrap))
+        v.store(self, "max_period_fraction", v.real(
+            f"{c}.max_period_fraction", self.max_period_fraction, gt=0, lt=0.5))
+        v.store(self, "min_modulation", v.real(f"{c}.min_modulation", self.min_modulation,
+                                               ge=0, lt=1))
+        v.store(self, "max_chirp", v.real(f"{c}.max_chirp", self.max_chirp, gt=0, le=1))
+        v.store(self, "max_residual", v.real(f"{c}.max_residual", self.max_residual, gt=0,
+                                             le=2))
+        v.store(self, "iterations", v.integer(f"{c}.iterations", self.iterations, ge=1,
+                                              le=50))
+        if self.period_px is not None:
+            v.store(self, "period_px", v.real(f"{c}.period_px", self.period_px, unit="px",
+                                              ge=2.5, le=1e4))
+
+
+@dataclass(frozen=True, kw_only=True)
+class FCDResult(DisplacementField):
+    """A per-pixel displacement field (arrays read-only).
+
+    Attributes
+    ----------
+    x_px, y_px : (nx,), (ny,) float64
+        Column and row coordinates of the grid (every pixel's centre).
+    u_px, v_px : (ny, nx) float64
+        Displacement along columns and rows (px), the midpoint convention ``d = p - q``;
+        NaN where not valid.
+    valid : (ny, nx) bool
+    modulation : (ny, nx) float64
+        The weaker carrier's amplitude in the measurement over the reference's.
+    carriers : ((float, float), (float, float))
+        The two carriers' wavevectors ``(kx, ky)`` (rad/px) found in the reference.
+    settings : FCDSettings
+    masked : dict of str to int
+        Pixels masked for each reason (``"beyond_period"``, ``"edge"``, ``"cut_off"``,
+        ``"unexplained"``, ``"modulation"``, ``"chirp"``, ``"mask"``); a pixel may count
+        under several.
+    """
+
+    modulation: FloatArray
+    carriers: tuple[tuple[float, float], tuple[float, float]]
+    settings: FCDSettings
+    masked: dict[str, int] = field(default_factory=dict)
+
+
+def _as_image(name: str, img: npt.ArrayLike) -> npt.NDArray[np.float32]:
+    a = np.asarray(img)
+    if a.ndim != 2 or min(a.shape) < 2 * MIN_CYCLES:
+        raise ValueError(f"fcd: {name} must be a 2-D image of at least {2 * MIN_CYCLES} px "
+                         f"each way, got shape {a.shape}")
+    a = a.astype(np.float32)
+    if not np.isfinite(a).all():
+        raise ValueError(f"fcd: {name} has non-finite pixels")
+    return a
+
+
+def _wavenumbers(shape: tuple[int, int]) -> tuple[FloatArray, FloatArray]:
+    """The FFT's angular wavenumbers (rad/px) along x (columns) and y (rows), unshifted."""
+    ny, nx = shape
+    return (np.asarray(2 * np.pi * np.fft.fftfreq(nx), dtype=np.float64),
+            np.asarray(2 * np.pi * np.fft.fftfreq(ny), dtype=np.float64))
+
+
+def find_carriers(reference: npt.ArrayLike, *, period_px: float | None = None
+                  ) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The two strongest independent carrier peaks of a periodic backdrop's image.
+
+    Parameters
+    ----------
+    reference : (ny, nx) array
+        The reference image.
+    period_px : float, optional
+        Expected period along the squares' sides: keep to wavevectors of 0.7..1.4 times
+        a checkerboard's ``2 pi sqrt(2) / period``.
+
+    Returns
+    -------
+    ((kx1, ky1), (kx2, ky2))
+        Wavevectors (rad/px, to the FFT's bin; demodulation refines them locally), the
+        first the most nearly along +x, the second turned counter-clockwise from it
+        (positive cross product).
+
+    Raises
+    ------
+    ValueError
+        If no two independent peaks stand out of the spectrum (one line).
+    """
+    img = _as_image("reference", reference).astype(np.float64)
+    ny, nx = img.shape
+    w = np.outer(np.hanning(ny), np.hanning(nx))
+    spec = np.abs(np.fft.fft2((img - img.mean()) * w))
+    kx, ky = _wavenumbers((ny, nx))
+    kk = np.hypot(kx[None, :], ky[:, None])
+    lo = 2 * np.pi * MIN_CYCLES / min(nx, ny)
+    hi = np.inf
+    if period_px is not None:
+        k0 = 2 * np.pi * math.sqrt(2) / period_px
+        lo, hi = max(lo, 0.7 * k0), 1.4 * k0
+    spec[(kk < lo) | (kk > hi)] = 0.0
+    peaks: list[tuple[float, float]] = []
+    background = float(np.median(spec[spec > 0])) if np.any(spec > 0) else 0.0
+    for _ in range(2):
+        j = int(np.argmax(spec))
+        iy, ix = divmod(j, nx)
+        if spec[iy, ix] <= 10 * background:
+            raise ValueError("fcd: the reference shows no periodic backdrop (fewer than two "
+                             "carrier peaks stand out of its spectrum); FCD needs a "
+                             "checkerboard")
+        k = (float(kx[ix]), float(ky[iy]))
+        peaks.append(k)
+        # leave out this peak, its mirror and everything nearly parallel to it
+        norm = math.hypot(*k)
+        cross = np.abs(k[0] * ky[:, None] - k[1] * kx[None, :]) / np.maximum(kk * norm, 1e-30)
+        spec[cross < math.sin(math.radians(30))] = 0.0
+    a, b = peaks
+    # the first most nearly along +x (each peak has its mirror: take the one with kx >= 0)
+    a, b = ((-p[0], -p[1]) if p[0] < 0 or (p[0] == 0 and p[1] < 0) else p for p in (a, b))
+    if abs(math.atan2(b[1], b[0])) < abs(math.atan2(a[1], a[0])):
+        a, b = b, a
+    if a[0] * b[1] - a[1] * b[0] < 0:
+        b = (-b[0], -b[1])
+    return (a[0], a[1]), (b[0], b[1])
+
+
+def _edge_taper(shape: tuple[int, int], width_px: int) -> npt.NDArray[np.float32]:
+    """1 inside, falling to 0 over ``width_px`` at each edge as a raised cosine."""
+    def axis(n: int) -> FloatArray:
+        w = min(width_px, n // 4)
+        t = np.ones(n)
+        if w:
+            ramp = 0.5 - 0.5 * np.cos(np.pi * (np.arange(w) + 0.5) / w)
+            t[:w], t[n - w:] = ramp, ramp[::-1]
+        return t
+
+    return np.outer(axis(shape[0]), axis(shape[1])).astype(np.float32)
+
+
+def _band_pass(shape: tuple[int, int], k: tuple[float, float], radius: float,
+               kind: Filter) -> npt.NDArray[np.float32]:
+    kx, ky = _wavenumbers(shape)
+    d = np.hypot(kx[None, :] - k[0], ky[:, None] - k[1])
+    if kind == "tophat":
+        return (d < radius).astype(np.float32)
+    return np.where(d < radius, np.cos(0.5 * np.pi * d / radius) ** 2, 0.0).astype(np.float32)
+
+
+def _local_wavevector(g: npt.NDArray[np.complexfloating]) -> tuple[F32, F32]:
+    """The gradient (rad/px) of the phase of ``g``: central differences of its angle,
+    one-sided at the edges."""
+    out = []
+    for axis in (1, 0):
+        gg = g if axis == 1 else g.T
+        fwd = np.angle(gg[:, 1:] * np.conj(gg[:, :-1])).astype(np.float32)
+        d = np.empty(gg.shape, np.float32)
+        d[:, 1:-1] = 0.5 * (fwd[:, :-1] + fwd[:, 1:])
+        d[:, 0], d[:, -1] = fwd[:, 0], fwd[:, -1]
+        out.append(d if axis == 1 else np.ascontiguousarray(d.T))
+    return out[0], out[1]
+
+
+def _remap(field_: F32, x: F32, y: F32) -> F32:
+    """``field_`` at the sub-pixel positions ``(x, y)`` (bilinear, edge values beyond)."""
+    return np.asarray(cv2.remap(field_, x, y, interpolation=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_REPLICATE), dtype=np.float32)
+
+
+def _blur(a: F32, sigma: float) -> F32:
+    """A Gaussian blur of RMS radius ``sigma`` px, mirrored at the edges."""
+    return np.asarray(cv2.GaussianBlur(a, (0, 0), sigmaX=sigma, sigmaY=sigma,
+                                       borderType=cv2.BORDER_REFLECT), dtype=np.float32)
+
+
+def _solve(k1: tuple[F32, F32], k2: tuple[F32, F32], phi1: F32, phi2: F32
+           ) -> tuple[F32, F32]:
+    det = k1[0] * k2[1] - k1[1] * k2[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = (k2[1] * phi1 - k1[1] * phi2) / det
+        w = (k1[0] * phi2 - k2[0] * phi1) / det
+    return u.astype(np.float32, copy=False), w.astype(np.float32, copy=False)
+
+
+def _wraps(phi: F32, ok: BoolArray) -> bool:
+    """Whether ``phi`` jumps by more than half a turn between two trusted neighbours."""
+    jx = (np.abs(np.diff(phi, axis=1)) > np.pi) & ok[:, 1:] & ok[:, :-1]
+    jy = (np.abs(np.diff(phi, axis=0)) > np.pi) & ok[1:, :] & ok[:-1, :]
+    return bool(jx.any() or jy.any())
+
+
+def _unwrap(phi: F32, ok: BoolArray) -> F32:
+    from skimage.restoration import unwrap_phase
+
+    out = np.asarray(unwrap_phase(np.ma.masked_array(phi, mask=~ok)).filled(np.nan),
+                     dtype=np.float32)
+    # unwrapping fixes the phase up to a whole turn: the one that keeps its median within
+    # half a turn of zero, the displacement of the field's typical pixel under half a period
+    med = np.nanmedian(out) if np.any(np.isfinite(out)) else 0.0
+    return out - 2 * np.pi * np.round(med / (2 * np.pi))
+
+
+def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
+        settings: FCDSettings | None = None, *, mask: npt.ArrayLike | None = None
+        ) -> FCDResult:
+    """Per-pixel displacements of a periodic backdrop between two images.
+
+    Parameters
+    ----------
+    reference, measurement : (ny, nx) arrays
+        The backdrop without and with the interface (or the deformation).
+    settings : FCDSettings, optional
+    mask : (ny, nx) bool array, optional
+        Pixels to return (True); the demodulation uses the whole image.
+
+    Returns
+    -------
+    FCDResult
+
+    Warns
+    -----
+    RuntimeWarning
+        One line with their share when pixels are masked because the displacement
+        approached half a carrier period, or the field does not explain the image
+        there, or no region of trusted pixels is large enough to fix the phases' turns.
+    """
+    s = settings or FCDSettings()
+    ref = _as_image("reference", reference)
+    meas = _as_image("measurement", measurement)
+    if meas.shape != ref.shape:
+        raise ValueError(f"fcd: measurement shape {meas.shape} differs from the reference's "
+                         f"{ref.shape}")
+    keep = np.ones(ref.shape, bool) if mask is None else np.asarray(mask, bool)
+    if keep.shape != ref.shape:
+        raise ValueError(f"fcd: mask shape {keep.shape} differs from the images' {ref.shape}")
+    carriers = find_carriers(ref, period_px=s.period_px)
+    ny, nx = ref.shape
+    kernel_px = 2 * np.pi / (s.filter_radius * min(math.hypot(*k) for k in carriers))
+    taper = _edge_taper(ref.shape, math.ceil(TAPER_KERNELS * kernel_px))
+    f_ref = sfft.fft2((ref - ref.mean()) * taper, workers=-1)
+    f_meas = sfft.fft2((meas - meas.mean()) * taper, workers=-1)
+    edge = math.ceil(kernel_px)
+    inside = np.zeros(ref.shape, bool)
+    inside[edge:ny - edge, edge:nx - edge] = True
+    phis: list[F32] = []
+    kref: list[tuple[F32, F32]] = []
+    mods: list[F32] = []
+    chirp_ok = np.ones(ref.shape, bool)
+    for k in carriers:
+        radius = s.filter_radius * math.hypot(*k)
+        band = _band_pass(ref.shape, k, radius, s.filter)
+        g0 = sfft.ifft2(f_ref * band, workers=-1)
+        g = sfft.ifft2(f_meas * band, workers=-1)
+        a0 = np.abs(g0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mods.append(np.where(a0 > 0, np.abs(g) / a0, 0.0).astype(np.float32))
+        phis.append(-np.angle(g * np.conj(g0)).astype(np.float32))
+        kref.append(_local_wavevector(g0))
+        gx, gy = _local_wavevector(g)
+        chirp_ok &= np.hypot(gx - k[0], gy - k[1]) <= s.max_chirp * radius
+    modulation = np.minimum(mods[0], mods[1])
+    trusted = keep & inside & (modulation >= s.min_modulation) & chirp_ok
+    # a phase is known up to whole turns: continuity fixes them from neighbour to
+    # neighbour within a connected region of trusted pixels, and the largest region's
+    # count by taking its median displacement under half a period, which a region of
+    # less than MIN_REGION of the image cannot be trusted to have; a region cut off from
+    # it (by rays that cross, a caustic) has no known count
+    labels, _ = ndimage.label(trusted)
+    sizes = np.bincount(labels.ravel(), minlength=2)
+    sizes[0] = 0
+    largest = int(np.argmax(sizes))
+    if sizes[largest] < MIN_REGION * np.count_nonzero(keep & inside):
+        largest = -1
+        warnings.warn(
+            f"fcd: no connected region of trusted pixels covers {100 * MIN_REGION:g} % of "
+            "the image, so no displacement is returned (rays that cross, a caustic, a "
+            "blurred or lost backdrop: see the result's masked counts)", RuntimeWarning,
+            stacklevel=2)
+    cut_off = trusted & (labels != largest)
+    trusted &= ~cut_off
+    if s.unwrap or any(_wraps(p, trusted) for p in phis):
+        # a phase that jumps by a turn between neighbours wrapped: follow it (the wrapped
+        # value beyond the jump would look small and be wrong by a period)
+        phis = [_unwrap(p, trusted) for p in phis]
+    if s.unwrap:
+        beyond = np.zeros(ref.shape, bool)
+    else:
+        limit = 2 * np.pi * s.max_period_fraction
+        beyond = trusted & ((np.abs(phis[0]) > limit) | (np.abs(phis[1]) > limit))
+    # solve at each measurement point r with the wavevectors at the midpoint r - u/2
+    xs = np.arange(nx, dtype=np.float32)[None, :].repeat(ny, 0)
+    ys = np.arange(ny, dtype=np.float32)[:, None].repeat(nx, 1)
+    u, w = _solve(kref[0], kref[1], phis[0], phis[1])
+    for _ in range(s.iterations):
+        mx, my = xs - 0.5 * u, ys - 0.5 * w
+        k1 = (_remap(kref[0][0], mx, my), _remap(kref[0][1], mx, my))
+        k2 = (_remap(kref[1][0], mx, my), _remap(kref[1][1], mx, my))
+        un, wn = _solve(k1, k2, phis[0], phis[1])
+        change = np.nanmax(np.abs(np.where(trusted, un - u, 0.0)) + np.abs(
+            np.where(trusted, wn - w, 0.0)))
+        u, w = un, wn
+        if change < CONVERGED_PX:
+            break
+    good = trusted & ~beyond & np.isfinite(u) & np.isfinite(w)
+    # the field must explain the image: the reference moved by it against the measurement,
+    # their local RMS difference over the pattern's local contrast, each averaged over
+    # the good pixels within a band-pass kernel
+    predicted = cv2.remap(ref, xs - np.where(good, u, 0.0).astype(np.float32),
+                          ys - np.where(good, w, 0.0).astype(np.float32),
+                          interpolation=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+    sigma = 0.5 * kernel_px
+    weight = _blur(good.astype(np.float32), sigma)
+    contrast = _blur((ref - _blur(ref, sigma)) ** 2, sigma)
+    miss = _blur(np.where(good, (meas - predicted) ** 2, 0.0).astype(np.float32), sigma)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        residual = np.sqrt(miss / weight / contrast)
+    unexplained = good & ~(residual <= s.max_residual)
+    good &= ~unexplained
+    # resample onto the midpoints' grid: the measurement point r of midpoint x solves
+    # r = x + u(r) / 2
+    uf = np.where(good, u, 0.0).astype(np.float32)
+    wf = np.where(good, w, 0.0).astype(np.float32)
+    rx, ry = xs + 0.5 * uf, ys + 0.5 * wf
+    for _ in range(s.iterations):
+        nx_, ny_ = xs + 0.5 * _remap(uf, rx, ry), ys + 0.5 * _remap(wf, rx, ry)
+        change = float(np.max(np.abs(nx_ - rx) + np.abs(ny_ - ry)))
+        rx, ry = nx_, ny_
+        if change < CONVERGED_PX:
+            break
+    u_mid, w_mid = _remap(uf, rx, ry), _remap(wf, rx, ry)
+    # a midpoint is valid where every pixel its bilinear sample leans on is
+    valid = _remap(good.astype(np.float32), rx, ry) > 1.0 - 1e-6
+    valid &= (rx >= 0) & (rx <= nx - 1) & (ry >= 0) & (ry <= ny - 1) & keep
+    n_unexplained = int(np.count_nonzero(unexplained))
+    if n_unexplained:
+        warnings.warn(
+            f"fcd: {n_unexplained} px ({100 * n_unexplained / max(1, int(keep.sum())):.1f} %) "
+            "are not explained by the field found there and are masked (rays that cross, a "
+            "field finer than the band-pass resolves)", RuntimeWarning, stacklevel=2)
+    n_beyond = int(np.count_nonzero(beyond & keep))
+    if n_beyond:
+        warnings.warn(
+            f"fcd: {n_beyond} px ({100 * n_beyond / max(1, int(keep.sum())):.1f} %) moved by "
+            f"more than {s.max_period_fraction:g} of a carrier period and are masked "
+            "(unwrap=True follows larger displacements that grow from small ones; a "
+            "longer period keeps them within the limit)", RuntimeWarning, stacklevel=2)
+    masked = {"beyond_period": n_beyond, "edge": int(np.count_nonzero(keep & ~inside)),
+              "cut_off": int(np.count_nonzero(cut_off)),
+              "unexplained": n_unexplained,
+              "modulation": int(np.count_nonzero(keep & (modulation < s.min_modulation))),
+              "chirp": int(np.count_nonzero(keep & ~chirp_ok)),
+              "mask": int(np.count_nonzero(~keep))}
+    return FCDResult(
+        x_px=np.arange(nx, dtype=np.float64), y_px=np.arange(ny, dtype=np.float64),
+        u_px=np.where(valid, u_mid, np.nan).astype(np.float64),
+        v_px=np.where(valid, w_mid, np.nan).astype(np.float64),
+        valid=valid, modulation=modulation.astype(np.float64), carriers=carriers, settings=s,
+        masked=masked)

@@ -1,0 +1,172 @@
+"""Fast checkerboard demodulation against exact displacements.
+
+Synthetic pairs: a sinusoidal checkerboard ``I0`` and ``I(r) = I0(r - u(r))`` with an
+analytic ``u`` given at the measurement point; the truth at the pair's midpoint x is
+``u(r)`` with ``r = x + u(r) / 2`` (solved by fixed point). A rendered pair checks the
+engine against the run's exact truth.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fslab.reconstruct.correspondence import displacement_between
+from fslab.reconstruct.fcd import FCDResult, FCDSettings, fcd, find_carriers
+from fslab.render.run import render_run
+from fslab.render.scene import scene_from_dict
+from fslab.rundir import load_run
+from tests.render._scenes import small_scene_dict
+
+N = 256
+PERIOD_PX = 8.0
+A = 2 * math.pi / PERIOD_PX
+Field = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+Y, X = np.mgrid[0:N, 0:N].astype(np.float64)
+
+
+def board(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """A sinusoidal checkerboard of period 8 px along its sides."""
+    return 0.5 + 0.25 * (np.cos(A * (x + y)) + np.cos(A * (x - y)))
+
+
+def pair(field_: Field, pattern: Callable[..., np.ndarray] = board
+         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Reference, measurement and the truth (u, v) at the midpoints of the pixel grid."""
+    u, v = field_(X, Y)
+    rx, ry = X.copy(), Y.copy()
+    for _ in range(100):
+        uu, vv = field_(rx, ry)
+        rx, ry = X + uu / 2, Y + vv / 2
+    ut, vt = field_(rx, ry)
+    return pattern(X, Y), pattern(X - u, Y - v), ut, vt
+
+
+def errors(r: FCDResult, ut: np.ndarray, vt: np.ndarray) -> np.ndarray:
+    return np.hypot(r.u_px - ut, r.v_px - vt)[r.valid]
+
+
+def quiet(*args: object, **kwargs: object) -> FCDResult:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        return fcd(*args, **kwargs)  # type: ignore[arg-type]
+
+
+def test_the_carriers_are_the_checkerboards_diagonals() -> None:
+    k1, k2 = find_carriers(board(X, Y))
+    assert k1 == pytest.approx((A, A)) and k2 == pytest.approx((-A, A))
+    k1, _ = find_carriers(board(X, Y), period_px=PERIOD_PX)
+    assert k1 == pytest.approx((A, A))
+    noise = np.random.default_rng(0).random((N, N))
+    with pytest.raises(ValueError, match=r"no periodic backdrop") as info:
+        find_carriers(noise)
+    assert "\n" not in str(info.value)
+
+
+def test_a_uniform_shift_is_exact() -> None:
+    ref, meas, ut, vt = pair(lambda x, y: (0.7 + 0 * x, -0.4 + 0 * x))
+    r = quiet(ref, meas)
+    # the carriers' phases move by k . u exactly; what is left is float32 round-off and
+    # the edge taper's leakage (measured 7e-5 px RMS)
+    assert np.sqrt(np.mean(errors(r, ut, vt) ** 2)) < 5e-4
+    assert r.valid.mean() > 0.8  # all but the first band-pass kernel from each edge
+    assert r.masked["edge"] > 0 and r.masked["beyond_period"] == 0
+
+
+def test_a_smooth_field_at_the_midpoints() -> None:
+    """1 px along x, 0.5 px along y (not periodic across the image), 64-80 px waves."""
+    ref, meas, ut, vt = pair(lambda x, y: (np.sin(2 * np.pi * x / 64) + 0.3,
+                                           0.5 * np.cos(2 * np.pi * y / 80)))
+    r = quiet(ref, meas)
+    e = errors(r, ut, vt)
+    # what is left is the ringing of the edges the taper damps (0.013 px without it):
+    # measured 8.9e-4 px RMS, 0.09 % of the field
+    assert np.sqrt(np.mean(e**2)) < 2e-3 and e.max() < 1e-2
+    # with the displacement placed at the measurement point instead, as the published
+    # method leaves it, the error would be the field's change over half the
+    # displacement, up to 0.5 * 1 px * (2 pi / 64) = 0.05 px (measured 0.036)
+    u_meas, v_meas = np.sin(2 * np.pi * X / 64) + 0.3, 0.5 * np.cos(2 * np.pi * Y / 80)
+    assert np.hypot(r.u_px - u_meas, r.v_px - v_meas)[r.valid].max() > 0.02
+
+
+def test_a_chirped_carrier_uses_its_local_wavevector() -> None:
+    """A carrier whose period changes across the image by 20 % (a tilted camera's
+    perspective): the local wavevector keeps the error at the uniform carrier's."""
+    def chirped(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        s = x * (1 + 0.2 * x / N)
+        return 0.5 + 0.25 * (np.cos(A * (s + y)) + np.cos(A * (s - y)))
+
+    ref, meas, ut, vt = pair(lambda x, y: (0.6 + 0 * x, 0.3 + 0 * x), chirped)
+    r = quiet(ref, meas)
+    # a single wavevector would be off by up to 20 % of it across the image, and so
+    # the displacement (0.12 px); measured 2.2e-4 px RMS
+    assert np.sqrt(np.mean(errors(r, ut, vt) ** 2)) < 2e-3
+
+
+def test_beyond_half_a_period_is_masked_or_unwrapped() -> None:
+    """A bump of 5 px (0.44 of the carriers' 5.66 px period along them) in a still field."""
+    ref, meas, ut, vt = pair(lambda x, y: (5.0 * np.exp(-((x - 128) ** 2 + (y - 128) ** 2)
+                                                         / (2 * 40.0**2)), 0 * x))
+    with pytest.warns(RuntimeWarning, match=r"moved by more than 0.4 of a carrier period"):
+        r = fcd(ref, meas)
+    assert r.masked["beyond_period"] > 0
+    assert errors(r, ut, vt).max() < 1e-2  # what is returned is right (measured 4e-4 px)
+    assert not r.valid[128, 128]  # the bump's top is not returned
+    followed = quiet(ref, meas, FCDSettings(unwrap=True))
+    assert followed.valid[128, 128] and errors(followed, ut, vt).max() < 1e-2
+
+
+@pytest.mark.parametrize(("amplitude", "wavelength"), [(2.5, 14.0), (6.0, 32.0), (1.5, 8.0)])
+def test_crossing_rays_are_masked_not_returned_wrong(amplitude: float,
+                                                     wavelength: float) -> None:
+    """|du/dx| of 1.1-1.2 (the map from the pattern to the image folds) at 2.5 and
+    6 px, and a field as fine as the period itself."""
+    ref, meas, ut, vt = pair(lambda x, y: (amplitude * np.sin(2 * np.pi * x / wavelength),
+                                           0 * x))
+    with pytest.warns(RuntimeWarning, match=r"no connected region|not explained"):
+        r = fcd(ref, meas)
+    assert errors(r, ut, vt).size == 0 or errors(r, ut, vt).max() < 0.05
+
+
+def test_a_rendered_checkerboard_against_the_truth(tmp_path: Path) -> None:
+    """FS-SS's pair of a 0.05 mm cosine over 10 mm of n = 1.49 (256 px at 0.1 mm/px; up to
+    1 px) over a checkerboard of 0.8 mm, 8 px: the engine against the exact midpoint
+    truth."""
+    data = small_scene_dict({"kind": "cosine", "mean_height_mm": 10.0, "amplitude_mm": 0.05,
+                             "wavelength_mm": 10.0}, resolution=256, index=1.49)
+    data["cameras"]["pixel_pitch_um"] = 0.1 / 7.0 * 1000.0
+    data["pattern"] = {"kind": "checkerboard", "size_mm": [40.0, 40.0], "period_mm": 0.8}
+    render_run(scene_from_dict(data), tmp_path / "run", cameras=["vertical"],
+               images=["flat_reference", "measurement"], progress=False, check_mesh=False)
+    run = load_run(tmp_path / "run")
+    truth = run.truth("vertical")
+    r = quiet(run.image("vertical", "flat_reference"), run.image("vertical", "measurement"),
+              mask=truth.valid)
+    d = displacement_between(truth.landing_flatref_mm, truth.landing_mm, X, Y)
+    e = np.hypot(r.u_px - d[..., 0], r.v_px - d[..., 1])[r.valid]
+    assert r.valid.mean() > 0.7
+    # measured 0.013 px RMS whatever the displacement (0.011 px for a field of 0.4 px, and
+    # with 64 samples per pixel as with 16): the floor of a binary checkerboard, whose
+    # squares' harmonics the sensor's pixels alias into the carriers' bands
+    assert np.sqrt(np.mean(e**2)) < 0.02
+    gain = np.polyfit(d[..., 0][r.valid], r.u_px[r.valid], 1)[0]
+    assert gain == pytest.approx(1.0, abs=0.005)  # measured 0.9992
+
+
+def test_bad_settings_and_inputs_one_line() -> None:
+    for kwargs, match in (({"filter_radius": 0.9}, r"filter_radius=0.9 is out of range"),
+                          ({"filter": "box"}, r"filter"),
+                          ({"max_period_fraction": 0.5}, r"max_period_fraction=0.5"),
+                          ({"period_px": 1.0}, r"period_px=1.0 is out of range")):
+        with pytest.raises(ValueError, match=match) as info:
+            FCDSettings(**kwargs)  # type: ignore[arg-type]
+        assert "\n" not in str(info.value)
+    with pytest.raises(ValueError, match=r"measurement shape \(8, 8\) differs"):
+        fcd(board(X, Y), np.zeros((8, 8)))
+    with pytest.raises(ValueError, match=r"non-finite"):
+        fcd(board(X, Y), np.full((N, N), np.nan))
