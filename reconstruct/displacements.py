@@ -11,6 +11,7 @@ midpoint ``(p + q) / 2``.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -18,7 +19,11 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
-__all__ = ["DisplacementField"]
+__all__ = ["ENGINES", "DisplacementField", "Engine"]
+
+#: The displacement engines the methods can run.
+Engine = Literal["piv", "fcd"]
+ENGINES: tuple[str, ...] = ("piv", "fcd")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -50,6 +55,16 @@ class DisplacementField:
             val = getattr(self, f.name)
             if isinstance(val, np.ndarray):
                 val.flags.writeable = False
+
+    @property
+    def support_px(self) -> tuple[int, int]:
+        """The image region ``(height, width)`` one displacement depends on (px): a PIV
+        window, FCD's band-pass kernel."""
+        raise NotImplementedError(f"{type(self).__name__} does not say its support")
+
+    def quality_fields(self) -> dict[str, npt.NDArray[np.generic]]:
+        """The engine's own per-point quality arrays, by name (for the vector file)."""
+        return {}
 
     @property
     def shape(self) -> tuple[int, int]:

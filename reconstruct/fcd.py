@@ -71,6 +71,8 @@ __all__ = ["FCDResult", "FCDSettings", "fcd", "find_carriers"]
 
 #: Lowest carrier frequency searched, in cycles across the image's smaller side.
 MIN_CYCLES = 4
+#: Smallest share of the reference's contrast (power) a carrier peak must hold.
+MIN_CARRIER_SHARE = 0.02
 #: Both images fall to zero over this many band-pass kernels (2 pi / radius) at their
 #: edges before the transform, so that a field that is not periodic across the image
 #: does not ring into it (measured on a 256 px pair: 0.013 px RMS error without, 8e-4
@@ -121,6 +123,11 @@ class FCDSettings:
         The backdrop's expected period in pixels (along its squares' sides): the search
         for carriers keeps to 0.7..1.4 of it. None searches every frequency above
         ``MIN_CYCLES`` across the image.
+    step_px : int or None
+        Return every ``step_px``-th pixel's displacement along each axis (1..64); None:
+        half the band-pass kernel ``2 pi / radius``, which the field does not vary
+        within (every pixel is computed either way; the step keeps what the methods
+        integrate to the resolution).
     """
 
     filter_radius: float = 0.5
@@ -132,6 +139,7 @@ class FCDSettings:
     max_residual: float = 0.5
     iterations: int = 8
     period_px: float | None = None
+    step_px: int | None = None
 
     def __post_init__(self) -> None:
         c = "fcd"
@@ -148,6 +156,8 @@ class FCDSettings:
                                              le=2))
         v.store(self, "iterations", v.integer(f"{c}.iterations", self.iterations, ge=1,
                                               le=50))
+        if self.step_px is not None:
+            v.store(self, "step_px", v.integer(f"{c}.step_px", self.step_px, ge=1, le=64))
         if self.period_px is not None:
             v.store(self, "period_px", v.real(f"{c}.period_px", self.period_px, unit="px",
                                               ge=2.5, le=1e4))
@@ -160,7 +170,7 @@ class FCDResult(DisplacementField):
     Attributes
     ----------
     x_px, y_px : (nx,), (ny,) float64
-        Column and row coordinates of the grid (every pixel's centre).
+        Column and row coordinates of the grid (every ``step_px``-th pixel's centre).
     u_px, v_px : (ny, nx) float64
         Displacement along columns and rows (px), the midpoint convention ``d = p - q``;
         NaN where not valid.
@@ -169,6 +179,9 @@ class FCDResult(DisplacementField):
         The weaker carrier's amplitude in the measurement over the reference's.
     carriers : ((float, float), (float, float))
         The two carriers' wavevectors ``(kx, ky)`` (rad/px) found in the reference.
+    kernel_px : float
+        The band-pass kernel ``2 pi / radius`` of the shorter carrier (px): about the
+        spatial resolution.
     settings : FCDSettings
     masked : dict of str to int
         Pixels masked for each reason (``"beyond_period"``, ``"edge"``, ``"cut_off"``,
@@ -178,8 +191,19 @@ class FCDResult(DisplacementField):
 
     modulation: FloatArray
     carriers: tuple[tuple[float, float], tuple[float, float]]
+    kernel_px: float
     settings: FCDSettings
     masked: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def support_px(self) -> tuple[int, int]:
+        """The band-pass kernel ``2 pi / radius`` of the shorter carrier, each way."""
+        k = math.ceil(self.kernel_px)
+        return (k, k)
+
+    def quality_fields(self) -> dict[str, npt.NDArray[np.generic]]:
+        """The carriers' modulation."""
+        return {"modulation": self.modulation}
 
 
 def _as_image(name: str, img: npt.ArrayLike) -> npt.NDArray[np.float32]:
@@ -227,7 +251,8 @@ def find_carriers(reference: npt.ArrayLike, *, period_px: float | None = None
     img = _as_image("reference", reference).astype(np.float64)
     ny, nx = img.shape
     w = np.outer(np.hanning(ny), np.hanning(nx))
-    spec = np.abs(np.fft.fft2((img - img.mean()) * w))
+    spec = np.abs(np.fft.fft2((img - img.mean()) * w)) ** 2  # power
+    total = float(spec.sum())
     kx, ky = _wavenumbers((ny, nx))
     kk = np.hypot(kx[None, :], ky[:, None])
     lo = 2 * np.pi * MIN_CYCLES / min(nx, ny)
@@ -237,14 +262,17 @@ def find_carriers(reference: npt.ArrayLike, *, period_px: float | None = None
         lo, hi = max(lo, 0.7 * k0), 1.4 * k0
     spec[(kk < lo) | (kk > hi)] = 0.0
     peaks: list[tuple[float, float]] = []
-    background = float(np.median(spec[spec > 0])) if np.any(spec > 0) else 0.0
     for _ in range(2):
         j = int(np.argmax(spec))
         iy, ix = divmod(j, nx)
-        if spec[iy, ix] <= 10 * background:
-            raise ValueError("fcd: the reference shows no periodic backdrop (fewer than two "
-                             "carrier peaks stand out of its spectrum); FCD needs a "
-                             "checkerboard")
+        # a carrier holds a good share of the image's contrast (a checkerboard's four
+        # fundamental peaks two thirds of it); a random texture's strongest bin, a
+        # vanishing one
+        near = spec[np.ix_([(iy + d) % ny for d in (-1, 0, 1)],
+                           [(ix + d) % nx for d in (-1, 0, 1)])]
+        if total <= 0 or float(near.sum()) < MIN_CARRIER_SHARE * total:
+            raise ValueError("fcd: the reference shows no periodic backdrop (no two carrier "
+                             "peaks hold a share of its contrast); FCD needs a checkerboard")
         k = (float(kx[ix]), float(ky[iy]))
         peaks.append(k)
         # leave out this peak, its mirror and everything nearly parallel to it
@@ -486,9 +514,13 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
               "modulation": int(np.count_nonzero(keep & (modulation < s.min_modulation))),
               "chirp": int(np.count_nonzero(keep & ~chirp_ok)),
               "mask": int(np.count_nonzero(~keep))}
+    step = s.step_px or max(1, math.floor(kernel_px / 2))
+    rows = np.arange((ny - 1) % step // 2, ny, step)
+    cols = np.arange((nx - 1) % step // 2, nx, step)
+    on = np.ix_(rows, cols)
     return FCDResult(
-        x_px=np.arange(nx, dtype=np.float64), y_px=np.arange(ny, dtype=np.float64),
-        u_px=np.where(valid, u_mid, np.nan).astype(np.float64),
-        v_px=np.where(valid, w_mid, np.nan).astype(np.float64),
-        valid=valid, modulation=modulation.astype(np.float64), carriers=carriers, settings=s,
-        masked=masked)
+        x_px=cols.astype(np.float64), y_px=rows.astype(np.float64),
+        u_px=np.where(valid, u_mid, np.nan)[on].astype(np.float64),
+        v_px=np.where(valid, w_mid, np.nan)[on].astype(np.float64),
+        valid=valid[on], modulation=modulation[on].astype(np.float64), carriers=carriers,
+        kernel_px=kernel_px, settings=s, masked=masked)

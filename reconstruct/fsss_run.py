@@ -30,11 +30,14 @@ from fslab.reconstruct.calibration import (
     image_to_object,
 )
 from fslab.reconstruct.correspondence import displacement_between
+from fslab.reconstruct.displacements import DisplacementField, Engine
+from fslab.reconstruct.fcd import FCDSettings, fcd
 from fslab.reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
 from fslab.reconstruct.metrics import Metrics, score
 from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
 from fslab.reconstruct.runinputs import (
     camera_mask,
+    check_engine,
     check_inputs,
     frame_diagnostics,
     mask_warning,
@@ -113,6 +116,12 @@ class FSSSRunSettings:
     mean_height_error_mm : float
         The mean height FS-SS assumes is the run's plus this (mm; a thickness
         tolerance; 0: the true one).
+    engine : {"piv", "fcd"}
+        The displacement engine: PIV on a random-dot backdrop (``window_px``,
+        ``overlap``, ``n_passes``, ``validation``), or fast checkerboard demodulation on
+        a checkerboard (``fcd``; docs/engines.md).
+    fcd : FCDSettings
+        FCD's settings, with ``engine = "fcd"``.
     """
 
     window_px: tuple[int, int] | None = None
@@ -126,9 +135,12 @@ class FSSSRunSettings:
     mask_files: Mapping[str, str] = field(default_factory=dict)
     index_error: float = 0.0
     mean_height_error_mm: float = 0.0
+    engine: Engine = "piv"
+    fcd: FCDSettings = field(default_factory=FCDSettings)
 
     def __post_init__(self) -> None:
         c = "fsss"
+        check_engine(self, c)
         if self.window_px is not None:
             v.store(self, "window_px", v.whole_pair(f"{c}.window_px", self.window_px, ge=8))
         v.store(self, "overlap", v.real(f"{c}.overlap", self.overlap, ge=0, lt=1))
@@ -167,7 +179,7 @@ class FSSSOutput:
     """FS-SS result on the pattern-plane grid (y increasing along rows)."""
 
     result: FSSSResult
-    piv: PIVResult
+    piv: DisplacementField  # the engine's (PIV's or FCD's)
     elevation_mm: FloatArray  # (ny, nx) interface elevation above the pattern
     dx_mm: FloatArray
     dy_mm: FloatArray
@@ -181,7 +193,7 @@ def fsss_from_images(
     camera: PinholeCamera,
     geometry: FSSSGeometry,
     *,
-    piv_settings: PIVSettings,
+    piv_settings: PIVSettings | FCDSettings,
     finite_amplitude_correction: bool = True,
     mask: NDArray[np.bool_] | None = None,
     progress: bool = False,
@@ -196,7 +208,8 @@ def fsss_from_images(
     camera : PinholeCamera
         The calibrated vertical camera (its z = 0 mapping converts px to mm).
     geometry : FSSSGeometry
-    piv_settings : PIVSettings
+    piv_settings : PIVSettings or FCDSettings
+        The displacement engine's settings: PIV's, or FCD's for a checkerboard.
     finite_amplitude_correction : bool
     mask : ndarray of bool, optional
         Pixels with pattern (True) in the measurement image.
@@ -213,7 +226,11 @@ def fsss_from_images(
         raise ValueError(
             f"FS-SS needs a vertical camera: {camera.name!r} is tilted {camera.angle_deg:.1f} deg"
         )
-    res = piv(reference, measurement, settings=piv_settings, mask=mask, progress=progress)
+    res: DisplacementField
+    if isinstance(piv_settings, FCDSettings):
+        res = fcd(reference, measurement, piv_settings, mask=mask)
+    else:
+        res = piv(reference, measurement, settings=piv_settings, mask=mask, progress=progress)
     uu, vv = np.meshgrid(res.x_px, res.y_px)
     d = np.stack([res.u_px, res.v_px], axis=-1)
     p_plus = _on_pattern(camera, mapping, uu + d[..., 0] / 2, vv + d[..., 1] / 2)
@@ -356,10 +373,13 @@ def reconstruct_fsss(
                                         mean_height_error_mm=settings.mean_height_error_mm)
     mm_px = cam.mm_per_px()
     window = settings.window_px or default_window(scene, mm_px, reference_px=(36, 50))
-    warnings = (*used.warnings, *input_warnings(scene, mm_px, window))
+    warnings = (*used.warnings,
+                *(input_warnings(scene, mm_px, window) if settings.engine == "piv" else ()))
     validation = piv_validation(run, settings.validation)
-    piv_settings = PIVSettings(window_px=window, overlap=settings.overlap,
-                               n_passes=settings.n_passes, **validation_fields(validation))
+    engine: PIVSettings | FCDSettings = (
+        settings.fcd if settings.engine == "fcd" else
+        PIVSettings(window_px=window, overlap=settings.overlap, n_passes=settings.n_passes,
+                    **validation_fields(validation)))
     ref = run.image(settings.camera, "flat_reference")
     meas = run.image(settings.camera, "measurement")
     truth = run.truth(settings.camera) if run.has_truth else None
@@ -367,7 +387,7 @@ def reconstruct_fsss(
     roi = camera_mask(run, settings.camera, settings.mask_files, roi)
     warnings = (*warnings, *mask_warning(run, settings.camera, roi))
     t0 = time.perf_counter()
-    out = fsss_from_images(ref, meas, cam, geometry, piv_settings=piv_settings,
+    out = fsss_from_images(ref, meas, cam, geometry, piv_settings=engine,
                            finite_amplitude_correction=settings.finite_amplitude_correction,
                            mask=roi, progress=progress, mapping=used.mapping)
     seconds = time.perf_counter() - t0
@@ -393,7 +413,8 @@ def reconstruct_fsss(
                                                                    select=inside))
     result = ReconResult(
         method="fsss", scene=scene.name, run=str(run.path),
-        settings={**asdict(settings), "window_px": list(window),
+        settings={**asdict(settings),
+                  "window_px": list(window) if settings.engine == "piv" else None,
                   "validation": asdict(validation), "calibration": used.kind},
         estimators={"fsss": estimate}, has_truth=truth is not None,
         piv=piv_all, piv_interior=piv_inside,
@@ -413,10 +434,9 @@ def reconstruct_fsss(
                     u_px=out.piv.u_px, v_px=out.piv.v_px, valid=out.piv.valid,
                     u_true_px=None if d_true is None else d_true[..., 0],
                     v_true_px=None if d_true is None else d_true[..., 1],
-                    fields={"peak_ratio": out.piv.peak_ratio,
-                            "replaced": out.piv.replaced}).write(tmp)
+                    fields=out.piv.quality_fields()).write(tmp)
         write_result(tmp, result)
-        if figures:
+        if figures and isinstance(out.piv, PIVResult):
             from fslab.reconstruct.figures import plot_piv_quality
 
             plot_piv_quality([(settings.camera, out.piv.x_px, out.piv.y_px, out.piv.peak_ratio,

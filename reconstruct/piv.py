@@ -309,6 +309,15 @@ class PIVResult(DisplacementField):
     pass_windows_px: tuple[tuple[int, int], ...] = field(default=())
     rms_change_px: tuple[float, ...] = field(default=())
 
+    @property
+    def support_px(self) -> tuple[int, int]:
+        """The final window ``(height, width)``."""
+        return self.settings.window_px
+
+    def quality_fields(self) -> dict[str, npt.NDArray[np.generic]]:
+        """The final pass's peak ratios and the replaced outliers."""
+        return {"peak_ratio": self.peak_ratio, "replaced": self.replaced}
+
 
 @dataclass(frozen=True)
 class _Grid:

@@ -17,9 +17,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from fslab.reconstruct.displacements import ENGINES
+from fslab.reconstruct.fcd import FCDSettings
 from fslab.rundir import Run, read_mask
 from fslab.sections import PIVValidation
-from fslab.validate import store
+from fslab.validate import choice, store
 
 __all__ = [
     "camera_mask",
@@ -68,6 +70,22 @@ def check_inputs(settings: Any, section: str) -> None:
         raise ValueError(f"{section}.validation={settings.validation!r} is invalid: must be PIV "
                          "validation settings")
     store(settings, "mask_files", {str(k): str(p) for k, p in dict(settings.mask_files).items()})
+
+
+def check_engine(settings: Any, section: str) -> None:
+    """Validate a method's ``engine`` and ``fcd`` settings in place: a mapping for ``fcd``
+    (from a sweep spec or case table) becomes :class:`FCDSettings`; one line naming
+    ``SECTION.fcd`` otherwise."""
+    choice(f"{section}.engine", settings.engine, ENGINES)
+    if isinstance(settings.fcd, Mapping):
+        known = {f.name for f in dataclasses.fields(FCDSettings)}
+        unknown = sorted(set(settings.fcd) - known)
+        if unknown:
+            raise ValueError(f"{section}.fcd.{unknown[0]}: unknown field; allowed: "
+                             + ", ".join(sorted(known)))
+        store(settings, "fcd", FCDSettings(**settings.fcd))
+    if not isinstance(settings.fcd, FCDSettings):
+        raise ValueError(f"{section}.fcd={settings.fcd!r} is invalid: must be FCD settings")
 
 
 def validation_fields(validation: PIVValidation) -> dict[str, Any]:

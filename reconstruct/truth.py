@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import RegularGridInterpolator
 
-from fslab.reconstruct.piv import PIVResult
+from fslab.reconstruct.displacements import DisplacementField
 from fslab.rundir import CameraTruth, Run, SceneRecord
 
 FloatArray = NDArray[np.float64]
@@ -64,11 +64,12 @@ def roi_mask(truth: CameraTruth, *, erode_px: int = 2) -> NDArray[np.bool_]:
     return np.asarray(binary_erosion(m, iterations=erode_px), dtype=bool) if erode_px else m
 
 
-def window_coverage(mask: NDArray[np.bool_], res: PIVResult) -> FloatArray:
-    """Fraction of each final PIV window (at its grid point) inside ``mask``."""
+def window_coverage(mask: NDArray[np.bool_], res: DisplacementField) -> FloatArray:
+    """Fraction of the support of each displacement (a PIV window, FCD's kernel) inside
+    ``mask``."""
     from scipy.ndimage import uniform_filter
 
-    h, w = res.settings.window_px
+    h, w = res.support_px
     frac = uniform_filter(mask.astype(np.float64), size=(h, w), mode="constant", cval=0.0)
     rows = np.clip(np.rint(res.y_px).astype(int), 0, mask.shape[0] - 1)
     cols = np.clip(np.rint(res.x_px).astype(int), 0, mask.shape[1] - 1)
@@ -103,7 +104,7 @@ def vector_errors(u_px: FloatArray, v_px: FloatArray, u_true_px: FloatArray,
 
 
 def piv_error(
-    res: PIVResult, d_true: FloatArray, *, select: NDArray[np.bool_] | None = None
+    res: DisplacementField, d_true: FloatArray, *, select: NDArray[np.bool_] | None = None
 ) -> dict[str, float]:
     """:func:`vector_errors` of the valid PIV vectors against ``d_true`` (..., 2) px.
 

@@ -42,12 +42,23 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "calibrated from the target images; no flat reference needed."
         ),
         epilog=("examples: fslab reconstruct runs/orx --method fsss --window 36x50\n"
+                "          fslab reconstruct runs/orx_checker --method fsss --engine fcd\n"
                 "          fslab reconstruct runs/flat --method stereo --calibration pinhole"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("run", type=Path, help="run directory")
     p.add_argument("--method", choices=["fsss", "stereo"], default="fsss",
                    help="reconstruction method (default fsss)")
+    p.add_argument("--engine", choices=["piv", "fcd"], default="piv",
+                   help="displacement engine: piv (default; a random-dot backdrop) or fcd, "
+                        "fast checkerboard demodulation of a checkerboard backdrop, per pixel "
+                        "(fsss; docs/engines.md)")
+    p.add_argument("--fcd-radius", type=float, default=0.5, metavar="R",
+                   help="fcd: band-pass radius as a fraction of each carrier's wavenumber "
+                        "(default 0.5; the resolution is about a period over R)")
+    p.add_argument("--fcd-unwrap", action="store_true",
+                   help="fcd: unwrap the phases to follow displacements beyond 0.4 of a "
+                        "period that grow from small ones (default: mask them)")
     p.add_argument("--window", type=_window, metavar="WxH",
                    help="final PIV window width x height in px (default: the thesis window "
                         "at the thesis camera, fsss 36 px along a cosine wave and 50 across, "
@@ -183,6 +194,10 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
         from fslab.reconstruct.exact import ExactSettings
         from fslab.reconstruct.stereo_run import StereoRunSettings
 
+        if args.engine != "piv":
+            raise ValueError(f"--engine {args.engine}: Stereo-PIV-SS runs on PIV so far; "
+                             "fcd runs with --method fsss")
+
         cameras = tuple(args.cameras or ("left", "right"))
         return StereoRunSettings(window_px=args.window, overlap=args.overlap,
                                  n_passes=args.passes, estimator=args.estimator,
@@ -197,11 +212,15 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
     if args.calibration == "soloff":
         raise ValueError("--calibration soloff: FS-SS needs a pinhole camera (its distance "
                          "to the pattern): use auto, pinhole or exact")
+    from fslab.reconstruct.fcd import FCDSettings
+
     return FSSSRunSettings(window_px=args.window, overlap=args.overlap,
                            n_passes=args.passes,
                            finite_amplitude_correction=not args.no_correction,
                            calibration=args.calibration, validation=validation,
-                           mask_files=_masks(args.mask, "vertical"))
+                           mask_files=_masks(args.mask, "vertical"), engine=args.engine,
+                           fcd=FCDSettings(filter_radius=args.fcd_radius,
+                                           unwrap=args.fcd_unwrap))
 
 
 def series_table(result: SeriesResult) -> list[str]:

@@ -51,10 +51,15 @@ def errors(r: FCDResult, ut: np.ndarray, vt: np.ndarray) -> np.ndarray:
     return np.hypot(r.u_px - ut, r.v_px - vt)[r.valid]
 
 
-def quiet(*args: object, **kwargs: object) -> FCDResult:
+EVERY_PIXEL = FCDSettings(step_px=1)
+
+
+def quiet(reference: np.ndarray, measurement: np.ndarray,
+          settings: FCDSettings = EVERY_PIXEL, **kwargs: object) -> FCDResult:
+    """Every pixel's displacement, any warning an error."""
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        return fcd(*args, **kwargs)  # type: ignore[arg-type]
+        return fcd(reference, measurement, settings, **kwargs)  # type: ignore[arg-type]
 
 
 def test_the_carriers_are_the_checkerboards_diagonals() -> None:
@@ -113,11 +118,11 @@ def test_beyond_half_a_period_is_masked_or_unwrapped() -> None:
     ref, meas, ut, vt = pair(lambda x, y: (5.0 * np.exp(-((x - 128) ** 2 + (y - 128) ** 2)
                                                          / (2 * 40.0**2)), 0 * x))
     with pytest.warns(RuntimeWarning, match=r"moved by more than 0.4 of a carrier period"):
-        r = fcd(ref, meas)
+        r = fcd(ref, meas, FCDSettings(step_px=1))
     assert r.masked["beyond_period"] > 0
     assert errors(r, ut, vt).max() < 1e-2  # what is returned is right (measured 4e-4 px)
     assert not r.valid[128, 128]  # the bump's top is not returned
-    followed = quiet(ref, meas, FCDSettings(unwrap=True))
+    followed = quiet(ref, meas, FCDSettings(unwrap=True, step_px=1))
     assert followed.valid[128, 128] and errors(followed, ut, vt).max() < 1e-2
 
 
@@ -129,7 +134,7 @@ def test_crossing_rays_are_masked_not_returned_wrong(amplitude: float,
     ref, meas, ut, vt = pair(lambda x, y: (amplitude * np.sin(2 * np.pi * x / wavelength),
                                            0 * x))
     with pytest.warns(RuntimeWarning, match=r"no connected region|not explained"):
-        r = fcd(ref, meas)
+        r = fcd(ref, meas, FCDSettings(step_px=1))
     assert errors(r, ut, vt).size == 0 or errors(r, ut, vt).max() < 0.05
 
 
@@ -156,6 +161,18 @@ def test_a_rendered_checkerboard_against_the_truth(tmp_path: Path) -> None:
     assert np.sqrt(np.mean(e**2)) < 0.02
     gain = np.polyfit(d[..., 0][r.valid], r.u_px[r.valid], 1)[0]
     assert gain == pytest.approx(1.0, abs=0.005)  # measured 0.9992
+
+
+def test_the_grid_steps_by_half_a_kernel() -> None:
+    ref, meas, _, _ = pair(lambda x, y: (0.7 + 0 * x, -0.4 + 0 * x))
+    r = fcd(ref, meas)
+    step = math.floor(r.kernel_px / 2)  # 5 px for 8 px squares: a kernel of 11.3 px
+    assert step == 5 and np.all(np.diff(r.x_px) == step) and r.shape == (len(r.y_px),
+                                                                         len(r.x_px))
+    full = quiet(ref, meas)
+    rows, cols = r.y_px.astype(int), r.x_px.astype(int)
+    np.testing.assert_array_equal(r.u_px, full.u_px[np.ix_(rows, cols)])
+    assert r.support_px == (12, 12) and set(r.quality_fields()) == {"modulation"}
 
 
 def test_bad_settings_and_inputs_one_line() -> None:
