@@ -453,8 +453,8 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
                scale: str = "quick", n_mc: int = 24, seed: int = 0, workers: int = 2,
                names: Sequence[str] | None = None, measured: Mapping[str, float] | None = None,
                overrides: Sequence[str] = (), table: str | Path | None = None,
-               resolution_px: int | None = None, progress: bool = True
-               ) -> tuple[Budget, list[Path]]:
+               resolution_px: int | None = None, progress: bool = True,
+               keep_runs: bool = False) -> tuple[Budget, list[Path]]:
     """Run a budget (both sweeps, resumable: failed cases are tried again) and write its
     results into ``out``.
 
@@ -484,6 +484,9 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
         Another magnitudes table.
     resolution_px : int, optional
         Sensor size instead of the scale's (the field of view kept).
+    keep_runs : bool
+        Keep every case's run directory under ``oat/runs`` and ``mc/runs`` (2.3 GB for a
+        quick stereo budget); by default each is dropped once its rows are recorded.
 
     Returns
     -------
@@ -513,8 +516,10 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     # a budget run again retries its failed cases (a full disk, a killed worker)
-    run_sweep(oat, folder / "oat", workers=workers, progress=progress, retry_failed=True)
-    run_sweep(mc, folder / "mc", workers=workers, progress=progress, retry_failed=True)
+    run_sweep(oat, folder / "oat", workers=workers, progress=progress, retry_failed=True,
+              keep_runs=keep_runs)
+    run_sweep(mc, folder / "mc", workers=workers, progress=progress, retry_failed=True,
+              keep_runs=keep_runs)
     oat_rows, mc_rows = read_table(folder / "oat"), read_table(folder / "mc")
     mine = _rows_of(oat_rows, method, est, ok=False)
     if not any(r.get("status") == "ok" for r in mine):

@@ -49,14 +49,21 @@ CASES: dict[str, tuple[str, str, tuple[str, ...], dict[str, float]]] = {
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--scale", choices=["quick", "thesis"], default="quick")
-    p.add_argument("--out", type=Path, default=Path("benchmarks/results/budget"))
-    p.add_argument("--only", nargs="+", choices=sorted(CASES), metavar="CASE")
+    p.add_argument("--scale", choices=["quick", "thesis"], default="quick",
+                   help="quick: 512 px (5-12 min a case on 2 cores); thesis: the reference "
+                        "setup's 2048 px (hours a case)")
+    p.add_argument("--out", type=Path, default=Path("benchmarks/results/budget"),
+                   help="the budgets' folders and the summary (default "
+                        "benchmarks/results/budget)")
+    p.add_argument("--only", nargs="+", choices=sorted(CASES), metavar="CASE",
+                   help="these cases only: " + ", ".join(sorted(CASES)))
     p.add_argument("--imperfections", nargs="+", metavar="NAME",
                    help="a subset of the magnitudes table (default: every entry)")
     p.add_argument("--tag", help="with --imperfections: the folders' suffix")
     p.add_argument("--mc", type=int, default=24, help="Monte Carlo cases (default 24)")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=int, default=2, help="local Dask workers (default 2)")
+    p.add_argument("--keep-runs", action="store_true",
+                   help="keep every case's run directory (2.3 GB a quick stereo budget)")
     args = p.parse_args(argv)
     if bool(args.tag) != bool(args.imperfections):
         p.error("--imperfections and --tag go together (a part of the table, its folders)")
@@ -67,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
         budget, _ = run_budget(scene, method, folder, scale=args.scale, workers=args.workers,
                                names=args.imperfections,
                                measured=None if args.tag else measured,
-                               overrides=overrides, progress=True, n_mc=args.mc)
+                               overrides=overrides, progress=True, n_mc=args.mc,
+                               keep_runs=args.keep_runs)
         print(f"{name}: {len(budget.imperfections)} imperfections, "
               f"{time.perf_counter() - t0:.0f} s -> {folder}")
     for path in write_summary(args.out):

@@ -71,14 +71,18 @@ def _limit_threads(threads: int) -> None:
 
 
 def _run_task(case: CaseSpec, runs_dir: str, figures: bool, threads: int,
-              case_fn: CaseFn | None) -> dict[str, Any]:
-    """One case on a worker: run it, add the wave gains; never raises for a case failure."""
+              case_fn: CaseFn | None, keep_runs: bool = True) -> dict[str, Any]:
+    """One case on a worker: run it, add the wave gains, drop its run directory unless
+    ``keep_runs``; never raises for a case failure."""
     t0 = time.perf_counter()
     if threads > 0:
         _limit_threads(threads)
     fn = run_case if case_fn is None else case_fn
     rows = fn(case, runs_dir, reuse=True, progress=False, figures=figures)
     _add_gains(rows)
+    if not keep_runs:
+        for folder in {str(r["run_dir"]) for r in rows if r.get("run_dir")}:
+            shutil.rmtree(folder, ignore_errors=True)
     return {"rows": rows, "wall_s": time.perf_counter() - t0,
             "worker": f"{socket.gethostname()}:{os.getpid()}", "worker_name": _worker_name()}
 
@@ -247,6 +251,7 @@ def run_sweep(
     allowed_failures: int = 1,
     progress: bool = True,
     case_fn: CaseFn | None = None,
+    keep_runs: bool = True,
 ) -> SweepSummary:
     """Run (or resume) a sweep on Dask and write its results.
 
@@ -278,6 +283,10 @@ def run_sweep(
     case_fn : callable, optional
         Replaces :func:`fslab.benchmarks.cases.run_case` (tests; must be importable
         by the workers).
+    keep_runs : bool
+        Keep each case's run directory (images, truth, reconstructions); False drops it
+        once its rows are recorded, so that a long sweep holds one run per worker on disk
+        (the rows keep the path it had).
 
     Returns
     -------
@@ -323,7 +332,7 @@ def run_sweep(
             with _sigterm_as_interrupt():
                 _execute(todo, records, cases_dir, runs, spec.figures, scheduler, workers,
                          threads_per_worker, processes, allowed_failures, progress, case_fn,
-                         len(cases), run_times, cluster_info)
+                         len(cases), run_times, cluster_info, keep_runs)
         except KeyboardInterrupt:
             interrupted = True
         n_workers = cluster_info.get("workers", 0)
@@ -357,7 +366,8 @@ def run_sweep(
 def _execute(todo: list[CaseSpec], records: dict[str, dict[str, Any]], cases_dir: Path,
              runs: Path, figures: bool, scheduler: str | None, workers: int, threads: int,
              processes: bool, allowed_failures: int, progress: bool, case_fn: CaseFn | None,
-             n_total: int, run_times: list[float], info: dict[str, int]) -> None:
+             n_total: int, run_times: list[float], info: dict[str, int],
+             keep_runs: bool = True) -> None:
     import logging
     import uuid
 
@@ -401,7 +411,7 @@ def _execute(todo: list[CaseSpec], records: dict[str, dict[str, Any]], cases_dir
         for case in todo:
             key = f"case-{case.name}-{tag}"
             fut = client.submit(_run_task, case, str(runs.resolve()), figures, threads, case_fn,
-                                key=key, pure=False, retries=0)
+                                keep_runs, key=key, pure=False, retries=0)
             by_key[str(fut.key)] = case
             futures.append(fut)
         for fut in as_completed(futures):

@@ -56,6 +56,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2, metavar="N",
                    help="local Dask workers (default 2)")
     p.add_argument("-o", "--out", type=Path, required=True, help="output folder")
+    p.add_argument("--keep-runs", action="store_true",
+                   help="keep every case's run directory (images, truth, reconstructions; "
+                        "about 2.3 GB for a quick stereo budget) under OUT/oat/runs and "
+                        "OUT/mc/runs; by default each is removed once its rows are recorded")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     return p
 
@@ -86,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         args.scene, args.method, args.out, estimator=args.estimator, scale=args.scale,
         n_mc=args.mc, seed=args.seed, workers=args.workers, names=args.imperfections,
         measured=_measured(args.measured), overrides=args.overrides, table=args.table,
-        resolution_px=args.resolution, progress=not args.quiet)
+        resolution_px=args.resolution, progress=not args.quiet, keep_runs=args.keep_runs)
     top = sorted(budget.sensitivities, key=lambda s: -abs(s.at_plausible))
     for metric in ("amplitude_error_rel_pct", "mean_height_error_rel_pct"):
         ranked = [s for s in top if s.metric == metric]

@@ -83,6 +83,11 @@ def test_a_tiny_budget(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     for name in ("budget.md", "sensitivities.csv", "monte_carlo.csv", "tornado.png",
                  "monte_carlo.png"):
         assert (out / name).stat().st_size > 100
+    # every case's run was dropped once its rows were recorded (--keep-runs keeps them)
+    for sweep in ("oat", "mc"):
+        left = [d for d in (out / sweep / "runs").glob("*") if d.is_dir()]
+        assert left == [], left
+        assert len(list((out / sweep / "cases").glob("*.json"))) >= 3
     assert main(["budget", "plexiglas_wave_orx", "--method", "fsss", "--imperfections",
                  "nope", "-o", str(tmp_path / "x")]) == 2
     assert "'nope' is not in the table" in capsys.readouterr().err
