@@ -1,5 +1,5 @@
-"""fslab.reconstruct: PIV, fast checkerboard demodulation, FS-SS and scoring against the exact
-surface.
+"""fslab.reconstruct: the displacement engines (PIV, fast checkerboard demodulation, optical
+flow), FS-SS, Stereo-PIV-SS and scoring against the exact surface.
 
 Never imports Mitsuba: everything works from images and a run manifest, so it
 serves real camera images as well as rendered ones.
@@ -24,7 +24,9 @@ from fslab.reconstruct.calibration import (
 )
 from fslab.reconstruct.calibration import Mapping as CameraMapping
 from fslab.reconstruct.correspondence import correspondence, displacement_at
+from fslab.reconstruct.displacements import DisplacementField
 from fslab.reconstruct.fcd import FCDResult, FCDSettings, fcd, find_carriers
+from fslab.reconstruct.flow import FlowResult, FlowSettings, flow
 from fslab.reconstruct.fsss import (
     FSSSGeometry,
     FSSSResult,
@@ -45,6 +47,7 @@ __all__ = [
     "CalibrationOptions",
     "CalibrationResult",
     "CameraMapping",
+    "DisplacementField",
     "DotDetection",
     "ExactMapping",
     "FCDResult",
@@ -52,6 +55,8 @@ __all__ = [
     "FSSSGeometry",
     "FSSSResult",
     "FSSSRunSettings",
+    "FlowResult",
+    "FlowSettings",
     "Layer",
     "Metrics",
     "PIVQualityError",
@@ -74,6 +79,7 @@ __all__ = [
     "find_carriers",
     "fit_circular_wave",
     "fit_sinusoid",
+    "flow",
     "fsss_from_images",
     "fsss_height",
     "gradient_from_displacement",

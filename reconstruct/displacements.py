@@ -13,17 +13,23 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Literal
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
-__all__ = ["ENGINES", "DisplacementField", "Engine"]
+__all__ = ["ENGINES", "DisplacementField", "Engine", "as_image", "image_pair", "mismatch",
+           "sampled", "to_midpoints"]
+
+F32 = npt.NDArray[np.float32]
 
 #: The displacement engines the methods can run.
-Engine = Literal["piv", "fcd"]
-ENGINES: tuple[str, ...] = ("piv", "fcd")
+Engine = Literal["piv", "fcd", "flow"]
+ENGINES: tuple[str, ...] = ("piv", "fcd", "flow")
+#: The midpoint resampling stops when no position moves by more than this (px).
+CONVERGED_PX = 1e-4
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -76,3 +82,116 @@ class DisplacementField:
         """2-D ``(x, y)`` coordinates of every point, each ``(ny, nx)``."""
         xg, yg = np.meshgrid(self.x_px, self.y_px)
         return xg, yg
+
+
+def remap(field_: F32, x: F32, y: F32) -> F32:
+    """``field_`` at the sub-pixel positions ``(x, y)`` (bilinear, edge values beyond)."""
+    return np.asarray(cv2.remap(field_, x, y, interpolation=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_REPLICATE), dtype=np.float32)
+
+
+def to_midpoints(u: F32, w: F32, good: BoolArray, *, at: Literal["measurement", "reference"],
+                 iterations: int = 8) -> tuple[F32, F32, BoolArray]:
+    """A per-pixel field given at the pair's measurement points (or reference points),
+    resampled onto the pixel grid of the pairs' midpoints.
+
+    A midpoint ``x`` belongs to the measurement point ``r = x + d(r) / 2`` (the
+    reference point ``q = x - d(q) / 2``), found by fixed-point iteration with bilinear
+    samples, which converges while ``|grad d| / 2 < 1``.
+
+    Parameters
+    ----------
+    u, w : (ny, nx) float32
+        The field along columns and rows at every pixel (its points).
+    good : (ny, nx) bool
+        Where it is trusted.
+    at : {"measurement", "reference"}
+        Which point of the pair the field is given at.
+    iterations : int
+        Most iterations (they stop when nothing moves by ``CONVERGED_PX``).
+
+    Returns
+    -------
+    u_mid, w_mid : (ny, nx) float32
+    valid : (ny, nx) bool
+        Where every pixel the bilinear sample leans on is good and inside the image.
+    """
+    ny, nx = u.shape
+    sign = 0.5 if at == "measurement" else -0.5
+    xs = np.arange(nx, dtype=np.float32)[None, :].repeat(ny, 0)
+    ys = np.arange(ny, dtype=np.float32)[:, None].repeat(nx, 1)
+    uf = np.where(good, u, 0.0).astype(np.float32)
+    wf = np.where(good, w, 0.0).astype(np.float32)
+    rx, ry = xs + sign * uf, ys + sign * wf
+    for _ in range(iterations):
+        nx_, ny_ = xs + sign * remap(uf, rx, ry), ys + sign * remap(wf, rx, ry)
+        change = float(np.max(np.abs(nx_ - rx) + np.abs(ny_ - ry)))
+        rx, ry = nx_, ny_
+        if change < CONVERGED_PX:
+            break
+    valid = remap(good.astype(np.float32), rx, ry) > 1.0 - 1e-6
+    valid &= (rx >= 0) & (rx <= nx - 1) & (ry >= 0) & (ry <= ny - 1)
+    return remap(uf, rx, ry), remap(wf, rx, ry), valid
+
+
+def _blur(a: F32, sigma: float) -> F32:
+    """A Gaussian blur of RMS radius ``sigma`` px, mirrored at the edges."""
+    return np.asarray(cv2.GaussianBlur(a, (0, 0), sigmaX=sigma, sigmaY=sigma,
+                                       borderType=cv2.BORDER_REFLECT), dtype=np.float32)
+
+
+def mismatch(image: F32, moved: F32, good: BoolArray, sigma_px: float) -> F32:
+    """How far a field fails to explain an image: the local RMS difference between
+    ``image`` and the other image ``moved`` by the field onto it, over ``image``'s local
+    RMS contrast, both Gaussian averages of RMS radius ``sigma_px`` (the difference over
+    the ``good`` pixels only). 0 for a field that explains the pair; about 1.4 for one
+    that matches nothing (two unrelated textures)."""
+    weight = _blur(good.astype(np.float32), sigma_px)
+    contrast = _blur((image - _blur(image, sigma_px)) ** 2, sigma_px)
+    miss = _blur(np.where(good, (image - moved) ** 2, 0.0).astype(np.float32), sigma_px)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.asarray(np.sqrt(miss / weight / contrast), dtype=np.float32)
+
+
+def as_image(engine: str, name: str, img: npt.ArrayLike, *, min_px: int) -> F32:
+    """One image as float32, checked: 2-D, at least ``min_px`` each way, finite (one line
+    naming the engine and the image)."""
+    a = np.asarray(img)
+    if a.ndim != 2 or min(a.shape) < min_px:
+        raise ValueError(f"{engine}: {name} must be a 2-D image of at least {min_px} px "
+                         f"each way, got shape {a.shape}")
+    f = a.astype(np.float32)
+    if not np.isfinite(f).all():
+        raise ValueError(f"{engine}: {name} has non-finite pixels")
+    return f
+
+
+def image_pair(engine: str, reference: npt.ArrayLike, measurement: npt.ArrayLike,
+               mask: npt.ArrayLike | None, *, min_px: int) -> tuple[F32, F32, BoolArray]:
+    """The two images as float32 and the mask of pixels to return, checked (one line
+    naming the engine).
+
+    Raises
+    ------
+    ValueError
+        An image that is not 2-D, smaller than ``min_px`` either way, or not finite; shapes
+        that differ.
+    """
+    ref = as_image(engine, "reference", reference, min_px=min_px)
+    meas = as_image(engine, "measurement", measurement, min_px=min_px)
+    if meas.shape != ref.shape:
+        raise ValueError(f"{engine}: measurement shape {meas.shape} differs from the "
+                         f"reference's {ref.shape}")
+    keep = np.ones(ref.shape, bool) if mask is None else np.asarray(mask, bool)
+    if keep.shape != ref.shape:
+        raise ValueError(f"{engine}: mask shape {keep.shape} differs from the images' "
+                         f"{ref.shape}")
+    return ref, meas, keep
+
+
+def sampled(shape: tuple[int, int], step_px: int) -> tuple[npt.NDArray[np.intp],
+                                                          npt.NDArray[np.intp]]:
+    """Every ``step_px``-th row and column of an image, centred in it."""
+    ny, nx = shape
+    return (np.arange((ny - 1) % step_px // 2, ny, step_px),
+            np.arange((nx - 1) % step_px // 2, nx, step_px))

@@ -60,7 +60,16 @@ from scipy import fft as sfft
 from scipy import ndimage
 
 from fslab import validate as v
-from fslab.reconstruct.displacements import DisplacementField
+from fslab.reconstruct.displacements import (
+    CONVERGED_PX,
+    DisplacementField,
+    as_image,
+    image_pair,
+    mismatch,
+    remap,
+    sampled,
+    to_midpoints,
+)
 
 FloatArray = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
@@ -82,8 +91,6 @@ TAPER_KERNELS = 3
 #: Smallest share of the image a connected region of trusted pixels must cover for its
 #: phases' whole turns to be fixed (its median displacement taken under half a period).
 MIN_REGION = 0.25
-#: The midpoint iterations stop when no displacement changes by more than this (px).
-CONVERGED_PX = 1e-4
 
 
 @dataclass(frozen=True)
@@ -206,17 +213,6 @@ class FCDResult(DisplacementField):
         return {"modulation": self.modulation}
 
 
-def _as_image(name: str, img: npt.ArrayLike) -> npt.NDArray[np.float32]:
-    a = np.asarray(img)
-    if a.ndim != 2 or min(a.shape) < 2 * MIN_CYCLES:
-        raise ValueError(f"fcd: {name} must be a 2-D image of at least {2 * MIN_CYCLES} px "
-                         f"each way, got shape {a.shape}")
-    a = a.astype(np.float32)
-    if not np.isfinite(a).all():
-        raise ValueError(f"fcd: {name} has non-finite pixels")
-    return a
-
-
 def _wavenumbers(shape: tuple[int, int]) -> tuple[FloatArray, FloatArray]:
     """The FFT's angular wavenumbers (rad/px) along x (columns) and y (rows), unshifted."""
     ny, nx = shape
@@ -248,7 +244,7 @@ def find_carriers(reference: npt.ArrayLike, *, period_px: float | None = None
     ValueError
         If no two independent peaks stand out of the spectrum (one line).
     """
-    img = _as_image("reference", reference).astype(np.float64)
+    img = as_image("fcd", "reference", reference, min_px=2 * MIN_CYCLES).astype(np.float64)
     ny, nx = img.shape
     w = np.outer(np.hanning(ny), np.hanning(nx))
     spec = np.abs(np.fft.fft2((img - img.mean()) * w)) ** 2  # power
@@ -325,18 +321,6 @@ def _local_wavevector(g: npt.NDArray[np.complexfloating]) -> tuple[F32, F32]:
     return out[0], out[1]
 
 
-def _remap(field_: F32, x: F32, y: F32) -> F32:
-    """``field_`` at the sub-pixel positions ``(x, y)`` (bilinear, edge values beyond)."""
-    return np.asarray(cv2.remap(field_, x, y, interpolation=cv2.INTER_LINEAR,
-                                borderMode=cv2.BORDER_REPLICATE), dtype=np.float32)
-
-
-def _blur(a: F32, sigma: float) -> F32:
-    """A Gaussian blur of RMS radius ``sigma`` px, mirrored at the edges."""
-    return np.asarray(cv2.GaussianBlur(a, (0, 0), sigmaX=sigma, sigmaY=sigma,
-                                       borderType=cv2.BORDER_REFLECT), dtype=np.float32)
-
-
 def _solve(k1: tuple[F32, F32], k2: tuple[F32, F32], phi1: F32, phi2: F32
            ) -> tuple[F32, F32]:
     det = k1[0] * k2[1] - k1[1] * k2[0]
@@ -389,14 +373,7 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
         there, or no region of trusted pixels is large enough to fix the phases' turns.
     """
     s = settings or FCDSettings()
-    ref = _as_image("reference", reference)
-    meas = _as_image("measurement", measurement)
-    if meas.shape != ref.shape:
-        raise ValueError(f"fcd: measurement shape {meas.shape} differs from the reference's "
-                         f"{ref.shape}")
-    keep = np.ones(ref.shape, bool) if mask is None else np.asarray(mask, bool)
-    if keep.shape != ref.shape:
-        raise ValueError(f"fcd: mask shape {keep.shape} differs from the images' {ref.shape}")
+    ref, meas, keep = image_pair("fcd", reference, measurement, mask, min_px=2 * MIN_CYCLES)
     carriers = find_carriers(ref, period_px=s.period_px)
     ny, nx = ref.shape
     kernel_px = 2 * np.pi / (s.filter_radius * min(math.hypot(*k) for k in carriers))
@@ -457,8 +434,8 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     u, w = _solve(kref[0], kref[1], phis[0], phis[1])
     for _ in range(s.iterations):
         mx, my = xs - 0.5 * u, ys - 0.5 * w
-        k1 = (_remap(kref[0][0], mx, my), _remap(kref[0][1], mx, my))
-        k2 = (_remap(kref[1][0], mx, my), _remap(kref[1][1], mx, my))
+        k1 = (remap(kref[0][0], mx, my), remap(kref[0][1], mx, my))
+        k2 = (remap(kref[1][0], mx, my), remap(kref[1][1], mx, my))
         un, wn = _solve(k1, k2, phis[0], phis[1])
         change = np.nanmax(np.abs(np.where(trusted, un - u, 0.0)) + np.abs(
             np.where(trusted, wn - w, 0.0)))
@@ -472,29 +449,11 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     predicted = cv2.remap(ref, xs - np.where(good, u, 0.0).astype(np.float32),
                           ys - np.where(good, w, 0.0).astype(np.float32),
                           interpolation=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
-    sigma = 0.5 * kernel_px
-    weight = _blur(good.astype(np.float32), sigma)
-    contrast = _blur((ref - _blur(ref, sigma)) ** 2, sigma)
-    miss = _blur(np.where(good, (meas - predicted) ** 2, 0.0).astype(np.float32), sigma)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        residual = np.sqrt(miss / weight / contrast)
+    residual = mismatch(meas, np.asarray(predicted, np.float32), good, 0.5 * kernel_px)
     unexplained = good & ~(residual <= s.max_residual)
     good &= ~unexplained
-    # resample onto the midpoints' grid: the measurement point r of midpoint x solves
-    # r = x + u(r) / 2
-    uf = np.where(good, u, 0.0).astype(np.float32)
-    wf = np.where(good, w, 0.0).astype(np.float32)
-    rx, ry = xs + 0.5 * uf, ys + 0.5 * wf
-    for _ in range(s.iterations):
-        nx_, ny_ = xs + 0.5 * _remap(uf, rx, ry), ys + 0.5 * _remap(wf, rx, ry)
-        change = float(np.max(np.abs(nx_ - rx) + np.abs(ny_ - ry)))
-        rx, ry = nx_, ny_
-        if change < CONVERGED_PX:
-            break
-    u_mid, w_mid = _remap(uf, rx, ry), _remap(wf, rx, ry)
-    # a midpoint is valid where every pixel its bilinear sample leans on is
-    valid = _remap(good.astype(np.float32), rx, ry) > 1.0 - 1e-6
-    valid &= (rx >= 0) & (rx <= nx - 1) & (ry >= 0) & (ry <= ny - 1) & keep
+    u_mid, w_mid, valid = to_midpoints(u, w, good, at="measurement", iterations=s.iterations)
+    valid &= keep
     n_unexplained = int(np.count_nonzero(unexplained))
     if n_unexplained:
         warnings.warn(
@@ -515,8 +474,7 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
               "chirp": int(np.count_nonzero(keep & ~chirp_ok)),
               "mask": int(np.count_nonzero(~keep))}
     step = s.step_px or max(1, math.floor(kernel_px / 2))
-    rows = np.arange((ny - 1) % step // 2, ny, step)
-    cols = np.arange((nx - 1) % step // 2, nx, step)
+    rows, cols = sampled((ny, nx), step)
     on = np.ix_(rows, cols)
     return FCDResult(
         x_px=cols.astype(np.float64), y_px=rows.astype(np.float64),

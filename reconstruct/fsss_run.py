@@ -32,6 +32,7 @@ from fslab.reconstruct.calibration import (
 from fslab.reconstruct.correspondence import displacement_between
 from fslab.reconstruct.displacements import DisplacementField, Engine
 from fslab.reconstruct.fcd import FCDSettings, fcd
+from fslab.reconstruct.flow import FlowSettings, flow
 from fslab.reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
 from fslab.reconstruct.metrics import Metrics, score
 from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
@@ -116,12 +117,15 @@ class FSSSRunSettings:
     mean_height_error_mm : float
         The mean height FS-SS assumes is the run's plus this (mm; a thickness
         tolerance; 0: the true one).
-    engine : {"piv", "fcd"}
-        The displacement engine: PIV on a random-dot backdrop (``window_px``,
-        ``overlap``, ``n_passes``, ``validation``), or fast checkerboard demodulation on
-        a checkerboard (``fcd``; docs/engines.md).
+    engine : {"piv", "fcd", "flow"}
+        The displacement engine (docs/engines.md): PIV on a random-dot backdrop
+        (``window_px``, ``overlap``, ``n_passes``, ``validation``), fast checkerboard
+        demodulation on a checkerboard (``fcd``), or OpenCV's dense optical flow on a
+        random-dot backdrop (``flow``).
     fcd : FCDSettings
         FCD's settings, with ``engine = "fcd"``.
+    flow : FlowSettings
+        The optical flow's settings, with ``engine = "flow"``.
     """
 
     window_px: tuple[int, int] | None = None
@@ -137,6 +141,7 @@ class FSSSRunSettings:
     mean_height_error_mm: float = 0.0
     engine: Engine = "piv"
     fcd: FCDSettings = field(default_factory=FCDSettings)
+    flow: FlowSettings = field(default_factory=FlowSettings)
 
     def __post_init__(self) -> None:
         c = "fsss"
@@ -193,7 +198,7 @@ def fsss_from_images(
     camera: PinholeCamera,
     geometry: FSSSGeometry,
     *,
-    piv_settings: PIVSettings | FCDSettings,
+    piv_settings: PIVSettings | FCDSettings | FlowSettings,
     finite_amplitude_correction: bool = True,
     mask: NDArray[np.bool_] | None = None,
     progress: bool = False,
@@ -208,8 +213,9 @@ def fsss_from_images(
     camera : PinholeCamera
         The calibrated vertical camera (its z = 0 mapping converts px to mm).
     geometry : FSSSGeometry
-    piv_settings : PIVSettings or FCDSettings
-        The displacement engine's settings: PIV's, or FCD's for a checkerboard.
+    piv_settings : PIVSettings, FCDSettings or FlowSettings
+        The displacement engine's settings: PIV's, FCD's for a checkerboard, or the
+        optical flow's.
     finite_amplitude_correction : bool
     mask : ndarray of bool, optional
         Pixels with pattern (True) in the measurement image.
@@ -229,6 +235,8 @@ def fsss_from_images(
     res: DisplacementField
     if isinstance(piv_settings, FCDSettings):
         res = fcd(reference, measurement, piv_settings, mask=mask)
+    elif isinstance(piv_settings, FlowSettings):
+        res = flow(reference, measurement, piv_settings, mask=mask)
     else:
         res = piv(reference, measurement, settings=piv_settings, mask=mask, progress=progress)
     uu, vv = np.meshgrid(res.x_px, res.y_px)
@@ -376,8 +384,9 @@ def reconstruct_fsss(
     warnings = (*used.warnings,
                 *(input_warnings(scene, mm_px, window) if settings.engine == "piv" else ()))
     validation = piv_validation(run, settings.validation)
-    engine: PIVSettings | FCDSettings = (
+    engine: PIVSettings | FCDSettings | FlowSettings = (
         settings.fcd if settings.engine == "fcd" else
+        settings.flow if settings.engine == "flow" else
         PIVSettings(window_px=window, overlap=settings.overlap, n_passes=settings.n_passes,
                     **validation_fields(validation)))
     ref = run.image(settings.camera, "flat_reference")

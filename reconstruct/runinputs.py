@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from fslab.reconstruct.displacements import ENGINES
 from fslab.reconstruct.fcd import FCDSettings
+from fslab.reconstruct.flow import FlowSettings
 from fslab.rundir import Run, read_mask
 from fslab.sections import PIVValidation
 from fslab.validate import choice, store
@@ -73,19 +74,22 @@ def check_inputs(settings: Any, section: str) -> None:
 
 
 def check_engine(settings: Any, section: str) -> None:
-    """Validate a method's ``engine`` and ``fcd`` settings in place: a mapping for ``fcd``
-    (from a sweep spec or case table) becomes :class:`FCDSettings`; one line naming
-    ``SECTION.fcd`` otherwise."""
+    """Validate a method's ``engine``, ``fcd`` and ``flow`` settings in place: a mapping
+    (from a sweep spec or case table) becomes :class:`FCDSettings` or :class:`FlowSettings`;
+    one line naming ``SECTION.fcd`` or ``SECTION.flow`` otherwise."""
     choice(f"{section}.engine", settings.engine, ENGINES)
-    if isinstance(settings.fcd, Mapping):
-        known = {f.name for f in dataclasses.fields(FCDSettings)}
-        unknown = sorted(set(settings.fcd) - known)
-        if unknown:
-            raise ValueError(f"{section}.fcd.{unknown[0]}: unknown field; allowed: "
-                             + ", ".join(sorted(known)))
-        store(settings, "fcd", FCDSettings(**settings.fcd))
-    if not isinstance(settings.fcd, FCDSettings):
-        raise ValueError(f"{section}.fcd={settings.fcd!r} is invalid: must be FCD settings")
+    for name, kind in (("fcd", FCDSettings), ("flow", FlowSettings)):
+        value = getattr(settings, name)
+        if isinstance(value, Mapping):
+            known = {f.name for f in dataclasses.fields(kind)}
+            unknown = sorted(set(value) - known)
+            if unknown:
+                raise ValueError(f"{section}.{name}.{unknown[0]}: unknown field; allowed: "
+                                 + ", ".join(sorted(known)))
+            store(settings, name, kind(**value))
+        if not isinstance(getattr(settings, name), kind):
+            raise ValueError(f"{section}.{name}={value!r} is invalid: must be "
+                             f"{name.upper() if name == 'fcd' else name} settings")
 
 
 def validation_fields(validation: PIVValidation) -> dict[str, Any]:

@@ -49,10 +49,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("run", type=Path, help="run directory")
     p.add_argument("--method", choices=["fsss", "stereo"], default="fsss",
                    help="reconstruction method (default fsss)")
-    p.add_argument("--engine", choices=["piv", "fcd"], default="piv",
-                   help="displacement engine: piv (default; a random-dot backdrop) or fcd, "
-                        "fast checkerboard demodulation of a checkerboard backdrop, per pixel "
-                        "(fsss; docs/engines.md)")
+    p.add_argument("--engine", choices=["piv", "fcd", "flow"], default="piv",
+                   help="displacement engine (fsss; docs/engines.md): piv (default; a "
+                        "random-dot backdrop), fcd (fast checkerboard demodulation of a "
+                        "checkerboard backdrop, per pixel) or flow (OpenCV's dense optical "
+                        "flow of a random-dot backdrop)")
+    p.add_argument("--flow-method", choices=["dis", "farneback"], default="dis",
+                   help="flow: Dense Inverse Search (default) or Farneback")
     p.add_argument("--fcd-radius", type=float, default=0.5, metavar="R",
                    help="fcd: band-pass radius as a fraction of each carrier's wavenumber "
                         "(default 0.5; the resolution is about a period over R)")
@@ -196,7 +199,7 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
 
         if args.engine != "piv":
             raise ValueError(f"--engine {args.engine}: Stereo-PIV-SS runs on PIV so far; "
-                             "fcd runs with --method fsss")
+                             f"{args.engine} runs with --method fsss")
 
         cameras = tuple(args.cameras or ("left", "right"))
         return StereoRunSettings(window_px=args.window, overlap=args.overlap,
@@ -213,6 +216,7 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
         raise ValueError("--calibration soloff: FS-SS needs a pinhole camera (its distance "
                          "to the pattern): use auto, pinhole or exact")
     from fslab.reconstruct.fcd import FCDSettings
+    from fslab.reconstruct.flow import FlowSettings
 
     return FSSSRunSettings(window_px=args.window, overlap=args.overlap,
                            n_passes=args.passes,
@@ -220,7 +224,8 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
                            calibration=args.calibration, validation=validation,
                            mask_files=_masks(args.mask, "vertical"), engine=args.engine,
                            fcd=FCDSettings(filter_radius=args.fcd_radius,
-                                           unwrap=args.fcd_unwrap))
+                                           unwrap=args.fcd_unwrap),
+                           flow=FlowSettings(method=args.flow_method))
 
 
 def series_table(result: SeriesResult) -> list[str]:

@@ -1,16 +1,11 @@
-"""Fast checkerboard demodulation against exact displacements.
-
-Synthetic pairs: a sinusoidal checkerboard ``I0`` and ``I(r) = I0(r - u(r))`` with an
-analytic ``u`` given at the measurement point; the truth at the pair's midpoint x is
-``u(r)`` with ``r = x + u(r) / 2`` (solved by fixed point). A rendered pair checks the
-engine against the run's exact truth.
-"""
+"""Fast checkerboard demodulation against exact displacements: synthetic pairs of a
+sinusoidal checkerboard (:mod:`tests.reconstruct._pairs`), and a rendered pair against the
+run's exact truth."""
 
 from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -21,13 +16,12 @@ from fslab.reconstruct.fcd import FCDResult, FCDSettings, fcd, find_carriers
 from fslab.render.run import render_run
 from fslab.render.scene import scene_from_dict
 from fslab.rundir import load_run
+from tests.reconstruct._pairs import Field, N, Pattern, X, Y
+from tests.reconstruct._pairs import pair as synthetic_pair
 from tests.render._scenes import small_scene_dict
 
-N = 256
 PERIOD_PX = 8.0
 A = 2 * math.pi / PERIOD_PX
-Field = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
-Y, X = np.mgrid[0:N, 0:N].astype(np.float64)
 
 
 def board(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -35,16 +29,9 @@ def board(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return 0.5 + 0.25 * (np.cos(A * (x + y)) + np.cos(A * (x - y)))
 
 
-def pair(field_: Field, pattern: Callable[..., np.ndarray] = board
+def pair(field_: Field, pattern: Pattern = board
          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Reference, measurement and the truth (u, v) at the midpoints of the pixel grid."""
-    u, v = field_(X, Y)
-    rx, ry = X.copy(), Y.copy()
-    for _ in range(100):
-        uu, vv = field_(rx, ry)
-        rx, ry = X + uu / 2, Y + vv / 2
-    ut, vt = field_(rx, ry)
-    return pattern(X, Y), pattern(X - u, Y - v), ut, vt
+    return synthetic_pair(field_, pattern)
 
 
 def errors(r: FCDResult, ut: np.ndarray, vt: np.ndarray) -> np.ndarray:

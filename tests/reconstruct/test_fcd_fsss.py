@@ -73,4 +73,4 @@ def test_engine_settings_from_a_table() -> None:
     with pytest.raises(ValueError, match=r"fsss.fcd.radius: unknown field"):
         FSSSRunSettings(fcd={"radius": 0.4})  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=r"fsss.engine"):
-        FSSSRunSettings(engine="flow")  # type: ignore[arg-type]
+        FSSSRunSettings(engine="lucas-kanade")  # type: ignore[arg-type]
