@@ -10,6 +10,8 @@ midpoint ``(p + q) / 2``.
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Literal
 
@@ -21,7 +23,7 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 __all__ = ["ENGINES", "DisplacementField", "Engine", "as_image", "image_pair", "mismatch",
-           "sampled", "to_midpoints"]
+           "sampled", "to_midpoints", "with_prior"]
 
 F32 = npt.NDArray[np.float32]
 
@@ -195,3 +197,50 @@ def sampled(shape: tuple[int, int], step_px: int) -> tuple[npt.NDArray[np.intp],
     ny, nx = shape
     return (np.arange((ny - 1) % step_px // 2, ny, step_px),
             np.arange((nx - 1) % step_px // 2, nx, step_px))
+
+
+def _shifted(img: F32, dx: int, dy: int) -> F32:
+    """``out(x, y) = img(x - dx, y - dy)`` for whole pixels, mirrored beyond the edges."""
+    if not (dx or dy):
+        return img
+    pad = max(abs(dx), abs(dy))
+    big = np.pad(img, pad, mode="reflect")
+    ny, nx = img.shape
+    return np.ascontiguousarray(big[pad - dy:pad - dy + ny, pad - dx:pad - dx + nx])
+
+
+EngineRun = Callable[[F32, F32, "BoolArray | None"], DisplacementField]
+
+
+def with_prior(run: EngineRun, reference: F32, measurement: F32, mask: BoolArray | None,
+               prior_px: tuple[float, float]) -> DisplacementField:
+    """An engine run on the pair brought together by a prior displacement, the prior
+    added back.
+
+    For an engine that needs displacements small against its backdrop (FCD's half a
+    period) or its search (an optical flow's patches), a pair whose whole field is
+    shifted by a known amount (a stereo camera's view through a flat layer) is first
+    brought together: each image moves by half the prior, rounded to whole pixels (no
+    interpolation), in opposite directions, so that the pairs' midpoints stay where
+    they were; what is found is the rest, and the prior is added back. The pixels the
+    moves bring in from beyond the edges are not returned.
+
+    Parameters
+    ----------
+    run : callable
+        ``run(reference, measurement, mask) -> DisplacementField``.
+    reference, measurement : (ny, nx) float32
+    mask : (ny, nx) bool or None
+        Pixels (midpoints) to return.
+    prior_px : (float, float)
+        The prior displacement along columns and rows (px).
+    """
+    ax, ay = round(prior_px[0] / 2), round(prior_px[1] / 2)
+    if not (ax or ay):
+        return run(reference, measurement, mask)
+    ny, nx = reference.shape
+    keep = np.ones((ny, nx), bool) if mask is None else np.asarray(mask, bool).copy()
+    bx, by = abs(ax), abs(ay)
+    keep[:by, :], keep[ny - by:, :], keep[:, :bx], keep[:, nx - bx:] = False, False, False, False
+    res = run(_shifted(reference, ax, ay), _shifted(measurement, -ax, -ay), keep)
+    return dataclasses.replace(res, u_px=res.u_px + 2 * ax, v_px=res.v_px + 2 * ay)

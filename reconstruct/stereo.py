@@ -59,8 +59,8 @@ from numpy.typing import NDArray
 from fslab import validate as v
 from fslab.reconstruct.calibration import Mapping, image_to_object
 from fslab.reconstruct.correspondence import sample_field
+from fslab.reconstruct.displacements import DisplacementField
 from fslab.reconstruct.integration import integrate_gradient
-from fslab.reconstruct.piv import PIVResult
 
 __all__ = [
     "PseudoVectors",
@@ -130,7 +130,7 @@ class PseudoVectors:
     tangent: FloatArray  # (C, ny, nx, 2): T_c of the measurement ray (toward the camera)
 
 
-def displacement_at_reference(res: PIVResult, u_px: FloatArray, v_px: FloatArray, *,
+def displacement_at_reference(res: DisplacementField, u_px: FloatArray, v_px: FloatArray, *,
                               max_iter: int = 20) -> FloatArray:
     """A PIV field (midpoint convention) sampled at reference-image positions q.
 
@@ -157,7 +157,7 @@ def displacement_at_reference(res: PIVResult, u_px: FloatArray, v_px: FloatArray
 
 def pseudo_vectors(
     mappings: Sequence[Mapping],
-    fields: Sequence[PIVResult],
+    fields: Sequence[DisplacementField],
     x_mm: FloatArray,
     y_mm: FloatArray,
     *,
@@ -169,7 +169,7 @@ def pseudo_vectors(
     ----------
     mappings : sequence of Mapping
         Object-to-image mapping of each camera (2 or more).
-    fields : sequence of PIVResult
+    fields : sequence of DisplacementField
         Each camera's reference -> measurement PIV (same order).
     x_mm, y_mm : ndarray
         Object grid axes (mm).

@@ -27,11 +27,15 @@ from fslab.reconstruct.calibration import (
     local_scale_mm_per_px,
 )
 from fslab.reconstruct.correspondence import displacement_between
+from fslab.reconstruct.displacements import DisplacementField, Engine, with_prior
 from fslab.reconstruct.exact import ExactHeights, ExactSettings, Optics, exact_heights
+from fslab.reconstruct.fcd import FCDSettings, fcd
+from fslab.reconstruct.flow import FlowSettings, flow
 from fslab.reconstruct.metrics import score
-from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
+from fslab.reconstruct.piv import PIVSettings, piv
 from fslab.reconstruct.runinputs import (
     camera_mask,
+    check_engine,
     check_inputs,
     frame_diagnostics,
     mask_warning,
@@ -128,6 +132,15 @@ class StereoRunSettings:
     index_error : float
         The liquid's refractive index the estimators assume is the run's plus this
         (an imperfection of the reconstruction; 0: the true one).
+    engine : {"piv", "fcd", "flow"}
+        The displacement engine (docs/engines.md): PIV (``window_px``, ``overlap``,
+        ``n_passes``, ``initial_window_px``, ``validation``), fast checkerboard
+        demodulation on a checkerboard (``fcd``) or OpenCV's dense optical flow
+        (``flow``). The last two run on the pair brought together by the displacement
+        a flat layer at the scene's mean height gives (their limits are small
+        displacements), the rest found by the engine.
+    fcd : FCDSettings
+    flow : FlowSettings
     """
 
     window_px: tuple[int, int] | None = None
@@ -143,9 +156,13 @@ class StereoRunSettings:
     validation: PIVValidation | None = None
     mask_files: Mapping[str, str] = field(default_factory=dict)
     index_error: float = 0.0
+    engine: Engine = "piv"
+    fcd: FCDSettings = field(default_factory=FCDSettings)
+    flow: FlowSettings = field(default_factory=FlowSettings)
 
     def __post_init__(self) -> None:
         c = "stereo"
+        check_engine(self, c)
         if self.window_px is not None:
             v.store(self, "window_px", v.whole_pair(f"{c}.window_px", self.window_px, ge=8))
         v.store(self, "overlap", v.real(f"{c}.overlap", self.overlap, ge=0, lt=1))
@@ -195,14 +212,39 @@ def _initial_window(settings: StereoRunSettings, window: tuple[int, int], mappin
     return int(min(max(2 * max(window), need), image_px // 2))
 
 
-def _with_displacement(res: PIVResult, d: NDArray[np.float64]) -> PIVResult:
+def _flat_prior_px(mapping: Any, stack: StereoStack, depth_mm: float) -> tuple[float, float]:
+    """The image displacement (px) a flat layer at ``depth_mm`` gives at the origin: the
+    apparent shift on the pattern through the camera's jacobian."""
+    origin = np.zeros((1, 3))
+    delta = apparent_flat_shift(ray_tangent(mapping, origin), stack, depth_mm)[0]
+    d = mapping.jacobian(origin)[0][:, :2] @ delta
+    return float(d[0]), float(d[1])
+
+
+def _displacements(settings: StereoRunSettings, piv_settings: PIVSettings,
+                   reference: NDArray[Any], measurement: NDArray[Any],
+                   mask: NDArray[np.bool_] | None, prior_px: tuple[float, float],
+                   progress: bool) -> DisplacementField:
+    """One camera's displacements by the settings' engine."""
+    if settings.engine == "piv":
+        return piv(reference, measurement, settings=piv_settings, mask=mask, progress=progress)
+    ref = np.asarray(reference, np.float32)
+    meas = np.asarray(measurement, np.float32)
+    if settings.engine == "fcd":
+        return with_prior(lambda a, b, m: fcd(a, b, settings.fcd, mask=m), ref, meas, mask,
+                          prior_px)
+    return with_prior(lambda a, b, m: flow(a, b, settings.flow, mask=m), ref, meas, mask,
+                      prior_px)
+
+
+def _with_displacement(res: DisplacementField, d: NDArray[np.float64]) -> DisplacementField:
     """The PIV result with its vectors replaced by ``d`` (ny, nx, 2) where both are valid."""
     ok = res.valid & np.isfinite(d).all(axis=-1)
     return dataclasses.replace(res, u_px=np.where(ok, d[..., 0], np.nan),
                                v_px=np.where(ok, d[..., 1], np.nan), valid=ok)
 
 
-def _object_grid(run: Run, fields: list[PIVResult], mappings: list[Any]
+def _object_grid(run: Run, fields: list[DisplacementField], mappings: list[Any]
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """A regular grid over the slab footprint at the PIV vector spacing."""
     fx, fy = run.scene.stack.footprint_mm
@@ -250,7 +292,7 @@ def _contours(pv: PseudoVectors, path: Path, title: str) -> None:
     fig.savefig(path)
 
 
-def _exact(settings: StereoRunSettings, mappings: list[Any], fields: list[PIVResult],
+def _exact(settings: StereoRunSettings, mappings: list[Any], fields: list[DisplacementField],
            stack: StereoStack, x_mm: NDArray[np.float64], y_mm: NDArray[np.float64],
            heights: dict[str, NDArray[np.float64]], wavelength: float | None) -> ExactHeights:
     """The exact estimator, started from the slope estimate (the dz one where it has none)."""
@@ -350,7 +392,7 @@ def reconstruct_stereo(
     stack = stereo_stack_from_scene(run.scene, index_error=settings.index_error)
     mm_px = float(np.mean([local_scale_mm_per_px(m, np.zeros((1, 3)))[0] for m in mappings]))
     window = settings.window_px or default_window(run.scene, mm_px)
-    warnings = input_warnings(run.scene, mm_px, window)
+    warnings = input_warnings(run.scene, mm_px, window) if settings.engine == "piv" else ()
     first = _initial_window(settings, window, mappings, stack, run.scene.depth_mm,
                             min(run.cameras[settings.cameras[0]].width_px,
                                 run.cameras[settings.cameras[0]].height_px))
@@ -358,7 +400,7 @@ def reconstruct_stereo(
     piv_settings = PIVSettings(window_px=window, overlap=settings.overlap,
                                n_passes=settings.n_passes, initial_window_px=(first, first),
                                **validation_fields(validation))
-    fields: list[PIVResult] = []
+    fields: list[DisplacementField] = []
     vectors: list[VectorField] = []
     piv_stats: dict[str, PivStats] = {}
     piv_interior: dict[str, PivStats] = {}
@@ -368,8 +410,10 @@ def reconstruct_stereo(
         mask = roi_mask(truth) if settings.roi == "truth" and truth is not None else None
         mask = camera_mask(run, cam, settings.mask_files, mask)
         warnings = (*warnings, *mask_warning(run, cam, mask))
-        res = piv(run.image(cam, "reference"), run.image(cam, "measurement"),
-                  settings=piv_settings, mask=mask, progress=progress)
+        res = _displacements(settings, piv_settings, run.image(cam, "reference"),
+                             run.image(cam, "measurement"), mask,
+                             _flat_prior_px(mappings[settings.cameras.index(cam)], stack,
+                                            run.scene.depth_mm), progress)
         fields.append(res)
         d_true = None
         if truth is not None:
@@ -386,7 +430,7 @@ def reconstruct_stereo(
             camera=cam, x_px=res.x_px, y_px=res.y_px, u_px=res.u_px, v_px=res.v_px,
             valid=res.valid, u_true_px=None if d_true is None else d_true[..., 0],
             v_true_px=None if d_true is None else d_true[..., 1],
-            fields={"peak_ratio": res.peak_ratio, "replaced": res.replaced}))
+            fields=res.quality_fields()))
     t_piv = time.perf_counter() - t0
     x_mm, y_mm = _object_grid(run, fields, mappings)
     pv = pseudo_vectors(mappings, fields, x_mm, y_mm)
@@ -425,7 +469,9 @@ def reconstruct_stereo(
                                             n_valid=int(ok.sum()))
     result = ReconResult(
         method="stereo", scene=run.scene.name, run=str(run.path),
-        settings={**asdict(settings), "window_px": list(window), "initial_window_px": first,
+        settings={**asdict(settings),
+                  "window_px": list(window) if settings.engine == "piv" else None,
+                  "initial_window_px": first if settings.engine == "piv" else None,
                   "validation": asdict(validation)},
         estimators=outcomes, has_truth=true_mm is not None,
         piv=piv_stats, piv_interior=piv_interior,
@@ -454,6 +500,7 @@ def reconstruct_stereo(
             from fslab.reconstruct.figures import plot_piv_quality
 
             _contours(pv, tmp / "pseudo_vectors.png", f"Stereo-PIV-SS, {run.scene.name}")
+        if figures and settings.engine == "piv":
             plot_piv_quality([(vf.camera, vf.x_px, vf.y_px, vf.fields["peak_ratio"],
                                vf.fields["replaced"], calib[vf.camera].residual_rms_px
                                if np.isfinite(calib[vf.camera].residual_rms_px) else None)

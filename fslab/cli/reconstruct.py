@@ -8,6 +8,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from fslab.reconstruct.fcd import FCDSettings
+    from fslab.reconstruct.flow import FlowSettings
     from fslab.reconstruct.fsss_run import FSSSRunSettings
     from fslab.reconstruct.stereo_run import StereoRunSettings
     from fslab.rundir import ReconResult, Run, SeriesResult
@@ -50,10 +52,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--method", choices=["fsss", "stereo"], default="fsss",
                    help="reconstruction method (default fsss)")
     p.add_argument("--engine", choices=["piv", "fcd", "flow"], default="piv",
-                   help="displacement engine (fsss; docs/engines.md): piv (default; a "
+                   help="displacement engine (docs/engines.md): piv (default; a "
                         "random-dot backdrop), fcd (fast checkerboard demodulation of a "
                         "checkerboard backdrop, per pixel) or flow (OpenCV's dense optical "
-                        "flow of a random-dot backdrop)")
+                        "flow of a random-dot backdrop); stereo runs fcd and flow on the pair "
+                        "brought together by a flat layer's displacement")
     p.add_argument("--flow-method", choices=["dis", "farneback"], default="dis",
                    help="flow: Dense Inverse Search (default) or Farneback")
     p.add_argument("--fcd-radius", type=float, default=0.5, metavar="R",
@@ -190,6 +193,18 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fcd(args: argparse.Namespace) -> FCDSettings:
+    from fslab.reconstruct.fcd import FCDSettings
+
+    return FCDSettings(filter_radius=args.fcd_radius, unwrap=args.fcd_unwrap)
+
+
+def _flow(args: argparse.Namespace) -> FlowSettings:
+    from fslab.reconstruct.flow import FlowSettings
+
+    return FlowSettings(method=args.flow_method)
+
+
 def _settings(args: argparse.Namespace, validation: PIVValidation
               ) -> FSSSRunSettings | StereoRunSettings:
     """The method's settings from the command line."""
@@ -197,9 +212,6 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
         from fslab.reconstruct.exact import ExactSettings
         from fslab.reconstruct.stereo_run import StereoRunSettings
 
-        if args.engine != "piv":
-            raise ValueError(f"--engine {args.engine}: Stereo-PIV-SS runs on PIV so far; "
-                             f"{args.engine} runs with --method fsss")
 
         cameras = tuple(args.cameras or ("left", "right"))
         return StereoRunSettings(window_px=args.window, overlap=args.overlap,
@@ -209,23 +221,19 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
                                  mask_files=_masks(args.mask, cameras[0]),
                                  cameras=cameras,
                                  displacement=args.displacement,
-                                 exact=ExactSettings(fit_index=args.fit_index))
+                                 exact=ExactSettings(fit_index=args.fit_index),
+                                 engine=args.engine, fcd=_fcd(args), flow=_flow(args))
     from fslab.reconstruct.fsss_run import FSSSRunSettings
 
     if args.calibration == "soloff":
         raise ValueError("--calibration soloff: FS-SS needs a pinhole camera (its distance "
                          "to the pattern): use auto, pinhole or exact")
-    from fslab.reconstruct.fcd import FCDSettings
-    from fslab.reconstruct.flow import FlowSettings
-
     return FSSSRunSettings(window_px=args.window, overlap=args.overlap,
                            n_passes=args.passes,
                            finite_amplitude_correction=not args.no_correction,
                            calibration=args.calibration, validation=validation,
                            mask_files=_masks(args.mask, "vertical"), engine=args.engine,
-                           fcd=FCDSettings(filter_radius=args.fcd_radius,
-                                           unwrap=args.fcd_unwrap),
-                           flow=FlowSettings(method=args.flow_method))
+                           fcd=_fcd(args), flow=_flow(args))
 
 
 def series_table(result: SeriesResult) -> list[str]:

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab.reconstruct.calibration import Mapping, image_to_object
+from fslab.reconstruct.displacements import DisplacementField
 from fslab.reconstruct.exact.forward import Optics
 from fslab.reconstruct.exact.solve import (
     ExactSettings,
@@ -28,7 +29,6 @@ from fslab.reconstruct.exact.solve import (
     solve_surface,
 )
 from fslab.reconstruct.exact.spline import SplineGrid
-from fslab.reconstruct.piv import PIVResult
 
 __all__ = ["ExactHeights", "exact_heights", "observations_from_piv"]
 
@@ -36,7 +36,7 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 
-def observations_from_piv(mappings: Sequence[Mapping], fields: Sequence[PIVResult],
+def observations_from_piv(mappings: Sequence[Mapping], fields: Sequence[DisplacementField],
                           names: Sequence[str], *, z_top_mm: float) -> Observations:
     """One ray per valid PIV vector of each camera, with the pattern point it must reach.
 
@@ -137,7 +137,7 @@ _MIN_START_POINTS = 16
 UNCERTAIN = 5.0
 
 
-def exact_heights(mappings: Sequence[Mapping], fields: Sequence[PIVResult],
+def exact_heights(mappings: Sequence[Mapping], fields: Sequence[DisplacementField],
                   names: Sequence[str], optics: Optics, x_mm: FloatArray, y_mm: FloatArray,
                   start_mm: FloatArray, *, settings: ExactSettings | None = None,
                   wavelength_mm: float | None = None) -> ExactHeights:

@@ -62,9 +62,6 @@ def test_fcd_refuses_what_it_cannot_do(checker: Path, tmp_path: Path,
     assert main(["reconstruct", str(dots), "--method", "fsss", "--engine", "fcd", "-q"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no periodic backdrop" in err[0]
-    assert main(["reconstruct", str(checker), "--method", "stereo", "--engine", "fcd",
-                 "-q"]) == 2
-    assert "Stereo-PIV-SS runs on PIV so far" in capsys.readouterr().err
 
 
 def test_engine_settings_from_a_table() -> None:
