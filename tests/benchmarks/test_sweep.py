@@ -95,6 +95,25 @@ def test_grid_expands_templates_constants_and_method_parameters() -> None:
     assert [c.name for c in expand_cases(spec)] == [c.name for c in cases]  # stable names
 
 
+def test_the_engine_is_a_sweep_axis() -> None:
+    spec = spec_from_dict({
+        "sweep": {"name": "e", "scene": "plexiglas_wave_orx", "methods": ["fsss"],
+                  "fsss": {"fcd": {"filter_radius": 0.4}}},
+        "axis": [{"field": "fsss.engine", "values": ["piv", "fcd", "flow"]}],
+    })
+    cases = expand_cases(spec)
+    assert [c.fsss["engine"] for c in cases] == ["piv", "fcd", "flow"]
+    assert [c.params["fsss.engine"] for c in cases] == ["piv", "fcd", "flow"]
+    from fslab.reconstruct.fcd import FCDSettings
+    from fslab.reconstruct.fsss_run import FSSSRunSettings
+
+    assert FSSSRunSettings(**cases[1].fsss).fcd == FCDSettings(filter_radius=0.4)
+    with pytest.raises(ValueError, match=r"fsss.engine"):
+        expand_cases(spec_from_dict({
+            "sweep": {"name": "e", "scene": "plexiglas_wave_orx", "methods": ["fsss"]},
+            "axis": [{"field": "fsss.engine", "values": ["lucas-kanade"]}]}))
+
+
 def test_random_sampling_is_seeded_and_in_range() -> None:
     def make(seed: int) -> list[CaseSpec]:
         return expand_cases(spec_from_dict({
