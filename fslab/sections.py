@@ -547,6 +547,11 @@ class Imperfections:
         The backlight under the pattern and the target is this much dimmer (%, 0..90)
         at the pattern's corners than at its centre, falling off with the square of
         the distance from the centre: a light panel's edges, a lamp's cos^4.
+    focus_error_mm : float
+        Physical mode with ``cameras.lens = "thinlens"``: every lens is focused this much
+        beyond the pattern (mm along its axis, -500..500), every image: the pattern
+        point at distance D is a disc of diameter ``2 a |dF| / D`` on the focus plane
+        (``a = f / 2N``), ``2 a |dF| / D * f_px / (D + dF)`` pixels.
     """
 
     camera_rotation_deg: Mapping[str, tuple[float, float, float]] = dataclasses.field(
@@ -565,9 +570,12 @@ class Imperfections:
     interface_tilt_deg: tuple[float, float] = (0.0, 0.0)
     pattern_dot_gain_pct: float = 0.0
     backlight_falloff_pct: float = 0.0
+    focus_error_mm: float = 0.0
 
     def __post_init__(self) -> None:
         c = "imperfections"
+        v.store(self, "focus_error_mm", v.real(f"{c}.focus_error_mm", self.focus_error_mm,
+                                               unit="mm", ge=-500, le=500))
         v.store(self, "interface_tilt_deg", v.real_pair(
             f"{c}.interface_tilt_deg", self.interface_tilt_deg, unit="deg", ge=-5, le=5,
             names="(along x, along y)"))
@@ -603,7 +611,7 @@ class Imperfections:
                     or self.target_scale_pct or self.blur_px or self.sensor_noise
                     or any(any(x) for x in self.lens_distortion.values())
                     or any(self.interface_tilt_deg) or self.pattern_dot_gain_pct
-                    or self.backlight_falloff_pct)
+                    or self.backlight_falloff_pct or self.focus_error_mm)
 
     @property
     def interface_slopes(self) -> tuple[float, float]:

@@ -224,7 +224,8 @@ def _physical_setup(scene: Scene, camera: PinholeCamera, stream: int) -> tuple[
     aperture = (cams.focal_length_mm / (2 * cams.f_number) if cams.lens == "thinlens" else None)
     sensor = perspective_sensor(
         camera, spp=scene.render.spp, seed=scene.render.seed + stream,
-        aperture_radius_mm=aperture, focus_distance_mm=cams.distance_mm,
+        aperture_radius_mm=aperture,
+        focus_distance_mm=cams.distance_mm + scene.imperfections.focus_error_mm,
     )
     return sensor, {"type": "path", "max_depth": scene.render.max_depth + 4}
 

@@ -141,6 +141,12 @@ class Scene:
                 raise ValueError(f"imperfections.lens_distortion.{cam.name}: a lens's distortion "
                                  "is rendered in geometric mode only (render.mode = "
                                  "\"geometric\")")
+        if self.imperfections.focus_error_mm and (self.render.mode != "physical"
+                                                  or self.cameras.lens != "thinlens"):
+            raise ValueError("imperfections.focus_error_mm: a lens focused off the pattern is "
+                             "rendered by physical mode's thin lens (render.mode = "
+                             "\"physical\", cameras.lens = \"thinlens\"); in geometric mode "
+                             "imperfections.blur_px stands for the blur")
         if self.imperfections.pattern_dot_gain_pct and not isinstance(self.pattern, RandomDots):
             raise ValueError(f"imperfections.pattern_dot_gain_pct: a pattern of kind "
                              f"{self.pattern.kind!r} has no dots; the dot gain is for "

@@ -45,6 +45,14 @@ def test_the_magnitudes_table_has_a_source_for_every_entry() -> None:
     assert all(c.stereo["estimator"] == "slope" for c in expand_cases(thesis))
 
 
+def test_the_physical_table_loads() -> None:
+    from fslab.benchmarks.budget import load_imperfections
+    from fslab.resources import package_folder
+
+    table = load_imperfections(package_folder("fslab.benchmarks", "budgets") / "physical.toml")
+    assert [i.name for i in table] == ["focus"] and table[0].plausible == 5.0
+
+
 def test_a_tiny_budget(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "budget"
     # a print scale band well above the calibration's noise at 256 px (the shipped

@@ -170,3 +170,53 @@ def test_thin_lens_focused_on_the_pattern(tmp_path) -> None:
                                 focus_distance_mm=cam.distance_mm)
     assert sensor["type"] == "thinlens"
     assert sensor["aperture_radius"] == pytest.approx(200.0 / 22.0)
+
+
+def _disc_kernel(diameter_px: float) -> np.ndarray:
+    """A uniform disc's area per pixel (8 x 8 supersampled), normalised."""
+    r = diameter_px / 2
+    k = int(np.ceil(r)) + 1
+    yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
+    sub = (np.arange(8) + 0.5) / 8 - 0.5
+    disc = sum(((xx + dx) ** 2 + (yy + dy) ** 2 <= r * r).astype(np.float64)
+               for dy in sub for dx in sub)
+    return np.asarray(disc / disc.sum())
+
+
+def test_a_lens_focused_off_the_pattern_blurs_it_by_its_circle(tmp_path) -> None:
+    """Focused dF = 100 mm beyond the pattern (D = 1600 mm, f/11: a = 9.09 mm), a pattern
+    point is a disc of 2 a dF / D = 1.14 mm on the focus plane, f_px / (D + dF) px per mm
+    there (5.35 px at this scene's 0.2 mm/px): the defocused image is the focused one
+    convolved with that disc, better than with one 10 % smaller or larger."""
+    import cv2
+
+    data = small_scene_dict({"kind": "flat", "height_mm": 5.0}, spp=128, resolution=96)
+    data["render"]["mode"] = "physical"
+    data["cameras"]["lens"] = "thinlens"
+    data["sensor"] = {"read_noise_e": 0.0, "full_well_e": 1e7, "bit_depth": 16}
+    images = {}
+    for name, focus in (("sharp", 0.0), ("defocused", 100.0)):
+        data["imperfections"] = {"focus_error_mm": focus}
+        out = render_run(scene_from_dict(data), tmp_path / name, cameras=["vertical"],
+                         images=["reference"], progress=False, check_mesh=False)
+        images[name] = np.asarray(load_run(out).image("vertical", "reference"), np.float64)
+    scene = scene_from_dict(data)
+    cam = scene.cameras.cameras(["vertical"])["vertical"]
+    a = scene.cameras.focal_length_mm / (2 * scene.cameras.f_number)
+    diameter_px = 2 * a * 100.0 / 1600.0 * cam.fx_px / 1700.0
+    inner = (slice(12, -12), slice(12, -12))
+
+    def miss(d: float) -> float:
+        blurred = cv2.filter2D(images["sharp"], -1, _disc_kernel(d),
+                               borderType=cv2.BORDER_REFLECT)
+        return float(np.std((images["defocused"] - blurred)[inner]))
+
+    change = float(np.std((images["defocused"] - images["sharp"])[inner]))
+    # measured at 256 samples per pixel: 0.0215 at the predicted 5.35 px (the two images'
+    # sampling noise: two seeds of the sharp one differ by 0.019), 0.023 at 5.0 and 5.7
+    # px, 0.030 and 0.034 at 4.5 and 6.5, against a change of 0.27
+    assert miss(diameter_px) < min(miss(0.9 * diameter_px), miss(1.1 * diameter_px))
+    assert miss(diameter_px) < 0.15 * change
+    data["cameras"]["lens"] = "pinhole"
+    with pytest.raises(ValueError, match=r"focus_error_mm: a lens focused off the pattern"):
+        scene_from_dict(data)
