@@ -41,7 +41,12 @@ Validity: a pixel is masked, not returned wrong, where
 - the measurement's local wavevector left the band-pass (``max_chirp`` of its radius):
   the backdrop is compressed or stretched too much, ``|grad u|`` approaching
   ``filter_radius``, the onset of crossing rays;
-- the caller's ``mask`` excludes it.
+- its region of trusted pixels is cut off from the largest one (whose phases' whole
+  turns nothing then fixes), or no region is large enough (``MIN_REGION``);
+- the reference moved by the field does not match the measurement there
+  (``max_residual``: rays that cross, a field finer than the band-pass resolves);
+- it lies within a band-pass kernel of the image's edge, or the caller's ``mask``
+  excludes it.
 
 Pure numpy/scipy/OpenCV and scikit-image's phase unwrapping; no I/O.
 """
