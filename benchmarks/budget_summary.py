@@ -47,6 +47,9 @@ EXPLAINED_SHARE = 0.05
 #: Share of the 1 % that an imperfection's plausible magnitude may take before a lab must
 #: control it.
 CONTROL_SHARE = 0.25
+#: Tolerances beyond this many plausible magnitudes are not printed as numbers: the
+#: straight line through a change that small does not reach that far.
+FAR_BEYOND = 100.0
 #: The relative errors whose 1 % the tolerances are for.
 RELATIVE_METRICS = ("mean_height_error_rel_pct", "amplitude_error_rel_pct",
                     "wavelength_error_rel_pct")
@@ -245,12 +248,17 @@ def tolerance_rows(tols: Sequence[Tolerance]) -> list[list[str]]:
     """The tolerances as table rows (:data:`TOLERANCE_HEAD`)."""
     rows = []
     for t in tols:
-        tol = "–" if not math.isfinite(t.tolerance_for_1pct) else f"{t.tolerance_for_1pct:.3g}"
+        if not math.isfinite(t.tolerance_for_1pct):
+            tol = "–"
+        elif t.tolerance_for_1pct > FAR_BEYOND * t.plausible:
+            # a straight line from a change this small says nothing that far out
+            tol = f"beyond {FAR_BEYOND:g} x plausible"
+        else:
+            tol = band_label(f"{t.tolerance_for_1pct:.3g}", t.unit, signed=t.signed)
         rows.append([t.method, t.imperfection,
                      band_label(f"{t.plausible:g}", t.unit, signed=t.signed),
                      f"{t.worst_change_pct:.3g}", f"{t.worst_case} ({t.worst_metric})",
-                     band_label(tol, t.unit, signed=t.signed),
-                     "**yes**" if t.must_control else "no"])
+                     tol, "**yes**" if t.must_control else "no"])
     return rows
 
 

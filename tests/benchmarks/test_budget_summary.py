@@ -91,3 +91,19 @@ def test_the_summary_is_written(folder: Path, capsys: pytest.CaptureFixture[str]
     assert "no such folder" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main([])
+
+
+def test_a_tolerance_far_beyond_the_band_is_not_a_number() -> None:
+    """A change of 0.0002 % at 0.01 deg scales to 41 deg for 1 %: a straight line that far
+    from where it was measured says nothing, so the table says it is far beyond."""
+    from fslab.benchmarks.budget_summary import FAR_BEYOND, Tolerance, tolerance_rows
+
+    def row(tol: float) -> str:
+        t = Tolerance(method="fsss", imperfection="interface_wedge", unit="deg",
+                      plausible=0.01, worst_change_pct=0.01 / tol, worst_case="c",
+                      worst_metric="m", tolerance_for_1pct=tol, must_control=False)
+        return tolerance_rows([t])[0][5]
+
+    assert row(41.2) == f"beyond {FAR_BEYOND:g} x plausible"
+    assert row(0.5) == "±0.5 deg"
+    assert row(math.inf) == "–"
