@@ -1,9 +1,14 @@
-"""The displacement record every engine returns: a field on a grid of pixel positions.
+"""The displacement record every engine returns: a field on a grid of pixel positions,
+and what the per-pixel engines share.
 
-Engines (:mod:`fslab.reconstruct.piv`, :mod:`fslab.reconstruct.fcd`) subclass
-:class:`DisplacementField` with what is theirs (PIV's peak ratios and passes, FCD's
-modulation and carriers); what reads a field (the reconstructions, the scoring) needs
-only these. Conventions: pixel centres at integer coordinates, ``u`` along columns (x)
+Engines (:mod:`fslab.reconstruct.piv`, :mod:`fslab.reconstruct.fcd`,
+:mod:`fslab.reconstruct.flow`) subclass :class:`DisplacementField` with what is theirs
+(PIV's peak ratios and passes, FCD's modulation and carriers, the flow's round trip);
+what reads a field (the reconstructions, the scoring) needs only these. The per-pixel
+engines share their input checks (:func:`image_pair`), the resampling onto the pairs'
+midpoints (:func:`to_midpoints`), the test that a field explains the images
+(:func:`mismatch`), the stepped grid they return (:func:`on_grid`) and the prior shift
+(:func:`with_prior`). Conventions: pixel centres at integer coordinates, ``u`` along columns (x)
 and ``v`` along rows (y), the displacement ``d = p - q`` of the pair placed at its
 midpoint ``(p + q) / 2``.
 """
@@ -13,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import Literal
+from typing import Literal, TypedDict
 
 import cv2
 import numpy as np
@@ -22,8 +27,8 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
-__all__ = ["ENGINES", "DisplacementField", "Engine", "as_image", "image_pair", "mismatch",
-           "sampled", "to_midpoints", "with_prior"]
+__all__ = ["ENGINES", "DisplacementField", "Engine", "GridFields", "as_image", "image_pair",
+           "mismatch", "on_grid", "pixel_grid", "to_midpoints", "with_prior"]
 
 F32 = npt.NDArray[np.float32]
 
@@ -86,6 +91,13 @@ class DisplacementField:
         return xg, yg
 
 
+def pixel_grid(shape: tuple[int, int]) -> tuple[F32, F32]:
+    """Every pixel's column and row coordinate, each ``shape`` (float32)."""
+    ny, nx = shape
+    return (np.arange(nx, dtype=np.float32)[None, :].repeat(ny, 0),
+            np.arange(ny, dtype=np.float32)[:, None].repeat(nx, 1))
+
+
 def remap(field_: F32, x: F32, y: F32) -> F32:
     """``field_`` at the sub-pixel positions ``(x, y)`` (bilinear, edge values beyond)."""
     return np.asarray(cv2.remap(field_, x, y, interpolation=cv2.INTER_LINEAR,
@@ -120,8 +132,7 @@ def to_midpoints(u: F32, w: F32, good: BoolArray, *, at: Literal["measurement", 
     """
     ny, nx = u.shape
     sign = 0.5 if at == "measurement" else -0.5
-    xs = np.arange(nx, dtype=np.float32)[None, :].repeat(ny, 0)
-    ys = np.arange(ny, dtype=np.float32)[:, None].repeat(nx, 1)
+    xs, ys = pixel_grid((ny, nx))
     uf = np.where(good, u, 0.0).astype(np.float32)
     wf = np.where(good, w, 0.0).astype(np.float32)
     rx, ry = xs + sign * uf, ys + sign * wf
@@ -191,12 +202,36 @@ def image_pair(engine: str, reference: npt.ArrayLike, measurement: npt.ArrayLike
     return ref, meas, keep
 
 
-def sampled(shape: tuple[int, int], step_px: int) -> tuple[npt.NDArray[np.intp],
-                                                          npt.NDArray[np.intp]]:
-    """Every ``step_px``-th row and column of an image, centred in it."""
-    ny, nx = shape
-    return (np.arange((ny - 1) % step_px // 2, ny, step_px),
-            np.arange((nx - 1) % step_px // 2, nx, step_px))
+class GridFields(TypedDict):
+    """The :class:`DisplacementField` arguments :func:`on_grid` gives."""
+
+    x_px: FloatArray
+    y_px: FloatArray
+    u_px: FloatArray
+    v_px: FloatArray
+    valid: BoolArray
+
+
+def on_grid(u: F32, w: F32, valid: BoolArray, step_px: int
+            ) -> tuple[GridFields, tuple[npt.NDArray[np.intp], ...]]:
+    """A per-pixel field on every ``step_px``-th row and column, centred in the image.
+
+    Returns
+    -------
+    fields : GridFields
+        ``x_px``, ``y_px``, ``u_px``, ``v_px`` (NaN where not valid) and ``valid``: the
+        :class:`DisplacementField` arguments.
+    index : tuple of arrays
+        The ``np.ix_`` index that samples any other per-pixel array alike.
+    """
+    ny, nx = u.shape
+    rows = np.arange((ny - 1) % step_px // 2, ny, step_px)
+    cols = np.arange((nx - 1) % step_px // 2, nx, step_px)
+    index = np.ix_(rows, cols)
+    return GridFields(x_px=cols.astype(np.float64), y_px=rows.astype(np.float64),
+                      u_px=np.where(valid, u, np.nan)[index].astype(np.float64),
+                      v_px=np.where(valid, w, np.nan)[index].astype(np.float64),
+                      valid=valid[index]), index
 
 
 def _shifted(img: F32, dx: int, dy: int) -> F32:

@@ -71,8 +71,9 @@ from fslab.reconstruct.displacements import (
     as_image,
     image_pair,
     mismatch,
+    on_grid,
+    pixel_grid,
     remap,
-    sampled,
     to_midpoints,
 )
 
@@ -434,8 +435,7 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
         limit = 2 * np.pi * s.max_period_fraction
         beyond = trusted & ((np.abs(phis[0]) > limit) | (np.abs(phis[1]) > limit))
     # solve at each measurement point r with the wavevectors at the midpoint r - u/2
-    xs = np.arange(nx, dtype=np.float32)[None, :].repeat(ny, 0)
-    ys = np.arange(ny, dtype=np.float32)[:, None].repeat(nx, 1)
+    xs, ys = pixel_grid((ny, nx))
     u, w = _solve(kref[0], kref[1], phis[0], phis[1])
     for _ in range(s.iterations):
         mx, my = xs - 0.5 * u, ys - 0.5 * w
@@ -460,30 +460,21 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     u_mid, w_mid, valid = to_midpoints(u, w, good, at="measurement", iterations=s.iterations)
     valid &= keep
     n_unexplained = int(np.count_nonzero(unexplained))
-    if n_unexplained:
-        warnings.warn(
-            f"fcd: {n_unexplained} px ({100 * n_unexplained / max(1, int(keep.sum())):.1f} %) "
-            "are not explained by the field found there and are masked (rays that cross, a "
-            "field finer than the band-pass resolves)", RuntimeWarning, stacklevel=2)
     n_beyond = int(np.count_nonzero(beyond & keep))
-    if n_beyond:
-        warnings.warn(
-            f"fcd: {n_beyond} px ({100 * n_beyond / max(1, int(keep.sum())):.1f} %) moved by "
-            f"more than {s.max_period_fraction:g} of a carrier period and are masked "
-            "(unwrap=True follows larger displacements that grow from small ones; a "
-            "longer period keeps them within the limit)", RuntimeWarning, stacklevel=2)
+    for n, why in ((n_unexplained, "are not explained by the field found there and are "
+                    "masked (rays that cross, a field finer than the band-pass resolves)"),
+                   (n_beyond, f"moved by more than {s.max_period_fraction:g} of a carrier "
+                    "period and are masked (unwrap=True follows larger displacements that "
+                    "grow from small ones; a longer period keeps them within the limit)")):
+        if n:
+            warnings.warn(f"fcd: {n} px ({100 * n / max(1, int(keep.sum())):.1f} %) {why}",
+                          RuntimeWarning, stacklevel=2)
     masked = {"beyond_period": n_beyond, "edge": int(np.count_nonzero(keep & ~inside)),
               "cut_off": int(np.count_nonzero(cut_off)),
               "unexplained": n_unexplained,
               "modulation": int(np.count_nonzero(keep & (modulation < s.min_modulation))),
               "chirp": int(np.count_nonzero(keep & ~chirp_ok)),
               "mask": int(np.count_nonzero(~keep))}
-    step = s.step_px or max(1, math.floor(kernel_px / 2))
-    rows, cols = sampled((ny, nx), step)
-    on = np.ix_(rows, cols)
-    return FCDResult(
-        x_px=cols.astype(np.float64), y_px=rows.astype(np.float64),
-        u_px=np.where(valid, u_mid, np.nan)[on].astype(np.float64),
-        v_px=np.where(valid, w_mid, np.nan)[on].astype(np.float64),
-        valid=valid[on], modulation=modulation[on].astype(np.float64), carriers=carriers,
-        kernel_px=kernel_px, settings=s, masked=masked)
+    grid, on = on_grid(u_mid, w_mid, valid, s.step_px or max(1, math.floor(kernel_px / 2)))
+    return FCDResult(**grid, modulation=modulation[on].astype(np.float64), carriers=carriers,
+                     kernel_px=kernel_px, settings=s, masked=masked)

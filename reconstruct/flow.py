@@ -40,8 +40,9 @@ from fslab.reconstruct.displacements import (
     DisplacementField,
     image_pair,
     mismatch,
+    on_grid,
+    pixel_grid,
     remap,
-    sampled,
     to_midpoints,
 )
 
@@ -193,8 +194,7 @@ def flow(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     ny, nx = ref.shape
     fwd = _dense(ref, meas, s)
     back = _dense(meas, ref, s)
-    xs = np.arange(nx, dtype=np.float32)[None, :].repeat(ny, 0)
-    ys = np.arange(ny, dtype=np.float32)[:, None].repeat(nx, 1)
+    xs, ys = pixel_grid((ny, nx))
     px, py = xs + fwd[..., 0], ys + fwd[..., 1]
     trip = np.hypot(fwd[..., 0] + remap(np.ascontiguousarray(back[..., 0]), px, py),
                     fwd[..., 1] + remap(np.ascontiguousarray(back[..., 1]), px, py))
@@ -208,10 +208,5 @@ def flow(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     u_mid, w_mid, valid = to_midpoints(np.ascontiguousarray(fwd[..., 0]),
                                        np.ascontiguousarray(fwd[..., 1]), good, at="reference")
     valid &= keep
-    rows, cols = sampled((ny, nx), s.step_px)
-    on = np.ix_(rows, cols)
-    return FlowResult(
-        x_px=cols.astype(np.float64), y_px=rows.astype(np.float64),
-        u_px=np.where(valid, u_mid, np.nan)[on].astype(np.float64),
-        v_px=np.where(valid, w_mid, np.nan)[on].astype(np.float64),
-        valid=valid[on], round_trip_px=trip[on].astype(np.float64), settings=s)
+    grid, on = on_grid(u_mid, w_mid, valid, s.step_px)
+    return FlowResult(**grid, round_trip_px=trip[on].astype(np.float64), settings=s)

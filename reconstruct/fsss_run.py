@@ -31,11 +31,12 @@ from fslab.reconstruct.calibration import (
 )
 from fslab.reconstruct.correspondence import displacement_between
 from fslab.reconstruct.displacements import DisplacementField, Engine
-from fslab.reconstruct.fcd import FCDSettings, fcd
-from fslab.reconstruct.flow import FlowSettings, flow
+from fslab.reconstruct.engines import EngineSettings, displacements, engine_settings
+from fslab.reconstruct.fcd import FCDSettings
+from fslab.reconstruct.flow import FlowSettings
 from fslab.reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
 from fslab.reconstruct.metrics import Metrics, score
-from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
+from fslab.reconstruct.piv import PIVResult, PIVSettings
 from fslab.reconstruct.runinputs import (
     camera_mask,
     check_engine,
@@ -184,7 +185,7 @@ class FSSSOutput:
     """FS-SS result on the pattern-plane grid (y increasing along rows)."""
 
     result: FSSSResult
-    piv: DisplacementField  # the engine's (PIV's or FCD's)
+    piv: DisplacementField  # the engine's (PIV, FCD or the flow)
     elevation_mm: FloatArray  # (ny, nx) interface elevation above the pattern
     dx_mm: FloatArray
     dy_mm: FloatArray
@@ -198,7 +199,7 @@ def fsss_from_images(
     camera: PinholeCamera,
     geometry: FSSSGeometry,
     *,
-    piv_settings: PIVSettings | FCDSettings | FlowSettings,
+    piv_settings: EngineSettings,
     finite_amplitude_correction: bool = True,
     mask: NDArray[np.bool_] | None = None,
     progress: bool = False,
@@ -232,13 +233,7 @@ def fsss_from_images(
         raise ValueError(
             f"FS-SS needs a vertical camera: {camera.name!r} is tilted {camera.angle_deg:.1f} deg"
         )
-    res: DisplacementField
-    if isinstance(piv_settings, FCDSettings):
-        res = fcd(reference, measurement, piv_settings, mask=mask)
-    elif isinstance(piv_settings, FlowSettings):
-        res = flow(reference, measurement, piv_settings, mask=mask)
-    else:
-        res = piv(reference, measurement, settings=piv_settings, mask=mask, progress=progress)
+    res = displacements(piv_settings, reference, measurement, mask=mask, progress=progress)
     uu, vv = np.meshgrid(res.x_px, res.y_px)
     d = np.stack([res.u_px, res.v_px], axis=-1)
     p_plus = _on_pattern(camera, mapping, uu + d[..., 0] / 2, vv + d[..., 1] / 2)
@@ -384,11 +379,9 @@ def reconstruct_fsss(
     warnings = (*used.warnings,
                 *(input_warnings(scene, mm_px, window) if settings.engine == "piv" else ()))
     validation = piv_validation(run, settings.validation)
-    engine: PIVSettings | FCDSettings | FlowSettings = (
-        settings.fcd if settings.engine == "fcd" else
-        settings.flow if settings.engine == "flow" else
-        PIVSettings(window_px=window, overlap=settings.overlap, n_passes=settings.n_passes,
-                    **validation_fields(validation)))
+    engine = engine_settings(settings, PIVSettings(
+        window_px=window, overlap=settings.overlap, n_passes=settings.n_passes,
+        **validation_fields(validation)))
     ref = run.image(settings.camera, "flat_reference")
     meas = run.image(settings.camera, "measurement")
     truth = run.truth(settings.camera) if run.has_truth else None

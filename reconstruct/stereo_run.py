@@ -27,12 +27,13 @@ from fslab.reconstruct.calibration import (
     local_scale_mm_per_px,
 )
 from fslab.reconstruct.correspondence import displacement_between
-from fslab.reconstruct.displacements import DisplacementField, Engine, with_prior
+from fslab.reconstruct.displacements import DisplacementField, Engine
+from fslab.reconstruct.engines import displacements, engine_settings
 from fslab.reconstruct.exact import ExactHeights, ExactSettings, Optics, exact_heights
-from fslab.reconstruct.fcd import FCDSettings, fcd
-from fslab.reconstruct.flow import FlowSettings, flow
+from fslab.reconstruct.fcd import FCDSettings
+from fslab.reconstruct.flow import FlowSettings
 from fslab.reconstruct.metrics import score
-from fslab.reconstruct.piv import PIVSettings, piv
+from fslab.reconstruct.piv import PIVSettings
 from fslab.reconstruct.runinputs import (
     camera_mask,
     check_engine,
@@ -221,22 +222,6 @@ def _flat_prior_px(mapping: Any, stack: StereoStack, depth_mm: float) -> tuple[f
     return float(d[0]), float(d[1])
 
 
-def _displacements(settings: StereoRunSettings, piv_settings: PIVSettings,
-                   reference: NDArray[Any], measurement: NDArray[Any],
-                   mask: NDArray[np.bool_] | None, prior_px: tuple[float, float],
-                   progress: bool) -> DisplacementField:
-    """One camera's displacements by the settings' engine."""
-    if settings.engine == "piv":
-        return piv(reference, measurement, settings=piv_settings, mask=mask, progress=progress)
-    ref = np.asarray(reference, np.float32)
-    meas = np.asarray(measurement, np.float32)
-    if settings.engine == "fcd":
-        return with_prior(lambda a, b, m: fcd(a, b, settings.fcd, mask=m), ref, meas, mask,
-                          prior_px)
-    return with_prior(lambda a, b, m: flow(a, b, settings.flow, mask=m), ref, meas, mask,
-                      prior_px)
-
-
 def _with_displacement(res: DisplacementField, d: NDArray[np.float64]) -> DisplacementField:
     """The PIV result with its vectors replaced by ``d`` (ny, nx, 2) where both are valid."""
     ok = res.valid & np.isfinite(d).all(axis=-1)
@@ -397,9 +382,9 @@ def reconstruct_stereo(
                             min(run.cameras[settings.cameras[0]].width_px,
                                 run.cameras[settings.cameras[0]].height_px))
     validation = piv_validation(run, settings.validation)
-    piv_settings = PIVSettings(window_px=window, overlap=settings.overlap,
-                               n_passes=settings.n_passes, initial_window_px=(first, first),
-                               **validation_fields(validation))
+    engine = engine_settings(settings, PIVSettings(
+        window_px=window, overlap=settings.overlap, n_passes=settings.n_passes,
+        initial_window_px=(first, first), **validation_fields(validation)))
     fields: list[DisplacementField] = []
     vectors: list[VectorField] = []
     piv_stats: dict[str, PivStats] = {}
@@ -410,10 +395,10 @@ def reconstruct_stereo(
         mask = roi_mask(truth) if settings.roi == "truth" and truth is not None else None
         mask = camera_mask(run, cam, settings.mask_files, mask)
         warnings = (*warnings, *mask_warning(run, cam, mask))
-        res = _displacements(settings, piv_settings, run.image(cam, "reference"),
-                             run.image(cam, "measurement"), mask,
-                             _flat_prior_px(mappings[settings.cameras.index(cam)], stack,
-                                            run.scene.depth_mm), progress)
+        res = displacements(engine, run.image(cam, "reference"), run.image(cam, "measurement"),
+                            mask=mask, progress=progress,
+                            prior_px=_flat_prior_px(mappings[settings.cameras.index(cam)],
+                                                    stack, run.scene.depth_mm))
         fields.append(res)
         d_true = None
         if truth is not None:
