@@ -16,6 +16,7 @@ midpoint ``(p + q) / 2``.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Literal, TypedDict
@@ -23,12 +24,25 @@ from typing import Literal, TypedDict
 import cv2
 import numpy as np
 import numpy.typing as npt
+import scipy.fft as sfft
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
-__all__ = ["ENGINES", "DisplacementField", "Engine", "GridFields", "as_image", "image_pair",
-           "mismatch", "on_grid", "pixel_grid", "to_midpoints", "with_prior"]
+__all__ = [
+    "ENGINES",
+    "DisplacementField",
+    "Engine",
+    "GridFields",
+    "as_image",
+    "grid_lines",
+    "image_pair",
+    "mismatch",
+    "on_grid",
+    "pixel_grid",
+    "to_midpoints",
+    "with_prior",
+]
 
 F32 = npt.NDArray[np.float32]
 
@@ -104,10 +118,19 @@ def remap(field_: F32, x: F32, y: F32) -> F32:
                                 borderMode=cv2.BORDER_REPLICATE), dtype=np.float32)
 
 
+def grid_lines(shape: tuple[int, int], step_px: int
+               ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    """The rows and columns of every ``step_px``-th pixel, centred in an image of
+    ``shape``: the grid a per-pixel engine returns."""
+    ny, nx = shape
+    return (np.arange((ny - 1) % step_px // 2, ny, step_px),
+            np.arange((nx - 1) % step_px // 2, nx, step_px))
+
+
 def to_midpoints(u: F32, w: F32, good: BoolArray, *, at: Literal["measurement", "reference"],
-                 iterations: int = 8) -> tuple[F32, F32, BoolArray]:
+                 iterations: int = 8, step_px: int = 1) -> tuple[F32, F32, BoolArray]:
     """A per-pixel field given at the pair's measurement points (or reference points),
-    resampled onto the pixel grid of the pairs' midpoints.
+    resampled onto the midpoints at the pixels of the grid :func:`grid_lines` gives.
 
     A midpoint ``x`` belongs to the measurement point ``r = x + d(r) / 2`` (the
     reference point ``q = x - d(q) / 2``), found by fixed-point iteration with bilinear
@@ -123,22 +146,27 @@ def to_midpoints(u: F32, w: F32, good: BoolArray, *, at: Literal["measurement", 
         Which point of the pair the field is given at.
     iterations : int
         Most iterations (they stop when nothing moves by ``CONVERGED_PX``).
+    step_px : int
+        The grid's step: the midpoints are found at its points only.
 
     Returns
     -------
-    u_mid, w_mid : (ny, nx) float32
-    valid : (ny, nx) bool
+    u_mid, w_mid : (len(rows), len(cols)) float32
+    valid : (len(rows), len(cols)) bool
         Where every pixel the bilinear sample leans on is good and inside the image.
     """
     ny, nx = u.shape
     sign = 0.5 if at == "measurement" else -0.5
-    xs, ys = pixel_grid((ny, nx))
+    rows, cols = grid_lines((ny, nx), step_px)
+    xs = np.broadcast_to(cols.astype(np.float32)[None, :], (rows.size, cols.size))
+    ys = np.broadcast_to(rows.astype(np.float32)[:, None], (rows.size, cols.size))
     uf = np.where(good, u, 0.0).astype(np.float32)
     wf = np.where(good, w, 0.0).astype(np.float32)
-    rx, ry = xs + sign * uf, ys + sign * wf
+    at_grid = np.ix_(rows, cols)
+    rx, ry = xs + sign * uf[at_grid], ys + sign * wf[at_grid]
     for _ in range(iterations):
         nx_, ny_ = xs + sign * remap(uf, rx, ry), ys + sign * remap(wf, rx, ry)
-        change = float(np.max(np.abs(nx_ - rx) + np.abs(ny_ - ry)))
+        change = float(np.max(np.abs(nx_ - rx) + np.abs(ny_ - ry), initial=0.0))
         rx, ry = nx_, ny_
         if change < CONVERGED_PX:
             break
@@ -147,10 +175,30 @@ def to_midpoints(u: F32, w: F32, good: BoolArray, *, at: Literal["measurement", 
     return remap(uf, rx, ry), remap(wf, rx, ry), valid
 
 
+#: Above this RMS radius (px) :func:`_blur` filters in Fourier space: OpenCV's kernel
+#: grows with the radius (8 sigma + 1 taps), the transform does not. On 2048 px: 0.49 s
+#: against 0.10 s at 41 px, about even at 20 px; the two agree to 1e-4 of the contrast.
+FFT_BLUR_SIGMA_PX = 20.0
+
+
 def _blur(a: F32, sigma: float) -> F32:
     """A Gaussian blur of RMS radius ``sigma`` px, mirrored at the edges."""
-    return np.asarray(cv2.GaussianBlur(a, (0, 0), sigmaX=sigma, sigmaY=sigma,
-                                       borderType=cv2.BORDER_REFLECT), dtype=np.float32)
+    if sigma <= FFT_BLUR_SIGMA_PX:
+        return np.asarray(cv2.GaussianBlur(a, (0, 0), sigmaX=sigma, sigmaY=sigma,
+                                           borderType=cv2.BORDER_REFLECT), dtype=np.float32)
+    # mirrored by 4 sigma (OpenCV's kernel reach), so the transform's wrap-around meets
+    # only the mirror; then the Gaussian's exact transfer function
+    ny, nx = a.shape
+    pad = min(math.ceil(4 * sigma), ny - 1, nx - 1)
+    big = cv2.copyMakeBorder(np.asarray(a, np.float32), pad, pad, pad, pad,
+                             cv2.BORDER_REFLECT)
+    size = (sfft.next_fast_len(big.shape[0], real=True),
+            sfft.next_fast_len(big.shape[1], real=True))  # zeros beyond the mirror
+    fy = sfft.fftfreq(size[0]).astype(np.float32)
+    fx = sfft.rfftfreq(size[1]).astype(np.float32)
+    gain = np.exp(-2 * (np.pi * sigma) ** 2 * (fy[:, None] ** 2 + fx[None, :] ** 2))
+    out = sfft.irfft2(sfft.rfft2(big, s=size, workers=-1) * gain, s=size, workers=-1)
+    return np.ascontiguousarray(out[pad:pad + ny, pad:pad + nx], dtype=np.float32)
 
 
 def mismatch(image: F32, moved: F32, good: BoolArray, sigma_px: float) -> F32:
@@ -212,26 +260,30 @@ class GridFields(TypedDict):
     valid: BoolArray
 
 
-def on_grid(u: F32, w: F32, valid: BoolArray, step_px: int
-            ) -> tuple[GridFields, tuple[npt.NDArray[np.intp], ...]]:
-    """A per-pixel field on every ``step_px``-th row and column, centred in the image.
+def on_grid(u_mid: F32, w_mid: F32, valid: BoolArray, step_px: int, shape: tuple[int, int]
+            ) -> GridFields:
+    """The midpoint field of :func:`to_midpoints` as a grid (sample any per-pixel array
+    alike with ``np.ix_(*grid_lines(shape, step_px))``).
+
+    Parameters
+    ----------
+    u_mid, w_mid, valid : (len(rows), len(cols)) arrays
+        From :func:`to_midpoints` with ``step_px``.
+    step_px : int
+    shape : (int, int)
+        The images' shape.
 
     Returns
     -------
-    fields : GridFields
+    GridFields
         ``x_px``, ``y_px``, ``u_px``, ``v_px`` (NaN where not valid) and ``valid``: the
         :class:`DisplacementField` arguments.
-    index : tuple of arrays
-        The ``np.ix_`` index that samples any other per-pixel array alike.
     """
-    ny, nx = u.shape
-    rows = np.arange((ny - 1) % step_px // 2, ny, step_px)
-    cols = np.arange((nx - 1) % step_px // 2, nx, step_px)
-    index = np.ix_(rows, cols)
+    rows, cols = grid_lines(shape, step_px)
     return GridFields(x_px=cols.astype(np.float64), y_px=rows.astype(np.float64),
-                      u_px=np.where(valid, u, np.nan)[index].astype(np.float64),
-                      v_px=np.where(valid, w, np.nan)[index].astype(np.float64),
-                      valid=valid[index]), index
+                      u_px=np.where(valid, u_mid, np.nan).astype(np.float64),
+                      v_px=np.where(valid, w_mid, np.nan).astype(np.float64),
+                      valid=np.asarray(valid, bool))
 
 
 def _shifted(img: F32, dx: int, dy: int) -> F32:

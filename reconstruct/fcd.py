@@ -45,8 +45,10 @@ Validity: a pixel is masked, not returned wrong, where
   turns nothing then fixes), or no region is large enough (``MIN_REGION``);
 - the reference moved by the field does not match the measurement there
   (``max_residual``: rays that cross, a field finer than the band-pass resolves);
-- it lies within a band-pass kernel of the image's edge, or the caller's ``mask``
-  excludes it.
+- it lies within a band-pass kernel of the image's edge or of a pixel the caller's
+  ``mask`` excludes (the band-pass mixes a kernel's neighbourhood into each pixel, as a
+  PIV window does: next to an excluded region, a slab's rim, it carries that region's
+  displacement), or the mask excludes it.
 
 Pure numpy/scipy/OpenCV and scikit-image's phase unwrapping; no I/O.
 """
@@ -69,6 +71,7 @@ from fslab.reconstruct.displacements import (
     CONVERGED_PX,
     DisplacementField,
     as_image,
+    grid_lines,
     image_pair,
     mismatch,
     on_grid,
@@ -199,7 +202,8 @@ class FCDResult(DisplacementField):
     masked : dict of str to int
         Pixels masked for each reason (``"beyond_period"``, ``"edge"``, ``"cut_off"``,
         ``"unexplained"``, ``"modulation"``, ``"chirp"``, ``"mask"``); a pixel may count
-        under several.
+        under several. ``"edge"`` counts those within a band-pass kernel of the image's
+        edge or of the caller's mask.
     """
 
     modulation: FloatArray
@@ -250,10 +254,11 @@ def find_carriers(reference: npt.ArrayLike, *, period_px: float | None = None
     ValueError
         If no two independent peaks stand out of the spectrum (one line).
     """
-    img = as_image("fcd", "reference", reference, min_px=2 * MIN_CYCLES).astype(np.float64)
+    img = as_image("fcd", "reference", reference, min_px=2 * MIN_CYCLES)
     ny, nx = img.shape
-    w = np.outer(np.hanning(ny), np.hanning(nx))
-    spec = np.abs(np.fft.fft2((img - img.mean()) * w)) ** 2  # power
+    w = np.outer(np.hanning(ny), np.hanning(nx)).astype(np.float32)
+    spec = np.abs(sfft.fft2((img - img.mean(dtype=np.float64)).astype(np.float32) * w,
+                            workers=-1)).astype(np.float64) ** 2  # power
     total = float(spec.sum())
     kx, ky = _wavenumbers((ny, nx))
     kk = np.hypot(kx[None, :], ky[:, None])
@@ -316,15 +321,15 @@ def _band_pass(shape: tuple[int, int], k: tuple[float, float], radius: float,
 def _local_wavevector(g: npt.NDArray[np.complexfloating]) -> tuple[F32, F32]:
     """The gradient (rad/px) of the phase of ``g``: central differences of its angle,
     one-sided at the edges."""
-    out = []
-    for axis in (1, 0):
-        gg = g if axis == 1 else g.T
-        fwd = np.angle(gg[:, 1:] * np.conj(gg[:, :-1])).astype(np.float32)
-        d = np.empty(gg.shape, np.float32)
-        d[:, 1:-1] = 0.5 * (fwd[:, :-1] + fwd[:, 1:])
-        d[:, 0], d[:, -1] = fwd[:, 0], fwd[:, -1]
-        out.append(d if axis == 1 else np.ascontiguousarray(d.T))
-    return out[0], out[1]
+    fx = np.angle(g[:, 1:] * np.conj(g[:, :-1])).astype(np.float32, copy=False)
+    dx = np.empty(g.shape, np.float32)
+    dx[:, 1:-1] = 0.5 * (fx[:, :-1] + fx[:, 1:])
+    dx[:, 0], dx[:, -1] = fx[:, 0], fx[:, -1]
+    fy = np.angle(g[1:] * np.conj(g[:-1])).astype(np.float32, copy=False)
+    dy = np.empty(g.shape, np.float32)
+    dy[1:-1] = 0.5 * (fy[:-1] + fy[1:])
+    dy[0], dy[-1] = fy[0], fy[-1]
+    return dx, dy
 
 
 def _solve(k1: tuple[F32, F32], k2: tuple[F32, F32], phi1: F32, phi2: F32
@@ -389,6 +394,8 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     edge = math.ceil(kernel_px)
     inside = np.zeros(ref.shape, bool)
     inside[edge:ny - edge, edge:nx - edge] = True
+    if not keep.all():
+        inside &= ndimage.distance_transform_edt(keep) > edge
     phis: list[F32] = []
     kref: list[tuple[F32, F32]] = []
     mods: list[F32] = []
@@ -457,8 +464,9 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     residual = mismatch(meas, np.asarray(predicted, np.float32), good, 0.5 * kernel_px)
     unexplained = good & ~(residual <= s.max_residual)
     good &= ~unexplained
-    u_mid, w_mid, valid = to_midpoints(u, w, good, at="measurement", iterations=s.iterations)
-    valid &= keep
+    step = s.step_px or max(1, math.floor(kernel_px / 2))
+    u_mid, w_mid, valid = to_midpoints(u, w, good, at="measurement", iterations=s.iterations,
+                                       step_px=step)
     n_unexplained = int(np.count_nonzero(unexplained))
     n_beyond = int(np.count_nonzero(beyond & keep))
     for n, why in ((n_unexplained, "are not explained by the field found there and are "
@@ -475,6 +483,7 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
               "modulation": int(np.count_nonzero(keep & (modulation < s.min_modulation))),
               "chirp": int(np.count_nonzero(keep & ~chirp_ok)),
               "mask": int(np.count_nonzero(~keep))}
-    grid, on = on_grid(u_mid, w_mid, valid, s.step_px or max(1, math.floor(kernel_px / 2)))
+    on = np.ix_(*grid_lines(ref.shape, step))
+    grid = on_grid(u_mid, w_mid, valid & keep[on], step, ref.shape)
     return FCDResult(**grid, modulation=modulation[on].astype(np.float64), carriers=carriers,
                      kernel_px=kernel_px, settings=s, masked=masked)

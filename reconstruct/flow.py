@@ -38,6 +38,7 @@ import numpy.typing as npt
 from fslab import validate as v
 from fslab.reconstruct.displacements import (
     DisplacementField,
+    grid_lines,
     image_pair,
     mismatch,
     on_grid,
@@ -206,7 +207,8 @@ def flow(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     residual = mismatch(ref, np.asarray(back_moved, np.float32), good, 0.5 * max(support_of(s)))
     good &= residual <= s.max_residual
     u_mid, w_mid, valid = to_midpoints(np.ascontiguousarray(fwd[..., 0]),
-                                       np.ascontiguousarray(fwd[..., 1]), good, at="reference")
-    valid &= keep
-    grid, on = on_grid(u_mid, w_mid, valid, s.step_px)
+                                       np.ascontiguousarray(fwd[..., 1]), good, at="reference",
+                                       step_px=s.step_px)
+    on = np.ix_(*grid_lines(ref.shape, s.step_px))
+    grid = on_grid(u_mid, w_mid, valid & keep[on], s.step_px, ref.shape)
     return FlowResult(**grid, round_trip_px=trip[on].astype(np.float64), settings=s)

@@ -59,7 +59,7 @@ class _Tables:
 _THESIS_HEAD = ("case", "method", "thesis (real images)", "source", "metric", "ours", "verdict")
 _RESULTS_HEAD = ("case", "method", "mode", "status", "mean-height err mm (%)",
                  "amplitude err mm (%)", "wavelength err mm (%)", "RMS mm", "max mm",
-                 "correlation (sign)", "PIV RMS px", "thesis")
+                 "correlation (sign)", "displacement RMS px", "thesis")
 _FAIL_HEAD = ("case", "method", "reason")
 _RENDER_HEAD = ("case", "mode", "images", "s / image", "Mrays / s", "render s", "recon s",
                 "end to end s", "peak RSS MiB", "run")
@@ -138,6 +138,14 @@ def _tables(result: SuiteResult) -> _Tables:
     return _Tables(tuple(thesis), tuple(results), tuple(failures), tuple(render), tuple(piv))
 
 
+_ENGINE_LINES = {
+    "piv": "piv (the project's PIV, on the random dots)",
+    "fcd": "fcd (Fourier demodulation, on each case's checkerboard twin: its period in the "
+           "case's title)",
+    "flow": "flow (OpenCV dense optical flow, on the random dots)",
+}
+
+
 def _header_lines(result: SuiteResult) -> list[tuple[str, str]]:
     m = result.machine
     pk = m.get("packages", {})
@@ -151,6 +159,7 @@ def _header_lines(result: SuiteResult) -> list[tuple[str, str]]:
     return [
         ("command", f"`{result.command}`" if result.command else "–"),
         ("suite", f"{result.suite}, {len(result.cases)} cases, sensor {res or '–'} px"),
+        ("engine", _ENGINE_LINES.get(result.engine, result.engine)),
         ("results", f"{n_ok} of {len(result.rows)} method rows ok, "
                     f"{len(result.rows) - n_ok} failed"),
         ("started (UTC)", result.started),

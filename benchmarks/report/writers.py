@@ -36,9 +36,9 @@ from fslab.rundir.jsonio import jsonable
 
 #: Columns of ``results.csv``.
 CSV_COLUMNS: tuple[str, ...] = (
-    "case", "kind", "mode", "angle_deg", "method", "estimator", "status", "error",
+    "case", "kind", "mode", "angle_deg", "method", "estimator", "engine", "status", "error",
     *METRIC_KEYS, "piv_rms_px", "render_s", "recon_s", "case_wall_s", "peak_rss_mb", "thesis",
-    "run_dir",
+    "pattern_period_mm", "run_dir",
 )
 
 
@@ -304,7 +304,8 @@ def write_report(
     paths["md"].write_text(_md(result, tables, figs, check_result, out, shown))
     paths["html"].write_text(_html(result, tables, figs, check_result, shown))
     doc = {
-        "schema": "fslab-bench/1", "suite": result.suite, "resolution_px": result.resolution_px,
+        "schema": "fslab-bench/1", "suite": result.suite, "engine": result.engine,
+        "resolution_px": result.resolution_px,
         "command": result.command, "started": result.started, "wall_s": result.wall_s,
         "machine": result.machine,
         "cases": [{**c.to_dict(), "stats": result.case_stats.get(c.name, {})}

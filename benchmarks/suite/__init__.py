@@ -34,8 +34,10 @@ report.
 
 Modules: :mod:`~fslab.benchmarks.suite.catalogue` (the cases, :func:`get_suite`),
 :mod:`~fslab.benchmarks.suite.runner` (:func:`run_suite`),
-:mod:`~fslab.benchmarks.suite.machine` (:func:`machine_info`) and
-:mod:`~fslab.benchmarks.suite.peer` (fslab's PIV against OpenPIV).
+:mod:`~fslab.benchmarks.suite.machine` (:func:`machine_info`),
+:mod:`~fslab.benchmarks.suite.peer` (fslab's PIV against OpenPIV) and
+:mod:`~fslab.benchmarks.suite.twins` (the checkerboard twins FCD runs on,
+``fslab bench --engine fcd``).
 """
 
 from fslab.benchmarks.suite.catalogue import (
@@ -45,6 +47,7 @@ from fslab.benchmarks.suite.catalogue import (
     BenchCase,
     SuiteName,
     ThesisRef,
+    case_on_engine,
     get_suite,
     method_key,
 )
@@ -59,6 +62,7 @@ __all__ = [
     "SuiteName",
     "SuiteResult",
     "ThesisRef",
+    "case_on_engine",
     "get_suite",
     "machine_info",
     "method_key",

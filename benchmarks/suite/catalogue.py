@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from fslab.benchmarks.cases import METRIC_KEYS, CaseSpec
+from fslab.reconstruct.displacements import ENGINES
 
 SuiteName = Literal["thesis", "quick"]
 SUITES: tuple[SuiteName, ...] = ("thesis", "quick")
@@ -277,7 +278,8 @@ def _case_table() -> list[dict[str, Any]]:
     return cases
 
 
-def get_suite(name: str, *, resolution_px: int | None = None) -> tuple[BenchCase, ...]:
+def get_suite(name: str, *, resolution_px: int | None = None,
+              engine: str = "piv") -> tuple[BenchCase, ...]:
     """The cases of a suite.
 
     Parameters
@@ -287,6 +289,11 @@ def get_suite(name: str, *, resolution_px: int | None = None) -> tuple[BenchCase
         Sensor size N x N px (same field of view); the PIV windows are scaled
         by ``N / base`` (base 2048 for ``thesis``, 256 for ``quick``), kept
         even and at least 12 px. Default: the suite's own size.
+    engine : {"piv", "fcd", "flow"}
+        The displacement engine of every method. ``fcd`` runs each case's
+        checkerboard twin (:mod:`fslab.benchmarks.suite.twins`: the same setup
+        over a checkerboard whose period the case's largest displacement stays
+        within); ``piv`` and ``flow`` run on the random dots.
 
     Returns
     -------
@@ -300,6 +307,8 @@ def get_suite(name: str, *, resolution_px: int | None = None) -> tuple[BenchCase
     """
     if name not in SUITES:
         raise ValueError(f"suite {name!r}: allowed {', '.join(SUITES)}")
+    if engine not in ENGINES:
+        raise ValueError(f"--engine {engine!r}: allowed {', '.join(ENGINES)}")
     if resolution_px is not None and not MIN_RESOLUTION <= resolution_px <= MAX_RESOLUTION:
         raise ValueError(f"--resolution {resolution_px}: allowed {MIN_RESOLUTION}.."
                          f"{MAX_RESOLUTION} px")
@@ -319,13 +328,56 @@ def get_suite(name: str, *, resolution_px: int | None = None) -> tuple[BenchCase
         fsss = {"window_px": _scaled(c["fsss"][pick], factor)} if "fsss" in c else {}
         stereo = {"window_px": _scaled(c["stereo"][pick], factor), "estimator": "all"}
         scene = str(c["scene"])
-        params = {"suite": name, "kind": c["kind"], "mode": mode, "angle_deg": a}
+        params = {"suite": name, "kind": c["kind"], "mode": mode, "angle_deg": a,
+                  "engine": "piv"}
         spec = CaseSpec(name=str(c["name"]), scene=scene, overrides=tuple(overrides),
                         methods=tuple(c["methods"]), resolution_px=resolution_px, fsss=fsss,
                         stereo=stereo, params=params)
-        out.append(BenchCase(spec=spec, kind=str(c["kind"]), title=str(c["title"]),
-                             thesis=tuple(c["thesis"])))
+        case = BenchCase(spec=spec, kind=str(c["kind"]), title=str(c["title"]),
+                         thesis=tuple(c["thesis"]))
+        out.append(case if engine == "piv" else case_on_engine(case, engine))
     return tuple(out)
+
+
+def case_on_engine(case: BenchCase, engine: str) -> BenchCase:
+    """A case run on another displacement engine; for FCD, on its checkerboard twin.
+
+    Parameters
+    ----------
+    case : BenchCase
+        A case on the random dots (its methods decide the twin's period).
+    engine : {"piv", "fcd", "flow"}
+
+    Returns
+    -------
+    BenchCase
+        Every method on ``engine``; for ``fcd`` the dots replaced by the
+        checkerboard of :func:`fslab.benchmarks.suite.twins.checkerboard_period_mm`
+        (its period and the largest shift in the params and the title).
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"--engine {engine!r}: allowed {', '.join(ENGINES)}")
+    spec = case.spec
+    fsss = {**spec.fsss, "engine": engine} if "fsss" in spec.methods else spec.fsss
+    stereo = {**spec.stereo, "engine": engine} if "stereo" in spec.methods else spec.stereo
+    params = {**spec.params, "engine": engine}
+    if engine != "fcd":
+        title = case.title if engine == "piv" else f"{case.title}, {engine}"
+        return dataclasses.replace(case, title=title, spec=dataclasses.replace(
+            spec, fsss=fsss, stereo=stereo, params=params))
+    from fslab.benchmarks.suite.twins import checkerboard_period_mm
+    from fslab.render.scene import load_scene
+
+    dots = [o for o in spec.overrides if not o.startswith("pattern.dot_diameter_mm=")]
+    scene = load_scene(spec.scene_path(), overrides=dots, resolution_px=spec.resolution_px)
+    twin = checkerboard_period_mm(scene, spec.methods)
+    params = {**params, "pattern_period_mm": twin.period_mm,
+              "largest_shift_mm": round(twin.largest_shift_mm, 4)}
+    spec = dataclasses.replace(spec, overrides=(*dots, *twin.overrides), fsss=fsss,
+                               stereo=stereo, params=params)
+    return dataclasses.replace(case, spec=spec, title=(
+        f"{case.title}, FCD over a {twin.period_mm:g} mm checkerboard (largest shift "
+        f"{twin.largest_shift_mm:.2f} mm)"))
 
 
 def _jsonable(v: Any) -> Any:

@@ -53,6 +53,8 @@ class SuiteResult:
         Report folder (runs are in ``out_dir/runs``).
     command : str
         The command line that made it.
+    engine : str
+        The displacement engine every method ran on.
     """
 
     suite: str
@@ -66,6 +68,7 @@ class SuiteResult:
     wall_s: float
     out_dir: str
     command: str = ""
+    engine: str = "piv"
 
     @property
     def failed(self) -> list[dict[str, Any]]:
@@ -140,7 +143,7 @@ def _render_stats(run_dir: Path) -> dict[str, Any]:
     }
 
 
-def _reusable(spec: CaseSpec, runs: Path) -> tuple[bool, str]:
+def reusable_run(spec: CaseSpec, runs: Path) -> tuple[bool, str]:
     """Whether ``runs/<name>`` was rendered from exactly this scene, with the images needed."""
     from fslab.render.scene import load_scene
     from fslab.rundir import SceneRecord, is_run, load_run
@@ -195,6 +198,7 @@ def run_suite(
     progress: bool = True,
     peer: bool = True,
     command: str = "",
+    engine: str = "piv",
 ) -> SuiteResult:
     """Render (or reuse) and reconstruct every case; a failing case does not stop the others.
 
@@ -222,6 +226,9 @@ def run_suite(
         Also time fslab's PIV against OpenPIV on two rendered pairs.
     command : str
         The command line, for the report.
+    engine : str
+        The engine the cases were built for (:func:`~fslab.benchmarks.suite.get_suite`),
+        for the report.
 
     Returns
     -------
@@ -242,7 +249,7 @@ def run_suite(
     t0 = time.perf_counter()
     plan: dict[str, tuple[bool, str]] = {}
     for c in cases:
-        plan[c.name] = _reusable(c.spec, runs) if reuse else (False, "not asked")
+        plan[c.name] = reusable_run(c.spec, runs) if reuse else (False, "not asked")
     results: dict[str, tuple[list[dict[str, Any]], dict[str, Any]]] = {}
     bar = tqdm(total=len(cases), desc=f"fslab bench {suite}", unit="case", disable=not progress)
     try:
@@ -285,4 +292,4 @@ def run_suite(
     return SuiteResult(suite=suite, resolution_px=resolution_px, cases=tuple(cases),
                        rows=tuple(rows), case_stats=stats, performance=perf, machine=machine,
                        started=started, wall_s=time.perf_counter() - t0, out_dir=str(out),
-                       command=command)
+                       command=command, engine=engine)

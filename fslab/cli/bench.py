@@ -33,6 +33,7 @@ def _positive(text: str) -> int:
 
 def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     from fslab.benchmarks.suite import SUITES
+    from fslab.reconstruct.displacements import ENGINES
 
     p.add_argument("--suite", choices=SUITES, default="thesis",
                    help="thesis: every thesis case at the thesis camera (2048 px; an hour and "
@@ -41,8 +42,15 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--resolution", type=_positive, metavar="N",
                    help="sensor N x N px, same field of view; PIV windows scale with it "
                         "(default: the suite's, 2048 or 256)")
+    p.add_argument("--engine", choices=ENGINES, default="piv",
+                   help="displacement engine of every method: piv (default), fcd (Fourier "
+                        "demodulation, on each case's checkerboard twin: the same setup over "
+                        "a checkerboard whose period the case's largest displacement, from "
+                        "the exact trace, stays within) or flow (OpenCV dense optical flow, "
+                        "on the random dots)")
     p.add_argument("--out", type=Path, metavar="DIR",
-                   help="report folder; runs go to DIR/runs/<case> (default runs/bench/<suite>)")
+                   help="report folder; runs go to DIR/runs/<case> (default runs/bench/<suite>, "
+                        "runs/bench/<suite>-<engine> for another engine than piv)")
     p.add_argument("--only", nargs="+", metavar="CASE",
                    help="run only these cases (see --list)")
     p.add_argument("--check", action="store_true",
@@ -57,7 +65,8 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                    help="reuse a finished run of a case when it was rendered from exactly the "
                         "same scene (otherwise render again)")
     p.add_argument("--no-peer", action="store_true",
-                   help="skip the fslab-vs-OpenPIV PIV timing of the performance section")
+                   help="skip the fslab-vs-OpenPIV PIV timing of the performance section (run "
+                        "with the piv engine only)")
     p.add_argument("--no-figures", action="store_true",
                    help="skip the report's 3-D / contour and fig. 5.16 figures (the runs' own "
                         "figures are still copied)")
@@ -82,6 +91,7 @@ _DESCRIPTION = (
 _DESCRIPTION = textwrap.fill(_DESCRIPTION, 88)
 _EPILOG = ("examples: fslab bench --suite quick\n"
            "          fslab bench --suite quick --only wave_ory_a10 flat20_a10 --check\n"
+           "          fslab bench --suite quick --engine fcd\n"
            "          fslab bench --suite thesis --out benchmarks/results/thesis_2048 --reuse")
 
 
@@ -107,6 +117,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def _command(args: argparse.Namespace) -> str:
     """The canonical command line of these arguments."""
     parts = ["fslab", "bench", "--suite", args.suite]
+    if args.engine != "piv":
+        parts += ["--engine", args.engine]
     if args.resolution:
         parts += ["--resolution", str(args.resolution)]
     parts += ["--out", str(args.out)]
@@ -141,8 +153,11 @@ def run(args: argparse.Namespace) -> int:
     from fslab.benchmarks.shipped import thresholds_path
     from fslab.benchmarks.suite import get_suite, method_key, run_suite
 
+    if args.check and args.engine != "piv":
+        return _error(f"--check: the thresholds are the PIV engine's; run --engine "
+                      f"{args.engine} without --check")
     try:
-        cases = get_suite(args.suite, resolution_px=args.resolution)
+        cases = get_suite(args.suite, resolution_px=args.resolution, engine=args.engine)
     except ValueError as exc:
         return _error(str(exc))
     names = [c.name for c in cases]
@@ -157,7 +172,8 @@ def run(args: argparse.Namespace) -> int:
                           f"{args.suite} (fslab bench --suite {args.suite} --list)")
         cases = tuple(c for c in cases if c.name in set(args.only))
     if args.out is None:
-        args.out = Path("runs") / "bench" / args.suite
+        folder = args.suite if args.engine == "piv" else f"{args.suite}-{args.engine}"
+        args.out = Path("runs") / "bench" / folder
     thresholds = None
     if args.check:
         try:
@@ -180,12 +196,14 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         return _error(f"--out {str(out)!r}: {exc.strerror or exc}")
     command = _command(args)
-    print(f"{_PROG}: suite {args.suite}, {len(cases)} cases -> {out}", file=sys.stderr)
+    print(f"{_PROG}: suite {args.suite}, engine {args.engine}, {len(cases)} cases -> {out}",
+          file=sys.stderr)
     t0 = time.perf_counter()
     try:
         result = run_suite(cases, out, suite=args.suite, resolution_px=args.resolution,
                            reuse=args.reuse, jobs=args.jobs, progress=not args.quiet,
-                           peer=not args.no_peer, command=command)
+                           peer=not args.no_peer and args.engine == "piv", command=command,
+                           engine=args.engine)
         chk = None if thresholds is None else check(result.rows, thresholds,
                                                     resolution_px=args.resolution)
         paths = write_report(result, out, check_result=chk, figures=not args.no_figures,

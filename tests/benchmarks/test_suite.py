@@ -250,7 +250,8 @@ def test_cli_check_exit_codes(tiny: Any, tmp_path: Path, monkeypatch: pytest.Mon
     cases = _tiny_cases()
     cases[0] = dataclasses.replace(cases[0], spec=dataclasses.replace(
         cases[0].spec, methods=("fsss",)))  # its render is reused, FS-SS only
-    monkeypatch.setattr(suite, "get_suite", lambda name, resolution_px=None: tuple(cases))
+    monkeypatch.setattr(suite, "get_suite",
+                        lambda name, resolution_px=None, engine="piv": tuple(cases))
     common = ["--suite", "quick", "--out", str(out), "--reuse", "--no-peer", "--no-figures",
               "-q", "--check"]
     good = _write(tmp_path / "good.toml", '[quick.wave_ory_a10.fsss]\n'

@@ -86,6 +86,24 @@ def test_a_smooth_field_at_the_midpoints() -> None:
     assert np.hypot(r.u_px - u_meas, r.v_px - v_meas)[r.valid].max() > 0.02
 
 
+def test_no_pixel_within_a_kernel_of_the_callers_mask() -> None:
+    """A field that jumps (a slab's rim): the left half kept, the right half masked."""
+    ref, meas, ut, vt = pair(lambda x, y: (np.where(x < 128, 0.3, -0.9) + 0 * y,
+                                           np.where(x < 128, -0.2, 0.5) + 0 * y))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the jump is unexplained: masked
+        masked = fcd(ref, meas, EVERY_PIXEL, mask=X < 128)
+        whole = fcd(ref, meas, EVERY_PIXEL)
+    near = (X < 128) & (X > 128 - masked.kernel_px)
+    # without the mask the band-pass carries the right half's field into the left within
+    # a kernel of the jump (measured up to 0.49 px of the 1.3 px jump)
+    assert np.hypot(whole.u_px - ut, whole.v_px - vt)[whole.valid & near].max() > 0.3
+    assert not (masked.valid & near).any() and masked.masked["edge"] > near.sum()
+    # beyond it, the top-hat band-pass's ringing (Gibbs) of the jump: measured 0.035 px
+    # one kernel away, 2.7 % of the jump, falling as 1 / distance
+    assert errors(masked, ut, vt).max() < 0.05 and masked.valid.mean() > 0.3  # of 0.5 kept
+
+
 def test_a_chirped_carrier_uses_its_local_wavevector() -> None:
     """A carrier whose period changes across the image by 20 % (a tilted camera's
     perspective): the local wavevector keeps the error at the uniform carrier's."""
