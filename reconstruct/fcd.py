@@ -100,6 +100,11 @@ TAPER_KERNELS = 3
 #: Smallest share of the image a connected region of trusted pixels must cover for its
 #: phases' whole turns to be fixed (its median displacement taken under half a period).
 MIN_REGION = 0.25
+#: Shortest checkerboard period (two squares, px) measured without a warning. A binary
+#: checkerboard's third harmonic (3, 1) aliases to ``(3 f - 1, f)`` cycles/px, within
+#: the other carrier's band-pass (radius ``0.5 sqrt(2) f``) for periods of 3.3-4.7 px; a
+#: backdrop compressed by the interface reaches that from longer ones.
+MIN_PERIOD_PX = 6.0
 
 
 @dataclass(frozen=True)
@@ -386,6 +391,12 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     s = settings or FCDSettings()
     ref, meas, keep = image_pair("fcd", reference, measurement, mask, min_px=2 * MIN_CYCLES)
     carriers = find_carriers(ref, period_px=s.period_px)
+    period_px = 2 * np.pi * math.sqrt(2) / max(math.hypot(*k) for k in carriers)
+    if period_px < MIN_PERIOD_PX:
+        warnings.warn(f"fcd: the backdrop's period is {period_px:.1f} px, under "
+                      f"{MIN_PERIOD_PX:g} px: its squares' harmonics alias into the carriers' "
+                      "bands (a longer period in mm, or a finer camera)", RuntimeWarning,
+                      stacklevel=2)
     ny, nx = ref.shape
     kernel_px = 2 * np.pi / (s.filter_radius * min(math.hypot(*k) for k in carriers))
     taper = _edge_taper(ref.shape, math.ceil(TAPER_KERNELS * kernel_px))

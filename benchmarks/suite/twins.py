@@ -43,8 +43,9 @@ __all__ = ["CheckerboardTwin", "checkerboard_period_mm", "largest_shift_mm"]
 #: The share of FCD's limit (``max_period_fraction``) a twin's largest shift may use: the
 #: trace at 128 px can miss the peak of a feature finer than its pixels.
 MARGIN = 0.9
-#: A twin's period spans at least this many pixels: FCD's band-pass (half the carrier's
-#: wavenumber around it) then keeps the carriers clear of each other and of the mean.
+#: A twin's period spans at least this many pixels: above FCD's own warning
+#: (:data:`fslab.reconstruct.fcd.MIN_PERIOD_PX`, 6 px, where the squares' harmonics alias
+#: into the carriers' bands), with room for a backdrop the interface compresses.
 MIN_PERIOD_PX = 8.0
 #: Periods are rounded up to this step (mm).
 PERIOD_STEP_MM = 0.1

@@ -104,6 +104,14 @@ def test_no_pixel_within_a_kernel_of_the_callers_mask() -> None:
     assert errors(masked, ut, vt).max() < 0.05 and masked.valid.mean() > 0.3  # of 0.5 kept
 
 
+def test_a_period_of_few_pixels_is_warned_about() -> None:
+    k = 2 * math.pi / 5.0  # 5 px squares' period: the odd harmonics alias
+    fine = 0.5 + 0.25 * (np.cos(k * (X + Y)) + np.cos(k * (X - Y)))
+    with pytest.warns(RuntimeWarning, match=r"period is 5.0 px, under 6 px"):
+        fcd(fine, fine)
+    quiet(board(X, Y), board(X, Y))  # 8 px: no warning
+
+
 def test_a_chirped_carrier_uses_its_local_wavevector() -> None:
     """A carrier whose period changes across the image by 20 % (a tilted camera's
     perspective): the local wavevector keeps the error at the uniform carrier's."""
