@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from fslab.benchmarks.cases import CaseSpec, Method, run_case
-from fslab.benchmarks.suite import BenchCase, case_on_engine, get_suite
+from fslab.benchmarks.suite import BASE_RESOLUTION, BenchCase, case_on_engine, get_suite
 from fslab.benchmarks.suite.runner import reusable_run
 from fslab.reconstruct.displacements import ENGINES
 
@@ -182,19 +182,22 @@ def spatial_resolution_mm(wavelengths_mm: Sequence[float], amplitude_error_pct: 
     return float(math.exp(math.log(a) + t * (math.log(b) - math.log(a)))), True
 
 
-def _time_pair(run_dir: Path, spec: CaseSpec, engine: str, repeat: int) -> float:
-    """Best-of-``repeat`` seconds of one engine on a run's FS-SS pair, as FS-SS calls it."""
+def _time_pair(run_dir: Path, spec: CaseSpec, repeat: int) -> float:
+    """Best-of-``repeat`` seconds of a case's engine on its run's FS-SS pair, with the
+    settings FS-SS gives it."""
     from fslab.reconstruct.engines import displacements, engine_settings
     from fslab.reconstruct.fsss_run import FSSSRunSettings
     from fslab.reconstruct.piv import PIVSettings
+    from fslab.reconstruct.runinputs import piv_validation, validation_fields
     from fslab.rundir import load_run
 
     run = load_run(run_dir)
     s = FSSSRunSettings(**spec.fsss)
     if s.window_px is None:
         raise ValueError("the timed case needs its FS-SS window")
-    settings = engine_settings(s, PIVSettings(window_px=s.window_px, overlap=s.overlap,
-                                              n_passes=s.n_passes))
+    settings = engine_settings(s, PIVSettings(
+        window_px=s.window_px, overlap=s.overlap, n_passes=s.n_passes,
+        **validation_fields(piv_validation(run, s.validation))))
     ref, meas = run.image(s.camera, "flat_reference"), run.image(s.camera, "measurement")
     best = math.inf
     for _ in range(repeat):
@@ -259,9 +262,8 @@ def run_comparison(out_dir: str | Path, *, scale: str = "thesis",
     if "wave_orx_a10" in cases:
         timing, failures = time_engines(root, scale=scale, engines=engines, repeat=repeat)
         rows += failures
-    resolution_px = next(c.width_px for c in _cameras(root, items[0]))
     return {"scale": scale, "engines": list(engines), "rows": rows, "timing_s": timing,
-            "timing_repeat": repeat, "resolution_px": resolution_px,
+            "timing_repeat": repeat, "resolution_px": BASE_RESOLUTION[scale],
             "wall_s": time.perf_counter() - t0}
 
 
@@ -282,18 +284,12 @@ def time_engines(out_dir: str | Path, *, scale: str = "thesis",
     for item in suite_cases(scale, engines, ("wave_orx_a10",)):
         run_dir = root / "runs" / item.pattern / item.case.name
         try:
-            timing[item.engine] = _time_pair(run_dir, item.case.spec, item.engine, repeat)
+            timing[item.engine] = _time_pair(run_dir, item.case.spec, repeat)
         except (ValueError, OSError) as exc:
             timing[item.engine] = None
             failures.append({"case": "timing", "engine": item.engine, "status": "failed",
                              "error": str(exc).splitlines()[0]})
     return timing, failures
-
-
-def _cameras(root: Path, item: ComparisonCase) -> list[Any]:
-    from fslab.rundir import load_run
-
-    return list(load_run(root / "runs" / item.pattern / item.case.name).manifest.cameras.values())
 
 
 # --------------------------------------------------------------------------- summary

@@ -260,18 +260,18 @@ class GridFields(TypedDict):
     valid: BoolArray
 
 
-def on_grid(u_mid: F32, w_mid: F32, valid: BoolArray, step_px: int, shape: tuple[int, int]
-            ) -> GridFields:
+def on_grid(u_mid: F32, w_mid: F32, valid: BoolArray,
+            lines: tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]) -> GridFields:
     """The midpoint field of :func:`to_midpoints` as a grid (sample any per-pixel array
-    alike with ``np.ix_(*grid_lines(shape, step_px))``).
+    alike with ``np.ix_(*lines)``).
 
     Parameters
     ----------
     u_mid, w_mid, valid : (len(rows), len(cols)) arrays
-        From :func:`to_midpoints` with ``step_px``.
-    step_px : int
-    shape : (int, int)
-        The images' shape.
+        From :func:`to_midpoints`.
+    lines : (rows, cols)
+        The grid's rows and columns (:func:`grid_lines` with the step given to
+        :func:`to_midpoints`).
 
     Returns
     -------
@@ -279,7 +279,7 @@ def on_grid(u_mid: F32, w_mid: F32, valid: BoolArray, step_px: int, shape: tuple
         ``x_px``, ``y_px``, ``u_px``, ``v_px`` (NaN where not valid) and ``valid``: the
         :class:`DisplacementField` arguments.
     """
-    rows, cols = grid_lines(shape, step_px)
+    rows, cols = lines
     return GridFields(x_px=cols.astype(np.float64), y_px=rows.astype(np.float64),
                       u_px=np.where(valid, u_mid, np.nan).astype(np.float64),
                       v_px=np.where(valid, w_mid, np.nan).astype(np.float64),

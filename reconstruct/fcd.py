@@ -494,7 +494,8 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
               "modulation": int(np.count_nonzero(keep & (modulation < s.min_modulation))),
               "chirp": int(np.count_nonzero(keep & ~chirp_ok)),
               "mask": int(np.count_nonzero(~keep))}
-    on = np.ix_(*grid_lines(ref.shape, step))
-    grid = on_grid(u_mid, w_mid, valid & keep[on], step, ref.shape)
+    lines = grid_lines(ref.shape, step)
+    on = np.ix_(*lines)
+    grid = on_grid(u_mid, w_mid, valid & keep[on], lines)
     return FCDResult(**grid, modulation=modulation[on].astype(np.float64), carriers=carriers,
                      kernel_px=kernel_px, settings=s, masked=masked)

@@ -209,6 +209,7 @@ def flow(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     u_mid, w_mid, valid = to_midpoints(np.ascontiguousarray(fwd[..., 0]),
                                        np.ascontiguousarray(fwd[..., 1]), good, at="reference",
                                        step_px=s.step_px)
-    on = np.ix_(*grid_lines(ref.shape, s.step_px))
-    grid = on_grid(u_mid, w_mid, valid & keep[on], s.step_px, ref.shape)
+    lines = grid_lines(ref.shape, s.step_px)
+    on = np.ix_(*lines)
+    grid = on_grid(u_mid, w_mid, valid & keep[on], lines)
     return FlowResult(**grid, round_trip_px=trip[on].astype(np.float64), settings=s)

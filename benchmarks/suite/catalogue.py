@@ -307,8 +307,6 @@ def get_suite(name: str, *, resolution_px: int | None = None,
     """
     if name not in SUITES:
         raise ValueError(f"suite {name!r}: allowed {', '.join(SUITES)}")
-    if engine not in ENGINES:
-        raise ValueError(f"--engine {engine!r}: allowed {', '.join(ENGINES)}")
     if resolution_px is not None and not MIN_RESOLUTION <= resolution_px <= MAX_RESOLUTION:
         raise ValueError(f"--resolution {resolution_px}: allowed {MIN_RESOLUTION}.."
                          f"{MAX_RESOLUTION} px")

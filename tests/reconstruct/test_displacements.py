@@ -31,7 +31,7 @@ def test_midpoints_on_a_grid_are_the_per_pixel_ones_there() -> None:
     for a, b in zip(every, stepped, strict=True):
         assert b.shape == (rows.size, cols.size)
         np.testing.assert_allclose(b, a[at], atol=2e-4)  # CONVERGED_PX, to float32
-    grid = on_grid(*stepped, 5, (ny, nx))
+    grid = on_grid(*stepped, (rows, cols))
     assert np.isnan(grid["u_px"][~grid["valid"]]).all() and not grid["valid"].all()
     np.testing.assert_array_equal(grid["x_px"], cols)
 
