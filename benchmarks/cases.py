@@ -91,12 +91,17 @@ def _render_plan(methods: Sequence[str], fsss: Mapping[str, Any] | None = None
     return cams, list(dict.fromkeys(images))
 
 
-def ensure_run(spec: CaseSpec, runs: Path, *, reuse: bool, progress: bool) -> tuple[Path, float]:
+def ensure_run(spec: CaseSpec, runs: Path, *, reuse: bool, progress: bool,
+               image_cache: bool = True) -> tuple[Path, float]:
     """Render ``spec`` into ``runs/<name>`` (the cameras and images its methods need).
 
-    With ``reuse``, a finished run already there is kept. Returns the run
-    directory and the seconds spent rendering (0 when reused).
+    With ``reuse``, a finished run already there is kept. With ``image_cache``, the
+    images go through the runs folder's image cache (``runs/.image-cache``,
+    :mod:`fslab.render.image_cache`): an image another case rendered with the same
+    recipe is taken from there. Returns the run directory and the seconds spent
+    rendering (0 when reused).
     """
+    from fslab.render.image_cache import CACHE_FOLDER, ImageCache
     from fslab.render.run import render_run
     from fslab.render.scene import load_scene
 
@@ -108,7 +113,7 @@ def ensure_run(spec: CaseSpec, runs: Path, *, reuse: bool, progress: bool) -> tu
     cams, images = _render_plan(spec.methods, spec.fsss)
     t0 = time.perf_counter()
     render_run(scene, out, cameras=cams, images=images, overwrite=True, progress=progress,
-               previews=True)
+               previews=True, image_cache=ImageCache(runs / CACHE_FOLDER) if image_cache else None)
     return out, time.perf_counter() - t0
 
 
@@ -143,8 +148,11 @@ def run_case(
     reuse: bool = True,
     progress: bool = False,
     figures: bool = True,
+    image_cache: bool = True,
 ) -> list[dict[str, Any]]:
     """Render (or reuse) and reconstruct one case; never raises.
+
+    ``image_cache``: render through the runs folder's image cache (:func:`ensure_run`).
 
     Returns
     -------
@@ -157,7 +165,8 @@ def run_case(
     runs = Path(runs_dir)
     runs.mkdir(parents=True, exist_ok=True)
     try:
-        run_dir, render_s = ensure_run(spec, runs, reuse=reuse, progress=progress)
+        run_dir, render_s = ensure_run(spec, runs, reuse=reuse, progress=progress,
+                                       image_cache=image_cache)
     except Exception as exc:  # reported; the suite goes on
         reason = f"render: {type(exc).__name__}: {exc}".splitlines()[0]
         return [_row(spec, m, "-", status="failed", error=reason) for m in spec.methods]

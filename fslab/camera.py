@@ -193,9 +193,12 @@ class PinholeCamera:
         x, y = (u - self.cx_px) / self.fx_px, (v - self.cy_px) / self.fy_px
         if self.distorted:
             x, y = undistort_normalised(x, y, self.k1, self.k2)
-        d_cam = np.stack([x, y, np.ones_like(u)], axis=-1)
-        d = d_cam @ self.rotation
-        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+        r = self.rotation  # d = R^T (x, y, 1), one component at a time
+        d = np.empty((*x.shape, 3))
+        for k in range(3):
+            d[..., k] = x * r[0, k] + y * r[1, k] + r[2, k]
+        d /= np.sqrt(np.einsum("...k,...k->...", d, d))[..., None]
+        return d
 
     def pixel_grid(self) -> tuple[FloatArray, FloatArray]:
         """Pixel-centre coordinates ``(u, v)``, each shape (H, W)."""

@@ -10,7 +10,7 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import RegularGridInterpolator
+from scipy.interpolate import make_interp_spline
 
 from fslab.reconstruct.displacements import DisplacementField
 from fslab.rundir import CameraTruth, Run, SceneRecord
@@ -39,13 +39,19 @@ def wave_kind(scene: SceneRecord) -> Literal["cosine", "circular", "none"]:
 
 def true_height(run: Run, x_mm: NDArray[np.float64], y_mm: NDArray[np.float64]
                 ) -> NDArray[np.float64]:
-    """Exact interface elevation (mm) at the grid ``y_mm`` x ``x_mm`` (cubic interpolation
-    of ``truth/height.npz``, sampled at the camera's pixel footprint; NaN outside it)."""
+    """Exact interface elevation (mm) at the grid ``y_mm`` x ``x_mm``: the cubic spline of
+    ``truth/height.npz`` (sampled at the camera's pixel footprint; NaN outside it).
+
+    The spline is the tensor-product not-a-knot cubic through every sample, built one
+    axis at a time (a banded solve per axis: 1 s at 2048 px), so it passes through the
+    samples to round-off.
+    """
     t = run.height_truth()
-    interp = RegularGridInterpolator((t.y_mm, t.x_mm), t.height_mm.astype(np.float64),
-                                     method="cubic", bounds_error=False, fill_value=np.nan)
-    yy, xx = np.meshgrid(y_mm, x_mm, indexing="ij")
-    return np.asarray(interp(np.stack([yy, xx], axis=-1)))
+    along_y = make_interp_spline(t.y_mm, t.height_mm.astype(np.float64), k=3, axis=0)
+    out = np.asarray(make_interp_spline(t.x_mm, along_y(y_mm), k=3, axis=1)(x_mm))
+    out[(y_mm < t.y_mm[0]) | (y_mm > t.y_mm[-1]), :] = np.nan
+    out[:, (x_mm < t.x_mm[0]) | (x_mm > t.x_mm[-1])] = np.nan
+    return out
 
 
 def roi_mask(truth: CameraTruth, *, erode_px: int = 2) -> NDArray[np.bool_]:

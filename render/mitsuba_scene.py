@@ -36,6 +36,7 @@ __all__ = [
     "load_scene_dict",
     "mesh_parts",
     "perspective_sensor",
+    "radiance_texture",
     "scene_dict",
 ]
 
@@ -114,7 +115,7 @@ def _to_mitsuba_mesh(part: MeshPart, bsdf: dict[str, Any]) -> Any:
 
 
 def scene_dict(
-    texture: NDArray[np.float32],
+    texture: NDArray[np.float32] | None,
     pattern_size_mm: tuple[float, float],
     *,
     pattern_z_mm: float = 0.0,
@@ -122,12 +123,15 @@ def scene_dict(
     sensor: dict[str, Any] | None = None,
     integrator: dict[str, Any] | None = None,
     pattern_tilt_deg: float = 0.0,
+    radiance: Any = None,
 ) -> dict[str, Any]:
     """The Mitsuba scene dictionary that :func:`build_scene` loads.
 
     Parameters are those of :func:`build_scene`; ``pattern_tilt_deg`` tilts the
     pattern about the x axis through (0, 0, ``pattern_z_mm``) (a target that is
-    not level).
+    not level); ``radiance``, a texture from :func:`radiance_texture` of
+    ``texture``, is used in its place, so that scenes with the same backdrop
+    share one copy of it.
 
     Returns
     -------
@@ -150,13 +154,7 @@ def scene_dict(
             "to_world": to_world,
             "emitter": {
                 "type": "area",
-                "radiance": {
-                    "type": "bitmap",
-                    "bitmap": mi.Bitmap(np.ascontiguousarray(texture, dtype=np.float32)),
-                    "raw": True,
-                    "filter_type": "bilinear",
-                    "wrap_mode": "clamp",
-                },
+                "radiance": radiance if radiance is not None else _bitmap(_given(texture)),
             },
             "bsdf": {"type": "diffuse", "reflectance": {"type": "uniform", "value": 0.0}},
         },
@@ -168,6 +166,30 @@ def scene_dict(
     if integrator is not None:
         desc["integrator"] = integrator
     return desc
+
+
+def _given(texture: NDArray[np.float32] | None) -> NDArray[np.float32]:
+    if texture is None:
+        raise ValueError("scene_dict: give the pattern's texture or its radiance")
+    return texture
+
+
+def _bitmap(texture: NDArray[np.float32]) -> dict[str, Any]:
+    """The pattern radiance as a Mitsuba bitmap texture: raw values, bilinear, clamped."""
+    mi = mitsuba()
+    return {
+        "type": "bitmap",
+        "bitmap": mi.Bitmap(np.ascontiguousarray(texture, dtype=np.float32)),
+        "raw": True,
+        "filter_type": "bilinear",
+        "wrap_mode": "clamp",
+    }
+
+
+def radiance_texture(texture: NDArray[np.float32]) -> Any:
+    """The Mitsuba texture of the pattern radiance ``texture`` (for ``scene_dict``'s
+    ``radiance``)."""
+    return mitsuba().load_dict(_bitmap(texture))
 
 
 def load_scene_dict(desc: dict[str, Any]) -> Any:

@@ -7,6 +7,9 @@ cross-checks the mesh render against it, and writes the run atomically.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import platform
 import sys
 import time
@@ -21,11 +24,13 @@ from numpy.typing import NDArray
 
 from fslab.camera import PinholeCamera
 from fslab.render.backend import mitsuba, select_variant
+from fslab.render.image_cache import ImageCache, recipe_key
 from fslab.render.mesh import mesh_error
 from fslab.render.mitsuba_scene import (
     load_scene_dict,
     mesh_parts,
     perspective_sensor,
+    radiance_texture,
     scene_dict,
 )
 from fslab.render.patterns import RandomDots, backlit
@@ -48,7 +53,7 @@ from fslab.rundir import (
 )
 from fslab.sections import CalibrationSetup
 
-__all__ = ["ImageJob", "mesh_check", "render_images", "render_run"]
+__all__ = ["IMPERFECTIONS_IN_RECIPE", "ImageJob", "mesh_check", "render_images", "render_run"]
 
 
 @dataclass(frozen=True)
@@ -104,8 +109,11 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def _start_z(scene: Scene) -> float:
-    return max(scene.height_range_mm()[1], *scene.calibration.plane_heights_mm) + 5.0
+def _start_z(scene: Scene, interface: Surface | None) -> float:
+    """Where the rays of an image through ``interface`` (None: no interface) start: 5 mm
+    above the highest thing in that image's scene, the interface or a target plane."""
+    top = interface.height_range_mm(scene.stack.footprint_mm)[1] if interface else 0.0
+    return max(top, *scene.calibration.plane_heights_mm) + 5.0
 
 
 class _SceneCache:
@@ -119,6 +127,8 @@ class _SceneCache:
         # it, its id cannot be reused by another object
         self._parts: dict[int, tuple[Surface, Any]] = {}
         self._mi: dict[tuple[str, float, int], Any] = {}
+        self._radiance: dict[tuple[str, bool], Any] = {}
+        self._digests: dict[int, str] = {}
         self.mesh_stats: dict[str, Any] = {}
 
     def texture(self, backdrop: str) -> NDArray[np.float32]:
@@ -134,8 +144,8 @@ class _SceneCache:
                 else:
                     texture = self.scene.pattern.rasterize(self.scene.texel_mm)
             else:
-                size = self._target().size_mm
-                texture = calibration_target(self._target()).rasterize(self.scene.texel_mm)
+                size = self.target().size_mm
+                texture = calibration_target(self.target()).rasterize(self.scene.texel_mm)
             self._textures[backdrop] = backlit(texture, size, imp.backlight_falloff_pct,
                                                panel_mm=self.scene.pattern.size_mm)
             self.timings[f"rasterize_{backdrop}_s"] = time.perf_counter() - t0
@@ -166,32 +176,89 @@ class _SceneCache:
             self._parts[key] = (surface, parts)
         return self._parts[key][1]
 
+    def parts_digest(self, surface: Surface) -> str:
+        """Digest of the meshes and dielectrics of ``surface``'s stack (what the renderer
+        sees of it)."""
+        parts = self.parts(surface)
+        if id(parts) not in self._digests:
+            h = hashlib.sha256()
+            for part, bsdf in parts:
+                h.update(json.dumps([part.name, bsdf], sort_keys=True).encode())
+                for array in (part.vertices_mm, part.faces, part.normals):
+                    h.update(str(array.dtype).encode() + str(array.shape).encode())
+                    h.update(np.ascontiguousarray(array).tobytes())
+            self._digests[id(parts)] = h.hexdigest()
+        return self._digests[id(parts)]
+
     def release(self, surface: Surface) -> None:
         """Forget the meshes and Mitsuba scenes of ``surface`` (a frame that is done)."""
         entry = self._parts.pop(id(surface), None)
         if entry is not None:
             self._mi = {k: v for k, v in self._mi.items() if k[2] != id(entry[1])}
+            self._digests.pop(id(entry[1]), None)
 
-    def _target(self) -> CalibrationSetup:
+    def retire(self, done: ImageJob, remaining: Sequence[ImageJob], *, keep_arrays: bool) -> None:
+        """Forget the Mitsuba scene of ``done`` (its images are finished), and each texture
+        that no job in ``remaining`` needs.
+
+        A backdrop's raster is kept while a remaining job needs it in a form whose
+        Mitsuba texture is not built yet, or always with ``keep_arrays`` (the scene
+        export writes the rasters).
+        """
+        self._mi.pop(self._scene_key(done), None)
+        need = {(j.backdrop, self._in_solid(j)) for j in remaining}
+        for key in [k for k in self._radiance if k not in need]:
+            del self._radiance[key]
+        for backdrop in list(self._textures):
+            forms = [k for k in need if k[0] == backdrop]
+            if not forms or (not keep_arrays and all(k in self._radiance for k in forms)):
+                del self._textures[backdrop]
+        try:  # give the memory of the scene and textures back to the system
+            import drjit as dr
+
+            dr.flush_malloc_cache()
+        except (ImportError, AttributeError):
+            pass
+
+    def target(self) -> CalibrationSetup:
         """The calibration target as printed (``[imperfections]``: maybe scaled)."""
         return self.scene.imperfections.target(self.scene.calibration)
 
-    def description(self, job: ImageJob) -> dict[str, Any]:
-        """The scene dictionary of ``job`` (:func:`scene_dict`; built anew, not kept)."""
-        target = job.backdrop == "target"
-        size = self._target().size_mm if target else self.scene.pattern.size_mm
+    def _in_solid(self, job: ImageJob) -> bool:
+        """Whether the backdrop's radiance is seen from inside a solid (physical mode)."""
+        return (self.scene.render.mode == "physical" and job.interface is not None
+                and self.scene.stack.kind == "solid")
+
+    def _size(self, job: ImageJob) -> tuple[float, float]:
+        return self.target().size_mm if job.backdrop == "target" else self.scene.pattern.size_mm
+
+    def _emitted(self, job: ImageJob) -> NDArray[np.float32]:
+        """The radiance the backdrop of ``job`` emits."""
         texture = self.texture(job.backdrop)
-        if (self.scene.render.mode == "physical" and job.interface is not None
-                and self.scene.stack.kind == "solid"):
-            texture = _radiance_in_solid(texture, size, self.scene.stack)
-        return scene_dict(texture, size, pattern_z_mm=job.z_mm, parts=self.parts(job.interface),
+        if self._in_solid(job):
+            texture = _radiance_in_solid(texture, self._size(job), self.scene.stack)
+        return texture
+
+    def description(self, job: ImageJob, radiance: Any = None) -> dict[str, Any]:
+        """The scene dictionary of ``job`` (:func:`scene_dict`; built anew, not kept);
+        ``radiance``: the backdrop's Mitsuba texture, when there is one already."""
+        texture = self._emitted(job) if radiance is None else None
+        return scene_dict(texture, self._size(job), pattern_z_mm=job.z_mm,
+                          parts=self.parts(job.interface),
                           pattern_tilt_deg=self.scene.imperfections.target_tilt_deg
-                          if target else 0.0)
+                          if job.backdrop == "target" else 0.0, radiance=radiance)
+
+    def _scene_key(self, job: ImageJob) -> tuple[str, float, int]:
+        return (job.backdrop, job.z_mm, id(self.parts(job.interface)))
 
     def mitsuba_scene(self, job: ImageJob) -> Any:
-        key = (job.backdrop, job.z_mm, id(self.parts(job.interface)))
+        """The Mitsuba scene of ``job``; the scenes with the same backdrop share its texture."""
+        key = self._scene_key(job)
         if key not in self._mi:
-            self._mi[key] = load_scene_dict(self.description(job))
+            shared = (job.backdrop, self._in_solid(job))
+            if shared not in self._radiance:
+                self._radiance[shared] = radiance_texture(self._emitted(job))
+            self._mi[key] = load_scene_dict(self.description(job, self._radiance[shared]))
         return self._mi[key]
 
 
@@ -260,7 +327,8 @@ def render_images(
     t0 = time.perf_counter()
     if scene.render.mode == "geometric":
         out = render_geometric(mi_scene, camera, spp=scene.render.spp, seed=scene.render.seed,
-                               max_depth=scene.render.max_depth, start_z_mm=_start_z(scene),
+                               max_depth=scene.render.max_depth,
+                               start_z_mm=_start_z(scene, job.interface),
                                progress=progress)
         imp = scene.imperfections
         image, dn = degrade(out["image"], scene.sensor, blur_px=imp.blur_px,
@@ -270,6 +338,94 @@ def render_images(
         if progress is not None:
             progress(camera.height_px)
     return image, dn, time.perf_counter() - t0
+
+
+#: Where each field of ``[imperfections]`` enters an image's recipe (:func:`_image_recipe`);
+#: a new field is placed here, or the tests fail.
+IMPERFECTIONS_IN_RECIPE: dict[str, str] = {
+    "camera_rotation_deg": "camera", "camera_shift_mm": "camera",
+    "camera_motion_deg": "camera", "lens_distortion": "camera",
+    "target_plane_error_mm": "backdrop z_mm", "target_tilt_deg": "backdrop tilt_deg",
+    "target_scale_pct": "backdrop target (as printed)",
+    "pattern_dot_gain_pct": "backdrop dot_gain_pct",
+    "backlight_falloff_pct": "backdrop backlight_falloff_pct",
+    "interface_tilt_deg": "interface meshes", "blur_px": "degrade blur_px",
+    "sensor_noise": "degrade noise_scale", "focus_error_mm": "lens (physical mode)",
+}
+
+
+def _image_recipe(scene: Scene, cache: _SceneCache, camera: PinholeCamera, job: ImageJob,
+                  stream: int, variant: str) -> dict[str, Any]:
+    """Everything the image of ``job`` seen by ``camera`` is made from, JSON-ready (the
+    :mod:`~fslab.render.image_cache` key of the image).
+
+    The camera as it took the image; the backdrop as printed and lit; the meshes and
+    the stack when it looks through an interface; the render, sensor and degradation
+    settings; where geometric mode starts its rays; physical mode's lens; the noise
+    stream where noise enters (physical mode, or ``sensor_noise``).
+    """
+    imp = scene.imperfections
+    sections = scene.to_dict()
+    backdrop: dict[str, Any] = {"z_mm": job.z_mm, "texel_mm": scene.texel_mm,
+                                "panel_mm": list(scene.pattern.size_mm),
+                                "backlight_falloff_pct": imp.backlight_falloff_pct}
+    if job.backdrop == "target":
+        printed = calibration_target(cache.target())
+        backdrop.update(target={"kind": type(printed).__name__, **dataclasses.asdict(printed)},
+                        tilt_deg=imp.target_tilt_deg)
+    else:
+        backdrop.update(pattern=sections["pattern"])
+        if isinstance(scene.pattern, RandomDots):
+            backdrop.update(dot_gain_pct=imp.pattern_dot_gain_pct)
+    recipe: dict[str, Any] = {
+        "camera": camera.to_dict(),
+        "backdrop": backdrop,
+        "interface": None if job.interface is None else {
+            "meshes": cache.parts_digest(job.interface), "stack": sections["stack"]},
+        "render": sections["render"],
+        "variant": variant,
+        "degrade": {"blur_px": imp.blur_px, "noise_scale": imp.sensor_noise,
+                    "sensor": sections["sensor"]},
+    }
+    if scene.render.mode == "geometric":
+        recipe["start_z_mm"] = _start_z(scene, job.interface)
+        noisy = imp.sensor_noise > 0
+    else:
+        cams = sections["cameras"]
+        recipe["lens"] = {k: cams[k] for k in ("lens", "focal_length_mm", "f_number",
+                                               "distance_mm")}
+        recipe["lens"]["focus_error_mm"] = imp.focus_error_mm
+        noisy = True
+    recipe["stream"] = stream if noisy else None
+    return recipe
+
+
+def _render_or_reuse(
+    scene: Scene, cache: _SceneCache, camera: PinholeCamera, job: ImageJob, stream: int,
+    images: ImageCache | None, variant: str, progress: Callable[[int], None],
+) -> tuple[NDArray[np.float32], NDArray[np.uint16] | None, dict[str, Any]]:
+    """The image of ``job`` from ``images`` when it holds it, else rendered (and kept there).
+
+    Returns the float image, the digital numbers (physical mode) and the image's timing
+    record (``seconds``, ``cached``, and ``camera_rays`` when rendered).
+    """
+    if images is None:
+        image, dn, seconds = render_images(scene, cache, camera, job, stream=stream,
+                                           progress=progress)
+        return image, dn, {"seconds": seconds, "cached": False}
+    recipe = _image_recipe(scene, cache, camera, job, stream, variant)
+    key = recipe_key(recipe)
+    t0 = time.perf_counter()
+    with images.claim(key):
+        hit = images.load(key)
+        if hit is not None:
+            progress(camera.height_px)
+            return hit.image, hit.dn, {"seconds": time.perf_counter() - t0, "cached": True,
+                                       "cache_key": key}
+        image, dn, seconds = render_images(scene, cache, camera, job, stream=stream,
+                                           progress=progress)
+        images.store(key, image, dn, recipe)
+    return image, dn, {"seconds": seconds, "cached": False, "cache_key": key}
 
 
 def mesh_check(
@@ -284,7 +440,8 @@ def mesh_check(
     """
     job = job or _jobs(scene, [MEASUREMENT])[0]
     out = render_geometric(cache.mitsuba_scene(job), camera, spp=1, seed=0,
-                           max_depth=scene.render.max_depth, start_z_mm=_start_z(scene),
+                           max_depth=scene.render.max_depth,
+                           start_z_mm=_start_z(scene, job.interface),
                            return_landing=True)
     both = truth.valid & out["reached"]
     diff = np.linalg.norm(out["landing_mm"].astype(np.float64) - truth.landing_mm, axis=2)[both]
@@ -315,7 +472,7 @@ def _scene_comment(scene: Scene, camera: str, job: ImageJob, stream: int, varian
             "(fslab.render.tracer.render_geometric) traced the pinhole rays of camera",
             f"{camera!r} (manifest.json) through it along the refracted branch only,",
             f"spp={r.spp}, seed={r.seed}, max_depth={r.max_depth}, each ray started on",
-            f"z = {_start_z(scene)!r} mm.",
+            f"z = {_start_z(scene, job.interface)!r} mm.",
             "The sensor and integrator below are those of physical mode (Mitsuba's path",
             "tracer: Fresnel reflection, sampling noise), for viewing; physical mode also",
             "scales the pattern radiance under a solid by its index squared.",
@@ -386,9 +543,9 @@ class _Truths:
                reference: PinholeCamera) -> CameraTruth:
         """The truth of ``camera``'s measurement; ``reference`` took the reference images."""
         t0 = time.perf_counter()
-        if name not in self._flat:
-            self._flat[name] = trace_camera(reference, self.scene.flat_interface(),
-                                            self.scene.stack)
+        if name not in self._flat:  # kept for every frame: only what the truth takes from it
+            flat = trace_camera(reference, self.scene.flat_interface(), self.scene.stack)
+            self._flat[name] = {k: flat[k] for k in ("landing_mm", "disp_px")}
         truth = trace_camera(camera, surface, self.scene.stack, reference=reference)
         flat_ref = self._flat[name]
         key = f"truth_{name}_s"
@@ -416,6 +573,7 @@ def render_run(
     previews: bool = True,
     check_mesh: bool = True,
     export_scene: bool = False,
+    image_cache: ImageCache | None = None,
 ) -> Path:
     """Render ``scene`` into the run directory ``out_dir`` (atomically).
 
@@ -440,6 +598,10 @@ def render_run(
     export_scene : bool
         Also write the scene of every image as Mitsuba 3 XML, its meshes as PLY and
         its textures as OpenEXR, under ``scene/`` (:mod:`fslab.render.scene_export`).
+    image_cache : ImageCache, optional
+        Take every image whose recipe it holds from it, and keep there the ones
+        rendered (:mod:`fslab.render.image_cache`); the manifest's timings say which
+        images came from it.
 
     Returns
     -------
@@ -477,23 +639,23 @@ def render_run(
         steps = [(j, True) for j in shown] + [(j, any(j is i for i in jobs)) for j in measured]
         with tqdm(total=total, desc=f"render {scene.name}", unit="row", disable=not progress,
                   leave=False) as bar:
-            for job, is_image in steps:
+            for step, (job, is_image) in enumerate(steps):
                 for ci, name in enumerate(cams):
                     cam = (lensed[name] if job.backdrop == "target"
                            else measuring[name] if job.measures else posed[name])
                     if is_image:
                         bar.set_postfix_str(f"{name}/{job.name}")
                         stream = ci * streams + jobs.index(job)
-                        image, dn, seconds = render_images(scene, cache, cam, job,
-                                                           stream=stream, progress=bar.update)
+                        image, dn, record = _render_or_reuse(
+                            scene, cache, cam, job, stream, image_cache, active_variant,
+                            bar.update)
                         writer.image(name, job.name, image, tiff_image=dn)
                         if previews:
                             writer.preview(name, job.name, image)
-                        rays = cam.width_px * cam.height_px * scene.render.spp
-                        timings["images"][f"{name}/{job.name}"] = {
-                            "seconds": seconds, "camera_rays": rays,
-                            "rays_per_s": rays / seconds,
-                        }
+                        if not record["cached"]:
+                            rays = cam.width_px * cam.height_px * scene.render.spp
+                            record.update(camera_rays=rays, rays_per_s=rays / record["seconds"])
+                        timings["images"][f"{name}/{job.name}"] = record
                         if export is not None:
                             t0 = time.perf_counter()
                             _export_image_scene(export, exported, scene, cache, (name, cam), job,
@@ -507,6 +669,8 @@ def render_run(
                             checks[name] = _worse(checks.get(name),
                                                   mesh_check(scene, cache, cam, truth, job))
                             bar.update(n)
+                        del truth  # written: not held while the next camera is traced
+                cache.retire(job, [j for j, _ in steps[step + 1:]], keep_arrays=export_scene)
                 if job.measures and job.interface is not None:
                     writer.height_truth(_height_truth(scene, job.interface), frame=job.frame)
                     if job.frame is not None:

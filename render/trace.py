@@ -69,7 +69,9 @@ def intersect_height_field(
 
     A coarse march brackets the first sign change of f(t) = z(t) - h(x(t), y(t))
     between the planes z = max h and z = min h, then a Newton iteration kept
-    inside the bracket (bisection when it leaves it) converges to ``tol_mm``.
+    inside the bracket (bisection when it leaves it) converges to ``tol_mm``
+    (each ray stops when it is there). Where min h = max h over the region
+    the interface is the plane z = h there, met in one step.
 
     Parameters
     ----------
@@ -84,43 +86,53 @@ def intersect_height_field(
     ndarray, shape (N, 3)
         Intersection points.
     """
+    if z_range_mm[0] == z_range_mm[1]:  # a level interface over the footprint: a plane
+        t = (z_range_mm[0] - origins[:, 2]) / dirs[:, 2]
+        return origins + t[:, None] * dirs
     lo_z, hi_z = z_range_mm[0] - 1e-6, z_range_mm[1] + 1e-6
     t0 = (hi_z - origins[:, 2]) / dirs[:, 2]
     t1 = (lo_z - origins[:, 2]) / dirs[:, 2]
 
-    def f(t: FloatArray) -> FloatArray:
-        p = origins + t[:, None] * dirs
+    def f(rays: NDArray[np.intp], t: FloatArray) -> FloatArray:
+        p = origins[rays] + t[:, None] * dirs[rays]
         return p[:, 2] - surface.height_mm(p[:, 0], p[:, 1])
 
-    # Coarse march: first sign change. f(t0) >= 0 and f(t1) <= 0 by construction.
+    # Coarse march: first sign change, f(t0) >= 0 and f(t1) <= 0 by construction. Each
+    # step looks only at the rays not bracketed yet.
     a = t0.copy()
     b = t1.copy()
-    fa = f(a)
-    found = np.zeros(len(a), dtype=bool)
+    rays = np.arange(len(a))
     for s in np.linspace(0.0, 1.0, n_march + 1)[1:]:
-        t = t0 + s * (t1 - t0)
-        ft = f(t)
-        new = (~found) & (ft <= 0)
-        b[new] = t[new]
-        found |= new
-        keep = ~found
-        a[keep] = t[keep]
-        fa[keep] = ft[keep]
+        t = t0[rays] + s * (t1[rays] - t0[rays])
+        below = f(rays, t) <= 0
+        b[rays[below]] = t[below]
+        a[rays[~below]] = t[~below]
+        rays = rays[~below]
+        if rays.size == 0:
+            break
+    # Newton kept inside the bracket (bisection when it leaves it), on the rays not yet
+    # within tol_mm of the surface
     t = 0.5 * (a + b)
+    rays = np.arange(len(a))
     for _ in range(max_iter):
-        p = origins + t[:, None] * dirs
+        p = origins[rays] + t[rays, None] * dirs[rays]
         ft = p[:, 2] - surface.height_mm(p[:, 0], p[:, 1])
-        if np.all(np.abs(ft) < tol_mm):
+        open_ = ~(np.abs(ft) < tol_mm)
+        rays, p, ft = rays[open_], p[open_], ft[open_]
+        if rays.size == 0:
             break
         pos = ft > 0
-        a = np.where(pos, t, a)
-        b = np.where(pos, b, t)
+        ta, tb, tr = a[rays], b[rays], t[rays]
+        ta = np.where(pos, tr, ta)
+        tb = np.where(pos, tb, tr)
+        a[rays], b[rays] = ta, tb
         hx, hy = surface.gradient(p[:, 0], p[:, 1])
-        dfdt = dirs[:, 2] - hx * dirs[:, 0] - hy * dirs[:, 1]
+        d = dirs[rays]
+        dfdt = d[:, 2] - hx * d[:, 0] - hy * d[:, 1]
         with np.errstate(divide="ignore", invalid="ignore"):
-            tn = t - ft / dfdt
-        bad = ~np.isfinite(tn) | (tn <= np.minimum(a, b)) | (tn >= np.maximum(a, b))
-        t = np.where(bad, 0.5 * (a + b), tn)
+            tn = tr - ft / dfdt
+        bad = ~np.isfinite(tn) | (tn <= np.minimum(ta, tb)) | (tn >= np.maximum(ta, tb))
+        t[rays] = np.where(bad, 0.5 * (ta + tb), tn)
     return origins + t[:, None] * dirs
 
 
@@ -227,27 +239,34 @@ def trace_camera(
         relative to the interface-free view (rays cross).
     """
     h, w = camera.height_px, camera.width_px
+    ref = camera if reference is None else reference
     landing = np.full((h, w, 2), np.nan)
     surf = np.full((h, w, 3), np.nan)
     tir = np.zeros((h, w), dtype=bool)
     outside = np.zeros((h, w), dtype=bool)
-    u_all, v_all = camera.pixel_grid()
-    for r0 in range(0, h, rows_per_chunk):
+    own_flat = np.empty((h, w, 2))  # camera.intersect_plane(u, v, 0), from the same rays
+    flat = own_flat if ref is camera else np.empty((h, w, 2))
+    disp = np.empty((h, w, 2))
+    c = camera.centre_mm
+    for r0 in range(0, h, rows_per_chunk):  # each chunk's rays and results, then the next
         r1 = min(h, r0 + rows_per_chunk)
-        u = u_all[r0:r1].ravel()
-        v = v_all[r0:r1].ravel()
+        cols, rows_ = np.meshgrid(np.arange(w, dtype=np.float64),
+                                  np.arange(r0, r1, dtype=np.float64))
+        u, v = cols.ravel(), rows_.ravel()
         dirs = camera.ray_directions(u, v)
-        origins = np.broadcast_to(camera.centre_mm, dirs.shape)
+        origins = np.broadcast_to(c, dirs.shape)
         res = trace_rays(np.ascontiguousarray(origins), dirs, surface, stack)
-        landing[r0:r1] = res.landing_mm.reshape(r1 - r0, w, 2)
-        surf[r0:r1] = res.surface_mm.reshape(r1 - r0, w, 3)
-        tir[r0:r1] = res.tir.reshape(r1 - r0, w)
-        outside[r0:r1] = res.outside.reshape(r1 - r0, w)
-    ref = camera if reference is None else reference
-    own_flat = camera.intersect_plane(u_all, v_all, 0.0)
-    flat = own_flat if ref is camera else ref.intersect_plane(u_all, v_all, 0.0)
-    q = ref.project(np.concatenate([landing, np.zeros((h, w, 1))], axis=2))
-    disp = np.stack([u_all, v_all], axis=-1) - q
+        rows = (r1 - r0, w)
+        landing[r0:r1] = res.landing_mm.reshape(*rows, 2)
+        surf[r0:r1] = res.surface_mm.reshape(*rows, 3)
+        tir[r0:r1] = res.tir.reshape(rows)
+        outside[r0:r1] = res.outside.reshape(rows)
+        t = (0.0 - c[2]) / dirs[:, 2]
+        own_flat[r0:r1] = (c[:2] + t[:, None] * dirs[:, :2]).reshape(*rows, 2)
+        if ref is not camera:
+            flat[r0:r1] = ref.intersect_plane(u, v, 0.0).reshape(*rows, 2)
+        q = ref.project(np.concatenate([res.landing_mm, np.zeros((len(u), 1))], axis=1))
+        disp[r0:r1] = (np.stack([u, v], axis=-1) - q).reshape(*rows, 2)
     caustic = _jacobian_sign_flip(landing, own_flat)  # rays that cross, this camera's own
     valid = ~(tir | outside | caustic) & np.all(np.isfinite(landing), axis=2)
     return {

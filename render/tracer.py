@@ -131,9 +131,16 @@ def _camera_rays(
     Each ray starts on the plane z = ``start_z_mm`` (advanced from the pinhole in
     float64) so that Mitsuba's float32 tracing keeps round-off at the pattern far
     below 1e-4 px.
+
+    The camera's numbers and the first row enter the kernel as opaque values, not
+    literals, so that every camera and chunk runs the same compiled kernel; the six
+    ray components are evaluated together in one launch.
     """
     mi = mitsuba()
     import drjit as dr
+
+    def value(x: float) -> Any:
+        return dr.opaque(mi.Float64, float(x))
 
     spp = offsets.shape[0]
     w = camera.width_px
@@ -141,24 +148,28 @@ def _camera_rays(
     idx = dr.arange(mi.UInt32, n)
     sample = idx % spp
     pixel = idx // spp
-    col = mi.Float64(pixel % w)
-    row = mi.Float64(pixel // w + r0)
+    width = dr.opaque(mi.UInt32, w)
+    col = mi.Float64(pixel % width)
+    row = mi.Float64(pixel // width + dr.opaque(mi.UInt32, r0))
     u = col + dr.gather(mi.Float64, mi.Float64(offsets[:, 0]), sample)
     v = row + dr.gather(mi.Float64, mi.Float64(offsets[:, 1]), sample)
-    xc = (u - camera.cx_px) / camera.fx_px
-    yc = (v - camera.cy_px) / camera.fy_px
+    xc = (u - value(camera.cx_px)) / value(camera.fx_px)
+    yc = (v - value(camera.cy_px)) / value(camera.fy_px)
     if camera.distorted:  # the lens: the ideal ray of the distorted pixel position
         xc, yc = undistort_normalised(xc, yc, camera.k1, camera.k2)
-    r = camera.rotation  # rows: right, down, forward; d = R^T d_cam
-    dx = xc * r[0, 0] + yc * r[1, 0] + r[2, 0]
-    dy = xc * r[0, 1] + yc * r[1, 1] + r[2, 1]
-    dz = xc * r[0, 2] + yc * r[1, 2] + r[2, 2]
+    r = [[value(x) for x in line] for line in camera.rotation]  # rows: right, down, forward
+    dx = xc * r[0][0] + yc * r[1][0] + r[2][0]  # d = R^T d_cam
+    dy = xc * r[0][1] + yc * r[1][1] + r[2][1]
+    dz = xc * r[0][2] + yc * r[1][2] + r[2][2]
     inv = dr.rsqrt(dx * dx + dy * dy + dz * dz)
     dx, dy, dz = dx * inv, dy * inv, dz * inv
-    c = camera.centre_mm
-    t = (start_z_mm - c[2]) / dz
-    origin = mi.Point3f(mi.Float(c[0] + t * dx), mi.Float(c[1] + t * dy), mi.Float(c[2] + t * dz))
-    return mi.Ray3f(origin, mi.Vector3f(mi.Float(dx), mi.Float(dy), mi.Float(dz)))
+    c = [value(x) for x in camera.centre_mm]
+    t = (value(start_z_mm) - c[2]) / dz
+    ray = mi.Ray3f(mi.Point3f(mi.Float(c[0] + t * dx), mi.Float(c[1] + t * dy),
+                              mi.Float(c[2] + t * dz)),
+                   mi.Vector3f(mi.Float(dx), mi.Float(dy), mi.Float(dz)))
+    dr.eval(ray)
+    return ray
 
 
 def render_geometric(

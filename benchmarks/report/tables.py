@@ -61,8 +61,8 @@ _RESULTS_HEAD = ("case", "method", "mode", "status", "mean-height err mm (%)",
                  "amplitude err mm (%)", "wavelength err mm (%)", "RMS mm", "max mm",
                  "correlation (sign)", "displacement RMS px", "thesis")
 _FAIL_HEAD = ("case", "method", "reason")
-_RENDER_HEAD = ("case", "mode", "images", "s / image", "Mrays / s", "render s", "recon s",
-                "end to end s", "peak RSS MiB", "run")
+_RENDER_HEAD = ("case", "mode", "images (from cache)", "s / rendered image", "Mrays / s",
+                "render s", "recon s", "end to end s", "peak RSS MiB", "run")
 _PIV_HEAD = ("case", "pair", "crop px", "windows px", "engine", "vectors", "s", "vectors / s",
              "RMS px", "fslab / OpenPIV speed", "RMS ratio")
 
@@ -110,7 +110,10 @@ def _tables(result: SuiteResult) -> _Tables:
         rec = max((float(r["recon_s"]) for r in rows if _finite(r.get("recon_s"))), default=None)
         ren = next((r.get("render_s") for r in rows if _finite(r.get("render_s"))), None)
         mrays = None if not _finite(rs.get("rays_per_s")) else float(rs["rays_per_s"]) / 1e6
-        render.append((c.name, str(c.spec.params.get("mode", "")), str(rs.get("images", "–")),
+        images = str(rs.get("images", "–"))
+        if rs.get("images_cached"):
+            images += f" ({rs['images_cached']})"
+        render.append((c.name, str(c.spec.params.get("mode", "")), images,
                        _f(rs.get("s_per_image"), ".3f"), _f(mrays, ".2f"),
                        "reused" if st.get("reused") else _f(ren, ".1f"), _f(rec, ".1f"),
                        _f(st.get("wall_s"), ".1f"),

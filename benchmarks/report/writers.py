@@ -74,6 +74,19 @@ class _Budgets:
                    tolerance_rows(tolerances(budgets)))
 
 
+def _cache_line(result: SuiteResult) -> str:
+    """One line: how many of the suite's images were rendered and how many reused."""
+    stats = [st.get("render", {}) or {} for st in result.case_stats.values()
+             if not st.get("reused")]
+    total = sum(int(rs.get("images", 0)) for rs in stats)
+    cached = sum(int(rs.get("images_cached", 0)) for rs in stats)
+    if not total:
+        return "No image was rendered in this run (every run was reused)."
+    return (f"Images of the cases rendered in this run: {total}, of which {cached} "
+            f"({100.0 * cached / total:.0f} %) came from the image cache and "
+            f"{total - cached} were rendered.")
+
+
 def _budget_md(b: _Budgets | None) -> list[str]:
     from fslab.benchmarks.budget_summary import (
         CONFRONTATION_HEAD,
@@ -108,11 +121,15 @@ def _md(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path
     lines += ["", "## Regression check", ""]
     lines += _check_lines(chk)
     lines += ["", "## Performance", "",
-              "Rendering from each run's manifest (seconds per rendered image, camera rays per "
-              "second); render and reconstruction seconds from this run (0 when the render was "
-              "reused); end to end per case; peak resident memory of the process that ran the "
-              "case (sampled every 50 ms).", ""]
+              "Rendering from each run's manifest: the images of the case, in brackets how "
+              "many of them came bit for bit from the image cache (rendered before by another "
+              "case with the same recipe: cameras, backdrop, interface, settings); seconds per "
+              "rendered image and camera rays per second over the images rendered. Render and "
+              "reconstruction seconds from this run (0 when the render was reused); end to end "
+              "per case; peak resident memory of the process that ran the case (sampled every "
+              "50 ms).", ""]
     lines += _table(_RENDER_HEAD, t.render)
+    lines += ["", _cache_line(result)]
     lines += ["", "### PIV: fslab vs OpenPIV on the same rendered image pairs", "",
               "Central crop, the same window sequence, 50 % overlap and passes for both; "
               "vectors per second is the best of "
@@ -220,9 +237,11 @@ def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Pa
                 [(v.case, v.method, v.metric, _f(v.value, ".6g"), v.limit, v.reason)
                  for v in chk.violations]))
     parts += ["<h2>Performance</h2>",
-              "<p>Seconds per rendered image and camera rays per second from each run's "
-              "manifest; end to end per case; peak resident memory of the process that ran "
-              "the case.</p>", _html_table(_RENDER_HEAD, t.render),
+              "<p>The images of each case, in brackets how many came bit for bit from the "
+              "image cache; seconds per rendered image and camera rays per second from each "
+              "run's manifest; end to end per case; peak resident memory of the process that "
+              "ran the case.</p>", _html_table(_RENDER_HEAD, t.render),
+              f"<p>{e(_cache_line(result))}</p>",
               "<h3>PIV: fslab vs OpenPIV on the same rendered image pairs</h3>",
               _html_table(_PIV_HEAD, t.piv) if t.piv else "<p>(not run)</p>",
               "<h2>Figures</h2>"]

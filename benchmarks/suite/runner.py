@@ -123,7 +123,8 @@ def _peak_rss(interval_s: float = 0.05) -> Iterator[dict[str, float | None]]:
 
 
 def _render_stats(run_dir: Path) -> dict[str, Any]:
-    """Seconds per image and camera rays per second from a run's manifest."""
+    """Images rendered and taken from the image cache, seconds per rendered image and
+    camera rays per second, from a run's manifest."""
     from fslab.rundir import load_run
 
     try:
@@ -131,11 +132,13 @@ def _render_stats(run_dir: Path) -> dict[str, Any]:
     except ValueError:
         return {}
     images = m.timings.get("images", {})
-    secs = [float(v["seconds"]) for v in images.values() if "seconds" in v]
-    rays = [float(v.get("camera_rays", 0)) for v in images.values()]
+    rendered = [v for v in images.values() if not v.get("cached") and "seconds" in v]
+    secs = [float(v["seconds"]) for v in rendered]
+    rays = [float(v.get("camera_rays", 0)) for v in rendered]
     total = sum(secs)
     return {
-        "mode": m.mode, "variant": m.variant, "images": len(secs),
+        "mode": m.mode, "variant": m.variant, "images": len(images),
+        "images_rendered": len(rendered), "images_cached": len(images) - len(rendered),
         "seconds_total": total, "s_per_image": total / len(secs) if secs else None,
         "camera_rays": sum(rays), "rays_per_s": sum(rays) / total if total > 0 else None,
         "run_total_s": m.timings.get("total_s"),
@@ -166,13 +169,15 @@ def reusable_run(spec: CaseSpec, runs: Path) -> tuple[bool, str]:
     return True, "reused"
 
 
-def _run_one(spec: CaseSpec, runs: str, reuse: bool) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def _run_one(spec: CaseSpec, runs: str, reuse: bool, image_cache: bool = True
+             ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Run one case (in this process or a worker); never raises."""
     t0 = time.perf_counter()
     with _peak_rss() as mem, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("default")
         try:
-            rows = run_case(spec, runs, reuse=reuse, progress=False, figures=True)
+            rows = run_case(spec, runs, reuse=reuse, progress=False, figures=True,
+                            image_cache=image_cache)
         except Exception as exc:
             rows = _failed_rows(spec, f"{type(exc).__name__}: {exc}".splitlines()[0])
     seen = list(dict.fromkeys(f"{w.category.__name__}: {w.message} ({Path(w.filename).name}:"
@@ -199,6 +204,7 @@ def run_suite(
     peer: bool = True,
     command: str = "",
     engine: str = "piv",
+    image_cache: bool = True,
 ) -> SuiteResult:
     """Render (or reuse) and reconstruct every case; a failing case does not stop the others.
 
@@ -229,6 +235,10 @@ def run_suite(
     engine : str
         The engine the cases were built for (:func:`~fslab.benchmarks.suite.get_suite`),
         for the report.
+    image_cache : bool
+        Render through ``out_dir/runs/.image-cache`` (:mod:`fslab.render.image_cache`):
+        an image that another case (of this run or an earlier one) rendered with the
+        same recipe is taken from there, bit for bit.
 
     Returns
     -------
@@ -256,7 +266,7 @@ def run_suite(
         if jobs == 1:
             for c in cases:
                 bar.set_postfix_str(c.name)
-                results[c.name] = _run_one(c.spec, str(runs), plan[c.name][0])
+                results[c.name] = _run_one(c.spec, str(runs), plan[c.name][0], image_cache)
                 bar.update()
         else:
             import multiprocessing
@@ -264,7 +274,8 @@ def run_suite(
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
                 futures: dict[Future[Any], BenchCase] = {
-                    pool.submit(_run_one, c.spec, str(runs), plan[c.name][0]): c for c in cases}
+                    pool.submit(_run_one, c.spec, str(runs), plan[c.name][0], image_cache): c
+                    for c in cases}
                 for fut in as_completed(futures):
                     c = futures[fut]
                     try:

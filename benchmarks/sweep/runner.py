@@ -286,7 +286,8 @@ def run_sweep(
     keep_runs : bool
         Keep each case's run directory (images, truth, reconstructions); False drops it
         once its rows are recorded, so that a long sweep holds one run per worker on disk
-        (the rows keep the path it had).
+        (the rows keep the path it had), and drops the runs folder's image cache
+        (:mod:`fslab.render.image_cache`) at the end.
 
     Returns
     -------
@@ -339,6 +340,10 @@ def run_sweep(
         n_used = cluster_info.get("workers_used", 0)
         n_retried = cluster_info.get("retried", 0)
         wall = time.perf_counter() - t0
+        if not keep_runs:  # the runs' images live on in the image cache: drop it too
+            from fslab.render.image_cache import CACHE_FOLDER
+
+            shutil.rmtree(runs / CACHE_FOLDER, ignore_errors=True)
     rows = [r for c in cases if c.name in records for r in records[c.name]["rows"]]
     tables = tuple(write_table(rows, out)) if rows else ()
     n_ok = sum(1 for rec in records.values() if rec.get("status") == "ok")

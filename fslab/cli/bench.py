@@ -64,6 +64,11 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--reuse", action="store_true",
                    help="reuse a finished run of a case when it was rendered from exactly the "
                         "same scene (otherwise render again)")
+    p.add_argument("--no-image-cache", action="store_true",
+                   help="render every image of every case (by default an image that another "
+                        "case rendered with the same recipe, e.g. the calibration targets and "
+                        "the reference of the same cameras, is taken bit for bit from "
+                        "OUT/runs/.image-cache)")
     p.add_argument("--no-peer", action="store_true",
                    help="skip the fslab-vs-OpenPIV PIV timing of the performance section (run "
                         "with the piv engine only)")
@@ -130,7 +135,7 @@ def _command(args: argparse.Namespace) -> str:
             parts += ["--thresholds", str(args.thresholds)]
     if args.jobs != 1:
         parts += ["--jobs", str(args.jobs)]
-    for flag in ("reuse", "no_peer", "no_figures"):
+    for flag in ("reuse", "no_image_cache", "no_peer", "no_figures"):
         if getattr(args, flag):
             parts.append("--" + flag.replace("_", "-"))
     return shlex.join(parts)
@@ -203,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
         result = run_suite(cases, out, suite=args.suite, resolution_px=args.resolution,
                            reuse=args.reuse, jobs=args.jobs, progress=not args.quiet,
                            peer=not args.no_peer and args.engine == "piv", command=command,
-                           engine=args.engine)
+                           engine=args.engine, image_cache=not args.no_image_cache)
         chk = None if thresholds is None else check(result.rows, thresholds,
                                                     resolution_px=args.resolution)
         paths = write_report(result, out, check_result=chk, figures=not args.no_figures,

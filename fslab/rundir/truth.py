@@ -8,6 +8,7 @@ sampled at the measurement pixel ``p``.
 
 from __future__ import annotations
 
+import zipfile
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Literal
@@ -26,9 +27,19 @@ class TruthError(ValueError):
     """A truth file that is missing or incomplete (one line naming it)."""
 
 
+#: zlib level of the ``.npz`` files: float64 truth hardly compresses (1024 px camera truth:
+#: 113 MB stored, 70.7 MB at level 1, 67.6 MB at numpy's level 6), and level 1 writes it in
+#: 2.7 s instead of 4.5 s.
+NPZ_COMPRESSLEVEL = 1
+
+
 def write_npz(path: Path, arrays: dict[str, NDArray[Any]]) -> None:
-    """Write arrays to a compressed ``.npz`` (no pickled objects)."""
-    np.savez_compressed(path, allow_pickle=False, **arrays)
+    """Write arrays to a compressed ``.npz`` that :func:`numpy.load` reads (no pickles)."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED,
+                         compresslevel=NPZ_COMPRESSLEVEL) as archive:
+        for name, array in arrays.items():
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(array), allow_pickle=False)
 
 
 def read_npz(path: Path, required: tuple[str, ...] = ()) -> dict[str, NDArray[Any]]:

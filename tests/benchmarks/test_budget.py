@@ -91,9 +91,10 @@ def test_a_tiny_budget(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     for name in ("budget.md", "sensitivities.csv", "monte_carlo.csv", "tornado.png",
                  "monte_carlo.png"):
         assert (out / name).stat().st_size > 100
-    # every case's run was dropped once its rows were recorded (--keep-runs keeps them)
+    # every case's run was dropped once its rows were recorded (--keep-runs keeps them), and
+    # the image cache at the end
     for sweep in ("oat", "mc"):
-        left = [d for d in (out / sweep / "runs").glob("*") if d.is_dir()]
+        left = list((out / sweep / "runs").glob("*")) + list((out / sweep / "runs").glob(".*"))
         assert left == [], left
         assert len(list((out / sweep / "cases").glob("*.json"))) >= 3
     assert main(["budget", "plexiglas_wave_orx", "--method", "fsss", "--imperfections",

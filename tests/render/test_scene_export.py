@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -10,7 +11,7 @@ import pytest
 
 from fslab.render.backend import mitsuba
 from fslab.render.mitsuba_scene import mesh_parts
-from fslab.render.run import _start_z, render_run
+from fslab.render.run import render_run
 from fslab.render.scene import Scene, scene_from_dict
 from fslab.render.scene_export import SceneExport, scene_xml
 from fslab.render.sensor import apply_sensor
@@ -57,9 +58,12 @@ def _load(run: Run, camera: str, image: str) -> Any:
 def _geometric(run: Run, scene: Scene, camera: str, image: str) -> np.ndarray:
     """The XML's scene traced as the run traced the image (the settings its comment names)."""
     r = scene.render
+    xml = (run.path / "scene" / camera / f"{image}.xml").read_text()
+    start = re.search(r"each ray started on\s+z = ([-+0-9.e]+) mm", xml)
+    assert start is not None, "the comment names where the rays start"
     return render_geometric(_load(run, camera, image), run.cameras[camera], spp=r.spp,
                             seed=r.seed, max_depth=r.max_depth,
-                            start_z_mm=_start_z(scene))["image"]
+                            start_z_mm=float(start.group(1)))["image"]
 
 
 def test_geometric_scenes_reload_to_the_runs_images(wave_run: tuple[Run, Scene]) -> None:

@@ -1,0 +1,102 @@
+"""The image cache: an image is rendered once per recipe and handed back bit for bit."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fslab.render.image_cache import ImageCache, recipe_key
+from fslab.render.run import IMPERFECTIONS_IN_RECIPE, render_run
+from fslab.render.scene import scene_from_dict
+from fslab.rundir import load_run
+from fslab.sections import Imperfections
+from tests.render._scenes import small_scene_dict
+
+IMAGES = ["calib_z0", "reference", "flat_reference", "measurement"]
+CAMERAS = ["vertical", "right"]
+
+
+def _scene(amplitude_mm: float = 0.3, **sections: dict[str, object]):
+    data = small_scene_dict({"kind": "cosine", "mean_height_mm": 10.0,
+                             "amplitude_mm": amplitude_mm, "wavelength_mm": 10.0},
+                            resolution=96)
+    for name, values in sections.items():
+        data[name] = {**data.get(name, {}), **values}
+    return scene_from_dict(data)
+
+
+def _render(scene, out: Path, cache: ImageCache | None) -> dict[str, dict[str, object]]:
+    render_run(scene, out, cameras=CAMERAS, images=IMAGES, progress=False, previews=False,
+               check_mesh=False, image_cache=cache)
+    return load_run(out).manifest.timings["images"]
+
+
+def _cached(timings: dict[str, dict[str, object]]) -> set[str]:
+    return {name for name, t in timings.items() if t["cached"]}
+
+
+def test_reused_images_are_bit_identical_to_rendered_ones(tmp_path: Path) -> None:
+    cache = ImageCache(tmp_path / "cache")
+    plain = _render(_scene(), tmp_path / "plain", None)
+    first = _render(_scene(), tmp_path / "first", cache)
+    again = _render(_scene(), tmp_path / "again", ImageCache(tmp_path / "cache"))
+    assert not _cached(plain) and not _cached(first)
+    assert _cached(again) == set(plain)  # every image of the same scene: 2 cameras x 4
+    assert cache.misses == len(plain) and cache.hits == 0
+    a, c = load_run(tmp_path / "plain"), load_run(tmp_path / "again")
+    for cam in CAMERAS:
+        for name in IMAGES:
+            assert np.array_equal(a.image(cam, name), c.image(cam, name)), f"{cam}/{name}"
+    entry = json.loads(next((tmp_path / "cache").glob("*.json")).read_text())
+    assert {"camera", "backdrop", "interface", "render", "degrade"} <= set(entry)
+
+
+def test_only_images_with_the_same_recipe_are_shared(tmp_path: Path) -> None:
+    cache = ImageCache(tmp_path / "cache")
+    _render(_scene(), tmp_path / "a", cache)
+    # another wave: the images that do not look through it are the same images
+    other = _cached(_render(_scene(amplitude_mm=0.5), tmp_path / "b", cache))
+    assert {f"{c}/{n}" for c in CAMERAS for n in ("calib_z0", "reference")} <= other
+    assert not {f"{c}/measurement" for c in CAMERAS} & other
+    # blur changes every image; so does the number of samples
+    assert not _cached(_render(_scene(imperfections={"blur_px": 0.7}), tmp_path / "c", cache))
+    assert not _cached(_render(_scene(render={"spp": 2}), tmp_path / "d", cache))
+
+
+def test_every_imperfection_has_a_place_in_the_recipe() -> None:
+    assert set(IMPERFECTIONS_IN_RECIPE) == {f.name for f in dataclasses.fields(Imperfections)}
+
+
+def test_the_key_follows_the_recipe_and_not_its_order() -> None:
+    a = recipe_key({"camera": {"fx_px": 1.0, "cx_px": 2.0}, "stream": None})
+    assert a == recipe_key({"stream": None, "camera": {"cx_px": 2.0, "fx_px": 1.0}})
+    assert a != recipe_key({"camera": {"fx_px": 1.0 + 1e-15, "cx_px": 2.0}, "stream": None})
+    assert len(a) == 32
+
+
+def test_a_damaged_entry_is_rendered_again(tmp_path: Path) -> None:
+    cache = ImageCache(tmp_path)
+    image = np.arange(12, dtype=np.float32).reshape(3, 4)
+    cache.store("k" * 32, image, None, {"what": "test"})
+    hit = cache.load("k" * 32)
+    assert hit is not None and np.array_equal(hit.image, image) and hit.dn is None
+    (tmp_path / f"{'k' * 32}.npz").write_bytes(b"not an npz")
+    assert cache.load("k" * 32) is None
+    assert (cache.hits, cache.misses) == (1, 1)
+
+
+@pytest.mark.parametrize("mode", ["geometric", "physical"])
+def test_noise_streams_enter_the_recipe_where_noise_does(tmp_path: Path, mode: str) -> None:
+    scene = _scene(render={"mode": mode, "spp": 2})
+    timings = _render(scene, tmp_path / "run", ImageCache(tmp_path / "cache"))
+    recipes = [json.loads(p.read_text()) for p in (tmp_path / "cache").glob("*.json")]
+    assert len(recipes) == len(timings)
+    streams = {r["stream"] for r in recipes}
+    if mode == "geometric":  # noise-free: the image does not depend on its stream
+        assert streams == {None}
+    else:  # each image its own stream
+        assert None not in streams and len(streams) == len(timings)
