@@ -85,7 +85,8 @@ def window_coverage(mask: NDArray[np.bool_], res: DisplacementField) -> FloatArr
 def vector_errors(u_px: FloatArray, v_px: FloatArray, u_true_px: FloatArray,
                   v_true_px: FloatArray, *, select: NDArray[np.bool_] | None = None
                   ) -> dict[str, float]:
-    """RMS, bias and largest error (px) of vectors against the exact ones at the same points.
+    """RMS, bias, median and largest error (px) of vectors against the exact ones at the same
+    points, and the fraction of vectors off by more than 1 px (``over_1px_frac``).
 
     Points where either is not finite, or outside ``select``, are left out;
     ``n_vectors`` counts the points used.
@@ -106,6 +107,8 @@ def vector_errors(u_px: FloatArray, v_px: FloatArray, u_true_px: FloatArray,
         "bias_u_px": float(eu.mean()),
         "bias_v_px": float(ev.mean()),
         "max_abs_px": float(np.max(np.hypot(eu, ev))),
+        "median_abs_px": float(np.median(np.hypot(eu, ev))),
+        "over_1px_frac": float(np.mean(np.hypot(eu, ev) > 1.0)),
     }
 
 

@@ -64,7 +64,9 @@ _FAIL_HEAD = ("case", "method", "reason")
 _RENDER_HEAD = ("case", "mode", "images (from cache)", "s / rendered image", "Mrays / s",
                 "render s", "recon s", "end to end s", "peak RSS MiB", "run")
 _PIV_HEAD = ("case", "pair", "crop px", "windows px", "engine", "vectors", "s", "vectors / s",
-             "RMS px", "fslab / OpenPIV speed", "RMS ratio")
+             "RMS px", "median px", "> 1 px", "fslab / OpenPIV speed", "RMS ratio")
+_PIV_ENGINES = (("fslab", "fslab"), ("openpiv", "openpiv"),
+                ("openpiv_best", "openpiv, best tried"))
 
 
 def _tables(result: SuiteResult) -> _Tables:
@@ -123,19 +125,24 @@ def _tables(result: SuiteResult) -> _Tables:
     for p in result.performance.get("piv_vs_openpiv", []):
         if "error" in p:
             piv.append((str(p.get("case")), str(p.get("camera", "")), "–", "–",
-                        f"error: {p['error']}", *("–",) * 6))
+                        f"error: {p['error']}", *("–",) * 8))
             continue
-        for engine in ("fslab", "openpiv"):
-            e = p.get(engine, {})
-            if "error" in e:
-                piv.append((str(p["case"]), f"{p['camera']}: {p['pair']}", str(p["crop_px"]),
-                            "/".join(map(str, p["windows_px"])), engine, f"error: {e['error']}",
-                            *("–",) * 5))
+        for engine, label in _PIV_ENGINES:
+            if engine not in p:
                 continue
-            piv.append((str(p["case"]), f"{p['camera']}: {p['pair']}", str(p["crop_px"]),
-                        "/".join(map(str, p["windows_px"])), engine, str(e.get("n_vectors")),
-                        _f(e.get("seconds"), ".3f"), _f(e.get("vectors_per_s"), ".0f"),
-                        _f(e.get("rms_px"), ".4f"),
+            e = p[engine]
+            pair = f"{p['camera']}: {p['pair']}"
+            windows = "/".join(map(str, e.get("windows_px", p["windows_px"])))
+            if "error" in e:
+                piv.append((str(p["case"]), pair, str(p["crop_px"]), windows, label,
+                            f"error: {e['error']}", *("–",) * 7))
+                continue
+            over = e.get("over_1px_frac")
+            piv.append((str(p["case"]), pair, str(p["crop_px"]), windows, label,
+                        str(e.get("n_vectors")), _f(e.get("seconds"), ".3f"),
+                        _f(e.get("vectors_per_s"), ".0f"), _f(e.get("rms_px"), ".4f"),
+                        _f(e.get("median_abs_px"), ".4f"),
+                        "–" if over is None else f"{100 * over:.1f} %",
                         _f(p.get("speed_ratio"), ".2f") if engine == "fslab" else "",
                         _f(p.get("error_ratio"), ".3f") if engine == "fslab" else ""))
     return _Tables(tuple(thesis), tuple(results), tuple(failures), tuple(render), tuple(piv))

@@ -74,6 +74,36 @@ class _Budgets:
                    tolerance_rows(tolerances(budgets)))
 
 
+def _piv_notes(result: SuiteResult) -> list[str]:
+    """What the PIV comparison's pairs ask of an engine, and where each engine's error sits."""
+    out = []
+    for p in result.performance.get("piv_vs_openpiv", []):
+        f, o = p.get("fslab", {}), p.get("openpiv", {})
+        if "error" in p or "over_1px_frac" not in o or "over_1px_frac" not in f:
+            continue
+        final, first = p["windows_px"][-1], p["windows_px"][0]
+        grad = float(p["exact_max_gradient"])
+        out.append(
+            f"{p['case']}, {p['camera']}: the exact displacement reaches "
+            f"{p['exact_max_px']:.1f} px and changes by up to {grad:.2f} px per px "
+            f"({grad * final:.0f} px across a final {final} px window, {grad * first:.0f} px "
+            f"across a first {first} px one). Vectors off by more than 1 px: fslab "
+            f"{100 * f['over_1px_frac']:.1f} %, OpenPIV {100 * o['over_1px_frac']:.1f} %; "
+            f"median errors {f['median_abs_px']:.3f} and {o['median_abs_px']:.3f} px.")
+    if out:
+        out.append(
+            "Where the displacement changes by that much across the first window, its "
+            "correlation peak is split and weak (OpenPIV's peak-to-mean ratios there are "
+            "1.1-1.4) and the first pass is widely wrong; the later, deformed passes recover "
+            "such a vector only from a right enough predictor. The RMS counts the vectors an "
+            "engine did not recover (the '> 1 px' column), the median compares the engines "
+            "where both hold. The row 'openpiv, best tried' is the best of the window "
+            "sequences we tried for OpenPIV on these pairs "
+            "(`fslab.benchmarks.suite.peer.openpiv_best_windows`).")
+        out.append("")
+    return out
+
+
 def _cache_line(result: SuiteResult) -> str:
     """One line: how many of the suite's images were rendered and how many reused."""
     stats = [st.get("render", {}) or {} for st in result.case_stats.values()
@@ -136,7 +166,7 @@ def _md(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path
               f"{result.performance.get('repeat', '–')} runs; RMS error against the exact "
               "midpoint displacement.", ""]
     lines += _table(_PIV_HEAD, t.piv) if t.piv else ["(not run)"]
-    lines += ["", "## Figures", ""]
+    lines += ["", *_piv_notes(result), "## Figures", ""]
     for c in result.cases:
         lines += [f"### {c.name}: {c.title}", ""]
         items = figs.get(c.name, [])
@@ -244,6 +274,7 @@ def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Pa
               f"<p>{e(_cache_line(result))}</p>",
               "<h3>PIV: fslab vs OpenPIV on the same rendered image pairs</h3>",
               _html_table(_PIV_HEAD, t.piv) if t.piv else "<p>(not run)</p>",
+              *(f"<p>{e(line)}</p>" for line in _piv_notes(result) if line),
               "<h2>Figures</h2>"]
     for c in result.cases:
         failed = any(r.get("status") != "ok" for r in result.rows if r["case"] == c.name)

@@ -205,7 +205,8 @@ def test_report_files_and_columns(tiny: Any) -> None:
     assert {c["name"] for c in doc["cases"]} == {"wave_ory_a10", "flat_glass_10", "bad_index"}
     assert all(set(METRIC_KEYS) <= set(r) for r in doc["rows"] if r["status"] == "ok")
     pairs = doc["performance"]["piv_vs_openpiv"]
-    assert pairs and pairs[0]["fslab"]["vectors_per_s"] > 0
+    assert pairs and "fslab" in pairs[0], pairs[0]  # the pair ran (its error otherwise)
+    assert pairs[0]["fslab"]["vectors_per_s"] > 0
     md = paths["md"].read_text()
     for heading in ("## Thesis numbers beside ours", "## Results", "## Failures",
                     "## Performance", "## Figures"):
