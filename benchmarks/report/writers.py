@@ -100,7 +100,6 @@ def _piv_notes(result: SuiteResult) -> list[str]:
             "where both hold. The row 'openpiv, best tried' is the best of the window "
             "sequences we tried for OpenPIV on these pairs "
             "(`fslab.benchmarks.suite.peer.openpiv_best_windows`).")
-        out.append("")
     return out
 
 
@@ -166,7 +165,7 @@ def _md(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path
               f"{result.performance.get('repeat', '–')} runs; RMS error against the exact "
               "midpoint displacement.", ""]
     lines += _table(_PIV_HEAD, t.piv) if t.piv else ["(not run)"]
-    lines += ["", *_piv_notes(result), "## Figures", ""]
+    lines += ["", *(x for note in _piv_notes(result) for x in (note, "")), "## Figures", ""]
     for c in result.cases:
         lines += [f"### {c.name}: {c.title}", ""]
         items = figs.get(c.name, [])
@@ -274,7 +273,7 @@ def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Pa
               f"<p>{e(_cache_line(result))}</p>",
               "<h3>PIV: fslab vs OpenPIV on the same rendered image pairs</h3>",
               _html_table(_PIV_HEAD, t.piv) if t.piv else "<p>(not run)</p>",
-              *(f"<p>{e(line)}</p>" for line in _piv_notes(result) if line),
+              *(f"<p>{e(note)}</p>" for note in _piv_notes(result)),
               "<h2>Figures</h2>"]
     for c in result.cases:
         failed = any(r.get("status") != "ok" for r in result.rows if r["case"] == c.name)
