@@ -99,6 +99,7 @@ def vector_errors(u_px: FloatArray, v_px: FloatArray, u_true_px: FloatArray,
         return {"n_vectors": 0}
     eu = (u_px - u_true_px)[ok]
     ev = (v_px - v_true_px)[ok]
+    size = np.hypot(eu, ev)
     return {
         "n_vectors": int(ok.sum()),
         "rms_u_px": float(np.sqrt(np.mean(eu**2))),
@@ -106,9 +107,9 @@ def vector_errors(u_px: FloatArray, v_px: FloatArray, u_true_px: FloatArray,
         "rms_px": float(np.sqrt(np.mean(eu**2 + ev**2))),
         "bias_u_px": float(eu.mean()),
         "bias_v_px": float(ev.mean()),
-        "max_abs_px": float(np.max(np.hypot(eu, ev))),
-        "median_abs_px": float(np.median(np.hypot(eu, ev))),
-        "over_1px_frac": float(np.mean(np.hypot(eu, ev) > 1.0)),
+        "max_abs_px": float(np.max(size)),
+        "median_abs_px": float(np.median(size)),
+        "over_1px_frac": float(np.mean(size > 1.0)),
     }
 
 

@@ -34,6 +34,7 @@ __all__ = [
     "BackendError",
     "find_libllvm",
     "mitsuba",
+    "renderer_versions",
     "select_variant",
 ]
 
@@ -171,3 +172,18 @@ def mitsuba(variant: str | None = None) -> ModuleType:
     """The ``mitsuba`` module with a variant selected (see :func:`select_variant`)."""
     select_variant(variant)
     return _import_mitsuba()
+
+
+def renderer_versions() -> dict[str, str]:
+    """Python's version and those of the packages a rendered image comes from ("unknown"
+    for one not installed): what a run's manifest records and an image cache keys by."""
+    import platform
+    from importlib import metadata
+
+    out = {"python": platform.python_version()}
+    for pkg in ("fslab", "mitsuba", "drjit", "numpy", "scipy", "trimesh"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "unknown"
+    return out

@@ -30,12 +30,13 @@ import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import lru_cache
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from fslab.render.backend import renderer_versions
 
 __all__ = ["CACHE_FOLDER", "CachedImage", "ImageCache", "code_digest", "recipe_key"]
 
@@ -75,16 +76,6 @@ def code_digest() -> str:
     return h.hexdigest()
 
 
-def _versions() -> dict[str, str]:
-    out = {}
-    for pkg in ("fslab", "mitsuba", "drjit", "numpy"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "unknown"
-    return out
-
-
 def _canonical(recipe: dict[str, Any]) -> str:
     return json.dumps(recipe, sort_keys=True, separators=(",", ":"), allow_nan=True)
 
@@ -95,7 +86,8 @@ def recipe_key(recipe: dict[str, Any]) -> str:
     The code digest, the layout and the renderer's versions are added here, so
     callers describe the image only.
     """
-    full = {"image": recipe, "code": code_digest(), "layout": _LAYOUT, "versions": _versions()}
+    full = {"image": recipe, "code": code_digest(), "layout": _LAYOUT,
+            "versions": renderer_versions()}
     return hashlib.sha256(_canonical(full).encode()).hexdigest()[:32]
 
 

@@ -10,12 +10,10 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import platform
 import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab.camera import PinholeCamera
-from fslab.render.backend import mitsuba, select_variant
+from fslab.render.backend import mitsuba, renderer_versions, select_variant
 from fslab.render.image_cache import ImageCache, recipe_key
 from fslab.render.mesh import mesh_error
 from fslab.render.mitsuba_scene import (
@@ -97,16 +95,6 @@ def _jobs(scene: Scene, names: Sequence[str]) -> list[ImageJob]:
         raise ValueError(f"images={list(names)!r}: unknown {unknown[0]!r}; allowed: "
                          + ", ".join(IMAGE_NAMES))
     return [job for n in names for job in all_jobs[n]]
-
-
-def _versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for pkg in ("fslab", "mitsuba", "drjit", "numpy", "scipy", "trimesh"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "unknown"
-    return out
 
 
 def _start_z(scene: Scene, interface: Surface | None) -> float:
@@ -689,7 +677,7 @@ def render_run(
             mesh_check=checks,
             mesh=cache.mesh_stats,
             timings=timings,
-            versions=_versions(),
+            versions=renderer_versions(),
             truth_conventions={
                 "disp_px": "p - q: measurement pixel p minus the reference pixel q that sees "
                            "the same pattern point, sampled at p",
