@@ -16,10 +16,17 @@ the final grid, best wall clock of ``--repeat`` runs after a warm-up, since
 the CPUs may be shared) are reported side by side, with
 the ratio fslab / OpenPIV from the same run.
 
+With ``--run RUN`` the pair is a rendered one instead: a camera's reference and
+measurement images of a run directory, scored against the run's exact displacement
+(midpoint convention) at the vectors whose final window lies wholly in the region
+seen through the interface (``fslab.reconstruct.truth.roi_mask``), the same vectors
+for both engines.
+
 Run::
 
     .venv/bin/python -m fslab.benchmarks.peer_piv --size 1024 --window 32 --passes 3
     .venv/bin/python -m fslab.benchmarks.peer_piv --size 2048 --json out.json
+    .venv/bin/python -m fslab.benchmarks.peer_piv --run runs/orx --window 16 --repeat 5
 
 OpenPIV's window centres are ``k * step + size / 2``, half a pixel off the
 centre ``k * step + (size - 1) / 2`` of the pixels it correlates; it is scored at
@@ -29,10 +36,14 @@ whichever of the two gives it the lower RMS (the table says which).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import dataclasses
 import json
 import math
+import os
 import time
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +53,7 @@ import numpy.typing as npt
 from fslab.benchmarks import synthetic as syn
 from fslab.reconstruct.piv import PIVSettings, piv
 from fslab.reconstruct.truth import vector_errors
+from fslab.rundir.truth import Landing
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -52,6 +64,65 @@ def _field(amplitude: float, wavelength: float) -> Any:
         return amplitude * np.sin(k * x), 0.5 * amplitude * np.cos(k * y)
 
     return f
+
+
+#: The exact landing each reference image is compared with (``CameraTruth.landing``).
+REFERENCE_LANDING: dict[str, Landing] = {"flat_reference": "flatref", "reference": "flat"}
+
+
+def rendered_pair(run_dir: Path, camera: str, reference: str, window_px: int
+                  ) -> tuple[FloatArray, FloatArray, Any]:
+    """A run's ``reference -> measurement`` pair of ``camera`` and its exact displacement.
+
+    Returns the two images (float64) and ``truth(x, y) -> (u, v)`` in px, midpoint
+    convention, NaN where a ``window_px`` window centred there is not wholly inside the
+    region seen through the interface (those vectors are not scored).
+    """
+    from scipy.ndimage import uniform_filter
+
+    from fslab.reconstruct.correspondence import correspondence, displacement_at
+    from fslab.reconstruct.truth import roi_mask
+    from fslab.rundir import load_run
+
+    if reference not in REFERENCE_LANDING:
+        raise ValueError(f"reference {reference!r} is not one of {sorted(REFERENCE_LANDING)}")
+    run = load_run(run_dir)
+    a = run.image(camera, reference).astype(np.float64)
+    b = run.image(camera, "measurement").astype(np.float64)
+    cam = run.truth(camera)
+    q = correspondence(cam.landing(REFERENCE_LANDING[reference]), cam.landing_mm)
+    inside = uniform_filter(roi_mask(cam, erode_px=0).astype(np.float64), size=window_px,
+                            mode="constant") > 1.0 - 1e-9
+
+    def truth(x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
+        x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+        d = displacement_at(q, x, y, convention="midpoint")
+        rows = np.clip(np.rint(y).astype(int), 0, inside.shape[0] - 1)
+        cols = np.clip(np.rint(x).astype(int), 0, inside.shape[1] - 1)
+        keep = inside[rows, cols]
+        return np.where(keep, d[..., 0], np.nan), np.where(keep, d[..., 1], np.nan)
+
+    return a, b, truth
+
+
+@contextlib.contextmanager
+def one_core() -> Iterator[None]:
+    """Run the block on one CPU (this process's affinity), as a single-threaded peer does.
+
+    fslab's PIV correlates chunks of windows and deforms blocks of rows on one thread per
+    CPU it may use; OpenPIV runs on one.  Where the affinity cannot be set, nothing changes.
+    """
+    get = getattr(os, "sched_getaffinity", None)
+    put = getattr(os, "sched_setaffinity", None)
+    if get is None or put is None:
+        yield
+        return
+    cpus = get(0)
+    put(0, {min(cpus)})
+    try:
+        yield
+    finally:
+        put(0, cpus)
 
 
 def _best_time(fn: Any, repeat: int) -> tuple[Any, float]:
@@ -155,16 +226,30 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--repeat", type=int, default=3,
                    help="time each method this many times and keep the best (default 3)")
+    p.add_argument("--run", type=Path, default=None,
+                   help="use a rendered pair of this run directory instead of a synthetic one")
+    p.add_argument("--camera", default="vertical", help="--run: the camera (default vertical)")
+    p.add_argument("--reference", default="flat_reference", choices=sorted(REFERENCE_LANDING),
+                   help="--run: the reference image (default flat_reference; the stereo "
+                        "cameras' is reference)")
     p.add_argument("--no-openpiv", action="store_true", help="skip the OpenPIV run")
     p.add_argument("--json", type=Path, default=None, help="write the results to this file")
     args = p.parse_args(argv)
 
-    truth = _field(args.amplitude, args.wavelength)
-    rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
-    a, b = syn.make_pair((args.size, args.size), truth, rng=rng, density=0.06, sigma_px=0.9,
-                         max_displacement_px=2 * args.amplitude + 2)
-    print(f"synthetic pair {args.size}x{args.size}: {time.perf_counter() - t0:.1f} s to render")
+    if args.run is not None:
+        a, b, truth = rendered_pair(args.run, args.camera, args.reference, args.window)
+        field = f"{args.run} {args.camera}: {args.reference} -> measurement"
+        print(f"{field}, {a.shape[1]}x{a.shape[0]} px")
+    else:
+        truth = _field(args.amplitude, args.wavelength)
+        rng = np.random.default_rng(args.seed)
+        a, b = syn.make_pair((args.size, args.size), truth, rng=rng, density=0.06,
+                             sigma_px=0.9, max_displacement_px=2 * args.amplitude + 2)
+        field = (f"field u = {args.amplitude:g} sin(2 pi x/{args.wavelength:g}), v = "
+                 f"{args.amplitude / 2:g} cos(2 pi y/{args.wavelength:g}) px")
+        print(f"synthetic pair {args.size}x{args.size}: {time.perf_counter() - t0:.1f} s to "
+              "render")
     windows = [args.window * 2 ** (args.passes - 1 - i) for i in range(args.passes)]
 
     rows: dict[str, dict[str, Any]] = {}
@@ -172,6 +257,10 @@ def main(argv: list[str] | None = None) -> int:
     same = PIVSettings(window_px=(args.window, args.window), overlap=args.overlap,
                        n_passes=args.passes, initial_window_px=init, max_refine=0)
     rows["fslab (same passes)"] = run_fslab(a, b, same, truth, args.repeat)
+    with one_core():
+        rows["fslab, one core"] = run_fslab(a, b, same, truth, args.repeat)
+    plus1 = dataclasses.replace(same, max_refine=1)
+    rows["fslab (+1 pass)"] = run_fslab(a, b, plus1, truth, args.repeat)
     conv = PIVSettings(window_px=(args.window, args.window), overlap=args.overlap,
                        n_passes=args.passes, initial_window_px=init)
     rows["fslab (+refine)"] = run_fslab(a, b, conv, truth, args.repeat)
@@ -181,24 +270,23 @@ def main(argv: list[str] | None = None) -> int:
             rows["openpiv windef"] = run_openpiv(a, b, windows, args.overlap, truth,
                                                  args.repeat)
 
-    print(f"\nwindows {windows} px, overlap {args.overlap:.0%}, field u = {args.amplitude:g} "
-          f"sin(2 pi x/{args.wavelength:g}), v = {args.amplitude / 2:g} cos(2 pi y/"
-          f"{args.wavelength:g}) px\n")
-    head = (f"{'method':22s} {'passes':>6s} {'vectors':>8s} {'time s':>8s} {'vec/s':>9s} "
-            f"{'RMS px':>8s} {'RMS u':>8s} {'RMS v':>8s} {'bias u':>8s} {'bias v':>8s} "
+    print(f"\nwindows {windows} px, overlap {args.overlap:.0%}, {field}\n")
+    head = (f"{'method':22s} {'passes':>6s} {'vectors':>8s} {'scored':>7s} {'time s':>8s} "
+            f"{'vec/s':>9s} {'RMS px':>8s} {'median':>8s} {'bias u':>8s} {'bias v':>8s} "
             f"{'max px':>7s}")
     print(head)
     print("-" * len(head))
     for name, r in rows.items():
-        print(f"{name:22s} {r['passes']:6d} {r['n_vectors']:8d} {r['seconds']:8.2f} "
-              f"{r['vectors_per_s']:9.0f} {r['rms_px']:8.4f} {r['rms_u_px']:8.4f} "
-              f"{r['rms_v_px']:8.4f} {r['bias_u_px']:+8.4f} {r['bias_v_px']:+8.4f} "
+        print(f"{name:22s} {r['passes']:6d} {r['n_vectors']:8d} {r['n_scored']:7d} "
+              f"{r['seconds']:8.3f} {r['vectors_per_s']:9.0f} {r['rms_px']:8.4f} "
+              f"{r['median_abs_px']:8.4f} {r['bias_u_px']:+8.4f} {r['bias_v_px']:+8.4f} "
               f"{r['max_abs_px']:7.3f}")
     ratios: dict[str, float] = {}
     if "openpiv windef" in rows:
         o = rows["openpiv windef"]
         print(f"\nOpenPIV scored at {o['scored_at']}")
-        for name in ("fslab (same passes)", "fslab (+refine)"):
+        for name in ("fslab (same passes)", "fslab, one core", "fslab (+1 pass)",
+                     "fslab (+refine)"):
             f = rows[name]
             ratios[f"{name} speed x"] = f["vectors_per_s"] / o["vectors_per_s"]
             ratios[f"{name} RMS ratio"] = f["rms_px"] / o["rms_px"]

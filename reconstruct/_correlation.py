@@ -3,7 +3,7 @@
 All windows of a chunk are correlated at once: an ``(N, h, w)`` stack goes
 through one ``scipy.fft.rfft2`` per image; peak search, the 3-point sub-pixel
 fit and the peak ratio are vectorised over ``N``.  No Python loop runs per
-window.
+window (the sub-pixel fit loops over the distinct integer peaks of the chunk).
 
 Sign convention: the correlation plane is ``R(s) = sum_x a(x) b(x + s)``, so
 when window ``b`` shows the pattern of ``a`` moved by ``+d`` (``b(x) = a(x - d)``)
@@ -123,8 +123,42 @@ def _centre(
         n = m.sum(axis=(1, 2), keepdims=True)
         a -= (a * m).sum(axis=(1, 2), keepdims=True) / np.maximum(n, 1.0)
         a *= m
-    energy = np.square(a).sum(axis=(1, 2), dtype=np.float64)
+    energy = np.einsum("nij,nij->n", a, a).astype(np.float64)
     return a, energy
+
+
+def _linear_five(
+    a: npt.NDArray[np.float32], b: npt.NDArray[np.float32],
+    sy: npt.NDArray[np.int64], sx: npt.NDArray[np.int64],
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Linear correlation per overlapping pixel at each window's lag ``(sy, sx)`` and its four
+    neighbours: ``(up, centre, down, left, right)``, each ``(N,)``.
+
+    ``R(s) = sum a(x) b(x + s) / n(s)`` over the ``n(s) = (h - |s_y|)(w - |s_x|)`` pixels
+    ``x`` with ``x`` and ``x + s`` both in the window: no wrap-around, and no bias toward
+    zero lag from the shrinking overlap.  The windows are grouped by their lag, so each
+    group is five products of array slices.
+    """
+    n, h, w = a.shape
+    out = np.empty((5, n), dtype=np.float64)
+    lags = sy * (2 * w + 1) + sx
+    order = np.argsort(lags, kind="stable")
+    starts = np.flatnonzero(np.r_[True, np.diff(lags[order]) != 0])
+    steps = ((-1, 0), (0, 0), (1, 0), (0, -1), (0, 1))
+    for sel in np.split(order, starts[1:]):
+        y0 = int(sy[sel[0]])
+        x0 = int(sx[sel[0]])
+        ag = a[sel] if sel.size < n else a
+        bg = b[sel] if sel.size < n else b
+        for k, (ky, kx) in enumerate(steps):
+            ly, lx = y0 + ky, x0 + kx
+            if abs(ly) >= h or abs(lx) >= w:
+                out[k, sel] = np.nan
+                continue
+            pa = ag[:, max(0, -ly):h - max(0, ly), max(0, -lx):w - max(0, lx)]
+            pb = bg[:, max(0, ly):h - max(0, -ly), max(0, lx):w - max(0, -lx)]
+            out[k, sel] = np.einsum("nij,nij->n", pa, pb) / ((h - abs(ly)) * (w - abs(lx)))
+    return out[0], out[1], out[2], out[3], out[4]
 
 
 def subpixel_offset(
@@ -171,6 +205,7 @@ def correlate_windows(
     weight_b: BoolArray | None = None,
     mode: CorrelationMode = "circular",
     subpixel: SubpixelMethod = "gauss3",
+    workers: int = -1,
 ) -> WindowCorrelation:
     """Cross-correlate ``N`` window pairs and locate the peak to sub-pixel accuracy.
 
@@ -183,13 +218,18 @@ def correlate_windows(
         window mean is taken over the valid pixels and invalid pixels are set to
         zero, so they add nothing to the correlation.
     mode : {"circular", "linear"}
-        ``circular``: FFT of the window size, periodic correlation (lags
-        ``-h//2 .. h - h//2 - 1``).  ``linear``: zero-padded (no wrap-around),
-        lags limited to ``|s| <= size // 2`` and divided by the overlap fraction
-        ``(1 - |s_y|/h)(1 - |s_x|/w)``, which removes the bias toward zero
-        displacement that zero padding otherwise gives.
+        The plane the integer peak is searched in.  ``circular``: FFT of the window
+        size, periodic correlation (lags ``-h//2 .. h - h//2 - 1``).  ``linear``:
+        zero-padded (no wrap-around), lags limited to ``|s| <= size // 2`` and divided
+        by the overlap fraction ``(1 - |s_y|/h)(1 - |s_x|/w)``, which removes the bias
+        toward zero displacement that zero padding otherwise gives.
     subpixel : {"gauss3", "parabolic", "centroid"}
-        Estimator applied separately along rows and columns.
+        Estimator applied separately along rows and columns, in both modes to the
+        linear correlation per overlapping pixel at the integer peak and its four
+        neighbours (computed directly, not read from the plane): neither wrap-around
+        nor the shrinking overlap biases it.
+    workers : int
+        Threads of the FFTs (``scipy.fft``'s ``workers``; -1: one per CPU).
 
     Returns
     -------
@@ -210,35 +250,27 @@ def correlate_windows(
     b, eb = _centre(win_b, weight_b)
     usable = (ea > 0) & (eb > 0)
     p, q = plane_shape((h, w), mode)
-    fa = scipy.fft.rfft2(a, s=(p, q), workers=-1)
-    fb = scipy.fft.rfft2(b, s=(p, q), workers=-1)
-    del a, b
+    fa = scipy.fft.rfft2(a, s=(p, q), workers=workers)
+    fb = scipy.fft.rfft2(b, s=(p, q), workers=workers)
     fb *= np.conj(fa)
     del fa
-    plane = scipy.fft.irfft2(fb, s=(p, q), workers=-1)
+    plane = scipy.fft.irfft2(fb, s=(p, q), workers=workers)
     del fb
-    scale = np.where(usable, 1.0 / np.sqrt(np.where(usable, ea * eb, 1.0)), 0.0)
-    plane *= scale.astype(np.float32)[:, None, None]
     if mode == "linear":
         wgt, outside = _linear_weight((h, w), (p, q))
         plane *= wgt[None, :, :]
         plane[:, outside] = -np.inf
 
+    # Integer peak from the plane; the sub-pixel fit from the linear correlation there.
     flat = plane.reshape(n, p * q)
     idx = np.argmax(flat, axis=1)
-    iy, ix = np.divmod(idx, q)
     rows = np.arange(n)
-    c = plane[rows, iy, ix].astype(np.float64)
-    up = plane[rows, (iy - 1) % p, ix]
-    down = plane[rows, (iy + 1) % p, ix]
-    left = plane[rows, iy, (ix - 1) % q]
-    right = plane[rows, iy, (ix + 1) % q]
-    # A neighbour outside the linear search region (-inf) makes the fit meaningless.
-    fit_ok = np.isfinite(up) & np.isfinite(down) & np.isfinite(left) & np.isfinite(right)
-    oy = subpixel_offset(up, c, down, subpixel)
-    ox = subpixel_offset(left, c, right, subpixel)
-    dy = _signed_lags(p)[iy] + np.where(fit_ok, oy, 0.0)
-    dx = _signed_lags(q)[ix] + np.where(fit_ok, ox, 0.0)
+    peak = flat[rows, idx].astype(np.float64)
+    iy, ix = np.divmod(idx, q)
+    sy, sx = _signed_lags(p)[iy], _signed_lags(q)[ix]
+    up, centre, down, left, right = _linear_five(a, b, sy, sx)
+    dy = sy + subpixel_offset(up, centre, down, subpixel)
+    dx = sx + subpixel_offset(left, centre, right, subpixel)
 
     # Second peak: the maximum outside a (2r+1)² block around the first.
     r = PEAK_EXCLUSION_RADIUS
@@ -248,14 +280,16 @@ def correlate_windows(
     plane[rows[:, None, None], ey, ex] = -np.inf
     second = flat.max(axis=1).astype(np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(second > 0, c / second, np.inf)
-    ratio = np.where(c > 0, ratio, 0.0)
+        ratio = np.where(second > 0, peak / second, np.inf)
+    ratio = np.where(peak > 0, ratio, 0.0)
+    # Normalised so that the peak height is a correlation coefficient.
+    height = peak / np.sqrt(np.where(usable, ea * eb, 1.0))
 
     nan = np.float64(np.nan)
     return WindowCorrelation(
         dx_px=np.where(usable, dx, nan),
         dy_px=np.where(usable, dy, nan),
         peak_ratio=np.where(usable, ratio, nan),
-        peak_height=np.where(usable, c, nan),
+        peak_height=np.where(usable, height, nan),
         usable=usable,
     )

@@ -26,7 +26,6 @@ than accuracy, for the coarse passes whose result is only a predictor.
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import cv2
@@ -34,6 +33,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 from scipy.interpolate import RectBivariateSpline
+
+from fslab.cpus import usable_cpus
 
 __all__ = ["GridInterpolant", "binomial_smooth", "deform_symmetric", "prefilter"]
 
@@ -291,7 +292,7 @@ def deform_symmetric(
         vb[start:stop, c0:c1] = mb
 
     starts = list(range(r0, r1, BLOCK_ROWS))
-    workers = min(len(starts), os.cpu_count() or 1, 8)
+    workers = min(len(starts), usable_cpus(), 8)
     if workers > 1:
         with ThreadPoolExecutor(max_workers=workers) as pool:
             list(pool.map(block, starts))

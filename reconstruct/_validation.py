@@ -38,10 +38,13 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+#: Grid points as (row indices, column indices).
+_Points = tuple[npt.NDArray[np.intp], ...]
 
 
-def _neighbours(field: FloatArray, radius: int) -> FloatArray:
-    """Stack the ``(2r+1)² - 1`` neighbours of every grid point: ``(ny, nx, K)``.
+def _neighbours(field: FloatArray, radius: int, points: _Points | None = None) -> FloatArray:
+    """Stack the ``(2r+1)² - 1`` neighbours of every grid point: ``(ny, nx, K)``, or of the
+    grid points ``points`` only: ``(n_points, K)``.
 
     Beyond the grid edge the field is continued by odd reflection,
     ``u(-k) = 2 u(0) - u(k)`` (linear extrapolation), so a vector on the edge of
@@ -59,19 +62,31 @@ def _neighbours(field: FloatArray, radius: int) -> FloatArray:
             f = np.pad(f, width, mode="reflect", reflect_type="odd")
         else:
             f = np.pad(f, width, constant_values=np.nan)
-    out = [
-        f[radius + dy : radius + dy + ny, radius + dx : radius + dx + nx]
-        for dy in range(-radius, radius + 1)
-        for dx in range(-radius, radius + 1)
-        if (dy, dx) != (0, 0)
-    ]
-    return np.stack(out, axis=-1)
+    steps = [(dy, dx) for dy in range(-radius, radius + 1) for dx in range(-radius, radius + 1)
+             if (dy, dx) != (0, 0)]
+    if points is not None:
+        return np.stack([f[radius + dy + points[0], radius + dx + points[1]]
+                         for dy, dx in steps], axis=-1)
+    return np.stack([f[radius + dy : radius + dy + ny, radius + dx : radius + dx + nx]
+                     for dy, dx in steps], axis=-1)
 
 
 def _nanmedian_last(a: FloatArray) -> FloatArray:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN slices give NaN
-        return np.nanmedian(a, axis=-1)
+    """Median over the last axis ignoring NaN (NaN where all are NaN), as ``np.nanmedian``.
+
+    The axis is short here (the 8-24 neighbours of a grid point): sorting it puts the
+    NaNs last, and the median is read at the middle of the other entries.  On the
+    neighbour stacks of a 127 x 127 grid this is 3.7x faster than ``np.nanmedian``,
+    which works through masked arrays; the results are bit for bit the same.
+    """
+    s = np.sort(np.asarray(a, dtype=np.float64), axis=-1)
+    k = np.count_nonzero(~np.isnan(s), axis=-1)
+    lo = np.maximum(k - 1, 0) // 2
+    hi = k // 2
+    lo_v = np.take_along_axis(s, lo[..., None], axis=-1)[..., 0]
+    hi_v = np.take_along_axis(s, np.minimum(hi, s.shape[-1] - 1)[..., None], axis=-1)[..., 0]
+    out: FloatArray = np.where(k > 0, 0.5 * (lo_v + hi_v), np.nan)
+    return out
 
 
 def normalized_median_test(
@@ -149,16 +164,21 @@ def _agrees_with_a_line(u: FloatArray, v: FloatArray, bad: BoolArray, nu: FloatA
     good neighbours; a clean crest lies on at least one of them (along the
     crest, or the cubic across it).
     """
-    strict_u = np.concatenate(directional_estimates(np.where(bad, np.nan, u)), axis=-1)
-    strict_v = np.concatenate(directional_estimates(np.where(bad, np.nan, v)), axis=-1)
-    lenient_u = np.concatenate(directional_estimates(u)[:2], axis=-1)
-    lenient_v = np.concatenate(directional_estimates(v)[:2], axis=-1)
-    best = np.full(u.shape, np.inf)
+    pts = np.nonzero(bad)  # only the candidates: a few per cent of the grid
+    strict_u = np.concatenate(directional_estimates(np.where(bad, np.nan, u), pts), axis=-1)
+    strict_v = np.concatenate(directional_estimates(np.where(bad, np.nan, v), pts), axis=-1)
+    lenient_u = np.concatenate(directional_estimates(u, pts)[:2], axis=-1)
+    lenient_v = np.concatenate(directional_estimates(v, pts)[:2], axis=-1)
+    uc, vc = u[pts][:, None], v[pts][:, None]
+    su, sv = nu[pts][:, None], nv[pts][:, None]
+    best = np.full(uc.shape[0], np.inf)
     for eu, ev in ((strict_u, strict_v), (lenient_u, lenient_v)):
-        d = np.hypot((u[..., None] - eu) / nu[..., None], (v[..., None] - ev) / nv[..., None])
+        d = np.hypot((uc - eu) / su, (vc - ev) / sv)
         d = np.where(np.isfinite(d), d, np.inf)
         best = np.minimum(best, d.min(axis=-1))
-    return bad & (best <= threshold)
+    agrees = np.zeros(u.shape, dtype=bool)
+    agrees[pts] = best <= threshold
+    return bad & agrees
 
 
 def iterative_median_test(
@@ -209,7 +229,9 @@ def _odd_pad(field: FloatArray, width: int) -> FloatArray:
     return f
 
 
-def directional_estimates(field: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+def directional_estimates(
+    field: FloatArray, points: _Points | None = None
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Estimates of every grid value from its neighbours along 4 lines.
 
     Along each line through the point (row, column, both diagonals):
@@ -225,15 +247,25 @@ def directional_estimates(field: FloatArray) -> tuple[FloatArray, FloatArray, Fl
     wavelength it is 2.4 % low at the crest, the 3 x 3 median of a 1-D wave
     19 %.
 
+    Parameters
+    ----------
+    field : (ny, nx) float
+        The gridded values; NaN = none.
+    points : (rows, cols), optional
+        Only these grid points (index arrays of equal length).
+
     Returns
     -------
-    cubic, linear, one_sided : each (ny, nx, 4) float64
+    cubic, linear, one_sided : each (ny, nx, 4) float64, or (n_points, 4) with ``points``
     """
     ny, nx = field.shape
     f = np.pad(np.asarray(field, dtype=np.float64), 2, constant_values=np.nan)
     cub, lin, one = [], [], []
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
         def at(k: int, dy: int = dy, dx: int = dx) -> FloatArray:
+            if points is not None:
+                picked: FloatArray = f[2 + k * dy + points[0], 2 + k * dx + points[1]]
+                return picked
             return f[2 + k * dy : 2 + k * dy + ny, 2 + k * dx : 2 + k * dx + nx]
 
         p1, m1, p2, m2 = at(1), at(-1), at(2), at(-2)
@@ -244,19 +276,21 @@ def directional_estimates(field: FloatArray) -> tuple[FloatArray, FloatArray, Fl
     return np.stack(cub, axis=-1), np.stack(lin, axis=-1), np.stack(one, axis=-1)
 
 
-def curvature_estimate(field: FloatArray, fallback: FloatArray | None = None) -> FloatArray:
+def curvature_estimate(field: FloatArray, fallback: FloatArray | None = None,
+                       points: _Points | None = None) -> FloatArray:
     """Best curvature-exact estimate of each value from its neighbours: ``(ny, nx)``.
 
     The median of the cubic line estimates of :func:`directional_estimates`
     where any exists, else of the linear ones, else of the one-sided ones
     (NaN where there is none).  With ``fallback`` (the same field with fewer
     NaNs), each level is tried on ``field`` first and then on ``fallback``
-    before going down to the next level.
+    before going down to the next level.  With ``points``, only at those grid points:
+    ``(n_points,)``.
     """
-    levels = [directional_estimates(field)]
+    levels = [directional_estimates(field, points)]
     if fallback is not None:
-        levels.append(directional_estimates(fallback))
-    best = np.full(field.shape, np.nan)
+        levels.append(directional_estimates(fallback, points))
+    best = np.full(field.shape if points is None else points[0].shape, np.nan)
     for k in range(3):
         for lv in levels:
             med = _nanmedian_last(lv[k])
@@ -296,20 +330,22 @@ def replace_outliers(
     for _ in range(max_iter):
         if not todo.any():
             break
-        mu = curvature_estimate(uu)
-        mv = curvature_estimate(vv)
-        med_u = _nanmedian_last(_neighbours(uu, radius))
-        med_v = _nanmedian_last(_neighbours(vv, radius))
+        pts = np.nonzero(todo)
+        mu = curvature_estimate(uu, points=pts)
+        mv = curvature_estimate(vv, points=pts)
+        med_u = _nanmedian_last(_neighbours(uu, radius, pts))
+        med_v = _nanmedian_last(_neighbours(vv, radius, pts))
         use_dir = np.isfinite(mu) & np.isfinite(mv)
         mu = np.where(use_dir, mu, med_u)
         mv = np.where(use_dir, mv, med_v)
-        fill = todo & np.isfinite(mu) & np.isfinite(mv)
-        if not fill.any():
+        ok = np.isfinite(mu) & np.isfinite(mv)
+        if not ok.any():
             break
-        uu[fill] = mu[fill]
-        vv[fill] = mv[fill]
-        replaced |= fill
-        todo &= ~fill
+        fill = (pts[0][ok], pts[1][ok])
+        uu[fill] = mu[ok]  # every estimate of a round uses the values from before it
+        vv[fill] = mv[ok]
+        replaced[fill] = True
+        todo[fill] = False
     return uu, vv, replaced
 
 

@@ -40,15 +40,18 @@ from __future__ import annotations
 
 import math
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Literal, TypeVar, get_args
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 from numpy.lib.stride_tricks import sliding_window_view
 from tqdm.auto import tqdm
 
 from fslab import validate as v
+from fslab.cpus import usable_cpus
 from fslab.reconstruct._correlation import (
     CorrelationMode,
     SubpixelMethod,
@@ -75,8 +78,10 @@ DeformationMethod = Literal["symmetric", "offset"]
 ValidationMethod = Literal["normalized_median", "none"]
 QualityAction = Literal["raise", "warn", "off"]
 
-#: Upper bound on the temporary memory of one correlation chunk (bytes).
-_CHUNK_BYTES = 256 * 2**20
+#: Correlation-plane pixels per chunk of windows: 4 MB per float32 stack, which keeps a
+#: chunk's arrays in the CPU's caches (measured fastest at 16-64 px windows); a chunk's
+#: temporaries are about 25 MB, one chunk per thread.
+_CHUNK_PIXELS = 2**20
 
 
 class PIVQualityError(ValueError):
@@ -195,8 +200,9 @@ class PIVSettings:
         Windows with a smaller fraction of valid (unmasked, in-image) pixels give
         no vector (NaN), ``0 < f <= 1``.
     chunk_windows : int
-        Most windows correlated at once (>= 1); also capped so one chunk's
-        temporaries stay below 256 MiB.
+        Most windows correlated at once (>= 1); also capped at about 2**20
+        correlation-plane pixels per chunk (cache-sized).  Chunks run on one
+        thread per CPU.
     quality_check : {"raise", "warn", "off"}
         What to do when the pair does not correlate (see :class:`PIVQualityError`).
     min_median_peak_ratio : float
@@ -462,8 +468,7 @@ def _window_sums(img: BoolArray, tops: npt.NDArray[np.intp], lefts: npt.NDArray[
                  window: tuple[int, int]) -> npt.NDArray[np.int64]:
     """Number of True pixels in each window, from an integral image."""
     h, w = window
-    sat = np.zeros((img.shape[0] + 1, img.shape[1] + 1), dtype=np.int64)
-    np.cumsum(np.cumsum(img, axis=0, dtype=np.int32), axis=1, out=sat[1:, 1:])
+    sat = cv2.integral(np.ascontiguousarray(img).view(np.uint8), sdepth=cv2.CV_32S).astype(np.int64)
     out: npt.NDArray[np.int64] = (sat[tops + h, lefts + w] - sat[tops, lefts + w]
                                   - sat[tops + h, lefts] + sat[tops, lefts])
     return out
@@ -495,7 +500,7 @@ def _correlate_grid(
     ny, nx = grid.top.size, grid.left.size
     h, w = grid.window
     p, q = plane_shape(grid.window, settings.correlation)
-    per_chunk = int(max(1, min(settings.chunk_windows, _CHUNK_BYTES // (32 * p * q + 12 * h * w))))
+    per_chunk = int(max(1, min(settings.chunk_windows, _CHUNK_PIXELS // (p * q))))
     du = np.full(ny * nx, np.nan)
     dv = np.full(ny * nx, np.nan)
     pr = np.full(ny * nx, np.nan)
@@ -519,28 +524,41 @@ def _correlate_grid(
                 count = np.minimum(count, _window_sums(wgt, t, lft, grid.window))
     full = count == full_count
     partial = ~full & (count >= settings.min_valid_fraction * full_count)
-    for group, weighted in ((np.flatnonzero(full), False), (np.flatnonzero(partial), True)):
-        for s in range(0, group.size, per_chunk):
-            idx = group[s : s + per_chunk]
-            wa = _gather(img_a, ta[idx], la[idx], grid.window)
-            wb = _gather(img_b, tb[idx], lb[idx], grid.window)
-            both: BoolArray | None = None
-            if weighted:
-                # After deformation pixel (i, j) of both windows shows the same
-                # pattern point, so a pixel counts only where valid in both.
-                ones = np.ones((idx.size, h, w), dtype=bool)
-                ma = ones if wgt_a is None else _gather(wgt_a, ta[idx], la[idx], grid.window)
-                mb = ones if wgt_b is None else _gather(wgt_b, tb[idx], lb[idx], grid.window)
-                both = ma & mb
-            res = correlate_windows(wa, wb, weight_a=both, weight_b=both,
-                                    mode=settings.correlation, subpixel=settings.subpixel)
-            ok = res.usable.copy()
-            if both is not None:
-                ok &= both.mean(axis=(1, 2)) >= settings.min_valid_fraction
-            du[idx] = np.where(ok, res.dx_px, np.nan)
-            dv[idx] = np.where(ok, res.dy_px, np.nan)
-            pr[idx] = np.where(ok, res.peak_ratio, np.nan)
-            usable[idx] = ok
+    tasks = [(group[s : s + per_chunk], weighted)
+             for group, weighted in ((np.flatnonzero(full), False),
+                                     (np.flatnonzero(partial), True))
+             for s in range(0, group.size, per_chunk)]
+    threads = min(len(tasks), usable_cpus())
+
+    def correlate(task: tuple[npt.NDArray[np.intp], bool]) -> None:
+        idx, weighted = task
+        wa = _gather(img_a, ta[idx], la[idx], grid.window)
+        wb = _gather(img_b, tb[idx], lb[idx], grid.window)
+        both: BoolArray | None = None
+        if weighted:
+            # After deformation pixel (i, j) of both windows shows the same
+            # pattern point, so a pixel counts only where valid in both.
+            ones = np.ones((idx.size, h, w), dtype=bool)
+            ma = ones if wgt_a is None else _gather(wgt_a, ta[idx], la[idx], grid.window)
+            mb = ones if wgt_b is None else _gather(wgt_b, tb[idx], lb[idx], grid.window)
+            both = ma & mb
+        res = correlate_windows(wa, wb, weight_a=both, weight_b=both,
+                                mode=settings.correlation, subpixel=settings.subpixel,
+                                workers=1 if threads > 1 else -1)
+        ok = res.usable.copy()
+        if both is not None:
+            ok &= both.mean(axis=(1, 2)) >= settings.min_valid_fraction
+        du[idx] = np.where(ok, res.dx_px, np.nan)
+        dv[idx] = np.where(ok, res.dy_px, np.nan)
+        pr[idx] = np.where(ok, res.peak_ratio, np.nan)
+        usable[idx] = ok
+
+    if threads > 1:  # NumPy and pocketfft release the GIL on whole chunks
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            list(pool.map(correlate, tasks))
+    else:
+        for task in tasks:
+            correlate(task)
     shape = (ny, nx)
     return du.reshape(shape), dv.reshape(shape), pr.reshape(shape), usable.reshape(shape)
 
@@ -656,7 +674,9 @@ def piv(
             else:
                 order = settings.interpolation_order
                 if coeff is None:
-                    coeff = (prefilter(a, order), prefilter(b, order))
+                    with ThreadPoolExecutor(max_workers=min(2, usable_cpus())) as pool:
+                        ca, cb = pool.map(lambda img: prefilter(img, order), (a, b))
+                    coeff = (ca, cb)
                 src = coeff
             ad, bd, va, vb = deform_symmetric(
                 src[0], src[1], pred[0], pred[1], order=order,

@@ -13,7 +13,6 @@ is written atomically, with ``series.json``, ``errors.csv``, ``series.npz``
 from __future__ import annotations
 
 import multiprocessing
-import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -21,6 +20,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
+from fslab.cpus import usable_cpus
 from fslab.reconstruct.fsss_run import FSSSRunSettings, fsss_camera, reconstruct_fsss
 from fslab.reconstruct.stereo_run import (
     StereoRunSettings,
@@ -75,7 +75,7 @@ def parse_frames(text: str, n_frames: int) -> tuple[int, ...]:
 
 def default_jobs(n_frames: int) -> int:
     """Frames at once: one per core, at most one per frame."""
-    return max(1, min(os.cpu_count() or 1, n_frames))
+    return max(1, min(usable_cpus(), n_frames))
 
 
 def _frame(method: str, frame_run: Run, settings: Settings, out: str, calibration: Any

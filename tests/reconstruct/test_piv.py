@@ -29,9 +29,10 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 from numpy.lib.stride_tricks import sliding_window_view
+from scipy import ndimage
 
 from fslab.benchmarks import synthetic as syn
-from fslab.reconstruct._correlation import correlate_windows
+from fslab.reconstruct._correlation import _linear_five, correlate_windows
 from fslab.reconstruct._deform import GridInterpolant, binomial_smooth
 from fslab.reconstruct._validation import (
     directional_estimates,
@@ -442,18 +443,47 @@ def test_settings_are_frozen_and_keyword_only() -> None:
 
 
 def test_correlation_integer_shift_and_peak_ratio(rng: np.random.Generator) -> None:
-    a = rng.random((50, 24, 40))
-    b = np.roll(a, (2, -5), axis=(1, 2))
+    """Windows cut from a smooth random image, the second moved by (v, u) = (2, -5) px.
+
+    Both modes fit the sub-pixel peak on the linear correlation per overlapping pixel, so
+    neither is biased toward zero lag: the median is the shift to 0.01 px.  A single
+    window's fit is off by up to ~0.1 px, because its neighbouring lags are averaged over
+    overlaps that differ by one row or column of the 24 x 40 px window.  The circular
+    plane's fit used to be biased by 0.06-0.09 px toward zero here.
+    """
+    big = ndimage.gaussian_filter(rng.random((50, 80, 100)), (0, 1.0, 1.0))
+    a = big[:, 20:44, 30:70]
+    b = big[:, 18:42, 35:75]  # b(x) = a(x - (2, -5))
     for mode in ("circular", "linear"):
         r = correlate_windows(a, b, mode=mode)
-        if mode == "circular":
-            np.testing.assert_allclose(r.dx_px, -5.0, atol=1e-6)
-            np.testing.assert_allclose(r.dy_px, 2.0, atol=1e-6)
-            assert np.all(r.peak_ratio > 3)
+        assert abs(np.median(r.dx_px) + 5.0) < 0.01 and abs(np.median(r.dy_px) - 2.0) < 0.01
+        np.testing.assert_allclose(r.dx_px, -5.0, atol=0.15)
+        np.testing.assert_allclose(r.dy_px, 2.0, atol=0.15)
+        assert np.all(r.peak_ratio > 2)
     noise = correlate_windows(a, rng.random(a.shape))
     assert np.median(noise.peak_ratio) < 1.5
     blank = correlate_windows(np.ones((2, 16, 16)), rng.random((2, 16, 16)))
     assert not blank.usable.any() and np.isnan(blank.dx_px).all()
+
+
+def test_linear_correlation_at_the_peak_matches_its_definition(rng: np.random.Generator) -> None:
+    """The sub-pixel fit's five lags: sum of a(x) b(x + s) over the overlap, per pixel."""
+    a = rng.random((40, 8, 12)).astype(np.float32)
+    b = rng.random((40, 8, 12)).astype(np.float32)
+    sy = rng.integers(-4, 5, 40)
+    sx = rng.integers(-6, 7, 40)
+    sy[:10], sx[:10] = 0, 0  # a group of windows sharing a lag
+    got = _linear_five(a, b, sy, sx)
+    for k, (ky, kx) in enumerate(((-1, 0), (0, 0), (1, 0), (0, -1), (0, 1))):
+        for n in range(40):
+            ly, lx = sy[n] + ky, sx[n] + kx
+            tot, cnt = 0.0, 0
+            for i in range(8):
+                for j in range(12):
+                    if 0 <= i + ly < 8 and 0 <= j + lx < 12:
+                        tot += float(a[n, i, j]) * float(b[n, i + ly, j + lx])
+                        cnt += 1
+            assert got[k][n] == pytest.approx(tot / cnt, rel=1e-5)
 
 
 def test_predictor_interpolant_is_exact_for_quadratics() -> None:
