@@ -223,9 +223,10 @@ def run_suite(
         this case's scene and has the images the methods need; otherwise
         render again.
     jobs : int
-        Cases run at once. 1: in this process. More: separate processes
-        (``spawn``), one case each, so a crash in one is reported as that
-        case's failure.
+        Cases run at once. 1: in this process (a case's peak RSS then includes what
+        the earlier cases left in the heap). More: a fresh process (``spawn``) for
+        every case, so a crash in one is reported as that case's failure and each
+        case's peak RSS is its own.
     progress : bool
         A progress bar over the cases.
     peer : bool
@@ -272,7 +273,10 @@ def run_suite(
             import multiprocessing
 
             ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            # One process per case (max_tasks_per_child): a case's peak RSS is its own,
+            # not raised by what an earlier case left in the worker's heap.
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
+                                     max_tasks_per_child=1) as pool:
                 futures: dict[Future[Any], BenchCase] = {
                     pool.submit(_run_one, c.spec, str(runs), plan[c.name][0], image_cache): c
                     for c in cases}

@@ -161,15 +161,13 @@ class Run:
         ValueError
             If the run has no truth (a lab's own images), or the file is missing.
         """
-        p = truth_path(self.path, camera)
-        self._need_truth(p)
-        arrays = read_npz(p)
+        paths = [truth_path(self.path, camera)]
         frame = self._frame_name(camera)
         if frame is not None:
-            p = truth_path(self.path, frame)
+            paths.append(truth_path(self.path, frame))
+        for p in paths:
             self._need_truth(p)
-            arrays.update(read_npz(p))
-        return CameraTruth.from_arrays(arrays, p)
+        return CameraTruth.from_files(*paths)
 
     def height_truth(self) -> HeightTruth:
         """The analytic interface elevation on the object grid (of this frame)."""

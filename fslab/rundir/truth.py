@@ -9,6 +9,7 @@ sampled at the measurement pixel ``p``.
 from __future__ import annotations
 
 import zipfile
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Literal
@@ -16,7 +17,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["CameraTruth", "HeightTruth", "Landing", "TruthError", "read_npz", "write_npz"]
+__all__ = ["CameraTruth", "HeightTruth", "Landing", "NpzArrays", "TruthError", "read_npz",
+           "write_npz"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -55,6 +57,54 @@ def read_npz(path: Path, required: tuple[str, ...] = ()) -> dict[str, NDArray[An
     if missing:
         raise TruthError(f"{path}: missing array {missing[0]!r}")
     return arrays
+
+
+class NpzArrays(Mapping[str, NDArray[Any]]):
+    """The arrays of one or more ``.npz`` files, each read on first use and then kept.
+
+    Opening lists the files' arrays without decompressing any; ``arrays[name]`` reads
+    that one.  A name in a later file replaces the same name in an earlier one (a time
+    series frame's arrays over the arrays its frames share).  A camera's truth at
+    2048 px holds about 450 MB of arrays, of which a reconstruction reads a few.
+    """
+
+    def __init__(self, *paths: Path) -> None:
+        self._where: dict[str, Path] = {}
+        self._loaded: dict[str, NDArray[Any]] = {}
+        for path in paths:
+            if not path.is_file():
+                raise TruthError(f"no file {path}")
+            try:
+                with zipfile.ZipFile(path) as archive:
+                    names = [n.removesuffix(".npy") for n in archive.namelist()
+                             if n.endswith(".npy")]
+            except (OSError, zipfile.BadZipFile) as exc:
+                raise TruthError(f"{path}: not a readable .npz file ({exc})") from None
+            self._where.update(dict.fromkeys(names, path))
+
+    def __getitem__(self, name: str) -> NDArray[Any]:
+        if name not in self._loaded:
+            path = self._where[name]
+            try:
+                with np.load(path, allow_pickle=False) as data:
+                    self._loaded[name] = data[name]
+            except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+                raise TruthError(f"{path}: array {name!r} is not readable ({exc})") from None
+        return self._loaded[name]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._where  # without reading it (Mapping's would)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._where)
+
+    def __len__(self) -> int:
+        return len(self._where)
+
+    @property
+    def loaded(self) -> frozenset[str]:
+        """The names read so far."""
+        return frozenset(self._loaded)
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,8 +146,10 @@ class CameraTruth:
 
     def landing(self, through: Landing) -> FloatArray:
         """Landing points through the ``"interface"``, without one (``"flat"``), or the flat one."""
-        return {"interface": self.landing_mm, "flat": self.landing_flat_mm,
-                "flatref": self.landing_flatref_mm}[through]
+        name = {"interface": "landing_mm", "flat": "landing_flat_mm",
+                "flatref": "landing_flatref_mm"}[through]
+        landing: FloatArray = getattr(self, name)  # only that one is read from the file
+        return landing
 
     #: The arrays every frame of a time series shares (they do not see the interface).
     SHARED_BY_FRAMES = ("landing_flat_mm", "landing_flatref_mm")
@@ -120,6 +172,42 @@ class CameraTruth:
         if missing:
             raise TruthError(f"{source}: missing array {missing[0]!r}")
         return cls(**{n: arrays[n] for n in names})
+
+    @classmethod
+    def from_files(cls, *paths: Path) -> CameraTruth:
+        """The truth stored in ``paths`` (a later file's arrays over an earlier one's), each
+        array read from its file on first use (:class:`NpzArrays`).
+
+        Raises
+        ------
+        TruthError
+            A file is missing or unreadable, or the files lack one of the arrays.
+        """
+        arrays = NpzArrays(*paths)
+        missing = [f.name for f in fields(cls) if f.name not in arrays]
+        if missing:
+            raise TruthError(f"{paths[-1]}: missing array {missing[0]!r}")
+        return _LazyCameraTruth(arrays)
+
+
+class _LazyCameraTruth(CameraTruth):
+    """A :class:`CameraTruth` whose arrays come from an :class:`NpzArrays` on first use."""
+
+    _arrays: NpzArrays
+
+    def __init__(self, arrays: NpzArrays) -> None:
+        object.__setattr__(self, "_arrays", arrays)
+
+    def __getattr__(self, name: str) -> Any:
+        # Called only for what is not set yet: an array before its first use.
+        if name in _CAMERA_ARRAYS:
+            value = self._arrays[name]
+            object.__setattr__(self, name, value)
+            return value
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+
+_CAMERA_ARRAYS = frozenset(f.name for f in fields(CameraTruth))
 
 
 @dataclass(frozen=True, eq=False)

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import socket
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -147,6 +149,39 @@ def test_truth_is_typed_and_its_absence_is_one_line(tmp_path: Path) -> None:
         run.truth("left")
     with pytest.raises(ValueError, match=r"no truth file truth/height\.npz"):
         run.height_truth()
+
+
+def test_truth_arrays_are_read_on_first_use(tmp_path: Path) -> None:
+    """A camera's truth reads only the arrays asked for, and gives the written ones back."""
+    rng = np.random.default_rng(3)
+    shape = (6, 7)
+    arrays = {n: rng.normal(size=(*shape, 2)) for n in ("landing_mm", "landing_flat_mm",
+                                                       "landing_flatref_mm", "disp_px",
+                                                       "disp_flatref_px")}
+    arrays["surface_mm"] = rng.normal(size=(*shape, 3))
+    arrays.update({n: rng.random(shape) > 0.5 for n in ("valid", "tir", "outside", "caustic")})
+    with RunWriter(tmp_path / "run") as w:
+        w.camera_truth("vertical", CameraTruth(**arrays))
+        w.commit(_manifest())
+    truth = load_run(tmp_path / "run").truth("vertical")
+    source = truth._arrays  # type: ignore[attr-defined]
+    assert source.loaded == frozenset()
+    assert np.array_equal(truth.landing(through="flat"), arrays["landing_flat_mm"])
+    assert source.loaded == {"landing_flat_mm"}
+    back = pickle.loads(pickle.dumps(truth))  # process pools send truths
+    for name, array in arrays.items():
+        assert np.array_equal(getattr(back, name), array), name
+        assert np.array_equal(getattr(truth, name), array), name
+    with pytest.raises(AttributeError, match="no attribute 'landing_x'"):
+        truth.landing_x  # type: ignore[attr-defined]  # noqa: B018
+    path = tmp_path / "run" / "truth" / "vertical.npz"
+    with zipfile.ZipFile(path, "w") as archive:  # an array short of the others
+        for name, array in arrays.items():
+            if name != "tir":
+                with archive.open(f"{name}.npy", "w") as f:
+                    np.lib.format.write_array(f, array)
+    with pytest.raises(ValueError, match=r"vertical\.npz: missing array 'tir'"):
+        load_run(tmp_path / "run").truth("vertical")
 
 
 # --------------------------------------------------------------------------- results
