@@ -65,8 +65,18 @@ _RENDER_HEAD = ("case", "mode", "images (from cache)", "s / rendered image", "Mr
                 "render s", "recon s", "end to end s", "peak RSS MiB", "run")
 _PIV_HEAD = ("case", "pair", "crop px", "windows px", "engine", "vectors", "s", "vectors / s",
              "RMS px", "median px", "> 1 px", "fslab / OpenPIV speed", "RMS ratio")
-_PIV_ENGINES = (("fslab", "fslab"), ("openpiv", "openpiv"),
-                ("openpiv_best", "openpiv, best tried"))
+_PIV_ENGINES = (("fslab", "fslab"), ("fslab_one_core", "fslab, one core"),
+                ("openpiv", "openpiv"), ("openpiv_best", "openpiv, best tried"))
+
+
+def _ratio(engine: Mapping[str, Any], peer: Mapping[str, Any] | None, key: str
+           ) -> float | None:
+    """``engine[key] / peer[key]``, or None where either is missing or the peer's is 0."""
+    a = engine.get(key)
+    b = None if peer is None else peer.get(key)
+    if a is None or b is None or not b:
+        return None
+    return float(a) / float(b)
 
 
 def _tables(result: SuiteResult) -> _Tables:
@@ -143,8 +153,10 @@ def _tables(result: SuiteResult) -> _Tables:
                         _f(e.get("vectors_per_s"), ".0f"), _f(e.get("rms_px"), ".4f"),
                         _f(e.get("median_abs_px"), ".4f"),
                         "–" if over is None else f"{100 * over:.1f} %",
-                        _f(p.get("speed_ratio"), ".2f") if engine == "fslab" else "",
-                        _f(p.get("error_ratio"), ".3f") if engine == "fslab" else ""))
+                        _f(_ratio(e, p.get("openpiv"), "vectors_per_s"), ".2f")
+                        if engine.startswith("fslab") else "",
+                        _f(_ratio(e, p.get("openpiv"), "rms_px"), ".3f")
+                        if engine.startswith("fslab") else ""))
     return _Tables(tuple(thesis), tuple(results), tuple(failures), tuple(render), tuple(piv))
 
 

@@ -8,6 +8,7 @@ import html
 import io
 import json
 import math
+import shutil
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -74,6 +75,63 @@ class _Budgets:
                    tolerance_rows(tolerances(budgets)))
 
 
+@dataclass(frozen=True)
+class _Scaling:
+    """The cost-growth tables and figure a report shows (from ``fslab.benchmarks.scaling``)."""
+
+    folder: Path
+    scene: str
+    stages: tuple[list[str], list[list[str]]]
+    exponents: tuple[str, list[str], list[list[str]]]
+    figure: Path | None
+
+    @classmethod
+    def load(cls, folder: str | Path) -> _Scaling:
+        from fslab.benchmarks.scaling import exponent_table, stage_table
+
+        path = Path(folder) / "scaling.json"
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{path}: not a readable scaling result "
+                             f"(python -m fslab.benchmarks.scaling --out {folder}): "
+                             f"{exc}".splitlines()[0]) from None
+        fig = Path(folder) / "scaling.png"
+        return cls(Path(folder), str(doc.get("scene", "")), stage_table(doc),
+                   exponent_table(doc), fig if fig.is_file() else None)
+
+
+def _scaling_md(sc: _Scaling | None, out: Path) -> list[str]:
+    from fslab.benchmarks.scaling import EXPONENT_TABLE_TEXT, STAGE_TABLE_TEXT
+
+    if sc is None:
+        return []
+    title, head, rows = sc.exponents
+    lines = ["### Cost growth with the sensor resolution", "",
+             f"From `{_shown_path(sc.folder)}` (`python -m fslab.benchmarks.scaling`), scene "
+             f"`{sc.scene}`, every stage in its own process. " + STAGE_TABLE_TEXT, "",
+             *_table(*sc.stages), "", f"{title}. {EXPONENT_TABLE_TEXT}", "",
+             *_table(head, rows), ""]
+    if sc.figure is not None:
+        lines += [f"![cost growth](figures/{_SCALING_FIGURE})", ""]
+    return lines
+
+
+#: The cost-growth figure's name in the report's ``figures/``.
+_SCALING_FIGURE = "scaling.png"
+
+
+def scaling_summary(folder: str | Path) -> _Scaling:
+    """The cost-growth result in ``folder`` as the report shows it.
+
+    Raises
+    ------
+    ValueError
+        ``folder/scaling.json`` is missing or unreadable (one line).
+    """
+    return _Scaling.load(folder)
+
+
 def _piv_notes(result: SuiteResult) -> list[str]:
     """What the PIV comparison's pairs ask of an engine, and where each engine's error sits."""
     out = []
@@ -134,7 +192,8 @@ def _budget_md(b: _Budgets | None) -> list[str]:
 
 
 def _md(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path]]],
-        chk: CheckResult | None, out: Path, budgets: _Budgets | None = None) -> str:
+        chk: CheckResult | None, out: Path, budgets: _Budgets | None = None,
+        scaling: _Scaling | None = None) -> str:
     lines = [f"# fslab benchmark: suite `{result.suite}`", ""]
     lines += _table(("", ""), _header_lines(result))
     lines += ["", "Errors are reconstructed minus exact (signed); relative errors in % of the "
@@ -163,9 +222,11 @@ def _md(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path
               "Central crop, the same window sequence, 50 % overlap and passes for both; "
               "vectors per second is the best of "
               f"{result.performance.get('repeat', '–')} runs; RMS error against the exact "
-              "midpoint displacement.", ""]
+              "midpoint displacement. fslab correlates and deforms on one thread per CPU; "
+              "'fslab, one core' is the same run held to one CPU, as OpenPIV runs.", ""]
     lines += _table(_PIV_HEAD, t.piv) if t.piv else ["(not run)"]
-    lines += ["", *(x for note in _piv_notes(result) for x in (note, "")), "## Figures", ""]
+    lines += ["", *(x for note in _piv_notes(result) for x in (note, "")),
+              *_scaling_md(scaling, out), "## Figures", ""]
     for c in result.cases:
         lines += [f"### {c.name}: {c.title}", ""]
         items = figs.get(c.name, [])
@@ -227,7 +288,8 @@ def _data_uri(p: Path) -> str:
 
 
 def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path]]],
-          chk: CheckResult | None, budgets: _Budgets | None = None) -> str:
+          chk: CheckResult | None, budgets: _Budgets | None = None,
+          scaling: _Scaling | None = None) -> str:
     e = html.escape
     parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
              f"<title>fslab benchmark: {e(result.suite)}</title>", f"<style>{_CSS}</style>",
@@ -273,8 +335,22 @@ def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Pa
               f"<p>{e(_cache_line(result))}</p>",
               "<h3>PIV: fslab vs OpenPIV on the same rendered image pairs</h3>",
               _html_table(_PIV_HEAD, t.piv) if t.piv else "<p>(not run)</p>",
-              *(f"<p>{e(note)}</p>" for note in _piv_notes(result)),
-              "<h2>Figures</h2>"]
+              *(f"<p>{e(note)}</p>" for note in _piv_notes(result))]
+    if scaling is not None:
+        from fslab.benchmarks.scaling import EXPONENT_TABLE_TEXT, STAGE_TABLE_TEXT
+
+        title, head, rows = scaling.exponents
+        parts += ["<h3>Cost growth with the sensor resolution</h3>",
+                  f"<p>From <code>{e(_shown_path(scaling.folder))}</code>, scene "
+                  f"<code>{e(scaling.scene)}</code>, every stage in its own process. "
+                  f"{e(STAGE_TABLE_TEXT.replace('**', ''))}</p>",
+                  _html_table(*scaling.stages),
+                  f"<p>{e(title)}. {e(EXPONENT_TABLE_TEXT.replace('**', ''))}</p>",
+                  _html_table(head, rows)]
+        if scaling.figure is not None:
+            parts.append(f'<figure><img alt="cost growth" src="{_data_uri(scaling.figure)}">'
+                         "</figure>")
+    parts.append("<h2>Figures</h2>")
     for c in result.cases:
         failed = any(r.get("status") != "ok" for r in result.rows if r["case"] == c.name)
         mark = " (FAILED)" if failed else ""
@@ -318,6 +394,7 @@ def write_report(
     check_result: CheckResult | None = None,
     figures: bool = True,
     budgets: str | Path | None = None,
+    scaling: str | Path | None = None,
 ) -> dict[str, Path]:
     """Write report.md, report.html, results.json, results.csv and figures/.
 
@@ -335,6 +412,9 @@ def write_report(
     budgets : str or Path, optional
         A folder of error budgets (``fslab budget`` outputs in its subfolders): their
         confrontation with the thesis's errors and the tolerances for 1 % are shown.
+    scaling : str or Path, optional
+        A folder written by ``python -m fslab.benchmarks.scaling``: its time and memory
+        table, growth exponents and log-log figure go into the performance section.
 
     Returns
     -------
@@ -348,10 +428,14 @@ def write_report(
         figs = _case_figures(result, out, make=figures)
     tables = _tables(result)
     shown = None if budgets is None else _Budgets.load(budgets)
+    growth = None if scaling is None else scaling_summary(scaling)
+    if growth is not None and growth.figure is not None:
+        (out / "figures").mkdir(exist_ok=True)
+        shutil.copyfile(growth.figure, out / "figures" / _SCALING_FIGURE)
     paths = {"md": out / "report.md", "html": out / "report.html",
              "json": out / "results.json", "csv": out / "results.csv"}
-    paths["md"].write_text(_md(result, tables, figs, check_result, out, shown))
-    paths["html"].write_text(_html(result, tables, figs, check_result, shown))
+    paths["md"].write_text(_md(result, tables, figs, check_result, out, shown, growth))
+    paths["html"].write_text(_html(result, tables, figs, check_result, shown, growth))
     doc = {
         "schema": "fslab-bench/1", "suite": result.suite, "engine": result.engine,
         "resolution_px": result.resolution_px,

@@ -18,7 +18,7 @@ def _peer_piv(run_dir: Path, camera: str, ref: str, through: Landing, window: in
     """fslab's PIV and OpenPIV's windef on one rendered pair, same windows (a central crop)."""
     import numpy as np
 
-    from fslab.benchmarks.peer_piv import run_fslab, run_openpiv
+    from fslab.benchmarks.peer_piv import one_core, run_fslab, run_openpiv
     from fslab.reconstruct.correspondence import correspondence, displacement_at
     from fslab.reconstruct.piv import PIVSettings
     from fslab.rundir import load_run
@@ -49,6 +49,8 @@ def _peer_piv(run_dir: Path, camera: str, ref: str, through: Landing, window: in
                            "exact_max_px": float(np.nanmax(np.hypot(d[..., 0], d[..., 1]))),
                            "exact_max_gradient": float(np.nanmax(np.abs([gx, gy])))}
     out["fslab"] = run_fslab(a, b, same, exact, repeat=repeat)
+    with one_core():  # OpenPIV runs on one core
+        out["fslab_one_core"] = run_fslab(a, b, same, exact, repeat=repeat)
     try:
         with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")

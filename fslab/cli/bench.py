@@ -79,6 +79,11 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                    help="also report the error budgets in DIR's subfolders (fslab budget "
                         "outputs, e.g. benchmarks/results/budget): each thesis error against "
                         "its Monte Carlo, and the tolerances for 1 %%")
+    p.add_argument("--scaling", type=Path, metavar="DIR",
+                   help="also report the cost growth with the sensor resolution in DIR "
+                        "(python -m fslab.benchmarks.scaling --out DIR, e.g. "
+                        "benchmarks/results/scaling): time and peak memory of render, truth, "
+                        "PIV, FS-SS and stereo at each resolution, with the log-log figure")
     p.add_argument("--list", action="store_true", help="list the suite's cases and exit")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     return p
@@ -193,6 +198,13 @@ def run(args: argparse.Namespace) -> int:
             load_budgets(args.budgets)  # refused before hours of work, not after
         except ValueError as exc:
             return _error(f"--budgets: {exc}")
+    if args.scaling is not None:
+        from fslab.benchmarks.report.writers import scaling_summary
+
+        try:
+            scaling_summary(args.scaling)  # refused before hours of work, not after
+        except ValueError as exc:
+            return _error(f"--scaling: {exc}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         return _error(f"--out {str(out)!r} exists and is not a folder")
@@ -212,7 +224,7 @@ def run(args: argparse.Namespace) -> int:
         chk = None if thresholds is None else check(result.rows, thresholds,
                                                     resolution_px=args.resolution)
         paths = write_report(result, out, check_result=chk, figures=not args.no_figures,
-                             budgets=args.budgets)
+                             budgets=args.budgets, scaling=args.scaling)
     except ValueError as exc:
         return _error(str(exc))
     except KeyboardInterrupt:

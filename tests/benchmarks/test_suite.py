@@ -231,6 +231,37 @@ def test_the_report_shows_the_error_budgets(tiny: Any, tmp_path: Path,
     assert "--budgets:" in capsys.readouterr().err
 
 
+def test_the_report_shows_the_cost_growth(tiny: Any, tmp_path: Path,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    from fslab.benchmarks import scaling as sc
+
+    result, _, _ = tiny
+    rows = []
+    for n in (512, 1024):
+        stages = {s: {"status": "ok", "work_s": n / 100, "wall_s": n / 100 + 1.0,
+                      "cpu_s": n / 100, "peak_rss_mib": 100.0 + n / 10, "details": {}}
+                  for s in sc.STAGES}
+        stages["render"]["details"] = {"images": 15, "per_image_s": n / 1500}
+        rows.append({"resolution_px": n, "pixels_px": n * n, "stages": stages})
+    growth = tmp_path / "growth"
+    sc.write_scaling({"scene": "plexiglas_wave_orx", "command": "test", "rows": rows,
+                      "startup": {}}, growth)
+    out = tmp_path / "report"
+    paths = write_report(result, out, figures=False, scaling=growth)
+    md = paths["md"].read_text()
+    assert "### Cost growth with the sensor resolution" in md
+    assert "| 1024 | 1.05 | 10.2 | 202 | 15 | 0.683 |" in md  # the 1024 px row's render cells
+    assert "Growth exponents between 512 and 1024 px" in md
+    assert "| render | 0.50 | 1.00 |" in md  # time doubles for 4x the pixels: exponent 0.5
+    assert (out / "figures" / "scaling.png").is_file() and "figures/scaling.png" in md
+    text = paths["html"].read_text()
+    assert "Cost growth with the sensor resolution" in text and "1.05" in text
+    assert fslab_main(["bench", "--scaling", str(tmp_path / "none"), "--only",
+                       "flat20_a05"]) == 2
+    err = capsys.readouterr().err
+    assert "--scaling:" in err and "scaling.json" in err and "\n" not in err.strip()
+
+
 def test_html_is_self_contained(tiny: Any) -> None:
     _, paths, _ = tiny
     text = paths["html"].read_text()
