@@ -1,20 +1,21 @@
-"""PIV engine benchmark: fslab vs OpenPIV on the same synthetic image pair.
+"""PIV engine benchmark: fslab vs OpenPIV and fluidimage on the same image pair.
 
 One synthetic pair of exact Gaussian dots (:mod:`fslab.benchmarks.synthetic`)
 with a smooth known displacement (midpoint convention)::
 
     u = A sin(2 pi x / lambda),   v = (A / 2) cos(2 pi y / lambda)
 
-goes through ``fslab.reconstruct.piv`` and through OpenPIV's ``windef`` multipass
-(symmetric deformation, cubic B-spline, Gaussian sub-pixel fit), both with the
-same window sizes (``window * 2**(passes-1)`` down to ``window``), 50 % overlap
-and the same number of passes.  fslab is run twice: with no refinement pass
-(exactly the same number of passes as OpenPIV) and with its default
-convergence-controlled refinement.  Accuracy (RMS and bias of the error against
-the exact displacement at each window centre) and speed (vectors per second of
-the final grid, best wall clock of ``--repeat`` runs after a warm-up, since
-the CPUs may be shared) are reported side by side, with
-the ratio fslab / OpenPIV from the same run.
+goes through ``fslab.reconstruct.piv``, through OpenPIV's ``windef`` multipass
+(symmetric deformation, cubic B-spline, Gaussian sub-pixel fit) and through
+fluidimage's ``WorkPIV`` (window offset, :mod:`fslab.benchmarks.peer_fluidimage`),
+all with the same window sizes (``window * 2**(passes-1)`` down to ``window``),
+50 % overlap and the same number of passes.  fslab is run with no refinement pass
+(exactly the same number of passes as the peers), on one core, with one more pass
+at the final window, and with its default convergence-controlled refinement.
+Accuracy (RMS and bias of the error against the exact displacement at each window
+centre) and speed (vectors per second of the final grid, best wall clock of
+``--repeat`` runs after a warm-up, since the CPUs may be shared) are reported side
+by side, with the ratio fslab / OpenPIV from the same run.
 
 With ``--run RUN`` the pair is a rendered one instead: a camera's reference and
 measurement images of a run directory, scored against the run's exact displacement
@@ -233,6 +234,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="--run: the reference image (default flat_reference; the stereo "
                         "cameras' is reference)")
     p.add_argument("--no-openpiv", action="store_true", help="skip the OpenPIV run")
+    p.add_argument("--no-fluidimage", action="store_true",
+                   help="skip the fluidimage run (the second peer: window offset, no image "
+                        "deformation; fslab.benchmarks.peer_fluidimage)")
     p.add_argument("--json", type=Path, default=None, help="write the results to this file")
     args = p.parse_args(argv)
 
@@ -269,6 +273,10 @@ def main(argv: list[str] | None = None) -> int:
             warnings.simplefilter("ignore")
             rows["openpiv windef"] = run_openpiv(a, b, windows, args.overlap, truth,
                                                  args.repeat)
+    if not args.no_fluidimage:
+        from fslab.benchmarks.peer_fluidimage import run_fluidimage
+
+        rows["fluidimage"] = run_fluidimage(a, b, windows, args.overlap, truth, args.repeat)
 
     print(f"\nwindows {windows} px, overlap {args.overlap:.0%}, {field}\n")
     head = (f"{'method':22s} {'passes':>6s} {'vectors':>8s} {'scored':>7s} {'time s':>8s} "
@@ -282,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['median_abs_px']:8.4f} {r['bias_u_px']:+8.4f} {r['bias_v_px']:+8.4f} "
               f"{r['max_abs_px']:7.3f}")
     ratios: dict[str, float] = {}
+    if "fluidimage" in rows:
+        print(f"\nfluidimage scored at {rows['fluidimage']['scored_at']}")
     if "openpiv windef" in rows:
         o = rows["openpiv windef"]
         print(f"\nOpenPIV scored at {o['scored_at']}")

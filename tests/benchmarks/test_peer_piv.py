@@ -1,0 +1,46 @@
+"""The PIV peer benchmark: fslab, OpenPIV and fluidimage on one pair, scored alike."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fslab.benchmarks import peer_piv
+from fslab.cli import main as fslab_main
+
+
+def test_the_synthetic_pair_scores_every_engine(tmp_path: Path) -> None:
+    pytest.importorskip("openpiv")
+    pytest.importorskip("fluidimage")
+    out = tmp_path / "peer.json"
+    assert peer_piv.main(["--size", "192", "--window", "16", "--passes", "2", "--repeat", "1",
+                          "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    rows = doc["results"]
+    assert set(rows) == {"fslab (same passes)", "fslab, one core", "fslab (+1 pass)",
+                         "fslab (+refine)", "openpiv windef", "fluidimage"}
+    for name, r in rows.items():
+        assert r["n_scored"] > 0.8 * r["n_vectors"], name
+        # a 3 px wave of 256 px wavelength, 16 px windows: every engine is sub-pixel
+        assert 0.0 < r["rms_px"] < 0.5, name
+    # the same settings on one core give the same vectors
+    assert rows["fslab, one core"]["rms_px"] == rows["fslab (same passes)"]["rms_px"]
+    assert doc["ratios"]["fslab (same passes) speed x"] > 0
+
+
+def test_a_rendered_pair_is_scored_inside_the_interface_only(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    assert fslab_main(["render", "plexiglas_wave_orx", "-o", str(run), "--resolution", "128",
+                       "--cameras", "vertical", "-q"]) == 0
+    a, b, truth = peer_piv.rendered_pair(run, "vertical", "flat_reference", 16)
+    assert a.shape == b.shape == (128, 128)
+    x, y = np.meshgrid(np.arange(8.0, 120.0, 8.0), np.arange(8.0, 120.0, 8.0))
+    u, v = truth(x, y)
+    inside = np.isfinite(u)
+    # the slab's edge is in view: the windows across it are not scored, the others are
+    assert 0.3 < inside.mean() < 1.0 and np.array_equal(inside, np.isfinite(v))
+    with pytest.raises(ValueError, match="reference 'calib_z0' is not one of"):
+        peer_piv.rendered_pair(run, "vertical", "calib_z0", 16)
