@@ -84,7 +84,7 @@ def _nanmedian_last(a: FloatArray) -> FloatArray:
     lo = np.maximum(k - 1, 0) // 2
     hi = k // 2
     lo_v = np.take_along_axis(s, lo[..., None], axis=-1)[..., 0]
-    hi_v = np.take_along_axis(s, np.minimum(hi, s.shape[-1] - 1)[..., None], axis=-1)[..., 0]
+    hi_v = np.take_along_axis(s, hi[..., None], axis=-1)[..., 0]
     out: FloatArray = np.where(k > 0, 0.5 * (lo_v + hi_v), np.nan)
     return out
 

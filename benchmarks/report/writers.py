@@ -101,7 +101,7 @@ class _Scaling:
                    exponent_table(doc), fig if fig.is_file() else None)
 
 
-def _scaling_md(sc: _Scaling | None, out: Path) -> list[str]:
+def _scaling_md(sc: _Scaling | None) -> list[str]:
     from fslab.benchmarks.scaling import EXPONENT_TABLE_TEXT, STAGE_TABLE_TEXT
 
     if sc is None:
@@ -226,7 +226,7 @@ def _md(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path
               "'fslab, one core' is the same run held to one CPU, as OpenPIV runs.", ""]
     lines += _table(_PIV_HEAD, t.piv) if t.piv else ["(not run)"]
     lines += ["", *(x for note in _piv_notes(result) for x in (note, "")),
-              *_scaling_md(scaling, out), "## Figures", ""]
+              *_scaling_md(scaling), "## Figures", ""]
     for c in result.cases:
         lines += [f"### {c.name}: {c.title}", ""]
         items = figs.get(c.name, [])

@@ -10,6 +10,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from fslab.cpus import usable_cpus
+
 
 def _package_version(name: str) -> str | None:
     try:
@@ -69,10 +71,7 @@ def machine_info(report_dir: Path | None = None) -> dict[str, Any]:
 
     ``report_dir`` (the run's output) does not count as an uncommitted change.
     """
-    try:
-        cores_usable: int | None = len(os.sched_getaffinity(0))
-    except AttributeError:
-        cores_usable = os.cpu_count()
+    cores_usable = usable_cpus()
     try:
         load: list[float] | None = [round(v, 2) for v in os.getloadavg()]
     except OSError:

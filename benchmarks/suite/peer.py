@@ -10,15 +10,14 @@ from pathlib import Path
 from typing import Any
 
 from fslab.benchmarks.suite.catalogue import BenchCase
-from fslab.rundir.truth import Landing
 
 
-def _peer_piv(run_dir: Path, camera: str, ref: str, through: Landing, window: int,
-              repeat: int) -> dict[str, Any]:
+def _peer_piv(run_dir: Path, camera: str, ref: str, window: int, repeat: int
+              ) -> dict[str, Any]:
     """fslab's PIV and OpenPIV's windef on one rendered pair, same windows (a central crop)."""
     import numpy as np
 
-    from fslab.benchmarks.peer_piv import one_core, run_fslab, run_openpiv
+    from fslab.benchmarks.peer_piv import REFERENCE_LANDING, one_core, run_fslab, run_openpiv
     from fslab.reconstruct.correspondence import correspondence, displacement_at
     from fslab.reconstruct.piv import PIVSettings
     from fslab.rundir import load_run
@@ -27,7 +26,7 @@ def _peer_piv(run_dir: Path, camera: str, ref: str, through: Landing, window: in
     a = run.image(camera, ref).astype(np.float64)
     b = run.image(camera, "measurement").astype(np.float64)
     truth = run.truth(camera)
-    q = correspondence(truth.landing(through), truth.landing_mm)
+    q = correspondence(truth.landing(REFERENCE_LANDING[ref]), truth.landing_mm)
     n = a.shape[0]
     crop = min(1024, n - 2 * int(0.08 * n))
     c0 = (n - crop) // 2
@@ -86,20 +85,18 @@ def _performance(cases: Sequence[BenchCase], rows: Sequence[dict[str, Any]], bas
     run_dirs = {r["case"]: Path(r["run_dir"]) for r in rows if r.get("run_dir")}
     res = resolution_px or base
     window = 32 if res >= 1024 else 16
-    picks: list[tuple[str, str, str, Landing]] = []  # case, camera, reference image, landing
-    pairs_of: tuple[tuple[str, str, str, Landing], ...] = (
-        ("fsss", "vertical", "flat_reference", "flatref"), ("stereo", "left", "reference", "flat"))
-    for method, camera, ref, key in pairs_of:
+    picks: list[tuple[str, str, str]] = []  # case, camera, reference image
+    pairs_of = (("fsss", "vertical", "flat_reference"), ("stereo", "left", "reference"))
+    for method, camera, ref in pairs_of:
         for c in cases:
             if c.kind == "wave" and c.spec.params.get("mode") == "geometric" and (
                     c.name, method) in ok:
-                picks.append((c.name, camera, ref, key))
+                picks.append((c.name, camera, ref))
                 break
     pairs: list[dict[str, Any]] = []
-    for case, camera, ref, key in picks:
+    for case, camera, ref in picks:
         try:
-            pairs.append({"case": case, **_peer_piv(run_dirs[case], camera, ref, key, window,
-                                                    repeat)})
+            pairs.append({"case": case, **_peer_piv(run_dirs[case], camera, ref, window, repeat)})
         except Exception as exc:
             pairs.append({"case": case, "camera": camera,
                           "error": f"{type(exc).__name__}: {exc}".splitlines()[0]})

@@ -166,12 +166,17 @@ class CameraTruth:
         return {k: a for k, a in self.to_arrays().items() if k not in self.SHARED_BY_FRAMES}
 
     @classmethod
-    def from_arrays(cls, arrays: dict[str, NDArray[Any]], source: Path) -> CameraTruth:
+    def _require(cls, arrays: Mapping[str, NDArray[Any]], source: Path) -> list[str]:
+        """The truth's array names; one line naming ``source`` when ``arrays`` lacks one."""
         names = [f.name for f in fields(cls)]
         missing = [n for n in names if n not in arrays]
         if missing:
             raise TruthError(f"{source}: missing array {missing[0]!r}")
-        return cls(**{n: arrays[n] for n in names})
+        return names
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, NDArray[Any]], source: Path) -> CameraTruth:
+        return cls(**{n: arrays[n] for n in cls._require(arrays, source)})
 
     @classmethod
     def from_files(cls, *paths: Path) -> CameraTruth:
@@ -184,9 +189,7 @@ class CameraTruth:
             A file is missing or unreadable, or the files lack one of the arrays.
         """
         arrays = NpzArrays(*paths)
-        missing = [f.name for f in fields(cls) if f.name not in arrays]
-        if missing:
-            raise TruthError(f"{paths[-1]}: missing array {missing[0]!r}")
+        cls._require(arrays, paths[-1])
         return _LazyCameraTruth(arrays)
 
 
