@@ -532,8 +532,8 @@ class _Truths:
         """The truth of ``camera``'s measurement; ``reference`` took the reference images."""
         t0 = time.perf_counter()
         if name not in self._flat:  # kept for every frame: only what the truth takes from it
-            flat = trace_camera(reference, self.scene.flat_interface(), self.scene.stack)
-            self._flat[name] = {k: flat[k] for k in ("landing_mm", "disp_px")}
+            self._flat[name] = trace_camera(reference, self.scene.flat_interface(),
+                                            self.scene.stack, landing_only=True)
         truth = trace_camera(camera, surface, self.scene.stack, reference=reference)
         flat_ref = self._flat[name]
         key = f"truth_{name}_s"

@@ -90,45 +90,48 @@ def intersect_height_field(
         t = (z_range_mm[0] - origins[:, 2]) / dirs[:, 2]
         return origins + t[:, None] * dirs
     lo_z, hi_z = z_range_mm[0] - 1e-6, z_range_mm[1] + 1e-6
-    t0 = (hi_z - origins[:, 2]) / dirs[:, 2]
-    t1 = (lo_z - origins[:, 2]) / dirs[:, 2]
-
-    def f(rays: NDArray[np.intp], t: FloatArray) -> FloatArray:
-        p = origins[rays] + t[:, None] * dirs[rays]
-        return p[:, 2] - surface.height_mm(p[:, 0], p[:, 1])
+    # One contiguous column per coordinate: the loops below gather and combine 1-D arrays.
+    ox, oy, oz = (np.ascontiguousarray(origins[:, k]) for k in range(3))
+    dx, dy, dz = (np.ascontiguousarray(dirs[:, k]) for k in range(3))
+    t0 = (hi_z - oz) / dz
+    t1 = (lo_z - oz) / dz
 
     # Coarse march: first sign change, f(t0) >= 0 and f(t1) <= 0 by construction. Each
-    # step looks only at the rays not bracketed yet.
+    # step looks only at the rays not bracketed yet, kept compacted.
     a = t0.copy()
     b = t1.copy()
     rays = np.arange(len(a))
+    cols = (t0, t1 - t0, ox, oy, oz, dx, dy, dz)
     for s in np.linspace(0.0, 1.0, n_march + 1)[1:]:
-        t = t0[rays] + s * (t1[rays] - t0[rays])
-        below = f(rays, t) <= 0
+        r0, span, rx, ry, rz, ex, ey, ez = cols
+        t = r0 + s * span
+        below = (rz + t * ez) - surface.height_mm(rx + t * ex, ry + t * ey) <= 0
         b[rays[below]] = t[below]
-        a[rays[~below]] = t[~below]
-        rays = rays[~below]
+        above = ~below
+        a[rays[above]] = t[above]
+        rays = rays[above]
         if rays.size == 0:
             break
+        cols = tuple(c[above] for c in cols)
     # Newton kept inside the bracket (bisection when it leaves it), on the rays not yet
     # within tol_mm of the surface
     t = 0.5 * (a + b)
     rays = np.arange(len(a))
     for _ in range(max_iter):
-        p = origins[rays] + t[rays, None] * dirs[rays]
-        ft = p[:, 2] - surface.height_mm(p[:, 0], p[:, 1])
+        tr = t[rays]
+        px, py = ox[rays] + tr * dx[rays], oy[rays] + tr * dy[rays]
+        ft = (oz[rays] + tr * dz[rays]) - surface.height_mm(px, py)
         open_ = ~(np.abs(ft) < tol_mm)
-        rays, p, ft = rays[open_], p[open_], ft[open_]
+        rays, px, py, ft, tr = rays[open_], px[open_], py[open_], ft[open_], tr[open_]
         if rays.size == 0:
             break
         pos = ft > 0
-        ta, tb, tr = a[rays], b[rays], t[rays]
+        ta, tb = a[rays], b[rays]
         ta = np.where(pos, tr, ta)
         tb = np.where(pos, tb, tr)
         a[rays], b[rays] = ta, tb
-        hx, hy = surface.gradient(p[:, 0], p[:, 1])
-        d = dirs[rays]
-        dfdt = d[:, 2] - hx * d[:, 0] - hy * d[:, 1]
+        hx, hy = surface.gradient(px, py)
+        dfdt = dz[rays] - hx * dx[rays] - hy * dy[rays]
         with np.errstate(divide="ignore", invalid="ignore"):
             tn = tr - ft / dfdt
         bad = ~np.isfinite(tn) | (tn <= np.minimum(ta, tb)) | (tn >= np.maximum(ta, tb))
@@ -220,6 +223,7 @@ def trace_camera(
     *,
     reference: PinholeCamera | None = None,
     rows_per_chunk: int = 256,
+    landing_only: bool = False,
 ) -> dict[str, NDArray[Any]]:
     """Exact per-pixel truth for one camera (central ray of every pixel).
 
@@ -236,17 +240,20 @@ def trace_camera(
         that sees the same pattern point (sampled at the measurement pixel p),
         ``valid``, ``tir``, ``outside``, ``caustic`` (H, W) bool masks, where
         ``caustic`` marks pixels whose pixel-to-pattern Jacobian changes sign
-        relative to the interface-free view (rays cross).
+        relative to the interface-free view (rays cross).  With ``landing_only``
+        just ``landing_mm`` and ``disp_px`` (the same values), at about half the
+        cost and memory: what a reference through a flat interface needs.
     """
     h, w = camera.height_px, camera.width_px
     ref = camera if reference is None else reference
-    landing = np.full((h, w, 2), np.nan)
-    surf = np.full((h, w, 3), np.nan)
-    tir = np.zeros((h, w), dtype=bool)
-    outside = np.zeros((h, w), dtype=bool)
-    own_flat = np.empty((h, w, 2))  # camera.intersect_plane(u, v, 0), from the same rays
-    flat = own_flat if ref is camera else np.empty((h, w, 2))
+    landing = np.empty((h, w, 2))
     disp = np.empty((h, w, 2))
+    if not landing_only:
+        surf = np.empty((h, w, 3))
+        tir = np.empty((h, w), dtype=bool)
+        outside = np.empty((h, w), dtype=bool)
+        own_flat = np.empty((h, w, 2))  # camera.intersect_plane(u, v, 0), from the same rays
+        flat = own_flat if ref is camera else np.empty((h, w, 2))
     c = camera.centre_mm
     for r0 in range(0, h, rows_per_chunk):  # each chunk's rays and results, then the next
         r1 = min(h, r0 + rows_per_chunk)
@@ -258,6 +265,10 @@ def trace_camera(
         res = trace_rays(np.ascontiguousarray(origins), dirs, surface, stack)
         rows = (r1 - r0, w)
         landing[r0:r1] = res.landing_mm.reshape(*rows, 2)
+        q = ref.project(np.concatenate([res.landing_mm, np.zeros((len(u), 1))], axis=1))
+        disp[r0:r1] = (np.stack([u, v], axis=-1) - q).reshape(*rows, 2)
+        if landing_only:
+            continue
         surf[r0:r1] = res.surface_mm.reshape(*rows, 3)
         tir[r0:r1] = res.tir.reshape(rows)
         outside[r0:r1] = res.outside.reshape(rows)
@@ -265,8 +276,8 @@ def trace_camera(
         own_flat[r0:r1] = (c[:2] + t[:, None] * dirs[:, :2]).reshape(*rows, 2)
         if ref is not camera:
             flat[r0:r1] = ref.intersect_plane(u, v, 0.0).reshape(*rows, 2)
-        q = ref.project(np.concatenate([res.landing_mm, np.zeros((len(u), 1))], axis=1))
-        disp[r0:r1] = (np.stack([u, v], axis=-1) - q).reshape(*rows, 2)
+    if landing_only:
+        return {"landing_mm": landing, "disp_px": disp}
     caustic = _jacobian_sign_flip(landing, own_flat)  # rays that cross, this camera's own
     valid = ~(tir | outside | caustic) & np.all(np.isfinite(landing), axis=2)
     return {

@@ -102,8 +102,10 @@ def write_preview(path: Path, image: NDArray[Any]) -> None:
     """An 8-bit PNG of a float image in [0, 1] (NaN as 0)."""
     import cv2
 
-    img = np.clip(np.nan_to_num(image.astype(np.float64)), 0, 1)
-    cv2.imwrite(str(path), np.rint(img * 255).astype(np.uint8))
+    img = np.nan_to_num(np.array(image, dtype=np.float32), nan=0.0)  # one working copy
+    np.clip(img, 0, 1, out=img)
+    img *= 255
+    cv2.imwrite(str(path), np.rint(img, out=img).astype(np.uint8))
 
 
 def write_mask(path: Path, mask: NDArray[np.bool_]) -> None:

@@ -9,6 +9,7 @@ sampled at the measurement pixel ``p``.
 from __future__ import annotations
 
 import zipfile
+import zlib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -29,19 +30,46 @@ class TruthError(ValueError):
     """A truth file that is missing or incomplete (one line naming it)."""
 
 
-#: zlib level of the ``.npz`` files: float64 truth hardly compresses (1024 px camera truth:
-#: 113 MB stored, 70.7 MB at level 1, 67.6 MB at numpy's level 6), and level 1 writes it in
-#: 2.7 s instead of 4.5 s.
+#: zlib level of the ``.npz`` members that are compressed (level 1 writes 1024 px camera
+#: truth in 2.7 s against 4.5 s at numpy's level 6, for 4 % more bytes).
 NPZ_COMPRESSLEVEL = 1
+
+#: A member is deflated only where a sample of it shrinks below this fraction.  Float64
+#: landings and displacements deflate to 0.62-0.87 of their size, at about 18 s of zlib per
+#: 2048 px stereo case; they are stored.  Masks deflate to about 0.01 and a height grid
+#: outside its footprint (NaN) to 0.04; they are compressed.
+NPZ_DEFLATE_BELOW = 0.5
+
+#: The sample: this many blocks of ``_SAMPLE_BLOCK`` bytes spread over the array.
+_SAMPLE_BLOCKS = 16
+_SAMPLE_BLOCK = 1 << 16
+
+
+def _deflates(array: NDArray[Any]) -> bool:
+    """Whether deflating an array at NPZ_COMPRESSLEVEL saves enough, judged on a sample of
+    its bytes."""
+    data = np.ascontiguousarray(array).reshape(-1).view(np.uint8)
+    if data.size <= _SAMPLE_BLOCKS * _SAMPLE_BLOCK:
+        sample = data.tobytes()
+    else:
+        starts = np.linspace(0, data.size - _SAMPLE_BLOCK, _SAMPLE_BLOCKS).astype(np.int64)
+        sample = b"".join(data[s:s + _SAMPLE_BLOCK].tobytes() for s in starts)
+    return len(zlib.compress(sample, NPZ_COMPRESSLEVEL)) < NPZ_DEFLATE_BELOW * max(len(sample), 1)
 
 
 def write_npz(path: Path, arrays: dict[str, NDArray[Any]]) -> None:
-    """Write arrays to a compressed ``.npz`` that :func:`numpy.load` reads (no pickles)."""
+    """Write arrays to an ``.npz`` that :func:`numpy.load` reads (no pickles).
+
+    Each member is deflated or stored, whichever :func:`_deflates` says: float truth
+    hardly compresses and would spend most of the write in zlib.
+    """
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED,
                          compresslevel=NPZ_COMPRESSLEVEL) as archive:
         for name, array in arrays.items():
+            arr = np.asanyarray(array)
+            archive.compression = zipfile.ZIP_DEFLATED if _deflates(arr) else zipfile.ZIP_STORED
             with archive.open(f"{name}.npy", "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.asanyarray(array), allow_pickle=False)
+                np.lib.format.write_array(f, arr, allow_pickle=False)
 
 
 def read_npz(path: Path, required: tuple[str, ...] = ()) -> dict[str, NDArray[Any]]:

@@ -35,6 +35,7 @@ from fslab.rundir import (
     write_exr,
     write_result,
 )
+from fslab.rundir.truth import read_npz, write_npz
 from fslab.sections import CameraSetup
 
 SCENE = {"name": "t", "description": "a test",
@@ -182,6 +183,27 @@ def test_truth_arrays_are_read_on_first_use(tmp_path: Path) -> None:
                     np.lib.format.write_array(f, array)
     with pytest.raises(ValueError, match=r"vertical\.npz: missing array 'tir'"):
         load_run(tmp_path / "run").truth("vertical")
+
+
+def test_npz_deflates_only_the_members_that_shrink(tmp_path: Path) -> None:
+    """Noise-like floats are stored, masks and NaN-filled grids deflated; all read back."""
+    rng = np.random.default_rng(4)
+    grid = np.full((300, 300), np.nan)
+    grid[100:110, 100:110] = rng.normal(size=(10, 10))
+    arrays = {"landing_mm": rng.normal(size=(300, 300, 2)), "valid": rng.random((300, 300)) > 0.9,
+              "height_mm": grid, "x_mm": np.linspace(0.0, 1.0, 7), "scalar": np.array(2.5),
+              "empty": np.zeros((0, 3)), "names": np.array(["left", "right"])}
+    path = tmp_path / "t.npz"
+    write_npz(path, arrays)
+    with zipfile.ZipFile(path) as archive:
+        kind = {i.filename.removesuffix(".npy"): i.compress_type for i in archive.infolist()}
+    assert kind["landing_mm"] == zipfile.ZIP_STORED
+    assert kind["valid"] == kind["height_mm"] == zipfile.ZIP_DEFLATED
+    back = read_npz(path)
+    assert back.keys() == arrays.keys()
+    for name, array in arrays.items():
+        assert back[name].shape == array.shape and back[name].dtype == array.dtype, name
+        assert np.array_equal(back[name], array, equal_nan=array.dtype.kind == "f"), name
 
 
 # --------------------------------------------------------------------------- results

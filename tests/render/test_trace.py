@@ -61,3 +61,20 @@ def test_outside_footprint_is_masked() -> None:
     assert not truth["valid"][np.abs(x_flat) > 5.2].any()
     assert truth["valid"][np.abs(x_flat) < 4.8].all()
     assert np.isnan(truth["landing_mm"][~truth["valid"]]).all()
+
+
+def test_landing_only_gives_the_same_landing_and_displacement() -> None:
+    """The reference's trace keeps two arrays; they are those of the full trace, bit for bit
+    (with a moved reference camera, and rays that leave the slab)."""
+    wave = {"kind": "cosine", "mean_height_mm": 20.0, "amplitude_mm": 1.5, "wavelength_mm": 8.0}
+    scene = small_scene(wave, resolution=64)
+    cams = scene.cameras.cameras()
+    stack = StackConfig(kind="solid", index=1.5, footprint_mm=(6.0, 40.0))
+    for cam, ref in ((cams["left"], None), (cams["left"], cams["right"])):
+        full = trace_camera(cam, scene.interface, stack, reference=ref, rows_per_chunk=20)
+        part = trace_camera(cam, scene.interface, stack, reference=ref, rows_per_chunk=20,
+                            landing_only=True)
+        assert set(part) == {"landing_mm", "disp_px"}
+        assert (~full["valid"]).any()
+        for name, array in part.items():
+            assert np.array_equal(array, full[name], equal_nan=True), name
