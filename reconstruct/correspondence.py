@@ -41,7 +41,7 @@ class _FieldSpline:
 
     NaN cells are filled with their nearest valid value and the spline
     coefficients are computed once (``scipy.ndimage.spline_filter``); samples
-    within ``nan_margin`` cells of a NaN cell come back NaN.
+    within ``nan_margin`` cells of a NaN cell (of any channel) come back NaN.
     """
 
     def __init__(self, field: FloatArray, order: int, nan_margin: int | None) -> None:
@@ -70,13 +70,30 @@ class _FieldSpline:
         if self.empty:
             return np.full((*np.shape(u_px), self.k), np.nan)
         coords = [np.asarray(v_px, dtype=np.float64), np.asarray(u_px, dtype=np.float64)]
-        out = np.stack([map_coordinates(c, coords, order=self.order, mode="constant",
-                                        cval=np.nan, prefilter=False) for c in self.coeffs],
-                       axis=-1)
+        out = self._sample(coords)
         if self.nan is not None:
             bad = map_coordinates(self.nan, coords, order=1, mode="constant", cval=1.0)
             out[bad > 1e-9] = np.nan
         return out
+
+    def _sample(self, coords: list[FloatArray]) -> FloatArray:
+        return np.stack([map_coordinates(c, coords, order=self.order, mode="constant",
+                                         cval=np.nan, prefilter=False) for c in self.coeffs],
+                        axis=-1)
+
+    def jacobian(self, u_px: FloatArray, v_px: FloatArray, step_px: float = 0.5) -> FloatArray:
+        """Central differences of the spline, shape ``u_px.shape + (k, 2)`` (d/du, d/dv).
+
+        Not masked near NaN cells (the filled field has a spline everywhere), NaN only
+        within ``step_px`` of the image border: a Newton iteration's steering.
+        """
+        if self.empty:
+            return np.full((*np.shape(u_px), self.k, 2), np.nan)
+        u = np.asarray(u_px, dtype=np.float64)
+        v = np.asarray(v_px, dtype=np.float64)
+        du = self._sample([v, u + step_px]) - self._sample([v, u - step_px])
+        dv = self._sample([v + step_px, u]) - self._sample([v - step_px, u])
+        return np.stack([du, dv], axis=-1) / (2.0 * step_px)
 
 
 def sample_field(field: FloatArray, u_px: FloatArray, v_px: FloatArray, *, order: int = 1,
@@ -204,9 +221,17 @@ def displacement_at(
     return sample_field(d_field, p[..., 0], p[..., 1], order=order)
 
 
-def _jacobian_field(landing: FloatArray) -> FloatArray:
-    """d(x, y)/d(u, v) per pixel, flattened to (H, W, 4): xu, yu, xv, yv."""
-    return np.concatenate([np.gradient(landing, axis=1), np.gradient(landing, axis=0)], axis=-1)
+def _with_gradient_nan(landing: FloatArray) -> FloatArray:
+    """``landing`` with NaN also where its central differences would be (the cells next to
+    a NaN cell along a row or a column): the domain on which Newton has a Jacobian."""
+    from scipy.ndimage import binary_dilation, generate_binary_structure
+
+    nan = ~np.isfinite(landing).all(axis=2)
+    if not nan.any():
+        return landing
+    out = landing.copy()
+    out[binary_dilation(nan, structure=generate_binary_structure(2, 1))] = np.nan
+    return out
 
 
 def displacement_between(
@@ -223,10 +248,10 @@ def displacement_between(
 
     Newton's method on F(d) = landing_meas(p) - landing_ref(q) = 0 with
     (p, q) = (m + d/2, m - d/2) for ``"midpoint"``, (m, m - d) for
-    ``"measurement"`` and (m + d, m) for ``"reference"``; the landing maps and
-    their Jacobians are interpolated with cubic splines. Costs a few
-    interpolations per point instead of inverting the whole pixel map, so it
-    serves 2048^2 images.
+    ``"measurement"`` and (m + d, m) for ``"reference"``; the landing maps are
+    interpolated with cubic splines, and the Jacobian is their central difference at the
+    points. Costs a few interpolations per point instead of inverting the whole pixel
+    map, so it serves 2048^2 images.
 
     Parameters
     ----------
@@ -243,9 +268,10 @@ def displacement_between(
               "reference": (1.0, 0.0)}[convention]
     ref = np.asarray(landing_ref_mm, np.float64)
     meas = np.asarray(landing_meas_mm, np.float64)
-    # one spline each (map and Jacobian), prepared once: 4 Mpx fields are not re-filtered
-    s_ref = _FieldSpline(np.concatenate([ref, _jacobian_field(ref)], axis=-1), 3, None)
-    s_meas = _FieldSpline(np.concatenate([meas, _jacobian_field(meas)], axis=-1), 3, None)
+    # One cubic spline per map, prepared once: 4 Mpx fields are not re-filtered.  The
+    # Jacobian that steers Newton is the splines' own central difference at the points.
+    s_ref = _FieldSpline(_with_gradient_nan(ref), 3, None)
+    s_meas = _FieldSpline(_with_gradient_nan(meas), 3, None)
     m = np.stack([np.asarray(u_px, np.float64), np.asarray(v_px, np.float64)], axis=-1)
     shape = m.shape
     m = m.reshape(-1, 2)
@@ -253,16 +279,17 @@ def displacement_between(
     for _ in range(max_iter):
         p = m + wp * d
         q = m + wq * d
-        sp = s_meas(p[:, 0], p[:, 1])
-        sq = s_ref(q[:, 0], q[:, 1])
-        lp, jp = sp[:, :2], sp[:, 2:].reshape(-1, 2, 2)
-        lq, jq = sq[:, :2], sq[:, 2:].reshape(-1, 2, 2)
-        f = lp - lq
+        f = s_meas(p[:, 0], p[:, 1]) - s_ref(q[:, 0], q[:, 1])
         # dF/dd = wp J_meas(p) - wq J_ref(q); J[:, :, 0] = d/du, J[:, :, 1] = d/dv
-        jac = wp * np.transpose(jp, (0, 2, 1)) - wq * np.transpose(jq, (0, 2, 1))
+        jac = wp * s_meas.jacobian(p[:, 0], p[:, 1]) - wq * s_ref.jacobian(q[:, 0], q[:, 1])
+        # Off the maps f is NaN, and the filled maps there can be flat (a singular Jacobian):
+        # such points step by NaN, with an identity standing in for the solve.
+        usable: NDArray[np.bool_] = np.asarray(
+            np.isfinite(f).all(axis=1) & np.isfinite(jac).all(axis=(1, 2)), dtype=bool)
+        usable[usable] &= np.linalg.det(jac[usable]) != 0
+        jac[~usable] = np.eye(2)
         with np.errstate(invalid="ignore"):
-            step = np.linalg.solve(np.where(np.isfinite(jac), jac, np.eye(2)),
-                                   np.where(np.isfinite(f), -f, np.nan)[:, :, None])[:, :, 0]
+            step = np.linalg.solve(jac, np.where(usable[:, None], -f, np.nan)[:, :, None])[:, :, 0]
         d = d + step
         finite = np.isfinite(step).all(axis=1)
         if not finite.any() or np.max(np.abs(step[finite])) < tol_px:

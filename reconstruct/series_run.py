@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from fslab.cpus import usable_cpus
+from fslab.heap import keep_freed_memory
 from fslab.reconstruct.fsss_run import FSSSRunSettings, fsss_camera, reconstruct_fsss
 from fslab.reconstruct.stereo_run import (
     StereoRunSettings,
@@ -110,7 +111,8 @@ def _run_frames(method: str, run: Run, settings: Settings, frames: Sequence[int]
         return results
     # spawn: the parent may hold Dr.Jit's threads (a render in the same process)
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
+                             initializer=keep_freed_memory) as pool:
         futures = {pool.submit(_frame, method, run.at_frame(k), settings,
                                str(frame_dir(tmp, k)), calibration): k for k in frames}
         for fut in as_completed(futures):

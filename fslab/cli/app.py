@@ -7,6 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from fslab.cli import bench, budget, demo, export, importer, reconstruct, render, sweep
+from fslab.heap import keep_freed_memory
 
 __all__ = ["main"]
 
@@ -33,6 +34,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``fslab`` console script; returns the exit status."""
     args = build_parser().parse_args(argv)
     from fslab.render.backend import BackendError
+
+    keep_freed_memory()
 
     try:
         return _COMMANDS[args.command].run(args)

@@ -75,3 +75,25 @@ def test_pointwise_displacement_matches_full_field(convention: str) -> None:
     full = displacement_at(q, u, v, convention=convention)
     point = displacement_between(ref, meas, u, v, convention=convention)
     np.testing.assert_allclose(point, full, atol=1e-4)
+
+
+def test_pointwise_displacement_is_nan_on_holes_and_exact_away_from_them() -> None:
+    """Maps with NaN where rays do not land (a band along one side, filled flat inside the
+    splines, and a hole): points there come back NaN, with no error from the flat filled
+    maps; points far from them keep their value."""
+    from fslab.reconstruct.correspondence import displacement_between
+
+    ref, meas = _maps()
+    holed_ref, holed_meas = ref.copy(), meas.copy()
+    for m in (holed_ref, holed_meas):
+        m[:, 60:] = np.nan
+        m[20:30, 20:30] = np.nan
+    u, v = np.meshgrid(np.arange(4.0, W - 4, 2.0), np.arange(4.0, H - 4, 2.0))
+    whole = displacement_between(ref, meas, u, v)
+    holed = displacement_between(holed_ref, holed_meas, u, v)
+    off = (u >= 60) | ((u >= 20) & (u < 30) & (v >= 20) & (v < 30))
+    assert np.isnan(holed[off]).all()
+    # >= 16 px from both (the spline prefilter's reach decays as 0.27^n: 1e-9 there)
+    far = (u <= 44) & (np.maximum(np.abs(u - 24.5) - 5, np.abs(v - 24.5) - 5) >= 16)
+    assert far.sum() > 50
+    np.testing.assert_allclose(holed[far], whole[far], atol=1e-6)
