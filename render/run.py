@@ -51,7 +51,8 @@ from fslab.rundir import (
 )
 from fslab.sections import CalibrationSetup
 
-__all__ = ["IMPERFECTIONS_IN_RECIPE", "ImageJob", "mesh_check", "render_images", "render_run"]
+__all__ = ["IMPERFECTIONS_IN_RECIPE", "CameraTruths", "ImageJob", "mesh_check", "render_images",
+           "render_run"]
 
 
 @dataclass(frozen=True)
@@ -519,7 +520,7 @@ def _height_truth(scene: Scene, surface: Surface) -> HeightTruth:
     return HeightTruth(x, y, surface.height_mm(xx, yy).astype(np.float32))
 
 
-class _Truths:
+class CameraTruths:
     """The exact trace of each camera through a measured interface; the flat reference's once."""
 
     def __init__(self, scene: Scene, timings: dict[str, Any]) -> None:
@@ -613,7 +614,7 @@ def render_run(
         active_variant = select_variant(variant)
         timings: dict[str, Any] = {"images": {}}
         cache = _SceneCache(scene, timings)
-        truths = _Truths(scene, timings)
+        truths = CameraTruths(scene, timings)
         t_start = time.perf_counter()
         n = next(iter(cams.values())).height_px
         total = n * len(cams) * (len(jobs) + (len(measured) if check_mesh else 0))

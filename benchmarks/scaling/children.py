@@ -53,22 +53,20 @@ def _cli(args: Sequence[str]) -> dict[str, Any]:
 
 
 def _truth(scene_path: str, resolution_px: int) -> dict[str, Any]:
-    """The exact truth of every camera, as the render traces it (float64, no images)."""
+    """The exact truth of every camera, traced as the render traces it (no images)."""
+    from fslab.render.run import CameraTruths
     from fslab.render.scene import load_scene
-    from fslab.render.trace import trace_camera
 
     scene = load_scene(Path(scene_path), overrides=GEOMETRIC, resolution_px=resolution_px)
     imp = scene.imperfections
-    seconds: dict[str, float] = {}
+    timings: dict[str, Any] = {}
+    truths = CameraTruths(scene, timings)
     for name, camera in scene.cameras.cameras(list(CAMERAS)).items():
-        t0 = time.perf_counter()
         lensed = imp.lensed(camera)
-        posed = imp.moved(lensed)
-        flat = trace_camera(posed, scene.flat_interface(), scene.stack)
-        truth = trace_camera(imp.moved(lensed, measurement=True), scene.frames[0],
-                             scene.stack, reference=posed)
-        seconds[name] = time.perf_counter() - t0
-        del flat, truth  # the render writes a camera's truth before it traces the next
+        truth = truths.camera(name, imp.moved(lensed, measurement=True), scene.frames[0],
+                              imp.moved(lensed))
+        del truth  # the render writes a camera's truth before it traces the next
+    seconds = {name: timings[f"truth_{name}_s"] for name in CAMERAS if f"truth_{name}_s" in timings}
     return {"trace_s": seconds, "work_s": sum(seconds.values())}
 
 
