@@ -269,10 +269,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 #: What 4096 px needs, from the peaks measured at 512 and 1024 px (``memory_model``).
-HELP_4096 = ("4096 px needs about 9 GiB (the render's peak; FS-SS and stereo about 4-6 "
-             "GiB each), extrapolated from the 512 and 1024 px peaks as a fixed part plus a "
-             "part per pixel (about 0.5 GiB per Mpx for the render; 2048 px: about 2.8 "
-             "GiB); once 2048 px is measured, about 4x its peak")
+HELP_4096 = ("4096 px needs about 7 GiB (the render's peak, 6.0 GiB measured; FS-SS and "
+             "stereo about 2.5 GiB each), extrapolated from the 512 and 1024 px peaks as a "
+             "fixed part plus a part per pixel (about 0.4 GiB per Mpx for the render; 2048 px: "
+             "about 2.4 GiB); once 2048 px is measured, about 3x its peak")
 
 
 def _resolution_arg(text: str) -> int:
@@ -308,8 +308,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="\n".join(wrap(line) for line in (
             f"memory: {HELP_4096}. A resolution whose extrapolated "
             "peak exceeds the memory available gets a warning first.\n"
-            "time: 512 and 1024 px take about 3 min on 2 cores; each doubling of N about "
-            "3-4x more (roughly 6 min at 2048 px, 25 min at 4096 px).\n"
+            "time: 512 and 1024 px take about 1.5 min on 2 cores; each doubling of N about "
+            "3-4x more (roughly 3 min at 2048 px, 12 min at 4096 px).\n"
             "exit status: 0 when every stage ran, 1 when one failed (the report is still "
             "written), 2 for a bad option.\n"
             "example: python -m fslab.benchmarks.scaling --out /tmp/scaling "
