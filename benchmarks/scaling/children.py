@@ -61,12 +61,13 @@ def _truth(scene_path: str, resolution_px: int) -> dict[str, Any]:
     imp = scene.imperfections
     timings: dict[str, Any] = {}
     truths = CameraTruths(scene, timings)
-    for name, camera in scene.cameras.cameras(list(CAMERAS)).items():
+    cameras = scene.cameras.cameras(list(CAMERAS))
+    for name, camera in cameras.items():
         lensed = imp.lensed(camera)
         truth = truths.camera(name, imp.moved(lensed, measurement=True), scene.frames[0],
                               imp.moved(lensed))
         del truth  # the render writes a camera's truth before it traces the next
-    seconds = {name: timings[f"truth_{name}_s"] for name in CAMERAS if f"truth_{name}_s" in timings}
+    seconds = {name: timings[f"truth_{name}_s"] for name in cameras}  # CameraTruths' keys
     return {"trace_s": seconds, "work_s": sum(seconds.values())}
 
 
