@@ -81,7 +81,7 @@ def rendered_pair(run_dir: Path, camera: str, reference: str, window_px: int
     """
     from scipy.ndimage import uniform_filter
 
-    from fslab.reconstruct.correspondence import correspondence, displacement_at
+    from fslab.reconstruct.correspondence import DisplacementField, correspondence
     from fslab.reconstruct.truth import roi_mask
     from fslab.rundir import load_run
 
@@ -91,13 +91,14 @@ def rendered_pair(run_dir: Path, camera: str, reference: str, window_px: int
     a = run.image(camera, reference).astype(np.float64)
     b = run.image(camera, "measurement").astype(np.float64)
     cam = run.truth(camera)
-    q = correspondence(cam.landing(REFERENCE_LANDING[reference]), cam.landing_mm)
+    field = DisplacementField(correspondence(cam.landing(REFERENCE_LANDING[reference]),
+                                             cam.landing_mm))
     inside = uniform_filter(roi_mask(cam, erode_px=0).astype(np.float64), size=window_px,
                             mode="constant") > 1.0 - 1e-9
 
     def truth(x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
         x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
-        d = displacement_at(q, x, y, convention="midpoint")
+        d = field.at(x, y, convention="midpoint")
         rows = np.clip(np.rint(y).astype(int), 0, inside.shape[0] - 1)
         cols = np.clip(np.rint(x).astype(int), 0, inside.shape[1] - 1)
         keep = inside[rows, cols]

@@ -18,11 +18,15 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
+import warnings
 
 __all__ = ["ENV", "TRIM_THRESHOLD_BYTES", "keep_freed_memory"]
 
-#: Environment variable; ``FSLAB_HEAP=system`` keeps the C library's own behaviour.
+#: Environment variable; ``FSLAB_HEAP=system`` keeps the C library's own behaviour,
+#: ``keep`` (or unset) asks for the kept heap.
 ENV = "FSLAB_HEAP"
+
+_CHOICES = ("keep", "system")
 
 #: Free memory at the top of the heap beyond this is handed back (mallopt takes an int).
 TRIM_THRESHOLD_BYTES = 2**31 - 1
@@ -37,14 +41,20 @@ def keep_freed_memory() -> bool:
 
     glibc only (``mallopt``: no memory-mapped allocations, trim threshold
     ``TRIM_THRESHOLD_BYTES``); elsewhere, or with ``FSLAB_HEAP=system`` in the
-    environment, nothing changes.  Safe to call more than once.
+    environment, nothing changes.  Any other value of ``FSLAB_HEAP`` than ``keep``
+    or ``system`` is warned about in one line (and the heap kept).  Safe to call more
+    than once.
 
     Returns
     -------
     bool
         Whether the setting is in effect.
     """
-    if os.environ.get(ENV, "").strip().lower() == "system" or not sys.platform.startswith("linux"):
+    choice = os.environ.get(ENV, "").strip().lower()
+    if choice not in ("", *_CHOICES):
+        warnings.warn(f"{ENV}={os.environ[ENV]!r} is not understood: use "
+                      f"{' or '.join(_CHOICES)}; the heap is kept", RuntimeWarning, stacklevel=2)
+    if choice == "system" or not sys.platform.startswith("linux"):
         return False
     try:
         mallopt = ctypes.CDLL(None).mallopt  # the process's own C library

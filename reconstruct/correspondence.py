@@ -10,7 +10,8 @@ and a PIV with symmetric window deformation reports d at the **midpoint**
 m = (p + q) / 2. :func:`correspondence` gives q(p) on the measurement pixel
 grid from the landing maps (where each pixel's central ray lands on the
 pattern plane, stored by the renderer in ``truth/<camera>.npz``), and
-:func:`displacement_at` samples d at arbitrary positions under either
+:func:`displacement_at` (or, for many samples of one correspondence,
+:class:`DisplacementField`) samples d at arbitrary positions under either
 convention.
 
 Pure numpy/scipy: works on any pair of landing maps (rendered or modelled).
@@ -26,6 +27,7 @@ from scipy.ndimage import map_coordinates
 
 __all__ = [
     "Convention",
+    "DisplacementField",
     "correspondence",
     "displacement_at",
     "displacement_between",
@@ -157,9 +159,11 @@ def correspondence(
     jac[..., 1] = np.gradient(ref, axis=0)  # d/dv
     v0, u0 = np.mgrid[0:h, 0:w].astype(np.float64)
     q = np.stack([u0, v0], axis=-1)
+    ref_at = _FieldSpline(ref, 1, None)  # prepared once for every iteration
+    jac_at = _FieldSpline(jac.reshape(h, w, 4), 1, None)
     for _ in range(max_iter):
-        lq = sample_field(ref, q[..., 0], q[..., 1])
-        jq = sample_field(jac.reshape(h, w, 4), q[..., 0], q[..., 1]).reshape(h, w, 2, 2)
+        lq = ref_at(q[..., 0], q[..., 1])
+        jq = jac_at(q[..., 0], q[..., 1]).reshape(h, w, 2, 2)
         r = target - lq
         with np.errstate(invalid="ignore"):
             det = jq[..., 0, 0] * jq[..., 1, 1] - jq[..., 0, 1] * jq[..., 1, 0]
@@ -173,6 +177,61 @@ def correspondence(
     return q
 
 
+class DisplacementField:
+    """The exact displacement d = p - q of a correspondence, prepared once for sampling.
+
+    Its cubic spline is built here; :meth:`at` then samples it at any positions, as
+    often as needed (e.g. at the vectors of each PIV run scored against it).
+
+    Parameters
+    ----------
+    q_of_p : ndarray, shape (H, W, 2)
+        Output of :func:`correspondence` on the measurement pixel grid.
+    order : int
+        Interpolation order of the pixel field (3: cubic spline).
+    """
+
+    def __init__(self, q_of_p: FloatArray, *, order: int = 3) -> None:
+        h, w, _ = q_of_p.shape
+        v0, u0 = np.mgrid[0:h, 0:w].astype(np.float64)
+        self._d = _FieldSpline(np.stack([u0, v0], axis=-1) - q_of_p, order, None)
+
+    def at(self, u_px: FloatArray, v_px: FloatArray, *, convention: Convention = "midpoint",
+           max_iter: int = 30) -> FloatArray:
+        """Exact displacement d = p - q at given positions.
+
+        Parameters
+        ----------
+        u_px, v_px : ndarray
+            Where to sample (e.g. the PIV grid).
+        convention : {"midpoint", "measurement", "reference"}
+            ``"midpoint"``: the d whose midpoint (p + q)/2 is at (u, v) (symmetric
+            window deformation); ``"measurement"``: p at (u, v); ``"reference"``:
+            q at (u, v).
+        max_iter : int
+            Fixed-point iterations of the midpoint and reference conventions.
+
+        Returns
+        -------
+        ndarray, shape u_px.shape + (2,)
+            (du, dv) in px; NaN where undefined.
+        """
+        m = np.stack([np.asarray(u_px, np.float64), np.asarray(v_px, np.float64)], axis=-1)
+        if convention == "measurement":
+            return self._d(m[..., 0], m[..., 1])
+        frac = {"midpoint": 0.5, "reference": 1.0}[convention]
+        # p = m + frac * d(p): fixed point, contracting while frac |grad d| < 1
+        p = m.copy()
+        for _ in range(max_iter):
+            d = self._d(p[..., 0], p[..., 1])
+            p_new = m + frac * d
+            if np.nanmax(np.abs(p_new - p), initial=0.0) < 1e-7:
+                p = p_new
+                break
+            p = p_new
+        return self._d(p[..., 0], p[..., 1])
+
+
 def displacement_at(
     q_of_p: FloatArray,
     u_px: FloatArray,
@@ -182,7 +241,8 @@ def displacement_at(
     max_iter: int = 30,
     order: int = 3,
 ) -> FloatArray:
-    """Exact displacement d = p - q at given positions.
+    """Exact displacement d = p - q at given positions (once; :class:`DisplacementField`
+    samples one correspondence many times).
 
     Parameters
     ----------
@@ -191,9 +251,9 @@ def displacement_at(
     u_px, v_px : ndarray
         Where to sample (e.g. the PIV grid).
     convention : {"midpoint", "measurement", "reference"}
-        ``"midpoint"``: the d whose midpoint (p + q)/2 is at (u, v) (symmetric
-        window deformation); ``"measurement"``: p at (u, v); ``"reference"``:
-        q at (u, v).
+        See :meth:`DisplacementField.at`.
+    max_iter : int
+        Fixed-point iterations of the midpoint and reference conventions.
     order : int
         Interpolation order of the pixel field (3: cubic spline).
 
@@ -202,23 +262,8 @@ def displacement_at(
     ndarray, shape u_px.shape + (2,)
         (du, dv) in px; NaN where undefined.
     """
-    h, w, _ = q_of_p.shape
-    v0, u0 = np.mgrid[0:h, 0:w].astype(np.float64)
-    d_field = np.stack([u0, v0], axis=-1) - q_of_p
-    m = np.stack([np.asarray(u_px, np.float64), np.asarray(v_px, np.float64)], axis=-1)
-    if convention == "measurement":
-        return sample_field(d_field, m[..., 0], m[..., 1], order=order)
-    frac = {"midpoint": 0.5, "reference": 1.0}[convention]
-    # p = m + frac * d(p): fixed point, contracting while frac |grad d| < 1
-    p = m.copy()
-    for _ in range(max_iter):
-        d = sample_field(d_field, p[..., 0], p[..., 1], order=order)
-        p_new = m + frac * d
-        if np.nanmax(np.abs(p_new - p), initial=0.0) < 1e-7:
-            p = p_new
-            break
-        p = p_new
-    return sample_field(d_field, p[..., 0], p[..., 1], order=order)
+    return DisplacementField(q_of_p, order=order).at(u_px, v_px, convention=convention,
+                                                      max_iter=max_iter)
 
 
 def _with_gradient_nan(landing: FloatArray) -> FloatArray:

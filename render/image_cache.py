@@ -13,8 +13,11 @@ the calibration targets and the no-interface reference depend only on the
 cameras, the target and the pattern, and the flat reference on the interface
 only through the footprint-mean level, so most cases of a suite find them
 there. Each entry is ``<key>.npz`` (the arrays, uncompressed) beside
-``<key>.json`` (its recipe, for a person reading the folder). Deleting the folder
-is always safe.
+``<key>.json`` (its recipe, for a person reading the folder). What images and
+truth are made from is kept the same way under ``arrays/`` (``<key>.npy``):
+the backdrops' rasters, and the flat reference's trace of
+each camera, so that a case whose images are new still finds the pattern
+rasterised and the flat trace done. Deleting the folder is always safe.
 
 Processes that render at the same time take a lock per key, so an image two
 cases need at once is rendered by the first and read by the second.
@@ -38,10 +41,14 @@ from numpy.typing import NDArray
 
 from fslab.render.backend import renderer_versions
 
-__all__ = ["CACHE_FOLDER", "CachedImage", "ImageCache", "code_digest", "recipe_key"]
+__all__ = ["ARRAY_FOLDER", "CACHE_FOLDER", "CachedImage", "ImageCache", "code_digest",
+           "recipe_key"]
 
 #: Where a runs folder keeps its cache.
 CACHE_FOLDER = ".image-cache"
+
+#: The cache's subfolder of arrays that images and truth are made from.
+ARRAY_FOLDER = "arrays"
 
 #: Bumped when the entries' layout changes.
 _LAYOUT = 1
@@ -119,6 +126,31 @@ class ImageCache:
 
     def _path(self, key: str, suffix: str) -> Path:
         return self.folder / f"{key}{suffix}"
+
+    def _array_path(self, key: str, suffix: str) -> Path:
+        return self.folder / ARRAY_FOLDER / f"{key}{suffix}"
+
+    def load_array(self, key: str) -> NDArray[Any] | None:
+        """The array stored under ``key``, or None (a damaged entry counts as missing).
+
+        It is read into memory, not mapped: the process's heap, which keeps freed memory
+        (:mod:`fslab.heap`), takes it where a freed array was, so a peak is no higher
+        than with the array computed.
+        """
+        try:
+            return np.load(self._array_path(key, ".npy"), allow_pickle=False)
+        except (OSError, ValueError, EOFError):
+            return None
+
+    def store_array(self, key: str, array: NDArray[Any], recipe: dict[str, Any]) -> None:
+        """Keep ``array`` under ``key``; written atomically (streamed: no copy in memory)."""
+        path = self._array_path(key, ".npy")
+        path.parent.mkdir(exist_ok=True)
+        _write_atomic(self._array_path(key, ".json"), json.dumps(recipe, indent=1).encode())
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        with open(tmp, "wb") as f:
+            np.save(f, np.asarray(array), allow_pickle=False)
+        os.replace(tmp, path)
 
     def load(self, key: str) -> CachedImage | None:
         """The image stored under ``key``, or None (a damaged entry counts as missing)."""

@@ -106,11 +106,14 @@ def _start_z(scene: Scene, interface: Surface | None) -> float:
 
 
 class _SceneCache:
-    """Textures, meshes and Mitsuba scenes, built once per run."""
+    """Textures, meshes and Mitsuba scenes, built once per run; with ``store``, the
+    backdrops' rasters once per image cache."""
 
-    def __init__(self, scene: Scene, timings: dict[str, float]) -> None:
+    def __init__(self, scene: Scene, timings: dict[str, Any],
+                 store: ImageCache | None = None) -> None:
         self.scene = scene
         self.timings = timings
+        self.store = store
         self._textures: dict[str, NDArray[np.float32]] = {}
         # keyed by id(), with the surface itself kept in the value: while the cache holds
         # it, its id cannot be reused by another object
@@ -121,24 +124,41 @@ class _SceneCache:
         self.mesh_stats: dict[str, Any] = {}
 
     def texture(self, backdrop: str) -> NDArray[np.float32]:
-        """The backdrop as printed (maybe with a dot gain) under the backlight."""
+        """The backdrop as printed (maybe with a dot gain) under the backlight (from the
+        store when it holds it)."""
         if backdrop not in self._textures:
             t0 = time.perf_counter()
-            imp = self.scene.imperfections
-            if backdrop == "pattern":
-                size = self.scene.pattern.size_mm
-                if isinstance(self.scene.pattern, RandomDots):
-                    texture = self.scene.pattern.rasterize(
-                        self.scene.texel_mm, dot_scale=1.0 + imp.pattern_dot_gain_pct / 100.0)
-                else:
-                    texture = self.scene.pattern.rasterize(self.scene.texel_mm)
+            cached = False
+            if self.store is None:
+                texture = self._rasterize(backdrop)
             else:
-                size = self.target().size_mm
-                texture = calibration_target(self.target()).rasterize(self.scene.texel_mm)
-            self._textures[backdrop] = backlit(texture, size, imp.backlight_falloff_pct,
-                                               panel_mm=self.scene.pattern.size_mm)
-            self.timings[f"rasterize_{backdrop}_s"] = time.perf_counter() - t0
+                recipe = {"raster": _backdrop_recipe(self.scene, self, backdrop)}
+                key = recipe_key(recipe)
+                with self.store.claim(key):
+                    hit = self.store.load_array(key)
+                    cached = hit is not None
+                    texture = hit if hit is not None else self._rasterize(backdrop)
+                    if hit is None:
+                        self.store.store_array(key, texture, recipe)
+            self._textures[backdrop] = texture
+            self.timings.setdefault("rasters", {})[backdrop] = {
+                "seconds": time.perf_counter() - t0, "cached": cached}
         return self._textures[backdrop]
+
+    def _rasterize(self, backdrop: str) -> NDArray[np.float32]:
+        imp = self.scene.imperfections
+        if backdrop == "pattern":
+            size = self.scene.pattern.size_mm
+            if isinstance(self.scene.pattern, RandomDots):
+                texture = self.scene.pattern.rasterize(
+                    self.scene.texel_mm, dot_scale=1.0 + imp.pattern_dot_gain_pct / 100.0)
+            else:
+                texture = self.scene.pattern.rasterize(self.scene.texel_mm)
+        else:
+            size = self.target().size_mm
+            texture = calibration_target(self.target()).rasterize(self.scene.texel_mm)
+        return backlit(texture, size, imp.backlight_falloff_pct,
+                       panel_mm=self.scene.pattern.size_mm)
 
     def parts(self, surface: Surface | None) -> Any:
         if surface is None:
@@ -343,6 +363,22 @@ IMPERFECTIONS_IN_RECIPE: dict[str, str] = {
 }
 
 
+def _backdrop_recipe(scene: Scene, cache: _SceneCache, backdrop: str) -> dict[str, Any]:
+    """What the raster of ``backdrop`` ("pattern" or "target") is made from, JSON-ready:
+    the pattern, or the target as printed, its texel, dot gain and backlight."""
+    imp = scene.imperfections
+    out: dict[str, Any] = {"texel_mm": scene.texel_mm, "panel_mm": list(scene.pattern.size_mm),
+                           "backlight_falloff_pct": imp.backlight_falloff_pct}
+    if backdrop == "target":
+        printed = calibration_target(cache.target())
+        out["target"] = {"kind": type(printed).__name__, **dataclasses.asdict(printed)}
+    else:
+        out["pattern"] = scene.to_dict()["pattern"]
+        if isinstance(scene.pattern, RandomDots):
+            out["dot_gain_pct"] = imp.pattern_dot_gain_pct
+    return out
+
+
 def _image_recipe(scene: Scene, cache: _SceneCache, camera: PinholeCamera, job: ImageJob,
                   stream: int, variant: str) -> dict[str, Any]:
     """Everything the image of ``job`` seen by ``camera`` is made from, JSON-ready (the
@@ -355,17 +391,9 @@ def _image_recipe(scene: Scene, cache: _SceneCache, camera: PinholeCamera, job: 
     """
     imp = scene.imperfections
     sections = scene.to_dict()
-    backdrop: dict[str, Any] = {"z_mm": job.z_mm, "texel_mm": scene.texel_mm,
-                                "panel_mm": list(scene.pattern.size_mm),
-                                "backlight_falloff_pct": imp.backlight_falloff_pct}
+    backdrop = {"z_mm": job.z_mm, **_backdrop_recipe(scene, cache, job.backdrop)}
     if job.backdrop == "target":
-        printed = calibration_target(cache.target())
-        backdrop.update(target={"kind": type(printed).__name__, **dataclasses.asdict(printed)},
-                        tilt_deg=imp.target_tilt_deg)
-    else:
-        backdrop.update(pattern=sections["pattern"])
-        if isinstance(scene.pattern, RandomDots):
-            backdrop.update(dot_gain_pct=imp.pattern_dot_gain_pct)
+        backdrop["tilt_deg"] = imp.target_tilt_deg
     recipe: dict[str, Any] = {
         "camera": camera.to_dict(),
         "backdrop": backdrop,
@@ -521,11 +549,14 @@ def _height_truth(scene: Scene, surface: Surface) -> HeightTruth:
 
 
 class CameraTruths:
-    """The exact trace of each camera through a measured interface; the flat reference's once."""
+    """The exact trace of each camera through a measured interface; the flat reference's once
+    (with ``store``, once per image cache)."""
 
-    def __init__(self, scene: Scene, timings: dict[str, Any]) -> None:
+    def __init__(self, scene: Scene, timings: dict[str, Any],
+                 store: ImageCache | None = None) -> None:
         self.scene = scene
         self.timings = timings
+        self.store = store
         self._flat: dict[str, dict[str, Any]] = {}
 
     def camera(self, name: str, camera: PinholeCamera, surface: Surface,
@@ -533,14 +564,39 @@ class CameraTruths:
         """The truth of ``camera``'s measurement; ``reference`` took the reference images."""
         t0 = time.perf_counter()
         if name not in self._flat:  # kept for every frame: only what the truth takes from it
-            self._flat[name] = trace_camera(reference, self.scene.flat_interface(),
-                                            self.scene.stack, landing_only=True)
+            self._flat[name] = self._flat_trace(name, reference)
         truth = trace_camera(camera, surface, self.scene.stack, reference=reference)
         flat_ref = self._flat[name]
         key = f"truth_{name}_s"
         self.timings[key] = self.timings.get(key, 0.0) + time.perf_counter() - t0
         return CameraTruth(**truth, landing_flatref_mm=flat_ref["landing_mm"],
                            disp_flatref_px=flat_ref["disp_px"])
+
+    def _flat_trace(self, name: str, reference: PinholeCamera) -> dict[str, Any]:
+        """``landing_mm`` and ``disp_px`` of ``reference`` through the flat interface (from the
+        store when it holds them)."""
+        t0 = time.perf_counter()
+        flat = self.scene.flat_interface()
+        cached = False
+        out: dict[str, Any]
+        if self.store is None:
+            out = trace_camera(reference, flat, self.scene.stack, landing_only=True)
+        else:
+            recipe = {"flat_trace": {"camera": reference.to_dict(), "interface": flat.to_config(),
+                                     "stack": self.scene.to_dict()["stack"]}}
+            keys = {k: recipe_key({**recipe, "array": k}) for k in ("landing_mm", "disp_px")}
+            with self.store.claim(keys["landing_mm"]):
+                hits = {k: self.store.load_array(key) for k, key in keys.items()}
+                cached = all(v is not None for v in hits.values())
+                if cached:
+                    out = dict(hits)
+                else:
+                    out = trace_camera(reference, flat, self.scene.stack, landing_only=True)
+                    for k, key in keys.items():
+                        self.store.store_array(key, out[k], {**recipe, "array": k})
+        self.timings.setdefault("flat_traces", {})[name] = {
+            "seconds": time.perf_counter() - t0, "cached": cached}
+        return out
 
 
 def _worse(a: MeshCheck | None, b: MeshCheck) -> MeshCheck:
@@ -613,8 +669,8 @@ def render_run(
     with RunWriter(out_dir, overwrite=overwrite, report=_say) as writer:
         active_variant = select_variant(variant)
         timings: dict[str, Any] = {"images": {}}
-        cache = _SceneCache(scene, timings)
-        truths = CameraTruths(scene, timings)
+        cache = _SceneCache(scene, timings, image_cache)
+        truths = CameraTruths(scene, timings, image_cache)
         t_start = time.perf_counter()
         n = next(iter(cams.values())).height_px
         total = n * len(cams) * (len(jobs) + (len(measured) if check_mesh else 0))

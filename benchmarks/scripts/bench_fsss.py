@@ -33,7 +33,7 @@ import numpy as np
 
 from fslab.benchmarks.cases import CaseSpec, ensure_run
 from fslab.benchmarks.peer_piv import run_fslab, run_openpiv
-from fslab.reconstruct.correspondence import correspondence, displacement_at
+from fslab.reconstruct.correspondence import DisplacementField, correspondence
 from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
 from fslab.reconstruct.piv import PIVSettings
 from fslab.rundir import load_run
@@ -74,12 +74,12 @@ def _piv_vs_openpiv(run_dir: Path, crop: int, repeat: int) -> dict[str, Any]:
     a = run.image("vertical", "flat_reference").astype(np.float64)
     b = run.image("vertical", "measurement").astype(np.float64)
     truth = run.truth("vertical")
-    q = correspondence(truth.landing_flatref_mm, truth.landing_mm)
+    field = DisplacementField(correspondence(truth.landing_flatref_mm, truth.landing_mm))
     c0 = (a.shape[0] - crop) // 2
     a, b = a[c0:c0 + crop, c0:c0 + crop], b[c0:c0 + crop, c0:c0 + crop]
 
     def exact(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        d = displacement_at(q, np.asarray(x) + c0, np.asarray(y) + c0, convention="midpoint")
+        d = field.at(np.asarray(x) + c0, np.asarray(y) + c0, convention="midpoint")
         return d[..., 0], d[..., 1]
 
     windows = [128, 64, 32]

@@ -4,7 +4,7 @@ Two suites hold the same cases:
 
 ``thesis``
     The thesis's camera (2048 x 2048 px at 0.0518 mm/px, a 106 mm field of view) and PIV
-    windows; the real numbers (about an hour and more on 2 cores).
+    windows; the real numbers (about 35 min with ``--jobs 2`` on 2 cores).
 ``quick``
     Each case shrunk to 256 x 256 px at 0.2 mm/px (51.2 mm field of view,
     0.8 mm dots, 80 mm pattern and slab, an 11 x 11 target at 5 mm pitch, 4

@@ -18,7 +18,7 @@ def _peer_piv(run_dir: Path, camera: str, ref: str, window: int, repeat: int
     import numpy as np
 
     from fslab.benchmarks.peer_piv import REFERENCE_LANDING, one_core, run_fslab, run_openpiv
-    from fslab.reconstruct.correspondence import correspondence, displacement_at
+    from fslab.reconstruct.correspondence import DisplacementField, correspondence
     from fslab.reconstruct.piv import PIVSettings
     from fslab.rundir import load_run
 
@@ -26,20 +26,21 @@ def _peer_piv(run_dir: Path, camera: str, ref: str, window: int, repeat: int
     a = run.image(camera, ref).astype(np.float64)
     b = run.image(camera, "measurement").astype(np.float64)
     truth = run.truth(camera)
-    q = correspondence(truth.landing(REFERENCE_LANDING[ref]), truth.landing_mm)
+    field = DisplacementField(correspondence(truth.landing(REFERENCE_LANDING[ref]),
+                                             truth.landing_mm))
     n = a.shape[0]
     crop = min(1024, n - 2 * int(0.08 * n))
     c0 = (n - crop) // 2
     a, b = a[c0:c0 + crop, c0:c0 + crop], b[c0:c0 + crop, c0:c0 + crop]
 
     def exact(x: Any, y: Any) -> tuple[Any, Any]:
-        d = displacement_at(q, np.asarray(x) + c0, np.asarray(y) + c0, convention="midpoint")
+        d = field.at(np.asarray(x) + c0, np.asarray(y) + c0, convention="midpoint")
         return d[..., 0], d[..., 1]
 
     windows = [4 * window, 2 * window, window]
     gu, gv = np.meshgrid(*(np.arange(window // 2, crop - window // 2, window // 2,
                                      dtype=float),) * 2)  # the final windows' centres
-    d = displacement_at(q, gu + c0, gv + c0, convention="midpoint")
+    d = field.at(gu + c0, gv + c0, convention="midpoint")
     gy, gx = np.gradient(d, window // 2, axis=(0, 1))
     same = PIVSettings(window_px=(window, window), overlap=0.5, n_passes=3,
                        initial_window_px=(windows[0], windows[0]), max_refine=0)

@@ -36,8 +36,9 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     from fslab.reconstruct.displacements import ENGINES
 
     p.add_argument("--suite", choices=SUITES, default="thesis",
-                   help="thesis: every thesis case at the thesis camera (2048 px; an hour and "
-                        "more on 2 cores); quick: the same cases at 256 px (a few minutes). "
+                   help="thesis: every thesis case at the thesis camera (2048 px; about 35 min "
+                        "with --jobs 2 on 2 cores, more on slower ones); quick: the same "
+                        "cases at 256 px (a few minutes). "
                         "Default thesis")
     p.add_argument("--resolution", type=_positive, metavar="N",
                    help="sensor N x N px, same field of view; PIV windows scale with it "

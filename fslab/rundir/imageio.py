@@ -2,8 +2,11 @@
 
 Float images are stored twice: ``.exr`` (float32, what the reconstruction
 reads) and ``.tif`` (16-bit; floats in [0, 1] scaled to 0..65535, or a
-sensor's digital numbers as they are). PNG is for 8-bit previews only. A file
-that cannot be read gives one line naming it.
+sensor's digital numbers as they are), both uncompressed: the noise of a rendered
+or recorded image leaves little to deflate (a 2048 px measurement image: the 16-bit
+TIFF 29 % smaller with zlib, the float32 EXR 22 % with ZIP), for 50 and 11 times
+the write time. Compressed files written elsewhere are read all the same. PNG is
+for 8-bit previews only. A file that cannot be read gives one line naming it.
 """
 
 from __future__ import annotations
@@ -27,14 +30,14 @@ __all__ = [
 
 
 def write_tiff(path: Path, image: NDArray[Any]) -> None:
-    """Write a 16-bit grayscale TIFF (floats in [0, 1] are scaled to 0..65535)."""
+    """Write an uncompressed 16-bit grayscale TIFF (floats in [0, 1] are scaled to 0..65535)."""
     import tifffile
 
     if np.issubdtype(image.dtype, np.floating):
         data = np.clip(np.rint(np.nan_to_num(image) * 65535.0), 0, 65535).astype(np.uint16)
     else:
         data = image.astype(np.uint16)
-    tifffile.imwrite(path, data, compression="zlib")
+    tifffile.imwrite(path, data)
 
 
 def read_tiff(path: Path) -> NDArray[Any]:
@@ -54,10 +57,10 @@ def read_tiff(path: Path) -> NDArray[Any]:
 
 
 def write_exr(path: Path, image: NDArray[Any], channel: str = "Y") -> None:
-    """Write one float32 channel to an OpenEXR file (ZIP compressed)."""
+    """Write one float32 channel to an uncompressed OpenEXR file."""
     import OpenEXR
 
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    header = {"compression": OpenEXR.NO_COMPRESSION, "type": OpenEXR.scanlineimage}
     with OpenEXR.File(header, {channel: np.ascontiguousarray(image, dtype=np.float32)}) as f:
         f.write(str(path))
 

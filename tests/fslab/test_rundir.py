@@ -34,7 +34,9 @@ from fslab.rundir import (
     read_result,
     write_exr,
     write_result,
+    write_tiff,
 )
+from fslab.rundir.imageio import read_exr, read_tiff
 from fslab.rundir.truth import read_npz, write_npz
 from fslab.sections import CameraSetup
 
@@ -204,6 +206,24 @@ def test_npz_deflates_only_the_members_that_shrink(tmp_path: Path) -> None:
     for name, array in arrays.items():
         assert back[name].shape == array.shape and back[name].dtype == array.dtype, name
         assert np.array_equal(back[name], array, equal_nan=array.dtype.kind == "f"), name
+
+
+def test_images_are_written_uncompressed_and_read_back_exactly(tmp_path: Path) -> None:
+    """EXR and TIFF images are stored without compression; compressed ones still read."""
+    import OpenEXR
+    import tifffile
+
+    image = np.random.default_rng(5).random((40, 56), dtype=np.float32)
+    write_exr(tmp_path / "a.exr", image)
+    write_tiff(tmp_path / "a.tif", image)
+    with OpenEXR.File(str(tmp_path / "a.exr")) as f:
+        assert f.header()["compression"] == OpenEXR.NO_COMPRESSION
+    with tifffile.TiffFile(tmp_path / "a.tif") as tif:
+        assert tif.pages[0].compression == tifffile.COMPRESSION.NONE
+    assert np.array_equal(read_exr(tmp_path / "a.exr"), image)
+    assert np.array_equal(read_tiff(tmp_path / "a.tif"), np.rint(image * 65535.0).astype(np.uint16))
+    tifffile.imwrite(tmp_path / "z.tif", read_tiff(tmp_path / "a.tif"), compression="zlib")
+    assert np.array_equal(read_tiff(tmp_path / "z.tif"), read_tiff(tmp_path / "a.tif"))
 
 
 # --------------------------------------------------------------------------- results

@@ -5,7 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fslab.reconstruct.correspondence import correspondence, displacement_at
+from fslab.reconstruct.correspondence import (
+    DisplacementField,
+    correspondence,
+    displacement_at,
+)
 
 H, W = 64, 80
 AMP, K = 3.0, 2 * np.pi / 40.0
@@ -44,6 +48,18 @@ def test_displacement_conventions(convention: str) -> None:
         wrong = displacement_at(q, pos[convention], np.full_like(p_u, 30.0),
                                 convention="measurement")
         assert np.max(np.abs(wrong[:, 0] - d_true)) > 0.1  # the conventions differ
+
+
+def test_one_prepared_field_samples_like_fresh_ones_at_every_call() -> None:
+    """A DisplacementField sampled many times gives what displacement_at gives each time."""
+    ref, meas = _maps()
+    q = correspondence(ref, meas)
+    field = DisplacementField(q)
+    rng = np.random.default_rng(2)
+    for convention in ("midpoint", "reference", "measurement", "midpoint"):
+        u, v = rng.uniform(5, 75, 40), rng.uniform(5, 59, 40)
+        assert np.array_equal(field.at(u, v, convention=convention),
+                              displacement_at(q, u, v, convention=convention), equal_nan=True)
 
 
 def test_rendered_flat_slab_correspondence_matches_projection() -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fslab.render.image_cache import ImageCache, recipe_key
+from fslab.render.image_cache import ARRAY_FOLDER, ImageCache, recipe_key
 from fslab.render.run import IMPERFECTIONS_IN_RECIPE, render_run
 from fslab.render.scene import scene_from_dict
 from fslab.rundir import load_run
@@ -87,6 +87,38 @@ def test_a_damaged_entry_is_rendered_again(tmp_path: Path) -> None:
     (tmp_path / f"{'k' * 32}.npz").write_bytes(b"not an npz")
     assert cache.load("k" * 32) is None
     assert (cache.hits, cache.misses) == (1, 1)
+
+
+def test_rasters_and_flat_traces_are_kept_and_reused_bit_for_bit(tmp_path: Path) -> None:
+    cache = ImageCache(tmp_path / "cache")
+    _render(_scene(), tmp_path / "a", cache)
+    timings = load_run(tmp_path / "a").manifest.timings
+    assert timings["rasters"].keys() == {"pattern", "target"}
+    assert timings["flat_traces"].keys() == set(CAMERAS)
+    # 2 rasters, and the flat trace's landing and displacement of each camera
+    arrays = tmp_path / "cache" / ARRAY_FOLDER
+    assert len(list(arrays.glob("*.npy"))) == 2 + 2 * len(CAMERAS)
+    # another wave of the same mean height: its measurement is new, rendered from the kept
+    # pattern raster, and its truth takes the flat reference's trace from the cache
+    _render(_scene(amplitude_mm=0.5), tmp_path / "b", cache)
+    timings = load_run(tmp_path / "b").manifest.timings
+    assert timings["rasters"].keys() == {"pattern"} and timings["rasters"]["pattern"]["cached"]
+    assert all(t["cached"] for t in timings["flat_traces"].values())
+    _render(_scene(amplitude_mm=0.5), tmp_path / "plain", None)
+    b, plain = load_run(tmp_path / "b"), load_run(tmp_path / "plain")
+    for cam in CAMERAS:
+        assert np.array_equal(b.image(cam, "measurement"), plain.image(cam, "measurement")), cam
+        for name in ("landing_flatref_mm", "disp_flatref_px", "landing_mm", "disp_px"):
+            assert np.array_equal(getattr(b.truth(cam), name), getattr(plain.truth(cam), name),
+                                  equal_nan=True), f"{cam} {name}"
+    # a damaged entry is made again
+    for npy in arrays.glob("*.npy"):
+        npy.write_bytes(b"not an array")
+    _render(_scene(amplitude_mm=0.7), tmp_path / "c", cache)
+    timings = load_run(tmp_path / "c").manifest.timings
+    assert not timings["rasters"]["pattern"]["cached"]
+    assert not any(t["cached"] for t in timings["flat_traces"].values())
+    assert sum(cache.load_array(f.stem) is not None for f in arrays.glob("*.npy")) == 1 + 2 * 2
 
 
 @pytest.mark.parametrize("mode", ["geometric", "physical"])
