@@ -318,3 +318,17 @@ def test_cli_check_exit_codes(tiny: Any, tmp_path: Path, monkeypatch: pytest.Mon
     with pytest.raises(SystemExit) as info:
         fslab_main(["bench", "--jobs", "0"])
     assert info.value.code == 2
+
+
+def test_a_shipped_quick_case_meets_every_shipped_threshold(tiny: Any) -> None:
+    """The regression check as the README runs it, on a shipped case and the shipped
+    thresholds: the OrY wave at 256 px, FS-SS and every stereo estimator (its render is
+    the module's; only the reconstruction runs). A method change that moves a number over
+    its threshold fails here."""
+    _, _, out = tiny
+    assert fslab_main(["bench", "--suite", "quick", "--out", str(out), "--reuse", "--no-peer",
+                       "--no-figures", "-q", "--check", "--only", "wave_ory_a10"]) == 0
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["check"]["passed"] is True and doc["check"]["n_checked"] == 18
+    assert {r["estimator"] for r in doc["rows"] if r["status"] == "ok"} == {
+        "-", "dz", "slope", "exact"}
