@@ -29,8 +29,7 @@ import contextlib
 import hashlib
 import io
 import json
-import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -40,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab.render.backend import renderer_versions
+from fslab.rundir.atomic import atomic_file
 
 __all__ = ["ARRAY_FOLDER", "CACHE_FOLDER", "CachedImage", "ImageCache", "code_digest",
            "recipe_key"]
@@ -99,9 +99,8 @@ def recipe_key(recipe: dict[str, Any]) -> str:
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    with atomic_file(path) as tmp:
+        tmp.write_bytes(data)
 
 
 class ImageCache:
@@ -144,13 +143,25 @@ class ImageCache:
 
     def store_array(self, key: str, array: NDArray[Any], recipe: dict[str, Any]) -> None:
         """Keep ``array`` under ``key``; written atomically (streamed: no copy in memory)."""
-        path = self._array_path(key, ".npy")
-        path.parent.mkdir(exist_ok=True)
         _write_atomic(self._array_path(key, ".json"), json.dumps(recipe, indent=1).encode())
-        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-        with open(tmp, "wb") as f:
+        with atomic_file(self._array_path(key, ".npy")) as tmp, open(tmp, "wb") as f:
             np.save(f, np.asarray(array), allow_pickle=False)
-        os.replace(tmp, path)
+
+    def arrays(self, recipe: dict[str, Any], names: Sequence[str],
+               make: Callable[[], Mapping[str, NDArray[Any]]]
+               ) -> tuple[dict[str, NDArray[Any]], bool]:
+        """The arrays ``names`` made from ``recipe``: from the folder when it holds them all,
+        else ``make()``'s, kept there (under the recipe's lock, so that two processes make
+        them once). Returns them and whether they came from the folder."""
+        keys = {name: recipe_key({**recipe, "array": name}) for name in names}
+        with self.claim(keys[names[0]]):
+            kept = {name: self.load_array(key) for name, key in keys.items()}
+            if all(a is not None for a in kept.values()):
+                return {name: a for name, a in kept.items() if a is not None}, True
+            made = make()
+            for name, key in keys.items():
+                self.store_array(key, made[name], {**recipe, "array": name})
+        return {name: made[name] for name in names}, False
 
     def load(self, key: str) -> CachedImage | None:
         """The image stored under ``key``, or None (a damaged entry counts as missing)."""

@@ -132,14 +132,10 @@ class _SceneCache:
             if self.store is None:
                 texture = self._rasterize(backdrop)
             else:
-                recipe = {"raster": _backdrop_recipe(self.scene, self, backdrop)}
-                key = recipe_key(recipe)
-                with self.store.claim(key):
-                    hit = self.store.load_array(key)
-                    cached = hit is not None
-                    texture = hit if hit is not None else self._rasterize(backdrop)
-                    if hit is None:
-                        self.store.store_array(key, texture, recipe)
+                kept, cached = self.store.arrays(
+                    {"raster": _backdrop_recipe(self.scene, self, backdrop)}, ["raster"],
+                    lambda: {"raster": self._rasterize(backdrop)})
+                texture = kept["raster"]
             self._textures[backdrop] = texture
             self.timings.setdefault("rasters", {})[backdrop] = {
                 "seconds": time.perf_counter() - t0, "cached": cached}
@@ -584,16 +580,9 @@ class CameraTruths:
         else:
             recipe = {"flat_trace": {"camera": reference.to_dict(), "interface": flat.to_config(),
                                      "stack": self.scene.to_dict()["stack"]}}
-            keys = {k: recipe_key({**recipe, "array": k}) for k in ("landing_mm", "disp_px")}
-            with self.store.claim(keys["landing_mm"]):
-                hits = {k: self.store.load_array(key) for k, key in keys.items()}
-                cached = all(v is not None for v in hits.values())
-                if cached:
-                    out = dict(hits)
-                else:
-                    out = trace_camera(reference, flat, self.scene.stack, landing_only=True)
-                    for k, key in keys.items():
-                        self.store.store_array(key, out[k], {**recipe, "array": k})
+            out, cached = self.store.arrays(
+                recipe, ["landing_mm", "disp_px"],
+                lambda: trace_camera(reference, flat, self.scene.stack, landing_only=True))
         self.timings.setdefault("flat_traces", {})[name] = {
             "seconds": time.perf_counter() - t0, "cached": cached}
         return out
