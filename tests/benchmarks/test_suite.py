@@ -332,3 +332,14 @@ def test_a_shipped_quick_case_meets_every_shipped_threshold(tiny: Any) -> None:
     assert doc["check"]["passed"] is True and doc["check"]["n_checked"] == 18
     assert {r["estimator"] for r in doc["rows"] if r["status"] == "ok"} == {
         "-", "dz", "slope", "exact"}
+
+
+def test_a_shipped_tank_case_meets_every_shipped_threshold(tmp_path: Path) -> None:
+    """The same check on the droplet ripple in the tank, rendered here (about a minute on 2
+    cores): large slopes, steep displacement gradients across the PIV windows and the exact
+    estimator's fitted amplitude, so a change of the PIV's sub-pixel fit or its validation
+    that moves the tank's numbers fails the default run, not only the quick suite."""
+    assert fslab_main(["bench", "--suite", "quick", "--out", str(tmp_path), "--no-peer",
+                       "--no-figures", "-q", "--check", "--only", "tank_droplet"]) == 0
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert doc["check"]["passed"] is True and doc["check"]["n_checked"] == 16
