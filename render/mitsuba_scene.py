@@ -6,6 +6,9 @@ All Mitsuba-specific construction lives here and in :mod:`fslab.render.tracer`.
   (normal +z) with an ``area`` emitter whose radiance is a ``bitmap`` texture
   (``raw``, bilinear, clamped). Bitmap row 0 is the lowest y, matching
   :mod:`fslab.render.patterns` (checked in the tests through the calibration marker).
+  The renderer's own scenes use :func:`radiance_texture` in its place: the same lookup
+  of the same texels without the bitmap's sampling distribution (the same images, bit
+  for bit, checked in the tests against the exported scenes, which keep the ``bitmap``).
 - The interface is the top of a slab mesh from :func:`fslab.render.mesh.build_slab`
   with analytic vertex normals; walls have split vertices. A solid resting on
   the pattern has no bottom face (trap 1 of :mod:`fslab.render.mesh`): its rays reach the
@@ -175,7 +178,9 @@ def _given(texture: NDArray[np.float32] | None) -> NDArray[np.float32]:
 
 
 def _bitmap(texture: NDArray[np.float32]) -> dict[str, Any]:
-    """The pattern radiance as a Mitsuba bitmap texture: raw values, bilinear, clamped."""
+    """The pattern radiance as a Mitsuba bitmap texture: raw values, bilinear, clamped, and
+    interpolated in software on a GPU too (its texture units weigh the texels in 8-bit fixed
+    point; ``accel`` changes nothing on the CPU)."""
     mi = mitsuba()
     return {
         "type": "bitmap",
@@ -183,13 +188,74 @@ def _bitmap(texture: NDArray[np.float32]) -> dict[str, Any]:
         "raw": True,
         "filter_type": "bilinear",
         "wrap_mode": "clamp",
+        "accel": False,
     }
+
+
+#: The panel-texture class of each Mitsuba variant (:func:`_panel_class`).
+_PANEL_CLASSES: dict[str, type] = {}
+
+
+def _panel_class() -> type:
+    """A Mitsuba texture of the current variant that evaluates like :func:`_bitmap`'s (the
+    same Dr.Jit bilinear, clamped lookup of the same texels, so the same images bit for
+    bit) but is sampled uniformly over the panel.
+
+    Mitsuba's ``bitmap`` builds a 2-D sampling distribution of all its texels the first time
+    a kernel asks for one, and the path tracer's emitter sampling asks for it even where it
+    cannot contribute (the panel is black, every other surface a dielectric): about 10 bytes
+    a texel on top of the texels, 0.84 GB for a 9266² pattern, and a copy of the texels
+    besides. This texture keeps only the Dr.Jit texture. Its positions are sampled
+    uniformly over the panel (pdf 1 in uv), which is unbiased for any integrand; the path
+    tracer samples them only at the black panel, whose reflection is zero either way, and
+    skips the distribution's searches there (a 2048 px image at 16 spp renders in about
+    half the time).
+    """
+    mi = mitsuba()
+    variant = str(mi.variant())
+    if variant not in _PANEL_CLASSES:
+        import drjit as dr
+
+        class PanelRadiance(mi.Texture):  # type: ignore[name-defined]
+            def __init__(self, texels: NDArray[np.float32]) -> None:
+                super().__init__(mi.Properties())
+                self._texels = texels  # Dr.Jit may map these bytes instead of copying them
+                self._texture = mi.Texture2f(
+                    mi.TensorXf(texels[..., None]), use_accel=False,
+                    filter_mode=dr.FilterMode.Linear, wrap_mode=dr.WrapMode.Clamp)
+                self._mean = float(np.mean(texels, dtype=np.float64))
+
+            def eval(self, si: Any, active: Any = True) -> Any:
+                return mi.UnpolarizedSpectrum(self._texture.eval(si.uv, active)[0])
+
+            def eval_1(self, si: Any, active: Any = True) -> Any:
+                return self._texture.eval(si.uv, active)[0]
+
+            def mean(self) -> float:
+                return self._mean
+
+            def is_spatially_varying(self) -> bool:
+                return True
+
+            def sample_position(self, sample: Any, active: Any = True) -> Any:
+                return mi.Point2f(sample), mi.Float(1.0)
+
+            def pdf_position(self, p: Any, active: Any = True) -> Any:
+                return mi.Float(1.0)
+
+            def to_string(self) -> str:
+                return f"PanelRadiance[{self._texels.shape[1]} x {self._texels.shape[0]}]"
+
+        _PANEL_CLASSES[variant] = PanelRadiance
+    return _PANEL_CLASSES[variant]
 
 
 def radiance_texture(texture: NDArray[np.float32]) -> Any:
     """The Mitsuba texture of the pattern radiance ``texture`` (for ``scene_dict``'s
-    ``radiance``)."""
-    return mitsuba().load_dict(_bitmap(texture))
+    ``radiance``): :func:`_panel_class`'s, which renders as the ``bitmap`` texture that
+    ``scene_dict`` writes for itself and the scene export writes, in a fraction of the
+    memory."""
+    return _panel_class()(np.ascontiguousarray(texture, dtype=np.float32))
 
 
 def load_scene_dict(desc: dict[str, Any]) -> Any:

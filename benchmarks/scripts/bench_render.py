@@ -5,7 +5,10 @@ Run as ``.venv/bin/python benchmarks/scripts/bench_render.py [--resolution 2048]
 1. One full-size geometric-mode image (vertical camera, measurement through
    the Plexiglas wave): seconds and camera rays per second.
 2. The same scene with Mitsuba's ``path`` integrator at ``--path-spp``:
-   seconds and camera samples per second.
+   seconds and camera samples per second; and the same render of the scene as
+   physical mode builds it, with fslab's pattern texture in place of the ``bitmap``
+   (``fslab.render.mitsuba_scene.radiance_texture``): the same image bit for bit,
+   and its seconds beside the stock scene's.
 3. Image noise on a central crop (``--crop`` px), each image against its own
    converged version (geometric at ``--ref-spp``, path at ``--path-ref-spp``):
    the geometric tracer's remaining error is anti-aliasing only; the path
@@ -30,7 +33,14 @@ import numpy as np
 
 from fslab.camera import PinholeCamera
 from fslab.render.backend import mitsuba, select_variant
-from fslab.render.mitsuba_scene import build_scene, mesh_parts, perspective_sensor
+from fslab.render.mitsuba_scene import (
+    build_scene,
+    load_scene_dict,
+    mesh_parts,
+    perspective_sensor,
+    radiance_texture,
+    scene_dict,
+)
 from fslab.render.scene import load_scene
 from fslab.render.tracer import render_geometric
 from fslab.scenes import DEFAULT_SCENE, scene_path
@@ -94,8 +104,17 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     _, t_geo = geo(cam, args.spp)
     rays = cam.width_px * cam.height_px * args.spp
     _path(mi_scene, _crop(cam, 64)[0], 4, 0)  # warm-up
-    _, t_path = _path(mi_scene, cam, args.path_spp, 0)
+    stock, t_path = _path(mi_scene, cam, args.path_spp, 0)
     samples = cam.width_px * cam.height_px * args.path_spp
+    # physical mode's scene: fslab's pattern texture, no sampling distribution of the texels
+    panel_scene = load_scene_dict(scene_dict(None, scene.pattern.size_mm, parts=parts,
+                                             radiance=radiance_texture(texture)))
+    _path(panel_scene, _crop(cam, 64)[0], 4, 0)  # warm-up
+    panel, t_panel = _path(panel_scene, cam, args.path_spp, 0)
+    if not np.array_equal(panel, stock):
+        raise SystemExit("bench_render: the scene with fslab's pattern texture rendered a "
+                         "different image from the stock scene's")
+    del panel_scene, panel
 
     ccam, c0 = _crop(cam, args.crop)
     g_ref, _ = geo(ccam, args.ref_spp)
@@ -119,6 +138,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                       "crop_rel_rms_error": e_geo},
         "path": {"spp": args.path_spp, "seconds": t_path, "camera_samples_per_s": samples / t_path,
                  "crop_rel_rms_noise": noise},
+        "path_fslab_texture": {"spp": args.path_spp, "seconds": t_panel,
+                               "camera_samples_per_s": samples / t_panel,
+                               "same_image": True, "speedup": t_path / t_panel},
         "path_spp_for_equal_noise": spp_equal,
         "path_seconds_for_equal_noise_extrapolated": t_path * spp_equal / args.path_spp,
     }
