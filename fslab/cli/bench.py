@@ -144,6 +144,9 @@ def _command(args: argparse.Namespace) -> str:
     for flag in ("reuse", "no_image_cache", "no_peer", "no_figures"):
         if getattr(args, flag):
             parts.append("--" + flag.replace("_", "-"))
+    for option in ("budgets", "scaling"):  # the report sections they add
+        if getattr(args, option) is not None:
+            parts += ["--" + option, str(getattr(args, option))]
     return shlex.join(parts)
 
 

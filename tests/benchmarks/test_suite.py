@@ -343,3 +343,17 @@ def test_a_shipped_tank_case_meets_every_shipped_threshold(tmp_path: Path) -> No
                        "--no-figures", "-q", "--check", "--only", "tank_droplet"]) == 0
     doc = json.loads((tmp_path / "results.json").read_text())
     assert doc["check"]["passed"] is True and doc["check"]["n_checked"] == 16
+
+
+def test_the_reports_command_names_the_sections_it_adds() -> None:
+    import argparse
+
+    from fslab.cli import bench as bench_cli
+
+    parser = bench_cli._configure(argparse.ArgumentParser())
+    args = parser.parse_args(["--suite", "thesis", "--out", "out/t", "--jobs", "2", "--check",
+                              "--scaling", "benchmarks/results/scaling"])
+    assert bench_cli._command(args) == ("fslab bench --suite thesis --out out/t --check --jobs 2 "
+                                        "--scaling benchmarks/results/scaling")
+    args = parser.parse_args(["--suite", "quick", "--budgets", "b", "--no-peer"])
+    assert bench_cli._command(args).endswith("--no-peer --budgets b")
