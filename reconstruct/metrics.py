@@ -143,7 +143,16 @@ def _pct(err: float, ref: float) -> float:
     return 100.0 * err / abs(ref) if ref != 0 and math.isfinite(ref) else math.nan
 
 
+#: The truth counts as flat when its heights spread by less than this fraction of their
+#: magnitude (at least 1 mm): the spline through an exactly flat truth puts round-off of
+#: about 1e-15 of it there, and a correlation with that round-off means nothing.
+FLAT_TRUTH_REL = 1e-9
+
+
 def _pearson(a: FloatArray, b: FloatArray) -> float:
+    """Pearson correlation of ``a`` with the truth ``b``; NaN when ``b`` is flat."""
+    if np.ptp(b) <= FLAT_TRUTH_REL * max(1.0, float(np.abs(b).max())):
+        return math.nan
     a = a - a.mean()
     b = b - b.mean()
     den = math.sqrt(float(a @ a) * float(b @ b))
@@ -209,7 +218,7 @@ class Metrics:
         % of |mean true height|.
     correlation : float
         Pearson correlation of h_rec − mean with h_true − mean (NaN if the
-        truth is flat).
+        truth is flat, to :data:`FLAT_TRUTH_REL` of its magnitude).
     correlation_sign : int
         Sign of ``correlation`` (−1 = amplitude reversal; 0 if undefined).
     amplitude_true_mm, amplitude_rec_mm, amplitude_error_mm, amplitude_error_rel_pct : float or None

@@ -27,14 +27,20 @@ from numpy.typing import NDArray
 
 from fslab import validate as v
 
-__all__ = ["Basis", "SplineGrid"]
+__all__ = ["EDGE_TOL_CELLS", "Basis", "SplineGrid"]
 
 FloatArray = NDArray[np.float64]
 
+#: Knot cells of tolerance at the interior's edges: a span this close to a whole number of
+#: cells counts as that number, and a point this close outside the interior as inside.
+#: Far above the round-off of a span (about 1e-12 cells), far below anything else.
+EDGE_TOL_CELLS = 1e-6
+
 
 def _weights(u: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The 4 cubic B-spline weights of a local coordinate ``u`` in [0, 1) and their
-    first and second derivatives in ``u``, each (N, 4)."""
+    """The 4 cubic B-spline weights of a local coordinate ``u`` in [0, 1] (up to
+    :data:`EDGE_TOL_CELLS` beyond in the grid's first and last cells) and their first and
+    second derivatives in ``u``, each (N, 4)."""
     u2, u3 = u * u, u * u * u
     w = np.stack([(1 - u) ** 3, 3 * u3 - 6 * u2 + 4, -3 * u3 + 3 * u2 + 3 * u + 1, u3],
                  axis=-1) / 6.0
@@ -104,11 +110,20 @@ class SplineGrid:
 
     @classmethod
     def covering(cls, x_mm: FloatArray, y_mm: FloatArray, spacing_mm: float) -> SplineGrid:
-        """A grid whose interior (one knot in from each edge) covers ``x_mm`` x ``y_mm``."""
+        """A grid whose interior (one knot in from each edge) covers ``x_mm`` x ``y_mm``.
+
+        An object grid often spans a whole number of knot cells by construction (the
+        default knot spacing is twice the vector spacing, or the vector spacing), so
+        that its outermost points lie on the interior's edge. The count of cells and
+        the test of which points are inside both allow :data:`EDGE_TOL_CELLS` for
+        that: otherwise the last bit of round-off, which differs between CPUs and
+        BLAS builds, would decide the grid's size and whether the outer ring of
+        heights is reported.
+        """
         x_lo, x_hi = float(np.min(x_mm)), float(np.max(x_mm))
         y_lo, y_hi = float(np.min(y_mm)), float(np.max(y_mm))
-        nx = int(np.ceil((x_hi - x_lo) / spacing_mm)) + 3
-        ny = int(np.ceil((y_hi - y_lo) / spacing_mm)) + 3
+        nx = int(np.ceil((x_hi - x_lo) / spacing_mm - EDGE_TOL_CELLS)) + 3
+        ny = int(np.ceil((y_hi - y_lo) / spacing_mm - EDGE_TOL_CELLS)) + 3
         # centre the covered span in the grid's interior
         x0 = (x_lo + x_hi) / 2 - (nx - 1) * spacing_mm / 2
         y0 = (y_lo + y_hi) / 2 - (ny - 1) * spacing_mm / 2
@@ -135,10 +150,13 @@ class SplineGrid:
         """
         ux = (np.asarray(x_mm, np.float64) - self.x0_mm) / self.dx_mm
         uy = (np.asarray(y_mm, np.float64) - self.y0_mm) / self.dy_mm
-        inside = ((ux >= 1) & (ux < self.nx - 2) & (uy >= 1) & (uy < self.ny - 2)
+        tol = EDGE_TOL_CELLS
+        inside = ((ux >= 1 - tol) & (ux <= self.nx - 2 + tol)
+                  & (uy >= 1 - tol) & (uy <= self.ny - 2 + tol)
                   & np.isfinite(ux) & np.isfinite(uy))
-        ix = np.where(inside, np.floor(np.where(inside, ux, 1.0)), 1).astype(np.int64)
-        iy = np.where(inside, np.floor(np.where(inside, uy, 1.0)), 1).astype(np.int64)
+        # the first and last cells also hold the points on (or within tol of) their edges
+        ix = np.clip(np.floor(np.where(inside, ux, 1.0)), 1, self.nx - 3).astype(np.int64)
+        iy = np.clip(np.floor(np.where(inside, uy, 1.0)), 1, self.ny - 3).astype(np.int64)
         wx, dwx, d2wx = _weights(np.where(inside, ux - ix, 0.0))
         wy, dwy, d2wy = _weights(np.where(inside, uy - iy, 0.0))
         offs = np.arange(-1, 3)

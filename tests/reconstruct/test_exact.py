@@ -5,6 +5,7 @@ first-order dz estimator reverses the wave."""
 from __future__ import annotations
 
 import json
+import math
 import shutil
 from pathlib import Path
 
@@ -38,8 +39,27 @@ def test_spline_reproduces_a_cubic_with_its_slopes_and_curvatures() -> None:
     assert np.isnan(grid.evaluate(coef, np.array([20.0]), np.array([0.0]))[0]).all()
 
 
-# --------------------------------------------------------------------------- forward model
+@pytest.mark.parametrize("cells", [30.0, 29.7])  # a whole number of knot cells, and not
+def test_the_covering_grid_does_not_hang_on_the_last_bit_of_round_off(cells: float) -> None:
+    # An object grid often spans a whole number of knot cells by construction. Spans that
+    # differ in their last bits must give the same grid, holding every point, or round-off
+    # that differs between CPUs drops the outer ring of heights on one machine only.
+    spacing = 0.4
+    x = np.linspace(-3.0, -3.0 + cells * spacing, 61)
+    grids = [SplineGrid.covering(x * (1 + e), np.array([0.0, 1.0]), spacing)
+             for e in (-1e-12, 0.0, 1e-12)]
+    assert len({(g.nx, round(g.x0_mm, 9)) for g in grids}) == 1
+    assert grids[0].nx == math.ceil(cells) + 3  # the tightest grid: no knot without data
+    for g in grids:
+        for xs in (x * (1 - 1e-12), x, x * (1 + 1e-12)):
+            assert g.basis(xs, np.full_like(xs, 0.5)).inside.all()
+    # A constant surface is held at the edges as inside: its value and zero slope.
+    h, hx = grids[0].evaluate(np.full(grids[0].size, 2.0), x[[0, -1]], np.array([0.5, 0.5]))[:2]
+    np.testing.assert_allclose(h, 2.0, atol=1e-12)
+    np.testing.assert_allclose(hx, 0.0, atol=1e-12)
 
+
+# --------------------------------------------------------------------------- forward model
 
 def _rays(cams: dict, step_px: float = 4.0, margin_px: float = 8.0):
     out = []

@@ -126,6 +126,16 @@ def test_score_ory_nan_and_mask() -> None:
     flat = score(np.full_like(true, 5.0), np.full_like(true, 5.0), X, Y)
     assert flat.correlation_sign == 0
     assert flat.to_dict()["correlation"] is None
+    # A flat truth read through its spline carries round-off (~1e-15 of its level); a
+    # reconstruction's noise must not correlate with it into a sign, least of all a reversal.
+    rng = np.random.default_rng(3)
+    noisy_flat = 20.0 * (1.0 + 1e-15 * rng.standard_normal(true.shape))
+    rec_noise = 20.0 + 1e-3 * rng.standard_normal(true.shape)
+    assert not np.all(noisy_flat == 20.0)
+    for sign in (1.0, -1.0):  # correlated either way with the round-off: still no sign
+        m = score(20.0 + sign * (noisy_flat - 20.0) * 1e12 + rec_noise, noisy_flat, X, Y)
+        assert m.correlation_sign == 0 and m.to_dict()["correlation"] is None
+        assert m.rms_error_mm > 0.0
 
 
 def test_fit_circular_wave(rng: np.random.Generator) -> None:
