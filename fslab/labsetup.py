@@ -30,7 +30,7 @@ from fslab.camera import PinholeCamera, tilted_camera
 from fslab.sections import CalibrationSetup, PIVValidation, StackConfig
 from fslab.tomlfile import build_section, check_fields, read_toml, table, tuples
 
-__all__ = ["CameraEntry", "LabSetup", "read_setup", "setup_from_dict"]
+__all__ = ["CameraEntry", "LabSetup", "PatternEntry", "read_setup", "setup_from_dict"]
 
 #: Image roles a camera may list in the setup file, besides ``calibration``.
 IMAGE_ROLES = ("reference", "flat_reference", "measurement")
@@ -39,6 +39,12 @@ _TARGET_FIELDS = {"kind": "target", "rows": "rows", "cols": "cols", "pitch_mm": 
                   "dot_diameter_mm": "dot_diameter_mm", "size_mm": "size_mm",
                   "planes_mm": "planes_mm", "markers": "markers",
                   "x_axis_image": "x_axis_image", "distortion": "distortion"}
+#: Fields of ``[interface]``: its level at rest, and what the reconstruction uses of a
+#: wave the lab knows (the PIV window along it, the wave's figures).
+_INTERFACE_FIELDS = ("mean_height_mm", "kind", "wavelength_mm", "amplitude_mm",
+                     "orientation_deg")
+#: Fields of ``[pattern]``.
+_PATTERN_FIELDS = ("kind", "period_mm", "square_mm", "dot_diameter_mm")
 
 
 def _pair_px(where: str, value: object) -> tuple[float, float] | None:
@@ -159,6 +165,66 @@ class CameraEntry:
 
 
 @dataclass(frozen=True)
+class PatternEntry:
+    """The backdrop pattern of a setup file (``[pattern]``).
+
+    Parameters
+    ----------
+    kind : {"dots", "checkerboard"}
+        A random-dot pattern, or a checkerboard (FCD's backdrop).
+    period_mm : float or None
+        A checkerboard's period along its squares' sides (two squares). With it, a
+        vertical camera without target images takes its scale from the period it sees
+        in its reference image.
+    dot_diameter_mm : float or None
+        The dots' diameter (checks their size in px).
+    """
+
+    kind: str = "dots"
+    period_mm: float | None = None
+    dot_diameter_mm: float | None = None
+
+    def __post_init__(self) -> None:
+        v.store(self, "kind", v.choice("pattern.kind", self.kind, ("dots", "checkerboard")))
+        v.store(self, "period_mm", v.optional_real("pattern.period_mm", self.period_mm,
+                                                   unit="mm", gt=0))
+        v.store(self, "dot_diameter_mm", v.optional_real(
+            "pattern.dot_diameter_mm", self.dot_diameter_mm, unit="mm", gt=0))
+        if self.kind == "checkerboard":
+            if self.period_mm is None:
+                raise ValueError("[pattern] kind = 'checkerboard' needs period_mm (two "
+                                 "squares) or square_mm (one square's side)")
+            if self.dot_diameter_mm is not None:
+                raise ValueError("pattern.dot_diameter_mm: a checkerboard has no dots")
+        elif self.period_mm is not None:
+            raise ValueError(f"pattern.period_mm={self.period_mm:g}: a random-dot pattern "
+                             "has no period; say kind = 'checkerboard'")
+
+    @classmethod
+    def from_table(cls, data: object) -> PatternEntry:
+        """The ``[pattern]`` table: ``square_mm`` is half of ``period_mm``."""
+        t = dict(table("pattern", data))
+        check_fields("pattern", t, _PATTERN_FIELDS)
+        if "square_mm" in t:
+            if "period_mm" in t:
+                raise ValueError("[pattern]: give period_mm or square_mm, not both")
+            t["period_mm"] = 2 * v.real("pattern.square_mm", t.pop("square_mm"), unit="mm",
+                                        gt=0)
+        return cls(**t)
+
+    @property
+    def record_kind(self) -> str:
+        """The kind as a run's ``scene.pattern`` names it (``random_dots``, ``checkerboard``)."""
+        return "random_dots" if self.kind == "dots" else self.kind
+
+    @property
+    def params(self) -> dict[str, float]:
+        """The fields given, for the run's ``scene.pattern`` record."""
+        return {k: x for k in ("period_mm", "dot_diameter_mm")
+                if (x := getattr(self, k)) is not None}
+
+
+@dataclass(frozen=True)
 class LabSetup:
     """A setup file, read and validated.
 
@@ -179,9 +245,9 @@ class LabSetup:
     bit_depth : int or None
         Bits per pixel of the camera files, when fewer than their type holds
         (a 12-bit camera writing 16-bit TIFFs); None: the files' type.
-    pattern : mapping
-        The random-dot pattern, if known (``dot_diameter_mm``: checks the
-        dots' size in px).
+    pattern : PatternEntry
+        The backdrop (``[pattern]``): a random-dot pattern (its ``dot_diameter_mm``
+        checks the dots' size in px) or a checkerboard of a known period.
     name, description : str
     source : str
         The file it was read from.
@@ -199,7 +265,7 @@ class LabSetup:
     calibration: CalibrationSetup = field(default_factory=CalibrationSetup)
     piv: PIVValidation = field(default_factory=PIVValidation)
     bit_depth: int | None = None
-    pattern: Mapping[str, Any] = field(default_factory=dict)
+    pattern: PatternEntry = field(default_factory=PatternEntry)
     name: str = "experiment"
     description: str = ""
     source: str = ""
@@ -253,6 +319,16 @@ def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
     series_t = table("series", data.get("series", {}))
     check_fields("series", series_t, ("frame_rate_hz", "start_s"))
     interface = dict(table("interface", data.get("interface", {})))
+    check_fields("interface", interface, _INTERFACE_FIELDS)
+    if "wavelength_mm" in interface:
+        interface["wavelength_mm"] = v.real("interface.wavelength_mm",
+                                            interface["wavelength_mm"], unit="mm", gt=0)
+    if "amplitude_mm" in interface:
+        interface["amplitude_mm"] = v.real("interface.amplitude_mm", interface["amplitude_mm"],
+                                           unit="mm", ge=0)
+    if "orientation_deg" in interface:
+        interface["orientation_deg"] = v.real("interface.orientation_deg",
+                                              interface["orientation_deg"], unit="deg")
     if "mean_height_mm" not in interface:
         raise ValueError("[interface].mean_height_mm is missing: the interface's level at "
                          "rest above the pattern plane, in mm")
@@ -279,7 +355,7 @@ def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
         calibration=CalibrationSetup(**calib),
         piv=build_section(PIVValidation, "piv", data.get("piv", {})),
         bit_depth=images_t.get("bit_depth"),
-        pattern=dict(table("pattern", data.get("pattern", {}))),
+        pattern=PatternEntry.from_table(data.get("pattern", {})),
         name=str(data.get("name", Path(source).stem if source else "experiment")),
         description=str(data.get("description", "")), source=source,
         frame_rate_hz=series_t.get("frame_rate_hz"), start_s=series_t.get("start_s", 0.0),

@@ -9,8 +9,11 @@ run directory without truth that ``fslab reconstruct`` reads like a rendered
 one. The files keep their numbers: integer images become floats in [0, 1]
 (divided by ``2**bits - 1``) for the reconstruction, and their TIFF copies
 hold the original digital numbers. A measurement glob that matches several
-files, with ``[series] frame_rate_hz``, is a time series: its files, in natural
-order (``img_2`` before ``img_10``), are the frames ``measurement_0000``, ...
+files, or a multi-page TIFF (a film in one file), with ``[series] frame_rate_hz``,
+is a time series: its files, in natural order (``img_2`` before ``img_10``), and
+their pages are the frames ``measurement_0000``, ... A vertical camera without
+target images takes its scale from the period of a checkerboard backdrop in its
+reference image (:mod:`fslab.reconstruct.backdrop_scale`) and its distance.
 """
 
 from __future__ import annotations
@@ -26,9 +29,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fslab.camera import PinholeCamera
+from fslab.camera import PinholeCamera, tilted_camera
 from fslab.labsetup import CameraEntry, LabSetup, read_setup
+from fslab.reconstruct.backdrop_scale import MIN_PERIOD_PX, checkerboard_scale
 from fslab.reconstruct.calibration import PinholeMapping, calibrate_target_images
+from fslab.reconstruct.fsss.geometry import FSSSGeometry, Layer
 from fslab.reconstruct.runinputs import check_mask, mask_file
 from fslab.rundir import (
     MEASUREMENT,
@@ -40,11 +45,18 @@ from fslab.rundir import (
     SceneRecord,
     calib_image,
     frame_image,
-    read_image,
+    image_pages,
+    read_stored_image,
 )
 from fslab.sections import CameraSetup, SeriesSettings
 
 __all__ = ["ImportedImage", "import_run", "read_camera_image"]
+
+#: One frame of a measurement: a file, and its page when the file holds several.
+Frame = tuple[Path, int | None]
+#: Formats whose colour files are often grey written as RGB (an 8-bit BMP or JPEG):
+#: read as grey when their channels are equal.
+_GREY_AS_COLOUR = (".bmp", ".jpg", ".jpeg")
 
 
 @dataclass(frozen=True)
@@ -60,12 +72,20 @@ class ImportedImage:
         The file's own numbers.
     bits : int
         Bits per pixel (32: floating point).
+    page : int or None
+        The page of a multi-page TIFF it is (None: the file's one image).
     """
 
     path: Path
     image: NDArray[np.float32]
     raw: NDArray[Any]
     bits: int
+    page: int | None = None
+
+    @property
+    def source(self) -> str:
+        """The file, and ``#page=K`` for a page of a multi-page TIFF."""
+        return str(self.path) if self.page is None else f"{self.path}#page={self.page}"
 
 
 def _natural_key(path: Path) -> list[Any]:
@@ -75,8 +95,11 @@ def _natural_key(path: Path) -> list[Any]:
 
 
 def _matches(images_dir: Path, pattern: str, where: str) -> list[Path]:
-    """The files ``pattern`` (a name or a glob) names under ``images_dir``, in natural order."""
-    if glob.has_magic(pattern):
+    """The files ``pattern`` (a name or a glob) names under ``images_dir``, in natural order.
+
+    A file of that very name wins over the glob (``ref[1].tif``).
+    """
+    if glob.has_magic(pattern) and not (images_dir / pattern).is_file():
         hits = sorted((Path(p) for p in glob.glob(str(images_dir / pattern))
                        if Path(p).is_file()), key=_natural_key)
         if not hits:
@@ -97,50 +120,80 @@ def _resolve(images_dir: Path, pattern: str, where: str) -> Path:
     return hits[0]
 
 
-def _measurements(setup: LabSetup, folder: Path) -> dict[str, list[Path]]:
-    """Each camera's measurement files: one, or the frames of a time series.
+def _frames(files: list[Path]) -> list[Frame]:
+    """The frames in ``files``: each file, or each page of a multi-page TIFF."""
+    frames: list[Frame] = []
+    for p in files:
+        n = image_pages(p)
+        frames += [(p, None)] if n == 1 else [(p, k) for k in range(n)]
+    return frames
 
-    A measurement glob matching several files is a time series; it needs
-    ``[series] frame_rate_hz``, and every camera must have as many frames.
+
+def _measurements(setup: LabSetup, folder: Path) -> dict[str, list[Frame]]:
+    """Each camera's measurement frames: one, or the frames of a time series.
+
+    A measurement glob matching several files, or a multi-page TIFF, is a time
+    series; it needs ``[series] frame_rate_hz``, and every camera must have as many
+    frames.
     """
     found = {e.name: _matches(folder, e.measurement, f"cameras.{e.name}.measurement")
              for e in setup.cameras.values() if e.measurement}
-    several = [c for c, files in found.items() if len(files) > 1]
+    frames = {c: _frames(files) for c, files in found.items()}
+    several = [c for c, f in frames.items() if len(f) > 1]
     if setup.frame_rate_hz is None:
         if several:
             c = several[0]
+            what = (f"matches {len(found[c])} files ({found[c][0].name}, {found[c][1].name}, "
+                    "...)" if len(found[c]) > 1 else
+                    f"is a multi-page TIFF of {len(frames[c])} pages")
             raise ValueError(f"cameras.{c}.measurement: {setup.cameras[c].measurement!r} "
-                             f"matches {len(found[c])} files ({found[c][0].name}, "
-                             f"{found[c][1].name}, ...): a time series needs [series] "
-                             "frame_rate_hz (or name one file)")
-        return found
-    counts = {c: len(files) for c, files in found.items()}
+                             f"{what}: a time series needs [series] frame_rate_hz (or name "
+                             "one single-page file)")
+        return frames
+    counts = {c: len(f) for c, f in frames.items()}
     if len(set(counts.values())) > 1:
         raise ValueError("cameras: the measurement frames differ in number between cameras ("
                          + ", ".join(f"{c}: {n}" for c, n in counts.items())
                          + "): every camera films every frame")
-    return found
+    return frames
 
 
-def read_camera_image(path: Path, *, bit_depth: int | None = None) -> ImportedImage:
-    """Read one camera image (TIFF 8/16-bit, PNG 8/16-bit, EXR) and check its type.
+def read_camera_image(path: Path, *, bit_depth: int | None = None,
+                      page: int | None = None) -> ImportedImage:
+    """Read one camera image and check its type.
+
+    TIFF (8 to 16 bits, packed or compressed, one page of a multi-page file), PNG (8 or
+    16 bits), BMP and JPEG (8 bits), EXR (float): :func:`fslab.rundir.read_stored_image`.
+    A colour BMP or JPEG whose channels are all equal (grey written as RGB) is read as
+    grey; other colour images are refused.
 
     Parameters
     ----------
     path : Path
     bit_depth : int, optional
-        Bits the camera uses (1..16); the file's type must hold them and no
-        value may exceed ``2**bit_depth - 1``. None: the file's type.
+        Bits the camera uses (1..16); the file must hold them (its ``BitsPerSample``,
+        PNG ``sBIT``, else its pixel type) and no value may exceed
+        ``2**bit_depth - 1``. None: the bits the file declares.
+    page : int, optional
+        The page of a multi-page TIFF (None: a file of one image).
 
     Raises
     ------
     ValueError
         One line naming the file: unreadable, colour, an unsupported pixel
-        type, or a bit depth that does not match.
+        type, several pages where one image is wanted, or a bit depth that does
+        not match.
     """
-    raw = read_image(path)
+    if page is None and (n := image_pages(path)) > 1:
+        raise ValueError(f"{path}: a multi-page TIFF of {n} pages; only a measurement may be "
+                         "a film (one frame a page): name a single-page file")
+    stored = read_stored_image(path, 0 if page is None else page)
+    raw = stored.pixels
     if raw.ndim == 3 and raw.shape[2] == 1:
         raw = raw[:, :, 0]
+    if (raw.ndim == 3 and raw.shape[2] == 3 and path.suffix.lower() in _GREY_AS_COLOUR
+            and (raw[:, :, 1:] == raw[:, :, :1]).all()):
+        raw = np.ascontiguousarray(raw[:, :, 0])
     if raw.ndim != 2:
         raise ValueError(f"{path}: a {raw.shape[2] if raw.ndim == 3 else raw.ndim}-channel "
                          "image; fslab needs single-channel (grayscale) camera images")
@@ -151,21 +204,23 @@ def read_camera_image(path: Path, *, bit_depth: int | None = None) -> ImportedIm
         img = raw.astype(np.float32)
         if not np.isfinite(img).all():
             raise ValueError(f"{path}: has NaN or infinite pixels")
-        return ImportedImage(path, img, raw, 32)
+        return ImportedImage(path, img, raw, 32, page)
     if raw.dtype not in (np.uint8, np.uint16):
         raise ValueError(f"{path}: pixel type {raw.dtype} is not supported (8- or 16-bit "
                          "unsigned integers, or floating point)")
-    held = 8 * raw.dtype.itemsize
+    held = min(stored.bits, 8 * raw.dtype.itemsize)
     bits = held if bit_depth is None else bit_depth
     if bits > held:
         raise ValueError(f"{path}: is {held}-bit, but the setup says [images].bit_depth = "
                          f"{bits}")
     top = int(raw.max())
     if top > 2**bits - 1:
+        wrong = "wrong [images].bit_depth?" if bit_depth is not None else \
+            "the file declares fewer bits than it holds"
         raise ValueError(f"{path}: has values up to {top}, above {bits}-bit "
-                         f"({2**bits - 1}): wrong [images].bit_depth?")
+                         f"({2**bits - 1}): {wrong}")
     img = (raw.astype(np.float32) / np.float32(2**bits - 1)).astype(np.float32)
-    return ImportedImage(path, img, raw, bits)
+    return ImportedImage(path, img, raw, bits, page)
 
 
 def _mask(entry: CameraEntry, images_dir: Path, shape: tuple[int, int]
@@ -202,6 +257,78 @@ def _camera_setup(cameras: dict[str, PinholeCamera], setup: LabSetup) -> CameraS
                        stereo_angles_deg=(float(np.clip(angles[0], -60, 60)),
                                           float(np.clip(angles[1], -60, 60))),
                        vertical="vertical" in cameras)
+
+
+def _backdrop_camera(entry: CameraEntry, imgs: dict[str, ImportedImage], setup: LabSetup
+                     ) -> tuple[PinholeCamera, dict[str, Any]]:
+    """A vertical camera from its distance and the checkerboard's period in its reference.
+
+    The period is measured in the ``reference`` image (the pattern as it is) or else in
+    the ``flat_reference``: the flat stack makes the pattern look closer by the
+    apparent-depth shift D, magnified by 1 / (1 - D/L) with respect to the pattern
+    plane (:attr:`fslab.reconstruct.fsss.geometry.FSSSGeometry.apparent_depth_shift_mm`),
+    so its scale is multiplied by 1 - D/L. The pinhole at the distance L above the
+    pattern has the focal length (px) the scale times L.
+    """
+    where = f"cameras.{entry.name}"
+    distance = entry.distance_mm
+    if distance is None:  # the caller's condition
+        raise ValueError(f"{where}: the backdrop's scale needs distance_mm")
+    if entry.angle_deg != 0:
+        raise ValueError(f"{where}.angle_deg={entry.angle_deg:g}: a scale from the backdrop is "
+                         "for a vertical camera (angle_deg = 0); a tilted camera needs target "
+                         "images, or focal_length_mm and pixel_pitch_um")
+    name = "reference" if "reference" in imgs else "flat_reference"
+    if name not in imgs:
+        raise ValueError(f"{where}: a scale from the backdrop needs a reference or "
+                         "flat_reference image of the checkerboard")
+    period_mm = setup.pattern.period_mm
+    if period_mm is None:  # a checkerboard has one (PatternEntry)
+        raise ValueError("[pattern]: a checkerboard needs period_mm")
+    try:
+        found = checkerboard_scale(imgs[name].image, period_mm)
+    except ValueError as exc:
+        raise ValueError(f"{where}.{name} ({imgs[name].path}): {exc}") from None
+    depth_factor = 1.0
+    if name == "flat_reference":
+        stack = setup.stack
+        depth_factor = 1.0 - FSSSGeometry(
+            mean_height_mm=setup.mean_height_mm - stack.base_z_mm, index_liquid=stack.index,
+            index_above=stack.index_above,
+            layers_below=tuple(Layer(t, n) for t, n in stack.layers_below()),
+            camera_distance_mm=distance).apparent_depth_shift_mm / distance
+    px_per_mm = found.px_per_mm * depth_factor
+    h, w = imgs[name].image.shape
+    pitch_um = entry.pixel_pitch_um or 10.0  # a pinhole in px does not depend on it
+    cam = tilted_camera(entry.name, angle_deg=0.0, distance_mm=distance,
+                        image_distance_mm=px_per_mm * distance * pitch_um * 1e-3,
+                        pixel_pitch_um=pitch_um, width_px=w, height_px=h)
+    record = {"px_per_mm": px_per_mm, "image": name, "period_mm": period_mm,
+              "period_px": list(found.period_px), "sides_deg": found.sides_deg,
+              "anisotropy_pct": found.anisotropy_pct, "depth_factor": depth_factor,
+              "distance_mm": distance}
+    return cam, record
+
+
+def _scale_warnings(entry: CameraEntry, scale: dict[str, Any],
+                    nominal: PinholeCamera | None) -> list[str]:
+    """What may be wrong with a scale from the backdrop, one line each."""
+    out = []
+    if min(scale["period_px"]) < MIN_PERIOD_PX:
+        out.append(f"the checkerboard's period is {min(scale['period_px']):.2f} px, under "
+                   f"{MIN_PERIOD_PX:g} px: its harmonics alias onto the carriers and bias the "
+                   "scale (up to 0.2 % at 6.5 px)")
+    # a tilt of 8 deg about one side shortens the other by 1 % (cos 8 deg)
+    if abs(scale["anisotropy_pct"]) > 1.0:
+        out.append(f"the checkerboard's period differs by {scale['anisotropy_pct']:+.2f} % "
+                   "between its two sides: the camera does not look square-on (a tilt of "
+                   "8 deg makes 1 %)")
+    if nominal is not None:
+        ratio = 1.0 / (nominal.mm_per_px() * scale["px_per_mm"])
+        if abs(ratio - 1.0) > 0.02:
+            out.append(f"the nominal camera (focal_length_mm, pixel_pitch_um) has a scale "
+                       f"{100 * (ratio - 1):+.1f} % off the backdrop's; the backdrop's is used")
+    return out
 
 
 def _interface(setup: LabSetup) -> InterfaceRecord:
@@ -262,28 +389,29 @@ def import_run(
         raise ValueError(f"--images {str(folder)!r}: not a folder")
     measured = _measurements(setup, folder)
     series_files = setup.frame_rate_hz is not None
-    jobs: list[tuple[str, str, Path]] = []  # camera, image name, file
+    jobs: list[tuple[str, str, Frame]] = []  # camera, image name, file and page
     for entry in setup.cameras.values():
         for k, pattern in enumerate(entry.calibration):
-            jobs.append((entry.name, calib_image(k),
-                         _resolve(folder, pattern, f"cameras.{entry.name}.calibration[{k}]")))
+            jobs.append((entry.name, calib_image(k), (_resolve(
+                folder, pattern, f"cameras.{entry.name}.calibration[{k}]"), None)))
         for role, pattern in entry.images.items():
             if role == MEASUREMENT:
-                files = measured[entry.name]
-                jobs += ([(entry.name, frame_image(k), p) for k, p in enumerate(files)]
-                         if series_files else [(entry.name, role, files[0])])
+                frames = measured[entry.name]
+                jobs += ([(entry.name, frame_image(k), f) for k, f in enumerate(frames)]
+                         if series_files else [(entry.name, role, frames[0])])
             else:
                 jobs.append((entry.name, role,
-                             _resolve(folder, pattern, f"cameras.{entry.name}.{role}")))
+                             (_resolve(folder, pattern, f"cameras.{entry.name}.{role}"), None)))
     read: dict[str, dict[str, ImportedImage]] = {c: {} for c in setup.cameras}
-    for cam, name, path in tqdm(jobs, desc="import", unit="image", disable=not progress,
-                                leave=False):
-        read[cam][name] = read_camera_image(path, bit_depth=setup.bit_depth)
+    for cam, name, (path, page) in tqdm(jobs, desc="import", unit="image",
+                                        disable=not progress, leave=False):
+        read[cam][name] = read_camera_image(path, bit_depth=setup.bit_depth, page=page)
     cameras: dict[str, PinholeCamera] = {}
     source: dict[str, str] = {}
     rms: dict[str, float] = {}
     masks: dict[str, NDArray[np.bool_]] = {}
     bits: dict[str, int] = {}
+    scales: dict[str, dict[str, Any]] = {}
     for entry in setup.cameras.values():
         imgs = read[entry.name]
         shapes = {n: im.image.shape for n, im in imgs.items()}
@@ -321,11 +449,25 @@ def import_run(
                 say(f"camera {entry.name!r}: warning: calibrated at {cam.angle_deg:+.1f} deg, "
                     f"the setup says {entry.angle_deg:+.1f} deg: check angle_deg or the "
                     "target images")
+        elif (setup.pattern.kind == "checkerboard" and entry.distance_mm is not None
+              and (entry.angle_deg == 0 or nominal is None)):
+            cam, scale = _backdrop_camera(entry, imgs, setup)
+            cameras[entry.name] = cam
+            source[entry.name] = "backdrop"
+            scales[entry.name] = scale
+            say(f"camera {entry.name!r}: no target images: scale {scale['px_per_mm']:.5g} "
+                f"px/mm on the pattern plane from the checkerboard's period in its "
+                f"{scale['image']} ({scale['period_px'][0]:.4f} x {scale['period_px'][1]:.4f} "
+                f"px), focal length {cam.fx_px:.6g} px at {entry.distance_mm:g} mm")
+            for line in _scale_warnings(entry, scale, nominal):
+                say(f"camera {entry.name!r}: warning: {line}")
         else:
             if nominal is None:
+                backdrop = ("; or a [pattern] kind = 'checkerboard' with period_mm, and the "
+                            "camera's distance_mm" if entry.angle_deg == 0 else "")
                 raise ValueError(f"cameras.{entry.name}: no calibration target images and no "
                                  "nominal camera (distance_mm, focal_length_mm, "
-                                 "pixel_pitch_um): fslab cannot tell its scale")
+                                 f"pixel_pitch_um){backdrop}: fslab cannot tell its scale")
             cameras[entry.name] = nominal
             source[entry.name] = "nominal"
             say(f"camera {entry.name!r}: no target images: the nominal camera of the setup "
@@ -337,17 +479,19 @@ def import_run(
                    key=lambda n: (not n.startswith("calib_"), n))
     scene = SceneRecord(
         name=setup.name, description=setup.description, interface=_interface(setup),
-        stack=setup.stack, pattern=PatternRecord("random_dots", dict(setup.pattern)),
+        stack=setup.stack,
+        pattern=PatternRecord(setup.pattern.record_kind, setup.pattern.params),
         calibration=setup.calibration, cameras=_camera_setup(cameras, setup))
     lab = LabRecord(
         setup_file=str(setup_file),
-        sources={c: {n: str(im.path) for n, im in imgs.items()} for c, imgs in read.items()},
+        sources={c: {n: im.source for n, im in imgs.items()} for c, imgs in read.items()},
         bit_depth=bits,
         target_points_px={e.name: {k: p for k, p in (("origin", e.target_origin_px),
                                                      ("x_point", e.target_x_px))
                                    if p is not None}
                           for e in setup.cameras.values() if e.target_origin_px is not None},
-        piv=setup.piv, masks=tuple(masks), camera_source=source, calibration_rms_px=rms)
+        piv=setup.piv, masks=tuple(masks), camera_source=source, calibration_rms_px=rms,
+        backdrop_scale=scales)
     series = None
     if setup.frame_rate_hz is not None and measured:
         series = SeriesSettings(frames=len(next(iter(measured.values()))),

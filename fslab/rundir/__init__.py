@@ -31,9 +31,13 @@ from __future__ import annotations
 
 from fslab.rundir.atomic import atomic_dir, atomic_file, clean_stale, make_parent, replace_dir
 from fslab.rundir.imageio import (
+    StoredImage,
+    image_pages,
     read_exr,
     read_image,
     read_mask,
+    read_stored_image,
+    read_stored_pages,
     read_tiff,
     write_exr,
     write_tiff,
@@ -104,6 +108,7 @@ __all__ = [
     "ScaledSetting",
     "SceneRecord",
     "SeriesResult",
+    "StoredImage",
     "TruthError",
     "VectorField",
     "atomic_dir",
@@ -113,6 +118,7 @@ __all__ = [
     "frame_dir",
     "frame_image",
     "frame_rows",
+    "image_pages",
     "is_run",
     "load_run",
     "make_parent",
@@ -121,6 +127,8 @@ __all__ = [
     "read_mask",
     "read_result",
     "read_series",
+    "read_stored_image",
+    "read_stored_pages",
     "read_tiff",
     "replace_dir",
     "write_exr",

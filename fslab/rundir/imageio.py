@@ -1,4 +1,4 @@
-"""Image files of a run directory: the one owner of the TIFF, EXR and PNG formats.
+"""Image files: the one owner of the TIFF, EXR, PNG, BMP and JPEG formats.
 
 Float images are stored twice: ``.exr`` (float32, what the reconstruction
 reads) and ``.tif`` (16-bit; floats in [0, 1] scaled to 0..65535, or a
@@ -7,10 +7,20 @@ or recorded image leaves little to deflate (a 2048 px measurement image: the 16-
 TIFF 29 % smaller with zlib, the float32 EXR 22 % with ZIP), for 50 and 11 times
 the write time. Compressed files written elsewhere are read all the same. PNG is
 for 8-bit previews only. A file that cannot be read gives one line naming it.
+
+A lab's camera files are read in every format labs have (:func:`read_stored_image`):
+TIFF of 8 to 16 bits per sample, packed (10-, 12-bit) or compressed (through
+``tifffile`` and ``imagecodecs``), and multi-page (a film in one file, one frame a
+page: :func:`image_pages`); PNG of 8 or 16 bits; BMP and JPEG (8-bit, the format of
+high-speed cameras and of PIV test images); OpenEXR (float). Each with the bits per
+sample its file declares: TIFF's ``BitsPerSample``, PNG's ``sBIT`` chunk when present,
+else the pixel type's width.
 """
 
 from __future__ import annotations
 
+import struct
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,9 +28,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "CAMERA_SUFFIXES",
+    "StoredImage",
+    "image_pages",
     "read_exr",
     "read_image",
     "read_mask",
+    "read_stored_image",
+    "read_stored_pages",
     "read_tiff",
     "write_exr",
     "write_mask",
@@ -84,21 +99,149 @@ def read_exr(path: Path) -> NDArray[np.float32]:
         raise ValueError(f"{path}: not a readable EXR image ({_reason(exc)})") from None
 
 
+#: Image file suffixes :func:`read_image` and :func:`read_stored_image` read.
+CAMERA_SUFFIXES = (".tif", ".tiff", ".png", ".bmp", ".jpg", ".jpeg", ".exr")
+_CV2_SUFFIXES = (".png", ".bmp", ".jpg", ".jpeg")
+
+
+@dataclass(frozen=True)
+class StoredImage:
+    """One image (one page of a multi-page TIFF) as its file stores it.
+
+    Attributes
+    ----------
+    pixels : ndarray (H, W) or (H, W, C)
+        The file's own numbers (a colour BMP, JPEG or PNG in OpenCV's BGR order).
+    bits : int
+        Bits per sample the file declares: TIFF ``BitsPerSample`` (a packed 12-bit
+        TIFF: 12), PNG ``sBIT`` if present, else the pixel type's width (32 or 64 for
+        floating point).
+    """
+
+    pixels: NDArray[Any]
+    bits: int
+
+
 def read_image(path: Path) -> NDArray[Any]:
-    """An image by its suffix: ``.exr`` (float32), ``.tif``/``.tiff`` or ``.png`` (as stored)."""
+    """An image by its suffix: ``.exr`` (float32), else (TIFF, PNG, BMP, JPEG) as stored.
+
+    A multi-page TIFF comes as its pages stacked (see :func:`read_stored_pages`).
+    """
     suffix = path.suffix.lower()
     if suffix == ".exr":
         return read_exr(path)
     if suffix in (".tif", ".tiff"):
         return read_tiff(path)
-    if suffix == ".png":
-        import cv2
+    if suffix in _CV2_SUFFIXES:
+        return _read_cv2(path)
+    raise ValueError(f"{path}: unknown image type {suffix!r} (allowed "
+                     f"{', '.join(CAMERA_SUFFIXES)})")
 
-        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise ValueError(f"{path}: not a readable PNG image")
-        return np.asarray(img)
-    raise ValueError(f"{path}: unknown image type {suffix!r} (allowed .exr, .tif, .tiff, .png)")
+
+def image_pages(path: Path) -> int:
+    """How many images the file holds: a multi-page TIFF's pages, else 1.
+
+    Raises
+    ------
+    ValueError
+        One line naming the file when it cannot be read.
+    """
+    if path.suffix.lower() not in (".tif", ".tiff"):
+        return 1
+    import tifffile
+
+    try:
+        with tifffile.TiffFile(path) as tif:
+            return len(tif.pages)
+    except Exception as exc:  # tifffile raises several kinds for damaged files
+        raise ValueError(f"{path}: not a readable TIFF image ({_reason(exc)})") from None
+
+
+def read_stored_image(path: Path, page: int = 0) -> StoredImage:
+    """One image of a file (``page`` of a multi-page TIFF) and the bits it declares.
+
+    Raises
+    ------
+    ValueError
+        One line naming the file: unreadable, an unknown suffix, no such page.
+    """
+    suffix = path.suffix.lower()
+    if suffix in (".tif", ".tiff"):
+        pages = read_stored_pages(path, (page,))
+        return pages[0]
+    if page != 0:
+        raise ValueError(f"{path}: has one image, not a page {page}")
+    if suffix == ".exr":
+        img = read_exr(path)
+        return StoredImage(img, 8 * img.dtype.itemsize)
+    img = read_image(path)
+    bits = 8 * img.dtype.itemsize
+    if suffix == ".png":
+        bits = _png_significant_bits(path) or bits
+    return StoredImage(img, bits)
+
+
+def read_stored_pages(path: Path, pages: tuple[int, ...] | None = None
+                      ) -> tuple[StoredImage, ...]:
+    """The pages of a TIFF file (all, or those listed), each with its ``BitsPerSample``.
+
+    Raises
+    ------
+    ValueError
+        One line naming the file: unreadable, or no such page.
+    """
+    import tifffile
+
+    try:
+        with tifffile.TiffFile(path) as tif:
+            n = len(tif.pages)
+            wanted = range(n) if pages is None else pages
+            out = []
+            for k in wanted:
+                if not 0 <= k < n:
+                    raise ValueError(f"{path}: has {n} page(s), not a page {k}")
+                tiff_page = tif.pages[k]
+                bits = int(getattr(tiff_page, "bitspersample", 0))
+                data = np.asarray(tiff_page.asarray())
+                out.append(StoredImage(data, bits or 8 * data.dtype.itemsize))
+            return tuple(out)
+    except ValueError as exc:
+        if str(exc).startswith(str(path)):
+            raise
+        raise ValueError(f"{path}: not a readable TIFF image ({_reason(exc)})") from None
+    except Exception as exc:  # tifffile raises several kinds for damaged files
+        raise ValueError(f"{path}: not a readable TIFF image ({_reason(exc)})") from None
+
+
+def _read_cv2(path: Path) -> NDArray[Any]:
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise ValueError(f"{path}: not a readable {path.suffix.lstrip('.').upper()} image")
+    return np.asarray(img)
+
+
+def _png_significant_bits(path: Path) -> int | None:
+    """The ``sBIT`` chunk's significant bits (the largest over the channels), if any.
+
+    PNG stores 8 or 16 bits per sample; a camera of 10 or 12 bits says so in ``sBIT``,
+    which comes before the image data. Neither OpenCV nor Pillow reports it.
+    """
+    with path.open("rb") as f:
+        if f.read(8) != b"\x89PNG\r\n\x1a\n":
+            return None
+        while True:
+            head = f.read(8)
+            if len(head) < 8:
+                return None
+            length, kind = struct.unpack(">I4s", head)
+            if kind in (b"IDAT", b"IEND"):
+                return None
+            data = f.read(length)
+            f.seek(4, 1)  # the chunk's CRC
+            if kind == b"sBIT" and data:
+                return max(data)
 
 
 def write_preview(path: Path, image: NDArray[Any]) -> None:

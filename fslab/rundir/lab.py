@@ -5,7 +5,8 @@ truth; its manifest records what the reconstruction needs beyond the scene:
 the files each image came from, their bit depth, the target points given by
 hand, the PIV validation the setup asks for, which cameras have a mask, and
 how each camera in the manifest was obtained (calibrated from the target
-images, or the setup's nominal camera).
+images, scaled by the period of a checkerboard backdrop, or the setup's
+nominal camera).
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ class LabRecord:
     setup_file : str
         The setup file the run was imported with.
     sources : mapping of str to mapping of str to str
-        Per camera, per image name: the file it was read from.
+        Per camera, per image name: the file it was read from (``FILE#page=K``: page
+        K, from 0, of a multi-page TIFF).
     bit_depth : mapping of str to int
         Per camera: bits per pixel of its files (32: floating point).
     target_points_px : mapping of str to mapping of str to (float, float)
@@ -42,10 +44,17 @@ class LabRecord:
         Cameras with a mask (``masks/<camera>.png``).
     camera_source : mapping of str to str
         Per camera: ``"calibrated"`` (the pinhole fitted to its target images,
-        lens distortion left out) or ``"nominal"`` (from the setup's angle,
-        distance, focal length and pixel pitch).
+        lens distortion left out), ``"backdrop"`` (a vertical pinhole at the
+        setup's distance, scaled by the checkerboard's period in its reference
+        image) or ``"nominal"`` (from the setup's angle, distance, focal length
+        and pixel pitch).
     calibration_rms_px : mapping of str to float
         Per calibrated camera: the RMS reprojection residual at import.
+    backdrop_scale : mapping of str to mapping
+        Per camera scaled by the backdrop: ``px_per_mm`` (on the pattern plane),
+        ``image`` (the image it was measured in), ``period_mm``, ``period_px``
+        (along the squares' two sides, as seen), ``sides_deg``, ``anisotropy_pct``,
+        ``depth_factor`` (1 - D/L for a flat reference, else 1) and ``distance_mm``.
     """
 
     setup_file: str
@@ -57,6 +66,7 @@ class LabRecord:
     masks: tuple[str, ...] = ()
     camera_source: Mapping[str, str] = field(default_factory=dict)
     calibration_rms_px: Mapping[str, float] = field(default_factory=dict)
+    backdrop_scale: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     def target_point(self, camera: str, which: str) -> tuple[float, float] | None:
         """The hand-given ``"origin"`` or ``"x_point"`` of ``camera`` (px), or None."""
@@ -84,6 +94,8 @@ class LabRecord:
                            for c, s in dict(data.get("camera_source", {})).items()},
             calibration_rms_px={str(c): float(r) for c, r in
                                 dict(data.get("calibration_rms_px", {})).items()},
+            backdrop_scale={str(c): dict(t)
+                            for c, t in dict(data.get("backdrop_scale", {})).items()},
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -98,4 +110,5 @@ class LabRecord:
             "masks": list(self.masks),
             "camera_source": dict(self.camera_source),
             "calibration_rms_px": dict(self.calibration_rms_px),
+            "backdrop_scale": {c: dict(t) for c, t in self.backdrop_scale.items()},
         }
