@@ -23,16 +23,20 @@ import tifffile
 from fslab.cli import main
 from fslab.labsetup import setup_from_dict
 from fslab.reconstruct.labimport import import_run
+from fslab.render.run import render_run
+from fslab.render.scene import scene_from_dict
 from fslab.rundir import load_run, write_exr
 from tests.reconstruct._boards import board
+from tests.render._scenes import small_scene_dict
 
 N = 64  # px: the import checks types and sizes, not what the images show
 NOMINAL = ['distance_mm = 1000', 'focal_length_mm = 50', 'pixel_pitch_um = 10']
 
 
-def _setup(folder: Path, camera: list[str], extra: str = "") -> Path:
+def _setup(folder: Path, camera: list[str], extra: str = "", *,
+           mean_height_mm: float = 20.0) -> Path:
     path = folder / "setup.toml"
-    path.write_text("\n".join(["[interface]", "mean_height_mm = 20.0", extra,
+    path.write_text("\n".join(["[interface]", f"mean_height_mm = {mean_height_mm}", extra,
                                "[cameras.vertical]", *camera]) + "\n")
     return path
 
@@ -310,3 +314,41 @@ def test_a_misspelt_field_is_refused_in_every_section(where: tuple[str, ...]) ->
                                          "allowed: ") as info:
         setup_from_dict(data)
     assert "\n" not in str(info.value)
+
+
+def test_scale_from_a_rendered_checkerboard(tmp_path: Path) -> None:
+    """A rendered checkerboard's reference: the imported camera has the rendered one's scale.
+
+    256 px at 0.1 mm/px of a 1.2 mm period (12 px) from 1600 mm: measured 2e-8 relative.
+    The bound is the 0.1 % of the synthetic boards.
+    """
+    wave = {"kind": "cosine", "mean_height_mm": 10.0, "amplitude_mm": 0.05,
+            "wavelength_mm": 10.0}
+    data = small_scene_dict(wave, resolution=256, index=1.49)
+    data["cameras"]["pixel_pitch_um"] = 0.1 / 7.0 * 1000.0
+    data["pattern"] = {"kind": "checkerboard", "size_mm": [40.0, 40.0], "period_mm": 1.2}
+    rendered = render_run(scene_from_dict(data), tmp_path / "orig", cameras=["vertical"],
+                          images=["reference", "flat_reference", "measurement"],
+                          progress=False,
+                          check_mesh=False)
+    true_cam = load_run(rendered).cameras["vertical"]
+    lab = tmp_path / "lab"
+    lab.mkdir()
+    for name in ("reference", "flat_reference", "measurement"):
+        (lab / f"{name}.tif").write_bytes(
+            (rendered / "images" / "vertical" / f"{name}.tif").read_bytes())
+    distance = float(true_cam.centre_mm[2])
+    setup = _setup(lab, [f"distance_mm = {distance}", 'reference = "reference.tif"',
+                         'flat_reference = "flat_reference.tif"',
+                         'measurement = "measurement.tif"'],
+                   '[stack]\nindex = 1.49\n[pattern]\nkind = "checkerboard"\nperiod_mm = 1.2',
+                   mean_height_mm=10.0)
+    run = load_run(import_run(setup, lab, tmp_path / "imp", progress=False))
+    cam = run.cameras["vertical"]
+    assert abs(cam.mm_per_px() / true_cam.mm_per_px() - 1) < SCALE_TOLERANCE
+    assert abs(cam.fx_px / true_cam.fx_px - 1) < SCALE_TOLERANCE
+    # FS-SS says where its camera came from
+    assert main(["reconstruct", str(run.path), "--method", "fsss", "--engine", "fcd", "-q",
+                 "--no-figures"]) == 0
+    assert any("scaled by the checkerboard backdrop's period" in w
+               for w in run.result("fsss").warnings)
