@@ -65,6 +65,9 @@ class CameraEntry:
     calibration : tuple of str
         Target image files, one per plane of ``[target].planes_mm``, in
         that order (relative to the images folder; a glob must match one file).
+    scale_target : str or None
+        Or, for a vertical camera: one image of the target lying on the pattern
+        plane (z = 0), whose pitch gives the camera's scale (with ``distance_mm``).
     reference, flat_reference, measurement : str or None
         Image files: the pattern without the interface (stereo), through the
         flat interface at rest (FS-SS), through the interface.
@@ -85,6 +88,7 @@ class CameraEntry:
 
     name: str
     calibration: tuple[str, ...] = ()
+    scale_target: str | None = None
     reference: str | None = None
     flat_reference: str | None = None
     measurement: str | None = None
@@ -103,7 +107,7 @@ class CameraEntry:
             v.store(self, "calibration", (self.calibration,))
         v.store(self, "calibration", tuple(self._file(f"calibration[{k}]", f)
                                            for k, f in enumerate(self.calibration)))
-        for role in (*IMAGE_ROLES, "mask"):
+        for role in (*IMAGE_ROLES, "mask", "scale_target"):
             value = getattr(self, role)
             if value is not None:
                 v.store(self, role, self._file(role, value))
@@ -134,6 +138,13 @@ class CameraEntry:
         if pts and self.mask is not None:
             raise ValueError(f"{c}: give mask or mask_polygon_px, not both")
         v.store(self, "mask_polygon_px", pts)
+        if self.scale_target is not None:
+            if self.calibration:
+                raise ValueError(f"{c}: give calibration (target images on every plane) or "
+                                 "scale_target (one on the pattern plane), not both")
+            if self.distance_mm is None or self.angle_deg != 0:
+                raise ValueError(f"{c}.scale_target: a scale from one target image is for a "
+                                 "vertical camera (angle_deg = 0) of a known distance_mm")
         if not (self.measurement or self.calibration):
             raise ValueError(f"{c}: no images: give at least measurement (and reference or "
                              "flat_reference) and the calibration target images")
@@ -299,7 +310,7 @@ class LabSetup:
             if (cam.target_origin_px is None) != (cam.target_x_px is None):
                 raise ValueError(f"{where}: give both target_origin_px and target_x_px (the "
                                  "origin dot and a point along +x), or neither")
-            if self.calibration.markers == "none" and cam.calibration \
+            if self.calibration.markers == "none" and (cam.calibration or cam.scale_target) \
                     and cam.target_origin_px is None:
                 raise ValueError(f"{where}: the target has no markers ([target]."
                                  "markers = 'none'): give target_origin_px and target_x_px "

@@ -1,4 +1,4 @@
-r"""A vertical camera's scale from its own image of a periodic backdrop.
+r"""A vertical camera's scale from its own image of a periodic backdrop, or of a target.
 
 What FCD users do instead of photographing a target: the checkerboard under the
 liquid has a known period, so the period it has in the camera's reference image is
@@ -16,6 +16,10 @@ the phase advance across the whole image over its width. A checkerboard of perio
 difference of the two carriers lie along its sides, each of length :math:`4\pi/P`.
 Their two periods differ when the camera does not look square-on (a tilt of θ about
 a side shortens the other by cos θ: 1 % at 8°).
+
+A random-dot backdrop has no period: then one image of the calibration target laid
+on the pattern plane gives the scale (:func:`target_scale`), from the affine map of
+its grid (found as for a calibration) to its image points.
 """
 
 from __future__ import annotations
@@ -27,9 +31,20 @@ import numpy as np
 import numpy.typing as npt
 from scipy import fft as sfft
 
+from fslab.reconstruct.calibration import (
+    CalibrationOptions,
+    CheckerboardSpec,
+    GridMatch,
+    TargetSpec,
+    detect_dots,
+    find_checkerboard,
+    index_grid,
+)
 from fslab.reconstruct.fcd import find_carriers
+from fslab.sections import CalibrationSetup
 
-__all__ = ["MIN_PERIOD_PX", "BackdropScale", "checkerboard_scale"]
+__all__ = ["MIN_PERIOD_PX", "BackdropScale", "TargetScale", "checkerboard_scale",
+           "target_scale"]
 
 #: Periods under this (px) bias the scale: the squares' higher harmonics alias onto
 #: the carriers. Measured on box-filtered checkerboards at 256 and 512 px with 2 %
@@ -121,3 +136,69 @@ def checkerboard_scale(image: npt.ArrayLike, period_mm: float) -> BackdropScale:
     angle = (angle + 90.0) % 180.0 - 90.0
     return BackdropScale(px_per_mm=math.sqrt(p1 * p2) / period_mm, period_px=(p1, p2),
                          sides_deg=angle, anisotropy_pct=100.0 * (p1 / p2 - 1.0))
+
+
+@dataclass(frozen=True)
+class TargetScale:
+    """The scale of one image of the calibration target on the pattern plane.
+
+    Attributes
+    ----------
+    px_per_mm : float
+        The geometric mean of the affine map's two singular values (px per mm).
+    anisotropy_pct : float
+        How much the larger singular value exceeds the smaller (0: square-on).
+    points : int
+        The target points (dots or corners) found.
+    residual_rms_px : float
+        The points' RMS distance from the affine map: a few hundredths of a px for a
+        vertical camera without distortion; more for a tilted or distorting one.
+    """
+
+    px_per_mm: float
+    anisotropy_pct: float
+    points: int
+    residual_rms_px: float
+
+
+def target_scale(image: npt.ArrayLike, setup: CalibrationSetup, *,
+                 origin_px: tuple[float, float] | None = None,
+                 x_point_px: tuple[float, float] | None = None) -> TargetScale:
+    """The scale (px/mm) of an image of the target ``setup`` describes, lying at z = 0.
+
+    The target's points are found and indexed as for a calibration
+    (:func:`~fslab.reconstruct.calibration.find_checkerboard`, or
+    :func:`~fslab.reconstruct.calibration.detect_dots` and
+    :func:`~fslab.reconstruct.calibration.index_grid` with the default options), and
+    the affine map from their target coordinates (mm) to the image (px) is fitted by
+    least squares: a vertical pinhole maps a plane parallel to its sensor affinely.
+
+    Raises
+    ------
+    CalibrationError
+        The target is not found (one line).
+    """
+    opts = CalibrationOptions()
+    match: GridMatch
+    if setup.target == "checkerboard":
+        spec = CheckerboardSpec(corners_x=setup.cols, corners_y=setup.rows,
+                                pitch_mm=setup.pitch_mm,
+                                origin="centre" if origin_px is None else "pixel",
+                                origin_px=origin_px, x_axis=setup.x_axis_image)
+        match = find_checkerboard(image, spec, mirrored=opts.mirrored)
+    else:
+        det = opts.detection
+        dots = detect_dots(image, dark_dots=det.dark_dots, threshold=det.threshold,
+                           block_px=det.block_px, min_area_px=det.min_area_px,
+                           max_area_px=det.max_area_px, grow_px=det.grow_px,
+                           border_px=det.border_px, min_contrast=det.min_contrast)
+        match = index_grid(dots, TargetSpec.from_setup(setup),
+                           search_fraction=opts.search_fraction, min_dots=opts.min_dots,
+                           mirrored=opts.mirrored, origin_px=origin_px, x_point_px=x_point_px)
+    obj = np.column_stack([match.object_mm, np.ones(len(match))])
+    coef, *_ = np.linalg.lstsq(obj, match.image_px, rcond=None)  # (3, 2): [J^T; offset]
+    resid = match.image_px - obj @ coef
+    sv = np.linalg.svd(coef[:2].T, compute_uv=False)
+    return TargetScale(px_per_mm=float(np.sqrt(sv[0] * sv[1])),
+                       anisotropy_pct=float(100.0 * (sv[0] / sv[1] - 1.0)), points=len(match),
+                       residual_rms_px=float(np.sqrt(np.mean(np.sum(resid**2, axis=1)))))

@@ -315,11 +315,11 @@ def fsss_camera(run: Run, settings: FSSSRunSettings) -> FSSSCamera:
         planes = range(len(run.scene.calibration.plane_heights_mm))
         if not all(calib_image(k) in run.manifest.images for k in planes):
             lab = run.manifest.lab
-            if lab is not None and lab.camera_source.get(name) == "backdrop":
+            if lab is not None and lab.camera_source.get(name) in ("backdrop", "scale_target"):
                 return FSSSCamera(run.cameras[name], "nominal", warnings=(
-                    f"camera {name!r} has no target images: FS-SS uses the vertical camera "
-                    "scaled by the checkerboard backdrop's period, whose focal length is "
-                    "only as good as the setup's distance_mm",))
+                    f"camera {name!r} has no target planes: FS-SS uses the vertical camera "
+                    "scaled at import (by the checkerboard backdrop's period or one target "
+                    "image), whose focal length is only as good as the setup's distance_mm",))
             return FSSSCamera(run.cameras[name], "nominal", warnings=(
                 f"camera {name!r} has no target images: FS-SS uses the setup's nominal "
                 "camera, whose scale is only as good as its distance, focal length and "

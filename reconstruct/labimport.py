@@ -31,8 +31,12 @@ from numpy.typing import NDArray
 
 from fslab.camera import PinholeCamera, tilted_camera
 from fslab.labsetup import CameraEntry, LabSetup, read_setup
-from fslab.reconstruct.backdrop_scale import MIN_PERIOD_PX, checkerboard_scale
-from fslab.reconstruct.calibration import PinholeMapping, calibrate_target_images
+from fslab.reconstruct.backdrop_scale import MIN_PERIOD_PX, checkerboard_scale, target_scale
+from fslab.reconstruct.calibration import (
+    CalibrationError,
+    PinholeMapping,
+    calibrate_target_images,
+)
 from fslab.reconstruct.fsss.geometry import FSSSGeometry, Layer
 from fslab.reconstruct.runinputs import check_mask, mask_file
 from fslab.rundir import (
@@ -298,11 +302,7 @@ def _backdrop_camera(entry: CameraEntry, imgs: dict[str, ImportedImage], setup: 
             layers_below=tuple(Layer(t, n) for t, n in stack.layers_below()),
             camera_distance_mm=distance).apparent_depth_shift_mm / distance
     px_per_mm = found.px_per_mm * depth_factor
-    h, w = imgs[name].image.shape
-    pitch_um = entry.pixel_pitch_um or 10.0  # a pinhole in px does not depend on it
-    cam = tilted_camera(entry.name, angle_deg=0.0, distance_mm=distance,
-                        image_distance_mm=px_per_mm * distance * pitch_um * 1e-3,
-                        pixel_pitch_um=pitch_um, width_px=w, height_px=h)
+    cam = _vertical_pinhole(entry, px_per_mm, distance, imgs[name].image.shape)
     record = {"px_per_mm": px_per_mm, "image": name, "period_mm": period_mm,
               "period_px": list(found.period_px), "sides_deg": found.sides_deg,
               "anisotropy_pct": found.anisotropy_pct, "depth_factor": depth_factor,
@@ -310,24 +310,58 @@ def _backdrop_camera(entry: CameraEntry, imgs: dict[str, ImportedImage], setup: 
     return cam, record
 
 
+def _vertical_pinhole(entry: CameraEntry, px_per_mm: float, distance_mm: float,
+                      shape: tuple[int, int]) -> PinholeCamera:
+    """A pinhole ``distance_mm`` above the pattern, looking down, of the scale ``px_per_mm``."""
+    h, w = shape
+    pitch_um = entry.pixel_pitch_um or 10.0  # a pinhole in px does not depend on it
+    return tilted_camera(entry.name, angle_deg=0.0, distance_mm=distance_mm,
+                         image_distance_mm=px_per_mm * distance_mm * pitch_um * 1e-3,
+                         pixel_pitch_um=pitch_um, width_px=w, height_px=h)
+
+
+def _target_camera(entry: CameraEntry, folder: Path, setup: LabSetup, shape: tuple[int, int]
+                   ) -> tuple[PinholeCamera, dict[str, Any]]:
+    """A vertical camera from its distance and one target image on the pattern plane."""
+    where = f"cameras.{entry.name}.scale_target"
+    if entry.scale_target is None or entry.distance_mm is None:  # CameraEntry checks both
+        raise ValueError(f"{where}: needs the target image and distance_mm")
+    path = _resolve(folder, entry.scale_target, where)
+    img = read_camera_image(path, bit_depth=setup.bit_depth)
+    if img.image.shape != shape:
+        raise ValueError(f"{where}: {path} is {img.image.shape[1]}x{img.image.shape[0]} px, "
+                         f"the camera's images {shape[1]}x{shape[0]} px: one camera, one size")
+    try:
+        found = target_scale(img.image, setup.calibration, origin_px=entry.target_origin_px,
+                             x_point_px=entry.target_x_px)
+    except CalibrationError as exc:
+        raise ValueError(f"{where} ({path}): {exc}") from None
+    cam = _vertical_pinhole(entry, found.px_per_mm, entry.distance_mm, shape)
+    record = {"px_per_mm": found.px_per_mm, "image": "scale_target", "file": str(path),
+              "points": found.points, "residual_rms_px": found.residual_rms_px,
+              "anisotropy_pct": found.anisotropy_pct, "distance_mm": entry.distance_mm}
+    return cam, record
+
+
 def _scale_warnings(entry: CameraEntry, scale: dict[str, Any],
                     nominal: PinholeCamera | None) -> list[str]:
-    """What may be wrong with a scale from the backdrop, one line each."""
+    """What may be wrong with a scale measured at import, one line each."""
     out = []
-    if min(scale["period_px"]) < MIN_PERIOD_PX:
+    if "period_px" in scale and min(scale["period_px"]) < MIN_PERIOD_PX:
         out.append(f"the checkerboard's period is {min(scale['period_px']):.2f} px, under "
                    f"{MIN_PERIOD_PX:g} px: its harmonics alias onto the carriers and bias the "
                    "scale (up to 0.2 % at 6.5 px)")
     # a tilt of 8 deg about one side shortens the other by 1 % (cos 8 deg)
     if abs(scale["anisotropy_pct"]) > 1.0:
-        out.append(f"the checkerboard's period differs by {scale['anisotropy_pct']:+.2f} % "
-                   "between its two sides: the camera does not look square-on (a tilt of "
-                   "8 deg makes 1 %)")
+        what = ("the checkerboard's period differs" if "period_px" in scale else
+                "the target's scale differs")
+        out.append(f"{what} by {scale['anisotropy_pct']:+.2f} % between its two directions: "
+                   "the camera does not look square-on (a tilt of 8 deg makes 1 %)")
     if nominal is not None:
         ratio = 1.0 / (nominal.mm_per_px() * scale["px_per_mm"])
         if abs(ratio - 1.0) > 0.02:
             out.append(f"the nominal camera (focal_length_mm, pixel_pitch_um) has a scale "
-                       f"{100 * (ratio - 1):+.1f} % off the backdrop's; the backdrop's is used")
+                       f"{100 * (ratio - 1):+.1f} % off the measured one, which is used")
     return out
 
 
@@ -449,6 +483,17 @@ def import_run(
                 say(f"camera {entry.name!r}: warning: calibrated at {cam.angle_deg:+.1f} deg, "
                     f"the setup says {entry.angle_deg:+.1f} deg: check angle_deg or the "
                     "target images")
+        elif entry.scale_target is not None:
+            cam, scale = _target_camera(entry, folder, setup, shape)
+            cameras[entry.name] = cam
+            source[entry.name] = "scale_target"
+            scales[entry.name] = scale
+            say(f"camera {entry.name!r}: no target planes: scale {scale['px_per_mm']:.5g} px/mm "
+                f"on the pattern plane from {scale['points']} target points in "
+                f"{scale['file']} (affine residual {scale['residual_rms_px']:.3f} px RMS), "
+                f"focal length {cam.fx_px:.6g} px at {entry.distance_mm:g} mm")
+            for line in _scale_warnings(entry, scale, nominal):
+                say(f"camera {entry.name!r}: warning: {line}")
         elif (setup.pattern.kind == "checkerboard" and entry.distance_mm is not None
               and (entry.angle_deg == 0 or nominal is None)):
             cam, scale = _backdrop_camera(entry, imgs, setup)
@@ -463,8 +508,9 @@ def import_run(
                 say(f"camera {entry.name!r}: warning: {line}")
         else:
             if nominal is None:
-                backdrop = ("; or a [pattern] kind = 'checkerboard' with period_mm, and the "
-                            "camera's distance_mm" if entry.angle_deg == 0 else "")
+                backdrop = ("; or distance_mm with a [pattern] kind = 'checkerboard' and "
+                            "period_mm, or with a scale_target image"
+                            if entry.angle_deg == 0 else "")
                 raise ValueError(f"cameras.{entry.name}: no calibration target images and no "
                                  "nominal camera (distance_mm, focal_length_mm, "
                                  f"pixel_pitch_um){backdrop}: fslab cannot tell its scale")
@@ -491,7 +537,7 @@ def import_run(
                                    if p is not None}
                           for e in setup.cameras.values() if e.target_origin_px is not None},
         piv=setup.piv, masks=tuple(masks), camera_source=source, calibration_rms_px=rms,
-        backdrop_scale=scales)
+        measured_scale=scales)
     series = None
     if setup.frame_rate_hz is not None and measured:
         series = SeriesSettings(frames=len(next(iter(measured.values()))),

@@ -5,7 +5,8 @@ truth; its manifest records what the reconstruction needs beyond the scene:
 the files each image came from, their bit depth, the target points given by
 hand, the PIV validation the setup asks for, which cameras have a mask, and
 how each camera in the manifest was obtained (calibrated from the target
-images, scaled by the period of a checkerboard backdrop, or the setup's
+images, scaled by the period of a checkerboard backdrop or by one target
+image, or the setup's
 nominal camera).
 """
 
@@ -46,15 +47,19 @@ class LabRecord:
         Per camera: ``"calibrated"`` (the pinhole fitted to its target images,
         lens distortion left out), ``"backdrop"`` (a vertical pinhole at the
         setup's distance, scaled by the checkerboard's period in its reference
-        image) or ``"nominal"`` (from the setup's angle, distance, focal length
+        image), ``"scale_target"`` (the same, scaled by one target image on the
+        pattern plane) or ``"nominal"`` (from the setup's angle, distance, focal length
         and pixel pitch).
     calibration_rms_px : mapping of str to float
         Per calibrated camera: the RMS reprojection residual at import.
-    backdrop_scale : mapping of str to mapping
-        Per camera scaled by the backdrop: ``px_per_mm`` (on the pattern plane),
-        ``image`` (the image it was measured in), ``period_mm``, ``period_px``
-        (along the squares' two sides, as seen), ``sides_deg``, ``anisotropy_pct``,
-        ``depth_factor`` (1 - D/L for a flat reference, else 1) and ``distance_mm``.
+    measured_scale : mapping of str to mapping
+        Per camera scaled by the backdrop or a target image: ``px_per_mm`` (on the
+        pattern plane), ``image`` (the image it was measured in: ``reference``,
+        ``flat_reference`` or ``scale_target``), ``anisotropy_pct``, ``distance_mm``;
+        from the backdrop ``period_mm``, ``period_px`` (along the squares' two
+        sides, as seen), ``sides_deg`` and ``depth_factor`` (1 - D/L for a flat
+        reference, else 1); from a target image ``file``, ``points`` and
+        ``residual_rms_px`` (of the affine map).
     """
 
     setup_file: str
@@ -66,7 +71,7 @@ class LabRecord:
     masks: tuple[str, ...] = ()
     camera_source: Mapping[str, str] = field(default_factory=dict)
     calibration_rms_px: Mapping[str, float] = field(default_factory=dict)
-    backdrop_scale: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    measured_scale: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     def target_point(self, camera: str, which: str) -> tuple[float, float] | None:
         """The hand-given ``"origin"`` or ``"x_point"`` of ``camera`` (px), or None."""
@@ -94,8 +99,8 @@ class LabRecord:
                            for c, s in dict(data.get("camera_source", {})).items()},
             calibration_rms_px={str(c): float(r) for c, r in
                                 dict(data.get("calibration_rms_px", {})).items()},
-            backdrop_scale={str(c): dict(t)
-                            for c, t in dict(data.get("backdrop_scale", {})).items()},
+            measured_scale={str(c): dict(t)
+                            for c, t in dict(data.get("measured_scale", {})).items()},
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -110,5 +115,5 @@ class LabRecord:
             "masks": list(self.masks),
             "camera_source": dict(self.camera_source),
             "calibration_rms_px": dict(self.calibration_rms_px),
-            "backdrop_scale": {c: dict(t) for c, t in self.backdrop_scale.items()},
+            "measured_scale": {c: dict(t) for c, t in self.measured_scale.items()},
         }

@@ -219,7 +219,7 @@ def test_scale_from_the_checkerboard(checkerboard_folder: Path, tmp_path: Path,
     run = load_run(out)
     lab = run.manifest.lab
     assert lab is not None and lab.camera_source == {"vertical": "backdrop"}
-    scale = lab.backdrop_scale["vertical"]
+    scale = lab.measured_scale["vertical"]
     # a flat reference sees the pattern through 20 mm of index 1.49: the apparent-depth
     # shift D = h (1 - 1/n) magnifies it by 1 / (1 - D/L)
     factor = 1 - 20.0 * (1 - 1 / 1.49) / DISTANCE_MM if role == "flat_reference" else 1.0
@@ -255,8 +255,8 @@ def test_backdrop_scale_needs_a_vertical_camera_and_a_period(checkerboard_folder
     refused([*base, "angle_deg = 10"], r"cameras\.vertical\.angle_deg=10: a scale from the "
                                        "backdrop is for a vertical camera")
     refused([ln for ln in base if ln != "distance_mm = 800"],
-            "or a \\[pattern\\] kind = 'checkerboard' with period_mm, and the camera's "
-            "distance_mm")
+            "or distance_mm with a \\[pattern\\] kind = 'checkerboard' and period_mm, or "
+            "with a scale_target image")
     refused([ln for ln in base if not ln.startswith("period_mm")],
             "kind = 'checkerboard' needs period_mm")
     refused([*base[:4], "period_mm = 2.4", "square_mm = 1.2", *base[5:]],
@@ -350,5 +350,82 @@ def test_scale_from_a_rendered_checkerboard(tmp_path: Path) -> None:
     # FS-SS says where its camera came from
     assert main(["reconstruct", str(run.path), "--method", "fsss", "--engine", "fcd", "-q",
                  "--no-figures"]) == 0
-    assert any("scaled by the checkerboard backdrop's period" in w
+    assert any("scaled at import (by the checkerboard backdrop's period" in w
                for w in run.result("fsss").warnings)
+
+
+#: A vertical camera over fslab's dot target, 128 px (as tests/reconstruct/test_labimport.py).
+TARGET_SCENE = [
+    "--set", "cameras.resolution_px=128", "--set", "cameras.pixel_pitch_um=26.8",
+    "--set", "pattern.size_mm=[50, 50]", "--set", "pattern.dot_diameter_mm=0.8",
+    "--set", "stack.footprint_mm=[30, 30]", "--set", "calibration.size_mm=[50, 50]",
+    "--set", "calibration.rows=9", "--set", "calibration.cols=9",
+    "--set", "calibration.pitch_mm=4.0", "--set", "calibration.dot_diameter_mm=1.2",
+    "--spp", "2", "-q", "--cameras", "vertical",
+    "--images", "calib_z0", "flat_reference", "measurement",
+]
+
+
+def test_scale_from_one_target_image(tmp_path: Path) -> None:
+    """One rendered target image on the pattern plane scales a vertical camera.
+
+    The scale is the slope of the affine fit to N = 25 dots over a span of about
+    85 px, each centroid off by 0.05 px RMS (the fit's residual, measured): its
+    relative error is about 0.05 / (85 sqrt(25) / 2) = 2.4e-4 (measured 2.8e-4); the
+    bound, 0.1 %, is four times that.
+    """
+    assert main(["render", "plexiglas_wave_orx", "-o", str(tmp_path / "orig"),
+                 *TARGET_SCENE]) == 0
+    rendered = load_run(tmp_path / "orig")
+    true_cam = rendered.cameras["vertical"]
+    lab = tmp_path / "lab"
+    lab.mkdir()
+    for name in ("calib_z0", "flat_reference", "measurement"):
+        (lab / f"{name}.tif").write_bytes(
+            (rendered.path / "images" / "vertical" / f"{name}.tif").read_bytes())
+    camera = [f"distance_mm = {float(true_cam.centre_mm[2])}", 'scale_target = "calib_z0.tif"',
+              'flat_reference = "flat_reference.tif"', 'measurement = "measurement.tif"']
+    target = "[target]\nrows = 9\ncols = 9\npitch_mm = 4.0\ndot_diameter_mm = 1.2"
+    setup = _setup(lab, camera, target)
+    lines: list[str] = []
+    run = load_run(import_run(setup, lab, tmp_path / "imp", progress=False,
+                              report=lines.append))
+    lab_record = run.manifest.lab
+    assert lab_record is not None and lab_record.camera_source == {"vertical": "scale_target"}
+    scale = lab_record.measured_scale["vertical"]
+    assert scale["image"] == "scale_target" and scale["points"] == 25
+    assert scale["residual_rms_px"] < 0.2  # px: rendered dots, a vertical pinhole
+    assert abs(run.cameras["vertical"].mm_per_px() / true_cam.mm_per_px() - 1) < 1e-3
+    assert any("from 25 target points in" in ln and "calib_z0.tif" in ln for ln in lines), lines
+    assert "calib_z0" not in run.manifest.images  # a scale image, not a calibration plane
+    # one target image or the planes' images, not both; only for a vertical camera
+    for bad, expect in (
+            ([*camera, 'calibration = ["calib_z0.tif", "calib_z0.tif"]'],
+             "give calibration .* or scale_target .*, not both"),
+            ([*camera, "angle_deg = 5"], "scale_target: a scale from one target image is for "
+                                         "a vertical camera"),
+            ([ln for ln in camera if not ln.startswith("distance_mm")],
+             "of a known distance_mm")):
+        with pytest.raises(ValueError, match=expect):
+            import_run(_setup(lab, bad, target), lab, tmp_path / "bad", progress=False)
+    assert not (tmp_path / "bad").exists()
+
+
+def test_backdrop_scale_warnings(tmp_path: Path) -> None:
+    """A board seen askew, a short period, a nominal camera that disagrees: one line each."""
+    for name, img in (("ref", board(256, 7.0, 0.0, stretch=1.02)),
+                      ("meas", board(256, 7.0, 0.0, stretch=1.02, shift_px=(1.0, 0.5)))):
+        tifffile.imwrite(tmp_path / f"{name}.tif", np.rint(img * 255).astype(np.uint8))
+    # f = 50 mm at 800 mm with 10 um pixels: 50 * 800 / 750 / 0.01 / 800 = 6.67 px/mm
+    # against 7 px / 1 mm = 7 px/mm measured: 5 % apart
+    setup = _setup(tmp_path, ["distance_mm = 800", "focal_length_mm = 50",
+                              "pixel_pitch_um = 10", 'reference = "ref.tif"',
+                              'measurement = "meas.tif"'],
+                   '[pattern]\nkind = "checkerboard"\nperiod_mm = 1.0')
+    lines: list[str] = []
+    import_run(setup, tmp_path, tmp_path / "run", progress=False, report=lines.append)
+    warnings = [ln for ln in lines if ": warning: " in ln]
+    assert len(warnings) == 3, lines
+    assert "under 8 px" in warnings[0]
+    assert "differs by -1.9" in warnings[1] and "not look square-on" in warnings[1]
+    assert "% off the measured one, which is used" in warnings[2]
