@@ -31,11 +31,17 @@ from fslab.reconstruct.calibration import (
 )
 from fslab.reconstruct.correspondence import displacement_between
 from fslab.reconstruct.displacements import DisplacementField, Engine
-from fslab.reconstruct.engines import EngineSettings, displacements, engine_settings
+from fslab.reconstruct.engines import EngineSettings, engine_settings
 from fslab.reconstruct.fcd import FCDSettings
 from fslab.reconstruct.flow import FlowSettings
 from fslab.reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
 from fslab.reconstruct.metrics import Metrics, score
+from fslab.reconstruct.motion import (
+    CameraMotion,
+    UniformPart,
+    compensated_displacements,
+    motion_warning,
+)
 from fslab.reconstruct.piv import PIVResult, PIVSettings
 from fslab.reconstruct.runinputs import (
     camera_mask,
@@ -44,7 +50,9 @@ from fslab.reconstruct.runinputs import (
     frame_diagnostics,
     mask_warning,
     piv_validation,
+    still_region,
     validation_fields,
+    without_still,
 )
 from fslab.reconstruct.truth import piv_error, roi_mask, true_height, wave_kind, window_coverage
 from fslab.rundir import (
@@ -127,6 +135,15 @@ class FSSSRunSettings:
         FCD's settings, with ``engine = "fcd"``.
     flow : FlowSettings
         The optical flow's settings, with ``engine = "flow"``.
+    remove_mean_displacement : bool
+        Subtract the mean displacement of the valid field before integrating it (a
+        camera or backdrop that moved between the images; right only where the
+        surface's mean slope is zero: a whole number of wavelengths across the field).
+    still_mask_files : mapping of str to str
+        A still-region image per camera (non-zero: pixels not under the interface),
+        replacing the run's own (``masks/still/<camera>.png``): the uniform shift the
+        engine finds there is the camera's or backdrop's motion, subtracted from the
+        field (:mod:`fslab.reconstruct.motion`).
     """
 
     window_px: tuple[int, int] | None = None
@@ -143,6 +160,8 @@ class FSSSRunSettings:
     engine: Engine = "piv"
     fcd: FCDSettings = field(default_factory=FCDSettings)
     flow: FlowSettings = field(default_factory=FlowSettings)
+    remove_mean_displacement: bool = False
+    still_mask_files: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         c = "fsss"
@@ -160,6 +179,13 @@ class FSSSRunSettings:
                                             ge=-0.5, le=0.5))
         v.store(self, "mean_height_error_mm", v.real(
             f"{c}.mean_height_error_mm", self.mean_height_error_mm, unit="mm", ge=-100, le=100))
+        v.store(self, "remove_mean_displacement", v.boolean(
+            f"{c}.remove_mean_displacement", self.remove_mean_displacement))
+        v.store(self, "still_mask_files",
+                {str(k): str(p) for k, p in dict(self.still_mask_files).items()})
+        if self.remove_mean_displacement and self.camera in self.still_mask_files:
+            raise ValueError(f"{c}: give still_mask_files or remove_mean_displacement, "
+                             "not both")
 
 
 def fsss_geometry_from_scene(scene: SceneRecord, camera: PinholeCamera, *,
@@ -191,6 +217,8 @@ class FSSSOutput:
     dy_mm: FloatArray
     x_mm: FloatArray
     y_mm: FloatArray
+    motion: CameraMotion | None = None  # the camera or backdrop motion removed
+    uniform: UniformPart | None = None  # the engine's field's uniform part, before removal
 
 
 def fsss_from_images(
@@ -204,6 +232,9 @@ def fsss_from_images(
     mask: NDArray[np.bool_] | None = None,
     progress: bool = False,
     mapping: PinholeMapping | None = None,
+    still: NDArray[np.bool_] | None = None,
+    still_where: str = "still region",
+    remove_mean: bool = False,
 ) -> FSSSOutput:
     """FS-SS height from a flat-interface reference and a measurement image.
 
@@ -224,6 +255,13 @@ def fsss_from_images(
     mapping : PinholeMapping, optional
         The calibrated camera with its lens distortion: image positions go
         onto the pattern plane through it (``camera`` is then its pinhole).
+    still : ndarray of bool, optional
+        Pixels not under the interface: the uniform shift the engine finds there is
+        subtracted from the field (:func:`fslab.reconstruct.motion.compensate`).
+    still_where : str
+        How the still region is named in an error.
+    remove_mean : bool
+        Subtract the field's mean displacement instead.
 
     Returns
     -------
@@ -233,7 +271,9 @@ def fsss_from_images(
         raise ValueError(
             f"FS-SS needs a vertical camera: {camera.name!r} is tilted {camera.angle_deg:.1f} deg"
         )
-    res = displacements(piv_settings, reference, measurement, mask=mask, progress=progress)
+    res, motion, uniform = compensated_displacements(
+        piv_settings, reference, measurement, camera=camera.name, mask=mask, still=still,
+        still_where=still_where, remove_mean=remove_mean, progress=progress)
     uu, vv = np.meshgrid(res.x_px, res.y_px)
     d = np.stack([res.u_px, res.v_px], axis=-1)
     p_plus = _on_pattern(camera, mapping, uu + d[..., 0] / 2, vv + d[..., 1] / 2)
@@ -256,7 +296,8 @@ def fsss_from_images(
                      mask=valid, finite_amplitude_correction=finite_amplitude_correction,
                      x_mm=x_mm, y_mm=y_mm, sample_position="midpoint")
     return FSSSOutput(result=fs, piv=res, elevation_mm=fs.height_mm + geometry.stack_thickness_mm,
-                      dx_mm=delta[..., 0], dy_mm=delta[..., 1], x_mm=fs.x_mm, y_mm=fs.y_mm)
+                      dx_mm=delta[..., 0], dy_mm=delta[..., 1], x_mm=fs.x_mm, y_mm=fs.y_mm,
+                      motion=motion, uniform=uniform)
 
 
 def _uniform(values: FloatArray) -> FloatArray:
@@ -387,12 +428,22 @@ def reconstruct_fsss(
     truth = run.truth(settings.camera) if run.has_truth else None
     roi = roi_mask(truth) if settings.roi == "truth" and truth is not None else None
     roi = camera_mask(run, settings.camera, settings.mask_files, roi)
+    still, still_where = still_region(run, settings.camera, settings.still_mask_files)
+    if still is not None and settings.remove_mean_displacement:
+        raise ValueError(f"{still_where}: the run marks a still region; give it or "
+                         "remove_mean_displacement (--remove-mean-displacement), not both")
     warnings = (*warnings, *mask_warning(run, settings.camera, roi))
+    roi = without_still(roi, still)
     t0 = time.perf_counter()
     out = fsss_from_images(ref, meas, cam, geometry, piv_settings=engine,
                            finite_amplitude_correction=settings.finite_amplitude_correction,
-                           mask=roi, progress=progress, mapping=used.mapping)
+                           mask=roi, progress=progress, mapping=used.mapping, still=still,
+                           still_where=still_where,
+                           remove_mean=settings.remove_mean_displacement)
     seconds = time.perf_counter() - t0
+    if out.motion is None and out.uniform is not None and out.uniform.reads_as_slope:
+        warnings = (*warnings, motion_warning(settings.camera, out.uniform, mm_per_px=mm_px,
+                                              h_star_mm=geometry.h_star_mm))
 
     true_mm = None
     mask = out.result.mask
@@ -426,12 +477,19 @@ def reconstruct_fsss(
         diagnostics={"h_p_mm": geometry.mean_height_mm, "h_star_mm": geometry.h_star_mm,
                      "camera_distance_mm": geometry.camera_distance_mm,
                      "n_iterations": out.result.n_iterations,
-                     "converged": out.result.converged, **frame_diagnostics(run)},
+                     "converged": out.result.converged,
+                     "grid_plane": out.result.grid_plane,
+                     "n_outside_field": out.result.n_outside,
+                     "camera_motion": {} if out.motion is None
+                     else {settings.camera: out.motion.to_dict()},
+                     **frame_diagnostics(run)},
     )
     with atomic_dir(out_dir or run.recon_dir("fsss")) as tmp:
         HeightMaps(x_mm=out.x_mm, y_mm=out.y_mm, elevation_mm={"fsss": out.elevation_mm},
                    true_mm=true_mm, fields={"mask": mask, "dx_mm": out.dx_mm,
-                                            "dy_mm": out.dy_mm}).write(tmp)
+                                            "dy_mm": out.dy_mm,
+                                            "grid_plane": np.array(out.result.grid_plane)}
+                   ).write(tmp)
         VectorField(camera=settings.camera, x_px=out.piv.x_px, y_px=out.piv.y_px,
                     u_px=out.piv.u_px, v_px=out.piv.v_px, valid=out.piv.valid,
                     u_true_px=None if d_true is None else d_true[..., 0],

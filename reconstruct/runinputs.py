@@ -32,7 +32,9 @@ __all__ = [
     "mask_file",
     "mask_warning",
     "piv_validation",
+    "still_region",
     "validation_fields",
+    "without_still",
 ]
 
 
@@ -127,6 +129,49 @@ def camera_mask(run: Run, camera: str, mask_files: Mapping[str, str],
     if user is None:
         return roi
     return user if roi is None else user & roi
+
+
+def still_region(run: Run, camera: str, still_files: Mapping[str, str]
+                 ) -> tuple[NDArray[np.bool_] | None, str]:
+    """The region of ``camera`` not under the interface, and how to name it in an error.
+
+    Parameters
+    ----------
+    run : Run
+    camera : str
+    still_files : mapping of str to str
+        Still-region image files by camera (the command line's ``--still-mask``); they
+        replace the run's own (``masks/still/<camera>.png``, from the setup file's
+        ``still_mask`` or ``still_polygon_px``).
+
+    Raises
+    ------
+    ValueError
+        One line: an unreadable file, one of the wrong size or with no non-zero pixel.
+    """
+    shape = (run.cameras[camera].height_px, run.cameras[camera].width_px)
+    if camera in still_files:
+        p = Path(still_files[camera])
+        where = f"--still-mask {camera}={p}"
+        return mask_file(p, shape, where), where
+    where = f"run {run.path}: masks/still/{camera}.png"
+    still = run.still_mask(camera)
+    if still is not None:
+        check_mask(still, shape, where)
+    return still, where
+
+
+def without_still(mask: NDArray[np.bool_] | None, still: NDArray[np.bool_] | None
+                  ) -> NDArray[np.bool_] | None:
+    """The pixels a method correlates less the still region (not under the interface, it
+    has no slope to measure)."""
+    if still is None:
+        return mask
+    keep = ~still if mask is None else mask & ~still
+    if not keep.any():
+        raise ValueError("the still region covers every pixel the method would correlate: "
+                         "it must mark only a region not under the interface")
+    return keep
 
 
 def mask_warning(run: Run, camera: str, mask: NDArray[np.bool_] | None) -> tuple[str, ...]:

@@ -28,11 +28,12 @@ from fslab.reconstruct.calibration import (
 )
 from fslab.reconstruct.correspondence import displacement_between
 from fslab.reconstruct.displacements import DisplacementField, Engine
-from fslab.reconstruct.engines import displacements, engine_settings
+from fslab.reconstruct.engines import engine_settings
 from fslab.reconstruct.exact import ExactHeights, ExactSettings, Optics, exact_heights
 from fslab.reconstruct.fcd import FCDSettings
 from fslab.reconstruct.flow import FlowSettings
 from fslab.reconstruct.metrics import score
+from fslab.reconstruct.motion import CameraMotion, compensated_displacements
 from fslab.reconstruct.piv import PIVSettings
 from fslab.reconstruct.runinputs import (
     camera_mask,
@@ -41,7 +42,9 @@ from fslab.reconstruct.runinputs import (
     frame_diagnostics,
     mask_warning,
     piv_validation,
+    still_region,
     validation_fields,
+    without_still,
 )
 from fslab.reconstruct.stereo import (
     PseudoVectors,
@@ -142,6 +145,12 @@ class StereoRunSettings:
         displacements), the rest found by the engine.
     fcd : FCDSettings
     flow : FlowSettings
+    still_mask_files : mapping of str to str
+        A still-region image per camera (non-zero: pixels not under the interface),
+        replacing the run's own (``masks/still/<camera>.png``): the uniform shift the
+        engine finds there is that camera's (or the backdrop's) motion between its
+        reference and measurement, subtracted from its field
+        (:mod:`fslab.reconstruct.motion`).
     """
 
     window_px: tuple[int, int] | None = None
@@ -160,6 +169,7 @@ class StereoRunSettings:
     engine: Engine = "piv"
     fcd: FCDSettings = field(default_factory=FCDSettings)
     flow: FlowSettings = field(default_factory=FlowSettings)
+    still_mask_files: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         c = "stereo"
@@ -189,6 +199,8 @@ class StereoRunSettings:
         check_inputs(self, c)
         v.store(self, "index_error", v.real(f"{c}.index_error", self.index_error,
                                             ge=-0.5, le=0.5))
+        v.store(self, "still_mask_files",
+                {str(k): str(p) for k, p in dict(self.still_mask_files).items()})
 
 
 def stereo_stack_from_scene(scene: SceneRecord, *, index_error: float = 0.0) -> StereoStack:
@@ -389,16 +401,22 @@ def reconstruct_stereo(
     vectors: list[VectorField] = []
     piv_stats: dict[str, PivStats] = {}
     piv_interior: dict[str, PivStats] = {}
+    motions: dict[str, CameraMotion] = {}
     t0 = time.perf_counter()
     for cam in settings.cameras:
         truth = run.truth(cam) if run.has_truth else None
         mask = roi_mask(truth) if settings.roi == "truth" and truth is not None else None
         mask = camera_mask(run, cam, settings.mask_files, mask)
         warnings = (*warnings, *mask_warning(run, cam, mask))
-        res = displacements(engine, run.image(cam, "reference"), run.image(cam, "measurement"),
-                            mask=mask, progress=progress,
-                            prior_px=_flat_prior_px(mappings[settings.cameras.index(cam)],
-                                                    stack, run.scene.depth_mm))
+        still, still_where = still_region(run, cam, settings.still_mask_files)
+        mask = without_still(mask, still)
+        ref, meas = run.image(cam, "reference"), run.image(cam, "measurement")
+        res, motion, _ = compensated_displacements(
+            engine, ref, meas, camera=cam, mask=mask, still=still, still_where=still_where,
+            progress=progress, prior_px=_flat_prior_px(mappings[settings.cameras.index(cam)],
+                                                       stack, run.scene.depth_mm))
+        if motion is not None:
+            motions[cam] = motion
         fields.append(res)
         d_true = None
         if truth is not None:
@@ -467,6 +485,7 @@ def reconstruct_stereo(
         warnings=warnings,
         diagnostics={"disparity_rms_px": float(np.sqrt(np.nanmean(pv.residual_px**2))),
                      "mean_dz_mm": float(np.nanmean(pv.dz_mm)), **diagnostics,
+                     "camera_motion": {c: m.to_dict() for c, m in motions.items()},
                      **frame_diagnostics(run)},
     )
     with atomic_dir(out_dir or run.recon_dir("stereo")) as tmp:

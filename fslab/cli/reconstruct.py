@@ -102,6 +102,19 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="a mask image (non-zero: pixels to correlate), the camera's size; "
                         "replaces the run's mask of that camera. Without CAMERA= it is the "
                         "method's first camera's (fsss: vertical). Repeat per camera")
+    p.add_argument("--still-mask", action="append", default=[], metavar="[CAMERA=]FILE",
+                   help="a region not under the interface (non-zero pixels: a wall, a dry "
+                        "margin, the table outside the tank), the camera's size; replaces the "
+                        "run's (the setup's still_mask or still_polygon_px). The uniform shift "
+                        "the engine finds there is the camera's or backdrop's motion between "
+                        "reference and measurement, subtracted from that camera's field; it "
+                        "is left out of the heights. Without CAMERA= the method's first "
+                        "camera's. Repeat per camera")
+    p.add_argument("--remove-mean-displacement", action="store_true",
+                   help="fsss: subtract the mean displacement of the valid field (a camera "
+                        "or backdrop that moved). Correct only where the surface's mean "
+                        "slope is zero, a whole number of wavelengths across the field; else "
+                        "it tilts the surface: prefer --still-mask")
     p.add_argument("--median-threshold", type=float, metavar="T",
                    help="PIV: threshold of the normalized median test (default: the run's "
                         "setup, else 2)")
@@ -125,15 +138,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
-def _masks(items: list[str], first_camera: str) -> dict[str, str]:
-    """``--mask [CAMERA=]FILE`` values by camera."""
+def _masks(items: list[str], first_camera: str, option: str = "--mask") -> dict[str, str]:
+    """``--mask [CAMERA=]FILE`` (or ``option``'s) values by camera."""
     out: dict[str, str] = {}
     for item in items:
         cam, sep, path = item.partition("=")
         if not sep:
             cam, path = first_camera, item
         if not cam or not path:
-            raise ValueError(f"--mask {item!r}: expected [CAMERA=]FILE")
+            raise ValueError(f"{option} {item!r}: expected [CAMERA=]FILE")
         out[cam] = path
     return out
 
@@ -214,6 +227,10 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
 
 
         cameras = tuple(args.cameras or ("left", "right"))
+        if args.remove_mean_displacement:
+            raise ValueError("--remove-mean-displacement: fsss only; stereo's mean "
+                             "displacement carries the depth (dz): mark a region not under "
+                             "the interface with --still-mask instead")
         return StereoRunSettings(window_px=args.window, overlap=args.overlap,
                                  n_passes=args.passes, estimator=args.estimator,
                                  calibration="pinhole" if args.calibration == "auto"
@@ -222,7 +239,9 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
                                  cameras=cameras,
                                  displacement=args.displacement,
                                  exact=ExactSettings(fit_index=args.fit_index),
-                                 engine=args.engine, fcd=_fcd(args), flow=_flow(args))
+                                 engine=args.engine, fcd=_fcd(args), flow=_flow(args),
+                                 still_mask_files=_masks(args.still_mask, cameras[0],
+                                                         "--still-mask"))
     from fslab.reconstruct.fsss_run import FSSSRunSettings
 
     if args.calibration == "soloff":
@@ -233,7 +252,10 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
                            finite_amplitude_correction=not args.no_correction,
                            calibration=args.calibration, validation=validation,
                            mask_files=_masks(args.mask, "vertical"), engine=args.engine,
-                           fcd=_fcd(args), flow=_flow(args))
+                           fcd=_fcd(args), flow=_flow(args),
+                           remove_mean_displacement=args.remove_mean_displacement,
+                           still_mask_files=_masks(args.still_mask, "vertical",
+                                                   "--still-mask"))
 
 
 def series_table(result: SeriesResult) -> list[str]:

@@ -24,6 +24,7 @@ __all__ = [
     "mask_path",
     "recon_dir",
     "scene_path",
+    "still_mask_path",
     "truth_path",
 ]
 
@@ -74,6 +75,12 @@ def frame_truth_name(name: str, frame: int) -> str:
 def mask_path(run: Path, camera: str) -> Path:
     """``masks/<camera>.png``: the user's mask of a camera (non-zero: pixels to use)."""
     return run / "masks" / f"{camera}.png"
+
+
+def still_mask_path(run: Path, camera: str) -> Path:
+    """``masks/still/<camera>.png``: a camera's region not under the interface (non-zero:
+    pixels whose displacement is the camera's or the backdrop's motion only)."""
+    return run / "masks" / "still" / f"{camera}.png"
 
 
 def truth_path(run: Path, name: str) -> Path:

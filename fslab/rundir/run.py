@@ -36,6 +36,7 @@ from fslab.rundir.layout import (
     mask_path,
     recon_dir,
     scene_path,
+    still_mask_path,
     truth_path,
 )
 from fslab.rundir.manifest import Manifest, ManifestError, SceneRecord
@@ -142,6 +143,12 @@ class Run:
     def mask(self, camera: str) -> NDArray[np.bool_] | None:
         """The user's mask of ``camera`` (True: pixels to use), or None when it has none."""
         p = mask_path(self.path, camera)
+        return read_mask(p) if p.is_file() else None
+
+    def still_mask(self, camera: str) -> NDArray[np.bool_] | None:
+        """The region of ``camera`` its setup marks as not under the interface (True), or
+        None when it has none."""
+        p = still_mask_path(self.path, camera)
         return read_mask(p) if p.is_file() else None
 
     def _frame_name(self, name: str) -> str | None:
@@ -284,6 +291,12 @@ class RunWriter:
     def mask(self, camera: str, mask: NDArray[np.bool_]) -> None:
         """Store ``masks/<camera>.png`` (True: pixels to use)."""
         p = mask_path(self.tmp, camera)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        write_mask(p, mask)
+
+    def still_mask(self, camera: str, mask: NDArray[np.bool_]) -> None:
+        """Store ``masks/still/<camera>.png`` (True: the region not under the interface)."""
+        p = still_mask_path(self.tmp, camera)
         p.parent.mkdir(parents=True, exist_ok=True)
         write_mask(p, mask)
 

@@ -266,11 +266,14 @@ def _exact_gradient(
     spl_y: RectBivariateSpline,
     geometry: FSSSGeometry,
     c: float,
-) -> tuple[FloatArray, FloatArray]:
+    supported: Callable[[FloatArray, FloatArray], BoolArray],
+) -> tuple[FloatArray, FloatArray, BoolArray]:
     """Exact gradient at interface points (xx, yy) given the liquid depth there.
 
     Steps 1–5 of the correction in the module docstring; all inputs 1-D over
-    the valid nodes.
+    the valid nodes. Also returns ``supported(rx, ry)`` at the sample positions found:
+    False where the ray of the interface point falls off the measured field (its
+    gradient comes from the splines' extrapolation).
     """
     ell = geometry.camera_distance_mm
     n1, n2 = geometry.index_above, geometry.index_liquid
@@ -291,6 +294,7 @@ def _exact_gradient(
     ddx, ddy = spl_x.ev(ry, rx), spl_y.ev(ry, rx)
     unsettled = ~(change < 1e-8)
     ddx[unsettled] = np.nan
+    on_field = supported(rx, ry)
     mx, my = _trace_landing(px - ddx, py - ddy, geometry)
     ux, uy = mx - xx, my - yy
     u = np.hypot(ux, uy)
@@ -312,7 +316,7 @@ def _exact_gradient(
     dn = np.sqrt(px**2 + py**2 + ell**2)
     dxv, dyv, dzv = px / dn, py / dn, -ell / dn
     nx_, ny_, nz_ = n1 * dxv - n2 * tx, n1 * dyv - n2 * ty, n1 * dzv - n2 * tz
-    return -nx_ / nz_, -ny_ / nz_
+    return -nx_ / nz_, -ny_ / nz_, on_field
 
 
 def correct_height(
@@ -329,8 +333,16 @@ def correct_height(
     max_iter: int,
     tol_mm: float,
     method: IntegrationMethod,
-) -> tuple[FloatArray, FloatArray, FloatArray, tuple[float, ...], bool]:
+) -> tuple[FloatArray, FloatArray, FloatArray, tuple[float, ...], bool, BoolArray]:
     """Finite-amplitude correction of an FS-SS height map (steps 1–6 of the module docstring).
+
+    A node whose interface point is seen by a ray whose sample position r lies off the
+    measured field (more than half a step beyond the outermost vectors, or nearest to a
+    node with no valid vector) has no measured slope: its height is extrapolated, and it
+    is masked in the result (``outside``). Such nodes still take part in the
+    integration, so the level (the mean of h − h_p over the valid nodes) is the same
+    whether they are masked or not. Perspective pushes the rays of the outer nodes
+    outward (p = x L / (L − z) > x), and c δr moves them along the wave.
 
     Parameters
     ----------
@@ -363,6 +375,9 @@ def correct_height(
         Max |Δh| of every iteration, mm.
     converged : bool
         Whether the last change was below ``tol_mm``.
+    outside : ndarray of bool, shape (ny, nx)
+        Valid nodes masked (NaN in ``height_mm`` and the gradients) because their
+        sample position lies off the measured field in the last iteration.
     """
     ny, nx = dx_mm.shape
     if nx < 4 or ny < 4:
@@ -375,11 +390,25 @@ def correct_height(
     spl_y = _spline(_fill_nearest(dy_mm, valid), x_mm, y_mm)
     xx, yy = np.meshgrid(x_mm, y_mm)
     c = P_OFFSET[sample_position]
+    step_y, step_x = spacing_mm
+
+    def supported(rx: FloatArray, ry: FloatArray) -> BoolArray:
+        # each vector stands for its grid cell (half a step either way: its window, at
+        # least a step wide, covers it); a sample position is on the measured field when
+        # its nearest node is a valid one
+        j = np.rint(np.nan_to_num((rx - x_mm[0]) / step_x, nan=-1.0))
+        i = np.rint(np.nan_to_num((ry - y_mm[0]) / step_y, nan=-1.0))
+        ok = (j >= 0) & (j <= nx - 1) & (i >= 0) & (i <= ny - 1)
+        jj = np.clip(j, 0, nx - 1).astype(np.intp)
+        ii = np.clip(i, 0, ny - 1).astype(np.intp)
+        return np.asarray(ok & valid[ii, jj], dtype=bool)
+
     history: list[float] = []
     converged = False
     gx = gy = np.full(dx_mm.shape, np.nan)
     for _ in range(max_iter):
-        gxv, gyv = _exact_gradient(h[valid], xx[valid], yy[valid], spl_x, spl_y, geometry, c)
+        gxv, gyv, on_field = _exact_gradient(h[valid], xx[valid], yy[valid], spl_x, spl_y,
+                                             geometry, c, supported)
         gx = np.full(dx_mm.shape, np.nan)
         gy = np.full(dx_mm.shape, np.nan)
         gx[valid], gy[valid] = gxv, gyv
@@ -390,4 +419,10 @@ def correct_height(
         if change < tol_mm:
             converged = True
             break
-    return h, gx, gy, tuple(history), converged
+    outside = np.zeros(valid.shape, dtype=bool)
+    if history:
+        outside[valid] = ~on_field
+    h = np.where(outside, np.nan, h)
+    gx = np.where(outside, np.nan, gx)
+    gy = np.where(outside, np.nan, gy)
+    return h, gx, gy, tuple(history), converged, outside

@@ -10,6 +10,7 @@ by default, iterates the finite-amplitude correction of
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -25,6 +26,7 @@ __all__ = ["FSSSResult", "fsss_height"]
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 _SAMPLE_POSITIONS = ("midpoint", "reference", "measurement")
+GridPlane = Literal["interface", "pattern"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,7 +43,9 @@ class FSSSResult:
         ∂h/∂x, ∂h/∂y that were integrated (last iteration), dimensionless.
     x_mm : ndarray, shape (nx,)
     y_mm : ndarray, shape (ny,)
-        Node coordinates, mm.
+        Node coordinates, mm: horizontal positions on the interface with the
+        finite-amplitude correction, on the pattern plane (P₀ of the sample
+        positions) without it (``grid_plane``).
     mask : ndarray of bool, shape (ny, nx)
         Valid nodes.
     n_iterations : int
@@ -67,6 +71,13 @@ class FSSSResult:
     h_star_mm: float
     history_mm: tuple[float, ...] = field(default=())
     """Max |Δh| of every correction iteration, mm."""
+    n_outside: int = 0
+    """Nodes with a valid vector masked by the correction: the ray that sees their
+    interface point has its sample position off the measured field (extrapolation)."""
+    grid_plane: GridPlane = "pattern"
+    """Which plane ``x_mm``, ``y_mm`` are on: ``"interface"`` (the correction's nodes are
+    true horizontal positions on the interface) or ``"pattern"`` (the linear method's,
+    P₀ of the sample positions on the pattern plane z = 0)."""
 
 
 def _grid_coords(coords: ArrayLike | None, n: int, step: float, name: str) -> FloatArray:
@@ -128,7 +139,9 @@ def fsss_height(
         positions); default a grid centred on the axis.  The output height is
         given at the same numbers taken as true horizontal positions on the
         interface (with the correction; without it the two are identified, as
-        in the linear theory).
+        in the linear theory): ``FSSSResult.grid_plane``. With the correction,
+        nodes whose interface point is seen from off the measured field are
+        masked (``FSSSResult.n_outside``).
     sample_position : {"midpoint", "reference", "measurement"}
         Where each vector sits: at the midpoint (p + q)/2 of its reference and
         measurement image positions (PIV with symmetric window deformation;
@@ -177,7 +190,7 @@ def fsss_height(
     if not finite_amplitude_correction:
         return FSSSResult(h, gx, gy, xs, ys, valid, 0, True, 0.0, geometry.h_star_mm)
 
-    h, gx, gy, history, converged = correct_height(
+    h, gx, gy, history, converged, outside = correct_height(
         h, dx, dy, valid, xs, ys, geometry, spacing_mm=(step_y, step_x),
         sample_position=sample_position, max_iter=max_iter, tol_mm=tol_mm, method=method,
     )
@@ -193,4 +206,6 @@ def fsss_height(
         history[-1],
         geometry.h_star_mm,
         history,
+        n_outside=int(outside.sum()),
+        grid_plane="interface",
     )

@@ -285,7 +285,10 @@ def test_round_trip_exact_cosine(sample_position: str, orientation: str) -> None
     assert abs(_num(m1.amplitude_error_rel_pct)) < 0.05
     assert abs(_num(m1.wavelength_error_rel_pct)) < 0.01
     assert m1.rms_error_mm < 3e-4
-    assert abs(m1.mean_height_error_rel_pct) < 1e-9
+    # the level (mean h - h_p zero) holds over every integrated node; the nodes whose ray
+    # falls off the field are masked after the integration, so the mean over the rest is
+    # off by no more than the discretisation error bounded above
+    assert abs(m1.mean_height_error_mm) < 3e-4
     assert r1.converged and r1.n_iterations <= 6 and r0.n_iterations == 0
     assert m1.rms_error_mm < 0.02 * m0.rms_error_mm
 
@@ -380,3 +383,47 @@ def test_fsss_bad_inputs() -> None:
         fsss_height(d * np.nan, d, PLEXI, spacing_mm=1.0)
     flat = fsss_height(d, d, PLEXI, spacing_mm=1.0)
     assert np.allclose(flat.height_mm, 20.0) and flat.converged
+
+
+def test_correction_masks_nodes_seen_from_off_the_field() -> None:
+    """The corrected node x is seen by the camera ray of p = x L / (L - T - h) (plus c dr
+    along the wave): where that lands more than half a step beyond the outermost vectors
+    the slope would come from the splines' extrapolation, and the node is masked.
+
+    Thesis wave on a 1 mm grid out to |x| = 49.5 mm at L = 1600 mm: p - x = 0.63 mm at the
+    outer columns, beyond half a step, less the midpoint vectors' c dr there; the outer
+    rows (|y| = 5.5 mm: p - y = 0.07 mm) stay.
+    """
+    hf = cosine_x(20.0, 0.5, 20.0)
+    xs, ys = X_WAVE, Y_WAVE
+    dx, dy = _forward_displacement(xs, ys, PLEXI, hf)
+    res = fsss_height(dx, dy, PLEXI, spacing_mm=1.0, x_mm=xs, y_mm=ys)
+    lost = ~res.mask
+    assert res.grid_plane == "interface" and res.n_outside == int(lost.sum()) > 0
+    assert np.isnan(res.height_mm[lost]).all() and np.isfinite(res.height_mm[~lost]).all()
+    # the masked nodes are the ones whose sample position is off the field, found here
+    # from the exact surface: p of the interface point, then r + dr(r) / 2 = p with the
+    # exact midpoint displacement at r (fixed point)
+    y0 = ys[len(ys) // 2]
+    x = xs.copy()
+    z = PLEXI.stack_thickness_mm + hf(x, np.full_like(x, y0))[0]
+    p = x * PLEXI.camera_distance_mm / (PLEXI.camera_distance_mm - z)
+    r = p.copy()
+    for _ in range(30):
+        r = p - 0.5 * _forward_displacement(r, np.array([y0]), PLEXI, hf)[0][0]
+    cell = (r - xs[0]) / 1.0  # fractional node index
+    decided = np.abs(np.abs(cell - (len(xs) - 1) / 2) - len(xs) / 2) > 1e-3
+    off = (np.rint(cell) < 0) | (np.rint(cell) > len(xs) - 1)
+    row = lost[len(ys) // 2]
+    assert off.any() and (row[decided] == off[decided]).all()
+    assert not lost[:, 1:-1].any()  # only the outer columns here
+    # the linear method's nodes are on the pattern plane, and nothing is masked
+    plain = fsss_height(dx, dy, PLEXI, spacing_mm=1.0, x_mm=xs, y_mm=ys,
+                        finite_amplitude_correction=False)
+    assert plain.grid_plane == "pattern" and plain.n_outside == 0 and plain.mask.all()
+    # a hole in the field: the nodes seen through it are masked too
+    hole = np.ones(dx.shape, dtype=bool)
+    hole[:, 50:53] = False
+    holed = fsss_height(dx, dy, PLEXI, spacing_mm=1.0, x_mm=xs, y_mm=ys, mask=hole)
+    assert holed.n_outside >= res.n_outside
+    assert not holed.mask[:, 50:53].any()
