@@ -75,6 +75,12 @@ class CameraEntry:
         A mask image file (non-zero: pixels to use), the camera's size.
     mask_polygon_px : tuple of (float, float)
         Or a polygon (u, v) around the pixels to use.
+    still_mask : str or None
+        An image file (non-zero: a region not under the interface: a wall, a dry
+        margin, the table outside the tank), the camera's size: the displacement there is
+        the camera's or the backdrop's motion between the images, removed from the field.
+    still_polygon_px : tuple of (float, float)
+        Or a polygon (u, v) around that region.
     """
 
     name: str
@@ -90,6 +96,8 @@ class CameraEntry:
     target_x_px: tuple[float, float] | None = None
     mask: str | None = None
     mask_polygon_px: tuple[tuple[float, float], ...] = ()
+    still_mask: str | None = None
+    still_polygon_px: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         c = f"cameras.{self.name}"
@@ -97,7 +105,7 @@ class CameraEntry:
             v.store(self, "calibration", (self.calibration,))
         v.store(self, "calibration", tuple(self._file(f"calibration[{k}]", f)
                                            for k, f in enumerate(self.calibration)))
-        for role in (*IMAGE_ROLES, "mask"):
+        for role in (*IMAGE_ROLES, "mask", "still_mask"):
             value = getattr(self, role)
             if value is not None:
                 v.store(self, role, self._file(role, value))
@@ -116,18 +124,19 @@ class CameraEntry:
         v.store(self, "target_origin_px", _pair_px(f"{c}.target_origin_px",
                                                    self.target_origin_px))
         v.store(self, "target_x_px", _pair_px(f"{c}.target_x_px", self.target_x_px))
-        poly = self.mask_polygon_px
-        if isinstance(poly, str) or not isinstance(poly, Sequence):
-            raise ValueError(f"{c}.mask_polygon_px={poly!r} is invalid: must be a list of "
-                             "[u, v] points in px")
-        pts = tuple(v.real_pair(f"{c}.mask_polygon_px[{k}]", p, unit="px", names="(u, v)")
-                    for k, p in enumerate(poly))
-        if pts and len(pts) < 3:
-            raise ValueError(f"{c}.mask_polygon_px has {len(pts)} points: a polygon needs at "
-                             "least 3")
-        if pts and self.mask is not None:
-            raise ValueError(f"{c}: give mask or mask_polygon_px, not both")
-        v.store(self, "mask_polygon_px", pts)
+        for file, polygon in (("mask", "mask_polygon_px"), ("still_mask", "still_polygon_px")):
+            poly = getattr(self, polygon)
+            if isinstance(poly, str) or not isinstance(poly, Sequence):
+                raise ValueError(f"{c}.{polygon}={poly!r} is invalid: must be a list of "
+                                 "[u, v] points in px")
+            pts = tuple(v.real_pair(f"{c}.{polygon}[{k}]", p, unit="px", names="(u, v)")
+                        for k, p in enumerate(poly))
+            if pts and len(pts) < 3:
+                raise ValueError(f"{c}.{polygon} has {len(pts)} points: a polygon needs at "
+                                 "least 3")
+            if pts and getattr(self, file) is not None:
+                raise ValueError(f"{c}: give {file} or {polygon}, not both")
+            v.store(self, polygon, pts)
         if not (self.measurement or self.calibration):
             raise ValueError(f"{c}: no images: give at least measurement (and reference or "
                              "flat_reference) and the calibration target images")

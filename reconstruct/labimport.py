@@ -170,18 +170,33 @@ def read_camera_image(path: Path, *, bit_depth: int | None = None) -> ImportedIm
 
 def _mask(entry: CameraEntry, images_dir: Path, shape: tuple[int, int]
           ) -> NDArray[np.bool_] | None:
+    return _region(entry, images_dir, shape, entry.mask, entry.mask_polygon_px,
+                   ("mask", "mask_polygon_px"))
+
+
+def _still(entry: CameraEntry, images_dir: Path, shape: tuple[int, int]
+           ) -> NDArray[np.bool_] | None:
+    """The camera's region not under the interface (``still_mask``, ``still_polygon_px``)."""
+    return _region(entry, images_dir, shape, entry.still_mask, entry.still_polygon_px,
+                   ("still_mask", "still_polygon_px"))
+
+
+def _region(entry: CameraEntry, images_dir: Path, shape: tuple[int, int], file: str | None,
+            polygon: tuple[tuple[float, float], ...], fields: tuple[str, str]
+            ) -> NDArray[np.bool_] | None:
+    """A region of a camera's pixels given as an image file or a polygon (None: neither)."""
     where = f"cameras.{entry.name}"
-    if entry.mask is not None:
-        p = _resolve(images_dir, entry.mask, f"{where}.mask")
-        return mask_file(p, shape, f"{where}.mask: {p}")
-    if entry.mask_polygon_px:
+    if file is not None:
+        p = _resolve(images_dir, file, f"{where}.{fields[0]}")
+        return mask_file(p, shape, f"{where}.{fields[0]}: {p}")
+    if polygon:
         import cv2
 
         canvas = np.zeros(shape, dtype=np.uint8)
-        pts = np.rint(np.asarray(entry.mask_polygon_px)).astype(np.int32)
+        pts = np.rint(np.asarray(polygon)).astype(np.int32)
         cv2.fillPoly(canvas, [pts], 1)
         mask = canvas.astype(bool)
-        check_mask(mask, shape, f"{where}.mask_polygon_px")
+        check_mask(mask, shape, f"{where}.{fields[1]}")
         return mask
     return None
 
@@ -283,6 +298,7 @@ def import_run(
     source: dict[str, str] = {}
     rms: dict[str, float] = {}
     masks: dict[str, NDArray[np.bool_]] = {}
+    stills: dict[str, NDArray[np.bool_]] = {}
     bits: dict[str, int] = {}
     for entry in setup.cameras.values():
         imgs = read[entry.name]
@@ -333,6 +349,9 @@ def import_run(
         mask = _mask(entry, folder, shape)
         if mask is not None:
             masks[entry.name] = mask
+        still = _still(entry, folder, shape)
+        if still is not None:
+            stills[entry.name] = still
     names = sorted({n for imgs in read.values() for n in imgs},
                    key=lambda n: (not n.startswith("calib_"), n))
     scene = SceneRecord(
@@ -362,6 +381,8 @@ def import_run(
                 writer.preview(cam, name, _preview(im.image))
         for cam, mask in masks.items():
             writer.mask(cam, mask)
+        for cam, still in stills.items():
+            writer.still_mask(cam, still)
         return writer.commit(manifest)
 
 

@@ -202,17 +202,20 @@ def uniform_part(field: DisplacementField) -> UniformPart:
     r"""The mean of a field and the largest mean a level surface could give it.
 
     A displacement field that a surface makes is (to first order) a gradient,
-    :math:`d = \nabla\phi` (FS-SS: :math:`\phi = -h^* h`). Its mean over a field of width
-    :math:`W` is the difference of :math:`\phi` between the field's edges over
-    :math:`W`, so a level surface (no tilt of its own) whose relief is :math:`R = \max\phi
-    - \min\phi` gives at most :math:`R / W` (a sinusoid's part of a wavelength at the
-    edges reaches it). :math:`R` is measured by integrating the field less its mean
-    (that removes any uniform part, surface tilt or motion alike, and keeps the relief),
-    along each grid line of the axis (the bound along x is the rows' relief over their
-    width, averaged; a wave along x has no relief along y, and any mean of v is then
-    more than it can give).
-    A mean beyond :math:`R / W` is a tilt of the surface or a motion of the camera or
-    backdrop; the images alone cannot tell which.
+    :math:`d = \nabla\phi` (FS-SS: :math:`\phi = -h^* h`), and its mean over a field of
+    width :math:`W` is the difference of :math:`\phi` between the field's edges over
+    :math:`W`. A level surface (an undulation about a horizontal mean, no tilt of its
+    own) gives a mean only through the part of a wavelength at the edges, so about its
+    relief :math:`R` over :math:`W` at most. :math:`R` is measured as the relief of the
+    potential of the field less its mean (that removes any uniform part, a tilt or a
+    motion alike), along each grid line of the axis: the bound along x is the rows'
+    relief over their width, averaged (a wave along x has no relief along y, so any mean
+    of v is more than it can give). Removing the mean plane from a level wave raises
+    its relief: over 2.5 wavelengths a sine's mean is 0.62 of the bound, so a level
+    wave at least about a wavelength across the field stays within it. A mean beyond the
+    bound is a tilt of the surface, a motion of the camera or backdrop, or a surface
+    longer than the field (half a wavelength is indistinguishable from a tilt); the
+    images alone cannot tell which.
 
     Returns
     -------
