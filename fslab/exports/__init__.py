@@ -41,6 +41,13 @@ class Reconstruction:
     heights: HeightMaps
     vectors: tuple[VectorField, ...]
 
+    @property
+    def grid_plane(self) -> str | None:
+        """Which plane the heights' ``x_mm``, ``y_mm`` are on (``height.npz``'s
+        ``grid_plane``: ``"interface"`` or ``"pattern"``), or None where it is not recorded."""
+        value = self.heights.fields.get("grid_plane")
+        return None if value is None else str(value)
+
 
 def load_reconstruction(recon_dir: str | Path, method: str, scene: str) -> Reconstruction:
     """Read ``height.npz`` and every ``vectors_<camera>.npz`` of a reconstruction folder.
@@ -80,7 +87,8 @@ def export(rec: Reconstruction, out_dir: str | Path, formats: Sequence[str] = FO
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     if "txt" in formats:
-        written += [openpiv_text.write(vf, out / f"{rec.method}_vectors_{vf.camera}{suffix}.txt")
+        written += [openpiv_text.write(vf, out / f"{rec.method}_vectors_{vf.camera}{suffix}.txt",
+                                       grid_plane=rec.grid_plane)
                     for vf in rec.vectors]
     if "mat" in formats:
         written.append(matlab.write(rec, out / f"{rec.method}{suffix}.mat"))

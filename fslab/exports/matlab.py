@@ -6,7 +6,9 @@ Top-level variables: ``x_mm`` (1, nx), ``y_mm`` (1, ny), ``elevation_<estimator>
 camera a struct ``vectors_<camera>`` with fields ``x_px``, ``y_px``, ``u_px``, ``v_px``,
 ``valid`` and, where present, ``u_true_px``, ``v_true_px`` and the per-vector maps.
 NaN marks missing values, as in the run directory; ``h(i, j)`` is at
-``(x_mm(j), y_mm(i))`` in MATLAB's 1-based indexing. ``method`` and ``scene`` are strings.
+``(x_mm(j), y_mm(i))`` in MATLAB's 1-based indexing. ``method`` and ``scene`` are strings,
+and so is ``grid_plane`` where the reconstruction records it (``'interface'``: ``x_mm``,
+``y_mm`` are positions on the interface; ``'pattern'``: on the pattern plane).
 """
 
 from __future__ import annotations

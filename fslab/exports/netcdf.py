@@ -61,7 +61,8 @@ def dataset(rec: Reconstruction) -> Any:
         data["elevation_true"] = (grid, hm.true_mm, {"units": "mm",
                                                      "long_name": "exact elevation"})
     for k, v in hm.fields.items():
-        data[_strip(k)] = (grid, _stored(v), {"units": _unit(k)})
+        if np.ndim(v) == 2:  # a 0-d record (grid_plane) is an attribute
+            data[_strip(k)] = (grid, _stored(v), {"units": _unit(k)})
     coords: dict[str, Any] = {"x": ("x", hm.x_mm, {"units": "mm"}),
                               "y": ("y", hm.y_mm, {"units": "mm"}),
                               "component": ("component", ["x", "y"])}
@@ -84,7 +85,9 @@ def dataset(rec: Reconstruction) -> Any:
                              "source": "fslab reconstruction",
                              "conventions": "heights [i, j] at (x[j], y[i]), mm, z up from "
                                             "the pattern plane; vectors in image pixels, "
-                                            "y down the rows"})
+                                            "y down the rows",
+                             **({} if rec.grid_plane is None
+                                else {"grid_plane": rec.grid_plane})})
 
 
 def write(rec: Reconstruction, path: str | Path) -> Path:

@@ -45,7 +45,11 @@ def test_text_columns_are_openpivs_own(reconstructed: Path, exported: Path,
     save(theirs, xx, yy, np.where(ok, vf.u_px, 0.0), np.where(ok, vf.v_px, 0.0),
          (~ok).astype(int), np.zeros(ok.shape, dtype=int))
     ours = exported / "fsss_vectors_vertical.txt"
-    assert ours.read_text() == theirs.read_text()
+    # OpenPIV's file, and a second comment line: which plane the heights' grid is on
+    lines = ours.read_text().splitlines(keepends=True)
+    assert lines[1] == ("# heights of this reconstruction: x_mm, y_mm on the interface "
+                        "plane; these vectors: image pixels\n")
+    assert lines[:1] + lines[2:] == theirs.read_text().splitlines(keepends=True)
     table = np.loadtxt(ours)  # how OpenPIV's own display_vector_field reads it
     assert table.shape == (ok.size, 6)
     # %.4e keeps 5 significant digits: 1e-4 relative of the largest value
@@ -64,6 +68,7 @@ def test_mat_file_reads_back_in_scipy(reconstructed: Path, exported: Path) -> No
     vf = _vectors(reconstructed)
     np.testing.assert_array_equal(m["vectors_vertical"].u_px, vf.u_px)
     assert m["method"] == "fsss" and m["scene"] == "plexiglas_wave_ory"
+    assert m["grid_plane"] == "interface"  # FS-SS with its finite-amplitude correction
 
 
 def test_netcdf_reads_back_in_xarray_with_units(reconstructed: Path, exported: Path) -> None:
@@ -78,7 +83,8 @@ def test_netcdf_reads_back_in_xarray_with_units(reconstructed: Path, exported: P
         np.testing.assert_array_equal(ds["u_vertical"].values, rec.vectors[0].u_px)
         np.testing.assert_array_equal(ds["valid_vertical"].values.astype(bool),
                                       rec.vectors[0].valid)
-        assert ds.attrs["method"] == "fsss"
+        assert ds.attrs["method"] == "fsss" and ds.attrs["grid_plane"] == "interface"
+        assert "grid_plane" not in ds.data_vars
 
 
 def test_export_without_a_reconstruction_is_one_line(

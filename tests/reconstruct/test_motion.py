@@ -292,3 +292,59 @@ def test_setup_still_region(moved_run, pure_shift_bias, tmp_path) -> None:
                          ({"still_polygon_px": "band"}, "still_polygon_px='band' is invalid")):
         with pytest.raises(ValueError, match=match):
             setup_from_dict({**base, "cameras": {"vertical": {**cam, **extra}}})
+
+
+def test_stereo_still_region_per_camera(tmp_path) -> None:
+    """Stereo: the left camera moved by (0.8, 1.5) px between its reference and its
+    measurement; each camera's region outside the slab (the pattern seen directly in both
+    images) gives its own motion, the left's removed, the right's nothing."""
+    from fslab.reconstruct.truth import roi_mask
+    from tests.reconstruct.test_engines_stereo import SMALL
+
+    # a 16 mm slab in the 32 mm view: 8 mm margins where nothing refracts
+    args = [a if a != "stack.footprint_mm=[30, 30]" else "stack.footprint_mm=[16, 16]"
+            for a in SMALL]
+    flat = tmp_path / "flat"
+    assert main(["render", "flat_plexiglas_20mm", "-o", str(flat), *args]) == 0
+    run = load_run(flat)
+    moved = tmp_path / "moved"
+    shutil.copytree(flat, moved)
+    meas = run.image("left", "measurement").astype(np.float64)
+    write_exr(image_path(moved, "left", "measurement", "exr"),
+              ndimage.shift(meas, (MOTION_PX[1], MOTION_PX[0]), order=3,
+                            mode="nearest").astype(np.float32))
+    options = []
+    for cam in ("left", "right"):
+        still = ~ndimage.binary_dilation(roi_mask(run.truth(cam)), iterations=12)
+        still[:, 48:-48] = False  # the margins left and right of the slab
+        write_mask(tmp_path / f"still_{cam}.png", still)
+        options += ["--still-mask", f"{cam}={tmp_path / f'still_{cam}.png'}"]
+    base = ["reconstruct", "--method", "stereo", "--estimator", "dz", "-q", "--no-figures"]
+    errors = {}
+    for name, folder, extra in (("flat", flat, []), ("moved", moved, []),
+                                ("still", moved, options)):
+        assert main([*base[:1], str(folder), *base[1:], *extra]) == 0
+        res = load_run(folder).result("stereo")
+        errors[name] = res.estimators["dz"].value("mean_height_error_rel_pct")
+    motion = res.diagnostics["camera_motion"]
+    assert set(motion) == {"left", "right"}
+    # PIV's bias on a pure shift of the left camera's reference, at this fraction of a px
+    window = tuple(res.settings["window_px"])
+    ref = run.image("left", "reference").astype(np.float64)
+    pure = piv(ref, ndimage.shift(ref, (MOTION_PX[1], MOTION_PX[0]), order=3, mode="nearest"),
+               settings=PIVSettings(window_px=window))
+    bias = math.hypot(float(np.mean(pure.u_px[pure.valid])) - MOTION_PX[0],
+                      float(np.mean(pure.v_px[pure.valid])) - MOTION_PX[1])
+    for cam, truth in (("left", MOTION_PX), ("right", (0.0, 0.0))):
+        m = motion[cam]
+        assert m["source"] == "still" and m["n_vectors"] >= 20
+        assert math.hypot(m["u_px"] - truth[0], m["v_px"] - truth[1]) \
+            < bias + 3 * m["spread_px"] / math.sqrt(m["n_vectors"]), (cam, m)
+    # dz reads the motion along the stereo baseline (x): the level's change per px of u
+    per_px = (errors["moved"] - errors["flat"]) / MOTION_PX[0]
+    print(f"\nstereo dz level error: flat {errors['flat']:+.3f} %, moved {errors['moved']:+.3f} %, "
+          f"still region {errors['still']:+.3f} %; {per_px:.2f} %/px; PIV bias {bias:.4f} px")
+    assert abs(per_px) > 1.0
+    # what is left: the PIV's bias on the shift, in the still region's estimate and in the
+    # field's own measurement of it
+    assert abs(errors["still"] - errors["flat"]) < 2 * bias * abs(per_px)
