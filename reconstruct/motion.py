@@ -131,9 +131,18 @@ def _valid(field: DisplacementField) -> BoolArray:
 
 
 def remove_motion(field: DisplacementField, motion: CameraMotion) -> DisplacementField:
-    """``field`` less the uniform shift ``motion`` (same record type, same validity)."""
-    return dataclasses.replace(field, u_px=field.u_px - motion.u_px,
-                               v_px=field.v_px - motion.v_px)
+    """``field`` less the uniform shift ``motion``, in the reference image's frame (same
+    record type, same validity).
+
+    A vector pairs a reference point q with a measurement point p' = p + s, p where the
+    measurement would show it without the motion s: its displacement is d' - s and its
+    midpoint (p + q) / 2 = m' - s / 2. So the grid moves by half the motion too (a whole
+    grid, still regular), which matters wherever the field varies across it (a stereo
+    camera's flat-layer shift varies with the view angle: 0.1 % of dz for a 1 px motion).
+    """
+    return dataclasses.replace(field, x_px=field.x_px - 0.5 * motion.u_px,
+                               y_px=field.y_px - 0.5 * motion.v_px,
+                               u_px=field.u_px - motion.u_px, v_px=field.v_px - motion.v_px)
 
 
 def motion_from_mean(field: DisplacementField, camera: str) -> CameraMotion:
