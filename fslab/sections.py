@@ -552,6 +552,55 @@ class Imperfections:
         beyond the pattern (mm along its axis, -500..500), every image: the pattern
         point at distance D is a disc of diameter ``2 a |dF| / D`` on the focus plane
         (``a = f / 2N``), ``2 a |dF| / D * f_px / (D + dF)`` pixels.
+    measurement_gain_pct : float
+        The measurement images are this much brighter than the reference images
+        (%, -95..400: -50 is half as bright; an exposure, gain or backlight changed
+        between them), applied to the radiance before the sensor's noise.
+    measurement_gain_field_pct : float
+        On top, a gain that varies linearly across the measurement images, this
+        peak-to-peak (% of the mean gain, 0..100) from one corner to the opposite one
+        (a backlight that drifts or flickers unevenly), of mean 1.
+    measurement_gain_field_deg : float
+        The direction in the image (deg from the +u axis towards +v, -360..360) along
+        which that gain rises.
+    backdrop_shift_mm : (float, float)
+        The pattern is moved by this much (mm, world x and y on the pattern plane,
+        ``|shift| <= 50``) in the measurement images only (the backdrop or the table
+        bumped between the reference and the film); the truth stays the unmoved one,
+        so the shift shows as an extra displacement, as in a lab.
+    sensor_gamma : float
+        Every image's response ``I -> I ** gamma`` (0.1..10; 1: linear, as a
+        machine-vision camera; a consumer camera about 1/2.2), in full-scale units.
+    sensor_offset : float
+        A black level added to every image (fraction of full scale, 0..0.5).
+    sensor_saturation : float
+        Every image is clipped at this level (fraction of full scale, 0.05..1; 1: not
+        clipped by this field): a full well or an ADC reached below the brightest dot.
+    sensor_bits : int
+        Geometric mode: every image rounded to ``2 ** sensor_bits - 1`` levels of full
+        scale (8, 10, 12, 14 or 16; 0: not rounded, a float image). Physical mode
+        digitises at ``[sensor] bit_depth`` instead, with the same function.
+    jpeg_quality : int
+        Every image encoded and decoded as an 8-bit JPEG of this quality (1..100; 0:
+        no JPEG).
+    occluder_disc_mm : (float, float, float)
+        An opaque disc ``[x, y, radius]`` (mm; radius 0: none) floating at the
+        interface's height at its centre, in the measurement images only, seen directly
+        in air by each camera (its pinhole and lens distortion) and painted at
+        ``occluder_level`` by the fraction of each pixel it covers.
+    occluder_needle_mm : (float, float, float, float)
+        An opaque rectangle ``[x0, x1, y0, y1]`` (mm; all 0: none), a needle dipped in,
+        at the interface's height at its centre, as the disc.
+    occluder_level : float
+        The brightness of the occluders (fraction of full scale, 0..1; 0: black).
+    print_blur_mm : float
+        RMS radius (mm, 0..5) of a Gaussian blur of the printed pattern on the pattern
+        plane (a laser print's toner, a film's emulsion), the same print in the reference
+        and the measurement images.
+    print_contrast : float
+        The printed pattern's contrast (0 < c <= 1; 1: as designed): every point of the
+        pattern transmits ``1 - c (1 - t)`` of its designed transmission ``t``, so a
+        black dot transmits ``1 - c`` (an ink that is not opaque).
     """
 
     camera_rotation_deg: Mapping[str, tuple[float, float, float]] = dataclasses.field(
@@ -571,9 +620,24 @@ class Imperfections:
     pattern_dot_gain_pct: float = 0.0
     backlight_falloff_pct: float = 0.0
     focus_error_mm: float = 0.0
+    measurement_gain_pct: float = 0.0
+    measurement_gain_field_pct: float = 0.0
+    measurement_gain_field_deg: float = 0.0
+    backdrop_shift_mm: tuple[float, float] = (0.0, 0.0)
+    sensor_gamma: float = 1.0
+    sensor_offset: float = 0.0
+    sensor_saturation: float = 1.0
+    sensor_bits: int = 0
+    jpeg_quality: int = 0
+    occluder_disc_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    occluder_needle_mm: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    occluder_level: float = 0.0
+    print_blur_mm: float = 0.0
+    print_contrast: float = 1.0
 
     def __post_init__(self) -> None:
         c = "imperfections"
+        self._film_checks(c)
         v.store(self, "focus_error_mm", v.real(f"{c}.focus_error_mm", self.focus_error_mm,
                                                unit="mm", ge=-500, le=500))
         v.store(self, "interface_tilt_deg", v.real_pair(
@@ -601,6 +665,54 @@ class Imperfections:
             v.store(self, name, v.real(f"{c}.{name}", getattr(self, name), unit=unit,
                                        ge=-10, le=10))
 
+    def _film_checks(self, c: str) -> None:
+        """Check the fields of the film and the print (:mod:`fslab.render.film`)."""
+        for name, unit, lo, hi in (
+                ("measurement_gain_pct", "%", -95, 400),
+                ("measurement_gain_field_pct", "%", 0, 100),
+                ("measurement_gain_field_deg", "deg", -360, 360),
+                ("sensor_gamma", "", 0.1, 10), ("sensor_offset", "", 0, 0.5),
+                ("sensor_saturation", "", 0.05, 1), ("occluder_level", "", 0, 1),
+                ("print_blur_mm", "mm", 0, 5)):
+            v.store(self, name, v.real(f"{c}.{name}", getattr(self, name), unit=unit, ge=lo,
+                                       le=hi))
+        v.store(self, "print_contrast", v.real(f"{c}.print_contrast", self.print_contrast,
+                                               gt=0, le=1))
+        v.store(self, "backdrop_shift_mm", v.real_pair(
+            f"{c}.backdrop_shift_mm", self.backdrop_shift_mm, unit="mm", ge=-50, le=50))
+        bits = v.integer(f"{c}.sensor_bits", self.sensor_bits)
+        if bits not in (0, 8, 10, 12, 14, 16):
+            raise ValueError(f"{c}.sensor_bits={bits!r} is out of range: must be 0 (off), 8, "
+                             "10, 12, 14 or 16")
+        v.store(self, "sensor_bits", bits)
+        v.store(self, "jpeg_quality", v.integer(f"{c}.jpeg_quality", self.jpeg_quality,
+                                                ge=0, le=100))
+        disc = self.occluder_disc_mm
+        if (isinstance(disc, str | bytes) or not isinstance(disc, Sequence | np.ndarray)
+                or len(disc) != 3):
+            raise ValueError(f"{c}.occluder_disc_mm={disc!r} is invalid: must be three numbers "
+                             "[x, y, radius] in mm")
+        x, y = v.real_pair(f"{c}.occluder_disc_mm", disc[:2], unit="mm", ge=-1e4, le=1e4)
+        radius = v.real(f"{c}.occluder_disc_mm[2]", disc[2], unit="mm", ge=0, le=1e4)
+        v.store(self, "occluder_disc_mm", (x, y, radius))
+        needle = self.occluder_needle_mm
+        if (isinstance(needle, str | bytes) or not isinstance(needle, Sequence | np.ndarray)
+                or len(needle) != 4 or any(needle)):
+            v.store(self, "occluder_needle_mm", v.extent(f"{c}.occluder_needle_mm", needle))
+        else:
+            v.store(self, "occluder_needle_mm", (0.0, 0.0, 0.0, 0.0))
+
+    @property
+    def film_active(self) -> bool:
+        """Whether an imperfection of the film or the print (the fields after
+        ``focus_error_mm``) is on."""
+        return bool(self.measurement_gain_pct or self.measurement_gain_field_pct
+                    or any(self.backdrop_shift_mm) or self.sensor_gamma != 1
+                    or self.sensor_offset or self.sensor_saturation != 1 or self.sensor_bits
+                    or self.jpeg_quality or self.occluder_disc_mm[2]
+                    or any(self.occluder_needle_mm) or self.print_blur_mm
+                    or self.print_contrast != 1)
+
     @property
     def active(self) -> bool:
         """Whether any imperfection is on."""
@@ -611,7 +723,7 @@ class Imperfections:
                     or self.target_scale_pct or self.blur_px or self.sensor_noise
                     or any(any(x) for x in self.lens_distortion.values())
                     or any(self.interface_tilt_deg) or self.pattern_dot_gain_pct
-                    or self.backlight_falloff_pct or self.focus_error_mm)
+                    or self.backlight_falloff_pct or self.focus_error_mm or self.film_active)
 
     @property
     def interface_slopes(self) -> tuple[float, float]:

@@ -127,6 +127,7 @@ def scene_dict(
     integrator: dict[str, Any] | None = None,
     pattern_tilt_deg: float = 0.0,
     radiance: Any = None,
+    pattern_offset_mm: tuple[float, float] = (0.0, 0.0),
 ) -> dict[str, Any]:
     """The Mitsuba scene dictionary that :func:`build_scene` loads.
 
@@ -134,7 +135,8 @@ def scene_dict(
     pattern about the x axis through (0, 0, ``pattern_z_mm``) (a target that is
     not level); ``radiance``, a texture from :func:`radiance_texture` of
     ``texture``, is used in its place, so that scenes with the same backdrop
-    share one copy of it.
+    share one copy of it; ``pattern_offset_mm`` moves the pattern along x and y (a
+    backdrop moved between the reference and the measurement).
 
     Returns
     -------
@@ -146,7 +148,8 @@ def scene_dict(
     """
     mi = mitsuba()
     sx, sy = pattern_size_mm
-    to_world = mi.ScalarTransform4f().translate([0.0, 0.0, pattern_z_mm])
+    dx, dy = (float(d) for d in pattern_offset_mm)
+    to_world = mi.ScalarTransform4f().translate([dx, dy, pattern_z_mm])
     if pattern_tilt_deg:
         to_world = to_world.rotate([1.0, 0.0, 0.0], pattern_tilt_deg)
     to_world = to_world.scale([sx / 2, sy / 2, 1.0])

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab.camera import PinholeCamera
+from fslab.render import film
 from fslab.render.backend import mitsuba, renderer_versions, select_variant
 from fslab.render.image_cache import ImageCache, recipe_key
 from fslab.render.mesh import mesh_error
@@ -34,7 +35,7 @@ from fslab.render.mitsuba_scene import (
 from fslab.render.patterns import RandomDots, backlit
 from fslab.render.scene import Scene, calibration_target
 from fslab.render.scene_export import SceneExport
-from fslab.render.sensor import apply_sensor, degrade
+from fslab.render.sensor import apply_sensor, degrade, digitise
 from fslab.render.surfaces import Surface
 from fslab.render.trace import trace_camera
 from fslab.render.tracer import render_geometric
@@ -150,6 +151,8 @@ class _SceneCache:
                     self.scene.texel_mm, dot_scale=1.0 + imp.pattern_dot_gain_pct / 100.0)
             else:
                 texture = self.scene.pattern.rasterize(self.scene.texel_mm)
+            texture = film.printed(texture, self.scene.texel_mm, blur_mm=imp.print_blur_mm,
+                                   contrast=imp.print_contrast)
         else:
             size = self.target().size_mm
             texture = calibration_target(self.target()).rasterize(self.scene.texel_mm)
@@ -251,10 +254,12 @@ class _SceneCache:
         return scene_dict(texture, self._size(job), pattern_z_mm=job.z_mm,
                           parts=self.parts(job.interface),
                           pattern_tilt_deg=self.scene.imperfections.target_tilt_deg
-                          if job.backdrop == "target" else 0.0, radiance=radiance)
+                          if job.backdrop == "target" else 0.0, radiance=radiance,
+                          pattern_offset_mm=_pattern_offset_mm(self.scene, job))
 
-    def _scene_key(self, job: ImageJob) -> tuple[str, float, int]:
-        return (job.backdrop, job.z_mm, id(self.parts(job.interface)))
+    def _scene_key(self, job: ImageJob) -> tuple[str, float, int, tuple[float, float]]:
+        return (job.backdrop, job.z_mm, id(self.parts(job.interface)),
+                _pattern_offset_mm(self.scene, job))
 
     def mitsuba_scene(self, job: ImageJob) -> Any:
         """The Mitsuba scene of ``job``; the scenes with the same backdrop share its texture."""
@@ -265,6 +270,46 @@ class _SceneCache:
                 self._radiance[shared] = radiance_texture(self._emitted(job))
             self._mi[key] = load_scene_dict(self.description(job, self._radiance[shared]))
         return self._mi[key]
+
+
+def _pattern_offset_mm(scene: Scene, job: ImageJob) -> tuple[float, float]:
+    """Where the pattern of ``job`` is moved to (``backdrop_shift_mm``: measurement images
+    only)."""
+    if job.backdrop == "pattern" and job.measures:
+        return scene.imperfections.backdrop_shift_mm
+    return (0.0, 0.0)
+
+
+def _occluder_heights_mm(scene: Scene, job: ImageJob) -> tuple[float, float] | None:
+    """The heights of the occluders in ``job``'s image (the interface's at each one's
+    centre), or None where the image has none (not a measurement, or none set)."""
+    imp = scene.imperfections
+    disc, needle = imp.occluder_disc_mm, imp.occluder_needle_mm
+    if not job.measures or job.interface is None or not (disc[2] or any(needle)):
+        return None
+    x0, x1, y0, y1 = needle
+    z = job.interface.height_mm(np.array([disc[0], (x0 + x1) / 2]),
+                                np.array([disc[1], (y0 + y1) / 2]))
+    return float(z[0]), float(z[1])
+
+
+def _measured_radiance(scene: Scene, camera: PinholeCamera, job: ImageJob,
+                       radiance: NDArray[np.floating], full_scale: float) -> tuple[
+    NDArray[np.floating], NDArray[np.float64] | None
+]:
+    """The radiance of ``job`` with its occluders painted in (``full_scale``: the radiance
+    of full scale), and its exposure's gain (None: 1)."""
+    imp = scene.imperfections
+    heights = _occluder_heights_mm(scene, job)
+    if heights is not None:
+        cover = film.occluder_coverage(camera, disc_mm=imp.occluder_disc_mm,
+                                       needle_mm=imp.occluder_needle_mm,
+                                       z_disc_mm=heights[0], z_needle_mm=heights[1])
+        radiance = film.occlude(radiance, cover, imp.occluder_level * full_scale)
+    gain = (film.gain_field(radiance.shape, imp.measurement_gain_pct,
+                            imp.measurement_gain_field_pct, imp.measurement_gain_field_deg)
+            if job.measures else None)
+    return radiance, gain
 
 
 def _radiance_in_solid(
@@ -302,20 +347,27 @@ def _physical_setup(scene: Scene, camera: PinholeCamera, stream: int) -> tuple[
     return sensor, {"type": "path", "max_depth": scene.render.max_depth + 4}
 
 
-def _render_physical(scene: Scene, mi_scene: Any, camera: PinholeCamera, stream: int) -> tuple[
-    NDArray[np.float32], NDArray[np.uint16]
-]:
+def _render_physical(scene: Scene, mi_scene: Any, camera: PinholeCamera, stream: int,
+                     job: ImageJob) -> tuple[NDArray[np.float32], NDArray[np.uint16]]:
     mi = mitsuba()
     sensor_dict, integrator_dict = _physical_setup(scene, camera, stream)
     sensor = mi.load_dict(sensor_dict)
     integrator = mi.load_dict(integrator_dict)
     img = np.asarray(mi.render(mi_scene, sensor=sensor, integrator=integrator,
                                spp=scene.render.spp, seed=scene.render.seed + stream))
-    radiance = degrade(img.reshape(camera.height_px, camera.width_px), scene.sensor,
-                       blur_px=scene.imperfections.blur_px)
+    imp = scene.imperfections
+    rendered, gain = _measured_radiance(scene, camera, job,
+                                        img.reshape(camera.height_px, camera.width_px),
+                                        1.0 / scene.sensor.exposure)
+    radiance = degrade(rendered, scene.sensor, blur_px=imp.blur_px, gain=gain)
     dn = apply_sensor(radiance, scene.sensor, stream=stream)
     levels = 2**scene.sensor.bit_depth - 1
-    return (dn.astype(np.float32) / levels), dn
+    image = dn.astype(np.float32) / levels
+    developed = film.develop(image, imp, bits=0)
+    if developed is not image:  # the camera's response and JPEG, digitised again
+        dn = digitise(developed, scene.sensor.bit_depth)
+        image = dn.astype(np.float32) / levels
+    return image, dn
 
 
 def render_images(
@@ -336,10 +388,12 @@ def render_images(
                                start_z_mm=_start_z(scene, job.interface),
                                progress=progress)
         imp = scene.imperfections
-        image, dn = degrade(out["image"], scene.sensor, blur_px=imp.blur_px,
-                            noise_scale=imp.sensor_noise, stream=stream), None
+        rendered, gain = _measured_radiance(scene, camera, job, out["image"], 1.0)
+        image = degrade(rendered, scene.sensor, blur_px=imp.blur_px,
+                        noise_scale=imp.sensor_noise, stream=stream, gain=gain)
+        image, dn = film.develop(image, imp), None
     else:
-        image, dn = _render_physical(scene, mi_scene, camera, stream)
+        image, dn = _render_physical(scene, mi_scene, camera, stream, job)
         if progress is not None:
             progress(camera.height_px)
     return image, dn, time.perf_counter() - t0
@@ -356,6 +410,13 @@ IMPERFECTIONS_IN_RECIPE: dict[str, str] = {
     "backlight_falloff_pct": "backdrop backlight_falloff_pct",
     "interface_tilt_deg": "interface meshes", "blur_px": "degrade blur_px",
     "sensor_noise": "degrade noise_scale", "focus_error_mm": "lens (physical mode)",
+    "measurement_gain_pct": "film gain", "measurement_gain_field_pct": "film gain",
+    "measurement_gain_field_deg": "film gain", "backdrop_shift_mm": "backdrop offset_mm",
+    "sensor_gamma": "film response", "sensor_offset": "film response",
+    "sensor_saturation": "film response", "sensor_bits": "film bits",
+    "jpeg_quality": "film jpeg_quality", "occluder_disc_mm": "film occluder",
+    "occluder_needle_mm": "film occluder", "occluder_level": "film occluder",
+    "print_blur_mm": "backdrop print", "print_contrast": "backdrop print",
 }
 
 
@@ -372,6 +433,30 @@ def _backdrop_recipe(scene: Scene, cache: _SceneCache, backdrop: str) -> dict[st
         out["pattern"] = scene.to_dict()["pattern"]
         if isinstance(scene.pattern, RandomDots):
             out["dot_gain_pct"] = imp.pattern_dot_gain_pct
+        if imp.print_blur_mm or imp.print_contrast != 1:  # absent when off: the keys stay
+            out["print"] = {"blur_mm": imp.print_blur_mm, "contrast": imp.print_contrast}
+    return out
+
+
+def _film_recipe(scene: Scene, job: ImageJob) -> dict[str, Any]:
+    """The film's effects on the image of ``job`` (:mod:`fslab.render.film`), JSON-ready;
+    empty when none acts (the recipes of images without them stay as they were)."""
+    imp = scene.imperfections
+    out: dict[str, Any] = {}
+    if job.measures and (imp.measurement_gain_pct or imp.measurement_gain_field_pct):
+        out["gain"] = [imp.measurement_gain_pct, imp.measurement_gain_field_pct,
+                       imp.measurement_gain_field_deg]
+    heights = _occluder_heights_mm(scene, job)
+    if heights is not None:
+        out["occluder"] = {"disc_mm": list(imp.occluder_disc_mm),
+                           "needle_mm": list(imp.occluder_needle_mm),
+                           "z_mm": list(heights), "level": imp.occluder_level}
+    if imp.sensor_gamma != 1 or imp.sensor_offset or imp.sensor_saturation != 1:
+        out["response"] = [imp.sensor_gamma, imp.sensor_offset, imp.sensor_saturation]
+    if imp.sensor_bits:
+        out["bits"] = imp.sensor_bits
+    if imp.jpeg_quality:
+        out["jpeg_quality"] = imp.jpeg_quality
     return out
 
 
@@ -390,6 +475,8 @@ def _image_recipe(scene: Scene, cache: _SceneCache, camera: PinholeCamera, job: 
     backdrop = {"z_mm": job.z_mm, **_backdrop_recipe(scene, cache, job.backdrop)}
     if job.backdrop == "target":
         backdrop["tilt_deg"] = imp.target_tilt_deg
+    if any(_pattern_offset_mm(scene, job)):
+        backdrop["offset_mm"] = list(_pattern_offset_mm(scene, job))
     recipe: dict[str, Any] = {
         "camera": camera.to_dict(),
         "backdrop": backdrop,
@@ -410,6 +497,9 @@ def _image_recipe(scene: Scene, cache: _SceneCache, camera: PinholeCamera, job: 
         recipe["lens"]["focus_error_mm"] = imp.focus_error_mm
         noisy = True
     recipe["stream"] = stream if noisy else None
+    filmed = _film_recipe(scene, job)
+    if filmed:
+        recipe["film"] = filmed
     return recipe
 
 
@@ -503,6 +593,12 @@ def _scene_comment(scene: Scene, camera: str, job: ImageJob, stream: int, varian
         lines.append(f"The image was then degraded (fslab.render.sensor.degrade, before the "
                      f"sensor in physical mode): blur_px={imp.blur_px!r}, noise_scale="
                      f"{imp.sensor_noise!r}, stream={stream}.")
+    filmed = _film_recipe(scene, job)
+    if filmed or any(_pattern_offset_mm(scene, job)):
+        lines.append("The image then went through the film's effects of its [imperfections] "
+                     f"(fslab.render.film): {json.dumps(filmed)}"
+                     + (", the pattern moved by backdrop_shift_mm (in this file too)."
+                        if any(_pattern_offset_mm(scene, job)) else "."))
     return "\n".join(lines)
 
 

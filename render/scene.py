@@ -136,6 +136,9 @@ class Scene:
             raise ValueError("imperfections.sensor_noise: physical mode digitises every image "
                              "with the [sensor] model itself; the noise scale is for "
                              "geometric mode")
+        if self.imperfections.sensor_bits and self.render.mode != "geometric":
+            raise ValueError("imperfections.sensor_bits: physical mode digitises every image at "
+                             "sensor.bit_depth; the rounding is for geometric mode")
         for cam in self.cameras.cameras().values():
             if self.imperfections.lensed(cam).distorted and self.render.mode != "geometric":
                 raise ValueError(f"imperfections.lens_distortion.{cam.name}: a lens's distortion "
