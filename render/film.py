@@ -126,6 +126,9 @@ def jpeg(image: NDArray[np.floating], quality: int) -> NDArray[np.float32]:
         raise ValueError(f"imperfections.jpeg_quality={quality}: OpenCV could not encode the "
                          "image as JPEG")
     decoded = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE)
+    if decoded is None:
+        raise ValueError(f"imperfections.jpeg_quality={quality}: OpenCV could not decode its "
+                         "own JPEG")
     return (decoded.astype(np.float32) / np.float32(255.0)).astype(np.float32)
 
 

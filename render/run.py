@@ -119,7 +119,7 @@ class _SceneCache:
         # keyed by id(), with the surface itself kept in the value: while the cache holds
         # it, its id cannot be reused by another object
         self._parts: dict[int, tuple[Surface, Any]] = {}
-        self._mi: dict[tuple[str, float, int], Any] = {}
+        self._mi: dict[tuple[str, float, int, tuple[float, float]], Any] = {}
         self._radiance: dict[tuple[str, bool], Any] = {}
         self._digests: dict[int, str] = {}
         self.mesh_stats: dict[str, Any] = {}
