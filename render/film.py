@@ -62,14 +62,16 @@ def printed(texture: NDArray[np.float32], texel_mm: float, *, blur_mm: float = 0
     """
     if blur_mm <= 0 and contrast == 1:
         return texture
-    out = np.asarray(texture, dtype=np.float64)
     sigma = blur_mm / texel_mm
-    if sigma >= 2:
+    out: NDArray[np.floating]
+    if sigma >= 2:  # in float32: a thesis-scale raster is 9000 texels across
         from scipy.ndimage import gaussian_filter
 
-        out = gaussian_filter(out, sigma, mode="mirror")
+        out = gaussian_filter(np.asarray(texture, dtype=np.float32), sigma, mode="mirror")
     elif sigma > 0:
-        out = gaussian_blur(out, sigma)
+        out = gaussian_blur(np.asarray(texture, dtype=np.float64), sigma)
+    else:
+        out = np.asarray(texture, dtype=np.float64)
     if contrast != 1:
         out = 1.0 - contrast * (1.0 - out)
     return out.astype(np.float32)
