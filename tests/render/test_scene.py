@@ -77,6 +77,12 @@ def test_set_override_is_validated() -> None:
         (["imperfections.interface_tilt_deg=0.1"], r"interface_tilt_deg=0.1 is invalid"),
         (["imperfections.pattern_dot_gain_pct=60"], r"pattern_dot_gain_pct=60 .*out of range"),
         (["imperfections.backlight_falloff_pct=-5"], r"backlight_falloff_pct=-5 .*out of range"),
+        (["imperfections.sensor_bits=9"], r"sensor_bits=9 is out of range: must be 0 \(off\)"),
+        (["imperfections.sensor_bits=8", "render.mode=\"physical\""],
+         r"sensor_bits: physical mode digitises"),
+        (["imperfections.occluder_disc_mm=[1, 2]"],
+         r"occluder_disc_mm=.1, 2. is invalid: must be three"),
+        (["imperfections.print_contrast=1.5"], r"print_contrast=1.5 .*out of range"),
     ],
 )
 def test_bad_input_one_line_error(overrides: list[str], match: str) -> None:
