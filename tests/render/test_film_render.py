@@ -171,6 +171,37 @@ def test_physical_mode_takes_the_gain_before_its_sensor(tmp_path: Path) -> None:
     assert means[-50.0][0] / means[0.0][0] == pytest.approx(0.5, rel=1e-3)
 
 
+def test_physical_mode_develops_its_digitised_image_and_paints_occluders(
+        tmp_path: Path) -> None:
+    """JPEG in physical mode: the sensor's image, through OpenCV's round trip, digitised
+    again at the sensor's bits; an occluder at level 0.3 of full scale reads 0.3 there."""
+    runs = {}
+    for name, imperfections in (("plain", {}), ("jpeg", {"jpeg_quality": 90}),
+                                ("occluder", CASES["occluder"])):
+        render_run(_scene("physical", **imperfections), tmp_path / name, cameras=["vertical"],
+                   images=["measurement"], progress=False, previews=False, check_mesh=False)
+        runs[name] = load_run(tmp_path / name)
+    bits = _scene().sensor.bit_depth
+    plain = np.asarray(runs["plain"].image("vertical", "measurement"), dtype=np.float64)
+    want = digitise(film.jpeg(plain, 90), bits) / (2**bits - 1)
+    np.testing.assert_allclose(runs["jpeg"].image("vertical", "measurement"), want, rtol=1e-6)
+    x, y, r = CASES["occluder"]["occluder_disc_mm"]
+    cam = _scene().cameras.cameras(["vertical"])["vertical"]
+    centre = cam.project(np.array([[x, y, HEIGHT_MM]]))[0]
+    r_px = r * cam.fx_px / (cam.centre_mm[2] - HEIGHT_MM)
+    v, u = np.indices(plain.shape)
+    inside = np.hypot(u - centre[0], v - centre[1]) < r_px - 1
+    seen = np.asarray(runs["occluder"].image("vertical", "measurement"), dtype=np.float64)
+    # 0.3 of full scale is 0.3 * 20000 electrons: shot noise 0.0039 per pixel, 1.5e-4 over
+    # the disc's 650 pixels; the 12-bit level 2.4e-4
+    assert float(seen[inside].mean()) == pytest.approx(0.3, abs=1e-3)
+    # outside, the same light: its own noise draws (Poisson sampling takes as many random
+    # numbers as each pixel's mean asks), so the same mean to four standard errors
+    outside = np.hypot(u - centre[0], v - centre[1]) > r_px + 1
+    diff = seen[outside] - plain[outside]
+    assert abs(float(diff.mean())) < 4 * float(diff.std()) / math.sqrt(diff.size)
+
+
 def test_physical_mode_refuses_sensor_bits() -> None:
     with pytest.raises(ValueError, match=r"imperfections\.sensor_bits: physical mode"):
         _scene("physical", sensor_bits=8)
