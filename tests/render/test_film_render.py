@@ -131,6 +131,7 @@ def test_an_occluder_hides_its_projection_at_its_level(runs: dict[str, Any]) -> 
         math.pi * r_px**2 * readable[dist < r_px].mean(), rel=0.025)
     for name in ("reference", "flat_reference"):
         np.testing.assert_array_equal(_image(runs, "occluder", name), _image(runs, "plain", name))
+    assert _cached(runs, "occluder") == {"reference", "flat_reference"}
 
 
 def test_a_faint_print_through_a_gamma_and_8_bits(runs: dict[str, Any]) -> None:
@@ -205,3 +206,43 @@ def test_physical_mode_develops_its_digitised_image_and_paints_occluders(
 def test_physical_mode_refuses_sensor_bits() -> None:
     with pytest.raises(ValueError, match=r"imperfections\.sensor_bits: physical mode"):
         _scene("physical", sensor_bits=8)
+
+
+def test_each_film_field_changes_the_recipe_of_the_images_it_acts_on() -> None:
+    """A changed film or print field never reuses a cached image: it is in the recipe of
+    every image it acts on, and only there (the others stay cached)."""
+    from fslab.render import run
+
+    # each field, a value, and whether it acts on the reference images too
+    fields: dict[str, tuple[Any, bool]] = {
+        "measurement_gain_pct": (-50.0, False), "measurement_gain_field_pct": (3.0, False),
+        "backdrop_shift_mm": ([0.05, 0.0], False), "sensor_gamma": (0.45, True),
+        "sensor_offset": (0.02, True), "sensor_saturation": (0.9, True),
+        "sensor_bits": (8, True), "jpeg_quality": (90, True),
+        "occluder_disc_mm": ([0.0, 0.0, 2.0], False),
+        "occluder_needle_mm": ([0.0, 1.0, 0.0, 5.0], False),
+        "print_blur_mm": (0.05, True), "print_contrast": (0.7, True),
+    }
+
+    def keys(**imperfections: Any) -> dict[str, Any]:
+        scene = _scene(**imperfections)
+        out = {}
+        for job in run._jobs(scene, ["reference", "measurement"]):
+            out[job.name] = (run._film_recipe(scene, job),
+                             run._backdrop_recipe(scene, None, "pattern"),  # type: ignore[arg-type]
+                             run._pattern_offset_mm(scene, job))
+        return out
+
+    plain = keys()
+    assert plain["measurement"] == plain["reference"] == ({}, plain["reference"][1], (0.0, 0.0))
+    for name, (value, everywhere) in fields.items():
+        changed = keys(**{name: value})
+        assert changed["measurement"] != plain["measurement"], name
+        assert (changed["reference"] != plain["reference"]) == everywhere, name
+    # the gain's direction with a gain field, and the occluders' level with an occluder
+    base = {"measurement_gain_field_pct": 3.0, "occluder_disc_mm": [0.0, 0.0, 2.0]}
+    for name, value in (("measurement_gain_field_deg", 90.0), ("occluder_level", 0.5)):
+        assert keys(**base, **{name: value})["measurement"] != keys(**base)["measurement"]
+    assert set(fields) | {"measurement_gain_field_deg", "occluder_level"} == {
+        k for k, where in run.IMPERFECTIONS_IN_RECIPE.items()
+        if where.startswith(("film", "backdrop offset", "backdrop print"))}
