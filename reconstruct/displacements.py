@@ -6,7 +6,8 @@ Engines (:mod:`fslab.reconstruct.piv`, :mod:`fslab.reconstruct.fcd`,
 (PIV's peak ratios and passes, FCD's modulation and carriers, the flow's round trip);
 what reads a field (the reconstructions, the scoring) needs only these. The per-pixel
 engines share their input checks (:func:`image_pair`), the resampling onto the pairs'
-midpoints (:func:`to_midpoints`), the test that a field explains the images
+midpoints (:func:`to_midpoints`), the flat-field normalisation that makes their checks
+blind to the illumination (:func:`flat_field`), the test that a field explains the images
 (:func:`mismatch`), the stepped grid they return (:func:`on_grid`) and the prior shift
 (:func:`with_prior`). Conventions: pixel centres at integer coordinates, ``u`` along columns (x)
 and ``v`` along rows (y), the displacement ``d = p - q`` of the pair placed at its
@@ -35,6 +36,7 @@ __all__ = [
     "Engine",
     "GridFields",
     "as_image",
+    "flat_field",
     "grid_lines",
     "image_pair",
     "mismatch",
@@ -69,6 +71,13 @@ class DisplacementField:
         NaN where the engine returns none.
     valid : (ny, nx) bool
         A measured displacement the engine's checks passed.
+    masked : dict of str to int
+        What the engine dropped, by reason: pixels for the per-pixel engines (FCD, the
+        flow), vectors for PIV; empty where the engine does not count.
+    warnings : tuple of str
+        One line per region the engine dropped, with its count and reason, and any
+        other warning of the run (:func:`fslab.reconstruct.engines.displacements`
+        records them here).
     """
 
     x_px: FloatArray
@@ -76,6 +85,8 @@ class DisplacementField:
     u_px: FloatArray
     v_px: FloatArray
     valid: BoolArray
+    masked: dict[str, int] = dataclasses.field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -201,12 +212,51 @@ def _blur(a: F32, sigma: float) -> F32:
     return np.ascontiguousarray(out[pad:pad + ny, pad:pad + nx], dtype=np.float32)
 
 
+#: :func:`flat_field`: where an image's local RMS contrast is under this share of its
+#: 90th percentile over the image, it is divided by that floor instead (a region without
+#: pattern, beyond a slab or a lost backdrop, is not blown up to full contrast: it keeps
+#: its contrast relative to the image's, which the engines' checks then see as low).
+FLAT_FIELD_FLOOR = 0.2
+
+
+def flat_field(image: F32, sigma_px: float) -> F32:
+    """``image`` less its local mean, over its local RMS contrast: blind to a gain and
+    an offset, global or varying over much more than ``sigma_px`` (a backlight's
+    falloff, a flicker, another exposure).
+
+    Both local statistics are Gaussian averages of RMS radius ``sigma_px``, which the
+    engines choose as several of their kernels, so that the contrast the field itself
+    changes (a backdrop compressed or blurred by a ripple) is not normalised away. A
+    contrast under ``FLAT_FIELD_FLOOR`` of the image's 90th percentile is divided by that
+    floor instead.
+
+    Parameters
+    ----------
+    image : (ny, nx) float32
+    sigma_px : float
+        RMS radius of the local averages (px, > 0).
+
+    Returns
+    -------
+    (ny, nx) float32
+        Zero local mean, unit local RMS contrast wherever the image has contrast.
+    """
+    a = np.asarray(image, np.float32)
+    high = a - _blur(a, sigma_px)
+    rms = np.sqrt(np.maximum(_blur(high * high, sigma_px), 0.0))
+    top = float(np.percentile(rms, 90))
+    if top <= 0.0:
+        return np.zeros_like(a)
+    return np.asarray(high / np.maximum(rms, FLAT_FIELD_FLOOR * top), dtype=np.float32)
+
+
 def mismatch(image: F32, moved: F32, good: BoolArray, sigma_px: float) -> F32:
     """How far a field fails to explain an image: the local RMS difference between
     ``image`` and the other image ``moved`` by the field onto it, over ``image``'s local
     RMS contrast, both Gaussian averages of RMS radius ``sigma_px`` (the difference over
     the ``good`` pixels only). 0 for a field that explains the pair; about 1.4 for one
-    that matches nothing (two unrelated textures)."""
+    that matches nothing (two unrelated textures). The engines give it their images
+    after :func:`flat_field`, so that a pair of different brightness matches."""
     weight = _blur(good.astype(np.float32), sigma_px)
     contrast = _blur((image - _blur(image, sigma_px)) ** 2, sigma_px)
     miss = _blur(np.where(good, (image - moved) ** 2, 0.0).astype(np.float32), sigma_px)

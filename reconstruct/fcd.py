@@ -30,14 +30,23 @@ one wavevector per carrier, found from the reference's spectrum):
 - the field is resampled from the measurement points onto the midpoints' grid, the
   convention of this project's PIV and truth, so the engines compare pixel by pixel.
 
+Both images are first normalised by their local mean and RMS contrast
+(:func:`~fslab.reconstruct.displacements.flat_field`, over ``FLAT_FIELD_KERNELS``
+band-pass kernels), so that the demodulation and every check below are blind to a gain
+and an offset between them, global or smooth (a measurement half as bright, a
+flickering backlight).
+
+The band-pass radius is by default chosen from the carriers found
+(:func:`auto_radius`): as wide as the two carriers' bands allow without overlapping.
+
 Validity: a pixel is masked, not returned wrong, where
 
 - a carrier's phase moved by more than ``max_period_fraction`` of a period
   (``|k_i . u| > 2 pi max_period_fraction``; a phase is known modulo a period, so a
   displacement near half a period is ambiguous) unless ``unwrap`` follows the phase
   across the image from where it is small;
-- a carrier's modulation fell below ``min_modulation`` of the reference's (blur, a
-  caustic, rays that cross);
+- a carrier's modulation fell below ``min_modulation`` of the reference's, each
+  relative to its image's own contrast (blur, a caustic, rays that cross);
 - the measurement's local wavevector left the band-pass (``max_chirp`` of its radius):
   the backdrop is compressed or stretched too much, ``|grad u|`` approaching
   ``filter_radius``, the onset of crossing rays;
@@ -50,6 +59,9 @@ Validity: a pixel is masked, not returned wrong, where
   PIV window does: next to an excluded region, a slab's rim, it carries that region's
   displacement), or the mask excludes it.
 
+Every region dropped is one warning line with its count and reason; the counts are
+the result's ``masked``.
+
 Pure numpy/scipy/OpenCV and scikit-image's phase unwrapping; no I/O.
 """
 
@@ -57,7 +69,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import cv2
@@ -71,6 +83,7 @@ from fslab.reconstruct.displacements import (
     CONVERGED_PX,
     DisplacementField,
     as_image,
+    flat_field,
     grid_lines,
     image_pair,
     mismatch,
@@ -85,7 +98,7 @@ F32 = npt.NDArray[np.float32]
 BoolArray = npt.NDArray[np.bool_]
 Filter = Literal["tophat", "hann"]
 
-__all__ = ["FCDResult", "FCDSettings", "fcd", "find_carriers"]
+__all__ = ["REASONS", "FCDResult", "FCDSettings", "auto_radius", "fcd", "find_carriers"]
 
 #: Lowest carrier frequency searched, in cycles across the image's smaller side.
 MIN_CYCLES = 4
@@ -105,6 +118,25 @@ MIN_REGION = 0.25
 #: the other carrier's band-pass (radius ``0.5 sqrt(2) f``) for periods of 3.3-4.7 px; a
 #: backdrop compressed by the interface reaches that from longer ones.
 MIN_PERIOD_PX = 6.0
+#: The widest band-pass radius, as a fraction of ``|k|``: a checkerboard's two carriers
+#: lie ``sqrt(2) |k|`` apart, so bands of ``0.707 |k|`` touch.
+MAX_RADIUS = 0.7
+#: :func:`auto_radius` keeps this share of half the distance from a carrier to the
+#: nearest other peak (the other carrier and both mirrors; the mean at ``|k|``), capped
+#: at ``MAX_RADIUS``: for a checkerboard seen square-on, 0.7. Chosen on a family of
+#: rendered checkerboard films (periods 6-12 px, ripples of 30 and 60 px, largest
+#: displacements 0.1 and 0.25 of a period, measurement x0.5 and 8-bit; docs/engines.md):
+#: 0.5 keeps too little of a ripple's sidebands and reads it low.
+AUTO_RADIUS_SHARE = 0.99
+#: The flat-field normalisation's RMS radius, in band-pass kernels: many periods, so
+#: that the contrast the field itself changes within a kernel is not normalised away.
+FLAT_FIELD_KERNELS = 4.0
+#: Below this share of the pixels it could return (inside the edge margin and the mask)
+#: FCD's warning names what keeps more: a wider band-pass, unwrapping, a mask.
+LOW_VALID_SHARE = 0.5
+#: The codes of the result's ``reason`` map, the first reason that applies to a pixel.
+REASONS: tuple[str, ...] = ("valid", "mask", "edge", "modulation", "chirp", "cut_off",
+                            "beyond_period", "unexplained", "resampling")
 
 
 @dataclass(frozen=True)
@@ -113,9 +145,11 @@ class FCDSettings:
 
     Parameters
     ----------
-    filter_radius : float
+    filter_radius : float or None
         Radius of each carrier's band-pass as a fraction of its ``|k|`` (0 < r <= 0.7;
         0.5 the published choice): the spatial resolution, about ``period / radius``.
+        None (the default) chooses it from the carriers found (:func:`auto_radius`:
+        0.7 for a checkerboard seen square-on).
     filter : {"tophat", "hann"}
         The band-pass's shape: a flat disc (the published one: no loss inside, rings
         outside) or a Hann taper to its edge (less ringing, a gentler cut).
@@ -151,7 +185,7 @@ class FCDSettings:
         integrate to the resolution).
     """
 
-    filter_radius: float = 0.5
+    filter_radius: float | None = None
     filter: Filter = "tophat"
     unwrap: bool = False
     max_period_fraction: float = 0.4
@@ -164,8 +198,9 @@ class FCDSettings:
 
     def __post_init__(self) -> None:
         c = "fcd"
-        v.store(self, "filter_radius", v.real(f"{c}.filter_radius", self.filter_radius,
-                                              gt=0, le=0.7))
+        if self.filter_radius is not None:
+            v.store(self, "filter_radius", v.real(f"{c}.filter_radius", self.filter_radius,
+                                                  gt=0, le=MAX_RADIUS))
         v.choice(f"{c}.filter", self.filter, ("tophat", "hann"))
         v.store(self, "unwrap", v.boolean(f"{c}.unwrap", self.unwrap))
         v.store(self, "max_period_fraction", v.real(
@@ -197,12 +232,21 @@ class FCDResult(DisplacementField):
         NaN where not valid.
     valid : (ny, nx) bool
     modulation : (ny, nx) float64
-        The weaker carrier's amplitude in the measurement over the reference's.
+        The weaker carrier's amplitude in the measurement over the reference's (each
+        image normalised by its local contrast).
+    reason : (ny, nx) uint8
+        Why a point is not valid: the index in ``REASONS`` of the first reason that
+        applies (0: valid; "resampling": the midpoint's samples lean on a masked pixel).
     carriers : ((float, float), (float, float))
         The two carriers' wavevectors ``(kx, ky)`` (rad/px) found in the reference.
     kernel_px : float
         The band-pass kernel ``2 pi / radius`` of the shorter carrier (px): about the
         spatial resolution.
+    filter_radius : float
+        The band-pass radius used (a fraction of ``|k|``): the settings', or the one
+        :func:`auto_radius` chose.
+    period_px : float
+        The backdrop's period along its squares' sides, from the shorter carrier (px).
     settings : FCDSettings
     masked : dict of str to int
         Pixels masked for each reason (``"beyond_period"``, ``"edge"``, ``"cut_off"``,
@@ -212,10 +256,12 @@ class FCDResult(DisplacementField):
     """
 
     modulation: FloatArray
+    reason: npt.NDArray[np.uint8]
     carriers: tuple[tuple[float, float], tuple[float, float]]
     kernel_px: float
+    filter_radius: float
+    period_px: float
     settings: FCDSettings
-    masked: dict[str, int] = field(default_factory=dict)
 
     @property
     def support_px(self) -> tuple[int, int]:
@@ -224,8 +270,8 @@ class FCDResult(DisplacementField):
         return (k, k)
 
     def quality_fields(self) -> dict[str, npt.NDArray[np.generic]]:
-        """The carriers' modulation."""
-        return {"modulation": self.modulation}
+        """The carriers' modulation and why a point is masked (``REASONS``)."""
+        return {"modulation": self.modulation, "reason": self.reason}
 
 
 def _wavenumbers(shape: tuple[int, int]) -> tuple[FloatArray, FloatArray]:
@@ -299,6 +345,31 @@ def find_carriers(reference: npt.ArrayLike, *, period_px: float | None = None
     if a[0] * b[1] - a[1] * b[0] < 0:
         b = (-b[0], -b[1])
     return (a[0], a[1]), (b[0], b[1])
+
+
+def auto_radius(carriers: tuple[tuple[float, float], tuple[float, float]]) -> float:
+    """The band-pass radius, as a fraction of ``|k|``, that the carriers allow.
+
+    Each carrier's band must not reach the other carrier, either's mirror or the mean:
+    half the distance from the shorter carrier to the nearest of them, times
+    ``AUTO_RADIUS_SHARE``, over its ``|k|``, at most ``MAX_RADIUS`` (a checkerboard seen
+    square-on: 0.7; a camera's perspective that skews the carriers: less).
+
+    Parameters
+    ----------
+    carriers : ((kx1, ky1), (kx2, ky2))
+        From :func:`find_carriers` (rad/px).
+
+    Returns
+    -------
+    float
+        The radius share, in (0, ``MAX_RADIUS``].
+    """
+    a, b = (np.asarray(k, np.float64) for k in carriers)
+    k_min = float(min(np.hypot(*a), np.hypot(*b)))
+    # nearest other peak: the other carrier, the mirrors (-a, -b), the mean (0)
+    gap = min(float(np.hypot(*(a - b))), float(np.hypot(*(a + b))), 2 * k_min)
+    return min(MAX_RADIUS, AUTO_RADIUS_SHARE * 0.5 * gap / k_min)
 
 
 def _edge_taper(shape: tuple[int, int], width_px: int) -> npt.NDArray[np.float32]:
@@ -392,13 +463,18 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     ref, meas, keep = image_pair("fcd", reference, measurement, mask, min_px=2 * MIN_CYCLES)
     carriers = find_carriers(ref, period_px=s.period_px)
     period_px = 2 * np.pi * math.sqrt(2) / max(math.hypot(*k) for k in carriers)
+    notes: list[str] = []
     if period_px < MIN_PERIOD_PX:
-        warnings.warn(f"fcd: the backdrop's period is {period_px:.1f} px, under "
-                      f"{MIN_PERIOD_PX:g} px: its squares' harmonics alias into the carriers' "
-                      "bands (a longer period in mm, or a finer camera)", RuntimeWarning,
-                      stacklevel=2)
+        notes.append(f"fcd: the backdrop's period is {period_px:.1f} px, under "
+                     f"{MIN_PERIOD_PX:g} px: its squares' harmonics alias into the carriers' "
+                     "bands (a longer period in mm, or a finer camera)")
     ny, nx = ref.shape
-    kernel_px = 2 * np.pi / (s.filter_radius * min(math.hypot(*k) for k in carriers))
+    share = auto_radius(carriers) if s.filter_radius is None else s.filter_radius
+    kernel_px = 2 * np.pi / (share * min(math.hypot(*k) for k in carriers))
+    # each image over its own local mean and contrast: a gain, an offset, a smooth
+    # illumination field between them changes neither the phases nor the checks
+    sigma = FLAT_FIELD_KERNELS * kernel_px
+    ref, meas = flat_field(ref, sigma), flat_field(meas, sigma)
     taper = _edge_taper(ref.shape, math.ceil(TAPER_KERNELS * kernel_px))
     f_ref = sfft.fft2((ref - ref.mean()) * taper, workers=-1)
     f_meas = sfft.fft2((meas - meas.mean()) * taper, workers=-1)
@@ -412,7 +488,7 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     mods: list[F32] = []
     chirp_ok = np.ones(ref.shape, bool)
     for k in carriers:
-        radius = s.filter_radius * math.hypot(*k)
+        radius = share * math.hypot(*k)
         band = _band_pass(ref.shape, k, radius, s.filter)
         g0 = sfft.ifft2(f_ref * band, workers=-1)
         g = sfft.ifft2(f_meas * band, workers=-1)
@@ -424,7 +500,10 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
         gx, gy = _local_wavevector(g)
         chirp_ok &= np.hypot(gx - k[0], gy - k[1]) <= s.max_chirp * radius
     modulation = np.minimum(mods[0], mods[1])
-    trusted = keep & inside & (modulation >= s.min_modulation) & chirp_ok
+    lost = modulation < s.min_modulation
+    trusted = keep & inside & ~lost & chirp_ok
+    n_keep = max(1, int(np.count_nonzero(keep)))
+    n_usable = int(np.count_nonzero(keep & inside))
     # a phase is known up to whole turns: continuity fixes them from neighbour to
     # neighbour within a connected region of trusted pixels, and the largest region's
     # count by taking its median displacement under half a period, which a region of
@@ -434,13 +513,13 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     sizes = np.bincount(labels.ravel(), minlength=2)
     sizes[0] = 0
     largest = int(np.argmax(sizes))
-    if sizes[largest] < MIN_REGION * np.count_nonzero(keep & inside):
+    if sizes[largest] < MIN_REGION * n_usable:
         largest = -1
-        warnings.warn(
+        notes.append(
             f"fcd: no connected region of trusted pixels covers {100 * MIN_REGION:g} % of "
-            "the image, so no displacement is returned (rays that cross, a caustic, a "
-            "blurred or lost backdrop: see the result's masked counts)", RuntimeWarning,
-            stacklevel=2)
+            f"the usable image (the largest: {100 * sizes.max() / max(1, n_usable):.1f} %), "
+            "so no displacement is returned (rays that cross, a caustic, a blurred or lost "
+            "backdrop, a band-pass too narrow for the field)" + _advice(share, s))
     cut_off = trusted & (labels != largest)
     trusted &= ~cut_off
     if s.unwrap or any(_wraps(p, trusted) for p in phis):
@@ -478,24 +557,65 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     step = s.step_px or max(1, math.floor(kernel_px / 2))
     u_mid, w_mid, valid = to_midpoints(u, w, good, at="measurement", iterations=s.iterations,
                                        step_px=step)
-    n_unexplained = int(np.count_nonzero(unexplained))
-    n_beyond = int(np.count_nonzero(beyond & keep))
-    for n, why in ((n_unexplained, "are not explained by the field found there and are "
-                    "masked (rays that cross, a field finer than the band-pass resolves)"),
-                   (n_beyond, f"moved by more than {s.max_period_fraction:g} of a carrier "
-                    "period and are masked (unwrap=True follows larger displacements that "
-                    "grow from small ones; a longer period keeps them within the limit)")):
-        if n:
-            warnings.warn(f"fcd: {n} px ({100 * n / max(1, int(keep.sum())):.1f} %) {why}",
-                          RuntimeWarning, stacklevel=2)
-    masked = {"beyond_period": n_beyond, "edge": int(np.count_nonzero(keep & ~inside)),
+    masked = {"beyond_period": int(np.count_nonzero(beyond & keep)),
+              "edge": int(np.count_nonzero(keep & ~inside)),
               "cut_off": int(np.count_nonzero(cut_off)),
-              "unexplained": n_unexplained,
-              "modulation": int(np.count_nonzero(keep & (modulation < s.min_modulation))),
+              "unexplained": int(np.count_nonzero(unexplained)),
+              "modulation": int(np.count_nonzero(keep & lost)),
               "chirp": int(np.count_nonzero(keep & ~chirp_ok)),
               "mask": int(np.count_nonzero(~keep))}
+    cut_why = ("lie in regions of trusted pixels cut off from the largest one (whose "
+               "phases' whole turns nothing fixes) and are masked" if largest >= 0 else
+               "lie in regions of trusted pixels too small to fix their phases' whole "
+               "turns and are masked")
+    whys = {"modulation": f"lost the carriers' modulation (under {s.min_modulation:g} of the "
+                          "reference's: blur, a caustic, rays that cross) and are masked",
+            "chirp": "see the backdrop compressed or stretched beyond the band-pass (the "
+                     "onset of crossing rays) and are masked",
+            "cut_off": cut_why,
+            "beyond_period": f"moved by more than {s.max_period_fraction:g} of a carrier "
+                             "period and are masked (unwrap=True follows larger "
+                             "displacements that grow from small ones; a longer period "
+                             "keeps them within the limit)",
+            "unexplained": "are not explained by the field found there and are masked "
+                           "(rays that cross, a field finer than the band-pass resolves)"}
+    if not keep.all():
+        whys = {"edge": "lie within a band-pass kernel of the image's edge or of the mask "
+                        "(its rim would carry the excluded region in) and are masked",
+                **whys}
+    # each pixel under the first reason that applies: the warnings' counts add up
+    reason = np.zeros(ref.shape, np.uint8)
+    for code, bad in reversed(list(enumerate(
+            (~keep, keep & ~inside, lost, ~chirp_ok, cut_off, beyond, unexplained), start=1))):
+        reason[bad] = code
+    first = np.bincount(reason.ravel(), minlength=len(REASONS))
+    for key, why in whys.items():
+        n = int(first[REASONS.index(key)])
+        if n:
+            notes.append(f"fcd: {n} px ({100 * n / n_keep:.1f} %) {why}")
     lines = grid_lines(ref.shape, step)
     on = np.ix_(*lines)
     grid = on_grid(u_mid, w_mid, valid & keep[on], lines)
-    return FCDResult(**grid, modulation=modulation[on].astype(np.float64), carriers=carriers,
-                     kernel_px=kernel_px, settings=s, masked=masked)
+    kept = int(np.count_nonzero(good & keep))
+    if largest >= 0 and kept < LOW_VALID_SHARE * n_usable:
+        notes.append(f"fcd: only {100 * kept / max(1, n_usable):.0f} % of the usable pixels "
+                     "are valid" + _advice(share, s))
+    reason_on = reason[on]
+    reason_on[(reason_on == 0) & ~grid["valid"]] = REASONS.index("resampling")
+    for note in notes:
+        warnings.warn(note, RuntimeWarning, stacklevel=2)
+    return FCDResult(**grid, modulation=modulation[on].astype(np.float64), reason=reason_on,
+                     carriers=carriers, kernel_px=kernel_px, filter_radius=share,
+                     period_px=period_px, settings=s, masked=masked)
+
+
+def _advice(share: float, s: FCDSettings) -> str:
+    """What keeps more of a field: a wider band-pass, unwrapping, a mask (one clause)."""
+    tips = []
+    if share < MAX_RADIUS:
+        tips.append(f"a wider band-pass (filter_radius {MAX_RADIUS:g}, --fcd-radius "
+                    f"{MAX_RADIUS:g}; now {share:.2f})")
+    if not s.unwrap:
+        tips.append("unwrapping the phases (unwrap=True, --fcd-unwrap)")
+    tips.append("a mask of the region that holds the backdrop")
+    return ": try " + ", ".join(tips[:-1]) + (" or " if len(tips) > 1 else "") + tips[-1]

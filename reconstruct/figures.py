@@ -9,7 +9,7 @@ mm.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -22,8 +22,9 @@ from fslab.rundir import HeightSeries
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["plot_calibration_residuals", "plot_exact_diagnostics", "plot_height_and_error",
-           "plot_piv_quality", "plot_profiles", "plot_series_animation", "plot_spacetime"]
+__all__ = ["plot_calibration_residuals", "plot_engine_quality", "plot_exact_diagnostics",
+           "plot_height_and_error", "plot_piv_quality", "plot_profiles",
+           "plot_series_animation", "plot_spacetime"]
 
 
 def _save(fig: Figure, path: str | Path, dpi: int) -> Path:
@@ -268,6 +269,84 @@ def plot_piv_quality(
         cal = "" if rms is None else f", calibration {rms:.3f} px RMS"
         _vector_map(fig, ax, xp, yp, pr, replaced, "replaced", cmap="cividis", lim=(1.0, top),
                     title=f"camera {name}: peak ratio{cal}", label="primary / secondary peak")
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path, dpi)
+
+
+def plot_engine_quality(
+    cameras: Sequence[tuple[str, ArrayLike, ArrayLike, Mapping[str, ArrayLike], ArrayLike]],
+    path: str | Path,
+    *,
+    categories: Mapping[str, Sequence[str]] | None = None,
+    title: str | None = None,
+    dpi: int = 110,
+) -> Path:
+    """Per camera, one row: each of a per-pixel engine's quality arrays (FCD's
+    modulation and masked reasons, the flow's round trip), and where it is valid.
+
+    Parameters
+    ----------
+    cameras : sequence of (camera, x_px, y_px, fields, valid)
+        Per camera: the engine's grid (``x_px`` (nx,), ``y_px`` (ny,)), its quality
+        arrays by name (each (ny, nx)) and its valid points (ny, nx).
+    path : str or Path
+        PNG to write.
+    categories : mapping of str to sequence of str, optional
+        Quality arrays that are codes, with each code's name (FCD's ``reason``): drawn
+        as categories, each with its count.
+    title : str, optional
+    dpi : int
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
+
+    cats = dict(categories or {})
+    ncol = 1 + max(len(f) for _, _, _, f, _ in cameras)
+    fig = Figure(figsize=(4.8 * ncol, 4.4 * len(cameras)), layout="constrained")
+    axes = np.asarray(fig.subplots(len(cameras), ncol, squeeze=False))
+    for row, (name, xp, yp, fields, valid) in zip(axes, cameras, strict=True):
+        ok = np.asarray(valid, dtype=bool)
+        xs, ys = np.asarray(xp, dtype=np.float64), np.asarray(yp, dtype=np.float64)
+        extent = (xs.min(), xs.max(), ys.max(), ys.min())
+        for ax in row[len(fields) + 1:]:
+            ax.set_axis_off()
+        for ax, (key, values) in zip(row[1:], fields.items(), strict=False):
+            data = np.asarray(values)
+            if key in cats:
+                labels = list(cats[key])
+                colours = ["#ffffff", "#7f7f7f", "#bdbdbd", "#1f77b4", "#ff7f0e", "#9467bd",
+                           "#d62728", "#8c564b", "#e377c2", "#17becf", "#2ca02c"]
+                cmap = ListedColormap(colours[:len(labels)])
+                ax.imshow(data, extent=extent, cmap=cmap, interpolation="nearest",
+                          norm=BoundaryNorm(np.arange(len(labels) + 1) - 0.5, len(labels)))
+                counts = np.bincount(data.astype(np.int64).ravel(), minlength=len(labels))
+                ax.legend(handles=[Patch(facecolor=colours[i], edgecolor="k",
+                                         label=f"{labels[i]} ({counts[i]})")
+                                   for i in range(len(labels)) if counts[i]],
+                          loc="upper right", fontsize=7)
+                ax.set_title(f"camera {name}: {key}", fontsize=9)
+                ax.set_xlabel("x [px]")
+                ax.set_ylabel("y [px]")
+                continue
+            d = data.astype(np.float64)
+            fin = np.isfinite(d)
+            lim = ((float(np.nanpercentile(d, 1)), float(np.nanpercentile(d, 99)))
+                   if fin.any() else (None, None))
+            _vector_map(fig, ax, xs, ys, d, np.zeros(d.shape, bool), "", cmap="cividis",
+                        lim=lim,
+                        title=f"camera {name}: {key}", label=key)
+        ax = row[0]
+        ax.imshow(ok, extent=extent, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
+        ax.set_title(f"camera {name}: valid {100 * ok.mean():.1f} % of {ok.size}", fontsize=9)
+        ax.set_xlabel("x [px]")
+        ax.set_ylabel("y [px]")
     if title:
         fig.suptitle(title)
     return _save(fig, path, dpi)

@@ -13,21 +13,26 @@ Two of OpenCV's methods:
   It takes 8-bit images.
 - ``"farneback"``: Farnebäck's polynomial expansion (SCIA 2003), on float images.
 
-Both images are first scaled by one common range (their 0.1 and 99.9 percentiles) to
-0..255, the intensities OpenCV's regularisations are tuned for (Farnebäck returns no
-flow at all on images of 0..1).
+Both images are first normalised by their own local mean and RMS contrast
+(:func:`~fslab.reconstruct.displacements.flat_field`, over ``FLAT_FIELD_SUPPORTS``
+patches or windows), so that a gain or an offset between them, global or smooth, does
+not break the flow's brightness constancy nor its checks, then scaled by one common
+range (their 0.1 and 99.9 percentiles) to 0..255, the intensities OpenCV's
+regularisations are tuned for (Farnebäck returns no flow at all on images of 0..1).
 
 Validity: a pixel is masked where the flow back from the measurement does not return
 to it (forward-backward consistency beyond ``max_round_trip_px``: rays that cross,
 features that appear or vanish), where the measurement moved back by the flow does not
 match the reference (``max_residual``: both directions consistently matched the wrong
-dots), and where the caller's ``mask`` excludes it.
+dots), where the flow leads out of the image, and where the caller's ``mask`` excludes
+it; each reason's count is a warning line and the result's ``masked``.
 
 Pure numpy/OpenCV; no I/O.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Literal
 
@@ -38,6 +43,7 @@ import numpy.typing as npt
 from fslab import validate as v
 from fslab.reconstruct.displacements import (
     DisplacementField,
+    flat_field,
     grid_lines,
     image_pair,
     mismatch,
@@ -53,6 +59,9 @@ FloatArray = npt.NDArray[np.float64]
 __all__ = ["FlowResult", "FlowSettings", "flow"]
 
 FlowMethod = Literal["dis", "farneback"]
+#: The flat-field normalisation's RMS radius, in DIS patches (Farnebäck windows): many
+#: of them, so that the contrast the field changes within one is not normalised away.
+FLAT_FIELD_SUPPORTS = 4.0
 
 
 @dataclass(frozen=True)
@@ -193,6 +202,8 @@ def flow(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     s = settings or FlowSettings()
     ref, meas, keep = image_pair("flow", reference, measurement, mask, min_px=16)
     ny, nx = ref.shape
+    sigma = FLAT_FIELD_SUPPORTS * max(support_of(s))
+    ref, meas = flat_field(ref, sigma), flat_field(meas, sigma)
     fwd = _dense(ref, meas, s)
     back = _dense(meas, ref, s)
     xs, ys = pixel_grid((ny, nx))
@@ -200,16 +211,33 @@ def flow(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     trip = np.hypot(fwd[..., 0] + remap(np.ascontiguousarray(back[..., 0]), px, py),
                     fwd[..., 1] + remap(np.ascontiguousarray(back[..., 1]), px, py))
     inside = (px >= 0) & (px <= nx - 1) & (py >= 0) & (py <= ny - 1)
-    good = inside & (trip <= s.max_round_trip_px)
+    returns = trip <= s.max_round_trip_px
+    good = inside & returns
     # the field must explain the pair: the measurement moved back by it onto the reference
     back_moved = cv2.remap(meas, px, py, interpolation=cv2.INTER_CUBIC,
                            borderMode=cv2.BORDER_REFLECT)
     residual = mismatch(ref, np.asarray(back_moved, np.float32), good, 0.5 * max(support_of(s)))
-    good &= residual <= s.max_residual
+    explained = residual <= s.max_residual
+    good &= explained
     u_mid, w_mid, valid = to_midpoints(np.ascontiguousarray(fwd[..., 0]),
                                        np.ascontiguousarray(fwd[..., 1]), good, at="reference",
                                        step_px=s.step_px)
     lines = grid_lines(ref.shape, s.step_px)
     on = np.ix_(*lines)
     grid = on_grid(u_mid, w_mid, valid & keep[on], lines)
-    return FlowResult(**grid, round_trip_px=trip[on].astype(np.float64), settings=s)
+    masked = {"outside": int(np.count_nonzero(keep & ~inside)),
+              "round_trip": int(np.count_nonzero(keep & inside & ~returns)),
+              "unexplained": int(np.count_nonzero(keep & inside & returns & ~explained)),
+              "mask": int(np.count_nonzero(~keep))}
+    whys = {"outside": "flow out of the image and are masked",
+            "round_trip": f"do not come back within {s.max_round_trip_px:g} px by the flow "
+                          "back (rays that cross, dots that appear or vanish) and are masked",
+            "unexplained": "are not explained by the flow found there (the measurement "
+                           "moved back does not match the reference) and are masked"}
+    n_keep = max(1, int(np.count_nonzero(keep)))
+    for key, why in whys.items():
+        if masked[key]:
+            warnings.warn(f"flow: {masked[key]} px ({100 * masked[key] / n_keep:.1f} %) {why}",
+                          RuntimeWarning, stacklevel=2)
+    return FlowResult(**grid, round_trip_px=trip[on].astype(np.float64), settings=s,
+                      masked=masked)

@@ -31,7 +31,12 @@ from fslab.reconstruct.calibration import (
 )
 from fslab.reconstruct.correspondence import displacement_between
 from fslab.reconstruct.displacements import DisplacementField, Engine
-from fslab.reconstruct.engines import EngineSettings, displacements, engine_settings
+from fslab.reconstruct.engines import (
+    EngineSettings,
+    displacements,
+    engine_diagnostics,
+    engine_settings,
+)
 from fslab.reconstruct.fcd import FCDSettings
 from fslab.reconstruct.flow import FlowSettings
 from fslab.reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
@@ -393,6 +398,7 @@ def reconstruct_fsss(
                            finite_amplitude_correction=settings.finite_amplitude_correction,
                            mask=roi, progress=progress, mapping=used.mapping)
     seconds = time.perf_counter() - t0
+    warnings = (*warnings, *out.piv.warnings)
 
     true_mm = None
     mask = out.result.mask
@@ -426,7 +432,8 @@ def reconstruct_fsss(
         diagnostics={"h_p_mm": geometry.mean_height_mm, "h_star_mm": geometry.h_star_mm,
                      "camera_distance_mm": geometry.camera_distance_mm,
                      "n_iterations": out.result.n_iterations,
-                     "converged": out.result.converged, **frame_diagnostics(run)},
+                     "converged": out.result.converged,
+                     "engine": engine_diagnostics(out.piv), **frame_diagnostics(run)},
     )
     with atomic_dir(out_dir or run.recon_dir("fsss")) as tmp:
         HeightMaps(x_mm=out.x_mm, y_mm=out.y_mm, elevation_mm={"fsss": out.elevation_mm},
@@ -445,6 +452,9 @@ def reconstruct_fsss(
                                out.piv.replaced,
                                None if used.quality is None else used.quality.residual_rms_px)],
                              tmp / "quality.png", title=f"FS-SS PIV quality, {scene.name}")
+        elif figures:
+            _engine_figure(out.piv, settings.camera, tmp / "quality.png",
+                           f"FS-SS {settings.engine} quality, {scene.name}")
         if figures and used.calibration is not None:
             from fslab.reconstruct.figures import plot_calibration_residuals
 
@@ -462,3 +472,12 @@ def reconstruct_fsss(
             plot_height_and_error(h_plot, true_mm, out.x_mm, out.y_mm, tmp / "height_error.png",
                                   title=title)
     return result
+
+
+def _engine_figure(res: DisplacementField, camera: str, path: Path, title: str) -> None:
+    """``quality.png`` of a per-pixel engine: its quality arrays and where it is valid."""
+    from fslab.reconstruct.fcd import REASONS
+    from fslab.reconstruct.figures import plot_engine_quality
+
+    plot_engine_quality([(camera, res.x_px, res.y_px, res.quality_fields(), res.valid)], path,
+                        categories={"reason": REASONS}, title=title)

@@ -28,7 +28,7 @@ from fslab.reconstruct.calibration import (
 )
 from fslab.reconstruct.correspondence import displacement_between
 from fslab.reconstruct.displacements import DisplacementField, Engine
-from fslab.reconstruct.engines import displacements, engine_settings
+from fslab.reconstruct.engines import displacements, engine_diagnostics, engine_settings
 from fslab.reconstruct.exact import ExactHeights, ExactSettings, Optics, exact_heights
 from fslab.reconstruct.fcd import FCDSettings
 from fslab.reconstruct.flow import FlowSettings
@@ -389,6 +389,7 @@ def reconstruct_stereo(
     vectors: list[VectorField] = []
     piv_stats: dict[str, PivStats] = {}
     piv_interior: dict[str, PivStats] = {}
+    engine_info: dict[str, Any] = {}
     t0 = time.perf_counter()
     for cam in settings.cameras:
         truth = run.truth(cam) if run.has_truth else None
@@ -400,6 +401,8 @@ def reconstruct_stereo(
                             prior_px=_flat_prior_px(mappings[settings.cameras.index(cam)],
                                                     stack, run.scene.depth_mm))
         fields.append(res)
+        warnings = (*warnings, *(f"camera {cam!r}: {w}" for w in res.warnings))
+        engine_info[cam] = engine_diagnostics(res)
         d_true = None
         if truth is not None:
             uu, vv = np.meshgrid(res.x_px, res.y_px)
@@ -467,6 +470,7 @@ def reconstruct_stereo(
         warnings=warnings,
         diagnostics={"disparity_rms_px": float(np.sqrt(np.nanmean(pv.residual_px**2))),
                      "mean_dz_mm": float(np.nanmean(pv.dz_mm)), **diagnostics,
+                     "engine": engine_info,
                      **frame_diagnostics(run)},
     )
     with atomic_dir(out_dir or run.recon_dir("stereo")) as tmp:
@@ -492,6 +496,17 @@ def reconstruct_stereo(
                               for vf in vectors], tmp / "quality.png",
                              title=f"Stereo-PIV-SS PIV quality, {run.scene.name}")
             _calibration_figure(calib, settings.cameras, run, tmp / "calibration.png")
+        elif figures:
+            from fslab.reconstruct.fcd import REASONS
+            from fslab.reconstruct.figures import plot_engine_quality
+
+            plot_engine_quality([(vf.camera, vf.x_px, vf.y_px,
+                                  {k: a for k, a in vf.fields.items()
+                                   if k != "exact_residual_mm"}, vf.valid)
+                                 for vf in vectors], tmp / "quality.png",
+                                categories={"reason": REASONS},
+                                title=f"Stereo-PIV-SS {settings.engine} quality, "
+                                      f"{run.scene.name}")
         if figures and ex is not None:
             from fslab.reconstruct.figures import plot_exact_diagnostics
 

@@ -59,9 +59,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "brought together by a flat layer's displacement")
     p.add_argument("--flow-method", choices=["dis", "farneback"], default="dis",
                    help="flow: Dense Inverse Search (default) or Farneback")
-    p.add_argument("--fcd-radius", type=float, default=0.5, metavar="R",
-                   help="fcd: band-pass radius as a fraction of each carrier's wavenumber "
-                        "(default 0.5; the resolution is about a period over R)")
+    p.add_argument("--fcd-radius", type=_radius, default=None, metavar="R",
+                   help="fcd: band-pass radius as a fraction of each carrier's wavenumber, "
+                        "at most 0.7, or auto (default: as wide as the carriers allow, 0.7 "
+                        "for a checkerboard seen square-on; the resolution is about a "
+                        "period over R)")
     p.add_argument("--fcd-unwrap", action="store_true",
                    help="fcd: unwrap the phases to follow displacements beyond 0.4 of a "
                         "period that grow from small ones (default: mask them)")
@@ -185,12 +187,22 @@ def run(args: argparse.Namespace) -> int:
         assert isinstance(settings, FSSSRunSettings)
         result = reconstruct_fsss(args.run, settings, progress=not args.quiet,
                                   figures=not args.no_figures)
-    for line in summary(result):
+    for line in (*summary(result), *engine_lines(result)):
         print(line)
     for w in result.warnings:
         print(f"fslab reconstruct: warning: {w}", file=sys.stderr)
     print(f"wrote {Path(args.run) / 'recon' / result.method}")
     return 0
+
+
+def _radius(text: str) -> float | None:
+    """``--fcd-radius``: a number, or "auto" (None: chosen from the carriers)."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or auto, got {text!r}") from None
 
 
 def _fcd(args: argparse.Namespace) -> FCDSettings:
@@ -264,6 +276,20 @@ def _cell(value: float, width: int, fmt: str) -> str:
     """A table cell: the number, or "-" where there is none (not a wave, no truth)."""
     text = "-" if value != value else format(value, fmt)  # NaN is not equal to itself
     return f"{text:>{width}}"
+
+
+def engine_lines(result: ReconResult) -> list[str]:
+    """One line per FCD field: the band-pass it used, and whether it chose it."""
+    info = result.diagnostics.get("engine", {})
+    per_camera = info.items() if "engine" not in info else [("", info)]
+    lines = []
+    for cam, d in per_camera:
+        if isinstance(d, dict) and d.get("engine") == "fcd":
+            how = "chosen from the carriers" if d["filter_radius_auto"] else "as set"
+            lines.append(f"fcd{f' ({cam})' if cam else ''}: band-pass radius "
+                         f"{d['filter_radius']:.2f} |k| ({how}), kernel {d['kernel_px']:.1f} px, "
+                         f"period {d['period_px']:.1f} px, {d['valid_pct']:.1f} % valid")
+    return lines
 
 
 def summary(result: ReconResult) -> list[str]:

@@ -10,6 +10,7 @@ import pytest
 from fslab.reconstruct.displacements import (
     FFT_BLUR_SIGMA_PX,
     _blur,
+    flat_field,
     grid_lines,
     on_grid,
     to_midpoints,
@@ -45,3 +46,75 @@ def test_a_wide_blur_in_fourier_space_is_opencvs(sigma: float) -> None:
                            borderType=cv2.BORDER_REFLECT)
     # OpenCV truncates its kernel at 4 sigma (a tail of 6e-5); float32 round-off
     assert np.abs(_blur(a, sigma) - ref).max() < 3e-4 * float(a.std())
+
+
+def _lit(image: np.ndarray, gain: float, offset: float, ramp: float) -> np.ndarray:
+    """``image`` under another illumination: a gain, an offset and a smooth gain field
+    of +-``ramp`` across it (a backlight's falloff, a flicker)."""
+    ny, nx = image.shape
+    y, x = np.mgrid[0:ny, 0:nx]
+    field_ = 1 + ramp * np.cos(np.pi * x / (nx - 1)) * np.cos(0.5 * np.pi * y / (ny - 1))
+    return gain * field_ * image + offset
+
+
+def test_the_flat_field_is_blind_to_gain_and_offset() -> None:
+    rng = np.random.default_rng(3)
+    img = cv2.GaussianBlur(rng.random((200, 240)).astype(np.float32), (0, 0), 1.5)
+    img = (0.5 + 0.2 * (img - img.mean()) / img.std()).astype(np.float32)  # a backdrop's
+    flat = flat_field(img, 30.0)
+    # zero local mean, unit local RMS contrast: the texture's own statistics over the
+    # 30 px radius vary by a few %
+    assert abs(float(flat.mean())) < 0.05 and abs(float(flat.std()) - 1) < 0.05
+    # float32 local means: round-off
+    np.testing.assert_allclose(flat_field(0.5 * img + 0.2, 30.0), flat, atol=1e-4)
+    # a +-20 % gain field varying over the whole image: its curvature over the 30 px
+    # radius, (sigma pi / 240)^2 / 2 * 0.2 = 1.5 % of the level, leaks into the local mean;
+    # the level is 2.5 times the contrast: about 4 % of the contrast
+    lit = flat_field(_lit(img, 0.5, 0.1, 0.2).astype(np.float32), 30.0)
+    assert float(np.sqrt(np.mean((lit - flat) ** 2))) < 0.04
+    # a region without pattern is not blown up to full contrast
+    dark = img.copy()
+    dark[:, :120] = 0.3 + 1e-3 * (img[:, :120] - img.mean())
+    out = flat_field(dark, 30.0)
+    assert float(np.abs(out[:, 20:60]).max()) < 0.1 * float(np.abs(out[:, 180:]).max())
+
+
+def _engines() -> list[tuple[str, object]]:
+    from fslab.reconstruct.fcd import FCDSettings
+    from fslab.reconstruct.flow import FlowSettings
+    from fslab.reconstruct.piv import PIVSettings
+
+    return [("fcd", FCDSettings()), ("flow", FlowSettings()),
+            ("piv", PIVSettings(window_px=(24, 24), n_passes=2))]
+
+
+@pytest.mark.parametrize(("name", "engine"), _engines(), ids=lambda e: str(e)[:4])
+def test_every_engine_is_blind_to_gain_and_offset(name: str, engine: object) -> None:
+    """The same pair with the measurement half as bright, offset and under a +-20 % gain
+    field gives the same valid points and the same displacements."""
+    from fslab.reconstruct.engines import displacements
+    from tests.reconstruct._pairs import X, Y, pair, speckle
+
+    def wave(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return 0.8 * np.sin(2 * np.pi * x / 90), 0.5 * np.cos(2 * np.pi * y / 110)
+
+    if name == "fcd":
+        k = 2 * np.pi / 8.0
+        ref, meas, _, _ = pair(wave, lambda x, y: 0.5 + 0.25 * (np.cos(k * (x + y))
+                                                              + np.cos(k * (x - y))))
+    else:
+        ref, meas, _, _ = pair(wave, speckle())
+    assert X.shape == ref.shape and Y.shape == ref.shape
+    same = displacements(engine, ref, meas)  # type: ignore[arg-type]
+    for ramp in (0.0, 0.2):
+        lit = displacements(engine, ref, _lit(meas, 0.5, 0.05, ramp))  # type: ignore[arg-type]
+        both = same.valid & lit.valid
+        diff = np.hypot(same.u_px - lit.u_px, same.v_px - lit.v_px)[both]
+        assert np.array_equal(same.valid, lit.valid) and same.valid.mean() > 0.8
+        # a gain and an offset: the same to round-off (FCD measured 5e-5 px RMS); the
+        # flow's DIS takes 8-bit images, which the two pairs round differently: within its
+        # floor on a uniform shift (test_flow.py's bound, 0.03 px; measured 0.016 px with
+        # the gain field). PIV under the gain field: its windows' correlation is weighted by
+        # the gain's slope across them, within its own floor (measured 0.014 px)
+        bound = 1e-3 if ramp == 0 and name != "flow" else 0.03
+        assert float(np.sqrt(np.mean(diff**2))) < bound, (ramp, diff)

@@ -179,13 +179,16 @@ def test_a_rendered_checkerboard_against_the_truth(tmp_path: Path) -> None:
 def test_the_grid_steps_by_half_a_kernel() -> None:
     ref, meas, _, _ = pair(lambda x, y: (0.7 + 0 * x, -0.4 + 0 * x))
     r = fcd(ref, meas)
-    step = math.floor(r.kernel_px / 2)  # 5 px for 8 px squares: a kernel of 11.3 px
-    assert step == 5 and np.all(np.diff(r.x_px) == step) and r.shape == (len(r.y_px),
+    # the automatic band-pass of a square-on checkerboard, 0.7 |k|: for 8 px squares a
+    # kernel of 8 px / (0.7 sqrt 2) = 8.08 px, a step of 4 px
+    assert r.filter_radius == pytest.approx(0.7)
+    step = math.floor(r.kernel_px / 2)
+    assert step == 4 and np.all(np.diff(r.x_px) == step) and r.shape == (len(r.y_px),
                                                                          len(r.x_px))
     full = quiet(ref, meas)
     rows, cols = r.y_px.astype(int), r.x_px.astype(int)
     np.testing.assert_array_equal(r.u_px, full.u_px[np.ix_(rows, cols)])
-    assert r.support_px == (12, 12) and set(r.quality_fields()) == {"modulation"}
+    assert r.support_px == (9, 9) and set(r.quality_fields()) == {"modulation", "reason"}
 
 
 def test_bad_settings_and_inputs_one_line() -> None:

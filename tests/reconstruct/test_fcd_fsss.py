@@ -36,23 +36,31 @@ def checker(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_fsss_with_fcd_from_the_command_line(checker: Path,
                                              capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["reconstruct", str(checker), "--method", "fsss", "--engine", "fcd", "-q",
-                 "--no-figures"]) == 0
+    assert main(["reconstruct", str(checker), "--method", "fsss", "--engine", "fcd", "-q"]) == 0
     result = load_run(checker).result("fsss")
+    # the band-pass chosen from the carriers, said and recorded with what FCD dropped
+    engine = result.diagnostics["engine"]
+    assert engine["filter_radius"] == pytest.approx(0.7) and engine["filter_radius_auto"]
+    assert engine["masked"]["edge"] > 0 and engine["valid_pct"] > 80
+    assert set(engine["warnings"]) <= set(result.warnings)
+    assert (checker / "recon" / "fsss" / "quality.png").is_file()
     assert result.settings["engine"] == "fcd" and result.settings["window_px"] is None
     metrics = result.estimators["fsss"].metrics
-    # a wave of 100 px that the 11 px kernel resolves, its displacements up to 1 px with
-    # the engine's floor of about 0.015 px (docs/engines.md): measured -0.54 % amplitude,
-    # +0.08 % wavelength and 0.016 px RMS at 256 px; the bounds are four times those
+    # a wave of 100 px that the 8 px kernel resolves, its displacements up to 1 px with
+    # the engine's floor of about 0.015 px (docs/engines.md): measured -0.62 % amplitude,
+    # +0.05 % wavelength and 0.017 px RMS at 256 px (0.5 |k|: -0.61 %, +0.08 %,
+    # 0.016 px); the bounds are about three times those
     assert abs(metrics["amplitude_error_rel_pct"]) < 2.0
     assert abs(metrics["wavelength_error_rel_pct"]) < 0.32
     piv = result.piv_interior["vertical"]
     assert piv.rms_px < 0.06 and piv.n_vectors > 1000
     vectors = VectorField.read(checker / "recon" / "fsss", "vertical")
-    assert "modulation" in vectors.fields and np.all(np.diff(vectors.x_px) == 5)
+    # half the 8.1 px kernel of 0.7 |k| on 8 px squares
+    assert {"modulation", "reason"} <= set(vectors.fields) and np.all(np.diff(vectors.x_px) == 4)
     h = HeightMaps.read(checker / "recon" / "fsss")
     assert np.isfinite(h.elevation_mm["fsss"][h.fields["mask"]]).all()
-    assert "wrote" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "wrote" in out and "fcd: band-pass radius 0.70 |k| (chosen from the carriers)" in out
 
 
 def test_fcd_refuses_what_it_cannot_do(checker: Path, tmp_path: Path,
