@@ -118,3 +118,32 @@ def test_every_engine_is_blind_to_gain_and_offset(name: str, engine: object) -> 
         # the gain's slope across them, within its own floor (measured 0.014 px)
         bound = 1e-3 if ramp == 0 and name != "flow" else 0.03
         assert float(np.sqrt(np.mean(diff**2))) < bound, (ramp, diff)
+
+
+def test_the_engines_warnings_are_recorded_and_nothing_valid_is_one_line() -> None:
+    import warnings
+
+    from fslab.reconstruct.engines import displacements, engine_diagnostics
+    from fslab.reconstruct.fcd import FCDSettings
+    from tests.reconstruct._pairs import X, Y, pair
+
+    k = 2 * np.pi / 8.0
+
+    def board(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return 0.5 + 0.25 * (np.cos(k * (x + y)) + np.cos(k * (x - y)))
+
+    ref, meas, _, _ = pair(lambda x, y: (0.4 + 0 * x, 0 * x), board)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # recorded, not shown
+        res = displacements(FCDSettings(), ref, meas, mask=X < 200)
+    assert any("within a band-pass kernel of the image's edge or of the mask" in w
+               for w in res.warnings)
+    info = engine_diagnostics(res)
+    assert info["engine"] == "fcd" and info["masked"]["mask"] == int((X >= 200).sum())
+    assert info["filter_radius_auto"] and info["warnings"] == list(res.warnings)
+    # the measurement a different backdrop: nothing valid, one line saying what was dropped
+    # and what would keep more
+    other = board(X * 1.37 + 5 * np.sin(Y / 9), Y * 0.71)
+    with pytest.raises(ValueError, match=r"^fcd: no valid displacement \(fcd: ") as info_:
+        displacements(FCDSettings(filter_radius=0.5), ref, other)
+    assert "\n" not in str(info_.value) and "--fcd-radius 0.7" in str(info_.value)

@@ -12,7 +12,15 @@ import numpy as np
 import pytest
 
 from fslab.reconstruct.correspondence import displacement_between
-from fslab.reconstruct.fcd import FCDResult, FCDSettings, fcd, find_carriers
+from fslab.reconstruct.fcd import (
+    MAX_RADIUS,
+    REASONS,
+    FCDResult,
+    FCDSettings,
+    auto_radius,
+    fcd,
+    find_carriers,
+)
 from fslab.render.run import render_run
 from fslab.render.scene import scene_from_dict
 from fslab.rundir import load_run
@@ -203,3 +211,67 @@ def test_bad_settings_and_inputs_one_line() -> None:
         fcd(board(X, Y), np.zeros((8, 8)))
     with pytest.raises(ValueError, match=r"non-finite"):
         fcd(board(X, Y), np.full((N, N), np.nan))
+
+
+def test_the_band_pass_is_as_wide_as_the_carriers_allow() -> None:
+    # square-on: the carriers sqrt(2) |k| apart, bands of 0.707 |k| would touch
+    assert auto_radius(find_carriers(board(X, Y))) == pytest.approx(MAX_RADIUS)
+    # a lattice skewed to 60 degrees (a camera's perspective): the carriers |k| apart
+    a, b = (1.0, 0.0), (math.cos(math.pi / 3), math.sin(math.pi / 3))
+    r = auto_radius((a, b))
+    assert r <= 0.5 * math.dist(a, b) and r == pytest.approx(0.5, rel=0.02)
+    ref, meas, _, _ = pair(lambda x, y: (0.7 + 0 * x, -0.4 + 0 * x))
+    assert quiet(ref, meas, FCDSettings(filter_radius=0.5)).filter_radius == 0.5
+    assert quiet(ref, meas).filter_radius == pytest.approx(MAX_RADIUS)
+
+
+def _eight_bit(image: np.ndarray, gain: float = 1.0) -> np.ndarray:
+    return np.clip(np.rint(255 * gain * image), 0, 255) / 255
+
+
+def test_a_measurement_half_as_bright_in_8_bit() -> None:
+    """A camera's film: the measurement half as bright as the reference, both 8-bit; a
+    1.2 px ripple of 40 px (0.15 of a period along the carriers)."""
+    ref, meas, ut, vt = pair(lambda x, y: (1.2 * np.sin(2 * np.pi * (x + 0.3 * y) / 40),
+                                           0.6 * np.cos(2 * np.pi * y / 48)))
+    same = quiet(_eight_bit(ref), _eight_bit(meas))
+    dim = quiet(_eight_bit(ref), _eight_bit(meas, 0.5))
+    assert dim.filter_radius == pytest.approx(MAX_RADIUS)
+    # the same pixels (all but a kernel from the edges, measured 85.7 %) ...
+    assert dim.valid.mean() > 0.85 and np.array_equal(dim.valid, same.valid)
+    # ... and the same field, but for the dim image's coarser rounding: measured 0.0052 px
+    # RMS against the truth (0.0042 px at full brightness, 0.0028 px in float)
+    assert np.sqrt(np.mean(errors(dim, ut, vt) ** 2)) < 0.01
+    # measured 0.9968, as in float: a 40 px ripple five kernels long
+    gain = np.polyfit(ut[dim.valid], dim.u_px[dim.valid], 1)[0]
+    assert gain == pytest.approx(1.0, abs=0.006)
+
+
+def test_a_region_cut_off_is_a_warning_with_its_count() -> None:
+    """A disc of backdrop inside a ring where the backdrop is lost (a floating object's
+    rim): the disc's phases have no known whole turns."""
+    ref, meas, _, _ = pair(lambda x, y: (0.5 + 0 * x, 0.2 + 0 * x))
+    r2 = (X - 128) ** 2 + (Y - 128) ** 2
+    meas = np.where((r2 > 40**2) & (r2 < 56**2), float(meas.mean()), meas)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r = fcd(ref, meas, EVERY_PIXEL)
+    said = [str(w.message) for w in caught]
+    n = r.masked["cut_off"]
+    assert n > 0.8 * math.pi * 30**2  # the disc, less a kernel's margin to the ring
+    assert any(s.startswith(f"fcd: {n} px (") and "cut off from the largest" in s
+               for s in said)
+    assert any("lost the carriers' modulation" in s for s in said)
+    assert r.reason[128, 128] == REASONS.index("cut_off") and not r.valid[128, 128]
+    assert r.reason[5, 5] == REASONS.index("edge") and r.valid[128, 20]
+
+
+def test_too_little_kept_says_what_keeps_more() -> None:
+    """A field of 2.5 px at 14 px: the rays cross, nothing is kept at 0.5 |k|; the
+    warning names the wider band-pass and the unwrapping."""
+    ref, meas, _, _ = pair(lambda x, y: (2.5 * np.sin(2 * np.pi * x / 14.0), 0 * x))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fcd(ref, meas, FCDSettings(filter_radius=0.5))
+    said = " ".join(str(w.message) for w in caught)
+    assert "--fcd-radius 0.7" in said and "--fcd-unwrap" in said and "a mask" in said

@@ -70,6 +70,25 @@ def test_fcd_refuses_what_it_cannot_do(checker: Path, tmp_path: Path,
     assert main(["reconstruct", str(dots), "--method", "fsss", "--engine", "fcd", "-q"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no periodic backdrop" in err[0]
+    # the band-pass: a number up to 0.7 or auto
+    assert main(["reconstruct", str(checker), "--engine", "fcd", "--fcd-radius", "0.9",
+                 "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "fcd.filter_radius=0.9 is out of range" in err[0]
+    with pytest.raises(SystemExit):
+        main(["reconstruct", str(checker), "--engine", "fcd", "--fcd-radius", "wide"])
+    assert "expected a number or auto, got 'wide'" in capsys.readouterr().err
+
+
+def test_the_band_pass_from_the_command_line(checker: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    for given, radius, how in (("0.5", 0.5, "as set"), ("auto", 0.7, "chosen from the")):
+        assert main(["reconstruct", str(checker), "--engine", "fcd", "--fcd-radius", given,
+                     "-q", "--no-figures"]) == 0
+        result = load_run(checker).result("fsss")
+        assert result.diagnostics["engine"]["filter_radius"] == pytest.approx(radius)
+        assert result.settings["fcd"]["filter_radius"] == (None if given == "auto" else 0.5)
+        assert f"fcd: band-pass radius {radius:.2f} |k| ({how}" in capsys.readouterr().out
 
 
 def test_engine_settings_from_a_table() -> None:

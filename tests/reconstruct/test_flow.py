@@ -50,10 +50,17 @@ def test_what_does_not_come_back_is_masked() -> None:
     """A measurement unrelated to the reference: the flow back does not return."""
     ref, _, _, _ = pair(lambda x, y: (0 * x, 0 * x), TEXTURE)
     other = speckle(seed=7)(*np.meshgrid(np.arange(N, dtype=float), np.arange(N, dtype=float)))
-    r = flow(ref, other, EVERY_PIXEL)
+    with pytest.warns(RuntimeWarning) as caught:
+        r = flow(ref, other, EVERY_PIXEL)
     # measured: 0.03 % of the pixels valid, the flow back landing 6.5 px (median) off
     assert r.valid.mean() < 0.01
     assert float(np.nanmedian(r.round_trip_px)) > EVERY_PIXEL.max_round_trip_px
+    # each reason a warning line with its count, the counts the result's
+    said = [str(w.message) for w in caught]
+    n = r.masked["round_trip"]
+    assert n > 0.5 * N * N and any(s.startswith(f"flow: {n} px (") and "come back" in s
+                                   for s in said)
+    assert set(r.masked) == {"outside", "round_trip", "unexplained", "mask"}
 
 
 def test_the_grid_and_bad_input() -> None:
@@ -79,10 +86,14 @@ def test_fsss_with_flow_from_the_command_line(tmp_path: Path) -> None:
     run = tmp_path / "run"
     render_run(scene_from_dict(data), run, cameras=["vertical"],
                images=["flat_reference", "measurement"], progress=False, check_mesh=False)
-    assert main(["reconstruct", str(run), "--method", "fsss", "--engine", "flow", "-q",
-                 "--no-figures"]) == 0
+    assert main(["reconstruct", str(run), "--method", "fsss", "--engine", "flow", "-q"]) == 0
     result = load_run(run).result("fsss")
     assert result.settings["engine"] == "flow"
+    # what the flow dropped is in result.json, and its quality is drawn
+    engine = result.diagnostics["engine"]
+    assert engine["engine"] == "flow" and set(engine["masked"]) >= {"round_trip", "outside"}
+    assert set(engine["warnings"]) <= set(result.warnings)
+    assert (run / "recon" / "fsss" / "quality.png").is_file()
     metrics = result.estimators["fsss"].metrics
     # measured -1.68 % amplitude, +0.01 % wavelength, 0.029 px RMS (PIV on the same pair:
     # -0.06 %, -0.02 %, 0.013 px); the bounds are three times those
