@@ -72,7 +72,8 @@ def test_a_uniform_shift_is_exact() -> None:
     ref, meas, ut, vt = pair(lambda x, y: (0.7 + 0 * x, -0.4 + 0 * x))
     r = quiet(ref, meas)
     # the carriers' phases move by k . u exactly; what is left is float32 round-off and
-    # the edge taper's leakage (measured 7e-5 px RMS)
+    # the edge taper's leakage (measured 1.6e-4 px RMS at the automatic 0.7 |k|, 7e-5
+    # at 0.5)
     assert np.sqrt(np.mean(errors(r, ut, vt) ** 2)) < 5e-4
     assert r.valid.mean() > 0.8  # all but the first band-pass kernel from each edge
     assert r.masked["edge"] > 0 and r.masked["beyond_period"] == 0
@@ -85,7 +86,7 @@ def test_a_smooth_field_at_the_midpoints() -> None:
     r = quiet(ref, meas)
     e = errors(r, ut, vt)
     # what is left is the ringing of the edges the taper damps (0.013 px without it):
-    # measured 8.9e-4 px RMS, 0.09 % of the field
+    # measured 8.4e-4 px RMS, 0.08 % of the field (8.9e-4 at 0.5 |k|)
     assert np.sqrt(np.mean(e**2)) < 2e-3 and e.max() < 1e-2
     # with the displacement placed at the measurement point instead, as the published
     # method leaves it, the error would be the field's change over half the
@@ -104,11 +105,11 @@ def test_no_pixel_within_a_kernel_of_the_callers_mask() -> None:
         whole = fcd(ref, meas, EVERY_PIXEL)
     near = (X < 128) & (X > 128 - masked.kernel_px)
     # without the mask the band-pass carries the right half's field into the left within
-    # a kernel of the jump (measured up to 0.49 px of the 1.3 px jump)
+    # a kernel of the jump (measured up to 0.42 px of the 1.3 px jump; 0.49 at 0.5 |k|)
     assert np.hypot(whole.u_px - ut, whole.v_px - vt)[whole.valid & near].max() > 0.3
     assert not (masked.valid & near).any() and masked.masked["edge"] > near.sum()
-    # beyond it, the top-hat band-pass's ringing (Gibbs) of the jump: measured 0.035 px
-    # one kernel away, 2.7 % of the jump, falling as 1 / distance
+    # beyond it, the top-hat band-pass's ringing (Gibbs) of the jump: measured 0.039 px
+    # one kernel away (0.035 at 0.5 |k|), 3 % of the jump, falling as 1 / distance
     assert errors(masked, ut, vt).max() < 0.05 and masked.valid.mean() > 0.3  # of 0.5 kept
 
 
@@ -130,7 +131,7 @@ def test_a_chirped_carrier_uses_its_local_wavevector() -> None:
     ref, meas, ut, vt = pair(lambda x, y: (0.6 + 0 * x, 0.3 + 0 * x), chirped)
     r = quiet(ref, meas)
     # a single wavevector would be off by up to 20 % of it across the image, and so
-    # the displacement (0.12 px); measured 2.2e-4 px RMS
+    # the displacement (0.12 px); measured 2.5e-4 px RMS (2.2e-4 at 0.5 |k|)
     assert np.sqrt(np.mean(errors(r, ut, vt) ** 2)) < 2e-3
 
 
@@ -141,7 +142,7 @@ def test_beyond_half_a_period_is_masked_or_unwrapped() -> None:
     with pytest.warns(RuntimeWarning, match=r"moved by more than 0.4 of a carrier period"):
         r = fcd(ref, meas, FCDSettings(step_px=1))
     assert r.masked["beyond_period"] > 0
-    assert errors(r, ut, vt).max() < 1e-2  # what is returned is right (measured 4e-4 px)
+    assert errors(r, ut, vt).max() < 1e-2  # what is returned is right (measured 4.4e-4 px)
     assert not r.valid[128, 128]  # the bump's top is not returned
     followed = quiet(ref, meas, FCDSettings(unwrap=True, step_px=1))
     assert followed.valid[128, 128] and errors(followed, ut, vt).max() < 1e-2
@@ -176,12 +177,13 @@ def test_a_rendered_checkerboard_against_the_truth(tmp_path: Path) -> None:
     d = displacement_between(truth.landing_flatref_mm, truth.landing_mm, X, Y)
     e = np.hypot(r.u_px - d[..., 0], r.v_px - d[..., 1])[r.valid]
     assert r.valid.mean() > 0.7
-    # measured 0.013 px RMS whatever the displacement (0.011 px for a field of 0.4 px, and
-    # with 64 samples per pixel as with 16): the floor of a binary checkerboard, whose
-    # squares' harmonics the sensor's pixels alias into the carriers' bands
+    # measured 0.017 px RMS at the automatic 0.7 |k| (0.016 px at 0.5 |k|; about the same
+    # whatever the displacement, and with 64 samples per pixel as with 16): the floor of a
+    # binary checkerboard, whose squares' harmonics the sensor's pixels alias into the
+    # carriers' bands, which the wider band-pass lets more of in
     assert np.sqrt(np.mean(e**2)) < 0.02
     gain = np.polyfit(d[..., 0][r.valid], r.u_px[r.valid], 1)[0]
-    assert gain == pytest.approx(1.0, abs=0.005)  # measured 0.9992
+    assert gain == pytest.approx(1.0, abs=0.005)  # measured 0.9993 (0.9999 at 0.5 |k|)
 
 
 def test_the_grid_steps_by_half_a_kernel() -> None:
