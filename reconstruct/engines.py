@@ -99,10 +99,19 @@ def displacements(engine: EngineSettings, reference: NDArray[Any], measurement: 
     return dataclasses.replace(res, masked=masked, warnings=said)
 
 
-def engine_diagnostics(res: DisplacementField) -> dict[str, Any]:
+def engine_diagnostics(res: DisplacementField, mask: NDArray[np.bool_] | None = None
+                       ) -> dict[str, Any]:
     """What a run's ``result.json`` keeps of an engine's field: its masked counts, its
-    warnings, the share of valid points and, for FCD, the band-pass it used."""
-    out: dict[str, Any] = {"valid_pct": 100.0 * float(np.mean(res.valid)),
+    warnings, the share of valid points (``valid_pct``, of the grid's points that
+    ``mask`` keeps) and, for FCD, the band-pass it used."""
+    inside = np.ones(res.valid.shape, bool)
+    if mask is not None:
+        m = np.asarray(mask, bool)
+        rows = np.clip(np.rint(res.y_px).astype(int), 0, m.shape[0] - 1)
+        cols = np.clip(np.rint(res.x_px).astype(int), 0, m.shape[1] - 1)
+        inside = m[np.ix_(rows, cols)]
+    share = float(np.count_nonzero(res.valid & inside)) / max(1, int(np.count_nonzero(inside)))
+    out: dict[str, Any] = {"valid_pct": 100.0 * share,
                            "masked": dict(res.masked), "warnings": list(res.warnings)}
     if isinstance(res, FCDResult):
         out.update(engine="fcd", filter_radius=res.filter_radius,

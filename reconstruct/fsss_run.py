@@ -433,7 +433,7 @@ def reconstruct_fsss(
                      "camera_distance_mm": geometry.camera_distance_mm,
                      "n_iterations": out.result.n_iterations,
                      "converged": out.result.converged,
-                     "engine": engine_diagnostics(out.piv), **frame_diagnostics(run)},
+                     "engine": engine_diagnostics(out.piv, roi), **frame_diagnostics(run)},
     )
     with atomic_dir(out_dir or run.recon_dir("fsss")) as tmp:
         HeightMaps(x_mm=out.x_mm, y_mm=out.y_mm, elevation_mm={"fsss": out.elevation_mm},

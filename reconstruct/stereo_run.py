@@ -402,7 +402,7 @@ def reconstruct_stereo(
                                                     stack, run.scene.depth_mm))
         fields.append(res)
         warnings = (*warnings, *(f"camera {cam!r}: {w}" for w in res.warnings))
-        engine_info[cam] = engine_diagnostics(res)
+        engine_info[cam] = engine_diagnostics(res, mask)
         d_true = None
         if truth is not None:
             uu, vv = np.meshgrid(res.x_px, res.y_px)

@@ -138,8 +138,11 @@ def test_the_engines_warnings_are_recorded_and_nothing_valid_is_one_line() -> No
         res = displacements(FCDSettings(), ref, meas, mask=X < 200)
     assert any("within a band-pass kernel of the image's edge or of the mask" in w
                for w in res.warnings)
-    info = engine_diagnostics(res)
+    info = engine_diagnostics(res, X < 200)
     assert info["engine"] == "fcd" and info["masked"]["mask"] == int((X >= 200).sum())
+    # the valid share is of the points the mask keeps: all but a kernel from its edges
+    # (8 px of 200 x 256: 88 %), against 200 / 256 of the grid at most
+    assert info["valid_pct"] > 85 and engine_diagnostics(res)["valid_pct"] < 100 * 200 / 256
     assert info["filter_radius_auto"] and info["warnings"] == list(res.warnings)
     # the measurement a different backdrop: nothing valid, one line saying what was dropped
     # and what would keep more
