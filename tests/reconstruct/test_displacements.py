@@ -150,3 +150,25 @@ def test_the_engines_warnings_are_recorded_and_nothing_valid_is_one_line() -> No
     with pytest.raises(ValueError, match=r"^fcd: no valid displacement \(fcd: ") as info_:
         displacements(FCDSettings(filter_radius=0.5), ref, other)
     assert "\n" not in str(info_.value) and "--fcd-radius 0.7" in str(info_.value)
+
+
+def test_a_per_pixel_engines_quality_figure(tmp_path: object) -> None:
+    from pathlib import Path
+
+    from fslab.reconstruct.fcd import REASONS, fcd
+    from fslab.reconstruct.figures import plot_engine_quality
+    from tests.reconstruct._pairs import X, pair
+
+    k = 2 * np.pi / 8.0
+    ref, meas, _, _ = pair(lambda x, y: (0.4 + 0 * x, 0 * x),
+                           lambda x, y: 0.5 + 0.25 * (np.cos(k * (x + y)) + np.cos(k * (x - y))))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the mask's margin
+        r = fcd(ref, meas, mask=X < 200)
+    assert {REASONS[c] for c in np.unique(r.reason)} >= {"valid", "mask", "edge"}
+    out = plot_engine_quality([("vertical", r.x_px, r.y_px, r.quality_fields(), r.valid)],
+                              Path(str(tmp_path)) / "quality.png",
+                              categories={"reason": REASONS}, title="FCD")
+    assert out.is_file() and out.stat().st_size > 10_000

@@ -33,8 +33,12 @@ def test_a_flat_on_each_engine(engine: str, tmp_path: Path) -> None:
                  "--estimator", "all", "-q", "--no-figures"]) == 0
     result = load_run(run).result("stereo")
     assert result.settings["engine"] == engine and result.settings["window_px"] is None
-    # measured: fcd +0.004 / -0.002 / -0.003 % (dz, slope, exact) with 0.029 px RMS
-    # displacements; flow -0.002 / -0.002 / +0.000 % with 0.016 px (PIV on the same dots:
+    # what each camera's engine dropped, recorded per camera
+    assert {c: d["engine"] for c, d in result.diagnostics["engine"].items()} == {
+        "left": engine, "right": engine}
+    # measured: fcd -0.002 / -0.000 / +0.003 % (dz, slope, exact) with 0.040 px RMS
+    # displacements at the automatic 0.7 |k| (+0.004 / -0.002 / -0.003 %, 0.029 px at
+    # 0.5 |k|); flow -0.002 / -0.001 / -0.001 % with 0.016 px (PIV on the same dots:
     # +0.067 / +0.064 / +0.070 %, 0.014 px). 0.05 % is 10 um of the 20 mm
     for est in ("dz", "slope", "exact"):
         error = result.estimators[est].value("mean_height_error_rel_pct")
