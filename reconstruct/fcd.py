@@ -455,9 +455,12 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     Warns
     -----
     RuntimeWarning
-        One line with their share when pixels are masked because the displacement
-        approached half a carrier period, or the field does not explain the image
-        there, or no region of trusted pixels is large enough to fix the phases' turns.
+        One line per reason pixels are masked for (lost modulation, chirp, cut off,
+        beyond the period, not explained, and the margin of the caller's mask), with
+        their count and share, each pixel under the first reason that applies; one when
+        no region of trusted pixels is large enough to fix the phases' turns, and one
+        when under ``LOW_VALID_SHARE`` of the usable pixels are kept (both saying what
+        keeps more); one for a period under ``MIN_PERIOD_PX``.
     """
     s = settings or FCDSettings()
     ref, meas, keep = image_pair("fcd", reference, measurement, mask, min_px=2 * MIN_CYCLES)
