@@ -12,7 +12,15 @@ import numpy as np
 import pytest
 
 from fslab.reconstruct.correspondence import displacement_between
-from fslab.reconstruct.fcd import FCDResult, FCDSettings, fcd, find_carriers
+from fslab.reconstruct.fcd import (
+    MAX_RADIUS,
+    REASONS,
+    FCDResult,
+    FCDSettings,
+    auto_radius,
+    fcd,
+    find_carriers,
+)
 from fslab.render.run import render_run
 from fslab.render.scene import scene_from_dict
 from fslab.rundir import load_run
@@ -64,7 +72,8 @@ def test_a_uniform_shift_is_exact() -> None:
     ref, meas, ut, vt = pair(lambda x, y: (0.7 + 0 * x, -0.4 + 0 * x))
     r = quiet(ref, meas)
     # the carriers' phases move by k . u exactly; what is left is float32 round-off and
-    # the edge taper's leakage (measured 7e-5 px RMS)
+    # the edge taper's leakage (measured 1.6e-4 px RMS at the automatic 0.7 |k|, 7e-5
+    # at 0.5)
     assert np.sqrt(np.mean(errors(r, ut, vt) ** 2)) < 5e-4
     assert r.valid.mean() > 0.8  # all but the first band-pass kernel from each edge
     assert r.masked["edge"] > 0 and r.masked["beyond_period"] == 0
@@ -77,7 +86,7 @@ def test_a_smooth_field_at_the_midpoints() -> None:
     r = quiet(ref, meas)
     e = errors(r, ut, vt)
     # what is left is the ringing of the edges the taper damps (0.013 px without it):
-    # measured 8.9e-4 px RMS, 0.09 % of the field
+    # measured 8.4e-4 px RMS, 0.08 % of the field (8.9e-4 at 0.5 |k|)
     assert np.sqrt(np.mean(e**2)) < 2e-3 and e.max() < 1e-2
     # with the displacement placed at the measurement point instead, as the published
     # method leaves it, the error would be the field's change over half the
@@ -96,11 +105,11 @@ def test_no_pixel_within_a_kernel_of_the_callers_mask() -> None:
         whole = fcd(ref, meas, EVERY_PIXEL)
     near = (X < 128) & (X > 128 - masked.kernel_px)
     # without the mask the band-pass carries the right half's field into the left within
-    # a kernel of the jump (measured up to 0.49 px of the 1.3 px jump)
+    # a kernel of the jump (measured up to 0.42 px of the 1.3 px jump; 0.49 at 0.5 |k|)
     assert np.hypot(whole.u_px - ut, whole.v_px - vt)[whole.valid & near].max() > 0.3
     assert not (masked.valid & near).any() and masked.masked["edge"] > near.sum()
-    # beyond it, the top-hat band-pass's ringing (Gibbs) of the jump: measured 0.035 px
-    # one kernel away, 2.7 % of the jump, falling as 1 / distance
+    # beyond it, the top-hat band-pass's ringing (Gibbs) of the jump: measured 0.039 px
+    # one kernel away (0.035 at 0.5 |k|), 3 % of the jump, falling as 1 / distance
     assert errors(masked, ut, vt).max() < 0.05 and masked.valid.mean() > 0.3  # of 0.5 kept
 
 
@@ -122,7 +131,7 @@ def test_a_chirped_carrier_uses_its_local_wavevector() -> None:
     ref, meas, ut, vt = pair(lambda x, y: (0.6 + 0 * x, 0.3 + 0 * x), chirped)
     r = quiet(ref, meas)
     # a single wavevector would be off by up to 20 % of it across the image, and so
-    # the displacement (0.12 px); measured 2.2e-4 px RMS
+    # the displacement (0.12 px); measured 2.5e-4 px RMS (2.2e-4 at 0.5 |k|)
     assert np.sqrt(np.mean(errors(r, ut, vt) ** 2)) < 2e-3
 
 
@@ -133,7 +142,7 @@ def test_beyond_half_a_period_is_masked_or_unwrapped() -> None:
     with pytest.warns(RuntimeWarning, match=r"moved by more than 0.4 of a carrier period"):
         r = fcd(ref, meas, FCDSettings(step_px=1))
     assert r.masked["beyond_period"] > 0
-    assert errors(r, ut, vt).max() < 1e-2  # what is returned is right (measured 4e-4 px)
+    assert errors(r, ut, vt).max() < 1e-2  # what is returned is right (measured 4.4e-4 px)
     assert not r.valid[128, 128]  # the bump's top is not returned
     followed = quiet(ref, meas, FCDSettings(unwrap=True, step_px=1))
     assert followed.valid[128, 128] and errors(followed, ut, vt).max() < 1e-2
@@ -168,24 +177,28 @@ def test_a_rendered_checkerboard_against_the_truth(tmp_path: Path) -> None:
     d = displacement_between(truth.landing_flatref_mm, truth.landing_mm, X, Y)
     e = np.hypot(r.u_px - d[..., 0], r.v_px - d[..., 1])[r.valid]
     assert r.valid.mean() > 0.7
-    # measured 0.013 px RMS whatever the displacement (0.011 px for a field of 0.4 px, and
-    # with 64 samples per pixel as with 16): the floor of a binary checkerboard, whose
-    # squares' harmonics the sensor's pixels alias into the carriers' bands
+    # measured 0.017 px RMS at the automatic 0.7 |k| (0.016 px at 0.5 |k|; about the same
+    # whatever the displacement, and with 64 samples per pixel as with 16): the floor of a
+    # binary checkerboard, whose squares' harmonics the sensor's pixels alias into the
+    # carriers' bands, which the wider band-pass lets more of in
     assert np.sqrt(np.mean(e**2)) < 0.02
     gain = np.polyfit(d[..., 0][r.valid], r.u_px[r.valid], 1)[0]
-    assert gain == pytest.approx(1.0, abs=0.005)  # measured 0.9992
+    assert gain == pytest.approx(1.0, abs=0.005)  # measured 0.9993 (0.9999 at 0.5 |k|)
 
 
 def test_the_grid_steps_by_half_a_kernel() -> None:
     ref, meas, _, _ = pair(lambda x, y: (0.7 + 0 * x, -0.4 + 0 * x))
     r = fcd(ref, meas)
-    step = math.floor(r.kernel_px / 2)  # 5 px for 8 px squares: a kernel of 11.3 px
-    assert step == 5 and np.all(np.diff(r.x_px) == step) and r.shape == (len(r.y_px),
+    # the automatic band-pass of a square-on checkerboard, 0.7 |k|: for 8 px squares a
+    # kernel of 8 px / (0.7 sqrt 2) = 8.08 px, a step of 4 px
+    assert r.filter_radius == pytest.approx(0.7)
+    step = math.floor(r.kernel_px / 2)
+    assert step == 4 and np.all(np.diff(r.x_px) == step) and r.shape == (len(r.y_px),
                                                                          len(r.x_px))
     full = quiet(ref, meas)
     rows, cols = r.y_px.astype(int), r.x_px.astype(int)
     np.testing.assert_array_equal(r.u_px, full.u_px[np.ix_(rows, cols)])
-    assert r.support_px == (12, 12) and set(r.quality_fields()) == {"modulation"}
+    assert r.support_px == (9, 9) and set(r.quality_fields()) == {"modulation", "reason"}
 
 
 def test_bad_settings_and_inputs_one_line() -> None:
@@ -200,3 +213,67 @@ def test_bad_settings_and_inputs_one_line() -> None:
         fcd(board(X, Y), np.zeros((8, 8)))
     with pytest.raises(ValueError, match=r"non-finite"):
         fcd(board(X, Y), np.full((N, N), np.nan))
+
+
+def test_the_band_pass_is_as_wide_as_the_carriers_allow() -> None:
+    # square-on: the carriers sqrt(2) |k| apart, bands of 0.707 |k| would touch
+    assert auto_radius(find_carriers(board(X, Y))) == pytest.approx(MAX_RADIUS)
+    # a lattice skewed to 60 degrees (a camera's perspective): the carriers |k| apart
+    a, b = (1.0, 0.0), (math.cos(math.pi / 3), math.sin(math.pi / 3))
+    r = auto_radius((a, b))
+    assert r <= 0.5 * math.dist(a, b) and r == pytest.approx(0.5, rel=0.02)
+    ref, meas, _, _ = pair(lambda x, y: (0.7 + 0 * x, -0.4 + 0 * x))
+    assert quiet(ref, meas, FCDSettings(filter_radius=0.5)).filter_radius == 0.5
+    assert quiet(ref, meas).filter_radius == pytest.approx(MAX_RADIUS)
+
+
+def _eight_bit(image: np.ndarray, gain: float = 1.0) -> np.ndarray:
+    return np.clip(np.rint(255 * gain * image), 0, 255) / 255
+
+
+def test_a_measurement_half_as_bright_in_8_bit() -> None:
+    """A camera's film: the measurement half as bright as the reference, both 8-bit; a
+    1.2 px ripple of 40 px (0.15 of a period along the carriers)."""
+    ref, meas, ut, vt = pair(lambda x, y: (1.2 * np.sin(2 * np.pi * (x + 0.3 * y) / 40),
+                                           0.6 * np.cos(2 * np.pi * y / 48)))
+    same = quiet(_eight_bit(ref), _eight_bit(meas))
+    dim = quiet(_eight_bit(ref), _eight_bit(meas, 0.5))
+    assert dim.filter_radius == pytest.approx(MAX_RADIUS)
+    # the same pixels (all but a kernel from the edges, measured 85.7 %) ...
+    assert dim.valid.mean() > 0.85 and np.array_equal(dim.valid, same.valid)
+    # ... and the same field, but for the dim image's coarser rounding: measured 0.0052 px
+    # RMS against the truth (0.0042 px at full brightness, 0.0028 px in float)
+    assert np.sqrt(np.mean(errors(dim, ut, vt) ** 2)) < 0.01
+    # measured 0.9968, as in float: a 40 px ripple five kernels long
+    gain = np.polyfit(ut[dim.valid], dim.u_px[dim.valid], 1)[0]
+    assert gain == pytest.approx(1.0, abs=0.006)
+
+
+def test_a_region_cut_off_is_a_warning_with_its_count() -> None:
+    """A disc of backdrop inside a ring where the backdrop is lost (a floating object's
+    rim): the disc's phases have no known whole turns."""
+    ref, meas, _, _ = pair(lambda x, y: (0.5 + 0 * x, 0.2 + 0 * x))
+    r2 = (X - 128) ** 2 + (Y - 128) ** 2
+    meas = np.where((r2 > 40**2) & (r2 < 56**2), float(meas.mean()), meas)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r = fcd(ref, meas, EVERY_PIXEL)
+    said = [str(w.message) for w in caught]
+    n = r.masked["cut_off"]
+    assert n > 0.8 * math.pi * 30**2  # the disc, less a kernel's margin to the ring
+    assert any(s.startswith(f"fcd: {n} px (") and "cut off from the largest" in s
+               for s in said)
+    assert any("lost the carriers' modulation" in s for s in said)
+    assert r.reason[128, 128] == REASONS.index("cut_off") and not r.valid[128, 128]
+    assert r.reason[5, 5] == REASONS.index("edge") and r.valid[128, 20]
+
+
+def test_too_little_kept_says_what_keeps_more() -> None:
+    """A field of 2.5 px at 14 px: the rays cross, nothing is kept at 0.5 |k|; the
+    warning names the wider band-pass and the unwrapping."""
+    ref, meas, _, _ = pair(lambda x, y: (2.5 * np.sin(2 * np.pi * x / 14.0), 0 * x))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fcd(ref, meas, FCDSettings(filter_radius=0.5))
+    said = " ".join(str(w.message) for w in caught)
+    assert "--fcd-radius 0.7" in said and "--fcd-unwrap" in said and "a mask" in said
