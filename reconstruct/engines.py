@@ -87,11 +87,15 @@ def displacements(engine: EngineSettings, reference: NDArray[Any], measurement: 
     said = tuple(dict.fromkeys(str(w.message).splitlines()[0] for w in caught))
     masked = res.masked
     if isinstance(res, PIVResult):
-        masked = {"invalid": int(np.count_nonzero(~res.valid)),
+        # a vector centred outside the caller's mask was not asked for: not a drop
+        inside = _at_vectors(res, mask)
+        masked = {"invalid": int(np.count_nonzero(~res.valid & inside)),
+                  "outside_mask": int(np.count_nonzero(~inside)),
                   "replaced": int(np.count_nonzero(res.replaced))}
         if masked["invalid"]:
-            said = (*said, f"piv: {masked['invalid']} of {res.valid.size} vectors are not "
-                    "valid (windows without enough pattern in both images, or outliers of "
+            said = (*said, f"piv: {masked['invalid']} of {int(inside.sum())} vectors "
+                    f"{'inside the mask ' if mask is not None else ''}are not valid "
+                    "(windows without enough pattern in both images, or outliers of "
                     "the median test) and are masked")
     if not res.valid.any():
         raise ValueError(f"{_name(engine)}: no valid displacement"
@@ -99,17 +103,23 @@ def displacements(engine: EngineSettings, reference: NDArray[Any], measurement: 
     return dataclasses.replace(res, masked=masked, warnings=said)
 
 
+def _at_vectors(res: DisplacementField, mask: NDArray[np.bool_] | None) -> NDArray[np.bool_]:
+    """Which of the field's points ``mask`` keeps (at the pixel nearest each; all without
+    a mask)."""
+    if mask is None:
+        return np.ones(res.valid.shape, bool)
+    m = np.asarray(mask, bool)
+    rows = np.clip(np.rint(res.y_px).astype(int), 0, m.shape[0] - 1)
+    cols = np.clip(np.rint(res.x_px).astype(int), 0, m.shape[1] - 1)
+    return np.asarray(m[np.ix_(rows, cols)], bool)
+
+
 def engine_diagnostics(res: DisplacementField, mask: NDArray[np.bool_] | None = None
                        ) -> dict[str, Any]:
     """What a run's ``result.json`` keeps of an engine's field: its masked counts, its
     warnings, the share of valid points (``valid_pct``, of the grid's points that
     ``mask`` keeps) and, for FCD, the band-pass it used."""
-    inside = np.ones(res.valid.shape, bool)
-    if mask is not None:
-        m = np.asarray(mask, bool)
-        rows = np.clip(np.rint(res.y_px).astype(int), 0, m.shape[0] - 1)
-        cols = np.clip(np.rint(res.x_px).astype(int), 0, m.shape[1] - 1)
-        inside = m[np.ix_(rows, cols)]
+    inside = _at_vectors(res, mask)
     share = float(np.count_nonzero(res.valid & inside)) / max(1, int(np.count_nonzero(inside)))
     out: dict[str, Any] = {"valid_pct": 100.0 * share,
                            "masked": dict(res.masked), "warnings": list(res.warnings)}

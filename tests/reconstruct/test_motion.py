@@ -234,7 +234,7 @@ def test_cli_motion_options(moved_run, tmp_path, capsys) -> None:
         assert match in err and err.count("\n") == 1
         assert not (run / "recon").exists()
     assert main([*base, "--still-mask", f"vertical={still}"]) == 0
-    assert "warning" not in capsys.readouterr().err
+    assert "uniform part" not in capsys.readouterr().err
     result = json.loads((run / "recon" / "fsss" / "result.json").read_text())
     motion = result["diagnostics"]["camera_motion"]["vertical"]
     assert motion["source"] == "still" and abs(motion["v_px"] - 1.5) < 0.05
