@@ -37,6 +37,7 @@ from fslab.camera import PinholeCamera, tilted_camera
 __all__ = [
     "IMAGE_DIRECTIONS",
     "IMAGE_DIRECTION_UV",
+    "MAX_PIV_PASSES",
     "MIN_CLEARANCE_MM",
     "TARGET_MARKERS",
     "CalibrationSetup",
@@ -54,6 +55,7 @@ __all__ = [
     "StackKind",
     "TargetKind",
     "TargetMarkers",
+    "window_sequence",
 ]
 
 FloatMatrix = NDArray[np.float64]
@@ -707,12 +709,74 @@ class SeriesSettings:
         return tuple(self.start_s + k / self.frame_rate_hz for k in range(self.frames))
 
 
+#: Most coarse-to-fine passes a window sequence may have (as ``PIVSettings.n_passes``).
+MAX_PIV_PASSES = 8
+
+
+def window_sequence(where: str, value: object, *, ge: int = 4
+                    ) -> tuple[tuple[int, int], ...]:
+    """PIV windows, one per coarse-to-fine pass, as ``(height, width)`` pairs in px.
+
+    Each item is a square window's side (``64``), ``"WIDTHxHEIGHT"`` (``"64x48"``, the
+    command line's form) or a ``[height, width]`` pair (what a run's manifest stores).
+    Every side is ``>= ge`` and no larger than the same side of the pass before.
+
+    >>> window_sequence("piv.windows_px", [64, "32x24", [16, 16]])
+    ((64, 64), (24, 32), (16, 16))
+    >>> window_sequence("piv.windows_px", [16, 32])
+    Traceback (most recent call last):
+    ...
+    ValueError: piv.windows_px=[16, 32] is out of range: each window must be no larger ...
+    """
+    rule = ("a list of 1 to 8 windows, each a side in px (64), 'WIDTHxHEIGHT' ('64x48') or "
+            "[height, width]")
+    if (isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray)
+            or not 1 <= len(value) <= MAX_PIV_PASSES):
+        raise ValueError(f"{where}={value!r} is invalid: must be {rule}")
+    out: list[tuple[int, int]] = []
+    for k, item in enumerate(value, start=1):
+        pair: object = item
+        if isinstance(item, str):
+            parts = item.lower().split("x")
+            if len(parts) == 1:
+                parts = parts * 2
+            if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+                raise ValueError(f"{where}={value!r} is invalid: item {k} {item!r} must be "
+                                 f"{rule.split(', each ', 1)[1]}")
+            pair = (int(parts[1]), int(parts[0]))
+        elif not isinstance(item, Sequence | np.ndarray):
+            pair = (item, item)
+        try:
+            h, w = v.whole_pair(where, pair, ge=ge)
+        except ValueError as exc:
+            kind = "invalid" if "is invalid" in str(exc) else "out of range"
+            raise ValueError(f"{where}={value!r} is {kind}: item {k} {item!r} must be whole "
+                             f"numbers >= {ge} px") from None
+        if out and (h > out[-1][0] or w > out[-1][1]):
+            raise ValueError(f"{where}={value!r} is out of range: each window must be no "
+                             f"larger than the one before (coarse to fine); item {k} is "
+                             f"{w}x{h} after {out[-1][1]}x{out[-1][0]} (WIDTHxHEIGHT px)")
+        out.append((h, w))
+    return tuple(out)
+
+
 @dataclass(frozen=True)
 class PIVValidation:
-    """How PIV vectors are validated: the ``[piv]`` section of a setup file.
+    """The ``[piv]`` section of a setup file: the PIV's windows and how its vectors are
+    validated.
 
     Parameters
     ----------
+    windows_px : tuple of (int, int) or None
+        The window ``(height, width)`` of every coarse-to-fine pass, first to last (e.g.
+        OpenPIV's default 64, 32, 16 px; :func:`window_sequence` reads it); the last is
+        the final window, after which the refinement passes run at it. ``None``: the
+        method's own window and schedule.
+    max_refine : int
+        Refinement passes at the final window after the coarse-to-fine ones, each
+        deforming the images by the last pass's field, stopped early when the field
+        changes by less than 0.01 px RMS (0..20; 0: exactly the passes of
+        ``windows_px``, as OpenPIV's ``windef`` runs them).
     median_threshold : float
         Threshold of the normalized median test (> 0; Westerweel & Scarano
         2005: 2).
@@ -730,9 +794,14 @@ class PIVValidation:
     median_radius: int = 1
     min_peak_ratio: float | None = None
     replace_outliers: bool = True
+    windows_px: tuple[tuple[int, int], ...] | None = None
+    max_refine: int = 4
 
     def __post_init__(self) -> None:
         c = "piv"
+        v.store(self, "max_refine", v.integer(f"{c}.max_refine", self.max_refine, ge=0, le=20))
+        if self.windows_px is not None:
+            v.store(self, "windows_px", window_sequence(f"{c}.windows_px", self.windows_px))
         v.store(self, "median_threshold", v.real(f"{c}.median_threshold",
                                                  self.median_threshold, gt=0, le=100))
         v.store(self, "median_radius", v.integer(f"{c}.median_radius", self.median_radius,

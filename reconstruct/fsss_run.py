@@ -41,10 +41,13 @@ from fslab.reconstruct.runinputs import (
     camera_mask,
     check_engine,
     check_inputs,
+    check_windows,
     frame_diagnostics,
     mask_warning,
+    pass_fields,
     piv_validation,
     validation_fields,
+    window_choice,
 )
 from fslab.reconstruct.truth import piv_error, roi_mask, true_height, wave_kind, window_coverage
 from fslab.rundir import (
@@ -92,6 +95,9 @@ class FSSSRunSettings:
         Window overlap (0.5 = 50 %).
     n_passes : int
         Coarse-to-fine PIV passes.
+    validation : PIVValidation or None
+        (below) Its ``windows_px``, the window of every pass, replaces ``window_px`` and
+        ``n_passes`` (the run's setup's only where ``window_px`` is None).
     finite_amplitude_correction : bool
         Remap the slope to the interface crossing point and iterate.
     camera : str
@@ -156,6 +162,7 @@ class FSSSRunSettings:
         v.choice(f"{c}.roi", self.roi, ("truth", "none"))
         v.choice(f"{c}.calibration", self.calibration, ("auto", "exact", "pinhole"))
         check_inputs(self, c)
+        check_windows(self, c)
         v.store(self, "index_error", v.real(f"{c}.index_error", self.index_error,
                                             ge=-0.5, le=0.5))
         v.store(self, "mean_height_error_mm", v.real(
@@ -375,12 +382,13 @@ def reconstruct_fsss(
     geometry = fsss_geometry_from_scene(scene, cam, index_error=settings.index_error,
                                         mean_height_error_mm=settings.mean_height_error_mm)
     mm_px = cam.mm_per_px()
-    window = settings.window_px or default_window(scene, mm_px, reference_px=(36, 50))
+    validation = window_choice(piv_validation(run, settings.validation), settings.window_px)
+    window = (validation.windows_px[-1] if validation.windows_px is not None else
+              settings.window_px or default_window(scene, mm_px, reference_px=(36, 50)))
     warnings = (*used.warnings,
                 *(input_warnings(scene, mm_px, window) if settings.engine == "piv" else ()))
-    validation = piv_validation(run, settings.validation)
     engine = engine_settings(settings, PIVSettings(
-        window_px=window, overlap=settings.overlap, n_passes=settings.n_passes,
+        overlap=settings.overlap, **pass_fields(validation, window, settings.n_passes),
         **validation_fields(validation)))
     ref = run.image(settings.camera, "flat_reference")
     meas = run.image(settings.camera, "measurement")
@@ -417,7 +425,9 @@ def reconstruct_fsss(
         method="fsss", scene=scene.name, run=str(run.path),
         settings={**asdict(settings),
                   "window_px": list(window) if settings.engine == "piv" else None,
-                  "validation": asdict(validation), "calibration": used.kind},
+                  "validation": asdict(validation), "calibration": used.kind,
+                  "piv_passes": ({settings.camera: out.piv.schedule()}
+                                 if isinstance(out.piv, PIVResult) else None)},
         estimators={"fsss": estimate}, has_truth=truth is not None,
         piv=piv_all, piv_interior=piv_inside,
         calibration={} if used.quality is None else {settings.camera: used.quality},

@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 import warnings
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Literal, TypeVar, get_args
 
 import cv2
@@ -61,6 +61,7 @@ from fslab.reconstruct._correlation import (
 from fslab.reconstruct._deform import GridInterpolant, binomial_smooth, deform_symmetric, prefilter
 from fslab.reconstruct._validation import fill_nan, iterative_median_test, replace_outliers
 from fslab.reconstruct.displacements import DisplacementField
+from fslab.sections import window_sequence
 
 __all__ = [
     "PIVQualityError",
@@ -139,6 +140,15 @@ class PIVSettings:
         ``2 * window_px`` (a displacement range of about half the final
         window); intermediate passes are spaced geometrically, e.g. 64, 45,
         32 px for three passes.  A coarse window larger than the image is clipped to it.
+    windows_px : tuple of (int, int) or None
+        The window ``(height, width)`` of every coarse-to-fine pass, first to last,
+        instead of the geometric schedule: ``((64, 64), (32, 32), (16, 16))`` is
+        OpenPIV's default.  Each side >= 4 and no larger than the pass before's; a
+        square window may be given as one number (``(64, 32, 16)``,
+        :func:`fslab.sections.window_sequence`).  ``window_px``, ``n_passes`` and
+        ``initial_window_px`` then follow from it (left at their defaults or given
+        the same values; others are refused).  The refinement passes still run
+        after the last.
     max_refine : int
         Extra passes at the final window size (0..20), stopped early when the
         RMS change of the field between two passes is below ``convergence_px``.
@@ -215,6 +225,7 @@ class PIVSettings:
     overlap: float = 0.5
     n_passes: int = 3
     initial_window_px: tuple[int, int] | None = None
+    windows_px: tuple[tuple[int, int], ...] | None = None
     max_refine: int = 4
     convergence_px: float = 0.01
     subpixel: SubpixelMethod = "gauss3"
@@ -242,6 +253,8 @@ class PIVSettings:
             return v.field(self, name)
 
         v.store(self, "window_px", _window_pair(f("window_px"), self.window_px))
+        if self.windows_px is not None:
+            self._store_windows(f("windows_px"))
         if self.initial_window_px is not None:
             init = _window_pair(f("initial_window_px"), self.initial_window_px)
             if init[0] < self.window_px[0] or init[1] < self.window_px[1]:
@@ -276,6 +289,51 @@ class PIVSettings:
         v.choice(f("quality_check"), self.quality_check, get_args(QualityAction))
         _number(f("min_median_peak_ratio"), self.min_median_peak_ratio, unbounded=True, ge=1.0)
         _number(f("max_outlier_fraction"), self.max_outlier_fraction, gt=0.0, le=1.0)
+
+    def _store_windows(self, where: str) -> None:
+        """Store ``windows_px`` and the ``window_px``, ``n_passes`` and ``initial_window_px``
+        it implies; a different value given for one of them is refused."""
+        seq = window_sequence(where, self.windows_px)
+        defaults = {f.name: f.default for f in fields(PIVSettings)}
+        implied = {"window_px": seq[-1], "n_passes": len(seq),
+                   "initial_window_px": seq[0] if len(seq) > 1 else None}
+        for name, value in implied.items():
+            given = getattr(self, name)
+            if given != defaults[name] and given != value and not (
+                    name == "initial_window_px" and given == seq[0]):
+                raise ValueError(f"{v.field(self, name)}={given!r} is invalid with windows_px "
+                                 f"{list(seq)}: must be left out or {value!r}")
+            v.store(self, name, value)
+        v.store(self, "windows_px", seq)
+
+    def pass_windows(self, shape: tuple[int, int]) -> list[tuple[int, int]]:
+        """The window ``(height, width)`` of every coarse-to-fine pass on an image of
+        ``shape`` (rows, cols), first to last, before the refinement passes.
+
+        ``windows_px`` when given, else ``n_passes`` windows from ``initial_window_px``
+        (default twice ``window_px``) down to ``window_px``, spaced geometrically; a
+        coarse window larger than the image is clipped to it.
+
+        >>> PIVSettings(window_px=(36, 36)).pass_windows((512, 512))
+        [(72, 72), (51, 51), (36, 36)]
+        >>> PIVSettings(windows_px=(64, 32, 16)).pass_windows((512, 512))
+        [(64, 64), (32, 32), (16, 16)]
+        """
+        return _pass_windows(self, shape)
+
+    def step_px(self, window: tuple[int, int]) -> tuple[int, int]:
+        """Grid step ``(rows, cols)`` of a pass with ``window``: ``round(size (1 - overlap))``,
+        at least 1 px."""
+        return (_step(window[0], self.overlap), _step(window[1], self.overlap))
+
+    def describe(self, shape: tuple[int, int]) -> str:
+        """The schedule in words: every pass's window (WIDTHxHEIGHT px) and step, and the
+        refinement passes.
+
+        >>> PIVSettings(windows_px=(64, 32, 16)).describe((512, 512))
+        'PIV passes 64x64 px (step 32), 32x32 (step 16), 16x16 (step 8), then up to 4 ...'
+        """
+        return _describe(self, self.pass_windows(shape), None)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -324,6 +382,32 @@ class PIVResult(DisplacementField):
         """The final pass's peak ratios and the replaced outliers."""
         return {"peak_ratio": self.peak_ratio, "replaced": self.replaced}
 
+    @property
+    def coarse_windows_px(self) -> tuple[tuple[int, int], ...]:
+        """The coarse-to-fine passes that ran (every pass before the refinement passes)."""
+        return self.pass_windows_px[:len(self.pass_windows_px) - len(self.rms_change_px)]
+
+    def schedule(self) -> dict[str, object]:
+        """The passes that ran, JSON-ready: each coarse-to-fine pass's window and step
+        ``[rows, cols]`` in px, the refinement passes and their RMS changes, and
+        :meth:`describe`'s words."""
+        s = self.settings
+        return {
+            "passes": [{"window_px": list(w), "step_px": list(s.step_px(w))}
+                       for w in self.coarse_windows_px],
+            "refinement_passes": len(self.rms_change_px),
+            "max_refine": s.max_refine,
+            "rms_change_px": list(self.rms_change_px),
+            "converged": bool(self.rms_change_px
+                              and self.rms_change_px[-1] < s.convergence_px),
+            "text": self.describe(),
+        }
+
+    def describe(self) -> str:
+        """The passes that ran, in words (every window WIDTHxHEIGHT px, its step, the
+        refinement passes)."""
+        return _describe(self.settings, list(self.coarse_windows_px), self.rms_change_px)
+
 
 @dataclass(frozen=True)
 class _Grid:
@@ -350,8 +434,12 @@ class _Grid:
         return int(self.left[0]), int(self.left[-1]) + self.window[1]
 
 
+def _step(size: int, overlap: float) -> int:
+    return max(1, round(size * (1.0 - overlap)))
+
+
 def _axis_layout(n_px: int, size: int, overlap: float) -> npt.NDArray[np.intp]:
-    step = max(1, round(size * (1.0 - overlap)))
+    step = _step(size, overlap)
     count = (n_px - size) // step + 1
     span = (count - 1) * step + size
     start = (n_px - span) // 2  # centre the grid: equal margins within 1 px
@@ -399,6 +487,8 @@ def _check_window_fits(shape: tuple[int, int], window: tuple[int, int]) -> None:
 
 
 def _pass_windows(settings: PIVSettings, shape: tuple[int, int]) -> list[tuple[int, int]]:
+    if settings.windows_px is not None:
+        return [(min(shape[0], h), min(shape[1], w)) for h, w in settings.windows_px]
     n = settings.n_passes
     final = settings.window_px
     init = settings.initial_window_px or (2 * final[0], 2 * final[1])
@@ -411,6 +501,37 @@ def _pass_windows(settings: PIVSettings, shape: tuple[int, int]) -> list[tuple[i
         )
         out.append((size[0], size[1]))
     return out
+
+
+def _wxh(window: tuple[int, int]) -> str:
+    return f"{window[1]}x{window[0]}"
+
+
+def _describe(settings: PIVSettings, windows: list[tuple[int, int]],
+              ran: tuple[float, ...] | None) -> str:
+    """Passes in words: planned (``ran`` None) or as run (``ran`` the refinement's RMS
+    changes)."""
+    def step(w: tuple[int, int]) -> str:
+        sy, sx = settings.step_px(w)
+        return f"{sx}" if sx == sy else f"{sx}x{sy}"
+
+    head = ", ".join(f"{_wxh(w)}{' px' if k == 0 else ''} (step {step(w)})"
+                     for k, w in enumerate(windows))
+    final = _wxh(windows[-1])
+    crit = f"< {settings.convergence_px:g} px RMS"
+    if ran is None:
+        if settings.max_refine == 0:
+            return f"PIV passes {head}, no refinement pass"
+        return (f"PIV passes {head}, then up to {settings.max_refine} refinement passes at "
+                f"{final} until the field changes by {crit}")
+    if not ran:
+        return f"PIV passes {head}, no refinement pass"
+    changes = ", ".join(f"{r:.3f}" for r in ran)
+    done = ("converged" if ran[-1] < settings.convergence_px
+            else f"not converged to {crit} after max_refine = {settings.max_refine}")
+    plural = "es" if len(ran) > 1 else ""
+    return (f"PIV passes {head}, then {len(ran)} refinement pass{plural} at {final} "
+            f"(RMS change {changes} px: {done})")
 
 
 def _as_image(name: str, img: npt.ArrayLike) -> npt.NDArray[np.float32]:

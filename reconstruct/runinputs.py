@@ -28,11 +28,14 @@ __all__ = [
     "camera_mask",
     "check_inputs",
     "check_mask",
+    "check_windows",
     "frame_diagnostics",
     "mask_file",
     "mask_warning",
+    "pass_fields",
     "piv_validation",
     "validation_fields",
+    "window_choice",
 ]
 
 
@@ -73,6 +76,16 @@ def check_inputs(settings: Any, section: str) -> None:
     store(settings, "mask_files", {str(k): str(p) for k, p in dict(settings.mask_files).items()})
 
 
+def check_windows(settings: Any, section: str) -> None:
+    """Refuse a method's ``window_px`` together with its validation's ``windows_px`` (one
+    line naming both): the sequence's last window is the final one."""
+    val = settings.validation
+    if settings.window_px is not None and val is not None and val.windows_px is not None:
+        raise ValueError(f"{section}.window_px={settings.window_px!r} is invalid with "
+                         f"{section}.validation.windows_px {list(val.windows_px)}: give one "
+                         "of them (the sequence's last window is the final one)")
+
+
 def check_engine(settings: Any, section: str) -> None:
     """Validate a method's ``engine``, ``fcd`` and ``flow`` settings in place: a mapping
     (from a sweep spec or case table) becomes :class:`FCDSettings` or :class:`FlowSettings`;
@@ -93,8 +106,30 @@ def check_engine(settings: Any, section: str) -> None:
 
 
 def validation_fields(validation: PIVValidation) -> dict[str, Any]:
-    """The :class:`fslab.reconstruct.piv.PIVSettings` fields a validation sets (same names)."""
-    return dataclasses.asdict(validation)
+    """The :class:`fslab.reconstruct.piv.PIVSettings` fields a validation sets (same names),
+    but its window sequence (:func:`pass_fields`)."""
+    out = dataclasses.asdict(validation)
+    del out["windows_px"]
+    return out
+
+
+def window_choice(validation: PIVValidation, window_px: tuple[int, int] | None
+                  ) -> PIVValidation:
+    """The validation without its window sequence where the caller gives a window: a method's
+    ``window_px`` overrides the setup's ``[piv] windows_px``, as a command line's flag does."""
+    if window_px is None or validation.windows_px is None:
+        return validation
+    return dataclasses.replace(validation, windows_px=None)
+
+
+def pass_fields(validation: PIVValidation, window_px: tuple[int, int], n_passes: int,
+                initial_window_px: tuple[int, int] | None = None) -> dict[str, Any]:
+    """The :class:`fslab.reconstruct.piv.PIVSettings` fields of the pass schedule: the
+    validation's ``windows_px`` when it has one, else the method's window, passes and first
+    window."""
+    if validation.windows_px is not None:
+        return {"windows_px": validation.windows_px}
+    return {"window_px": window_px, "n_passes": n_passes, "initial_window_px": initial_window_px}
 
 
 def camera_mask(run: Run, camera: str, mask_files: Mapping[str, str],

@@ -33,15 +33,18 @@ from fslab.reconstruct.exact import ExactHeights, ExactSettings, Optics, exact_h
 from fslab.reconstruct.fcd import FCDSettings
 from fslab.reconstruct.flow import FlowSettings
 from fslab.reconstruct.metrics import score
-from fslab.reconstruct.piv import PIVSettings
+from fslab.reconstruct.piv import PIVResult, PIVSettings
 from fslab.reconstruct.runinputs import (
     camera_mask,
     check_engine,
     check_inputs,
+    check_windows,
     frame_diagnostics,
     mask_warning,
+    pass_fields,
     piv_validation,
     validation_fields,
+    window_choice,
 )
 from fslab.reconstruct.stereo import (
     PseudoVectors,
@@ -187,6 +190,7 @@ class StereoRunSettings:
         if not isinstance(self.exact, ExactSettings):
             raise ValueError(f"{c}.exact={self.exact!r} is invalid: must be exact settings")
         check_inputs(self, c)
+        check_windows(self, c)
         v.store(self, "index_error", v.real(f"{c}.index_error", self.index_error,
                                             ge=-0.5, le=0.5))
 
@@ -376,15 +380,19 @@ def reconstruct_stereo(
     mappings = [calib[c].mapping for c in settings.cameras]
     stack = stereo_stack_from_scene(run.scene, index_error=settings.index_error)
     mm_px = float(np.mean([local_scale_mm_per_px(m, np.zeros((1, 3)))[0] for m in mappings]))
-    window = settings.window_px or default_window(run.scene, mm_px)
+    validation = window_choice(piv_validation(run, settings.validation), settings.window_px)
+    window = (validation.windows_px[-1] if validation.windows_px is not None else
+              settings.window_px or default_window(run.scene, mm_px))
     warnings = input_warnings(run.scene, mm_px, window) if settings.engine == "piv" else ()
     first = _initial_window(settings, window, mappings, stack, run.scene.depth_mm,
                             min(run.cameras[settings.cameras[0]].width_px,
                                 run.cameras[settings.cameras[0]].height_px))
-    validation = piv_validation(run, settings.validation)
+    if validation.windows_px is not None:
+        first = max(validation.windows_px[0])
     engine = engine_settings(settings, PIVSettings(
-        window_px=window, overlap=settings.overlap, n_passes=settings.n_passes,
-        initial_window_px=(first, first), **validation_fields(validation)))
+        overlap=settings.overlap, **pass_fields(validation, window, settings.n_passes,
+                                                (first, first)),
+        **validation_fields(validation)))
     fields: list[DisplacementField] = []
     vectors: list[VectorField] = []
     piv_stats: dict[str, PivStats] = {}
@@ -457,7 +465,10 @@ def reconstruct_stereo(
         settings={**asdict(settings),
                   "window_px": list(window) if settings.engine == "piv" else None,
                   "initial_window_px": first if settings.engine == "piv" else None,
-                  "validation": asdict(validation)},
+                  "validation": asdict(validation),
+                  "piv_passes": {c: f.schedule() for c, f in zip(settings.cameras, fields,
+                                                                 strict=True)
+                                 if isinstance(f, PIVResult)} or None},
         estimators=outcomes, has_truth=true_mm is not None,
         piv=piv_stats, piv_interior=piv_interior,
         calibration={c: CalibrationQuality(settings.calibration, calib[c].residual_rms_px,

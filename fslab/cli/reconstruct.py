@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -70,8 +71,22 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "at the thesis camera, fsss 36 px along a cosine wave and 50 across, "
                         "else 36x36, kept at the same size in mm at the run's pixel size and "
                         "short against the wavelength, at least 8 px)")
+    p.add_argument("--windows", nargs="+", metavar="W",
+                   help="PIV: the window of every coarse-to-fine pass, first to last, in px: "
+                        "a side (square) or WIDTHxHEIGHT, e.g. --windows 64 32 16 (OpenPIV's "
+                        "default); each pass's grid steps by its window x (1 - overlap); the "
+                        "refinement passes (--refine) follow at the last. Replaces --window "
+                        "and --passes and the run's setup's windows_px (default: --passes "
+                        "windows from twice the final one down to it, spaced geometrically: "
+                        "2w, 1.41w, w for 3). The passes that ran are printed")
     p.add_argument("--overlap", type=float, default=0.5, help="window overlap (default 0.5)")
-    p.add_argument("--passes", type=int, default=3, help="coarse-to-fine PIV passes (default 3)")
+    p.add_argument("--passes", type=int,
+                   help="coarse-to-fine PIV passes (default 3; see --windows)")
+    p.add_argument("--refine", type=int, metavar="N",
+                   help="PIV: refinement passes at the final window after the coarse-to-fine "
+                        "ones, each stopped early when the field changes by < 0.01 px RMS, "
+                        "0..20 (default: the run's setup, else 4; 0: exactly the --windows "
+                        "passes, as OpenPIV's windef runs them)")
     p.add_argument("--no-correction", action="store_true",
                    help="fsss: plain linear FS-SS, no finite-amplitude correction")
     p.add_argument("--estimator", choices=["dz", "slope", "both", "exact", "all"],
@@ -141,11 +156,25 @@ def _masks(items: list[str], first_camera: str) -> dict[str, str]:
 def _validation(args: argparse.Namespace, run: Run) -> PIVValidation:
     """The run's PIV validation with the command line's flags applied."""
     from fslab.reconstruct.runinputs import piv_validation
+    from fslab.sections import window_sequence
 
+    windows = None
+    if args.windows is not None:
+        if args.window is not None or args.passes is not None:
+            raise ValueError("--windows gives every pass's window: leave out --window and "
+                             "--passes")
+        windows = window_sequence("--windows", [int(w) if w.isdigit() else w
+                                                for w in args.windows])
     flags = {"median_threshold": args.median_threshold, "median_radius": args.median_radius,
              "min_peak_ratio": args.min_peak_ratio,
-             "replace_outliers": None if args.replace is None else args.replace == "on"}
-    return piv_validation(run, None, flags)
+             "replace_outliers": None if args.replace is None else args.replace == "on",
+             "windows_px": windows, "max_refine": args.refine}
+    validation = piv_validation(run, None, flags)
+    if (windows is None and (args.window is not None or args.passes is not None)
+            and validation.windows_px is not None):
+        # the command line's window or passes override the setup's window sequence
+        validation = dataclasses.replace(validation, windows_px=None)
+    return validation
 
 
 def run(args: argparse.Namespace) -> int:
@@ -187,6 +216,8 @@ def run(args: argparse.Namespace) -> int:
                                   figures=not args.no_figures)
     for line in summary(result):
         print(line)
+    for cam, passes in (result.settings.get("piv_passes") or {}).items():
+        print(f"{cam}: {passes['text']}")
     for w in result.warnings:
         print(f"fslab reconstruct: warning: {w}", file=sys.stderr)
     print(f"wrote {Path(args.run) / 'recon' / result.method}")
@@ -215,7 +246,8 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
 
         cameras = tuple(args.cameras or ("left", "right"))
         return StereoRunSettings(window_px=args.window, overlap=args.overlap,
-                                 n_passes=args.passes, estimator=args.estimator,
+                                 n_passes=3 if args.passes is None else args.passes,
+                                 estimator=args.estimator,
                                  calibration="pinhole" if args.calibration == "auto"
                                  else args.calibration, validation=validation,
                                  mask_files=_masks(args.mask, cameras[0]),
@@ -229,7 +261,7 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
         raise ValueError("--calibration soloff: FS-SS needs a pinhole camera (its distance "
                          "to the pattern): use auto, pinhole or exact")
     return FSSSRunSettings(window_px=args.window, overlap=args.overlap,
-                           n_passes=args.passes,
+                           n_passes=3 if args.passes is None else args.passes,
                            finite_amplitude_correction=not args.no_correction,
                            calibration=args.calibration, validation=validation,
                            mask_files=_masks(args.mask, "vertical"), engine=args.engine,

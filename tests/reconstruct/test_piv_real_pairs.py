@@ -1,0 +1,82 @@
+"""fslab's PIV against OpenPIV's ``windef`` (default settings) on OpenPIV's recorded pairs.
+
+There is no truth on a recording: the two engines are compared with each other at the same
+points in one convention (:mod:`fslab.benchmarks.real_pairs`), fslab with OpenPIV's window
+sequence 64, 32, 16 px and its passes (no refinement pass).
+
+Where the tolerances come from
+------------------------------
+The difference of two deformation PIVs on the same recording is their random errors
+(their mean differences are below 0.01 px: measured -0.006 / -0.001 px on test1,
++0.001 / -0.002 px on test4), and a 16 px window's random error grows as the
+correlation peak drops toward the noise: test1 (511 x 369 px, median peak ratio 2.3 at
+16 px) differs by 0.120 / 0.110 px RMS in u / v, test4 (well-seeded, 2304 x 1720 px,
+away from its stirrer) by 0.045 / 0.047 px. The bars are 0.15 px and 0.06 px: the
+measured difference plus a quarter, so that a bias or a coarser estimate in either
+engine of a few hundredths of a pixel fails them. A wrong convention fails them by far:
+test1's v is 5.2 px (its sign undone wrongly: 10 px), the half-pixel offset of the two
+grids left uncorrected moves the difference by 0.002 px only (it is interpolated away).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+pytest.importorskip("openpiv")
+
+from fslab.benchmarks.real_pairs import (
+    agreement,
+    compare_pair,
+    fslab_like,
+    read_pair,
+    run_openpiv,
+)
+from fslab.reconstruct.piv import piv
+
+
+@pytest.fixture(scope="module")
+def test1() -> dict[str, object]:
+    return compare_pair("test1", refine=(0,))
+
+
+def test_openpivs_defaults_are_the_sequence_fslab_runs(test1: dict[str, object]) -> None:
+    assert test1["openpiv_windows_px"] == [64, 32, 16]
+    assert test1["openpiv_overlap_px"] == [32, 16, 8]
+    row = test1["fslab"]["max_refine=0"]  # type: ignore[index]
+    assert row["schedule"] == ("PIV passes 64x64 px (step 32), 32x32 (step 16), 16x16 "
+                               "(step 8), no refinement pass")
+
+
+def test_test1_agrees_with_openpiv(test1: dict[str, object]) -> None:
+    row = test1["fslab"]["max_refine=0"]  # type: ignore[index]
+    # every fslab point inside OpenPIV's grid is compared (its grid is 45 x 62, fslab's
+    # the same size, half a pixel apart: the outermost row and column fall outside)
+    assert row["n_points"] >= 0.95 * row["n_vectors"]
+    assert row["kept_n"] >= 0.95 * row["n_points"]
+    assert row["kept_rms_u_px"] < 0.15 and row["kept_rms_v_px"] < 0.15
+    assert row["rms_u_px"] < 0.15 and row["rms_v_px"] < 0.15
+    assert abs(row["kept_mean_u_px"]) < 0.02 and abs(row["kept_mean_v_px"]) < 0.02
+
+
+def test_the_comparison_is_in_one_convention() -> None:
+    """OpenPIV's y-up output is turned back to image coordinates: with the sign of v left
+    as OpenPIV returns it the engines would differ by twice the flow (5.2 px down)."""
+    a, b = read_pair("test1")
+    field = run_openpiv(a, b)
+    res = piv(a, b, settings=fslab_like(field))
+    assert float(np.median(res.v_px)) > 4.0  # the flow of test1 runs down the image
+    assert float(np.median(field.v_px)) > 4.0
+    flipped = dataclasses.replace(field, v_px=-field.v_px)
+    assert agreement(res, flipped)["rms_v_px"] > 5.0
+
+
+@pytest.mark.slow
+def test_test4_agrees_with_openpiv() -> None:
+    r = compare_pair("test4", refine=(0,))
+    row = r["fslab"]["max_refine=0"]
+    assert row["n"] >= 0.8 * row["n_points"]  # the stirrer and its margin left out
+    assert row["kept_rms_u_px"] < 0.06 and row["kept_rms_v_px"] < 0.06
+    assert abs(row["kept_mean_u_px"]) < 0.01 and abs(row["kept_mean_v_px"]) < 0.01
