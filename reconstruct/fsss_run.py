@@ -42,6 +42,8 @@ from fslab.reconstruct.runinputs import (
     check_engine,
     check_inputs,
     check_windows,
+    engine_warnings,
+    engine_warnings_recorded,
     frame_diagnostics,
     mask_warning,
     pass_fields,
@@ -397,10 +399,12 @@ def reconstruct_fsss(
     roi = camera_mask(run, settings.camera, settings.mask_files, roi)
     warnings = (*warnings, *mask_warning(run, settings.camera, roi))
     t0 = time.perf_counter()
-    out = fsss_from_images(ref, meas, cam, geometry, piv_settings=engine,
-                           finite_amplitude_correction=settings.finite_amplitude_correction,
-                           mask=roi, progress=progress, mapping=used.mapping)
+    with engine_warnings_recorded():
+        out = fsss_from_images(ref, meas, cam, geometry, piv_settings=engine,
+                               finite_amplitude_correction=settings.finite_amplitude_correction,
+                               mask=roi, progress=progress, mapping=used.mapping)
     seconds = time.perf_counter() - t0
+    warnings = (*warnings, *engine_warnings(out.piv))
 
     true_mm = None
     mask = out.result.mask

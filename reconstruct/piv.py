@@ -61,12 +61,14 @@ from fslab.reconstruct._correlation import (
 from fslab.reconstruct._deform import GridInterpolant, binomial_smooth, deform_symmetric, prefilter
 from fslab.reconstruct._validation import fill_nan, iterative_median_test, replace_outliers
 from fslab.reconstruct.displacements import DisplacementField
+from fslab.reconstruct.periodic import PeriodicBackdrop, find_periodic_backdrop
 from fslab.sections import window_sequence
 
 __all__ = [
     "PIVQualityError",
     "PIVResult",
     "PIVSettings",
+    "PeriodicBackdropWarning",
     "piv",
     "piv_grid",
 ]
@@ -83,6 +85,12 @@ QualityAction = Literal["raise", "warn", "off"]
 #: chunk's arrays in the CPU's caches (measured fastest at 16-64 px windows); a chunk's
 #: temporaries are about 25 MB, one chunk per thread.
 _CHUNK_PIXELS = 2**20
+
+
+class PeriodicBackdropWarning(RuntimeWarning):
+    """The reference shows a periodic backdrop and some vectors move by more than a
+    quarter of its period: they may have jumped a whole period
+    (:mod:`fslab.reconstruct.periodic`)."""
 
 
 class PIVQualityError(ValueError):
@@ -219,6 +227,13 @@ class PIVSettings:
         Quality threshold on the median peak ratio of the final pass (>= 1).
     max_outlier_fraction : float
         Quality threshold on the fraction of outliers in the final pass, (0, 1].
+    periodic_check : {"warn", "raise", "off"}
+        Look for a periodic backdrop in ``image_a``
+        (:func:`fslab.reconstruct.periodic.find_periodic_backdrop`, one FFT of a
+        512 px crop) and flag the vectors that may have jumped a whole period
+        (``PIVResult.period_jump``); where there are any, warn
+        (:class:`PeriodicBackdropWarning`, also in ``PIVResult.warnings``) or raise
+        :class:`PIVQualityError`.  The vectors themselves are not changed.
     """
 
     window_px: tuple[int, int] = (32, 32)
@@ -247,6 +262,7 @@ class PIVSettings:
     quality_check: QualityAction = "raise"
     min_median_peak_ratio: float = 1.5
     max_outlier_fraction: float = 0.5
+    periodic_check: QualityAction = "warn"
 
     def __post_init__(self) -> None:
         def f(name: str) -> str:
@@ -287,6 +303,7 @@ class PIVSettings:
         _number(f("min_valid_fraction"), self.min_valid_fraction, gt=0.0, le=1.0)
         v.integer(f("chunk_windows"), self.chunk_windows, ge=1, le=2**31)
         v.choice(f("quality_check"), self.quality_check, get_args(QualityAction))
+        v.choice(f("periodic_check"), self.periodic_check, get_args(QualityAction))
         _number(f("min_median_peak_ratio"), self.min_median_peak_ratio, unbounded=True, ge=1.0)
         _number(f("max_outlier_fraction"), self.max_outlier_fraction, gt=0.0, le=1.0)
 
@@ -365,6 +382,14 @@ class PIVResult(DisplacementField):
         Window ``(height, width)`` of every pass that ran, in order.
     rms_change_px : tuple of float
         RMS change of the field for each refinement pass (convergence history).
+    periodic : PeriodicBackdrop or None
+        The periodic backdrop ``image_a`` shows, or None (random dots; or
+        ``settings.periodic_check = "off"``).
+    period_jump : (ny, nx) bool or None
+        With a periodic backdrop: the vectors that move by more than a quarter of its
+        period along one of its carriers, which may have jumped a whole period.
+    warnings : tuple of str
+        What :func:`piv` warned about (the periodic backdrop).
     """
 
     replaced: BoolArray
@@ -372,6 +397,9 @@ class PIVResult(DisplacementField):
     settings: PIVSettings
     pass_windows_px: tuple[tuple[int, int], ...] = field(default=())
     rms_change_px: tuple[float, ...] = field(default=())
+    periodic: PeriodicBackdrop | None = None
+    period_jump: BoolArray | None = None
+    warnings: tuple[str, ...] = ()
 
     @property
     def support_px(self) -> tuple[int, int]:
@@ -379,8 +407,13 @@ class PIVResult(DisplacementField):
         return self.settings.window_px
 
     def quality_fields(self) -> dict[str, npt.NDArray[np.generic]]:
-        """The final pass's peak ratios and the replaced outliers."""
-        return {"peak_ratio": self.peak_ratio, "replaced": self.replaced}
+        """The final pass's peak ratios and the replaced outliers (and, over a periodic
+        backdrop, the vectors that may have jumped a period)."""
+        out: dict[str, npt.NDArray[np.generic]] = {"peak_ratio": self.peak_ratio,
+                                                   "replaced": self.replaced}
+        if self.period_jump is not None:
+            out["period_jump"] = self.period_jump
+        return out
 
     @property
     def coarse_windows_px(self) -> tuple[tuple[int, int], ...]:
@@ -776,6 +809,7 @@ def piv(
         raise TypeError(f"settings must be a PIVSettings; got {type(settings).__name__}")
     a, b, m = _check_inputs(image_a, image_b, mask)
     _check_window_fits(a.shape, settings.window_px)
+    periodic = None if settings.periodic_check == "off" else find_periodic_backdrop(a, m)
     windows = _pass_windows(settings, (a.shape[0], a.shape[1]))
     total = len(windows) + settings.max_refine
     coeff: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]] | None = None
@@ -844,7 +878,15 @@ def piv(
                 break
             pred = _predictor(grid, out, smooth=False)
 
-    _quality(out, settings)
+    jump = None if periodic is None else periodic.may_have_jumped(out.u, out.v) & out.usable
+    _quality(out, settings, "" if periodic is None else
+             f"; the reference shows a periodic backdrop ({periodic.describe()}): {_USE_FCD}")
+    said: tuple[str, ...] = ()
+    if periodic is not None and jump is not None and jump.any():
+        said = (_periodic_message(periodic, int(jump.sum()), int(out.usable.sum())),)
+        if settings.periodic_check == "raise":
+            raise PIVQualityError(said[0])
+        warnings.warn(said[0], PeriodicBackdropWarning, stacklevel=2)
     if settings.replace_outliers:
         u, v, replaced = out.u, out.v, out.replaced
     else:
@@ -860,10 +902,24 @@ def piv(
         settings=settings,
         pass_windows_px=tuple(ran),
         rms_change_px=tuple(history),
+        periodic=periodic,
+        period_jump=jump,
+        warnings=said,
     )
 
 
-def _quality(out: _PassOutput, settings: PIVSettings) -> None:
+_USE_FCD = "use the fcd engine (--engine fcd), which demodulates a periodic backdrop"
+
+
+def _periodic_message(periodic: PeriodicBackdrop, n_jump: int, n: int) -> str:
+    """One line: the periodic backdrop, the vectors that may have jumped, what to use."""
+    return (f"PIV: the reference shows a periodic backdrop ({periodic.describe()}), which "
+            f"correlates alike at a displacement and at one a period from it; {n_jump} of "
+            f"{n} vectors ({100 * n_jump / max(n, 1):.0f} %) move by more than a quarter "
+            f"period along it and may have jumped a whole period: {_USE_FCD}")
+
+
+def _quality(out: _PassOutput, settings: PIVSettings, hint: str = "") -> None:
     n = int(out.usable.sum())
     if n == 0:
         msg = (f"no interrogation window has >= {settings.min_valid_fraction:.0%} valid "
@@ -880,6 +936,7 @@ def _quality(out: _PassOutput, settings: PIVSettings) -> None:
         f"(need >= {settings.min_median_peak_ratio:g}), outliers {frac:.0%} "
         f"(allowed <= {settings.max_outlier_fraction:.0%}) of {n} vectors; "
         "unrelated/corrupted images or displacement beyond the initial window?"
+        f"{hint}"
     )
     if settings.quality_check == "raise":
         raise PIVQualityError(msg)

@@ -9,17 +9,20 @@ Stereo-PIV-SS treat them alike.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-from collections.abc import Mapping
+import warnings
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from fslab.reconstruct.displacements import ENGINES
+from fslab.reconstruct.displacements import ENGINES, DisplacementField
 from fslab.reconstruct.fcd import FCDSettings
 from fslab.reconstruct.flow import FlowSettings
+from fslab.reconstruct.piv import PeriodicBackdropWarning, PIVResult
 from fslab.rundir import Run, read_mask
 from fslab.sections import PIVValidation
 from fslab.validate import choice, store
@@ -29,6 +32,8 @@ __all__ = [
     "check_inputs",
     "check_mask",
     "check_windows",
+    "engine_warnings",
+    "engine_warnings_recorded",
     "frame_diagnostics",
     "mask_file",
     "mask_warning",
@@ -103,6 +108,21 @@ def check_engine(settings: Any, section: str) -> None:
         if not isinstance(getattr(settings, name), kind):
             raise ValueError(f"{section}.{name}={value!r} is invalid: must be "
                              f"{name.upper() if name == 'fcd' else name} settings")
+
+
+@contextlib.contextmanager
+def engine_warnings_recorded() -> Iterator[None]:
+    """Within it PIV's :class:`~fslab.reconstruct.piv.PeriodicBackdropWarning` is not
+    printed: the method records it with the run's warnings (:func:`engine_warnings`)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PeriodicBackdropWarning)
+        yield
+
+
+def engine_warnings(field: DisplacementField) -> tuple[str, ...]:
+    """What the engine warned about on one pair (PIV: a periodic backdrop), for the run's
+    warnings."""
+    return field.warnings if isinstance(field, PIVResult) else ()
 
 
 def validation_fields(validation: PIVValidation) -> dict[str, Any]:

@@ -39,6 +39,8 @@ from fslab.reconstruct.runinputs import (
     check_engine,
     check_inputs,
     check_windows,
+    engine_warnings,
+    engine_warnings_recorded,
     frame_diagnostics,
     mask_warning,
     pass_fields,
@@ -403,10 +405,12 @@ def reconstruct_stereo(
         mask = roi_mask(truth) if settings.roi == "truth" and truth is not None else None
         mask = camera_mask(run, cam, settings.mask_files, mask)
         warnings = (*warnings, *mask_warning(run, cam, mask))
-        res = displacements(engine, run.image(cam, "reference"), run.image(cam, "measurement"),
-                            mask=mask, progress=progress,
-                            prior_px=_flat_prior_px(mappings[settings.cameras.index(cam)],
-                                                    stack, run.scene.depth_mm))
+        with engine_warnings_recorded():
+            res = displacements(engine, run.image(cam, "reference"),
+                                run.image(cam, "measurement"), mask=mask, progress=progress,
+                                prior_px=_flat_prior_px(mappings[settings.cameras.index(cam)],
+                                                        stack, run.scene.depth_mm))
+        warnings = (*warnings, *(f"camera {cam!r}: {w}" for w in engine_warnings(res)))
         fields.append(res)
         d_true = None
         if truth is not None:
