@@ -45,6 +45,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "calibrated from the target images; no flat reference needed."
         ),
         epilog=("examples: fslab reconstruct runs/orx --method fsss --window 36x50\n"
+                "          fslab reconstruct runs/lab --windows 64 32 16 --refine 0\n"
                 "          fslab reconstruct runs/orx_checker --method fsss --engine fcd\n"
                 "          fslab reconstruct runs/flat --method stereo --calibration pinhole"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -77,14 +78,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "default); each pass's grid steps by its window x (1 - overlap); the "
                         "refinement passes (--refine) follow at the last. Replaces --window "
                         "and --passes and the run's setup's windows_px (default: --passes "
-                        "windows from twice the final one down to it, spaced geometrically: "
-                        "2w, 1.41w, w for 3). The passes that ran are printed")
+                        "windows from twice the final one, or for stereo larger where the "
+                        "flat layer's shift needs it, down to it, spaced geometrically: 2w, "
+                        "1.41w, w for 3). The passes that ran are printed")
     p.add_argument("--overlap", type=float, default=0.5, help="window overlap (default 0.5)")
     p.add_argument("--passes", type=int,
                    help="coarse-to-fine PIV passes (default 3; see --windows)")
     p.add_argument("--refine", type=int, metavar="N",
                    help="PIV: refinement passes at the final window after the coarse-to-fine "
-                        "ones, each stopped early when the field changes by < 0.01 px RMS, "
+                        "ones, stopped early when the field changes by < 0.01 px RMS, "
                         "0..20 (default: the run's setup, else 4; 0: exactly the --windows "
                         "passes, as OpenPIV's windef runs them)")
     p.add_argument("--no-correction", action="store_true",
