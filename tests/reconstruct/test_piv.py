@@ -419,6 +419,7 @@ def test_uncorrelated_pair_is_detected(rng: np.random.Generator) -> None:
         ({"initial_window_px": (16, 64)}, "initial_window_px"),
         ({"n_passes": 1, "initial_window_px": (64, 64)}, "initial_window_px"),
         ({"quality_check": "ignore"}, "quality_check"),
+        ({"periodic_check": "ignore"}, "periodic_check"),
         ({"replace_outliers": 1}, "replace_outliers"),
     ],
 )

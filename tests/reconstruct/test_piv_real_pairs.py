@@ -21,6 +21,8 @@ grids left uncorrected moves the difference by 0.002 px only (it is interpolated
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,6 +33,7 @@ from fslab.benchmarks.real_pairs import (
     agreement,
     compare_pair,
     fslab_like,
+    main,
     read_pair,
     run_openpiv,
 )
@@ -80,3 +83,16 @@ def test_test4_agrees_with_openpiv() -> None:
     assert row["n"] >= 0.8 * row["n_points"]  # the stirrer and its margin left out
     assert row["kept_rms_u_px"] < 0.06 and row["kept_rms_v_px"] < 0.06
     assert abs(row["kept_mean_u_px"]) < 0.01 and abs(row["kept_mean_v_px"]) < 0.01
+
+
+def test_the_benchmark_prints_and_writes_its_table(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "real.json"
+    assert main(["--pairs", "test1", "--refine", "0", "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "OpenPIV windef defaults: windows [64, 32, 16] px" in printed
+    row = json.loads(out.read_text())["pairs"][0]
+    assert row["pair"] == "test1" and list(row["fslab"]) == ["max_refine=0"]
+    assert f"{row['fslab']['max_refine=0']['kept_rms_u_px']:7.3f}" in printed
+    with pytest.raises(ValueError, match="pair 'test9' is not one of test1, test4"):
+        read_pair("test9")
