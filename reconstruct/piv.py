@@ -19,6 +19,11 @@ Pipeline (one call of :func:`piv`):
 4. Refinement passes at the final window size until the RMS change of the
    field between two passes is below ``convergence_px`` or ``max_refine``
    passes have run.
+5. Over a periodic backdrop (found in image A, :mod:`fslab.reconstruct.periodic`),
+   the vectors beyond a quarter period along its carriers are flagged as ones that
+   may have jumped a whole period, and a warning says so.
+
+``windows_px`` replaces the schedule of step 1 by the given windows, one per pass.
 
 Conventions
 -----------
@@ -793,7 +798,15 @@ def piv(
     PIVQualityError
         (a ``ValueError``) the pair does not correlate and
         ``settings.quality_check == "raise"``; with ``"warn"`` a
-        ``RuntimeWarning`` is issued instead and the result returned.
+        ``RuntimeWarning`` is issued instead and the result returned.  Also where
+        vectors over a periodic backdrop may have jumped a period and
+        ``settings.periodic_check == "raise"``.
+
+    Warns
+    -----
+    PeriodicBackdropWarning
+        ``image_a`` shows a periodic backdrop and some vectors move by more than a
+        quarter of its period (``settings.periodic_check == "warn"``, the default).
 
     Examples
     --------
@@ -883,7 +896,8 @@ def piv(
              f"; the reference shows a periodic backdrop ({periodic.describe()}): {_USE_FCD}")
     said: tuple[str, ...] = ()
     if periodic is not None and jump is not None and jump.any():
-        said = (_periodic_message(periodic, int(jump.sum()), int(out.usable.sum())),)
+        largest = float(np.nanmax(np.abs(periodic.fractions(out.u, out.v))[:, jump]))
+        said = (_periodic_message(periodic, int(jump.sum()), int(out.usable.sum()), largest),)
         if settings.periodic_check == "raise":
             raise PIVQualityError(said[0])
         warnings.warn(said[0], PeriodicBackdropWarning, stacklevel=2)
@@ -911,12 +925,13 @@ def piv(
 _USE_FCD = "use the fcd engine (--engine fcd), which demodulates a periodic backdrop"
 
 
-def _periodic_message(periodic: PeriodicBackdrop, n_jump: int, n: int) -> str:
+def _periodic_message(periodic: PeriodicBackdrop, n_jump: int, n: int, largest: float) -> str:
     """One line: the periodic backdrop, the vectors that may have jumped, what to use."""
     return (f"PIV: the reference shows a periodic backdrop ({periodic.describe()}), which "
             f"correlates alike at a displacement and at one a period from it; {n_jump} of "
             f"{n} vectors ({100 * n_jump / max(n, 1):.0f} %) move by more than a quarter "
-            f"period along it and may have jumped a whole period: {_USE_FCD}")
+            f"period along it (up to {largest:.2f} of one) and may have jumped a whole "
+            f"period: {_USE_FCD}")
 
 
 def _quality(out: _PassOutput, settings: PIVSettings, hint: str = "") -> None:
