@@ -210,13 +210,18 @@ def _initial_window(settings: StereoRunSettings, window: tuple[int, int], mappin
     """First-pass window: 2x the final one, or 4x the expected flat-interface shift."""
     if settings.initial_window_px is not None:
         return settings.initial_window_px
+    need = int(np.ceil(4 * _flat_shift_px(mappings, stack, depth_mm) / 8.0) * 8)
+    return int(min(max(2 * max(window), need), image_px // 2))
+
+
+def _flat_shift_px(mappings: list[Any], stack: StereoStack, depth_mm: float) -> float:
+    """The largest apparent shift (px) a flat layer at ``depth_mm`` gives the cameras."""
     shift_px = 0.0
     for mp in mappings:
         t = ray_tangent(mp, np.zeros((1, 3)))
         shift_mm = float(np.linalg.norm(apparent_flat_shift(t, stack, depth_mm)))
         shift_px = max(shift_px, shift_mm / float(local_scale_mm_per_px(mp, np.zeros((1, 3)))[0]))
-    need = int(np.ceil(4 * shift_px / 8.0) * 8)
-    return int(min(max(2 * max(window), need), image_px // 2))
+    return shift_px
 
 
 def _flat_prior_px(mapping: Any, stack: StereoStack, depth_mm: float) -> tuple[float, float]:
@@ -391,6 +396,15 @@ def reconstruct_stereo(
                                 run.cameras[settings.cameras[0]].height_px))
     if validation.windows_px is not None:
         first = max(validation.windows_px[0])
+        shift = _flat_shift_px(mappings, stack, run.scene.depth_mm)
+        if settings.engine == "piv" and min(validation.windows_px[0]) < 4 * shift:
+            # a window finds a shift reliably up to a quarter of its size (Keane & Adrian
+            # 1990), the rule the default first window follows
+            warnings = (*warnings, f"PIV windows_px: the first window, "
+                        f"{validation.windows_px[0][1]}x{validation.windows_px[0][0]} px, is "
+                        f"under four times the {shift:.1f} px the flat layer shifts the "
+                        "pattern by: its correlation may not find that shift (the default "
+                        "first window is at least four times it)")
     engine = engine_settings(settings, PIVSettings(
         overlap=settings.overlap, **pass_fields(validation, window, settings.n_passes,
                                                 (first, first)),

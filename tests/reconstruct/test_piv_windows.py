@@ -191,3 +191,30 @@ def test_a_setups_sequence_is_the_default_the_command_line_overrides(
     assert passes("--windows", "32", "16") == [[32, 32], [16, 16]]
     assert passes("--window", "16x16") == [[32, 32], [23, 23], [16, 16]]
     assert passes("--passes", "2")[-1] != [12, 12]  # the method's own window again
+
+
+@pytest.fixture(scope="module")
+def stereo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("windows_stereo") / "run"
+    assert main(["render", "plexiglas_wave_ory", "-o", str(out), *SMALL, "--cameras", "left",
+                 "right", "--images", "reference", "measurement"]) == 0
+    return out
+
+
+def test_stereo_runs_the_sequence_and_warns_of_a_first_window_too_small(
+        stereo_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The flat 20 mm slab at 10 deg shifts the pattern by 1.18 mm, 5.9 px at 0.2 mm/px: a
+    16 px first window is under four times that (the quarter rule), a 24 px one is not."""
+    base = ["reconstruct", str(stereo_run), "--method", "stereo", "--calibration", "exact",
+            "-q", "--no-figures", "--refine", "0"]
+    assert main([*base, "--windows", "24", "12"]) == 0
+    captured = capsys.readouterr()
+    assert "first window" not in captured.err
+    s = json.loads((stereo_run / "recon" / "stereo" / "result.json").read_text())["settings"]
+    assert {c: [p["window_px"] for p in v["passes"]] for c, v in s["piv_passes"].items()} == {
+        "left": [[24, 24], [12, 12]], "right": [[24, 24], [12, 12]]}
+    assert s["initial_window_px"] == 24
+    assert main([*base, "--windows", "16", "12"]) == 0
+    warned = [line for line in capsys.readouterr().err.splitlines() if "first window" in line]
+    assert len(warned) == 1
+    assert "the first window, 16x16 px, is under four times the 5.9 px" in warned[0]
