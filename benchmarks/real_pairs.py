@@ -34,12 +34,14 @@ overlaps it carries its motion into the next pass's predictor.
 Run::
 
     .venv/bin/python -m fslab.benchmarks.real_pairs               # both pairs (~40 s)
+    .venv/bin/python -m fslab.benchmarks.real_pairs --own         # and fslab's own schedule
     .venv/bin/python -m fslab.benchmarks.real_pairs --pairs test1 --json out.json
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 import warnings
@@ -224,22 +226,28 @@ def agreement(res: PIVResult, field: OpenPIVField, excluded: BoolArray | None = 
     return {**stats("", use), **stats("kept_", kept), "n_points": int(du.size)}
 
 
-def compare_pair(name: str, *, refine: tuple[int, ...] = (0, 4)) -> dict[str, Any]:
+def compare_pair(name: str, *, refine: tuple[int, ...] = (0, 4), own: bool = False
+                 ) -> dict[str, Any]:
     """OpenPIV's default ``windef`` and fslab with the same windows (each ``max_refine`` of
-    ``refine``) on ``PAIRS[name]``: the agreement and the times."""
+    ``refine``) on ``PAIRS[name]``: the agreement and the times. ``own`` adds fslab's own
+    schedule to the same final window (from twice it, spaced geometrically)."""
     a, b = read_pair(name)
     field = run_openpiv(a, b)
+    same = fslab_like(field)
     rows: dict[str, Any] = {}
     for k in refine:
-        settings = fslab_like(field, max_refine=k)
-        t0 = time.perf_counter()
-        res = piv(a, b, settings=settings)
-        dt = time.perf_counter() - t0
-        excl = _excluded(PAIRS[name], res.x_px, res.y_px)
-        rows[f"max_refine={k}"] = {**agreement(res, field, excl), "seconds": dt,
-                                   "schedule": res.describe(),
-                                   "replaced": int(res.replaced.sum()),
-                                   "n_vectors": int(res.u_px.size)}
+        runs = {f"max_refine={k}": dataclasses.replace(same, max_refine=k)}
+        if own:
+            runs[f"own, max_refine={k}"] = PIVSettings(window_px=same.window_px,
+                                                       overlap=same.overlap, max_refine=k)
+        for label, settings in runs.items():
+            t0 = time.perf_counter()
+            res = piv(a, b, settings=settings)
+            dt = time.perf_counter() - t0
+            excl = _excluded(PAIRS[name], res.x_px, res.y_px)
+            rows[label] = {**agreement(res, field, excl), "seconds": dt,
+                           "schedule": res.describe(), "replaced": int(res.replaced.sum()),
+                           "n_vectors": int(res.u_px.size)}
     return {"pair": name, "shape_px": list(a.shape), "openpiv_windows_px": list(field.windows_px),
             "openpiv_overlap_px": list(field.overlap_px), "openpiv_seconds": field.seconds,
             "openpiv_replaced": int(field.flags.sum()), "openpiv_vectors": int(field.flags.size),
@@ -254,13 +262,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--refine", nargs="+", type=int, default=[0, 4], metavar="N",
                    help="fslab's max_refine values to run (default 0 4: OpenPIV's passes, "
                         "and fslab's default refinement)")
+    p.add_argument("--own", action="store_true",
+                   help="also fslab's own schedule to the same final window (16 px: 32, 23, "
+                        "16 px)")
     p.add_argument("--json", type=Path, default=None, help="write the results to this file")
     args = p.parse_args(argv)
     out = []
-    head = (f"{'pair':6s} {'fslab':13s} {'compared':>8s} {'RMS u':>7s} {'RMS v':>7s} "
+    head = (f"{'pair':6s} {'fslab':18s} {'compared':>8s} {'RMS u':>7s} {'RMS v':>7s} "
             f"{'kept':>6s} {'RMS u':>7s} {'RMS v':>7s} {'median':>7s} {'s':>6s}")
     for name in args.pairs:
-        r = compare_pair(name, refine=tuple(args.refine))
+        r = compare_pair(name, refine=tuple(args.refine), own=args.own)
         out.append(r)
         print(f"\n{name}: {r['shape_px'][1]}x{r['shape_px'][0]} px, OpenPIV windef defaults: "
               f"windows {r['openpiv_windows_px']} px, overlap {r['openpiv_overlap_px']} px, "
@@ -268,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['openpiv_vectors']} vectors replaced")
         print(head)
         for label, f in r["fslab"].items():
-            print(f"{name:6s} {label:13s} {f['n']:8d} {f['rms_u_px']:7.3f} {f['rms_v_px']:7.3f} "
+            print(f"{name:6s} {label:18s} {f['n']:8d} {f['rms_u_px']:7.3f} {f['rms_v_px']:7.3f} "
                   f"{f['kept_n']:6d} {f['kept_rms_u_px']:7.3f} {f['kept_rms_v_px']:7.3f} "
                   f"{f['kept_median_abs_px']:7.3f} {f['seconds']:6.2f}")
         for label, f in r["fslab"].items():

@@ -42,7 +42,7 @@ from fslab.reconstruct.piv import piv
 
 @pytest.fixture(scope="module")
 def test1() -> dict[str, object]:
-    return compare_pair("test1", refine=(0,))
+    return compare_pair("test1", refine=(0,), own=True)
 
 
 def test_openpivs_defaults_are_the_sequence_fslab_runs(test1: dict[str, object]) -> None:
@@ -51,6 +51,8 @@ def test_openpivs_defaults_are_the_sequence_fslab_runs(test1: dict[str, object])
     row = test1["fslab"]["max_refine=0"]  # type: ignore[index]
     assert row["schedule"] == ("PIV passes 64x64 px (step 32), 32x32 (step 16), 16x16 "
                                "(step 8), no refinement pass")
+    own = test1["fslab"]["own, max_refine=0"]  # type: ignore[index]
+    assert own["schedule"].startswith("PIV passes 32x32 px (step 16), 23x23 (step 12)")
 
 
 def test_test1_agrees_with_openpiv(test1: dict[str, object]) -> None:
@@ -62,6 +64,9 @@ def test_test1_agrees_with_openpiv(test1: dict[str, object]) -> None:
     assert row["kept_rms_u_px"] < 0.15 and row["kept_rms_v_px"] < 0.15
     assert row["rms_u_px"] < 0.15 and row["rms_v_px"] < 0.15
     assert abs(row["kept_mean_u_px"]) < 0.02 and abs(row["kept_mean_v_px"]) < 0.02
+    # fslab's own coarse windows (32, 23 px) agree as well: measured 0.116 / 0.110 px
+    own = test1["fslab"]["own, max_refine=0"]  # type: ignore[index]
+    assert own["kept_rms_u_px"] < 0.15 and own["kept_rms_v_px"] < 0.15
 
 
 def test_the_comparison_is_in_one_convention() -> None:
