@@ -37,7 +37,8 @@ class LabRecord:
         point along its +x axis in the image, given by hand (targets without
         markers).
     piv : PIVValidation
-        The setup's PIV validation (the reconstruction's default).
+        The setup's ``[piv]``: the PIV's window sequence and validation (the
+        reconstruction's default).
     masks : tuple of str
         Cameras with a mask (``masks/<camera>.png``).
     camera_source : mapping of str to str

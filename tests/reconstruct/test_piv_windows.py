@@ -190,7 +190,8 @@ def test_a_setups_sequence_is_the_default_the_command_line_overrides(
     assert passes() == [[24, 24], [12, 12]]
     assert passes("--windows", "32", "16") == [[32, 32], [16, 16]]
     assert passes("--window", "16x16") == [[32, 32], [23, 23], [16, 16]]
-    assert passes("--passes", "2")[-1] != [12, 12]  # the method's own window again
+    own = passes("--passes", "2")  # the method's own window, in two passes
+    assert len(own) == 2 and own[0] != [24, 24] and own[-1] != [12, 12]
 
 
 @pytest.fixture(scope="module")
