@@ -14,8 +14,9 @@ correlation peak drops toward the noise: test1 (511 x 369 px, median peak ratio 
 away from its stirrer) by 0.045 / 0.047 px. The bars are 0.15 px and 0.06 px: the
 measured difference plus a quarter, so that a bias or a coarser estimate in either
 engine of a few hundredths of a pixel fails them. A wrong convention fails them by far:
-test1's v is 5.2 px (its sign undone wrongly: 10 px), the half-pixel offset of the two
-grids left uncorrected moves the difference by 0.002 px only (it is interpolated away).
+test1's v is 5.2 px (its sign left as OpenPIV returns it: a 10 px difference). Where
+OpenPIV's vectors are placed matters little: half a pixel from its labels (the centre of
+the pixels its window holds) changes the difference by 0.002 px.
 """
 
 from __future__ import annotations
