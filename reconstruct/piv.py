@@ -19,6 +19,11 @@ Pipeline (one call of :func:`piv`):
 4. Refinement passes at the final window size until the RMS change of the
    field between two passes is below ``convergence_px`` or ``max_refine``
    passes have run.
+5. Over a periodic backdrop (found in image A, :mod:`fslab.reconstruct.periodic`),
+   the vectors beyond a quarter period along its carriers are flagged as ones that
+   may have jumped a whole period, and a warning says so.
+
+``windows_px`` replaces the schedule of step 1 by the given windows, one per pass.
 
 Conventions
 -----------
@@ -41,7 +46,7 @@ from __future__ import annotations
 import math
 import warnings
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Literal, TypeVar, get_args
 
 import cv2
@@ -61,11 +66,14 @@ from fslab.reconstruct._correlation import (
 from fslab.reconstruct._deform import GridInterpolant, binomial_smooth, deform_symmetric, prefilter
 from fslab.reconstruct._validation import fill_nan, iterative_median_test, replace_outliers
 from fslab.reconstruct.displacements import DisplacementField
+from fslab.reconstruct.periodic import PeriodicBackdrop, find_periodic_backdrop
+from fslab.sections import window_sequence
 
 __all__ = [
     "PIVQualityError",
     "PIVResult",
     "PIVSettings",
+    "PeriodicBackdropWarning",
     "piv",
     "piv_grid",
 ]
@@ -82,6 +90,12 @@ QualityAction = Literal["raise", "warn", "off"]
 #: chunk's arrays in the CPU's caches (measured fastest at 16-64 px windows); a chunk's
 #: temporaries are about 25 MB, one chunk per thread.
 _CHUNK_PIXELS = 2**20
+
+
+class PeriodicBackdropWarning(RuntimeWarning):
+    """The reference shows a periodic backdrop and some vectors move by more than a
+    quarter of its period: they may have jumped a whole period
+    (:mod:`fslab.reconstruct.periodic`)."""
 
 
 class PIVQualityError(ValueError):
@@ -139,6 +153,15 @@ class PIVSettings:
         ``2 * window_px`` (a displacement range of about half the final
         window); intermediate passes are spaced geometrically, e.g. 64, 45,
         32 px for three passes.  A coarse window larger than the image is clipped to it.
+    windows_px : tuple of (int, int) or None
+        The window ``(height, width)`` of every coarse-to-fine pass, first to last,
+        instead of the geometric schedule: ``((64, 64), (32, 32), (16, 16))`` is
+        OpenPIV's default.  Each side >= 4 and no larger than the pass before's; a
+        square window may be given as one number (``(64, 32, 16)``,
+        :func:`fslab.sections.window_sequence`).  ``window_px``, ``n_passes`` and
+        ``initial_window_px`` then follow from it (left at their defaults or given
+        the same values; others are refused).  The refinement passes still run
+        after the last.
     max_refine : int
         Extra passes at the final window size (0..20), stopped early when the
         RMS change of the field between two passes is below ``convergence_px``.
@@ -209,12 +232,20 @@ class PIVSettings:
         Quality threshold on the median peak ratio of the final pass (>= 1).
     max_outlier_fraction : float
         Quality threshold on the fraction of outliers in the final pass, (0, 1].
+    periodic_check : {"warn", "raise", "off"}
+        Look for a periodic backdrop in ``image_a``
+        (:func:`fslab.reconstruct.periodic.find_periodic_backdrop`, one FFT of a
+        512 px crop) and flag the vectors that may have jumped a whole period
+        (``PIVResult.period_jump``); where there are any, warn
+        (:class:`PeriodicBackdropWarning`, also in ``PIVResult.warnings``) or raise
+        :class:`PIVQualityError`.  The vectors themselves are not changed.
     """
 
     window_px: tuple[int, int] = (32, 32)
     overlap: float = 0.5
     n_passes: int = 3
     initial_window_px: tuple[int, int] | None = None
+    windows_px: tuple[tuple[int, int], ...] | None = None
     max_refine: int = 4
     convergence_px: float = 0.01
     subpixel: SubpixelMethod = "gauss3"
@@ -236,12 +267,15 @@ class PIVSettings:
     quality_check: QualityAction = "raise"
     min_median_peak_ratio: float = 1.5
     max_outlier_fraction: float = 0.5
+    periodic_check: QualityAction = "warn"
 
     def __post_init__(self) -> None:
         def f(name: str) -> str:
             return v.field(self, name)
 
         v.store(self, "window_px", _window_pair(f("window_px"), self.window_px))
+        if self.windows_px is not None:
+            self._store_windows(f("windows_px"))
         if self.initial_window_px is not None:
             init = _window_pair(f("initial_window_px"), self.initial_window_px)
             if init[0] < self.window_px[0] or init[1] < self.window_px[1]:
@@ -274,8 +308,54 @@ class PIVSettings:
         _number(f("min_valid_fraction"), self.min_valid_fraction, gt=0.0, le=1.0)
         v.integer(f("chunk_windows"), self.chunk_windows, ge=1, le=2**31)
         v.choice(f("quality_check"), self.quality_check, get_args(QualityAction))
+        v.choice(f("periodic_check"), self.periodic_check, get_args(QualityAction))
         _number(f("min_median_peak_ratio"), self.min_median_peak_ratio, unbounded=True, ge=1.0)
         _number(f("max_outlier_fraction"), self.max_outlier_fraction, gt=0.0, le=1.0)
+
+    def _store_windows(self, where: str) -> None:
+        """Store ``windows_px`` and the ``window_px``, ``n_passes`` and ``initial_window_px``
+        it implies; a different value given for one of them is refused."""
+        seq = window_sequence(where, self.windows_px)
+        defaults = {f.name: f.default for f in fields(PIVSettings)}
+        implied = {"window_px": seq[-1], "n_passes": len(seq),
+                   "initial_window_px": seq[0] if len(seq) > 1 else None}
+        for name, value in implied.items():
+            given = getattr(self, name)
+            if given != defaults[name] and given != value and not (
+                    name == "initial_window_px" and given == seq[0]):
+                raise ValueError(f"{v.field(self, name)}={given!r} is invalid with windows_px "
+                                 f"{list(seq)}: must be left out or {value!r}")
+            v.store(self, name, value)
+        v.store(self, "windows_px", seq)
+
+    def pass_windows(self, shape: tuple[int, int]) -> list[tuple[int, int]]:
+        """The window ``(height, width)`` of every coarse-to-fine pass on an image of
+        ``shape`` (rows, cols), first to last, before the refinement passes.
+
+        ``windows_px`` when given, else ``n_passes`` windows from ``initial_window_px``
+        (default twice ``window_px``) down to ``window_px``, spaced geometrically; a
+        coarse window larger than the image is clipped to it.
+
+        >>> PIVSettings(window_px=(36, 36)).pass_windows((512, 512))
+        [(72, 72), (51, 51), (36, 36)]
+        >>> PIVSettings(windows_px=(64, 32, 16)).pass_windows((512, 512))
+        [(64, 64), (32, 32), (16, 16)]
+        """
+        return _pass_windows(self, shape)
+
+    def step_px(self, window: tuple[int, int]) -> tuple[int, int]:
+        """Grid step ``(rows, cols)`` of a pass with ``window``: ``round(size (1 - overlap))``,
+        at least 1 px."""
+        return (_step(window[0], self.overlap), _step(window[1], self.overlap))
+
+    def describe(self, shape: tuple[int, int]) -> str:
+        """The schedule in words: every pass's window (WIDTHxHEIGHT px) and step, and the
+        refinement passes.
+
+        >>> PIVSettings(windows_px=(64, 32, 16)).describe((512, 512))
+        'PIV passes 64x64 px (step 32), 32x32 (step 16), 16x16 (step 8), then up to 4 ...'
+        """
+        return _describe(self, self.pass_windows(shape), None)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -307,6 +387,12 @@ class PIVResult(DisplacementField):
         Window ``(height, width)`` of every pass that ran, in order.
     rms_change_px : tuple of float
         RMS change of the field for each refinement pass (convergence history).
+    periodic : PeriodicBackdrop or None
+        The periodic backdrop ``image_a`` shows, or None (random dots; or
+        ``settings.periodic_check = "off"``).
+    period_jump : (ny, nx) bool or None
+        With a periodic backdrop: the vectors that move by more than a quarter of its
+        period along one of its carriers, which may have jumped a whole period.
     """
 
     replaced: BoolArray
@@ -314,6 +400,8 @@ class PIVResult(DisplacementField):
     settings: PIVSettings
     pass_windows_px: tuple[tuple[int, int], ...] = field(default=())
     rms_change_px: tuple[float, ...] = field(default=())
+    periodic: PeriodicBackdrop | None = None
+    period_jump: BoolArray | None = None
 
     @property
     def support_px(self) -> tuple[int, int]:
@@ -321,8 +409,39 @@ class PIVResult(DisplacementField):
         return self.settings.window_px
 
     def quality_fields(self) -> dict[str, npt.NDArray[np.generic]]:
-        """The final pass's peak ratios and the replaced outliers."""
-        return {"peak_ratio": self.peak_ratio, "replaced": self.replaced}
+        """The final pass's peak ratios and the replaced outliers (and, over a periodic
+        backdrop, the vectors that may have jumped a period)."""
+        out: dict[str, npt.NDArray[np.generic]] = {"peak_ratio": self.peak_ratio,
+                                                   "replaced": self.replaced}
+        if self.period_jump is not None:
+            out["period_jump"] = self.period_jump
+        return out
+
+    @property
+    def coarse_windows_px(self) -> tuple[tuple[int, int], ...]:
+        """The coarse-to-fine passes that ran (every pass before the refinement passes)."""
+        return self.pass_windows_px[:len(self.pass_windows_px) - len(self.rms_change_px)]
+
+    def schedule(self) -> dict[str, object]:
+        """The passes that ran, JSON-ready: each coarse-to-fine pass's window and step
+        ``[rows, cols]`` in px, the refinement passes and their RMS changes, and
+        :meth:`describe`'s words."""
+        s = self.settings
+        return {
+            "passes": [{"window_px": list(w), "step_px": list(s.step_px(w))}
+                       for w in self.coarse_windows_px],
+            "refinement_passes": len(self.rms_change_px),
+            "max_refine": s.max_refine,
+            "rms_change_px": list(self.rms_change_px),
+            "converged": bool(self.rms_change_px
+                              and self.rms_change_px[-1] < s.convergence_px),
+            "text": self.describe(),
+        }
+
+    def describe(self) -> str:
+        """The passes that ran, in words (every window WIDTHxHEIGHT px, its step, the
+        refinement passes)."""
+        return _describe(self.settings, list(self.coarse_windows_px), self.rms_change_px)
 
 
 @dataclass(frozen=True)
@@ -350,8 +469,12 @@ class _Grid:
         return int(self.left[0]), int(self.left[-1]) + self.window[1]
 
 
+def _step(size: int, overlap: float) -> int:
+    return max(1, round(size * (1.0 - overlap)))
+
+
 def _axis_layout(n_px: int, size: int, overlap: float) -> npt.NDArray[np.intp]:
-    step = max(1, round(size * (1.0 - overlap)))
+    step = _step(size, overlap)
     count = (n_px - size) // step + 1
     span = (count - 1) * step + size
     start = (n_px - span) // 2  # centre the grid: equal margins within 1 px
@@ -399,6 +522,8 @@ def _check_window_fits(shape: tuple[int, int], window: tuple[int, int]) -> None:
 
 
 def _pass_windows(settings: PIVSettings, shape: tuple[int, int]) -> list[tuple[int, int]]:
+    if settings.windows_px is not None:
+        return [(min(shape[0], h), min(shape[1], w)) for h, w in settings.windows_px]
     n = settings.n_passes
     final = settings.window_px
     init = settings.initial_window_px or (2 * final[0], 2 * final[1])
@@ -411,6 +536,37 @@ def _pass_windows(settings: PIVSettings, shape: tuple[int, int]) -> list[tuple[i
         )
         out.append((size[0], size[1]))
     return out
+
+
+def _wxh(window: tuple[int, int]) -> str:
+    return f"{window[1]}x{window[0]}"
+
+
+def _describe(settings: PIVSettings, windows: list[tuple[int, int]],
+              ran: tuple[float, ...] | None) -> str:
+    """Passes in words: planned (``ran`` None) or as run (``ran`` the refinement's RMS
+    changes)."""
+    def step(w: tuple[int, int]) -> str:
+        sy, sx = settings.step_px(w)
+        return f"{sx}" if sx == sy else f"{sx}x{sy}"
+
+    head = ", ".join(f"{_wxh(w)}{' px' if k == 0 else ''} (step {step(w)})"
+                     for k, w in enumerate(windows))
+    final = _wxh(windows[-1])
+    crit = f"< {settings.convergence_px:g} px RMS"
+    if ran is None:
+        if settings.max_refine == 0:
+            return f"PIV passes {head}, no refinement pass"
+        return (f"PIV passes {head}, then up to {settings.max_refine} refinement passes at "
+                f"{final} until the field changes by {crit}")
+    if not ran:
+        return f"PIV passes {head}, no refinement pass"
+    changes = ", ".join(f"{r:.3f}" for r in ran)
+    done = ("converged" if ran[-1] < settings.convergence_px
+            else f"not converged to {crit} after max_refine = {settings.max_refine}")
+    plural = "es" if len(ran) > 1 else ""
+    return (f"PIV passes {head}, then {len(ran)} refinement pass{plural} at {final} "
+            f"(RMS change {changes} px: {done})")
 
 
 def _as_image(name: str, img: npt.ArrayLike) -> npt.NDArray[np.float32]:
@@ -639,7 +795,15 @@ def piv(
     PIVQualityError
         (a ``ValueError``) the pair does not correlate and
         ``settings.quality_check == "raise"``; with ``"warn"`` a
-        ``RuntimeWarning`` is issued instead and the result returned.
+        ``RuntimeWarning`` is issued instead and the result returned.  Also where
+        vectors over a periodic backdrop may have jumped a period and
+        ``settings.periodic_check == "raise"``.
+
+    Warns
+    -----
+    PeriodicBackdropWarning
+        ``image_a`` shows a periodic backdrop and some vectors move by more than a
+        quarter of its period (``settings.periodic_check == "warn"``, the default).
 
     Examples
     --------
@@ -655,6 +819,7 @@ def piv(
         raise TypeError(f"settings must be a PIVSettings; got {type(settings).__name__}")
     a, b, m = _check_inputs(image_a, image_b, mask)
     _check_window_fits(a.shape, settings.window_px)
+    periodic = None if settings.periodic_check == "off" else find_periodic_backdrop(a, m)
     windows = _pass_windows(settings, (a.shape[0], a.shape[1]))
     total = len(windows) + settings.max_refine
     coeff: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]] | None = None
@@ -723,7 +888,16 @@ def piv(
                 break
             pred = _predictor(grid, out, smooth=False)
 
-    _quality(out, settings)
+    jump = None if periodic is None else periodic.may_have_jumped(out.u, out.v) & out.usable
+    _quality(out, settings, "" if periodic is None else
+             f"; the reference shows a periodic backdrop ({periodic.describe()}): {_USE_FCD}")
+    said: tuple[str, ...] = ()
+    if periodic is not None and jump is not None and jump.any():
+        largest = float(np.nanmax(np.abs(periodic.fractions(out.u, out.v))[:, jump]))
+        said = (_periodic_message(periodic, int(jump.sum()), int(out.usable.sum()), largest),)
+        if settings.periodic_check == "raise":
+            raise PIVQualityError(said[0])
+        warnings.warn(said[0], PeriodicBackdropWarning, stacklevel=2)
     if settings.replace_outliers:
         u, v, replaced = out.u, out.v, out.replaced
     else:
@@ -739,10 +913,25 @@ def piv(
         settings=settings,
         pass_windows_px=tuple(ran),
         rms_change_px=tuple(history),
+        periodic=periodic,
+        period_jump=jump,
+        warnings=said,
     )
 
 
-def _quality(out: _PassOutput, settings: PIVSettings) -> None:
+_USE_FCD = "use the fcd engine (--engine fcd), which demodulates a periodic backdrop"
+
+
+def _periodic_message(periodic: PeriodicBackdrop, n_jump: int, n: int, largest: float) -> str:
+    """One line: the periodic backdrop, the vectors that may have jumped, what to use."""
+    return (f"PIV: the reference shows a periodic backdrop ({periodic.describe()}), which "
+            f"correlates alike at a displacement and at one a period from it; {n_jump} of "
+            f"{n} vectors ({100 * n_jump / max(n, 1):.0f} %) move by more than a quarter "
+            f"period along it (up to {largest:.2f} of one) and may have jumped a whole "
+            f"period: {_USE_FCD}")
+
+
+def _quality(out: _PassOutput, settings: PIVSettings, hint: str = "") -> None:
     n = int(out.usable.sum())
     if n == 0:
         msg = (f"no interrogation window has >= {settings.min_valid_fraction:.0%} valid "
@@ -759,6 +948,7 @@ def _quality(out: _PassOutput, settings: PIVSettings) -> None:
         f"(need >= {settings.min_median_peak_ratio:g}), outliers {frac:.0%} "
         f"(allowed <= {settings.max_outlier_fraction:.0%}) of {n} vectors; "
         "unrelated/corrupted images or displacement beyond the initial window?"
+        f"{hint}"
     )
     if settings.quality_check == "raise":
         raise PIVQualityError(msg)

@@ -34,16 +34,19 @@ from fslab.reconstruct.fcd import FCDSettings
 from fslab.reconstruct.flow import FlowSettings
 from fslab.reconstruct.metrics import score
 from fslab.reconstruct.motion import CameraMotion, compensated_displacements
-from fslab.reconstruct.piv import PIVSettings
+from fslab.reconstruct.piv import PIVResult, PIVSettings
 from fslab.reconstruct.runinputs import (
     camera_mask,
     check_engine,
     check_inputs,
+    check_windows,
     frame_diagnostics,
     mask_warning,
+    pass_fields,
     piv_validation,
     still_region,
     validation_fields,
+    window_choice,
     without_still,
 )
 from fslab.reconstruct.stereo import (
@@ -197,6 +200,7 @@ class StereoRunSettings:
         if not isinstance(self.exact, ExactSettings):
             raise ValueError(f"{c}.exact={self.exact!r} is invalid: must be exact settings")
         check_inputs(self, c)
+        check_windows(self, c)
         v.store(self, "index_error", v.real(f"{c}.index_error", self.index_error,
                                             ge=-0.5, le=0.5))
         v.store(self, "still_mask_files",
@@ -216,13 +220,18 @@ def _initial_window(settings: StereoRunSettings, window: tuple[int, int], mappin
     """First-pass window: 2x the final one, or 4x the expected flat-interface shift."""
     if settings.initial_window_px is not None:
         return settings.initial_window_px
+    need = int(np.ceil(4 * _flat_shift_px(mappings, stack, depth_mm) / 8.0) * 8)
+    return int(min(max(2 * max(window), need), image_px // 2))
+
+
+def _flat_shift_px(mappings: list[Any], stack: StereoStack, depth_mm: float) -> float:
+    """The largest apparent shift (px) a flat layer at ``depth_mm`` gives the cameras."""
     shift_px = 0.0
     for mp in mappings:
         t = ray_tangent(mp, np.zeros((1, 3)))
         shift_mm = float(np.linalg.norm(apparent_flat_shift(t, stack, depth_mm)))
         shift_px = max(shift_px, shift_mm / float(local_scale_mm_per_px(mp, np.zeros((1, 3)))[0]))
-    need = int(np.ceil(4 * shift_px / 8.0) * 8)
-    return int(min(max(2 * max(window), need), image_px // 2))
+    return shift_px
 
 
 def _flat_prior_px(mapping: Any, stack: StereoStack, depth_mm: float) -> tuple[float, float]:
@@ -388,15 +397,28 @@ def reconstruct_stereo(
     mappings = [calib[c].mapping for c in settings.cameras]
     stack = stereo_stack_from_scene(run.scene, index_error=settings.index_error)
     mm_px = float(np.mean([local_scale_mm_per_px(m, np.zeros((1, 3)))[0] for m in mappings]))
-    window = settings.window_px or default_window(run.scene, mm_px)
+    validation = window_choice(piv_validation(run, settings.validation), settings.window_px)
+    window = (validation.windows_px[-1] if validation.windows_px is not None else
+              settings.window_px or default_window(run.scene, mm_px))
     warnings = input_warnings(run.scene, mm_px, window) if settings.engine == "piv" else ()
     first = _initial_window(settings, window, mappings, stack, run.scene.depth_mm,
                             min(run.cameras[settings.cameras[0]].width_px,
                                 run.cameras[settings.cameras[0]].height_px))
-    validation = piv_validation(run, settings.validation)
+    if validation.windows_px is not None:
+        first = max(validation.windows_px[0])
+        shift = _flat_shift_px(mappings, stack, run.scene.depth_mm)
+        if settings.engine == "piv" and min(validation.windows_px[0]) < 4 * shift:
+            # a window finds a shift reliably up to a quarter of its size (Keane & Adrian
+            # 1990), the rule the default first window follows
+            warnings = (*warnings, f"PIV windows_px: the first window, "
+                        f"{validation.windows_px[0][1]}x{validation.windows_px[0][0]} px, is "
+                        f"under four times the {shift:.1f} px the flat layer shifts the "
+                        "pattern by: its correlation may not find that shift (the default "
+                        "first window is at least four times it)")
     engine = engine_settings(settings, PIVSettings(
-        window_px=window, overlap=settings.overlap, n_passes=settings.n_passes,
-        initial_window_px=(first, first), **validation_fields(validation)))
+        overlap=settings.overlap, **pass_fields(validation, window, settings.n_passes,
+                                                (first, first)),
+        **validation_fields(validation)))
     fields: list[DisplacementField] = []
     vectors: list[VectorField] = []
     piv_stats: dict[str, PivStats] = {}
@@ -478,7 +500,10 @@ def reconstruct_stereo(
         settings={**asdict(settings),
                   "window_px": list(window) if settings.engine == "piv" else None,
                   "initial_window_px": first if settings.engine == "piv" else None,
-                  "validation": asdict(validation)},
+                  "validation": asdict(validation),
+                  "piv_passes": {c: f.schedule() for c, f in zip(settings.cameras, fields,
+                                                                 strict=True)
+                                 if isinstance(f, PIVResult)} or None},
         estimators=outcomes, has_truth=true_mm is not None,
         piv=piv_stats, piv_interior=piv_interior,
         calibration={c: CalibrationQuality(settings.calibration, calib[c].residual_rms_px,
