@@ -884,11 +884,12 @@ class PIVValidation:
         OpenPIV's default 64, 32, 16 px; :func:`window_sequence` reads it); the last is
         the final window, after which the refinement passes run at it. ``None``: the
         method's own window and schedule.
-    max_refine : int
+    max_refine : int or None
         Refinement passes at the final window after the coarse-to-fine ones, each
         deforming the images by the last pass's field, stopped early when the field
-        changes by less than 0.01 px RMS (0..20; 0: exactly the passes of
-        ``windows_px``, as OpenPIV's ``windef`` runs them).
+        changes by less than 0.01 px RMS (0..20). ``None``: none after a given
+        ``windows_px`` (exactly its passes, as OpenPIV's ``windef`` runs them), else the
+        method's default (4).
     median_threshold : float
         Threshold of the normalized median test (> 0; Westerweel & Scarano
         2005: 2).
@@ -907,11 +908,13 @@ class PIVValidation:
     min_peak_ratio: float | None = None
     replace_outliers: bool = True
     windows_px: tuple[tuple[int, int], ...] | None = None
-    max_refine: int = 4
+    max_refine: int | None = None
 
     def __post_init__(self) -> None:
         c = "piv"
-        v.store(self, "max_refine", v.integer(f"{c}.max_refine", self.max_refine, ge=0, le=20))
+        if self.max_refine is not None:
+            v.store(self, "max_refine", v.integer(f"{c}.max_refine", self.max_refine, ge=0,
+                                                  le=20))
         if self.windows_px is not None:
             v.store(self, "windows_px", window_sequence(f"{c}.windows_px", self.windows_px))
         v.store(self, "median_threshold", v.real(f"{c}.median_threshold",

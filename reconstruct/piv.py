@@ -132,6 +132,9 @@ def _number(where: str, value: object, *, unbounded: bool = False, unit: str = "
     v.real(where, value, unit=unit, gt=gt, ge=ge, lt=lt, le=le)
 
 
+#: Refinement passes after the geometric schedule when none are asked for.
+DEFAULT_REFINE = 4
+
 @dataclass(frozen=True, kw_only=True)
 class PIVSettings:
     """Settings of :func:`piv` (frozen, validated at construction).
@@ -160,11 +163,14 @@ class PIVSettings:
         square window may be given as one number (``(64, 32, 16)``,
         :func:`fslab.sections.window_sequence`).  ``window_px``, ``n_passes`` and
         ``initial_window_px`` then follow from it (left at their defaults or given
-        the same values; others are refused).  The refinement passes still run
-        after the last.
-    max_refine : int
+        the same values; others are refused).  Exactly these passes run unless
+        ``max_refine`` asks for refinement passes after the last.
+    max_refine : int or None
         Extra passes at the final window size (0..20), stopped early when the
         RMS change of the field between two passes is below ``convergence_px``.
+        None: 4 after the geometric schedule, 0 after a given ``windows_px`` (the
+        passes a user lists are the passes that run, as OpenPIV's ``windef`` runs
+        them).
     convergence_px : float
         Convergence threshold of the refinement (px, > 0).
     subpixel : {"gauss3", "parabolic", "centroid"}
@@ -246,7 +252,7 @@ class PIVSettings:
     n_passes: int = 3
     initial_window_px: tuple[int, int] | None = None
     windows_px: tuple[tuple[int, int], ...] | None = None
-    max_refine: int = 4
+    max_refine: int | None = None
     convergence_px: float = 0.01
     subpixel: SubpixelMethod = "gauss3"
     correlation: CorrelationMode = "circular"
@@ -287,7 +293,9 @@ class PIVSettings:
             v.store(self, "initial_window_px", init)
         _number(f("overlap"), self.overlap, ge=0.0, lt=1.0)
         v.integer(f("n_passes"), self.n_passes, ge=1, le=8)
-        v.integer(f("max_refine"), self.max_refine, ge=0, le=20)
+        if self.max_refine is None:
+            v.store(self, "max_refine", 0 if self.windows_px is not None else DEFAULT_REFINE)
+        v.store(self, "max_refine", v.integer(f("max_refine"), self.max_refine, ge=0, le=20))
         _number(f("convergence_px"), self.convergence_px, unbounded=True, unit="px", gt=0.0)
         for name, kind in (("subpixel", SubpixelMethod), ("correlation", CorrelationMode),
                            ("deformation", DeformationMethod)):
@@ -311,6 +319,11 @@ class PIVSettings:
         v.choice(f("periodic_check"), self.periodic_check, get_args(QualityAction))
         _number(f("min_median_peak_ratio"), self.min_median_peak_ratio, unbounded=True, ge=1.0)
         _number(f("max_outlier_fraction"), self.max_outlier_fraction, gt=0.0, le=1.0)
+
+    @property
+    def refinement_passes(self) -> int:
+        """The most refinement passes after the last window (``max_refine`` resolved)."""
+        return int(self.max_refine or 0)
 
     def _store_windows(self, where: str) -> None:
         """Store ``windows_px`` and the ``window_px``, ``n_passes`` and ``initial_window_px``
@@ -555,15 +568,15 @@ def _describe(settings: PIVSettings, windows: list[tuple[int, int]],
     final = _wxh(windows[-1])
     crit = f"< {settings.convergence_px:g} px RMS"
     if ran is None:
-        if settings.max_refine == 0:
+        if settings.refinement_passes == 0:
             return f"PIV passes {head}, no refinement pass"
-        return (f"PIV passes {head}, then up to {settings.max_refine} refinement passes at "
+        return (f"PIV passes {head}, then up to {settings.refinement_passes} refinement passes at "
                 f"{final} until the field changes by {crit}")
     if not ran:
         return f"PIV passes {head}, no refinement pass"
     changes = ", ".join(f"{r:.3f}" for r in ran)
     done = ("converged" if ran[-1] < settings.convergence_px
-            else f"not converged to {crit} after max_refine = {settings.max_refine}")
+            else f"not converged to {crit} after max_refine = {settings.refinement_passes}")
     plural = "es" if len(ran) > 1 else ""
     return (f"PIV passes {head}, then {len(ran)} refinement pass{plural} at {final} "
             f"(RMS change {changes} px: {done})")
@@ -821,7 +834,7 @@ def piv(
     _check_window_fits(a.shape, settings.window_px)
     periodic = None if settings.periodic_check == "off" else find_periodic_backdrop(a, m)
     windows = _pass_windows(settings, (a.shape[0], a.shape[1]))
-    total = len(windows) + settings.max_refine
+    total = len(windows) + settings.refinement_passes
     coeff: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]] | None = None
 
     def run_pass(window: tuple[int, int],
@@ -874,7 +887,7 @@ def piv(
             bar.update()
             pred = _predictor(grid, out, smooth=settings.smooth_predictor)
         assert grid is not None and out is not None and pred is not None
-        for _ in range(settings.max_refine):
+        for _ in range(settings.refinement_passes):
             grid, new = run_pass(windows[-1], pred)
             ran.append(windows[-1])
             both = np.isfinite(new.u_raw) & np.isfinite(out.u_raw)

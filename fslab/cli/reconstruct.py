@@ -45,7 +45,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "calibrated from the target images; no flat reference needed."
         ),
         epilog=("examples: fslab reconstruct runs/orx --method fsss --window 36x50\n"
-                "          fslab reconstruct runs/lab --windows 64 32 16 --refine 0\n"
+                "          fslab reconstruct runs/lab --windows 64 32 16\n"
                 "          fslab reconstruct runs/orx_checker --method fsss --engine fcd\n"
                 "          fslab reconstruct runs/flat --method stereo --calibration pinhole"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -77,8 +77,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--windows", nargs="+", metavar="W",
                    help="PIV: the window of every coarse-to-fine pass, first to last, in px: "
                         "a side (square) or WIDTHxHEIGHT, e.g. --windows 64 32 16 (OpenPIV's "
-                        "default); each pass's grid steps by its window x (1 - overlap); the "
-                        "refinement passes (--refine) follow at the last. Replaces --window "
+                        "default); each pass's grid steps by its window x (1 - overlap); exactly "
+                        "these passes run, unless --refine adds some at the last. Replaces "
+                        "--window "
                         "and --passes and the run's setup's windows_px (default: --passes "
                         "windows from twice the final one, or for stereo larger where the "
                         "flat layer's shift needs it, down to it, spaced geometrically: 2w, "
@@ -89,8 +90,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--refine", type=int, metavar="N",
                    help="PIV: refinement passes at the final window after the coarse-to-fine "
                         "ones, stopped early when the field changes by < 0.01 px RMS, "
-                        "0..20 (default: the run's setup, else 4; 0: exactly the --windows "
-                        "passes, as OpenPIV's windef runs them)")
+                        "0..20 (default: the run's setup, else none after --windows, which "
+                        "are then exactly the passes that run, as OpenPIV's windef runs them, "
+                        "and 4 after the default schedule)")
     p.add_argument("--no-correction", action="store_true",
                    help="fsss: plain linear FS-SS, no finite-amplitude correction")
     p.add_argument("--estimator", choices=["dz", "slope", "both", "exact", "all"],

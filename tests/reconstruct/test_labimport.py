@@ -221,7 +221,7 @@ def test_setup_and_cli_options(reconstructed: dict[str, Path], tmp_path: Path) -
     res = load_run(run).result("fsss")
     assert res.settings["validation"] == {"median_threshold": 3.0, "median_radius": 1,
                                           "min_peak_ratio": None, "replace_outliers": False,
-                                          "windows_px": None, "max_refine": 4}
+                                          "windows_px": None, "max_refine": None}
     vec = np.load(run / "recon" / "fsss" / "vectors_vertical.npz")
     right = vec["x_px"] > 64 + 16  # windows entirely in the masked half
     assert not np.isfinite(vec["u_px"][:, right]).any()

@@ -65,14 +65,20 @@ def test_the_given_windows_run_in_order(shifted_pair: tuple[np.ndarray, np.ndarr
 
 def test_a_sequence_equal_to_the_default_schedule_gives_the_same_vectors(
         shifted_pair: tuple[np.ndarray, np.ndarray]) -> None:
-    """The default (3 passes from twice the window, spaced geometrically) is 64, 45, 32 px:
-    given as a sequence it runs the same passes and gives the same vectors, bit for bit."""
+    """The default (3 passes from twice the window, spaced geometrically, then up to 4
+    refinement passes) is 64, 45, 32 px: given as a sequence with the same refinement it
+    runs the same passes and gives the same vectors, bit for bit; without ``max_refine`` a
+    sequence runs exactly its own passes."""
     a, b = shifted_pair
     default = PIVSettings()
     assert default.pass_windows(a.shape) == [(64, 64), (45, 45), (32, 32)]
+    assert default.max_refine == 4
     r0 = piv(a, b, settings=default)
-    r1 = piv(a, b, settings=PIVSettings(windows_px=(64, 45, 32)))
+    r1 = piv(a, b, settings=PIVSettings(windows_px=(64, 45, 32), max_refine=4))
     assert r0.pass_windows_px == r1.pass_windows_px
+    exact = piv(a, b, settings=PIVSettings(windows_px=(64, 45, 32)))
+    assert exact.settings.max_refine == 0
+    assert exact.pass_windows_px == ((64, 64), (45, 45), (32, 32))
     np.testing.assert_array_equal(r0.u_px, r1.u_px)
     np.testing.assert_array_equal(r0.v_px, r1.v_px)
     # a window larger than the image is clipped to it, as the geometric schedule's are
@@ -115,7 +121,8 @@ def test_the_setup_section_and_the_manifest_keep_the_sequence() -> None:
     rec = LabRecord(setup_file="lab.toml", piv=piv_t)
     back = LabRecord.from_dict(json.loads(json.dumps(rec.to_dict())))
     assert back.piv == piv_t
-    assert PIVValidation().windows_px is None and PIVValidation().max_refine == 4
+    # no refinement asked for: the method's default, which a given sequence makes none
+    assert PIVValidation().windows_px is None and PIVValidation().max_refine is None
     with pytest.raises(ValueError, match=r"^piv\.windows_px=\(16, 64\) is out of range"):
         build_section(PIVValidation, "piv", {"windows_px": [16, 64]})
     with pytest.raises(ValueError, match=r"^piv\.max_refine=-1 is out of range"):
