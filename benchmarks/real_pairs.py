@@ -52,7 +52,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
+from fslab.reconstruct.displacements import DisplacementField
+from fslab.reconstruct.piv import PIVSettings, piv
 
 __all__ = [
     "PAIRS",
@@ -190,7 +191,7 @@ def _excluded(pair: RealPair, x: FloatArray, y: FloatArray) -> BoolArray:
     return out
 
 
-def agreement(res: PIVResult, field: OpenPIVField, excluded: BoolArray | None = None
+def agreement(res: DisplacementField, field: OpenPIVField, excluded: BoolArray | None = None
               ) -> dict[str, Any]:
     """RMS, mean and median of fslab minus OpenPIV at fslab's points inside OpenPIV's grid.
 

@@ -38,6 +38,7 @@ from fslab.benchmarks.real_pairs import (
     read_pair,
     run_openpiv,
 )
+from fslab.reconstruct.displacements import DisplacementField
 from fslab.reconstruct.piv import piv
 
 
@@ -102,3 +103,63 @@ def test_the_benchmark_prints_and_writes_its_table(tmp_path: Path,
     assert f"{row['fslab']['max_refine=0']['kept_rms_u_px']:7.3f}" in printed
     with pytest.raises(ValueError, match="pair 'test9' is not one of test1, test4"):
         read_pair("test9")
+
+
+def _imported_vectors(name: str, tmp_path: Path) -> DisplacementField:
+    """``PAIRS[name]`` as a lab has it: its files (BMP or TIFF) imported with ``fslab import``
+    and a setup file whose ``[piv] windows_px`` is OpenPIV's sequence, then ``fslab
+    reconstruct``; the vectors it wrote."""
+    from fslab.benchmarks.real_pairs import PAIRS, openpiv_data
+    from fslab.cli import main as fslab_main
+
+    pair = PAIRS[name]
+    first, second = (openpiv_data() / pair.folder / f for f in pair.files)
+    (tmp_path / "setup.toml").write_text(f"""
+[interface]
+mean_height_mm = 10.0
+
+[cameras.vertical]
+flat_reference = "{first.name}"
+measurement = "{second.name}"
+distance_mm = 1000.0
+focal_length_mm = 50.0
+pixel_pitch_um = 10.0
+
+[piv]
+windows_px = [64, 32, 16]
+""")
+    run = tmp_path / "run"
+    assert fslab_main(["import", str(tmp_path / "setup.toml"), "--images", str(first.parent),
+                       "-o", str(run), "-q"]) == 0
+    assert fslab_main(["reconstruct", str(run), "--method", "fsss", "-q", "--no-figures"]) == 0
+    with np.load(run / "recon" / "fsss" / "vectors_vertical.npz") as f:
+        return DisplacementField(x_px=f["x_px"], y_px=f["y_px"], u_px=f["u_px"],
+                                 v_px=f["v_px"], valid=f["valid"])
+
+
+def test_test1_imported_from_its_bmp_files_agrees_with_openpiv(tmp_path: Path) -> None:
+    """The whole path of a lab's pair: OpenPIV's BMP files through ``fslab import`` and a
+    setup's ``[piv] windows_px = [64, 32, 16]`` give the vectors the engine gives on the
+    arrays, within the same bar against OpenPIV (the module's docstring)."""
+    a, b = read_pair("test1")
+    field = run_openpiv(a, b)
+    imported = _imported_vectors("test1", tmp_path)
+    direct = piv(a, b, settings=fslab_like(field))
+    # the same up to float32 round-off: the import reads the 8-bit levels as fractions of
+    # 255 (measured: 2.5e-6 px at most)
+    np.testing.assert_allclose(imported.u_px, direct.u_px, atol=1e-4, equal_nan=True)
+    np.testing.assert_allclose(imported.v_px, direct.v_px, atol=1e-4, equal_nan=True)
+    row = agreement(imported, field)
+    assert row["kept_n"] >= 0.95 * row["n_points"]
+    assert row["kept_rms_u_px"] < 0.15 and row["kept_rms_v_px"] < 0.15
+
+
+@pytest.mark.slow
+def test_test4_imported_from_its_tiff_files_agrees_with_openpiv(tmp_path: Path) -> None:
+    from fslab.benchmarks.real_pairs import PAIRS, _excluded
+
+    a, b = read_pair("test4")
+    field = run_openpiv(a, b)
+    imported = _imported_vectors("test4", tmp_path)
+    row = agreement(imported, field, _excluded(PAIRS["test4"], imported.x_px, imported.y_px))
+    assert row["kept_rms_u_px"] < 0.06 and row["kept_rms_v_px"] < 0.06
