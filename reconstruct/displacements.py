@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 import scipy.fft as sfft
+from scipy import ndimage
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -336,31 +337,41 @@ def on_grid(u_mid: F32, w_mid: F32, valid: BoolArray,
                       valid=np.asarray(valid, bool))
 
 
-def _shifted(img: F32, dx: int, dy: int) -> F32:
-    """``out(x, y) = img(x - dx, y - dy)`` for whole pixels, mirrored beyond the edges."""
+def _shifted(img: F32, dx: float, dy: float) -> F32:
+    """``out(x, y) = img(x - dx, y - dy)``, mirrored beyond the edges: whole pixels by
+    indexing, a fraction of one by a cubic B-spline (exact positions, no quantisation; its
+    mild low-pass is the same for both images of a pair and moves no phase)."""
     if not (dx or dy):
         return img
-    pad = max(abs(dx), abs(dy))
-    big = np.pad(img, pad, mode="reflect")
-    ny, nx = img.shape
-    return np.ascontiguousarray(big[pad - dy:pad - dy + ny, pad - dx:pad - dx + nx])
+    if float(dx).is_integer() and float(dy).is_integer():
+        ix, iy = int(dx), int(dy)
+        pad = max(abs(ix), abs(iy))
+        big = np.pad(img, pad, mode="reflect")
+        ny, nx = img.shape
+        return np.ascontiguousarray(big[pad - iy:pad - iy + ny, pad - ix:pad - ix + nx])
+    return np.asarray(ndimage.shift(img, (dy, dx), order=3, mode="mirror"), dtype=np.float32)
 
 
 EngineRun = Callable[[F32, F32, "BoolArray | None"], DisplacementField]
 
 
 def with_prior(run: EngineRun, reference: F32, measurement: F32, mask: BoolArray | None,
-               prior_px: tuple[float, float]) -> DisplacementField:
+               prior_px: tuple[float, float], *, subpixel: bool = False
+               ) -> DisplacementField:
     """An engine run on the pair brought together by a prior displacement, the prior
     added back.
 
     For an engine that needs displacements small against its backdrop (FCD's half a
     period) or its search (an optical flow's patches), a pair whose whole field is
     shifted by a known amount (a stereo camera's view through a flat layer) is first
-    brought together: each image moves by half the prior, rounded to whole pixels (no
-    interpolation), in opposite directions, so that the pairs' midpoints stay where
-    they were; what is found is the rest, and the prior is added back. The pixels the
-    moves bring in from beyond the edges are not returned.
+    brought together: each image moves by half the prior in opposite directions, so that
+    the pairs' midpoints stay where they were; what is found is the rest, and the prior is
+    added back. The pixels the moves bring in from beyond the edges are not returned.
+    The moves are whole pixels (no interpolation: the flow's dots, sampled near their
+    Nyquist limit, would take the interpolation's error: a 0.7 px cubic shift of each
+    image of a 20 mm flat's stereo pair moved its level by 0.1 %), or with ``subpixel``
+    exact (a cubic B-spline: FCD's carriers, several pixels long, lose nothing to it, and
+    a residual of up to a pixel is a sixth of a 7 px period that FCD then has not).
 
     Parameters
     ----------
@@ -371,13 +382,18 @@ def with_prior(run: EngineRun, reference: F32, measurement: F32, mask: BoolArray
         Pixels (midpoints) to return.
     prior_px : (float, float)
         The prior displacement along columns and rows (px).
+    subpixel : bool
+        Move the images by exactly half the prior each, not by whole pixels.
     """
-    ax, ay = round(prior_px[0] / 2), round(prior_px[1] / 2)
+    if subpixel:  # half the prior each way; under 1e-3 px it is left to the engine
+        ax, ay = (0.0 if abs(p) < 2e-3 else p / 2 for p in prior_px)
+    else:
+        ax, ay = (float(round(p / 2)) for p in prior_px)
     if not (ax or ay):
         return run(reference, measurement, mask)
     ny, nx = reference.shape
     keep = np.ones((ny, nx), bool) if mask is None else np.asarray(mask, bool).copy()
-    bx, by = abs(ax), abs(ay)
+    bx, by = math.ceil(abs(ax)), math.ceil(abs(ay))
     keep[:by, :], keep[ny - by:, :], keep[:, :bx], keep[:, nx - bx:] = False, False, False, False
     res = run(_shifted(reference, ax, ay), _shifted(measurement, -ax, -ay), keep)
     return dataclasses.replace(res, u_px=res.u_px + 2 * ax, v_px=res.v_px + 2 * ay)

@@ -74,7 +74,7 @@ def displacements(engine: EngineSettings, reference: NDArray[Any], measurement: 
 
             def run() -> DisplacementField:
                 return with_prior(lambda a, b, m: fcd(a, b, fcd_settings, mask=m), ref, meas,
-                                  mask, prior_px)
+                                  mask, prior_px, subpixel=True)
         else:
             flow_settings = engine
 
