@@ -11,8 +11,9 @@ of the reference plane), placed at P0(m).
 
 from __future__ import annotations
 
+import dataclasses
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -57,6 +58,7 @@ from fslab.reconstruct.runinputs import (
 from fslab.reconstruct.truth import piv_error, roi_mask, true_height, wave_kind, window_coverage
 from fslab.rundir import (
     CalibrationQuality,
+    CameraTruth,
     EstimatorResult,
     HeightMaps,
     PivStats,
@@ -75,6 +77,7 @@ __all__ = [
     "FSSSCamera",
     "FSSSOutput",
     "FSSSRunSettings",
+    "exact_displacement",
     "fsss_camera",
     "fsss_from_images",
     "fsss_geometry_from_scene",
@@ -144,6 +147,11 @@ class FSSSRunSettings:
         replacing the run's own (``masks/still/<camera>.png``): the uniform shift the
         engine finds there is the camera's or backdrop's motion, subtracted from the
         field (:mod:`fslab.reconstruct.motion`).
+    displacement : {"piv", "truth"}
+        What the height is computed from: the engine's field (``"piv"``, whichever
+        ``engine``), or (a run with truth only) the exact displacement at the same
+        vectors, where the engine's are valid, which separates FS-SS's own error from
+        the engine's.
     """
 
     window_px: tuple[int, int] | None = None
@@ -162,6 +170,7 @@ class FSSSRunSettings:
     flow: FlowSettings = field(default_factory=FlowSettings)
     remove_mean_displacement: bool = False
     still_mask_files: Mapping[str, str] = field(default_factory=dict)
+    displacement: Literal["piv", "truth"] = "piv"
 
     def __post_init__(self) -> None:
         c = "fsss"
@@ -174,6 +183,7 @@ class FSSSRunSettings:
             f"{c}.finite_amplitude_correction", self.finite_amplitude_correction))
         v.choice(f"{c}.roi", self.roi, ("truth", "none"))
         v.choice(f"{c}.calibration", self.calibration, ("auto", "exact", "pinhole"))
+        v.choice(f"{c}.displacement", self.displacement, ("piv", "truth"))
         check_inputs(self, c)
         v.store(self, "index_error", v.real(f"{c}.index_error", self.index_error,
                                             ge=-0.5, le=0.5))
@@ -219,6 +229,7 @@ class FSSSOutput:
     y_mm: FloatArray
     motion: CameraMotion | None = None  # the camera or backdrop motion removed
     uniform: UniformPart | None = None  # the engine's field's uniform part, before removal
+    engine: DisplacementField | None = None  # the engine's own field where ``piv`` replaced it
 
 
 def fsss_from_images(
@@ -235,6 +246,7 @@ def fsss_from_images(
     still: NDArray[np.bool_] | None = None,
     still_where: str = "still region",
     remove_mean: bool = False,
+    exact: Callable[[DisplacementField], DisplacementField] | None = None,
 ) -> FSSSOutput:
     """FS-SS height from a flat-interface reference and a measurement image.
 
@@ -262,6 +274,9 @@ def fsss_from_images(
         How the still region is named in an error.
     remove_mean : bool
         Subtract the field's mean displacement instead.
+    exact : callable, optional
+        Replaces the engine's field by another at the same vectors (the exact one of a
+        rendered run, :func:`exact_displacement`) before the height is computed.
 
     Returns
     -------
@@ -274,6 +289,9 @@ def fsss_from_images(
     res, motion, uniform = compensated_displacements(
         piv_settings, reference, measurement, camera=camera.name, mask=mask, still=still,
         still_where=still_where, remove_mean=remove_mean, progress=progress)
+    own = res
+    if exact is not None:
+        res = exact(res)
     uu, vv = np.meshgrid(res.x_px, res.y_px)
     d = np.stack([res.u_px, res.v_px], axis=-1)
     p_plus = _on_pattern(camera, mapping, uu + d[..., 0] / 2, vv + d[..., 1] / 2)
@@ -297,7 +315,20 @@ def fsss_from_images(
                      x_mm=x_mm, y_mm=y_mm, sample_position="midpoint")
     return FSSSOutput(result=fs, piv=res, elevation_mm=fs.height_mm + geometry.stack_thickness_mm,
                       dx_mm=delta[..., 0], dy_mm=delta[..., 1], x_mm=fs.x_mm, y_mm=fs.y_mm,
-                      motion=motion, uniform=uniform)
+                      motion=motion, uniform=uniform, engine=None if exact is None else own)
+
+
+def exact_displacement(truth: CameraTruth) -> Callable[[DisplacementField], DisplacementField]:
+    """The field with its vectors replaced by the exact midpoint displacement of ``truth``
+    (flat reference to measurement) where both are valid."""
+    def replace(res: DisplacementField) -> DisplacementField:
+        uu, vv = np.meshgrid(res.x_px, res.y_px)
+        d = displacement_between(truth.landing_flatref_mm, truth.landing_mm, uu, vv,
+                                 convention="midpoint")
+        ok = res.valid & np.isfinite(d).all(axis=-1)
+        return dataclasses.replace(res, u_px=np.where(ok, d[..., 0], np.nan),
+                                   v_px=np.where(ok, d[..., 1], np.nan), valid=ok)
+    return replace
 
 
 def _uniform(values: FloatArray) -> FloatArray:
@@ -414,6 +445,9 @@ def reconstruct_fsss(
     if settings.camera not in run.cameras:
         raise ValueError(f"run {run.path}: no camera {settings.camera!r} "
                          f"(has {', '.join(run.cameras)}); FS-SS needs the vertical camera")
+    if settings.displacement == "truth" and not run.has_truth:
+        raise ValueError(f"run {run.path}: fsss.displacement = 'truth' needs a run with "
+                         "truth (rendered by fslab); this one has none")
     t0 = time.perf_counter()
     used = camera or fsss_camera(run, settings)
     cam = used.camera
@@ -445,7 +479,9 @@ def reconstruct_fsss(
                            finite_amplitude_correction=settings.finite_amplitude_correction,
                            mask=roi, progress=progress, mapping=used.mapping, still=still,
                            still_where=still_where,
-                           remove_mean=settings.remove_mean_displacement)
+                           remove_mean=settings.remove_mean_displacement,
+                           exact=exact_displacement(truth) if truth is not None
+                           and settings.displacement == "truth" else None)
     seconds = time.perf_counter() - t0
     if out.motion is None and out.uniform is not None and out.uniform.reads_as_slope:
         warnings = (*warnings, motion_warning(settings.camera, out.uniform, mm_per_px=mm_px,
@@ -468,8 +504,9 @@ def reconstruct_fsss(
                                  wave=wave_kind(scene))
         estimate = EstimatorResult(metrics=metrics.to_dict(), n_valid=int(mask.sum()))
         inside = window_coverage(roi if roi is not None else roi_mask(truth), out.piv) > 0.999
-        piv_all[settings.camera] = PivStats.from_dict(piv_error(out.piv, d_true))
-        piv_inside[settings.camera] = PivStats.from_dict(piv_error(out.piv, d_true,
+        own = out.engine or out.piv  # the engine's error, also when the truth replaced it
+        piv_all[settings.camera] = PivStats.from_dict(piv_error(own, d_true))
+        piv_inside[settings.camera] = PivStats.from_dict(piv_error(own, d_true,
                                                                    select=inside))
     result = ReconResult(
         method="fsss", scene=scene.name, run=str(run.path),

@@ -97,9 +97,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "pinhole, fsss the exact camera of a rendered run and pinhole on a "
                         "lab's images")
     p.add_argument("--displacement", choices=["piv", "truth"], default="piv",
-                   help="stereo: compute the heights from the images' PIV (default) or, on a "
-                        "rendered run, from the exact displacement at the same vectors (the "
-                        "estimators' own error, without the PIV's)")
+                   help="compute the heights from the images' PIV or engine (default) or, on "
+                        "a rendered run, from the exact displacement at the same vectors (the "
+                        "method's own error, without the engine's)")
     p.add_argument("--mask", action="append", default=[], metavar="[CAMERA=]FILE",
                    help="a mask image (non-zero: pixels to correlate), the camera's size; "
                         "replaces the run's mask of that camera. Without CAMERA= it is the "
@@ -266,6 +266,7 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
                            mask_files=_masks(args.mask, "vertical"), engine=args.engine,
                            fcd=_fcd(args), flow=_flow(args),
                            remove_mean_displacement=args.remove_mean_displacement,
+                           displacement=args.displacement,
                            still_mask_files=_masks(args.still_mask, "vertical",
                                                    "--still-mask"))
 

@@ -19,8 +19,11 @@ Linearisation also drops the slope nonlinearity of Snell's law and the
 variation of the liquid depth h = h_p + η along the wave.
 :func:`~fslab.reconstruct.fsss.height.fsss_height` with
 ``finite_amplitude_correction=True`` inverts the exact ray geometry instead,
-pulling the data back to every output node x (taken as a true horizontal
-position on the interface):
+pulling the data back to every output node x, a true horizontal position on
+the interface: the sample node scaled about the camera axis by
+1 − (T + h_p)/L (:func:`interface_scale`), where the sample node's ray crosses
+the interface at rest, so that the nodes cover what the camera sees of the
+interface and each sees its data near its own sample node:
 
 1. with the current height estimate h(x), the ray from the pinhole through
    the interface point (x, T + h(x)) has P₀ = p = x L / (L − T − h(x));
@@ -43,6 +46,7 @@ integration) and whatever error the measured δr carries.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -52,7 +56,7 @@ from scipy.interpolate import RectBivariateSpline
 from fslab.reconstruct.fsss.geometry import P_OFFSET, FSSSGeometry, SamplePosition
 from fslab.reconstruct.integration import IntegrationMethod, integrate_gradient
 
-__all__ = ["HeightFunction", "correct_height"]
+__all__ = ["CorrectedHeight", "HeightFunction", "correct_height", "interface_scale"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -319,6 +323,32 @@ def _exact_gradient(
     return -nx_ / nz_, -ny_ / nz_, on_field
 
 
+def interface_scale(geometry: FSSSGeometry) -> float:
+    """1 − (T + h_p)/L: where the camera ray of a pattern-plane point (its P₀) crosses the
+    flat interface at rest, as a fraction of that point's distance from the axis.
+
+    The correction's output nodes are the sample nodes scaled by it (about the camera
+    axis): the interface points that the sample nodes' rays cross, so that they cover
+    what the camera sees of the interface, node for node.
+    """
+    top = geometry.stack_thickness_mm + geometry.mean_height_mm
+    return 1.0 - top / geometry.camera_distance_mm
+
+
+class CorrectedHeight(NamedTuple):
+    """Output of :func:`correct_height`."""
+
+    height_mm: FloatArray
+    gradient_x: FloatArray
+    gradient_y: FloatArray
+    x_mm: FloatArray
+    """Node coordinates on the interface, mm: the sample nodes' x times :func:`interface_scale`."""
+    y_mm: FloatArray
+    history_mm: tuple[float, ...]
+    converged: bool
+    outside: BoolArray
+
+
 def correct_height(
     h_mm: FloatArray,
     dx_mm: FloatArray,
@@ -333,7 +363,7 @@ def correct_height(
     max_iter: int,
     tol_mm: float,
     method: IntegrationMethod,
-) -> tuple[FloatArray, FloatArray, FloatArray, tuple[float, ...], bool, BoolArray]:
+) -> CorrectedHeight:
     """Finite-amplitude correction of an FS-SS height map (steps 1–6 of the module docstring).
 
     A node whose interface point is seen by a ray whose sample position r lies off the
@@ -341,8 +371,9 @@ def correct_height(
     node with no valid vector) has no measured slope: its height is extrapolated, and it
     is masked in the result (``outside``). Such nodes still take part in the
     integration, so the level (the mean of h − h_p over the valid nodes) is the same
-    whether they are masked or not. Perspective pushes the rays of the outer nodes
-    outward (p = x L / (L − z) > x), and c δr moves them along the wave.
+    whether they are masked or not. The output nodes are the sample nodes scaled by
+    :func:`interface_scale`, so the ray of a node comes back to its own sample node at
+    rest (p = x L / (L − z)); the wave's depth change and c δr move it off that.
 
     Parameters
     ----------
@@ -369,8 +400,10 @@ def correct_height(
 
     Returns
     -------
-    height_mm, gradient_x, gradient_y : ndarray, shape (ny, nx)
-        Corrected thickness and the gradient integrated last.
+    CorrectedHeight
+        ``height_mm``, ``gradient_x``, ``gradient_y`` (ny, nx): the corrected thickness
+        and the gradient integrated last; ``x_mm``, ``y_mm``: the output nodes on the
+        interface (``x_mm``, ``y_mm`` times :func:`interface_scale`), and:
     history_mm : tuple of float
         Max |Δh| of every iteration, mm.
     converged : bool
@@ -388,7 +421,10 @@ def correct_height(
     h_p = geometry.mean_height_mm
     spl_x = _spline(_fill_nearest(dx_mm, valid), x_mm, y_mm)
     spl_y = _spline(_fill_nearest(dy_mm, valid), x_mm, y_mm)
-    xx, yy = np.meshgrid(x_mm, y_mm)
+    scale = interface_scale(geometry)
+    x_out, y_out = x_mm * scale, y_mm * scale
+    out_spacing = (spacing_mm[0] * scale, spacing_mm[1] * scale)
+    xx, yy = np.meshgrid(x_out, y_out)
     c = P_OFFSET[sample_position]
     step_y, step_x = spacing_mm
 
@@ -412,7 +448,8 @@ def correct_height(
         gx = np.full(dx_mm.shape, np.nan)
         gy = np.full(dx_mm.shape, np.nan)
         gx[valid], gy[valid] = gxv, gyv
-        h_new = integrate_gradient(gx, gy, spacing_mm=spacing_mm, mask=valid, method=method) + h_p
+        h_new = integrate_gradient(gx, gy, spacing_mm=out_spacing, mask=valid,
+                                   method=method) + h_p
         change = float(np.nanmax(np.abs(h_new - h)))
         history.append(change)
         h = h_new
@@ -425,4 +462,4 @@ def correct_height(
     h = np.where(outside, np.nan, h)
     gx = np.where(outside, np.nan, gx)
     gy = np.where(outside, np.nan, gy)
-    return h, gx, gy, tuple(history), converged, outside
+    return CorrectedHeight(h, gx, gy, x_out, y_out, tuple(history), converged, outside)

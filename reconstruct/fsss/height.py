@@ -43,9 +43,11 @@ class FSSSResult:
         ∂h/∂x, ∂h/∂y that were integrated (last iteration), dimensionless.
     x_mm : ndarray, shape (nx,)
     y_mm : ndarray, shape (ny,)
-        Node coordinates, mm: horizontal positions on the interface with the
-        finite-amplitude correction, on the pattern plane (P₀ of the sample
-        positions) without it (``grid_plane``).
+        Node coordinates, mm: with the finite-amplitude correction, horizontal
+        positions on the interface, the sample nodes scaled about the camera axis
+        by 1 − (T + h_p)/L (where their rays cross the interface at rest); without
+        it, the sample nodes themselves on the pattern plane (P₀ of the sample
+        positions) (``grid_plane``).
     mask : ndarray of bool, shape (ny, nx)
         Valid nodes.
     n_iterations : int
@@ -136,12 +138,15 @@ def fsss_height(
     x_mm : array_like, shape (nx,), optional
     y_mm : array_like, shape (ny,), optional
         Node coordinates, mm, relative to the camera axis (P₀ of the sample
-        positions); default a grid centred on the axis.  The output height is
-        given at the same numbers taken as true horizontal positions on the
-        interface (with the correction; without it the two are identified, as
-        in the linear theory): ``FSSSResult.grid_plane``. With the correction,
-        nodes whose interface point is seen from off the measured field are
-        masked (``FSSSResult.n_outside``).
+        positions); default a grid centred on the axis.  With the correction the
+        output height is given on the interface, at these coordinates times
+        1 − (T + h_p)/L (:func:`~fslab.reconstruct.fsss.correction.interface_scale`:
+        node for node, the interface points the sample nodes' rays cross at rest,
+        14 % nearer the axis for a camera at 0.8 m over a 112 mm stack); without it
+        the sample nodes are identified with interface positions, as in the linear
+        theory (``FSSSResult.grid_plane``).  With the correction, nodes whose
+        interface point is seen from off the measured field are masked
+        (``FSSSResult.n_outside``).
     sample_position : {"midpoint", "reference", "measurement"}
         Where each vector sits: at the midpoint (p + q)/2 of its reference and
         measurement image positions (PIV with symmetric window deformation;
@@ -190,22 +195,22 @@ def fsss_height(
     if not finite_amplitude_correction:
         return FSSSResult(h, gx, gy, xs, ys, valid, 0, True, 0.0, geometry.h_star_mm)
 
-    h, gx, gy, history, converged, outside = correct_height(
+    cor = correct_height(
         h, dx, dy, valid, xs, ys, geometry, spacing_mm=(step_y, step_x),
         sample_position=sample_position, max_iter=max_iter, tol_mm=tol_mm, method=method,
     )
     return FSSSResult(
-        h,
-        gx,
-        gy,
-        xs,
-        ys,
-        valid & np.isfinite(h),
-        len(history),
-        converged,
-        history[-1],
+        cor.height_mm,
+        cor.gradient_x,
+        cor.gradient_y,
+        cor.x_mm,
+        cor.y_mm,
+        valid & np.isfinite(cor.height_mm),
+        len(cor.history_mm),
+        cor.converged,
+        cor.history_mm[-1],
         geometry.h_star_mm,
-        history,
-        n_outside=int(outside.sum()),
+        cor.history_mm,
+        n_outside=int(cor.outside.sum()),
         grid_plane="interface",
     )

@@ -250,11 +250,10 @@ def test_round_trip_exact_cosine(sample_position: str, orientation: str) -> None
             return h, gx, gy
 
         xs, ys = Y_WAVE, X_WAVE
-    xx, yy = np.meshgrid(xs, ys)
-    truth = hf(xx, yy)[0]
     pos = cast(SamplePosition, sample_position)
     dx, dy = _forward_displacement(xs, ys, PLEXI, hf, sample_position=pos)
     out = {}
+    truths = {}
     for corr in (False, True):
         res = fsss_height(
             dx,
@@ -266,8 +265,17 @@ def test_round_trip_exact_cosine(sample_position: str, orientation: str) -> None
             finite_amplitude_correction=corr,
             sample_position=pos,
         )
-        out[corr] = (res, score(res.height_mm, truth, xs, ys, wave="cosine"))
+        # the truth at the result's nodes: the sample nodes themselves for the linear
+        # method, the interface points their rays cross with the correction
+        truth = hf(*np.meshgrid(res.x_mm, res.y_mm))[0]
+        out[corr] = (res, score(res.height_mm, truth, res.x_mm, res.y_mm, wave="cosine"))
+        truths[corr] = truth
     (r0, m0), (r1, m1) = out[False], out[True]
+    # FS-SS's level is h_p over its nodes; the interface nodes (the sample nodes' field
+    # times 1 - h_p/L) span a fraction of a wavelength less than five, where the true
+    # mean is not h_p: that offset is the level's, the rest is the method's
+    err = out[True][0].height_mm - truths[True]
+    rms_shape = float(np.sqrt(np.mean((err - err.mean()) ** 2)))
     print(
         f"\n[{orientation}, {sample_position}] linear: "
         f"amplitude {m0.amplitude_error_rel_pct:+.3f} %, "
@@ -284,13 +292,14 @@ def test_round_trip_exact_cosine(sample_position: str, orientation: str) -> None
     # corrected: limited by discretisation only
     assert abs(_num(m1.amplitude_error_rel_pct)) < 0.05
     assert abs(_num(m1.wavelength_error_rel_pct)) < 0.01
-    assert m1.rms_error_mm < 3e-4
-    # the level (mean h - h_p zero) holds over every integrated node; the nodes whose ray
-    # falls off the field are masked after the integration, so the mean over the rest is
-    # off by no more than the discretisation error bounded above
-    assert abs(m1.mean_height_error_mm) < 3e-4
+    assert rms_shape < 3e-4
+    # the level: mean h - h_p is zero over the valid nodes, so the mean error is the true
+    # mean's offset from h_p there, to the discretisation error bounded above
+    ok = r1.mask
+    assert abs(np.mean(r1.height_mm[ok]) - PLEXI.mean_height_mm) < 1e-9
+    assert abs(err[ok].mean() + (truths[True][ok].mean() - PLEXI.mean_height_mm)) < 3e-4
     assert r1.converged and r1.n_iterations <= 6 and r0.n_iterations == 0
-    assert m1.rms_error_mm < 0.02 * m0.rms_error_mm
+    assert rms_shape < 0.02 * m0.rms_error_mm
 
 
 def test_round_trip_circular_wave_3d() -> None:
@@ -305,11 +314,10 @@ def test_round_trip_circular_wave_3d() -> None:
     geom = FSSSGeometry(mean_height_mm=hp, index_liquid=1.49)
     x = np.linspace(-40, 40, 51)
     y = np.linspace(-40, 40, 51)[:-1] + 0.8
-    xx, yy = np.meshgrid(x, y)
-    truth = hf(xx, yy)[0]
     dx, dy = _forward_displacement(x, y, geom, hf)
     res = fsss_height(dx, dy, geom, spacing_mm=(1.6, 1.6), x_mm=x, y_mm=y)
-    m = score(res.height_mm, truth, x, y, wave="circular")
+    truth = hf(*np.meshgrid(res.x_mm, res.y_mm))[0]
+    m = score(res.height_mm, truth, res.x_mm, res.y_mm, wave="circular")
     assert m.circular_rec is not None
     assert abs(_num(m.amplitude_error_rel_pct)) < 0.1
     assert abs(_num(m.wavelength_error_rel_pct)) < 0.05
@@ -319,7 +327,7 @@ def test_round_trip_circular_wave_3d() -> None:
     plain = fsss_height(
         dx, dy, geom, spacing_mm=1.6, x_mm=x, y_mm=y, finite_amplitude_correction=False
     )
-    e0 = plain.height_mm - truth
+    e0 = plain.height_mm - hf(*np.meshgrid(x, y))[0]
     assert np.sqrt(np.mean((e0 - e0.mean()) ** 2)) > 10 * np.sqrt(np.mean((err - err.mean()) ** 2))
 
 
@@ -328,17 +336,51 @@ def test_round_trip_water_tank_layers() -> None:
     hf = cosine_x(5.3, 0.1, 15.0)
     x = np.arange(-30.0, 30.0, 0.75) + 0.375
     y = np.arange(-4.0, 4.0, 0.75)
-    xx, yy = np.meshgrid(x, y)
-    truth = hf(xx, yy)[0]
     dx, dy = _forward_displacement(x, y, TANK, hf)
     mask = np.ones(dx.shape, dtype=bool)
     mask[4:7, 30:36] = False
     res = fsss_height(dx, dy, TANK, spacing_mm=0.75, x_mm=x, y_mm=y, mask=mask)
     assert np.isnan(res.height_mm[~mask]).all()
-    m = score(res.height_mm, truth, x, y, wave="cosine")
+    truth = hf(*np.meshgrid(res.x_mm, res.y_mm))[0]
+    m = score(res.height_mm, truth, res.x_mm, res.y_mm, wave="cosine")
     assert abs(_num(m.amplitude_error_rel_pct)) < 0.1
     assert abs(_num(m.wavelength_error_rel_pct)) < 0.05
     assert m.n_nan_rec == int((~mask).sum())
+
+
+def test_round_trip_close_camera_deep_tank() -> None:
+    """A camera at 0.8 m over a 112 mm stack (air 57 mm, acrylic 12 mm, water 43 mm) and a
+    circular ripple of 9.4 mm, 0.02 mm, on the 1.25 mm grid of 4 px vectors at 0.314 mm/px.
+
+    The camera sees the interface 14 % smaller than the pattern plane (1 - 112/800): the
+    corrected nodes must be the interface points the sample nodes' rays cross, or the
+    outer 14 % of the nodes are seen from off the field and their extrapolated slopes
+    spoil the level and the edges (+10.8 % amplitude, 8e-3 mm RMS without the scaling).
+    What is left is the integration rule's fourth-order error at kappa * step = 0.72:
+    -0.26 % in amplitude, -0.01 % at half the step.
+    """
+    amp, wavelength, hp = 0.02, 9.4, 43.0
+    k = 2 * np.pi / wavelength
+    geom = FSSSGeometry(mean_height_mm=hp, index_liquid=1.33, camera_distance_mm=800.0,
+                        layers_below=(Layer(57.0, 1.0), Layer(12.0, 1.49)))
+
+    def hf(x, y):
+        r = np.hypot(x, y)
+        d = -amp * k * np.sin(k * r) / np.maximum(r, 1e-12)
+        return hp + amp * np.cos(k * r), d * x, d * y
+
+    step = 1.25
+    x = (np.arange(64) - 31.5) * step
+    dx, dy = _forward_displacement(x, x, geom, hf)
+    res = fsss_height(dx, dy, geom, spacing_mm=step, x_mm=x, y_mm=x)
+    assert np.allclose(res.x_mm, x * (1 - 112.0 / 800.0))
+    assert res.n_outside == 0 and res.mask.all()
+    truth = hf(*np.meshgrid(res.x_mm, res.y_mm))[0]
+    m = score(res.height_mm, truth, res.x_mm, res.y_mm, wave="circular")
+    assert abs(_num(m.amplitude_error_rel_pct)) < 0.5
+    assert abs(_num(m.wavelength_error_rel_pct)) < 0.05
+    err = res.height_mm - truth
+    assert np.sqrt(np.mean((err - err.mean()) ** 2)) < 0.01 * amp
 
 
 def test_rows_stored_top_down() -> None:
@@ -386,44 +428,54 @@ def test_fsss_bad_inputs() -> None:
 
 
 def test_correction_masks_nodes_seen_from_off_the_field() -> None:
-    """The corrected node x is seen by the camera ray of p = x L / (L - T - h) (plus c dr
-    along the wave): where that lands more than half a step beyond the outermost vectors
-    the slope would come from the splines' extrapolation, and the node is masked.
+    """The corrected nodes are the sample nodes scaled by 1 - (T + h_p)/L about the axis:
+    the interface points their rays cross at rest. The node x is seen by the camera ray
+    of p = x L / (L - T - h) and its vector sits at r = p - c dr: where r lands more than
+    half a step beyond the outermost vectors the slope would come from the splines'
+    extrapolation, and the node is masked.
 
-    Thesis wave on a 1 mm grid out to |x| = 49.5 mm at L = 1600 mm: p - x = 0.63 mm at the
-    outer columns, beyond half a step, less the midpoint vectors' c dr there; the outer
-    rows (|y| = 5.5 mm: p - y = 0.07 mm) stay.
+    The thesis Plexiglas wave (18 mm) on a 1 mm grid out to |x| = 49.5 mm at L = 1600 mm,
+    vectors at the reference position (c = 1): the scaled nodes' rays come back to the
+    sample nodes to within the wave's own depth change (0.5 mm x 49.5/1600), and c dr
+    (1.1 mm at the outer columns, where the wave is steepest) moves r by more than half a
+    step on the side where dr points outward.
     """
-    hf = cosine_x(20.0, 0.5, 20.0)
+    hf = cosine_x(20.0, 0.5, 18.0)  # steepest (dr of 1.1 mm) at the outer columns
     xs, ys = X_WAVE, Y_WAVE
-    dx, dy = _forward_displacement(xs, ys, PLEXI, hf)
-    res = fsss_height(dx, dy, PLEXI, spacing_mm=1.0, x_mm=xs, y_mm=ys)
+    dx, dy = _forward_displacement(xs, ys, PLEXI, hf, sample_position="reference")
+    res = fsss_height(dx, dy, PLEXI, spacing_mm=1.0, x_mm=xs, y_mm=ys,
+                      sample_position="reference")
+    scale = 1.0 - (PLEXI.stack_thickness_mm + PLEXI.mean_height_mm) / PLEXI.camera_distance_mm
+    assert np.allclose(res.x_mm, xs * scale) and np.allclose(res.y_mm, ys * scale)
     lost = ~res.mask
     assert res.grid_plane == "interface" and res.n_outside == int(lost.sum()) > 0
     assert np.isnan(res.height_mm[lost]).all() and np.isfinite(res.height_mm[~lost]).all()
     # the masked nodes are the ones whose sample position is off the field, found here
-    # from the exact surface: p of the interface point, then r + dr(r) / 2 = p with the
-    # exact midpoint displacement at r (fixed point)
-    y0 = ys[len(ys) // 2]
-    x = xs.copy()
+    # from the exact surface: p of the interface point, then r + dr(r) = p with the
+    # exact reference-position displacement at r (fixed point)
+    y0 = res.y_mm[len(ys) // 2]
+    x = res.x_mm.copy()
     z = PLEXI.stack_thickness_mm + hf(x, np.full_like(x, y0))[0]
     p = x * PLEXI.camera_distance_mm / (PLEXI.camera_distance_mm - z)
     r = p.copy()
     for _ in range(30):
-        r = p - 0.5 * _forward_displacement(r, np.array([y0]), PLEXI, hf)[0][0]
+        r = p - _forward_displacement(r, np.array([ys[len(ys) // 2]]), PLEXI, hf,
+                                      sample_position="reference")[0][0]
     cell = (r - xs[0]) / 1.0  # fractional node index
     decided = np.abs(np.abs(cell - (len(xs) - 1) / 2) - len(xs) / 2) > 1e-3
     off = (np.rint(cell) < 0) | (np.rint(cell) > len(xs) - 1)
     row = lost[len(ys) // 2]
     assert off.any() and (row[decided] == off[decided]).all()
-    assert not lost[:, 1:-1].any()  # only the outer columns here
+    assert not lost[:, 2:-2].any()  # only next to the outer columns here
     # the linear method's nodes are on the pattern plane, and nothing is masked
     plain = fsss_height(dx, dy, PLEXI, spacing_mm=1.0, x_mm=xs, y_mm=ys,
-                        finite_amplitude_correction=False)
+                        finite_amplitude_correction=False, sample_position="reference")
     assert plain.grid_plane == "pattern" and plain.n_outside == 0 and plain.mask.all()
+    assert np.array_equal(plain.x_mm, xs)
     # a hole in the field: the nodes seen through it are masked too
     hole = np.ones(dx.shape, dtype=bool)
     hole[:, 50:53] = False
-    holed = fsss_height(dx, dy, PLEXI, spacing_mm=1.0, x_mm=xs, y_mm=ys, mask=hole)
+    holed = fsss_height(dx, dy, PLEXI, spacing_mm=1.0, x_mm=xs, y_mm=ys, mask=hole,
+                        sample_position="reference")
     assert holed.n_outside >= res.n_outside
     assert not holed.mask[:, 50:53].any()

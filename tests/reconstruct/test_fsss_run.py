@@ -99,3 +99,36 @@ def test_fsss_on_a_run_without_truth(wave_run, tmp_path, capsys) -> None:
     assert main(["reconstruct", str(lab), "--window", "16x24" if orientation else "24x16",
                  "-q"]) == 0
     assert "the run has no truth" in capsys.readouterr().out
+    # the exact displacement needs the truth: one line, nothing written
+    before = sorted(p.name for p in (lab / "recon").rglob("*"))
+    assert main(["reconstruct", str(lab), "--method", "fsss", "--displacement", "truth",
+                 "-q"]) == 2
+    assert "fsss.displacement = 'truth'" in capsys.readouterr().err
+    assert sorted(p.name for p in (lab / "recon").rglob("*")) == before
+    with pytest.raises(ValueError, match=r"fsss\.displacement"):
+        FSSSRunSettings(displacement="exact")  # type: ignore[arg-type]
+
+
+def test_fsss_from_the_exact_displacement(wave_run) -> None:
+    """``displacement = "truth"``: the height from the exact displacement at the engine's
+    vectors (FS-SS's own error), while the engine's error is still the engine's."""
+    out, orientation = wave_run
+    engine = reconstruct_fsss(out, FSSSRunSettings(window_px=_window(orientation)),
+                              progress=False, figures=False)
+    exact = reconstruct_fsss(out, FSSSRunSettings(window_px=_window(orientation),
+                                                  displacement="truth"),
+                             progress=False, figures=False)
+    assert exact.settings["displacement"] == "truth"
+    assert exact.piv_interior["vertical"] == engine.piv_interior["vertical"]
+    assert exact.piv_interior["vertical"].rms_px > 0
+    m = exact.estimators["fsss"].metrics
+    # FS-SS's own error on this steep wave (slope 0.19): measured +0.28 % in amplitude
+    # and +0.045 % in wavelength at both orientations (the engine's field: +0.21 %,
+    # +0.05 %). The integration rule's fourth-order error at kappa step = 0.5 (0.8 mm
+    # vectors, 10 mm wave) is about -0.07 %; the rest is not explained yet. The bounds
+    # are the engine test's (1 %, 0.2 %) halved: the exact field must do no worse.
+    assert abs(m["amplitude_error_rel_pct"]) < 0.5
+    assert abs(m["wavelength_error_rel_pct"]) < 0.1
+    vectors = np.load(out / "recon" / "fsss" / "vectors_vertical.npz")
+    ok = np.isfinite(vectors["u_px"])
+    assert np.allclose(vectors["u_px"][ok], vectors["u_true_px"][ok])
