@@ -218,7 +218,8 @@ def fsss_geometry_from_scene(scene: SceneRecord, camera: PinholeCamera, *,
 
 @dataclass(frozen=True)
 class FSSSOutput:
-    """FS-SS result on the pattern-plane grid (y increasing along rows)."""
+    """FS-SS result (y increasing along rows): ``dx_mm``, ``dy_mm`` at the sample nodes on the
+    pattern plane, the height at ``x_mm``, ``y_mm`` (``result.grid_plane``)."""
 
     result: FSSSResult
     piv: DisplacementField  # the engine's (PIV, FCD or the flow)
