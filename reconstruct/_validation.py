@@ -381,7 +381,9 @@ def fill_nan(field: FloatArray, *, rings: int = 2) -> FloatArray:
         nb = np.stack([at(dy, dx) for dy, dx in ((0, 1), (0, -1), (1, 0), (-1, 0))], axis=-1)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            est = np.where(np.isfinite(ext).any(-1), np.nanmean(ext, -1), np.nanmean(nb, -1))
+            est: FloatArray = np.asarray(np.where(np.isfinite(ext).any(-1),
+                                                  np.nanmean(ext, -1), np.nanmean(nb, -1)),
+                                         dtype=np.float64)
         ring = miss & np.isfinite(est)
         if not ring.any():
             break

@@ -20,6 +20,7 @@ import argparse
 import math
 import shutil
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy import ndimage
@@ -68,10 +69,11 @@ def run(args: argparse.Namespace) -> None:
                                 order=3, mode="nearest")
         write_exr(image_path(d, "vertical", "measurement", "exr"), shifted.astype(np.float32))
         runs[name] = d
-    cases = [("unmoved", src, {}), ("moved, no option", runs["moved"], {}),
-             ("moved, remove mean", runs["moved"], {"remove_mean_displacement": True}),
-             ("moved, still mask", runs["moved_band"],
-              {"still_mask_files": {"vertical": str(out / "still.png")}})]
+    cases: list[tuple[str, Path, dict[str, Any]]] = [
+        ("unmoved", src, {}), ("moved, no option", runs["moved"], {}),
+        ("moved, remove mean", runs["moved"], {"remove_mean_displacement": True}),
+        ("moved, still mask", runs["moved_band"],
+         {"still_mask_files": {"vertical": str(out / "still.png")}})]
     print(f"{args.scene} at {args.resolution} px, {args.engine}, motion {tuple(args.motion_px)} "
           f"px, band {args.band_px} px, heights from column {args.band_px + args.gap_px}")
     for label, folder, extra in cases:
