@@ -514,7 +514,7 @@ def reconstruct_stereo(
         diagnostics={"disparity_rms_px": float(np.sqrt(np.nanmean(pv.residual_px**2))),
                      "mean_dz_mm": float(np.nanmean(pv.dz_mm)), **diagnostics,
                      "camera_motion": {c: m.to_dict() for c, m in motions.items()},
-                     "engine": engine_info,
+                     "engine": engine_info, "grid_plane": "interface",
                      **frame_diagnostics(run)},
     )
     with atomic_dir(out_dir or run.recon_dir("stereo")) as tmp:
@@ -524,7 +524,8 @@ def reconstruct_stereo(
             true_mm=true_mm,
             fields={"dx_mm": pv.dx_mm, "dy_mm": pv.dy_mm, "dz_mm": pv.dz_mm,
                     "disparity_px": pv.residual_px, "slope_x": heights["slope_x"],
-                    "slope_y": heights["slope_y"], **extra},
+                    "slope_y": heights["slope_y"], "grid_plane": np.array("interface"),
+                    **extra},
         ).write(tmp)
         for vf in vectors:
             vf.write(tmp)

@@ -150,6 +150,10 @@ def test_flat_slab_mean_height(flat_run, calibration: str) -> None:
         files = {p.name for p in (flat_run / "recon" / "stereo").iterdir()}
         assert {"height.npz", "result.json", "vectors_left.npz", "vectors_right.npz",
                 "pseudo_vectors.png", "profiles_dz.png", "profiles_slope.png"} <= files
+        # every estimator's heights are at horizontal positions on the interface
+        with np.load(flat_run / "recon" / "stereo" / "height.npz") as f:
+            assert str(f["grid_plane"]) == "interface"
+        assert rep.diagnostics["grid_plane"] == "interface"
 
 
 def test_orx_wave_amplitude_reversal_matches_2d_model(orx_run) -> None:
