@@ -153,6 +153,11 @@ class FSSSRunSettings:
         replacing the run's own (``masks/still/<camera>.png``): the uniform shift the
         engine finds there is the camera's or backdrop's motion, subtracted from the
         field (:mod:`fslab.reconstruct.motion`).
+    still_motion : {"turn", "slide"}
+        How the film moved, where a still region gives the motion: ``"turn"`` (the camera
+        turned: the same shift in pixels at every depth) or ``"slide"`` (the camera or
+        the backdrop moved sideways: under the interface the shift is ``L / (L - D)``
+        times the still region's, the flat stack making the pattern look ``D`` closer).
     displacement : {"piv", "truth"}
         What the height is computed from: the engine's field (``"piv"``, whichever
         ``engine``), or (a run with truth only) the exact displacement at the same
@@ -176,6 +181,7 @@ class FSSSRunSettings:
     flow: FlowSettings = field(default_factory=FlowSettings)
     remove_mean_displacement: bool = False
     still_mask_files: Mapping[str, str] = field(default_factory=dict)
+    still_motion: Literal["turn", "slide"] = "turn"
     displacement: Literal["piv", "truth"] = "piv"
 
     def __post_init__(self) -> None:
@@ -198,6 +204,7 @@ class FSSSRunSettings:
             f"{c}.mean_height_error_mm", self.mean_height_error_mm, unit="mm", ge=-100, le=100))
         v.store(self, "remove_mean_displacement", v.boolean(
             f"{c}.remove_mean_displacement", self.remove_mean_displacement))
+        v.choice(f"{c}.still_motion", self.still_motion, ("turn", "slide"))
         v.store(self, "still_mask_files",
                 {str(k): str(p) for k, p in dict(self.still_mask_files).items()})
         if self.remove_mean_displacement and self.camera in self.still_mask_files:
@@ -254,6 +261,7 @@ def fsss_from_images(
     still: NDArray[np.bool_] | None = None,
     still_where: str = "still region",
     remove_mean: bool = False,
+    still_motion: Literal["turn", "slide"] = "turn",
     exact: Callable[[DisplacementField], DisplacementField] | None = None,
 ) -> FSSSOutput:
     """FS-SS height from a flat-interface reference and a measurement image.
@@ -282,6 +290,8 @@ def fsss_from_images(
         How the still region is named in an error.
     remove_mean : bool
         Subtract the field's mean displacement instead.
+    still_motion : {"turn", "slide"}
+        How the film moved (:class:`FSSSRunSettings`).
     exact : callable, optional
         Replaces the engine's field by another at the same vectors (the exact one of a
         rendered run, :func:`exact_displacement`) before the height is computed.
@@ -296,7 +306,9 @@ def fsss_from_images(
         )
     res, motion, uniform = compensated_displacements(
         piv_settings, reference, measurement, camera=camera.name, mask=mask, still=still,
-        still_where=still_where, remove_mean=remove_mean, progress=progress)
+        still_where=still_where, remove_mean=remove_mean, progress=progress,
+        still_scale=1.0 if still_motion == "turn" else 1.0 / (
+            1.0 - geometry.apparent_depth_shift_mm / geometry.camera_distance_mm))
     own = res
     if exact is not None:
         res = exact(res)
@@ -478,6 +490,10 @@ def reconstruct_fsss(
     roi = roi_mask(truth) if settings.roi == "truth" and truth is not None else None
     roi = camera_mask(run, settings.camera, settings.mask_files, roi)
     still, still_where = still_region(run, settings.camera, settings.still_mask_files)
+    if still is None and settings.still_motion != "turn":
+        raise ValueError(f"fsss.still_motion={settings.still_motion!r} needs a still region "
+                         f"(--still-mask, or the setup's still_mask or still_polygon_px) of "
+                         f"camera {settings.camera!r}")
     if still is not None and settings.remove_mean_displacement:
         raise ValueError(f"{still_where}: the run marks a still region; give it or "
                          "remove_mean_displacement (--remove-mean-displacement), not both")
@@ -489,6 +505,7 @@ def reconstruct_fsss(
                            mask=roi, progress=progress, mapping=used.mapping, still=still,
                            still_where=still_where,
                            remove_mean=settings.remove_mean_displacement,
+                           still_motion=settings.still_motion,
                            exact=exact_displacement(truth) if truth is not None
                            and settings.displacement == "truth" else None)
     seconds = time.perf_counter() - t0

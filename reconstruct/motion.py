@@ -83,6 +83,10 @@ class CameraMotion:
     spread_px : float
         RMS of those vectors about it, px (the still region's noise and any motion that
         is not a shift).
+    scale : float
+        What the shift found was multiplied by to be the one removed (1: the same shift
+        at every depth, a camera that turned; a camera or backdrop that slid is seen
+        larger through the stack than beside it, see :func:`compensated_displacements`).
     """
 
     camera: str
@@ -91,6 +95,7 @@ class CameraMotion:
     v_px: float
     n_vectors: int
     spread_px: float
+    scale: float = 1.0
 
     def to_dict(self) -> dict[str, Any]:
         """The record ``result.json`` keeps (``diagnostics.camera_motion``)."""
@@ -310,6 +315,7 @@ def compensated_displacements(
     still_where: str = "still region",
     remove_mean: bool = False,
     prior_px: tuple[float, float] = (0.0, 0.0),
+    still_scale: float = 1.0,
     progress: bool = False,
 ) -> tuple[DisplacementField, CameraMotion | None, UniformPart]:
     """One pair's displacements with the camera or backdrop motion removed: the one place
@@ -337,6 +343,12 @@ def compensated_displacements(
         Subtract the mean displacement of the valid field.
     prior_px : (float, float)
         The displacement expected without motion (a stereo camera's flat layer).
+    still_scale : float
+        The still region's shift times this is the motion under the interface: 1 where
+        the film moved by the same pixels at every depth (a camera that turned); for a
+        camera or a backdrop that slid sideways, the pattern seen through a flat stack
+        that makes it look D closer moves by L / (L - D) times the pixels it moves by
+        beside the stack (:attr:`fslab.reconstruct.fsss.FSSSGeometry.apparent_depth_shift_mm`).
     progress : bool
 
     Returns
@@ -360,6 +372,9 @@ def compensated_displacements(
     motion = None
     if still is not None:
         motion = still_motion(engine, reference, measurement, still, camera, where=still_where)
+        if still_scale != 1.0:
+            motion = dataclasses.replace(motion, u_px=motion.u_px * still_scale,
+                                         v_px=motion.v_px * still_scale, scale=still_scale)
         prior_px = (prior_px[0] + motion.u_px, prior_px[1] + motion.v_px)
     field = displacements(engine, reference, measurement, mask=mask, progress=progress,
                           prior_px=prior_px)

@@ -14,8 +14,10 @@ stack's apparent depth magnifies by D / (D - sum t (1 - 1/n)) = 1.9 % under the 
 the camera turns (``camera_motion_deg``, the same shift in pixels at every depth). The
 tank's footprint is narrowed to 120 mm across x so that bands at the image's left and
 right edges see the pattern beside the tank (a region not under the interface); FS-SS
-runs without a motion option and with ``--still-mask`` on those bands, and the angle
-between the planes fitted to the reconstructed and the exact heights is printed.
+runs without a motion option and with ``--still-mask`` on those bands, with either
+``--still-motion`` (``turn``: the same pixels at every depth; ``slide``: scaled by
+L / (L - D) under the stack), and the angle between the planes fitted to the
+reconstructed and the exact heights is printed.
 
     python benchmarks/scripts/real_film.py -o /tmp/film
     python benchmarks/scripts/real_film.py -o /tmp/film --resolution 1024 --shift
@@ -141,7 +143,7 @@ def row(label: str, result: dict[str, object], tilt: float | None = None) -> str
     est = result["estimators"]
     assert isinstance(est, dict)
     m = est["fsss"]["metrics"]
-    text = (f"  {label:<22} valid {diag['engine']['valid_pct']:5.1f} %, amplitude "
+    text = (f"  {label:<34} valid {diag['engine']['valid_pct']:5.1f} %, amplitude "
             f"{m['amplitude_error_rel_pct']:+.2f} %, mean {m['mean_height_error_mm'] * 1e3:+.2f} "
             f"um, RMS {m['rms_error_mm'] * 1e3:.2f} um")
     if tilt is not None:
@@ -175,10 +177,12 @@ def cli(argv: list[str] | None = None) -> int:
             still = still_bands(moved, args.resolution, mm_px)
             plain = reconstruct(moved)
             print(row(f"{label}, no option", plain, tilt_error_deg(moved)))
-            fixed = reconstruct(moved, "--still-mask", f"vertical={still}")
-            motion = fixed["diagnostics"]["camera_motion"]["vertical"]  # type: ignore[index]
-            print(row(f"{label}, still mask", fixed, tilt_error_deg(moved))
-                  + f"; motion ({motion['u_px']:+.3f}, {motion['v_px']:+.3f}) px")
+            for how in ("turn", "slide"):
+                fixed = reconstruct(moved, "--still-mask", f"vertical={still}",
+                                    "--still-motion", how)
+                motion = fixed["diagnostics"]["camera_motion"]["vertical"]  # type: ignore[index]
+                print(row(f"{label}, still mask, {how}", fixed, tilt_error_deg(moved))
+                      + f"; motion ({motion['u_px']:+.3f}, {motion['v_px']:+.3f}) px")
     return 0
 
 

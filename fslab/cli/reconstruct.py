@@ -131,6 +131,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "reference and measurement, subtracted from that camera's field; it "
                         "is left out of the heights. Without CAMERA= the method's first "
                         "camera's. Repeat per camera")
+    p.add_argument("--still-motion", choices=["turn", "slide"], default="turn",
+                   help="fsss with a still region: how the film moved, turn (the camera "
+                        "turned: the same shift in pixels at every depth; default) or slide "
+                        "(the camera or the backdrop moved sideways: seen through the stack "
+                        "the pattern moves by L / (L - D) times the still region's pixels, "
+                        "D the stack's apparent-depth shift: 1.9 %% more under 112 mm of "
+                        "air, acrylic and water at 0.8 m)")
     p.add_argument("--remove-mean-displacement", action="store_true",
                    help="fsss: subtract the mean displacement of the valid field (a camera "
                         "or backdrop that moved). Correct only where the surface's mean "
@@ -274,6 +281,9 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
 
 
         cameras = tuple(args.cameras or ("left", "right"))
+        if args.still_motion != "turn":
+            raise ValueError("--still-motion slide: fsss only (a stereo camera's still "
+                             "region gives the motion as the same pixels at every depth)")
         if args.remove_mean_displacement:
             raise ValueError("--remove-mean-displacement: fsss only; stereo's mean "
                              "displacement carries the depth (dz): mark a region not under "
@@ -302,6 +312,7 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
                            mask_files=_masks(args.mask, "vertical"), engine=args.engine,
                            fcd=_fcd(args), flow=_flow(args),
                            remove_mean_displacement=args.remove_mean_displacement,
+                           still_motion=args.still_motion,
                            displacement=args.displacement,
                            still_mask_files=_masks(args.still_mask, "vertical",
                                                    "--still-mask"))

@@ -351,3 +351,40 @@ def test_stereo_still_region_per_camera(tmp_path) -> None:
     # (a whole-pixel motion (1, 2) px, estimated to 0.002 px, gives -0.007 %: the flat's
     # own 0.09 % changes with where the windows fall on the pattern)
     assert abs(errors["still"]) < abs(errors["flat"]) + 2 * bias * abs(per_px)
+
+
+def test_a_slide_is_seen_larger_through_the_stack(rng) -> None:
+    """With ``still_scale`` the still region's shift times it is the motion removed (a
+    camera or backdrop that slid: seen through the stack the pattern moves by L / (L - D)
+    times its pixels beside it); the record says by how much."""
+    ref = ndimage.gaussian_filter(rng.random((160, 192)), 1.2).astype(np.float32)
+    meas = ndimage.shift(ref, (MOTION_PX[1], MOTION_PX[0]), order=3, mode="mirror")
+    still = np.zeros(ref.shape, bool)
+    still[:, :64] = True
+    settings = PIVSettings(window_px=(16, 16))
+    kwargs = {"camera": "vertical", "mask": ~still, "still": still}
+    turn, m_turn, _ = compensated_displacements(settings, ref, meas, **kwargs)
+    slide, m_slide, _ = compensated_displacements(settings, ref, meas, still_scale=1.02,
+                                                  **kwargs)
+    assert m_turn is not None and m_slide is not None
+    assert m_turn.scale == 1.0 and m_slide.scale == 1.02
+    assert m_slide.u_px == pytest.approx(1.02 * m_turn.u_px, rel=1e-12)
+    assert m_slide.v_px == pytest.approx(1.02 * m_turn.v_px, rel=1e-12)
+    # this pair moved by the same pixels everywhere: the slide's removal leaves 2 % of it
+    ok = turn.valid & slide.valid
+    assert float(np.mean(turn.v_px[ok])) == pytest.approx(0.0, abs=0.01)
+    assert float(np.mean(slide.v_px[ok])) == pytest.approx(-0.02 * MOTION_PX[1], abs=0.01)
+
+
+def test_still_motion_options_are_refused_where_they_mean_nothing(moved_run, tmp_path,
+                                                                  capsys) -> None:
+    run = tmp_path / "run"
+    shutil.copytree(moved_run["moved"], run, ignore=shutil.ignore_patterns("recon"))
+    for extra, match in ((["--still-motion", "slide"], "needs a still region"),
+                         (["--method", "stereo", "--still-motion", "slide"], "fsss only")):
+        assert main(["reconstruct", str(run), "-q", "--no-figures", *extra]) == 2
+        err = capsys.readouterr().err
+        assert match in err and err.count("\n") == 1
+        assert not (run / "recon").exists()
+    with pytest.raises(ValueError, match=r"^fsss\.still_motion='tilt' is invalid"):
+        FSSSRunSettings(still_motion="tilt")  # type: ignore[arg-type]
