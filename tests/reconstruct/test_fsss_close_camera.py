@@ -66,3 +66,34 @@ def test_close_camera_with_fcd(film) -> None:
     m = res.estimators["fsss"].metrics
     assert abs(m["amplitude_error_rel_pct"]) < 1.2
     assert abs(m["wavelength_error_rel_pct"]) < 0.5
+
+
+@pytest.fixture(scope="module")
+def dim_film(tmp_path_factory):
+    """The same film as its 8-bit camera took it: the measurement half as bright."""
+    out = tmp_path_factory.mktemp("close") / "dim"
+    scene = {**FILM, "imperfections": {"measurement_gain_pct": -50.0, "sensor_bits": 8}}
+    render_run(scene_from_dict(scene), out, cameras=["vertical"],
+               images=["flat_reference", "measurement"], progress=False, check_mesh=False)
+    return out
+
+
+def test_a_dim_8_bit_film_with_every_default(film, dim_film) -> None:
+    """Half as bright and 8-bit, FCD with every default keeps what the clean film keeps:
+    its checks see each image's own local contrast, and the 8-bit levels add noise, not a
+    bias. Measured at 256 px: 74.2 % valid either way (a band-pass kernel of 7 px at each
+    edge is 22 % of so small an image; 93.5 % at 512 px, benchmarks/scripts/real_film.py),
+    amplitude -0.408 % clean, -0.411 % dim; before the flat-field normalisation the dim
+    film had no valid pixel. The bars: the same valid share to a point, the amplitude to
+    0.1 % (FCD's noise here is a few thousandths of a percent)."""
+    clean = reconstruct_fsss(film, FSSSRunSettings(engine="fcd"), progress=False,
+                             figures=False)
+    dim = reconstruct_fsss(dim_film, FSSSRunSettings(engine="fcd"), progress=False,
+                           figures=False)
+    v_clean = clean.diagnostics["engine"]["valid_pct"]
+    v_dim = dim.diagnostics["engine"]["valid_pct"]
+    assert v_dim > 70.0 and abs(v_dim - v_clean) < 1.0, (v_clean, v_dim)
+    assert dim.diagnostics["engine"]["filter_radius_auto"]
+    a_clean = clean.estimators["fsss"].metrics["amplitude_error_rel_pct"]
+    a_dim = dim.estimators["fsss"].metrics["amplitude_error_rel_pct"]
+    assert abs(a_dim) < 1.2 and abs(a_dim - a_clean) < 0.1, (a_clean, a_dim)
