@@ -366,7 +366,9 @@ class PIVSettings:
         refinement passes.
 
         >>> PIVSettings(windows_px=(64, 32, 16)).describe((512, 512))
-        'PIV passes 64x64 px (step 32), 32x32 (step 16), 16x16 (step 8), then up to 4 ...'
+        'PIV passes 64x64 px (step 32), 32x32 (step 16), 16x16 (step 8), no refinement pass'
+        >>> PIVSettings(windows_px=(64, 32, 16), max_refine=2).describe((512, 512))
+        'PIV passes 64x64 px (step 32), 32x32 (step 16), 16x16 (step 8), then up to 2 ...'
         """
         return _describe(self, self.pass_windows(shape), None)
 
