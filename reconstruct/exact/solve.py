@@ -382,11 +382,15 @@ def _levenberg_marquardt(obs: Observations, grid: SplineGrid, coef: FloatArray, 
             n_new = float(trial[size]) if settings.fit_index else index
             cr_new, resid_new, ok_new = _state(obs, grid, c_new, optics.with_index(n_new),
                                                cr.t, use)
-            # compare on the rays usable in both, so that losing a ray is not a gain
-            both = ok & ok_new
-            new_cost = cost_of(resid_new[both], trial)
-            old_cost = cost_of(resid[both], p)
-            if new_cost <= old_cost and ok_new.sum() >= 0.9 * ok.sum():
+            # A step must keep every ray usable before it and lower the cost on those rays.
+            # Were rays allowed to drop out (and others to come back with large residuals
+            # in the next iteration), the cost of one fixed set of rays would not decrease
+            # from step to step: from a poor start the iterations then wander with steps of
+            # hundreds of mm, and round-off (another BLAS kernel) decides where they end.
+            # A shorter (more damped) step keeps the rays that a long one loses.
+            new_cost = cost_of(resid_new[ok], trial)
+            old_cost = cost_of(resid[ok], p)
+            if new_cost <= old_cost and not (ok & ~ok_new).any():
                 accepted = True
                 break
             lam *= 10

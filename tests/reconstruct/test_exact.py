@@ -174,6 +174,36 @@ def test_exact_rays_give_the_reversed_wave_back_from_any_start(orx_rays: Observa
     assert np.nanmax(np.abs(diff)) < 1e-4  # the start does not matter
 
 
+def test_a_poor_start_on_sparse_rays_ends_where_round_off_does_not_decide() -> None:
+    """Few rays per coefficient (one ray every 12 px, about one per coefficient and camera)
+    and a start off by up to 6 mm, as a slope estimator gives on a steep ripple: the
+    iterations must lower the cost of the rays they hold at every step, so that a
+    perturbation of the start in its last bits (what another BLAS kernel does to the
+    normal equations) leaves the result where it was, and the start does not matter."""
+    surf = surface_from_config("cosine", **dict(_ORX, amplitude_mm=0.6))
+    obs = _observations(surf, _SOLID, step_px=12.0)
+    grid, optics = _grid(), Optics(1.0, 1.49)
+    settings = ExactSettings(uncertainty_draws=0)
+    xs, ys = np.meshgrid(np.linspace(-14, 14, 57), np.linspace(-14, 14, 57))
+    poor = grid.fit(xs, ys, 10 + 6 * np.sin(xs / 1.7) * np.cos(ys / 2.3)
+                    + 0.6 * (xs**2 + ys**2) / 14)
+    flat = solve_surface(obs, grid, np.full(grid.size, 9.0), optics, settings)
+    sols = [solve_surface(obs, grid, poor * (1 + e), optics, settings)
+            for e in (0, 1e-12, -1e-12)]
+    x = np.linspace(-10, 10, 81)
+    xx, yy = np.meshgrid(x, x)
+    assert all(s.converged for s in (flat, *sols))
+    # a perturbation of 1e-11 mm may grow through the iterations, but to far below the
+    # surface's error (about 3 um here); with steps that dropped rays it reached 25 um
+    for other in sols[1:]:
+        assert np.nanmax(np.abs(sols[0].height(xx, yy) - other.height(xx, yy))) < 1e-6
+    # either start gives the wave to 1 % of its amplitude (6 um), what rays every 1.2 mm on
+    # knots every 1 mm resolve (the dense rays of the test above: 0.1 um)
+    for sol in (flat, sols[0]):
+        rms, mean = _errors(sol, surf)
+        assert rms < 6e-3 and abs(mean) < 6e-3, (rms, mean)
+
+
 def test_the_index_comes_out_of_a_wave_with_slopes_in_the_camera_plane(
         orx_rays: Observations) -> None:
     grid = _grid()
