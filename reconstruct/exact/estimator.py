@@ -27,6 +27,7 @@ from fslab.reconstruct.exact.solve import (
     ExactSolution,
     Observations,
     solve_surface,
+    start_misfit,
 )
 from fslab.reconstruct.exact.spline import SplineGrid
 
@@ -154,7 +155,8 @@ def exact_heights(mappings: Sequence[Mapping], fields: Sequence[DisplacementFiel
     start_mm : ndarray (ny, nx)
         Start surface on that grid (e.g. the slope estimator's elevation). With
         ``settings.start == "flat"``, or when it has fewer than 16 finite heights,
-        a flat surface at its finite mean is the start instead.
+        a flat surface at its finite mean is the start instead; with ``"auto"``
+        whichever of the two lands the rays closer to their targets.
     settings : ExactSettings, optional
     wavelength_mm : float, optional
         The surface's wavelength, when known: the default knot spacing is then at
@@ -174,12 +176,17 @@ def exact_heights(mappings: Sequence[Mapping], fields: Sequence[DisplacementFiel
         spacing = max(vector_spacing, min(spacing, wavelength_mm / KNOTS_PER_WAVELENGTH))
     grid = SplineGrid.covering(x_mm, y_mm, spacing)
     xx, yy = np.meshgrid(x_mm, y_mm)
-    if start == "slope":
-        coef0 = grid.fit(xx, yy, start_mm)
-    else:
-        coef0 = np.full(grid.size, level)
     z_top = float(np.nanmax(start_mm)) + 0.25 * abs(level) + 3.0
     obs = observations_from_piv(mappings, fields, names, z_top_mm=z_top)
+    starts = {"flat": np.full(grid.size, level)}
+    if start != "flat":
+        starts["slope"] = grid.fit(xx, yy, start_mm)
+    if start == "auto":
+        # a slope estimator's heights can be far off where the slopes are steep (and its
+        # extrapolation beyond them further still), a flat surface where the wave is deep:
+        # the iterations start from the one whose rays land nearer their targets
+        start = min(starts, key=lambda k: start_misfit(obs, grid, starts[k], optics))
+    coef0 = starts[start]
     sol = solve_surface(obs, grid, coef0, optics, settings)
     elevation = sol.height(xx, yy)
     sigma = sol.height_sigma(xx, yy)

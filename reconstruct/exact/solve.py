@@ -38,7 +38,7 @@ from fslab import validate as v
 from fslab.reconstruct.exact.forward import Crossing, Optics, crossing, landing, landing_partials
 from fslab.reconstruct.exact.spline import SplineGrid
 
-__all__ = ["ExactSettings", "ExactSolution", "Observations", "solve_surface"]
+__all__ = ["ExactSettings", "ExactSolution", "Observations", "solve_surface", "start_misfit"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -79,9 +79,10 @@ class ExactSettings:
         Also estimate the liquid's refractive index.
     outlier_sigma : float
         Rays whose residual exceeds this many noise sigmas are masked.
-    start : {"slope", "flat"}
+    start : {"auto", "slope", "flat"}
         Start surface: the slope estimator's heights, or a flat surface at their
-        mean (the dz estimator's mean level).
+        mean (the dz estimator's mean level); ``"auto"``: whichever of the two
+        lands the rays closer to their targets (:func:`start_misfit`).
     uncertainty_draws : int
         Monte-Carlo draws for the height's uncertainty (0: none).
     seed : int
@@ -94,7 +95,7 @@ class ExactSettings:
     smoothing: float = 1e-2
     fit_index: bool = False
     outlier_sigma: float = 5.0
-    start: Literal["slope", "flat"] = "slope"
+    start: Literal["auto", "slope", "flat"] = "auto"
     uncertainty_draws: int = 32
     seed: int = 0
 
@@ -108,7 +109,7 @@ class ExactSettings:
         v.store(self, "smoothing", v.real(f"{c}.smoothing", self.smoothing, ge=0))
         v.store(self, "fit_index", v.boolean(f"{c}.fit_index", self.fit_index))
         v.store(self, "outlier_sigma", v.real(f"{c}.outlier_sigma", self.outlier_sigma, gt=1))
-        v.choice(f"{c}.start", self.start, ("slope", "flat"))
+        v.choice(f"{c}.start", self.start, ("auto", "slope", "flat"))
         v.store(self, "uncertainty_draws", v.integer(f"{c}.uncertainty_draws",
                                                      self.uncertainty_draws, ge=0, le=1000))
         v.store(self, "seed", v.integer(f"{c}.seed", self.seed, ge=0))
@@ -315,6 +316,22 @@ def solve_surface(obs: Observations, grid: SplineGrid, coef0: FloatArray, optics
         index_level_correlation=corr, residual_mm=resid,
         used=ok, masked=masked, crossing_mm=np.where(cr.ok[:, None], cr.point[:, :2], np.nan),
         noise_mm=noise, iterations=iterations, converged=converged, draws=draws)
+
+
+def start_misfit(obs: Observations, grid: SplineGrid, coef: FloatArray,
+                 optics: Optics) -> float:
+    """How far a start surface is from the observations: the median over all rays of
+    the landing residual's length (mm), a ray that misses the surface or the grid
+    counting as infinitely far.
+
+    The median ignores the rays a poor start loses, as long as they are fewer than
+    half; a start that loses more is infinitely far.
+    """
+    level = float(np.mean(coef))
+    t0 = (obs.origin[:, 2] - level) / -obs.direction[:, 2]
+    _, resid, ok = _state(obs, grid, coef, optics, t0, np.ones(len(obs.camera), dtype=bool))
+    norm = np.where(ok, np.linalg.norm(np.nan_to_num(resid), axis=1), np.inf)
+    return float(np.median(norm)) if len(norm) else math.inf
 
 
 def _noise(resid: FloatArray) -> float:

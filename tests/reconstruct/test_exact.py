@@ -14,6 +14,7 @@ import pytest
 
 from fslab.reconstruct.exact import ExactSettings, Observations, Optics, SplineGrid, solve_surface
 from fslab.reconstruct.exact.forward import crossing, landing
+from fslab.reconstruct.exact.solve import start_misfit
 from fslab.render.surfaces import surface_from_config
 from fslab.render.trace import trace_rays
 from fslab.sections import CameraSetup, StackConfig
@@ -202,6 +203,26 @@ def test_a_poor_start_on_sparse_rays_ends_where_round_off_does_not_decide() -> N
     for sol in (flat, sols[0]):
         rms, mean = _errors(sol, surf)
         assert rms < 6e-3 and abs(mean) < 6e-3, (rms, mean)
+
+
+def test_the_start_misfit_ranks_the_truth_a_flat_and_a_poor_surface() -> None:
+    """The automatic start takes the surface whose rays land nearer their targets: the
+    true wave lands them to its spline's error, a flat surface at its mean to about the
+    wave's slope displacement, a surface off by millimetres farther or not at all."""
+    surf = surface_from_config("cosine", **dict(_ORX, amplitude_mm=0.6))
+    obs = _observations(surf, _SOLID, step_px=12.0)
+    grid, optics = _grid(), Optics(1.0, 1.49)
+    xs, ys = np.meshgrid(np.linspace(-14, 14, 57), np.linspace(-14, 14, 57))
+    truth = grid.fit(xs, ys, surf.height_mm(xs, ys))
+    flat = np.full(grid.size, 10.0)
+    poor = grid.fit(xs, ys, 10 + 6 * np.sin(xs / 1.7) * np.cos(ys / 2.3))
+    m_truth, m_flat, m_poor = (start_misfit(obs, grid, c, optics) for c in (truth, flat, poor))
+    # a flat surface misses the wave's whole slope (0.38: landings up to h (1 - 1/n) 0.38
+    # = 1.3 mm off); 10 knots per wavelength hold the true wave's slopes to ~1e-3 of
+    # theirs, so its rays land over a hundred times nearer
+    assert m_truth < 0.01 * m_flat < m_flat < m_poor, (m_truth, m_flat, m_poor)
+    far = np.full(grid.size, 1e3)  # above every ray's origin: no ray crosses it
+    assert start_misfit(obs, grid, far, optics) == math.inf
 
 
 def test_the_index_comes_out_of_a_wave_with_slopes_in_the_camera_plane(
