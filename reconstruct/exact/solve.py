@@ -415,9 +415,13 @@ def _levenberg_marquardt(obs: Observations, grid: SplineGrid, coef: FloatArray, 
             return coef, index, it, False, cr.t
         coef, index = c_new, n_new
         cr, resid, ok, t0 = cr_new, resid_new, ok_new, cr_new.t
+        # Marquardt's damping shortens a step, and the decrease it brings, by about
+        # 1 + lam: a short step at a large damping is the damping's, not a minimum's
+        # (a start that loses rays with every long step ends so), so both tests scale by it
+        undamped = 1.0 + lam
         lam = max(lam / 10, 1e-9)
-        if (np.max(np.abs(step)) < settings.tol_mm
-                or old_cost - new_cost <= 1e-10 * max(old_cost, 1e-300)):
+        if (undamped * np.max(np.abs(step)) < settings.tol_mm
+                or undamped * (old_cost - new_cost) <= 1e-10 * max(old_cost, 1e-300)):
             return coef, index, it, True, t0
     return coef, index, settings.max_iter, False, t0
 

@@ -205,6 +205,20 @@ def test_a_poor_start_on_sparse_rays_ends_where_round_off_does_not_decide() -> N
         assert rms < 6e-3 and abs(mean) < 6e-3, (rms, mean)
 
 
+def test_a_start_the_damping_walls_in_is_not_called_converged() -> None:
+    """From a start off by up to 15 mm every long step loses rays, the damping grows and
+    the steps become short without the surface being found: that is no convergence."""
+    surf = surface_from_config("cosine", **dict(_ORX, amplitude_mm=0.6))
+    obs = _observations(surf, _SOLID, step_px=12.0)
+    grid = _grid()
+    xs, ys = np.meshgrid(np.linspace(-14, 14, 57), np.linspace(-14, 14, 57))
+    walled = grid.fit(xs, ys, 10 + 15 * np.sin(xs / 1.7) * np.cos(ys / 2.3))
+    sol = solve_surface(obs, grid, walled, Optics(1.0, 1.49),
+                        ExactSettings(uncertainty_draws=0))
+    assert _errors(sol, surf)[0] > 1.0  # millimetres off: the surface was not found
+    assert not sol.converged
+
+
 def test_the_start_misfit_ranks_the_truth_a_flat_and_a_poor_surface() -> None:
     """The automatic start takes the surface whose rays land nearer their targets: the
     true wave lands them to its spline's error, a flat surface at its mean to about the
