@@ -168,7 +168,7 @@ def exact_heights(mappings: Sequence[Mapping], fields: Sequence[DisplacementFiel
     finite = np.isfinite(start_mm)
     if not finite.any():
         raise ValueError("exact: the start surface has no finite height")
-    start = settings.start if finite.sum() >= _MIN_START_POINTS else "flat"
+    start: str = settings.start if finite.sum() >= _MIN_START_POINTS else "flat"
     level = float(np.nanmean(start_mm))
     vector_spacing = float(np.mean(np.diff(x_mm)))
     spacing = settings.knot_spacing_mm or 2 * vector_spacing
