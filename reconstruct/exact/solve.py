@@ -38,7 +38,7 @@ from fslab import validate as v
 from fslab.reconstruct.exact.forward import Crossing, Optics, crossing, landing, landing_partials
 from fslab.reconstruct.exact.spline import SplineGrid
 
-__all__ = ["ExactSettings", "ExactSolution", "Observations", "solve_surface"]
+__all__ = ["ExactSettings", "ExactSolution", "Observations", "solve_surface", "start_misfit"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -79,9 +79,10 @@ class ExactSettings:
         Also estimate the liquid's refractive index.
     outlier_sigma : float
         Rays whose residual exceeds this many noise sigmas are masked.
-    start : {"slope", "flat"}
+    start : {"auto", "slope", "flat"}
         Start surface: the slope estimator's heights, or a flat surface at their
-        mean (the dz estimator's mean level).
+        mean (the dz estimator's mean level); ``"auto"``: whichever of the two
+        lands the rays closer to their targets (:func:`start_misfit`).
     uncertainty_draws : int
         Monte-Carlo draws for the height's uncertainty (0: none).
     seed : int
@@ -94,7 +95,7 @@ class ExactSettings:
     smoothing: float = 1e-2
     fit_index: bool = False
     outlier_sigma: float = 5.0
-    start: Literal["slope", "flat"] = "slope"
+    start: Literal["auto", "slope", "flat"] = "auto"
     uncertainty_draws: int = 32
     seed: int = 0
 
@@ -108,7 +109,7 @@ class ExactSettings:
         v.store(self, "smoothing", v.real(f"{c}.smoothing", self.smoothing, ge=0))
         v.store(self, "fit_index", v.boolean(f"{c}.fit_index", self.fit_index))
         v.store(self, "outlier_sigma", v.real(f"{c}.outlier_sigma", self.outlier_sigma, gt=1))
-        v.choice(f"{c}.start", self.start, ("slope", "flat"))
+        v.choice(f"{c}.start", self.start, ("auto", "slope", "flat"))
         v.store(self, "uncertainty_draws", v.integer(f"{c}.uncertainty_draws",
                                                      self.uncertainty_draws, ge=0, le=1000))
         v.store(self, "seed", v.integer(f"{c}.seed", self.seed, ge=0))
@@ -317,6 +318,22 @@ def solve_surface(obs: Observations, grid: SplineGrid, coef0: FloatArray, optics
         noise_mm=noise, iterations=iterations, converged=converged, draws=draws)
 
 
+def start_misfit(obs: Observations, grid: SplineGrid, coef: FloatArray,
+                 optics: Optics) -> float:
+    """How far a start surface is from the observations: the median over all rays of
+    the landing residual's length (mm), a ray that misses the surface or the grid
+    counting as infinitely far.
+
+    The median ignores the rays a poor start loses, as long as they are fewer than
+    half; a start that loses more is infinitely far.
+    """
+    level = float(np.mean(coef))
+    t0 = (obs.origin[:, 2] - level) / -obs.direction[:, 2]
+    _, resid, ok = _state(obs, grid, coef, optics, t0, np.ones(len(obs.camera), dtype=bool))
+    norm = np.where(ok, np.linalg.norm(np.nan_to_num(resid), axis=1), np.inf)
+    return float(np.median(norm)) if len(norm) else math.inf
+
+
 def _noise(resid: FloatArray) -> float:
     """Robust per-axis sigma of 2-D residuals (from the median of their norm)."""
     if not len(resid):
@@ -382,11 +399,15 @@ def _levenberg_marquardt(obs: Observations, grid: SplineGrid, coef: FloatArray, 
             n_new = float(trial[size]) if settings.fit_index else index
             cr_new, resid_new, ok_new = _state(obs, grid, c_new, optics.with_index(n_new),
                                                cr.t, use)
-            # compare on the rays usable in both, so that losing a ray is not a gain
-            both = ok & ok_new
-            new_cost = cost_of(resid_new[both], trial)
-            old_cost = cost_of(resid[both], p)
-            if new_cost <= old_cost and ok_new.sum() >= 0.9 * ok.sum():
+            # A step must keep every ray usable before it and lower the cost on those rays.
+            # Were rays allowed to drop out (and others to come back with large residuals
+            # in the next iteration), the cost of one fixed set of rays would not decrease
+            # from step to step: from a poor start the iterations then wander with steps of
+            # hundreds of mm, and round-off (another BLAS kernel) decides where they end.
+            # A shorter (more damped) step keeps the rays that a long one loses.
+            new_cost = cost_of(resid_new[ok], trial)
+            old_cost = cost_of(resid[ok], p)
+            if new_cost <= old_cost and not (ok & ~ok_new).any():
                 accepted = True
                 break
             lam *= 10
@@ -394,9 +415,13 @@ def _levenberg_marquardt(obs: Observations, grid: SplineGrid, coef: FloatArray, 
             return coef, index, it, False, cr.t
         coef, index = c_new, n_new
         cr, resid, ok, t0 = cr_new, resid_new, ok_new, cr_new.t
+        # Marquardt's damping shortens a step, and the decrease it brings, by about
+        # 1 + lam: a short step at a large damping is the damping's, not a minimum's
+        # (a start that loses rays with every long step ends so), so both tests scale by it
+        undamped = 1.0 + lam
         lam = max(lam / 10, 1e-9)
-        if (np.max(np.abs(step)) < settings.tol_mm
-                or old_cost - new_cost <= 1e-10 * max(old_cost, 1e-300)):
+        if (undamped * np.max(np.abs(step)) < settings.tol_mm
+                or undamped * (old_cost - new_cost) <= 1e-10 * max(old_cost, 1e-300)):
             return coef, index, it, True, t0
     return coef, index, settings.max_iter, False, t0
 

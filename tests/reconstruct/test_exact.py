@@ -14,6 +14,7 @@ import pytest
 
 from fslab.reconstruct.exact import ExactSettings, Observations, Optics, SplineGrid, solve_surface
 from fslab.reconstruct.exact.forward import crossing, landing
+from fslab.reconstruct.exact.solve import start_misfit
 from fslab.render.surfaces import surface_from_config
 from fslab.render.trace import trace_rays
 from fslab.sections import CameraSetup, StackConfig
@@ -172,6 +173,70 @@ def test_exact_rays_give_the_reversed_wave_back_from_any_start(orx_rays: Observa
     x = np.linspace(-10, 10, 81)
     diff = flat.height(*np.meshgrid(x, x)) - other.height(*np.meshgrid(x, x))
     assert np.nanmax(np.abs(diff)) < 1e-4  # the start does not matter
+
+
+def test_a_poor_start_on_sparse_rays_ends_where_round_off_does_not_decide() -> None:
+    """Few rays per coefficient (one ray every 12 px, about one per coefficient and camera)
+    and a start off by up to 6 mm, as a slope estimator gives on a steep ripple: the
+    iterations must lower the cost of the rays they hold at every step, so that a
+    perturbation of the start in its last bits (what another BLAS kernel does to the
+    normal equations) leaves the result where it was, and the start does not matter."""
+    surf = surface_from_config("cosine", **dict(_ORX, amplitude_mm=0.6))
+    obs = _observations(surf, _SOLID, step_px=12.0)
+    grid, optics = _grid(), Optics(1.0, 1.49)
+    settings = ExactSettings(uncertainty_draws=0)
+    xs, ys = np.meshgrid(np.linspace(-14, 14, 57), np.linspace(-14, 14, 57))
+    poor = grid.fit(xs, ys, 10 + 6 * np.sin(xs / 1.7) * np.cos(ys / 2.3)
+                    + 0.6 * (xs**2 + ys**2) / 14)
+    flat = solve_surface(obs, grid, np.full(grid.size, 9.0), optics, settings)
+    sols = [solve_surface(obs, grid, poor * (1 + e), optics, settings)
+            for e in (0, 1e-12, -1e-12)]
+    x = np.linspace(-10, 10, 81)
+    xx, yy = np.meshgrid(x, x)
+    assert all(s.converged for s in (flat, *sols))
+    # a perturbation of 1e-11 mm may grow through the iterations, but to far below the
+    # surface's error (about 3 um here); with steps that dropped rays it reached 25 um
+    for other in sols[1:]:
+        assert np.nanmax(np.abs(sols[0].height(xx, yy) - other.height(xx, yy))) < 1e-6
+    # either start gives the wave to 1 % of its amplitude (6 um), what rays every 1.2 mm on
+    # knots every 1 mm resolve (the dense rays of the test above: 0.1 um)
+    for sol in (flat, sols[0]):
+        rms, mean = _errors(sol, surf)
+        assert rms < 6e-3 and abs(mean) < 6e-3, (rms, mean)
+
+
+def test_a_start_the_damping_walls_in_is_not_called_converged() -> None:
+    """From a start off by up to 15 mm every long step loses rays, the damping grows and
+    the steps become short without the surface being found: that is no convergence."""
+    surf = surface_from_config("cosine", **dict(_ORX, amplitude_mm=0.6))
+    obs = _observations(surf, _SOLID, step_px=12.0)
+    grid = _grid()
+    xs, ys = np.meshgrid(np.linspace(-14, 14, 57), np.linspace(-14, 14, 57))
+    walled = grid.fit(xs, ys, 10 + 15 * np.sin(xs / 1.7) * np.cos(ys / 2.3))
+    sol = solve_surface(obs, grid, walled, Optics(1.0, 1.49),
+                        ExactSettings(uncertainty_draws=0))
+    assert _errors(sol, surf)[0] > 1.0  # millimetres off: the surface was not found
+    assert not sol.converged
+
+
+def test_the_start_misfit_ranks_the_truth_a_flat_and_a_poor_surface() -> None:
+    """The automatic start takes the surface whose rays land nearer their targets: the
+    true wave lands them to its spline's error, a flat surface at its mean to about the
+    wave's slope displacement, a surface off by millimetres farther or not at all."""
+    surf = surface_from_config("cosine", **dict(_ORX, amplitude_mm=0.6))
+    obs = _observations(surf, _SOLID, step_px=12.0)
+    grid, optics = _grid(), Optics(1.0, 1.49)
+    xs, ys = np.meshgrid(np.linspace(-14, 14, 57), np.linspace(-14, 14, 57))
+    truth = grid.fit(xs, ys, surf.height_mm(xs, ys))
+    flat = np.full(grid.size, 10.0)
+    poor = grid.fit(xs, ys, 10 + 6 * np.sin(xs / 1.7) * np.cos(ys / 2.3))
+    m_truth, m_flat, m_poor = (start_misfit(obs, grid, c, optics) for c in (truth, flat, poor))
+    # a flat surface misses the wave's whole slope (0.38: landings up to h (1 - 1/n) 0.38
+    # = 1.3 mm off); 10 knots per wavelength hold the true wave's slopes to ~1e-3 of
+    # theirs, so its rays land over a hundred times nearer
+    assert m_truth < 0.01 * m_flat < m_flat < m_poor, (m_truth, m_flat, m_poor)
+    far = np.full(grid.size, 1e3)  # above every ray's origin: no ray crosses it
+    assert start_misfit(obs, grid, far, optics) == math.inf
 
 
 def test_the_index_comes_out_of_a_wave_with_slopes_in_the_camera_plane(
