@@ -88,13 +88,13 @@ def _lateral_travel(
         internal reflection in a layer.
     """
     n2 = geometry.index_liquid
-    c2 = np.sqrt(1.0 - sin2**2)
+    c2 = np.sqrt(np.where(np.abs(sin2) < 1.0, 1.0 - sin2**2, np.nan))
     dist = h_mm * sin2 / c2
     ddist = h_mm / c2**3
     for layer in geometry.layers_below:
         ratio = n2 / layer.index
         s = ratio * sin2
-        c = np.sqrt(np.where(s < 1.0, 1.0 - s**2, np.nan))
+        c = np.sqrt(np.where(np.abs(s) < 1.0, 1.0 - s**2, np.nan))
         dist = dist + layer.thickness_mm * s / c
         ddist = ddist + layer.thickness_mm * ratio / c**3
     return dist, ddist
