@@ -366,6 +366,8 @@ def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
     names = [f.name for f in fields(CameraEntry) if f.name != "name"]
     cameras = {}
     for name, entry in table("cameras", data.get("cameras", {})).items():
+        # a camera's name becomes folder and file names of the run
+        v.file_name("cameras", name)
         t = table(f"cameras.{name}", entry)
         check_fields(f"cameras.{name}", t, names)
         cameras[str(name)] = CameraEntry(name=str(name), **{k: tuples(x) for k, x in t.items()})

@@ -28,6 +28,7 @@ ValueError: cameras.vertical='no' is invalid: must be true or false
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from numbers import Integral, Real
 from typing import Any
@@ -41,6 +42,7 @@ __all__ = [
     "choice",
     "extent",
     "field",
+    "file_name",
     "integer",
     "optional_real",
     "real",
@@ -181,6 +183,26 @@ def choice(where: str, value: object, allowed: Sequence[str]) -> str:
     """
     if not isinstance(value, str) or value not in allowed:
         raise _invalid(where, value, "one of " + ", ".join(repr(a) for a in allowed))
+    return value
+
+
+#: A name that becomes a file or folder name: a letter or digit, then up to 99 letters,
+#: digits, ``_``, ``-`` and ``.`` (no separator, never ``..`` itself, nothing absolute).
+_FILE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
+
+
+def file_name(where: str, value: object) -> str:
+    """``value`` if it can name a file or folder of fslab's own: a camera, a scene, a case.
+
+    >>> file_name("cameras", "left")
+    'left'
+    >>> file_name("cameras", "../evil")
+    Traceback (most recent call last):
+    ...
+    ValueError: cameras='../evil' is invalid: must be a plain name: letters, digits, '_', '-', '.'
+    """
+    if not isinstance(value, str) or not _FILE_NAME.fullmatch(value):
+        raise _invalid(where, value, "a plain name: letters, digits, '_', '-', '.'")
     return value
 
 

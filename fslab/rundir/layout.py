@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from fslab.validate import file_name
+
 __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
@@ -52,9 +54,15 @@ RESULT = "result.json"
 SCENE_DIR = "scene"
 
 
+def _plain(what: str, name: str) -> str:
+    """``name`` if it names one file or folder inside the run (no separator, no ``..``):
+    every name a run's paths are made of (cameras, images, methods) passes through here."""
+    return file_name(f"run directory: {what} name", name)
+
+
 def image_path(run: Path, camera: str, name: str, fmt: str = "exr") -> Path:
     """``images/<camera>/<name>.<fmt>``."""
-    return run / "images" / camera / f"{name}.{fmt}"
+    return run / "images" / _plain("camera", camera) / f"{_plain('image', name)}.{fmt}"
 
 
 def calib_image(plane: int) -> str:
@@ -74,23 +82,23 @@ def frame_truth_name(name: str, frame: int) -> str:
 
 def mask_path(run: Path, camera: str) -> Path:
     """``masks/<camera>.png``: the user's mask of a camera (non-zero: pixels to use)."""
-    return run / "masks" / f"{camera}.png"
+    return run / "masks" / f"{_plain('camera', camera)}.png"
 
 
 def still_mask_path(run: Path, camera: str) -> Path:
     """``masks/still/<camera>.png``: a camera's region not under the interface (non-zero:
     pixels whose displacement is the camera's or the backdrop's motion only)."""
-    return run / "masks" / "still" / f"{camera}.png"
+    return run / "masks" / "still" / f"{_plain('camera', camera)}.png"
 
 
 def truth_path(run: Path, name: str) -> Path:
     """``truth/<name>.npz`` (a camera's truth, or :data:`HEIGHT_TRUTH`)."""
-    return run / "truth" / f"{name}.npz"
+    return run / "truth" / f"{_plain('truth', name)}.npz"
 
 
 def recon_dir(run: Path, method: str) -> Path:
     """``recon/<method>/``: written by a reconstruction."""
-    return run / "recon" / method
+    return run / "recon" / _plain("method", method)
 
 
 def scene_path(run: Path, name: str) -> Path:

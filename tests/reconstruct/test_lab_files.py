@@ -429,3 +429,39 @@ def test_backdrop_scale_warnings(tmp_path: Path) -> None:
     assert "under 8 px" in warnings[0]
     assert "differs by -1.9" in warnings[1] and "not look square-on" in warnings[1]
     assert "% off the measured one, which is used" in warnings[2]
+
+
+def test_a_camera_name_is_never_a_path(tmp_path: Path, capsys) -> None:
+    """A camera's name becomes the run's folder and file names: one that is a path (``..``,
+    a separator, absolute) is refused in one line, and nothing is written anywhere."""
+    from fslab.cli import main as fslab_main
+
+    images = tmp_path / "img"
+    images.mkdir()
+    for bad in ("../../evil", "/tmp/evil", "a/b", ".hidden"):
+        setup = tmp_path / "setup.toml"
+        setup.write_text(f"""
+[interface]
+mean_height_mm = 10.0
+
+[cameras."{bad}"]
+flat_reference = "a.tif"
+measurement = "b.tif"
+distance_mm = 1000.0
+focal_length_mm = 50.0
+pixel_pitch_um = 10.0
+""")
+        out = tmp_path / "run"
+        assert fslab_main(["import", str(setup), "--images", str(images), "-o", str(out),
+                           "-q"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"cameras={bad!r} is invalid: must be a plain name" in err[0]
+        assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == [
+            "img", "setup.toml"]
+    # and every path of a run is made of plain names
+    from fslab.rundir.layout import image_path, mask_path, recon_dir
+
+    for make in (lambda: image_path(tmp_path, "../x", "measurement"),
+                 lambda: mask_path(tmp_path, "a/b"), lambda: recon_dir(tmp_path, "..")):
+        with pytest.raises(ValueError, match="must be a plain name"):
+            make()
