@@ -2,7 +2,7 @@
 
 I/O edge around :mod:`fslab.reconstruct.stereo`. Writes ``recon/stereo/`` atomically:
 ``height.npz`` (object grid, both estimators' elevations, the truth, dx, dy,
-dz, disparity), ``metrics.json`` (per estimator, against the exact surface),
+dz, disparity), ``result.json`` (per estimator, against the exact surface),
 and figures (dx / dy / dz contour maps as the thesis's fig. 5.16, profiles and
 error maps per estimator).
 """

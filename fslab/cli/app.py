@@ -9,11 +9,39 @@ from collections.abc import Sequence
 from fslab.cli import bench, budget, demo, export, importer, reconstruct, render, sweep
 from fslab.heap import keep_freed_memory
 
-__all__ = ["main"]
+__all__ = ["main", "version_text"]
 
 #: Subcommand modules, in ``--help`` order; each has ``add_parser`` and ``run``.
 _COMMANDS = {"render": render, "import": importer, "reconstruct": reconstruct,
              "export": export, "bench": bench, "sweep": sweep, "budget": budget, "demo": demo}
+
+
+def version_text() -> str:
+    """fslab's version and the renderer's: the Mitsuba and Dr.Jit versions and the variant
+    a render would use now (or why none works)."""
+    from fslab.render.backend import BackendError, renderer_versions, select_variant
+
+    v = renderer_versions()
+    try:
+        variant = select_variant()
+    except BackendError as exc:
+        variant = f"none usable: {exc}".splitlines()[0]
+    return (f"fslab {v['fslab']} (Python {v['python']}; mitsuba {v['mitsuba']}, drjit "
+            f"{v['drjit']}, variant {variant})")
+
+
+class _Version(argparse.Action):
+    """``--version``: print :func:`version_text` and exit 0."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: object) -> None:
+        super().__init__(option_strings, dest, nargs=0,
+                         help="print fslab's version, Mitsuba's and Dr.Jit's, and the "
+                              "Mitsuba variant a render would use, and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        print(version_text())
+        parser.exit(0)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -24,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "scenes of refractive interfaces over a backlit dot pattern with exact "
                     "truth, reconstruct the surface (FS-SS, Stereo-PIV-SS) and score it.",
     )
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in _COMMANDS.values():
         module.add_parser(sub)

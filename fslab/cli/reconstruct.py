@@ -37,12 +37,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="reconstruct the interface height from a run directory",
         description=(
             "Run a reconstruction method on a run directory (rendered by `fslab render`, or "
-            "real images laid out the same way) and write RUN/recon/<method>/: height map, "
-            "PIV vectors, metrics.json (errors against the exact surface when the run has "
-            "truth) and figures. fsss: Free-Surface Synthetic Schlieren (Moisy et al. 2009) "
-            "with the vertical camera, flat_reference -> measurement. stereo: Stereo-PIV "
-            "synthetic Schlieren with the left/right pair, reference -> measurement, "
-            "calibrated from the target images; no flat reference needed."
+            "real images laid out the same way) and write RUN/recon/<method>/: height.npz, "
+            "vectors_<camera>.npz, result.json (settings, warnings, and errors against the "
+            "exact surface when the run has truth) and figures. fsss: Free-Surface "
+            "Synthetic Schlieren (Moisy et al. 2009) with the vertical camera, "
+            "flat_reference -> measurement. stereo: Stereo-PIV synthetic Schlieren with the "
+            "left/right pair, reference -> measurement, calibrated from the target images; "
+            "no flat reference needed."
         ),
         epilog=("examples: fslab reconstruct runs/orx --method fsss --window 36x50\n"
                 "          fslab reconstruct runs/lab --windows 64 32 16\n"

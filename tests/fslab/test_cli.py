@@ -39,6 +39,24 @@ def test_help_mentions_every_option(capsys: pytest.CaptureFixture[str]) -> None:
         assert opt in out
 
 
+def test_version_names_fslab_and_the_renderer(capsys: pytest.CaptureFixture[str]) -> None:
+    """``fslab --version`` exits 0 with fslab's, Mitsuba's and Dr.Jit's versions and the
+    variant a render would use; ``reconstruct --help`` names the files it writes."""
+    from importlib import metadata
+
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0
+    out = capsys.readouterr().out.strip()
+    assert out.startswith(f"fslab {metadata.version('fslab')} (")
+    assert f"mitsuba {metadata.version('mitsuba')}" in out
+    assert f"drjit {metadata.version('drjit')}" in out and "variant " in out
+    with pytest.raises(SystemExit):
+        main(["reconstruct", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "result.json" in text and "metrics.json" not in text
+
+
 def test_console_script_runs() -> None:
     res = subprocess.run([sys.executable, "-m", "fslab.cli", "--help"], capture_output=True,
                          text=True, cwd=ROOT, check=False)
