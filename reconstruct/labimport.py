@@ -499,27 +499,28 @@ def import_run(
                 say(f"camera {entry.name!r}: warning: calibrated at {cam.angle_deg:+.1f} deg, "
                     f"the setup says {entry.angle_deg:+.1f} deg: check angle_deg or the "
                     "target images")
-        elif entry.scale_target is not None:
-            cam, scale = _target_camera(entry, folder, setup, shape)
+        elif entry.scale_target is not None or (
+                setup.pattern.kind == "checkerboard" and entry.distance_mm is not None
+                and (entry.angle_deg == 0 or nominal is None)):
+            # a vertical camera scaled by what it sees: one target image, or the backdrop
+            if entry.scale_target is not None:
+                cam, scale = _target_camera(entry, folder, setup, shape)
+                source[entry.name] = "scale_target"
+                found = (f"no target planes: scale {scale['px_per_mm']:.5g} px/mm on the "
+                         f"pattern plane from {scale['points']} target points in "
+                         f"{scale['file']} (affine residual {scale['residual_rms_px']:.3f} px "
+                         "RMS)")
+            else:
+                cam, scale = _backdrop_camera(entry, imgs, setup)
+                source[entry.name] = "backdrop"
+                found = (f"no target images: scale {scale['px_per_mm']:.5g} px/mm on the "
+                         f"pattern plane from the checkerboard's period in its "
+                         f"{scale['image']} ({scale['period_px'][0]:.4f} x "
+                         f"{scale['period_px'][1]:.4f} px)")
             cameras[entry.name] = cam
-            source[entry.name] = "scale_target"
             scales[entry.name] = scale
-            say(f"camera {entry.name!r}: no target planes: scale {scale['px_per_mm']:.5g} px/mm "
-                f"on the pattern plane from {scale['points']} target points in "
-                f"{scale['file']} (affine residual {scale['residual_rms_px']:.3f} px RMS), "
-                f"focal length {cam.fx_px:.6g} px at {entry.distance_mm:g} mm")
-            for line in _scale_warnings(entry, scale, nominal):
-                say(f"camera {entry.name!r}: warning: {line}")
-        elif (setup.pattern.kind == "checkerboard" and entry.distance_mm is not None
-              and (entry.angle_deg == 0 or nominal is None)):
-            cam, scale = _backdrop_camera(entry, imgs, setup)
-            cameras[entry.name] = cam
-            source[entry.name] = "backdrop"
-            scales[entry.name] = scale
-            say(f"camera {entry.name!r}: no target images: scale {scale['px_per_mm']:.5g} "
-                f"px/mm on the pattern plane from the checkerboard's period in its "
-                f"{scale['image']} ({scale['period_px'][0]:.4f} x {scale['period_px'][1]:.4f} "
-                f"px), focal length {cam.fx_px:.6g} px at {entry.distance_mm:g} mm")
+            say(f"camera {entry.name!r}: {found}, focal length {cam.fx_px:.6g} px at "
+                f"{entry.distance_mm:g} mm")
             for line in _scale_warnings(entry, scale, nominal):
                 say(f"camera {entry.name!r}: warning: {line}")
         else:
