@@ -79,7 +79,7 @@ def read_npz(path: Path, required: tuple[str, ...] = ()) -> dict[str, NDArray[An
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, EOFError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise TruthError(f"{path}: not a readable .npz file ({exc})") from None
     missing = [k for k in required if k not in arrays]
     if missing:

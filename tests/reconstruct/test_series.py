@@ -201,10 +201,14 @@ def test_export_of_a_series(reconstructed: Path, series_run: Path, tmp_path: Pat
     import xarray as xr
     from scipy.io import loadmat
 
+    from fslab.exports import netcdf
+
     assert main(["export", str(series_run), "--method", "fsss", "-o", str(tmp_path)]) == 0
-    with xr.open_dataset(tmp_path / "fsss_series.nc", engine="scipy") as ds:
+    with xr.open_dataset(tmp_path / "fsss_series.nc", engine="scipy",
+                         decode_times=False) as ds:
         assert ds["elevation_fsss"].dims == ("time", "y", "x")
-        assert ds["time"].attrs["units"] == "s" and ds.sizes["time"] == FRAMES
+        assert ds["time"].attrs["units"] == netcdf.TIME_UNITS and ds.sizes["time"] == FRAMES
+        assert ds.attrs["grid_plane"] == "interface"
         cube = HeightSeries.read(reconstructed)
         np.testing.assert_array_equal(ds["elevation_fsss"].values, cube.elevation_mm["fsss"])
         np.testing.assert_array_equal(ds["frame"].values, np.arange(FRAMES))
