@@ -202,6 +202,7 @@ def test_export_of_a_series(reconstructed: Path, series_run: Path, tmp_path: Pat
     from scipy.io import loadmat
 
     from fslab.exports import netcdf
+    from tests.fslab.test_exports import cf_failures
 
     assert main(["export", str(series_run), "--method", "fsss", "-o", str(tmp_path)]) == 0
     with xr.open_dataset(tmp_path / "fsss_series.nc", engine="scipy",
@@ -212,6 +213,8 @@ def test_export_of_a_series(reconstructed: Path, series_run: Path, tmp_path: Pat
         cube = HeightSeries.read(reconstructed)
         np.testing.assert_array_equal(ds["elevation_fsss"].values, cube.elevation_mm["fsss"])
         np.testing.assert_array_equal(ds["frame"].values, np.arange(FRAMES))
+    # the time series' file as the CF checker reads it (why §2.4: tests/fslab/test_exports.py)
+    assert cf_failures(tmp_path / "fsss_series.nc") == {"§2.4 Dimensions": 2}
     mat = loadmat(tmp_path / "fsss_0007.mat")
     np.testing.assert_array_equal(mat["elevation_fsss_mm"], cube.elevation_mm["fsss"][7])
     assert (tmp_path / "fsss_vectors_vertical_0019.txt").is_file()
