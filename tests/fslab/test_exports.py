@@ -428,3 +428,15 @@ def test_export_of_a_truncated_height_file_is_one_line(
     err = _one_line_error(capsys, _export(run, tmp_path / "o"))
     assert f"{height}: not a readable .npz file" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_marker_that_is_not_an_export_record_is_one_line(
+        reconstructed: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / MARKER).write_text("not json")
+    (out / "fsss.mat").write_bytes(b"the user's own")
+    err = _one_line_error(capsys, _export(reconstructed, out, "--overwrite"))
+    assert f"{MARKER} is not an fslab export record" in err
+    assert (out / "fsss.mat").read_bytes() == b"the user's own"
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "fsss.mat"]
