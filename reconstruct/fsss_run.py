@@ -55,6 +55,7 @@ from fslab.reconstruct.runinputs import (
     piv_validation,
     still_region,
     validation_fields,
+    vectors_in_mask,
     window_choice,
     without_still,
 )
@@ -566,7 +567,8 @@ def reconstruct_fsss(
                     u_px=out.piv.u_px, v_px=out.piv.v_px, valid=out.piv.valid,
                     u_true_px=None if d_true is None else d_true[..., 0],
                     v_true_px=None if d_true is None else d_true[..., 1],
-                    fields=out.piv.quality_fields()).write(tmp)
+                    fields=out.piv.quality_fields(),
+                    masked=vectors_in_mask(roi, out.piv.x_px, out.piv.y_px)).write(tmp)
         write_result(tmp, result)
         if figures and isinstance(out.piv, PIVResult):
             from fslab.reconstruct.figures import plot_piv_quality

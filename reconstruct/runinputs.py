@@ -36,6 +36,7 @@ __all__ = [
     "piv_validation",
     "still_region",
     "validation_fields",
+    "vectors_in_mask",
     "window_choice",
     "without_still",
 ]
@@ -207,6 +208,36 @@ def without_still(mask: NDArray[np.bool_] | None, still: NDArray[np.bool_] | Non
         raise ValueError("the still region covers every pixel the method would correlate: "
                          "it must mark only a region not under the interface")
     return keep
+
+
+def vectors_in_mask(mask: NDArray[np.bool_] | None, x_px: NDArray[np.float64],
+                    y_px: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Which vectors of the grid ``(x_px, y_px)`` lie on a pixel ``mask`` leaves out.
+
+    ``mask`` is True on the pixels a method correlates (None: every pixel). A vector at
+    a half-integer position (an even window's centre) touches two pixels along that
+    axis; it is masked when any pixel it touches is, as an image mask sampled at the
+    vector's position marks it. Positions off the image count as masked.
+
+    Returns
+    -------
+    (ny, nx) bool
+    """
+    x = np.asarray(x_px, dtype=np.float64)
+    y = np.asarray(y_px, dtype=np.float64)
+    out = np.zeros((y.size, x.size), dtype=bool)
+    if mask is None:
+        return out
+    h, w = mask.shape
+    for rows in (np.floor(y), np.ceil(y)):
+        for cols in (np.floor(x), np.ceil(x)):
+            r, c = rows.astype(np.intp), cols.astype(np.intp)
+            r_in, c_in = (r >= 0) & (r < h), (c >= 0) & (c < w)
+            inside = r_in[:, None] & c_in[None, :]
+            hit = np.ones(out.shape, dtype=bool)
+            hit[inside] = ~mask[np.ix_(np.clip(r, 0, h - 1), np.clip(c, 0, w - 1))][inside]
+            out |= hit
+    return out
 
 
 def mask_warning(run: Run, camera: str, mask: NDArray[np.bool_] | None) -> tuple[str, ...]:

@@ -46,6 +46,7 @@ from fslab.reconstruct.runinputs import (
     piv_validation,
     still_region,
     validation_fields,
+    vectors_in_mask,
     window_choice,
     without_still,
 )
@@ -458,7 +459,7 @@ def reconstruct_stereo(
             camera=cam, x_px=res.x_px, y_px=res.y_px, u_px=res.u_px, v_px=res.v_px,
             valid=res.valid, u_true_px=None if d_true is None else d_true[..., 0],
             v_true_px=None if d_true is None else d_true[..., 1],
-            fields=res.quality_fields()))
+            fields=res.quality_fields(), masked=vectors_in_mask(mask, res.x_px, res.y_px)))
     t_piv = time.perf_counter() - t0
     x_mm, y_mm = _object_grid(run, fields, mappings)
     pv = pseudo_vectors(mappings, fields, x_mm, y_mm)

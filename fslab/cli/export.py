@@ -18,9 +18,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         description=(
             "Write what `fslab reconstruct` left in RUN/recon/<method>/ in the formats PIV "
             "users exchange, into OUT (the run directory is not changed). txt: one file per "
-            "camera, the columns x y u v flags mask of OpenPIV's text files (px, image "
-            "convention, y down; flags 1 = invalid). mat: a MATLAB file with the heights "
-            "(x_mm, y_mm, elevation_<estimator>_mm, ...) and a struct per camera's vectors. "
+            "camera, the columns x y u v flags mask of OpenPIV's text files in OpenPIV's frame "
+            "(px, y up, v up; flags 0 valid, 1 invalid, 2 replaced; mask 1 masked out). mat: "
+            "a MATLAB file with the heights (x_mm, y_mm, elevation_<estimator>_mm, ...) and "
+            "units, and per camera PIVMat's vector struct and PIVlab's variables. "
             "nc: NetCDF 3 with units and coordinates (xarray, ParaView, MATLAB ncread). A time "
             "series: every frame's files, named with the frame number (_0007), and "
             "<method>_series.nc with the heights on (time, y, x)."

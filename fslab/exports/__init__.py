@@ -34,12 +34,15 @@ class Reconstruction:
     heights : HeightMaps
     vectors : tuple of VectorField
         One per camera, in name order.
+    folder : Path or None
+        The folder it was read from (the files' ``source``), None if built in memory.
     """
 
     method: str
     scene: str
     heights: HeightMaps
     vectors: tuple[VectorField, ...]
+    folder: Path | None = None
 
     @property
     def grid_plane(self) -> str | None:
@@ -62,7 +65,8 @@ def load_reconstruction(recon_dir: str | Path, method: str, scene: str) -> Recon
         raise ResultError(f"{folder}: no {HeightMaps.FILE}: run `fslab reconstruct` first")
     cameras = sorted(p.name[len("vectors_"):-len(".npz")] for p in folder.glob("vectors_*.npz"))
     return Reconstruction(method=method, scene=scene, heights=HeightMaps.read(folder),
-                          vectors=tuple(VectorField.read(folder, c) for c in cameras))
+                          vectors=tuple(VectorField.read(folder, c) for c in cameras),
+                          folder=folder)
 
 
 def export(rec: Reconstruction, out_dir: str | Path, formats: Sequence[str] = FORMATS, *,

@@ -308,6 +308,10 @@ class VectorField:
     ``u_px[i, j]``, ``v_px[i, j]`` at ``(x_px[j], y_px[i])`` (pixel centres at
     integers, v along rows); ``u_true_px``, ``v_true_px`` the exact displacement
     at the same points in the same convention (midpoint), when the run has truth.
+    ``masked[i, j]``: the vector's position lies on a pixel the reconstruction masked
+    out (the camera's mask, the truth's region of interest, the still region), whether
+    or not its window still gave a value; None in files written before it was recorded.
+    ``fields["replaced"]`` (PIV) marks the outliers whose value was replaced.
     """
 
     camera: str
@@ -319,6 +323,7 @@ class VectorField:
     u_true_px: FloatArray | None = None
     v_true_px: FloatArray | None = None
     fields: Mapping[str, NDArray[Any]] = field(default_factory=dict)
+    masked: NDArray[np.bool_] | None = None
 
     @staticmethod
     def file(camera: str) -> str:
@@ -330,6 +335,8 @@ class VectorField:
                                            "valid": self.valid}
         if self.u_true_px is not None and self.v_true_px is not None:
             arrays.update(u_true_px=self.u_true_px, v_true_px=self.v_true_px)
+        if self.masked is not None:
+            arrays["masked"] = self.masked
         arrays.update(self.fields)
         path = folder / self.file(self.camera)
         write_npz(path, arrays)
@@ -344,4 +351,5 @@ class VectorField:
             raise ResultError(str(exc)) from None
         return cls(camera=camera, x_px=a.pop("x_px"), y_px=a.pop("y_px"), u_px=a.pop("u_px"),
                    v_px=a.pop("v_px"), valid=a.pop("valid"), u_true_px=a.pop("u_true_px", None),
-                   v_true_px=a.pop("v_true_px", None), fields=a)
+                   v_true_px=a.pop("v_true_px", None), masked=a.pop("masked", None),
+                   fields=a)

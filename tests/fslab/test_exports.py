@@ -36,24 +36,30 @@ def _vectors(run: Path) -> VectorField:
 
 def test_text_columns_are_openpivs_own(reconstructed: Path, exported: Path,
                                        tmp_path: Path) -> None:
-    from openpiv.tools import save
+    from openpiv.tools import save, transform_coordinates
 
     vf = _vectors(reconstructed)
-    xx, yy = np.meshgrid(vf.x_px, vf.y_px)
+    assert vf.masked is not None
+    xx, yy = np.meshgrid(vf.x_px + 0.5, vf.y_px + 0.5)  # OpenPIV's window centres
     ok = vf.valid & np.isfinite(vf.u_px)
+    replaced = np.asarray(vf.fields["replaced"], dtype=bool) & ~ok & np.isfinite(vf.u_px)
+    keep = (ok | replaced) & ~vf.masked
     theirs = tmp_path / "openpiv.txt"
-    save(theirs, xx, yy, np.where(ok, vf.u_px, 0.0), np.where(ok, vf.v_px, 0.0),
-         (~ok).astype(int), np.zeros(ok.shape, dtype=int))
+    save(theirs, *transform_coordinates(xx, yy, np.where(keep, vf.u_px, 0.0),
+                                        np.where(keep, vf.v_px, 0.0)),
+         np.where(ok, 0, np.where(replaced, 2, 1)), vf.masked.astype(int))
     ours = exported / "fsss_vectors_vertical.txt"
-    # OpenPIV's file, and a second comment line: which plane the heights' grid is on
+    # OpenPIV's file, and two comment lines: the frame, and which plane the heights'
+    # grid is on
     lines = ours.read_text().splitlines(keepends=True)
-    assert lines[1] == ("# heights of this reconstruction: x_mm, y_mm on the interface "
+    assert lines[2] == ("# heights of this reconstruction: x_mm, y_mm on the interface "
                         "plane; these vectors: image pixels\n")
-    assert lines[:1] + lines[2:] == theirs.read_text().splitlines(keepends=True)
+    assert lines[:1] + lines[3:] == theirs.read_text().replace(
+        "-0.0000e+00", "0.0000e+00").splitlines(keepends=True)
     table = np.loadtxt(ours)  # how OpenPIV's own display_vector_field reads it
     assert table.shape == (ok.size, 6)
     # %.4e keeps 5 significant digits: 1e-4 relative of the largest value
-    np.testing.assert_allclose(table[ok.ravel(), 2], vf.u_px[ok],
+    np.testing.assert_allclose(table[keep.ravel(), 2], vf.u_px[keep],
                                atol=1e-4 * np.abs(vf.u_px[ok]).max())
 
 
@@ -66,7 +72,7 @@ def test_mat_file_reads_back_in_scipy(reconstructed: Path, exported: Path) -> No
     np.testing.assert_array_equal(m["elevation_fsss_mm"], hm.elevation_mm["fsss"])
     np.testing.assert_array_equal(m["true_mm"], hm.true_mm)
     vf = _vectors(reconstructed)
-    np.testing.assert_array_equal(m["vectors_vertical"].u_px, vf.u_px)
+    np.testing.assert_array_equal(m["fslab_vertical"].u_px, vf.u_px)
     assert m["method"] == "fsss" and m["scene"] == "plexiglas_wave_ory"
     assert m["grid_plane"] == "interface"  # FS-SS with its finite-amplitude correction
 
