@@ -169,6 +169,19 @@ def test_old_vector_files_still_export(tmp_path: Path) -> None:
     table = np.loadtxt(openpiv_text.write(VectorField.read(old_dir, "c"), tmp_path / "o.txt"))
     np.testing.assert_array_equal(table[:, 4], [0, 1, 1, 0])  # no record of a replacement
     np.testing.assert_array_equal(table[:, 5], 0)
+    # and the .mat: typevector without replaced or masked vectors
+    from scipy.io import loadmat
+
+    from fslab.exports import Reconstruction, export
+    from fslab.rundir import HeightMaps
+
+    rec = Reconstruction(method="fsss", scene="s", vectors=(VectorField.read(old_dir, "c"),),
+                         heights=HeightMaps(x_mm=np.arange(2.0), y_mm=np.arange(2.0),
+                                            elevation_mm={"fsss": np.zeros((2, 2))}))
+    (mat,) = export(rec, tmp_path / "out", ["mat"])
+    m = loadmat(mat, squeeze_me=True, struct_as_record=False)
+    np.testing.assert_array_equal(m["pivlab_c"].typevector_original, [[1, 0], [0, 1]])
+    assert "masked" not in m["fslab_c"]._fieldnames and "grid_plane" not in m
 
 
 def test_vectors_in_mask_takes_every_pixel_a_position_touches() -> None:
