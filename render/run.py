@@ -232,25 +232,30 @@ class _SceneCache:
         """The calibration target as printed (``[imperfections]``: maybe scaled)."""
         return self.scene.imperfections.target(self.scene.calibration)
 
-    def _in_solid(self, job: ImageJob) -> bool:
-        """Whether the backdrop's radiance is seen from inside a solid (physical mode)."""
-        return (self.scene.render.mode == "physical" and job.interface is not None
-                and self.scene.stack.kind == "solid")
+    def _in_solid(self, job: ImageJob, *, path_traced: bool = False) -> bool:
+        """Whether the backdrop's radiance is seen from inside a solid (physical mode, or
+        ``path_traced``: a scene for Mitsuba's path tracer in either mode)."""
+        return ((path_traced or self.scene.render.mode == "physical")
+                and job.interface is not None and self.scene.stack.kind == "solid")
 
     def _size(self, job: ImageJob) -> tuple[float, float]:
         return self.target().size_mm if job.backdrop == "target" else self.scene.pattern.size_mm
 
-    def _emitted(self, job: ImageJob) -> NDArray[np.float32]:
-        """The radiance the backdrop of ``job`` emits."""
+    def _emitted(self, job: ImageJob, *, path_traced: bool = False) -> NDArray[np.float32]:
+        """The radiance the backdrop of ``job`` emits (``path_traced``: as
+        :meth:`description`)."""
         texture = self.texture(job.backdrop)
-        if self._in_solid(job):
+        if self._in_solid(job, path_traced=path_traced):
             texture = _radiance_in_solid(texture, self._size(job), self.scene.stack)
         return texture
 
-    def description(self, job: ImageJob, radiance: Any = None) -> dict[str, Any]:
+    def description(self, job: ImageJob, radiance: Any = None, *,
+                    path_traced: bool = False) -> dict[str, Any]:
         """The scene dictionary of ``job`` (:func:`scene_dict`; built anew, not kept);
-        ``radiance``: the backdrop's Mitsuba texture, when there is one already."""
-        texture = self._emitted(job) if radiance is None else None
+        ``radiance``: the backdrop's Mitsuba texture, when there is one already;
+        ``path_traced``: the scene that Mitsuba's path tracer renders the image from in
+        geometric mode too (the radiance under a solid raised by n^2, as physical mode's)."""
+        texture = self._emitted(job, path_traced=path_traced) if radiance is None else None
         return scene_dict(texture, self._size(job), pattern_z_mm=job.z_mm,
                           parts=self.parts(job.interface),
                           pattern_tilt_deg=self.scene.imperfections.target_tilt_deg
@@ -563,22 +568,32 @@ def mesh_check(
     )
 
 
-def _scene_comment(scene: Scene, camera: str, job: ImageJob, stream: int, variant: str) -> str:
-    """How the run made ``images/<camera>/<job>.exr`` from its exported scene (an XML comment)."""
+def _scene_comment(scene: Scene, camera: str, job: ImageJob, stream: int, variant: str,
+                   traced_texture: str | None = None) -> str:
+    """How the run made ``images/<camera>/<job>.exr`` from its exported scene (an XML comment);
+    ``traced_texture``: in geometric mode, the pattern radiance fslab's tracer saw where it
+    is not this file's (a solid's: this file's is raised by n^2)."""
     r = scene.render
     image = f"images/{camera}/{job.name}.exr"
     lines = [f"The scene of {image} in the fslab run of scene {scene.name!r}",
              f"(Mitsuba {variant}; mm, z up, pattern plane at z = {job.z_mm!r} mm)."]
     if r.mode == "geometric":
+        n2 = scene.stack.index**2
         lines += [
-            f"{image} is not Mitsuba's render of this file: fslab's geometric mode",
-            "(fslab.render.tracer.render_geometric) traced the pinhole rays of camera",
-            f"{camera!r} (manifest.json) through it along the refracted branch only,",
-            f"spp={r.spp}, seed={r.seed}, max_depth={r.max_depth}, each ray started on",
-            f"z = {_start_z(scene, job.interface)!r} mm.",
-            "The sensor and integrator below are those of physical mode (Mitsuba's path",
-            "tracer: Fresnel reflection, sampling noise), for viewing; physical mode also",
-            "scales the pattern radiance under a solid by its index squared.",
+            f"{image} is fslab's geometric mode (fslab.render.tracer.render_geometric):",
+            f"the pinhole rays of camera {camera!r} (manifest.json) traced through this file",
+            f"along the refracted branch only, spp={r.spp}, seed={r.seed}, max_depth="
+            f"{r.max_depth},",
+            f"each ray started on z = {_start_z(scene, job.interface)!r} mm"
+            + (f", with the pattern radiance of {traced_texture} in place of this file's."
+               if traced_texture else "."),
+            "mitsuba.render(scene) of this file renders the same image up to sampling noise",
+            "and the Fresnel loss that geometric mode leaves out (4 % at an air/n=1.5 face at",
+            "normal incidence): Mitsuba's dielectric divides the radiance by n^2 where a ray",
+            "leaves a medium of index n into air, so the radiance under a solid is raised by",
+            f"its index squared ({n2!r}) here, as physical mode does. The sensor is physical",
+            "mode's with a multijitter sampler (stratified, as the tracer's fixed sub-pixel",
+            "pattern), the integrator Mitsuba's path tracer.",
         ]
     else:
         levels = 2**scene.sensor.bit_depth - 1
@@ -604,7 +619,7 @@ def _scene_comment(scene: Scene, camera: str, job: ImageJob, stream: int, varian
 
 def _export_image_scene(
     export: SceneExport,
-    plain: dict[str, dict[str, Any]],
+    plain: dict[str, tuple[dict[str, Any], str | None]],
     scene: Scene,
     cache: _SceneCache,
     camera: tuple[str, PinholeCamera],
@@ -615,14 +630,27 @@ def _export_image_scene(
     """Write ``scene/<camera>/<job>.xml``: the image's scene with its sensor and integrator.
 
     ``plain`` keeps each image's scene with its meshes and textures already
-    written (the same for every camera).
+    written (the same for every camera), and in geometric mode through a solid the
+    file of the radiance the tracer saw (the scene's is raised by n^2 for Mitsuba's
+    path tracer).
     """
+    geometric = scene.render.mode == "geometric"
     if job.name not in plain:
-        plain[job.name] = export.plain(job.name, cache.description(job))
+        desc = export.plain(job.name, cache.description(job, path_traced=True))
+        traced = None
+        if geometric and cache._in_solid(job, path_traced=True):
+            # the radiance fslab's tracer saw, which the file holds raised by n^2
+            radiance = export.plain(f"{job.name}_geometric", cache.description(job))[
+                "pattern"]["emitter"]["radiance"]
+            traced = str(radiance["filename"])
+        plain[job.name] = (desc, traced)
+    desc, traced_texture = plain[job.name]
     sensor, integrator = _physical_setup(scene, camera[1], stream)
+    if geometric:
+        sensor = {**sensor, "sampler": {**sensor["sampler"], "type": "multijitter"}}
     export.add(camera[0], job.name,
-               {**plain[job.name], "sensor": sensor, "integrator": integrator},
-               comment=_scene_comment(scene, camera[0], job, stream, variant))
+               {**desc, "sensor": sensor, "integrator": integrator},
+               comment=_scene_comment(scene, camera[0], job, stream, variant, traced_texture))
 
 
 def _say(line: str) -> None:
@@ -761,7 +789,7 @@ def render_run(
         total = n * len(cams) * (len(jobs) + (len(measured) if check_mesh else 0))
         checks: dict[str, MeshCheck] = {}
         export = SceneExport(writer.scene_file) if export_scene else None
-        exported: dict[str, dict[str, Any]] = {}
+        exported: dict[str, tuple[dict[str, Any], str | None]] = {}
         streams = max(16, len(jobs))  # per camera; 16 keeps the streams of every earlier run
         shown = [j for j in jobs if not j.measures]
         # the images that do not see the measured interface, then each measured one (a frame

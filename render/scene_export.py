@@ -67,6 +67,7 @@ PLUGIN_TAGS: Mapping[str, str] = {
     "hdrfilm": "film",
     "box": "rfilter",
     "independent": "sampler",
+    "multijitter": "sampler",
     "path": "integrator",
 }
 

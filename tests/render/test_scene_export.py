@@ -61,7 +61,16 @@ def _geometric(run: Run, scene: Scene, camera: str, image: str) -> np.ndarray:
     xml = (run.path / "scene" / camera / f"{image}.xml").read_text()
     start = re.search(r"each ray started on\s+z = ([-+0-9.e]+) mm", xml)
     assert start is not None, "the comment names where the rays start"
-    return render_geometric(_load(run, camera, image), run.cameras[camera], spp=r.spp,
+    traced = re.search(r"with the pattern radiance of\s+(\S+\.exr)\s+in place", xml)
+    if traced is None:
+        mi_scene = _load(run, camera, image)
+    else:  # under a solid the file holds the radiance raised by n^2 for the path tracer
+        body = xml.split("-->", 1)[1]
+        texture = re.search(r'"(\.\./textures/[^"]+\.exr)"', body)
+        assert texture is not None and texture.group(1) != traced.group(1)
+        body = body.replace(texture.group(1), traced.group(1))
+        mi_scene = mitsuba().load_string(body.replace('"../', f'"{run.path / "scene"}/'))
+    return render_geometric(mi_scene, run.cameras[camera], spp=r.spp,
                             seed=r.seed, max_depth=r.max_depth,
                             start_z_mm=float(start.group(1)))["image"]
 
@@ -87,6 +96,52 @@ def test_geometric_scenes_reload_to_the_runs_images(wave_run: tuple[Run, Scene])
         # a missing or moved mesh or a flipped texture changes pixels by 1e-3 to 1.
         assert scene.texel_mm == pytest.approx(0.1)
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-4)
+
+
+@pytest.fixture(scope="module")
+def geometric_128(tmp_path_factory: pytest.TempPathFactory) -> tuple[Run, Scene]:
+    """128 px (0.15 mm/px: 0.4 mm dots 2.7 px wide) at the default 16 spp: resolved enough
+    that 16 samples a pixel estimate its mean well (about a second to render)."""
+    data = small_scene_dict(WAVE, resolution=128, spp=16)
+    data["stack"]["footprint_mm"] = [24.0, 24.0]
+    data["render"]["mesh_tolerance_mm"] = 1e-3
+    assert scene_from_dict(data).render.mode == "geometric"
+    out = tmp_path_factory.mktemp("export") / "geometric_128"
+    return _render(scene_from_dict(data), out, ["reference", "measurement"])
+
+
+def test_stock_mitsuba_renders_geometric_scenes_like_fslab(
+        geometric_128: tuple[Run, Scene]) -> None:
+    """``mitsuba.render`` of a geometric-mode XML gives the run's image: the same dots and,
+    through the solid, the brightness less only the Fresnel loss that geometric mode omits.
+
+    Mitsuba's dielectric divides the radiance by n^2 where a ray leaves the solid, so the
+    export raises the radiance under the solid by n^2 (without it: 1 / 2.25 = 0.44 of the
+    brightness).
+    """
+    mi = mitsuba()
+    run, scene = geometric_128
+    n = scene.stack.index
+    # Fresnel transmittance of the one air/solid face, unpolarised, at normal incidence
+    # (0.96 for n = 1.5); up to 30 deg incidence (the camera's 10 deg plus the wave's
+    # slopes of up to 17 deg) it falls by less than 0.003, and the mean over 128^2 pixels
+    # of 16 samples each carries about 1e-3 of sampling noise: 0.005.
+    fresnel_t = 1.0 - ((n - 1.0) / (n + 1.0)) ** 2
+    for camera in CAMERAS:
+        for image, want_ratio in (("reference", 1.0), ("measurement", fresnel_t)):
+            xml = (run.path / "scene" / camera / f"{image}.xml").read_text()
+            assert '<sampler type="multijitter" name="sampler">' in xml
+            got = np.asarray(mi.render(_load(run, camera, image))).reshape(128, 128)
+            want = run.image(camera, image)
+            assert want.std() > 0.1  # a dot image, not a blank
+            # Both estimate each pixel's box-filtered mean from 16 samples (fslab's fixed
+            # R2 pattern, Mitsuba's jittered strata): their difference is the two
+            # estimates' aliasing, measured 0.9975 through the wave, 0.9992 without;
+            # a texture flipped or moved by one dot, or a wrong camera, gives < 0.5.
+            corr = np.corrcoef(got.ravel(), want.ravel())[0, 1]
+            assert corr >= 0.99, (camera, image, corr)
+            ratio = got.mean() / want.mean()
+            assert ratio == pytest.approx(want_ratio, abs=0.005), (camera, image, ratio)
 
 
 def test_meshes_are_the_rendered_meshes(wave_run: tuple[Run, Scene]) -> None:
