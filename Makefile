@@ -11,10 +11,10 @@ STAMP  := $(VENV)/.fslab-installed
 setup: $(STAMP)
 
 $(STAMP): pyproject.toml scripts/ensure-llvm.sh
-	@bash scripts/ensure-llvm.sh
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e ".[dev]"
+	@bash scripts/ensure-llvm.sh $(BIN)/python
 	@touch $(STAMP)
 
 demo: $(STAMP)

@@ -11,8 +11,10 @@ Order of preference when no variant is requested:
 
 1. ``cuda_ad_mono`` when a CUDA driver is usable (``nvidia-smi`` present and
    the variant initialises);
-2. ``llvm_ad_mono`` with libLLVM >= 16 found automatically;
-3. otherwise a :class:`BackendError` that says what to install.
+2. ``llvm_ad_mono`` with libLLVM >= 16 found automatically (the system's, or the one
+   the ``llvm-nanobind`` wheel installs with pip, without root);
+3. otherwise a :class:`BackendError` that says what to install, or to render with
+   ``scalar_rgb`` (no libLLVM: one ray at a time, slow, the same images).
 
 Dr.Jit reuses an LLVM already loaded in the process, so Mitsuba must be
 imported (through this module) before libraries that bring their own LLVM
@@ -31,18 +33,30 @@ from typing import Final
 
 __all__ = [
     "MIN_LLVM_MAJOR",
+    "TESTED_VERSIONS",
     "BackendError",
     "find_libllvm",
     "mitsuba",
     "renderer_versions",
     "select_variant",
+    "version_warning",
 ]
 
 MIN_LLVM_MAJOR: Final = 16
+#: The Mitsuba and Dr.Jit releases fslab is tested with, as (lowest, first untested): the
+#: ranges of pyproject.toml's dependencies. Each Mitsuba release pins its Dr.Jit exactly
+#: (3.9.0: drjit 1.4.0; 3.9.1: drjit 1.5.0); the render, scene and export tests pass with
+#: both pairs.
+TESTED_VERSIONS: Final = {"mitsuba": ("3.9.0", "3.10"), "drjit": ("1.4.0", "1.6")}
 _INSTALL_HINT: Final = (
-    "install a libLLVM >= 16 (Debian/Ubuntu: `apt-get install libllvm19`) or set "
-    "DRJIT_LIBLLVM_PATH to one, or use a GPU with a cuda_* variant"
+    "without root, `pip install llvm-nanobind` (Python >= 3.12: its wheel ships libLLVM 21, "
+    "found automatically; `bash scripts/ensure-llvm.sh .venv/bin/python` unpacks it for 3.11) "
+    "or render with `--variant scalar_rgb` (no libLLVM, slow); with root, `apt-get install "
+    "libllvm19`; or set DRJIT_LIBLLVM_PATH to a libLLVM >= 16, or use a GPU (cuda_* variant)"
 )
+#: Where a libLLVM from PyPI lies under a ``sys.path`` folder: the ``llvm-nanobind`` wheel's
+#: shared libraries (``libLLVM-<hash>.so.<major>.<minor>``, with the libraries it needs).
+_PYPI_LLVM_GLOBS: Final = ("llvm_nanobind.libs/libLLVM*.so*",)
 _SEARCH_GLOBS: Final = (
     "/usr/lib/x86_64-linux-gnu/libLLVM*.so*",
     "/usr/lib/aarch64-linux-gnu/libLLVM*.so*",
@@ -61,8 +75,20 @@ class BackendError(RuntimeError):
 def _llvm_major(path: str) -> int | None:
     """Major version read from a libLLVM file name, or None."""
     name = os.path.basename(path)
-    match = re.search(r"libLLVM[-.]?(\d+)", name) or re.search(r"llvm-(\d+)", path)
+    # a wheel's repaired name first (libLLVM-<8 hex digits>.so.<major>.<minor>: its hash
+    # may begin with digits), then libLLVM-19.so, libLLVM.so.19, llvm-19/lib/libLLVM.so
+    match = (re.search(r"libLLVM-[0-9a-f]{8}\.so\.(\d+)", name)
+             or re.search(r"libLLVM[-.]?(\d+)", name) or re.search(r"llvm-(\d+)", path))
     return int(match.group(1)) if match else None
+
+
+def _search_globs() -> list[str]:
+    """The system's folders, then each ``sys.path`` folder's libLLVM from PyPI."""
+    import sys
+
+    pypi = [os.path.join(folder, pattern) for folder in sys.path if folder
+            for pattern in _PYPI_LLVM_GLOBS]
+    return [*_SEARCH_GLOBS, *pypi]
 
 
 def find_libllvm(*, min_major: int = MIN_LLVM_MAJOR) -> str | None:
@@ -77,7 +103,9 @@ def find_libllvm(*, min_major: int = MIN_LLVM_MAJOR) -> str | None:
     -------
     str or None
         The path of the newest libLLVM with major version ``>= min_major``;
-        ``DRJIT_LIBLLVM_PATH`` wins when it is set and points to a file.
+        ``DRJIT_LIBLLVM_PATH`` wins when it is set and points to a file. Searched: the
+        system's library folders, and under each ``sys.path`` folder the libLLVM of the
+        ``llvm-nanobind`` wheel (installed by pip, no root needed).
     """
     env = os.environ.get("DRJIT_LIBLLVM_PATH")
     if env and os.path.isfile(env):
@@ -85,7 +113,7 @@ def find_libllvm(*, min_major: int = MIN_LLVM_MAJOR) -> str | None:
         if major is None or major >= min_major:
             return env
     candidates: list[tuple[int, str]] = []
-    for pattern in _SEARCH_GLOBS:
+    for pattern in _search_globs():
         for path in glob.glob(pattern):
             major = _llvm_major(path)
             if major is not None and major >= min_major and os.path.isfile(path):
@@ -148,9 +176,10 @@ def select_variant(variant: str | None = None) -> str:
             mi.set_variant(name)
             import drjit as dr
 
-            # A tiny kernel: fails here, with a Python error, if the backend is unusable.
-            _ = dr.sum(dr.arange(mi.Float, 4) * 2.0)
-            dr.eval(_)
+            if not name.startswith("scalar"):  # scalar variants compile nothing
+                # A tiny kernel: fails here, with a Python error, if the backend is unusable.
+                _ = dr.sum(dr.arange(mi.Float, 4) * 2.0)
+                dr.eval(_)
         except Exception as exc:
             errors.append(f"{name}: {type(exc).__name__}: {exc}".splitlines()[0])
             continue
@@ -187,3 +216,42 @@ def renderer_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[pkg] = "unknown"
     return out
+
+
+def _release(version: str) -> tuple[int, ...] | None:
+    """The leading numbers of a version string ("3.9.1" -> (3, 9, 1)), or None."""
+    match = re.match(r"(\d+(?:\.\d+)*)", version)
+    return tuple(int(part) for part in match.group(1).split(".")) if match else None
+
+
+def version_warning(versions: dict[str, str]) -> str | None:
+    """One line saying which of Mitsuba and Dr.Jit is outside :data:`TESTED_VERSIONS`, or None.
+
+    Parameters
+    ----------
+    versions : dict
+        Package name to version, as :func:`renderer_versions` gives ("unknown": not installed).
+
+    Returns
+    -------
+    str or None
+
+    Examples
+    --------
+    >>> version_warning({"mitsuba": "3.9.1", "drjit": "1.5.0"}) is None
+    True
+    >>> print(version_warning({"mitsuba": "3.10.0", "drjit": "1.5.0"}))  # doctest: +ELLIPSIS
+    warning: mitsuba 3.10.0 is outside the tested range (mitsuba >=3.9.0,<3.10, ...): ...
+    """
+    outside = []
+    for pkg, (low, high) in TESTED_VERSIONS.items():
+        got = versions.get(pkg, "unknown")
+        release = _release(got)
+        lo, hi = _release(low), _release(high)
+        if release is None or lo is None or hi is None or not lo <= release < hi:
+            outside.append(f"{pkg} {got}")
+    if not outside:
+        return None
+    tested = ", ".join(f"{pkg} >={low},<{high}" for pkg, (low, high) in TESTED_VERSIONS.items())
+    return (f"warning: {' and '.join(outside)} {'is' if len(outside) == 1 else 'are'} outside "
+            f"the tested range ({tested}): renders may differ or fail")

@@ -103,16 +103,17 @@ class MeshShape:
 
 def _to_mitsuba_mesh(part: MeshPart, bsdf: dict[str, Any]) -> Any:
     mi = mitsuba()
-    import drjit as dr
-
     props = mi.Properties()
     props["bsdf"] = mi.load_dict(bsdf)
     mesh = mi.Mesh(part.name, len(part.vertices_mm), len(part.faces), props,
                    has_vertex_normals=True)
     params = mi.traverse(mesh)
-    params["vertex_positions"] = dr.ravel(mi.Point3f(part.vertices_mm.T.astype(np.float32)))
-    params["faces"] = dr.ravel(mi.Vector3u(part.faces.T.astype(np.uint32)))
-    params["vertex_normals"] = dr.ravel(mi.Normal3f(part.normals.T.astype(np.float32)))
+    # flat buffers, vertex by vertex (x0 y0 z0 x1 ...), of the variant's own array types
+    # (Dr.Jit arrays, or a scalar variant's dynamic arrays)
+    floats, ints = type(params["vertex_positions"]), type(params["faces"])
+    params["vertex_positions"] = floats(part.vertices_mm.astype(np.float32).ravel())
+    params["faces"] = ints(part.faces.astype(np.uint32).ravel())
+    params["vertex_normals"] = floats(part.normals.astype(np.float32).ravel())
     params.update()  # normals set in the same update are kept (not recomputed)
     return mesh
 

@@ -90,6 +90,68 @@ def _trace(mi_scene: Any, ray: Any, max_depth: int) -> tuple[Any, Any, Any, Any]
     return radiance, land_x, land_y, reached
 
 
+def _trace_scalar(mi_scene: Any, origins: NDArray[np.float32], dirs: NDArray[np.float32],
+                  max_depth: int) -> tuple[NDArray[np.float32], NDArray[np.float32],
+                                           NDArray[np.float32], NDArray[np.bool_]]:
+    """:func:`_trace` for a ``scalar_*`` variant (no libLLVM needed): the same steps, one
+    ray at a time through Mitsuba's scalar calls (about 10^4 to 10^5 rays a second).
+
+    Returns numpy arrays (radiance, landing x, landing y, reached).
+    """
+    mi = mitsuba()
+    n = len(origins)
+    radiance = np.zeros(n, dtype=np.float32)
+    land = np.full((n, 2), np.nan, dtype=np.float32)
+    reached = np.zeros(n, dtype=bool)
+    ctx = mi.BSDFContext()
+    ctx.type_mask = mi.BSDFFlags.DeltaTransmission
+    eps_unit = float(mi.math.RayEpsilon)
+    for i in range(n):
+        ray = mi.Ray3f(mi.Point3f(*origins[i]), mi.Vector3f(*dirs[i]))
+        for _ in range(max_depth):
+            si = mi_scene.ray_intersect(ray)
+            if not si.is_valid():
+                break
+            emitter = si.emitter(mi_scene)
+            if emitter is not None:
+                radiance[i] = emitter.eval(si)[0]
+                land[i] = (si.p.x, si.p.y)
+                reached[i] = True
+                break
+            bs, weight = si.bsdf(ray).sample(ctx, si, 0.5, mi.Point2f(0.5, 0.5))
+            if not (bs.pdf > 0 and weight[0] > 0):
+                break
+            wo = si.to_world(bs.wo)
+            p = np.array([si.p.x, si.p.y, si.p.z], dtype=np.float32)
+            w = np.array([wo.x, wo.y, wo.z], dtype=np.float32)
+            nrm = np.array([si.n.x, si.n.y, si.n.z], dtype=np.float32)
+            eps = np.float32((1.0 + np.abs(p).max()) * eps_unit)
+            cos_n = max(abs(float(np.dot(w, nrm))), 1e-2)
+            ray = mi.Ray3f(mi.Point3f(*(p + w * np.float32(eps / cos_n))), mi.Vector3f(*w))
+    return radiance, land[:, 0], land[:, 1], reached
+
+
+def _camera_rays_numpy(
+    camera: PinholeCamera, r0: int, r1: int, offsets: NDArray[np.float64], start_z_mm: float
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """:func:`_camera_rays` in numpy (float64, then float32): origins and directions (N, 3)."""
+    spp = offsets.shape[0]
+    w = camera.width_px
+    idx = np.arange((r1 - r0) * w * spp)
+    sample, pixel = idx % spp, idx // spp
+    u = (pixel % w) + offsets[sample, 0]
+    v = (pixel // w + r0) + offsets[sample, 1]
+    xc = (u - camera.cx_px) / camera.fx_px
+    yc = (v - camera.cy_px) / camera.fy_px
+    if camera.distorted:
+        xc, yc = undistort_normalised(xc, yc, camera.k1, camera.k2)
+    d = np.stack([xc, yc, np.ones_like(xc)], axis=1) @ np.asarray(camera.rotation)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    c = np.asarray(camera.centre_mm, dtype=np.float64)
+    t = (start_z_mm - c[2]) / d[:, 2]
+    return (c + t[:, None] * d).astype(np.float32), d.astype(np.float32)
+
+
 def trace_batch(
     mi_scene: Any,
     origins_mm: NDArray[np.float64],
@@ -115,6 +177,10 @@ def trace_batch(
     reached : ndarray (N,) bool
     """
     mi = mitsuba()
+    if str(mi.variant()).startswith("scalar"):
+        rad, lx, ly, hit = _trace_scalar(mi_scene, origins_mm.astype(np.float32),
+                                         dirs.astype(np.float32), max_depth)
+        return rad, np.stack([lx, ly], axis=1), hit
     o = origins_mm.astype(np.float32).T
     d = dirs.astype(np.float32).T
     ray = mi.Ray3f(mi.Point3f(o[0], o[1], o[2]), mi.Vector3f(d[0], d[1], d[2]))
@@ -212,14 +278,19 @@ def render_geometric(
     """
     h, w = camera.height_px, camera.width_px
     offsets = pixel_offsets(spp, seed)
+    scalar = str(mitsuba().variant()).startswith("scalar")
     rows_per_chunk = max(1, RAYS_PER_CHUNK // (w * spp))
     image = np.zeros((h, w), dtype=np.float32)
     landing = np.full((h, w, 2), np.nan, dtype=np.float32) if return_landing else None
     reached_img = np.zeros((h, w), dtype=bool) if return_landing else None
     for r0 in range(0, h, rows_per_chunk):
         r1 = min(h, r0 + rows_per_chunk)
-        ray = _camera_rays(camera, r0, r1, offsets, start_z_mm)
-        rad_dr, lx, ly, reached_dr = _trace(mi_scene, ray, max_depth)
+        if scalar:  # one ray at a time (no libLLVM needed)
+            rad_dr, lx, ly, reached_dr = _trace_scalar(
+                mi_scene, *_camera_rays_numpy(camera, r0, r1, offsets, start_z_mm), max_depth)
+        else:
+            ray = _camera_rays(camera, r0, r1, offsets, start_z_mm)
+            rad_dr, lx, ly, reached_dr = _trace(mi_scene, ray, max_depth)
         rad = np.asarray(rad_dr, dtype=np.float32)
         # per-pixel mean in a fixed order (samples are contiguous): deterministic
         image[r0:r1] = rad.reshape(r1 - r0, w, spp).mean(axis=2, dtype=np.float64)

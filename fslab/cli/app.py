@@ -18,16 +18,24 @@ _COMMANDS = {"render": render, "import": importer, "reconstruct": reconstruct,
 
 def version_text() -> str:
     """fslab's version and the renderer's: the Mitsuba and Dr.Jit versions and the variant
-    a render would use now (or why none works)."""
-    from fslab.render.backend import BackendError, renderer_versions, select_variant
+    a render would use now (or why none works); a second line warns when Mitsuba or Dr.Jit
+    is outside the tested range (:func:`fslab.render.backend.version_warning`)."""
+    from fslab.render.backend import (
+        BackendError,
+        renderer_versions,
+        select_variant,
+        version_warning,
+    )
 
     v = renderer_versions()
     try:
         variant = select_variant()
     except BackendError as exc:
         variant = f"none usable: {exc}".splitlines()[0]
-    return (f"fslab {v['fslab']} (Python {v['python']}; mitsuba {v['mitsuba']}, drjit "
+    text = (f"fslab {v['fslab']} (Python {v['python']}; mitsuba {v['mitsuba']}, drjit "
             f"{v['drjit']}, variant {variant})")
+    warning = version_warning(v)
+    return text if warning is None else f"{text}\n{warning}"
 
 
 class _Version(argparse.Action):
