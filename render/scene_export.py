@@ -20,6 +20,14 @@ scene:
 - the pattern's radiance bitmap is an OpenEXR file (one float32 channel ``Y``)
   read by a ``bitmap`` texture with ``raw`` set, as rendered.
 
+What renders the run's image from the XML is in its comment
+(``fslab.render.run``): in physical mode ``mitsuba.render``; in geometric mode
+fslab's tracer, and stock Mitsuba's ``mitsuba.render`` to within sampling noise
+and Fresnel loss, because the radiance under a solid is written n^2 times the
+pattern's, as physical mode renders it (Mitsuba's dielectric divides radiance by
+n^2 where a ray leaves the solid), and the sampler is ``multijitter``; the
+comment then names the texture fslab's tracer saw (``docs/run-directory.md``).
+
 The one thing that does not load back bit for bit: Mitsuba's PLY loader
 normalises the vertex normals again in float32, which moves some of a curved
 surface's by one unit in the last place, and a render through it by about

@@ -94,7 +94,8 @@ def _trace_scalar(mi_scene: Any, origins: NDArray[np.float32], dirs: NDArray[np.
                   max_depth: int) -> tuple[NDArray[np.float32], NDArray[np.float32],
                                            NDArray[np.float32], NDArray[np.bool_]]:
     """:func:`_trace` for a ``scalar_*`` variant (no libLLVM needed): the same steps, one
-    ray at a time through Mitsuba's scalar calls (about 10^4 to 10^5 rays a second).
+    ray at a time through Mitsuba's scalar calls (Python-bound: about 10^4 rays a second,
+    some 20 minutes for a 1024 px image at 16 spp).
 
     Returns numpy arrays (radiance, landing x, landing y, reached).
     """
