@@ -41,7 +41,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="geometric: deterministic refracted rays, noise free; physical: "
                         "Mitsuba path tracer with Fresnel, optional thin lens, sensor noise")
     p.add_argument("--variant", help="Mitsuba variant (default: cuda_ad_mono if a GPU works, "
-                                     "else llvm_ad_mono)")
+                                     "else llvm_ad_mono, which needs a libLLVM >= 16; "
+                                     "scalar_rgb needs none: slow, the same geometric images)")
     p.add_argument("--cameras", nargs="+", metavar="CAM",
                    help="subset of cameras: vertical left right (default: all)")
     p.add_argument("--images", nargs="+", metavar="NAME",
