@@ -144,6 +144,30 @@ def test_stock_mitsuba_renders_geometric_scenes_like_fslab(
             assert ratio == pytest.approx(want_ratio, abs=0.005), (camera, image, ratio)
 
 
+def test_geometric_texture_under_the_solid_is_raised_by_n2(
+        geometric_128: tuple[Run, Scene]) -> None:
+    """The measurement's XML holds the pattern times n^2 under the solid's footprint and the
+    pattern itself outside; its comment names the texture fslab's tracer saw."""
+    mi = mitsuba()
+    run, scene = geometric_128
+    root = run.path / "scene"
+    xml = (root / "right" / "measurement.xml").read_text()
+    assert '"../textures/measurement/pattern.exr"' in xml.split("-->")[1]
+    assert re.search(r"with the pattern radiance of\s+\.\./textures/reference/pattern\.exr",
+                     xml.split("-->")[0])
+    traced = np.squeeze(np.asarray(mi.Bitmap(str(root / "textures/reference/pattern.exr"))))
+    held = np.squeeze(np.asarray(mi.Bitmap(str(root / "textures/measurement/pattern.exr"))))
+    ny, nx = traced.shape
+    size_x, size_y = scene.pattern.size_mm
+    x = (np.arange(nx) + 0.5) * size_x / nx - size_x / 2
+    y = (np.arange(ny) + 0.5) * size_y / ny - size_y / 2
+    fx, fy = scene.stack.footprint_mm
+    inside = (np.abs(y)[:, None] <= fy / 2) & (np.abs(x)[None, :] <= fx / 2)
+    assert 0 < inside.sum() < inside.size and traced[inside].std() > 0.1
+    np.testing.assert_array_equal(held[inside], traced[inside] * np.float32(scene.stack.index**2))
+    np.testing.assert_array_equal(held[~inside], traced[~inside])
+
+
 def test_meshes_are_the_rendered_meshes(wave_run: tuple[Run, Scene]) -> None:
     import trimesh
 
