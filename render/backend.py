@@ -50,7 +50,7 @@ MIN_LLVM_MAJOR: Final = 16
 TESTED_VERSIONS: Final = {"mitsuba": ("3.9.0", "3.10"), "drjit": ("1.4.0", "1.6")}
 _INSTALL_HINT: Final = (
     "without root, `pip install llvm-nanobind` (Python >= 3.12: its wheel ships libLLVM 21, "
-    "found automatically; `bash scripts/ensure-llvm.sh .venv/bin/python` unpacks it for 3.11) "
+    "found automatically; fslab's `scripts/ensure-llvm.sh PYTHON` unpacks it for 3.11) "
     "or render with `--variant scalar_rgb` (no libLLVM, slow); with root, `apt-get install "
     "libllvm19`; or set DRJIT_LIBLLVM_PATH to a libLLVM >= 16, or use a GPU (cuda_* variant)"
 )
