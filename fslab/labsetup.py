@@ -11,6 +11,7 @@ allowed; file names are only checked against the disk by the import
 (:mod:`fslab.reconstruct.labimport`).
 
 >>> setup = setup_from_dict({"interface": {"mean_height_mm": 20.0},
+...                          "stack": {"kind": "solid", "index": 1.49},
 ...                          "target": {"planes_mm": [0.0, 2.0]},
 ...                          "cameras": {"vertical": {"measurement": "m.tif",
 ...                                                   "flat_reference": "f.tif"}}})
@@ -43,6 +44,9 @@ _TARGET_FIELDS = {"kind": "target", "rows": "rows", "cols": "cols", "pitch_mm": 
 #: wave the lab knows (the PIV window along it, the wave's figures).
 _INTERFACE_FIELDS = ("mean_height_mm", "kind", "wavelength_mm", "amplitude_mm",
                      "orientation_deg")
+#: Fields ``[stack]`` must give, per kind (``kind`` itself too: no default).
+_STACK_FIELDS = {"solid": ("kind", "index"),
+                 "tank": ("kind", "index", "air_gap_mm", "glass_thickness_mm", "glass_index")}
 #: Fields of ``[pattern]``.
 _PATTERN_FIELDS = ("kind", "period_mm", "square_mm", "dot_diameter_mm")
 
@@ -303,6 +307,11 @@ class LabSetup:
                                                  ge=1, le=16))
         if not self.cameras:
             raise ValueError("[cameras]: no camera: add a [cameras.NAME] table per camera")
+        if self.stack.kind == "tank" and not self.mean_height_mm > self.stack.base_z_mm:
+            raise ValueError(
+                f"interface.mean_height_mm={self.mean_height_mm:g} is not above the tank's "
+                f"glass top at stack.air_gap_mm + stack.glass_thickness_mm = "
+                f"{self.stack.base_z_mm:g} mm: the level is measured from the pattern plane")
         n_planes = len(self.calibration.plane_heights_mm)
         for cam in self.cameras.values():
             if cam.calibration and len(cam.calibration) != n_planes:
@@ -324,6 +333,31 @@ class LabSetup:
                 raise ValueError(f"{where}: the target has no markers ([target]."
                                  "markers = 'none'): give target_origin_px and target_x_px "
                                  "(the origin dot and a point along +x in its target images)")
+
+
+def _stack(data: object) -> StackConfig:
+    """``[stack]``: what lies under the interface, every layer of it given.
+
+    A scene file may leave a tank's layers at the reference setup's (7.6 mm of air,
+    5 mm of glass); a lab's setup may not: the heights follow the layers (the
+    apparent-depth shift of the flat reference, the rays' paths), and a default
+    that is not the lab's tank gives a wrong wave without a word.
+    """
+    if data is None:
+        raise ValueError("[stack] is missing: give kind ('solid' or 'tank') and index "
+                         "(and a tank's air_gap_mm, glass_thickness_mm, glass_index)")
+    t = table("stack", data)
+    kind = t.get("kind")
+    # an unknown kind is StackConfig's to refuse
+    need = (("kind", "index") if kind is None
+            else _STACK_FIELDS.get(kind, ()) if isinstance(kind, str) else ())
+    missing = [k for k in need if k not in t]
+    if missing:
+        what = f"kind = {kind!r}" if "kind" not in missing else "a stack"
+        raise ValueError(f"[stack]: {what} needs {', '.join(missing)}: the layers under the "
+                         "interface are the lab's, there is no default")
+    stack: StackConfig = build_section(StackConfig, "stack", t)
+    return stack
 
 
 def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
@@ -358,9 +392,12 @@ def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
     check_fields("target", target_t, _TARGET_FIELDS)
     calib = {_TARGET_FIELDS[k]: tuples(val) for k, val in target_t.items()}
     if "size_mm" not in calib and ("rows" in calib or "cols" in calib or "pitch_mm" in calib):
-        pitch = float(calib.get("pitch_mm", CalibrationSetup.pitch_mm))
-        calib["size_mm"] = (pitch * (int(calib.get("cols", CalibrationSetup.cols)) + 1),
-                            pitch * (int(calib.get("rows", CalibrationSetup.rows)) + 1))
+        # checked here: the printed size is computed from them before CalibrationSetup is
+        pitch = v.real("target.pitch_mm", calib.get("pitch_mm", CalibrationSetup.pitch_mm),
+                       unit="mm", gt=0)
+        cols = v.integer("target.cols", calib.get("cols", CalibrationSetup.cols), ge=1)
+        rows = v.integer("target.rows", calib.get("rows", CalibrationSetup.rows), ge=1)
+        calib["size_mm"] = (pitch * (cols + 1), pitch * (rows + 1))
     images_t = table("images", data.get("images", {}))
     check_fields("images", images_t, ("bit_depth",))
     names = [f.name for f in fields(CameraEntry) if f.name != "name"]
@@ -373,7 +410,7 @@ def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
         cameras[str(name)] = CameraEntry(name=str(name), **{k: tuples(x) for k, x in t.items()})
     return LabSetup(
         cameras=cameras, mean_height_mm=mean, interface=interface,
-        stack=build_section(StackConfig, "stack", data.get("stack", {})),
+        stack=_stack(data.get("stack")),
         calibration=CalibrationSetup(**calib),
         piv=build_section(PIVValidation, "piv", data.get("piv", {})),
         bit_depth=images_t.get("bit_depth"),

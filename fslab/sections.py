@@ -23,6 +23,7 @@ ValueError: render.spp=2.5 is invalid: must be a whole number
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -792,8 +793,9 @@ class Imperfections:
 class SeriesSettings:
     """A time series: the measurement is filmed as frames at a frame rate.
 
-    Frame k is taken at ``start_s + k / frame_rate_hz``; every frame shares
-    the run's calibration and reference images.
+    Frame k is taken at ``start_s + n_k / frame_rate_hz``, where ``n_k`` is its
+    number: ``numbers[k]`` (a lab's files, numbered in their names, may skip some),
+    else k. Every frame shares the run's calibration and reference images.
 
     Parameters
     ----------
@@ -802,12 +804,15 @@ class SeriesSettings:
     frame_rate_hz : float
         Frames per second, > 0.
     start_s : float
-        Time of the first frame (s).
+        Time of frame number 0 (s).
+    numbers : tuple of int
+        The frames' numbers, increasing (empty: 0, 1, ..., frames - 1).
     """
 
     frames: int = 20
     frame_rate_hz: float = 100.0
     start_s: float = 0.0
+    numbers: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         c = "series"
@@ -815,10 +820,24 @@ class SeriesSettings:
         v.store(self, "frame_rate_hz", v.real(f"{c}.frame_rate_hz", self.frame_rate_hz,
                                               unit="Hz", gt=0, le=1e7))
         v.store(self, "start_s", v.real(f"{c}.start_s", self.start_s, unit="s"))
+        if isinstance(self.numbers, str) or not isinstance(self.numbers, Sequence):
+            raise ValueError(f"{c}.numbers={self.numbers!r} is invalid: must be a list of "
+                             "frame numbers")
+        nums = tuple(v.integer(f"{c}.numbers[{k}]", n, ge=0)
+                     for k, n in enumerate(self.numbers))
+        if nums and len(nums) != self.frames:
+            raise ValueError(f"{c}.numbers has {len(nums)} numbers for {self.frames} frames")
+        if any(b <= a for a, b in itertools.pairwise(nums)):
+            raise ValueError(f"{c}.numbers={list(nums)} is invalid: must increase")
+        v.store(self, "numbers", nums)
+
+    def frame_numbers(self) -> tuple[int, ...]:
+        """The number of every frame (``numbers``, else 0, 1, ...)."""
+        return self.numbers or tuple(range(self.frames))
 
     def times_s(self) -> tuple[float, ...]:
-        """The instant of every frame (s)."""
-        return tuple(self.start_s + k / self.frame_rate_hz for k in range(self.frames))
+        """The instant of every frame (s): ``start_s + number / frame_rate_hz``."""
+        return tuple(self.start_s + n / self.frame_rate_hz for n in self.frame_numbers())
 
 
 #: Most coarse-to-fine passes a window sequence may have (as ``PIVSettings.n_passes``).

@@ -36,7 +36,15 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
     if not p.is_file():
         raise ValueError(f"{what} {str(p)!r} not found")
     try:
-        return tomllib.loads(p.read_text())
+        return tomllib.loads(p.read_text(encoding="utf-8-sig"))  # a BOM is harmless
+    except UnicodeDecodeError as exc:
+        # TOML is UTF-8 by definition; a Latin-1 or UTF-16 file fails here
+        head = exc.object[:2]
+        seen = ("UTF-16 text (it starts with a byte-order mark)"
+                if head in (b"\xff\xfe", b"\xfe\xff") else
+                f"not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start})")
+        raise ValueError(f"{what} {str(p)!r}: {seen}: TOML files are UTF-8; save it as "
+                         "UTF-8") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{what} {str(p)!r}: invalid TOML: {exc}") from None
 

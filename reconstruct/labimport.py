@@ -133,12 +133,49 @@ def _frames(files: list[Path]) -> list[Frame]:
     return frames
 
 
-def _measurements(setup: LabSetup, folder: Path) -> dict[str, list[Frame]]:
-    """Each camera's measurement frames: one, or the frames of a time series.
+def frame_number(path: Path) -> int | None:
+    """A frame file's number: the last run of digits in its stem (``img_0042.tif``: 42).
+
+    None when the stem has no digit.
+    """
+    runs = re.findall(r"\d+", path.stem)
+    return int(runs[-1]) if runs else None
+
+
+def _numbered(camera: str, files: list[Path]) -> tuple[list[Path], list[int]]:
+    """A camera's frame files in the order of their numbers, and the numbers."""
+    where = f"cameras.{camera}.measurement"
+    numbered: dict[int, Path] = {}
+    for p in files:
+        n = frame_number(p)
+        if n is None:
+            raise ValueError(f"{where}: {p.name!r} has no frame number (the last run of "
+                             "digits in a frame file's name is its number)")
+        if n in numbered:
+            raise ValueError(f"{where}: {numbered[n].name!r} and {p.name!r} are both frame "
+                             f"{n}: one file a frame number")
+        numbered[n] = p
+    order = sorted(numbered)
+    return [numbered[n] for n in order], order
+
+
+def _gaps(numbers: list[int]) -> list[int]:
+    """The numbers missing between the first and the last of ``numbers`` (increasing)."""
+    have = set(numbers)
+    return [n for n in range(numbers[0], numbers[-1] + 1) if n not in have]
+
+
+def _measurements(setup: LabSetup, folder: Path
+                  ) -> tuple[dict[str, list[Frame]], tuple[int, ...], list[str]]:
+    """Each camera's measurement frames (one, or a time series'), their numbers, warnings.
 
     A measurement glob matching several files, or a multi-page TIFF, is a time
-    series; it needs ``[series] frame_rate_hz``, and every camera must have as many
-    frames.
+    series; it needs ``[series] frame_rate_hz``. Frame files are numbered by the last
+    run of digits in their names, put in that order, and every camera must have the
+    same numbers (a frame is the instant all cameras filmed); the pages of films are
+    numbered in order, 0, 1, ... (file after file). Numbers missing between the first
+    and the last are a warning: the times follow the numbers, so a skipped frame
+    shifts no other.
     """
     found = {e.name: _matches(folder, e.measurement, f"cameras.{e.name}.measurement")
              for e in setup.cameras.values() if e.measurement}
@@ -153,13 +190,41 @@ def _measurements(setup: LabSetup, folder: Path) -> dict[str, list[Frame]]:
             raise ValueError(f"cameras.{c}.measurement: {setup.cameras[c].measurement!r} "
                              f"{what}: a time series needs [series] frame_rate_hz (or name "
                              "one single-page file)")
-        return frames
-    counts = {c: len(f) for c, f in frames.items()}
-    if len(set(counts.values())) > 1:
-        raise ValueError("cameras: the measurement frames differ in number between cameras ("
-                         + ", ".join(f"{c}: {n}" for c, n in counts.items())
-                         + "): every camera films every frame")
-    return frames
+        return frames, (), []
+    films = [c for c in frames if len(frames[c]) != len(found[c])]
+    numbers: dict[str, list[int]] = {}
+    for c, files in found.items():
+        if c in films:
+            numbers[c] = list(range(len(frames[c])))
+        else:
+            files, numbers[c] = _numbered(c, files)
+            frames[c] = [(p, None) for p in files]
+    names = list(numbers)
+    first = names[0] if names else ""
+    for c in names[1:]:
+        if numbers[c] != numbers[first]:
+            a, b = numbers[first], numbers[c]
+            k = next((k for k, (x, y) in enumerate(zip(a, b, strict=False)) if x != y),
+                     min(len(a), len(b)))
+
+            def what(cam: str, k: int = k) -> str:
+                if k >= len(numbers[cam]):
+                    return f"{cam} ends after {len(numbers[cam])} frames"
+                path, page = frames[cam][k]
+                return (f"{cam} has {numbers[cam][k]} ({path.name}"
+                        f"{'' if page is None else f'#page={page}'})")
+
+            raise ValueError(f"cameras: the measurement frames differ between cameras at frame "
+                             f"{k}: {what(first)}, {what(c)}: every camera films every frame, "
+                             "under the same number")
+    nums = numbers[first] if names else []
+    warnings = []
+    if nums and (missing := _gaps(nums)):
+        shown = ", ".join(str(n) for n in missing[:10]) + (", ..." if len(missing) > 10 else "")
+        warnings.append(f"warning: the time series skips {len(missing)} frame number"
+                        f"{'s' if len(missing) > 1 else ''} ({shown}) between {nums[0]} and "
+                        f"{nums[-1]}: each frame keeps its number's time")
+    return frames, tuple(nums), warnings
 
 
 def read_camera_image(path: Path, *, bit_depth: int | None = None,
@@ -380,6 +445,23 @@ def _scale_warnings(entry: CameraEntry, scale: dict[str, Any],
     return out
 
 
+def _points_in_view(entry: CameraEntry, width_px: int, height_px: int) -> None:
+    """Refuse a hand-given target point outside the camera's images.
+
+    A point outside gives the target dot nearest to it, on the image's edge: the origin,
+    and with it the whole camera, would be shifted by pitches and perhaps mirrored.
+    """
+    for name, point in (("target_origin_px", entry.target_origin_px),
+                        ("target_x_px", entry.target_x_px)):
+        if point is None:
+            continue
+        u, v = point
+        if not (-0.5 <= u <= width_px - 0.5 and -0.5 <= v <= height_px - 0.5):
+            raise ValueError(f"cameras.{entry.name}.{name}=[{u:g}, {v:g}] is outside its "
+                             f"images ({width_px} x {height_px} px: u in -0.5.."
+                             f"{width_px - 0.5:g}, v in -0.5..{height_px - 0.5:g})")
+
+
 def _interface(setup: LabSetup) -> InterfaceRecord:
     params = dict(setup.interface)
     kind = str(params.pop("kind"))
@@ -436,7 +518,9 @@ def import_run(
     folder = Path(images_dir)
     if not folder.is_dir():
         raise ValueError(f"--images {str(folder)!r}: not a folder")
-    measured = _measurements(setup, folder)
+    measured, numbers, series_warnings = _measurements(setup, folder)
+    for line in series_warnings:
+        say(line)
     series_files = setup.frame_rate_hz is not None
     jobs: list[tuple[str, str, Frame]] = []  # camera, image name, file and page
     for entry in setup.cameras.values():
@@ -478,6 +562,8 @@ def import_run(
         bits[entry.name] = depths.pop()
         h, w = shape
         nominal = entry.nominal_camera(w, h)
+        if entry.calibration or entry.scale_target is not None:
+            _points_in_view(entry, w, h)
         if entry.calibration:
             planes = [imgs[calib_image(k)] for k in range(len(entry.calibration))]
             res = calibrate_target_images(
@@ -561,7 +647,8 @@ def import_run(
     series = None
     if setup.frame_rate_hz is not None and measured:
         series = SeriesSettings(frames=len(next(iter(measured.values()))),
-                                frame_rate_hz=setup.frame_rate_hz, start_s=setup.start_s)
+                                frame_rate_hz=setup.frame_rate_hz, start_s=setup.start_s,
+                                numbers=numbers)
     manifest = Manifest(scene=scene, cameras=cameras, images=tuple(names), has_truth=False,
                         mode="lab", lab=lab, series=series)
     with RunWriter(out_dir, overwrite=overwrite, report=report) as writer:

@@ -277,6 +277,18 @@ def _predict(q: tuple[int, int], ij: FloatArray, uv: FloatArray, dq: FloatArray,
     return uv[nb] + (q[0] - base[0]) * e_x + (q[1] - base[1]) * e_y, step
 
 
+def _inside_image(what: str, point: tuple[float, float] | None,
+                  shape: tuple[int, int]) -> None:
+    """Refuse a hand-given point outside the image (pixel centres at 0..W-1, 0..H-1)."""
+    if point is None:
+        return
+    h, w = shape
+    u, v = point
+    if not (-0.5 <= u <= w - 0.5 and -0.5 <= v <= h - 0.5):
+        raise _fail(f"{what}=({u:g}, {v:g}) is outside the image ({w} x {h} px: u in -0.5.."
+                    f"{w - 0.5:g}, v in -0.5..{h - 0.5:g})")
+
+
 def index_grid(
     dots: Dots,
     target: TargetSpec,
@@ -335,6 +347,13 @@ def index_grid(
     pts = dots.centres_px
     areas = dots.areas_px2
     n = len(pts)
+    if origin_px is not None:
+        origin_px = real_pair("index_grid.origin_px", origin_px, unit="px")
+    if x_point_px is not None:
+        x_point_px = real_pair("index_grid.x_point_px", x_point_px, unit="px")
+    if target.markers == "none":
+        _inside_image("origin_px", origin_px, dots.image_shape)
+        _inside_image("x_point_px", x_point_px, dots.image_shape)
     if n < md:
         raise _fail(f"only {n} dots detected (need >= {md}): not a target image, or the "
                     "wrong dark_dots setting")
@@ -344,10 +363,6 @@ def index_grid(
     hand = 1.0 if mirrored else -1.0  # sign of e_x x e_y in (u, v)
 
     toward = np.asarray(IMAGE_DIRECTION_UV[target.x_axis_image])
-    if origin_px is not None:
-        origin_px = real_pair("index_grid.origin_px", origin_px, unit="px")
-    if x_point_px is not None:
-        x_point_px = real_pair("index_grid.x_point_px", x_point_px, unit="px")
     if target.markers == "origin_and_axis":
         origin = int(np.argmax(areas))
         neigh = idx_nn[origin, 1:]
@@ -392,6 +407,15 @@ def index_grid(
     step = float(np.linalg.norm(e_x))
     if step <= 0:
         raise _fail("the origin and +x dots coincide")
+    if target.markers == "none" and origin_px is not None:
+        # farther than half a pitch, the point is nearer another lattice site than this
+        # dot's: the dot taken is not the one meant (a dot missing there, or a wrong point)
+        off = float(np.linalg.norm(pts[origin] - np.asarray(origin_px)))
+        if off > 0.5 * step:
+            raise _fail(f"origin_px=({origin_px[0]:g}, {origin_px[1]:g}) is {off:.1f} px from "
+                        f"the nearest dot, at ({pts[origin][0]:.1f}, {pts[origin][1]:.1f}), more "
+                        f"than half the pitch ({step:.1f} px here): give the origin dot's "
+                        "centre")
     # +y: of the four nearest neighbours, a perpendicular one on the right side.
     e_y: FloatArray | None = None
     for k in near4:

@@ -36,8 +36,9 @@ NOMINAL = ['distance_mm = 1000', 'focal_length_mm = 50', 'pixel_pitch_um = 10']
 def _setup(folder: Path, camera: list[str], extra: str = "", *,
            mean_height_mm: float = 20.0) -> Path:
     path = folder / "setup.toml"
-    path.write_text("\n".join(["[interface]", f"mean_height_mm = {mean_height_mm}", extra,
-                               "[cameras.vertical]", *camera]) + "\n")
+    stack = [] if "[stack]" in extra else ["[stack]", 'kind = "solid"', "index = 1.49"]
+    path.write_text("\n".join(["[interface]", f"mean_height_mm = {mean_height_mm}", *stack,
+                               extra, "[cameras.vertical]", *camera]) + "\n")
     return path
 
 
@@ -141,8 +142,8 @@ def test_film_frames_are_counted_across_cameras(tmp_path: Path,
     setup.write_text(setup.read_text() + "\n".join(
         ["[cameras.left]", "angle_deg = -10", *NOMINAL, 'reference = "ref.bmp"',
          'measurement = "film2.tif"']) + "\n")
-    with pytest.raises(ValueError, match=r"differ in number between cameras \(vertical: 3, "
-                                         r"left: 2\)"):
+    with pytest.raises(ValueError, match=r"differ between cameras at frame 2: vertical has 2 "
+                                         r"\(film3\.tif#page=2\), left ends after 2 frames"):
         import_run(setup, tmp_path, tmp_path / "run", progress=False)
 
 
@@ -247,7 +248,7 @@ def test_backdrop_scale_needs_a_vertical_camera_and_a_period(checkerboard_folder
 
     def refused(lines: list[str], expect: str) -> None:
         setup = tmp_path / "setup.toml"
-        setup.write_text("\n".join(lines) + "\n")
+        setup.write_text("\n".join(["[stack]", 'kind = "solid"', "index = 1.49", *lines]) + "\n")
         with pytest.raises(ValueError, match=expect):
             import_run(setup, folder, out, progress=False)
         assert not out.exists()
@@ -341,7 +342,8 @@ def test_scale_from_a_rendered_checkerboard(tmp_path: Path) -> None:
     setup = _setup(lab, [f"distance_mm = {distance}", 'reference = "reference.tif"',
                          'flat_reference = "flat_reference.tif"',
                          'measurement = "measurement.tif"'],
-                   '[stack]\nindex = 1.49\n[pattern]\nkind = "checkerboard"\nperiod_mm = 1.2',
+                   '[stack]\nkind = "solid"\nindex = 1.49\n'
+                   '[pattern]\nkind = "checkerboard"\nperiod_mm = 1.2',
                    mean_height_mm=10.0)
     run = load_run(import_run(setup, lab, tmp_path / "imp", progress=False))
     cam = run.cameras["vertical"]
@@ -443,6 +445,10 @@ def test_a_camera_name_is_never_a_path(tmp_path: Path, capsys) -> None:
         setup.write_text(f"""
 [interface]
 mean_height_mm = 10.0
+
+[stack]
+kind = "solid"
+index = 1.49
 
 [cameras."{bad}"]
 flat_reference = "a.tif"

@@ -256,7 +256,8 @@ def test_three_target_planes_with_lens_distortion(tmp_path: Path) -> None:
     for name in run.manifest.images:
         shutil.copy(out / "images" / "left" / f"{name}.tif", lab / f"{name}.tif")
     (lab / "setup.toml").write_text(
-        "[interface]\nmean_height_mm = 19.94\n[stack]\nfootprint_mm = [30, 30]\n"
+        "[interface]\nmean_height_mm = 19.94\n"
+        "[stack]\nkind = \"solid\"\nindex = 1.49\nfootprint_mm = [30, 30]\n"
         "[target]\nrows = 9\ncols = 9\npitch_mm = 4.0\ndot_diameter_mm = 1.2\n"
         "planes_mm = [0.0, 1.87, 3.74]\ndistortion = true\n"
         "[cameras.left]\nangle_deg = -10\n"

@@ -118,6 +118,10 @@ def _imported_vectors(name: str, tmp_path: Path) -> DisplacementField:
 [interface]
 mean_height_mm = 10.0
 
+[stack]  # required; the vectors compared do not depend on it
+kind = "solid"
+index = 1.33
+
 [cameras.vertical]
 flat_reference = "{first.name}"
 measurement = "{second.name}"
