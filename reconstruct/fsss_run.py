@@ -327,6 +327,12 @@ def fsss_from_images(
     # A calibrated camera is never exactly vertical: its grid on the pattern is a slight
     # homography of the PIV grid. The height is integrated on the uniform grid nearest it
     # (exact for an ideal vertical camera; a 1 deg tilt changes the spacing by ~1e-4).
+    ny, nx = centre.shape[:2]
+    if ny < 2 or nx < 2:
+        h, w = np.shape(reference)[:2]
+        raise ValueError(f"camera {camera.name!r}: its PIV grid is {nx} x {ny} vectors on its "
+                         f"{w} x {h} px images: the heights need at least 2 x 2; use a "
+                         "smaller window (--window) or taller/wider images")
     x_mm = _uniform(np.nanmean(centre[..., 0], axis=0))
     y_mm = _uniform(np.nanmean(centre[..., 1], axis=1))
     spacing = (float(np.mean(np.diff(y_mm))), float(np.mean(np.diff(x_mm))))

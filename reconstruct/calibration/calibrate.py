@@ -560,6 +560,33 @@ def calibrate_target_images(
     if len(images) != len(heights):
         raise ValueError(f"camera {name!r}: {len(images)} target images for {len(heights)} "
                          f"planes (calibration.planes_mm = {list(heights)})")
+    try:
+        return _calibrate_target_images(images, setup, model=model, options=options, name=name,
+                                        mm_per_px=mm_per_px, origin_px=origin_px,
+                                        x_point_px=x_point_px, labels=labels)
+    except np.linalg.LinAlgError as exc:
+        # a degenerate point set (one plane's points on a line, two planes at one height)
+        # that no check before the solver caught: name what was being calibrated
+        files = "" if labels is None else f" ({', '.join(labels)})"
+        raise CalibrationError(
+            f"camera {name!r}: the target images{files} on planes_mm = {list(heights)} give "
+            f"a singular system ({exc}): their points do not determine a camera") from None
+
+
+def _calibrate_target_images(
+    images: Sequence[ArrayLike],
+    setup: CalibrationSetup,
+    *,
+    model: CalibrationModel,
+    options: CalibrationOptions | None,
+    name: str,
+    mm_per_px: float | None,
+    origin_px: tuple[float, float] | None,
+    x_point_px: tuple[float, float] | None,
+    labels: Sequence[str] | None,
+) -> CalibrationResult:
+    """:func:`calibrate_target_images` once the images are counted."""
+    heights = setup.plane_heights_mm
     if setup.target == "checkerboard":
         return _calibrate_checkerboard(images, setup, model=model, options=options, name=name,
                                        origin_px=origin_px, labels=labels)

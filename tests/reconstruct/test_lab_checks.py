@@ -248,3 +248,41 @@ def test_nan_in_a_target_field_is_named(field: str, expect: str) -> None:
     with pytest.raises(ValueError, match=expect):
         setup_from_dict({**BASE, "stack": {"kind": "solid", "index": 1.49},
                          "target": {field: math.nan}})
+
+
+def test_a_piv_grid_of_one_row_is_named(tmp_path: Path, rng: np.random.Generator,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """Images 12 px tall give one row of vectors: no height step to integrate over."""
+    import cv2
+
+    flat = cv2.GaussianBlur(rng.random((12, 128)), (0, 0), 1.0)
+    flat = (255 * (flat - flat.min()) / np.ptp(flat)).astype(np.uint8)
+    tifffile.imwrite(tmp_path / "ref.tif", flat)
+    tifffile.imwrite(tmp_path / "meas.tif", np.roll(flat, 1, axis=1))
+    setup = _setup(tmp_path, *STACK, *_camera("vertical", "meas.tif"))
+    assert main(["import", str(setup), "--images", str(tmp_path), "-o", str(tmp_path / "run"),
+                 "-q"]) == 0
+    capsys.readouterr()
+    assert main(["reconstruct", str(tmp_path / "run"), "--method", "fsss", "-q",
+                 "--no-figures"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "camera 'vertical': its PIV grid is 24 x 1 vectors on its " \
+        "128 x 12 px images: the heights need at least 2 x 2" in err[0], err
+
+
+def test_a_singular_calibration_names_the_camera_and_files(monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    """Whatever degenerate point set reaches a solver, the error says what was calibrated."""
+    import fslab.reconstruct.calibration.calibrate as calibrate
+    from fslab.sections import CalibrationSetup
+
+    def singular(*_args: object, **_kw: object) -> None:
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(calibrate, "calibrate_planes", singular)
+    images = [np.zeros((N, N), np.float32)] * 2
+    with pytest.raises(CalibrationError, match=r"camera 'left': the target images \(a\.tif, "
+                                               r"b\.tif\) on planes_mm = \[0\.0, 1\.87\] give a "
+                                               r"singular system \(Singular matrix\)"):
+        calibrate.calibrate_target_images(images, CalibrationSetup(), name="left",
+                                          labels=["a.tif", "b.tif"])
