@@ -10,8 +10,9 @@ one. The files keep their numbers: integer images become floats in [0, 1]
 (divided by ``2**bits - 1``) for the reconstruction, and their TIFF copies
 hold the original digital numbers. A measurement glob that matches several
 files, or a multi-page TIFF (a film in one file), with ``[series] frame_rate_hz``,
-is a time series: its files, in natural order (``img_2`` before ``img_10``), and
-their pages are the frames ``measurement_0000``, ... A vertical camera without
+is a time series: its files, numbered by the last run of digits in their names and
+timed by these numbers (every camera must have the same), and their pages are the
+frames ``measurement_0000``, ... A vertical camera without
 target images takes its scale from the period of a checkerboard backdrop in its
 reference image (:mod:`fslab.reconstruct.backdrop_scale`) and its distance.
 """
@@ -207,7 +208,7 @@ def _measurements(setup: LabSetup, folder: Path
             k = next((k for k, (x, y) in enumerate(zip(a, b, strict=False)) if x != y),
                      min(len(a), len(b)))
 
-            def what(cam: str, k: int = k) -> str:
+            def seen(cam: str, k: int = k) -> str:
                 if k >= len(numbers[cam]):
                     return f"{cam} ends after {len(numbers[cam])} frames"
                 path, page = frames[cam][k]
@@ -215,7 +216,7 @@ def _measurements(setup: LabSetup, folder: Path
                         f"{'' if page is None else f'#page={page}'})")
 
             raise ValueError(f"cameras: the measurement frames differ between cameras at frame "
-                             f"{k}: {what(first)}, {what(c)}: every camera films every frame, "
+                             f"{k}: {seen(first)}, {seen(c)}: every camera films every frame, "
                              "under the same number")
     nums = numbers[first] if names else []
     warnings = []
