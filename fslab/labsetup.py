@@ -21,6 +21,7 @@ allowed; file names are only checked against the disk by the import
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -360,6 +361,20 @@ def _stack(data: object) -> StackConfig:
     return stack
 
 
+def _target(calib: Mapping[str, Any]) -> CalibrationSetup:
+    """``[target]`` as the run's calibration section; its errors name the setup's fields."""
+    try:
+        return CalibrationSetup(**calib)
+    except ValueError as exc:
+        text = str(exc)
+        # CalibrationSetup names its own fields (calibration.kind is the setup's target.kind)
+        for name, own in sorted(_TARGET_FIELDS.items(), key=lambda t: -len(t[1])):
+            if re.match(rf"calibration\.{own}\b", text):
+                text = f"target.{name}{text[len('calibration.') + len(own):]}"
+                break
+        raise ValueError(text) from None
+
+
 def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
     """A setup from its parsed TOML tables (see ``docs/setup-file.md``).
 
@@ -411,7 +426,7 @@ def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
     return LabSetup(
         cameras=cameras, mean_height_mm=mean, interface=interface,
         stack=_stack(data.get("stack")),
-        calibration=CalibrationSetup(**calib),
+        calibration=_target(calib),
         piv=build_section(PIVValidation, "piv", data.get("piv", {})),
         bit_depth=images_t.get("bit_depth"),
         pattern=PatternEntry.from_table(data.get("pattern", {})),

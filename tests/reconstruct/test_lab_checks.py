@@ -239,15 +239,20 @@ def test_a_setup_file_not_in_utf8_is_named(tmp_path: Path) -> None:
     assert read_setup(path).mean_height_mm == 20.0
 
 
-@pytest.mark.parametrize(("field", "expect"), [
-    ("rows", r"target\.rows=nan is invalid: must be a whole number"),
-    ("cols", r"target\.cols=nan is invalid: must be a whole number"),
-    ("pitch_mm", r"target\.pitch_mm=nan is out of range: must be finite"),
+@pytest.mark.parametrize(("field", "value", "expect"), [
+    ("rows", math.nan, r"^target\.rows=nan is invalid: must be a whole number"),
+    ("cols", math.nan, r"^target\.cols=nan is invalid: must be a whole number"),
+    ("pitch_mm", math.nan, r"^target\.pitch_mm=nan is out of range: must be finite"),
+    # the setup's own section and field, not the run's calibration section's
+    ("planes_mm", [0.0, math.nan], r"^target\.planes_mm\[1\]=nan is out of range"),
+    ("planes_mm", [5.0, 5.0], r"^target\.planes_mm=\[5\.0, 5\.0\] is invalid: needs at "
+                              "least two different heights"),
+    ("kind", "rings", r"^target\.kind='rings' is invalid"),
 ])
-def test_nan_in_a_target_field_is_named(field: str, expect: str) -> None:
+def test_a_bad_target_field_is_named(field: str, value: object, expect: str) -> None:
     with pytest.raises(ValueError, match=expect):
         setup_from_dict({**BASE, "stack": {"kind": "solid", "index": 1.49},
-                         "target": {field: math.nan}})
+                         "target": {field: value}})
 
 
 def test_a_piv_grid_of_one_row_is_named(tmp_path: Path, rng: np.random.Generator,
