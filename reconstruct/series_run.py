@@ -196,7 +196,9 @@ def reconstruct_series(
         maps = [HeightMaps.read(frame_dir(tmp, k)) for k in chosen]
         cube = HeightSeries.stack(chosen, [times[k] for k in chosen], maps)
         cube.write(tmp)
-        rows = [row for k in chosen for row in frame_rows(k, times[k], results[k])]
+        numbers = run.series.frame_numbers()
+        rows = [row for k in chosen
+                for row in frame_rows(k, times[k], results[k], number=numbers[k])]
         first = results[chosen[0]]
         warnings = tuple(dict.fromkeys(w for k in chosen for w in results[k].warnings))
         result = SeriesResult(

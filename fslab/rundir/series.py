@@ -48,7 +48,9 @@ class FrameRow:
     Parameters
     ----------
     frame : int
+        The frame's index in the run (``frames/0007/``, ``measurement_0007``).
     time_s : float
+        Its instant, ``start_s + number / frame_rate_hz``.
     estimator : str
     status : {"ok", "failed"}
     n_valid : int
@@ -59,6 +61,9 @@ class FrameRow:
         Of the wave fit (NaN where the interface is not a wave).
     piv_rms_px : float
         The worst camera's interior PIV error against the exact displacement.
+    number : int or None
+        The frame's number (a lab's: from its file's name; else its index). None: a
+        result written before frames had numbers.
     """
 
     frame: int
@@ -72,6 +77,7 @@ class FrameRow:
     amplitude_error_rel_pct: float = math.nan
     wavelength_error_rel_pct: float = math.nan
     piv_rms_px: float = math.nan
+    number: int | None = None
 
     @classmethod
     def columns(cls) -> tuple[str, ...]:
@@ -80,8 +86,9 @@ class FrameRow:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> FrameRow:
-        values: dict[str, Any] = {f.name: (math.nan if data[f.name] is None else data[f.name])
-                                  for f in fields(cls) if f.name in data}
+        values: dict[str, Any] = {
+            f.name: (None if f.name == "number" else math.nan) if data[f.name] is None
+            else data[f.name] for f in fields(cls) if f.name in data}
         try:
             return cls(**values)
         except TypeError as exc:
@@ -91,8 +98,12 @@ class FrameRow:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-def frame_rows(frame: int, time_s: float, result: ReconResult) -> list[FrameRow]:
-    """The rows of one frame's reconstruction, one per height estimator."""
+def frame_rows(frame: int, time_s: float, result: ReconResult, *,
+               number: int | None = None) -> list[FrameRow]:
+    """The rows of one frame's reconstruction, one per height estimator.
+
+    ``number``: the frame's number (default its index ``frame``).
+    """
     piv = result.piv_rms_px()
     rows = []
     for name, est in result.estimators.items():
@@ -107,7 +118,8 @@ def frame_rows(frame: int, time_s: float, result: ReconResult) -> list[FrameRow]
             mean_height_error_rel_pct=metric("mean_height_error_rel_pct"),
             amplitude_error_rel_pct=metric("amplitude_error_rel_pct"),
             wavelength_error_rel_pct=metric("wavelength_error_rel_pct"),
-            piv_rms_px=math.nan if piv is None else piv))
+            piv_rms_px=math.nan if piv is None else piv,
+            number=frame if number is None else number))
     return rows
 
 
@@ -189,6 +201,8 @@ class SeriesResult:
 
 
 def _cell(value: Any) -> str:
+    if value is None:
+        return ""
     if isinstance(value, float):
         return "" if not math.isfinite(value) else f"{value:.6g}"
     return str(value)

@@ -89,6 +89,34 @@ def test_frames_are_timed_by_their_numbers(tmp_path: Path, rng: np.random.Genera
                     "between 0 and 10: each frame keeps its number's time"]
 
 
+def test_a_reconstructed_series_keeps_the_numbers_and_times(tmp_path: Path,
+                                                          rng: np.random.Generator) -> None:
+    import csv
+
+    import cv2
+
+    from fslab.rundir import read_series
+
+    flat = cv2.GaussianBlur(rng.random((N, N)), (0, 0), 1.0)
+    flat = (255 * (flat - flat.min()) / np.ptp(flat)).astype(np.uint8)
+    (tmp_path / "f").mkdir()
+    tifffile.imwrite(tmp_path / "ref.tif", flat)
+    for n in (0, 1, 3, 10):
+        tifffile.imwrite(tmp_path / "f" / f"img_{n}.tif", np.roll(flat, 1, axis=1))
+    setup = _setup(tmp_path, *STACK, "[series]", f"frame_rate_hz = {RATE_HZ}",
+                   *_camera("vertical", "f/img_*.tif"))
+    run = import_run(setup, tmp_path, tmp_path / "run", progress=False)
+    assert main(["reconstruct", str(run), "--method", "fsss", "--jobs", "1", "-q",
+                 "--no-figures"]) == 0
+    result = read_series(run / "recon" / "fsss")
+    assert [(r.frame, r.number) for r in result.rows] == [(0, 0), (1, 1), (2, 3), (3, 10)]
+    np.testing.assert_allclose([r.time_s for r in result.rows], [0.0, 0.01, 0.03, 0.10],
+                               rtol=0, atol=1e-12)
+    with open(run / "recon" / "fsss" / "errors.csv", newline="") as f:
+        table = list(csv.DictReader(f))
+    assert [row["number"] for row in table] == ["0", "1", "3", "10"]
+
+
 def test_start_s_is_the_time_of_frame_number_zero(tmp_path: Path,
                                                    rng: np.random.Generator) -> None:
     _write(tmp_path, ["ref.tif", "f/img_5.tif", "f/img_6.tif"], rng)
