@@ -149,6 +149,8 @@ def _numbered(camera: str, files: list[Path]) -> tuple[list[Path], list[int]]:
     numbered: dict[int, Path] = {}
     for p in files:
         n = frame_number(p)
+        if n is None and len(files) == 1:
+            n = 0  # a series of one frame
         if n is None:
             raise ValueError(f"{where}: {p.name!r} has no frame number (the last run of "
                              "digits in a frame file's name is its number)")

@@ -505,6 +505,12 @@ def calibrate_run(
     lab = run.manifest.lab
     out: dict[str, CalibrationResult] = {}
     for c in names:
+        source = None if lab is None else lab.camera_source.get(c)
+        if source is not None and source != "calibrated":
+            raise ValueError(f"run {run.path}: camera {c!r} has no target images (its camera "
+                             f"is {source!r}, from the setup file): a {model!r} calibration "
+                             "needs the target images on every plane; give it calibration "
+                             "files in the setup and import again")
         images = [run.image(c, calib_image(k))
                   for k in range(len(run.scene.calibration.plane_heights_mm))]
         out[c] = calibrate_target_images(

@@ -159,6 +159,15 @@ def test_frame_files_without_or_with_the_same_number(tmp_path: Path,
              tmp_path, tmp_path / "run", "'img.tif' has no frame number", capsys)
 
 
+def test_a_series_of_one_unnumbered_file_is_frame_zero(tmp_path: Path,
+                                                       rng: np.random.Generator) -> None:
+    _write(tmp_path, ["ref.tif", "meas.tif"], rng)
+    setup = _setup(tmp_path, *STACK, "[series]", f"frame_rate_hz = {RATE_HZ}",
+                   *_camera("vertical", "meas.tif"))
+    series = load_run(import_run(setup, tmp_path, tmp_path / "run", progress=False)).series
+    assert series is not None and series.numbers == (0,)
+
+
 def test_series_numbers_are_checked() -> None:
     assert SeriesSettings(frames=3, numbers=(2, 5, 9)).times_s() == pytest.approx(
         (0.02, 0.05, 0.09))
@@ -319,3 +328,18 @@ def test_a_singular_calibration_names_the_camera_and_files(monkeypatch: pytest.M
                                                r"singular system \(Singular matrix\)"):
         calibrate.calibrate_target_images(images, CalibrationSetup(), name="left",
                                           labels=["a.tif", "b.tif"])
+
+
+def test_stereo_on_nominal_cameras_says_they_have_no_target_images(
+        tmp_path: Path, rng: np.random.Generator, capsys: pytest.CaptureFixture[str]) -> None:
+    _write(tmp_path, ["ref.tif", "meas.tif"], rng)
+    setup = _setup(tmp_path, *STACK, *_camera("left", "meas.tif", angle_deg=-10),
+                   *_camera("right", "meas.tif", angle_deg=10))
+    assert main(["import", str(setup), "--images", str(tmp_path), "-o", str(tmp_path / "run"),
+                 "-q"]) == 0
+    capsys.readouterr()
+    assert main(["reconstruct", str(tmp_path / "run"), "--method", "stereo", "-q",
+                 "--no-figures"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "camera 'left' has no target images (its camera is 'nominal', " \
+        "from the setup file): a 'pinhole' calibration needs the target images" in err[0], err
