@@ -362,15 +362,15 @@ def export_dataset(
     out = Path(out)
     check_export_target(out, overwrite)
     names = list(images) + (list(CALIBRATION_IMAGES) if include_calibration else [])
-    from tqdm import tqdm
+    from fslab.progress import progress_bar
 
     with atomic_dir(out, report=report) as tmp:
         (tmp / "samples").mkdir()
         index: list[dict[str, Any]] = []
         skipped: list[str] = []
         arrays_info: dict[str, dict[str, Any]] = {}
-        for k, (run_dir, params) in enumerate(tqdm(list(runs), desc="data set", unit="sample",
-                                                   disable=not progress)):
+        for k, (run_dir, params) in enumerate(progress_bar(list(runs), desc="data set",
+                                                           unit="sample", enabled=progress)):
             case = str(params.get("case", Path(run_dir).name))
             sample_id = f"s{k:06d}"
             try:

@@ -237,7 +237,7 @@ def run_comparison(out_dir: str | Path, *, scale: str = "thesis",
         ``rows`` (one per case, engine, method and estimator, with ``group``,
         ``pattern``), ``timing_s`` per engine, ``scale``, ``engines``, ``wall_s``.
     """
-    from tqdm.auto import tqdm
+    from fslab.progress import progress_bar, stage
 
     bad = [e for e in engines if e not in ENGINES]
     if bad or not engines:
@@ -250,7 +250,9 @@ def run_comparison(out_dir: str | Path, *, scale: str = "thesis",
     t0 = time.perf_counter()
     rendered: set[tuple[str, str]] = set()
     rows: list[dict[str, Any]] = []
-    for item in tqdm(items, desc="engines", unit="case", disable=not progress):
+    bar = progress_bar(items, desc="engines", unit="case", enabled=progress)
+    for item in bar:
+        stage(bar, f"{item.case.name} ({item.engine}, {item.pattern})")
         runs = root / "runs" / item.pattern
         key = (item.pattern, item.case.name)
         again = key in rendered or (reuse and reusable_run(item.case.spec, runs)[0])

@@ -42,6 +42,7 @@ import dataclasses
 import json
 import math
 import os
+import sys
 import time
 import warnings
 from collections.abc import Iterator
@@ -198,6 +199,22 @@ def _openpiv_v_sign() -> float:
     return float(np.sign(np.nanmedian(v)))
 
 
+#: How a pip user gets the PIV peers (the ``peers`` extra of the distribution).
+PEERS_HINT = "pip install 'fslab[peers]'"
+
+
+def missing_peer(exc: ImportError) -> str:
+    """One line saying which peer package is missing and how to install it.
+
+    Parameters
+    ----------
+    exc : ImportError
+        The error of importing the peer (``exc.name`` names the package).
+    """
+    name = (exc.name or str(exc)).split(".")[0]
+    return f"{name} is not installed (the PIV peers: {PEERS_HINT})"
+
+
 def run_openpiv(a: FloatArray, b: FloatArray, windows: list[int], overlap: float,
                 truth: Any, repeat: int = 1) -> dict[str, Any]:
     sign = _openpiv_v_sign()  # also the warm-up
@@ -240,6 +257,15 @@ def main(argv: list[str] | None = None) -> int:
                         "deformation; fslab.benchmarks.peer_fluidimage)")
     p.add_argument("--json", type=Path, default=None, help="write the results to this file")
     args = p.parse_args(argv)
+    import importlib
+
+    for peer, skip in (("openpiv", args.no_openpiv), ("fluidimage", args.no_fluidimage)):
+        try:
+            if not skip:
+                importlib.import_module(peer)
+        except ImportError as exc:  # said before any work, in one line
+            print(f"peer_piv: error: {missing_peer(exc)}; or pass --no-{peer}", file=sys.stderr)
+            return 2
 
     t0 = time.perf_counter()
     if args.run is not None:

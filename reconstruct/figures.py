@@ -265,10 +265,21 @@ def plot_piv_quality(
     axes = np.atleast_1d(fig.subplots(1, len(cameras)))
     for ax, (name, xp, yp, ratio, replaced, rms) in zip(axes, cameras, strict=True):
         pr = np.asarray(ratio, dtype=np.float64)
-        top = float(np.nanpercentile(pr, 99)) if np.isfinite(pr).any() else None
+        # A window with no second peak has an infinite ratio (small windows at low resolution
+        # often do): the colour scale comes from the finite ratios, the infinite ones are
+        # drawn in its top colour and counted in the label.
+        finite = pr[np.isfinite(pr)]
+        top = float(np.percentile(finite, 99)) if finite.size else None
+        n_inf = int(np.count_nonzero(np.isposinf(pr)))
+        shown = np.where(np.isposinf(pr), 1.0 if top is None else top, pr)
+        if top is not None and top <= 1.0:
+            top = None  # every finite ratio at 1: matplotlib's own limits
         cal = "" if rms is None else f", calibration {rms:.3f} px RMS"
-        _vector_map(fig, ax, xp, yp, pr, replaced, "replaced", cmap="cividis", lim=(1.0, top),
-                    title=f"camera {name}: peak ratio{cal}", label="primary / secondary peak")
+        label = "primary / secondary peak"
+        if n_inf:
+            label += f" ({n_inf} with no second peak: top colour)"
+        _vector_map(fig, ax, xp, yp, shown, replaced, "replaced", cmap="cividis", lim=(1.0, top),
+                    title=f"camera {name}: peak ratio{cal}", label=label)
     if title:
         fig.suptitle(title)
     return _save(fig, path, dpi)

@@ -429,7 +429,7 @@ def import_run(
         One line: a bad setup field, a missing or wrong file, a target that
         is not found (:class:`fslab.reconstruct.calibration.CalibrationError`).
     """
-    from tqdm import tqdm
+    from fslab.progress import progress_bar
 
     say = report or (lambda _line: None)
     setup = read_setup(setup_file)
@@ -452,8 +452,8 @@ def import_run(
                 jobs.append((entry.name, role,
                              (_resolve(folder, pattern, f"cameras.{entry.name}.{role}"), None)))
     read: dict[str, dict[str, ImportedImage]] = {c: {} for c in setup.cameras}
-    for cam, name, (path, page) in tqdm(jobs, desc="import", unit="image",
-                                        disable=not progress, leave=False):
+    for cam, name, (path, page) in progress_bar(jobs, desc="import", unit="image",
+                                                enabled=progress, leave=False):
         read[cam][name] = read_camera_image(path, bit_depth=setup.bit_depth, page=page)
     cameras: dict[str, PinholeCamera] = {}
     source: dict[str, str] = {}

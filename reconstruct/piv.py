@@ -53,10 +53,10 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 from numpy.lib.stride_tricks import sliding_window_view
-from tqdm.auto import tqdm
 
 from fslab import validate as v
 from fslab.cpus import usable_cpus
+from fslab.progress import progress_bar
 from fslab.reconstruct._correlation import (
     CorrelationMode,
     SubpixelMethod,
@@ -880,7 +880,7 @@ def piv(
 
     history: list[float] = []
     ran: list[tuple[int, int]] = []
-    with tqdm(total=total, disable=not progress, desc="PIV", unit="pass") as bar:
+    with progress_bar(total=total, enabled=progress, desc="PIV", unit="pass") as bar:
         pred = None
         grid = out = None
         for window in windows:

@@ -167,7 +167,7 @@ def reconstruct_series(
     ValueError
         Not a time series, an unknown frame, or a frame that fails (one line naming it).
     """
-    from tqdm.auto import tqdm
+    from fslab.progress import progress_bar, stage
 
     run = load_run(run_dir)
     if run.series is None:
@@ -186,12 +186,16 @@ def reconstruct_series(
     calibration = _calibrate(method, run.at_frame(chosen[0]), settings)
     t_cal = time.perf_counter() - t0
     times = run.series.times_s()
-    with atomic_dir(run.recon_dir(method)) as tmp, tqdm(
+    with atomic_dir(run.recon_dir(method)) as tmp, progress_bar(
             total=len(chosen), desc=f"{method} {run.scene.name}", unit="frame",
-            disable=not progress, leave=False) as bar:
+            enabled=progress, leave=False) as bar:
         t1 = time.perf_counter()
-        results = _run_frames(method, run, settings, chosen, tmp, calibration, n_jobs,
-                              lambda _k: bar.update())
+
+        def done(k: int) -> None:
+            bar.update()
+            stage(bar, f"frame {k} done ({bar.n} of {len(chosen)})")
+
+        results = _run_frames(method, run, settings, chosen, tmp, calibration, n_jobs, done)
         t_frames = time.perf_counter() - t1
         maps = [HeightMaps.read(frame_dir(tmp, k)) for k in chosen]
         cube = HeightSeries.stack(chosen, [times[k] for k in chosen], maps)

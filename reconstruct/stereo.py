@@ -442,6 +442,9 @@ def stereo_heights(
     ok = np.isfinite(gx) & np.isfinite(gy) & np.isfinite(elev_dz)
     if mask is not None:
         ok &= mask
+    if not ok.any():  # no point has both slopes and a dz height: no slope height either
+        elev_slope = np.full(ok.shape, np.nan)
+        return {"dz": elev_dz, "slope": elev_slope, "slope_x": gx, "slope_y": gy}
     spacing = (float(np.mean(np.diff(pv.y_mm))), float(np.mean(np.diff(pv.x_mm))))
     shape = integrate_gradient(np.where(ok, gx, np.nan), np.where(ok, gy, np.nan),
                                spacing_mm=spacing, mask=ok)

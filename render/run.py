@@ -704,6 +704,7 @@ def render_run(
     check_mesh: bool = True,
     export_scene: bool = False,
     image_cache: ImageCache | None = None,
+    on_start: Callable[[], None] | None = None,
 ) -> Path:
     """Render ``scene`` into the run directory ``out_dir`` (atomically).
 
@@ -732,13 +733,17 @@ def render_run(
         Take every image whose recipe it holds from it, and keep there the ones
         rendered (:mod:`fslab.render.image_cache`); the manifest's timings say which
         images came from it.
+    on_start : callable, optional
+        Called once every argument is checked (cameras, images, the output folder, the
+        Mitsuba variant), before the first image: a command prints its notices there, so
+        that an argument error is never preceded by notices it makes moot.
 
     Returns
     -------
     Path
         The run directory.
     """
-    from tqdm import tqdm
+    from fslab.progress import progress_bar, stage
 
     cams = scene.cameras.cameras(cameras)  # nominal: what the manifest records
     imp = scene.imperfections
@@ -753,6 +758,8 @@ def render_run(
     measured = [j for j in jobs if j.measures] or _jobs(scene, [MEASUREMENT])
     with RunWriter(out_dir, overwrite=overwrite, report=_say) as writer:
         active_variant = select_variant(variant)
+        if on_start is not None:
+            on_start()
         timings: dict[str, Any] = {"images": {}}
         cache = _SceneCache(scene, timings, image_cache)
         truths = CameraTruths(scene, timings, image_cache)
@@ -767,14 +774,14 @@ def render_run(
         # the images that do not see the measured interface, then each measured one (a frame
         # of a time series) with its truth, so that one frame's meshes are held at a time
         steps = [(j, True) for j in shown] + [(j, any(j is i for i in jobs)) for j in measured]
-        with tqdm(total=total, desc=f"render {scene.name}", unit="row", disable=not progress,
-                  leave=False) as bar:
+        with progress_bar(total=total, desc=f"render {scene.name}", unit="row",
+                          enabled=progress, leave=False) as bar:
             for step, (job, is_image) in enumerate(steps):
                 for ci, name in enumerate(cams):
                     cam = (lensed[name] if job.backdrop == "target"
                            else measuring[name] if job.measures else posed[name])
                     if is_image:
-                        bar.set_postfix_str(f"{name}/{job.name}")
+                        stage(bar, f"{name}/{job.name}")
                         stream = ci * streams + jobs.index(job)
                         image, dn, record = _render_or_reuse(
                             scene, cache, cam, job, stream, image_cache, active_variant,

@@ -172,9 +172,11 @@ def _stage(stage: str, n: int, scene_path: Path, root: Path, done: Mapping[str, 
 def _resolution(n: int, scene_path: Path, root: Path, *, figures: bool,
                 bar: Any) -> dict[str, dict[str, Any]]:
     """Every stage at sensor size ``n``, shown on the progress bar ``bar``."""
+    from fslab.progress import stage as say_stage
+
     stages: dict[str, dict[str, Any]] = {}
     for stage in RUN_ORDER:
-        bar.set_postfix_str(f"{n} px {stage}")
+        say_stage(bar, f"{n} px {stage}")
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
         stages[stage] = _stage(stage, n, scene_path, root, stages, figures=figures)
         stages[stage]["details"]["load_1min_before"] = load
@@ -219,9 +221,9 @@ def run_scaling(out_dir: str | Path, *, resolutions_px: Sequence[int] = DEFAULT_
     ValueError
         A bad resolution or scene (:func:`check_options`), before anything runs.
     """
-    from tqdm.auto import tqdm
-
     from fslab.benchmarks.suite.machine import machine_info
+    from fslab.progress import progress_bar
+    from fslab.progress import stage as say_stage
 
     sizes, scene_path = check_options(resolutions_px, scene)
     root = Path(out_dir)
@@ -233,9 +235,9 @@ def run_scaling(out_dir: str | Path, *, resolutions_px: Sequence[int] = DEFAULT_
                            "memory_method": MEMORY_METHOD, "machine": machine_info(root),
                            "startup": {}, "rows": []}
     total = len(STAGES) + len(sizes) * len(RUN_ORDER)
-    with tqdm(total=total, desc="scaling", unit="stage", disable=not progress) as bar:
+    with progress_bar(total=total, desc="scaling", unit="stage", enabled=progress) as bar:
         for stage in STAGES:
-            bar.set_postfix_str(f"start-up {stage}")
+            say_stage(bar, f"start-up {stage}")
             log = root / "logs" / f"startup_{stage}.log"
             doc["startup"][stage] = _record(run_child("startup", {"stage": stage}, log),
                                             log, None)

@@ -17,7 +17,13 @@ def _peer_piv(run_dir: Path, camera: str, ref: str, window: int, repeat: int
     """fslab's PIV and OpenPIV's windef on one rendered pair, same windows (a central crop)."""
     import numpy as np
 
-    from fslab.benchmarks.peer_piv import REFERENCE_LANDING, one_core, run_fslab, run_openpiv
+    from fslab.benchmarks.peer_piv import (
+        REFERENCE_LANDING,
+        missing_peer,
+        one_core,
+        run_fslab,
+        run_openpiv,
+    )
     from fslab.reconstruct.correspondence import DisplacementField, correspondence
     from fslab.reconstruct.piv import PIVSettings
     from fslab.rundir import load_run
@@ -63,7 +69,7 @@ def _peer_piv(run_dir: Path, camera: str, ref: str, window: int, repeat: int
                 out["openpiv_best"] = {"windows_px": best, "error": f"{type(exc).__name__}: "
                                        f"{exc}".splitlines()[0]}
     except ImportError as exc:
-        out["openpiv"] = {"error": f"OpenPIV not available: {exc}"}
+        out["openpiv"] = {"error": missing_peer(exc)}
         return out
     f, o = out["fslab"], out["openpiv"]
     out["speed_ratio"] = f["vectors_per_s"] / o["vectors_per_s"]

@@ -251,7 +251,7 @@ def run_suite(
     names = [c.name for c in cases]
     if len(set(names)) != len(names):
         raise ValueError(f"case names must be unique: {names}")
-    from tqdm.auto import tqdm
+    from fslab.progress import progress_bar, stage
 
     out = Path(out_dir)
     runs = out / "runs"
@@ -263,13 +263,15 @@ def run_suite(
     for c in cases:
         plan[c.name] = reusable_run(c.spec, runs) if reuse else (False, "not asked")
     results: dict[str, tuple[list[dict[str, Any]], dict[str, Any]]] = {}
-    bar = tqdm(total=len(cases), desc=f"fslab bench {suite}", unit="case", disable=not progress)
+    bar = progress_bar(total=len(cases), desc=f"fslab bench {suite}", unit="case",
+                       enabled=progress)
     try:
         if jobs == 1:
             for c in cases:
                 bar.set_postfix_str(c.name)
                 results[c.name] = _run_one(c.spec, str(runs), plan[c.name][0], image_cache)
                 bar.update()
+                stage(bar, f"{c.name} done ({bar.n} of {len(cases)})")
         else:
             import multiprocessing
 
@@ -288,8 +290,8 @@ def run_suite(
                     except Exception as exc:
                         reason = f"worker: {type(exc).__name__}: {exc}".splitlines()[0]
                         results[c.name] = (_failed_rows(c.spec, reason), {"wall_s": None})
-                    bar.set_postfix_str(c.name)
                     bar.update()
+                    stage(bar, f"{c.name} done ({bar.n} of {len(cases)})")
     finally:
         bar.close()
     rows: list[dict[str, Any]] = []

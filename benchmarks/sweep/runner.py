@@ -379,7 +379,8 @@ def _execute(todo: list[CaseSpec], records: dict[str, dict[str, Any]], cases_dir
 
     import dask
     from dask.distributed import Client, LocalCluster, as_completed
-    from tqdm import tqdm
+
+    from fslab.progress import progress_bar, stage
 
     cluster: LocalCluster | None = None
     # saturation 1.0: a worker holds only the case it runs, so a dying worker takes no
@@ -406,8 +407,8 @@ def _execute(todo: list[CaseSpec], records: dict[str, dict[str, Any]], cases_dir
     tag = uuid.uuid4().hex[:6]
     n_ok = sum(1 for r in records.values() if r.get("status") == "ok")
     n_bad = len(records) - n_ok
-    bar = tqdm(total=n_total, initial=len(records), unit="case", disable=not progress,
-               desc="sweep", dynamic_ncols=True)
+    bar = progress_bar(total=n_total, initial=len(records), unit="case", enabled=progress,
+                       desc="sweep", dynamic_ncols=True)
 
     def post() -> None:
         bar.set_postfix(done=n_ok, failed=n_bad, remaining=n_total - n_ok - n_bad,
@@ -454,6 +455,8 @@ def _execute(todo: list[CaseSpec], records: dict[str, dict[str, Any]], cases_dir
                           f"{next((r['error'] for r in rows if r.get('error')), '')}")
             post()
             bar.update(1)
+            if bar.fslab_stage_lines:  # off a terminal: one line per case
+                stage(bar, f"{case.name} {rec['status']} ({n_ok + n_bad} of {n_total})")
             fut.release()
     finally:
         bar.close()

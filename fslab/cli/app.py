@@ -6,14 +6,21 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from fslab.cli import bench, budget, demo, export, importer, reconstruct, render, sweep
+from fslab.cli import bench, budget, demo, docs, export, importer, reconstruct, render, sweep
 from fslab.heap import keep_freed_memory
 
 __all__ = ["main", "version_text"]
 
 #: Subcommand modules, in ``--help`` order; each has ``add_parser`` and ``run``.
 _COMMANDS = {"render": render, "import": importer, "reconstruct": reconstruct,
-             "export": export, "bench": bench, "sweep": sweep, "budget": budget, "demo": demo}
+             "export": export, "bench": bench, "sweep": sweep, "budget": budget, "demo": demo,
+             "docs": docs}
+
+
+_EPILOG = """\
+documentation: installed with fslab; `fslab docs` lists the pages (architecture, physics,
+setup-file, run-directory, ...), `fslab docs PAGE` prints one, `fslab docs PAGE --path`
+says where it is. `fslab COMMAND --help` for each command; start with `fslab demo`."""
 
 
 def version_text() -> str:
@@ -51,6 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Synthetic refraction-based free-surface measurement: render Mitsuba 3 "
                     "scenes of refractive interfaces over a backlit dot pattern with exact "
                     "truth, reconstruct the surface (FS-SS, Stereo-PIV-SS) and score it.",
+        epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

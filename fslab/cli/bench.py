@@ -35,11 +35,11 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     from fslab.benchmarks.suite import SUITES
     from fslab.reconstruct.displacements import ENGINES
 
-    p.add_argument("--suite", choices=SUITES, default="thesis",
-                   help="thesis: every thesis case at the thesis camera (2048 px; about 35 min "
-                        "with --jobs 2 on 2 cores, more on slower ones); quick: the same "
-                        "cases at 256 px (a few minutes). "
-                        "Default thesis")
+    p.add_argument("--suite", choices=SUITES, default="quick",
+                   help="quick (default): every thesis case at 256 px, a few minutes, so that "
+                        "a first run shows what the suite does; thesis: the same cases at the "
+                        "thesis camera (2048 px; 35-47 min with --jobs 2 on 2 cores, more on "
+                        "slower ones), asked for by name")
     p.add_argument("--resolution", type=_positive, metavar="N",
                    help="sensor N x N px, same field of view; PIV windows scale with it "
                         "(default: the suite's, 2048 or 256)")
@@ -51,7 +51,13 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         "on the random dots)")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="report folder; runs go to DIR/runs/<case> (default runs/bench/<suite>, "
-                        "runs/bench/<suite>-<engine> for another engine than piv)")
+                        "runs/bench/<suite>-<engine> for another engine than piv). Only a new or "
+                        "empty folder, or one an earlier fslab bench wrote, is written; "
+                        "anything else is refused")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start over in an earlier fslab bench folder: remove its report, "
+                        "results, figures and runs (image cache included) first; other files "
+                        "in it are kept")
     p.add_argument("--only", nargs="+", metavar="CASE",
                    help="run only these cases (see --list)")
     p.add_argument("--check", action="store_true",
@@ -100,7 +106,7 @@ _DESCRIPTION = (
     "others still run."
 )
 _DESCRIPTION = textwrap.fill(_DESCRIPTION, 88)
-_EPILOG = ("examples: fslab bench --suite quick\n"
+_EPILOG = ("examples: fslab bench                       # the quick suite, 256 px\n"
            "          fslab bench --suite quick --only wave_ory_a10 flat20_a10 --check\n"
            "          fslab bench --suite quick --engine fcd\n"
            "          fslab bench --suite thesis --out benchmarks/results/thesis_2048 --reuse")
@@ -141,7 +147,7 @@ def _command(args: argparse.Namespace) -> str:
             parts += ["--thresholds", str(args.thresholds)]
     if args.jobs != 1:
         parts += ["--jobs", str(args.jobs)]
-    for flag in ("reuse", "no_image_cache", "no_peer", "no_figures"):
+    for flag in ("reuse", "overwrite", "no_image_cache", "no_peer", "no_figures"):
         if getattr(args, flag):
             parts.append("--" + flag.replace("_", "-"))
     for option in ("budgets", "scaling"):  # the report sections they add
@@ -163,9 +169,11 @@ def run(args: argparse.Namespace) -> int:
     int
         0 done, 1 ``--check`` failed, 2 bad input, 130 interrupted.
     """
+    from fslab import __version__
     from fslab.benchmarks.report import check, load_thresholds, write_report
     from fslab.benchmarks.shipped import thresholds_path
     from fslab.benchmarks.suite import get_suite, method_key, run_suite
+    from fslab.rundir.outfolder import prepare_output_folder
 
     if args.check and args.engine != "piv":
         return _error(f"--check: the thresholds are the PIV engine's; run --engine "
@@ -210,12 +218,16 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             return _error(f"--scaling: {exc}")
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        return _error(f"--out {str(out)!r} exists and is not a folder")
     try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        return _error(f"--out {str(out)!r}: {exc.strerror or exc}")
+        if args.overwrite and args.reuse:
+            raise ValueError("--overwrite removes the runs that --reuse would reuse: give one")
+        removed = prepare_output_folder(out, "bench", overwrite=args.overwrite,
+                                        fslab_version=__version__)
+    except ValueError as exc:
+        return _error(str(exc))
+    if removed:
+        print(f"{_PROG}: --overwrite: removed {', '.join(p.name for p in removed)} from {out}",
+              file=sys.stderr)
     command = _command(args)
     print(f"{_PROG}: suite {args.suite}, engine {args.engine}, {len(cases)} cases -> {out}",
           file=sys.stderr)

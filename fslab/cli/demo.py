@@ -40,10 +40,14 @@ def run(args: argparse.Namespace) -> int:
     from fslab.scenes import DEFAULT_SCENE, scene_path
 
     scene = load_scene(scene_path(DEFAULT_SCENE), resolution_px=args.resolution)
-    for s in scene.scaling:
-        print(f"fslab demo: {s.line()}", file=sys.stderr)
+
+    def notices() -> None:  # once the arguments are checked: an error comes alone
+        for s in scene.scaling:
+            print(f"fslab demo: {s.line()}", file=sys.stderr)
+
     run_dir = args.out / "render"
-    render_run(scene, run_dir, variant=args.variant, overwrite=True, progress=not args.quiet)
+    render_run(scene, run_dir, variant=args.variant, overwrite=True, progress=not args.quiet,
+               on_start=notices)
     manifest = load_run(run_dir).manifest
     print(f"rendered {scene.name} at {args.resolution} px with {manifest.variant} "
           f"in {manifest.timings['total_s']:.1f} s -> {run_dir}")

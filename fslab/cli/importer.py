@@ -17,7 +17,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         description=(
             "Read a setup file (TOML: the cameras and which image files are theirs, the stack, "
             "the calibration target and its plane heights, PIV validation, masks; see "
-            "docs/setup-file.md) and the images it names (TIFF 8/16-bit, PNG, EXR; names or "
+            "`fslab docs setup-file`) and the images it names (TIFF 8/16-bit, PNG, EXR; names or "
             "globs relative to --images), check them, calibrate every camera from its target "
             "images, and write a run directory without truth that `fslab reconstruct` reads. "
             "Nothing is written unless every check passes."

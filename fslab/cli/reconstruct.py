@@ -55,7 +55,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--method", choices=["fsss", "stereo"], default="fsss",
                    help="reconstruction method (default fsss)")
     p.add_argument("--engine", choices=["piv", "fcd", "flow"], default="piv",
-                   help="displacement engine (docs/engines.md): piv (default; a "
+                   help="displacement engine (fslab docs engines): piv (default; a "
                         "random-dot backdrop), fcd (fast checkerboard demodulation of a "
                         "checkerboard backdrop, per pixel) or flow (OpenCV's dense optical "
                         "flow of a random-dot backdrop); stereo runs fcd and flow on the pair "

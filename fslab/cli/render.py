@@ -79,14 +79,17 @@ def run(args: argparse.Namespace) -> int:
 
     scene = load_scene(resolve_scene(args.scene), overrides=_overrides(args),
                        resolution_px=args.resolution)
-    for s in scene.scaling:
-        print(f"fslab render: {s.line()}", file=sys.stderr)
-    for w in scene.warnings():
-        print(f"fslab render: warning: {w}", file=sys.stderr)
+
+    def notices() -> None:  # once the arguments are checked: an error comes alone
+        for s in scene.scaling:
+            print(f"fslab render: {s.line()}", file=sys.stderr)
+        for w in scene.warnings():
+            print(f"fslab render: warning: {w}", file=sys.stderr)
+
     kwargs = {} if args.images is None else {"images": args.images}
     out = render_run(scene, args.out, cameras=args.cameras, variant=args.variant,
                      overwrite=args.overwrite, progress=not args.quiet,
                      previews=not args.no_previews, check_mesh=not args.no_mesh_check,
-                     export_scene=args.export_scene, **kwargs)
+                     export_scene=args.export_scene, on_start=notices, **kwargs)
     print(f"wrote {out}")
     return 0

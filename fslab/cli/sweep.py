@@ -11,7 +11,8 @@ __all__ = ["add_parser", "run"]
 
 _DESCRIPTION = """\
 Run a parameter sweep: a base scene plus axes over any scene field or method
-parameter (see benchmarks/sweeps/*.toml and the docstring of benchmarks/sweep.py),
+parameter (the shipped specs: benchmarks/sweeps/*.toml; the format:
+`python -m pydoc fslab.benchmarks.sweep`),
 as a grid, a seeded random sample or one axis at a time around a baseline. Each
 case (render + reconstruction + scores) is one Dask task, on a local cluster started here (--workers
 processes, one thread each) or on a running scheduler (--scheduler). A case
@@ -44,7 +45,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                                 "(orx_reversal, orx_reversal_truth, orientation, setup; "
                                 "benchmarks/sweeps/)")
     p.add_argument("--out", type=Path, metavar="DIR",
-                   help="output directory (default runs/sweeps/<sweep name>)")
+                   help="output directory (default runs/sweeps/<sweep name>). Only a new or "
+                        "empty folder, or one an earlier fslab sweep wrote (which is resumed), "
+                        "is written; anything else is refused")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start an earlier fslab sweep folder over instead of resuming it: "
+                        "remove its cases, runs, tables and sweep.json first; other files in "
+                        "it are kept")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="address of a running dask.distributed scheduler, e.g. "
                         "tcp://host:8786 (default: a LocalCluster on this machine)")
@@ -79,13 +86,16 @@ def _default_out(name: str) -> Path:
 def _dry_run(args: argparse.Namespace) -> int:
     from fslab.benchmarks.shipped import resolve_sweep
     from fslab.benchmarks.sweep import expand_cases, load_spec
+    from fslab.rundir.outfolder import check_output_folder
 
     spec = load_spec(resolve_sweep(args.spec))
     out = args.out or _default_out(spec.name)
     cases = expand_cases(spec)
+    check_output_folder(out, "sweep")  # what the real run would refuse, refused here too
     done = 0
     for case in cases:
-        finished = (out / "cases" / f"{case.name}.json").is_file()
+        finished = (not args.overwrite
+                    and (out / "cases" / f"{case.name}.json").is_file())
         done += finished
         shown = {k: v for k, v in case.params.items() if k not in ("sweep",)}
         print(f"{case.name}  {'done' if finished else 'todo'}  {shown}")
@@ -105,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from fslab.benchmarks.shipped import resolve_sweep
-    from fslab.benchmarks.sweep import load_spec, run_sweep
+    from fslab.benchmarks.sweep import expand_cases, load_spec, run_sweep
 
     if args.dry_run:
         return _dry_run(args)
@@ -115,6 +125,18 @@ def _run(args: argparse.Namespace) -> int:
         from fslab.benchmarks.dataset import check_export_target
 
         check_export_target(args.export_dataset, overwrite=True)
+    from fslab import __version__
+    from fslab.benchmarks.sweep.runner import check_scheduler_address
+    from fslab.rundir.outfolder import prepare_output_folder
+
+    # refused before the folder is made: a bad case, a bad scheduler address
+    expand_cases(spec)
+    if args.scheduler is not None:
+        check_scheduler_address(args.scheduler)
+
+    for removed in prepare_output_folder(out, "sweep", overwrite=args.overwrite,
+                                         fslab_version=__version__):
+        print(f"fslab sweep: --overwrite: removed {removed}", file=sys.stderr)
     try:
         summary = run_sweep(
             spec, out, scheduler=args.scheduler, workers=args.workers,

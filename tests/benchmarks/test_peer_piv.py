@@ -44,3 +44,28 @@ def test_a_rendered_pair_is_scored_inside_the_interface_only(tmp_path: Path) -> 
     assert 0.3 < inside.mean() < 1.0 and np.array_equal(inside, np.isfinite(v))
     with pytest.raises(ValueError, match="reference 'calib_z0' is not one of"):
         peer_piv.rendered_pair(run, "vertical", "calib_z0", 16)
+
+
+@pytest.mark.parametrize("peer", ["openpiv", "fluidimage"])
+def test_a_missing_peer_is_one_line_saying_how_to_get_it(
+        peer: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """A pip user without the peers is told the extra to install, before any work."""
+    import sys
+    import tomllib
+
+    monkeypatch.setitem(sys.modules, peer, None)  # its import fails as if not installed
+    assert peer_piv.main(["--size", "64", "--repeat", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert f"{peer} is not installed" in err and "pip install 'fslab[peers]'" in err
+    assert f"--no-{peer}" in err
+    extras = tomllib.loads((Path(__file__).parents[2] / "pyproject.toml").read_text())[
+        "project"]["optional-dependencies"]
+    assert any(req.startswith(peer) for req in extras["peers"])  # the extra the hint names
+    try:
+        import importlib
+
+        importlib.import_module(peer)
+    except ImportError as exc:
+        assert peer_piv.missing_peer(exc) == (f"{peer} is not installed (the PIV peers: "
+                                              "pip install 'fslab[peers]')")

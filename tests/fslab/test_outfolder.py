@@ -1,0 +1,113 @@
+"""``fslab bench --out`` and ``fslab sweep --out`` write only into their own folders."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from fslab.cli import main as fslab_main
+from fslab.rundir.outfolder import OUTPUT_MARKER, check_output_folder
+
+_SPEC = ('[sweep]\nname = "x"\nscene = "plexiglas_wave_orx"\n'
+         '[[axis]]\nfield = "interface.amplitude_mm"\nvalues = [0.1]\n')
+
+
+def _spec(tmp_path: Path) -> Path:
+    path = tmp_path / "spec.toml"
+    path.write_text(_SPEC)
+    return path
+
+
+def _users_folder(tmp_path: Path) -> Path:
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "results.csv").write_text("my,own\n1,2\n")
+    (out / "report.md").write_text("# my notes\n")
+    return out
+
+
+def _stop_at_runner(monkeypatch: pytest.MonkeyPatch, module: Any, name: str) -> list[set[str]]:
+    """Replace a runner by one that records the folder's names when it is called."""
+    seen: list[set[str]] = []
+
+    def fake(*args: Any, **kwargs: Any) -> Any:
+        out = Path(args[1])
+        seen.append({p.name for p in out.iterdir()})
+        raise ValueError("stopped by the test")
+
+    monkeypatch.setattr(module, name, fake)
+    return seen
+
+
+@pytest.mark.parametrize("command", ["bench", "sweep"])
+def test_a_folder_of_the_users_is_refused_and_untouched(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str) -> None:
+    out = _users_folder(tmp_path)
+    argv = (["bench", "--only", "flat20_a05", "--no-peer", "-q"] if command == "bench"
+            else ["sweep", str(_spec(tmp_path)), "--dry-run"])
+    for extra in ([], ["--overwrite"]):
+        assert fslab_main([*argv, "--out", str(out), *extra]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and str(out) in err and "not touched" in err
+        assert f"fslab {command}: error:" in err
+        assert sorted(p.name for p in out.iterdir()) == ["report.md", "results.csv"]
+        assert (out / "results.csv").read_text() == "my,own\n1,2\n"
+
+
+def test_a_folder_of_another_fslab_command_is_refused(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / OUTPUT_MARKER).write_text(json.dumps({"made_by": "sweep"}))
+    with pytest.raises(ValueError, match="made by fslab sweep"):
+        check_output_folder(out, "bench")
+    assert check_output_folder(out, "sweep") is True
+    assert check_output_folder(tmp_path / "new", "sweep") is False
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match="is a file"):
+        check_output_folder(tmp_path / "file", "sweep")
+
+
+def test_bench_takes_its_own_folder_and_overwrite_removes_only_its_files(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from fslab.benchmarks import suite
+
+    seen = _stop_at_runner(monkeypatch, suite, "run_suite")
+    out = tmp_path / "bench"
+    argv = ["bench", "--only", "flat20_a05", "--no-peer", "-q", "--out", str(out)]
+    assert fslab_main(argv) == 2  # stopped in the runner, after the folder was taken
+    assert seen[-1] == {OUTPUT_MARKER}
+    # an earlier bench's files (a folder of before the marker: its results.json says so)
+    (out / OUTPUT_MARKER).unlink()
+    (out / "results.json").write_text(json.dumps({"schema": "fslab-bench/1"}))
+    (out / "report.md").write_text("# fslab report\n")
+    (out / "runs").mkdir()
+    (out / "notes.txt").write_text("the user's")
+    assert fslab_main(argv) == 2
+    assert {"results.json", "report.md", "runs", "notes.txt"} <= seen[-1]
+    assert fslab_main([*argv, "--overwrite"]) == 2
+    assert seen[-1] == {OUTPUT_MARKER, "notes.txt"}
+    assert (out / "notes.txt").read_text() == "the user's"
+
+
+def test_sweep_resumes_its_own_folder_and_overwrite_starts_it_over(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from fslab.benchmarks import sweep
+
+    seen = _stop_at_runner(monkeypatch, sweep, "run_sweep")
+    out = tmp_path / "sw"
+    spec = str(_spec(tmp_path))
+    assert fslab_main(["sweep", spec, "--out", str(out), "-q"]) == 2
+    assert seen[-1] == {OUTPUT_MARKER}
+    (out / "cases").mkdir()
+    (out / "results.csv").write_text("case\n")
+    (out / "notes.txt").write_text("the user's")
+    capsys.readouterr()
+    assert fslab_main(["sweep", spec, "--out", str(out), "--dry-run"]) == 0
+    assert fslab_main(["sweep", spec, "--out", str(out), "-q"]) == 2
+    assert seen[-1] == {OUTPUT_MARKER, "cases", "results.csv", "notes.txt"}
+    assert fslab_main(["sweep", spec, "--out", str(out), "-q", "--overwrite"]) == 2
+    assert seen[-1] == {OUTPUT_MARKER, "notes.txt"}
