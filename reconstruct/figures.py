@@ -277,7 +277,7 @@ def plot_piv_quality(
         cal = "" if rms is None else f", calibration {rms:.3f} px RMS"
         label = "primary / secondary peak"
         if n_inf:
-            label += f" ({n_inf} with no second peak: top colour)"
+            label += f"\n({n_inf} with no second peak: top colour)"
         _vector_map(fig, ax, xp, yp, shown, replaced, "replaced", cmap="cividis", lim=(1.0, top),
                     title=f"camera {name}: peak ratio{cal}", label=label)
     if title:
