@@ -191,9 +191,12 @@ def reconstruct_series(
             enabled=progress, leave=False) as bar:
         t1 = time.perf_counter()
 
+        finished: list[int] = []  # a disabled bar counts nothing
+
         def done(k: int) -> None:
             bar.update()
-            stage(bar, f"frame {k} done ({bar.n} of {len(chosen)})")
+            finished.append(k)
+            stage(bar, f"frame {k} done ({len(finished)} of {len(chosen)})")
 
         results = _run_frames(method, run, settings, chosen, tmp, calibration, n_jobs, done)
         t_frames = time.perf_counter() - t1

@@ -271,7 +271,7 @@ def run_suite(
                 bar.set_postfix_str(c.name)
                 results[c.name] = _run_one(c.spec, str(runs), plan[c.name][0], image_cache)
                 bar.update()
-                stage(bar, f"{c.name} done ({bar.n} of {len(cases)})")
+                stage(bar, f"{c.name} done ({len(results)} of {len(cases)})")
         else:
             import multiprocessing
 
@@ -291,7 +291,7 @@ def run_suite(
                         reason = f"worker: {type(exc).__name__}: {exc}".splitlines()[0]
                         results[c.name] = (_failed_rows(c.spec, reason), {"wall_s": None})
                     bar.update()
-                    stage(bar, f"{c.name} done ({bar.n} of {len(cases)})")
+                    stage(bar, f"{c.name} done ({len(results)} of {len(cases)})")
     finally:
         bar.close()
     rows: list[dict[str, Any]] = []

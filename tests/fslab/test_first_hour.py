@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -120,3 +121,20 @@ def test_an_argument_error_comes_alone(tmp_path: Path, capsys: pytest.CaptureFix
     err = capsys.readouterr().err.strip()
     assert err.startswith("fslab render: error:") and len(err.splitlines()) == 1
     assert not (tmp_path / "new").exists()
+
+
+def test_a_bench_in_a_log_says_each_case_once(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    from fslab.benchmarks.suite import get_suite, run_suite, runner
+
+    def no_render(spec: Any, runs: str, reuse: bool, cache: bool) -> Any:
+        return runner._failed_rows(spec, "not rendered by this test"), {"wall_s": 0.0}
+
+    monkeypatch.setattr(runner, "_run_one", no_render)
+    cases = get_suite("quick")[:2]
+    run_suite(cases, tmp_path, suite="quick", progress=True, peer=False, command="test")
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    assert [ln for ln in err.splitlines() if " done (" in ln] == [
+        f"fslab bench quick: {cases[0].name} done (1 of 2)",
+        f"fslab bench quick: {cases[1].name} done (2 of 2)"]
