@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 from collections.abc import Sequence
 
 from fslab.cli import bench, budget, demo, docs, export, importer, reconstruct, render, sweep
@@ -55,9 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``fslab`` argument parser with every subcommand."""
     parser = argparse.ArgumentParser(
         prog="fslab",
-        description="Synthetic refraction-based free-surface measurement: render Mitsuba 3 "
-                    "scenes of refractive interfaces over a backlit dot pattern with exact "
-                    "truth, reconstruct the surface (FS-SS, Stereo-PIV-SS) and score it.",
+        description=textwrap.fill(
+            "Synthetic refraction-based free-surface measurement: render Mitsuba 3 scenes of "
+            "refractive interfaces over a backlit dot pattern with exact truth, reconstruct "
+            "the surface (FS-SS, Stereo-PIV-SS) and score it.", 88),
         epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action=_Version)
