@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import textwrap
 from collections.abc import Sequence
@@ -92,3 +93,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"fslab {args.command}: interrupted; nothing partial was kept", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of stdout went away (``fslab docs | head``): as a Unix filter does,
+        # stop quietly; point stdout at /dev/null so the interpreter's flush at exit
+        # does not raise a second time.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141

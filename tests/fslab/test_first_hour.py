@@ -138,3 +138,18 @@ def test_a_bench_in_a_log_says_each_case_once(tmp_path: Path, monkeypatch: pytes
     assert [ln for ln in err.splitlines() if " done (" in ln] == [
         f"fslab bench quick: {cases[0].name} done (1 of 2)",
         f"fslab bench quick: {cases[1].name} done (2 of 2)"]
+
+
+def test_a_reader_that_goes_away_is_no_traceback() -> None:
+    """``fslab docs | head -1``: stdout closed before fslab writes; it stops quietly (141, as
+    a Unix filter killed by SIGPIPE reports), with nothing on stderr."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "fslab", "docs"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()          # before the interpreter has started: every write fails
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141
+    assert "Traceback" not in err and err == ""
