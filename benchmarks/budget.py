@@ -189,7 +189,7 @@ def budget_specs(scene: str, method: str, imperfections: Sequence[Imperfection],
     if not used:
         raise ValueError(f"no imperfection of the table acts on {method}")
     base = {"methods": (method,), "overrides": tuple(overrides),
-            "resolution_px": resolution_px or SCALES[scale],
+            "resolution_px": SCALES[scale] if resolution_px is None else resolution_px,
             "fsss": (("calibration", "pinhole"),),
             "stereo": (("calibration", "pinhole"), ("estimator", estimator))}
     stem = f"budget-{Path(scene).stem}-{method}"
@@ -508,7 +508,8 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
                              + ", ".join(i.name for i in imps))
         imps = tuple(i for i in imps if i.name in names)
     scene_path = str(resolve_scene(scene))
-    size = resolution_px or SCALES[scale] or _scene_resolution(scene_path, overrides)
+    size = (resolution_px if resolution_px is not None else
+            SCALES[scale] or _scene_resolution(scene_path, overrides))
     imps = tuple(i.at(size) for i in imps)
     oat, mc = budget_specs(scene_path, method, imps, scale=scale, n_mc=n_mc, seed=seed,
                            overrides=overrides, resolution_px=resolution_px,

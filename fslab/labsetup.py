@@ -81,7 +81,10 @@ class CameraEntry:
         target images, and a point along +x from it (px, by hand). A
         checkerboard: its origin corner only (default the centre corner).
     mask : str or None
-        A mask image file (non-zero: pixels to use), the camera's size.
+        A mask image file, the camera's size, read in the sense ``mask_sense`` says.
+    mask_sense : {"keep", "exclude"} or None
+        Required with ``mask``: its non-zero pixels are the pixels to use (``keep``)
+        or those left out (``exclude``, OpenPIV's and PIVlab's sense).
     mask_polygon_px : tuple of (float, float)
         Or a polygon (u, v) around the pixels to use.
     still_mask : str or None
@@ -105,6 +108,7 @@ class CameraEntry:
     target_origin_px: tuple[float, float] | None = None
     target_x_px: tuple[float, float] | None = None
     mask: str | None = None
+    mask_sense: str | None = None
     mask_polygon_px: tuple[tuple[float, float], ...] = ()
     still_mask: str | None = None
     still_polygon_px: tuple[tuple[float, float], ...] = ()
@@ -147,6 +151,15 @@ class CameraEntry:
             if pts and getattr(self, file) is not None:
                 raise ValueError(f"{c}: give {file} or {polygon}, not both")
             v.store(self, polygon, pts)
+        if self.mask is not None:
+            if self.mask_sense is None:
+                raise ValueError(f"{c}.mask: give {c}.mask_sense = \"keep\" (non-zero: pixels "
+                                 "to correlate) or \"exclude\" (non-zero: pixels left out, as "
+                                 "OpenPIV's and PIVlab's masks)")
+            v.choice(f"{c}.mask_sense", self.mask_sense, ("keep", "exclude"))
+        elif self.mask_sense is not None:
+            raise ValueError(f"{c}.mask_sense={self.mask_sense!r}: it says how to read "
+                             f"{c}.mask, which is not given")
         if self.scale_target is not None:
             if self.calibration:
                 raise ValueError(f"{c}: give calibration (target images on every plane) or "

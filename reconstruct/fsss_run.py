@@ -128,7 +128,11 @@ class FSSSRunSettings:
         PIV validation (median test, peak ratio, replacement); None: the
         run's setup's, else the defaults.
     mask_files : mapping of str to str
-        A mask image per camera (non-zero: pixels to use), replacing the run's.
+        A mask image per camera, replacing the run's, in the sense ``mask_sense`` says.
+    mask_sense : {"keep", "exclude"}
+        What the non-zero pixels of the ``mask_files`` are: the pixels to use
+        (``keep``, the run's ``masks/<camera>.png``'s sense) or those left out
+        (``exclude``, OpenPIV's and PIVlab's).
     index_error : float
         The liquid's refractive index FS-SS assumes is the run's plus this (an
         imperfection of the reconstruction; 0: the true one).
@@ -174,6 +178,7 @@ class FSSSRunSettings:
     calibration: Literal["auto", "exact", "pinhole"] = "auto"
     validation: PIVValidation | None = None
     mask_files: Mapping[str, str] = field(default_factory=dict)
+    mask_sense: Literal["keep", "exclude"] = "keep"
     index_error: float = 0.0
     mean_height_error_mm: float = 0.0
     engine: Engine = "piv"
@@ -488,7 +493,8 @@ def reconstruct_fsss(
     meas = run.image(settings.camera, "measurement")
     truth = run.truth(settings.camera) if run.has_truth else None
     roi = roi_mask(truth) if settings.roi == "truth" and truth is not None else None
-    roi = camera_mask(run, settings.camera, settings.mask_files, roi)
+    roi, mask_notes = camera_mask(run, settings.camera, settings.mask_files, roi,
+                                  sense=settings.mask_sense)
     still, still_where = still_region(run, settings.camera, settings.still_mask_files)
     if still is None and settings.still_motion != "turn":
         raise ValueError(f"fsss.still_motion={settings.still_motion!r} needs a still region "
@@ -497,7 +503,7 @@ def reconstruct_fsss(
     if still is not None and settings.remove_mean_displacement:
         raise ValueError(f"{still_where}: the run marks a still region; give it or "
                          "remove_mean_displacement (--remove-mean-displacement), not both")
-    warnings = (*warnings, *mask_warning(run, settings.camera, roi))
+    warnings = (*warnings, *mask_notes, *mask_warning(run, settings.camera, roi))
     roi = without_still(roi, still)
     t0 = time.perf_counter()
     out = fsss_from_images(ref, meas, cam, geometry, piv_settings=engine,

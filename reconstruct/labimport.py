@@ -38,7 +38,7 @@ from fslab.reconstruct.calibration import (
     calibrate_target_images,
 )
 from fslab.reconstruct.fsss.geometry import FSSSGeometry, Layer
-from fslab.reconstruct.runinputs import check_mask, mask_file
+from fslab.reconstruct.runinputs import check_mask, mask_file, suspect_mask
 from fslab.rundir import (
     MEASUREMENT,
     InterfaceRecord,
@@ -247,7 +247,8 @@ def _region(entry: CameraEntry, images_dir: Path, shape: tuple[int, int], file: 
     where = f"cameras.{entry.name}"
     if file is not None:
         p = _resolve(images_dir, file, f"{where}.{fields[0]}")
-        return mask_file(p, shape, f"{where}.{fields[0]}: {p}")
+        sense = entry.mask_sense if fields[0] == "mask" else "keep"
+        return mask_file(p, shape, f"{where}.{fields[0]}: {p}", sense=str(sense))
     if polygon:
         import cv2
 
@@ -538,6 +539,9 @@ def import_run(
         mask = _mask(entry, folder, shape)
         if mask is not None:
             masks[entry.name] = mask
+            if entry.mask is not None:
+                for line in suspect_mask(mask, f"cameras.{entry.name}.mask", str(entry.mask_sense)):
+                    say(f"camera {entry.name!r}: warning: {line}")
         still = _still(entry, folder, shape)
         if still is not None:
             stills[entry.name] = still

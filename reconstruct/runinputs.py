@@ -10,7 +10,7 @@ Stereo-PIV-SS treat them alike.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,9 +25,13 @@ from fslab.sections import PIVValidation
 from fslab.validate import choice, store
 
 __all__ = [
+    "MASK_SENSES",
+    "NEGLIGIBLE_EXCLUDED_PCT",
+    "SUSPECT_MASK_PCT",
     "camera_mask",
     "check_inputs",
     "check_mask",
+    "check_mask_cameras",
     "check_windows",
     "frame_diagnostics",
     "mask_file",
@@ -35,10 +39,30 @@ __all__ = [
     "pass_fields",
     "piv_validation",
     "still_region",
+    "suspect_mask",
     "validation_fields",
     "window_choice",
     "without_still",
 ]
+
+
+#: What a mask file's non-zero pixels are: the pixels to use (``keep``: fslab's
+#: ``masks/<camera>.png``, ``height.npz``'s ``mask``) or those left out (``exclude``:
+#: OpenPIV's and PIVlab's masks).
+MASK_SENSES = ("keep", "exclude")
+
+#: A mask file that keeps under this share of the camera's pixels is warned about as
+#: possibly inverted (%). A region of interest a PIV field is measured in covers a good part
+#: of the image (the slab or the liquid seen through it); a file that leaves out only a small
+#: feature (a reflection, a bubble, a marker) and is read in the wrong sense keeps that
+#: feature alone, a few per cent of the image: 5 % is a square of 0.22 times the image's
+#: side, a handful of final PIV windows.
+SUSPECT_MASK_PCT = 5.0
+
+#: A mask file that leaves out under this share of the pixels is warned about too (%): 0.5 %
+#: of a 1024 px image is a 72 px square, about four final windows of 36 px, too little for a
+#: mask anyone meant; the file likely marks, in the other sense, a tiny region of interest.
+NEGLIGIBLE_EXCLUDED_PCT = 0.5
 
 
 def piv_validation(run: Run, given: PIVValidation | None,
@@ -76,6 +100,7 @@ def check_inputs(settings: Any, section: str) -> None:
         raise ValueError(f"{section}.validation={settings.validation!r} is invalid: must be PIV "
                          "validation settings")
     store(settings, "mask_files", {str(k): str(p) for k, p in dict(settings.mask_files).items()})
+    choice(f"{section}.mask_sense", settings.mask_sense, MASK_SENSES)
 
 
 def check_windows(settings: Any, section: str) -> None:
@@ -135,7 +160,8 @@ def pass_fields(validation: PIVValidation, window_px: tuple[int, int], n_passes:
 
 
 def camera_mask(run: Run, camera: str, mask_files: Mapping[str, str],
-                roi: NDArray[np.bool_] | None) -> NDArray[np.bool_] | None:
+                roi: NDArray[np.bool_] | None, *, sense: str = "keep"
+                ) -> tuple[NDArray[np.bool_] | None, tuple[str, ...]]:
     """The pixels of ``camera`` to correlate: the region of interest, the run's and the user's mask.
 
     Parameters
@@ -147,23 +173,68 @@ def camera_mask(run: Run, camera: str, mask_files: Mapping[str, str],
         replace the run's own mask of that camera.
     roi : ndarray of bool, optional
         The region the truth allows (rendered runs), or None.
+    sense : {"keep", "exclude"}
+        What the non-zero pixels of a ``mask_files`` file are (:data:`MASK_SENSES`); the
+        run's own ``masks/<camera>.png`` always keeps its non-zero pixels.
+
+    Returns
+    -------
+    mask : ndarray of bool or None
+        True where the method correlates; None: every pixel.
+    warnings : tuple of str
+        One line when a file of ``mask_files`` keeps or leaves out almost every pixel
+        (:func:`suspect_mask`).
 
     Raises
     ------
     ValueError
-        One line: an unreadable mask, or one of the wrong size.
+        One line: an unreadable mask, one of the wrong size, or one that keeps no pixel.
     """
     shape = (run.cameras[camera].height_px, run.cameras[camera].width_px)
+    notes: tuple[str, ...] = ()
     if camera in mask_files:
         p = Path(mask_files[camera])
-        user: NDArray[np.bool_] | None = mask_file(p, shape, f"--mask {camera}={p}")
+        where = f"--mask {camera}={p}"
+        user: NDArray[np.bool_] | None = mask_file(p, shape, where, sense=sense)
+        assert user is not None
+        notes = suspect_mask(user, where, sense)
     else:
         user = run.mask(camera)
         if user is not None:
             check_mask(user, shape, f"run {run.path}: masks/{camera}.png")
     if user is None:
-        return roi
-    return user if roi is None else user & roi
+        return roi, notes
+    return (user if roi is None else user & roi), notes
+
+
+def check_mask_cameras(files: Mapping[str, str], used: Sequence[str], existing: Sequence[str],
+                       option: str) -> None:
+    """Refuse a mask file of a camera the method does not use (one line naming it).
+
+    Parameters
+    ----------
+    files : mapping of str to str
+        Mask files by camera (``--mask CAMERA=FILE``'s).
+    used : sequence of str
+        The cameras the method correlates.
+    existing : sequence of str
+        The run's cameras.
+    option : str
+        The option to name (``--mask``, ``--still-mask``).
+
+    Raises
+    ------
+    ValueError
+        ``--mask vertcal=m.png: the run has no camera 'vertcal'; its cameras: vertical,
+        left, right``, or one the method does not use.
+    """
+    for cam, path in files.items():
+        if cam not in existing:
+            raise ValueError(f"{option} {cam}={path}: the run has no camera {cam!r}; its "
+                             f"cameras: {', '.join(existing)}")
+        if cam not in used:
+            raise ValueError(f"{option} {cam}={path}: the method does not use camera {cam!r} "
+                             f"(it uses {', '.join(used)}): the mask would be ignored")
 
 
 def still_region(run: Run, camera: str, still_files: Mapping[str, str]
@@ -227,10 +298,48 @@ def check_mask(mask: NDArray[np.bool_], shape: tuple[int, int], where: str) -> N
         raise ValueError(f"{where} masks every pixel (no non-zero pixel)")
 
 
-def mask_file(path: Path, shape: tuple[int, int], where: str) -> NDArray[np.bool_]:
-    """A mask image file (non-zero: pixels to use), checked against the camera's size."""
+def mask_file(path: Path, shape: tuple[int, int], where: str, *, sense: str = "keep"
+              ) -> NDArray[np.bool_]:
+    """A mask image file as the pixels to use, checked against the camera's size.
+
+    ``sense`` says what the file's non-zero pixels are: ``keep`` (the pixels to use) or
+    ``exclude`` (those left out, OpenPIV's and PIVlab's sense); the result is True where
+    the pixels are used either way.
+    """
+    choice(f"{where}: mask sense", sense, MASK_SENSES)
     if not path.is_file():
         raise ValueError(f"{where}: file not found")
     mask = read_mask(path)
-    check_mask(mask, shape, where)
+    if sense == "exclude":
+        mask = ~mask
+    check_mask(mask, shape, f"{where} ({sense})")
     return mask
+
+
+def suspect_mask(mask: NDArray[np.bool_], where: str, sense: str) -> tuple[str, ...]:
+    """One line when a mask keeps, or leaves out, almost every pixel: it may be inverted.
+
+    Parameters
+    ----------
+    mask : ndarray of bool
+        The pixels used (True), as read in ``sense``.
+    where : str
+        The file, as named in the warning.
+    sense : {"keep", "exclude"}
+        The sense it was read in.
+
+    Returns
+    -------
+    tuple of str
+        Empty, or one warning naming the share kept and the other sense.
+    """
+    kept_pct = 100.0 * float(np.count_nonzero(mask)) / mask.size
+    if SUSPECT_MASK_PCT <= kept_pct <= 100.0 - NEGLIGIBLE_EXCLUDED_PCT:
+        return ()
+    other = "keep" if sense == "exclude" else "exclude"
+    what = "almost no pixel" if kept_pct < SUSPECT_MASK_PCT else (
+        "every pixel" if kept_pct == 100.0 else "almost every pixel")
+    return (f"{where}: read as {sense} (non-zero: "
+            f"{'pixels to correlate' if sense == 'keep' else 'pixels left out'}), it keeps "
+            f"{what} ({kept_pct:.1f} %): if the file marks the other pixels, it is inverted "
+            f"(mask sense {other})",)

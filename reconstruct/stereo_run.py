@@ -135,7 +135,11 @@ class StereoRunSettings:
         PIV validation (median test, peak ratio, replacement); None: the
         run's setup's, else the defaults.
     mask_files : mapping of str to str
-        A mask image per camera (non-zero: pixels to use), replacing the run's.
+        A mask image per camera, replacing the run's, in the sense ``mask_sense`` says.
+    mask_sense : {"keep", "exclude"}
+        What the non-zero pixels of the ``mask_files`` are: the pixels to use
+        (``keep``, the run's ``masks/<camera>.png``'s sense) or those left out
+        (``exclude``, OpenPIV's and PIVlab's).
     index_error : float
         The liquid's refractive index the estimators assume is the run's plus this
         (an imperfection of the reconstruction; 0: the true one).
@@ -168,6 +172,7 @@ class StereoRunSettings:
     exact: ExactSettings = field(default_factory=ExactSettings)
     validation: PIVValidation | None = None
     mask_files: Mapping[str, str] = field(default_factory=dict)
+    mask_sense: Literal["keep", "exclude"] = "keep"
     index_error: float = 0.0
     engine: Engine = "piv"
     fcd: FCDSettings = field(default_factory=FCDSettings)
@@ -429,8 +434,9 @@ def reconstruct_stereo(
     for cam in settings.cameras:
         truth = run.truth(cam) if run.has_truth else None
         mask = roi_mask(truth) if settings.roi == "truth" and truth is not None else None
-        mask = camera_mask(run, cam, settings.mask_files, mask)
-        warnings = (*warnings, *mask_warning(run, cam, mask))
+        mask, mask_notes = camera_mask(run, cam, settings.mask_files, mask,
+                                       sense=settings.mask_sense)
+        warnings = (*warnings, *mask_notes, *mask_warning(run, cam, mask))
         still, still_where = still_region(run, cam, settings.still_mask_files)
         mask = without_still(mask, still)
         ref, meas = run.image(cam, "reference"), run.image(cam, "measurement")

@@ -97,7 +97,8 @@ def _piv_inputs(run_dir: str, out_dir: str) -> dict[str, Any]:
         camera = str(s["camera"]) if method == "fsss" else str(s["cameras"][0])
         roi = (roi_mask(run.truth(camera)) if s.get("roi") == "truth" and run.has_truth
                else None)
-        mask = camera_mask(run, camera, s.get("mask_files") or {}, roi)
+        mask, _ = camera_mask(run, camera, s.get("mask_files") or {}, roi,
+                              sense=s.get("mask_sense", "keep"))
         mask_file = None
         if mask is not None:
             mask_file = str(out / f"{method}_{camera}_mask.npy")

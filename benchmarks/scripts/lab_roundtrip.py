@@ -155,13 +155,19 @@ def main_(argv: list[str] | None = None) -> int:
         runs[label] = out / label
     # the rendered run is reconstructed with the lab's masks too, so that every run
     # correlates the same pixels (FS-SS's level is the mean over them)
-    masks = [f"{cam}={out / 'imported' / 'masks' / f'{cam}.png'}"
-             for cam in load_run(out / "rendered").cameras]
+    # (the run's masks/<camera>.png keep their non-zero pixels); each method is given the
+    # masks of the cameras it uses
+    def masks(cams: tuple[str, ...]) -> list[str]:
+        return [*(a for cam in cams for a in (
+            "--mask", f"{cam}={out / 'imported' / 'masks' / f'{cam}.png'}")),
+            "--mask-sense", "keep"]
+
     for label, run in runs.items():
-        extra = [a for m in masks for a in ("--mask", m)] if label == "rendered" else []
-        _run(["reconstruct", str(run), "--method", "fsss", "-q", "--no-figures", *extra])
+        rendered = label == "rendered"
+        _run(["reconstruct", str(run), "--method", "fsss", "-q", "--no-figures",
+              *(masks(("vertical",)) if rendered else [])])
         _run(["reconstruct", str(run), "--method", "stereo", "--estimator", "all", "-q",
-              "--no-figures", *extra])
+              "--no-figures", *(masks(("left", "right")) if rendered else [])])
     rows = _compare(runs, "fsss") + _compare(runs, "stereo")
     calib = {label: {c: q.residual_rms_px for c, q in load_run(r).result("stereo")
                      .calibration.items()} for label, r in runs.items()}

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from fslab.cli.options import check_numbers
+
 __all__ = ["add_parser", "run"]
 
 _DESCRIPTION = """\
@@ -86,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.mc < 2:
         raise ValueError(f"--mc {args.mc}: need at least 2 Monte Carlo cases")
+    # the sensor's range is the scene's (fslab.sections.CameraSetup.with_resolution)
+    check_numbers(args, (("resolution", 8, 16384), ("workers", 1, None), ("seed", 0, None)))
     budget, paths = run_budget(
         args.scene, args.method, args.out, estimator=args.estimator, scale=args.scale,
         n_mc=args.mc, seed=args.seed, workers=args.workers, names=args.imperfections,

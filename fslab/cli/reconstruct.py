@@ -5,8 +5,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
+
+from fslab.cli.options import Bounds, check_numbers, refuse_unused
 
 if TYPE_CHECKING:
     from fslab.reconstruct.fcd import FCDSettings
@@ -16,7 +19,9 @@ if TYPE_CHECKING:
     from fslab.rundir import ReconResult, Run, SeriesResult
     from fslab.sections import PIVValidation
 
-__all__ = ["add_parser", "run", "series_table", "summary"]
+__all__ = ["add_parser", "check_options", "run", "series_table", "summary"]
+
+_T = TypeVar("_T")
 
 
 def _window(text: str) -> tuple[int, int]:
@@ -60,14 +65,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "checkerboard backdrop, per pixel) or flow (OpenCV's dense optical "
                         "flow of a random-dot backdrop); stereo runs fcd and flow on the pair "
                         "brought together by a flat layer's displacement")
-    p.add_argument("--flow-method", choices=["dis", "farneback"], default="dis",
+    p.add_argument("--flow-method", choices=["dis", "farneback"], default=None,
                    help="flow: Dense Inverse Search (default) or Farneback")
     p.add_argument("--fcd-radius", type=_radius, default=None, metavar="R",
                    help="fcd: band-pass radius as a fraction of each carrier's wavenumber, "
                         "at most 0.7, or auto (default: as wide as the carriers allow, 0.7 "
                         "for a checkerboard seen square-on; the resolution is about a "
                         "period over R)")
-    p.add_argument("--fcd-unwrap", action="store_true",
+    p.add_argument("--fcd-unwrap", action="store_true", default=None,
                    help="fcd: unwrap the phases to follow displacements beyond 0.4 of a "
                         "period that grow from small ones (default: mask them)")
     p.add_argument("--window", type=_window, metavar="WxH",
@@ -85,7 +90,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "windows from twice the final one, or for stereo larger where the "
                         "flat layer's shift needs it, down to it, spaced geometrically: 2w, "
                         "1.41w, w for 3). The passes that ran are printed")
-    p.add_argument("--overlap", type=float, default=0.5, help="window overlap (default 0.5)")
+    p.add_argument("--overlap", type=float, default=None,
+                   help="PIV: window overlap, 0 <= overlap < 1 (default 0.5)")
     p.add_argument("--passes", type=int,
                    help="coarse-to-fine PIV passes (default 3; see --windows)")
     p.add_argument("--refine", type=int, metavar="N",
@@ -94,15 +100,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "0..20 (default: the run's setup, else none after --windows, which "
                         "are then exactly the passes that run, as OpenPIV's windef runs them, "
                         "and 4 after the default schedule)")
-    p.add_argument("--no-correction", action="store_true",
+    p.add_argument("--no-correction", action="store_true", default=None,
                    help="fsss: plain linear FS-SS, no finite-amplitude correction")
     p.add_argument("--estimator", choices=["dz", "slope", "both", "exact", "all"],
-                   default="both",
+                   default=None,
                    help="stereo: height from dz (the first-order stereo relation), from the "
                         "slope carried by dx, dy (levelled by the mean of dz), both "
                         "(default); exact: the surface whose refracted rays reproduce what "
                         "every camera saw (no linearisation, any orientation); all: the three")
-    p.add_argument("--fit-index", action="store_true",
+    p.add_argument("--fit-index", action="store_true", default=None,
                    help="stereo, exact estimator: also estimate the liquid's refractive index "
                         "(the scene's is the start)")
     p.add_argument("--cameras", nargs="+", metavar="CAM",
@@ -121,9 +127,16 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "a rendered run, from the exact displacement at the same vectors (the "
                         "method's own error, without the engine's)")
     p.add_argument("--mask", action="append", default=[], metavar="[CAMERA=]FILE",
-                   help="a mask image (non-zero: pixels to correlate), the camera's size; "
-                        "replaces the run's mask of that camera. Without CAMERA= it is the "
-                        "method's first camera's (fsss: vertical). Repeat per camera")
+                   help="a mask image, the camera's size, in the sense --mask-sense says "
+                        "(required with it); replaces the run's mask of that camera. Without "
+                        "CAMERA= it is the method's first camera's (fsss: vertical). Repeat "
+                        "per camera")
+    p.add_argument("--mask-sense", choices=["keep", "exclude"],
+                   help="what the non-zero pixels of every --mask file are: exclude (left "
+                        "out, the sense of OpenPIV's and PIVlab's masks) or keep (the pixels "
+                        "to correlate, the sense of the run's masks/<camera>.png and "
+                        "height.npz's mask). No default: a mask read in the wrong sense "
+                        "correlates exactly the pixels it was meant to leave out")
     p.add_argument("--still-mask", action="append", default=[], metavar="[CAMERA=]FILE",
                    help="a region not under the interface (non-zero pixels: a wall, a dry "
                         "margin, the table outside the tank), the camera's size; replaces the "
@@ -132,14 +145,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "reference and measurement, subtracted from that camera's field; it "
                         "is left out of the heights. Without CAMERA= the method's first "
                         "camera's. Repeat per camera")
-    p.add_argument("--still-motion", choices=["turn", "slide"], default="turn",
+    p.add_argument("--still-motion", choices=["turn", "slide"], default=None,
                    help="fsss with a still region: how the film moved, turn (the camera "
                         "turned: the same shift in pixels at every depth; default) or slide "
                         "(the camera or the backdrop moved sideways: seen through the stack "
                         "the pattern moves by L / (L - D) times the still region's pixels, "
                         "D the stack's apparent-depth shift: 1.9 %% more under 112 mm of "
                         "air, acrylic and water at 0.8 m)")
-    p.add_argument("--remove-mean-displacement", action="store_true",
+    p.add_argument("--remove-mean-displacement", action="store_true", default=None,
                    help="fsss: subtract the mean displacement of the valid field (a camera "
                         "or backdrop that moved). Correct only where the surface's mean "
                         "slope is zero, a whole number of wavelengths across the field; else "
@@ -204,17 +217,89 @@ def _validation(args: argparse.Namespace, run: Run) -> PIVValidation:
     return validation
 
 
+#: The numeric options' ranges (those of the settings they become; ``--overlap`` < 1 is
+#: checked by the settings).
+_NUMBERS: tuple[Bounds, ...] = (("passes", 1, 8), ("refine", 0, 20), ("median_radius", 1, 3),
+                                ("median_threshold", 0, None), ("min_peak_ratio", 1, None),
+                                ("overlap", 0, None), ("jobs", 1, None))
+
+_PIV_OPTIONS = ("window", "windows", "overlap", "passes", "refine", "median_threshold",
+                "median_radius", "min_peak_ratio", "replace")
+
+
+def check_options(args: argparse.Namespace, *, has_still_region: bool = False) -> None:
+    """Refuse a number out of range, and an option the chosen method or engine does not read.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        ``fslab reconstruct``'s arguments.
+    has_still_region : bool
+        Whether the run has a still region of the vertical camera (then FS-SS reads
+        ``--still-motion`` without ``--still-mask``).
+
+    Raises
+    ------
+    ValueError
+        One line naming the option, its value and the method or engine it belongs to.
+    """
+    check_numbers(args, _NUMBERS)
+    fsss = (lambda a: a.method == "fsss", "only --method fsss reads it")
+    stereo = (lambda a: a.method == "stereo", "only --method stereo reads it")
+    owners: dict[str, tuple[Callable[[argparse.Namespace], bool], str]] = {
+        "fcd_radius": (lambda a: a.engine == "fcd", "only --engine fcd reads it"),
+        "fcd_unwrap": (lambda a: a.engine == "fcd", "only --engine fcd reads it"),
+        "flow_method": (lambda a: a.engine == "flow", "only --engine flow reads it"),
+        **{d: (lambda a: a.engine == "piv", "a PIV option: only --engine piv reads it")
+           for d in _PIV_OPTIONS},
+        "no_correction": fsss,
+        "still_motion": (lambda a: a.method == "fsss" and (bool(a.still_mask)
+                                                           or has_still_region),
+                         "only --method fsss with a still region (--still-mask, or the "
+                         "run's masks/still/vertical.png) reads it"),
+        "estimator": stereo,
+        "cameras": stereo,
+        "fit_index": (lambda a: a.method == "stereo" and a.estimator in ("exact", "all"),
+                      "only --method stereo --estimator exact or all reads it"),
+        "mask_sense": (lambda a: bool(a.mask), "it says how to read the --mask files: give "
+                       "--mask too"),
+    }
+    if args.method == "stereo" and args.remove_mean_displacement:
+        raise ValueError("--remove-mean-displacement: fsss only; stereo's mean "
+                         "displacement carries the depth (dz): mark a region not under "
+                         "the interface with --still-mask instead")
+    refuse_unused(args, owners)
+    if args.mask and args.mask_sense is None:
+        raise ValueError(f"--mask {args.mask[0]}: give --mask-sense keep (non-zero: pixels "
+                         "to correlate) or exclude (non-zero: pixels left out, as OpenPIV's "
+                         "and PIVlab's masks)")
+
+
+def _used_cameras(settings: FSSSRunSettings | StereoRunSettings) -> tuple[str, ...]:
+    from fslab.reconstruct.stereo_run import StereoRunSettings
+
+    if isinstance(settings, StereoRunSettings):
+        return tuple(settings.cameras)
+    return (settings.camera,)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``fslab reconstruct``; returns the exit status."""
+    from fslab.reconstruct.runinputs import check_mask_cameras
     from fslab.rundir import load_run
 
     result: ReconResult
     loaded = load_run(args.run)
+    check_options(args, has_still_region="vertical" in loaded.cameras
+                  and loaded.still_mask("vertical") is not None)
     series = loaded.series
     if series is None and (args.frames is not None or args.jobs is not None):
         raise ValueError(f"--frames/--jobs: run {args.run} is not a time series")
     validation = _validation(args, loaded)
     settings = _settings(args, validation)
+    for option, files in (("--mask", settings.mask_files),
+                          ("--still-mask", settings.still_mask_files)):
+        check_mask_cameras(files, _used_cameras(settings), tuple(loaded.cameras), option)
     if series is not None:
         from fslab.reconstruct.series_run import parse_frames, reconstruct_series
 
@@ -264,13 +349,18 @@ def _radius(text: str) -> float | None:
 def _fcd(args: argparse.Namespace) -> FCDSettings:
     from fslab.reconstruct.fcd import FCDSettings
 
-    return FCDSettings(filter_radius=args.fcd_radius, unwrap=args.fcd_unwrap)
+    return FCDSettings(filter_radius=args.fcd_radius, unwrap=bool(args.fcd_unwrap))
 
 
 def _flow(args: argparse.Namespace) -> FlowSettings:
     from fslab.reconstruct.flow import FlowSettings
 
-    return FlowSettings(method=args.flow_method)
+    return FlowSettings(method=_or(args.flow_method, "dis"))
+
+
+def _or(value: _T | None, default: _T) -> _T:
+    """An option's value, or its default where it was not given (None only: not 0)."""
+    return default if value is None else value
 
 
 def _settings(args: argparse.Namespace, validation: PIVValidation
@@ -282,22 +372,16 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
 
 
         cameras = tuple(args.cameras or ("left", "right"))
-        if args.still_motion != "turn":
-            raise ValueError("--still-motion slide: fsss only (a stereo camera's still "
-                             "region gives the motion as the same pixels at every depth)")
-        if args.remove_mean_displacement:
-            raise ValueError("--remove-mean-displacement: fsss only; stereo's mean "
-                             "displacement carries the depth (dz): mark a region not under "
-                             "the interface with --still-mask instead")
-        return StereoRunSettings(window_px=args.window, overlap=args.overlap,
-                                 n_passes=3 if args.passes is None else args.passes,
-                                 estimator=args.estimator,
+        return StereoRunSettings(window_px=args.window, overlap=_or(args.overlap, 0.5),
+                                 n_passes=_or(args.passes, 3),
+                                 estimator=_or(args.estimator, "both"),
                                  calibration="pinhole" if args.calibration == "auto"
                                  else args.calibration, validation=validation,
                                  mask_files=_masks(args.mask, cameras[0]),
+                                 mask_sense=_or(args.mask_sense, "keep"),
                                  cameras=cameras,
                                  displacement=args.displacement,
-                                 exact=ExactSettings(fit_index=args.fit_index),
+                                 exact=ExactSettings(fit_index=bool(args.fit_index)),
                                  engine=args.engine, fcd=_fcd(args), flow=_flow(args),
                                  still_mask_files=_masks(args.still_mask, cameras[0],
                                                          "--still-mask"))
@@ -306,14 +390,15 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
     if args.calibration == "soloff":
         raise ValueError("--calibration soloff: FS-SS needs a pinhole camera (its distance "
                          "to the pattern): use auto, pinhole or exact")
-    return FSSSRunSettings(window_px=args.window, overlap=args.overlap,
-                           n_passes=3 if args.passes is None else args.passes,
+    return FSSSRunSettings(window_px=args.window, overlap=_or(args.overlap, 0.5),
+                           n_passes=_or(args.passes, 3),
                            finite_amplitude_correction=not args.no_correction,
                            calibration=args.calibration, validation=validation,
-                           mask_files=_masks(args.mask, "vertical"), engine=args.engine,
+                           mask_files=_masks(args.mask, "vertical"),
+                           mask_sense=_or(args.mask_sense, "keep"), engine=args.engine,
                            fcd=_fcd(args), flow=_flow(args),
-                           remove_mean_displacement=args.remove_mean_displacement,
-                           still_motion=args.still_motion,
+                           remove_mean_displacement=bool(args.remove_mean_displacement),
+                           still_motion=_or(args.still_motion, "turn"),
                            displacement=args.displacement,
                            still_mask_files=_masks(args.still_mask, "vertical",
                                                    "--still-mask"))

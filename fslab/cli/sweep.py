@@ -7,6 +7,8 @@ import math
 import sys
 from pathlib import Path
 
+from fslab.cli.options import check_numbers
+
 __all__ = ["add_parser", "run"]
 
 _DESCRIPTION = """\
@@ -107,6 +109,8 @@ def _run(args: argparse.Namespace) -> int:
     from fslab.benchmarks.shipped import resolve_sweep
     from fslab.benchmarks.sweep import load_spec, run_sweep
 
+    check_numbers(args, (("workers", 1, None), ("threads", 1, None),
+                         ("allowed_failures", 0, None)))
     if args.dry_run:
         return _dry_run(args)
     spec = load_spec(resolve_sweep(args.spec))

@@ -207,7 +207,8 @@ def test_import_errors_are_one_line_and_write_nothing(rendered: Path, tmp_path: 
     fails(text.replace("cam_left/ref.tif", "cam_left/rgb.tif"), "3-channel image")
 
 
-def test_setup_and_cli_options(reconstructed: dict[str, Path], tmp_path: Path) -> None:
+def test_setup_and_cli_options(reconstructed: dict[str, Path], tmp_path: Path,
+                               capsys: pytest.CaptureFixture[str]) -> None:
     run = reconstructed["imp"]
     # a mask from the command line: only the left half of the vertical camera correlates
     mask = np.zeros((128, 128), dtype=np.uint8)
@@ -215,8 +216,23 @@ def test_setup_and_cli_options(reconstructed: dict[str, Path], tmp_path: Path) -
     import cv2
 
     cv2.imwrite(str(tmp_path / "half.png"), mask)
-    assert main(["reconstruct", str(run), "--method", "fsss", "--mask",
-                 f"vertical={tmp_path / 'half.png'}", "--median-threshold", "3",
+    half = f"vertical={tmp_path / 'half.png'}"
+    # the file's sense is said: without it, or a camera the run does not have, is refused
+    for extra, needle in (([], "give --mask-sense keep"),
+                          (["--mask-sense", "keep", "--mask", f"vertcal={tmp_path}/half.png"],
+                           "the run has no camera 'vertcal'; its cameras: ")):
+        assert main(["reconstruct", str(run), "--method", "fsss", "--mask", half, *extra,
+                     "-q", "--no-figures"]) == 2
+        err = capsys.readouterr().err
+        assert needle in err and err.count("\n") == 1, err
+    # exclude (OpenPIV's and PIVlab's sense): the left half is left out
+    assert main(["reconstruct", str(run), "--method", "fsss", "--mask", half,
+                 "--mask-sense", "exclude", "-q", "--no-figures"]) == 0
+    vec = np.load(run / "recon" / "fsss" / "vectors_vertical.npz")
+    assert not np.isfinite(vec["u_px"][:, vec["x_px"] < 64 - 16]).any()
+    assert np.isfinite(vec["u_px"][:, vec["x_px"] > 96]).all()
+    assert main(["reconstruct", str(run), "--method", "fsss", "--mask", half,
+                 "--mask-sense", "keep", "--median-threshold", "3",
                  "--replace", "off", "-q", "--no-figures"]) == 0
     res = load_run(run).result("fsss")
     assert res.settings["validation"] == {"median_threshold": 3.0, "median_radius": 1,
@@ -241,6 +257,29 @@ def test_setup_and_cli_options(reconstructed: dict[str, Path], tmp_path: Path) -
     assert main(["reconstruct", str(out), "--method", "fsss", "-q", "--no-figures"]) == 0
     assert masked.result("fsss").settings["validation"]["min_peak_ratio"] == 1.3
     assert not any("no mask" in w for w in masked.result("fsss").warnings)
+    # a mask file in OpenPIV's and PIVlab's sense: its non-zero pixels are left out; the
+    # run's masks/vertical.png keeps the others. A file that marks a speck, read so, keeps
+    # almost every pixel: said in one warning line
+    cv2.imwrite(str(lab / "half.png"), mask)
+    speck = np.zeros_like(mask)
+    speck[:4, :4] = 255
+    cv2.imwrite(str(lab / "speck.png"), speck)
+    base = _setup(reconstructed["orig"].parent, lab).read_text()
+    for name, sense in (("half", "exclude"), ("speck", "exclude")):
+        setup.write_text(base.replace("[cameras.vertical]", f'[cameras.vertical]\nmask = '
+                                      f'"{name}.png"\nmask_sense = "{sense}"'))
+        said: list[str] = []
+        out = import_run(setup, lab, tmp_path / name, progress=False, report=said.append)
+        m = load_run(out).mask("vertical")
+        assert m is not None and np.array_equal(m, cv2.imread(str(lab / f"{name}.png"),
+                                                              cv2.IMREAD_GRAYSCALE) == 0)
+        warned = [w for w in said if "may" in w or "inverted" in w]
+        assert len(warned) == (name == "speck"), said
+    setup.write_text(base.replace("[cameras.vertical]", '[cameras.vertical]\nmask = "half.png"'))
+    with pytest.raises(ValueError, match=r"cameras\.vertical\.mask: give cameras\.vertical\."
+                                         r"mask_sense"):
+        import_run(setup, lab, tmp_path / "no_sense", progress=False)
+    assert not (tmp_path / "no_sense").exists()
 
 
 def test_three_target_planes_with_lens_distortion(tmp_path: Path) -> None:

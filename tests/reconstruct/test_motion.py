@@ -223,7 +223,7 @@ def test_cli_motion_options(moved_run, tmp_path, capsys) -> None:
     shutil.copytree(moved_run["moved"], run, ignore=shutil.ignore_patterns("recon"))
     roi, still = str(moved_run["roi"]), str(moved_run["still_mask"])
     base = ["reconstruct", str(run), "--window", "16x24", "-q", "--no-figures",
-            "--mask", roi]
+            "--mask", roi, "--mask-sense", "keep"]
     # bad input: one line on stderr, exit 2, nothing written
     for extra, match in ((["--still-mask", str(tmp_path / "none.png")], "file not found"),
                          (["--still-mask", still, "--remove-mean-displacement"], "not both"),
