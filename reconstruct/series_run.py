@@ -13,6 +13,7 @@ is written atomically, with ``series.json``, ``errors.csv``, ``series.npz``
 from __future__ import annotations
 
 import multiprocessing
+import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -21,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from fslab.cpus import usable_cpus
-from fslab.heap import keep_freed_memory
+from fslab.lifeline import worker_start
 from fslab.reconstruct.fsss_run import FSSSRunSettings, fsss_camera, reconstruct_fsss
 from fslab.reconstruct.stereo_run import (
     StereoRunSettings,
@@ -112,7 +113,8 @@ def _run_frames(method: str, run: Run, settings: Settings, frames: Sequence[int]
     # spawn: the parent may hold Dr.Jit's threads (a render in the same process)
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
-                             initializer=keep_freed_memory) as pool:
+                             initializer=worker_start,
+                             initargs=(os.getpid(),)) as pool:
         futures = {pool.submit(_frame, method, run.at_frame(k), settings,
                                str(frame_dir(tmp, k)), calibration): k for k in frames}
         for fut in as_completed(futures):

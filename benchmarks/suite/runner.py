@@ -18,7 +18,7 @@ from fslab.benchmarks.cases import CaseSpec, run_case
 from fslab.benchmarks.suite.catalogue import BASE_RESOLUTION, BenchCase
 from fslab.benchmarks.suite.machine import machine_info
 from fslab.benchmarks.suite.peer import _performance
-from fslab.heap import keep_freed_memory
+from fslab.lifeline import worker_start
 
 
 @dataclass(frozen=True)
@@ -277,7 +277,8 @@ def run_suite(
             # One process per case (max_tasks_per_child): a case's peak RSS is its own,
             # not raised by what an earlier case left in the worker's heap.
             with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, max_tasks_per_child=1,
-                                     initializer=keep_freed_memory) as pool:
+                                     initializer=worker_start,
+                                     initargs=(os.getpid(),)) as pool:
                 futures: dict[Future[Any], BenchCase] = {
                     pool.submit(_run_one, c.spec, str(runs), plan[c.name][0], image_cache): c
                     for c in cases}

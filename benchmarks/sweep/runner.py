@@ -22,7 +22,6 @@ import numpy as np
 from fslab.benchmarks.cases import CaseSpec, run_case
 from fslab.benchmarks.sweep.spec import SweepSpec, expand_cases
 from fslab.benchmarks.sweep.table import _atomic_write, write_table
-from fslab.heap import keep_freed_memory
 from fslab.reconstruct.metrics import wave_gain
 from fslab.rundir.jsonio import jsonable
 
@@ -391,8 +390,10 @@ def _execute(todo: list[CaseSpec], records: dict[str, dict[str, Any]], cases_dir
                                    processes=processes, dashboard_address=None,
                                    silence_logs=logging.ERROR)
             client = Client(cluster)
-            if processes:  # workers of our own, like the command's process
-                client.run(keep_freed_memory)
+            if processes:  # workers of our own: they keep freed memory, end with this one
+                from fslab.benchmarks.sweep.lifeline import EndWithParent
+
+                client.register_plugin(EndWithParent(os.getpid()))
         else:
             try:
                 client = Client(scheduler, timeout="20s")
