@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from fslab.rundir import EstimatorResult, ReconResult, is_run
+from fslab.validate import file_name
 
 __all__ = ["METRIC_KEYS", "CaseSpec", "Method", "ensure_run", "run_case"]
 
@@ -63,8 +64,7 @@ class CaseSpec:
     params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not self.name or "/" in self.name:
-            raise ValueError(f"CaseSpec.name={self.name!r}: need a non-empty name without '/'")
+        file_name("CaseSpec.name", self.name)  # the run directory <runs>/<name>
         bad = [m for m in self.methods if m not in ("fsss", "stereo")]
         if bad or not self.methods:
             raise ValueError(f"CaseSpec.methods={self.methods!r}: allowed 'fsss', 'stereo'")

@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 
 from fslab import validate as v
 from fslab.camera import PinholeCamera, tilted_camera
+from fslab.limits import check_size
 
 __all__ = [
     "IMAGE_DIRECTIONS",
@@ -259,6 +260,8 @@ class CalibrationSetup:
         if isinstance(self.planes_mm, str | bytes) or not isinstance(self.planes_mm, Sequence):
             raise ValueError(f"{c}.planes_mm={self.planes_mm!r} is invalid: must be a list of "
                              "plane heights in mm")
+        # counted before each plane is checked: every plane is a target image per camera
+        check_size(f"{c}.planes_mm", len(self.planes_mm), "FSLAB_MAX_TARGETS")
         planes = tuple(v.real(f"{c}.planes_mm[{k}]", z, unit="mm", ge=-100, le=100)
                        for k, z in enumerate(self.planes_mm))
         if planes and len(set(planes)) < 2:

@@ -4,6 +4,11 @@ Each file kind is read the same way: a missing file or a syntax error is one
 line that names the kind of file and its path, and nothing else is touched.
 Its sections are checked the same way too (:func:`build_section`): a value that
 is not a table, or an unknown field, is one line naming the section.
+
+Tables and arrays nest at most :data:`MAX_DEPTH` deep (the scenes, setups,
+sweeps and thresholds fslab ships nest at most 5 levels). Deeper input is
+one line too, not a ``RecursionError`` of the parser or of the code that walks
+the values.
 """
 
 from __future__ import annotations
@@ -14,8 +19,42 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["build_section", "check_fields", "parse_toml_value", "read_toml", "table",
-           "tuples"]
+__all__ = ["MAX_DEPTH", "build_section", "check_fields", "parse_toml_value", "read_toml",
+           "table", "tuples"]
+
+#: Deepest nesting of tables and arrays accepted (the files fslab ships need at most 5).
+MAX_DEPTH = 32
+
+
+def _depth(value: Any) -> int:
+    """How deep tables and arrays nest in ``value`` (a scalar: 0), without recursion."""
+    deepest = 0
+    stack = [(value, 0)]
+    while stack:
+        item, level = stack.pop()
+        if isinstance(item, dict):
+            children: Iterable[Any] = item.values()
+        elif isinstance(item, list):
+            children = item
+        else:
+            continue
+        deepest = max(deepest, level + 1)
+        if deepest > MAX_DEPTH:
+            break
+        stack.extend((c, level + 1) for c in children)
+    return deepest
+
+
+def _loads(text: str) -> dict[str, Any]:
+    """``tomllib.loads``, refusing nesting deeper than :data:`MAX_DEPTH` in one line."""
+    too_deep = f"tables or arrays nested more than {MAX_DEPTH} deep"
+    try:
+        data = tomllib.loads(text)
+    except RecursionError:
+        raise ValueError(too_deep) from None
+    if _depth(data) > MAX_DEPTH:
+        raise ValueError(too_deep)
+    return data
 
 
 def read_toml(path: str | Path, what: str) -> dict[str, Any]:
@@ -36,9 +75,11 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
     if not p.is_file():
         raise ValueError(f"{what} {str(p)!r} not found")
     try:
-        return tomllib.loads(p.read_text())
+        return _loads(p.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{what} {str(p)!r}: invalid TOML: {exc}") from None
+    except ValueError as exc:
+        raise ValueError(f"{what} {str(p)!r}: {exc}") from None
 
 
 def parse_toml_value(text: str) -> Any:
@@ -46,11 +87,19 @@ def parse_toml_value(text: str) -> Any:
 
     Used for ``FIELD=VALUE`` overrides on the command line, where a bare word
     is a string.
+
+    Raises
+    ------
+    ValueError
+        ``"value '[[[...': tables or arrays nested more than 32 deep"``.
     """
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        return _loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except ValueError as exc:
+        shown = text if len(text) <= 40 else text[:40] + "..."
+        raise ValueError(f"value {shown!r}: {exc}") from None
 
 
 def tuples(value: Any) -> Any:

@@ -72,6 +72,7 @@ from fslab.rundir import (
     atomic_dir,
     calib_image,
     load_run,
+    make_parent,
     write_result,
 )
 from fslab.sections import PIVValidation
@@ -462,6 +463,7 @@ def reconstruct_fsss(
         What ``result.json`` holds.
     """
     run = run_dir if isinstance(run_dir, Run) else load_run(run_dir)
+    make_parent(Path(out_dir or run.recon_dir("fsss")), flag="output")  # writable? before work
     if settings.camera not in run.cameras:
         raise ValueError(f"run {run.path}: no camera {settings.camera!r} "
                          f"(has {', '.join(run.cameras)}); FS-SS needs the vertical camera")

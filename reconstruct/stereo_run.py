@@ -69,6 +69,7 @@ from fslab.rundir import (
     VectorField,
     atomic_dir,
     load_run,
+    make_parent,
     write_result,
 )
 from fslab.sections import PIVValidation
@@ -384,6 +385,7 @@ def reconstruct_stereo(
         What ``result.json`` holds.
     """
     run = run_dir if isinstance(run_dir, Run) else load_run(run_dir)
+    make_parent(Path(out_dir or run.recon_dir("stereo")), flag="output")  # writable? before work
     missing = [c for c in settings.cameras if c not in run.cameras]
     if missing:
         raise ValueError(f"run {run.path}: no camera {missing[0]!r} (has "

@@ -66,6 +66,7 @@ from fslab.sections import (
     StackConfig,
 )
 from fslab.tomlfile import build_section, parse_toml_value, read_toml, table, tuples
+from fslab.validate import file_name
 
 __all__ = [
     "Scene",
@@ -380,7 +381,7 @@ def scene_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None,
         sections["calibration"], data.get("calibration", {}), mm_px)
     scaled += scaled_target
     return Scene(
-        name=str(data.get("name", "scene")),
+        name=file_name("name", data.get("name", "scene")),  # names run folders and files
         description=str(data.get("description", "")),
         interface=interface,
         pattern=pattern,

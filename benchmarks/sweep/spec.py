@@ -10,7 +10,6 @@ import hashlib
 import itertools
 import json
 import math
-import re
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +19,9 @@ import numpy as np
 
 from fslab.benchmarks.cases import METRIC_KEYS, CaseSpec, Method
 from fslab.benchmarks.sweep.expressions import _clean_float, _render, _tuples
+from fslab.limits import check_size
 from fslab.tomlfile import parse_toml_value, read_toml
+from fslab.validate import file_name
 
 Sampling = Literal["grid", "random", "one_at_a_time"]
 
@@ -37,7 +38,6 @@ _AXIS_KEYS = {"name", "field", "values", "linspace", "geomspace", "range", "log"
 _RESERVED = {"case", "scene", "method", "estimator", "status", "error", "render_s", "recon_s",
              "piv_rms_px", "run_dir", "traceback", "sweep", "index", "case_wall_s", "worker",
              "failure", "amplitude_ratio", "amplitude_ratio_im", "v", "pi", *METRIC_KEYS}
-_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
 
 
 # --------------------------------------------------------------------------- spec
@@ -175,8 +175,7 @@ class SweepSpec:
     source: str = "<spec>"
 
     def __post_init__(self) -> None:
-        if not _NAME_RE.match(self.name):
-            raise ValueError(f"sweep.name={self.name!r}: allowed letters, digits, '_', '-', '.'")
+        file_name("sweep.name", self.name)  # names the sweep's folder and its cases' runs
         if not self.methods or any(m not in ("fsss", "stereo") for m in self.methods):
             raise ValueError(f"sweep.methods={list(self.methods)!r}: allowed 'fsss', 'stereo'")
         if self.sampling not in ("grid", "random", "one_at_a_time"):
@@ -215,6 +214,10 @@ class SweepSpec:
                                  "the reserved column names")
         for item in self.overrides:
             _check_assignment("sweep.overrides", item)
+        # Sized from the axes' lengths before a single case is built.
+        check_size(f"sweep {self.name} ({self.sampling} over "
+                   f"{', '.join(a.name for a in self.axes) or 'no axis'})",
+                   self.n_planned, "FSLAB_MAX_CASES")
 
     @property
     def n_planned(self) -> int:
@@ -281,6 +284,7 @@ def _axis_from_dict(i: int, raw: Any) -> Axis:
         if not ok or (kind == "geomspace" and min(spec[:2]) <= 0):
             pos = " > 0" if kind == "geomspace" else ""
             raise ValueError(f"{where}: {kind}={spec!r}: need [start{pos}, stop{pos}, num >= 1]")
+        check_size(f"{where}: {kind}={spec!r}", spec[2], "FSLAB_MAX_CASES", what="values")
         fn = np.linspace if kind == "linspace" else np.geomspace
         values = tuple(_clean_float(v) for v in fn(spec[0], spec[1], spec[2]))
     else:

@@ -8,6 +8,11 @@ the old complete folder or the new one. The hidden names carry the host and
 the process id: a later write into the same place removes the ones whose
 process is gone (a killed render or sweep) and says so; those of a process
 still running, or of another host sharing the disk, are left alone.
+
+Folders and files get the modes the umask gives any new folder or file
+(``0777 & ~umask``, ``0666 & ~umask``), though ``tempfile`` creates them 0700
+and 0600. A folder that cannot be written (read-only, immutable) is one line
+naming it, before any work when :func:`make_parent` is called first.
 """
 
 from __future__ import annotations
@@ -22,10 +27,12 @@ from contextlib import contextmanager
 from pathlib import Path
 
 __all__ = [
-    "FILE_MODE",
     "atomic_dir",
     "atomic_file",
+    "check_writable",
     "clean_stale",
+    "dir_mode",
+    "file_mode",
     "make_parent",
     "new_partial",
     "process_alive",
@@ -33,8 +40,32 @@ __all__ = [
 ]
 
 
-#: Mode of the files written atomically (``mkstemp`` would give 0600): ordinary results.
-FILE_MODE = 0o644
+def _umask() -> int:
+    """The process's umask (read from ``/proc`` where it can be, else set and restored)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def dir_mode() -> int:
+    """The mode the umask gives a new folder: ``0o777 & ~umask``."""
+    return 0o777 & ~_umask()
+
+
+def file_mode() -> int:
+    """The mode the umask gives a new file: ``0o666 & ~umask``."""
+    return 0o666 & ~_umask()
+
+
+def _cannot(what: str, path: Path, exc: OSError) -> ValueError:
+    return ValueError(f"cannot {what} {str(path)!r}: {exc.strerror or exc}")
 
 
 def _host() -> str:
@@ -94,7 +125,8 @@ def make_parent(final: Path, flag: str = "-o") -> None:
     Raises
     ------
     ValueError
-        When a parent is a file, or is not writable.
+        When a parent is a file, or is not writable, or ``final`` is an existing
+        folder that cannot be written (:func:`check_writable`).
     """
     parent = final.parent
     for p in [parent, *parent.parents]:
@@ -107,26 +139,61 @@ def make_parent(final: Path, flag: str = "-o") -> None:
                          f"{exc.strerror or exc}") from None
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ValueError(f"{flag} {str(final)!r}: folder {str(parent)!r} is not writable")
+    check_writable(parent, flag, final)
+    if final.is_dir() and not final.is_symlink():
+        check_writable(final, flag, final)
+
+
+def check_writable(folder: Path, flag: str = "-o", final: Path | None = None) -> None:
+    """Refuse, in one line, a folder in which nothing can be created.
+
+    ``os.access`` does not tell (root passes it; an immutable folder refuses even
+    root), so a hidden file is created in ``folder`` and removed at once.
+
+    Raises
+    ------
+    ValueError
+        ``"FLAG 'FINAL': folder 'FOLDER' cannot be written: REASON"``.
+    """
+    shown = str(final if final is not None else folder)
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".fslab-write-check-{os.getpid()}-", dir=folder)
+    except OSError as exc:
+        raise ValueError(f"{flag} {shown!r}: folder {str(folder)!r} cannot be written: "
+                         f"{exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def new_partial(final: Path) -> Path:
     """A new hidden partial sibling of ``final`` (the parent must exist)."""
     prefix = f".{final.name}.partial-{_host()}-{os.getpid()}-"
     try:
-        return Path(tempfile.mkdtemp(prefix=prefix, dir=final.parent))
+        tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=final.parent))
     except OSError as exc:
         raise ValueError(f"cannot write in {str(final.parent)!r}: {exc.strerror or exc}") from None
+    os.chmod(tmp, dir_mode())  # mkdtemp makes 0700
+    return tmp
 
 
 def replace_dir(tmp: Path, final: Path) -> Path:
     """Move the finished directory ``tmp`` to ``final``, replacing the folder there.
 
     ``final`` must be absent or a folder (callers check what it holds first).
+    When a move is refused (a folder that cannot be written), ``final`` is left
+    as it was and the error is one line naming it.
     """
     if final.is_dir() and not final.is_symlink():
         old = final.with_name(f".{final.name}.old-{_host()}-{os.getpid()}")
-        os.replace(final, old)
-        os.replace(tmp, final)
+        try:
+            os.replace(final, old)
+        except OSError as exc:
+            raise _cannot("replace the folder", final, exc) from None
+        try:
+            os.replace(tmp, final)
+        except OSError as exc:
+            os.replace(old, final)  # the old folder back in place
+            raise _cannot("replace the folder", final, exc) from None
         shutil.rmtree(old, ignore_errors=True)
     elif final.exists() or final.is_symlink():
         raise ValueError(f"{str(final)!r} exists and is not a folder; not replaced")
@@ -136,7 +203,7 @@ def replace_dir(tmp: Path, final: Path) -> Path:
         except OSError as exc:
             if exc.errno in (errno.ENOTEMPTY, errno.EEXIST):  # appeared meanwhile
                 raise ValueError(f"{str(final)!r} appeared while writing; not replaced") from None
-            raise
+            raise _cannot("create the folder", final, exc) from None
     return final
 
 
@@ -169,7 +236,7 @@ def atomic_file(final: str | Path, *,
     """Write a file atomically: yields a hidden temporary sibling path of ``final``.
 
     The caller writes the temporary path (with any writer: text, Parquet, ...);
-    on normal exit it gets mode :data:`FILE_MODE` and replaces ``final`` in one
+    on normal exit it gets the umask's mode (:func:`file_mode`) and replaces ``final`` in one
     rename; on an exception it is removed. Stale partial copies of ``final``
     left by dead processes are removed first and named to ``report``.
     """
@@ -180,14 +247,20 @@ def atomic_file(final: str | Path, *,
     for stale in clean_stale(target):
         if report is not None:
             report(f"removed {stale}, left by an interrupted earlier run")
-    fd, name = tempfile.mkstemp(prefix=f".{target.name}.partial-{_host()}-{os.getpid()}-",
-                                dir=target.parent)
+    try:
+        fd, name = tempfile.mkstemp(prefix=f".{target.name}.partial-{_host()}-{os.getpid()}-",
+                                    dir=target.parent)
+    except OSError as exc:
+        raise _cannot("write in", target.parent, exc) from None
     os.close(fd)
     tmp = Path(name)
     try:
         yield tmp
-        os.chmod(tmp, FILE_MODE)
-        os.replace(tmp, target)
+        os.chmod(tmp, file_mode())  # mkstemp makes 0600
+        try:
+            os.replace(tmp, target)
+        except OSError as exc:
+            raise _cannot("replace the file", target, exc) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -15,6 +15,12 @@ page: :func:`image_pages`); PNG of 8 or 16 bits; BMP and JPEG (8-bit, the format
 high-speed cameras and of PIV test images); OpenEXR (float). Each with the bits per
 sample its file declares: TIFF's ``BitsPerSample``, PNG's ``sBIT`` chunk when present,
 else the pixel type's width.
+
+Every image is sized from its file's header before it is decoded (TIFF pages'
+shape and type, OpenEXR's data window and channels, the PNG, BMP and JPEG
+header as Pillow reads it): one above ``FSLAB_MAX_IMAGE_BYTES``
+(:mod:`fslab.limits`) is refused in one line that gives its size, so a small
+compressed file that declares a huge image is not decoded.
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from fslab.limits import check_size
+
 __all__ = [
     "CAMERA_SUFFIXES",
     "StoredImage",
@@ -37,6 +45,7 @@ __all__ = [
     "read_stored_image",
     "read_stored_pages",
     "read_tiff",
+    "stored_bytes",
     "write_exr",
     "write_mask",
     "write_preview",
@@ -66,9 +75,23 @@ def read_tiff(path: Path) -> NDArray[Any]:
     import tifffile
 
     try:
-        return np.asarray(tifffile.imread(path))
+        with tifffile.TiffFile(path) as tif:
+            series = tif.series[0]
+            _check_bytes(path, tuple(series.shape), np.dtype(series.dtype))
+            return np.asarray(series.asarray())
+    except ValueError as exc:
+        if str(exc).startswith(str(path)):
+            raise
+        raise ValueError(f"{path}: not a readable TIFF image ({_reason(exc)})") from None
     except Exception as exc:  # tifffile raises several kinds for damaged files
         raise ValueError(f"{path}: not a readable TIFF image ({_reason(exc)})") from None
+
+
+def _check_bytes(path: Path, shape: tuple[int, ...], dtype: np.dtype[Any]) -> int:
+    """The bytes of a decoded ``shape`` image of ``dtype``, if within ``FSLAB_MAX_IMAGE_BYTES``."""
+    nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    dims = " x ".join(str(int(n)) for n in shape)
+    return check_size(f"{path}: a {dims} {dtype.name} image", nbytes, "FSLAB_MAX_IMAGE_BYTES")
 
 
 def write_exr(path: Path, image: NDArray[Any], channel: str = "Y") -> None:
@@ -90,6 +113,15 @@ def read_exr(path: Path) -> NDArray[np.float32]:
     """
     import OpenEXR
 
+    try:
+        with OpenEXR.File(str(path), header_only=True) as f:
+            (x0, y0), (x1, y1) = (tuple(c) for c in f.header()["dataWindow"])
+            n_channels = max(len(f.channels()), 1)
+    except Exception as exc:  # OpenEXR raises RuntimeError/OSError/StopIteration
+        raise ValueError(f"{path}: not a readable EXR image ({_reason(exc)})") from None
+    # every channel is decoded, each as float32 at most
+    _check_bytes(path, (int(y1) - int(y0) + 1, int(x1) - int(x0) + 1, n_channels),
+                 np.dtype(np.float32))
     try:
         with OpenEXR.File(str(path)) as f:
             channels = f.channels()
@@ -196,10 +228,15 @@ def read_stored_pages(path: Path, pages: tuple[int, ...] | None = None
         with tifffile.TiffFile(path) as tif:
             n = len(tif.pages)
             wanted = range(n) if pages is None else pages
-            out = []
             for k in wanted:
                 if not 0 <= k < n:
                     raise ValueError(f"{path}: has {n} page(s), not a page {k}")
+            # sized from the pages' headers before any is decoded: each, then all together
+            total = sum(_check_bytes(path, tuple(tif.pages[k].shape),
+                                     np.dtype(tif.pages[k].dtype)) for k in wanted)
+            check_size(f"{path}: {len(wanted)} pages", total, "FSLAB_MAX_IMAGE_BYTES")
+            out = []
+            for k in wanted:
                 tiff_page = tif.pages[k]
                 bits = int(getattr(tiff_page, "bitspersample", 0))
                 data = np.asarray(tiff_page.asarray())
@@ -213,9 +250,39 @@ def read_stored_pages(path: Path, pages: tuple[int, ...] | None = None
         raise ValueError(f"{path}: not a readable TIFF image ({_reason(exc)})") from None
 
 
+def stored_bytes(path: Path) -> int:
+    """The bytes a PNG, BMP or JPEG file decodes to, from its header (Pillow, not decoded).
+
+    Raises
+    ------
+    ValueError
+        One line naming the file when its header cannot be read.
+    """
+    from PIL import BmpImagePlugin, JpegImagePlugin, PngImagePlugin
+
+    kinds = {".png": PngImagePlugin.PngImageFile, ".bmp": BmpImagePlugin.BmpImageFile,
+             ".jpg": JpegImagePlugin.JpegImageFile, ".jpeg": JpegImagePlugin.JpegImageFile}
+    kind = kinds[path.suffix.lower()]
+    try:
+        # the plugin class reads the header only, and skips Pillow's own pixel cap
+        with kind(str(path)) as im:
+            width, height = im.size
+            bands = len(im.getbands())
+            args = im.tile[0].args if im.tile else ""
+            raw = args if isinstance(args, str) else str(args[0]) if args else ""
+            wide = "16" in im.mode or "16" in raw
+            depth = 4 if im.mode in ("I", "F") else 2 if wide else 1
+    except Exception as exc:  # Pillow raises SyntaxError/OSError/ValueError for bad headers
+        raise ValueError(f"{path}: not a readable {path.suffix.lstrip('.').upper()} image "
+                         f"({_reason(exc)})") from None
+    shape = (height, width) if bands == 1 else (height, width, bands)
+    return _check_bytes(path, shape, np.dtype(f"u{depth}"))
+
+
 def _read_cv2(path: Path) -> NDArray[Any]:
     import cv2
 
+    stored_bytes(path)  # sized from the header before decoding
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise ValueError(f"{path}: not a readable {path.suffix.lstrip('.').upper()} image")

@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from fslab.rundir.jsonio import fields_dict, jsonable, numbers_record, read_json, write_json
 from fslab.rundir.layout import FORMAT_VERSION, FORMAT_VERSION_STILL, RESULT
 from fslab.rundir.truth import TruthError, read_npz, write_npz
+from fslab.validate import file_name
 
 __all__ = [
     "CalibrationQuality",
@@ -205,7 +206,7 @@ class ReconResult:
             return cls(
                 method=str(data["method"]), scene=str(data["scene"]), run=str(data["run"]),
                 settings=dict(data.get("settings", {})),
-                estimators={k: EstimatorResult.from_dict(e)
+                estimators={file_name("estimators", k): EstimatorResult.from_dict(e)
                             for k, e in data["estimators"].items()},
                 has_truth=bool(data.get("has_truth", True)),
                 piv={k: PivStats.from_dict(p) for k, p in data.get("piv", {}).items()},
@@ -250,9 +251,19 @@ def elevation_arrays(elevation_mm: Mapping[str, NDArray[Any]]) -> dict[str, NDAr
 
 
 def pop_elevations(arrays: dict[str, NDArray[Any]]) -> dict[str, NDArray[Any]]:
-    """Take the ``elevation_<estimator>_mm`` arrays out of ``arrays``, by estimator."""
-    return {k[len("elevation_"):-len("_mm")]: arrays.pop(k) for k in list(arrays)
-            if k.startswith("elevation_") and k.endswith("_mm")}
+    """Take the ``elevation_<estimator>_mm`` arrays out of ``arrays``, by estimator.
+
+    Raises
+    ------
+    ResultError
+        An estimator key that is not a plain name (it names figure and export files).
+    """
+    keys = [k for k in arrays if k.startswith("elevation_") and k.endswith("_mm")]
+    try:
+        return {file_name("estimators", k[len("elevation_"):-len("_mm")]): arrays.pop(k)
+                for k in keys}
+    except ValueError as exc:
+        raise ResultError(str(exc)) from None
 
 
 @dataclass(frozen=True, eq=False)

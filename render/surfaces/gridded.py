@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import RectBivariateSpline
 
+from fslab.limits import check_size
 from fslab.render.surfaces.base import (
     FloatArray,
     Surface,
@@ -433,6 +434,10 @@ class MeshSurface(_GriddedSurface):
                 f">= {_MIN_SPLINE_SAMPLES} (rays along x, along y)"
             )
         store(self, "samples", samples)
+        # sized before the file is read: per ray the height grid, the rasterised copy and
+        # the spline's coefficients, float64 each
+        check_size(f"MeshSurface.samples={list(samples)!r}",
+                   math.prod(samples) * 3 * np.dtype(np.float64).itemsize, "FSLAB_MAX_MESH_BYTES")
         source = _file_key("MeshSurface", self.path)
         store(self, "_source", source)
         heights = _read_mesh_heights(*source, self.extent_mm, samples)
