@@ -40,7 +40,13 @@ Sections ``fsss`` and ``stereo`` set method parameters
 :class:`fslab.reconstruct.stereo_run.StereoRunSettings`); every other section is a
 scene override, validated like ``fslab render --set``.  Every case is
 validated when the spec is loaded: a bad value is a one-line
-:class:`ValueError` naming the case, field and value.
+:class:`ValueError` naming the case, field and value.  Before that, the
+sweep is sized from its axes' lengths (a grid: their product; random:
+``n_cases``; one at a time: 1 + the values off the baselines) and refused in
+one line above ``FSLAB_MAX_CASES`` (:mod:`fslab.limits`, 100000), so a grid of
+10^20 cases is one line at once, ``--dry-run`` too; one ``linspace`` or
+``geomspace`` axis holds at most as many values.  The sweep's ``name`` names
+its cases' folders: a plain name (letters, digits, ``_``, ``-``, ``.``).
 
 Execution: one Dask task per case (:func:`fslab.benchmarks.cases.run_case`), on a
 :class:`dask.distributed.LocalCluster` (``workers`` processes, one thread

@@ -260,8 +260,9 @@ def stored_bytes(path: Path) -> int:
     """
     from PIL import BmpImagePlugin, JpegImagePlugin, PngImagePlugin
 
-    kinds = {".png": PngImagePlugin.PngImageFile, ".bmp": BmpImagePlugin.BmpImageFile,
-             ".jpg": JpegImagePlugin.JpegImageFile, ".jpeg": JpegImagePlugin.JpegImageFile}
+    kinds: dict[str, Any] = {
+        ".png": PngImagePlugin.PngImageFile, ".bmp": BmpImagePlugin.BmpImageFile,
+        ".jpg": JpegImagePlugin.JpegImageFile, ".jpeg": JpegImagePlugin.JpegImageFile}
     kind = kinds[path.suffix.lower()]
     try:
         # the plugin class reads the header only, and skips Pillow's own pixel cap

@@ -55,10 +55,29 @@ def _file_key(owner: str, path: str) -> tuple[str, int, int]:
     return os.path.abspath(path), st.st_mtime_ns, st.st_size
 
 
+def _check_height_file(path: str) -> None:
+    """Size a height file from its header (float64 once read) before reading it."""
+    try:
+        if path.lower().endswith(".npy"):
+            shape = tuple(np.load(path, mmap_mode="r", allow_pickle=False).shape)
+        else:
+            import OpenEXR
+
+            with OpenEXR.File(path, header_only=True) as f:
+                (x0, y0), (x1, y1) = (tuple(c) for c in f.header()["dataWindow"])
+                shape = (int(y1) - int(y0) + 1, int(x1) - int(x0) + 1,
+                         max(len(f.channels()), 1))
+    except Exception:  # unreadable: the reader below names the reason
+        return
+    check_size(f"HeightMap.path={path!r}: a {' x '.join(map(str, shape))} height array",
+               math.prod(shape) * np.dtype(np.float64).itemsize, "FSLAB_MAX_IMAGE_BYTES")
+
+
 @functools.lru_cache(maxsize=8)
 def _read_height_file(path: str, mtime_ns: int, size: int) -> FloatArray:
     """Read a height array from ``.npy`` or single-channel ``.exr`` (cached by mtime)."""
     del mtime_ns, size  # part of the cache key only
+    _check_height_file(path)
     if path.lower().endswith(".npy"):
         try:
             data = np.load(path, allow_pickle=False)

@@ -241,3 +241,18 @@ def test_the_slab_grid_is_sized_before_it_is_built(monkeypatch: pytest.MonkeyPat
     with pytest.raises(ValueError, match=r"build_slab: spacing_mm=1 mm: a 101 × 101 vertex "
                                          r"grid: 1\.4 MiB, above the limit"):
         grid_shape(cosine, spacing_mm=1.0)
+
+
+def test_a_height_map_is_sized_from_its_header(tmp_path: Path) -> None:
+    from numpy.lib.format import open_memmap
+
+    from fslab.render.surfaces import surface_from_config
+
+    path = tmp_path / "huge.npy"
+    del_me = open_memmap(path, mode="w+", dtype=np.float32, shape=(40000, 40000))  # sparse
+    del del_me
+    with pytest.raises(ValueError) as info:
+        surface_from_config("heightmap", path=str(path), extent_mm=[-10, 10, -10, 10])
+    assert str(info.value) == (f"HeightMap.path={str(path)!r}: a 40000 x 40000 height array: "
+                               "11.9 GiB, above the limit of 2 GiB (raise it with "
+                               "FSLAB_MAX_IMAGE_BYTES)")
