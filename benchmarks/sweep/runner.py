@@ -24,6 +24,7 @@ from fslab.benchmarks.sweep.spec import SweepSpec, expand_cases
 from fslab.benchmarks.sweep.table import _atomic_write, write_table
 from fslab.heap import keep_freed_memory
 from fslab.reconstruct.metrics import wave_gain
+from fslab.rundir.atomic import make_folder
 from fslab.rundir.jsonio import jsonable
 
 CaseFn = Callable[..., list[dict[str, Any]]]
@@ -308,9 +309,9 @@ def run_sweep(
     out = Path(out)
     cases = expand_cases(spec)
     cases_dir = out / "cases"
-    cases_dir.mkdir(parents=True, exist_ok=True)
     runs = Path(runs_dir) if runs_dir is not None else out / "runs"
-    runs.mkdir(parents=True, exist_ok=True)
+    for folder in (cases_dir, runs):  # a folder that cannot be written: one line, no work
+        make_folder(folder, flag="--out" if folder.is_relative_to(out) else "runs_dir")
     src = Path(spec.source)
     if src.is_file() and not (out / "spec.toml").resolve() == src.resolve():
         shutil.copyfile(src, out / "spec.toml")

@@ -34,6 +34,9 @@ _SWEEP_KEYS = {"name", "description", "scene", "methods", "overrides", "resoluti
                "sampling", "n_cases", "seed", "figures", "study", "constants", "fsss", "stereo"}
 _AXIS_KEYS = {"name", "field", "values", "linspace", "geomspace", "range", "log", "set",
               "baseline"}
+#: Longest sweep name: a case's name, ``<sweep>-<10-digit hash>``, is a plain name of at
+#: most 100 characters (:func:`fslab.validate.file_name`).
+_MAX_SWEEP_NAME = 89
 #: Row columns that axis and constant names must not shadow.
 _RESERVED = {"case", "scene", "method", "estimator", "status", "error", "render_s", "recon_s",
              "piv_rms_px", "run_dir", "traceback", "sweep", "index", "case_wall_s", "worker",
@@ -176,6 +179,9 @@ class SweepSpec:
 
     def __post_init__(self) -> None:
         file_name("sweep.name", self.name)  # names the sweep's folder and its cases' runs
+        if len(self.name) > _MAX_SWEEP_NAME:  # case names add "-" and a 10-digit hash
+            raise ValueError(f"sweep.name={self.name!r} is out of range: must be at most "
+                             f"{_MAX_SWEEP_NAME} characters (its cases' names add 11)")
         if not self.methods or any(m not in ("fsss", "stereo") for m in self.methods):
             raise ValueError(f"sweep.methods={list(self.methods)!r}: allowed 'fsss', 'stereo'")
         if self.sampling not in ("grid", "random", "one_at_a_time"):

@@ -33,6 +33,7 @@ __all__ = [
     "clean_stale",
     "dir_mode",
     "file_mode",
+    "make_folder",
     "make_parent",
     "new_partial",
     "process_alive",
@@ -142,6 +143,25 @@ def make_parent(final: Path, flag: str = "-o") -> None:
     check_writable(parent, flag, final)
     if final.is_dir() and not final.is_symlink():
         check_writable(final, flag, final)
+
+
+def make_folder(folder: Path, flag: str = "--out") -> None:
+    """Create ``folder`` (and its parents) to write in, or say in one line why it cannot be.
+
+    Raises
+    ------
+    ValueError
+        ``"FLAG 'FOLDER': cannot create 'FOLDER': REASON"``, or it cannot be written
+        (:func:`check_writable`).
+    """
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise ValueError(f"{flag} {str(folder)!r} is a file, not a folder") from None
+    except OSError as exc:
+        raise ValueError(f"{flag} {str(folder)!r}: cannot create {str(folder)!r}: "
+                         f"{exc.strerror or exc}") from None
+    check_writable(folder, flag)
 
 
 def check_writable(folder: Path, flag: str = "-o", final: Path | None = None) -> None:

@@ -41,6 +41,20 @@ def test_sweep_and_case_names_are_plain_names(bad: str) -> None:
         CaseSpec(name=bad, scene="plexiglas_wave_orx")
 
 
+def test_a_sweep_name_leaves_room_for_its_cases_names() -> None:
+    from fslab.benchmarks.sweep import expand_cases, spec_from_dict
+
+    def spec(name: str) -> dict[str, object]:
+        return {"sweep": {"name": name, "scene": "plexiglas_wave_orx"},
+                "axis": [{"field": "interface.amplitude_mm", "values": [0.1]}]}
+
+    with pytest.raises(ValueError, match=r"sweep\.name='x{90}' is out of range: must be at "
+                                         r"most 89 characters"):
+        spec_from_dict(spec("x" * 90))
+    case, = expand_cases(spec_from_dict(spec("x" * 89)), validate=False)
+    assert len(case.name) == 100
+
+
 def _result(estimator: str) -> dict[str, object]:
     return {"format_version": 3, "method": "stereo", "scene": "s", "run": "r",
             "estimators": {estimator: {"status": "ok"}}}

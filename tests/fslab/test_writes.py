@@ -148,3 +148,20 @@ def test_write_refusals_are_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyP
             replace_dir(new, old)
     assert is_run(old) and (old / "images/vertical/reference.exr").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["new", "old"]
+
+
+def test_an_immutable_sweep_folder_is_one_line_before_any_case(
+        tmp_path: Path, immutable: list[Path], capsys: pytest.CaptureFixture[str]) -> None:
+    from fslab.cli import main
+
+    spec = tmp_path / "s.toml"
+    spec.write_text('[sweep]\nname = "s"\nscene = "plexiglas_wave_orx"\nmethods = ["fsss"]\n'
+                    '[[axis]]\nfield = "interface.amplitude_mm"\nvalues = [0.1]\n')
+    out = tmp_path / "out"
+    out.mkdir()
+    _freeze(immutable, out)
+    assert main(["sweep", str(spec), "--out", str(out), "--workers", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"fslab sweep: error: --out {str(out / 'cases')!r}: cannot create "
+                   f"{str(out / 'cases')!r}: Operation not permitted")
+    assert not any(out.iterdir())
