@@ -19,6 +19,7 @@ from fslab.benchmarks.suite.catalogue import BASE_RESOLUTION, BenchCase
 from fslab.benchmarks.suite.machine import machine_info
 from fslab.benchmarks.suite.peer import _performance
 from fslab.heap import keep_freed_memory
+from fslab.rundir.atomic import make_folder
 
 
 @dataclass(frozen=True)
@@ -255,7 +256,7 @@ def run_suite(
 
     out = Path(out_dir)
     runs = out / "runs"
-    runs.mkdir(parents=True, exist_ok=True)
+    make_folder(runs, flag="--out")  # a folder that cannot be written: one line, no work
     started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     machine = machine_info(out)
     t0 = time.perf_counter()

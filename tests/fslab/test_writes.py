@@ -165,3 +165,18 @@ def test_an_immutable_sweep_folder_is_one_line_before_any_case(
     assert err == (f"fslab sweep: error: --out {str(out / 'cases')!r}: cannot create "
                    f"{str(out / 'cases')!r}: Operation not permitted")
     assert not any(out.iterdir())
+
+
+def test_an_immutable_bench_folder_is_one_line_before_any_render(
+        tmp_path: Path, immutable: list[Path], capsys: pytest.CaptureFixture[str]) -> None:
+    from fslab.cli import main
+
+    out = tmp_path / "bench"
+    out.mkdir()
+    _freeze(immutable, out)
+    assert main(["bench", "--suite", "quick", "--only", "flat20_a10", "--out", str(out),
+                 "--resolution", "64", "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == (f"fslab bench: error: --out {str(out / 'runs')!r}: cannot create "
+                       f"{str(out / 'runs')!r}: Operation not permitted")
+    assert not any(out.iterdir())
