@@ -91,7 +91,8 @@ def test_an_immutable_output_folder_is_one_line_before_the_render(
 
 
 def test_an_immutable_run_is_one_line_before_the_reconstruction(
-        tmp_path: Path, immutable: list[Path]) -> None:
+        tmp_path: Path, immutable: list[Path], capsys: pytest.CaptureFixture[str]) -> None:
+    from fslab.cli import main
     from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
 
     run = _write_run(tmp_path / "run")
@@ -99,6 +100,10 @@ def test_an_immutable_run_is_one_line_before_the_reconstruction(
     # refused before any image is read (this run holds only a reference image)
     with pytest.raises(ValueError, match=r"^output '.*recon/fsss': cannot create '.*recon': "):
         reconstruct_fsss(run, FSSSRunSettings(), progress=False)
+    assert main(["reconstruct", str(run), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == (f"fslab reconstruct: error: output {str(run / 'recon' / 'fsss')!r}: "
+                       f"cannot create {str(run / 'recon')!r}: Operation not permitted")
 
 
 def test_an_immutable_result_folder_is_one_line(tmp_path: Path, immutable: list[Path]) -> None:
