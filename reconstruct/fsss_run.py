@@ -71,8 +71,8 @@ from fslab.rundir import (
     VectorField,
     atomic_dir,
     calib_image,
+    check_target,
     load_run,
-    make_parent,
     write_result,
 )
 from fslab.sections import PIVValidation
@@ -463,7 +463,7 @@ def reconstruct_fsss(
         What ``result.json`` holds.
     """
     run = run_dir if isinstance(run_dir, Run) else load_run(run_dir)
-    make_parent(Path(out_dir or run.recon_dir("fsss")), flag="output")  # writable? before work
+    check_target(Path(out_dir or run.recon_dir("fsss")))  # writable? before the work
     if settings.camera not in run.cameras:
         raise ValueError(f"run {run.path}: no camera {settings.camera!r} "
                          f"(has {', '.join(run.cameras)}); FS-SS needs the vertical camera")

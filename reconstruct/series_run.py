@@ -35,10 +35,10 @@ from fslab.rundir import (
     Run,
     SeriesResult,
     atomic_dir,
+    check_target,
     frame_dir,
     frame_rows,
     load_run,
-    make_parent,
 )
 
 __all__ = ["default_jobs", "parse_frames", "reconstruct_series"]
@@ -183,7 +183,7 @@ def reconstruct_series(
     if n_jobs < 1:
         raise ValueError(f"--jobs {n_jobs}: need at least 1")
     n_jobs = min(n_jobs, len(chosen))
-    make_parent(run.recon_dir(method), flag="output")  # writable? before the work
+    check_target(run.recon_dir(method))  # writable? before the work
     t0 = time.perf_counter()
     calibration = _calibrate(method, run.at_frame(chosen[0]), settings)
     t_cal = time.perf_counter() - t0

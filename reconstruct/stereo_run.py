@@ -68,8 +68,8 @@ from fslab.rundir import (
     SceneRecord,
     VectorField,
     atomic_dir,
+    check_target,
     load_run,
-    make_parent,
     write_result,
 )
 from fslab.sections import PIVValidation
@@ -385,7 +385,7 @@ def reconstruct_stereo(
         What ``result.json`` holds.
     """
     run = run_dir if isinstance(run_dir, Run) else load_run(run_dir)
-    make_parent(Path(out_dir or run.recon_dir("stereo")), flag="output")  # writable? before work
+    check_target(Path(out_dir or run.recon_dir("stereo")))  # writable? before the work
     missing = [c for c in settings.cameras if c not in run.cameras]
     if missing:
         raise ValueError(f"run {run.path}: no camera {missing[0]!r} (has "

@@ -29,7 +29,14 @@ imports Mitsuba, so it serves real camera images as well.
 
 from __future__ import annotations
 
-from fslab.rundir.atomic import atomic_dir, atomic_file, clean_stale, make_parent, replace_dir
+from fslab.rundir.atomic import (
+    atomic_dir,
+    atomic_file,
+    check_target,
+    clean_stale,
+    make_parent,
+    replace_dir,
+)
 from fslab.rundir.imageio import (
     StoredImage,
     image_pages,
@@ -114,6 +121,7 @@ __all__ = [
     "atomic_dir",
     "atomic_file",
     "calib_image",
+    "check_target",
     "clean_stale",
     "frame_dir",
     "frame_image",

@@ -29,6 +29,7 @@ from pathlib import Path
 __all__ = [
     "atomic_dir",
     "atomic_file",
+    "check_target",
     "check_writable",
     "clean_stale",
     "dir_mode",
@@ -141,6 +142,28 @@ def make_parent(final: Path, flag: str = "-o") -> None:
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ValueError(f"{flag} {str(final)!r}: folder {str(parent)!r} is not writable")
     check_writable(parent, flag, final)
+    if final.is_dir() and not final.is_symlink():
+        check_writable(final, flag, final)
+
+
+def check_target(final: Path, flag: str = "output") -> None:
+    """Say in one line, before any work and creating nothing, why ``final`` cannot be written.
+
+    Checks what :func:`make_parent` would find: no parent is a file, the nearest
+    existing parent can be written in, and so can ``final`` if it is a folder.
+
+    Raises
+    ------
+    ValueError
+        As :func:`make_parent` and :func:`check_writable`.
+    """
+    parent = final.parent
+    for p in [parent, *parent.parents]:
+        if p.exists() and not p.is_dir():
+            raise ValueError(f"{flag} {str(final)!r}: {str(p)!r} is a file, not a folder")
+    nearest = next((p for p in [parent, *parent.parents] if p.is_dir()), None)
+    if nearest is not None:
+        check_writable(nearest, flag, final)
     if final.is_dir() and not final.is_symlink():
         check_writable(final, flag, final)
 

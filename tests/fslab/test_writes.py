@@ -98,12 +98,26 @@ def test_an_immutable_run_is_one_line_before_the_reconstruction(
     run = _write_run(tmp_path / "run")
     _freeze(immutable, run)
     # refused before any image is read (this run holds only a reference image)
-    with pytest.raises(ValueError, match=r"^output '.*recon/fsss': cannot create '.*recon': "):
+    with pytest.raises(ValueError, match=r"^output '.*recon/fsss': folder '.*run' cannot be "
+                                         r"written: "):
         reconstruct_fsss(run, FSSSRunSettings(), progress=False)
     assert main(["reconstruct", str(run), "-q"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1] == (f"fslab reconstruct: error: output {str(run / 'recon' / 'fsss')!r}: "
-                       f"cannot create {str(run / 'recon')!r}: Operation not permitted")
+                       f"folder {str(run)!r} cannot be written: Operation not permitted")
+    assert not (run / "recon").exists()
+
+
+def test_the_check_before_a_reconstruction_creates_nothing(tmp_path: Path) -> None:
+    from fslab.rundir import check_target
+
+    run = _write_run(tmp_path / "run")
+    check_target(run / "recon" / "fsss")
+    assert not (run / "recon").exists()
+    (run / "recon").write_text("a file")
+    with pytest.raises(ValueError, match=r"^output '.*recon/fsss': '.*recon' is a file, not a "
+                                         r"folder$"):
+        check_target(run / "recon" / "fsss")
 
 
 def test_an_immutable_result_folder_is_one_line(tmp_path: Path, immutable: list[Path]) -> None:
