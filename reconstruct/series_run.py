@@ -36,6 +36,7 @@ from fslab.rundir import (
     Run,
     SeriesResult,
     atomic_dir,
+    check_target,
     frame_dir,
     frame_rows,
     load_run,
@@ -184,6 +185,7 @@ def reconstruct_series(
     if n_jobs < 1:
         raise ValueError(f"--jobs {n_jobs}: need at least 1")
     n_jobs = min(n_jobs, len(chosen))
+    check_target(run.recon_dir(method))  # writable? before the work
     t0 = time.perf_counter()
     calibration = _calibrate(method, run.at_frame(chosen[0]), settings)
     t_cal = time.perf_counter() - t0

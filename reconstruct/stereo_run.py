@@ -69,6 +69,7 @@ from fslab.rundir import (
     SceneRecord,
     VectorField,
     atomic_dir,
+    check_target,
     load_run,
     write_result,
 )
@@ -390,6 +391,7 @@ def reconstruct_stereo(
         What ``result.json`` holds.
     """
     run = run_dir if isinstance(run_dir, Run) else load_run(run_dir)
+    check_target(Path(out_dir or run.recon_dir("stereo")))  # writable? before the work
     missing = [c for c in settings.cameras if c not in run.cameras]
     if missing:
         raise ValueError(f"run {run.path}: no camera {missing[0]!r} (has "

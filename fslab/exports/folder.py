@@ -21,16 +21,12 @@ from collections.abc import Iterable
 from pathlib import Path
 from types import TracebackType
 
-from fslab.rundir.atomic import FILE_MODE, clean_stale, make_parent, new_partial, replace_dir
+from fslab.rundir.atomic import clean_stale, make_parent, new_partial, replace_dir
 
 __all__ = ["MARKER", "ExportFolder"]
 
 #: The file that marks a folder as written by ``fslab export`` (JSON: the files written).
 MARKER = ".fslab-export.json"
-
-#: Mode of a new export folder (``mkdtemp``'s staging folder is 0700): readable as its
-#: files (:data:`~fslab.rundir.atomic.FILE_MODE`) are.
-DIR_MODE = FILE_MODE | 0o111
 
 
 def _owned(folder: Path, shown: str) -> set[str]:
@@ -138,7 +134,6 @@ class ExportFolder:
             {"written_by": f"fslab {__version__} export", "files": owned}, indent=2) + "\n")
         try:
             if self.owned is None:
-                os.chmod(self.tmp, DIR_MODE)
                 replace_dir(self.tmp, self.out.absolute())
             else:
                 self._move_in([*names, MARKER])

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import RectBivariateSpline
 
+from fslab.limits import check_size
 from fslab.render.surfaces.base import (
     FloatArray,
     Surface,
@@ -54,10 +55,29 @@ def _file_key(owner: str, path: str) -> tuple[str, int, int]:
     return os.path.abspath(path), st.st_mtime_ns, st.st_size
 
 
+def _check_height_file(path: str) -> None:
+    """Size a height file from its header (float64 once read) before reading it."""
+    try:
+        if path.lower().endswith(".npy"):
+            shape = tuple(np.load(path, mmap_mode="r", allow_pickle=False).shape)
+        else:
+            import OpenEXR
+
+            with OpenEXR.File(path, header_only=True) as f:
+                (x0, y0), (x1, y1) = (tuple(c) for c in f.header()["dataWindow"])
+                shape = (int(y1) - int(y0) + 1, int(x1) - int(x0) + 1,
+                         max(len(f.channels()), 1))
+    except Exception:  # unreadable: the reader below names the reason
+        return
+    check_size(f"HeightMap.path={path!r}: a {' x '.join(map(str, shape))} height array",
+               math.prod(shape) * np.dtype(np.float64).itemsize, "FSLAB_MAX_IMAGE_BYTES")
+
+
 @functools.lru_cache(maxsize=8)
 def _read_height_file(path: str, mtime_ns: int, size: int) -> FloatArray:
     """Read a height array from ``.npy`` or single-channel ``.exr`` (cached by mtime)."""
     del mtime_ns, size  # part of the cache key only
+    _check_height_file(path)
     if path.lower().endswith(".npy"):
         try:
             data = np.load(path, allow_pickle=False)
@@ -433,6 +453,10 @@ class MeshSurface(_GriddedSurface):
                 f">= {_MIN_SPLINE_SAMPLES} (rays along x, along y)"
             )
         store(self, "samples", samples)
+        # sized before the file is read: per ray the height grid, the rasterised copy and
+        # the spline's coefficients, float64 each
+        check_size(f"MeshSurface.samples={list(samples)!r}",
+                   math.prod(samples) * 3 * np.dtype(np.float64).itemsize, "FSLAB_MAX_MESH_BYTES")
         source = _file_key("MeshSurface", self.path)
         store(self, "_source", source)
         heights = _read_mesh_heights(*source, self.extent_mm, samples)
