@@ -56,7 +56,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from fslab import validate as v
 from fslab.cpus import usable_cpus
-from fslab.progress import progress_bar
+from fslab.progress import progress_bar, stage
 from fslab.reconstruct._correlation import (
     CorrelationMode,
     SubpixelMethod,
@@ -902,6 +902,9 @@ def piv(
             if rms < settings.convergence_px:
                 break
             pred = _predictor(grid, out, smooth=False)
+        # off a terminal the bar is silent: one line for the whole correlation instead
+        stage(bar, f"{len(ran)} passes, last window {ran[-1][1]} x {ran[-1][0]} px, "
+                   f"{int(np.count_nonzero(np.isfinite(out.u_raw)))} valid vectors")
 
     jump = None if periodic is None else periodic.may_have_jumped(out.u, out.v) & out.usable
     _quality(out, settings, "" if periodic is None else

@@ -21,6 +21,8 @@ import shutil
 from pathlib import Path
 from typing import Literal
 
+from fslab.rundir.atomic import atomic_file, make_folder
+
 __all__ = ["OUTPUT_MARKER", "OWNED", "OutputKind", "check_output_folder",
            "prepare_output_folder"]
 
@@ -125,10 +127,7 @@ def prepare_output_folder(out: Path, kind: OutputKind, *, overwrite: bool = Fals
         The folder cannot be created (one line).
     """
     check_output_folder(out, kind)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(f"--out {str(out)!r}: {exc.strerror or exc}") from None
+    make_folder(out, flag="--out")  # created, and a file can be made in it: one line if not
     removed = []
     if overwrite:
         for name in OWNED[kind]:
@@ -140,9 +139,10 @@ def prepare_output_folder(out: Path, kind: OutputKind, *, overwrite: bool = Fals
             else:
                 continue
             removed.append(p)
-    (out / OUTPUT_MARKER).write_text(json.dumps(
-        {"made_by": kind, "fslab": fslab_version,
-         "note": f"written by fslab {kind}; fslab writes into this folder again only for "
-                 f"{kind}, and --overwrite removes only its own files"}, indent=2) + "\n",
-        encoding="utf-8")
+    with atomic_file(out / OUTPUT_MARKER) as tmp:
+        tmp.write_text(json.dumps(
+            {"made_by": kind, "fslab": fslab_version,
+             "note": f"written by fslab {kind}; fslab writes into this folder again only for "
+                     f"{kind}, and --overwrite removes only its own files"}, indent=2) + "\n",
+            encoding="utf-8")
     return removed

@@ -35,7 +35,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     mask[:, :MASKED_COLUMNS] = 0
     iio.imwrite(root / "mask.png", mask)
     assert main(["reconstruct", str(path), "--method", "fsss", "-q", "--no-figures",
-                 "--mask", str(root / "mask.png")]) == 0
+                 "--mask", str(root / "mask.png"), "--mask-sense", "keep"]) == 0
     return path
 
 

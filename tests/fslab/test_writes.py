@@ -181,8 +181,8 @@ def test_an_immutable_sweep_folder_is_one_line_before_any_case(
     _freeze(immutable, out)
     assert main(["sweep", str(spec), "--out", str(out), "--workers", "1"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == (f"fslab sweep: error: --out {str(out / 'cases')!r}: cannot create "
-                   f"{str(out / 'cases')!r}: Operation not permitted")
+    assert err == (f"fslab sweep: error: --out {str(out)!r}: folder {str(out)!r} cannot be "
+                   "written: Operation not permitted")
     assert not any(out.iterdir())
 
 
@@ -196,6 +196,6 @@ def test_an_immutable_bench_folder_is_one_line_before_any_render(
     assert main(["bench", "--suite", "quick", "--only", "flat20_a10", "--out", str(out),
                  "--resolution", "64", "-q"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1] == (f"fslab bench: error: --out {str(out / 'runs')!r}: cannot create "
-                       f"{str(out / 'runs')!r}: Operation not permitted")
+    assert err == [f"fslab bench: error: --out {str(out)!r}: folder {str(out)!r} cannot be "
+                   "written: Operation not permitted"]
     assert not any(out.iterdir())

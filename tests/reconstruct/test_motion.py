@@ -380,8 +380,8 @@ def test_still_motion_options_are_refused_where_they_mean_nothing(moved_run, tmp
                                                                   capsys) -> None:
     run = tmp_path / "run"
     shutil.copytree(moved_run["moved"], run, ignore=shutil.ignore_patterns("recon"))
-    for extra, match in ((["--still-motion", "slide"], "needs a still region"),
-                         (["--method", "stereo", "--still-motion", "slide"], "fsss only")):
+    for extra, match in ((["--still-motion", "slide"], "with a still region"),
+                         (["--method", "stereo", "--still-motion", "slide"], "only --method fsss")):
         assert main(["reconstruct", str(run), "-q", "--no-figures", *extra]) == 2
         err = capsys.readouterr().err
         assert match in err and err.count("\n") == 1

@@ -508,4 +508,5 @@ def test_progress_bar(rng: np.random.Generator, capsys: pytest.CaptureFixture[st
     a, b = syn.make_pair((96, 96), syn.uniform(0.5, 0.0), rng=rng)
     piv(a, b, settings=PIVSettings(window_px=(32, 32), n_passes=1, max_refine=1),
         progress=True)
-    assert "PIV" in capsys.readouterr().err
+    err = capsys.readouterr().err  # not a terminal: one line for the whole correlation
+    assert err.startswith("PIV: ") and err.count("\n") == 1 and "\r" not in err

@@ -166,7 +166,7 @@ def test_cli_windows_run_print_and_record_the_schedule(
     (["--windows", "32", "16", "--passes", "2"], "--windows gives every pass's window"),
     (["--windows", "16", "32"], "--windows=[16, 32] is out of range"),
     (["--windows", "32", "a"], "--windows=[32, 'a'] is invalid"),
-    (["--refine", "21"], "piv.max_refine=21 is out of range"),
+    (["--refine", "21"], "--refine=21 is out of range"),
 ])
 def test_cli_bad_windows_are_one_line_and_write_nothing(
         small_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
