@@ -16,11 +16,22 @@ Importing :mod:`fslab` itself loads nothing heavy.
 
 from __future__ import annotations
 
-from importlib import metadata
-
-try:
-    __version__ = metadata.version("fslab")
-except metadata.PackageNotFoundError:  # a source tree that was never installed
-    __version__ = "0+unknown"
-
 __all__ = ["__version__"]
+
+
+def __getattr__(name: str) -> str:
+    """``fslab.__version__``, read from the installed metadata on first use.
+
+    ``importlib.metadata`` costs about 0.1 s (its e-mail header parser), which the
+    start-up of ``fslab --help`` need not pay.
+    """
+    if name != "__version__":
+        raise AttributeError(f"module 'fslab' has no attribute {name!r}")
+    from importlib import metadata
+
+    try:
+        version = metadata.version("fslab")
+    except metadata.PackageNotFoundError:  # a source tree that was never installed
+        version = "0+unknown"
+    globals()["__version__"] = version
+    return version

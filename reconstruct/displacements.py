@@ -28,6 +28,8 @@ import numpy.typing as npt
 import scipy.fft as sfft
 from scipy import ndimage
 
+from fslab import choices
+
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
@@ -51,7 +53,7 @@ F32 = npt.NDArray[np.float32]
 
 #: The displacement engines the methods can run.
 Engine = Literal["piv", "fcd", "flow"]
-ENGINES: tuple[str, ...] = ("piv", "fcd", "flow")
+ENGINES = choices.ENGINES  # the names live where the parser reads them cheaply
 #: The midpoint resampling stops when no position moves by more than this (px).
 CONVERGED_PX = 1e-4
 

@@ -2,36 +2,12 @@
 
 Mitsuba is imported lazily (on the first render), through :mod:`fslab.render.backend`,
 which picks the variant and the libLLVM for Dr.Jit's CPU backend.
+
+The public names load lazily (``lazy_loader``; the list is ``__init__.pyi``): importing
+the package costs nothing, and each name imports its own module on first use, so
+``import fslab.render.<module>`` loads that module and what it imports, no more.
 """
 
-from fslab.render.backend import BackendError, find_libllvm, select_variant
-from fslab.render.mesh import MeshPart, build_plate, build_slab, mesh_error
-from fslab.render.patterns import CalibrationTarget, Checkerboard, RandomDots, pattern_from_config
-from fslab.render.run import render_run
-from fslab.render.scene import Scene, apply_overrides, load_scene, scene_from_dict
-from fslab.render.surfaces import SURFACE_KINDS, Surface, surface_from_config
-from fslab.render.trace import trace_camera, trace_rays
+import lazy_loader as lazy
 
-__all__ = [
-    "SURFACE_KINDS",
-    "BackendError",
-    "CalibrationTarget",
-    "Checkerboard",
-    "MeshPart",
-    "RandomDots",
-    "Scene",
-    "Surface",
-    "apply_overrides",
-    "build_plate",
-    "build_slab",
-    "find_libllvm",
-    "load_scene",
-    "mesh_error",
-    "pattern_from_config",
-    "render_run",
-    "scene_from_dict",
-    "select_variant",
-    "surface_from_config",
-    "trace_camera",
-    "trace_rays",
-]
+__getattr__, __dir__, __all__ = lazy.attach_stub(__name__, __file__)

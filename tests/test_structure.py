@@ -114,5 +114,7 @@ def test_wheel_is_one_namespace_with_its_data(wheel: zipfile.ZipFile) -> None:
     budgets = {f"benchmarks/budgets/{p.name}"
                for p in (ROOT / "benchmarks/budgets").glob("*.toml")}
     assert budgets and scenes | sweeps | budgets | {"benchmarks/thresholds.toml"} <= shipped
+    # the typing marker and the stubs the lazy public names are read from
+    assert {"py.typed", "reconstruct/__init__.pyi", "render/__init__.pyi"} <= shipped
     assert not any("results/" in n or "tests/" in n for n in names)
     assert any(n.endswith("licenses/LICENSE") for n in names)

@@ -10,13 +10,10 @@ import dataclasses
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 from fslab.benchmarks.cases import METRIC_KEYS, CaseSpec
-from fslab.reconstruct.displacements import ENGINES
-
-SuiteName = Literal["thesis", "quick"]
-SUITES: tuple[SuiteName, ...] = ("thesis", "quick")
+from fslab.choices import ENGINES, SUITES
 
 #: Sensor size (px) the windows of each suite are chosen for.
 BASE_RESOLUTION: dict[str, int] = {"thesis": 2048, "quick": 256}

@@ -32,8 +32,7 @@ def _positive(text: str) -> int:
 
 
 def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    from fslab.benchmarks.suite import SUITES
-    from fslab.reconstruct.displacements import ENGINES
+    from fslab.choices import ENGINES, SUITES
 
     p.add_argument("--suite", choices=SUITES, default="quick",
                    help="quick (default): every thesis case at 256 px, a few minutes, so that "

@@ -11,7 +11,7 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Add the ``export`` subcommand."""
-    from fslab.exports import FORMATS
+    from fslab.choices import EXPORT_FORMATS as FORMATS
 
     p: argparse.ArgumentParser = sub.add_parser(
         "export",

@@ -19,8 +19,6 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable, Iterable, Mapping
 
-from fslab import validate as v
-
 __all__ = ["Bounds", "check_numbers", "option_name", "refuse_unused"]
 
 #: An option's dest and its range: (dest, lowest, highest), None for no bound.
@@ -55,6 +53,8 @@ def check_numbers(args: argparse.Namespace, bounds: Iterable[Bounds]) -> None:
     ...
     ValueError: --workers=0 is out of range: must be >= 1
     """
+    from fslab import validate as v  # NumPy: only once a command runs, not for --help
+
     for dest, lo, hi in bounds:
         value = getattr(args, dest)
         if value is None:

@@ -14,12 +14,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from fslab.choices import EXPORT_FORMATS
 from fslab.rundir.results import HeightMaps, ResultError, VectorField
 
 __all__ = ["FORMATS", "Reconstruction", "export", "export_series", "load_reconstruction"]
 
 #: Export formats by name, in the order they are written.
-FORMATS = ("txt", "mat", "nc")
+FORMATS = EXPORT_FORMATS
 
 
 @dataclass(frozen=True)

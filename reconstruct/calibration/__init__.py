@@ -66,11 +66,15 @@ from fslab.reconstruct.calibration.mapping import Mapping, image_to_object, mapp
 from fslab.reconstruct.calibration.pinhole import ExactMapping, PinholeMapping, dlt_camera
 from fslab.reconstruct.calibration.soloff import SoloffMapping, soloff_terms
 
+#: :class:`Mapping` under the name :mod:`fslab.reconstruct` exports it by.
+CameraMapping = Mapping
+
 __all__ = [
     "CalibrationError",
     "CalibrationModel",
     "CalibrationOptions",
     "CalibrationResult",
+    "CameraMapping",
     "CheckerboardOrigin",
     "CheckerboardSpec",
     "DotDetection",

@@ -1,0 +1,135 @@
+"""Start-up a user feels: ``fslab --help``, each subcommand's ``--help``, FCD against PIV.
+
+Each number is the median wall time of ``--repeat`` runs of the command in a fresh
+process (``subprocess``, so the interpreter's start and every import are counted, as a
+user at a terminal pays them), printed next to its target:
+
+- ``fslab --help`` within 0.3 s, and each ``fslab COMMAND --help`` within 0.5 s;
+- with ``--fcd-run`` and ``--piv-run``: the whole ``fslab reconstruct RUN --method fsss``
+  with ``--engine fcd`` on a checkerboard run (e.g. ``plexiglas_wave_orx_checkerboard``)
+  at least 4x faster than ``--engine piv`` on the random-dot twin (``plexiglas_wave_orx``)
+  at the same resolution. Both commands write ``RUN/recon/fsss`` (replaced on each run).
+
+The machine may be shared: the load average before and after is printed with the
+numbers, and the median of several runs is what is compared.
+
+Run::
+
+    .venv/bin/python benchmarks/scripts/startup.py --repeat 7
+    .venv/bin/python benchmarks/scripts/startup.py --repeat 3 --fcd-run /tmp/cb1024 \\
+        --piv-run /tmp/dots1024
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["Timing", "main", "median_wall_s"]
+
+#: The targets (s) of the help texts.
+MAIN_HELP_S = 0.3
+COMMAND_HELP_S = 0.5
+#: The least ratio of the PIV command's wall time to the FCD command's.
+FCD_SPEED_RATIO = 4.0
+
+
+@dataclass(frozen=True)
+class Timing:
+    """One measured command: its median wall time and the target it is held to."""
+
+    label: str
+    median_s: float
+    target: str
+    met: bool
+
+
+def median_wall_s(argv: Sequence[str], repeat: int) -> float:
+    """Median wall time (s) of ``repeat`` runs of ``argv`` in a fresh process each.
+
+    Raises
+    ------
+    ValueError
+        When the command fails (its exit status and last line of stderr).
+    """
+    if repeat < 1:
+        raise ValueError(f"repeat={repeat} is out of range: must be >= 1")
+    walls = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        res = subprocess.run(list(argv), capture_output=True, text=True)
+        walls.append(time.perf_counter() - start)
+        if res.returncode != 0:
+            tail = (res.stderr.strip().splitlines() or [""])[-1]
+            raise ValueError(f"{' '.join(argv)} exited {res.returncode}: {tail}")
+    return statistics.median(walls)
+
+
+def _fslab(*args: str) -> list[str]:
+    return [sys.executable, "-m", "fslab", *args]
+
+
+def help_timings(repeat: int) -> list[Timing]:
+    """``fslab --help`` and every subcommand's ``--help`` against their targets."""
+    from fslab.cli.app import _COMMANDS
+
+    out = []
+    wall = median_wall_s(_fslab("--help"), repeat)
+    out.append(Timing("fslab --help", wall, f"<= {MAIN_HELP_S} s", wall <= MAIN_HELP_S))
+    for name in _COMMANDS:
+        wall = median_wall_s(_fslab(name, "--help"), repeat)
+        out.append(Timing(f"fslab {name} --help", wall, f"<= {COMMAND_HELP_S} s",
+                          wall <= COMMAND_HELP_S))
+    return out
+
+
+def engine_timings(fcd_run: Path, piv_run: Path, repeat: int,
+                   extra: Sequence[str] = ()) -> list[Timing]:
+    """The whole FS-SS command with FCD on ``fcd_run`` and with PIV on ``piv_run``."""
+    fcd_s = median_wall_s(_fslab("reconstruct", str(fcd_run), "--method", "fsss", "--engine",
+                                 "fcd", "-q", *extra), repeat)
+    piv_s = median_wall_s(_fslab("reconstruct", str(piv_run), "--method", "fsss", "--engine",
+                                 "piv", "-q", *extra), repeat)
+    ratio = piv_s / fcd_s
+    shown = " ".join(extra)
+    return [Timing(f"reconstruct fsss fcd {shown}".rstrip(), fcd_s, "", True),
+            Timing(f"reconstruct fsss piv {shown}".rstrip(), piv_s, "", True),
+            Timing(f"piv / fcd {shown}".rstrip(), ratio, f">= {FCD_SPEED_RATIO}x",
+                   ratio >= FCD_SPEED_RATIO)]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Print each timing against its target; exit 1 when one is missed."""
+    parser = argparse.ArgumentParser(prog="benchmarks/scripts/startup.py",
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5, help="runs per command (median)")
+    parser.add_argument("--fcd-run", type=Path, help="checkerboard run for the FCD command")
+    parser.add_argument("--piv-run", type=Path, help="random-dot run for the PIV command")
+    parser.add_argument("--no-help", action="store_true", help="skip the --help timings")
+    args = parser.parse_args(argv)
+    if (args.fcd_run is None) != (args.piv_run is None):
+        parser.error("--fcd-run and --piv-run go together")
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} "
+          f"({os.cpu_count()} CPUs)")
+    timings = [] if args.no_help else help_timings(args.repeat)
+    if args.fcd_run is not None:
+        timings += engine_timings(args.fcd_run, args.piv_run, args.repeat)
+        timings += engine_timings(args.fcd_run, args.piv_run, args.repeat, ["--no-figures"])
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    width = max(len(t.label) for t in timings)
+    for t in timings:
+        unit = "x" if t.label.startswith("piv / fcd") else " s"
+        verdict = "" if not t.target else ("met" if t.met else "MISSED")
+        print(f"{t.label:{width}s}  {t.median_s:7.3f}{unit}  {t.target:>9s}  {verdict}")
+    return 0 if all(t.met for t in timings) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
