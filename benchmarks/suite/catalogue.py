@@ -13,7 +13,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from fslab.benchmarks.cases import METRIC_KEYS, CaseSpec
-from fslab.choices import ENGINES, SUITES
+from fslab.choices import ENGINES
+from fslab.choices import SUITES as SUITES  # re-exported: the suites and their names
+from fslab.choices import SuiteName as SuiteName
 
 #: Sensor size (px) the windows of each suite are chosen for.
 BASE_RESOLUTION: dict[str, int] = {"thesis": 2048, "quick": 256}
