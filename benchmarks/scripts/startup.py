@@ -80,7 +80,10 @@ def help_timings(repeat: int) -> list[Timing]:
     """``fslab --help`` and every subcommand's ``--help`` against their targets."""
     from fslab.cli.app import _COMMANDS
 
-    out = []
+    # the interpreter's own start (site, the editable install's finder), for scale on a
+    # shared machine: what fslab adds is the difference
+    out = [Timing("python -c pass", median_wall_s([sys.executable, "-c", "pass"], repeat),
+                  "", True)]
     wall = median_wall_s(_fslab("--help"), repeat)
     out.append(Timing("fslab --help", wall, f"<= {MAIN_HELP_S} s", wall <= MAIN_HELP_S))
     for name in _COMMANDS:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -213,6 +212,8 @@ def _validation(args: argparse.Namespace, run: Run) -> PIVValidation:
     if (windows is None and (args.window is not None or args.passes is not None)
             and validation.windows_px is not None):
         # the command line's window or passes override the setup's window sequence
+        import dataclasses  # here, not at the top: `fslab --help` need not import it
+
         validation = dataclasses.replace(validation, windows_px=None)
     return validation
 
