@@ -2,7 +2,8 @@
 
 Each number is the median wall time of ``--repeat`` runs of the command in a fresh
 process (``subprocess``, so the interpreter's start and every import are counted, as a
-user at a terminal pays them), printed next to its target:
+user at a terminal pays them), printed next to its target and the median CPU time
+(user + system of all its threads; the ratio of the engines in CPU time too):
 
 - ``fslab --help`` within 0.3 s, and each ``fslab COMMAND --help`` within 0.5 s;
 - with ``--fcd-run`` and ``--piv-run``: the whole ``fslab reconstruct RUN --method fsss``
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -49,10 +51,13 @@ class Timing:
     median_s: float
     target: str
     met: bool
+    #: Median CPU time (user + system, all threads) of the command, s: on a shared machine
+    #: it moves less with the load than the wall time does.
+    cpu_s: float | None = None
 
 
-def median_wall_s(argv: Sequence[str], repeat: int) -> float:
-    """Median wall time (s) of ``repeat`` runs of ``argv`` in a fresh process each.
+def median_wall_s(argv: Sequence[str], repeat: int) -> tuple[float, float]:
+    """Median wall and CPU time (s) of ``repeat`` runs of ``argv``, a fresh process each.
 
     Raises
     ------
@@ -61,15 +66,18 @@ def median_wall_s(argv: Sequence[str], repeat: int) -> float:
     """
     if repeat < 1:
         raise ValueError(f"repeat={repeat} is out of range: must be >= 1")
-    walls = []
+    walls, cpus = [], []
     for _ in range(repeat):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
         res = subprocess.run(list(argv), capture_output=True, text=True)
         walls.append(time.perf_counter() - start)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
         if res.returncode != 0:
             tail = (res.stderr.strip().splitlines() or [""])[-1]
             raise ValueError(f"{' '.join(argv)} exited {res.returncode}: {tail}")
-    return statistics.median(walls)
+    return statistics.median(walls), statistics.median(cpus)
 
 
 def _fslab(*args: str) -> list[str]:
@@ -82,30 +90,30 @@ def help_timings(repeat: int) -> list[Timing]:
 
     # the interpreter's own start (site, the editable install's finder), for scale on a
     # shared machine: what fslab adds is the difference
-    out = [Timing("python -c pass", median_wall_s([sys.executable, "-c", "pass"], repeat),
-                  "", True)]
-    wall = median_wall_s(_fslab("--help"), repeat)
-    out.append(Timing("fslab --help", wall, f"<= {MAIN_HELP_S} s", wall <= MAIN_HELP_S))
+    wall, cpu = median_wall_s([sys.executable, "-c", "pass"], repeat)
+    out = [Timing("python -c pass", wall, "", True, cpu)]
+    wall, cpu = median_wall_s(_fslab("--help"), repeat)
+    out.append(Timing("fslab --help", wall, f"<= {MAIN_HELP_S} s", wall <= MAIN_HELP_S, cpu))
     for name in _COMMANDS:
-        wall = median_wall_s(_fslab(name, "--help"), repeat)
+        wall, cpu = median_wall_s(_fslab(name, "--help"), repeat)
         out.append(Timing(f"fslab {name} --help", wall, f"<= {COMMAND_HELP_S} s",
-                          wall <= COMMAND_HELP_S))
+                          wall <= COMMAND_HELP_S, cpu))
     return out
 
 
 def engine_timings(fcd_run: Path, piv_run: Path, repeat: int,
                    extra: Sequence[str] = ()) -> list[Timing]:
     """The whole FS-SS command with FCD on ``fcd_run`` and with PIV on ``piv_run``."""
-    fcd_s = median_wall_s(_fslab("reconstruct", str(fcd_run), "--method", "fsss", "--engine",
-                                 "fcd", "-q", *extra), repeat)
-    piv_s = median_wall_s(_fslab("reconstruct", str(piv_run), "--method", "fsss", "--engine",
-                                 "piv", "-q", *extra), repeat)
+    fcd_s, fcd_cpu = median_wall_s(_fslab("reconstruct", str(fcd_run), "--method", "fsss",
+                                          "--engine", "fcd", "-q", *extra), repeat)
+    piv_s, piv_cpu = median_wall_s(_fslab("reconstruct", str(piv_run), "--method", "fsss",
+                                          "--engine", "piv", "-q", *extra), repeat)
     ratio = piv_s / fcd_s
     shown = " ".join(extra)
-    return [Timing(f"reconstruct fsss fcd {shown}".rstrip(), fcd_s, "", True),
-            Timing(f"reconstruct fsss piv {shown}".rstrip(), piv_s, "", True),
+    return [Timing(f"reconstruct fsss fcd {shown}".rstrip(), fcd_s, "", True, fcd_cpu),
+            Timing(f"reconstruct fsss piv {shown}".rstrip(), piv_s, "", True, piv_cpu),
             Timing(f"piv / fcd {shown}".rstrip(), ratio, f">= {FCD_SPEED_RATIO}x",
-                   ratio >= FCD_SPEED_RATIO)]
+                   ratio >= FCD_SPEED_RATIO, piv_cpu / fcd_cpu)]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -127,10 +135,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         timings += engine_timings(args.fcd_run, args.piv_run, args.repeat, ["--no-figures"])
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     width = max(len(t.label) for t in timings)
+    print(f"{'command':{width}s}  {'wall':>8s}  {'cpu':>8s}  {'target':>9s}")
     for t in timings:
         unit = "x" if t.label.startswith("piv / fcd") else " s"
         verdict = "" if not t.target else ("met" if t.met else "MISSED")
-        print(f"{t.label:{width}s}  {t.median_s:7.3f}{unit}  {t.target:>9s}  {verdict}")
+        cpu = "" if t.cpu_s is None else f"{t.cpu_s:7.3f}{unit}"
+        print(f"{t.label:{width}s}  {t.median_s:7.3f}{unit}  {cpu:>8s}  {t.target:>9s}  "
+              f"{verdict}")
     return 0 if all(t.met for t in timings) else 1
 
 
