@@ -51,6 +51,7 @@ __all__ = [
     "fit_circular_wave",
     "fit_plane_wave",
     "fit_sinusoid",
+    "level_and_shape",
     "score",
     "sections",
     "wave_gain",
@@ -221,6 +222,8 @@ class Metrics:
         truth is flat, to :data:`FLAT_TRUTH_REL` of its magnitude).
     correlation_sign : int
         Sign of ``correlation`` (−1 = amplitude reversal; 0 if undefined).
+    level_error_mm, level_error_rel_pct, shape_rms_mm : float
+        The error split into its level and its shape (:func:`level_and_shape`).
     amplitude_true_mm, amplitude_rec_mm, amplitude_error_mm, amplitude_error_rel_pct : float or None
         From the main fit: the mean profile along the wave for ``"cosine"``
         (meanY0 for an OrX wave, meanX0 for OrY), the 2-D fit for
@@ -252,6 +255,9 @@ class Metrics:
     mean_height_error_rel_pct: float
     correlation: float
     correlation_sign: int
+    level_error_mm: float = math.nan
+    level_error_rel_pct: float = math.nan
+    shape_rms_mm: float = math.nan
     amplitude_true_mm: float | None = None
     amplitude_rec_mm: float | None = None
     amplitude_error_mm: float | None = None
@@ -326,6 +332,30 @@ def _profile_metrics(
     )
 
 
+def level_and_shape(h_rec_mm: ArrayLike, h_true_mm: ArrayLike) -> tuple[float, float]:
+    """The error of a height map split into its level and its shape.
+
+    Parameters
+    ----------
+    h_rec_mm, h_true_mm : array_like
+        Heights over the scored region (any shape, equal), mm; every value finite.
+
+    Returns
+    -------
+    level_error_mm : float
+        mean(h − h_true): what a wrong depth scale (camera distance, plane heights)
+        moves the whole surface by.
+    shape_rms_mm : float
+        RMS of (h − h_true) minus its mean: the error with the level taken out.
+    """
+    err = np.asarray(h_rec_mm, np.float64) - np.asarray(h_true_mm, np.float64)
+    if err.size == 0 or not np.isfinite(err).all():
+        raise ValueError(f"level_and_shape: need finite heights, got {err.size} values "
+                         f"({int((~np.isfinite(err)).sum())} not finite)")
+    level = float(err.mean())
+    return level, float(np.sqrt(np.mean((err - level) ** 2)))
+
+
 def score(
     h_rec_mm: ArrayLike,
     h_true_mm: ArrayLike,
@@ -387,6 +417,7 @@ def score(
     err = rec[sel] - true[sel]
     mt, mr = float(true[sel].mean()), float(rec[sel].mean())
     corr = _pearson(rec[sel], true[sel])
+    level, shape_rms = level_and_shape(rec[sel], true[sel])
     base: dict[str, Any] = dict(
         wave=wave,
         n_valid=n,
@@ -399,6 +430,9 @@ def score(
         mean_height_error_rel_pct=_pct(mr - mt, mt),
         correlation=corr,
         correlation_sign=0 if not math.isfinite(corr) else int(np.sign(corr)),
+        level_error_mm=level,
+        level_error_rel_pct=_pct(level, mt),
+        shape_rms_mm=shape_rms,
     )
     if wave == "none":
         return Metrics(**base)

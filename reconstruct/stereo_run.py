@@ -88,6 +88,7 @@ ESTIMATORS: dict[str, tuple[str, ...]] = {"dz": ("dz",), "slope": ("slope",),
                                           "both": ("dz", "slope"), "exact": ("exact",),
                                           "all": ("dz", "slope", "exact")}
 CalibrationModel = Literal["exact", "pinhole", "soloff"]
+LevelConstraint = Literal["auto", "flat_reference", "calibration"]
 
 
 @dataclass(frozen=True)
@@ -160,6 +161,16 @@ class StereoRunSettings:
         engine finds there is that camera's (or the backdrop's) motion between its
         reference and measurement, subtracted from its field
         (:mod:`fslab.reconstruct.motion`).
+    level : {"auto", "flat_reference", "calibration"}
+        What sets the absolute level. ``calibration``: the calibrated cameras alone
+        (their depth, weakly fixed by target planes a few mm apart, biases the level
+        by ~0.2 % while the shape stays right). ``flat_reference``: the same cameras
+        and estimators also reconstruct the ``flat_reference`` image, the interface
+        flat at its known level at rest (``interface.mean_height_mm``, a liquid at
+        rest or a flat plate of known thickness); what they get wrong there, averaged
+        over the points each estimator reports, is the calibration's level bias and
+        is subtracted from that estimator's heights. ``auto``: ``flat_reference``
+        when every camera has that image, else ``calibration``.
     """
 
     window_px: tuple[int, int] | None = None
@@ -180,6 +191,7 @@ class StereoRunSettings:
     fcd: FCDSettings = field(default_factory=FCDSettings)
     flow: FlowSettings = field(default_factory=FlowSettings)
     still_mask_files: Mapping[str, str] = field(default_factory=dict)
+    level: LevelConstraint = "auto"
 
     def __post_init__(self) -> None:
         c = "stereo"
@@ -210,6 +222,7 @@ class StereoRunSettings:
         check_windows(self, c)
         v.store(self, "index_error", v.real(f"{c}.index_error", self.index_error,
                                             ge=-0.5, le=0.5))
+        v.choice(f"{c}.level", self.level, ("auto", "flat_reference", "calibration"))
         v.store(self, "still_mask_files",
                 {str(k): str(p) for k, p in dict(self.still_mask_files).items()})
 
@@ -351,6 +364,63 @@ def _exact_diagnostics(ex: ExactHeights) -> dict[str, Any]:
             if np.isfinite(ex.sigma_mm).any() else None}
 
 
+def _level_constraint(run: Run, settings: StereoRunSettings) -> str:
+    """The level constraint ``settings.level`` asks for, ``auto`` resolved (and checked)."""
+    have = all(run.has_image(c, "flat_reference") for c in settings.cameras)
+    if settings.level == "flat_reference" and not have:
+        missing = next(c for c in settings.cameras if not run.has_image(c, "flat_reference"))
+        raise ValueError(f"run {run.path}: stereo.level = 'flat_reference' needs the "
+                         f"flat_reference image of every camera; camera {missing!r} has none "
+                         "(allowed: 'calibration', or 'auto' to use it where it exists)")
+    if settings.level == "auto":
+        return "flat_reference" if have else "calibration"
+    return settings.level
+
+
+@dataclass(frozen=True)
+class _FlatLevel:
+    """The estimators' heights of the ``flat_reference`` interface, at its known level."""
+
+    level_mm: float
+    heights: dict[str, NDArray[np.float64]]
+
+    def bias_mm(self, estimator: str, where: NDArray[np.bool_]) -> float:
+        """Mean error of ``estimator`` on the flat over ``where`` (its own finite points
+        there); NaN where it has none."""
+        h = self.heights[estimator]
+        sel = where & np.isfinite(h)
+        return float(np.mean(h[sel]) - self.level_mm) if sel.any() else float("nan")
+
+
+def _flat_level(run: Run, settings: StereoRunSettings, engine: Any, mappings: list[Any],
+                stack: StereoStack, masks: Mapping[str, Any], x_mm: NDArray[np.float64],
+                y_mm: NDArray[np.float64], estimators: tuple[str, ...],
+                wavelength: float | None) -> _FlatLevel:
+    """Every estimator run on reference -> ``flat_reference`` with the same cameras,
+    engine and masks: the flat interface at the run's level at rest."""
+    fields: list[DisplacementField] = []
+    for cam, mp in zip(settings.cameras, mappings, strict=True):
+        still, still_where = still_region(run, cam, settings.still_mask_files)
+        res, _, _ = compensated_displacements(
+            engine, run.image(cam, "reference"), run.image(cam, "flat_reference"),
+            camera=cam, mask=masks[cam], still=still, still_where=still_where,
+            progress=False, prior_px=_flat_prior_px(mp, stack, run.scene.depth_mm))
+        if settings.displacement == "truth":
+            truth = run.truth(cam)
+            uu, vv = np.meshgrid(res.x_px, res.y_px)
+            res = _with_displacement(res, displacement_between(
+                truth.landing_flat_mm, truth.landing_flatref_mm, uu, vv,
+                convention="midpoint"))
+        fields.append(res)
+    pv = pseudo_vectors(mappings, fields, x_mm, y_mm)
+    heights = stereo_heights(pv, stack)
+    if "exact" in estimators:
+        heights["exact"] = _exact(settings, mappings, fields, stack, x_mm, y_mm, heights,
+                                  wavelength).elevation_mm
+    return _FlatLevel(level_mm=float(run.scene.interface.footprint_mean_mm),
+                      heights={k: heights[k] for k in estimators})
+
+
 def stereo_calibration(run: Run, settings: StereoRunSettings) -> dict[str, CalibrationResult]:
     """Each camera's mapping as ``settings.calibration`` says (from the target images)."""
     return calibrate_run(run, model=settings.calibration, cameras=list(settings.cameras))
@@ -399,6 +469,7 @@ def reconstruct_stereo(
     if settings.displacement == "truth" and not run.has_truth:
         raise ValueError(f"run {run.path}: stereo.displacement = 'truth' needs a run with "
                          "truth (rendered by fslab); this one has none")
+    level_constraint = _level_constraint(run, settings)
     t0 = time.perf_counter()
     calib = calibration or stereo_calibration(run, settings)
     t_cal = time.perf_counter() - t0
@@ -433,6 +504,7 @@ def reconstruct_stereo(
     piv_interior: dict[str, PivStats] = {}
     motions: dict[str, CameraMotion] = {}
     engine_info: dict[str, Any] = {}
+    masks: dict[str, Any] = {}
     t0 = time.perf_counter()
     for cam in settings.cameras:
         truth = run.truth(cam) if run.has_truth else None
@@ -442,6 +514,7 @@ def reconstruct_stereo(
         warnings = (*warnings, *mask_notes, *mask_warning(run, cam, mask))
         still, still_where = still_region(run, cam, settings.still_mask_files)
         mask = without_still(mask, still)
+        masks[cam] = mask
         ref, meas = run.image(cam, "reference"), run.image(cam, "measurement")
         res, motion, _ = compensated_displacements(
             engine, ref, meas, camera=cam, mask=mask, still=still, still_where=still_where,
@@ -491,6 +564,23 @@ def reconstruct_stereo(
                 **vf.fields, "exact_residual_mm": ex.residual_map(k, vf.u_px.shape)})
         warnings = (*warnings, *_exact_warnings(ex, settings.exact.outlier_sigma))
         diagnostics.update(_exact_diagnostics(ex))
+    level_info: dict[str, Any] = {"level_constraint": level_constraint}
+    if level_constraint == "flat_reference":
+        t1 = time.perf_counter()
+        flat = _flat_level(run, settings, engine, mappings, stack, masks, x_mm, y_mm,
+                           estimators, wavelength_mm(run.scene))
+        seconds["flat_reference"] = time.perf_counter() - t1
+        offsets = {}
+        for est in estimators:
+            bias = flat.bias_mm(est, np.isfinite(heights[est]))
+            offsets[est] = bias if np.isfinite(bias) else None
+            if np.isfinite(bias):
+                heights[est] = heights[est] - bias
+            else:
+                warnings = (*warnings, f"level: the {est} estimator has no height of the "
+                            "flat_reference interface where it has one of the measurement: "
+                            "its level is the calibration's")
+        level_info.update(level_flat_mm=flat.level_mm, level_offset_mm=offsets)
     outcomes: dict[str, EstimatorResult] = {}
     for est in estimators:
         ok = np.isfinite(heights[est])
@@ -521,7 +611,7 @@ def reconstruct_stereo(
         seconds={**seconds, "total": time.perf_counter() - t0 + t_cal},
         warnings=warnings,
         diagnostics={"disparity_rms_px": float(np.sqrt(np.nanmean(pv.residual_px**2))),
-                     "mean_dz_mm": float(np.nanmean(pv.dz_mm)), **diagnostics,
+                     "mean_dz_mm": float(np.nanmean(pv.dz_mm)), **level_info, **diagnostics,
                      "camera_motion": {c: m.to_dict() for c, m in motions.items()},
                      "engine": engine_info, "grid_plane": "interface",
                      **frame_diagnostics(run)},

@@ -58,8 +58,8 @@ class _Tables:
 
 _THESIS_HEAD = ("case", "method", "thesis (real images)", "source", "metric", "ours", "verdict")
 _RESULTS_HEAD = ("case", "method", "mode", "status", "mean-height err mm (%)",
-                 "amplitude err mm (%)", "wavelength err mm (%)", "RMS mm", "max mm",
-                 "correlation (sign)", "displacement RMS px", "thesis")
+                 "shape RMS mm", "amplitude err mm (%)", "wavelength err mm (%)", "RMS mm",
+                 "max mm", "correlation (sign)", "displacement RMS px", "thesis")
 _FAIL_HEAD = ("case", "method", "reason")
 _RENDER_HEAD = ("case", "mode", "images (from cache)", "s / rendered image", "Mrays / s",
                 "render s", "recon s", "end to end s", "peak RSS MiB", "run")
@@ -90,13 +90,14 @@ def _tables(result: SuiteResult) -> _Tables:
         if r.get("status") == "ok":
             corr = f"{_f(r.get('correlation'), '+.3f')} ({_f(r.get('correlation_sign'), '+.0f')})"
             results.append((str(r["case"]), mk, str(r.get("mode", "")), "ok",
-                            _err(r, "mean_height"), _err(r, "amplitude"), _err(r, "wavelength"),
+                            _err(r, "mean_height"), _f(r.get("shape_rms_mm"), ".4f"),
+                            _err(r, "amplitude"), _err(r, "wavelength"),
                             _f(r.get("rms_error_mm"), ".4f"), _f(r.get("max_abs_error_mm"), ".4f"),
                             corr, _f(r.get("piv_rms_px"), ".3f"),
                             _thesis_text(case, str(r["method"]))))
         else:
             results.append((str(r["case"]), mk, str(r.get("mode", "")), "**FAILED**",
-                            *("–",) * 7, _thesis_text(case, str(r["method"]))))
+                            *("–",) * 8, _thesis_text(case, str(r["method"]))))
             failures.append((str(r["case"]), mk, str(r.get("error", ""))))
         for t in _thesis_for(case, str(r["method"])):
             if r.get("status") != "ok":

@@ -122,6 +122,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "only) or a rendered run's exact cameras; auto (default): stereo "
                         "pinhole, fsss the exact camera of a rendered run and pinhole on a "
                         "lab's images")
+    p.add_argument("--level", choices=["auto", "flat_reference", "calibration"],
+                   help="stereo: what sets the absolute level: the flat_reference images "
+                        "(the interface flat at its known level at rest, "
+                        "interface.mean_height_mm) seen by the same cameras, or the "
+                        "calibration alone; auto (default): flat_reference where every "
+                        "camera has it")
     p.add_argument("--displacement", choices=["piv", "truth"], default="piv",
                    help="compute the heights from the images' PIV or engine (default) or, on "
                         "a rendered run, from the exact displacement at the same vectors (the "
@@ -259,6 +265,7 @@ def check_options(args: argparse.Namespace, *, has_still_region: bool = False) -
                          "run's masks/still/vertical.png) reads it"),
         "estimator": stereo,
         "cameras": stereo,
+        "level": stereo,
         "fit_index": (lambda a: a.method == "stereo" and a.estimator in ("exact", "all"),
                       "only --method stereo --estimator exact or all reads it"),
         "mask_sense": (lambda a: bool(a.mask), "it says how to read the --mask files: give "
@@ -379,7 +386,7 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
                                  else args.calibration, validation=validation,
                                  mask_files=_masks(args.mask, cameras[0]),
                                  mask_sense=_or(args.mask_sense, "keep"),
-                                 cameras=cameras,
+                                 cameras=cameras, level=_or(args.level, "auto"),
                                  displacement=args.displacement,
                                  exact=ExactSettings(fit_index=bool(args.fit_index)),
                                  engine=args.engine, fcd=_fcd(args), flow=_flow(args),
@@ -462,6 +469,11 @@ def summary(result: ReconResult) -> list[str]:
             continue
         parts = [f"RMS error {est.value('rms_error_mm') or float('nan'):.4f} mm",
                  f"mean height error {est.value('mean_height_error_rel_pct') or 0.0:+.3f} %"]
+        level, shape = est.value("level_error_mm"), est.value("shape_rms_mm")
+        if level is not None and shape is not None:
+            how = result.diagnostics.get("level_constraint")
+            parts.append(f"level {level * 1e3:+.1f} um" + (f" (from {how})" if how else "")
+                         + f", shape RMS {shape * 1e3:.1f} um")
         for key, what in (("amplitude_error_rel_pct", "amplitude"),
                           ("wavelength_error_rel_pct", "wavelength")):
             value = est.value(key)

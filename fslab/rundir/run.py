@@ -140,6 +140,10 @@ class Run:
             raise ValueError(f"run {self.path}: no image {camera}/{p.name}")
         return read_exr(p) if fmt == "exr" else read_tiff(p)
 
+    def has_image(self, camera: str, name: str, *, fmt: str = "exr") -> bool:
+        """Whether the run holds image ``name`` of ``camera``."""
+        return image_path(self.path, camera, self._name(name), fmt).is_file()
+
     def mask(self, camera: str) -> NDArray[np.bool_] | None:
         """The user's mask of ``camera`` (True: pixels to use), or None when it has none."""
         p = mask_path(self.path, camera)

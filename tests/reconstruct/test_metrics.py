@@ -14,6 +14,7 @@ from fslab.reconstruct.metrics import (
     fit_circular_wave,
     fit_plane_wave,
     fit_sinusoid,
+    level_and_shape,
     score,
     sections,
 )
@@ -95,6 +96,25 @@ def test_score_relative_errors_as_documented() -> None:
     assert m.max_abs_error_mm == pytest.approx(np.abs(err).max())
     assert m.correlation_sign == 1 and 0 < m.correlation < 1
     json.dumps(m.to_dict())
+
+
+def test_level_and_shape_split_a_shifted_noisy_map(rng: np.random.Generator) -> None:
+    true = wave_x(20.0, 0.5, 20.0)
+    noise = rng.normal(0.0, 0.01, true.shape)
+    rec = true + 0.03 + noise
+    level, shape = level_and_shape(rec, true)
+    assert level == pytest.approx(0.03 + noise.mean(), abs=1e-12)
+    assert shape == pytest.approx(noise.std(), rel=1e-9)  # the offset is not shape
+    # score reports the same split over its scored nodes (a NaN excluded)
+    rec[0, 0] = np.nan
+    m = score(rec, true, X, Y, wave="cosine")
+    sel = np.isfinite(rec)
+    assert m.level_error_mm == pytest.approx(np.mean(rec[sel] - true[sel]), abs=1e-12)
+    assert m.level_error_mm == pytest.approx(m.mean_height_error_mm, abs=1e-12)
+    assert m.level_error_rel_pct == pytest.approx(100 * m.level_error_mm / true[sel].mean())
+    assert m.shape_rms_mm == pytest.approx(np.std(rec[sel] - true[sel]), rel=1e-9)
+    with pytest.raises(ValueError, match="finite"):
+        level_and_shape(rec, true)
 
 
 def test_score_amplitude_reversal() -> None:

@@ -136,8 +136,10 @@ def orx_run(tmp_path_factory):
 def test_flat_slab_mean_height(flat_run, calibration: str) -> None:
     from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
 
+    # the calibration's own level: a flat reference would be this very flat
     rep = reconstruct_stereo(flat_run, StereoRunSettings(window_px=(24, 24),
-                                                         calibration=calibration),
+                                                         calibration=calibration,
+                                                         level="calibration"),
                              progress=False, figures=calibration == "pinhole")
     for est in ("dz", "slope"):
         m = rep.estimators[est].metrics
@@ -171,3 +173,40 @@ def test_orx_wave_amplitude_reversal_matches_2d_model(orx_run) -> None:
     # the registered slope estimator is not fooled: same sign, amplitude within 10 % here
     assert slope["correlation_sign"] == 1
     assert abs(slope["amplitude_error_rel_pct"]) < 10.0
+
+
+def test_the_flat_reference_sets_the_level_and_leaves_the_shape(orx_run, tmp_path) -> None:
+    import shutil
+
+    from fslab.cli.reconstruct import summary
+    from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
+
+    out = {}
+    for level in ("calibration", "flat_reference"):
+        out[level] = reconstruct_stereo(orx_run, StereoRunSettings(
+            window_px=(24, 24), estimator="exact", level=level), progress=False,
+            figures=False, out_dir=tmp_path / level)
+    cal, flat = (out[k].estimators["exact"] for k in ("calibration", "flat_reference"))
+    assert out["calibration"].diagnostics["level_constraint"] == "calibration"
+    info = out["flat_reference"].diagnostics
+    assert info["level_constraint"] == "flat_reference"
+    assert info["level_flat_mm"] == pytest.approx(10.0, abs=1e-3)
+    # the flat's error is subtracted as one offset: the level moves by it, the shape not
+    assert cal.value("level_error_mm") - flat.value("level_error_mm") == pytest.approx(
+        info["level_offset_mm"]["exact"], abs=1e-9)
+    assert flat.value("shape_rms_mm") == pytest.approx(cal.value("shape_rms_mm"), rel=1e-6)
+    # what is left is the difference of two PIVs of 4-spp 256 px images: a bias of 0.005 px
+    # (0.5 um at 0.1 mm/px) between the pairs moves the level by 0.5 / 0.118 = 4 um (the
+    # cameras' apparent shifts differ by 0.118 mm per mm of Plexiglas at +-10 deg)
+    assert abs(flat.value("level_error_mm")) < 0.004
+    assert "level" in summary(out["flat_reference"])[0]
+    assert "from flat_reference" in summary(out["flat_reference"])[0]
+    # without a flat_reference image of every camera the constraint is refused at once
+    run = tmp_path / "run"
+    shutil.copytree(orx_run, run, ignore=shutil.ignore_patterns("recon"))
+    for p in (run / "images" / "right").glob("flat_reference.*"):
+        p.unlink()
+    with pytest.raises(ValueError, match="camera 'right' has none"):
+        reconstruct_stereo(run, StereoRunSettings(level="flat_reference"), progress=False)
+    with pytest.raises(ValueError, match=r"stereo\.level"):
+        StereoRunSettings(level="plane")
