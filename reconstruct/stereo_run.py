@@ -88,7 +88,7 @@ ESTIMATORS: dict[str, tuple[str, ...]] = {"dz": ("dz",), "slope": ("slope",),
                                           "both": ("dz", "slope"), "exact": ("exact",),
                                           "all": ("dz", "slope", "exact")}
 CalibrationModel = Literal["exact", "pinhole", "soloff"]
-LevelConstraint = Literal["auto", "flat_reference", "calibration"]
+LevelConstraint = Literal["calibration", "flat_reference"]
 
 
 @dataclass(frozen=True)
@@ -161,16 +161,17 @@ class StereoRunSettings:
         engine finds there is that camera's (or the backdrop's) motion between its
         reference and measurement, subtracted from its field
         (:mod:`fslab.reconstruct.motion`).
-    level : {"auto", "flat_reference", "calibration"}
-        What sets the absolute level. ``calibration``: the calibrated cameras alone
-        (their depth, weakly fixed by target planes a few mm apart, biases the level
-        by ~0.2 % while the shape stays right). ``flat_reference``: the same cameras
+    level : {"calibration", "flat_reference"}
+        What sets the absolute level. ``calibration`` (default): the calibrated cameras
+        alone; right to ~1 um when the target planes span the layer (the rendered
+        default), biased by the camera distance when they are only a few mm apart
+        (docs/physics.md, "The absolute level"). ``flat_reference``: the same cameras
         and estimators also reconstruct the ``flat_reference`` image, the interface
-        flat at its known level at rest (``interface.mean_height_mm``, a liquid at
-        rest or a flat plate of known thickness); what they get wrong there, averaged
-        over the points each estimator reports, is the calibration's level bias and
-        is subtracted from that estimator's heights. ``auto``: ``flat_reference``
-        when every camera has that image, else ``calibration``.
+        flat at its known level at rest (``interface.mean_height_mm``: a liquid at
+        rest, a flat plate of known thickness); what each gets wrong there, averaged
+        over the points it reports on the measurement, is subtracted from its heights.
+        That cancels a calibration's depth bias but adds the flat's own error (the
+        PIV of one uniform shift: +9 to +11 um at 512 px): for thin target volumes.
     """
 
     window_px: tuple[int, int] | None = None
@@ -191,7 +192,7 @@ class StereoRunSettings:
     fcd: FCDSettings = field(default_factory=FCDSettings)
     flow: FlowSettings = field(default_factory=FlowSettings)
     still_mask_files: Mapping[str, str] = field(default_factory=dict)
-    level: LevelConstraint = "auto"
+    level: LevelConstraint = "calibration"
 
     def __post_init__(self) -> None:
         c = "stereo"
@@ -222,7 +223,7 @@ class StereoRunSettings:
         check_windows(self, c)
         v.store(self, "index_error", v.real(f"{c}.index_error", self.index_error,
                                             ge=-0.5, le=0.5))
-        v.choice(f"{c}.level", self.level, ("auto", "flat_reference", "calibration"))
+        v.choice(f"{c}.level", self.level, ("calibration", "flat_reference"))
         v.store(self, "still_mask_files",
                 {str(k): str(p) for k, p in dict(self.still_mask_files).items()})
 
@@ -365,15 +366,12 @@ def _exact_diagnostics(ex: ExactHeights) -> dict[str, Any]:
 
 
 def _level_constraint(run: Run, settings: StereoRunSettings) -> str:
-    """The level constraint ``settings.level`` asks for, ``auto`` resolved (and checked)."""
-    have = all(run.has_image(c, "flat_reference") for c in settings.cameras)
-    if settings.level == "flat_reference" and not have:
-        missing = next(c for c in settings.cameras if not run.has_image(c, "flat_reference"))
+    """The level constraint ``settings.level`` asks for, checked against the run."""
+    missing = [c for c in settings.cameras if not run.has_image(c, "flat_reference")]
+    if settings.level == "flat_reference" and missing:
         raise ValueError(f"run {run.path}: stereo.level = 'flat_reference' needs the "
-                         f"flat_reference image of every camera; camera {missing!r} has none "
-                         "(allowed: 'calibration', or 'auto' to use it where it exists)")
-    if settings.level == "auto":
-        return "flat_reference" if have else "calibration"
+                         f"flat_reference image of every camera; camera {missing[0]!r} has "
+                         "none (allowed: 'calibration')")
     return settings.level
 
 

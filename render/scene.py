@@ -331,6 +331,27 @@ def _target_defaults(calib: CalibrationSetup, given: Mapping[str, Any], mm_px: f
                                cols=cols), scaled
 
 
+#: Target planes of a rendered scene that sets neither ``planes_mm`` nor ``shift_mm``: from
+#: the pattern to the interface's highest point, rounded up to a whole mm. The calibration
+#: then fixes each camera's line of sight over the whole depth its rays cross: with the
+#: thesis's two planes 1.87 mm apart the pinhole fit's camera distance comes out ~10 mm
+#: (0.6 %) long at 512 px on a 16 mm layer and the exact estimator's level -9 um off (a
+#: flat reference does not see it: the flat's level is right); planes over 0-20 mm cut the
+#: distance error to 0.9 mm. Three planes let the Soloff polynomial be quadratic in z.
+DEFAULT_PLANES = 3
+
+
+def _plane_defaults(calib: CalibrationSetup, given: Mapping[str, Any], interface: Any,
+                    footprint_mm: tuple[float, float]) -> CalibrationSetup:
+    """The target planes spanning the layer, unless the scene sets its planes or shift."""
+    if "planes_mm" in given or "shift_mm" in given:
+        return calib
+    top = float(np.ceil(interface.height_range_mm(footprint_mm)[1]))
+    top = min(max(top, calib.shift_mm), 100.0)
+    planes = tuple(float(z) for z in np.linspace(0.0, top, DEFAULT_PLANES))
+    return dataclasses.replace(calib, planes_mm=planes)
+
+
 def scene_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None,
                     resolution_px: int | None = None) -> Scene:
     """Build a validated :class:`Scene` from a parsed TOML mapping.
@@ -380,6 +401,9 @@ def scene_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None,
     sections["calibration"], scaled_target = _target_defaults(
         sections["calibration"], data.get("calibration", {}), mm_px)
     scaled += scaled_target
+    sections["calibration"] = _plane_defaults(
+        sections["calibration"], data.get("calibration", {}), interface,
+        sections["stack"].footprint_mm)
     return Scene(
         name=file_name("name", data.get("name", "scene")),  # names run folders and files
         description=str(data.get("description", "")),

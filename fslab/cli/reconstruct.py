@@ -122,12 +122,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "only) or a rendered run's exact cameras; auto (default): stereo "
                         "pinhole, fsss the exact camera of a rendered run and pinhole on a "
                         "lab's images")
-    p.add_argument("--level", choices=["auto", "flat_reference", "calibration"],
-                   help="stereo: what sets the absolute level: the flat_reference images "
-                        "(the interface flat at its known level at rest, "
-                        "interface.mean_height_mm) seen by the same cameras, or the "
-                        "calibration alone; auto (default): flat_reference where every "
-                        "camera has it")
+    p.add_argument("--level", choices=["calibration", "flat_reference"],
+                   help="stereo: what sets the absolute level: the calibration alone "
+                        "(default; target planes spanning the layer fix it), or the "
+                        "flat_reference images too (the interface flat at its known level at "
+                        "rest, interface.mean_height_mm), whose error is subtracted (for "
+                        "target planes only a few mm apart)")
     p.add_argument("--displacement", choices=["piv", "truth"], default="piv",
                    help="compute the heights from the images' PIV or engine (default) or, on "
                         "a rendered run, from the exact displacement at the same vectors (the "
@@ -386,7 +386,7 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
                                  else args.calibration, validation=validation,
                                  mask_files=_masks(args.mask, cameras[0]),
                                  mask_sense=_or(args.mask_sense, "keep"),
-                                 cameras=cameras, level=_or(args.level, "auto"),
+                                 cameras=cameras, level=_or(args.level, "calibration"),
                                  displacement=args.displacement,
                                  exact=ExactSettings(fit_index=bool(args.fit_index)),
                                  engine=args.engine, fcd=_fcd(args), flow=_flow(args),

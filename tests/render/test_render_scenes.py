@@ -36,7 +36,8 @@ def test_calibration_target_orientation_and_position(tmp_path, camera: str) -> N
                      progress=False, check_mesh=False)
     run = load_run(out)
     cam = run.cameras[camera]
-    for name, z in (("calib_z0", 0.0), ("calib_z1", scene.calibration.shift_mm)):
+    for name, z in zip(("calib_z0", "calib_z1"), scene.calibration.plane_heights_mm[:2],
+                       strict=True):
         centres, area = _blobs(run.image(camera, name))
         order = np.argsort(area)[::-1]
         origin, xmark = centres[order[0]], centres[order[1]]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fslab.render.scene import apply_overrides, load_scene, scene_from_dict
@@ -31,6 +32,20 @@ def test_thesis_defaults() -> None:
     assert cams.mm_per_px == pytest.approx(0.0518, abs=5e-4)
     assert scene.calibration.shift_mm == 1.87
     assert scene.pattern.density == 0.40 and scene.pattern.dot_diameter_mm == 0.2
+
+
+def test_target_planes_span_the_layer_unless_the_scene_sets_them() -> None:
+    from fslab.render.scene import DEFAULT_PLANES
+
+    path = Path(SCENES[0]).parent / "plexiglas_wave_orx.toml"
+    wave = load_scene(path, overrides=["interface.mean_height_mm=16",
+                                       "interface.amplitude_mm=0.6"])
+    # from the pattern to the crest (16.6 mm) rounded up to a whole mm
+    assert wave.calibration.plane_heights_mm == tuple(np.linspace(0.0, 17.0, DEFAULT_PLANES))
+    shift = load_scene(path, overrides=["calibration.shift_mm=1.87"])
+    assert shift.calibration.plane_heights_mm == (0.0, 1.87)
+    given = load_scene(path, overrides=["calibration.planes_mm=[0, 2, 4, 6]"])
+    assert given.calibration.plane_heights_mm == (0.0, 2.0, 4.0, 6.0)
 
 
 def test_resolution_keeps_field_of_view() -> None:
