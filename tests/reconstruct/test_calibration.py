@@ -52,7 +52,7 @@ def _scene_dict(**kw):
 
     d = small_scene_dict({"kind": "flat", "height_mm": 5.0}, angles=(-20.0, 20.0), spp=16, **kw)
     d["calibration"].update({"pitch_mm": PITCH_MM, "dot_diameter_mm": DOT_MM,
-                             "size_mm": [20.0, 20.0]})
+                             "size_mm": [20.0, 20.0], "shift_mm": SHIFT_MM})
     return d
 
 
