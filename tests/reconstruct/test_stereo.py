@@ -197,7 +197,8 @@ def test_the_flat_reference_sets_the_level_and_leaves_the_shape(orx_run, tmp_pat
     assert flat.value("shape_rms_mm") == pytest.approx(cal.value("shape_rms_mm"), rel=1e-6)
     # what is left is the difference of two PIVs of 4-spp 256 px images: a bias of 0.005 px
     # (0.5 um at 0.1 mm/px) between the pairs moves the level by 0.5 / 0.118 = 4 um (the
-    # cameras' apparent shifts differ by 0.118 mm per mm of Plexiglas at +-10 deg)
+    # cameras' apparent shifts differ by 0.118 mm per mm of Plexiglas at +-10 deg); measured
+    # -1.1 um (the calibration alone: -5.2 um)
     assert abs(flat.value("level_error_mm")) < 0.004
     assert "level" in summary(out["flat_reference"])[0]
     assert "from flat_reference" in summary(out["flat_reference"])[0]
