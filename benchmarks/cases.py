@@ -27,7 +27,7 @@ METRIC_KEYS = (
     "mean_height_error_mm", "mean_height_error_rel_pct", "amplitude_true_mm",
     "amplitude_rec_mm", "amplitude_error_mm", "amplitude_error_rel_pct", "wavelength_true_mm",
     "wavelength_rec_mm", "wavelength_error_mm", "wavelength_error_rel_pct", "correlation",
-    "correlation_sign", "n_valid",
+    "correlation_sign", "n_valid", "shape_rms_mm", "level_error_mm",
 )
 
 

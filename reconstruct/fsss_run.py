@@ -35,7 +35,8 @@ from fslab.reconstruct.displacements import DisplacementField, Engine
 from fslab.reconstruct.engines import EngineSettings, engine_diagnostics, engine_settings
 from fslab.reconstruct.fcd import FCDSettings
 from fslab.reconstruct.flow import FlowSettings
-from fslab.reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, fsss_height
+from fslab.reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, LevelSettings, fsss_height
+from fslab.reconstruct.fsss.level import LEVELS, LevelKind
 from fslab.reconstruct.metrics import Metrics, score
 from fslab.reconstruct.motion import (
     CameraMotion,
@@ -169,6 +170,18 @@ class FSSSRunSettings:
         ``engine``), or (a run with truth only) the exact displacement at the same
         vectors, where the engine's are valid, which separates FS-SS's own error from
         the engine's.
+    level : {"auto", "visible_mean", "periodic", "known_region"}
+        How the constant of the integrated height is fixed
+        (:mod:`fslab.reconstruct.fsss.level`): ``"auto"`` levels a plane wave over whole
+        periods and any other field by its mean over the valid nodes (``"visible_mean"``);
+        ``"known_region"`` sets the mean thickness over ``level_polygon_px`` to
+        ``level_mm``.
+    level_polygon_px : tuple of (float, float)
+        With ``level = "known_region"``: a polygon (u, v) in the vertical camera's image
+        around a region of known liquid thickness (a flat margin, a gauge point); the
+        height nodes whose PIV vectors lie inside it.
+    level_mm : float or None
+        With ``level = "known_region"``: the liquid thickness h there, mm.
     """
 
     window_px: tuple[int, int] | None = None
@@ -190,6 +203,9 @@ class FSSSRunSettings:
     still_mask_files: Mapping[str, str] = field(default_factory=dict)
     still_motion: Literal["turn", "slide"] = "turn"
     displacement: Literal["piv", "truth"] = "piv"
+    level: LevelKind = "auto"
+    level_polygon_px: tuple[tuple[float, float], ...] = ()
+    level_mm: float | None = None
 
     def __post_init__(self) -> None:
         c = "fsss"
@@ -214,6 +230,18 @@ class FSSSRunSettings:
         v.choice(f"{c}.still_motion", self.still_motion, ("turn", "slide"))
         v.store(self, "still_mask_files",
                 {str(k): str(p) for k, p in dict(self.still_mask_files).items()})
+        v.choice(f"{c}.level", self.level, LEVELS)
+        poly = tuple(v.real_pair(f"{c}.level_polygon_px[{k}]", p, unit="px", names="(u, v)")
+                     for k, p in enumerate(self.level_polygon_px))
+        v.store(self, "level_polygon_px", poly)
+        if self.level == "known_region":
+            if len(poly) < 3 or self.level_mm is None:
+                raise ValueError(f"{c}.level = 'known_region' needs level_polygon_px (at "
+                                 f"least 3 points, has {len(poly)}) and level_mm")
+            v.store(self, "level_mm", v.real(f"{c}.level_mm", self.level_mm, unit="mm", gt=0))
+        elif poly or self.level_mm is not None:
+            raise ValueError(f"{c}.level_polygon_px and {c}.level_mm are read only with "
+                             f"{c}.level = 'known_region' (level is {self.level!r})")
         if self.remove_mean_displacement and self.camera in self.still_mask_files:
             raise ValueError(f"{c}: give still_mask_files or remove_mean_displacement, "
                              "not both")
@@ -270,6 +298,10 @@ def fsss_from_images(
     remove_mean: bool = False,
     still_motion: Literal["turn", "slide"] = "turn",
     exact: Callable[[DisplacementField], DisplacementField] | None = None,
+    level: LevelKind = "auto",
+    level_polygon_px: tuple[tuple[float, float], ...] = (),
+    level_mm: float | None = None,
+    footprint_mm: tuple[float, float] | None = None,
 ) -> FSSSOutput:
     """FS-SS height from a flat-interface reference and a measurement image.
 
@@ -326,9 +358,16 @@ def fsss_from_images(
     centre = _on_pattern(camera, mapping, uu, vv)
     delta = p_plus - p_minus
     # rows of the image run toward -y: flip so y increases with the row index
+    region = None
+    if level == "known_region":
+        from matplotlib.path import Path as Polygon
+
+        pts = np.column_stack([uu.ravel(), vv.ravel()])
+        region = Polygon(np.asarray(level_polygon_px)).contains_points(pts).reshape(uu.shape)
     if centre[0, 0, 1] > centre[-1, 0, 1]:
         delta, centre = delta[::-1], centre[::-1]
         valid = res.valid[::-1]
+        region = None if region is None else region[::-1]
     else:
         valid = res.valid
     # A calibrated camera is never exactly vertical: its grid on the pattern is a slight
@@ -345,7 +384,9 @@ def fsss_from_images(
     spacing = (float(np.mean(np.diff(y_mm))), float(np.mean(np.diff(x_mm))))
     fs = fsss_height(delta[..., 0], delta[..., 1], geometry, spacing_mm=spacing,
                      mask=valid, finite_amplitude_correction=finite_amplitude_correction,
-                     x_mm=x_mm, y_mm=y_mm, sample_position="midpoint")
+                     x_mm=x_mm, y_mm=y_mm, sample_position="midpoint",
+                     level=LevelSettings(level, level_mm if region is not None else None,
+                                         region, footprint_mm))
     return FSSSOutput(result=fs, piv=res, elevation_mm=fs.height_mm + geometry.stack_thickness_mm,
                       dx_mm=delta[..., 0], dy_mm=delta[..., 1], x_mm=fs.x_mm, y_mm=fs.y_mm,
                       motion=motion, uniform=uniform, engine=None if exact is None else own)
@@ -522,7 +563,9 @@ def reconstruct_fsss(
                            remove_mean=settings.remove_mean_displacement,
                            still_motion=settings.still_motion,
                            exact=exact_displacement(truth) if truth is not None
-                           and settings.displacement == "truth" else None)
+                           and settings.displacement == "truth" else None,
+                           level=settings.level, level_polygon_px=settings.level_polygon_px,
+                           level_mm=settings.level_mm, footprint_mm=scene.stack.footprint_mm)
     seconds = time.perf_counter() - t0
     if out.motion is None and out.uniform is not None and out.uniform.reads_as_slope:
         warnings = (*warnings, motion_warning(settings.camera, out.uniform, mm_per_px=mm_px,
@@ -567,6 +610,7 @@ def reconstruct_fsss(
                      "converged": out.result.converged,
                      "grid_plane": out.result.grid_plane,
                      "n_outside_field": out.result.n_outside,
+                     "level": out.result.level.to_dict(),
                      "camera_motion": {} if out.motion is None
                      else {settings.camera: out.motion.to_dict()},
                      "engine": engine_diagnostics(out.piv, roi), **frame_diagnostics(run)},

@@ -53,6 +53,7 @@ __all__ = [
     "fit_sinusoid",
     "score",
     "sections",
+    "shape_and_level",
     "wave_gain",
 ]
 
@@ -221,6 +222,8 @@ class Metrics:
         truth is flat, to :data:`FLAT_TRUTH_REL` of its magnitude).
     correlation_sign : int
         Sign of ``correlation`` (−1 = amplitude reversal; 0 if undefined).
+    shape_rms_mm, level_error_mm : float
+        The error split into its shape and its level (:func:`shape_and_level`).
     amplitude_true_mm, amplitude_rec_mm, amplitude_error_mm, amplitude_error_rel_pct : float or None
         From the main fit: the mean profile along the wave for ``"cosine"``
         (meanY0 for an OrX wave, meanX0 for OrY), the 2-D fit for
@@ -252,6 +255,8 @@ class Metrics:
     mean_height_error_rel_pct: float
     correlation: float
     correlation_sign: int
+    shape_rms_mm: float
+    level_error_mm: float
     amplitude_true_mm: float | None = None
     amplitude_rec_mm: float | None = None
     amplitude_error_mm: float | None = None
@@ -326,6 +331,45 @@ def _profile_metrics(
     )
 
 
+def shape_and_level(h_rec_mm: ArrayLike, h_true_mm: ArrayLike,
+                    mask: ArrayLike | None = None) -> tuple[float, float]:
+    """The error of a height map split into its shape and its level.
+
+    With e = h_rec − h_true over the nodes of ``mask`` where both are finite:
+    ``level_error_mm`` = mean(e) (the constant an integration of slopes leaves open) and
+    ``shape_rms_mm`` = RMS(e − mean(e)) (what the slopes measure);
+    RMS(e)² = shape_rms² + level_error².
+
+    Parameters
+    ----------
+    h_rec_mm, h_true_mm : array_like, shape (ny, nx)
+        Heights, mm; NaNs are left out.
+    mask : array_like of bool, shape (ny, nx), optional
+        Nodes to score (default all).
+
+    Returns
+    -------
+    (shape_rms_mm, level_error_mm) : (float, float)
+
+    Raises
+    ------
+    ValueError
+        Shapes differ, or no node is finite in both inside the mask.
+    """
+    rec = np.asarray(h_rec_mm, dtype=np.float64)
+    true = np.asarray(h_true_mm, dtype=np.float64)
+    sel = np.ones(rec.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    if rec.shape != true.shape or sel.shape != rec.shape:
+        raise ValueError(f"h_rec_mm {rec.shape}, h_true_mm {true.shape}, mask {sel.shape}: "
+                         "need equal shapes")
+    sel = sel & np.isfinite(rec) & np.isfinite(true)
+    if not sel.any():
+        raise ValueError("shape_and_level: no node where both maps are finite inside the mask")
+    err = rec[sel] - true[sel]
+    level = float(err.mean())
+    return float(np.sqrt(np.mean((err - level) ** 2))), level
+
+
 def score(
     h_rec_mm: ArrayLike,
     h_true_mm: ArrayLike,
@@ -387,6 +431,7 @@ def score(
     err = rec[sel] - true[sel]
     mt, mr = float(true[sel].mean()), float(rec[sel].mean())
     corr = _pearson(rec[sel], true[sel])
+    shape_rms, level_err = shape_and_level(rec, true, sel)
     base: dict[str, Any] = dict(
         wave=wave,
         n_valid=n,
@@ -399,6 +444,8 @@ def score(
         mean_height_error_rel_pct=_pct(mr - mt, mt),
         correlation=corr,
         correlation_sign=0 if not math.isfinite(corr) else int(np.sign(corr)),
+        shape_rms_mm=shape_rms,
+        level_error_mm=level_err,
     )
     if wave == "none":
         return Metrics(**base)

@@ -58,8 +58,9 @@ class _Tables:
 
 _THESIS_HEAD = ("case", "method", "thesis (real images)", "source", "metric", "ours", "verdict")
 _RESULTS_HEAD = ("case", "method", "mode", "status", "mean-height err mm (%)",
-                 "amplitude err mm (%)", "wavelength err mm (%)", "RMS mm", "max mm",
-                 "correlation (sign)", "displacement RMS px", "thesis")
+                 "amplitude err mm (%)", "wavelength err mm (%)", "RMS mm",
+                 "shape RMS / level µm", "max mm", "correlation (sign)", "displacement RMS px",
+                 "thesis")
 _FAIL_HEAD = ("case", "method", "reason")
 _RENDER_HEAD = ("case", "mode", "images (from cache)", "s / rendered image", "Mrays / s",
                 "render s", "recon s", "end to end s", "peak RSS MiB", "run")
@@ -79,6 +80,14 @@ def _ratio(engine: Mapping[str, Any], peer: Mapping[str, Any] | None, key: str
     return float(a) / float(b)
 
 
+def _shape_level(r: Mapping[str, Any]) -> str:
+    """The error split into shape RMS and level (µm), "–" where a row lacks them."""
+    shape, level = r.get("shape_rms_mm"), r.get("level_error_mm")
+    if not (_finite(shape) and _finite(level)):
+        return "–"
+    return f"{1e3 * float(shape):.2f} / {1e3 * float(level):+.2f}"
+
+
 def _tables(result: SuiteResult) -> _Tables:
     cases = {c.name: c for c in result.cases}
     thesis: list[tuple[str, ...]] = []
@@ -91,12 +100,13 @@ def _tables(result: SuiteResult) -> _Tables:
             corr = f"{_f(r.get('correlation'), '+.3f')} ({_f(r.get('correlation_sign'), '+.0f')})"
             results.append((str(r["case"]), mk, str(r.get("mode", "")), "ok",
                             _err(r, "mean_height"), _err(r, "amplitude"), _err(r, "wavelength"),
-                            _f(r.get("rms_error_mm"), ".4f"), _f(r.get("max_abs_error_mm"), ".4f"),
+                            _f(r.get("rms_error_mm"), ".4f"), _shape_level(r),
+                            _f(r.get("max_abs_error_mm"), ".4f"),
                             corr, _f(r.get("piv_rms_px"), ".3f"),
                             _thesis_text(case, str(r["method"]))))
         else:
             results.append((str(r["case"]), mk, str(r.get("mode", "")), "**FAILED**",
-                            *("–",) * 7, _thesis_text(case, str(r["method"]))))
+                            *("–",) * 8, _thesis_text(case, str(r["method"]))))
             failures.append((str(r["case"]), mk, str(r.get("error", ""))))
         for t in _thesis_for(case, str(r["method"])):
             if r.get("status") != "ok":

@@ -157,6 +157,18 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "or backdrop that moved). Correct only where the surface's mean "
                         "slope is zero, a whole number of wavelengths across the field; else "
                         "it tilts the surface: prefer --still-mask")
+    p.add_argument("--level", choices=["auto", "visible_mean", "periodic", "known_region"],
+                   default=None,
+                   help="fsss: how the integrated height's constant is fixed: auto (default) "
+                        "levels a plane wave by its mean over the slab's footprint = the mean "
+                        "depth, any other field by its mean over the valid heights "
+                        "(visible_mean); known_region: the depth --level-mm over "
+                        "--level-polygon")
+    p.add_argument("--level-polygon", nargs="+", default=None, metavar="U,V",
+                   help="fsss --level known_region: a polygon (pixels of the vertical "
+                        "camera, at least 3 points U,V) around a region of known depth")
+    p.add_argument("--level-mm", type=float, default=None, metavar="H",
+                   help="fsss --level known_region: the liquid depth there, mm")
     p.add_argument("--median-threshold", type=float, metavar="T",
                    help="PIV: threshold of the normalized median test (default: the run's "
                         "setup, else 2)")
@@ -253,6 +265,11 @@ def check_options(args: argparse.Namespace, *, has_still_region: bool = False) -
         **{d: (lambda a: a.engine == "piv", "a PIV option: only --engine piv reads it")
            for d in _PIV_OPTIONS},
         "no_correction": fsss,
+        "level": fsss,
+        "level_polygon": (lambda a: a.method == "fsss" and a.level == "known_region",
+                          "only --method fsss --level known_region reads it"),
+        "level_mm": (lambda a: a.method == "fsss" and a.level == "known_region",
+                     "only --method fsss --level known_region reads it"),
         "still_motion": (lambda a: a.method == "fsss" and (bool(a.still_mask)
                                                            or has_still_region),
                          "only --method fsss with a still region (--still-mask, or the "
@@ -401,7 +418,23 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
                            still_motion=_or(args.still_motion, "turn"),
                            displacement=args.displacement,
                            still_mask_files=_masks(args.still_mask, "vertical",
-                                                   "--still-mask"))
+                                                   "--still-mask"),
+                           level=_or(args.level, "auto"),
+                           level_polygon_px=_polygon(args.level_polygon),
+                           level_mm=args.level_mm)
+
+
+def _polygon(points: list[str] | None) -> tuple[tuple[float, float], ...]:
+    """``["U,V", ...]`` as pixel pairs (one-line ``ValueError`` naming a bad point)."""
+    out = []
+    for p in points or ():
+        try:
+            u, w = (float(q) for q in p.split(","))
+        except ValueError:
+            raise ValueError(f"--level-polygon {p!r}: each point is U,V in pixels "
+                             "(e.g. 10,20)") from None
+        out.append((u, w))
+    return tuple(out)
 
 
 def series_table(result: SeriesResult) -> list[str]:
@@ -460,8 +493,11 @@ def summary(result: ReconResult) -> list[str]:
         if not result.has_truth:
             lines.append(head + f"{est.n_valid} heights (the run has no truth: no errors)")
             continue
-        parts = [f"RMS error {est.value('rms_error_mm') or float('nan'):.4f} mm",
-                 f"mean height error {est.value('mean_height_error_rel_pct') or 0.0:+.3f} %"]
+        parts = [f"RMS error {est.value('rms_error_mm') or float('nan'):.4f} mm"]
+        shape, level = est.value("shape_rms_mm"), est.value("level_error_mm")
+        if shape is not None and level is not None:  # results written before the split lack them
+            parts.append(f"shape RMS {1e3 * shape:.2f} um, level {1e3 * level:+.2f} um")
+        parts.append(f"mean height error {est.value('mean_height_error_rel_pct') or 0.0:+.3f} %")
         for key, what in (("amplitude_error_rel_pct", "amplitude"),
                           ("wavelength_error_rel_pct", "wavelength")):
             value = est.value(key)

@@ -44,6 +44,9 @@ Modules
 :mod:`~fslab.reconstruct.fsss.correction`
     Exact ray geometry, the exact forward displacement and the
     finite-amplitude (nonlinear) correction.
+:mod:`~fslab.reconstruct.fsss.level`
+    :class:`LevelSettings`, :func:`level_height` (the constant of the integration:
+    periodic levelling of a wave, the visible mean, or a region of known height).
 :mod:`~fslab.reconstruct.fsss.height`
     :func:`fsss_height` and :class:`FSSSResult` (the driver).
 """
@@ -56,13 +59,17 @@ from fslab.reconstruct.fsss.geometry import (
 )
 from fslab.reconstruct.fsss.gradient import gradient_from_displacement
 from fslab.reconstruct.fsss.height import FSSSResult, fsss_height
+from fslab.reconstruct.fsss.level import Level, LevelSettings, level_height
 
 __all__ = [
     "FSSSGeometry",
     "FSSSResult",
     "Layer",
+    "Level",
+    "LevelSettings",
     "SamplePosition",
     "equivalent_height_mm",
     "fsss_height",
     "gradient_from_displacement",
+    "level_height",
 ]

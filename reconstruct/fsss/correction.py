@@ -363,6 +363,7 @@ def correct_height(
     max_iter: int,
     tol_mm: float,
     method: IntegrationMethod,
+    level: Callable[[FloatArray], FloatArray] | None = None,
 ) -> CorrectedHeight:
     """Finite-amplitude correction of an FS-SS height map (steps 1–6 of the module docstring).
 
@@ -397,6 +398,10 @@ def correct_height(
         Stop when max |Δh| between iterations is below this, mm.
     method : {"lsq", "spectral"}
         Integration.
+    level : callable, optional
+        Fixes the constant of every integration (the thickness with mean h_p over the
+        valid nodes in, the levelled thickness out: :mod:`fslab.reconstruct.fsss.level`);
+        default the mean h_p over the valid nodes.
 
     Returns
     -------
@@ -450,6 +455,8 @@ def correct_height(
         gx[valid], gy[valid] = gxv, gyv
         h_new = integrate_gradient(gx, gy, spacing_mm=out_spacing, mask=valid,
                                    method=method) + h_p
+        if level is not None:
+            h_new = level(h_new)
         change = float(np.nanmax(np.abs(h_new - h)))
         history.append(change)
         h = h_new

@@ -16,9 +16,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fslab import validate as v
-from fslab.reconstruct.fsss.correction import correct_height
+from fslab.reconstruct.fsss.correction import correct_height, interface_scale
 from fslab.reconstruct.fsss.geometry import FSSSGeometry, SamplePosition
 from fslab.reconstruct.fsss.gradient import gradient_from_displacement
+from fslab.reconstruct.fsss.level import Level, LevelSettings, level_height
 from fslab.reconstruct.integration import IntegrationMethod, integrate_gradient, parse_spacing
 
 __all__ = ["FSSSResult", "fsss_height"]
@@ -36,8 +37,9 @@ class FSSSResult:
     Attributes
     ----------
     height_mm : ndarray, shape (ny, nx)
-        Absolute liquid thickness h, mm (mean of h − h_p is zero over the
-        valid nodes); NaN where ``mask`` is False.  The interface elevation
+        Absolute liquid thickness h, mm, at the level ``level`` says (the default:
+        the mean of a plane wave fitted to a periodic map is h_p, else the mean over
+        the valid nodes); NaN where ``mask`` is False.  The interface elevation
         above the pattern is ``height_mm + geometry.stack_thickness_mm``.
     gradient_x, gradient_y : ndarray, shape (ny, nx)
         ∂h/∂x, ∂h/∂y that were integrated (last iteration), dimensionless.
@@ -80,6 +82,8 @@ class FSSSResult:
     """Which plane ``x_mm``, ``y_mm`` are on: ``"interface"`` (the correction's nodes are
     true horizontal positions on the interface) or ``"pattern"`` (the linear method's,
     P₀ of the sample positions on the pattern plane z = 0)."""
+    level: Level = field(default_factory=lambda: Level("visible_mean", 0.0))
+    """The level used (:mod:`fslab.reconstruct.fsss.level`)."""
 
 
 def _grid_coords(coords: ArrayLike | None, n: int, step: float, name: str) -> FloatArray:
@@ -113,6 +117,7 @@ def fsss_height(
     sample_position: SamplePosition = "midpoint",
     subtract_mean: bool = False,
     method: IntegrationMethod = "lsq",
+    level: LevelSettings | None = None,
 ) -> FSSSResult:
     """FS-SS height map from an apparent-displacement field.
 
@@ -156,11 +161,15 @@ def fsss_height(
         :func:`gradient_from_displacement`).
     method : {"lsq", "spectral"}
         Integration (see :func:`integrate_gradient`).
+    level : LevelSettings, optional
+        How the constant of the integration is fixed
+        (:mod:`fslab.reconstruct.fsss.level`; default ``"auto"``: periodic levelling
+        of a plane wave, else the mean h_p over the valid nodes).
 
     Returns
     -------
     FSSSResult
-        Absolute liquid thickness with mean h_p over the valid nodes.
+        Absolute liquid thickness at the level ``FSSSResult.level`` says.
     """
     dx = np.array(dx_mm, dtype=np.float64)
     dy = np.array(dy_mm, dtype=np.float64)
@@ -191,13 +200,30 @@ def fsss_height(
     h_p = geometry.mean_height_mm
 
     gx, gy = gradient_from_displacement(dx, dy, geometry)
+    level = LevelSettings() if level is None else level
+    if level.region is not None and level.region.shape != dx.shape:
+        raise ValueError(f"level region shape {level.region.shape}: must equal the "
+                         f"displacement shape {dx.shape}")
     h = integrate_gradient(gx, gy, spacing_mm=(step_y, step_x), mask=valid, method=method) + h_p
+    used: list[Level] = []
+
+    def levelled(hh: FloatArray, x_nodes: FloatArray, y_nodes: FloatArray) -> FloatArray:
+        out, lev = level_height(hh, x_nodes, y_nodes, valid, h_p, level)
+        used[:] = [lev]
+        return out
+
+    # the level sees the nodes where their rays cross the interface at rest (the periodic
+    # level extends the fitted wave over the footprint, on the interface)
+    scale = interface_scale(geometry)
+    h = levelled(h, xs * scale, ys * scale)
     if not finite_amplitude_correction:
-        return FSSSResult(h, gx, gy, xs, ys, valid, 0, True, 0.0, geometry.h_star_mm)
+        return FSSSResult(h, gx, gy, xs, ys, valid, 0, True, 0.0, geometry.h_star_mm,
+                          level=used[0])
 
     cor = correct_height(
         h, dx, dy, valid, xs, ys, geometry, spacing_mm=(step_y, step_x),
         sample_position=sample_position, max_iter=max_iter, tol_mm=tol_mm, method=method,
+        level=lambda hh: levelled(hh, xs * scale, ys * scale),
     )
     return FSSSResult(
         cor.height_mm,
@@ -213,4 +239,5 @@ def fsss_height(
         cor.history_mm,
         n_outside=int(cor.outside.sum()),
         grid_plane="interface",
+        level=used[0],
     )

@@ -211,6 +211,11 @@ def test_report_files_and_columns(tiny: Any) -> None:
     for heading in ("## Thesis numbers beside ours", "## Results", "## Failures",
                     "## Performance", "## Figures"):
         assert heading in md
+    wave_row = next(r for r in doc["rows"] if r["case"] == "wave_ory_a10"
+                    and r["method"] == "fsss")
+    assert wave_row["rms_error_mm"] ** 2 == pytest.approx(
+        wave_row["shape_rms_mm"] ** 2 + wave_row["level_error_mm"] ** 2, rel=1e-9)
+    assert "shape RMS / level µm" in md
     failures = md.split("## Failures")[1].split("##")[0]
     assert "bad_index" in failures and "stack.index=0.5" in failures
     for link in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md):

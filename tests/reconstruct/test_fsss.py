@@ -271,9 +271,9 @@ def test_round_trip_exact_cosine(sample_position: str, orientation: str) -> None
         out[corr] = (res, score(res.height_mm, truth, res.x_mm, res.y_mm, wave="cosine"))
         truths[corr] = truth
     (r0, m0), (r1, m1) = out[False], out[True]
-    # FS-SS's level is h_p over its nodes; the interface nodes (the sample nodes' field
-    # times 1 - h_p/L) span a fraction of a wavelength less than five, where the true
-    # mean is not h_p: that offset is the level's, the rest is the method's
+    # the interface nodes (the sample nodes' field times 1 - h_p/L) span a fraction of a
+    # wavelength less than five, where the true mean is not h_p; the default level fits
+    # the plane wave and sets its mean, the truth's, to h_p (no footprint given)
     err = out[True][0].height_mm - truths[True]
     rms_shape = float(np.sqrt(np.mean((err - err.mean()) ** 2)))
     print(
@@ -293,11 +293,13 @@ def test_round_trip_exact_cosine(sample_position: str, orientation: str) -> None
     assert abs(_num(m1.amplitude_error_rel_pct)) < 0.05
     assert abs(_num(m1.wavelength_error_rel_pct)) < 0.01
     assert rms_shape < 3e-4
-    # the level: mean h - h_p is zero over the valid nodes, so the mean error is the true
-    # mean's offset from h_p there, to the discretisation error bounded above
+    # the level: the visible mean is off by the true mean's offset from h_p over the nodes
+    # (6 µm here); the periodic level leaves the fitted mean's error, bounded by the
+    # discretisation's shape error above
     ok = r1.mask
-    assert abs(np.mean(r1.height_mm[ok]) - PLEXI.mean_height_mm) < 1e-9
-    assert abs(err[ok].mean() + (truths[True][ok].mean() - PLEXI.mean_height_mm)) < 3e-4
+    assert r1.level.kind == "periodic" and r0.level.kind == "periodic"
+    assert abs(truths[True][ok].mean() - PLEXI.mean_height_mm) > 10 * abs(err[ok].mean())
+    assert abs(err[ok].mean()) < rms_shape
     assert r1.converged and r1.n_iterations <= 6 and r0.n_iterations == 0
     assert rms_shape < 0.02 * m0.rms_error_mm
 
