@@ -362,6 +362,10 @@ def fsss_from_images(
     if level == "known_region":
         from matplotlib.path import Path as Polygon
 
+        if len(level_polygon_px) < 3:
+            raise ValueError(f"level = 'known_region': level_polygon_px has "
+                             f"{len(level_polygon_px)} points, a polygon needs at least 3")
+
         pts = np.column_stack([uu.ravel(), vv.ravel()])
         region = Polygon(np.asarray(level_polygon_px)).contains_points(pts).reshape(uu.shape)
     if centre[0, 0, 1] > centre[-1, 0, 1]:

@@ -36,7 +36,8 @@ interface and each sees its data near its own sample node:
    from M − x; the incident direction d is the camera ray to p;
 5. vector Snell n₁ d × N = n₂ t × N gives the normal N ∥ n₁ d − n₂ t and
    ∂h/∂x = −N_x / N_z, ∂h/∂y = −N_y / N_z exactly;
-6. integrate, add h_p with zero mean of h − h_p, repeat from 1 until the
+6. integrate, fix the constant (``level``: :mod:`fslab.reconstruct.fsss.level`; by
+   default the mean h_p over the valid nodes), repeat from 1 until the
    height changes by less than ``tol_mm``.
 
 The only approximation left is the discretisation (interpolation and

@@ -67,10 +67,11 @@ LevelKind = Literal["auto", "visible_mean", "periodic", "known_region"]
 LEVELS = ("auto", "visible_mean", "periodic", "known_region")
 
 #: Share of the map's variance a plane-wave fit must explain for the map to count as
-#: periodic. Rendered plane cosine waves reconstructed by FS-SS (wavelengths 17-23 mm,
-#: orientations 0, 30 and 90 deg, 256-1024 px) give 0.99 or more (the rest is the PIV's
-#: noise and the edge rows); a circular wave, a ripple or a lens gives 0.6 or less
-#: (docs/fsss.md lists the measured shares).
+#: periodic. Rendered plane cosine waves reconstructed by FS-SS (wavelengths 7-23 mm,
+#: orientations 0, 30, 90 deg and the shipped oblique wave, 256-1024 px) give 0.996 or
+#: more (the rest is the shape error: PIV noise, window attenuation, edge rows); the
+#: circular wave, the droplet ripple and the spherical lens give 0.08, 0.03 and 0.50
+#: (docs/physics.md §2.4 lists the cases).
 PERIODIC_SHARE = 0.9
 #: Fewest wavelengths the valid nodes must span along the wave for the periodic level.
 MIN_PERIODS = 1.0
