@@ -569,7 +569,13 @@ def reconstruct_fsss(
                            exact=exact_displacement(truth) if truth is not None
                            and settings.displacement == "truth" else None,
                            level=settings.level, level_polygon_px=settings.level_polygon_px,
-                           level_mm=settings.level_mm, footprint_mm=scene.stack.footprint_mm)
+                           level_mm=settings.level_mm,
+                           # a rendered slab's footprint is the interface's extent; a lab's
+                           # setup's is the stereo grid's region, not its tank's: there the
+                           # fitted wave's own mean is h_p (a tank of whole periods, or
+                           # large against the wavelength)
+                           footprint_mm=None if run.manifest.lab is not None
+                           else scene.stack.footprint_mm)
     seconds = time.perf_counter() - t0
     if out.motion is None and out.uniform is not None and out.uniform.reads_as_slope:
         warnings = (*warnings, motion_warning(settings.camera, out.uniform, mm_per_px=mm_px,

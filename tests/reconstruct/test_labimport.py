@@ -120,6 +120,15 @@ def reconstructed(rendered: Path) -> dict[str, Path]:
 def test_import_has_no_truth_and_keeps_the_files(reconstructed: dict[str, Path]) -> None:
     run = load_run(reconstructed["imp"])
     assert not run.has_truth and run.manifest.lab is not None
+    # the periodic level extends the wave over a rendered slab's footprint; a lab's setup
+    # names no tank outline (its footprint_mm is the stereo grid's), so its wave's own
+    # mean is h_p
+    orig = load_run(reconstructed["orig"])
+    lev_orig = orig.result("fsss").diagnostics["level"]
+    lev_imp = run.result("fsss").diagnostics["level"]
+    assert lev_orig["level"] == lev_imp["level"] == "periodic"
+    assert tuple(lev_orig["footprint_mm"]) == orig.scene.stack.footprint_mm
+    assert lev_imp["footprint_mm"] is None and lev_imp["footprint_wave_mean_mm"] == 0.0
     assert set(run.cameras) == set(CAMERAS)
     assert run.manifest.lab.camera_source == {c: "calibrated" for c in CAMERAS}
     assert max(run.manifest.lab.calibration_rms_px.values()) < 0.1  # px, a rendered target
