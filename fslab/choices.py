@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-__all__ = ["ENGINES", "EXPORT_FORMATS", "SUITES", "SuiteName"]
+__all__ = ["ENGINES", "EXPORT_FORMATS", "FSSS_LEVELS", "STEREO_LEVELS", "SUITES", "SuiteName"]
 
 #: The displacement engines the methods can run (:mod:`fslab.reconstruct.displacements`).
 ENGINES: tuple[str, ...] = ("piv", "fcd", "flow")
@@ -22,3 +22,9 @@ SUITES: tuple[SuiteName, ...] = ("thesis", "quick")
 
 #: Export formats by name, in the order they are written (:mod:`fslab.exports`).
 EXPORT_FORMATS: tuple[str, ...] = ("txt", "mat", "nc")
+
+#: How FS-SS fixes its integration constant (:mod:`fslab.reconstruct.fsss.level`).
+FSSS_LEVELS: tuple[str, ...] = ("auto", "visible_mean", "periodic", "known_region")
+
+#: What sets stereo's absolute level (:mod:`fslab.reconstruct.stereo_run`).
+STEREO_LEVELS: tuple[str, ...] = ("calibration", "flat_reference")

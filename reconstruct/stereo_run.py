@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab import validate as v
+from fslab.choices import STEREO_LEVELS
 from fslab.reconstruct.advice import default_window, input_warnings, wavelength_mm
 from fslab.reconstruct.calibration import (
     CalibrationResult,
@@ -223,7 +224,7 @@ class StereoRunSettings:
         check_windows(self, c)
         v.store(self, "index_error", v.real(f"{c}.index_error", self.index_error,
                                             ge=-0.5, le=0.5))
-        v.choice(f"{c}.level", self.level, ("calibration", "flat_reference"))
+        v.choice(f"{c}.level", self.level, STEREO_LEVELS)
         v.store(self, "still_mask_files",
                 {str(k): str(p) for k, p in dict(self.still_mask_files).items()})
 

@@ -8,6 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
 
+from fslab.choices import FSSS_LEVELS, STEREO_LEVELS
 from fslab.cli.options import Bounds, check_numbers, refuse_unused
 
 if TYPE_CHECKING:
@@ -121,12 +122,6 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "only) or a rendered run's exact cameras; auto (default): stereo "
                         "pinhole, fsss the exact camera of a rendered run and pinhole on a "
                         "lab's images")
-    p.add_argument("--level", choices=["calibration", "flat_reference"],
-                   help="stereo: what sets the absolute level: the calibration alone "
-                        "(default; target planes spanning the layer fix it), or the "
-                        "flat_reference images too (the interface flat at its known level at "
-                        "rest, interface.mean_height_mm), whose error is subtracted (for "
-                        "target planes only a few mm apart)")
     p.add_argument("--displacement", choices=["piv", "truth"], default="piv",
                    help="compute the heights from the images' PIV or engine (default) or, on "
                         "a rendered run, from the exact displacement at the same vectors (the "
@@ -162,6 +157,22 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "or backdrop that moved). Correct only where the surface's mean "
                         "slope is zero, a whole number of wavelengths across the field; else "
                         "it tilts the surface: prefer --still-mask")
+    p.add_argument("--level", choices=[*FSSS_LEVELS, *STEREO_LEVELS], default=None,
+                   help="what fixes the absolute level. fsss: how the integrated height's "
+                        "constant is fixed: auto (default) levels a plane wave by its mean "
+                        "over the slab's footprint = the mean depth, any other field by its "
+                        "mean over the valid heights (visible_mean); periodic: the plane "
+                        "wave's level, refused off a wave; known_region: the depth "
+                        "--level-mm over --level-polygon. stereo: calibration (default; "
+                        "target planes spanning the layer fix it), or flat_reference: the "
+                        "flat_reference images are reconstructed too (the interface flat at "
+                        "its known level at rest, interface.mean_height_mm) and their error "
+                        "is subtracted (for target planes only a few mm apart)")
+    p.add_argument("--level-polygon", nargs="+", default=None, metavar="U,V",
+                   help="fsss --level known_region: a polygon (pixels of the vertical "
+                        "camera, at least 3 points U,V) around a region of known depth")
+    p.add_argument("--level-mm", type=float, default=None, metavar="H",
+                   help="fsss --level known_region: the liquid depth there, mm")
     p.add_argument("--median-threshold", type=float, metavar="T",
                    help="PIV: threshold of the normalized median test (default: the run's "
                         "setup, else 2)")
@@ -260,13 +271,16 @@ def check_options(args: argparse.Namespace, *, has_still_region: bool = False) -
         **{d: (lambda a: a.engine == "piv", "a PIV option: only --engine piv reads it")
            for d in _PIV_OPTIONS},
         "no_correction": fsss,
+        "level_polygon": (lambda a: a.method == "fsss" and a.level == "known_region",
+                          "only --method fsss --level known_region reads it"),
+        "level_mm": (lambda a: a.method == "fsss" and a.level == "known_region",
+                     "only --method fsss --level known_region reads it"),
         "still_motion": (lambda a: a.method == "fsss" and (bool(a.still_mask)
                                                            or has_still_region),
                          "only --method fsss with a still region (--still-mask, or the "
                          "run's masks/still/vertical.png) reads it"),
         "estimator": stereo,
         "cameras": stereo,
-        "level": stereo,
         "fit_index": (lambda a: a.method == "stereo" and a.estimator in ("exact", "all"),
                       "only --method stereo --estimator exact or all reads it"),
         "mask_sense": (lambda a: bool(a.mask), "it says how to read the --mask files: give "
@@ -277,6 +291,10 @@ def check_options(args: argparse.Namespace, *, has_still_region: bool = False) -
                          "displacement carries the depth (dz): mark a region not under "
                          "the interface with --still-mask instead")
     refuse_unused(args, owners)
+    levels = FSSS_LEVELS if args.method == "fsss" else STEREO_LEVELS
+    if args.level is not None and args.level not in levels:
+        raise ValueError(f"--level {args.level}: --method {args.method} takes "
+                         f"{', '.join(levels)}")
     if args.mask and args.mask_sense is None:
         raise ValueError(f"--mask {args.mask[0]}: give --mask-sense keep (non-zero: pixels "
                          "to correlate) or exclude (non-zero: pixels left out, as OpenPIV's "
@@ -409,7 +427,23 @@ def _settings(args: argparse.Namespace, validation: PIVValidation
                            still_motion=_or(args.still_motion, "turn"),
                            displacement=args.displacement,
                            still_mask_files=_masks(args.still_mask, "vertical",
-                                                   "--still-mask"))
+                                                   "--still-mask"),
+                           level=_or(args.level, "auto"),
+                           level_polygon_px=_polygon(args.level_polygon),
+                           level_mm=args.level_mm)
+
+
+def _polygon(points: list[str] | None) -> tuple[tuple[float, float], ...]:
+    """``["U,V", ...]`` as pixel pairs (one-line ``ValueError`` naming a bad point)."""
+    out = []
+    for p in points or ():
+        try:
+            u, w = (float(q) for q in p.split(","))
+        except ValueError:
+            raise ValueError(f"--level-polygon {p!r}: each point is U,V in pixels "
+                             "(e.g. 10,20)") from None
+        out.append((u, w))
+    return tuple(out)
 
 
 def series_table(result: SeriesResult) -> list[str]:
@@ -468,13 +502,13 @@ def summary(result: ReconResult) -> list[str]:
         if not result.has_truth:
             lines.append(head + f"{est.n_valid} heights (the run has no truth: no errors)")
             continue
-        parts = [f"RMS error {est.value('rms_error_mm') or float('nan'):.4f} mm",
-                 f"mean height error {est.value('mean_height_error_rel_pct') or 0.0:+.3f} %"]
-        level, shape = est.value("level_error_mm"), est.value("shape_rms_mm")
-        if level is not None and shape is not None:
+        parts = [f"RMS error {est.value('rms_error_mm') or float('nan'):.4f} mm"]
+        shape, level = est.value("shape_rms_mm"), est.value("level_error_mm")
+        if shape is not None and level is not None:  # results written before the split lack them
             how = result.diagnostics.get("level_constraint")
-            parts.append(f"level {level * 1e3:+.1f} um" + (f" (from {how})" if how else "")
-                         + f", shape RMS {shape * 1e3:.1f} um")
+            parts.append(f"shape RMS {1e3 * shape:.2f} um, level {1e3 * level:+.2f} um"
+                         + (f" (from {how})" if how else ""))
+        parts.append(f"mean height error {est.value('mean_height_error_rel_pct') or 0.0:+.3f} %")
         for key, what in (("amplitude_error_rel_pct", "amplitude"),
                           ("wavelength_error_rel_pct", "wavelength")):
             value = est.value(key)

@@ -36,7 +36,8 @@ interface and each sees its data near its own sample node:
    from M − x; the incident direction d is the camera ray to p;
 5. vector Snell n₁ d × N = n₂ t × N gives the normal N ∥ n₁ d − n₂ t and
    ∂h/∂x = −N_x / N_z, ∂h/∂y = −N_y / N_z exactly;
-6. integrate, add h_p with zero mean of h − h_p, repeat from 1 until the
+6. integrate, fix the constant (``level``: :mod:`fslab.reconstruct.fsss.level`; by
+   default the mean h_p over the valid nodes), repeat from 1 until the
    height changes by less than ``tol_mm``.
 
 The only approximation left is the discretisation (interpolation and
@@ -363,6 +364,7 @@ def correct_height(
     max_iter: int,
     tol_mm: float,
     method: IntegrationMethod,
+    level: Callable[[FloatArray], FloatArray] | None = None,
 ) -> CorrectedHeight:
     """Finite-amplitude correction of an FS-SS height map (steps 1–6 of the module docstring).
 
@@ -397,6 +399,10 @@ def correct_height(
         Stop when max |Δh| between iterations is below this, mm.
     method : {"lsq", "spectral"}
         Integration.
+    level : callable, optional
+        Fixes the constant of every integration (the thickness with mean h_p over the
+        valid nodes in, the levelled thickness out: :mod:`fslab.reconstruct.fsss.level`);
+        default the mean h_p over the valid nodes.
 
     Returns
     -------
@@ -450,6 +456,8 @@ def correct_height(
         gx[valid], gy[valid] = gxv, gyv
         h_new = integrate_gradient(gx, gy, spacing_mm=out_spacing, mask=valid,
                                    method=method) + h_p
+        if level is not None:
+            h_new = level(h_new)
         change = float(np.nanmax(np.abs(h_new - h)))
         history.append(change)
         h = h_new

@@ -14,9 +14,9 @@ from fslab.reconstruct.metrics import (
     fit_circular_wave,
     fit_plane_wave,
     fit_sinusoid,
-    level_and_shape,
     score,
     sections,
+    shape_and_level,
 )
 
 X = np.arange(-50.0, 50.0, 1.0) + 0.5
@@ -98,11 +98,11 @@ def test_score_relative_errors_as_documented() -> None:
     json.dumps(m.to_dict())
 
 
-def test_level_and_shape_split_a_shifted_noisy_map(rng: np.random.Generator) -> None:
+def test_shape_and_level_split_a_shifted_noisy_map(rng: np.random.Generator) -> None:
     true = wave_x(20.0, 0.5, 20.0)
     noise = rng.normal(0.0, 0.01, true.shape)
     rec = true + 0.03 + noise
-    level, shape = level_and_shape(rec, true)
+    shape, level = shape_and_level(rec, true)
     assert level == pytest.approx(0.03 + noise.mean(), abs=1e-12)
     assert shape == pytest.approx(noise.std(), rel=1e-9)  # the offset is not shape
     # score reports the same split over its scored nodes (a NaN excluded)
@@ -114,7 +114,7 @@ def test_level_and_shape_split_a_shifted_noisy_map(rng: np.random.Generator) -> 
     assert m.level_error_rel_pct == pytest.approx(100 * m.level_error_mm / true[sel].mean())
     assert m.shape_rms_mm == pytest.approx(np.std(rec[sel] - true[sel]), rel=1e-9)
     with pytest.raises(ValueError, match="finite"):
-        level_and_shape(rec, true)
+        shape_and_level(np.full_like(rec, np.nan), true)
 
 
 def test_score_amplitude_reversal() -> None:
