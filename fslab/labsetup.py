@@ -416,6 +416,7 @@ def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
                          "rest above the pattern plane, in mm")
     mean = interface.pop("mean_height_mm")
     interface.setdefault("kind", "unknown")
+    interface["kind"] = _interface_kind(interface)
     target_t = table("target", data.get("target", {}))
     check_fields("target", target_t, _TARGET_FIELDS)
     calib = {_TARGET_FIELDS[k]: tuples(val) for k, val in target_t.items()}
@@ -443,10 +444,35 @@ def setup_from_dict(data: Mapping[str, Any], source: str = "") -> LabSetup:
         piv=build_section(PIVValidation, "piv", data.get("piv", {})),
         bit_depth=images_t.get("bit_depth"),
         pattern=PatternEntry.from_table(data.get("pattern", {})),
-        name=str(data.get("name", Path(source).stem if source else "experiment")),
-        description=str(data.get("description", "")), source=source,
+        name=_text("name", data.get("name", Path(source).stem if source else "experiment")),
+        description=_text("description", data.get("description", "")), source=source,
         frame_rate_hz=series_t.get("frame_rate_hz"), start_s=series_t.get("start_s", 0.0),
     )
+
+
+def _text(where: str, value: object) -> str:
+    """A text field (``name``, ``description``): a TOML string, not a number taken as one."""
+    if not isinstance(value, str):
+        raise ValueError(f"{where}={value!r} is invalid: must be a string (in quotes)")
+    return value
+
+
+def _interface_kind(interface: Mapping[str, Any]) -> str:
+    """``interface.kind``: a string; a wave kind when the wave's wavelength is given.
+
+    The wavelength sets the PIV window only for an interface the run records as a wave
+    (:attr:`fslab.rundir.InterfaceRecord.wave`): with any other kind it would be ignored.
+    """
+    from fslab.rundir.manifest import InterfaceRecord
+
+    kind = interface["kind"]
+    if not isinstance(kind, str):
+        raise ValueError(f"interface.kind={kind!r} is invalid: must be a string (in quotes)")
+    waves = (*InterfaceRecord.PLANE_WAVES, *InterfaceRecord.CIRCULAR_WAVES)
+    if "wavelength_mm" in interface and kind not in waves:
+        raise ValueError(f"interface.kind={kind!r} is invalid with interface.wavelength_mm: "
+                         f"a wave's wavelength needs one of {', '.join(map(repr, waves))}")
+    return kind
 
 
 def read_setup(path: str | Path) -> LabSetup:

@@ -72,6 +72,8 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
         ``"{what} 'PATH' not found"`` or ``"{what} 'PATH': invalid TOML: ..."``.
     """
     p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"{what} {str(p)!r} is a folder: name the TOML file in it")
     if not p.is_file():
         raise ValueError(f"{what} {str(p)!r} not found")
     try:

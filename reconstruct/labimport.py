@@ -111,6 +111,8 @@ def _matches(images_dir: Path, pattern: str, where: str) -> list[Path]:
             raise ValueError(f"{where}: no file matches {pattern!r} in {str(images_dir)!r}")
         return hits
     p = images_dir / pattern
+    if p.is_dir():
+        raise ValueError(f"{where}: {str(p)!r} is a folder, not an image file")
     if not p.is_file():
         raise ValueError(f"{where}: file {str(p)!r} not found")
     return [p]
@@ -253,8 +255,8 @@ def read_camera_image(path: Path, *, bit_depth: int | None = None,
     ------
     ValueError
         One line naming the file: unreadable, colour, an unsupported pixel
-        type, several pages where one image is wanted, or a bit depth that does
-        not match.
+        type, blank (one value everywhere), several pages where one image is
+        wanted, or a bit depth that does not match.
     """
     if page is None and (n := image_pages(path)) > 1:
         raise ValueError(f"{path}: a multi-page TIFF of {n} pages; only a measurement may be "
@@ -269,6 +271,10 @@ def read_camera_image(path: Path, *, bit_depth: int | None = None,
     if raw.ndim != 2:
         raise ValueError(f"{path}: a {raw.shape[2] if raw.ndim == 3 else raw.ndim}-channel "
                          "image; fslab needs single-channel (grayscale) camera images")
+    if raw.size and raw.min() == raw.max():
+        # every camera image (target, reference, measurement) must show its dots
+        raise ValueError(f"{path}: every pixel is {raw.flat[0]}: a blank frame (no light, a "
+                         "capped lens?) shows no pattern")
     if np.issubdtype(raw.dtype, np.floating):
         if bit_depth is not None:
             raise ValueError(f"{path}: floating-point pixels, but the setup says "

@@ -6,7 +6,7 @@ import argparse
 import shlex
 from pathlib import Path
 
-__all__ = ["add_parser", "run"]
+__all__ = ["add_parser", "run", "series_summary"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -51,18 +51,36 @@ def _command(args: argparse.Namespace) -> str:
     return shlex.join(words)
 
 
+def series_summary(paths: list[Path], method: str, out: Path) -> str:
+    """What a time series' export wrote, as the one line it prints: the frames' files (if
+    any format but ``nc`` was asked) and ``<method>_series.nc`` (if ``nc`` was)."""
+    series_nc = [p for p in paths if p.name == f"{method}_series.nc"]
+    what = ([f"{len(paths) - len(series_nc)} frame files, each name ending in its frame's "
+             "number"] if len(paths) > len(series_nc) else [])
+    what += [f"{p.name} with a time axis" for p in series_nc]
+    return f"wrote {len(paths)} file{'s' * (len(paths) != 1)} to {out}: {', and '.join(what)}"
+
+
+def _outside_run(out: Path, run: Path) -> None:
+    """Refuse an ``-o`` that is the run directory or inside it: an export leaves the run as
+    it was (a folder of files in ``recon/`` would be taken for part of the run)."""
+    o, r = out.resolve(), run.resolve()
+    if o == r or r in o.parents:
+        raise ValueError(f"-o {str(out)!r} is inside the run directory {str(run)!r}: an "
+                         "export does not change the run; choose a folder outside it")
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``fslab export``; returns the exit status."""
     from fslab.exports import export, export_series, load_reconstruction
     from fslab.rundir import load_run
 
     r = load_run(args.run)
+    _outside_run(args.out, args.run)
     if r.series is not None:
         paths = export_series(r.recon_dir(args.method), args.method, r.scene.name, args.out,
                               args.formats, overwrite=args.overwrite, command=_command(args))
-        print(f"wrote {len(paths)} files to {args.out} (each frame's, ending in its number"
-              + (f", and {args.method}_series.nc with a time axis)" if "nc" in args.formats
-                 else ")"))
+        print(series_summary(paths, args.method, args.out))
         return 0
     rec = load_reconstruction(r.recon_dir(args.method), args.method, r.scene.name)
     for path in export(rec, args.out, args.formats, overwrite=args.overwrite,

@@ -25,6 +25,7 @@ compressed file that declares a huge image is not decoded.
 
 from __future__ import annotations
 
+import logging
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +35,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fslab.limits import check_size
+
+# tifffile logs what it finds wrong in a damaged file as warnings; with no handler set up,
+# Python's last-resort handler would print them on stderr above fslab's one-line error
+logging.getLogger("tifffile").addHandler(logging.NullHandler())
 
 __all__ = [
     "CAMERA_SUFFIXES",
@@ -227,6 +232,8 @@ def read_stored_pages(path: Path, pages: tuple[int, ...] | None = None
     try:
         with tifffile.TiffFile(path) as tif:
             n = len(tif.pages)
+            if n == 0:
+                raise ValueError(f"{path}: not a readable TIFF image (it holds no image)")
             wanted = range(n) if pages is None else pages
             for k in wanted:
                 if not 0 <= k < n:
@@ -240,6 +247,9 @@ def read_stored_pages(path: Path, pages: tuple[int, ...] | None = None
                 tiff_page = tif.pages[k]
                 bits = int(getattr(tiff_page, "bitspersample", 0))
                 data = np.asarray(tiff_page.asarray())
+                if data.ndim == 3 and str(getattr(tiff_page, "axes", "")).startswith("S"):
+                    # planar configuration (one plane per sample): samples last, as the rest
+                    data = np.moveaxis(data, 0, -1)
                 out.append(StoredImage(data, bits or 8 * data.dtype.itemsize))
             return tuple(out)
     except ValueError as exc:

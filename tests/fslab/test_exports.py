@@ -446,3 +446,27 @@ def test_a_marker_that_is_not_an_export_record_is_one_line(
     assert f"{MARKER} is not an fslab export record" in err
     assert (out / "fsss.mat").read_bytes() == b"the user's own"
     assert sorted(p.name for p in out.iterdir()) == [MARKER, "fsss.mat"]
+
+
+@pytest.mark.parametrize("inside", [".", "recon/fsss/exported", "recon/new/deeper"])
+def test_export_into_the_run_directory_is_refused(
+        reconstructed: Path, inside: str, capsys: pytest.CaptureFixture[str]) -> None:
+    before = sorted(str(p.relative_to(reconstructed)) for p in reconstructed.rglob("*"))
+    out = (reconstructed / inside)
+    err = _one_line_error(capsys, _export(reconstructed, out))
+    assert "is inside the run directory" in err and str(out) in err, err
+    assert sorted(str(p.relative_to(reconstructed)) for p in reconstructed.rglob("*")) == before
+
+
+def test_series_export_says_what_it_wrote() -> None:
+    from fslab.cli.export import series_summary
+
+    out = Path("ex")
+    only_nc = series_summary([out / "stereo_series.nc"], "stereo", out)
+    assert only_nc == "wrote 1 file to ex: stereo_series.nc with a time axis"
+    frames = [out / f"fsss_{k:04d}.mat" for k in range(3)]
+    assert series_summary(frames, "fsss", out) == \
+        "wrote 3 files to ex: 3 frame files, each name ending in its frame's number"
+    both = series_summary([*frames, out / "fsss_series.nc"], "fsss", out)
+    assert both == ("wrote 4 files to ex: 3 frame files, each name ending in its frame's "
+                    "number, and fsss_series.nc with a time axis")

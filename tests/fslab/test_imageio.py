@@ -130,3 +130,34 @@ def test_openpiv_test_images(path: Path) -> None:
     expected = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     np.testing.assert_array_equal(stored.pixels, expected)
     np.testing.assert_array_equal(read_image(path), expected)
+
+
+def test_damaged_tiff_is_one_line_without_tifffile_warnings(
+        tmp_path: Path, rng: np.random.Generator, capfd: pytest.CaptureFixture[str]) -> None:
+    """A TIFF header pointing nowhere, and one whose strips do not match its declared size:
+    the error names the file, and tifffile's own warnings do not reach stderr."""
+    bad = tmp_path / "bad.tif"
+    bad.write_bytes(b"II*\x00garbage" * 10)  # the first page's offset lies past the end
+    with pytest.raises(ValueError, match=re.escape(f"{bad}: not a readable TIFF image (it "
+                                                   "holds no image)")):
+        read_stored_image(bad)
+    big = tmp_path / "big.tif"
+    tifffile.imwrite(big, _grey(rng, 16), compression="zlib")
+    with tifffile.TiffFile(big) as tif:
+        tags = [tif.pages[0].tags[k] for k in ("ImageWidth", "ImageLength")]
+        where = [(t.valueoffset, "<H" if int(t.dtype) == 3 else "<I") for t in tags]
+    data = bytearray(big.read_bytes())
+    for offset, fmt in where:
+        struct.pack_into(fmt, data, offset, 60000)
+    big.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=re.escape(f"{big}: a 60000 x 60000 uint16 image")):
+        read_stored_image(big)
+    assert capfd.readouterr().err == ""
+
+
+def test_planar_tiff_has_its_samples_last(tmp_path: Path, rng: np.random.Generator) -> None:
+    """A planar RGB TIFF (one plane per sample) reads as (rows, cols, 3), as a contiguous one."""
+    rgb = np.stack([_grey(rng, 8) for _ in range(3)], axis=-1)
+    path = tmp_path / "planar.tif"
+    tifffile.imwrite(path, np.moveaxis(rgb, -1, 0), photometric="rgb", planarconfig="separate")
+    np.testing.assert_array_equal(read_stored_image(path).pixels, rgb)

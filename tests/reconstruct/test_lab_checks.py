@@ -10,6 +10,7 @@ the lab's (no default), and unreadable setup files are named.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -343,3 +344,60 @@ def test_stereo_on_nominal_cameras_says_they_have_no_target_images(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "camera 'left' has no target images (its camera is 'nominal', " \
         "from the setup file): a 'pinhole' calibration needs the target images" in err[0], err
+
+
+# -- files that are not camera images, and text the setup misreads ---------------------------
+
+def test_a_folder_named_as_an_image_or_as_the_setup_is_named(
+        tmp_path: Path, rng: np.random.Generator, capsys: pytest.CaptureFixture[str]) -> None:
+    _write(tmp_path, ["meas.tif"], rng)
+    (tmp_path / "ref.tif").mkdir()
+    setup = _setup(tmp_path, *STACK, *_camera("vertical", "meas.tif"))
+    _refused(setup, tmp_path, tmp_path / "run",
+             f"cameras.vertical.flat_reference: {str(tmp_path / 'ref.tif')!r} is a folder, "
+             "not an image file", capsys)
+    _refused(tmp_path, tmp_path, tmp_path / "run",
+             f"setup file {str(tmp_path)!r} is a folder: name the TOML file in it", capsys)
+
+
+@pytest.mark.parametrize("value", [0, 4095])
+def test_a_blank_image_is_refused(value: int, tmp_path: Path, rng: np.random.Generator,
+                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """A frame of one value (no light, a capped lens) has no pattern: refused, not imported."""
+    _write(tmp_path, ["meas.tif"], rng)
+    tifffile.imwrite(tmp_path / "ref.tif", np.full((N, N), value, np.uint16))
+    setup = _setup(tmp_path, *STACK, *_camera("vertical", "meas.tif"))
+    _refused(setup, tmp_path, tmp_path / "run",
+             f"ref.tif: every pixel is {value}: a blank frame", capsys)
+
+
+def test_a_planar_colour_tiff_is_named_as_three_channels(
+        tmp_path: Path, rng: np.random.Generator, capsys: pytest.CaptureFixture[str]) -> None:
+    _write(tmp_path, ["meas.tif"], rng)
+    planes = rng.integers(0, 256, (3, N, N)).astype(np.uint8)
+    tifffile.imwrite(tmp_path / "ref.tif", planes, photometric="rgb", planarconfig="separate")
+    setup = _setup(tmp_path, *STACK, *_camera("vertical", "meas.tif"))
+    _refused(setup, tmp_path, tmp_path / "run", "ref.tif: a 3-channel image", capsys)
+
+
+@pytest.mark.parametrize(("top", "interface", "expect"), [
+    ([], ['kind = "cosnie"', "wavelength_mm = 20.0"],
+     "interface.kind='cosnie' is invalid with interface.wavelength_mm"),
+    ([], ["wavelength_mm = 20.0"], "interface.kind='unknown' is invalid with"),
+    ([], ["kind = 3"], "interface.kind=3 is invalid: must be a string"),
+    (["name = 5"], [], "name=5 is invalid: must be a string (in quotes)"),
+    (["description = 2026-03-12"], [], "description=datetime.date(2026, 3, 12) is invalid"),
+    ([], ['kind = "cosine"', "wavelength_mm = 20.0"], None),
+])
+def test_interface_kind_and_texts_are_checked(top: list[str], interface: list[str],
+                                              expect: str | None, tmp_path: Path) -> None:
+    """A wavelength sets the PIV window only for a wave: with another kind it would be
+    ignored, so it is refused; ``name`` and ``description`` are strings, not numbers."""
+    path = tmp_path / "setup.toml"
+    path.write_text("\n".join([*top, "[interface]", "mean_height_mm = 20.0", *interface, *STACK,
+                               *_camera("vertical", "meas.tif")]) + "\n")
+    if expect is None:
+        assert read_setup(path).interface["kind"] == "cosine"
+        return
+    with pytest.raises(ValueError, match=re.escape(expect)):
+        read_setup(path)
