@@ -36,7 +36,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("run", type=Path, help="run directory (reconstructed)")
     p.add_argument("--method", choices=["fsss", "stereo"], default="fsss",
                    help="which reconstruction (default fsss)")
-    p.add_argument("--format", nargs="+", choices=FORMATS, default=list(FORMATS),
+    # extend: `--format nc --format mat` writes both (a second --format would replace the first)
+    p.add_argument("--format", nargs="+", choices=FORMATS, action="extend", default=None,
                    dest="formats", help="formats to write (default: all)")
     p.add_argument("-o", "--out", type=Path, required=True, help="output folder")
     p.add_argument("--overwrite", action="store_true",
@@ -72,9 +73,12 @@ def _outside_run(out: Path, run: Path) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``fslab export``; returns the exit status."""
-    from fslab.exports import export, export_series, load_reconstruction
+    from fslab.exports import FORMATS, export, export_series, load_reconstruction
     from fslab.rundir import load_run
 
+    if args.formats is None:
+        args.formats = list(FORMATS)
+    args.formats = list(dict.fromkeys(args.formats))  # each once, in the order given
     r = load_run(args.run)
     _outside_run(args.out, args.run)
     if r.series is not None:

@@ -70,7 +70,11 @@ class ExportFolder:
         self.overwrite = overwrite
         self.owned: set[str] | None = None  # None: the folder is new
         out = self.out
-        if out.is_symlink() or (out.exists() and not out.is_dir()):
+        if out.is_symlink():
+            # a link is neither followed nor replaced: name the folder it points to
+            raise ValueError(f"-o {self.shown!r} is a symbolic link (to {os.readlink(out)!r}): "
+                             "name the folder itself")
+        if out.exists() and not out.is_dir():
             raise ValueError(f"-o {self.shown!r} is a file, not a folder: choose a folder")
         if out.is_dir():
             try:

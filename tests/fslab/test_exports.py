@@ -470,3 +470,23 @@ def test_series_export_says_what_it_wrote() -> None:
     both = series_summary([*frames, out / "fsss_series.nc"], "fsss", out)
     assert both == ("wrote 4 files to ex: 3 frame files, each name ending in its frame's "
                     "number, and fsss_series.nc with a time axis")
+
+
+def test_format_given_twice_writes_both(reconstructed: Path, tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "both"
+    assert _export(reconstructed, out, "--format", "nc", "--format", "mat", "mat") == 0
+    assert sorted(p.name for p in out.iterdir()) == [".fslab-export.json", "fsss.mat",
+                                                     "fsss.nc"]
+
+
+def test_a_symbolic_link_as_out_is_named_as_one(reconstructed: Path, tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    folder = tmp_path / "earlier"
+    assert _export(reconstructed, folder) == 0
+    capsys.readouterr()
+    link = tmp_path / "link"
+    link.symlink_to(folder)
+    err = _one_line_error(capsys, _export(reconstructed, link, "--overwrite"))
+    assert f"-o {str(link)!r} is a symbolic link (to {str(folder)!r}): name the folder" in err
+    assert link.is_symlink() and (folder / ".fslab-export.json").is_file()

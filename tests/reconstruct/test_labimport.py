@@ -197,7 +197,8 @@ def test_import_errors_are_one_line_and_write_nothing(rendered: Path, tmp_path: 
     # a random-dot image where the target should be
     fails(text.replace("cam_left/target_z0.tif", "cam_left/ref.tif"),
           "camera 'left': plane z = 0 mm (")
-    small = np.zeros((64, 64), dtype=np.uint16)
+    # a pattern, not a blank frame (that is refused first): only its size is wrong
+    small = np.random.default_rng(1).integers(0, 65536, (64, 64)).astype(np.uint16)
     import tifffile
 
     tifffile.imwrite(lab / "cam_left" / "small.tif", small)
