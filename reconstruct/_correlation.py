@@ -21,6 +21,8 @@ import numpy as np
 import numpy.typing as npt
 import scipy.fft
 
+from fslab.reconstruct._kernels import peak_search
+
 __all__ = [
     "CorrelationMode",
     "SubpixelMethod",
@@ -134,6 +136,9 @@ def _linear_five(
     """Linear correlation per overlapping pixel at each window's lag ``(sy, sx)`` and its four
     neighbours: ``(up, centre, down, left, right)``, each ``(N,)``.
 
+    The NumPy reference of what :func:`fslab.reconstruct._kernels.peak_search` computes
+    (the tests compare the two).
+
     ``R(s) = sum a(x) b(x + s) / n(s)`` over the ``n(s) = (h - |s_y|)(w - |s_x|)`` pixels
     ``x`` with ``x`` and ``x + s`` both in the window: no wrap-around, and no bias toward
     zero lag from the shrinking overlap.  The windows are grouped by their lag, so each
@@ -245,7 +250,7 @@ def correlate_windows(
         raise ValueError(
             f"window stacks must both be (N, h, w); got {win_a.shape} and {win_b.shape}"
         )
-    n, h, w = win_a.shape
+    _, h, w = win_a.shape
     a, ea = _centre(win_a, weight_a)
     b, eb = _centre(win_b, weight_b)
     usable = (ea > 0) & (eb > 0)
@@ -261,24 +266,14 @@ def correlate_windows(
         plane *= wgt[None, :, :]
         plane[:, outside] = -np.inf
 
-    # Integer peak from the plane; the sub-pixel fit from the linear correlation there.
-    flat = plane.reshape(n, p * q)
-    idx = np.argmax(flat, axis=1)
-    rows = np.arange(n)
-    peak = flat[rows, idx].astype(np.float64)
-    iy, ix = np.divmod(idx, q)
-    sy, sx = _signed_lags(p)[iy], _signed_lags(q)[ix]
-    up, centre, down, left, right = _linear_five(a, b, sy, sx)
+    # Integer peak from the plane; the sub-pixel fit from the linear correlation there;
+    # the second peak: the maximum outside a (2r+1)² block around the first (one
+    # compiled pass over the planes, without the GIL).
+    sy, sx, peak, second, five = peak_search(plane, a, b, PEAK_EXCLUSION_RADIUS)
+    del plane
+    up, centre, down, left, right = five
     dy = sy + subpixel_offset(up, centre, down, subpixel)
     dx = sx + subpixel_offset(left, centre, right, subpixel)
-
-    # Second peak: the maximum outside a (2r+1)² block around the first.
-    r = PEAK_EXCLUSION_RADIUS
-    off = np.arange(-r, r + 1)
-    ey = (iy[:, None, None] + off[None, :, None]) % p
-    ex = (ix[:, None, None] + off[None, None, :]) % q
-    plane[rows[:, None, None], ey, ex] = -np.inf
-    second = flat.max(axis=1).astype(np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(second > 0, peak / second, np.inf)
     ratio = np.where(peak > 0, ratio, 0.0)

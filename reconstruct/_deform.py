@@ -35,6 +35,7 @@ from scipy import ndimage
 from scipy.interpolate import RectBivariateSpline
 
 from fslab.cpus import usable_cpus
+from fslab.reconstruct._kernels import sample_pair, tensor_spline
 
 __all__ = ["GridInterpolant", "binomial_smooth", "deform_symmetric", "prefilter"]
 
@@ -90,6 +91,17 @@ class GridInterpolant:
         self._x_lim = (float(x[0]), float(x[-1]))
         self._ky, self._kx = min(3, y.size - 1), min(3, x.size - 1)
         self._spline = RectBivariateSpline(y, x, z, kx=self._ky, ky=self._kx, s=0)
+        ty, tx, c = self._spline.tck
+        self._knots = (np.asarray(ty), np.asarray(tx))
+        self._coef = np.asarray(c).reshape(ty.size - self._ky - 1, tx.size - self._kx - 1)
+
+    def _inside(
+        self, yc: npt.NDArray[np.float64], xc: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.float64]:
+        """The spline on the tensor grid ``yc x xc`` (inside the grid's span): FITPACK's
+        ``bispev`` values, from a compiled kernel that runs without the GIL."""
+        ky, kx = self._ky, self._kx
+        return tensor_spline(self._knots[0], self._knots[1], self._coef, ky, kx, yc, xc)
 
     def _slope(
         self,
@@ -123,8 +135,7 @@ class GridInterpolant:
         xq = np.atleast_1d(np.asarray(x_px, dtype=np.float64))
         yc = np.clip(yq, *self._y_lim)
         xc = np.clip(xq, *self._x_lim)
-        # RectBivariateSpline needs sorted query axes; the grids we use are sorted.
-        out: npt.NDArray[np.float64] = self._spline(yc, xc)
+        out = self._inside(yc, xc)
         dy = yq - yc
         dx = xq - xc
         rows = np.flatnonzero(dy)
@@ -275,17 +286,29 @@ def deform_symmetric(
     vb = np.zeros((h, w), dtype=bool)
     cols = np.arange(c0, c1, dtype=np.float64)
 
+    use_valid = valid is not None
+    valid_arr = valid if valid is not None else np.ones((1, 1), dtype=bool)
+
     def block(start: int) -> None:
         stop = min(start + BLOCK_ROWS, r1)
         rows = np.arange(start, stop, dtype=np.float64)
         hu = 0.5 * u_field(rows, cols)
         hv = 0.5 * v_field(rows, cols)
-        yy = rows[:, None] - hv
-        xx = cols[None, :] - hu
-        a, ma = _sample(coeff_a, valid, yy, xx, order)
-        yy = rows[:, None] + hv
-        xx = cols[None, :] + hu
-        b, mb = _sample(coeff_b, valid, yy, xx, order)
+        if order == 0:
+            a, ma = _sample(coeff_a, valid, rows[:, None] - hv, cols[None, :] - hu, order)
+            b, mb = _sample(coeff_b, valid, rows[:, None] + hv, cols[None, :] + hu, order)
+            a_def[start:stop, c0:c1] = a
+            b_def[start:stop, c0:c1] = b
+            va[start:stop, c0:c1] = ma
+            vb[start:stop, c0:c1] = mb
+            return
+        shape = hu.shape
+        a = np.empty(shape, dtype=np.float32)
+        b = np.empty(shape, dtype=np.float32)
+        ma = np.empty(shape, dtype=bool)
+        mb = np.empty(shape, dtype=bool)
+        sample_pair(coeff_a, coeff_b, hu, hv, start, c0, order, valid_arr, use_valid,
+                    a, b, ma, mb)
         a_def[start:stop, c0:c1] = a
         b_def[start:stop, c0:c1] = b
         va[start:stop, c0:c1] = ma

@@ -1,0 +1,368 @@
+"""Compiled (numba) kernels of the PIV: B-spline resampling and the correlation peak.
+
+Every kernel is compiled with ``nogil=True`` (it runs without Python's global
+interpreter lock, so the threads of :mod:`fslab.reconstruct.piv` and
+:mod:`fslab.reconstruct._deform` that call it on different blocks of rows or chunks
+of windows run on different cores at once) and ``cache=True`` (the machine code is
+kept next to this file's ``__pycache__`` and a later process loads it instead of
+compiling again).  The kernels are serial: the callers split the work into blocks
+and run them on a thread pool, which works under any numba threading layer and from
+any number of caller threads (a ``parallel=True`` kernel entered by two Python
+threads at once aborts the process under numba's default ``workqueue`` layer).
+
+The resampling reproduces ``scipy.ndimage.map_coordinates(coeff, ..., order=k,
+prefilter=False, mode="mirror")`` for ``k`` in 1, 3, 5: the same fold of an
+out-of-range coordinate and of the spline's support into the image, the same
+B-spline weights, in double precision (``tests/reconstruct/test_piv_kernels.py``
+compares the two).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["KERNELS", "peak_search", "sample_pair", "tensor_spline"]
+
+
+_JIT = {"nogil": True, "cache": True}
+
+
+@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+def _fold_coordinate(x: float, n: int) -> float:
+    """A coordinate folded into ``[0, n - 1]`` as SciPy's ``mirror`` mode folds it."""
+    if n <= 1:
+        return 0.0
+    period = 2.0 * n - 2.0
+    if x < 0.0:
+        x = period * math.floor(-x / period) + x
+        x = x + period if x <= 1.0 - n else -x
+    elif x > n - 1.0:
+        x -= period * math.floor(x / period)
+        if x >= n:
+            x = period - x
+    return x
+
+
+@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+def _fold_index(i: int, n: int) -> int:
+    """An index of the spline support folded into ``[0, n)`` (``mirror``: -1 -> 1)."""
+    if n <= 1:
+        return 0
+    period = 2 * n - 2
+    i = i % period  # Python semantics: 0 <= i < period
+    if i >= n:
+        i = period - i
+    return i
+
+
+@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+def _bspline5(u: float) -> float:
+    """Centred quintic B-spline ``beta5(u)`` (truncated-power form)."""
+    s = 0.0
+    binom = (1.0, 6.0, 15.0, 20.0, 15.0, 6.0, 1.0)
+    for k in range(7):
+        t = u + 3.0 - k
+        if t > 0.0:
+            s += (-1.0) ** k * binom[k] * t**5
+    return s / 120.0
+
+
+@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+def _weights(t: float, order: int, w: npt.NDArray[np.float64]) -> None:
+    """B-spline weights of the ``order + 1`` nodes from ``floor(x) - order // 2`` on,
+    ``t = x - floor(x)``."""
+    if order == 1:
+        w[0] = 1.0 - t
+        w[1] = t
+    elif order == 3:
+        z = 1.0 - t
+        w[0] = z * z * z / 6.0
+        w[1] = (t * t * (t - 2.0) * 3.0 + 4.0) / 6.0
+        w[2] = (z * z * (z - 2.0) * 3.0 + 4.0) / 6.0
+        w[3] = 1.0 - w[0] - w[1] - w[2]
+    else:
+        total = 0.0
+        for j in range(order):
+            w[j] = _bspline5(t + 2.0 - j)
+            total += w[j]
+        w[order] = 1.0 - total
+
+
+@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+def _interpolate(coeff: npt.NDArray[np.float32], y: float, x: float, order: int,
+                 wy: npt.NDArray[np.float64], wx: npt.NDArray[np.float64],
+                 iy: npt.NDArray[np.int64], ix: npt.NDArray[np.int64]) -> float:
+    """Spline of ``order`` on the coefficients ``coeff`` at ``(y, x)`` (mirror boundary)."""
+    h, w = coeff.shape
+    y = _fold_coordinate(y, h)
+    x = _fold_coordinate(x, w)
+    fy = math.floor(y)
+    fx = math.floor(x)
+    _weights(y - fy, order, wy)
+    _weights(x - fx, order, wx)
+    y0 = int(fy) - order // 2
+    x0 = int(fx) - order // 2
+    for k in range(order + 1):
+        iy[k] = _fold_index(y0 + k, h)
+        ix[k] = _fold_index(x0 + k, w)
+    acc = 0.0
+    for k in range(order + 1):
+        row = 0.0
+        r = iy[k]
+        for m in range(order + 1):
+            row += wx[m] * coeff[r, ix[m]]
+        acc += wy[k] * row
+    return acc
+
+
+@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+def _cubic_inside(coeff: npt.NDArray[np.float32], y: float, x: float) -> float:
+    """Cubic B-spline at ``(y, x)`` whose 4 x 4 support lies inside the image (no fold)."""
+    fy = math.floor(y)
+    fx = math.floor(x)
+    t = y - fy
+    z = 1.0 - t
+    y0 = z * z * z / 6.0
+    y1 = (t * t * (t - 2.0) * 3.0 + 4.0) / 6.0
+    y2 = (z * z * (z - 2.0) * 3.0 + 4.0) / 6.0
+    y3 = 1.0 - y0 - y1 - y2
+    t = x - fx
+    z = 1.0 - t
+    x0 = z * z * z / 6.0
+    x1 = (t * t * (t - 2.0) * 3.0 + 4.0) / 6.0
+    x2 = (z * z * (z - 2.0) * 3.0 + 4.0) / 6.0
+    x3 = 1.0 - x0 - x1 - x2
+    r = int(fy) - 1
+    c = int(fx) - 1
+    acc = 0.0
+    for k, wk in enumerate((y0, y1, y2, y3)):
+        acc += wk * (x0 * coeff[r + k, c] + x1 * coeff[r + k, c + 1]
+                     + x2 * coeff[r + k, c + 2] + x3 * coeff[r + k, c + 3])
+    return acc
+
+
+@numba.njit(**_JIT)  # type: ignore[misc]
+def sample_pair(coeff_a: npt.NDArray[np.float32], coeff_b: npt.NDArray[np.float32],
+                half_u: npt.NDArray[np.float64], half_v: npt.NDArray[np.float64],
+                row0: int, col0: int, order: int, valid: npt.NDArray[np.bool_],
+                use_valid: bool, out_a: npt.NDArray[np.float32],
+                out_b: npt.NDArray[np.float32], ok_a: npt.NDArray[np.bool_],
+                ok_b: npt.NDArray[np.bool_]) -> None:
+    """Symmetric resampling of a block: ``A(x - d/2)`` and ``B(x + d/2)``.
+
+    Parameters
+    ----------
+    coeff_a, coeff_b : (H, W) float32
+        B-spline coefficients of the two images (order 3, 5) or the images (order 1).
+    half_u, half_v : (R, C) float64
+        Half the predictor displacement at the pixels ``row0 + i``, ``col0 + j``.
+    row0, col0 : int
+        Image row and column of the block's first pixel.
+    order : int
+        B-spline order, 1, 3 or 5.
+    valid : (H, W) bool
+        Valid pattern (read only where ``use_valid``), at the nearest source pixel.
+    use_valid : bool
+        Whether ``valid`` is used.
+    out_a, out_b : (R, C) float32
+        The resampled images (written).
+    ok_a, ok_b : (R, C) bool
+        Whether the source point lies inside the image (``-0.5 .. size - 0.5``) and, with
+        ``use_valid``, on a valid pixel (written).
+    """
+    h, w = coeff_a.shape
+    nr, nc = half_u.shape
+    wy = np.empty(6)
+    wx = np.empty(6)
+    iy = np.empty(6, dtype=np.int64)
+    ix = np.empty(6, dtype=np.int64)
+    cubic = order == 3
+    for i in range(nr):
+        row = float(row0 + i)
+        for j in range(nc):
+            col = float(col0 + j)
+            dy = half_v[i, j]
+            dx = half_u[i, j]
+            ya, xa, yb, xb = row - dy, col - dx, row + dy, col + dx
+            # order 3 with the 4 x 4 support inside the image: no fold (most pixels)
+            if cubic and 1.0 <= ya < h - 3.0 and 1.0 <= xa < w - 3.0:
+                out_a[i, j] = _cubic_inside(coeff_a, ya, xa)
+            else:
+                out_a[i, j] = _interpolate(coeff_a, ya, xa, order, wy, wx, iy, ix)
+            if cubic and 1.0 <= yb < h - 3.0 and 1.0 <= xb < w - 3.0:
+                out_b[i, j] = _cubic_inside(coeff_b, yb, xb)
+            else:
+                out_b[i, j] = _interpolate(coeff_b, yb, xb, order, wy, wx, iy, ix)
+            ok_a[i, j] = _source_ok(ya, xa, h, w, valid, use_valid)
+            ok_b[i, j] = _source_ok(yb, xb, h, w, valid, use_valid)
+
+
+@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+def _source_ok(y: float, x: float, h: int, w: int, valid: npt.NDArray[np.bool_],
+               use_valid: bool) -> bool:
+    """Inside the image (``-0.5 .. size - 0.5``) and, with ``use_valid``, on a valid pixel
+    (the nearest one)."""
+    inside = (y >= -0.5) and (y <= h - 0.5) and (x >= -0.5) and (x <= w - 0.5)
+    if inside and use_valid:
+        ry = min(max(int(np.rint(y)), 0), h - 1)
+        rx = min(max(int(np.rint(x)), 0), w - 1)
+        inside = valid[ry, rx]
+    return inside
+
+
+@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+def _overlap_product(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32], n: int,
+                     ly: int, lx: int) -> float:
+    """``sum a(x) b(x + s) / n(s)`` over the pixels where both windows overlap at lag ``s``."""
+    _, h, w = a.shape
+    if abs(ly) >= h or abs(lx) >= w:
+        return math.nan
+    acc = 0.0
+    for i in range(max(0, -ly), h - max(0, ly)):
+        for j in range(max(0, -lx), w - max(0, lx)):
+            acc += float(a[n, i, j]) * float(b[n, i + ly, j + lx])
+    return acc / ((h - abs(ly)) * (w - abs(lx)))
+
+
+@numba.njit(**_JIT)  # type: ignore[misc]
+def peak_search(plane: npt.NDArray[np.floating], a: npt.NDArray[np.float32],
+                b: npt.NDArray[np.float32], radius: int
+                ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64],
+                           npt.NDArray[np.float64], npt.NDArray[np.float64],
+                           npt.NDArray[np.float64]]:
+    """Integer peak, second peak and the five linear correlations around the peak.
+
+    Parameters
+    ----------
+    plane : (N, P, Q)
+        Correlation planes (FFT index order: lag 0 at index 0).
+    a, b : (N, h, w) float32
+        The centred windows the planes were made from.
+    radius : int
+        Half-size of the block around the highest peak that the second peak excludes
+        (cyclic, as the plane is).
+
+    Returns
+    -------
+    sy, sx : (N,) int64
+        Signed lag of the highest value (the first one, as ``numpy.argmax``).
+    peak, second : (N,) float64
+        The highest value and the highest one outside the block (``-inf`` if none).
+    five : (5, N) float64
+        Linear correlation per overlapping pixel at the peak's lag and its four
+        neighbours: up, centre, down, left, right (NaN beyond the window).
+    """
+    n, p, q = plane.shape
+    sy = np.empty(n, dtype=np.int64)
+    sx = np.empty(n, dtype=np.int64)
+    peak = np.empty(n)
+    second = np.empty(n)
+    five = np.empty((5, n))
+    for k in range(n):
+        best = -math.inf
+        by = 0
+        bx = 0
+        for i in range(p):
+            for j in range(q):
+                val = plane[k, i, j]
+                if val > best:
+                    best = val
+                    by = i
+                    bx = j
+        other = -math.inf
+        for i in range(p):
+            dy = (i - by) % p
+            near_y = dy <= radius or dy >= p - radius
+            for j in range(q):
+                if near_y:
+                    dx = (j - bx) % q
+                    if dx <= radius or dx >= q - radius:
+                        continue
+                val = plane[k, i, j]
+                if val > other:
+                    other = val
+        ly = ((by + p // 2) % p) - p // 2
+        lx = ((bx + q // 2) % q) - q // 2
+        sy[k] = ly
+        sx[k] = lx
+        peak[k] = best
+        second[k] = other
+        five[0, k] = _overlap_product(a, b, k, ly - 1, lx)
+        five[1, k] = _overlap_product(a, b, k, ly, lx)
+        five[2, k] = _overlap_product(a, b, k, ly + 1, lx)
+        five[3, k] = _overlap_product(a, b, k, ly, lx - 1)
+        five[4, k] = _overlap_product(a, b, k, ly, lx + 1)
+    return sy, sx, peak, second, five
+
+
+@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+def _basis(t: npt.NDArray[np.float64], k: int, x: float, out: npt.NDArray[np.float64]) -> int:
+    """The ``k + 1`` non-zero B-splines of degree ``k`` on knots ``t`` at ``x`` (Cox-de Boor,
+    de Boor's ``bsplvb``); returns the index of the first one.  ``x`` in ``[t[k], t[n]]``."""
+    n = t.size - k - 1
+    span = k
+    while span < n - 1 and t[span + 1] <= x:
+        span += 1
+    left = np.empty(k + 1)
+    right = np.empty(k + 1)
+    out[0] = 1.0
+    for j in range(1, k + 1):
+        left[j] = x - t[span + 1 - j]
+        right[j] = t[span + j] - x
+        saved = 0.0
+        for r in range(j):
+            temp = out[r] / (right[r + 1] + left[j - r])
+            out[r] = saved + right[r + 1] * temp
+            saved = left[j - r] * temp
+        out[j] = saved
+    return span - k
+
+
+@numba.njit(**_JIT)  # type: ignore[misc]
+def tensor_spline(ty: npt.NDArray[np.float64], tx: npt.NDArray[np.float64],
+                  coef: npt.NDArray[np.float64], ky: int, kx: int,
+                  yq: npt.NDArray[np.float64], xq: npt.NDArray[np.float64]
+                  ) -> npt.NDArray[np.float64]:
+    """Tensor-product spline ``sum c[a, b] B_a(y) B_b(x)`` on the grid ``yq x xq``.
+
+    Parameters
+    ----------
+    ty, tx : knots along rows and columns (FITPACK's ``tck[0]``, ``tck[1]``)
+    coef : (len(ty) - ky - 1, len(tx) - kx - 1) coefficients
+    ky, kx : degrees along rows and columns
+    yq, xq : query rows and columns, inside the knots' base intervals
+
+    Returns
+    -------
+    (len(yq), len(xq)) float64, FITPACK's ``bispev`` values to rounding.
+    """
+    nx = xq.size
+    bx = np.empty((nx, kx + 1))
+    first_x = np.empty(nx, dtype=np.int64)
+    for j in range(nx):
+        first_x[j] = _basis(tx, kx, xq[j], bx[j])
+    by = np.empty(ky + 1)
+    line = np.empty(coef.shape[1])
+    out = np.empty((yq.size, nx))
+    for i in range(yq.size):
+        fy = _basis(ty, ky, yq[i], by)
+        for m in range(coef.shape[1]):
+            acc = 0.0
+            for a in range(ky + 1):
+                acc += by[a] * coef[fy + a, m]
+            line[m] = acc
+        for j in range(nx):
+            acc = 0.0
+            fx = first_x[j]
+            for b in range(kx + 1):
+                acc += bx[j, b] * line[fx + b]
+            out[i, j] = acc
+    return out
+
+
+#: The public compiled kernels (their dispatchers: ``targetoptions`` holds ``nogil``).
+KERNELS = (sample_pair, peak_search, tensor_spline)
