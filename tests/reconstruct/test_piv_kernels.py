@@ -1,0 +1,214 @@
+"""The compiled PIV kernels (:mod:`fslab.reconstruct._kernels`) against their SciPy/NumPy
+references, and their running without the GIL.
+
+Where the tolerances come from
+------------------------------
+* Resampling: the kernel evaluates the same B-spline on the same float32 coefficients in
+  double precision as ``scipy.ndimage.map_coordinates``; the only difference is the order
+  of the additions, so the float32 outputs agree to a few float32 ulps (``rtol`` 1e-6 of
+  the image's range).
+* Predictor spline: FITPACK's ``bispev`` and the kernel sum the same 16 products in
+  double precision: 1e-12 of the field's range.
+* Whole PIV: the displacement may differ from the SciPy path's by the float rounding
+  above carried through the sub-pixel fit; the bar is 1e-4 px, a hundred times below
+  the 0.01 px random error of deformation PIV on clean dot images (Raffel et al. 2018,
+  ch. 6.3).
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+from numba.core.caching import NullCache
+from scipy import ndimage
+
+from fslab.benchmarks import synthetic as syn
+from fslab.reconstruct import _correlation, _deform, _kernels
+from fslab.reconstruct._correlation import _linear_five, _signed_lags
+from fslab.reconstruct._deform import GridInterpolant, prefilter
+from fslab.reconstruct.piv import PIVSettings, piv
+
+
+@pytest.fixture(scope="module")
+def image() -> np.ndarray:
+    rng = np.random.default_rng(3)
+    return ndimage.gaussian_filter(rng.random((70, 83)), 1.2)
+
+
+def _half_fields(shape: tuple[int, int], scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Half-displacements that send some source points beyond the image (mirror fold)."""
+    y, x = np.mgrid[0 : shape[0], 0 : shape[1]].astype(np.float64)
+    return (scale * np.sin(y / 9.0) * np.cos(x / 13.0),
+            0.7 * scale * np.cos(y / 7.0 + x / 17.0))
+
+
+@pytest.mark.parametrize("order", [1, 3, 5])
+@pytest.mark.parametrize("scale", [0.4, 6.0])
+def test_sample_pair_matches_map_coordinates(image: np.ndarray, order: int,
+                                             scale: float) -> None:
+    coeff = prefilter(image, order)
+    hu, hv = _half_fields(image.shape, scale)
+    valid = np.random.default_rng(4).random(image.shape) > 0.2
+    rows = np.arange(image.shape[0], dtype=np.float64)[:, None]
+    cols = np.arange(image.shape[1], dtype=np.float64)[None, :]
+    ref_a, ok_a_ref = _deform._sample(coeff, valid, rows - hv, cols - hu, order)
+    ref_b, ok_b_ref = _deform._sample(coeff, valid, rows + hv, cols + hu, order)
+    a = np.empty(image.shape, np.float32)
+    b = np.empty(image.shape, np.float32)
+    ok_a = np.empty(image.shape, bool)
+    ok_b = np.empty(image.shape, bool)
+    _kernels.sample_pair(coeff, coeff, hu, hv, 0, 0, order, valid, True, a, b, ok_a, ok_b)
+    tol = 1e-6 * float(np.ptp(image))
+    np.testing.assert_allclose(a, ref_a, rtol=0, atol=tol)
+    np.testing.assert_allclose(b, ref_b, rtol=0, atol=tol)
+    np.testing.assert_array_equal(ok_a, ok_a_ref)
+    np.testing.assert_array_equal(ok_b, ok_b_ref)
+    if scale > 1:  # the large field reaches outside the image: the fold is exercised
+        assert not ok_a.all() and not ok_b.all()
+
+
+@pytest.mark.parametrize("ny, nx", [(2, 5), (3, 4), (9, 12), (1, 6)])
+def test_grid_interpolant_matches_fitpack(ny: int, nx: int) -> None:
+    y = 10.0 + 16.0 * np.arange(ny)
+    x = 5.0 + 12.0 * np.arange(nx)
+    z = np.sin(y[:, None] / 20.0) + np.cos(x[None, :] / 15.0) * y[:, None] / 50.0
+    g = GridInterpolant(y, x, z)
+    yq = np.linspace(y[0], y[-1], 37)
+    xq = np.linspace(x[0], x[-1], 41)
+    ref = g._spline(yq, xq)
+    np.testing.assert_allclose(g._inside(yq, xq), ref, rtol=0,
+                               atol=1e-12 * max(1.0, float(np.ptp(z))))
+
+
+def _peak_reference(plane: np.ndarray, a: np.ndarray, b: np.ndarray, radius: int
+                    ) -> tuple[np.ndarray, ...]:
+    """NumPy reference of :func:`fslab.reconstruct._kernels.peak_search`."""
+    n, p, q = plane.shape
+    flat = plane.reshape(n, p * q).copy()
+    idx = np.argmax(flat, axis=1)
+    rows = np.arange(n)
+    peak = flat[rows, idx].astype(np.float64)
+    iy, ix = np.divmod(idx, q)
+    sy, sx = _signed_lags(p)[iy], _signed_lags(q)[ix]
+    five = np.stack(_linear_five(a, b, sy, sx))
+    off = np.arange(-radius, radius + 1)
+    ey = (iy[:, None, None] + off[None, :, None]) % p
+    ex = (ix[:, None, None] + off[None, None, :]) % q
+    excluded = flat.reshape(n, p, q)
+    excluded[rows[:, None, None], ey, ex] = -np.inf
+    second = flat.max(axis=1).astype(np.float64)
+    return sy, sx, peak, second, five
+
+
+@pytest.mark.parametrize("mode", ["circular", "linear"])
+def test_peak_search_matches_numpy(mode: str) -> None:
+    rng = np.random.default_rng(5)
+    base = ndimage.gaussian_filter(rng.random((40, 24, 24)), (0, 1, 1))
+    shift = rng.integers(-5, 6, size=(40, 2))
+    b = np.stack([np.roll(w, tuple(s), axis=(0, 1)) for w, s in zip(base, shift, strict=True)])
+    a32 = (base - base.mean(axis=(1, 2), keepdims=True)).astype(np.float32)
+    b32 = (b - b.mean(axis=(1, 2), keepdims=True)).astype(np.float32)
+    p, q = _correlation.plane_shape((24, 24), mode)  # type: ignore[arg-type]
+    import scipy.fft
+
+    plane = scipy.fft.irfft2(scipy.fft.rfft2(b32, s=(p, q)) * np.conj(
+        scipy.fft.rfft2(a32, s=(p, q))), s=(p, q)).astype(np.float32)
+    got = _kernels.peak_search(plane, a32, b32, 2)
+    ref = _peak_reference(plane, a32, b32, 2)
+    np.testing.assert_array_equal(got[0], ref[0])
+    np.testing.assert_array_equal(got[1], ref[1])
+    np.testing.assert_array_equal(got[2], ref[2])
+    np.testing.assert_array_equal(got[3], ref[3])
+    # float64 sums in the kernel, float32 einsum in the reference
+    np.testing.assert_allclose(got[4], ref[4], rtol=1e-5, atol=1e-6 * float(np.abs(ref[4]).max()))
+    if mode == "circular":
+        np.testing.assert_array_equal(got[0], shift[:, 0])
+        np.testing.assert_array_equal(got[1], shift[:, 1])
+
+
+def _field(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return 2.5 * np.sin(2 * np.pi * x / 128), 1.2 * np.cos(2 * np.pi * y / 128)
+
+
+@pytest.fixture(scope="module")
+def pair() -> tuple[np.ndarray, np.ndarray]:
+    return syn.make_pair((256, 256), _field, rng=np.random.default_rng(11),
+                         max_displacement_px=8.0)
+
+
+def _scipy_sample_pair(coeff_a: np.ndarray, coeff_b: np.ndarray, hu: np.ndarray,
+                       hv: np.ndarray, row0: int, col0: int, order: int, valid: np.ndarray,
+                       use_valid: bool, out_a: np.ndarray, out_b: np.ndarray,
+                       ok_a: np.ndarray, ok_b: np.ndarray) -> None:
+    rows = row0 + np.arange(hu.shape[0], dtype=np.float64)[:, None]
+    cols = col0 + np.arange(hu.shape[1], dtype=np.float64)[None, :]
+    m = valid if use_valid else None
+    out_a[...], ok_a[...] = _deform._sample(coeff_a, m, rows - hv, cols - hu, order)
+    out_b[...], ok_b[...] = _deform._sample(coeff_b, m, rows + hv, cols + hu, order)
+
+
+@pytest.mark.parametrize("settings", [
+    PIVSettings(window_px=(16, 16), n_passes=3, initial_window_px=(64, 64), max_refine=0),
+    PIVSettings(window_px=(24, 24), interpolation_order=5, correlation="linear"),
+], ids=["w16-cubic", "w24-quintic-linear"])
+def test_piv_matches_the_scipy_path(pair: tuple[np.ndarray, np.ndarray],
+                                    settings: PIVSettings,
+                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """The whole PIV with the kernels against the same PIV with SciPy's map_coordinates,
+    FITPACK and the NumPy peak search in their place."""
+    a, b = pair
+    mask = np.ones(a.shape, dtype=bool)
+    mask[100:130, 40:90] = False  # partial windows and source points off the pattern
+    fast = piv(a, b, settings=settings, mask=mask)
+    with monkeypatch.context() as mp:
+        mp.setattr(_deform, "sample_pair", _scipy_sample_pair)
+        mp.setattr(GridInterpolant, "_inside", lambda self, yc, xc: self._spline(yc, xc))
+        mp.setattr(_correlation, "peak_search", _peak_reference)
+        ref = piv(a, b, settings=settings, mask=mask)
+    assert np.array_equal(np.isnan(fast.u_px), np.isnan(ref.u_px))
+    assert np.isfinite(fast.u_px).sum() > 0.8 * fast.u_px.size
+    assert np.nanmax(np.abs(fast.u_px - ref.u_px)) < 1e-4
+    assert np.nanmax(np.abs(fast.v_px - ref.v_px)) < 1e-4
+
+
+def test_kernels_compile_without_the_gil_and_are_cached() -> None:
+    for kernel in _kernels.KERNELS:
+        assert kernel.targetoptions["nogil"] is True, kernel.py_func.__name__
+        # cache=True gives the dispatcher an on-disk cache instead of numba's NullCache
+        assert not isinstance(kernel._cache, NullCache), kernel.py_func.__name__
+
+
+def test_sample_pair_from_threads_at_once(image: np.ndarray) -> None:
+    """Four threads resampling at once give the serial result (no shared scratch)."""
+    coeff = prefilter(image, 3)
+    hu, hv = _half_fields(image.shape, 2.0)
+    valid = np.ones((1, 1), dtype=bool)
+
+    def run() -> tuple[np.ndarray, np.ndarray]:
+        a = np.empty(image.shape, np.float32)
+        b = np.empty(image.shape, np.float32)
+        oa = np.empty(image.shape, bool)
+        ob = np.empty(image.shape, bool)
+        _kernels.sample_pair(coeff, coeff, hu, hv, 0, 0, 3, valid, False, a, b, oa, ob)
+        return a, b
+
+    serial = run()
+    results: list[tuple[np.ndarray, np.ndarray]] = []
+    lock = threading.Lock()
+
+    def worker() -> None:
+        out = run()
+        with lock:
+            results.append(out)
+
+    threads = [threading.Thread(target=worker) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(results) == 4
+    for a, b in results:
+        np.testing.assert_array_equal(a, serial[0])
+        np.testing.assert_array_equal(b, serial[1])
