@@ -1,9 +1,11 @@
 """Batched FFT cross-correlation of interrogation windows with sub-pixel peak fit.
 
 All windows of a chunk are correlated at once: an ``(N, h, w)`` stack goes
-through one ``scipy.fft.rfft2`` per image; peak search, the 3-point sub-pixel
-fit and the peak ratio are vectorised over ``N``.  No Python loop runs per
-window (the sub-pixel fit loops over the distinct integer peaks of the chunk).
+through one ``scipy.fft.rfft2`` per image; the integer peak, the second peak and
+the direct five-point correlation around the peak come from one compiled pass over
+the planes (:func:`fslab.reconstruct._kernels.peak_search`, without the GIL); the
+3-point sub-pixel fit and the peak ratio are vectorised over ``N``.  No Python loop
+runs per window.
 
 Sign convention: the correlation plane is ``R(s) = sum_x a(x) b(x + s)``, so
 when window ``b`` shows the pattern of ``a`` moved by ``+d`` (``b(x) = a(x - d)``)
@@ -21,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.fft
 
-from fslab.reconstruct._kernels import peak_search
+from fslab.reconstruct._kernels import centre_windows, peak_search
 
 __all__ = [
     "CorrelationMode",
@@ -117,14 +119,14 @@ def _centre(
 
     Returns the centred ``(N, h, w)`` float32 stack and its energy ``sum a²`` (N,).
     """
+    if weight is None:  # one compiled pass, without the GIL
+        centred, energy64 = centre_windows(np.ascontiguousarray(win))
+        return centred, energy64
     a = np.array(win, dtype=np.float32)  # a private copy, modified in place below
-    if weight is None:
-        a -= a.mean(axis=(1, 2), keepdims=True)
-    else:
-        m = weight.astype(np.float32)
-        n = m.sum(axis=(1, 2), keepdims=True)
-        a -= (a * m).sum(axis=(1, 2), keepdims=True) / np.maximum(n, 1.0)
-        a *= m
+    m = weight.astype(np.float32)
+    n = m.sum(axis=(1, 2), keepdims=True)
+    a -= (a * m).sum(axis=(1, 2), keepdims=True) / np.maximum(n, 1.0)
+    a *= m
     energy = np.einsum("nij,nij->n", a, a).astype(np.float64)
     return a, energy
 

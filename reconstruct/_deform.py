@@ -11,7 +11,12 @@ window centre ``x``, the midpoint of the pair (Wereley & Meinhart 2001;
 Scarano 2002).  The predictor is interpolated from the grid to every pixel
 with a bicubic interpolating spline (second-order Taylor continuation beyond
 the outer grid centres).  Pixels are resampled with a B-spline of order 1, 3 or 5
-(``scipy.ndimage.map_coordinates`` on coefficients prefiltered once per image).
+on coefficients prefiltered once per image (``scipy.ndimage.spline_filter``), by the
+compiled kernel :func:`fslab.reconstruct._kernels.sample_pair`, which gives
+``scipy.ndimage.map_coordinates``'s values (``_sample`` keeps that SciPy path, the
+reference of the tests and OpenCV's path of the coarse passes).  The kernel and the
+predictor's spline (:func:`fslab.reconstruct._kernels.tensor_spline`, FITPACK's values)
+run without the GIL, so the blocks of rows deform on all cores at once.
 
 Why B-splines rather than ``cv2.remap(INTER_CUBIC)``: OpenCV quantises the
 sub-pixel position to 1/32 px (``INTER_BITS = 5``) and uses the Keys
@@ -213,7 +218,9 @@ def _sample(
 ) -> tuple[npt.NDArray[np.float32], BoolArray]:
     """Resample at ``(yy, xx)``; validity = inside the image and in ``valid``.
 
-    ``order`` 1, 3, 5: B-spline of that order on prefiltered coefficients;
+    ``order`` 1, 3, 5: B-spline of that order on prefiltered coefficients
+    (``scipy.ndimage.map_coordinates``: the reference the compiled
+    :func:`fslab.reconstruct._kernels.sample_pair` is tested against);
     ``order`` 0 (internal code): ``cv2.remap`` cubic convolution on the raw image.
     """
     h, w = coeff.shape

@@ -25,7 +25,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["KERNELS", "peak_search", "sample_pair", "tensor_spline"]
+__all__ = ["KERNELS", "centre_windows", "peak_search", "sample_pair", "tensor_spline"]
 
 
 _JIT = {"nogil": True, "cache": True}
@@ -364,5 +364,38 @@ def tensor_spline(ty: npt.NDArray[np.float64], tx: npt.NDArray[np.float64],
     return out
 
 
+@numba.njit(**_JIT)  # type: ignore[misc]
+def centre_windows(win: npt.NDArray[np.floating]
+                   ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64]]:
+    """Each window minus its mean, as float32, and its energy ``sum a²`` (sums in float64).
+
+    Parameters
+    ----------
+    win : (N, h, w) grey values
+
+    Returns
+    -------
+    centred : (N, h, w) float32
+    energy : (N,) float64
+    """
+    n, h, w = win.shape
+    out = np.empty((n, h, w), dtype=np.float32)
+    energy = np.empty(n)
+    for k in range(n):
+        total = 0.0
+        for i in range(h):
+            for j in range(w):
+                total += win[k, i, j]
+        mean = total / (h * w)
+        acc = 0.0
+        for i in range(h):
+            for j in range(w):
+                val = win[k, i, j] - mean
+                out[k, i, j] = val
+                acc += val * val
+        energy[k] = acc
+    return out, energy
+
+
 #: The public compiled kernels (their dispatchers: ``targetoptions`` holds ``nogil``).
-KERNELS = (sample_pair, peak_search, tensor_spline)
+KERNELS = (sample_pair, peak_search, tensor_spline, centre_windows)

@@ -212,3 +212,18 @@ def test_sample_pair_from_threads_at_once(image: np.ndarray) -> None:
     for a, b in results:
         np.testing.assert_array_equal(a, serial[0])
         np.testing.assert_array_equal(b, serial[1])
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_centre_windows_matches_numpy(dtype: type) -> None:
+    rng = np.random.default_rng(6)
+    win = (100.0 * rng.random((30, 16, 20)) + 50.0).astype(dtype)
+    centred, energy = _kernels.centre_windows(win)
+    ref = (win - win.astype(np.float64).mean(axis=(1, 2), keepdims=True)).astype(np.float32)
+    # one float32 rounding of values of size ~50: a few 1e-6 relative
+    np.testing.assert_allclose(centred, ref, rtol=0, atol=1e-5)
+    # the energy sums in float64; the float32 rounding of each value (relative 6e-8)
+    # is all that may separate it from the energy of the windows returned
+    c64 = centred.astype(np.float64)
+    np.testing.assert_allclose(energy, np.einsum("nij,nij->n", c64, c64), rtol=1e-6)
+    assert centred.dtype == np.float32 and np.abs(centred.mean(axis=(1, 2))).max() < 1e-4
