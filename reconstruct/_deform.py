@@ -11,7 +11,7 @@ window centre ``x``, the midpoint of the pair (Wereley & Meinhart 2001;
 Scarano 2002).  The predictor is interpolated from the grid to every pixel
 with a bicubic interpolating spline (second-order Taylor continuation beyond
 the outer grid centres).  Pixels are resampled with a B-spline of order 1, 3 or 5
-on coefficients prefiltered once per image (``scipy.ndimage.spline_filter``), by the
+on coefficients prefiltered once per image (``spline_filter``'s values), by the
 compiled kernel :func:`fslab.reconstruct._kernels.sample_pair`, which gives
 ``scipy.ndimage.map_coordinates``'s values (``_sample`` keeps that SciPy path, the
 reference of the tests and OpenCV's path of the coarse passes).  The kernel and the
@@ -40,7 +40,7 @@ from scipy import ndimage
 from scipy.interpolate import RectBivariateSpline
 
 from fslab.cpus import usable_cpus
-from fslab.reconstruct._kernels import sample_pair, tensor_spline
+from fslab.reconstruct._kernels import sample_pair, spline_coefficients, tensor_spline
 
 __all__ = ["GridInterpolant", "binomial_smooth", "deform_symmetric", "prefilter"]
 
@@ -201,12 +201,16 @@ def binomial_smooth(values: npt.ArrayLike) -> npt.NDArray[np.float64]:
 
 
 def prefilter(image: FloatArray, order: int) -> npt.NDArray[np.float32]:
-    """B-spline coefficients of an image (once per image, reused by every pass)."""
+    """B-spline coefficients of an image (once per image, reused by every pass).
+
+    ``scipy.ndimage.spline_filter(image, order, mode="mirror", output=np.float32)``'s
+    values, from the compiled :func:`fslab.reconstruct._kernels.spline_coefficients`,
+    which runs without the GIL (the two images of a pair are filtered on two cores).
+    """
     if order <= 1:
         return np.asarray(image, dtype=np.float32)
-    return ndimage.spline_filter(
-        np.asarray(image, dtype=np.float64), order=order, mode="mirror", output=np.float32
-    )
+    out: npt.NDArray[np.float32] = spline_coefficients(np.ascontiguousarray(image), order)
+    return out
 
 
 def _sample(

@@ -25,7 +25,15 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["KERNELS", "centre_windows", "peak_search", "sample_pair", "tensor_spline"]
+__all__ = [
+    "KERNELS",
+    "centre_windows",
+    "nanmedian_rows",
+    "peak_search",
+    "sample_pair",
+    "spline_coefficients",
+    "tensor_spline",
+]
 
 
 _JIT = {"nogil": True, "cache": True}
@@ -397,5 +405,98 @@ def centre_windows(win: npt.NDArray[np.floating]
     return out, energy
 
 
+@numba.njit(**_JIT)  # type: ignore[misc]
+def nanmedian_rows(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Median of each row ignoring NaN (NaN where all are NaN), as ``np.nanmedian``.
+
+    The rows are short (the 8-48 neighbours of a grid point): an insertion sort of the
+    finite entries, then the mean of the two middle ones (the one middle one for an odd
+    count), the same arithmetic as ``np.nanmedian``.
+    """
+    n, k = a.shape
+    out = np.empty(n)
+    buf = np.empty(k)
+    for r in range(n):
+        m = 0
+        for c in range(k):
+            val = a[r, c]
+            if val == val:  # not NaN
+                j = m
+                while j > 0 and buf[j - 1] > val:
+                    buf[j] = buf[j - 1]
+                    j -= 1
+                buf[j] = val
+                m += 1
+        if m == 0:
+            out[r] = math.nan
+        else:
+            out[r] = 0.5 * (buf[(m - 1) // 2] + buf[m // 2])
+    return out
+
+
+@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+def _filter_line(line: npt.NDArray[np.float64], poles: npt.NDArray[np.float64]) -> None:
+    """B-spline interpolation prefilter of one line in place, ``mirror`` boundary: gain,
+    then per pole the causal and anti-causal first-order recursions with their exact
+    mirror initialisations (Unser 1999, IEEE Signal Process. Mag. 16(6), 22-38; SciPy's
+    ``ni_splines.c``)."""
+    n = line.size
+    if n <= 1:
+        return
+    gain = 1.0
+    for z in poles:
+        gain *= (1.0 - z) * (1.0 - 1.0 / z)
+    for i in range(n):
+        line[i] *= gain
+    for z in poles:
+        z_n_1 = z ** (n - 1)
+        c0 = line[0] + z_n_1 * line[n - 1]
+        z_i = z
+        for i in range(1, n - 1):
+            c0 += z_i * (line[i] + z_n_1 * line[n - 1 - i])
+            z_i *= z
+        line[0] = c0 / (1.0 - z_n_1 * z_n_1)
+        for i in range(1, n):
+            line[i] += z * line[i - 1]
+        line[n - 1] = (z * line[n - 2] + line[n - 1]) * z / (z * z - 1.0)
+        for i in range(n - 2, -1, -1):
+            line[i] = z * (line[i + 1] - line[i])
+
+
+@numba.njit(**_JIT)  # type: ignore[misc]
+def spline_coefficients(image: npt.NDArray[np.floating], order: int
+                        ) -> npt.NDArray[np.float32]:
+    """B-spline coefficients (order 3 or 5, ``mirror``) of an image, as float32.
+
+    ``scipy.ndimage.spline_filter(image, order, mode="mirror", output=np.float32)``: the
+    columns are filtered first and stored as float32, then the rows, as SciPy does.
+    """
+    h, w = image.shape
+    if order == 3:
+        poles = np.array([math.sqrt(3.0) - 2.0])
+    else:
+        poles = np.array([
+            math.sqrt(67.5 - math.sqrt(4436.25)) + math.sqrt(26.25) - 6.5,
+            math.sqrt(67.5 + math.sqrt(4436.25)) - math.sqrt(26.25) - 6.5,
+        ])
+    out = np.empty((h, w), dtype=np.float32)
+    col = np.empty(h)
+    for j in range(w):
+        for i in range(h):
+            col[i] = image[i, j]
+        _filter_line(col, poles)
+        for i in range(h):
+            out[i, j] = col[i]
+    row = np.empty(w)
+    for i in range(h):
+        for j in range(w):
+            row[j] = out[i, j]
+        _filter_line(row, poles)
+        for j in range(w):
+            out[i, j] = row[j]
+    return out
+
+
 #: The public compiled kernels (their dispatchers: ``targetoptions`` holds ``nogil``).
-KERNELS = (sample_pair, peak_search, tensor_spline, centre_windows)
+KERNELS = (sample_pair, peak_search, tensor_spline, centre_windows, nanmedian_rows,
+           spline_coefficients)

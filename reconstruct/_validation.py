@@ -27,6 +27,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
+from fslab.reconstruct._kernels import nanmedian_rows
+
 __all__ = [
     "curvature_estimate",
     "directional_estimates",
@@ -74,18 +76,14 @@ def _neighbours(field: FloatArray, radius: int, points: _Points | None = None) -
 def _nanmedian_last(a: FloatArray) -> FloatArray:
     """Median over the last axis ignoring NaN (NaN where all are NaN), as ``np.nanmedian``.
 
-    The axis is short here (the 8-24 neighbours of a grid point): sorting it puts the
-    NaNs last, and the median is read at the middle of the other entries.  On the
-    neighbour stacks of a 127 x 127 grid this is 3.7x faster than ``np.nanmedian``,
-    which works through masked arrays; the results are bit for bit the same.
+    The axis is short here (the 8-24 neighbours of a grid point): a compiled kernel
+    (:func:`fslab.reconstruct._kernels.nanmedian_rows`, without the GIL) sorts each
+    row's finite entries and reads the middle; the results are bit for bit those of
+    ``np.nanmedian``.
     """
-    s = np.sort(np.asarray(a, dtype=np.float64), axis=-1)
-    k = np.count_nonzero(~np.isnan(s), axis=-1)
-    lo = np.maximum(k - 1, 0) // 2
-    hi = k // 2
-    lo_v = np.take_along_axis(s, lo[..., None], axis=-1)[..., 0]
-    hi_v = np.take_along_axis(s, hi[..., None], axis=-1)[..., 0]
-    out: FloatArray = np.where(k > 0, 0.5 * (lo_v + hi_v), np.nan)
+    arr = np.asarray(a, dtype=np.float64)
+    flat = np.ascontiguousarray(arr.reshape(-1, arr.shape[-1]))
+    out: FloatArray = nanmedian_rows(flat).reshape(arr.shape[:-1])
     return out
 
 

@@ -18,6 +18,7 @@ Where the tolerances come from
 from __future__ import annotations
 
 import threading
+import warnings
 
 import numpy as np
 import pytest
@@ -227,3 +228,29 @@ def test_centre_windows_matches_numpy(dtype: type) -> None:
     c64 = centred.astype(np.float64)
     np.testing.assert_allclose(energy, np.einsum("nij,nij->n", c64, c64), rtol=1e-6)
     assert centred.dtype == np.float32 and np.abs(centred.mean(axis=(1, 2))).max() < 1e-4
+
+
+@pytest.mark.parametrize("k", [1, 8, 24])
+def test_nanmedian_matches_numpy(k: int) -> None:
+    from fslab.reconstruct._validation import _nanmedian_last
+
+    rng = np.random.default_rng(7)
+    a = rng.normal(size=(13, 11, k))
+    a[rng.random(a.shape) < 0.3] = np.nan
+    a[0, 0, :] = np.nan  # all NaN: NaN
+    a[1, 1, :] = 2.5  # ties
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the all-NaN slice
+        ref = np.nanmedian(a, axis=-1)
+    np.testing.assert_array_equal(_nanmedian_last(a), ref)  # bit for bit, NaN where NaN
+
+
+@pytest.mark.parametrize("order", [3, 5])
+@pytest.mark.parametrize("shape", [(70, 83), (1, 9), (2, 5)])
+def test_prefilter_matches_spline_filter(order: int, shape: tuple[int, int]) -> None:
+    img = np.random.default_rng(8).random(shape) * 200.0
+    ref = ndimage.spline_filter(img, order=order, mode="mirror", output=np.float32)
+    # the same recursions in double precision, rounded to float32 after each axis:
+    # a float32 ulp of the coefficients at most
+    np.testing.assert_allclose(prefilter(img, order), ref, rtol=0,
+                               atol=2.0 * float(np.spacing(np.float32(np.abs(ref).max()))))
