@@ -15,7 +15,13 @@ at the final window, and with its default convergence-controlled refinement.
 Accuracy (RMS and bias of the error against the exact displacement at each window
 centre) and speed (vectors per second of the final grid, best wall clock of
 ``--repeat`` runs after a warm-up, since the CPUs may be shared) are reported side
-by side, with the ratio fslab / OpenPIV from the same run.
+by side, with the ratio fslab / OpenPIV from the same run.  fslab's compiled kernels
+(:mod:`fslab.reconstruct._kernels`) are serial and run without the GIL on one thread per
+CPU of the process; "one core" pins the process to one CPU (its affinity), so every
+pool has one thread.  The kernels' compile time, paid once (``cache=True`` keeps the
+machine code for later processes), is timed apart in two fresh processes
+(``--compile-time``), and the load
+average is printed beside the timings (the CPUs may be shared).
 
 With ``--run RUN`` the pair is a rendered one instead: a camera's reference and
 measurement images of a run directory, scored against the run's exact displacement
@@ -152,6 +158,35 @@ def run_fslab(a: FloatArray, b: FloatArray, settings: PIVSettings, truth: Any,
     return out
 
 
+_JIT_PROBE = (
+    "import time; t0 = time.perf_counter(); import numpy as np; "
+    "from fslab.reconstruct.piv import PIVSettings, piv; "
+    "a = np.random.default_rng(0).random((128, 128)); b = np.roll(a, (1, 2), axis=(0, 1)); "
+    "piv(a, b, settings=PIVSettings(window_px=(16, 16))); "
+    "print(time.perf_counter() - t0)"
+)
+
+
+def compile_seconds() -> dict[str, float]:
+    """Seconds of a fresh process's first PIV (import + a 128 px pair) with an empty numba
+    cache (the kernels compile) and of a second process that finds them cached.
+
+    ``NUMBA_CACHE_DIR`` points both at a new temporary folder, so the project's own
+    cache is neither used nor touched.
+    """
+    import subprocess
+    import tempfile
+
+    out: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for name in ("compile_s", "cached_s"):
+            done = subprocess.run([sys.executable, "-c", _JIT_PROBE], env=env, check=True,
+                                  capture_output=True, text=True)
+            out[name] = float(done.stdout.strip().splitlines()[-1])
+    return out
+
+
 def _openpiv_settings(windows: list[int], overlap: float) -> Any:
     from openpiv import windef
 
@@ -255,6 +290,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-fluidimage", action="store_true",
                    help="skip the fluidimage run (the second peer: window offset, no image "
                         "deformation; fslab.benchmarks.peer_fluidimage)")
+    p.add_argument("--compile-time", action="store_true",
+                   help="also time the numba kernels' compilation and their cached load "
+                        "(two fresh processes with an empty cache folder)")
     p.add_argument("--json", type=Path, default=None, help="write the results to this file")
     args = p.parse_args(argv)
     import importlib
@@ -329,10 +367,20 @@ def main(argv: list[str] | None = None) -> int:
             ratios[f"{name} RMS ratio"] = f["rms_px"] / o["rms_px"]
             print(f"{name}: {ratios[f'{name} speed x']:.2f}x the vectors/s of OpenPIV, "
                   f"RMS error {ratios[f'{name} RMS ratio']:.2f}x OpenPIV's")
+    jit: dict[str, float] = {}
+    if args.compile_time:
+        jit = compile_seconds()
+        print(f"\nnumba kernels, a fresh process's first PIV (128 px): {jit['compile_s']:.1f} s "
+              f"compiling them, {jit['cached_s']:.1f} s with them cached")
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    if load is not None:
+        print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on "
+              f"{os.cpu_count()} CPUs")
     if args.json is not None:
         args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()},
                                          "windows_px": windows, "results": rows,
-                                         "ratios": ratios}, indent=2))
+                                         "ratios": ratios, "jit": jit,
+                                         "load_average": load}, indent=2))
         print(f"\nwrote {args.json}")
     return 0
 

@@ -69,3 +69,11 @@ def test_a_missing_peer_is_one_line_saying_how_to_get_it(
     except ImportError as exc:
         assert peer_piv.missing_peer(exc) == (f"{peer} is not installed (the PIV peers: "
                                               "pip install 'fslab[peers]')")
+
+
+@pytest.mark.slow
+def test_compile_time_is_measured_in_fresh_processes() -> None:
+    """Two fresh processes with an empty numba cache: the first compiles, the second loads."""
+    jit = peer_piv.compile_seconds()
+    assert set(jit) == {"compile_s", "cached_s"}
+    assert all(np.isfinite(t) and t > 0 for t in jit.values())
