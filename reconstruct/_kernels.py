@@ -229,11 +229,21 @@ def _overlap_product(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32], n: 
     _, h, w = a.shape
     if abs(ly) >= h or abs(lx) >= w:
         return math.nan
-    acc = 0.0
+    # four partial sums: independent chains of additions the CPU overlaps
+    s0 = s1 = s2 = s3 = 0.0
+    j0, j1 = max(0, -lx), w - max(0, lx)
     for i in range(max(0, -ly), h - max(0, ly)):
-        for j in range(max(0, -lx), w - max(0, lx)):
-            acc += float(a[n, i, j]) * float(b[n, i + ly, j + lx])
-    return acc / ((h - abs(ly)) * (w - abs(lx)))
+        j = j0
+        while j + 4 <= j1:
+            s0 += float(a[n, i, j]) * float(b[n, i + ly, j + lx])
+            s1 += float(a[n, i, j + 1]) * float(b[n, i + ly, j + 1 + lx])
+            s2 += float(a[n, i, j + 2]) * float(b[n, i + ly, j + 2 + lx])
+            s3 += float(a[n, i, j + 3]) * float(b[n, i + ly, j + 3 + lx])
+            j += 4
+        while j < j1:
+            s0 += float(a[n, i, j]) * float(b[n, i + ly, j + lx])
+            j += 1
+    return ((s0 + s1) + (s2 + s3)) / ((h - abs(ly)) * (w - abs(lx)))
 
 
 @numba.njit(**_JIT)  # type: ignore[misc]
