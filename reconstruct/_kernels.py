@@ -36,10 +36,9 @@ __all__ = [
 ]
 
 
-_JIT = {"nogil": True, "cache": True}
 
 
-@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+@numba.njit(inline="always", nogil=True, cache=True)
 def _fold_coordinate(x: float, n: int) -> float:
     """A coordinate folded into ``[0, n - 1]`` as SciPy's ``mirror`` mode folds it."""
     if n <= 1:
@@ -55,7 +54,7 @@ def _fold_coordinate(x: float, n: int) -> float:
     return x
 
 
-@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+@numba.njit(inline="always", nogil=True, cache=True)
 def _fold_index(i: int, n: int) -> int:
     """An index of the spline support folded into ``[0, n)`` (``mirror``: -1 -> 1)."""
     if n <= 1:
@@ -67,7 +66,7 @@ def _fold_index(i: int, n: int) -> int:
     return i
 
 
-@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+@numba.njit(inline="always", nogil=True, cache=True)
 def _bspline5(u: float) -> float:
     """Centred quintic B-spline ``beta5(u)`` (truncated-power form)."""
     s = 0.0
@@ -79,7 +78,7 @@ def _bspline5(u: float) -> float:
     return s / 120.0
 
 
-@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+@numba.njit(inline="always", nogil=True, cache=True)
 def _weights(t: float, order: int, w: npt.NDArray[np.float64]) -> None:
     """B-spline weights of the ``order + 1`` nodes from ``floor(x) - order // 2`` on,
     ``t = x - floor(x)``."""
@@ -100,7 +99,7 @@ def _weights(t: float, order: int, w: npt.NDArray[np.float64]) -> None:
         w[order] = 1.0 - total
 
 
-@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+@numba.njit(inline="always", nogil=True, cache=True)
 def _interpolate(coeff: npt.NDArray[np.float32], y: float, x: float, order: int,
                  wy: npt.NDArray[np.float64], wx: npt.NDArray[np.float64],
                  iy: npt.NDArray[np.int64], ix: npt.NDArray[np.int64]) -> float:
@@ -127,7 +126,7 @@ def _interpolate(coeff: npt.NDArray[np.float32], y: float, x: float, order: int,
     return acc
 
 
-@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+@numba.njit(inline="always", nogil=True, cache=True)
 def _cubic_inside(coeff: npt.NDArray[np.float32], y: float, x: float) -> float:
     """Cubic B-spline at ``(y, x)`` whose 4 x 4 support lies inside the image (no fold)."""
     fy = math.floor(y)
@@ -153,7 +152,7 @@ def _cubic_inside(coeff: npt.NDArray[np.float32], y: float, x: float) -> float:
     return acc
 
 
-@numba.njit(**_JIT)  # type: ignore[misc]
+@numba.njit(nogil=True, cache=True)
 def sample_pair(coeff_a: npt.NDArray[np.float32], coeff_b: npt.NDArray[np.float32],
                 half_u: npt.NDArray[np.float64], half_v: npt.NDArray[np.float64],
                 row0: int, col0: int, order: int, valid: npt.NDArray[np.bool_],
@@ -209,7 +208,7 @@ def sample_pair(coeff_a: npt.NDArray[np.float32], coeff_b: npt.NDArray[np.float3
             ok_b[i, j] = _source_ok(yb, xb, h, w, valid, use_valid)
 
 
-@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+@numba.njit(inline="always", nogil=True, cache=True)
 def _source_ok(y: float, x: float, h: int, w: int, valid: npt.NDArray[np.bool_],
                use_valid: bool) -> bool:
     """Inside the image (``-0.5 .. size - 0.5``) and, with ``use_valid``, on a valid pixel
@@ -222,7 +221,7 @@ def _source_ok(y: float, x: float, h: int, w: int, valid: npt.NDArray[np.bool_],
     return inside
 
 
-@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+@numba.njit(inline="always", nogil=True, cache=True)
 def _overlap_product(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32], n: int,
                      ly: int, lx: int) -> float:
     """``sum a(x) b(x + s) / n(s)`` over the pixels where both windows overlap at lag ``s``."""
@@ -246,7 +245,7 @@ def _overlap_product(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32], n: 
     return ((s0 + s1) + (s2 + s3)) / ((h - abs(ly)) * (w - abs(lx)))
 
 
-@numba.njit(**_JIT)  # type: ignore[misc]
+@numba.njit(nogil=True, cache=True)
 def peak_search(plane: npt.NDArray[np.floating], a: npt.NDArray[np.float32],
                 b: npt.NDArray[np.float32], radius: int
                 ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64],
@@ -317,7 +316,7 @@ def peak_search(plane: npt.NDArray[np.floating], a: npt.NDArray[np.float32],
     return sy, sx, peak, second, five
 
 
-@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+@numba.njit(inline="always", nogil=True, cache=True)
 def _basis(t: npt.NDArray[np.float64], k: int, x: float, out: npt.NDArray[np.float64]) -> int:
     """The ``k + 1`` non-zero B-splines of degree ``k`` on knots ``t`` at ``x`` (Cox-de Boor,
     de Boor's ``bsplvb``); returns the index of the first one.  ``x`` in ``[t[k], t[n]]``."""
@@ -340,7 +339,7 @@ def _basis(t: npt.NDArray[np.float64], k: int, x: float, out: npt.NDArray[np.flo
     return span - k
 
 
-@numba.njit(**_JIT)  # type: ignore[misc]
+@numba.njit(nogil=True, cache=True)
 def tensor_spline(ty: npt.NDArray[np.float64], tx: npt.NDArray[np.float64],
                   coef: npt.NDArray[np.float64], ky: int, kx: int,
                   yq: npt.NDArray[np.float64], xq: npt.NDArray[np.float64]
@@ -382,7 +381,7 @@ def tensor_spline(ty: npt.NDArray[np.float64], tx: npt.NDArray[np.float64],
     return out
 
 
-@numba.njit(**_JIT)  # type: ignore[misc]
+@numba.njit(nogil=True, cache=True)
 def centre_windows(win: npt.NDArray[np.floating]
                    ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64]]:
     """Each window minus its mean, as float32, and its energy ``sum a²`` (sums in float64).
@@ -415,7 +414,7 @@ def centre_windows(win: npt.NDArray[np.floating]
     return out, energy
 
 
-@numba.njit(**_JIT)  # type: ignore[misc]
+@numba.njit(nogil=True, cache=True)
 def nanmedian_rows(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Median of each row ignoring NaN (NaN where all are NaN), as ``np.nanmedian``.
 
@@ -444,7 +443,7 @@ def nanmedian_rows(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     return out
 
 
-@numba.njit(inline="always", **_JIT)  # type: ignore[misc]
+@numba.njit(inline="always", nogil=True, cache=True)
 def _filter_line(line: npt.NDArray[np.float64], poles: npt.NDArray[np.float64]) -> None:
     """B-spline interpolation prefilter of one line in place, ``mirror`` boundary: gain,
     then per pole the causal and anti-causal first-order recursions with their exact
@@ -473,7 +472,7 @@ def _filter_line(line: npt.NDArray[np.float64], poles: npt.NDArray[np.float64]) 
             line[i] = z * (line[i + 1] - line[i])
 
 
-@numba.njit(**_JIT)  # type: ignore[misc]
+@numba.njit(nogil=True, cache=True)
 def spline_coefficients(image: npt.NDArray[np.floating], order: int
                         ) -> npt.NDArray[np.float32]:
     """B-spline coefficients (order 3 or 5, ``mirror``) of an image, as float32.
