@@ -136,23 +136,35 @@ def one_core() -> Iterator[None]:
 
 def _best_time(fn: Any, repeat: int) -> tuple[Any, float]:
     """Result of ``fn()`` and its best wall-clock time over ``repeat`` runs (shared CPUs)."""
+    out, best, _ = _best_time_cpu(fn, repeat)
+    return out, best
+
+
+def _best_time_cpu(fn: Any, repeat: int) -> tuple[Any, float, float]:
+    """Result of ``fn()``, its best wall-clock time over ``repeat`` runs (shared CPUs) and
+    the CPU time of the process's threads over that run (the work, whatever the sharing)."""
     best = math.inf
+    cpu = math.nan
     out = None
     for _ in range(max(1, repeat)):
         t0 = time.perf_counter()
+        c0 = time.process_time()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return out, best
+        dt = time.perf_counter() - t0
+        if dt < best:
+            best, cpu = dt, time.process_time() - c0
+    return out, best, cpu
 
 
 def run_fslab(a: FloatArray, b: FloatArray, settings: PIVSettings, truth: Any,
               repeat: int = 1) -> dict[str, Any]:
     piv(a[:256, :256], b[:256, :256], settings=PIVSettings(window_px=(32, 32), n_passes=2))
-    res, dt = _best_time(lambda: piv(a, b, settings=settings), repeat)
+    res, dt, cpu = _best_time_cpu(lambda: piv(a, b, settings=settings), repeat)
     xg, yg = res.grid_px
     ut, vt = truth(xg, yg)
     out: dict[str, Any] = dict(vector_errors(res.u_px, res.v_px, ut, vt))
     out.update(n_scored=out["n_vectors"], n_vectors=int(res.u_px.size), seconds=dt,
+               cpu_seconds=cpu,
                vectors_per_s=res.u_px.size / dt, passes=len(res.pass_windows_px),
                replaced=int(res.replaced.sum()))
     return out
@@ -253,7 +265,8 @@ def missing_peer(exc: ImportError) -> str:
 def run_openpiv(a: FloatArray, b: FloatArray, windows: list[int], overlap: float,
                 truth: Any, repeat: int = 1) -> dict[str, Any]:
     sign = _openpiv_v_sign()  # also the warm-up
-    (x, y, u, v, flags), dt = _best_time(lambda: _openpiv_raw(a, b, windows, overlap), repeat)
+    (x, y, u, v, flags), dt, cpu = _best_time_cpu(
+        lambda: _openpiv_raw(a, b, windows, overlap), repeat)
     v = sign * v
     best: dict[str, Any] | None = None
     for name, shift in (("window centre (k*step+(n-1)/2)", -0.5), ("OpenPIV's x, y", 0.0)):
@@ -263,7 +276,7 @@ def run_openpiv(a: FloatArray, b: FloatArray, windows: list[int], overlap: float
         if best is None or e["rms_px"] < best["rms_px"]:
             best = e
     assert best is not None
-    best.update(n_scored=best["n_vectors"], n_vectors=int(u.size), seconds=dt,
+    best.update(n_scored=best["n_vectors"], n_vectors=int(u.size), seconds=dt, cpu_seconds=cpu,
                 vectors_per_s=u.size / dt, passes=len(windows),
                 replaced=int(np.count_nonzero(flags)))
     return best
@@ -345,13 +358,15 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"\nwindows {windows} px, overlap {args.overlap:.0%}, {field}\n")
     head = (f"{'method':22s} {'passes':>6s} {'vectors':>8s} {'scored':>7s} {'time s':>8s} "
+            f"{'CPU s':>7s} "
             f"{'vec/s':>9s} {'RMS px':>8s} {'median':>8s} {'bias u':>8s} {'bias v':>8s} "
             f"{'max px':>7s}")
     print(head)
     print("-" * len(head))
     for name, r in rows.items():
         print(f"{name:22s} {r['passes']:6d} {r['n_vectors']:8d} {r['n_scored']:7d} "
-              f"{r['seconds']:8.3f} {r['vectors_per_s']:9.0f} {r['rms_px']:8.4f} "
+              f"{r['seconds']:8.3f} {r.get('cpu_seconds', math.nan):7.3f} "
+              f"{r['vectors_per_s']:9.0f} {r['rms_px']:8.4f} "
               f"{r['median_abs_px']:8.4f} {r['bias_u_px']:+8.4f} {r['bias_v_px']:+8.4f} "
               f"{r['max_abs_px']:7.3f}")
     ratios: dict[str, float] = {}
@@ -365,7 +380,9 @@ def main(argv: list[str] | None = None) -> int:
             f = rows[name]
             ratios[f"{name} speed x"] = f["vectors_per_s"] / o["vectors_per_s"]
             ratios[f"{name} RMS ratio"] = f["rms_px"] / o["rms_px"]
-            print(f"{name}: {ratios[f'{name} speed x']:.2f}x the vectors/s of OpenPIV, "
+            ratios[f"{name} CPU x"] = o["cpu_seconds"] / f["cpu_seconds"]
+            print(f"{name}: {ratios[f'{name} speed x']:.2f}x the vectors/s of OpenPIV "
+                  f"({ratios[f'{name} CPU x']:.2f}x per CPU second), "
                   f"RMS error {ratios[f'{name} RMS ratio']:.2f}x OpenPIV's")
     jit: dict[str, float] = {}
     if args.compile_time:
