@@ -1,9 +1,11 @@
 """Batched FFT cross-correlation of interrogation windows with sub-pixel peak fit.
 
 All windows of a chunk are correlated at once: an ``(N, h, w)`` stack goes
-through one ``scipy.fft.rfft2`` per image; peak search, the 3-point sub-pixel
-fit and the peak ratio are vectorised over ``N``.  No Python loop runs per
-window (the sub-pixel fit loops over the distinct integer peaks of the chunk).
+through one ``scipy.fft.rfft2`` per image; the integer peak, the second peak and
+the direct five-point correlation around the peak come from one compiled pass over
+the planes (:func:`fslab.reconstruct._kernels.peak_search`, without the GIL); the
+3-point sub-pixel fit and the peak ratio are vectorised over ``N``.  No Python loop
+runs per window.
 
 Sign convention: the correlation plane is ``R(s) = sum_x a(x) b(x + s)``, so
 when window ``b`` shows the pattern of ``a`` moved by ``+d`` (``b(x) = a(x - d)``)
@@ -20,6 +22,8 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 import scipy.fft
+
+from fslab.reconstruct._kernels import centre_windows, peak_search
 
 __all__ = [
     "CorrelationMode",
@@ -115,14 +119,14 @@ def _centre(
 
     Returns the centred ``(N, h, w)`` float32 stack and its energy ``sum a²`` (N,).
     """
+    if weight is None:  # one compiled pass, without the GIL
+        centred, energy64 = centre_windows(np.ascontiguousarray(win))
+        return centred, energy64
     a = np.array(win, dtype=np.float32)  # a private copy, modified in place below
-    if weight is None:
-        a -= a.mean(axis=(1, 2), keepdims=True)
-    else:
-        m = weight.astype(np.float32)
-        n = m.sum(axis=(1, 2), keepdims=True)
-        a -= (a * m).sum(axis=(1, 2), keepdims=True) / np.maximum(n, 1.0)
-        a *= m
+    m = weight.astype(np.float32)
+    n = m.sum(axis=(1, 2), keepdims=True)
+    a -= (a * m).sum(axis=(1, 2), keepdims=True) / np.maximum(n, 1.0)
+    a *= m
     energy = np.einsum("nij,nij->n", a, a).astype(np.float64)
     return a, energy
 
@@ -133,6 +137,9 @@ def _linear_five(
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Linear correlation per overlapping pixel at each window's lag ``(sy, sx)`` and its four
     neighbours: ``(up, centre, down, left, right)``, each ``(N,)``.
+
+    The NumPy reference of what :func:`fslab.reconstruct._kernels.peak_search` computes
+    (the tests compare the two).
 
     ``R(s) = sum a(x) b(x + s) / n(s)`` over the ``n(s) = (h - |s_y|)(w - |s_x|)`` pixels
     ``x`` with ``x`` and ``x + s`` both in the window: no wrap-around, and no bias toward
@@ -245,7 +252,7 @@ def correlate_windows(
         raise ValueError(
             f"window stacks must both be (N, h, w); got {win_a.shape} and {win_b.shape}"
         )
-    n, h, w = win_a.shape
+    _, h, w = win_a.shape
     a, ea = _centre(win_a, weight_a)
     b, eb = _centre(win_b, weight_b)
     usable = (ea > 0) & (eb > 0)
@@ -261,24 +268,14 @@ def correlate_windows(
         plane *= wgt[None, :, :]
         plane[:, outside] = -np.inf
 
-    # Integer peak from the plane; the sub-pixel fit from the linear correlation there.
-    flat = plane.reshape(n, p * q)
-    idx = np.argmax(flat, axis=1)
-    rows = np.arange(n)
-    peak = flat[rows, idx].astype(np.float64)
-    iy, ix = np.divmod(idx, q)
-    sy, sx = _signed_lags(p)[iy], _signed_lags(q)[ix]
-    up, centre, down, left, right = _linear_five(a, b, sy, sx)
+    # Integer peak from the plane; the sub-pixel fit from the linear correlation there;
+    # the second peak: the maximum outside a (2r+1)² block around the first (one
+    # compiled pass over the planes, without the GIL).
+    sy, sx, peak, second, five = peak_search(plane, a, b, PEAK_EXCLUSION_RADIUS)
+    del plane
+    up, centre, down, left, right = five
     dy = sy + subpixel_offset(up, centre, down, subpixel)
     dx = sx + subpixel_offset(left, centre, right, subpixel)
-
-    # Second peak: the maximum outside a (2r+1)² block around the first.
-    r = PEAK_EXCLUSION_RADIUS
-    off = np.arange(-r, r + 1)
-    ey = (iy[:, None, None] + off[None, :, None]) % p
-    ex = (ix[:, None, None] + off[None, None, :]) % q
-    plane[rows[:, None, None], ey, ex] = -np.inf
-    second = flat.max(axis=1).astype(np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(second > 0, peak / second, np.inf)
     ratio = np.where(peak > 0, ratio, 0.0)

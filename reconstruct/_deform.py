@@ -11,7 +11,12 @@ window centre ``x``, the midpoint of the pair (Wereley & Meinhart 2001;
 Scarano 2002).  The predictor is interpolated from the grid to every pixel
 with a bicubic interpolating spline (second-order Taylor continuation beyond
 the outer grid centres).  Pixels are resampled with a B-spline of order 1, 3 or 5
-(``scipy.ndimage.map_coordinates`` on coefficients prefiltered once per image).
+on coefficients prefiltered once per image (``spline_filter``'s values), by the
+compiled kernel :func:`fslab.reconstruct._kernels.sample_pair`, which gives
+``scipy.ndimage.map_coordinates``'s values (``_sample`` keeps that SciPy path, the
+reference of the tests and OpenCV's path of the coarse passes).  The kernel and the
+predictor's spline (:func:`fslab.reconstruct._kernels.tensor_spline`, FITPACK's values)
+run without the GIL, so the blocks of rows deform on all cores at once.
 
 Why B-splines rather than ``cv2.remap(INTER_CUBIC)``: OpenCV quantises the
 sub-pixel position to 1/32 px (``INTER_BITS = 5``) and uses the Keys
@@ -35,6 +40,7 @@ from scipy import ndimage
 from scipy.interpolate import RectBivariateSpline
 
 from fslab.cpus import usable_cpus
+from fslab.reconstruct._kernels import sample_pair, spline_coefficients, tensor_spline
 
 __all__ = ["GridInterpolant", "binomial_smooth", "deform_symmetric", "prefilter"]
 
@@ -90,6 +96,17 @@ class GridInterpolant:
         self._x_lim = (float(x[0]), float(x[-1]))
         self._ky, self._kx = min(3, y.size - 1), min(3, x.size - 1)
         self._spline = RectBivariateSpline(y, x, z, kx=self._ky, ky=self._kx, s=0)
+        ty, tx, c = self._spline.tck
+        self._knots = (np.asarray(ty), np.asarray(tx))
+        self._coef = np.asarray(c).reshape(ty.size - self._ky - 1, tx.size - self._kx - 1)
+
+    def _inside(
+        self, yc: npt.NDArray[np.float64], xc: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.float64]:
+        """The spline on the tensor grid ``yc x xc`` (inside the grid's span): FITPACK's
+        ``bispev`` values, from a compiled kernel that runs without the GIL."""
+        ky, kx = self._ky, self._kx
+        return tensor_spline(self._knots[0], self._knots[1], self._coef, ky, kx, yc, xc)
 
     def _slope(
         self,
@@ -123,8 +140,7 @@ class GridInterpolant:
         xq = np.atleast_1d(np.asarray(x_px, dtype=np.float64))
         yc = np.clip(yq, *self._y_lim)
         xc = np.clip(xq, *self._x_lim)
-        # RectBivariateSpline needs sorted query axes; the grids we use are sorted.
-        out: npt.NDArray[np.float64] = self._spline(yc, xc)
+        out = self._inside(yc, xc)
         dy = yq - yc
         dx = xq - xc
         rows = np.flatnonzero(dy)
@@ -185,12 +201,16 @@ def binomial_smooth(values: npt.ArrayLike) -> npt.NDArray[np.float64]:
 
 
 def prefilter(image: FloatArray, order: int) -> npt.NDArray[np.float32]:
-    """B-spline coefficients of an image (once per image, reused by every pass)."""
+    """B-spline coefficients of an image (once per image, reused by every pass).
+
+    ``scipy.ndimage.spline_filter(image, order, mode="mirror", output=np.float32)``'s
+    values, from the compiled :func:`fslab.reconstruct._kernels.spline_coefficients`,
+    which runs without the GIL (the two images of a pair are filtered on two cores).
+    """
     if order <= 1:
         return np.asarray(image, dtype=np.float32)
-    return ndimage.spline_filter(
-        np.asarray(image, dtype=np.float64), order=order, mode="mirror", output=np.float32
-    )
+    out: npt.NDArray[np.float32] = spline_coefficients(np.ascontiguousarray(image), order)
+    return out
 
 
 def _sample(
@@ -202,7 +222,9 @@ def _sample(
 ) -> tuple[npt.NDArray[np.float32], BoolArray]:
     """Resample at ``(yy, xx)``; validity = inside the image and in ``valid``.
 
-    ``order`` 1, 3, 5: B-spline of that order on prefiltered coefficients;
+    ``order`` 1, 3, 5: B-spline of that order on prefiltered coefficients
+    (``scipy.ndimage.map_coordinates``: the reference the compiled
+    :func:`fslab.reconstruct._kernels.sample_pair` is tested against);
     ``order`` 0 (internal code): ``cv2.remap`` cubic convolution on the raw image.
     """
     h, w = coeff.shape
@@ -275,17 +297,29 @@ def deform_symmetric(
     vb = np.zeros((h, w), dtype=bool)
     cols = np.arange(c0, c1, dtype=np.float64)
 
+    use_valid = valid is not None
+    valid_arr = valid if valid is not None else np.ones((1, 1), dtype=bool)
+
     def block(start: int) -> None:
         stop = min(start + BLOCK_ROWS, r1)
         rows = np.arange(start, stop, dtype=np.float64)
         hu = 0.5 * u_field(rows, cols)
         hv = 0.5 * v_field(rows, cols)
-        yy = rows[:, None] - hv
-        xx = cols[None, :] - hu
-        a, ma = _sample(coeff_a, valid, yy, xx, order)
-        yy = rows[:, None] + hv
-        xx = cols[None, :] + hu
-        b, mb = _sample(coeff_b, valid, yy, xx, order)
+        if order == 0:
+            a, ma = _sample(coeff_a, valid, rows[:, None] - hv, cols[None, :] - hu, order)
+            b, mb = _sample(coeff_b, valid, rows[:, None] + hv, cols[None, :] + hu, order)
+            a_def[start:stop, c0:c1] = a
+            b_def[start:stop, c0:c1] = b
+            va[start:stop, c0:c1] = ma
+            vb[start:stop, c0:c1] = mb
+            return
+        shape = hu.shape
+        a = np.empty(shape, dtype=np.float32)
+        b = np.empty(shape, dtype=np.float32)
+        ma = np.empty(shape, dtype=bool)
+        mb = np.empty(shape, dtype=bool)
+        sample_pair(coeff_a, coeff_b, hu, hv, start, c0, order, valid_arr, use_valid,
+                    a, b, ma, mb)
         a_def[start:stop, c0:c1] = a
         b_def[start:stop, c0:c1] = b
         va[start:stop, c0:c1] = ma
