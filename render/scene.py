@@ -343,8 +343,12 @@ DEFAULT_PLANES = 3
 
 def _plane_defaults(calib: CalibrationSetup, given: Mapping[str, Any], interface: Any,
                     footprint_mm: tuple[float, float]) -> CalibrationSetup:
-    """The target planes spanning the layer, unless the scene sets its planes or shift."""
-    if "planes_mm" in given or "shift_mm" in given:
+    """The target planes spanning the layer, unless the scene sets its planes or shift, or
+    its target has no markers (``markers = "none"``: the target is indexed from one origin
+    point given in the image, which must lie within half a pitch of the origin dot on every
+    plane; a tilted camera sees the dot move by z tan(angle) between planes, 3.7 mm over
+    21 mm at 10 deg, so an unmarked target keeps the thesis's two planes ``shift_mm`` apart)."""
+    if "planes_mm" in given or "shift_mm" in given or calib.markers == "none":
         return calib
     top = float(np.ceil(interface.height_range_mm(footprint_mm)[1]))
     top = min(max(top, calib.shift_mm), 100.0)

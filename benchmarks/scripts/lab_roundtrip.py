@@ -28,7 +28,7 @@ from fslab.cli import main
 from fslab.rundir import HeightMaps, load_run
 
 #: Each rendered image under the name a lab's own files might have.
-LAB_NAMES = {"calib_z0": "target_z0", "calib_z1": "target_z1", "reference": "ref",
+LAB_NAMES = {"reference": "ref",
              "flat_reference": "flat", "measurement": "meas_0001"}
 #: The reference image each camera's method uses.
 REFERENCE = {"vertical": "flat_reference", "left": "reference", "right": "reference"}
@@ -41,12 +41,18 @@ def _run(args: list[str]) -> None:
     print(f"  {time.perf_counter() - t0:7.1f} s  fslab {' '.join(args)}", flush=True)
 
 
+def _planes(run_dir: Path) -> int:
+    """How many target planes the rendered run has (its ``calib_z<k>`` images)."""
+    return len(load_run(run_dir).scene.calibration.plane_heights_mm)
+
+
 def _copy_lab(orig: Path, target_run: Path, lab: Path) -> None:
     """TIFFs only, renamed; the target images from ``target_run``."""
     shutil.rmtree(lab, ignore_errors=True)
     for cam in load_run(orig).cameras:
         (lab / cam).mkdir(parents=True)
-        for image, own in LAB_NAMES.items():
+        targets = {f"calib_z{k}": f"target_z{k}" for k in range(_planes(orig))}
+        for image, own in {**targets, **LAB_NAMES}.items():
             src = (target_run if image.startswith("calib") else orig) / "images" / cam
             if (src / f"{image}.tif").is_file():
                 shutil.copy(src / f"{image}.tif", lab / cam / f"{own}.tif")
@@ -85,7 +91,8 @@ def _setup(orig: Path, lab: Path, markers: str) -> Path:
     for name, cam in run.cameras.items():
         d = name
         lines += [f"[cameras.{name}]", f"angle_deg = {cam.angle_deg:.0f}",
-                  f'calibration = ["{d}/target_z0.tif", "{d}/target_z1.tif"]',
+                  "calibration = [" + ", ".join(f'"{d}/target_z{k}.tif"'
+                                                for k in range(len(cal.plane_heights_mm))) + "]",
                   f'measurement = "{d}/meas_*.tif"',
                   f'{REFERENCE[name]} = "{d}/{LAB_NAMES[REFERENCE[name]]}.tif"',
                   f"mask_polygon_px = {_polygon(cam, st.footprint_mm, iface.mean_height_mm, 0.04)}"]
@@ -141,6 +148,7 @@ def main_(argv: list[str] | None = None) -> int:
     fresh = not args.reuse
     if fresh or not (out / "rendered" / "manifest.json").is_file():
         _run(["render", args.scene, "-o", str(out / "rendered"), *common])
+        # --images calib_z1 renders every target plane after the first
         _run(["render", args.scene, "-o", str(out / "unmarked_target"), *common, "--images",
               "calib_z0", "calib_z1", "--set", "calibration.markers=none", "--no-mesh-check"])
         fresh = True

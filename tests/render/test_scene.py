@@ -46,6 +46,10 @@ def test_target_planes_span_the_layer_unless_the_scene_sets_them() -> None:
     assert shift.calibration.plane_heights_mm == (0.0, 1.87)
     given = load_scene(path, overrides=["calibration.planes_mm=[0, 2, 4, 6]"])
     assert given.calibration.plane_heights_mm == (0.0, 2.0, 4.0, 6.0)
+    # a target without markers is indexed from one hand-given point on every plane: the
+    # thesis's two close planes, where the origin dot moves less than half a pitch
+    unmarked = load_scene(path, overrides=["calibration.markers=none"])
+    assert unmarked.calibration.plane_heights_mm == (0.0, unmarked.calibration.shift_mm)
 
 
 def test_resolution_keeps_field_of_view() -> None:
