@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 import textwrap
+import typing
 from collections.abc import Sequence
 
 from fslab.cli import bench, budget, demo, docs, export, importer, reconstruct, render, sweep
@@ -47,6 +48,14 @@ def version_text() -> str:
     return text if warning is None else f"{text}\n{warning}"
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line on stderr, exit status 2: the
+    error and where the usage is (``fslab render --help``), not the usage block."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 class _Version(argparse.Action):
     """``--version``: print :func:`version_text` and exit 0."""
 
@@ -63,7 +72,7 @@ class _Version(argparse.Action):
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``fslab`` argument parser with every subcommand."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="fslab",
         description=textwrap.fill(
             "Synthetic refraction-based free-surface measurement: render Mitsuba 3 scenes of "

@@ -175,6 +175,12 @@ def run(args: argparse.Namespace) -> int:
     from fslab.benchmarks.suite import get_suite, method_key, run_suite
     from fslab.rundir.outfolder import prepare_output_folder
 
+    if args.thresholds is not None and not args.check:
+        return _error(f"--thresholds {args.thresholds}: only --check reads it; it would be "
+                      "ignored here, leave it out or add --check")
+    if args.no_peer and args.engine != "piv":
+        return _error(f"--no-peer: the OpenPIV timing runs with --engine piv only; it would be "
+                      f"ignored with --engine {args.engine}, leave it out")
     if args.check and args.engine != "piv":
         return _error(f"--check: the thresholds are the PIV engine's; run --engine "
                       f"{args.engine} without --check")

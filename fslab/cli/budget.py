@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fslab.cli.options import check_numbers
+from fslab.cli.options import check_numbers, distinct_keys
 
 __all__ = ["add_parser", "run"]
 
@@ -90,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--mc {args.mc}: need at least 2 Monte Carlo cases")
     # the sensor's range is the scene's (fslab.sections.CameraSetup.with_resolution)
     check_numbers(args, (("resolution", 8, 16384), ("workers", 1, None), ("seed", 0, None)))
+    distinct_keys("--set", args.overrides)
+    distinct_keys("--measured", args.measured)
     budget, paths = run_budget(
         args.scene, args.method, args.out, estimator=args.estimator, scale=args.scale,
         n_mc=args.mc, seed=args.seed, workers=args.workers, names=args.imperfections,

@@ -21,7 +21,7 @@ from collections.abc import Callable, Iterable, Mapping
 
 from fslab import validate as v
 
-__all__ = ["Bounds", "check_numbers", "option_name", "refuse_unused"]
+__all__ = ["Bounds", "check_numbers", "distinct_keys", "option_name", "refuse_unused"]
 
 #: An option's dest and its range: (dest, lowest, highest), None for no bound.
 Bounds = tuple[str, float | None, float | None]
@@ -94,3 +94,39 @@ def refuse_unused(args: argparse.Namespace,
                                                 if isinstance(value, list) else str(value))
         raise ValueError(f"{option_name(dest)}{shown}: {belongs}; it would be ignored here, "
                          "leave it out")
+
+
+def distinct_keys(option: str, items: Iterable[str],
+                  given: Mapping[str, str] | None = None) -> None:
+    """Refuse a ``KEY=VALUE`` option that sets the same key twice.
+
+    Argparse keeps every repeat of an ``append`` option; without this check the last
+    one would silently win over the first.
+
+    Parameters
+    ----------
+    option : str
+        The option, e.g. ``"--set"``.
+    items : iterable of str
+        Its values, ``KEY=VALUE``; a value without ``=`` is left to the command's own
+        parser (which refuses it).
+    given : mapping of str to str, optional
+        Keys already set by other options (key: the option as given, e.g.
+        ``{"render.spp": "--spp 4"}``).
+
+    Raises
+    ------
+    ValueError
+        ``--set render.spp is given twice ('render.spp=4', then 'render.spp=8'): give it
+        once``.
+    """
+    seen: dict[str, str] = dict(given or {})
+    for item in items:
+        key, sep, _ = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            continue
+        if key in seen:
+            raise ValueError(f"{option} {key} is given twice ({seen[key]!r}, then {item!r}): "
+                             "give it once")
+        seen[key] = item

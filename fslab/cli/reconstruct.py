@@ -189,6 +189,9 @@ def _masks(items: list[str], first_camera: str, option: str = "--mask") -> dict[
             cam, path = first_camera, item
         if not cam or not path:
             raise ValueError(f"{option} {item!r}: expected [CAMERA=]FILE")
+        if cam in out:  # the last would silently replace the first
+            raise ValueError(f"{option}: camera {cam!r} is given twice ({out[cam]!r}, then "
+                             f"{path!r}): one file per camera")
         out[cam] = path
     return out
 

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from fslab.cli.options import distinct_keys
+
 __all__ = ["add_parser", "run"]
 
 
@@ -64,6 +66,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def _overrides(args: argparse.Namespace) -> list[str]:
+    given: dict[str, str] = {}
+    if args.spp is not None:
+        given["render.spp"] = f"--spp {args.spp}"
+    if args.mode is not None:
+        given["render.mode"] = f"--mode {args.mode}"
+    distinct_keys("--set", args.overrides, given)
     out = list(args.overrides)
     if args.spp is not None:
         out.append(f"render.spp={args.spp}")

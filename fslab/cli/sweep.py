@@ -106,6 +106,21 @@ def _dry_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _undo_fresh_folder(out: Path, *, keep: bool) -> None:
+    """Remove what a sweep wrote in ``out`` before any case finished: the folder itself
+    when this command made it, else (``keep``: it was empty) its contents."""
+    import shutil
+
+    if not keep:
+        shutil.rmtree(out, ignore_errors=True)
+        return
+    for child in out.iterdir():
+        if child.is_dir() and not child.is_symlink():
+            shutil.rmtree(child, ignore_errors=True)
+        else:
+            child.unlink(missing_ok=True)
+
+
 def run(args: argparse.Namespace) -> int:
     """Execute ``fslab sweep`` with parsed arguments; returns the exit status."""
     try:
@@ -138,6 +153,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.scheduler is not None:
         check_scheduler_address(args.scheduler)
 
+    existed = out.exists()
+    fresh = not existed or (out.is_dir() and not any(out.iterdir()))
     for removed in prepare_output_folder(out, "sweep", overwrite=args.overwrite,
                                          fslab_version=__version__):
         print(f"fslab sweep: --overwrite: removed {removed}", file=sys.stderr)
@@ -148,6 +165,12 @@ def _run(args: argparse.Namespace) -> int:
             retry_failed=args.retry_failed, allowed_failures=args.allowed_failures,
             progress=not args.quiet,
         )
+    except ValueError:
+        # refused before any case finished (a scheduler that does not answer): a folder
+        # this command made, or found empty, is left as it was
+        if fresh and not any((out / "cases").glob("*.json")):
+            _undo_fresh_folder(out, keep=existed)
+        raise
     except KeyboardInterrupt:
         print(f"fslab sweep: interrupted; finished cases are kept in {out / 'cases'} (see "
               f"{out / 'sweep.json'}); run the same command again to resume", file=sys.stderr)

@@ -157,6 +157,10 @@ def vertical_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     (["--method", "fsss", "--estimator", "dz"], "--estimator dz: only --method stereo"),
     (["--engine", "piv", "--fcd-radius", "0.6"], "--fcd-radius 0.6: only --engine fcd"),
     (["--still-motion", "slide"], "--still-motion slide: only --method fsss with a still"),
+    (["--mask", "m.png", "--mask", "vertical=n.png", "--mask-sense", "keep"],
+     "--mask: camera 'vertical' is given twice ('m.png', then 'n.png')"),
+    (["--still-mask", "s.png", "--still-mask", "vertical=t.png"],
+     "--still-mask: camera 'vertical' is given twice"),
 ])
 def test_reconstruct_refusals_are_one_line_and_write_nothing(
         vertical_run: Path, capsys: pytest.CaptureFixture[str], argv: list[str],
@@ -164,3 +168,80 @@ def test_reconstruct_refusals_are_one_line_and_write_nothing(
     assert main(["reconstruct", str(vertical_run), "-q", "--no-figures", *argv]) == 2
     _one_line_error(capsys, "reconstruct", needle)
     assert not (vertical_run / "recon").exists()
+
+
+@pytest.mark.parametrize("argv", [
+    [], ["bogus"], ["render", "plexiglas_wave_orx", "-o", "x", "--resolution", "2x"],
+    ["bench", "--jobs", "0"], ["reconstruct"], ["bench", "--suite", "bogus"],
+])
+def test_usage_errors_are_one_line(capsys: pytest.CaptureFixture[str], argv: list[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and ": error: " in err and "--help)" in err, err
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--set", "interface.amplitude_mm=1", "--set", "interface.amplitude_mm = 2"],
+     "--set interface.amplitude_mm is given twice ('interface.amplitude_mm=1', then "
+     "'interface.amplitude_mm = 2')"),
+    (["--spp", "4", "--set", "render.spp=8"],
+     "--set render.spp is given twice ('--spp 4', then 'render.spp=8')"),
+    (["--mode", "physical", "--set", "render.mode=geometric"],
+     "--set render.mode is given twice"),
+])
+def test_render_refuses_a_field_set_twice(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                          argv: list[str], needle: str) -> None:
+    out = tmp_path / "run"
+    assert main(["render", "plexiglas_wave_orx", "-o", str(out), "-q", *argv]) == 2
+    _one_line_error(capsys, "render", needle)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--set", "stack.index=1.4", "--set", "stack.index=1.5"], "--set stack.index is given"),
+    (["--measured", "amplitude_error_rel_pct=1", "--measured", "amplitude_error_rel_pct=2"],
+     "--measured amplitude_error_rel_pct is given twice"),
+])
+def test_budget_refuses_a_key_given_twice(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                          argv: list[str], needle: str) -> None:
+    out = tmp_path / "budget"
+    assert main(["budget", "plexiglas_wave_orx", "--method", "fsss", "-o", str(out), "-q",
+                 *argv]) == 2
+    _one_line_error(capsys, "budget", needle)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--thresholds", "t.toml"], "--thresholds t.toml: only --check reads it"),
+    (["--engine", "fcd", "--no-peer"], "--no-peer: the OpenPIV timing runs with --engine piv"),
+])
+def test_bench_refuses_an_option_it_would_ignore(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str],
+                                                 argv: list[str], needle: str) -> None:
+    out = tmp_path / "bench"
+    assert main(["bench", "--out", str(out), "-q", *argv]) == 2
+    _one_line_error(capsys, "bench", needle)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("made", [False, True])
+def test_sweep_refused_before_any_case_leaves_no_folder(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+        made: bool) -> None:
+    import fslab.benchmarks.sweep as sweep
+
+    def unreachable(*args: object, **kwargs: object) -> None:
+        # what run_sweep raises when the scheduler does not answer
+        raise ValueError("--scheduler 'tcp://127.0.0.1:1': cannot connect: timed out")
+
+    monkeypatch.setattr(sweep, "run_sweep", unreachable)
+    out = tmp_path / "sweep"
+    if made:
+        out.mkdir()
+    assert main(["sweep", "orx_reversal", "--out", str(out), "-q",
+                 "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    _one_line_error(capsys, "sweep", "cannot connect")
+    assert out.exists() == made
+    assert not made or not any(out.iterdir())
