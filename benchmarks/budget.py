@@ -25,6 +25,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -32,8 +33,10 @@ from typing import Any
 
 import numpy as np
 
+from fslab import __version__
 from fslab.benchmarks.sweep import Axis, SweepSpec, read_table, run_sweep
 from fslab.resources import package_folder
+from fslab.rundir.outfolder import prepare_output_folder
 from fslab.tomlfile import read_toml
 
 __all__ = ["METRICS", "SCALES", "Budget", "Imperfection", "MonteCarlo", "Sensitivity",
@@ -454,7 +457,7 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
                names: Sequence[str] | None = None, measured: Mapping[str, float] | None = None,
                overrides: Sequence[str] = (), table: str | Path | None = None,
                resolution_px: int | None = None, progress: bool = True,
-               keep_runs: bool = False) -> tuple[Budget, list[Path]]:
+               keep_runs: bool = False, overwrite: bool = False) -> tuple[Budget, list[Path]]:
     """Run a budget (both sweeps, resumable: failed cases are tried again) and write its
     results into ``out``.
 
@@ -487,6 +490,9 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
     keep_runs : bool
         Keep every case's run directory under ``oat/runs`` and ``mc/runs`` (2.3 GB for a
         quick stereo budget); by default each is dropped once its rows are recorded.
+    overwrite : bool
+        Start an earlier budget in ``out`` over (only its own files are removed); without
+        it, an earlier budget's folder is resumed, and a folder with anything else is refused.
 
     Returns
     -------
@@ -515,7 +521,12 @@ def run_budget(scene: str, method: str, out: str | Path, *, estimator: str | Non
                            overrides=overrides, resolution_px=resolution_px,
                            estimator=est if method == "stereo" else "dz")
     folder = Path(out)
-    folder.mkdir(parents=True, exist_ok=True)
+    # new, empty or an earlier budget's (which this one resumes); anything else is refused
+    removed = prepare_output_folder(folder, "budget", overwrite=overwrite,
+                                    fslab_version=__version__)
+    if removed and progress:
+        print(f"budget: --overwrite: removed {', '.join(p.name for p in removed)} from "
+              f"{folder}", file=sys.stderr)
     # a budget run again retries its failed cases (a full disk, a killed worker)
     run_sweep(oat, folder / "oat", workers=workers, progress=progress, retry_failed=True,
               keep_runs=keep_runs)

@@ -57,7 +57,7 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                    help="start over in an earlier fslab bench folder: remove its report, "
                         "results, figures and runs (image cache included) first; other files "
                         "in it are kept")
-    p.add_argument("--only", nargs="+", metavar="CASE",
+    p.add_argument("--only", nargs="+", action="extend", metavar="CASE",
                    help="run only these cases (see --list)")
     p.add_argument("--check", action="store_true",
                    help="exit 1 naming each case and metric worse than its threshold (and each "

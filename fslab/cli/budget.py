@@ -46,7 +46,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--mc", type=int, default=24, metavar="N",
                    help="Monte Carlo cases (default 24)")
     p.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (default 0)")
-    p.add_argument("--imperfections", nargs="+", metavar="NAME",
+    p.add_argument("--imperfections", nargs="+", action="extend", metavar="NAME",
                    help="only these imperfections of the table (default: all that act on "
                         "the method)")
     p.add_argument("--measured", action="append", default=[], metavar="METRIC=VALUE",
@@ -57,7 +57,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--table", type=Path, help="another magnitudes table (TOML)")
     p.add_argument("--workers", type=int, default=2, metavar="N",
                    help="local Dask workers (default 2)")
-    p.add_argument("-o", "--out", type=Path, required=True, help="output folder")
+    p.add_argument("-o", "--out", type=Path, required=True,
+                   help="output folder: new, empty, or an earlier budget's (which it resumes)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start an earlier budget in OUT over: removes only the budget's own "
+                        "files (oat/, mc/, budget.*, the csv tables and figures)")
     p.add_argument("--keep-runs", action="store_true",
                    help="keep every case's run directory (images, truth, reconstructions; "
                         "about 2.3 GB for a quick stereo budget) under OUT/oat/runs and "
@@ -92,11 +96,15 @@ def run(args: argparse.Namespace) -> int:
     check_numbers(args, (("resolution", 8, 16384), ("workers", 1, None), ("seed", 0, None)))
     distinct_keys("--set", args.overrides)
     distinct_keys("--measured", args.measured)
+    from fslab.rundir.outfolder import check_output_folder
+
+    check_output_folder(args.out, "budget", flag="-o")  # a folder of the user's: refused now
     budget, paths = run_budget(
         args.scene, args.method, args.out, estimator=args.estimator, scale=args.scale,
         n_mc=args.mc, seed=args.seed, workers=args.workers, names=args.imperfections,
         measured=_measured(args.measured), overrides=args.overrides, table=args.table,
-        resolution_px=args.resolution, progress=not args.quiet, keep_runs=args.keep_runs)
+        resolution_px=args.resolution, progress=not args.quiet, keep_runs=args.keep_runs,
+        overwrite=args.overwrite)
     top = sorted(budget.sensitivities, key=lambda s: -abs(s.at_plausible))
     for metric in ("amplitude_error_rel_pct", "mean_height_error_rel_pct"):
         ranked = [s for s in top if s.metric == metric]

@@ -80,7 +80,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "at the thesis camera, fsss 36 px along a cosine wave and 50 across, "
                         "else 36x36, kept at the same size in mm at the run's pixel size and "
                         "short against the wavelength, at least 8 px)")
-    p.add_argument("--windows", nargs="+", metavar="W",
+    p.add_argument("--windows", nargs="+", action="extend", metavar="W",
                    help="PIV: the window of every coarse-to-fine pass, first to last, in px: "
                         "a side (square) or WIDTHxHEIGHT, e.g. --windows 64 32 16 (OpenPIV's "
                         "default); each pass's grid steps by its window x (1 - overlap); exactly "
@@ -111,7 +111,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--fit-index", action="store_true", default=None,
                    help="stereo, exact estimator: also estimate the liquid's refractive index "
                         "(the scene's is the start)")
-    p.add_argument("--cameras", nargs="+", metavar="CAM",
+    p.add_argument("--cameras", nargs="+", action="extend", metavar="CAM",
                    help="stereo: cameras to use (default: left right); the first two are the "
                         "pair of dz and slope, the exact estimator uses all (e.g. left right "
                         "vertical)")
@@ -168,7 +168,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "flat_reference images are reconstructed too (the interface flat at "
                         "its known level at rest, interface.mean_height_mm) and their error "
                         "is subtracted (for target planes only a few mm apart)")
-    p.add_argument("--level-polygon", nargs="+", default=None, metavar="U,V",
+    p.add_argument("--level-polygon", nargs="+", action="extend", default=None, metavar="U,V",
                    help="fsss --level known_region: a polygon (pixels of the vertical "
                         "camera, at least 3 points U,V) around a region of known depth")
     p.add_argument("--level-mm", type=float, default=None, metavar="H",

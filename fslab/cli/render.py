@@ -45,9 +45,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--variant", help="Mitsuba variant (default: cuda_ad_mono if a GPU works, "
                                      "else llvm_ad_mono, which needs a libLLVM >= 16; "
                                      "scalar_rgb needs none: slow, the same geometric images)")
-    p.add_argument("--cameras", nargs="+", metavar="CAM",
+    p.add_argument("--cameras", nargs="+", action="extend", metavar="CAM",
                    help="subset of cameras: vertical left right (default: all)")
-    p.add_argument("--images", nargs="+", metavar="NAME",
+    p.add_argument("--images", nargs="+", action="extend", metavar="NAME",
                    help="subset of images: calib_z0 calib_z1 reference flat_reference "
                         "measurement (a time series: every frame) (default: all)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",

@@ -1,15 +1,17 @@
-"""Output folders of ``fslab bench`` and ``fslab sweep``: nothing of the user's replaced.
+"""Output folders of ``fslab bench``, ``fslab sweep`` and ``fslab budget``: nothing of the
+user's replaced.
 
 The rule of a run directory (:class:`fslab.rundir.run.RunWriter`) applied to a folder that a
 command fills with many files over a long time: a command writes only into a folder that is
 new, empty, or was made by fslab for the same command. fslab marks such a folder with
 :data:`OUTPUT_MARKER` (a small JSON record: which command, which fslab); a folder written
 before the marker existed is recognised by its own record (``results.json`` of schema
-``fslab-bench/*``, ``sweep.json`` of a sweep). Anything else is refused in one line naming
-the folder and one of its files, and nothing in it is touched.
+``fslab-bench/*``, ``sweep.json`` of a sweep, a budget's ``oat/`` and ``mc/`` sweeps).
+Anything else is refused in one line naming the folder and one of its files, and nothing
+in it is touched.
 
 In its own folder a command updates its files in place (a bench re-renders or ``--reuse``-s
-its runs and replaces its report; a sweep resumes). ``overwrite=True`` starts over: the
+its runs and replaces its report; a sweep or a budget resumes). ``overwrite=True`` starts over: the
 files and folders the command writes (:data:`OWNED`) are removed first, every other file in
 the folder is left as it is.
 """
@@ -26,15 +28,17 @@ from fslab.rundir.atomic import atomic_file, make_folder
 __all__ = ["OUTPUT_MARKER", "OWNED", "OutputKind", "check_output_folder",
            "prepare_output_folder"]
 
-#: The marker file fslab writes into a ``bench`` or ``sweep`` output folder.
+#: The marker file fslab writes into a ``bench``, ``sweep`` or ``budget`` output folder.
 OUTPUT_MARKER = ".fslab-output.json"
 
-OutputKind = Literal["bench", "sweep"]
+OutputKind = Literal["bench", "sweep", "budget"]
 
 #: The top-level names each command writes into its folder (``overwrite`` removes these).
 OWNED: dict[str, tuple[str, ...]] = {
     "bench": ("report.md", "report.html", "results.json", "results.csv", "figures", "runs"),
     "sweep": ("cases", "runs", "results.csv", "results.parquet", "sweep.json", "spec.toml"),
+    "budget": ("oat", "mc", "budget.md", "budget.json", "sensitivities.csv", "monte_carlo.csv",
+               "tornado.png", "monte_carlo.png"),
 }
 
 
@@ -56,6 +60,8 @@ def _made_by(folder: Path) -> str | None:
     summary = _read_json(folder / "sweep.json")
     if isinstance(summary, dict) and {"n_cases", "spec"} <= summary.keys():
         return "sweep"
+    if (folder / "oat" / "sweep.json").is_file() and (folder / "mc").is_dir():
+        return "budget"  # a budget's two sweeps, from before the marker
     return None
 
 
@@ -66,7 +72,7 @@ def check_output_folder(out: Path, kind: OutputKind, *, flag: str = "--out") -> 
     ----------
     out : Path
         The folder the command is to write.
-    kind : {"bench", "sweep"}
+    kind : {"bench", "sweep", "budget"}
         The command.
     flag : str
         The option named in the message.
@@ -109,7 +115,7 @@ def prepare_output_folder(out: Path, kind: OutputKind, *, overwrite: bool = Fals
     ----------
     out : Path
         The folder (created with its parents when missing).
-    kind : {"bench", "sweep"}
+    kind : {"bench", "sweep", "budget"}
         The command.
     overwrite : bool
         Remove the command's earlier files first (only the names of :data:`OWNED`).

@@ -245,3 +245,21 @@ def test_sweep_refused_before_any_case_leaves_no_folder(
     _one_line_error(capsys, "sweep", "cannot connect")
     assert out.exists() == made
     assert not made or not any(out.iterdir())
+
+
+@pytest.mark.parametrize("argv, dest, expected", [
+    (["render", "s", "-o", "o", "--cameras", "left", "--cameras", "right"], "cameras",
+     ["left", "right"]),
+    (["render", "s", "-o", "o", "--images", "reference", "--images", "measurement"], "images",
+     ["reference", "measurement"]),
+    (["reconstruct", "r", "--windows", "32", "--windows", "16"], "windows", ["32", "16"]),
+    (["reconstruct", "r", "--cameras", "left", "--cameras", "right"], "cameras",
+     ["left", "right"]),
+    (["bench", "--only", "a", "--only", "b"], "only", ["a", "b"]),
+    (["budget", "s", "--method", "fsss", "-o", "o", "--imperfections", "a",
+      "--imperfections", "b"], "imperfections", ["a", "b"]),
+])
+def test_a_list_option_given_twice_keeps_both(argv: list[str], dest: str,
+                                              expected: list[str]) -> None:
+    """A list option given twice adds up (argparse's default keeps only the last)."""
+    assert getattr(build_parser().parse_args(argv), dest) == expected

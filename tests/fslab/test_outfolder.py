@@ -1,4 +1,5 @@
-"""``fslab bench --out`` and ``fslab sweep --out`` write only into their own folders."""
+"""``fslab bench --out``, ``fslab sweep --out`` and ``fslab budget -o`` write only into their
+own folders."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from typing import Any
 import pytest
 
 from fslab.cli import main as fslab_main
-from fslab.rundir.outfolder import OUTPUT_MARKER, check_output_folder
+from fslab.rundir.outfolder import OUTPUT_MARKER, check_output_folder, prepare_output_folder
 
 _SPEC = ('[sweep]\nname = "x"\nscene = "plexiglas_wave_orx"\n'
          '[[axis]]\nfield = "interface.amplitude_mm"\nvalues = [0.1]\n')
@@ -42,12 +43,13 @@ def _stop_at_runner(monkeypatch: pytest.MonkeyPatch, module: Any, name: str) -> 
     return seen
 
 
-@pytest.mark.parametrize("command", ["bench", "sweep"])
+@pytest.mark.parametrize("command", ["bench", "sweep", "budget"])
 def test_a_folder_of_the_users_is_refused_and_untouched(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str) -> None:
     out = _users_folder(tmp_path)
-    argv = (["bench", "--only", "flat20_a05", "--no-peer", "-q"] if command == "bench"
-            else ["sweep", str(_spec(tmp_path)), "--dry-run"])
+    argv = {"bench": ["bench", "--only", "flat20_a05", "--no-peer", "-q"],
+            "sweep": ["sweep", str(_spec(tmp_path)), "--dry-run"],
+            "budget": ["budget", "plexiglas_wave_orx", "--method", "fsss", "-q"]}[command]
     for extra in ([], ["--overwrite"]):
         assert fslab_main([*argv, "--out", str(out), *extra]) == 2
         err = capsys.readouterr().err.strip()
@@ -102,6 +104,8 @@ def test_sweep_resumes_its_own_folder_and_overwrite_starts_it_over(
     spec = str(_spec(tmp_path))
     assert fslab_main(["sweep", spec, "--out", str(out), "-q"]) == 2
     assert seen[-1] == {OUTPUT_MARKER}
+    assert not out.exists()  # it failed before its first case: the folder it made is gone
+    prepare_output_folder(out, "sweep")  # the folder an earlier sweep left
     (out / "cases").mkdir()
     (out / "results.csv").write_text("case\n")
     (out / "notes.txt").write_text("the user's")
@@ -111,3 +115,30 @@ def test_sweep_resumes_its_own_folder_and_overwrite_starts_it_over(
     assert seen[-1] == {OUTPUT_MARKER, "cases", "results.csv", "notes.txt"}
     assert fslab_main(["sweep", spec, "--out", str(out), "-q", "--overwrite"]) == 2
     assert seen[-1] == {OUTPUT_MARKER, "notes.txt"}
+
+
+def test_a_budget_checks_its_arguments_before_it_makes_its_folder(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "budget"
+    assert fslab_main(["budget", "plexiglas_wave_orx", "--method", "fsss", "-q",
+                       "--imperfections", "no_such_thing", "-o", str(out)]) == 2
+    assert "no_such_thing" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_budget_takes_its_own_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import fslab.benchmarks.budget as budget
+
+    seen: list[set[str]] = []
+
+    def fake(spec: Any, folder: Path, **kwargs: Any) -> None:
+        seen.append({p.name for p in Path(folder).parent.iterdir()})
+        raise ValueError("stopped by the test")
+
+    monkeypatch.setattr(budget, "run_sweep", fake)
+    out = tmp_path / "budget"
+    for _ in range(2):  # made, then taken again as the budget's own (a resumed budget)
+        assert fslab_main(["budget", "plexiglas_wave_orx", "--method", "fsss", "-q",
+                           "--imperfections", "fsss_index", "-o", str(out)]) == 2
+    assert seen == [{OUTPUT_MARKER}, {OUTPUT_MARKER}]
+    assert json.loads((out / OUTPUT_MARKER).read_text())["made_by"] == "budget"
