@@ -51,7 +51,7 @@ def _copy_lab(orig: Path, target_run: Path, lab: Path) -> None:
     shutil.rmtree(lab, ignore_errors=True)
     for cam in load_run(orig).cameras:
         (lab / cam).mkdir(parents=True)
-        targets = {f"calib_z{k}": f"target_z{k}" for k in range(_planes(orig))}
+        targets = {f"calib_z{k}": f"target_z{k}" for k in range(_planes(target_run))}
         for image, own in {**targets, **LAB_NAMES}.items():
             src = (target_run if image.startswith("calib") else orig) / "images" / cam
             if (src / f"{image}.tif").is_file():
@@ -66,11 +66,13 @@ def _polygon(cam: Any, footprint_mm: tuple[float, float], z_mm: float, inset: fl
     return "[" + ", ".join(f"[{u:.0f}, {v:.0f}]" for u, v in uv) + "]"
 
 
-def _setup(orig: Path, lab: Path, markers: str) -> Path:
-    """The setup file a lab writes from what it knows (read here off the scene's values)."""
+def _setup(orig: Path, target_run: Path, lab: Path, markers: str) -> Path:
+    """The setup file a lab writes from what it knows (read here off the scene's values;
+    the target's from the run its target images come from)."""
     run = load_run(orig)
     sc = run.scene
-    iface, st, cal = sc.interface, sc.stack, sc.calibration
+    iface, st = sc.interface, sc.stack
+    cal = load_run(target_run).scene.calibration
     lines = [f'name = "{sc.name}-lab"', "[interface]",
              f"mean_height_mm = {iface.footprint_mean_mm:.4f}", f'kind = "{iface.kind}"']
     for key in ("wavelength_mm", "orientation_deg"):
@@ -158,7 +160,8 @@ def main_(argv: list[str] | None = None) -> int:
         lab = out / f"lab_{label}"
         if fresh or not (out / label / "manifest.json").is_file():
             _copy_lab(out / "rendered", out / target, lab)
-            _run(["import", str(_setup(out / "rendered", lab, markers)), "--images", str(lab),
+            setup = _setup(out / "rendered", out / target, lab, markers)
+            _run(["import", str(setup), "--images", str(lab),
                   "-o", str(out / label), "-q", "--overwrite"])
         runs[label] = out / label
     # the rendered run is reconstructed with the lab's masks too, so that every run
