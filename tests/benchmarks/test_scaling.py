@@ -65,7 +65,8 @@ def test_the_whole_benchmark_runs_every_stage_in_its_own_process(
             assert cell["wall_s"] >= own > 0, stage
             assert Path(cell["log"]).is_file()
         render = r["stages"]["render"]["details"]
-        assert render["images"] == 15 == render["rendered"]  # 3 cameras x 5 images
+        # 3 cameras x 6 images: 3 target planes across the layer, reference, flat, measurement
+        assert render["images"] == 18 == render["rendered"]
         assert 0 < render["per_image_s"] <= render["max_image_s"]
         truth = r["stages"]["truth"]["details"]
         assert truth["manifest_truth_s"] == r["stages"]["truth"]["work_s"]
@@ -119,7 +120,7 @@ def test_the_table_has_a_row_per_resolution_and_every_stage(
         cells = [c.strip() for c in row.strip("|").split("|")]
         assert len(cells) == len(head.strip("|").split("|"))
         assert "–" not in cells and "failed" not in cells
-        assert cells[4] == "15"  # images
+        assert cells[4] == "18"  # images
     assert "Growth exponents between 64 and 96 px" in md
     assert "1 in pixels = 2 in N" in md
     fits = doc["exponents"]

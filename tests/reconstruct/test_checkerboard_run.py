@@ -24,6 +24,9 @@ SMALL = [
     "--set", "stack.footprint_mm=[30, 30]", "--set", "calibration.size_mm=[50, 50]",
     "--set", 'calibration.target="checkerboard"', "--set", "calibration.rows=7",
     "--set", "calibration.cols=7", "--set", "calibration.pitch_mm=3.0",
+    # two target planes 1.87 mm apart (the thesis's), the two target files the lab's setup
+    # names: in this 50 mm field a plane high in the layer leaves a tilted camera's view
+    "--set", "calibration.shift_mm=1.87",
     "--set", "interface.amplitude_mm=0.3", "--spp", "16", "-q",
 ]
 NAMES = {"calib_z0": "board_z0", "calib_z1": "board_z1", "reference": "ref",

@@ -30,6 +30,9 @@ SMALL = [
     "--set", "stack.footprint_mm=[30, 30]", "--set", "calibration.size_mm=[50, 50]",
     "--set", "calibration.rows=9", "--set", "calibration.cols=9",
     "--set", "calibration.pitch_mm=4.0", "--set", "calibration.dot_diameter_mm=1.2",
+    # two target planes 1.87 mm apart (the thesis's), the two target files the lab's setup
+    # names: in this 50 mm field a plane high in the layer leaves a tilted camera's view
+    "--set", "calibration.shift_mm=1.87",
     "--set", "interface.amplitude_mm=0.3", "--spp", "2", "-q",
 ]
 CAMERAS = ("vertical", "left", "right")
@@ -159,10 +162,26 @@ def test_imported_heights_match_the_rendered_run(reconstructed: dict[str, Path],
     key = f"elevation_{estimator}_mm"
     both = np.isfinite(orig[key]) & np.isfinite(imp[key])
     assert both.sum() > 0.8 * np.isfinite(orig[key]).sum()
-    diff = _rms(imp[key][both], orig[key][both])
+    offset = 0.0
+    if method == "fsss":
+        # A lab's FS-SS levels the fitted wave's own mean at mean_height_mm (a liquid's level
+        # at rest); the rendered run levels the wave's mean over the slab's footprint there.
+        # The setup gives the footprint mean as its level, so the two differ by the wave's
+        # footprint mean less its own: -64 um on this 30 mm slab (A lambda / (pi X) at most).
+        iface = load_run(reconstructed["orig"]).scene.interface
+        offset = iface.footprint_mean_mm - iface.mean_height_mm
+    d = imp[key][both] - orig[key][both]
     own_error = _rms(orig[key][both], orig["true_mm"][both])
-    # measured at 128 px: FS-SS 0.3 um against a 31 um error; exact 20 um against 480 um
-    assert diff < 0.25 * own_error, (diff, own_error)
+    # the shape: measured at 128 px, FS-SS 0.3 um against a 31 um error; exact 20 um against
+    # 480 um. FS-SS's slope-to-height scale follows the absolute level (the finite-amplitude
+    # correction), so a level moved by the offset scales the wave by offset / h: on this wave
+    # 64 um / 20 mm of its 0.3 mm amplitude, 1 um at the crests (0.54 um RMS measured)
+    scale = abs(offset) / float(np.nanmean(orig["true_mm"])) * float(np.nanmax(
+        np.abs(orig["true_mm"] - np.nanmean(orig["true_mm"]))))
+    assert float(d.std()) < 0.25 * own_error + scale, (d.std(), own_error, scale)
+    # the level: the offset is computed from the fitted wave in each run, so it carries the
+    # fit's amplitude and phase errors, about 1 % at 128 px (0.5 um of the 64 um measured)
+    assert abs(d.mean() - offset) < 0.02 * abs(offset) + 0.25 * own_error, (d.mean(), offset)
 
 
 def test_a_target_without_markers_located_by_hand(reconstructed: dict[str, Path]) -> None:
