@@ -903,7 +903,7 @@ def piv(
                 break
             pred = _predictor(grid, out, smooth=False)
         # off a terminal the bar is silent: one line for the whole correlation instead
-        stage(bar, f"{len(ran)} passes, last window {ran[-1][1]} x {ran[-1][0]} px, "
+        stage(bar, f"{len(ran)} passes, last window {_wxh(ran[-1])} px, "
                    f"{int(np.count_nonzero(np.isfinite(out.u_raw)))} valid vectors")
 
     jump = None if periodic is None else periodic.may_have_jumped(out.u, out.v) & out.usable
