@@ -211,7 +211,7 @@ def test_physical_mode_refuses_sensor_bits() -> None:
 def test_each_film_field_changes_the_recipe_of_the_images_it_acts_on() -> None:
     """A changed film or print field never reuses a cached image: it is in the recipe of
     every image it acts on, and only there (the others stay cached)."""
-    from fslab.render import run
+    from fslab.render import jobs, recipe
 
     # each field, a value, and whether it acts on the reference images too
     fields: dict[str, tuple[Any, bool]] = {
@@ -227,10 +227,10 @@ def test_each_film_field_changes_the_recipe_of_the_images_it_acts_on() -> None:
     def keys(**imperfections: Any) -> dict[str, Any]:
         scene = _scene(**imperfections)
         out = {}
-        for job in run._jobs(scene, ["reference", "measurement"]):
-            out[job.name] = (run._film_recipe(scene, job),
-                             run._backdrop_recipe(scene, None, "pattern"),  # type: ignore[arg-type]
-                             run._pattern_offset_mm(scene, job))
+        for job in jobs.image_jobs(scene, ["reference", "measurement"]):
+            out[job.name] = (recipe.film_recipe(scene, job),
+                             recipe.backdrop_recipe(scene, "pattern"),
+                             jobs.pattern_offset_mm(scene, job))
         return out
 
     plain = keys()
@@ -244,5 +244,5 @@ def test_each_film_field_changes_the_recipe_of_the_images_it_acts_on() -> None:
     for name, value in (("measurement_gain_field_deg", 90.0), ("occluder_level", 0.5)):
         assert keys(**base, **{name: value})["measurement"] != keys(**base)["measurement"]
     assert set(fields) | {"measurement_gain_field_deg", "occluder_level"} == {
-        k for k, where in run.IMPERFECTIONS_IN_RECIPE.items()
+        k for k, where in recipe.IMPERFECTIONS_IN_RECIPE.items()
         if where.startswith(("film", "backdrop offset", "backdrop print"))}

@@ -121,12 +121,12 @@ def test_geometric_mode_is_deterministic(flat_scene, tmp_path) -> None:
 
 
 def test_failed_render_leaves_nothing(flat_scene, tmp_path, monkeypatch) -> None:
-    import fslab.render.run as run_mod
+    import fslab.render.truths as truths_mod
 
     def boom(*args, **kwargs):
         raise RuntimeError("simulated failure")
 
-    monkeypatch.setattr(run_mod, "trace_camera", boom)
+    monkeypatch.setattr(truths_mod, "trace_camera", boom)
     with pytest.raises(RuntimeError):
         render_run(flat_scene, tmp_path / "out", cameras=["vertical"], images=["reference"],
                    progress=False)

@@ -1,0 +1,114 @@
+"""Render one image of a run: the Mitsuba scene through fslab's tracer (geometric mode) or
+Mitsuba's path tracer (physical mode), then the film and the sensor.
+
+:func:`render_images` is the one entry; the order in which the film's effects, the blur,
+the gain and the sensor act is in :doc:`scenes` (``[imperfections]``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fslab.camera import PinholeCamera
+from fslab.render import film
+from fslab.render.backend import mitsuba
+from fslab.render.jobs import ImageJob, occluder_heights_mm, start_z_mm
+from fslab.render.mitsuba_scene import perspective_sensor
+from fslab.render.scene import Scene
+from fslab.render.scenecache import SceneCache
+from fslab.render.sensor import apply_sensor, degrade, digitise
+from fslab.render.tracer import render_geometric
+
+__all__ = ["physical_setup", "render_images"]
+
+
+def _measured_radiance(scene: Scene, camera: PinholeCamera, job: ImageJob,
+                       radiance: NDArray[np.floating], full_scale: float) -> tuple[
+    NDArray[np.floating], NDArray[np.float64] | None
+]:
+    """The radiance of ``job`` with its occluders painted in (``full_scale``: the radiance
+    of full scale), and its exposure's gain (None: 1)."""
+    imp = scene.imperfections
+    heights = occluder_heights_mm(scene, job)
+    if heights is not None:
+        cover = film.occluder_coverage(camera, disc_mm=imp.occluder_disc_mm,
+                                       needle_mm=imp.occluder_needle_mm,
+                                       z_disc_mm=heights[0], z_needle_mm=heights[1])
+        radiance = film.occlude(radiance, cover, imp.occluder_level * full_scale)
+    gain = (film.gain_field(radiance.shape, imp.measurement_gain_pct,
+                            imp.measurement_gain_field_pct, imp.measurement_gain_field_deg)
+            if job.measures else None)
+    return radiance, gain
+
+
+
+def physical_setup(scene: Scene, camera: PinholeCamera, stream: int) -> tuple[
+    dict[str, Any], dict[str, Any]
+]:
+    """The sensor and integrator dictionaries physical mode renders image ``stream`` with."""
+    cams = scene.cameras
+    aperture = (cams.focal_length_mm / (2 * cams.f_number) if cams.lens == "thinlens" else None)
+    sensor = perspective_sensor(
+        camera, spp=scene.render.spp, seed=scene.render.seed + stream,
+        aperture_radius_mm=aperture,
+        focus_distance_mm=cams.distance_mm + scene.imperfections.focus_error_mm,
+    )
+    return sensor, {"type": "path", "max_depth": scene.render.max_depth + 4}
+
+
+def _render_physical(scene: Scene, mi_scene: Any, camera: PinholeCamera, stream: int,
+                     job: ImageJob) -> tuple[NDArray[np.float32], NDArray[np.uint16]]:
+    mi = mitsuba()
+    sensor_dict, integrator_dict = physical_setup(scene, camera, stream)
+    sensor = mi.load_dict(sensor_dict)
+    integrator = mi.load_dict(integrator_dict)
+    img = np.asarray(mi.render(mi_scene, sensor=sensor, integrator=integrator,
+                               spp=scene.render.spp, seed=scene.render.seed + stream))
+    imp = scene.imperfections
+    rendered, gain = _measured_radiance(scene, camera, job,
+                                        img.reshape(camera.height_px, camera.width_px),
+                                        1.0 / scene.sensor.exposure)
+    radiance = degrade(rendered, scene.sensor, blur_px=imp.blur_px, gain=gain)
+    dn = apply_sensor(radiance, scene.sensor, stream=stream)
+    levels = 2**scene.sensor.bit_depth - 1
+    image = dn.astype(np.float32) / levels
+    developed = film.develop(image, imp, bits=0)
+    if developed is not image:  # the camera's response and JPEG, digitised again
+        dn = digitise(developed, scene.sensor.bit_depth)
+        image = dn.astype(np.float32) / levels
+    return image, dn
+
+
+def render_images(
+    scene: Scene,
+    cache: SceneCache,
+    camera: PinholeCamera,
+    job: ImageJob,
+    *,
+    stream: int,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[NDArray[np.float32], NDArray[np.uint16] | None, float]:
+    """Render one image; returns (float image, digital numbers or None, seconds)."""
+    mi_scene = cache.mitsuba_scene(job)
+    t0 = time.perf_counter()
+    if scene.render.mode == "geometric":
+        out = render_geometric(mi_scene, camera, spp=scene.render.spp, seed=scene.render.seed,
+                               max_depth=scene.render.max_depth,
+                               start_z_mm=start_z_mm(scene, job.interface),
+                               progress=progress)
+        imp = scene.imperfections
+        rendered, gain = _measured_radiance(scene, camera, job, out["image"], 1.0)
+        image = degrade(rendered, scene.sensor, blur_px=imp.blur_px,
+                        noise_scale=imp.sensor_noise, stream=stream, gain=gain)
+        image, dn = film.develop(image, imp), None
+    else:
+        image, dn = _render_physical(scene, mi_scene, camera, stream, job)
+        if progress is not None:
+            progress(camera.height_px)
+    return image, dn, time.perf_counter() - t0
+
