@@ -26,7 +26,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "nc: NetCDF 3, CF-1.8, with units and coordinates (xarray, ParaView, MATLAB ncread). "
             "A time series: every frame's files, named with the frame number (_0007), and "
             "<method>_series.nc with the heights on (time, y, x). OUT must be a new or empty "
-            "folder or one an earlier export wrote (it holds .fslab-export.json, the list of "
+            "folder or one an earlier export wrote (it holds .fslab-output.json, the list of "
             "its files); any other folder is not touched. The files land together or, if "
             "anything fails, not at all."
         ),

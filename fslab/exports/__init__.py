@@ -103,7 +103,7 @@ def export(rec: Reconstruction, out_dir: str | Path, formats: Sequence[str] = FO
     camera), ``<method>.mat``, ``<method>.nc``; ``suffix`` is appended to each
     name (a frame of a time series: ``_0007``). ``out_dir`` must be new, empty or an
     earlier export's folder; the files land together or not at all
-    (:class:`~fslab.exports.folder.ExportFolder`). ``command`` is recorded in the
+    (:class:`~fslab.rundir.outfolder.StagedOutput`). ``command`` is recorded in the
     NetCDF file's ``history``.
 
     Raises
@@ -111,10 +111,10 @@ def export(rec: Reconstruction, out_dir: str | Path, formats: Sequence[str] = FO
     ValueError
         For an unknown format, or an ``out_dir`` that is refused (one line).
     """
-    from fslab.exports.folder import ExportFolder
+    from fslab.rundir.outfolder import StagedOutput
 
     _check_formats(formats)
-    with ExportFolder(out_dir, overwrite=overwrite) as folder:
+    with StagedOutput(out_dir, overwrite=overwrite) as folder:
         return folder.commit(_write(rec, folder.tmp, formats, suffix, command))
 
 
@@ -133,7 +133,7 @@ def export_series(recon_dir: str | Path, method: str, scene: str, out_dir: str |
         For an unknown format, or an ``out_dir`` that is refused (one line).
     """
     from fslab.exports import netcdf
-    from fslab.exports.folder import ExportFolder
+    from fslab.rundir.outfolder import StagedOutput
     from fslab.rundir.series import HeightSeries, frame_dir
 
     _check_formats(formats)
@@ -141,7 +141,7 @@ def export_series(recon_dir: str | Path, method: str, scene: str, out_dir: str |
     if not (folder / HeightSeries.FILE).is_file():
         raise ResultError(f"{folder}: no {HeightSeries.FILE}: run `fslab reconstruct` first")
     cube = HeightSeries.read(folder)
-    with ExportFolder(out_dir, overwrite=overwrite) as out:
+    with StagedOutput(out_dir, overwrite=overwrite) as out:
         written: list[Path] = []
         plane: str | None = None
         for k in cube.frame:

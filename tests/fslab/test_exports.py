@@ -15,8 +15,8 @@ import pytest
 from fslab import __version__
 from fslab.cli import main
 from fslab.exports import Reconstruction, export, load_reconstruction, netcdf
-from fslab.exports.folder import MARKER
 from fslab.rundir import HeightMaps, HeightSeries, VectorField
+from fslab.rundir.outfolder import OUTPUT_MARKER as MARKER
 from tests.fslab.test_cli import SMALL
 
 
@@ -476,8 +476,7 @@ def test_format_given_twice_writes_both(reconstructed: Path, tmp_path: Path,
                                         capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "both"
     assert _export(reconstructed, out, "--format", "nc", "--format", "mat", "mat") == 0
-    assert sorted(p.name for p in out.iterdir()) == [".fslab-export.json", "fsss.mat",
-                                                     "fsss.nc"]
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "fsss.mat", "fsss.nc"]
 
 
 def test_a_symbolic_link_as_out_is_named_as_one(reconstructed: Path, tmp_path: Path,
@@ -489,4 +488,4 @@ def test_a_symbolic_link_as_out_is_named_as_one(reconstructed: Path, tmp_path: P
     link.symlink_to(folder)
     err = _one_line_error(capsys, _export(reconstructed, link, "--overwrite"))
     assert f"-o {str(link)!r} is a symbolic link (to {str(folder)!r}): name the folder" in err
-    assert link.is_symlink() and (folder / ".fslab-export.json").is_file()
+    assert link.is_symlink() and (folder / MARKER).is_file()

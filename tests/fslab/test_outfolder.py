@@ -1,16 +1,23 @@
-"""``fslab bench --out``, ``fslab sweep --out`` and ``fslab budget -o`` write only into their
-own folders."""
+"""``fslab export -o``, ``fslab bench --out``, ``fslab sweep --out`` and ``fslab budget -o``
+write only into their own folders."""
 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from fslab.cli import main as fslab_main
-from fslab.rundir.outfolder import OUTPUT_MARKER, check_output_folder, prepare_output_folder
+from fslab.rundir.outfolder import (
+    EXPORT_MARKER_V1,
+    OUTPUT_MARKER,
+    StagedOutput,
+    check_output_folder,
+    prepare_output_folder,
+)
 
 _SPEC = ('[sweep]\nname = "x"\nscene = "plexiglas_wave_orx"\n'
          '[[axis]]\nfield = "interface.amplitude_mm"\nvalues = [0.1]\n')
@@ -142,3 +149,57 @@ def test_a_budget_takes_its_own_folder(tmp_path: Path, monkeypatch: pytest.Monke
                            "--imperfections", "fsss_index", "-o", str(out)]) == 2
     assert seen == [{OUTPUT_MARKER}, {OUTPUT_MARKER}]
     assert json.loads((out / OUTPUT_MARKER).read_text())["made_by"] == "budget"
+
+
+def _staged_export(out: Path, files: dict[str, str], *, overwrite: bool = False) -> list[Path]:
+    """Write ``files`` (name: text) at ``out`` as an export does."""
+    with StagedOutput(out, overwrite=overwrite) as folder:
+        for name, text in files.items():
+            (folder.tmp / name).write_text(text)
+        return folder.commit([folder.tmp / n for n in files])
+
+
+def test_an_export_folder_of_the_earlier_marker_is_still_an_exports(tmp_path: Path) -> None:
+    out = tmp_path / "ex"
+    out.mkdir()
+    (out / "fsss.mat").write_text("old")
+    (out / EXPORT_MARKER_V1).write_text(json.dumps({"written_by": "fslab 0.1 export",
+                                                    "files": ["fsss.mat"]}))
+    assert check_output_folder(out, "export") is True
+    with pytest.raises(ValueError, match="made by fslab export"):
+        check_output_folder(out, "sweep")
+    with pytest.raises(ValueError, match=r"fsss\.mat exists .*--overwrite"):
+        _staged_export(out, {"fsss.mat": "new"})
+    _staged_export(out, {"fsss.mat": "new", "fsss.nc": "nc"}, overwrite=True)
+    # the one marker now lists what the earlier one did and what was added
+    assert sorted(p.name for p in out.iterdir()) == [OUTPUT_MARKER, "fsss.mat", "fsss.nc"]
+    record = json.loads((out / OUTPUT_MARKER).read_text())
+    assert record["made_by"] == "export" and record["files"] == ["fsss.mat", "fsss.nc"]
+    assert (out / "fsss.mat").read_text() == "new"
+
+
+def test_one_rule_for_every_command(tmp_path: Path) -> None:
+    """An export's folder is refused by the in-place commands and theirs by an export; a
+    symbolic link is refused by every command, a marker that is not fslab's too."""
+    ex = tmp_path / "ex"
+    _staged_export(ex, {"a.txt": "a"})
+    for kind in ("bench", "sweep", "budget"):
+        with pytest.raises(ValueError, match="made by fslab export: not touched"):
+            prepare_output_folder(ex, kind)  # type: ignore[arg-type]
+    sweep = tmp_path / "sw"
+    prepare_output_folder(sweep, "sweep")
+    with pytest.raises(ValueError, match="made by fslab sweep: not touched"):
+        _staged_export(sweep, {"a.txt": "a"})
+    link = tmp_path / "link"
+    link.symlink_to(sweep)
+    for kind in ("bench", "sweep", "budget", "export"):
+        with pytest.raises(ValueError, match="is a symbolic link"):
+            check_output_folder(link, kind)  # type: ignore[arg-type]
+    (sweep / OUTPUT_MARKER).write_text("[]")
+    not_ours = f"{re.escape(OUTPUT_MARKER)} is not an fslab sweep record"
+    with pytest.raises(ValueError, match=not_ours):
+        check_output_folder(sweep, "sweep")
+    with pytest.raises(ValueError, match="an export writes through StagedOutput"):
+        prepare_output_folder(tmp_path / "new", "export")
+    assert sorted(p.name for p in sweep.iterdir()) == [OUTPUT_MARKER]
+    assert sorted(p.name for p in ex.iterdir()) == [OUTPUT_MARKER, "a.txt"]
