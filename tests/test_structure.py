@@ -33,17 +33,51 @@ def _layer(module: str) -> tuple[int, str]:
     return 0, "fslab"
 
 
-def _imports(path: Path, module: str) -> set[str]:
-    tree = ast.parse(path.read_text(), filename=str(path))
+#: Calls that import the module their first argument names: ``importlib.import_module``,
+#: ``__import__`` and ``lazy_loader.load``.
+_IMPORT_CALLS = {"import_module", "__import__"}
+
+
+def _called(node: ast.Call) -> str | None:
+    """The module a call with a literal first argument imports, or None."""
+    func = node.func
+    name = func.id if isinstance(func, ast.Name) else (
+        func.attr if isinstance(func, ast.Attribute) else None)
+    lazy = (isinstance(func, ast.Attribute) and func.attr == "load"
+            and isinstance(func.value, ast.Name) and func.value.id in {"lazy", "lazy_loader"})
+    if (name in _IMPORT_CALLS or lazy) and node.args:
+        first = node.args[0]
+        if isinstance(first, ast.Constant) and isinstance(first.value, str):
+            return first.value
+    return None
+
+
+def _imports(path: Path, module: str, names: frozenset[str] = frozenset()) -> set[str]:
+    """What ``module`` (the file ``path``) imports of the namespace: its import statements,
+    its calls that import a literal name (:func:`_called`), the stub ``__init__.pyi`` beside
+    a package's ``__init__.py`` (``lazy_loader.attach_stub`` imports what it lists), and the
+    strings in a tuple, list or set that are exactly the name of one of ``names`` (a table of
+    modules to import by name)."""
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    sources = [path]
+    if path.name == "__init__.py" and path.with_suffix(".pyi").is_file():
+        sources.append(path.with_suffix(".pyi"))
     found: set[str] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            found.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            package = module if path.name == "__init__.py" else module.rpartition(".")[0]
-            base = importlib.util.resolve_name("." * node.level + (node.module or ""), package)
-            found.add(base)
-            found.update(f"{base}.{a.name}" for a in node.names)
+    for source in sources:
+        tree = ast.parse(source.read_text(), filename=str(source))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                found.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                base = importlib.util.resolve_name("." * node.level + (node.module or ""),
+                                                   package)
+                found.add(base)
+                found.update(f"{base}.{a.name}" for a in node.names)
+            elif isinstance(node, ast.Call) and (called := _called(node)) is not None:
+                found.add(called)
+            elif isinstance(node, ast.Tuple | ast.List | ast.Set):
+                found.update(e.value for e in node.elts if isinstance(e, ast.Constant)
+                             and isinstance(e.value, str) and e.value in names)
     return {m for m in found if m == "fslab" or m.startswith("fslab.")}
 
 
@@ -55,19 +89,62 @@ def test_every_package_folder_is_listed_in_pyproject() -> None:
     )
 
 
-def test_layers_only_import_downward() -> None:
-    found = modules()
-    assert len(found) > 50  # the walk found the namespace
+#: Upward imports that the tree still has, each to be removed (and then from here): the
+#: scaling benchmark imports the command line by name to time its start-up.
+_KNOWN_UPWARD = {
+    "fslab.benchmarks.scaling.stages imports fslab.cli.app",
+}
+
+
+def _upward(found: dict[str, Path]) -> list[tuple[str, str]]:
+    """Every import ``(module, imported)`` of ``found``'s modules that does not point down."""
+    names = frozenset(found)
     upward = []
     for name, path in sorted(found.items()):
         if name.endswith("__main__"):
             continue  # `python -m` entry points sit above everything by definition
         rank, layer = _layer(name)
-        for imported in sorted(_imports(path, name)):
+        for imported in sorted(_imports(path, name, names)):
             irank, ilayer = _layer(imported)
             if irank > rank or (irank == rank and ilayer != layer):
-                upward.append(f"{name} ({layer}) imports {imported} ({ilayer})")
+                upward.append((name, imported))
+    return upward
+
+
+def test_layers_only_import_downward() -> None:
+    found = modules()
+    assert len(found) > 50  # the walk found the namespace
+    upward = [f"{name} ({_layer(name)[1]}) imports {imported} ({_layer(imported)[1]})"
+              for name, imported in _upward(found)
+              if f"{name} imports {imported}" not in _KNOWN_UPWARD]
     assert not upward, "imports that do not point down:\n" + "\n".join(upward)
+
+
+def test_the_layer_test_sees_imports_by_name(tmp_path: Path) -> None:
+    """An upward import through importlib, ``__import__``, ``lazy_loader``, a lazy stub or a
+    table of module names fails the layer test as an import statement does."""
+    ways = {
+        "by_importlib": 'import importlib\nimportlib.import_module("fslab.cli.app")\n',
+        "by_dunder": '__import__("fslab.benchmarks.suite")\n',
+        "by_lazy": 'import lazy_loader as lazy\nlazy.load("fslab.render.scene")\n',
+        "by_table": 'STARTUP = ("fslab.camera", "fslab.cli.app")\n',
+        "peer": 'import importlib\nimportlib.import_module("openpiv")\n',
+    }
+    found: dict[str, Path] = {"fslab.cli.app": tmp_path / "app.py",
+                              "fslab.camera": tmp_path / "camera.py"}
+    for stem, code in ways.items():
+        (tmp_path / f"{stem}.py").write_text(code)
+        found[f"fslab.{stem}"] = tmp_path / f"{stem}.py"
+    stub = tmp_path / "pkg"
+    stub.mkdir()
+    (stub / "__init__.py").write_text("")
+    (stub / "__init__.pyi").write_text("from fslab.benchmarks.cases import run_case\n")
+    found["fslab.pkg"] = stub / "__init__.py"
+    for p in ("app", "camera"):
+        (tmp_path / f"{p}.py").write_text("")
+    upward = {name for name, _ in _upward(found)}
+    assert upward == {"fslab.by_importlib", "fslab.by_dunder", "fslab.by_lazy", "fslab.by_table",
+                      "fslab.pkg"}
 
 
 def test_stereo_and_fsss_share_code_through_common_modules() -> None:
