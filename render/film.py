@@ -2,7 +2,7 @@
 
 Pure numpy (and OpenCV for JPEG) image-space operations, each the model of one
 ``[imperfections]`` field (:class:`fslab.sections.Imperfections`), applied by
-:mod:`fslab.render.run` where it acts:
+:mod:`fslab.render.imaging` and :mod:`fslab.render.scenecache` where it acts:
 
 - on the printed pattern's raster, in every image (:func:`printed`):
   ``print_blur_mm`` and ``print_contrast``;

@@ -21,7 +21,7 @@ scene:
   read by a ``bitmap`` texture with ``raw`` set, as rendered.
 
 What renders the run's image from the XML is in its comment
-(``fslab.render.run``): in physical mode ``mitsuba.render``; in geometric mode
+(``fslab.render.image_scenes``): in physical mode ``mitsuba.render``; in geometric mode
 fslab's tracer, and stock Mitsuba's ``mitsuba.render`` to within sampling noise
 and Fresnel loss, because the radiance under a solid is written n^2 times the
 pattern's, as physical mode renders it (Mitsuba's dielectric divides radiance by

@@ -147,6 +147,63 @@ def test_the_layer_test_sees_imports_by_name(tmp_path: Path) -> None:
                       "fslab.pkg"}
 
 
+#: The modules over 600 lines, and what each holds (docs/architecture.md, "Rules of the
+#: house"); a module that grows past 600 lines is split by topic or named here.
+_LONG_MODULES = {
+    "fslab.reconstruct.piv": "one algorithm: the multi-pass PIV",
+    "fslab.sections": "every plain-data scene section",
+    "fslab.reconstruct.labimport": "a lab's images into a run",
+    "fslab.reconstruct.fsss_run": "the FS-SS method at the run directory",
+    "fslab.reconstruct.stereo_run": "the Stereo-PIV-SS method at the run directory",
+    "fslab.reconstruct.fcd": "one algorithm: Fourier demodulation of a checkerboard",
+    "fslab.reconstruct.calibration.calibrate": "the calibration of one camera",
+}
+
+#: The modules that draw with matplotlib (docs/architecture.md); ``fsss_run`` takes only
+#: ``matplotlib.path``, for geometry.
+_DRAWING = {
+    "fslab.reconstruct.figures", "fslab.reconstruct.stereo_run",
+    "fslab.benchmarks.report.figures", "fslab.benchmarks.report.budget_figures",
+    "fslab.benchmarks.studies", "fslab.benchmarks.engine_comparison",
+    "fslab.benchmarks.scaling.summary",
+}
+_GEOMETRY = {"matplotlib.path"}
+
+
+def test_a_module_over_600_lines_is_a_listed_one() -> None:
+    long = {name: n for name, path in modules().items()
+            if (n := len(path.read_text().splitlines())) > 600}
+    assert set(long) <= set(_LONG_MODULES), (
+        "modules over 600 lines that docs/architecture.md does not list: "
+        + ", ".join(f"{name} ({n})" for name, n in sorted(long.items())
+                    if name not in _LONG_MODULES))
+
+
+def _matplotlib(path: Path) -> set[str]:
+    """The matplotlib modules ``path`` imports (a statement or a literal name)."""
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            found.add(node.module)
+        elif isinstance(node, ast.Call) and (called := _called(node)) is not None:
+            found.add(called)
+    return {m for m in found if m == "matplotlib" or m.startswith("matplotlib.")}
+
+
+def test_matplotlib_draws_only_in_the_figure_modules(tmp_path: Path) -> None:
+    drawing = {name for name, path in modules().items() if _matplotlib(path) - _GEOMETRY}
+    assert drawing == _DRAWING, (
+        f"draw outside the figure modules: {sorted(drawing - _DRAWING)}; "
+        f"listed but no longer drawing: {sorted(_DRAWING - drawing)}")
+    # the check sees each way of importing it
+    for code in ("import matplotlib.pyplot as plt\n", "from matplotlib.figure import Figure\n",
+                 'import importlib\nimportlib.import_module("matplotlib.pyplot")\n'):
+        (tmp_path / "m.py").write_text(code)
+        assert _matplotlib(tmp_path / "m.py") - _GEOMETRY, code
+
+
 def test_stereo_and_fsss_share_code_through_common_modules() -> None:
     """Neither method imports the other: what both use lives in a module of its own."""
     found = modules()
