@@ -56,8 +56,8 @@ def _imports(path: Path, module: str, names: frozenset[str] = frozenset()) -> se
     """What ``module`` (the file ``path``) imports of the namespace: its import statements,
     its calls that import a literal name (:func:`_called`), the stub ``__init__.pyi`` beside
     a package's ``__init__.py`` (``lazy_loader.attach_stub`` imports what it lists), and the
-    strings in a tuple, list or set that are exactly the name of one of ``names`` (a table of
-    modules to import by name)."""
+    strings in a tuple, list or set that are exactly the dotted name of one of ``names`` (a
+    table of modules to import by name)."""
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     sources = [path]
     if path.name == "__init__.py" and path.with_suffix(".pyi").is_file():
@@ -76,8 +76,10 @@ def _imports(path: Path, module: str, names: frozenset[str] = frozenset()) -> se
             elif isinstance(node, ast.Call) and (called := _called(node)) is not None:
                 found.add(called)
             elif isinstance(node, ast.Tuple | ast.List | ast.Set):
+                # dotted names only: a bare "fslab" is the command's name in argv lists
                 found.update(e.value for e in node.elts if isinstance(e, ast.Constant)
-                             and isinstance(e.value, str) and e.value in names)
+                             and isinstance(e.value, str) and "." in e.value
+                             and e.value in names)
     return {m for m in found if m == "fslab" or m.startswith("fslab.")}
 
 
