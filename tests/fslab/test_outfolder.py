@@ -185,7 +185,7 @@ def test_one_rule_for_every_command(tmp_path: Path) -> None:
     _staged_export(ex, {"a.txt": "a"})
     for kind in ("bench", "sweep", "budget"):
         with pytest.raises(ValueError, match="made by fslab export: not touched"):
-            prepare_output_folder(ex, kind)  # type: ignore[arg-type]
+            prepare_output_folder(ex, kind)
     sweep = tmp_path / "sw"
     prepare_output_folder(sweep, "sweep")
     with pytest.raises(ValueError, match="made by fslab sweep: not touched"):
