@@ -63,6 +63,8 @@ def physical_setup(scene: Scene, camera: PinholeCamera, stream: int) -> tuple[
 
 def _render_physical(scene: Scene, mi_scene: Any, camera: PinholeCamera, stream: int,
                      job: ImageJob) -> tuple[NDArray[np.float32], NDArray[np.uint16]]:
+    """Physical mode's image ``stream``: Mitsuba's path tracer, the film, the blur and the
+    sensor; returns the float image and its digital numbers."""
     mi = mitsuba()
     sensor_dict, integrator_dict = physical_setup(scene, camera, stream)
     sensor = mi.load_dict(sensor_dict)

@@ -85,6 +85,9 @@ class SceneCache:
                        panel_mm=self.scene.pattern.size_mm)
 
     def parts(self, surface: Surface | None) -> Any:
+        """The meshes and dielectrics of ``surface``'s stack (None: no interface), built
+        once; the manifest's mesh statistics keep each interface's (a series: its worst
+        frame's)."""
         if surface is None:
             return None
         key = id(surface)
