@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from fslab import __version__
+from fslab.benchmarks.budget_records import MonteCarlo, Sensitivity
 from fslab.benchmarks.sweep import Axis, SweepSpec, read_table, run_sweep
 from fslab.resources import package_folder
 from fslab.rundir.outfolder import prepare_output_folder
@@ -209,45 +210,6 @@ def budget_specs(scene: str, method: str, imperfections: Sequence[Imperfection],
     return oat, mc
 
 
-@dataclass(frozen=True)
-class Sensitivity:
-    """How one error metric follows one imperfection (one-at-a-time).
-
-    Attributes
-    ----------
-    imperfection, metric : str
-    per_unit : float
-        Slope of the straight-line fit: metric change per unit of imperfection.
-    at_plausible : float
-        ``per_unit * plausible``: the change at the plausible magnitude.
-    linearity : float
-        Largest departure of the points from the line, over ``|at_plausible|``
-        (0: linear; NaN when the change is nil; large for an error that grows
-        both ways, as an RMS does: then read ``at_minus`` and ``at_plus``).
-    at_minus, at_plus : float
-        The measured change from the baseline at -plausible (NaN for an
-        imperfection without a sign) and +plausible.
-    values, errors : tuple of float
-        The magnitudes (the baseline's 0 included) and the metric at each.
-    """
-
-    imperfection: str
-    metric: str
-    per_unit: float
-    at_plausible: float
-    linearity: float
-    values: tuple[float, ...]
-    errors: tuple[float, ...]
-    at_minus: float = math.nan
-    at_plus: float = math.nan
-
-    @property
-    def largest_change(self) -> float:
-        """The larger magnitude of the two measured changes (0 if neither is finite)."""
-        return max((abs(v) for v in (self.at_minus, self.at_plus) if math.isfinite(v)),
-                   default=0.0)
-
-
 def _rows_of(rows: Sequence[Mapping[str, Any]], method: str, estimator: str, *,
              ok: bool = True) -> list[Mapping[str, Any]]:
     """The rows of ``method``'s ``estimator`` (with ``ok``, only those that did not fail)."""
@@ -310,26 +272,6 @@ def baseline(rows: Sequence[Mapping[str, Any]], imperfections: Sequence[Imperfec
     if base is None:
         return {}
     return {m: v for m in METRICS if (v := _value(base, m)) is not None}
-
-
-@dataclass(frozen=True)
-class MonteCarlo:
-    """The distribution of one error metric over the Monte Carlo cases."""
-
-    metric: str
-    n: int
-    mean: float
-    std: float
-    p05: float
-    p50: float
-    p95: float
-    values: tuple[float, ...]
-
-    def n_reaching(self, measured: float) -> int:
-        """How many cases have an error at least as large as ``measured`` in magnitude:
-        how often the imperfections alone reach a measured error (whose sign a source
-        seldom gives)."""
-        return int(np.sum(np.abs(np.asarray(self.values)) >= abs(measured)))
 
 
 def monte_carlo(rows: Sequence[Mapping[str, Any]], method: str, estimator: str

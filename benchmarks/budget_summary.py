@@ -5,7 +5,7 @@ Reads the ``budget.json`` that :func:`fslab.benchmarks.budget.run_budget` writes
 case's folder and writes ``summary.md``, ``summary.json`` and ``confrontation.png`` into
 the folder above them::
 
-    python -m fslab.benchmarks.budget_summary benchmarks/results/budget
+    fslab bench budgets benchmarks/results/budget
 
 Two readings per method:
 
@@ -28,18 +28,18 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from fslab.benchmarks.budget import MonteCarlo, Sensitivity, band_label
-from fslab.benchmarks.report.tables import _table
+from fslab.benchmarks.budget import band_label
+from fslab.benchmarks.budget_records import Confrontation, MonteCarlo, Sensitivity
+from fslab.benchmarks.report.tables import markdown_table
 
 __all__ = ["CONFRONTATION_HEAD", "CONTROL_SHARE", "EXPLAINED_SHARE", "TOLERANCE_HEAD",
            "Confrontation", "Tolerance", "confront", "confrontation_rows", "load_budgets",
-           "main", "tolerance_rows", "tolerances", "write_summary"]
+           "run_command", "tolerance_rows", "tolerances", "write_summary"]
 
 #: Share of the Monte Carlo cases that must reach a measured error for it to count as
 #: explained (one case in twenty: the 95 % quantile of the magnitude reaches it).
@@ -53,45 +53,6 @@ FAR_BEYOND = 100.0
 #: The relative errors whose 1 % the tolerances are for.
 RELATIVE_METRICS = ("mean_height_error_rel_pct", "amplitude_error_rel_pct",
                     "wavelength_error_rel_pct")
-
-
-@dataclass(frozen=True)
-class Confrontation:
-    """One measured error against its case's Monte Carlo.
-
-    Attributes
-    ----------
-    case : str
-        The budget's folder name.
-    method, estimator, metric : str
-    measured : float
-        The measured error (a source's, e.g. the thesis's real-image value).
-    own : float
-        The method's own error: the budget's case without imperfections (NaN if absent).
-    n_reaching, n : int
-        Monte Carlo cases whose error is at least as large in magnitude, and all cases.
-    p05, p50, p95, largest : float
-        The Monte Carlo's quantiles and its largest error in magnitude.
-    dominant : str
-        The imperfection that moves the metric most (one at a time), with its change.
-    verdict : str
-        ``"explained"``, ``"at the edge"``, ``"not explained"`` or ``"the method alone"``.
-    """
-
-    case: str
-    method: str
-    estimator: str
-    metric: str
-    measured: float
-    own: float
-    n_reaching: int
-    n: int
-    p05: float
-    p50: float
-    p95: float
-    largest: float
-    dominant: str
-    verdict: str
 
 
 @dataclass(frozen=True)
@@ -266,10 +227,10 @@ def _markdown(conf: Sequence[Confrontation], tols: Sequence[Tolerance],
               budgets: Mapping[str, Mapping[str, Any]]) -> str:
     lines = ["# Error budgets: the thesis's measured errors against the modelled "
              "imperfections", "", CONFRONTATION_TEXT, "", "## Confrontation", "",
-             *_table(CONFRONTATION_HEAD, confrontation_rows(conf)),
+             *markdown_table(CONFRONTATION_HEAD, confrontation_rows(conf)),
              "", "![confrontation](confrontation.png)", "",
              "## What to control for 1 %", "", TOLERANCE_TEXT, "",
-             *_table(TOLERANCE_HEAD, tolerance_rows(tols)), "", "## Cases", ""]
+             *markdown_table(TOLERANCE_HEAD, tolerance_rows(tols)), "", "## Cases", ""]
     for case, b in budgets.items():
         setup = ", ".join(f"`--set {o}`" for o in b.get("overrides", [])) or "as shipped"
         lines.append(f"- [{case}]({case}/budget.md): {b['scene']} ({setup}), {b['method']}"
@@ -307,24 +268,9 @@ def write_summary(folder: str | Path) -> list[Path]:
     return paths
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m fslab.benchmarks.budget_summary FOLDER``."""
-    p = argparse.ArgumentParser(
-        prog="python -m fslab.benchmarks.budget_summary",
-        description="Confront the measured errors of several budgets with their Monte Carlo "
-                    "and derive the tolerances for 1 %: writes FOLDER/summary.md, "
-                    "summary.json and confrontation.png.")
-    p.add_argument("folder", type=Path, help="the folder whose subfolders hold the budgets "
-                                             "(fslab budget -o FOLDER/CASE)")
-    args = p.parse_args(argv)
-    try:
-        for path in write_summary(args.folder):
-            print(f"wrote {path}")
-    except ValueError as exc:
-        print(f"budget_summary: error: {exc}", file=sys.stderr)
-        return 2
+def run_command(args: argparse.Namespace, command: str) -> int:
+    """The body of ``fslab bench budgets`` (:mod:`fslab.cli.bench_tools`); returns the exit
+    status (a folder without budgets: :class:`ValueError`)."""
+    for path in write_summary(args.folder):
+        print(f"wrote {path}")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -17,7 +17,7 @@ error, and so on (:data:`PLAN`).
 
 Usage::
 
-    python -m fslab.benchmarks.derive_thresholds benchmarks/results/thesis_2048 > block.toml
+    fslab bench thresholds benchmarks/results/thesis_2048 > block.toml
 
 The output replaces the suite's block in ``benchmarks/thresholds.toml`` by
 hand, so that a reviewer sees every change in the diff.
@@ -31,12 +31,12 @@ import math
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from fslab.benchmarks.suite import method_key
 
-__all__ = ["DEFAULT_FLOORS", "PLAN", "DeriveSettings", "derive_block", "main", "round_up_2sig"]
+__all__ = ["DEFAULT_FLOORS", "PLAN", "DeriveSettings", "derive_block", "round_up_2sig",
+           "run_command"]
 
 #: Metrics checked per (case kind or wave orientation, method key). ``corr`` stands for
 #: ``correlation_sign = { min = 1 }``: a reversed or flat result fails.
@@ -195,7 +195,7 @@ def derive_block(results: Mapping[str, Any], settings: DeriveSettings) -> str:
     date = str(results.get("started", ""))[:10] or "unknown date"
     s = settings.suite
     lines = [
-        f"# Derived by `python -m fslab.benchmarks.derive_thresholds` from "
+        f"# Derived by `fslab bench thresholds` from "
         f"`{results.get('command')}`",
         f"# ({date}): each threshold is {settings.factor:g}x |measured value|, rounded up to two "
         "significant digits,",
@@ -242,19 +242,15 @@ def derive_block(results: Mapping[str, Any], settings: DeriveSettings) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: print the thresholds block of a finished run."""
-    p = argparse.ArgumentParser(
-        prog="python -m fslab.benchmarks.derive_thresholds",
-        description="Print the regression-thresholds block (TOML) of a finished `fslab bench` "
-                    "run: each checked metric at FACTOR x its measured value, floored, with "
-                    "the measured value and the thesis's number as comments. Paste it over "
-                    "the suite's block in benchmarks/thresholds.toml.")
-    p.add_argument("run", type=Path, help="report folder of `fslab bench` (holds results.json)")
-    p.add_argument("--suite", help="suite name for the headers (default: the run's)")
-    p.add_argument("--factor", type=float, default=2.0,
-                   help="threshold = FACTOR x |measured| (default 2)")
-    args = p.parse_args(argv)
+def run_command(args: argparse.Namespace, command: str) -> int:
+    """The body of ``fslab bench thresholds`` (:mod:`fslab.cli.bench_tools`): print the
+    thresholds block of a finished run; returns the exit status.
+
+    Raises
+    ------
+    ValueError
+        No readable ``results.json``, or one without rows, naming the file.
+    """
     path = args.run / "results.json" if args.run.is_dir() else args.run
     try:
         results = json.loads(path.read_text())
@@ -262,10 +258,5 @@ def main(argv: Sequence[str] | None = None) -> int:
                                   factor=args.factor)
         sys.stdout.write(derive_block(results, settings))
     except (OSError, ValueError, KeyError) as exc:
-        print(f"derive_thresholds: {path}: {exc}", file=sys.stderr)
-        return 2
+        raise ValueError(f"{path}: {exc}") from None
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

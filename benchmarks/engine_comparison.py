@@ -1,6 +1,6 @@
 """The displacement engines side by side on the same truth: accuracy, spatial resolution, speed.
 
-Run as ``python -m fslab.benchmarks.engine_comparison --out DIR [--scale thesis|quick]``.
+Run as ``fslab bench engines --out DIR [--scale thesis|quick]``.
 Every engine (:data:`fslab.reconstruct.displacements.ENGINES`) runs
 
 - the thesis cases that tell engines apart (:data:`CASES`): the FS-SS waves OrX and
@@ -39,9 +39,10 @@ import numpy as np
 from fslab.benchmarks.cases import CaseSpec, Method, run_case
 from fslab.benchmarks.suite import BASE_RESOLUTION, BenchCase, case_on_engine, get_suite
 from fslab.benchmarks.suite.runner import reusable_run
+from fslab.choices import COMPARISON_WAVELENGTHS_PX
 from fslab.reconstruct.displacements import ENGINES
 
-__all__ = ["CASES", "ComparisonCase", "resolution_cases", "run_comparison",
+__all__ = ["CASES", "ComparisonCase", "resolution_cases", "run_command", "run_comparison",
            "spatial_resolution_mm", "time_engines", "write_comparison"]
 
 #: The suite cases compared, each with the methods run on it.
@@ -52,7 +53,7 @@ CASES: dict[str, tuple[Method, ...]] = {
 }
 #: Wavelengths of the resolution sweep, in the scale's pixels (kept when at least two fit
 #: the field of view).
-SWEEP_WAVELENGTHS_PX: tuple[int, ...] = (16, 24, 32, 48, 64, 96, 128, 192, 256)
+SWEEP_WAVELENGTHS_PX: tuple[int, ...] = COMPARISON_WAVELENGTHS_PX
 #: The sweep's amplitude at a 20 mm wavelength (mm): slope 0.047, a displacement gradient
 #: of about 0.1 through the 20 mm Plexiglas (``h* = 6.6 mm``) at every wavelength.
 SWEEP_A20_MM = 0.15
@@ -410,44 +411,18 @@ def _markdown(doc: Mapping[str, Any], command: str) -> str:
 
 def plot_comparison(doc: Mapping[str, Any], path: Path) -> Path:
     """The resolution sweep (amplitude error against wavelength, per engine) beside the
-    headline errors (per engine, log scale)."""
-    from matplotlib.figure import Figure
-
-    from fslab.benchmarks.report.figures import _save
+    headline errors (per engine, log scale); drawn by
+    :func:`fslab.benchmarks.report.cost_figures.draw_comparison`."""
+    from fslab.benchmarks.report.cost_figures import draw_comparison
 
     engines = list(doc["engines"])
     rows = doc["rows"]
-    fig = Figure(figsize=(12, 4.6), layout="constrained")
-    ax, bx = fig.subplots(1, 2, width_ratios=(1, 1.3))
-    for e in engines:
-        lam, err, res, _ = _resolution(rows, e)
-        line = ax.semilogx(lam, err, "o-", label=e)[0]
-        if res is not None:
-            ax.axvline(res, color=line.get_color(), lw=0.8, ls=":")
-    ax.axhspan(-RESOLVED_PCT, RESOLVED_PCT, color="0.9", zorder=0)
-    from matplotlib.ticker import NullFormatter
-
-    ticks = sorted({lam for e in engines for lam in _resolution(rows, e)[0]})
-    ax.set_xticks(ticks, [f"{t:.3g}" for t in ticks], fontsize=8)
-    ax.xaxis.set_minor_formatter(NullFormatter())
-    ax.set_xlabel("wavelength [mm]")
-    ax.set_ylabel("FS-SS amplitude error [%]")
-    ax.set_ylim(-60, 20)
-    ax.set_title("resolution (dotted: within 5 %)", fontsize=10)
-    ax.legend()
+    sweep = {e: _resolution(rows, e)[:3] for e in engines}
     picks = [h for h in HEADLINE if h[4] in ("amplitude_error_rel_pct", "max_abs_error_mm")]
-    y = np.arange(len(picks))
-    height = 0.8 / len(engines)
-    for k, e in enumerate(engines):
-        vals = [abs(_pick(rows, c, e, m, est, met) or math.nan) for _, c, m, est, met in picks]
-        bx.barh(y + (k - (len(engines) - 1) / 2) * height, vals, height, label=e)
-    bx.set_yticks(y, [p[0].replace(" error", "") for p in picks], fontsize=8)
-    bx.invert_yaxis()
-    bx.set_xscale("log")
-    bx.set_xlabel("|error| (% or mm, as labelled)")
-    bx.set_title("the thesis cases", fontsize=10)
-    bx.legend()
-    return _save(fig, path)
+    bars = {e: [abs(_pick(rows, c, e, m, est, met) or math.nan) for _, c, m, est, met in picks]
+            for e in engines}
+    return draw_comparison(sweep, RESOLVED_PCT, bars,
+                           [p[0].replace(" error", "") for p in picks], path)
 
 
 def write_comparison(doc: Mapping[str, Any], out_dir: str | Path, command: str = ""
@@ -466,42 +441,15 @@ def write_comparison(doc: Mapping[str, Any], out_dir: str | Path, command: str =
     return paths
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m fslab.benchmarks.engine_comparison``."""
-    import shlex
-    import sys
+def run_command(args: argparse.Namespace, command: str) -> int:
+    """The body of ``fslab bench engines`` (:mod:`fslab.cli.bench_tools`); returns the exit
+    status.
 
-    p = argparse.ArgumentParser(
-        prog="python -m fslab.benchmarks.engine_comparison",
-        description="Run every displacement engine on the thesis cases that tell them apart, "
-                    "a wavelength sweep for their spatial resolution and a timed pair; write "
-                    "DIR/engines.md, engines.json and engines.png.")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR",
-                   help="the comparison's folder; runs go to DIR/runs")
-    p.add_argument("--scale", choices=["thesis", "quick"], default="thesis",
-                   help="thesis: the reference camera, 2048 px (about an hour on 2 cores); "
-                        "quick: 256 px (a few minutes)")
-    p.add_argument("--engines", nargs="+", choices=ENGINES, default=list(ENGINES),
-                   help="the engines (default all)")
-    p.add_argument("--cases", nargs="+", choices=list(CASES), default=list(CASES),
-                   metavar="CASE", help="these cases only (default all: "
-                                        + ", ".join(CASES) + ")")
-    p.add_argument("--wavelengths-px", nargs="*", type=int, default=list(SWEEP_WAVELENGTHS_PX),
-                   metavar="N", help="the resolution sweep's wavelengths in px (default "
-                   + " ".join(map(str, SWEEP_WAVELENGTHS_PX)) + "; none: no sweep)")
-    p.add_argument("--reuse", action="store_true",
-                   help="reuse finished runs rendered from exactly the same scene")
-    p.add_argument("--repeat", type=int, default=3, help="timing repeats, best of (default 3)")
-    p.add_argument("--report-only", action="store_true",
-                   help="write engines.md and engines.png again from DIR/engines.json, "
-                        "running nothing")
-    p.add_argument("--retime", action="store_true",
-                   help="time the engines again on DIR's runs (on a quiet machine, after "
-                        "an engine changed), update DIR/engines.json and rewrite the report")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    args = p.parse_args(argv)
-    command = shlex.join(["python", "-m", "fslab.benchmarks.engine_comparison",
-                          *(sys.argv[1:] if argv is None else argv)])
+    Raises
+    ------
+    ValueError
+        A bad option, or (``--report-only``, ``--retime``) no ``engines.json`` to read.
+    """
     if args.report_only or args.retime:
         flag = "--retime" if args.retime else "--report-only"
         try:
@@ -512,22 +460,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 doc = {**doc, "timing_s": timing, "timing_repeat": args.repeat,
                        "timing_command": command}
         except (OSError, ValueError, KeyError) as exc:
-            print(f"{p.prog}: error: {flag}: {exc}".splitlines()[0], file=sys.stderr)
-            return 2
+            raise ValueError(f"{flag}: {exc}") from None
         for path in write_comparison(doc, args.out, str(doc.get("command", command))):
             print(f"wrote {path}")
         return 0
-    try:
-        doc = run_comparison(args.out, scale=args.scale, engines=args.engines,
-                             cases=args.cases, wavelengths_px=args.wavelengths_px,
-                             reuse=args.reuse, progress=not args.quiet, repeat=args.repeat)
-        for path in write_comparison(doc, args.out, command):
-            print(f"wrote {path}")
-    except ValueError as exc:
-        print(f"{p.prog}: error: {exc}".splitlines()[0], file=sys.stderr)
-        return 2
+    doc = run_comparison(args.out, scale=args.scale, engines=args.engines,
+                         cases=args.cases, wavelengths_px=args.wavelengths_px,
+                         reuse=args.reuse, progress=not args.quiet, repeat=args.repeat)
+    for path in write_comparison(doc, args.out, command):
+        print(f"wrote {path}")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

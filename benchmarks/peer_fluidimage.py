@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from fslab.benchmarks.peer_piv import _best_time
+from fslab.benchmarks.timing import best_time
 from fslab.reconstruct.truth import vector_errors
 
 __all__ = ["FluidimageField", "fluidimage_params", "fluidimage_raw", "fluidimage_signs",
@@ -242,7 +242,7 @@ def run_fluidimage(a: FloatArray, b: FloatArray, windows: list[int], overlap: fl
     corner = min(a.shape[0], a.shape[1], 4 * max(windows))
     fluidimage_raw(a[:corner, :corner], b[:corner, :corner], windows, overlap, use_tps,
                    method_subpix)
-    (x, y, u, v, extra), dt = _best_time(
+    (x, y, u, v, extra), dt = best_time(
         lambda: fluidimage_raw(a, b, windows, overlap, use_tps, method_subpix), repeat)
     u, v = su * u, sv * v
     best: dict[str, Any] | None = None

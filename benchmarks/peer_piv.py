@@ -31,9 +31,9 @@ for both engines.
 
 Run::
 
-    .venv/bin/python -m fslab.benchmarks.peer_piv --size 1024 --window 32 --passes 3
-    .venv/bin/python -m fslab.benchmarks.peer_piv --size 2048 --json out.json
-    .venv/bin/python -m fslab.benchmarks.peer_piv --run runs/orx --window 16 --repeat 5
+    .venv/bin/fslab bench peer --size 1024 --window 32 --passes 3
+    .venv/bin/fslab bench peer --size 2048 --json out.json
+    .venv/bin/fslab bench peer --run runs/orx --window 16 --repeat 5
 
 OpenPIV's window centres are ``k * step + size / 2``, half a pixel off the
 centre ``k * step + (size - 1) / 2`` of the pixels it correlates; it is scored at
@@ -59,9 +59,13 @@ import numpy as np
 import numpy.typing as npt
 
 from fslab.benchmarks import synthetic as syn
+from fslab.benchmarks.timing import best_time_cpu
 from fslab.reconstruct.piv import PIVSettings, piv
 from fslab.reconstruct.truth import vector_errors
 from fslab.rundir.truth import Landing
+
+__all__ = ["PEERS_HINT", "REFERENCE_LANDING", "FloatArray", "compile_seconds", "missing_peer",
+           "one_core", "rendered_pair", "run_command", "run_fslab", "run_openpiv"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -134,32 +138,10 @@ def one_core() -> Iterator[None]:
         put(0, cpus)
 
 
-def _best_time(fn: Any, repeat: int) -> tuple[Any, float]:
-    """Result of ``fn()`` and its best wall-clock time over ``repeat`` runs (shared CPUs)."""
-    out, best, _ = _best_time_cpu(fn, repeat)
-    return out, best
-
-
-def _best_time_cpu(fn: Any, repeat: int) -> tuple[Any, float, float]:
-    """Result of ``fn()``, its best wall-clock time over ``repeat`` runs (shared CPUs) and
-    the CPU time of the process's threads over that run (the work, whatever the sharing)."""
-    best = math.inf
-    cpu = math.nan
-    out = None
-    for _ in range(max(1, repeat)):
-        t0 = time.perf_counter()
-        c0 = time.process_time()
-        out = fn()
-        dt = time.perf_counter() - t0
-        if dt < best:
-            best, cpu = dt, time.process_time() - c0
-    return out, best, cpu
-
-
 def run_fslab(a: FloatArray, b: FloatArray, settings: PIVSettings, truth: Any,
               repeat: int = 1) -> dict[str, Any]:
     piv(a[:256, :256], b[:256, :256], settings=PIVSettings(window_px=(32, 32), n_passes=2))
-    res, dt, cpu = _best_time_cpu(lambda: piv(a, b, settings=settings), repeat)
+    res, dt, cpu = best_time_cpu(lambda: piv(a, b, settings=settings), repeat)
     xg, yg = res.grid_px
     ut, vt = truth(xg, yg)
     out: dict[str, Any] = dict(vector_errors(res.u_px, res.v_px, ut, vt))
@@ -265,7 +247,7 @@ def missing_peer(exc: ImportError) -> str:
 def run_openpiv(a: FloatArray, b: FloatArray, windows: list[int], overlap: float,
                 truth: Any, repeat: int = 1) -> dict[str, Any]:
     sign = _openpiv_v_sign()  # also the warm-up
-    (x, y, u, v, flags), dt, cpu = _best_time_cpu(
+    (x, y, u, v, flags), dt, cpu = best_time_cpu(
         lambda: _openpiv_raw(a, b, windows, overlap), repeat)
     v = sign * v
     best: dict[str, Any] | None = None
@@ -282,32 +264,15 @@ def run_openpiv(a: FloatArray, b: FloatArray, windows: list[int], overlap: float
     return best
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--size", type=int, default=1024, help="image side (px), default 1024")
-    p.add_argument("--window", type=int, default=32, help="final window side (px), default 32")
-    p.add_argument("--passes", type=int, default=3, help="coarse-to-fine passes, default 3")
-    p.add_argument("--overlap", type=float, default=0.5, help="window overlap fraction")
-    p.add_argument("--amplitude", type=float, default=3.0, help="u amplitude (px); v is half")
-    p.add_argument("--wavelength", type=float, default=256.0, help="wavelength (px)")
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--repeat", type=int, default=3,
-                   help="time each method this many times and keep the best (default 3)")
-    p.add_argument("--run", type=Path, default=None,
-                   help="use a rendered pair of this run directory instead of a synthetic one")
-    p.add_argument("--camera", default="vertical", help="--run: the camera (default vertical)")
-    p.add_argument("--reference", default="flat_reference", choices=sorted(REFERENCE_LANDING),
-                   help="--run: the reference image (default flat_reference; the stereo "
-                        "cameras' is reference)")
-    p.add_argument("--no-openpiv", action="store_true", help="skip the OpenPIV run")
-    p.add_argument("--no-fluidimage", action="store_true",
-                   help="skip the fluidimage run (the second peer: window offset, no image "
-                        "deformation; fslab.benchmarks.peer_fluidimage)")
-    p.add_argument("--compile-time", action="store_true",
-                   help="also time the numba kernels' compilation and their cached load "
-                        "(two fresh processes with an empty cache folder)")
-    p.add_argument("--json", type=Path, default=None, help="write the results to this file")
-    args = p.parse_args(argv)
+def run_command(args: argparse.Namespace, command: str) -> int:
+    """The body of ``fslab bench peer`` (:mod:`fslab.cli.bench_tools`): compare, print, and
+    write ``--json``; returns the exit status.
+
+    Raises
+    ------
+    ValueError
+        A peer that is not installed, or windows larger than the synthetic image.
+    """
     import importlib
 
     for peer, skip in (("openpiv", args.no_openpiv), ("fluidimage", args.no_fluidimage)):
@@ -315,8 +280,11 @@ def main(argv: list[str] | None = None) -> int:
             if not skip:
                 importlib.import_module(peer)
         except ImportError as exc:  # said before any work, in one line
-            print(f"peer_piv: error: {missing_peer(exc)}; or pass --no-{peer}", file=sys.stderr)
-            return 2
+            raise ValueError(f"{missing_peer(exc)}; or pass --no-{peer}") from None
+    largest = args.window * 2 ** (args.passes - 1)
+    if args.run is None and largest > args.size:
+        raise ValueError(f"--window {args.window} --passes {args.passes}: the first pass's "
+                         f"{largest} px window is larger than the --size {args.size} px image")
 
     t0 = time.perf_counter()
     if args.run is not None:
@@ -394,13 +362,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on "
               f"{os.cpu_count()} CPUs")
     if args.json is not None:
-        args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()},
+        args.json.write_text(json.dumps({"command": command,
+                                         "args": {k: str(v) for k, v in vars(args).items()},
                                          "windows_px": windows, "results": rows,
                                          "ratios": ratios, "jit": jit,
                                          "load_average": load}, indent=2))
         print(f"\nwrote {args.json}")
     return 0
 
-
-if __name__ == "__main__":
-    raise SystemExit(main())

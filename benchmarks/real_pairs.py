@@ -33,9 +33,9 @@ overlaps it carries its motion into the next pass's predictor.
 
 Run::
 
-    .venv/bin/python -m fslab.benchmarks.real_pairs               # both pairs (~40 s)
-    .venv/bin/python -m fslab.benchmarks.real_pairs --own         # and fslab's own schedule
-    .venv/bin/python -m fslab.benchmarks.real_pairs --pairs test1 --json out.json
+    .venv/bin/fslab bench real-pairs               # both pairs (~40 s)
+    .venv/bin/fslab bench real-pairs --own         # and fslab's own schedule
+    .venv/bin/fslab bench real-pairs --pairs test1 --json out.json
 """
 
 from __future__ import annotations
@@ -62,9 +62,9 @@ __all__ = [
     "agreement",
     "compare_pair",
     "fslab_like",
-    "main",
     "openpiv_data",
     "read_pair",
+    "run_command",
     "run_openpiv",
 ]
 
@@ -256,18 +256,9 @@ def compare_pair(name: str, *, refine: tuple[int, ...] = (0, 4), own: bool = Fal
             "margin_px": PAIRS[name].margin_px, "fslab": rows}
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--pairs", nargs="+", choices=sorted(PAIRS), default=sorted(PAIRS),
-                   help="the pairs (default both)")
-    p.add_argument("--refine", nargs="+", type=int, default=[0, 4], metavar="N",
-                   help="fslab's max_refine values to run (default 0 4: OpenPIV's passes, "
-                        "and fslab's default refinement)")
-    p.add_argument("--own", action="store_true",
-                   help="also fslab's own schedule to the same final window (16 px: 32, 23, "
-                        "16 px)")
-    p.add_argument("--json", type=Path, default=None, help="write the results to this file")
-    args = p.parse_args(argv)
+def run_command(args: argparse.Namespace, command: str) -> int:
+    """The body of ``fslab bench real-pairs`` (:mod:`fslab.cli.bench_tools`): compare each
+    pair, print the table and write ``--json``; returns the exit status."""
     out = []
     head = (f"{'pair':6s} {'fslab':18s} {'compared':>8s} {'RMS u':>7s} {'RMS v':>7s} "
             f"{'kept':>6s} {'RMS u':>7s} {'RMS v':>7s} {'median':>7s} {'s':>6s}")
@@ -286,12 +277,10 @@ def main(argv: list[str] | None = None) -> int:
         for label, f in r["fslab"].items():
             print(f"  {label}: {f['schedule']}")
     if args.json is not None:
-        args.json.write_text(json.dumps({"args": {k: str(val) for k, val in vars(args).items()},
+        args.json.write_text(json.dumps({"command": command,
+                                         "args": {k: str(val) for k, val in vars(args).items()},
                                          "pairs": out}, indent=2))
         print(f"\nwrote {args.json}")
     return 0
 
-
-if __name__ == "__main__":
-    raise SystemExit(main())
 

@@ -39,6 +39,7 @@ __all__ = [
     "mitsuba",
     "renderer_versions",
     "select_variant",
+    "set_thread_count",
     "version_warning",
 ]
 
@@ -191,6 +192,20 @@ def select_variant(variant: str | None = None) -> str:
 
 
 @cache
+def set_thread_count(threads: int) -> None:
+    """Keep Dr.Jit's CPU thread pool to ``threads`` (at least 1), once a variant is chosen.
+
+    Raises
+    ------
+    BackendError
+        No usable variant (:func:`select_variant`).
+    """
+    select_variant()
+    import drjit as dr
+
+    dr.set_thread_count(max(1, threads))
+
+
 def _import_mitsuba() -> ModuleType:
     import mitsuba as mi
 

@@ -9,11 +9,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fslab.benchmarks.report.figures import _save
+from fslab.benchmarks.report.figures import save_figure
 
 if TYPE_CHECKING:
-    from fslab.benchmarks.budget import MonteCarlo, Sensitivity
-    from fslab.benchmarks.budget_summary import Confrontation
+    from fslab.benchmarks.budget_records import Confrontation, MonteCarlo, Sensitivity
 
 __all__ = ["plot_confrontation", "plot_monte_carlo", "plot_tornado"]
 
@@ -68,7 +67,7 @@ def plot_tornado(sens: Sequence[Sensitivity], bands: Mapping[str, str], path: Pa
         ax.legend(loc="lower right", fontsize="small")
     if title:
         fig.suptitle(f"Error budget, one imperfection at a time: {title}")
-    return _save(fig, path, dpi=110)
+    return save_figure(fig, path, dpi=110)
 
 
 def plot_monte_carlo(mcs: Sequence[MonteCarlo], measured: Mapping[str, float], path: Path, *,
@@ -110,7 +109,7 @@ def plot_monte_carlo(mcs: Sequence[MonteCarlo], measured: Mapping[str, float], p
         ax.legend(fontsize="small")
     if title:
         fig.suptitle(f"Monte Carlo over every imperfection: {title}")
-    return _save(fig, path, dpi=110)
+    return save_figure(fig, path, dpi=110)
 
 
 def plot_confrontation(conf: Sequence[Confrontation], values: Sequence[Sequence[float]],
@@ -154,4 +153,4 @@ def plot_confrontation(conf: Sequence[Confrontation], values: Sequence[Sequence[
     ax.invert_yaxis()
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     fig.suptitle("Measured errors against the budgets' Monte Carlo")
-    return _save(fig, path, dpi=110)
+    return save_figure(fig, path, dpi=110)

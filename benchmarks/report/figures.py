@@ -13,8 +13,10 @@ from fslab.benchmarks.suite import SuiteResult
 from fslab.rundir import HeightMaps
 from fslab.rundir.layout import recon_dir
 
+__all__ = ["case_figures", "save_figure"]
 
-def _save(fig: Any, path: Path, dpi: int = 90) -> Path:
+
+def save_figure(fig: Any, path: Path, dpi: int = 90) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -53,7 +55,7 @@ def _maps3d(x: Any, y: Any, h: Any, true: Any, path: Path, title: str) -> Path:
             fig.colorbar(cs, ax=a, label="h [mm]")
         _frame_map(a, x, y, ok, name)  # both panels over the reconstructed region
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _fig516(fsss: HeightMaps, stereo: HeightMaps, path: Path, title: str) -> Path:
@@ -76,7 +78,7 @@ def _fig516(fsss: HeightMaps, stereo: HeightMaps, path: Path, title: str) -> Pat
             fig.colorbar(cs, ax=a)
         _frame_map(a, x, y, ok, name)
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _frame_map(a: Any, x: Any, y: Any, ok: Any, name: str) -> None:
@@ -158,7 +160,7 @@ _RECON_FIGURES = {
 }
 
 
-def _case_figures(result: SuiteResult, out: Path, *,
+def case_figures(result: SuiteResult, out: Path, *,
                   make: bool) -> dict[str, list[tuple[str, Path]]]:
     """Per case: (caption, file under ``out/figures``) in report order."""
     figs: dict[str, list[tuple[str, Path]]] = {}

@@ -6,40 +6,43 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from fslab.benchmarks.report.thresholds import _finite
+from fslab.benchmarks.report.thresholds import finite
 from fslab.benchmarks.suite import BenchCase, SuiteResult, method_key
 
+__all__ = ["FAIL_HEAD", "PIV_HEAD", "RENDER_HEAD", "RESULTS_HEAD", "THESIS_HEAD", "ReportTables",
+           "header_lines", "markdown_table", "num", "report_tables", "thesis_text"]
 
-def _f(v: Any, fmt: str = ".4g") -> str:
-    if not _finite(v):
+
+def num(v: Any, fmt: str = ".4g") -> str:
+    if not finite(v):
         return "–"
     return format(float(v), fmt)
 
 
 def _err(row: Mapping[str, Any], stem: str) -> str:
     a, r = row.get(f"{stem}_error_mm"), row.get(f"{stem}_error_rel_pct")
-    if not _finite(a):
+    if not finite(a):
         return "–"
-    return f"{_f(a, '+.4f')} ({_f(r, '+.2f')} %)"
+    return f"{num(a, '+.4f')} ({num(r, '+.2f')} %)"
 
 
 def _thesis_for(case: BenchCase | None, method: str) -> list[Any]:
     return [] if case is None else [t for t in case.thesis if t.method == method]
 
 
-def _thesis_text(case: BenchCase | None, method: str) -> str:
+def thesis_text(case: BenchCase | None, method: str) -> str:
     return "; ".join(t.text for t in _thesis_for(case, method))
 
 
 def _verdict(metric: str, ours: Any, thesis: float) -> str:
-    if not _finite(ours):
+    if not finite(ours):
         return "no value"
     if metric == "correlation_sign":
         return "same as thesis" if float(ours) == thesis else "differs from thesis"
     return "better than thesis" if abs(float(ours)) <= thesis else "worse than thesis"
 
 
-def _table(head: Sequence[str], body: Sequence[Sequence[str]]) -> list[str]:
+def markdown_table(head: Sequence[str], body: Sequence[Sequence[str]]) -> list[str]:
     def esc(c: str) -> str:
         return c.replace("|", "\\|").replace("\n", " ")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -48,7 +51,7 @@ def _table(head: Sequence[str], body: Sequence[Sequence[str]]) -> list[str]:
 
 
 @dataclass(frozen=True)
-class _Tables:
+class ReportTables:
     thesis: tuple[tuple[str, ...], ...]
     results: tuple[tuple[str, ...], ...]
     failures: tuple[tuple[str, ...], ...]
@@ -56,15 +59,15 @@ class _Tables:
     piv: tuple[tuple[str, ...], ...]
 
 
-_THESIS_HEAD = ("case", "method", "thesis (real images)", "source", "metric", "ours", "verdict")
-_RESULTS_HEAD = ("case", "method", "mode", "status", "mean-height err mm (%)",
+THESIS_HEAD = ("case", "method", "thesis (real images)", "source", "metric", "ours", "verdict")
+RESULTS_HEAD = ("case", "method", "mode", "status", "mean-height err mm (%)",
                  "amplitude err mm (%)", "wavelength err mm (%)", "RMS mm",
                  "shape RMS / level µm", "max mm", "correlation (sign)", "displacement RMS px",
                  "thesis")
-_FAIL_HEAD = ("case", "method", "reason")
-_RENDER_HEAD = ("case", "mode", "images (from cache)", "s / rendered image", "Mrays / s",
+FAIL_HEAD = ("case", "method", "reason")
+RENDER_HEAD = ("case", "mode", "images (from cache)", "s / rendered image", "Mrays / s",
                 "render s", "recon s", "end to end s", "peak RSS MiB", "run")
-_PIV_HEAD = ("case", "pair", "crop px", "windows px", "engine", "vectors", "s", "vectors / s",
+PIV_HEAD = ("case", "pair", "crop px", "windows px", "engine", "vectors", "s", "vectors / s",
              "RMS px", "median px", "> 1 px", "fslab / OpenPIV speed", "RMS ratio")
 _PIV_ENGINES = (("fslab", "fslab"), ("fslab_one_core", "fslab, one core"),
                 ("openpiv", "openpiv"), ("openpiv_best", "openpiv, best tried"))
@@ -83,12 +86,12 @@ def _ratio(engine: Mapping[str, Any], peer: Mapping[str, Any] | None, key: str
 def _shape_level(r: Mapping[str, Any]) -> str:
     """The error split into shape RMS and level (µm), "–" where a row lacks them."""
     shape, level = r.get("shape_rms_mm"), r.get("level_error_mm")
-    if not (_finite(shape) and _finite(level)):
+    if not (finite(shape) and finite(level)):
         return "–"
     return f"{1e3 * float(shape):.2f} / {1e3 * float(level):+.2f}"
 
 
-def _tables(result: SuiteResult) -> _Tables:
+def report_tables(result: SuiteResult) -> ReportTables:
     cases = {c.name: c for c in result.cases}
     thesis: list[tuple[str, ...]] = []
     results: list[tuple[str, ...]] = []
@@ -97,31 +100,31 @@ def _tables(result: SuiteResult) -> _Tables:
         case = cases.get(str(r["case"]))
         mk = method_key(r)
         if r.get("status") == "ok":
-            corr = f"{_f(r.get('correlation'), '+.3f')} ({_f(r.get('correlation_sign'), '+.0f')})"
+            corr = f"{num(r.get('correlation'), '+.3f')} ({num(r.get('correlation_sign'), '+.0f')})"
             results.append((str(r["case"]), mk, str(r.get("mode", "")), "ok",
                             _err(r, "mean_height"), _err(r, "amplitude"), _err(r, "wavelength"),
-                            _f(r.get("rms_error_mm"), ".4f"), _shape_level(r),
-                            _f(r.get("max_abs_error_mm"), ".4f"),
-                            corr, _f(r.get("piv_rms_px"), ".3f"),
-                            _thesis_text(case, str(r["method"]))))
+                            num(r.get("rms_error_mm"), ".4f"), _shape_level(r),
+                            num(r.get("max_abs_error_mm"), ".4f"),
+                            corr, num(r.get("piv_rms_px"), ".3f"),
+                            thesis_text(case, str(r["method"]))))
         else:
             results.append((str(r["case"]), mk, str(r.get("mode", "")), "**FAILED**",
-                            *("–",) * 8, _thesis_text(case, str(r["method"]))))
+                            *("–",) * 8, thesis_text(case, str(r["method"]))))
             failures.append((str(r["case"]), mk, str(r.get("error", ""))))
         for t in _thesis_for(case, str(r["method"])):
             if r.get("status") != "ok":
                 ours, verdict = "failed", "–"
             elif t.metric is None:
                 ours = ", ".join(
-                    f"{label} {_f(r.get(key), fmt)}{unit}" for label, key, fmt, unit in (
+                    f"{label} {num(r.get(key), fmt)}{unit}" for label, key, fmt, unit in (
                         ("amplitude", "amplitude_error_rel_pct", "+.2f", " %"),
                         ("wavelength", "wavelength_error_rel_pct", "+.2f", " %"),
                         ("RMS", "rms_error_mm", ".4f", " mm"),
                         ("correlation", "correlation", "+.3f", ""))
-                    if _finite(r.get(key)))
+                    if finite(r.get(key)))
                 verdict = "see figures"
             else:
-                ours = _f(r.get(t.metric), "+.4g")
+                ours = num(r.get(t.metric), "+.4g")
                 verdict = _verdict(t.metric, r.get(t.metric), float(t.value or 0.0))
             thesis.append((str(r["case"]), mk, t.text, t.source, t.metric or "–", ours, verdict))
     render: list[tuple[str, ...]] = []
@@ -129,17 +132,17 @@ def _tables(result: SuiteResult) -> _Tables:
         st = result.case_stats.get(c.name, {})
         rs = st.get("render", {}) or {}
         rows = [r for r in result.rows if r["case"] == c.name]
-        rec = max((float(r["recon_s"]) for r in rows if _finite(r.get("recon_s"))), default=None)
-        ren = next((r.get("render_s") for r in rows if _finite(r.get("render_s"))), None)
-        mrays = None if not _finite(rs.get("rays_per_s")) else float(rs["rays_per_s"]) / 1e6
+        rec = max((float(r["recon_s"]) for r in rows if finite(r.get("recon_s"))), default=None)
+        ren = next((r.get("render_s") for r in rows if finite(r.get("render_s"))), None)
+        mrays = None if not finite(rs.get("rays_per_s")) else float(rs["rays_per_s"]) / 1e6
         images = str(rs.get("images", "–"))
         if rs.get("images_cached"):
             images += f" ({rs['images_cached']})"
         render.append((c.name, str(c.spec.params.get("mode", "")), images,
-                       _f(rs.get("s_per_image"), ".3f"), _f(mrays, ".2f"),
-                       "reused" if st.get("reused") else _f(ren, ".1f"), _f(rec, ".1f"),
-                       _f(st.get("wall_s"), ".1f"),
-                       _f(st.get("peak_rss_mb"), ".0f"),
+                       num(rs.get("s_per_image"), ".3f"), num(mrays, ".2f"),
+                       "reused" if st.get("reused") else num(ren, ".1f"), num(rec, ".1f"),
+                       num(st.get("wall_s"), ".1f"),
+                       num(st.get("peak_rss_mb"), ".0f"),
                        "reused" if st.get("reused") else "rendered"))
     piv: list[tuple[str, ...]] = []
     for p in result.performance.get("piv_vs_openpiv", []):
@@ -159,15 +162,15 @@ def _tables(result: SuiteResult) -> _Tables:
                 continue
             over = e.get("over_1px_frac")
             piv.append((str(p["case"]), pair, str(p["crop_px"]), windows, label,
-                        str(e.get("n_vectors")), _f(e.get("seconds"), ".3f"),
-                        _f(e.get("vectors_per_s"), ".0f"), _f(e.get("rms_px"), ".4f"),
-                        _f(e.get("median_abs_px"), ".4f"),
+                        str(e.get("n_vectors")), num(e.get("seconds"), ".3f"),
+                        num(e.get("vectors_per_s"), ".0f"), num(e.get("rms_px"), ".4f"),
+                        num(e.get("median_abs_px"), ".4f"),
                         "–" if over is None else f"{100 * over:.1f} %",
-                        _f(_ratio(e, p.get("openpiv"), "vectors_per_s"), ".2f")
+                        num(_ratio(e, p.get("openpiv"), "vectors_per_s"), ".2f")
                         if engine.startswith("fslab") else "",
-                        _f(_ratio(e, p.get("openpiv"), "rms_px"), ".3f")
+                        num(_ratio(e, p.get("openpiv"), "rms_px"), ".3f")
                         if engine.startswith("fslab") else ""))
-    return _Tables(tuple(thesis), tuple(results), tuple(failures), tuple(render), tuple(piv))
+    return ReportTables(tuple(thesis), tuple(results), tuple(failures), tuple(render), tuple(piv))
 
 
 _ENGINE_LINES = {
@@ -178,7 +181,7 @@ _ENGINE_LINES = {
 }
 
 
-def _header_lines(result: SuiteResult) -> list[tuple[str, str]]:
+def header_lines(result: SuiteResult) -> list[tuple[str, str]]:
     m = result.machine
     pk = m.get("packages", {})
     git = m.get("git", {})
@@ -197,7 +200,7 @@ def _header_lines(result: SuiteResult) -> list[tuple[str, str]]:
         ("started (UTC)", result.started),
         ("wall time", f"{result.wall_s:.1f} s ({result.wall_s / 60:.1f} min)"),
         ("machine", f"{m.get('cpu')}, {m.get('cpus_usable')} of {m.get('cpu_count')} cores "
-                    f"usable, {_f(m.get('memory_gib'), '.1f')} GiB, load at start "
+                    f"usable, {num(m.get('memory_gib'), '.1f')} GiB, load at start "
                     f"{m.get('load_average_at_start')}"),
         ("OS, Python", f"{m.get('os')}, Python {m.get('python')}"),
         ("versions", ", ".join(f"{k} {v}" for k, v in pk.items() if v)),

@@ -17,6 +17,9 @@ from fslab.benchmarks.cases import METRIC_KEYS
 from fslab.benchmarks.suite import method_key
 from fslab.tomlfile import read_toml
 
+__all__ = ["CHECKABLE", "CheckResult", "Limit", "Thresholds", "Violation", "check", "finite",
+           "load_thresholds"]
+
 #: Metrics a threshold may name.
 CHECKABLE: tuple[str, ...] = (*METRIC_KEYS, "piv_rms_px")
 _METHOD_KEYS = ("fsss", "stereo", "stereo/dz", "stereo/slope", "stereo/exact")
@@ -252,7 +255,7 @@ class CheckResult:
                 "violations": [asdict(v) for v in self.violations]}
 
 
-def _finite(v: Any) -> TypeGuard[int | float]:
+def finite(v: Any) -> TypeGuard[int | float]:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
@@ -310,7 +313,7 @@ def check(rows: Sequence[Mapping[str, Any]], thresholds: Thresholds, *,
                                  "no result for this method"))
             continue
         v = row.get(metric)
-        if not _finite(v):
+        if not finite(v):
             out.append(Violation(case, mkey, metric, None, lim.describe(),
                                  f"no value (threshold {lim.describe()})"))
             continue

@@ -17,23 +17,25 @@ from pathlib import Path
 import numpy as np
 
 from fslab.benchmarks.cases import METRIC_KEYS
-from fslab.benchmarks.report.figures import _case_figures
+from fslab.benchmarks.report.figures import case_figures
 from fslab.benchmarks.report.tables import (
-    _FAIL_HEAD,
-    _PIV_HEAD,
-    _RENDER_HEAD,
-    _RESULTS_HEAD,
-    _THESIS_HEAD,
-    _f,
-    _header_lines,
-    _table,
-    _Tables,
-    _tables,
-    _thesis_text,
+    FAIL_HEAD,
+    PIV_HEAD,
+    RENDER_HEAD,
+    RESULTS_HEAD,
+    THESIS_HEAD,
+    ReportTables,
+    header_lines,
+    markdown_table,
+    num,
+    report_tables,
+    thesis_text,
 )
 from fslab.benchmarks.report.thresholds import CheckResult
 from fslab.benchmarks.suite import SuiteResult
 from fslab.rundir.jsonio import jsonable
+
+__all__ = ["CSV_COLUMNS", "scaling_summary", "write_report"]
 
 #: Columns of ``results.csv``.
 CSV_COLUMNS: tuple[str, ...] = (
@@ -94,7 +96,7 @@ class _Scaling:
             doc = json.loads(path.read_text())
         except (OSError, ValueError) as exc:
             raise ValueError(f"{path}: not a readable scaling result "
-                             f"(python -m fslab.benchmarks.scaling --out {folder}): "
+                             f"(fslab bench scaling --out {folder}): "
                              f"{exc}".splitlines()[0]) from None
         fig = Path(folder) / "scaling.png"
         return cls(Path(folder), str(doc.get("scene", "")), stage_table(doc),
@@ -108,10 +110,10 @@ def _scaling_md(sc: _Scaling | None) -> list[str]:
         return []
     title, head, rows = sc.exponents
     lines = ["### Cost growth with the sensor resolution", "",
-             f"From `{_shown_path(sc.folder)}` (`python -m fslab.benchmarks.scaling`), scene "
+             f"From `{_shown_path(sc.folder)}` (`fslab bench scaling`), scene "
              f"`{sc.scene}`, every stage in its own process. " + STAGE_TABLE_TEXT, "",
-             *_table(*sc.stages), "", f"{title}. {EXPONENT_TABLE_TEXT}", "",
-             *_table(head, rows), ""]
+             *markdown_table(*sc.stages), "", f"{title}. {EXPONENT_TABLE_TEXT}", "",
+             *markdown_table(head, rows), ""]
     if sc.figure is not None:
         lines += [f"![cost growth](figures/{_SCALING_FIGURE})", ""]
     return lines
@@ -186,26 +188,26 @@ def _budget_md(b: _Budgets | None) -> list[str]:
         return []
     return ["## Error budgets: the setup's share of the thesis's errors", "",
             f"From `{_shown_path(b.folder)}` (`fslab budget`; summary "
-            "`python -m fslab.benchmarks.budget_summary`). " + CONFRONTATION_TEXT, "",
-            *_table(CONFRONTATION_HEAD, b.confrontation), "", TOLERANCE_TEXT, "",
-            *_table(TOLERANCE_HEAD, b.tolerances), ""]
+            "`fslab bench budgets`). " + CONFRONTATION_TEXT, "",
+            *markdown_table(CONFRONTATION_HEAD, b.confrontation), "", TOLERANCE_TEXT, "",
+            *markdown_table(TOLERANCE_HEAD, b.tolerances), ""]
 
 
-def _md(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path]]],
+def _md(result: SuiteResult, t: ReportTables, figs: Mapping[str, list[tuple[str, Path]]],
         chk: CheckResult | None, out: Path, budgets: _Budgets | None = None,
         scaling: _Scaling | None = None) -> str:
     lines = [f"# fslab benchmark: suite `{result.suite}`", ""]
-    lines += _table(("", ""), _header_lines(result))
+    lines += markdown_table(("", ""), header_lines(result))
     lines += ["", "Errors are reconstructed minus exact (signed); relative errors in % of the "
               "exact value. The thesis's numbers were measured on real images; ours on "
               "synthetic images against the exact surface. `stereo/dz` is the thesis's "
               "estimator (eq. 4.6), `stereo/slope` integrates the slope carried by dx, dy.", ""]
     lines += ["## Thesis numbers beside ours", ""]
-    lines += _table(_THESIS_HEAD, t.thesis) if t.thesis else ["(no thesis numbers)"]
+    lines += markdown_table(THESIS_HEAD, t.thesis) if t.thesis else ["(no thesis numbers)"]
     lines += ["", *_budget_md(budgets), "## Results", ""]
-    lines += _table(_RESULTS_HEAD, t.results)
+    lines += markdown_table(RESULTS_HEAD, t.results)
     lines += ["", "## Failures", ""]
-    lines += _table(_FAIL_HEAD, t.failures) if t.failures else ["None."]
+    lines += markdown_table(FAIL_HEAD, t.failures) if t.failures else ["None."]
     lines += ["", "## Regression check", ""]
     lines += _check_lines(chk)
     lines += ["", "## Performance", "",
@@ -216,7 +218,7 @@ def _md(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path
               "reconstruction seconds from this run (0 when the render was reused); end to end "
               "per case; peak resident memory of the process that ran the case (sampled every "
               "50 ms).", ""]
-    lines += _table(_RENDER_HEAD, t.render)
+    lines += markdown_table(RENDER_HEAD, t.render)
     lines += ["", _cache_line(result)]
     lines += ["", "### PIV: fslab vs OpenPIV on the same rendered image pairs", "",
               "Central crop, the same window sequence, 50 % overlap and passes for both; "
@@ -224,7 +226,7 @@ def _md(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path
               f"{result.performance.get('repeat', '–')} runs; RMS error against the exact "
               "midpoint displacement. fslab correlates and deforms on one thread per CPU; "
               "'fslab, one core' is the same run held to one CPU, as OpenPIV runs.", ""]
-    lines += _table(_PIV_HEAD, t.piv) if t.piv else ["(not run)"]
+    lines += markdown_table(PIV_HEAD, t.piv) if t.piv else ["(not run)"]
     lines += ["", *(x for note in _piv_notes(result) for x in (note, "")),
               *_scaling_md(scaling), "## Figures", ""]
     for c in result.cases:
@@ -254,8 +256,8 @@ def _check_lines(chk: CheckResult | None) -> list[str]:
         lines += [""] + [f"- {k}" for k in chk.known]
     if chk.violations:
         lines += [""]
-        lines += _table(("case", "method", "metric", "value", "threshold", "reason"),
-                        [(v.case, v.method, v.metric, _f(v.value, ".6g"), v.limit, v.reason)
+        lines += markdown_table(("case", "method", "metric", "value", "threshold", "reason"),
+                        [(v.case, v.method, v.metric, num(v.value, ".6g"), v.limit, v.reason)
                          for v in chk.violations])
     return lines
 
@@ -287,20 +289,20 @@ def _data_uri(p: Path) -> str:
     return "data:image/png;base64," + base64.b64encode(p.read_bytes()).decode("ascii")
 
 
-def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Path]]],
+def _html(result: SuiteResult, t: ReportTables, figs: Mapping[str, list[tuple[str, Path]]],
           chk: CheckResult | None, budgets: _Budgets | None = None,
           scaling: _Scaling | None = None) -> str:
     e = html.escape
     parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
              f"<title>fslab benchmark: {e(result.suite)}</title>", f"<style>{_CSS}</style>",
              "</head><body>", f"<h1>fslab benchmark: suite <code>{e(result.suite)}</code></h1>"]
-    parts.append(_html_table(("", ""), [(k, v.strip("`")) for k, v in _header_lines(result)]))
+    parts.append(_html_table(("", ""), [(k, v.strip("`")) for k, v in header_lines(result)]))
     parts.append("<p>Errors are reconstructed minus exact (signed); relative errors in % of the "
                  "exact value. The thesis measured real images; ours are synthetic, scored "
                  "against the exact surface. <code>stereo/dz</code> is the thesis's estimator "
                  "(eq. 4.6), <code>stereo/slope</code> integrates the slope carried by dx, "
                  "dy.</p>")
-    parts += ["<h2>Thesis numbers beside ours</h2>", _html_table(_THESIS_HEAD, t.thesis)]
+    parts += ["<h2>Thesis numbers beside ours</h2>", _html_table(THESIS_HEAD, t.thesis)]
     if budgets is not None:
         from fslab.benchmarks.budget_summary import CONFRONTATION_HEAD, TOLERANCE_HEAD
 
@@ -308,9 +310,9 @@ def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Pa
                   f"<p>From <code>{e(_shown_path(budgets.folder))}</code>.</p>",
                   _html_table(CONFRONTATION_HEAD, budgets.confrontation),
                   _html_table(TOLERANCE_HEAD, budgets.tolerances)]
-    parts += ["<h2>Results</h2>", _html_table(_RESULTS_HEAD, t.results, failed_col=3)]
+    parts += ["<h2>Results</h2>", _html_table(RESULTS_HEAD, t.results, failed_col=3)]
     parts.append("<h2>Failures</h2>")
-    parts.append(_html_table(_FAIL_HEAD, t.failures) if t.failures else "<p>None.</p>")
+    parts.append(_html_table(FAIL_HEAD, t.failures) if t.failures else "<p>None.</p>")
     parts.append("<h2>Regression check</h2>")
     if chk is None:
         parts.append("<p>Not run (<code>fslab bench --check</code>).</p>")
@@ -325,16 +327,16 @@ def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Pa
         if chk.violations:
             parts.append(_html_table(
                 ("case", "method", "metric", "value", "threshold", "reason"),
-                [(v.case, v.method, v.metric, _f(v.value, ".6g"), v.limit, v.reason)
+                [(v.case, v.method, v.metric, num(v.value, ".6g"), v.limit, v.reason)
                  for v in chk.violations]))
     parts += ["<h2>Performance</h2>",
               "<p>The images of each case, in brackets how many came bit for bit from the "
               "image cache; seconds per rendered image and camera rays per second from each "
               "run's manifest; end to end per case; peak resident memory of the process that "
-              "ran the case.</p>", _html_table(_RENDER_HEAD, t.render),
+              "ran the case.</p>", _html_table(RENDER_HEAD, t.render),
               f"<p>{e(_cache_line(result))}</p>",
               "<h3>PIV: fslab vs OpenPIV on the same rendered image pairs</h3>",
-              _html_table(_PIV_HEAD, t.piv) if t.piv else "<p>(not run)</p>",
+              _html_table(PIV_HEAD, t.piv) if t.piv else "<p>(not run)</p>",
               *(f"<p>{e(note)}</p>" for note in _piv_notes(result))]
     if scaling is not None:
         from fslab.benchmarks.scaling import EXPONENT_TABLE_TEXT, STAGE_TABLE_TEXT
@@ -377,7 +379,7 @@ def _write_csv(result: SuiteResult, path: Path) -> None:
     w.writeheader()
     for r in result.rows:
         row = {k: r.get(k) for k in CSV_COLUMNS}
-        row["thesis"] = _thesis_text(cases.get(str(r["case"])), str(r["method"]))
+        row["thesis"] = thesis_text(cases.get(str(r["case"])), str(r["method"]))
         for k, v in row.items():
             if isinstance(v, float) and not math.isfinite(v):
                 row[k] = ""
@@ -413,7 +415,7 @@ def write_report(
         A folder of error budgets (``fslab budget`` outputs in its subfolders): their
         confrontation with the thesis's errors and the tolerances for 1 % are shown.
     scaling : str or Path, optional
-        A folder written by ``python -m fslab.benchmarks.scaling``: its time and memory
+        A folder written by ``fslab bench scaling``: its time and memory
         table, growth exponents and log-log figure go into the performance section.
 
     Returns
@@ -425,8 +427,8 @@ def write_report(
     out.mkdir(parents=True, exist_ok=True)
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)  # NaNs outside the masks
-        figs = _case_figures(result, out, make=figures)
-    tables = _tables(result)
+        figs = case_figures(result, out, make=figures)
+    tables = report_tables(result)
     shown = None if budgets is None else _Budgets.load(budgets)
     growth = None if scaling is None else scaling_summary(scaling)
     if growth is not None and growth.figure is not None:

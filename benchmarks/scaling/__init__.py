@@ -1,6 +1,6 @@
 """How the cost of every stage grows with the sensor resolution: wall time and peak memory.
 
-Run as ``python -m fslab.benchmarks.scaling --out DIR [--resolutions 512 1024 2048 4096]
+Run as ``fslab bench scaling --out DIR [--resolutions 512 1024 2048 4096]
 [--scene plexiglas_wave_orx]``. For each sensor size N (``fslab render --resolution N``:
 N x N px, the same field of view) the scene is rendered with the three cameras in
 geometric mode and reconstructed with FS-SS and with Stereo-PIV-SS (their default
@@ -45,11 +45,12 @@ Modules: :mod:`~fslab.benchmarks.scaling.stages` (the stages, the cameras, the d
 :mod:`~fslab.benchmarks.scaling.children` (what runs in a stage's process, and how that
 process is started and measured), :mod:`~fslab.benchmarks.scaling.summary` (pure functions
 of the result: exponents, memory model, tables, report, figure) and
-:mod:`~fslab.benchmarks.scaling.runner` (the run and the command line).
+:mod:`~fslab.benchmarks.scaling.runner` (the run; its command line is ``fslab bench
+scaling``, :mod:`fslab.cli.bench_tools`).
 """
 
 from fslab.benchmarks.scaling.children import ChildOutcome, child_main, run_child
-from fslab.benchmarks.scaling.runner import build_parser, check_options, main, run_scaling
+from fslab.benchmarks.scaling.runner import check_options, run_command, run_scaling
 from fslab.benchmarks.scaling.stages import (
     DEFAULT_RESOLUTIONS_PX,
     DEFAULT_SCENE,
@@ -81,17 +82,16 @@ __all__ = [
     "STAGE_TABLE_TEXT",
     "TITLES",
     "ChildOutcome",
-    "build_parser",
     "check_options",
     "child_main",
     "exponent_table",
     "extrapolate_peak_mib",
     "growth_exponent",
-    "main",
     "memory_model",
     "plot_scaling",
     "render_summary",
     "run_child",
+    "run_command",
     "run_scaling",
     "scaling_markdown",
     "stage_exponents",

@@ -16,7 +16,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fslab.benchmarks.scaling.stages import CAMERAS, GEOMETRIC, PIV_PAIRS, STARTUP_MODULES
+from fslab.benchmarks.scaling.stages import (
+    CAMERAS,
+    CLI_STAGES,
+    GEOMETRIC,
+    PIV_PAIRS,
+    STARTUP_MODULES,
+)
+
+__all__ = ["ChildOutcome", "child_main", "run_child"]
 
 _BOOT = ("import sys\nfrom fslab.benchmarks.scaling.children import child_main\n"
          "raise SystemExit(child_main(sys.argv[1:]))")
@@ -146,10 +154,15 @@ def _piv(run_dir: str, inputs_dir: str) -> dict[str, Any]:
 
 def _startup(stage: str) -> dict[str, Any]:
     """Import what ``stage`` imports before its work, and nothing else."""
+    import contextlib
     import importlib
+    import io
 
     for name in STARTUP_MODULES[stage]:
         importlib.import_module(name)
+    if stage in CLI_STAGES:
+        with contextlib.redirect_stdout(io.StringIO()):
+            _cli(["--help"])
     if stage == "render":
         from fslab.render.backend import select_variant
 

@@ -10,7 +10,7 @@ import sys
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 from fslab.benchmarks.scaling.children import ChildOutcome, run_child
 from fslab.benchmarks.scaling.stages import (
@@ -24,6 +24,8 @@ from fslab.benchmarks.scaling.stages import (
     STAGES,
 )
 from fslab.benchmarks.scaling.summary import extrapolate_peak_mib, render_summary, write_scaling
+
+__all__ = ["check_options", "run_command", "run_scaling"]
 
 # --------------------------------------------------------------------------- options
 
@@ -263,117 +265,33 @@ def run_scaling(out_dir: str | Path, *, resolutions_px: Sequence[int] = DEFAULT_
 # --------------------------------------------------------------------------- command line
 
 
-class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line."""
+def run_command(args: argparse.Namespace, command: str) -> int:
+    """The body of ``fslab bench scaling`` (:mod:`fslab.cli.bench_tools`); returns the exit
+    status: 0 when every stage ran, 1 when one failed (the report is still written).
 
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-#: What 4096 px needs, from the peaks measured at 512 and 1024 px (``memory_model``).
-HELP_4096 = ("4096 px needs about 7 GiB (the render's peak, 6.0 GiB measured; FS-SS and "
-             "stereo about 2.5 GiB each), extrapolated from the 512 and 1024 px peaks as a "
-             "fixed part plus a part per pixel (about 0.4 GiB per Mpx for the render; 2048 px: "
-             "about 2.4 GiB); once 2048 px is measured, about 3x its peak")
-
-
-def _resolution_arg(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of px") from None
-    if n < MIN_RESOLUTION_PX:
-        raise argparse.ArgumentTypeError(f"{n}: a sensor needs at least {MIN_RESOLUTION_PX} px")
-    return n
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The command line of ``python -m fslab.benchmarks.scaling``."""
-    import textwrap
-
-    def wrap(text: str) -> str:
-        return "\n".join(textwrap.fill(line, 88, subsequent_indent="  " if i else "")
-                         for i, line in enumerate(text.splitlines()))
-
-    p = _Parser(
-        prog="python -m fslab.benchmarks.scaling",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        description=wrap(
-            "How time and memory grow with the sensor resolution. For each N, render the "
-            "scene with the vertical camera and the stereo pair in geometric mode (fslab "
-            "render --resolution N: N x N px, the same field of view) and reconstruct it "
-            "with FS-SS and with stereo (default estimators). Each stage (render, exact "
-            "truth, PIV, FS-SS, stereo) runs in a process of its own; its time and peak "
-            "resident memory (the process's VmHWM) are recorded. Writes DIR/scaling.json, "
-            "DIR/scaling.md (a row per resolution, the growth exponents between the two "
-            "largest) and DIR/scaling.png (time and memory against pixels, log-log)."),
-        epilog="\n".join(wrap(line) for line in (
-            f"memory: {HELP_4096}. A resolution whose extrapolated "
-            "peak exceeds the memory available gets a warning first.\n"
-            "time: 512 and 1024 px take about 1.5 min on 2 cores; each doubling of N about "
-            "3-4x more (roughly 3 min at 2048 px, 12 min at 4096 px).\n"
-            "exit status: 0 when every stage ran, 1 when one failed (the report is still "
-            "written), 2 for a bad option.\n"
-            "example: python -m fslab.benchmarks.scaling --out /tmp/scaling "
-            "--resolutions 512 1024").splitlines()),
-    )
-    p.add_argument("--out", type=Path, required=True, metavar="DIR",
-                   help="output folder: scaling.json, scaling.md, scaling.png, logs/ (each "
-                        "process's output) and runs/<N>/ (the run directories)")
-    p.add_argument("--resolutions", nargs="+", type=_resolution_arg,
-                   default=list(DEFAULT_RESOLUTIONS_PX), metavar="N",
-                   help="sensor sizes N in px, each at least "
-                        f"{MIN_RESOLUTION_PX} (default: "
-                        + " ".join(map(str, DEFAULT_RESOLUTIONS_PX)) + ")")
-    p.add_argument("--scene", default=DEFAULT_SCENE,
-                   help="scene file or shipped scene name, not a time series "
-                        f"(default {DEFAULT_SCENE})")
-    p.add_argument("--keep-runs", action="store_true",
-                   help="keep DIR/runs/<N>/ (default: each is deleted once its resolution "
-                        "is measured; at 4096 px a run holds several GiB)")
-    p.add_argument("--no-figures", action="store_true",
-                   help="reconstruct without the PNG figures (fslab reconstruct --no-figures); "
-                        "default: with them, as fslab reconstruct does")
-    p.add_argument("--report-only", action="store_true",
-                   help="write scaling.md and scaling.png again from DIR/scaling.json, "
-                        "running nothing")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    return p
-
-
-def _fail(prog: str, message: object) -> int:
-    print(f"{prog}: error: {message}".splitlines()[0], file=sys.stderr)
-    return 2
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m fslab.benchmarks.scaling``; returns the exit status."""
-    import shlex
-
-    p = build_parser()
-    args = p.parse_args(argv)
+    Raises
+    ------
+    ValueError
+        A bad resolution or scene (:func:`check_options`), or no ``scaling.json`` to
+        report from.
+    """
     if args.report_only:
         try:
             doc = json.loads((args.out / "scaling.json").read_text())
         except (OSError, ValueError) as exc:
-            return _fail(p.prog, f"--report-only: {exc}")
+            raise ValueError(f"--report-only: {exc}") from None
         for path in write_scaling(doc, args.out):
             print(f"wrote {path}")
         return 0
-    command = shlex.join(["python", "-m", "fslab.benchmarks.scaling",
-                          *(sys.argv[1:] if argv is None else argv)])
-    try:
-        doc = run_scaling(args.out, resolutions_px=args.resolutions, scene=args.scene,
-                          keep_runs=args.keep_runs, figures=not args.no_figures,
-                          progress=not args.quiet, command=command)
-    except ValueError as exc:
-        return _fail(p.prog, exc)
+    doc = run_scaling(args.out, resolutions_px=args.resolutions, scene=args.scene,
+                      keep_runs=args.keep_runs, figures=not args.no_figures,
+                      progress=not args.quiet, command=command)
     for path in write_scaling(doc, args.out):
         print(f"wrote {path}")
     failed = [f"{r['resolution_px']} px {s}" for r in doc["rows"]
               for s, c in r["stages"].items() if c.get("status") != "ok"]
     if failed:
-        print(f"{p.prog}: {len(failed)} stage(s) did not run: {', '.join(failed)}",
+        print(f"fslab bench scaling: {len(failed)} stage(s) did not run: {', '.join(failed)}",
               file=sys.stderr)
         return 1
     return 0

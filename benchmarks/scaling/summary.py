@@ -16,6 +16,10 @@ from typing import Any
 
 from fslab.benchmarks.scaling.stages import MEMORY_METHOD, STAGES, TITLES
 
+__all__ = ["EXPONENT_TABLE_TEXT", "STAGE_TABLE_TEXT", "exponent_table", "extrapolate_peak_mib",
+           "growth_exponent", "memory_model", "plot_scaling", "render_summary", "scaling_markdown",
+           "stage_exponents", "stage_table", "write_scaling"]
+
 
 def render_summary(timings: Mapping[str, Any]) -> dict[str, Any]:
     """The render's numbers from a manifest's ``timings``.
@@ -352,51 +356,19 @@ def scaling_markdown(doc: Mapping[str, Any]) -> str:
 
 def plot_scaling(doc: Mapping[str, Any], path: Path) -> Path:
     """Two log-log panels against the pixel count: each stage's time and its peak memory,
-    with a slope-1 reference (cost proportional to the pixel count)."""
-    from matplotlib.figure import Figure
-
-    from fslab.benchmarks.report.figures import _save
+    with a slope-1 reference (cost proportional to the pixel count); drawn by
+    :func:`fslab.benchmarks.report.cost_figures.draw_scaling`."""
+    from fslab.benchmarks.report.cost_figures import draw_scaling
 
     rows = sorted(doc.get("rows", []), key=lambda r: r["resolution_px"])
-    fig = Figure(figsize=(11, 4.4), layout="constrained")
-    axes = fig.subplots(1, 2)
-    for ax, key, label in ((axes[0], "work_s", "time [s]"),
-                           (axes[1], "peak_rss_mib", "peak memory (RSS) [MiB]")):
-        firsts: list[float] = []
-        for stage in STAGES:
-            pts = _points(rows, stage, key)
-            if pts:
-                ax.loglog([n * n for n, _ in pts], [v for _, v in pts], "o-",
-                          label=TITLES[stage])
-                firsts.append(pts[0][1])
-        if key == "work_s":
-            per = [(int(r["resolution_px"]), float(d["per_image_s"])) for r in rows
-                   if (r["stages"].get("render") or {}).get("status") == "ok"
-                   and (d := r["stages"]["render"].get("details", {})).get("per_image_s")]
-            if per:
-                ax.loglog([n * n for n, _ in per], [v for _, v in per], "s--", color="0.4",
-                          label="render, per image")
-        if firsts and rows:
-            p0 = rows[0]["resolution_px"] ** 2
-            p1 = rows[-1]["resolution_px"] ** 2
-            p1 = p1 if p1 > p0 else 4 * p0
-            y0 = math.exp(sum(math.log(v) for v in firsts) / len(firsts))
-            ax.loglog([p0, p1], [y0, y0 * p1 / p0], ":", color="k", lw=1.2,
-                      label="slope 1 (∝ pixels)")
-        if rows:
-            from matplotlib.ticker import NullFormatter
-
-            sizes = [int(r["resolution_px"]) for r in rows]
-            ax.set_xticks([n * n for n in sizes], [f"{n}²" for n in sizes])
-            ax.xaxis.set_minor_formatter(NullFormatter())
-        ax.set_xlabel("pixels per image (N² for an N x N px sensor)")
-        ax.set_ylabel(label)
-        ax.grid(True, which="both", lw=0.3)
-        ax.legend(fontsize=8)
-    axes[0].set_title("time per stage", fontsize=10)
-    axes[1].set_title("peak memory per stage (its own process)", fontsize=10)
-    fig.suptitle(f"Cost growth with the sensor resolution, {doc.get('scene', '')}", fontsize=11)
-    return _save(fig, path)
+    panels = {label: {TITLES[stage]: _points(rows, stage, key) for stage in STAGES}
+              for key, label in (("work_s", "time [s]"),
+                                 ("peak_rss_mib", "peak memory (RSS) [MiB]"))}
+    per_image = [(int(r["resolution_px"]), float(d["per_image_s"])) for r in rows
+                 if (r["stages"].get("render") or {}).get("status") == "ok"
+                 and (d := r["stages"]["render"].get("details", {})).get("per_image_s")]
+    return draw_scaling(panels, per_image, [int(r["resolution_px"]) for r in rows],
+                        str(doc.get("scene", "")), path)
 
 
 def write_scaling(doc: Mapping[str, Any], out_dir: str | Path) -> list[Path]:

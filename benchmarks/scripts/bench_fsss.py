@@ -38,6 +38,8 @@ from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
 from fslab.reconstruct.piv import PIVSettings
 from fslab.rundir import load_run
 
+__all__ = ["THESIS", "main"]
+
 THESIS = {"amplitude_error_rel_pct": 3.0, "wavelength_error_rel_pct": 3.38,
           "mean_height_error_rel_pct": 2.0}
 

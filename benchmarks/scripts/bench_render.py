@@ -45,6 +45,8 @@ from fslab.render.scene import load_scene
 from fslab.render.tracer import render_geometric
 from fslab.scenes import DEFAULT_SCENE, scene_path
 
+__all__ = ["main"]
+
 
 def _crop(cam: PinholeCamera, size: int) -> tuple[PinholeCamera, int]:
     c0 = (cam.width_px - size) // 2

@@ -22,6 +22,8 @@ from typing import Any
 from fslab.benchmarks.cases import CaseSpec, ensure_run
 from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo
 
+__all__ = ["CASES", "main"]
+
 
 def _angles(a: float) -> str:
     return f"cameras.stereo_angles_deg=[{-a}, {a}]"

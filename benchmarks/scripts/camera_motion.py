@@ -32,6 +32,8 @@ from fslab.rundir import HeightMaps, load_run
 from fslab.rundir.imageio import write_exr, write_mask
 from fslab.rundir.layout import image_path
 
+__all__ = ["parse", "run"]
+
 
 def _tilt_error_deg(run: Path) -> float:
     hm = HeightMaps.read(run / "recon" / "fsss")

@@ -27,6 +27,8 @@ import numpy as np
 from fslab.cli import main
 from fslab.rundir import HeightMaps, load_run
 
+__all__ = ["LAB_NAMES", "REFERENCE", "main_"]
+
 #: Each rendered image under the name a lab's own files might have.
 LAB_NAMES = {"reference": "ref",
              "flat_reference": "flat", "measurement": "meas_0001"}

@@ -36,6 +36,9 @@ from fslab.cli import main
 from fslab.rundir import HeightMaps, load_run
 from fslab.rundir.imageio import write_mask
 
+__all__ = ["DISTANCE_MM", "FOCAL_MM", "LEVEL_MM", "NARROW_MM", "SHIFT_PX", "cli", "mm_per_px",
+           "reconstruct", "render", "row", "scene_text", "still_bands", "tilt_error_deg"]
+
 #: Lens to pattern (mm) and focal length (mm): 0.314 mm/px on the pattern at 512 px.
 DISTANCE_MM = 800.0
 FOCAL_MM = 18.4

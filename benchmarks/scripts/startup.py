@@ -86,7 +86,7 @@ def _fslab(*args: str) -> list[str]:
 
 def help_timings(repeat: int) -> list[Timing]:
     """``fslab --help`` and every subcommand's ``--help`` against their targets."""
-    from fslab.cli.app import _COMMANDS
+    from fslab.cli.app import COMMANDS
 
     # the interpreter's own start (site, the editable install's finder), for scale on a
     # shared machine: what fslab adds is the difference
@@ -94,7 +94,7 @@ def help_timings(repeat: int) -> list[Timing]:
     out = [Timing("python -c pass", wall, "", True, cpu)]
     wall, cpu = median_wall_s(_fslab("--help"), repeat)
     out.append(Timing("fslab --help", wall, f"<= {MAIN_HELP_S} s", wall <= MAIN_HELP_S, cpu))
-    for name in _COMMANDS:
+    for name in COMMANDS:
         wall, cpu = median_wall_s(_fslab(name, "--help"), repeat)
         out.append(Timing(f"fslab {name} --help", wall, f"<= {COMMAND_HELP_S} s",
                           wall <= COMMAND_HELP_S, cpu))

@@ -21,6 +21,8 @@ from fslab.render.run import render_run
 from fslab.render.scene import scene_from_dict
 from fslab.rundir import load_run
 
+__all__ = ["PITCH_UM", "main_", "scene"]
+
 #: 0.1 mm/px on the pattern at 1600 mm with f = 200 mm (magnification 1/7), 256 px.
 PITCH_UM = 0.1 / 7.0 * 1000.0 * 192 / 256
 

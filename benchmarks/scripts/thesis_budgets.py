@@ -6,7 +6,7 @@ Run as ``.venv/bin/python benchmarks/scripts/thesis_budgets.py [--scale quick|th
 
 Each case is one ``fslab budget`` (:func:`fslab.benchmarks.budget.run_budget`, resumable:
 a second run skips the finished sweep cases) into ``DIR/<case>_<method>_<scale>/`` with
-the thesis's measured errors marked; then ``python -m fslab.benchmarks.budget_summary
+the thesis's measured errors marked; then ``fslab bench budgets
 DIR`` confronts them and derives the tolerances for 1 % (``DIR/summary.md``). At the quick
 scale (512 px) a stereo case takes about 12 min on 2 cores, all of them about 1.6 h; the
 thesis scale (2048 px) about sixteen times that. A part of the table (``--imperfections``)
@@ -22,6 +22,8 @@ from pathlib import Path
 
 from fslab.benchmarks.budget import run_budget
 from fslab.benchmarks.budget_summary import write_summary
+
+__all__ = ["CASES", "main"]
 
 
 def _angles(a: float) -> str:

@@ -17,6 +17,9 @@ from fslab.choices import ENGINES
 from fslab.choices import SUITES as SUITES  # re-exported: the suites and their names
 from fslab.choices import SuiteName as SuiteName
 
+__all__ = ["BASE_RESOLUTION", "PHYSICAL_SPP", "QUICK_OVERRIDES", "BenchCase", "ThesisRef",
+           "case_on_engine", "get_suite", "method_key"]
+
 #: Sensor size (px) the windows of each suite are chosen for.
 BASE_RESOLUTION: dict[str, int] = {"thesis": 2048, "quick": 256}
 

@@ -12,6 +12,8 @@ from typing import Any
 
 from fslab.cpus import usable_cpus
 
+__all__ = ["machine_info"]
+
 
 def _package_version(name: str) -> str | None:
     try:

@@ -11,6 +11,8 @@ from typing import Any
 
 from fslab.benchmarks.suite.catalogue import BenchCase
 
+__all__ = ["openpiv_best_windows", "peer_performance"]
+
 
 def _peer_piv(run_dir: Path, camera: str, ref: str, window: int, repeat: int
               ) -> dict[str, Any]:
@@ -85,7 +87,7 @@ def openpiv_best_windows(window: int) -> list[int]:
     return [8 * window, 4 * window, 2 * window, window, window]
 
 
-def _performance(cases: Sequence[BenchCase], rows: Sequence[dict[str, Any]], base: int,
+def peer_performance(cases: Sequence[BenchCase], rows: Sequence[dict[str, Any]], base: int,
                  resolution_px: int | None, repeat: int = 2) -> dict[str, Any]:
     """PIV vectors per second, fslab vs OpenPIV, on a FS-SS pair and a stereo pair of the run."""
     ok = {(r["case"], r["method"]) for r in rows if r.get("status") == "ok"}

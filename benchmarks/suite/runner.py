@@ -17,9 +17,11 @@ from typing import Any
 from fslab.benchmarks.cases import CaseSpec, run_case
 from fslab.benchmarks.suite.catalogue import BASE_RESOLUTION, BenchCase
 from fslab.benchmarks.suite.machine import machine_info
-from fslab.benchmarks.suite.peer import _performance
+from fslab.benchmarks.suite.peer import peer_performance
 from fslab.lifeline import worker_start
 from fslab.rundir.atomic import make_folder
+
+__all__ = ["SuiteResult", "reusable_run", "run_suite"]
 
 
 @dataclass(frozen=True)
@@ -308,7 +310,7 @@ def run_suite(
             rows.append({**r, "case_wall_s": st.get("wall_s"),
                          "peak_rss_mb": st.get("peak_rss_mb")})
     base = BASE_RESOLUTION.get(suite, 2048)
-    perf = _performance(cases, rows, base, resolution_px) if peer else {}
+    perf = peer_performance(cases, rows, base, resolution_px) if peer else {}
     return SuiteResult(suite=suite, resolution_px=resolution_px, cases=tuple(cases),
                        rows=tuple(rows), case_stats=stats, performance=perf, machine=machine,
                        started=started, wall_s=time.perf_counter() - t0, out_dir=str(out),

@@ -2,7 +2,7 @@
 
 Templates in ``set`` and ``overrides`` entries hold arithmetic expressions
 (``+ - * / ** // %``, ``sqrt sin cos tan radians degrees abs min max round``,
-``pi``) of named values; :func:`_render` evaluates each ``{expr}`` on the
+``pi``) of named values; :func:`render_template` evaluates each ``{expr}`` on the
 parsed syntax tree (no attribute access, no builtins) and inserts the value as
 a TOML literal. Every intermediate value is bounded (integers to
 :data:`_MAX_INT_BITS` bits, strings to :data:`_MAX_TEXT` characters, floats
@@ -22,6 +22,8 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
+
+__all__ = ["as_tuples", "clean_float", "render_template"]
 
 _TEMPLATE_RE = re.compile(r"\{([^{}]*)\}")
 
@@ -141,21 +143,21 @@ def _toml_literal(value: Any) -> str:
     raise ValueError(f"value {value!r} ({type(value).__name__}): not a number, string or list")
 
 
-def _render(template: str, names: Mapping[str, Any]) -> str:
+def render_template(template: str, names: Mapping[str, Any]) -> str:
     def repl(match: re.Match[str]) -> str:
         return _toml_literal(_evaluate(match.group(1), names))
 
     return _TEMPLATE_RE.sub(repl, template)
 
 
-def _tuples(value: Any) -> Any:
+def as_tuples(value: Any) -> Any:
     """Lists (TOML arrays) to tuples, recursively (the settings want tuples)."""
     if isinstance(value, list | tuple):
-        return tuple(_tuples(v) for v in value)
+        return tuple(as_tuples(v) for v in value)
     return value
 
 
-def _clean_float(value: Any) -> Any:
+def clean_float(value: Any) -> Any:
     if isinstance(value, float | np.floating):
         return float(format(float(value), ".12g"))
     if isinstance(value, np.integer):

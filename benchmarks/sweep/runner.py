@@ -21,10 +21,12 @@ import numpy as np
 
 from fslab.benchmarks.cases import CaseSpec, run_case
 from fslab.benchmarks.sweep.spec import SweepSpec, expand_cases
-from fslab.benchmarks.sweep.table import _atomic_write, write_table
+from fslab.benchmarks.sweep.table import atomic_write_text, write_table
 from fslab.reconstruct.metrics import wave_gain
 from fslab.rundir.atomic import make_folder
 from fslab.rundir.jsonio import jsonable
+
+__all__ = ["CaseFn", "SweepSummary", "check_scheduler_address", "run_sweep"]
 
 CaseFn = Callable[..., list[dict[str, Any]]]
 """``fn(spec, runs_dir, *, reuse, progress, figures) -> rows``, like :func:`run_case`."""
@@ -61,12 +63,9 @@ def _add_gains(rows: list[dict[str, Any]]) -> None:
 def _limit_threads(threads: int) -> None:
     """Keep Dr.Jit's CPU thread pool to the worker's share of the machine."""
     try:
-        from fslab.render.backend import select_variant
+        from fslab.render.backend import set_thread_count
 
-        select_variant()
-        import drjit as dr
-
-        dr.set_thread_count(max(1, threads))
+        set_thread_count(threads)
     except Exception:  # the case itself reports a broken backend
         pass
 
@@ -358,7 +357,7 @@ def run_sweep(
         workers=n_workers, tables=tables, interrupted=interrupted, workers_used=n_used,
         retried=n_retried,
     )
-    _atomic_write(out / "sweep.json", json.dumps(
+    atomic_write_text(out / "sweep.json", json.dumps(
         {**{k: (str(v) if isinstance(v, Path) else v) for k, v in
             dataclasses.asdict(summary).items() if k != "tables"},
          "tables": [str(t) for t in tables], "remaining": summary.remaining,
@@ -446,7 +445,7 @@ def _execute(todo: list[CaseSpec], records: dict[str, dict[str, Any]], cases_dir
             for row in rows:
                 row.update(case_wall_s=wall, worker=worker, failure=failure, attempts=attempts)
             rec = _case_record(case, rows, wall, worker, failure, attempts, deaths)
-            _atomic_write(cases_dir / f"{case.name}.json",
+            atomic_write_text(cases_dir / f"{case.name}.json",
                           json.dumps(jsonable(rec), indent=1))
             records[case.name] = rec
             if rec["status"] == "ok":

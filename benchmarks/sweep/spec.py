@@ -17,16 +17,20 @@ from typing import Any, Literal
 
 import numpy as np
 
+from fslab import choices
 from fslab.benchmarks.cases import METRIC_KEYS, CaseSpec, Method
-from fslab.benchmarks.sweep.expressions import _clean_float, _render, _tuples
+from fslab.benchmarks.sweep.expressions import as_tuples, clean_float, render_template
 from fslab.limits import check_size
 from fslab.tomlfile import parse_toml_value, read_toml
 from fslab.validate import file_name
 
+__all__ = ["METHOD_SECTIONS", "SCENE_SECTIONS", "STUDIES", "Axis", "Sampling", "SweepSpec",
+           "expand_cases", "load_spec", "spec_from_dict"]
+
 Sampling = Literal["grid", "random", "one_at_a_time"]
 
-#: Study figures that :mod:`fslab.benchmarks.studies` knows how to draw.
-STUDIES = ("reversal_map", "orientation", "setup")
+#: Study figures that :mod:`fslab.benchmarks.report.studies` knows how to draw.
+STUDIES = choices.STUDIES
 SCENE_SECTIONS = ("interface", "stack", "pattern", "calibration", "cameras", "render", "sensor",
                   "imperfections")
 METHOD_SECTIONS = ("fsss", "stereo")
@@ -106,8 +110,8 @@ class Axis:
             return self.values[int(rng.integers(len(self.values)))]
         assert self.low is not None and self.high is not None
         if self.log:
-            return _clean_float(math.exp(rng.uniform(math.log(self.low), math.log(self.high))))
-        return _clean_float(rng.uniform(self.low, self.high))
+            return clean_float(math.exp(rng.uniform(math.log(self.low), math.log(self.high))))
+        return clean_float(rng.uniform(self.low, self.high))
 
 
 def _check_assignment(where: str, item: str) -> tuple[str, str, str]:
@@ -241,7 +245,7 @@ def _pairs(where: str, value: Any) -> tuple[tuple[str, Any], ...]:
         return ()
     if not isinstance(value, Mapping):
         raise ValueError(f"{where}={value!r}: need a table")
-    return tuple((str(k), _tuples(v)) for k, v in value.items())
+    return tuple((str(k), as_tuples(v)) for k, v in value.items())
 
 
 def _axis_from_dict(i: int, raw: Any) -> Axis:
@@ -283,7 +287,7 @@ def _axis_from_dict(i: int, raw: Any) -> Axis:
     if kind == "values":
         if not isinstance(spec, list) or not spec:
             raise ValueError(f"{where}: values={spec!r}: need a non-empty list")
-        values = tuple(_tuples(_clean_float(v)) for v in spec)
+        values = tuple(as_tuples(clean_float(v)) for v in spec)
     elif kind in ("linspace", "geomspace"):
         ok = (isinstance(spec, list) and len(spec) == 3 and isinstance(spec[2], int)
               and spec[2] >= 1 and all(isinstance(v, int | float) for v in spec[:2]))
@@ -292,7 +296,7 @@ def _axis_from_dict(i: int, raw: Any) -> Axis:
             raise ValueError(f"{where}: {kind}={spec!r}: need [start{pos}, stop{pos}, num >= 1]")
         check_size(f"{where}: {kind}={spec!r}", spec[2], "FSLAB_MAX_CASES", what="values")
         fn = np.linspace if kind == "linspace" else np.geomspace
-        values = tuple(_clean_float(v) for v in fn(spec[0], spec[1], spec[2]))
+        values = tuple(clean_float(v) for v in fn(spec[0], spec[1], spec[2]))
     else:
         if not (isinstance(spec, list) and len(spec) == 2
                 and all(isinstance(v, int | float) for v in spec)):
@@ -303,8 +307,8 @@ def _axis_from_dict(i: int, raw: Any) -> Axis:
         raise ValueError(f"{where}: log={log!r}: need true or false")
     baseline = raw.get("baseline")
     return Axis(name=name, set=tuple(sets), values=values, low=low, high=high, log=log,
-                column=column, baseline=None if baseline is None else _tuples(
-                    _clean_float(baseline)))
+                column=column, baseline=None if baseline is None else as_tuples(
+                    clean_float(baseline)))
 
 
 def spec_from_dict(data: Mapping[str, Any], *, source: str = "<spec>") -> SweepSpec:
@@ -349,7 +353,7 @@ def _spec_from_dict(data: Mapping[str, Any], source: str) -> SweepSpec:
         resolution_px=sw.get("resolution_px"),
         fsss=_pairs("sweep.fsss", sw.get("fsss")),
         stereo=_pairs("sweep.stereo", sw.get("stereo")),
-        constants=tuple((k, _clean_float(v)) for k, v in _pairs("sweep.constants",
+        constants=tuple((k, clean_float(v)) for k, v in _pairs("sweep.constants",
                                                                 sw.get("constants"))),
         axes=tuple(_axis_from_dict(i, a) for i, a in enumerate(axes_raw)),
         sampling=sw.get("sampling", "grid"),
@@ -467,16 +471,16 @@ def expand_cases(spec: SweepSpec, *, validate: bool = True) -> list[CaseSpec]:
             assignments += [(item, {**names, "v": point[axis.name]}) for item in axis.set]
         for item, env in assignments:
             try:
-                text = _render(item, env)
+                text = render_template(item, env)
             except (ValueError, ArithmeticError, TypeError) as exc:
                 raise ValueError(f"{label}: {item!r}: {exc}") from None
             section, fname, value = _check_assignment(label, text)
             if section in METHOD_SECTIONS:
-                methods[section][fname] = _tuples(parse_toml_value(value))
+                methods[section][fname] = as_tuples(parse_toml_value(value))
             else:
                 scene_over.append(f"{section}.{fname}={value}")
             if item not in spec.overrides:
-                columns[f"{section}.{fname}"] = _clean_float(parse_toml_value(value))
+                columns[f"{section}.{fname}"] = clean_float(parse_toml_value(value))
         payload = {"scene": spec.scene, "scene_text": scene_text, "overrides": scene_over,
                    "methods": list(spec.methods), "resolution_px": spec.resolution_px,
                    "fsss": methods["fsss"] if "fsss" in spec.methods else {},

@@ -13,10 +13,12 @@ from typing import Any
 from fslab.benchmarks.cases import METRIC_KEYS
 from fslab.rundir.atomic import atomic_file
 
+__all__ = ["atomic_write_text", "csv_text", "read_table", "write_table"]
+
 _FIRST_COLUMNS = ("case", "index", "sweep", "scene", "method", "estimator", "status", "error")
 _LAST_COLUMNS = ("amplitude_ratio", "amplitude_ratio_im", "piv_rms_px", "render_s", "recon_s",
                  "case_wall_s", "worker", "failure", "run_dir")
-def _atomic_write(path: Path, text: str) -> None:
+def atomic_write_text(path: Path, text: str) -> None:
     with atomic_file(path) as tmp:
         tmp.write_text(text)
 
@@ -67,7 +69,7 @@ def write_table(rows: Sequence[Mapping[str, Any]], out: str | Path) -> list[Path
     params = [k for k in keys if k not in first + metric + last]
     columns = first + params + metric + last
     written = [out / "results.csv"]
-    _atomic_write(written[0], csv_text(rows, columns))
+    atomic_write_text(written[0], csv_text(rows, columns))
     try:
         import pyarrow as pa  # type: ignore[import-not-found, unused-ignore]
         import pyarrow.parquet as pq  # type: ignore[import-not-found, unused-ignore]

@@ -12,10 +12,10 @@ from collections.abc import Sequence
 from fslab.cli import bench, budget, demo, docs, export, importer, reconstruct, render, sweep
 from fslab.heap import keep_freed_memory
 
-__all__ = ["main", "version_text"]
+__all__ = ["COMMANDS", "build_parser", "main", "version_text"]
 
 #: Subcommand modules, in ``--help`` order; each has ``add_parser`` and ``run``.
-_COMMANDS = {"render": render, "import": importer, "reconstruct": reconstruct,
+COMMANDS = {"render": render, "import": importer, "reconstruct": reconstruct,
              "export": export, "bench": bench, "sweep": sweep, "budget": budget, "demo": demo,
              "docs": docs}
 
@@ -82,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in _COMMANDS.values():
+    for module in COMMANDS.values():
         module.add_parser(sub)
     return parser
 
@@ -95,7 +95,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     keep_freed_memory()
 
     try:
-        return _COMMANDS[args.command].run(args)
+        return COMMANDS[args.command].run(args)
     except (ValueError, BackendError) as exc:
         print(f"fslab {args.command}: error: {exc}".splitlines()[0], file=sys.stderr)
         return 2

@@ -13,50 +13,41 @@ import shlex
 import sys
 import textwrap
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from fslab.cli import flags
+from fslab.cli.bench_tools import TOOLS, add_tools, run_tool
+from fslab.cli.options import check_numbers, option_name
 
 __all__ = ["add_parser", "run"]
 
 _PROG = "fslab bench"
 
 
-def _positive(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{v}: need at least 1")
-    return v
-
-
 def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    from fslab.choices import ENGINES, SUITES
+    from fslab.choices import ENGINES
 
-    p.add_argument("--suite", choices=SUITES, default="quick",
-                   help="quick (default): every thesis case at 256 px, a few minutes, so that "
-                        "a first run shows what the suite does; thesis: the same cases at the "
-                        "thesis camera (2048 px; 35-47 min with --jobs 2 on 2 cores, more on "
-                        "slower ones), asked for by name")
-    p.add_argument("--resolution", type=_positive, metavar="N",
-                   help="sensor N x N px, same field of view; PIV windows scale with it "
-                        "(default: the suite's, 2048 or 256)")
+    flags.add_suite(p, "quick (default): every thesis case at 256 px, a few minutes, so that "
+                       "a first run shows what the suite does; thesis: the same cases at the "
+                       "thesis camera (2048 px; 35-47 min with --jobs 2 on 2 cores, more on "
+                       "slower ones), asked for by name", default="quick")
+    flags.add_resolution(p, "sensor N x N px, same field of view; PIV windows scale with it "
+                            "(default: the suite's, 2048 or 256)")
     p.add_argument("--engine", choices=ENGINES, default="piv",
                    help="displacement engine of every method: piv (default), fcd (Fourier "
                         "demodulation, on each case's checkerboard twin: the same setup over "
                         "a checkerboard whose period the case's largest displacement, from "
                         "the exact trace, stays within) or flow (OpenCV dense optical flow, "
                         "on the random dots)")
-    p.add_argument("--out", type=Path, metavar="DIR",
-                   help="report folder; runs go to DIR/runs/<case> (default runs/bench/<suite>, "
-                        "runs/bench/<suite>-<engine> for another engine than piv). Only a new or "
-                        "empty folder, or one an earlier fslab bench wrote, is written; "
-                        "anything else is refused")
-    p.add_argument("--overwrite", action="store_true",
-                   help="start over in an earlier fslab bench folder: remove its report, "
-                        "results, figures and runs (image cache included) first; other files "
-                        "in it are kept")
+    flags.add_out(p, "report folder; runs go to DIR/runs/<case> (default runs/bench/<suite>, "
+                     "runs/bench/<suite>-<engine> for another engine than piv). Only a new or "
+                     "empty folder, or one an earlier fslab bench wrote, is written; "
+                     "anything else is refused")
+    flags.add_overwrite(p, "start over in an earlier fslab bench folder: remove its report, "
+                           "results, figures and runs (image cache included) first; other "
+                           "files in it are kept")
     p.add_argument("--only", nargs="+", action="extend", metavar="CASE",
                    help="run only these cases (see --list)")
     p.add_argument("--check", action="store_true",
@@ -65,11 +56,10 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--thresholds", type=Path, metavar="FILE",
                    help="versioned thresholds file for --check (default: the one shipped "
                         "with fslab, benchmarks/thresholds.toml in the source tree)")
-    p.add_argument("--jobs", type=_positive, default=1, metavar="N",
+    p.add_argument("--jobs", type=flags.positive_int, default=1, metavar="N",
                    help="cases at once, each in its own process (default 1: in this process)")
-    p.add_argument("--reuse", action="store_true",
-                   help="reuse a finished run of a case when it was rendered from exactly the "
-                        "same scene (otherwise render again)")
+    flags.add_reuse(p, "reuse a finished run of a case when it was rendered from exactly the "
+                       "same scene (otherwise render again)")
     p.add_argument("--no-image-cache", action="store_true",
                    help="render every image of every case (by default an image that another "
                         "case rendered with the same recipe, e.g. the calibration targets and "
@@ -78,20 +68,19 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--no-peer", action="store_true",
                    help="skip the fslab-vs-OpenPIV PIV timing of the performance section (run "
                         "with the piv engine only)")
-    p.add_argument("--no-figures", action="store_true",
-                   help="skip the report's 3-D / contour and fig. 5.16 figures (the runs' own "
-                        "figures are still copied)")
+    flags.add_no_figures(p, "skip the report's 3-D / contour and fig. 5.16 figures (the runs' "
+                            "own figures are still copied)")
     p.add_argument("--budgets", type=Path, metavar="DIR",
                    help="also report the error budgets in DIR's subfolders (fslab budget "
                         "outputs, e.g. benchmarks/results/budget): each thesis error against "
                         "its Monte Carlo, and the tolerances for 1 %%")
     p.add_argument("--scaling", type=Path, metavar="DIR",
                    help="also report the cost growth with the sensor resolution in DIR "
-                        "(python -m fslab.benchmarks.scaling --out DIR, e.g. "
+                        "(fslab bench scaling --out DIR, e.g. "
                         "benchmarks/results/scaling): time and peak memory of render, truth, "
                         "PIV, FS-SS and stereo at each resolution, with the log-log figure")
     p.add_argument("--list", action="store_true", help="list the suite's cases and exit")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    flags.add_quiet(p)
     return p
 
 
@@ -102,13 +91,34 @@ _DESCRIPTION = (
     "DIR/results.csv, with the thesis's numbers beside ours, figures, a performance section "
     "(render, PIV vs OpenPIV, end to end, memory) and, with --check, the regression check. A "
     "case that fails to render or reconstruct is reported as failed with its reason; the "
-    "others still run."
+    "others still run. The other benchmarks are its tools: fslab bench TOOL --help."
 )
 _DESCRIPTION = textwrap.fill(_DESCRIPTION, 88)
 _EPILOG = ("examples: fslab bench                       # the quick suite, 256 px\n"
            "          fslab bench --suite quick --only wave_ory_a10 flat20_a10 --check\n"
            "          fslab bench --suite quick --engine fcd\n"
-           "          fslab bench --suite thesis --out benchmarks/results/thesis_2048 --reuse")
+           "          fslab bench --suite thesis --out benchmarks/results/thesis_2048 --reuse\n"
+           "          fslab bench peer --run runs/orx --window 16   # a tool: TOOL --help")
+
+
+class _Tools(argparse._SubParsersAction):
+    """``fslab bench``'s tools; a suite option given before a tool's name is refused
+    (one line) instead of being ignored."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        #: The suite options' defaults, by dest (set once the suite's options exist).
+        self.suite_defaults: dict[str, object] = {}
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: str | Sequence[Any] | None, option_string: str | None = None
+                 ) -> None:
+        assert isinstance(values, list)
+        for dest, default in self.suite_defaults.items():
+            if getattr(namespace, dest, default) != default:
+                parser.error(f"{option_name(dest)}: an option of the suite run; fslab bench "
+                             f"{values[0]} reads only the options after its name")
+        super().__call__(parser, namespace, values, option_string)
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -127,7 +137,15 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser("bench", help="run the benchmark suite and write its report",
                               description=_DESCRIPTION, epilog=_EPILOG,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
-    return _configure(p)
+    _configure(p)
+    tools = p.add_subparsers(dest="bench_tool", metavar="TOOL", action=_Tools,
+                             title="tools (each with its own --help; without one, the suite "
+                                   "runs)")
+    assert isinstance(tools, _Tools)
+    tools.suite_defaults = {a.dest: a.default for a in p._actions
+                            if a.option_strings and a.dest != "help"}
+    add_tools(tools)
+    return p
 
 
 def _command(args: argparse.Namespace) -> str:
@@ -155,8 +173,8 @@ def _command(args: argparse.Namespace) -> str:
     return shlex.join(parts)
 
 
-def _error(msg: str) -> int:
-    print(f"{_PROG}: error: {msg}".splitlines()[0], file=sys.stderr)
+def _error(msg: str, prog: str = _PROG) -> int:
+    print(f"{prog}: error: {msg}".splitlines()[0], file=sys.stderr)
     return 2
 
 
@@ -168,6 +186,12 @@ def run(args: argparse.Namespace) -> int:
     int
         0 done, 1 ``--check`` failed, 2 bad input, 130 interrupted.
     """
+    if getattr(args, "bench_tool", None) in TOOLS:
+        try:
+            return run_tool(args.bench_tool, args)
+        except ValueError as exc:
+            return _error(str(exc), f"{_PROG} {args.bench_tool}")
+    check_numbers(args, (("resolution", 8, 16384),))  # the scene's sensor range
     from fslab import __version__
     from fslab.benchmarks.report import check, load_thresholds, write_report
     from fslab.benchmarks.shipped import thresholds_path

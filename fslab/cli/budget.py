@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from fslab.cli import flags
 from fslab.cli.options import check_numbers, distinct_keys
 
 __all__ = ["add_parser", "run"]
@@ -39,13 +40,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--method", choices=["fsss", "stereo"], required=True)
     p.add_argument("--estimator", choices=["dz", "slope", "exact"],
                    help="stereo: the height estimator followed (default dz, the thesis's)")
-    p.add_argument("--scale", choices=["quick", "thesis"], default="quick",
-                   help="quick: 512 px cameras, minutes; thesis: the scene's 2048 px")
-    p.add_argument("--resolution", type=int, metavar="N",
-                   help="sensor N x N px instead of the scale's, keeping the field of view")
+    flags.add_scale(p, "quick: 512 px cameras, minutes; thesis: the scene's 2048 px",
+                    default="quick")
+    flags.add_resolution(p, "sensor N x N px instead of the scale's, keeping the field of view")
     p.add_argument("--mc", type=int, default=24, metavar="N",
                    help="Monte Carlo cases (default 24)")
-    p.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (default 0)")
+    flags.add_seed(p, 0, "Monte Carlo seed")
     p.add_argument("--imperfections", nargs="+", action="extend", metavar="NAME",
                    help="only these imperfections of the table (default: all that act on "
                         "the method)")
@@ -55,18 +55,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="FIELD=VALUE", help="an extra scene override (repeatable)")
     p.add_argument("--table", type=Path, help="another magnitudes table (TOML)")
-    p.add_argument("--workers", type=int, default=2, metavar="N",
-                   help="local Dask workers (default 2)")
-    p.add_argument("-o", "--out", type=Path, required=True,
-                   help="output folder: new, empty, or an earlier budget's (which it resumes)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="start an earlier budget in OUT over: removes only the budget's own "
-                        "files (oat/, mc/, budget.*, the csv tables and figures)")
-    p.add_argument("--keep-runs", action="store_true",
-                   help="keep every case's run directory (images, truth, reconstructions; "
-                        "about 2.3 GB for a quick stereo budget) under OUT/oat/runs and "
-                        "OUT/mc/runs; by default each is removed once its rows are recorded")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    flags.add_workers(p, "local Dask workers")
+    flags.add_out(p, "output folder: new, empty, or an earlier budget's (which it resumes)",
+                  required=True, short=True)
+    flags.add_overwrite(p, "start an earlier budget in DIR over: removes only the budget's own "
+                           "files (oat/, mc/, budget.*, the csv tables and figures)")
+    flags.add_keep_runs(p, "keep every case's run directory (images, truth, reconstructions; "
+                           "about 2.3 GB for a quick stereo budget) under DIR/oat/runs and "
+                           "DIR/mc/runs; by default each is removed once its rows are recorded")
+    flags.add_quiet(p, "no progress bars")
     return p
 
 

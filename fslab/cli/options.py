@@ -19,7 +19,8 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable, Iterable, Mapping
 
-__all__ = ["Bounds", "check_numbers", "distinct_keys", "option_name", "refuse_unused"]
+__all__ = ["Bounds", "check_numbers", "distinct_keys", "each_at_least", "option_name",
+           "refuse_unused"]
 
 #: An option's dest and its range: (dest, lowest, highest), None for no bound.
 Bounds = tuple[str, float | None, float | None]
@@ -65,6 +66,20 @@ def check_numbers(args: argparse.Namespace, bounds: Iterable[Bounds]) -> None:
                       le=None if hi is None else int(hi))
         else:
             v.real(where, value, ge=lo, le=hi)
+
+
+def each_at_least(args: argparse.Namespace, dest: str, lowest: int) -> None:
+    """Refuse a value of the list option ``dest`` below ``lowest`` (one line naming it).
+
+    Examples
+    --------
+    >>> each_at_least(argparse.Namespace(refine=[0, -1]), "refine", 0)
+    Traceback (most recent call last):
+    ...
+    ValueError: --refine=-1 is out of range: must be >= 0
+    """
+    for value in getattr(args, dest) or ():
+        check_numbers(argparse.Namespace(**{dest: value}), ((dest, lowest, None),))
 
 
 def refuse_unused(args: argparse.Namespace,

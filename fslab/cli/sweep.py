@@ -7,6 +7,7 @@ import math
 import sys
 from pathlib import Path
 
+from fslab.cli import flags
 from fslab.cli.options import check_numbers
 
 __all__ = ["add_parser", "run"]
@@ -46,19 +47,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("spec", help="sweep spec (TOML), or the name of a shipped one "
                                 "(orx_reversal, orx_reversal_truth, orientation, setup; "
                                 "benchmarks/sweeps/)")
-    p.add_argument("--out", type=Path, metavar="DIR",
-                   help="output directory (default runs/sweeps/<sweep name>). Only a new or "
-                        "empty folder, or one an earlier fslab sweep wrote (which is resumed), "
-                        "is written; anything else is refused")
-    p.add_argument("--overwrite", action="store_true",
-                   help="start an earlier fslab sweep folder over instead of resuming it: "
-                        "remove its cases, runs, tables and sweep.json first; other files in "
-                        "it are kept")
+    flags.add_out(p, "output directory (default runs/sweeps/<sweep name>). Only a new or "
+                     "empty folder, or one an earlier fslab sweep wrote (which is resumed), "
+                     "is written; anything else is refused")
+    flags.add_overwrite(p, "start an earlier fslab sweep folder over instead of resuming it: "
+                           "remove its cases, runs, tables and sweep.json first; other files "
+                           "in it are kept")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="address of a running dask.distributed scheduler, e.g. "
                         "tcp://host:8786 (default: a LocalCluster on this machine)")
-    p.add_argument("--workers", type=int, default=2, metavar="N",
-                   help="local cluster: worker processes (default 2)")
+    flags.add_workers(p, "local cluster: worker processes")
     p.add_argument("--threads", type=int, default=1, metavar="N",
                    help="threads per worker and Dr.Jit threads per case (default 1)")
     p.add_argument("--runs", type=Path, metavar="DIR",
@@ -77,7 +75,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="skip the study figure named in the spec")
     p.add_argument("--dry-run", action="store_true",
                    help="validate the spec, list the cases and which are finished; run nothing")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    flags.add_quiet(p)
     return p
 
 
@@ -191,7 +189,7 @@ def _run(args: argparse.Namespace) -> int:
     for table in summary.tables:
         print(f"wrote {table}")
     if spec.study and not args.no_study and summary.tables:
-        from fslab.benchmarks.studies import make_study
+        from fslab.benchmarks.report.studies import make_study
 
         try:
             for path in make_study(out, out):

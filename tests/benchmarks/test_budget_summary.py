@@ -10,7 +10,8 @@ from typing import Any
 
 import pytest
 
-from fslab.benchmarks.budget_summary import confront, load_budgets, main, tolerances
+from fslab.benchmarks.budget_summary import confront, load_budgets, tolerances
+from fslab.cli import main as fslab_main
 
 
 def _sens(name: str, metric: str, at_minus: float, at_plus: float) -> dict[str, Any]:
@@ -80,17 +81,18 @@ def test_the_tolerance_for_one_percent_is_the_worst_case(folder: Path) -> None:
 
 
 def test_the_summary_is_written(folder: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main([str(folder)]) == 0
+    assert fslab_main(["bench", "budgets", str(folder)]) == 0
     md = (folder / "summary.md").read_text()
     assert "| flat | stereo/dz | mean_height_error_rel_pct | 0.35 |" in md
     assert "**not explained**" in md and "[flat5](flat5/budget.md)" in md
     data = json.loads((folder / "summary.json").read_text())
     assert len(data["confrontation"]) == 4
     assert (folder / "confrontation.png").stat().st_size > 1000
-    assert main([str(folder / "nothing")]) == 2
-    assert "no such folder" in capsys.readouterr().err
+    assert fslab_main(["bench", "budgets", str(folder / "nothing")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("fslab bench budgets: error: ") and "no such folder" in err
     with pytest.raises(SystemExit):
-        main([])
+        fslab_main(["bench", "budgets"])
 
 
 def test_a_tolerance_far_beyond_the_band_is_not_a_number() -> None:

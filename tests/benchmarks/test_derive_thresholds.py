@@ -8,8 +8,9 @@ from typing import Any
 
 import pytest
 
-from fslab.benchmarks.derive_thresholds import DeriveSettings, derive_block, main, round_up_2sig
+from fslab.benchmarks.derive_thresholds import DeriveSettings, derive_block, round_up_2sig
 from fslab.benchmarks.report import load_thresholds
+from fslab.cli import main as fslab_main
 
 
 def _row(case: str, kind: str, method: str, estimator: str = "-", status: str = "ok",
@@ -100,7 +101,11 @@ def test_settings_and_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[s
     with pytest.raises(ValueError, match="no rows"):
         derive_block({"rows": []}, DeriveSettings(suite="thesis"))
     (tmp_path / "results.json").write_text(json.dumps(_results()))
-    assert main([str(tmp_path)]) == 0
+    assert fslab_main(["bench", "thresholds", str(tmp_path)]) == 0
     assert "[thesis.wave_ory_a10.\"fsss\"]" in capsys.readouterr().out
-    assert main([str(tmp_path / "missing")]) == 2
-    assert "derive_thresholds" in capsys.readouterr().err
+    assert fslab_main(["bench", "thresholds", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("fslab bench thresholds: error: ") and "missing" in err
+    assert len(err.strip().splitlines()) == 1
+    assert fslab_main(["bench", "thresholds", str(tmp_path), "--factor", "0.5"]) == 2
+    assert "--factor=0.5 is out of range" in capsys.readouterr().err

@@ -166,7 +166,9 @@ def test_the_comparison_runs_and_reports(tmp_path: Path) -> None:
     assert json.loads(paths[1].read_text())["engines"] == ["piv", "fcd"]
     assert paths[2].stat().st_size > 10_000
     paths[0].unlink()
-    assert ec.main(["--out", str(tmp_path), "--report-only"]) == 0  # from the json alone
+    assert fslab_main(["bench", "engines", "--out", str(tmp_path), "--report-only"]
+                      ) == 0  # from the json alone
     assert paths[0].read_text() == md
-    assert ec.main(["--out", str(tmp_path / "none"), "--report-only"]) == 2
+    assert fslab_main(["bench", "engines", "--out", str(tmp_path / "none"), "--report-only"]
+                      ) == 2
     assert np.isfinite([r["amplitude_error_rel_pct"] for r in rows]).all()

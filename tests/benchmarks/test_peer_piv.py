@@ -16,8 +16,8 @@ def test_the_synthetic_pair_scores_every_engine(tmp_path: Path) -> None:
     pytest.importorskip("openpiv")
     pytest.importorskip("fluidimage")
     out = tmp_path / "peer.json"
-    assert peer_piv.main(["--size", "192", "--window", "16", "--passes", "2", "--repeat", "1",
-                          "--json", str(out)]) == 0
+    assert fslab_main(["bench", "peer", "--size", "192", "--window", "16", "--passes", "2",
+                       "--repeat", "1", "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
     rows = doc["results"]
     assert set(rows) == {"fslab (same passes)", "fslab, one core", "fslab (+1 pass)",
@@ -29,6 +29,8 @@ def test_the_synthetic_pair_scores_every_engine(tmp_path: Path) -> None:
     # the same settings on one core give the same vectors
     assert rows["fslab, one core"]["rms_px"] == rows["fslab (same passes)"]["rms_px"]
     assert doc["ratios"]["fslab (same passes) speed x"] > 0
+    assert doc["command"] == ("fslab bench peer --size 192 --window 16 --passes 2 --repeat 1 "
+                              f"--json {out}")
 
 
 def test_a_rendered_pair_is_scored_inside_the_interface_only(tmp_path: Path) -> None:
@@ -54,9 +56,9 @@ def test_a_missing_peer_is_one_line_saying_how_to_get_it(
     import tomllib
 
     monkeypatch.setitem(sys.modules, peer, None)  # its import fails as if not installed
-    assert peer_piv.main(["--size", "64", "--repeat", "1"]) == 2
+    assert fslab_main(["bench", "peer", "--size", "64", "--repeat", "1"]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1
+    assert len(err.splitlines()) == 1 and err.startswith("fslab bench peer: error: ")
     assert f"{peer} is not installed" in err and "pip install 'fslab[peers]'" in err
     assert f"--no-{peer}" in err
     extras = tomllib.loads((Path(__file__).parents[2] / "pyproject.toml").read_text())[

@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 
 from fslab.benchmarks import scaling as sc
+from fslab.cli import main as fslab_main
 
 TINY_PX = (64, 96)
 
@@ -18,8 +19,8 @@ TINY_PX = (64, 96)
 def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any], int]:
     """The benchmark at 64 and 96 px, run once for the tests that read it."""
     out = tmp_path_factory.mktemp("scaling")
-    rc = sc.main(["--out", str(out), "--resolutions", *map(str, TINY_PX), "--no-figures",
-                  "-q"])
+    rc = fslab_main(["bench", "scaling", "--out", str(out), "--resolutions", *map(str, TINY_PX),
+                     "--no-figures", "-q"])
     return out, json.loads((out / "scaling.json").read_text()), rc
 
 
@@ -134,7 +135,7 @@ def test_the_report_is_written_again_from_its_json(tiny: tuple[Path, dict[str, A
     before = (out / "scaling.md").read_text()
     (out / "scaling.md").unlink()
     (out / "scaling.png").unlink()
-    assert sc.main(["--out", str(out), "--report-only"]) == 0
+    assert fslab_main(["bench", "scaling", "--out", str(out), "--report-only"]) == 0
     assert (out / "scaling.md").read_text() == before
     assert (out / "scaling.png").is_file()
 
@@ -144,24 +145,25 @@ def test_the_report_is_written_again_from_its_json(tiny: tuple[Path, dict[str, A
 
 @pytest.mark.parametrize(("argv", "says"), [
     (["--resolutions", "32"], "at least 64 px"),
-    (["--resolutions", "big"], "not a whole number"),
+    (["--resolutions", "big"], "expected a whole number"),
     (["--scene", "no_such_scene"], "scene file 'no_such_scene' not found"),
     (["--scene", "travelling_wave_series"], "a time series"),
 ])
 def test_a_bad_option_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                   argv: list[str], says: str) -> None:
     with pytest.raises(SystemExit) as exc:
-        rc = sc.main(["--out", str(tmp_path), *argv, "-q"])
+        rc = fslab_main(["bench", "scaling", "--out", str(tmp_path), *argv, "-q"])
         raise SystemExit(rc)
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and says in err
+    assert err.startswith("fslab bench scaling: error: ")
     assert not any(tmp_path.iterdir())  # nothing ran
 
 
 def test_the_help_explains_every_option(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit):
-        sc.main(["--help"])
+        fslab_main(["bench", "scaling", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     for option in ("--out", "--resolutions", "--scene", "--keep-runs", "--no-figures",
                    "--report-only", "--quiet"):

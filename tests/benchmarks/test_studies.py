@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from fslab.benchmarks.studies import make_study
+from fslab.benchmarks.report.studies import make_study
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def _findings(path: Path) -> list[str]:
     """The findings without the two regenerate commands (they name the output folder)."""
     return [line for line in path.read_text().splitlines()
-            if not line.startswith(("fslab sweep", "python -m"))]
+            if not line.startswith(("fslab sweep", "fslab bench study"))]
 
 
 @pytest.mark.parametrize("study", [

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from fslab.cli.app import _COMMANDS
+from fslab.cli.app import COMMANDS
+from fslab.cli.bench_tools import TOOLS
 from tests._namespace import ROOT
 
 #: What a start-up must not pay for: the renderer, the numerics and imaging stacks, the
@@ -49,9 +50,9 @@ with contextlib.redirect_stdout(io.StringIO()):
 """
 
 
-@pytest.mark.parametrize("command", ["", *_COMMANDS])
+@pytest.mark.parametrize("command", ["", *COMMANDS, *(f"bench {tool}" for tool in TOOLS)])
 def test_help_imports_no_heavy_module(command: str) -> None:
-    argv = [command, "--help"] if command else ["--help"]
+    argv = [*command.split(), "--help"]
     assert _heavy_after(_HELP.format(argv=argv)) == [], f"fslab {' '.join(argv)}"
 
 

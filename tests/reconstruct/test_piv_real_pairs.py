@@ -34,10 +34,10 @@ from fslab.benchmarks.real_pairs import (
     agreement,
     compare_pair,
     fslab_like,
-    main,
     read_pair,
     run_openpiv,
 )
+from fslab.cli import main as fslab_main
 from fslab.reconstruct.displacements import DisplacementField
 from fslab.reconstruct.piv import piv
 
@@ -95,7 +95,8 @@ def test_test4_agrees_with_openpiv() -> None:
 def test_the_benchmark_prints_and_writes_its_table(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "real.json"
-    assert main(["--pairs", "test1", "--refine", "0", "--json", str(out)]) == 0
+    assert fslab_main(["bench", "real-pairs", "--pairs", "test1", "--refine", "0", "--json",
+                       str(out)]) == 0
     printed = capsys.readouterr().out
     assert "OpenPIV windef defaults: windows [64, 32, 16] px" in printed
     row = json.loads(out.read_text())["pairs"][0]
@@ -110,7 +111,6 @@ def _imported_vectors(name: str, tmp_path: Path) -> DisplacementField:
     and a setup file whose ``[piv] windows_px`` is OpenPIV's sequence, then ``fslab
     reconstruct``; the vectors it wrote."""
     from fslab.benchmarks.real_pairs import PAIRS, openpiv_data
-    from fslab.cli import main as fslab_main
 
     pair = PAIRS[name]
     first, second = (openpiv_data() / pair.folder / f for f in pair.files)

@@ -131,3 +131,19 @@ def test_version_warns_in_one_line_outside_the_tested_range(
     first, warning = version_text().splitlines()
     assert "mitsuba 3.10.2" in first
     assert warning.startswith("warning: mitsuba 3.10.2 is outside the tested range")
+
+
+def test_the_thread_count_is_set_through_the_backend() -> None:
+    """A sweep's worker keeps Dr.Jit to its share of the CPUs, never to no thread at all."""
+    backend.select_variant()
+    import drjit as dr
+
+    before = dr.thread_count()
+    try:
+        backend.set_thread_count(1)
+        assert dr.thread_count() == 1
+        backend.set_thread_count(0)  # at least one thread
+        assert dr.thread_count() == 1
+    finally:
+        dr.set_thread_count(before)
+    assert dr.thread_count() == before

@@ -24,7 +24,7 @@ Three studies (``[sweep] study = ...`` in ``benchmarks/sweeps/*.toml``):
 
 Run::
 
-    python -m fslab.benchmarks.studies SWEEP_OUT [--out DIR] [--study NAME]
+    fslab bench study SWEEP_OUT [--out DIR] [--study NAME]
 
 writes ``DIR/<study>.png``, ``DIR/findings.md`` and (when DIR is not
 SWEEP_OUT) a copy of ``results.csv`` without the machine-specific columns
@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -53,7 +52,8 @@ from fslab.benchmarks.sweep import (
 )
 from fslab.rundir import SceneRecord
 
-__all__ = ["make_study", "orientation_figure", "reversal_map_figure", "setup_figure"]
+__all__ = ["make_study", "orientation_figure", "reversal_map_figure", "run_command",
+           "setup_figure"]
 
 FloatArray = NDArray[np.float64]
 Row = dict[str, Any]
@@ -516,7 +516,7 @@ def make_study(sweep_out: str | Path, out_dir: str | Path, *, study: str | None 
             f"Sweep `{spec.name}` ({n_cases} cases, {n_failed} with a failed row), figure "
             f"`{png.name}`. Regenerate:", "", "```sh",
             f"fslab sweep benchmarks/sweeps/{spec.name}.toml --out runs/sweeps/{spec.name}",
-            f"python -m fslab.benchmarks.studies runs/sweeps/{spec.name} --out "
+            f"fslab bench study runs/sweeps/{spec.name} --out "
             f"benchmarks/results/sweeps/{spec.name}", "```", "", *findings, ""]
     md.write_text("\n".join(text))
     written = [png, md]
@@ -527,22 +527,9 @@ def make_study(sweep_out: str | Path, out_dir: str | Path, *, study: str | None 
     return written
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m fslab.benchmarks.studies SWEEP_OUT [--out DIR] [--study NAME]``."""
-    p = argparse.ArgumentParser(prog="python -m fslab.benchmarks.studies",
-                                description="Draw a sweep study's figure and findings.")
-    p.add_argument("sweep_out", type=Path, help="sweep output directory")
-    p.add_argument("--out", type=Path, help="output directory (default: SWEEP_OUT)")
-    p.add_argument("--study", choices=STUDIES, help="study (default: the spec's)")
-    args = p.parse_args(argv)
-    try:
-        for path in make_study(args.sweep_out, args.out or args.sweep_out, study=args.study):
-            print(f"wrote {path}")
-    except ValueError as exc:
-        print(f"studies: error: {exc}", file=sys.stderr)
-        return 2
+def run_command(args: argparse.Namespace, command: str) -> int:
+    """The body of ``fslab bench study`` (:mod:`fslab.cli.bench_tools`); returns the exit
+    status (a folder that is no sweep's output: :class:`ValueError`)."""
+    for path in make_study(args.sweep_out, args.out or args.sweep_out, study=args.study):
+        print(f"wrote {path}")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
