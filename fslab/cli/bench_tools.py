@@ -27,7 +27,7 @@ from typing import Any
 
 from fslab import choices
 from fslab.cli import flags
-from fslab.cli.options import Bounds, check_numbers, each_at_least, option_name
+from fslab.cli.options import Bounds, check_numbers, each_at_least
 
 __all__ = ["TOOLS", "Tool", "add_tools", "run_tool"]
 
@@ -358,7 +358,7 @@ def _own(name: str, args: argparse.Namespace) -> tuple[argparse.Namespace, str]:
         if not action.option_strings:  # a positional, in order
             parts.append(str(value))
         elif value != action.default:
-            flag = option_name(action.dest)
+            flag = action.option_strings[-1]  # the long spelling
             if isinstance(value, bool):
                 options.append(flag)
             elif isinstance(value, list):
