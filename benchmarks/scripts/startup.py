@@ -85,8 +85,10 @@ def _fslab(*args: str) -> list[str]:
 
 
 def help_timings(repeat: int) -> list[Timing]:
-    """``fslab --help`` and every subcommand's ``--help`` against their targets."""
+    """``fslab --help`` and every subcommand's (and ``fslab bench`` tool's) ``--help``
+    against their targets."""
     from fslab.cli.app import COMMANDS
+    from fslab.cli.bench_tools import TOOLS
 
     # the interpreter's own start (site, the editable install's finder), for scale on a
     # shared machine: what fslab adds is the difference
@@ -94,8 +96,8 @@ def help_timings(repeat: int) -> list[Timing]:
     out = [Timing("python -c pass", wall, "", True, cpu)]
     wall, cpu = median_wall_s(_fslab("--help"), repeat)
     out.append(Timing("fslab --help", wall, f"<= {MAIN_HELP_S} s", wall <= MAIN_HELP_S, cpu))
-    for name in COMMANDS:
-        wall, cpu = median_wall_s(_fslab(name, "--help"), repeat)
+    for name in [*COMMANDS, *(f"bench {tool}" for tool in TOOLS)]:
+        wall, cpu = median_wall_s(_fslab(*name.split(), "--help"), repeat)
         out.append(Timing(f"fslab {name} --help", wall, f"<= {COMMAND_HELP_S} s",
                           wall <= COMMAND_HELP_S, cpu))
     return out
