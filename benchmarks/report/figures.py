@@ -161,7 +161,7 @@ _RECON_FIGURES = {
 
 
 def case_figures(result: SuiteResult, out: Path, *,
-                  make: bool) -> dict[str, list[tuple[str, Path]]]:
+                 make: bool) -> dict[str, list[tuple[str, Path]]]:
     """Per case: (caption, file under ``out/figures``) in report order."""
     figs: dict[str, list[tuple[str, Path]]] = {}
     root = out / "figures"

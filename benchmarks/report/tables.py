@@ -61,14 +61,14 @@ class ReportTables:
 
 THESIS_HEAD = ("case", "method", "thesis (real images)", "source", "metric", "ours", "verdict")
 RESULTS_HEAD = ("case", "method", "mode", "status", "mean-height err mm (%)",
-                 "amplitude err mm (%)", "wavelength err mm (%)", "RMS mm",
-                 "shape RMS / level µm", "max mm", "correlation (sign)", "displacement RMS px",
-                 "thesis")
+                "amplitude err mm (%)", "wavelength err mm (%)", "RMS mm",
+                "shape RMS / level µm", "max mm", "correlation (sign)", "displacement RMS px",
+                "thesis")
 FAIL_HEAD = ("case", "method", "reason")
 RENDER_HEAD = ("case", "mode", "images (from cache)", "s / rendered image", "Mrays / s",
-                "render s", "recon s", "end to end s", "peak RSS MiB", "run")
+               "render s", "recon s", "end to end s", "peak RSS MiB", "run")
 PIV_HEAD = ("case", "pair", "crop px", "windows px", "engine", "vectors", "s", "vectors / s",
-             "RMS px", "median px", "> 1 px", "fslab / OpenPIV speed", "RMS ratio")
+            "RMS px", "median px", "> 1 px", "fslab / OpenPIV speed", "RMS ratio")
 _PIV_ENGINES = (("fslab", "fslab"), ("fslab_one_core", "fslab, one core"),
                 ("openpiv", "openpiv"), ("openpiv_best", "openpiv, best tried"))
 

@@ -87,8 +87,9 @@ def openpiv_best_windows(window: int) -> list[int]:
     return [8 * window, 4 * window, 2 * window, window, window]
 
 
-def peer_performance(cases: Sequence[BenchCase], rows: Sequence[dict[str, Any]], base: int,
-                 resolution_px: int | None, repeat: int = 2) -> dict[str, Any]:
+def peer_performance(cases: Sequence[BenchCase], rows: Sequence[dict[str, Any]],
+                     base: int, resolution_px: int | None, repeat: int = 2
+                     ) -> dict[str, Any]:
     """PIV vectors per second, fslab vs OpenPIV, on a FS-SS pair and a stereo pair of the run."""
     ok = {(r["case"], r["method"]) for r in rows if r.get("status") == "ok"}
     run_dirs = {r["case"]: Path(r["run_dir"]) for r in rows if r.get("run_dir")}

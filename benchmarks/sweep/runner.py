@@ -446,7 +446,7 @@ def _execute(todo: list[CaseSpec], records: dict[str, dict[str, Any]], cases_dir
                 row.update(case_wall_s=wall, worker=worker, failure=failure, attempts=attempts)
             rec = _case_record(case, rows, wall, worker, failure, attempts, deaths)
             atomic_write_text(cases_dir / f"{case.name}.json",
-                          json.dumps(jsonable(rec), indent=1))
+                              json.dumps(jsonable(rec), indent=1))
             records[case.name] = rec
             if rec["status"] == "ok":
                 n_ok += 1
