@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from fslab.cli import flags
 from fslab.cli.reconstruct import summary
 
 __all__ = ["add_parser", "run"]
@@ -23,11 +24,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "surface and where the run, previews and figures are."
         ),
     )
-    p.add_argument("-o", "--out", type=Path, default=Path("demo-out"), help="output directory")
-    p.add_argument("--resolution", type=int, default=1024, metavar="N",
-                   help="sensor size (default 1024 for a quick demo; 2048 is the thesis camera)")
+    flags.add_out(p, "output directory (default demo-out)", short=True, default=Path("demo-out"))
+    flags.add_resolution(p, "sensor size (default 1024 for a quick demo; 2048 is the thesis "
+                            "camera)", default=1024)
     p.add_argument("--variant", help="Mitsuba variant (default: automatic)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    flags.add_quiet(p)
     return p
 
 

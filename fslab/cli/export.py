@@ -6,6 +6,8 @@ import argparse
 import shlex
 from pathlib import Path
 
+from fslab.cli import flags
+
 __all__ = ["add_parser", "run", "series_summary"]
 
 
@@ -18,14 +20,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="write a reconstruction as OpenPIV text, MATLAB .mat or NetCDF",
         description=(
             "Write what `fslab reconstruct` left in RUN/recon/<method>/ in the formats PIV "
-            "users exchange, into OUT (the run directory is not changed). txt: one file per "
+            "users exchange, into DIR (the run directory is not changed). txt: one file per "
             "camera, the columns x y u v flags mask of OpenPIV's text files in OpenPIV's frame "
             "(px, y up, v up; flags 0 valid, 1 invalid, 2 replaced; mask 1 masked out). mat: "
             "a MATLAB file with the heights (x_mm, y_mm, elevation_<estimator>_mm, ...) and "
             "units, and per camera PIVMat's vector struct and PIVlab's variables. "
             "nc: NetCDF 3, CF-1.8, with units and coordinates (xarray, ParaView, MATLAB ncread). "
             "A time series: every frame's files, named with the frame number (_0007), and "
-            "<method>_series.nc with the heights on (time, y, x). OUT must be a new or empty "
+            "<method>_series.nc with the heights on (time, y, x). DIR must be a new or empty "
             "folder or one an earlier export wrote (it holds .fslab-export.json, the list of "
             "its files); any other folder is not touched. The files land together or, if "
             "anything fails, not at all."
@@ -39,9 +41,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     # extend: `--format nc --format mat` writes both (a second --format would replace the first)
     p.add_argument("--format", nargs="+", choices=FORMATS, action="extend", default=None,
                    dest="formats", help="formats to write (default: all)")
-    p.add_argument("-o", "--out", type=Path, required=True, help="output folder")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the files an earlier export wrote in OUT (never other files)")
+    flags.add_out(p, "output folder", required=True, short=True)
+    flags.add_overwrite(p, "replace the files an earlier export wrote in DIR (never other "
+                           "files)")
     return p
 
 

@@ -34,10 +34,11 @@ def positive_int(text: str) -> int:
 
 
 def add_out(p: argparse.ArgumentParser, help: str, *, required: bool = False,
-            short: bool = False) -> None:
+            short: bool = False, default: Path | None = None) -> None:
     """``--out DIR`` (and ``-o`` when ``short``): the folder a command writes."""
     names = ("-o", "--out") if short else ("--out",)
-    p.add_argument(*names, type=Path, required=required, metavar="DIR", help=help)
+    p.add_argument(*names, type=Path, required=required, default=default, metavar="DIR",
+                   help=help)
 
 
 def add_run(p: argparse.ArgumentParser, help: str) -> None:
@@ -58,9 +59,9 @@ def add_repeat(p: argparse.ArgumentParser, default: int) -> None:
                         f"(default {default}; the CPUs may be shared)")
 
 
-def add_resolution(p: argparse.ArgumentParser, help: str) -> None:
+def add_resolution(p: argparse.ArgumentParser, help: str, default: int | None = None) -> None:
     """``--resolution N``: the sensor N x N px, the same field of view."""
-    p.add_argument("--resolution", type=int, metavar="N", help=help)
+    p.add_argument("--resolution", type=int, default=default, metavar="N", help=help)
 
 
 def add_suite(p: argparse.ArgumentParser, help: str, default: str | None = None) -> None:

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from fslab.cli import flags
+
 __all__ = ["add_parser", "run"]
 
 
@@ -29,10 +31,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("setup", type=Path, help="setup file (TOML)")
     p.add_argument("--images", type=Path, required=True, metavar="DIR",
                    help="folder the setup's image names are relative to")
-    p.add_argument("-o", "--out", type=Path, required=True, help="run directory to write")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace an existing run directory (never anything else)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    flags.add_out(p, "run directory to write", required=True, short=True)
+    flags.add_overwrite(p, "replace an existing run directory (never anything else)")
+    flags.add_quiet(p)
     return p
 
 

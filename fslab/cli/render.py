@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
+from fslab.cli import flags
 from fslab.cli.options import distinct_keys
 
 __all__ = ["add_parser", "run"]
@@ -20,7 +20,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "Render the images of every camera (calibration target at z = 0 and z = shift, "
             "reference without interface, flat-interface reference at the mean height, "
             "measurement through the interface), trace the exact truth, and write the run "
-            "directory OUT atomically (manifest.json, images/, truth/, previews/). A scene "
+            "directory DIR atomically (manifest.json, images/, truth/, previews/). A scene "
             "with [series] is a time series: one measurement per frame (measurement_0000, "
             "...) with its own truth, sharing the target and reference images."
         ),
@@ -35,9 +35,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("scene", help="scene file (TOML), or the name of a shipped scene "
                                  "(plexiglas_wave_orx, ...)")
-    p.add_argument("-o", "--out", type=Path, required=True, help="run directory to create")
-    p.add_argument("--resolution", type=int, metavar="N",
-                   help="sensor size N x N px, keeping the field of view (default: scene, 2048)")
+    flags.add_out(p, "run directory to create", required=True, short=True)
+    flags.add_resolution(p, "sensor size N x N px, keeping the field of view (default: scene, "
+                            "2048)")
     p.add_argument("--spp", type=int, metavar="N", help="samples per pixel (default: scene, 16)")
     p.add_argument("--mode", choices=["geometric", "physical"],
                    help="geometric: deterministic refracted rays, noise free; physical: "
@@ -53,15 +53,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a scene field, e.g. interface.mean_height_mm=12 (repeatable; "
                         "validated like the file)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+    flags.add_overwrite(p, "replace an existing run directory")
     p.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
     p.add_argument("--no-mesh-check", action="store_true",
                    help="skip the mesh-vs-analytic central-ray cross-check")
     p.add_argument("--export-scene", action="store_true",
                    help="also write the scene of each image as Mitsuba 3 files: "
-                        "OUT/scene/<camera>/<image>.xml (mitsuba.load_file opens it) with its "
-                        "meshes (PLY) and pattern texture (EXR) under OUT/scene/")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+                        "DIR/scene/<camera>/<image>.xml (mitsuba.load_file opens it) with its "
+                        "meshes (PLY) and pattern texture (EXR) under DIR/scene/")
+    flags.add_quiet(p)
     return p
 
 

@@ -139,11 +139,10 @@ def test_a_shared_option_is_spelled_alike_everywhere() -> None:
         for action in p._actions:
             if action.dest not in ("out", "repeat", "json", "quiet", "reuse", "seed",
                                    "workers", "overwrite", "keep_runs", "no_figures", "run",
-                                   "report_only", "scale", "suite"):
+                                   "report_only", "scale", "suite", "resolution"):
                 continue
-            if not action.option_strings or name in ("render", "reconstruct", "import",
-                                                     "export", "demo"):
-                continue  # their own options, not (yet) from fslab.cli.flags
+            if not action.option_strings:
+                continue
             shape = (action.type, action.metavar, type(action).__name__)
             assert seen.setdefault(action.dest, shape) == shape, (name, action.dest)
     assert {"out", "repeat", "json", "quiet"} <= set(seen)
