@@ -52,8 +52,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--measured", action="append", default=[], metavar="METRIC=VALUE",
                    help="a measured error to mark on the Monte Carlo figure, e.g. "
                         "amplitude_error_rel_pct=3 (repeatable)")
-    p.add_argument("--set", dest="overrides", action="append", default=[],
-                   metavar="FIELD=VALUE", help="an extra scene override (repeatable)")
+    flags.add_set(p, "an extra scene override (repeatable)")
     p.add_argument("--table", type=Path, help="another magnitudes table (TOML)")
     flags.add_workers(p, "local Dask workers")
     flags.add_out(p, "output folder: new, empty, or an earlier budget's (which it resumes)",

@@ -27,7 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     flags.add_out(p, "output directory (default demo-out)", short=True, default=Path("demo-out"))
     flags.add_resolution(p, "sensor size (default 1024 for a quick demo; 2048 is the thesis "
                             "camera)", default=1024)
-    p.add_argument("--variant", help="Mitsuba variant (default: automatic)")
+    flags.add_variant(p, "Mitsuba variant (default: automatic)")
     flags.add_quiet(p)
     return p
 

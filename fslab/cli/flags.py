@@ -19,7 +19,8 @@ from fslab.choices import SUITES
 
 __all__ = ["add_json", "add_keep_runs", "add_no_figures", "add_out", "add_overwrite",
            "add_quiet", "add_repeat", "add_report_only", "add_resolution", "add_reuse",
-           "add_run", "add_scale", "add_seed", "add_suite", "add_workers", "positive_int"]
+           "add_run", "add_scale", "add_seed", "add_set", "add_suite", "add_variant",
+           "add_workers", "positive_int"]
 
 
 def positive_int(text: str) -> int:
@@ -110,6 +111,17 @@ def add_report_only(p: argparse.ArgumentParser, what: str, source: str) -> None:
     """``--report-only``: write the report ``what`` again from ``source``, running nothing."""
     p.add_argument("--report-only", action="store_true",
                    help=f"write {what} again from {source}, running nothing")
+
+
+def add_set(p: argparse.ArgumentParser, help: str) -> None:
+    """``--set FIELD=VALUE`` (repeatable, into ``overrides``): a scene field overridden."""
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="FIELD=VALUE", help=help)
+
+
+def add_variant(p: argparse.ArgumentParser, help: str) -> None:
+    """``--variant NAME``: the Mitsuba variant to render with."""
+    p.add_argument("--variant", metavar="NAME", help=help)
 
 
 def add_quiet(p: argparse.ArgumentParser, help: str = "no progress bar") -> None:

@@ -42,17 +42,16 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=["geometric", "physical"],
                    help="geometric: deterministic refracted rays, noise free; physical: "
                         "Mitsuba path tracer with Fresnel, optional thin lens, sensor noise")
-    p.add_argument("--variant", help="Mitsuba variant (default: cuda_ad_mono if a GPU works, "
-                                     "else llvm_ad_mono, which needs a libLLVM >= 16; "
-                                     "scalar_rgb needs none: slow, the same geometric images)")
+    flags.add_variant(p, "Mitsuba variant (default: cuda_ad_mono if a GPU works, else "
+                         "llvm_ad_mono, which needs a libLLVM >= 16; scalar_rgb needs none: "
+                         "slow, the same geometric images)")
     p.add_argument("--cameras", nargs="+", action="extend", metavar="CAM",
                    help="subset of cameras: vertical left right (default: all)")
     p.add_argument("--images", nargs="+", action="extend", metavar="NAME",
                    help="subset of images: calib_z0 calib_z1 reference flat_reference "
                         "measurement (a time series: every frame) (default: all)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
-                   help="override a scene field, e.g. interface.mean_height_mm=12 (repeatable; "
-                        "validated like the file)")
+    flags.add_set(p, "override a scene field, e.g. interface.mean_height_mm=12 (repeatable; "
+                     "validated like the file)")
     flags.add_overwrite(p, "replace an existing run directory")
     p.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
     p.add_argument("--no-mesh-check", action="store_true",

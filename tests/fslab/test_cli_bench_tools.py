@@ -139,7 +139,8 @@ def test_a_shared_option_is_spelled_alike_everywhere() -> None:
         for action in p._actions:
             if action.dest not in ("out", "repeat", "json", "quiet", "reuse", "seed",
                                    "workers", "overwrite", "keep_runs", "no_figures", "run",
-                                   "report_only", "scale", "suite", "resolution"):
+                                   "report_only", "scale", "suite", "resolution",
+                                   "overrides", "variant"):
                 continue
             if not action.option_strings:
                 continue
