@@ -91,11 +91,9 @@ def test_every_package_folder_is_listed_in_pyproject() -> None:
     )
 
 
-#: Upward imports that the tree still has, each to be removed (and then from here): the
-#: scaling benchmark imports the command line by name to time its start-up.
-_KNOWN_UPWARD = {
-    "fslab.benchmarks.scaling.stages imports fslab.cli.app",
-}
+#: Upward imports that the tree still has, each with its reason, to be removed (and then
+#: from here); none today.
+_KNOWN_UPWARD: set[str] = set()
 
 
 def _upward(found: dict[str, Path]) -> list[tuple[str, str]]:
@@ -166,8 +164,7 @@ _LONG_MODULES = {
 _DRAWING = {
     "fslab.reconstruct.figures", "fslab.reconstruct.stereo_run",
     "fslab.benchmarks.report.figures", "fslab.benchmarks.report.budget_figures",
-    "fslab.benchmarks.studies", "fslab.benchmarks.engine_comparison",
-    "fslab.benchmarks.scaling.summary",
+    "fslab.benchmarks.report.studies", "fslab.benchmarks.report.cost_figures",
 }
 _GEOMETRY = {"matplotlib.path"}
 
