@@ -38,7 +38,7 @@ from fslab.render.scene_export import SceneExport
 from fslab.render.sensor import apply_sensor, degrade, digitise
 from fslab.render.surfaces import Surface
 from fslab.render.trace import trace_camera
-from fslab.render.tracer import render_geometric
+from fslab.render.tracer import LANDING_TOLERANCE_PX, render_geometric
 from fslab.rundir import (
     IMAGE_NAMES,
     MEASUREMENT,
@@ -391,7 +391,9 @@ def render_images(
         out = render_geometric(mi_scene, camera, spp=scene.render.spp, seed=scene.render.seed,
                                max_depth=scene.render.max_depth,
                                start_z_mm=_start_z(scene, job.interface),
-                               progress=progress)
+                               progress=progress,
+                               landing_tolerance_px=_landing_tolerance_px(job),
+                               pattern_z_mm=job.z_mm)
         imp = scene.imperfections
         rendered, gain = _measured_radiance(scene, camera, job, out["image"], 1.0)
         image = degrade(rendered, scene.sensor, blur_px=imp.blur_px,
@@ -402,6 +404,13 @@ def render_images(
         if progress is not None:
             progress(camera.height_px)
     return image, dn, time.perf_counter() - t0
+
+
+def _landing_tolerance_px(job: ImageJob) -> float:
+    """How geometric mode samples the image of ``job``: through an interface, each sample's
+    landing point is interpolated between its pixel's traced corners to this many pixels
+    (:func:`~fslab.render.tracer.render_geometric`); 0: every sample traced."""
+    return 0.0 if job.interface is None else LANDING_TOLERANCE_PX
 
 
 #: Where each field of ``[imperfections]`` enters an image's recipe (:func:`_image_recipe`);
@@ -486,7 +495,9 @@ def _image_recipe(scene: Scene, cache: _SceneCache, camera: PinholeCamera, job: 
         "camera": camera.to_dict(),
         "backdrop": backdrop,
         "interface": None if job.interface is None else {
-            "meshes": cache.parts_digest(job.interface), "stack": sections["stack"]},
+            "meshes": cache.parts_digest(job.interface), "stack": sections["stack"],
+            **({"landing_tolerance_px": _landing_tolerance_px(job)}
+               if scene.render.mode == "geometric" else {})},
         "render": sections["render"],
         "variant": variant,
         "degrade": {"blur_px": imp.blur_px, "noise_scale": imp.sensor_noise,
@@ -587,6 +598,8 @@ def _scene_comment(scene: Scene, camera: str, job: ImageJob, stream: int, varian
             f"each ray started on z = {_start_z(scene, job.interface)!r} mm"
             + (f", with the pattern radiance of {traced_texture} in place of this file's."
                if traced_texture else "."),
+            *([f"landing_tolerance_px = {_landing_tolerance_px(job)!r}: the samples of a pixel "
+               "land where its corners' rays bilinearly say."] if job.interface else []),
             "mitsuba.render(scene) of this file renders the same image up to sampling noise",
             "and the Fresnel loss that geometric mode leaves out (4 % at an air/n=1.5 face at",
             "normal incidence): Mitsuba's dielectric divides the radiance by n^2 where a ray",

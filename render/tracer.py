@@ -25,10 +25,24 @@ from numpy.typing import NDArray
 from fslab.camera import PinholeCamera, undistort_normalised
 from fslab.render.backend import mitsuba
 
-__all__ = ["pixel_offsets", "render_geometric", "trace_batch"]
+__all__ = ["LANDING_TOLERANCE_PX", "interpolable_pixels", "pixel_offsets", "render_geometric",
+           "trace_batch"]
 
 #: Rays traced per Dr.Jit launch (memory bound: ~100 bytes per ray and bounce).
 RAYS_PER_CHUNK = 1 << 22
+
+#: Landing error (px) allowed of a sample whose landing point is interpolated between its
+#: pixel's corners (:func:`interpolable_pixels`): the landing error that the meshed interface
+#: itself is held to (the mesh check's 99th percentile of the traced central rays against the
+#: analytic trace, 2e-3 px and below over the thesis suite at 2048 px), so the interpolation
+#: adds no more than the tessellation does. The second differences that bound it are taken of
+#: the traced (faceted) corners, whose facet error makes the bound conservative.
+LANDING_TOLERANCE_PX = 2e-3
+
+#: Where the vertical ray of an interpolated sample starts above the pattern (mm): far above
+#: Mitsuba's ray offset (~5e-4 mm at 50 mm from the origin), below every interface (which
+#: stays ``fslab.render.mesh.MIN_CLEARANCE_MM`` = 0.05 mm above its slab's bottom).
+_ABOVE_PATTERN_MM = 0.01
 
 
 def pixel_offsets(spp: int, seed: int) -> NDArray[np.float64]:
@@ -191,7 +205,8 @@ def trace_batch(
 
 
 def _camera_rays(
-    camera: PinholeCamera, r0: int, r1: int, offsets: NDArray[np.float64], start_z_mm: float
+    camera: PinholeCamera, r0: int, r1: int, offsets: NDArray[np.float64], start_z_mm: float,
+    *, width_px: int | None = None, pixels: NDArray[np.int64] | None = None,
 ) -> Any:
     """Rays of rows r0..r1 (row, column, sample order), built in float64 on the device.
 
@@ -202,6 +217,11 @@ def _camera_rays(
     The camera's numbers and the first row enter the kernel as opaque values, not
     literals, so that every camera and chunk runs the same compiled kernel; the six
     ray components are evaluated together in one launch.
+
+    ``width_px`` replaces the camera's row length (the pixel-corner grid of
+    :func:`_corner_landing` is one wider); ``pixels``, flat pixel indices
+    (row * width + column), gives the rays of those pixels only, in that order
+    (``r0``, ``r1`` are then ignored).
     """
     mi = mitsuba()
     import drjit as dr
@@ -210,14 +230,21 @@ def _camera_rays(
         return dr.opaque(mi.Float64, float(x))
 
     spp = offsets.shape[0]
-    w = camera.width_px
-    n = (r1 - r0) * w * spp
-    idx = dr.arange(mi.UInt32, n)
-    sample = idx % spp
-    pixel = idx // spp
+    w = camera.width_px if width_px is None else width_px
     width = dr.opaque(mi.UInt32, w)
-    col = mi.Float64(pixel % width)
-    row = mi.Float64(pixel // width + dr.opaque(mi.UInt32, r0))
+    if pixels is None:
+        n = (r1 - r0) * w * spp
+        idx = dr.arange(mi.UInt32, n)
+        sample = idx % spp
+        pixel = idx // spp
+        col = mi.Float64(pixel % width)
+        row = mi.Float64(pixel // width + dr.opaque(mi.UInt32, r0))
+    else:
+        idx = dr.arange(mi.UInt32, len(pixels) * spp)
+        sample = idx % spp
+        pixel = dr.gather(mi.UInt32, mi.UInt32(pixels.astype(np.uint32)), idx // spp)
+        col = mi.Float64(pixel % width)
+        row = mi.Float64(pixel // width)
     u = col + dr.gather(mi.Float64, mi.Float64(offsets[:, 0]), sample)
     v = row + dr.gather(mi.Float64, mi.Float64(offsets[:, 1]), sample)
     xc = (u - value(camera.cx_px)) / value(camera.fx_px)
@@ -239,6 +266,94 @@ def _camera_rays(
     return ray
 
 
+def _corner_landing(mi_scene: Any, camera: PinholeCamera, *, max_depth: int,
+                    start_z_mm: float) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Where the rays through the pixel corners land: x and y (mm), shape (H + 1, W + 1),
+    NaN where a ray does not reach the pattern."""
+    h, w = camera.height_px, camera.width_px
+    corner = np.array([[-0.5, -0.5]])  # corner (r, c) is pixel (r, c)'s upper left one
+    lx = np.empty((h + 1, w + 1), dtype=np.float32)
+    ly = np.empty_like(lx)
+    rows = max(1, RAYS_PER_CHUNK // (w + 1))
+    for r0 in range(0, h + 1, rows):
+        r1 = min(h + 1, r0 + rows)
+        ray = _camera_rays(camera, r0, r1, corner, start_z_mm, width_px=w + 1)
+        _, x, y, _ = _trace(mi_scene, ray, max_depth)
+        lx[r0:r1] = np.asarray(x).reshape(r1 - r0, w + 1)
+        ly[r0:r1] = np.asarray(y).reshape(r1 - r0, w + 1)
+    return lx, ly
+
+
+def interpolable_pixels(landing_x_mm: NDArray[np.floating[Any]],
+                        landing_y_mm: NDArray[np.floating[Any]],
+                        tolerance_px: float) -> NDArray[np.bool_]:
+    """The pixels whose sample landing points are bilinear in their corners' to
+    ``tolerance_px``.
+
+    Parameters
+    ----------
+    landing_x_mm, landing_y_mm : ndarray, shape (H + 1, W + 1)
+        Landing points of the rays through the pixel corners (NaN: not reached).
+    tolerance_px : float
+        Largest landing error allowed, in pixels of the pattern as the camera sees it
+        there (the pixel's shortest corner-to-corner landing distance).
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+        True where all four corners reached the pattern and the bilinear error bound
+        (1/8)(|L_uu| + |L_vv|), the landing map's second differences at the pixel's
+        corners (the largest of the four), is within ``tolerance_px``. The bilinear
+        term L_uv is interpolated exactly; a sample at fractions (a, b) of the pixel is
+        off by a(1 - a) L_uu / 2 + b(1 - b) L_vv / 2 at most, and a(1 - a) <= 1/4.
+        Pixels of the outer ring (no second difference at their outer corners), next
+        to a corner that did not reach the pattern, or across a jump of the landing map
+        (a wall, total internal reflection: a huge second difference) are False.
+    """
+    land = np.stack([landing_x_mm, landing_y_mm], axis=-1).astype(np.float64)
+    curv = np.full(land.shape[:2], np.inf)
+    d2u = np.linalg.norm(land[:, :-2] - 2.0 * land[:, 1:-1] + land[:, 2:], axis=-1)
+    d2v = np.linalg.norm(land[:-2] - 2.0 * land[1:-1] + land[2:], axis=-1)
+    curv[1:-1, 1:-1] = d2u[1:-1] + d2v[:, 1:-1]
+    worst = np.maximum.reduce([curv[:-1, :-1], curv[:-1, 1:], curv[1:, :-1], curv[1:, 1:]])
+    su = np.linalg.norm(land[:, 1:] - land[:, :-1], axis=-1)  # (H + 1, W)
+    sv = np.linalg.norm(land[1:] - land[:-1], axis=-1)  # (H, W + 1)
+    step = np.minimum.reduce([su[:-1], su[1:], sv[:, :-1], sv[:, 1:]])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        err_px = worst / (8.0 * step)
+    return np.asarray(err_px <= tolerance_px)  # NaN (a corner not reached) compares False
+
+
+def _interpolated_rays(landing_x: Any, landing_y: Any, w: int, r0: int, r1: int,
+                       offsets: NDArray[np.float64], pattern_z_mm: float) -> Any:
+    """Vertical rays onto the pattern at each sample's landing point, bilinear in its
+    pixel's corners (Dr.Jit arrays of the (H + 1, W + 1) corner grid, flattened)."""
+    mi = mitsuba()
+    import drjit as dr
+
+    spp = offsets.shape[0]
+    idx = dr.arange(mi.UInt32, (r1 - r0) * w * spp)
+    sample = idx % spp
+    pixel = idx // spp
+    width = dr.opaque(mi.UInt32, w)
+    c00 = (pixel // width + dr.opaque(mi.UInt32, r0)) * (width + 1) + pixel % width
+    a = dr.gather(mi.Float, mi.Float(offsets[:, 0] + 0.5), sample)
+    b = dr.gather(mi.Float, mi.Float(offsets[:, 1] + 0.5), sample)
+
+    def bilinear(grid: Any) -> Any:
+        g00 = dr.gather(mi.Float, grid, c00)
+        g10 = dr.gather(mi.Float, grid, c00 + 1)
+        g01 = dr.gather(mi.Float, grid, c00 + width + 1)
+        g11 = dr.gather(mi.Float, grid, c00 + width + 2)
+        return dr.lerp(dr.lerp(g00, g10, a), dr.lerp(g01, g11, a), b)
+
+    z = dr.full(mi.Float, pattern_z_mm + _ABOVE_PATTERN_MM, dr.width(idx))
+    ray = mi.Ray3f(mi.Point3f(bilinear(landing_x), bilinear(landing_y), z),
+                   mi.Vector3f(0.0, 0.0, -1.0))
+    dr.eval(ray)
+    return ray
+
+
 def render_geometric(
     mi_scene: Any,
     camera: PinholeCamera,
@@ -249,6 +364,8 @@ def render_geometric(
     start_z_mm: float,
     progress: Callable[[int], None] | None = None,
     return_landing: bool = False,
+    landing_tolerance_px: float = 0.0,
+    pattern_z_mm: float = 0.0,
 ) -> dict[str, NDArray[Any]]:
     """Render one camera image in geometric mode.
 
@@ -270,16 +387,33 @@ def render_geometric(
     return_landing : bool
         Also return the per-sample landing points averaged per pixel
         (meaningful with ``spp == 1``: the central ray).
+    landing_tolerance_px : float
+        0 (default): every sample's ray is traced through the scene. Above 0 (a level
+        pattern at ``pattern_z_mm`` seen through an interface): only the rays through
+        the pixel corners are; each sample's landing point is the bilinear
+        interpolation of its pixel's four corners', and the pattern is looked up there
+        (a vertical ray onto it), in every pixel where that interpolation is good to
+        this many pixels (:func:`interpolable_pixels`). The other pixels (the image's
+        outer ring, jumps of the landing map) trace every sample. Not used with
+        ``return_landing``, ``spp == 1`` or a ``scalar_*`` variant.
+    pattern_z_mm : float
+        Height of the level pattern plane (with ``landing_tolerance_px``).
 
     Returns
     -------
     dict
         ``image`` (H, W) float32; with ``return_landing``: ``landing_mm``
-        (H, W, 2) and ``reached`` (H, W) bool.
+        (H, W, 2) and ``reached`` (H, W) bool; with ``landing_tolerance_px`` in use:
+        ``traced`` (H, W) bool, the pixels whose every sample was traced.
     """
     h, w = camera.height_px, camera.width_px
     offsets = pixel_offsets(spp, seed)
     scalar = str(mitsuba().variant()).startswith("scalar")
+    if landing_tolerance_px > 0 and not (return_landing or spp == 1 or scalar):
+        return _render_interpolated(mi_scene, camera, offsets, max_depth=max_depth,
+                                    start_z_mm=start_z_mm, progress=progress,
+                                    tolerance_px=landing_tolerance_px,
+                                    pattern_z_mm=pattern_z_mm)
     rows_per_chunk = max(1, RAYS_PER_CHUNK // (w * spp))
     image = np.zeros((h, w), dtype=np.float32)
     landing = np.full((h, w, 2), np.nan, dtype=np.float32) if return_landing else None
@@ -306,3 +440,36 @@ def render_geometric(
         out["landing_mm"] = landing
         out["reached"] = reached_img
     return out
+
+
+def _render_interpolated(
+    mi_scene: Any, camera: PinholeCamera, offsets: NDArray[np.float64], *, max_depth: int,
+    start_z_mm: float, progress: Callable[[int], None] | None, tolerance_px: float,
+    pattern_z_mm: float,
+) -> dict[str, NDArray[Any]]:
+    """:func:`render_geometric` with ``landing_tolerance_px``: the corners traced, the
+    samples interpolated where :func:`interpolable_pixels` allows, traced elsewhere."""
+    mi = mitsuba()
+    h, w = camera.height_px, camera.width_px
+    spp = offsets.shape[0]
+    lx, ly = _corner_landing(mi_scene, camera, max_depth=max_depth, start_z_mm=start_z_mm)
+    traced = ~interpolable_pixels(lx, ly, tolerance_px)
+    grid_x, grid_y = mi.Float(lx.ravel()), mi.Float(ly.ravel())
+    image = np.zeros((h, w), dtype=np.float32)
+    rows_per_chunk = max(1, RAYS_PER_CHUNK // (w * spp))
+    for r0 in range(0, h, rows_per_chunk):
+        r1 = min(h, r0 + rows_per_chunk)
+        ray = _interpolated_rays(grid_x, grid_y, w, r0, r1, offsets, pattern_z_mm)
+        rad = np.asarray(_trace(mi_scene, ray, 1)[0], dtype=np.float32)
+        image[r0:r1] = rad.reshape(r1 - r0, w, spp).mean(axis=2, dtype=np.float64)
+        if progress is not None:
+            progress(r1 - r0)
+    pixels = np.flatnonzero(traced)
+    flat = image.reshape(-1)
+    step = max(1, RAYS_PER_CHUNK // spp)
+    for p0 in range(0, len(pixels), step):
+        some = pixels[p0:p0 + step]
+        ray = _camera_rays(camera, 0, 0, offsets, start_z_mm, pixels=some)
+        rad = np.asarray(_trace(mi_scene, ray, max_depth)[0], dtype=np.float32)
+        flat[some] = rad.reshape(len(some), spp).mean(axis=1, dtype=np.float64)
+    return {"image": image, "traced": traced}

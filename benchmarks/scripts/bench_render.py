@@ -3,7 +3,10 @@
 Run as ``.venv/bin/python benchmarks/scripts/bench_render.py [--resolution 2048]``.
 
 1. One full-size geometric-mode image (vertical camera, measurement through
-   the Plexiglas wave): seconds and camera rays per second.
+   the Plexiglas wave): seconds and camera rays per second; and the same image as a run
+   renders it, with the samples' landing points interpolated between the traced pixel
+   corners (``render_geometric``'s ``landing_tolerance_px``): seconds (wall and CPU), the
+   share of pixels traced in full, and its difference from the traced image.
 2. The same scene with Mitsuba's ``path`` integrator at ``--path-spp``:
    seconds and camera samples per second; and the same render of the scene as
    physical mode builds it, with fslab's pattern texture in place of the ``bitmap``
@@ -42,7 +45,7 @@ from fslab.render.mitsuba_scene import (
     scene_dict,
 )
 from fslab.render.scene import load_scene
-from fslab.render.tracer import render_geometric
+from fslab.render.tracer import LANDING_TOLERANCE_PX, render_geometric
 from fslab.scenes import DEFAULT_SCENE, scene_path
 
 
@@ -94,14 +97,29 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     t_scene = time.perf_counter() - t0
     start_z = scene.interface.height_range_mm(scene.stack.footprint_mm)[1] + 5.0
 
-    def geo(c: PinholeCamera, spp: int) -> tuple[np.ndarray, float]:
+    def geo(c: PinholeCamera, spp: int, tol: float = 0.0) -> tuple[np.ndarray, float]:
         t = time.perf_counter()
         img = render_geometric(mi_scene, c, spp=spp, seed=0, max_depth=12,
-                               start_z_mm=start_z)["image"]
+                               start_z_mm=start_z, landing_tolerance_px=tol)["image"]
         return img, time.perf_counter() - t
 
     geo(_crop(cam, 64)[0], args.spp)  # JIT warm-up
-    _, t_geo = geo(cam, args.spp)
+    geo(_crop(cam, 64)[0], args.spp, LANDING_TOLERANCE_PX)
+    cpu = time.process_time()
+    g_full, t_geo = geo(cam, args.spp)
+    cpu_geo = time.process_time() - cpu
+    cpu = time.process_time()
+    t = time.perf_counter()
+    fast = render_geometric(mi_scene, cam, spp=args.spp, seed=0, max_depth=12,
+                            start_z_mm=start_z, landing_tolerance_px=LANDING_TOLERANCE_PX)
+    t_fast, cpu_fast = time.perf_counter() - t, time.process_time() - cpu
+    steps = (fast["image"].astype(np.float64) - g_full) * 255.0
+    interpolated = {"landing_tolerance_px": LANDING_TOLERANCE_PX, "seconds": t_fast,
+                    "cpu_seconds": cpu_fast, "traced_cpu_seconds": cpu_geo,
+                    "pixels_traced_pct": 100.0 * float(fast["traced"].mean()),
+                    "max_diff_8bit": float(np.abs(steps).max()),
+                    "rms_diff_8bit": float(np.sqrt(np.mean(steps**2)))}
+    del g_full, fast, steps
     rays = cam.width_px * cam.height_px * args.spp
     _path(mi_scene, _crop(cam, 64)[0], 4, 0)  # warm-up
     stock, t_path = _path(mi_scene, cam, args.path_spp, 0)
@@ -136,6 +154,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "scene_build_s": t_scene,
         "geometric": {"spp": args.spp, "seconds": t_geo, "camera_rays_per_s": rays / t_geo,
                       "crop_rel_rms_error": e_geo},
+        "geometric_interpolated": interpolated,
         "path": {"spp": args.path_spp, "seconds": t_path, "camera_samples_per_s": samples / t_path,
                  "crop_rel_rms_noise": noise},
         "path_fslab_texture": {"spp": args.path_spp, "seconds": t_panel,

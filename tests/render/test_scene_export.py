@@ -70,9 +70,11 @@ def _geometric(run: Run, scene: Scene, camera: str, image: str) -> np.ndarray:
         assert texture is not None and texture.group(1) != traced.group(1)
         body = body.replace(texture.group(1), traced.group(1))
         mi_scene = mitsuba().load_string(body.replace('"../', f'"{run.path / "scene"}/'))
+    tol = re.search(r"landing_tolerance_px = ([0-9.e-]+):", xml)
     return render_geometric(mi_scene, run.cameras[camera], spp=r.spp,
                             seed=r.seed, max_depth=r.max_depth,
-                            start_z_mm=float(start.group(1)))["image"]
+                            start_z_mm=float(start.group(1)),
+                            landing_tolerance_px=float(tol.group(1)) if tol else 0.0)["image"]
 
 
 def test_geometric_scenes_reload_to_the_runs_images(wave_run: tuple[Run, Scene]) -> None:
