@@ -38,7 +38,7 @@ from fslab.render.scene_export import SceneExport
 from fslab.render.sensor import apply_sensor, degrade, digitise
 from fslab.render.surfaces import Surface
 from fslab.render.trace import trace_camera
-from fslab.render.tracer import LANDING_TOLERANCE_PX, render_geometric
+from fslab.render.tracer import LANDING_TOLERANCE_PX, MIN_INTERPOLATED_SPP, render_geometric
 from fslab.rundir import (
     IMAGE_NAMES,
     MEASUREMENT,
@@ -392,7 +392,7 @@ def render_images(
                                max_depth=scene.render.max_depth,
                                start_z_mm=_start_z(scene, job.interface),
                                progress=progress,
-                               landing_tolerance_px=_landing_tolerance_px(job),
+                               landing_tolerance_px=_landing_tolerance_px(scene, job),
                                pattern_z_mm=job.z_mm)
         imp = scene.imperfections
         rendered, gain = _measured_radiance(scene, camera, job, out["image"], 1.0)
@@ -406,11 +406,14 @@ def render_images(
     return image, dn, time.perf_counter() - t0
 
 
-def _landing_tolerance_px(job: ImageJob) -> float:
-    """How geometric mode samples the image of ``job``: through an interface, each sample's
-    landing point is interpolated between its pixel's traced corners to this many pixels
-    (:func:`~fslab.render.tracer.render_geometric`); 0: every sample traced."""
-    return 0.0 if job.interface is None else LANDING_TOLERANCE_PX
+def _landing_tolerance_px(scene: Scene, job: ImageJob) -> float:
+    """How geometric mode samples the image of ``job``: through an interface and at enough
+    samples per pixel, each sample's landing point is interpolated between its pixel's
+    traced corners to this many pixels (:func:`~fslab.render.tracer.render_geometric`);
+    0: every sample traced."""
+    if job.interface is None or scene.render.spp < MIN_INTERPOLATED_SPP:
+        return 0.0
+    return LANDING_TOLERANCE_PX
 
 
 #: Where each field of ``[imperfections]`` enters an image's recipe (:func:`_image_recipe`);
@@ -496,8 +499,9 @@ def _image_recipe(scene: Scene, cache: _SceneCache, camera: PinholeCamera, job: 
         "backdrop": backdrop,
         "interface": None if job.interface is None else {
             "meshes": cache.parts_digest(job.interface), "stack": sections["stack"],
-            **({"landing_tolerance_px": _landing_tolerance_px(job)}
-               if scene.render.mode == "geometric" else {})},
+            **({"landing_tolerance_px": _landing_tolerance_px(scene, job)}
+               if scene.render.mode == "geometric" and _landing_tolerance_px(scene, job)
+               else {})},
         "render": sections["render"],
         "variant": variant,
         "degrade": {"blur_px": imp.blur_px, "noise_scale": imp.sensor_noise,
@@ -598,8 +602,9 @@ def _scene_comment(scene: Scene, camera: str, job: ImageJob, stream: int, varian
             f"each ray started on z = {_start_z(scene, job.interface)!r} mm"
             + (f", with the pattern radiance of {traced_texture} in place of this file's."
                if traced_texture else "."),
-            *([f"landing_tolerance_px = {_landing_tolerance_px(job)!r}: the samples of a pixel "
-               "land where its corners' rays bilinearly say."] if job.interface else []),
+            *([f"landing_tolerance_px = {_landing_tolerance_px(scene, job)!r}: the samples of "
+               "a pixel land where its corners' rays bilinearly say."]
+              if _landing_tolerance_px(scene, job) else []),
             "mitsuba.render(scene) of this file renders the same image up to sampling noise",
             "and the Fresnel loss that geometric mode leaves out (4 % at an air/n=1.5 face at",
             "normal incidence): Mitsuba's dielectric divides the radiance by n^2 where a ray",

@@ -25,19 +25,26 @@ from numpy.typing import NDArray
 from fslab.camera import PinholeCamera, undistort_normalised
 from fslab.render.backend import mitsuba
 
-__all__ = ["LANDING_TOLERANCE_PX", "interpolable_pixels", "pixel_offsets", "render_geometric",
-           "trace_batch"]
+__all__ = ["LANDING_TOLERANCE_PX", "MIN_INTERPOLATED_SPP", "interpolable_pixels",
+           "pixel_offsets", "render_geometric", "trace_batch"]
 
 #: Rays traced per Dr.Jit launch (memory bound: ~100 bytes per ray and bounce).
 RAYS_PER_CHUNK = 1 << 22
 
 #: Landing error (px) allowed of a sample whose landing point is interpolated between its
-#: pixel's corners (:func:`interpolable_pixels`): the landing error that the meshed interface
-#: itself is held to (the mesh check's 99th percentile of the traced central rays against the
-#: analytic trace, 2e-3 px and below over the thesis suite at 2048 px), so the interpolation
-#: adds no more than the tessellation does. The second differences that bound it are taken of
-#: the traced (faceted) corners, whose facet error makes the bound conservative.
+#: pixel's corners (:func:`interpolable_pixels`): about half the landing error that the
+#: tessellated interface gives every traced ray (the mesh check's 99th percentile of the
+#: central rays against the analytic trace: 3.9-4.1e-3 px for the three cameras of the OrX
+#: wave at 2048 px), so the interpolation adds less than the tessellation does. The second
+#: differences that bound it are taken of the traced (faceted) corners, whose facet error
+#: makes the bound conservative.
 LANDING_TOLERANCE_PX = 2e-3
+
+#: Fewest samples per pixel at which :func:`render_geometric` interpolates: the corner rays
+#: cost a traced ray per pixel, 1/spp of the traced samples; at 4 spp (the quick suite, 256 px,
+#: where most pixels miss the bound) an OrX image took 0.19-0.22 s of CPU interpolated
+#: against 0.15 s traced, at 16 spp and 2048 px 2.3 times less.
+MIN_INTERPOLATED_SPP = 8
 
 #: Where the vertical ray of an interpolated sample starts above the pattern (mm): far above
 #: Mitsuba's ray offset (~5e-4 mm at 50 mm from the origin), below every interface (which
@@ -324,19 +331,20 @@ def interpolable_pixels(landing_x_mm: NDArray[np.floating[Any]],
     return np.asarray(err_px <= tolerance_px)  # NaN (a corner not reached) compares False
 
 
-def _interpolated_rays(landing_x: Any, landing_y: Any, w: int, r0: int, r1: int,
+def _interpolated_rays(landing_x: Any, landing_y: Any, w: int, pixels: NDArray[np.int64],
                        offsets: NDArray[np.float64], pattern_z_mm: float) -> Any:
-    """Vertical rays onto the pattern at each sample's landing point, bilinear in its
-    pixel's corners (Dr.Jit arrays of the (H + 1, W + 1) corner grid, flattened)."""
+    """Vertical rays onto the pattern at the landing point of each sample of ``pixels``
+    (flat indices, row * W + column), bilinear in its pixel's corners (Dr.Jit arrays of the
+    (H + 1, W + 1) corner grid, flattened)."""
     mi = mitsuba()
     import drjit as dr
 
     spp = offsets.shape[0]
-    idx = dr.arange(mi.UInt32, (r1 - r0) * w * spp)
+    idx = dr.arange(mi.UInt32, len(pixels) * spp)
     sample = idx % spp
-    pixel = idx // spp
+    pixel = dr.gather(mi.UInt32, mi.UInt32(pixels.astype(np.uint32)), idx // spp)
     width = dr.opaque(mi.UInt32, w)
-    c00 = (pixel // width + dr.opaque(mi.UInt32, r0)) * (width + 1) + pixel % width
+    c00 = (pixel // width) * (width + 1) + pixel % width
     a = dr.gather(mi.Float, mi.Float(offsets[:, 0] + 0.5), sample)
     b = dr.gather(mi.Float, mi.Float(offsets[:, 1] + 0.5), sample)
 
@@ -395,7 +403,8 @@ def render_geometric(
         (a vertical ray onto it), in every pixel where that interpolation is good to
         this many pixels (:func:`interpolable_pixels`). The other pixels (the image's
         outer ring, jumps of the landing map) trace every sample. Not used with
-        ``return_landing``, ``spp == 1`` or a ``scalar_*`` variant.
+        ``return_landing``, ``spp`` < :data:`MIN_INTERPOLATED_SPP` or a ``scalar_*``
+        variant.
     pattern_z_mm : float
         Height of the level pattern plane (with ``landing_tolerance_px``).
 
@@ -409,7 +418,8 @@ def render_geometric(
     h, w = camera.height_px, camera.width_px
     offsets = pixel_offsets(spp, seed)
     scalar = str(mitsuba().variant()).startswith("scalar")
-    if landing_tolerance_px > 0 and not (return_landing or spp == 1 or scalar):
+    if landing_tolerance_px > 0 and spp >= MIN_INTERPOLATED_SPP and not (return_landing
+                                                                        or scalar):
         return _render_interpolated(mi_scene, camera, offsets, max_depth=max_depth,
                                     start_z_mm=start_z_mm, progress=progress,
                                     tolerance_px=landing_tolerance_px,
@@ -456,20 +466,25 @@ def _render_interpolated(
     traced = ~interpolable_pixels(lx, ly, tolerance_px)
     grid_x, grid_y = mi.Float(lx.ravel()), mi.Float(ly.ravel())
     image = np.zeros((h, w), dtype=np.float32)
-    rows_per_chunk = max(1, RAYS_PER_CHUNK // (w * spp))
-    for r0 in range(0, h, rows_per_chunk):
-        r1 = min(h, r0 + rows_per_chunk)
-        ray = _interpolated_rays(grid_x, grid_y, w, r0, r1, offsets, pattern_z_mm)
-        rad = np.asarray(_trace(mi_scene, ray, 1)[0], dtype=np.float32)
-        image[r0:r1] = rad.reshape(r1 - r0, w, spp).mean(axis=2, dtype=np.float64)
-        if progress is not None:
-            progress(r1 - r0)
-    pixels = np.flatnonzero(traced)
     flat = image.reshape(-1)
     step = max(1, RAYS_PER_CHUNK // spp)
-    for p0 in range(0, len(pixels), step):
-        some = pixels[p0:p0 + step]
-        ray = _camera_rays(camera, 0, 0, offsets, start_z_mm, pixels=some)
-        rad = np.asarray(_trace(mi_scene, ray, max_depth)[0], dtype=np.float32)
-        flat[some] = rad.reshape(len(some), spp).mean(axis=1, dtype=np.float64)
+    done = rows_done = 0
+    # interpolated pixels, then the traced ones, each in chunks of whole pixels
+    for is_traced in (False, True):
+        pixels = np.flatnonzero(traced.reshape(-1) == is_traced)
+        for p0 in range(0, len(pixels), step):
+            some = pixels[p0:p0 + step]
+            if is_traced:
+                ray = _camera_rays(camera, 0, 0, offsets, start_z_mm, pixels=some)
+                rad_dr = _trace(mi_scene, ray, max_depth)[0]
+            else:
+                ray = _interpolated_rays(grid_x, grid_y, w, some, offsets, pattern_z_mm)
+                rad_dr = _trace(mi_scene, ray, 1)[0]
+            rad = np.asarray(rad_dr, dtype=np.float32)
+            # per-pixel mean in a fixed order (samples are contiguous): deterministic
+            flat[some] = rad.reshape(len(some), spp).mean(axis=1, dtype=np.float64)
+            done += len(some)
+            if progress is not None:  # whole rows' worth of pixels finished
+                progress(done // w - rows_done)
+                rows_done = done // w
     return {"image": image, "traced": traced}

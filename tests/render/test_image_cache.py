@@ -137,16 +137,19 @@ def test_noise_streams_enter_the_recipe_where_noise_does(tmp_path: Path, mode: s
 @pytest.mark.parametrize("mode", ["geometric", "physical"])
 def test_interpolated_sampling_enters_the_recipe_of_images_through_an_interface(
         tmp_path: Path, mode: str) -> None:
-    from fslab.render.tracer import LANDING_TOLERANCE_PX
+    from fslab.render.tracer import LANDING_TOLERANCE_PX, MIN_INTERPOLATED_SPP
 
-    _render(_scene(render={"mode": mode, "spp": 2}), tmp_path / "run",
-            ImageCache(tmp_path / "cache"))
-    recipes = [json.loads(p.read_text()) for p in (tmp_path / "cache").glob("*.json")]
-    through = [r["interface"] for r in recipes if r["interface"] is not None]
-    assert len(through) == 2 * len(CAMERAS)  # flat_reference and measurement
-    # geometric mode interpolates the samples' landing points; the path tracer does not;
-    # images without an interface keep the recipe (and key) they had
-    tolerances = {i.get("landing_tolerance_px") for i in through}
-    assert tolerances == ({LANDING_TOLERANCE_PX} if mode == "geometric" else {None})
-    assert all("landing_tolerance_px" not in json.dumps(r) for r in recipes
-               if r["interface"] is None)
+    for spp in (MIN_INTERPOLATED_SPP, MIN_INTERPOLATED_SPP // 2):
+        cache = tmp_path / f"cache{spp}"
+        _render(_scene(render={"mode": mode, "spp": spp}), tmp_path / f"run{spp}",
+                ImageCache(cache))
+        recipes = [json.loads(p.read_text()) for p in cache.glob("*.json")]
+        through = [r["interface"] for r in recipes if r["interface"] is not None]
+        assert len(through) == 2 * len(CAMERAS)  # flat_reference and measurement
+        # geometric mode at enough samples interpolates the samples' landing points, the path
+        # tracer does not; the other images keep the recipe (and key) they had
+        tolerances = {i.get("landing_tolerance_px") for i in through}
+        interpolated = mode == "geometric" and spp >= MIN_INTERPOLATED_SPP
+        assert tolerances == ({LANDING_TOLERANCE_PX} if interpolated else {None})
+        assert all("landing_tolerance_px" not in json.dumps(r) for r in recipes
+                   if r["interface"] is None)

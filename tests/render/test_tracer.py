@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from fslab.render.mitsuba_scene import build_scene, mesh_parts
-from fslab.render.tracer import LANDING_TOLERANCE_PX, interpolable_pixels, render_geometric
+from fslab.render.tracer import (
+    LANDING_TOLERANCE_PX,
+    MIN_INTERPOLATED_SPP,
+    interpolable_pixels,
+    render_geometric,
+)
 from tests.render._scenes import small_scene
 
 #: A gentle wave: its landing map bends by (1/8) L_uu ~ 4e-4 px over a 0.15 mm pixel
@@ -58,7 +63,8 @@ def wave_images() -> dict[str, object]:
     mi_scene = build_scene(texture, scene.pattern.size_mm, parts=parts)
     cam = scene.cameras.cameras(["right"])["right"]
     kw = {"spp": 16, "seed": 0, "max_depth": 12, "start_z_mm": 20.0}
-    return {"scene": scene, "traced": render_geometric(mi_scene, cam, **kw),
+    return {"scene": scene, "mi_scene": mi_scene, "camera": cam,
+            "traced": render_geometric(mi_scene, cam, **kw),
             "fast": render_geometric(mi_scene, cam, landing_tolerance_px=LANDING_TOLERANCE_PX,
                                      **kw)}
 
@@ -80,3 +86,13 @@ def test_interpolated_samples_match_the_traced_ones(wave_images: dict[str, objec
     bound = 1e-3 / scene.texel_mm  # type: ignore[attr-defined]
     assert diff.max() < bound, diff.max()
     assert np.sqrt(np.mean(diff**2)) < 0.1 * bound
+
+
+def test_few_samples_are_all_traced(wave_images: dict[str, object]) -> None:
+    """Below MIN_INTERPOLATED_SPP the corner rays would cost more than they save: the image is
+    the traced one, bit for bit."""
+    kw = {"spp": MIN_INTERPOLATED_SPP // 2, "seed": 0, "max_depth": 12, "start_z_mm": 20.0}
+    args = (wave_images["mi_scene"], wave_images["camera"])
+    fast = render_geometric(*args, landing_tolerance_px=LANDING_TOLERANCE_PX, **kw)
+    assert "traced" not in fast
+    assert np.array_equal(fast["image"], render_geometric(*args, **kw)["image"])
