@@ -12,6 +12,12 @@ Anti-aliasing uses one fixed, seeded sample pattern per pixel (the R2
 low-discrepancy sequence with a seeded Cranley-Patterson shift), and the
 per-pixel average is taken in numpy in a fixed order, so identical inputs give
 bit-identical images.
+
+Through an interface (``landing_tolerance_px``) only the rays through the pixel corners need
+be traced: the landing map is smooth, so each sample's landing point is the bilinear
+interpolation of its pixel's corners', and the pattern is read there by a short vertical
+ray, in every pixel where the corners' second differences bound that interpolation's error
+(:func:`interpolable_pixels`); the others trace every sample.
 """
 
 from __future__ import annotations
@@ -43,7 +49,7 @@ LANDING_TOLERANCE_PX = 2e-3
 #: Fewest samples per pixel at which :func:`render_geometric` interpolates: the corner rays
 #: cost a traced ray per pixel, 1/spp of the traced samples; at 4 spp (the quick suite, 256 px,
 #: where most pixels miss the bound) an OrX image took 0.19-0.22 s of CPU interpolated
-#: against 0.15 s traced, at 16 spp and 2048 px 2.3 times less.
+#: against 0.15 s traced; at 16 spp and 2048 px 2.0-2.3 times less.
 MIN_INTERPOLATED_SPP = 8
 
 #: Where the vertical ray of an interpolated sample starts above the pattern (mm): far above
