@@ -10,7 +10,7 @@ from typing import Any
 
 from fslab.camera import PinholeCamera
 from fslab.render.imaging import physical_setup
-from fslab.render.jobs import ImageJob, pattern_offset_mm, start_z_mm
+from fslab.render.jobs import ImageJob, landing_tolerance_px, pattern_offset_mm, start_z_mm
 from fslab.render.recipe import film_recipe
 from fslab.render.scene import Scene
 from fslab.render.scene_export import SceneExport
@@ -38,6 +38,9 @@ def scene_comment(scene: Scene, camera: str, job: ImageJob, stream: int, variant
             f"each ray started on z = {start_z_mm(scene, job.interface)!r} mm"
             + (f", with the pattern radiance of {traced_texture} in place of this file's."
                if traced_texture else "."),
+            *([f"landing_tolerance_px = {landing_tolerance_px(scene, job)!r}: the samples of "
+               "a pixel land where its corners' rays bilinearly say."]
+              if landing_tolerance_px(scene, job) else []),
             "mitsuba.render(scene) of this file renders the same image up to sampling noise",
             "and the Fresnel loss that geometric mode leaves out (4 % at an air/n=1.5 face at",
             "normal incidence): Mitsuba's dielectric divides the radiance by n^2 where a ray",

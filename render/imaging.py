@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from fslab.camera import PinholeCamera
 from fslab.render import film
 from fslab.render.backend import mitsuba
-from fslab.render.jobs import ImageJob, occluder_heights_mm, start_z_mm
+from fslab.render.jobs import ImageJob, landing_tolerance_px, occluder_heights_mm, start_z_mm
 from fslab.render.mitsuba_scene import perspective_sensor
 from fslab.render.scene import Scene
 from fslab.render.scenecache import SceneCache
@@ -102,7 +102,9 @@ def render_images(
         out = render_geometric(mi_scene, camera, spp=scene.render.spp, seed=scene.render.seed,
                                max_depth=scene.render.max_depth,
                                start_z_mm=start_z_mm(scene, job.interface),
-                               progress=progress)
+                               progress=progress,
+                               landing_tolerance_px=landing_tolerance_px(scene, job),
+                               pattern_z_mm=job.z_mm)
         imp = scene.imperfections
         rendered, gain = _measured_radiance(scene, camera, job, out["image"], 1.0)
         image = degrade(rendered, scene.sensor, blur_px=imp.blur_px,

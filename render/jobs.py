@@ -15,11 +15,12 @@ import numpy as np
 
 from fslab.render.scene import Scene
 from fslab.render.surfaces import Surface
+from fslab.render.tracer import LANDING_TOLERANCE_PX, MIN_INTERPOLATED_SPP
 from fslab.rundir import IMAGE_NAMES, MEASUREMENT, frame_image
 from fslab.sections import CalibrationSetup
 
-__all__ = ["ImageJob", "image_jobs", "occluder_heights_mm", "pattern_offset_mm",
-           "printed_target", "start_z_mm"]
+__all__ = ["ImageJob", "image_jobs", "landing_tolerance_px", "occluder_heights_mm",
+           "pattern_offset_mm", "printed_target", "start_z_mm"]
 
 
 @dataclass(frozen=True)
@@ -102,3 +103,13 @@ def occluder_heights_mm(scene: Scene, job: ImageJob) -> tuple[float, float] | No
     z = job.interface.height_mm(np.array([disc[0], (x0 + x1) / 2]),
                                 np.array([disc[1], (y0 + y1) / 2]))
     return float(z[0]), float(z[1])
+
+
+def landing_tolerance_px(scene: Scene, job: ImageJob) -> float:
+    """How geometric mode samples the image of ``job``: through an interface and at enough
+    samples per pixel, each sample's landing point is interpolated between its pixel's
+    traced corners to this many pixels (:func:`~fslab.render.tracer.render_geometric`);
+    0: every sample traced."""
+    if job.interface is None or scene.render.spp < MIN_INTERPOLATED_SPP:
+        return 0.0
+    return LANDING_TOLERANCE_PX

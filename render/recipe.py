@@ -13,6 +13,7 @@ from typing import Any
 from fslab.camera import PinholeCamera
 from fslab.render.jobs import (
     ImageJob,
+    landing_tolerance_px,
     occluder_heights_mm,
     pattern_offset_mm,
     printed_target,
@@ -107,7 +108,10 @@ def image_recipe(scene: Scene, camera: PinholeCamera, job: ImageJob, stream: int
         "camera": camera.to_dict(),
         "backdrop": backdrop,
         "interface": None if job.interface is None else {
-            "meshes": meshes, "stack": sections["stack"]},
+            "meshes": meshes, "stack": sections["stack"],
+            **({"landing_tolerance_px": landing_tolerance_px(scene, job)}
+               if scene.render.mode == "geometric" and landing_tolerance_px(scene, job)
+               else {})},
         "render": sections["render"],
         "variant": variant,
         "degrade": {"blur_px": imp.blur_px, "noise_scale": imp.sensor_noise,
