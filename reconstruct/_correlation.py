@@ -23,12 +23,13 @@ import numpy as np
 import numpy.typing as npt
 import scipy.fft
 
-from fslab.reconstruct._kernels import centre_windows, peak_search
+from fslab.reconstruct._kernels import centre_windows, centre_windows_at, peak_search
 
 __all__ = [
     "CorrelationMode",
     "SubpixelMethod",
     "WindowCorrelation",
+    "correlate_image_windows",
     "correlate_windows",
     "plane_shape",
     "subpixel_offset",
@@ -252,16 +253,60 @@ def correlate_windows(
         raise ValueError(
             f"window stacks must both be (N, h, w); got {win_a.shape} and {win_b.shape}"
         )
-    _, h, w = win_a.shape
     a, ea = _centre(win_a, weight_a)
     b, eb = _centre(win_b, weight_b)
+    return _correlate_centred(a, ea, b, eb, mode, subpixel, workers)
+
+
+def correlate_image_windows(
+    image_a: npt.NDArray[np.float32],
+    image_b: npt.NDArray[np.float32],
+    corners_a: tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]],
+    corners_b: tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]],
+    window: tuple[int, int],
+    *,
+    mode: CorrelationMode = "circular",
+    subpixel: SubpixelMethod = "gauss3",
+    workers: int = -1,
+) -> WindowCorrelation:
+    """:func:`correlate_windows` of the unmasked ``window`` ``(h, w)`` of two images at
+    top-left corners ``(tops, lefts)``, read and centred in one compiled pass
+    (:func:`fslab.reconstruct._kernels.centre_windows_at`) instead of copied out first.
+
+    Raises
+    ------
+    ValueError
+        A window reaching beyond its image, or corner arrays of different lengths.
+    """
+    h, w = window
+    stacks = []
+    for name, img, (tops, lefts) in (("a", image_a, corners_a), ("b", image_b, corners_b)):
+        if tops.shape != lefts.shape or tops.shape != corners_a[0].shape:
+            raise ValueError(f"image {name}: corner arrays of shapes {tops.shape} and "
+                             f"{lefts.shape}; need one shape {corners_a[0].shape}")
+        if tops.size and (tops.min() < 0 or lefts.min() < 0 or tops.max() + h > img.shape[0]
+                          or lefts.max() + w > img.shape[1]):
+            raise ValueError(f"image {name} {img.shape}: a {h}x{w} px window at the corners "
+                             "given reaches beyond it")
+        stacks.append(centre_windows_at(img, tops, lefts, h, w))
+    (a, ea), (b, eb) = stacks
+    return _correlate_centred(a, ea, b, eb, mode, subpixel, workers)
+
+
+def _correlate_centred(
+    a: npt.NDArray[np.float32], ea: npt.NDArray[np.float64],
+    b: npt.NDArray[np.float32], eb: npt.NDArray[np.float64],
+    mode: CorrelationMode, subpixel: SubpixelMethod, workers: int,
+) -> WindowCorrelation:
+    """The correlation of centred window stacks ``a``, ``b`` with energies ``ea``, ``eb``."""
+    _, h, w = a.shape
     usable = (ea > 0) & (eb > 0)
     p, q = plane_shape((h, w), mode)
     fa = scipy.fft.rfft2(a, s=(p, q), workers=workers)
     fb = scipy.fft.rfft2(b, s=(p, q), workers=workers)
-    fb *= np.conj(fa)
+    fb *= np.conjugate(fa, out=fa)  # in place: no temporary spectrum
     del fa
-    plane = scipy.fft.irfft2(fb, s=(p, q), workers=workers)
+    plane = scipy.fft.irfft2(fb, s=(p, q), workers=workers, overwrite_x=True)
     del fb
     if mode == "linear":
         wgt, outside = _linear_weight((h, w), (p, q))

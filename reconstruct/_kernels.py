@@ -28,6 +28,7 @@ import numpy.typing as npt
 __all__ = [
     "KERNELS",
     "centre_windows",
+    "centre_windows_at",
     "nanmedian_rows",
     "peak_search",
     "sample_pair",
@@ -245,6 +246,20 @@ def _overlap_product(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32], n: 
     return ((s0 + s1) + (s2 + s3)) / ((h - abs(ly)) * (w - abs(lx)))
 
 
+@numba.njit(nogil=True, cache=True, fastmath={"nnan", "nsz"})
+def _row_max(row: npt.NDArray[np.floating]) -> float:
+    """The highest value of a row of a correlation plane (``-inf`` for an empty row).
+
+    A plain reduction the compiler vectorises: the planes come from finite windows, so
+    they hold no NaN (``nnan``), and the sign of a zero maximum does not matter
+    (``nsz``).
+    """
+    m = row[0]
+    for j in range(1, row.size):
+        m = max(m, row[j])
+    return m
+
+
 @numba.njit(nogil=True, cache=True)
 def peak_search(plane: npt.NDArray[np.floating], a: npt.NDArray[np.float32],
                 b: npt.NDArray[np.float32], radius: int
@@ -279,29 +294,37 @@ def peak_search(plane: npt.NDArray[np.floating], a: npt.NDArray[np.float32],
     peak = np.empty(n)
     second = np.empty(n)
     five = np.empty((5, n))
+    rowmax = np.empty(p, dtype=plane.dtype)
     for k in range(n):
-        best = -math.inf
-        by = 0
-        bx = 0
+        # one pass over the plane: the maximum of every row
         for i in range(p):
-            for j in range(q):
-                val = plane[k, i, j]
-                if val > best:
-                    best = val
-                    by = i
-                    bx = j
+            rowmax[i] = _row_max(plane[k, i])
+        # the first row holding the highest value, then its first column (numpy.argmax)
+        by = 0
+        for i in range(1, p):
+            if rowmax[i] > rowmax[by]:
+                by = i
+        best = rowmax[by]
+        bx = 0
+        for j in range(q):
+            if plane[k, by, j] == best:
+                bx = j
+                break
+        # the second peak: the rows away from the block by their maximum, the rows
+        # through it by their columns outside it
         other = -math.inf
         for i in range(p):
             dy = (i - by) % p
-            near_y = dy <= radius or dy >= p - radius
-            for j in range(q):
-                if near_y:
+            if dy <= radius or dy >= p - radius:
+                for j in range(q):
                     dx = (j - bx) % q
                     if dx <= radius or dx >= q - radius:
                         continue
-                val = plane[k, i, j]
-                if val > other:
-                    other = val
+                    val = plane[k, i, j]
+                    if val > other:
+                        other = val
+            elif rowmax[i] > other:
+                other = rowmax[i]
         ly = ((by + p // 2) % p) - p // 2
         lx = ((bx + q // 2) % q) - q // 2
         sy[k] = ly
@@ -415,6 +438,41 @@ def centre_windows(win: npt.NDArray[np.floating]
 
 
 @numba.njit(nogil=True, cache=True)
+def centre_windows_at(image: npt.NDArray[np.floating], tops: npt.NDArray[np.intp],
+                      lefts: npt.NDArray[np.intp], h: int, w: int
+                      ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64]]:
+    """:func:`centre_windows` of the ``(h, w)`` windows of ``image`` with top-left corners
+    ``(tops, lefts)``, read from the image in the same pass (no copy of the windows first).
+
+    The corners must lie inside the image with the whole window (the caller checks).
+
+    Returns
+    -------
+    centred : (N, h, w) float32
+    energy : (N,) float64
+    """
+    n = tops.size
+    out = np.empty((n, h, w), dtype=np.float32)
+    energy = np.empty(n)
+    for k in range(n):
+        t = tops[k]
+        lft = lefts[k]
+        total = 0.0
+        for i in range(h):
+            for j in range(w):
+                total += image[t + i, lft + j]
+        mean = total / (h * w)
+        acc = 0.0
+        for i in range(h):
+            for j in range(w):
+                val = image[t + i, lft + j] - mean
+                out[k, i, j] = val
+                acc += val * val
+        energy[k] = acc
+    return out, energy
+
+
+@numba.njit(nogil=True, cache=True)
 def nanmedian_rows(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Median of each row ignoring NaN (NaN where all are NaN), as ``np.nanmedian``.
 
@@ -507,5 +565,5 @@ def spline_coefficients(image: npt.NDArray[np.floating], order: int
 
 
 #: The public compiled kernels (their dispatchers: ``targetoptions`` holds ``nogil``).
-KERNELS = (sample_pair, peak_search, tensor_spline, centre_windows, nanmedian_rows,
-           spline_coefficients)
+KERNELS = (sample_pair, peak_search, tensor_spline, centre_windows, centre_windows_at,
+           nanmedian_rows, spline_coefficients)

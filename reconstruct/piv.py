@@ -60,6 +60,7 @@ from fslab.progress import progress_bar, stage
 from fslab.reconstruct._correlation import (
     CorrelationMode,
     SubpixelMethod,
+    correlate_image_windows,
     correlate_windows,
     plane_shape,
 )
@@ -703,8 +704,7 @@ def _correlate_grid(
 
     def correlate(task: tuple[npt.NDArray[np.intp], bool]) -> None:
         idx, weighted = task
-        wa = _gather(img_a, ta[idx], la[idx], grid.window)
-        wb = _gather(img_b, tb[idx], lb[idx], grid.window)
+        fft_workers = 1 if threads > 1 else -1
         both: BoolArray | None = None
         if weighted:
             # After deformation pixel (i, j) of both windows shows the same
@@ -713,9 +713,14 @@ def _correlate_grid(
             ma = ones if wgt_a is None else _gather(wgt_a, ta[idx], la[idx], grid.window)
             mb = ones if wgt_b is None else _gather(wgt_b, tb[idx], lb[idx], grid.window)
             both = ma & mb
-        res = correlate_windows(wa, wb, weight_a=both, weight_b=both,
-                                mode=settings.correlation, subpixel=settings.subpixel,
-                                workers=1 if threads > 1 else -1)
+            res = correlate_windows(_gather(img_a, ta[idx], la[idx], grid.window),
+                                    _gather(img_b, tb[idx], lb[idx], grid.window),
+                                    weight_a=both, weight_b=both, mode=settings.correlation,
+                                    subpixel=settings.subpixel, workers=fft_workers)
+        else:  # the windows are read and centred in one compiled pass
+            res = correlate_image_windows(img_a, img_b, (ta[idx], la[idx]), (tb[idx], lb[idx]),
+                                          grid.window, mode=settings.correlation,
+                                          subpixel=settings.subpixel, workers=fft_workers)
         ok = res.usable.copy()
         if both is not None:
             ok &= both.mean(axis=(1, 2)) >= settings.min_valid_fraction

@@ -254,3 +254,62 @@ def test_prefilter_matches_spline_filter(order: int, shape: tuple[int, int]) -> 
     # a float32 ulp of the coefficients at most
     np.testing.assert_allclose(prefilter(img, order), ref, rtol=0,
                                atol=2.0 * float(np.spacing(np.float32(np.abs(ref).max()))))
+
+
+def test_centre_windows_at_reads_the_windows_of_centre_windows() -> None:
+    """Reading and centring the windows in one pass gives the copied windows' values bit
+    for bit (the same float64 sums in the same order)."""
+    rng = np.random.default_rng(9)
+    img = (100.0 * rng.random((61, 53)) + 20.0).astype(np.float32)
+    tops = rng.integers(0, 61 - 12, size=25)
+    lefts = rng.integers(0, 53 - 9, size=25)
+    win = np.stack([img[t:t + 12, lft:lft + 9] for t, lft in zip(tops, lefts, strict=True)])
+    ref = _kernels.centre_windows(win)
+    got = _kernels.centre_windows_at(img, tops, lefts, 12, 9)
+    np.testing.assert_array_equal(got[0], ref[0])
+    np.testing.assert_array_equal(got[1], ref[1])
+
+
+def test_correlate_image_windows_matches_correlate_windows() -> None:
+    rng = np.random.default_rng(10)
+    img_a = ndimage.gaussian_filter(rng.random((80, 90)), 1.0).astype(np.float32)
+    img_b = np.roll(img_a, (2, -3), axis=(0, 1))
+    tops, lefts = (c.ravel() for c in np.meshgrid(np.arange(0, 80 - 16 + 1, 8),
+                                                   np.arange(0, 90 - 16 + 1, 8), indexing="ij"))
+    wa = np.stack([img_a[t:t + 16, lft:lft + 16] for t, lft in zip(tops, lefts, strict=True)])
+    wb = np.stack([img_b[t:t + 16, lft:lft + 16] for t, lft in zip(tops, lefts, strict=True)])
+    for mode in ("circular", "linear"):
+        ref = _correlation.correlate_windows(wa, wb, mode=mode)  # type: ignore[arg-type]
+        got = _correlation.correlate_image_windows(img_a, img_b, (tops, lefts), (tops, lefts),
+                                                   (16, 16), mode=mode)  # type: ignore[arg-type]
+        for name in ("dx_px", "dy_px", "peak_ratio", "peak_height", "usable"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
+    # the windows are the right ones: the integer peak is the shift (away from the edge
+    # the roll brings in; the sub-pixel part carries the random pattern's asymmetry)
+    inner = (tops >= 2) & (lefts + 16 + 3 <= 90)
+    np.testing.assert_array_equal(np.rint(got.dy_px[inner]), 2.0)
+    np.testing.assert_array_equal(np.rint(got.dx_px[inner]), -3.0)
+
+
+def test_correlate_image_windows_refuses_windows_beyond_the_image() -> None:
+    img = np.zeros((40, 40), np.float32)
+    ok = (np.array([0, 24]), np.array([0, 24]))
+    with pytest.raises(ValueError, match="reaches beyond"):
+        _correlation.correlate_image_windows(img, img, ok, (np.array([0, 25]), ok[1]), (16, 16))
+    with pytest.raises(ValueError, match="reaches beyond"):
+        _correlation.correlate_image_windows(img, img, (np.array([-1, 0]), ok[1]), ok, (16, 16))
+
+
+def test_peak_search_takes_the_first_of_equal_maxima() -> None:
+    """Ties go to the first index in row-major order (``numpy.argmax``), and the second
+    peak is the tie outside the excluded block."""
+    plane = np.zeros((1, 16, 16), np.float32)
+    plane[0, 9, 3] = plane[0, 4, 12] = plane[0, 4, 13] = 5.0
+    plane[0, 5, 11] = 4.0  # inside the block around (4, 12): not the second peak
+    a = np.ones((1, 16, 16), np.float32)
+    sy, sx, peak, second, _ = _kernels.peak_search(plane, a, a, 2)
+    assert (int(sy[0]), int(sx[0])) == (4, -4)  # index (4, 12): lag (4, 12 - 16)
+    assert peak[0] == 5.0 and second[0] == 5.0  # the maximum at (9, 3)
+    plane[0, 9, 3] = 1.0
+    _, _, _, second, _ = _kernels.peak_search(plane, a, a, 2)
+    assert second[0] == 1.0
