@@ -156,6 +156,34 @@ def _best_time_cpu(fn: Any, repeat: int) -> tuple[Any, float, float]:
     return out, best, cpu
 
 
+def paired_times(engines: dict[str, Any], rounds: int) -> dict[str, dict[str, float]]:
+    """Best wall clock of each engine over ``rounds`` rounds that run every engine once,
+    in turn (fslab, OpenPIV, fslab, ...), so load on shared CPUs falls on all alike; with
+    the CPU seconds of the process's threads in that best run and the load average.
+
+    ``engines`` maps a name to a call of no arguments (each is run once first, untimed:
+    compilation and caches).  A name ending in ``", one core"`` runs under
+    :func:`one_core`.
+    """
+    def timed(name: str, fn: Any) -> tuple[float, float]:
+        with one_core() if name.endswith(", one core") else contextlib.nullcontext():
+            _, dt, cpu = _best_time_cpu(fn, 1)
+        return dt, cpu
+
+    for name, fn in engines.items():
+        timed(name, fn)
+    best = {name: {"seconds": math.inf, "cpu_seconds": math.nan} for name in engines}
+    for _ in range(max(1, rounds)):
+        for name, fn in engines.items():
+            dt, cpu = timed(name, fn)
+            if dt < best[name]["seconds"]:
+                best[name] = {"seconds": dt, "cpu_seconds": cpu}
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
+    for row in best.values():
+        row["load_average"] = load
+    return best
+
+
 def run_fslab(a: FloatArray, b: FloatArray, settings: PIVSettings, truth: Any,
               repeat: int = 1) -> dict[str, Any]:
     piv(a[:256, :256], b[:256, :256], settings=PIVSettings(window_px=(32, 32), n_passes=2))

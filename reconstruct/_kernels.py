@@ -547,21 +547,67 @@ def spline_coefficients(image: npt.NDArray[np.floating], order: int
             math.sqrt(67.5 + math.sqrt(4436.25)) - math.sqrt(26.25) - 6.5,
         ])
     out = np.empty((h, w), dtype=np.float32)
-    col = np.empty(h)
-    for j in range(w):
+    # _LANES lines at once, each line a column of the buffer: the recursions run along
+    # the buffer's rows over contiguous lanes (vectorised), each lane with the arithmetic
+    # of _filter_line
+    buf = np.empty((max(h, w), _LANES))
+    for j0 in range(0, w, _LANES):
+        lanes = min(_LANES, w - j0)
         for i in range(h):
-            col[i] = image[i, j]
-        _filter_line(col, poles)
+            for m in range(lanes):
+                buf[i, m] = image[i, j0 + m]
+        _filter_lanes(buf[:h, :lanes], poles)
         for i in range(h):
-            out[i, j] = col[i]
-    row = np.empty(w)
-    for i in range(h):
-        for j in range(w):
-            row[j] = out[i, j]
-        _filter_line(row, poles)
-        for j in range(w):
-            out[i, j] = row[j]
+            for m in range(lanes):
+                out[i, j0 + m] = buf[i, m]
+    for i0 in range(0, h, _LANES):
+        lanes = min(_LANES, h - i0)
+        for m in range(lanes):
+            for j in range(w):
+                buf[j, m] = out[i0 + m, j]
+        _filter_lanes(buf[:w, :lanes], poles)
+        for m in range(lanes):
+            for j in range(w):
+                out[i0 + m, j] = buf[j, m]
     return out
+
+
+#: Lines the prefilter runs through its recursions at once.
+_LANES = 16
+
+
+@numba.njit(inline="always", nogil=True, cache=True)
+def _filter_lanes(lines: npt.NDArray[np.float64], poles: npt.NDArray[np.float64]) -> None:
+    """:func:`_filter_line` of every column of ``lines`` (n, L) in place, all L at once."""
+    n, lanes = lines.shape
+    if n <= 1:
+        return
+    gain = 1.0
+    for z in poles:
+        gain *= (1.0 - z) * (1.0 - 1.0 / z)
+    for i in range(n):
+        for m in range(lanes):
+            lines[i, m] *= gain
+    c0 = np.empty(lanes)
+    for z in poles:
+        z_n_1 = z ** (n - 1)
+        for m in range(lanes):
+            c0[m] = lines[0, m] + z_n_1 * lines[n - 1, m]
+        z_i = z
+        for i in range(1, n - 1):
+            for m in range(lanes):
+                c0[m] += z_i * (lines[i, m] + z_n_1 * lines[n - 1 - i, m])
+            z_i *= z
+        for m in range(lanes):
+            lines[0, m] = c0[m] / (1.0 - z_n_1 * z_n_1)
+        for i in range(1, n):
+            for m in range(lanes):
+                lines[i, m] += z * lines[i - 1, m]
+        for m in range(lanes):
+            lines[n - 1, m] = (z * lines[n - 2, m] + lines[n - 1, m]) * z / (z * z - 1.0)
+        for i in range(n - 2, -1, -1):
+            for m in range(lanes):
+                lines[i, m] = z * (lines[i + 1, m] - lines[i, m])
 
 
 #: The public compiled kernels (their dispatchers: ``targetoptions`` holds ``nogil``).

@@ -77,3 +77,16 @@ def test_compile_time_is_measured_in_fresh_processes() -> None:
     jit = peer_piv.compile_seconds()
     assert set(jit) == {"compile_s", "cached_s"}
     assert all(np.isfinite(t) and t > 0 for t in jit.values())
+
+
+def test_paired_times_alternates_the_engines() -> None:
+    calls: list[str] = []
+
+    def engine(name: str) -> object:
+        return lambda: calls.append(name)
+
+    got = peer_piv.paired_times({"x": engine("x"), "y, one core": engine("y")}, rounds=3)
+    assert calls == ["x", "y"] * 4  # one untimed warm-up each, then three rounds in turn
+    assert set(got) == {"x", "y, one core"}
+    for row in got.values():
+        assert 0 < row["seconds"] < 1 and row["cpu_seconds"] >= 0
