@@ -700,11 +700,13 @@ def _correlate_grid(
              for group, weighted in ((np.flatnonzero(full), False),
                                      (np.flatnonzero(partial), True))
              for s in range(0, group.size, per_chunk)]
-    threads = min(len(tasks), usable_cpus())
+    cpus = usable_cpus()
+    threads = min(len(tasks), cpus)
+    # one FFT thread in each of several chunk threads (or on one CPU); else the FFTs' own
+    fft_workers = 1 if threads > 1 or cpus == 1 else cpus
 
     def correlate(task: tuple[npt.NDArray[np.intp], bool]) -> None:
         idx, weighted = task
-        fft_workers = 1 if threads > 1 else -1
         both: BoolArray | None = None
         if weighted:
             # After deformation pixel (i, j) of both windows shows the same
