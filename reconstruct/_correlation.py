@@ -1,11 +1,12 @@
 """Batched FFT cross-correlation of interrogation windows with sub-pixel peak fit.
 
 All windows of a chunk are correlated at once: an ``(N, h, w)`` stack goes
-through one ``scipy.fft.rfft2`` per image; the integer peak, the second peak and
-the direct five-point correlation around the peak come from one compiled pass over
-the planes (:func:`fslab.reconstruct._kernels.peak_search`, without the GIL); the
-3-point sub-pixel fit and the peak ratio are vectorised over ``N``.  No Python loop
-runs per window.
+through one batched ``scipy.fft.rfft2`` per image (:func:`_cross_plane`); the
+integer peak, the second peak and the direct five-point correlation around the peak
+come from one compiled pass over the planes
+(:func:`fslab.reconstruct._kernels.peak_search`, without the GIL); the 3-point
+sub-pixel fit and the peak ratio are vectorised over ``N``.  No Python loop runs per
+window.
 
 Sign convention: the correlation plane is ``R(s) = sum_x a(x) b(x + s)``, so
 when window ``b`` shows the pattern of ``a`` moved by ``+d`` (``b(x) = a(x - d)``)
@@ -22,11 +23,6 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 import scipy.fft
-
-try:  # FFTW, where installed: the correlation's transforms about twice as fast
-    import pyfftw
-except ImportError:  # pragma: no cover - depends on the environment
-    pyfftw = None
 
 from fslab.reconstruct._kernels import centre_windows, centre_windows_at, peak_search
 
@@ -213,16 +209,8 @@ def subpixel_offset(
 def _cross_plane(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32],
                  plane: tuple[int, int], workers: int) -> npt.NDArray[np.float32]:
     """Cyclic cross-correlation planes ``R(s) = sum_x a(x) b(x + s)`` of two ``(N, h, w)``
-    float32 stacks, zero-padded to ``plane`` ``(P, Q)``: ``irfft2(conj(rfft2 a) rfft2 b)``.
-
-    With ``workers == 1`` (the engine's threads each correlate their own chunk) and
-    pyFFTW installed, FFTW runs the three transforms, single-threaded: about twice as
-    fast as ``scipy.fft`` on the 16-64 px windows of a PIV, and without the GIL.
-    Otherwise ``scipy.fft`` (pocketfft) with ``workers`` threads.  The two differ by
-    float32 rounding (relative 1e-7 of the plane).
-    """
-    if workers == 1 and pyfftw is not None:
-        return _cross_plane_fftw(a, b, plane)
+    float32 stacks, zero-padded to ``plane`` ``(P, Q)``: ``irfft2(conj(rfft2 a) rfft2 b)``
+    by ``scipy.fft`` (pocketfft, without the GIL) on ``workers`` threads, in float32."""
     fa = scipy.fft.rfft2(a, s=plane, workers=workers)
     fb = scipy.fft.rfft2(b, s=plane, workers=workers)
     fb *= np.conjugate(fa, out=fa)  # in place: no temporary spectrum
@@ -230,35 +218,6 @@ def _cross_plane(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32],
     out: npt.NDArray[np.float32] = scipy.fft.irfft2(fb, s=plane, workers=workers,
                                                     overwrite_x=True)
     return out
-
-
-def _cross_plane_fftw(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32],
-                      plane: tuple[int, int]) -> npt.NDArray[np.float32]:
-    """:func:`_cross_plane` by FFTW (pyFFTW), one thread; every plan is made for this
-    call's arrays (``FFTW_ESTIMATE``: tens of microseconds, under pyFFTW's planner lock),
-    so threads share no plan or buffer."""
-    assert pyfftw is not None
-    n, h, w = a.shape
-    p, q = plane
-    spectra = []
-    for win in (a, b):
-        if (p, q) == (h, w):
-            src = np.ascontiguousarray(win, dtype=np.float32)
-        else:
-            src = pyfftw.zeros_aligned((n, p, q), dtype=np.float32)
-            src[:, :h, :w] = win
-        spec = pyfftw.empty_aligned((n, p, q // 2 + 1), dtype=np.complex64)
-        pyfftw.FFTW(src, spec, axes=(1, 2), flags=("FFTW_ESTIMATE",), threads=1)()
-        spectra.append(spec)
-    fa, fb = spectra
-    fb *= np.conjugate(fa, out=fa)
-    del fa, spectra
-    out = pyfftw.empty_aligned((n, p, q), dtype=np.float32)
-    pyfftw.FFTW(fb, out, axes=(1, 2), direction="FFTW_BACKWARD",
-                flags=("FFTW_ESTIMATE", "FFTW_DESTROY_INPUT"), threads=1,
-                normalise_idft=True)()
-    result: npt.NDArray[np.float32] = out
-    return result
 
 
 def correlate_windows(

@@ -313,27 +313,3 @@ def test_peak_search_takes_the_first_of_equal_maxima() -> None:
     plane[0, 9, 3] = 1.0
     _, _, _, second, _ = _kernels.peak_search(plane, a, a, 2)
     assert second[0] == 1.0
-
-
-@pytest.mark.parametrize("mode", ["circular", "linear"])
-def test_fftw_planes_match_scipy(mode: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """FFTW's planes (pyFFTW, where installed) are scipy.fft's to float32 rounding: a few
-    float32 ulps of the plane's largest value after three transforms of 16-64 terms."""
-    pytest.importorskip("pyfftw")
-    rng = np.random.default_rng(12)
-    a = rng.normal(size=(37, 20, 24)).astype(np.float32)
-    b = rng.normal(size=(37, 20, 24)).astype(np.float32)
-    plane = _correlation.plane_shape((20, 24), mode)  # type: ignore[arg-type]
-    fftw = _correlation._cross_plane(a, b, plane, workers=1)
-    monkeypatch.setattr(_correlation, "pyfftw", None)
-    ref = _correlation._cross_plane(a, b, plane, workers=1)
-    assert fftw.shape == ref.shape == (37, *plane) and fftw.dtype == np.float32
-    scale = float(np.abs(ref).max())
-    np.testing.assert_allclose(fftw, ref, rtol=0, atol=2e-6 * scale)
-    # and both are the correlation sum_x a(x) b(x + s), checked at lag (1, -2) of window 0
-    direct = float(np.sum(a[0, :-1, 2:].astype(np.float64) * b[0, 1:, :-2]))
-    if mode == "circular":
-        direct += float(np.sum(a[0, :-1, :2].astype(np.float64) * b[0, 1:, -2:]))
-        direct += float(np.sum(a[0, -1:, 2:].astype(np.float64) * b[0, :1, :-2]))
-        direct += float(np.sum(a[0, -1:, :2].astype(np.float64) * b[0, :1, -2:]))
-    assert abs(float(fftw[0, 1, -2]) - direct) < 1e-5 * scale
