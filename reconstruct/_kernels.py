@@ -411,7 +411,7 @@ def centre_windows(win: npt.NDArray[np.floating]
 
     Parameters
     ----------
-    win : (N, h, w) grey values
+    win : (N, h, w) grey values, C-contiguous
 
     Returns
     -------
@@ -419,22 +419,9 @@ def centre_windows(win: npt.NDArray[np.floating]
     energy : (N,) float64
     """
     n, h, w = win.shape
-    out = np.empty((n, h, w), dtype=np.float32)
-    energy = np.empty(n)
-    for k in range(n):
-        total = 0.0
-        for i in range(h):
-            for j in range(w):
-                total += win[k, i, j]
-        mean = total / (h * w)
-        acc = 0.0
-        for i in range(h):
-            for j in range(w):
-                val = win[k, i, j] - mean
-                out[k, i, j] = val
-                acc += val * val
-        energy[k] = acc
-    return out, energy
+    # the stack as one image of N windows one above the other
+    return centre_windows_at(win.reshape(n * h, w), np.arange(n) * h,
+                             np.zeros(n, dtype=np.int64), h, w)
 
 
 @numba.njit(nogil=True, cache=True)
@@ -501,35 +488,6 @@ def nanmedian_rows(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     return out
 
 
-@numba.njit(inline="always", nogil=True, cache=True)
-def _filter_line(line: npt.NDArray[np.float64], poles: npt.NDArray[np.float64]) -> None:
-    """B-spline interpolation prefilter of one line in place, ``mirror`` boundary: gain,
-    then per pole the causal and anti-causal first-order recursions with their exact
-    mirror initialisations (Unser 1999, IEEE Signal Process. Mag. 16(6), 22-38; SciPy's
-    ``ni_splines.c``)."""
-    n = line.size
-    if n <= 1:
-        return
-    gain = 1.0
-    for z in poles:
-        gain *= (1.0 - z) * (1.0 - 1.0 / z)
-    for i in range(n):
-        line[i] *= gain
-    for z in poles:
-        z_n_1 = z ** (n - 1)
-        c0 = line[0] + z_n_1 * line[n - 1]
-        z_i = z
-        for i in range(1, n - 1):
-            c0 += z_i * (line[i] + z_n_1 * line[n - 1 - i])
-            z_i *= z
-        line[0] = c0 / (1.0 - z_n_1 * z_n_1)
-        for i in range(1, n):
-            line[i] += z * line[i - 1]
-        line[n - 1] = (z * line[n - 2] + line[n - 1]) * z / (z * z - 1.0)
-        for i in range(n - 2, -1, -1):
-            line[i] = z * (line[i + 1] - line[i])
-
-
 @numba.njit(nogil=True, cache=True)
 def spline_coefficients(image: npt.NDArray[np.floating], order: int
                         ) -> npt.NDArray[np.float32]:
@@ -548,8 +506,7 @@ def spline_coefficients(image: npt.NDArray[np.floating], order: int
         ])
     out = np.empty((h, w), dtype=np.float32)
     # _LANES lines at once, each line a column of the buffer: the recursions run along
-    # the buffer's rows over contiguous lanes (vectorised), each lane with the arithmetic
-    # of _filter_line
+    # the buffer's rows over contiguous lanes (vectorised)
     buf = np.empty((max(h, w), _LANES))
     for j0 in range(0, w, _LANES):
         lanes = min(_LANES, w - j0)
@@ -578,7 +535,10 @@ _LANES = 16
 
 @numba.njit(inline="always", nogil=True, cache=True)
 def _filter_lanes(lines: npt.NDArray[np.float64], poles: npt.NDArray[np.float64]) -> None:
-    """:func:`_filter_line` of every column of ``lines`` (n, L) in place, all L at once."""
+    """B-spline interpolation prefilter of every column of ``lines`` (n, L) in place, all L
+    at once, ``mirror`` boundary: gain, then per pole the causal and anti-causal
+    first-order recursions with their exact mirror initialisations (Unser 1999, IEEE
+    Signal Process. Mag. 16(6), 22-38; SciPy's ``ni_splines.c``)."""
     n, lanes = lines.shape
     if n <= 1:
         return
