@@ -1,11 +1,12 @@
 """Batched FFT cross-correlation of interrogation windows with sub-pixel peak fit.
 
 All windows of a chunk are correlated at once: an ``(N, h, w)`` stack goes
-through one ``scipy.fft.rfft2`` per image; the integer peak, the second peak and
-the direct five-point correlation around the peak come from one compiled pass over
-the planes (:func:`fslab.reconstruct._kernels.peak_search`, without the GIL); the
-3-point sub-pixel fit and the peak ratio are vectorised over ``N``.  No Python loop
-runs per window.
+through one batched ``scipy.fft.rfft2`` per image (:func:`_cross_plane`); the
+integer peak, the second peak and the direct five-point correlation around the peak
+come from one compiled pass over the planes
+(:func:`fslab.reconstruct._kernels.peak_search`, without the GIL); the 3-point
+sub-pixel fit and the peak ratio are vectorised over ``N``.  No Python loop runs per
+window.
 
 Sign convention: the correlation plane is ``R(s) = sum_x a(x) b(x + s)``, so
 when window ``b`` shows the pattern of ``a`` moved by ``+d`` (``b(x) = a(x - d)``)
@@ -23,12 +24,13 @@ import numpy as np
 import numpy.typing as npt
 import scipy.fft
 
-from fslab.reconstruct._kernels import centre_windows, peak_search
+from fslab.reconstruct._kernels import centre_windows, centre_windows_at, peak_search
 
 __all__ = [
     "CorrelationMode",
     "SubpixelMethod",
     "WindowCorrelation",
+    "correlate_image_windows",
     "correlate_windows",
     "plane_shape",
     "subpixel_offset",
@@ -204,6 +206,20 @@ def subpixel_offset(
     return np.clip(off, -1.0, 1.0)
 
 
+def _cross_plane(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32],
+                 plane: tuple[int, int], workers: int) -> npt.NDArray[np.float32]:
+    """Cyclic cross-correlation planes ``R(s) = sum_x a(x) b(x + s)`` of two ``(N, h, w)``
+    float32 stacks, zero-padded to ``plane`` ``(P, Q)``: ``irfft2(conj(rfft2 a) rfft2 b)``
+    by ``scipy.fft`` (pocketfft, without the GIL) on ``workers`` threads, in float32."""
+    fa = scipy.fft.rfft2(a, s=plane, workers=workers)
+    fb = scipy.fft.rfft2(b, s=plane, workers=workers)
+    fb *= np.conjugate(fa, out=fa)  # in place: no temporary spectrum
+    del fa
+    out: npt.NDArray[np.float32] = scipy.fft.irfft2(fb, s=plane, workers=workers,
+                                                    overwrite_x=True)
+    return out
+
+
 def correlate_windows(
     win_a: FloatArray,
     win_b: FloatArray,
@@ -252,17 +268,56 @@ def correlate_windows(
         raise ValueError(
             f"window stacks must both be (N, h, w); got {win_a.shape} and {win_b.shape}"
         )
-    _, h, w = win_a.shape
     a, ea = _centre(win_a, weight_a)
     b, eb = _centre(win_b, weight_b)
+    return _correlate_centred(a, ea, b, eb, mode, subpixel, workers)
+
+
+def correlate_image_windows(
+    image_a: npt.NDArray[np.float32],
+    image_b: npt.NDArray[np.float32],
+    corners_a: tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]],
+    corners_b: tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]],
+    window: tuple[int, int],
+    *,
+    mode: CorrelationMode = "circular",
+    subpixel: SubpixelMethod = "gauss3",
+    workers: int = -1,
+) -> WindowCorrelation:
+    """:func:`correlate_windows` of the unmasked ``window`` ``(h, w)`` of two images at
+    top-left corners ``(tops, lefts)``, read and centred in one compiled pass
+    (:func:`fslab.reconstruct._kernels.centre_windows_at`) instead of copied out first.
+
+    Raises
+    ------
+    ValueError
+        A window reaching beyond its image, or corner arrays of different lengths.
+    """
+    h, w = window
+    stacks = []
+    for name, img, (tops, lefts) in (("a", image_a, corners_a), ("b", image_b, corners_b)):
+        if tops.shape != lefts.shape or tops.shape != corners_a[0].shape:
+            raise ValueError(f"image {name}: corner arrays of shapes {tops.shape} and "
+                             f"{lefts.shape}; need one shape {corners_a[0].shape}")
+        if tops.size and (tops.min() < 0 or lefts.min() < 0 or tops.max() + h > img.shape[0]
+                          or lefts.max() + w > img.shape[1]):
+            raise ValueError(f"image {name} {img.shape}: a {h}x{w} px window at the corners "
+                             "given reaches beyond it")
+        stacks.append(centre_windows_at(img, tops, lefts, h, w))
+    (a, ea), (b, eb) = stacks
+    return _correlate_centred(a, ea, b, eb, mode, subpixel, workers)
+
+
+def _correlate_centred(
+    a: npt.NDArray[np.float32], ea: npt.NDArray[np.float64],
+    b: npt.NDArray[np.float32], eb: npt.NDArray[np.float64],
+    mode: CorrelationMode, subpixel: SubpixelMethod, workers: int,
+) -> WindowCorrelation:
+    """The correlation of centred window stacks ``a``, ``b`` with energies ``ea``, ``eb``."""
+    _, h, w = a.shape
     usable = (ea > 0) & (eb > 0)
     p, q = plane_shape((h, w), mode)
-    fa = scipy.fft.rfft2(a, s=(p, q), workers=workers)
-    fb = scipy.fft.rfft2(b, s=(p, q), workers=workers)
-    fb *= np.conj(fa)
-    del fa
-    plane = scipy.fft.irfft2(fb, s=(p, q), workers=workers)
-    del fb
+    plane = _cross_plane(a, b, (p, q), workers)
     if mode == "linear":
         wgt, outside = _linear_weight((h, w), (p, q))
         plane *= wgt[None, :, :]

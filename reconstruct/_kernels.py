@@ -28,6 +28,7 @@ import numpy.typing as npt
 __all__ = [
     "KERNELS",
     "centre_windows",
+    "centre_windows_at",
     "nanmedian_rows",
     "peak_search",
     "sample_pair",
@@ -245,6 +246,20 @@ def _overlap_product(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32], n: 
     return ((s0 + s1) + (s2 + s3)) / ((h - abs(ly)) * (w - abs(lx)))
 
 
+@numba.njit(nogil=True, cache=True, fastmath={"nnan", "nsz"})
+def _row_max(row: npt.NDArray[np.floating]) -> float:
+    """The highest value of a row of a correlation plane (``-inf`` for an empty row).
+
+    A plain reduction the compiler vectorises: the planes come from finite windows, so
+    they hold no NaN (``nnan``), and the sign of a zero maximum does not matter
+    (``nsz``).
+    """
+    m = row[0]
+    for j in range(1, row.size):
+        m = max(m, row[j])
+    return m
+
+
 @numba.njit(nogil=True, cache=True)
 def peak_search(plane: npt.NDArray[np.floating], a: npt.NDArray[np.float32],
                 b: npt.NDArray[np.float32], radius: int
@@ -279,29 +294,37 @@ def peak_search(plane: npt.NDArray[np.floating], a: npt.NDArray[np.float32],
     peak = np.empty(n)
     second = np.empty(n)
     five = np.empty((5, n))
+    rowmax = np.empty(p, dtype=plane.dtype)
     for k in range(n):
-        best = -math.inf
-        by = 0
-        bx = 0
+        # one pass over the plane: the maximum of every row
         for i in range(p):
-            for j in range(q):
-                val = plane[k, i, j]
-                if val > best:
-                    best = val
-                    by = i
-                    bx = j
+            rowmax[i] = _row_max(plane[k, i])
+        # the first row holding the highest value, then its first column (numpy.argmax)
+        by = 0
+        for i in range(1, p):
+            if rowmax[i] > rowmax[by]:
+                by = i
+        best = rowmax[by]
+        bx = 0
+        for j in range(q):
+            if plane[k, by, j] == best:
+                bx = j
+                break
+        # the second peak: the rows away from the block by their maximum, the rows
+        # through it by their columns outside it
         other = -math.inf
         for i in range(p):
             dy = (i - by) % p
-            near_y = dy <= radius or dy >= p - radius
-            for j in range(q):
-                if near_y:
+            if dy <= radius or dy >= p - radius:
+                for j in range(q):
                     dx = (j - bx) % q
                     if dx <= radius or dx >= q - radius:
                         continue
-                val = plane[k, i, j]
-                if val > other:
-                    other = val
+                    val = plane[k, i, j]
+                    if val > other:
+                        other = val
+            elif rowmax[i] > other:
+                other = rowmax[i]
         ly = ((by + p // 2) % p) - p // 2
         lx = ((bx + q // 2) % q) - q // 2
         sy[k] = ly
@@ -388,7 +411,7 @@ def centre_windows(win: npt.NDArray[np.floating]
 
     Parameters
     ----------
-    win : (N, h, w) grey values
+    win : (N, h, w) grey values, C-contiguous
 
     Returns
     -------
@@ -396,18 +419,40 @@ def centre_windows(win: npt.NDArray[np.floating]
     energy : (N,) float64
     """
     n, h, w = win.shape
+    # the stack as one image of N windows one above the other
+    return centre_windows_at(win.reshape(n * h, w), np.arange(n) * h,
+                             np.zeros(n, dtype=np.int64), h, w)
+
+
+@numba.njit(nogil=True, cache=True)
+def centre_windows_at(image: npt.NDArray[np.floating], tops: npt.NDArray[np.intp],
+                      lefts: npt.NDArray[np.intp], h: int, w: int
+                      ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64]]:
+    """:func:`centre_windows` of the ``(h, w)`` windows of ``image`` with top-left corners
+    ``(tops, lefts)``, read from the image in the same pass (no copy of the windows first).
+
+    The corners must lie inside the image with the whole window (the caller checks).
+
+    Returns
+    -------
+    centred : (N, h, w) float32
+    energy : (N,) float64
+    """
+    n = tops.size
     out = np.empty((n, h, w), dtype=np.float32)
     energy = np.empty(n)
     for k in range(n):
+        t = tops[k]
+        lft = lefts[k]
         total = 0.0
         for i in range(h):
             for j in range(w):
-                total += win[k, i, j]
+                total += image[t + i, lft + j]
         mean = total / (h * w)
         acc = 0.0
         for i in range(h):
             for j in range(w):
-                val = win[k, i, j] - mean
+                val = image[t + i, lft + j] - mean
                 out[k, i, j] = val
                 acc += val * val
         energy[k] = acc
@@ -443,35 +488,6 @@ def nanmedian_rows(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     return out
 
 
-@numba.njit(inline="always", nogil=True, cache=True)
-def _filter_line(line: npt.NDArray[np.float64], poles: npt.NDArray[np.float64]) -> None:
-    """B-spline interpolation prefilter of one line in place, ``mirror`` boundary: gain,
-    then per pole the causal and anti-causal first-order recursions with their exact
-    mirror initialisations (Unser 1999, IEEE Signal Process. Mag. 16(6), 22-38; SciPy's
-    ``ni_splines.c``)."""
-    n = line.size
-    if n <= 1:
-        return
-    gain = 1.0
-    for z in poles:
-        gain *= (1.0 - z) * (1.0 - 1.0 / z)
-    for i in range(n):
-        line[i] *= gain
-    for z in poles:
-        z_n_1 = z ** (n - 1)
-        c0 = line[0] + z_n_1 * line[n - 1]
-        z_i = z
-        for i in range(1, n - 1):
-            c0 += z_i * (line[i] + z_n_1 * line[n - 1 - i])
-            z_i *= z
-        line[0] = c0 / (1.0 - z_n_1 * z_n_1)
-        for i in range(1, n):
-            line[i] += z * line[i - 1]
-        line[n - 1] = (z * line[n - 2] + line[n - 1]) * z / (z * z - 1.0)
-        for i in range(n - 2, -1, -1):
-            line[i] = z * (line[i + 1] - line[i])
-
-
 @numba.njit(nogil=True, cache=True)
 def spline_coefficients(image: npt.NDArray[np.floating], order: int
                         ) -> npt.NDArray[np.float32]:
@@ -489,23 +505,71 @@ def spline_coefficients(image: npt.NDArray[np.floating], order: int
             math.sqrt(67.5 + math.sqrt(4436.25)) - math.sqrt(26.25) - 6.5,
         ])
     out = np.empty((h, w), dtype=np.float32)
-    col = np.empty(h)
-    for j in range(w):
+    # _LANES lines at once, each line a column of the buffer: the recursions run along
+    # the buffer's rows over contiguous lanes (vectorised)
+    buf = np.empty((max(h, w), _LANES))
+    for j0 in range(0, w, _LANES):
+        lanes = min(_LANES, w - j0)
         for i in range(h):
-            col[i] = image[i, j]
-        _filter_line(col, poles)
+            for m in range(lanes):
+                buf[i, m] = image[i, j0 + m]
+        _filter_lanes(buf[:h, :lanes], poles)
         for i in range(h):
-            out[i, j] = col[i]
-    row = np.empty(w)
-    for i in range(h):
-        for j in range(w):
-            row[j] = out[i, j]
-        _filter_line(row, poles)
-        for j in range(w):
-            out[i, j] = row[j]
+            for m in range(lanes):
+                out[i, j0 + m] = buf[i, m]
+    for i0 in range(0, h, _LANES):
+        lanes = min(_LANES, h - i0)
+        for m in range(lanes):
+            for j in range(w):
+                buf[j, m] = out[i0 + m, j]
+        _filter_lanes(buf[:w, :lanes], poles)
+        for m in range(lanes):
+            for j in range(w):
+                out[i0 + m, j] = buf[j, m]
     return out
 
 
+#: Lines the prefilter runs through its recursions at once.
+_LANES = 16
+
+
+@numba.njit(inline="always", nogil=True, cache=True)
+def _filter_lanes(lines: npt.NDArray[np.float64], poles: npt.NDArray[np.float64]) -> None:
+    """B-spline interpolation prefilter of every column of ``lines`` (n, L) in place, all L
+    at once, ``mirror`` boundary: gain, then per pole the causal and anti-causal
+    first-order recursions with their exact mirror initialisations (Unser 1999, IEEE
+    Signal Process. Mag. 16(6), 22-38; SciPy's ``ni_splines.c``)."""
+    n, lanes = lines.shape
+    if n <= 1:
+        return
+    gain = 1.0
+    for z in poles:
+        gain *= (1.0 - z) * (1.0 - 1.0 / z)
+    for i in range(n):
+        for m in range(lanes):
+            lines[i, m] *= gain
+    c0 = np.empty(lanes)
+    for z in poles:
+        z_n_1 = z ** (n - 1)
+        for m in range(lanes):
+            c0[m] = lines[0, m] + z_n_1 * lines[n - 1, m]
+        z_i = z
+        for i in range(1, n - 1):
+            for m in range(lanes):
+                c0[m] += z_i * (lines[i, m] + z_n_1 * lines[n - 1 - i, m])
+            z_i *= z
+        for m in range(lanes):
+            lines[0, m] = c0[m] / (1.0 - z_n_1 * z_n_1)
+        for i in range(1, n):
+            for m in range(lanes):
+                lines[i, m] += z * lines[i - 1, m]
+        for m in range(lanes):
+            lines[n - 1, m] = (z * lines[n - 2, m] + lines[n - 1, m]) * z / (z * z - 1.0)
+        for i in range(n - 2, -1, -1):
+            for m in range(lanes):
+                lines[i, m] = z * (lines[i + 1, m] - lines[i, m])
+
+
 #: The public compiled kernels (their dispatchers: ``targetoptions`` holds ``nogil``).
-KERNELS = (sample_pair, peak_search, tensor_spline, centre_windows, nanmedian_rows,
-           spline_coefficients)
+KERNELS = (sample_pair, peak_search, tensor_spline, centre_windows, centre_windows_at,
+           nanmedian_rows, spline_coefficients)
