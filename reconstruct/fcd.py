@@ -417,11 +417,76 @@ def _solve(k1: tuple[F32, F32], k2: tuple[F32, F32], phi1: F32, phi2: F32
     return u.astype(np.float32, copy=False), w.astype(np.float32, copy=False)
 
 
-def _wraps(phi: F32, ok: BoolArray) -> bool:
-    """Whether ``phi`` jumps by more than half a turn between two trusted neighbours."""
-    jx = (np.abs(np.diff(phi, axis=1)) > np.pi) & ok[:, 1:] & ok[:, :-1]
-    jy = (np.abs(np.diff(phi, axis=0)) > np.pi) & ok[1:, :] & ok[:-1, :]
-    return bool(jx.any() or jy.any())
+def _at(field_: F32, x: F32, y: F32) -> F32:
+    """``field_`` (bilinear) at the points ``(x, y)``, 1-D arrays of any length (OpenCV's
+    remap takes maps of under 32767 px a side: they go in rows of the image's width)."""
+    n, width = x.size, field_.shape[1]
+    rows = -(-n // width)
+    pad = rows * width - n
+    mx = np.pad(x, (0, pad)).reshape(rows, width)
+    my = np.pad(y, (0, pad)).reshape(rows, width)
+    return remap(field_, mx, my).ravel()[:n]
+
+
+def _midpoint_iterations(u: F32, w: F32, kref: list[tuple[F32, F32]], phis: list[F32],
+                         trusted: BoolArray, iterations: int) -> None:
+    """Solve again with the reference's wavevectors at each trusted pixel's midpoint
+    ``r - u / 2``, in place, until no pixel moves by ``CONVERGED_PX`` (at most
+    ``iterations`` times): a pixel that moved less is left out of the next iteration, so
+    that the few slow ones (a steep field) do not cost the whole image's work again."""
+    nx = u.shape[1]
+    active = np.flatnonzero(trusted)
+    ys_a, xs_a = np.divmod(active, nx)
+    x0, y0 = xs_a.astype(np.float32), ys_a.astype(np.float32)
+    uf, wf = u.reshape(-1), w.reshape(-1)
+    p1, p2 = phis[0].reshape(-1)[active], phis[1].reshape(-1)[active]
+    for _ in range(iterations):
+        if not active.size:
+            break
+        mx, my = x0 - 0.5 * uf[active], y0 - 0.5 * wf[active]
+        k1 = (_at(kref[0][0], mx, my), _at(kref[0][1], mx, my))
+        k2 = (_at(kref[1][0], mx, my), _at(kref[1][1], mx, my))
+        un, wn = _solve(k1, k2, p1, p2)
+        change = np.abs(un - uf[active]) + np.abs(wn - wf[active])
+        uf[active], wf[active] = un, wn
+        moving = ~(change < CONVERGED_PX)  # NaN: a singular solve, left as it is
+        moving &= np.isfinite(change)
+        active, x0, y0, p1, p2 = (a[moving] for a in (active, x0, y0, p1, p2))
+
+
+def _jumps(phis: list[F32], ok: BoolArray) -> BoolArray:
+    """The trusted pixels where a phase jumps by more than half a turn to a trusted
+    neighbour along a row or a column (both pixels of each such pair)."""
+    out = np.zeros(ok.shape, bool)
+    for phi in phis:
+        jx = (np.abs(np.diff(phi, axis=1)) > np.pi) & ok[:, 1:] & ok[:, :-1]
+        jy = (np.abs(np.diff(phi, axis=0)) > np.pi) & ok[1:, :] & ok[:-1, :]
+        out[:, 1:] |= jx
+        out[:, :-1] |= jx
+        out[1:, :] |= jy
+        out[:-1, :] |= jy
+    return out
+
+
+def _wrapped(phis: list[F32], ok: BoolArray) -> BoolArray:
+    """The trusted pixels a phase reaches only across a jump of half a turn or more.
+
+    The phases are wrapped into one turn: where a field's phase passes half a turn, the
+    wrapped phase jumps by a turn between neighbours, and beyond the jump it reads wrong
+    by a turn, small again past ``1 - max_period_fraction`` of a period. Cut along the
+    jumps (4-connected: no pixel on one side of a jump is then a neighbour of one on the
+    other), the largest region is the one whose turns are known (as for the regions cut
+    off); every other trusted pixel lies beyond half a period, or past a jump that nothing
+    places, and is masked as beyond the period. Unwrapping (``unwrap``) would give the
+    same mask: beyond the jump the unwrapped phase is over half a turn, past the limit.
+    """
+    cut = _jumps(phis, ok)
+    if not cut.any():
+        return cut
+    labels, _ = ndimage.label(ok & ~cut)
+    sizes = np.bincount(labels.ravel(), minlength=2)
+    sizes[0] = 0
+    return ok & (labels != int(np.argmax(sizes)))
 
 
 def _unwrap(phi: F32, ok: BoolArray) -> F32:
@@ -525,28 +590,19 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
             "backdrop, a band-pass too narrow for the field)" + _advice(share, s))
     cut_off = trusted & (labels != largest)
     trusted &= ~cut_off
-    if s.unwrap or any(_wraps(p, trusted) for p in phis):
-        # a phase that jumps by a turn between neighbours wrapped: follow it (the wrapped
-        # value beyond the jump would look small and be wrong by a period)
-        phis = [_unwrap(p, trusted) for p in phis]
     if s.unwrap:
+        phis = [_unwrap(p, trusted) for p in phis]
         beyond = np.zeros(ref.shape, bool)
     else:
         limit = 2 * np.pi * s.max_period_fraction
-        beyond = trusted & ((np.abs(phis[0]) > limit) | (np.abs(phis[1]) > limit))
+        # a phase that jumps by a turn between neighbours wrapped: beyond the jump the
+        # wrapped value would look small and be wrong by a period
+        beyond = trusted & ((np.abs(phis[0]) > limit) | (np.abs(phis[1]) > limit)
+                            | _wrapped(phis, trusted))
     # solve at each measurement point r with the wavevectors at the midpoint r - u/2
     xs, ys = pixel_grid((ny, nx))
     u, w = _solve(kref[0], kref[1], phis[0], phis[1])
-    for _ in range(s.iterations):
-        mx, my = xs - 0.5 * u, ys - 0.5 * w
-        k1 = (remap(kref[0][0], mx, my), remap(kref[0][1], mx, my))
-        k2 = (remap(kref[1][0], mx, my), remap(kref[1][1], mx, my))
-        un, wn = _solve(k1, k2, phis[0], phis[1])
-        change = np.nanmax(np.abs(np.where(trusted, un - u, 0.0)) + np.abs(
-            np.where(trusted, wn - w, 0.0)))
-        u, w = un, wn
-        if change < CONVERGED_PX:
-            break
+    _midpoint_iterations(u, w, kref, phis, trusted, s.iterations)
     good = trusted & ~beyond & np.isfinite(u) & np.isfinite(w)
     # the field must explain the image: the reference moved by it against the measurement,
     # their local RMS difference over the pattern's local contrast, each averaged over

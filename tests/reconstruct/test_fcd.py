@@ -148,6 +148,26 @@ def test_beyond_half_a_period_is_masked_or_unwrapped() -> None:
     assert followed.valid[128, 128] and errors(followed, ut, vt).max() < 1e-2
 
 
+def test_a_phase_wrapped_beyond_a_turn_is_masked_not_returned_wrong() -> None:
+    """A bump of 7 px: 0.875 of the 8 px period along x, so the carriers' phases pass
+    half a turn and wrap to 0.125 of a turn at the top, which looks small."""
+    ref, meas, ut, vt = pair(lambda x, y: (7.0 * np.exp(-((x - 128) ** 2 + (y - 128) ** 2)
+                                                         / (2 * 40.0**2)), 0 * x))
+    with pytest.warns(RuntimeWarning, match=r"moved by more than 0.4 of a carrier period"):
+        r = fcd(ref, meas, FCDSettings(step_px=1))
+    # the wrapped top would read -1 px instead of 7: what is returned is the bump's flank
+    # below 0.4 of a period (measured 4e-4 px at most, as for the bump of 5 px)
+    assert errors(r, ut, vt).max() < 1e-2
+    top = np.hypot(X - 128, Y - 128) < 30  # where the bump is over 0.6 of a period
+    assert not (r.valid & top).any()
+    assert (r.reason[top] == REASONS.index("beyond_period")).all()
+    # what is masked is no more than what lies beyond the limit (a kernel's margin)
+    beyond = np.abs(ut) > 0.4 * PERIOD_PX
+    assert r.valid[~beyond & (np.hypot(X - 128, Y - 128) < 100)].mean() > 0.9
+    followed = quiet(ref, meas, FCDSettings(unwrap=True, step_px=1))
+    assert followed.valid[128, 128] and errors(followed, ut, vt).max() < 1e-2
+
+
 @pytest.mark.parametrize(("amplitude", "wavelength"), [(2.5, 14.0), (6.0, 32.0), (1.5, 8.0)])
 def test_crossing_rays_are_masked_not_returned_wrong(amplitude: float,
                                                      wavelength: float) -> None:
