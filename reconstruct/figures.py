@@ -27,6 +27,26 @@ __all__ = ["plot_calibration_residuals", "plot_engine_quality", "plot_exact_diag
            "plot_series_animation", "plot_spacetime"]
 
 
+def _figure(width_in: float, height_in: float, *, title: bool = True,
+            left_in: float = 0.75, bottom_in: float = 0.6, wspace: float = 0.3,
+            hspace: float = 0.35) -> Figure:
+    """A figure with a fixed layout: margins in inches (the axis labels' and the title's
+    room), the gaps between panels as a share of a panel, whatever the figure's size.
+
+    Matplotlib's constrained layout found the same places by measuring every label on
+    each draw, half the drawing's time; the panels here hold the same labels each time,
+    so fixed margins give the same room for less (the colour bars take their share of
+    their panel, as ``Figure.colorbar`` does)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, height_in))
+    top_in = 0.7 if title else 0.4  # the suptitle above the panels' titles
+    fig.subplots_adjust(left=left_in / width_in, right=1 - 0.25 / width_in,
+                        bottom=bottom_in / height_in, top=1 - top_in / height_in,
+                        wspace=wspace, hspace=hspace)
+    return fig
+
+
 def _save(fig: Figure, path: str | Path, dpi: int) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
@@ -101,11 +121,10 @@ def plot_profiles(
     Path
         The written file.
     """
-    from matplotlib.figure import Figure
 
     sr = sections(h_rec_mm, x_mm, y_mm)
     st = sections(h_true_mm, x_mm, y_mm)
-    fig = Figure(figsize=(11, 7.5), layout="constrained")
+    fig = _figure(11, 7.5, title=bool(title), left_in=1.15, wspace=0.28)
     axes = fig.subplots(2, 2)
     panels = (
         (axes[0, 0], sr.y_mm, st.x0_mm, sr.x0_mm, f"X0 (x = {sr.x0_at_mm:.3g} mm)", "y [mm]"),
@@ -155,14 +174,13 @@ def plot_height_and_error(
     Path
         The written file.
     """
-    from matplotlib.figure import Figure
 
     rec = np.asarray(h_rec_mm, dtype=np.float64)
     true = np.asarray(h_true_mm, dtype=np.float64)
     x = np.asarray(x_mm, dtype=np.float64)
     y = np.asarray(y_mm, dtype=np.float64)
     err = rec - true
-    fig = Figure(figsize=(15, 4.8), layout="constrained")
+    fig = _figure(15, 4.8, title=bool(title))
     axes = fig.subplots(1, 3)
     finite = np.concatenate([rec[np.isfinite(rec)], true[np.isfinite(true)]])
     vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
@@ -213,12 +231,11 @@ def plot_exact_diagnostics(
     Path
         The written file.
     """
-    from matplotlib.figure import Figure
 
     sig = np.asarray(sigma_mm, dtype=np.float64) * 1e3
     x = np.asarray(x_mm, dtype=np.float64)
     y = np.asarray(y_mm, dtype=np.float64)
-    fig = Figure(figsize=(4.6 * (1 + len(residuals)), 4.4), layout="constrained")
+    fig = _figure(4.6 * (1 + len(residuals)), 4.4, title=bool(title))
     axes = np.atleast_1d(fig.subplots(1, 1 + len(residuals)))
     _object_map(fig, axes[0], sig, x, y, "height uncertainty (1 sigma)", "µm", "magma",
                 (None, None))
@@ -259,9 +276,8 @@ def plot_piv_quality(
     Path
         The written file.
     """
-    from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(4.8 * len(cameras), 4.4), layout="constrained")
+    fig = _figure(4.8 * len(cameras), 4.4, title=bool(title))
     axes = np.atleast_1d(fig.subplots(1, len(cameras)))
     for ax, (name, xp, yp, ratio, replaced, rms) in zip(axes, cameras, strict=True):
         pr = np.asarray(ratio, dtype=np.float64)
@@ -315,12 +331,11 @@ def plot_engine_quality(
         The written file.
     """
     from matplotlib.colors import BoundaryNorm, ListedColormap
-    from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 
     cats = dict(categories or {})
     ncol = 1 + max(len(f) for _, _, _, f, _ in cameras)
-    fig = Figure(figsize=(4.8 * ncol, 4.4 * len(cameras)), layout="constrained")
+    fig = _figure(4.8 * ncol, 4.4 * len(cameras), title=bool(title))
     axes = np.asarray(fig.subplots(len(cameras), ncol, squeeze=False))
     for row, (name, xp, yp, fields, valid) in zip(axes, cameras, strict=True):
         ok = np.asarray(valid, dtype=bool)
@@ -388,9 +403,8 @@ def plot_calibration_residuals(
     Path
         The written file.
     """
-    from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(4.8 * len(cameras), 4.6), layout="constrained")
+    fig = _figure(4.8 * len(cameras), 4.6, title=bool(title))
     axes = np.atleast_1d(fig.subplots(1, len(cameras)))
     for ax, (name, pts, res, plane, (w, h)) in zip(axes, cameras, strict=True):
         uv = np.asarray(pts, dtype=np.float64)
@@ -445,7 +459,6 @@ def plot_spacetime(cube: HeightSeries, path: str | Path, *, title: str | None = 
     -------
     Path
     """
-    from matplotlib.figure import Figure
 
     names = list(cube.elevation_mm)
     axis = _section_axis(cube, names[0])
@@ -466,7 +479,7 @@ def plot_spacetime(cube: HeightSeries, path: str | Path, *, title: str | None = 
     t = cube.time_s
     dt = float(np.mean(np.diff(t))) if len(t) > 1 else 1.0
     extent = (float(s.min()), float(s.max()), float(t[0] - dt / 2), float(t[-1] + dt / 2))
-    fig = Figure(figsize=(4.2 * len(maps), 4.2), layout="constrained")
+    fig = _figure(4.2 * len(maps), 4.2, title=bool(title))
     axes = np.atleast_1d(fig.subplots(1, len(maps)))
     for ax, (name, data, cmap) in zip(axes, maps, strict=True):
         shown = data[:, ::-1] if s[-1] < s[0] else data
@@ -501,14 +514,13 @@ def plot_series_animation(cube: HeightSeries, path: str | Path, *, title: str | 
     """
     from matplotlib.animation import PillowWriter
     from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
 
     name = next(iter(cube.elevation_mm))
     h = cube.elevation_mm[name]
     panels = [(name, h, "viridis")]
     if cube.true_mm is not None:
         panels.append((f"{name} - exact", h - cube.true_mm, "RdBu_r"))
-    fig = Figure(figsize=(4.6 * len(panels), 4.2), layout="constrained")
+    fig = _figure(4.6 * len(panels), 4.2, title=bool(title))
     FigureCanvasAgg(fig)
     axes = np.atleast_1d(fig.subplots(1, len(panels)))
     images = []
