@@ -27,6 +27,12 @@ __all__ = ["plot_calibration_residuals", "plot_engine_quality", "plot_exact_diag
            "plot_series_animation", "plot_spacetime"]
 
 
+#: Each panel's title just above its axes (matplotlib's own place for axes with their
+#: ticks below): given, it is not placed anew on each draw by measuring every axes'
+#: labels, a fifth of the drawing's time.
+TITLE_Y = 1.0
+
+
 def _figure(width_in: float, height_in: float, *, title: bool = True,
             left_in: float = 0.75, bottom_in: float = 0.6, wspace: float = 0.3,
             hspace: float = 0.35) -> Figure:
@@ -65,7 +71,7 @@ def _object_map(fig: Figure, ax: Any, data: NDArray[np.float64], x: NDArray[np.f
     im = ax.imshow(shown, extent=(x.min(), x.max(), y.min(), y.max()),
                    origin="lower" if y[-1] >= y[0] else "upper", cmap=cmap,
                    vmin=lim[0], vmax=lim[1], aspect="equal", interpolation="nearest")
-    ax.set_title(name)
+    ax.set_title(name, y=TITLE_Y)
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("y [mm]")
     fig.colorbar(im, ax=ax, label=unit, shrink=0.85)
@@ -82,7 +88,7 @@ def _vector_map(fig: Figure, ax: Any, x_px: ArrayLike, y_px: ArrayLike,
     if iy.size:
         ax.plot(xs[ix], ys[iy], "x", color="red", ms=3, label=f"{what} ({iy.size})")
         ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(title, fontsize=9)
+    ax.set_title(title, fontsize=9, y=TITLE_Y)
     ax.set_xlabel("x [px]")
     ax.set_ylabel("y [px]")
     fig.colorbar(im, ax=ax, label=label, shrink=0.85)
@@ -135,7 +141,7 @@ def plot_profiles(
     for ax, s, true, rec, name, xlabel in panels:
         ax.plot(s, true, "-", color="black", lw=1.5, label="exact")
         ax.plot(s, rec, "o-", color="tab:red", ms=2.5, lw=0.8, label=label)
-        ax.set_title(name)
+        ax.set_title(name, y=TITLE_Y)
         ax.set_xlabel(xlabel)
         ax.set_ylabel("h [mm]")
         ax.grid(True, alpha=0.3)
@@ -357,7 +363,7 @@ def plot_engine_quality(
                                          label=f"{labels[i]} ({counts[i]})")
                                    for i in range(len(labels)) if counts[i]],
                           loc="upper right", fontsize=7)
-                ax.set_title(f"camera {name}: {key}", fontsize=9)
+                ax.set_title(f"camera {name}: {key}", fontsize=9, y=TITLE_Y)
                 ax.set_xlabel("x [px]")
                 ax.set_ylabel("y [px]")
                 continue
@@ -370,7 +376,8 @@ def plot_engine_quality(
                         title=f"camera {name}: {key}", label=key)
         ax = row[0]
         ax.imshow(ok, extent=extent, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
-        ax.set_title(f"camera {name}: valid {100 * ok.mean():.1f} % of {ok.size}", fontsize=9)
+        ax.set_title(f"camera {name}: valid {100 * ok.mean():.1f} % of {ok.size}", fontsize=9,
+                     y=TITLE_Y)
         ax.set_xlabel("x [px]")
         ax.set_ylabel("y [px]")
     if title:
@@ -423,7 +430,7 @@ def plot_calibration_residuals(
         ax.set_aspect("equal")
         rms = float(np.sqrt(np.mean(norm**2))) if norm.size else float("nan")
         ax.set_title(f"camera {name}: {rms:.3f} px RMS, max {big if norm.size else 0:.3f} px\n"
-                     f"arrows x {scale:.3g}")
+                     f"arrows x {scale:.3g}", y=TITLE_Y)
         ax.set_xlabel("u [px]")
         ax.set_ylabel("v [px]")
         ax.legend(loc="upper right", fontsize="small")
@@ -486,7 +493,7 @@ def plot_spacetime(cube: HeightSeries, path: str | Path, *, title: str | None = 
         span = _symmetric(data) if cmap == "RdBu_r" else lim
         im = ax.imshow(shown, extent=extent, origin="lower", aspect="auto", cmap=cmap,
                        vmin=span[0], vmax=span[1], interpolation="nearest")
-        ax.set_title(name)
+        ax.set_title(name, y=TITLE_Y)
         ax.set_xlabel(label)
         ax.set_ylabel("t [s]")
         fig.colorbar(im, ax=ax, label="mm", shrink=0.85)
@@ -531,7 +538,7 @@ def plot_series_animation(cube: HeightSeries, path: str | Path, *, title: str | 
                else (float(np.nanmin(data)), float(np.nanmax(data))))
         im = ax.imshow(_oriented(data[0], x, y), extent=extent, origin="lower", cmap=cmap,
                        vmin=lim[0], vmax=lim[1], aspect="equal", interpolation="nearest")
-        ax.set_title(label)
+        ax.set_title(label, y=TITLE_Y)
         ax.set_xlabel("x [mm]")
         ax.set_ylabel("y [mm]")
         fig.colorbar(im, ax=ax, label="mm", shrink=0.85)
