@@ -12,7 +12,9 @@ user at a terminal pays them), printed next to its target and the median CPU tim
   at the same resolution. Both commands write ``RUN/recon/fsss`` (replaced on each run).
 
 The machine may be shared: the load average before and after is printed with the
-numbers, and the median of several runs is what is compared.
+numbers, and the median of several runs is what is compared. The FCD and PIV commands
+run in turn (FCD, PIV, FCD, PIV, ...), so that a change of the load meets both alike;
+the ratio is the median of each pair's ratio.
 
 Run::
 
@@ -34,12 +36,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["Timing", "main", "median_wall_s"]
+__all__ = ["Timing", "main", "median_wall_s", "paired_s"]
 
 #: The targets (s) of the help texts.
 MAIN_HELP_S = 0.3
 COMMAND_HELP_S = 0.5
-#: The least ratio of the PIV command's wall time to the FCD command's.
+#: The least ratio of the PIV command's wall time, and of its CPU time, to the FCD
+#: command's.
 FCD_SPEED_RATIO = 4.0
 
 
@@ -56,28 +59,55 @@ class Timing:
     cpu_s: float | None = None
 
 
-def median_wall_s(argv: Sequence[str], repeat: int) -> tuple[float, float]:
-    """Median wall and CPU time (s) of ``repeat`` runs of ``argv``, a fresh process each.
+def _timed(argv: Sequence[str]) -> tuple[float, float]:
+    """Wall and CPU time (s) of one run of ``argv`` in a fresh process.
 
     Raises
     ------
     ValueError
         When the command fails (its exit status and last line of stderr).
     """
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    res = subprocess.run(list(argv), capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if res.returncode != 0:
+        tail = (res.stderr.strip().splitlines() or [""])[-1]
+        raise ValueError(f"{' '.join(argv)} exited {res.returncode}: {tail}")
+    return wall, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+
+
+def median_wall_s(argv: Sequence[str], repeat: int) -> tuple[float, float]:
+    """Median wall and CPU time (s) of ``repeat`` runs of ``argv``, a fresh process each.
+
+    Raises
+    ------
+    ValueError
+        When ``repeat`` is under 1, or the command fails (its exit status and last line
+        of stderr).
+    """
+    return paired_s([argv], repeat)[0][:2]
+
+
+def paired_s(argvs: Sequence[Sequence[str]], repeat: int
+             ) -> list[tuple[float, float, list[float], list[float]]]:
+    """Each command's median wall and CPU time (s) and every run's, over ``repeat``
+    rounds in which the commands run in turn, a fresh process each.
+
+    Raises
+    ------
+    ValueError
+        When ``repeat`` is under 1, or a command fails.
+    """
     if repeat < 1:
         raise ValueError(f"repeat={repeat} is out of range: must be >= 1")
-    walls, cpus = [], []
+    runs: list[list[tuple[float, float]]] = [[] for _ in argvs]
     for _ in range(repeat):
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        start = time.perf_counter()
-        res = subprocess.run(list(argv), capture_output=True, text=True)
-        walls.append(time.perf_counter() - start)
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        cpus.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
-        if res.returncode != 0:
-            tail = (res.stderr.strip().splitlines() or [""])[-1]
-            raise ValueError(f"{' '.join(argv)} exited {res.returncode}: {tail}")
-    return statistics.median(walls), statistics.median(cpus)
+        for argv, out in zip(argvs, runs, strict=True):
+            out.append(_timed(argv))
+    return [(statistics.median(w for w, _ in out), statistics.median(c for _, c in out),
+             [w for w, _ in out], [c for _, c in out]) for out in runs]
 
 
 def _fslab(*args: str) -> list[str]:
@@ -103,17 +133,20 @@ def help_timings(repeat: int) -> list[Timing]:
 
 def engine_timings(fcd_run: Path, piv_run: Path, repeat: int,
                    extra: Sequence[str] = ()) -> list[Timing]:
-    """The whole FS-SS command with FCD on ``fcd_run`` and with PIV on ``piv_run``."""
-    fcd_s, fcd_cpu = median_wall_s(_fslab("reconstruct", str(fcd_run), "--method", "fsss",
-                                          "--engine", "fcd", "-q", *extra), repeat)
-    piv_s, piv_cpu = median_wall_s(_fslab("reconstruct", str(piv_run), "--method", "fsss",
-                                          "--engine", "piv", "-q", *extra), repeat)
-    ratio = piv_s / fcd_s
+    """The whole FS-SS command with FCD on ``fcd_run`` and with PIV on ``piv_run``, in
+    turn; the ratios are the medians of each pair's (wall and CPU)."""
+    (fcd_s, fcd_cpu, fcd_walls, fcd_cpus), (piv_s, piv_cpu, piv_walls, piv_cpus) = paired_s(
+        [_fslab("reconstruct", str(fcd_run), "--method", "fsss", "--engine", "fcd", "-q",
+                *extra),
+         _fslab("reconstruct", str(piv_run), "--method", "fsss", "--engine", "piv", "-q",
+                *extra)], repeat)
+    ratio = statistics.median(p / f for p, f in zip(piv_walls, fcd_walls, strict=True))
+    cpu_ratio = statistics.median(p / f for p, f in zip(piv_cpus, fcd_cpus, strict=True))
     shown = " ".join(extra)
     return [Timing(f"reconstruct fsss fcd {shown}".rstrip(), fcd_s, "", True, fcd_cpu),
             Timing(f"reconstruct fsss piv {shown}".rstrip(), piv_s, "", True, piv_cpu),
             Timing(f"piv / fcd {shown}".rstrip(), ratio, f">= {FCD_SPEED_RATIO}x",
-                   ratio >= FCD_SPEED_RATIO, piv_cpu / fcd_cpu)]
+                   min(ratio, cpu_ratio) >= FCD_SPEED_RATIO, cpu_ratio)]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

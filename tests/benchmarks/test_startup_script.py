@@ -1,0 +1,43 @@
+"""benchmarks/scripts/startup.py: the commands compared run in turn, each timed alone."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "scripts" / "startup.py"
+
+
+def _script() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("startup_script", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclass looks its module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_commands_alternate(tmp_path: Path) -> None:
+    log = tmp_path / "order.txt"
+
+    def mark(letter: str) -> list[str]:
+        return [sys.executable, "-c", f"open({str(log)!r}, 'a').write({letter!r})"]
+
+    out = _script().paired_s([mark("a"), mark("b")], 3)
+    assert log.read_text() == "ababab"  # a change of the load meets both alike
+    for wall_s, cpu_s, walls, cpus in out:
+        assert len(walls) == len(cpus) == 3 and wall_s in walls and cpu_s in cpus
+        assert all(w > 0 for w in walls)
+
+
+def test_a_failing_command_and_a_bad_repeat_are_one_line() -> None:
+    script = _script()
+    with pytest.raises(ValueError, match=r"exited 3: boom$"):
+        fails = "import sys; sys.stderr.write('boom\\n'); sys.exit(3)"
+        script.paired_s([[sys.executable, "-c", fails]], 1)
+    with pytest.raises(ValueError, match=r"repeat=0 is out of range"):
+        script.median_wall_s([sys.executable, "-c", "pass"], 0)
