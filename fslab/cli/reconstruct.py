@@ -305,9 +305,7 @@ def check_options(args: argparse.Namespace, *, has_still_region: bool = False) -
 
 
 def _used_cameras(settings: FSSSRunSettings | StereoRunSettings) -> tuple[str, ...]:
-    from fslab.reconstruct.stereo_run import StereoRunSettings
-
-    if isinstance(settings, StereoRunSettings):
+    if hasattr(settings, "cameras"):  # not isinstance: FS-SS imports no stereo module
         return tuple(settings.cameras)
     return (settings.camera,)
 
