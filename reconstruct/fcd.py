@@ -429,16 +429,17 @@ def _at(field_: F32, x: F32, y: F32) -> F32:
 
 
 def _midpoint_iterations(u: F32, w: F32, kref: list[tuple[F32, F32]], phis: list[F32],
-                         trusted: BoolArray, iterations: int) -> None:
-    """Solve again with the reference's wavevectors at each trusted pixel's midpoint
-    ``r - u / 2``, in place, until no pixel moves by ``CONVERGED_PX`` (at most
-    ``iterations`` times): a pixel that moved less is left out of the next iteration, so
-    that the few slow ones (a steep field) do not cost the whole image's work again."""
+                         trusted: BoolArray, iterations: int) -> tuple[F32, F32]:
+    """``u, w`` solved again with the reference's wavevectors at each trusted pixel's
+    midpoint ``r - u / 2``, each pixel until it moves by less than ``CONVERGED_PX`` (at
+    most ``iterations`` times): a pixel that has converged is left out of the next
+    iteration, so that the few slow ones (a steep field) do not cost the whole image's
+    work again. The other pixels keep their first solution."""
     nx = u.shape[1]
     active = np.flatnonzero(trusted)
     ys_a, xs_a = np.divmod(active, nx)
     x0, y0 = xs_a.astype(np.float32), ys_a.astype(np.float32)
-    uf, wf = u.reshape(-1), w.reshape(-1)
+    uf, wf = u.ravel().copy(), w.ravel().copy()
     p1, p2 = phis[0].reshape(-1)[active], phis[1].reshape(-1)[active]
     for _ in range(iterations):
         if not active.size:
@@ -452,6 +453,7 @@ def _midpoint_iterations(u: F32, w: F32, kref: list[tuple[F32, F32]], phis: list
         moving = ~(change < CONVERGED_PX)  # NaN: a singular solve, left as it is
         moving &= np.isfinite(change)
         active, x0, y0, p1, p2 = (a[moving] for a in (active, x0, y0, p1, p2))
+    return uf.reshape(u.shape), wf.reshape(w.shape)
 
 
 def _jumps(phis: list[F32], ok: BoolArray) -> BoolArray:
@@ -602,7 +604,7 @@ def fcd(reference: npt.ArrayLike, measurement: npt.ArrayLike,
     # solve at each measurement point r with the wavevectors at the midpoint r - u/2
     xs, ys = pixel_grid((ny, nx))
     u, w = _solve(kref[0], kref[1], phis[0], phis[1])
-    _midpoint_iterations(u, w, kref, phis, trusted, s.iterations)
+    u, w = _midpoint_iterations(u, w, kref, phis, trusted, s.iterations)
     good = trusted & ~beyond & np.isfinite(u) & np.isfinite(w)
     # the field must explain the image: the reference moved by it against the measurement,
     # their local RMS difference over the pattern's local contrast, each averaged over

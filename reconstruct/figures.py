@@ -127,7 +127,6 @@ def plot_profiles(
     Path
         The written file.
     """
-
     sr = sections(h_rec_mm, x_mm, y_mm)
     st = sections(h_true_mm, x_mm, y_mm)
     fig = _figure(11, 7.5, title=bool(title), left_in=1.15, wspace=0.28)
@@ -180,7 +179,6 @@ def plot_height_and_error(
     Path
         The written file.
     """
-
     rec = np.asarray(h_rec_mm, dtype=np.float64)
     true = np.asarray(h_true_mm, dtype=np.float64)
     x = np.asarray(x_mm, dtype=np.float64)
@@ -237,7 +235,6 @@ def plot_exact_diagnostics(
     Path
         The written file.
     """
-
     sig = np.asarray(sigma_mm, dtype=np.float64) * 1e3
     x = np.asarray(x_mm, dtype=np.float64)
     y = np.asarray(y_mm, dtype=np.float64)
@@ -282,7 +279,6 @@ def plot_piv_quality(
     Path
         The written file.
     """
-
     fig = _figure(4.8 * len(cameras), 4.4, title=bool(title))
     axes = np.atleast_1d(fig.subplots(1, len(cameras)))
     for ax, (name, xp, yp, ratio, replaced, rms) in zip(axes, cameras, strict=True):
@@ -410,7 +406,6 @@ def plot_calibration_residuals(
     Path
         The written file.
     """
-
     fig = _figure(4.8 * len(cameras), 4.6, title=bool(title))
     axes = np.atleast_1d(fig.subplots(1, len(cameras)))
     for ax, (name, pts, res, plane, (w, h)) in zip(axes, cameras, strict=True):
@@ -466,7 +461,6 @@ def plot_spacetime(cube: HeightSeries, path: str | Path, *, title: str | None = 
     -------
     Path
     """
-
     names = list(cube.elevation_mm)
     axis = _section_axis(cube, names[0])
     s, label = (cube.x_mm, "x [mm]") if axis == 1 else (cube.y_mm, "y [mm]")
