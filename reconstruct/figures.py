@@ -39,10 +39,11 @@ def _figure(width_in: float, height_in: float, *, title: bool = True,
     """A figure with a fixed layout: margins in inches (the axis labels' and the title's
     room), the gaps between panels as a share of a panel, whatever the figure's size.
 
-    Matplotlib's constrained layout found the same places by measuring every label on
-    each draw, half the drawing's time; the panels here hold the same labels each time,
-    so fixed margins give the same room for less (the colour bars take their share of
-    their panel, as ``Figure.colorbar`` does)."""
+    Matplotlib's constrained layout placed the panels by measuring every label on each
+    draw, half the drawing's time; the panels here hold labels of the same kinds each
+    time, so fixed margins give them room for less (the colour bars take their share of
+    their panel, as ``Figure.colorbar`` does; ``tests/reconstruct/test_figure_layout.py``
+    checks that nothing leaves the figure or overlaps)."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(width_in, height_in))
