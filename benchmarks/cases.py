@@ -14,21 +14,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from fslab.rundir import EstimatorResult, ReconResult, is_run
+from fslab.rundir import BenchRow, ReconResult, RowScores, is_run
+from fslab.rundir.records import SCORE_COLUMNS
 from fslab.validate import file_name
 
 __all__ = ["METRIC_KEYS", "CaseSpec", "Method", "ensure_run", "run_case"]
 
 Method = Literal["fsss", "stereo"]
 
-#: Metric columns copied from a method's ``metrics`` into each row.
-METRIC_KEYS = (
-    "rms_error_mm", "max_abs_error_mm", "mean_height_true_mm", "mean_height_rec_mm",
-    "mean_height_error_mm", "mean_height_error_rel_pct", "amplitude_true_mm",
-    "amplitude_rec_mm", "amplitude_error_mm", "amplitude_error_rel_pct", "wavelength_true_mm",
-    "wavelength_rec_mm", "wavelength_error_mm", "wavelength_error_rel_pct", "correlation",
-    "correlation_sign", "n_valid", "shape_rms_mm", "level_error_mm", "level_error_rel_pct",
-)
+#: Metric columns of each row (:class:`~fslab.rundir.RowScores`), in order.
+METRIC_KEYS = SCORE_COLUMNS
 
 
 @dataclass(frozen=True)
@@ -117,16 +112,9 @@ def ensure_run(spec: CaseSpec, runs: Path, *, reuse: bool, progress: bool,
     return out, time.perf_counter() - t0
 
 
-def _row(spec: CaseSpec, method: str, estimator: str, **extra: Any) -> dict[str, Any]:
-    return {"case": spec.name, "scene": spec.scene, "method": method, "estimator": estimator,
-            **spec.params, **extra}
-
-
-def _metric_columns(est: EstimatorResult) -> dict[str, Any]:
-    cols = {k: est.metrics.get(k) for k in METRIC_KEYS}
-    if cols["n_valid"] is None:  # a failed estimator has no metrics, but a count
-        cols["n_valid"] = est.n_valid
-    return cols
+def _row(spec: CaseSpec, method: str, estimator: str, **extra: Any) -> BenchRow:
+    return BenchRow(case=spec.name, scene=spec.scene, method=method, estimator=estimator,
+                    params=dict(spec.params), **extra)
 
 
 def _reconstruct(spec: CaseSpec, method: str, run_dir: Path, figures: bool) -> ReconResult:
@@ -149,18 +137,17 @@ def run_case(
     progress: bool = False,
     figures: bool = True,
     image_cache: bool = True,
-) -> list[dict[str, Any]]:
+) -> list[BenchRow]:
     """Render (or reuse) and reconstruct one case; never raises.
 
     ``image_cache``: render through the runs folder's image cache (:func:`ensure_run`).
 
     Returns
     -------
-    list of dict
+    list of BenchRow
         One row per method and estimator (``fsss``/``-``, ``stereo``/``dz``,
-        ``stereo``/``slope``) with the metric columns of :data:`METRIC_KEYS`,
-        ``status`` ("ok" or "failed"), ``error`` (one line), ``render_s``,
-        ``recon_s``, ``piv_rms_px`` and ``run_dir``.
+        ``stereo``/``slope``) with its scores, ``status`` ("ok" or "failed"), ``error``
+        (one line), ``render_s``, ``recon_s``, ``piv_rms_px`` and ``run_dir``.
     """
     runs = Path(runs_dir)
     runs.mkdir(parents=True, exist_ok=True)
@@ -170,7 +157,7 @@ def run_case(
     except Exception as exc:  # reported; the suite goes on
         reason = f"render: {type(exc).__name__}: {exc}".splitlines()[0]
         return [_row(spec, m, "-", status="failed", error=reason) for m in spec.methods]
-    rows: list[dict[str, Any]] = []
+    rows: list[BenchRow] = []
     for method in spec.methods:
         t0 = time.perf_counter()
         try:
@@ -181,7 +168,7 @@ def run_case(
                 rows.append(_row(spec, method, "-" if method == "fsss" else est_name,
                                  status=est.status, error=est.error, render_s=render_s,
                                  recon_s=seconds, piv_rms_px=piv, run_dir=str(run_dir),
-                                 **_metric_columns(est)))
+                                 scores=RowScores.from_metrics(est.metrics, est.n_valid)))
         except Exception as exc:  # reported; the suite goes on
             reason = f"{method}: {type(exc).__name__}: {exc}".splitlines()[0]
             rows.append(_row(spec, method, "-", status="failed", error=reason,

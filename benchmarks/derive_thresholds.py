@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fslab.benchmarks.suite import method_key
+from fslab.rundir import BenchRow
 
 __all__ = ["DEFAULT_FLOORS", "PLAN", "DeriveSettings", "derive_block", "main", "round_up_2sig"]
 
@@ -188,7 +188,7 @@ def derive_block(results: Mapping[str, Any], settings: DeriveSettings) -> str:
         TOML text: the ``[SUITE]`` table with ``resolution_px`` and one table
         per case and method; every value is commented with its origin.
     """
-    rows: Sequence[Mapping[str, Any]] = results.get("rows") or ()
+    rows = [BenchRow.from_json(r) for r in results.get("rows") or ()]
     if not rows:
         raise ValueError("results: no rows (did the run finish?)")
     cases = {c["name"]: c for c in results.get("cases", ())}
@@ -210,27 +210,26 @@ def derive_block(results: Mapping[str, Any], settings: DeriveSettings) -> str:
         lines.append(f"resolution_px = {int(res)}")
     failed: set[tuple[str, str]] = set()
     for row in rows:
-        case, kind, mkey = str(row["case"]), str(row["kind"]), method_key(row)
-        if row.get("status") != "ok":
-            key = (case, str(row["method"]))
+        case, kind, mkey = row.case, str(row.params["kind"]), row.method_key
+        if not row.ok:
+            key = (case, row.method)
             if key in failed:
                 continue
             failed.add(key)
-            reason = " ".join(str(row.get("error") or "failed").split())[:200].replace('"', "'")
-            lines += ["", f"[{s}.{case}.{row['method']}]",
+            reason = " ".join((row.error or "failed").split())[:200].replace('"', "'")
+            lines += ["", f"[{s}.{case}.{row.method}]",
                       f'known_failure = "{reason}"  # run {date}: failed; see the report']
             continue
         metrics = PLAN.get(_plan_key(case, kind), {}).get(mkey, ())
         body: list[str] = []
         for m in metrics:
             if m == "corr":
-                v = row.get("correlation_sign")
-                if v == 1:
+                if row.value("correlation_sign") == 1:
                     body.append(f"correlation_sign = {{ min = 1 }}  # run {date}: +1; a "
                                 "reversed or flat result fails")
                 continue
-            v = row.get(m)
-            if v is None or not math.isfinite(float(v)):
+            v = row.value(m)
+            if v is None:
                 continue
             floor = float(settings.floors.get(m, 0.0))
             lim = round_up_2sig(max(settings.factor * abs(float(v)), floor))

@@ -257,7 +257,7 @@ def run_comparison(out_dir: str | Path, *, scale: str = "thesis",
         key = (item.pattern, item.case.name)
         again = key in rendered or (reuse and reusable_run(item.case.spec, runs)[0])
         for r in run_case(item.case.spec, runs, reuse=again, figures=False):
-            rows.append({**r, "engine": item.engine, "pattern": item.pattern,
+            rows.append({**r.to_json(), "engine": item.engine, "pattern": item.pattern,
                          "group": item.group, "wavelength_mm": item.wavelength_mm})
         rendered.add(key)
     timing: dict[str, float | None] = {}

@@ -18,13 +18,13 @@ Used by the scores of :mod:`fslab.reconstruct.metrics`.  Conventions:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
 from fslab import validate as v
+from fslab.rundir.scores import CircularWaveFit, PlaneWaveFit, SinusoidFit
 
 __all__ = [
     "CircularWaveFit",
@@ -37,94 +37,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class SinusoidFit:
-    """Least-squares sinusoid h(s) = mean + A cos(2π s/λ + φ).
-
-    Attributes
-    ----------
-    mean_mm, amplitude_mm, wavelength_mm : float
-        mm; amplitude ≥ 0, wavelength > 0.
-    phase_rad : float
-        φ in (−π, π], rad, at s = 0.
-    rms_residual_mm : float
-        RMS of data − model, mm.
-    n_points : int
-        Finite samples used.
-    """
-
-    mean_mm: float
-    amplitude_mm: float
-    wavelength_mm: float
-    phase_rad: float
-    rms_residual_mm: float
-    n_points: int
-
-    def __post_init__(self) -> None:
-        if not self.amplitude_mm >= 0:
-            raise ValueError(f"amplitude_mm = {self.amplitude_mm!r} mm: must be >= 0")
-        if not self.wavelength_mm > 0:
-            raise ValueError(f"wavelength_mm = {self.wavelength_mm!r} mm: must be > 0")
-
-    def __call__(self, s_mm: ArrayLike) -> FloatArray:
-        """Evaluate the fitted sinusoid at ``s_mm``."""
-        s = np.asarray(s_mm, dtype=np.float64)
-        return self.mean_mm + self.amplitude_mm * np.cos(
-            2 * np.pi * s / self.wavelength_mm + self.phase_rad
-        )
-
-
-@dataclass(frozen=True)
-class CircularWaveFit:
-    """Least-squares circular wave h = mean + A cos(2π r/λ + φ), r = |(x, y) − centre|.
-
-    Attributes
-    ----------
-    mean_mm, amplitude_mm, wavelength_mm : float
-        mm; amplitude ≥ 0.
-    phase_rad : float
-        φ at the centre, rad.
-    center_x_mm, center_y_mm : float
-        Centre, mm.
-    rms_residual_mm : float
-    n_points : int
-    """
-
-    mean_mm: float
-    amplitude_mm: float
-    wavelength_mm: float
-    phase_rad: float
-    center_x_mm: float
-    center_y_mm: float
-    rms_residual_mm: float
-    n_points: int
-
-
-@dataclass(frozen=True)
-class PlaneWaveFit:
-    """Least-squares plane wave h = mean + A cos(2π (x cos θ + y sin θ)/λ + φ).
-
-    Attributes
-    ----------
-    mean_mm, amplitude_mm, wavelength_mm : float
-        mm; amplitude ≥ 0, wavelength > 0.
-    orientation_deg : float
-        θ, the direction of the wave vector, deg in [0, 180).
-    phase_rad : float
-        φ at the origin, rad.
-    rms_residual_mm : float
-    n_points : int
-    """
-
-    mean_mm: float
-    amplitude_mm: float
-    wavelength_mm: float
-    orientation_deg: float
-    phase_rad: float
-    rms_residual_mm: float
-    n_points: int
 
 
 def _linear_sinusoid(s: FloatArray, h: FloatArray, kappa: float) -> tuple[FloatArray, float]:

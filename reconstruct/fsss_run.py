@@ -64,10 +64,12 @@ from fslab.reconstruct.truth import piv_error, roi_mask, true_height, wave_kind,
 from fslab.rundir import (
     CalibrationQuality,
     CameraTruth,
+    Diagnostics,
     EstimatorResult,
     HeightMaps,
     PivStats,
     ReconResult,
+    ResultSettings,
     Run,
     SceneRecord,
     VectorField,
@@ -596,7 +598,7 @@ def reconstruct_fsss(
         mask = mask & np.isfinite(true_mm)
         metrics: Metrics = score(out.elevation_mm, true_mm, out.x_mm, out.y_mm, mask=mask,
                                  wave=wave_kind(scene))
-        estimate = EstimatorResult(metrics=metrics.to_dict(), n_valid=int(mask.sum()))
+        estimate = EstimatorResult(metrics=metrics, n_valid=int(mask.sum()))
         inside = window_coverage(roi if roi is not None else roi_mask(truth), out.piv) > 0.999
         own = out.engine or out.piv  # the engine's error, also when the truth replaced it
         piv_all[settings.camera] = PivStats.from_dict(piv_error(own, d_true))
@@ -604,17 +606,18 @@ def reconstruct_fsss(
                                                                    select=inside))
     result = ReconResult(
         method="fsss", scene=scene.name, run=str(run.path),
-        settings={**asdict(settings),
+        settings=ResultSettings.from_json({**asdict(settings),
                   "window_px": list(window) if settings.engine == "piv" else None,
                   "validation": asdict(validation), "calibration": used.kind,
                   "piv_passes": ({settings.camera: out.piv.schedule()}
-                                 if isinstance(out.piv, PIVResult) else None)},
+                                 if isinstance(out.piv, PIVResult) else None)}),
         estimators={"fsss": estimate}, has_truth=truth is not None,
         piv=piv_all, piv_interior=piv_inside,
         calibration={} if used.quality is None else {settings.camera: used.quality},
         seconds={"calibration": t_cal, "piv_and_height": seconds, "total": seconds + t_cal},
         warnings=warnings,
-        diagnostics={"h_p_mm": geometry.mean_height_mm, "h_star_mm": geometry.h_star_mm,
+        diagnostics=Diagnostics.from_json({
+                     "h_p_mm": geometry.mean_height_mm, "h_star_mm": geometry.h_star_mm,
                      "camera_distance_mm": geometry.camera_distance_mm,
                      "n_iterations": out.result.n_iterations,
                      "converged": out.result.converged,
@@ -623,7 +626,7 @@ def reconstruct_fsss(
                      "level": out.result.level.to_dict(),
                      "camera_motion": {} if out.motion is None
                      else {settings.camera: out.motion.to_dict()},
-                     "engine": engine_diagnostics(out.piv, roi), **frame_diagnostics(run)},
+                     "engine": engine_diagnostics(out.piv, roi), **frame_diagnostics(run)}),
     )
     with atomic_dir(out_dir or run.recon_dir("fsss")) as tmp:
         HeightMaps(x_mm=out.x_mm, y_mm=out.y_mm, elevation_mm={"fsss": out.elevation_mm},

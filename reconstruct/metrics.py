@@ -25,7 +25,7 @@ Shared by every reconstruction method.  Conventions:
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -40,6 +40,7 @@ from fslab.reconstruct.fits import (
     fit_sinusoid,
     height_grid,
 )
+from fslab.rundir.scores import Metrics, ProfileMetrics
 
 __all__ = [
     "CircularWaveFit",
@@ -158,139 +159,6 @@ def _pearson(a: FloatArray, b: FloatArray) -> float:
     b = b - b.mean()
     den = math.sqrt(float(a @ a) * float(b @ b))
     return float(a @ b) / den if den > 0 else math.nan
-
-
-@dataclass(frozen=True)
-class ProfileMetrics:
-    """Sinusoid fits of one profile, reconstructed vs true.
-
-    Attributes
-    ----------
-    name : str
-        ``"X0"``, ``"Y0"``, ``"meanX0"`` or ``"meanY0"``.
-    axis : str
-        ``"x"`` or ``"y"``: the coordinate the profile runs along.
-    true_fit, rec_fit : SinusoidFit
-    correlation : float
-        Pearson correlation of the two profiles (NaN if either is constant).
-    amplitude_true_mm, amplitude_rec_mm : float
-        Fitted amplitudes, mm; the reconstructed one signed by ``correlation``
-        (negative = amplitude reversal).
-    amplitude_error_mm, amplitude_error_rel_pct : float
-        rec − true, mm and % of |true|.
-    wavelength_true_mm, wavelength_rec_mm, wavelength_error_mm, wavelength_error_rel_pct : float
-    mean_true_mm, mean_rec_mm, mean_error_mm : float
-        Fitted means, mm.
-    """
-
-    name: str
-    axis: str
-    true_fit: SinusoidFit
-    rec_fit: SinusoidFit
-    correlation: float
-    amplitude_true_mm: float
-    amplitude_rec_mm: float
-    amplitude_error_mm: float
-    amplitude_error_rel_pct: float
-    wavelength_true_mm: float
-    wavelength_rec_mm: float
-    wavelength_error_mm: float
-    wavelength_error_rel_pct: float
-    mean_true_mm: float
-    mean_rec_mm: float
-    mean_error_mm: float
-
-
-@dataclass(frozen=True)
-class Metrics:
-    """Scores of a reconstruction (all errors are rec − true).
-
-    Attributes
-    ----------
-    wave : {"cosine", "circular", "none"}
-    n_valid : int
-        Nodes scored (in the mask, both maps finite).
-    n_nan_rec : int
-        Nodes in the mask where the reconstruction is NaN (excluded).
-    rms_error_mm, max_abs_error_mm : float
-        Over the scored nodes, mm.
-    mean_height_true_mm, mean_height_rec_mm, mean_height_error_mm : float
-    mean_height_error_rel_pct : float
-        % of |mean true height|.
-    correlation : float
-        Pearson correlation of h_rec − mean with h_true − mean (NaN if the
-        truth is flat, to :data:`FLAT_TRUTH_REL` of its magnitude).
-    correlation_sign : int
-        Sign of ``correlation`` (−1 = amplitude reversal; 0 if undefined).
-    shape_rms_mm, level_error_mm, level_error_rel_pct : float
-        The error split into its shape and its level (:func:`shape_and_level`); the level
-        also relative to the true mean height, %.
-    amplitude_true_mm, amplitude_rec_mm, amplitude_error_mm, amplitude_error_rel_pct : float or None
-        From the main fit: the mean profile along the wave for ``"cosine"``
-        (meanY0 for an OrX wave, meanX0 for OrY), the 2-D fit for
-        ``"circular"`` and for an oblique ``"cosine"`` (see :func:`score`);
-        None for ``"none"``.  ``amplitude_rec_mm`` is signed
-        by the correlation.
-    wavelength_true_mm, wavelength_rec_mm : float or None
-    wavelength_error_mm, wavelength_error_rel_pct : float or None
-    main_profile : str or None
-        Name of the profile giving the main amplitude and wavelength
-        ("meanY0", "meanX0", "2d").
-    profiles : tuple of ProfileMetrics
-        For ``"cosine"``: the section and the mean profile along the wave
-        direction (Y0, meanY0 for OrX; X0, meanX0 for OrY).
-    circular_true, circular_rec : CircularWaveFit or None
-        For ``"circular"``.
-    plane_true, plane_rec : PlaneWaveFit or None
-        For an oblique ``"cosine"`` wave (main profile ``"2d"``).
-    """
-
-    wave: str
-    n_valid: int
-    n_nan_rec: int
-    rms_error_mm: float
-    max_abs_error_mm: float
-    mean_height_true_mm: float
-    mean_height_rec_mm: float
-    mean_height_error_mm: float
-    mean_height_error_rel_pct: float
-    correlation: float
-    correlation_sign: int
-    shape_rms_mm: float = math.nan
-    level_error_mm: float = math.nan
-    level_error_rel_pct: float = math.nan
-    amplitude_true_mm: float | None = None
-    amplitude_rec_mm: float | None = None
-    amplitude_error_mm: float | None = None
-    amplitude_error_rel_pct: float | None = None
-    wavelength_true_mm: float | None = None
-    wavelength_rec_mm: float | None = None
-    wavelength_error_mm: float | None = None
-    wavelength_error_rel_pct: float | None = None
-    main_profile: str | None = None
-    profiles: tuple[ProfileMetrics, ...] = ()
-    circular_true: CircularWaveFit | None = None
-    circular_rec: CircularWaveFit | None = None
-    plane_true: PlaneWaveFit | None = None
-    plane_rec: PlaneWaveFit | None = None
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain nested dict (JSON-ready: NaN becomes None)."""
-        out: dict[str, Any] = _clean(asdict(self))
-        return out
-
-
-def _clean(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, float | np.floating):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
 
 
 # A cosine wave is scored on its mean profile along x or y when that profile keeps at

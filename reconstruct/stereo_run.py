@@ -62,10 +62,12 @@ from fslab.reconstruct.stereo import (
 from fslab.reconstruct.truth import piv_error, roi_mask, true_height, wave_kind, window_coverage
 from fslab.rundir import (
     CalibrationQuality,
+    Diagnostics,
     EstimatorResult,
     HeightMaps,
     PivStats,
     ReconResult,
+    ResultSettings,
     Run,
     SceneRecord,
     VectorField,
@@ -588,20 +590,20 @@ def reconstruct_stereo(
             continue
         ok &= np.isfinite(true_mm)
         try:
-            metrics = score(heights[est], true_mm, x_mm, y_mm, mask=ok, wave=wave).to_dict()
+            metrics = score(heights[est], true_mm, x_mm, y_mm, mask=ok, wave=wave)
             outcomes[est] = EstimatorResult(metrics=metrics, n_valid=int(ok.sum()))
         except ValueError as exc:  # one estimator failing must not discard the other
             outcomes[est] = EstimatorResult(status="failed", error=str(exc).splitlines()[0],
                                             n_valid=int(ok.sum()))
     result = ReconResult(
         method="stereo", scene=run.scene.name, run=str(run.path),
-        settings={**asdict(settings),
+        settings=ResultSettings.from_json({**asdict(settings),
                   "window_px": list(window) if settings.engine == "piv" else None,
                   "initial_window_px": first if settings.engine == "piv" else None,
                   "validation": asdict(validation),
                   "piv_passes": {c: f.schedule() for c, f in zip(settings.cameras, fields,
                                                                  strict=True)
-                                 if isinstance(f, PIVResult)} or None},
+                                 if isinstance(f, PIVResult)} or None}),
         estimators=outcomes, has_truth=true_mm is not None,
         piv=piv_stats, piv_interior=piv_interior,
         calibration={c: CalibrationQuality(settings.calibration, calib[c].residual_rms_px,
@@ -609,11 +611,12 @@ def reconstruct_stereo(
                      for c in settings.cameras},
         seconds={**seconds, "total": time.perf_counter() - t0 + t_cal},
         warnings=warnings,
-        diagnostics={"disparity_rms_px": float(np.sqrt(np.nanmean(pv.residual_px**2))),
+        diagnostics=Diagnostics.from_json({
+                     "disparity_rms_px": float(np.sqrt(np.nanmean(pv.residual_px**2))),
                      "mean_dz_mm": float(np.nanmean(pv.dz_mm)), **level_info, **diagnostics,
                      "camera_motion": {c: m.to_dict() for c, m in motions.items()},
                      "engine": engine_info, "grid_plane": "interface",
-                     **frame_diagnostics(run)},
+                     **frame_diagnostics(run)}),
     )
     with atomic_dir(out_dir or run.recon_dir("stereo")) as tmp:
         HeightMaps(

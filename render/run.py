@@ -46,6 +46,7 @@ from fslab.rundir import (
     HeightTruth,
     Manifest,
     MeshCheck,
+    RunTimings,
     RunWriter,
     SceneRecord,
     frame_image,
@@ -853,7 +854,7 @@ def render_run(
             texel_mm=scene.texel_mm,
             mesh_check=checks,
             mesh=cache.mesh_stats,
-            timings=timings,
+            timings=RunTimings.from_json(timings),
             versions=renderer_versions(),
             truth_conventions={
                 "disp_px": "p - q: measurement pixel p minus the reference pixel q that sees "

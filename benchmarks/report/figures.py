@@ -164,9 +164,9 @@ def _case_figures(result: SuiteResult, out: Path, *,
     figs: dict[str, list[tuple[str, Path]]] = {}
     root = out / "figures"
     for c in result.cases:
-        rows = [r for r in result.rows if r["case"] == c.name]
-        run_dir = next((Path(r["run_dir"]) for r in rows if r.get("run_dir")), None)
-        ok = {str(r["method"]) for r in rows if r.get("status") == "ok"}
+        rows = result.case_rows(c.name)
+        run_dir = next((Path(r.run_dir) for r in rows if r.run_dir), None)
+        ok = {r.method for r in rows if r.ok}
         items: list[tuple[str, Path]] = []
         if run_dir is None:
             figs[c.name] = items

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from fslab.benchmarks.report.thresholds import _finite
-from fslab.benchmarks.suite import BenchCase, SuiteResult, method_key
+from fslab.benchmarks.suite import BenchCase, SuiteResult
+from fslab.rundir import BenchRow
 
 
 def _f(v: Any, fmt: str = ".4g") -> str:
@@ -16,8 +17,8 @@ def _f(v: Any, fmt: str = ".4g") -> str:
     return format(float(v), fmt)
 
 
-def _err(row: Mapping[str, Any], stem: str) -> str:
-    a, r = row.get(f"{stem}_error_mm"), row.get(f"{stem}_error_rel_pct")
+def _err(row: BenchRow, stem: str) -> str:
+    a, r = row.value(f"{stem}_error_mm"), row.value(f"{stem}_error_rel_pct")
     if not _finite(a):
         return "–"
     return f"{_f(a, '+.4f')} ({_f(r, '+.2f')} %)"
@@ -80,9 +81,9 @@ def _ratio(engine: Mapping[str, Any], peer: Mapping[str, Any] | None, key: str
     return float(a) / float(b)
 
 
-def _shape_level(r: Mapping[str, Any]) -> str:
+def _shape_level(r: BenchRow) -> str:
     """The error split into shape RMS and level (µm), "–" where a row lacks them."""
-    shape, level = r.get("shape_rms_mm"), r.get("level_error_mm")
+    shape, level = r.value("shape_rms_mm"), r.value("level_error_mm")
     if not (_finite(shape) and _finite(level)):
         return "–"
     return f"{1e3 * float(shape):.2f} / {1e3 * float(level):+.2f}"
@@ -94,43 +95,44 @@ def _tables(result: SuiteResult) -> _Tables:
     results: list[tuple[str, ...]] = []
     failures: list[tuple[str, ...]] = []
     for r in result.rows:
-        case = cases.get(str(r["case"]))
-        mk = method_key(r)
-        if r.get("status") == "ok":
-            corr = f"{_f(r.get('correlation'), '+.3f')} ({_f(r.get('correlation_sign'), '+.0f')})"
-            results.append((str(r["case"]), mk, str(r.get("mode", "")), "ok",
+        case = cases.get(r.case)
+        mk = r.method_key
+        mode = str(r.params.get("mode", ""))  # a case column (the catalogue's)
+        if r.ok:
+            sign = r.value("correlation_sign")
+            corr = f"{_f(r.value('correlation'), '+.3f')} ({_f(sign, '+.0f')})"
+            results.append((r.case, mk, mode, "ok",
                             _err(r, "mean_height"), _err(r, "amplitude"), _err(r, "wavelength"),
-                            _f(r.get("rms_error_mm"), ".4f"), _shape_level(r),
-                            _f(r.get("max_abs_error_mm"), ".4f"),
-                            corr, _f(r.get("piv_rms_px"), ".3f"),
-                            _thesis_text(case, str(r["method"]))))
+                            _f(r.value("rms_error_mm"), ".4f"), _shape_level(r),
+                            _f(r.value("max_abs_error_mm"), ".4f"),
+                            corr, _f(r.piv_rms_px, ".3f"), _thesis_text(case, r.method)))
         else:
-            results.append((str(r["case"]), mk, str(r.get("mode", "")), "**FAILED**",
-                            *("–",) * 8, _thesis_text(case, str(r["method"]))))
-            failures.append((str(r["case"]), mk, str(r.get("error", ""))))
-        for t in _thesis_for(case, str(r["method"])):
-            if r.get("status") != "ok":
+            results.append((r.case, mk, mode, "**FAILED**", *("–",) * 8,
+                            _thesis_text(case, r.method)))
+            failures.append((r.case, mk, r.error))
+        for t in _thesis_for(case, r.method):
+            if not r.ok:
                 ours, verdict = "failed", "–"
             elif t.metric is None:
                 ours = ", ".join(
-                    f"{label} {_f(r.get(key), fmt)}{unit}" for label, key, fmt, unit in (
+                    f"{label} {_f(r.value(key), fmt)}{unit}" for label, key, fmt, unit in (
                         ("amplitude", "amplitude_error_rel_pct", "+.2f", " %"),
                         ("wavelength", "wavelength_error_rel_pct", "+.2f", " %"),
                         ("RMS", "rms_error_mm", ".4f", " mm"),
                         ("correlation", "correlation", "+.3f", ""))
-                    if _finite(r.get(key)))
+                    if _finite(r.value(key)))
                 verdict = "see figures"
             else:
-                ours = _f(r.get(t.metric), "+.4g")
-                verdict = _verdict(t.metric, r.get(t.metric), float(t.value or 0.0))
-            thesis.append((str(r["case"]), mk, t.text, t.source, t.metric or "–", ours, verdict))
+                ours = _f(r.value(t.metric), "+.4g")
+                verdict = _verdict(t.metric, r.value(t.metric), float(t.value or 0.0))
+            thesis.append((r.case, mk, t.text, t.source, t.metric or "–", ours, verdict))
     render: list[tuple[str, ...]] = []
     for c in result.cases:
         st = result.case_stats.get(c.name, {})
         rs = st.get("render", {}) or {}
-        rows = [r for r in result.rows if r["case"] == c.name]
-        rec = max((float(r["recon_s"]) for r in rows if _finite(r.get("recon_s"))), default=None)
-        ren = next((r.get("render_s") for r in rows if _finite(r.get("render_s"))), None)
+        rows = result.case_rows(c.name)
+        rec = max((r.recon_s for r in rows if _finite(r.recon_s)), default=None)
+        ren = next((r.render_s for r in rows if _finite(r.render_s)), None)
         mrays = None if not _finite(rs.get("rays_per_s")) else float(rs["rays_per_s"]) / 1e6
         images = str(rs.get("images", "–"))
         if rs.get("images_cached"):
@@ -184,7 +186,7 @@ def _header_lines(result: SuiteResult) -> list[tuple[str, str]]:
     git = m.get("git", {})
     variants = sorted({str(s.get("render", {}).get("variant")) for s in result.case_stats.values()
                        if s.get("render", {}).get("variant")})
-    n_ok = sum(r.get("status") == "ok" for r in result.rows)
+    n_ok = sum(r.ok for r in result.rows)
     res = result.resolution_px or next(
         (s.get("render", {}).get("resolution_px") for s in result.case_stats.values()
          if s.get("render", {}).get("resolution_px")), None)

@@ -8,13 +8,13 @@ that is worse than its threshold, and each failed case.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, TypeGuard
 
 from fslab.benchmarks.cases import METRIC_KEYS
-from fslab.benchmarks.suite import method_key
+from fslab.rundir import BenchRow
 from fslab.tomlfile import read_toml
 
 #: Metrics a threshold may name.
@@ -256,7 +256,7 @@ def _finite(v: Any) -> TypeGuard[int | float]:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def check(rows: Sequence[Mapping[str, Any]], thresholds: Thresholds, *,
+def check(rows: Sequence[BenchRow], thresholds: Thresholds, *,
           resolution_px: int | None = None) -> CheckResult:
     """Compare a run's rows with the thresholds.
 
@@ -266,7 +266,7 @@ def check(rows: Sequence[Mapping[str, Any]], thresholds: Thresholds, *,
 
     Parameters
     ----------
-    rows : sequence of dict
+    rows : sequence of BenchRow
         :attr:`SuiteResult.rows`.
     thresholds : Thresholds
     resolution_px : int, optional
@@ -279,22 +279,22 @@ def check(rows: Sequence[Mapping[str, Any]], thresholds: Thresholds, *,
     out: list[Violation] = []
     known: list[str] = []
     failed: set[tuple[str, str]] = set()
-    by_key: dict[tuple[str, str], Mapping[str, Any]] = {}
-    ran = {str(r["case"]) for r in rows}
+    by_key: dict[tuple[str, str], BenchRow] = {}
+    ran = {r.case for r in rows}
     for r in rows:
-        cm = (str(r["case"]), str(r["method"]))
-        if r.get("status") != "ok":
+        cm = (r.case, r.method)
+        if not r.ok:
             if cm in failed:
                 continue
             failed.add(cm)
-            reason = f"failed: {r.get('error') or 'no reason given'}"
+            reason = f"failed: {r.error or 'no reason given'}"
             if cm in thresholds.known_failures:
                 known.append(f"{cm[0]} {cm[1]}: known failure ({thresholds.known_failures[cm]})"
                              f", {reason}")
             else:
-                out.append(Violation(cm[0], method_key(r), "status", None, "ok", reason))
+                out.append(Violation(cm[0], r.method_key, "status", None, "ok", reason))
         else:
-            by_key[(cm[0], method_key(r))] = r
+            by_key[(cm[0], r.method_key)] = r
     for (case, method), why in sorted(thresholds.known_failures.items()):
         if case in ran and (case, method) not in failed:
             known.append(f"{case} {method}: listed as known failure ({why}) but passed now; "
@@ -309,8 +309,8 @@ def check(rows: Sequence[Mapping[str, Any]], thresholds: Thresholds, *,
             out.append(Violation(case, mkey, metric, None, lim.describe(),
                                  "no result for this method"))
             continue
-        v = row.get(metric)
-        if not _finite(v):
+        v = row.value(metric)
+        if v is None:
             out.append(Violation(case, mkey, metric, None, lim.describe(),
                                  f"no value (threshold {lim.describe()})"))
             continue

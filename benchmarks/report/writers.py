@@ -352,7 +352,7 @@ def _html(result: SuiteResult, t: _Tables, figs: Mapping[str, list[tuple[str, Pa
                          "</figure>")
     parts.append("<h2>Figures</h2>")
     for c in result.cases:
-        failed = any(r.get("status") != "ok" for r in result.rows if r["case"] == c.name)
+        failed = any(not r.ok for r in result.case_rows(c.name))
         mark = " (FAILED)" if failed else ""
         parts.append(f"<details><summary>{e(c.name)}: {e(c.title)}{mark}</summary>")
         items = figs.get(c.name, [])
@@ -376,8 +376,9 @@ def _write_csv(result: SuiteResult, path: Path) -> None:
                        lineterminator="\n")
     w.writeheader()
     for r in result.rows:
-        row = {k: r.get(k) for k in CSV_COLUMNS}
-        row["thesis"] = _thesis_text(cases.get(str(r["case"])), str(r["method"]))
+        cells = r.to_json()
+        row = {k: cells.get(k) for k in CSV_COLUMNS}  # a row's columns; the case's own too
+        row["thesis"] = _thesis_text(cases.get(r.case), r.method)
         for k, v in row.items():
             if isinstance(v, float) and not math.isfinite(v):
                 row[k] = ""
@@ -443,7 +444,7 @@ def write_report(
         "machine": result.machine,
         "cases": [{**c.to_dict(), "stats": result.case_stats.get(c.name, {})}
                   for c in result.cases],
-        "rows": list(result.rows), "performance": result.performance,
+        "rows": [r.to_json() for r in result.rows], "performance": result.performance,
         "check": check_result.to_dict() if check_result is not None else None,
         "figures": {k: [str(p.relative_to(out)) for _, p in v if p != Path()]
                     for k, v in figs.items()},

@@ -56,10 +56,11 @@ def _truth(scene_path: str, resolution_px: int) -> dict[str, Any]:
     """The exact truth of every camera, traced as the render traces it (no images)."""
     from fslab.render.run import CameraTruths
     from fslab.render.scene import load_scene
+    from fslab.rundir import RunTimings
 
     scene = load_scene(Path(scene_path), overrides=GEOMETRIC, resolution_px=resolution_px)
     imp = scene.imperfections
-    timings: dict[str, Any] = {}
+    timings: dict[str, Any] = {}  # the render's timings, as it fills them
     truths = CameraTruths(scene, timings)
     cameras = scene.cameras.cameras(list(CAMERAS))
     for name, camera in cameras.items():
@@ -67,7 +68,7 @@ def _truth(scene_path: str, resolution_px: int) -> dict[str, Any]:
         truth = truths.camera(name, imp.moved(lensed, measurement=True), scene.frames[0],
                               imp.moved(lensed))
         del truth  # the render writes a camera's truth before it traces the next
-    seconds = {name: timings[f"truth_{name}_s"] for name in cameras}  # CameraTruths' keys
+    seconds = dict(RunTimings.from_json(timings).truth_s)
     return {"trace_s": seconds, "work_s": sum(seconds.values())}
 
 
@@ -89,24 +90,22 @@ def _piv_inputs(run_dir: str, out_dir: str) -> dict[str, Any]:
     pairs: list[dict[str, Any]] = []
     for method, reference in PIV_PAIRS:
         try:
-            s = dict(run.result(method).settings)
+            s = run.result(method).settings
         except (OSError, ValueError):
             continue
-        if s.get("engine", "piv") != "piv" or not s.get("window_px"):
+        if s.engine != "piv" or not s.window_px:
             continue
-        camera = str(s["camera"]) if method == "fsss" else str(s["cameras"][0])
-        roi = (roi_mask(run.truth(camera)) if s.get("roi") == "truth" and run.has_truth
-               else None)
-        mask, _ = camera_mask(run, camera, s.get("mask_files") or {}, roi,
-                              sense=s.get("mask_sense", "keep"))
+        camera = s.first_camera
+        roi = roi_mask(run.truth(camera)) if s.roi == "truth" and run.has_truth else None
+        mask, _ = camera_mask(run, camera, s.mask_files, roi, sense=s.mask_sense)
         mask_file = None
         if mask is not None:
             mask_file = str(out / f"{method}_{camera}_mask.npy")
             np.save(mask_file, mask)
-        first = s.get("initial_window_px")
+        first = s.initial_window_px
         pairs.append({"method": method, "camera": camera, "reference": reference,
-                      "window_px": list(s["window_px"]), "overlap": s["overlap"],
-                      "n_passes": s["n_passes"], "validation": dict(s["validation"]),
+                      "window_px": list(s.window_px), "overlap": s.overlap,
+                      "n_passes": s.n_passes, "validation": dict(s.validation),
                       "initial_window_px": None if first is None else [first, first],
                       "mask": mask_file})
     (out / "pairs.json").write_text(json.dumps(pairs, indent=1) + "\n")

@@ -100,10 +100,10 @@ def _result_details(run_dir: Path, method: str) -> tuple[float | None, dict[str,
         res = load_run(run_dir).result(method)
     except (OSError, ValueError) as exc:
         return None, {"result_error": str(exc).splitlines()[0]}
-    errors = {name: est.metrics.get("amplitude_error_rel_pct")
-              for name, est in res.estimators.items()}
+    errors = {name: est.value("amplitude_error_rel_pct") for name, est in res.estimators.items()}
+    window = None if res.settings.window_px is None else list(res.settings.window_px)
     return res.seconds.get("total"), {
-        "seconds": dict(res.seconds), "window_px": res.settings.get("window_px"),
+        "seconds": dict(res.seconds), "window_px": window,
         "estimators": {n: e.status for n, e in res.estimators.items()},
         "amplitude_error_rel_pct": errors}
 

@@ -15,9 +15,10 @@ from pathlib import Path
 from typing import Any
 
 from fslab.benchmarks.scaling.stages import MEMORY_METHOD, STAGES, TITLES
+from fslab.rundir import RunTimings
 
 
-def render_summary(timings: Mapping[str, Any]) -> dict[str, Any]:
+def render_summary(timings: RunTimings) -> dict[str, Any]:
     """The render's numbers from a manifest's ``timings``.
 
     Returns
@@ -26,29 +27,28 @@ def render_summary(timings: Mapping[str, Any]) -> dict[str, Any]:
         ``total_s``, ``images`` (count), ``rendered`` (not from a cache),
         ``per_image_s`` (mean over the rendered images; None if none), ``max_image_s``,
         ``median_image_s`` (the first image also pays for the JIT's start), ``image_s``
-        (by ``camera/image``), ``truth_s`` (sum of ``truth_<camera>_s``, None if none)
+        (by ``camera/image``), ``truth_s`` (sum of the cameras' truth traces, None if none)
         and ``truth_camera_s``.
 
     Examples
     --------
-    >>> t = {"images": {"vertical/reference": {"seconds": 2.0, "cached": False},
-    ...                 "left/reference": {"seconds": 4.0, "cached": False}},
-    ...      "truth_vertical_s": 1.5, "total_s": 9.0}
+    >>> t = RunTimings.from_json({
+    ...     "images": {"vertical/reference": {"seconds": 2.0, "cached": False},
+    ...                "left/reference": {"seconds": 4.0, "cached": False}},
+    ...     "truth_vertical_s": 1.5, "total_s": 9.0})
     >>> s = render_summary(t)
     >>> s["images"], s["per_image_s"], s["truth_s"]
     (2, 3.0, 1.5)
     """
-    images = {k: v for k, v in dict(timings.get("images", {})).items()
-              if isinstance(v, Mapping)}
-    rendered = [float(v["seconds"]) for v in images.values() if not v.get("cached")]
-    truth = {k[len("truth_"):-len("_s")]: float(v) for k, v in timings.items()
-             if k.startswith("truth_") and k.endswith("_s")}
-    return {"total_s": timings.get("total_s"), "images": len(images),
+    images = timings.images
+    rendered = [v.seconds for v in images.values() if not v.cached]
+    truth = dict(timings.truth_s)
+    return {"total_s": timings.total_s, "images": len(images),
             "rendered": len(rendered),
             "per_image_s": sum(rendered) / len(rendered) if rendered else None,
             "max_image_s": max(rendered) if rendered else None,
             "median_image_s": statistics.median(rendered) if rendered else None,
-            "image_s": {k: float(v["seconds"]) for k, v in images.items()},
+            "image_s": {k: v.seconds for k, v in images.items()},
             "truth_s": sum(truth.values()) if truth else None, "truth_camera_s": truth}
 
 

@@ -54,15 +54,16 @@ def _fsss_rows(run_dir: Path) -> list[dict[str, Any]]:
     for corr in (False, True):
         res = reconstruct_fsss(run_dir, FSSSRunSettings(finite_amplitude_correction=corr),
                                progress=False)
-        m = res.estimators["fsss"].metrics
+        m = res.estimators["fsss"]
         piv = res.piv_interior["vertical"]
+        window = res.settings.window_px
         rows.append({
-            "scene": res.scene, "correction": corr, "window_px": res.settings["window_px"],
-            "amplitude_error_rel_pct": m["amplitude_error_rel_pct"],
-            "wavelength_error_rel_pct": m["wavelength_error_rel_pct"],
-            "mean_height_error_rel_pct": m["mean_height_error_rel_pct"],
-            "rms_error_mm": m["rms_error_mm"], "max_abs_error_mm": m["max_abs_error_mm"],
-            "correlation_sign": m["correlation_sign"],
+            "scene": res.scene, "correction": corr,
+            "window_px": None if window is None else list(window),
+            **{k: m.value(k) for k in (
+                "amplitude_error_rel_pct", "wavelength_error_rel_pct",
+                "mean_height_error_rel_pct", "rms_error_mm", "max_abs_error_mm",
+                "correlation_sign")},
             "piv_rms_px": piv.rms_px, "piv_bias_u_px": piv.bias_u_px,
             "seconds": res.seconds["total"],
         })

@@ -102,9 +102,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                                "piv": {c: s.to_dict() for c, s in res.piv.items()},
                                "piv_interior": {c: s.to_dict()
                                                 for c, s in res.piv_interior.items()},
-                               "disparity_rms_px": res.diagnostics["disparity_rms_px"]}
+                               "disparity_rms_px": res.diagnostics.disparity_rms_px}
         for est, outcome in res.estimators.items():
-            row[est] = {k: outcome.metrics.get(k) for k in (
+            row[est] = {k: outcome.value(k) for k in (
                 "rms_error_mm", "max_abs_error_mm", "mean_height_true_mm", "mean_height_rec_mm",
                 "mean_height_error_mm", "mean_height_error_rel_pct", "amplitude_true_mm",
                 "amplitude_rec_mm", "amplitude_error_rel_pct", "wavelength_error_rel_pct",

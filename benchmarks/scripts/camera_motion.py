@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> None:
             engine=args.engine, fcd=FCDSettings(unwrap=args.fcd_unwrap),
             mask_files={"vertical": str(out / "roi.png")}, **extra), progress=False,
             figures=False)
-        motion = res.diagnostics["camera_motion"].get("vertical")
+        motion = res.diagnostics.camera_motion.get("vertical")
         found = "" if motion is None else (f", motion ({motion['u_px']:.4f}, "
                                            f"{motion['v_px']:.4f}) px from "
                                            f"{motion['n_vectors']} vectors")

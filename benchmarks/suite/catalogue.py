@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,6 +15,7 @@ from fslab.benchmarks.cases import METRIC_KEYS, CaseSpec
 from fslab.choices import ENGINES
 from fslab.choices import SUITES as SUITES  # re-exported: the suites and their names
 from fslab.choices import SuiteName as SuiteName
+from fslab.rundir import BenchRow
 
 #: Sensor size (px) the windows of each suite are chosen for.
 BASE_RESOLUTION: dict[str, int] = {"thesis": 2048, "quick": 256}
@@ -109,10 +109,9 @@ class BenchCase:
                 "thesis": [dataclasses.asdict(t) for t in self.thesis]}
 
 
-def method_key(row: Mapping[str, Any]) -> str:
+def method_key(row: BenchRow) -> str:
     """``fsss``, ``stereo/dz``, ``stereo/slope`` (or ``stereo`` for a failed stereo run)."""
-    est = row.get("estimator") or "-"
-    return str(row["method"]) if est == "-" else f"{row['method']}/{est}"
+    return row.method_key
 
 
 # --------------------------------------------------------------------------- case table

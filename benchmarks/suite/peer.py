@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from fslab.benchmarks.suite.catalogue import BenchCase
+from fslab.rundir import BenchRow
 
 
 def _peer_piv(run_dir: Path, camera: str, ref: str, window: int, repeat: int
@@ -85,11 +86,11 @@ def openpiv_best_windows(window: int) -> list[int]:
     return [8 * window, 4 * window, 2 * window, window, window]
 
 
-def _performance(cases: Sequence[BenchCase], rows: Sequence[dict[str, Any]], base: int,
+def _performance(cases: Sequence[BenchCase], rows: Sequence[BenchRow], base: int,
                  resolution_px: int | None, repeat: int = 2) -> dict[str, Any]:
     """PIV vectors per second, fslab vs OpenPIV, on a FS-SS pair and a stereo pair of the run."""
-    ok = {(r["case"], r["method"]) for r in rows if r.get("status") == "ok"}
-    run_dirs = {r["case"]: Path(r["run_dir"]) for r in rows if r.get("run_dir")}
+    ok = {(r.case, r.method) for r in rows if r.ok}
+    run_dirs = {r.case: Path(r.run_dir) for r in rows if r.run_dir}
     res = resolution_px or base
     window = 32 if res >= 1024 else 16
     picks: list[tuple[str, str, str]] = []  # case, camera, reference image

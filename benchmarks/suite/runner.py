@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import math
 import os
 import threading
 import time
@@ -20,6 +21,7 @@ from fslab.benchmarks.suite.machine import machine_info
 from fslab.benchmarks.suite.peer import _performance
 from fslab.lifeline import worker_start
 from fslab.rundir.atomic import make_folder
+from fslab.rundir.records import BenchRow, CaseCost
 
 
 @dataclass(frozen=True)
@@ -34,10 +36,9 @@ class SuiteResult:
         ``--resolution`` (None: each suite's own size).
     cases : tuple of BenchCase
         The cases, in order.
-    rows : tuple of dict
+    rows : tuple of BenchRow
         One row per case, method and estimator (see
-        :func:`fslab.benchmarks.cases.run_case`), with ``case_wall_s`` and
-        ``peak_rss_mb`` added.
+        :func:`fslab.benchmarks.cases.run_case`), with its case's cost added.
     case_stats : dict
         Per case: ``wall_s`` (end to end), ``peak_rss_mb`` and ``rss_start_mb``
         (sampled resident memory of the process running it), ``reused``, and
@@ -62,7 +63,7 @@ class SuiteResult:
     suite: str
     resolution_px: int | None
     cases: tuple[BenchCase, ...]
-    rows: tuple[dict[str, Any], ...]
+    rows: tuple[BenchRow, ...]
     case_stats: dict[str, dict[str, Any]]
     performance: dict[str, Any]
     machine: dict[str, Any]
@@ -73,9 +74,13 @@ class SuiteResult:
     engine: str = "piv"
 
     @property
-    def failed(self) -> list[dict[str, Any]]:
+    def failed(self) -> list[BenchRow]:
         """The failed rows."""
-        return [r for r in self.rows if r.get("status") != "ok"]
+        return [r for r in self.rows if not r.ok]
+
+    def case_rows(self, case: str) -> list[BenchRow]:
+        """The rows of ``case``."""
+        return [r for r in self.rows if r.case == case]
 
 
 def _rss_mb() -> float | None:
@@ -133,17 +138,17 @@ def _render_stats(run_dir: Path) -> dict[str, Any]:
         m = load_run(run_dir).manifest
     except ValueError:
         return {}
-    images = m.timings.get("images", {})
-    rendered = [v for v in images.values() if not v.get("cached") and "seconds" in v]
-    secs = [float(v["seconds"]) for v in rendered]
-    rays = [float(v.get("camera_rays", 0)) for v in rendered]
+    images = m.timings.images
+    rendered = [v for v in images.values() if not v.cached and math.isfinite(v.seconds)]
+    secs = [v.seconds for v in rendered]
+    rays = [float(v.camera_rays or 0) for v in rendered]
     total = sum(secs)
     return {
         "mode": m.mode, "variant": m.variant, "images": len(images),
         "images_rendered": len(rendered), "images_cached": len(images) - len(rendered),
         "seconds_total": total, "s_per_image": total / len(secs) if secs else None,
         "camera_rays": sum(rays), "rays_per_s": sum(rays) / total if total > 0 else None,
-        "run_total_s": m.timings.get("total_s"),
+        "run_total_s": m.timings.total_s,
         "resolution_px": next((c.width_px for c in m.cameras.values()), None),
     }
 
@@ -172,7 +177,7 @@ def reusable_run(spec: CaseSpec, runs: Path) -> tuple[bool, str]:
 
 
 def _run_one(spec: CaseSpec, runs: str, reuse: bool, image_cache: bool = True
-             ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+             ) -> tuple[list[BenchRow], dict[str, Any]]:
     """Run one case (in this process or a worker); never raises."""
     t0 = time.perf_counter()
     with _peak_rss() as mem, warnings.catch_warnings(record=True) as caught:
@@ -189,9 +194,10 @@ def _run_one(spec: CaseSpec, runs: str, reuse: bool, image_cache: bool = True
     return rows, stats
 
 
-def _failed_rows(spec: CaseSpec, reason: str) -> list[dict[str, Any]]:
-    return [{"case": spec.name, "scene": spec.scene, "method": m, "estimator": "-",
-             **spec.params, "status": "failed", "error": reason} for m in spec.methods]
+def _failed_rows(spec: CaseSpec, reason: str) -> list[BenchRow]:
+    return [BenchRow(case=spec.name, scene=spec.scene, method=m, estimator="-",
+                     params=dict(spec.params), status="failed", error=reason)
+            for m in spec.methods]
 
 
 def run_suite(
@@ -263,7 +269,7 @@ def run_suite(
     plan: dict[str, tuple[bool, str]] = {}
     for c in cases:
         plan[c.name] = reusable_run(c.spec, runs) if reuse else (False, "not asked")
-    results: dict[str, tuple[list[dict[str, Any]], dict[str, Any]]] = {}
+    results: dict[str, tuple[list[BenchRow], dict[str, Any]]] = {}
     bar = progress_bar(total=len(cases), desc=f"fslab bench {suite}", unit="case",
                        enabled=progress)
     try:
@@ -296,17 +302,16 @@ def run_suite(
                     stage(bar, f"{c.name} done ({len(results)} of {len(cases)})")
     finally:
         bar.close()
-    rows: list[dict[str, Any]] = []
+    rows: list[BenchRow] = []
     stats: dict[str, dict[str, Any]] = {}
     for c in cases:
         case_rows, st = results[c.name]
-        run_dir = next((Path(r["run_dir"]) for r in case_rows if r.get("run_dir")), None)
+        run_dir = next((Path(r.run_dir) for r in case_rows if r.run_dir), None)
         st = {**st, "reused": plan[c.name][0], "reuse_note": plan[c.name][1],
               "render": _render_stats(run_dir) if run_dir else {}}
         stats[c.name] = st
-        for r in case_rows:
-            rows.append({**r, "case_wall_s": st.get("wall_s"),
-                         "peak_rss_mb": st.get("peak_rss_mb")})
+        cost = CaseCost(st.get("wall_s"), st.get("peak_rss_mb"))
+        rows.extend(r.with_cost(cost) for r in case_rows)
     base = BASE_RESOLUTION.get(suite, 2048)
     perf = _performance(cases, rows, base, resolution_px) if peer else {}
     return SuiteResult(suite=suite, resolution_px=resolution_px, cases=tuple(cases),

@@ -23,10 +23,11 @@ from fslab.benchmarks.cases import CaseSpec, run_case
 from fslab.benchmarks.sweep.spec import SweepSpec, expand_cases
 from fslab.benchmarks.sweep.table import _atomic_write, write_table
 from fslab.reconstruct.metrics import wave_gain
+from fslab.rundir import BenchRow
 from fslab.rundir.atomic import make_folder
 from fslab.rundir.jsonio import jsonable
 
-CaseFn = Callable[..., list[dict[str, Any]]]
+CaseFn = Callable[..., list[BenchRow]]
 """``fn(spec, runs_dir, *, reuse, progress, figures) -> rows``, like :func:`run_case`."""
 
 
@@ -79,7 +80,8 @@ def _run_task(case: CaseSpec, runs_dir: str, figures: bool, threads: int,
     if threads > 0:
         _limit_threads(threads)
     fn = run_case if case_fn is None else case_fn
-    rows = fn(case, runs_dir, reuse=True, progress=False, figures=figures)
+    # the sweep's rows: a benchmark row's JSON, with the wave gains added
+    rows = [r.to_json() for r in fn(case, runs_dir, reuse=True, progress=False, figures=figures)]
     _add_gains(rows)
     if not keep_runs:
         for folder in {str(r["run_dir"]) for r in rows if r.get("run_dir")}:

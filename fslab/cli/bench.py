@@ -171,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
     from fslab import __version__
     from fslab.benchmarks.report import check, load_thresholds, write_report
     from fslab.benchmarks.shipped import thresholds_path
-    from fslab.benchmarks.suite import get_suite, method_key, run_suite
+    from fslab.benchmarks.suite import get_suite, run_suite
     from fslab.rundir.outfolder import prepare_output_folder
 
     if args.thresholds is not None and not args.check:
@@ -251,11 +251,11 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print(f"{_PROG}: interrupted", file=sys.stderr)
         return 130
-    n_ok = sum(r.get("status") == "ok" for r in result.rows)
+    n_ok = sum(r.ok for r in result.rows)
     print(f"{len(result.cases)} cases, {n_ok} of {len(result.rows)} method rows ok, "
           f"{time.perf_counter() - t0:.0f} s")
     for r in result.failed:
-        print(f"  FAILED {r['case']} {method_key(r)}: {r.get('error', '')}")
+        print(f"  FAILED {r.case} {r.method_key}: {r.error}")
     print(f"wrote {paths['md']}, {paths['html'].name}, {paths['json'].name}, "
           f"{paths['csv'].name}")
     if chk is not None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -50,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
                on_start=notices)
     manifest = load_run(run_dir).manifest
     print(f"rendered {scene.name} at {args.resolution} px with {manifest.variant} "
-          f"in {manifest.timings['total_s']:.1f} s -> {run_dir}")
+          f"in {manifest.timings.total_s or math.nan:.1f} s -> {run_dir}")
     print(f"  previews: {run_dir / 'previews'}")
     for cam, check in manifest.mesh_check.items():
         print(f"  mesh vs analytic trace ({cam}): median {check.median_px:.2e} px, "

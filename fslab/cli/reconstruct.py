@@ -357,8 +357,8 @@ def run(args: argparse.Namespace) -> int:
                                   figures=not args.no_figures)
     for line in (*summary(result), *engine_lines(result)):
         print(line)
-    for cam, passes in (result.settings.get("piv_passes") or {}).items():
-        print(f"{cam}: {passes['text']}")
+    for cam, passes in (result.settings.piv_passes or {}).items():
+        print(f"{cam}: {passes.text}")
     for w in result.warnings:
         print(f"fslab reconstruct: warning: {w}", file=sys.stderr)
     print(f"wrote {Path(args.run) / 'recon' / result.method}")
@@ -481,7 +481,7 @@ def _cell(value: float, width: int, fmt: str) -> str:
 
 def engine_lines(result: ReconResult) -> list[str]:
     """One line per FCD field: the band-pass it used, and whether it chose it."""
-    info = result.diagnostics.get("engine", {})
+    info = result.diagnostics.engine
     per_camera = info.items() if "engine" not in info else [("", info)]
     lines = []
     for cam, d in per_camera:
@@ -508,7 +508,7 @@ def summary(result: ReconResult) -> list[str]:
         parts = [f"RMS error {est.value('rms_error_mm') or float('nan'):.4f} mm"]
         shape, level = est.value("shape_rms_mm"), est.value("level_error_mm")
         if shape is not None and level is not None:  # results written before the split lack them
-            how = result.diagnostics.get("level_constraint")
+            how = result.diagnostics.level_constraint
             parts.append(f"shape RMS {1e3 * shape:.2f} um, level {1e3 * level:+.2f} um"
                          + (f" (from {how})" if how else ""))
         parts.append(f"mean height error {est.value('mean_height_error_rel_pct') or 0.0:+.3f} %")
@@ -522,8 +522,8 @@ def summary(result: ReconResult) -> list[str]:
             parts.append(f"PIV RMS {piv:.3f} px")
         if est.value("correlation_sign") == -1:
             parts.append("AMPLITUDE REVERSED")
-        if name == "exact" and result.diagnostics.get("exact_index_sigma"):
-            parts.append(f"index {result.diagnostics['exact_index']:.4f} +- "
-                         f"{result.diagnostics['exact_index_sigma']:.4f}")
+        index, sigma = result.diagnostics.exact_index, result.diagnostics.exact_index_sigma
+        if name == "exact" and sigma:
+            parts.append(f"index {index:.4f} +- {sigma:.4f}")
         lines.append(head + ", ".join(parts))
     return lines

@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
-from dataclasses import fields
+from collections.abc import Callable, Mapping
+from dataclasses import MISSING, fields
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
 
-__all__ = ["fields_dict", "jsonable", "number", "numbers_record", "read_json", "write_json"]
+__all__ = ["fields_dict", "jsonable", "number", "numbers_record", "read_json", "record_from_json",
+           "write_json"]
 
 R = TypeVar("R")
 
@@ -79,3 +80,35 @@ def numbers_record(cls: type[R], data: Mapping[str, Any]) -> R:
 def fields_dict(record: Any) -> dict[str, Any]:
     """A dataclass's fields by name (its JSON form before :func:`jsonable`)."""
     return {f.name: getattr(record, f.name) for f in fields(record)}
+
+
+def record_from_json(cls: type[R], data: object, where: str,
+                     nested: Mapping[str, Callable[[Any], Any]] | None = None) -> R:
+    """A frozen dataclass from its JSON object: the one reader behind every record's ``from_json``.
+
+    A field missing from ``data`` gets its default (the value a file written before the
+    field existed stands for); a ``null`` is NaN for a ``float`` field (JSON has no NaN)
+    and ``None`` for an optional one; ``nested`` converts the fields that are records
+    themselves. Keys the record does not have are ignored: a newer fslab's additions.
+
+    Raises
+    ------
+    ValueError
+        One line naming ``where`` and the field: not a JSON object, or a field without a
+        default missing.
+    """
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{where}: expected a JSON object, got {type(data).__name__}")
+    values: dict[str, Any] = {}
+    for f in fields(cls):  # type: ignore[arg-type]
+        if f.name not in data:
+            if f.default is MISSING and f.default_factory is MISSING:
+                raise ValueError(f"{where}: missing {f.name!r}")
+            continue
+        value = data[f.name]
+        if nested is not None and f.name in nested and value is not None:
+            value = nested[f.name](value)
+        elif value is None and str(f.type).startswith("float") and "None" not in str(f.type):
+            value = math.nan
+        values[f.name] = value
+    return cls(**values)

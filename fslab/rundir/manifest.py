@@ -20,6 +20,7 @@ from fslab.camera import PinholeCamera
 from fslab.rundir.jsonio import fields_dict, number, numbers_record
 from fslab.rundir.lab import LabRecord
 from fslab.rundir.layout import FORMAT_NAME, FORMAT_VERSION, FORMAT_VERSION_STILL, IMAGE_NAMES
+from fslab.rundir.records import RunTimings
 from fslab.sections import (
     CalibrationSetup,
     CameraSetup,
@@ -79,6 +80,13 @@ def _number(value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ManifestError(f"{value!r} is not a number")
     return float(value)
+
+
+def _timings(data: object) -> RunTimings:
+    try:
+        return RunTimings.from_json(data)
+    except (TypeError, ValueError) as exc:
+        raise ManifestError(f"timings: {exc}") from None
 
 
 def _public(obj: Any) -> dict[str, Any]:
@@ -346,7 +354,9 @@ class Manifest:
     texel_mm : float
         Pattern texel size used by the renderer.
     mesh_check : dict of str to MeshCheck
-    mesh, timings, versions, truth_conventions : mapping
+    timings : RunTimings
+        Where the render's time went.
+    mesh, versions, truth_conventions : mapping
         Diagnostics, kept as written.
     lab : LabRecord or None
         A run of a lab's own images (``fslab import``): where they came from.
@@ -366,7 +376,7 @@ class Manifest:
     texel_mm: float = math.nan
     mesh_check: Mapping[str, MeshCheck] = field(default_factory=dict)
     mesh: Mapping[str, Any] = field(default_factory=dict)
-    timings: Mapping[str, Any] = field(default_factory=dict)
+    timings: RunTimings = field(default_factory=RunTimings)
     versions: Mapping[str, str] = field(default_factory=dict)
     truth_conventions: Mapping[str, str] = field(default_factory=dict)
     lab: LabRecord | None = None
@@ -434,7 +444,7 @@ class Manifest:
             mesh_check={str(n): MeshCheck.from_dict(c)
                         for n, c in _table("mesh_check", t.get("mesh_check", {})).items()},
             mesh=dict(_table("mesh", t.get("mesh", {}))),
-            timings=dict(_table("timings", t.get("timings", {}))),
+            timings=_timings(t.get("timings", {})),
             versions={str(k): str(v) for k, v in _table("versions", t.get("versions", {})).items()},
             truth_conventions=dict(_table("truth_conventions", t.get("truth_conventions", {}))),
             lab=lab,
@@ -459,7 +469,7 @@ class Manifest:
             "mm_per_px_vertical": self.mm_per_px_vertical,
             "mesh_check": {n: c.to_dict() for n, c in self.mesh_check.items()},
             "mesh": dict(self.mesh),
-            "timings": dict(self.timings),
+            "timings": self.timings.to_json(),
             "versions": dict(self.versions),
             "truth_conventions": dict(self.truth_conventions),
             "lab": None if self.lab is None else self.lab.to_dict(),

@@ -28,6 +28,8 @@ from numpy.typing import NDArray
 
 from fslab.rundir.jsonio import fields_dict, jsonable, numbers_record, read_json, write_json
 from fslab.rundir.layout import FORMAT_VERSION, FORMAT_VERSION_STILL, RESULT
+from fslab.rundir.records import Diagnostics, ResultSettings
+from fslab.rundir.scores import Metrics
 from fslab.rundir.truth import TruthError, read_npz, write_npz
 from fslab.validate import file_name
 
@@ -97,10 +99,10 @@ class EstimatorResult:
     Parameters
     ----------
     status : {"ok", "failed"}
-    metrics : mapping
-        Errors of the height against the exact surface (the scoring's record:
-        ``rms_error_mm``, ``amplitude_error_rel_pct``, ... and its fits and
-        sections); empty when the run has no truth or the estimator failed.
+    metrics : Metrics or None
+        Errors of the height against the exact surface (``rms_error_mm``,
+        ``amplitude_error_rel_pct``, ... and its fits and sections); None when the run
+        has no truth or the estimator failed (written ``{}``).
     error : str
         Why it failed (one line).
     n_valid : int
@@ -108,28 +110,26 @@ class EstimatorResult:
     """
 
     status: Literal["ok", "failed"] = "ok"
-    metrics: Mapping[str, Any] = field(default_factory=dict)
+    metrics: Metrics | None = None
     error: str = ""
     n_valid: int = 0
 
     def value(self, name: str) -> float | None:
         """A scalar metric, ``None`` when absent, failed or not finite."""
-        v = self.metrics.get(name)
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            return None
-        return float(v)
+        return None if self.metrics is None else self.metrics.value(name)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> EstimatorResult:
         status = data.get("status", "ok")
         if status not in ("ok", "failed"):
             raise ResultError(f"estimator status={status!r}: must be 'ok' or 'failed'")
-        return cls(status=status, metrics=dict(data.get("metrics", {})),
+        metrics = data.get("metrics") or None
+        return cls(status=status, metrics=None if metrics is None else Metrics.from_json(metrics),
                    error=str(data.get("error", "")), n_valid=int(data.get("n_valid", 0)))
 
     def to_dict(self) -> dict[str, Any]:
         return {"status": self.status, "error": self.error, "n_valid": self.n_valid,
-                "metrics": dict(self.metrics)}
+                "metrics": {} if self.metrics is None else self.metrics.to_json()}
 
 
 @dataclass(frozen=True)
@@ -144,7 +144,7 @@ class ReconResult:
         The run's scene name.
     run : str
         The run directory reconstructed.
-    settings : mapping
+    settings : ResultSettings
         The method's settings as used (defaults resolved).
     estimators : mapping of str to EstimatorResult
         One per height estimator, in the order computed.
@@ -158,7 +158,7 @@ class ReconResult:
         Time per phase (``"total"`` always).
     warnings : tuple of str
         One line each, also printed when the method ran.
-    diagnostics : mapping
+    diagnostics : Diagnostics
         Method-specific numbers (FS-SS: geometry, correction iterations;
         stereo: disparity, mean dz).
     """
@@ -166,7 +166,7 @@ class ReconResult:
     method: str
     scene: str
     run: str
-    settings: Mapping[str, Any]
+    settings: ResultSettings
     estimators: Mapping[str, EstimatorResult]
     has_truth: bool = True
     piv: Mapping[str, PivStats] = field(default_factory=dict)
@@ -174,7 +174,7 @@ class ReconResult:
     calibration: Mapping[str, CalibrationQuality] = field(default_factory=dict)
     seconds: Mapping[str, float] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
-    diagnostics: Mapping[str, Any] = field(default_factory=dict)
+    diagnostics: Diagnostics = field(default_factory=Diagnostics)
 
     def piv_rms_px(self) -> float | None:
         """The worst camera's interior PIV RMS error, ``None`` without truth."""
@@ -185,7 +185,7 @@ class ReconResult:
         return jsonable({
             "format_version": FORMAT_VERSION_STILL,
             "method": self.method, "scene": self.scene, "run": self.run,
-            "settings": dict(self.settings),
+            "settings": self.settings.to_json(),
             "has_truth": self.has_truth,
             "estimators": {k: e.to_dict() for k, e in self.estimators.items()},
             "piv": {k: p.to_dict() for k, p in self.piv.items()},
@@ -193,7 +193,7 @@ class ReconResult:
             "calibration": {k: c.to_dict() for k, c in self.calibration.items()},
             "seconds": dict(self.seconds),
             "warnings": list(self.warnings),
-            "diagnostics": dict(self.diagnostics),
+            "diagnostics": self.diagnostics.to_json(),
         })
 
     @classmethod
@@ -205,7 +205,7 @@ class ReconResult:
         try:
             return cls(
                 method=str(data["method"]), scene=str(data["scene"]), run=str(data["run"]),
-                settings=dict(data.get("settings", {})),
+                settings=ResultSettings.from_json(data.get("settings", {})),
                 estimators={file_name("estimators", k): EstimatorResult.from_dict(e)
                             for k, e in data["estimators"].items()},
                 has_truth=bool(data.get("has_truth", True)),
@@ -216,10 +216,12 @@ class ReconResult:
                              for k, c in data.get("calibration", {}).items()},
                 seconds={k: float(v) for k, v in data.get("seconds", {}).items()},
                 warnings=tuple(str(w) for w in data.get("warnings", ())),
-                diagnostics=dict(data.get("diagnostics", {})),
+                diagnostics=Diagnostics.from_json(data.get("diagnostics", {})),
             )
         except (KeyError, TypeError, AttributeError) as exc:
             raise ResultError(f"missing or malformed {exc}") from None
+        except ValueError as exc:  # a record's one line
+            raise ResultError(str(exc)) from None
 
 
 def write_result(folder: Path, result: ReconResult) -> Path:

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from fslab.rundir.jsonio import jsonable, read_json, write_json
 from fslab.rundir.layout import FORMAT_VERSION
+from fslab.rundir.records import ResultSettings
 from fslab.rundir.results import ReconResult, ResultError, elevation_arrays, pop_elevations
 from fslab.rundir.truth import TruthError, read_npz, write_npz
 
@@ -131,8 +132,8 @@ class SeriesResult:
     ----------
     method, scene, run : str
         As :class:`~fslab.rundir.ReconResult`.
-    settings : mapping
-        The method's settings as used.
+    settings : ResultSettings
+        The method's settings as used (its first frame's).
     frame_rate_hz : float
     rows : tuple of FrameRow
         Per frame and estimator, in frame order.
@@ -148,7 +149,7 @@ class SeriesResult:
     method: str
     scene: str
     run: str
-    settings: Mapping[str, Any]
+    settings: ResultSettings
     frame_rate_hz: float
     rows: tuple[FrameRow, ...]
     has_truth: bool = True
@@ -169,7 +170,7 @@ class SeriesResult:
     def to_dict(self) -> dict[str, Any]:
         return jsonable({
             "format_version": FORMAT_VERSION, "method": self.method, "scene": self.scene,
-            "run": self.run, "settings": dict(self.settings),
+            "run": self.run, "settings": self.settings.to_json(),
             "frame_rate_hz": self.frame_rate_hz, "has_truth": self.has_truth,
             "seconds": dict(self.seconds), "jobs": self.jobs,
             "warnings": list(self.warnings), "rows": [r.to_dict() for r in self.rows],
@@ -180,7 +181,7 @@ class SeriesResult:
         try:
             return cls(
                 method=str(data["method"]), scene=str(data["scene"]), run=str(data["run"]),
-                settings=dict(data.get("settings", {})),
+                settings=ResultSettings.from_json(data.get("settings", {})),
                 frame_rate_hz=float(data["frame_rate_hz"]),
                 rows=tuple(FrameRow.from_dict(r) for r in data["rows"]),
                 has_truth=bool(data.get("has_truth", True)),

@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 
 from fslab.benchmarks import scaling as sc
+from fslab.rundir import RunTimings
 
 TINY_PX = (64, 96)
 
@@ -242,10 +243,10 @@ def test_render_summary_counts_images_and_cache() -> None:
                           "a/y": {"seconds": 0.01, "cached": True},
                           "b/x": {"seconds": 3.0, "cached": False}},
                "truth_a_s": 0.5, "truth_b_s": 0.25, "total_s": 7.0}
-    s = sc.render_summary(timings)
+    s = sc.render_summary(RunTimings.from_json(timings))
     assert (s["images"], s["rendered"], s["per_image_s"], s["max_image_s"]) == (3, 2, 2.0, 3.0)
     assert s["truth_s"] == 0.75 and s["truth_camera_s"] == {"a": 0.5, "b": 0.25}
-    assert sc.render_summary({})["per_image_s"] is None
+    assert sc.render_summary(RunTimings())["per_image_s"] is None
 
 
 def test_the_figure_is_drawn_from_synthetic_numbers(tmp_path: Path) -> None:

@@ -23,6 +23,7 @@ from fslab.benchmarks.cases import METRIC_KEYS
 from fslab.benchmarks.report import CSV_COLUMNS, check, load_thresholds, write_report
 from fslab.benchmarks.suite import BenchCase, get_suite, run_suite
 from fslab.cli import main as fslab_main
+from fslab.rundir import BenchRow, RowScores
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -81,14 +82,14 @@ def test_resolution_scales_windows_and_is_validated() -> None:
         get_suite("nope")
 
 
-def _rows() -> list[dict[str, Any]]:
+def _rows() -> list[BenchRow]:
     return [
-        {"case": "a", "method": "fsss", "estimator": "-", "status": "ok",
-         "amplitude_error_rel_pct": -2.0, "correlation_sign": 1},
-        {"case": "a", "method": "stereo", "estimator": "dz", "status": "ok",
-         "amplitude_error_rel_pct": None, "correlation_sign": -1},
-        {"case": "b", "method": "stereo", "estimator": "-", "status": "failed",
-         "error": "render: ValueError: stack.index=0.5 is out of range"},
+        BenchRow("a", "s", "fsss", "-",
+                 scores=RowScores(amplitude_error_rel_pct=-2.0, correlation_sign=1)),
+        BenchRow("a", "s", "stereo", "dz",
+                 scores=RowScores(amplitude_error_rel_pct=None, correlation_sign=-1)),
+        BenchRow("b", "s", "stereo", "-", status="failed",
+                 error="render: ValueError: stack.index=0.5 is out of range"),
     ]
 
 
@@ -166,18 +167,20 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, dict[str, Path]
 
 def test_failed_cases_reported_while_others_run(tiny: Any) -> None:
     result, _, _ = tiny
-    by = {(r["case"], r["method"], r["estimator"]): r for r in result.rows}
+    by = {(r.case, r.method, r.estimator): r for r in result.rows}
     bad = by[("bad_index", "stereo", "-")]
-    assert bad["status"] == "failed" and "stack.index=0.5" in bad["error"]
-    assert "\n" not in bad["error"]
+    assert bad.status == "failed" and "stack.index=0.5" in bad.error
+    assert "\n" not in bad.error
     stereo_fail = by[("wave_ory_a10", "stereo", "-")]
-    assert stereo_fail["status"] == "failed" and "window_px" in stereo_fail["error"]
+    assert stereo_fail.status == "failed" and "window_px" in stereo_fail.error
     fsss = by[("wave_ory_a10", "fsss", "-")]
-    assert fsss["status"] == "ok" and math.isfinite(fsss["amplitude_error_rel_pct"])
-    assert abs(fsss["amplitude_error_rel_pct"]) < 30 and fsss["correlation_sign"] == 1
+    amplitude = fsss.value("amplitude_error_rel_pct")
+    assert fsss.ok and amplitude is not None and math.isfinite(amplitude)
+    assert abs(amplitude) < 30 and fsss.value("correlation_sign") == 1
     for est in ("dz", "slope", "exact"):
         r = by[("flat_glass_10", "stereo", est)]
-        assert r["status"] == "ok" and abs(r["mean_height_error_mm"]) < 1.0
+        mean_error = r.value("mean_height_error_mm")
+        assert r.ok and mean_error is not None and abs(mean_error) < 1.0
     assert result.case_stats["flat_glass_10"]["peak_rss_mb"] > 0
     assert result.case_stats["flat_glass_10"]["render"]["rays_per_s"] > 0
 

@@ -28,6 +28,7 @@ from fslab.benchmarks.sweep import (
     write_table,
 )
 from fslab.reconstruct.metrics import wave_gain
+from fslab.rundir import BenchRow
 
 SMALL_96 = [
     "cameras.resolution_px=96", "cameras.pixel_pitch_um=28.5714", "pattern.size_mm=[40, 40]",
@@ -51,7 +52,7 @@ set = ["interface.amplitude_mm={{0.1 + 0.05 * k}}", "fsss.window_px=[{{16 + 184 
 """
 
 
-def _dying_case(spec: CaseSpec, runs_dir: str, **kwargs: Any) -> list[dict[str, Any]]:
+def _dying_case(spec: CaseSpec, runs_dir: str, **kwargs: Any) -> list[BenchRow]:
     """run_case, except that case k = 2 kills its worker process."""
     if spec.params.get("k") == 2:
         os._exit(3)
@@ -241,14 +242,14 @@ def test_bad_scheduler_address_is_refused_before_connecting(
     assert not out.exists()
 
 
-def _flaky_case(spec: CaseSpec, runs_dir: str, **kwargs: Any) -> list[dict[str, Any]]:
+def _flaky_case(spec: CaseSpec, runs_dir: str, **kwargs: Any) -> list[BenchRow]:
     """Kills its worker the first time it runs, succeeds the second time (no rendering)."""
     marker = Path(runs_dir) / f"{spec.name}.tried"
     if spec.params.get("k") == 1 and not marker.exists():
         marker.write_text("died here once")
         os._exit(3)
-    return [{"case": spec.name, "scene": spec.scene, "method": "fsss", "estimator": "-",
-             **spec.params, "status": "ok", "error": ""}]
+    return [BenchRow(case=spec.name, scene=spec.scene, method="fsss", estimator="-",
+                     params=spec.params)]
 
 
 def test_a_case_run_again_after_its_worker_died_is_recorded(tmp_path: Path) -> None:

@@ -87,8 +87,8 @@ def test_render_small_scene_and_refuse_overwrite(tmp_path: Path,
     assert run.scene.interface.amplitude_mm == 0.3
     assert run.image("right", "measurement").shape == (96, 96)
     assert (out / "previews" / "right_measurement.png").is_file()
-    timings = run.manifest.timings["images"]
-    assert timings["right/measurement"]["camera_rays"] == 96 * 96 * 2
+    timings = run.manifest.timings.images
+    assert timings["right/measurement"].camera_rays == 96 * 96 * 2
     before = (out / "manifest.json").read_text()
     capsys.readouterr()
     assert main(args) == 2  # exists: refused, untouched

@@ -4,6 +4,7 @@ nothing of the user's is replaced, stale partial copies are cleaned."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import pickle
 import socket
@@ -17,13 +18,17 @@ import pytest
 
 from fslab.rundir import (
     CameraTruth,
+    Diagnostics,
     EstimatorResult,
     HeightMaps,
     Manifest,
     MeshCheck,
+    Metrics,
     PivStats,
     ReconResult,
     ResultError,
+    ResultSettings,
+    RunTimings,
     RunWriter,
     ScaledSetting,
     SceneRecord,
@@ -53,7 +58,7 @@ def _manifest() -> Manifest:
     return Manifest(scene=scene, cameras=scene.cameras.cameras(), variant="llvm_ad_mono",
                     scaling=(ScaledSetting("pattern.dot_diameter_mm", 0.2, 0.8, "dots 1 px"),),
                     texel_mm=0.01, mesh_check={"vertical": MeshCheck(10, median_px=1e-3)},
-                    timings={"total_s": 1.5}, versions={"fslab": "0.1.0"})
+                    timings=RunTimings(total_s=1.5), versions={"fslab": "0.1.0"})
 
 
 def _write_run(path: Path, manifest: Manifest | None = None) -> Path:
@@ -229,18 +234,29 @@ def test_images_are_written_uncompressed_and_read_back_exactly(tmp_path: Path) -
 # --------------------------------------------------------------------------- results
 
 
+def _metrics(rms_mm: float) -> Metrics:
+    """A flat surface's scores: no wave, the largest error not computed (NaN)."""
+    return Metrics(wave="none", n_valid=10, n_nan_rec=0, rms_error_mm=rms_mm,
+                   max_abs_error_mm=math.nan, mean_height_true_mm=20.0,
+                   mean_height_rec_mm=20.0, mean_height_error_mm=0.0,
+                   mean_height_error_rel_pct=0.0, correlation=math.nan, correlation_sign=0)
+
+
 def test_result_records_round_trip(tmp_path: Path) -> None:
     res = ReconResult(
-        method="stereo", scene="t", run="r", settings={"window_px": [36, 36]},
-        estimators={"dz": EstimatorResult(metrics={"rms_error_mm": 0.01, "x": float("nan")},
-                                          n_valid=10),
+        method="stereo", scene="t", run="r", settings=ResultSettings(window_px=(36, 36)),
+        estimators={"dz": EstimatorResult(metrics=_metrics(0.01), n_valid=10),
                     "slope": EstimatorResult(status="failed", error="too few points")},
         piv={"left": PivStats(5, 0.1)}, piv_interior={"left": PivStats(4, 0.05)},
-        seconds={"total": 3.0}, warnings=("dots are 1.0 px",), diagnostics={"mean_dz_mm": 1.0})
+        seconds={"total": 3.0}, warnings=("dots are 1.0 px",),
+        diagnostics=Diagnostics(mean_dz_mm=1.0))
     write_result(tmp_path, res)
     back = read_result(tmp_path)
     assert back.estimators["dz"].value("rms_error_mm") == 0.01
-    assert back.estimators["dz"].value("x") is None  # NaN comes back as absent
+    assert back.estimators["dz"].value("max_abs_error_mm") is None  # NaN comes back as absent
+    with pytest.raises(ValueError, match="'x' is not a scalar score"):
+        back.estimators["dz"].value("x")
+    assert back.settings.window_px == (36, 36) and back.diagnostics.mean_dz_mm == 1.0
     assert back.estimators["slope"].status == "failed"
     assert back.piv_interior == res.piv_interior and back.warnings == res.warnings
     assert back.piv_rms_px() == 0.05

@@ -32,9 +32,9 @@ def test_a_flat_on_each_engine(engine: str, tmp_path: Path) -> None:
     assert main(["reconstruct", str(run), "--method", "stereo", "--engine", engine,
                  "--estimator", "all", "-q", "--no-figures"]) == 0
     result = load_run(run).result("stereo")
-    assert result.settings["engine"] == engine and result.settings["window_px"] is None
+    assert result.settings.engine == engine and result.settings.window_px is None
     # what each camera's engine dropped, recorded per camera
-    assert {c: d["engine"] for c, d in result.diagnostics["engine"].items()} == {
+    assert {c: d["engine"] for c, d in result.diagnostics.engine.items()} == {
         "left": engine, "right": engine}
     # measured: fcd -0.002 / -0.000 / +0.003 % (dz, slope, exact) with 0.040 px RMS
     # displacements at the automatic 0.7 |k| (+0.004 / -0.002 / -0.003 %, 0.029 px at

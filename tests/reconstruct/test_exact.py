@@ -302,7 +302,7 @@ def test_exact_is_right_where_dz_reverses(reversed_run: Path) -> None:
     assert VectorField.read(maps, "left").fields["exact_residual_mm"].shape[-1] == 2
     assert (maps / "height_error_exact.png").is_file()
     assert (maps / "exact_diagnostics.png").is_file()
-    assert res.seconds["exact"] > 0 and res.diagnostics["exact_converged"]
+    assert res.seconds["exact"] > 0 and res.diagnostics.exact_converged
 
 
 def test_a_third_camera_adds_its_rays(reversed_run: Path) -> None:
@@ -314,7 +314,7 @@ def test_a_third_camera_adds_its_rays(reversed_run: Path) -> None:
     three = reconstruct_stereo(reversed_run, StereoRunSettings(
         window_px=(24, 24), estimator="exact", cameras=("left", "right", "vertical")),
         progress=False, figures=False)
-    assert three.diagnostics["exact_rays"] > 1.4 * two.diagnostics["exact_rays"]
+    assert three.diagnostics.exact_rays > 1.4 * two.diagnostics.exact_rays
     assert set(three.piv_interior) == {"left", "right", "vertical"}
     assert abs(three.estimators["exact"].value("amplitude_error_rel_pct")) < 1.0
 
@@ -360,5 +360,5 @@ def test_cli_fits_an_unknown_index(reversed_run: Path, tmp_path: Path,
     out = capsys.readouterr().out
     assert "stereo/exact" in out and "index 1.4" in out
     res = load_run(run).result("stereo")
-    assert abs(res.diagnostics["exact_index"] - 1.49) < 0.005
+    assert abs(res.diagnostics.exact_index - 1.49) < 0.005
     assert not any("trades off" in w for w in res.warnings)

@@ -39,19 +39,19 @@ def test_fsss_with_fcd_from_the_command_line(checker: Path,
     assert main(["reconstruct", str(checker), "--method", "fsss", "--engine", "fcd", "-q"]) == 0
     result = load_run(checker).result("fsss")
     # the band-pass chosen from the carriers, said and recorded with what FCD dropped
-    engine = result.diagnostics["engine"]
+    engine = result.diagnostics.engine
     assert engine["filter_radius"] == pytest.approx(0.7) and engine["filter_radius_auto"]
     assert engine["masked"]["edge"] > 0 and engine["valid_pct"] > 80
     assert set(engine["warnings"]) <= set(result.warnings)
     assert (checker / "recon" / "fsss" / "quality.png").is_file()
-    assert result.settings["engine"] == "fcd" and result.settings["window_px"] is None
+    assert result.settings.engine == "fcd" and result.settings.window_px is None
     metrics = result.estimators["fsss"].metrics
     # a wave of 100 px that the 8 px kernel resolves, its displacements up to 1 px with
     # the engine's floor of about 0.015 px (docs/engines.md): measured -0.62 % amplitude,
     # +0.05 % wavelength and 0.017 px RMS at 256 px (0.5 |k|: -0.61 %, +0.08 %,
     # 0.016 px); the bounds are about three times those
-    assert abs(metrics["amplitude_error_rel_pct"]) < 2.0
-    assert abs(metrics["wavelength_error_rel_pct"]) < 0.32
+    assert abs(metrics.amplitude_error_rel_pct) < 2.0
+    assert abs(metrics.wavelength_error_rel_pct) < 0.32
     piv = result.piv_interior["vertical"]
     assert piv.rms_px < 0.06 and piv.n_vectors > 1000
     vectors = VectorField.read(checker / "recon" / "fsss", "vertical")
@@ -86,8 +86,8 @@ def test_the_band_pass_from_the_command_line(checker: Path,
         assert main(["reconstruct", str(checker), "--engine", "fcd", "--fcd-radius", given,
                      "-q", "--no-figures"]) == 0
         result = load_run(checker).result("fsss")
-        assert result.diagnostics["engine"]["filter_radius"] == pytest.approx(radius)
-        assert result.settings["fcd"]["filter_radius"] == (None if given == "auto" else 0.5)
+        assert result.diagnostics.engine["filter_radius"] == pytest.approx(radius)
+        assert result.settings.other["fcd"]["filter_radius"] == (None if given == "auto" else 0.5)
         assert f"fcd: band-pass radius {radius:.2f} |k| ({how}" in capsys.readouterr().out
 
 

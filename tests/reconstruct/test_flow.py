@@ -88,16 +88,16 @@ def test_fsss_with_flow_from_the_command_line(tmp_path: Path) -> None:
                images=["flat_reference", "measurement"], progress=False, check_mesh=False)
     assert main(["reconstruct", str(run), "--method", "fsss", "--engine", "flow", "-q"]) == 0
     result = load_run(run).result("fsss")
-    assert result.settings["engine"] == "flow"
+    assert result.settings.engine == "flow"
     # what the flow dropped is in result.json, and its quality is drawn
-    engine = result.diagnostics["engine"]
+    engine = result.diagnostics.engine
     assert engine["engine"] == "flow" and set(engine["masked"]) >= {"round_trip", "outside"}
     assert set(engine["warnings"]) <= set(result.warnings)
     assert (run / "recon" / "fsss" / "quality.png").is_file()
     metrics = result.estimators["fsss"].metrics
     # measured -1.68 % amplitude, +0.01 % wavelength, 0.029 px RMS (PIV on the same pair:
     # -0.06 %, -0.02 %, 0.013 px); the bounds are three times those
-    assert abs(metrics["amplitude_error_rel_pct"]) < 5.0
-    assert abs(metrics["wavelength_error_rel_pct"]) < 0.1
+    assert abs(metrics.amplitude_error_rel_pct) < 5.0
+    assert abs(metrics.wavelength_error_rel_pct) < 0.1
     assert result.piv_interior["vertical"].rms_px < 0.09
     assert "round_trip_px" in VectorField.read(run / "recon" / "fsss", "vertical").fields

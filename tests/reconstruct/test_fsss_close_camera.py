@@ -50,10 +50,10 @@ def test_close_camera_from_the_exact_displacement(film) -> None:
                                                  displacement="truth"),
                            progress=False, figures=False)
     m = res.estimators["fsss"].metrics
-    assert res.diagnostics["grid_plane"] == "interface"
-    assert m["correlation_sign"] == 1
-    assert abs(m["amplitude_error_rel_pct"]) < 0.5
-    assert abs(m["wavelength_error_rel_pct"]) < 0.2
+    assert res.diagnostics.grid_plane == "interface"
+    assert m.correlation_sign == 1
+    assert abs(m.amplitude_error_rel_pct) < 0.5
+    assert abs(m.wavelength_error_rel_pct) < 0.2
 
 
 def test_close_camera_with_fcd(film) -> None:
@@ -64,8 +64,8 @@ def test_close_camera_with_fcd(film) -> None:
     res = reconstruct_fsss(film, FSSSRunSettings(engine="fcd"), progress=False,
                            figures=False)
     m = res.estimators["fsss"].metrics
-    assert abs(m["amplitude_error_rel_pct"]) < 1.2
-    assert abs(m["wavelength_error_rel_pct"]) < 0.5
+    assert abs(m.amplitude_error_rel_pct) < 1.2
+    assert abs(m.wavelength_error_rel_pct) < 0.5
 
 
 @pytest.fixture(scope="module")
@@ -90,10 +90,10 @@ def test_a_dim_8_bit_film_with_every_default(film, dim_film) -> None:
                              figures=False)
     dim = reconstruct_fsss(dim_film, FSSSRunSettings(engine="fcd"), progress=False,
                            figures=False)
-    v_clean = clean.diagnostics["engine"]["valid_pct"]
-    v_dim = dim.diagnostics["engine"]["valid_pct"]
+    v_clean = clean.diagnostics.engine["valid_pct"]
+    v_dim = dim.diagnostics.engine["valid_pct"]
     assert v_dim > 70.0 and abs(v_dim - v_clean) < 1.0, (v_clean, v_dim)
-    assert dim.diagnostics["engine"]["filter_radius_auto"]
-    a_clean = clean.estimators["fsss"].metrics["amplitude_error_rel_pct"]
-    a_dim = dim.estimators["fsss"].metrics["amplitude_error_rel_pct"]
+    assert dim.diagnostics.engine["filter_radius_auto"]
+    a_clean = clean.estimators["fsss"].metrics.amplitude_error_rel_pct
+    a_dim = dim.estimators["fsss"].metrics.amplitude_error_rel_pct
     assert abs(a_dim) < 1.2 and abs(a_dim - a_clean) < 0.1, (a_clean, a_dim)

@@ -37,14 +37,14 @@ def test_fsss_recovers_wave(wave_run) -> None:
     corr = reconstruct_fsss(out, FSSSRunSettings(window_px=_window(orientation)),
                             progress=False)
     m0, m1 = plain.estimators["fsss"].metrics, corr.estimators["fsss"].metrics
-    assert m1["correlation_sign"] == 1 and m1["correlation"] > 0.99
+    assert m1.correlation_sign == 1 and m1.correlation > 0.99
     # 16 px windows span 1.6 mm = 0.16 wavelength; with iterative deformation the measured
     # attenuation is ~0.2 %, and 1 % bounds it with margin for the 4-spp anti-aliasing noise
-    assert abs(m1["amplitude_error_rel_pct"]) < 1.0
+    assert abs(m1.amplitude_error_rel_pct) < 1.0
     # the finite-amplitude correction removes the slope-position error that stretches the
     # wave by ~(1 - 1/n) h A k^2 ~ 0.7 % here: measured 0.66 % without, 0.05 % with it
-    assert abs(m0["wavelength_error_rel_pct"]) > 0.3
-    assert abs(m1["wavelength_error_rel_pct"]) < 0.2
+    assert abs(m0.wavelength_error_rel_pct) > 0.3
+    assert abs(m1.wavelength_error_rel_pct) < 0.2
     piv = corr.piv_interior["vertical"]
     # rendered 4-spp images, 4-px dots: the engine's error against the midpoint truth
     assert piv.rms_px < 0.06 and abs(piv.bias_u_px) < 0.01
@@ -52,8 +52,8 @@ def test_fsss_recovers_wave(wave_run) -> None:
     assert {"height.npz", "vectors_vertical.npz", "result.json", "profiles.png",
             "height_error.png"} <= files
     written = load_run(out).result("fsss")
-    assert written.estimators["fsss"].metrics["amplitude_error_rel_pct"] == \
-        m1["amplitude_error_rel_pct"]
+    assert written.estimators["fsss"].metrics.amplitude_error_rel_pct == \
+        m1.amplitude_error_rel_pct
     assert written.piv_interior["vertical"] == piv
 
 
@@ -118,7 +118,7 @@ def test_fsss_from_the_exact_displacement(wave_run) -> None:
     exact = reconstruct_fsss(out, FSSSRunSettings(window_px=_window(orientation),
                                                   displacement="truth"),
                              progress=False, figures=False)
-    assert exact.settings["displacement"] == "truth"
+    assert exact.settings.displacement == "truth"
     assert exact.piv_interior["vertical"] == engine.piv_interior["vertical"]
     assert exact.piv_interior["vertical"].rms_px > 0
     m = exact.estimators["fsss"].metrics
@@ -127,8 +127,8 @@ def test_fsss_from_the_exact_displacement(wave_run) -> None:
     # +0.05 %). The integration rule's fourth-order error at kappa step = 0.5 (0.8 mm
     # vectors, 10 mm wave) is about -0.07 %; the rest is not explained yet. The bounds
     # are the engine test's (1 %, 0.2 %) halved: the exact field must do no worse.
-    assert abs(m["amplitude_error_rel_pct"]) < 0.5
-    assert abs(m["wavelength_error_rel_pct"]) < 0.1
+    assert abs(m.amplitude_error_rel_pct) < 0.5
+    assert abs(m.wavelength_error_rel_pct) < 0.1
     vectors = np.load(out / "recon" / "fsss" / "vectors_vertical.npz")
     ok = np.isfinite(vectors["u_px"])
     assert np.allclose(vectors["u_px"][ok], vectors["u_true_px"][ok])

@@ -234,7 +234,7 @@ def test_a_wrong_index_or_depth_in_fsss(tmp_path_factory: pytest.TempPathFactory
         r = reconstruct_fsss(root / "wave", FSSSRunSettings(window_px=(24, 16), **extra),
                              progress=False, figures=False)
         m = r.estimators["fsss"].metrics
-        out[name] = (m["amplitude_error_rel_pct"], m["mean_height_error_rel_pct"])
+        out[name] = (m.amplitude_error_rel_pct, m.mean_height_error_rel_pct)
     alpha = {n: 1.0 - 1.0 / n for n in (1.49, 1.50)}
     want_index = 100.0 * (alpha[1.49] / alpha[1.50] - 1.0)  # -1.342 %
     want_depth = 100.0 * (10.0 / 10.2 - 1.0)  # -1.961 %
@@ -277,7 +277,7 @@ def test_a_camera_that_moves_before_the_measurement_tilts_the_surface(
         c = np.linalg.lstsq(np.stack([np.ones(ok.sum()), xx[ok], yy[ok]], axis=1), e[ok],
                             rcond=None)[0]
         tilt[name] = (float(c[1]), float(c[2]))
-    h_star = waves["shaken_result"].diagnostics["h_star_mm"]
+    h_star = waves["shaken_result"].diagnostics.h_star_mm
     want = -1600.0 * math.tan(math.radians(0.001)) / h_star
     # measured -0.008483 against -0.008474
     assert tilt["shaken"][0] - tilt["nominal"][0] == pytest.approx(want, rel=0.01)

@@ -99,7 +99,7 @@ def test_an_inclined_interface_adds_its_slope_and_nothing_else(waves: dict[str, 
     # (image u along +x, v along -y)
     flat = waves["flat_wedge"]
     piv = flat["result"].piv_interior["vertical"]
-    scale = flat["run"].scene.cameras.mm_per_px / flat["result"].diagnostics["h_star_mm"]
+    scale = flat["run"].scene.cameras.mm_per_px / flat["result"].diagnostics.h_star_mm
     assert rec["flat_wedge"][1] == pytest.approx(slope - piv.bias_u_px * scale, rel=1e-3)
     assert rec["flat_wedge"][2] == pytest.approx(piv.bias_v_px * scale, abs=1e-3 * slope)
     # on the wave, the same slope on top of it: the PIV's error there varies with the

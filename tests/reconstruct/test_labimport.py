@@ -127,8 +127,8 @@ def test_import_has_no_truth_and_keeps_the_files(reconstructed: dict[str, Path])
     # names no tank outline (its footprint_mm is the stereo grid's), so its wave's own
     # mean is h_p
     orig = load_run(reconstructed["orig"])
-    lev_orig = orig.result("fsss").diagnostics["level"]
-    lev_imp = run.result("fsss").diagnostics["level"]
+    lev_orig = orig.result("fsss").diagnostics.level
+    lev_imp = run.result("fsss").diagnostics.level
     assert lev_orig["level"] == lev_imp["level"] == "periodic"
     assert tuple(lev_orig["footprint_mm"]) == orig.scene.stack.footprint_mm
     assert lev_imp["footprint_mm"] is None and lev_imp["footprint_wave_mean_mm"] == 0.0
@@ -264,7 +264,7 @@ def test_setup_and_cli_options(reconstructed: dict[str, Path], tmp_path: Path,
                  "--mask-sense", "keep", "--median-threshold", "3",
                  "--replace", "off", "-q", "--no-figures"]) == 0
     res = load_run(run).result("fsss")
-    assert res.settings["validation"] == {"median_threshold": 3.0, "median_radius": 1,
+    assert res.settings.validation == {"median_threshold": 3.0, "median_radius": 1,
                                           "min_peak_ratio": None, "replace_outliers": False,
                                           "windows_px": None, "max_refine": None}
     vec = np.load(run / "recon" / "fsss" / "vectors_vertical.npz")
@@ -284,7 +284,7 @@ def test_setup_and_cli_options(reconstructed: dict[str, Path], tmp_path: Path,
     m = masked.mask("vertical")
     assert m is not None and m[:, :90].all() and not m[:, 92:].any()
     assert main(["reconstruct", str(out), "--method", "fsss", "-q", "--no-figures"]) == 0
-    assert masked.result("fsss").settings["validation"]["min_peak_ratio"] == 1.3
+    assert masked.result("fsss").settings.validation["min_peak_ratio"] == 1.3
     assert not any("no mask" in w for w in masked.result("fsss").warnings)
     # a mask file in OpenPIV's and PIVlab's sense: its non-zero pixels are left out; the
     # run's masks/vertical.png keeps the others. A file that marks a speck, read so, keeps

@@ -11,6 +11,8 @@ import pytest
 
 from fslab.reconstruct.figures import plot_height_and_error, plot_profiles
 from fslab.reconstruct.metrics import (
+    Metrics,
+    ProfileMetrics,
     fit_circular_wave,
     fit_plane_wave,
     fit_sinusoid,
@@ -21,6 +23,17 @@ from fslab.reconstruct.metrics import (
 
 X = np.arange(-50.0, 50.0, 1.0) + 0.5
 Y = np.arange(-10.0, 10.0, 1.0) + 0.5
+
+
+def _round_trips(m: Metrics) -> None:
+    """The record comes back from its JSON text with every nested fit, field by field."""
+    back = Metrics.from_json(json.loads(json.dumps(m.to_json(), allow_nan=False)))
+    assert back.to_json() == m.to_json()
+    assert [type(p) for p in back.profiles] == [ProfileMetrics] * len(m.profiles)
+    for name in ("circular_true", "plane_true"):
+        assert type(getattr(back, name)) is type(getattr(m, name))
+    if m.profiles:
+        assert back.profiles[0].true_fit == m.profiles[0].true_fit  # finite: equal
 
 
 def wave_x(mean: float, amp: float, lam: float, phase: float = 0.0) -> np.ndarray:
@@ -95,7 +108,7 @@ def test_score_relative_errors_as_documented() -> None:
     assert m.rms_error_mm == pytest.approx(np.sqrt(np.mean(err**2)))
     assert m.max_abs_error_mm == pytest.approx(np.abs(err).max())
     assert m.correlation_sign == 1 and 0 < m.correlation < 1
-    json.dumps(m.to_dict())
+    _round_trips(m)
 
 
 def test_shape_and_level_split_a_shifted_noisy_map(rng: np.random.Generator) -> None:
@@ -145,7 +158,7 @@ def test_score_ory_nan_and_mask() -> None:
     assert m0.amplitude_true_mm is None and m0.profiles == ()
     flat = score(np.full_like(true, 5.0), np.full_like(true, 5.0), X, Y)
     assert flat.correlation_sign == 0
-    assert flat.to_dict()["correlation"] is None
+    assert flat.to_json()["correlation"] is None
     # A flat truth read through its spline carries round-off (~1e-15 of its level); a
     # reconstruction's noise must not correlate with it into a sign, least of all a reversal.
     rng = np.random.default_rng(3)
@@ -154,7 +167,7 @@ def test_score_ory_nan_and_mask() -> None:
     assert not np.all(noisy_flat == 20.0)
     for sign in (1.0, -1.0):  # correlated either way with the round-off: still no sign
         m = score(20.0 + sign * (noisy_flat - 20.0) * 1e12 + rec_noise, noisy_flat, X, Y)
-        assert m.correlation_sign == 0 and m.to_dict()["correlation"] is None
+        assert m.correlation_sign == 0 and m.to_json()["correlation"] is None
         assert m.rms_error_mm > 0.0
 
 
@@ -173,6 +186,7 @@ def test_fit_circular_wave(rng: np.random.Generator) -> None:
     assert math.remainder(fit.phase_rad - 0.4, 2 * math.pi) == pytest.approx(0, abs=0.02)
     m = score(h, 10.0 + 0.5 * np.cos(2 * np.pi * r / 20.0 + 0.4), x, y, wave="circular")
     assert m.main_profile == "2d"
+    _round_trips(m)
     assert m.amplitude_error_rel_pct is not None and abs(m.amplitude_error_rel_pct) < 0.5
 
 
@@ -214,7 +228,7 @@ def test_score_oblique_cosine_uses_the_plane_wave_fit() -> None:
     assert m.wavelength_error_rel_pct == pytest.approx(1.0, rel=1e-3)
     assert m.amplitude_error_rel_pct == pytest.approx(3.0, rel=1e-3)
     assert len(m.profiles) == 2  # the section and mean profile are still reported
-    json.dumps(m.to_dict())
+    _round_trips(m)
 
 
 def test_figures_write_png(tmp_path: Path) -> None:

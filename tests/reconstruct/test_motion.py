@@ -194,8 +194,8 @@ def test_still_region_removes_the_tilt(moved_run, pure_shift_bias) -> None:
                       still_mask_files={"vertical": str(moved_run["still_mask"])})
     print(f"\ntilt against the exact plane: unmoved {base:.4f} deg, moved {plain:.4f}, "
           f"mean removed {mean:.4f}, still region {fixed:.4f}; "
-          f"motion {r3.diagnostics['camera_motion']['vertical']}")
-    h_star = r0.diagnostics["h_star_mm"]
+          f"motion {r3.diagnostics.camera_motion['vertical']}")
+    h_star = r0.diagnostics.h_star_mm
     mm_px = 0.1
     # the motion read as a slope: atan(|d| mm/px / h*) = 2.9 deg
     assert plain == pytest.approx(math.degrees(math.atan(math.hypot(*MOTION_PX) * mm_px
@@ -210,12 +210,12 @@ def test_still_region_removes_the_tilt(moved_run, pure_shift_bias) -> None:
     # leaves
     bias = pure_shift_bias
     assert fixed < base + math.degrees(math.atan(bias * mm_px / h_star))
-    motion = r3.diagnostics["camera_motion"]["vertical"]
+    motion = r3.diagnostics.camera_motion["vertical"]
     assert motion["source"] == "still" and motion["n_vectors"] >= 50
     assert math.hypot(motion["u_px"] - MOTION_PX[0], motion["v_px"] - MOTION_PX[1]) \
         < bias + 3 * motion["spread_px"]
-    assert r2.diagnostics["camera_motion"]["vertical"]["source"] == "mean"
-    assert r0.diagnostics["camera_motion"] == {}
+    assert r2.diagnostics.camera_motion["vertical"]["source"] == "mean"
+    assert r0.diagnostics.camera_motion == {}
 
 
 def test_cli_motion_options(moved_run, tmp_path, capsys) -> None:
@@ -276,7 +276,7 @@ def test_setup_still_region(moved_run, pure_shift_bias, tmp_path) -> None:
     assert still is not None and still[:, :BAND_PX].all() and not still[:, BAND_PX + 1:].any()
     res = reconstruct_fsss(out, FSSSRunSettings(window_px=WINDOW), progress=False,
                            figures=False)
-    motion = res.diagnostics["camera_motion"]["vertical"]
+    motion = res.diagnostics.camera_motion["vertical"]
     assert motion["source"] == "still" and motion["n_vectors"] >= 50
     # through 16-bit TIFFs, within the PIV's bias on a pure shift and the vectors' spread
     assert math.hypot(motion["u_px"] - MOTION_PX[0], motion["v_px"] - MOTION_PX[1]) \
@@ -326,10 +326,10 @@ def test_stereo_still_region_per_camera(tmp_path) -> None:
         assert main([*base[:1], str(folder), *base[1:], *extra]) == 0
         res = load_run(folder).result("stereo")
         errors[name] = res.estimators["dz"].value("mean_height_error_rel_pct")
-    motion = res.diagnostics["camera_motion"]
+    motion = res.diagnostics.camera_motion
     assert set(motion) == {"left", "right"}
     # PIV's bias on a pure shift of the left camera's reference, at this fraction of a px
-    window = tuple(res.settings["window_px"])
+    window = tuple(res.settings.window_px)
     ref = run.image("left", "reference").astype(np.float64)
     pure = piv(ref, ndimage.shift(ref, (MOTION_PX[1], MOTION_PX[0]), order=3, mode="nearest"),
                settings=PIVSettings(window_px=window))

@@ -145,7 +145,7 @@ def test_flat_slab_mean_height(flat_run, calibration: str) -> None:
         m = rep.estimators[est].metrics
         # 256 px, 4 spp: PIV bias ~0.003 px of a ~9 px shift -> ~0.04 %; Soloff's linear-z
         # map adds ~Delta z / D = 0.1 %; 0.15 % bounds all three models
-        assert abs(m["mean_height_error_rel_pct"]) < 0.15, (est, m)
+        assert abs(m.mean_height_error_rel_pct) < 0.15, (est, m)
     if calibration != "exact":
         assert max(c.residual_rms_px for c in rep.calibration.values()) < 0.02
     if calibration == "pinhole":
@@ -155,7 +155,7 @@ def test_flat_slab_mean_height(flat_run, calibration: str) -> None:
         # every estimator's heights are at horizontal positions on the interface
         with np.load(flat_run / "recon" / "stereo" / "height.npz") as f:
             assert str(f["grid_plane"]) == "interface"
-        assert rep.diagnostics["grid_plane"] == "interface"
+        assert rep.diagnostics.grid_plane == "interface"
 
 
 def test_orx_wave_amplitude_reversal_matches_2d_model(orx_run) -> None:
@@ -164,15 +164,15 @@ def test_orx_wave_amplitude_reversal_matches_2d_model(orx_run) -> None:
     rep = reconstruct_stereo(orx_run, StereoRunSettings(window_px=(24, 24), calibration="exact"),
                              progress=False, figures=False)
     dz, slope = rep.estimators["dz"].metrics, rep.estimators["slope"].metrics
-    measured = dz["amplitude_rec_mm"] / dz["amplitude_true_mm"]
+    measured = dz.amplitude_rec_mm / dz.amplitude_true_mm
     model = amplitude_ratio_exact(10.0, 0.3, 10.0, 10.0, 1.49, estimator="dz",
                                   orientation="OrX", alpha2_deg=-10.0, distance_mm=1600.0,
                                   sample_position="reference").real
-    assert dz["correlation_sign"] == -1 and model < -10
+    assert dz.correlation_sign == -1 and model < -10
     assert measured == pytest.approx(model, rel=0.10)  # the bar: within 10 %
     # the registered slope estimator is not fooled: same sign, amplitude within 10 % here
-    assert slope["correlation_sign"] == 1
-    assert abs(slope["amplitude_error_rel_pct"]) < 10.0
+    assert slope.correlation_sign == 1
+    assert abs(slope.amplitude_error_rel_pct) < 10.0
 
 
 def test_the_flat_reference_sets_the_level_and_leaves_the_shape(orx_run, tmp_path) -> None:
@@ -187,13 +187,13 @@ def test_the_flat_reference_sets_the_level_and_leaves_the_shape(orx_run, tmp_pat
             window_px=(24, 24), estimator="exact", level=level), progress=False,
             figures=False, out_dir=tmp_path / level)
     cal, flat = (out[k].estimators["exact"] for k in ("calibration", "flat_reference"))
-    assert out["calibration"].diagnostics["level_constraint"] == "calibration"
+    assert out["calibration"].diagnostics.level_constraint == "calibration"
     info = out["flat_reference"].diagnostics
-    assert info["level_constraint"] == "flat_reference"
-    assert info["level_flat_mm"] == pytest.approx(10.0, abs=1e-3)
+    assert info.level_constraint == "flat_reference"
+    assert info.level_flat_mm == pytest.approx(10.0, abs=1e-3)
     # the flat's error is subtracted as one offset: the level moves by it, the shape not
     assert cal.value("level_error_mm") - flat.value("level_error_mm") == pytest.approx(
-        info["level_offset_mm"]["exact"], abs=1e-9)
+        info.level_offset_mm["exact"], abs=1e-9)
     assert flat.value("shape_rms_mm") == pytest.approx(cal.value("shape_rms_mm"), rel=1e-6)
     # what is left is the difference of two PIVs of 4-spp 256 px images: a bias of 0.005 px
     # (0.5 um at 0.1 mm/px) between the pairs moves the level by 0.5 / 0.118 = 4 um (the

@@ -63,8 +63,8 @@ def _image(runs: dict[str, Any], case: str, name: str) -> np.ndarray:
 
 
 def _cached(runs: dict[str, Any], case: str) -> set[str]:
-    timings = runs[case].manifest.timings["images"]
-    return {k.split("/")[1] for k, t in timings.items() if t["cached"]}
+    timings = runs[case].manifest.timings.images
+    return {k.split("/")[1] for k, t in timings.items() if t.cached}
 
 
 def test_the_manifest_records_each_imperfection(runs: dict[str, Any]) -> None:

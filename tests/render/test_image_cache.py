@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,7 @@ import pytest
 from fslab.render.image_cache import ARRAY_FOLDER, ImageCache, recipe_key
 from fslab.render.run import IMPERFECTIONS_IN_RECIPE, render_run
 from fslab.render.scene import scene_from_dict
-from fslab.rundir import load_run
+from fslab.rundir import ImageTiming, load_run
 from fslab.sections import Imperfections
 from tests.render._scenes import small_scene_dict
 
@@ -29,14 +30,14 @@ def _scene(amplitude_mm: float = 0.3, **sections: dict[str, object]):
     return scene_from_dict(data)
 
 
-def _render(scene, out: Path, cache: ImageCache | None) -> dict[str, dict[str, object]]:
+def _render(scene, out: Path, cache: ImageCache | None) -> Mapping[str, ImageTiming]:
     render_run(scene, out, cameras=CAMERAS, images=IMAGES, progress=False, previews=False,
                check_mesh=False, image_cache=cache)
-    return load_run(out).manifest.timings["images"]
+    return load_run(out).manifest.timings.images
 
 
-def _cached(timings: dict[str, dict[str, object]]) -> set[str]:
-    return {name for name, t in timings.items() if t["cached"]}
+def _cached(timings: Mapping[str, ImageTiming]) -> set[str]:
+    return {name for name, t in timings.items() if t.cached}
 
 
 def test_reused_images_are_bit_identical_to_rendered_ones(tmp_path: Path) -> None:
@@ -93,8 +94,8 @@ def test_rasters_and_flat_traces_are_kept_and_reused_bit_for_bit(tmp_path: Path)
     cache = ImageCache(tmp_path / "cache")
     _render(_scene(), tmp_path / "a", cache)
     timings = load_run(tmp_path / "a").manifest.timings
-    assert timings["rasters"].keys() == {"pattern", "target"}
-    assert timings["flat_traces"].keys() == set(CAMERAS)
+    assert timings.rasters.keys() == {"pattern", "target"}
+    assert timings.flat_traces.keys() == set(CAMERAS)
     # 2 rasters, and the flat trace's landing and displacement of each camera
     arrays = tmp_path / "cache" / ARRAY_FOLDER
     assert len(list(arrays.glob("*.npy"))) == 2 + 2 * len(CAMERAS)
@@ -102,8 +103,8 @@ def test_rasters_and_flat_traces_are_kept_and_reused_bit_for_bit(tmp_path: Path)
     # pattern raster, and its truth takes the flat reference's trace from the cache
     _render(_scene(amplitude_mm=0.5), tmp_path / "b", cache)
     timings = load_run(tmp_path / "b").manifest.timings
-    assert timings["rasters"].keys() == {"pattern"} and timings["rasters"]["pattern"]["cached"]
-    assert all(t["cached"] for t in timings["flat_traces"].values())
+    assert timings.rasters.keys() == {"pattern"} and timings.rasters["pattern"].cached
+    assert all(t.cached for t in timings.flat_traces.values())
     _render(_scene(amplitude_mm=0.5), tmp_path / "plain", None)
     b, plain = load_run(tmp_path / "b"), load_run(tmp_path / "plain")
     for cam in CAMERAS:
@@ -116,8 +117,8 @@ def test_rasters_and_flat_traces_are_kept_and_reused_bit_for_bit(tmp_path: Path)
         npy.write_bytes(b"not an array")
     _render(_scene(amplitude_mm=0.7), tmp_path / "c", cache)
     timings = load_run(tmp_path / "c").manifest.timings
-    assert not timings["rasters"]["pattern"]["cached"]
-    assert not any(t["cached"] for t in timings["flat_traces"].values())
+    assert not timings.rasters["pattern"].cached
+    assert not any(t.cached for t in timings.flat_traces.values())
     assert sum(cache.load_array(f.stem) is not None for f in arrays.glob("*.npy")) == 1 + 2 * 2
 
 
