@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fslab.rundir import BenchRow
+from fslab.rundir import BenchRow, CaseStats
 
 __all__ = ["DEFAULT_FLOORS", "PLAN", "DeriveSettings", "derive_block", "main", "round_up_2sig"]
 
@@ -203,9 +203,9 @@ def derive_block(results: Mapping[str, Any], settings: DeriveSettings) -> str:
         *(f"#   {k} {_fmt(v)}" for k, v in settings.floors.items()),
         f"[{s}]",
     ]
+    renders = [CaseStats.from_json(c.get("stats", {})).render for c in cases.values()]
     res = results.get("resolution_px") or next(
-        (c.get("stats", {}).get("render", {}).get("resolution_px") for c in cases.values()
-         if c.get("stats", {}).get("render", {}).get("resolution_px")), None)
+        (r.resolution_px for r in renders if r.resolution_px), None)
     if res:
         lines.append(f"resolution_px = {int(res)}")
     failed: set[tuple[str, str]] = set()

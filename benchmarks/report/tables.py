@@ -8,7 +8,7 @@ from typing import Any
 
 from fslab.benchmarks.report.thresholds import _finite
 from fslab.benchmarks.suite import BenchCase, SuiteResult
-from fslab.rundir import BenchRow
+from fslab.rundir import BenchRow, CaseStats
 
 
 def _f(v: Any, fmt: str = ".4g") -> str:
@@ -128,21 +128,20 @@ def _tables(result: SuiteResult) -> _Tables:
             thesis.append((r.case, mk, t.text, t.source, t.metric or "–", ours, verdict))
     render: list[tuple[str, ...]] = []
     for c in result.cases:
-        st = result.case_stats.get(c.name, {})
-        rs = st.get("render", {}) or {}
+        st = result.case_stats.get(c.name, CaseStats())
+        rs = st.render
         rows = result.case_rows(c.name)
         rec = max((r.recon_s for r in rows if _finite(r.recon_s)), default=None)
         ren = next((r.render_s for r in rows if _finite(r.render_s)), None)
-        mrays = None if not _finite(rs.get("rays_per_s")) else float(rs["rays_per_s"]) / 1e6
-        images = str(rs.get("images", "–"))
-        if rs.get("images_cached"):
-            images += f" ({rs['images_cached']})"
+        mrays = None if not _finite(rs.rays_per_s) else rs.rays_per_s / 1e6
+        images = "–" if rs.images is None else str(rs.images)
+        if rs.images_cached:
+            images += f" ({rs.images_cached})"
         render.append((c.name, str(c.spec.params.get("mode", "")), images,
-                       _f(rs.get("s_per_image"), ".3f"), _f(mrays, ".2f"),
-                       "reused" if st.get("reused") else _f(ren, ".1f"), _f(rec, ".1f"),
-                       _f(st.get("wall_s"), ".1f"),
-                       _f(st.get("peak_rss_mb"), ".0f"),
-                       "reused" if st.get("reused") else "rendered"))
+                       _f(rs.s_per_image, ".3f"), _f(mrays, ".2f"),
+                       "reused" if st.reused else _f(ren, ".1f"), _f(rec, ".1f"),
+                       _f(st.wall_s, ".1f"), _f(st.peak_rss_mb, ".0f"),
+                       "reused" if st.reused else "rendered"))
     piv: list[tuple[str, ...]] = []
     for p in result.performance.get("piv_vs_openpiv", []):
         if "error" in p:
@@ -184,12 +183,12 @@ def _header_lines(result: SuiteResult) -> list[tuple[str, str]]:
     m = result.machine
     pk = m.get("packages", {})
     git = m.get("git", {})
-    variants = sorted({str(s.get("render", {}).get("variant")) for s in result.case_stats.values()
-                       if s.get("render", {}).get("variant")})
+    variants = sorted({s.render.variant for s in result.case_stats.values()
+                       if s.render.variant})
     n_ok = sum(r.ok for r in result.rows)
     res = result.resolution_px or next(
-        (s.get("render", {}).get("resolution_px") for s in result.case_stats.values()
-         if s.get("render", {}).get("resolution_px")), None)
+        (s.render.resolution_px for s in result.case_stats.values() if s.render.resolution_px),
+        None)
     return [
         ("command", f"`{result.command}`" if result.command else "–"),
         ("suite", f"{result.suite}, {len(result.cases)} cases, sensor {res or '–'} px"),

@@ -163,10 +163,9 @@ def _piv_notes(result: SuiteResult) -> list[str]:
 
 def _cache_line(result: SuiteResult) -> str:
     """One line: how many of the suite's images were rendered and how many reused."""
-    stats = [st.get("render", {}) or {} for st in result.case_stats.values()
-             if not st.get("reused")]
-    total = sum(int(rs.get("images", 0)) for rs in stats)
-    cached = sum(int(rs.get("images_cached", 0)) for rs in stats)
+    stats = [st.render for st in result.case_stats.values() if not st.reused]
+    total = sum(rs.images or 0 for rs in stats)
+    cached = sum(rs.images_cached or 0 for rs in stats)
     if not total:
         return "No image was rendered in this run (every run was reused)."
     return (f"Images of the cases rendered in this run: {total}, of which {cached} "
@@ -442,7 +441,8 @@ def write_report(
         "resolution_px": result.resolution_px,
         "command": result.command, "started": result.started, "wall_s": result.wall_s,
         "machine": result.machine,
-        "cases": [{**c.to_dict(), "stats": result.case_stats.get(c.name, {})}
+        "cases": [{**c.to_dict(), "stats": result.case_stats[c.name].to_json()
+                   if c.name in result.case_stats else {}}
                   for c in result.cases],
         "rows": [r.to_json() for r in result.rows], "performance": result.performance,
         "check": check_result.to_dict() if check_result is not None else None,

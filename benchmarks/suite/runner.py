@@ -21,7 +21,7 @@ from fslab.benchmarks.suite.machine import machine_info
 from fslab.benchmarks.suite.peer import _performance
 from fslab.lifeline import worker_start
 from fslab.rundir.atomic import make_folder
-from fslab.rundir.records import BenchRow, CaseCost
+from fslab.rundir.records import BenchRow, CaseCost, CaseStats
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,7 @@ class SuiteResult:
     rows : tuple of BenchRow
         One row per case, method and estimator (see
         :func:`fslab.benchmarks.cases.run_case`), with its case's cost added.
-    case_stats : dict
+    case_stats : dict of str to CaseStats
         Per case: ``wall_s`` (end to end), ``peak_rss_mb`` and ``rss_start_mb``
         (sampled resident memory of the process running it), ``reused``, and
         ``render`` (images, seconds per image, camera rays per second, from the
@@ -64,7 +64,7 @@ class SuiteResult:
     resolution_px: int | None
     cases: tuple[BenchCase, ...]
     rows: tuple[BenchRow, ...]
-    case_stats: dict[str, dict[str, Any]]
+    case_stats: dict[str, CaseStats]
     performance: dict[str, Any]
     machine: dict[str, Any]
     started: str
@@ -303,14 +303,14 @@ def run_suite(
     finally:
         bar.close()
     rows: list[BenchRow] = []
-    stats: dict[str, dict[str, Any]] = {}
+    stats: dict[str, CaseStats] = {}
     for c in cases:
         case_rows, st = results[c.name]
         run_dir = next((Path(r.run_dir) for r in case_rows if r.run_dir), None)
         st = {**st, "reused": plan[c.name][0], "reuse_note": plan[c.name][1],
               "render": _render_stats(run_dir) if run_dir else {}}
-        stats[c.name] = st
-        cost = CaseCost(st.get("wall_s"), st.get("peak_rss_mb"))
+        stats[c.name] = CaseStats.from_json(st)  # the mapping the case's process returned
+        cost = CaseCost(stats[c.name].wall_s, stats[c.name].peak_rss_mb)
         rows.extend(r.with_cost(cost) for r in case_rows)
     base = BASE_RESOLUTION.get(suite, 2048)
     perf = _performance(cases, rows, base, resolution_px) if peer else {}

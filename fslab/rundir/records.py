@@ -11,7 +11,8 @@ mapping the reconstruction assembles) writes exactly that mapping.
 - :class:`Diagnostics`: ``result.json``'s ``diagnostics``;
 - :class:`RunTimings`: ``manifest.json``'s ``timings``;
 - :class:`BenchRow`: one row of ``fslab bench``'s ``results.json`` (a case, a method and an
-  estimator: its scores :class:`RowScores`, times and status).
+  estimator: its scores :class:`RowScores`, times and status); :class:`CaseStats`: a case's
+  ``stats`` there (its cost and its render's numbers, :class:`RenderStats`).
 """
 
 from __future__ import annotations
@@ -28,10 +29,12 @@ from fslab.rundir.scores import Metrics
 __all__ = [
     "BenchRow",
     "CaseCost",
+    "CaseStats",
     "Diagnostics",
     "ImageTiming",
     "PivPass",
     "PivPasses",
+    "RenderStats",
     "ResultSettings",
     "RowScores",
     "RunTimings",
@@ -188,7 +191,7 @@ class RunTimings:
         for k, v in data.items():
             for prefix, table in per.items():
                 name = cls._per(prefix, str(k))
-                if name is not None and k != "export_scene_s":
+                if name is not None:
                     table[name] = math.nan if v is None else float(v)
                     break
             else:
@@ -623,3 +626,74 @@ class BenchRow:
         if self.cost is not None:
             out.update(case_wall_s=self.cost.case_wall_s, peak_rss_mb=self.cost.peak_rss_mb)
         return jsonable(out)
+
+
+@dataclass(frozen=True)
+class RenderStats:
+    """A case's render, from its run's manifest (``results.json``'s ``cases[].stats.render``):
+    images in all, rendered and taken from the image cache, seconds of the rendered ones
+    (in all and per image), their camera rays and rays per second, the whole render's
+    seconds and the sensor size (px)."""
+
+    mode: str | None = None
+    variant: str | None = None
+    images: int | None = None
+    images_rendered: int | None = None
+    images_cached: int | None = None
+    seconds_total: float | None = None
+    s_per_image: float | None = None
+    camera_rays: float | None = None
+    rays_per_s: float | None = None
+    run_total_s: float | None = None
+    resolution_px: int | None = None
+    other: Mapping[str, Any] = field(default_factory=dict)
+    keys: tuple[str, ...] = field(default=(), compare=False, repr=False)
+
+    @classmethod
+    def from_json(cls, data: object) -> RenderStats:
+        """Read the record :meth:`to_json` wrote (``{}``: a run whose manifest was unread)."""
+        return keyed_from_json(cls, data, "stats.render")
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object, keys as read."""
+        return keyed_to_json(self)
+
+
+@dataclass(frozen=True)
+class CaseStats:
+    """What running one case of ``fslab bench`` cost (``results.json``'s ``cases[].stats``).
+
+    Parameters
+    ----------
+    wall_s : float or None
+        End to end (None: its worker died).
+    peak_rss_mb, rss_start_mb : float or None
+        The resident memory of the process that ran it: its peak and at the start (MiB).
+    pid : int or None
+    warnings : tuple of str
+        The Python warnings it raised, each once (at most 20).
+    reused : bool
+        Its run directory was reused (``--reuse``), ``reuse_note`` says why or why not.
+    render : RenderStats
+    """
+
+    wall_s: float | None = None
+    peak_rss_mb: float | None = None
+    rss_start_mb: float | None = None
+    pid: int | None = None
+    warnings: tuple[str, ...] = ()
+    reused: bool = False
+    reuse_note: str = ""
+    render: RenderStats = field(default_factory=RenderStats)
+    other: Mapping[str, Any] = field(default_factory=dict)
+    keys: tuple[str, ...] = field(default=(), compare=False, repr=False)
+
+    @classmethod
+    def from_json(cls, data: object) -> CaseStats:
+        """Read the record :meth:`to_json` wrote."""
+        return keyed_from_json(cls, data, "stats", {"warnings": _tuple,
+                                                    "render": RenderStats.from_json})
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object, keys as read."""
+        return keyed_to_json(self, {"render": self.render.to_json()})

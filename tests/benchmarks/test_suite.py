@@ -181,8 +181,9 @@ def test_failed_cases_reported_while_others_run(tiny: Any) -> None:
         r = by[("flat_glass_10", "stereo", est)]
         mean_error = r.value("mean_height_error_mm")
         assert r.ok and mean_error is not None and abs(mean_error) < 1.0
-    assert result.case_stats["flat_glass_10"]["peak_rss_mb"] > 0
-    assert result.case_stats["flat_glass_10"]["render"]["rays_per_s"] > 0
+    stats = result.case_stats["flat_glass_10"]
+    assert stats.peak_rss_mb is not None and stats.peak_rss_mb > 0
+    assert stats.render.rays_per_s is not None and stats.render.rays_per_s > 0
 
 
 def test_report_files_and_columns(tiny: Any) -> None:

@@ -14,9 +14,11 @@ import pytest
 from fslab.rundir import (
     BenchRow,
     CaseCost,
+    CaseStats,
     Diagnostics,
     Metrics,
     ReconResult,
+    RenderStats,
     ResultSettings,
     RowScores,
     RunTimings,
@@ -257,6 +259,19 @@ def test_the_committed_results_read_back_field_by_field(path: Path) -> None:
                 *SCORE_COLUMNS, "case", "scene", "method", "estimator", "status", "error",
                 "render_s", "recon_s", "piv_rms_px", "run_dir", "case_wall_s",
                 "peak_rss_mb")}
+
+
+@pytest.mark.parametrize("path", COMMITTED, ids=lambda p: p.parent.name)
+def test_the_committed_case_stats_read_back_field_by_field(path: Path) -> None:
+    for case in json.loads(path.read_text())["cases"]:
+        stats = CaseStats.from_json(case["stats"])
+        assert json.dumps(stats.to_json()) == json.dumps(case["stats"])
+        assert stats.wall_s == case["stats"]["wall_s"] and stats.render.images == case[
+            "stats"]["render"]["images"]
+        assert stats.reused is case["stats"]["reused"]
+    lost = CaseStats.from_json({"wall_s": None, "reused": False, "reuse_note": "not asked",
+                                "render": {}})  # a case whose worker died
+    assert lost.render == RenderStats() and lost.to_json()["render"] == {}
 
 
 def test_the_quick_suites_csv_is_written_from_the_records_as_committed() -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,7 @@ from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
 from fslab.render.run import render_run
 from fslab.render.scene import scene_from_dict
 from fslab.rundir import HeightMaps, load_run
+from fslab.rundir.jsonio import jsonable
 from tests.render._scenes import small_scene_dict
 
 
@@ -55,6 +58,9 @@ def test_fsss_recovers_wave(wave_run) -> None:
     assert written.estimators["fsss"].metrics.amplitude_error_rel_pct == \
         m1.amplitude_error_rel_pct
     assert written.piv_interior["vertical"] == piv
+    # read through the records and written again: the file the method wrote, byte for byte
+    text = (out / "recon" / "fsss" / "result.json").read_text()
+    assert json.dumps(jsonable(written.to_dict()), indent=2, allow_nan=False) + "\n" == text
 
 
 def test_cli_reconstruct(wave_run, capsys) -> None:
