@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from fslab.rundir import BenchRow, ReconResult, RowScores, is_run
-from fslab.rundir.records import SCORE_COLUMNS
+from fslab.rundir.benchrows import SCORE_COLUMNS
 from fslab.validate import file_name
 
 __all__ = ["METRIC_KEYS", "CaseSpec", "Method", "ensure_run", "run_case"]

@@ -21,7 +21,7 @@ from fslab.benchmarks.suite.machine import machine_info
 from fslab.benchmarks.suite.peer import _performance
 from fslab.lifeline import worker_start
 from fslab.rundir.atomic import make_folder
-from fslab.rundir.records import BenchRow, CaseCost, CaseStats
+from fslab.rundir.benchrows import BenchRow, CaseCost, CaseStats
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,7 @@ from fslab.rundir.atomic import (
     make_parent,
     replace_dir,
 )
+from fslab.rundir.benchrows import BenchRow, CaseCost, CaseStats, RenderStats, RowScores
 from fslab.rundir.imageio import (
     StoredImage,
     image_pages,
@@ -67,20 +68,7 @@ from fslab.rundir.manifest import (
     ScaledSetting,
     SceneRecord,
 )
-from fslab.rundir.records import (
-    BenchRow,
-    CaseCost,
-    CaseStats,
-    Diagnostics,
-    ImageTiming,
-    PivPass,
-    PivPasses,
-    RenderStats,
-    ResultSettings,
-    RowScores,
-    RunTimings,
-    StepTiming,
-)
+from fslab.rundir.records import Diagnostics, PivPass, PivPasses, ResultSettings
 from fslab.rundir.results import (
     CalibrationQuality,
     EstimatorResult,
@@ -102,6 +90,7 @@ from fslab.rundir.series import (
     frame_rows,
     read_series,
 )
+from fslab.rundir.timings import ImageTiming, RunTimings, StepTiming
 from fslab.rundir.truth import CameraTruth, HeightTruth, TruthError
 
 __all__ = [

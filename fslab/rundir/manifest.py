@@ -20,7 +20,7 @@ from fslab.camera import PinholeCamera
 from fslab.rundir.jsonio import fields_dict, number, numbers_record
 from fslab.rundir.lab import LabRecord
 from fslab.rundir.layout import FORMAT_NAME, FORMAT_VERSION, FORMAT_VERSION_STILL, IMAGE_NAMES
-from fslab.rundir.records import RunTimings
+from fslab.rundir.timings import RunTimings
 from fslab.sections import (
     CalibrationSetup,
     CameraSetup,

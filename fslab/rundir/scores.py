@@ -4,7 +4,7 @@
 run directory reads and writes them (each record's one ``from_json``/``to_json`` pair)
 without the reconstruction. ``result.json`` keeps :class:`Metrics` per estimator, under
 ``estimators.<name>.metrics``; a benchmark row keeps its scalar columns
-(:class:`fslab.rundir.records.RowScores`). Conventions (errors are reconstructed minus
+(:class:`fslab.rundir.benchrows.RowScores`). Conventions (errors are reconstructed minus
 true, sections, fits): :mod:`fslab.reconstruct.metrics`.
 """
 

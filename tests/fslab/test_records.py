@@ -25,8 +25,8 @@ from fslab.rundir import (
     read_result,
     write_result,
 )
+from fslab.rundir.benchrows import SCORE_COLUMNS
 from fslab.rundir.jsonio import jsonable
-from fslab.rundir.records import SCORE_COLUMNS
 
 REPO = Path(__file__).resolve().parents[2]
 COMMITTED = [REPO / "benchmarks" / "results" / s / "results.json"
