@@ -6,12 +6,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Any, ClassVar
 
 from fslab.rundir.jsonio import jsonable
-from fslab.rundir.keyed import as_tuple, keyed_from_json, keyed_to_json
+from fslab.rundir.keyed import KeyedRecord, as_tuple
 from fslab.rundir.scores import Metrics
 
 __all__ = ["SCORE_COLUMNS", "BenchRow", "CaseCost", "CaseStats", "RenderStats", "RowScores"]
@@ -220,7 +220,7 @@ class BenchRow:
 
 
 @dataclass(frozen=True)
-class RenderStats:
+class RenderStats(KeyedRecord):
     """A case's render, from its run's manifest (``results.json``'s ``cases[].stats.render``):
     images in all, rendered and taken from the image cache, seconds of the rendered ones
     (in all and per image), their camera rays and rays per second, the whole render's
@@ -240,18 +240,11 @@ class RenderStats:
     other: Mapping[str, Any] = field(default_factory=dict)
     keys: tuple[str, ...] = field(default=(), compare=False, repr=False)
 
-    @classmethod
-    def from_json(cls, data: object) -> RenderStats:
-        """Read the record :meth:`to_json` wrote (``{}``: a run whose manifest was unread)."""
-        return keyed_from_json(cls, data, "stats.render")
-
-    def to_json(self) -> dict[str, Any]:
-        """The JSON object, keys as read."""
-        return keyed_to_json(self)
+    _json_where: ClassVar[str] = "stats.render"
 
 
 @dataclass(frozen=True)
-class CaseStats:
+class CaseStats(KeyedRecord):
     """What running one case of ``fslab bench`` cost (``results.json``'s ``cases[].stats``).
 
     Parameters
@@ -279,12 +272,11 @@ class CaseStats:
     other: Mapping[str, Any] = field(default_factory=dict)
     keys: tuple[str, ...] = field(default=(), compare=False, repr=False)
 
-    @classmethod
-    def from_json(cls, data: object) -> CaseStats:
-        """Read the record :meth:`to_json` wrote."""
-        return keyed_from_json(cls, data, "stats", {"warnings": as_tuple,
-                                                    "render": RenderStats.from_json})
+    _json_where: ClassVar[str] = "stats"
 
-    def to_json(self) -> dict[str, Any]:
-        """The JSON object, keys as read."""
-        return keyed_to_json(self, {"render": self.render.to_json()})
+    @classmethod
+    def _json_nested(cls) -> Mapping[str, Callable[[Any], Any]]:
+        return {"warnings": as_tuple, "render": RenderStats.from_json}
+
+    def _json_values(self) -> Mapping[str, Any]:
+        return {"render": self.render.to_json()}

@@ -5,14 +5,14 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import MISSING, fields
+from dataclasses import MISSING, asdict, fields
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, ClassVar, Self, TypeVar, cast
 
 import numpy as np
 
-__all__ = ["fields_dict", "jsonable", "number", "numbers_record", "read_json", "record_from_json",
-           "write_json"]
+__all__ = ["JsonRecord", "fields_dict", "jsonable", "number", "numbers_record", "read_json",
+           "record_from_json", "write_json"]
 
 R = TypeVar("R")
 
@@ -112,3 +112,33 @@ def record_from_json(cls: type[R], data: object, where: str,
             value = math.nan
         values[f.name] = value
     return cls(**values)
+
+
+class JsonRecord:
+    """A frozen dataclass that is one JSON object: its one reader and one writer.
+
+    ``from_json`` reads it with :func:`record_from_json` (``_json_where`` names it in a
+    message, ``_json_nested()`` reads its fields that are records); ``to_json`` writes its
+    fields, nested records as objects, tuples as lists, NaN as ``None``.
+    """
+
+    _json_where: ClassVar[str] = ""
+
+    @classmethod
+    def _json_nested(cls) -> Mapping[str, Callable[[Any], Any]]:
+        return {}
+
+    @classmethod
+    def from_json(cls, data: object) -> Self:
+        """Read the record :meth:`to_json` wrote.
+
+        Raises
+        ------
+        ValueError
+            One line: not a JSON object, or a field without a default missing.
+        """
+        return record_from_json(cls, data, cls._json_where or cls.__name__, cls._json_nested())
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object (NaN as ``None``)."""
+        return cast(dict[str, Any], jsonable(asdict(cast(Any, self))))

@@ -13,11 +13,11 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import MISSING, fields
-from typing import Any, TypeVar
+from typing import Any, Self, TypeVar
 
-from fslab.rundir.jsonio import jsonable, record_from_json
+from fslab.rundir.jsonio import JsonRecord, jsonable, record_from_json
 
-__all__ = ["as_tuple", "keyed_from_json", "keyed_to_json", "typed_fields"]
+__all__ = ["KeyedRecord", "as_tuple", "keyed_from_json", "keyed_to_json", "typed_fields"]
 
 R = TypeVar("R")
 
@@ -67,3 +67,21 @@ def keyed_to_json(record: Any, values: Mapping[str, Any] | None = None) -> dict[
 def as_tuple(value: Iterable[Any]) -> tuple[Any, ...]:
     """A JSON list as a tuple (a nested reader)."""
     return tuple(value)
+
+
+class KeyedRecord(JsonRecord):
+    """A keyed record's one reader and one writer: :func:`keyed_from_json` and
+    :func:`keyed_to_json` (``_json_values()``: the JSON form of its fields that are
+    records)."""
+
+    @classmethod
+    def from_json(cls, data: object) -> Self:
+        """Read the record :meth:`to_json` wrote (or the mapping its writer assembled)."""
+        return keyed_from_json(cls, data, cls._json_where or cls.__name__, cls._json_nested())
+
+    def _json_values(self) -> Mapping[str, Any]:
+        return {}
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object, keys as read."""
+        return keyed_to_json(self, self._json_values())

@@ -5,36 +5,32 @@ kept as written (:mod:`fslab.rundir.keyed`)."""
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
-from fslab.rundir.jsonio import record_from_json
-from fslab.rundir.keyed import as_tuple, keyed_from_json, keyed_to_json
+from fslab.rundir.jsonio import JsonRecord
+from fslab.rundir.keyed import KeyedRecord, as_tuple
 
 __all__ = ["Diagnostics", "PivPass", "PivPasses", "ResultSettings"]
 
 
 @dataclass(frozen=True)
-class PivPass:
+class PivPass(JsonRecord):
     """One coarse-to-fine PIV pass: its window and step, ``(rows, cols)`` px."""
 
     window_px: tuple[int, ...]
     step_px: tuple[int, ...]
 
-    @classmethod
-    def from_json(cls, data: object) -> PivPass:
-        """Read the record :meth:`to_json` wrote."""
-        return record_from_json(cls, data, "piv_passes.passes",
-                                {"window_px": as_tuple, "step_px": as_tuple})
+    _json_where: ClassVar[str] = "piv_passes.passes"
 
-    def to_json(self) -> dict[str, Any]:
-        """``{"window_px": [rows, cols], "step_px": [rows, cols]}``."""
-        return {"window_px": list(self.window_px), "step_px": list(self.step_px)}
+    @classmethod
+    def _json_nested(cls) -> Mapping[str, Callable[[Any], Any]]:
+        return {"window_px": as_tuple, "step_px": as_tuple}
 
 
 @dataclass(frozen=True)
-class PivPasses:
+class PivPasses(KeyedRecord):
     """The PIV passes one camera ran (``settings.piv_passes.<camera>``).
 
     ``refinement_passes`` after the coarse-to-fine ``passes`` (of at most ``max_refine``),
@@ -51,20 +47,20 @@ class PivPasses:
     other: Mapping[str, Any] = field(default_factory=dict)
     keys: tuple[str, ...] = field(default=(), compare=False, repr=False)
 
-    @classmethod
-    def from_json(cls, data: object) -> PivPasses:
-        """Read the record :meth:`to_json` wrote."""
-        return keyed_from_json(cls, data, "piv_passes", {
-            "passes": lambda ps: tuple(PivPass.from_json(p) for p in ps),
-            "rms_change_px": lambda v: tuple(math.nan if x is None else float(x) for x in v)})
+    _json_where: ClassVar[str] = "piv_passes"
 
-    def to_json(self) -> dict[str, Any]:
-        """The JSON object, keys as read."""
-        return keyed_to_json(self, {"passes": [p.to_json() for p in self.passes]})
+    @classmethod
+    def _json_nested(cls) -> Mapping[str, Callable[[Any], Any]]:
+        return {"passes": lambda ps: tuple(PivPass.from_json(p) for p in ps),
+                "rms_change_px": lambda v: tuple(math.nan if x is None else float(x)
+                                                 for x in v)}
+
+    def _json_values(self) -> Mapping[str, Any]:
+        return {"passes": [p.to_json() for p in self.passes]}
 
 
 @dataclass(frozen=True)
-class ResultSettings:
+class ResultSettings(KeyedRecord):
     """``result.json``'s ``settings``: the method's settings as used, defaults resolved.
 
     Typed are the fields read outside the method; the rest of the method's settings is in
@@ -126,23 +122,21 @@ class ResultSettings:
             raise ValueError("settings: neither 'camera' nor 'cameras'")
         return self.cameras[0]
 
-    @classmethod
-    def from_json(cls, data: object) -> ResultSettings:
-        """Read ``settings`` as the method (or :meth:`to_json`) wrote it."""
-        return keyed_from_json(cls, data, "settings", {
-            "cameras": as_tuple, "window_px": as_tuple,
-            "validation": dict, "mask_files": dict,
-            "piv_passes": lambda t: {str(c): PivPasses.from_json(p) for c, p in t.items()}})
+    _json_where: ClassVar[str] = "settings"
 
-    def to_json(self) -> dict[str, Any]:
-        """The JSON object, keys as read."""
-        passes = (None if self.piv_passes is None
-                  else {c: p.to_json() for c, p in self.piv_passes.items()})
-        return keyed_to_json(self, {"piv_passes": passes})
+    @classmethod
+    def _json_nested(cls) -> Mapping[str, Callable[[Any], Any]]:
+        return {"cameras": as_tuple, "window_px": as_tuple, "validation": dict,
+                "mask_files": dict,
+                "piv_passes": lambda t: {str(c): PivPasses.from_json(p) for c, p in t.items()}}
+
+    def _json_values(self) -> Mapping[str, Any]:
+        return {"piv_passes": None if self.piv_passes is None
+                else {c: p.to_json() for c, p in self.piv_passes.items()}}
 
 
 @dataclass(frozen=True)
-class Diagnostics:
+class Diagnostics(KeyedRecord):
     """``result.json``'s ``diagnostics``: the method's own numbers.
 
     Typed are the ones read outside the method; the rest is in ``other`` as written.
@@ -199,13 +193,9 @@ class Diagnostics:
     other: Mapping[str, Any] = field(default_factory=dict)
     keys: tuple[str, ...] = field(default=(), compare=False, repr=False)
 
-    @classmethod
-    def from_json(cls, data: object) -> Diagnostics:
-        """Read ``diagnostics`` as the method (or :meth:`to_json`) wrote it."""
-        return keyed_from_json(cls, data, "diagnostics", {
-            "level": dict, "engine": dict, "level_offset_mm": dict,
-            "camera_motion": lambda t: {str(c): dict(m) for c, m in t.items()}})
+    _json_where: ClassVar[str] = "diagnostics"
 
-    def to_json(self) -> dict[str, Any]:
-        """The JSON object, keys as read."""
-        return keyed_to_json(self)
+    @classmethod
+    def _json_nested(cls) -> Mapping[str, Callable[[Any], Any]]:
+        return {"level": dict, "engine": dict, "level_offset_mm": dict,
+                "camera_motion": lambda t: {str(c): dict(m) for c, m in t.items()}}

@@ -11,13 +11,14 @@ true, sections, fits): :mod:`fslab.reconstruct.metrics`.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
-from typing import Any, cast
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fslab.rundir.jsonio import jsonable, record_from_json
+from fslab.rundir.jsonio import JsonRecord
 
 __all__ = ["CircularWaveFit", "Metrics", "PlaneWaveFit", "ProfileMetrics", "SinusoidFit"]
 
@@ -25,7 +26,7 @@ FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
-class SinusoidFit:
+class SinusoidFit(JsonRecord):
     """Least-squares sinusoid h(s) = mean + A cos(2π s/λ + φ).
 
     Attributes
@@ -60,18 +61,10 @@ class SinusoidFit:
             2 * np.pi * s / self.wavelength_mm + self.phase_rad
         )
 
-    @classmethod
-    def from_json(cls, data: object) -> SinusoidFit:
-        """Read the record :meth:`to_json` wrote."""
-        return record_from_json(cls, data, "SinusoidFit")
-
-    def to_json(self) -> dict[str, Any]:
-        """JSON-ready fields (NaN as ``None``)."""
-        return cast(dict[str, Any], jsonable(asdict(self)))
 
 
 @dataclass(frozen=True)
-class CircularWaveFit:
+class CircularWaveFit(JsonRecord):
     """Least-squares circular wave h = mean + A cos(2π r/λ + φ), r = |(x, y) − centre|.
 
     Attributes
@@ -95,18 +88,10 @@ class CircularWaveFit:
     rms_residual_mm: float
     n_points: int
 
-    @classmethod
-    def from_json(cls, data: object) -> CircularWaveFit:
-        """Read the record :meth:`to_json` wrote."""
-        return record_from_json(cls, data, "CircularWaveFit")
-
-    def to_json(self) -> dict[str, Any]:
-        """JSON-ready fields (NaN as ``None``)."""
-        return cast(dict[str, Any], jsonable(asdict(self)))
 
 
 @dataclass(frozen=True)
-class PlaneWaveFit:
+class PlaneWaveFit(JsonRecord):
     """Least-squares plane wave h = mean + A cos(2π (x cos θ + y sin θ)/λ + φ).
 
     Attributes
@@ -129,18 +114,10 @@ class PlaneWaveFit:
     rms_residual_mm: float
     n_points: int
 
-    @classmethod
-    def from_json(cls, data: object) -> PlaneWaveFit:
-        """Read the record :meth:`to_json` wrote."""
-        return record_from_json(cls, data, "PlaneWaveFit")
-
-    def to_json(self) -> dict[str, Any]:
-        """JSON-ready fields (NaN as ``None``)."""
-        return cast(dict[str, Any], jsonable(asdict(self)))
 
 
 @dataclass(frozen=True)
-class ProfileMetrics:
+class ProfileMetrics(JsonRecord):
     """Sinusoid fits of one profile, reconstructed vs true.
 
     Attributes
@@ -180,18 +157,12 @@ class ProfileMetrics:
     mean_error_mm: float
 
     @classmethod
-    def from_json(cls, data: object) -> ProfileMetrics:
-        """Read the record :meth:`to_json` wrote."""
-        fit = SinusoidFit.from_json
-        return record_from_json(cls, data, "ProfileMetrics", {"true_fit": fit, "rec_fit": fit})
-
-    def to_json(self) -> dict[str, Any]:
-        """JSON-ready fields, the fits nested (NaN as ``None``)."""
-        return cast(dict[str, Any], jsonable(asdict(self)))
+    def _json_nested(cls) -> Mapping[str, Callable[[Any], Any]]:
+        return {"true_fit": SinusoidFit.from_json, "rec_fit": SinusoidFit.from_json}
 
 
 @dataclass(frozen=True)
-class Metrics:
+class Metrics(JsonRecord):
     """Scores of a reconstruction (all errors are rec − true).
 
     Attributes
@@ -263,17 +234,14 @@ class Metrics:
     plane_true: PlaneWaveFit | None = None
     plane_rec: PlaneWaveFit | None = None
 
-    @classmethod
-    def from_json(cls, data: object) -> Metrics:
-        """Read the record :meth:`to_json` wrote (a field an older file lacks: its default)."""
-        return record_from_json(cls, data, "metrics", {
-            "profiles": lambda ps: tuple(ProfileMetrics.from_json(p) for p in ps),
-            "circular_true": CircularWaveFit.from_json, "circular_rec": CircularWaveFit.from_json,
-            "plane_true": PlaneWaveFit.from_json, "plane_rec": PlaneWaveFit.from_json})
+    _json_where: ClassVar[str] = "metrics"
 
-    def to_json(self) -> dict[str, Any]:
-        """Plain nested JSON-ready fields (NaN as ``None``)."""
-        return cast(dict[str, Any], jsonable(asdict(self)))
+    @classmethod
+    def _json_nested(cls) -> Mapping[str, Callable[[Any], Any]]:
+        return {"profiles": lambda ps: tuple(ProfileMetrics.from_json(p) for p in ps),
+                "circular_true": CircularWaveFit.from_json,
+                "circular_rec": CircularWaveFit.from_json,
+                "plane_true": PlaneWaveFit.from_json, "plane_rec": PlaneWaveFit.from_json}
 
     def value(self, name: str) -> float | None:
         """The scalar score ``name`` as a float, ``None`` when absent or not finite.

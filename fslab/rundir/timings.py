@@ -7,15 +7,15 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
-from fslab.rundir.keyed import keyed_from_json, keyed_to_json
+from fslab.rundir.keyed import KeyedRecord, keyed_from_json, keyed_to_json
 
 __all__ = ["ImageTiming", "RunTimings", "StepTiming"]
 
 
 @dataclass(frozen=True)
-class StepTiming:
+class StepTiming(KeyedRecord):
     """A step the image cache may have done before (a backdrop's raster, a flat trace)."""
 
     seconds: float = math.nan
@@ -23,18 +23,11 @@ class StepTiming:
     other: Mapping[str, Any] = field(default_factory=dict)
     keys: tuple[str, ...] = field(default=(), compare=False, repr=False)
 
-    @classmethod
-    def from_json(cls, data: object) -> StepTiming:
-        """Read the record :meth:`to_json` wrote."""
-        return keyed_from_json(cls, data, "timings step")
-
-    def to_json(self) -> dict[str, Any]:
-        """The JSON object, keys as read."""
-        return keyed_to_json(self)
+    _json_where: ClassVar[str] = "timings step"
 
 
 @dataclass(frozen=True)
-class ImageTiming:
+class ImageTiming(KeyedRecord):
     """One rendered image's time (s); ``camera_rays`` and ``rays_per_s`` when rendered,
     ``cache_key`` when it went through the image cache."""
 
@@ -46,14 +39,7 @@ class ImageTiming:
     other: Mapping[str, Any] = field(default_factory=dict)
     keys: tuple[str, ...] = field(default=(), compare=False, repr=False)
 
-    @classmethod
-    def from_json(cls, data: object) -> ImageTiming:
-        """Read the record :meth:`to_json` wrote."""
-        return keyed_from_json(cls, data, "timings image")
-
-    def to_json(self) -> dict[str, Any]:
-        """The JSON object, keys as read."""
-        return keyed_to_json(self)
+    _json_where: ClassVar[str] = "timings image"
 
 
 @dataclass(frozen=True)

@@ -335,3 +335,15 @@ def test_settings_and_diagnostics_built_in_code_write_only_what_is_set() -> None
     assert back == s
     d = Diagnostics(mean_dz_mm=1.0)
     assert Diagnostics.from_json(d.to_json()) == d and d.to_json()["mean_dz_mm"] == 1.0
+
+
+def test_a_rows_score_columns_are_the_scalar_scores() -> None:
+    """The row's columns are Metrics' scalar scores (all but the count of NaN nodes, which
+    the rows never had): a score added to one and not the other fails here."""
+    from fslab.rundir.scores import _SCALARS
+
+    assert set(SCORE_COLUMNS) == set(_SCALARS) - {"n_nan_rec"}
+    m = Metrics.from_json(_metrics())
+    scores = RowScores.from_metrics(m, n_valid=0)
+    assert all(scores.value(n) == m.value(n) for n in SCORE_COLUMNS)
+    assert list(scores.to_json()) == list(SCORE_COLUMNS)
