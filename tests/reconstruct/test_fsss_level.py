@@ -170,13 +170,13 @@ def test_rendered_wave_is_levelled_over_whole_periods(wave_run) -> None:
     _, vis = _level_error(wave_run, level="visible_mean")
     lev = res.diagnostics.level
     assert lev["level"] == "periodic" and lev["explained_share"] > 0.99
-    assert m.shape_rms_mm == pytest.approx(vis["shape_rms_mm"], rel=1e-3)
+    assert m.shape_rms_mm == pytest.approx(vis.shape_rms_mm, rel=1e-3)
     # the visible window's mean misses the footprint's by an A λ/(π W)-order term (12.5 µm
     # measured); the periodic level's residue is the fitted mean's error: at 256 px the
     # shape error (13 µm RMS: 16 px windows span 0.23 wavelength) over n ~ 570 nodes gives
     # the mean a standard error of shape/sqrt(n) ~ 0.6 µm were it independent per node;
     # three of them bound it (measured -0.08 µm)
-    assert abs(vis["level_error_mm"]) > 0.005
+    assert abs(vis.level_error_mm) > 0.005
     assert abs(m.level_error_mm) < 3 * m.shape_rms_mm / math.sqrt(m.n_valid)
     hm = HeightMaps.read(wave_run / "recon" / "fsss")
     assert hm.true_mm is not None
@@ -189,7 +189,7 @@ def test_known_region_over_the_whole_field_is_the_visible_mean(wave_run) -> None
                           level_mm=h_p)
     _, vis = _level_error(wave_run, level="visible_mean")
     assert res.diagnostics.level["level"] == "known_region"
-    assert m.level_error_mm == pytest.approx(vis["level_error_mm"], abs=1e-9)
+    assert m.level_error_mm == pytest.approx(vis.level_error_mm, abs=1e-9)
 
 
 def test_cli_level_options(wave_run, capsys) -> None:
