@@ -33,15 +33,8 @@ from fslab.render.scene import Scene
 from fslab.render.scene_export import SceneExport
 from fslab.render.scenecache import SceneCache
 from fslab.render.truths import CameraTruths, height_truth, mesh_check, worse_check
-from fslab.rundir import (
-    IMAGE_NAMES,
-    MEASUREMENT,
-    Manifest,
-    MeshCheck,
-    RunTimings,
-    RunWriter,
-    SceneRecord,
-)
+from fslab.rundir import IMAGE_NAMES, MEASUREMENT, Manifest, MeshCheck, RunWriter, SceneRecord
+from fslab.rundir.timings import RunTimings
 
 # the names this module offered before its parts had modules of their own
 __all__ = ["IMPERFECTIONS_IN_RECIPE", "CameraTruths", "ImageJob", "mesh_check", "render_images",
