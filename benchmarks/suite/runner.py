@@ -18,10 +18,12 @@ from typing import Any
 from fslab.benchmarks.cases import CaseSpec, run_case
 from fslab.benchmarks.suite.catalogue import BASE_RESOLUTION, BenchCase
 from fslab.benchmarks.suite.machine import machine_info
-from fslab.benchmarks.suite.peer import _performance
+from fslab.benchmarks.suite.peer import peer_performance
 from fslab.lifeline import worker_start
 from fslab.rundir.atomic import make_folder
 from fslab.rundir.benchrows import BenchRow, CaseCost, CaseStats
+
+__all__ = ["SuiteResult", "reusable_run", "run_suite"]
 
 
 @dataclass(frozen=True)
@@ -313,7 +315,7 @@ def run_suite(
         cost = CaseCost(stats[c.name].wall_s, stats[c.name].peak_rss_mb)
         rows.extend(r.with_cost(cost) for r in case_rows)
     base = BASE_RESOLUTION.get(suite, 2048)
-    perf = _performance(cases, rows, base, resolution_px) if peer else {}
+    perf = peer_performance(cases, rows, base, resolution_px) if peer else {}
     return SuiteResult(suite=suite, resolution_px=resolution_px, cases=tuple(cases),
                        rows=tuple(rows), case_stats=stats, performance=perf, machine=machine,
                        started=started, wall_s=time.perf_counter() - t0, out_dir=str(out),
