@@ -34,6 +34,7 @@ from fslab.render.scene_export import SceneExport
 from fslab.render.scenecache import SceneCache
 from fslab.render.truths import CameraTruths, height_truth, mesh_check, worse_check
 from fslab.rundir import IMAGE_NAMES, MEASUREMENT, Manifest, MeshCheck, RunWriter, SceneRecord
+from fslab.rundir.timings import RunTimings
 
 # the names this module offered before its parts had modules of their own
 __all__ = ["IMPERFECTIONS_IN_RECIPE", "CameraTruths", "ImageJob", "mesh_check", "render_images",
@@ -179,7 +180,7 @@ def render_run(
             texel_mm=scene.texel_mm,
             mesh_check=checks,
             mesh=cache.mesh_stats,
-            timings=timings,
+            timings=RunTimings.from_json(timings),
             versions=renderer_versions(),
             truth_conventions={
                 "disp_px": "p - q: measurement pixel p minus the reference pixel q that sees "

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from fslab.benchmarks.report.thresholds import finite
-from fslab.benchmarks.suite import BenchCase, SuiteResult, method_key
+from fslab.benchmarks.suite import BenchCase, SuiteResult
+from fslab.rundir import BenchRow, CaseStats
 
 __all__ = ["FAIL_HEAD", "PIV_HEAD", "RENDER_HEAD", "RESULTS_HEAD", "THESIS_HEAD", "ReportTables",
            "header_lines", "markdown_table", "num", "report_tables", "thesis_text"]
@@ -19,8 +20,8 @@ def num(v: Any, fmt: str = ".4g") -> str:
     return format(float(v), fmt)
 
 
-def _err(row: Mapping[str, Any], stem: str) -> str:
-    a, r = row.get(f"{stem}_error_mm"), row.get(f"{stem}_error_rel_pct")
+def _err(row: BenchRow, stem: str) -> str:
+    a, r = row.value(f"{stem}_error_mm"), row.value(f"{stem}_error_rel_pct")
     if not finite(a):
         return "–"
     return f"{num(a, '+.4f')} ({num(r, '+.2f')} %)"
@@ -83,9 +84,9 @@ def _ratio(engine: Mapping[str, Any], peer: Mapping[str, Any] | None, key: str
     return float(a) / float(b)
 
 
-def _shape_level(r: Mapping[str, Any]) -> str:
+def _shape_level(r: BenchRow) -> str:
     """The error split into shape RMS and level (µm), "–" where a row lacks them."""
-    shape, level = r.get("shape_rms_mm"), r.get("level_error_mm")
+    shape, level = r.value("shape_rms_mm"), r.value("level_error_mm")
     if not (finite(shape) and finite(level)):
         return "–"
     return f"{1e3 * float(shape):.2f} / {1e3 * float(level):+.2f}"
@@ -97,53 +98,53 @@ def report_tables(result: SuiteResult) -> ReportTables:
     results: list[tuple[str, ...]] = []
     failures: list[tuple[str, ...]] = []
     for r in result.rows:
-        case = cases.get(str(r["case"]))
-        mk = method_key(r)
-        if r.get("status") == "ok":
-            corr = f"{num(r.get('correlation'), '+.3f')} ({num(r.get('correlation_sign'), '+.0f')})"
-            results.append((str(r["case"]), mk, str(r.get("mode", "")), "ok",
+        case = cases.get(r.case)
+        mk = r.method_key
+        mode = str(r.params.get("mode", ""))  # a case column (the catalogue's)
+        if r.ok:
+            sign = r.value("correlation_sign")
+            corr = f"{num(r.value('correlation'), '+.3f')} ({num(sign, '+.0f')})"
+            results.append((r.case, mk, mode, "ok",
                             _err(r, "mean_height"), _err(r, "amplitude"), _err(r, "wavelength"),
-                            num(r.get("rms_error_mm"), ".4f"), _shape_level(r),
-                            num(r.get("max_abs_error_mm"), ".4f"),
-                            corr, num(r.get("piv_rms_px"), ".3f"),
-                            thesis_text(case, str(r["method"]))))
+                            num(r.value("rms_error_mm"), ".4f"), _shape_level(r),
+                            num(r.value("max_abs_error_mm"), ".4f"),
+                            corr, num(r.piv_rms_px, ".3f"), thesis_text(case, r.method)))
         else:
-            results.append((str(r["case"]), mk, str(r.get("mode", "")), "**FAILED**",
-                            *("–",) * 8, thesis_text(case, str(r["method"]))))
-            failures.append((str(r["case"]), mk, str(r.get("error", ""))))
-        for t in _thesis_for(case, str(r["method"])):
-            if r.get("status") != "ok":
+            results.append((r.case, mk, mode, "**FAILED**", *("–",) * 8,
+                            thesis_text(case, r.method)))
+            failures.append((r.case, mk, r.error))
+        for t in _thesis_for(case, r.method):
+            if not r.ok:
                 ours, verdict = "failed", "–"
             elif t.metric is None:
                 ours = ", ".join(
-                    f"{label} {num(r.get(key), fmt)}{unit}" for label, key, fmt, unit in (
+                    f"{label} {num(r.value(key), fmt)}{unit}" for label, key, fmt, unit in (
                         ("amplitude", "amplitude_error_rel_pct", "+.2f", " %"),
                         ("wavelength", "wavelength_error_rel_pct", "+.2f", " %"),
                         ("RMS", "rms_error_mm", ".4f", " mm"),
                         ("correlation", "correlation", "+.3f", ""))
-                    if finite(r.get(key)))
+                    if finite(r.value(key)))
                 verdict = "see figures"
             else:
-                ours = num(r.get(t.metric), "+.4g")
-                verdict = _verdict(t.metric, r.get(t.metric), float(t.value or 0.0))
-            thesis.append((str(r["case"]), mk, t.text, t.source, t.metric or "–", ours, verdict))
+                ours = num(r.value(t.metric), "+.4g")
+                verdict = _verdict(t.metric, r.value(t.metric), float(t.value or 0.0))
+            thesis.append((r.case, mk, t.text, t.source, t.metric or "–", ours, verdict))
     render: list[tuple[str, ...]] = []
     for c in result.cases:
-        st = result.case_stats.get(c.name, {})
-        rs = st.get("render", {}) or {}
-        rows = [r for r in result.rows if r["case"] == c.name]
-        rec = max((float(r["recon_s"]) for r in rows if finite(r.get("recon_s"))), default=None)
-        ren = next((r.get("render_s") for r in rows if finite(r.get("render_s"))), None)
-        mrays = None if not finite(rs.get("rays_per_s")) else float(rs["rays_per_s"]) / 1e6
-        images = str(rs.get("images", "–"))
-        if rs.get("images_cached"):
-            images += f" ({rs['images_cached']})"
+        st = result.case_stats.get(c.name, CaseStats())
+        rs = st.render
+        rows = result.case_rows(c.name)
+        rec = max((r.recon_s for r in rows if finite(r.recon_s)), default=None)
+        ren = next((r.render_s for r in rows if finite(r.render_s)), None)
+        mrays = None if not finite(rs.rays_per_s) else rs.rays_per_s / 1e6
+        images = "–" if rs.images is None else str(rs.images)
+        if rs.images_cached:
+            images += f" ({rs.images_cached})"
         render.append((c.name, str(c.spec.params.get("mode", "")), images,
-                       num(rs.get("s_per_image"), ".3f"), num(mrays, ".2f"),
-                       "reused" if st.get("reused") else num(ren, ".1f"), num(rec, ".1f"),
-                       num(st.get("wall_s"), ".1f"),
-                       num(st.get("peak_rss_mb"), ".0f"),
-                       "reused" if st.get("reused") else "rendered"))
+                       num(rs.s_per_image, ".3f"), num(mrays, ".2f"),
+                       "reused" if st.reused else num(ren, ".1f"), num(rec, ".1f"),
+                       num(st.wall_s, ".1f"), num(st.peak_rss_mb, ".0f"),
+                       "reused" if st.reused else "rendered"))
     piv: list[tuple[str, ...]] = []
     for p in result.performance.get("piv_vs_openpiv", []):
         if "error" in p:
@@ -185,12 +186,12 @@ def header_lines(result: SuiteResult) -> list[tuple[str, str]]:
     m = result.machine
     pk = m.get("packages", {})
     git = m.get("git", {})
-    variants = sorted({str(s.get("render", {}).get("variant")) for s in result.case_stats.values()
-                       if s.get("render", {}).get("variant")})
-    n_ok = sum(r.get("status") == "ok" for r in result.rows)
+    variants = sorted({s.render.variant for s in result.case_stats.values()
+                       if s.render.variant})
+    n_ok = sum(r.ok for r in result.rows)
     res = result.resolution_px or next(
-        (s.get("render", {}).get("resolution_px") for s in result.case_stats.values()
-         if s.get("render", {}).get("resolution_px")), None)
+        (s.render.resolution_px for s in result.case_stats.values() if s.render.resolution_px),
+        None)
     return [
         ("command", f"`{result.command}`" if result.command else "–"),
         ("suite", f"{result.suite}, {len(result.cases)} cases, sensor {res or '–'} px"),

@@ -165,10 +165,9 @@ def _piv_notes(result: SuiteResult) -> list[str]:
 
 def _cache_line(result: SuiteResult) -> str:
     """One line: how many of the suite's images were rendered and how many reused."""
-    stats = [st.get("render", {}) or {} for st in result.case_stats.values()
-             if not st.get("reused")]
-    total = sum(int(rs.get("images", 0)) for rs in stats)
-    cached = sum(int(rs.get("images_cached", 0)) for rs in stats)
+    stats = [st.render for st in result.case_stats.values() if not st.reused]
+    total = sum(rs.images or 0 for rs in stats)
+    cached = sum(rs.images_cached or 0 for rs in stats)
     if not total:
         return "No image was rendered in this run (every run was reused)."
     return (f"Images of the cases rendered in this run: {total}, of which {cached} "
@@ -354,7 +353,7 @@ def _html(result: SuiteResult, t: ReportTables, figs: Mapping[str, list[tuple[st
                          "</figure>")
     parts.append("<h2>Figures</h2>")
     for c in result.cases:
-        failed = any(r.get("status") != "ok" for r in result.rows if r["case"] == c.name)
+        failed = any(not r.ok for r in result.case_rows(c.name))
         mark = " (FAILED)" if failed else ""
         parts.append(f"<details><summary>{e(c.name)}: {e(c.title)}{mark}</summary>")
         items = figs.get(c.name, [])
@@ -378,8 +377,9 @@ def _write_csv(result: SuiteResult, path: Path) -> None:
                        lineterminator="\n")
     w.writeheader()
     for r in result.rows:
-        row = {k: r.get(k) for k in CSV_COLUMNS}
-        row["thesis"] = thesis_text(cases.get(str(r["case"])), str(r["method"]))
+        cells = r.to_json()
+        row = {k: cells.get(k) for k in CSV_COLUMNS}  # a row's columns; the case's own too
+        row["thesis"] = thesis_text(cases.get(r.case), r.method)
         for k, v in row.items():
             if isinstance(v, float) and not math.isfinite(v):
                 row[k] = ""
@@ -443,9 +443,10 @@ def write_report(
         "resolution_px": result.resolution_px,
         "command": result.command, "started": result.started, "wall_s": result.wall_s,
         "machine": result.machine,
-        "cases": [{**c.to_dict(), "stats": result.case_stats.get(c.name, {})}
+        "cases": [{**c.to_dict(), "stats": result.case_stats[c.name].to_json()
+                   if c.name in result.case_stats else {}}
                   for c in result.cases],
-        "rows": list(result.rows), "performance": result.performance,
+        "rows": [r.to_json() for r in result.rows], "performance": result.performance,
         "check": check_result.to_dict() if check_result is not None else None,
         "figures": {k: [str(p.relative_to(out)) for _, p in v if p != Path()]
                     for k, v in figs.items()},

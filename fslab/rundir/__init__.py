@@ -37,6 +37,7 @@ from fslab.rundir.atomic import (
     make_parent,
     replace_dir,
 )
+from fslab.rundir.benchrows import BenchRow, CaseCost, CaseStats, RenderStats, RowScores
 from fslab.rundir.imageio import (
     StoredImage,
     image_pages,
@@ -67,6 +68,7 @@ from fslab.rundir.manifest import (
     ScaledSetting,
     SceneRecord,
 )
+from fslab.rundir.records import Diagnostics, PivPass, PivPasses, ResultSettings
 from fslab.rundir.results import (
     CalibrationQuality,
     EstimatorResult,
@@ -79,6 +81,7 @@ from fslab.rundir.results import (
     write_result,
 )
 from fslab.rundir.run import Run, RunWriter, is_run, load_run
+from fslab.rundir.scores import CircularWaveFit, Metrics, PlaneWaveFit, ProfileMetrics, SinusoidFit
 from fslab.rundir.series import (
     FrameRow,
     HeightSeries,
@@ -87,6 +90,7 @@ from fslab.rundir.series import (
     frame_rows,
     read_series,
 )
+from fslab.rundir.timings import ImageTiming, RunTimings, StepTiming
 from fslab.rundir.truth import CameraTruth, HeightTruth, TruthError
 
 __all__ = [
@@ -94,27 +98,44 @@ __all__ = [
     "IMAGE_NAMES",
     "MANIFEST",
     "MEASUREMENT",
+    "BenchRow",
     "CalibrationQuality",
     "CameraTruth",
+    "CaseCost",
+    "CaseStats",
+    "CircularWaveFit",
+    "Diagnostics",
     "EstimatorResult",
     "FrameRow",
     "HeightMaps",
     "HeightSeries",
     "HeightTruth",
+    "ImageTiming",
     "InterfaceRecord",
     "LabRecord",
     "Manifest",
     "ManifestError",
     "MeshCheck",
+    "Metrics",
     "PatternRecord",
+    "PivPass",
+    "PivPasses",
     "PivStats",
+    "PlaneWaveFit",
+    "ProfileMetrics",
     "ReconResult",
+    "RenderStats",
     "ResultError",
+    "ResultSettings",
+    "RowScores",
     "Run",
+    "RunTimings",
     "RunWriter",
     "ScaledSetting",
     "SceneRecord",
     "SeriesResult",
+    "SinusoidFit",
+    "StepTiming",
     "StoredImage",
     "TruthError",
     "VectorField",
