@@ -67,7 +67,8 @@ from fslab.reconstruct._deform import GridInterpolant, binomial_smooth, deform_s
 from fslab.reconstruct._validation import fill_nan, iterative_median_test, replace_outliers
 from fslab.reconstruct.displacements import DisplacementField
 from fslab.reconstruct.periodic import PeriodicBackdrop, find_periodic_backdrop
-from fslab.sections import window_sequence
+from fslab import pivsettings as ps
+from fslab.pivsettings import window_sequence
 
 __all__ = [
     "PIVQualityError",
@@ -109,20 +110,6 @@ class PIVQualityError(ValueError):
     """
 
 
-def _window_pair(where: str, value: object) -> tuple[int, int]:
-    """A window ``(height, width)`` in px: two whole numbers, each >= 4."""
-    if not isinstance(value, tuple | list) or len(value) != 2:
-        raise ValueError(f"{where}={value!r} is invalid: must be (height, width), two whole "
-                         "numbers in px")
-    try:
-        return v.integer(where, value[0], ge=4), v.integer(where, value[1], ge=4)
-    except ValueError as exc:
-        rule = str(exc).split(": must be ", 1)[1]
-        kind = "invalid" if "is invalid" in str(exc) else "out of range"
-        raise ValueError(f"{where}={value!r} is {kind}: must be {rule} (height and width, "
-                         "px)") from None
-
-
 def _number(where: str, value: object, *, unbounded: bool = False, unit: str = "",
             gt: float | None = None, ge: float | None = None, lt: float | None = None,
             le: float | None = None) -> None:
@@ -161,7 +148,7 @@ class PIVSettings:
         instead of the geometric schedule: ``((64, 64), (32, 32), (16, 16))`` is
         OpenPIV's default.  Each side >= 4 and no larger than the pass before's; a
         square window may be given as one number (``(64, 32, 16)``,
-        :func:`fslab.sections.window_sequence`).  ``window_px``, ``n_passes`` and
+        :func:`fslab.pivsettings.window_sequence`).  ``window_px``, ``n_passes`` and
         ``initial_window_px`` then follow from it (left at their defaults or given
         the same values; others are refused).  Exactly these passes run unless
         ``max_refine`` asks for refinement passes after the last.
@@ -247,12 +234,12 @@ class PIVSettings:
         :class:`PIVQualityError`.  The vectors themselves are not changed.
     """
 
-    window_px: tuple[int, int] = (32, 32)
-    overlap: float = 0.5
-    n_passes: int = 3
+    window_px: tuple[int, int] = ps.ENGINE_WINDOW_PX
+    overlap: float = ps.OVERLAP.default
+    n_passes: int = ps.N_PASSES.default
     initial_window_px: tuple[int, int] | None = None
     windows_px: tuple[tuple[int, int], ...] | None = None
-    max_refine: int | None = None
+    max_refine: int | None = ps.REFINE.default
     convergence_px: float = 0.01
     subpixel: SubpixelMethod = "gauss3"
     correlation: CorrelationMode = "circular"
@@ -261,13 +248,13 @@ class PIVSettings:
     fast_coarse_passes: bool = True
     interpolation_order: Literal[1, 3, 5] = 3
     validation: ValidationMethod = "normalized_median"
-    median_threshold: float = 2.0
+    median_threshold: float = ps.MEDIAN_THRESHOLD.default
     median_eps_px: float = 0.1
-    median_radius: int = 1
+    median_radius: int = ps.MEDIAN_RADIUS.default
     validation_iterations: int = 3
     median_curvature_check: bool = True
-    replace_outliers: bool = True
-    min_peak_ratio: float | None = None
+    replace_outliers: bool = ps.REPLACE_OUTLIERS.default
+    min_peak_ratio: float | None = ps.MIN_PEAK_RATIO.default
     min_valid_fraction: float = 0.5
     chunk_windows: int = 4096
     quality_check: QualityAction = "raise"
@@ -279,11 +266,11 @@ class PIVSettings:
         def f(name: str) -> str:
             return v.field(self, name)
 
-        v.store(self, "window_px", _window_pair(f("window_px"), self.window_px))
+        v.store(self, "window_px", ps.window(f("window_px"), self.window_px))
         if self.windows_px is not None:
             self._store_windows(f("windows_px"))
         if self.initial_window_px is not None:
-            init = _window_pair(f("initial_window_px"), self.initial_window_px)
+            init = ps.window(f("initial_window_px"), self.initial_window_px)
             if init[0] < self.window_px[0] or init[1] < self.window_px[1]:
                 raise ValueError(f"{f('initial_window_px')}={self.initial_window_px!r} is out of "
                                  f"range: must be >= window_px {self.window_px} on each side")
@@ -291,11 +278,11 @@ class PIVSettings:
                 raise ValueError(f"{f('initial_window_px')}={self.initial_window_px!r} is out of "
                                  "range: must be None or equal to window_px when n_passes = 1")
             v.store(self, "initial_window_px", init)
-        _number(f("overlap"), self.overlap, ge=0.0, lt=1.0)
-        v.integer(f("n_passes"), self.n_passes, ge=1, le=8)
+        v.normalise(self, ((s.name, s.check) for s in (ps.OVERLAP, ps.N_PASSES, ps.REFINE,
+                                                        ps.MEDIAN_THRESHOLD, ps.MEDIAN_RADIUS,
+                                                        ps.MIN_PEAK_RATIO)), "PIVSettings")
         if self.max_refine is None:
             v.store(self, "max_refine", 0 if self.windows_px is not None else DEFAULT_REFINE)
-        v.store(self, "max_refine", v.integer(f("max_refine"), self.max_refine, ge=0, le=20))
         _number(f("convergence_px"), self.convergence_px, unbounded=True, unit="px", gt=0.0)
         for name, kind in (("subpixel", SubpixelMethod), ("correlation", CorrelationMode),
                            ("deformation", DeformationMethod)):
@@ -304,15 +291,11 @@ class PIVSettings:
             raise ValueError(f"{f('interpolation_order')}={self.interpolation_order!r} is "
                              "invalid: must be 1, 3 or 5 (B-spline order)")
         v.choice(f("validation"), self.validation, get_args(ValidationMethod))
-        _number(f("median_threshold"), self.median_threshold, unbounded=True, gt=0.0)
         _number(f("median_eps_px"), self.median_eps_px, unbounded=True, unit="px", ge=0.0)
-        v.integer(f("median_radius"), self.median_radius, ge=1, le=3)
         v.integer(f("validation_iterations"), self.validation_iterations, ge=1, le=10)
         for flag in ("replace_outliers", "smooth_predictor", "fast_coarse_passes",
                      "median_curvature_check"):
             v.store(self, flag, v.boolean(f(flag), getattr(self, flag)))
-        if self.min_peak_ratio is not None:
-            _number(f("min_peak_ratio"), self.min_peak_ratio, unbounded=True, ge=1.0)
         _number(f("min_valid_fraction"), self.min_valid_fraction, gt=0.0, le=1.0)
         v.integer(f("chunk_windows"), self.chunk_windows, ge=1, le=2**31)
         v.choice(f("quality_check"), self.quality_check, get_args(QualityAction))
