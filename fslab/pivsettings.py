@@ -4,7 +4,7 @@ The command line (``fslab reconstruct``), a setup file's ``[piv]``
 (:mod:`fslab.labsetup`), the methods' settings (``FSSSRunSettings``,
 ``StereoRunSettings``, their shared ``RunSettingsBase``), the PIV engine's
 ``PIVSettings`` and the suites all take a setting's default, bounds and unit from
-the :class:`fslab.validate.Setting` here, so that none is written twice.
+the :class:`fslab.spec.Setting` here, so that none is written twice.
 
 A window is ``(height, width)`` in px on every path inside fslab: rows, then
 columns, as NumPy indexes an image. The command line writes it ``WIDTHxHEIGHT``
@@ -26,10 +26,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
-from fslab import validate as v
-from fslab.validate import Setting
+from fslab.spec import Setting
 
 __all__ = [
     "ENGINE_WINDOW_PX",
@@ -106,6 +103,8 @@ def parse_wxh(where: str, text: str) -> tuple[int, int]:
 
 def window(where: str, value: object) -> tuple[int, int]:
     """A window ``(height, width)`` px, each side >= :data:`MIN_WINDOW_PX` (not None)."""
+    from fslab import validate as v  # NumPy: only once a value is checked
+
     return v.whole_pair(where, value, ge=MIN_WINDOW_PX)
 
 
@@ -139,6 +138,10 @@ def window_sequence(where: str, value: object, *, ge: int = MIN_WINDOW_PX
     ...
     ValueError: piv.windows_px=[16, 32] is out of range: each window must be no larger ...
     """
+    import numpy as np  # only once a value is checked: this module serves the parser
+
+    from fslab import validate as v
+
     rule = ("a list of 1 to 8 windows, each a side in px (64), 'WIDTHxHEIGHT' ('64x48') or "
             "[height, width]")
     if (isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray)
@@ -207,6 +210,8 @@ class PIVValidation:
     max_refine: int | None = REFINE.default
 
     def __post_init__(self) -> None:
+        from fslab import validate as v
+
         if self.windows_px is not None:
             v.store(self, "windows_px", window_sequence("piv.windows_px", self.windows_px))
         v.normalise(self, ((s.name, s.check) for s in (

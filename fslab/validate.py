@@ -31,17 +31,14 @@ import dataclasses
 import math
 import re
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
 from numbers import Integral, Real
-from typing import Any, Generic, Literal, TypeVar, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "INDEX_RANGE",
-    "Setting",
-    "Validated",
     "boolean",
     "choice",
     "extent",
@@ -309,141 +306,6 @@ def real_array(where: str, value: ArrayLike, *, unit: str = "", gt: float | None
     if lt_abs is not None and not np.all(np.abs(a) < lt_abs):
         raise _out_of_range(where, value, f"-{lt_abs:g} < value < {lt_abs:g}{u}")
     return a
-
-
-_T = TypeVar("_T")
-
-#: What a :class:`Setting` holds: checked by :func:`real`, :func:`integer`,
-#: :func:`boolean`, :func:`choice` or :func:`whole_pair`.
-Kind = Literal["real", "integer", "boolean", "choice", "pair"]
-
-
-@dataclass(frozen=True)
-class Setting(Generic[_T]):
-    """One setting's definition: its name, default, kind, bounds, unit and help.
-
-    Every place that offers the setting reads it from here: the settings dataclass
-    (its default and its check, :meth:`check`), the command line (the option's help,
-    :meth:`help`, and its range, the same :meth:`check` under the option's name) and
-    the files that set it (a setup file's ``[piv]``, a sweep spec), so that a default
-    or a bound is written once.
-
-    Parameters
-    ----------
-    name : str
-        The field's name (with its unit: ``window_px``).
-    default : object
-        The value when not given (``None``: chosen from the run, as ``help`` says).
-    help : str
-        What it is, for the command line's help (without the default).
-    kind : {"real", "integer", "boolean", "choice", "pair"}
-        Its type; ``pair`` is two whole numbers (a window's (height, width) px).
-    unit : str
-        Its unit (``"px"``, ``"mm"``), for the messages.
-    gt, ge, lt, le : float, optional
-        Its bounds.
-    choices : tuple of str
-        The allowed values of a ``choice``.
-    optional : bool
-        ``None`` is allowed (and means what ``help`` says).
-    infinite : bool
-        ``+inf`` is allowed beyond the bounds (a test turned off).
-
-    Examples
-    --------
-    >>> radius = Setting("median_radius", 1, "neighbourhood half-size", "integer", ge=1, le=3)
-    >>> radius.check("piv.median_radius", 4)
-    Traceback (most recent call last):
-    ...
-    ValueError: piv.median_radius=4 is out of range: must be 1..3
-    >>> radius.help()
-    'neighbourhood half-size, 1..3 (default 1)'
-    """
-
-    name: str
-    default: _T
-    text: str
-    kind: Kind
-    unit: str = ""
-    gt: float | None = None
-    ge: float | None = None
-    lt: float | None = None
-    le: float | None = None
-    choices: tuple[str, ...] = ()
-    optional: bool = False
-    infinite: bool = False
-
-    def check(self, where: str, value: object) -> _T:
-        """``value`` normalised (``float``, ``int``, ``bool``, a pair), or one-line
-        :class:`ValueError` naming ``where``."""
-        if value is None and self.optional:
-            return cast(_T, None)
-        if self.infinite and _is_real(value) and value == math.inf:
-            return cast(_T, math.inf)
-        checked: object
-        if self.kind == "real":
-            checked = real(where, value, unit=self.unit, gt=self.gt, ge=self.ge, lt=self.lt,
-                           le=self.le)
-        elif self.kind == "integer":
-            checked = integer(where, value, ge=_whole(self.ge), le=_whole(self.le))
-        elif self.kind == "boolean":
-            checked = boolean(where, value)
-        elif self.kind == "choice":
-            checked = choice(where, value, self.choices)
-        else:
-            checked = whole_pair(where, value, ge=_whole(self.ge), unit=self.unit or "px")
-        return cast(_T, checked)
-
-    def range_text(self) -> str:
-        """The allowed values in words: ``0 <= value < 1``, ``1..8``, ``>= 1``."""
-        if self.kind == "integer" and self.ge is not None and self.le is not None:
-            return f"{self.ge:g}..{self.le:g}"
-        if self.kind == "choice":
-            return ", ".join(self.choices)
-        lower = (f"{self.gt:g} <" if self.gt is not None else
-                 f"{self.ge:g} <=" if self.ge is not None else "")
-        upper = (f"< {self.lt:g}" if self.lt is not None else
-                 f"<= {self.le:g}" if self.le is not None else "")
-        if lower and upper:
-            return f"{lower} value {upper}"
-        if lower:
-            return f"{'>' if self.gt is not None else '>='} {lower.split()[0]}"
-        return upper
-
-    def help(self, default: str | None = None) -> str:
-        """The command line's help: the text, the range and the default (``default``: how
-        to say it where it is not a plain value, e.g. chosen from the run)."""
-        rng = "" if self.kind in ("boolean", "choice", "pair") else self.range_text()
-        if default is None:
-            shown = self.default
-            default = ("none" if shown is None else str(shown).lower()
-                       if isinstance(shown, bool) else f"{shown}")
-        unit = f" {self.unit}" if self.unit and self.kind != "pair" else ""
-        return f"{self.text}{', ' + rng + unit if rng else ''} (default {default})"
-
-
-def _whole(bound: float | None) -> int | None:
-    return None if bound is None else int(bound)
-
-
-class Validated:
-    """A frozen dataclass whose fields are normalised by their checks when built.
-
-    A subclass lists its checks in :meth:`checks`, each field's name and a function of
-    its ``where`` (``SECTION.field``) and its value returning the normalised value;
-    :meth:`__post_init__` runs them in order and stores what they return, so that the
-    class has no store of its own (:func:`normalise`).
-    """
-
-    #: The section that names the fields in messages (``fsss`` -> ``fsss.overlap``).
-    section: str = ""
-
-    def checks(self) -> Iterable[tuple[str, Callable[[str, Any], Any]]]:
-        """``(field, check(where, value))`` pairs, in the order they run."""
-        return ()
-
-    def __post_init__(self) -> None:
-        normalise(self, self.checks(), self.section or type(self).__name__)
 
 
 def normalise(obj: object, checks: Iterable[tuple[str, Callable[[str, Any], Any]]],

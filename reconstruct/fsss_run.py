@@ -13,17 +13,17 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fslab import validate as v
 from fslab.camera import PinholeCamera
-from fslab.reconstruct.advice import default_window, input_warnings
+from fslab.reconstruct.advice import input_warnings
 from fslab.reconstruct.calibration import (
     CalibrationResult,
     PinholeMapping,
@@ -31,12 +31,10 @@ from fslab.reconstruct.calibration import (
     image_to_object,
 )
 from fslab.reconstruct.correspondence import displacement_between
-from fslab.reconstruct.displacements import DisplacementField, Engine
+from fslab.reconstruct.displacements import DisplacementField
 from fslab.reconstruct.engines import EngineSettings, engine_diagnostics, engine_settings
-from fslab.reconstruct.fcd import FCDSettings
-from fslab.reconstruct.flow import FlowSettings
 from fslab.reconstruct.fsss import FSSSGeometry, FSSSResult, Layer, LevelSettings, fsss_height
-from fslab.reconstruct.fsss.level import LEVELS, LevelKind
+from fslab.reconstruct.fsss.level import LevelKind
 from fslab.reconstruct.metrics import Metrics, score
 from fslab.reconstruct.motion import (
     CameraMotion,
@@ -45,19 +43,15 @@ from fslab.reconstruct.motion import (
     motion_warning,
 )
 from fslab.reconstruct.piv import PIVResult, PIVSettings
+from fslab.reconstruct.run_settings import RunSettingsBase, resolve_calibration
 from fslab.reconstruct.runinputs import (
     camera_mask,
-    check_engine,
-    check_inputs,
-    check_windows,
     frame_diagnostics,
     mask_warning,
     pass_fields,
-    piv_validation,
     still_region,
     validation_fields,
     vectors_in_mask,
-    window_choice,
     without_still,
 )
 from fslab.reconstruct.truth import piv_error, roi_mask, true_height, wave_kind, window_coverage
@@ -72,12 +66,11 @@ from fslab.rundir import (
     SceneRecord,
     VectorField,
     atomic_dir,
-    calib_image,
     check_target,
     load_run,
     write_result,
 )
-from fslab.sections import PIVValidation
+from fslab.runsettings import FSSS_CALIBRATIONS, FSSS_LEVEL, MEAN_HEIGHT_ERROR, STILL_MOTION
 
 __all__ = [
     "FSSSCamera",
@@ -94,82 +87,40 @@ FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
-class FSSSRunSettings:
+class FSSSRunSettings(RunSettingsBase):
     """How FS-SS is run on a run directory.
+
+    The fields FS-SS shares with Stereo-PIV-SS are :class:`RunSettingsBase`'s
+    (``window_px``, ``overlap``, ``n_passes``, ``calibration``, ``roi``,
+    ``displacement``, ``validation``, ``mask_files``, ``mask_sense``, ``index_error``,
+    ``engine``, ``fcd``, ``flow``, ``still_mask_files``); ``window_px`` = None is the
+    thesis's FS-SS window at the thesis camera, 36 px along a cosine wave and 50 px
+    across it (36 x 36 otherwise), at the run's pixel size. FS-SS's own:
 
     Parameters
     ----------
-    window_px : (int, int) or None
-        Final PIV window (height, width) in px. ``None``: the thesis's window
-        at the thesis camera, 36 px along a cosine wave and 50 px across it
-        (36 x 36 otherwise), kept at the same footprint on the pattern at the
-        run's pixel size and at most 0.093 wavelengths along the wave, never
-        below 8 px (:func:`fslab.reconstruct.advice.default_window`).
-    overlap : float
-        Window overlap (0.5 = 50 %).
-    n_passes : int
-        Coarse-to-fine PIV passes.
-    validation : PIVValidation or None
-        (below) Its ``windows_px``, the window of every pass, replaces ``window_px`` and
-        ``n_passes`` (the run's setup's only where ``window_px`` is None).
+    calibration : {"auto", "exact", "pinhole"}
+        The camera's mapping onto the pattern plane: the run's exact camera (a rendered
+        run), the pinhole fitted to its target images (with lens distortion when
+        ``calibration.distortion`` says), or ``"auto"``: exact with truth, else pinhole
+        where the camera has target images, else the run's (nominal) camera
+        (:func:`fslab.reconstruct.run_settings.resolve_calibration`).
     finite_amplitude_correction : bool
         Remap the slope to the interface crossing point and iterate.
     camera : str
         The vertical camera's name.
-    roi : {"truth", "none"}
-        Region of interest for the PIV: ``"truth"`` masks pixels whose ray does
-        not cross the interface's top face (outside the slab, walls, caustics),
-        as an experimenter masks the region outside the liquid; ``"none"``
-        correlates the whole image (real images without truth).
-    calibration : {"auto", "exact", "pinhole"}
-        The camera's mapping onto the pattern plane: the run's exact camera
-        (a rendered run), the pinhole fitted to its target images (with lens
-        distortion when ``calibration.distortion`` says), or ``"auto"``: exact
-        with truth, else pinhole where the camera has target images, else
-        the run's (nominal) camera.
-    validation : PIVValidation or None
-        PIV validation (median test, peak ratio, replacement); None: the
-        run's setup's, else the defaults.
-    mask_files : mapping of str to str
-        A mask image per camera, replacing the run's, in the sense ``mask_sense`` says.
-    mask_sense : {"keep", "exclude"}
-        What the non-zero pixels of the ``mask_files`` are: the pixels to use
-        (``keep``, the run's ``masks/<camera>.png``'s sense) or those left out
-        (``exclude``, OpenPIV's and PIVlab's).
-    index_error : float
-        The liquid's refractive index FS-SS assumes is the run's plus this (an
-        imperfection of the reconstruction; 0: the true one).
     mean_height_error_mm : float
         The mean height FS-SS assumes is the run's plus this (mm; a thickness
         tolerance; 0: the true one).
-    engine : {"piv", "fcd", "flow"}
-        The displacement engine (docs/engines.md): PIV on a random-dot backdrop
-        (``window_px``, ``overlap``, ``n_passes``, ``validation``), fast checkerboard
-        demodulation on a checkerboard (``fcd``), or OpenCV's dense optical flow on a
-        random-dot backdrop (``flow``).
-    fcd : FCDSettings
-        FCD's settings, with ``engine = "fcd"``.
-    flow : FlowSettings
-        The optical flow's settings, with ``engine = "flow"``.
     remove_mean_displacement : bool
         Subtract the mean displacement of the valid field before integrating it (a
         camera or backdrop that moved between the images; right only where the
         surface's mean slope is zero: a whole number of wavelengths across the field).
-    still_mask_files : mapping of str to str
-        A still-region image per camera (non-zero: pixels not under the interface),
-        replacing the run's own (``masks/still/<camera>.png``): the uniform shift the
-        engine finds there is the camera's or backdrop's motion, subtracted from the
-        field (:mod:`fslab.reconstruct.motion`).
     still_motion : {"turn", "slide"}
         How the film moved, where a still region gives the motion: ``"turn"`` (the camera
         turned: the same shift in pixels at every depth) or ``"slide"`` (the camera or
         the backdrop moved sideways: under the interface the shift is ``L / (L - D)``
         times the still region's, the flat stack making the pattern look ``D`` closer).
-    displacement : {"piv", "truth"}
-        What the height is computed from: the engine's field (``"piv"``, whichever
-        ``engine``), or (a run with truth only) the exact displacement at the same
-        vectors, where the engine's are valid, which separates FS-SS's own error from
-        the engine's.
     level : {"auto", "visible_mean", "periodic", "known_region"}
         How the constant of the integrated height is fixed
         (:mod:`fslab.reconstruct.fsss.level`): ``"auto"`` levels a plane wave over whole
@@ -184,56 +135,30 @@ class FSSSRunSettings:
         With ``level = "known_region"``: the liquid thickness h there, mm.
     """
 
-    window_px: tuple[int, int] | None = None
-    overlap: float = 0.5
-    n_passes: int = 3
+    SECTION: ClassVar[str] = "fsss"
+    CALIBRATIONS: ClassVar[tuple[str, ...]] = FSSS_CALIBRATIONS
+    AUTO_EXACT: ClassVar[bool] = True
+    AUTO_NOMINAL: ClassVar[bool] = True
+
+    calibration: Literal["auto", "exact", "pinhole"] = "auto"
     finite_amplitude_correction: bool = True
     camera: str = "vertical"
-    roi: Literal["truth", "none"] = "truth"
-    calibration: Literal["auto", "exact", "pinhole"] = "auto"
-    validation: PIVValidation | None = None
-    mask_files: Mapping[str, str] = field(default_factory=dict)
-    mask_sense: Literal["keep", "exclude"] = "keep"
-    index_error: float = 0.0
-    mean_height_error_mm: float = 0.0
-    engine: Engine = "piv"
-    fcd: FCDSettings = field(default_factory=FCDSettings)
-    flow: FlowSettings = field(default_factory=FlowSettings)
+    mean_height_error_mm: float = MEAN_HEIGHT_ERROR.default
     remove_mean_displacement: bool = False
-    still_mask_files: Mapping[str, str] = field(default_factory=dict)
     still_motion: Literal["turn", "slide"] = "turn"
-    displacement: Literal["piv", "truth"] = "piv"
     level: LevelKind = "auto"
     level_polygon_px: tuple[tuple[float, float], ...] = ()
     level_mm: float | None = None
 
     def __post_init__(self) -> None:
-        c = "fsss"
-        check_engine(self, c)
-        if self.window_px is not None:
-            v.store(self, "window_px", v.whole_pair(f"{c}.window_px", self.window_px, ge=8))
-        v.store(self, "overlap", v.real(f"{c}.overlap", self.overlap, ge=0, lt=1))
-        v.store(self, "n_passes", v.integer(f"{c}.n_passes", self.n_passes, ge=1, le=8))
-        v.store(self, "finite_amplitude_correction", v.boolean(
-            f"{c}.finite_amplitude_correction", self.finite_amplitude_correction))
-        v.choice(f"{c}.roi", self.roi, ("truth", "none"))
-        v.choice(f"{c}.calibration", self.calibration, ("auto", "exact", "pinhole"))
-        v.choice(f"{c}.displacement", self.displacement, ("piv", "truth"))
-        check_inputs(self, c)
-        check_windows(self, c)
-        v.store(self, "index_error", v.real(f"{c}.index_error", self.index_error,
-                                            ge=-0.5, le=0.5))
-        v.store(self, "mean_height_error_mm", v.real(
-            f"{c}.mean_height_error_mm", self.mean_height_error_mm, unit="mm", ge=-100, le=100))
-        v.store(self, "remove_mean_displacement", v.boolean(
-            f"{c}.remove_mean_displacement", self.remove_mean_displacement))
-        v.choice(f"{c}.still_motion", self.still_motion, ("turn", "slide"))
-        v.store(self, "still_mask_files",
-                {str(k): str(p) for k, p in dict(self.still_mask_files).items()})
-        v.choice(f"{c}.level", self.level, LEVELS)
-        poly = tuple(v.real_pair(f"{c}.level_polygon_px[{k}]", p, unit="px", names="(u, v)")
-                     for k, p in enumerate(self.level_polygon_px))
-        v.store(self, "level_polygon_px", poly)
+        super().__post_init__()
+        c = self.SECTION
+        v.normalise(self, (
+            *((s.name, s.check) for s in (MEAN_HEIGHT_ERROR, STILL_MOTION, FSSS_LEVEL)),
+            ("finite_amplitude_correction", v.boolean),
+            ("remove_mean_displacement", v.boolean),
+            ("level_polygon_px", _polygon)), c)
+        poly = self.level_polygon_px
         if self.level == "known_region":
             if len(poly) < 3 or self.level_mm is None:
                 raise ValueError(f"{c}.level = 'known_region' needs level_polygon_px (at "
@@ -245,6 +170,14 @@ class FSSSRunSettings:
         if self.remove_mean_displacement and self.camera in self.still_mask_files:
             raise ValueError(f"{c}: give still_mask_files or remove_mean_displacement, "
                              "not both")
+
+
+def _polygon(where: str, value: object) -> tuple[tuple[float, float], ...]:
+    """Polygon points ``(u, v)`` px, each checked (``where[k]``)."""
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
+        raise ValueError(f"{where}={value!r} is invalid: must be a list of points (u, v) px")
+    return tuple(v.real_pair(f"{where}[{k}]", p, unit="px", names="(u, v)")
+                 for k, p in enumerate(value))
 
 
 def fsss_geometry_from_scene(scene: SceneRecord, camera: PinholeCamera, *,
@@ -458,27 +391,19 @@ def fsss_camera(run: Run, settings: FSSSRunSettings) -> FSSSCamera:
         ``calibration = "exact"`` on a run without truth, or a target not found.
     """
     name = settings.camera
-    model = settings.calibration
-    if model == "auto" and run.has_truth:
-        model = "exact"
-    elif model == "auto":
-        planes = range(len(run.scene.calibration.plane_heights_mm))
-        if not all(calib_image(k) in run.manifest.images for k in planes):
-            lab = run.manifest.lab
-            if lab is not None and lab.camera_source.get(name) in ("backdrop", "scale_target"):
-                return FSSSCamera(run.cameras[name], "nominal", warnings=(
-                    f"camera {name!r} has no target planes: FS-SS uses the vertical camera "
-                    "scaled at import (by the checkerboard backdrop's period or one target "
-                    "image), whose focal length is only as good as the setup's distance_mm",))
+    model = resolve_calibration(run, settings, (name,))
+    if model == "nominal":
+        lab = run.manifest.lab
+        if lab is not None and lab.camera_source.get(name) in ("backdrop", "scale_target"):
             return FSSSCamera(run.cameras[name], "nominal", warnings=(
-                f"camera {name!r} has no target images: FS-SS uses the setup's nominal "
-                "camera, whose scale is only as good as its distance, focal length and "
-                "pixel pitch",))
-        model = "pinhole"
+                f"camera {name!r} has no target planes: FS-SS uses the vertical camera "
+                "scaled at import (by the checkerboard backdrop's period or one target "
+                "image), whose focal length is only as good as the setup's distance_mm",))
+        return FSSSCamera(run.cameras[name], "nominal", warnings=(
+            f"camera {name!r} has no target images: FS-SS uses the setup's nominal "
+            "camera, whose scale is only as good as its distance, focal length and "
+            "pixel pitch",))
     if model == "exact":
-        if not run.has_truth:
-            raise ValueError(f"run {run.path}: fsss.calibration = 'exact' needs a rendered run; "
-                             "use 'pinhole' (from the target images) or 'auto'")
         return FSSSCamera(run.cameras[name], "exact")
     res = calibrate_run(run, model="pinhole", cameras=[name])[name]
     if not isinstance(res.mapping, PinholeMapping):  # calibrated as a pinhole above
@@ -535,9 +460,7 @@ def reconstruct_fsss(
     geometry = fsss_geometry_from_scene(scene, cam, index_error=settings.index_error,
                                         mean_height_error_mm=settings.mean_height_error_mm)
     mm_px = cam.mm_per_px()
-    validation = window_choice(piv_validation(run, settings.validation), settings.window_px)
-    window = (validation.windows_px[-1] if validation.windows_px is not None else
-              settings.window_px or default_window(scene, mm_px, reference_px=(36, 50)))
+    validation, window = settings.piv_windows(run, mm_px)
     warnings = (*used.warnings,
                 *(input_warnings(scene, mm_px, window) if settings.engine == "piv" else ()))
     engine = engine_settings(settings, PIVSettings(

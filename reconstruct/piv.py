@@ -54,8 +54,10 @@ import numpy as np
 import numpy.typing as npt
 from numpy.lib.stride_tricks import sliding_window_view
 
+from fslab import pivsettings as ps
 from fslab import validate as v
 from fslab.cpus import usable_cpus
+from fslab.pivsettings import window_sequence
 from fslab.progress import progress_bar, stage
 from fslab.reconstruct._correlation import (
     CorrelationMode,
@@ -67,8 +69,6 @@ from fslab.reconstruct._deform import GridInterpolant, binomial_smooth, deform_s
 from fslab.reconstruct._validation import fill_nan, iterative_median_test, replace_outliers
 from fslab.reconstruct.displacements import DisplacementField
 from fslab.reconstruct.periodic import PeriodicBackdrop, find_periodic_backdrop
-from fslab import pivsettings as ps
-from fslab.pivsettings import window_sequence
 
 __all__ = [
     "PIVQualityError",
@@ -131,7 +131,9 @@ class PIVSettings:
     window_px : (int, int)
         Final interrogation window ``(height, width)`` in px: height along rows
         (y), width along columns (x).  Rectangular windows are allowed, e.g.
-        ``(36, 50)``.  Each side >= 4.
+        ``(36, 50)``.  Each side >= :data:`fslab.pivsettings.MIN_WINDOW_PX` (4).
+        Default :data:`fslab.pivsettings.ENGINE_WINDOW_PX`, the engine's alone: the
+        methods choose theirs from the scene (:data:`fslab.pivsettings.THESIS_WINDOW_PX`).
     overlap : float
         Fractional overlap of neighbouring windows, ``0 <= overlap < 1``.  The
         grid step is ``round(size * (1 - overlap))`` px per axis (>= 1).

@@ -17,22 +17,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fslab.reconstruct.displacements import ENGINES
-from fslab.reconstruct.fcd import FCDSettings
-from fslab.reconstruct.flow import FlowSettings
 from fslab.rundir import Run, read_mask
 from fslab.sections import PIVValidation
-from fslab.validate import choice, store
+from fslab.validate import choice
 
 __all__ = [
     "MASK_SENSES",
     "NEGLIGIBLE_EXCLUDED_PCT",
     "SUSPECT_MASK_PCT",
     "camera_mask",
-    "check_inputs",
     "check_mask",
     "check_mask_cameras",
-    "check_windows",
     "frame_diagnostics",
     "mask_file",
     "mask_warning",
@@ -86,51 +81,6 @@ def frame_diagnostics(run: Run) -> dict[str, Any]:
     if run.frame is None:
         return {}
     return {"frame": run.frame, "time_s": run.time_s}
-
-
-def check_inputs(settings: Any, section: str) -> None:
-    """Validate a method's ``validation`` and ``mask_files`` settings in place.
-
-    A mapping for ``validation`` (from a sweep spec or case table) becomes a
-    :class:`PIVValidation`; anything else but one or None is refused with one
-    line naming ``SECTION.validation``.
-    """
-    if isinstance(settings.validation, Mapping):
-        store(settings, "validation", PIVValidation(**settings.validation))
-    if settings.validation is not None and not isinstance(settings.validation, PIVValidation):
-        raise ValueError(f"{section}.validation={settings.validation!r} is invalid: must be PIV "
-                         "validation settings")
-    store(settings, "mask_files", {str(k): str(p) for k, p in dict(settings.mask_files).items()})
-    choice(f"{section}.mask_sense", settings.mask_sense, MASK_SENSES)
-
-
-def check_windows(settings: Any, section: str) -> None:
-    """Refuse a method's ``window_px`` together with its validation's ``windows_px`` (one
-    line naming both): the sequence's last window is the final one."""
-    val = settings.validation
-    if settings.window_px is not None and val is not None and val.windows_px is not None:
-        raise ValueError(f"{section}.window_px={settings.window_px!r} is invalid with "
-                         f"{section}.validation.windows_px {list(val.windows_px)}: give one "
-                         "of them (the sequence's last window is the final one)")
-
-
-def check_engine(settings: Any, section: str) -> None:
-    """Validate a method's ``engine``, ``fcd`` and ``flow`` settings in place: a mapping
-    (from a sweep spec or case table) becomes :class:`FCDSettings` or :class:`FlowSettings`;
-    one line naming ``SECTION.fcd`` or ``SECTION.flow`` otherwise."""
-    choice(f"{section}.engine", settings.engine, ENGINES)
-    for name, kind in (("fcd", FCDSettings), ("flow", FlowSettings)):
-        value = getattr(settings, name)
-        if isinstance(value, Mapping):
-            known = {f.name for f in dataclasses.fields(kind)}
-            unknown = sorted(set(value) - known)
-            if unknown:
-                raise ValueError(f"{section}.{name}.{unknown[0]}: unknown field; allowed: "
-                                 + ", ".join(sorted(known)))
-            store(settings, name, kind(**value))
-        if not isinstance(getattr(settings, name), kind):
-            raise ValueError(f"{section}.{name}={value!r} is invalid: must be "
-                             f"{name.upper() if name == 'fcd' else name} settings")
 
 
 def validation_fields(validation: PIVValidation) -> dict[str, Any]:

@@ -14,41 +14,35 @@ import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from fslab import pivsettings as ps
 from fslab import validate as v
-from fslab.choices import STEREO_LEVELS
-from fslab.reconstruct.advice import default_window, input_warnings, wavelength_mm
+from fslab.reconstruct.advice import input_warnings, wavelength_mm
 from fslab.reconstruct.calibration import (
     CalibrationResult,
     calibrate_run,
     local_scale_mm_per_px,
 )
 from fslab.reconstruct.correspondence import displacement_between
-from fslab.reconstruct.displacements import DisplacementField, Engine
+from fslab.reconstruct.displacements import DisplacementField
 from fslab.reconstruct.engines import engine_diagnostics, engine_settings
 from fslab.reconstruct.exact import ExactHeights, ExactSettings, Optics, exact_heights
-from fslab.reconstruct.fcd import FCDSettings
-from fslab.reconstruct.flow import FlowSettings
 from fslab.reconstruct.metrics import score
 from fslab.reconstruct.motion import CameraMotion, compensated_displacements
 from fslab.reconstruct.piv import PIVResult, PIVSettings
+from fslab.reconstruct.run_settings import RunSettingsBase, resolve_calibration
 from fslab.reconstruct.runinputs import (
     camera_mask,
-    check_engine,
-    check_inputs,
-    check_windows,
     frame_diagnostics,
     mask_warning,
     pass_fields,
-    piv_validation,
     still_region,
     validation_fields,
     vectors_in_mask,
-    window_choice,
     without_still,
 )
 from fslab.reconstruct.stereo import (
@@ -74,12 +68,13 @@ from fslab.rundir import (
     load_run,
     write_result,
 )
-from fslab.sections import PIVValidation
+from fslab.runsettings import CAMERAS, ESTIMATOR, STEREO_LEVEL
 
 __all__ = [
     "StereoRunSettings",
     "reconstruct_stereo",
     "stereo_calibration",
+    "stereo_model",
     "stereo_stack_from_scene",
 ]
 
@@ -93,25 +88,26 @@ LevelConstraint = Literal["calibration", "flat_reference"]
 
 
 @dataclass(frozen=True)
-class StereoRunSettings:
+class StereoRunSettings(RunSettingsBase):
     """How Stereo-PIV-SS is run on a run directory.
+
+    The fields it shares with FS-SS are :class:`RunSettingsBase`'s (``window_px``,
+    ``overlap``, ``n_passes``, ``calibration``, ``roi``, ``displacement``,
+    ``validation``, ``mask_files``, ``mask_sense``, ``index_error``, ``engine``, ``fcd``,
+    ``flow``, ``still_mask_files``); ``window_px`` = None is 36 x 36 px at the thesis
+    camera (thesis: 36-100 px), at the run's pixel size. With ``engine`` FCD or the flow,
+    the pair is first brought together by the displacement a flat layer at the scene's
+    mean height gives (their limits are small displacements), the rest found by the
+    engine. Its own:
 
     Parameters
     ----------
-    window_px : (int, int) or None
-        Final PIV window (height, width), px (thesis: 36-100 px). ``None``:
-        36 x 36 px at the thesis camera, kept at the same footprint on the
-        pattern at the run's pixel size and at most 0.093 wavelengths of a
-        wave (:func:`fslab.reconstruct.advice.default_window`).
-    overlap : float
-        PIV window overlap.
-    n_passes : int
-        Coarse-to-fine PIV passes.
-    calibration : {"pinhole", "soloff", "exact"}
-        Mapping function from the calibration-target images (pinhole: OpenCV
-        camera model, exact for a rendered pinhole; soloff: the polynomial of
-        Soloff et al. 1997, linear in z with two planes), or the manifest's
-        exact cameras (separates calibration error from method error).
+    calibration : {"auto", "pinhole", "soloff", "exact"}
+        Mapping function from the calibration-target images (pinhole: OpenCV camera
+        model, exact for a rendered pinhole; soloff: the polynomial of Soloff et al.
+        1997, linear in z with two planes), or the manifest's exact cameras (separates
+        calibration error from method error). ``"auto"``: pinhole
+        (:func:`fslab.reconstruct.run_settings.resolve_calibration`).
     estimator : {"dz", "slope", "both", "exact", "all"}
         Height from dz (thesis eq. 4.6 inverted), from the slope carried by
         (dx, dy) integrated and levelled by the mean of the dz height, both;
@@ -122,46 +118,14 @@ class StereoRunSettings:
         The cameras: the first two are the stereo pair of dz and slope; the
         exact estimator uses every camera given (a third, e.g. the vertical
         one, adds its rays).
+    initial_window_px : (int, int), int or None
+        First-pass PIV window (height, width) px, each side >= 4 and >= the final
+        window's (an int: a square). ``None``: twice the final window, or larger when
+        the flat-interface displacement expected from the scene's mean height and camera
+        angle needs it (at least 4x that shift: a flat 20 mm slab at 23.5 deg moves the
+        pattern ~60 px at 2048 px).
     exact : ExactSettings
         Settings of the exact estimator (knot spacing, index fit, ...).
-    roi : {"truth", "none"}
-        Mask pixels whose ray does not cross the interface's top face.
-    displacement : {"piv", "truth"}
-        What the heights are computed from: the PIV of the images, or (a run
-        with truth only) the exact displacement at the same PIV vectors, which
-        separates the estimators' own error from the PIV's.
-    initial_window_px : int or None
-        First-pass PIV window (square). ``None``: twice the final window, or
-        larger when the flat-interface displacement expected from the scene's
-        mean height and camera angle needs it (at least 4x that shift: a flat
-        20 mm slab at 23.5 deg moves the pattern ~60 px at 2048 px).
-    validation : PIVValidation or None
-        PIV validation (median test, peak ratio, replacement); None: the
-        run's setup's, else the defaults.
-    mask_files : mapping of str to str
-        A mask image per camera, replacing the run's, in the sense ``mask_sense`` says.
-    mask_sense : {"keep", "exclude"}
-        What the non-zero pixels of the ``mask_files`` are: the pixels to use
-        (``keep``, the run's ``masks/<camera>.png``'s sense) or those left out
-        (``exclude``, OpenPIV's and PIVlab's).
-    index_error : float
-        The liquid's refractive index the estimators assume is the run's plus this
-        (an imperfection of the reconstruction; 0: the true one).
-    engine : {"piv", "fcd", "flow"}
-        The displacement engine (docs/engines.md): PIV (``window_px``, ``overlap``,
-        ``n_passes``, ``initial_window_px``, ``validation``), fast checkerboard
-        demodulation on a checkerboard (``fcd``) or OpenCV's dense optical flow
-        (``flow``). The last two run on the pair brought together by the displacement
-        a flat layer at the scene's mean height gives (their limits are small
-        displacements), the rest found by the engine.
-    fcd : FCDSettings
-    flow : FlowSettings
-    still_mask_files : mapping of str to str
-        A still-region image per camera (non-zero: pixels not under the interface),
-        replacing the run's own (``masks/still/<camera>.png``): the uniform shift the
-        engine finds there is that camera's (or the backdrop's) motion between its
-        reference and measurement, subtracted from its field
-        (:mod:`fslab.reconstruct.motion`).
     level : {"calibration", "flat_reference"}
         What sets the absolute level. ``calibration`` (default): the calibrated cameras
         alone; right to ~1 um when the target planes span the layer (the rendered
@@ -175,42 +139,28 @@ class StereoRunSettings:
         PIV of one uniform shift: +9 to +11 um at 512 px): for thin target volumes.
     """
 
-    window_px: tuple[int, int] | None = None
-    overlap: float = 0.5
-    n_passes: int = 3
-    calibration: CalibrationModel = "pinhole"
+    SECTION: ClassVar[str] = "stereo"
+
+    calibration: Literal["auto", "pinhole", "soloff", "exact"] = "auto"
     estimator: Estimator = "both"
-    cameras: tuple[str, ...] = ("left", "right")
-    roi: Literal["truth", "none"] = "truth"
-    displacement: Literal["piv", "truth"] = "piv"
-    initial_window_px: int | None = None
+    cameras: tuple[str, ...] = CAMERAS
+    initial_window_px: tuple[int, int] | None = None
     exact: ExactSettings = field(default_factory=ExactSettings)
-    validation: PIVValidation | None = None
-    mask_files: Mapping[str, str] = field(default_factory=dict)
-    mask_sense: Literal["keep", "exclude"] = "keep"
-    index_error: float = 0.0
-    engine: Engine = "piv"
-    fcd: FCDSettings = field(default_factory=FCDSettings)
-    flow: FlowSettings = field(default_factory=FlowSettings)
-    still_mask_files: Mapping[str, str] = field(default_factory=dict)
     level: LevelConstraint = "calibration"
 
     def __post_init__(self) -> None:
-        c = "stereo"
-        check_engine(self, c)
-        if self.window_px is not None:
-            v.store(self, "window_px", v.whole_pair(f"{c}.window_px", self.window_px, ge=8))
-        v.store(self, "overlap", v.real(f"{c}.overlap", self.overlap, ge=0, lt=1))
-        v.store(self, "n_passes", v.integer(f"{c}.n_passes", self.n_passes, ge=1, le=8))
-        v.choice(f"{c}.calibration", self.calibration, ("pinhole", "soloff", "exact"))
-        v.choice(f"{c}.estimator", self.estimator, tuple(ESTIMATORS))
-        v.choice(f"{c}.roi", self.roi, ("truth", "none"))
-        v.choice(f"{c}.displacement", self.displacement, ("piv", "truth"))
+        super().__post_init__()
+        c = self.SECTION
+        v.normalise(self, ((s.name, s.check) for s in (ESTIMATOR, STEREO_LEVEL)), c)
         if self.initial_window_px is not None:
-            first = v.integer(f"{c}.initial_window_px", self.initial_window_px, ge=8)
-            if self.window_px is not None and first < max(self.window_px):
-                raise ValueError(f"{c}.initial_window_px={first} is out of range: must be >= "
-                                 f"the final window {max(self.window_px)} px")
+            given = self.initial_window_px
+            first = ps.window(f"{c}.initial_window_px",
+                              (given, given) if isinstance(given, int) else given)
+            if self.window_px is not None and (first[0] < self.window_px[0]
+                                               or first[1] < self.window_px[1]):
+                raise ValueError(f"{c}.initial_window_px={given!r} is out of range: must be "
+                                 f">= the final window {self.window_px} px on each side")
+            v.store(self, "initial_window_px", first)
         if (isinstance(self.cameras, str) or len(self.cameras) < 2
                 or len(set(self.cameras)) != len(self.cameras)):
             raise ValueError(f"{c}.cameras={self.cameras!r} is invalid: must be two or more "
@@ -220,13 +170,6 @@ class StereoRunSettings:
             v.store(self, "exact", ExactSettings(**self.exact))
         if not isinstance(self.exact, ExactSettings):
             raise ValueError(f"{c}.exact={self.exact!r} is invalid: must be exact settings")
-        check_inputs(self, c)
-        check_windows(self, c)
-        v.store(self, "index_error", v.real(f"{c}.index_error", self.index_error,
-                                            ge=-0.5, le=0.5))
-        v.choice(f"{c}.level", self.level, STEREO_LEVELS)
-        v.store(self, "still_mask_files",
-                {str(k): str(p) for k, p in dict(self.still_mask_files).items()})
 
 
 def stereo_stack_from_scene(scene: SceneRecord, *, index_error: float = 0.0) -> StereoStack:
@@ -238,12 +181,14 @@ def stereo_stack_from_scene(scene: SceneRecord, *, index_error: float = 0.0) -> 
 
 
 def _initial_window(settings: StereoRunSettings, window: tuple[int, int], mappings: list[Any],
-                    stack: StereoStack, depth_mm: float, image_px: int) -> int:
-    """First-pass window: 2x the final one, or 4x the expected flat-interface shift."""
+                    stack: StereoStack, depth_mm: float, image_px: int) -> tuple[int, int]:
+    """First-pass window (height, width): 2x the final one, or 4x the expected
+    flat-interface shift (square)."""
     if settings.initial_window_px is not None:
         return settings.initial_window_px
     need = int(np.ceil(4 * _flat_shift_px(mappings, stack, depth_mm) / 8.0) * 8)
-    return int(min(max(2 * max(window), need), image_px // 2))
+    side = int(min(max(2 * max(window), need), image_px // 2))
+    return side, side
 
 
 def _flat_shift_px(mappings: list[Any], stack: StereoStack, depth_mm: float) -> float:
@@ -421,8 +366,17 @@ def _flat_level(run: Run, settings: StereoRunSettings, engine: Any, mappings: li
 
 
 def stereo_calibration(run: Run, settings: StereoRunSettings) -> dict[str, CalibrationResult]:
-    """Each camera's mapping as ``settings.calibration`` says (from the target images)."""
-    return calibrate_run(run, model=settings.calibration, cameras=list(settings.cameras))
+    """Each camera's mapping as ``settings.calibration`` says (from the target images;
+    ``"auto"`` resolved by :func:`fslab.reconstruct.run_settings.resolve_calibration`)."""
+    return calibrate_run(run, model=stereo_model(run, settings),
+                         cameras=list(settings.cameras))
+
+
+def stereo_model(run: Run, settings: StereoRunSettings) -> CalibrationModel:
+    """The calibration model of ``settings`` on ``run`` (``"auto"`` resolved)."""
+    model = resolve_calibration(run, settings, settings.cameras)
+    assert model != "nominal"  # no nominal fallback for a stereo pair
+    return model
 
 
 def reconstruct_stereo(
@@ -470,20 +424,19 @@ def reconstruct_stereo(
                          "truth (rendered by fslab); this one has none")
     level_constraint = _level_constraint(run, settings)
     t0 = time.perf_counter()
+    model = stereo_model(run, settings)
     calib = calibration or stereo_calibration(run, settings)
     t_cal = time.perf_counter() - t0
     mappings = [calib[c].mapping for c in settings.cameras]
     stack = stereo_stack_from_scene(run.scene, index_error=settings.index_error)
     mm_px = float(np.mean([local_scale_mm_per_px(m, np.zeros((1, 3)))[0] for m in mappings]))
-    validation = window_choice(piv_validation(run, settings.validation), settings.window_px)
-    window = (validation.windows_px[-1] if validation.windows_px is not None else
-              settings.window_px or default_window(run.scene, mm_px))
+    validation, window = settings.piv_windows(run, mm_px)
     warnings = input_warnings(run.scene, mm_px, window) if settings.engine == "piv" else ()
     first = _initial_window(settings, window, mappings, stack, run.scene.depth_mm,
                             min(run.cameras[settings.cameras[0]].width_px,
                                 run.cameras[settings.cameras[0]].height_px))
     if validation.windows_px is not None:
-        first = max(validation.windows_px[0])
+        first = validation.windows_px[0]
         shift = _flat_shift_px(mappings, stack, run.scene.depth_mm)
         if settings.engine == "piv" and min(validation.windows_px[0]) < 4 * shift:
             # a window finds a shift reliably up to a quarter of its size (Keane & Adrian
@@ -495,7 +448,7 @@ def reconstruct_stereo(
                         "first window is at least four times it)")
     engine = engine_settings(settings, PIVSettings(
         overlap=settings.overlap, **pass_fields(validation, window, settings.n_passes,
-                                                (first, first)),
+                                                first),
         **validation_fields(validation)))
     fields: list[DisplacementField] = []
     vectors: list[VectorField] = []
@@ -597,14 +550,15 @@ def reconstruct_stereo(
         method="stereo", scene=run.scene.name, run=str(run.path),
         settings={**asdict(settings),
                   "window_px": list(window) if settings.engine == "piv" else None,
-                  "initial_window_px": first if settings.engine == "piv" else None,
-                  "validation": asdict(validation),
+                  # the first window's side, as records before the pair kept it
+                  "initial_window_px": max(first) if settings.engine == "piv" else None,
+                  "validation": asdict(validation), "calibration": model,
                   "piv_passes": {c: f.schedule() for c, f in zip(settings.cameras, fields,
                                                                  strict=True)
                                  if isinstance(f, PIVResult)} or None},
         estimators=outcomes, has_truth=true_mm is not None,
         piv=piv_stats, piv_interior=piv_interior,
-        calibration={c: CalibrationQuality(settings.calibration, calib[c].residual_rms_px,
+        calibration={c: CalibrationQuality(model, calib[c].residual_rms_px,
                                            calib[c].residual_max_px)
                      for c in settings.cameras},
         seconds={**seconds, "total": time.perf_counter() - t0 + t_cal},

@@ -16,6 +16,7 @@ from fslab.benchmarks.cases import METRIC_KEYS, CaseSpec
 from fslab.choices import ENGINES
 from fslab.choices import SUITES as SUITES  # re-exported: the suites and their names
 from fslab.choices import SuiteName as SuiteName
+from fslab.pivsettings import THESIS_WINDOW_PX
 
 #: Sensor size (px) the windows of each suite are chosen for.
 BASE_RESOLUTION: dict[str, int] = {"thesis": 2048, "quick": 256}
@@ -200,8 +201,10 @@ def _case_table() -> list[dict[str, Any]]:
                           thesis=(ThesisRef("stereo", f"mean-height error {ref} mm",
                                             "mean_height_error_mm", ref,
                                             "ch. 5.2.2, fig. 5.5"),)))
-    for orient, scene, fs_win in (("orx", "plexiglas_wave_orx", ((50, 36), (24, 16))),
-                                  ("ory", "plexiglas_wave_ory", ((36, 50), (16, 24)))):
+    along, across = THESIS_WINDOW_PX["fsss"]  # (height, width) of a wave along y (OrY)
+    stereo_win = THESIS_WINDOW_PX["stereo"]
+    for orient, scene, fs_win in (("orx", "plexiglas_wave_orx", ((across, along), (24, 16))),
+                                  ("ory", "plexiglas_wave_ory", ((along, across), (16, 24)))):
         for a in _ANGLES:
             both = a == 10.0
             refs: tuple[ThesisRef, ...] = _orx(a) if orient == "orx" else _ORY
@@ -212,24 +215,24 @@ def _case_table() -> list[dict[str, Any]]:
                 title=(f"Plexiglas cosine wave Or{orient[2].upper()}, mean 20 mm, A 0.5 mm, "
                        f"lambda 20 mm, +-{a:g} deg"),
                 angle=a, methods=("fsss", "stereo") if both else ("stereo",),
-                fsss=fs_win, stereo=((36, 36), (24, 24)), thesis=refs))
+                fsss=fs_win, stereo=(stereo_win, (24, 24)), thesis=refs))
     cases.append(dict(
         name="wave_oblique_a10", scene="plexiglas_wave_oblique", kind="wave",
         title="Plexiglas cosine wave at 45 deg (crests at 45 deg to the camera plane), mean "
               "20 mm, A 0.5 mm, lambda 20 mm, +-10 deg",
-        angle=10.0, methods=("stereo",), stereo=((36, 36), (24, 24)),
+        angle=10.0, methods=("stereo",), stereo=(stereo_win, (24, 24)),
         thesis=(ThesisRef("stereo", "not studied (between OrX and OrY)", source="ch. 5.4"),)))
     cases.append(dict(
         name="lens_convex", own_footprint=True, scene="lens_spherical_convex", kind="lens",
         title="spherical convex lens f = 300 mm (R = 150 mm), +-15 deg", angle=15.0,
-        methods=("fsss", "stereo"), fsss=((36, 36), (16, 16)), stereo=((36, 36), (24, 24)),
+        methods=("fsss", "stereo"), fsss=((36, 36), (16, 16)), stereo=(stereo_win, (24, 24)),
         thesis=(ThesisRef("stereo", "max profile error 0.113 mm (X0), 0.1378 mm (Y0), edges "
                           "excluded, 15 deg", "max_abs_error_mm", 0.1378,
                           "ch. 5.2.2, fig. 5.11"),)))
     cases.append(dict(
         name="lens_concave", own_footprint=True, scene="lens_cylindrical_concave", kind="lens",
         title="cylindrical concave lens f = 300 mm (R = 150 mm), +-23.5 deg", angle=23.5,
-        methods=("fsss", "stereo"), fsss=((36, 36), (16, 16)), stereo=((36, 36), (24, 24)),
+        methods=("fsss", "stereo"), fsss=((36, 36), (16, 16)), stereo=(stereo_win, (24, 24)),
         thesis=(ThesisRef("stereo", "max profile error 0.1788 mm (Y0), 0.0888 mm (X0), edges "
                           "excluded, 23.5 deg (0.08-0.29 mm over 5-23.5 deg)",
                           "max_abs_error_mm", 0.1788, "ch. 5.2.2, figs. 5.9-5.10"),)))
@@ -237,7 +240,7 @@ def _case_table() -> list[dict[str, Any]]:
         name="circular_appB", scene="circular_wave_appB", kind="circular",
         title="synthetic circular wave (app. B), mean 10 mm, A 0.5 mm, lambda 20 mm, +-10 deg",
         angle=10.0, methods=("fsss", "stereo"), fsss=((36, 36), (16, 16)),
-        stereo=((36, 36), (24, 24)),
+        stereo=(stereo_win, (24, 24)),
         thesis=(ThesisRef("fsss", "sub-millimetre amplitude, wavelength and height "
                           "(synthetic images)", source="app. B.2.1, fig. B.2"),
                 ThesisRef("stereo", "amplitude varies parabolically along the circumference "
@@ -246,12 +249,12 @@ def _case_table() -> list[dict[str, Any]]:
         name="tank_droplet", scene="tank_droplet_ripple", kind="tank",
         title="water tank, droplet ripple on 5.3 mm water (air 7.6, glass 5 mm), +-10 deg",
         angle=10.0, methods=("fsss", "stereo"), fsss=((28, 28), (16, 16)),
-        stereo=((36, 36), (24, 24)),
+        stereo=(stereo_win, (24, 24)),
         thesis=_TANK_DROPLET))
     cases.append(dict(
         name="tank_two_source", scene="tank_two_source", kind="tank",
         title="water tank, two-source interference on 5.3 mm water, +-10 deg", angle=10.0,
-        methods=("fsss", "stereo"), fsss=((28, 28), (16, 16)), stereo=((36, 36), (24, 24)),
+        methods=("fsss", "stereo"), fsss=((28, 28), (16, 16)), stereo=(stereo_win, (24, 24)),
         thesis=(ThesisRef("fsss", "reference pattern of crests and troughs", source="fig. 5.16"),
                 ThesisRef("stereo", "dy reproduces the pattern (shift <= 2 mm); dx and dz do "
                           "not", source="fig. 5.16"))))
@@ -267,12 +270,12 @@ def _case_table() -> list[dict[str, Any]]:
         name="wave_ory_a10_phys", scene="plexiglas_wave_ory", kind="wave", physical=True,
         title="Plexiglas cosine wave OrY, +-10 deg, physical mode (path tracer, sensor noise)",
         angle=10.0, methods=("fsss", "stereo"), fsss=((36, 50), (16, 24)),
-        stereo=((36, 36), (24, 24)), thesis=(_FSSS_WAVE, _FSSS_AMP, _FSSS_WL, *_ORY)))
+        stereo=(stereo_win, (24, 24)), thesis=(_FSSS_WAVE, _FSSS_AMP, _FSSS_WL, *_ORY)))
     cases.append(dict(
         name="tank_droplet_phys", scene="tank_droplet_ripple", kind="tank", physical=True,
         title="water tank, droplet ripple, +-10 deg, physical mode (path tracer, sensor noise)",
         angle=10.0, methods=("fsss", "stereo"), fsss=((28, 28), (16, 16)),
-        stereo=((36, 36), (24, 24)),
+        stereo=(stereo_win, (24, 24)),
         thesis=_TANK_DROPLET))
     return cases
 

@@ -18,8 +18,13 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable, Iterable, Mapping
+from typing import TYPE_CHECKING, Any
 
-__all__ = ["Bounds", "check_numbers", "distinct_keys", "option_name", "refuse_unused"]
+if TYPE_CHECKING:
+    from fslab.spec import Setting
+
+__all__ = ["Bounds", "check_numbers", "check_settings", "distinct_keys", "given", "option_name",
+           "refuse_unused"]
 
 #: An option's dest and its range: (dest, lowest, highest), None for no bound.
 Bounds = tuple[str, float | None, float | None]
@@ -65,6 +70,33 @@ def check_numbers(args: argparse.Namespace, bounds: Iterable[Bounds]) -> None:
                       le=None if hi is None else int(hi))
         else:
             v.real(where, value, ge=lo, le=hi)
+
+
+def check_settings(args: argparse.Namespace, settings: Mapping[str, Setting[Any]]) -> None:
+    """Refuse an option given outside the range of the setting it sets, as that setting's
+    own check words it under the option's name (``--overlap=1.0 is out of range: must be
+    0 <= value < 1``); an option not given (None) is skipped.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+    settings : mapping of str to Setting
+        Per option ``dest``, the setting's definition (:class:`fslab.spec.Setting`).
+    """
+    for dest, setting in settings.items():
+        value = getattr(args, dest)
+        if value is not None:
+            setting.check(option_name(dest), value)
+
+
+def given(**options: Any) -> dict[str, Any]:
+    """The options that were given (not None), to pass on as settings: those left out take
+    the settings' own defaults, never a copy of them here.
+
+    >>> given(overlap=0.75, n_passes=None)
+    {'overlap': 0.75}
+    """
+    return {k: value for k, value in options.items() if value is not None}
 
 
 def refuse_unused(args: argparse.Namespace,

@@ -6,10 +6,13 @@ import argparse
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING, Any
 
+from fslab import pivsettings as ps
 from fslab.choices import FSSS_LEVELS, STEREO_LEVELS
-from fslab.cli.options import Bounds, check_numbers, refuse_unused
+from fslab.cli.options import Bounds, check_numbers, check_settings, given, refuse_unused
+from fslab.runsettings import CALIBRATION, DISPLACEMENT
+from fslab.spec import Setting
 
 if TYPE_CHECKING:
     from fslab.reconstruct.fcd import FCDSettings
@@ -19,20 +22,25 @@ if TYPE_CHECKING:
     from fslab.rundir import ReconResult, Run, SeriesResult
     from fslab.sections import PIVValidation
 
-__all__ = ["add_parser", "check_options", "run", "series_table", "summary"]
+__all__ = ["OPTION_SETTINGS", "add_parser", "check_options", "run", "series_table", "summary"]
 
-_T = TypeVar("_T")
+#: The options that set a PIV setting, by their dest, and the setting they set (its
+#: default, bounds and unit in their help and their check).
+OPTION_SETTINGS: dict[str, Setting[Any]] = {
+    "window": ps.WINDOW, "overlap": ps.OVERLAP, "passes": ps.N_PASSES, "refine": ps.REFINE,
+    "median_threshold": ps.MEDIAN_THRESHOLD, "median_radius": ps.MEDIAN_RADIUS,
+    "min_peak_ratio": ps.MIN_PEAK_RATIO, "replace": ps.REPLACE_OUTLIERS}
 
 
 def _window(text: str) -> tuple[int, int]:
-    """Parse ``WxH`` (width x height, px) into PIV's (height, width)."""
+    """``--window WxH`` (width x height, px) as the (height, width) every other path reads:
+    the one conversion (:func:`fslab.pivsettings.parse_wxh`)."""
+    from fslab.pivsettings import parse_wxh  # NumPy: only once a command runs
+
     try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"--window {text!r}: expected WIDTHxHEIGHT in px, e.g. 36x50"
-        ) from None
-    return (h, w)
+        return parse_wxh("--window", text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -75,11 +83,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--fcd-unwrap", action="store_true", default=None,
                    help="fcd: unwrap the phases to follow displacements beyond 0.4 of a "
                         "period that grow from small ones (default: mask them)")
+    fs_along, fs_across = ps.THESIS_WINDOW_PX["fsss"]
+    st = ps.wxh(ps.THESIS_WINDOW_PX["stereo"])
     p.add_argument("--window", type=_window, metavar="WxH",
-                   help="final PIV window width x height in px (default: the thesis window "
-                        "at the thesis camera, fsss 36 px along a cosine wave and 50 across, "
-                        "else 36x36, kept at the same size in mm at the run's pixel size and "
-                        "short against the wavelength, at least 8 px)")
+                   help=f"final PIV window WIDTHxHEIGHT in px, each side >= "
+                        f"{ps.MIN_WINDOW_PX} (default: the thesis window at the thesis camera, "
+                        f"fsss {fs_along} px along a cosine wave and {fs_across} across, else "
+                        f"{st}, kept at the same size in mm at the run's pixel size and short "
+                        "against the wavelength)")
     p.add_argument("--windows", nargs="+", action="extend", metavar="W",
                    help="PIV: the window of every coarse-to-fine pass, first to last, in px: "
                         "a side (square) or WIDTHxHEIGHT, e.g. --windows 64 32 16 (OpenPIV's "
@@ -90,14 +101,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "windows from twice the final one, or for stereo larger where the "
                         "flat layer's shift needs it, down to it, spaced geometrically: 2w, "
                         "1.41w, w for 3). The passes that ran are printed")
-    p.add_argument("--overlap", type=float, default=None,
-                   help="PIV: window overlap, 0 <= overlap < 1 (default 0.5)")
-    p.add_argument("--passes", type=int,
-                   help="coarse-to-fine PIV passes (default 3; see --windows)")
+    p.add_argument("--overlap", type=float, default=None, help=ps.OVERLAP.help())
+    p.add_argument("--passes", type=int, help=ps.N_PASSES.help() + "; see --windows")
     p.add_argument("--refine", type=int, metavar="N",
                    help="PIV: refinement passes at the final window after the coarse-to-fine "
                         "ones, stopped early when the field changes by < 0.01 px RMS, "
-                        "0..20 (default: the run's setup, else none after --windows, which "
+                        f"{ps.REFINE.range_text()} (default: the run's setup, else none "
+                        "after --windows, which "
                         "are then exactly the passes that run, as OpenPIV's windef runs them, "
                         "and 4 after the default schedule)")
     p.add_argument("--no-correction", action="store_true", default=None,
@@ -115,17 +125,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="stereo: cameras to use (default: left right); the first two are the "
                         "pair of dz and slope, the exact estimator uses all (e.g. left right "
                         "vertical)")
-    p.add_argument("--calibration", choices=["auto", "pinhole", "soloff", "exact"],
-                   default="auto",
-                   help="mapping function from the target images (pinhole, with lens "
-                        "distortion when the run's calibration.distortion says; soloff: stereo "
-                        "only) or a rendered run's exact cameras; auto (default): stereo "
-                        "pinhole, fsss the exact camera of a rendered run and pinhole on a "
-                        "lab's images")
-    p.add_argument("--displacement", choices=["piv", "truth"], default="piv",
-                   help="compute the heights from the images' PIV or engine (default) or, on "
-                        "a rendered run, from the exact displacement at the same vectors (the "
-                        "method's own error, without the engine's)")
+    p.add_argument("--calibration", choices=CALIBRATION.choices, default=CALIBRATION.default,
+                   help=CALIBRATION.help())
+    p.add_argument("--displacement", choices=DISPLACEMENT.choices,
+                   default=DISPLACEMENT.default, help=DISPLACEMENT.help())
     p.add_argument("--mask", action="append", default=[], metavar="[CAMERA=]FILE",
                    help="a mask image, the camera's size, in the sense --mask-sense says "
                         "(required with it); replaces the run's mask of that camera. Without "
@@ -173,18 +176,17 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "camera, at least 3 points U,V) around a region of known depth")
     p.add_argument("--level-mm", type=float, default=None, metavar="H",
                    help="fsss --level known_region: the liquid depth there, mm")
-    p.add_argument("--median-threshold", type=float, metavar="T",
-                   help="PIV: threshold of the normalized median test (default: the run's "
-                        "setup, else 2)")
-    p.add_argument("--median-radius", type=int, metavar="R",
-                   help="PIV: neighbourhood half-size of the median test, 1..3 (default: the "
-                        "run's setup, else 1 = 3x3)")
-    p.add_argument("--min-peak-ratio", type=float, metavar="P",
-                   help="PIV: vectors whose correlation peak ratio is below P are outliers "
-                        "(default: the run's setup, else no peak-ratio test)")
+    for dest, metavar in (("median_threshold", "T"), ("median_radius", "R"),
+                          ("min_peak_ratio", "P")):
+        spec = OPTION_SETTINGS[dest]
+        shown = "no peak-ratio test" if spec.default is None else str(spec.default)
+        p.add_argument(f"--{dest.replace('_', '-')}", metavar=metavar,
+                       type=int if spec.kind == "integer" else float,
+                       help="PIV: " + spec.help(f"the run's setup, else {shown}"))
     p.add_argument("--replace", choices=["on", "off"],
                    help="PIV: replace outliers by their neighbours' median (on) or leave "
-                        "them out (off) (default: the run's setup, else on)")
+                        "them out (off) (default: the run's setup, else "
+                        f"{'on' if ps.REPLACE_OUTLIERS.default else 'off'})")
     p.add_argument("--frames", metavar="A:B",
                    help="a time series: the frames to reconstruct (A:B is A..B-1, A:B:STEP, "
                         "a list 3,5,8, or all; default all)")
@@ -214,8 +216,8 @@ def _masks(items: list[str], first_camera: str, option: str = "--mask") -> dict[
 
 def _validation(args: argparse.Namespace, run: Run) -> PIVValidation:
     """The run's PIV validation with the command line's flags applied."""
+    from fslab.pivsettings import window_sequence
     from fslab.reconstruct.runinputs import piv_validation
-    from fslab.sections import window_sequence
 
     windows = None
     if args.windows is not None:
@@ -238,11 +240,8 @@ def _validation(args: argparse.Namespace, run: Run) -> PIVValidation:
     return validation
 
 
-#: The numeric options' ranges (those of the settings they become; ``--overlap`` < 1 is
-#: checked by the settings).
-_NUMBERS: tuple[Bounds, ...] = (("passes", 1, 8), ("refine", 0, 20), ("median_radius", 1, 3),
-                                ("median_threshold", 0, None), ("min_peak_ratio", 1, None),
-                                ("overlap", 0, None), ("jobs", 1, None))
+#: The numeric options that set no setting of the definitions (:data:`OPTION_SETTINGS`).
+_NUMBERS: tuple[Bounds, ...] = (("jobs", 1, None),)
 
 _PIV_OPTIONS = ("window", "windows", "overlap", "passes", "refine", "median_threshold",
                 "median_radius", "min_peak_ratio", "replace")
@@ -265,6 +264,8 @@ def check_options(args: argparse.Namespace, *, has_still_region: bool = False) -
         One line naming the option, its value and the method or engine it belongs to.
     """
     check_numbers(args, _NUMBERS)
+    check_settings(args, {d: spec for d, spec in OPTION_SETTINGS.items()
+                          if spec.kind in ("real", "integer")})
     fsss = (lambda a: a.method == "fsss", "only --method fsss reads it")
     stereo = (lambda a: a.method == "stereo", "only --method stereo reads it")
     owners: dict[str, tuple[Callable[[argparse.Namespace], bool], str]] = {
@@ -384,56 +385,44 @@ def _fcd(args: argparse.Namespace) -> FCDSettings:
 def _flow(args: argparse.Namespace) -> FlowSettings:
     from fslab.reconstruct.flow import FlowSettings
 
-    return FlowSettings(method=_or(args.flow_method, "dis"))
-
-
-def _or(value: _T | None, default: _T) -> _T:
-    """An option's value, or its default where it was not given (None only: not 0)."""
-    return default if value is None else value
+    return FlowSettings(**given(method=args.flow_method))
 
 
 def _settings(args: argparse.Namespace, validation: PIVValidation
               ) -> FSSSRunSettings | StereoRunSettings:
-    """The method's settings from the command line."""
+    """The method's settings from the command line: the options given, the settings' own
+    defaults for the others (never repeated here)."""
+    shared: dict[str, Any] = {
+        **given(window_px=args.window, overlap=args.overlap, n_passes=args.passes,
+                mask_sense=args.mask_sense, level=args.level),
+        "calibration": args.calibration, "validation": validation,
+        "displacement": args.displacement, "engine": args.engine, "fcd": _fcd(args),
+        "flow": _flow(args)}
     if args.method == "stereo":
         from fslab.reconstruct.exact import ExactSettings
         from fslab.reconstruct.stereo_run import StereoRunSettings
+        from fslab.runsettings import CAMERAS
 
-
-        cameras = tuple(args.cameras or ("left", "right"))
-        return StereoRunSettings(window_px=args.window, overlap=_or(args.overlap, 0.5),
-                                 n_passes=_or(args.passes, 3),
-                                 estimator=_or(args.estimator, "both"),
-                                 calibration="pinhole" if args.calibration == "auto"
-                                 else args.calibration, validation=validation,
-                                 mask_files=_masks(args.mask, cameras[0]),
-                                 mask_sense=_or(args.mask_sense, "keep"),
-                                 cameras=cameras, level=_or(args.level, "calibration"),
-                                 displacement=args.displacement,
+        cameras = tuple(args.cameras or CAMERAS)
+        return StereoRunSettings(**shared, **given(estimator=args.estimator),
+                                 cameras=cameras, mask_files=_masks(args.mask, cameras[0]),
                                  exact=ExactSettings(fit_index=bool(args.fit_index)),
-                                 engine=args.engine, fcd=_fcd(args), flow=_flow(args),
                                  still_mask_files=_masks(args.still_mask, cameras[0],
                                                          "--still-mask"))
     from fslab.reconstruct.fsss_run import FSSSRunSettings
+    from fslab.runsettings import FSSS_CALIBRATIONS
 
-    if args.calibration == "soloff":
-        raise ValueError("--calibration soloff: FS-SS needs a pinhole camera (its distance "
-                         "to the pattern): use auto, pinhole or exact")
-    return FSSSRunSettings(window_px=args.window, overlap=_or(args.overlap, 0.5),
-                           n_passes=_or(args.passes, 3),
+    if args.calibration not in FSSS_CALIBRATIONS:
+        raise ValueError(f"--calibration {args.calibration}: FS-SS needs a pinhole camera (its "
+                         f"distance to the pattern): use {', '.join(FSSS_CALIBRATIONS)}")
+    return FSSSRunSettings(**shared, **given(still_motion=args.still_motion,
+                                             level_mm=args.level_mm),
                            finite_amplitude_correction=not args.no_correction,
-                           calibration=args.calibration, validation=validation,
                            mask_files=_masks(args.mask, "vertical"),
-                           mask_sense=_or(args.mask_sense, "keep"), engine=args.engine,
-                           fcd=_fcd(args), flow=_flow(args),
                            remove_mean_displacement=bool(args.remove_mean_displacement),
-                           still_motion=_or(args.still_motion, "turn"),
-                           displacement=args.displacement,
                            still_mask_files=_masks(args.still_mask, "vertical",
                                                    "--still-mask"),
-                           level=_or(args.level, "auto"),
-                           level_polygon_px=_polygon(args.level_polygon),
-                           level_mm=args.level_mm)
+                           level_polygon_px=_polygon(args.level_polygon))
 
 
 def _polygon(points: list[str] | None) -> tuple[tuple[float, float], ...]:

@@ -148,7 +148,7 @@ def _tiny_cases() -> list[BenchCase]:
     quick = {c.name: c for c in get_suite("quick")}
     wave = quick["wave_ory_a10"]
     wave = dataclasses.replace(wave, spec=dataclasses.replace(
-        wave.spec, stereo={"window_px": (4, 4)}))  # stereo fails to reconstruct
+        wave.spec, stereo={"window_px": (3, 3)}))  # under the smallest window: stereo fails
     flat = quick["flat_glass_10"]
     bad = dataclasses.replace(flat, spec=dataclasses.replace(
         flat.spec, name="bad_index", overrides=(*flat.spec.overrides, "stack.index=0.5")))
