@@ -98,6 +98,9 @@ def parse_wxh(where: str, text: str) -> tuple[int, int]:
     split = _split_wxh(text)
     if split is None:
         raise ValueError(f"{where} {text!r}: expected WIDTHxHEIGHT in px, e.g. 36x50")
+    if min(split) < MIN_WINDOW_PX:  # named as written, not as the pair it becomes
+        raise ValueError(f"{where} {text!r} is out of range: each side must be >= "
+                         f"{MIN_WINDOW_PX} px (WIDTHxHEIGHT)")
     return window(where, split)
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import warnings
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,18 +23,20 @@ from fslab.reconstruct.fcd import FCDResult, FCDSettings, fcd
 from fslab.reconstruct.flow import FlowResult, FlowSettings, flow
 from fslab.reconstruct.piv import PIVResult, PIVSettings, piv
 
+if TYPE_CHECKING:
+    from fslab.reconstruct.run_settings import RunSettingsBase
+
 __all__ = ["EngineSettings", "displacements", "engine_diagnostics", "engine_settings"]
 
 EngineSettings = PIVSettings | FCDSettings | FlowSettings
 
 
-def engine_settings(settings: Any, piv_settings: PIVSettings) -> EngineSettings:
+def engine_settings(settings: RunSettingsBase, piv_settings: PIVSettings) -> EngineSettings:
     """The settings of the engine a method's run settings choose: their ``fcd`` or
     ``flow`` for ``engine = "fcd"`` or ``"flow"``, else ``piv_settings`` (PIV's, which
     the method builds from its windows and validation)."""
-    chosen: EngineSettings = {"fcd": settings.fcd, "flow": settings.flow}.get(
-        settings.engine, piv_settings)
-    return chosen
+    own: dict[str, EngineSettings] = {"fcd": settings.fcd, "flow": settings.flow}
+    return own.get(settings.engine, piv_settings)
 
 
 def _name(engine: EngineSettings) -> str:

@@ -35,10 +35,8 @@ OPTION_SETTINGS: dict[str, Setting[Any]] = {
 def _window(text: str) -> tuple[int, int]:
     """``--window WxH`` (width x height, px) as the (height, width) every other path reads:
     the one conversion (:func:`fslab.pivsettings.parse_wxh`)."""
-    from fslab.pivsettings import parse_wxh  # NumPy: only once a command runs
-
     try:
-        return parse_wxh("--window", text)
+        return ps.parse_wxh("--window", text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 

@@ -102,6 +102,9 @@ def test_the_window_is_height_width_inside_and_width_x_height_on_the_command_lin
     assert parse_wxh("--window", "36x50") == (50, 36)
     assert wxh(parse_wxh("--window", "36x50")) == "36x50"
     assert parse_wxh("--window", "24") == (24, 24)
+    with pytest.raises(ValueError, match=r"^--window '3x32' is out of range: each side must be "
+                                         r">= 4 px \(WIDTHxHEIGHT\)$"):
+        parse_wxh("--window", "3x32")  # named as written, not as the pair it becomes
     args = _args("--window", "36x50")
     fsss = _settings(args, PIVValidation())
     assert fsss.window_px == (50, 36)
