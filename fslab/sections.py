@@ -27,6 +27,7 @@ import dataclasses
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import partial
 from typing import Literal
 
 from fslab import validate as v
@@ -317,20 +318,18 @@ class CameraSetup:
 
     def __post_init__(self) -> None:
         c = "cameras"
-        v.store(self, "distance_mm", v.real(f"{c}.distance_mm", self.distance_mm, unit="mm",
-                                            ge=100, le=1e5))
-        v.store(self, "focal_length_mm", v.real(f"{c}.focal_length_mm", self.focal_length_mm,
-                                                unit="mm", gt=0, lt=self.distance_mm / 2))
-        v.store(self, "pixel_pitch_um", v.real(f"{c}.pixel_pitch_um", self.pixel_pitch_um,
-                                               unit="um", ge=0.1, le=1000))
-        v.store(self, "resolution_px", v.integer(f"{c}.resolution_px", self.resolution_px,
-                                                 ge=8, le=16384))
-        v.store(self, "stereo_angles_deg", v.real_pair(
-            f"{c}.stereo_angles_deg", self.stereo_angles_deg, unit="deg", ge=-60, le=60,
-            names="(left, right)"))
-        v.store(self, "vertical", v.boolean(f"{c}.vertical", self.vertical))
-        v.choice(f"{c}.lens", self.lens, ("pinhole", "thinlens"))
-        v.store(self, "f_number", v.real(f"{c}.f_number", self.f_number, ge=1, le=64))
+        v.normalise(self, (
+            ("distance_mm", partial(v.real, unit="mm", ge=100, le=1e5)),
+            # checked after distance_mm, which bounds it
+            ("focal_length_mm", lambda w, x: v.real(w, x, unit="mm", gt=0,
+                                                    lt=self.distance_mm / 2)),
+            ("pixel_pitch_um", partial(v.real, unit="um", ge=0.1, le=1000)),
+            ("resolution_px", partial(v.integer, ge=8, le=16384)),
+            ("stereo_angles_deg", partial(v.real_pair, unit="deg", ge=-60, le=60,
+                                          names="(left, right)")),
+            ("vertical", v.boolean),
+            ("lens", partial(v.choice, allowed=("pinhole", "thinlens"))),
+            ("f_number", partial(v.real, ge=1, le=64))), c)
 
     @property
     def image_distance_mm(self) -> float:
@@ -408,15 +407,13 @@ class RenderSettings:
 
     def __post_init__(self) -> None:
         c = "render"
-        v.choice(f"{c}.mode", self.mode, ("geometric", "physical"))
-        v.store(self, "spp", v.integer(f"{c}.spp", self.spp, ge=1, le=4096))
-        v.store(self, "seed", v.integer(f"{c}.seed", self.seed, ge=0))
-        v.store(self, "texel_oversample", v.real(f"{c}.texel_oversample", self.texel_oversample,
-                                                 ge=2, le=16))
-        v.store(self, "mesh_tolerance_mm", v.real(f"{c}.mesh_tolerance_mm",
-                                                  self.mesh_tolerance_mm, unit="mm", ge=1e-6,
-                                                  le=0.1))
-        v.store(self, "max_depth", v.integer(f"{c}.max_depth", self.max_depth, ge=2, le=64))
+        v.normalise(self, (
+            ("mode", partial(v.choice, allowed=("geometric", "physical"))),
+            ("spp", partial(v.integer, ge=1, le=4096)),
+            ("seed", partial(v.integer, ge=0)),
+            ("texel_oversample", partial(v.real, ge=2, le=16)),
+            ("mesh_tolerance_mm", partial(v.real, unit="mm", ge=1e-6, le=0.1)),
+            ("max_depth", partial(v.integer, ge=2, le=64))), c)
 
 
 @dataclass(frozen=True)
@@ -445,11 +442,10 @@ class SensorSettings:
 
     def __post_init__(self) -> None:
         c = "sensor"
-        v.store(self, "full_well_e", v.real(f"{c}.full_well_e", self.full_well_e,
-                                            unit="electrons", ge=100, le=1e7))
-        v.store(self, "exposure", v.real(f"{c}.exposure", self.exposure, gt=0, le=10))
-        v.store(self, "read_noise_e", v.real(f"{c}.read_noise_e", self.read_noise_e,
-                                             unit="electrons", ge=0, le=1000))
+        v.normalise(self, (
+            ("full_well_e", partial(v.real, unit="electrons", ge=100, le=1e7)),
+            ("exposure", partial(v.real, gt=0, le=10)),
+            ("read_noise_e", partial(v.real, unit="electrons", ge=0, le=1000))), c)
         bits = v.integer(f"{c}.bit_depth", self.bit_depth)
         if bits not in (8, 10, 12, 14, 16):
             raise ValueError(f"{c}.bit_depth={bits!r} is out of range: must be 8, 10, 12, 14 "
@@ -487,10 +483,10 @@ class SeriesSettings:
 
     def __post_init__(self) -> None:
         c = "series"
-        v.store(self, "frames", v.integer(f"{c}.frames", self.frames, ge=1, le=10000))
-        v.store(self, "frame_rate_hz", v.real(f"{c}.frame_rate_hz", self.frame_rate_hz,
-                                              unit="Hz", gt=0, le=1e7))
-        v.store(self, "start_s", v.real(f"{c}.start_s", self.start_s, unit="s"))
+        v.normalise(self, (
+            ("frames", partial(v.integer, ge=1, le=10000)),
+            ("frame_rate_hz", partial(v.real, unit="Hz", gt=0, le=1e7)),
+            ("start_s", partial(v.real, unit="s"))), c)
         if isinstance(self.numbers, str) or not isinstance(self.numbers, Sequence):
             raise ValueError(f"{c}.numbers={self.numbers!r} is invalid: must be a list of "
                              "frame numbers")

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import Generic, Literal, TypeVar, cast
 
-__all__ = ["Kind", "Setting"]
+__all__ = ["Kind", "Setting", "bounds_text"]
 
 
 _T = TypeVar("_T")
@@ -107,15 +107,7 @@ class Setting(Generic[_T]):
             return f"{self.ge:g}..{self.le:g}"
         if self.kind == "choice":
             return ", ".join(self.choices)
-        lower = (f"{self.gt:g} <" if self.gt is not None else
-                 f"{self.ge:g} <=" if self.ge is not None else "")
-        upper = (f"< {self.lt:g}" if self.lt is not None else
-                 f"<= {self.le:g}" if self.le is not None else "")
-        if lower and upper:
-            return f"{lower} value {upper}"
-        if lower:
-            return f"{'>' if self.gt is not None else '>='} {lower.split()[0]}"
-        return upper
+        return bounds_text(gt=self.gt, ge=self.ge, lt=self.lt, le=self.le)
 
     def help(self, default: str | None = None) -> str:
         """The command line's help: the text, the range and the default (``default``: how
@@ -127,6 +119,24 @@ class Setting(Generic[_T]):
                        if isinstance(shown, bool) else f"{shown}")
         unit = f" {self.unit}" if self.unit and self.kind != "pair" else ""
         return f"{self.text}{', ' + rng + unit if rng else ''} (default {default})"
+
+
+def bounds_text(*, gt: float | None = None, ge: float | None = None, lt: float | None = None,
+                le: float | None = None) -> str:
+    """Bounds in words, as every message of :mod:`fslab.validate` says them.
+
+    >>> bounds_text(ge=0, lt=1), bounds_text(gt=0), bounds_text(le=5)
+    ('0 <= value < 1', '> 0', '<= 5')
+    """
+    lower = f"{gt:g} <" if gt is not None else f"{ge:g} <=" if ge is not None else ""
+    upper = f"< {lt:g}" if lt is not None else f"<= {le:g}" if le is not None else ""
+    if lower and upper:
+        return f"{lower} value {upper}"
+    if gt is not None:
+        return f"> {gt:g}"
+    if ge is not None:
+        return f">= {ge:g}"
+    return upper
 
 
 def _whole(bound: float | None) -> int | None:

@@ -37,6 +37,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from fslab.spec import bounds_text
+
 __all__ = [
     "INDEX_RANGE",
     "boolean",
@@ -122,20 +124,10 @@ def real(
     u = _unit(unit)
     if not math.isfinite(v):
         raise _out_of_range(where, value, f"finite{u}")
-    lower = (f"{gt:g} <" if gt is not None else f"{ge:g} <=" if ge is not None else "")
-    upper = (f"< {lt:g}" if lt is not None else f"<= {le:g}" if le is not None else "")
     inside = ((gt is None or v > gt) and (ge is None or v >= ge)
               and (lt is None or v < lt) and (le is None or v <= le))
     if not inside:
-        if lower and upper:
-            rule = f"{lower} value {upper}{u}"
-        elif gt is not None:
-            rule = f"> {gt:g}{u}"
-        elif ge is not None:
-            rule = f">= {ge:g}{u}"
-        else:
-            rule = f"{upper}{u}"
-        raise _out_of_range(where, value, rule)
+        raise _out_of_range(where, value, bounds_text(gt=gt, ge=ge, lt=lt, le=le) + u)
     if nonzero and v == 0.0:
         raise _out_of_range(where, value, f"!= 0{u}")
     return v
