@@ -391,7 +391,7 @@ def fsss_camera(run: Run, settings: FSSSRunSettings) -> FSSSCamera:
         ``calibration = "exact"`` on a run without truth, or a target not found.
     """
     name = settings.camera
-    model = resolve_calibration(run, settings, (name,))
+    model = resolve_calibration(run, settings)
     if model == "nominal":
         lab = run.manifest.lab
         if lab is not None and lab.camera_source.get(name) in ("backdrop", "scale_target"):

@@ -182,8 +182,7 @@ def _files(where: str, value: object) -> dict[str, str]:
     return {str(k): str(p) for k, p in value.items()}
 
 
-def resolve_calibration(run: Run, settings: RunSettingsBase, cameras: tuple[str, ...]
-                        ) -> CalibrationKind:
+def resolve_calibration(run: Run, settings: RunSettingsBase) -> CalibrationKind:
     """The calibration a method uses on ``run``: ``settings.calibration``, or for
     ``"auto"`` the method's rule.
 
@@ -208,6 +207,6 @@ def resolve_calibration(run: Run, settings: RunSettingsBase, cameras: tuple[str,
         return "exact"
     planes = range(len(run.scene.calibration.plane_heights_mm))
     has_targets = all(calib_image(k) in run.manifest.images for k in planes)
-    if settings.AUTO_NOMINAL and not has_targets and cameras:
+    if settings.AUTO_NOMINAL and not has_targets:
         return "nominal"
     return "pinhole"

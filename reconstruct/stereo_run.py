@@ -374,7 +374,7 @@ def stereo_calibration(run: Run, settings: StereoRunSettings) -> dict[str, Calib
 
 def stereo_model(run: Run, settings: StereoRunSettings) -> CalibrationModel:
     """The calibration model of ``settings`` on ``run`` (``"auto"`` resolved)."""
-    model = resolve_calibration(run, settings, settings.cameras)
+    model = resolve_calibration(run, settings)
     assert model != "nominal"  # no nominal fallback for a stereo pair
     return model
 
@@ -550,7 +550,7 @@ def reconstruct_stereo(
         method="stereo", scene=run.scene.name, run=str(run.path),
         settings={**asdict(settings),
                   "window_px": list(window) if settings.engine == "piv" else None,
-                  # the first window's side, as records before the pair kept it
+                  # the first window's side: result.json keeps one number
                   "initial_window_px": max(first) if settings.engine == "piv" else None,
                   "validation": asdict(validation), "calibration": model,
                   "piv_passes": {c: f.schedule() for c, f in zip(settings.cameras, fields,

@@ -180,9 +180,9 @@ def _run(*, truth: bool, targets: bool) -> Any:
 def test_calibration_auto_is_resolved_in_one_place(truth: bool, targets: bool, fsss: str,
                                                    stereo: str) -> None:
     run = _run(truth=truth, targets=targets)
-    assert resolve_calibration(run, FSSSRunSettings(), ("vertical",)) == fsss
-    assert resolve_calibration(run, StereoRunSettings(), ("left", "right")) == stereo
-    assert resolve_calibration(run, StereoRunSettings(calibration="soloff"), ()) == "soloff"
+    assert resolve_calibration(run, FSSSRunSettings()) == fsss
+    assert resolve_calibration(run, StereoRunSettings()) == stereo
+    assert resolve_calibration(run, StereoRunSettings(calibration="soloff")) == "soloff"
 
 
 @pytest.mark.parametrize("cls", [FSSSRunSettings, StereoRunSettings])
@@ -190,7 +190,7 @@ def test_exact_cameras_without_truth_are_refused_naming_the_method(cls: type) ->
     settings = cls(calibration="exact")
     with pytest.raises(ValueError, match=rf"{settings.SECTION}\.calibration = 'exact' needs a "
                                          "rendered run"):
-        resolve_calibration(_run(truth=False, targets=True), settings, ())
+        resolve_calibration(_run(truth=False, targets=True), settings)
 
 
 def test_fsss_refuses_soloff_on_every_path() -> None:
