@@ -18,6 +18,9 @@ from fslab.choices import SUITES as SUITES  # re-exported: the suites and their 
 from fslab.choices import SuiteName as SuiteName
 from fslab.pivsettings import THESIS_WINDOW_PX
 
+__all__ = ["BASE_RESOLUTION", "PHYSICAL_SPP", "QUICK_OVERRIDES", "BenchCase", "ThesisRef",
+           "case_on_engine", "get_suite", "method_key"]
+
 #: Sensor size (px) the windows of each suite are chosen for.
 BASE_RESOLUTION: dict[str, int] = {"thesis": 2048, "quick": 256}
 

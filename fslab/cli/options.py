@@ -23,7 +23,8 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from fslab.spec import Setting
 
-__all__ = ["Bounds", "check_numbers", "check_settings", "distinct_keys", "given", "option_name",
+__all__ = ["Bounds", "check_numbers", "check_settings", "distinct_keys", "each_at_least",
+           "given", "option_name",
            "refuse_unused"]
 
 #: An option's dest and its range: (dest, lowest, highest), None for no bound.
@@ -97,6 +98,20 @@ def given(**options: Any) -> dict[str, Any]:
     {'overlap': 0.75}
     """
     return {k: value for k, value in options.items() if value is not None}
+
+
+def each_at_least(args: argparse.Namespace, dest: str, lowest: int) -> None:
+    """Refuse a value of the list option ``dest`` below ``lowest`` (one line naming it).
+
+    Examples
+    --------
+    >>> each_at_least(argparse.Namespace(refine=[0, -1]), "refine", 0)
+    Traceback (most recent call last):
+    ...
+    ValueError: --refine=-1 is out of range: must be >= 0
+    """
+    for value in getattr(args, dest) or ():
+        check_numbers(argparse.Namespace(**{dest: value}), ((dest, lowest, None),))
 
 
 def refuse_unused(args: argparse.Namespace,

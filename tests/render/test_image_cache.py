@@ -132,3 +132,24 @@ def test_noise_streams_enter_the_recipe_where_noise_does(tmp_path: Path, mode: s
         assert streams == {None}
     else:  # each image its own stream
         assert None not in streams and len(streams) == len(timings)
+
+
+@pytest.mark.parametrize("mode", ["geometric", "physical"])
+def test_interpolated_sampling_enters_the_recipe_of_images_through_an_interface(
+        tmp_path: Path, mode: str) -> None:
+    from fslab.render.tracer import LANDING_TOLERANCE_PX, MIN_INTERPOLATED_SPP
+
+    for spp in (MIN_INTERPOLATED_SPP, MIN_INTERPOLATED_SPP // 2):
+        cache = tmp_path / f"cache{spp}"
+        _render(_scene(render={"mode": mode, "spp": spp}), tmp_path / f"run{spp}",
+                ImageCache(cache))
+        recipes = [json.loads(p.read_text()) for p in cache.glob("*.json")]
+        through = [r["interface"] for r in recipes if r["interface"] is not None]
+        assert len(through) == 2 * len(CAMERAS)  # flat_reference and measurement
+        # geometric mode at enough samples interpolates the samples' landing points, the path
+        # tracer does not; the other images keep the recipe (and key) they had
+        tolerances = {i.get("landing_tolerance_px") for i in through}
+        interpolated = mode == "geometric" and spp >= MIN_INTERPOLATED_SPP
+        assert tolerances == ({LANDING_TOLERANCE_PX} if interpolated else {None})
+        assert all("landing_tolerance_px" not in json.dumps(r) for r in recipes
+                   if r["interface"] is None)
