@@ -27,14 +27,17 @@ ValueError: cameras.vertical='no' is invalid: must be true or false
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from numbers import Integral, Real
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from fslab.spec import bounds_text
 
 __all__ = [
     "INDEX_RANGE",
@@ -44,6 +47,7 @@ __all__ = [
     "field",
     "file_name",
     "integer",
+    "normalise",
     "optional_real",
     "real",
     "real_array",
@@ -120,20 +124,10 @@ def real(
     u = _unit(unit)
     if not math.isfinite(v):
         raise _out_of_range(where, value, f"finite{u}")
-    lower = (f"{gt:g} <" if gt is not None else f"{ge:g} <=" if ge is not None else "")
-    upper = (f"< {lt:g}" if lt is not None else f"<= {le:g}" if le is not None else "")
     inside = ((gt is None or v > gt) and (ge is None or v >= ge)
               and (lt is None or v < lt) and (le is None or v <= le))
     if not inside:
-        if lower and upper:
-            rule = f"{lower} value {upper}{u}"
-        elif gt is not None:
-            rule = f"> {gt:g}{u}"
-        elif ge is not None:
-            rule = f">= {ge:g}{u}"
-        else:
-            rule = f"{upper}{u}"
-        raise _out_of_range(where, value, rule)
+        raise _out_of_range(where, value, bounds_text(gt=gt, ge=ge, lt=lt, le=le) + u)
     if nonzero and v == 0.0:
         raise _out_of_range(where, value, f"!= 0{u}")
     return v
@@ -269,12 +263,12 @@ def whole_pair(where: str, value: object, *, ge: int | None = None,
                names: str = "(height, width)", unit: str = "px") -> tuple[int, int]:
     """Two whole numbers ``names`` (e.g. a PIV window's (height, width) in px), each ``>= ge``.
 
-    >>> whole_pair("fsss.window_px", [36, 50], ge=8)
+    >>> whole_pair("fsss.window_px", [36, 50], ge=4)
     (36, 50)
-    >>> whole_pair("fsss.window_px", (4, 50), ge=8)
+    >>> whole_pair("fsss.window_px", (3, 50), ge=4)
     Traceback (most recent call last):
     ...
-    ValueError: fsss.window_px=(4, 50) is out of range: both must be >= 8 (height, width) px
+    ValueError: fsss.window_px=(3, 50) is out of range: must be >= 4 px each (height, width)
     """
     if (isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray)
             or len(value) != 2):
@@ -284,8 +278,9 @@ def whole_pair(where: str, value: object, *, ge: int | None = None,
     except ValueError as exc:
         rule = str(exc).split(": must be ", 1)[1]
         kind = "invalid" if "is invalid" in str(exc) else "out of range"
-        raise ValueError(f"{where}={value!r} is {kind}: both must be {rule} {names} "
-                         f"{unit}") from None
+        unit_text = f" {unit}" if kind == "out of range" else ""
+        raise ValueError(f"{where}={value!r} is {kind}: must be {rule}{unit_text} each "
+                         f"{names}") from None
 
 
 def real_array(where: str, value: ArrayLike, *, unit: str = "", gt: float | None = None,
@@ -303,3 +298,13 @@ def real_array(where: str, value: ArrayLike, *, unit: str = "", gt: float | None
     if lt_abs is not None and not np.all(np.abs(a) < lt_abs):
         raise _out_of_range(where, value, f"-{lt_abs:g} < value < {lt_abs:g}{u}")
     return a
+
+
+def normalise(obj: object, checks: Iterable[tuple[str, Callable[[str, Any], Any]]],
+              section: str) -> None:
+    """Run ``checks`` on the fields of the frozen dataclass ``obj`` and store what they
+    return (in ``__post_init__`` only): each named ``SECTION.field`` in its message."""
+    if not dataclasses.is_dataclass(obj):
+        raise TypeError(f"{type(obj).__name__} is not a dataclass")
+    for name, check in checks:
+        store(obj, name, check(f"{section}.{name}", getattr(obj, name)))
