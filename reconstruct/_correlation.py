@@ -24,7 +24,8 @@ import numpy as np
 import numpy.typing as npt
 import scipy.fft
 
-from fslab.reconstruct._kernels import centre_windows, centre_windows_at, peak_search
+# The compiled kernels (numba) are imported where they run, so that importing the PIV's
+# settings and types (as the FCD and flow commands do) does not load numba.
 
 __all__ = [
     "CorrelationMode",
@@ -122,6 +123,8 @@ def _centre(
     Returns the centred ``(N, h, w)`` float32 stack and its energy ``sum a²`` (N,).
     """
     if weight is None:  # one compiled pass, without the GIL
+        from fslab.reconstruct._kernels import centre_windows
+
         centred, energy64 = centre_windows(np.ascontiguousarray(win))
         return centred, energy64
     a = np.array(win, dtype=np.float32)  # a private copy, modified in place below
@@ -293,6 +296,8 @@ def correlate_image_windows(
     ValueError
         A window reaching beyond its image, or corner arrays of different lengths.
     """
+    from fslab.reconstruct._kernels import centre_windows_at
+
     h, w = window
     stacks = []
     for name, img, (tops, lefts) in (("a", image_a, corners_a), ("b", image_b, corners_b)):
@@ -314,6 +319,8 @@ def _correlate_centred(
     mode: CorrelationMode, subpixel: SubpixelMethod, workers: int,
 ) -> WindowCorrelation:
     """The correlation of centred window stacks ``a``, ``b`` with energies ``ea``, ``eb``."""
+    from fslab.reconstruct._kernels import peak_search
+
     _, h, w = a.shape
     usable = (ea > 0) & (eb > 0)
     p, q = plane_shape((h, w), mode)

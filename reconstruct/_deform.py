@@ -40,7 +40,9 @@ from scipy import ndimage
 from scipy.interpolate import RectBivariateSpline
 
 from fslab.cpus import usable_cpus
-from fslab.reconstruct._kernels import sample_pair, spline_coefficients, tensor_spline
+
+# The compiled kernels (numba) are imported where they run: importing this module (the
+# PIV's types) does not load numba.
 
 __all__ = ["GridInterpolant", "binomial_smooth", "deform_symmetric", "prefilter"]
 
@@ -105,6 +107,8 @@ class GridInterpolant:
     ) -> npt.NDArray[np.float64]:
         """The spline on the tensor grid ``yc x xc`` (inside the grid's span): FITPACK's
         ``bispev`` values, from a compiled kernel that runs without the GIL."""
+        from fslab.reconstruct._kernels import tensor_spline
+
         ky, kx = self._ky, self._kx
         return tensor_spline(self._knots[0], self._knots[1], self._coef, ky, kx, yc, xc)
 
@@ -209,6 +213,8 @@ def prefilter(image: FloatArray, order: int) -> npt.NDArray[np.float32]:
     """
     if order <= 1:
         return np.asarray(image, dtype=np.float32)
+    from fslab.reconstruct._kernels import spline_coefficients
+
     out: npt.NDArray[np.float32] = spline_coefficients(np.ascontiguousarray(image), order)
     return out
 
@@ -313,6 +319,8 @@ def deform_symmetric(
             va[start:stop, c0:c1] = ma
             vb[start:stop, c0:c1] = mb
             return
+        from fslab.reconstruct._kernels import sample_pair
+
         shape = hu.shape
         a = np.empty(shape, dtype=np.float32)
         b = np.empty(shape, dtype=np.float32)

@@ -27,7 +27,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
-from fslab.reconstruct._kernels import nanmedian_rows
+# The compiled kernel (numba) is imported where it runs: importing this module does not
+# load numba.
 
 __all__ = [
     "curvature_estimate",
@@ -81,6 +82,8 @@ def _nanmedian_last(a: FloatArray) -> FloatArray:
     row's finite entries and reads the middle; the results are bit for bit those of
     ``np.nanmedian``.
     """
+    from fslab.reconstruct._kernels import nanmedian_rows
+
     arr = np.asarray(a, dtype=np.float64)
     flat = np.ascontiguousarray(arr.reshape(-1, arr.shape[-1]))
     out: FloatArray = nanmedian_rows(flat).reshape(arr.shape[:-1])

@@ -164,9 +164,10 @@ def test_piv_matches_the_scipy_path(pair: tuple[np.ndarray, np.ndarray],
     mask[100:130, 40:90] = False  # partial windows and source points off the pattern
     fast = piv(a, b, settings=settings, mask=mask)
     with monkeypatch.context() as mp:
-        mp.setattr(_deform, "sample_pair", _scipy_sample_pair)
+        # the modules import their kernels where they run: patch them at the source
+        mp.setattr(_kernels, "sample_pair", _scipy_sample_pair)
         mp.setattr(GridInterpolant, "_inside", lambda self, yc, xc: self._spline(yc, xc))
-        mp.setattr(_correlation, "peak_search", _peak_reference)
+        mp.setattr(_kernels, "peak_search", _peak_reference)
         ref = piv(a, b, settings=settings, mask=mask)
     assert np.array_equal(np.isnan(fast.u_px), np.isnan(ref.u_px))
     assert np.isfinite(fast.u_px).sum() > 0.8 * fast.u_px.size
