@@ -194,14 +194,43 @@ def to_midpoints(u: F32, w: F32, good: BoolArray, *, at: Literal["measurement", 
 #: against 0.10 s at 41 px, about even at 20 px; the two agree to 1e-4 of the contrast.
 FFT_BLUR_SIGMA_PX = 20.0
 
+#: A blur at least twice this RMS radius (px) is done on the image reduced by the largest
+#: integer factor that leaves it this radius or more (pixel areas averaged, blurred,
+#: bilinearly enlarged back): the block average adds ``factor²/12`` px² to the blur's
+#: variance and the enlargement's error scales with ``(factor / sigma)²``, both a few 1e-4
+#: or less at 24 px.  On the shipped checkerboard at 1024 px (FCD's 118 px flat field:
+#: factor 4) the result differs from the transform's by 5e-5 of its largest value at most
+#: (the transform and OpenCV's direct filter, both float32, differ by 4e-5), and FCD's
+#: displacements by 2.4e-5 px at most (1.5e-5 px at 512 px, factor 2); it costs 5 ms
+#: instead of 90-150 ms.
+REDUCED_BLUR_SIGMA_PX = 24.0
+
 
 def _blur(a: F32, sigma: float) -> F32:
     """A Gaussian blur of RMS radius ``sigma`` px, mirrored at the edges."""
     if sigma <= FFT_BLUR_SIGMA_PX:
         return np.asarray(cv2.GaussianBlur(a, (0, 0), sigmaX=sigma, sigmaY=sigma,
                                            borderType=cv2.BORDER_REFLECT), dtype=np.float32)
-    # mirrored by 4 sigma (OpenCV's kernel reach), so the transform's wrap-around meets
-    # only the mirror; then the Gaussian's exact transfer function
+    ny, nx = a.shape
+    factor = min(int(sigma // REDUCED_BLUR_SIGMA_PX), ny // 8, nx // 8)
+    if factor >= 2:
+        # the reduced grid spans the same extent as the image (OpenCV's pixel-area
+        # average and its bilinear enlargement share the pixel-centre convention), so
+        # its mirrored edges are the image's
+        small = cv2.resize(np.asarray(a, np.float32), (round(nx / factor), round(ny / factor)),
+                           interpolation=cv2.INTER_AREA)
+        s = sigma * small.shape[1] / nx, sigma * small.shape[0] / ny
+        small = cv2.GaussianBlur(small, (0, 0), sigmaX=s[0], sigmaY=s[1],
+                                 borderType=cv2.BORDER_REFLECT)
+        return np.asarray(cv2.resize(small, (nx, ny), interpolation=cv2.INTER_LINEAR),
+                          dtype=np.float32)
+    return _fft_blur(a, sigma)
+
+
+def _fft_blur(a: F32, sigma: float) -> F32:
+    """:func:`_blur` in Fourier space (the image mirrored by 4 sigma, OpenCV's kernel reach,
+    so that the transform's wrap-around meets only the mirror), the Gaussian's exact
+    transfer function."""
     ny, nx = a.shape
     pad = min(math.ceil(4 * sigma), ny - 1, nx - 1)
     big = cv2.copyMakeBorder(np.asarray(a, np.float32), pad, pad, pad, pad,

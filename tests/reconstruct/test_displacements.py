@@ -9,7 +9,9 @@ import pytest
 
 from fslab.reconstruct.displacements import (
     FFT_BLUR_SIGMA_PX,
+    REDUCED_BLUR_SIGMA_PX,
     _blur,
+    _fft_blur,
     flat_field,
     grid_lines,
     on_grid,
@@ -46,6 +48,28 @@ def test_a_wide_blur_in_fourier_space_is_opencvs(sigma: float) -> None:
                            borderType=cv2.BORDER_REFLECT)
     # OpenCV truncates its kernel at 4 sigma (a tail of 6e-5); float32 round-off
     assert np.abs(_blur(a, sigma) - ref).max() < 3e-4 * float(a.std())
+
+
+@pytest.mark.parametrize("sigma", [2 * REDUCED_BLUR_SIGMA_PX, 118.0])
+def test_a_wider_blur_on_a_reduced_image_is_the_transforms(sigma: float) -> None:
+    rng = np.random.default_rng(1)
+    a = rng.random((601, 523)).astype(np.float32)  # sizes no factor divides
+    a[:, :150] += 2.0  # an edge of height 2, and the mirrored borders
+    y, x = np.mgrid[0:601, 0:523]
+    a += (0.5 * np.cos(2 * np.pi * x / (4 * sigma)) * np.cos(2 * np.pi * y / (6 * sigma))
+          ).astype(np.float32)
+    ref = _fft_blur(a, sigma)
+    got = _blur(a, sigma)
+    factor = int(sigma // REDUCED_BLUR_SIGMA_PX)
+    # The reduction's two errors, for the edge (height 2, the blurred step's curvature at
+    # most 0.242 * 2 / sigma²) and the cosine (amplitude 0.5): the bilinear enlargement,
+    # factor² / 8 times the curvature, and the block average's extra variance factor² / 12,
+    # which moves the step by its slope (0.4 * 2 / sigma) times the change of sigma
+    # (factor² / 24 / sigma px) and the cosine by that of its gain; float32 round-off on top.
+    curvature = 0.242 * 2 / sigma**2 + 0.5 * (2 * np.pi / (4 * sigma)) ** 2
+    bound = factor**2 * (curvature / 8 + 0.4 * 2 / sigma * (1 / (24 * sigma)))
+    assert np.abs(got - ref).max() < bound + 1e-5 * float(np.abs(a).max())
+    assert np.abs(got - ref).max() > 0  # the reduced path, not the transform
 
 
 def _lit(image: np.ndarray, gain: float, offset: float, ramp: float) -> np.ndarray:
