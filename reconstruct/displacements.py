@@ -212,6 +212,7 @@ def _blur(a: F32, sigma: float) -> F32:
         return np.asarray(cv2.GaussianBlur(a, (0, 0), sigmaX=sigma, sigmaY=sigma,
                                            borderType=cv2.BORDER_REFLECT), dtype=np.float32)
     ny, nx = a.shape
+    # a reduced image of 8 px a side at least, so that its mirrored edges stay edges
     factor = min(int(sigma // REDUCED_BLUR_SIGMA_PX), ny // 8, nx // 8)
     if factor >= 2:
         # the reduced grid spans the same extent as the image (OpenCV's pixel-area

@@ -67,7 +67,8 @@ def test_a_wider_blur_on_a_reduced_image_is_the_transforms(sigma: float) -> None
     # which moves the step by its slope (0.4 * 2 / sigma) times the change of sigma
     # (factor² / 24 / sigma px) and the cosine by that of its gain; float32 round-off on top.
     curvature = 0.242 * 2 / sigma**2 + 0.5 * (2 * np.pi / (4 * sigma)) ** 2
-    bound = factor**2 * (curvature / 8 + 0.4 * 2 / sigma * (1 / (24 * sigma)))
+    gain_change = 0.5 * 2 * np.pi**2 / 12 / (4 * sigma) ** 2  # d(gain) = 2 pi² f² d(var)
+    bound = factor**2 * (curvature / 8 + 0.4 * 2 / sigma * (1 / (24 * sigma)) + gain_change)
     assert np.abs(got - ref).max() < bound + 1e-5 * float(np.abs(a).max())
     assert np.abs(got - ref).max() > 0  # the reduced path, not the transform
 
