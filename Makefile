@@ -2,6 +2,11 @@
 #   make demo   render the default scene (installs everything that is missing)
 #   make test   run the test suite (same set-up)
 PYTHON ?= python3
+# pytest-xdist workers of the test targets: each test module runs on one worker, so its
+# module-scoped fixtures are built once (--dist loadfile), the modules in the order
+# tests/conftest.py gives them (longest first); TEST_JOBS=0 runs in one process
+TEST_JOBS ?= 2
+XDIST   = -n $(TEST_JOBS) --dist loadfile --no-loadscope-reorder
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.fslab-installed
@@ -21,10 +26,10 @@ demo: $(STAMP)
 	$(BIN)/fslab demo
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow and not gpu" -q
+	$(BIN)/python -m pytest -m "not slow and not gpu" -q $(XDIST)
 
 test-all: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(XDIST)
 
 lint: $(STAMP)
 	$(BIN)/ruff check fslab render reconstruct benchmarks scenes scripts tests

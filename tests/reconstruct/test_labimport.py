@@ -112,11 +112,14 @@ def reconstructed(rendered: Path) -> dict[str, Path]:
                  str(plain), "-o", str(rendered / "imp_plain"), "-q"]) == 0
     runs = {"orig": rendered / "orig", "imp": rendered / "imp",
             "imp_plain": rendered / "imp_plain"}
-    for run in runs.values():
+    # the figures of the import only: its tests look at them, the other runs' numbers
+    figures = {key: [] if key == "imp" else ["--no-figures"] for key in runs}
+    for key, run in runs.items():
         assert main(["reconstruct", str(run), "--method", "stereo", "--estimator", "all",
-                     "-q"]) == 0
+                     "-q", *figures[key]]) == 0
     for key in ("orig", "imp"):
-        assert main(["reconstruct", str(runs[key]), "--method", "fsss", "-q"]) == 0
+        assert main(["reconstruct", str(runs[key]), "--method", "fsss", "-q",
+                     *figures[key]]) == 0
     return runs
 
 
