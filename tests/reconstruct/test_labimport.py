@@ -241,7 +241,10 @@ def test_import_errors_are_one_line_and_write_nothing(rendered: Path, tmp_path: 
 
 def test_setup_and_cli_options(reconstructed: dict[str, Path], tmp_path: Path,
                                capsys: pytest.CaptureFixture[str]) -> None:
-    run = reconstructed["imp"]
+    # a copy: the reconstructions below replace the run's FS-SS result, which other tests
+    # of the shared fixture read
+    run = tmp_path / "imp"
+    shutil.copytree(reconstructed["imp"], run, symlinks=True)
     # a mask from the command line: only the left half of the vertical camera correlates
     mask = np.zeros((128, 128), dtype=np.uint8)
     mask[:, :64] = 255
