@@ -13,16 +13,12 @@ import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fslab import validate as v
 from fslab.camera import PinholeCamera
-
-if TYPE_CHECKING:
-    from fslab.sections import CalibrationSetup
 
 __all__ = ["MAX_CORNER_DISTORTION", "Imperfections"]
 
@@ -348,16 +344,13 @@ class Imperfections:
         return dataclasses.replace(camera, rotation=rotation,
                                    centre_mm=camera.centre_mm + np.asarray(shift))
 
-    def target(self, setup: CalibrationSetup) -> CalibrationSetup:
-        """The target as printed: ``setup`` scaled by ``target_scale_pct``."""
-        if not self.target_scale_pct:
-            return setup
-        k = 1.0 + self.target_scale_pct / 100.0
-        return dataclasses.replace(setup, pitch_mm=setup.pitch_mm * k,
-                                   dot_diameter_mm=setup.dot_diameter_mm * k,
-                                   size_mm=(setup.size_mm[0] * k, setup.size_mm[1] * k))
+    @property
+    def target_scale(self) -> float:
+        """How much larger the printed target is than designed (``target_scale_pct``): 1.0
+        for a true print."""
+        return 1.0 + self.target_scale_pct / 100.0
 
-    def plane_heights_mm(self, setup: CalibrationSetup) -> tuple[float, ...]:
-        """Where the target planes really are: after the first, ``target_plane_error_mm`` higher."""
-        planes = setup.plane_heights_mm
-        return (planes[0], *(z + self.target_plane_error_mm for z in planes[1:]))
+    def plane_heights_mm(self, designed_mm: Sequence[float]) -> tuple[float, ...]:
+        """Where the target planes designed at ``designed_mm`` really are: after the first,
+        ``target_plane_error_mm`` higher."""
+        return (designed_mm[0], *(z + self.target_plane_error_mm for z in designed_mm[1:]))

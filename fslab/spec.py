@@ -13,7 +13,9 @@ import math
 from dataclasses import dataclass
 from typing import Generic, Literal, TypeVar, cast
 
-__all__ = ["Kind", "Setting", "bounds_text"]
+from fslab.bounds import bounds_text
+
+__all__ = ["Kind", "Setting"]
 
 
 _T = TypeVar("_T")
@@ -119,24 +121,6 @@ class Setting(Generic[_T]):
                        if isinstance(shown, bool) else f"{shown}")
         unit = f" {self.unit}" if self.unit and self.kind != "pair" else ""
         return f"{self.text}{', ' + rng + unit if rng else ''} (default {default})"
-
-
-def bounds_text(*, gt: float | None = None, ge: float | None = None, lt: float | None = None,
-                le: float | None = None) -> str:
-    """Bounds in words, as every message of :mod:`fslab.validate` says them.
-
-    >>> bounds_text(ge=0, lt=1), bounds_text(gt=0), bounds_text(le=5)
-    ('0 <= value < 1', '> 0', '<= 5')
-    """
-    lower = f"{gt:g} <" if gt is not None else f"{ge:g} <=" if ge is not None else ""
-    upper = f"< {lt:g}" if lt is not None else f"<= {le:g}" if le is not None else ""
-    if lower and upper:
-        return f"{lower} value {upper}"
-    if gt is not None:
-        return f"> {gt:g}"
-    if ge is not None:
-        return f">= {ge:g}"
-    return upper
 
 
 def _whole(bound: float | None) -> int | None:

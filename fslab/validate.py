@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fslab.spec import bounds_text
+from fslab.bounds import bounds_text
 
 __all__ = [
     "INDEX_RANGE",

@@ -8,6 +8,7 @@ recipes (:mod:`fslab.render.recipe`) and the run (:mod:`fslab.render.run`) share
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -51,7 +52,7 @@ def image_jobs(scene: Scene, names: Sequence[str]) -> list[ImageJob]:
     ValueError
         A name that is not one of :data:`fslab.rundir.IMAGE_NAMES`.
     """
-    planes = scene.imperfections.plane_heights_mm(scene.calibration)  # where they really are
+    planes = scene.imperfections.plane_heights_mm(scene.calibration.plane_heights_mm)
     calib = [ImageJob(f"calib_z{k}", "target", z, None) for k, z in enumerate(planes)]
     if scene.series is None:
         measured = [ImageJob(MEASUREMENT, "pattern", 0.0, scene.frames[0])]
@@ -81,7 +82,12 @@ def start_z_mm(scene: Scene, interface: Surface | None) -> float:
 
 def printed_target(scene: Scene) -> CalibrationSetup:
     """The calibration target as printed (``[imperfections]``: maybe scaled)."""
-    return scene.imperfections.target(scene.calibration)
+    setup, k = scene.calibration, scene.imperfections.target_scale
+    if k == 1.0:
+        return setup
+    return dataclasses.replace(setup, pitch_mm=setup.pitch_mm * k,
+                               dot_diameter_mm=setup.dot_diameter_mm * k,
+                               size_mm=(setup.size_mm[0] * k, setup.size_mm[1] * k))
 
 
 def pattern_offset_mm(scene: Scene, job: ImageJob) -> tuple[float, float]:
