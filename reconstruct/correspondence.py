@@ -44,15 +44,18 @@ class _FieldSpline:
     NaN cells are filled with their nearest valid value and the spline
     coefficients are computed once (``scipy.ndimage.spline_filter``); samples
     within ``nan_margin`` cells of a NaN cell (of any channel) come back NaN.
+    ``nan``, where given, is the field's NaN cells, already found.
     """
 
-    def __init__(self, field: FloatArray, order: int, nan_margin: int | None) -> None:
+    def __init__(self, field: FloatArray, order: int, nan_margin: int | None,
+                 nan: NDArray[np.bool_] | None = None) -> None:
         from scipy.ndimage import binary_dilation, distance_transform_edt, spline_filter
 
         f = np.asarray(field, dtype=np.float64)
         if f.ndim == 2:
             f = f[..., None]
-        nan = np.asarray(~np.isfinite(f).all(axis=2), dtype=bool)
+        if nan is None:
+            nan = np.asarray(~np.isfinite(f).all(axis=2), dtype=bool)
         self.k = f.shape[2]
         self.order = order
         self.empty = bool(nan.all())
@@ -60,7 +63,9 @@ class _FieldSpline:
             return
         if nan.any():
             idx = distance_transform_edt(nan, return_distances=False, return_indices=True)
-            f = f[idx[0], idx[1]]
+            # a valid cell is its own nearest: only the NaN cells take another's value
+            f = f.copy()
+            f[nan] = f[idx[0][nan], idx[1][nan]]
         self.coeffs = [spline_filter(f[..., c], order=order) if order > 1 else f[..., c]
                        for c in range(self.k)]
         margin = order if nan_margin is None else nan_margin
@@ -266,17 +271,20 @@ def displacement_at(
                                                       max_iter=max_iter)
 
 
-def _with_gradient_nan(landing: FloatArray) -> FloatArray:
+def _with_gradient_nan(landing: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
     """``landing`` with NaN also where its central differences would be (the cells next to
-    a NaN cell along a row or a column): the domain on which Newton has a Jacobian."""
+    a NaN cell along a row or a column): the domain on which Newton has a Jacobian; and
+    its NaN cells."""
     from scipy.ndimage import binary_dilation, generate_binary_structure
 
-    nan = ~np.isfinite(landing).all(axis=2)
+    nan = np.asarray(~np.isfinite(landing).all(axis=2), dtype=bool)
     if not nan.any():
-        return landing
+        return landing, nan
     out = landing.copy()
-    out[binary_dilation(nan, structure=generate_binary_structure(2, 1))] = np.nan
-    return out
+    nan = np.asarray(binary_dilation(nan, structure=generate_binary_structure(2, 1)),
+                     dtype=bool)
+    out[nan] = np.nan
+    return out, nan
 
 
 def displacement_between(
@@ -315,8 +323,8 @@ def displacement_between(
     meas = np.asarray(landing_meas_mm, np.float64)
     # One cubic spline per map, prepared once: 4 Mpx fields are not re-filtered.  The
     # Jacobian that steers Newton is the splines' own central difference at the points.
-    s_ref = _FieldSpline(_with_gradient_nan(ref), 3, None)
-    s_meas = _FieldSpline(_with_gradient_nan(meas), 3, None)
+    s_ref, s_meas = (_FieldSpline(f, 3, None, nan) for f, nan in map(_with_gradient_nan,
+                                                                     (ref, meas)))
     m = np.stack([np.asarray(u_px, np.float64), np.asarray(v_px, np.float64)], axis=-1)
     shape = m.shape
     m = m.reshape(-1, 2)

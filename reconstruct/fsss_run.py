@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,12 +24,6 @@ from numpy.typing import NDArray
 from fslab import validate as v
 from fslab.camera import PinholeCamera
 from fslab.reconstruct.advice import input_warnings
-from fslab.reconstruct.calibration import (
-    CalibrationResult,
-    PinholeMapping,
-    calibrate_run,
-    image_to_object,
-)
 from fslab.reconstruct.correspondence import displacement_between
 from fslab.reconstruct.displacements import DisplacementField
 from fslab.reconstruct.engines import EngineSettings, engine_diagnostics, engine_settings
@@ -73,6 +67,11 @@ from fslab.rundir import (
     write_result,
 )
 from fslab.runsettings import FSSS_CALIBRATIONS, FSSS_LEVEL, MEAN_HEIGHT_ERROR, STILL_MOTION
+
+if TYPE_CHECKING:
+    # the calibration package (target detection, indexing, scipy.spatial) is loaded where
+    # a camera is calibrated or distorted, not for a run's exact or nominal camera
+    from fslab.reconstruct.calibration import CalibrationResult, PinholeMapping
 
 __all__ = [
     "FSSSCamera",
@@ -358,6 +357,8 @@ def _on_pattern(camera: PinholeCamera, mapping: PinholeMapping | None, u_px: Flo
     """Where image points land on the pattern plane z = 0 (mm), shape (..., 3)."""
     if mapping is None or not mapping.has_distortion:
         return camera.intersect_plane(u_px, v_px, 0.0)
+    from fslab.reconstruct.calibration import image_to_object
+
     uv = np.stack([np.ravel(u_px), np.ravel(v_px)], axis=1)
     ok = np.isfinite(uv).all(axis=1)
     xy = np.full((len(uv), 2), np.nan)
@@ -407,6 +408,8 @@ def fsss_camera(run: Run, settings: FSSSRunSettings) -> FSSSCamera:
             "pixel pitch",))
     if model == "exact":
         return FSSSCamera(run.cameras[name], "exact")
+    from fslab.reconstruct.calibration import PinholeMapping, calibrate_run
+
     res = calibrate_run(run, model="pinhole", cameras=[name])[name]
     if not isinstance(res.mapping, PinholeMapping):  # calibrated as a pinhole above
         raise TypeError(f"camera {name!r}: expected a pinhole calibration")

@@ -10,6 +10,9 @@ user at a terminal pays them), printed next to its target and the median CPU tim
   with ``--engine fcd`` on a checkerboard run (e.g. ``plexiglas_wave_orx_checkerboard``)
   at least 4x faster than ``--engine piv`` on the random-dot twin (``plexiglas_wave_orx``)
   at the same resolution. Both commands write ``RUN/recon/fsss`` (replaced on each run).
+  Next to them, the floor of such a command (:func:`floor_code`): the interpreter, the
+  libraries FS-SS computes with, the run's images and truth read, a result written; no
+  command that reads and scores a run is faster, so ``PIV / floor`` bounds the ratio.
 
 The machine may be shared: the load average before and after is printed with the
 numbers, and the median of several runs is what is compared. The FCD and PIV commands
@@ -36,7 +39,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["Timing", "main", "median_wall_s", "paired_s"]
+__all__ = ["Timing", "floor_code", "main", "median_wall_s", "paired_s"]
 
 #: The targets (s) of the help texts.
 MAIN_HELP_S = 0.3
@@ -151,6 +154,36 @@ def engine_timings(fcd_run: Path, piv_run: Path, repeat: int,
                    min(ratio, cpu_ratio) >= FCD_SPEED_RATIO, cpu_ratio)]
 
 
+def floor_code(run: Path, out: Path) -> str:
+    """Python source of what every FS-SS command on ``run`` pays before its own work.
+
+    The interpreter, NumPy, the SciPy modules FS-SS computes with (``ndimage``, ``fft``,
+    ``interpolate``, ``optimize``, ``sparse.linalg``: the engines, the integration, the
+    level's and the scores' fits), OpenCV, the run's manifest, its two vertical-camera
+    images and its truth (the landing maps and the height) read, and one array written
+    to ``out`` as the command writes its maps.
+    """
+    return ("import numpy as np, cv2, scipy.ndimage, scipy.fft, scipy.interpolate, "
+            "scipy.optimize, scipy.sparse.linalg\n"
+            "from fslab.rundir import load_run\n"
+            f"run = load_run({str(run)!r})\n"
+            "ref = run.image('vertical', 'flat_reference')\n"
+            "meas = run.image('vertical', 'measurement')\n"
+            "t = run.truth('vertical')\n"
+            "arrays = (t.landing_flatref_mm, t.landing_mm, t.valid, run.height_truth())\n"
+            f"np.savez({str(out)!r}, x=np.asarray(ref[::16, ::16], dtype=np.float64))\n")
+
+
+def floor_timing(run: Path, repeat: int) -> Timing:
+    """The median of ``repeat`` fresh processes running :func:`floor_code` on ``run``."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        wall, cpu = median_wall_s([sys.executable, "-c",
+                                   floor_code(run, Path(tmp) / "floor.npz")], repeat)
+    return Timing("floor (python, numpy/scipy/cv2, read the run)", wall, "", True, cpu)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Print each timing against its target; exit 1 when one is missed."""
     parser = argparse.ArgumentParser(prog="benchmarks/scripts/startup.py",
@@ -168,6 +201,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.fcd_run is not None:
         timings += engine_timings(args.fcd_run, args.piv_run, args.repeat)
         timings += engine_timings(args.fcd_run, args.piv_run, args.repeat, ["--no-figures"])
+        timings.append(floor_timing(args.piv_run, args.repeat))
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     width = max(len(t.label) for t in timings)
     print(f"{'command':{width}s}  {'wall':>8s}  {'cpu':>8s}  {'target':>9s}")

@@ -1,4 +1,5 @@
-"""FS-SS's command imports only what it runs: no stereo module, and with FCD no numba."""
+"""FS-SS's command imports only what it runs: no stereo module, no calibration package for
+a camera it does not calibrate, and with FCD no numba."""
 
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ def test_the_fsss_cameras_import_no_stereo_module() -> None:
 def test_the_fcd_fsss_path_does_not_import_numba() -> None:
     # What `fslab reconstruct RUN --method fsss --engine fcd` loads (the CLI, the run
     # module, the engines, PIV's settings and types) and FCD itself on a small synthetic
-    # pair must not load numba: only PIV's compiled kernels need it.
+    # pair must not load numba: only PIV's compiled kernels need it; nor the calibration
+    # package, which only a pinhole or distorted camera needs.
     code = ("import sys\n"
             "import numpy as np\n"
             "import fslab.cli.reconstruct\n"
@@ -39,6 +41,7 @@ def test_the_fcd_fsss_path_does_not_import_numba() -> None:
             "ref = 0.5 + 0.5 * np.cos(2 * np.pi * x / 8) * np.cos(2 * np.pi * y / 8)\n"
             "fcd(ref, np.roll(ref, 1, axis=1), FCDSettings())\n"
             "print('numba' in sys.modules)\n"
+            "print(any(m.startswith('fslab.reconstruct.calibration') for m in sys.modules))\n"
             "from fslab.reconstruct import _kernels\n"
             "print('numba' in sys.modules)\n")
-    assert _printed(code) == ["False", "True"]
+    assert _printed(code) == ["False", "False", "True"]
