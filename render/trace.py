@@ -22,6 +22,7 @@ from fslab.sections import StackConfig
 __all__ = ["TraceResult", "intersect_height_field", "refract", "trace_camera", "trace_rays"]
 
 FloatArray = NDArray[np.float64]
+
 BoolArray = NDArray[np.bool_]
 
 
@@ -114,28 +115,44 @@ def intersect_height_field(
             break
         cols = tuple(c[above] for c in cols)
     # Newton kept inside the bracket (bisection when it leaves it), on the rays not yet
-    # within tol_mm of the surface
+    # within tol_mm of the surface, kept compacted like the march's. A ray whose step left
+    # its state (t and the bracket) as it was would repeat that step to max_iter (a ray
+    # that never meets the surface: a height of NaN beyond a lens's rim, a bracket of zero
+    # width): it stops there with the t it would end with.
     t = 0.5 * (a + b)
     rays = np.arange(len(a))
+    tr, ta, tb = t.copy(), a, b
+    cols = (ox, oy, oz, dx, dy, dz)
     for _ in range(max_iter):
-        tr = t[rays]
-        px, py = ox[rays] + tr * dx[rays], oy[rays] + tr * dy[rays]
-        ft = (oz[rays] + tr * dz[rays]) - surface.height_mm(px, py)
+        rx, ry, rz, ex, ey, ez = cols
+        px, py = rx + tr * ex, ry + tr * ey
+        ft = (rz + tr * ez) - surface.height_mm(px, py)
         open_ = ~(np.abs(ft) < tol_mm)
-        rays, px, py, ft, tr = rays[open_], px[open_], py[open_], ft[open_], tr[open_]
+        if not open_.all():
+            t[rays[~open_]] = tr[~open_]
+            rays, px, py, ft, tr, ta, tb = (c[open_] for c in (rays, px, py, ft, tr, ta, tb))
+            cols = tuple(c[open_] for c in cols)
+            rx, ry, rz, ex, ey, ez = cols
         if rays.size == 0:
             break
         pos = ft > 0
-        ta, tb = a[rays], b[rays]
-        ta = np.where(pos, tr, ta)
-        tb = np.where(pos, tb, tr)
-        a[rays], b[rays] = ta, tb
+        na = np.where(pos, tr, ta)
+        nb = np.where(pos, tb, tr)
         hx, hy = surface.gradient(px, py)
-        dfdt = dz[rays] - hx * dx[rays] - hy * dy[rays]
+        dfdt = ez - hx * ex - hy * ey
         with np.errstate(divide="ignore", invalid="ignore"):
             tn = tr - ft / dfdt
-        bad = ~np.isfinite(tn) | (tn <= np.minimum(ta, tb)) | (tn >= np.maximum(ta, tb))
-        t[rays] = np.where(bad, 0.5 * (ta + tb), tn)
+        bad = ~np.isfinite(tn) | (tn <= np.minimum(na, nb)) | (tn >= np.maximum(na, nb))
+        nt = np.where(bad, 0.5 * (na + nb), tn)
+        moving = ~((nt == tr) & (na == ta) & (nb == tb))
+        tr, ta, tb = nt, na, nb
+        if not moving.all():
+            t[rays[~moving]] = tr[~moving]
+            rays, tr, ta, tb = (c[moving] for c in (rays, tr, ta, tb))
+            cols = tuple(c[moving] for c in cols)
+            if rays.size == 0:
+                break
+    t[rays] = tr
     return origins + t[:, None] * dirs
 
 

@@ -117,6 +117,21 @@ def _trace(mi_scene: Any, ray: Any, max_depth: int) -> tuple[Any, Any, Any, Any]
     return radiance, land_x, land_y, reached
 
 
+def _pattern_radiance(pattern: Any, ray: Any) -> Any:
+    """:func:`_trace`'s radiance for rays that can meet only the emitter (one intersection,
+    no refraction after it): the same intersection and emitter evaluation, so the same
+    values bit for bit, without the refraction step's work."""
+    mi = mitsuba()
+    import drjit as dr
+
+    si = pattern.ray_intersect(ray)
+    emitter = si.emitter(pattern)
+    hit = si.is_valid() & (emitter != None)  # noqa: E711 (Dr.Jit pointer)
+    radiance = dr.select(hit, emitter.eval(si, hit)[0], mi.Float(0.0))
+    dr.eval(radiance)
+    return radiance
+
+
 def _trace_scalar(mi_scene: Any, origins: NDArray[np.float32], dirs: NDArray[np.float32],
                   max_depth: int) -> tuple[NDArray[np.float32], NDArray[np.float32],
                                            NDArray[np.float32], NDArray[np.bool_]]:
@@ -297,6 +312,18 @@ def _corner_landing(mi_scene: Any, camera: PinholeCamera, *, max_depth: int,
     return lx, ly
 
 
+def _second(a: NDArray[np.float64], axis: int) -> NDArray[np.float64]:
+    """Second differences of ``a`` along ``axis`` (0 or 1 of a 2-D array)."""
+    if axis == 0:
+        return a[:-2] - 2.0 * a[1:-1] + a[2:]
+    return a[:, :-2] - 2.0 * a[:, 1:-1] + a[:, 2:]
+
+
+def _hypot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """sqrt(a^2 + b^2), as ``np.linalg.norm`` of the pairs (a, b) computes it."""
+    return np.asarray(np.sqrt(a * a + b * b))
+
+
 def interpolable_pixels(landing_x_mm: NDArray[np.floating[Any]],
                         landing_y_mm: NDArray[np.floating[Any]],
                         tolerance_px: float) -> NDArray[np.bool_]:
@@ -323,15 +350,19 @@ def interpolable_pixels(landing_x_mm: NDArray[np.floating[Any]],
         to a corner that did not reach the pattern, or across a jump of the landing map
         (a wall, total internal reflection: a huge second difference) are False.
     """
-    land = np.stack([landing_x_mm, landing_y_mm], axis=-1).astype(np.float64)
-    curv = np.full(land.shape[:2], np.inf)
-    d2u = np.linalg.norm(land[:, :-2] - 2.0 * land[:, 1:-1] + land[:, 2:], axis=-1)
-    d2v = np.linalg.norm(land[:-2] - 2.0 * land[1:-1] + land[2:], axis=-1)
-    curv[1:-1, 1:-1] = d2u[1:-1] + d2v[:, 1:-1]
-    worst = np.maximum.reduce([curv[:-1, :-1], curv[:-1, 1:], curv[1:, :-1], curv[1:, 1:]])
-    su = np.linalg.norm(land[:, 1:] - land[:, :-1], axis=-1)  # (H + 1, W)
-    sv = np.linalg.norm(land[1:] - land[:-1], axis=-1)  # (H, W + 1)
-    step = np.minimum.reduce([su[:-1], su[1:], sv[:, :-1], sv[:, 1:]])
+    # x and y apart, each distance sqrt(dx * dx + dy * dy): what np.linalg.norm of the
+    # stacked (x, y) computes, bit for bit, in half the memory traffic
+    x = np.asarray(landing_x_mm, dtype=np.float64)
+    y = np.asarray(landing_y_mm, dtype=np.float64)
+
+    curv = np.full(x.shape, np.inf)
+    curv[1:-1, 1:-1] = (_hypot(_second(x, 1), _second(y, 1))[1:-1]
+                        + _hypot(_second(x, 0), _second(y, 0))[:, 1:-1])
+    worst = np.maximum(np.maximum(curv[:-1, :-1], curv[:-1, 1:]),
+                       np.maximum(curv[1:, :-1], curv[1:, 1:]))
+    su = _hypot(np.diff(x, axis=1), np.diff(y, axis=1))  # (H + 1, W)
+    sv = _hypot(np.diff(x, axis=0), np.diff(y, axis=0))  # (H, W + 1)
+    step = np.minimum(np.minimum(su[:-1], su[1:]), np.minimum(sv[:, :-1], sv[:, 1:]))
     with np.errstate(invalid="ignore", divide="ignore"):
         err_px = worst / (8.0 * step)
     return np.asarray(err_px <= tolerance_px)  # NaN (a corner not reached) compares False
@@ -366,6 +397,22 @@ def _interpolated_rays(landing_x: Any, landing_y: Any, w: int, pixels: NDArray[n
                    mi.Vector3f(0.0, 0.0, -1.0))
     dr.eval(ray)
     return ray
+
+
+def _pattern_scene(mi_scene: Any) -> Any:
+    """A Mitsuba scene of ``mi_scene``'s emitter shape alone (the pattern), the same shape
+    object with the same emitter and texture.
+
+    The vertical rays of interpolated samples start below every interface, so they meet
+    nothing but the pattern in either scene; in this one they skip the interface meshes'
+    acceleration structure (1.24 M faces for a wave at 2048 px) and return the same
+    radiance bit for bit (the same intersection and texture lookup of the same shape).
+    """
+    mi = mitsuba()
+    shapes = [s for s in mi_scene.shapes() if s.is_emitter()]
+    if len(shapes) != 1:
+        raise ValueError(f"_pattern_scene: the scene has {len(shapes)} emitter shapes, not 1")
+    return mi.load_dict({"type": "scene", "pattern": shapes[0]})
 
 
 def render_geometric(
@@ -470,6 +517,7 @@ def _render_interpolated(
     spp = offsets.shape[0]
     lx, ly = _corner_landing(mi_scene, camera, max_depth=max_depth, start_z_mm=start_z_mm)
     traced = ~interpolable_pixels(lx, ly, tolerance_px)
+    pattern = _pattern_scene(mi_scene)
     grid_x, grid_y = mi.Float(lx.ravel()), mi.Float(ly.ravel())
     image = np.zeros((h, w), dtype=np.float32)
     flat = image.reshape(-1)
@@ -485,7 +533,7 @@ def _render_interpolated(
                 rad_dr = _trace(mi_scene, ray, max_depth)[0]
             else:
                 ray = _interpolated_rays(grid_x, grid_y, w, some, offsets, pattern_z_mm)
-                rad_dr = _trace(mi_scene, ray, 1)[0]
+                rad_dr = _pattern_radiance(pattern, ray)
             rad = np.asarray(rad_dr, dtype=np.float32)
             # per-pixel mean in a fixed order (samples are contiguous): deterministic
             flat[some] = rad.reshape(len(some), spp).mean(axis=1, dtype=np.float64)

@@ -5,14 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fslab.render import tracer
+from fslab.render.backend import mitsuba
 from fslab.render.mitsuba_scene import build_scene, mesh_parts
+from fslab.render.scene import scene_from_dict
 from fslab.render.tracer import (
     LANDING_TOLERANCE_PX,
     MIN_INTERPOLATED_SPP,
     interpolable_pixels,
     render_geometric,
 )
-from tests.render._scenes import small_scene
+from tests.render._scenes import small_scene, small_scene_dict
 
 #: A gentle wave: its landing map bends by (1/8) L_uu ~ 4e-4 px over a 0.15 mm pixel
 WAVE = {"kind": "cosine", "mean_height_mm": 10.0, "amplitude_mm": 0.2, "wavelength_mm": 20.0}
@@ -41,6 +44,38 @@ def test_bilinear_term_is_exact_and_curvature_is_bounded() -> None:
     bound_px = 2 * c / 8 / 0.1
     assert interpolable_pixels(lx, ly, 1.001 * bound_px)[1:-1, 1:-1].all()
     assert not interpolable_pixels(lx, ly, 0.999 * bound_px)[1:-1, 1:-1].any()
+
+
+def _bound_by_definition(lx: np.ndarray, ly: np.ndarray, tolerance_px: float) -> np.ndarray:
+    """interpolable_pixels' bound written out on the stacked (x, y) landing points."""
+    land = np.stack([lx, ly], axis=-1).astype(np.float64)
+    curv = np.full(land.shape[:2], np.inf)
+    d2u = np.linalg.norm(land[:, :-2] - 2.0 * land[:, 1:-1] + land[:, 2:], axis=-1)
+    d2v = np.linalg.norm(land[:-2] - 2.0 * land[1:-1] + land[2:], axis=-1)
+    curv[1:-1, 1:-1] = d2u[1:-1] + d2v[:, 1:-1]
+    worst = np.maximum.reduce([curv[:-1, :-1], curv[:-1, 1:], curv[1:, :-1], curv[1:, 1:]])
+    su = np.linalg.norm(land[:, 1:] - land[:, :-1], axis=-1)
+    sv = np.linalg.norm(land[1:] - land[:-1], axis=-1)
+    step = np.minimum.reduce([su[:-1], su[1:], sv[:, :-1], sv[:, 1:]])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.asarray(worst / (8.0 * step) <= tolerance_px)
+
+
+def test_bound_is_the_stacked_norms_bit_for_bit() -> None:
+    """The bound taken of x and y apart decides every pixel as the norms of the stacked
+    landing points do, at the tolerance's edge too (float32 landing points with noise at
+    their round-off, NaN corners, a jump)."""
+    rng = np.random.default_rng(0)
+    lx, ly = _grid(300, lambda u, v: 0.05 * u + 0.3 * np.sin(u / 40) + 1e-6 * u * v,
+                   lambda u, v: 0.05 * v + 0.01 * np.cos(v / 30))
+    lx = (lx + 2e-6 * rng.standard_normal(lx.shape)).astype(np.float32)
+    ly = ly.astype(np.float32)
+    lx[40, 70] = np.nan
+    lx[:, 200:] += 3.0
+    for tolerance_px in (1e-4, 5e-4, LANDING_TOLERANCE_PX, 1e-2):
+        expected = _bound_by_definition(lx, ly, tolerance_px)
+        assert 0.05 < expected.mean() < 0.995  # both kinds of pixel
+        assert np.array_equal(interpolable_pixels(lx, ly, tolerance_px), expected)
 
 
 def test_unreached_corners_and_jumps_are_traced() -> None:
@@ -96,3 +131,61 @@ def test_few_samples_are_all_traced(wave_images: dict[str, object]) -> None:
     fast = render_geometric(*args, landing_tolerance_px=LANDING_TOLERANCE_PX, **kw)
     assert "traced" not in fast
     assert np.array_equal(fast["image"], render_geometric(*args, **kw)["image"])
+
+
+def _vertical_rays(x_mm: np.ndarray, y_mm: np.ndarray, z_mm: float) -> object:
+    mi = mitsuba()
+    z = np.full(x_mm.shape, z_mm, dtype=np.float32)
+    return mi.Ray3f(mi.Point3f(mi.Float(x_mm.astype(np.float32)),
+                               mi.Float(y_mm.astype(np.float32)), mi.Float(z)),
+                    mi.Vector3f(0.0, 0.0, -1.0))
+
+
+@pytest.mark.parametrize("stack", ["solid", "tank"])
+def test_pattern_lookup_is_the_scene_trace(stack: str) -> None:
+    """The vertical rays of interpolated samples read the pattern in the pattern-only scene
+    as in the whole one, bit for bit: over the footprint, next to its walls (a solid's, the
+    tank's glass plate) and beyond the pattern's edge (no radiance)."""
+    data = small_scene_dict(WAVE, resolution=64)
+    if stack == "tank":
+        data["interface"] = {**WAVE, "mean_height_mm": 17.9}
+        data["stack"] = {"kind": "tank", "index": 1.33, "air_gap_mm": 7.6,
+                         "glass_thickness_mm": 5.0, "glass_index": 1.52,
+                         "footprint_mm": [30.0, 30.0]}
+    scene = scene_from_dict(data)
+    texture = scene.pattern.rasterize(scene.texel_mm)
+    parts = mesh_parts(scene.interface, scene.stack, tolerance_mm=scene.render.mesh_tolerance_mm)
+    mi_scene = build_scene(texture, scene.pattern.size_mm, parts=parts)
+    rng = np.random.default_rng(1)
+    x, y = rng.uniform(-22.0, 22.0, (2, 200_000))  # the pattern spans +-20 mm
+    edge = np.linspace(-16.0, 16.0, 1001)  # along the walls, at +-15 mm
+    x = np.concatenate([x, edge, edge, np.full_like(edge, 15.0), np.full_like(edge, -15.0)])
+    y = np.concatenate([y, np.full_like(edge, 15.0), np.full_like(edge, -15.0), edge, edge])
+    ray = _vertical_rays(x, y, tracer._ABOVE_PATTERN_MM)
+    expected = np.asarray(tracer._trace(mi_scene, ray, 1)[0])
+    got = np.asarray(tracer._pattern_radiance(tracer._pattern_scene(mi_scene), ray))
+    outside = (np.abs(x) > 20.0) | (np.abs(y) > 20.0)
+    assert (expected[outside] == 0).all() and (expected[~outside] > 0).any()
+    assert np.array_equal(got, expected)
+
+
+def test_interpolated_image_reads_the_pattern_as_the_scene_trace(
+    wave_images: dict[str, object], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The interpolated image looked up in the pattern-only scene is the one that traces its
+    vertical rays through the whole scene, bit for bit."""
+    kw = {"spp": 16, "seed": 0, "max_depth": 12, "start_z_mm": 20.0,
+          "landing_tolerance_px": LANDING_TOLERANCE_PX}
+    monkeypatch.setattr(tracer, "_pattern_scene", lambda mi_scene: mi_scene)
+    monkeypatch.setattr(tracer, "_pattern_radiance",
+                        lambda scene, ray: tracer._trace(scene, ray, 1)[0])
+    through_scene = render_geometric(wave_images["mi_scene"], wave_images["camera"], **kw)
+    fast = wave_images["fast"]
+    assert not fast["traced"].all()  # type: ignore[index]
+    assert np.array_equal(through_scene["image"], fast["image"])  # type: ignore[index]
+
+
+def test_pattern_scene_needs_one_emitter() -> None:
+    mi = mitsuba()
+    with pytest.raises(ValueError, match="0 emitter shapes"):
+        tracer._pattern_scene(mi.load_dict({"type": "scene"}))
