@@ -22,7 +22,6 @@ from fslab.sections import StackConfig
 __all__ = ["TraceResult", "intersect_height_field", "refract", "trace_camera", "trace_rays"]
 
 FloatArray = NDArray[np.float64]
-
 BoolArray = NDArray[np.bool_]
 
 
@@ -71,8 +70,9 @@ def intersect_height_field(
     A coarse march brackets the first sign change of f(t) = z(t) - h(x(t), y(t))
     between the planes z = max h and z = min h, then a Newton iteration kept
     inside the bracket (bisection when it leaves it) converges to ``tol_mm``
-    (each ray stops when it is there). Where min h = max h over the region
-    the interface is the plane z = h there, met in one step.
+    (each ray stops when it is there, or after ``max_iter`` steps: at once where a step
+    leaves its t and bracket unchanged, as every later one would). Where min h = max h
+    over the region the interface is the plane z = h there, met in one step.
 
     Parameters
     ----------
@@ -117,8 +117,9 @@ def intersect_height_field(
     # Newton kept inside the bracket (bisection when it leaves it), on the rays not yet
     # within tol_mm of the surface, kept compacted like the march's. A ray whose step left
     # its state (t and the bracket) as it was would repeat that step to max_iter (a ray
-    # that never meets the surface: a height of NaN beyond a lens's rim, a bracket of zero
-    # width): it stops there with the t it would end with.
+    # that never meets the surface in its bracket, beyond the footprint where a lens drops
+    # below its height range: a bracket of zero width): it stops there with the t it would
+    # end with.
     t = 0.5 * (a + b)
     rays = np.arange(len(a))
     tr, ta, tb = t.copy(), a, b

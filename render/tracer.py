@@ -16,7 +16,8 @@ bit-identical images.
 Through an interface (``landing_tolerance_px``) only the rays through the pixel corners need
 be traced: the landing map is smooth, so each sample's landing point is the bilinear
 interpolation of its pixel's corners', and the pattern is read there by a short vertical
-ray, in every pixel where the corners' second differences bound that interpolation's error
+ray (traced in a scene of the pattern alone, :func:`_pattern_scene`), in every pixel where
+the corners' second differences bound that interpolation's error
 (:func:`interpolable_pixels`); the others trace every sample.
 """
 
@@ -354,7 +355,6 @@ def interpolable_pixels(landing_x_mm: NDArray[np.floating[Any]],
     # stacked (x, y) computes, bit for bit, in half the memory traffic
     x = np.asarray(landing_x_mm, dtype=np.float64)
     y = np.asarray(landing_y_mm, dtype=np.float64)
-
     curv = np.full(x.shape, np.inf)
     curv[1:-1, 1:-1] = (_hypot(_second(x, 1), _second(y, 1))[1:-1]
                         + _hypot(_second(x, 0), _second(y, 0))[:, 1:-1])

@@ -78,3 +78,52 @@ def test_landing_only_gives_the_same_landing_and_displacement() -> None:
         assert (~full["valid"]).any()
         for name, array in part.items():
             assert np.array_equal(array, full[name], equal_nan=True), name
+
+
+def _every_ray_every_step(origins: np.ndarray, d: np.ndarray, surface: object, a: np.ndarray,
+                          b: np.ndarray, *, max_iter: int = 60, tol_mm: float = 1e-11
+                          ) -> np.ndarray:
+    """The safeguarded Newton iteration on every ray for every step, stopping a ray only
+    within tol_mm of the surface."""
+    t = 0.5 * (a + b)
+    done = np.zeros(len(t), dtype=bool)
+    for _ in range(max_iter):
+        p = origins + t[:, None] * d
+        ft = p[:, 2] - surface.height_mm(p[:, 0], p[:, 1])  # type: ignore[attr-defined]
+        done |= np.abs(ft) < tol_mm
+        pos = ft > 0
+        a, b = np.where(done, a, np.where(pos, t, a)), np.where(done, b, np.where(pos, b, t))
+        hx, hy = surface.gradient(p[:, 0], p[:, 1])  # type: ignore[attr-defined]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tn = t - ft / (d[:, 2] - hx * d[:, 0] - hy * d[:, 1])
+        bad = ~np.isfinite(tn) | (tn <= np.minimum(a, b)) | (tn >= np.maximum(a, b))
+        t = np.where(done, t, np.where(bad, 0.5 * (a + b), tn))
+    return origins + t[:, None] * d
+
+
+def test_newton_stops_rays_only_where_further_steps_change_nothing() -> None:
+    """Rays beyond the footprint, where a lens drops below its height range there, never
+    meet the surface in their bracket: the iteration stops them where max_iter steps would
+    leave them, and every other ray where it comes within tol_mm; the points are those of
+    the iteration on every ray for every step, bit for bit."""
+    lens = surface_from_config("spherical_cap", center_height_mm=7.0, focal_length_mm=300.0,
+                               index=1.5)
+    v, u = np.mgrid[-100:101:2, -100:101:2].astype(np.float64)
+    target = np.column_stack([u.ravel(), v.ravel(), np.zeros(u.size)])
+    origins = np.tile([5.0, -3.0, 1000.0], (len(target), 1))
+    d = target - origins
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    z_range = lens.height_range_mm((100.0, 100.0))
+    got = intersect_height_field(origins, d, lens, z_range, n_march=1)
+    # a one-step march: the bracket of each ray is its whole height range, or the part of
+    # it above the surface's height range where it ends below the surface
+    t0 = (z_range[1] + 1e-6 - origins[:, 2]) / d[:, 2]
+    t1 = (z_range[0] - 1e-6 - origins[:, 2]) / d[:, 2]
+    end = t0 + 1.0 * (t1 - t0)
+    p = origins + end[:, None] * d
+    below = p[:, 2] - lens.height_mm(p[:, 0], p[:, 1]) <= 0
+    t0, t1 = np.where(below, t0, end), np.where(below, end, t1)
+    beyond = lens.height_mm(got[:, 0], got[:, 1]) < z_range[0]
+    assert 0.1 < beyond.mean() < 0.9
+    expected = _every_ray_every_step(origins, d, lens, t0, t1)
+    assert np.array_equal(got, expected)
