@@ -15,9 +15,9 @@ bit-identical images.
 
 Through an interface (``landing_tolerance_px``) only the rays through the pixel corners need
 be traced: the landing map is smooth, so each sample's landing point is the bilinear
-interpolation of its pixel's corners', and the pattern is read there by a short vertical
-ray (traced in a scene of the pattern alone, :func:`_pattern_scene`), in every pixel where
-the corners' second differences bound that interpolation's error
+interpolation of its pixel's corners', and the pattern's emitter is evaluated there
+(:func:`_pattern_radiance`: what a vertical ray onto the level pattern returns, without the
+ray), in every pixel where the corners' second differences bound that interpolation's error
 (:func:`interpolable_pixels`); the others trace every sample.
 """
 
@@ -52,12 +52,6 @@ LANDING_TOLERANCE_PX = 2e-3
 #: where most pixels miss the bound) an OrX image took 0.19-0.22 s of CPU interpolated
 #: against 0.15 s traced; at 16 spp and 2048 px 2.0-2.3 times less.
 MIN_INTERPOLATED_SPP = 8
-
-#: Where the vertical ray of an interpolated sample starts above the pattern (mm): far above
-#: Mitsuba's ray offset (~5e-4 mm at 50 mm from the origin), below every interface (which
-#: stays ``fslab.render.mesh.MIN_CLEARANCE_MM`` = 0.05 mm above its slab's bottom).
-_ABOVE_PATTERN_MM = 0.01
-
 
 def pixel_offsets(spp: int, seed: int) -> NDArray[np.float64]:
     """Sub-pixel sample offsets, zero mean, within about [-0.5, 0.5]^2, shape (spp, 2).
@@ -116,21 +110,6 @@ def _trace(mi_scene: Any, ray: Any, max_depth: int) -> tuple[Any, Any, Any, Any]
         if not dr.any(active):
             break
     return radiance, land_x, land_y, reached
-
-
-def _pattern_radiance(pattern: Any, ray: Any) -> Any:
-    """:func:`_trace`'s radiance for rays that can meet only the emitter (one intersection,
-    no refraction after it): the same intersection and emitter evaluation, so the same
-    values bit for bit, without the refraction step's work."""
-    mi = mitsuba()
-    import drjit as dr
-
-    si = pattern.ray_intersect(ray)
-    emitter = si.emitter(pattern)
-    hit = si.is_valid() & (emitter != None)  # noqa: E711 (Dr.Jit pointer)
-    radiance = dr.select(hit, emitter.eval(si, hit)[0], mi.Float(0.0))
-    dr.eval(radiance)
-    return radiance
 
 
 def _trace_scalar(mi_scene: Any, origins: NDArray[np.float32], dirs: NDArray[np.float32],
@@ -368,11 +347,11 @@ def interpolable_pixels(landing_x_mm: NDArray[np.floating[Any]],
     return np.asarray(err_px <= tolerance_px)  # NaN (a corner not reached) compares False
 
 
-def _interpolated_rays(landing_x: Any, landing_y: Any, w: int, pixels: NDArray[np.int64],
-                       offsets: NDArray[np.float64], pattern_z_mm: float) -> Any:
-    """Vertical rays onto the pattern at the landing point of each sample of ``pixels``
-    (flat indices, row * W + column), bilinear in its pixel's corners (Dr.Jit arrays of the
-    (H + 1, W + 1) corner grid, flattened)."""
+def _interpolated_points(landing_x: Any, landing_y: Any, w: int, pixels: NDArray[np.int64],
+                         offsets: NDArray[np.float64]) -> tuple[Any, Any]:
+    """The landing point (x, y) of each sample of ``pixels`` (flat indices, row * W +
+    column), bilinear in its pixel's corners (Dr.Jit arrays of the (H + 1, W + 1) corner
+    grid, flattened)."""
     mi = mitsuba()
     import drjit as dr
 
@@ -392,27 +371,49 @@ def _interpolated_rays(landing_x: Any, landing_y: Any, w: int, pixels: NDArray[n
         g11 = dr.gather(mi.Float, grid, c00 + width + 2)
         return dr.lerp(dr.lerp(g00, g10, a), dr.lerp(g01, g11, a), b)
 
-    z = dr.full(mi.Float, pattern_z_mm + _ABOVE_PATTERN_MM, dr.width(idx))
-    ray = mi.Ray3f(mi.Point3f(bilinear(landing_x), bilinear(landing_y), z),
-                   mi.Vector3f(0.0, 0.0, -1.0))
-    dr.eval(ray)
-    return ray
+    return bilinear(landing_x), bilinear(landing_y)
 
 
-def _pattern_scene(mi_scene: Any) -> Any:
-    """A Mitsuba scene of ``mi_scene``'s emitter shape alone (the pattern), the same shape
-    object with the same emitter and texture.
-
-    The vertical rays of interpolated samples start below every interface, so they meet
-    nothing but the pattern in either scene; in this one they skip the interface meshes'
-    acceleration structure (1.24 M faces for a wave at 2048 px) and return the same
-    radiance bit for bit (the same intersection and texture lookup of the same shape).
-    """
+def _pattern_shape(mi_scene: Any, pattern_z_mm: float) -> Any:
+    """The scene's one emitter shape, the pattern; a ValueError unless it is level (normal
+    +z) at z = ``pattern_z_mm``."""
     mi = mitsuba()
     shapes = [s for s in mi_scene.shapes() if s.is_emitter()]
     if len(shapes) != 1:
-        raise ValueError(f"_pattern_scene: the scene has {len(shapes)} emitter shapes, not 1")
-    return mi.load_dict({"type": "scene", "pattern": shapes[0]})
+        raise ValueError(f"_pattern_shape: the scene has {len(shapes)} emitter shapes, not 1")
+    to_world = mi.traverse(shapes[0])["to_world"]
+    normal = to_world @ mi.Normal3f(0.0, 0.0, 1.0)
+    origin = to_world @ mi.Point3f(0.0, 0.0, 0.0)
+    n = [float(np.asarray(c).ravel()[0]) for c in (normal.x, normal.y, normal.z)]
+    z_mm = float(np.asarray(origin.z).ravel()[0])
+    if not (n[2] > 0 and abs(n[0]) + abs(n[1]) < 1e-6 * n[2]
+            and abs(z_mm - pattern_z_mm) < 1e-6):
+        raise ValueError(f"_pattern_shape: the pattern is not level at z = {pattern_z_mm} mm "
+                         f"(normal {n}, at z = {z_mm} mm)")
+    return shapes[0]
+
+
+def _pattern_radiance(shape: Any, x_mm: Any, y_mm: Any) -> Any:
+    """The radiance of the level pattern ``shape`` at (x, y) on its plane (0 off it): its
+    emitter evaluated at that point's uv, which is what a vertical ray onto it returns
+    without the ray.
+
+    Mitsuba's intersection computes the uv from the ray in float32 by other steps, so the
+    two differ in their last bits (a few 1e-7 of the pattern's width; an image of the OrX
+    wave at 2048 px by 0.1 8-bit steps at most, 0.01 RMS); this costs no intersection.
+    """
+    mi = mitsuba()
+    import drjit as dr
+
+    to_object = mi.traverse(shape)["to_world"].inverse()
+    local = to_object @ mi.Point3f(x_mm, y_mm, dr.zeros(mi.Float, dr.width(x_mm)))
+    on = (dr.abs(local.x) <= 1.0) & (dr.abs(local.y) <= 1.0)  # the rectangle's own test
+    si = dr.zeros(mi.SurfaceInteraction3f, dr.width(x_mm))
+    si.uv = mi.Point2f(dr.fma(local.x, 0.5, 0.5), dr.fma(local.y, 0.5, 0.5))
+    si.wi = mi.Vector3f(0.0, 0.0, 1.0)  # from above, in the pattern's frame
+    radiance = dr.select(on, shape.emitter().eval(si, on)[0], mi.Float(0.0))
+    dr.eval(radiance)
+    return radiance
 
 
 def render_geometric(
@@ -452,14 +453,15 @@ def render_geometric(
         0 (default): every sample's ray is traced through the scene. Above 0 (a level
         pattern at ``pattern_z_mm`` seen through an interface): only the rays through
         the pixel corners are; each sample's landing point is the bilinear
-        interpolation of its pixel's four corners', and the pattern is looked up there
-        (a vertical ray onto it), in every pixel where that interpolation is good to
-        this many pixels (:func:`interpolable_pixels`). The other pixels (the image's
-        outer ring, jumps of the landing map) trace every sample. Not used with
-        ``return_landing``, ``spp`` < :data:`MIN_INTERPOLATED_SPP` or a ``scalar_*``
-        variant.
+        interpolation of its pixel's four corners', and the pattern's emitter is
+        evaluated there (what a vertical ray onto it returns), in every pixel where that
+        interpolation is good to this many pixels (:func:`interpolable_pixels`). The
+        other pixels (the image's outer ring, jumps of the landing map) trace every
+        sample. Not used with ``return_landing``, ``spp`` < :data:`MIN_INTERPOLATED_SPP`
+        or a ``scalar_*`` variant.
     pattern_z_mm : float
-        Height of the level pattern plane (with ``landing_tolerance_px``).
+        Height of the level pattern plane (with ``landing_tolerance_px``; the scene's
+        pattern must lie there).
 
     Returns
     -------
@@ -517,7 +519,7 @@ def _render_interpolated(
     spp = offsets.shape[0]
     lx, ly = _corner_landing(mi_scene, camera, max_depth=max_depth, start_z_mm=start_z_mm)
     traced = ~interpolable_pixels(lx, ly, tolerance_px)
-    pattern = _pattern_scene(mi_scene)
+    pattern = _pattern_shape(mi_scene, pattern_z_mm)
     grid_x, grid_y = mi.Float(lx.ravel()), mi.Float(ly.ravel())
     image = np.zeros((h, w), dtype=np.float32)
     flat = image.reshape(-1)
@@ -532,8 +534,8 @@ def _render_interpolated(
                 ray = _camera_rays(camera, 0, 0, offsets, start_z_mm, pixels=some)
                 rad_dr = _trace(mi_scene, ray, max_depth)[0]
             else:
-                ray = _interpolated_rays(grid_x, grid_y, w, some, offsets, pattern_z_mm)
-                rad_dr = _pattern_radiance(pattern, ray)
+                rad_dr = _pattern_radiance(
+                    pattern, *_interpolated_points(grid_x, grid_y, w, some, offsets))
             rad = np.asarray(rad_dr, dtype=np.float32)
             # per-pixel mean in a fixed order (samples are contiguous): deterministic
             flat[some] = rad.reshape(len(some), spp).mean(axis=1, dtype=np.float64)

@@ -7,7 +7,7 @@ import pytest
 
 from fslab.render import tracer
 from fslab.render.backend import mitsuba
-from fslab.render.mitsuba_scene import build_scene, mesh_parts
+from fslab.render.mitsuba_scene import build_scene, load_scene_dict, mesh_parts, scene_dict
 from fslab.render.scene import scene_from_dict
 from fslab.render.tracer import (
     LANDING_TOLERANCE_PX,
@@ -133,19 +133,31 @@ def test_few_samples_are_all_traced(wave_images: dict[str, object]) -> None:
     assert np.array_equal(fast["image"], render_geometric(*args, **kw)["image"])
 
 
-def _vertical_rays(x_mm: np.ndarray, y_mm: np.ndarray, z_mm: float) -> object:
+def _vertical_rays(x_mm: object, y_mm: object, z_mm: float) -> object:
+    """Rays straight down onto the pattern from just above it (0.01 mm: far above Mitsuba's
+    ray offset, below every interface)."""
     mi = mitsuba()
-    z = np.full(x_mm.shape, z_mm, dtype=np.float32)
-    return mi.Ray3f(mi.Point3f(mi.Float(x_mm.astype(np.float32)),
-                               mi.Float(y_mm.astype(np.float32)), mi.Float(z)),
+    import drjit as dr
+
+    x, y = mi.Float(x_mm), mi.Float(y_mm)
+    return mi.Ray3f(mi.Point3f(x, y, dr.full(mi.Float, z_mm + 0.01, dr.width(x))),
                     mi.Vector3f(0.0, 0.0, -1.0))
 
 
+def _uv_bound(texture: np.ndarray) -> float:
+    """How far the pattern lookup may be from a vertical ray's: the two compute the float32
+    uv in [0, 1] by different steps, each to a few ulp (2^-24 in [0.5, 1)); 8 ulp of uv,
+    times the texels across the pattern, times the largest change of the bilinear texture
+    from one texel to the next."""
+    jump = max(np.abs(np.diff(texture, axis=0)).max(), np.abs(np.diff(texture, axis=1)).max())
+    return float(8 * 2.0**-24 * max(texture.shape) * jump)
+
+
 @pytest.mark.parametrize("stack", ["solid", "tank"])
-def test_pattern_lookup_is_the_scene_trace(stack: str) -> None:
-    """The vertical rays of interpolated samples read the pattern in the pattern-only scene
-    as in the whole one, bit for bit: over the footprint, next to its walls (a solid's, the
-    tank's glass plate) and beyond the pattern's edge (no radiance)."""
+def test_pattern_lookup_is_the_vertical_ray_trace(stack: str) -> None:
+    """The pattern's emitter evaluated at (x, y) reads what a vertical ray through the whole
+    scene reads, to the float32 uv round-off: over the footprint, next to its walls (a
+    solid's, the tank's glass plate) and beyond the pattern's edge (no radiance)."""
     data = small_scene_dict(WAVE, resolution=64)
     if stack == "tank":
         data["interface"] = {**WAVE, "mean_height_mm": 17.9}
@@ -157,35 +169,53 @@ def test_pattern_lookup_is_the_scene_trace(stack: str) -> None:
     parts = mesh_parts(scene.interface, scene.stack, tolerance_mm=scene.render.mesh_tolerance_mm)
     mi_scene = build_scene(texture, scene.pattern.size_mm, parts=parts)
     rng = np.random.default_rng(1)
-    x, y = rng.uniform(-22.0, 22.0, (2, 200_000))  # the pattern spans +-20 mm
-    edge = np.linspace(-16.0, 16.0, 1001)  # along the walls, at +-15 mm
+    x, y = rng.uniform(-22.0, 22.0, (2, 200_000)).astype(np.float32)  # the pattern: +-20 mm
+    edge = np.linspace(-16.0, 16.0, 1001, dtype=np.float32)  # along the walls, at +-15 mm
     x = np.concatenate([x, edge, edge, np.full_like(edge, 15.0), np.full_like(edge, -15.0)])
     y = np.concatenate([y, np.full_like(edge, 15.0), np.full_like(edge, -15.0), edge, edge])
-    ray = _vertical_rays(x, y, tracer._ABOVE_PATTERN_MM)
-    expected = np.asarray(tracer._trace(mi_scene, ray, 1)[0])
-    got = np.asarray(tracer._pattern_radiance(tracer._pattern_scene(mi_scene), ray))
+    expected = np.asarray(tracer._trace(mi_scene, _vertical_rays(x, y, 0.0), 1)[0])
+    mi = mitsuba()
+    got = np.asarray(tracer._pattern_radiance(tracer._pattern_shape(mi_scene, 0.0),
+                                              mi.Float(x), mi.Float(y)))
     outside = (np.abs(x) > 20.0) | (np.abs(y) > 20.0)
-    assert (expected[outside] == 0).all() and (expected[~outside] > 0).any()
-    assert np.array_equal(got, expected)
+    assert (expected[outside] == 0).all() and (got[outside] == 0).all()
+    assert (expected[~outside] > 0).any()
+    diff = np.abs(got - expected)
+    assert diff.max() <= _uv_bound(texture), (diff.max(), _uv_bound(texture))
+    assert np.mean(diff == 0) > 0.5  # mostly the same bits
 
 
-def test_interpolated_image_reads_the_pattern_as_the_scene_trace(
+def test_interpolated_image_reads_the_pattern_as_vertical_rays(
     wave_images: dict[str, object], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The interpolated image looked up in the pattern-only scene is the one that traces its
-    vertical rays through the whole scene, bit for bit."""
+    """The interpolated image whose samples read the pattern by the emitter at their landing
+    points is the one whose samples trace vertical rays onto it through the whole scene, to
+    the uv round-off (a pixel's mean of samples within the bound of each)."""
+    mi_scene = wave_images["mi_scene"]
+    scene = wave_images["scene"]
+    texture = scene.pattern.rasterize(scene.texel_mm)  # type: ignore[attr-defined]
     kw = {"spp": 16, "seed": 0, "max_depth": 12, "start_z_mm": 20.0,
           "landing_tolerance_px": LANDING_TOLERANCE_PX}
-    monkeypatch.setattr(tracer, "_pattern_scene", lambda mi_scene: mi_scene)
-    monkeypatch.setattr(tracer, "_pattern_radiance",
-                        lambda scene, ray: tracer._trace(scene, ray, 1)[0])
-    through_scene = render_geometric(wave_images["mi_scene"], wave_images["camera"], **kw)
+    monkeypatch.setattr(tracer, "_pattern_radiance", lambda shape, x, y: tracer._trace(
+        mi_scene, _vertical_rays(x, y, 0.0), 1)[0])
+    by_rays = render_geometric(mi_scene, wave_images["camera"], **kw)
     fast = wave_images["fast"]
     assert not fast["traced"].all()  # type: ignore[index]
-    assert np.array_equal(through_scene["image"], fast["image"])  # type: ignore[index]
+    ring = fast["traced"]  # type: ignore[index]
+    assert np.array_equal(by_rays["image"][ring], fast["image"][ring])  # type: ignore[index]
+    diff = np.abs(by_rays["image"] - fast["image"])  # type: ignore[index,operator]
+    assert 0 < diff.max() <= _uv_bound(texture), diff.max()
 
 
-def test_pattern_scene_needs_one_emitter() -> None:
+def test_pattern_lookup_needs_one_level_pattern_where_given() -> None:
     mi = mitsuba()
     with pytest.raises(ValueError, match="0 emitter shapes"):
-        tracer._pattern_scene(mi.load_dict({"type": "scene"}))
+        tracer._pattern_shape(mi.load_dict({"type": "scene"}), 0.0)
+    texture = np.ones((8, 8), dtype=np.float32)
+    level = build_scene(texture, (10.0, 10.0), pattern_z_mm=2.0)
+    assert tracer._pattern_shape(level, 2.0) is not None
+    with pytest.raises(ValueError, match=r"not level at z = 0\.0 mm"):
+        tracer._pattern_shape(level, 0.0)
+    tilted = load_scene_dict(scene_dict(texture, (10.0, 10.0), pattern_tilt_deg=3.0))
+    with pytest.raises(ValueError, match="not level"):
+        tracer._pattern_shape(tilted, 0.0)
