@@ -15,8 +15,9 @@ bit-identical images.
 
 Through an interface (``landing_tolerance_px``) only the rays through the pixel corners need
 be traced: the landing map is smooth, so each sample's landing point is the bilinear
-interpolation of its pixel's corners', and the pattern is read there by a short vertical
-ray, in every pixel where the corners' second differences bound that interpolation's error
+interpolation of its pixel's corners', and the pattern's emitter is evaluated there
+(:func:`_pattern_radiance`: what a vertical ray onto the level pattern returns, without the
+ray), in every pixel where the corners' second differences bound that interpolation's error
 (:func:`interpolable_pixels`); the others trace every sample.
 """
 
@@ -51,12 +52,6 @@ LANDING_TOLERANCE_PX = 2e-3
 #: where most pixels miss the bound) an OrX image took 0.19-0.22 s of CPU interpolated
 #: against 0.15 s traced; at 16 spp and 2048 px 2.0-2.3 times less.
 MIN_INTERPOLATED_SPP = 8
-
-#: Where the vertical ray of an interpolated sample starts above the pattern (mm): far above
-#: Mitsuba's ray offset (~5e-4 mm at 50 mm from the origin), below every interface (which
-#: stays ``fslab.render.mesh.MIN_CLEARANCE_MM`` = 0.05 mm above its slab's bottom).
-_ABOVE_PATTERN_MM = 0.01
-
 
 def pixel_offsets(spp: int, seed: int) -> NDArray[np.float64]:
     """Sub-pixel sample offsets, zero mean, within about [-0.5, 0.5]^2, shape (spp, 2).
@@ -297,6 +292,18 @@ def _corner_landing(mi_scene: Any, camera: PinholeCamera, *, max_depth: int,
     return lx, ly
 
 
+def _second(a: NDArray[np.float64], axis: int) -> NDArray[np.float64]:
+    """Second differences of ``a`` along ``axis`` (0 or 1 of a 2-D array)."""
+    if axis == 0:
+        return a[:-2] - 2.0 * a[1:-1] + a[2:]
+    return a[:, :-2] - 2.0 * a[:, 1:-1] + a[:, 2:]
+
+
+def _hypot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """sqrt(a^2 + b^2), as ``np.linalg.norm`` of the pairs (a, b) computes it."""
+    return np.asarray(np.sqrt(a * a + b * b))
+
+
 def interpolable_pixels(landing_x_mm: NDArray[np.floating[Any]],
                         landing_y_mm: NDArray[np.floating[Any]],
                         tolerance_px: float) -> NDArray[np.bool_]:
@@ -323,25 +330,28 @@ def interpolable_pixels(landing_x_mm: NDArray[np.floating[Any]],
         to a corner that did not reach the pattern, or across a jump of the landing map
         (a wall, total internal reflection: a huge second difference) are False.
     """
-    land = np.stack([landing_x_mm, landing_y_mm], axis=-1).astype(np.float64)
-    curv = np.full(land.shape[:2], np.inf)
-    d2u = np.linalg.norm(land[:, :-2] - 2.0 * land[:, 1:-1] + land[:, 2:], axis=-1)
-    d2v = np.linalg.norm(land[:-2] - 2.0 * land[1:-1] + land[2:], axis=-1)
-    curv[1:-1, 1:-1] = d2u[1:-1] + d2v[:, 1:-1]
-    worst = np.maximum.reduce([curv[:-1, :-1], curv[:-1, 1:], curv[1:, :-1], curv[1:, 1:]])
-    su = np.linalg.norm(land[:, 1:] - land[:, :-1], axis=-1)  # (H + 1, W)
-    sv = np.linalg.norm(land[1:] - land[:-1], axis=-1)  # (H, W + 1)
-    step = np.minimum.reduce([su[:-1], su[1:], sv[:, :-1], sv[:, 1:]])
+    # x and y apart, each distance sqrt(dx * dx + dy * dy): what np.linalg.norm of the
+    # stacked (x, y) computes, bit for bit, in half the memory traffic
+    x = np.asarray(landing_x_mm, dtype=np.float64)
+    y = np.asarray(landing_y_mm, dtype=np.float64)
+    curv = np.full(x.shape, np.inf)
+    curv[1:-1, 1:-1] = (_hypot(_second(x, 1), _second(y, 1))[1:-1]
+                        + _hypot(_second(x, 0), _second(y, 0))[:, 1:-1])
+    worst = np.maximum(np.maximum(curv[:-1, :-1], curv[:-1, 1:]),
+                       np.maximum(curv[1:, :-1], curv[1:, 1:]))
+    su = _hypot(np.diff(x, axis=1), np.diff(y, axis=1))  # (H + 1, W)
+    sv = _hypot(np.diff(x, axis=0), np.diff(y, axis=0))  # (H, W + 1)
+    step = np.minimum(np.minimum(su[:-1], su[1:]), np.minimum(sv[:, :-1], sv[:, 1:]))
     with np.errstate(invalid="ignore", divide="ignore"):
         err_px = worst / (8.0 * step)
     return np.asarray(err_px <= tolerance_px)  # NaN (a corner not reached) compares False
 
 
-def _interpolated_rays(landing_x: Any, landing_y: Any, w: int, pixels: NDArray[np.int64],
-                       offsets: NDArray[np.float64], pattern_z_mm: float) -> Any:
-    """Vertical rays onto the pattern at the landing point of each sample of ``pixels``
-    (flat indices, row * W + column), bilinear in its pixel's corners (Dr.Jit arrays of the
-    (H + 1, W + 1) corner grid, flattened)."""
+def _interpolated_points(landing_x: Any, landing_y: Any, w: int, pixels: NDArray[np.int64],
+                         offsets: NDArray[np.float64]) -> tuple[Any, Any]:
+    """The landing point (x, y) of each sample of ``pixels`` (flat indices, row * W +
+    column), bilinear in its pixel's corners (Dr.Jit arrays of the (H + 1, W + 1) corner
+    grid, flattened)."""
     mi = mitsuba()
     import drjit as dr
 
@@ -361,11 +371,49 @@ def _interpolated_rays(landing_x: Any, landing_y: Any, w: int, pixels: NDArray[n
         g11 = dr.gather(mi.Float, grid, c00 + width + 2)
         return dr.lerp(dr.lerp(g00, g10, a), dr.lerp(g01, g11, a), b)
 
-    z = dr.full(mi.Float, pattern_z_mm + _ABOVE_PATTERN_MM, dr.width(idx))
-    ray = mi.Ray3f(mi.Point3f(bilinear(landing_x), bilinear(landing_y), z),
-                   mi.Vector3f(0.0, 0.0, -1.0))
-    dr.eval(ray)
-    return ray
+    return bilinear(landing_x), bilinear(landing_y)
+
+
+def _pattern_shape(mi_scene: Any, pattern_z_mm: float) -> Any:
+    """The scene's one emitter shape, the pattern; a ValueError unless it is level (normal
+    +z) at z = ``pattern_z_mm``."""
+    mi = mitsuba()
+    shapes = [s for s in mi_scene.shapes() if s.is_emitter()]
+    if len(shapes) != 1:
+        raise ValueError(f"_pattern_shape: the scene has {len(shapes)} emitter shapes, not 1")
+    to_world = mi.traverse(shapes[0])["to_world"]
+    normal = to_world @ mi.Normal3f(0.0, 0.0, 1.0)
+    origin = to_world @ mi.Point3f(0.0, 0.0, 0.0)
+    n = [float(np.asarray(c).ravel()[0]) for c in (normal.x, normal.y, normal.z)]
+    z_mm = float(np.asarray(origin.z).ravel()[0])
+    if not (n[2] > 0 and abs(n[0]) + abs(n[1]) < 1e-6 * n[2]
+            and abs(z_mm - pattern_z_mm) < 1e-6):
+        raise ValueError(f"_pattern_shape: the pattern is not level at z = {pattern_z_mm} mm "
+                         f"(normal {n}, at z = {z_mm} mm)")
+    return shapes[0]
+
+
+def _pattern_radiance(shape: Any, x_mm: Any, y_mm: Any) -> Any:
+    """The radiance of the level pattern ``shape`` at (x, y) on its plane (0 off it): its
+    emitter evaluated at that point's uv, which is what a vertical ray onto it returns
+    without the ray.
+
+    Mitsuba's intersection computes the uv from the ray in float32 by other steps, so the
+    two differ in their last bits (a few 1e-7 of the pattern's width; an image of the OrX
+    wave at 2048 px by 0.1 8-bit steps at most, 0.01 RMS); this costs no intersection.
+    """
+    mi = mitsuba()
+    import drjit as dr
+
+    to_object = mi.traverse(shape)["to_world"].inverse()
+    local = to_object @ mi.Point3f(x_mm, y_mm, dr.zeros(mi.Float, dr.width(x_mm)))
+    on = (dr.abs(local.x) <= 1.0) & (dr.abs(local.y) <= 1.0)  # the rectangle's own test
+    si = dr.zeros(mi.SurfaceInteraction3f, dr.width(x_mm))
+    si.uv = mi.Point2f(dr.fma(local.x, 0.5, 0.5), dr.fma(local.y, 0.5, 0.5))
+    si.wi = mi.Vector3f(0.0, 0.0, 1.0)  # from above, in the pattern's frame
+    radiance = dr.select(on, shape.emitter().eval(si, on)[0], mi.Float(0.0))
+    dr.eval(radiance)
+    return radiance
 
 
 def render_geometric(
@@ -405,14 +453,15 @@ def render_geometric(
         0 (default): every sample's ray is traced through the scene. Above 0 (a level
         pattern at ``pattern_z_mm`` seen through an interface): only the rays through
         the pixel corners are; each sample's landing point is the bilinear
-        interpolation of its pixel's four corners', and the pattern is looked up there
-        (a vertical ray onto it), in every pixel where that interpolation is good to
-        this many pixels (:func:`interpolable_pixels`). The other pixels (the image's
-        outer ring, jumps of the landing map) trace every sample. Not used with
-        ``return_landing``, ``spp`` < :data:`MIN_INTERPOLATED_SPP` or a ``scalar_*``
-        variant.
+        interpolation of its pixel's four corners', and the pattern's emitter is
+        evaluated there (what a vertical ray onto it returns), in every pixel where that
+        interpolation is good to this many pixels (:func:`interpolable_pixels`). The
+        other pixels (the image's outer ring, jumps of the landing map) trace every
+        sample. Not used with ``return_landing``, ``spp`` < :data:`MIN_INTERPOLATED_SPP`
+        or a ``scalar_*`` variant.
     pattern_z_mm : float
-        Height of the level pattern plane (with ``landing_tolerance_px``).
+        Height of the level pattern plane (with ``landing_tolerance_px``; the scene's
+        pattern must lie there).
 
     Returns
     -------
@@ -470,6 +519,7 @@ def _render_interpolated(
     spp = offsets.shape[0]
     lx, ly = _corner_landing(mi_scene, camera, max_depth=max_depth, start_z_mm=start_z_mm)
     traced = ~interpolable_pixels(lx, ly, tolerance_px)
+    pattern = _pattern_shape(mi_scene, pattern_z_mm)
     grid_x, grid_y = mi.Float(lx.ravel()), mi.Float(ly.ravel())
     image = np.zeros((h, w), dtype=np.float32)
     flat = image.reshape(-1)
@@ -484,8 +534,8 @@ def _render_interpolated(
                 ray = _camera_rays(camera, 0, 0, offsets, start_z_mm, pixels=some)
                 rad_dr = _trace(mi_scene, ray, max_depth)[0]
             else:
-                ray = _interpolated_rays(grid_x, grid_y, w, some, offsets, pattern_z_mm)
-                rad_dr = _trace(mi_scene, ray, 1)[0]
+                rad_dr = _pattern_radiance(
+                    pattern, *_interpolated_points(grid_x, grid_y, w, some, offsets))
             rad = np.asarray(rad_dr, dtype=np.float32)
             # per-pixel mean in a fixed order (samples are contiguous): deterministic
             flat[some] = rad.reshape(len(some), spp).mean(axis=1, dtype=np.float64)
