@@ -263,6 +263,7 @@ def deform_symmetric(
     valid: BoolArray | None = None,
     row_range: tuple[int, int] | None = None,
     col_range: tuple[int, int] | None = None,
+    pool: ThreadPoolExecutor | None = None,
 ) -> tuple[
     npt.NDArray[np.float32], npt.NDArray[np.float32], BoolArray | None, BoolArray | None
 ]:
@@ -285,6 +286,9 @@ def deform_symmetric(
         Only this part of the image is deformed (the area the windows cover);
         the rest of the output is zero / invalid and is not looked at when
         deciding whether every pixel is valid.
+    pool : ThreadPoolExecutor, optional
+        Where the blocks of rows run (the caller's pool); default a pool of one thread
+        per CPU (up to 8) for this call.
 
     Returns
     -------
@@ -335,9 +339,11 @@ def deform_symmetric(
 
     starts = list(range(r0, r1, BLOCK_ROWS))
     workers = min(len(starts), usable_cpus(), 8)
-    if workers > 1:
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            list(pool.map(block, starts))
+    if pool is not None and len(starts) > 1:
+        list(pool.map(block, starts))
+    elif workers > 1:
+        with ThreadPoolExecutor(max_workers=workers) as own:
+            list(own.map(block, starts))
     else:
         for s in starts:
             block(s)

@@ -29,6 +29,7 @@ __all__ = [
     "KERNELS",
     "centre_windows",
     "centre_windows_at",
+    "median_test_scores",
     "nanmedian_rows",
     "peak_search",
     "sample_pair",
@@ -127,6 +128,16 @@ def _interpolate(coeff: npt.NDArray[np.float32], y: float, x: float, order: int,
     return acc
 
 
+@numba.njit(nogil=True, cache=True)
+def _interpolate_at(coeff: npt.NDArray[np.float32], y: float, x: float, order: int,
+                    wy: npt.NDArray[np.float64], wx: npt.NDArray[np.float64],
+                    iy: npt.NDArray[np.int64], ix: npt.NDArray[np.int64]) -> float:
+    """:func:`_interpolate` as a call of its own, not inlined: the pixels near the edges
+    and the orders other than 3 take it, and the cubic loop of :func:`sample_pair` stays
+    small."""
+    return _interpolate(coeff, y, x, order, wy, wx, iy, ix)
+
+
 @numba.njit(inline="always", nogil=True, cache=True)
 def _cubic_inside(coeff: npt.NDArray[np.float32], y: float, x: float) -> float:
     """Cubic B-spline at ``(y, x)`` whose 4 x 4 support lies inside the image (no fold)."""
@@ -196,17 +207,20 @@ def sample_pair(coeff_a: npt.NDArray[np.float32], coeff_b: npt.NDArray[np.float3
             dy = half_v[i, j]
             dx = half_u[i, j]
             ya, xa, yb, xb = row - dy, col - dx, row + dy, col + dx
-            # order 3 with the 4 x 4 support inside the image: no fold (most pixels)
+            # order 3 with the 4 x 4 support inside the image: no fold, and the source
+            # inside the image (most pixels)
             if cubic and 1.0 <= ya < h - 3.0 and 1.0 <= xa < w - 3.0:
                 out_a[i, j] = _cubic_inside(coeff_a, ya, xa)
+                ok_a[i, j] = not use_valid or _source_ok(ya, xa, h, w, valid, use_valid)
             else:
-                out_a[i, j] = _interpolate(coeff_a, ya, xa, order, wy, wx, iy, ix)
+                out_a[i, j] = _interpolate_at(coeff_a, ya, xa, order, wy, wx, iy, ix)
+                ok_a[i, j] = _source_ok(ya, xa, h, w, valid, use_valid)
             if cubic and 1.0 <= yb < h - 3.0 and 1.0 <= xb < w - 3.0:
                 out_b[i, j] = _cubic_inside(coeff_b, yb, xb)
+                ok_b[i, j] = not use_valid or _source_ok(yb, xb, h, w, valid, use_valid)
             else:
-                out_b[i, j] = _interpolate(coeff_b, yb, xb, order, wy, wx, iy, ix)
-            ok_a[i, j] = _source_ok(ya, xa, h, w, valid, use_valid)
-            ok_b[i, j] = _source_ok(yb, xb, h, w, valid, use_valid)
+                out_b[i, j] = _interpolate_at(coeff_b, yb, xb, order, wy, wx, iy, ix)
+                ok_b[i, j] = _source_ok(yb, xb, h, w, valid, use_valid)
 
 
 @numba.njit(inline="always", nogil=True, cache=True)
@@ -223,27 +237,50 @@ def _source_ok(y: float, x: float, h: int, w: int, valid: npt.NDArray[np.bool_],
 
 
 @numba.njit(inline="always", nogil=True, cache=True)
-def _overlap_product(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32], n: int,
-                     ly: int, lx: int) -> float:
-    """``sum a(x) b(x + s) / n(s)`` over the pixels where both windows overlap at lag ``s``."""
+def _five_products(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32], n: int,
+                   ly: int, lx: int, padded: npt.NDArray[np.float32],
+                   five: npt.NDArray[np.float64]) -> None:
+    """``sum a(x) b(x + s) / n(s)`` over the pixels where both windows ``n`` overlap at the
+    lag ``s = (ly, lx)`` and its four neighbours, into ``five[:, n]`` (up, centre, down,
+    left, right; NaN for a lag beyond the window).
+
+    One pass over ``a``: window ``b`` is copied into ``padded`` (``(h + 4, w + 4)``) inside
+    a border of zeros, so that the five products at every pixel of ``a`` whose centre lag
+    reaches within one pixel of ``b`` are the overlap sums, the pixels beyond ``b`` adding
+    zero; five independent chains of additions the CPU overlaps.
+    """
     _, h, w = a.shape
+    padded[:, :] = 0.0
+    for i in range(h):
+        for j in range(w):
+            padded[i + 2, j + 2] = b[n, i, j]
+    s_up = s_c = s_dn = s_l = s_r = 0.0
+    for i in range(max(0, -ly - 1), min(h, h - ly + 1)):
+        r = i + ly + 2
+        for j in range(max(0, -lx - 1), min(w, w - lx + 1)):
+            av = float(a[n, i, j])
+            c = j + lx + 2
+            s_up += av * padded[r - 1, c]
+            s_c += av * padded[r, c]
+            s_dn += av * padded[r + 1, c]
+            s_l += av * padded[r, c - 1]
+            s_r += av * padded[r, c + 1]
+    _overlap_mean(five, 0, n, s_up, ly - 1, lx, h, w)
+    _overlap_mean(five, 1, n, s_c, ly, lx, h, w)
+    _overlap_mean(five, 2, n, s_dn, ly + 1, lx, h, w)
+    _overlap_mean(five, 3, n, s_l, ly, lx - 1, h, w)
+    _overlap_mean(five, 4, n, s_r, ly, lx + 1, h, w)
+
+
+@numba.njit(inline="always", nogil=True, cache=True)
+def _overlap_mean(five: npt.NDArray[np.float64], m: int, n: int, total: float, ly: int,
+                  lx: int, h: int, w: int) -> None:
+    """``five[m, n]``: the sum ``total`` at lag ``(ly, lx)`` over its ``(h - |ly|)(w - |lx|)``
+    overlapping pixels (NaN for a lag beyond the window)."""
     if abs(ly) >= h or abs(lx) >= w:
-        return math.nan
-    # four partial sums: independent chains of additions the CPU overlaps
-    s0 = s1 = s2 = s3 = 0.0
-    j0, j1 = max(0, -lx), w - max(0, lx)
-    for i in range(max(0, -ly), h - max(0, ly)):
-        j = j0
-        while j + 4 <= j1:
-            s0 += float(a[n, i, j]) * float(b[n, i + ly, j + lx])
-            s1 += float(a[n, i, j + 1]) * float(b[n, i + ly, j + 1 + lx])
-            s2 += float(a[n, i, j + 2]) * float(b[n, i + ly, j + 2 + lx])
-            s3 += float(a[n, i, j + 3]) * float(b[n, i + ly, j + 3 + lx])
-            j += 4
-        while j < j1:
-            s0 += float(a[n, i, j]) * float(b[n, i + ly, j + lx])
-            j += 1
-    return ((s0 + s1) + (s2 + s3)) / ((h - abs(ly)) * (w - abs(lx)))
+        five[m, n] = math.nan
+    else:
+        five[m, n] = total / ((h - abs(ly)) * (w - abs(lx)))
 
 
 @numba.njit(nogil=True, cache=True, fastmath={"nnan", "nsz"})
@@ -295,6 +332,7 @@ def peak_search(plane: npt.NDArray[np.floating], a: npt.NDArray[np.float32],
     second = np.empty(n)
     five = np.empty((5, n))
     rowmax = np.empty(p, dtype=plane.dtype)
+    padded = np.empty((a.shape[1] + 4, a.shape[2] + 4), dtype=np.float32)
     for k in range(n):
         # one pass over the plane: the maximum of every row
         for i in range(p):
@@ -331,11 +369,7 @@ def peak_search(plane: npt.NDArray[np.floating], a: npt.NDArray[np.float32],
         sx[k] = lx
         peak[k] = best
         second[k] = other
-        five[0, k] = _overlap_product(a, b, k, ly - 1, lx)
-        five[1, k] = _overlap_product(a, b, k, ly, lx)
-        five[2, k] = _overlap_product(a, b, k, ly + 1, lx)
-        five[3, k] = _overlap_product(a, b, k, ly, lx - 1)
-        five[4, k] = _overlap_product(a, b, k, ly, lx + 1)
+        _five_products(a, b, k, ly, lx, padded, five)
     return sy, sx, peak, second, five
 
 
@@ -395,6 +429,12 @@ def tensor_spline(ty: npt.NDArray[np.float64], tx: npt.NDArray[np.float64],
             for a in range(ky + 1):
                 acc += by[a] * coef[fy + a, m]
             line[m] = acc
+        if kx == 3:  # cubic (every grid of 4 or more columns): the loop below, unrolled
+            for j in range(nx):
+                fx = first_x[j]
+                out[i, j] = ((((0.0 + bx[j, 0] * line[fx]) + bx[j, 1] * line[fx + 1])
+                              + bx[j, 2] * line[fx + 2]) + bx[j, 3] * line[fx + 3])
+            continue
         for j in range(nx):
             acc = 0.0
             fx = first_x[j]
@@ -444,18 +484,46 @@ def centre_windows_at(image: npt.NDArray[np.floating], tops: npt.NDArray[np.intp
     for k in range(n):
         t = tops[k]
         lft = lefts[k]
-        total = 0.0
+        # four partial sums over the columns j % 4: independent chains the CPU overlaps
+        s0 = s1 = s2 = s3 = 0.0
         for i in range(h):
-            for j in range(w):
-                total += image[t + i, lft + j]
-        mean = total / (h * w)
-        acc = 0.0
+            row = image[t + i, lft:lft + w]
+            j = 0
+            while j + 4 <= w:
+                s0 += row[j]
+                s1 += row[j + 1]
+                s2 += row[j + 2]
+                s3 += row[j + 3]
+                j += 4
+            while j < w:
+                s0 += row[j]
+                j += 1
+        mean = ((s0 + s1) + (s2 + s3)) / (h * w)
+        s0 = s1 = s2 = s3 = 0.0
         for i in range(h):
-            for j in range(w):
-                val = image[t + i, lft + j] - mean
-                out[k, i, j] = val
-                acc += val * val
-        energy[k] = acc
+            row = image[t + i, lft:lft + w]
+            dst = out[k, i]
+            j = 0
+            while j + 4 <= w:
+                v0 = row[j] - mean
+                v1 = row[j + 1] - mean
+                v2 = row[j + 2] - mean
+                v3 = row[j + 3] - mean
+                dst[j] = v0
+                dst[j + 1] = v1
+                dst[j + 2] = v2
+                dst[j + 3] = v3
+                s0 += v0 * v0
+                s1 += v1 * v1
+                s2 += v2 * v2
+                s3 += v3 * v3
+                j += 4
+            while j < w:
+                v0 = row[j] - mean
+                dst[j] = v0
+                s0 += v0 * v0
+                j += 1
+        energy[k] = (s0 + s1) + (s2 + s3)
     return out, energy
 
 
@@ -471,21 +539,95 @@ def nanmedian_rows(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     out = np.empty(n)
     buf = np.empty(k)
     for r in range(n):
-        m = 0
-        for c in range(k):
-            val = a[r, c]
-            if val == val:  # not NaN
-                j = m
-                while j > 0 and buf[j - 1] > val:
-                    buf[j] = buf[j - 1]
-                    j -= 1
-                buf[j] = val
-                m += 1
-        if m == 0:
-            out[r] = math.nan
-        else:
-            out[r] = 0.5 * (buf[(m - 1) // 2] + buf[m // 2])
+        out[r] = _nanmedian(a[r], buf)
     return out
+
+
+@numba.njit(inline="always", nogil=True, cache=True)
+def _nanmedian(values: npt.NDArray[np.float64], buf: npt.NDArray[np.float64]) -> float:
+    """``np.nanmedian`` of a short row: insertion sort of its finite entries into ``buf``,
+    then the middle one, or the mean of the two middle ones; NaN where all are NaN."""
+    m = 0
+    for c in range(values.size):
+        val = values[c]
+        if val == val:  # not NaN
+            j = m
+            while j > 0 and buf[j - 1] > val:
+                buf[j] = buf[j - 1]
+                j -= 1
+            buf[j] = val
+            m += 1
+    if m == 0:
+        return math.nan
+    return 0.5 * (buf[(m - 1) // 2] + buf[m // 2])
+
+
+@numba.njit(inline="always", nogil=True, cache=True)
+def _median_residual(value: float, nb: npt.NDArray[np.float64], eps_px: float,
+                     dist: npt.NDArray[np.float64], buf: npt.NDArray[np.float64]
+                     ) -> tuple[float, float]:
+    """``(value - median) / norm`` and ``norm = median |nb - median| + eps`` of one
+    component and its neighbours ``nb`` (NaN ignored); ``dist``, ``buf`` scratch."""
+    med = _nanmedian(nb, buf)
+    for c in range(nb.size):
+        dist[c] = abs(nb[c] - med)
+    norm = _nanmedian(dist, buf) + eps_px
+    return (value - med) / norm, norm
+
+
+@numba.njit(nogil=True, cache=True)
+def median_test_scores(pu: npt.NDArray[np.float64], pv: npt.NDArray[np.float64],
+                       radius: int, eps_px: float, todo: npt.NDArray[np.bool_],
+                       score: npt.NDArray[np.float64], norm_u: npt.NDArray[np.float64],
+                       norm_v: npt.NDArray[np.float64], count: npt.NDArray[np.int64]) -> None:
+    """The normalized median test's residuals (Westerweel & Scarano 2005) at the grid
+    points ``todo``, in one pass.
+
+    Parameters
+    ----------
+    pu, pv : (ny + 2 r, nx + 2 r) float64
+        The two displacement components padded by ``radius`` on every side (NaN = none).
+    radius : int
+        Neighbourhood half-size ``r`` (the ``(2r+1)² - 1`` neighbours, centre excluded).
+    eps_px : float
+        The noise level added to the median residual.
+    todo : (ny, nx) bool
+        The points to compute; the others are left as they are.
+    score : (ny, nx) float64
+        ``((u - u_m) / (r_u + eps))² + ((v - v_m) / (r_v + eps))²``: ``u_m`` the median of
+        the neighbours, ``r_u`` the median of their distances to it, NaN ignored (written).
+    norm_u, norm_v : (ny, nx) float64
+        ``r_u + eps`` and ``r_v + eps`` (written).
+    count : (ny, nx) int64
+        Neighbours with both components finite (written).
+    """
+    ny, nx = todo.shape
+    k = (2 * radius + 1) ** 2 - 1
+    nb_u = np.empty(k)
+    nb_v = np.empty(k)
+    dist = np.empty(k)
+    buf = np.empty(k)
+    for i in range(ny):
+        for j in range(nx):
+            if not todo[i, j]:
+                continue
+            m = 0
+            finite = 0
+            for dy in range(-radius, radius + 1):
+                for dx in range(-radius, radius + 1):
+                    if dy == 0 and dx == 0:
+                        continue
+                    nb_u[m] = pu[radius + i + dy, radius + j + dx]
+                    nb_v[m] = pv[radius + i + dy, radius + j + dx]
+                    if math.isfinite(nb_u[m]) and math.isfinite(nb_v[m]):
+                        finite += 1
+                    m += 1
+            count[i, j] = finite
+            z_u, norm_u[i, j] = _median_residual(pu[radius + i, radius + j], nb_u, eps_px,
+                                                 dist, buf)
+            z_v, norm_v[i, j] = _median_residual(pv[radius + i, radius + j], nb_v, eps_px,
+                                                 dist, buf)
+            score[i, j] = (0.0 + z_u * z_u) + z_v * z_v
 
 
 @numba.njit(nogil=True, cache=True)
@@ -572,4 +714,4 @@ def _filter_lanes(lines: npt.NDArray[np.float64], poles: npt.NDArray[np.float64]
 
 #: The public compiled kernels (their dispatchers: ``targetoptions`` holds ``nogil``).
 KERNELS = (sample_pair, peak_search, tensor_spline, centre_windows, centre_windows_at,
-           nanmedian_rows, spline_coefficients)
+           nanmedian_rows, median_test_scores, spline_coefficients)

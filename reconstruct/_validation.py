@@ -57,14 +57,7 @@ def _neighbours(field: FloatArray, radius: int, points: _Points | None = None) -
     than ``radius + 1`` are padded with NaN.
     """
     ny, nx = field.shape
-    f = np.asarray(field, dtype=np.float64)
-    for axis, n in ((0, ny), (1, nx)):
-        width = [(0, 0), (0, 0)]
-        width[axis] = (radius, radius)
-        if n > radius:
-            f = np.pad(f, width, mode="reflect", reflect_type="odd")
-        else:
-            f = np.pad(f, width, constant_values=np.nan)
+    f = _pad_neighbourhood(field, radius)
     steps = [(dy, dx) for dy in range(-radius, radius + 1) for dx in range(-radius, radius + 1)
              if (dy, dx) != (0, 0)]
     if points is not None:
@@ -72,6 +65,20 @@ def _neighbours(field: FloatArray, radius: int, points: _Points | None = None) -
                          for dy, dx in steps], axis=-1)
     return np.stack([f[radius + dy : radius + dy + ny, radius + dx : radius + dx + nx]
                      for dy, dx in steps], axis=-1)
+
+
+def _pad_neighbourhood(field: FloatArray, radius: int) -> FloatArray:
+    """The field padded by ``radius`` on every side as :func:`_neighbours` sees it: odd
+    reflection, or NaN along an axis shorter than ``radius + 1``."""
+    f = np.asarray(field, dtype=np.float64)
+    for axis in (0, 1):
+        width = [(0, 0), (0, 0)]
+        width[axis] = (radius, radius)
+        if f.shape[axis] > radius:
+            f = np.pad(f, width, mode="reflect", reflect_type="odd")
+        else:
+            f = np.pad(f, width, constant_values=np.nan)
+    return f
 
 
 def _nanmedian_last(a: FloatArray) -> FloatArray:
@@ -135,6 +142,52 @@ def normalized_median_test(
     """
     u = np.asarray(u, dtype=np.float64)
     v = np.asarray(v, dtype=np.float64)
+    scores = _Scores(u.shape)
+    scores.update(u, v, radius, eps_px, None)
+    return scores.flag(u, v, threshold, min_neighbours, curvature_check)
+
+
+class _Scores:
+    """The normalized median test's residuals of every grid point: the score
+    ``r_u*² + r_v*²``, the normalisations ``rm + eps`` and the count of neighbours with
+    both components finite, computed by one compiled pass (without the GIL) over the
+    grid or over the points near those that changed."""
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        self.score = np.empty(shape)
+        self.norm_u = np.empty(shape)
+        self.norm_v = np.empty(shape)
+        self.count = np.empty(shape, dtype=np.int64)
+
+    def update(self, u: FloatArray, v: FloatArray, radius: int, eps_px: float,
+               changed: BoolArray | None) -> None:
+        """Recompute at every point (``changed`` None), or only at the points within
+        ``radius`` of a ``changed`` one: the rest see the same neighbours (the odd
+        reflection beyond the edge included) and keep their values, bit for bit."""
+        from fslab.reconstruct._kernels import median_test_scores
+
+        todo = (np.ones(u.shape, dtype=bool) if changed is None else ndimage.binary_dilation(
+            changed, structure=np.ones((2 * radius + 1, 2 * radius + 1), dtype=bool)))
+        median_test_scores(_pad_neighbourhood(u, radius), _pad_neighbourhood(v, radius),
+                           radius, float(eps_px), todo, self.score, self.norm_u,
+                           self.norm_v, self.count)
+
+    def flag(self, u: FloatArray, v: FloatArray, threshold: float, min_neighbours: int,
+             curvature_check: bool) -> BoolArray:
+        """The outliers of :func:`normalized_median_test` from these residuals."""
+        with np.errstate(invalid="ignore"):
+            bad = np.sqrt(self.score) > threshold
+        bad &= np.isfinite(u) & np.isfinite(v) & (self.count >= min_neighbours)
+        if curvature_check and bad.any():
+            bad &= ~_agrees_with_a_line(u, v, bad, self.norm_u, self.norm_v, threshold)
+        return bad
+
+
+def _median_test_scores(u: FloatArray, v: FloatArray, radius: int, eps_px: float
+                        ) -> tuple[FloatArray, FloatArray, FloatArray, npt.NDArray[np.int64]]:
+    """The normalised residual ``r_u*² + r_v*²`` of every grid point, the two
+    normalisations ``rm + eps`` and the count of neighbours with both components finite:
+    the NumPy reference of :func:`fslab.reconstruct._kernels.median_test_scores`."""
     nu = _neighbours(u, radius)
     nv = _neighbours(v, radius)
     count = np.sum(np.isfinite(nu) & np.isfinite(nv), axis=-1)
@@ -145,12 +198,7 @@ def normalized_median_test(
         res = _nanmedian_last(np.abs(nb - med[..., None]))
         norms.append(res + eps_px)
         score += ((comp - med) / norms[-1]) ** 2
-    with np.errstate(invalid="ignore"):
-        bad = np.sqrt(score) > threshold
-    bad &= np.isfinite(u) & np.isfinite(v) & (count >= min_neighbours)
-    if curvature_check and bad.any():
-        bad &= ~_agrees_with_a_line(u, v, bad, norms[0], norms[1], threshold)
-    return bad
+    return score, norms[0], norms[1], count
 
 
 def _agrees_with_a_line(u: FloatArray, v: FloatArray, bad: BoolArray, nu: FloatArray,
@@ -206,9 +254,12 @@ def iterative_median_test(
     uu = np.array(u, dtype=np.float64)
     vv = np.array(v, dtype=np.float64)
     flagged = np.zeros(uu.shape, dtype=bool)
+    scores = _Scores(uu.shape)
+    new: BoolArray | None = None
     for _ in range(max(1, iterations)):
-        new = normalized_median_test(uu, vv, threshold=threshold, eps_px=eps_px, radius=radius,
-                                     curvature_check=curvature_check)
+        # after the first round only the neighbourhoods of the removed vectors change
+        scores.update(uu, vv, radius, eps_px, new)
+        new = scores.flag(uu, vv, threshold, 3, curvature_check)
         if not new.any():
             break
         flagged |= new

@@ -43,8 +43,11 @@ Conventions
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import math
 import warnings
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields
 from typing import Literal, TypeVar, get_args
@@ -83,6 +86,7 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 _T = TypeVar("_T", bound=np.generic)
+_R = TypeVar("_R")
 
 DeformationMethod = Literal["symmetric", "offset"]
 ValidationMethod = Literal["normalized_median", "none"]
@@ -652,8 +656,11 @@ def _correlate_grid(
     settings: PIVSettings,
     offset_a: tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]] | None = None,
     offset_b: tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]] | None = None,
+    *,
+    pool: ThreadPoolExecutor | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray]:
-    """Correlate every window of ``grid``; returns ``du, dv, peak_ratio, usable``."""
+    """Correlate every window of ``grid`` (the chunks on ``pool``, or in this thread);
+    returns ``du, dv, peak_ratio, usable``."""
     ny, nx = grid.top.size, grid.left.size
     h, w = grid.window
     p, q = plane_shape(grid.window, settings.correlation)
@@ -686,7 +693,7 @@ def _correlate_grid(
                                      (np.flatnonzero(partial), True))
              for s in range(0, group.size, per_chunk)]
     cpus = usable_cpus()
-    threads = min(len(tasks), cpus)
+    threads = min(len(tasks), cpus) if pool is not None else 1
     # one FFT thread in each of several chunk threads (or on one CPU); else the FFTs' own
     fft_workers = 1 if threads > 1 or cpus == 1 else cpus
 
@@ -716,9 +723,8 @@ def _correlate_grid(
         pr[idx] = np.where(ok, res.peak_ratio, np.nan)
         usable[idx] = ok
 
-    if threads > 1:  # NumPy and pocketfft release the GIL on whole chunks
-        with ThreadPoolExecutor(max_workers=threads) as pool:
-            list(pool.map(correlate, tasks))
+    if pool is not None and threads > 1:  # the kernels and pocketfft release the GIL
+        list(pool.map(correlate, tasks))
     else:
         for task in tasks:
             correlate(task)
@@ -826,35 +832,53 @@ def piv(
         raise TypeError(f"settings must be a PIVSettings; got {type(settings).__name__}")
     a, b, m = _check_inputs(image_a, image_b, mask)
     _check_window_fits(a.shape, settings.window_px)
-    periodic = None if settings.periodic_check == "off" else find_periodic_backdrop(a, m)
     windows = _pass_windows(settings, (a.shape[0], a.shape[1]))
+    # One pool of one thread per CPU for the whole call (none on one CPU): the chunks of
+    # windows and the blocks of rows of every pass run on it, and the work that needs no
+    # earlier pass (the periodic-backdrop check, the B-spline prefilter of both images)
+    # is queued on it first, so it runs beside the first pass and its validation.
+    cpus = usable_cpus()
+    with ThreadPoolExecutor(max_workers=cpus) if cpus > 1 else contextlib.nullcontext() as pool:
+        return _run(a, b, m, windows, settings, pool, progress)
+
+
+def _run(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32], m: BoolArray | None,
+         windows: list[tuple[int, int]], settings: PIVSettings,
+         pool: ThreadPoolExecutor | None, progress: bool) -> PIVResult:
+    """The passes of :func:`piv` on checked inputs, on ``pool`` (None: this thread)."""
+    def later(fn: Callable[..., _R], *args: object) -> Callable[[], _R]:
+        """``fn(*args)`` started on the pool now (in this thread when first asked for, and
+        once, without one); the call returned gives its result."""
+        if pool is None:
+            return functools.cache(functools.partial(fn, *args))
+        return pool.submit(fn, *args).result
+
+    periodic_of = (None if settings.periodic_check == "off"
+                   else later(find_periodic_backdrop, a, m))
     total = len(windows) + settings.refinement_passes
-    coeff: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]] | None = None
+    order = settings.interpolation_order
+    deforms = settings.deformation == "symmetric" and total > 1
+    coeff_of = (later(prefilter, a, order), later(prefilter, b, order)) if deforms else None
 
     def run_pass(window: tuple[int, int],
                  pred: tuple[GridInterpolant, GridInterpolant] | None) -> tuple[_Grid, _PassOutput]:
-        nonlocal coeff
         grid = _make_grid((a.shape[0], a.shape[1]), window, settings.overlap)
         if pred is None:
-            du, dv, pr, usable = _correlate_grid(a, b, m, m, grid, settings)
+            du, dv, pr, usable = _correlate_grid(a, b, m, m, grid, settings, pool=pool)
             return grid, _validate(0.0, 0.0, du, dv, pr, usable, settings)
         pu = pred[0](grid.y_px, grid.x_px)
         pv = pred[1](grid.y_px, grid.x_px)
         if settings.deformation == "symmetric":
+            assert coeff_of is not None
             if settings.fast_coarse_passes and window != windows[-1]:
-                src, order = (a, b), 0  # cv2 cubic convolution on the raw images
+                src, src_order = (a, b), 0  # cv2 cubic convolution on the raw images
             else:
-                order = settings.interpolation_order
-                if coeff is None:
-                    with ThreadPoolExecutor(max_workers=min(2, usable_cpus())) as pool:
-                        ca, cb = pool.map(lambda img: prefilter(img, order), (a, b))
-                    coeff = (ca, cb)
-                src = coeff
+                src, src_order = (coeff_of[0](), coeff_of[1]()), order
             ad, bd, va, vb = deform_symmetric(
-                src[0], src[1], pred[0], pred[1], order=order,
-                valid=m, row_range=grid.row_range, col_range=grid.col_range,
+                src[0], src[1], pred[0], pred[1], order=src_order,
+                valid=m, row_range=grid.row_range, col_range=grid.col_range, pool=pool,
             )
-            du, dv, pr, usable = _correlate_grid(ad, bd, va, vb, grid, settings)
+            du, dv, pr, usable = _correlate_grid(ad, bd, va, vb, grid, settings, pool=pool)
             return grid, _validate(pu, pv, du, dv, pr, usable, settings)
         # Integer window offset, split between the two images.
         sy = np.rint(pv).astype(np.intp)
@@ -867,7 +891,8 @@ def piv(
         vm = np.ones(a.shape, dtype=bool) if m is None else m
         vp = np.pad(vm, pad)  # outside the image: invalid
         shifted = _Grid(grid.window, grid.top + pad, grid.left + pad)
-        du, dv, pr, usable = _correlate_grid(ap, bp, vp, vp, shifted, settings, oa, ob)
+        du, dv, pr, usable = _correlate_grid(ap, bp, vp, vp, shifted, settings, oa, ob,
+                                             pool=pool)
         return grid, _validate(pu, pv, sx - pu + du, sy - pv + dv, pr, usable, settings)
 
     history: list[float] = []
@@ -898,6 +923,7 @@ def piv(
         stage(bar, f"{len(ran)} passes, last window {_wxh(ran[-1])} px, "
                    f"{int(np.count_nonzero(np.isfinite(out.u_raw)))} valid vectors")
 
+    periodic = None if periodic_of is None else periodic_of()
     jump = None if periodic is None else periodic.may_have_jumped(out.u, out.v) & out.usable
     _quality(out, settings, "" if periodic is None else
              f"; the reference shows a periodic backdrop ({periodic.describe()}): {_USE_FCD}")

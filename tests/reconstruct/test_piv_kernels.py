@@ -314,3 +314,47 @@ def test_peak_search_takes_the_first_of_equal_maxima() -> None:
     plane[0, 9, 3] = 1.0
     _, _, _, second, _ = _kernels.peak_search(plane, a, a, 2)
     assert second[0] == 1.0
+
+
+@pytest.mark.parametrize("shape, radius", [((31, 27), 1), ((5, 1), 1), ((2, 7), 2),
+                                           ((14, 12), 3)])
+def test_median_test_scores_match_numpy(shape: tuple[int, int], radius: int) -> None:
+    """The compiled residuals of the normalized median test are the NumPy path's bit for
+    bit (the same medians, the same arithmetic), NaN neighbours and short axes included."""
+    from fslab.reconstruct._validation import _median_test_scores, _pad_neighbourhood
+
+    rng = np.random.default_rng(12)
+    u = rng.normal(size=shape)
+    v = rng.normal(size=shape)
+    u[rng.random(shape) < 0.2] = np.nan
+    v[rng.random(shape) < 0.1] = np.nan
+    got = (np.empty(shape), np.empty(shape), np.empty(shape), np.empty(shape, np.int64))
+    _kernels.median_test_scores(_pad_neighbourhood(u, radius), _pad_neighbourhood(v, radius),
+                                radius, 0.1, np.ones(shape, dtype=bool), *got)
+    ref = _median_test_scores(u, v, radius, 0.1)
+    for name, g, r in zip(("score", "norm_u", "norm_v", "count"), got, ref, strict=True):
+        np.testing.assert_array_equal(g, r, err_msg=name)
+    assert np.isfinite(got[0]).any() and np.isnan(got[0]).any()
+
+
+@pytest.mark.parametrize("radius", [1, 2])
+def test_median_test_rescored_near_removed_vectors_only(radius: int) -> None:
+    """Recomputing the residuals only within ``radius`` of the vectors removed (those at
+    the grid's edge and corners included, whose odd reflection changes too) gives those of
+    the whole grid, bit for bit."""
+    from fslab.reconstruct._validation import _median_test_scores, _Scores
+
+    rng = np.random.default_rng(13)
+    u = rng.normal(size=(17, 15))
+    v = rng.normal(size=(17, 15))
+    scores = _Scores(u.shape)
+    scores.update(u, v, radius, 0.1, None)
+    removed = rng.random(u.shape) < 0.08
+    removed[0, 0] = removed[-1, 7] = removed[4, -1] = True
+    u[removed] = np.nan
+    v[removed] = np.nan
+    scores.update(u, v, radius, 0.1, removed)
+    ref = _median_test_scores(u, v, radius, 0.1)
+    got = (scores.score, scores.norm_u, scores.norm_v, scores.count)
+    for name, g, r in zip(("score", "norm_u", "norm_v", "count"), got, ref, strict=True):
+        np.testing.assert_array_equal(g, r, err_msg=name)
