@@ -15,7 +15,7 @@ on coefficients prefiltered once per image (``spline_filter``'s values), by the
 compiled kernel :func:`fslab.reconstruct._kernels.sample_pair`, which gives
 ``scipy.ndimage.map_coordinates``'s values (``_sample`` keeps that SciPy path, the
 reference of the tests and OpenCV's path of the coarse passes).  The kernel and the
-predictor's spline (:func:`fslab.reconstruct._kernels.tensor_spline`, FITPACK's values)
+predictor's spline (:func:`fslab.reconstruct._spline_kernels.tensor_spline`, FITPACK's values)
 run without the GIL, so the blocks of rows deform on all cores at once.
 
 Why B-splines rather than ``cv2.remap(INTER_CUBIC)``: OpenCV quantises the
@@ -107,7 +107,7 @@ class GridInterpolant:
     ) -> npt.NDArray[np.float64]:
         """The spline on the tensor grid ``yc x xc`` (inside the grid's span): FITPACK's
         ``bispev`` values, from a compiled kernel that runs without the GIL."""
-        from fslab.reconstruct._kernels import tensor_spline
+        from fslab.reconstruct._spline_kernels import tensor_spline
 
         ky, kx = self._ky, self._kx
         return tensor_spline(self._knots[0], self._knots[1], self._coef, ky, kx, yc, xc)

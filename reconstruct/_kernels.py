@@ -29,12 +29,9 @@ __all__ = [
     "KERNELS",
     "centre_windows",
     "centre_windows_at",
-    "median_test_scores",
-    "nanmedian_rows",
     "peak_search",
     "sample_pair",
     "spline_coefficients",
-    "tensor_spline",
 ]
 
 
@@ -373,77 +370,6 @@ def peak_search(plane: npt.NDArray[np.floating], a: npt.NDArray[np.float32],
     return sy, sx, peak, second, five
 
 
-@numba.njit(inline="always", nogil=True, cache=True)
-def _basis(t: npt.NDArray[np.float64], k: int, x: float, out: npt.NDArray[np.float64]) -> int:
-    """The ``k + 1`` non-zero B-splines of degree ``k`` on knots ``t`` at ``x`` (Cox-de Boor,
-    de Boor's ``bsplvb``); returns the index of the first one.  ``x`` in ``[t[k], t[n]]``."""
-    n = t.size - k - 1
-    span = k
-    while span < n - 1 and t[span + 1] <= x:
-        span += 1
-    left = np.empty(k + 1)
-    right = np.empty(k + 1)
-    out[0] = 1.0
-    for j in range(1, k + 1):
-        left[j] = x - t[span + 1 - j]
-        right[j] = t[span + j] - x
-        saved = 0.0
-        for r in range(j):
-            temp = out[r] / (right[r + 1] + left[j - r])
-            out[r] = saved + right[r + 1] * temp
-            saved = left[j - r] * temp
-        out[j] = saved
-    return span - k
-
-
-@numba.njit(nogil=True, cache=True)
-def tensor_spline(ty: npt.NDArray[np.float64], tx: npt.NDArray[np.float64],
-                  coef: npt.NDArray[np.float64], ky: int, kx: int,
-                  yq: npt.NDArray[np.float64], xq: npt.NDArray[np.float64]
-                  ) -> npt.NDArray[np.float64]:
-    """Tensor-product spline ``sum c[a, b] B_a(y) B_b(x)`` on the grid ``yq x xq``.
-
-    Parameters
-    ----------
-    ty, tx : knots along rows and columns (FITPACK's ``tck[0]``, ``tck[1]``)
-    coef : (len(ty) - ky - 1, len(tx) - kx - 1) coefficients
-    ky, kx : degrees along rows and columns
-    yq, xq : query rows and columns, inside the knots' base intervals
-
-    Returns
-    -------
-    (len(yq), len(xq)) float64, FITPACK's ``bispev`` values to rounding.
-    """
-    nx = xq.size
-    bx = np.empty((nx, kx + 1))
-    first_x = np.empty(nx, dtype=np.int64)
-    for j in range(nx):
-        first_x[j] = _basis(tx, kx, xq[j], bx[j])
-    by = np.empty(ky + 1)
-    line = np.empty(coef.shape[1])
-    out = np.empty((yq.size, nx))
-    for i in range(yq.size):
-        fy = _basis(ty, ky, yq[i], by)
-        for m in range(coef.shape[1]):
-            acc = 0.0
-            for a in range(ky + 1):
-                acc += by[a] * coef[fy + a, m]
-            line[m] = acc
-        if kx == 3:  # cubic (every grid of 4 or more columns): the loop below, unrolled
-            for j in range(nx):
-                fx = first_x[j]
-                out[i, j] = ((((0.0 + bx[j, 0] * line[fx]) + bx[j, 1] * line[fx + 1])
-                              + bx[j, 2] * line[fx + 2]) + bx[j, 3] * line[fx + 3])
-            continue
-        for j in range(nx):
-            acc = 0.0
-            fx = first_x[j]
-            for b in range(kx + 1):
-                acc += bx[j, b] * line[fx + b]
-            out[i, j] = acc
-    return out
-
-
 @numba.njit(nogil=True, cache=True)
 def centre_windows(win: npt.NDArray[np.floating]
                    ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64]]:
@@ -525,109 +451,6 @@ def centre_windows_at(image: npt.NDArray[np.floating], tops: npt.NDArray[np.intp
                 j += 1
         energy[k] = (s0 + s1) + (s2 + s3)
     return out, energy
-
-
-@numba.njit(nogil=True, cache=True)
-def nanmedian_rows(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """Median of each row ignoring NaN (NaN where all are NaN), as ``np.nanmedian``.
-
-    The rows are short (the 8-48 neighbours of a grid point): an insertion sort of the
-    finite entries, then the mean of the two middle ones (the one middle one for an odd
-    count), the same arithmetic as ``np.nanmedian``.
-    """
-    n, k = a.shape
-    out = np.empty(n)
-    buf = np.empty(k)
-    for r in range(n):
-        out[r] = _nanmedian(a[r], buf)
-    return out
-
-
-@numba.njit(inline="always", nogil=True, cache=True)
-def _nanmedian(values: npt.NDArray[np.float64], buf: npt.NDArray[np.float64]) -> float:
-    """``np.nanmedian`` of a short row: insertion sort of its finite entries into ``buf``,
-    then the middle one, or the mean of the two middle ones; NaN where all are NaN."""
-    m = 0
-    for c in range(values.size):
-        val = values[c]
-        if val == val:  # not NaN
-            j = m
-            while j > 0 and buf[j - 1] > val:
-                buf[j] = buf[j - 1]
-                j -= 1
-            buf[j] = val
-            m += 1
-    if m == 0:
-        return math.nan
-    return 0.5 * (buf[(m - 1) // 2] + buf[m // 2])
-
-
-@numba.njit(inline="always", nogil=True, cache=True)
-def _median_residual(value: float, nb: npt.NDArray[np.float64], eps_px: float,
-                     dist: npt.NDArray[np.float64], buf: npt.NDArray[np.float64]
-                     ) -> tuple[float, float]:
-    """``(value - median) / norm`` and ``norm = median |nb - median| + eps`` of one
-    component and its neighbours ``nb`` (NaN ignored); ``dist``, ``buf`` scratch."""
-    med = _nanmedian(nb, buf)
-    for c in range(nb.size):
-        dist[c] = abs(nb[c] - med)
-    norm = _nanmedian(dist, buf) + eps_px
-    return (value - med) / norm, norm
-
-
-@numba.njit(nogil=True, cache=True)
-def median_test_scores(pu: npt.NDArray[np.float64], pv: npt.NDArray[np.float64],
-                       radius: int, eps_px: float, todo: npt.NDArray[np.bool_],
-                       score: npt.NDArray[np.float64], norm_u: npt.NDArray[np.float64],
-                       norm_v: npt.NDArray[np.float64], count: npt.NDArray[np.int64]) -> None:
-    """The normalized median test's residuals (Westerweel & Scarano 2005) at the grid
-    points ``todo``, in one pass.
-
-    Parameters
-    ----------
-    pu, pv : (ny + 2 r, nx + 2 r) float64
-        The two displacement components padded by ``radius`` on every side (NaN = none).
-    radius : int
-        Neighbourhood half-size ``r`` (the ``(2r+1)² - 1`` neighbours, centre excluded).
-    eps_px : float
-        The noise level added to the median residual.
-    todo : (ny, nx) bool
-        The points to compute; the others are left as they are.
-    score : (ny, nx) float64
-        ``((u - u_m) / (r_u + eps))² + ((v - v_m) / (r_v + eps))²``: ``u_m`` the median of
-        the neighbours, ``r_u`` the median of their distances to it, NaN ignored (written).
-    norm_u, norm_v : (ny, nx) float64
-        ``r_u + eps`` and ``r_v + eps`` (written).
-    count : (ny, nx) int64
-        Neighbours with both components finite (written).
-    """
-    ny, nx = todo.shape
-    k = (2 * radius + 1) ** 2 - 1
-    nb_u = np.empty(k)
-    nb_v = np.empty(k)
-    dist = np.empty(k)
-    buf = np.empty(k)
-    for i in range(ny):
-        for j in range(nx):
-            if not todo[i, j]:
-                continue
-            m = 0
-            finite = 0
-            for dy in range(-radius, radius + 1):
-                for dx in range(-radius, radius + 1):
-                    if dy == 0 and dx == 0:
-                        continue
-                    nb_u[m] = pu[radius + i + dy, radius + j + dx]
-                    nb_v[m] = pv[radius + i + dy, radius + j + dx]
-                    if math.isfinite(nb_u[m]) and math.isfinite(nb_v[m]):
-                        finite += 1
-                    m += 1
-            count[i, j] = finite
-            z_u, norm_u[i, j] = _median_residual(pu[radius + i, radius + j], nb_u, eps_px,
-                                                 dist, buf)
-            z_v, norm_v[i, j] = _median_residual(pv[radius + i, radius + j], nb_v, eps_px,
-                                                 dist, buf)
-            score[i, j] = (0.0 + z_u * z_u) + z_v * z_v
 
 
 @numba.njit(nogil=True, cache=True)
@@ -713,5 +536,4 @@ def _filter_lanes(lines: npt.NDArray[np.float64], poles: npt.NDArray[np.float64]
 
 
 #: The public compiled kernels (their dispatchers: ``targetoptions`` holds ``nogil``).
-KERNELS = (sample_pair, peak_search, tensor_spline, centre_windows, centre_windows_at,
-           nanmedian_rows, median_test_scores, spline_coefficients)
+KERNELS = (sample_pair, peak_search, centre_windows, centre_windows_at, spline_coefficients)

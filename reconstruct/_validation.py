@@ -85,11 +85,11 @@ def _nanmedian_last(a: FloatArray) -> FloatArray:
     """Median over the last axis ignoring NaN (NaN where all are NaN), as ``np.nanmedian``.
 
     The axis is short here (the 8-24 neighbours of a grid point): a compiled kernel
-    (:func:`fslab.reconstruct._kernels.nanmedian_rows`, without the GIL) sorts each
+    (:func:`fslab.reconstruct._validation_kernels.nanmedian_rows`, without the GIL) sorts each
     row's finite entries and reads the middle; the results are bit for bit those of
     ``np.nanmedian``.
     """
-    from fslab.reconstruct._kernels import nanmedian_rows
+    from fslab.reconstruct._validation_kernels import nanmedian_rows
 
     arr = np.asarray(a, dtype=np.float64)
     flat = np.ascontiguousarray(arr.reshape(-1, arr.shape[-1]))
@@ -164,7 +164,7 @@ class _Scores:
         """Recompute at every point (``changed`` None), or only at the points within
         ``radius`` of a ``changed`` one: the rest see the same neighbours (the odd
         reflection beyond the edge included) and keep their values, bit for bit."""
-        from fslab.reconstruct._kernels import median_test_scores
+        from fslab.reconstruct._validation_kernels import median_test_scores
 
         todo = (np.ones(u.shape, dtype=bool) if changed is None else ndimage.binary_dilation(
             changed, structure=np.ones((2 * radius + 1, 2 * radius + 1), dtype=bool)))
@@ -187,7 +187,7 @@ def _median_test_scores(u: FloatArray, v: FloatArray, radius: int, eps_px: float
                         ) -> tuple[FloatArray, FloatArray, FloatArray, npt.NDArray[np.int64]]:
     """The normalised residual ``r_u*² + r_v*²`` of every grid point, the two
     normalisations ``rm + eps`` and the count of neighbours with both components finite:
-    the NumPy reference of :func:`fslab.reconstruct._kernels.median_test_scores`."""
+    the NumPy reference of :func:`fslab.reconstruct._validation_kernels.median_test_scores`."""
     nu = _neighbours(u, radius)
     nv = _neighbours(v, radius)
     count = np.sum(np.isfinite(nu) & np.isfinite(nv), axis=-1)

@@ -26,7 +26,13 @@ from numba.core.caching import NullCache
 from scipy import ndimage
 
 from fslab.benchmarks import synthetic as syn
-from fslab.reconstruct import _correlation, _deform, _kernels
+from fslab.reconstruct import (
+    _correlation,
+    _deform,
+    _kernels,
+    _spline_kernels,
+    _validation_kernels,
+)
 from fslab.reconstruct._correlation import _linear_five, _signed_lags
 from fslab.reconstruct._deform import GridInterpolant, prefilter
 from fslab.reconstruct.piv import PIVSettings, piv
@@ -176,7 +182,7 @@ def test_piv_matches_the_scipy_path(pair: tuple[np.ndarray, np.ndarray],
 
 
 def test_kernels_compile_without_the_gil_and_are_cached() -> None:
-    for kernel in _kernels.KERNELS:
+    for kernel in _kernels.KERNELS + _spline_kernels.KERNELS + _validation_kernels.KERNELS:
         assert kernel.targetoptions["nogil"] is True, kernel.py_func.__name__
         # cache=True gives the dispatcher an on-disk cache instead of numba's NullCache
         assert not isinstance(kernel._cache, NullCache), kernel.py_func.__name__
@@ -329,8 +335,9 @@ def test_median_test_scores_match_numpy(shape: tuple[int, int], radius: int) -> 
     u[rng.random(shape) < 0.2] = np.nan
     v[rng.random(shape) < 0.1] = np.nan
     got = (np.empty(shape), np.empty(shape), np.empty(shape), np.empty(shape, np.int64))
-    _kernels.median_test_scores(_pad_neighbourhood(u, radius), _pad_neighbourhood(v, radius),
-                                radius, 0.1, np.ones(shape, dtype=bool), *got)
+    _validation_kernels.median_test_scores(_pad_neighbourhood(u, radius),
+                                           _pad_neighbourhood(v, radius), radius, 0.1,
+                                           np.ones(shape, dtype=bool), *got)
     ref = _median_test_scores(u, v, radius, 0.1)
     for name, g, r in zip(("score", "norm_u", "norm_v", "count"), got, ref, strict=True):
         np.testing.assert_array_equal(g, r, err_msg=name)
