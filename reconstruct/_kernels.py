@@ -349,10 +349,10 @@ def peak_search(plane: npt.NDArray[np.floating], a: npt.NDArray[np.float32],
         # through it by their columns outside it
         other = -math.inf
         for i in range(p):
-            dy = (i - by) % p
+            dy = i - by if i >= by else i - by + p  # (i - by) % p, without a division
             if dy <= radius or dy >= p - radius:
                 for j in range(q):
-                    dx = (j - bx) % q
+                    dx = j - bx if j >= bx else j - bx + q  # (j - bx) % q
                     if dx <= radius or dx >= q - radius:
                         continue
                     val = plane[k, i, j]
