@@ -57,7 +57,7 @@ def _neighbours(field: FloatArray, radius: int, points: _Points | None = None) -
     than ``radius + 1`` are padded with NaN.
     """
     ny, nx = field.shape
-    f = _pad_neighbourhood(field, radius)
+    f = _odd_pad(field, radius)
     steps = [(dy, dx) for dy in range(-radius, radius + 1) for dx in range(-radius, radius + 1)
              if (dy, dx) != (0, 0)]
     if points is not None:
@@ -65,20 +65,6 @@ def _neighbours(field: FloatArray, radius: int, points: _Points | None = None) -
                          for dy, dx in steps], axis=-1)
     return np.stack([f[radius + dy : radius + dy + ny, radius + dx : radius + dx + nx]
                      for dy, dx in steps], axis=-1)
-
-
-def _pad_neighbourhood(field: FloatArray, radius: int) -> FloatArray:
-    """The field padded by ``radius`` on every side as :func:`_neighbours` sees it: odd
-    reflection, or NaN along an axis shorter than ``radius + 1``."""
-    f = np.asarray(field, dtype=np.float64)
-    for axis in (0, 1):
-        width = [(0, 0), (0, 0)]
-        width[axis] = (radius, radius)
-        if f.shape[axis] > radius:
-            f = np.pad(f, width, mode="reflect", reflect_type="odd")
-        else:
-            f = np.pad(f, width, constant_values=np.nan)
-    return f
 
 
 def _nanmedian_last(a: FloatArray) -> FloatArray:
@@ -168,7 +154,7 @@ class _Scores:
 
         todo = (np.ones(u.shape, dtype=bool) if changed is None else ndimage.binary_dilation(
             changed, structure=np.ones((2 * radius + 1, 2 * radius + 1), dtype=bool)))
-        median_test_scores(_pad_neighbourhood(u, radius), _pad_neighbourhood(v, radius),
+        median_test_scores(_odd_pad(u, radius), _odd_pad(v, radius),
                            radius, float(eps_px), todo, self.score, self.norm_u,
                            self.norm_v, self.count)
 

@@ -933,7 +933,7 @@ def _run(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32], m: BoolArray | 
         said = (_periodic_message(periodic, int(jump.sum()), int(out.usable.sum()), largest),)
         if settings.periodic_check == "raise":
             raise PIVQualityError(said[0])
-        warnings.warn(said[0], PeriodicBackdropWarning, stacklevel=2)
+        warnings.warn(said[0], PeriodicBackdropWarning, stacklevel=3)
     if settings.replace_outliers:
         u, v, replaced = out.u, out.v, out.replaced
     else:
@@ -988,4 +988,4 @@ def _quality(out: _PassOutput, settings: PIVSettings, hint: str = "") -> None:
     )
     if settings.quality_check == "raise":
         raise PIVQualityError(msg)
-    warnings.warn(msg, RuntimeWarning, stacklevel=3)
+    warnings.warn(msg, RuntimeWarning, stacklevel=4)

@@ -327,7 +327,7 @@ def test_peak_search_takes_the_first_of_equal_maxima() -> None:
 def test_median_test_scores_match_numpy(shape: tuple[int, int], radius: int) -> None:
     """The compiled residuals of the normalized median test are the NumPy path's bit for
     bit (the same medians, the same arithmetic), NaN neighbours and short axes included."""
-    from fslab.reconstruct._validation import _median_test_scores, _pad_neighbourhood
+    from fslab.reconstruct._validation import _median_test_scores, _odd_pad
 
     rng = np.random.default_rng(12)
     u = rng.normal(size=shape)
@@ -335,8 +335,8 @@ def test_median_test_scores_match_numpy(shape: tuple[int, int], radius: int) -> 
     u[rng.random(shape) < 0.2] = np.nan
     v[rng.random(shape) < 0.1] = np.nan
     got = (np.empty(shape), np.empty(shape), np.empty(shape), np.empty(shape, np.int64))
-    _validation_kernels.median_test_scores(_pad_neighbourhood(u, radius),
-                                           _pad_neighbourhood(v, radius), radius, 0.1,
+    _validation_kernels.median_test_scores(_odd_pad(u, radius),
+                                           _odd_pad(v, radius), radius, 0.1,
                                            np.ones(shape, dtype=bool), *got)
     ref = _median_test_scores(u, v, radius, 0.1)
     for name, g, r in zip(("score", "norm_u", "norm_v", "count"), got, ref, strict=True):
