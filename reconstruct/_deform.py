@@ -15,7 +15,7 @@ on coefficients prefiltered once per image (``spline_filter``'s values), by the
 compiled kernel :func:`fslab.reconstruct._kernels.sample_pair`, which gives
 ``scipy.ndimage.map_coordinates``'s values (``_sample`` keeps that SciPy path, the
 reference of the tests and OpenCV's path of the coarse passes).  The kernel and the
-predictor's spline (:func:`fslab.reconstruct._kernels.tensor_spline`, FITPACK's values)
+predictor's spline (:func:`fslab.reconstruct._spline_kernels.tensor_spline`, FITPACK's values)
 run without the GIL, so the blocks of rows deform on all cores at once.
 
 Why B-splines rather than ``cv2.remap(INTER_CUBIC)``: OpenCV quantises the
@@ -107,7 +107,7 @@ class GridInterpolant:
     ) -> npt.NDArray[np.float64]:
         """The spline on the tensor grid ``yc x xc`` (inside the grid's span): FITPACK's
         ``bispev`` values, from a compiled kernel that runs without the GIL."""
-        from fslab.reconstruct._kernels import tensor_spline
+        from fslab.reconstruct._spline_kernels import tensor_spline
 
         ky, kx = self._ky, self._kx
         return tensor_spline(self._knots[0], self._knots[1], self._coef, ky, kx, yc, xc)
@@ -263,6 +263,7 @@ def deform_symmetric(
     valid: BoolArray | None = None,
     row_range: tuple[int, int] | None = None,
     col_range: tuple[int, int] | None = None,
+    pool: ThreadPoolExecutor | None = None,
 ) -> tuple[
     npt.NDArray[np.float32], npt.NDArray[np.float32], BoolArray | None, BoolArray | None
 ]:
@@ -285,6 +286,9 @@ def deform_symmetric(
         Only this part of the image is deformed (the area the windows cover);
         the rest of the output is zero / invalid and is not looked at when
         deciding whether every pixel is valid.
+    pool : ThreadPoolExecutor, optional
+        Where the blocks of rows run (the caller's pool); default a pool of one thread
+        per CPU (up to 8) for this call.
 
     Returns
     -------
@@ -335,9 +339,11 @@ def deform_symmetric(
 
     starts = list(range(r0, r1, BLOCK_ROWS))
     workers = min(len(starts), usable_cpus(), 8)
-    if workers > 1:
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            list(pool.map(block, starts))
+    if pool is not None and len(starts) > 1:
+        list(pool.map(block, starts))
+    elif workers > 1:
+        with ThreadPoolExecutor(max_workers=workers) as own:
+            list(own.map(block, starts))
     else:
         for s in starts:
             block(s)

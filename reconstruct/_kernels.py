@@ -29,11 +29,9 @@ __all__ = [
     "KERNELS",
     "centre_windows",
     "centre_windows_at",
-    "nanmedian_rows",
     "peak_search",
     "sample_pair",
     "spline_coefficients",
-    "tensor_spline",
 ]
 
 
@@ -127,6 +125,16 @@ def _interpolate(coeff: npt.NDArray[np.float32], y: float, x: float, order: int,
     return acc
 
 
+@numba.njit(nogil=True, cache=True)
+def _interpolate_at(coeff: npt.NDArray[np.float32], y: float, x: float, order: int,
+                    wy: npt.NDArray[np.float64], wx: npt.NDArray[np.float64],
+                    iy: npt.NDArray[np.int64], ix: npt.NDArray[np.int64]) -> float:
+    """:func:`_interpolate` as a call of its own, not inlined: the pixels near the edges
+    and the orders other than 3 take it, and the cubic loop of :func:`sample_pair` stays
+    small."""
+    return _interpolate(coeff, y, x, order, wy, wx, iy, ix)
+
+
 @numba.njit(inline="always", nogil=True, cache=True)
 def _cubic_inside(coeff: npt.NDArray[np.float32], y: float, x: float) -> float:
     """Cubic B-spline at ``(y, x)`` whose 4 x 4 support lies inside the image (no fold)."""
@@ -196,17 +204,20 @@ def sample_pair(coeff_a: npt.NDArray[np.float32], coeff_b: npt.NDArray[np.float3
             dy = half_v[i, j]
             dx = half_u[i, j]
             ya, xa, yb, xb = row - dy, col - dx, row + dy, col + dx
-            # order 3 with the 4 x 4 support inside the image: no fold (most pixels)
+            # order 3 with the 4 x 4 support inside the image: no fold, and the source
+            # inside the image (most pixels)
             if cubic and 1.0 <= ya < h - 3.0 and 1.0 <= xa < w - 3.0:
                 out_a[i, j] = _cubic_inside(coeff_a, ya, xa)
+                ok_a[i, j] = not use_valid or _source_ok(ya, xa, h, w, valid, use_valid)
             else:
-                out_a[i, j] = _interpolate(coeff_a, ya, xa, order, wy, wx, iy, ix)
+                out_a[i, j] = _interpolate_at(coeff_a, ya, xa, order, wy, wx, iy, ix)
+                ok_a[i, j] = _source_ok(ya, xa, h, w, valid, use_valid)
             if cubic and 1.0 <= yb < h - 3.0 and 1.0 <= xb < w - 3.0:
                 out_b[i, j] = _cubic_inside(coeff_b, yb, xb)
+                ok_b[i, j] = not use_valid or _source_ok(yb, xb, h, w, valid, use_valid)
             else:
-                out_b[i, j] = _interpolate(coeff_b, yb, xb, order, wy, wx, iy, ix)
-            ok_a[i, j] = _source_ok(ya, xa, h, w, valid, use_valid)
-            ok_b[i, j] = _source_ok(yb, xb, h, w, valid, use_valid)
+                out_b[i, j] = _interpolate_at(coeff_b, yb, xb, order, wy, wx, iy, ix)
+                ok_b[i, j] = _source_ok(yb, xb, h, w, valid, use_valid)
 
 
 @numba.njit(inline="always", nogil=True, cache=True)
@@ -223,27 +234,50 @@ def _source_ok(y: float, x: float, h: int, w: int, valid: npt.NDArray[np.bool_],
 
 
 @numba.njit(inline="always", nogil=True, cache=True)
-def _overlap_product(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32], n: int,
-                     ly: int, lx: int) -> float:
-    """``sum a(x) b(x + s) / n(s)`` over the pixels where both windows overlap at lag ``s``."""
+def _five_products(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32], n: int,
+                   ly: int, lx: int, padded: npt.NDArray[np.float32],
+                   five: npt.NDArray[np.float64]) -> None:
+    """``sum a(x) b(x + s) / n(s)`` over the pixels where both windows ``n`` overlap at the
+    lag ``s = (ly, lx)`` and its four neighbours, into ``five[:, n]`` (up, centre, down,
+    left, right; NaN for a lag beyond the window).
+
+    One pass over ``a``: window ``b`` is copied into ``padded`` (``(h + 4, w + 4)``) inside
+    a border of zeros, so that the five products at every pixel of ``a`` whose centre lag
+    reaches within one pixel of ``b`` are the overlap sums, the pixels beyond ``b`` adding
+    zero; five independent chains of additions the CPU overlaps.
+    """
     _, h, w = a.shape
+    padded[:, :] = 0.0
+    for i in range(h):
+        for j in range(w):
+            padded[i + 2, j + 2] = b[n, i, j]
+    s_up = s_c = s_dn = s_l = s_r = 0.0
+    for i in range(max(0, -ly - 1), min(h, h - ly + 1)):
+        r = i + ly + 2
+        for j in range(max(0, -lx - 1), min(w, w - lx + 1)):
+            av = float(a[n, i, j])
+            c = j + lx + 2
+            s_up += av * padded[r - 1, c]
+            s_c += av * padded[r, c]
+            s_dn += av * padded[r + 1, c]
+            s_l += av * padded[r, c - 1]
+            s_r += av * padded[r, c + 1]
+    _overlap_mean(five, 0, n, s_up, ly - 1, lx, h, w)
+    _overlap_mean(five, 1, n, s_c, ly, lx, h, w)
+    _overlap_mean(five, 2, n, s_dn, ly + 1, lx, h, w)
+    _overlap_mean(five, 3, n, s_l, ly, lx - 1, h, w)
+    _overlap_mean(five, 4, n, s_r, ly, lx + 1, h, w)
+
+
+@numba.njit(inline="always", nogil=True, cache=True)
+def _overlap_mean(five: npt.NDArray[np.float64], m: int, n: int, total: float, ly: int,
+                  lx: int, h: int, w: int) -> None:
+    """``five[m, n]``: the sum ``total`` at lag ``(ly, lx)`` over its ``(h - |ly|)(w - |lx|)``
+    overlapping pixels (NaN for a lag beyond the window)."""
     if abs(ly) >= h or abs(lx) >= w:
-        return math.nan
-    # four partial sums: independent chains of additions the CPU overlaps
-    s0 = s1 = s2 = s3 = 0.0
-    j0, j1 = max(0, -lx), w - max(0, lx)
-    for i in range(max(0, -ly), h - max(0, ly)):
-        j = j0
-        while j + 4 <= j1:
-            s0 += float(a[n, i, j]) * float(b[n, i + ly, j + lx])
-            s1 += float(a[n, i, j + 1]) * float(b[n, i + ly, j + 1 + lx])
-            s2 += float(a[n, i, j + 2]) * float(b[n, i + ly, j + 2 + lx])
-            s3 += float(a[n, i, j + 3]) * float(b[n, i + ly, j + 3 + lx])
-            j += 4
-        while j < j1:
-            s0 += float(a[n, i, j]) * float(b[n, i + ly, j + lx])
-            j += 1
-    return ((s0 + s1) + (s2 + s3)) / ((h - abs(ly)) * (w - abs(lx)))
+        five[m, n] = math.nan
+    else:
+        five[m, n] = total / ((h - abs(ly)) * (w - abs(lx)))
 
 
 @numba.njit(nogil=True, cache=True, fastmath={"nnan", "nsz"})
@@ -295,6 +329,7 @@ def peak_search(plane: npt.NDArray[np.floating], a: npt.NDArray[np.float32],
     second = np.empty(n)
     five = np.empty((5, n))
     rowmax = np.empty(p, dtype=plane.dtype)
+    padded = np.empty((a.shape[1] + 4, a.shape[2] + 4), dtype=np.float32)
     for k in range(n):
         # one pass over the plane: the maximum of every row
         for i in range(p):
@@ -314,10 +349,10 @@ def peak_search(plane: npt.NDArray[np.floating], a: npt.NDArray[np.float32],
         # through it by their columns outside it
         other = -math.inf
         for i in range(p):
-            dy = (i - by) % p
+            dy = i - by if i >= by else i - by + p  # (i - by) % p, without a division
             if dy <= radius or dy >= p - radius:
                 for j in range(q):
-                    dx = (j - bx) % q
+                    dx = j - bx if j >= bx else j - bx + q  # (j - bx) % q
                     if dx <= radius or dx >= q - radius:
                         continue
                     val = plane[k, i, j]
@@ -331,77 +366,8 @@ def peak_search(plane: npt.NDArray[np.floating], a: npt.NDArray[np.float32],
         sx[k] = lx
         peak[k] = best
         second[k] = other
-        five[0, k] = _overlap_product(a, b, k, ly - 1, lx)
-        five[1, k] = _overlap_product(a, b, k, ly, lx)
-        five[2, k] = _overlap_product(a, b, k, ly + 1, lx)
-        five[3, k] = _overlap_product(a, b, k, ly, lx - 1)
-        five[4, k] = _overlap_product(a, b, k, ly, lx + 1)
+        _five_products(a, b, k, ly, lx, padded, five)
     return sy, sx, peak, second, five
-
-
-@numba.njit(inline="always", nogil=True, cache=True)
-def _basis(t: npt.NDArray[np.float64], k: int, x: float, out: npt.NDArray[np.float64]) -> int:
-    """The ``k + 1`` non-zero B-splines of degree ``k`` on knots ``t`` at ``x`` (Cox-de Boor,
-    de Boor's ``bsplvb``); returns the index of the first one.  ``x`` in ``[t[k], t[n]]``."""
-    n = t.size - k - 1
-    span = k
-    while span < n - 1 and t[span + 1] <= x:
-        span += 1
-    left = np.empty(k + 1)
-    right = np.empty(k + 1)
-    out[0] = 1.0
-    for j in range(1, k + 1):
-        left[j] = x - t[span + 1 - j]
-        right[j] = t[span + j] - x
-        saved = 0.0
-        for r in range(j):
-            temp = out[r] / (right[r + 1] + left[j - r])
-            out[r] = saved + right[r + 1] * temp
-            saved = left[j - r] * temp
-        out[j] = saved
-    return span - k
-
-
-@numba.njit(nogil=True, cache=True)
-def tensor_spline(ty: npt.NDArray[np.float64], tx: npt.NDArray[np.float64],
-                  coef: npt.NDArray[np.float64], ky: int, kx: int,
-                  yq: npt.NDArray[np.float64], xq: npt.NDArray[np.float64]
-                  ) -> npt.NDArray[np.float64]:
-    """Tensor-product spline ``sum c[a, b] B_a(y) B_b(x)`` on the grid ``yq x xq``.
-
-    Parameters
-    ----------
-    ty, tx : knots along rows and columns (FITPACK's ``tck[0]``, ``tck[1]``)
-    coef : (len(ty) - ky - 1, len(tx) - kx - 1) coefficients
-    ky, kx : degrees along rows and columns
-    yq, xq : query rows and columns, inside the knots' base intervals
-
-    Returns
-    -------
-    (len(yq), len(xq)) float64, FITPACK's ``bispev`` values to rounding.
-    """
-    nx = xq.size
-    bx = np.empty((nx, kx + 1))
-    first_x = np.empty(nx, dtype=np.int64)
-    for j in range(nx):
-        first_x[j] = _basis(tx, kx, xq[j], bx[j])
-    by = np.empty(ky + 1)
-    line = np.empty(coef.shape[1])
-    out = np.empty((yq.size, nx))
-    for i in range(yq.size):
-        fy = _basis(ty, ky, yq[i], by)
-        for m in range(coef.shape[1]):
-            acc = 0.0
-            for a in range(ky + 1):
-                acc += by[a] * coef[fy + a, m]
-            line[m] = acc
-        for j in range(nx):
-            acc = 0.0
-            fx = first_x[j]
-            for b in range(kx + 1):
-                acc += bx[j, b] * line[fx + b]
-            out[i, j] = acc
-    return out
 
 
 @numba.njit(nogil=True, cache=True)
@@ -444,48 +410,47 @@ def centre_windows_at(image: npt.NDArray[np.floating], tops: npt.NDArray[np.intp
     for k in range(n):
         t = tops[k]
         lft = lefts[k]
-        total = 0.0
+        # four partial sums over the columns j % 4: independent chains the CPU overlaps
+        s0 = s1 = s2 = s3 = 0.0
         for i in range(h):
-            for j in range(w):
-                total += image[t + i, lft + j]
-        mean = total / (h * w)
-        acc = 0.0
+            row = image[t + i, lft:lft + w]
+            j = 0
+            while j + 4 <= w:
+                s0 += row[j]
+                s1 += row[j + 1]
+                s2 += row[j + 2]
+                s3 += row[j + 3]
+                j += 4
+            while j < w:
+                s0 += row[j]
+                j += 1
+        mean = ((s0 + s1) + (s2 + s3)) / (h * w)
+        s0 = s1 = s2 = s3 = 0.0
         for i in range(h):
-            for j in range(w):
-                val = image[t + i, lft + j] - mean
-                out[k, i, j] = val
-                acc += val * val
-        energy[k] = acc
+            row = image[t + i, lft:lft + w]
+            dst = out[k, i]
+            j = 0
+            while j + 4 <= w:
+                v0 = row[j] - mean
+                v1 = row[j + 1] - mean
+                v2 = row[j + 2] - mean
+                v3 = row[j + 3] - mean
+                dst[j] = v0
+                dst[j + 1] = v1
+                dst[j + 2] = v2
+                dst[j + 3] = v3
+                s0 += v0 * v0
+                s1 += v1 * v1
+                s2 += v2 * v2
+                s3 += v3 * v3
+                j += 4
+            while j < w:
+                v0 = row[j] - mean
+                dst[j] = v0
+                s0 += v0 * v0
+                j += 1
+        energy[k] = (s0 + s1) + (s2 + s3)
     return out, energy
-
-
-@numba.njit(nogil=True, cache=True)
-def nanmedian_rows(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """Median of each row ignoring NaN (NaN where all are NaN), as ``np.nanmedian``.
-
-    The rows are short (the 8-48 neighbours of a grid point): an insertion sort of the
-    finite entries, then the mean of the two middle ones (the one middle one for an odd
-    count), the same arithmetic as ``np.nanmedian``.
-    """
-    n, k = a.shape
-    out = np.empty(n)
-    buf = np.empty(k)
-    for r in range(n):
-        m = 0
-        for c in range(k):
-            val = a[r, c]
-            if val == val:  # not NaN
-                j = m
-                while j > 0 and buf[j - 1] > val:
-                    buf[j] = buf[j - 1]
-                    j -= 1
-                buf[j] = val
-                m += 1
-        if m == 0:
-            out[r] = math.nan
-        else:
-            out[r] = 0.5 * (buf[(m - 1) // 2] + buf[m // 2])
-    return out
 
 
 @numba.njit(nogil=True, cache=True)
@@ -571,5 +536,4 @@ def _filter_lanes(lines: npt.NDArray[np.float64], poles: npt.NDArray[np.float64]
 
 
 #: The public compiled kernels (their dispatchers: ``targetoptions`` holds ``nogil``).
-KERNELS = (sample_pair, peak_search, tensor_spline, centre_windows, centre_windows_at,
-           nanmedian_rows, spline_coefficients)
+KERNELS = (sample_pair, peak_search, centre_windows, centre_windows_at, spline_coefficients)

@@ -26,7 +26,13 @@ from numba.core.caching import NullCache
 from scipy import ndimage
 
 from fslab.benchmarks import synthetic as syn
-from fslab.reconstruct import _correlation, _deform, _kernels
+from fslab.reconstruct import (
+    _correlation,
+    _deform,
+    _kernels,
+    _spline_kernels,
+    _validation_kernels,
+)
 from fslab.reconstruct._correlation import _linear_five, _signed_lags
 from fslab.reconstruct._deform import GridInterpolant, prefilter
 from fslab.reconstruct.piv import PIVSettings, piv
@@ -176,7 +182,7 @@ def test_piv_matches_the_scipy_path(pair: tuple[np.ndarray, np.ndarray],
 
 
 def test_kernels_compile_without_the_gil_and_are_cached() -> None:
-    for kernel in _kernels.KERNELS:
+    for kernel in _kernels.KERNELS + _spline_kernels.KERNELS + _validation_kernels.KERNELS:
         assert kernel.targetoptions["nogil"] is True, kernel.py_func.__name__
         # cache=True gives the dispatcher an on-disk cache instead of numba's NullCache
         assert not isinstance(kernel._cache, NullCache), kernel.py_func.__name__
@@ -314,3 +320,48 @@ def test_peak_search_takes_the_first_of_equal_maxima() -> None:
     plane[0, 9, 3] = 1.0
     _, _, _, second, _ = _kernels.peak_search(plane, a, a, 2)
     assert second[0] == 1.0
+
+
+@pytest.mark.parametrize("shape, radius", [((31, 27), 1), ((5, 1), 1), ((2, 7), 2),
+                                           ((14, 12), 3)])
+def test_median_test_scores_match_numpy(shape: tuple[int, int], radius: int) -> None:
+    """The compiled residuals of the normalized median test are the NumPy path's bit for
+    bit (the same medians, the same arithmetic), NaN neighbours and short axes included."""
+    from fslab.reconstruct._validation import _median_test_scores, _odd_pad
+
+    rng = np.random.default_rng(12)
+    u = rng.normal(size=shape)
+    v = rng.normal(size=shape)
+    u[rng.random(shape) < 0.2] = np.nan
+    v[rng.random(shape) < 0.1] = np.nan
+    got = (np.empty(shape), np.empty(shape), np.empty(shape), np.empty(shape, np.int64))
+    _validation_kernels.median_test_scores(_odd_pad(u, radius),
+                                           _odd_pad(v, radius), radius, 0.1,
+                                           np.ones(shape, dtype=bool), *got)
+    ref = _median_test_scores(u, v, radius, 0.1)
+    for name, g, r in zip(("score", "norm_u", "norm_v", "count"), got, ref, strict=True):
+        np.testing.assert_array_equal(g, r, err_msg=name)
+    assert np.isfinite(got[0]).any() and np.isnan(got[0]).any()
+
+
+@pytest.mark.parametrize("radius", [1, 2])
+def test_median_test_rescored_near_removed_vectors_only(radius: int) -> None:
+    """Recomputing the residuals only within ``radius`` of the vectors removed (those at
+    the grid's edge and corners included, whose odd reflection changes too) gives those of
+    the whole grid, bit for bit."""
+    from fslab.reconstruct._validation import _median_test_scores, _Scores
+
+    rng = np.random.default_rng(13)
+    u = rng.normal(size=(17, 15))
+    v = rng.normal(size=(17, 15))
+    scores = _Scores(u.shape)
+    scores.update(u, v, radius, 0.1, None)
+    removed = rng.random(u.shape) < 0.08
+    removed[0, 0] = removed[-1, 7] = removed[4, -1] = True
+    u[removed] = np.nan
+    v[removed] = np.nan
+    scores.update(u, v, radius, 0.1, removed)
+    ref = _median_test_scores(u, v, radius, 0.1)
+    got = (scores.score, scores.norm_u, scores.norm_v, scores.count)
+    for name, g, r in zip(("score", "norm_u", "norm_v", "count"), got, ref, strict=True):
+        np.testing.assert_array_equal(g, r, err_msg=name)
