@@ -299,14 +299,8 @@ def test_cli_check_exit_codes(tiny: Any, tmp_path: Path, monkeypatch: pytest.Mon
                   'amplitude_error_rel_pct = 30.0\ncorrelation_sign = { min = 1 }\n')
     strict = _write(tmp_path / "strict.toml", '[quick.wave_ory_a10.fsss]\n'
                     'amplitude_error_rel_pct = 1e-9\n')
+    # (a check that passes on the reused wave, exit 0, is the shipped quick case's test)
     args = [*common, "--only", "wave_ory_a10"]
-    assert fslab_main(["bench", *args, "--thresholds", str(good)]) == 0
-    capsys.readouterr()
-    render_rows = [[c.strip() for c in line.strip("|").split("|")]
-                   for line in (out / "report.md").read_text().splitlines()
-                   if line.startswith("| wave_ory_a10 |") and line.rstrip().endswith("|")]
-    reused = [cells for cells in render_rows if cells[-1] == "reused"]
-    assert reused and reused[0][5] == "reused"  # render s: not "0.0" for a reused run
     assert fslab_main(["bench", *args, "--thresholds", str(strict)]) == 1
     err = capsys.readouterr().err
     assert "wave_ory_a10 fsss amplitude_error_rel_pct" in err and "check failed" in err
@@ -341,6 +335,11 @@ def test_a_shipped_quick_case_meets_every_shipped_threshold(tiny: Any) -> None:
     assert doc["check"]["passed"] is True and doc["check"]["n_checked"] == 18
     assert {r["estimator"] for r in doc["rows"] if r["status"] == "ok"} == {
         "-", "dz", "slope", "exact"}
+    render_rows = [[c.strip() for c in line.strip("|").split("|")]
+                   for line in (out / "report.md").read_text().splitlines()
+                   if line.startswith("| wave_ory_a10 |") and line.rstrip().endswith("|")]
+    reused = [cells for cells in render_rows if cells[-1] == "reused"]
+    assert reused and reused[0][5] == "reused"  # render s: not "0.0" for a reused run
 
 
 def test_a_shipped_tank_case_meets_every_shipped_threshold(tmp_path: Path) -> None:

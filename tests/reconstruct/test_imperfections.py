@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -39,9 +40,8 @@ from fslab.reconstruct.calibration import calibrate_run
 from fslab.reconstruct.calibration.calibrate import CalibrationOptions
 from fslab.reconstruct.calibration.detection import detect_dots
 from fslab.reconstruct.fsss_run import FSSSRunSettings, reconstruct_fsss
-from fslab.render.run import render_run
 from fslab.render.scene import scene_from_dict
-from fslab.rundir import HeightMaps, load_run
+from fslab.rundir import HeightMaps, ReconResult, load_run
 from fslab.sections import Imperfections
 from tests.reconstruct._fsss_cases import WAVE, fsss_case
 from tests.render._scenes import small_scene_dict
@@ -165,16 +165,20 @@ def test_an_inclined_flat_is_measured_inclined(flats: dict[str, Path]) -> None:
 
 
 @pytest.fixture(scope="module")
-def waves(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    """FS-SS of the OrX wave (A 0.3, wavelength 10 mm, 256 px at 0.1 mm/px), camera moved."""
+def waves(tmp_path_factory: pytest.TempPathFactory,
+          nominal_wave: tuple[Path, ReconResult]) -> dict[str, Any]:
+    """FS-SS of the OrX wave (A 0.3, wavelength 10 mm, 256 px at 0.1 mm/px), camera moved,
+    beside the shared case without imperfections."""
     root = tmp_path_factory.mktemp("moved")
-    out = {}
-    for name, imp in (("nominal", {}), ("raised", {"camera_shift_mm": {"vertical": [0, 0, 16]}}),
+    nominal_run, nominal_result = nominal_wave
+    out: dict[str, Any] = {"nominal": HeightMaps.read(nominal_run / "recon" / "fsss"),
+                           "nominal_result": nominal_result}
+    for name, imp in (("raised", {"camera_shift_mm": {"vertical": [0, 0, 16]}}),
                       ("turned", {"camera_rotation_deg": {"vertical": [0, 0.05, 0]}}),
                       ("shaken", {"camera_motion_deg": {"vertical": [0, 0.001, 0]}})):
         result = fsss_case(root / name, WAVE, imp)
         out[name] = HeightMaps.read(root / name / "recon" / "fsss")
-        out[f"{name}_result"] = result  # type: ignore[assignment]
+        out[f"{name}_result"] = result
     return out
 
 
@@ -218,20 +222,20 @@ def _refraction_ratio(n: float, angle_deg: float) -> float:
     return 1.0 - math.tan(math.asin(math.sin(i) / n)) / math.tan(i)
 
 
-def test_a_wrong_index_or_depth_in_fsss(tmp_path_factory: pytest.TempPathFactory) -> None:
+def test_a_wrong_index_or_depth_in_fsss(nominal_wave: tuple[Path, ReconResult],
+                                        tmp_path: Path) -> None:
     """FS-SS's slope is the displacement over h* ~ (1 - 1/n) h_p: a wrong n or h_p scales
     the heights by the ratio of the two h*; a wrong h_p also moves the level by its error."""
-    root = tmp_path_factory.mktemp("assumed")
-    iface = {"kind": "cosine", "mean_height_mm": 10.0, "amplitude_mm": 0.3,
-             "wavelength_mm": 10.0}
-    data = small_scene_dict(iface, resolution=256, index=1.49)
-    data["cameras"]["pixel_pitch_um"] = 0.1 / 7.0 * 1000.0
-    render_run(scene_from_dict(data), root / "wave", cameras=["vertical"],
-               images=["flat_reference", "measurement"], progress=False, check_mesh=False)
-    out = {}
-    for name, extra in (("nominal", {}), ("index", {"index_error": 0.01}),
+    # the OrX wave (n = 1.49, 10 mm deep) as rendered and reconstructed without
+    # imperfections (24 x 16 px windows), reconstructed again on a copy with wrong settings
+    nominal_run, nominal_result = nominal_wave
+    m = nominal_result.estimators["fsss"].metrics
+    out = {"nominal": (m.amplitude_error_rel_pct, m.mean_height_error_rel_pct)}
+    wave = tmp_path / "wave"
+    shutil.copytree(nominal_run, wave, ignore=shutil.ignore_patterns("recon"))
+    for name, extra in (("index", {"index_error": 0.01}),
                         ("depth", {"mean_height_error_mm": 0.2})):
-        r = reconstruct_fsss(root / "wave", FSSSRunSettings(window_px=(24, 16), **extra),
+        r = reconstruct_fsss(wave, FSSSRunSettings(window_px=(24, 16), **extra),
                              progress=False, figures=False)
         m = r.estimators["fsss"].metrics
         out[name] = (m.amplitude_error_rel_pct, m.mean_height_error_rel_pct)
@@ -247,8 +251,6 @@ def test_a_wrong_index_or_depth_in_fsss(tmp_path_factory: pytest.TempPathFactory
 def test_a_wrong_index_in_stereo(flats: dict[str, Path], tmp_path: Path) -> None:
     """The stereo estimators turn the flat's apparent depth into a thickness through
     1 - tan(r)/tan(i) at the cameras' 10 deg: a higher assumed index makes it thicker."""
-    import shutil
-
     run = tmp_path / "flat"
     shutil.copytree(flats["nominal"], run, ignore=shutil.ignore_patterns("recon"))
     from fslab.reconstruct.stereo_run import StereoRunSettings, reconstruct_stereo

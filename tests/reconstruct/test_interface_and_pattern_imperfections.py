@@ -14,13 +14,14 @@ they act: each changes what a hand calculation says it should, and nothing else.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
 from fslab.reconstruct.fits import fit_sinusoid
-from fslab.rundir import HeightMaps, load_run
+from fslab.rundir import HeightMaps, ReconResult, load_run
 from tests.reconstruct._fsss_cases import WAVE, fsss_case
 
 TILT_DEG = 0.5
@@ -37,12 +38,17 @@ CASES: dict[str, dict[str, Any]] = {
 
 
 @pytest.fixture(scope="module")
-def waves(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+def waves(tmp_path_factory: pytest.TempPathFactory,
+          nominal_wave: tuple[Path, ReconResult]) -> dict[str, Any]:
     """FS-SS of the OrX wave (A 0.3, wavelength 10 mm, 256 px at 0.1 mm/px), and of a
-    10 mm flat."""
+    10 mm flat; the case without imperfections is the shared one."""
     root = tmp_path_factory.mktemp("setup")
-    out: dict[str, Any] = {}
+    nominal_run, nominal_result = nominal_wave
+    out: dict[str, Any] = {"nominal": {"run": load_run(nominal_run), "result": nominal_result,
+                                       "maps": HeightMaps.read(nominal_run / "recon" / "fsss")}}
     for name, imp in CASES.items():
+        if name in out:
+            continue
         flat = {"kind": "flat", "height_mm": 10.0}
         result = fsss_case(root / name, flat if name.startswith("flat") else WAVE, imp)
         out[name] = {"run": load_run(root / name), "result": result,
