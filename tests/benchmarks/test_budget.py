@@ -65,8 +65,8 @@ def test_a_tiny_budget(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
         for name, field, band, extra in (
             ("target_scale", "imperfections.target_scale_pct", 1.0, ""),
             ("fsss_index", "fsss.index_error", 0.006, "reference_px = 512\n"))))
-    # one Dask worker: the other core runs the test run's other worker, and one process
-    # keeps its imports and Dr.Jit's compiled kernels over every case of a sweep
+    # one Dask worker: the other core runs the test run's other worker, and a sweep starts
+    # one worker process (its imports) instead of two
     assert main(["budget", "plexiglas_wave_orx", "--method", "fsss", "--resolution", "256",
                  "--table", str(table), "--mc", "3", "--workers", "1", "-q",
                  "--measured", "amplitude_error_rel_pct=3", "-o", str(out)]) == 0
