@@ -123,17 +123,18 @@ def intersect_height_field(
     t = 0.5 * (a + b)
     rays = np.arange(len(a))
     tr, ta, tb = t.copy(), a, b
-    cols = (ox, oy, oz, dx, dy, dz)
+    ray_cols: tuple[NDArray[np.float64], ...] = (ox, oy, oz, dx, dy, dz)
     for _ in range(max_iter):
-        rx, ry, rz, ex, ey, ez = cols
+        rx, ry, rz, ex, ey, ez = ray_cols
         px, py = rx + tr * ex, ry + tr * ey
         ft = (rz + tr * ez) - surface.height_mm(px, py)
         open_ = ~(np.abs(ft) < tol_mm)
         if not open_.all():
             t[rays[~open_]] = tr[~open_]
-            rays, px, py, ft, tr, ta, tb = (c[open_] for c in (rays, px, py, ft, tr, ta, tb))
-            cols = tuple(c[open_] for c in cols)
-            rx, ry, rz, ex, ey, ez = cols
+            rays = rays[open_]
+            px, py, ft, tr, ta, tb = (c[open_] for c in (px, py, ft, tr, ta, tb))
+            ray_cols = tuple(c[open_] for c in ray_cols)
+            rx, ry, rz, ex, ey, ez = ray_cols
         if rays.size == 0:
             break
         pos = ft > 0
@@ -149,8 +150,9 @@ def intersect_height_field(
         tr, ta, tb = nt, na, nb
         if not moving.all():
             t[rays[~moving]] = tr[~moving]
-            rays, tr, ta, tb = (c[moving] for c in (rays, tr, ta, tb))
-            cols = tuple(c[moving] for c in cols)
+            rays = rays[moving]
+            tr, ta, tb = (c[moving] for c in (tr, ta, tb))
+            ray_cols = tuple(c[moving] for c in ray_cols)
             if rays.size == 0:
                 break
     t[rays] = tr
