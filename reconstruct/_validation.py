@@ -41,6 +41,9 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+#: Fewest neighbours with both components finite for a vector to be tested (fewer: kept).
+_MIN_NEIGHBOURS = 3
+
 #: Grid points as (row indices, column indices).
 _Points = tuple[npt.NDArray[np.intp], ...]
 
@@ -90,7 +93,7 @@ def normalized_median_test(
     threshold: float = 2.0,
     eps_px: float = 0.1,
     radius: int = 1,
-    min_neighbours: int = 3,
+    min_neighbours: int = _MIN_NEIGHBOURS,
     curvature_check: bool = True,
 ) -> BoolArray:
     """Flag outliers with the normalized median test (Westerweel & Scarano 2005).
@@ -245,7 +248,7 @@ def iterative_median_test(
     for _ in range(max(1, iterations)):
         # after the first round only the neighbourhoods of the removed vectors change
         scores.update(uu, vv, radius, eps_px, new)
-        new = scores.flag(uu, vv, threshold, 3, curvature_check)
+        new = scores.flag(uu, vv, threshold, _MIN_NEIGHBOURS, curvature_check)
         if not new.any():
             break
         flagged |= new
