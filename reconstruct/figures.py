@@ -34,8 +34,8 @@ TITLE_Y = 1.0
 
 
 def _figure(width_in: float, height_in: float, *, title: bool = True,
-            left_in: float = 0.75, bottom_in: float = 0.6, wspace: float = 0.3,
-            hspace: float = 0.35) -> Figure:
+            left_in: float = 0.75, bottom_in: float = 0.6, right_in: float = 0.35,
+            wspace: float = 0.3, hspace: float = 0.35) -> Figure:
     """A figure with a fixed layout: margins in inches (the axis labels' and the title's
     room), the gaps between panels as a share of a panel, whatever the figure's size.
 
@@ -48,7 +48,7 @@ def _figure(width_in: float, height_in: float, *, title: bool = True,
 
     fig = Figure(figsize=(width_in, height_in))
     top_in = 0.7 if title else 0.4  # the suptitle above the panels' titles
-    fig.subplots_adjust(left=left_in / width_in, right=1 - 0.25 / width_in,
+    fig.subplots_adjust(left=left_in / width_in, right=1 - right_in / width_in,
                         bottom=bottom_in / height_in, top=1 - top_in / height_in,
                         wspace=wspace, hspace=hspace)
     return fig
@@ -64,6 +64,18 @@ def _save(fig: Figure, path: str | Path, dpi: int) -> Path:
     return out
 
 
+def _colorbar(fig: Figure, im: Any, ax: Any, label: str) -> None:
+    """The colour bar of ``im`` beside ``ax``; values below 1e-3 or from 1e3 up are
+    ticked as a mantissa with the power of ten above the bar, so that the tick labels
+    stay as narrow as the figure's fixed right margin allows (an error map of a few
+    tenths of a micrometre would otherwise write ``-0.00025`` on every tick)."""
+    from matplotlib.ticker import ScalarFormatter
+
+    ticks = ScalarFormatter()
+    ticks.set_powerlimits((-3, 3))
+    fig.colorbar(im, ax=ax, label=label, shrink=0.85, format=ticks)
+
+
 def _object_map(fig: Figure, ax: Any, data: NDArray[np.float64], x: NDArray[np.float64],
                 y: NDArray[np.float64], name: str, unit: str, cmap: str,
                 lim: tuple[float | None, float | None]) -> None:
@@ -75,7 +87,7 @@ def _object_map(fig: Figure, ax: Any, data: NDArray[np.float64], x: NDArray[np.f
     ax.set_title(name, y=TITLE_Y)
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("y [mm]")
-    fig.colorbar(im, ax=ax, label=unit, shrink=0.85)
+    _colorbar(fig, im, ax, unit)
 
 
 def _vector_map(fig: Figure, ax: Any, x_px: ArrayLike, y_px: ArrayLike,
@@ -92,7 +104,7 @@ def _vector_map(fig: Figure, ax: Any, x_px: ArrayLike, y_px: ArrayLike,
     ax.set_title(title, fontsize=9, y=TITLE_Y)
     ax.set_xlabel("x [px]")
     ax.set_ylabel("y [px]")
-    fig.colorbar(im, ax=ax, label=label, shrink=0.85)
+    _colorbar(fig, im, ax, label)
 
 
 def plot_profiles(
@@ -491,7 +503,7 @@ def plot_spacetime(cube: HeightSeries, path: str | Path, *, title: str | None = 
         ax.set_title(name, y=TITLE_Y)
         ax.set_xlabel(label)
         ax.set_ylabel("t [s]")
-        fig.colorbar(im, ax=ax, label="mm", shrink=0.85)
+        _colorbar(fig, im, ax, "mm")
     fig.suptitle(f"{title + ': ' if title else ''}section at {at}, {len(t)} frames")
     return _save(fig, path, dpi)
 
@@ -536,7 +548,7 @@ def plot_series_animation(cube: HeightSeries, path: str | Path, *, title: str | 
         ax.set_title(label, y=TITLE_Y)
         ax.set_xlabel("x [mm]")
         ax.set_ylabel("y [mm]")
-        fig.colorbar(im, ax=ax, label="mm", shrink=0.85)
+        _colorbar(fig, im, ax, "mm")
         images.append((im, data))
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)

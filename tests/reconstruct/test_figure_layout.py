@@ -18,6 +18,10 @@ Y_MM = np.linspace(-40.0, 40.0, 30)
 # of a flat region draws (20.4891), the widest the margins must hold
 TRUE_MM = 20.0 + 0.489 * np.cos(2 * np.pi * X_MM / 20.0)[None, :] + 0 * Y_MM[:, None]
 REC_MM = TRUE_MM + 1e-4 * np.sin(Y_MM)[:, None]
+#: Error amplitudes (mm) whose colour bars write the widest tick labels the right margin
+#: must hold: a tenth of a micrometre to centimetres (a few tenths of a micrometre
+#: ticked in plain decimals wrote "-0.00025" past the figure's edge).
+ERROR_AMPLITUDES_MM = (2.5e-4, 0.05, 4e3)
 
 
 @pytest.fixture
@@ -61,6 +65,15 @@ def _check_layout(fig: Any) -> None:
     if fig._suptitle is not None:
         top = fig._suptitle.get_window_extent(renderer)
         assert all(top.y0 >= b.y1 - 1 for _, b in boxes), "the title over the panels"
+
+
+@pytest.mark.parametrize("amplitude_mm", ERROR_AMPLITUDES_MM)
+def test_error_maps_keep_their_colour_bars_inside(tmp_path: Path, drawn: list[Any],
+                                                  amplitude_mm: float) -> None:
+    rec = TRUE_MM + amplitude_mm * np.sin(Y_MM)[:, None]
+    figures.plot_height_and_error(rec, TRUE_MM, X_MM, Y_MM, tmp_path / "height_error.png",
+                                  title="OrX")
+    _check_layout(drawn[0])
 
 
 def test_profiles_and_maps(tmp_path: Path, drawn: list[Any]) -> None:
