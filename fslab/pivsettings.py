@@ -53,7 +53,7 @@ __all__ = [
 #: correlation plane with a neighbour on each side of the peak and room for a shift
 #: (a quarter of the window, Keane & Adrian 1990): 4 px is the least that has both.
 #: The methods' default windows are larger (:func:`fslab.resolution.window_px` never
-#: picks one under :data:`fslab.resolution.MIN_WINDOW_PX`).
+#: picks one under :data:`fslab.resolution.MIN_DEFAULT_WINDOW_PX`).
 MIN_WINDOW_PX = 4
 #: Most coarse-to-fine passes a schedule may have.
 MAX_PIV_PASSES = 8

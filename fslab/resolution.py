@@ -35,9 +35,9 @@ import math
 from fslab.sections import CameraSetup
 
 __all__ = [
+    "MIN_DEFAULT_WINDOW_PX",
     "MIN_DOT_PX",
     "MIN_TARGET_DOT_PX",
-    "MIN_WINDOW_PX",
     "REFERENCE_DOT_MM",
     "REFERENCE_MM_PER_PX",
     "default_dot_mm",
@@ -56,8 +56,9 @@ REFERENCE_DOT_MM = 0.2
 MIN_DOT_PX = 2.5
 #: Calibration-target dots smaller than this (px) are not found reliably.
 MIN_TARGET_DOT_PX = 4.0
-#: Smallest PIV window a default may choose (px).
-MIN_WINDOW_PX = 8
+#: Smallest PIV window a default may choose (px); any window, a default or not, is at
+#: least :data:`fslab.pivsettings.MIN_WINDOW_PX`.
+MIN_DEFAULT_WINDOW_PX = 8
 #: A PIV window longer than this fraction of the wavelength attenuates the wave
 #: by more than about 1 % (measured on the reference wave at 256 and 512 px).
 MAX_WINDOW_PER_WAVELENGTH = 0.2
@@ -117,12 +118,12 @@ def window_px(reference_px: int, mm_per_px: float, *, wavelength_mm: float | Non
 
     ``reference_px`` pixels of the reference camera, in mm, then in pixels at
     ``mm_per_px``; a side along a wave of ``wavelength_mm`` is also at most
-    :data:`WINDOW_PER_WAVELENGTH` wavelengths; never below :data:`MIN_WINDOW_PX`.
+    :data:`WINDOW_PER_WAVELENGTH` wavelengths; never below :data:`MIN_DEFAULT_WINDOW_PX`.
     """
     size_mm = reference_px * REFERENCE_MM_PER_PX
     if wavelength_mm is not None:
         size_mm = min(size_mm, WINDOW_PER_WAVELENGTH * wavelength_mm)
-    return max(MIN_WINDOW_PX, round(size_mm / mm_per_px))
+    return max(MIN_DEFAULT_WINDOW_PX, round(size_mm / mm_per_px))
 
 
 def dot_warning(dot_mm: float, mm_per_px: float, where: str = "pattern.dot_diameter_mm"
@@ -156,7 +157,8 @@ def window_warning(window: int, mm_per_px: float, wavelength_mm: float | None,
     if frac <= MAX_WINDOW_PER_WAVELENGTH:
         return None
     fit = math.floor(MAX_WINDOW_PER_WAVELENGTH * wavelength_mm / mm_per_px)
-    advice = (f"use windows of {fit} px or less along the wave" if fit >= MIN_WINDOW_PX else
+    advice = (f"use windows of {fit} px or less along the wave"
+              if fit >= MIN_DEFAULT_WINDOW_PX else
               f"the wave is only {wavelength_mm / mm_per_px:.0f} px long: render at a higher "
               "resolution")
     return (f"{what} of {window} px spans {window * mm_per_px:.3g} mm, {frac:.2f} of the "
