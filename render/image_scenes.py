@@ -9,7 +9,7 @@ import json
 from typing import Any
 
 from fslab.camera import PinholeCamera
-from fslab.render.imaging import physical_setup
+from fslab.render.imaging import physical_integrator, physical_setup
 from fslab.render.jobs import ImageJob, landing_tolerance_px, pattern_offset_mm, start_z_mm
 from fslab.render.recipe import film_recipe
 from fslab.render.scene import Scene
@@ -52,8 +52,13 @@ def scene_comment(scene: Scene, camera: str, job: ImageJob, stream: int, variant
     else:
         levels = 2**scene.sensor.bit_depth - 1
         lines += [
-            f"{image} is mitsuba.render(scene, seed={r.seed + stream}) of this file",
-            f"({r.spp} samples per pixel) through fslab's sensor model:",
+            f"{image} is mitsuba.render(scene, integrator=fslab.render.path_tracer."
+            f"path_integrator({physical_integrator(scene).max_depth}),",
+            f"seed={r.seed + stream}) of this file ({r.spp} samples per pixel): Mitsuba's path",
+            "tracer with each ray spawned at a surface started along the ray; this file's",
+            "path integrator moves it off along the normal by (1 + max|p|) * 8.9e-5 mm, and a",
+            "ray refracted into a solid lands that times tan(theta_t) short. Then",
+            "through fslab's sensor model:",
             "fslab.render.sensor.apply_sensor(radiance, the [sensor] of manifest.json,",
             f"stream={stream}) / {levels}.",
         ]

@@ -19,12 +19,13 @@ from fslab.render import film
 from fslab.render.backend import mitsuba
 from fslab.render.jobs import ImageJob, landing_tolerance_px, occluder_heights_mm, start_z_mm
 from fslab.render.mitsuba_scene import perspective_sensor
+from fslab.render.path_tracer import path_integrator
 from fslab.render.scene import Scene
 from fslab.render.scenecache import SceneCache
 from fslab.render.sensor import apply_sensor, degrade, digitise
 from fslab.render.tracer import render_geometric
 
-__all__ = ["physical_setup", "render_images"]
+__all__ = ["physical_integrator", "physical_setup", "render_images"]
 
 
 def _measured_radiance(scene: Scene, camera: PinholeCamera, job: ImageJob,
@@ -50,7 +51,13 @@ def _measured_radiance(scene: Scene, camera: PinholeCamera, job: ImageJob,
 def physical_setup(scene: Scene, camera: PinholeCamera, stream: int) -> tuple[
     dict[str, Any], dict[str, Any]
 ]:
-    """The sensor and integrator dictionaries physical mode renders image ``stream`` with."""
+    """The sensor and integrator dictionaries of physical mode's image ``stream``.
+
+    The integrator is Mitsuba's ``path`` with the depth physical mode traces to, as the
+    exported scene writes it; the image itself is rendered by :func:`path_integrator` of
+    that depth, which starts the rays spawned at a surface along the ray (``path`` moves
+    them off it along the normal: a landing up to 0.6 µm short through a 20 mm solid at 10°).
+    """
     cams = scene.cameras
     aperture = (cams.focal_length_mm / (2 * cams.f_number) if cams.lens == "thinlens" else None)
     sensor = perspective_sensor(
@@ -58,7 +65,13 @@ def physical_setup(scene: Scene, camera: PinholeCamera, stream: int) -> tuple[
         aperture_radius_mm=aperture,
         focus_distance_mm=cams.distance_mm + scene.imperfections.focus_error_mm,
     )
-    return sensor, {"type": "path", "max_depth": scene.render.max_depth + 4}
+    return sensor, {"type": "path", "max_depth": physical_integrator(scene).max_depth}
+
+
+def physical_integrator(scene: Scene) -> Any:
+    """The integrator physical mode renders with: :func:`path_integrator` to the depth of
+    :func:`physical_setup`'s integrator dictionary."""
+    return path_integrator(scene.render.max_depth + 4)
 
 
 def _render_physical(scene: Scene, mi_scene: Any, camera: PinholeCamera, stream: int,
@@ -66,9 +79,8 @@ def _render_physical(scene: Scene, mi_scene: Any, camera: PinholeCamera, stream:
     """Physical mode's image ``stream``: Mitsuba's path tracer, the film, the blur and the
     sensor; returns the float image and its digital numbers."""
     mi = mitsuba()
-    sensor_dict, integrator_dict = physical_setup(scene, camera, stream)
-    sensor = mi.load_dict(sensor_dict)
-    integrator = mi.load_dict(integrator_dict)
+    sensor = mi.load_dict(physical_setup(scene, camera, stream)[0])
+    integrator = physical_integrator(scene)
     img = np.asarray(mi.render(mi_scene, sensor=sensor, integrator=integrator,
                                spp=scene.render.spp, seed=scene.render.seed + stream))
     imp = scene.imperfections

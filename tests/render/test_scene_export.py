@@ -11,6 +11,7 @@ import pytest
 
 from fslab.render.backend import mitsuba
 from fslab.render.mitsuba_scene import mesh_parts
+from fslab.render.path_tracer import path_integrator
 from fslab.render.run import render_run
 from fslab.render.scene import Scene, scene_from_dict
 from fslab.render.scene_export import SceneExport, scene_xml
@@ -203,11 +204,12 @@ def test_meshes_are_the_rendered_meshes(wave_run: tuple[Run, Scene]) -> None:
 
 
 def test_physical_scenes_reload_to_the_runs_images(physical_run: tuple[Run, Scene]) -> None:
-    """Mitsuba's path tracer on the XML, through the sensor model, gives the run's images.
+    """Physical mode's path tracer (the one the comment names) on the XML, through the
+    sensor model, gives the run's images.
 
     A flat slab's normals are exact in float32, so this holds bit for bit, meshes included:
-    the thin-lens sensor, its seed, the integrator and the radiance raised by n^2 inside
-    the solid.
+    the thin-lens sensor, its seed, the integrator's depth and the radiance raised by n^2
+    inside the solid.
     """
     mi = mitsuba()
     run, scene = physical_run
@@ -219,7 +221,10 @@ def test_physical_scenes_reload_to_the_runs_images(physical_run: tuple[Run, Scen
             comment = path.read_text().split("-->")[0]
             assert f"seed={scene.render.seed + stream})" in comment
             assert f"stream={stream})" in comment
+            depth = re.search(r"path_integrator\((\d+)\)", comment)
+            assert depth is not None, "the comment names physical mode's integrator"
             radiance = np.asarray(mi.render(_load(run, camera, image),
+                                            integrator=path_integrator(int(depth.group(1))),
                                             seed=scene.render.seed + stream))
             dn = apply_sensor(radiance.reshape(48, 48), scene.sensor, stream=stream)
             assert np.array_equal(dn.astype(np.float32) / levels, run.image(camera, image)), (
