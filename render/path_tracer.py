@@ -36,6 +36,26 @@ _CLASSES: dict[str, type] = {}
 _MIN_COS = 1e-2
 
 
+def _emitted(scene: Any, si: Any, active: Any) -> Any:
+    """The radiance the pattern emits toward the path at ``si`` (0 off the pattern); a
+    ``scalar_*`` variant's interaction has no emitter (None) there, a vectorised one's a null
+    entry."""
+    emitter = si.emitter(scene)
+    return mitsuba().Spectrum(0.0) if emitter is None else emitter.eval(si, active)
+
+
+def _scattered(ctx: Any, si: Any, ray: Any, sampler: Any, active: Any) -> tuple[Any, Any]:
+    """The BSDF sample at ``si`` and its weight (0 where the path ends: a ``scalar_*``
+    variant's interaction that missed every surface has no shape to ask for a BSDF)."""
+    mi = mitsuba()
+    import drjit as dr
+
+    sample_1, sample_2 = sampler.next_1d(active), sampler.next_2d(active)
+    if not dr.is_jit_v(mi.Float) and not (active and si.is_valid()):
+        return mi.BSDFSample3f(), mi.Spectrum(0.0)
+    return si.bsdf(ray).sample(ctx, si, sample_1, sample_2, active)
+
+
 def _integrator_class() -> type:
     """The path tracer's class for the current Mitsuba variant (its base class is the
     variant's ``SamplingIntegrator``)."""
@@ -64,11 +84,10 @@ def _integrator_class() -> type:
                 alive = mi.Bool(active)
                 while dr.hint(alive, max_iterations=self.max_depth, label="fslab path"):
                     si = scene.ray_intersect(ray, alive)
-                    radiance += throughput * si.emitter(scene).eval(si, alive)
+                    radiance += throughput * _emitted(scene, si, alive)
                     depth += mi.UInt32(si.is_valid())
                     alive &= si.is_valid() & (depth < self.max_depth)
-                    bs, weight = si.bsdf(ray).sample(ctx, si, sampler.next_1d(alive),
-                                                     sampler.next_2d(alive), alive)
+                    bs, weight = _scattered(ctx, si, ray, sampler, alive)
                     throughput *= weight
                     alive &= dr.max(mi.unpolarized_spectrum(throughput)) > 0
                     wo = si.to_world(bs.wo)

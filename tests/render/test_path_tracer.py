@@ -8,6 +8,7 @@ so its float32 origin does not carry the 1600 mm camera distance's rounding.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,7 @@ from fslab.render.imaging import physical_integrator
 from fslab.render.mitsuba_scene import build_scene, mesh_parts
 from fslab.render.scene import scene_from_dict
 from tests.render._scenes import small_scene_dict
+from tests.render.test_backend import _without_llvm
 
 HEIGHT_MM = 20.0
 INDEX = 1.49
@@ -29,10 +31,10 @@ SIZE_MM = 120.0
 LANDING_TOL_MM = 5e-5
 
 
-def _setup() -> tuple[Any, Any, Any, np.ndarray, np.ndarray]:
-    """The flat 20 mm block's scenes (ramp and uniform panel), the 10° camera's rays, their
-    float64 landing x and the x step of the refracted ray per mm of depth."""
-    mi = mitsuba()
+def _setup() -> tuple[Any, Any, np.ndarray, np.ndarray, np.ndarray]:
+    """The flat 20 mm block's scenes (ramp and uniform panel), the 10° camera's float32 rays
+    (origins and directions, N x 6), their float64 landing x, and their hits on the
+    interface with the x step of the refracted ray per mm of depth (N x 4)."""
     data = small_scene_dict({"kind": "flat", "height_mm": HEIGHT_MM}, index=INDEX, spp=4)
     data["stack"]["footprint_mm"] = [SIZE_MM, SIZE_MM]
     data["render"]["mode"] = "physical"
@@ -59,21 +61,35 @@ def _setup() -> tuple[Any, Any, Any, np.ndarray, np.ndarray]:
     tan_t = sin_t / np.sqrt(1.0 - sin_t**2)
     step_x = tan_t * d64[:, 0] / np.hypot(d64[:, 0], d64[:, 1])
     land_x = hit[:, 0] + HEIGHT_MM * step_x
-    ray = mi.Ray3f(mi.Point3f(*o32.T), mi.Vector3f(*d32.T))
-    return scenes[0], scenes[1], ray, land_x, np.column_stack([hit, step_x])
+    return scenes[0], scenes[1], np.hstack([o32, d32]), land_x, np.column_stack([hit, step_x])
 
 
-def _landing_x(integrator: Any, ramp_scene: Any, flat_scene: Any, ray: Any, n: int
+def _radiance(integrator: Any, mi_scene: Any, rays: np.ndarray) -> np.ndarray:
+    """What ``integrator`` brings back along each ray, the sampler seeded alike for every
+    scene (a ``scalar_*`` variant: one ray at a time, each with its own seed)."""
+    import drjit as dr
+
+    mi = mitsuba()
+    sampler = mi.load_dict({"type": "independent"})
+    if dr.is_jit_v(mi.Float):
+        sampler.seed(7, len(rays))
+        ray = mi.Ray3f(mi.Point3f(*rays[:, :3].T), mi.Vector3f(*rays[:, 3:].T))
+        spec, _, _ = integrator.sample(mi_scene, sampler, ray, None, mi.Bool(True))
+        return np.asarray(mi.unpolarized_spectrum(spec)).ravel()
+    out = np.empty(len(rays))
+    for i, r in enumerate(rays.astype(float)):
+        sampler.seed(7 + i)
+        spec, _, _ = integrator.sample(mi_scene, sampler,
+                                       mi.Ray3f(mi.Point3f(*r[:3]), mi.Vector3f(*r[3:])),
+                                       None, True)
+        out[i] = mi.unpolarized_spectrum(spec)[0]
+    return out
+
+
+def _landing_x(integrator: Any, ramp_scene: Any, flat_scene: Any, rays: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
     """Landing x (mm) of each ray through the ramp, and which rays were refracted."""
-    mi = mitsuba()
-    values = []
-    for mi_scene in (ramp_scene, flat_scene):
-        sampler = mi.load_dict({"type": "independent"})
-        sampler.seed(7, n)
-        spec, _, _ = integrator.sample(mi_scene, sampler, ray, None, mi.Bool(True))
-        values.append(np.asarray(mi.unpolarized_spectrum(spec)).ravel())
-    ramp, flat = values
+    ramp, flat = (_radiance(integrator, s, rays) for s in (ramp_scene, flat_scene))
     through = flat > 0
     u = np.where(through, ramp / np.where(through, flat, 1.0), np.nan)
     # texel centres span the panel less half a texel at each side (bilinear, clamped)
@@ -82,11 +98,11 @@ def _landing_x(integrator: Any, ramp_scene: Any, flat_scene: Any, ray: Any, n: i
 
 
 def test_physical_rays_land_where_snell_puts_them() -> None:
-    ramp_scene, flat_scene, ray, land_x, _ = _setup()
+    ramp_scene, flat_scene, rays, land_x, _ = _setup()
     data = small_scene_dict({"kind": "flat", "height_mm": HEIGHT_MM}, index=INDEX)
     data["render"]["mode"] = "physical"
     integrator = physical_integrator(scene_from_dict(data))
-    got, through = _landing_x(integrator, ramp_scene, flat_scene, ray, len(land_x))
+    got, through = _landing_x(integrator, ramp_scene, flat_scene, rays)
     # the Fresnel choice sends about 4 % of the rays back up (they see no light)
     assert 0.9 < through.mean() < 1.0
     err = got[through] - land_x[through]
@@ -98,11 +114,23 @@ def test_mitsubas_path_lands_short_by_its_spawn_offset() -> None:
     (1 + max|p|) * RayEpsilon below the interface, so it lands short by that times
     tan(theta_t), toward the camera."""
     mi = mitsuba()
-    ramp_scene, flat_scene, ray, land_x, hit_step = _setup()
+    ramp_scene, flat_scene, rays, land_x, hit_step = _setup()
     path = mi.load_dict({"type": "path", "max_depth": 16})
-    got, through = _landing_x(path, ramp_scene, flat_scene, ray, len(land_x))
+    got, through = _landing_x(path, ramp_scene, flat_scene, rays)
     hit, step_x = hit_step[:, :3], hit_step[:, 3]
     offset = (1.0 + np.abs(hit).max(axis=1)) * float(mi.math.RayEpsilon)
     short = (got - land_x)[through] / -step_x[through]  # mm of depth the ray lost
     np.testing.assert_allclose(short, offset[through],
                                atol=LANDING_TOL_MM / np.abs(step_x).min())
+
+
+def test_scalar_variant_lands_them_alike(tmp_path: Path) -> None:
+    """``scalar_*`` variants (no libLLVM) run the same path tracer one ray at a time: a ray
+    that leaves the scene ends its path there (it has no BSDF to ask)."""
+    done = _without_llvm(
+        "from fslab.render.backend import select_variant\n"
+        "assert select_variant('scalar_rgb') == 'scalar_rgb'\n"
+        "from tests.render.test_path_tracer import test_physical_rays_land_where_snell_puts_them"
+        " as landing\n"
+        "landing()\n", tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
