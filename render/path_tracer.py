@@ -25,15 +25,12 @@ from __future__ import annotations
 from typing import Any
 
 from fslab.render.backend import mitsuba
+from fslab.render.tracer import MIN_SPAWN_COS
 
 __all__ = ["path_integrator"]
 
 #: The integrator class of each Mitsuba variant (:func:`_integrator_class`).
 _CLASSES: dict[str, type] = {}
-
-#: Smallest |cos| to the normal the along-ray offset is divided by (a grazing ray's offset
-#: would otherwise grow without bound); the geometric tracer's.
-_MIN_COS = 1e-2
 
 
 def _emitted(scene: Any, si: Any, active: Any) -> Any:
@@ -92,7 +89,7 @@ def _integrator_class() -> type:
                     alive &= dr.max(mi.unpolarized_spectrum(throughput)) > 0
                     wo = si.to_world(bs.wo)
                     offset = (1.0 + dr.max(dr.abs(si.p))) * mi.math.RayEpsilon
-                    cos_n = dr.maximum(dr.abs(dr.dot(wo, si.n)), _MIN_COS)
+                    cos_n = dr.maximum(dr.abs(dr.dot(wo, si.n)), MIN_SPAWN_COS)
                     ray = mi.Ray3f(si.p + wo * (offset / cos_n), wo)
                 return radiance, depth > 0, []
 

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from fslab.camera import PinholeCamera, undistort_normalised
 from fslab.render.backend import mitsuba
 
-__all__ = ["LANDING_TOLERANCE_PX", "MIN_INTERPOLATED_SPP", "interpolable_pixels",
+__all__ = ["LANDING_TOLERANCE_PX", "MIN_INTERPOLATED_SPP", "MIN_SPAWN_COS", "interpolable_pixels",
            "pixel_offsets", "render_geometric", "trace_batch"]
 
 #: Rays traced per Dr.Jit launch (memory bound: ~100 bytes per ray and bounce).
@@ -52,6 +52,12 @@ LANDING_TOLERANCE_PX = 2e-3
 #: where most pixels miss the bound) an OrX image took 0.19-0.22 s of CPU interpolated
 #: against 0.15 s traced; at 16 spp and 2048 px 2.0-2.3 times less.
 MIN_INTERPOLATED_SPP = 8
+
+#: Smallest |cos| to the normal that a ray's start along itself is divided by, off the surface
+#: it leaves (a grazing ray's would otherwise grow without bound): 100 times the normal offset
+#: at most.
+MIN_SPAWN_COS = 1e-2
+
 
 def pixel_offsets(spp: int, seed: int) -> NDArray[np.float64]:
     """Sub-pixel sample offsets, zero mean, within about [-0.5, 0.5]^2, shape (spp, 2).
@@ -104,7 +110,7 @@ def _trace(mi_scene: Any, ray: Any, max_depth: int) -> tuple[Any, Any, Any, Any]
         # point laterally by that times tan(theta_t); an offset along the ray does not.
         wo = si.to_world(bs.wo)
         eps = (1.0 + dr.max(dr.abs(si.p))) * mi.math.RayEpsilon
-        cos_n = dr.maximum(dr.abs(dr.dot(wo, si.n)), 1e-2)
+        cos_n = dr.maximum(dr.abs(dr.dot(wo, si.n)), MIN_SPAWN_COS)
         ray = mi.Ray3f(si.p + wo * (eps / cos_n), wo)
         dr.eval(ray, active, radiance, land_x, land_y, reached)
         if not dr.any(active):
@@ -149,7 +155,7 @@ def _trace_scalar(mi_scene: Any, origins: NDArray[np.float32], dirs: NDArray[np.
             w = np.array([wo.x, wo.y, wo.z], dtype=np.float32)
             nrm = np.array([si.n.x, si.n.y, si.n.z], dtype=np.float32)
             eps = np.float32((1.0 + np.abs(p).max()) * eps_unit)
-            cos_n = max(abs(float(np.dot(w, nrm))), 1e-2)
+            cos_n = max(abs(float(np.dot(w, nrm))), MIN_SPAWN_COS)
             ray = mi.Ray3f(mi.Point3f(*(p + w * np.float32(eps / cos_n))), mi.Vector3f(*w))
     return radiance, land[:, 0], land[:, 1], reached
 
