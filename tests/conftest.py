@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +19,25 @@ _seconds: defaultdict[str, float] = defaultdict(float)
 def rng() -> np.random.Generator:
     """A seeded random generator, so every test run sees the same data."""
     return np.random.default_rng(20261213)
+
+
+@pytest.fixture(scope="session")
+def image_cache_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One image cache (:mod:`fslab.render.image_cache`) for the whole test run.
+
+    The pytest-xdist workers of a run share it: it lies in the run's temporary folder,
+    above each worker's own. An image two modules render with the same recipe is rendered
+    once and read bit for bit by the other; two workers asking for it at once wait on the
+    key's lock, and an entry is written under a temporary name and renamed, so a reader
+    never sees half of one. A run's folder is new, so every image is rendered at least
+    once per run.
+    """
+    base = tmp_path_factory.getbasetemp()
+    if "PYTEST_XDIST_WORKER" in os.environ:
+        base = base.parent
+    folder = base / "image-cache"
+    folder.mkdir(exist_ok=True)
+    return folder
 
 
 def _module(nodeid: str) -> str:

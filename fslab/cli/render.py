@@ -56,6 +56,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--no-previews", action="store_true", help="skip the PNG previews")
     p.add_argument("--no-mesh-check", action="store_true",
                    help="skip the mesh-vs-analytic central-ray cross-check")
+    p.add_argument("--image-cache", metavar="DIR",
+                   help="take each image whose recipe is already in DIR from there and keep "
+                        "every image rendered there (fslab.render.image_cache; bit-identical "
+                        "images; several renders may share DIR at once)")
     p.add_argument("--export-scene", action="store_true",
                    help="also write the scene of each image as Mitsuba 3 files: "
                         "DIR/scene/<camera>/<image>.xml (mitsuba.load_file opens it) with its "
@@ -81,6 +85,7 @@ def _overrides(args: argparse.Namespace) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``fslab render``; returns the exit status."""
+    from fslab.render.image_cache import ImageCache
     from fslab.render.run import render_run
     from fslab.render.scene import load_scene
     from fslab.scenes import resolve_scene
@@ -95,9 +100,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"fslab render: warning: {w}", file=sys.stderr)
 
     kwargs = {} if args.images is None else {"images": args.images}
+    cache = None if args.image_cache is None else ImageCache(args.image_cache)
     out = render_run(scene, args.out, cameras=args.cameras, variant=args.variant,
                      overwrite=args.overwrite, progress=not args.quiet,
                      previews=not args.no_previews, check_mesh=not args.no_mesh_check,
-                     export_scene=args.export_scene, on_start=notices, **kwargs)
+                     export_scene=args.export_scene, on_start=notices, image_cache=cache,
+                     **kwargs)
     print(f"wrote {out}")
     return 0

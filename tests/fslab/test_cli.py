@@ -97,6 +97,27 @@ def test_render_small_scene_and_refuse_overwrite(tmp_path: Path,
     assert main([*args, "--overwrite"]) == 0
 
 
+def test_render_through_an_image_cache(tmp_path: Path) -> None:
+    """``--image-cache DIR``: a second run of the same scene takes every image from DIR, bit
+    for bit, and a run without it renders them all."""
+    import numpy as np
+
+    scene = ROOT / "scenes" / "plexiglas_wave_ory.toml"
+    args = [str(scene), *SMALL, "--cameras", "vertical", "--images", "flat_reference",
+            "measurement", "--no-previews", "--no-mesh-check", "-q"]
+    cache = ["--image-cache", str(tmp_path / "cache")]
+    for name, extra in (("plain", []), ("first", cache), ("again", cache)):
+        assert main(["render", *args, "-o", str(tmp_path / name), *extra]) == 0
+    cached = {name: {k for k, t in load_run(tmp_path / name).manifest.timings.images.items()
+                     if t.cached} for name in ("plain", "first", "again")}
+    assert cached == {"plain": set(), "first": set(),
+                      "again": {"vertical/flat_reference", "vertical/measurement"}}
+    assert len(list((tmp_path / "cache").glob("*.npz"))) == 2
+    plain, again = load_run(tmp_path / "plain"), load_run(tmp_path / "again")
+    for image in ("flat_reference", "measurement"):
+        assert np.array_equal(plain.image("vertical", image), again.image("vertical", image))
+
+
 def _nothing_written(parent: Path, expected: set[str]) -> None:
     """No output and no hidden partial copy appeared in ``parent``."""
     assert {p.name for p in parent.iterdir()} == expected

@@ -62,13 +62,17 @@ FLAT_CASES = {"nominal": [], "plate_plus": ["target_plane_error_mm=0.1"],
 
 
 @pytest.fixture(scope="module")
-def flats(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+def flats(tmp_path_factory: pytest.TempPathFactory, image_cache_dir: Path) -> dict[str, Path]:
+    """The stereo flat with each imperfection of the target or the interface, rendered
+    through the run's image cache: what an imperfection leaves alone (the reference of every
+    case, the measurement of the target's cases, the nominal target of the wedge) is
+    rendered once."""
     root = tmp_path_factory.mktemp("imperfect")
     out = {}
     for name, sets in FLAT_CASES.items():
         args = [a for s in sets for a in ("--set", f"imperfections.{s}")]
         assert main(["render", "flat_plexiglas_20mm", "-o", str(root / name), *FLAT,
-                     *args]) == 0
+                     "--image-cache", str(image_cache_dir), *args]) == 0
         assert main(["reconstruct", str(root / name), "--method", "stereo", "--estimator",
                      "all", "-q", "--no-figures"]) == 0
         out[name] = root / name
@@ -165,8 +169,8 @@ def test_an_inclined_flat_is_measured_inclined(flats: dict[str, Path]) -> None:
 
 
 @pytest.fixture(scope="module")
-def waves(tmp_path_factory: pytest.TempPathFactory,
-          nominal_wave: tuple[Path, ReconResult]) -> dict[str, Any]:
+def waves(tmp_path_factory: pytest.TempPathFactory, nominal_wave: tuple[Path, ReconResult],
+          image_cache_dir: Path) -> dict[str, Any]:
     """FS-SS of the OrX wave (A 0.3, wavelength 10 mm, 256 px at 0.1 mm/px), camera moved,
     beside the shared case without imperfections."""
     root = tmp_path_factory.mktemp("moved")
@@ -176,7 +180,7 @@ def waves(tmp_path_factory: pytest.TempPathFactory,
     for name, imp in (("raised", {"camera_shift_mm": {"vertical": [0, 0, 16]}}),
                       ("turned", {"camera_rotation_deg": {"vertical": [0, 0.05, 0]}}),
                       ("shaken", {"camera_motion_deg": {"vertical": [0, 0.001, 0]}})):
-        result = fsss_case(root / name, WAVE, imp)
+        result = fsss_case(root / name, WAVE, imp, image_cache_dir)
         out[name] = HeightMaps.read(root / name / "recon" / "fsss")
         out[f"{name}_result"] = result
     return out
@@ -295,13 +299,16 @@ LENS_CORNER = 0.005
 
 
 @pytest.fixture(scope="module")
-def lenses(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+def lenses(tmp_path_factory: pytest.TempPathFactory, image_cache_dir: Path) -> dict[str, Any]:
+    """The vertical camera's target images through an ideal lens (the nominal flat's, from
+    the run's image cache where :func:`flats` rendered them) and through a distorting one."""
     root = tmp_path_factory.mktemp("lens")
     args = [a for a in FLAT if a not in ("--images", "calib_z0", "calib_z1", "reference",
                                          "measurement")]
     ideal = root / "ideal"
     assert main(["render", "flat_plexiglas_20mm", "-o", str(ideal), *args, "--cameras",
-                 "vertical", "--images", "calib_z0", "calib_z1"]) == 0
+                 "vertical", "--images", "calib_z0", "calib_z1", "--image-cache",
+                 str(image_cache_dir)]) == 0
     cam = load_run(ideal).cameras["vertical"]
     corner_r2 = ((cam.width_px - 1) / 2 / cam.fx_px) ** 2 + ((cam.height_px - 1) / 2
                                                            / cam.fy_px) ** 2

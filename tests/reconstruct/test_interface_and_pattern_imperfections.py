@@ -38,8 +38,8 @@ CASES: dict[str, dict[str, Any]] = {
 
 
 @pytest.fixture(scope="module")
-def waves(tmp_path_factory: pytest.TempPathFactory,
-          nominal_wave: tuple[Path, ReconResult]) -> dict[str, Any]:
+def waves(tmp_path_factory: pytest.TempPathFactory, nominal_wave: tuple[Path, ReconResult],
+          image_cache_dir: Path) -> dict[str, Any]:
     """FS-SS of the OrX wave (A 0.3, wavelength 10 mm, 256 px at 0.1 mm/px), and of a
     10 mm flat; the case without imperfections is the shared one."""
     root = tmp_path_factory.mktemp("setup")
@@ -50,7 +50,8 @@ def waves(tmp_path_factory: pytest.TempPathFactory,
         if name in out:
             continue
         flat = {"kind": "flat", "height_mm": 10.0}
-        result = fsss_case(root / name, flat if name.startswith("flat") else WAVE, imp)
+        result = fsss_case(root / name, flat if name.startswith("flat") else WAVE, imp,
+                           image_cache_dir)
         out[name] = {"run": load_run(root / name), "result": result,
                      "maps": HeightMaps.read(root / name / "recon" / "fsss")}
     return out
