@@ -4,8 +4,9 @@ One rendered pair (``fslab bench peer``'s: ``--run RUN``, windows ``4w/2w/w``, 3
 no refinement) is correlated in turn on all CPUs and held to one (``one_core``), ``--repeat``
 rounds.  Each run gives its wall clock and the CPU seconds of the process's threads split
 three ways: the main thread's (``time.thread_time``), the threads that existed before the
-call (OpenBLAS's, tqdm's: read from ``/proc/self/task``, Linux only, else 0) and the rest,
-the PIV's own pool threads (all minus the two).  Medians are printed, with the best wall
+call (OpenBLAS's, tqdm's: read from ``/proc/self/task`` in clock ticks, 10 ms on most
+Linux systems; elsewhere 0) and the rest, the PIV's own pool threads (all minus the two,
+so within a tick of 0 on one core).  Medians are printed, with the best wall
 clock and the idle CPUs just before the runs.
 
 With ``--quiet-idle X`` a run starts only once at least ``X`` CPUs were idle over half a
@@ -114,7 +115,9 @@ def main() -> None:
               f"{main_s:.3f} + pool {cpu - main_s - other_s:.3f} + other threads {other_s:.3f}"
               f"; idle CPUs before {idle:.2f}")
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
-    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
+    tick = 1 / os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else float("nan")
+    print(f"(other threads in ticks of {tick:.3f} s; ", end="")
+    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs)")
 
 
 if __name__ == "__main__":

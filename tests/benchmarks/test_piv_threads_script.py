@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import threading
 import time
@@ -11,18 +10,14 @@ from types import ModuleType
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "scripts" / "piv_threads.py"
+from tests.benchmarks._scripts import load_script
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/task").is_dir(),
                                 reason="reads /proc (Linux)")
 
 
 def _script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("piv_threads_script", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("piv_threads")
 
 
 def test_a_busy_thread_is_counted_as_its_own() -> None:

@@ -3,24 +3,17 @@ valid, so its sweeps expand, and its arguments are checked."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 from types import ModuleType
 
 import pytest
 
 from fslab.benchmarks.budget import METRICS, budget_specs, load_imperfections
 from fslab.benchmarks.sweep import expand_cases
-
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "scripts" / "thesis_budgets.py"
+from tests.benchmarks._scripts import load_script
 
 
 def _script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("thesis_budgets", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("thesis_budgets")
 
 
 def test_every_case_expands() -> None:
