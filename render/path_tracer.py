@@ -3,21 +3,21 @@ ray that leaves a surface started *along* its own direction.
 
 Mitsuba's integrators continue a path with ``SurfaceInteraction.spawn_ray``, which moves the
 new ray's origin off the surface along the normal by ``(1 + max|p|) * RayEpsilon``
-(``RayEpsilon`` = 1500 float32 epsilons, 8.9e-5; ``p`` in the scene's units, millimetres here:
-1.9 µm at the centre of a 20 mm block, 4.5 µm at 50 mm off the axis). A ray refracted into a
-solid then starts that much below the interface and reaches the pattern short by that offset
-times the tangent of its refracted angle: through the 20 mm block at 10° (tan 0.117) the
-measurement image moved by 0.004 to 0.010 px against the geometric tracer's from the field's
-centre to its edge (0.05 mm/px), and the stereo level came out +5.5 µm high. fslab's
+(``RayEpsilon`` = 1500 float32 epsilons, 8.9e-5; ``p`` in the scene's units, millimetres
+here: 1.9 µm at the centre of a 20 mm block, 4.5 µm at 50 mm off the axis). A ray refracted
+into a solid then starts that much below the interface and reaches the pattern short by that
+offset times the tangent of its refracted angle: through the 20 mm block at 10° (tan 0.117)
+the measurement image moved by 0.004 to 0.010 px against the geometric tracer's from the
+field's centre to its edge (0.05 mm/px), and the stereo level came out +5.5 µm high. fslab's
 geometric tracer (:mod:`fslab.render.tracer`) already starts its rays along the ray; this
-integrator does so too (the same offset, divided by the cosine to the normal, so the ray
-clears the surface by as much as ``spawn_ray``'s would), and otherwise does what ``path``
-does in these scenes: at each dielectric face the Fresnel choice between reflection and
-refraction, the emitted radiance where a path meets the pattern, up to ``max_depth``
-interactions. It leaves out the emitter sampling and the multiple importance sampling of
-``path``, which weigh only the pattern panel's black diffuse face (reflectance 0, the only
-non-delta BSDF of an fslab scene) and so add nothing, and its Russian roulette, which only
-changes the noise.
+integrator does so with the same :func:`~fslab.render.tracer.spawn_along` (the same offset,
+divided by the cosine to the normal, so the ray clears the surface by as much as
+``spawn_ray``'s would), and otherwise does what ``path`` does in these scenes: at each
+dielectric face the Fresnel choice between reflection and refraction, the emitted radiance
+where a path meets the pattern, up to ``max_depth`` interactions. It leaves out the emitter
+sampling and the multiple importance sampling of ``path``, which weigh only the pattern
+panel's black diffuse face (reflectance 0, the only non-delta BSDF of an fslab scene) and so
+add nothing, and its Russian roulette, which only changes the noise.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from __future__ import annotations
 from typing import Any
 
 from fslab.render.backend import mitsuba
-from fslab.render.tracer import MIN_SPAWN_COS
+from fslab.render.tracer import spawn_along
 
 __all__ = ["path_integrator"]
 
@@ -87,10 +87,7 @@ def _integrator_class() -> type:
                     bs, weight = _scattered(ctx, si, ray, sampler, alive)
                     throughput *= weight
                     alive &= dr.max(mi.unpolarized_spectrum(throughput)) > 0
-                    wo = si.to_world(bs.wo)
-                    offset = (1.0 + dr.max(dr.abs(si.p))) * mi.math.RayEpsilon
-                    cos_n = dr.maximum(dr.abs(dr.dot(wo, si.n)), MIN_SPAWN_COS)
-                    ray = mi.Ray3f(si.p + wo * (offset / cos_n), wo)
+                    ray = spawn_along(si, si.to_world(bs.wo))
                 return radiance, depth > 0, []
 
             def to_string(self) -> str:

@@ -33,7 +33,7 @@ from fslab.camera import PinholeCamera, undistort_normalised
 from fslab.render.backend import mitsuba
 
 __all__ = ["LANDING_TOLERANCE_PX", "MIN_INTERPOLATED_SPP", "MIN_SPAWN_COS", "interpolable_pixels",
-           "pixel_offsets", "render_geometric", "trace_batch"]
+           "pixel_offsets", "render_geometric", "spawn_along", "trace_batch"]
 
 #: Rays traced per Dr.Jit launch (memory bound: ~100 bytes per ray and bounce).
 RAYS_PER_CHUNK = 1 << 22
@@ -57,6 +57,20 @@ MIN_INTERPOLATED_SPP = 8
 #: it leaves (a grazing ray's would otherwise grow without bound): 100 times the normal offset
 #: at most.
 MIN_SPAWN_COS = 1e-2
+
+
+def spawn_along(si: Any, wo: Any) -> Any:
+    """The ray that leaves the surface interaction ``si`` in the world direction ``wo``,
+    started along itself: Mitsuba's offset (1 + max|p|) * RayEpsilon, divided by the cosine
+    to the normal (at least :data:`MIN_SPAWN_COS`), so that it clears the surface as far as
+    ``spawn_ray``'s offset along the normal would, without moving sideways. Dr.Jit arrays or,
+    in a ``scalar_*`` variant, scalars."""
+    mi = mitsuba()
+    import drjit as dr
+
+    eps = (1.0 + dr.max(dr.abs(si.p))) * mi.math.RayEpsilon
+    cos_n = dr.maximum(dr.abs(dr.dot(wo, si.n)), MIN_SPAWN_COS)
+    return mi.Ray3f(si.p + wo * (eps / cos_n), wo)
 
 
 def pixel_offsets(spp: int, seed: int) -> NDArray[np.float64]:
@@ -108,10 +122,7 @@ def _trace(mi_scene: Any, ray: Any, max_depth: int) -> tuple[Any, Any, Any, Any]
         # Continue *along* the refracted ray: Mitsuba's spawn_ray offsets the origin along
         # the normal by (1 + max|p|) * RayEpsilon (~5e-4 mm here), which shifts the landing
         # point laterally by that times tan(theta_t); an offset along the ray does not.
-        wo = si.to_world(bs.wo)
-        eps = (1.0 + dr.max(dr.abs(si.p))) * mi.math.RayEpsilon
-        cos_n = dr.maximum(dr.abs(dr.dot(wo, si.n)), MIN_SPAWN_COS)
-        ray = mi.Ray3f(si.p + wo * (eps / cos_n), wo)
+        ray = spawn_along(si, si.to_world(bs.wo))
         dr.eval(ray, active, radiance, land_x, land_y, reached)
         if not dr.any(active):
             break
