@@ -220,17 +220,26 @@ def mitsuba(variant: str | None = None) -> ModuleType:
 
 def renderer_versions() -> dict[str, str]:
     """Python's version and those of the packages a rendered image comes from ("unknown"
-    for one not installed): what a run's manifest records and an image cache keys by."""
+    for one not installed): what a run's manifest records and an image cache keys by.
+
+    Read from the installed packages' metadata once per process (a few ms each time, and
+    every image's cache key asks).
+    """
+    return dict(_installed_versions())
+
+
+@cache
+def _installed_versions() -> tuple[tuple[str, str], ...]:
     import platform
     from importlib import metadata
 
-    out = {"python": platform.python_version()}
+    out = [("python", platform.python_version())]
     for pkg in ("fslab", "mitsuba", "drjit", "numpy", "scipy", "trimesh"):
         try:
-            out[pkg] = metadata.version(pkg)
+            out.append((pkg, metadata.version(pkg)))
         except metadata.PackageNotFoundError:
-            out[pkg] = "unknown"
-    return out
+            out.append((pkg, "unknown"))
+    return tuple(out)
 
 
 def _release(version: str) -> tuple[int, ...] | None:

@@ -15,9 +15,12 @@ only through the footprint-mean level, so most cases of a suite find them
 there. Each entry is ``<key>.npz`` (the arrays, uncompressed) beside
 ``<key>.json`` (its recipe, for a person reading the folder). What images and
 truth are made from is kept the same way under ``arrays/`` (``<key>.npy``):
-the backdrops' rasters, and the flat reference's trace of
+the backdrops' rasters, the flat reference's trace of
 each camera, so that a case whose images are new still finds the pattern
-rasterised and the flat trace done. Deleting the folder is always safe.
+rasterised and the flat trace done, and what a run checks of its meshes (each
+mesh's error against the analytic surface, each camera's mesh check), so that a
+case whose measurement is the same image does not check it again. Deleting the
+folder is always safe.
 
 Processes that render at the same time take a lock per key, so an image two
 cases need at once is rendered by the first and read by the second.

@@ -17,9 +17,11 @@ Three rendering traps shape the output:
    vertices (split at the creases between top, walls and bottom); walls and
    bottom carry their exact face normals, the top the analytic normals
    ``(−h_x, −h_y, 1)/|·|`` of the surface.
-3. Rays that hit a shared triangle edge exactly (e.g. the diagonals of a
-   regular grid seen from straight above) can land 0.1–0.2 mm off.  Not
-   fixed here: compare renders against the float64 analytic trace.
+3. A ray that hits a shared triangle edge exactly can miss both triangles
+   in Embree's default traversal and cross the interface unrefracted
+   (landing 0.1–0.5 mm off).  The scenes are therefore built with Embree's
+   robust traversal (:data:`fslab.render.mitsuba_scene.ROBUST_INTERSECTIONS`),
+   which finds them.
 
 Grid spacing and its error bound
 --------------------------------

@@ -34,6 +34,7 @@ from fslab.render.surfaces import Surface
 from fslab.sections import StackConfig
 
 __all__ = [
+    "ROBUST_INTERSECTIONS",
     "MeshShape",
     "build_scene",
     "load_scene_dict",
@@ -101,6 +102,10 @@ class MeshShape:
     bsdf: dict[str, Any]
 
 
+#: The scene property that makes Embree's traversal robust (``RTC_SCENE_FLAG_ROBUST``).
+ROBUST_INTERSECTIONS = "embree_use_robust_intersections"
+
+
 def _to_mitsuba_mesh(part: MeshPart, bsdf: dict[str, Any]) -> Any:
     mi = mitsuba()
     props = mi.Properties()
@@ -156,6 +161,10 @@ def scene_dict(
     to_world = to_world.scale([sx / 2, sy / 2, 1.0])
     desc: dict[str, Any] = {
         "type": "scene",
+        # Embree's robust traversal: without it a ray through a shared edge of two of the
+        # interface's triangles can miss both and cross the surface unrefracted (about one
+        # ray in a few hundred thousand through a wave mesh); CUDA variants ignore it
+        ROBUST_INTERSECTIONS: True,
         "pattern": {
             "type": "rectangle",
             "to_world": to_world,

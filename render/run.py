@@ -32,7 +32,13 @@ from fslab.render.reuse import render_or_reuse
 from fslab.render.scene import Scene
 from fslab.render.scene_export import SceneExport
 from fslab.render.scenecache import SceneCache
-from fslab.render.truths import CameraTruths, height_truth, mesh_check, worse_check
+from fslab.render.truths import (
+    CameraTruths,
+    StoredCheck,
+    height_truth,
+    mesh_check,
+    worse_check,
+)
 from fslab.rundir import IMAGE_NAMES, MEASUREMENT, Manifest, MeshCheck, RunWriter, SceneRecord
 from fslab.rundir.timings import RunTimings
 
@@ -158,8 +164,10 @@ def render_run(
                         truth = truths.camera(name, cam, job.interface, posed[name])
                         writer.camera_truth(name, truth, frame=job.frame)
                         if check_mesh:
-                            checks[name] = worse_check(checks.get(name),
-                                                  mesh_check(scene, cache, cam, truth, job))
+                            stored = (None if image_cache is None else
+                                      StoredCheck(image_cache, posed[name], active_variant))
+                            checks[name] = worse_check(checks.get(name), mesh_check(
+                                scene, cache, cam, truth, job, stored=stored))
                             bar.update(n)
                         del truth  # written: not held while the next camera is traced
                 cache.retire(job, [j for j, _ in steps[step + 1:]], keep_arrays=export_scene)

@@ -8,7 +8,8 @@ scene:
 
 - a nested dictionary is a plugin, its tag (``shape``, ``bsdf``, ``emitter``,
   ``texture``, ``sensor``, ``film``, ``rfilter``, ``sampler``, ``integrator``)
-  read from its ``type`` (:data:`PLUGIN_TAGS`);
+  read from its ``type`` (:data:`PLUGIN_TAGS`); a plain value at the top is a
+  property of the scene (``embree_use_robust_intersections``);
 - ``bool``, ``int``, ``float`` and ``str`` values are ``<boolean>``,
   ``<integer>``, ``<float>`` and ``<string>`` properties (floats written with
   the shortest decimal that reads back to the same double);
@@ -164,10 +165,10 @@ def scene_xml(desc: Mapping[str, Any], *, comment: str | None = None) -> str:
     for key, value in desc.items():
         if key == "type":
             continue
-        if not isinstance(value, Mapping):
-            raise ValueError(f"scene entry {key}: the scene holds only plugins, not a "
-                             f"{type(value).__name__}")
-        _plugin(root, value, key, name=key)
+        if isinstance(value, Mapping):
+            _plugin(root, value, key, name=key)
+        else:  # a property of the scene itself (Embree's robust traversal)
+            _property(root, key, value, key)
     ET.indent(root, space="  ")
     head = '<?xml version="1.0" encoding="utf-8"?>\n'
     if comment is not None:

@@ -30,6 +30,10 @@ from fslab.sections import CalibrationSetup
 
 __all__ = ["SceneCache", "radiance_in_solid"]
 
+#: What :func:`mesh_error` gives, in the order a store keeps it.
+_MESH_ERROR_FIELDS = ("max_height_error_mm", "rms_height_error_mm", "max_normal_error_deg",
+                      "rms_normal_error_deg", "samples")
+
 
 class SceneCache:
     """Textures, meshes and Mitsuba scenes, built once per run; with ``store``, the
@@ -97,7 +101,7 @@ class SceneCache:
                                tolerance_mm=self.scene.render.mesh_tolerance_mm)
             self.timings[f"mesh_{surface.kind}_s"] = time.perf_counter() - t0
             top = parts[0][0]
-            err = mesh_error(surface, top)
+            err = self._mesh_error(surface, parts)
             name = (surface.kind if any(surface is f for f in self.scene.frames)
                     else "flat_reference")
             worst = self.mesh_stats.get(name, {}).get("max_height_error_mm", -1.0)
@@ -112,10 +116,18 @@ class SceneCache:
             self._parts[key] = (surface, parts)
         return self._parts[key][1]
 
-    def parts_digest(self, surface: Surface) -> str:
-        """Digest of the meshes and dielectrics of ``surface``'s stack (what the renderer
-        sees of it)."""
-        parts = self.parts(surface)
+    def _mesh_error(self, surface: Surface, parts: Any) -> dict[str, float]:
+        """:func:`mesh_error` of the top mesh in ``parts`` against ``surface`` (from the
+        store when it holds it: the same meshes of the same surface)."""
+        top = parts[0][0]
+        if self.store is None:
+            return mesh_error(surface, top)
+        recipe = {"mesh_error": {"meshes": self._digest(parts), "surface": surface.to_config()}}
+        kept, _ = self.store.arrays(recipe, list(_MESH_ERROR_FIELDS), lambda: {
+            k: np.asarray(v, dtype=np.float64) for k, v in mesh_error(surface, top).items()})
+        return {k: float(kept[k]) for k in _MESH_ERROR_FIELDS}
+
+    def _digest(self, parts: Any) -> str:
         if id(parts) not in self._digests:
             h = hashlib.sha256()
             for part, bsdf in parts:
@@ -125,6 +137,11 @@ class SceneCache:
                     h.update(np.ascontiguousarray(array).tobytes())
             self._digests[id(parts)] = h.hexdigest()
         return self._digests[id(parts)]
+
+    def parts_digest(self, surface: Surface) -> str:
+        """Digest of the meshes and dielectrics of ``surface``'s stack (what the renderer
+        sees of it)."""
+        return self._digest(self.parts(surface))
 
     def release(self, surface: Surface) -> None:
         """Forget the meshes and Mitsuba scenes of ``surface`` (a frame that is done)."""

@@ -8,7 +8,9 @@ the records :mod:`fslab.rundir` writes.
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -16,6 +18,7 @@ import numpy as np
 from fslab.camera import PinholeCamera
 from fslab.render.image_cache import ImageCache
 from fslab.render.jobs import ImageJob, image_jobs, start_z_mm
+from fslab.render.recipe import image_recipe
 from fslab.render.scene import Scene
 from fslab.render.scenecache import SceneCache
 from fslab.render.surfaces import Surface
@@ -23,7 +26,7 @@ from fslab.render.trace import trace_camera
 from fslab.render.tracer import render_geometric
 from fslab.rundir import MEASUREMENT, CameraTruth, HeightTruth, MeshCheck
 
-__all__ = ["CameraTruths", "height_truth", "mesh_check", "worse_check"]
+__all__ = ["CameraTruths", "StoredCheck", "height_truth", "mesh_check", "worse_check"]
 
 
 def height_truth(scene: Scene, surface: Surface) -> HeightTruth:
@@ -82,6 +85,25 @@ class CameraTruths:
         return out
 
 
+@dataclass(frozen=True)
+class StoredCheck:
+    """Where :func:`mesh_check` keeps its result, and what it needs besides the image's
+    recipe for the key.
+
+    Parameters
+    ----------
+    store : ImageCache
+    reference : PinholeCamera
+        The camera that took the reference images (the truth's correspondences).
+    variant : str
+        The Mitsuba variant the check renders with.
+    """
+
+    store: ImageCache
+    reference: PinholeCamera
+    variant: str
+
+
 def worse_check(a: MeshCheck | None, b: MeshCheck) -> MeshCheck:
     """The mesh check with the larger 99th percentile (a time series keeps its worst frame)."""
     if a is None or not (a.p99_mm >= b.p99_mm):
@@ -92,15 +114,29 @@ def worse_check(a: MeshCheck | None, b: MeshCheck) -> MeshCheck:
 
 def mesh_check(
     scene: Scene, cache: SceneCache, camera: PinholeCamera, truth: CameraTruth,
-    job: ImageJob | None = None,
+    job: ImageJob | None = None, *, stored: StoredCheck | None = None,
 ) -> MeshCheck:
     """Central-ray landing points of the mesh render against the analytic trace.
 
     Statistics (mm and px) over pixels valid in both, and how many pixels
     disagree by more than 0.01 px. ``job`` is the measurement image whose
-    interface is checked (default: the scene's).
+    interface is checked (default: the scene's). With ``stored``, the check is taken
+    from its store when a run checked the same image's meshes before: the key is the
+    image's recipe (the camera, the meshes, the stack, the render settings), the
+    reference camera and the analytic interface, which fix both landings.
     """
     job = job or image_jobs(scene, [MEASUREMENT])[0]
+    if stored is not None:
+        meshes = None if job.interface is None else cache.parts_digest(job.interface)
+        recipe = {"mesh_check": {
+            "image": image_recipe(scene, camera, job, 0, stored.variant, meshes),
+            "reference": stored.reference.to_dict(),
+            "interface": None if job.interface is None else job.interface.to_config()}}
+        names = [f.name for f in dataclasses.fields(MeshCheck)]
+        kept, _ = stored.store.arrays(recipe, names, lambda: {
+            k: np.asarray(v, dtype=np.int64 if isinstance(v, int) else np.float64) for k, v in
+            mesh_check(scene, cache, camera, truth, job).to_dict().items()})
+        return MeshCheck.from_dict({k: kept[k].item() for k in names})
     out = render_geometric(cache.mitsuba_scene(job), camera, spp=1, seed=0,
                            max_depth=scene.render.max_depth,
                            start_z_mm=start_z_mm(scene, job.interface),

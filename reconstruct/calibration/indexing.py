@@ -45,9 +45,11 @@ from fslab.reconstruct.calibration._common import (
     CalibrationError,
     FloatArray,
     IntArray,
-    _normalise,
+    apply_homography,
+    fit_homography,
 )
 from fslab.reconstruct.calibration.detection import Dots
+from fslab.reconstruct.calibration.grid_growth import grow_lattice
 from fslab.sections import (
     IMAGE_DIRECTION_UV,
     IMAGE_DIRECTIONS,
@@ -190,38 +192,6 @@ class GridMatch:
         return np.column_stack([self.object_mm, np.full(len(self), float(z_mm))])
 
 
-def fit_homography(src: FloatArray, dst: FloatArray) -> FloatArray:
-    """Normalised DLT homography ``dst ~ H src`` (least squares), shape (3, 3)."""
-    ts, a = _normalise(np.asarray(src, dtype=np.float64))
-    td, b = _normalise(np.asarray(dst, dtype=np.float64))
-    n = len(a)
-    m = np.zeros((2 * n, 9))
-    one = np.ones(n)
-    m[0::2, 0:3] = np.column_stack([a, one])
-    m[0::2, 6:9] = -b[:, :1] * np.column_stack([a, one])
-    m[1::2, 3:6] = np.column_stack([a, one])
-    m[1::2, 6:9] = -b[:, 1:2] * np.column_stack([a, one])
-    _, _, vt = np.linalg.svd(m, full_matrices=False)
-    hn = vt[-1].reshape(3, 3)
-    h = np.linalg.solve(td, hn @ ts)
-    return h / h[2, 2]
-
-
-def apply_homography(h: FloatArray, p: FloatArray) -> FloatArray:
-    """``H`` applied to points ``p`` (N, 2) → (N, 2)."""
-    q = np.column_stack([p, np.ones(len(p))]) @ h.T
-    return q[:, :2] / q[:, 2:3]
-
-
-def _affine(src: FloatArray, dst: FloatArray) -> FloatArray | None:
-    """Least-squares affine map (3 x 2 matrix A, dst = [src, 1] @ A), None if degenerate."""
-    a = np.column_stack([src, np.ones(len(src))])
-    if np.linalg.matrix_rank(a) < 3:
-        return None
-    sol, *_ = np.linalg.lstsq(a, dst, rcond=None)
-    return np.asarray(sol)
-
-
 def _poly3(p: FloatArray) -> FloatArray:
     x, y = p[:, 0], p[:, 1]
     return np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y,
@@ -248,33 +218,6 @@ def _cross(a: FloatArray, b: FloatArray) -> float:
 
 def _fail(msg: str) -> CalibrationError:
     return CalibrationError(f"index_grid: {msg}")
-
-
-def _predict(q: tuple[int, int], ij: FloatArray, uv: FloatArray, dq: FloatArray,
-             e_x: FloatArray, e_y: FloatArray, step: float) -> tuple[FloatArray, float]:
-    """Predicted image position of lattice point ``q`` and the local lattice step (px).
-
-    A homography (>= 6 points) or an affine map (>= 3) fitted to the indexed
-    points within 2, 3 or 5 lattice steps (Chebyshev) of ``q``; with fewer, a
-    step along the initial axes from the nearest indexed point.
-    """
-    qa = np.array([[q[0], q[1]]], dtype=np.float64)
-    for radius in (2, 3, 5):
-        near = dq <= radius
-        cnt = int(np.count_nonzero(near))
-        if cnt < 3:
-            continue
-        src, dst = ij[near], uv[near]
-        aff = _affine(src, dst)
-        if aff is None:
-            continue
-        loc_step = float(min(np.linalg.norm(aff[0]), np.linalg.norm(aff[1])))
-        if cnt >= 6:
-            return apply_homography(fit_homography(src, dst), qa)[0], loc_step
-        return np.array([q[0], q[1], 1.0]) @ aff, loc_step
-    nb = int(np.argmin(dq))
-    base = ij[nb]
-    return uv[nb] + (q[0] - base[0]) * e_x + (q[1] - base[1]) * e_y, step
 
 
 def _inside_image(what: str, point: tuple[float, float] | None,
@@ -432,39 +375,8 @@ def index_grid(
     if abs(_cross(e_x, e_y)) < 0.2 * step * float(np.linalg.norm(e_y)):
         raise _fail("cannot find the lattice axes around the origin dot")
 
-    hc, hr = target.half_cols, target.half_rows
     found: dict[tuple[int, int], int] = {(0, 0): origin, (1, 0): axis}
-    used = {origin, axis}
-    tried: dict[tuple[int, int], int] = {}
-    steps = ((1, 0), (-1, 0), (0, 1), (0, -1))
-    while True:
-        cand: set[tuple[int, int]] = set()
-        for i, j in found:
-            for di, dj in steps:
-                q = (i + di, j + dj)
-                if q not in found and abs(q[0]) <= hc and abs(q[1]) <= hr:
-                    cand.add(q)
-        if not cand:
-            break
-        ij_all = np.array(list(found.keys()), dtype=np.float64)
-        uv_all = pts[np.array(list(found.values()))]
-        added = 0
-        for q in sorted(cand, key=lambda t: (abs(t[0]) + abs(t[1]), t)):
-            dq = np.abs(ij_all - np.array(q, dtype=np.float64)).max(axis=1)
-            n_near = int(np.count_nonzero(dq <= 5))
-            if tried.get(q) == n_near:  # failed before with the same neighbours
-                continue
-            tried[q] = n_near
-            pred, loc_step = _predict(q, ij_all, uv_all, dq, e_x, e_y, step)
-            dist, k = tree.query(pred, k=1)
-            if dist < sf * loc_step and int(k) not in used:
-                found[q] = int(k)
-                used.add(int(k))
-                ij_all = np.vstack([ij_all, np.array(q, dtype=np.float64)])
-                uv_all = np.vstack([uv_all, pts[int(k)]])
-                added += 1
-        if added == 0:
-            break
+    grow_lattice(found, pts, tree, e_x, e_y, step, (target.half_cols, target.half_rows), sf)
 
     ij = np.array(list(found.keys()), dtype=np.int64)
     ids = np.array(list(found.values()), dtype=np.int64)

@@ -558,3 +558,126 @@ def test_settings_validation() -> None:
     small = CalibrationSetup(rows=7, cols=9, pitch_mm=4.0, dot_diameter_mm=1.2)
     assert TargetSpec.from_setup(replace(small, markers="none")) == TargetSpec(
         rows=7, cols=9, pitch_mm=4.0, dot_diameter_mm=1.2, markers="none")
+
+
+# ----------------------------------------------------------------------------- growth
+
+
+def _plain():
+    """``benchmarks/scripts/bench_index_grid.py``: the growth with NumPy's general solvers."""
+    from tests.benchmarks._scripts import load_script
+
+    return load_script("bench_index_grid")
+
+
+def _window(found_rows: dict, q) -> np.ndarray:
+    """``_predict``'s (11, 11) window of rows around ``q`` from a site -> row dict."""
+    return np.array([[found_rows.get((q[0] + di, q[1] + dj), -1) for dj in range(-5, 6)]
+                     for di in range(-5, 6)], dtype=np.int64)
+
+
+def _with_missing_and_stray_dots(dots, pitch_px: float):
+    """``dots`` less two ordinary ones, plus a stray dot 0.3 pitch off a removed one's place
+    (indexed there, then rejected by the global fit) and two far outside the grid."""
+    from fslab.reconstruct.calibration import Dots
+
+    c, a = dots.centres_px, dots.areas_px2
+    order = np.argsort(a)
+    gone = order[[0, len(order) // 2]]  # two ordinary dots, not the markers
+    keep = np.setdiff1d(np.arange(len(c)), gone)
+    far = [c[:, 0].max() + 1.5 * pitch_px, c[:, 1].min()]
+    stray = np.array([c[gone[0]] + [0.3 * pitch_px, 0.0], [2.0, 2.0], far])
+    centres = np.vstack([c[keep], stray])
+    areas = np.concatenate([a[keep], np.full(3, np.median(a))])
+    return Dots(centres_px=centres, areas_px2=areas,
+                pixel_counts=np.round(areas).astype(np.int64), image_shape=dots.image_shape,
+                threshold=dots.threshold)
+
+
+def test_grid_growth_matches_the_plain_reference(run, render_target) -> None:
+    """The grown indexing is the plain predictor's, match for match, on every target image
+    here: the three cameras (0 and +-20 deg) on both planes, a tilted and rolled view and its
+    mirror, a target cut by the image border, one without markers and one with dots missing
+    and stray. Each prediction agrees with the plain one to rounding: 1e-9 px is far below
+    what could change a match (a dot is taken within 0.35 of a 25 px lattice step of it, and
+    the next one is a step away), so a match that differs would be a fast predictor's error.
+    """
+    from fslab.reconstruct.calibration import grid_growth
+
+    plain = _plain()
+    a = np.radians(25.0)
+    rolled = _camera("rolled", [0.0, -1600 * np.sin(a), 1600 * np.cos(a)],
+                     [np.cos(np.radians(30)), np.sin(np.radians(30)), 0.0])
+    small = CalibrationTarget(size_mm=(20.0, 20.0), rows=7, cols=7, dot_diameter_mm=DOT_MM,
+                              pitch_mm=PITCH_MM)
+    rolled_img = render_target(small, rolled, 0.0)
+    a = np.radians(20.0)
+    right = _camera("right", [1600 * np.sin(a), 0.0, 1600 * np.cos(a)], [0.0, 1.0, 0.0])
+    big = CalibrationTarget(size_mm=(40.0, 40.0), rows=9, cols=9, dot_diameter_mm=0.8,
+                            pitch_mm=3.2)
+    no_markers = replace(small, markers="none")
+    z0 = detect_dots(run.image("vertical", "calib_z0"))
+    cases = [(detect_dots(run.image(c, p)), TARGET, {}) for c in CAMERAS
+             for p in ("calib_z0", "calib_z1")]
+    cases += [
+        (detect_dots(rolled_img), TARGET, {}),
+        (detect_dots(np.ascontiguousarray(rolled_img[:, ::-1])), TARGET, {"mirrored": True}),
+        (detect_dots(render_target(big, right, 0.0)),
+         TargetSpec(rows=9, cols=9, pitch_mm=3.2, dot_diameter_mm=0.8), {}),
+        (detect_dots(render_target(no_markers, run.cameras["vertical"], 0.0)),
+         replace(TARGET, markers="none"), {}),
+        (_with_missing_and_stray_dots(z0, PITCH_MM / 0.1), TARGET, {}),
+    ]
+    n_stray = 0
+    for k, (dots, spec, kw) in enumerate(cases):
+        fast = index_grid(dots, spec, **kw)
+        deltas: list = []
+
+        def observe(q, found, uv, e_x, e_y, step, pred, loc_step, deltas=deltas):
+            # the fast predictor on the same indexed points
+            rows = {site: row for row, site in enumerate(found)}
+            got, got_step = grid_growth._predict(q, _window(rows, q), uv, e_x, e_y, step)
+            deltas.append((float(np.abs(got - pred).max()), abs(got_step - loc_step)))
+
+        with plain.plain_growth(observe):
+            ref = index_grid(dots, spec, **kw)
+        np.testing.assert_array_equal(fast.indices, ref.indices, err_msg=f"case {k}")
+        np.testing.assert_array_equal(fast.dot_ids, ref.dot_ids, err_msg=f"case {k}")
+        np.testing.assert_array_equal(fast.image_px, ref.image_px)
+        np.testing.assert_array_equal(fast.object_mm, ref.object_mm)
+        np.testing.assert_allclose(fast.residual_px, ref.residual_px, rtol=0, atol=1e-9)
+        assert fast.n_outliers == ref.n_outliers
+        d_pred, d_step = np.array(deltas).max(axis=0)
+        assert d_pred < 1e-9 and d_step < 1e-9, (k, d_pred, d_step)
+        n_stray = fast.n_outliers
+    # the last case: both missing dots' places are empty or rejected, the stray one rejected
+    assert n_stray >= 1 and len(fast) == 49 - 2
+
+
+def test_grid_growth_degenerate_homography_takes_the_svd(monkeypatch) -> None:
+    """Five points on a line and one off it, all within 2 steps: an affine map, but no unique
+    homography; the prediction is then the SVD's, bit for bit."""
+    from fslab.reconstruct.calibration import grid_growth
+    from fslab.reconstruct.calibration._common import fit_homography
+
+    sites = [(i, -1) for i in range(-2, 3)] + [(0, 1)]
+    rng = np.random.default_rng(3)
+    uv = np.array([[100.0 + 20.0 * i + 1.5 * j, 80.0 - 19.0 * j + 0.4 * i] for i, j in sites])
+    uv += 0.01 * rng.standard_normal(uv.shape)
+    ij = np.array(sites, dtype=np.float64)
+    q = (0, 0)
+    dq = np.abs(ij - q).max(axis=1)
+    e_x, e_y = np.array([20.0, 0.4]), np.array([1.5, -19.0])
+    ref, ref_step = _plain().plain_predict(q, ij, uv, dq, e_x, e_y, 20.0)
+    svd_calls = []
+
+    def counted(src, dst):
+        svd_calls.append(len(src))
+        return fit_homography(src, dst)
+
+    monkeypatch.setattr(grid_growth, "fit_homography", counted)
+    rows = {s: r for r, s in enumerate(sites)}
+    fast, fast_step = grid_growth._predict(q, _window(rows, q), uv, e_x, e_y, 20.0)
+    assert svd_calls == [6]
+    np.testing.assert_array_equal(fast, ref)
+    assert fast_step == pytest.approx(ref_step, rel=1e-12)

@@ -96,9 +96,10 @@ def test_rasters_and_flat_traces_are_kept_and_reused_bit_for_bit(tmp_path: Path)
     timings = load_run(tmp_path / "a").manifest.timings
     assert timings.rasters.keys() == {"pattern", "target"}
     assert timings.flat_traces.keys() == set(CAMERAS)
-    # 2 rasters, and the flat trace's landing and displacement of each camera
+    # 2 rasters, the flat trace's landing and displacement of each camera, and the five
+    # numbers of the mesh error of each interface (the wave's and the flat reference's)
     arrays = tmp_path / "cache" / ARRAY_FOLDER
-    assert len(list(arrays.glob("*.npy"))) == 2 + 2 * len(CAMERAS)
+    assert _kinds(arrays) == {"raster": 2, "flat_trace": 2 * len(CAMERAS), "mesh_error": 10}
     # another wave of the same mean height: its measurement is new, rendered from the kept
     # pattern raster, and its truth takes the flat reference's trace from the cache
     _render(_scene(amplitude_mm=0.5), tmp_path / "b", cache)
@@ -119,7 +120,39 @@ def test_rasters_and_flat_traces_are_kept_and_reused_bit_for_bit(tmp_path: Path)
     timings = load_run(tmp_path / "c").manifest.timings
     assert not timings.rasters["pattern"].cached
     assert not any(t.cached for t in timings.flat_traces.values())
-    assert sum(cache.load_array(f.stem) is not None for f in arrays.glob("*.npy")) == 1 + 2 * 2
+    # good again: the pattern's raster, each camera's flat trace, and both interfaces'
+    # mesh errors (the new wave's and the flat reference's, whose entry was damaged)
+    assert sum(cache.load_array(f.stem) is not None for f in arrays.glob("*.npy")) == (
+        1 + 2 * 2 + 2 * 5)
+
+
+def _kinds(arrays: Path) -> dict[str, int]:
+    """How many arrays of each kind of recipe the folder holds."""
+    out: dict[str, int] = {}
+    for entry in arrays.glob("*.json"):
+        kind = next(k for k in json.loads(entry.read_text()) if k != "array")
+        out[kind] = out.get(kind, 0) + 1
+    return out
+
+
+def test_mesh_checks_are_kept_for_the_same_meshes_and_the_same_cameras(tmp_path: Path) -> None:
+    def checked(amplitude_mm: float, out: str, cache: ImageCache | None):
+        render_run(_scene(amplitude_mm), tmp_path / out, cameras=CAMERAS, images=IMAGES,
+                   progress=False, previews=False, image_cache=cache)
+        manifest = load_run(tmp_path / out).manifest
+        return manifest.mesh_check, manifest.mesh
+
+    cache = ImageCache(tmp_path / "cache")
+    plain = checked(0.3, "plain", None)
+    assert checked(0.3, "first", cache) == plain
+    arrays = tmp_path / "cache" / ARRAY_FOLDER
+    kept = _kinds(arrays)
+    assert kept["mesh_check"] == 8 * len(CAMERAS)  # the check's eight numbers per camera
+    assert checked(0.3, "again", cache) == plain and _kinds(arrays) == kept
+    # another wave: its own meshes, checked anew, not the first wave's numbers
+    other = checked(0.5, "other", cache)
+    assert other == checked(0.5, "other_plain", None) and other != plain
+    assert _kinds(arrays)["mesh_check"] == 2 * 8 * len(CAMERAS)
 
 
 @pytest.mark.parametrize("mode", ["geometric", "physical"])
