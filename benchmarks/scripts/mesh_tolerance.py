@@ -3,16 +3,14 @@
 Run as ``.venv/bin/python benchmarks/scripts/mesh_tolerance.py [--resolutions 256 512]
 [--scenes plexiglas_wave_orx ...] [--cameras vertical left]``.
 
-Each shipped scene with a curved interface renders its measurement image at each
-resolution twice: with the mesh tolerance fixed at the default 2e-4 mm (the reference
-camera's), and scaled with the pixel, 2e-4 mm x (mm/px) / (the reference camera's mm/px),
-which keeps the reference camera's tolerance in pixels. For each the table gives the top
-mesh's faces, the run's mesh check (the mesh render's central rays against the analytic
-trace: 99th percentile and largest landing error, in pixels, per camera), the render's CPU
-seconds and, for the scaled mesh, the pixels whose value differs from the fixed mesh's
-render by more than a tenth of full scale (``jumps``, all cameras): a mesh's own error moves
-a pixel's value by about 1 % of full scale, so a larger jump is a sample that landed on
-another part of the pattern, which the central rays' check does not see.
+Each shipped scene with a curved interface renders its measurement image at each resolution
+twice: with the mesh tolerance fixed at the default 2e-4 mm (the reference camera's), and
+scaled with the pixel, 2e-4 mm x (mm/px) / (the reference camera's mm/px), which keeps the
+reference camera's tolerance in pixels. For each the table gives the top mesh's faces, the
+run's mesh check (the mesh render's central rays against the analytic trace: 99th percentile
+and largest landing error, in pixels, per camera) and the render's CPU seconds. A ray that
+passes between two triangles shows in the largest error (one central ray 2.5 px off on the
+circular wave at 512 px before the scenes were built with Embree's robust traversal).
 """
 
 from __future__ import annotations
@@ -24,21 +22,17 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import tifffile
-
 from fslab.render.run import render_run
 from fslab.render.scene import load_scene
 from fslab.resolution import REFERENCE_MM_PER_PX
 from fslab.rundir import load_run
 from fslab.scenes import scene_path
+from fslab.sections import RenderSettings
 
 __all__ = ["main"]
 
 #: ``render.mesh_tolerance_mm``'s default: the reference camera's tolerance.
-FIXED_TOLERANCE_MM = 2e-4
-#: A pixel value jump, as a fraction of full scale, that a mesh's own error does not make.
-JUMP_FRACTION = 0.1
+FIXED_TOLERANCE_MM = RenderSettings().mesh_tolerance_mm
 
 #: The shipped scenes whose interface is meshed finely (a flat is two faces).
 SCENES = ("plexiglas_wave_orx", "plexiglas_wave_ory", "plexiglas_wave_oblique",
@@ -65,22 +59,12 @@ def measure(scene_name: str, resolution_px: int, cameras: list[str], fixed: bool
     mm_px = scene.cameras.mm_per_px
     return {
         "scene": scene_name, "resolution_px": resolution_px,
-        "tolerance": "fixed" if fixed else "scaled", "run": out,
+        "tolerance": "fixed" if fixed else "scaled",
         "tolerance_mm": scene.render.mesh_tolerance_mm, "faces": int(stats["top_faces"]),
         "p99_px": {c: m.p99_px for c, m in manifest.mesh_check.items()},
         "max_px": {c: m.max_mm / mm_px for c, m in manifest.mesh_check.items()},
         "render_cpu_s": cpu_s,
     }
-
-
-def jumps(fixed_run: Path, scaled_run: Path, cameras: list[str]) -> int:
-    """Pixels of the measurement images that differ by more than ``JUMP_FRACTION``."""
-    count = 0
-    for camera in cameras:
-        a, b = (tifffile.imread(run / "images" / camera / "measurement.tif").astype(np.float64)
-                for run in (fixed_run, scaled_run))
-        count += int(np.count_nonzero(np.abs(a - b) > JUMP_FRACTION * np.iinfo(np.uint16).max))
-    return count
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -91,23 +75,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="also write the rows here")
     args = parser.parse_args(argv)
     rows: list[dict[str, Any]] = []
-    print("| scene | px | tolerance | mm | faces | p99 px | max px | render CPU s | jumps |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| scene | px | tolerance | mm | faces | p99 px | max px | render CPU s |")
+    print("|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenes:
             for res in args.resolutions:
                 for fixed in (True, False):
                     r = measure(name, res, args.cameras, fixed, Path(tmp))
-                    r["jumps"] = "" if fixed else jumps(rows[-1]["run"], r["run"], args.cameras)
                     rows.append(r)
                     p99 = " / ".join(f"{v:.4f}" for v in r["p99_px"].values())
                     top = " / ".join(f"{v:.4f}" for v in r["max_px"].values())
                     print(f"| {name} | {res} | {r['tolerance']} | {r['tolerance_mm']:.4g} | "
-                          f"{r['faces']} | {p99} | {top} | {r['render_cpu_s']:.1f} | "
-                          f"{r['jumps']} |",
+                          f"{r['faces']} | {p99} | {top} | {r['render_cpu_s']:.1f} |",
                           flush=True)
     if args.json is not None:
-        args.json.write_text(json.dumps(rows, indent=1, default=str))
+        args.json.write_text(json.dumps(rows, indent=1))
     return 0
 
 

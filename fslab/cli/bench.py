@@ -31,7 +31,7 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
     flags.add_suite(p, "quick (default): every thesis case at 256 px, a few minutes, so that "
                        "a first run shows what the suite does; thesis: the same cases at the "
-                       "thesis camera (2048 px; 35-47 min with --jobs 2 on 2 cores, more on "
+                       "thesis camera (2048 px; 19-28 min with --jobs 2 on 2 cores, more on "
                        "slower ones), asked for by name", default="quick")
     flags.add_resolution(p, "sensor N x N px, same field of view; PIV windows scale with it "
                             "(default: the suite's, 2048 or 256)")

@@ -48,7 +48,7 @@ def test_fslab_docs_lists_prints_and_locates_every_shipped_page(
 
 
 def test_bench_runs_the_quick_suite_unless_asked(capsys: pytest.CaptureFixture[str]) -> None:
-    """The 35-47 min thesis suite is never a first command's surprise."""
+    """The 19-28 min thesis suite is never a first command's surprise."""
     assert build_parser().parse_args(["bench"]).suite == "quick"
     with pytest.raises(SystemExit):
         fslab_main(["bench", "--help"])
