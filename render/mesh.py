@@ -64,6 +64,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "MAX_VERTICES_PER_SIDE",
+    "MESH_ERROR_FIELDS",
     "MIN_CLEARANCE_MM",
     "MeshPart",
     "build_plate",
@@ -479,6 +480,11 @@ _BARYCENTRIC: dict[int, list[tuple[float, float, float]]] = {
 }
 
 
+#: What :func:`mesh_error` returns, in its order.
+MESH_ERROR_FIELDS = ("max_height_error_mm", "rms_height_error_mm", "max_normal_error_deg",
+                     "rms_normal_error_deg", "samples")
+
+
 def mesh_error(
     surface: Surface,
     top: MeshPart,
@@ -509,9 +515,10 @@ def mesh_error(
     Returns
     -------
     dict of str to float
-        ``max_height_error_mm``, ``rms_height_error_mm`` (mm, over all samples;
-        edge midpoints count once per adjacent triangle), ``max_normal_error_deg``,
-        ``rms_normal_error_deg`` (deg) and ``samples`` (number of points).
+        :data:`MESH_ERROR_FIELDS`: ``max_height_error_mm``, ``rms_height_error_mm`` (mm,
+        over all samples; edge midpoints count once per adjacent triangle),
+        ``max_normal_error_deg``, ``rms_normal_error_deg`` (deg) and ``samples`` (number
+        of points).
     """
     if samples_per_triangle not in _BARYCENTRIC:
         raise ValueError(
@@ -545,13 +552,8 @@ def mesh_error(
             sum_n2 += float(np.dot(ang, ang))
             count += dh.size
     count = max(count, 1)
-    return {
-        "max_height_error_mm": max_h,
-        "rms_height_error_mm": math.sqrt(sum_h2 / count),
-        "max_normal_error_deg": max_n,
-        "rms_normal_error_deg": math.sqrt(sum_n2 / count),
-        "samples": float(count),
-    }
+    return dict(zip(MESH_ERROR_FIELDS, (max_h, math.sqrt(sum_h2 / count), max_n,
+                                        math.sqrt(sum_n2 / count), float(count)), strict=True))
 
 
 def to_trimesh(parts: dict[str, MeshPart]) -> trimesh.Trimesh:

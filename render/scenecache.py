@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from fslab.render import film
 from fslab.render.image_cache import ImageCache
 from fslab.render.jobs import ImageJob, pattern_offset_mm, printed_target
-from fslab.render.mesh import mesh_error
+from fslab.render.mesh import MESH_ERROR_FIELDS, mesh_error
 from fslab.render.mitsuba_scene import load_scene_dict, mesh_parts, radiance_texture, scene_dict
 from fslab.render.patterns import RandomDots, backlit
 from fslab.render.recipe import backdrop_recipe
@@ -29,10 +29,6 @@ from fslab.render.surfaces import Surface
 from fslab.sections import CalibrationSetup
 
 __all__ = ["SceneCache", "radiance_in_solid"]
-
-#: What :func:`mesh_error` gives, in the order a store keeps it.
-_MESH_ERROR_FIELDS = ("max_height_error_mm", "rms_height_error_mm", "max_normal_error_deg",
-                      "rms_normal_error_deg", "samples")
 
 
 class SceneCache:
@@ -123,9 +119,9 @@ class SceneCache:
         if self.store is None:
             return mesh_error(surface, top)
         recipe = {"mesh_error": {"meshes": self._digest(parts), "surface": surface.to_config()}}
-        kept, _ = self.store.arrays(recipe, list(_MESH_ERROR_FIELDS), lambda: {
+        kept, _ = self.store.arrays(recipe, list(MESH_ERROR_FIELDS), lambda: {
             k: np.asarray(v, dtype=np.float64) for k, v in mesh_error(surface, top).items()})
-        return {k: float(kept[k]) for k in _MESH_ERROR_FIELDS}
+        return {k: float(kept[k]) for k in MESH_ERROR_FIELDS}
 
     def _digest(self, parts: Any) -> str:
         if id(parts) not in self._digests:
